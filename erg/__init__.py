@@ -1,0 +1,1 @@
+"""Flight-side Explicit Reference Governor runtime (depends on numpy only)."""

@@ -1,0 +1,51 @@
+"""The ``sysid`` command line.
+
+Each subcommand lives in its own module under :mod:`sysid.commands` and
+exposes ``register(subparsers)``, which adds its parser and sets
+``func=run`` (a callable taking the parsed arguments and returning an exit
+code).  Bad input (:class:`sysid.errors.InputError`) becomes one line on stderr
+and exit code 2; anything else is an internal error, exit code 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+from . import __version__
+from .errors import InputError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sysid",
+        description="Identify a quadrotor model from mocap logs, certify a geofence, bundle an ERG.",
+    )
+    parser.add_argument("--version", action="version", version=f"sysid {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    from . import commands
+
+    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
+        if info.name.startswith("_"):
+            continue
+        importlib.import_module(f"{commands.__name__}.{info.name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except InputError as exc:
+        print(f"sysid {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"sysid {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

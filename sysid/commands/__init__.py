@@ -1,0 +1,1 @@
+"""Subcommands of ``sysid``; each module exposes ``register(subparsers)``."""

@@ -1,0 +1,227 @@
+"""The canonical dataset: one flight on a uniform time grid, split into segments.
+
+Convention: arrays are ``(n_samples, n_channels)``; ``t`` is seconds on the
+uniform grid (``t[k] = t0 + k * dt``).  Channels are x, y, z in the paper frame
+(z down).  The identification input is the reference, the output the position.
+
+On disk a dataset is a directory::
+
+    dataset.json     metadata, segments, grid (see :meth:`Dataset.save`)
+    samples.parquet  one row per grid sample
+
+Identification never joins samples across segment boundaries.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DatasetError
+
+AXES = ("x", "y", "z")
+FORMAT_VERSION = 1
+
+_COLUMNS = (
+    ["t"]
+    + [f"p{a}" for a in AXES]
+    + [f"q{c}" for c in "xyzw"]
+    + [f"ref_{a}" for a in AXES]
+    + [f"v{a}" for a in AXES]
+    + ["valid", "interpolated", "outlier"]
+)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A contiguous experiment inside a dataset: samples ``start <= k < stop``.
+
+    Attributes
+    ----------
+    name : str, unique inside the dataset (e.g. ``seg0``)
+    start, stop : int, index range on the dataset grid
+    axes : tuple of str, axes whose reference steps inside the segment
+    """
+
+    name: str
+    start: int
+    stop: int
+    axes: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return self.stop - self.start
+
+
+@dataclass(frozen=True)
+class IOData:
+    """Input/output samples of one segment, ready for identification.
+
+    Attributes
+    ----------
+    name : str, ``<dataset id>:<segment name>``
+    u : ndarray (n, m), input = applied reference [m]
+    y : ndarray (n, p), output = measured position [m]
+    dt : float, sample period [s]
+    axes : tuple of str, excited axes
+    """
+
+    name: str
+    u: np.ndarray
+    y: np.ndarray
+    dt: float
+    axes: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """One ingested flight on a uniform grid.
+
+    Attributes
+    ----------
+    dt : float, grid period [s]
+    t : ndarray (n,), time since the first grid sample [s]
+    position : ndarray (n, 3), measured position [m], paper frame (z down)
+    quaternion : ndarray (n, 4), attitude [x, y, z, w], paper frame
+    reference : ndarray (n, 3), reference held by zero-order hold [m]
+    velocity : ndarray (n, 3), velocity estimate [m/s]
+    valid : ndarray (n,), bool, False inside gaps too long to interpolate
+    interpolated : ndarray (n,), bool, True where a short gap was filled
+    outlier : ndarray (n,), bool, True where a physically impossible jump was flagged
+    segments : tuple of Segment
+    metadata : dict, provenance (source path, sha256, topics, frame, rate, gaps, ...)
+    """
+
+    dt: float
+    t: np.ndarray
+    position: np.ndarray
+    quaternion: np.ndarray
+    reference: np.ndarray
+    velocity: np.ndarray
+    valid: np.ndarray
+    interpolated: np.ndarray
+    outlier: np.ndarray
+    segments: tuple[Segment, ...]
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def id(self) -> str:
+        """Short identity of the dataset: first 12 hex digits of its source sha256."""
+        return str(self.metadata.get("sha256", "unknown"))[:12]
+
+    def io_segments(self, names: list[str] | None = None) -> list[IOData]:
+        """Input/output data of every segment (or of those named, by segment name)."""
+        chosen = [s for s in self.segments if names is None or s.name in names]
+        return [
+            IOData(
+                name=f"{self.id}:{s.name}",
+                u=self.reference[s.start : s.stop].copy(),
+                y=self.position[s.start : s.stop].copy(),
+                dt=self.dt,
+                axes=s.axes,
+            )
+            for s in chosen
+        ]
+
+    # -- persistence -------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        """Write the dataset directory atomically; returns its path."""
+        import pandas as pd
+
+        from .atomic import atomic_dir
+
+        path = Path(path)
+        frame = pd.DataFrame(
+            np.column_stack(
+                [
+                    self.t,
+                    self.position,
+                    self.quaternion,
+                    self.reference,
+                    self.velocity,
+                    self.valid.astype(float),
+                    self.interpolated.astype(float),
+                    self.outlier.astype(float),
+                ]
+            ),
+            columns=_COLUMNS,
+        )
+        for c in ("valid", "interpolated", "outlier"):
+            frame[c] = frame[c].astype(bool)
+        meta = {
+            "format_version": FORMAT_VERSION,
+            "dt": self.dt,
+            "n_samples": int(self.t.size),
+            "columns": _COLUMNS,
+            "segments": [
+                {"name": s.name, "start": s.start, "stop": s.stop, "axes": list(s.axes)}
+                for s in self.segments
+            ],
+            "metadata": self.metadata,
+        }
+        with atomic_dir(path) as tmp:
+            frame.to_parquet(tmp / "samples.parquet", index=False)
+            (tmp / "dataset.json").write_text(json.dumps(meta, indent=2, sort_keys=True))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Dataset":
+        """Read a dataset directory written by :meth:`save`."""
+        import pandas as pd
+
+        path = Path(path)
+        meta_path = path / "dataset.json"
+        if not meta_path.is_file():
+            raise DatasetError(str(path), "not a dataset directory (no dataset.json); run `sysid ingest` first")
+        try:
+            meta = json.loads(meta_path.read_text())
+            frame = pd.read_parquet(path / "samples.parquet")
+        except (OSError, ValueError) as exc:
+            raise DatasetError(str(path), f"cannot read dataset: {exc}") from None
+        if meta.get("format_version") != FORMAT_VERSION:
+            raise DatasetError(str(path), f"unsupported dataset format_version {meta.get('format_version')!r}")
+        missing = [c for c in _COLUMNS if c not in frame.columns]
+        if missing:
+            raise DatasetError(str(path), f"samples.parquet lacks columns {missing}")
+
+        def cols(names):
+            return frame[names].to_numpy(dtype=float)
+
+        return cls(
+            dt=float(meta["dt"]),
+            t=frame["t"].to_numpy(dtype=float),
+            position=cols([f"p{a}" for a in AXES]),
+            quaternion=cols([f"q{c}" for c in "xyzw"]),
+            reference=cols([f"ref_{a}" for a in AXES]),
+            velocity=cols([f"v{a}" for a in AXES]),
+            valid=frame["valid"].to_numpy(dtype=bool),
+            interpolated=frame["interpolated"].to_numpy(dtype=bool),
+            outlier=frame["outlier"].to_numpy(dtype=bool),
+            segments=tuple(
+                Segment(s["name"], int(s["start"]), int(s["stop"]), tuple(s["axes"])) for s in meta["segments"]
+            ),
+            metadata=meta.get("metadata", {}),
+        )
+
+
+def split_segments(datasets: list[Dataset], holdout: str = "last") -> tuple[list[IOData], list[IOData]]:
+    """Split segments into (training, validation) the same way in every stage.
+
+    ``holdout='last'``: with several datasets (flights), the last dataset is
+    held out whole; with one dataset of several segments, its last segment is;
+    with a single segment, nothing can be held out and a DatasetError is raised.
+    ``holdout='none'``: everything trains, nothing validates.
+    """
+    segs = [ds.io_segments() for ds in datasets]
+    if holdout == "none":
+        return [s for group in segs for s in group], []
+    if holdout != "last":
+        raise ValueError(f"holdout must be 'last' or 'none', got {holdout!r}")
+    if len(datasets) >= 2:
+        return [s for group in segs[:-1] for s in group], list(segs[-1])
+    if len(datasets) == 1 and len(segs[0]) >= 2:
+        return list(segs[0][:-1]), [segs[0][-1]]
+    src = datasets[0].metadata.get("source", "dataset") if datasets else "datasets"
+    raise DatasetError(str(src), "one segment only: nothing can be held out for validation (pass more flights)")

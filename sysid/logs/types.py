@@ -1,0 +1,77 @@
+"""The raw streams a log reader returns, before any resampling.
+
+Convention (used everywhere): arrays are ``(n_samples, n_channels)``;
+timestamps are int64 nanoseconds until they become a uniform grid.
+Positions and quaternions are in the SOURCE frame here; ingestion applies the
+named frame transform of :mod:`sysid.frames`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PoseStream:
+    """Measured rigid-body pose.
+
+    Attributes
+    ----------
+    t_ns : ndarray (n,), int64, timestamps [ns]
+    position : ndarray (n, 3), position [m] in the source frame; NaN rows = missing frames
+    quaternion : ndarray (n, 4), attitude [x, y, z, w]; NaN rows = missing frames
+    source : str, topic or column group it came from
+    type_name : str, message type (e.g. ``geometry_msgs/msg/PoseStamped``) or ``csv``
+    """
+
+    t_ns: np.ndarray
+    position: np.ndarray
+    quaternion: np.ndarray
+    source: str
+    type_name: str
+
+
+@dataclass(frozen=True)
+class ReferenceStream:
+    """Commanded position reference (piecewise constant; held by zero-order hold).
+
+    Attributes
+    ----------
+    t_ns : ndarray (m,), int64, timestamps [ns]
+    position : ndarray (m, 3), reference [m] in the source frame
+    source : str
+    type_name : str
+    """
+
+    t_ns: np.ndarray
+    position: np.ndarray
+    source: str
+    type_name: str
+
+
+@dataclass(frozen=True)
+class RawLog:
+    """Everything a reader extracted from one log file.
+
+    Attributes
+    ----------
+    path : str
+    sha256 : str, hex digest of the file (of every file, concatenated in name order, for a bag directory)
+    format : str, e.g. ``mcap``, ``mcap-json``, ``bag1``, ``bag2``, ``motive-csv``, ``csv``
+    pose : PoseStream
+    reference : ReferenceStream
+    frame : str, the source frame name (a key of :data:`sysid.frames.FRAMES`)
+    time_source : str, ``header`` or ``log``
+    warnings : tuple of str, problems found and tolerated (e.g. a truncated file)
+    """
+
+    path: str
+    sha256: str
+    format: str
+    pose: PoseStream
+    reference: ReferenceStream
+    frame: str
+    time_source: str = "header"
+    warnings: tuple[str, ...] = field(default_factory=tuple)
