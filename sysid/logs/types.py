@@ -75,3 +75,23 @@ class RawLog:
     frame: str
     time_source: str = "header"
     warnings: tuple[str, ...] = field(default_factory=tuple)
+
+
+@dataclass(frozen=True)
+class ChannelInfo:
+    """One topic (bag, MCAP) or column group (CSV) as ``sysid ingest --list`` shows it.
+
+    Attributes
+    ----------
+    name : str, topic or column group
+    type_name : str, message type or ``csv``
+    count : int, number of messages / rows
+    rate_hz : float, median message rate [Hz] (NaN when fewer than 2 messages)
+    role : str, ``pose``, ``reference`` or ``""`` (what ingest would pick it as)
+    """
+
+    name: str
+    type_name: str
+    count: int
+    rate_hz: float
+    role: str = ""

@@ -1,0 +1,68 @@
+"""Which module reads and writes which log format.
+
+Every format module exposes::
+
+    write(flight: sysid.sim.Flight, path, **options) -> None          (atomic)
+    read(path, *, pose_topic=None, ref_topic=None, time_source="header", **options) -> RawLog
+    list_channels(path) -> list[ChannelInfo]
+
+Readers raise :class:`sysid.errors.LogFormatError` naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+from ..errors import LogFormatError
+
+FORMATS: dict[str, str] = {
+    "mcap": "sysid.logs.mcap_ros2",
+    "mcap-json": "sysid.logs.mcap_json",
+    "bag1": "sysid.logs.rosbag1",
+    "bag2": "sysid.logs.rosbag2",
+    "motive-csv": "sysid.logs.motive",
+    "csv": "sysid.logs.csvlog",
+}
+
+DEFAULT_FRAME: dict[str, str] = {
+    "mcap": "enu",
+    "mcap-json": "enu",
+    "bag1": "enu",
+    "bag2": "enu",
+    "motive-csv": "motive-yup",
+    "csv": "ned",
+}
+"""Frame each format's writer uses (ROS REP-103 ENU; Motive Y-up; plain CSV in the paper frame)."""
+
+
+def module(fmt: str):
+    """The module implementing format ``fmt``."""
+    try:
+        return importlib.import_module(FORMATS[fmt])
+    except KeyError:
+        raise ValueError(f"unknown log format {fmt!r}; expected one of {', '.join(FORMATS)}") from None
+
+
+def detect(path: str | Path) -> str:
+    """Guess the format of ``path`` from its name and first bytes."""
+    path = Path(path)
+    if path.is_dir():
+        if (path / "metadata.yaml").is_file():
+            return "bag2"
+        raise LogFormatError(str(path), "directory is not a ROS 2 bag (no metadata.yaml)")
+    if not path.exists():
+        raise LogFormatError(str(path), "no such file")
+    if path.stat().st_size == 0:
+        raise LogFormatError(str(path), "file is empty")
+    suffix = path.suffix.lower()
+    with path.open("rb") as fh:
+        head = fh.read(4096)
+    if suffix == ".mcap" or head.startswith(b"\x89MCAP"):
+        return "mcap-json" if b'"json"' in head or b"jsonschema" in head else "mcap"
+    if suffix == ".bag" or head.startswith(b"#ROSBAG"):
+        return "bag1"
+    if suffix == ".csv":
+        text = head.decode("utf-8", errors="replace")
+        return "motive-csv" if text.startswith("Format Version") else "csv"
+    raise LogFormatError(str(path), f"unrecognised log format (suffix {suffix!r}); pass --format")

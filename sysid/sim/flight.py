@@ -1,0 +1,43 @@
+"""The simulator's output: what the mocap saw, what was commanded, and the truth."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+EPOCH_NS = 1_700_000_000_000_000_000
+"""Fixed wall-clock origin of simulated logs [ns], so files are reproducible bit for bit."""
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One simulated flight, paper frame (z down), SI units.
+
+    Attributes
+    ----------
+    t_ns : ndarray (n,), int64, mocap frame timestamps [ns] (with jitter), from ``EPOCH_NS``
+    position : ndarray (n, 3), measured position [m]; NaN rows = occluded frames
+    quaternion : ndarray (n, 4), measured attitude [x, y, z, w]; NaN rows = occluded frames
+    ref_t_ns : ndarray (m,), int64, times the reference was published [ns]
+    ref_position : ndarray (m, 3), published reference [m]
+    truth_position, truth_velocity : ndarray (n, 3), true state at ``t_ns`` [m], [m/s]
+    truth_quaternion : ndarray (n, 4), true attitude at ``t_ns``
+    truth_reference : ndarray (n, 3), reference applied to the PD loop at ``t_ns`` [m]
+    meta : dict, JSON-serialisable parameters (plant, mocap, program, seed, scenario)
+    """
+
+    t_ns: np.ndarray
+    position: np.ndarray
+    quaternion: np.ndarray
+    ref_t_ns: np.ndarray
+    ref_position: np.ndarray
+    truth_position: np.ndarray
+    truth_velocity: np.ndarray
+    truth_quaternion: np.ndarray
+    truth_reference: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.t_ns.size)
