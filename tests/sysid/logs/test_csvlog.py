@@ -1,0 +1,169 @@
+"""Plain CSV log: writer, reader, column mapping and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from sysid.errors import InputError, LogFormatError
+from sysid.frames import position_to_paper
+from sysid.logs import csvlog
+from sysid.sim.flight import EPOCH_NS, Flight
+
+
+def make_flight(rng, n=600, rate=120.0, gaps=((100, 104), (300, 301))):
+    """A hand-made step-response Flight (paper frame): steps, noise, jitter, NaN rows."""
+    t_ns = EPOCH_NS + np.round(np.arange(n) / rate * 1e9).astype(np.int64)
+    t_ns = t_ns + rng.integers(-200_000, 200_000, n)
+    ref_t_ns = EPOCH_NS + np.array([-5_000_000, 1_000_000_000, 2_500_000_000, 4_000_000_000])
+    ref_position = np.array([[0.0, 0.0, -1.0], [0.5, 0.0, -1.0], [0.5, -0.4, -1.2], [0.0, 0.0, -1.0]])
+    truth_reference = csvlog.held_reference(t_ns, ref_t_ns, ref_position)
+    truth = truth_reference + 0.05 * np.sin(np.arange(n)[:, None] / 40.0 + np.arange(3))
+    position = truth + rng.normal(0.0, 1e-3, (n, 3))
+    yaw = 0.3 * np.sin(np.arange(n) / 90.0)
+    quaternion = np.column_stack([0.01 * np.ones(n), -0.02 * np.ones(n), np.sin(yaw / 2), np.cos(yaw / 2)])
+    quaternion /= np.linalg.norm(quaternion, axis=1, keepdims=True)
+    for a, b in gaps:
+        position[a:b] = np.nan
+        quaternion[a:b] = np.nan
+    return Flight(
+        t_ns=t_ns,
+        position=position,
+        quaternion=quaternion,
+        ref_t_ns=ref_t_ns,
+        ref_position=ref_position,
+        truth_position=truth,
+        truth_velocity=np.zeros((n, 3)),
+        truth_quaternion=np.nan_to_num(quaternion),
+        truth_reference=truth_reference,
+        meta={"seed": 1},
+    )
+
+
+@pytest.fixture
+def flight(rng):
+    return make_flight(rng)
+
+
+def test_round_trip_with_pandas_and_reader(flight, tmp_path):
+    path = tmp_path / "flight.csv"
+    csvlog.write(flight, path)
+
+    table = pd.read_csv(path)
+    assert list(table.columns) == list(csvlog.CANONICAL)
+    assert len(table) == flight.n_samples
+    pos = table[["px", "py", "pz"]].to_numpy()
+    np.testing.assert_array_equal(np.isnan(pos), np.isnan(flight.position))
+    np.testing.assert_array_equal(position_to_paper("ned", pos), flight.position)
+    t_ns = np.round(table["t"].to_numpy() * 1e9).astype(np.int64)
+    np.testing.assert_array_equal(t_ns, flight.t_ns - flight.t_ns[0])
+
+    log = csvlog.read(path)
+    assert log.format == "csv" and log.frame == "ned"
+    np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns - flight.t_ns[0])
+    np.testing.assert_array_equal(log.pose.position, flight.position)
+    np.testing.assert_array_equal(log.pose.quaternion, flight.quaternion)
+    assert log.pose.t_ns.dtype == np.int64 and log.pose.position.shape == (flight.n_samples, 3)
+
+
+def test_reference_is_the_held_reference(flight, tmp_path):
+    path = tmp_path / "flight.csv"
+    csvlog.write(flight, path)
+    table = pd.read_csv(path)
+    np.testing.assert_array_equal(table[["ref_x", "ref_y", "ref_z"]].to_numpy(), flight.truth_reference)
+
+    log = csvlog.read(path)
+    # held at the read-back times, the change-point reference equals the per-row reference
+    held = csvlog.held_reference(log.pose.t_ns, log.reference.t_ns, log.reference.position)
+    np.testing.assert_array_equal(held, flight.truth_reference)
+    np.testing.assert_array_equal(log.reference.position, flight.ref_position)
+
+
+def test_sha256_and_determinism(flight, tmp_path):
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    csvlog.write(flight, a)
+    csvlog.write(flight, b)
+    assert a.read_bytes() == b.read_bytes()
+    import hashlib
+
+    assert csvlog.read(a).sha256 == hashlib.sha256(a.read_bytes()).hexdigest()
+
+
+def test_column_mapping_for_a_users_csv(flight, tmp_path):
+    path = tmp_path / "mine.csv"
+    csvlog.write(flight, path)
+    table = pd.read_csv(path)
+    renamed = {c: f"my_{c}" for c in csvlog.CANONICAL}
+    table.rename(columns=renamed).assign(battery=12.0).to_csv(path, index=False)
+
+    log = csvlog.read(path, columns=renamed)
+    np.testing.assert_array_equal(log.pose.position, flight.position)
+    assert log.pose.source == "my_px,my_py,my_pz"
+
+    names = [c.name for c in csvlog.list_channels(path, columns=renamed)]
+    assert "battery" in names
+
+
+def test_list_channels(flight, tmp_path):
+    path = tmp_path / "flight.csv"
+    csvlog.write(flight, path)
+    pose, ref = csvlog.list_channels(path)
+    valid = int(np.all(np.isfinite(flight.position), axis=1).sum())
+    assert (pose.role, pose.count) == ("pose", valid)
+    assert (ref.role, ref.count) == ("reference", flight.n_samples)
+    assert pose.rate_hz == pytest.approx(120.0, rel=0.01)
+
+
+def test_missing_column(flight, tmp_path):
+    path = tmp_path / "flight.csv"
+    csvlog.write(flight, path)
+    pd.read_csv(path).drop(columns=["pz", "ref_y"]).to_csv(path, index=False)
+    with pytest.raises(LogFormatError) as err:
+        csvlog.read(path)
+    assert str(err.value) == f"{path}: missing column(s) pz, ref_y; map them with --columns NAME=COLUMN"
+
+
+def test_missing_mapped_column(flight, tmp_path):
+    path = tmp_path / "flight.csv"
+    csvlog.write(flight, path)
+    with pytest.raises(LogFormatError) as err:
+        csvlog.read(path, columns={"t": "time"})
+    assert str(err.value) == f"{path}: missing column(s) t (as 'time'); map them with --columns NAME=COLUMN"
+
+
+def test_empty_file(tmp_path):
+    path = tmp_path / "empty.csv"
+    path.write_text("")
+    with pytest.raises(LogFormatError) as err:
+        csvlog.read(path)
+    assert str(err.value) == f"{path}: file is empty"
+
+
+def test_header_only(tmp_path):
+    path = tmp_path / "header.csv"
+    path.write_text(",".join(csvlog.CANONICAL) + "\n")
+    with pytest.raises(LogFormatError) as err:
+        csvlog.read(path)
+    assert str(err.value) == f"{path}: file has a header but no data rows"
+
+
+def test_non_numeric_cell(flight, tmp_path):
+    path = tmp_path / "flight.csv"
+    csvlog.write(flight, path)
+    table = pd.read_csv(path)
+    table["px"] = table["px"].astype(object)
+    table.loc[7, "px"] = "oops"
+    table.to_csv(path, index=False)
+    with pytest.raises(LogFormatError) as err:
+        csvlog.read(path)
+    assert str(err.value) == f"{path}: column 'px' holds a non-numeric value 'oops' (data row 8)"
+
+
+def test_topic_flags_rejected(flight, tmp_path):
+    path = tmp_path / "flight.csv"
+    csvlog.write(flight, path)
+    with pytest.raises(InputError, match="--pose-topic"):
+        csvlog.read(path, pose_topic="/mocap")
+    with pytest.raises(TypeError):
+        csvlog.read(path, colums={"t": "t"})
