@@ -24,6 +24,7 @@ import numpy as np
 
 from ..atomic import atomic_file
 from ..errors import InputError, LogFormatError
+from .rosmsg import median_rate
 from .types import ChannelInfo, PoseStream, RawLog, ReferenceStream
 
 FORMAT = "csv"
@@ -62,15 +63,6 @@ def held_reference(t_ns: np.ndarray, ref_t_ns: np.ndarray, ref_position: np.ndar
     ok = idx >= 0
     out[ok] = np.asarray(ref_position, dtype=float)[idx[ok]]
     return out
-
-
-def median_rate(t_ns: np.ndarray) -> float:
-    """Median rate [Hz] of timestamps ``t_ns`` (n,) [ns]; NaN for fewer than two."""
-    t_ns = np.asarray(t_ns, dtype=np.int64)
-    if t_ns.size < 2:
-        return float("nan")
-    dt = np.median(np.diff(t_ns))
-    return float(1e9 / dt) if dt > 0 else float("nan")
 
 
 def change_points(t_ns: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

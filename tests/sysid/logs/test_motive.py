@@ -1,0 +1,189 @@
+"""OptiTrack Motive CSV export: writer layout, reader, units, rigid bodies, bad input."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from sysid.errors import LogFormatError
+from sysid.frames import position_to_paper, quaternion_to_paper
+from sysid.logs import motive
+from sysid.sim.flight import EPOCH_NS, Flight
+
+
+def make_flight(rng, n=480, rate=120.0, gaps=((50, 53), (200, 201))):
+    """A hand-made step-response Flight (paper frame): steps, noise, jitter, NaN rows."""
+    t_ns = EPOCH_NS + 123_456_789 + np.round(np.arange(n) / rate * 1e9).astype(np.int64)
+    t_ns = t_ns + rng.integers(-200_000, 200_000, n)
+    ref_t_ns = EPOCH_NS + np.array([0, 1_000_000_000, 2_500_000_000])
+    ref_position = np.array([[0.0, 0.0, -1.0], [0.5, 0.0, -1.0], [0.5, -0.4, -1.2]])
+    idx = np.searchsorted(ref_t_ns, t_ns, side="right") - 1
+    truth_reference = ref_position[idx]
+    truth = truth_reference + 0.05 * np.sin(np.arange(n)[:, None] / 40.0 + np.arange(3))
+    position = truth + rng.normal(0.0, 1e-3, (n, 3))
+    yaw = 0.3 * np.sin(np.arange(n) / 90.0)
+    quaternion = np.column_stack([0.01 * np.ones(n), -0.02 * np.ones(n), np.sin(yaw / 2), np.cos(yaw / 2)])
+    quaternion /= np.linalg.norm(quaternion, axis=1, keepdims=True)
+    for a, b in gaps:
+        position[a:b] = np.nan
+        quaternion[a:b] = np.nan
+    return Flight(t_ns, position, quaternion, ref_t_ns, ref_position, truth, np.zeros((n, 3)),
+                  np.nan_to_num(quaternion), truth_reference, {"seed": 1})  # fmt: skip
+
+
+@pytest.fixture
+def flight(rng):
+    return make_flight(rng)
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.reader(fh))
+
+
+def test_layout_is_motives(flight, tmp_path):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path, wand=True)
+    rows = _rows(path)
+    meta = dict(zip(rows[0][::2], rows[0][1::2]))
+    assert rows[0][:2] == ["Format Version", "1.23"]
+    assert meta["Rotation Type"] == "Quaternion" and meta["Length Units"] == "Meters"
+    assert meta["Coordinate Space"] == "Global"
+    assert float(meta["Capture Frame Rate"]) == pytest.approx(120.0, rel=1e-3)
+    assert meta["Total Frames in Take"] == meta["Total Exported Frames"] == str(flight.n_samples)
+    assert rows[1] == []
+    assert rows[2] == ["", "Type"] + ["Rigid Body"] * 14
+    assert rows[3] == ["", "Name"] + ["drone"] * 7 + ["wand"] * 7
+    assert rows[4] == ["", "ID"] + ["1"] * 7 + ["2"] * 7
+    assert rows[5] == ["", ""] + (["Rotation"] * 4 + ["Position"] * 3) * 2
+    assert rows[6] == ["Frame", "Time (Seconds)"] + list("XYZWXYZ") * 2
+    assert len(rows) == 7 + flight.n_samples
+    assert rows[7 + 50][2:9] == [""] * 7  # occluded frame: blank cells, row kept
+    assert rows[7 + 50][9] != ""  # the wand was still tracked
+
+
+def test_round_trip_with_pandas_and_reader(flight, tmp_path):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path)
+
+    # independently of the reader: pandas on the data rows below the Frame row
+    table = pd.read_csv(path, skiprows=6)
+    pos_src = table.iloc[:, 6:9].to_numpy(dtype=float)
+    np.testing.assert_allclose(position_to_paper("motive-yup", pos_src), flight.position, atol=5e-7, rtol=0)
+    np.testing.assert_array_equal(np.isnan(pos_src), np.isnan(flight.position))
+
+    log = motive.read(path)
+    assert (log.format, log.frame, log.pose.source) == ("motive-csv", "motive-yup", "drone")
+    np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position), flight.position, atol=5e-7, rtol=0)
+    ok = np.all(np.isfinite(flight.quaternion), axis=1)
+    q = quaternion_to_paper("motive-yup", log.pose.quaternion)
+    sign = np.sign(np.sum(q[ok] * flight.quaternion[ok], axis=1, keepdims=True))
+    np.testing.assert_allclose(q[ok] * sign, flight.quaternion[ok], atol=2e-6)
+    assert np.all(np.isnan(log.pose.quaternion[~ok]))
+    # nanosecond times survive: epoch from Capture Start Time + Time (Seconds)
+    np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns)
+    assert log.pose.t_ns.dtype == np.int64
+    np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns)
+    np.testing.assert_allclose(position_to_paper("motive-yup", log.reference.position), flight.ref_position, atol=5e-7)
+    assert log.warnings == ()
+
+
+def test_millimetres_scaled_to_metres(flight, tmp_path):
+    path = tmp_path / "take_mm.csv"
+    motive.write(flight, path, units="Millimeters")
+    rows = _rows(path)
+    k = 10
+    px_mm = float(rows[7 + k][6])
+    # the file holds millimetres; Motive's X is the paper's x
+    assert px_mm == pytest.approx(flight.position[k, 0] * 1000.0, abs=1e-6)
+    log = motive.read(path)
+    assert log.pose.position[k, 0] == pytest.approx(px_mm / 1000.0, abs=1e-12)
+    np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position), flight.position, atol=1e-9)
+    np.testing.assert_allclose(position_to_paper("motive-yup", log.reference.position), flight.ref_position, atol=1e-9)
+
+
+def test_pick_rigid_body(flight, tmp_path):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path, wand=True)
+    with pytest.raises(LogFormatError) as err:
+        motive.read(path)
+    assert str(err.value) == f"{path}: several rigid bodies (drone, wand); pass --pose-topic NAME to pick one"
+    log = motive.read(path, rigid_body="drone")
+    np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position), flight.position, atol=5e-7)
+    wand = motive.read(path, pose_topic="wand")
+    assert wand.pose.source == "wand" and np.all(np.isfinite(wand.pose.position))
+
+
+def test_missing_rigid_body(flight, tmp_path):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path, wand=True)
+    with pytest.raises(LogFormatError) as err:
+        motive.read(path, rigid_body="quad")
+    assert str(err.value) == f"{path}: no rigid body named 'quad'; rigid bodies: drone, wand"
+
+
+def test_frame_row_located_not_assumed(flight, tmp_path):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path)
+    lines = path.read_text().splitlines(keepends=True)
+    # an export with an extra header row (e.g. a marker-quality row) above the Frame row
+    lines.insert(5, ",Quality,,,,,,,\n")
+    path.write_text("".join(lines))
+    log = motive.read(path)
+    np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position), flight.position, atol=5e-7)
+
+
+def test_euler_rotation_rejected(flight, tmp_path):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path)
+    path.write_text(path.read_text().replace("Rotation Type,Quaternion", "Rotation Type,XYZ", 1))
+    with pytest.raises(LogFormatError) as err:
+        motive.read(path)
+    assert str(err.value) == (
+        f"{path}: Rotation Type is 'XYZ'; only Quaternion exports are supported "
+        "(re-export with Rotation Type Quaternion)"
+    )
+
+
+def test_missing_reference_file(flight, tmp_path):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path)
+    motive.reference_path(path).unlink()
+    with pytest.raises(LogFormatError) as err:
+        motive.read(path)
+    assert str(err.value) == (
+        f"{path}: side reference file {tmp_path / 'take.reference.csv'} is missing "
+        "(Motive does not record the reference)"
+    )
+
+
+def test_empty_file_and_not_motive(tmp_path):
+    path = tmp_path / "empty.csv"
+    path.write_text("")
+    with pytest.raises(LogFormatError) as err:
+        motive.read(path)
+    assert str(err.value) == f"{path}: file is empty"
+    other = tmp_path / "plain.csv"
+    other.write_text("t,px\n0,1\n")
+    with pytest.raises(LogFormatError) as err:
+        motive.read(other)
+    assert str(err.value) == f"{other}: no 'Frame,Time (Seconds),...' header row; not a Motive CSV export"
+
+
+def test_list_channels(flight, tmp_path):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path, wand=True)
+    drone, wand, ref = motive.list_channels(path)
+    assert (drone.name, drone.count, drone.role) == ("drone", int(np.isfinite(flight.position[:, 0]).sum()), "")
+    assert (wand.name, wand.count) == ("wand", flight.n_samples)
+    assert (ref.name, ref.role, ref.count) == ("take.reference.csv", "reference", 3)
+    assert drone.rate_hz == pytest.approx(120.0, rel=0.01)
+
+
+def test_deterministic(flight, tmp_path):
+    motive.write(flight, tmp_path / "a.csv", wand=True)
+    motive.write(flight, tmp_path / "b.csv", wand=True)
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
