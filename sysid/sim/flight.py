@@ -25,6 +25,9 @@ class Flight:
     truth_quaternion : ndarray (n, 4), true attitude at ``t_ns``
     truth_reference : ndarray (n, 3), reference applied to the PD loop at ``t_ns`` [m]
     meta : dict, JSON-serialisable parameters (plant, mocap, program, seed, scenario)
+    requested : ndarray (n, 3) or None, governed flights only: the program's request
+        ``p_des`` handed to the governor at each frame [m] (``truth_reference`` then
+        holds the governor's output ``v``)
     """
 
     t_ns: np.ndarray
@@ -37,6 +40,7 @@ class Flight:
     truth_quaternion: np.ndarray
     truth_reference: np.ndarray
     meta: dict = field(default_factory=dict)
+    requested: np.ndarray | None = None
 
     @property
     def n_samples(self) -> int:

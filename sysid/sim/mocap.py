@@ -1,0 +1,164 @@
+"""Motion-capture sampling: frame times with jitter, measurement noise, occlusion gaps.
+
+Every random draw of a flight is made up front from an explicit generator, so
+the same seed gives the same frames whatever the plant does (and a governor in
+the loop sees exactly the measurements that end up in the log).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MocapParams:
+    """Motion-capture settings (OptiTrack-like defaults).
+
+    Parameters
+    ----------
+    rate_hz : float, frame rate [Hz]
+    position_noise_std : float, white Gaussian noise per axis [m]
+    attitude_noise_std : float, white noise per axis of a small body rotation [rad]
+    dropout_probability : float in [0, 1), long-run fraction of occluded frames
+    dropout_mean_gap : float >= 1, mean length of an occlusion gap [frames]
+    timestamp_jitter_std_ns : float, std of the frame-time jitter [ns]; it is
+        clipped to +-0.45 frame so timestamps stay strictly increasing
+    """
+
+    rate_hz: float = 120.0
+    position_noise_std: float = 1e-3
+    attitude_noise_std: float = 2e-3
+    dropout_probability: float = 0.0
+    dropout_mean_gap: float = 3.0
+    timestamp_jitter_std_ns: float = 2e5
+
+    def __post_init__(self):
+        if not (self.rate_hz > 0 and math.isfinite(self.rate_hz)):
+            raise ValueError(f"rate_hz must be positive [Hz], got {self.rate_hz!r}")
+        for name in ("position_noise_std", "attitude_noise_std", "timestamp_jitter_std_ns"):
+            value = getattr(self, name)
+            if not (value >= 0 and math.isfinite(value)):
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
+        if not (0.0 <= self.dropout_probability < 1.0):
+            raise ValueError(f"dropout_probability must be in [0, 1), got {self.dropout_probability!r}")
+        if not (self.dropout_mean_gap >= 1.0):
+            raise ValueError(f"dropout_mean_gap must be >= 1 frame, got {self.dropout_mean_gap!r}")
+        if self.dropout_probability > 0 and self._p_start() > 1.0:
+            raise ValueError(
+                f"dropout_probability {self.dropout_probability} is unreachable with mean gap "
+                f"{self.dropout_mean_gap} frames; need p <= L / (L + 1)"
+            )
+
+    def _p_start(self) -> float:
+        """P(visible -> occluded) of the two-state chain whose occluded fraction is the configured one."""
+        p, b = self.dropout_probability, 1.0 / self.dropout_mean_gap
+        return p * b / (1.0 - p)
+
+    def to_dict(self) -> dict:
+        return {k: float(v) for k, v in asdict(self).items()}
+
+
+@dataclass(frozen=True)
+class MocapDraws:
+    """The random part of ``n`` mocap frames.
+
+    Attributes
+    ----------
+    jitter_s : ndarray (n,), sampling-time offset of each frame from its nominal time [s]
+    position_noise : ndarray (n, 3), [m]
+    attitude_noise : ndarray (n, 3), rotation vectors of the body-frame noise [rad]
+    occluded : ndarray (n,), bool
+    """
+
+    jitter_s: np.ndarray
+    position_noise: np.ndarray
+    attitude_noise: np.ndarray
+    occluded: np.ndarray
+
+
+def draw(params: MocapParams, n: int, seed) -> MocapDraws:
+    """Draw jitter, noise and occlusions for ``n`` frames.
+
+    Parameters
+    ----------
+    params : MocapParams
+    n : int, number of frames
+    seed : int or numpy.random.SeedSequence; each kind of draw has its own
+        child stream, so e.g. enabling dropouts does not change the noise.
+    """
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    g_jit, g_pos, g_att, g_drop = (np.random.default_rng(s) for s in ss.spawn(4))
+    period = 1.0 / params.rate_hz
+    jitter = g_jit.normal(0.0, params.timestamp_jitter_std_ns * 1e-9, n)
+    jitter = np.clip(jitter, -0.45 * period, 0.45 * period)
+    if n:
+        jitter[0] = abs(jitter[0])  # never before the start of the flight
+    pos = g_pos.normal(0.0, params.position_noise_std, (n, 3))
+    att = g_att.normal(0.0, params.attitude_noise_std, (n, 3))
+    occluded = np.zeros(n, dtype=bool)
+    if params.dropout_probability > 0 and n:
+        a, b = params._p_start(), 1.0 / params.dropout_mean_gap
+        u = g_drop.random(n)
+        state = u[0] < params.dropout_probability  # start in the stationary distribution
+        for k in range(n):
+            if k:
+                state = (u[k] >= b) if state else (u[k] < a)
+            occluded[k] = state
+    return MocapDraws(jitter, pos, att, occluded)
+
+
+def rotvec_to_quat(r: np.ndarray) -> np.ndarray:
+    """Rotation vectors (..., 3) [rad] -> unit quaternions (..., 4) [x, y, z, w]."""
+    r = np.asarray(r, dtype=float)
+    angle = np.linalg.norm(r, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    k = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
+    return np.concatenate([r * k, np.cos(half)], axis=-1)
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b`` of quaternions (..., 4) [x, y, z, w]."""
+    ax, ay, az, aw = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
+    bx, by, bz, bw = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
+
+
+def canonical(q: np.ndarray) -> np.ndarray:
+    """Quaternions (..., 4) with ``w >= 0`` (same rotation)."""
+    q = np.asarray(q, dtype=float)
+    return np.where(q[..., 3:4] < 0, -q, q)
+
+
+def measure(truth_position, truth_quaternion, draws: MocapDraws, index=slice(None)):
+    """What the mocap reports for the true pose of frames ``index``.
+
+    Parameters
+    ----------
+    truth_position : ndarray (k, 3) [m]
+    truth_quaternion : ndarray (k, 4) [x, y, z, w]
+    draws : MocapDraws
+    index : slice or index array selecting the ``k`` frames in ``draws``
+
+    Returns
+    -------
+    position : ndarray (k, 3), NaN rows where occluded
+    quaternion : ndarray (k, 4), NaN rows where occluded, ``w >= 0``
+    """
+    p = np.asarray(truth_position, dtype=float) + draws.position_noise[index]
+    q = quat_multiply(truth_quaternion, rotvec_to_quat(draws.attitude_noise[index]))
+    q = canonical(q / np.linalg.norm(q, axis=-1, keepdims=True))
+    occ = draws.occluded[index]
+    p[occ] = np.nan
+    q[occ] = np.nan
+    return p, q

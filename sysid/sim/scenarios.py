@@ -1,0 +1,129 @@
+"""Named flights: a reference program plus default settings, flown by :func:`simulate`."""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from . import programs
+from .flight import Flight
+from .mocap import MocapParams
+from .quadrotor import QuadrotorParams
+from .simulate import simulate
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named flight.
+
+    Attributes
+    ----------
+    name : str
+    description : str
+    program : callable ``program(seed, **kwargs) -> ReferenceProgram``
+    """
+
+    name: str
+    description: str
+    program: Callable[..., programs.ReferenceProgram]
+
+
+def _fixed(factory):
+    def build(seed, **kwargs):
+        return factory(**kwargs)
+
+    build.__signature__ = inspect.signature(factory)
+    return build
+
+
+def _random_steps(seed, **kwargs):
+    return programs.random_steps(np.random.default_rng(np.random.SeedSequence([int(seed), 1])), **kwargs)
+
+
+_random_steps.__signature__ = inspect.Signature(
+    [p for name, p in inspect.signature(programs.random_steps).parameters.items() if name != "rng"]
+)
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario(
+            "paper-steps",
+            "identification flight: take-off, consecutive steps along x, y, z, landing",
+            _fixed(programs.paper_identification_steps),
+        ),
+        Scenario(
+            "random-steps",
+            "random single-axis steps about (0, 0, -1.2); the program depends on the seed",
+            _random_steps,
+        ),
+        Scenario("hover", "take-off to (0, 0, -1.2) and hover", _fixed(programs.hover)),
+        Scenario(
+            "paper-1",
+            "seed paper scenario 1, ungoverned: (0,0,-1.2), (-0.5,0.5,-1.2), (-1,-1,-1.2)",
+            _fixed(programs.paper_scenario_1),
+        ),
+        Scenario(
+            "paper-2",
+            "seed paper scenario 2, ungoverned: (0,0,-0.9), (-1,1.2,-0.9)",
+            _fixed(programs.paper_scenario_2),
+        ),
+    )
+}
+
+_SIMULATE_KW = ("plant", "mocap", "duration", "x0", "governor", "ref_rate_hz", "substeps")
+_PLANT_KW = tuple(f.name for f in dataclasses.fields(QuadrotorParams))
+_MOCAP_KW = tuple(f.name for f in dataclasses.fields(MocapParams))
+
+
+def simulate_scenario(name: str, seed: int = 0, **overrides) -> Flight:
+    """Fly the scenario ``name``.
+
+    Parameters
+    ----------
+    name : str, a key of :data:`SCENARIOS`
+    seed : int, seeds the mocap draws (and the program of 'random-steps')
+    **overrides : any keyword of :func:`simulate` (``plant``, ``mocap``,
+        ``duration``, ``x0``, ``governor``, ``ref_rate_hz``, ``substeps``), any
+        field of :class:`QuadrotorParams` or :class:`MocapParams` (e.g.
+        ``attitude_tau=0``, ``dropout_probability=0.02``), or any keyword of
+        the scenario's program factory (e.g. ``hold=10``).
+
+    Returns
+    -------
+    Flight, with ``meta['scenario'] = name``
+
+    Raises
+    ------
+    ValueError : unknown scenario name (the message lists the known ones)
+    TypeError : an override that nothing accepts
+    """
+    try:
+        scenario = SCENARIOS[name]
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
+    program_kw = tuple(inspect.signature(scenario.program).parameters)
+    sim, plant, mocap, prog = {}, {}, {}, {}
+    for key, value in overrides.items():
+        if key in _SIMULATE_KW:
+            sim[key] = value
+        elif key in _PLANT_KW:
+            plant[key] = value
+        elif key in _MOCAP_KW:
+            mocap[key] = value
+        elif key in program_kw:
+            prog[key] = value
+        else:
+            allowed = sorted(set(_SIMULATE_KW + _PLANT_KW + _MOCAP_KW + program_kw))
+            raise TypeError(f"simulate_scenario({name!r}): unknown override {key!r}; allowed: {', '.join(allowed)}")
+    if plant:
+        sim["plant"] = dataclasses.replace(sim.get("plant", QuadrotorParams()), **plant)
+    if mocap:
+        sim["mocap"] = dataclasses.replace(sim.get("mocap", MocapParams()), **mocap)
+    program = scenario.program(seed, **prog)
+    flight = simulate(program, seed=seed, **sim)
+    return dataclasses.replace(flight, meta={**flight.meta, "scenario": name})

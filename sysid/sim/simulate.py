@@ -1,0 +1,212 @@
+"""Simulate one flight: the plant integrated by fixed-step RK4 with mocap sampling on top.
+
+Time line (all from the start of the flight, ``t = 0`` at ``EPOCH_NS``)::
+
+    integration grid  t_i = i h,  h = 1 / (rate_hz * substeps)
+    mocap frame k     nominal k / rate_hz, sampled at s_k = k / rate_hz + jitter_k
+
+The truth is the state AT the sampling instant ``s_k`` (reached by one RK4
+step from the nearest grid point), and ``t_ns[k]`` is ``s_k`` in nanoseconds,
+so truth and measurement are simultaneous.  The reference applied to the PD
+loop is held constant over each integration step.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+from . import mocap as _mocap
+from .flight import EPOCH_NS, Flight
+from .mocap import MocapParams
+from .programs import ReferenceProgram
+from .quadrotor import QuadrotorParams, attitude_command, make_stepper, pd_force
+
+Governor = Callable[[float, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+def _initial_state(x0, plant: QuadrotorParams, v0) -> list[float]:
+    if x0 is None:
+        x = np.zeros(6)
+    else:
+        x = np.asarray(x0, dtype=float).reshape(-1)
+        if x.size not in (6, 10) or not np.all(np.isfinite(x)):
+            raise ValueError(
+                f"x0 must be 6 finite numbers [p (m), p_dot (m/s)] or 10 with a quaternion, got {x0!r}"
+            )
+    if x[2] > 0:
+        raise ValueError(f"x0 starts below the ground: z = {x[2]} > 0 (z points down)")
+    if x.size == 10:
+        q = x[6:] / np.linalg.norm(x[6:])
+    elif plant.attitude_tau == 0:
+        q = attitude_command(pd_force(plant, x[:3], x[3:6], v0))
+    else:
+        q = np.array([0.0, 0.0, 0.0, 1.0])
+    return [float(a) for a in np.concatenate([x[:6], q])]
+
+
+def _published_reference(program: ReferenceProgram, duration: float, ref_rate_hz):
+    """Setpoint publisher: every switch plus a periodic re-publication at ``ref_rate_hz``."""
+    times = program.times[program.times <= duration]
+    if ref_rate_hz:
+        if not ref_rate_hz > 0:
+            raise ValueError(f"ref_rate_hz must be positive or None, got {ref_rate_hz!r}")
+        periodic = np.arange(int(math.floor(duration * ref_rate_hz + 1e-9)) + 1) / float(ref_rate_hz)
+        times = np.concatenate([times, periodic])
+    t_ns = np.unique(np.rint(times * 1e9).astype(np.int64))
+    return EPOCH_NS + t_ns, program.at(t_ns / 1e9)
+
+
+def simulate(
+    program: ReferenceProgram,
+    plant: QuadrotorParams = QuadrotorParams(),
+    mocap: MocapParams = MocapParams(),
+    seed: int = 0,
+    duration: float | None = None,
+    x0=None,
+    governor: Governor | None = None,
+    ref_rate_hz: float | None = 10.0,
+    substeps: int = 10,
+) -> Flight:
+    """Fly ``program`` and record what the motion capture saw, beside the truth.
+
+    Parameters
+    ----------
+    program : ReferenceProgram, the requested setpoints ``p_des(t)`` [m]
+    plant : QuadrotorParams
+    mocap : MocapParams
+    seed : int, seeds every random draw (jitter, noise, occlusions)
+    duration : float, flight length [s]; default ``program.end``
+    x0 : (6,) ``[p (m), p_dot (m/s)]`` or (10,) with a quaternion; default at rest
+        on the ground at the origin, level
+    governor : callable ``governor(t [s], p_meas (3,), q_meas (4,), p_des (3,)) -> v (3,)``,
+        called at every mocap frame (``p_meas``/``q_meas`` NaN when occluded);
+        ``v`` is held until the next frame, from the first integration step
+        after the frame's sampling instant.  Before the first call the loop
+        holds the initial position.
+    ref_rate_hz : float or None, periodic re-publication rate of the reference
+        topic [Hz] (ungoverned flights; None = only at switches)
+    substeps : int, RK4 steps per mocap frame (``rate_hz * substeps >= 1000``)
+
+    Returns
+    -------
+    Flight
+        Without a governor, ``ref_t_ns``/``ref_position`` is the setpoint
+        topic and ``truth_reference`` the setpoint applied at each frame.
+        With a governor, ``truth_reference``, ``ref_position`` (at ``ref_t_ns
+        = t_ns``) hold the governor's output ``v`` of each frame and
+        ``requested`` the program's ``p_des``.
+    """
+    if not isinstance(program, ReferenceProgram):
+        raise TypeError(f"program must be a ReferenceProgram, got {type(program).__name__}")
+    substeps = int(substeps)
+    if substeps < 1 or mocap.rate_hz * substeps < 1000.0:
+        raise ValueError(
+            f"substeps={substeps} at {mocap.rate_hz} Hz gives an integration rate below 1 kHz"
+        )
+    duration = program.end if duration is None else float(duration)
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ValueError(f"duration must be positive [s], got {duration!r}")
+    if governor is not None and not callable(governor):
+        raise TypeError(f"governor must be callable, got {type(governor).__name__}")
+
+    rate = float(mocap.rate_hz)
+    n = int(math.floor(duration * rate + 1e-9)) + 1
+    h = 1.0 / (rate * substeps)
+    draws = _mocap.draw(mocap, n, np.random.SeedSequence(seed))
+    nominal = np.arange(n) / rate
+    sample_t = nominal + draws.jitter_s
+    grid_of = (np.arange(n) * substeps + np.rint(draws.jitter_s / h).astype(np.int64)).tolist()
+    t_ns = EPOCH_NS + np.rint(sample_t * 1e9).astype(np.int64)
+
+    state = _initial_state(x0, plant, np.asarray(x0, dtype=float)[:3] if x0 is not None else np.zeros(3))
+    step = make_stepper(plant, h)
+    governed = governor is not None
+
+    switch_step = np.ceil(program.times / h - 1e-6).astype(np.int64).tolist() + [-1]
+    prog_pos = [tuple(p) for p in program.positions.tolist()]
+    next_switch = 0
+    if governed:
+        v_active = tuple(state[:3])
+    else:
+        v_active = prog_pos[0]
+    last_ref, pending = v_active, None
+
+    truth = np.empty((n, 10))
+    applied = np.empty((n, 3))
+    requested = np.empty((n, 3)) if governed else None
+    k, i = 0, 0
+    while True:
+        if governed:
+            if pending is not None:
+                v_active, pending = pending, None
+        else:
+            while switch_step[next_switch] == i:
+                v_active = prog_pos[next_switch]
+                next_switch += 1
+        t_i = i * h
+        while k < n and grid_of[k] == i:
+            dt = sample_t[k] - t_i
+            ref_s = v_active if dt >= 0 else last_ref
+            s = step(state, ref_s, t_i, dt) if dt != 0 else state
+            truth[k] = s
+            if governed:
+                p_meas, q_meas = _mocap.measure(
+                    truth[k : k + 1, :3], truth[k : k + 1, 6:], draws, slice(k, k + 1)
+                )
+                p_des = program.at(sample_t[k])
+                requested[k] = p_des
+                v = np.asarray(governor(float(sample_t[k]), p_meas[0], q_meas[0], p_des.copy()), dtype=float)
+                if v.shape != (3,) or not np.all(np.isfinite(v)):
+                    raise ValueError(
+                        f"governor returned {v!r} at t = {sample_t[k]:.4f} s; expected 3 finite numbers"
+                    )
+                applied[k] = v
+                if dt <= 0:
+                    v_active = tuple(v.tolist())
+                else:
+                    pending = tuple(v.tolist())
+            else:
+                applied[k] = ref_s
+            k += 1
+        if k == n:
+            break
+        state = step(state, v_active, t_i)
+        last_ref = v_active
+        i += 1
+
+    truth[:, 6:] = _mocap.canonical(truth[:, 6:])
+    position, quaternion = _mocap.measure(truth[:, :3], truth[:, 6:], draws)
+    if governed:
+        ref_t_ns, ref_position = t_ns.copy(), applied.copy()
+    else:
+        ref_t_ns, ref_position = _published_reference(program, duration, ref_rate_hz)
+    meta = {
+        "scenario": None,
+        "seed": int(seed),
+        "plant": plant.to_dict(),
+        "mocap": mocap.to_dict(),
+        "program": program.to_dict(),
+        "duration": duration,
+        "x0": None if x0 is None else np.asarray(x0, dtype=float).reshape(-1).tolist(),
+        "governed": governed,
+        "ref_rate_hz": None if (governed or not ref_rate_hz) else float(ref_rate_hz),
+        "integrator": {"method": "rk4", "substeps": substeps, "step_s": h},
+        "epoch_ns": EPOCH_NS,
+        "frame": "ned",
+    }
+    return Flight(
+        t_ns=t_ns,
+        position=position,
+        quaternion=quaternion,
+        ref_t_ns=ref_t_ns,
+        ref_position=ref_position,
+        truth_position=truth[:, :3].copy(),
+        truth_velocity=truth[:, 3:6].copy(),
+        truth_quaternion=truth[:, 6:].copy(),
+        truth_reference=applied,
+        meta=meta,
+        requested=requested,
+    )
