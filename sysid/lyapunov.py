@@ -1,0 +1,235 @@
+"""Lyapunov matrices for geofence constraints (semidefinite programs, cvxpy).
+
+For a stable continuous model ``x_dot = A x + B v`` every ``P = P^T > 0`` with
+``A^T P + P A <= 0`` makes the level sets of ``V = (x - x_bar)^T P (x - x_bar)``
+invariant.  Scaling ``P`` does not change those sets, so each problem fixes the
+scale with a *cover* constraint ``P >= G^T G``:
+
+- wall ``c . p + d >= 0``: ``G = c_x^T`` (1, n) with ``c_x = C^T c / ||c||``
+  (normalised normal; with the raw ``c`` the paper's appendix P_w is infeasible);
+- vertical cylinder: a single P serves every horizontal unit normal
+  ``n = (n_x, n_y, 0)``.  ``P >= C^T n n^T C`` for all such n is equivalent to
+  ``x^T P x >= max_n (n^T C_xy x)^2 = ||C_xy x||^2`` for all x, i.e. to
+  ``P >= C_xy^T C_xy`` with ``C_xy = C[:2]`` (2, n).  Since the cover matrix is
+  the same for every cylinder, one P serves all of them.
+
+``P > 0`` is imposed as ``P >= eps I``.
+
+An SDP solution satisfies its constraints only to the solver's tolerance
+(violations of ~1e-9 to 1e-6).  It is therefore *polished*:
+``P <- P + tau P_L`` with ``A^T P_L + P_L A = -I`` (``P_L > 0``) and the
+smallest ``tau >= 0`` that makes ``A^T P + P A <= 0`` and ``P >= G^T G`` hold
+in floating point (adding ``P_L`` lowers the first and raises the second).  A
+polish larger than ``MAX_POLISH`` relative to ``||P||`` means the solver did
+not converge and is an error.
+
+Objectives
+----------
+trace
+    ``min trace(P)``.  With the normalised wall normal this reproduces the
+    paper's appendix P_w (see ``../shared/PAPER_NOTES.md``).
+logdet
+    The paper's eq. (10) intent: the largest invariant ellipsoid
+    ``{x^T P x <= 1}`` inside the constraint, ``max log det Q`` with ``Q = P^-1``
+    s.t. ``A Q + Q A^T <= 0``, ``G Q G^T <= I`` (the cover constraint, by a
+    Schur complement).  As printed it is unbounded along unconstrained
+    directions (P -> 0 along z for a vertical wall); it is made well posed by
+    the same bound ``P >= eps I`` (``Q <= I / eps``), which caps P from below
+    exactly along those directions (P equals eps there).  Its default eps is
+    1e-4 rather than 1e-6: with ``Q <= 1e6 I`` Clarabel only reaches
+    "optimal_inaccurate" on the paper's cylinder, while the P blocks along
+    constrained directions agree to 1e-4 for eps in [1e-6, 1e-3] (measured on
+    the appendix model).
+lyapunov
+    The paper's choice for obstacles: ``P0`` solves ``A^T P0 + P0 A + I = 0``
+    and ``P = s P0`` with the smallest ``s`` satisfying the cover constraint,
+    ``s = lambda_max(G P0^-1 G^T)``.  No SDP is needed.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InfeasibleSynthesis
+
+OBJECTIVES = ("trace", "logdet", "lyapunov")
+MAX_POLISH = 1e-4
+DEFAULT_EPS = {"trace": 1e-6, "logdet": 1e-4, "lyapunov": 1e-6}
+
+
+@dataclass(frozen=True)
+class SynthesisOptions:
+    """Options of the synthesis.
+
+    Attributes
+    ----------
+    objective : {"trace", "logdet", "lyapunov"}
+    eps : float or None, lower eigenvalue bound of P (``P >= eps I``) [units of P];
+        None selects ``DEFAULT_EPS[objective]``
+    solver : str, cvxpy solver tried first ("CLARABEL"); SCS is the fallback
+    """
+
+    objective: str = "trace"
+    eps: float | None = None
+    solver: str = "CLARABEL"
+
+    @property
+    def eps_value(self) -> float:
+        """The eps in force."""
+        return float(DEFAULT_EPS.get(self.objective, 1e-6) if self.eps is None else self.eps)
+
+
+def wall_cover(C: np.ndarray, c) -> np.ndarray:
+    """Cover matrix ``G = (C^T c / ||c||)^T`` of a wall, shape (1, n).
+
+    Parameters
+    ----------
+    C : ndarray (3, n), position output matrix
+    c : array_like (3,), wall normal
+    """
+    c = np.asarray(c, dtype=float)
+    return (np.asarray(C, dtype=float).T @ (c / np.linalg.norm(c)))[None, :]
+
+
+def cylinder_cover(C: np.ndarray) -> np.ndarray:
+    """Cover matrix ``G = C_xy`` of a vertical cylinder, shape (2, n)."""
+    return np.asarray(C, dtype=float)[:2].copy()
+
+
+def check_stable(A: np.ndarray) -> None:
+    """Raise :class:`InfeasibleSynthesis` unless ``A`` (n, n) is Hurwitz."""
+    A = np.asarray(A, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1] or not np.all(np.isfinite(A)):
+        raise InfeasibleSynthesis(f"A must be a finite square matrix, got shape {A.shape}")
+    re = float(np.max(np.linalg.eigvals(A).real))
+    if re >= 0:
+        raise InfeasibleSynthesis(
+            f"model A is not Hurwitz (max real part of eigenvalues {re:.6g} >= 0): "
+            "no P > 0 with A^T P + P A <= 0 makes level sets shrink"
+        )
+
+
+def synthesize(A: np.ndarray, G: np.ndarray, options: SynthesisOptions = SynthesisOptions()) -> np.ndarray:
+    """Lyapunov matrix for one cover constraint ``P >= G^T G``.
+
+    Parameters
+    ----------
+    A : ndarray (n, n), continuous state matrix [1/s], Hurwitz
+    G : ndarray (k, n), cover matrix (:func:`wall_cover`, :func:`cylinder_cover`)
+    options : SynthesisOptions
+
+    Returns
+    -------
+    P : ndarray (n, n), symmetric.  Not yet checked: see
+        :func:`sysid.certificates.check_certificate`.
+
+    Raises
+    ------
+    InfeasibleSynthesis
+        A not Hurwitz, or every solver failed.
+    ValueError
+        Unknown objective.
+    """
+    A = np.asarray(A, dtype=float)
+    G = np.atleast_2d(np.asarray(G, dtype=float))
+    if options.objective not in OBJECTIVES:
+        raise ValueError(f"unknown objective {options.objective!r}; expected one of {OBJECTIVES}")
+    check_stable(A)
+    if options.objective == "lyapunov":
+        return polish(A, G, _lyapunov(A, G))
+    return polish(A, G, _sdp(A, G, options))
+
+
+def polish(A: np.ndarray, G: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Make a near-feasible P strictly feasible (see module docstring).
+
+    Parameters
+    ----------
+    A : ndarray (n, n), Hurwitz; G : ndarray (k, n); P : ndarray (n, n)
+
+    Returns
+    -------
+    P + tau P_L : ndarray (n, n), symmetric
+
+    Raises
+    ------
+    InfeasibleSynthesis
+        The needed ``tau ||P_L||`` exceeds ``MAX_POLISH * ||P||``.
+    """
+    from scipy.linalg import eigvalsh, solve_continuous_lyapunov
+
+    n = A.shape[0]
+    PL = solve_continuous_lyapunov(A.T, -np.eye(n))
+    PL = 0.5 * (PL + PL.T)
+    P = 0.5 * (P + P.T)
+    scale = float(np.max(np.abs(eigvalsh(P))))
+    slack = 1e-12 * max(1.0, scale)
+    lyap = A.T @ P + P @ A
+    excess = float(np.max(eigvalsh(0.5 * (lyap + lyap.T))))
+    short = -float(np.min(eigvalsh(P - G.T @ G)))
+    tau = max(0.0, excess + slack) + max(0.0, short + slack) / float(np.min(eigvalsh(PL)))
+    if tau * float(np.max(eigvalsh(PL))) > MAX_POLISH * max(scale, 1e-300):
+        raise InfeasibleSynthesis(
+            f"solver result too far from feasible (A^T P + P A max eig {excess:.3g}, "
+            f"cover shortfall {short:.3g}); the SDP did not converge"
+        )
+    return P + tau * PL
+
+
+def _lyapunov(A, G) -> np.ndarray:
+    from scipy.linalg import solve_continuous_lyapunov
+
+    n = A.shape[0]
+    P0 = solve_continuous_lyapunov(A.T, -np.eye(n))
+    P0 = 0.5 * (P0 + P0.T)
+    M = G @ np.linalg.solve(P0, G.T)
+    s = float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T))))
+    return s * P0
+
+
+def _sdp(A, G, options) -> np.ndarray:
+    import cvxpy as cp
+
+    n, k = A.shape[0], G.shape[0]
+    X = cp.Variable((n, n), symmetric=True)
+    if options.objective == "trace":
+        P = X
+        cons = [A.T @ P + P @ A << 0, P - G.T @ G >> 0, P >> options.eps_value * np.eye(n)]
+        problem = cp.Problem(cp.Minimize(cp.trace(P)), cons)
+    else:  # logdet, in Q = P^-1
+        Q = X
+        cons = [A @ Q + Q @ A.T << 0, G @ Q @ G.T << np.eye(k), Q << np.eye(n) / options.eps_value]
+        problem = cp.Problem(cp.Maximize(cp.log_det(Q)), cons)
+    errors, inaccurate = [], None
+    for solver in dict.fromkeys([options.solver, "SCS"]):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                problem.solve(solver=solver)
+        except cp.error.SolverError as exc:
+            errors.append(f"{solver}: {exc}")
+            continue
+        if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and X.value is not None:
+            value = _to_P(X.value, options.objective)
+            if problem.status == cp.OPTIMAL and value is not None:
+                return value
+            if inaccurate is None and value is not None:
+                inaccurate = value
+        errors.append(f"{solver}: status {problem.status}")
+    if inaccurate is not None:
+        return inaccurate  # the independent check decides (sysid.certificates)
+    raise InfeasibleSynthesis(f"{options.objective} synthesis failed ({'; '.join(errors)})")
+
+
+def _to_P(value, objective):
+    value = 0.5 * (value + value.T)
+    if objective == "logdet":
+        try:
+            value = np.linalg.inv(value)
+        except np.linalg.LinAlgError:
+            return None
+        value = 0.5 * (value + value.T)
+    return value if np.all(np.isfinite(value)) else None
