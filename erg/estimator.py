@@ -1,0 +1,146 @@
+"""Online velocity estimate from mocap positions: the paper's linear Kalman filter.
+
+Constant-velocity model, one independent 2-state filter per axis (state
+``[p, p_dot]``), position measured only.  The three axes are processed together
+as arrays of shape ``(3, ...)``.  Depends on numpy only and holds no module state.
+
+Noise parameters (the seed paper: ``R = 1e-6 I``, ``Q = 0.01 I``, diagonal):
+
+``R``  measurement noise variance of each position coordinate [m^2].
+``Q``  process noise intensity of each axis: white acceleration noise of power
+       spectral density ``Q`` [m^2/s^3], discretised exactly over the sample
+       period ``dt``, so the filter behaves the same at any frame rate.
+
+Reading ``Q`` instead as a per-step covariance on ``[p, p_dot]`` makes the
+velocity gain scale with the frame rate, and at 120 Hz gives a velocity error
+about ten times larger on a step response; see ``tests/erg/test_estimator.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+N_AXES = 3
+H = np.array([1.0, 0.0])
+"""Measurement row of each axis: position only."""
+
+
+def per_axis(value, name: str) -> np.ndarray:
+    """Broadcast a scalar or per-axis noise parameter to shape (3,), checked positive."""
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (N_AXES,)).copy()
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"{name} must be finite and positive (scalar or 3 values), got {value!r}")
+    return arr
+
+
+def constant_velocity_model(dt: float, Q) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete constant-velocity model of each axis over one period.
+
+    Parameters
+    ----------
+    dt : float, sample period [s], > 0
+    Q : float or array (3,), white-acceleration noise intensity per axis [m^2/s^3]
+
+    Returns
+    -------
+    F : ndarray (2, 2), state transition ``[[1, dt], [0, 1]]``
+    Qd : ndarray (3, 2, 2), process noise covariance per axis over ``dt``
+    """
+    dt = float(dt)
+    if not np.isfinite(dt) or dt <= 0:
+        raise ValueError(f"dt must be finite and positive [s], got {dt!r}")
+    q = per_axis(Q, "Q")
+    F = np.array([[1.0, dt], [0.0, 1.0]])
+    base = np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
+    return F, q[:, None, None] * base
+
+
+def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Time update of every axis: ``x`` (3, 2), ``P`` (3, 2, 2) -> predicted (x, P)."""
+    return x @ F.T, F @ P @ F.T + Qd
+
+
+def update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Measurement update of every axis with position ``z`` (3,) [m], variance ``R`` (3,).
+
+    Axes whose measurement is not finite keep the predicted state.
+    """
+    ok = np.isfinite(z)
+    if not np.any(ok):
+        return x, P
+    S = P[:, 0, 0] + R
+    K = P[:, :, 0] / S[:, None]  # (3, 2)
+    innov = np.where(ok, z - x[:, 0], 0.0)
+    gain = np.where(ok[:, None], K, 0.0)
+    x_new = x + gain * innov[:, None]
+    P_new = P - gain[:, :, None] * P[:, None, 0, :]
+    return x_new, 0.5 * (P_new + np.swapaxes(P_new, 1, 2))
+
+
+class VelocityKF:
+    """Online constant-velocity Kalman filter of the three position axes.
+
+    Parameters
+    ----------
+    dt : float, nominal sample period [s] (used when :meth:`step` gets no ``dt``)
+    R : float or array (3,), position measurement variance [m^2] (paper: 1e-6)
+    Q : float or array (3,), white-acceleration noise intensity [m^2/s^3] (paper: 0.01)
+    v0_std : float, standard deviation of the initial velocity [m/s]
+
+    Examples
+    --------
+    >>> kf = VelocityKF(1 / 120)
+    >>> kf.reset(np.zeros(3))
+    >>> p_hat, v_hat = kf.step(np.array([0.001, 0.0, 0.0]))
+    """
+
+    def __init__(self, dt: float, R=1e-6, Q=0.01, v0_std: float = 1.0):
+        self.dt = dt
+        self.R = R
+        self.Q = Q
+        self.v0_std = v0_std
+        self._x = None
+        self._P = None
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Current state covariance per axis, (3, 2, 2) [m^2, m^2/s, m^2/s^2]."""
+        self._check_reset()
+        return self._P.copy()
+
+    def reset(self, p0: np.ndarray, v0: np.ndarray | None = None) -> None:
+        """Start from position ``p0`` (3,) [m] and velocity ``v0`` (3,) [m/s] (default 0)."""
+        p0 = np.asarray(p0, dtype=float).reshape(N_AXES)
+        if not np.all(np.isfinite(p0)):
+            raise ValueError(f"reset needs a finite position p0, got {p0!r}")
+        v0 = np.zeros(N_AXES) if v0 is None else np.asarray(v0, dtype=float).reshape(N_AXES)
+        R = per_axis(self.R, "R")
+        self._x = np.column_stack([p0, v0])
+        self._P = np.zeros((N_AXES, 2, 2))
+        self._P[:, 0, 0] = R
+        self._P[:, 1, 1] = float(self.v0_std) ** 2
+
+    def step(self, p_meas: np.ndarray, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Advance one frame and fuse the measurement.
+
+        Parameters
+        ----------
+        p_meas : ndarray (3,), measured position [m]; NaN components (occluded
+            frame) are skipped: the filter only predicts on those axes
+        dt : float, time since the previous step [s] (default: the nominal ``dt``)
+
+        Returns
+        -------
+        p_hat : ndarray (3,), filtered position [m]
+        v_hat : ndarray (3,), filtered velocity [m/s]
+        """
+        self._check_reset()
+        z = np.asarray(p_meas, dtype=float).reshape(N_AXES)
+        F, Qd = constant_velocity_model(self.dt if dt is None else dt, self.Q)
+        x, P = predict(self._x, self._P, F, Qd)
+        self._x, self._P = update(x, P, z, per_axis(self.R, "R"))
+        return self._x[:, 0].copy(), self._x[:, 1].copy()
+
+    def _check_reset(self) -> None:
+        if self._x is None:
+            raise RuntimeError("VelocityKF: call reset(p0) before step()")

@@ -1,0 +1,73 @@
+"""Offline velocity estimate (sysid.velocity) against exact simulated truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _ingest_flights import simulate
+
+from erg.estimator import VelocityKF
+from sysid.velocity import estimate_velocity, kalman_filter, rts_smoother
+
+DT = 1.0 / 120.0
+
+
+@pytest.fixture(scope="module")
+def truth():
+    return simulate(duration=40.0, jitter_ns=0)
+
+
+def _rmse(a, b):
+    return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+def test_filter_equals_the_online_filter_sample_by_sample(truth, rng):
+    y = truth["position"][:600] + 1e-3 * rng.standard_normal((600, 3))
+    y[100:104] = np.nan
+    offline = kalman_filter(y, DT, R=2e-6, Q=0.05)
+    kf = VelocityKF(DT, R=2e-6, Q=0.05)
+    kf.reset(y[0])
+    online = [np.zeros(3)] + [kf.step(y[k])[1] for k in range(1, 600)]
+    np.testing.assert_allclose(offline.velocity, np.array(online), rtol=0, atol=1e-12)
+
+
+def test_smoother_beats_filter_against_truth(truth, rng):
+    y = truth["position"] + 1e-3 * rng.standard_normal(truth["position"].shape)
+    v = truth["velocity"]
+    f = kalman_filter(y, DT)
+    s = rts_smoother(y, DT)
+    skip = 120  # initial transient of the filter
+    rf, rs = _rmse(f.velocity[skip:], v[skip:]), _rmse(s.velocity[skip:], v[skip:])
+    print(f"velocity RMSE vs truth (1 mm noise, 120 Hz): filter {rf * 1000:.1f} mm/s, smoother {rs * 1000:.1f} mm/s")
+    assert rf < 0.03
+    assert rs < 0.6 * rf
+    assert _rmse(s.position, truth["position"]) < 1e-3  # smoothed position better than the raw noise
+
+
+def test_runs_are_estimated_independently(truth, rng):
+    y = truth["position"] + 1e-3 * rng.standard_normal(truth["position"].shape)
+    n = y.shape[0]
+    runs = [(0, 2000), (2500, n)]
+    v = estimate_velocity(y, DT, runs=runs)
+    assert np.all(np.isnan(v[2000:2500]))
+    alone = rts_smoother(y[2500:], DT).velocity
+    np.testing.assert_allclose(v[2500:], alone, atol=1e-12)
+    # a corrupted first run does not leak into the second
+    y2 = y.copy()
+    y2[:2000] += 5.0
+    np.testing.assert_allclose(estimate_velocity(y2, DT, runs=runs)[2500:], alone, atol=1e-12)
+
+
+def test_short_gap_of_nan_is_bridged_by_prediction(truth, rng):
+    y = truth["position"] + 1e-3 * rng.standard_normal(truth["position"].shape)
+    y[1000:1006] = np.nan
+    v = estimate_velocity(y, DT)
+    assert np.all(np.isfinite(v))
+    assert _rmse(v[990:1016], truth["velocity"][990:1016]) < 0.03
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(ValueError, match="method"):
+        estimate_velocity(np.zeros((10, 3)), DT, method="spline")
+    with pytest.raises(ValueError, match="shape"):
+        estimate_velocity(np.zeros((10, 2)), DT)
