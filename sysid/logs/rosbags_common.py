@@ -1,0 +1,416 @@
+"""What the ROS 1 and ROS 2 bag formats share: building messages from a Flight,
+and reading pose and reference streams with rosbags' :class:`AnyReader`.
+
+Written bags (ROS REP-103 world frame ``enu``) hold
+
+``/mocap/drone/pose``  the pose, ``geometry_msgs/PoseStamped`` (or
+                       ``TransformStamped``, ``nav_msgs/Odometry``, and in ROS 2
+                       ``mocap4r2_msgs/RigidBodies``), one message per tracked
+                       frame (none for occluded frames);
+``/reference``         ``geometry_msgs/PointStamped``, one per publication;
+``/status``            ``std_msgs/String`` at 1 Hz, a distractor.
+
+Header stamps are the flight's times; the bag (log) time is the header stamp
+plus a fixed transport delay of :data:`TRANSPORT_DELAY_NS`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, LogFormatError
+from ..frames import position_from_paper, quaternion_from_paper
+from . import rosmsg
+from .types import ChannelInfo, PoseStream, RawLog, ReferenceStream
+
+FRAME = "enu"
+TRANSPORT_DELAY_NS = 2_000_000
+"""Bag time minus header stamp of every written message [ns]."""
+POSE_TOPIC = "/mocap/drone/pose"
+REF_TOPIC = "/reference"
+STATUS_TOPIC = "/status"
+WORLD_FRAME_ID = "world"
+BODY_FRAME_ID = "drone"
+POSE_TYPE_NAMES: dict[str, str] = {
+    "PoseStamped": rosmsg.POSE_STAMPED,
+    "TransformStamped": rosmsg.TRANSFORM_STAMPED,
+    "Odometry": rosmsg.ODOMETRY,
+    "RigidBodies": rosmsg.RIGID_BODIES,
+}
+"""Writer option ``pose_type`` -> ROS 2 message type name."""
+
+
+# -- hashing -------------------------------------------------------------------
+
+
+def sha256_path(path: str | os.PathLike) -> str:
+    """Hex sha256 of a file, or of every file of a directory concatenated in name order."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    files.sort(key=lambda p: p.relative_to(path).as_posix() if path.is_dir() else "")
+    for file in files:
+        with file.open("rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+# -- writing -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class OutMessage:
+    """One message to write: topic, ROS 2 type name, bag time [ns], message object."""
+
+    topic: str
+    msgtype: str
+    log_ns: int
+    msg: object
+
+
+def _time(T, ns: int):
+    ns = int(ns)
+    return T(sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def flight_messages(
+    flight,
+    typestore,
+    *,
+    ros1: bool,
+    pose_type: str = "PoseStamped",
+    pose_topic: str = POSE_TOPIC,
+    ref_topic: str = REF_TOPIC,
+    status: bool = True,
+) -> list[OutMessage]:
+    """The messages of a bag of ``flight``, sorted by bag time.
+
+    Parameters
+    ----------
+    flight : sysid.sim.Flight (paper frame); written in ``enu``
+    typestore : rosbags Typestore providing the message classes
+    ros1 : bool, whether headers carry a ``seq`` field (ROS 1)
+    pose_type : {'PoseStamped', 'TransformStamped', 'Odometry', 'RigidBodies'}
+    pose_topic, ref_topic : str, topic names
+    status : bool, add the 1 Hz ``/status`` distractor
+    """
+    if pose_type not in POSE_TYPE_NAMES or (ros1 and pose_type == "RigidBodies"):
+        allowed = [k for k in POSE_TYPE_NAMES if not (ros1 and k == "RigidBodies")]
+        raise InputError("pose_type", f"{pose_type!r}; expected one of {', '.join(allowed)}")
+    T = typestore.types
+    Time = T["builtin_interfaces/msg/Time"]
+    Header = T["std_msgs/msg/Header"]
+    Point = T["geometry_msgs/msg/Point"]
+    Quaternion = T["geometry_msgs/msg/Quaternion"]
+    Pose = T["geometry_msgs/msg/Pose"]
+    seq = {"pose": 0, "ref": 0, "status": 0}
+
+    def header(ns: int, key: str, frame_id: str = WORLD_FRAME_ID):
+        if ros1:
+            seq[key] += 1
+            return Header(seq=seq[key] - 1, stamp=_time(Time, ns), frame_id=frame_id)
+        return Header(stamp=_time(Time, ns), frame_id=frame_id)
+
+    t_ns = np.asarray(flight.t_ns, dtype=np.int64)
+    pos = position_from_paper(FRAME, flight.position)
+    quat = quaternion_from_paper(FRAME, flight.quaternion)
+    tracked = np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1)
+    msgtype = POSE_TYPE_NAMES[pose_type]
+    out: list[tuple[int, int, OutMessage]] = []
+    zeros36 = np.zeros(36, dtype=np.float64)
+    for k in np.flatnonzero(tracked):
+        ns = int(t_ns[k])
+        p = Point(x=float(pos[k, 0]), y=float(pos[k, 1]), z=float(pos[k, 2]))
+        q = Quaternion(x=float(quat[k, 0]), y=float(quat[k, 1]), z=float(quat[k, 2]), w=float(quat[k, 3]))
+        if pose_type == "PoseStamped":
+            msg = T[msgtype](header=header(ns, "pose"), pose=Pose(position=p, orientation=q))
+        elif pose_type == "TransformStamped":
+            V = T["geometry_msgs/msg/Vector3"]
+            tf = T["geometry_msgs/msg/Transform"](translation=V(x=p.x, y=p.y, z=p.z), rotation=q)
+            msg = T[msgtype](header=header(ns, "pose"), child_frame_id=BODY_FRAME_ID, transform=tf)
+        elif pose_type == "Odometry":
+            V = T["geometry_msgs/msg/Vector3"]
+            twist = T["geometry_msgs/msg/Twist"](linear=V(x=0.0, y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=0.0))
+            msg = T[msgtype](
+                header=header(ns, "pose"),
+                child_frame_id=BODY_FRAME_ID,
+                pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=Pose(position=p, orientation=q), covariance=zeros36),
+                twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=zeros36),
+            )
+        else:
+            body = T["mocap4r2_msgs/msg/RigidBody"](
+                rigid_body_name=BODY_FRAME_ID, markers=[], pose=Pose(position=p, orientation=q)
+            )
+            msg = T[msgtype](header=header(ns, "pose"), frame_number=int(k), rigidbodies=[body])
+        out.append((ns + TRANSPORT_DELAY_NS, 0, OutMessage(pose_topic, msgtype, ns + TRANSPORT_DELAY_NS, msg)))
+
+    ref = position_from_paper(FRAME, flight.ref_position)
+    PointStamped = T[rosmsg.POINT_STAMPED]
+    for k, ns in enumerate(np.asarray(flight.ref_t_ns, dtype=np.int64).tolist()):
+        p = Point(x=float(ref[k, 0]), y=float(ref[k, 1]), z=float(ref[k, 2]))
+        msg = PointStamped(header=header(ns, "ref"), point=p)
+        out.append((ns + TRANSPORT_DELAY_NS, 1, OutMessage(ref_topic, rosmsg.POINT_STAMPED, ns + TRANSPORT_DELAY_NS, msg)))
+
+    if status and t_ns.size:
+        String = T[rosmsg.STRING]
+        for k, ns in enumerate(range(int(t_ns[0]), int(t_ns[-1]) + 1, 10**9)):
+            msg = String(data=f"flying {k}")
+            out.append((ns + TRANSPORT_DELAY_NS, 2, OutMessage(STATUS_TOPIC, rosmsg.STRING, ns + TRANSPORT_DELAY_NS, msg)))
+    out.sort(key=lambda item: (item[0], item[1]))
+    return [m for *_, m in out]
+
+
+def register_extra_types(typestore) -> None:
+    """Add the message types a stock typestore lacks (``mocap4r2_msgs``) to ``typestore``."""
+    from rosbags.typesys import get_types_from_msg
+
+    if rosmsg.RIGID_BODIES in typestore.fielddefs:
+        return
+    sep = "=" * 80 + "\n"
+    text = rosmsg.MSG_DEFINITIONS[rosmsg.RIGID_BODIES]
+    parts = text.split(sep)
+    types = dict(get_types_from_msg(parts[0], rosmsg.RIGID_BODIES))
+    for part in parts[1:]:
+        head, body = part.split("\n", 1)
+        name = head.removeprefix("MSG: ").strip()
+        if name.startswith("mocap4r2_msgs/"):
+            types.update(get_types_from_msg(body, rosmsg.normalize_type(name)))
+    typestore.register(types)
+
+
+# -- reading -------------------------------------------------------------------
+
+
+def _header_ns(msg) -> int:
+    header = getattr(msg, "header", None)
+    if header is None:
+        return 0
+    return int(header.stamp.sec) * 10**9 + int(header.stamp.nanosec)
+
+
+def _xyz(obj) -> tuple[float, float, float]:
+    return float(obj.x), float(obj.y), float(obj.z)
+
+
+def _xyzw(obj) -> tuple[float, float, float, float]:
+    return float(obj.x), float(obj.y), float(obj.z), float(obj.w)
+
+
+def _field(msg, path: str):
+    obj = msg
+    for part in path.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+class _PoseExtractor:
+    """Position (3,) and quaternion (4,) of one pose message of a given type."""
+
+    def __init__(self, source: str, topic: str, msgtype: str, rigid_body: str | None):
+        self.source, self.topic, self.msgtype, self.rigid_body = source, topic, msgtype, rigid_body
+        self.chosen: str | None = None
+        self.seen: set[str] = set()
+
+    def __call__(self, msg):
+        t = self.msgtype
+        if t == rosmsg.POSE_STAMPED:
+            return _xyz(msg.pose.position), _xyzw(msg.pose.orientation)
+        if t == rosmsg.TRANSFORM_STAMPED:
+            return _xyz(msg.transform.translation), _xyzw(msg.transform.rotation)
+        if t == rosmsg.ODOMETRY:
+            return _xyz(msg.pose.pose.position), _xyzw(msg.pose.pose.orientation)
+        if t == rosmsg.RIGID_BODIES:
+            bodies = {b.rigid_body_name: b for b in msg.rigidbodies}
+            self.seen.update(bodies)
+            name = self._choose(bodies)
+            if name not in bodies:
+                return (np.nan,) * 3, (np.nan,) * 4
+            return _xyz(bodies[name].pose.position), _xyzw(bodies[name].pose.orientation)
+        raise LogFormatError(self.source, f"topic {self.topic!r} has type {t}, which cannot carry the pose")
+
+    def _choose(self, bodies: dict) -> str:
+        if self.rigid_body is not None:
+            self.chosen = self.rigid_body
+        elif self.chosen is None:
+            if len(bodies) != 1:
+                raise LogFormatError(
+                    self.source,
+                    f"topic {self.topic!r} carries rigid bodies {', '.join(bodies) or '(none)'}; pass --rigid-body NAME",
+                )
+            self.chosen = next(iter(bodies))
+        return self.chosen
+
+
+def _reference_point(msgtype: str, ref_field: str | None):
+    if ref_field is not None:
+        return lambda msg: _xyz(_field(msg, ref_field))
+    if msgtype == rosmsg.POINT_STAMPED:
+        return lambda msg: _xyz(msg.point)
+    return lambda msg: _xyz(msg.pose.position)
+
+
+def _open(path: Path, fmt: str, default_store):
+    from rosbags.highlevel import AnyReader, AnyReaderError
+
+    if fmt == "bag1" and path.suffix != ".bag":
+        raise LogFormatError(str(path), "a ROS 1 bag must be named *.bag")
+    if not path.exists():
+        raise LogFormatError(str(path), "no such file or directory")
+    if path.is_file() and path.stat().st_size == 0:
+        raise LogFormatError(str(path), "file is empty")
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        raise LogFormatError(str(path), "directory is not a ROS 2 bag (no metadata.yaml)")
+    try:
+        reader = AnyReader([path], default_typestore=default_store)
+        reader.open()
+    except (AnyReaderError, FileNotFoundError) as exc:
+        raise LogFormatError(str(path), f"not a readable {_KIND[fmt]} ({exc})") from None
+    return reader
+
+
+_KIND = {"bag1": "ROS 1 bag", "bag2": "ROS 2 bag"}
+
+
+def default_typestore(fmt: str):
+    """Typestore used when a bag carries no type definitions (ROS 1 Noetic / ROS 2 Humble + mocap4r2)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC if fmt == "bag1" else Stores.ROS2_HUMBLE)
+    register_extra_types(store)
+    return store
+
+
+def _channels(reader, rates: bool) -> list[ChannelInfo]:
+    """Topics of an open reader; bag-time rates only when ``rates`` (that reads every message)."""
+    counts: dict[str, int] = {}
+    types: dict[str, str] = {}
+    for conn in reader.connections:
+        counts[conn.topic] = counts.get(conn.topic, 0) + max(int(conn.msgcount), 0)
+        types.setdefault(conn.topic, rosmsg.normalize_type(conn.msgtype))
+    times: dict[str, list[int]] = {topic: [] for topic in counts}
+    if rates:
+        for conn, log_ns, _ in reader.messages():
+            times[conn.topic].append(log_ns)
+    return [
+        ChannelInfo(topic, types[topic], len(times[topic]) if rates else counts[topic],
+                    rosmsg.median_rate(np.asarray(times[topic], dtype=np.int64)))
+        for topic in sorted(counts)
+    ]  # fmt: skip
+
+
+def list_channels(path: str | os.PathLike, fmt: str) -> list[ChannelInfo]:
+    """Every topic of bag ``path`` with type, message count, median bag-time rate and role."""
+    path = Path(path)
+    reader = _open(path, fmt, default_typestore(fmt))
+    try:
+        return rosmsg.roles(_channels(reader, rates=True))
+    finally:
+        reader.close()
+
+
+def read(
+    path: str | os.PathLike,
+    fmt: str,
+    *,
+    pose_topic: str | None = None,
+    ref_topic: str | None = None,
+    time_source: str = "header",
+    rigid_body: str | None = None,
+    ref_field: str | None = None,
+) -> RawLog:
+    """Read the pose and reference streams of a ROS 1 or ROS 2 bag.
+
+    Parameters
+    ----------
+    path : bag file (ROS 1) or bag directory (ROS 2)
+    fmt : {'bag1', 'bag2'}
+    pose_topic, ref_topic : str, optional, see :func:`sysid.logs.rosmsg.pick_channels`
+    time_source : {'header', 'log'}, see :func:`sysid.logs.rosmsg.stamp_or_logtime`
+    rigid_body : str, optional, body name inside ``mocap4r2_msgs/RigidBodies``
+    ref_field : str, optional
+        Dotted field path to an ``x, y, z`` object inside the reference message
+        (e.g. ``pose.position``), for reference types other than PointStamped /
+        PoseStamped; needs ``ref_topic``.
+
+    Returns
+    -------
+    RawLog, positions and quaternions in the bag's frame (``enu``), int64 ns times.
+    """
+    path = Path(path)
+    if time_source not in rosmsg.TIME_SOURCES:
+        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(rosmsg.TIME_SOURCES)}")
+    if ref_field is not None and ref_topic is None:
+        raise InputError("--ref-field", "needs --ref-topic naming the topic it applies to")
+    reader = _open(path, fmt, default_typestore(fmt))
+    try:
+        channels = _channels(reader, rates=False)
+        pick_from = channels
+        if ref_field is not None:
+            pick_from = [
+                ChannelInfo(c.name, rosmsg.POINT_STAMPED, c.count, c.rate_hz) if c.name == ref_topic else c
+                for c in channels
+            ]
+        pose_name, ref_name = rosmsg.pick_channels(path, pick_from, pose_topic, ref_topic)
+        types = {c.name: c.type_name for c in channels}
+        pose_fn = _PoseExtractor(str(path), pose_name, types[pose_name], rigid_body)
+        ref_fn = _reference_point(types[ref_name], ref_field)
+        streams = {pose_name: ([], [], [], []), ref_name: ([], [], [], [])}
+        conns = [c for c in reader.connections if c.topic in streams]
+        for conn, log_ns, raw in reader.messages(connections=conns):
+            try:
+                msg = reader.deserialize(raw, conn.msgtype)
+            except Exception as exc:  # rosbags raises several unrelated types on corrupt data
+                raise LogFormatError(str(path), f"cannot decode a {conn.msgtype} message on {conn.topic} ({exc})") from None
+            hdr, log, a, b = streams[conn.topic]
+            hdr.append(_header_ns(msg))
+            log.append(log_ns)
+            try:
+                if conn.topic == pose_name:
+                    p, q = pose_fn(msg)
+                    a.append(p)
+                    b.append(q)
+                else:
+                    a.append(ref_fn(msg))
+            except AttributeError as exc:
+                raise LogFormatError(
+                    str(path), f"message on {conn.topic} ({conn.msgtype}) lacks field {exc.name!r}"
+                ) from None
+    finally:
+        reader.close()
+
+    hdr, log, p, q = streams[pose_name]
+    if not log:
+        raise LogFormatError(str(path), f"pose topic {pose_name!r} has no messages")
+    if pose_fn.chosen is not None and pose_fn.chosen not in pose_fn.seen:
+        raise LogFormatError(
+            str(path),
+            f"no rigid body named {pose_fn.chosen!r} on {pose_name!r}; rigid bodies: {', '.join(sorted(pose_fn.seen)) or '(none)'}",
+        )
+    t_pose, used = rosmsg.stamp_or_logtime(np.array(hdr, dtype=np.int64), np.array(log, dtype=np.int64), time_source)
+    rhdr, rlog, rp, _ = streams[ref_name]
+    if not rlog:
+        raise LogFormatError(str(path), f"reference topic {ref_name!r} has no messages")
+    t_ref, ref_used = rosmsg.stamp_or_logtime(np.array(rhdr, dtype=np.int64), np.array(rlog, dtype=np.int64), time_source)
+    warnings = []
+    if used != time_source:
+        warnings.append(f"{path}: pose topic {pose_name!r} has zero header stamps; using log times")
+    if ref_used != used:
+        warnings.append(f"{path}: reference topic {ref_name!r} is timed by {ref_used} time, the pose by {used} time")
+    return RawLog(
+        path=str(path),
+        sha256=sha256_path(path),
+        format=fmt,
+        pose=PoseStream(
+            t_pose, np.array(p, dtype=float).reshape(-1, 3), np.array(q, dtype=float).reshape(-1, 4), pose_name, types[pose_name]
+        ),
+        reference=ReferenceStream(t_ref, np.array(rp, dtype=float).reshape(-1, 3), ref_name, types[ref_name]),
+        frame=FRAME,
+        time_source=used,
+        warnings=tuple(warnings),
+    )

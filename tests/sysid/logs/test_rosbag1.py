@@ -1,0 +1,179 @@
+"""ROS 1 bag: writer, reader, independent decoding with rosbags, bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag1 import Writer
+from rosbags.typesys import Stores, get_typestore
+
+from sysid.errors import InputError, LogFormatError
+from sysid.frames import position_to_paper, quaternion_to_paper
+from sysid.logs import rosbag1, rosbags_common
+from sysid.sim.flight import EPOCH_NS, Flight
+
+
+def make_flight(rng, n=360, rate=120.0, gaps=((40, 44), (150, 151))):
+    """A hand-made step-response Flight (paper frame): steps, noise, jitter, NaN rows."""
+    t_ns = EPOCH_NS + np.round(np.arange(n) / rate * 1e9).astype(np.int64) + rng.integers(-200_000, 200_000, n)
+    ref_t_ns = EPOCH_NS + np.array([0, 1_000_000_000, 2_000_000_000])
+    ref_position = np.array([[0.0, 0.0, -1.0], [0.5, 0.0, -1.0], [0.5, -0.4, -1.2]])
+    truth_reference = ref_position[np.searchsorted(ref_t_ns, t_ns, side="right") - 1]
+    truth = truth_reference + 0.05 * np.sin(np.arange(n)[:, None] / 40.0 + np.arange(3))
+    position = truth + rng.normal(0.0, 1e-3, (n, 3))
+    yaw = 0.3 * np.sin(np.arange(n) / 90.0)
+    quaternion = np.column_stack([0.01 * np.ones(n), -0.02 * np.ones(n), np.sin(yaw / 2), np.cos(yaw / 2)])
+    quaternion /= np.linalg.norm(quaternion, axis=1, keepdims=True)
+    for a, b in gaps:
+        position[a:b] = np.nan
+        quaternion[a:b] = np.nan
+    return Flight(t_ns, position, quaternion, ref_t_ns, ref_position, truth, np.zeros((n, 3)),
+                  np.nan_to_num(quaternion), truth_reference, {"seed": 1})  # fmt: skip
+
+
+@pytest.fixture
+def flight(rng):
+    return make_flight(rng)
+
+
+def _tracked(flight):
+    return np.all(np.isfinite(flight.position), axis=1)
+
+
+def _decode_independently(path: Path, topic: str):
+    """Header stamps, log times and messages of ``topic`` decoded by rosbags alone."""
+    out = []
+    with AnyReader([path]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        for conn, log_ns, raw in reader.messages(connections=conns):
+            out.append((log_ns, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+@pytest.mark.parametrize("pose_type", ["PoseStamped", "TransformStamped", "Odometry"])
+def test_round_trip_with_anyreader_and_reader(flight, tmp_path, pose_type):
+    path = tmp_path / "flight.bag"
+    rosbag1.write(flight, path, pose_type=pose_type)
+    ok = _tracked(flight)
+
+    decoded = _decode_independently(path, "/mocap/drone/pose")
+    assert len(decoded) == int(ok.sum())
+    get = {
+        "PoseStamped": lambda m: m.pose.position,
+        "TransformStamped": lambda m: m.transform.translation,
+        "Odometry": lambda m: m.pose.pose.position,
+    }[pose_type]
+    pos = np.array([[get(m).x, get(m).y, get(m).z] for _, m in decoded])
+    stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in decoded])
+    np.testing.assert_array_equal(position_to_paper("enu", pos), flight.position[ok])
+    np.testing.assert_array_equal(stamps, flight.t_ns[ok])
+    np.testing.assert_array_equal([t for t, _ in decoded], flight.t_ns[ok] + rosbags_common.TRANSPORT_DELAY_NS)
+
+    log = rosbag1.read(path)
+    assert (log.format, log.frame, log.time_source) == ("bag1", "enu", "header")
+    assert log.pose.type_name == rosbags_common.POSE_TYPE_NAMES[pose_type]
+    np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns[ok])
+    np.testing.assert_array_equal(position_to_paper("enu", log.pose.position), flight.position[ok])
+    q = quaternion_to_paper("enu", log.pose.quaternion)
+    np.testing.assert_allclose(q * np.sign(np.sum(q * flight.quaternion[ok], 1))[:, None], flight.quaternion[ok], atol=1e-12)
+    np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns)
+    np.testing.assert_allclose(position_to_paper("enu", log.reference.position), flight.ref_position, atol=1e-15)
+
+
+def test_log_time_source(flight, tmp_path):
+    path = tmp_path / "flight.bag"
+    rosbag1.write(flight, path)
+    log = rosbag1.read(path, time_source="log")
+    assert log.time_source == "log"
+    np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns[_tracked(flight)] + 2_000_000)
+
+
+def test_list_channels(flight, tmp_path):
+    path = tmp_path / "flight.bag"
+    rosbag1.write(flight, path)
+    info = {c.name: c for c in rosbag1.list_channels(path)}
+    assert set(info) == {"/mocap/drone/pose", "/reference", "/status"}
+    pose, ref, status = info["/mocap/drone/pose"], info["/reference"], info["/status"]
+    assert (pose.role, pose.count, pose.type_name) == ("pose", int(_tracked(flight).sum()), "geometry_msgs/msg/PoseStamped")
+    assert (ref.role, ref.count) == ("reference", 3)
+    assert (status.role, status.type_name) == ("", "std_msgs/msg/String")
+    assert pose.rate_hz == pytest.approx(120.0, rel=0.01)
+    assert status.rate_hz == pytest.approx(1.0)
+
+
+def test_deterministic_and_hashed(flight, tmp_path):
+    import hashlib
+
+    a, b = tmp_path / "a.bag", tmp_path / "b.bag"
+    rosbag1.write(flight, a)
+    rosbag1.write(flight, b)
+    assert a.read_bytes() == b.read_bytes()
+    assert rosbag1.read(a).sha256 == hashlib.sha256(a.read_bytes()).hexdigest()
+
+
+def _bag_without_reference(flight, path):
+    store = get_typestore(Stores.ROS1_NOETIC)
+    msgs = rosbags_common.flight_messages(flight, store, ros1=True)
+    with Writer(path) as writer:
+        conns = {}
+        for m in msgs:
+            if m.topic == "/reference":
+                continue
+            if m.topic not in conns:
+                conns[m.topic] = writer.add_connection(m.topic, m.msgtype, typestore=store)
+            writer.write(conns[m.topic], m.log_ns, store.serialize_ros1(m.msg, m.msgtype))
+
+
+def test_no_reference_topic(flight, tmp_path):
+    path = tmp_path / "noref.bag"
+    _bag_without_reference(flight, path)
+    with pytest.raises(LogFormatError) as err:
+        rosbag1.read(path)
+    assert str(err.value) == (
+        f"{path}: no reference topic (expected a message of type geometry_msgs/msg/PointStamped, "
+        "geometry_msgs/msg/PoseStamped besides the pose topic '/mocap/drone/pose'); topics: "
+        "/mocap/drone/pose (geometry_msgs/msg/PoseStamped), /status (std_msgs/msg/String); pass --ref-topic"
+    )
+
+
+def test_unknown_pose_topic(flight, tmp_path):
+    path = tmp_path / "flight.bag"
+    rosbag1.write(flight, path)
+    with pytest.raises(LogFormatError) as err:
+        rosbag1.read(path, pose_topic="/vicon/drone")
+    assert str(err.value).startswith(f"{path}: unknown topic '/vicon/drone' given by --pose-topic; topics: ")
+
+
+def test_wrong_type(flight, tmp_path):
+    path = tmp_path / "flight.bag"
+    rosbag1.write(flight, path)
+    with pytest.raises(LogFormatError) as err:
+        rosbag1.read(path, pose_topic="/status")
+    assert str(err.value) == (
+        f"{path}: topic '/status' given by --pose-topic has type std_msgs/msg/String, which cannot carry the pose "
+        "(expected one of geometry_msgs/msg/PoseStamped, geometry_msgs/msg/TransformStamped, "
+        "nav_msgs/msg/Odometry, mocap4r2_msgs/msg/RigidBodies)"
+    )
+
+
+def test_empty_and_garbage_files(tmp_path):
+    empty = tmp_path / "empty.bag"
+    empty.write_bytes(b"")
+    with pytest.raises(LogFormatError) as err:
+        rosbag1.read(empty)
+    assert str(err.value) == f"{empty}: file is empty"
+    junk = tmp_path / "junk.bag"
+    junk.write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 64)
+    with pytest.raises(LogFormatError) as err:
+        rosbag1.read(junk)
+    assert str(err.value).startswith(f"{junk}: not a readable ROS 1 bag (")
+
+
+def test_not_written_on_failure(flight, tmp_path):
+    path = tmp_path / "flight.bag"
+    with pytest.raises(InputError, match="pose_type"):
+        rosbag1.write(flight, path, pose_type="RigidBodies")  # not a ROS 1 type
+    assert list(tmp_path.iterdir()) == []

@@ -1,0 +1,212 @@
+"""ROS 2 bag directories (sqlite3 and mcap): writer, reader, bags without type definitions."""
+
+from __future__ import annotations
+
+import hashlib
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from sysid.errors import LogFormatError
+from sysid.frames import position_to_paper
+from sysid.logs import rosbag2, rosbags_common
+from sysid.sim.flight import EPOCH_NS, Flight
+
+
+def make_flight(rng, n=360, rate=120.0, gaps=((40, 44), (150, 151))):
+    """A hand-made step-response Flight (paper frame): steps, noise, jitter, NaN rows."""
+    t_ns = EPOCH_NS + np.round(np.arange(n) / rate * 1e9).astype(np.int64) + rng.integers(-200_000, 200_000, n)
+    ref_t_ns = EPOCH_NS + np.array([0, 1_000_000_000, 2_000_000_000])
+    ref_position = np.array([[0.0, 0.0, -1.0], [0.5, 0.0, -1.0], [0.5, -0.4, -1.2]])
+    truth_reference = ref_position[np.searchsorted(ref_t_ns, t_ns, side="right") - 1]
+    truth = truth_reference + 0.05 * np.sin(np.arange(n)[:, None] / 40.0 + np.arange(3))
+    position = truth + rng.normal(0.0, 1e-3, (n, 3))
+    yaw = 0.3 * np.sin(np.arange(n) / 90.0)
+    quaternion = np.column_stack([0.01 * np.ones(n), -0.02 * np.ones(n), np.sin(yaw / 2), np.cos(yaw / 2)])
+    quaternion /= np.linalg.norm(quaternion, axis=1, keepdims=True)
+    for a, b in gaps:
+        position[a:b] = np.nan
+        quaternion[a:b] = np.nan
+    return Flight(t_ns, position, quaternion, ref_t_ns, ref_position, truth, np.zeros((n, 3)),
+                  np.nan_to_num(quaternion), truth_reference, {"seed": 1})  # fmt: skip
+
+
+@pytest.fixture
+def flight(rng):
+    return make_flight(rng)
+
+
+def _tracked(flight):
+    return np.all(np.isfinite(flight.position), axis=1)
+
+
+def _decode_independently(path: Path, topic: str, default_typestore=None):
+    out = []
+    with AnyReader([path], default_typestore=default_typestore) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        for conn, log_ns, raw in reader.messages(connections=conns):
+            out.append((log_ns, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_round_trip_with_anyreader_and_reader(flight, tmp_path, storage):
+    path = tmp_path / f"flight_{storage}"
+    rosbag2.write(flight, path, storage=storage)
+    ok = _tracked(flight)
+    suffix = {"sqlite3": ".db3", "mcap": ".mcap"}[storage]
+    assert sorted(p.name for p in path.iterdir()) == sorted(["metadata.yaml", path.name + suffix])
+
+    decoded = _decode_independently(path, "/mocap/drone/pose")
+    pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in decoded])
+    np.testing.assert_array_equal(position_to_paper("enu", pos), flight.position[ok])
+    np.testing.assert_array_equal([t for t, _ in decoded], flight.t_ns[ok] + rosbags_common.TRANSPORT_DELAY_NS)
+
+    log = rosbag2.read(path)
+    assert (log.format, log.frame) == ("bag2", "enu")
+    np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns[ok])
+    np.testing.assert_array_equal(position_to_paper("enu", log.pose.position), flight.position[ok])
+    np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns)
+    np.testing.assert_allclose(position_to_paper("enu", log.reference.position), flight.ref_position, atol=1e-15)
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_deterministic_and_hashed_in_name_order(flight, tmp_path, storage):
+    a, b = tmp_path / "a" / "flight", tmp_path / "b" / "flight"
+    rosbag2.write(flight, a, storage=storage)
+    rosbag2.write(flight, b, storage=storage)
+    files = sorted(p.name for p in a.iterdir())
+    for name in files:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    expected = hashlib.sha256(b"".join((a / name).read_bytes() for name in files)).hexdigest()
+    assert rosbag2.read(a).sha256 == expected
+
+
+def test_bag_without_type_definitions(flight, tmp_path):
+    path = tmp_path / "humble"
+    rosbag2.write(flight, path, type_definitions=False)
+    db = sqlite3.connect(path / "humble.db3")
+    tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    db.close()
+    assert "message_definitions" not in tables
+    with pytest.raises(AnyReaderError, match="no type definitions"):
+        with AnyReader([path]):
+            pass
+    humble = get_typestore(Stores.ROS2_HUMBLE)
+    decoded = _decode_independently(path, "/mocap/drone/pose", default_typestore=humble)
+    pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in decoded])
+    np.testing.assert_array_equal(position_to_paper("enu", pos), flight.position[_tracked(flight)])
+
+    log = rosbag2.read(path)
+    np.testing.assert_array_equal(position_to_paper("enu", log.pose.position), flight.position[_tracked(flight)])
+    np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns)
+    assert {c.name: c.role for c in rosbag2.list_channels(path)}["/mocap/drone/pose"] == "pose"
+
+
+@pytest.mark.parametrize("pose_type", ["TransformStamped", "Odometry", "RigidBodies"])
+def test_other_pose_types(flight, tmp_path, pose_type):
+    path = tmp_path / "flight"
+    rosbag2.write(flight, path, storage="mcap", pose_type=pose_type)
+    log = rosbag2.read(path)
+    assert log.pose.type_name == rosbags_common.POSE_TYPE_NAMES[pose_type]
+    np.testing.assert_array_equal(position_to_paper("enu", log.pose.position), flight.position[_tracked(flight)])
+
+
+def test_rigid_body_by_name(flight, tmp_path):
+    path = tmp_path / "flight"
+    rosbag2.write(flight, path, pose_type="RigidBodies")
+    log = rosbag2.read(path, rigid_body="drone")
+    np.testing.assert_array_equal(position_to_paper("enu", log.pose.position), flight.position[_tracked(flight)])
+    with pytest.raises(LogFormatError) as err:
+        rosbag2.read(path, rigid_body="wand")
+    assert str(err.value) == f"{path}: no rigid body named 'wand' on '/mocap/drone/pose'; rigid bodies: drone"
+
+
+def _custom_bag(flight, path, with_reference=True, vector_reference=False):
+    """A bag written with rosbags directly: pose + status, optionally a reference."""
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    msgs = rosbags_common.flight_messages(flight, store, ros1=False)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3) as writer:
+        conns = {}
+        for m in msgs:
+            topic, msgtype, msg = m.topic, m.msgtype, m.msg
+            if topic == "/reference":
+                if not with_reference:
+                    continue
+                if vector_reference:
+                    topic, msgtype = "/setpoint", "geometry_msgs/msg/Vector3Stamped"
+                    V = store.types["geometry_msgs/msg/Vector3"]
+                    msg = store.types[msgtype](header=msg.header, vector=V(x=msg.point.x, y=msg.point.y, z=msg.point.z))
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=store)
+            writer.write(conns[topic], m.log_ns, store.serialize_cdr(msg, msgtype))
+
+
+def test_reference_by_field_path(flight, tmp_path):
+    path = tmp_path / "vector"
+    _custom_bag(flight, path, vector_reference=True)
+    with pytest.raises(LogFormatError, match="no reference topic"):
+        rosbag2.read(path)
+    log = rosbag2.read(path, ref_topic="/setpoint", ref_field="vector")
+    assert log.reference.type_name == "geometry_msgs/msg/Vector3Stamped"
+    np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns)
+    np.testing.assert_allclose(position_to_paper("enu", log.reference.position), flight.ref_position, atol=1e-15)
+
+
+def test_no_reference_topic(flight, tmp_path):
+    path = tmp_path / "noref"
+    _custom_bag(flight, path, with_reference=False)
+    with pytest.raises(LogFormatError) as err:
+        rosbag2.read(path)
+    assert str(err.value) == (
+        f"{path}: no reference topic (expected a message of type geometry_msgs/msg/PointStamped, "
+        "geometry_msgs/msg/PoseStamped besides the pose topic '/mocap/drone/pose'); topics: "
+        "/mocap/drone/pose (geometry_msgs/msg/PoseStamped), /status (std_msgs/msg/String); pass --ref-topic"
+    )
+
+
+def test_unknown_topic_and_wrong_type(flight, tmp_path):
+    path = tmp_path / "flight"
+    rosbag2.write(flight, path)
+    with pytest.raises(LogFormatError) as err:
+        rosbag2.read(path, ref_topic="/goal")
+    assert str(err.value) == (
+        f"{path}: unknown topic '/goal' given by --ref-topic; topics: /mocap/drone/pose (geometry_msgs/msg/PoseStamped), "
+        "/reference (geometry_msgs/msg/PointStamped), /status (std_msgs/msg/String)"
+    )
+    with pytest.raises(LogFormatError) as err:
+        rosbag2.read(path, ref_topic="/status")
+    assert str(err.value) == (
+        f"{path}: topic '/status' given by --ref-topic has type std_msgs/msg/String, which cannot carry the "
+        "reference (expected one of geometry_msgs/msg/PointStamped, geometry_msgs/msg/PoseStamped)"
+    )
+
+
+def test_empty_directory_and_broken_metadata(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(LogFormatError) as err:
+        rosbag2.read(empty)
+    assert str(err.value) == f"{empty}: directory is not a ROS 2 bag (no metadata.yaml)"
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: 9}\n")
+    with pytest.raises(LogFormatError) as err:
+        rosbag2.read(broken)
+    message = str(err.value)
+    assert message.startswith(f"{broken}: not a readable ROS 2 bag (") and "relative_file_paths" in message
+
+
+def test_overwrite_is_atomic(flight, tmp_path):
+    path = tmp_path / "flight"
+    rosbag2.write(flight, path)
+    before = rosbag2.read(path).sha256
+    with pytest.raises(LogFormatError.__mro__[1]):  # InputError: bad option, nothing replaced
+        rosbag2.write(flight, path, storage="mcap", type_definitions=False)
+    assert rosbag2.read(path).sha256 == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["flight"]
