@@ -249,12 +249,25 @@ def make_stepper(params: QuadrotorParams, h: float):
 
     def step(s, v, t, dt=h):
         hh = 0.5 * dt
-        k1 = deriv(s, v, t)
-        k2 = deriv([a + hh * b for a, b in zip(s, k1)], v, t + hh)
-        k3 = deriv([a + hh * b for a, b in zip(s, k2)], v, t + hh)
-        k4 = deriv([a + dt * b for a, b in zip(s, k3)], v, t + dt)
+        s0, s1, s2, s3, s4, s5, s6, s7, s8, s9 = s
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = deriv(s, v, t)
+        b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = deriv(
+            (s0 + hh * a0, s1 + hh * a1, s2 + hh * a2, s3 + hh * a3, s4 + hh * a4,
+             s5 + hh * a5, s6 + hh * a6, s7 + hh * a7, s8 + hh * a8, s9 + hh * a9), v, t + hh)
+        c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = deriv(
+            (s0 + hh * b0, s1 + hh * b1, s2 + hh * b2, s3 + hh * b3, s4 + hh * b4,
+             s5 + hh * b5, s6 + hh * b6, s7 + hh * b7, s8 + hh * b8, s9 + hh * b9), v, t + hh)
+        d0, d1, d2, d3, d4, d5, d6, d7, d8, d9 = deriv(
+            (s0 + dt * c0, s1 + dt * c1, s2 + dt * c2, s3 + dt * c3, s4 + dt * c4,
+             s5 + dt * c5, s6 + dt * c6, s7 + dt * c7, s8 + dt * c8, s9 + dt * c9), v, t + dt)
         c = dt / 6.0
-        out = [a + c * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)]
+        out = [
+            s0 + c * (a0 + 2.0 * (b0 + c0) + d0), s1 + c * (a1 + 2.0 * (b1 + c1) + d1),
+            s2 + c * (a2 + 2.0 * (b2 + c2) + d2), s3 + c * (a3 + 2.0 * (b3 + c3) + d3),
+            s4 + c * (a4 + 2.0 * (b4 + c4) + d4), s5 + c * (a5 + 2.0 * (b5 + c5) + d5),
+            s6 + c * (a6 + 2.0 * (b6 + c6) + d6), s7 + c * (a7 + 2.0 * (b7 + c7) + d7),
+            s8 + c * (a8 + 2.0 * (b8 + c8) + d8), s9 + c * (a9 + 2.0 * (b9 + c9) + d9),
+        ]
         if out[2] > 0.0:
             out[2] = 0.0
             if out[5] > 0.0:

@@ -121,9 +121,13 @@ def simulate(
     grid_of = (np.arange(n) * substeps + np.rint(draws.jitter_s / h).astype(np.int64)).tolist()
     t_ns = EPOCH_NS + np.rint(sample_t * 1e9).astype(np.int64)
 
-    state = _initial_state(x0, plant, np.asarray(x0, dtype=float)[:3] if x0 is not None else np.zeros(3))
-    step = make_stepper(plant, h)
     governed = governor is not None
+    if governed:
+        v0 = np.zeros(3) if x0 is None else np.asarray(x0, dtype=float).reshape(-1)[:3]
+    else:
+        v0 = program.positions[0]
+    state = _initial_state(x0, plant, v0)
+    step = make_stepper(plant, h)
 
     switch_step = np.ceil(program.times / h - 1e-6).astype(np.int64).tolist() + [-1]
     prog_pos = [tuple(p) for p in program.positions.tolist()]
