@@ -1,0 +1,303 @@
+"""Data-quality checks of raw mocap streams, before they go onto the uniform grid.
+
+Timestamps are int64 nanoseconds, positions ``(n, 3)`` [m].  Errors (the data
+cannot be trusted) raise :class:`sysid.errors.LogFormatError` naming the file and
+the first offending sample; tolerated findings are returned as plain values that
+ingestion records in the dataset's metadata.
+
+Policy
+------
+* NaN/Inf inside a frame (some coordinates finite, others not), any Inf, or any
+  non-finite reference value: error.  A frame whose position is NaN as a whole is
+  a missing (occluded) frame, not an error.
+* Duplicate or backwards pose timestamps: error by default.  With
+  ``drop_duplicates=True`` exact duplicates are dropped (the first copy is kept)
+  with a warning; backwards timestamps are always an error.
+* Duplicate reference timestamps: the later message wins (it was published
+  last); backwards reference timestamps: error.
+* Gaps: short ones (no longer than ``interpolate_max`` seconds between the
+  surrounding good frames) are interpolated and flagged, long ones split segments.
+* Outliers: a frame that jumps from the last good frame faster than ``v_max``
+  (plus a noise allowance) is flagged and treated as missing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .errors import LogFormatError
+
+AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class Gap:
+    """Time between two good frames with missing frames in between.
+
+    Attributes
+    ----------
+    start_ns, end_ns : int, timestamps of the good frames around the gap [ns]
+    length_s : float, ``(end_ns - start_ns) / 1e9`` [s]
+    n_missing : int, frames missing at the nominal rate
+    interpolated : bool, True when short enough to be filled by interpolation
+    """
+
+    start_ns: int
+    end_ns: int
+    length_s: float
+    n_missing: int
+    interpolated: bool
+
+    def to_dict(self, t0_ns: int) -> dict:
+        d = asdict(self)
+        d["start_s"] = (self.start_ns - t0_ns) / 1e9
+        d["end_s"] = (self.end_ns - t0_ns) / 1e9
+        return d
+
+
+# -- values -----------------------------------------------------------------------
+def missing_frames(path: str, position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
+    """Mask (n,) of whole missing frames; raise on NaN/Inf inside a frame.
+
+    Parameters
+    ----------
+    path : str, the file (for the message)
+    position : ndarray (n, 3) [m]
+    quaternion : ndarray (n, 4) [x, y, z, w]; a whole-NaN row means no attitude
+    """
+    position = np.asarray(position, dtype=float)
+    quaternion = np.asarray(quaternion, dtype=float)
+    _no_inf(path, "pose position", position, AXES)
+    _no_inf(path, "pose quaternion", quaternion, tuple("xyzw"))
+    missing = np.all(np.isnan(position), axis=1)
+    _no_partial_nan(path, "pose position", position, AXES)
+    _no_partial_nan(path, "pose quaternion", quaternion, tuple("xyzw"))
+    return missing
+
+
+def check_reference_values(path: str, position: np.ndarray) -> None:
+    """Raise if any reference value (m, 3) is NaN or Inf (a reference has no missing frames)."""
+    position = np.asarray(position, dtype=float)
+    bad = ~np.isfinite(position)
+    if np.any(bad):
+        i, j = np.argwhere(bad)[0]
+        raise LogFormatError(
+            path,
+            f"reference {AXES[j]} is {_word(position[i, j])} at reference sample index {i}",
+        )
+
+
+def _no_inf(path, field, values, names):
+    bad = np.isinf(values)
+    if np.any(bad):
+        i, j = np.argwhere(bad)[0]
+        raise LogFormatError(path, f"{field} {names[j]} is {_word(values[i, j])} at sample index {i}")
+
+
+def _no_partial_nan(path, field, values, names):
+    nan = np.isnan(values)
+    partial = nan.any(axis=1) & ~nan.all(axis=1)
+    if np.any(partial):
+        i = int(np.argmax(partial))
+        j = int(np.argmax(nan[i]))
+        raise LogFormatError(
+            path,
+            f"{field} {names[j]} is NaN at sample index {i} while the rest of the frame is finite "
+            "(only whole missing frames may be NaN)",
+        )
+
+
+def _word(v: float) -> str:
+    return "NaN" if np.isnan(v) else ("+Inf" if v > 0 else "-Inf")
+
+
+# -- timestamps -------------------------------------------------------------------
+def check_pose_timestamps(path: str, t_ns: np.ndarray, *, drop_duplicates: bool = False) -> tuple[np.ndarray, list[str]]:
+    """Validate pose timestamps (n,) int64 [ns].
+
+    Returns
+    -------
+    keep : ndarray (n,) bool, frames to keep (all, unless duplicates are dropped)
+    warnings : list of str
+    """
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    if t_ns.size < 2:
+        raise LogFormatError(path, f"pose stream has {t_ns.size} frame(s); at least 2 are needed")
+    d = np.diff(t_ns)
+    back = np.flatnonzero(d < 0)
+    dup = np.flatnonzero(d == 0)
+    if back.size:
+        i = int(back[0]) + 1
+        raise LogFormatError(
+            path,
+            f"pose timestamps go backwards at sample index {i} ({t_ns[i]} ns after {t_ns[i - 1]} ns)",
+        )
+    keep = np.ones(t_ns.size, dtype=bool)
+    warnings: list[str] = []
+    if dup.size:
+        i = int(dup[0]) + 1
+        if not drop_duplicates:
+            raise LogFormatError(
+                path,
+                f"duplicate pose timestamp at sample index {i} ({t_ns[i]} ns, same as sample {i - 1}); "
+                "pass --drop-duplicates to drop repeated frames",
+            )
+        keep[dup + 1] = False
+        warnings.append(f"dropped {dup.size} pose frame(s) with a duplicate timestamp (first at sample index {i})")
+    return keep, warnings
+
+
+def check_reference_timestamps(path: str, t_ns: np.ndarray) -> tuple[np.ndarray, int]:
+    """Validate reference timestamps (m,) [ns]; duplicates keep the last message.
+
+    Returns
+    -------
+    keep : ndarray (m,) bool
+    n_duplicates : int
+    """
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    if t_ns.size < 1:
+        raise LogFormatError(path, "reference stream is empty")
+    d = np.diff(t_ns)
+    back = np.flatnonzero(d < 0)
+    if back.size:
+        i = int(back[0]) + 1
+        raise LogFormatError(
+            path,
+            f"reference timestamps go backwards at reference sample index {i} ({t_ns[i]} ns after {t_ns[i - 1]} ns)",
+        )
+    keep = np.ones(t_ns.size, dtype=bool)
+    dup = np.flatnonzero(d == 0)
+    keep[dup] = False
+    return keep, int(dup.size)
+
+
+def nominal_period_ns(t_ns: np.ndarray) -> float:
+    """Frame period [ns] of increasing timestamps (n,), robust to jitter and missing frames.
+
+    Frames are numbered by counting median spacings between neighbours (missing
+    frames leave holes in the numbering); the period is the least-squares slope
+    of time against frame number, which averages the jitter out.  Falls back to
+    the median spacing when the slope disagrees with it by 5 % or more.
+    """
+    t = np.asarray(t_ns, dtype=np.int64)
+    rel = (t - t[0]).astype(float)
+    med = float(np.median(np.diff(t)))
+    if t.size < 3:
+        return med
+    k = np.concatenate([[0.0], np.cumsum(np.maximum(1.0, np.rint(np.diff(rel) / med)))])
+    slope = np.polyfit(k, rel, 1)[0]
+    return float(slope) if abs(slope / med - 1.0) < 0.05 else med
+
+
+def rate_changes(t_ns: np.ndarray, period_ns: float, *, window: int = 120, tolerance: float = 0.1) -> list[dict]:
+    """Stretches whose median frame spacing differs from ``period_ns`` by more than ``tolerance``.
+
+    The spacing is examined in consecutive blocks of ``window`` frame intervals;
+    neighbouring deviating blocks are merged.  Returns dicts with ``start_ns``,
+    ``end_ns`` and ``rate_hz`` (median rate of the stretch).
+    """
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    d = np.diff(t_ns).astype(float)
+    out: list[dict] = []
+    for b in range(0, d.size, window):
+        block = d[b : b + window]
+        if block.size < max(3, window // 4):
+            break
+        med = float(np.median(block))
+        if abs(med / period_ns - 1.0) <= tolerance:
+            continue
+        start, end = int(t_ns[b]), int(t_ns[b + block.size])
+        if out and out[-1]["end_ns"] == start and abs(out[-1]["rate_hz"] * med / 1e9 - 1.0) <= tolerance:
+            out[-1]["end_ns"] = end
+        else:
+            out.append({"start_ns": start, "end_ns": end, "rate_hz": 1e9 / med})
+    return out
+
+
+# -- outliers and gaps --------------------------------------------------------------
+def find_outliers(
+    t_ns: np.ndarray,
+    position: np.ndarray,
+    present: np.ndarray,
+    *,
+    v_max: float = 10.0,
+    tolerance: float = 0.01,
+    max_run: int = 12,
+) -> tuple[np.ndarray, list[dict]]:
+    """Frames that jump faster than physically possible.
+
+    Each present frame is compared with the last accepted one: a displacement
+    larger than ``v_max * dt + tolerance`` flags it (and it is not accepted).  If
+    the flagged frames agree with the next accepted one, or the displacement
+    persists for more than ``max_run`` frames, it is a level shift, not an
+    outlier: those frames are unflagged and the shift is reported.
+
+    Parameters
+    ----------
+    t_ns : ndarray (n,) int64 [ns]
+    position : ndarray (n, 3) [m]
+    present : ndarray (n,) bool, frames that hold a measurement
+    v_max : float, fastest physically possible speed [m/s]
+    tolerance : float, allowance for measurement noise [m]
+    max_run : int, longest run of flagged frames still considered outliers
+
+    Returns
+    -------
+    outlier : ndarray (n,) bool
+    shifts : list of dict (``t_ns``, ``jump_m``), persistent jumps not flagged
+    """
+    idx = np.flatnonzero(present)
+    outlier = np.zeros(len(t_ns), dtype=bool)
+    shifts: list[dict] = []
+    if idx.size < 2:
+        return outlier, shifts
+    tp = np.asarray(t_ns, dtype=np.int64)[idx]
+    pp = np.asarray(position, dtype=float)[idx]
+    steps = np.linalg.norm(np.diff(pp, axis=0), axis=1)
+    if np.all(steps <= v_max * np.diff(tp) / 1e9 + tolerance):
+        return outlier, shifts
+    anchor = 0
+    run: list[int] = []
+    for k in range(1, idx.size):
+        jump = float(np.linalg.norm(pp[k] - pp[anchor]))
+        if jump <= v_max * (tp[k] - tp[anchor]) / 1e9 + tolerance:
+            if run and np.linalg.norm(pp[k] - pp[run[0]]) <= v_max * (tp[k] - tp[run[0]]) / 1e9 + tolerance:
+                # the flagged frames agree with where the body went: a shift, not a spike
+                shifts.append({"t_ns": int(tp[run[0]]), "jump_m": float(np.linalg.norm(pp[run[0]] - pp[run[0] - 1]))})
+                outlier[idx[run]] = False
+            anchor, run = k, []
+            continue
+        run.append(k)
+        if len(run) > max_run:
+            shifts.append({"t_ns": int(tp[run[0]]), "jump_m": float(np.linalg.norm(pp[run[0]] - pp[run[0] - 1]))})
+            outlier[idx[run]] = False
+            anchor, run = k, []
+            continue
+        outlier[idx[k]] = True
+    return outlier, shifts
+
+
+def find_gaps(t_ns: np.ndarray, period_ns: float, interpolate_max: float) -> list[Gap]:
+    """Gaps between consecutive good frames (timestamps (n,) int64 [ns]).
+
+    A spacing above 1.5 nominal periods is a gap; it is interpolated when the
+    spacing is at most ``interpolate_max`` [s].
+    """
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    d = np.diff(t_ns)
+    out = []
+    for i in np.flatnonzero(d > 1.5 * period_ns):
+        length = d[i] / 1e9
+        out.append(
+            Gap(
+                start_ns=int(t_ns[i]),
+                end_ns=int(t_ns[i + 1]),
+                length_s=float(length),
+                n_missing=max(1, int(round(d[i] / period_ns)) - 1),
+                interpolated=bool(length <= interpolate_max + 1e-12),
+            )
+        )
+    return out

@@ -1,0 +1,140 @@
+"""Data-quality checks of raw streams (sysid.quality)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sysid import quality
+from sysid.errors import LogFormatError
+
+PERIOD = 1e9 / 120
+
+
+def _times(n, jitter=0, rng=None):
+    t = np.rint(np.arange(n) * PERIOD).astype(np.int64) + 10**18
+    if jitter:
+        t += rng.integers(-jitter, jitter + 1, n)
+    return t
+
+
+def test_whole_missing_frames_are_not_errors():
+    p = np.zeros((5, 3))
+    p[2] = np.nan
+    q = np.tile([0, 0, 0, 1.0], (5, 1))
+    q[2] = np.nan
+    assert quality.missing_frames("f.mcap", p, q).tolist() == [False, False, True, False, False]
+
+
+@pytest.mark.parametrize(
+    "field,row,col,value,message",
+    [
+        ("p", 3, 1, np.nan, "f.mcap: pose position y is NaN at sample index 3 while the rest of the frame is finite"),
+        ("p", 4, 2, np.inf, "f.mcap: pose position z is +Inf at sample index 4"),
+        ("q", 1, 3, -np.inf, "f.mcap: pose quaternion w is -Inf at sample index 1"),
+        ("q", 2, 0, np.nan, "f.mcap: pose quaternion x is NaN at sample index 2 while the rest"),
+    ],
+)
+def test_nan_inf_inside_a_frame_is_an_error_naming_field_and_index(field, row, col, value, message):
+    p = np.zeros((6, 3))
+    q = np.tile([0, 0, 0, 1.0], (6, 1))
+    (p if field == "p" else q)[row, col] = value
+    with pytest.raises(LogFormatError) as exc:
+        quality.missing_frames("f.mcap", p, q)
+    assert str(exc.value).startswith(message)
+
+
+def test_reference_nan_is_an_error():
+    r = np.zeros((4, 3))
+    r[2, 0] = np.nan
+    with pytest.raises(LogFormatError, match=r"^f.csv: reference x is NaN at reference sample index 2$"):
+        quality.check_reference_values("f.csv", r)
+
+
+def test_duplicate_timestamp_is_an_error_by_default_and_dropped_on_request():
+    t = _times(10)
+    t[5] = t[4]
+    with pytest.raises(LogFormatError) as exc:
+        quality.check_pose_timestamps("f.bag", t)
+    assert str(exc.value) == (
+        f"f.bag: duplicate pose timestamp at sample index 5 ({t[5]} ns, same as sample 4); "
+        "pass --drop-duplicates to drop repeated frames"
+    )
+    keep, warnings = quality.check_pose_timestamps("f.bag", t, drop_duplicates=True)
+    assert keep.tolist() == [True] * 5 + [False] + [True] * 4
+    assert warnings == ["dropped 1 pose frame(s) with a duplicate timestamp (first at sample index 5)"]
+
+
+def test_backwards_timestamp_is_always_an_error():
+    t = _times(10)
+    t[7] = t[5]
+    for drop in (False, True):
+        with pytest.raises(LogFormatError) as exc:
+            quality.check_pose_timestamps("f.bag", t, drop_duplicates=drop)
+        assert str(exc.value) == f"f.bag: pose timestamps go backwards at sample index 7 ({t[7]} ns after {t[6]} ns)"
+
+
+def test_reference_duplicates_keep_the_last_message_and_backwards_fail():
+    t = np.array([0, 10, 10, 20], dtype=np.int64)
+    keep, n = quality.check_reference_timestamps("r", t)
+    assert keep.tolist() == [True, False, True, True] and n == 1
+    with pytest.raises(LogFormatError, match="reference timestamps go backwards at reference sample index 2"):
+        quality.check_reference_timestamps("r", np.array([0, 10, 5]))
+
+
+def test_nominal_period_averages_jitter_and_ignores_missing_frames(rng):
+    t = _times(6000, jitter=300_000, rng=rng)
+    keep = np.ones(t.size, bool)
+    keep[rng.choice(t.size, 600, replace=False)] = False
+    keep[[0, -1]] = True
+    est = quality.nominal_period_ns(t[keep])
+    assert abs(est - PERIOD) < 20  # ns; the median spacing alone is off by ~1000 ns
+    assert abs(float(np.median(np.diff(t))) - PERIOD) > abs(est - PERIOD)
+
+
+def test_rate_change_is_found():
+    t1 = _times(1200)
+    t2 = t1[-1] + np.rint(np.arange(1, 601) * 1e9 / 60).astype(np.int64)
+    changes = quality.rate_changes(np.r_[t1, t2], PERIOD, window=120)
+    assert len(changes) == 1
+    assert abs(changes[0]["rate_hz"] - 60) < 0.1
+    assert abs(changes[0]["start_ns"] - t1[-1]) <= 120 * PERIOD  # resolution: one window
+    assert quality.rate_changes(t1, PERIOD) == []
+
+
+def test_spike_is_flagged_and_real_motion_is_not(rng):
+    n = 600
+    t = _times(n)
+    p = np.zeros((n, 3))
+    p[:, 0] = 2.0 * np.sin(np.arange(n) / 120.0)  # up to 2 m/s: possible
+    p += 1e-3 * rng.standard_normal(p.shape)
+    p[300] += [0.0, 0.4, 0.0]  # a marker swap
+    p[301] += [0.0, 0.4, 0.0]
+    present = np.ones(n, bool)
+    present[200] = False
+    out, shifts = quality.find_outliers(t, p, present)
+    assert np.flatnonzero(out).tolist() == [300, 301]
+    assert shifts == []
+
+
+def test_persistent_jump_is_a_level_shift_not_an_outlier():
+    n = 300
+    t = _times(n)
+    p = np.zeros((n, 3))
+    p[100:, 2] = -1.0
+    out, shifts = quality.find_outliers(t, p, np.ones(n, bool), max_run=12)
+    assert not out.any()
+    assert len(shifts) == 1 and shifts[0]["t_ns"] == t[100] and shifts[0]["jump_m"] == pytest.approx(1.0)
+
+
+def test_gaps_short_are_interpolated_long_are_not():
+    t = _times(1000)
+    keep = np.ones(1000, bool)
+    keep[100:103] = False  # 3 missing frames: 33 ms
+    keep[500:560] = False  # 0.5 s
+    gaps = quality.find_gaps(t[keep], PERIOD, interpolate_max=0.05)
+    assert [(g.n_missing, g.interpolated) for g in gaps] == [(3, True), (60, False)]
+    assert gaps[0].start_ns == t[99] and gaps[0].end_ns == t[103]
+    assert gaps[1].length_s == pytest.approx(61 / 120, abs=1e-9)
+    d = gaps[1].to_dict(int(t[0]))
+    assert d["start_s"] == pytest.approx(499 / 120, abs=1e-9) and d["interpolated"] is False
