@@ -284,7 +284,7 @@ class _Header:
             return rigid_body
         if len(bodies) > 1:
             raise LogFormatError(
-                str(self.path), f"several rigid bodies ({', '.join(bodies)}); pass --pose-topic NAME to pick one"
+                str(self.path), f"several rigid bodies ({', '.join(bodies)}); pass --rigid-body NAME to pick one"
             )
         return bodies[0]
 
@@ -423,9 +423,9 @@ def list_channels(path: str | Path) -> list[ChannelInfo]:
         out.append(ChannelInfo(name, "motive-csv rigid body", int(have.sum()), median_rate(t_ns), "pose" if len(bodies) == 1 else ""))
     ref_path = reference_path(path)
     if ref_path.is_file():
-        t_ns, _ = _read_reference(path, ref_path, header.scale, header.epoch_ns)
         import pandas as pd
 
-        count = len(pd.read_csv(ref_path))
-        out.append(ChannelInfo(ref_path.name, "csv", count, median_rate(t_ns), "reference"))
+        times = pd.to_numeric(pd.read_csv(ref_path)["time"], errors="coerce").to_numpy(dtype=float)
+        times = times[np.isfinite(times)]
+        out.append(ChannelInfo(ref_path.name, "csv", int(times.size), median_rate(np.round(times * 1e9).astype(np.int64)), "reference"))
     return out
