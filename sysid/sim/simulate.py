@@ -128,6 +128,7 @@ def simulate(
         v0 = program.positions[0]
     state = _initial_state(x0, plant, v0)
     step = make_stepper(plant, h)
+    ideal = plant.attitude_tau == 0  # attitude is algebraic: refresh it at the frame
 
     switch_step = np.ceil(program.times / h - 1e-6).astype(np.int64).tolist() + [-1]
     prog_pos = [tuple(p) for p in program.positions.tolist()]
@@ -154,7 +155,7 @@ def simulate(
         while k < n and grid_of[k] == i:
             dt = sample_t[k] - t_i
             ref_s = v_active if dt >= 0 else last_ref
-            s = step(state, ref_s, t_i, dt) if dt != 0 else state
+            s = step(state, ref_s, t_i, dt) if (dt != 0 or ideal) else state
             truth[k] = s
             if governed:
                 p_meas, q_meas = _mocap.measure(

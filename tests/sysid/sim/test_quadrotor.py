@@ -161,3 +161,38 @@ def test_resting_on_the_ground_with_a_ground_reference_stays_put():
 def test_bad_plant_parameters_are_refused(kwargs):
     with pytest.raises(ValueError, match=next(iter(kwargs)).split("_")[0]):
         QuadrotorParams(**kwargs)
+
+
+def test_attitude_loop_is_first_order_with_time_constant_tau():
+    from sysid.sim.quadrotor import make_stepper
+
+    tau, theta0, h = 0.1, 0.1, 1.0 / 1200.0
+    # a heavy airframe: the PD force hardly changes while the attitude settles,
+    # so the command stays level and the tilt error is the loop's own response
+    step = make_stepper(QuadrotorParams(attitude_tau=tau, mass=100.0), h)
+    s = [*HOVER, 0.0, 0.0, 0.0, np.sin(theta0 / 2), 0.0, 0.0, np.cos(theta0 / 2)]
+    for i in range(120):  # 0.1 s = one time constant
+        s = step(s, tuple(HOVER), i * h)
+    tilt = 2.0 * np.arctan2(np.linalg.norm(s[6:9]), s[9])
+    assert tilt == pytest.approx(theta0 * np.exp(-1.0), rel=0.01)
+    assert np.linalg.norm(s[6:10]) == pytest.approx(1.0)
+
+
+def test_ideal_truth_attitude_is_the_command_of_the_truth_state():
+    plant = QuadrotorParams(attitude_tau=0.0)
+    flight = _step_from_hover(plant, duration=4.0)
+    F = pd_force(plant, flight.truth_position, flight.truth_velocity, flight.truth_reference)
+    q = attitude_command(F)
+    assert np.allclose(flight.truth_quaternion, q, atol=1e-12)
+
+
+def test_lagged_attitude_trails_the_command_after_a_step():
+    plant = QuadrotorParams(attitude_tau=0.1)
+    flight = _step_from_hover(plant, duration=4.0)
+    F = pd_force(plant, flight.truth_position, flight.truth_velocity, flight.truth_reference)
+
+    def tilt(q):
+        return 2.0 * np.arctan2(np.linalg.norm(q[:, :3], axis=1), q[:, 3])
+
+    just_after = (_times(flight) > T_STEP) & (_times(flight) < T_STEP + 0.05)
+    assert np.all(tilt(flight.truth_quaternion[just_after]) < tilt(attitude_command(F[just_after])))
