@@ -1,0 +1,57 @@
+"""``sysid run PIPELINE [STAGE...]``: run the stale stages of a pipeline."""
+
+from __future__ import annotations
+
+import time
+
+from ..pipeline import engine, summary
+from ..pipeline.spec import load_pipeline
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run a pipeline file, re-running only stale stages",
+        description="Run the stages of a pipeline file (ingest, identify, validate, synthesize, bundle, "
+        "scenarios). A stage runs only when the content of its inputs, its parameters or the package "
+        "version changed (tracked by doit with content hashes).",
+    )
+    p.add_argument("pipeline", help="pipeline TOML file, e.g. pipelines/paper.toml")
+    p.add_argument("stages", nargs="*", metavar="STAGE", help="stages or tasks to bring up to date (default: all)")
+    p.add_argument("--force", action="store_true", help="re-run the selected stages even when fresh")
+    p.add_argument("--dry-run", action="store_true", help="list what would run and why; run nothing")
+    p.add_argument("--jobs", "-j", type=int, default=1, help="stages to run in parallel (processes)")
+    p.add_argument("--build-dir", default="build", help="artifact root (default: build)")
+    p.add_argument("-v", "--verbose", action="count", default=1, help="more output (stage commands' own output)")
+    p.add_argument("-q", "--quiet", action="store_true", help="only errors")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    spec = load_pipeline(args.pipeline)
+    verbosity = 0 if args.quiet else args.verbose
+    statuses = engine.status(spec, args.build_dir)
+    selected = {s.name for s in engine.select(engine.plan(spec, args.build_dir), args.stages)}
+    if args.dry_run:
+        for st in statuses:
+            if st.name in selected:
+                state = "run" if (st.state != "fresh" or args.force) else "fresh"
+                why = "; ".join(st.reasons) if st.reasons else ("--force" if args.force else "")
+                print(f"{state:<6} {st.name:<24} {why}")
+        return 0
+    if verbosity:
+        stale = [s for s in statuses if s.name in selected and (s.state != "fresh" or args.force)]
+        print(f"pipeline {spec.name}: {len(stale)} of {len(selected)} stage(s) to run")
+        for st in statuses:
+            if st.name in selected and st.state == "fresh" and not args.force:
+                print(f"   {st.name:<24}   fresh")
+    t0 = time.perf_counter()
+    rc = engine.run(spec, args.stages, build_root=args.build_dir, force=args.force, jobs=args.jobs,
+                    verbosity=verbosity)
+    if rc != 0:
+        print(f"sysid run: pipeline {spec.name} stopped; fix the problem above and run again")
+        return rc
+    if verbosity:
+        print(f"done in {time.perf_counter() - t0:.1f} s")
+        print(summary.render(spec, args.build_dir))
+    return 0

@@ -1,0 +1,20 @@
+"""``sysid status PIPELINE``: each stage fresh or stale, with the reason."""
+
+from __future__ import annotations
+
+from ..pipeline import engine
+from ..pipeline.spec import load_pipeline
+
+
+def register(sub) -> None:
+    p = sub.add_parser("status", help="show which stages of a pipeline are fresh or stale, and why")
+    p.add_argument("pipeline", help="pipeline TOML file")
+    p.add_argument("--build-dir", default="build", help="artifact root (default: build)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    spec = load_pipeline(args.pipeline)
+    for st in engine.status(spec, args.build_dir):
+        print(f"{st.state:<6} {st.name:<24} {'; '.join(st.reasons)}")
+    return 0

@@ -1,0 +1,238 @@
+"""Run a pipeline with doit: stale stages only, content hashes, atomic artifacts.
+
+doit decides what is stale: a stage runs when the MD5 of one of its
+``file_dep`` changed, a target is missing, or its parameters (with the package
+version, through ``doit.tools.config_changed``) changed.  Its database lives in
+``build/<pipeline>/.doit.json``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import shutil
+import sys
+import time
+import traceback
+from contextlib import redirect_stdout
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..atomic import atomic_dir
+from .spec import PipelineSpec
+from .stages import OUT, STAGE_ORDER, Stage, plan
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _tree_hashes(root: Path) -> dict:
+    return {str(p.relative_to(root)): _sha256(p) for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def clean_stale_temporaries(root: Path) -> list[Path]:
+    """Remove temporaries left by a killed run (``.<name>.*.tmp`` / ``.old`` siblings)."""
+    removed = []
+    if root.is_dir():
+        for p in root.rglob(".*"):
+            if p.name.endswith((".tmp", ".old")):
+                shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+                removed.append(p)
+    return removed
+
+
+def execute(stage: Stage, verbosity: int = 1) -> bool:
+    """Run one stage's subcommand into a fresh directory and swap it in atomically.
+
+    Returns False (the previous artifact left intact) when the subcommand fails.
+    """
+    from ..cli import main
+
+    t0 = time.perf_counter()
+    try:
+        with atomic_dir(stage.out_dir) as tmp:
+            out = tmp / stage.out_name if stage.out_name else tmp
+            argv = [str(out) if a == OUT else a for a in stage.argv]
+            captured = io.StringIO()
+            with redirect_stdout(captured if verbosity < 2 else sys.stdout):
+                rc = main(argv)
+            if rc != 0:
+                raise _StageFailed(rc)
+            manifest = {
+                "stage": stage.stage,
+                "task": stage.name,
+                "command": ["sysid"] + [str(stage.out_dir / stage.out_name) if a == OUT else a for a in stage.argv],
+                "parameters": stage.params,
+                "inputs": {str(p): _sha256(p) for p in stage.file_dep},
+                "outputs": _tree_hashes(tmp),
+                "duration_s": round(time.perf_counter() - t0, 3),
+            }
+            (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True))
+    except _StageFailed as exc:
+        print(f"sysid run: stage {stage.name} failed (exit {exc.rc}); previous artifact kept", file=sys.stderr)
+        return False
+    except Exception as exc:  # an internal error inside a stage: stop the pipeline with one line
+        print(f"sysid run: stage {stage.name}: internal error: {exc!r}", file=sys.stderr)
+        if verbosity >= 2:
+            traceback.print_exc()
+        return False
+    if verbosity >= 1:
+        print(f"   {stage.name:<24} {time.perf_counter() - t0:7.2f} s")
+    return True
+
+
+class _StageFailed(Exception):
+    def __init__(self, rc: int):
+        self.rc = rc
+
+
+def _task_dicts(stages: list[Stage], verbosity: int) -> list[dict]:
+    from doit.tools import config_changed
+
+    return [
+        {
+            "name": st.name,
+            "actions": [(execute, [st], {"verbosity": verbosity})],
+            "file_dep": [str(p) for p in st.file_dep],
+            "targets": [str(p) for p in st.targets],
+            "uptodate": [config_changed(st.params)],
+            "doc": " ".join(["sysid", *st.argv]),
+            "verbosity": 2,
+        }
+        for st in stages
+    ]
+
+
+def _loader(stages: list[Stage], dep_file: Path, verbosity: int):
+    from doit.cmd_base import TaskLoader2
+    from doit.task import dict_to_task
+
+    dicts = _task_dicts(stages, verbosity)
+
+    class Loader(TaskLoader2):
+        def setup(self, opt_values):
+            pass
+
+        def load_doit_config(self):
+            return {"dep_file": str(dep_file), "backend": "json", "verbosity": 2}
+
+        def load_tasks(self, cmd, pos_args):
+            return [dict_to_task(dict(d)) for d in dicts]
+
+    return Loader()
+
+
+@dataclass(frozen=True)
+class StageStatus:
+    """Freshness of one stage: ``fresh``, ``stale`` (with reasons) or ``after`` (an upstream stage runs)."""
+
+    name: str
+    state: str
+    reasons: tuple[str, ...]
+
+
+def select(stages: list[Stage], wanted: list[str]) -> list[Stage]:
+    """Stages named by ``wanted`` (a stage like ``synthesize`` or a task like ``bundle:paper-1``)."""
+    if not wanted:
+        return stages
+    from ..errors import PipelineError
+
+    known = set(STAGE_ORDER) | {s.name for s in stages}
+    bad = [w for w in wanted if w not in known]
+    if bad:
+        raise PipelineError(bad[0], f"unknown stage; expected one of {', '.join(STAGE_ORDER)} or a task name")
+    return [s for s in stages if s.stage in wanted or s.name in wanted]
+
+
+def status(spec: PipelineSpec, build_root: str | Path = "build") -> list[StageStatus]:
+    """What ``sysid run`` would do, and why, without running anything."""
+    from doit.dependency import Dependency, JsonDB, MD5Checker
+    from doit.task import dict_to_task
+
+    stages = plan(spec, build_root)
+    dep_file = Path(build_root) / spec.name / ".doit.json"
+    tasks = {d["name"]: dict_to_task(dict(d)) for d in _task_dicts(stages, 0)}
+    producer = {t: st.name for st in stages for t in map(str, st.targets)}
+    out: list[StageStatus] = []
+    running: set[str] = set()
+    dep = Dependency(JsonDB, str(dep_file), checker_cls=MD5Checker) if dep_file.exists() else None
+    for st in stages:
+        task = tasks[st.name]
+        reasons: list[str] = []
+        if dep is None:
+            reasons.append("never run")
+        else:
+            result = dep.get_status(task, tasks, get_log=True)
+            if result.status != "up-to-date":
+                reasons += _explain(result.reasons)
+        upstream = sorted({producer[str(p)] for p in st.file_dep if producer.get(str(p)) in running})
+        if reasons:
+            out.append(StageStatus(st.name, "stale", tuple(reasons)))
+            running.add(st.name)
+        elif upstream:
+            out.append(StageStatus(st.name, "after", tuple(f"after {u}" for u in upstream)))
+            running.add(st.name)
+        else:
+            out.append(StageStatus(st.name, "fresh", ()))
+    if dep is not None:
+        dep.close()
+    return out
+
+
+def _explain(reasons: dict) -> list[str]:
+    text = []
+    for key, value in reasons.items():
+        if key == "uptodate_false":
+            text.append("parameters or package version changed")
+        elif key in ("changed_file_dep", "added_file_dep", "missing_file_dep", "removed_file_dep"):
+            names = ", ".join(Path(v).name for v in value)
+            text.append(f"{key.replace('_file_dep', '').replace('_', ' ')} input: {names}")
+        elif key == "missing_target":
+            text.append("artifact missing: " + ", ".join(Path(v).name for v in value))
+        elif key == "has_no_dependencies":
+            text.append("no dependencies")
+        elif key == "checker_changed":
+            text.append("dependency checker changed")
+        else:
+            text.append(f"{key}: {value}")
+    return text
+
+
+def run(spec: PipelineSpec, wanted: list[str] | None = None, *, build_root: str | Path = "build",
+        force: bool = False, jobs: int = 1, verbosity: int = 1) -> int:
+    """Run the stale stages of ``spec`` (or of the ``wanted`` ones and what they need)."""
+    from doit.doit_cmd import DoitMain
+
+    root = Path(build_root) / spec.name
+    root.mkdir(parents=True, exist_ok=True)
+    clean_stale_temporaries(root)
+    stages = plan(spec, build_root)
+    chosen = [s.name for s in select(stages, wanted or [])]
+    argv = ["run", "--reporter", "zero"]
+    if force:
+        argv.append("--always-execute")
+    if jobs > 1:
+        argv += ["-n", str(jobs), "-P", "process"]
+    argv += chosen
+    rc = DoitMain(_loader(stages, root / ".doit.json", verbosity)).run(argv)
+    return 0 if rc == 0 else 2
+
+
+def manifests(spec: PipelineSpec, build_root: str | Path = "build") -> dict[str, dict]:
+    """Manifest of every stage that has an artifact, by task name."""
+    out = {}
+    for st in plan(spec, build_root):
+        m = st.out_dir / "manifest.json"
+        if m.is_file():
+            out[st.name] = json.loads(m.read_text())
+    return out
+
+
+__all__ = ["execute", "run", "status", "select", "manifests", "clean_stale_temporaries", "StageStatus"]

@@ -1,0 +1,156 @@
+"""The pipeline file (TOML): inputs, stage parameters, geofences.
+
+Example (``pipelines/paper.toml``)::
+
+    name = "paper"
+    description = "the seed paper's model-and-validate workflow"
+
+    [inputs]
+    logs = [{ path = "../data/flight-01.mcap" }, { path = "../data/flight-*.bag", frame = "enu" }]
+
+    [ingest]        # options of `sysid ingest` (rate, time_source, velocity, ...)
+    [identify]      # order, structure, weight, holdout, dc_gain_identity
+    [validate]      # on_training
+    [bundle]        # kappa, eta, zeta, delta
+
+    [[geofence]]    # one synthesize -> bundle -> scenario chain per geofence
+    name = "paper-1"
+    file = "geofences/paper-1.toml"
+    objective = "trace"
+    scenario = "paper-1"
+
+Paths are relative to the pipeline file.  Unknown keys are errors.
+"""
+
+from __future__ import annotations
+
+import glob
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import PipelineError
+
+LOG_KEYS = {"path", "format", "pose_topic", "ref_topic", "frame", "rigid_body", "time_source", "columns"}
+STAGE_KEYS = {
+    "ingest": {"rate", "time_source", "velocity"},
+    "identify": {"order", "structure", "weight", "holdout", "dc_gain_identity", "horizon"},
+    "validate": {"on_training"},
+    "bundle": {"kappa", "eta", "zeta", "delta"},
+    "scenarios": {"seed"},
+}
+GEOFENCE_KEYS = {"name", "file", "objective", "scenario"}
+TOP_KEYS = {"name", "description", "inputs", "geofence"} | set(STAGE_KEYS)
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+@dataclass(frozen=True)
+class LogInput:
+    """One flight log and how to read it."""
+
+    path: Path
+    options: dict = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        """Task-safe name of the log (its file name without the suffix)."""
+        stem = self.path.name
+        for suffix in (".reference.csv", ".mcap", ".bag", ".csv"):
+            if stem.endswith(suffix):
+                return stem[: -len(suffix)]
+        return stem
+
+
+@dataclass(frozen=True)
+class GeofenceChain:
+    """A geofence and what to do with it: synthesise, bundle, fly a scenario."""
+
+    name: str
+    file: Path
+    objective: str = "trace"
+    scenario: str | None = None
+
+
+@dataclass(frozen=True)
+class PipelineSpec:
+    """A parsed, validated pipeline file."""
+
+    path: Path
+    name: str
+    description: str
+    logs: tuple[LogInput, ...]
+    params: dict  # stage name -> dict of parameters
+    geofences: tuple[GeofenceChain, ...]
+
+
+def load_pipeline(path: str | Path) -> PipelineSpec:
+    """Read and validate a pipeline file; raises PipelineError naming the file and key."""
+    path = Path(path)
+    src = str(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise PipelineError(src, "no such pipeline file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise PipelineError(src, f"cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise PipelineError(src, f"not valid TOML: {exc}") from None
+    _no_unknown(doc, TOP_KEYS, "top level", src)
+    name = doc.get("name", path.stem)
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise PipelineError(src, f"name must be a simple identifier, got {name!r}")
+    base = path.parent
+    inputs = doc.get("inputs", {})
+    _no_unknown(inputs, {"logs"}, "[inputs]", src)
+    logs = _logs(inputs.get("logs", []), base, src)
+    params = {}
+    for stage, keys in STAGE_KEYS.items():
+        table = doc.get(stage, {})
+        if not isinstance(table, dict):
+            raise PipelineError(src, f"[{stage}] must be a table")
+        _no_unknown(table, keys, f"[{stage}]", src)
+        params[stage] = dict(table)
+    geofences = []
+    for i, g in enumerate(doc.get("geofence", [])):
+        _no_unknown(g, GEOFENCE_KEYS, f"[[geofence]] #{i + 1}", src)
+        if "name" not in g or "file" not in g:
+            raise PipelineError(src, f"[[geofence]] #{i + 1} needs `name` and `file`")
+        if not _NAME.match(str(g["name"])):
+            raise PipelineError(src, f"[[geofence]] name {g['name']!r} is not a simple identifier")
+        gfile = (base / g["file"]).resolve()
+        if not gfile.is_file():
+            raise PipelineError(src, f"geofence {g['name']!r}: no such file {gfile}")
+        geofences.append(GeofenceChain(str(g["name"]), gfile, g.get("objective", "trace"), g.get("scenario")))
+    if len({g.name for g in geofences}) != len(geofences):
+        raise PipelineError(src, "[[geofence]] names must be unique")
+    return PipelineSpec(path.resolve(), name, str(doc.get("description", "")), logs, params, tuple(geofences))
+
+
+def _logs(entries, base: Path, src: str) -> tuple[LogInput, ...]:
+    if not isinstance(entries, list) or not entries:
+        raise PipelineError(src, "[inputs] logs must be a non-empty list of {path = ...} tables")
+    out: list[LogInput] = []
+    for i, entry in enumerate(entries):
+        if isinstance(entry, str):
+            entry = {"path": entry}
+        if not isinstance(entry, dict) or "path" not in entry:
+            raise PipelineError(src, f"[inputs] logs #{i + 1} must be a table with a `path`")
+        _no_unknown(entry, LOG_KEYS, f"[inputs] logs #{i + 1}", src)
+        pattern = str(base / entry["path"])
+        matches = sorted(glob.glob(pattern)) if glob.has_magic(pattern) else [pattern]
+        if not matches or not Path(matches[0]).exists():
+            raise PipelineError(src, f"[inputs] logs #{i + 1}: no log matches {entry['path']!r}")
+        options = {k: v for k, v in entry.items() if k != "path"}
+        out.extend(LogInput(Path(m).resolve(), options) for m in matches)
+    names = [log.name for log in out]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise PipelineError(src, f"[inputs] two logs share the name(s) {dup}; rename one")
+    return tuple(out)
+
+
+def _no_unknown(table: dict, allowed: set, where: str, src: str) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise PipelineError(src, f"{where}: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
