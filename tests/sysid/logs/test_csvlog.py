@@ -167,3 +167,20 @@ def test_topic_flags_rejected(flight, tmp_path):
         csvlog.read(path, pose_topic="/mocap")
     with pytest.raises(TypeError):
         csvlog.read(path, colums={"t": "t"})
+
+
+def test_simulated_flight_round_trip_and_seeds(tmp_path):
+    from sysid.sim.scenarios import simulate_scenario
+
+    flights = [simulate_scenario("random-steps", seed=s, duration=4.0, dropout_probability=0.05) for s in (3, 3, 4)]
+    paths = [tmp_path / f"{i}.csv" for i in range(3)]
+    for f, p in zip(flights, paths):
+        csvlog.write(f, p)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    assert paths[0].read_bytes() != paths[2].read_bytes()
+    flight = flights[0]
+    assert np.isnan(flight.position[:, 0]).any()
+    table = pd.read_csv(paths[0])
+    np.testing.assert_array_equal(table[["px", "py", "pz"]].to_numpy(), flight.position)
+    log = csvlog.read(paths[0])
+    np.testing.assert_array_equal(log.pose.position, flight.position)

@@ -187,3 +187,22 @@ def test_deterministic(flight, tmp_path):
     motive.write(flight, tmp_path / "a.csv", wand=True)
     motive.write(flight, tmp_path / "b.csv", wand=True)
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+
+
+def test_simulated_flight_round_trip_and_seeds(tmp_path):
+    from sysid.sim.scenarios import simulate_scenario
+
+    flights = [simulate_scenario("random-steps", seed=s, duration=4.0, dropout_probability=0.05) for s in (3, 3, 4)]
+    paths = [tmp_path / f"{i}.csv" for i in range(3)]
+    for f, p in zip(flights, paths):
+        motive.write(f, p)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    assert paths[0].read_bytes() != paths[2].read_bytes()
+    flight = flights[0]
+    assert np.isnan(flight.position[:, 0]).any()
+    table = pd.read_csv(paths[0], skiprows=6)
+    src = table.iloc[:, 6:9].to_numpy(dtype=float)
+    np.testing.assert_allclose(position_to_paper("motive-yup", src), flight.position, atol=5e-7, rtol=0)
+    log = motive.read(paths[0])
+    np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position), flight.position, atol=5e-7, rtol=0)
+    np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns)

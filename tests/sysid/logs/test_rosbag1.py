@@ -177,3 +177,23 @@ def test_not_written_on_failure(flight, tmp_path):
     with pytest.raises(InputError, match="pose_type"):
         rosbag1.write(flight, path, pose_type="RigidBodies")  # not a ROS 1 type
     assert list(tmp_path.iterdir()) == []
+
+
+def test_simulated_flight_round_trip_and_seeds(tmp_path):
+    from sysid.sim.scenarios import simulate_scenario
+
+    flights = [simulate_scenario("random-steps", seed=s, duration=4.0, dropout_probability=0.05) for s in (3, 3, 4)]
+    paths = [tmp_path / f"{i}.bag" for i in range(3)]
+    for f, p in zip(flights, paths):
+        rosbag1.write(f, p)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    assert paths[0].read_bytes() != paths[2].read_bytes()
+    flight = flights[0]
+    ok = _tracked(flight)
+    assert not ok.all()
+    decoded = _decode_independently(paths[0], "/mocap/drone/pose")
+    pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in decoded])
+    np.testing.assert_array_equal(position_to_paper("enu", pos), flight.position[ok])
+    log = rosbag1.read(paths[0])
+    np.testing.assert_array_equal(position_to_paper("enu", log.pose.position), flight.position[ok])
+    np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns)

@@ -210,3 +210,25 @@ def test_overwrite_is_atomic(flight, tmp_path):
         rosbag2.write(flight, path, storage="mcap", type_definitions=False)
     assert rosbag2.read(path).sha256 == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["flight"]
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_simulated_flight_round_trip_and_seeds(tmp_path, storage):
+    from sysid.sim.scenarios import simulate_scenario
+
+    flights = [simulate_scenario("random-steps", seed=s, duration=4.0, dropout_probability=0.05) for s in (3, 3, 4)]
+    paths = [tmp_path / str(i) / "flight" for i in range(3)]
+    for f, p in zip(flights, paths):
+        rosbag2.write(f, p, storage=storage)
+    content = [[(q.name, q.read_bytes()) for q in sorted(p.iterdir())] for p in paths]
+    assert content[0] == content[1]
+    assert content[0] != content[2]
+    flight = flights[0]
+    ok = _tracked(flight)
+    assert not ok.all()
+    decoded = _decode_independently(paths[0], "/mocap/drone/pose")
+    pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in decoded])
+    np.testing.assert_array_equal(position_to_paper("enu", pos), flight.position[ok])
+    log = rosbag2.read(paths[0])
+    np.testing.assert_array_equal(position_to_paper("enu", log.pose.position), flight.position[ok])
+    np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns)
