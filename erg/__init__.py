@@ -1,1 +1,3 @@
 """Flight-side Explicit Reference Governor runtime (depends on numpy only)."""
+
+from .governor import Governor

@@ -1,0 +1,259 @@
+"""The Explicit Reference Governor runtime: ``v_dot = Delta(x, v) rho(p_des, v)``.
+
+Dynamic safety margin (eq. 7, clamped):
+``Delta = kappa * max(min_i (Gamma_i(v) - V_i(x, v)), 0)`` (see :mod:`erg.margins`);
+navigation field ``rho`` (eqs. 13-17, corrected; see :mod:`erg.navigation`).
+
+Safety guarantee of the discrete update
+---------------------------------------
+Each :meth:`Governor.step` proposes the Euler step ``v + h rho`` with
+``h = dt * Delta`` (capped so the attraction never overshoots ``p_des``), checks
+``Gamma_i(v_new) - V_i(x, v_new) >= 0`` for every constraint ``i`` at the current
+state, and halves ``h`` until it holds (at most ``max_bisections`` times); if no
+trial passes it keeps ``v``.  Hence, for ANY ``dt``:
+
+    if min_i(Gamma_i(v) - V_i(x, v)) >= 0 before the step, the same holds for the
+    returned ``v`` and the same ``x``.
+
+On the linear model with ``v`` held between steps, ``V_i(x(t), v)`` is
+non-increasing (``A^T P_i + P_i A <= 0``), so the state stays in the level set
+``{V_i <= Gamma_i(v)}``, which lies inside constraint ``i``; by induction no
+constraint is ever violated.  With a real plant the guarantee holds up to model
+and estimation error; a step whose margin is already negative freezes ``v``.
+
+Robustness: a non-finite or ill-shaped ``x`` or ``p_des``, or ``dt`` not finite
+and positive, holds the last ``v`` (status ``"invalid-input"``); a margin below
+zero (state outside a certified set, e.g. an initial state violating a
+constraint) freezes ``v`` with ``Delta = 0`` (status ``"violation"``).  Nothing
+raises inside :meth:`step` unless ``raise_on_error=True``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .margins import Margins
+from .navigation import NavigationField
+
+STATUSES = ("ok", "violation", "invalid-input", "uninitialised")
+
+
+class GovernorError(RuntimeError):
+    """Raised by :meth:`Governor.step` (only with ``raise_on_error=True``) on bad input or a violation."""
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    """What the last :meth:`Governor.step` saw and did (read-only).
+
+    Attributes
+    ----------
+    status : str, one of ``"ok"``, ``"violation"``, ``"invalid-input"``, ``"uninitialised"``
+    reason : str, human-readable explanation ("" when ``ok``)
+    v : ndarray (3,), the returned reference [m]
+    delta : float, dynamic safety margin used for the step (>= 0)
+    step_fraction : float, accepted fraction of the proposed Euler step (1 = full, 0 = held)
+    names : tuple of str, constraint names (walls, then cylinders)
+    gamma : ndarray (m,), Gamma_i at the returned v
+    V : ndarray (m,), V_i(x, v) at the returned v
+    margin : ndarray (m,), ``gamma - V``
+    distance : ndarray (m,), signed distance of the measured position to each constraint [m]
+    active : str or None, the constraint of smallest margin
+    rho, attraction, repulsion, circulation : ndarray (3,), the navigation field and its parts
+    """
+
+    status: str
+    reason: str
+    v: np.ndarray
+    delta: float
+    step_fraction: float
+    names: tuple
+    gamma: np.ndarray
+    V: np.ndarray
+    margin: np.ndarray
+    distance: np.ndarray
+    active: str | None
+    rho: np.ndarray
+    attraction: np.ndarray
+    repulsion: np.ndarray
+    circulation: np.ndarray
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+class Governor:
+    """Explicit Reference Governor for the geofence of a bundle.
+
+    Parameters
+    ----------
+    bundle : erg.bundle.Bundle
+    raise_on_error : bool, raise :class:`GovernorError` from :meth:`step` on bad
+        input or a violation instead of holding ``v``
+    circulation : float, gain of the tangential term around cylinders (0 = off)
+    max_bisections : int, halvings of a step that fails the safety check before ``v`` is held
+
+    Examples
+    --------
+    >>> gov = Governor(bundle)                      # doctest: +SKIP
+    >>> v = gov.step(np.r_[p, p_dot], p_des, 1/120)  # doctest: +SKIP
+    """
+
+    def __init__(self, bundle, *, raise_on_error: bool = False, circulation: float = 0.0,
+                 max_bisections: int = 12):
+        self.bundle = bundle
+        self.raise_on_error = bool(raise_on_error)
+        self.max_bisections = int(max_bisections)
+        self.kappa = float(bundle.kappa)
+        self.eta = float(bundle.eta)
+        self.margins = Margins.from_bundle(bundle)
+        self.field = NavigationField.from_bundle(bundle, circulation=circulation)
+        self.S = np.asarray(bundle.S, dtype=float)
+        self.offset = np.asarray(bundle.offset, dtype=float).reshape(6)
+        self._identity_map = (self.S.shape == (6, 6) and np.array_equal(self.S, np.eye(6))
+                              and not self.offset.any())
+        G = self.margins.G
+        self._G_inv = np.linalg.inv(G) if abs(np.linalg.det(G)) > 1e-9 else None
+        self._v = None
+        self._gamma_v = None
+        nan_m = np.full(self.margins.n_constraints, np.nan)
+        self._last = ("uninitialised", "no step yet", np.full(3, np.nan), 0.0, 0.0,
+                      nan_m, nan_m, nan_m, None, *(np.zeros(3) for _ in range(4)))
+        self._diag = None
+
+    @property
+    def v(self) -> np.ndarray | None:
+        """The current applied reference (3,) [m], or None before the first step/reset."""
+        return None if self._v is None else self._v.copy()
+
+    @property
+    def diagnostics(self) -> Diagnostics:
+        """Diagnostics of the last :meth:`step` (built on first access)."""
+        if self._diag is None:
+            (status, reason, v, delta, fraction, gamma, V, margin, x,
+             rho, rho_a, rep, circ) = self._last
+            mg = self.margins
+            m = mg.n_constraints
+            dist = mg.distance(x[:3]) if x is not None else np.full(m, np.nan)
+            active = mg.names[int(np.argmin(margin))] if m and np.isfinite(margin).all() else None
+            self._diag = Diagnostics(
+                status, reason, _frozen(v), float(delta), float(fraction), mg.names,
+                _frozen(gamma), _frozen(V), _frozen(margin), _frozen(dist), active,
+                _frozen(rho), _frozen(rho_a), _frozen(rep), _frozen(circ),
+            )
+        return self._diag
+
+    def reset(self, v0=None) -> None:
+        """Set the applied reference to ``v0`` (3,) [m]; None = start from the next measured state.
+
+        With ``v0=None`` the first :meth:`step` takes the reference whose
+        equilibrium position is the measured position (``p_bar(v0) = p``).
+        """
+        if v0 is None:
+            self._v = None
+        else:
+            v0 = np.array(v0, dtype=float).reshape(3)
+            if not np.all(np.isfinite(v0)):
+                raise ValueError(f"Governor.reset: v0 must be 3 finite numbers [m], got {v0!r}")
+            self._v = v0
+        self._gamma_v = None
+
+    def step(self, x, p_des, dt) -> np.ndarray:
+        """Advance the applied reference by one control period.
+
+        Parameters
+        ----------
+        x : array (6,), measured state ``[p (m); p_dot (m/s)]``
+        p_des : array (3,), requested position [m]
+        dt : float, time since the previous step [s], > 0
+
+        Returns
+        -------
+        v : ndarray (3,), the applied reference [m] (a new array)
+        """
+        try:
+            x = np.array(x, dtype=float).reshape(6)
+            p_des = np.array(p_des, dtype=float).reshape(3)
+            dt = float(dt)
+            bad = ""
+        except (TypeError, ValueError) as exc:
+            bad = f"ill-shaped input: {exc}"
+        if not bad and not (math.isfinite(dt) and dt > 0.0 and math.isfinite(x.sum() + p_des.sum())):
+            if not math.isfinite(dt) or dt <= 0.0:
+                bad = f"dt must be finite and > 0, got {dt!r}"
+            elif not np.isfinite(x).all():
+                bad = "measured state x is not finite"
+            else:
+                bad = "requested position p_des is not finite"
+        if bad:
+            return self._hold("invalid-input", bad)
+
+        mg = self.margins
+        xr = (x if self._identity_map else self.S @ (x - self.offset)) - mg.e0
+        v = self._v
+        if v is None:
+            p = x[:3]
+            v = self._G_inv @ (p - mg.g0) if self._G_inv is not None else p.copy()
+            self._gamma_v = None
+        gamma = self._gamma_v if self._gamma_v is not None else mg.gamma(v)
+        V = mg.lyapunov_centered(xr, v)
+        margin = gamma - V
+        m = mg.n_constraints
+        g = float(margin.min()) if m else math.inf
+
+        rho, rho_a, rep, circ = self.field.components(v, p_des)
+        status, reason = "ok", ""
+        fraction = 0.0
+        delta = 0.0
+        if g < 0.0:
+            status = "violation"
+            k = int(margin.argmin())
+            dist = mg.distance(x[:3])
+            outside = [mg.names[i] for i in np.flatnonzero(dist < 0.0)]
+            reason = (f"state outside the certified set of '{mg.names[k]}' "
+                      f"(Gamma - V = {margin[k]:.3g}); v frozen")
+            if outside:
+                reason += f"; measured position violates {', '.join(outside)}"
+        else:
+            delta = self.kappa * g
+            diff = p_des - v
+            cap = max(float(np.sqrt(diff @ diff)), self.eta)
+            h = min(dt * delta, cap)
+            if h > 0.0:
+                frac = 1.0
+                for _ in range(self.max_bisections + 1):
+                    cand = v + (h * frac) * rho
+                    gamma_c = mg.gamma(cand)
+                    V_c = mg.lyapunov_centered(xr, cand)
+                    margin_c = gamma_c - V_c
+                    if not m or margin_c.min() >= 0.0:
+                        v, gamma, V, margin, fraction = cand, gamma_c, V_c, margin_c, frac
+                        break
+                    frac *= 0.5
+        self._v = v
+        self._gamma_v = gamma
+        self._last = (status, reason, v, delta, fraction, gamma, V, margin, x, rho, rho_a, rep, circ)
+        self._diag = None
+        if status != "ok" and self.raise_on_error:
+            raise GovernorError(reason)
+        return v.copy()
+
+    def _hold(self, status: str, reason: str) -> np.ndarray:
+        """Keep the last v; report why (the margins shown are those of the last valid step)."""
+        if self._v is None:
+            status, reason = "uninitialised", reason + "; no safe reference yet (call reset(v0))"
+            v = np.full(3, np.nan)
+        else:
+            v = self._v.copy()
+        last = self._last
+        self._last = (status, reason, v, 0.0, 0.0) + last[5:]
+        self._diag = None
+        if self.raise_on_error:
+            raise GovernorError(reason)
+        return v.copy()

@@ -1,0 +1,216 @@
+"""Threshold values Gamma and Lyapunov values V of every geofence constraint.
+
+For a reference ``v`` [m] the model's equilibrium is ``x_bar(v) = E v + e0``
+(model state) and its position ``p_bar(v) = C x_bar(v) + offset[:3]`` [m].  Each
+constraint ``i`` carries a Lyapunov matrix ``P_i`` (n, n) of the model, and
+
+    V_i(x, v) = (x_model - x_bar(v))^T P_i (x_model - x_bar(v)),
+    x_model   = S (x - offset),           x = [p; p_dot] measured.
+
+``Gamma_i(v)`` is the largest level such that ``{V_i <= Gamma_i}`` lies inside
+constraint ``i`` (with ``C @ S = [I3 0]``, the position of a model state is
+``C x_model + offset[:3]``):
+
+- wall ``c . p + d >= 0`` (eq. 9, normal normalised): with ``c_hat = c / ||c||``,
+  ``d_hat = d / ||c||``, ``c_x = C^T c_hat``, ``s = c_hat . p_bar + d_hat``,
+  ``Gamma = max(s, 0)^2 / (c_x^T P^-1 c_x)``; an inadmissible equilibrium
+  (``s < 0``) gets ``Gamma = 0``.
+- vertical cylinder (centre ``o`` (2,), radius ``r``), admissible outside: the
+  tangent half-space through the boundary point closest to ``p_bar`` in the
+  horizontal plane, ``p_tilde = o + r n``, ``n = (p_bar_xy - o) / ||p_bar_xy - o||``
+  (outward unit normal), ``n_x = C^T [n; 0]``:
+  ``Gamma = max(n . (p_bar - p_tilde), 0)^2 / (n_x^T P^-1 n_x)``, where
+  ``n . (p_bar - p_tilde) = ||p_bar_xy - o|| - r``.  The half-space excludes the
+  (convex) cylinder, so the level set avoids it.  (The seed paper's eqs. 11-12,
+  as its code uses them, take the far-side point and overestimate Gamma.)
+
+:class:`Margins` precomputes every per-constraint quantity at construction so
+that one evaluation is a handful of small numpy operations, without a Python loop
+over constraints.  The scalar functions :func:`wall_gamma`, :func:`cylinder_gamma`
+and :func:`lyapunov_value` state the same equations one constraint at a time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_TINY = 1e-300
+
+
+def wall_gamma(p_bar, c, d, P, C) -> float:
+    """Gamma of one wall ``c . p + d >= 0`` at equilibrium position ``p_bar`` (eq. 9, corrected).
+
+    Parameters
+    ----------
+    p_bar : array (3,), equilibrium position [m]
+    c : array (3,), wall normal (any length, pointing into the admissible side)
+    d : float, wall offset [m * ||c||]
+    P : array (n, n), Lyapunov matrix of the constraint
+    C : array (3, n), position output of the model state
+
+    Returns
+    -------
+    float, threshold level (0 when ``p_bar`` is not admissible)
+    """
+    c = np.asarray(c, dtype=float)
+    norm = np.linalg.norm(c)
+    c_hat, d_hat = c / norm, float(d) / norm
+    s = float(c_hat @ np.asarray(p_bar, dtype=float) + d_hat)
+    c_x = np.asarray(C, dtype=float).T @ c_hat
+    return max(s, 0.0) ** 2 / float(c_x @ np.linalg.solve(P, c_x))
+
+
+def cylinder_gamma(p_bar, center, radius, P, C) -> float:
+    """Gamma of one vertical cylinder (admissible outside) at equilibrium position ``p_bar``.
+
+    Parameters
+    ----------
+    p_bar : array (3,), equilibrium position [m]
+    center : array (2,), horizontal centre [m]
+    radius : float, [m]
+    P : array (n, n), Lyapunov matrix of the constraint
+    C : array (3, n), position output of the model state
+
+    Returns
+    -------
+    float, threshold level (0 when ``p_bar`` is inside the cylinder)
+    """
+    w = np.asarray(p_bar, dtype=float)[:2] - np.asarray(center, dtype=float)
+    dist = float(np.hypot(w[0], w[1]))
+    if dist <= radius:
+        return 0.0
+    n = np.array([w[0] / dist, w[1] / dist, 0.0])
+    n_x = np.asarray(C, dtype=float).T @ n
+    return (dist - float(radius)) ** 2 / float(n_x @ np.linalg.solve(P, n_x))
+
+
+def lyapunov_value(x_model, x_bar, P) -> float:
+    """``V = (x_model - x_bar)^T P (x_model - x_bar)`` (eq. 8)."""
+    e = np.asarray(x_model, dtype=float) - np.asarray(x_bar, dtype=float)
+    return float(e @ np.asarray(P, dtype=float) @ e)
+
+
+class Margins:
+    """Vectorised Gamma_i(v), V_i(x, v) and physical distances for a whole geofence.
+
+    Constraint order: walls first, then cylinders (the bundle's certificate order).
+
+    Parameters
+    ----------
+    C : array (3, n), position output of the model state
+    E : array (n, 3), e0 : array (n,), equilibrium map ``x_bar(v) = E v + e0``
+    offset : array (6,), measurement offset (``p = C x_model + offset[:3]``)
+    walls : sequence of (c (3,), d) pairs, admissible ``c . p + d >= 0``
+    cylinders : sequence of (center (2,), radius) pairs, admissible outside
+    P : sequence of arrays (n, n), one Lyapunov matrix per constraint, walls first
+    names : sequence of str, one per constraint
+
+    Attributes
+    ----------
+    n_constraints, n_walls, n_cylinders : int
+    names : tuple of str
+    """
+
+    def __init__(self, C, E, e0, offset, walls, cylinders, P, names=None):
+        C = np.asarray(C, dtype=float)
+        E = np.asarray(E, dtype=float)
+        e0 = np.asarray(e0, dtype=float).reshape(-1)
+        offset = np.asarray(offset, dtype=float).reshape(6)
+        n = C.shape[1]
+        walls, cylinders = list(walls), list(cylinders)
+        self.n_walls, self.n_cylinders = len(walls), len(cylinders)
+        m = self.n_walls + self.n_cylinders
+        self.n_constraints = m
+        P = np.array([np.asarray(p, dtype=float) for p in P]).reshape(m, n, n)
+        if names is None:
+            names = [f"wall{i}" for i in range(self.n_walls)] + [f"cylinder{i}" for i in range(self.n_cylinders)]
+        self.names = tuple(str(s) for s in names)
+        if len(self.names) != m:
+            raise ValueError(f"Margins: {len(self.names)} names for {m} constraints")
+
+        G = C @ E  # (3, 3): position of the equilibrium per unit reference
+        g0 = C @ e0 + offset[:3]
+        cpc = np.array([C @ np.linalg.inv(p) @ C.T for p in P]).reshape(m, 3, 3)
+
+        c = np.array([np.asarray(w[0], dtype=float).reshape(3) for w in walls]).reshape(-1, 3)
+        d = np.array([float(w[1]) for w in walls])
+        norms = np.linalg.norm(c, axis=1)
+        if np.any(norms <= 0):
+            raise ValueError("Margins: a wall normal c is zero")
+        c_hat = c / norms[:, None]
+        d_hat = d / norms
+        centers = np.array([np.asarray(cy[0], dtype=float).reshape(2) for cy in cylinders]).reshape(-1, 2)
+        radii = np.array([float(cy[1]) for cy in cylinders])
+
+        mw, mc = self.n_walls, self.n_cylinders
+        self.c_hat, self.d_hat = c_hat, d_hat
+        self.centers, self.radii = centers, radii
+        self.G, self.g0 = G, g0
+        self.E, self.e0 = E, e0
+        self.P = P
+        self._Pf = P.reshape(m, n * n).copy()
+        # walls: s = c_hat . p_bar + d_hat, denominator c_hat^T (C P^-1 C^T) c_hat
+        self.inv_q_wall = 1.0 / np.einsum("ki,kij,kj->k", c_hat, cpc[:mw], c_hat)
+        # cylinders: horizontal block M of C P^-1 C^T; n^T M n = w^T M w / ||w||^2
+        Mc = cpc[mw:, :2, :2]
+        self.m00, self.m11 = Mc[:, 0, 0].copy(), Mc[:, 1, 1].copy()
+        self.m01x2 = 2.0 * Mc[:, 0, 1]
+        # One affine map v -> [s (mw); w_x (mc); w_y (mc)]
+        H = np.vstack([c_hat @ G, np.repeat(G[:1], mc, axis=0), np.repeat(G[1:2], mc, axis=0)])
+        h0 = np.concatenate([c_hat @ g0 + d_hat, g0[0] - centers[:, 0], g0[1] - centers[:, 1]])
+        self._H, self._h0 = H, h0
+        self._Hp = np.vstack([c_hat, np.repeat(np.eye(3)[:1], mc, 0), np.repeat(np.eye(3)[1:2], mc, 0)])
+        self._hp = np.concatenate([d_hat, -centers[:, 0], -centers[:, 1]])
+
+    def equilibrium_position(self, v) -> np.ndarray:
+        """``p_bar(v) = C x_bar(v) + offset[:3]`` (3,) [m]."""
+        return self.G @ np.asarray(v, dtype=float) + self.g0
+
+    def gamma(self, v) -> np.ndarray:
+        """Thresholds ``Gamma_i(v)`` (m,) of every constraint for reference ``v`` (3,) [m]."""
+        mw, mc = self.n_walls, self.n_cylinders
+        z = self._H @ v + self._h0
+        s = np.maximum(z[:mw], 0.0)
+        wx, wy = z[mw : mw + mc], z[mw + mc :]
+        sx, sy = wx * wx, wy * wy
+        d2 = sx + sy
+        h = np.maximum(np.sqrt(d2) - self.radii, 0.0)
+        wmw = self.m00 * sx + self.m11 * sy + self.m01x2 * (wx * wy)
+        return np.concatenate((s * s * self.inv_q_wall, (h * h) * d2 / np.maximum(wmw, _TINY)))
+
+    def lyapunov(self, x_model, v) -> np.ndarray:
+        """``V_i(x, v)`` (m,) for model state ``x_model`` (n,) and reference ``v`` (3,)."""
+        e = x_model - self.e0 - self.E @ v
+        return self._Pf @ (e[:, None] * e).ravel()
+
+    def lyapunov_centered(self, x_rel, v) -> np.ndarray:
+        """``V_i`` (m,) from ``x_rel = x_model - e0`` (n,) (saves one subtraction per call)."""
+        e = x_rel - self.E @ v
+        return self._Pf @ (e[:, None] * e).ravel()
+
+    def distance(self, p) -> np.ndarray:
+        """Signed distance (m,) [m] of position ``p`` (3,) to each constraint (negative = violated)."""
+        mw, mc = self.n_walls, self.n_cylinders
+        z = self._Hp @ np.asarray(p, dtype=float) + self._hp
+        return np.concatenate([z[:mw], np.hypot(z[mw : mw + mc], z[mw + mc :]) - self.radii])
+
+    def distance_many(self, p) -> np.ndarray:
+        """Signed distances (k, m) [m] of positions ``p`` (k, 3)."""
+        mw, mc = self.n_walls, self.n_cylinders
+        z = np.asarray(p, dtype=float) @ self._Hp.T + self._hp
+        return np.concatenate([z[:, :mw], np.hypot(z[:, mw : mw + mc], z[:, mw + mc :]) - self.radii], axis=1)
+
+    @classmethod
+    def from_bundle(cls, bundle) -> "Margins":
+        """Build from an :class:`erg.bundle.Bundle` (certificates: walls first, then cylinders)."""
+        walls = [(w.c, w.d) for w in bundle.walls]
+        cyls = [(c.center, c.radius) for c in bundle.cylinders]
+        names = [w.name for w in bundle.walls] + [c.name for c in bundle.cylinders]
+        if len(bundle.certificates) != len(names):
+            raise ValueError(
+                f"bundle has {len(bundle.certificates)} certificates for {len(names)} constraints"
+            )
+        return cls(
+            bundle.C, bundle.E, bundle.e0, bundle.offset, walls, cyls,
+            [cert.P for cert in bundle.certificates], names,
+        )

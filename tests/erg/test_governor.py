@@ -1,0 +1,223 @@
+"""The governor: DSM and update equations, the safety invariant on the linear plant, robustness."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from erg import Governor
+from erg.bundle import Cylinder, Wall
+from erg.governor import GovernorError
+from erg.margins import wall_gamma
+from sysid.scenario import PAPER_CYLINDER, PAPER_WALL, certified_bundle
+
+DT = 1.0 / 120.0
+
+
+@pytest.fixture
+def bundle(paper_model):
+    return certified_bundle(*paper_model, walls=[PAPER_WALL], cylinders=[PAPER_CYLINDER])
+
+
+def equilibrium(bundle, v):
+    return bundle.E @ np.asarray(v, dtype=float)
+
+
+def discrete(bundle, dt):
+    n = bundle.A.shape[0]
+    M = scipy.linalg.expm(np.block([[bundle.A, bundle.B], [np.zeros((3, n + 3))]]) * dt)
+    return M[:n, :n], M[:n, n:]
+
+
+def fly_linear(bundle, gov, x, requests, dt, seconds, rng=None, noise=0.0):
+    """Closed loop on the linear model (ZOH of v); returns min margin, min distance per constraint, last x."""
+    Ad, Bd = discrete(bundle, dt)
+    min_margin, min_dist = math.inf, np.full(len(bundle.certificates), math.inf)
+    for p_des in requests:
+        for _ in range(int(round(seconds / dt))):
+            meas = x if rng is None else x + noise * rng.standard_normal(6)
+            v = gov.step(meas, p_des, dt)
+            d = gov.diagnostics
+            assert d.status == "ok", d.reason
+            min_margin = min(min_margin, float(d.margin.min()))
+            x = Ad @ x + Bd @ v
+            min_dist = np.minimum(min_dist, gov.margins.distance(x[:3]))
+    return min_margin, min_dist, x
+
+
+def test_dsm_and_euler_step_hand_computed(paper_model):
+    # One wall, x at the equilibrium of v: V = 0, Delta = kappa * Gamma(v) and the step is
+    # v + dt * Delta * rho, rho = attraction + repulsion (far from the wall: attraction only).
+    b = certified_bundle(*paper_model, walls=[PAPER_WALL])
+    gov = Governor(b)
+    v0 = np.array([0.0, 0.0, -1.2])
+    gov.reset(v0)
+    p_des = np.array([-0.3, 0.4, -1.2])  # ||p_des - v0|| = 0.5 > eta
+    v1 = gov.step(equilibrium(b, v0), p_des, DT)
+    p_bar = b.C @ equilibrium(b, v0)
+    gamma = wall_gamma(p_bar, [1, 1, 0], 1.0, b.certificates[0].P, b.C)
+    # wall distance of v0: 1/sqrt(2) = 0.707 > zeta: no repulsion; rho = (-0.6, 0.8, 0)
+    expect = v0 + DT * 2.0 * gamma * np.array([-0.6, 0.8, 0.0])
+    np.testing.assert_allclose(v1, expect, rtol=1e-12)
+    assert gov.diagnostics.delta == pytest.approx(2.0 * gamma, rel=1e-12)
+    assert gov.diagnostics.step_fraction == 1.0
+    assert gov.diagnostics.active == "wall"
+
+
+def test_safety_invariant_on_the_linear_plant(bundle, rng):
+    # Gamma_i(v) - V_i(x, v) >= 0 at every step, and the true position never leaves the geofence.
+    gov = Governor(bundle)
+    x = np.zeros(6)
+    x[:3] = bundle.C @ equilibrium(bundle, [0.0, 0.0, -0.9])
+    gov.reset([0.0, 0.0, -0.9])
+    requests = [np.array(r) for r in [(-1.0, 1.2, -0.9), (-1.0, -1.0, -1.2), (-0.6, 0.6, -1.0),
+                                      (0.3, -2.0, -1.0), (-2.0, 0.0, -0.5)]]
+    min_margin, min_dist, _ = fly_linear(bundle, gov, x, requests, DT, 8.0)
+    assert min_margin >= 0.0
+    assert min_dist.min() > 0.0
+
+
+@pytest.mark.parametrize("dt", [0.05, 0.5, 3.0])
+def test_safety_for_any_step_length(bundle, dt):
+    # Large periods: the step is shortened by bisection, never leaves the certified set.
+    gov = Governor(bundle)
+    gov.reset([0.0, 0.0, -1.0])
+    x = np.concatenate([bundle.C @ equilibrium(bundle, [0.0, 0.0, -1.0]), np.zeros(3)])
+    requests = [np.array([-1.0, -1.0, -1.2]), np.array([-1.0, 1.2, -0.9]), np.array([-0.6, 0.6, -1.0])]
+    min_margin, min_dist, _ = fly_linear(bundle, gov, x, requests, dt, 30.0)
+    assert min_margin >= 0.0
+    assert min_dist.min() > 0.0
+
+
+def test_scenario_1_on_the_linear_model(paper_model):
+    b = certified_bundle(*paper_model, walls=[PAPER_WALL])
+    gov = Governor(b)
+    v0 = np.array([0.0, 0.0, -1.2])
+    gov.reset(v0)
+    x = equilibrium(b, v0)
+    _, _, x = fly_linear(b, gov, x, [np.array([-0.5, 0.5, -1.2])], DT, 25.0)
+    np.testing.assert_allclose(gov.v, [-0.5, 0.5, -1.2], atol=1e-3)
+    _, min_dist, x = fly_linear(b, gov, x, [np.array([-1.0, -1.0, -1.2])], DT, 40.0)
+    # Rest point of the field: on the wall normal through p_des at distance delta = 0.4
+    # (see test_navigation): v* = (-0.21716, -0.21716, -1.2).
+    np.testing.assert_allclose(gov.v, [-0.21716, -0.21716, -1.2], atol=2e-3)
+    assert min_dist.min() > 0.3
+
+
+def test_noisy_measurements_keep_the_linear_plant_safe(bundle):
+    rng = np.random.default_rng(7)
+    gov = Governor(bundle)
+    gov.reset([0.0, 0.0, -0.9])
+    x = equilibrium(bundle, [0.0, 0.0, -0.9])
+    Ad, Bd = discrete(bundle, DT)
+    min_dist = math.inf
+    for p_des in [np.array([-1.0, 1.2, -0.9]), np.array([-1.0, -1.0, -0.9])]:
+        for _ in range(int(15 / DT)):
+            v = gov.step(x + 1e-3 * rng.standard_normal(6), p_des, DT)
+            x = Ad @ x + Bd @ v
+            min_dist = min(min_dist, gov.margins.distance(x[:3]).min())
+    assert min_dist > 0.0
+
+
+def test_non_finite_input_and_bad_dt_hold_the_last_v(bundle):
+    gov = Governor(bundle)
+    gov.reset([0.0, 0.0, -1.0])
+    x = equilibrium(bundle, [0.0, 0.0, -1.0])
+    p_des = np.array([-0.5, 0.5, -1.0])
+    v_ok = gov.step(x, p_des, DT)
+    bad_x = x.copy()
+    bad_x[3] = np.nan
+    cases = [
+        (bad_x, p_des, DT, "x is not finite"),
+        (x, np.array([np.inf, 0, 0]), DT, "p_des is not finite"),
+        (x, p_des, 0.0, "dt must be"),
+        (x, p_des, -DT, "dt must be"),
+        (x, p_des, float("nan"), "dt must be"),
+        (x[:4], p_des, DT, "ill-shaped"),
+    ]
+    for xx, pp, dt, msg in cases:
+        v = gov.step(xx, pp, dt)
+        np.testing.assert_array_equal(v, v_ok)
+        assert gov.diagnostics.status == "invalid-input"
+        assert msg in gov.diagnostics.reason
+    # Still works afterwards.
+    gov.step(x, p_des, DT)
+    assert gov.diagnostics.status == "ok"
+
+
+def test_raise_on_error(bundle):
+    gov = Governor(bundle, raise_on_error=True)
+    gov.reset([0.0, 0.0, -1.0])
+    with pytest.raises(GovernorError, match="dt must be"):
+        gov.step(np.zeros(6), np.zeros(3), 0.0)
+    with pytest.raises(GovernorError, match="certified set"):
+        gov.step(np.array([-1.0, -1.0, -1.0, 0, 0, 0]), np.zeros(3), DT)
+
+
+def test_initial_violation_freezes_v(bundle):
+    gov = Governor(bundle)
+    v0 = np.array([0.0, 0.0, -1.0])
+    gov.reset(v0)
+    x = np.array([-1.0, -1.0, -1.0, 0.0, 0.0, 0.0])  # beyond the wall px + py + 1 >= 0
+    for _ in range(10):
+        v = gov.step(x, np.array([0.5, 0.5, -1.0]), DT)
+        np.testing.assert_array_equal(v, v0)
+    d = gov.diagnostics
+    assert d.status == "violation" and d.delta == 0.0
+    assert "wall" in d.reason and "measured position violates wall" in d.reason
+    assert d.distance[0] == pytest.approx(-1 / math.sqrt(2))
+
+
+def test_uninitialised_start_from_measured_position(bundle):
+    gov = Governor(bundle)
+    assert gov.v is None and gov.diagnostics.status == "uninitialised"
+    v = gov.step(np.full(6, np.nan), np.zeros(3), DT)
+    assert np.isnan(v).all() and gov.diagnostics.status == "uninitialised"
+    p = np.array([0.2, -0.1, -1.0])
+    # The first v is the reference whose equilibrium position is p (appendix DC gain ~0.89 in x, y);
+    # requesting exactly that reference leaves it in place (zero attraction).
+    v_init = np.linalg.solve(bundle.C @ bundle.E, p)
+    assert abs(v_init[0]) > abs(p[0]) * 1.1
+    gov.step(np.concatenate([p, np.zeros(3)]), v_init, DT)
+    np.testing.assert_allclose(gov.v, v_init, atol=1e-12)
+    np.testing.assert_allclose(bundle.C @ equilibrium(bundle, gov.v), p, atol=1e-9)
+
+
+def test_reset_and_diagnostics_are_read_only(bundle):
+    gov = Governor(bundle)
+    gov.reset([0.1, 0.2, -1.0])
+    np.testing.assert_array_equal(gov.v, [0.1, 0.2, -1.0])
+    with pytest.raises(ValueError):
+        gov.reset([np.nan, 0, 0])
+    gov.step(equilibrium(bundle, [0.1, 0.2, -1.0]), np.array([0.0, 0.0, -1.0]), DT)
+    d = gov.diagnostics
+    assert d.names == ("wall", "pipe")
+    assert d.margin.shape == (2,) and np.all(d.margin == d.gamma - d.V)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        d.status = "x"
+    with pytest.raises(ValueError):
+        d.margin[0] = 1.0
+    # the returned v is a copy
+    v = gov.step(equilibrium(bundle, [0.1, 0.2, -1.0]), np.array([0.0, 0.0, -1.0]), DT)
+    v[0] = 99.0
+    assert gov.v[0] != 99.0
+
+
+def test_many_constraints(paper_model):
+    walls = [Wall(f"w{i}", np.array(c, float), 2.0) for i, c in
+             enumerate([(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, -1), (0, 0, 1)])]
+    rng = np.random.default_rng(3)
+    cyl = [Cylinder(f"c{i}", rng.uniform(-1.5, 1.5, 2), 0.05) for i in range(8)]
+    b = certified_bundle(*paper_model, walls=walls, cylinders=cyl)
+    gov = Governor(b, circulation=1.0)
+    gov.reset([0.0, 0.0, -1.0])
+    x = equilibrium(b, [0.0, 0.0, -1.0])
+    # start must be safe with respect to the random cylinders
+    assert gov.margins.distance(x[:3]).min() > 0
+    min_margin, min_dist, _ = fly_linear(b, gov, x, [np.array([3.0, 3.0, -1.0]), np.array([-3.0, 0.5, -1.0])],
+                                         DT, 10.0)
+    assert min_margin >= 0 and min_dist.min() > 0
