@@ -16,12 +16,12 @@ scale with a *cover* constraint ``P >= G^T G``:
 ``P > 0`` is imposed as ``P >= eps I``.
 
 An SDP solution satisfies its constraints only to the solver's tolerance
-(violations of ~1e-9 to 1e-6).  It is therefore *polished*:
-``P <- P + tau P_L`` with ``A^T P_L + P_L A = -I`` (``P_L > 0``) and the
-smallest ``tau >= 0`` that makes ``A^T P + P A <= 0`` and ``P >= G^T G`` hold
-in floating point (adding ``P_L`` lowers the first and raises the second).  A
-polish larger than ``MAX_POLISH`` relative to ``||P||`` means the solver did
-not converge and is an error.
+(violations of ~1e-9 to 1e-5).  It is therefore *polished* (:func:`polish`):
+``P <- P + tau P_L`` with ``A^T P_L + P_L A = -I`` and the smallest
+``tau >= 0`` giving ``A^T P + P A <= 0``, then ``P <- s P`` with the smallest
+``s >= 1`` giving ``P >= G^T G``.  A relative change above ``MAX_POLISH``
+means the solver did not converge: that solver's result is rejected (the next
+solver is tried, then :class:`InfeasibleSynthesis`).
 
 Objectives
 ----------
@@ -36,10 +36,10 @@ logdet
     directions (P -> 0 along z for a vertical wall); it is made well posed by
     the same bound ``P >= eps I`` (``Q <= I / eps``), which caps P from below
     exactly along those directions (P equals eps there).  Its default eps is
-    1e-4 rather than 1e-6: with ``Q <= 1e6 I`` Clarabel only reaches
-    "optimal_inaccurate" on the paper's cylinder, while the P blocks along
-    constrained directions agree to 1e-4 for eps in [1e-6, 1e-3] (measured on
-    the appendix model).
+    1e-3 rather than 1e-6: the eigenvalues of Q span ``[~0.1, 1/eps]`` and
+    with ``Q <= 1e6 I`` (or 1e4 I on random 6-state models) Clarabel stops at
+    "optimal_inaccurate", while on the appendix model the P blocks along
+    constrained directions agree to 1e-4 for eps in [1e-6, 1e-3].
 lyapunov
     The paper's choice for obstacles: ``P0`` solves ``A^T P0 + P0 A + I = 0``
     and ``P = s P0`` with the smallest ``s`` satisfying the cover constraint,
@@ -56,8 +56,8 @@ import numpy as np
 from .errors import InfeasibleSynthesis
 
 OBJECTIVES = ("trace", "logdet", "lyapunov")
-MAX_POLISH = 1e-4
-DEFAULT_EPS = {"trace": 1e-6, "logdet": 1e-4, "lyapunov": 1e-6}
+MAX_POLISH = 1e-3
+DEFAULT_EPS = {"trace": 1e-6, "logdet": 1e-3, "lyapunov": 1e-6}
 
 
 @dataclass(frozen=True)
@@ -140,11 +140,15 @@ def synthesize(A: np.ndarray, G: np.ndarray, options: SynthesisOptions = Synthes
     check_stable(A)
     if options.objective == "lyapunov":
         return polish(A, G, _lyapunov(A, G))
-    return polish(A, G, _sdp(A, G, options))
+    return _sdp(A, G, options)
 
 
 def polish(A: np.ndarray, G: np.ndarray, P: np.ndarray) -> np.ndarray:
     """Make a near-feasible P strictly feasible (see module docstring).
+
+    First ``P <- P + tau P_L`` with the smallest ``tau >= 0`` giving
+    ``A^T P + P A <= 0``; then ``P <- s P`` with ``s = max(1, lambda_max(G P^-1 G^T))``,
+    which gives ``P >= G^T G`` (Schur complement) and keeps the first property.
 
     Parameters
     ----------
@@ -152,31 +156,39 @@ def polish(A: np.ndarray, G: np.ndarray, P: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    P + tau P_L : ndarray (n, n), symmetric
+    ndarray (n, n), symmetric
 
     Raises
     ------
     InfeasibleSynthesis
-        The needed ``tau ||P_L||`` exceeds ``MAX_POLISH * ||P||``.
+        P is not positive definite, or the relative change exceeds ``MAX_POLISH``.
     """
     from scipy.linalg import eigvalsh, solve_continuous_lyapunov
 
     n = A.shape[0]
-    PL = solve_continuous_lyapunov(A.T, -np.eye(n))
-    PL = 0.5 * (PL + PL.T)
     P = 0.5 * (P + P.T)
-    scale = float(np.max(np.abs(eigvalsh(P))))
-    slack = 1e-12 * max(1.0, scale)
+    eig = eigvalsh(P)
+    if not eig[0] > 0:
+        raise InfeasibleSynthesis(f"solver result is not positive definite (min eig {eig[0]:.3g})")
+    scale = float(eig[-1])
     lyap = A.T @ P + P @ A
     excess = float(np.max(eigvalsh(0.5 * (lyap + lyap.T))))
-    short = -float(np.min(eigvalsh(P - G.T @ G)))
-    tau = max(0.0, excess + slack) + max(0.0, short + slack) / float(np.min(eigvalsh(PL)))
-    if tau * float(np.max(eigvalsh(PL))) > MAX_POLISH * max(scale, 1e-300):
+    change = 0.0
+    if excess > -1e-12 * scale:
+        PL = solve_continuous_lyapunov(A.T, -np.eye(n))
+        PL = 0.5 * (PL + PL.T)
+        tau = excess + 1e-12 * scale
+        P = P + tau * PL
+        change = tau * float(np.max(eigvalsh(PL))) / scale
+    M = G @ np.linalg.solve(P, G.T)
+    s = max(1.0, float(np.max(eigvalsh(0.5 * (M + M.T))))) * (1.0 + 1e-12)
+    change += s - 1.0
+    if change > MAX_POLISH:
         raise InfeasibleSynthesis(
             f"solver result too far from feasible (A^T P + P A max eig {excess:.3g}, "
-            f"cover shortfall {short:.3g}); the SDP did not converge"
+            f"cover scale {s:.6g}, relative change {change:.3g} > {MAX_POLISH}); the SDP did not converge"
         )
-    return P + tau * PL
+    return s * P
 
 
 def _lyapunov(A, G) -> np.ndarray:
@@ -203,7 +215,7 @@ def _sdp(A, G, options) -> np.ndarray:
         Q = X
         cons = [A @ Q + Q @ A.T << 0, G @ Q @ G.T << np.eye(k), Q << np.eye(n) / options.eps_value]
         problem = cp.Problem(cp.Maximize(cp.log_det(Q)), cons)
-    errors, inaccurate = [], None
+    errors = []
     for solver in dict.fromkeys([options.solver, "SCS"]):
         try:
             with warnings.catch_warnings():
@@ -212,15 +224,16 @@ def _sdp(A, G, options) -> np.ndarray:
         except cp.error.SolverError as exc:
             errors.append(f"{solver}: {exc}")
             continue
+        value = None
         if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and X.value is not None:
             value = _to_P(X.value, options.objective)
-            if problem.status == cp.OPTIMAL and value is not None:
-                return value
-            if inaccurate is None and value is not None:
-                inaccurate = value
-        errors.append(f"{solver}: status {problem.status}")
-    if inaccurate is not None:
-        return inaccurate  # the independent check decides (sysid.certificates)
+        if value is None:
+            errors.append(f"{solver}: status {problem.status}")
+            continue
+        try:  # an inaccurate solution is kept only if a small polish repairs it
+            return polish(A, G, value)
+        except InfeasibleSynthesis as exc:
+            errors.append(f"{solver} ({problem.status}): {exc}")
     raise InfeasibleSynthesis(f"{options.objective} synthesis failed ({'; '.join(errors)})")
 
 

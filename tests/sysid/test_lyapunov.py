@@ -47,7 +47,7 @@ def test_other_objectives_are_valid_and_differ(paper_model, objective):
 
 def test_logdet_is_bounded_along_unconstrained_directions(paper_model):
     A, _, C, _ = paper_model
-    for eps in (1e-4, 1e-3):
+    for eps in (1e-3, 1e-2):
         P = synthesize(A, wall_cover(C, NET), SynthesisOptions("logdet", eps=eps))
         assert np.min(np.linalg.eigvalsh(P)) == pytest.approx(eps, rel=1e-2)
 
@@ -85,7 +85,7 @@ def test_unstable_model_is_refused(paper_model):
 
 def test_polish_refuses_a_far_from_feasible_matrix(paper_model):
     A, _, C, _ = paper_model
-    with pytest.raises(InfeasibleSynthesis, match="did not converge"):
+    with pytest.raises(InfeasibleSynthesis, match="not positive definite"):
         polish(A, wall_cover(C, NET), np.zeros((6, 6)))
 
 
@@ -108,3 +108,21 @@ def test_polish_result_passes_check(seed, objective):
     checks = check_values(A, P, G)
     assert checks["lyapunov_max_eig"] <= 0.0
     assert checks["cover_min_eig"] >= 0.0
+
+
+def test_polish_refuses_a_large_repair(paper_model):
+    A, _, C, _ = paper_model
+    with pytest.raises(InfeasibleSynthesis, match="did not converge"):
+        polish(A, wall_cover(C, NET), 0.1 * np.eye(6))
+
+
+def test_polish_repairs_a_small_violation(paper_model):
+    A, _, C, _ = paper_model
+    G = wall_cover(C, NET)
+    P = synthesize(A, G, SynthesisOptions("trace"))
+    bad = P - 1e-7 * np.eye(6)  # violates the cover by ~1e-7
+    assert np.min(np.linalg.eigvalsh(bad - G.T @ G)) < 0
+    fixed = polish(A, G, bad)
+    checks = check_values(A, fixed, G)
+    assert checks["cover_min_eig"] >= 0 and checks["lyapunov_max_eig"] <= 0
+    assert np.max(np.abs(fixed - P)) < 1e-5
