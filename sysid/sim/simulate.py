@@ -120,6 +120,7 @@ def simulate(
     sample_t = nominal + draws.jitter_s
     grid_of = (np.arange(n) * substeps + np.rint(draws.jitter_s / h).astype(np.int64)).tolist()
     t_ns = EPOCH_NS + np.rint(sample_t * 1e9).astype(np.int64)
+    sample_s = sample_t.tolist()
 
     governed = governor is not None
     if governed:
@@ -153,7 +154,7 @@ def simulate(
                 next_switch += 1
         t_i = i * h
         while k < n and grid_of[k] == i:
-            dt = sample_t[k] - t_i
+            dt = sample_s[k] - t_i
             ref_s = v_active if dt >= 0 else last_ref
             s = step(state, ref_s, t_i, dt) if (dt != 0 or ideal) else state
             truth[k] = s
@@ -161,12 +162,12 @@ def simulate(
                 p_meas, q_meas = _mocap.measure(
                     truth[k : k + 1, :3], truth[k : k + 1, 6:], draws, slice(k, k + 1)
                 )
-                p_des = program.at(sample_t[k])
+                p_des = program.at(sample_s[k])
                 requested[k] = p_des
-                v = np.asarray(governor(float(sample_t[k]), p_meas[0], q_meas[0], p_des.copy()), dtype=float)
+                v = np.asarray(governor(sample_s[k], p_meas[0], q_meas[0], p_des.copy()), dtype=float)
                 if v.shape != (3,) or not np.all(np.isfinite(v)):
                     raise ValueError(
-                        f"governor returned {v!r} at t = {sample_t[k]:.4f} s; expected 3 finite numbers"
+                        f"governor returned {v!r} at t = {sample_s[k]:.4f} s; expected 3 finite numbers"
                     )
                 applied[k] = v
                 if dt <= 0:
