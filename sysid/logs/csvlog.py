@@ -197,10 +197,10 @@ def read(
     pos = np.column_stack([_numeric(path, table, mapping[c]) for c in POSITION])
     quat = np.column_stack([_numeric(path, table, mapping[c]) for c in QUATERNION])
     ref = np.column_stack([_numeric(path, table, mapping[c]) for c in REFERENCE])
-    missing = ~(np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1))
+    missing = np.any(np.isnan(pos), axis=1) | np.any(np.isnan(quat), axis=1)  # a blank cell; Inf is kept for ingest to flag
     pos[missing] = np.nan
     quat[missing] = np.nan
-    has_ref = np.all(np.isfinite(ref), axis=1)
+    has_ref = ~np.any(np.isnan(ref), axis=1)
     if not np.any(has_ref):
         raise LogFormatError(str(path), f"reference columns {', '.join(mapping[c] for c in REFERENCE)} are all blank")
     ref_t, ref_p = change_points(t_ns[has_ref], ref[has_ref])

@@ -380,7 +380,7 @@ def read(
         row = int(np.flatnonzero(~np.isfinite(times))[0]) + 1
         raise LogFormatError(str(path), f"blank Time (Seconds) in data row {row}")
     t_ns = header.epoch_ns + np.round(times * 1e9).astype(np.int64)
-    missing = ~np.all(np.isfinite(values), axis=1)
+    missing = np.any(np.isnan(values), axis=1)  # a blank cell; Inf is kept for ingest to flag
     values[missing] = np.nan
     quat = values[:, :4]
     pos = values[:, 4:] * header.scale

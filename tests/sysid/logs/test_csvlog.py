@@ -184,3 +184,14 @@ def test_simulated_flight_round_trip_and_seeds(tmp_path):
     np.testing.assert_array_equal(table[["px", "py", "pz"]].to_numpy(), flight.position)
     log = csvlog.read(paths[0])
     np.testing.assert_array_equal(log.pose.position, flight.position)
+
+
+def test_infinite_values_are_kept_for_ingest_to_flag(flight, tmp_path):
+    path = tmp_path / "flight.csv"
+    csvlog.write(flight, path)
+    table = pd.read_csv(path)
+    table.loc[20, "py"] = np.inf
+    table.to_csv(path, index=False)
+    log = csvlog.read(path)
+    assert log.pose.position[20, 1] == np.inf and np.isfinite(log.pose.quaternion[20]).all()
+    assert np.isnan(log.pose.position[100]).all()  # a blank (occluded) row stays missing

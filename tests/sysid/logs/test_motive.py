@@ -206,3 +206,26 @@ def test_simulated_flight_round_trip_and_seeds(tmp_path):
     log = motive.read(paths[0])
     np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position), flight.position, atol=5e-7, rtol=0)
     np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns)
+
+
+def test_extra_columns_as_motive_adds_them(flight, tmp_path):
+    """Mean Marker Error and rigid-body marker columns (Motive's optional extras) are skipped."""
+    path = tmp_path / "take.csv"
+    motive.write(flight, path)
+    rows = _rows(path)
+    extra = {
+        2: ["Rigid Body", "Rigid Body Marker", "Rigid Body Marker", "Rigid Body Marker"],
+        3: ["drone", "drone:Marker1", "drone:Marker1", "drone:Marker1"],
+        4: ["1", "2", "2", "2"],
+        5: ["Mean Marker Error", "Position", "Position", "Position"],
+        6: ["", "X", "Y", "Z"],
+    }
+    for i, cells in extra.items():
+        rows[i] = rows[i] + cells
+    for row in rows[7:]:
+        row += ["0.000100", "9.0", "9.0", "9.0"]
+    with open(path, "w", newline="") as fh:
+        csv.writer(fh, lineterminator="\n").writerows(rows)
+    log = motive.read(path)
+    np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position), flight.position, atol=5e-7)
+    assert [c.name for c in motive.list_channels(path)] == ["drone", "take.reference.csv"]
