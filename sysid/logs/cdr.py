@@ -94,6 +94,13 @@ def _align(offset: int, n: int) -> int:
     return (offset + n - 1) // n * n
 
 
+def distinct(a: np.ndarray) -> np.ndarray:
+    """Distinct values (rows, for 2-d ``a``) of ``a``; cheap when they are all equal."""
+    if a.shape[0] == 0 or np.all(a == a[:1]):
+        return a[:1]
+    return np.unique(a, axis=0)
+
+
 def _u32(rows: np.ndarray, at: int) -> np.ndarray:
     return np.ascontiguousarray(rows[:, at : at + 4]).view("<u4").ravel()
 
@@ -133,7 +140,7 @@ def decode(type_name: str, rows: np.ndarray) -> Decoded:
     for _ in range(layout.n_strings):
         slen = np.zeros(n, dtype=np.int64)
         # string length field position varies only across groups; read it per distinct position
-        for pos in np.unique(at[good]):
+        for pos in distinct(at[good]).tolist():
             sel = good & (at == pos)
             if pos + 4 > length:
                 good &= ~sel
@@ -145,7 +152,7 @@ def decode(type_name: str, rows: np.ndarray) -> Decoded:
     if not np.any(good):
         return Decoded(stamp, values, ok, ())
     key = np.stack(keys, axis=1)
-    for combo in np.unique(key[good], axis=0):
+    for combo in distinct(key[good]).tolist():
         sel = good & np.all(key == combo, axis=1)
         pos = _ENC + 8
         str_ends = []
@@ -174,8 +181,8 @@ def decode(type_name: str, rows: np.ndarray) -> Decoded:
         if idx.size:
             start = _ENC + 8 + 4
             names = block[terminated, start : start + int(combo[0]) - 1]
-            distinct = names[:1] if np.all(names == names[:1]) else np.unique(names, axis=0)
-            for name in distinct:
+            unique_names = distinct(names)
+            for name in unique_names:
                 frame_ids.append(bytes(name).decode("utf-8", "replace"))
     return Decoded(stamp, values, ok, tuple(dict.fromkeys(frame_ids)))
 

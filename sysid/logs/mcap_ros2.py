@@ -1,0 +1,784 @@
+"""MCAP logs with ROS 2 CDR messages (profile ``ros2``): writer and reader.
+
+Reading is built for large logs.  The file is streamed record by record (a
+truncated recording is read up to its last complete message, with a warning),
+each chunk is decompressed once, message records are located by a walk over
+the chunk, and the messages of the wanted topics are gathered into
+``(n, length)`` byte matrices.  The hot stamped types are then decoded in bulk
+by :mod:`sysid.logs.cdr`; anything else (``mocap4r2_msgs/msg/RigidBodies``,
+unusual layouts) goes through mcap-ros2-support's generic decoder.  JSON
+channels (:mod:`sysid.logs.mcap_json`) share the same scan.
+
+Written files are deterministic: no wall-clock time anywhere, a fixed library
+string, fixed chunking and compression.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__, frames
+from ..atomic import atomic_file
+from ..errors import LogFormatError
+from . import cdr, rosmsg
+from .registry import DEFAULT_FRAME
+from .types import ChannelInfo, PoseStream, RawLog, ReferenceStream
+
+FORMAT = "mcap"
+MAGIC = b"\x89MCAP0\r\n"
+LIBRARY = f"sysid-geofence/{__version__}"
+"""Library string written into the MCAP header (no version of the mcap package, no time)."""
+TRANSPORT_DELAY_NS = 2_000_000
+"""Log time minus header stamp of every written message [ns] (a fixed, deterministic delay)."""
+FRAME_ID = "world"
+BODY_NAME = "drone"
+SECOND_BODY = "wand"
+STATUS_TOPIC = "/status"
+METADATA_NAME = "sysid"
+CHUNK_SIZE = 1 << 20
+
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+_OP_METADATA, _OP_DATA_END = 0x0C, 0x0F
+_REC = struct.Struct("<BQ")
+_MSG_HEAD = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
+
+
+# ======================================================================== writing
+@dataclass(frozen=True)
+class _Outgoing:
+    """One topic to write: every message already serialized."""
+
+    topic: str
+    type_name: str
+    log_ns: np.ndarray
+    publish_ns: np.ndarray
+    data: list
+
+
+def _flight_streams(flight, frame: str):
+    """Pose (valid frames only) and reference of ``flight`` in ``frame``: (t, p, q), (t, r)."""
+    p = frames.position_from_paper(frame, flight.position)
+    q = frames.quaternion_from_paper(frame, flight.quaternion)
+    valid = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
+    t = np.asarray(flight.t_ns, dtype=np.int64)[valid]
+    ref_t = np.asarray(flight.ref_t_ns, dtype=np.int64)
+    ref = frames.position_from_paper(frame, flight.ref_position)
+    return (t, p[valid], q[valid]), (ref_t, ref)
+
+
+def _status_times(flight) -> np.ndarray:
+    t = np.concatenate([np.asarray(flight.t_ns, np.int64), np.asarray(flight.ref_t_ns, np.int64)])
+    if t.size == 0:
+        return t
+    return np.arange(t.min(), t.max() + 1, 1_000_000_000, dtype=np.int64)
+
+
+def _second_body(n: int, frame: str) -> tuple[np.ndarray, np.ndarray]:
+    """A static wand lying on the floor (the distractor body of RigidBodies messages)."""
+    p = frames.position_from_paper(frame, np.tile([0.5, -0.5, 0.0], (n, 1)))
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    return p, q
+
+
+def _cdr_pose(type_name: str, t: np.ndarray, p: np.ndarray, q: np.ndarray, frame: str) -> list:
+    """Serialized pose messages of ``type_name`` (list of bytes)."""
+    if type_name == rosmsg.RIGID_BODIES:
+        wp, wq = _second_body(t.size, frame)
+        out = []
+        for k in range(t.size):
+            w = cdr.CdrWriter().stamp(t[k]).string(FRAME_ID).uint32(k).uint32(2)
+            for name, pk, qk in ((BODY_NAME, p[k], q[k]), (SECOND_BODY, wp[k], wq[k])):
+                w.string(name).uint32(0).float64(*pk, *qk)
+            out.append(w.getvalue())
+        return out
+    if type_name == rosmsg.POINT_STAMPED:
+        values = p
+    elif type_name == rosmsg.ODOMETRY:
+        cov = np.diag([1e-6] * 3 + [1e-4] * 3).ravel()
+        values = np.hstack([p, q, np.tile(cov, (t.size, 1)), np.zeros((t.size, 6 + 36))])
+    else:
+        values = np.hstack([p, q])
+    rows = cdr.encode(type_name, t, values, frame_id=FRAME_ID, child_frame_id=BODY_NAME)
+    return [r.tobytes() for r in rows]
+
+
+def _cdr_status(t: np.ndarray) -> list:
+    return [cdr.CdrWriter().string(f"mode=position armed=true t={k}s").getvalue() for k in range(t.size)]
+
+
+def _check_types(pose_type: str, ref_type: str) -> tuple[str, str]:
+    pose_type, ref_type = rosmsg.normalize_type(pose_type), rosmsg.normalize_type(ref_type)
+    if pose_type not in rosmsg.POSE_TYPES:
+        raise ValueError(f"pose_type {pose_type!r} is not one of {', '.join(rosmsg.POSE_TYPES)}")
+    if ref_type not in rosmsg.REFERENCE_TYPES:
+        raise ValueError(f"ref_type {ref_type!r} is not one of {', '.join(rosmsg.REFERENCE_TYPES)}")
+    return pose_type, ref_type
+
+
+def outgoing(flight, frame: str, pose_topic: str, ref_topic: str, pose_type: str, ref_type: str, extra_topics: bool, encode):
+    """The topics of a written log, serialized by ``encode(type_name, t, p, q) -> list[bytes]``."""
+    pose_type, ref_type = _check_types(pose_type, ref_type)
+    frames.rotation(frame)
+    (t, p, q), (rt, r) = _flight_streams(flight, frame)
+    rq = np.tile([0.0, 0.0, 0.0, 1.0], (rt.size, 1))
+    streams = [
+        _Outgoing(pose_topic, pose_type, t + TRANSPORT_DELAY_NS, t, encode(pose_type, t, p, q)),
+        _Outgoing(ref_topic, ref_type, rt + TRANSPORT_DELAY_NS, rt, encode(ref_type, rt, r, rq)),
+    ]
+    if extra_topics:
+        st = _status_times(flight)
+        streams.append(_Outgoing(STATUS_TOPIC, rosmsg.STRING, st, st, encode(rosmsg.STRING, st, None, None)))
+    return streams
+
+
+def write_streams(path, streams: list[_Outgoing], *, profile: str, schema_encoding: str, message_encoding: str,
+                  schema_text, frame: str, writer_name: str) -> None:
+    """Write serialized topics to an MCAP file atomically, messages interleaved by log time.
+
+    ``schema_text(type_name) -> bytes`` gives each topic's schema data.
+    """
+    from mcap.writer import CompressionType, Writer
+
+    log = np.concatenate([s.log_ns for s in streams])
+    which = np.concatenate([np.full(s.log_ns.size, i) for i, s in enumerate(streams)])
+    index = np.concatenate([np.arange(s.log_ns.size) for s in streams])
+    order = np.lexsort((which, log))
+    with atomic_file(path, "wb") as fh:
+        writer = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        writer.start(profile=profile, library=LIBRARY)
+        writer.add_metadata(
+            METADATA_NAME,
+            {
+                "frame": frame,
+                "writer": writer_name,
+                "message_encoding": message_encoding,
+                "schema_encoding": schema_encoding,
+            },
+        )
+        schema_ids: dict[str, int] = {}
+        channel_ids = []
+        for s in streams:
+            if s.type_name not in schema_ids:
+                schema_ids[s.type_name] = writer.register_schema(s.type_name, schema_encoding, schema_text(s.type_name))
+            channel_ids.append(writer.register_channel(s.topic, message_encoding, schema_ids[s.type_name]))
+        seq = [0] * len(streams)
+        for i, k in zip(which[order].tolist(), index[order].tolist()):
+            s = streams[i]
+            writer.add_message(channel_ids[i], int(s.log_ns[k]), s.data[k], int(s.publish_ns[k]), seq[i])
+            seq[i] += 1
+        writer.finish()
+
+
+def _cdr_encode(type_name, t, p, q, frame):
+    if type_name == rosmsg.STRING:
+        return _cdr_status(t)
+    return _cdr_pose(type_name, t, p, q, frame)
+
+
+def write(
+    flight,
+    path: str | os.PathLike,
+    *,
+    frame: str = DEFAULT_FRAME[FORMAT],
+    pose_topic: str = "/mocap/drone/pose",
+    ref_topic: str = "/reference",
+    pose_type: str = rosmsg.POSE_STAMPED,
+    ref_type: str = rosmsg.POINT_STAMPED,
+    extra_topics: bool = True,
+) -> None:
+    """Write ``flight`` as an MCAP file of ROS 2 CDR messages (atomic, deterministic).
+
+    Parameters
+    ----------
+    flight : sysid.sim.Flight, paper frame (z down)
+    path : path of the ``.mcap`` file to create (replaced only once complete)
+    frame : str, frame the positions are written in (ROS REP-103: ``enu``)
+    pose_topic, ref_topic : str, topic names
+    pose_type : str, one of :data:`rosmsg.POSE_TYPES`; ``RigidBodies`` carries bodies
+        ``drone`` (the flight) and ``wand`` (static)
+    ref_type : str, one of :data:`rosmsg.REFERENCE_TYPES`
+    extra_topics : bool, add a 1 Hz ``/status`` (``std_msgs/msg/String``) distractor
+
+    Pose messages are stamped at ``flight.t_ns`` (occluded frames are not
+    published) and logged :data:`TRANSPORT_DELAY_NS` later; references at
+    ``flight.ref_t_ns``.
+    """
+    streams = outgoing(
+        flight, frame, pose_topic, ref_topic, pose_type, ref_type, extra_topics,
+        lambda ty, t, p, q: _cdr_encode(ty, t, p, q, frame),
+    )
+    write_streams(
+        path, streams, profile="ros2", schema_encoding="ros2msg", message_encoding="cdr",
+        schema_text=lambda ty: rosmsg.MSG_DEFINITIONS[ty].encode(), frame=frame, writer_name=__name__,
+    )
+
+
+# ======================================================================== scanning
+@dataclass
+class Scan:
+    """What one pass over an MCAP file found.
+
+    Attributes
+    ----------
+    schemas : dict, schema id -> mcap.records.Schema
+    channels : dict, channel id -> mcap.records.Channel
+    metadata : dict, metadata record name -> dict of str
+    log_ns : dict, channel id -> list of int64 arrays of log times [ns] (file order)
+    rows : dict, channel id -> list of (log_ns (k,), rows) for gathered channels: rows (k, L)
+        uint8 for CDR channels (one block per message length), a list of k bytes otherwise
+    warnings : list of str
+    n_messages : int, message records read
+    profile : str, MCAP header profile (``ros2`` for ROS 2 logs)
+    truncated_at : int or None, byte offset of the first incomplete record of a truncated file
+    size : int, file size [bytes] (set for a truncated file)
+    """
+
+    schemas: dict = field(default_factory=dict)
+    channels: dict = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)
+    log_ns: dict = field(default_factory=dict)
+    rows: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    n_messages: int = 0
+    profile: str = ""
+    truncated_at: int | None = None
+    size: int = 0
+
+    def type_name(self, channel_id: int) -> str:
+        ch = self.channels[channel_id]
+        schema = self.schemas.get(ch.schema_id)
+        return schema.name if schema is not None else ""
+
+    def times(self, channel_id: int) -> np.ndarray:
+        parts = self.log_ns.get(channel_id, [])
+        return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+
+def _windows(u8: np.ndarray, length: int) -> np.ndarray:
+    """All ``length``-byte windows of ``u8``; indexing rows of it gathers records fast."""
+    return np.lib.stride_tricks.sliding_window_view(u8, length)
+
+
+def _read_record(cls, body: bytes):
+    from mcap.data_stream import ReadDataStream
+
+    return cls.read(ReadDataStream(io.BytesIO(body)))
+
+
+class _Scanner:
+    """Streams one MCAP file; ``gather(channel, schema) -> bool`` says whose bytes to keep."""
+
+    def __init__(self, path: str, gather):
+        self.path = path
+        self.gather = gather
+        self.scan = Scan()
+        self._wanted: set[int] = set()
+        self._cut = False
+
+    # -- records -------------------------------------------------------------
+    def _schema(self, body: bytes) -> None:
+        from mcap.records import Schema
+
+        s = _read_record(Schema, body)
+        self.scan.schemas.setdefault(s.id, s)
+
+    def _channel(self, body: bytes) -> None:
+        from mcap.records import Channel
+
+        c = _read_record(Channel, body)
+        if c.id in self.scan.channels:
+            return
+        self.scan.channels[c.id] = c
+        if self.gather(c, self.scan.schemas.get(c.schema_id)):
+            self._wanted.add(c.id)
+
+    def _walk(self, buf: bytes) -> tuple[list, list]:
+        """Offsets and lengths of the message records in a block of records."""
+        offs, lens = [], []
+        n = len(buf)
+        off = 0
+        unpack = _REC.unpack_from
+        while off + 9 <= n:
+            op, ln = unpack(buf, off)
+            end = off + 9 + ln
+            if end > n:
+                break
+            if op == _OP_MESSAGE:
+                offs.append(off)
+                lens.append(ln)
+                # runs of equal-length messages: verify a whole stride at once
+                if len(lens) >= 8 and lens[-8] == ln and end + 9 <= n:
+                    off = self._run(buf, end, ln, offs, lens)
+                    continue
+            elif op == _OP_SCHEMA:
+                self._schema(buf[off + 9 : end])
+            elif op == _OP_CHANNEL:
+                self._channel(buf[off + 9 : end])
+            off = end
+        return offs, lens
+
+    @staticmethod
+    def _run(buf: bytes, off: int, ln: int, offs: list, lens: list) -> int:
+        """Accept the longest run of message records of length ``ln`` starting at ``off``."""
+        u8 = np.frombuffer(buf, np.uint8)
+        stride = 9 + ln
+        n = len(buf)
+        window = 64
+        while True:
+            count = min(window, (n - off) // stride)
+            if count <= 0:
+                return off
+            starts = off + stride * np.arange(count, dtype=np.int64)
+            head = _windows(u8, 9)[starts]
+            match = (head[:, 0] == _OP_MESSAGE) & (np.ascontiguousarray(head[:, 1:]).view("<u8").ravel() == ln)
+            bad = np.flatnonzero(~match)
+            good = int(bad[0]) if bad.size else count
+            offs.extend(starts[:good].tolist())
+            lens.extend([ln] * good)
+            off += stride * good
+            if good < count:
+                return off
+            window = min(window * 4, 1 << 16)
+
+    def _block(self, buf: bytes) -> None:
+        """Process a block of records (a decompressed chunk, or loose top-level records)."""
+        offs, lens = self._walk(buf)
+        if not offs:
+            return
+        u8 = np.frombuffer(buf, np.uint8)
+        offs = np.asarray(offs, dtype=np.int64)
+        lens = np.asarray(lens, dtype=np.int64)
+        ok = lens >= _MSG_HEAD
+        offs, lens = offs[ok], lens[ok]
+        cid = u8[offs + 9].astype(np.int64) | (u8[offs + 10].astype(np.int64) << 8)
+        log = _windows(u8, 8)[offs + 9 + 6].view("<i8").ravel()
+        start = offs + 9 + _MSG_HEAD
+        dlen = lens - _MSG_HEAD
+        self.scan.n_messages += offs.size
+        channels = cdr.distinct(cid)
+        for c in channels.tolist():
+            sel = cid == c if channels.size > 1 else slice(None)
+            if c not in self.scan.channels:
+                self.scan.warnings.append(f"messages on undeclared channel id {c} skipped")
+                continue
+            self.scan.log_ns.setdefault(c, []).append(log[sel])
+            if c not in self._wanted:
+                continue
+            s_start, s_len, s_log = start[sel], dlen[sel], log[sel]
+            if self.scan.channels[c].message_encoding != "cdr":
+                raw = [buf[a : a + b] for a, b in zip(s_start.tolist(), s_len.tolist())]
+                self.scan.rows.setdefault(c, []).append((s_log, raw))
+                continue
+            lengths = cdr.distinct(s_len)
+            for length in lengths.tolist():
+                pick = s_len == length if lengths.size > 1 else slice(None)
+                rows = _windows(u8, length)[s_start[pick]]
+                self.scan.rows.setdefault(c, []).append((s_log[pick], rows))
+
+    # -- top level -----------------------------------------------------------
+    def _chunk(self, body: bytes, complete: bool) -> str:
+        """Decompress and process one chunk: ``ok``, ``cut`` (file ends inside it) or ``corrupt``."""
+        head = 8 + 8 + 8 + 4
+        bad = "corrupt" if complete else "cut"
+        if len(body) < head + 4:
+            return bad
+        usize = struct.unpack_from("<Q", body, 16)[0]
+        (clen,) = struct.unpack_from("<I", body, head)
+        compression = body[head + 4 : head + 4 + clen].decode("utf-8", "replace")
+        at = head + 4 + clen
+        if len(body) < at + 8:
+            return bad
+        (rlen,) = struct.unpack_from("<Q", body, at)
+        data = body[at + 8 : at + 8 + rlen]
+        intact = complete and len(data) == rlen
+        try:
+            if compression == "zstd":
+                import zstandard
+
+                if intact:
+                    buf = zstandard.ZstdDecompressor().decompress(data, max_output_size=usize)
+                else:
+                    buf = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+            elif compression == "lz4":
+                import lz4.frame
+
+                buf = lz4.frame.decompress(data) if intact else lz4.frame.LZ4FrameDecompressor().decompress(data)
+            elif compression == "":
+                buf = data
+            else:
+                raise LogFormatError(self.path, f"unsupported chunk compression {compression!r}")
+        except LogFormatError:
+            raise
+        except Exception:  # corrupt or cut compressed data: nothing of this chunk is usable
+            return bad
+        self._block(buf)
+        return "ok" if intact else bad
+
+    def run(self) -> Scan:
+        path = self.path
+        size = os.path.getsize(path)
+        if size == 0:
+            raise LogFormatError(path, "file is empty")
+        loose = bytearray()
+        with open(path, "rb") as fh:
+            if fh.read(8) != MAGIC:
+                raise LogFormatError(path, "not an MCAP file (bad magic bytes)")
+            footer = False
+            at = fh.tell()
+            while True:
+                at = fh.tell()
+                head = fh.read(9)
+                if len(head) < 9:
+                    break
+                op, ln = _REC.unpack(head)
+                avail = min(ln, size - at - 9)
+                if op == _OP_CHUNK:
+                    body = fh.read(avail)
+                    state = self._chunk(body, avail == ln)
+                    if state == "cut":
+                        self._truncated(at, size)
+                        break
+                    if state == "corrupt":
+                        self.scan.warnings.append(f"chunk at byte {at} is corrupt: its messages were skipped")
+                    continue
+                if op == _OP_MESSAGE:
+                    body = fh.read(avail)
+                    if len(body) < ln:
+                        break
+                    loose += head + body
+                    if len(loose) > CHUNK_SIZE:
+                        self._block(bytes(loose))
+                        loose.clear()
+                    continue
+                if op in (_OP_HEADER, _OP_SCHEMA, _OP_CHANNEL, _OP_METADATA, _OP_FOOTER):
+                    body = fh.read(avail)
+                    if len(body) < ln:
+                        break
+                    if op == _OP_SCHEMA:
+                        self._schema(body)
+                    elif op == _OP_CHANNEL:
+                        self._channel(body)
+                    elif op == _OP_HEADER:
+                        (plen,) = struct.unpack_from("<I", body, 0)
+                        self.scan.profile = body[4 : 4 + plen].decode("utf-8", "replace")
+                    elif op == _OP_METADATA:
+                        from mcap.records import Metadata
+
+                        m = _read_record(Metadata, body)
+                        self.scan.metadata[m.name] = dict(m.metadata)
+                    else:
+                        footer = fh.read(8) == MAGIC
+                        break
+                    continue
+                if at + 9 + ln > size:
+                    break
+                fh.seek(ln, io.SEEK_CUR)
+            if loose:
+                self._block(bytes(loose))
+            if not footer and not self._cut:
+                self._truncated(at, size)
+        return self.scan
+
+    def _truncated(self, at: int, size: int) -> None:
+        self._cut = True
+        self.scan.truncated_at = at
+        self.scan.size = size
+
+
+def scan(path: str | os.PathLike, gather=lambda channel, schema: False) -> Scan:
+    """One streaming pass over an MCAP file (see :class:`Scan`).
+
+    ``gather(channel, schema) -> bool`` selects the channels whose message bytes are kept.
+    """
+    return _Scanner(str(path), gather).run()
+
+
+# ======================================================================== decoding
+@dataclass(frozen=True)
+class Messages:
+    """Decoded pose-like content of one topic, in log-time order.
+
+    Attributes
+    ----------
+    log_ns, stamp_ns : ndarray (n,), int64 [ns]
+    position : ndarray (n, 3) [m]; quaternion : ndarray (n, 4) [x, y, z, w] (NaN when the type has none)
+    """
+
+    log_ns: np.ndarray
+    stamp_ns: np.ndarray
+    position: np.ndarray
+    quaternion: np.ndarray
+
+
+def _body_choice(path: str, topic: str, names: set, rigid_body: str | None) -> str:
+    if rigid_body is not None:
+        if rigid_body not in names:
+            raise LogFormatError(
+                path, f"rigid body {rigid_body!r} not found on topic {topic!r} (bodies: {', '.join(sorted(names)) or 'none'})"
+            )
+        return rigid_body
+    if len(names) == 1:
+        return next(iter(names))
+    if not names:
+        raise LogFormatError(path, f"topic {topic!r} holds no rigid bodies")
+    raise LogFormatError(
+        path, f"ambiguous rigid body on topic {topic!r}: {', '.join(sorted(names))}; pass --rigid-body"
+    )
+
+
+def rigid_body_pose(path: str, topic: str, bodies: list, rigid_body: str | None) -> tuple[np.ndarray, np.ndarray]:
+    """Position (n, 3) and quaternion (n, 4) of one body from per-message lists of
+    ``(name, [x, y, z], [qx, qy, qz, qw])``; NaN rows where the body is absent."""
+    names = {b[0] for msg in bodies for b in msg}
+    name = _body_choice(path, topic, names, rigid_body)
+    n = len(bodies)
+    p = np.full((n, 3), np.nan)
+    q = np.full((n, 4), np.nan)
+    for k, msg in enumerate(bodies):
+        for b in msg:
+            if b[0] == name:
+                p[k], q[k] = b[1], b[2]
+                break
+    return p, q
+
+
+def _generic(scan: Scan, channel_id: int):
+    from mcap_ros2.decoder import DecoderFactory
+
+    ch = scan.channels[channel_id]
+    schema = scan.schemas.get(ch.schema_id)
+    decoder = DecoderFactory().decoder_for(ch.message_encoding, schema) if schema is not None else None
+    return decoder
+
+
+def _pose_of(msg, type_name: str):
+    """(stamp_ns, position, quaternion) of one generically decoded message of a fixed type."""
+    stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    if type_name == rosmsg.POINT_STAMPED:
+        pt = msg.point
+        return stamp, (pt.x, pt.y, pt.z), (np.nan,) * 4
+    if type_name == rosmsg.TRANSFORM_STAMPED:
+        pos, ori = msg.transform.translation, msg.transform.rotation
+    elif type_name == rosmsg.ODOMETRY:
+        pos, ori = msg.pose.pose.position, msg.pose.pose.orientation
+    else:
+        pos, ori = msg.pose.position, msg.pose.orientation
+    return stamp, (pos.x, pos.y, pos.z), (ori.x, ori.y, ori.z, ori.w)
+
+
+def decode_cdr(path: str, scan: Scan, channel_id: int, rigid_body: str | None = None) -> Messages:
+    """Decode the gathered CDR messages of one channel."""
+    ch = scan.channels[channel_id]
+    type_name = rosmsg.normalize_type(scan.type_name(channel_id))
+    blocks = scan.rows.get(channel_id, [])
+    log = np.concatenate([b[0] for b in blocks]) if blocks else np.zeros(0, np.int64)
+    n = log.size
+    stamp = np.zeros(n, np.int64)
+    pos = np.full((n, 3), np.nan)
+    quat = np.full((n, 4), np.nan)
+    decoder = None
+
+    def generic():
+        nonlocal decoder
+        if decoder is None:
+            decoder = _generic(scan, channel_id)
+            if decoder is None:
+                raise LogFormatError(path, f"topic {ch.topic!r}: cannot decode {ch.message_encoding!r} messages of type {type_name!r}")
+        return decoder
+
+    def undecodable(exc):
+        return LogFormatError(path, f"topic {ch.topic!r}: cannot decode a {type_name} message ({exc})")
+
+    if type_name == rosmsg.RIGID_BODIES:
+        bodies = []
+        for _, rows in blocks:
+            for r in rows:
+                try:
+                    msg = generic()(r.tobytes())
+                except LogFormatError:
+                    raise
+                except Exception as exc:
+                    raise undecodable(exc) from None
+                bodies.append(
+                    [
+                        (b.rigid_body_name, (b.pose.position.x, b.pose.position.y, b.pose.position.z),
+                         (b.pose.orientation.x, b.pose.orientation.y, b.pose.orientation.z, b.pose.orientation.w))
+                        for b in msg.rigidbodies
+                    ]
+                )
+                stamp[len(bodies) - 1] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        pos, quat = rigid_body_pose(path, ch.topic, bodies, rigid_body)
+    else:
+        layout = cdr.LAYOUTS.get(type_name)
+        at = 0
+        for _, rows in blocks:
+            k = rows.shape[0]
+            sl = slice(at, at + k)
+            if layout is not None:
+                d = cdr.decode(type_name, rows)
+                stamp[sl] = d.stamp_ns
+                pos[sl] = d.field("position", layout)
+                if "quaternion" in layout.fields:
+                    quat[sl] = d.field("quaternion", layout)
+                left = np.flatnonzero(~d.ok)
+            else:
+                left = np.arange(k)
+            for i in left.tolist():
+                try:
+                    s, p, q = _pose_of(generic()(rows[i].tobytes()), type_name)
+                except LogFormatError:
+                    raise
+                except Exception as exc:
+                    raise undecodable(exc) from None
+                stamp[at + i], pos[at + i], quat[at + i] = s, p, q
+            at += k
+    order = np.argsort(log, kind="stable")
+    if np.all(order == np.arange(n)):
+        return Messages(log, stamp, pos, quat)
+    return Messages(log[order], stamp[order], pos[order], quat[order])
+
+
+# ======================================================================== reading
+def sha256(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _candidate(channel, schema) -> bool:
+    return schema is not None and (rosmsg.is_pose_type(schema.name) or rosmsg.is_reference_type(schema.name))
+
+
+def _infos(scan: Scan) -> list[ChannelInfo]:
+    out = []
+    for cid in sorted(scan.channels):
+        t = scan.times(cid)
+        out.append(ChannelInfo(scan.channels[cid].topic, scan.type_name(cid), int(t.size), rosmsg.median_rate(t)))
+    return out
+
+
+def _decode(path: str, scan: Scan, channel_id: int, rigid_body) -> Messages:
+    enc = scan.channels[channel_id].message_encoding
+    if enc == "cdr":
+        return decode_cdr(path, scan, channel_id, rigid_body)
+    if enc == "json":
+        from . import mcap_json
+
+        return mcap_json.decode_json(path, scan, channel_id, rigid_body)
+    raise LogFormatError(path, f"topic {scan.channels[channel_id].topic!r}: unsupported message encoding {enc!r}")
+
+
+def _path_str(path) -> str:
+    return str(Path(path))
+
+
+def read_mcap(
+    path: str | os.PathLike,
+    fmt: str,
+    *,
+    pose_topic: str | None = None,
+    ref_topic: str | None = None,
+    time_source: str = "header",
+    rigid_body: str | None = None,
+) -> RawLog:
+    """Read pose and reference from an MCAP file of CDR or JSON messages (see :func:`read`)."""
+    path_s = _path_str(path)
+    if time_source not in rosmsg.TIME_SOURCES:
+        rosmsg.stamp_or_logtime(np.zeros(0), np.zeros(0), time_source)
+    if not os.path.isfile(path_s):
+        raise LogFormatError(path_s, "no such file")
+    result = _Scanner(path_s, _candidate).run()
+    if result.n_messages == 0:
+        if result.truncated_at is not None:
+            raise LogFormatError(path_s, "truncated MCAP file: no complete message could be read")
+        raise LogFormatError(path_s, "MCAP file holds no messages")
+    infos = _infos(result)
+    pose_name, ref_name = rosmsg.pick_channels(path_s, infos, pose_topic, ref_topic)
+    by_topic = {ch.topic: cid for cid, ch in result.channels.items()}
+    warnings = list(result.warnings)
+    streams = {}
+    used = {}
+    for role, topic in (("pose", pose_name), ("reference", ref_name)):
+        cid = by_topic[topic]
+        msgs = _decode(path_s, result, cid, rigid_body if role == "pose" else None)
+        if msgs.log_ns.size == 0:
+            raise LogFormatError(path_s, f"{role} topic {topic!r} holds no messages")
+        t, used[role] = rosmsg.stamp_or_logtime(msgs.stamp_ns, msgs.log_ns, time_source)
+        if time_source == "header" and used[role] == "log":
+            warnings.append(f"{role} topic {topic!r} has zero header stamps: using log times")
+        streams[role] = (t, msgs)
+    if result.truncated_at is not None:
+        warnings.insert(
+            0,
+            f"file is truncated at byte {result.truncated_at} of {result.size} (recording stopped mid-write?): "
+            f"read the {streams['pose'][0].size} pose and {streams['reference'][0].size} reference messages before it",
+        )
+    t, m = streams["pose"]
+    pose = PoseStream(t, m.position, m.quaternion, pose_name, rosmsg.normalize_type(result.type_name(by_topic[pose_name])))
+    t, m = streams["reference"]
+    ref = ReferenceStream(t, m.position, ref_name, rosmsg.normalize_type(result.type_name(by_topic[ref_name])))
+    frame = result.metadata.get(METADATA_NAME, {}).get("frame", DEFAULT_FRAME[fmt])
+    if frame not in frames.FRAMES:
+        warnings.append(f"unknown frame {frame!r} in the file's metadata: assuming {DEFAULT_FRAME[fmt]}")
+        frame = DEFAULT_FRAME[fmt]
+    return RawLog(
+        path=path_s,
+        sha256=sha256(path_s),
+        format=fmt,
+        pose=pose,
+        reference=ref,
+        frame=frame,
+        time_source=used["pose"],
+        warnings=tuple(warnings),
+    )
+
+
+def read(
+    path: str | os.PathLike,
+    *,
+    pose_topic: str | None = None,
+    ref_topic: str | None = None,
+    time_source: str = "header",
+    rigid_body: str | None = None,
+) -> RawLog:
+    """Read the pose and the reference of an MCAP log (ROS 2 CDR, JSON channels too).
+
+    Parameters
+    ----------
+    path : the ``.mcap`` file
+    pose_topic, ref_topic : str, optional, topics to use (default: picked by
+        :func:`sysid.logs.rosmsg.pick_channels`)
+    time_source : {'header', 'log'}, header stamps (default; log times when all stamps are zero) or log times
+    rigid_body : str, optional, body name on a ``RigidBodies`` topic (needed when it carries several)
+
+    Returns
+    -------
+    RawLog
+        Positions and quaternions in the source frame (``frame``: the one the
+        writer recorded in the file's ``sysid`` metadata, else ``enu``), streams in
+        log-time order; a truncated file gives what it holds and a warning.
+
+    Raises
+    ------
+    LogFormatError
+        Empty, not MCAP, truncated with nothing readable, unknown/wrong-type/ambiguous topics.
+    """
+    return read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
+                     rigid_body=rigid_body)
+
+
+def list_channels(path: str | os.PathLike) -> list[ChannelInfo]:
+    """Every topic of an MCAP file: type, message count, median log-time rate [Hz], and role."""
+    path_s = _path_str(path)
+    if not os.path.isfile(path_s):
+        raise LogFormatError(path_s, "no such file")
+    return rosmsg.roles(_infos(scan(path_s)))

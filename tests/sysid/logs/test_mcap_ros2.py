@@ -1,0 +1,335 @@
+"""MCAP / ROS 2 CDR logs: writer, reader, topic picking, bad input."""
+
+from __future__ import annotations
+
+import io
+import time
+
+import numpy as np
+import pytest
+from _mcap_flight import make_flight
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from mcap_ros2.writer import Writer as PeerWriter
+
+from sysid import frames
+from sysid.errors import LogFormatError
+from sysid.logs import mcap_ros2, registry, rosmsg
+
+POSE_TYPES = [rosmsg.POSE_STAMPED, rosmsg.TRANSFORM_STAMPED, rosmsg.ODOMETRY, rosmsg.RIGID_BODIES]
+
+
+@pytest.fixture(scope="module")
+def flight():
+    return make_flight(seed=3)
+
+
+def _valid(flight):
+    return np.all(np.isfinite(flight.position), axis=1)
+
+
+@pytest.mark.parametrize("pose_type", POSE_TYPES)
+@pytest.mark.parametrize("ref_type", [rosmsg.POINT_STAMPED, rosmsg.POSE_STAMPED])
+def test_round_trip_every_pose_and_reference_type(tmp_path, flight, pose_type, ref_type):
+    path = tmp_path / "flight.mcap"
+    mcap_ros2.write(flight, path, pose_type=pose_type, ref_type=ref_type)
+    log = mcap_ros2.read(path, rigid_body="drone" if pose_type == rosmsg.RIGID_BODIES else None)
+    ok = _valid(flight)
+    assert log.format == "mcap" and log.frame == "enu" and log.time_source == "header" and log.warnings == ()
+    assert log.pose.type_name == pose_type and log.reference.type_name == ref_type
+    assert log.pose.source == "/mocap/drone/pose" and log.reference.source == "/reference"
+    np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns[ok])
+    np.testing.assert_array_equal(frames.position_to_paper(log.frame, log.pose.position), flight.position[ok])
+    np.testing.assert_allclose(frames.quaternion_to_paper(log.frame, log.pose.quaternion), flight.quaternion[ok], atol=1e-12)
+    np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns)
+    np.testing.assert_array_equal(frames.position_to_paper(log.frame, log.reference.position), flight.ref_position)
+
+
+@pytest.mark.parametrize("pose_type", POSE_TYPES)
+def test_peer_library_reads_what_we_write(tmp_path, flight, pose_type):
+    path = tmp_path / "flight.mcap"
+    mcap_ros2.write(flight, path, pose_type=pose_type)
+    ok = _valid(flight)
+    expected = frames.position_from_paper("enu", flight.position[ok])
+    got, stamps, topics = [], [], set()
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        for _, channel, message, msg in reader.iter_decoded_messages():
+            topics.add(channel.topic)
+            if channel.topic != "/mocap/drone/pose":
+                continue
+            if pose_type == rosmsg.RIGID_BODIES:
+                assert [b.rigid_body_name for b in msg.rigidbodies] == ["drone", "wand"]
+                p = msg.rigidbodies[0].pose.position
+            elif pose_type == rosmsg.TRANSFORM_STAMPED:
+                p = msg.transform.translation
+            elif pose_type == rosmsg.ODOMETRY:
+                p = msg.pose.pose.position
+            else:
+                p = msg.pose.position
+            got.append((p.x, p.y, p.z))
+            stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+            assert message.log_time == stamps[-1] + mcap_ros2.TRANSPORT_DELAY_NS
+    assert topics == {"/mocap/drone/pose", "/reference", "/status"}
+    np.testing.assert_array_equal(np.array(got), expected)
+    np.testing.assert_array_equal(stamps, flight.t_ns[ok])
+
+
+def test_deterministic_and_free_of_wall_clock(tmp_path, flight, monkeypatch):
+    a, b, c = tmp_path / "a.mcap", tmp_path / "b.mcap", tmp_path / "c.mcap"
+    mcap_ros2.write(flight, a)
+    monkeypatch.setattr(time, "time", lambda: 4.0e9)
+    monkeypatch.setattr(time, "time_ns", lambda: 4 * 10**18)
+    mcap_ros2.write(flight, b)
+    assert a.read_bytes() == b.read_bytes()
+    mcap_ros2.write(make_flight(seed=4), c)
+    assert a.read_bytes() != c.read_bytes()
+    with open(a, "rb") as fh:
+        header = make_reader(fh).get_header()
+    assert header.library == mcap_ros2.LIBRARY
+
+
+def test_write_is_atomic(tmp_path, flight, monkeypatch):
+    from mcap.writer import Writer
+
+    path = tmp_path / "flight.mcap"
+    path.write_bytes(b"previous content")
+
+    def broken(self):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(Writer, "finish", broken)
+    with pytest.raises(RuntimeError, match="disk full"):
+        mcap_ros2.write(flight, path)
+    assert path.read_bytes() == b"previous content"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["flight.mcap"]
+
+
+def test_frame_is_recorded_and_honoured(tmp_path, flight):
+    path = tmp_path / "nwu.mcap"
+    mcap_ros2.write(flight, path, frame="nwu")
+    log = mcap_ros2.read(path)
+    assert log.frame == "nwu"
+    np.testing.assert_array_equal(frames.position_to_paper("nwu", log.pose.position), flight.position[_valid(flight)])
+
+
+def test_log_time_source(tmp_path, flight):
+    path = tmp_path / "f.mcap"
+    mcap_ros2.write(flight, path)
+    log = mcap_ros2.read(path, time_source="log")
+    assert log.time_source == "log"
+    np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns[_valid(flight)] + mcap_ros2.TRANSPORT_DELAY_NS)
+
+
+def test_list_channels(tmp_path, flight):
+    path = tmp_path / "f.mcap"
+    mcap_ros2.write(flight, path)
+    infos = {c.name: c for c in mcap_ros2.list_channels(path)}
+    assert set(infos) == {"/mocap/drone/pose", "/reference", "/status"}
+    pose, ref, status = infos["/mocap/drone/pose"], infos["/reference"], infos["/status"]
+    assert (pose.role, ref.role, status.role) == ("pose", "reference", "")
+    assert pose.type_name == rosmsg.POSE_STAMPED and status.type_name == rosmsg.STRING
+    assert pose.count == int(_valid(flight).sum()) and ref.count == flight.ref_t_ns.size
+    assert pose.rate_hz == pytest.approx(120.0, rel=0.01)
+    assert status.rate_hz == pytest.approx(1.0)
+
+
+def test_rigid_bodies_need_a_body_name(tmp_path, flight):
+    path = tmp_path / "rb.mcap"
+    mcap_ros2.write(flight, path, pose_type=rosmsg.RIGID_BODIES)
+    with pytest.raises(LogFormatError) as err:
+        mcap_ros2.read(path)
+    assert str(err.value) == f"{path}: ambiguous rigid body on topic '/mocap/drone/pose': drone, wand; pass --rigid-body"
+    with pytest.raises(LogFormatError) as err:
+        mcap_ros2.read(path, rigid_body="cf1")
+    assert str(err.value) == f"{path}: rigid body 'cf1' not found on topic '/mocap/drone/pose' (bodies: drone, wand)"
+    wand = mcap_ros2.read(path, rigid_body="wand")
+    np.testing.assert_allclose(frames.position_to_paper("enu", wand.pose.position), [[0.5, -0.5, 0.0]] * wand.pose.t_ns.size)
+
+
+# -- files written by the peer library (mcap-ros2-support), not by us ----------------
+def _peer_file(path, topics, *, zero_stamps=False, frame_ids=("world",), definition=None):
+    """``topics``: list of (topic, type); PoseStamped/PointStamped messages, 50 per topic."""
+    with open(path, "wb") as fh, PeerWriter(fh) as w:
+        schemas = {}
+        for k in range(50):
+            for topic, ty in topics:
+                if ty not in schemas:
+                    text = definition if (definition and ty == rosmsg.POSE_STAMPED) else rosmsg.MSG_DEFINITIONS[ty]
+                    schemas[ty] = w.register_msgdef(ty, text)
+                t = 1_000_000_000 + k * 10_000_000
+                stamp = {"sec": 0, "nanosec": 0} if zero_stamps else {"sec": t // 10**9, "nanosec": t % 10**9}
+                header = {"stamp": stamp, "frame_id": frame_ids[k % len(frame_ids)]}
+                if ty == rosmsg.POSE_STAMPED:
+                    msg = {"header": header, "pose": {"position": {"x": k, "y": -k, "z": 0.5 * k},
+                                                      "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}}
+                    if definition:
+                        msg["extra"] = 7.0
+                else:
+                    msg = {"header": header, "point": {"x": 1.0, "y": 2.0, "z": float(k // 10)}}
+                w.write_message(topic, schemas[ty], msg, log_time=t + 5, publish_time=t)
+    return path
+
+
+def test_reads_peer_written_file_with_mixed_frame_ids(tmp_path):
+    path = _peer_file(
+        tmp_path / "peer.mcap",
+        [("/vrpn/cf/pose", rosmsg.POSE_STAMPED), ("/cf/setpoint", rosmsg.POINT_STAMPED)],
+        frame_ids=("world", "map", "odom_frame_long_name"),
+    )
+    log = mcap_ros2.read(path)
+    k = np.arange(50)
+    np.testing.assert_array_equal(log.pose.position, np.column_stack([k, -k, 0.5 * k]))
+    np.testing.assert_array_equal(log.pose.t_ns, 1_000_000_000 + k * 10_000_000)
+    np.testing.assert_array_equal(log.reference.position[:, 2], k // 10)
+
+
+def test_zero_header_stamps_fall_back_to_log_time(tmp_path):
+    path = _peer_file(
+        tmp_path / "peer.mcap", [("/pose", rosmsg.POSE_STAMPED), ("/ref", rosmsg.POINT_STAMPED)], zero_stamps=True
+    )
+    log = mcap_ros2.read(path)
+    assert log.time_source == "log"
+    np.testing.assert_array_equal(log.pose.t_ns, 1_000_000_005 + np.arange(50) * 10_000_000)
+    assert log.warnings == (
+        "pose topic '/pose' has zero header stamps: using log times",
+        "reference topic '/ref' has zero header stamps: using log times",
+    )
+
+
+def test_unusual_layout_goes_through_the_generic_decoder(tmp_path):
+    definition = rosmsg.MSG_DEFINITIONS[rosmsg.POSE_STAMPED].replace("Pose pose\n", "Pose pose\nfloat64 extra\n", 1)
+    path = _peer_file(
+        tmp_path / "peer.mcap", [("/pose", rosmsg.POSE_STAMPED), ("/ref", rosmsg.POINT_STAMPED)], definition=definition
+    )
+    log = mcap_ros2.read(path)
+    k = np.arange(50)
+    np.testing.assert_array_equal(log.pose.position, np.column_stack([k, -k, 0.5 * k]))
+    np.testing.assert_array_equal(log.pose.quaternion, np.tile([0.0, 0.0, 0.0, 1.0], (50, 1)))
+
+
+# -- bad input -------------------------------------------------------------------------
+def test_empty_file(tmp_path):
+    path = tmp_path / "empty.mcap"
+    path.write_bytes(b"")
+    with pytest.raises(LogFormatError) as err:
+        mcap_ros2.read(path)
+    assert str(err.value) == f"{path}: file is empty"
+
+
+def test_not_an_mcap_file(tmp_path):
+    path = tmp_path / "x.mcap"
+    path.write_bytes(b"#ROSBAG V2.0\n" + b"\0" * 40)
+    with pytest.raises(LogFormatError) as err:
+        mcap_ros2.read(path)
+    assert str(err.value) == f"{path}: not an MCAP file (bad magic bytes)"
+
+
+def test_truncated_recording_keeps_what_is_complete(tmp_path):
+    flight = make_flight(seed=5, duration=120.0, n_nan=0)
+    full = tmp_path / "full.mcap"
+    mcap_ros2.write(flight, full)
+    with open(full, "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    assert len(chunks) >= 2
+    cut_at = chunks[1].chunk_start_offset
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(full.read_bytes()[: cut_at + 300])
+    log = mcap_ros2.read(cut)
+    n = log.pose.t_ns.size
+    assert log.warnings == (
+        f"file is truncated at byte {cut_at} of {cut_at + 300} (recording stopped mid-write?): "
+        f"read the {n} pose and {log.reference.t_ns.size} reference messages before it",
+    )
+    # everything up to the cut is there, and equal to what was written
+    with open(full, "rb") as fh:
+        before = sum(1 for _, ch, m in make_reader(fh).iter_messages(topics=["/mocap/drone/pose"])
+                     if m.log_time <= chunks[0].message_end_time)
+    assert 0 < before <= n < flight.n_samples
+    np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns[:n])
+    np.testing.assert_array_equal(frames.position_to_paper("enu", log.pose.position), flight.position[:n])
+
+
+def test_truncated_with_nothing_readable(tmp_path, flight):
+    full = tmp_path / "full.mcap"
+    mcap_ros2.write(flight, full)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(full.read_bytes()[:150])
+    with pytest.raises(LogFormatError) as err:
+        mcap_ros2.read(cut)
+    assert str(err.value) == f"{cut}: truncated MCAP file: no complete message could be read"
+
+
+def test_missing_footer_only(tmp_path, flight):
+    full = tmp_path / "full.mcap"
+    mcap_ros2.write(flight, full)
+    data = full.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:-8])
+    log = mcap_ros2.read(cut)
+    assert log.pose.t_ns.size == int(_valid(flight).sum())
+    assert log.warnings[0].startswith(f"file is truncated at byte {len(data) - 8 - 29} of {len(data) - 8} ")
+
+
+def test_unknown_topic(tmp_path, flight):
+    path = tmp_path / "f.mcap"
+    mcap_ros2.write(flight, path)
+    with pytest.raises(LogFormatError) as err:
+        mcap_ros2.read(path, pose_topic="/vicon/drone")
+    assert str(err.value) == (
+        f"{path}: unknown topic '/vicon/drone' given by --pose-topic; topics: /mocap/drone/pose "
+        "(geometry_msgs/msg/PoseStamped), /reference (geometry_msgs/msg/PointStamped), /status (std_msgs/msg/String)"
+    )
+
+
+def test_wrong_message_type(tmp_path, flight):
+    path = tmp_path / "f.mcap"
+    mcap_ros2.write(flight, path)
+    with pytest.raises(LogFormatError) as err:
+        mcap_ros2.read(path, pose_topic="/status")
+    assert str(err.value) == (
+        f"{path}: topic '/status' given by --pose-topic has type std_msgs/msg/String, which cannot carry the pose "
+        "(expected one of geometry_msgs/msg/PoseStamped, geometry_msgs/msg/TransformStamped, nav_msgs/msg/Odometry, "
+        "mocap4r2_msgs/msg/RigidBodies)"
+    )
+
+
+def test_no_reference_topic(tmp_path):
+    path = _peer_file(tmp_path / "peer.mcap", [("/pose", rosmsg.POSE_STAMPED)])
+    with pytest.raises(LogFormatError) as err:
+        mcap_ros2.read(path)
+    assert str(err.value) == (
+        f"{path}: no reference topic (expected a message of type geometry_msgs/msg/PointStamped, "
+        "geometry_msgs/msg/PoseStamped besides the pose topic '/pose'); topics: /pose "
+        "(geometry_msgs/msg/PoseStamped); pass --ref-topic"
+    )
+
+
+def test_ambiguous_pose_topics(tmp_path):
+    path = _peer_file(
+        tmp_path / "peer.mcap",
+        [("/cf1/pose", rosmsg.POSE_STAMPED), ("/cf2/pose", rosmsg.POSE_STAMPED), ("/reference", rosmsg.POINT_STAMPED)],
+    )
+    with pytest.raises(LogFormatError) as err:
+        mcap_ros2.read(path)
+    assert str(err.value) == f"{path}: ambiguous pose topic: /cf1/pose, /cf2/pose could all be the pose; pass --pose-topic"
+    log = mcap_ros2.read(path, pose_topic="/cf2/pose")
+    assert log.pose.source == "/cf2/pose" and log.reference.source == "/reference"
+    roles = {c.name: c.role for c in mcap_ros2.list_channels(path)}
+    assert roles == {"/cf1/pose": "", "/cf2/pose": "", "/reference": ""}
+
+
+def test_registry_finds_this_module(tmp_path, flight):
+    path = tmp_path / "f.mcap"
+    mcap_ros2.write(flight, path)
+    assert registry.detect(path) == "mcap"
+    assert registry.module("mcap") is mcap_ros2
+
+
+def test_sha256_is_of_the_file(tmp_path, flight):
+    import hashlib
+
+    path = tmp_path / "f.mcap"
+    mcap_ros2.write(flight, path)
+    assert mcap_ros2.read(path).sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
