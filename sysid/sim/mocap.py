@@ -162,3 +162,35 @@ def measure(truth_position, truth_quaternion, draws: MocapDraws, index=slice(Non
     p[occ] = np.nan
     q[occ] = np.nan
     return p, q
+
+
+class FrameMeasurer:
+    """Per-frame version of :func:`measure` in plain floats, for a governor in the loop.
+
+    ``FrameMeasurer(draws)(k, p, q)`` returns the measured position (3,) and
+    attitude (4,) of frame ``k`` for the true ``p`` (3 floats) and ``q``
+    (4 floats); equal to :func:`measure` to rounding.
+    """
+
+    def __init__(self, draws: MocapDraws):
+        self._noise_p = draws.position_noise.tolist()
+        self._noise_q = rotvec_to_quat(draws.attitude_noise).tolist()
+        self._occluded = draws.occluded.tolist()
+
+    def __call__(self, k: int, p, q) -> tuple[np.ndarray, np.ndarray]:
+        if self._occluded[k]:
+            return np.full(3, np.nan), np.full(4, np.nan)
+        nx, ny, nz = self._noise_p[k]
+        ax, ay, az, aw = q
+        bx, by, bz, bw = self._noise_q[k]
+        x = aw * bx + ax * bw + ay * bz - az * by
+        y = aw * by - ax * bz + ay * bw + az * bx
+        z = aw * bz + ax * by - ay * bx + az * bw
+        w = aw * bw - ax * bx - ay * by - az * bz
+        n = math.sqrt(x * x + y * y + z * z + w * w)
+        if w < 0:
+            n = -n
+        return (
+            np.array([p[0] + nx, p[1] + ny, p[2] + nz]),
+            np.array([x / n, y / n, z / n, w / n]),
+        )

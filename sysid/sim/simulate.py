@@ -143,6 +143,9 @@ def simulate(
     truth = np.empty((n, 10))
     applied = np.empty((n, 3))
     requested = np.empty((n, 3)) if governed else None
+    if governed:
+        measure_frame = _mocap.FrameMeasurer(draws)
+        seen_p, seen_q = np.empty((n, 3)), np.empty((n, 4))
     k, i = 0, 0
     while True:
         if governed:
@@ -159,12 +162,11 @@ def simulate(
             s = step(state, ref_s, t_i, dt) if (dt != 0 or ideal) else state
             truth[k] = s
             if governed:
-                p_meas, q_meas = _mocap.measure(
-                    truth[k : k + 1, :3], truth[k : k + 1, 6:], draws, slice(k, k + 1)
-                )
+                p_meas, q_meas = measure_frame(k, s[:3], s[6:])
+                seen_p[k], seen_q[k] = p_meas, q_meas
                 p_des = program.at(sample_s[k])
                 requested[k] = p_des
-                v = np.asarray(governor(sample_s[k], p_meas[0], q_meas[0], p_des.copy()), dtype=float)
+                v = np.asarray(governor(sample_s[k], p_meas, q_meas, p_des.copy()), dtype=float)
                 if v.shape != (3,) or not np.all(np.isfinite(v)):
                     raise ValueError(
                         f"governor returned {v!r} at t = {sample_s[k]:.4f} s; expected 3 finite numbers"
@@ -184,7 +186,10 @@ def simulate(
         i += 1
 
     truth[:, 6:] = _mocap.canonical(truth[:, 6:])
-    position, quaternion = _mocap.measure(truth[:, :3], truth[:, 6:], draws)
+    if governed:  # log exactly what the governor saw
+        position, quaternion = seen_p, seen_q
+    else:
+        position, quaternion = _mocap.measure(truth[:, :3], truth[:, 6:], draws)
     if governed:
         ref_t_ns, ref_position = t_ns.copy(), applied.copy()
     else:

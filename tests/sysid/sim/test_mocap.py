@@ -112,3 +112,18 @@ def test_quaternion_helpers_compose_rotations():
     # q * q is the rotation by 2 r about the same axis
     assert np.allclose(mc.quat_multiply(q, q), mc.rotvec_to_quat(2 * r))
     assert np.allclose(mc.rotvec_to_quat(np.zeros(3)), [0.0, 0.0, 0.0, 1.0])
+
+
+def test_frame_measurer_agrees_with_the_vectorised_measure(rng):
+    params = MocapParams(dropout_probability=0.2, attitude_noise_std=0.05)
+    n = 500
+    draws = mc.draw(params, n, np.random.SeedSequence(9))
+    p = rng.normal(size=(n, 3))
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)  # both signs of w
+    vp, vq = mc.measure(p, q, draws)
+    one = mc.FrameMeasurer(draws)
+    fp, fq = zip(*(one(k, p[k].tolist(), q[k].tolist()) for k in range(n)))
+    assert np.allclose(np.array(fp), vp, atol=1e-15, equal_nan=True)
+    assert np.allclose(np.array(fq), vq, atol=1e-15, equal_nan=True)
+    assert np.isnan(vp[:, 0]).any()
