@@ -1,0 +1,43 @@
+"""Write the shipped sample logs (``data/``), reproducibly bit for bit.
+
+    python -m sysid.sim.sample_data data        (what ``make data`` runs)
+
+Four step-response flights of the simulated AR Drone (default plant: m = 0.47 kg,
+Kp = diag(0.5, 0.5, 0.8), Kd = diag(0.5, 0.5, 0.4), attitude lag 0.1 s; mocap at
+120 Hz with 1 mm noise), each in a different format, so the demo exercises the
+readers.  The last flight is the held-out validation flight.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..logs import registry
+from .scenarios import simulate_scenario
+
+SAMPLES = (
+    # file name, format, scenario, seed, overrides
+    ("flight-01.mcap", "mcap", "paper-steps", 1, {}),
+    ("flight-02.bag", "bag1", "random-steps", 2, {"n_steps": 18}),
+    ("flight-03.csv", "motive-csv", "paper-steps", 3, {"dropout_probability": 0.002}),
+    ("flight-04.mcap", "mcap", "random-steps", 4, {"n_steps": 18}),
+)
+
+
+def write_samples(out: str | Path) -> list[Path]:
+    """Simulate and write every sample flight into ``out``; returns the paths written."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, fmt, scenario, seed, overrides in SAMPLES:
+        flight = simulate_scenario(scenario, seed=seed, **overrides)
+        path = out / name
+        registry.module(fmt).write(flight, path)
+        written.append(path)
+        print(f"wrote {path} ({fmt}, {scenario}, seed {seed}, {flight.n_samples} frames)")
+    return written
+
+
+if __name__ == "__main__":
+    write_samples(sys.argv[1] if len(sys.argv) > 1 else "data")
