@@ -1,0 +1,160 @@
+"""The validation stage on flights of the appendix model (true model known exactly)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from _validation_data import appendix_dataset, kalman_gain, true_model, wrong_order_model
+
+from sysid.errors import DatasetError
+from sysid.model import StateSpaceModel
+from sysid.validate import model_unit_steps, predictor_x0, validate
+
+
+@pytest.fixture(scope="module")
+def flights():
+    """Two flights: the first trains, the last (two segments) is held out."""
+    return [appendix_dataset(11, name="a"), appendix_dataset(12, n_segments=2, name="b")]
+
+
+@pytest.fixture(scope="module")
+def true_result(flights):
+    return validate(true_model(flights), flights)
+
+
+@pytest.fixture(scope="module")
+def wrong_result(flights):
+    return validate(wrong_order_model(flights), flights)
+
+
+def test_true_model_held_out_fit_beats_baselines(true_result):
+    r = true_result
+    assert np.all(r.fit_percent >= 98.0)
+    for name in ("identity", "low_order"):
+        assert np.all(r.baselines[name] < r.fit_percent)
+        assert np.all(r.improvement[name] > 0)
+    assert np.all(r.rmse < 2e-3)  # 1 mm measurement noise
+    assert np.all(r.baseline_rmse["identity"] > 10 * r.rmse)
+
+
+def test_only_held_out_segments_are_evaluated(flights, true_result):
+    split = true_result.split
+    held = [s.name for s in flights[-1].io_segments()]
+    train = [s.name for s in flights[0].io_segments()]
+    assert [s.name for s in true_result.segments] == held
+    assert split["evaluated"] == held and split["validation"] == held and split["training"] == train
+    assert split["evaluated_on"] == "held-out" and not true_result.on_training
+    # the first-order baseline was fitted on the training flight only
+    assert set(true_result.low_order.fitted_on) == set(train)
+
+
+def test_whiteness_true_model_passes_wrong_order_fails(true_result, wrong_result):
+    assert true_result.whiteness.all_white
+    assert true_result.independence.all_independent
+    assert not wrong_result.whiteness.white.any()
+    assert not wrong_result.independence.all_independent
+    assert np.all(wrong_result.fit_percent < true_result.fit_percent)
+
+
+def test_step_characteristics_model_vs_data(true_result, wrong_result):
+    steps = true_result.steps
+    assert len(steps) >= 6 and {s.axis for s in steps} == {0, 1, 2}
+    for s in steps:
+        assert s.model.rise_time == pytest.approx(s.data.rise_time, abs=0.05)
+        assert s.model.overshoot_percent == pytest.approx(s.data.overshoot_percent, abs=3.0)
+    # the appendix model is underdamped (zeta ~ 0.43): data overshoot, a first-order model cannot
+    assert np.mean([s.data.overshoot_percent for s in wrong_result.steps]) > 10.0
+    assert max(s.model.overshoot_percent for s in wrong_result.steps) < 1.0
+
+
+def test_model_unit_step_final_is_dc_gain(true_result):
+    m = true_result.model
+    chars = model_unit_steps(m)
+    assert [c.final for c in chars] == pytest.approx(np.diag(m.dc_gain()).tolist())
+    # damping of the appendix x pair: overshoot exp(-zeta pi / sqrt(1 - zeta^2)) of the dominant poles
+    lam = np.linalg.eigvals(m.continuous.A)
+    lx = lam[np.argmin(np.abs(lam - (-0.588 + 1.228j)))]
+    zeta = -lx.real / abs(lx)
+    assert chars[0].overshoot_percent == pytest.approx(100 * np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2)), abs=3.0)
+
+
+def test_metrics_json_has_the_contract_keys(true_result):
+    d = json.loads(json.dumps(true_result.metrics(), allow_nan=False))
+    for key in ("fit_percent", "baselines", "split"):
+        assert key in d
+    assert set(d["fit_percent"]) == {"x", "y", "z"}
+    assert set(d["baselines"]) == {"identity", "low_order"}
+    assert all(set(v) == {"x", "y", "z"} for v in d["baselines"].values())
+    assert d["split"]["training"] and d["split"]["validation"]
+    assert d["evaluated_on"] == "held-out" and d["on_training"] is False
+    assert d["fit_percent"]["x"] == pytest.approx(true_result.fit_percent[0])
+    assert d["whiteness"]["all_white"] is True
+    assert len(d["steps"]) == len(true_result.steps)
+
+
+def test_on_training_is_explicit_and_labelled(flights):
+    r = validate(true_model(flights), flights, on_training=True)
+    assert [s.name for s in r.segments] == [s.name for s in flights[0].io_segments()]
+    assert r.on_training and r.split["evaluated_on"] == "training"
+    assert any("TRAINING" in n for n in r.notes)
+    assert r.metrics()["on_training"] is True
+    # baseline cannot be fitted on data other than the evaluated ones here: said so
+    assert any("optimistic" in n for n in r.notes)
+
+
+def test_missing_held_out_data_is_an_input_error(flights):
+    model = true_model(flights)
+    with pytest.raises(DatasetError, match="--on-training"):
+        validate(model, flights[:1])
+
+
+def test_model_without_split_evaluates_everything_and_says_so(flights):
+    model = dataclasses.replace(true_model(flights), provenance={})
+    r = validate(model, flights)
+    assert len(r.segments) == 5
+    assert r.split["evaluated_on"].startswith("unseen")
+    with pytest.raises(DatasetError, match="no training segments"):
+        validate(model, flights, on_training=True)
+
+
+def test_continuous_only_model_is_sampled_at_the_data_rate(flights):
+    m = true_model(flights)
+    cont = StateSpaceModel(dt=None, discrete=None, continuous=m.continuous, provenance=m.provenance)
+    r = validate(cont, flights)
+    assert r.model.dt == pytest.approx(flights[0].dt)
+    assert np.allclose(r.fit_percent, validate(m, flights).fit_percent, atol=1e-6)
+    assert any("zero-order hold" in n for n in r.notes)
+
+
+def test_kalman_predictor_whitens_residuals_under_process_noise():
+    flights = [appendix_dataset(21, name="pa", process=2e-3), appendix_dataset(22, n_segments=2, name="pb", process=2e-3)]
+    K, S = kalman_gain(2e-3, 1e-3)
+    with_k = validate(true_model(flights, K=K, noise_cov=S), flights)
+    without = validate(true_model(flights), flights)
+    # the disturbance makes simulation errors coloured; the Kalman innovations are white
+    assert not without.whiteness.white.any()
+    assert with_k.whiteness.all_white
+    assert "prediction" in with_k.residual_kind
+    ks = sorted(with_k.prediction_fit)
+    assert ks[0] == 1 and len(ks) == 3
+    # prediction degrades monotonically with the horizon, towards the simulation fit
+    fits = np.array([with_k.prediction_fit[k] for k in ks])
+    assert np.all(np.diff(fits, axis=0) < 0)
+    assert np.all(fits[-1] > with_k.fit_percent)
+
+
+def test_predictor_x0_minimises_prediction_errors(flights):
+    K, S = kalman_gain(2e-3, 1e-3)
+    m = true_model(flights, K=K, noise_cov=S)
+    seg = flights[-1].io_segments()[0]
+    x0 = predictor_x0(m, seg.u, seg.y)
+
+    def sse(x):
+        return np.sum((seg.y - m.predict(seg.u, seg.y, 1, x)) ** 2)
+
+    base = sse(x0)
+    rng = np.random.default_rng(3)
+    assert all(sse(x0 + 1e-3 * rng.standard_normal(6)) > base for _ in range(5))
