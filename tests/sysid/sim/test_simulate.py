@@ -11,7 +11,6 @@ from sysid.sim import (
     EPOCH_NS,
     Flight,
     MocapParams,
-    QuadrotorParams,
     ReferenceProgram,
     paper_scenario_1,
     simulate,
