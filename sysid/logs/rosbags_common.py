@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -270,7 +271,8 @@ def _open(path: Path, fmt: str, default_store):
         reader = AnyReader([path], default_typestore=default_store)
         reader.open()
     except (AnyReaderError, FileNotFoundError) as exc:
-        raise LogFormatError(str(path), f"not a readable {_KIND[fmt]} ({exc})") from None
+        hint = "; if the recording was cut short, run `rosbag reindex` on it" if fmt == "bag1" and "index" in str(exc) else ""
+        raise LogFormatError(str(path), f"not a readable {_KIND[fmt]} ({exc}){hint}") from None
     return reader
 
 
@@ -347,6 +349,8 @@ def read(
         raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(rosmsg.TIME_SOURCES)}")
     if ref_field is not None and ref_topic is None:
         raise InputError("--ref-field", "needs --ref-topic naming the topic it applies to")
+    from rosbags.highlevel import AnyReaderError
+
     reader = _open(path, fmt, default_typestore(fmt))
     try:
         channels = _channels(reader, rates=False)
@@ -365,7 +369,7 @@ def read(
         for conn, log_ns, raw in reader.messages(connections=conns):
             try:
                 msg = reader.deserialize(raw, conn.msgtype)
-            except Exception as exc:  # rosbags raises several unrelated types on corrupt data
+            except (AnyReaderError, struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:  # corrupt data
                 raise LogFormatError(str(path), f"cannot decode a {conn.msgtype} message on {conn.topic} ({exc})") from None
             hdr, log, a, b = streams[conn.topic]
             hdr.append(_header_ns(msg))

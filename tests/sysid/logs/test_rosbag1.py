@@ -197,3 +197,15 @@ def test_simulated_flight_round_trip_and_seeds(tmp_path):
     log = rosbag1.read(paths[0])
     np.testing.assert_array_equal(position_to_paper("enu", log.pose.position), flight.position[ok])
     np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns)
+
+
+def test_truncated_bag(flight, tmp_path):
+    path = tmp_path / "flight.bag"
+    rosbag1.write(flight, path)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])  # recording killed mid-write: no index
+    with pytest.raises(LogFormatError) as err:
+        rosbag1.read(path)
+    message = str(err.value)
+    assert message.startswith(f"{path}: not a readable ROS 1 bag (")
+    assert message.endswith("; if the recording was cut short, run `rosbag reindex` on it")

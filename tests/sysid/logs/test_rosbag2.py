@@ -232,3 +232,18 @@ def test_simulated_flight_round_trip_and_seeds(tmp_path, storage):
     log = rosbag2.read(paths[0])
     np.testing.assert_array_equal(position_to_paper("enu", log.pose.position), flight.position[ok])
     np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns)
+
+
+def test_corrupt_message(flight, tmp_path):
+    path = tmp_path / "flight"
+    rosbag2.write(flight, path)
+    db = sqlite3.connect(path / "flight.db3")
+    pose_id = db.execute("SELECT id FROM topics WHERE name = '/mocap/drone/pose'").fetchone()[0]
+    db.execute("UPDATE messages SET data = x'00010000dead' WHERE id = (SELECT MIN(id) FROM messages WHERE topic_id = ?)", (pose_id,))
+    db.commit()
+    db.close()
+    with pytest.raises(LogFormatError) as err:
+        rosbag2.read(path)
+    assert str(err.value).startswith(
+        f"{path}: cannot decode a geometry_msgs/msg/PoseStamped message on /mocap/drone/pose ("
+    )
