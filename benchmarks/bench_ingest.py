@@ -1,0 +1,240 @@
+"""Ingest read benchmark: one large PoseStamped MCAP read four ways, side by side.
+
+    .venv/bin/python -m benchmarks.bench_ingest [--n 1000000]
+
+The file (``n`` ``geometry_msgs/msg/PoseStamped`` messages at 120 Hz plus a 1 Hz
+``PointStamped`` reference, written by :func:`sysid.logs.mcap_ros2.write`) is
+cached under ``build/bench/``.  Each reader runs in its own subprocess, so its
+peak resident memory (``resource.getrusage`` in the child) is its own:
+
+(a) ``mcap-raw``        mcap's reader iterating every message, no decoding
+(b) ``mcap-ros2``       mcap-ros2-support's decoded iteration (``read_ros2_messages``)
+(c) ``rosbags``         mcap's iteration + rosbags' typestore ``deserialize_cdr`` per message
+(d) ``sysid``           :func:`sysid.logs.mcap_ros2.read` end to end (topic picking, sha256, bulk decode)
+
+Every decoding reader returns the pose positions; their checksums must agree.
+Rates are pose messages per second of wall time; ratios are relative to (a).
+Results go to ``benchmarks/results/ingest.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+POSE_TOPIC = "/mocap/drone/pose"
+METHODS = ("mcap-raw", "mcap-ros2", "rosbags", "sysid")
+LABELS = {
+    "mcap-raw": "(a) mcap reader, no decoding",
+    "mcap-ros2": "(b) mcap-ros2-support decoded",
+    "rosbags": "(c) rosbags deserialize_cdr",
+    "sysid": "(d) sysid mcap_ros2.read",
+}
+
+
+# ------------------------------------------------------------------ the file
+def bench_flight(n: int, seed: int = 0):
+    """A Flight of ``n`` mocap frames at 120 Hz (random-walk positions, small attitudes), no gaps."""
+    from sysid.sim.flight import EPOCH_NS, Flight
+
+    rng = np.random.default_rng(seed)
+    t_ns = EPOCH_NS + np.rint(np.arange(n) * (1e9 / 120.0)).astype(np.int64)
+    pos = np.cumsum(rng.normal(scale=1e-3, size=(n, 3)), axis=0) + [0.0, 0.0, -1.2]
+    quat = np.column_stack([rng.normal(scale=0.01, size=(n, 3)), np.ones(n)])
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    ref_t = t_ns[:: 120]
+    ref = np.round(pos[:: 120], 1)
+    return Flight(t_ns, pos, quat, ref_t, ref, pos, np.zeros((n, 3)), quat, pos, {"seed": seed, "bench": "ingest"})
+
+
+def bench_file(n: int, cache: Path) -> Path:
+    """The cached benchmark MCAP for ``n`` pose messages (written once)."""
+    from sysid.logs import mcap_ros2
+
+    path = cache / f"ingest_posestamped_{n}.mcap"
+    if not path.exists():
+        t0 = time.perf_counter()
+        mcap_ros2.write(bench_flight(n), path, extra_topics=False)
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s", flush=True)
+    return path
+
+
+# ------------------------------------------------------------------ the readers (run in a child)
+def _read_mcap_raw(path: str):
+    from mcap.reader import make_reader
+
+    n = 0
+    with open(path, "rb") as fh:
+        for _schema, channel, _message in make_reader(fh).iter_messages():
+            if channel.topic == POSE_TOPIC:
+                n += 1
+    return n, None
+
+
+def _read_mcap_ros2(path: str):
+    from mcap_ros2.reader import read_ros2_messages
+
+    xyz = []
+    for m in read_ros2_messages(path):
+        if m.channel.topic == POSE_TOPIC:
+            p = m.ros_msg.pose.position
+            xyz.append((p.x, p.y, p.z))
+    return len(xyz), np.array(xyz)
+
+
+def _read_rosbags(path: str):
+    from mcap.reader import make_reader
+    from rosbags.typesys import Stores, get_typestore
+
+    deserialize = get_typestore(Stores.ROS2_HUMBLE).deserialize_cdr
+    xyz = []
+    with open(path, "rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages():
+            msg = deserialize(message.data, schema.name)
+            if channel.topic == POSE_TOPIC:
+                p = msg.pose.position
+                xyz.append((p.x, p.y, p.z))
+    return len(xyz), np.array(xyz)
+
+
+def _read_sysid(path: str):
+    from sysid.logs import mcap_ros2
+
+    log = mcap_ros2.read(path)
+    return log.pose.t_ns.size, log.pose.position
+
+
+READERS = {"mcap-raw": _read_mcap_raw, "mcap-ros2": _read_mcap_ros2, "rosbags": _read_rosbags, "sysid": _read_sysid}
+
+
+def _rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
+
+
+def child(method: str, path: str) -> dict:
+    """Run one reader in this process; time it and report its peak RSS."""
+    import mcap  # noqa: F401  (imports are not part of the measurement)
+    import mcap_ros2.reader  # noqa: F401
+    import rosbags.typesys  # noqa: F401
+
+    import sysid.logs.mcap_ros2  # noqa: F401
+
+    base = _rss_mb()
+    t0 = time.perf_counter()
+    n, xyz = READERS[method](path)
+    seconds = time.perf_counter() - t0
+    return {
+        "method": method,
+        "messages": int(n),
+        "seconds": seconds,
+        "peak_rss_mb": _rss_mb(),
+        "baseline_rss_mb": base,
+        "checksum": None if xyz is None else float(np.sum(xyz, dtype=np.float64)),
+    }
+
+
+def run_child(method: str, path: Path) -> dict:
+    out = subprocess.run(
+        [sys.executable, "-m", "benchmarks.bench_ingest", "--child", method, "--file", str(path)],
+        cwd=ROOT, capture_output=True, text=True, check=False,
+    )
+    if out.returncode != 0:
+        raise RuntimeError(f"benchmark child {method} failed:\n{out.stderr}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+# ------------------------------------------------------------------ driver
+def _versions() -> dict:
+    from importlib.metadata import version
+
+    return {p: version(p) for p in ("mcap", "mcap-ros2-support", "rosbags", "numpy")}
+
+
+def table(results: list[dict]) -> str:
+    base = next(r for r in results if r["method"] == "mcap-raw")
+    lines = [
+        f"{'reader':34s} {'msg/s':>12s} {'x (a)':>7s} {'seconds':>9s} {'peak MB':>8s} {'base MB':>8s}",
+        "-" * 82,
+    ]
+    for r in results:
+        lines.append(
+            f"{LABELS[r['method']]:34s} {r['msgs_per_s']:12,.0f} {r['msgs_per_s'] / base['msgs_per_s']:7.2f} "
+            f"{r['seconds']:9.3f} {r['peak_rss_mb']:8.1f} {r['baseline_rss_mb']:8.1f}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="bench_ingest", description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=1_000_000, help="pose messages in the file (default 1,000,000)")
+    parser.add_argument("--cache", type=Path, default=ROOT / "build" / "bench", help="where the MCAP is cached")
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "ingest.json")
+    parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of " + ",".join(METHODS))
+    parser.add_argument("--child", choices=METHODS, help=argparse.SUPPRESS)
+    parser.add_argument("--file", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        print(json.dumps(child(args.child, args.file)))
+        return 0
+    if args.n < 1:
+        parser.error("--n must be positive")
+    methods = [m for m in args.methods.split(",") if m]
+    unknown = set(methods) - set(METHODS)
+    if unknown or "mcap-raw" not in methods:
+        parser.error(f"--methods must include mcap-raw and name only {', '.join(METHODS)}")
+    path = bench_file(args.n, args.cache)
+    results = []
+    for m in methods:
+        r = run_child(m, path)
+        r["msgs_per_s"] = args.n / r["seconds"]
+        results.append(r)
+        print(f"  {LABELS[m]}: {r['seconds']:.3f} s", flush=True)
+    base = next(r for r in results if r["method"] == "mcap-raw")
+    sums = {r["checksum"] for r in results if r["checksum"] is not None}
+    for r in results:
+        r["ratio_to_mcap_raw"] = r["msgs_per_s"] / base["msgs_per_s"]
+    report = {
+        "benchmark": "ingest",
+        "file": {"path": str(path), "bytes": path.stat().st_size, "pose_messages": args.n,
+                 "reference_messages": len(range(0, args.n, 120))},
+        "rate_unit": "pose messages per second (wall time)",
+        "memory_unit": "peak resident set size of the reader's own process [MB] (baseline: after imports)",
+        "results": results,
+        "all_counts_equal_n": all(r["messages"] == args.n for r in results),
+        "decoded_checksums_agree": len(sums) <= 1 or (max(sums) - min(sums)) <= 1e-9 * max(1.0, abs(max(sums))),
+        "targets": {
+            "sysid_at_least_mcap_raw_rate": None,
+            "sysid_peak_rss_under_1gb": None,
+        },
+        "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
+        "versions": _versions(),
+    }
+    ours = next((r for r in results if r["method"] == "sysid"), None)
+    if ours is not None:
+        report["targets"] = {
+            "sysid_at_least_mcap_raw_rate": ours["msgs_per_s"] >= base["msgs_per_s"],
+            "sysid_peak_rss_under_1gb": ours["peak_rss_mb"] < 1024.0,
+        }
+    from sysid.atomic import atomic_file
+
+    with atomic_file(args.out) as fh:
+        json.dump(report, fh, indent=2)
+    print(f"\nIngest benchmark: {args.n:,} PoseStamped messages, {path.stat().st_size / 1e6:.1f} MB")
+    print(table(results))
+    print(f"counts equal n: {report['all_counts_equal_n']}; decoded checksums agree: {report['decoded_checksums_agree']}")
+    print(f"results: {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
