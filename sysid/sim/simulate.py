@@ -101,6 +101,10 @@ def simulate(
     """
     if not isinstance(program, ReferenceProgram):
         raise TypeError(f"program must be a ReferenceProgram, got {type(program).__name__}")
+    if not isinstance(plant, QuadrotorParams):
+        raise TypeError(f"plant must be a QuadrotorParams, got {type(plant).__name__}")
+    if not isinstance(mocap, MocapParams):
+        raise TypeError(f"mocap must be a MocapParams, got {type(mocap).__name__}")
     substeps = int(substeps)
     if substeps < 1 or mocap.rate_hz * substeps < 1000.0:
         raise ValueError(

@@ -182,3 +182,9 @@ def test_returns_a_frozen_flight():
     assert isinstance(f, Flight)
     with pytest.raises(AttributeError):
         f.position = None
+
+
+@pytest.mark.parametrize("kwargs", [{"plant": {"mass": 1.0}}, {"mocap": None}, {"governor": 3}])
+def test_wrong_argument_types_are_refused(kwargs):
+    with pytest.raises(TypeError, match=next(iter(kwargs))):
+        simulate(SHORT, **kwargs)
