@@ -184,7 +184,7 @@ def read(
         change points; times ``t_ns = round(t * 1e9)`` [ns]; frame ``ned``.
     """
     path = Path(path)
-    _check_common(pose_topic, ref_topic, time_source)
+    _check_common(path, pose_topic, ref_topic, time_source)
     table = _read_table(path)
     mapping = _resolve_columns(path, table, columns)
     if len(table) == 0:
@@ -215,13 +215,12 @@ def read(
     )
 
 
-def _check_common(pose_topic, ref_topic, time_source) -> None:
-    if pose_topic is not None:
-        raise InputError("--pose-topic", "does not apply to a plain CSV log; map columns with --columns")
-    if ref_topic is not None:
-        raise InputError("--ref-topic", "does not apply to a plain CSV log; map columns with --columns")
+def _check_common(path: Path, pose_topic, ref_topic, time_source) -> None:
+    for flag, value in (("--pose-topic", pose_topic), ("--ref-topic", ref_topic)):
+        if value is not None:
+            raise InputError(str(path), f"{flag} does not apply to a plain CSV log; map columns with --columns")
     if time_source not in TIME_SOURCES:
-        raise InputError("time_source", f"{time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
+        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
 
 
 def list_channels(path: str | Path, *, columns: dict[str, str] | None = None) -> list[ChannelInfo]:

@@ -370,9 +370,9 @@ def read(
     """
     path = Path(path)
     if time_source not in TIME_SOURCES:
-        raise InputError("time_source", f"{time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
-    rigid_body = _alias(rigid_body, pose_topic, "rigid_body", "--pose-topic")
-    reference = _alias(reference, ref_topic, "reference", "--ref-topic")
+        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
+    rigid_body = _alias(path, rigid_body, pose_topic, "rigid_body", "--pose-topic")
+    reference = _alias(path, reference, ref_topic, "reference", "--ref-topic")
     header = _Header(path)
     body = header.choose(rigid_body)
     times, values = header.data(header.body_columns(body))
@@ -398,11 +398,11 @@ def read(
     )
 
 
-def _alias(value, alias, name: str, flag: str):
+def _alias(path: Path, value, alias, name: str, flag: str):
     if alias is None:
         return value
     if value is not None and str(value) != str(alias):
-        raise InputError(flag, f"{alias!r} contradicts {name}={value!r}")
+        raise InputError(str(path), f"{flag} {alias!r} contradicts {name}={value!r}")
     return alias
 
 

@@ -163,8 +163,9 @@ def test_non_numeric_cell(flight, tmp_path):
 def test_topic_flags_rejected(flight, tmp_path):
     path = tmp_path / "flight.csv"
     csvlog.write(flight, path)
-    with pytest.raises(InputError, match="--pose-topic"):
+    with pytest.raises(InputError) as err:
         csvlog.read(path, pose_topic="/mocap")
+    assert str(err.value) == f"{path}: --pose-topic does not apply to a plain CSV log; map columns with --columns"
     with pytest.raises(TypeError):
         csvlog.read(path, colums={"t": "t"})
 
