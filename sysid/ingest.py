@@ -1,0 +1,403 @@
+"""Ingestion: flight logs -> clean, segmented :class:`~sysid.dataset.Dataset` (one per log).
+
+Steps, in order: read the log with the reader of its format
+(:mod:`sysid.logs.registry`); check values and timestamps
+(:mod:`sysid.quality`); rotate into the paper frame (z down,
+:mod:`sysid.frames`); flag outliers; put the pose on a uniform grid at the mocap
+rate (linear interpolation between neighbouring frames and across short gaps
+only; long gaps stay NaN and invalid); hold the reference by zero-order hold
+(references are piecewise constant, never interpolated), taking for each grid
+sample the reference in force at the time of its mocap frame; segment
+(:mod:`sysid.segmentation`); estimate the velocity (:mod:`sysid.velocity`)
+separately on each valid stretch, using measured samples only.
+
+Timestamps stay int64 nanoseconds until the grid is made; the grid starts at
+the first good pose frame (``metadata['t0_ns']``) and ``Dataset.t`` is seconds
+since then.
+"""
+
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__, frames, quality
+from .dataset import Dataset
+from .errors import InputError, LogFormatError
+from .logs import registry
+from .logs.types import RawLog
+from .segmentation import segment
+from .velocity import METHODS, estimate_velocity
+
+TIME_SOURCES = ("header", "log")
+
+
+def ingest(paths: list, **options) -> list[Dataset]:
+    """Ingest every log of ``paths``; one :class:`Dataset` per log, in order.
+
+    Parameters
+    ----------
+    paths : list of str or Path, log files (or ROS 2 bag directories)
+    **options : see :func:`ingest_log`
+    """
+    if isinstance(paths, (str, Path)):
+        raise TypeError("ingest() takes a list of paths; use ingest_log() for one log")
+    return [ingest_log(p, **options) for p in paths]
+
+
+READER_FLAGS = {
+    "rigid_body": "--rigid-body",
+    "columns": "--columns",
+    "ref_field": "--ref-field",
+    "reference": "--reference",
+}
+"""Reader options ingestion forwards (when given) and the command-line flag of each."""
+
+
+def read_log(
+    path,
+    *,
+    fmt: str | None = None,
+    pose_topic: str | None = None,
+    ref_topic: str | None = None,
+    time_source: str = "header",
+    **reader_options,
+) -> RawLog:
+    """Read one log with the reader of its format (detected unless ``fmt`` is given).
+
+    ``reader_options`` (keys of :data:`READER_FLAGS`) are passed on when not None;
+    one the format's reader does not take is an :class:`~sysid.errors.InputError`.
+    """
+    path = str(path)
+    if time_source not in TIME_SOURCES:
+        raise InputError("--time-source", f"must be one of {', '.join(TIME_SOURCES)}, got {time_source!r}")
+    fmt = fmt or registry.detect(path)
+    if fmt not in registry.FORMATS:
+        raise InputError("--format", f"unknown log format {fmt!r}; expected one of {', '.join(registry.FORMATS)}")
+    reader = registry.module(fmt).read
+    kwargs = _options_for(reader, fmt, path, reader_options)
+    return reader(path, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source, **kwargs)
+
+
+def list_channels(path, *, fmt: str | None = None, **reader_options):
+    """Channels of one log (see :func:`sysid.logs.registry.module` ``.list_channels``)."""
+    path = str(path)
+    fmt = fmt or registry.detect(path)
+    if fmt not in registry.FORMATS:
+        raise InputError("--format", f"unknown log format {fmt!r}; expected one of {', '.join(registry.FORMATS)}")
+    lister = registry.module(fmt).list_channels
+    accepted = inspect.signature(lister).parameters
+    kwargs = {k: v for k, v in reader_options.items() if v is not None and k in accepted}
+    return fmt, lister(path, **kwargs)
+
+
+def _options_for(fn, fmt, path, options):
+    unknown = set(options) - set(READER_FLAGS)
+    if unknown:
+        raise TypeError(f"unknown reader option(s): {', '.join(sorted(unknown))}")
+    accepted = inspect.signature(fn).parameters
+    kwargs = {}
+    for name, value in options.items():
+        if value is None:
+            continue
+        if name not in accepted:
+            raise InputError(READER_FLAGS[name], f"does not apply to {fmt} logs ({path})")
+        kwargs[name] = value
+    return kwargs
+
+
+def ingest_log(
+    path,
+    *,
+    fmt: str | None = None,
+    pose_topic: str | None = None,
+    ref_topic: str | None = None,
+    time_source: str = "header",
+    rigid_body: str | None = None,
+    columns: dict | None = None,
+    ref_field: str | None = None,
+    reference: str | None = None,
+    **options,
+) -> Dataset:
+    """Read and ingest one log.
+
+    Parameters
+    ----------
+    path : str or Path, log file or ROS 2 bag directory
+    fmt : str, log format (a key of :data:`sysid.logs.registry.FORMATS`); detected if None
+    pose_topic, ref_topic : str, topic (or column group) of the pose and the reference
+    time_source : ``header`` (message stamps) or ``log`` (recording time)
+    rigid_body : str, rigid body name (Motive; mocap4r2 RigidBodies)
+    columns : dict, column mapping for plain CSV logs
+    ref_field : str, field path of the reference in a message of another type (bags)
+    reference : str, side reference file of a Motive export
+    **options : see :func:`ingest_raw`
+    """
+    chosen = {"rigid_body": rigid_body, "columns": columns, "ref_field": ref_field, "reference": reference}
+    chosen = {k: v for k, v in chosen.items() if v is not None}
+    raw = read_log(path, fmt=fmt, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source, **chosen)
+    return ingest_raw(raw, reader_options={k: str(v) if k == "reference" else v for k, v in chosen.items()}, **options)
+
+
+def ingest_raw(
+    raw: RawLog,
+    *,
+    frame: str | None = None,
+    rate: float | None = None,
+    velocity: str = "smoother",
+    kf_R=1e-6,
+    kf_Q=0.01,
+    gap_interpolate_max: float = 0.05,
+    drop_duplicates: bool = False,
+    v_max: float = 10.0,
+    outlier_tolerance: float = 0.01,
+    altitude_min: float = 0.1,
+    settle_s: float = 1.0,
+    landing_margin_s: float = 1.0,
+    min_segment_s: float = 3.0,
+    reader_options: dict | None = None,
+) -> Dataset:
+    """Turn the streams of one log into a dataset.
+
+    Parameters
+    ----------
+    raw : RawLog, what a reader returned (source frame, int64 ns timestamps)
+    frame : str, source frame (``enu``, ``nwu``, ``motive-yup``, ``ned``); default the log's own
+    rate : float, grid rate [Hz]; default the estimated mocap rate (median frame spacing)
+    velocity : ``smoother`` (RTS, default) or ``filter`` (causal Kalman filter)
+    kf_R : float or (3,), position measurement variance [m^2]
+    kf_Q : float or (3,), white-acceleration intensity [m^2/s^3]
+    gap_interpolate_max : float, longest gap filled by interpolation [s]; longer gaps split segments
+    drop_duplicates : bool, drop frames with a repeated timestamp (warning) instead of failing
+    v_max : float, fastest physically possible speed [m/s]; faster jumps are outliers
+    outlier_tolerance : float, noise allowance of the outlier test [m]
+    altitude_min : float, airborne above this altitude [m]
+    settle_s, landing_margin_s : float, trimmed after take-off and before landing [s]
+    min_segment_s : float, shortest segment kept [s]
+    reader_options : dict, reader options used (recorded in the metadata)
+
+    Returns
+    -------
+    Dataset, with ``metadata`` describing the source, choices and findings.
+    """
+    path = raw.path
+    frame = frame or raw.frame
+    if frame not in frames.FRAMES:
+        raise InputError("--frame", f"unknown frame {frame!r}; expected one of {', '.join(frames.FRAMES)}")
+    if velocity not in METHODS:
+        raise InputError("--velocity", f"must be one of {', '.join(METHODS)}, got {velocity!r}")
+    if rate is not None and not (np.isfinite(rate) and rate > 0):
+        raise InputError("--rate", f"must be a positive rate in Hz, got {rate!r}")
+    warnings = list(raw.warnings)
+
+    # -- raw streams: values, timestamps ------------------------------------------
+    pose_t = np.asarray(raw.pose.t_ns, dtype=np.int64)
+    pos_src = np.asarray(raw.pose.position, dtype=float).reshape(-1, 3)
+    quat_src = np.asarray(raw.pose.quaternion, dtype=float).reshape(-1, 4)
+    if not (pose_t.size == pos_src.shape[0] == quat_src.shape[0]):
+        raise LogFormatError(path, "pose timestamps, positions and quaternions differ in length")
+    missing = quality.missing_frames(path, pos_src, quat_src)
+    keep, ts_warn = quality.check_pose_timestamps(path, pose_t, drop_duplicates=drop_duplicates)
+    warnings += ts_warn
+    n_dup = int((~keep).sum())
+    pose_t, pos_src, quat_src, missing = pose_t[keep], pos_src[keep], quat_src[keep], missing[keep]
+
+    ref_t = np.asarray(raw.reference.t_ns, dtype=np.int64)
+    ref_src = np.asarray(raw.reference.position, dtype=float).reshape(-1, 3)
+    if ref_t.size != ref_src.shape[0]:
+        raise LogFormatError(path, "reference timestamps and values differ in length")
+    quality.check_reference_values(path, ref_src)
+    rkeep, n_ref_dup = quality.check_reference_timestamps(path, ref_t)
+    ref_t, ref_src = ref_t[rkeep], ref_src[rkeep]
+
+    # -- frame ------------------------------------------------------------------------
+    pos = frames.position_to_paper(frame, pos_src)
+    quat = frames.quaternion_to_paper(frame, quat_src)
+    ref = frames.position_to_paper(frame, ref_src)
+
+    # -- outliers, rate ------------------------------------------------------------
+    present = ~missing
+    if present.sum() < 2:
+        raise LogFormatError(path, f"pose stream has {int(present.sum())} frame(s) with a position; at least 2 are needed")
+    period_ns = quality.nominal_period_ns(pose_t)
+    outlier_raw, shifts = quality.find_outliers(
+        pose_t, pos, present, v_max=v_max, tolerance=outlier_tolerance
+    )
+    good = present & ~outlier_raw
+    rate_changes = quality.rate_changes(pose_t, period_ns, window=max(10, int(round(1e9 / period_ns))))
+    mocap_rate = 1e9 / period_ns
+    grid_rate = float(rate) if rate is not None else mocap_rate
+
+    # -- grid ------------------------------------------------------------------------
+    tg, gp, gq, valid, interp, gaps = _grid(pose_t[good], pos[good], quat[good], grid_rate, period_ns, gap_interpolate_max)
+    t0 = int(tg[0])
+    outlier = np.zeros(tg.size, dtype=bool)
+    if outlier_raw.any():
+        k = np.rint((pose_t[outlier_raw] - t0) * grid_rate / 1e9).astype(np.int64)
+        outlier[k[(k >= 0) & (k < tg.size)]] = True
+    gref, n_before = _zero_order_hold(ref_t, ref, _frame_times(pose_t, tg, period_ns))
+    if n_before:
+        warnings.append(
+            f"the first reference message comes {(ref_t[0] - t0) / 1e9:.3f} s after the first pose frame; "
+            f"its value is held backwards over the first {n_before} sample(s)"
+        )
+    dt = 1.0 / grid_rate
+
+    # -- segments, velocity -------------------------------------------------------------
+    seg = segment(
+        gp, gref, valid, dt,
+        altitude_min=altitude_min, settle_s=settle_s, landing_margin_s=landing_margin_s, min_length_s=min_segment_s,
+    )
+    warnings += list(seg.warnings)
+    if not seg.phases:
+        raise LogFormatError(
+            path,
+            f"the drone is never airborne (altitude never above {altitude_min:g} m in the paper frame, z down, "
+            f"after the {frame!r} -> ned transform); check --frame",
+        )
+    if not seg.segments:
+        raise LogFormatError(
+            path, f"no airborne stretch without a long gap lasts min_segment = {min_segment_s:g} s"
+        )
+    measured = np.where((valid & ~interp)[:, None], gp, np.nan)
+    vel = estimate_velocity(measured, dt, method=velocity, R=kf_R, Q=kf_Q, runs=_valid_runs(valid))
+
+    metadata = {
+        "source": str(path),
+        "sha256": raw.sha256,
+        "format": raw.format,
+        "sysid_version": __version__,
+        "topics": {"pose": raw.pose.source, "reference": raw.reference.source},
+        "types": {"pose": raw.pose.type_name, "reference": raw.reference.type_name},
+        "reader_options": dict(reader_options or {}),
+        "frame": {
+            "source": frame,
+            "declared": raw.frame,
+            "target": "ned",
+            "matrix": frames.rotation(frame).tolist(),
+            "rule": "p_paper = M p_src; R_paper = M R_src M^T",
+        },
+        "time_source": raw.time_source,
+        "t0_ns": t0,
+        "rate_hz": grid_rate,
+        "mocap_rate_hz": mocap_rate,
+        "rate_source": "--rate" if rate is not None else "median frame spacing",
+        "n_frames": int(pose_t.size),
+        "n_missing_frames": int(missing.sum()),
+        "n_reference_messages": int(ref_t.size),
+        "gaps": [g.to_dict(t0) for g in gaps],
+        "quality": {
+            "duplicate_timestamps": n_dup,
+            "duplicate_policy": "drop" if drop_duplicates else "error",
+            "backwards_timestamps": 0,
+            "reference_duplicate_timestamps": n_ref_dup,
+            "rate_changes": [
+                {"start_s": (r["start_ns"] - t0) / 1e9, "end_s": (r["end_ns"] - t0) / 1e9, "rate_hz": r["rate_hz"]}
+                for r in rate_changes
+            ],
+            "outliers": {
+                "count": int(outlier_raw.sum()),
+                "grid_indices": np.flatnonzero(outlier).tolist(),
+                "v_max": v_max,
+                "tolerance_m": outlier_tolerance,
+            },
+            "level_shifts": [{"t_s": (s["t_ns"] - t0) / 1e9, "jump_m": s["jump_m"]} for s in shifts],
+            "n_interpolated": int(interp.sum()),
+            "n_invalid": int((~valid).sum()),
+        },
+        "segmentation": dict(
+            seg.to_dict(dt),
+            altitude_min=altitude_min,
+            settle_s=settle_s,
+            landing_margin_s=landing_margin_s,
+            min_segment_s=min_segment_s,
+        ),
+        "segments": [{"name": s.name, "start": s.start, "stop": s.stop, "axes": list(s.axes)} for s in seg.segments],
+        "velocity": {
+            "method": velocity,
+            "model": "constant velocity per axis, position measured (erg.estimator)",
+            "R": _jsonable(kf_R),
+            "Q": _jsonable(kf_Q),
+            "R_unit": "m^2 (position measurement variance)",
+            "Q_unit": "m^2/s^3 (white-acceleration intensity, discretised exactly over dt)",
+            "measurements": "valid samples not interpolated; estimated separately on each valid stretch",
+        },
+        "gap_interpolate_max_s": gap_interpolate_max,
+        "warnings": warnings,
+    }
+    return Dataset(
+        dt=dt,
+        t=(tg - t0) / 1e9,
+        position=gp,
+        quaternion=gq,
+        reference=gref,
+        velocity=vel,
+        valid=valid,
+        interpolated=interp,
+        outlier=outlier,
+        segments=seg.segments,
+        metadata=metadata,
+    )
+
+
+def _grid(t_ns, pos, quat, rate, period_ns, gap_max):
+    """Resample good frames (m,) onto a uniform grid from the first to the last frame."""
+    t0, t1 = int(t_ns[0]), int(t_ns[-1])
+    n = int(np.floor((t1 - t0) * rate / 1e9 + 1e-9)) + 1
+    tg = t0 + np.rint(np.arange(n) * (1e9 / rate)).astype(np.int64)
+    tg = tg[tg <= t1]
+    gaps = quality.find_gaps(t_ns, period_ns, gap_max)
+    j = np.searchsorted(t_ns, tg, side="right")
+    i0 = np.clip(j - 1, 0, t_ns.size - 1)
+    i1 = np.clip(j, 0, t_ns.size - 1)
+    exact = t_ns[i0] == tg
+    i1 = np.where(exact, i0, i1)
+    span = (t_ns[i1] - t_ns[i0]).astype(float)
+    w = np.where(span > 0, (tg - t_ns[i0]) / np.where(span > 0, span, 1.0), 0.0)
+    gp = pos[i0] + w[:, None] * (pos[i1] - pos[i0])
+    in_gap = span > 1.5 * period_ns
+    long_gap = in_gap & (span / 1e9 > gap_max + 1e-12)
+    valid = ~long_gap
+    interp = in_gap & valid
+    gp[long_gap] = np.nan
+    q0, q1 = quat[i0], quat[i1]
+    q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)
+    gq = q0 + w[:, None] * (q1 - q0)
+    gq = gq / np.linalg.norm(gq, axis=1, keepdims=True)
+    gq[long_gap] = np.nan
+    return tg, gp, gq, valid, interp, gaps
+
+
+def _frame_times(frame_t, tg, period_ns):
+    """For each grid time, the time of the mocap frame it stands for (nearest, within half a period).
+
+    The reference of grid sample k is the one in force when its frame was taken,
+    so logs that store the reference per frame (CSV) and logs that store the
+    published messages (MCAP, bags) give the same dataset.  Grid times with no
+    frame nearby (inside gaps of absent frames) keep their own time.
+    """
+    j = np.clip(np.searchsorted(frame_t, tg), 1, frame_t.size - 1)
+    before, after = frame_t[j - 1], frame_t[j]
+    nearest = np.where(tg - before <= after - tg, before, after)
+    return np.where(np.abs(nearest - tg) <= 0.5 * period_ns, nearest, tg)
+
+
+def _zero_order_hold(ref_t, ref, tg):
+    """Reference (m, 3) published at ``ref_t`` held onto grid times ``tg``; count of back-held samples."""
+    k = np.searchsorted(ref_t, tg, side="right") - 1
+    n_before = int((k < 0).sum())
+    return ref[np.clip(k, 0, None)].copy(), n_before
+
+
+def _valid_runs(valid):
+    from .segmentation import runs
+
+    return runs(valid)
+
+
+def _jsonable(value):
+    arr = np.asarray(value, dtype=float)
+    return float(arr) if arr.ndim == 0 else arr.tolist()
+
