@@ -1,0 +1,120 @@
+"""Validation plots are checked for content: axes, lines, labels with units, marked values."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+import numpy as np
+import pytest
+from _validation_data import appendix_dataset, true_model
+from matplotlib import image as mpimg
+
+from sysid import plots
+from sysid.validate import validate
+
+
+def labelled(ax):
+    return [ln for ln in ax.get_lines() if not ln.get_label().startswith("_")]
+
+
+def has_unit(label: str) -> bool:
+    """A label of the form 'quantity [unit]' (optionally followed by a remark in parentheses)."""
+    return re.match(r"^[^\[]+ \[[^\]]+\]( \(.*\))?$", label) is not None
+
+
+@pytest.fixture(scope="module")
+def result():
+    flights = [appendix_dataset(31, n_segments=2, segment_s=30.0, name="pa"),
+               appendix_dataset(32, n_segments=2, segment_s=30.0, name="pb")]
+    m = dataclasses.replace(true_model(flights), singular_values=np.r_[np.logspace(0, -1, 6), np.logspace(-4, -5, 14)])
+    return validate(m, flights)
+
+
+def test_tracking_plot_has_reference_measured_model_per_axis(rng):
+    segs = [(rng.standard_normal((50, 3)), rng.standard_normal((50, 3)), rng.standard_normal((50, 3))) for _ in range(2)]
+    fig = plots.plot_tracking(segs, 0.01, title="Held-out segments")
+    axes = fig.axes
+    assert len(axes) == 3
+    for j, ax in enumerate(axes):
+        assert [ln.get_label() for ln in labelled(ax)] == ["reference", "measured", "model (simulated)"]
+        assert ax.get_ylabel() == f"{'xyz'[j]} [m]"
+        # both segments laid end to end with one NaN separator
+        assert labelled(ax)[1].get_xdata().size == 102
+    assert has_unit(axes[-1].get_xlabel())
+    assert fig._suptitle.get_text() == "Held-out segments"
+
+
+def test_residual_plot_shows_band_at_the_given_level(rng):
+    e = [rng.standard_normal((400, 3)) * 1e-3]
+    lags = np.arange(26)
+    acf = np.vstack([np.ones(3), 0.01 * rng.standard_normal((25, 3))])
+    fig = plots.plot_residuals(e, 0.01, lags, acf, 0.05, confidence=0.99)
+    assert len(fig.axes) == 6
+    for j in range(3):
+        ts, ac = fig.axes[2 * j], fig.axes[2 * j + 1]
+        assert ts.get_ylabel() == f"residual {'xyz'[j]} [mm]"
+        assert np.allclose(ts.get_lines()[0].get_ydata()[:-1], 1e3 * e[0][:, j])  # NaN closes the segment
+        levels = sorted(ln.get_ydata()[0] for ln in ac.get_lines() if ln.get_linestyle() == "--")
+        assert levels == pytest.approx([-0.05, 0.05])
+        assert has_unit(ac.get_ylabel())
+    assert fig.axes[1].get_legend().get_texts()[0].get_text() == "99 % band"
+    assert fig.axes[-1].get_xlabel() == "lag [s]"
+
+
+def test_singular_value_plot_marks_the_order():
+    sv = np.logspace(0, -5, 12)
+    fig = plots.plot_singular_values(sv, 4)
+    (ax,) = fig.axes
+    assert ax.get_yscale() == "log"
+    kept = [ln for ln in labelled(ax) if ln.get_label().startswith("kept")]
+    assert kept[0].get_ydata().tolist() == sv[:4].tolist()
+    marks = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+    assert marks[0].get_xdata()[0] == 4.5
+    assert "n = 4" in ax.get_title()
+
+
+def test_pole_plot_places_poles_and_unit_circle(result):
+    m = result.model
+    zp, sp = np.linalg.eigvals(m.discrete.A), np.linalg.eigvals(m.continuous.A)
+    fig = plots.plot_poles(zp, sp, m.dt)
+    z_ax, s_ax = fig.axes[0], fig.axes[1]
+    assert len(fig.axes) == 2 and len(z_ax.child_axes) == 1  # z plane (with a zoom near z = 1), s plane
+    zoom_poles = z_ax.child_axes[0].get_lines()[1]
+    assert sorted(zoom_poles.get_xdata()) == pytest.approx(sorted(zp.real))
+    circle = next(ln for ln in z_ax.get_lines() if ln.get_label() == "unit circle")
+    assert np.allclose(np.hypot(circle.get_xdata(), circle.get_ydata()), 1.0)
+    poles = next(ln for ln in s_ax.get_lines() if ln.get_label() == "poles")
+    assert sorted(poles.get_xdata()) == pytest.approx(sorted(sp.real))
+    assert s_ax.get_xlabel() == "Re s [1/s]" and s_ax.get_ylabel() == "Im s [rad/s]"
+    assert np.all(poles.get_xdata() < 0)
+
+
+def test_validation_figures_of_a_result(result, tmp_path):
+    figs = plots.validation_figures(result)
+    assert set(figs) == {"tracking", "residuals", "cross_correlation", "singular_values", "steps", "poles"}
+    steps = figs["steps"]
+    assert len(steps.axes) == 3
+    for j, ax in enumerate(steps.axes):
+        n_steps = sum(s.axis == j for s in result.steps)
+        data = [ln for ln in ax.get_lines() if ln.get_color() == plots.COLORS["measured"]]
+        assert n_steps >= 1 and len(data) == n_steps
+        assert f"({n_steps} steps)" in ax.get_title()
+        assert has_unit(ax.get_xlabel())
+        # normalised: every data response starts near 0 and ends near 1
+        for ln in data:
+            y = ln.get_ydata()
+            assert abs(y[0]) < 0.05 and abs(np.mean(y[-10:]) - 1) < 0.05
+    # the tracking plot shows exactly the held-out data
+    y_plotted = labelled(figs["tracking"].axes[0])[1].get_ydata()
+    held = np.concatenate([np.r_[s.y[:, 0], np.nan] for s in result.segments])
+    assert np.allclose(y_plotted, held, equal_nan=True)
+    assert figs["tracking"]._suptitle.get_text().startswith("Held-out")
+    path = plots.save_png(figs["tracking"], tmp_path / "t.png")
+    h, w = mpimg.imread(path).shape[:2]
+    assert w >= 1000 and h >= 700
+
+
+def test_no_singular_value_plot_without_singular_values(result):
+    bare = dataclasses.replace(result, model=dataclasses.replace(result.model, singular_values=None))
+    assert "singular_values" not in plots.validation_figures(bare)
