@@ -77,8 +77,11 @@ def change_points(t_ns: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, n
     return t_ns[keep], position[keep]
 
 
-def _format_seconds(d_ns: np.ndarray) -> list[str]:
-    return [f"{'-' if d < 0 else ''}{abs(d) // 10**9}.{abs(d) % 10**9:09d}" for d in d_ns.tolist()]
+def format_seconds(d_ns: int) -> str:
+    """Duration ``d_ns`` [ns] as decimal seconds with all nine digits (exact round trip)."""
+    d_ns = int(d_ns)
+    sign = "-" if d_ns < 0 else ""
+    return f"{sign}{abs(d_ns) // 10**9}.{abs(d_ns) % 10**9:09d}"
 
 
 def _format_float(x: float) -> str:
@@ -98,7 +101,7 @@ def write(flight, path: str | Path) -> None:
     quat = np.asarray(flight.quaternion, dtype=float)
     occluded = ~(np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1))
     ref = held_reference(t_ns, flight.ref_t_ns, flight.ref_position)
-    times = _format_seconds(t_ns - t_ns[0]) if t_ns.size else []
+    times = [format_seconds(d) for d in (t_ns - t_ns[0]).tolist()] if t_ns.size else []
     buf = io.StringIO()
     buf.write(",".join(CANONICAL) + "\n")
     for k, t in enumerate(times):

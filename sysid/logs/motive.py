@@ -34,7 +34,7 @@ import numpy as np
 from ..atomic import atomic_file
 from ..errors import InputError, LogFormatError
 from ..frames import position_from_paper, quaternion_from_paper
-from .csvlog import change_points, sha256_file
+from .csvlog import change_points, format_seconds, sha256_file
 from .rosmsg import median_rate
 from .types import ChannelInfo, PoseStream, RawLog, ReferenceStream
 
@@ -62,11 +62,6 @@ def _format_start_time(epoch_ns: int) -> str:
     t = _dt.datetime.fromtimestamp(epoch_ns // 10**9, tz=_dt.timezone.utc).replace(tzinfo=None)
     ms = (epoch_ns // 10**6) % 1000
     return f"{t:%Y-%m-%d %I.%M.%S}.{ms:03d} {t:%p}"
-
-
-def _format_seconds(d_ns: int) -> str:
-    sign = "-" if d_ns < 0 else ""
-    return f"{sign}{abs(d_ns) // 10**9}.{abs(d_ns) % 10**9:09d}"
 
 
 def _wand(t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -154,14 +149,14 @@ def write(
     writer.writerows(rows)
     for k in range(n):
         cells = ["" if not np.isfinite(v) else f"{v:.{decimals}f}" for v in data[k]]
-        buf.write(f"{k},{_format_seconds(int(t_ns[k]) - epoch)},{','.join(cells)}\n")
+        buf.write(f"{k},{format_seconds(int(t_ns[k]) - epoch)},{','.join(cells)}\n")
 
     ref_t = np.asarray(flight.ref_t_ns, dtype=np.int64)
     ref_p = position_from_paper(FRAME, flight.ref_position) * scale
     ref_buf = io.StringIO()
     ref_buf.write("time,ref_x,ref_y,ref_z\n")
     for k in range(ref_t.size):
-        ref_buf.write(f"{_format_seconds(int(ref_t[k]) - epoch)},{','.join(f'{v:.{decimals}f}' for v in ref_p[k])}\n")
+        ref_buf.write(f"{format_seconds(int(ref_t[k]) - epoch)},{','.join(f'{v:.{decimals}f}' for v in ref_p[k])}\n")
 
     with atomic_file(reference_path(path), "w") as fh:
         fh.write(ref_buf.getvalue())
