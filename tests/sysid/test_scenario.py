@@ -1,0 +1,100 @@
+"""The paper's scenarios in closed loop on the nonlinear simulator (Kalman filter + governor)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from sysid.cli import main
+from sysid.scenario import (PAPER_CYLINDER, PAPER_WALL, certified_bundle, closest_admissible,
+                            run_scenario, scenario_metrics, write_plots)
+
+
+@pytest.fixture(scope="module")
+def bundle():
+    # The seed paper's appendix model (tests/conftest.py) with the paper's wall and pipe.
+    from conftest import PAPER_A, PAPER_B, PAPER_C, PAPER_D
+
+    return certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=[PAPER_WALL], cylinders=[PAPER_CYLINDER])
+
+
+@pytest.fixture(scope="module")
+def scenario_1(bundle):
+    return run_scenario(bundle, "paper-1", seed=1)
+
+
+@pytest.fixture(scope="module")
+def scenario_2(bundle):
+    return run_scenario(bundle, "paper-2", seed=2)
+
+
+def test_closest_admissible_point_hand_computed(bundle):
+    # (-1, -1, -1.2) is at signed distance -1/sqrt(2) from px + py + 1 = 0; moved along
+    # c_hat = (1, 1)/sqrt(2) to distance delta = 0.4: + (0.4 + 1/sqrt(2)) c_hat -> -0.21716 each.
+    q = closest_admissible([-1.0, -1.0, -1.2], bundle, 0.4)
+    np.testing.assert_allclose(q, [-1 + (0.4 + 1 / math.sqrt(2)) / math.sqrt(2)] * 2 + [-1.2], atol=1e-12)
+    # The Scenario 2 request is admissible with offset: unchanged.
+    np.testing.assert_allclose(closest_admissible([-1.0, 1.2, -0.9], bundle, 0.4), [-1.0, 1.2, -0.9])
+
+
+def test_scenario_1_reaches_then_stops_at_the_wall(scenario_1):
+    r = scenario_1
+    # Second request (-0.5, 0.5, -1.2) held from 12 s to 24 s: reached.
+    k = np.searchsorted(r.t, 24.0) - 1
+    assert np.linalg.norm(r.p[k] - [-0.5, 0.5, -1.2]) < 0.05
+    # Third request beyond the wall: stops within 5 cm of the admissible point at offset delta.
+    m = r.metrics
+    assert m["final_error"] < 0.05
+    assert m["settle_time"] is not None and m["settle_time"] < 12.0
+    # Never crosses px + py + 1 >= 0 (true position).
+    assert set(m["min_margin"]) == {"wall"}
+    assert m["min_margin"]["wall"] > 0.0
+    assert np.all(r.p[:, 0] + r.p[:, 1] + 1 > 0)
+    assert set(r.status) == {"ok"}
+
+
+def test_scenario_2_goes_around_the_pipe(scenario_2):
+    r = scenario_2
+    m = r.metrics
+    assert m["min_margin"]["pipe"] > 0.0  # never inside radius + 0 m
+    assert m["min_margin"]["wall"] > 0.0
+    assert m["final_error"] < 0.05
+    np.testing.assert_allclose(r.p[-1], [-1.0, 1.2, -0.9], atol=0.05)
+    # Going around: the straight line from take-off to the request passes 7.7 cm from the pipe's
+    # axis (inside radius + delta), the governed path keeps farther than the pipe's influence band.
+    d = np.hypot(r.p[:, 0] + 0.6, r.p[:, 1] - 0.6)
+    assert d.min() > 0.045 + 0.2
+
+
+def test_scenario_metrics_settle_time_hand_computed():
+    # p reaches the target at t = 3 and stays: settle = 3 - 1 (last request at 1 s)
+    t = np.arange(6.0)
+    p = np.array([[1, 0, 0], [1, 0, 0], [0.5, 0, 0], [0.01, 0, 0], [0, 0, 0], [0, 0, 0.02]], dtype=float)
+    m = scenario_metrics(t, p, np.ones((6, 1)), ("w",), np.zeros(3), 1.0)
+    assert m["settle_time"] == 2.0 and m["final_error"] == pytest.approx(0.02)
+    assert m["min_margin"] == {"w": 1.0}
+    # Not settled at the end: None
+    m = scenario_metrics(t, p + [1, 0, 0], np.ones((6, 1)), ("w",), np.zeros(3), 1.0)
+    assert m["settle_time"] is None
+
+
+def test_plots_are_written(scenario_2, bundle, tmp_path):
+    paths = write_plots(scenario_2, bundle, tmp_path)
+    assert [p.name for p in paths] == ["top_view.png", "time_series.png", "margin.png"]
+    for p in paths:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_bad_bundle_is_one_line_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bundle.json"
+    bad.write_text("{not json")
+    out = tmp_path / "out"
+    assert main(["scenario", str(bad), "--scenario", "paper-1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(bad) in err
+    assert not out.exists()
+    assert main(["scenario", str(tmp_path / "missing.json"), "--scenario", "paper-2", "--out", str(out)]) == 2
+    assert not out.exists()
