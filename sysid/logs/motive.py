@@ -225,11 +225,27 @@ class _Header:
             raise LogFormatError(path, f"unknown Length Units {units!r}; expected one of {', '.join(UNITS)}")
         self.units = units
         self.scale = UNITS[units]
-        try:
-            self.frame_rate = float(self.meta.get("Capture Frame Rate", "nan"))
-        except ValueError:
-            raise LogFormatError(path, f"Capture Frame Rate {self.meta['Capture Frame Rate']!r} is not a number") from None
+        self.frame_rate = self._number("Capture Frame Rate")
+        self.export_rate = self._number("Export Frame Rate")
         self.epoch_ns = self._parse_start(self.meta.get("Capture Start Time"))
+
+    def _number(self, key: str) -> float:
+        try:
+            return float(self.meta.get(key, "nan"))
+        except ValueError:
+            raise LogFormatError(str(self.path), f"{key} {self.meta[key]!r} is not a number") from None
+
+    def check_data(self, times: np.ndarray) -> None:
+        """Warn when the data rows disagree with the metadata row (frame count, frame rate)."""
+        total = self.meta.get("Total Exported Frames")
+        if total is not None and total.isdigit() and int(total) != times.size:
+            self.warnings.append(
+                f"{self.path}: {times.size} data rows but Total Exported Frames is {total} (truncated export?)"
+            )
+        rate = self.export_rate if np.isfinite(self.export_rate) else self.frame_rate
+        measured = median_rate(np.round(times * 1e9).astype(np.int64))
+        if np.isfinite(rate) and np.isfinite(measured) and abs(measured - rate) > 0.05 * rate:
+            self.warnings.append(f"{self.path}: frames come at {measured:.3f} Hz, the metadata row says {rate:.3f} Hz")
 
     def _parse_start(self, text: str | None) -> int:
         if text:
@@ -374,6 +390,7 @@ def read(
     if not np.all(np.isfinite(times)):
         row = int(np.flatnonzero(~np.isfinite(times))[0]) + 1
         raise LogFormatError(str(path), f"blank Time (Seconds) in data row {row}")
+    header.check_data(times)
     t_ns = header.epoch_ns + np.round(times * 1e9).astype(np.int64)
     missing = np.any(np.isnan(values), axis=1)  # a blank cell; Inf is kept for ingest to flag
     values[missing] = np.nan

@@ -229,3 +229,22 @@ def test_extra_columns_as_motive_adds_them(flight, tmp_path):
     log = motive.read(path)
     np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position), flight.position, atol=5e-7)
     assert [c.name for c in motive.list_channels(path)] == ["drone", "take.reference.csv"]
+
+
+def test_truncated_export_warns(flight, tmp_path):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path)
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines[:-100]))
+    log = motive.read(path)
+    assert log.warnings == (
+        f"{path}: {flight.n_samples - 100} data rows but Total Exported Frames is {flight.n_samples} (truncated export?)",
+    )
+    assert log.pose.t_ns.size == flight.n_samples - 100
+
+
+def test_frame_rate_mismatch_warns(flight, tmp_path):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path, frame_rate=240.0)
+    (warning,) = motive.read(path).warnings
+    assert warning.startswith(f"{path}: frames come at 1") and warning.endswith("Hz, the metadata row says 240.000 Hz")
