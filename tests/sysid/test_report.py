@@ -1,0 +1,116 @@
+"""report.html renders offline in headless Chromium and every embedded image loads."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+from _validation_data import appendix_dataset, true_model, wrong_order_model
+
+from sysid.plots import png_bytes, validation_figures
+from sysid.report import render_report
+from sysid.validate import validate
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+# Appended to a copy of the report: after the load event, record what the browser made of each image.
+PROBE = """<script>
+window.addEventListener("load", function () {
+  var out = [];
+  document.querySelectorAll("img").forEach(function (im) {
+    out.push({alt: im.alt, complete: im.complete, w: im.naturalWidth, h: im.naturalHeight});
+  });
+  var pre = document.createElement("pre");
+  pre.id = "probe";
+  pre.textContent = JSON.stringify(out);
+  document.body.appendChild(pre);
+});
+</script>"""
+
+
+def chromium(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
+    profile = tmp_path / "chromium-profile"
+    profile.mkdir(exist_ok=True)
+    return subprocess.run(
+        [CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    flights = [appendix_dataset(41, n_segments=2, segment_s=30.0, name="ra"),
+               appendix_dataset(42, n_segments=2, segment_s=30.0, name="rb")]
+    result = validate(true_model(flights), flights)
+    images = {k: png_bytes(f) for k, f in validation_figures(result).items()}
+    metrics = result.metrics()
+    page = render_report(metrics, images, model=result.model, datasets=[(f"ds{i}", d) for i, d in enumerate(flights)])
+    return page, images, metrics
+
+
+def test_every_image_loads_in_headless_chromium(report, tmp_path):
+    page, images, _ = report
+    probe = tmp_path / "report_probe.html"
+    probe.write_text(page.replace("</body>", PROBE + "</body>"), encoding="utf-8")
+    proc = chromium(tmp_path, "--virtual-time-budget=10000", "--dump-dom", probe.as_uri())
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    m = re.search(r'<pre id="probe">(.*?)</pre>', proc.stdout, re.S)
+    assert m, "the probe did not run: " + proc.stdout[-500:]
+    seen = json.loads(m.group(1).replace("&quot;", '"').replace("&amp;", "&"))
+    assert [s["alt"] for s in seen] == list(images)
+    for s in seen:
+        assert s["complete"] and s["w"] > 0 and s["h"] > 0, s
+
+
+def test_screenshot_renders(report, tmp_path):
+    page, _, _ = report
+    html = tmp_path / "report.html"
+    html.write_text(page, encoding="utf-8")
+    shot = tmp_path / "shot.png"
+    proc = chromium(tmp_path, "--window-size=1280,1600", f"--screenshot={shot}", html.as_uri())
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    from matplotlib import image as mpimg
+
+    img = mpimg.imread(shot)
+    assert img.shape[:2] == (1600, 1280)
+    assert img[..., :3].std() > 0.05  # not a blank page
+
+
+def test_report_is_self_contained_and_complete(report):
+    page, images, metrics = report
+    refs = re.findall(r'(?:src|href)="([^"]*)"', page)
+    assert refs and all(r.startswith("data:image/png;base64,") for r in refs)
+    assert "<link" not in page and "http://" not in page and "https://" not in page
+    for stem in images:
+        assert f'id="fig-{stem}"' in page
+    assert "HELD-OUT" in page
+    for seg in metrics["split"]["training"] + metrics["split"]["validation"]:
+        assert seg in page
+    assert f"{metrics['fit_percent']['x']:.2f}" in page
+    assert f"{metrics['baselines']['identity']['x']:.2f}" in page
+    assert "true model" in page  # the model's decisions are shown
+
+
+def test_training_report_is_labelled(report):
+    flights = [appendix_dataset(43, n_segments=2, segment_s=20.0, name="ta"),
+               appendix_dataset(44, n_segments=1, segment_s=20.0, name="tb")]
+    result = validate(wrong_order_model(flights), flights, on_training=True)
+    page = render_report(result.metrics(), {}, model=result.model)
+    assert "TRAINING data" in page and 'class="banner training"' in page
+    assert "HELD-OUT" not in page
+    assert '<span class="fail">fail</span>' in page  # wrong order: residuals not white
