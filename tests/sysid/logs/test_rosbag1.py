@@ -144,7 +144,10 @@ def test_unknown_pose_topic(flight, tmp_path):
     rosbag1.write(flight, path)
     with pytest.raises(LogFormatError) as err:
         rosbag1.read(path, pose_topic="/vicon/drone")
-    assert str(err.value).startswith(f"{path}: unknown topic '/vicon/drone' given by --pose-topic; topics: ")
+    assert str(err.value) == (
+        f"{path}: unknown topic '/vicon/drone' given by --pose-topic; topics: /mocap/drone/pose "
+        "(geometry_msgs/msg/PoseStamped), /reference (geometry_msgs/msg/PointStamped), /status (std_msgs/msg/String)"
+    )
 
 
 def test_wrong_type(flight, tmp_path):
