@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
 import shutil
 import sys
 import time
@@ -170,7 +169,9 @@ def status(spec: PipelineSpec, build_root: str | Path = "build") -> list[StageSt
             reasons.append("never run")
         else:
             result = dep.get_status(task, tasks, get_log=True)
-            if result.status != "up-to-date":
+            if not dep.get_values(task.name):
+                reasons.append("never run")
+            elif result.status != "up-to-date":
                 reasons += _explain(result.reasons)
         upstream = sorted({producer[str(p)] for p in st.file_dep if producer.get(str(p)) in running})
         if reasons:
@@ -186,16 +187,21 @@ def status(spec: PipelineSpec, build_root: str | Path = "build") -> list[StageSt
     return out
 
 
+def _short(path) -> str:
+    p = Path(path)
+    return f"{p.parent.name}/{p.name}" if p.parent.name else p.name
+
+
 def _explain(reasons: dict) -> list[str]:
     text = []
     for key, value in reasons.items():
         if key == "uptodate_false":
             text.append("parameters or package version changed")
         elif key in ("changed_file_dep", "added_file_dep", "missing_file_dep", "removed_file_dep"):
-            names = ", ".join(Path(v).name for v in value)
+            names = ", ".join(_short(v) for v in value)
             text.append(f"{key.replace('_file_dep', '').replace('_', ' ')} input: {names}")
         elif key == "missing_target":
-            text.append("artifact missing: " + ", ".join(Path(v).name for v in value))
+            text.append("artifact missing: " + ", ".join(_short(v) for v in value))
         elif key == "has_no_dependencies":
             text.append("no dependencies")
         elif key == "checker_changed":
@@ -205,24 +211,53 @@ def _explain(reasons: dict) -> list[str]:
     return text
 
 
+LEVELS = (("ingest",), ("identify",), ("validate", "synthesize"), ("bundle",), ("scenarios",))
+"""Stages that can run side by side; doit runs one level per invocation, so its
+database is saved after every level and a killed run loses at most one level."""
+
+
+def upstream_closure(stages: list[Stage], chosen: list[Stage]) -> list[Stage]:
+    """``chosen`` and every stage that produces one of their inputs, transitively."""
+    producer = {str(t): st for st in stages for t in st.targets}
+    keep: dict[str, Stage] = {}
+    todo = list(chosen)
+    while todo:
+        st = todo.pop()
+        if st.name in keep:
+            continue
+        keep[st.name] = st
+        todo += [producer[str(p)] for p in st.file_dep if str(p) in producer]
+    return [st for st in stages if st.name in keep]
+
+
 def run(spec: PipelineSpec, wanted: list[str] | None = None, *, build_root: str | Path = "build",
         force: bool = False, jobs: int = 1, verbosity: int = 1) -> int:
-    """Run the stale stages of ``spec`` (or of the ``wanted`` ones and what they need)."""
+    """Bring the ``wanted`` stages (default: all) and what they need up to date.
+
+    Returns 0, or 2 when a stage failed (its previous artifact is kept and the
+    pipeline stops there).
+    """
     from doit.doit_cmd import DoitMain
 
     root = Path(build_root) / spec.name
     root.mkdir(parents=True, exist_ok=True)
     clean_stale_temporaries(root)
     stages = plan(spec, build_root)
-    chosen = [s.name for s in select(stages, wanted or [])]
-    argv = ["run", "--reporter", "zero"]
-    if force:
-        argv.append("--always-execute")
-    if jobs > 1:
-        argv += ["-n", str(jobs), "-P", "process"]
-    argv += chosen
-    rc = DoitMain(_loader(stages, root / ".doit.json", verbosity)).run(argv)
-    return 0 if rc == 0 else 2
+    chosen = select(stages, wanted or [])
+    todo = upstream_closure(stages, chosen)
+    loader = _loader(stages, root / ".doit.json", verbosity)
+    if force and chosen:
+        DoitMain(loader).run(["forget", *[st.name for st in chosen]])
+    for level in LEVELS:
+        names = [st.name for st in todo if st.stage in level]
+        if not names:
+            continue
+        argv = ["run", "--reporter", "zero"]
+        if jobs > 1 and len(names) > 1:
+            argv += ["-n", str(jobs), "-P", "process"]
+        if DoitMain(loader).run(argv + names) != 0:
+            return 2
+    return 0
 
 
 def manifests(spec: PipelineSpec, build_root: str | Path = "build") -> dict[str, dict]:
