@@ -400,10 +400,10 @@ def read(
     rhdr, rlog, rp, _ = streams[ref_name]
     if not rlog:
         raise LogFormatError(str(path), f"reference topic {ref_name!r} has no messages")
-    t_ref, ref_used = rosmsg.stamp_or_logtime(np.array(rhdr, dtype=np.int64), np.array(rlog, dtype=np.int64), time_source)
+    t_ref, ref_used = rosmsg.stamp_or_logtime(np.array(rhdr, dtype=np.int64), np.array(rlog, dtype=np.int64), used)
     warnings = []
     if used != time_source:
-        warnings.append(f"{path}: pose topic {pose_name!r} has zero header stamps; using log times")
+        warnings.append(f"{path}: pose topic {pose_name!r} has zero header stamps; using log times for pose and reference")
     if ref_used != used:
         warnings.append(f"{path}: reference topic {ref_name!r} is timed by {ref_used} time, the pose by {used} time")
     return RawLog(

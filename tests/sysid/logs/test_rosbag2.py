@@ -127,7 +127,7 @@ def test_rigid_body_by_name(flight, tmp_path):
     assert str(err.value) == f"{path}: no rigid body named 'wand' on '/mocap/drone/pose'; rigid bodies: drone"
 
 
-def _custom_bag(flight, path, with_reference=True, vector_reference=False):
+def _custom_bag(flight, path, with_reference=True, vector_reference=False, zero_pose_stamps=False):
     """A bag written with rosbags directly: pose + status, optionally a reference."""
     store = get_typestore(Stores.ROS2_HUMBLE)
     msgs = rosbags_common.flight_messages(flight, store, ros1=False)
@@ -135,6 +135,8 @@ def _custom_bag(flight, path, with_reference=True, vector_reference=False):
         conns = {}
         for m in msgs:
             topic, msgtype, msg = m.topic, m.msgtype, m.msg
+            if zero_pose_stamps and topic == "/mocap/drone/pose":
+                msg.header.stamp = store.types["builtin_interfaces/msg/Time"](sec=0, nanosec=0)
             if topic == "/reference":
                 if not with_reference:
                     continue
@@ -246,4 +248,16 @@ def test_corrupt_message(flight, tmp_path):
         rosbag2.read(path)
     assert str(err.value).startswith(
         f"{path}: cannot decode a geometry_msgs/msg/PoseStamped message on /mocap/drone/pose ("
+    )
+
+
+def test_zero_header_stamps_fall_back_to_log_time(flight, tmp_path):
+    path = tmp_path / "unstamped"
+    _custom_bag(flight, path, zero_pose_stamps=True)
+    log = rosbag2.read(path)
+    assert log.time_source == "log"
+    np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns[_tracked(flight)] + rosbags_common.TRANSPORT_DELAY_NS)
+    np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns + rosbags_common.TRANSPORT_DELAY_NS)
+    assert log.warnings == (
+        f"{path}: pose topic '/mocap/drone/pose' has zero header stamps; using log times for pose and reference",
     )
