@@ -8,7 +8,9 @@ Layout (header row, then one row per frame)::
 positions in metres, quaternion ``[x, y, z, w]``, all in the paper frame
 (``ned``, z down).  Occluded frames have blank pose cells; the reference
 columns hold the reference in force at each row (zero-order hold of what was
-published, blank before the first publication).
+published, blank before the first publication).  A CSV therefore knows a
+reference step only at the first row after it: steps read back up to one frame
+late compared with a bag or MCAP log of the same flight.
 
 Users' own CSVs are read with ``columns``, a mapping from the canonical names
 above to the file's column names.
