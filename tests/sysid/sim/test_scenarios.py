@@ -48,3 +48,12 @@ def test_random_steps_program_follows_the_seed():
     c = simulate_scenario("random-steps", seed=1, duration=2.0)
     assert a.meta["program"] != b.meta["program"]
     assert a.meta["program"] == c.meta["program"]
+
+
+def test_identification_flight_stays_in_the_papers_capture_volume():
+    # Optitrack volume of the paper: 3.8 m x 3.8 m x 3 m
+    f = simulate_scenario("paper-steps", seed=0)
+    p = f.truth_position
+    assert np.all(np.abs(p[:, :2]) < 1.9)
+    assert np.all((p[:, 2] <= 0.0) & (p[:, 2] > -3.0))
+    assert np.allclose(p[-1], [0.0, 0.0, 0.0], atol=0.01)  # landed where it took off
