@@ -57,14 +57,25 @@ def bench_flight(n: int, seed: int = 0):
     return Flight(t_ns, pos, quat, ref_t, ref, pos, np.zeros((n, 3)), quat, pos, {"seed": seed, "bench": "ingest"})
 
 
-def bench_file(n: int, cache: Path) -> Path:
-    """The cached benchmark MCAP for ``n`` pose messages (written once)."""
+def _write_file(n: int, path: Path) -> None:
     from sysid.logs import mcap_ros2
 
-    path = cache / f"ingest_posestamped_{n}.mcap"
+    mcap_ros2.write(bench_flight(n), path, extra_topics=False)
+
+
+def bench_file(n: int, cache: Path) -> Path:
+    """The cached benchmark MCAP for ``n`` pose messages (written once, in a child process).
+
+    Writing in a child keeps this process small: Linux carries a parent's peak
+    RSS over into the ``ru_maxrss`` of the children it forks.
+    """
+    path = Path(cache) / f"ingest_posestamped_{n}.mcap"
     if not path.exists():
         t0 = time.perf_counter()
-        mcap_ros2.write(bench_flight(n), path, extra_topics=False)
+        subprocess.run(
+            [sys.executable, "-m", "benchmarks.bench_ingest", "--write", str(path), "--n", str(n)],
+            cwd=ROOT, check=True,
+        )
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s", flush=True)
     return path
 
@@ -121,6 +132,18 @@ def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
 
 
+def _hwm_mb() -> float | None:
+    """Peak RSS of this process image from /proc (VmHWM, reset at exec); None elsewhere."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
+
+
 def child(method: str, path: str) -> dict:
     """Run one reader in this process; time it and report its peak RSS."""
     import mcap  # noqa: F401  (imports are not part of the measurement)
@@ -139,6 +162,7 @@ def child(method: str, path: str) -> dict:
         "seconds": seconds,
         "peak_rss_mb": _rss_mb(),
         "baseline_rss_mb": base,
+        "vm_hwm_mb": _hwm_mb(),
         "checksum": None if xyz is None else float(np.sum(xyz, dtype=np.float64)),
     }
 
@@ -182,7 +206,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of " + ",".join(METHODS))
     parser.add_argument("--child", choices=METHODS, help=argparse.SUPPRESS)
     parser.add_argument("--file", help=argparse.SUPPRESS)
+    parser.add_argument("--write", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.write:
+        _write_file(args.n, args.write)
+        return 0
     if args.child:
         print(json.dumps(child(args.child, args.file)))
         return 0

@@ -299,12 +299,24 @@ class _Scanner:
         if self.gather(c, self.scan.schemas.get(c.schema_id)):
             self._wanted.add(c.id)
 
-    def _walk(self, buf: bytes) -> tuple[list, list]:
-        """Offsets and lengths of the message records in a block of records."""
-        offs, lens = [], []
+    def _walk(self, buf: bytes) -> np.ndarray:
+        """Offsets (n,) of the message records in a block of records.
+
+        Records are walked one by one, except that a stretch of equal-length
+        message records (the mocap stream) is verified in one numpy step: if
+        every record ``k`` strides along is a message of the same length, the
+        stretch is a run of records by induction.
+        """
         n = len(buf)
         off = 0
         unpack = _REC.unpack_from
+        parts = []
+        offs = []
+        seen: dict[int, int] = {}
+        resume: dict[int, int] = {}
+        last_run: dict[int, int] = {}
+        heads = None
+        count = 0
         while off + 9 <= n:
             op, ln = unpack(buf, off)
             end = off + 9 + ln
@@ -312,49 +324,56 @@ class _Scanner:
                 break
             if op == _OP_MESSAGE:
                 offs.append(off)
-                lens.append(ln)
-                # runs of equal-length messages: verify a whole stride at once
-                if len(lens) >= 8 and lens[-8] == ln and end + 9 <= n:
-                    off = self._run(buf, end, ln, offs, lens)
-                    continue
+                count += 1
+                seen[ln] = seen.get(ln, 0) + 1
+                if seen[ln] >= 8 and count >= resume.get(ln, 0) and end + 9 + ln <= n:
+                    if heads is None:
+                        heads = _windows(np.frombuffer(buf, np.uint8), 9)
+                    run = self._run(heads, end, ln, n, last_run.get(ln, 16))
+                    if run.size < 4:
+                        resume[ln] = count + 64  # short runs: interleaved streams, walk for a while
+                    if run.size:
+                        last_run[ln] = run.size
+                        parts += [np.asarray(offs, np.int64), run]
+                        offs = []
+                        off = int(run[-1]) + 9 + ln
+                        continue
             elif op == _OP_SCHEMA:
                 self._schema(buf[off + 9 : end])
             elif op == _OP_CHANNEL:
                 self._channel(buf[off + 9 : end])
             off = end
-        return offs, lens
+        parts.append(np.asarray(offs, np.int64))
+        return np.concatenate(parts)
 
     @staticmethod
-    def _run(buf: bytes, off: int, ln: int, offs: list, lens: list) -> int:
-        """Accept the longest run of message records of length ``ln`` starting at ``off``."""
-        u8 = np.frombuffer(buf, np.uint8)
+    def _run(heads: np.ndarray, off: int, ln: int, n: int, guess: int) -> np.ndarray:
+        """Offsets of the longest run of message records of length ``ln`` starting at ``off``."""
         stride = 9 + ln
-        n = len(buf)
-        window = 64
+        pattern = np.frombuffer(_REC.pack(_OP_MESSAGE, ln), np.uint8)
+        window = max(guess + 1, 16)
+        found = []
         while True:
             count = min(window, (n - off) // stride)
             if count <= 0:
-                return off
+                break
             starts = off + stride * np.arange(count, dtype=np.int64)
-            head = _windows(u8, 9)[starts]
-            match = (head[:, 0] == _OP_MESSAGE) & (np.ascontiguousarray(head[:, 1:]).view("<u8").ravel() == ln)
-            bad = np.flatnonzero(~match)
-            good = int(bad[0]) if bad.size else count
-            offs.extend(starts[:good].tolist())
-            lens.extend([ln] * good)
+            match = np.all(heads[starts] == pattern, axis=1)
+            good = count if match.all() else int(np.argmin(match))
+            found.append(starts[:good])
             off += stride * good
             if good < count:
-                return off
+                break
             window = min(window * 4, 1 << 16)
+        return np.concatenate(found) if found else np.zeros(0, np.int64)
 
     def _block(self, buf: bytes) -> None:
         """Process a block of records (a decompressed chunk, or loose top-level records)."""
-        offs, lens = self._walk(buf)
-        if not offs:
+        offs = self._walk(buf)
+        if not offs.size:
             return
         u8 = np.frombuffer(buf, np.uint8)
-        offs = np.asarray(offs, dtype=np.int64)
-        lens = np.asarray(lens, dtype=np.int64)
+        lens = _windows(u8, 8)[offs + 1].view("<i8").ravel()
         ok = lens >= _MSG_HEAD
         offs, lens = offs[ok], lens[ok]
         cid = u8[offs + 9].astype(np.int64) | (u8[offs + 10].astype(np.int64) << 8)

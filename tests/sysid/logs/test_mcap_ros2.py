@@ -333,3 +333,37 @@ def test_sha256_is_of_the_file(tmp_path, flight):
     path = tmp_path / "f.mcap"
     mcap_ros2.write(flight, path)
     assert mcap_ros2.read(path).sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _scalar_walk(buf: bytes) -> list[int]:
+    import struct
+
+    offs, off = [], 0
+    while off + 9 <= len(buf):
+        op, ln = struct.unpack_from("<BQ", buf, off)
+        if off + 9 + ln > len(buf):
+            break
+        if op == 0x05:
+            offs.append(off)
+        off += 9 + ln
+    return offs
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_record_walk_matches_a_scalar_walk(rng, seed):
+    """The run-accelerated walk over chunk records finds exactly the message records."""
+    import struct
+
+    g = np.random.default_rng(seed)
+    buf = bytearray()
+    lengths = g.choice([22 + 60, 22 + 61, 22 + 200, 40], size=int(g.integers(5, 30)))
+    for ln in lengths:
+        for _ in range(int(g.integers(1, 300))):
+            op = 0x05 if ln != 40 else 0x80  # 0x80: a record the walker must step over
+            payload = g.integers(0, 256, int(ln), dtype=np.uint8).tobytes()
+            if g.random() < 0.05:
+                payload = struct.pack("<BQ", 0x05, int(ln)) * (int(ln) // 9) + payload[: int(ln) % 9]
+            buf += struct.pack("<BQ", op, int(ln)) + payload
+    buf += b"\x05\xff"  # a cut record at the end
+    scanner = mcap_ros2._Scanner("mem", lambda c, s: False)
+    np.testing.assert_array_equal(scanner._walk(bytes(buf)), _scalar_walk(bytes(buf)))
