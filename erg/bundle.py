@@ -1,15 +1,36 @@
 """Loading and verifying a controller bundle (numpy + standard library only).
 
-See ``docs/bundle.md`` for the contract.
+See ``docs/bundle.md`` for the contract.  :func:`load_bundle` refuses (with a
+:class:`BundleError` naming the file and the problem) a bundle
+
+- that is not JSON, or has a duplicated key;
+- whose ``schema_version`` is not semver or has an unknown MAJOR (a newer
+  MINOR of a known major is accepted);
+- holding a non-finite number anywhere (the key path is named);
+- whose ``bundle_id`` is not the sha256 of its canonical content (the
+  expected and the actual digest are named);
+- with a missing key or a wrongly shaped array;
+- whose certificates are not symmetric positive definite or fail, with the
+  bundle's own model, ``max eig(A^T P + P A) <= tol`` and
+  ``min eig(P - G^T G) >= -tol`` (tol capped at ``MAX_TOLERANCE`` x max(1, ||P||));
+- whose state map violates ``C @ S = [I3 0]``;
+- with non-positive ERG or estimator parameters, or ``zeta <= delta``.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 SCHEMA_MAJOR = 1
+SCHEMA_MINOR = 0
+UNHASHED_KEYS = ("bundle_id", "created_at")
+MAX_TOLERANCE = 1e-5
 
 
 class BundleError(ValueError):
@@ -91,3 +112,238 @@ class Bundle:
     @property
     def n_states(self) -> int:
         return int(self.A.shape[0])
+
+
+def canonical_json(content) -> str:
+    """Canonical text of a JSON-ready value (sorted keys, no spaces, shortest float repr)."""
+    return json.dumps(content, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+
+
+def content_digest(doc: dict) -> str:
+    """sha256 hex of the canonical content: ``doc`` without ``bundle_id`` and ``created_at``."""
+    content = {k: v for k, v in doc.items() if k not in UNHASHED_KEYS}
+    return hashlib.sha256(canonical_json(content).encode("utf-8")).hexdigest()
+
+
+def load_bundle(path) -> Bundle:
+    """Read, verify and return a controller bundle.
+
+    Parameters
+    ----------
+    path : str or os.PathLike, bundle.json
+
+    Returns
+    -------
+    Bundle, with read-only arrays
+
+    Raises
+    ------
+    BundleError
+        The file is unreadable, malformed, tampered with, of an unknown major
+        version, or holds numbers that are not finite or not a valid certificate.
+    """
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            text = fh.read().decode("utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BundleError(f"{path}: cannot read bundle ({exc})") from None
+    try:
+        doc = json.loads(text, object_pairs_hook=_no_duplicates)
+    except ValueError as exc:
+        raise BundleError(f"{path}: not a valid bundle JSON document ({exc})") from None
+    try:
+        return _verify(doc)
+    except _Refused as exc:
+        raise BundleError(f"{path}: {exc}") from None
+
+
+class _Refused(Exception):
+    pass
+
+
+def _no_duplicates(pairs):
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {key!r}")
+        out[key] = value
+    return out
+
+
+def _check_version(doc) -> str:
+    version = doc.get("schema_version") if isinstance(doc, dict) else None
+    if not isinstance(version, str):
+        raise _Refused("missing or non-string schema_version")
+    parts = version.split(".")
+    if len(parts) != 3 or not all(p.isdigit() for p in parts):
+        raise _Refused(f"schema_version {version!r} is not MAJOR.MINOR.PATCH")
+    if int(parts[0]) != SCHEMA_MAJOR:
+        raise _Refused(
+            f"unknown schema major version {parts[0]} (schema_version {version!r}); "
+            f"this runtime reads major {SCHEMA_MAJOR}"
+        )
+    return version
+
+
+def _check_finite(value, where="") -> None:
+    if isinstance(value, dict):
+        for key, item in value.items():
+            _check_finite(item, f"{where}.{key}" if where else str(key))
+    elif isinstance(value, list):
+        for i, item in enumerate(value):
+            _check_finite(item, f"{where}[{i}]")
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise _Refused(f"non-finite number {value!r} at key {where}")
+
+
+def _get(doc, key):
+    node = doc
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise _Refused(f"missing key {key}")
+        node = node[part]
+    return node
+
+
+def _array(value, shape, key) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise _Refused(f"{key} is not a numeric array") from None
+    if arr.shape != shape:
+        raise _Refused(f"{key} has shape {arr.shape}, expected {shape}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _number(value, key, positive=True) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _Refused(f"{key} must be a number, got {value!r}")
+    if positive and not value > 0:
+        raise _Refused(f"{key} must be > 0, got {value!r}")
+    return float(value)
+
+
+def _verify(doc) -> Bundle:
+    version = _check_version(doc)
+    _check_finite(doc)
+    recorded = doc.get("bundle_id")
+    actual = content_digest(doc)
+    if recorded != actual:
+        raise _Refused(
+            f"bundle_id mismatch: the bundle records {recorded!r} but its content hashes to {actual!r} "
+            "(modified or corrupted)"
+        )
+    n = _get(doc, "model.n_states")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise _Refused(f"model.n_states must be a positive integer, got {n!r}")
+    A = _array(_get(doc, "model.continuous.A"), (n, n), "model.continuous.A")
+    B = _array(_get(doc, "model.continuous.B"), (n, 3), "model.continuous.B")
+    C = _array(_get(doc, "model.continuous.C"), (3, n), "model.continuous.C")
+    D = _array(_get(doc, "model.continuous.D"), (3, 3), "model.continuous.D")
+    dt = _number(_get(doc, "model.dt"), "model.dt")
+    Ad = _array(_get(doc, "model.discrete.A"), (n, n), "model.discrete.A")
+    Bd = _array(_get(doc, "model.discrete.B"), (n, 3), "model.discrete.B")
+    S = _array(_get(doc, "model.state_map.S"), (n, 6), "model.state_map.S")
+    offset = _array(_get(doc, "model.state_map.offset"), (6,), "model.state_map.offset")
+    E = _array(_get(doc, "model.equilibrium.E"), (n, 3), "model.equilibrium.E")
+    e0 = _array(_get(doc, "model.equilibrium.e0"), (n,), "model.equilibrium.e0")
+    _array(_get(doc, "model.dc_gain"), (3, 3), "model.dc_gain")
+    target = np.hstack([np.eye(3), np.zeros((3, 3))])
+    err = float(np.max(np.abs(C @ S - target)))
+    if not err <= 1e-9:
+        raise _Refused(f"state map violates C @ S = [I3 0] (max error {err:.3g})")
+
+    walls = tuple(_wall(w, i) for i, w in enumerate(_list(doc, "constraints.walls")))
+    cylinders = tuple(_cylinder(c, i) for i, c in enumerate(_list(doc, "constraints.cylinders")))
+    constraints = [(w.name, "wall", w) for w in walls] + [(c.name, "cylinder", c) for c in cylinders]
+    entries = _list(doc, "certificates")
+    if len(entries) != len(constraints):
+        raise _Refused(f"{len(entries)} certificates for {len(constraints)} constraints")
+    certificates = tuple(_certificate(e, i, con, A, C, n) for i, (e, con) in enumerate(zip(entries, constraints)))
+
+    erg = {k: _number(_get(doc, f"erg.{k}"), f"erg.{k}") for k in ("kappa", "eta", "zeta", "delta")}
+    if not erg["zeta"] > erg["delta"]:
+        raise _Refused(f"erg.zeta ({erg['zeta']}) must exceed erg.delta ({erg['delta']})")
+    estimator = _get(doc, "estimator")
+    if not isinstance(estimator, dict):
+        raise _Refused("estimator must be an object")
+    _number(_get(doc, "estimator.rate_hz"), "estimator.rate_hz")
+    for key in ("R", "Q"):
+        M = _array(_get(doc, f"estimator.{key}"), (3, 3), f"estimator.{key}")
+        if not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) <= 0:
+            raise _Refused(f"estimator.{key} must be symmetric positive definite")
+    return Bundle(
+        schema_version=version, bundle_id=recorded, A=A, B=B, C=C, D=D, dt=dt, Ad=Ad, Bd=Bd,
+        S=S, offset=offset, E=E, e0=e0, walls=walls, cylinders=cylinders, certificates=certificates,
+        kappa=erg["kappa"], eta=erg["eta"], zeta=erg["zeta"], delta=erg["delta"],
+        estimator=estimator, raw=doc,
+    )
+
+
+def _list(doc, key) -> list:
+    value = _get(doc, key)
+    if not isinstance(value, list):
+        raise _Refused(f"{key} must be a list")
+    return value
+
+
+def _name(entry, key) -> str:
+    if not isinstance(entry, dict):
+        raise _Refused(f"{key} must be an object")
+    name = entry.get("name")
+    if not isinstance(name, str) or not name:
+        raise _Refused(f"{key}.name must be a non-empty string")
+    return name
+
+
+def _wall(entry, i) -> Wall:
+    key = f"constraints.walls[{i}]"
+    name = _name(entry, key)
+    c = _array(_get(entry, "c"), (3,), f"{key}.c")
+    if not np.linalg.norm(c) > 0:
+        raise _Refused(f"{key}.c is zero")
+    return Wall(name=name, c=c, d=_number(_get(entry, "d"), f"{key}.d", positive=False))
+
+
+def _cylinder(entry, i) -> Cylinder:
+    key = f"constraints.cylinders[{i}]"
+    name = _name(entry, key)
+    center = _array(_get(entry, "center"), (2,), f"{key}.center")
+    return Cylinder(name=name, center=center, radius=_number(_get(entry, "radius"), f"{key}.radius"))
+
+
+def _certificate(entry, i, constraint, A, C, n) -> Certificate:
+    key = f"certificates[{i}]"
+    name = _name(entry, key)
+    cname, kind, con = constraint
+    if name != cname or entry.get("kind") != kind:
+        raise _Refused(f"{key} is '{name}' ({entry.get('kind')}), expected '{cname}' ({kind})")
+    P = _array(_get(entry, "P"), (n, n), f"{key}.P")
+    checks = _get(entry, "checks")
+    if not isinstance(checks, dict):
+        raise _Refused(f"{key}.checks must be an object")
+    sym = float(np.max(np.abs(P - P.T)))
+    scale = max(1.0, float(np.max(np.abs(P))))
+    if not sym <= 1e-9 * scale:
+        raise _Refused(f"{key}.P ('{name}') is not symmetric (max |P - P^T| = {sym:.3g})")
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        raise _Refused(f"{key}.P ('{name}') is not positive definite") from None
+    tol = _number(_get(entry, "checks.tolerance"), f"{key}.checks.tolerance")
+    if tol > MAX_TOLERANCE * scale:
+        raise _Refused(f"{key}.checks.tolerance {tol:.3g} is larger than {MAX_TOLERANCE} x max(1, |P|)")
+    lyap = A.T @ P + P @ A
+    worst = float(np.max(np.linalg.eigvalsh(0.5 * (lyap + lyap.T))))
+    if not worst <= tol:
+        raise _Refused(f"{key}.P ('{name}'): max eig(A^T P + P A) = {worst:.3g} > tolerance {tol:.3g}")
+    if kind == "wall":
+        G = (C.T @ (con.c / np.linalg.norm(con.c)))[None, :]
+    else:
+        G = C[:2]
+    cover = float(np.min(np.linalg.eigvalsh(P - G.T @ G)))
+    if not cover >= -tol:
+        raise _Refused(f"{key}.P ('{name}'): min eig(P - G^T G) = {cover:.3g} < -tolerance {tol:.3g}")
+    return Certificate(name=name, kind=kind, P=P, checks=dict(checks))

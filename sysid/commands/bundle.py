@@ -1,0 +1,81 @@
+"""``sysid bundle --model MODEL --certificates CERTS --out bundle.json [options]``.
+
+Writes the controller bundle of ``docs/bundle.md``: model, state map,
+equilibrium map, estimator settings, geofence, certificates (re-checked
+against the model), ERG parameters and the validation summary, hashed
+(``bundle_id``) and written atomically.  The certificates file carries the
+geofence; ``--geofence``, if given, must be the same geofence.
+
+Exit codes: 0 ok; 2 bad input, including certificates that fail their check
+with the given model (one line on stderr).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..errors import InfeasibleSynthesis
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "bundle",
+        help="write the versioned, hashed controller bundle (bundle.json)",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    p.add_argument("--model", required=True, metavar="MODEL", help="model.json (or its directory)")
+    p.add_argument("--certificates", required=True, metavar="CERTS", help="certificates.json (or its directory)")
+    p.add_argument("--out", required=True, metavar="FILE", help="bundle.json to write")
+    p.add_argument("--geofence", metavar="FILE", help="geofence TOML (must match the certified one)")
+    p.add_argument("--validation", metavar="FILE", help="metrics.json of sysid validate")
+    p.add_argument("--kappa", type=float, default=2.0, help="DSM gain [1/s] (2)")
+    p.add_argument("--eta", type=float, default=0.05, help="attraction smoothing radius [m] (0.05)")
+    p.add_argument("--zeta", type=float, default=0.5, help="repulsion influence distance [m] (0.5)")
+    p.add_argument("--delta", type=float, default=0.4, help="static safety margin [m] (0.4)")
+    p.add_argument("--rate", type=float, default=None, metavar="HZ",
+                   help="estimator rate [Hz] (default 1/dt of the model)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..bundle import (ErgParameters, EstimatorSettings, build_bundle, file_sha256,
+                          validation_summary, write_bundle)
+    from ..certificates import read_certificates
+    from ..errors import InputError
+    from ..geofence import load_geofence
+    from ..model import load_model
+
+    model_path = Path(args.model)
+    if model_path.is_dir():
+        model_path = model_path / "model.json"
+    certs_path = Path(args.certificates)
+    if certs_path.is_dir():
+        certs_path = certs_path / "certificates.json"
+    model = load_model(model_path)
+    erg = ErgParameters(kappa=args.kappa, eta=args.eta, zeta=args.zeta, delta=args.delta).validated()
+    estimator = None
+    if args.rate is not None:
+        if not args.rate > 0:
+            raise InputError("--rate", f"must be > 0, got {args.rate}")
+        estimator = EstimatorSettings(rate_hz=args.rate)
+    inputs = [{"path": str(args.model), "sha256": file_sha256(model_path), "role": "model"},
+              {"path": str(args.certificates), "sha256": file_sha256(certs_path), "role": "certificates"}]
+    fence = None
+    if args.geofence:
+        fence = load_geofence(args.geofence)
+        inputs.append({"path": str(args.geofence), "sha256": file_sha256(args.geofence), "role": "geofence"})
+    validation = None
+    if args.validation:
+        validation = validation_summary(args.validation)
+        inputs.append({"path": str(args.validation), "sha256": file_sha256(args.validation), "role": "validation"})
+    try:
+        certs = read_certificates(certs_path)
+        doc = build_bundle(model, certs, geofence=fence, validation=validation, erg=erg,
+                           estimator=estimator, inputs=inputs, source=str(certs_path))
+    except InfeasibleSynthesis as exc:
+        print(f"sysid bundle: error: {certs_path}: {exc}", file=sys.stderr)
+        return 2
+    out = write_bundle(args.out, doc)
+    print(f"wrote {out} (bundle_id {doc['bundle_id']})")
+    return 0

@@ -1,0 +1,223 @@
+"""Tests of sysid.bundle and the `synthesize` / `bundle` commands."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from erg.bundle import content_digest, load_bundle
+from sysid.bundle import (
+    ErgParameters,
+    build_bundle,
+    state_map,
+    validation_summary,
+    write_bundle,
+)
+from sysid.certificates import CertificatesFormatError, certify, read_certificates, write_certificates
+from sysid.cli import main
+from sysid.errors import InputError
+from sysid.geofence import load_geofence
+from sysid.lyapunov import SynthesisOptions
+from sysid.model import Matrices, StateSpaceModel, load_model
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER_MODEL = ROOT / "pipelines/models/paper-appendix.json"
+PAPER_1 = ROOT / "pipelines/geofences/paper-1.toml"
+PAPER_2 = ROOT / "pipelines/geofences/paper-2.toml"
+SCHEMA = ROOT / "sysid/schemas/bundle.schema.json"
+
+METRICS = {  # the keys of a `sysid validate` metrics.json that the bundle summarises
+    "fit_percent": {"x": 91.5, "y": 90.25, "z": 95.0},
+    "fit_percent_mean": 92.25,
+    "baselines": {"identity": {"x": 60.0, "y": 61.0, "z": 70.0}},
+    "split": {"training": ["d:seg0"], "validation": ["d:seg1"]},
+    "on_training": False,
+}
+
+
+def conforms(value, schema, where="$"):
+    """Errors of ``value`` against the JSON Schema subset used by bundle.schema.json.
+
+    (jsonschema is not installed in this environment; this covers the keywords
+    the schema uses: type, required, properties, additionalProperties, items,
+    minItems, maxItems, enum, const, pattern, minimum, exclusiveMinimum, oneOf.)
+    """
+    errors = []
+    types = {"object": dict, "array": list, "string": str, "null": type(None), "boolean": bool}
+    if "type" in schema:
+        allowed = schema["type"] if isinstance(schema["type"], list) else [schema["type"]]
+
+        def ok(t):
+            if t == "number":
+                return isinstance(value, (int, float)) and not isinstance(value, bool)
+            if t == "integer":
+                return isinstance(value, int) and not isinstance(value, bool)
+            return isinstance(value, types[t])
+
+        if not any(ok(t) for t in allowed):
+            return [f"{where}: {type(value).__name__} is not {allowed}"]
+    if "const" in schema and value != schema["const"]:
+        errors.append(f"{where}: {value!r} != {schema['const']!r}")
+    if "enum" in schema and value not in schema["enum"]:
+        errors.append(f"{where}: {value!r} not in {schema['enum']}")
+    if "pattern" in schema and not re.search(schema["pattern"], value):
+        errors.append(f"{where}: {value!r} does not match {schema['pattern']}")
+    if "minimum" in schema and not value >= schema["minimum"]:
+        errors.append(f"{where}: {value} < {schema['minimum']}")
+    if "exclusiveMinimum" in schema and not value > schema["exclusiveMinimum"]:
+        errors.append(f"{where}: {value} <= {schema['exclusiveMinimum']}")
+    if isinstance(value, dict):
+        for key in schema.get("required", []):
+            if key not in value:
+                errors.append(f"{where}: missing {key}")
+        props = schema.get("properties", {})
+        for key, item in value.items():
+            if key in props:
+                errors += conforms(item, props[key], f"{where}.{key}")
+            elif isinstance(schema.get("additionalProperties"), dict):
+                errors += conforms(item, schema["additionalProperties"], f"{where}.{key}")
+            elif schema.get("additionalProperties") is False:
+                errors.append(f"{where}: unexpected {key}")
+    if isinstance(value, list):
+        if "minItems" in schema and len(value) < schema["minItems"]:
+            errors.append(f"{where}: {len(value)} < {schema['minItems']} items")
+        if "maxItems" in schema and len(value) > schema["maxItems"]:
+            errors.append(f"{where}: {len(value)} > {schema['maxItems']} items")
+        if "items" in schema:
+            for i, item in enumerate(value):
+                errors += conforms(item, schema["items"], f"{where}[{i}]")
+    if "oneOf" in schema:
+        matches = [s for s in schema["oneOf"] if not conforms(value, s, where)]
+        if len(matches) != 1:
+            errors.append(f"{where}: matches {len(matches)} of oneOf")
+    return errors
+
+
+@pytest.fixture(scope="module")
+def paper_certs(tmp_path_factory):
+    model = load_model(PAPER_MODEL)
+    fence = load_geofence(PAPER_2)
+    options = SynthesisOptions("trace")
+    certs = certify(model.continuous.A, model.continuous.C, fence, options)
+    path = tmp_path_factory.mktemp("certs") / "certificates.json"
+    write_certificates(path, model.continuous.A, model.continuous.C, fence, options, certs)
+    return model, read_certificates(path)
+
+
+def test_bundle_conforms_to_schema_and_loads(tmp_path, paper_certs):
+    model, certs = paper_certs
+    metrics = tmp_path / "metrics.json"
+    metrics.write_text(json.dumps(METRICS))
+    doc = build_bundle(model, certs, validation=validation_summary(metrics))
+    schema = json.loads(SCHEMA.read_text())
+    assert conforms(doc, schema) == []
+    bad = json.loads(json.dumps(doc))
+    del bad["erg"]["kappa"]
+    bad["certificates"][0]["kind"] = "sphere"
+    assert len(conforms(bad, schema)) == 2  # the checker can fail
+    path = write_bundle(tmp_path / "bundle.json", doc)
+    bundle = load_bundle(path)
+    assert bundle.bundle_id == doc["bundle_id"] == content_digest(doc)
+    np.testing.assert_array_equal(bundle.A, model.continuous.A)
+    np.testing.assert_array_equal(bundle.certificates[0].P, certs.certificates[0].P)
+    assert [w.name for w in bundle.walls] == ["net"] and [c.name for c in bundle.cylinders] == ["pipe"]
+    assert (bundle.kappa, bundle.eta, bundle.zeta, bundle.delta) == (2.0, 0.05, 0.5, 0.4)
+    assert bundle.estimator["rate_hz"] == pytest.approx(120.0)
+    assert doc["validation"]["fit_percent"] == METRICS["fit_percent"]
+    np.testing.assert_allclose(bundle.C @ bundle.S, np.hstack([np.eye(3), np.zeros((3, 3))]), atol=1e-12)
+    # equilibrium map: the model-consistent x_bar(v) = -A^-1 B v (PAPER_NOTES: DC gain != I)
+    v = np.array([0.3, -0.2, -1.0])
+    np.testing.assert_allclose(bundle.E @ v + bundle.e0, -np.linalg.solve(bundle.A, bundle.B @ v), atol=1e-12)
+
+
+def test_same_inputs_same_id_created_at_not_hashed(paper_certs):
+    model, certs = paper_certs
+    one = build_bundle(model, certs, created_at="2026-01-01T00:00:00Z")
+    two = build_bundle(model, certs, created_at="2027-06-30T12:00:00Z")
+    assert one["bundle_id"] == two["bundle_id"]
+    assert one["created_at"] != two["created_at"]
+    other = build_bundle(model, certs, erg=ErgParameters(kappa=3.0))
+    assert other["bundle_id"] != one["bundle_id"]
+
+
+def test_certificates_of_another_model_or_geofence_refused(paper_certs):
+    model, certs = paper_certs
+    c = model.continuous
+    slower = StateSpaceModel(dt=model.dt, discrete=None, continuous=Matrices(0.9 * c.A, c.B, c.C, c.D))
+    with pytest.raises(CertificatesFormatError, match="different model"):
+        build_bundle(slower, certs)
+    with pytest.raises(CertificatesFormatError, match="different geofence"):
+        build_bundle(model, certs, geofence=load_geofence(PAPER_1))
+
+
+def test_bad_erg_parameters_and_metrics(tmp_path, paper_certs):
+    model, certs = paper_certs
+    with pytest.raises(InputError, match="--zeta"):
+        build_bundle(model, certs, erg=ErgParameters(zeta=0.3, delta=0.4))
+    with pytest.raises(InputError, match="--eta"):
+        build_bundle(model, certs, erg=ErgParameters(eta=0.0))
+    bad = tmp_path / "metrics.json"
+    bad.write_text(json.dumps({"split": {}}))
+    with pytest.raises(InputError, match="fit_percent"):
+        validation_summary(bad)
+
+
+def test_state_map_of_a_general_basis(paper_model, rng):
+    A, B, C, D = paper_model
+    T = rng.normal(size=(6, 6)) + 3 * np.eye(6)
+    Ti = np.linalg.inv(T)
+    model = StateSpaceModel(dt=None, discrete=None, continuous=Matrices(T @ A @ Ti, T @ B, C @ Ti, D))
+    S, offset = state_map(model)
+    Ct, At = model.continuous.C, model.continuous.A
+    np.testing.assert_allclose(Ct @ S, np.hstack([np.eye(3), np.zeros((3, 3))]), atol=1e-9)
+    x = rng.normal(size=6)
+    np.testing.assert_allclose(S @ (np.concatenate([Ct @ x, Ct @ At @ x]) - offset), x, atol=1e-9)
+    pv = StateSpaceModel(dt=None, discrete=None, continuous=Matrices(A, B, C, D), state_basis="position-velocity")
+    S, offset = state_map(pv)
+    np.testing.assert_array_equal(S, np.eye(6))
+
+
+def run_cli(*argv):
+    return subprocess.run([sys.executable, "-m", "sysid", *map(str, argv)],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+
+
+def test_cli_synthesize_bundle_same_id(tmp_path):
+    out = tmp_path / "synth"
+    assert main(["synthesize", str(PAPER_MODEL), "--geofence", str(PAPER_2), "--out", str(out)]) == 0
+    certs = json.loads((out / "certificates.json").read_text())
+    assert [c["name"] for c in certs["certificates"]] == ["net", "pipe"]
+    ids = []
+    for name in ("a.json", "b.json"):
+        assert main(["bundle", "--model", str(PAPER_MODEL), "--certificates", str(out),
+                     "--out", str(tmp_path / name), "--geofence", str(PAPER_2)]) == 0
+        ids.append(load_bundle(tmp_path / name).bundle_id)
+    assert ids[0] == ids[1]
+
+
+def test_cli_errors_are_one_line_and_leave_nothing(tmp_path):
+    out = tmp_path / "synth"
+    assert main(["synthesize", str(PAPER_MODEL), "--geofence", str(PAPER_1), "--out", str(out)]) == 0
+    res = run_cli("bundle", "--model", PAPER_MODEL, "--certificates", out, "--out", tmp_path / "b.json",
+                  "--geofence", PAPER_2)
+    assert res.returncode == 2
+    assert len(res.stderr.strip().splitlines()) == 1 and "different geofence" in res.stderr
+    assert not (tmp_path / "b.json").exists()
+    unstable = json.loads(PAPER_MODEL.read_text())
+    unstable["continuous"]["A"][0][0] = 5.0
+    bad_model = tmp_path / "unstable.json"
+    bad_model.write_text(json.dumps(unstable))
+    res = run_cli("synthesize", bad_model, "--geofence", PAPER_1, "--out", tmp_path / "u")
+    assert res.returncode == 2
+    assert len(res.stderr.strip().splitlines()) == 1 and "not Hurwitz" in res.stderr
+    assert not (tmp_path / "u").exists()
+    bad_fence = tmp_path / "fence.toml"
+    bad_fence.write_text('[[wall]]\nname = "w"\nc = [0, 0, 0]\nd = 1.0\n')
+    res = run_cli("synthesize", PAPER_MODEL, "--geofence", bad_fence, "--out", tmp_path / "g")
+    assert res.returncode == 2 and str(bad_fence) in res.stderr and "normalised" in res.stderr
