@@ -157,6 +157,7 @@ def ingest_raw(
     settle_s: float = 1.0,
     landing_margin_s: float = 1.0,
     min_segment_s: float = 3.0,
+    max_position: float = 50.0,
     reader_options: dict | None = None,
 ) -> Dataset:
     """Turn the streams of one log into a dataset.
@@ -176,6 +177,7 @@ def ingest_raw(
     altitude_min : float, airborne above this altitude [m]
     settle_s, landing_margin_s : float, trimmed after take-off and before landing [s]
     min_segment_s : float, shortest segment kept [s]
+    max_position : float, largest plausible |coordinate| [m]; beyond it the log is not in metres
     reader_options : dict, reader options used (recorded in the metadata)
 
     Returns
@@ -209,6 +211,8 @@ def ingest_raw(
     if ref_t.size != ref_src.shape[0]:
         raise LogFormatError(path, "reference timestamps and values differ in length")
     quality.check_reference_values(path, ref_src)
+    quality.check_units(path, "pose position", pos_src, max_abs=max_position)
+    quality.check_units(path, "reference", ref_src, max_abs=max_position)
     rkeep, n_ref_dup = quality.check_reference_timestamps(path, ref_t)
     ref_t, ref_src = ref_t[rkeep], ref_src[rkeep]
 
@@ -221,7 +225,7 @@ def ingest_raw(
     present = ~missing
     if present.sum() < 2:
         raise LogFormatError(path, f"pose stream has {int(present.sum())} frame(s) with a position; at least 2 are needed")
-    period_ns = quality.nominal_period_ns(pose_t)
+    period_ns = quality.nominal_period_ns(pose_t[present])  # logs that drop occluded frames agree
     outlier_raw, shifts = quality.find_outliers(
         pose_t, pos, present, v_max=v_max, tolerance=outlier_tolerance
     )

@@ -17,6 +17,8 @@ Policy
   last); backwards reference timestamps: error.
 * Gaps: short ones (no longer than ``interpolate_max`` seconds between the
   surrounding good frames) are interpolated and flagged, long ones split segments.
+* Units: positions or references beyond 50 m of the origin are not metres
+  (millimetres, typically): error.
 * Outliers: a frame that jumps from the last good frame faster than ``v_max``
   (plus a noise allowance) is flagged and treated as missing.
 """
@@ -86,6 +88,27 @@ def check_reference_values(path: str, position: np.ndarray) -> None:
         raise LogFormatError(
             path,
             f"reference {AXES[j]} is {_word(position[i, j])} at reference sample index {i}",
+        )
+
+
+def check_units(path: str, field: str, values: np.ndarray, *, max_abs: float = 50.0) -> None:
+    """Raise if positions (n, 3) [m] reach beyond ``max_abs`` metres: the log is not in metres.
+
+    Motion-capture arenas span a few metres; positions of hundreds or thousands
+    are millimetres (or centimetres) that were taken for metres.
+    """
+    values = np.asarray(values, dtype=float)
+    finite = np.isfinite(values)
+    if not finite.any():
+        return
+    peak = float(np.max(np.abs(values[finite])))
+    if peak > max_abs:
+        i, j = np.argwhere(finite & (np.abs(values) == peak))[0]
+        unit = "millimetres" if peak > 20 * max_abs else "centimetres or millimetres"
+        raise LogFormatError(
+            path,
+            f"{field} {AXES[j]} reaches {values[i, j]:.6g} at sample index {i}, beyond {max_abs:g} m: "
+            f"the values look like {unit}, not metres (convert the log to metres)",
         )
 
 

@@ -2,7 +2,8 @@
 
 Output layout: with one log, ``--out DIR`` is the dataset directory itself;
 with several logs, each dataset goes to ``DIR/<log stem>/`` (the stem is the
-file name without its suffix, or the directory name of a ROS 2 bag).  Every log
+file name without its suffix, or the directory name of a ROS 2 bag; when two
+stems coincide, e.g. ``f.mcap`` and ``f.bag``, the full file names are used).  Every log
 is ingested before anything is written, and ``DIR`` appears complete or not at
 all.  An existing ``DIR`` is replaced only if it holds earlier ``sysid ingest``
 output; an input log is never overwritten.
@@ -76,6 +77,8 @@ def run(args) -> int:
 
     out = Path(args.out)
     names = [_stem(p) for p in args.logs]
+    if len(set(names)) != len(names):
+        names = [Path(p).name for p in args.logs]
     if len(set(names)) != len(names):
         raise InputError("--out", f"logs share a name ({', '.join(names)}); ingest them into separate --out directories")
     _check_out(out, args.logs)

@@ -1,0 +1,114 @@
+"""Round trip: simulated flight -> every log format the simulator writes -> ingest -> the same dataset.
+
+The flight is the simulator's identification program (shortened) with occlusion
+dropouts and timestamp jitter; the truth is the simulator's own record.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sysid.ingest import ingest
+from sysid.logs import registry
+from sysid.sim.scenarios import simulate_scenario
+
+NAMES = {
+    "mcap": "flight.mcap",
+    "mcap-json": "flight_json.mcap",
+    "bag1": "flight.bag",
+    "bag2": "flight_bag2",
+    "motive-csv": "flight_motive.csv",
+    "csv": "flight.csv",
+}
+NOISE = 1e-3  # simulator default position noise [m]
+MOTIVE_PRECISION = 0.5e-6  # Motive export: 6 decimals in metres
+
+
+@pytest.fixture(scope="module")
+def flight():
+    return simulate_scenario(
+        "paper-steps", 7, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0, landing_hold=4.0,
+        dropout_probability=0.01, dropout_mean_gap=3.0,
+    )
+
+
+@pytest.fixture(scope="module")
+def datasets(flight, tmp_path_factory):
+    d = tmp_path_factory.mktemp("roundtrip")
+    out = {}
+    for fmt, name in NAMES.items():
+        registry.module(fmt).write(flight, d / name)
+        out[fmt] = ingest([d / name])[0]
+    registry.module("motive-csv").write(flight, d / "flight_mm.csv", units="Millimeters")
+    out["motive-mm"] = ingest([d / "flight_mm.csv"])[0]
+    return out
+
+
+def _grid_ns(ds):
+    return ds.metadata["t0_ns"] + np.rint(ds.t * 1e9).astype(np.int64)
+
+
+def test_every_format_is_written_and_detected(datasets):
+    assert set(registry.FORMATS) <= set(datasets)
+    for fmt in registry.FORMATS:
+        assert datasets[fmt].metadata["format"] == fmt
+
+
+@pytest.mark.parametrize("fmt", list(NAMES))
+def test_positions_recovered_to_noise_level_and_reference_exactly(datasets, flight, fmt):
+    ds = datasets[fmt]
+    assert 1 / ds.dt == pytest.approx(flight.meta["mocap"]["rate_hz"], rel=1e-5)
+    n = ds.t.size
+    assert n >= flight.n_samples - 1
+    # grid sample k stands for frame k; compare with the truth at the grid time
+    t_rel = (ds.t * 1e9).astype(float)
+    f_rel = (flight.t_ns - flight.t_ns[0]).astype(float)
+    if fmt != "csv":  # plain CSV stores time since the first frame; the others keep the epoch
+        assert ds.metadata["t0_ns"] == flight.t_ns[0]
+    truth = np.column_stack([np.interp(t_rel, f_rel, flight.truth_position[:, a]) for a in range(3)])
+    ok = ds.valid & ~ds.interpolated
+    rmse = np.sqrt(np.mean((ds.position[ok] - truth[ok]) ** 2, axis=0))
+    print(f"{fmt}: position RMSE vs truth [mm] {np.round(rmse * 1000, 3)}")
+    assert np.all(rmse > 0.85 * NOISE) and np.all(rmse < 1.15 * NOISE)
+    # the reference in force at each frame, exactly
+    assert np.array_equal(ds.reference, flight.truth_reference[:n])
+    # occluded frames: interpolated or invalid, never passed off as measurements
+    occluded = ~np.all(np.isfinite(flight.position[:n]), axis=1)
+    assert occluded.sum() > 10
+    assert np.all(ds.interpolated[occluded] | ~ds.valid[occluded])
+
+
+@pytest.mark.parametrize("fmt", [f for f in NAMES if f != "mcap"] + ["motive-mm"])
+def test_same_flight_through_every_format_gives_the_same_dataset(datasets, fmt):
+    a, b = datasets["mcap"], datasets[fmt]
+    motive = fmt.startswith("motive")
+    tol_p = 2 * MOTIVE_PRECISION if motive else 1e-12
+    tol_v = 2e-5 if motive else 1e-9
+    assert b.t.size == a.t.size and b.dt == pytest.approx(a.dt, rel=1e-9)
+    np.testing.assert_allclose(b.t, a.t, rtol=0, atol=1e-6 if motive else 1e-9)
+    np.testing.assert_allclose(b.position, a.position, rtol=0, atol=tol_p)
+    np.testing.assert_allclose(b.velocity, a.velocity, rtol=0, atol=tol_v)
+    np.testing.assert_allclose(b.quaternion, a.quaternion, rtol=0, atol=1e-5 if motive else 1e-12)
+    np.testing.assert_array_equal(b.reference, a.reference)
+    np.testing.assert_array_equal(b.valid, a.valid)
+    np.testing.assert_array_equal(b.interpolated, a.interpolated)
+    assert b.segments == a.segments
+    assert [g["n_missing"] for g in b.metadata["gaps"]] == [g["n_missing"] for g in a.metadata["gaps"]]
+
+
+def test_segments_trim_take_off_and_landing_and_never_cross_a_long_gap(datasets, flight):
+    ds = datasets["mcap"]
+    assert len(ds.segments) >= 1
+    assert [s.name for s in ds.segments] == [f"seg{i}" for i in range(len(ds.segments))]
+    assert set().union(*(s.axes for s in ds.segments)) == {"x", "y", "z"}
+    z = flight.truth_position[:, 2]
+    takeoff = int(np.argmax(z < -0.1))
+    landing = int(np.flatnonzero(z < -0.1)[-1])
+    for s in ds.segments:
+        assert ds.valid[s.start : s.stop].all()
+        assert np.all(z[s.start : s.stop] < -0.1)
+        assert s.start >= takeoff + int(0.9 / ds.dt) and s.stop <= landing - int(0.9 / ds.dt)
+        assert len(s) * ds.dt >= 3.0
+    long_gaps = [g for g in ds.metadata["gaps"] if not g["interpolated"]]
+    assert long_gaps, "the flight should have at least one long occlusion"
