@@ -36,7 +36,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    spill = getattr(args, "extra_positionals", None)
+    if extra and spill and not any(e.startswith("-") for e in extra):
+        # argparse gives a '*' positional only the words before the first option;
+        # commands that allow it collect the words after it too (`sysid run P --force identify`)
+        setattr(args, spill, list(getattr(args, spill)) + extra)
+    elif extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return int(args.func(args) or 0)
     except InputError as exc:

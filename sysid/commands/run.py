@@ -24,7 +24,7 @@ def register(sub) -> None:
     p.add_argument("--build-dir", default="build", help="artifact root (default: build)")
     p.add_argument("-v", "--verbose", action="count", default=1, help="more output (stage commands' own output)")
     p.add_argument("-q", "--quiet", action="store_true", help="only errors")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, extra_positionals="stages")
 
 
 def run(args) -> int:

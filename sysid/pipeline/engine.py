@@ -61,7 +61,10 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
             argv = [str(out) if a == OUT else a for a in stage.argv]
             captured = io.StringIO()
             with redirect_stdout(captured if verbosity < 2 else sys.stdout):
-                rc = main(argv)
+                try:
+                    rc = main(argv)
+                except SystemExit as exc:  # argparse refused the stage's parameters
+                    rc = exc.code if isinstance(exc.code, int) else 2
             if rc != 0:
                 raise _StageFailed(rc)
             manifest = {
