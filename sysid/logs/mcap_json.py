@@ -219,6 +219,7 @@ def read(
     ref_topic: str | None = None,
     time_source: str = "header",
     rigid_body: str | None = None,
+    ref_field: str | None = None,
 ) -> RawLog:
     """Read the pose and the reference of an MCAP log of JSON messages.
 
@@ -226,7 +227,7 @@ def read(
     (which also reads mixed files); ``RawLog.format`` is ``mcap-json``.
     """
     return mcap_ros2.read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
-                               rigid_body=rigid_body)
+                               rigid_body=rigid_body, ref_field=ref_field)
 
 
 def list_channels(path: str | os.PathLike) -> list[ChannelInfo]:

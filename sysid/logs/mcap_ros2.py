@@ -19,7 +19,7 @@ import hashlib
 import io
 import os
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -664,6 +664,55 @@ def decode_cdr(path: str, scan: Scan, channel_id: int, rigid_body: str | None = 
     return Messages(log[order], stamp[order], pos[order], quat[order])
 
 
+def decode_field(path: str, scan: Scan, channel_id: int, field_path: str) -> Messages:
+    """Decode the ``x, y, z`` object at dotted ``field_path`` of every message of one channel.
+
+    For reference topics of any type (e.g. ``pose.position`` of a custom setpoint
+    message); the header stamp is used when the message has one (else 0, so the
+    log time is taken).  CDR messages go through mcap-ros2-support's decoder,
+    JSON messages through ``json.loads``.
+    """
+    import json
+
+    ch = scan.channels[channel_id]
+    blocks = scan.rows.get(channel_id, [])
+    log = np.concatenate([b[0] for b in blocks]) if blocks else np.zeros(0, np.int64)
+    if ch.message_encoding == "json":
+        get = lambda obj, name: obj[name]  # noqa: E731
+        decode = json.loads
+        items = [r for _, rows in blocks for r in rows]
+    else:
+        get = getattr
+        decode = _generic(scan, channel_id)
+        if decode is None:
+            raise LogFormatError(path, f"topic {ch.topic!r}: cannot decode {ch.message_encoding!r} messages")
+        items = [r.tobytes() for _, rows in blocks for r in rows]
+    n = log.size
+    stamp = np.zeros(n, np.int64)
+    pos = np.full((n, 3), np.nan)
+    for k, raw in enumerate(items):
+        try:
+            msg = decode(raw)
+        except Exception as exc:
+            raise LogFormatError(path, f"topic {ch.topic!r}: cannot decode message {k} ({exc})") from None
+        obj = msg
+        try:
+            for part in field_path.split("."):
+                obj = get(obj, part)
+            pos[k] = (get(obj, "x"), get(obj, "y"), get(obj, "z"))
+        except (AttributeError, KeyError, TypeError):
+            raise LogFormatError(
+                path, f"topic {ch.topic!r} ({scan.type_name(channel_id)}) has no x, y, z field at {field_path!r} (--ref-field)"
+            ) from None
+        try:
+            st = get(get(msg, "header"), "stamp")
+            stamp[k] = int(get(st, "sec")) * 1_000_000_000 + int(get(st, "nanosec"))
+        except (AttributeError, KeyError, TypeError):
+            pass
+    order = np.argsort(log, kind="stable")
+    return Messages(log[order], stamp[order], pos[order], np.full((n, 4), np.nan))
+
+
 # ======================================================================== reading
 def sha256(path: str | os.PathLike) -> str:
     h = hashlib.sha256()
@@ -708,27 +757,39 @@ def read_mcap(
     ref_topic: str | None = None,
     time_source: str = "header",
     rigid_body: str | None = None,
+    ref_field: str | None = None,
 ) -> RawLog:
     """Read pose and reference from an MCAP file of CDR or JSON messages (see :func:`read`)."""
+    from ..errors import InputError
+
     path_s = _path_str(path)
     if time_source not in rosmsg.TIME_SOURCES:
         rosmsg.stamp_or_logtime(np.zeros(0), np.zeros(0), time_source)
+    if ref_field is not None and ref_topic is None:
+        raise InputError("--ref-field", "needs --ref-topic naming the topic it applies to")
     if not os.path.isfile(path_s):
         raise LogFormatError(path_s, "no such file")
-    result = _Scanner(path_s, _candidate).run()
+    wanted = _candidate if ref_field is None else (lambda c, s: _candidate(c, s) or c.topic == ref_topic)
+    result = _Scanner(path_s, wanted).run()
     if result.n_messages == 0:
         if result.truncated_at is not None:
             raise LogFormatError(path_s, "truncated MCAP file: no complete message could be read")
         raise LogFormatError(path_s, "MCAP file holds no messages")
     infos = _infos(result)
-    pose_name, ref_name = rosmsg.pick_channels(path_s, infos, pose_topic, ref_topic)
+    pick_from = infos
+    if ref_field is not None:  # any type will do for the reference: its field is named
+        pick_from = [replace(c, type_name=rosmsg.POINT_STAMPED) if c.name == ref_topic else c for c in infos]
+    pose_name, ref_name = rosmsg.pick_channels(path_s, pick_from, pose_topic, ref_topic)
     by_topic = {ch.topic: cid for cid, ch in result.channels.items()}
     warnings = list(result.warnings)
     streams = {}
     used = {}
     for role, topic in (("pose", pose_name), ("reference", ref_name)):
         cid = by_topic[topic]
-        msgs = _decode(path_s, result, cid, rigid_body if role == "pose" else None)
+        if role == "reference" and ref_field is not None:
+            msgs = decode_field(path_s, result, cid, ref_field)
+        else:
+            msgs = _decode(path_s, result, cid, rigid_body if role == "pose" else None)
         if msgs.log_ns.size == 0:
             raise LogFormatError(path_s, f"{role} topic {topic!r} holds no messages")
         t, used[role] = rosmsg.stamp_or_logtime(msgs.stamp_ns, msgs.log_ns, time_source)
@@ -768,6 +829,7 @@ def read(
     ref_topic: str | None = None,
     time_source: str = "header",
     rigid_body: str | None = None,
+    ref_field: str | None = None,
 ) -> RawLog:
     """Read the pose and the reference of an MCAP log (ROS 2 CDR, JSON channels too).
 
@@ -778,6 +840,8 @@ def read(
         :func:`sysid.logs.rosmsg.pick_channels`)
     time_source : {'header', 'log'}, header stamps (default; log times when all stamps are zero) or log times
     rigid_body : str, optional, body name on a ``RigidBodies`` topic (needed when it carries several)
+    ref_field : str, optional, dotted path to an ``x, y, z`` object inside the messages of
+        ``ref_topic`` (required with it), for reference topics of any other type
 
     Returns
     -------
@@ -792,7 +856,7 @@ def read(
         Empty, not MCAP, truncated with nothing readable, unknown/wrong-type/ambiguous topics.
     """
     return read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
-                     rigid_body=rigid_body)
+                     rigid_body=rigid_body, ref_field=ref_field)
 
 
 def list_channels(path: str | os.PathLike) -> list[ChannelInfo]:

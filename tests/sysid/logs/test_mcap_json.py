@@ -125,3 +125,21 @@ def test_handmade_file_reads(tmp_path):
     np.testing.assert_array_equal(log.pose.t_ns, [1_000_000_005] * 3)
     np.testing.assert_array_equal(log.pose.position, [[1, 2, 3]] * 3)
     np.testing.assert_array_equal(log.reference.position, [[0, 0, 1]])
+
+
+def test_reference_of_another_type_by_field_path(tmp_path):
+    path = tmp_path / "goal.mcap"
+    good = {"header": {"stamp": {"sec": 1, "nanosec": 5}, "frame_id": "w"},
+            "pose": {"position": {"x": 1, "y": 2, "z": 3}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}}
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="test")
+        pc = w.register_channel("/pose", "json", w.register_schema(rosmsg.POSE_STAMPED, "jsonschema", b"{}"))
+        gc = w.register_channel("/goal", "json", w.register_schema("custom/msg/Goal", "jsonschema", b"{}"))
+        w.add_message(pc, 10, json.dumps(good).encode(), 10)
+        w.add_message(gc, 11, json.dumps({"header": {"stamp": {"sec": 3, "nanosec": 0}}, "goal": {"x": 4, "y": 5, "z": 6}}).encode(), 11)
+        w.finish()
+    log = mcap_json.read(path, ref_topic="/goal", ref_field="goal")
+    np.testing.assert_array_equal(log.reference.position, [[4, 5, 6]])
+    np.testing.assert_array_equal(log.reference.t_ns, [3_000_000_000])
+    assert log.warnings == ()

@@ -367,3 +367,45 @@ def test_record_walk_matches_a_scalar_walk(rng, seed):
     buf += b"\x05\xff"  # a cut record at the end
     scanner = mcap_ros2._Scanner("mem", lambda c, s: False)
     np.testing.assert_array_equal(scanner._walk(bytes(buf)), _scalar_walk(bytes(buf)))
+
+
+def _custom_reference_file(path):
+    """PoseStamped pose plus a reference of a custom type (no header) on /setpoint."""
+    custom = "geometry_msgs/Point target\nfloat64 yaw\n" + "=" * 80 + "\nMSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
+    with open(path, "wb") as fh, PeerWriter(fh) as w:
+        pose = w.register_msgdef(rosmsg.POSE_STAMPED, rosmsg.MSG_DEFINITIONS[rosmsg.POSE_STAMPED])
+        ref = w.register_msgdef("px4_msgs/msg/Setpoint", custom)
+        for k in range(20):
+            t = 2_000_000_000 + k * 10_000_000
+            w.write_message("/pose", pose, {"header": {"stamp": {"sec": 2, "nanosec": k * 10_000_000}, "frame_id": "w"},
+                                            "pose": {"position": {"x": k, "y": 0, "z": 0},
+                                                     "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}},
+                            log_time=t, publish_time=t)
+            if k % 5 == 0:
+                w.write_message("/setpoint", ref, {"target": {"x": 1.0, "y": float(k), "z": -1.0}, "yaw": 0.0},
+                                log_time=t + 1, publish_time=t + 1)
+    return path
+
+
+def test_reference_of_another_type_by_field_path(tmp_path):
+    path = _custom_reference_file(tmp_path / "custom.mcap")
+    with pytest.raises(LogFormatError, match="no reference topic"):
+        mcap_ros2.read(path)
+    log = mcap_ros2.read(path, ref_topic="/setpoint", ref_field="target")
+    np.testing.assert_array_equal(log.reference.position, [[1.0, k, -1.0] for k in (0, 5, 10, 15)])
+    np.testing.assert_array_equal(log.reference.t_ns, [2_000_000_001 + k * 10_000_000 for k in (0, 5, 10, 15)])
+    assert log.reference.type_name == "px4_msgs/msg/Setpoint"
+    assert log.warnings == ("reference topic '/setpoint' has zero header stamps: using log times",)
+    with pytest.raises(LogFormatError) as err:
+        mcap_ros2.read(path, ref_topic="/setpoint", ref_field="goal.position")
+    assert str(err.value) == (
+        f"{path}: topic '/setpoint' (px4_msgs/msg/Setpoint) has no x, y, z field at 'goal.position' (--ref-field)"
+    )
+
+
+def test_ref_field_needs_ref_topic(tmp_path):
+    from sysid.errors import InputError
+
+    with pytest.raises(InputError) as err:
+        mcap_ros2.read(tmp_path / "any.mcap", ref_field="target")
+    assert str(err.value) == "--ref-field: needs --ref-topic naming the topic it applies to"
