@@ -1,0 +1,228 @@
+"""Block-Hankel data matrices and their triangular factor, streamed over chunks.
+
+For a segment with input ``u (N, m)`` and output ``y (N, p)`` and ``horizon``
+``i``, column ``j`` of the block-Hankel matrix is the window
+``[u[j]; ...; u[j+2i-1]; y[j]; ...; y[j+2i-1]]`` (height ``2i(m+p)``), so the
+rows are ordered ``[U_past; U_future; Y_past; Y_future]``.  Segments are
+stacked column-wise: windows never straddle a segment boundary.
+
+Only the triangular factor of the LQ decomposition ``H = L Q^T`` is computed,
+as the R factor of the QR decomposition of ``H^T`` (``R = L^T`` up to signs).
+:class:`StreamingR` absorbs rows chunk by chunk, so memory is bounded by the
+Hankel height times the chunk length, never by the number of samples; ``Q`` is
+never formed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy.linalg import lapack
+
+DEFAULT_CHUNK = 16384
+
+
+class StreamingR:
+    """Upper-triangular factor ``R`` of a tall matrix whose rows arrive in chunks.
+
+    After absorbing rows ``M_1, ..., M_k`` (each ``(rows, width)``),
+    ``R^T R = sum_j M_j^T M_j`` with ``R (width, width)`` upper triangular,
+    computed by QR updates (never by forming the Gram matrix).
+
+    Parameters
+    ----------
+    width : int, number of columns
+    """
+
+    def __init__(self, width: int):
+        self.width = int(width)
+        self.R = np.zeros((0, self.width))
+        self.rows = 0
+
+    def add(self, rows: np.ndarray) -> "StreamingR":
+        """Absorb a chunk ``(n_rows, width)``; returns self."""
+        rows = np.asarray(rows, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] != self.width:
+            raise ValueError(f"chunk must have shape (n, {self.width}), got {rows.shape}")
+        if rows.shape[0] == 0:
+            return self
+        stacked = np.vstack([self.R, rows])
+        self.rows += rows.shape[0]
+        qr, _, _, info = lapack.dgeqrf(np.asfortranarray(stacked), overwrite_a=True)
+        if info != 0:  # pragma: no cover - LAPACK argument error
+            raise RuntimeError(f"dgeqrf failed with info={info}")
+        k = min(qr.shape[0], self.width)
+        self.R = np.triu(qr[:k, :])
+        return self
+
+    def merge(self, other: "StreamingR") -> "StreamingR":
+        """Absorb the rows another accumulator has seen (through its factor)."""
+        self.add(other.R)
+        self.rows += other.rows - other.R.shape[0]
+        return self
+
+    def factor(self) -> np.ndarray:
+        """The ``(width, width)`` upper-triangular factor (zero-padded if few rows)."""
+        R = np.zeros((self.width, self.width))
+        R[: self.R.shape[0]] = self.R
+        return R
+
+
+def hankel_height(horizon: int, m: int, p: int) -> int:
+    """Rows of the block-Hankel matrix: ``2 * horizon * (m + p)``."""
+    return 2 * int(horizon) * (int(m) + int(p))
+
+
+def n_windows(n_samples: int, horizon: int) -> int:
+    """Columns a segment of ``n_samples`` contributes: ``n_samples - 2 horizon + 1`` (>= 0)."""
+    return max(0, int(n_samples) - 2 * int(horizon) + 1)
+
+
+def hankel_windows(u: np.ndarray, y: np.ndarray, horizon: int, start: int = 0, stop: int | None = None) -> np.ndarray:
+    """Transposed block-Hankel columns ``start <= j < stop`` of one segment.
+
+    Parameters
+    ----------
+    u : ndarray (N, m), y : ndarray (N, p)
+    horizon : int, block rows ``i`` of the past and of the future
+
+    Returns
+    -------
+    ndarray (stop - start, 2 i (m + p)): row ``j`` is ``[u[j..j+2i-1] flattened, y[j..j+2i-1] flattened]``
+    """
+    s = 2 * int(horizon)
+    J = n_windows(u.shape[0], horizon)
+    stop = J if stop is None else min(stop, J)
+    if stop <= start:
+        return np.zeros((0, hankel_height(horizon, u.shape[1], y.shape[1])))
+    uw = sliding_window_view(u[start : stop + s - 1], s, axis=0)  # (rows, m, s)
+    yw = sliding_window_view(y[start : stop + s - 1], s, axis=0)
+    rows = stop - start
+    out = np.empty((rows, s * (u.shape[1] + y.shape[1])))
+    out[:, : s * u.shape[1]] = uw.transpose(0, 2, 1).reshape(rows, -1)
+    out[:, s * u.shape[1] :] = yw.transpose(0, 2, 1).reshape(rows, -1)
+    return out
+
+
+def block_hankel(segments, horizon: int) -> np.ndarray:
+    """The full block-Hankel matrix ``(2i(m+p), sum_s N_s - 2i + 1)`` (for tests and small data).
+
+    Parameters
+    ----------
+    segments : list of (u (N_s, m), y (N_s, p)) pairs
+    """
+    return np.vstack([hankel_windows(u, y, horizon) for u, y in segments]).T
+
+
+def hankel_r(segments, horizon: int, chunk: int = DEFAULT_CHUNK) -> tuple[np.ndarray, int]:
+    """Triangular factor of the stacked block-Hankel matrix, streamed over chunks.
+
+    Parameters
+    ----------
+    segments : list of (u (N_s, m), y (N_s, p)) pairs; windows never cross segments
+    horizon : int, block rows ``i``
+    chunk : int, windows per QR update (memory ~ chunk x height doubles)
+
+    Returns
+    -------
+    L : ndarray (height, height), lower triangular with ``L L^T = H H^T / J``
+    J : int, number of Hankel columns
+    """
+    segments = list(segments)
+    m, p = segments[0][0].shape[1], segments[0][1].shape[1]
+    acc = StreamingR(hankel_height(horizon, m, p))
+    for u, y in segments:
+        J = n_windows(u.shape[0], horizon)
+        for start in range(0, J, chunk):
+            acc.add(hankel_windows(u, y, horizon, start, start + chunk))
+    J = acc.rows
+    L = acc.factor().T / np.sqrt(max(J, 1))
+    return L, J
+
+
+def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK) -> tuple[np.ndarray, int]:
+    """``H H^T`` of the stacked block-Hankel matrix from lagged correlations, in O(N (m+p)^2 i).
+
+    Exploits the block-Hankel structure: every block of ``H H^T`` is a lagged
+    correlation of the samples minus a few boundary terms, so no window matrix
+    is multiplied by itself.
+
+    Returns
+    -------
+    G : ndarray (height, height), rows ordered like :func:`hankel_windows`
+    J : int, number of Hankel columns
+    """
+    segments = list(segments)
+    m, p = segments[0][0].shape[1], segments[0][1].shape[1]
+    q, s = m + p, 2 * int(horizon)
+    G = np.zeros((s * q, s * q))  # time-major ordering: index t*q + channel
+    J_total = 0
+    for u, y in segments:
+        N = u.shape[0]
+        J = n_windows(N, horizon)
+        if J == 0:
+            continue
+        J_total += J
+        w = np.hstack([u, y]).astype(float)
+        # F[d] = sum_{t=0}^{N-1-d} w_t w_{t+d}^T, for lags 0 <= d < s
+        F = np.zeros((s, q, q))
+        for d in range(s):
+            for k0 in range(0, N - d, chunk):
+                k1 = min(N - d, k0 + chunk)
+                F[d] += w[k0:k1].T @ w[k0 + d : k1 + d]
+        for a in range(s):
+            for b in range(a, s):
+                d = b - a
+                blk = F[d].copy()
+                if a > 0:  # head: t < a
+                    blk -= w[:a].T @ w[d : a + d]
+                t0 = a + J  # tail: t >= a + J
+                if t0 <= N - 1 - d:
+                    blk -= w[t0 : N - d].T @ w[t0 + d : N]
+                G[a * q : (a + 1) * q, b * q : (b + 1) * q] += blk
+                if b != a:
+                    G[b * q : (b + 1) * q, a * q : (a + 1) * q] += blk.T
+    # reorder from time-major [w_0, w_1, ...] to [u_0..u_{s-1}, y_0..y_{s-1}]
+    perm = [t * q + c for t in range(s) for c in range(m)] + [t * q + m + c for t in range(s) for c in range(p)]
+    return G[np.ix_(perm, perm)], J_total
+
+
+def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = DEFAULT_CHUNK,
+                  budget: float = 2e9) -> tuple[np.ndarray, int, str]:
+    """Lower-triangular ``L`` with ``L L^T = H H^T / J``, by streaming QR or structured correlation.
+
+    Parameters
+    ----------
+    method : {'auto', 'qr', 'correlation'}
+        'qr': :func:`hankel_r` (backward stable, cost ~ 2 J height^2);
+        'correlation': Cholesky of :func:`hankel_gram` (cost ~ N (m+p)^2 height;
+        squares the condition number, so it falls back to 'qr' when the
+        correlation matrix is not safely positive definite);
+        'auto': 'qr' while ``2 J height^2 <= budget`` flops, else 'correlation'.
+
+    Returns
+    -------
+    L : ndarray (height, height);  J : int;  used : str, the method actually used
+    """
+    segments = list(segments)
+    m, p = segments[0][0].shape[1], segments[0][1].shape[1]
+    k = hankel_height(horizon, m, p)
+    J = sum(n_windows(u.shape[0], horizon) for u, _ in segments)
+    if method == "auto":
+        method = "qr" if 2.0 * J * k * k <= budget else "correlation"
+    if method == "correlation":
+        G, J = hankel_gram(segments, horizon, chunk)
+        G = G / max(J, 1)
+        d = np.sqrt(np.maximum(np.diag(G), 1e-300))
+        try:
+            Ls = np.linalg.cholesky(G / np.outer(d, d))
+            smallest = float(np.min(np.abs(np.diag(Ls))))
+        except np.linalg.LinAlgError:
+            smallest = 0.0
+        if smallest > 1e-6:  # equilibrated condition number below ~1e12
+            return Ls * d[:, None], J, "correlation"
+        method = "qr"
+    if method != "qr":
+        raise ValueError(f"method must be 'auto', 'qr' or 'correlation', got {method!r}")
+    L, J = hankel_r(segments, horizon, chunk)
+    return L, J, "qr"

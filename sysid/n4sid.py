@@ -1,0 +1,498 @@
+"""N4SID: subspace identification of the pre-stabilised drone from step logs.
+
+Pipeline for every identified block (the MIMO system, or one axis
+``reference_i -> position_i`` when ``structure='decoupled'``):
+
+1. block-Hankel matrix per segment, stacked column-wise; only its triangular
+   factor, streamed over chunks (:mod:`sysid.hankel`);
+2. weighted SVD of the oblique projection, ``A`` and ``C`` by shift
+   invariance, noise covariances from the state residuals (:mod:`sysid.subspace`);
+3. order: given, or chosen on held-out fit (:mod:`sysid.order`);
+4. stability check / enforcement (:func:`sysid.realization.enforce_stability`);
+5. ``B``, ``D``, output offset and every segment's initial state by one
+   least-squares problem, optionally under unit-DC-gain / zero-``CB``
+   constraints (:mod:`sysid.bdx0`);
+6. Kalman gain by DARE, continuous model by the exact inverse of ZOH,
+   basis with ``C = [I 0]`` and velocity as second block.
+
+Signals are arrays ``(n_samples, n_channels)``; inputs are references [m],
+outputs positions [m], ``dt`` in seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import __version__
+from .bdx0 import estimate_x0_segment, fit_bdx0, simulate_segment
+from .dataset import AXES, Dataset, IOData
+from .errors import IdentificationError
+from .hankel import hankel_factor, n_windows
+from .model import Matrices, StateSpaceModel
+from .order import Candidate, aic, gap_order, nrmse_fit, select_order
+from .realization import (
+    cb_zero_constraint,
+    d2c_zoh,
+    dc_gain_constraint,
+    derivative_basis,
+    enforce_stability,
+    is_stable_discrete,
+    kalman_gain,
+    log_real,
+)
+from .subspace import WEIGHTS, Subspace
+
+STRUCTURES = ("decoupled", "full")
+OFFSETS = ("estimate", "none")
+BASES = ("position-velocity", "none")
+HORIZON_SECONDS = 0.25
+
+
+def as_segments(data) -> list[IOData]:
+    """Normalise a Dataset, a list of Datasets or a list of IOData to a list of IOData.
+
+    Segments are kept apart (never joined)."""
+    if isinstance(data, (Dataset, IOData)):
+        data = [data]
+    out: list[IOData] = []
+    for item in list(data):
+        if isinstance(item, Dataset):
+            out.extend(item.io_segments())
+        elif isinstance(item, IOData):
+            out.append(item)
+        else:
+            raise TypeError(f"expected Dataset or IOData, got {type(item).__name__}")
+    return out
+
+
+@dataclass(frozen=True)
+class _Block:
+    """One identified block in the derivative basis (internal)."""
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    Ac: np.ndarray
+    Bc: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    c: np.ndarray
+    K: np.ndarray | None
+    Re: np.ndarray | None
+    x0s: tuple
+    labels: list
+    singular_values: np.ndarray
+    decisions: dict
+
+
+class N4SID:
+    """Subspace identification (N4SID / MOESP / CVA weighting), scikit-learn style.
+
+    Parameters
+    ----------
+    order : int or 'auto'
+        State dimension (per axis when ``structure='decoupled'``), or chosen
+        automatically on held-out fit.
+    structure : {'decoupled', 'full'}
+        'decoupled': one model per axis (reference_i -> position_i), assembled
+        block-diagonally; 'full': one MIMO model.
+    weight : {'n4sid', 'moesp', 'cva'}
+    horizon : int or None
+        Block rows ``i`` of the past and the future; None picks it from the order range.
+    d_zero : bool, fix the feed-through ``D = 0``
+    offsets : {'estimate', 'none'}
+        'estimate': a constant output offset ``y0`` (hover trim, mocap origin) is estimated.
+    enforce_stability : bool, reflect unstable discrete eigenvalues inside the unit circle
+    dc_gain_identity : bool, constrain the DC gain to the identity (re-estimating B)
+    cb_zero : bool, constrain ``C B = 0`` (continuous), making the second state block exactly the velocity
+    basis : {'position-velocity', 'none'}
+    max_order : int or None, largest candidate for 'auto' (default 4 per axis decoupled, 9 full)
+    order_tolerance : float, held-out fit [percentage points] given up for a smaller order
+    factorization : {'auto', 'qr', 'correlation'}
+        How the Hankel triangular factor is computed (:func:`sysid.hankel.hankel_factor`):
+        streaming QR, or Cholesky of the structure-exploiting correlation matrix
+        (fast for long logs); 'auto' uses QR unless its cost is large.
+    chunk : int, Hankel windows per streaming QR update
+    """
+
+    def __init__(
+        self,
+        order="auto",
+        structure="decoupled",
+        weight="moesp",
+        horizon=None,
+        d_zero=True,
+        offsets="estimate",
+        enforce_stability=True,
+        dc_gain_identity=False,
+        cb_zero=False,
+        basis="position-velocity",
+        max_order=None,
+        order_tolerance=0.1,
+        factorization="auto",
+        chunk=16384,
+    ):
+        self.order = order
+        self.structure = structure
+        self.weight = weight
+        self.horizon = horizon
+        self.d_zero = d_zero
+        self.offsets = offsets
+        self.enforce_stability = enforce_stability
+        self.dc_gain_identity = dc_gain_identity
+        self.cb_zero = cb_zero
+        self.basis = basis
+        self.max_order = max_order
+        self.order_tolerance = order_tolerance
+        self.factorization = factorization
+        self.chunk = chunk
+
+    # -- learned attributes -------------------------------------------------------------
+    def _fitted(self, name):
+        if not hasattr(self, "model_"):
+            raise AttributeError(f"N4SID.{name} is not available: call fit(data) first")
+        return getattr(self, "_" + name)
+
+    A_ = property(lambda self: self._fitted("A_"))
+    B_ = property(lambda self: self._fitted("B_"))
+    C_ = property(lambda self: self._fitted("C_"))
+    D_ = property(lambda self: self._fitted("D_"))
+    K_ = property(lambda self: self._fitted("K_"))
+    x0s_ = property(lambda self: self._fitted("x0s_"))
+    singular_values_ = property(lambda self: self._fitted("singular_values_"))
+    order_ = property(lambda self: self._fitted("order_"))
+
+    # -- options --------------------------------------------------------------------------
+    def _check_options(self):
+        src = "N4SID"
+        if self.structure not in STRUCTURES:
+            raise IdentificationError(src, f"structure must be one of {STRUCTURES}, got {self.structure!r}")
+        if self.weight not in WEIGHTS:
+            raise IdentificationError(src, f"weight must be one of {WEIGHTS}, got {self.weight!r}")
+        if self.offsets not in OFFSETS:
+            raise IdentificationError(src, f"offsets must be one of {OFFSETS}, got {self.offsets!r}")
+        if self.basis not in BASES:
+            raise IdentificationError(src, f"basis must be one of {BASES}, got {self.basis!r}")
+        if not (self.order == "auto" or (isinstance(self.order, (int, np.integer)) and self.order >= 1)):
+            raise IdentificationError(src, f"order must be a positive integer or 'auto', got {self.order!r}")
+        if self.horizon is not None and not (isinstance(self.horizon, (int, np.integer)) and self.horizon >= 2):
+            raise IdentificationError(src, f"horizon must be an integer >= 2 or None, got {self.horizon!r}")
+
+    def _check_data(self, segs: list[IOData]):
+        if not segs:
+            raise IdentificationError("data", "no segments to identify from")
+        m, p = np.shape(segs[0].u)[-1], np.shape(segs[0].y)[-1]
+        for s in segs:
+            u, y = np.asarray(s.u), np.asarray(s.y)
+            if u.ndim != 2 or y.ndim != 2:
+                raise IdentificationError(s.name, f"u and y must be 2-D (n_samples, channels), got {u.shape} and {y.shape}")
+            if u.shape[0] != y.shape[0]:
+                raise IdentificationError(
+                    s.name, f"mismatched lengths: {u.shape[0]} input samples but {y.shape[0]} output samples"
+                )
+            if u.shape[1] != m or y.shape[1] != p:
+                raise IdentificationError(s.name, f"channel counts {u.shape[1]}/{y.shape[1]} differ from {m}/{p}")
+            for what, a in (("reference", u), ("position", y)):
+                bad = ~np.isfinite(a)
+                if bad.any():
+                    k, j = np.argwhere(bad)[0]
+                    raise IdentificationError(
+                        s.name, f"{what} on axis {_axis(j)} is not finite (NaN/inf) at sample {k}"
+                    )
+            if not (s.dt > 0) or abs(s.dt - segs[0].dt) > 1e-9 * segs[0].dt:
+                raise IdentificationError(s.name, f"sample period {s.dt} differs from {segs[0].dt} of {segs[0].name}")
+        if self.structure == "decoupled" and m != p:
+            raise IdentificationError("data", f"structure 'decoupled' needs as many inputs as outputs, got {m} and {p}")
+        scale = max(1.0, max(float(np.abs(s.u).max()) for s in segs))
+        for j in range(m):
+            spread = max(float(np.ptp(s.u[:, j])) for s in segs)
+            if spread <= 1e-9 * scale:
+                raise IdentificationError(
+                    ", ".join(s.name for s in segs),
+                    f"reference on axis {_axis(j)} is constant in every segment: the input does not excite it",
+                )
+        return m, p
+
+    # -- fit -----------------------------------------------------------------------------
+    def fit(self, data) -> "N4SID":
+        """Identify the model from a Dataset, a list of Datasets, or a list of IOData segments.
+
+        Returns
+        -------
+        self
+        """
+        self._check_options()
+        segs = as_segments(data)
+        m, p = self._check_data(segs)
+        dt = float(segs[0].dt)
+        names = [s.name for s in segs]
+        if self.structure == "decoupled":
+            groups = [[(s.u[:, [a]].astype(float), s.y[:, [a]].astype(float)) for s in segs] for a in range(p)]
+            labels = [_axis(a) for a in range(p)]
+        else:
+            groups = [[(s.u.astype(float), s.y.astype(float)) for s in segs]]
+            labels = ["all"]
+        blocks = [self._fit_block(g, names, lab, dt) for g, lab in zip(groups, labels)]
+        self._assemble(blocks, segs, dt, m, p)
+        return self
+
+    def _horizon(self, n_max: int, p: int, segs, dt: float) -> int:
+        """Block rows: about 0.25 s of data (slow modes need a window that sees curvature),
+        at least ``n_max / p + 2``, shrunk for short segments."""
+        if self.horizon is not None:
+            return int(self.horizon)
+        low = n_max // p + 2
+        i = max(low, min(int(round(HORIZON_SECONDS / dt)), 40))
+        shortest = min(u.shape[0] for u, _ in segs)
+        while i > low and n_windows(shortest, i) < 4 * i:
+            i -= 1
+        return i
+
+    def _fit_block(self, segs, names, label, dt) -> _Block:
+        m, p = segs[0][0].shape[1], segs[0][1].shape[1]
+        if self.order == "auto":
+            n_max = self.max_order or (4 if self.structure == "decoupled" else 9)
+        else:
+            n_max = int(self.order)
+        i = self._horizon(n_max, p, segs, dt)
+        if p * (i - 1) < n_max:
+            raise IdentificationError(
+                f"horizon={i}", f"order {n_max} needs a horizon of at least {n_max // p + 2} block rows"
+            )
+        for (u, _), name in zip(segs, names):
+            if n_windows(u.shape[0], i) < 1:
+                raise IdentificationError(
+                    name,
+                    f"too few samples for the horizon on axis {label}: {u.shape[0]} samples, "
+                    f"horizon {i} needs at least {2 * i}",
+                )
+        decisions = {"horizon": i, "weight": self.weight}
+        if self.order == "auto":
+            fit_segs, val_segs = _internal_split(segs, i)
+            sub = self._subspace(fit_segs, i, m, p)
+            cands = []
+            for n in range(1, min(n_max, sub.max_order()) + 1):
+                cands.append(self._candidate(sub, n, fit_segs, val_segs, dt, label))
+            n, dec = select_order(cands, tolerance=self.order_tolerance, allow_unstable=not self.enforce_stability)
+            dec["by_gap"] = gap_order(sub.singular_values, min(n_max, sub.max_order()))
+            dec["mode"] = "auto"
+            dec["internal_validation"] = "last training segment" if len(segs) > 1 else "last quarter of the segment"
+            decisions["order"] = dec
+        else:
+            n = int(self.order)
+            decisions["order"] = {"mode": "given", "chosen": n}
+        sub = self._subspace(segs, i, m, p)
+        if self.order != "auto":
+            decisions["order"]["by_gap"] = gap_order(sub.singular_values, min(max(n, 4), sub.max_order()))
+        if n > sub.max_order():
+            raise IdentificationError(f"order={n}", f"horizon {i} supports at most order {sub.max_order()}")
+        decisions["input_rank"] = {"rank": sub.input_rank, "of": m * i}
+        decisions["factorization"] = sub.factorization
+        return self._build(sub, n, segs, dt, label, decisions)
+
+    def _subspace(self, segs, i, m, p) -> Subspace:
+        if self.offsets == "estimate":
+            segs = [(u - u.mean(axis=0), y - y.mean(axis=0)) for u, y in segs]
+        L, _, used = hankel_factor(segs, i, method=self.factorization, chunk=self.chunk)
+        sub = Subspace(L, i, m, p, self.weight)
+        sub.factorization = used
+        return sub
+
+    def _ls(self, Ad, C, segs, dt, label):
+        """B, D, c, x0s under the configured constraints; returns (BDX0, constraint report)."""
+        m, p = segs[0][0].shape[1], C.shape[0]
+        cons, report = [], {}
+        if self.dc_gain_identity:
+            if m != p:
+                raise IdentificationError("dc_gain_identity", f"needs as many inputs as outputs, got {m} and {p}")
+            cons.append(dc_gain_constraint(Ad, C, np.eye(p), with_d=not self.d_zero))
+            report["dc_gain_identity"] = True
+        if self.cb_zero:
+            if Ad.shape[0] >= 2 * p:
+                cons.append(cb_zero_constraint(log_real(Ad, dt, source=f"axis {label}"), C, dt, m))
+                report["cb_zero"] = True
+            else:
+                report["cb_zero"] = f"not applied: order {Ad.shape[0]} < {2 * p} has no velocity block"
+        if self.dc_gain_identity and self.cb_zero and report.get("cb_zero") is True:
+            pass
+        r = fit_bdx0(Ad, C, segs, d_zero=self.d_zero, intercept=self.offsets == "estimate",
+                     constraints=cons or None)
+        return r, report
+
+    def _candidate(self, sub, n, fit_segs, val_segs, dt, label) -> Candidate:
+        A, C = sub.ac(n)
+        stable = is_stable_discrete(A)
+        if not stable and self.enforce_stability:
+            A, _ = enforce_stability(A)
+        try:
+            log_real(A, dt, source=f"axis {label}")
+            r, _ = self._ls(A, C, fit_segs, dt, label)
+        except (IdentificationError, np.linalg.LinAlgError, ValueError) as exc:
+            return Candidate(n, float("nan"), float("inf"), stable, False, str(exc))
+        ss, count = 0.0, 0
+        for (u, y), x0 in zip(fit_segs, r.x0s):
+            e = y - simulate_segment(A, r.B, C, r.D, r.c, u, x0)
+            ss += float(np.sum(e**2))
+            count += e.size
+        m, p = fit_segs[0][0].shape[1], C.shape[0]
+        n_par = n * (m + p) + (0 if self.d_zero else p * m) + n * len(fit_segs)
+        fits = []
+        for u, y in val_segs:
+            x0 = estimate_x0_segment(A, r.B, C, r.D, r.c, u, y)
+            fits.append(nrmse_fit(y, simulate_segment(A, r.B, C, r.D, r.c, u, x0)))
+        fit = float(np.mean(fits)) if fits else float("nan")
+        if not is_stable_discrete(A) and not self.enforce_stability:
+            stable = False
+        return Candidate(n, fit, aic(ss, count, n_par), stable)
+
+    def _build(self, sub, n, segs, dt, label, decisions) -> _Block:
+        src = f"axis {label}" if label != "all" else "model"
+        A, C = sub.ac(n)
+        cov = sub.noise_covariances(A, C)
+        stable = is_stable_discrete(A)
+        if stable:
+            decisions["stability"] = {"stable_as_identified": True, "changed": False}
+        elif self.enforce_stability:
+            A, rep = enforce_stability(A)
+            decisions["stability"] = {"stable_as_identified": False, **rep}
+        else:
+            decisions["stability"] = {"stable_as_identified": False, "changed": False,
+                                      "warning": "A is unstable and enforcement is off"}
+        log_real(A, dt, source=src)
+        r, cons = self._ls(A, C, segs, dt, label)
+        decisions["constraints"] = cons
+        Ac, Bc = d2c_zoh(A, r.B, dt, source=src)
+        try:
+            K, Re = kalman_gain(A, C, cov)
+            decisions["kalman"] = {"method": "DARE on state-residual covariances"}
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            K, Re = None, None
+            decisions["kalman"] = {"method": "none", "reason": f"DARE failed: {exc}"}
+        if self.basis == "position-velocity":
+            T, labels = derivative_basis(Ac, C)
+        else:
+            T, labels = np.eye(n), [(None, j) for j in range(n)]
+        Ti = np.linalg.inv(T)
+        return _Block(
+            Ad=T @ A @ Ti, Bd=T @ r.B, Ac=T @ Ac @ Ti, Bc=T @ Bc, C=C @ Ti, D=r.D, c=r.c,
+            K=None if K is None else T @ K, Re=Re, x0s=tuple(T @ x for x in r.x0s), labels=labels,
+            singular_values=sub.singular_values, decisions=decisions,
+        )
+
+    # -- assembly ---------------------------------------------------------------------------
+    def _assemble(self, blocks, segs, dt, m, p):
+        sizes = [b.Ad.shape[0] for b in blocks]
+        n = sum(sizes)
+        Ad, Ac = np.zeros((n, n)), np.zeros((n, n))
+        Bd, Bc = np.zeros((n, m)), np.zeros((n, m))
+        C, D = np.zeros((p, n)), np.zeros((p, m))
+        K = np.zeros((n, p))
+        Re = np.zeros((p, p))
+        c = np.zeros(p)
+        keys, o = [], 0
+        have_k = all(b.K is not None for b in blocks)
+        for a, b in enumerate(blocks):
+            s = slice(o, o + sizes[a])
+            if len(blocks) == 1:
+                rows, cols = slice(0, p), slice(0, m)
+            else:
+                rows, cols = slice(a, a + 1), slice(a, a + 1)
+            Ad[s, s], Ac[s, s] = b.Ad, b.Ac
+            Bd[s, cols], Bc[s, cols] = b.Bd, b.Bc
+            C[rows, s], D[rows, cols] = b.C, b.D
+            c[rows] = b.c
+            if have_k:
+                K[s, rows] = b.K
+                Re[rows, rows] = b.Re
+            for lev, out in b.labels:
+                keys.append((np.inf if lev is None else lev, out if len(blocks) == 1 else a))
+            o += sizes[a]
+        perm = sorted(range(n), key=lambda j: (keys[j][0], keys[j][1], j))
+        P = np.eye(n)[perm]
+        Ad, Ac, Bd, Bc, C = P @ Ad @ P.T, P @ Ac @ P.T, P @ Bd, P @ Bc, C @ P.T
+        K = P @ K if have_k else None
+        x0s = [P @ np.concatenate([b.x0s[j] for b in blocks]) for j in range(len(segs))]
+        labels = [keys[j] for j in perm]
+        basis, basis_dec = _describe_basis(labels, Ac, Bc, C, p, self.basis)
+        self._A_, self._B_, self._C_, self._D_ = Ad, Bd, C, D
+        self._K_ = K
+        self._x0s_ = x0s
+        sv = [b.singular_values for b in blocks]
+        self._singular_values_ = sv[0] if len(sv) == 1 else np.vstack(_pad(sv))
+        self._order_ = n
+        if len(blocks) == 1:
+            decisions = dict(blocks[0].decisions)
+        else:
+            decisions = {"per_axis": {_axis(a): b.decisions for a, b in enumerate(blocks)}}
+            decisions["order"] = {"chosen": n, "per_axis": {_axis(a): s for a, s in enumerate(sizes)},
+                                  "mode": "auto" if self.order == "auto" else "given"}
+        decisions["basis"] = basis_dec
+        decisions["offsets"] = {"mode": self.offsets, "y0": c.tolist(), "u0": [0.0] * m}
+        decisions["d_zero"] = bool(self.d_zero)
+        G = -C @ np.linalg.solve(Ac, Bc) + D
+        decisions["dc_gain"] = {"value": G.tolist(), "constrained_to_identity": bool(self.dc_gain_identity)}
+        decisions["stable"] = bool(is_stable_discrete(Ad))
+        self.model_ = StateSpaceModel(
+            dt=dt,
+            discrete=Matrices(Ad, Bd, C, D),
+            continuous=Matrices(Ac, Bc, C, D),
+            K=K,
+            noise_cov=Re if have_k else None,
+            order=n,
+            structure=self.structure,
+            inputs=tuple(_axis(j) for j in range(m)),
+            outputs=tuple(_axis(j) for j in range(p)),
+            u0=np.zeros(m),
+            y0=c,
+            state_basis=basis,
+            singular_values=self._singular_values_,
+            decisions=decisions,
+            provenance={"segments": [s.name for s in segs], "parameters": self.get_params(),
+                        "version": __version__},
+        )
+
+    def get_params(self) -> dict:
+        """The constructor options (scikit-learn convention)."""
+        keys = ("order", "structure", "weight", "horizon", "d_zero", "offsets", "enforce_stability",
+                "dc_gain_identity", "cb_zero", "basis", "max_order", "order_tolerance", "factorization", "chunk")
+        return {k: getattr(self, k) for k in keys}
+
+
+def _axis(j: int) -> str:
+    return AXES[j] if j < len(AXES) else str(j)
+
+
+def _pad(rows):
+    w = max(len(r) for r in rows)
+    return [np.concatenate([r, np.full(w - len(r), np.nan)]) for r in rows]
+
+
+def _internal_split(segs, i):
+    """Order-selection split of the training segments: last segment held out (or last quarter)."""
+    if len(segs) >= 2:
+        return segs[:-1], segs[-1:]
+    u, y = segs[0]
+    cut = int(0.75 * u.shape[0])
+    if n_windows(cut, i) < 1 or u.shape[0] - cut < 2 * i:
+        return segs, []
+    return [(u[:cut], y[:cut])], [(u[cut:], y[cut:])]
+
+
+def _describe_basis(labels, Ac, Bc, C, p, basis):
+    if basis != "position-velocity":
+        return "subspace basis (no transformation)", {"kind": "subspace"}
+    levels = [lev for lev, _ in labels]
+    n = len(labels)
+    CB = C @ Bc
+    dec = {"kind": "derivative", "labels": [f"d{lev}/dt{lev} y_{_axis(o)}" for lev, o in labels],
+           "CB": CB.tolist()}
+    if n == 2 * p and levels == [0] * p + [1] * p:
+        vel = C @ Ac[:, :]
+        scale = max(float(np.abs(Bc).max()), 1e-300)
+        if float(np.abs(CB).max()) <= 1e-9 * scale:
+            return "position-velocity", dec
+        dec["velocity_offset"] = "x[p:] = dp/dt - (C B) u"
+        return "position-velocity: x = [p; dp/dt - CB u] with CB = decisions['basis']['CB'] (C = [I 0])", dec
+    return ("derivative basis: x = [" + ", ".join(dec["labels"]) + "] minus input feed terms (C = [I 0] on "
+            "the position states)"), dec
