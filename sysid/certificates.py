@@ -174,7 +174,7 @@ def certify(A, C, geofence: Geofence, options: SynthesisOptions = SynthesisOptio
     out = []
     for con in geofence.constraints:
         G = cover_for(C, con)
-        key = np.round(G, 12).tobytes() + bytes(str(G.shape), "ascii")
+        key = np.round(G.T @ G, 12).tobytes()  # P depends on G only through G^T G
         if key not in cache:
             cache[key] = synthesize(A, G, options)
         P = cache[key]
