@@ -138,3 +138,19 @@ def test_gaps_short_are_interpolated_long_are_not():
     assert gaps[1].length_s == pytest.approx(61 / 120, abs=1e-9)
     d = gaps[1].to_dict(int(t[0]))
     assert d["start_s"] == pytest.approx(499 / 120, abs=1e-9) and d["interpolated"] is False
+
+
+def test_positions_beyond_an_arena_are_not_metres():
+    p = np.zeros((10, 3))
+    p[4, 2] = -1200.0  # 1.2 m written in millimetres
+    with pytest.raises(LogFormatError) as exc:
+        quality.check_units("f.csv", "pose position", p)
+    assert str(exc.value) == (
+        "f.csv: pose position z reaches -1200 at sample index 4, beyond 50 m: "
+        "the values look like millimetres, not metres (convert the log to metres)"
+    )
+    p[4, 2] = -120.0
+    with pytest.raises(LogFormatError, match="look like centimetres or millimetres"):
+        quality.check_units("f.csv", "pose position", p)
+    p[4, 2] = -12.0
+    quality.check_units("f.csv", "pose position", p)  # a large hall, still metres
