@@ -14,7 +14,7 @@ from mcap_ros2.writer import Writer as PeerWriter
 
 from sysid import frames
 from sysid.errors import LogFormatError
-from sysid.logs import mcap_ros2, registry, rosmsg
+from sysid.logs import mcap_ros2, mcap_scan, registry, rosmsg
 
 POSE_TYPES = [rosmsg.POSE_STAMPED, rosmsg.TRANSFORM_STAMPED, rosmsg.ODOMETRY, rosmsg.RIGID_BODIES]
 
@@ -365,7 +365,7 @@ def test_record_walk_matches_a_scalar_walk(rng, seed):
                 payload = struct.pack("<BQ", 0x05, int(ln)) * (int(ln) // 9) + payload[: int(ln) % 9]
             buf += struct.pack("<BQ", op, int(ln)) + payload
     buf += b"\x05\xff"  # a cut record at the end
-    scanner = mcap_ros2._Scanner("mem", lambda c, s: False)
+    scanner = mcap_scan._Scanner("mem", lambda c, s: False)
     np.testing.assert_array_equal(scanner._walk(bytes(buf)), _scalar_walk(bytes(buf)))
 
 
@@ -409,3 +409,44 @@ def test_ref_field_needs_ref_topic(tmp_path):
     with pytest.raises(InputError) as err:
         mcap_ros2.read(tmp_path / "any.mcap", ref_field="target")
     assert str(err.value) == "--ref-field: needs --ref-topic naming the topic it applies to"
+
+
+def _unchunked(path, topic=b"/pose"):
+    """An MCAP without chunks (messages as top-level records), written with mcap's own Writer."""
+    from mcap.writer import Writer
+
+    from sysid.logs import cdr
+
+    with open(path, "wb") as fh:
+        w = Writer(fh, use_chunking=False)
+        w.start(profile="ros2", library="test")
+        ps = w.register_schema(rosmsg.POSE_STAMPED, "ros2msg", rosmsg.MSG_DEFINITIONS[rosmsg.POSE_STAMPED].encode())
+        rs = w.register_schema(rosmsg.POINT_STAMPED, "ros2msg", rosmsg.MSG_DEFINITIONS[rosmsg.POINT_STAMPED].encode())
+        pc = w.register_channel(topic.decode(), "cdr", ps)
+        rc = w.register_channel("/ref", "cdr", rs)
+        t = 10**9 + np.arange(30, dtype=np.int64) * 10**7
+        rows = cdr.encode(rosmsg.POSE_STAMPED, t, np.column_stack([np.arange(30.0), np.zeros((30, 5)), np.ones(30)]))
+        ref = cdr.encode(rosmsg.POINT_STAMPED, t[:1], np.array([[1.0, 2.0, 3.0]]))
+        w.add_message(rc, int(t[0]), ref[0].tobytes(), int(t[0]))
+        for k in range(30):
+            w.add_message(pc, int(t[k]), rows[k].tobytes(), int(t[k]))
+        w.finish()
+    return path
+
+
+def test_unchunked_file(tmp_path):
+    log = mcap_ros2.read(_unchunked(tmp_path / "flat.mcap"))
+    np.testing.assert_array_equal(log.pose.position[:, 0], np.arange(30.0))
+    np.testing.assert_array_equal(log.reference.position, [[1.0, 2.0, 3.0]])
+    assert log.warnings == ()
+
+
+def test_corrupt_channel_record(tmp_path):
+    path = _unchunked(tmp_path / "bad.mcap", topic=b"/pose_topic_marker")
+    data = bytearray(path.read_bytes())
+    at = data.index(b"/pose_topic_marker")
+    data[at - 4 : at] = (10**6).to_bytes(4, "little")  # topic length runs past the record
+    path.write_bytes(bytes(data))
+    with pytest.raises(LogFormatError) as err:
+        mcap_ros2.read(path)
+    assert str(err.value).startswith(f"{path}: corrupt MCAP Channel record (")
