@@ -248,6 +248,7 @@ def ingest_raw(
             f"its value is held backwards over the first {n_before} sample(s)"
         )
     dt = 1.0 / grid_rate
+    warnings += _findings(rate_changes, outlier_raw, shifts, gaps, t0)
 
     # -- segments, velocity -------------------------------------------------------------
     seg = segment(
@@ -344,6 +345,26 @@ def ingest_raw(
         segments=seg.segments,
         metadata=metadata,
     )
+
+
+def _findings(rate_changes, outlier_raw, shifts, gaps, t0) -> list[str]:
+    """One warning line per kind of tolerated quality finding (details are in the metadata)."""
+    out = []
+    for r in rate_changes:
+        out.append(
+            f"mocap rate is {r['rate_hz']:.1f} Hz from t = {(r['start_ns'] - t0) / 1e9:.2f} s "
+            f"to {(r['end_ns'] - t0) / 1e9:.2f} s"
+        )
+    if outlier_raw.any():
+        out.append(f"flagged {int(outlier_raw.sum())} outlier frame(s) (jumps faster than possible); treated as missing")
+    for s in shifts:
+        out.append(f"position jumps by {s['jump_m']:.3f} m at t = {(s['t_ns'] - t0) / 1e9:.2f} s and stays there")
+    long = [g for g in gaps if not g.interpolated]
+    if long:
+        out.append(
+            f"{len(long)} gap(s) too long to interpolate (longest {max(g.length_s for g in long):.3f} s) split the data"
+        )
+    return out
 
 
 def _grid(t_ns, pos, quat, rate, period_ns, gap_max):

@@ -316,3 +316,16 @@ def test_real_process_exit_code_and_single_line(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr == f"sysid ingest: error: {log}: file is empty\n"
     assert proc.stdout == "" and not out.exists()
+
+
+def test_ambiguous_topics_name_the_flag_and_the_flags_resolve_it(flight, tmp_path, capsys):
+    log = tmp_path / "amb.mcap"
+    registry.module("mcap").write(flight, log, pose_topic="/a", ref_topic="/b", ref_type="geometry_msgs/msg/PoseStamped")
+    assert _bad([log], tmp_path / "out", capsys) == (
+        f"sysid ingest: error: {log}: ambiguous pose topic: /a, /b could all be the pose; pass --pose-topic"
+    )
+    out = tmp_path / "ds"
+    assert _run([log, "--pose-topic", "/a", "--ref-topic", "/b", "--out", out], capsys)[0] == 0
+    meta = Dataset.load(out).metadata
+    assert meta["topics"] == {"pose": "/a", "reference": "/b"}
+    assert meta["types"]["reference"] == "geometry_msgs/msg/PoseStamped"
