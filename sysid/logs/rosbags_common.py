@@ -53,8 +53,10 @@ def sha256_path(path: str | os.PathLike) -> str:
     """Hex sha256 of a file, or of every file of a directory concatenated in name order."""
     path = Path(path)
     digest = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    files.sort(key=lambda p: p.relative_to(path).as_posix() if path.is_dir() else "")
+    if path.is_dir():
+        files = sorted((p for p in path.rglob("*") if p.is_file()), key=lambda p: p.relative_to(path).as_posix())
+    else:
+        files = [path]
     for file in files:
         with file.open("rb") as fh:
             for block in iter(lambda: fh.read(1 << 20), b""):
