@@ -1,0 +1,204 @@
+"""Cost of one governor step: erg.Governor vs a naive per-constraint Python loop.
+
+Two geofences on the seed paper's appendix model: the paper's wall alone, and 6
+walls (a box) + 8 cylinders.  Both implementations step through the same
+recorded closed-loop states (a governed flight on the linear model, so the margin
+binds and the step check runs as in flight).  The naive one transcribes the
+equations constraint by constraint each step (``np.linalg.solve`` for each
+``c^T P^-1 c``, per-constraint V, per-constraint repulsion, the same checked
+Euler step); it is checked to return the same ``v``.
+
+Timing: process CPU time per step, best of ``--repeat`` interleaved passes of
+each implementation (the least disturbed pass on a shared machine).  Results: ``benchmarks/results/erg.json``.
+
+    .venv/bin/python -m benchmarks.bench_erg [--steps N] [--repeat R]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg
+
+from erg import Governor
+from erg.bundle import Cylinder, Wall
+from sysid.scenario import PAPER_WALL, certified_bundle
+
+RESULTS = Path(__file__).resolve().parent / "results" / "erg.json"
+
+PAPER_A = np.array([
+    [-0.0703, 0, 0, 0.9938, 0, 0], [0, -0.064, 0, 0, 0.9980, 0], [0, 0, -0.0534, 0, 0, 0.9923],
+    [-1.7872, 0, 0, -1.1057, 0, 0], [0, -1.6302, 0, 0, -1.0044, 0], [0, 0, -1.2956, 0, 0, -1.0573]])
+PAPER_B = np.array([[0.0616, 0, 0], [0, 0.0556, 0], [0, 0, 0.0532], [1.5874, 0, 0], [0, 1.4382, 0],
+                    [0, 0, 1.2917]])
+PAPER_C = np.hstack([np.eye(3), np.zeros((3, 3))])
+PAPER_D = np.zeros((3, 3))
+"""The seed paper's appendix model (same numbers as tests/conftest.py)."""
+
+
+class NaiveGovernor:
+    """The ERG written the obvious way: a Python loop over constraints, nothing precomputed."""
+
+    def __init__(self, bundle, max_bisections=12):
+        self.b = bundle
+        self.v = None
+        self.max_bisections = max_bisections
+
+    def reset(self, v0):
+        self.v = np.array(v0, dtype=float)
+
+    def _margins(self, x, v):
+        b = self.b
+        x_bar = b.E @ v + b.e0
+        p_bar = b.C @ x_bar + b.offset[:3]
+        xm = b.S @ (x - b.offset)
+        out = []
+        for i, w in enumerate(b.walls):
+            P = b.certificates[i].P
+            c = np.asarray(w.c, dtype=float)
+            c_hat, d_hat = c / np.linalg.norm(c), w.d / np.linalg.norm(c)
+            c_x = b.C.T @ c_hat
+            s = c_hat @ p_bar + d_hat
+            gamma = max(s, 0.0) ** 2 / (c_x @ np.linalg.solve(P, c_x))
+            e = xm - x_bar
+            out.append(gamma - e @ P @ e)
+        for j, cy in enumerate(b.cylinders):
+            P = b.certificates[len(b.walls) + j].P
+            wxy = p_bar[:2] - cy.center
+            dist = np.linalg.norm(wxy)
+            n = np.array([wxy[0] / dist, wxy[1] / dist, 0.0])
+            n_x = b.C.T @ n
+            gamma = max(dist - cy.radius, 0.0) ** 2 / (n_x @ np.linalg.solve(P, n_x))
+            e = xm - x_bar
+            out.append(gamma - e @ P @ e)
+        return min(out)
+
+    def _rho(self, v, p_des):
+        b = self.b
+        diff = p_des - v
+        rho = diff / max(np.linalg.norm(diff), b.eta)
+        for w in b.walls:
+            c = np.asarray(w.c, dtype=float)
+            s = (c @ v + w.d) / np.linalg.norm(c)
+            rho = rho + max((b.zeta - s) / (b.zeta - b.delta), 0.0) * c / np.linalg.norm(c)
+        for cy in b.cylinders:
+            dxy = v[:2] - cy.center
+            phi = np.linalg.norm(dxy)
+            k = max((b.zeta - phi + cy.radius) / (b.zeta - b.delta), 0.0)
+            rho = rho + k * np.array([dxy[0] / phi, dxy[1] / phi, 0.0])
+        return rho
+
+    def step(self, x, p_des, dt):
+        v = self.v
+        g = self._margins(x, v)
+        if g < 0:
+            return v.copy()
+        h = min(dt * self.b.kappa * g, max(np.linalg.norm(p_des - v), self.b.eta))
+        rho = self._rho(v, p_des)
+        frac = 1.0
+        for _ in range(self.max_bisections + 1):
+            cand = v + h * frac * rho
+            if self._margins(x, cand) >= 0:
+                self.v = cand
+                break
+            frac *= 0.5
+        return self.v.copy()
+
+
+def box_and_pillars():
+    """6 walls (a 4 m x 4 m x 2.3 m box) + 8 thin pillars, none containing the start."""
+    walls = [
+        Wall("x+", np.array([-1.0, 0, 0]), 2.0), Wall("x-", np.array([1.0, 0, 0]), 2.0),
+        Wall("y+", np.array([0, -1.0, 0]), 2.0), Wall("y-", np.array([0, 1.0, 0]), 2.0),
+        Wall("floor", np.array([0, 0, -1.0]), -0.2), Wall("ceiling", np.array([0, 0, 1.0]), 2.5),
+    ]
+    ang = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    cyl = [Cylinder(f"pillar{i}", np.array([1.0 * math.cos(a), 1.0 * math.sin(a)]), 0.05)
+           for i, a in enumerate(ang)]
+    return walls, cyl
+
+
+def recorded_states(bundle, requests, dt, seconds_each):
+    """States and requests of a governed flight on the linear model (the workload to replay)."""
+    n = bundle.A.shape[0]
+    M = scipy.linalg.expm(np.block([[bundle.A, bundle.B], [np.zeros((3, n + 3))]]) * dt)
+    Ad, Bd = M[:n, :n], M[:n, n:]
+    gov = Governor(bundle)
+    v0 = np.array([0.0, 0.0, -1.0])
+    gov.reset(v0)
+    x = bundle.E @ v0
+    xs, ps = [], []
+    for p_des in requests:
+        for _ in range(int(seconds_each / dt)):
+            xs.append(x.copy())
+            ps.append(np.asarray(p_des, dtype=float))
+            x = Ad @ x + Bd @ gov.step(x, p_des, dt)
+    return v0, xs, ps
+
+
+def time_pass(make, v0, xs, ps, dt):
+    """CPU time per step [us] of one pass (process CPU time: not charged while descheduled)."""
+    gov = make()
+    gov.reset(v0)
+    step = gov.step
+    t0 = time.process_time()
+    for x, p in zip(xs, ps):
+        step(x, p, dt)
+    return (time.process_time() - t0) / len(xs) * 1e6
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=3000, help="recorded steps per geofence")
+    ap.add_argument("--repeat", type=int, default=15)
+    ap.add_argument("--out", default=str(RESULTS))
+    args = ap.parse_args(argv)
+    dt = 1.0 / 120.0
+    walls, cyl = box_and_pillars()
+    cases = {
+        "1 wall": certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=[PAPER_WALL]),
+        "6 walls + 8 cylinders": certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=walls, cylinders=cyl),
+    }
+    requests = [(-1.0, -1.0, -1.2), (1.8, 1.5, -1.0), (-1.5, 1.2, -0.5)]
+    rows = []
+    for name, bundle in cases.items():
+        v0, xs, ps = recorded_states(bundle, requests, dt, args.steps * dt / len(requests))
+        # same output
+        a, b = Governor(bundle), NaiveGovernor(bundle)
+        a.reset(v0)
+        b.reset(v0)
+        diff = max(float(np.abs(a.step(x, p, dt) - b.step(x, p, dt)).max()) for x, p in zip(xs, ps))
+        fast = naive = math.inf
+        for _ in range(args.repeat):  # interleaved, best pass of each
+            fast = min(fast, time_pass(lambda: Governor(bundle), v0, xs, ps, dt))
+            naive = min(naive, time_pass(lambda: NaiveGovernor(bundle), v0, xs, ps, dt))
+        rows.append({"geofence": name, "constraints": len(bundle.certificates), "steps": len(xs),
+                     "erg_us_per_step": fast, "naive_us_per_step": naive, "speedup": naive / fast,
+                     "max_abs_v_difference": diff,
+                     "headroom_at_120Hz": (1e6 / 120.0) / fast})
+    print(f"{'geofence':24s} {'m':>3s} {'erg [us]':>9s} {'naive [us]':>11s} {'naive/erg':>9s} "
+          f"{'120 Hz budget/erg':>17s} {'max |dv|':>9s}")
+    for r in rows:
+        print(f"{r['geofence']:24s} {r['constraints']:3d} {r['erg_us_per_step']:9.1f} "
+              f"{r['naive_us_per_step']:11.1f} {r['speedup']:9.1f} {r['headroom_at_120Hz']:17.0f} "
+              f"{r['max_abs_v_difference']:9.1e}")
+    doc = {"topic": "erg", "python": sys.version.split()[0], "numpy": np.__version__,
+           "machine": platform.machine(), "repeat": args.repeat, "rows": rows}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    tmp.replace(out)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
