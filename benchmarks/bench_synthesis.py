@@ -53,6 +53,33 @@ BOX = {
 }
 
 
+# Appendix P_w of the seed paper (x 1e-1), as in tests/conftest.py PAPER_PW.
+PAPER_PW = 0.1 * np.array([
+    [5.0869, 5.0981, 0.0001, 0.3446, 0.3610, 0.0001],
+    [5.0981, 5.1194, 0.0001, 0.4039, 0.4261, 0.0002],
+    [0.0001, 0.0001, 0.0005, 0.0004, 0.0004, 0.0004],
+    [0.3446, 0.4039, 0.0004, 1.3942, 1.4610, 0.0006],
+    [0.3610, 0.4261, 0.0004, 1.4610, 1.5416, 0.0007],
+    [0.0001, 0.0002, 0.0004, 0.0006, 0.0007, 0.0008]])
+
+
+def paper_reproduction(A, C) -> list[dict]:
+    """Each objective on the paper's wall px + py + 1 >= 0, against the appendix P_w."""
+    fence = parse_geofence({"wall": [{"name": "net", "c": [1.0, 1.0, 0.0], "d": 1.0}]}, toml_layout=True)
+    rows = []
+    for objective in OBJECTIVES:
+        (cert,) = certify(A, C, fence, SynthesisOptions(objective))
+        rows.append({"objective": objective, "max_abs_diff_to_appendix_Pw": float(np.max(np.abs(cert.P - PAPER_PW))),
+                     "P_xx": float(cert.P[0, 0]), **cert.checks})
+    for eps in (1e-6, 1e-5, 1e-4, 1e-3, 1e-2):
+        t0 = time.perf_counter()
+        (cert,) = certify(A, C, fence, SynthesisOptions("logdet", eps=eps))
+        rows.append({"objective": f"logdet eps={eps:g}", "time_s": time.perf_counter() - t0,
+                     "max_abs_diff_to_appendix_Pw": float(np.max(np.abs(cert.P - PAPER_PW))),
+                     "P_xx": float(cert.P[0, 0]), **cert.checks})
+    return rows
+
+
 def random_model(seed: int):
     rng = np.random.default_rng(seed)
     M = rng.normal(size=(6, 6))
@@ -99,6 +126,7 @@ def main(argv=None) -> int:
                 "worst_cover_min_eig": min(c.checks["cover_min_eig"] for c in certs),
                 "min_P_min_eig": min(c.checks["P_min_eig"] for c in certs),
             })
+    reproduction = paper_reproduction(*models["paper-appendix"])
     import clarabel
     import cvxpy
     doc = {
@@ -108,6 +136,7 @@ def main(argv=None) -> int:
                         "cvxpy": cvxpy.__version__, "clarabel": getattr(clarabel, "__version__", "?"),
                         "numpy": np.__version__},
         "rows": rows,
+        "paper_wall_reproduction": reproduction,
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(doc, indent=1) + "\n")
@@ -119,6 +148,11 @@ def main(argv=None) -> int:
         print(f"{r['model']:16s} {r['objective']:9s} {r['n_solves']:6d} {r['certify_s']:11.3f} "
               f"{r['separately_s']:9.3f} {r['worst_lyapunov_max_eig']:15.3e} "
               f"{r['worst_cover_min_eig']:14.3e} {r['min_P_min_eig']:10.3e}")
+    print()
+    print(f"{'objective':16s} {'max|P-P_w|':>10s} {'P_xx':>7s} {'max eig(AP+PA)':>15s} {'min eig(P-cc)':>14s} {'min eig P':>10s}")
+    for r in reproduction:
+        print(f"{r['objective']:16s} {r['max_abs_diff_to_appendix_Pw']:10.2e} {r['P_xx']:7.4f} "
+              f"{r['lyapunov_max_eig']:15.3e} {r['cover_min_eig']:14.3e} {r['P_min_eig']:10.3e}")
     print(f"wrote {RESULTS}")
     return 0
 

@@ -36,10 +36,12 @@ logdet
     directions (P -> 0 along z for a vertical wall); it is made well posed by
     the same bound ``P >= eps I`` (``Q <= I / eps``), which caps P from below
     exactly along those directions (P equals eps there).  Its default eps is
-    1e-3 rather than 1e-6: the eigenvalues of Q span ``[~0.1, 1/eps]`` and
-    with ``Q <= 1e6 I`` (or 1e4 I on random 6-state models) Clarabel stops at
-    "optimal_inaccurate", while on the appendix model the P blocks along
-    constrained directions agree to 1e-4 for eps in [1e-6, 1e-3].
+    1e-3, chosen by measurement: the eigenvalues of Q span ``[~0.1, 1/eps]``
+    and on 300 random Hurwitz 4-6 state models with 2 walls and a cylinder
+    Clarabel + SCS failed 3 times at eps = 1e-4 and never at 1e-3.  The price:
+    on the appendix model and the paper's wall the bound also pulls the
+    constrained block (P_xx = 0.5417 at eps = 1e-3 vs 0.5313 for every eps in
+    [1e-6, 1e-4]); pass a smaller eps for the sharper ellipsoid.
 lyapunov
     The paper's choice for obstacles: ``P0`` solves ``A^T P0 + P0 A + I = 0``
     and ``P = s P0`` with the smallest ``s`` satisfying the cover constraint,

@@ -126,3 +126,14 @@ def test_polish_repairs_a_small_violation(paper_model):
     checks = check_values(A, fixed, G)
     assert checks["cover_min_eig"] >= 0 and checks["lyapunov_max_eig"] <= 0
     assert np.max(np.abs(fixed - P)) < 1e-5
+
+
+# ../shared/PAPER_NOTES.md: "min log det differs (xx entry 0.531 vs 0.509)".
+PAPER_NOTES_LOGDET_PXX = 0.531
+
+
+def test_logdet_with_small_eps_matches_the_notes(paper_model):
+    A, _, C, _ = paper_model
+    P = synthesize(A, wall_cover(C, NET), SynthesisOptions("logdet", eps=1e-6))
+    assert P[0, 0] == pytest.approx(PAPER_NOTES_LOGDET_PXX, abs=1e-3)
+    assert abs(P[0, 0] - PAPER_PW[0, 0]) > 0.02
