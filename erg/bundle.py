@@ -269,6 +269,8 @@ def _verify(doc) -> Bundle:
     estimator = _get(doc, "estimator")
     if not isinstance(estimator, dict):
         raise _Refused("estimator must be an object")
+    if estimator.get("kind") != "constant-velocity-kf":
+        raise _Refused(f"unknown estimator.kind {estimator.get('kind')!r} (this runtime knows 'constant-velocity-kf')")
     _number(_get(doc, "estimator.rate_hz"), "estimator.rate_hz")
     for key in ("R", "Q"):
         M = _array(_get(doc, f"estimator.{key}"), (3, 3), f"estimator.{key}")

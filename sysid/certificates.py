@@ -294,3 +294,31 @@ def wall_gamma(P, C, wall: Wall, x_bar, offset=None) -> float:
     if s <= 0:
         return 0.0
     return s * s / float(cx @ np.linalg.solve(P, cx))
+
+
+def cylinder_gamma(P, C, cylinder: Cylinder, x_bar, offset=None) -> float:
+    """Level-set bound of a vertical cylinder at the boundary point closest to the equilibrium.
+
+    With ``p_bar = C x_bar + offset`` and ``n`` the horizontal outward unit
+    normal from the axis towards ``p_bar``, the tangent half-space
+    ``n . (p - p_tilde) >= 0`` at ``p_tilde = center + r n`` excludes the
+    (convex) disk, and ``Gamma = (n . (p_bar - p_tilde))^2 / (n_x^T P^-1 n_x)``
+    with ``n_x = C^T n`` is the largest level inside it (PAPER_NOTES, eqs. 11-12
+    corrected).  Returns 0 when ``p_bar`` is inside the cylinder or on its axis.
+
+    Parameters
+    ----------
+    P : ndarray (n, n); C : ndarray (3, n); x_bar : ndarray (n,) [model state]
+    offset : ndarray (3,) or None, position offset [m]
+    """
+    p_bar = np.asarray(C, float) @ np.asarray(x_bar, float)
+    if offset is not None:
+        p_bar = p_bar + np.asarray(offset, float)
+    rel = p_bar[:2] - np.asarray(cylinder.center, float)
+    dist = float(np.hypot(rel[0], rel[1]))
+    if dist <= cylinder.radius:
+        return 0.0
+    n = np.array([rel[0] / dist, rel[1] / dist, 0.0])
+    nx = np.asarray(C, float).T @ n
+    s = dist - cylinder.radius
+    return s * s / float(nx @ np.linalg.solve(P, nx))

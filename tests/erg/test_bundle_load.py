@@ -160,6 +160,9 @@ def test_structural_problems_are_refused(tmp_path, paper_doc):
     del doc["estimator"]["Q"]
     refused(save(tmp_path, doc), "missing key estimator.Q")
     doc = json.loads(json.dumps(paper_doc))
+    doc["estimator"]["kind"] = "ekf"
+    refused(save(tmp_path, doc), "unknown estimator.kind")
+    doc = json.loads(json.dumps(paper_doc))
     doc["erg"]["zeta"] = 0.3
     refused(save(tmp_path, doc), "erg.zeta")
     doc = json.loads(json.dumps(paper_doc))

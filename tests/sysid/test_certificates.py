@@ -13,6 +13,7 @@ from sysid.certificates import (
     certify,
     check_certificate,
     cover_for,
+    cylinder_gamma,
     read_certificates,
     wall_gamma,
     write_certificates,
@@ -99,11 +100,36 @@ def test_wall_gamma_level_set_never_crosses_the_wall(seed, objective):
     assert margins[-1] == pytest.approx(0.0, abs=1e-7)  # Gamma is the largest such level
 
 
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), objective=st.sampled_from(["trace", "logdet", "lyapunov"]))
+def test_cylinder_gamma_level_set_never_enters_the_cylinder(seed, objective):
+    rng = np.random.default_rng(seed)
+    A, C = random_system(rng, int(rng.integers(4, 7)), str(rng.choice(["blocks", "dense"])))
+    n = A.shape[0]
+    x_bar = rng.normal(size=n)
+    p_bar = C @ x_bar
+    radius = float(rng.uniform(0.01, 0.5))
+    angle = rng.uniform(0, 2 * np.pi)
+    gap = rng.uniform(0.01, 1.0)
+    center = p_bar[:2] - (radius + gap) * np.array([np.cos(angle), np.sin(angle)])
+    cyl = Cylinder("o", (float(center[0]), float(center[1])), radius)
+    (cert,) = certify(A, C, Geofence(walls=(), cylinders=(cyl,)), SynthesisOptions(objective))
+    gamma = cylinder_gamma(cert.P, C, cyl, x_bar)
+    assert gamma > 0
+    u = rng.normal(size=(n, 400))
+    u /= np.linalg.norm(u, axis=0)
+    points = x_bar[:, None] + np.sqrt(gamma) * np.linalg.solve(np.linalg.cholesky(cert.P).T, u)
+    xy = (C @ points)[:2] - center[:, None]
+    assert np.min(np.hypot(xy[0], xy[1])) >= radius - 1e-9
+
+
 def test_gamma_is_zero_for_an_inadmissible_equilibrium(paper_model):
     A, _, C, _ = paper_model
     (cert,) = certify(A, C, Geofence(walls=PAPER2.walls, cylinders=()))
     x_bar = np.array([-1.0, -1.0, 0.0, 0.0, 0.0, 0.0])
     assert wall_gamma(cert.P, C, PAPER2.walls[0], x_bar) == 0.0
+    inside = np.array([-0.6, 0.61, 0.0, 0.0, 0.0, 0.0])
+    assert cylinder_gamma(cert.P, C, PAPER2.cylinders[0], inside) == 0.0
 
 
 def test_failing_certificate_is_an_error(paper_model):
