@@ -28,6 +28,8 @@ th { background: #f2f2f2; } td.l, th.l { text-align: left; }
 figure { margin: 1em 0 2em; } figure img { max-width: 100%; border: 1px solid #ddd; }
 figcaption { font-size: 0.9em; color: #555; }
 pre { background: #f7f7f7; padding: 0.6em; overflow-x: auto; font-size: 0.85em; }
+table.tree, table.matrix { margin: 0.1em 0; font-size: 0.95em; } td.key { font-weight: 600; background: #fafafa; }
+details > summary { cursor: pointer; font-weight: 600; margin: 0.4em 0; }
 """
 
 CAPTIONS = {
@@ -67,9 +69,78 @@ def _table(header, rows, left=1) -> str:
     return f"<table><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>"
 
 
+def _scalar(v) -> str:
+    if isinstance(v, bool) or v is None:
+        return _e(json.dumps(v))
+    if isinstance(v, float):
+        return _e(f"{v:.6g}")
+    return _e(v)
+
+
+def _is_scalar(v) -> bool:
+    return v is None or isinstance(v, (bool, int, float, str))
+
+
+def _tree(obj, depth: int = 0, max_items: int = 12) -> str:
+    """Nested JSON-like content as nested HTML tables (scalars inline, lists of records as a table)."""
+    if _is_scalar(obj):
+        return _scalar(obj)
+    if isinstance(obj, dict):
+        if not obj:
+            return "<em>none</em>"
+        rows = "".join(
+            f'<tr><td class="l key">{_e(k)}</td><td class="l">{_tree(v, depth + 1, max_items)}</td></tr>'
+            for k, v in obj.items()
+        )
+        return f'<table class="tree">{rows}</table>'
+    items = list(obj)
+    if not items:
+        return "<em>none</em>"
+    if all(_is_scalar(v) for v in items):
+        more = f" &hellip; ({len(items)} items)" if len(items) > max_items else ""
+        return "[" + ", ".join(_scalar(v) for v in items[:max_items]) + "]" + more
+    if all(isinstance(v, list) and all(_is_scalar(x) for x in v) for v in items):
+        rows = "".join("<tr>" + "".join(f"<td>{_scalar(x)}</td>" for x in r) + "</tr>" for r in items[:max_items])
+        return f'<table class="matrix">{rows}</table>'
+    if all(isinstance(v, dict) for v in items):
+        keys = list(dict.fromkeys(k for v in items for k in v))
+        head = "".join(f"<th>{_e(k)}</th>" for k in keys)
+        rows = "".join(
+            "<tr>" + "".join(f'<td class="l">{_tree(v.get(k, ""), depth + 1, max_items)}</td>' for k in keys) + "</tr>"
+            for v in items
+        )
+        return f'<table class="tree"><tr>{head}</tr>{rows}</table>'
+    return "<br>".join(_tree(v, depth + 1, max_items) for v in items[:max_items])
+
+
 def _kv(d: dict) -> str:
-    rows = [[_e(k), f"<code>{_e(json.dumps(v, default=str))}</code>"] for k, v in d.items()]
-    return _table(["item", "value"], rows, left=2) if rows else "<p>none recorded</p>"
+    return _tree(d) if d else "<p>none recorded</p>"
+
+
+def _find(d, *path):
+    for k in path:
+        if not isinstance(d, dict) or k not in d:
+            return None
+        d = d[k]
+    return d
+
+
+def _decision_summary(dec: dict) -> str:
+    """The decisions a reader looks for first: order per axis, stability enforcement, constraints."""
+    rows = []
+    per_axis = dec.get("per_axis") if isinstance(dec.get("per_axis"), dict) else {}
+    for axis, d in per_axis.items():
+        order = _find(d, "order", "chosen")
+        rule = _find(d, "order", "rule")
+        stab = _find(d, "stability")
+        changed = stab.get("changed") if isinstance(stab, dict) else None
+        rows.append(
+            [_e(axis), _scalar(order), _e(rule or ""), "&ndash;" if changed is None else ("yes" if changed else "no"),
+             _tree(_find(d, "constraints") or {})]
+        )
+    table = _table(["block", "order", "order rule", "stability enforcement changed the model", "constraints"], rows)
+    top = {k: v for k, v in dec.items() if k != "per_axis" and (_is_scalar(v) or k in ("order", "stable", "dc_gain"))}
+    return (table if rows else "") + (_tree(top) if top else ("" if rows else "<p>none recorded</p>"))
 
 
 def _summary(metrics: dict, axes: list, on: str) -> str:
@@ -175,7 +246,9 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
     if model is not None:
         parts.append("<h3>Parameters</h3>" + _kv(dict((model.provenance or {}).get("parameters") or {})))
         parts.append("<h3>Decisions (order selection, stability enforcement, constraints)</h3>")
-        parts.append(_kv(dict(model.decisions or {})))
+        parts.append(_decision_summary(dict(model.decisions or {})))
+        parts.append("<details><summary>All recorded decisions</summary>")
+        parts.append(_kv(dict(model.decisions or {})) + "</details>")
 
     # -- metrics
     parts.append("<h2>Fit on the evaluated segments</h2>")
