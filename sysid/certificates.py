@@ -14,6 +14,16 @@ independently of the SDP solver that produced it:
 
 ``tolerance = rtol * max(1, max eig(P))``.  A failing check raises
 :class:`~sysid.errors.InfeasibleSynthesis`: it is an error, not a warning.
+
+certificates.json (written atomically)::
+
+    format            "sysid-certificates";  format_version 1
+    model             {A (n,n), C (3,n), sha256}   the matrices certified (links to model.json)
+    geofence          {walls: [{name, c, d}], cylinders: [{name, center, radius}], start}
+    options           {objective, eps, solver}
+    certificates      [{name, kind: wall|cylinder, P (n,n), objective, checks}]  walls, then cylinders
+
+Reading it re-checks every P against the stored A and C.
 """
 
 from __future__ import annotations
