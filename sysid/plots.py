@@ -292,7 +292,10 @@ def _normalised(y, initial, final):
 
 
 def validation_figures(result) -> dict[str, Figure]:
-    """Every figure of a :class:`sysid.validate.ValidationResult`, keyed by file stem."""
+    """Every figure of a :class:`sysid.validate.ValidationResult`, keyed by file stem.
+
+    On training data every figure says so in its title.
+    """
     segs, model, names = result.segments, result.model, result.outputs
     dt = model.dt
     label = {
@@ -331,4 +334,10 @@ def validation_figures(result) -> dict[str, Figure]:
         None if model.continuous is None else np.linalg.eigvals(model.continuous.A),
         dt,
     )
+    if result.on_training:
+        for fig in figs.values():
+            old = fig._suptitle.get_text() if fig._suptitle is not None else ""
+            if "TRAINING" not in old:
+                with matplotlib.rc_context(STYLE):
+                    fig.suptitle((old + " " if old else "") + "(TRAINING data, not held out)", color=COLORS["band"])
     return figs

@@ -118,3 +118,15 @@ def test_validation_figures_of_a_result(result, tmp_path):
 def test_no_singular_value_plot_without_singular_values(result):
     bare = dataclasses.replace(result, model=dataclasses.replace(result.model, singular_values=None))
     assert "singular_values" not in plots.validation_figures(bare)
+
+
+def test_every_figure_says_training_when_evaluated_on_training(result):
+    flights = [appendix_dataset(33, n_segments=2, segment_s=20.0, name="pc"),
+               appendix_dataset(34, n_segments=1, segment_s=20.0, name="pd")]
+    r = validate(true_model(flights), flights, on_training=True)
+    figs = plots.validation_figures(r)
+    assert len(figs) >= 5
+    for name, fig in figs.items():
+        assert "TRAINING" in fig._suptitle.get_text(), name
+    assert all(fig._suptitle is None or "TRAINING" not in fig._suptitle.get_text()
+               for fig in plots.validation_figures(result).values())
