@@ -5,6 +5,12 @@ velocity per axis, position measured, ``R`` the measurement variance [m^2],
 ``Q`` the white-acceleration noise intensity [m^2/s^3].  The filter is causal
 (what the flight code sees); the Rauch-Tung-Striebel smoother uses the whole
 record and is the default for identification datasets.
+
+Long records are fast: the covariance recursion does not depend on the data,
+so once it has converged (a few dozen samples after the start or a missing
+measurement) the filter and the smoother are linear time-invariant
+recursions, run in bulk by :func:`scipy.signal.lfilter` on their modes.  Near
+the start and around missing samples the exact time-varying recursion runs.
 """
 
 from __future__ import annotations
@@ -12,10 +18,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import lfilter
 
 from erg.estimator import constant_velocity_model, per_axis, predict, update
 
 METHODS = ("smoother", "filter")
+_RTOL = 1e-12  # covariance counts as converged within this relative distance
 
 
 @dataclass(frozen=True)
@@ -26,14 +34,60 @@ class StateEstimate:
     ----------
     position : ndarray (n, 3), estimated position [m]
     velocity : ndarray (n, 3), estimated velocity [m/s]
-    covariance : ndarray (n, 3, 2, 2), covariance of ``[p, p_dot]`` per axis
     method : str, ``filter`` or ``smoother``
     """
 
     position: np.ndarray
     velocity: np.ndarray
-    covariance: np.ndarray
     method: str
+
+
+class _Model:
+    """Matrices of the three axes and the steady state of their Riccati recursion."""
+
+    def __init__(self, dt, R, Q):
+        self.F, self.Qd = constant_velocity_model(dt, Q)
+        self.R = per_axis(R, "R")
+        P = np.tile(np.diag([1.0, 1.0]), (3, 1, 1))
+        for _ in range(10_000):
+            Pp = self.F @ P @ self.F.T + self.Qd
+            _, P_new = update(np.zeros((3, 2)), Pp, np.zeros(3), self.R)
+            done = np.allclose(P_new, P, rtol=1e-14, atol=0)
+            P = P_new
+            if done:
+                break
+        self.Pf = P
+        self.Pp = self.F @ P @ self.F.T + self.Qd
+        self.K = self.Pp[:, :, 0] / (self.Pp[:, 0, 0] + self.R)[:, None]  # (3, 2)
+        self.C = self.Pf @ self.F.T @ np.linalg.inv(self.Pp)  # (3, 2, 2) smoother gain
+        H = np.array([[1.0, 0.0]])
+        self.A = (np.eye(2) - self.K[:, :, None] * H) @ self.F  # x_k = A x_{k-1} + K y_k
+        self.D = np.eye(2) - self.C @ self.F  # xs_k = C xs_{k+1} + D xf_k
+
+    def steady(self, P) -> bool:
+        return bool(np.allclose(P, self.Pf, rtol=_RTOL, atol=0))
+
+
+def _modal_run(M, B, x0, u):
+    """``x_k = M x_{k-1} + B u_k`` for k = 0..m-1 from ``x_{-1} = x0``, per axis.
+
+    M : (3, 2, 2); B : (3, 2, p); x0 : (3, 2); u : (m, 3, p) -> x : (m, 3, 2)
+    """
+    m, p = u.shape[0], u.shape[2]
+    out = np.empty((m, 3, 2))
+    for a in range(3):
+        lam, V = np.linalg.eig(M[a])
+        Vi = np.linalg.inv(V)
+        G = Vi @ B[a]  # (2, p)
+        z0 = Vi @ x0[a]
+        ua = [np.ascontiguousarray(u[:, a, j]) for j in range(p)]
+        modes = []
+        for i in range(2):
+            drive = sum(G[i, j] * ua[j] for j in range(p))
+            modes.append(lfilter([1.0], [1.0, -lam[i]], drive, zi=[lam[i] * z0[i]])[0])
+        for r in range(2):
+            out[:, a, r] = (V[r, 0] * modes[0] + V[r, 1] * modes[1]).real
+    return out
 
 
 def _initial_state(y: np.ndarray, R: np.ndarray, v0_std: float) -> tuple[np.ndarray, np.ndarray]:
@@ -49,23 +103,36 @@ def _initial_state(y: np.ndarray, R: np.ndarray, v0_std: float) -> tuple[np.ndar
     return x0, P0
 
 
-def _forward(y, dt, R, Q, v0_std):
+def _forward(y, model: _Model, v0_std):
+    """Filtered states (n, 3, 2), steady flags (n,), and the exact covariances off the steady state."""
     n = y.shape[0]
-    F, Qd = constant_velocity_model(dt, Q)
-    R = per_axis(R, "R")
+    measured = np.all(np.isfinite(y), axis=1)
+    # index of the next sample that is not fully measured, for each k
+    nxt = np.where(~measured, np.arange(n), n)
+    nxt = np.minimum.accumulate(nxt[::-1])[::-1]
     xf = np.empty((n, 3, 2))
-    Pf = np.empty((n, 3, 2, 2))
-    xp = np.empty((n, 3, 2))
-    Pp = np.empty((n, 3, 2, 2))
-    x, P = _initial_state(y, R, v0_std)
-    xp[0], Pp[0] = x, P
+    steady = np.zeros(n, dtype=bool)
+    Pf: dict[int, np.ndarray] = {}
+    x, P = _initial_state(y, model.R, v0_std)
     xf[0], Pf[0] = x, P
-    for k in range(1, n):
-        x, P = predict(x, P, F, Qd)
-        xp[k], Pp[k] = x, P
-        x, P = update(x, P, y[k], R)
+    is_steady = model.steady(P)
+    steady[0] = is_steady
+    k = 1
+    while k < n:
+        if is_steady and measured[k]:
+            j = int(nxt[k])
+            u = y[k:j][:, :, None]
+            xf[k:j] = _modal_run(model.A, model.K[:, :, None], xf[k - 1], u)
+            steady[k:j] = True
+            k = j
+            continue
+        x, P = predict(xf[k - 1], P if not is_steady else model.Pf, model.F, model.Qd)
+        x, P = update(x, P, y[k], model.R)
         xf[k], Pf[k] = x, P
-    return F, xf, Pf, xp, Pp
+        is_steady = model.steady(P)
+        steady[k] = is_steady
+        k += 1
+    return xf, steady, Pf
 
 
 def kalman_filter(y: np.ndarray, dt: float, *, R=1e-6, Q=0.01, v0_std: float = 1.0) -> StateEstimate:
@@ -76,31 +143,43 @@ def kalman_filter(y: np.ndarray, dt: float, *, R=1e-6, Q=0.01, v0_std: float = 1
     y : ndarray (n, 3), measured position [m] on a uniform grid; NaN = no measurement
     dt : float, grid period [s]
     R : float or (3,), measurement variance [m^2]
-    Q : float or (3,), white-acceleration intensity [m^2/s^3]
     v0_std : float, initial velocity standard deviation [m/s]
+    Q : float or (3,), white-acceleration intensity [m^2/s^3]
 
     Returns
     -------
-    StateEstimate, identical sample by sample to :class:`erg.estimator.VelocityKF`
-    reset on the first sample and stepped on the others.
+    StateEstimate, equal (to rounding) sample by sample to
+    :class:`erg.estimator.VelocityKF` reset on the first sample and stepped on the others.
     """
     y = _check(y)
-    _, xf, Pf, _, _ = _forward(y, dt, R, Q, v0_std)
-    return StateEstimate(xf[:, :, 0].copy(), xf[:, :, 1].copy(), Pf, "filter")
+    xf, _, _ = _forward(y, _Model(dt, R, Q), v0_std)
+    return StateEstimate(xf[:, :, 0].copy(), xf[:, :, 1].copy(), "filter")
 
 
 def rts_smoother(y: np.ndarray, dt: float, *, R=1e-6, Q=0.01, v0_std: float = 1.0) -> StateEstimate:
     """Rauch-Tung-Striebel smoother over a position record (same arguments as :func:`kalman_filter`)."""
     y = _check(y)
-    F, xf, Pf, xp, Pp = _forward(y, dt, R, Q, v0_std)
+    model = _Model(dt, R, Q)
+    xf, steady, Pf = _forward(y, model, v0_std)
     n = y.shape[0]
-    xs = xf.copy()
-    Ps = Pf.copy()
-    for k in range(n - 2, -1, -1):
-        C = Pf[k] @ F.T @ np.linalg.inv(Pp[k + 1])  # (3, 2, 2)
-        xs[k] = xf[k] + np.einsum("aij,aj->ai", C, xs[k + 1] - xp[k + 1])
-        Ps[k] = Pf[k] + C @ (Ps[k + 1] - Pp[k + 1]) @ np.swapaxes(C, 1, 2)
-    return StateEstimate(xs[:, :, 0].copy(), xs[:, :, 1].copy(), Ps, "smoother")
+    xs = np.empty_like(xf)
+    xs[n - 1] = xf[n - 1]
+    # start index of the steady stretch each k belongs to
+    start = np.where(~steady, np.arange(n), -1)
+    start = np.maximum.accumulate(start) + 1
+    k = n - 2
+    while k >= 0:
+        if steady[k]:
+            i = int(start[k])
+            u = xf[i : k + 1][::-1]
+            xs[i : k + 1] = _modal_run(model.C, model.D, xs[k + 1], u)[::-1]
+            k = i - 1
+            continue
+        Pp = model.F @ Pf[k] @ model.F.T + model.Qd
+        C = Pf[k] @ model.F.T @ np.linalg.inv(Pp)
+        xs[k] = xf[k] + np.einsum("aij,aj->ai", C, xs[k + 1] - xf[k] @ model.F.T)
+        k -= 1
+    return StateEstimate(xs[:, :, 0].copy(), xs[:, :, 1].copy(), "smoother")
 
 
 def estimate_velocity(

@@ -71,3 +71,38 @@ def test_bad_arguments_are_refused():
         estimate_velocity(np.zeros((10, 3)), DT, method="spline")
     with pytest.raises(ValueError, match="shape"):
         estimate_velocity(np.zeros((10, 2)), DT)
+
+
+def _textbook_rts(y, dt, R, q):
+    """Time-varying RTS smoother written out sample by sample (reference for the bulk path)."""
+    F = np.array([[1.0, dt], [0.0, 1.0]])
+    Qd = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+    out = np.empty(y.shape)
+    for a in range(3):
+        n = y.shape[0]
+        xf, Pf, xp, Pp = np.zeros((n, 2)), np.zeros((n, 2, 2)), np.zeros((n, 2)), np.zeros((n, 2, 2))
+        x, P = np.array([y[0, a], 0.0]), np.diag([R, 1.0])
+        for k in range(n):
+            if k:
+                x, P = F @ x, F @ P @ F.T + Qd
+            xp[k], Pp[k] = x, P
+            if k and np.isfinite(y[k, a]):
+                K = P[:, 0] / (P[0, 0] + R)
+                x = x + K * (y[k, a] - x[0])
+                P = P - np.outer(K, P[0])
+            xf[k], Pf[k] = x, P
+        xs = xf.copy()
+        for k in range(n - 2, -1, -1):
+            C = Pf[k] @ F.T @ np.linalg.inv(Pp[k + 1])
+            xs[k] = xf[k] + C @ (xs[k + 1] - xp[k + 1])
+        out[:, a] = xs[:, 1]
+    return out
+
+
+def test_bulk_smoother_equals_the_textbook_recursion_across_gaps(truth, rng):
+    y = truth["position"][:1500] + 1e-3 * rng.standard_normal((1500, 3))
+    for a, b in [(300, 301), (310, 314), (900, 906)]:  # gaps, one inside the previous one's transient
+        y[a:b] = np.nan
+    fast = rts_smoother(y, DT, R=1e-6, Q=0.01).velocity
+    ref = _textbook_rts(y, DT, 1e-6, 0.01)
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-9)
