@@ -60,6 +60,12 @@ def check_compatible(model, datasets, model_source: str = "model", dataset_sourc
                 f"has {m} reference and {p} position channels, but model {model_source} has "
                 f"{model.n_inputs} inputs {list(model.inputs)} and {model.n_outputs} outputs {list(model.outputs)}",
             )
+        if model.dt is None and not math.isclose(ds.dt, datasets[0].dt, rel_tol=1e-6):
+            raise DatasetError(
+                src,
+                f"sample period {ds.dt:.6g} s differs from the {datasets[0].dt:.6g} s of {sources[0]}; "
+                "a continuous-only model is sampled at one rate",
+            )
         if model.dt is not None and not math.isclose(ds.dt, model.dt, rel_tol=1e-6):
             raise DatasetError(
                 src,
@@ -122,6 +128,12 @@ def select_segments(model, datasets, on_training: bool = False) -> tuple[list[IO
         wanted = train_names if on_training else val_names
         label = "training" if on_training else "held-out"
         evaluated = [pool[n] for n in wanted if n in pool]
+    for seg in evaluated:
+        bad = ~(np.all(np.isfinite(seg.u), axis=1) & np.all(np.isfinite(seg.y), axis=1))
+        if bad.any():
+            raise DatasetError(
+                seg.name, f"{int(bad.sum())} samples are not finite (first at sample {int(np.argmax(bad))}); re-ingest"
+            )
     if not evaluated:
         what = "training" if on_training else "held-out validation"
         hint = "" if on_training else "; pass the held-out flight, or --on-training to evaluate on training data"

@@ -158,3 +158,12 @@ def test_predictor_x0_minimises_prediction_errors(flights):
     base = sse(x0)
     rng = np.random.default_rng(3)
     assert all(sse(x0 + 1e-3 * rng.standard_normal(6)) > base for _ in range(5))
+
+
+def test_non_finite_samples_in_an_evaluated_segment_are_refused(flights):
+    held = flights[-1]
+    pos = held.position.copy()
+    pos[held.segments[0].start + 5, 1] = np.nan
+    broken = dataclasses.replace(held, position=pos)
+    with pytest.raises(DatasetError, match="not finite"):
+        validate(true_model(flights), [flights[0], broken])
