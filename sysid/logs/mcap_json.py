@@ -151,6 +151,105 @@ def write(
     )
 
 
+# ------------------------------------------------------------------------ bulk numbers
+_NUMBER_CHARS = np.zeros(256, dtype=bool)
+_NUMBER_CHARS[list(b"0123456789.eE+-")] = True
+_NUMBER_START = np.zeros(256, dtype=bool)
+_NUMBER_START[list(b"0123456789-")] = True
+BATCH = 20_000
+"""Messages per batch of the bulk path (bounds its memory)."""
+
+
+def _leaves(obj, prefix=()):
+    """Paths of the numeric leaves of a parsed JSON value, in document order."""
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _leaves(v, prefix + (k,))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _leaves(v, prefix + (i,))
+    elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        yield prefix
+
+
+def bulk_numbers(raw: list, paths: list[tuple]) -> np.ndarray | None:
+    """The numbers at ``paths`` of JSON messages that share one skeleton, parsed in bulk.
+
+    Messages from one publisher differ only in their numbers: same keys, same
+    order, same strings.  That is checked (all bytes other than numbers must be
+    equal across messages), and the numbers are then cut out of the
+    concatenated text and converted by numpy in one step per batch.
+
+    Parameters
+    ----------
+    raw : list of bytes, one JSON message each
+    paths : list of tuple, leaf paths (e.g. ``('pose', 'position', 'x')``) of the first message
+
+    Returns
+    -------
+    ndarray (n, len(paths)) float64, or None when the messages do not share a
+    skeleton (or a path is not a numeric leaf); then parse them one by one.
+    """
+    if not raw:
+        return np.zeros((0, len(paths)))
+    try:
+        leaves = {p: i for i, p in enumerate(_leaves(json.loads(raw[0])))}
+    except ValueError:
+        return None
+    if any(p not in leaves for p in paths):
+        return None
+    cols = [leaves[p] for p in paths]
+    out = []
+    for a in range(0, len(raw), BATCH):
+        part = _batch(raw[a : a + BATCH], len(leaves), cols)
+        if part is None:
+            return None
+        out.append(part)
+    return np.concatenate(out)
+
+
+def _batch(raw: list, k: int, cols: list) -> np.ndarray | None:
+    blob = b"\n".join(raw)
+    if b"\\" in blob:
+        return None  # escapes inside strings: leave them to json.loads
+    n = len(raw)
+    u8 = np.frombuffer(blob, np.uint8)
+    inside = np.bitwise_xor.accumulate((u8 == 0x22).view(np.uint8)).view(bool)  # within "..."
+    nc = _NUMBER_CHARS[u8] & ~inside
+    edge = np.diff(nc.view(np.int8), prepend=np.int8(0), append=np.int8(0))
+    starts = np.flatnonzero(edge == 1)
+    ends = np.flatnonzero(edge == -1)
+    valid = _NUMBER_START[u8[starts]]  # drops the 'e' of true/false
+    starts, ends = starts[valid], ends[valid]
+    sizes = np.fromiter((len(r) for r in raw), np.int64, n)
+    bounds = np.concatenate([[0], np.cumsum(sizes + 1)])
+    msg = np.searchsorted(bounds, starts, side="right") - 1
+    if starts.size != n * k or np.any(np.bincount(msg, minlength=n) != k):
+        return None
+    # the skeleton (everything but the numbers and the separators) must repeat exactly
+    skel_len = sizes - np.bincount(msg, weights=ends - starts, minlength=n).astype(np.int64)
+    if np.any(skel_len != skel_len[0]):
+        return None
+    d = np.zeros(u8.size + 1, np.int8)
+    d[starts] += 1
+    d[ends] -= 1
+    keep = ~np.cumsum(d[:-1], dtype=np.int8).view(bool)
+    keep[bounds[1:-1] - 1] = False
+    skel = u8[keep].reshape(n, int(skel_len[0]))
+    if not np.all(skel == skel[:1]):
+        return None
+    width = int((ends - starts).max())
+    pick = (np.arange(n)[:, None] * k + np.asarray(cols)[None, :]).ravel()
+    s0, ln = starts[pick], (ends - starts)[pick]
+    padded = np.concatenate([u8, np.zeros(width, np.uint8)])
+    text = np.lib.stride_tricks.sliding_window_view(padded, width)[s0].copy()
+    text[np.arange(width)[None, :] >= ln[:, None]] = 0
+    try:
+        return text.view(f"S{width}").ravel().astype(np.float64).reshape(n, len(cols))
+    except ValueError:
+        return None
+
+
 # ------------------------------------------------------------------------ decoding
 def _stamp(m: dict) -> int:
     s = m["header"]["stamp"]
@@ -175,6 +274,26 @@ _EXTRACT = {
 }
 
 
+_STAMP = [("header", "stamp", "sec"), ("header", "stamp", "nanosec")]
+
+
+def _xyz_paths(*prefix):
+    return [prefix + (c,) for c in "xyz"]
+
+
+def _xyzw_paths(*prefix):
+    return [prefix + (c,) for c in "xyzw"]
+
+
+_BULK = {
+    rosmsg.POSE_STAMPED: _STAMP + _xyz_paths("pose", "position") + _xyzw_paths("pose", "orientation"),
+    rosmsg.POINT_STAMPED: _STAMP + _xyz_paths("point"),
+    rosmsg.TRANSFORM_STAMPED: _STAMP + _xyz_paths("transform", "translation") + _xyzw_paths("transform", "rotation"),
+    rosmsg.ODOMETRY: _STAMP + _xyz_paths("pose", "pose", "position") + _xyzw_paths("pose", "pose", "orientation"),
+}
+"""Leaf paths read in bulk per type: sec, nanosec, position x, y, z [, quaternion x, y, z, w]."""
+
+
 def decode_json(path: str, scan, channel_id: int, rigid_body: str | None = None) -> mcap_ros2.Messages:
     """Decode the gathered JSON messages of one channel (see :func:`mcap_ros2.decode_cdr`)."""
     ch = scan.channels[channel_id]
@@ -182,6 +301,15 @@ def decode_json(path: str, scan, channel_id: int, rigid_body: str | None = None)
     blocks = scan.rows.get(channel_id, [])
     log = np.concatenate([b[0] for b in blocks]) if blocks else np.zeros(0, np.int64)
     raw = [r for _, rows in blocks for r in rows]
+    fields = _BULK.get(type_name)
+    if fields is not None:
+        values = bulk_numbers(raw, [p for p in fields])
+        if values is not None:
+            stamp = values[:, 0].astype(np.int64) * 1_000_000_000 + values[:, 1].astype(np.int64)
+            pos = values[:, 2:5]
+            quat = values[:, 5:9] if values.shape[1] > 5 else np.full((len(raw), 4), np.nan)
+            order = np.argsort(log, kind="stable")
+            return mcap_ros2.Messages(log[order], stamp[order], pos[order], quat[order])
     try:
         msgs = json.loads(b"[" + b",".join(raw) + b"]")
     except ValueError:

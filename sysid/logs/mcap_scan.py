@@ -129,10 +129,10 @@ class _Scanner:
         parts = []
         offs = []
         seen: dict[int, int] = {}
-        resume: dict[int, int] = {}
         last_run: dict[int, int] = {}
         heads = None
-        count = 0
+        count = resume = misses = 0
+        prev = -1
         while off + 9 <= n:
             op, ln = unpack(buf, off)
             end = off + 9 + ln
@@ -142,12 +142,16 @@ class _Scanner:
                 offs.append(off)
                 count += 1
                 seen[ln] = seen.get(ln, 0) + 1
-                if seen[ln] >= 8 and count >= resume.get(ln, 0) and end + 9 + ln <= n:
+                repeat, prev = ln == prev, ln
+                if repeat and seen[ln] >= 8 and count >= resume and end + 9 + ln <= n:
                     if heads is None:
                         heads = _windows(np.frombuffer(buf, np.uint8), 9)
                     run = self._run(heads, end, ln, n, last_run.get(ln, 16))
-                    if run.size < 4:
-                        resume[ln] = count + 64  # short runs: interleaved streams, walk for a while
+                    if run.size < 4:  # lengths vary (e.g. JSON): walk for a while, longer each time
+                        misses += 1
+                        resume = count + (32 << min(misses, 7))
+                    else:
+                        misses = 0
                     if run.size:
                         last_run[ln] = run.size
                         parts += [np.asarray(offs, np.int64), run]

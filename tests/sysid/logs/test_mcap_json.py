@@ -143,3 +143,45 @@ def test_reference_of_another_type_by_field_path(tmp_path):
     np.testing.assert_array_equal(log.reference.position, [[4, 5, 6]])
     np.testing.assert_array_equal(log.reference.t_ns, [3_000_000_000])
     assert log.warnings == ()
+
+
+def _pose_json(rng, k, frame="cf2_world", key_order=("position", "orientation"), extra=None):
+    p = rng.normal(size=3) * 10.0 ** rng.integers(-9, 9, size=3)
+    pose = {"position": dict(zip("xyz", map(float, p))), "orientation": {"x": 0, "y": -0.0, "z": 1e-300, "w": 1.0}}
+    msg = {"header": {"stamp": {"sec": 1_700_000_000 + k, "nanosec": int(rng.integers(0, 10**9))}, "frame_id": frame},
+           "pose": {name: pose[name] for name in key_order}}
+    if extra is not None:
+        msg["extra"] = extra
+    return msg
+
+
+def test_bulk_numbers_equal_json_loads(rng):
+    msgs = [_pose_json(rng, k, extra={"ok": True, "note": None, "tag": "v2e5"}) for k in range(300)]
+    raw = [json.dumps(m).encode() for m in msgs]
+    paths = [("header", "stamp", "sec"), ("header", "stamp", "nanosec"), ("pose", "position", "x"),
+             ("pose", "position", "z"), ("pose", "orientation", "z")]
+    got = mcap_json.bulk_numbers(raw, paths)
+    want = [[m["header"]["stamp"]["sec"], m["header"]["stamp"]["nanosec"], m["pose"]["position"]["x"],
+             m["pose"]["position"]["z"], m["pose"]["orientation"]["z"]] for m in msgs]
+    np.testing.assert_array_equal(got, np.array(want, dtype=float))
+
+
+def test_bulk_numbers_refuse_what_they_cannot_prove(rng):
+    paths = [("pose", "position", "x")]
+    base = [json.dumps(_pose_json(rng, k)).encode() for k in range(10)]
+    swapped = base[:5] + [json.dumps(_pose_json(rng, 5, key_order=("orientation", "position"))).encode()]
+    other_frame = base[:5] + [json.dumps(_pose_json(rng, 5, frame="map")).encode()]
+    escaped = base[:5] + [json.dumps(_pose_json(rng, 5, frame='cf"2')).encode()]
+    longer = base[:5] + [json.dumps(_pose_json(rng, 5, extra=[1, 2])).encode()]
+    assert mcap_json.bulk_numbers(base, paths) is not None
+    for raw in (swapped, other_frame, escaped, longer):
+        assert mcap_json.bulk_numbers(raw, paths) is None
+    assert mcap_json.bulk_numbers(base, [("pose", "nope")]) is None
+
+
+def test_mixed_layouts_fall_back_to_per_message_parsing(tmp_path, rng):
+    msgs = [_pose_json(rng, k, key_order=("position", "orientation") if k % 2 else ("orientation", "position"))
+            for k in range(6)]
+    path = _handmade(tmp_path / "mixed.mcap", [json.dumps(m).encode() for m in msgs])
+    log = mcap_json.read(path)
+    np.testing.assert_array_equal(log.pose.position, [[m["pose"]["position"][c] for c in "xyz"] for m in msgs])
