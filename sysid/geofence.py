@@ -171,7 +171,7 @@ def parse_geofence(doc: dict, source: str = "<geofence>", toml_layout: bool = Fa
     cylinders = tuple(_cylinder(t, i, source) for i, t in enumerate(_table_list(doc, ckey, source)))
     start = doc.get("start")
     if start is not None:
-        start = _vector(start, 3, f"start", source)
+        start = _vector(start, 3, "start", source)
     fence = Geofence(walls=walls, cylinders=cylinders, start=start)
     _check_consistent(fence, source)
     return fence
