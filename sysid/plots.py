@@ -201,7 +201,8 @@ def plot_singular_values(singular_values, order: int) -> Figure:
     return fig
 
 
-def plot_steps(data_steps, model_steps, dt: float, unit_steps=None, axes_names=("x", "y", "z")) -> Figure:
+def plot_steps(data_steps, model_steps, dt: float, unit_steps=None, axes_names=("x", "y", "z"),
+               xmax: float = 15.0) -> Figure:
     """Normalised step responses, model vs data, per axis.
 
     Parameters
@@ -211,6 +212,7 @@ def plot_steps(data_steps, model_steps, dt: float, unit_steps=None, axes_names=(
     dt : float [s]
     unit_steps : list (one per axis) of arrays, the model's own unit step
         divided by its DC gain, or None
+    xmax : float, longest time shown after a step [s] (windows may run longer)
 
     Returns
     -------
@@ -228,6 +230,8 @@ def plot_steps(data_steps, model_steps, dt: float, unit_steps=None, axes_names=(
             ax.plot(np.arange(us.size) * dt, us, color="k", lw=1.6, label="model, from rest")
         ax.axhline(1.0, color="0.6", lw=0.8)
         ax.axhspan(0.98, 1.02, color="0.85", alpha=0.6, lw=0)
+        longest = max([d.size for d in data_steps[j]] + [0 if unit_steps is None else unit_steps[j].size]) * dt
+        ax.set_xlim(0.0, min(longest, xmax))
         ax.set_title(f"axis {axes_names[j]} ({len(data_steps[j])} steps)")
         ax.set_xlabel("time since step [s]")
     axes[0, 0].set_ylabel("normalised response [-]")
