@@ -221,6 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown or "mcap-raw" not in methods:
         parser.error(f"--methods must include mcap-raw and name only {', '.join(METHODS)}")
     path = bench_file(args.n, args.cache)
+    load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     results = []
     for m in methods:
         r = run_child(m, path)
@@ -244,7 +245,12 @@ def main(argv: list[str] | None = None) -> int:
             "sysid_at_least_mcap_raw_rate": None,
             "sysid_peak_rss_under_1gb": None,
         },
-        "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
+        "machine": {
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "load_average_1min": {"before": load_before, "after": os.getloadavg()[0] if hasattr(os, "getloadavg") else None},
+        },
         "versions": _versions(),
     }
     ours = next((r for r in results if r["method"] == "sysid"), None)
