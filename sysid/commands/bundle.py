@@ -42,7 +42,7 @@ def run(args) -> int:
     from ..bundle import (ErgParameters, EstimatorSettings, build_bundle, file_sha256,
                           validation_summary, write_bundle)
     from ..certificates import read_certificates
-    from ..errors import InputError
+    from ..errors import InputError, ModelFormatError
     from ..geofence import load_geofence
     from ..model import load_model
 
@@ -73,6 +73,8 @@ def run(args) -> int:
         certs = read_certificates(certs_path)
         doc = build_bundle(model, certs, geofence=fence, validation=validation, erg=erg,
                            estimator=estimator, inputs=inputs, source=str(certs_path))
+    except ModelFormatError as exc:
+        raise ModelFormatError(model_path, exc.problem) from None
     except InfeasibleSynthesis as exc:
         print(f"sysid bundle: error: {certs_path}: {exc}", file=sys.stderr)
         return 2

@@ -221,3 +221,17 @@ def test_cli_errors_are_one_line_and_leave_nothing(tmp_path):
     bad_fence.write_text('[[wall]]\nname = "w"\nc = [0, 0, 0]\nd = 1.0\n')
     res = run_cli("synthesize", PAPER_MODEL, "--geofence", bad_fence, "--out", tmp_path / "g")
     assert res.returncode == 2 and str(bad_fence) in res.stderr and "normalised" in res.stderr
+
+
+def test_continuous_only_model_without_dt(tmp_path, capsys):
+    doc = json.loads(PAPER_MODEL.read_text())
+    del doc["dt"]
+    model = tmp_path / "no-dt.json"
+    model.write_text(json.dumps(doc))
+    out = tmp_path / "synth"
+    assert main(["synthesize", str(model), "--geofence", str(PAPER_1), "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["bundle", "--model", str(model), "--certificates", str(out), "--out", str(tmp_path / "b.json")]) == 2
+    err = capsys.readouterr().err
+    assert str(model) in err and "dt is needed" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "b.json").exists()
