@@ -113,6 +113,17 @@ def _check_types(pose_type: str, ref_type: str) -> tuple[str, str]:
     return pose_type, ref_type
 
 
+def _log_times(stamp_ns: np.ndarray) -> np.ndarray:
+    """Receive times of messages published in order with header stamps ``stamp_ns`` (n,) [ns].
+
+    A recorder logs in arrival order, so log times never decrease even where
+    the stamps do (a backwards or duplicate stamp stays visible in the header).
+    """
+    if stamp_ns.size == 0:
+        return stamp_ns.copy()
+    return np.maximum.accumulate(stamp_ns + TRANSPORT_DELAY_NS)
+
+
 def outgoing(flight, frame: str, pose_topic: str, ref_topic: str, pose_type: str, ref_type: str, extra_topics: bool, encode):
     """The topics of a written log, serialized by ``encode(type_name, t, p, q) -> list[bytes]``."""
     pose_type, ref_type = _check_types(pose_type, ref_type)
@@ -120,8 +131,8 @@ def outgoing(flight, frame: str, pose_topic: str, ref_topic: str, pose_type: str
     (t, p, q), (rt, r) = _flight_streams(flight, frame)
     rq = np.tile([0.0, 0.0, 0.0, 1.0], (rt.size, 1))
     streams = [
-        _Outgoing(pose_topic, pose_type, t + TRANSPORT_DELAY_NS, t, encode(pose_type, t, p, q)),
-        _Outgoing(ref_topic, ref_type, rt + TRANSPORT_DELAY_NS, rt, encode(ref_type, rt, r, rq)),
+        _Outgoing(pose_topic, pose_type, _log_times(t), t, encode(pose_type, t, p, q)),
+        _Outgoing(ref_topic, ref_type, _log_times(rt), rt, encode(ref_type, rt, r, rq)),
     ]
     if extra_topics:
         st = _status_times(flight)
@@ -198,8 +209,9 @@ def write(
     extra_topics : bool, add a 1 Hz ``/status`` (``std_msgs/msg/String``) distractor
 
     Pose messages are stamped at ``flight.t_ns`` (occluded frames are not
-    published) and logged :data:`TRANSPORT_DELAY_NS` later; references at
-    ``flight.ref_t_ns``.
+    published) and logged :data:`TRANSPORT_DELAY_NS` later, in the flight's
+    order (log times never decrease, so backwards stamps stay in the header);
+    references likewise at ``flight.ref_t_ns``.
     """
     streams = outgoing(
         flight, frame, pose_topic, ref_topic, pose_type, ref_type, extra_topics,

@@ -450,3 +450,19 @@ def test_corrupt_channel_record(tmp_path):
     with pytest.raises(LogFormatError) as err:
         mcap_ros2.read(path)
     assert str(err.value).startswith(f"{path}: corrupt MCAP Channel record (")
+
+
+def test_backwards_and_duplicate_stamps_survive_the_round_trip(tmp_path):
+    from dataclasses import replace
+
+    flight = make_flight(seed=9, duration=1.0, n_nan=0)
+    t = flight.t_ns.copy()
+    t[50] = t[48]  # duplicate stamp
+    t[70], t[71] = t[71], t[70]  # backwards pair
+    bad = replace(flight, t_ns=t)
+    path = tmp_path / "bad.mcap"
+    mcap_ros2.write(bad, path)
+    log = mcap_ros2.read(path)
+    np.testing.assert_array_equal(log.pose.t_ns, t)
+    np.testing.assert_array_equal(frames.position_to_paper("enu", log.pose.position), flight.position)
+    assert np.all(np.diff(mcap_ros2.read(path, time_source="log").pose.t_ns) >= 0)
