@@ -280,26 +280,32 @@ def find_outliers(
     tp = np.asarray(t_ns, dtype=np.int64)[idx]
     pp = np.asarray(position, dtype=float)[idx]
     steps = np.linalg.norm(np.diff(pp, axis=0), axis=1)
-    if np.all(steps <= v_max * np.diff(tp) / 1e9 + tolerance):
-        return outlier, shifts
-    anchor = 0
-    run: list[int] = []
-    for k in range(1, idx.size):
-        jump = float(np.linalg.norm(pp[k] - pp[anchor]))
-        if jump <= v_max * (tp[k] - tp[anchor]) / 1e9 + tolerance:
-            if run and np.linalg.norm(pp[k] - pp[run[0]]) <= v_max * (tp[k] - tp[run[0]]) / 1e9 + tolerance:
-                # the flagged frames agree with where the body went: a shift, not a spike
-                shifts.append({"t_ns": int(tp[run[0]]), "jump_m": float(np.linalg.norm(pp[run[0]] - pp[run[0] - 1]))})
-                outlier[idx[run]] = False
-            anchor, run = k, []
+    violations = np.flatnonzero(steps > v_max * np.diff(tp) / 1e9 + tolerance) + 1
+
+    def within(i, j):
+        return float(np.linalg.norm(pp[j] - pp[i])) <= v_max * (tp[j] - tp[i]) / 1e9 + tolerance
+
+    def shift(run):
+        shifts.append({"t_ns": int(tp[run[0]]), "jump_m": float(np.linalg.norm(pp[run[0]] - pp[run[0] - 1]))})
+        outlier[idx[run]] = False
+
+    done = 0  # frames before `done` are decided; between violations every frame is accepted
+    for v in violations:
+        if v < done:
             continue
-        run.append(k)
-        if len(run) > max_run:
-            shifts.append({"t_ns": int(tp[run[0]]), "jump_m": float(np.linalg.norm(pp[run[0]] - pp[run[0] - 1]))})
-            outlier[idx[run]] = False
-            anchor, run = k, []
-            continue
-        outlier[idx[k]] = True
+        anchor, run, k = v - 1, [], v
+        while k < idx.size:
+            if within(anchor, k):
+                if run and within(run[0], k):  # the flagged frames agree with where the body went
+                    shift(run)
+                break
+            run.append(k)
+            if len(run) > max_run:  # persists: a level shift, not a spike
+                shift(run)
+                break
+            outlier[idx[k]] = True
+            k += 1
+        done = k + 1
     return outlier, shifts
 
 

@@ -65,7 +65,7 @@ class _Model:
         self.D = np.eye(2) - self.C @ self.F  # xs_k = C xs_{k+1} + D xf_k
 
     def steady(self, P) -> bool:
-        return bool(np.allclose(P, self.Pf, rtol=_RTOL, atol=0))
+        return bool((np.abs(P - self.Pf) <= _RTOL * np.abs(self.Pf)).all())
 
 
 def _modal_run(M, B, x0, u):
