@@ -190,9 +190,7 @@ def _check_named(path: str, channels: list[ChannelInfo], topic: str, flag: str, 
     return topic
 
 
-def _choose(
-    path: str, candidates: list[ChannelInfo], prefer_reference_names: bool, flag: str, role: str, channels
-) -> str | None:
+def _choose(path: str, candidates: list[ChannelInfo], prefer_reference_names: bool, flag: str, role: str) -> str | None:
     """The single candidate, after the name preference; ``None`` if there is none."""
     if not candidates:
         return None
@@ -242,7 +240,7 @@ def pick_channels(
         pose = _check_named(path, channels, pose_topic, "--pose-topic", POSE_TYPES)
     else:
         cands = [c for c in channels if is_pose_type(c.type_name) and c.name != ref_topic and c.count > 0]
-        pose = _choose(path, cands, False, "--pose-topic", "pose", channels)
+        pose = _choose(path, cands, False, "--pose-topic", "pose")
         if pose is None:
             raise LogFormatError(
                 path,
@@ -255,7 +253,7 @@ def pick_channels(
             raise LogFormatError(path, f"topic {ref!r} cannot be both the pose and the reference")
     else:
         cands = [c for c in channels if is_reference_type(c.type_name) and c.name != pose and c.count > 0]
-        ref = _choose(path, cands, True, "--ref-topic", "reference", channels)
+        ref = _choose(path, cands, True, "--ref-topic", "reference")
         if ref is None:
             raise LogFormatError(
                 path,
@@ -273,21 +271,19 @@ def roles(channels: list[ChannelInfo], pose_topic: str | None = None, ref_topic:
     """
     from dataclasses import replace
 
-    pose = ref = None
     try:
         pose, ref = pick_channels("", channels, pose_topic, ref_topic)
     except LogFormatError:
+        ref = None
         try:
-            pose = _choose("", [c for c in channels if is_pose_type(c.type_name) and c.count > 0], False, "", "", channels)
+            if pose_topic is not None:
+                pose = _check_named("", channels, pose_topic, "--pose-topic", POSE_TYPES)
+            else:
+                cands = [c for c in channels if is_pose_type(c.type_name) and c.name != ref_topic and c.count > 0]
+                pose = _choose("", cands, False, "--pose-topic", "pose")
         except LogFormatError:
             pose = None
-        if pose_topic is not None:
-            pose = pose_topic if any(c.name == pose_topic for c in channels) else None
-    out = []
-    for c in channels:
-        role = "pose" if c.name == pose else "reference" if c.name == ref else ""
-        out.append(replace(c, role=role))
-    return out
+    return [replace(c, role="pose" if c.name == pose else "reference" if c.name == ref else "") for c in channels]
 
 
 def median_rate(t_ns: np.ndarray) -> float:
