@@ -68,9 +68,9 @@ class StreamingR:
         return R
 
 
-def hankel_height(horizon: int, m: int, p: int) -> int:
-    """Rows of the block-Hankel matrix: ``2 * horizon * (m + p)``."""
-    return 2 * int(horizon) * (int(m) + int(p))
+def hankel_height(horizon: int, m: int, p: int, constant: bool = False) -> int:
+    """Rows of the block-Hankel matrix: ``2 * horizon * (m + p)`` (+1 for the constant row)."""
+    return 2 * int(horizon) * (int(m) + int(p)) + int(bool(constant))
 
 
 def n_windows(n_samples: int, horizon: int) -> int:
@@ -78,43 +78,49 @@ def n_windows(n_samples: int, horizon: int) -> int:
     return max(0, int(n_samples) - 2 * int(horizon) + 1)
 
 
-def hankel_windows(u: np.ndarray, y: np.ndarray, horizon: int, start: int = 0, stop: int | None = None) -> np.ndarray:
+def hankel_windows(u: np.ndarray, y: np.ndarray, horizon: int, start: int = 0, stop: int | None = None,
+                   constant: bool = False) -> np.ndarray:
     """Transposed block-Hankel columns ``start <= j < stop`` of one segment.
 
     Parameters
     ----------
     u : ndarray (N, m), y : ndarray (N, p)
     horizon : int, block rows ``i`` of the past and of the future
+    constant : bool, insert a row of ones after the inputs (an instrument for constant offsets)
 
     Returns
     -------
-    ndarray (stop - start, 2 i (m + p)): row ``j`` is ``[u[j..j+2i-1] flattened, y[j..j+2i-1] flattened]``
+    ndarray (stop - start, height): row ``j`` is ``[u[j..j+2i-1] flattened, (1), y[j..j+2i-1] flattened]``
     """
     s = 2 * int(horizon)
     J = n_windows(u.shape[0], horizon)
     stop = J if stop is None else min(stop, J)
+    height = hankel_height(horizon, u.shape[1], y.shape[1], constant)
     if stop <= start:
-        return np.zeros((0, hankel_height(horizon, u.shape[1], y.shape[1])))
+        return np.zeros((0, height))
     uw = sliding_window_view(u[start : stop + s - 1], s, axis=0)  # (rows, m, s)
     yw = sliding_window_view(y[start : stop + s - 1], s, axis=0)
     rows = stop - start
-    out = np.empty((rows, s * (u.shape[1] + y.shape[1])))
-    out[:, : s * u.shape[1]] = uw.transpose(0, 2, 1).reshape(rows, -1)
-    out[:, s * u.shape[1] :] = yw.transpose(0, 2, 1).reshape(rows, -1)
+    out = np.empty((rows, height))
+    mu = s * u.shape[1]
+    out[:, :mu] = uw.transpose(0, 2, 1).reshape(rows, -1)
+    if constant:
+        out[:, mu] = 1.0
+    out[:, mu + int(bool(constant)) :] = yw.transpose(0, 2, 1).reshape(rows, -1)
     return out
 
 
-def block_hankel(segments, horizon: int) -> np.ndarray:
-    """The full block-Hankel matrix ``(2i(m+p), sum_s N_s - 2i + 1)`` (for tests and small data).
+def block_hankel(segments, horizon: int, constant: bool = False) -> np.ndarray:
+    """The full block-Hankel matrix ``(height, sum_s N_s - 2i + 1)`` (for tests and small data).
 
     Parameters
     ----------
     segments : list of (u (N_s, m), y (N_s, p)) pairs
     """
-    return np.vstack([hankel_windows(u, y, horizon) for u, y in segments]).T
+    return np.vstack([hankel_windows(u, y, horizon, constant=constant) for u, y in segments]).T
 
 
-def hankel_r(segments, horizon: int, chunk: int = DEFAULT_CHUNK) -> tuple[np.ndarray, int]:
+def hankel_r(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bool = False) -> tuple[np.ndarray, int]:
     """Triangular factor of the stacked block-Hankel matrix, streamed over chunks.
 
     Parameters
@@ -130,17 +136,17 @@ def hankel_r(segments, horizon: int, chunk: int = DEFAULT_CHUNK) -> tuple[np.nda
     """
     segments = list(segments)
     m, p = segments[0][0].shape[1], segments[0][1].shape[1]
-    acc = StreamingR(hankel_height(horizon, m, p))
+    acc = StreamingR(hankel_height(horizon, m, p, constant))
     for u, y in segments:
         J = n_windows(u.shape[0], horizon)
         for start in range(0, J, chunk):
-            acc.add(hankel_windows(u, y, horizon, start, start + chunk))
+            acc.add(hankel_windows(u, y, horizon, start, start + chunk, constant))
     J = acc.rows
     L = acc.factor().T / np.sqrt(max(J, 1))
     return L, J
 
 
-def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK) -> tuple[np.ndarray, int]:
+def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bool = False) -> tuple[np.ndarray, int]:
     """``H H^T`` of the stacked block-Hankel matrix from lagged correlations, in O(N (m+p)^2 i).
 
     Exploits the block-Hankel structure: every block of ``H H^T`` is a lagged
@@ -156,6 +162,7 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK) -> tuple[np.
     m, p = segments[0][0].shape[1], segments[0][1].shape[1]
     q, s = m + p, 2 * int(horizon)
     G = np.zeros((s * q, s * q))  # time-major ordering: index t*q + channel
+    sums = np.zeros(s * q)  # row sums of H (for the constant row)
     J_total = 0
     for u, y in segments:
         N = u.shape[0]
@@ -164,6 +171,9 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK) -> tuple[np.
             continue
         J_total += J
         w = np.hstack([u, y]).astype(float)
+        if constant:
+            cs = np.vstack([np.zeros((1, q)), np.cumsum(w, axis=0)])
+            sums += np.concatenate([cs[a + J] - cs[a] for a in range(s)])
         # F[d] = sum_{t=0}^{N-1-d} w_t w_{t+d}^T, for lags 0 <= d < s
         F = np.zeros((s, q, q))
         for d in range(s):
@@ -184,11 +194,20 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK) -> tuple[np.
                     G[b * q : (b + 1) * q, a * q : (a + 1) * q] += blk.T
     # reorder from time-major [w_0, w_1, ...] to [u_0..u_{s-1}, y_0..y_{s-1}]
     perm = [t * q + c for t in range(s) for c in range(m)] + [t * q + m + c for t in range(s) for c in range(p)]
-    return G[np.ix_(perm, perm)], J_total
+    G = G[np.ix_(perm, perm)]
+    if not constant:
+        return G, J_total
+    mu = s * m
+    out = np.zeros((s * q + 1, s * q + 1))
+    idx = np.r_[0:mu, mu + 1 : s * q + 1]
+    out[np.ix_(idx, idx)] = G
+    out[mu, idx] = out[idx, mu] = sums[perm]
+    out[mu, mu] = J_total
+    return out, J_total
 
 
 def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = DEFAULT_CHUNK,
-                  budget: float = 2e9) -> tuple[np.ndarray, int, str]:
+                  budget: float = 1e9, constant: bool = False) -> tuple[np.ndarray, int, str]:
     """Lower-triangular ``L`` with ``L L^T = H H^T / J``, by streaming QR or structured correlation.
 
     Parameters
@@ -206,12 +225,12 @@ def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = 
     """
     segments = list(segments)
     m, p = segments[0][0].shape[1], segments[0][1].shape[1]
-    k = hankel_height(horizon, m, p)
+    k = hankel_height(horizon, m, p, constant)
     J = sum(n_windows(u.shape[0], horizon) for u, _ in segments)
     if method == "auto":
         method = "qr" if 2.0 * J * k * k <= budget else "correlation"
     if method == "correlation":
-        G, J = hankel_gram(segments, horizon, chunk)
+        G, J = hankel_gram(segments, horizon, chunk, constant)
         G = G / max(J, 1)
         d = np.sqrt(np.maximum(np.diag(G), 1e-300))
         try:
@@ -224,5 +243,5 @@ def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = 
         method = "qr"
     if method != "qr":
         raise ValueError(f"method must be 'auto', 'qr' or 'correlation', got {method!r}")
-    L, J = hankel_r(segments, horizon, chunk)
+    L, J = hankel_r(segments, horizon, chunk, constant)
     return L, J, "qr"

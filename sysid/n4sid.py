@@ -150,9 +150,9 @@ class N4SID:
 
     # -- learned attributes -------------------------------------------------------------
     def _fitted(self, name):
-        if not hasattr(self, "model_"):
+        if "_model_" not in self.__dict__:
             raise AttributeError(f"N4SID.{name} is not available: call fit(data) first")
-        return getattr(self, "_" + name)
+        return self.__dict__["_" + name]
 
     A_ = property(lambda self: self._fitted("A_"))
     B_ = property(lambda self: self._fitted("B_"))
@@ -162,6 +162,7 @@ class N4SID:
     x0s_ = property(lambda self: self._fitted("x0s_"))
     singular_values_ = property(lambda self: self._fitted("singular_values_"))
     order_ = property(lambda self: self._fitted("order_"))
+    model_ = property(lambda self: self._fitted("model_"))
 
     # -- options --------------------------------------------------------------------------
     def _check_options(self):
@@ -200,7 +201,7 @@ class N4SID:
                     raise IdentificationError(
                         s.name, f"{what} on axis {_axis(j)} is not finite (NaN/inf) at sample {k}"
                     )
-            if not (s.dt > 0) or abs(s.dt - segs[0].dt) > 1e-9 * segs[0].dt:
+            if not (s.dt > 0) or abs(s.dt - segs[0].dt) > 1e-4 * segs[0].dt:  # one mocap rate, estimated per log
                 raise IdentificationError(s.name, f"sample period {s.dt} differs from {segs[0].dt} of {segs[0].name}")
         if self.structure == "decoupled" and m != p:
             raise IdentificationError("data", f"structure 'decoupled' needs as many inputs as outputs, got {m} and {p}")
@@ -269,33 +270,51 @@ class N4SID:
                 )
         decisions = {"horizon": i, "weight": self.weight}
         if self.order == "auto":
-            fit_segs, val_segs = _internal_split(segs, i)
-            sub = self._subspace(fit_segs, i, m, p)
-            cands = []
-            for n in range(1, min(n_max, sub.max_order()) + 1):
-                cands.append(self._candidate(sub, n, fit_segs, val_segs, dt, label))
+            folds = _folds(segs, i)
+            per_fold = []
+            for fit_segs, val_segs in folds:
+                sub = self._subspace(fit_segs, i, m, p)
+                top = min(n_max, sub.max_order())
+                per_fold.append([self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in range(1, top + 1)])
+            cands = _pool_folds(per_fold)
             n, dec = select_order(cands, tolerance=self.order_tolerance, allow_unstable=not self.enforce_stability)
-            dec["by_gap"] = gap_order(sub.singular_values, min(n_max, sub.max_order()))
             dec["mode"] = "auto"
-            dec["internal_validation"] = "last training segment" if len(segs) > 1 else "last quarter of the segment"
+            dec["internal_validation"] = (
+                f"{len(folds)}-fold cross-validation over training segments" if len(segs) > 1
+                else "last quarter of the single training segment"
+            )
             decisions["order"] = dec
         else:
             n = int(self.order)
             decisions["order"] = {"mode": "given", "chosen": n}
         sub = self._subspace(segs, i, m, p)
-        if self.order != "auto":
-            decisions["order"]["by_gap"] = gap_order(sub.singular_values, min(max(n, 4), sub.max_order()))
+        decisions["order"]["by_gap"] = gap_order(sub.singular_values, min(n_max, sub.max_order()))
         if n > sub.max_order():
             raise IdentificationError(f"order={n}", f"horizon {i} supports at most order {sub.max_order()}")
         decisions["input_rank"] = {"rank": sub.input_rank, "of": m * i}
         decisions["factorization"] = sub.factorization
-        return self._build(sub, n, segs, dt, label, decisions)
+        if self.order != "auto":
+            return self._build(sub, n, segs, dt, label, decisions)
+        failures = {}
+        for n in decisions["order"]["ranking"]:
+            if n > sub.max_order():
+                continue
+            try:
+                block = self._build(sub, n, segs, dt, label, decisions)
+            except IdentificationError as exc:
+                failures[str(n)] = exc.problem
+                continue
+            decisions["order"]["chosen"] = n
+            if failures:
+                decisions["order"]["rejected_on_all_data"] = failures
+            return block
+        raise IdentificationError(f"axis {label}" if label != "all" else "data",
+                                  f"no candidate order gives a usable model: {failures}")
 
     def _subspace(self, segs, i, m, p) -> Subspace:
-        if self.offsets == "estimate":
-            segs = [(u - u.mean(axis=0), y - y.mean(axis=0)) for u, y in segs]
-        L, _, used = hankel_factor(segs, i, method=self.factorization, chunk=self.chunk)
-        sub = Subspace(L, i, m, p, self.weight)
+        const = self.offsets == "estimate"
+        L, _, used = hankel_factor(segs, i, method=self.factorization, chunk=self.chunk, constant=const)
+        sub = Subspace(L, i, m, p, self.weight, constant=const)
         sub.factorization = used
         return sub
 
@@ -433,7 +452,7 @@ class N4SID:
         G = -C @ np.linalg.solve(Ac, Bc) + D
         decisions["dc_gain"] = {"value": G.tolist(), "constrained_to_identity": bool(self.dc_gain_identity)}
         decisions["stable"] = bool(is_stable_discrete(Ad))
-        self.model_ = StateSpaceModel(
+        self._model_ = StateSpaceModel(
             dt=dt,
             discrete=Matrices(Ad, Bd, C, D),
             continuous=Matrices(Ac, Bc, C, D),
@@ -468,15 +487,35 @@ def _pad(rows):
     return [np.concatenate([r, np.full(w - len(r), np.nan)]) for r in rows]
 
 
-def _internal_split(segs, i):
-    """Order-selection split of the training segments: last segment held out (or last quarter)."""
+def _folds(segs, i, max_folds: int = 3):
+    """Order-selection splits of the training segments: each of the last ``max_folds``
+    segments held out in turn (the last quarter of a single segment)."""
     if len(segs) >= 2:
-        return segs[:-1], segs[-1:]
+        k = min(max_folds, len(segs))
+        return [([s for j, s in enumerate(segs) if j != h], [segs[h]]) for h in range(len(segs) - k, len(segs))]
     u, y = segs[0]
     cut = int(0.75 * u.shape[0])
     if n_windows(cut, i) < 1 or u.shape[0] - cut < 2 * i:
-        return segs, []
-    return [(u[:cut], y[:cut])], [(u[cut:], y[cut:])]
+        return [(segs, [])]
+    return [([(u[:cut], y[:cut])], [(u[cut:], y[cut:])])]
+
+
+def _pool_folds(per_fold):
+    """Candidates averaged over folds: usable/stable only if in every fold."""
+    top = min(len(f) for f in per_fold)
+    out = []
+    for j in range(top):
+        cs = [f[j] for f in per_fold]
+        usable = all(c.usable for c in cs)
+        out.append(Candidate(
+            order=cs[0].order,
+            fit=float(np.mean([c.fit for c in cs])) if usable else float("nan"),
+            criterion=float(np.mean([c.criterion for c in cs])),
+            stable=all(c.stable for c in cs),
+            usable=usable,
+            note="; ".join(c.note for c in cs if c.note),
+        ))
+    return out
 
 
 def _describe_basis(labels, Ac, Bc, C, p, basis):

@@ -84,8 +84,11 @@ def select_order(candidates: list[Candidate], *, tolerance: float = 0.1, allow_u
         raise ValueError("no usable order candidate")
     best = max(c.fit for c in pool)
     chosen = min(c.order for c in pool if c.fit >= best - tolerance)
+    near = sorted(c.order for c in pool if c.fit >= best - tolerance)
+    rest = [c.order for c in sorted(pool, key=lambda c: -c.fit) if c.order not in near]
     decision = {
         "chosen": chosen,
+        "ranking": near + rest,
         "rule": reason,
         "tolerance_pp": tolerance,
         "best_fit": best,

@@ -48,14 +48,16 @@ class Subspace:
     weight : str, one of ``WEIGHTS``
     """
 
-    def __init__(self, L: np.ndarray, horizon: int, m: int, p: int, weight: str):
+    def __init__(self, L: np.ndarray, horizon: int, m: int, p: int, weight: str, constant: bool = False):
         i = int(horizon)
         self.i, self.m, self.p = i, m, p
         self.L = L
         k = L.shape[0]
-        up, uf = slice(0, m * i), slice(m * i, 2 * m * i)
-        yp, yf = slice(2 * m * i, 2 * m * i + p * i), slice(2 * m * i + p * i, k)
+        c = int(bool(constant))
+        up, uf = slice(0, m * i), slice(m * i, 2 * m * i + c)  # the constant row counts as a future input
+        yp, yf = slice(2 * m * i + c, 2 * m * i + c + p * i), slice(2 * m * i + c + p * i, k)
         self.rows = dict(up=up, uf=uf, yp=yp, yf=yf)
+        self.constant = c
         # O_i = Y_f /_{U_f} W_p
         th = _regress(L, yf, yf.start)
         self.Oi = th[:, up] @ L[up] + th[:, yp] @ L[yp]
@@ -118,6 +120,8 @@ class Subspace:
         Xi = np.linalg.pinv(G) @ self.Oi
         Xi1 = np.linalg.pinv(G[:-p]) @ self.Oim1
         ui = self.L[self.rows["uf"].start : self.rows["uf"].start + m]
+        if self.constant:
+            ui = np.vstack([ui, self.L[self.rows["uf"].stop - 1]])
         yi = self.L[self.rows["yf"].start : self.rows["yf"].start + p]
         lhs = np.vstack([Xi1 - A @ Xi, yi - C @ Xi])
         coef, *_ = np.linalg.lstsq(ui.T, lhs.T, rcond=1e-10)

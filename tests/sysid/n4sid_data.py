@@ -30,8 +30,9 @@ def step_program(rng, n_samples, *, hold=(3.0, 7.0), amplitude=0.6, axes=(0, 1, 
     return u
 
 
-def simulate(A, B, C, u, *, x0=None, noise=1e-3, rng=None, dt=DT, y0=None):
-    """Discrete ZOH simulation of a continuous model; y (n, p) with white noise [m]."""
+def simulate(A, B, C, u, *, x0=None, noise=1e-3, rng=None, dt=DT, y0=None, process=0.0):
+    """Discrete ZOH simulation of a continuous model; y (n, p) with white output noise [m]
+    and optional white process noise of std ``process`` on every state (per sample)."""
     Ad, Bd = c2d_zoh(A, B, dt)
     n = A.shape[0]
     # start at the equilibrium of the first reference unless told otherwise
@@ -40,6 +41,8 @@ def simulate(A, B, C, u, *, x0=None, noise=1e-3, rng=None, dt=DT, y0=None):
     for k in range(u.shape[0]):
         X[k] = x
         x = Ad @ x + Bd @ u[k]
+        if process:
+            x = x + rng.normal(scale=process, size=n)
     y = X @ C.T
     if y0 is not None:
         y = y + y0
@@ -48,13 +51,14 @@ def simulate(A, B, C, u, *, x0=None, noise=1e-3, rng=None, dt=DT, y0=None):
     return y
 
 
-def segments(A, B, C, rng, *, n_segments=4, seconds=40.0, noise=1e-3, name="sim", y0=None, **program):
+def segments(A, B, C, rng, *, n_segments=4, seconds=40.0, noise=1e-3, name="sim", y0=None, process=0.0,
+             **program):
     """Segments of step flights: list of IOData."""
     out = []
     for s in range(n_segments):
         n = int(seconds / DT)
         u = step_program(rng, n, **program)
-        y = simulate(A, B, C, u, noise=noise, rng=rng, y0=y0)
+        y = simulate(A, B, C, u, noise=noise, rng=rng, y0=y0, process=process)
         out.append(IOData(name=f"{name}:seg{s}", u=u, y=y, dt=DT, axes=("x", "y", "z")))
     return out
 
