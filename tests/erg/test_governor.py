@@ -221,3 +221,38 @@ def test_many_constraints(paper_model):
     min_margin, min_dist, _ = fly_linear(b, gov, x, [np.array([3.0, 3.0, -1.0]), np.array([-3.0, 0.5, -1.0])],
                                          DT, 10.0)
     assert min_margin >= 0 and min_dist.min() > 0
+
+
+def test_state_map_offset_and_equilibrium_offset_are_honoured(paper_model, rng):
+    # The same physical system written in two bases.  b0: state z = x_meas - o, input v - o_p,
+    # S = I, offset 0 (constraints shifted by -o_p).  b1: model state T z, S = T, offset o,
+    # E' = T E, e0' = -T E o_p, P' = T^-T P T^-1, constraints in measured coordinates.
+    # The governor must produce v1 = v0 + o_p at every step.
+    A, B, C, D = paper_model
+    o = np.array([0.3, -0.2, 0.1, 0.0, 0.0, 0.0])
+    o_p = o[:3]
+    T = np.eye(6) + 0.3 * rng.normal(size=(6, 6))
+    T[:3] = np.hstack([np.eye(3), np.zeros((3, 3))])  # keeps C' S = C T^-1 T = [I 0]
+    Ti = np.linalg.inv(T)
+    walls0 = [Wall("wall", np.array([1.0, 1.0, 0.0]), 1.0 + np.array([1.0, 1.0, 0.0]) @ o_p)]
+    cyl0 = [Cylinder("pipe", np.array([-0.6, 0.6]) - o_p[:2], 0.045)]
+    b0 = certified_bundle(A, B, C, D, walls=walls0, cylinders=cyl0)
+    P1 = [Ti.T @ c.P @ Ti for c in b0.certificates]
+    b1 = dataclasses.replace(
+        certified_bundle(T @ A @ Ti, T @ B, C @ Ti, D, walls=[PAPER_WALL], cylinders=[PAPER_CYLINDER], P=P1),
+        S=T, offset=o, E=T @ b0.E, e0=-T @ b0.E @ o_p,
+    )
+    g0, g1 = Governor(b0), Governor(b1)
+    v_start = np.array([0.0, 0.0, -1.0])
+    g0.reset(v_start - o_p)
+    g1.reset(v_start)
+    Ad, Bd = discrete(b0, DT)
+    z = b0.E @ (v_start - o_p)
+    for p_des in [np.array([-1.0, 1.2, -0.9]), np.array([-1.0, -1.0, -1.2])]:
+        for _ in range(600):
+            x_meas = z + o
+            v0 = g0.step(z, p_des - o_p, DT)
+            v1 = g1.step(x_meas, p_des, DT)
+            np.testing.assert_allclose(v1, v0 + o_p, atol=1e-9)
+            np.testing.assert_allclose(g1.diagnostics.margin, g0.diagnostics.margin, rtol=1e-6, atol=1e-9)
+            z = Ad @ z + Bd @ v0

@@ -98,3 +98,26 @@ def test_cli_bad_bundle_is_one_line_exit_2(tmp_path, capsys):
     assert not out.exists()
     assert main(["scenario", str(tmp_path / "missing.json"), "--scenario", "paper-2", "--out", str(out)]) == 2
     assert not out.exists()
+
+
+def test_cli_end_to_end_on_a_pipeline_bundle(tmp_path, capsys):
+    # The shipped paper appendix model.json, certified by `sysid synthesize` for the paper's
+    # Scenario 2 geofence and bundled by `sysid bundle`, flown by `sysid scenario`.
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    model = root / "pipelines/models/paper-appendix.json"
+    fence = root / "pipelines/geofences/paper-2.toml"
+    assert main(["synthesize", str(model), "--geofence", str(fence), "--out", str(tmp_path / "certs")]) == 0
+    bundle = tmp_path / "bundle.json"
+    assert main(["bundle", "--model", str(model), "--certificates", str(tmp_path / "certs"),
+                 "--out", str(bundle)]) == 0
+    out = tmp_path / "s2"
+    assert main(["scenario", str(bundle), "--scenario", "paper-2", "--out", str(out), "--seed", "3"]) == 0
+    assert "paper-2: min margin" in capsys.readouterr().out
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["min_margin"]) == {"net", "pipe"}
+    assert min(metrics["min_margin"].values()) > 0
+    assert metrics["final_error"] < 0.05 and metrics["settle_time"] is not None
+    assert sorted(p.name for p in out.iterdir()) == ["margin.png", "metrics.json", "time_series.png", "top_view.png"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".s2")]
