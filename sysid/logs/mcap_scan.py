@@ -205,7 +205,9 @@ class _Scanner:
         for c in channels.tolist():
             sel = cid == c if channels.size > 1 else slice(None)
             if c not in self.scan.channels:
-                self.scan.warnings.append(f"messages on undeclared channel id {c} skipped")
+                note = f"messages on undeclared channel id {c} skipped"
+                if note not in self.scan.warnings:
+                    self.scan.warnings.append(note)
                 continue
             self.scan.log_ns.setdefault(c, []).append(log[sel])
             if c not in self._wanted:
@@ -305,8 +307,9 @@ class _Scanner:
                     elif op == _OP_CHANNEL:
                         self._channel(body)
                     elif op == _OP_HEADER:
-                        (plen,) = struct.unpack_from("<I", body, 0)
-                        self.scan.profile = body[4 : 4 + plen].decode("utf-8", "replace")
+                        from mcap.records import Header
+
+                        self.scan.profile = _read_record(self.path, Header, body).profile
                     elif op == _OP_METADATA:
                         from mcap.records import Metadata
 
