@@ -322,6 +322,19 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
         )
     else:
         parts.append("<p>No reference step long enough to characterise.</p>")
+    if metrics.get("step_summary"):
+        rows = []
+        for a, d in metrics["step_summary"].items():
+            rows.append(
+                [_e(a), str(d["n_steps"])]
+                + [_f(d[k][src], 1 if k.startswith("overshoot") else 2)
+                   for k in ("rise_time_s", "overshoot_percent", "settling_time_s") for src in ("data", "model")]
+            )
+        parts.append(
+            "<h3>Mean over the detected steps</h3>"
+            + _table(["axis", "steps", "rise data [s]", "rise model [s]", "overshoot data [%]", "overshoot model [%]",
+                      "settling data [s]", "settling model [s]"], rows)
+        )
     if metrics.get("model_unit_step"):
         rows = [
             [_e(a), _f(ch["rise_time_s"]), _f(ch["overshoot_percent"], 1), _f(ch["settling_time_s"]), _f(ch["final_m"], 4)]

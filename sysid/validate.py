@@ -259,6 +259,21 @@ class ValidationResult:
     def on_training(self) -> bool:
         return self.split["evaluated_on"] == "training"
 
+    def _step_summary(self) -> dict:
+        """Mean step characteristics per axis, data vs model (NaN-free means; null if none)."""
+        out = {}
+        for j, name in enumerate(self.outputs):
+            steps = [s for s in self.steps if s.axis == j]
+            if not steps:
+                continue
+            out[name] = {"n_steps": len(steps)}
+            for key in ("rise_time", "overshoot_percent", "settling_time"):
+                unit = "" if key.endswith("percent") else "_s"
+                out[name][key + unit] = {
+                    src: _num(_nanmean([getattr(getattr(s, src), key) for s in steps])) for src in ("data", "model")
+                }
+        return out
+
     @property
     def improvement(self) -> dict:
         """Fit of the model minus fit of each baseline, per channel [percentage points]."""
@@ -327,6 +342,7 @@ class ValidationResult:
                 }
                 for s in self.steps
             ],
+            "step_summary": self._step_summary(),
             "model_unit_step": {
                 n: {k: _num(v) for k, v in ch.as_dict().items()} for n, ch in zip(ax, self.model_steps)
             },
@@ -349,6 +365,11 @@ class ValidationResult:
             },
             "notes": list(self.notes),
         }
+
+
+def _nanmean(values) -> float:
+    a = np.asarray(values, float)
+    return float(np.mean(a[np.isfinite(a)])) if np.isfinite(a).any() else float("nan")
 
 
 def _num(v):

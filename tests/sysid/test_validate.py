@@ -167,3 +167,14 @@ def test_non_finite_samples_in_an_evaluated_segment_are_refused(flights):
     broken = dataclasses.replace(held, position=pos)
     with pytest.raises(DatasetError, match="not finite"):
         validate(true_model(flights), [flights[0], broken])
+
+
+def test_step_summary_averages_the_detected_steps(true_result):
+    summary = true_result.metrics()["step_summary"]
+    assert set(summary) == {"x", "y", "z"}
+    for j, axis in enumerate("xyz"):
+        steps = [s for s in true_result.steps if s.axis == j]
+        assert summary[axis]["n_steps"] == len(steps)
+        assert summary[axis]["overshoot_percent"]["data"] == pytest.approx(
+            np.mean([s.data.overshoot_percent for s in steps])
+        )
