@@ -466,3 +466,34 @@ def test_backwards_and_duplicate_stamps_survive_the_round_trip(tmp_path):
     np.testing.assert_array_equal(log.pose.t_ns, t)
     np.testing.assert_array_equal(frames.position_to_paper("enu", log.pose.position), flight.position)
     assert np.all(np.diff(mcap_ros2.read(path, time_source="log").pose.t_ns) >= 0)
+
+
+@pytest.mark.parametrize("compression", ["NONE", "LZ4", "ZSTD"])
+def test_every_chunk_compression_reads_and_salvages(tmp_path, compression):
+    from mcap.writer import CompressionType
+
+    path = tmp_path / "c.mcap"
+    n = 3000
+    with open(path, "wb") as fh, PeerWriter(fh, chunk_size=32 * 1024, compression=CompressionType[compression]) as w:
+        ps = w.register_msgdef(rosmsg.POSE_STAMPED, rosmsg.MSG_DEFINITIONS[rosmsg.POSE_STAMPED])
+        rs = w.register_msgdef(rosmsg.POINT_STAMPED, rosmsg.MSG_DEFINITIONS[rosmsg.POINT_STAMPED])
+        for k in range(n):
+            t = 10**9 + k * 8_333_333
+            hdr = {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}, "frame_id": "world"}
+            w.write_message("/pose", ps, {"header": hdr, "pose": {"position": {"x": float(k), "y": 0.0, "z": 0.0},
+                                                              "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}},
+                            log_time=t, publish_time=t)
+            if k % 100 == 0:
+                w.write_message("/ref", rs, {"header": hdr, "point": {"x": 1.0, "y": 0.0, "z": 0.0}}, log_time=t, publish_time=t)
+    log = mcap_ros2.read(path)
+    np.testing.assert_array_equal(log.pose.position[:, 0], np.arange(n, dtype=float))
+    assert log.warnings == ()
+    with open(path, "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: chunks[3].chunk_start_offset + chunks[3].chunk_length // 2])
+    part = mcap_ros2.read(cut)
+    kept = part.pose.t_ns.size
+    assert log.pose.t_ns[kept - 1] >= chunks[2].message_end_time
+    np.testing.assert_array_equal(part.pose.position[:, 0], np.arange(kept, dtype=float))
+    assert part.warnings[0].startswith(f"file is truncated at byte {chunks[3].chunk_start_offset} ")
