@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import re
+from dataclasses import replace
 
 import numpy as np
 
@@ -269,8 +270,6 @@ def roles(channels: list[ChannelInfo], pose_topic: str | None = None, ref_topic:
     When the pose is ambiguous no role is assigned; when only the reference is
     missing or ambiguous, the pose still gets its role.
     """
-    from dataclasses import replace
-
     try:
         pose, ref = pick_channels("", channels, pose_topic, ref_topic)
     except LogFormatError:
