@@ -160,6 +160,41 @@ def test_predictor_x0_minimises_prediction_errors(flights):
     assert all(sse(x0 + 1e-3 * rng.standard_normal(6)) > base for _ in range(5))
 
 
+# -- on simulator logs: nonlinear quadrotor (lagging attitude loop), written as CSV logs, ingested, identified
+@pytest.fixture(scope="module")
+def sim_flights(tmp_path_factory):
+    from sysid.ingest import ingest_log
+    from sysid.logs import registry
+    from sysid.sim.scenarios import simulate_scenario
+
+    root = tmp_path_factory.mktemp("sim_flights")
+    programs = [{"holds": (4.0, 5.0, 4.5), "takeoff_hold": 5.0}, {"amplitudes": (-0.4, 0.6), "holds": (5.0, 4.0), "takeoff_hold": 5.0}]
+    out = []
+    for i, kw in enumerate(programs):
+        path = root / f"flight{i}.csv"
+        registry.module("csv").write(simulate_scenario("paper-steps", seed=10 + i, **kw), path)
+        out.append(ingest_log(path, velocity="filter"))
+    return out
+
+
+def test_simulator_held_out_fit_and_baselines(sim_flights):
+    from sysid.identify import identify
+
+    model = identify(sim_flights, holdout="last", order="auto", structure="decoupled")
+    # x, y: PD loop + attitude lag (3 states); z: thrust acts directly (2 states)
+    assert model.order >= 6
+    r = validate(model, sim_flights)
+    assert [s.name for s in r.segments] == [s.name for s in sim_flights[-1].io_segments()]
+    assert np.all(r.fit_percent >= 98.0), r.fit_percent
+    assert np.all(r.baselines["identity"] < r.fit_percent - 20.0)
+    assert np.all(r.baselines["low_order"] < r.fit_percent)
+    # a deliberately wrong order (1 state per axis) cannot explain the oscillatory response
+    wrong = validate(identify(sim_flights, holdout="last", order=1, structure="decoupled"), sim_flights)
+    assert not wrong.whiteness.white.any()
+    assert np.all(wrong.fit_percent < r.fit_percent - 10.0)
+    assert np.all(wrong.whiteness.outside >= r.whiteness.outside)
+
+
 def test_non_finite_samples_in_an_evaluated_segment_are_refused(flights):
     held = flights[-1]
     pos = held.position.copy()
