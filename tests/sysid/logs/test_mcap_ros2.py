@@ -497,3 +497,11 @@ def test_every_chunk_compression_reads_and_salvages(tmp_path, compression):
     assert log.pose.t_ns[kept - 1] >= chunks[2].message_end_time
     np.testing.assert_array_equal(part.pose.position[:, 0], np.arange(kept, dtype=float))
     assert part.warnings[0].startswith(f"file is truncated at byte {chunks[3].chunk_start_offset} ")
+
+
+def test_missing_file(tmp_path):
+    path = tmp_path / "nope.mcap"
+    for fn in (mcap_ros2.read, mcap_ros2.list_channels):
+        with pytest.raises(LogFormatError) as err:
+            fn(path)
+        assert str(err.value) == f"{path}: no such file"
