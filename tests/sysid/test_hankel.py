@@ -1,0 +1,109 @@
+"""Block-Hankel construction and its triangular factor (streaming QR, structured correlation)."""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from sysid.hankel import (
+    StreamingR,
+    block_hankel,
+    hankel_factor,
+    hankel_gram,
+    hankel_r,
+    hankel_windows,
+    n_windows,
+)
+
+
+def _segs(rng, lengths=(40, 75, 9), m=2, p=3):
+    return [(rng.normal(size=(n, m)), rng.normal(size=(n, p))) for n in lengths]
+
+
+def test_block_hankel_layout(rng):
+    u, y = rng.normal(size=(12, 2)), rng.normal(size=(12, 1))
+    H = block_hankel([(u, y)], 3)
+    assert H.shape == (2 * 3 * 3, 12 - 6 + 1)
+    j = 4
+    np.testing.assert_array_equal(H[:12, j], u[j : j + 6].ravel())  # [u_j; u_j+1; ...]
+    np.testing.assert_array_equal(H[12:, j], y[j : j + 6, 0])
+    Hc = block_hankel([(u, y)], 3, constant=True)
+    np.testing.assert_array_equal(Hc[12], 1.0)
+    np.testing.assert_array_equal(np.delete(Hc, 12, axis=0), H)
+
+
+def test_segments_are_stacked_column_wise_never_joined(rng):
+    segs = _segs(rng)
+    H = block_hankel(segs, 4)
+    assert H.shape[1] == sum(n_windows(len(u), 4) for u, _ in segs) == (40 - 7) + (75 - 7) + (9 - 7)
+    # no column mixes samples of two segments
+    u0, y0 = segs[0]
+    last = H[:, n_windows(40, 4) - 1]
+    np.testing.assert_array_equal(last[:16], u0[-8:].ravel())
+    first_of_next = H[:, n_windows(40, 4)]
+    np.testing.assert_array_equal(first_of_next[:16], segs[1][0][:8].ravel())
+
+
+def test_streaming_r_equals_qr_of_whole_matrix(rng):
+    M = rng.normal(size=(500, 7))
+    acc = StreamingR(7)
+    for k in range(0, 500, 33):
+        acc.add(M[k : k + 33])
+    R = acc.factor()
+    np.testing.assert_allclose(R.T @ R, M.T @ M, atol=1e-10)
+    assert np.allclose(np.tril(R, -1), 0) and acc.rows == 500
+    R_ref = np.linalg.qr(M, mode="r")
+    np.testing.assert_allclose(np.abs(R), np.abs(R_ref), atol=1e-10)
+
+
+@pytest.mark.parametrize("constant", [False, True])
+def test_factor_methods_agree_with_definition(rng, constant):
+    segs = _segs(rng)
+    H = block_hankel(segs, 4, constant=constant)
+    J = H.shape[1]
+    G, Jg = hankel_gram(segs, 4, chunk=13, constant=constant)
+    assert Jg == J
+    np.testing.assert_allclose(G, H @ H.T, atol=1e-10)
+    for chunk in (5, 1000):
+        L, Jr = hankel_r(segs, 4, chunk=chunk, constant=constant)
+        assert Jr == J and np.allclose(np.triu(L, 1), 0)
+        np.testing.assert_allclose(L @ L.T, H @ H.T / J, atol=1e-12)
+    for method in ("qr", "correlation"):
+        L, _, used = hankel_factor(segs, 4, method=method, constant=constant)
+        assert used == method
+        np.testing.assert_allclose(L @ L.T, H @ H.T / J, atol=1e-10)
+
+
+def test_correlation_falls_back_to_qr_when_not_positive_definite(rng):
+    u = np.ones((300, 1))  # rank-deficient input rows
+    y = rng.normal(size=(300, 1))
+    L, _, used = hankel_factor([(u, y)], 5, method="correlation")
+    assert used == "qr"
+    H = block_hankel([(u, y)], 5)
+    np.testing.assert_allclose(L @ L.T, H @ H.T / H.shape[1], atol=1e-12)
+
+
+def test_memory_bounded_by_hankel_height_not_samples(rng):
+    N = 200_000
+    u, y = rng.normal(size=(N, 1)), rng.normal(size=(N, 1))
+    height = 4 * 6
+    tracemalloc.start()
+    hankel_r([(u, y)], 6, chunk=2000)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    # a few chunk-sized blocks, nothing proportional to N x height (38 MB here)
+    assert peak < 10 * 2000 * height * 8
+    tracemalloc.start()
+    hankel_gram([(u, y)], 6, chunk=2000)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert peak < 4 * N * 2 * 8 + 10 * 2000 * height * 8  # the (N, m+p) samples themselves, copied once
+
+
+def test_hankel_windows_slices(rng):
+    u, y = rng.normal(size=(30, 2)), rng.normal(size=(30, 2))
+    full = hankel_windows(u, y, 3)
+    np.testing.assert_array_equal(hankel_windows(u, y, 3, 5, 11), full[5:11])
+    assert hankel_windows(u[:5], y[:5], 3).shape == (0, 24)

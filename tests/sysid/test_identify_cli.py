@@ -1,0 +1,108 @@
+"""The identify stage and `sysid identify`: split, provenance, model.json, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from n4sid_data import DT, simulate, step_program
+
+from sysid.cli import main
+from sysid.dataset import Dataset, Segment
+from sysid.errors import DatasetError
+from sysid.identify import identify
+from sysid.model import load_model
+
+
+def flight(A, B, C, rng, *, n_segments=2, seconds=30.0, sha="0", constant_axis=None):
+    us, ys, segs, k = [], [], [], 0
+    for j in range(n_segments):
+        n = int(seconds / DT)
+        axes = tuple(a for a in range(3) if a != constant_axis)
+        u = step_program(rng, n, axes=axes)
+        us.append(u)
+        ys.append(simulate(A, B, C, u, rng=rng))
+        segs.append(Segment(f"seg{j}", k, k + n, tuple("xyz"[a] for a in axes)))
+        k += n
+    u, y = np.vstack(us), np.vstack(ys)
+    return Dataset(
+        dt=DT, t=np.arange(k) * DT, position=y, quaternion=np.tile([0, 0, 0, 1.0], (k, 1)), reference=u,
+        velocity=np.zeros((k, 3)), valid=np.ones(k, bool), interpolated=np.zeros(k, bool),
+        outlier=np.zeros(k, bool), segments=tuple(segs),
+        metadata={"sha256": sha * 64, "source": f"flight-{sha}.mcap"},
+    )
+
+
+@pytest.fixture(scope="module")
+def flights():
+    from conftest import PAPER_A, PAPER_B, PAPER_C
+
+    rng = np.random.default_rng(99)
+    return [flight(PAPER_A, PAPER_B, PAPER_C, rng, sha=s) for s in "abc"]
+
+
+def test_identify_records_split_and_provenance(flights):
+    m = identify(flights, order=2)
+    prov = m.provenance
+    assert [d["id"] for d in prov["datasets"]] == ["a" * 12, "b" * 12, "c" * 12]
+    assert prov["split"]["validation"] == ["cccccccccccc:seg0", "cccccccccccc:seg1"]
+    assert "aaaaaaaaaaaa:seg1" in prov["split"]["training"]
+    assert not set(prov["split"]["training"]) & set(prov["split"]["validation"])
+    assert prov["parameters"]["order"] == 2 and prov["version"]
+    assert all(v > 98 for v in m.decisions["holdout_fit"].values())
+
+
+def test_identify_rejects_misspelt_option(flights):
+    with pytest.raises(TypeError, match="ordr"):
+        identify(flights, ordr=2)
+
+
+def test_identify_single_segment_cannot_hold_out(flights):
+    one = flights[0]
+    single = Dataset(**{**one.__dict__, "segments": one.segments[:1]})
+    with pytest.raises(DatasetError, match="held out"):
+        identify([single])
+    m = identify([single], holdout="none", order=2)
+    assert m.provenance["split"]["validation"] == []
+
+
+def test_cli_writes_model_json(flights, tmp_path, capsys):
+    paths = [str(ds.save(tmp_path / f"ds{j}")) for j, ds in enumerate(flights)]
+    out = tmp_path / "model"
+    code = main(["identify", *paths, "--out", str(out), "--order", "2", "--structure", "decoupled"])
+    assert code == 0
+    raw = json.loads((out / "model.json").read_text())
+    for key in ("dt", "discrete", "continuous", "order", "structure", "inputs", "outputs", "K", "noise_cov",
+                "u0", "y0", "state_basis", "singular_values", "decisions", "provenance"):
+        assert key in raw
+    assert raw["order"] == 6 and raw["structure"] == "decoupled" and raw["inputs"] == ["x", "y", "z"]
+    assert raw["provenance"]["datasets"][0]["path"] == paths[0]
+    m = load_model(out / "model.json")
+    eig = np.linalg.eigvals(m.continuous.A)
+    assert np.all(eig.real < 0)
+    assert "held-out fit" in capsys.readouterr().out
+    code = main(["identify", *paths, "--out", str(out), "--structure", "full", "--weight", "cva",
+                 "--dc-gain-identity"])
+    assert code == 0
+    m = load_model(out / "model.json")
+    np.testing.assert_allclose(m.dc_gain(), np.eye(3), atol=1e-8)
+    assert m.structure == "full"
+
+
+def test_cli_bad_input_exit_2_one_line_no_partial_output(flights, tmp_path, capsys):
+    from conftest import PAPER_A, PAPER_B, PAPER_C
+
+    out = tmp_path / "model"
+    assert main(["identify", str(tmp_path / "missing"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "missing" in err[0] and "dataset" in err[0]
+    flat = flight(PAPER_A, PAPER_B, PAPER_C, np.random.default_rng(1), sha="d", constant_axis=1)
+    paths = [str(flat.save(tmp_path / "flat")), str(flights[1].save(tmp_path / "ok"))]
+    # only the flat flight trains: its y reference never moves
+    assert main(["identify", *paths, "--out", str(out), "--order", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "axis y" in err[0] and "dddddddddddd:seg0" in err[0]
+    assert not out.exists() or not any(out.iterdir())
+    with pytest.raises(SystemExit):
+        main(["identify", paths[0], "--out", str(out), "--order", "zero"])

@@ -1,0 +1,89 @@
+"""Sampling, inverse ZOH, basis, stability enforcement, Kalman gain, constraints."""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+
+from sysid.errors import IdentificationError
+from sysid.realization import (
+    c2d_zoh,
+    cb_zero_constraint,
+    d2c_zoh,
+    dc_gain_constraint,
+    derivative_basis,
+    enforce_stability,
+    kalman_gain,
+    transform,
+)
+
+DT = 1 / 120
+
+
+def test_inverse_zoh_round_trip(paper_model):
+    A, B, C, D = paper_model
+    Ad, Bd = c2d_zoh(A, B, DT)
+    Ac, Bc = d2c_zoh(Ad, Bd, DT)
+    np.testing.assert_allclose(Ac, A, atol=1e-9)
+    np.testing.assert_allclose(Bc, B, atol=1e-9)
+
+
+def test_inverse_zoh_refuses_negative_real_eigenvalue():
+    Ad = np.diag([0.9, -0.5])
+    with pytest.raises(IdentificationError, match="-0.5.*no real logarithm") as err:
+        d2c_zoh(Ad, np.ones((2, 1)), DT, source="axis x")
+    assert "axis x" in str(err.value)
+
+
+def test_derivative_basis_gives_position_velocity(paper_model, rng):
+    A, B, C, _ = paper_model
+    S = rng.normal(size=(6, 6)) + 3 * np.eye(6)
+    As, Bs, Cs = S @ A @ np.linalg.inv(S), S @ B, C @ np.linalg.inv(S)
+    T, labels = derivative_basis(As, Cs)
+    A2, B2, C2 = transform(As, Bs, Cs, T)
+    np.testing.assert_allclose(C2, np.hstack([np.eye(3), np.zeros((3, 3))]), atol=1e-9)
+    assert labels == [(0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2)]
+    # d/dt position = velocity block + CB u, i.e. A2[:3] = [0 I]
+    np.testing.assert_allclose(A2[:3], np.hstack([np.zeros((3, 3)), np.eye(3)]), atol=1e-9)
+    np.testing.assert_allclose(C2 @ B2, C @ B, atol=1e-9)
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(A2)), np.sort_complex(np.linalg.eigvals(A)),
+                               atol=1e-9)
+
+
+def test_enforce_stability_reflects_only_unstable_modes():
+    A = np.diag([1.02, 0.5, 0.9])
+    A2, rep = enforce_stability(A)
+    lam = np.sort(np.linalg.eigvals(A2).real)
+    np.testing.assert_allclose(lam, np.sort([1 / 1.02, 0.5, 0.9]), atol=1e-12)
+    assert rep["changed"] and rep["before"] == [[1.02, 0.0]]
+    A3, rep = enforce_stability(np.diag([0.5, 0.2]))
+    assert not rep["changed"]
+    np.testing.assert_array_equal(A3, np.diag([0.5, 0.2]))
+
+
+def test_kalman_gain_matches_python_control(paper_model, rng):
+    A, B, C, _ = paper_model
+    Ad, _ = c2d_zoh(A, B, DT)
+    Q = np.diag([1e-8] * 3 + [1e-6] * 3)
+    R = 1e-6 * np.eye(3)
+    cov = np.block([[Q, np.zeros((6, 3))], [np.zeros((3, 6)), R]])
+    K, Re = kalman_gain(Ad, C, cov)
+    # python-control's dlqe: predictor x[k+1] = A x + B u + L (y - C x), P the prediction covariance
+    L, P, _ = control.dlqe(Ad, np.eye(6), C, Q, R)
+    np.testing.assert_allclose(K, L, rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(Re, C @ P @ C.T + R, rtol=1e-6)
+    assert np.all(np.abs(np.linalg.eigvals(Ad - K @ C)) < 1)
+
+
+def test_dc_gain_and_cb_constraints_are_the_intended_linear_maps(paper_model, rng):
+    A, B, C, _ = paper_model
+    Ad, Bd = c2d_zoh(A, B, DT)
+    EB, ED, f = dc_gain_constraint(Ad, C, np.eye(3), with_d=False)
+    G = C @ np.linalg.solve(np.eye(6) - Ad, Bd)
+    np.testing.assert_allclose(EB @ Bd.ravel(), G.ravel(), atol=1e-12)
+    np.testing.assert_allclose(G, -C @ np.linalg.solve(A, B), atol=1e-9)
+    assert ED is None and np.array_equal(f, np.eye(3).ravel())
+    EB, _, f = cb_zero_constraint(A, C, DT, 3)
+    np.testing.assert_allclose(EB @ Bd.ravel(), (C @ B).ravel(), atol=1e-9)
+    assert not f.any()
