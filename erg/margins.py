@@ -170,13 +170,19 @@ class Margins:
         """Thresholds ``Gamma_i(v)`` (m,) of every constraint for reference ``v`` (3,) [m]."""
         mw, mc = self.n_walls, self.n_cylinders
         z = self._H @ v + self._h0
-        s = np.maximum(z[:mw], 0.0)
+        if not mc:
+            s = np.maximum(z, 0.0)
+            return s * s * self.inv_q_wall
         wx, wy = z[mw : mw + mc], z[mw + mc :]
         sx, sy = wx * wx, wy * wy
         d2 = sx + sy
         h = np.maximum(np.sqrt(d2) - self.radii, 0.0)
         wmw = self.m00 * sx + self.m11 * sy + self.m01x2 * (wx * wy)
-        return np.concatenate((s * s * self.inv_q_wall, (h * h) * d2 / np.maximum(wmw, _TINY)))
+        gc = (h * h) * d2 / np.maximum(wmw, _TINY)
+        if not mw:
+            return gc
+        s = np.maximum(z[:mw], 0.0)
+        return np.concatenate((s * s * self.inv_q_wall, gc))
 
     def lyapunov(self, x_model, v) -> np.ndarray:
         """``V_i(x, v)`` (m,) for model state ``x_model`` (n,) and reference ``v`` (3,)."""

@@ -110,6 +110,8 @@ class NavigationField:
             z = self._Hc @ v + self._hc  # [v_x - x_o (k); v_y - y_o (k)]
             k = self.centers.shape[0]
             phi = np.hypot(z[:k], z[k:])
+            if not (phi < self._zeta_c).any():  # no cylinder within its influence band
+                return rho_a + rep, rho_a, rep, circ
             w = np.maximum((self._zeta_c - phi) * self._inv_band, 0.0)
             kw = w / np.maximum(phi, 1e-12)
             rep = rep + self._Rc @ (np.concatenate((kw, kw)) * z)
