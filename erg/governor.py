@@ -23,9 +23,11 @@ and estimation error; a step whose margin is already negative freezes ``v``.
 
 Robustness: a non-finite or ill-shaped ``x`` or ``p_des``, or ``dt`` not finite
 and positive, holds the last ``v`` (status ``"invalid-input"``); a margin below
-zero (state outside a certified set, e.g. an initial state violating a
-constraint) freezes ``v`` with ``Delta = 0`` (status ``"violation"``).  Nothing
-raises inside :meth:`step` unless ``raise_on_error=True``.
+zero (state outside a certified set) freezes ``v`` with ``Delta = 0`` (status
+``"held"``, or ``"violation"`` when the measured position itself is outside the
+geofence, e.g. an initial state violating a constraint).  Nothing raises inside
+:meth:`step` unless ``raise_on_error=True`` (then invalid input and violations
+raise :class:`GovernorError`).
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ import numpy as np
 from .margins import Margins
 from .navigation import NavigationField
 
-STATUSES = ("ok", "violation", "invalid-input", "uninitialised")
+STATUSES = ("ok", "held", "violation", "invalid-input", "uninitialised")
 
 
 class GovernorError(RuntimeError):
@@ -51,7 +53,10 @@ class Diagnostics:
 
     Attributes
     ----------
-    status : str, one of ``"ok"``, ``"violation"``, ``"invalid-input"``, ``"uninitialised"``
+    status : str, ``"ok"``; ``"held"`` (margin below zero: state outside a certified
+        level set, position still inside the geofence; v frozen); ``"violation"``
+        (the measured position is outside the geofence; v frozen);
+        ``"invalid-input"`` (v held); ``"uninitialised"`` (no v yet)
     reason : str, human-readable explanation ("" when ``ok``)
     v : ndarray (3,), the returned reference [m]
     delta : float, dynamic safety margin used for the step (>= 0)
@@ -212,14 +217,16 @@ class Governor:
         fraction = 0.0
         delta = 0.0
         if g < 0.0:
-            status = "violation"
             k = int(margin.argmin())
             dist = mg.distance(x[:3])
             outside = [mg.names[i] for i in np.flatnonzero(dist < 0.0)]
             reason = (f"state outside the certified set of '{mg.names[k]}' "
                       f"(Gamma - V = {margin[k]:.3g}); v frozen")
             if outside:
+                status = "violation"
                 reason += f"; measured position violates {', '.join(outside)}"
+            else:
+                status = "held"
         else:
             delta = self.kappa * g
             diff = p_des - v
@@ -240,7 +247,7 @@ class Governor:
         self._gamma_v = gamma
         self._last = (status, reason, v, delta, fraction, gamma, V, margin, x, rho, rho_a, rep, circ)
         self._diag = None
-        if status != "ok" and self.raise_on_error:
+        if status == "violation" and self.raise_on_error:
             raise GovernorError(reason)
         return v.copy()
 

@@ -256,3 +256,16 @@ def test_state_map_offset_and_equilibrium_offset_are_honoured(paper_model, rng):
             np.testing.assert_allclose(v1, v0 + o_p, atol=1e-9)
             np.testing.assert_allclose(g1.diagnostics.margin, g0.diagnostics.margin, rtol=1e-6, atol=1e-9)
             z = Ad @ z + Bd @ v0
+
+
+def test_state_outside_the_level_set_but_inside_the_fence_is_held(bundle):
+    # Near the wall, moving fast towards it: V > Gamma although the position is admissible.
+    gov = Governor(bundle, raise_on_error=True)  # "held" is normal operation: no exception
+    v0 = np.array([-0.2, -0.2, -1.0])
+    gov.reset(v0)
+    x = np.concatenate([bundle.C @ equilibrium(bundle, v0), [-3.0, -3.0, 0.0]])
+    v = gov.step(x, np.array([0.5, 0.5, -1.0]), DT)
+    d = gov.diagnostics
+    assert d.status == "held" and d.delta == 0.0 and d.margin.min() < 0
+    assert d.distance.min() > 0
+    np.testing.assert_array_equal(v, v0)
