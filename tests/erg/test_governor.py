@@ -269,3 +269,24 @@ def test_state_outside_the_level_set_but_inside_the_fence_is_held(bundle):
     assert d.status == "held" and d.delta == 0.0 and d.margin.min() < 0
     assert d.distance.min() > 0
     np.testing.assert_array_equal(v, v0)
+
+
+@pytest.mark.parametrize("circulation", [0.0, 1.0])
+def test_request_straight_behind_the_pipe_needs_circulation(bundle, circulation):
+    # Start (0, 0), pipe at (-0.6, 0.6), request (-1.2, 1.2): the segment runs through the pipe's
+    # axis, parallel to the wall (wall distance 1/sqrt(2) > zeta: no wall repulsion), so the plain
+    # field is symmetric about it and has a rest point in front of the pipe where the unit
+    # attraction meets repulsion weight (zeta - phi + r)/(zeta - delta) = 1, i.e. phi = r + delta
+    # = 0.445 m.  The circulation term turns v around the pipe instead.
+    gov = Governor(bundle, circulation=circulation)
+    v0 = np.array([0.0, 0.0, -0.9])
+    gov.reset(v0)
+    x = equilibrium(bundle, v0)
+    _, min_dist, x = fly_linear(bundle, gov, x, [np.array([-1.2, 1.2, -0.9])], DT, 30.0)
+    assert min_dist.min() > 0
+    phi = math.hypot(gov.v[0] + 0.6, gov.v[1] - 0.6)
+    if circulation == 0.0:
+        assert phi == pytest.approx(0.045 + 0.4, abs=2e-3)
+        assert abs(gov.v[0] + gov.v[1]) < 1e-6  # still on the segment
+    else:
+        np.testing.assert_allclose(gov.v, [-1.2, 1.2, -0.9], atol=1e-3)
