@@ -299,6 +299,7 @@ class ValidationResult:
             "fit_percent": per(self.fit_percent),
             "fit_percent_mean": _num(np.nanmean(self.fit_percent)),
             "rmse_m": per(self.rmse),
+            "rmse_m_overall": _num(np.sqrt(np.mean(self.rmse**2))),
             "prediction_fit_percent": {
                 f"k={k}": {"horizon_s": _num(k * dt), **per(f)} for k, f in self.prediction_fit.items()
             },

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import signal
 
 from sysid import metrics as M
@@ -148,3 +150,21 @@ def test_step_characteristics_undefined_cases():
     assert np.isnan(flat.rise_time) and np.isnan(flat.overshoot_percent)
     slow = M.step_characteristics(np.linspace(0, 0.5, 100), dt, initial=0.0, final=1.0)
     assert np.isnan(slow.rise_time) and np.isnan(slow.settling_time)
+
+
+# -- invariances (property-based) -------------------------------------------------------
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    scale=st.floats(1e-3, 1e3),
+    offset=st.floats(-100, 100),
+    noise=st.floats(1e-3, 2.0),
+)
+def test_fit_is_invariant_to_units_and_origin(seed, scale, offset, noise):
+    g = np.random.default_rng(seed)
+    y = g.standard_normal((64, 2)).cumsum(axis=0) + g.standard_normal(2)
+    y_hat = y + noise * g.standard_normal(y.shape)
+    fit = M.fit_percent(y, y_hat)
+    assert np.allclose(M.fit_percent(scale * y + offset, scale * y_hat + offset), fit, atol=1e-6)
+    assert np.all(fit <= 100.0)
+    assert np.allclose(M.rmse(scale * y + offset, scale * y_hat + offset), scale * M.rmse(y, y_hat), rtol=1e-9)
