@@ -340,7 +340,7 @@ def validation_figures(result) -> dict[str, Figure]:
     )
     if result.on_training:
         for fig in figs.values():
-            old = fig._suptitle.get_text() if fig._suptitle is not None else ""
+            old = fig.get_suptitle()
             if "TRAINING" not in old:
                 with matplotlib.rc_context(STYLE):
                     fig.suptitle((old + " " if old else "") + "(TRAINING data, not held out)", color=COLORS["band"])

@@ -42,7 +42,7 @@ def test_tracking_plot_has_reference_measured_model_per_axis(rng):
         # both segments laid end to end with one NaN separator
         assert labelled(ax)[1].get_xdata().size == 102
     assert has_unit(axes[-1].get_xlabel())
-    assert fig._suptitle.get_text() == "Held-out segments"
+    assert fig.get_suptitle() == "Held-out segments"
 
 
 def test_residual_plot_shows_band_at_the_given_level(rng):
@@ -109,7 +109,7 @@ def test_validation_figures_of_a_result(result, tmp_path):
     y_plotted = labelled(figs["tracking"].axes[0])[1].get_ydata()
     held = np.concatenate([np.r_[s.y[:, 0], np.nan] for s in result.segments])
     assert np.allclose(y_plotted, held, equal_nan=True)
-    assert figs["tracking"]._suptitle.get_text().startswith("Held-out")
+    assert figs["tracking"].get_suptitle().startswith("Held-out")
     path = plots.save_png(figs["tracking"], tmp_path / "t.png")
     h, w = mpimg.imread(path).shape[:2]
     assert w >= 1000 and h >= 700
@@ -127,6 +127,6 @@ def test_every_figure_says_training_when_evaluated_on_training(result):
     figs = plots.validation_figures(r)
     assert len(figs) >= 5
     for name, fig in figs.items():
-        assert "TRAINING" in fig._suptitle.get_text(), name
-    assert all(fig._suptitle is None or "TRAINING" not in fig._suptitle.get_text()
+        assert "TRAINING" in fig.get_suptitle(), name
+    assert all("TRAINING" not in fig.get_suptitle()
                for fig in plots.validation_figures(result).values())
