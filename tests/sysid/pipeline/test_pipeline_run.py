@@ -1,0 +1,172 @@
+"""`sysid run`: stale stages only (content hashes), atomic stage artifacts.
+
+The pipeline here is the paper's chain without the closed-loop scenarios, on
+three short simulated flights written by the project's own log writers.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from sysid.cli import main
+from sysid.logs import registry
+from sysid.pipeline import engine
+from sysid.pipeline.spec import load_pipeline
+from sysid.sim.scenarios import simulate_scenario
+
+GEOFENCE = """
+[[wall]]
+name = "net"
+c = [1.0, 1.0, 0.0]
+d = {d}
+"""
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("logs")
+    out = []
+    for i, (fmt, name) in enumerate((("mcap", "a.mcap"), ("bag1", "b.bag"), ("csv", "c.csv"))):
+        flight = simulate_scenario("random-steps", seed=10 + i, n_steps=8)
+        registry.module(fmt).write(flight, root / name)
+        out.append(root / name)
+    return out
+
+
+@pytest.fixture
+def project(tmp_path, logs):
+    (tmp_path / "fence.toml").write_text(GEOFENCE.format(d=1.0))
+    entries = ",\n".join(f'{{ path = "{p}" }}' for p in logs)
+    (tmp_path / "p.toml").write_text(textwrap.dedent(f"""\
+        name = "t"
+        [inputs]
+        logs = [
+        {entries}
+        ]
+        [identify]
+        order = 2
+        structure = "decoupled"
+        [[geofence]]
+        name = "wall"
+        file = "fence.toml"
+        """))
+    return tmp_path
+
+
+def run(project, *extra) -> int:
+    return main(["run", str(project / "p.toml"), "--build-dir", str(project / "build"), "-q", *extra])
+
+
+def states(project) -> dict[str, str]:
+    spec = load_pipeline(project / "p.toml")
+    return {s.name: s.state for s in engine.status(spec, project / "build")}
+
+
+def manifests(project) -> dict[str, str]:
+    spec = load_pipeline(project / "p.toml")
+    return {k: json.dumps(v, sort_keys=True) for k, v in engine.manifests(spec, project / "build").items()}
+
+
+def test_second_run_does_nothing_and_changes_rerun_only_downstream(project, logs):
+    assert set(states(project).values()) == {"stale"}
+    assert run(project) == 0
+    first = manifests(project)
+    assert set(first) == {"ingest:a", "ingest:b", "ingest:c", "identify", "validate", "synthesize:wall", "bundle:wall"}
+    assert set(states(project).values()) == {"fresh"}
+
+    assert run(project) == 0  # touching nothing re-runs nothing
+    assert manifests(project) == first
+
+    # the geofence: synthesize and bundle only
+    (project / "fence.toml").write_text(GEOFENCE.format(d=1.5))
+    st = states(project)
+    assert st["synthesize:wall"] == "stale" and st["bundle:wall"] in ("stale", "after")
+    assert {k for k, v in st.items() if v != "fresh"} == {"synthesize:wall", "bundle:wall"}
+    assert run(project) == 0
+    second = manifests(project)
+    changed = {k for k in first if first[k] != second[k]}
+    assert changed == {"synthesize:wall", "bundle:wall"}
+
+    # a parameter of identify: identify and everything after it
+    text = (project / "p.toml").read_text().replace("order = 2", "order = 3")
+    (project / "p.toml").write_text(text)
+    st = states(project)
+    assert {k for k, v in st.items() if v != "fresh"} == {"identify", "validate", "synthesize:wall", "bundle:wall"}
+    assert run(project) == 0
+    third = manifests(project)
+    assert {k for k in second if second[k] != third[k]} == {"identify", "validate", "synthesize:wall", "bundle:wall"}
+
+    # one log's content: that log's ingest and everything downstream of ingest
+    flight = simulate_scenario("random-steps", seed=99, n_steps=8)
+    registry.module("csv").write(flight, logs[2])
+    st = states(project)
+    assert st["ingest:c"] == "stale" and st["ingest:a"] == st["ingest:b"] == "fresh"
+    assert run(project) == 0
+    fourth = manifests(project)
+    assert {k for k in third if third[k] != fourth[k]} == {
+        "ingest:c", "identify", "validate", "synthesize:wall", "bundle:wall"}
+
+
+def test_dry_run_lists_reasons_and_runs_nothing(project, capsys):
+    assert main(["run", str(project / "p.toml"), "--build-dir", str(project / "build"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "ingest:a" in out and "never run" in out
+    assert not (project / "build" / "t" / "ingest").exists()
+
+
+KILLER = """
+import os, sys
+import sysid.cli as cli
+from sysid.pipeline import engine
+from sysid.pipeline.spec import load_pipeline
+real = cli.main
+def killed_after_writing(argv):
+    rc = real(argv)
+    if argv[0] == "identify":
+        os._exit(137)   # like SIGKILL: no cleanup, the stage's output is written but not swapped in
+    return rc
+cli.main = killed_after_writing
+sys.exit(engine.run(load_pipeline(sys.argv[1]), build_root=sys.argv[2], verbosity=0))
+"""
+
+
+def test_killed_stage_leaves_no_partial_artifact_and_is_redone(project):
+    build = project / "build"
+    rc = subprocess.run([sys.executable, "-c", KILLER, str(project / "p.toml"), str(build)],
+                        capture_output=True, text=True).returncode
+    assert rc == 137
+    ident = build / "t" / "identify"
+    assert not (ident / "model" / "model.json").exists()  # nothing half-done in the artifact's place
+    st = states(project)
+    assert st["ingest:a"] == "fresh" and st["identify"] == "stale"
+    assert run(project) == 0
+    assert (ident / "model" / "model.json").is_file()
+    leftovers = [p for p in (build / "t").rglob(".*") if p.name.endswith((".tmp", ".old"))]
+    assert leftovers == []
+    assert set(states(project).values()) == {"fresh"}
+
+
+def test_failed_stage_keeps_previous_artifact(project, capsys):
+    assert run(project, "ingest", "identify") == 0
+    model = project / "build" / "t" / "identify" / "model" / "model.json"
+    before = model.read_bytes()
+    text = (project / "p.toml").read_text().replace("order = 2", "order = 0")
+    (project / "p.toml").write_text(text)
+    assert run(project, "identify") == 2
+    err = capsys.readouterr().err
+    assert "identify" in err
+    assert model.read_bytes() == before
+
+
+def test_bad_pipeline_file_is_one_line(tmp_path, capsys):
+    (tmp_path / "p.toml").write_text('name = "x"\n[inputs]\nlogs = [{ path = "nope.mcap" }]\n[identify]\nordr = 3\n')
+    assert main(["run", str(tmp_path / "p.toml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(tmp_path / "p.toml") in err[0]
