@@ -170,16 +170,14 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bo
         if J == 0:
             continue
         J_total += J
-        w = np.hstack([u, y]).astype(float)
-        if constant:
-            cs = np.vstack([np.zeros((1, q)), np.cumsum(w, axis=0)])
-            sums += np.concatenate([cs[a + J] - cs[a] for a in range(s)])
-        # F[d] = sum_{t=0}^{N-1-d} w_t w_{t+d}^T, for lags 0 <= d < s
-        F = np.zeros((s, q, q))
-        for d in range(s):
-            for k0 in range(0, N - d, chunk):
-                k1 = min(N - d, k0 + chunk)
-                F[d] += w[k0:k1].T @ w[k0 + d : k1 + d]
+        F, w = _lagged_products(u, y, s)
+        if constant:  # sum of w_t over a <= t < a + J, for each block row a
+            total = w.sum(axis=0)
+            head = np.vstack([np.zeros((1, q)), np.cumsum(w[:s], axis=0)])  # sum_{t<a}
+            tail = np.vstack([np.cumsum(w[N - s :][::-1], axis=0)[::-1], np.zeros((1, q))])  # sum_{t>=N-s+j}
+            for a in range(s):
+                # t >= a + J = N - s + 1 + a  ->  tail index j = a + 1
+                sums[a * q : (a + 1) * q] += total - head[a] - tail[a + 1]
         for a in range(s):
             for b in range(a, s):
                 d = b - a
@@ -204,6 +202,33 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bo
     out[mu, idx] = out[idx, mu] = sums[perm]
     out[mu, mu] = J_total
     return out, J_total
+
+
+def _lagged_products(u: np.ndarray, y: np.ndarray, s: int):
+    """``F[d] = sum_{t=0}^{N-1-d} w_t w_{t+d}^T`` for ``0 <= d < s`` with ``w_t = [u_t; y_t]``.
+
+    Two matrix products on the samples folded into blocks of ``s`` (zero padded):
+    lag pairs inside a block come from ``Y^T Y``, pairs straddling consecutive
+    blocks from ``Y[:-1]^T Y[1:]``; level-3 BLAS, no copies of the windows.
+
+    Returns
+    -------
+    F : ndarray (s, q, q);  w : ndarray (N, q), a view of the samples
+    """
+    N, m = u.shape
+    q = m + y.shape[1]
+    T = -(-N // s) + 1
+    pad = np.zeros((T * s, q))
+    pad[:N, :m] = u
+    pad[:N, m:] = y
+    Y = pad.reshape(T, s * q)
+    G0 = (Y.T @ Y).reshape(s, q, s, q)
+    G1 = (Y[:-1].T @ Y[1:]).reshape(s, q, s, q)
+    F = np.zeros((s, q, q))
+    for d in range(s):
+        for a in range(s):
+            F[d] += G0[a, :, a + d, :] if a + d < s else G1[a, :, a + d - s, :]
+    return F, pad[:N]
 
 
 def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = DEFAULT_CHUNK,

@@ -229,10 +229,11 @@ class N4SID:
         dt = float(segs[0].dt)
         names = [s.name for s in segs]
         if self.structure == "decoupled":
-            groups = [[(s.u[:, [a]].astype(float), s.y[:, [a]].astype(float)) for s in segs] for a in range(p)]
+            groups = [[(np.asarray(s.u, float)[:, [a]], np.asarray(s.y, float)[:, [a]]) for s in segs]
+                      for a in range(p)]
             labels = [_axis(a) for a in range(p)]
         else:
-            groups = [[(s.u.astype(float), s.y.astype(float)) for s in segs]]
+            groups = [[(np.asarray(s.u, float), np.asarray(s.y, float)) for s in segs]]
             labels = ["all"]
         blocks = [self._fit_block(g, names, lab, dt) for g, lab in zip(groups, labels)]
         self._assemble(blocks, segs, dt, m, p)
