@@ -1,0 +1,31 @@
+"""Smoke test of benchmarks/bench_n4sid.py at a tiny N (the real run is `python -m benchmarks.bench_n4sid`)."""
+
+from __future__ import annotations
+
+import json
+
+from benchmarks.bench_n4sid import benchmark, table
+
+
+def test_benchmark_runs_tools_in_capped_subprocesses(tmp_path):
+    out = tmp_path / "n4sid.json"
+    doc = benchmark(sizes=[1500], tools=["ours", "slicot"], horizon=8, mem_gb=2.0, timeout=120, out=out,
+                    verbose=False)
+    saved = json.loads(out.read_text())
+    assert saved["results"] == doc["results"]
+    rows = {r["tool"]: r for r in doc["results"]}
+    ours = rows["ours"]
+    assert ours["status"] == "ok", ours
+    assert ours["wall_s"] > 0 and ours["peak_rss_mb"] > 0
+    assert 0 <= ours["eig_error"] < 0.5 and 50 < ours["fit"] <= 100
+    # a peer either ran or is reported as a failure with its reason, never silently dropped
+    assert rows["slicot"]["status"] == "ok" or rows["slicot"]["reason"]
+    text = table(doc)
+    assert "ours" in text and "slicot" in text
+
+
+def test_failed_tool_is_reported_not_raised(tmp_path):
+    doc = benchmark(sizes=[300, 600], tools=["ours"], horizon=8, mem_gb=0.05, timeout=60, out=None, verbose=False)
+    first, second = doc["results"]
+    assert first["status"] == "failed" and first["reason"]
+    assert second["status"] == "failed" and "not run" in second["reason"]
