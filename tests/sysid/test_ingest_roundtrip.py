@@ -112,3 +112,21 @@ def test_segments_trim_take_off_and_landing_and_never_cross_a_long_gap(datasets,
         assert len(s) * ds.dt >= 3.0
     long_gaps = [g for g in ds.metadata["gaps"] if not g["interpolated"]]
     assert long_gaps, "the flight should have at least one long occlusion"
+
+
+def test_velocity_against_simulator_truth_smoother_beats_filter(datasets, flight, tmp_path):
+    smooth = datasets["mcap"]
+    registry.module("mcap").write(flight, tmp_path / "f.mcap")
+    filt = ingest([tmp_path / "f.mcap"], velocity="filter")[0]
+    n = smooth.t.size
+    truth = flight.truth_velocity[:n]  # grid sample k ~ frame k (jitter 0.2 ms: ~0.2 mm/s at 1 m/s^2)
+    sel = np.zeros(n, bool)
+    for s in smooth.segments:
+        sel[s.start : s.stop] = True
+    rs = float(np.sqrt(np.mean((smooth.velocity[sel] - truth[sel]) ** 2)))
+    rf = float(np.sqrt(np.mean((filt.velocity[sel] - truth[sel]) ** 2)))
+    peak = float(np.abs(truth[sel]).max())
+    print(f"simulator truth: velocity RMSE smoother {rs * 1000:.1f} mm/s, filter {rf * 1000:.1f} mm/s "
+          f"(peak speed {peak:.2f} m/s, R = 1e-6, Q = 0.01)")
+    assert rs < rf
+    assert rs < 0.01 and rf < 0.03
