@@ -63,6 +63,35 @@ class _Model:
         H = np.array([[1.0, 0.0]])
         self.A = (np.eye(2) - self.K[:, :, None] * H) @ self.F  # x_k = A x_{k-1} + K y_k
         self.D = np.eye(2) - self.C @ self.F  # xs_k = C xs_{k+1} + D xf_k
+        self._recovery: dict[int, tuple | None] = {}
+
+    def smoother_gain(self, Pf) -> np.ndarray:
+        """RTS gain (3, 2, 2) after a filtered covariance ``Pf`` (3, 2, 2)."""
+        return Pf @ self.F.T @ np.linalg.inv(self.F @ Pf @ self.F.T + self.Qd)
+
+    def recovery(self, m: int):
+        """Gains after ``m`` wholly missing frames entered from the steady state.
+
+        Returns ``(K_seq, C_seq)``: filter gains (T, 3, 2) (zero while missing) and
+        smoother gains (T, 3, 2, 2) of the T steps until the covariance is steady
+        again (the last step is steady), or None if it does not settle.
+        """
+        if m not in self._recovery:
+            P, K_seq, C_seq = self.Pf, [], []
+            for j in range(m + 10_000):
+                P = self.F @ P @ self.F.T + self.Qd
+                K = np.zeros((3, 2))
+                if j >= m:
+                    K = P[:, :, 0] / (P[:, 0, 0] + self.R)[:, None]
+                    _, P = update(np.zeros((3, 2)), P, np.zeros(3), self.R)
+                K_seq.append(K)
+                C_seq.append(self.smoother_gain(P))
+                if j >= m and self.steady(P):
+                    break
+            else:
+                K_seq = None
+            self._recovery[m] = None if K_seq is None else (np.array(K_seq), np.array(C_seq))
+        return self._recovery[m]
 
     def steady(self, P) -> bool:
         return bool((np.abs(P - self.Pf) <= _RTOL * np.abs(self.Pf)).all())
@@ -104,35 +133,63 @@ def _initial_state(y: np.ndarray, R: np.ndarray, v0_std: float) -> tuple[np.ndar
 
 
 def _forward(y, model: _Model, v0_std):
-    """Filtered states (n, 3, 2), steady flags (n,), and the exact covariances off the steady state."""
+    """Filtered states (n, 3, 2), steady flags (n,), and the smoother gains off the steady state.
+
+    Off the steady state the exact recursion runs; after a gap of whole missing
+    frames entered from the steady state, the gains of the recovery (the same
+    for every gap of that length) come from :meth:`_Model.recovery`.
+    """
     n = y.shape[0]
-    measured = np.all(np.isfinite(y), axis=1)
-    # index of the next sample that is not fully measured, for each k
-    nxt = np.where(~measured, np.arange(n), n)
-    nxt = np.minimum.accumulate(nxt[::-1])[::-1]
+    finite = np.isfinite(y)
+    measured = finite.all(axis=1)
+    blank = ~finite.any(axis=1)
+    # for each k: index of the next sample not fully measured / next sample not blank
+    nxt = np.minimum.accumulate(np.where(~measured, np.arange(n), n)[::-1])[::-1]
+    nxt_seen = np.minimum.accumulate(np.where(~blank, np.arange(n), n)[::-1])[::-1]
+    n_unmeasured = np.concatenate([[0], np.cumsum(~measured)])
     xf = np.empty((n, 3, 2))
     steady = np.zeros(n, dtype=bool)
-    Pf: dict[int, np.ndarray] = {}
+    gains: dict[int, np.ndarray] = {}
     x, P = _initial_state(y, model.R, v0_std)
-    xf[0], Pf[0] = x, P
+    xf[0] = x
+    gains[0] = model.smoother_gain(P)
     is_steady = model.steady(P)
     steady[0] = is_steady
     k = 1
     while k < n:
         if is_steady and measured[k]:
             j = int(nxt[k])
-            u = y[k:j][:, :, None]
-            xf[k:j] = _modal_run(model.A, model.K[:, :, None], xf[k - 1], u)
+            xf[k:j] = _modal_run(model.A, model.K[:, :, None], xf[k - 1], y[k:j][:, :, None])
             steady[k:j] = True
             k = j
             continue
+        if is_steady and blank[k]:
+            m = int(nxt_seen[k]) - k
+            rec = model.recovery(m)
+            if rec is not None and k + len(rec[0]) <= n:
+                K_seq, C_seq = rec
+                T = len(K_seq)
+                if n_unmeasured[k + T] - n_unmeasured[k + m] == 0:
+                    x = xf[k - 1]
+                    for j in range(T):
+                        x = x @ model.F.T
+                        if j >= m:
+                            x = x + K_seq[j] * (y[k + j] - x[:, 0])[:, None]
+                        xf[k + j] = x
+                        gains[k + j] = C_seq[j]
+                    steady[k + T - 1] = True
+                    del gains[k + T - 1]
+                    k += T
+                    continue
         x, P = predict(xf[k - 1], P if not is_steady else model.Pf, model.F, model.Qd)
         x, P = update(x, P, y[k], model.R)
-        xf[k], Pf[k] = x, P
+        xf[k] = x
         is_steady = model.steady(P)
         steady[k] = is_steady
+        if not is_steady:
+            gains[k] = model.smoother_gain(P)
         k += 1
-    return xf, steady, Pf
+    return xf, steady, gains
 
 
 def kalman_filter(y: np.ndarray, dt: float, *, R=1e-6, Q=0.01, v0_std: float = 1.0) -> StateEstimate:
@@ -160,7 +217,7 @@ def rts_smoother(y: np.ndarray, dt: float, *, R=1e-6, Q=0.01, v0_std: float = 1.
     """Rauch-Tung-Striebel smoother over a position record (same arguments as :func:`kalman_filter`)."""
     y = _check(y)
     model = _Model(dt, R, Q)
-    xf, steady, Pf = _forward(y, model, v0_std)
+    xf, steady, gains = _forward(y, model, v0_std)
     n = y.shape[0]
     xs = np.empty_like(xf)
     xs[n - 1] = xf[n - 1]
@@ -175,9 +232,7 @@ def rts_smoother(y: np.ndarray, dt: float, *, R=1e-6, Q=0.01, v0_std: float = 1.
             xs[i : k + 1] = _modal_run(model.C, model.D, xs[k + 1], u)[::-1]
             k = i - 1
             continue
-        Pp = model.F @ Pf[k] @ model.F.T + model.Qd
-        C = Pf[k] @ model.F.T @ np.linalg.inv(Pp)
-        xs[k] = xf[k] + np.einsum("aij,aj->ai", C, xs[k + 1] - xf[k] @ model.F.T)
+        xs[k] = xf[k] + np.einsum("aij,aj->ai", gains[k], xs[k + 1] - xf[k] @ model.F.T)
         k -= 1
     return StateEstimate(xs[:, :, 0].copy(), xs[:, :, 1].copy(), "smoother")
 

@@ -106,3 +106,20 @@ def test_bulk_smoother_equals_the_textbook_recursion_across_gaps(truth, rng):
     fast = rts_smoother(y, DT, R=1e-6, Q=0.01).velocity
     ref = _textbook_rts(y, DT, 1e-6, 0.01)
     np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-9)
+
+
+def test_bulk_smoother_equals_the_textbook_recursion_with_random_dropouts(truth, rng):
+    n = 3000
+    y = truth["position"][:n] + 1e-3 * rng.standard_normal((n, 3))
+    y[rng.random(n) < 0.01] = np.nan  # isolated and clustered dropouts, some inside transients
+    y[2000:2003] = np.nan
+    y[2500:2503] = np.nan  # the same gap length again: the recovery gains are reused
+    y[1200, 1] = np.nan  # one axis only
+    fast = rts_smoother(y, DT).velocity
+    ref = _textbook_rts(y, DT, 1e-6, 0.01)
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-9)
+    filt = kalman_filter(y, DT)
+    kf = VelocityKF(DT)
+    kf.reset(y[0])
+    online = np.array([np.zeros(3)] + [kf.step(y[k])[1] for k in range(1, n)])
+    np.testing.assert_allclose(filt.velocity, online, rtol=0, atol=1e-9)
