@@ -7,7 +7,8 @@ Steps, in order: read the log with the reader of its format
 rate (linear interpolation between neighbouring frames and across short gaps
 only; long gaps stay NaN and invalid); hold the reference by zero-order hold
 (references are piecewise constant, never interpolated), taking for each grid
-sample the reference in force at the time of its mocap frame; segment
+sample the reference in force at the time of its mocap frame (at a ``--rate``
+other than the mocap rate: at the grid time); segment
 (:mod:`sysid.segmentation`); estimate the velocity (:mod:`sysid.velocity`)
 separately on each valid stretch, using measured samples only.
 
@@ -166,7 +167,7 @@ def ingest_raw(
     ----------
     raw : RawLog, what a reader returned (source frame, int64 ns timestamps)
     frame : str, source frame (``enu``, ``nwu``, ``motive-yup``, ``ned``); default the log's own
-    rate : float, grid rate [Hz]; default the estimated mocap rate (median frame spacing)
+    rate : float, grid rate [Hz]; default the mocap rate, estimated from the frame times
     velocity : ``smoother`` (RTS, default) or ``filter`` (causal Kalman filter)
     kf_R : float or (3,), position measurement variance [m^2]
     kf_Q : float or (3,), white-acceleration intensity [m^2/s^3]
@@ -241,7 +242,8 @@ def ingest_raw(
     if outlier_raw.any():
         k = np.rint((pose_t[outlier_raw] - t0) * grid_rate / 1e9).astype(np.int64)
         outlier[k[(k >= 0) & (k < tg.size)]] = True
-    gref, n_before = _zero_order_hold(ref_t, ref, _frame_times(pose_t, tg, period_ns))
+    at_frame_rate = abs(grid_rate * period_ns / 1e9 - 1.0) < 1e-3
+    gref, n_before = _zero_order_hold(ref_t, ref, _frame_times(pose_t, tg, period_ns) if at_frame_rate else tg)
     if n_before:
         warnings.append(
             f"the first reference message comes {(ref_t[0] - t0) / 1e9:.3f} s after the first pose frame; "
@@ -288,7 +290,7 @@ def ingest_raw(
         "t0_ns": t0,
         "rate_hz": grid_rate,
         "mocap_rate_hz": mocap_rate,
-        "rate_source": "--rate" if rate is not None else "median frame spacing",
+        "rate_source": "--rate" if rate is not None else "estimated from the frame times",
         "n_frames": int(pose_t.size),
         "n_missing_frames": int(missing.sum()),
         "n_reference_messages": int(ref_t.size),

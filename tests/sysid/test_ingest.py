@@ -218,6 +218,8 @@ def test_rate_option_and_too_short_flight(truth):
     ds = ingest_raw(raw, rate=60.0)
     assert ds.dt == pytest.approx(1 / 60) and ds.metadata["rate_source"] == "--rate"
     assert abs(ds.t.size - truth["t_ns"].size / 2) <= 1
+    # off the mocap rate, the reference is held at the grid times themselves
+    assert np.array_equal(ds.reference, _zoh(truth["ref_t_ns"], truth["ref_position"], _grid_ns(ds)))
     with pytest.raises(LogFormatError, match="no airborne stretch without a long gap lasts min_segment = 60 s"):
         ingest_raw(raw, min_segment_s=60.0)
     with pytest.raises(InputError, match="--rate: must be a positive rate"):
