@@ -332,6 +332,7 @@ def ingest_raw(
             "measurements": "valid samples not interpolated; estimated separately on each valid stretch",
         },
         "gap_interpolate_max_s": gap_interpolate_max,
+        "reader_warnings": list(raw.warnings),
         "warnings": warnings,
     }
     return Dataset(

@@ -114,6 +114,9 @@ def test_truncated_mcap_is_read_up_to_the_cut_with_a_warning(logs, tmp_path, cap
     assert code == 0
     assert err.startswith(f"sysid ingest: warning: {cut}: ")
     assert "truncated" in err
+    meta = json.loads((out / "dataset.json").read_text())["metadata"]
+    assert len(meta["reader_warnings"]) == 1 and "truncated" in meta["reader_warnings"][0]
+    assert meta["reader_warnings"][0] in meta["warnings"]
     full = Dataset.load(_ok(logs / "flight.mcap", tmp_path / "full", capsys))
     part = Dataset.load(out)
     assert 0 < part.t.size < full.t.size
