@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from sysid.ingest import ingest
-from sysid.logs import registry
+from sysid.logs import registry, rosmsg
 from sysid.sim.scenarios import simulate_scenario
 
 NAMES = {
@@ -23,6 +23,13 @@ NAMES = {
 }
 NOISE = 1e-3  # simulator default position noise [m]
 MOTIVE_PRECISION = 0.5e-6  # Motive export: 6 decimals in metres
+VARIANTS = (  # (name, format, file, writer options, ingest options): other message types and storages
+    ("mcap-rigidbodies", "mcap", "rb.mcap", {"pose_type": rosmsg.RIGID_BODIES}, {"rigid_body": "drone"}),
+    ("mcap-odometry", "mcap", "odom.mcap", {"pose_type": rosmsg.ODOMETRY, "ref_type": rosmsg.POSE_STAMPED}, {}),
+    ("bag1-transform", "bag1", "tf.bag", {"pose_type": "TransformStamped"}, {}),
+    ("bag2-mcap", "bag2", "bag2_mcap", {"storage": "mcap"}, {}),
+    ("bag2-no-typedefs", "bag2", "bag2_humble", {"type_definitions": False}, {}),
+)
 
 
 @pytest.fixture(scope="module")
@@ -42,6 +49,9 @@ def datasets(flight, tmp_path_factory):
         out[fmt] = ingest([d / name])[0]
     registry.module("motive-csv").write(flight, d / "flight_mm.csv", units="Millimeters")
     out["motive-mm"] = ingest([d / "flight_mm.csv"])[0]
+    for name, fmt, path, write_options, read_options in VARIANTS:
+        registry.module(fmt).write(flight, d / path, **write_options)
+        out[name] = ingest([d / path], **read_options)[0]
     return out
 
 
@@ -79,7 +89,7 @@ def test_positions_recovered_to_noise_level_and_reference_exactly(datasets, flig
     assert np.all(ds.interpolated[occluded] | ~ds.valid[occluded])
 
 
-@pytest.mark.parametrize("fmt", [f for f in NAMES if f != "mcap"] + ["motive-mm"])
+@pytest.mark.parametrize("fmt", [f for f in NAMES if f != "mcap"] + ["motive-mm"] + [v[0] for v in VARIANTS])
 def test_same_flight_through_every_format_gives_the_same_dataset(datasets, fmt):
     a, b = datasets["mcap"], datasets[fmt]
     motive = fmt.startswith("motive")
@@ -130,3 +140,12 @@ def test_velocity_against_simulator_truth_smoother_beats_filter(datasets, flight
           f"(peak speed {peak:.2f} m/s, R = 1e-6, Q = 0.01)")
     assert rs < rf
     assert rs < 0.01 and rf < 0.03
+
+
+def test_variants_really_use_other_message_types_and_storages(datasets):
+    assert datasets["mcap-rigidbodies"].metadata["types"]["pose"] == rosmsg.RIGID_BODIES
+    assert datasets["mcap-rigidbodies"].metadata["reader_options"] == {"rigid_body": "drone"}
+    assert datasets["mcap-odometry"].metadata["types"] == {"pose": rosmsg.ODOMETRY, "reference": rosmsg.POSE_STAMPED}
+    assert datasets["bag1-transform"].metadata["types"]["pose"].endswith("TransformStamped")
+    assert datasets["bag2-mcap"].metadata["format"] == datasets["bag2-no-typedefs"].metadata["format"] == "bag2"
+    assert datasets["bag2-mcap"].metadata["sha256"] != datasets["bag2"].metadata["sha256"]
