@@ -256,7 +256,8 @@ def find_outliers(
     larger than ``v_max * dt + tolerance`` flags it (and it is not accepted).  If
     the flagged frames agree with the next accepted one, or the displacement
     persists for more than ``max_run`` frames, it is a level shift, not an
-    outlier: those frames are unflagged and the shift is reported.
+    outlier: those frames are unflagged and the shift is reported (unless it
+    comes right after the first frame: then the first frame is the outlier).
 
     Parameters
     ----------
@@ -286,8 +287,11 @@ def find_outliers(
         return float(np.linalg.norm(pp[j] - pp[i])) <= v_max * (tp[j] - tp[i]) / 1e9 + tolerance
 
     def shift(run):
-        shifts.append({"t_ns": int(tp[run[0]]), "jump_m": float(np.linalg.norm(pp[run[0]] - pp[run[0] - 1]))})
         outlier[idx[run]] = False
+        if run[0] == 1:  # everything after the first frame agrees: the first frame is the outlier
+            outlier[idx[0]] = True
+            return
+        shifts.append({"t_ns": int(tp[run[0]]), "jump_m": float(np.linalg.norm(pp[run[0]] - pp[run[0] - 1]))})
 
     done = 0  # frames before `done` are decided; between violations every frame is accepted
     for v in violations:

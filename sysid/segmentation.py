@@ -161,4 +161,6 @@ def segment(
     for i, (s, e) in enumerate(keep):
         axes = {ev.axis for ev in steps if s < ev.index < e}
         segments.append(Segment(f"seg{i}", s, e, tuple(a for a in AXES if a in axes)))
+        if not axes:
+            warnings.append(f"segment seg{i} ({(e - s) * dt:.2f} s at t = {s * dt:.2f} s) has no reference step")
     return Segmentation(tuple(segments), tuple(steps), tuple(phases), tuple(dropped), tuple(warnings))

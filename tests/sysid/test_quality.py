@@ -154,3 +154,12 @@ def test_positions_beyond_an_arena_are_not_metres():
         quality.check_units("f.csv", "pose position", p)
     p[4, 2] = -12.0
     quality.check_units("f.csv", "pose position", p)  # a large hall, still metres
+
+
+def test_a_bad_first_frame_is_the_outlier_not_a_shift():
+    n = 100
+    t = _times(n)
+    p = np.zeros((n, 3))
+    p[0] = [3.0, 0.0, 0.0]
+    out, shifts = quality.find_outliers(t, p, np.ones(n, bool))
+    assert np.flatnonzero(out).tolist() == [0] and shifts == []

@@ -88,3 +88,12 @@ def test_two_flights_in_one_log_give_two_phases(bounce_at):
     p[bounce_at : bounce_at + 300, 2] = 0.0  # landed for 3 s, then took off again
     phases = flight_phases(p, valid, DT, settle_s=1.0, landing_margin_s=0.5)
     assert phases == [(600, bounce_at - 50), (bounce_at + 300 + 100, 3450)]
+
+
+def test_segment_without_a_step_is_kept_with_a_warning():
+    p, ref, valid = _flight()
+    ref[:, :2] = 0.0  # no x, y steps: only take-off and landing on z, both trimmed away
+    ref[(np.arange(len(ref)) >= 3400), 2] = -1.0
+    s = segment(p, ref, valid, DT, settle_s=1.0, landing_margin_s=0.5)
+    assert [(g.name, g.axes) for g in s.segments] == [("seg0", ())]
+    assert s.warnings == ("segment seg0 (28.50 s at t = 6.00 s) has no reference step",)
