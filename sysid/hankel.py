@@ -178,18 +178,7 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bo
             for a in range(s):
                 # t >= a + J = N - s + 1 + a  ->  tail index j = a + 1
                 sums[a * q : (a + 1) * q] += total - head[a] - tail[a + 1]
-        for a in range(s):
-            for b in range(a, s):
-                d = b - a
-                blk = F[d].copy()
-                if a > 0:  # head: t < a
-                    blk -= w[:a].T @ w[d : a + d]
-                t0 = a + J  # tail: t >= a + J
-                if t0 <= N - 1 - d:
-                    blk -= w[t0 : N - d].T @ w[t0 + d : N]
-                G[a * q : (a + 1) * q, b * q : (b + 1) * q] += blk
-                if b != a:
-                    G[b * q : (b + 1) * q, a * q : (a + 1) * q] += blk.T
+        G += _window_blocks(F, w, J, s)
     # reorder from time-major [w_0, w_1, ...] to [u_0..u_{s-1}, y_0..y_{s-1}]
     perm = [t * q + c for t in range(s) for c in range(m)] + [t * q + m + c for t in range(s) for c in range(p)]
     G = G[np.ix_(perm, perm)]
@@ -202,6 +191,33 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bo
     out[mu, idx] = out[idx, mu] = sums[perm]
     out[mu, mu] = J_total
     return out, J_total
+
+
+def _window_blocks(F: np.ndarray, w: np.ndarray, J: int, s: int) -> np.ndarray:
+    """Time-major ``H H^T`` of one segment: block ``(a, b)`` is ``sum_{a<=t<a+J} w_t w_{t+b-a}^T``.
+
+    ``F[d]`` minus the pairs before ``a`` (head) and from ``a + J`` on (tail),
+    both from the first / last ``2s`` samples only."""
+    N, q = w.shape
+    P = np.zeros((N + 2 * s, q))
+    P[:N] = w
+    t = np.arange(s)[:, None] + np.arange(s)[None, :]  # t + d
+    # head[a, d] = sum_{t<a} w_t w_{t+d}^T
+    O = np.einsum("tq,tdr->tdqr", P[:s], P[t])
+    head = np.concatenate([np.zeros((1, s, q, q)), np.cumsum(O, axis=0)[:-1]])
+    # tail[a, d] = sum_{t>=a+J} w_t w_{t+d}^T, over the last 2s samples
+    t0 = max(0, N - 2 * s)
+    loc = np.arange(t0, N)
+    E = np.einsum("tq,tdr->tdqr", P[loc], P[loc[:, None] + np.arange(s)[None, :]])
+    R = np.concatenate([np.cumsum(E[::-1], axis=0)[::-1], np.zeros((1, s, q, q))])
+    a_idx, b_idx = np.triu_indices(s)
+    d_idx = b_idx - a_idx
+    j = np.minimum(a_idx + J - t0, R.shape[0] - 1)
+    blocks = F[d_idx] - head[a_idx, d_idx] - R[j, d_idx]
+    G4 = np.zeros((s, q, s, q))
+    G4[a_idx, :, b_idx, :] = blocks
+    G4[b_idx, :, a_idx, :] = blocks.transpose(0, 2, 1)
+    return G4.reshape(s * q, s * q)
 
 
 def _lagged_products(u: np.ndarray, y: np.ndarray, s: int):
@@ -224,10 +240,11 @@ def _lagged_products(u: np.ndarray, y: np.ndarray, s: int):
     Y = pad.reshape(T, s * q)
     G0 = (Y.T @ Y).reshape(s, q, s, q)
     G1 = (Y[:-1].T @ Y[1:]).reshape(s, q, s, q)
-    F = np.zeros((s, q, q))
-    for d in range(s):
-        for a in range(s):
-            F[d] += G0[a, :, a + d, :] if a + d < s else G1[a, :, a + d - s, :]
+    a = np.arange(s)[None, :]
+    d = np.arange(s)[:, None]
+    inside = a + d < s
+    b = np.where(inside, a + d, a + d - s)
+    F = np.where(inside[:, :, None, None], G0[a, :, b, :], G1[a, :, b, :]).sum(axis=1)
     return F, pad[:N]
 
 

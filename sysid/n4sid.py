@@ -47,7 +47,7 @@ from .subspace import WEIGHTS, Subspace
 STRUCTURES = ("decoupled", "full")
 OFFSETS = ("estimate", "none")
 BASES = ("position-velocity", "none")
-HORIZON_SECONDS = 0.25
+HORIZON_SECONDS = 0.5
 
 
 def as_segments(data) -> list[IOData]:
@@ -240,12 +240,12 @@ class N4SID:
         return self
 
     def _horizon(self, n_max: int, p: int, segs, dt: float) -> int:
-        """Block rows: about 0.25 s of data (slow modes need a window that sees curvature),
+        """Block rows: about 0.5 s of data (slow modes need a window that sees curvature),
         at least ``n_max / p + 2``, shrunk for short segments."""
         if self.horizon is not None:
             return int(self.horizon)
         low = n_max // p + 2
-        i = max(low, min(int(round(HORIZON_SECONDS / dt)), 40))
+        i = max(low, min(int(round(HORIZON_SECONDS / dt)), 60))
         shortest = min(u.shape[0] for u, _ in segs)
         while i > low and n_windows(shortest, i) < 4 * i:
             i -= 1
