@@ -15,6 +15,31 @@ separately on each valid stretch, using measured samples only.
 Timestamps stay int64 nanoseconds until the grid is made; the grid starts at
 the first good pose frame (``metadata['t0_ns']``) and ``Dataset.t`` is seconds
 since then.
+
+Dataset metadata written here (JSON values):
+
+``source``, ``sha256``, ``format``, ``sysid_version``
+    the log, its digest (the dataset id), its format, the producing version
+``topics``, ``types``, ``reader_options``
+    pose and reference topic (or column group) and message type; rigid body,
+    column mapping, ... as passed to the reader
+``frame``
+    ``source`` frame used, ``declared`` by the log, ``target`` (``ned``), the
+    rotation ``matrix`` M and its ``rule``
+``time_source``, ``t0_ns``, ``rate_hz``, ``mocap_rate_hz``, ``rate_source``
+``n_frames``, ``n_missing_frames``, ``n_reference_messages``
+``gaps``
+    one entry per gap: ``start_s``, ``end_s`` (good frames around it, grid
+    time), ``length_s``, ``n_missing``, ``interpolated``
+``quality``
+    duplicate timestamps and the policy, reference duplicates, rate changes,
+    outliers (count, grid indices, thresholds), level shifts, counts of
+    interpolated and invalid samples
+``segmentation``
+    reference ``steps`` (index, axis, before, after, t_s), airborne ``phases``,
+    ``dropped`` short segments, and the thresholds used
+``segments``, ``velocity`` (method, model, R, Q and their units),
+``gap_interpolate_max_s``, ``reader_warnings``, ``warnings`` (every tolerated finding)
 """
 
 from __future__ import annotations

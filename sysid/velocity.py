@@ -10,7 +10,10 @@ Long records are fast: the covariance recursion does not depend on the data,
 so once it has converged (a few dozen samples after the start or a missing
 measurement) the filter and the smoother are linear time-invariant
 recursions, run in bulk by :func:`scipy.signal.lfilter` on their modes.  Near
-the start and around missing samples the exact time-varying recursion runs.
+the start and around missing samples the exact time-varying recursion runs;
+after a gap of whole missing frames entered from the steady state, the gains of
+the recovery are computed once per gap length and reused.  Both paths agree
+with the textbook recursion to rounding (see ``tests/sysid/test_velocity.py``).
 """
 
 from __future__ import annotations
