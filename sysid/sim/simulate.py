@@ -55,8 +55,11 @@ def _published_reference(program: ReferenceProgram, duration: float, ref_rate_hz
             raise ValueError(f"ref_rate_hz must be positive or None, got {ref_rate_hz!r}")
         periodic = np.arange(int(math.floor(duration * ref_rate_hz + 1e-9)) + 1) / float(ref_rate_hz)
         times = np.concatenate([times, periodic])
-    t_ns = np.unique(np.rint(times * 1e9).astype(np.int64))
-    return EPOCH_NS + t_ns, program.at(t_ns / 1e9)
+    times = np.sort(times)
+    values = program.at(times)  # on the exact times: a message at a switch carries the new setpoint
+    t_ns = np.rint(times * 1e9).astype(np.int64)
+    last = np.r_[t_ns[1:] != t_ns[:-1], True]  # of messages stamped alike, the latest value stands
+    return EPOCH_NS + t_ns[last], values[last]
 
 
 def simulate(

@@ -188,3 +188,20 @@ def test_returns_a_frozen_flight():
 def test_wrong_argument_types_are_refused(kwargs):
     with pytest.raises(TypeError, match=next(iter(kwargs))):
         simulate(SHORT, **kwargs)
+
+
+def test_published_reference_carries_the_new_setpoint_at_every_switch():
+    # switch times that are not whole nanoseconds used to be rounded down and read the old setpoint
+    from sysid.sim import programs
+    from sysid.sim.flight import EPOCH_NS
+    from sysid.sim.simulate import simulate as _simulate
+
+    program = programs.random_steps(np.random.default_rng(3), n_steps=11)
+    flight = _simulate(program, seed=3)
+    published_s = (flight.ref_t_ns - EPOCH_NS) / 1e9
+    for t_switch, value in zip(program.times, program.positions):
+        if t_switch > published_s[-1]:
+            break
+        k = np.searchsorted(published_s, t_switch - 1e-9)  # the message stamped at the switch
+        assert abs(published_s[k] - t_switch) < 1e-9
+        np.testing.assert_array_equal(flight.ref_position[k], value)
