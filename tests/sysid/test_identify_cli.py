@@ -106,3 +106,24 @@ def test_cli_bad_input_exit_2_one_line_no_partial_output(flights, tmp_path, caps
     assert not out.exists() or not any(out.iterdir())
     with pytest.raises(SystemExit):
         main(["identify", paths[0], "--out", str(out), "--order", "zero"])
+
+
+def test_nonlinear_simulator_flights_end_to_end(tmp_path, capsys):
+    """simulate -> ingest -> identify on the nonlinear quadrotor: no truth, so held-out fit and stable poles."""
+    paths = []
+    for seed in (1, 2, 3):
+        log = tmp_path / f"f{seed}.mcap"
+        assert main(["simulate", "--out", str(log), "--scenario", "random-steps", "--seed", str(seed)]) == 0
+        assert main(["ingest", str(log), "--out", str(tmp_path / f"ds{seed}")]) == 0
+        paths.append(str(tmp_path / f"ds{seed}"))
+    out = tmp_path / "model"
+    assert main(["identify", *paths, "--out", str(out)]) == 0
+    m = load_model(out / "model.json")
+    fit = m.decisions["holdout_fit"]
+    assert min(fit.values()) >= 98.0, fit
+    eig = np.linalg.eigvals(m.continuous.A)
+    assert np.all(eig.real < 0)
+    # the dominant (slowest) pair of every axis is a damped oscillation near 1 rad/s
+    slow = eig[np.abs(eig) < 3]
+    assert slow.size == 6 and np.all(np.abs(slow.imag) > 0.5)
+    capsys.readouterr()
