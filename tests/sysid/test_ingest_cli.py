@@ -179,9 +179,12 @@ def test_no_reference_topic(flight, tmp_path, capsys):
     log = tmp_path / "noref.mcap"
     empty = dataclasses.replace(flight, ref_t_ns=flight.ref_t_ns[:0], ref_position=flight.ref_position[:0])
     registry.module("mcap").write(empty, log)
-    line = _bad([log], tmp_path / "out", capsys)
-    assert line.startswith(f"sysid ingest: error: {log}: no reference topic ")
-    assert line.endswith("; pass --ref-topic")
+    assert _bad([log], tmp_path / "out", capsys) == (
+        f"sysid ingest: error: {log}: no reference topic (expected a message of type geometry_msgs/msg/PointStamped, "
+        "geometry_msgs/msg/PoseStamped besides the pose topic '/mocap/drone/pose'); topics: "
+        "/mocap/drone/pose (geometry_msgs/msg/PoseStamped), /reference (geometry_msgs/msg/PointStamped), "
+        "/status (std_msgs/msg/String); pass --ref-topic"
+    )
 
 
 def test_nan_in_reference(flight, tmp_path, capsys):
@@ -243,9 +246,13 @@ def test_csv_in_millimetres(logs, tmp_path, capsys):
                     r[j] = repr(float(r[j]) * 1000.0)
 
     log = _csv_edit(logs / "flight.csv", tmp_path / "mm.csv", edit)
-    line = _bad([log], tmp_path / "out", capsys)
-    assert line.startswith(f"sysid ingest: error: {log}: pose position ")
-    assert line.endswith("the values look like millimetres, not metres (convert the log to metres)")
+    table = np.genfromtxt(log, delimiter=",", names=True)
+    p = np.column_stack([table["px"], table["py"], table["pz"]])  # plain CSV is in the paper frame
+    i, j = np.argwhere(np.abs(p) == np.nanmax(np.abs(p)))[0]
+    assert _bad([log], tmp_path / "out", capsys) == (
+        f"sysid ingest: error: {log}: pose position {'xyz'[j]} reaches {p[i, j]:.6g} at sample index {i}, "
+        "beyond 50 m: the values look like millimetres, not metres (convert the log to metres)"
+    )
 
 
 def test_csv_missing_column(logs, tmp_path, capsys):
