@@ -69,7 +69,7 @@ def run(args) -> int:
     }
     if args.list:
         for log in args.logs:
-            _print_channels(log, args.fmt, reader_options)
+            _print_channels(log, args.fmt, reader_options, {"pose": args.pose_topic, "reference": args.ref_topic})
         return 0
     if not args.out:
         raise InputError("--out", "required (the dataset directory to write), unless --list")
@@ -124,14 +124,21 @@ def run(args) -> int:
     return 0
 
 
-def _print_channels(log: str, fmt: str | None, reader_options: dict) -> None:
+def _print_channels(log: str, fmt: str | None, reader_options: dict, chosen: dict) -> None:
+    """Table of the channels of ``log``; ``chosen`` = topics forced by --pose-topic / --ref-topic."""
     from ..ingest import list_channels
 
     fmt, channels = list_channels(log, fmt=fmt, **reader_options)
+    roles = {c.name: c.role for c in channels}
+    for role, topic in chosen.items():
+        if topic is not None:
+            roles = {name: ("" if r == role else r) for name, r in roles.items()}
+            if topic in roles:
+                roles[topic] = role
     rows = [("TOPIC/COLUMN", "TYPE", "COUNT", "RATE_HZ", "PICKED")]
     for c in channels:
         rate = "-" if not math.isfinite(c.rate_hz) else f"{c.rate_hz:.2f}"
-        rows.append((c.name, c.type_name, str(c.count), rate, c.role or "-"))
+        rows.append((c.name, c.type_name, str(c.count), rate, roles[c.name] or "-"))
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     print(f"{log} ({fmt}):")
     for r in rows:

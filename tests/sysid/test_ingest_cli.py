@@ -339,3 +339,15 @@ def test_ambiguous_topics_name_the_flag_and_the_flags_resolve_it(flight, tmp_pat
     meta = Dataset.load(out).metadata
     assert meta["topics"] == {"pose": "/a", "reference": "/b"}
     assert meta["types"]["reference"] == "geometry_msgs/msg/PoseStamped"
+
+
+def test_list_shows_the_topics_forced_by_flags(flight, tmp_path, capsys):
+    log = tmp_path / "amb.mcap"
+    registry.module("mcap").write(flight, log, pose_topic="/a", ref_topic="/b", ref_type="geometry_msgs/msg/PoseStamped")
+    code, stdout, _ = _run(["--list", log], capsys)
+    assert code == 0
+    picked = {ln.split()[0]: ln.split()[4] for ln in stdout.splitlines()[2:]}
+    assert picked == {"/a": "-", "/b": "-", "/status": "-"}  # ambiguous: nothing picked
+    code, stdout, _ = _run(["--list", log, "--pose-topic", "/a", "--ref-topic", "/b"], capsys)
+    picked = {ln.split()[0]: ln.split()[4] for ln in stdout.splitlines()[2:]}
+    assert picked == {"/a": "pose", "/b": "reference", "/status": "-"}
