@@ -149,3 +149,15 @@ def test_variants_really_use_other_message_types_and_storages(datasets):
     assert datasets["bag1-transform"].metadata["types"]["pose"].endswith("TransformStamped")
     assert datasets["bag2-mcap"].metadata["format"] == datasets["bag2-no-typedefs"].metadata["format"] == "bag2"
     assert datasets["bag2-mcap"].metadata["sha256"] != datasets["bag2"].metadata["sha256"]
+
+
+def test_log_time_gives_the_same_dataset_shifted_by_the_transport_delay(datasets, flight, tmp_path):
+    from sysid.logs.mcap_ros2 import TRANSPORT_DELAY_NS
+
+    registry.module("mcap").write(flight, tmp_path / "f.mcap")
+    a = datasets["mcap"]
+    b = ingest([tmp_path / "f.mcap"], time_source="log")[0]
+    assert b.metadata["time_source"] == "log" and a.metadata["time_source"] == "header"
+    assert b.metadata["t0_ns"] - a.metadata["t0_ns"] == TRANSPORT_DELAY_NS
+    np.testing.assert_allclose(b.position, a.position, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(b.reference, a.reference)
