@@ -257,3 +257,20 @@ def test_reader_option_of_another_format_is_refused(tmp_path):
         read_log(f, fmt="csv", rigid_body="drone")
     with pytest.raises(InputError, match=r"^--time-source: must be one of header, log"):
         read_log(f, time_source="wall")
+
+
+def test_rate_change_is_reported_and_the_slow_part_interpolated(truth):
+    raw = make_rawlog(truth)
+    n = truth["t_ns"].size
+    keep = np.ones(n, bool)
+    keep[3001:4001:2] = False  # 120 Hz -> 60 Hz between frames 3000 and 4000
+    ds = ingest_raw(
+        with_pose(raw, t_ns=raw.pose.t_ns[keep], position=raw.pose.position[keep], quaternion=raw.pose.quaternion[keep])
+    )
+    assert 1 / ds.dt == pytest.approx(120.0, rel=1e-4)
+    changes = ds.metadata["quality"]["rate_changes"]
+    assert len(changes) == 1 and changes[0]["rate_hz"] == pytest.approx(60.0, rel=1e-3)
+    assert 3000 / 120 - 1.0 <= changes[0]["start_s"] <= 3000 / 120 + 1.0
+    assert any(w.startswith("mocap rate is 60.0 Hz from t = ") for w in ds.metadata["warnings"])
+    assert np.array_equal(np.flatnonzero(ds.interpolated), np.arange(3001, 4001, 2))
+    assert ds.valid.all()
