@@ -224,15 +224,16 @@ def rate_changes(t_ns: np.ndarray, period_ns: float, *, window: int = 120, toler
     """
     t_ns = np.asarray(t_ns, dtype=np.int64)
     d = np.diff(t_ns).astype(float)
+    n_full = d.size // window
+    medians = list(np.median(d[: n_full * window].reshape(n_full, window), axis=1)) if n_full else []
+    tail = d[n_full * window :]
+    if tail.size >= max(3, window // 4):
+        medians.append(float(np.median(tail)))
     out: list[dict] = []
-    for b in range(0, d.size, window):
-        block = d[b : b + window]
-        if block.size < max(3, window // 4):
-            break
-        med = float(np.median(block))
-        if abs(med / period_ns - 1.0) <= tolerance:
-            continue
-        start, end = int(t_ns[b]), int(t_ns[b + block.size])
+    for i in np.flatnonzero(np.abs(np.asarray(medians) / period_ns - 1.0) > tolerance):
+        b = int(i) * window
+        med = float(medians[i])
+        start, end = int(t_ns[b]), int(t_ns[min(b + window, d.size)])
         if out and out[-1]["end_ns"] == start and abs(out[-1]["rate_hz"] * med / 1e9 - 1.0) <= tolerance:
             out[-1]["end_ns"] = end
         else:
