@@ -20,6 +20,7 @@ not run at larger N.
 Tools:
 - ours:      ``sysid.N4SID(order=6, structure='full', weight='moesp')`` (factorization 'auto')
 - ours-qr:   the same with ``factorization='qr'`` (streaming QR at every N)
+- ours-decoupled: ``structure='decoupled'``, order 2 per axis (the appendix model's structure)
 - slicot:    ctrlsys IB01AD (MOESP, fast QR) + IB01BD (A, C) + IB01CD (B, D, x0)
 - sippy:     sippy_unipi OLSims, weights 'N4SID'
 - nfoursid:  nfoursid.NFourSID subspace_identification + system_identification
@@ -43,7 +44,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "n4sid.json"
-TOOLS = ("ours", "ours-qr", "slicot", "sippy", "nfoursid")
+TOOLS = ("ours", "ours-qr", "ours-decoupled", "slicot", "sippy", "nfoursid")
 SIZES = (2_000, 20_000, 100_000, 1_000_000)
 DT = 1.0 / 120.0
 HORIZON = 15
@@ -86,10 +87,11 @@ def make_record(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarra
 
 
 # -- the tools (run in the child) -------------------------------------------------------------
-def _ours(u, y, horizon, factorization):
+def _ours(u, y, horizon, factorization, structure="full"):
     from sysid.n4sid import N4SID
 
-    est = N4SID(order=ORDER, structure="full", weight="moesp", horizon=horizon, factorization=factorization)
+    order = ORDER if structure == "full" else ORDER // 3
+    est = N4SID(order=order, structure=structure, weight="moesp", horizon=horizon, factorization=factorization)
     m = est.fit([_iodata(u, y)]).model_
     d = m.discrete
     return d.A, d.B, d.C, d.D, m.y0
@@ -168,6 +170,7 @@ def _metrics(A, B, C, D, c, u_val, y_val):
 WARM = {
     "ours": ("sysid.n4sid", "sysid.dataset"),
     "ours-qr": ("sysid.n4sid", "sysid.dataset"),
+    "ours-decoupled": ("sysid.n4sid", "sysid.dataset"),
     "slicot": ("ctrlsys",),
     "sippy": ("sippy_unipi.OLSims_methods",),
     "nfoursid": ("nfoursid.nfoursid", "pandas"),
@@ -184,6 +187,7 @@ def child(tool: str, data: Path, horizon: int, mem_bytes: int) -> dict:
     run = {
         "ours": lambda: _ours(u, y, horizon, "auto"),
         "ours-qr": lambda: _ours(u, y, horizon, "qr"),
+        "ours-decoupled": lambda: _ours(u, y, horizon, "auto", "decoupled"),
         "slicot": lambda: _slicot(u, y, horizon),
         "sippy": lambda: _sippy(u, y, horizon),
         "nfoursid": lambda: _nfoursid(u, y, horizon),
@@ -264,9 +268,9 @@ def benchmark(sizes=SIZES, tools=TOOLS, *, horizon=HORIZON, mem_gb=4.0, timeout=
 
 def _line(r) -> str:
     if r["status"] != "ok":
-        return f"{r['tool']:>9} N={r['n']:>9,}  FAILED: {r['reason']}"
+        return f"{r['tool']:>14} N={r['n']:>9,}  FAILED: {r['reason']}"
     fit = "n/a" if r.get("fit") is None else f"{r['fit']:.2f}"
-    return (f"{r['tool']:>9} N={r['n']:>9,}  {r['wall_s']:8.3f} s  {r['peak_rss_mb']:8.1f} MB  "
+    return (f"{r['tool']:>14} N={r['n']:>9,}  {r['wall_s']:8.3f} s  {r['peak_rss_mb']:8.1f} MB  "
             f"eig err {r['eig_error']:.2e}  fit {fit} %")
 
 
@@ -275,7 +279,7 @@ def table(doc: dict) -> str:
     by = {(r["tool"], r["n"]): r for r in doc["results"]}
     sizes = sorted({r["n"] for r in doc["results"]})
     tools = list(dict.fromkeys(r["tool"] for r in doc["results"]))
-    head = (f"{'N':>9} {'tool':>9} {'time [s]':>9} {'x ours':>7} {'mem [MB]':>9} {'eig err':>9} "
+    head = (f"{'N':>9} {'tool':>14} {'time [s]':>9} {'x ours':>7} {'mem [MB]':>9} {'eig err':>9} "
             f"{'/slicot':>8} {'fit [%]':>8}")
     out = [head, "-" * len(head)]
     for n in sizes:
@@ -286,12 +290,12 @@ def table(doc: dict) -> str:
             if r is None:
                 continue
             if r["status"] != "ok":
-                out.append(f"{n:>9,} {t:>9}  FAILED: {r['reason'][:80]}")
+                out.append(f"{n:>9,} {t:>14}  FAILED: {r['reason'][:80]}")
                 continue
             ratio = r["wall_s"] / ours["wall_s"] if ours.get("status") == "ok" else float("nan")
             er = r["eig_error"] / sl["eig_error"] if sl.get("status") == "ok" and sl["eig_error"] > 0 else float("nan")
             fit = float("nan") if r.get("fit") is None else r["fit"]
-            out.append(f"{n:>9,} {t:>9} {r['wall_s']:9.3f} {ratio:7.2f} {r['peak_rss_mb']:9.1f} "
+            out.append(f"{n:>9,} {t:>14} {r['wall_s']:9.3f} {ratio:7.2f} {r['peak_rss_mb']:9.1f} "
                        f"{r['eig_error']:9.2e} {er:8.2f} {fit:8.2f}")
     return "\n".join(out)
 

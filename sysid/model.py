@@ -75,8 +75,8 @@ class StateSpaceModel:
     inputs, outputs : tuple of str, channel names
     u0 : ndarray (m,), input offset [m];  y0 : ndarray (p,), output offset [m]
     state_basis : str, what the state means (e.g. 'position-velocity')
-    singular_values : ndarray or None, of the subspace step ((k,) for one block; (p, k) one row per
-        axis for a decoupled model)
+    singular_values : ndarray (k,) or None, of the subspace step (decoupled model: the union of the
+        axes' values, sorted; per axis in ``decisions['per_axis'][axis]['singular_values']``)
     decisions : dict, order selection, stability enforcement, constraints ...
     provenance : dict, datasets, split, parameters, version
     """
@@ -144,7 +144,7 @@ class StateSpaceModel:
                 raise ModelFormatError(src, f"noise_cov must have shape ({p}, {p}), got {R.shape}")
             object.__setattr__(self, "noise_cov", R)
         if self.singular_values is not None:
-            object.__setattr__(self, "singular_values", np.asarray(self.singular_values, float))
+            object.__setattr__(self, "singular_values", np.asarray(self.singular_values, float).reshape(-1))
 
     # -- basic properties ----------------------------------------------------------
     @property

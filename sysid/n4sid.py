@@ -439,12 +439,15 @@ class N4SID:
         self._K_ = K
         self._x0s_ = x0s
         sv = [b.singular_values for b in blocks]
-        self._singular_values_ = sv[0] if len(sv) == 1 else np.vstack(_pad(sv))
+        # one block: its singular values; decoupled: the union of the axes' values, sorted
+        # (each axis's own values are in decisions['per_axis'][axis]['singular_values'])
+        self._singular_values_ = sv[0] if len(sv) == 1 else np.sort(np.concatenate(sv))[::-1]
         self._order_ = n
         if len(blocks) == 1:
             decisions = dict(blocks[0].decisions)
         else:
-            decisions = {"per_axis": {_axis(a): b.decisions for a, b in enumerate(blocks)}}
+            decisions = {"per_axis": {_axis(a): {**b.decisions, "singular_values": b.singular_values.tolist()}
+                                      for a, b in enumerate(blocks)}}
             decisions["order"] = {"chosen": n, "per_axis": {_axis(a): s for a, s in enumerate(sizes)},
                                   "mode": "auto" if self.order == "auto" else "given"}
         decisions["basis"] = basis_dec
@@ -481,11 +484,6 @@ class N4SID:
 
 def _axis(j: int) -> str:
     return AXES[j] if j < len(AXES) else str(j)
-
-
-def _pad(rows):
-    w = max(len(r) for r in rows)
-    return [np.concatenate([r, np.full(w - len(r), np.nan)]) for r in rows]
 
 
 def _folds(segs, i, max_folds: int = 3):
