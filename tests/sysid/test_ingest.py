@@ -7,12 +7,15 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from _ingest_flights import EPOCH_NS, make_rawlog, simulate, with_pose
 
 from sysid import frames
 from sysid.dataset import Dataset
 from sysid.errors import InputError, LogFormatError
 from sysid.ingest import ingest, ingest_raw, read_log
+from sysid.logs.types import PoseStream, RawLog, ReferenceStream
 
 
 @pytest.fixture(scope="module")
@@ -274,3 +277,37 @@ def test_rate_change_is_reported_and_the_slow_part_interpolated(truth):
     assert any(w.startswith("mocap rate is 60.0 Hz from t = ") for w in ds.metadata["warnings"])
     assert np.array_equal(np.flatnonzero(ds.interpolated), np.arange(3001, 4001, 2))
     assert ds.valid.all()
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    drop=st.floats(0.0, 0.2),
+    jitter=st.integers(0, 3_000_000),
+    n_ref=st.integers(1, 30),
+)
+def test_grid_invariants_hold_for_any_log(seed, drop, jitter, n_ref):
+    """Uniform grid; reference only ever a published value, held (never interpolated);
+    interpolated samples only inside short gaps; segments only on valid samples."""
+    rng = np.random.default_rng(seed)
+    n = 600
+    t = EPOCH_NS + np.rint(np.arange(n) * 1e9 / 120).astype(np.int64) + rng.integers(-jitter, jitter + 1, n)
+    p = np.column_stack([np.cumsum(rng.normal(0, 1e-3, (n, 2)), axis=0), np.full(n, -1.0)])
+    p[rng.random(n) < drop] = np.nan
+    p[[0, -1]] = [0.0, 0.0, -1.0]
+    q = np.where(np.isnan(p[:, :1]), np.nan, np.tile([0, 0, 0, 1.0], (n, 1)))
+    ref_t = np.unique(rng.integers(t[0] - 10**8, t[-1], n_ref))
+    ref_p = rng.uniform(-1, 1, (ref_t.size, 3))
+    raw = RawLog("prop.mcap", "0" * 64, "mcap", PoseStream(t, p, q, "/p", "x"), ReferenceStream(ref_t, ref_p, "/r", "y"), "ned")
+    ds = ingest_raw(raw, min_segment_s=0.1, settle_s=0.0, landing_margin_s=0.0)
+    g = _grid_ns(ds)
+    assert np.all(np.abs(np.diff(g) - ds.dt * 1e9) <= 1)
+    assert {tuple(r) for r in ds.reference} <= {tuple(r) for r in ref_p}
+    changes = np.flatnonzero(np.any(np.diff(ds.reference, axis=0) != 0, axis=1)).size
+    assert changes <= n_ref - 1  # piecewise constant: at most one change per message
+    assert not np.any(ds.interpolated & ~ds.valid)
+    assert np.all(np.isfinite(ds.position[ds.valid])) and np.all(np.isnan(ds.position[~ds.valid]))
+    for gap in ds.metadata["gaps"]:
+        assert gap["interpolated"] == (gap["length_s"] <= 0.05 + 1e-12)
+    for s in ds.segments:
+        assert ds.valid[s.start : s.stop].all()
