@@ -39,7 +39,7 @@ import scipy.linalg
 from erg import Governor
 from erg.bundle import Cylinder, Wall
 from erg.estimator import VelocityKF
-from sysid.scenario import certified_bundle, closest_admissible
+from sysid.scenario import PAPER_ERG, certified_bundle, closest_admissible
 
 RESULTS = Path(__file__).resolve().parent / "results" / "safety.json"
 DT = 1.0 / 120.0
@@ -163,6 +163,7 @@ def nonlinear_trial(rng, bundle_for, seed, seconds_each=6.0, requests=None, p0=N
         gov = Governor(b)
         kf = VelocityKF(DT, R=1e-6, Q=0.01)
         st = {"t": None}
+        statuses = set()
 
         def governor(t, p_meas, q_meas, p_des):
             if st["t"] is None:
@@ -173,14 +174,18 @@ def nonlinear_trial(rng, bundle_for, seed, seconds_each=6.0, requests=None, p0=N
                 dt = t - st["t"]
                 x = np.concatenate(kf.step(p_meas, dt))
             st["t"] = t
-            return gov.step(x, p_des, dt) if governed else p_des
+            if not governed:
+                return p_des
+            v = gov.step(x, p_des, dt)
+            statuses.add(gov.diagnostics.status)
+            return v
 
         flight = simulate(program, seed=seed, x0=x0, governor=governor)
         t = (flight.t_ns - flight.t_ns[0]) / 1e9
         ps = flight.truth_position
         depth = gov.margins.distance_many(ps).min(axis=0)
         res["governed" if governed else "free"] = {
-            "min_distance": float(depth.min()),
+            "min_distance": float(depth.min()), "statuses": sorted(statuses),
             "arrival": arrival_times(t, ps, requests, list(times)),
         }
     res["admissible"] = [bool(np.allclose(closest_admissible(r, b, 0.0), r)) for r in requests]
@@ -249,25 +254,28 @@ def summarise(trials: list) -> dict:
         "violation_depths_m": sorted(float(-d) for d in gov_min[violations]),
         "min_distance_governed_m": float(gov_min.min()),
         "ungoverned_trials_violating": int((free_min < 0).sum()),
+        "trials_with_status": {k: int(sum(k in tr["governed"]["statuses"] for tr in trials))
+                               for k in ("ok", "held", "violation", "invalid-input")},
         "constraint_counts": {"walls": int(sum(tr["n_walls"] for tr in trials)),
                               "cylinders": int(sum(tr["n_cylinders"] for tr in trials))},
     }
 
 
 def run(n_linear: int, n_nonlinear: int, seed: int = 0, seconds_each: float = 6.0,
-        n_conservative: int | None = None, conservative_window: float = 20.0) -> dict:
-    """Run the study; returns the JSON-ready summary."""
+        n_conservative: int | None = None, conservative_window: float = 20.0, kappa: float = 2.0) -> dict:
+    """Run the study; returns the JSON-ready summary (``kappa``: DSM gain, the paper's 2)."""
     from sysid.sim.quadrotor import linear_pd_model
 
     rng = np.random.default_rng(seed)
     paper = (PAPER_A, PAPER_B, PAPER_C, PAPER_D)
     sim_model = linear_pd_model()
-    lin_bundle = lambda w, c: certified_bundle(*paper, walls=w, cylinders=c)  # noqa: E731
-    sim_bundle = lambda w, c: certified_bundle(*sim_model, walls=w, cylinders=c)  # noqa: E731
+    erg = {**PAPER_ERG, "kappa": float(kappa)}
+    lin_bundle = lambda w, c: certified_bundle(*paper, walls=w, cylinders=c, erg=erg)  # noqa: E731
+    sim_bundle = lambda w, c: certified_bundle(*sim_model, walls=w, cylinders=c, erg=erg)  # noqa: E731
     delta = lin_bundle([], []).delta
     n_cons_lin = max(1, n_linear // 5) if n_conservative is None else n_conservative
     n_cons_nl = max(1, n_nonlinear // 5) if n_conservative is None else n_conservative
-    out = {"seed": seed, "seconds_per_request": seconds_each}
+    out = {"seed": seed, "seconds_per_request": seconds_each, "erg": erg}
     t0 = time.perf_counter()
     lin = [linear_trial(rng, lin_bundle, seconds_each) for _ in range(n_linear)]
     out["linear"] = summarise(lin) if lin else None
@@ -292,9 +300,10 @@ def main(argv=None) -> int:
     ap.add_argument("--conservative", type=int, default=None,
                     help="single-request comparisons per plant (default: a fifth of the trials)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--kappa", type=float, default=2.0, help="DSM gain (the paper's 2)")
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args(argv)
-    doc = run(args.linear, args.nonlinear, args.seed, n_conservative=args.conservative)
+    doc = run(args.linear, args.nonlinear, args.seed, n_conservative=args.conservative, kappa=args.kappa)
     print(f"{'plant':10s} {'trials':>6s} {'violations':>10s} {'min dist [m]':>12s} {'free unsafe':>11s} "
           f"{'compared':>8s} {'t_gov/t_free median':>19s} {'p10':>5s} {'p90':>5s} {'not arrived':>11s}")
     for plant in ("linear", "nonlinear"):
