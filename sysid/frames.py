@@ -32,25 +32,26 @@ def rotation(frame: str) -> np.ndarray:
         raise ValueError(f"unknown frame {frame!r}; expected one of {', '.join(FRAMES)}") from None
 
 
-def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
-def _matrix_to_quat(R: np.ndarray) -> np.ndarray:
+def _matrix_quaternion(M: np.ndarray) -> np.ndarray:
+    """Unit quaternion [x, y, z, w] of the proper rotation ``M`` (3, 3)."""
     from scipy.spatial.transform import Rotation
 
-    flat = R.reshape(-1, 3, 3)
-    q = Rotation.from_matrix(flat).as_quat()  # x, y, z, w
-    q = np.where(q[:, 3:4] < 0, -q, q)
-    return q.reshape(R.shape[:-2] + (4,))
+    return Rotation.from_matrix(M).as_quat()
+
+
+def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions [x, y, z, w], broadcasting over leading axes."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
 
 
 def position_to_paper(frame: str, p: np.ndarray) -> np.ndarray:
@@ -77,11 +78,14 @@ def quaternion_from_paper(frame: str, q: np.ndarray) -> np.ndarray:
 
 
 def _conjugate(M: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Quaternions of ``M R(q) M^T`` (w >= 0), NaN rows kept: q' = q_M q q_M^*."""
     q = np.asarray(q, dtype=float)
     out = np.full_like(q, np.nan)
     ok = np.all(np.isfinite(q), axis=-1)
     if np.any(ok):
+        qm = _matrix_quaternion(M)
+        qm_conj = qm * np.array([-1.0, -1.0, -1.0, 1.0])
         qn = q[ok] / np.linalg.norm(q[ok], axis=-1, keepdims=True)
-        R = M @ _quat_to_matrix(qn) @ M.T
-        out[ok] = _matrix_to_quat(R)
+        r = _quat_multiply(_quat_multiply(qm, qn), qm_conj)
+        out[ok] = np.where(r[..., 3:4] < 0, -r, r)
     return out
