@@ -47,6 +47,7 @@ from .subspace import WEIGHTS, Subspace
 STRUCTURES = ("decoupled", "full")
 OFFSETS = ("estimate", "none")
 BASES = ("position-velocity", "none")
+FACTORIZATIONS = ("auto", "qr", "correlation")
 HORIZON_SECONDS = 0.5
 
 
@@ -179,6 +180,12 @@ class N4SID:
             raise IdentificationError(src, f"order must be a positive integer or 'auto', got {self.order!r}")
         if self.horizon is not None and not (isinstance(self.horizon, (int, np.integer)) and self.horizon >= 2):
             raise IdentificationError(src, f"horizon must be an integer >= 2 or None, got {self.horizon!r}")
+        if self.factorization not in FACTORIZATIONS:
+            raise IdentificationError(src, f"factorization must be one of {FACTORIZATIONS}, got {self.factorization!r}")
+        if self.max_order is not None and not (isinstance(self.max_order, (int, np.integer)) and self.max_order >= 1):
+            raise IdentificationError(src, f"max_order must be a positive integer or None, got {self.max_order!r}")
+        if not (isinstance(self.chunk, (int, np.integer)) and self.chunk >= 1):
+            raise IdentificationError(src, f"chunk must be a positive integer, got {self.chunk!r}")
 
     def _check_data(self, segs: list[IOData]):
         if not segs:
@@ -269,6 +276,14 @@ class N4SID:
                     f"too few samples for the horizon on axis {label}: {u.shape[0]} samples, "
                     f"horizon {i} needs at least {2 * i}",
                 )
+        columns = sum(n_windows(u.shape[0], i) for u, _ in segs)
+        height = 2 * i * (m + p) + 1
+        if columns < height:
+            raise IdentificationError(
+                ", ".join(names),
+                f"too few samples for the horizon on axis {label}: {columns} Hankel columns in all segments, "
+                f"horizon {i} needs at least {height} (pass a smaller horizon or more data)",
+            )
         decisions = {"horizon": i, "weight": self.weight}
         if self.order == "auto":
             folds = _folds(segs, i)
@@ -334,8 +349,6 @@ class N4SID:
                 report["cb_zero"] = True
             else:
                 report["cb_zero"] = f"not applied: order {Ad.shape[0]} < {2 * p} has no velocity block"
-        if self.dc_gain_identity and self.cb_zero and report.get("cb_zero") is True:
-            pass
         r = fit_bdx0(Ad, C, segs, d_zero=self.d_zero, intercept=self.offsets == "estimate",
                      constraints=cons or None)
         return r, report
@@ -362,8 +375,6 @@ class N4SID:
             x0 = estimate_x0_segment(A, r.B, C, r.D, r.c, u, y)
             fits.append(nrmse_fit(y, simulate_segment(A, r.B, C, r.D, r.c, u, x0)))
         fit = float(np.mean(fits)) if fits else float("nan")
-        if not is_stable_discrete(A) and not self.enforce_stability:
-            stable = False
         return Candidate(n, fit, aic(ss, count, n_par), stable)
 
     def _build(self, sub, n, segs, dt, label, decisions) -> _Block:

@@ -280,3 +280,17 @@ def test_instability_is_detected_and_enforced_or_kept_when_asked(rng):
     assert kept.decisions["stability"]["changed"] is False
     assert np.max(np.abs(np.linalg.eigvals(kept.discrete.A))) > 1
     assert np.max(np.linalg.eigvals(kept.continuous.A).real) == pytest.approx(0.05, rel=0.2)
+
+
+def test_bad_input_too_few_samples_in_total(rng):
+    tiny = [_seg(f"f:s{j}", rng.normal(size=(40, 3)), rng.normal(size=(40, 3))) for j in range(2)]
+    with pytest.raises(IdentificationError, match="too few samples.*Hankel columns") as err:
+        N4SID(order=2, horizon=10).fit(tiny)
+    assert "f:s0" in str(err.value) and "axis x" in str(err.value)
+
+
+@pytest.mark.parametrize("option, value", [("factorization", "lu"), ("max_order", 0), ("structure", "diag"),
+                                           ("offsets", "mean"), ("order", 0), ("horizon", 1)])
+def test_bad_options_are_errors_at_fit(flights, option, value):
+    with pytest.raises(IdentificationError, match=option):
+        N4SID(**{option: value}).fit(flights[:1])
