@@ -283,7 +283,7 @@ def test_instability_is_detected_and_enforced_or_kept_when_asked(rng):
 
 
 def test_bad_input_too_few_samples_in_total(rng):
-    tiny = [_seg(f"f:s{j}", rng.normal(size=(40, 3)), rng.normal(size=(40, 3))) for j in range(2)]
+    tiny = [_seg(f"f:s{j}", rng.normal(size=(30, 3)), rng.normal(size=(30, 3))) for j in range(2)]
     with pytest.raises(IdentificationError, match="too few samples.*Hankel columns") as err:
         N4SID(order=2, horizon=10).fit(tiny)
     assert "f:s0" in str(err.value) and "axis x" in str(err.value)
