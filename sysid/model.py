@@ -169,18 +169,6 @@ class StateSpaceModel:
         return a
 
     # -- simulation ----------------------------------------------------------------
-    def _states(self, du: np.ndarray, x0: np.ndarray) -> np.ndarray:
-        """Free + forced state trajectory (n_samples, n) for input deviations ``du``."""
-        d = self._discrete()
-        A, Bu = d.A, du @ d.B.T
-        X = np.empty((du.shape[0], A.shape[0]))
-        x = np.asarray(x0, float).copy()
-        AT = A.T
-        for k in range(du.shape[0]):
-            X[k] = x
-            x = x @ AT + Bu[k]
-        return X
-
     def simulate(self, u, x0=None) -> np.ndarray:
         """Simulate the discrete model.
 
@@ -193,12 +181,12 @@ class StateSpaceModel:
         -------
         y : ndarray (n_samples, p), simulated output [m], offsets applied
         """
+        from .bdx0 import simulate_segment
+
         d = self._discrete()
         u = self._check_signal(u, self.n_inputs, "u")
         x0 = np.zeros(self.order) if x0 is None else np.asarray(x0, float).reshape(self.order)
-        du = u - self.u0
-        X = self._states(du, x0)
-        return X @ d.C.T + du @ d.D.T + self.y0
+        return simulate_segment(d.A, d.B, d.C, d.D, self.y0, u - self.u0, x0)
 
     def estimate_x0(self, u, y) -> np.ndarray:
         """Initial state that best explains a segment (least squares on all samples).
@@ -211,21 +199,14 @@ class StateSpaceModel:
         -------
         x0 : ndarray (n,)
         """
+        from .bdx0 import estimate_x0_segment
+
         d = self._discrete()
         u = self._check_signal(u, self.n_inputs, "u")
         y = self._check_signal(y, self.n_outputs, "y")
         if u.shape[0] != y.shape[0]:
             raise ValueError(f"u and y have different lengths: {u.shape[0]} and {y.shape[0]}")
-        forced = self.simulate(u)
-        n = self.order
-        O = np.empty((u.shape[0], self.n_outputs, n))
-        CA = d.C.copy()
-        for k in range(u.shape[0]):
-            O[k] = CA
-            CA = CA @ d.A
-        O = O.reshape(-1, n)
-        x0, *_ = np.linalg.lstsq(O, (y - forced).reshape(-1), rcond=None)
-        return x0
+        return estimate_x0_segment(d.A, d.B, d.C, d.D, self.y0, u - self.u0, y)
 
     def predict(self, u, y, k: int = 1, x0=None) -> np.ndarray:
         """k-step-ahead prediction with the steady-state Kalman predictor.

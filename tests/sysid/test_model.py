@@ -190,3 +190,14 @@ def test_model_is_immutable():
     m = paper_ssm()
     with pytest.raises(AttributeError):
         m.dt = 0.1
+
+
+def test_simulate_defective_state_matrix_matches_python_control(rng):
+    # a Jordan block has no eigenvector basis: the modal fast path must fall back
+    A = np.array([[0.9, 1.0], [0.0, 0.9]])
+    m = StateSpaceModel(dt=DT, discrete=Matrices(A, [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]]), continuous=None,
+                        inputs=("x",), outputs=("x",))
+    u = rng.normal(size=(300, 1))
+    resp = control.forced_response(m.to_control("discrete"), U=u.T, X0=[0.3, -0.1])
+    np.testing.assert_allclose(m.simulate(u, [0.3, -0.1])[:, 0], resp.outputs, atol=1e-9)
+    np.testing.assert_allclose(m.estimate_x0(u, resp.outputs[:, None]), [0.3, -0.1], atol=1e-8)
