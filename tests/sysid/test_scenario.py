@@ -121,3 +121,26 @@ def test_cli_end_to_end_on_a_pipeline_bundle(tmp_path, capsys):
     assert metrics["final_error"] < 0.05 and metrics["settle_time"] is not None
     assert sorted(p.name for p in out.iterdir()) == ["margin.png", "metrics.json", "time_series.png", "top_view.png"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".s2")]
+
+
+def test_scenario_1_on_a_bundle_identified_from_simulated_step_logs(tmp_path, capsys):
+    # The whole chain: simulate the identification flight -> ingest -> identify (N4SID) ->
+    # synthesize -> bundle -> scenario, all through the CLI.
+    from pathlib import Path
+
+    fence = Path(__file__).resolve().parents[2] / "pipelines/geofences/paper-1.toml"
+    log, ds, model = tmp_path / "steps.csv", tmp_path / "ds", tmp_path / "model"
+    assert main(["simulate", "--out", str(log), "--seed", "4", "--scenario", "paper-steps"]) == 0
+    assert main(["ingest", str(log), "--out", str(ds)]) == 0
+    assert main(["identify", str(ds), "--out", str(model), "--structure", "decoupled", "--order", "auto",
+                 "--holdout", "none"]) == 0
+    assert main(["synthesize", str(model), "--geofence", str(fence), "--out", str(tmp_path / "c")]) == 0
+    bundle = tmp_path / "bundle.json"
+    assert main(["bundle", "--model", str(model), "--certificates", str(tmp_path / "c"), "--out", str(bundle)]) == 0
+    out = tmp_path / "s1"
+    assert main(["scenario", str(bundle), "--scenario", "paper-1", "--out", str(out)]) == 0
+    capsys.readouterr()
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["min_margin"]["net"] > 0.0
+    assert m["final_error"] < 0.05
+    np.testing.assert_allclose(m["target"], [-0.21716, -0.21716, -1.2], atol=1e-5)
