@@ -293,7 +293,8 @@ class N4SID:
                 top = min(n_max, sub.max_order())
                 per_fold.append([self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in range(1, top + 1)])
             cands = _pool_folds(per_fold)
-            n, dec = select_order(cands, tolerance=self.order_tolerance, allow_unstable=not self.enforce_stability)
+            # unstable-as-identified candidates were stabilised before scoring when enforcement is on
+            n, dec = select_order(cands, tolerance=self.order_tolerance, allow_unstable=self.enforce_stability)
             dec["mode"] = "auto"
             dec["internal_validation"] = (
                 f"{len(folds)}-fold cross-validation over training segments" if len(segs) > 1
@@ -311,18 +312,27 @@ class N4SID:
         decisions["factorization"] = sub.factorization
         if self.order != "auto":
             return self._build(sub, n, segs, dt, label, decisions)
-        failures = {}
+        failures, unstable = {}, None
         for n in decisions["order"]["ranking"]:
             if n > sub.max_order():
                 continue
             try:
-                block = self._build(sub, n, segs, dt, label, decisions)
+                block = self._build(sub, n, segs, dt, label, dict(decisions))
             except IdentificationError as exc:
                 failures[str(n)] = exc.problem
                 continue
-            decisions["order"]["chosen"] = n
+            if not is_stable_discrete(block.Ad):  # only possible with enforcement off
+                failures[str(n)] = "unstable on all training data"
+                unstable = unstable or (n, block)
+                continue
+            block.decisions["order"]["chosen"] = n
             if failures:
-                decisions["order"]["rejected_on_all_data"] = failures
+                block.decisions["order"]["rejected_on_all_data"] = failures
+            return block
+        if unstable is not None:
+            n, block = unstable
+            block.decisions["order"].update(chosen=n, rejected_on_all_data=failures,
+                                            warning="every usable order is unstable; enforcement is off")
             return block
         raise IdentificationError(f"axis {label}" if label != "all" else "data",
                                   f"no candidate order gives a usable model: {failures}")

@@ -68,7 +68,8 @@ def select_order(candidates: list[Candidate], *, tolerance: float = 0.1, allow_u
     ----------
     candidates : list of Candidate
     tolerance : float, percentage points of held-out fit given up for a smaller order
-    allow_unstable : bool, whether candidates whose A is unstable may be chosen
+    allow_unstable : bool, whether candidates whose subspace A was unstable may be chosen (when they
+        were stabilised before scoring); without it an unstable model is chosen only if nothing else is usable
 
     Returns
     -------

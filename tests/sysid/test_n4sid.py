@@ -280,6 +280,12 @@ def test_instability_is_detected_and_enforced_or_kept_when_asked(rng):
     assert kept.decisions["stability"]["changed"] is False
     assert np.max(np.abs(np.linalg.eigvals(kept.discrete.A))) > 1
     assert np.max(np.linalg.eigvals(kept.continuous.A).real) == pytest.approx(0.05, rel=0.2)
+    # 'auto' returns a stable model unless enforcement is off and no order is stable
+    auto = N4SID(order="auto", max_order=3).fit(segs).model_
+    assert np.max(np.abs(np.linalg.eigvals(auto.discrete.A))) < 1
+    asked = N4SID(order="auto", max_order=3, enforce_stability=False).fit(segs).model_
+    assert np.max(np.abs(np.linalg.eigvals(asked.discrete.A))) > 1  # the truth diverges: nothing stable fits
+    assert "unstable" in asked.decisions["order"]["warning"]
 
 
 def test_bad_input_too_few_samples_in_total(rng):
