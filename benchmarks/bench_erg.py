@@ -6,7 +6,8 @@ recorded closed-loop states (a governed flight on the linear model, so the margi
 binds and the step check runs as in flight).  The naive one transcribes the
 equations constraint by constraint each step (``np.linalg.solve`` for each
 ``c^T P^-1 c``, per-constraint V, per-constraint repulsion, the same checked
-Euler step); it is checked to return the same ``v``.
+Euler step); it is checked to return the same ``v``.  A second loop variant
+keeps ``P^-1`` per constraint, to separate precomputation from vectorisation.
 
 Timing: process CPU time per step, best of ``--repeat`` interleaved passes of
 each implementation (the least disturbed pass on a shared machine).  Results: ``benchmarks/results/erg.json``.
@@ -46,10 +47,18 @@ PAPER_D = np.zeros((3, 3))
 class NaiveGovernor:
     """The ERG written the obvious way: a Python loop over constraints, nothing precomputed."""
 
-    def __init__(self, bundle, max_bisections=12):
+    def __init__(self, bundle, max_bisections=12, precompute=False):
         self.b = bundle
         self.v = None
         self.max_bisections = max_bisections
+        # precompute=True: the loop keeps P^-1 per constraint (what vectorising adds beyond that)
+        self._Pinv = [np.linalg.inv(c.P) for c in bundle.certificates] if precompute else None
+
+    def _quad_inv(self, i, P, g):
+        """g^T P^-1 g."""
+        if self._Pinv is not None:
+            return g @ self._Pinv[i] @ g
+        return g @ np.linalg.solve(P, g)
 
     def reset(self, v0):
         self.v = np.array(v0, dtype=float)
@@ -66,7 +75,7 @@ class NaiveGovernor:
             c_hat, d_hat = c / np.linalg.norm(c), w.d / np.linalg.norm(c)
             c_x = b.C.T @ c_hat
             s = c_hat @ p_bar + d_hat
-            gamma = max(s, 0.0) ** 2 / (c_x @ np.linalg.solve(P, c_x))
+            gamma = max(s, 0.0) ** 2 / self._quad_inv(i, P, c_x)
             e = xm - x_bar
             out.append(gamma - e @ P @ e)
         for j, cy in enumerate(b.cylinders):
@@ -75,7 +84,7 @@ class NaiveGovernor:
             dist = np.linalg.norm(wxy)
             n = np.array([wxy[0] / dist, wxy[1] / dist, 0.0])
             n_x = b.C.T @ n
-            gamma = max(dist - cy.radius, 0.0) ** 2 / (n_x @ np.linalg.solve(P, n_x))
+            gamma = max(dist - cy.radius, 0.0) ** 2 / self._quad_inv(len(b.walls) + j, P, n_x)
             e = xm - x_bar
             out.append(gamma - e @ P @ e)
         return min(out)
@@ -175,19 +184,22 @@ def main(argv=None) -> int:
         a.reset(v0)
         b.reset(v0)
         diff = max(float(np.abs(a.step(x, p, dt) - b.step(x, p, dt)).max()) for x, p in zip(xs, ps))
-        fast = naive = math.inf
+        fast = naive = loop = math.inf
         for _ in range(args.repeat):  # interleaved, best pass of each
             fast = min(fast, time_pass(lambda: Governor(bundle), v0, xs, ps, dt))
             naive = min(naive, time_pass(lambda: NaiveGovernor(bundle), v0, xs, ps, dt))
+            loop = min(loop, time_pass(lambda: NaiveGovernor(bundle, precompute=True), v0, xs, ps, dt))
         rows.append({"geofence": name, "constraints": len(bundle.certificates), "steps": len(xs),
                      "erg_us_per_step": fast, "naive_us_per_step": naive, "speedup": naive / fast,
+                     "loop_precomputed_us_per_step": loop, "speedup_vs_loop_precomputed": loop / fast,
                      "max_abs_v_difference": diff,
                      "headroom_at_120Hz": (1e6 / 120.0) / fast})
     print(f"{'geofence':24s} {'m':>3s} {'erg [us]':>9s} {'naive [us]':>11s} {'naive/erg':>9s} "
-          f"{'120 Hz budget/erg':>17s} {'max |dv|':>9s}")
+          f"{'loop+P^-1 [us]':>14s} {'loop/erg':>8s} {'120 Hz budget/erg':>17s} {'max |dv|':>9s}")
     for r in rows:
         print(f"{r['geofence']:24s} {r['constraints']:3d} {r['erg_us_per_step']:9.1f} "
-              f"{r['naive_us_per_step']:11.1f} {r['speedup']:9.1f} {r['headroom_at_120Hz']:17.0f} "
+              f"{r['naive_us_per_step']:11.1f} {r['speedup']:9.1f} {r['loop_precomputed_us_per_step']:14.1f} "
+              f"{r['speedup_vs_loop_precomputed']:8.1f} {r['headroom_at_120Hz']:17.0f} "
               f"{r['max_abs_v_difference']:9.1e}")
     doc = {"topic": "erg", "python": sys.version.split()[0], "numpy": np.__version__,
            "machine": platform.machine(), "repeat": args.repeat, "rows": rows}
