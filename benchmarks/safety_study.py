@@ -27,7 +27,9 @@ Results: ``benchmarks/results/safety.json``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import tempfile
 import math
 import sys
 import time
@@ -39,7 +41,7 @@ import scipy.linalg
 from erg import Governor
 from erg.bundle import Cylinder, Wall
 from erg.estimator import VelocityKF
-from sysid.scenario import PAPER_ERG, certified_bundle, closest_admissible
+from sysid.scenario import PAPER_ERG, certified_bundle, closest_admissible, with_geofence
 
 RESULTS = Path(__file__).resolve().parent / "results" / "safety.json"
 DT = 1.0 / 120.0
@@ -261,9 +263,37 @@ def summarise(trials: list) -> dict:
     }
 
 
+def identified_bundle(workdir, seed: int = 4):
+    """A pipeline bundle of the simulator: simulate the paper's step flight, ingest, identify
+    (N4SID, decoupled, automatic order), synthesize, bundle -- through the CLI, in ``workdir``."""
+    from erg import load_bundle
+    from sysid.cli import main
+
+    w = Path(workdir)
+    fence = Path(__file__).resolve().parents[1] / "pipelines/geofences/paper-1.toml"
+    steps = [
+        ["simulate", "--out", str(w / "steps.csv"), "--seed", str(seed), "--scenario", "paper-steps"],
+        ["ingest", str(w / "steps.csv"), "--out", str(w / "ds")],
+        ["identify", str(w / "ds"), "--out", str(w / "model"), "--structure", "decoupled",
+         "--order", "auto", "--holdout", "none"],
+        ["synthesize", str(w / "model"), "--geofence", str(fence), "--out", str(w / "certs")],
+        ["bundle", "--model", str(w / "model"), "--certificates", str(w / "certs"), "--out", str(w / "bundle.json")],
+    ]
+    for argv in steps:
+        if main(argv) != 0:
+            raise RuntimeError(f"sysid {' '.join(argv)} failed")
+    return load_bundle(w / "bundle.json")
+
+
 def run(n_linear: int, n_nonlinear: int, seed: int = 0, seconds_each: float = 6.0,
-        n_conservative: int | None = None, conservative_window: float = 20.0, kappa: float = 2.0) -> dict:
-    """Run the study; returns the JSON-ready summary (``kappa``: DSM gain, the paper's 2)."""
+        n_conservative: int | None = None, conservative_window: float = 20.0, kappa: float = 2.0,
+        nonlinear_bundle=None) -> dict:
+    """Run the study; returns the JSON-ready summary.
+
+    ``kappa``: DSM gain (the paper's 2).  ``nonlinear_bundle``: the bundle whose model
+    governs the simulator (geofence replaced per trial); default the simulator's
+    linear PD model.
+    """
     from sysid.sim.quadrotor import linear_pd_model
 
     rng = np.random.default_rng(seed)
@@ -271,11 +301,17 @@ def run(n_linear: int, n_nonlinear: int, seed: int = 0, seconds_each: float = 6.
     sim_model = linear_pd_model()
     erg = {**PAPER_ERG, "kappa": float(kappa)}
     lin_bundle = lambda w, c: certified_bundle(*paper, walls=w, cylinders=c, erg=erg)  # noqa: E731
-    sim_bundle = lambda w, c: certified_bundle(*sim_model, walls=w, cylinders=c, erg=erg)  # noqa: E731
+    if nonlinear_bundle is None:
+        sim_bundle = lambda w, c: certified_bundle(*sim_model, walls=w, cylinders=c, erg=erg)  # noqa: E731
+        out_model = "simulator linear PD model (6 states)"
+    else:
+        base = dataclasses.replace(nonlinear_bundle, **erg)
+        sim_bundle = lambda w, c: with_geofence(base, w, c)  # noqa: E731
+        out_model = f"bundle {nonlinear_bundle.bundle_id[:12]} ({nonlinear_bundle.n_states} states)"
     delta = lin_bundle([], []).delta
     n_cons_lin = max(1, n_linear // 5) if n_conservative is None else n_conservative
     n_cons_nl = max(1, n_nonlinear // 5) if n_conservative is None else n_conservative
-    out = {"seed": seed, "seconds_per_request": seconds_each, "erg": erg}
+    out = {"seed": seed, "seconds_per_request": seconds_each, "erg": erg, "nonlinear_model": out_model}
     t0 = time.perf_counter()
     lin = [linear_trial(rng, lin_bundle, seconds_each) for _ in range(n_linear)]
     out["linear"] = summarise(lin) if lin else None
@@ -301,9 +337,16 @@ def main(argv=None) -> int:
                     help="single-request comparisons per plant (default: a fifth of the trials)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--kappa", type=float, default=2.0, help="DSM gain (the paper's 2)")
+    ap.add_argument("--identified", action="store_true",
+                    help="govern the simulator with a model N4SID-identified from a simulated step flight")
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args(argv)
-    doc = run(args.linear, args.nonlinear, args.seed, n_conservative=args.conservative, kappa=args.kappa)
+    nl_bundle = None
+    if args.identified and args.nonlinear:
+        with tempfile.TemporaryDirectory(prefix="safety-study-") as tmp:
+            nl_bundle = identified_bundle(tmp)
+    doc = run(args.linear, args.nonlinear, args.seed, n_conservative=args.conservative, kappa=args.kappa,
+              nonlinear_bundle=nl_bundle)
     print(f"{'plant':10s} {'trials':>6s} {'violations':>10s} {'min dist [m]':>12s} {'free unsafe':>11s} "
           f"{'compared':>8s} {'t_gov/t_free median':>19s} {'p10':>5s} {'p90':>5s} {'not arrived':>11s}")
     for plant in ("linear", "nonlinear"):

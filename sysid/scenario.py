@@ -101,6 +101,22 @@ def certified_bundle(A, B, C, D, walls=(PAPER_WALL,), cylinders=(), *, P=None, d
     )
 
 
+def with_geofence(bundle: Bundle, walls=(), cylinders=(), P=None) -> Bundle:
+    """The same model and ERG parameters with another geofence (Lyapunov certificates by default).
+
+    Works for any model order and state map (``P`` acts on the bundle's model state).
+    """
+    A, C = np.asarray(bundle.A, dtype=float), np.asarray(bundle.C, dtype=float)
+    walls, cylinders = tuple(walls), tuple(cylinders)
+    if P is None:
+        P = [lyapunov_certificate(A, C, np.asarray(w.c, float) / np.linalg.norm(w.c)) for w in walls]
+        P += [lyapunov_certificate(A, C, np.eye(3)[:2]) for _ in cylinders]
+    kinds = ["wall"] * len(walls) + ["cylinder"] * len(cylinders)
+    certs = tuple(Certificate(c.name, k, np.asarray(p, dtype=float), {"source": "sysid.scenario.with_geofence"})
+                  for c, k, p in zip(list(walls) + list(cylinders), kinds, P))
+    return dataclasses.replace(bundle, walls=walls, cylinders=cylinders, certificates=certs)
+
+
 def _state_map(n: int) -> np.ndarray:
     raise ValueError(f"certified_bundle needs a 6-state [p; p_dot] model, got n = {n}")
 

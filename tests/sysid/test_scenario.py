@@ -144,3 +144,20 @@ def test_scenario_1_on_a_bundle_identified_from_simulated_step_logs(tmp_path, ca
     assert m["min_margin"]["net"] > 0.0
     assert m["final_error"] < 0.05
     np.testing.assert_allclose(m["target"], [-0.21716, -0.21716, -1.2], atol=1e-5)
+
+
+def test_with_geofence_certificates_are_valid(bundle):
+    from erg.bundle import Cylinder, Wall
+    from sysid.scenario import with_geofence
+
+    walls = [Wall("a", np.array([0.0, 1.0, 0.2]), 2.0)]
+    cyls = [Cylinder("b", np.array([1.0, 1.0]), 0.1)]
+    b = with_geofence(bundle, walls, cyls)
+    assert [c.name for c in b.certificates] == ["a", "b"] and [c.kind for c in b.certificates] == ["wall", "cylinder"]
+    A, C = bundle.A, bundle.C
+    c_hat = np.array([0.0, 1.0, 0.2]) / np.linalg.norm([0.0, 1.0, 0.2])
+    for cert, G in zip(b.certificates, [(C.T @ c_hat)[None, :], C[:2]]):
+        P = cert.P
+        assert np.linalg.eigvalsh(A.T @ P + P @ A).max() <= 1e-9       # Lyapunov decrease
+        assert np.linalg.eigvalsh(P - G.T @ G).min() >= -1e-9           # covers the constraint normal(s)
+    assert b.kappa == bundle.kappa and b.walls == tuple(walls)
