@@ -100,10 +100,13 @@ class N4SID:
         block-diagonally; 'full': one MIMO model.
     weight : {'n4sid', 'moesp', 'cva'}
     horizon : int or None
-        Block rows ``i`` of the past and the future; None picks it from the order range.
+        Block rows ``i`` of the past and the future; None: about 0.5 s of samples
+        (at most 60), at least ``max_order / p + 2``.
     d_zero : bool, fix the feed-through ``D = 0``
     offsets : {'estimate', 'none'}
-        'estimate': a constant output offset ``y0`` (hover trim, mocap origin) is estimated.
+        'estimate': a constant output offset ``y0`` (hover trim, mocap origin) is
+        estimated -- a row of ones in the Hankel matrix (a future-input instrument)
+        and an intercept in the B/D/x0 least squares; the model has ``u0 = 0``.
     enforce_stability : bool, reflect unstable discrete eigenvalues inside the unit circle
     dc_gain_identity : bool, constrain the DC gain to the identity (re-estimating B)
     cb_zero : bool, constrain ``C B = 0`` (continuous), making the second state block exactly the velocity
@@ -115,6 +118,15 @@ class N4SID:
         streaming QR, or Cholesky of the structure-exploiting correlation matrix
         (fast for long logs); 'auto' uses QR unless its cost is large.
     chunk : int, Hankel windows per streaming QR update
+
+    Attributes
+    ----------
+    A_, B_, C_, D_ : ndarray, discrete model in the final basis, (n, n), (n, m), (p, n), (p, m)
+    K_ : ndarray (n, p) or None, Kalman gain (innovation form)
+    x0s_ : list of ndarray (n,), initial state of every training segment, in input order
+    singular_values_ : ndarray, of the subspace step (see :class:`sysid.model.StateSpaceModel`)
+    order_ : int, total state dimension
+    model_ : StateSpaceModel, everything above plus continuous model, offsets and decisions
     """
 
     def __init__(

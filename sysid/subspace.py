@@ -13,7 +13,9 @@ Weightings (Van Overschee & De Moor's unifying theorem, ``O_i = Y_f /_{U_f} W_p`
 
 ``A`` and ``C`` come from the shift invariance of the extended observability
 matrix; process/measurement noise covariances from the state-sequence
-residuals (for the Kalman gain).
+residuals (for the Kalman gain).  With ``constant=True`` the factor holds a
+row of ones after the inputs (:func:`sysid.hankel.hankel_windows`), treated as a
+future input: a constant output offset is projected out with ``U_f``.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ PAPER_A = PAPER_B = PAPER_C = PAPER_D = None
 
 @pytest.fixture(autouse=True)
 def _paper(paper_model):
-    """The appendix model (tests/conftest.py) as module globals for the helpers below."""
+    """The seed paper's appendix model (fixture of tests/conftest.py), bound for the helpers below."""
     global PAPER_A, PAPER_B, PAPER_C, PAPER_D
     PAPER_A, PAPER_B, PAPER_C, PAPER_D = paper_model
 
