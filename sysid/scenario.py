@@ -283,7 +283,17 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
     distance = mg.distance_many(p)
     target = closest_admissible(program.positions[-1], bundle, bundle.delta)
     metrics = scenario_metrics(t, p, distance, mg.names, target, float(program.times[-1]))
+    ends = list(program.times[1:]) + [float(t[-1]) + 1.0]
+    per_request = []
+    for req, t0, t1 in zip(program.positions, program.times, ends):
+        sel = (t >= t0) & (t < t1)
+        tgt = closest_admissible(req, bundle, bundle.delta)
+        seg = scenario_metrics(t[sel], p[sel], distance[sel], mg.names, tgt, float(t0))
+        per_request.append({"request": req.tolist(), "target": tgt.tolist(), "start": float(t0),
+                            "position_at_end": p[sel][-1].tolist(), "error_at_end": seg["final_error"],
+                            "settle_time": seg["settle_time"]})
     metrics.update({
+        "requests": per_request,
         "scenario": name, "seed": int(seed), "circulation": float(circulation),
         "bundle_id": bundle.bundle_id, "constraints": list(mg.names),
         "last_request": program.positions[-1].tolist(), "target": target.tolist(),
