@@ -30,7 +30,7 @@ import scipy.linalg
 
 from erg import Governor
 from erg.bundle import Cylinder, Wall
-from sysid.scenario import PAPER_WALL, certified_bundle
+from sysid.certified import PAPER_WALL, certified_bundle
 
 RESULTS = Path(__file__).resolve().parent / "results" / "erg.json"
 

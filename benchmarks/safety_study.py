@@ -41,7 +41,8 @@ import scipy.linalg
 from erg import Governor
 from erg.bundle import Cylinder, Wall
 from erg.estimator import VelocityKF
-from sysid.scenario import PAPER_ERG, certified_bundle, closest_admissible, with_geofence
+from sysid.certified import PAPER_ERG, certified_bundle, with_geofence
+from sysid.scenario import closest_admissible
 
 RESULTS = Path(__file__).resolve().parent / "results" / "safety.json"
 DT = 1.0 / 120.0

@@ -44,7 +44,8 @@ def _load(path):
 
 
 def run(args) -> int:
-    from ..scenario import run_scenario, write_plots
+    from ..scenario import run_scenario
+    from ..scenario_plots import write_plots
 
     bundle = _load(args.bundle)
     if not bundle.walls and not bundle.cylinders:

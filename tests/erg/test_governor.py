@@ -13,7 +13,7 @@ from erg import Governor
 from erg.bundle import Cylinder, Wall
 from erg.governor import GovernorError
 from erg.margins import wall_gamma
-from sysid.scenario import PAPER_CYLINDER, PAPER_WALL, certified_bundle
+from sysid.certified import PAPER_CYLINDER, PAPER_WALL, certified_bundle
 
 DT = 1.0 / 120.0
 

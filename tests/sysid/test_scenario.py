@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from sysid.cli import main
-from sysid.scenario import (PAPER_CYLINDER, PAPER_WALL, certified_bundle, closest_admissible,
-                            run_scenario, scenario_metrics, write_plots)
+from sysid.certified import PAPER_CYLINDER, PAPER_WALL, certified_bundle
+from sysid.scenario import closest_admissible, run_scenario, scenario_metrics
+from sysid.scenario_plots import write_plots
 
 
 @pytest.fixture(scope="module")
@@ -148,7 +149,7 @@ def test_scenario_1_on_a_bundle_identified_from_simulated_step_logs(tmp_path, ca
 
 def test_with_geofence_certificates_are_valid(bundle):
     from erg.bundle import Cylinder, Wall
-    from sysid.scenario import with_geofence
+    from sysid.certified import with_geofence
 
     walls = [Wall("a", np.array([0.0, 1.0, 0.2]), 2.0)]
     cyls = [Cylinder("b", np.array([1.0, 1.0]), 0.1)]
