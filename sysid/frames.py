@@ -39,10 +39,10 @@ def _matrix_quaternion(M: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(M).as_quat()
 
 
-def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of quaternions [x, y, z, w], broadcasting over leading axes."""
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b`` of quaternions (..., 4) [x, y, z, w]."""
+    ax, ay, az, aw = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
+    bx, by, bz, bw = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
     return np.stack(
         [
             aw * bx + ax * bw + ay * bz - az * by,
@@ -52,6 +52,12 @@ def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         ],
         axis=-1,
     )
+
+
+def canonical(q: np.ndarray) -> np.ndarray:
+    """Quaternions (..., 4) with ``w >= 0`` (the same rotations)."""
+    q = np.asarray(q, dtype=float)
+    return np.where(q[..., 3:4] < 0, -q, q)
 
 
 def position_to_paper(frame: str, p: np.ndarray) -> np.ndarray:
@@ -86,6 +92,5 @@ def _conjugate(M: np.ndarray, q: np.ndarray) -> np.ndarray:
         qm = _matrix_quaternion(M)
         qm_conj = qm * np.array([-1.0, -1.0, -1.0, 1.0])
         qn = q[ok] / np.linalg.norm(q[ok], axis=-1, keepdims=True)
-        r = _quat_multiply(_quat_multiply(qm, qn), qm_conj)
-        out[ok] = np.where(r[..., 3:4] < 0, -r, r)
+        out[ok] = canonical(quat_multiply(quat_multiply(qm, qn), qm_conj))
     return out

@@ -12,6 +12,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..frames import canonical, quat_multiply  # noqa: F401  (re-exported for the simulator)
+
 
 @dataclass(frozen=True)
 class MocapParams:
@@ -117,27 +119,6 @@ def rotvec_to_quat(r: np.ndarray) -> np.ndarray:
     half = 0.5 * angle
     k = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
     return np.concatenate([r * k, np.cos(half)], axis=-1)
-
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a * b`` of quaternions (..., 4) [x, y, z, w]."""
-    ax, ay, az, aw = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
-    bx, by, bz, bw = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
-
-
-def canonical(q: np.ndarray) -> np.ndarray:
-    """Quaternions (..., 4) with ``w >= 0`` (same rotation)."""
-    q = np.asarray(q, dtype=float)
-    return np.where(q[..., 3:4] < 0, -q, q)
 
 
 def measure(truth_position, truth_quaternion, draws: MocapDraws, index=slice(None)):
