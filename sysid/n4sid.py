@@ -559,7 +559,6 @@ def _describe_basis(labels, Ac, Bc, C, p, basis):
     dec = {"kind": "derivative", "labels": [f"d{lev}/dt{lev} y_{_axis(o)}" for lev, o in labels],
            "CB": CB.tolist()}
     if n == 2 * p and levels == [0] * p + [1] * p:
-        vel = C @ Ac[:, :]
         scale = max(float(np.abs(Bc).max()), 1e-300)
         if float(np.abs(CB).max()) <= 1e-9 * scale:
             return "position-velocity", dec

@@ -117,7 +117,7 @@ class Subspace:
         basis of ``(A, C)`` (which must be the one returned by :meth:`ac`);
         ``B`` and ``D`` of the residual fit are least squares on ``u_i``.
         """
-        n, p, m, i = A.shape[0], self.p, self.m, self.i
+        n, p, m = A.shape[0], self.p, self.m
         G = self.gamma(n)
         Xi = np.linalg.pinv(G) @ self.Oi
         Xi1 = np.linalg.pinv(G[:-p]) @ self.Oim1

@@ -519,7 +519,7 @@ def predictor_x0(model, u, y) -> np.ndarray:
     d = model.discrete
     Ak = d.A - model.K @ d.C
     e = (y - model.predict(u, y, 1)).reshape(-1)
-    n, p = model.order, model.n_outputs
+    n = model.order
     rows, CA = [], d.C.copy()
     for _ in range(y.shape[0]):
         rows.append(CA)

@@ -9,36 +9,13 @@ import pytest
 from sysid.errors import InputError, LogFormatError
 from sysid.frames import position_to_paper
 from sysid.logs import csvlog
-from sysid.sim.flight import EPOCH_NS, Flight
+import _flights
 
 
 def make_flight(rng, n=600, rate=120.0, gaps=((100, 104), (300, 301))):
-    """A hand-made step-response Flight (paper frame): steps, noise, jitter, NaN rows."""
-    t_ns = EPOCH_NS + np.round(np.arange(n) / rate * 1e9).astype(np.int64)
-    t_ns = t_ns + rng.integers(-200_000, 200_000, n)
-    ref_t_ns = EPOCH_NS + np.array([-5_000_000, 1_000_000_000, 2_500_000_000, 4_000_000_000])
-    ref_position = np.array([[0.0, 0.0, -1.0], [0.5, 0.0, -1.0], [0.5, -0.4, -1.2], [0.0, 0.0, -1.0]])
-    truth_reference = csvlog.held_reference(t_ns, ref_t_ns, ref_position)
-    truth = truth_reference + 0.05 * np.sin(np.arange(n)[:, None] / 40.0 + np.arange(3))
-    position = truth + rng.normal(0.0, 1e-3, (n, 3))
-    yaw = 0.3 * np.sin(np.arange(n) / 90.0)
-    quaternion = np.column_stack([0.01 * np.ones(n), -0.02 * np.ones(n), np.sin(yaw / 2), np.cos(yaw / 2)])
-    quaternion /= np.linalg.norm(quaternion, axis=1, keepdims=True)
-    for a, b in gaps:
-        position[a:b] = np.nan
-        quaternion[a:b] = np.nan
-    return Flight(
-        t_ns=t_ns,
-        position=position,
-        quaternion=quaternion,
-        ref_t_ns=ref_t_ns,
-        ref_position=ref_position,
-        truth_position=truth,
-        truth_velocity=np.zeros((n, 3)),
-        truth_quaternion=np.nan_to_num(quaternion),
-        truth_reference=truth_reference,
-        meta={"seed": 1},
-    )
+    return _flights.make_flight(
+        rng, n, rate, gaps, ref_t_ns=(-5_000_000, 1_000_000_000, 2_500_000_000, 4_000_000_000),
+        ref_position=((0.0, 0.0, -1.0), (0.5, 0.0, -1.0), (0.5, -0.4, -1.2), (0.0, 0.0, -1.0)))
 
 
 @pytest.fixture

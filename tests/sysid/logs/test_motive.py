@@ -11,27 +11,12 @@ import pytest
 from sysid.errors import LogFormatError
 from sysid.frames import position_to_paper, quaternion_to_paper
 from sysid.logs import motive
-from sysid.sim.flight import EPOCH_NS, Flight
+import _flights
 
 
 def make_flight(rng, n=480, rate=120.0, gaps=((50, 53), (200, 201))):
-    """A hand-made step-response Flight (paper frame): steps, noise, jitter, NaN rows."""
-    t_ns = EPOCH_NS + 123_456_789 + np.round(np.arange(n) / rate * 1e9).astype(np.int64)
-    t_ns = t_ns + rng.integers(-200_000, 200_000, n)
-    ref_t_ns = EPOCH_NS + np.array([0, 1_000_000_000, 2_500_000_000])
-    ref_position = np.array([[0.0, 0.0, -1.0], [0.5, 0.0, -1.0], [0.5, -0.4, -1.2]])
-    idx = np.searchsorted(ref_t_ns, t_ns, side="right") - 1
-    truth_reference = ref_position[idx]
-    truth = truth_reference + 0.05 * np.sin(np.arange(n)[:, None] / 40.0 + np.arange(3))
-    position = truth + rng.normal(0.0, 1e-3, (n, 3))
-    yaw = 0.3 * np.sin(np.arange(n) / 90.0)
-    quaternion = np.column_stack([0.01 * np.ones(n), -0.02 * np.ones(n), np.sin(yaw / 2), np.cos(yaw / 2)])
-    quaternion /= np.linalg.norm(quaternion, axis=1, keepdims=True)
-    for a, b in gaps:
-        position[a:b] = np.nan
-        quaternion[a:b] = np.nan
-    return Flight(t_ns, position, quaternion, ref_t_ns, ref_position, truth, np.zeros((n, 3)),
-                  np.nan_to_num(quaternion), truth_reference, {"seed": 1})  # fmt: skip
+    return _flights.make_flight(rng, n, rate, gaps, t_offset_ns=123_456_789,
+                                ref_t_ns=(0, 1_000_000_000, 2_500_000_000))
 
 
 @pytest.fixture

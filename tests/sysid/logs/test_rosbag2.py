@@ -15,25 +15,10 @@ from rosbags.typesys import Stores, get_typestore
 from sysid.errors import LogFormatError
 from sysid.frames import position_to_paper
 from sysid.logs import rosbag2, rosbags_common
-from sysid.sim.flight import EPOCH_NS, Flight
+import _flights
 
 
-def make_flight(rng, n=360, rate=120.0, gaps=((40, 44), (150, 151))):
-    """A hand-made step-response Flight (paper frame): steps, noise, jitter, NaN rows."""
-    t_ns = EPOCH_NS + np.round(np.arange(n) / rate * 1e9).astype(np.int64) + rng.integers(-200_000, 200_000, n)
-    ref_t_ns = EPOCH_NS + np.array([0, 1_000_000_000, 2_000_000_000])
-    ref_position = np.array([[0.0, 0.0, -1.0], [0.5, 0.0, -1.0], [0.5, -0.4, -1.2]])
-    truth_reference = ref_position[np.searchsorted(ref_t_ns, t_ns, side="right") - 1]
-    truth = truth_reference + 0.05 * np.sin(np.arange(n)[:, None] / 40.0 + np.arange(3))
-    position = truth + rng.normal(0.0, 1e-3, (n, 3))
-    yaw = 0.3 * np.sin(np.arange(n) / 90.0)
-    quaternion = np.column_stack([0.01 * np.ones(n), -0.02 * np.ones(n), np.sin(yaw / 2), np.cos(yaw / 2)])
-    quaternion /= np.linalg.norm(quaternion, axis=1, keepdims=True)
-    for a, b in gaps:
-        position[a:b] = np.nan
-        quaternion[a:b] = np.nan
-    return Flight(t_ns, position, quaternion, ref_t_ns, ref_position, truth, np.zeros((n, 3)),
-                  np.nan_to_num(quaternion), truth_reference, {"seed": 1})  # fmt: skip
+make_flight = _flights.make_flight
 
 
 @pytest.fixture

@@ -7,11 +7,9 @@ three short simulated flights written by the project's own log writers.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import pytest
 
