@@ -68,6 +68,7 @@ class Diagnostics:
     distance : ndarray (m,), signed distance of the measured position to each constraint [m]
     active : str or None, the constraint of smallest margin
     rho, attraction, repulsion, circulation : ndarray (3,), the navigation field and its parts
+    x_model : ndarray (n,), the model state used (measured part plus predicted unmeasured part)
     """
 
     status: str
@@ -85,6 +86,7 @@ class Diagnostics:
     attraction: np.ndarray
     repulsion: np.ndarray
     circulation: np.ndarray
+    x_model: np.ndarray
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -123,13 +125,15 @@ class Governor:
         self.offset = np.asarray(bundle.offset, dtype=float).reshape(6)
         self._identity_map = (self.S.shape == (6, 6) and np.array_equal(self.S, np.eye(6))
                               and not self.offset.any())
+        self._setup_observer(bundle)
         G = self.margins.G
         self._G_inv = np.linalg.inv(G) if abs(np.linalg.det(G)) > 1e-9 else None
         self._v = None
         self._gamma_v = None
         nan_m = np.full(self.margins.n_constraints, np.nan)
         self._last = ("uninitialised", "no step yet", np.full(3, np.nan), 0.0, 0.0,
-                      nan_m, nan_m, nan_m, None, *(np.zeros(3) for _ in range(4)))
+                      nan_m, nan_m, nan_m, None, *(np.zeros(3) for _ in range(4)),
+                      np.full(self.S.shape[0], np.nan))
         self._diag = None
 
     @property
@@ -142,7 +146,7 @@ class Governor:
         """Diagnostics of the last :meth:`step` (built on first access)."""
         if self._diag is None:
             (status, reason, v, delta, fraction, gamma, V, margin, x,
-             rho, rho_a, rep, circ) = self._last
+             rho, rho_a, rep, circ, xm) = self._last
             mg = self.margins
             m = mg.n_constraints
             dist = mg.distance(x[:3]) if x is not None else np.full(m, np.nan)
@@ -150,7 +154,7 @@ class Governor:
             self._diag = Diagnostics(
                 status, reason, _frozen(v), float(delta), float(fraction), mg.names,
                 _frozen(gamma), _frozen(V), _frozen(margin), _frozen(dist), active,
-                _frozen(rho), _frozen(rho_a), _frozen(rep), _frozen(circ),
+                _frozen(rho), _frozen(rho_a), _frozen(rep), _frozen(circ), _frozen(xm),
             )
         return self._diag
 
@@ -168,6 +172,7 @@ class Governor:
                 raise ValueError(f"Governor.reset: v0 must be 3 finite numbers [m], got {v0!r}")
             self._v = v0
         self._gamma_v = None
+        self._z = None
 
     def step(self, x, p_des, dt) -> np.ndarray:
         """Advance the applied reference by one control period.
@@ -200,12 +205,18 @@ class Governor:
             return self._hold("invalid-input", bad)
 
         mg = self.margins
-        xr = (x if self._identity_map else self.S @ (x - self.offset)) - mg.e0
         v = self._v
         if v is None:
             p = x[:3]
             v = self._G_inv @ (p - mg.g0) if self._G_inv is not None else p.copy()
             self._gamma_v = None
+        if self._identity_map:
+            xm = x
+        elif self._U is None:
+            xm = self.S @ (x - self.offset)
+        else:
+            xm = self._model_state(x - self.offset, v, dt)
+        xr = xm - mg.e0
         gamma = self._gamma_v if self._gamma_v is not None else mg.gamma(v)
         V = mg.lyapunov_centered(xr, v)
         margin = gamma - V
@@ -245,11 +256,62 @@ class Governor:
                     frac *= 0.5
         self._v = v
         self._gamma_v = gamma
-        self._last = (status, reason, v, delta, fraction, gamma, V, margin, x, rho, rho_a, rep, circ)
+        if self._U is not None:
+            self._v_prev = v
+        self._last = (status, reason, v, delta, fraction, gamma, V, margin, x, rho, rho_a, rep, circ, xm)
         self._diag = None
         if status == "violation" and self.raise_on_error:
             raise GovernorError(reason)
         return v.copy()
+
+    def _setup_observer(self, bundle) -> None:
+        """Prepare the prediction of model coordinates that [p; p_dot] does not determine.
+
+        A model with more states than [p; p_dot] (e.g. an attitude-lag state per
+        axis) has coordinates ``z = U^T x_model`` orthogonal to ``range(S)`` that
+        the measurement does not fix.  They are predicted by the model itself,
+        ``z' = A_uu z + U^T A S y + U^T B v`` (a reduced-order observer; it
+        converges when ``A_uu = U^T A U`` is Hurwitz), discretised exactly over
+        each ``dt`` with ``y`` and ``v`` held, and start at the equilibrium of
+        ``v``.  If ``A_uu`` is not Hurwitz they are taken at the equilibrium
+        ``U^T x_bar(v)``.
+        """
+        self._U = None
+        self._z = None
+        S = self.S
+        if self._identity_map:
+            return
+        Us, sv, _ = np.linalg.svd(S, full_matrices=True)
+        rank = int((sv > 1e-9 * max(sv.max(), 1e-300)).sum())
+        if rank >= S.shape[0]:
+            return
+        U = Us[:, rank:]
+        A = np.asarray(bundle.A, dtype=float)
+        B = np.asarray(bundle.B, dtype=float)
+        self._U = U
+        self._UAS = U.T @ A @ S
+        self._UB = U.T @ B
+        self._UE = U.T @ np.asarray(bundle.E, dtype=float)
+        self._Ue0 = U.T @ np.asarray(bundle.e0, dtype=float)
+        lam, W = np.linalg.eig(U.T @ A @ U)
+        self._obs = None
+        if np.all(lam.real < 0) and np.linalg.cond(W) < 1e8:
+            self._obs = (lam, W, np.linalg.inv(W))
+        self._y_prev = None
+        self._v_prev = None
+
+    def _model_state(self, y: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
+        """Model state from ``y = x - offset`` (6,): measured part ``S y`` plus predicted ``U z``."""
+        if self._z is None or self._obs is None:
+            z = self._UE @ v + self._Ue0
+        else:
+            lam, W, Wi = self._obs
+            ed = np.exp(lam * dt)
+            f = self._UAS @ (0.5 * (y + self._y_prev)) + self._UB @ self._v_prev
+            z = (W @ (ed * (Wi @ self._z) + ((ed - 1.0) / lam) * (Wi @ f))).real
+        self._z = z
+        self._y_prev = y
+        return self.S @ y + self._U @ z
 
     def _hold(self, status: str, reason: str) -> np.ndarray:
         """Keep the last v; report why (the margins shown are those of the last valid step)."""

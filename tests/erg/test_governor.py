@@ -290,3 +290,49 @@ def test_request_straight_behind_the_pipe_needs_circulation(bundle, circulation)
         assert abs(gov.v[0] + gov.v[1]) < 1e-6  # still on the segment
     else:
         np.testing.assert_allclose(gov.v, [-1.2, 1.2, -0.9], atol=1e-3)
+
+
+def lag_model_bundle(paper_model, K=0.3, tau=0.1):
+    """A 9-state [p; p_dot; z] model, z = a + K p (a: lagged acceleration), S = [I6; 0]: the
+    measurement [p; p_dot] does not determine z, and z_bar = K p_bar != 0 at rest."""
+    from sysid.certified import with_geofence
+
+    m, kp, kd = 0.47, np.diag([0.5, 0.5, 0.8]), np.diag([0.5, 0.5, 0.4])
+    I3, Z3 = np.eye(3), np.zeros((3, 3))
+    A = np.block([[Z3, I3, Z3], [Z3, Z3, I3], [-kp / (m * tau), -kd / (m * tau), -I3 / tau]])
+    B = np.vstack([Z3, Z3, kp / (m * tau)])
+    T = np.block([[I3, Z3, Z3], [Z3, I3, Z3], [K * I3, Z3, I3]])
+    Ti = np.linalg.inv(T)
+    A, B, C = T @ A @ Ti, T @ B, np.hstack([I3, Z3, Z3])
+    M = scipy.linalg.expm(np.block([[A, B], [np.zeros((3, 12))]]) * DT)
+    b6 = certified_bundle(*paper_model, walls=[PAPER_WALL], cylinders=[PAPER_CYLINDER])
+    b9 = dataclasses.replace(b6, A=A, B=B, C=C, Ad=M[:9, :9], Bd=M[:9, 9:], S=np.vstack([np.eye(6), np.zeros((3, 6))]),
+                             E=-np.linalg.solve(A, B), e0=np.zeros(9))
+    return with_geofence(b9, b6.walls, b6.cylinders)
+
+
+def test_unmeasured_model_states_are_predicted(paper_model):
+    b = lag_model_bundle(paper_model)
+    gov = Governor(b)
+    p0 = np.array([-0.3, 0.2, -1.0])
+    v0 = np.linalg.solve(b.C @ b.E, p0)
+    x_true = b.E @ v0  # at rest: z = 0.3 p0
+    np.testing.assert_allclose(x_true[6:], 0.3 * p0, atol=1e-12)
+    gov.step(x_true[:6], v0, DT)
+    np.testing.assert_allclose(gov.diagnostics.x_model, x_true, atol=1e-12)
+    # Closed loop on the 9-state plant: the prediction tracks z, nothing is violated, the
+    # admissible request is reached and the inadmissible one stops at the wall offset.
+    min_dist, worst_z = math.inf, 0.0
+    for p_des in [np.array([0.3, 0.5, -1.0]), np.array([-1.0, -1.0, -1.0])]:
+        for _ in range(int(25 / DT)):
+            v = gov.step(x_true[:6], p_des, DT)
+            d = gov.diagnostics
+            assert d.status in ("ok", "held")
+            worst_z = max(worst_z, float(np.abs(d.x_model[6:] - x_true[6:]).max()))
+            x_true = b.Ad @ x_true + b.Bd @ v
+            min_dist = min(min_dist, gov.margins.distance(b.C @ x_true).min())
+        if p_des[1] > 0:
+            np.testing.assert_allclose(b.C @ x_true, p_des, atol=5e-3)
+    assert min_dist > 0.3
+    assert worst_z < 0.05
+    np.testing.assert_allclose(gov.v[:2], [-0.21716, -0.21716], atol=5e-3)
