@@ -21,6 +21,10 @@ non-increasing (``A^T P_i + P_i A <= 0``), so the state stays in the level set
 constraint is ever violated.  With a real plant the guarantee holds up to model
 and estimation error; a step whose margin is already negative freezes ``v``.
 
+Model state: ``x_model = S (x - offset)`` for a model on ``[p; p_dot]``.  A model
+with more states (``S`` of rank 6 < n) has coordinates the measurement does not
+determine; they are predicted by the model (see :meth:`Governor._setup_observer`).
+
 Robustness: a non-finite or ill-shaped ``x`` or ``p_des``, or ``dt`` not finite
 and positive, holds the last ``v`` (status ``"invalid-input"``); a margin below
 zero (state outside a certified set) freezes ``v`` with ``Delta = 0`` (status
