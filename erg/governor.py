@@ -300,22 +300,31 @@ class Governor:
         lam, W = np.linalg.eig(U.T @ A @ U)
         self._obs = None
         if np.all(lam.real < 0) and np.linalg.cond(W) < 1e8:
-            self._obs = (lam, W, np.linalg.inv(W))
+            if np.all(lam.imag == 0):
+                lam, W = lam.real, W.real
+            Wi = np.linalg.inv(W)
+            # modal coordinates q = W^-1 z: q' = lam q + W^-1 (U^T A S y + U^T B v)
+            self._obs = (lam, Wi @ self._UAS, Wi @ self._UB, U @ W, Wi)
         self._y_prev = None
         self._v_prev = None
 
     def _model_state(self, y: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
         """Model state from ``y = x - offset`` (6,): measured part ``S y`` plus predicted ``U z``."""
-        if self._z is None or self._obs is None:
-            z = self._UE @ v + self._Ue0
+        obs = self._obs
+        if obs is None:
+            self._z = z = self._UE @ v + self._Ue0
+            return self.S @ y + self._U @ z
+        lam, WiUAS, WiUB, UW, Wi = obs
+        if self._z is None:
+            q = Wi @ (self._UE @ v + self._Ue0)
         else:
-            lam, W, Wi = self._obs
             ed = np.exp(lam * dt)
-            f = self._UAS @ (0.5 * (y + self._y_prev)) + self._UB @ self._v_prev
-            z = (W @ (ed * (Wi @ self._z) + ((ed - 1.0) / lam) * (Wi @ f))).real
-        self._z = z
+            f = WiUAS @ (0.5 * (y + self._y_prev)) + WiUB @ self._v_prev
+            q = ed * self._z + ((ed - 1.0) / lam) * f
+        self._z = q  # modal coordinates
         self._y_prev = y
-        return self.S @ y + self._U @ z
+        xm = self.S @ y + UW @ q
+        return xm if xm.dtype.kind == "f" else xm.real
 
     def _hold(self, status: str, reason: str) -> np.ndarray:
         """Keep the last v; report why (the margins shown are those of the last valid step)."""
