@@ -1,7 +1,8 @@
 """Cost of one governor step: erg.Governor vs a naive per-constraint Python loop.
 
 Two geofences on the seed paper's appendix model: the paper's wall alone, and 6
-walls (a box) + 8 cylinders.  Both implementations step through the same
+walls (a box) + 8 cylinders; and the latter on an N4SID model of the simulator
+(8-9 states: the governor also predicts the unmeasured coordinates).  Both implementations step through the same
 recorded closed-loop states (a governed flight on the linear model, so the margin
 binds and the step check runs as in flight).  The naive one transcribes the
 equations constraint by constraint each step (``np.linalg.solve`` for each
@@ -135,20 +136,24 @@ def box_and_pillars():
 
 
 def recorded_states(bundle, requests, dt, seconds_each):
-    """States and requests of a governed flight on the linear model (the workload to replay)."""
+    """Measured states [p; p_dot] (6,) and requests of a governed flight on the linear model."""
     n = bundle.A.shape[0]
     M = scipy.linalg.expm(np.block([[bundle.A, bundle.B], [np.zeros((3, n + 3))]]) * dt)
     Ad, Bd = M[:n, :n], M[:n, n:]
+    C, A, B = bundle.C, bundle.A, bundle.B
     gov = Governor(bundle)
     v0 = np.array([0.0, 0.0, -1.0])
     gov.reset(v0)
     x = bundle.E @ v0
+    v = v0
     xs, ps = [], []
     for p_des in requests:
         for _ in range(int(seconds_each / dt)):
-            xs.append(x.copy())
+            meas = np.concatenate([C @ x, C @ (A @ x + B @ v)])
+            xs.append(meas)
             ps.append(np.asarray(p_des, dtype=float))
-            x = Ad @ x + Bd @ gov.step(x, p_des, dt)
+            v = gov.step(meas, p_des, dt)
+            x = Ad @ x + Bd @ v
     return v0, xs, ps
 
 
@@ -168,6 +173,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=3000, help="recorded steps per geofence")
     ap.add_argument("--repeat", type=int, default=15)
     ap.add_argument("--out", default=str(RESULTS))
+    ap.add_argument("--no-identified", action="store_true",
+                    help="skip the geofence on an N4SID model of the simulator (built through the CLI)")
     args = ap.parse_args(argv)
     dt = 1.0 / 120.0
     walls, cyl = box_and_pillars()
@@ -175,6 +182,15 @@ def main(argv=None) -> int:
         "1 wall": certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=[PAPER_WALL]),
         "6 walls + 8 cylinders": certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=walls, cylinders=cyl),
     }
+    if not args.no_identified:
+        import tempfile
+
+        from benchmarks.safety_study import identified_bundle
+        from sysid.certified import with_geofence
+
+        with tempfile.TemporaryDirectory(prefix="bench-erg-") as tmp:
+            ident = identified_bundle(tmp)
+        cases[f"6 walls + 8 cylinders, N4SID {ident.n_states}-state"] = with_geofence(ident, walls, cyl)
     requests = [(-1.0, -1.0, -1.2), (1.8, 1.5, -1.0), (-1.5, 1.2, -0.5)]
     rows = []
     for name, bundle in cases.items():
@@ -193,11 +209,14 @@ def main(argv=None) -> int:
                      "erg_us_per_step": fast, "naive_us_per_step": naive, "speedup": naive / fast,
                      "loop_precomputed_us_per_step": loop, "speedup_vs_loop_precomputed": loop / fast,
                      "max_abs_v_difference": diff,
-                     "headroom_at_120Hz": (1e6 / 120.0) / fast})
-    print(f"{'geofence':24s} {'m':>3s} {'erg [us]':>9s} {'naive [us]':>11s} {'naive/erg':>9s} "
+                     "headroom_at_120Hz": (1e6 / 120.0) / fast,
+                     "n_states": bundle.n_states,
+                     "note": ("the naive loops zero the unmeasured model coordinates (no observer): "
+                              "their v differs" if bundle.n_states > 6 else "")})
+    print(f"{'geofence':40s} {'m':>3s} {'erg [us]':>9s} {'naive [us]':>11s} {'naive/erg':>9s} "
           f"{'loop+P^-1 [us]':>14s} {'loop/erg':>8s} {'120 Hz budget/erg':>17s} {'max |dv|':>9s}")
     for r in rows:
-        print(f"{r['geofence']:24s} {r['constraints']:3d} {r['erg_us_per_step']:9.1f} "
+        print(f"{r['geofence']:40s} {r['constraints']:3d} {r['erg_us_per_step']:9.1f} "
               f"{r['naive_us_per_step']:11.1f} {r['speedup']:9.1f} {r['loop_precomputed_us_per_step']:14.1f} "
               f"{r['speedup_vs_loop_precomputed']:8.1f} {r['headroom_at_120Hz']:17.0f} "
               f"{r['max_abs_v_difference']:9.1e}")
