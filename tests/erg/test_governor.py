@@ -336,3 +336,34 @@ def test_unmeasured_model_states_are_predicted(paper_model):
     assert min_dist > 0.3
     assert worst_z < 0.05
     np.testing.assert_allclose(gov.v[:2], [-0.21716, -0.21716], atol=5e-3)
+
+
+def test_invariant_on_random_geofences(paper_model):
+    # 25 random geofences (1-3 walls, 0-3 cylinders around an admissible start at rest), random
+    # requests, random control periods up to 0.2 s: the margin is never negative and the true
+    # position never leaves the geofence on the linear plant.
+    from sysid.certified import certified_bundle as make
+
+    rng = np.random.default_rng(11)
+    for trial in range(25):
+        p0 = np.array([0.0, 0.0, -1.0])
+        walls = []
+        for i in range(int(rng.integers(1, 4))):
+            n = rng.normal(size=3)
+            n /= np.linalg.norm(n)
+            walls.append(Wall(f"w{i}", n, float(rng.uniform(0.1, 1.0) - n @ p0)))
+        cyls = []
+        for i in range(int(rng.integers(0, 4))):
+            c = rng.uniform(-1.5, 1.5, 2)
+            r = float(rng.uniform(0.03, 0.3))
+            if np.hypot(*c) > r + 0.1:
+                cyls.append(Cylinder(f"c{i}", c, r))
+        b = make(*paper_model, walls=walls, cylinders=cyls)
+        gov = Governor(b, circulation=float(rng.uniform(0, 1)))
+        gov.reset(np.linalg.solve(b.C @ b.E, p0))
+        x = b.E @ gov.v
+        dt = float(rng.uniform(0.005, 0.2))
+        requests = [rng.uniform([-2, -2, -2], [2, 2, -0.3]) for _ in range(3)]
+        min_margin, min_dist, _ = fly_linear(b, gov, x, requests, dt, 4.0)
+        assert min_margin >= 0.0, trial
+        assert min_dist.min() > 0.0, trial
