@@ -30,13 +30,10 @@ def register(subparsers) -> None:
 
 
 def _load(path):
-    import erg
+    from erg import load_bundle
 
-    loader = getattr(erg, "load_bundle", None)
-    if loader is None:
-        from erg.bundle import load_bundle as loader
     try:
-        return loader(path)
+        return load_bundle(path)
     except InputError:
         raise
     except (OSError, ValueError, KeyError, TypeError) as exc:
