@@ -49,6 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"sysid {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into e.g. `head`, which stopped reading
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print(f"sysid {args.command}: interrupted", file=sys.stderr)
         return 130
