@@ -102,7 +102,8 @@ def arrival_times(t, p, requests, switch_times, tol=TOL):
     return out
 
 
-def linear_trial(rng, bundle_for, seconds_each=6.0, noise=1e-3, requests=None, p0=None, fence=None):
+def linear_trial(rng, bundle_for, seconds_each=6.0, noise=1e-3, requests=None, p0=None, fence=None,
+                 dropout=0.0):
     """One governed and one ungoverned flight on the linear model; returns a result dict."""
     if p0 is None:
         p0 = random_start(rng)
@@ -124,6 +125,8 @@ def linear_trial(rng, bundle_for, seconds_each=6.0, noise=1e-3, requests=None, p
         kf.reset(p0)
         ps, v = [], v0
         noise_draw = rng.standard_normal((steps * len(requests), 3)) * noise
+        if dropout > 0:
+            noise_draw[rng.random(steps * len(requests)) < dropout] = np.nan  # occluded frames
         k = 0
         statuses = set()
         for req in requests:
@@ -149,7 +152,7 @@ def linear_trial(rng, bundle_for, seconds_each=6.0, noise=1e-3, requests=None, p
     return res
 
 
-def nonlinear_trial(rng, bundle_for, seed, seconds_each=6.0, requests=None, p0=None, fence=None):
+def nonlinear_trial(rng, bundle_for, seed, seconds_each=6.0, requests=None, p0=None, fence=None, mocap=None):
     """One governed flight on the nonlinear simulator (KF + governor at 120 Hz), plus an ungoverned one."""
     from sysid.sim.programs import ReferenceProgram
     from sysid.sim.simulate import simulate
@@ -170,8 +173,9 @@ def nonlinear_trial(rng, bundle_for, seed, seconds_each=6.0, requests=None, p0=N
 
         def governor(t, p_meas, q_meas, p_des):
             if st["t"] is None:
-                kf.reset(p_meas if np.all(np.isfinite(p_meas)) else p0)
-                x = np.concatenate([p_meas, np.zeros(3)])
+                p_first = p_meas if np.all(np.isfinite(p_meas)) else p0
+                kf.reset(p_first)
+                x = np.concatenate([p_first, np.zeros(3)])
                 dt = DT
             else:
                 dt = t - st["t"]
@@ -183,7 +187,8 @@ def nonlinear_trial(rng, bundle_for, seed, seconds_each=6.0, requests=None, p0=N
             statuses.add(gov.diagnostics.status)
             return v
 
-        flight = simulate(program, seed=seed, x0=x0, governor=governor)
+        flight = simulate(program, seed=seed, x0=x0, governor=governor,
+                          **({} if mocap is None else {"mocap": mocap}))
         t = (flight.t_ns - flight.t_ns[0]) / 1e9
         ps = flight.truth_position
         depth = gov.margins.distance_many(ps).min(axis=0)
@@ -288,13 +293,18 @@ def identified_bundle(workdir, seed: int = 4):
 
 def run(n_linear: int, n_nonlinear: int, seed: int = 0, seconds_each: float = 6.0,
         n_conservative: int | None = None, conservative_window: float = 20.0, kappa: float = 2.0,
-        nonlinear_bundle=None) -> dict:
+        nonlinear_bundle=None, noise: float = 1e-3, dropout: float = 0.0) -> dict:
     """Run the study; returns the JSON-ready summary.
 
     ``kappa``: DSM gain (the paper's 2).  ``nonlinear_bundle``: the bundle whose model
     governs the simulator (geofence replaced per trial); default the simulator's
-    linear PD model.
+    linear PD model.  ``noise`` [m] and ``dropout`` (fraction of occluded frames):
+    the motion capture of both plants (the linear plant's occluded frames only
+    predict in the KF).
     """
+    from sysid.sim.mocap import MocapParams
+
+    mocap = MocapParams(position_noise_std=noise, dropout_probability=dropout)
     from sysid.sim.quadrotor import linear_pd_model
 
     rng = np.random.default_rng(seed)
@@ -312,20 +322,21 @@ def run(n_linear: int, n_nonlinear: int, seed: int = 0, seconds_each: float = 6.
     delta = lin_bundle([], []).delta
     n_cons_lin = max(1, n_linear // 5) if n_conservative is None else n_conservative
     n_cons_nl = max(1, n_nonlinear // 5) if n_conservative is None else n_conservative
-    out = {"seed": seed, "seconds_per_request": seconds_each, "erg": erg, "nonlinear_model": out_model}
+    out = {"seed": seed, "seconds_per_request": seconds_each, "erg": erg, "nonlinear_model": out_model,
+           "mocap": {"position_noise_std": noise, "dropout_probability": dropout}}
     t0 = time.perf_counter()
-    lin = [linear_trial(rng, lin_bundle, seconds_each) for _ in range(n_linear)]
+    lin = [linear_trial(rng, lin_bundle, seconds_each, noise=noise, dropout=dropout) for _ in range(n_linear)]
     out["linear"] = summarise(lin) if lin else None
     if n_linear:
         out["linear"]["conservativeness"] = conservativeness(
-            rng, linear_trial, lin_bundle, n_cons_lin, conservative_window, delta)
+            rng, linear_trial, lin_bundle, n_cons_lin, conservative_window, delta, noise=noise, dropout=dropout)
     out["linear_seconds"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    nl = [nonlinear_trial(rng, sim_bundle, seed + i, seconds_each) for i in range(n_nonlinear)]
+    nl = [nonlinear_trial(rng, sim_bundle, seed + i, seconds_each, mocap=mocap) for i in range(n_nonlinear)]
     out["nonlinear"] = summarise(nl) if nl else None
     if n_nonlinear:
         out["nonlinear"]["conservativeness"] = conservativeness(
-            rng, nonlinear_trial, sim_bundle, n_cons_nl, conservative_window, delta, seed=seed)
+            rng, nonlinear_trial, sim_bundle, n_cons_nl, conservative_window, delta, seed=seed, mocap=mocap)
     out["nonlinear_seconds"] = time.perf_counter() - t0
     return out
 
@@ -338,6 +349,8 @@ def main(argv=None) -> int:
                     help="single-request comparisons per plant (default: a fifth of the trials)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--kappa", type=float, default=2.0, help="DSM gain (the paper's 2)")
+    ap.add_argument("--noise", type=float, default=1e-3, help="mocap position noise std [m]")
+    ap.add_argument("--dropout", type=float, default=0.0, help="fraction of occluded mocap frames")
     ap.add_argument("--identified", action="store_true",
                     help="govern the simulator with a model N4SID-identified from a simulated step flight")
     ap.add_argument("--out", default=str(RESULTS))
@@ -347,7 +360,7 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory(prefix="safety-study-") as tmp:
             nl_bundle = identified_bundle(tmp)
     doc = run(args.linear, args.nonlinear, args.seed, n_conservative=args.conservative, kappa=args.kappa,
-              nonlinear_bundle=nl_bundle)
+              nonlinear_bundle=nl_bundle, noise=args.noise, dropout=args.dropout)
     print(f"{'plant':10s} {'trials':>6s} {'violations':>10s} {'min dist [m]':>12s} {'free unsafe':>11s} "
           f"{'compared':>8s} {'t_gov/t_free median':>19s} {'p10':>5s} {'p90':>5s} {'not arrived':>11s}")
     for plant in ("linear", "nonlinear"):
