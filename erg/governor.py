@@ -25,7 +25,7 @@ Model state: ``x_model = S (x - offset)`` for a model on ``[p; p_dot]``.  A mode
 with more states (``S`` of rank 6 < n) has coordinates the measurement does not
 determine; they are predicted by the model (see :meth:`Governor._setup_observer`).
 
-Robustness: a non-finite or ill-shaped ``x`` or ``p_des``, or ``dt`` not finite
+Robustness: a non-finite, implausibly large (>= 1e6) or ill-shaped ``x`` or ``p_des``, or ``dt`` not finite
 and positive, holds the last ``v`` (status ``"invalid-input"``); a margin below
 zero (state outside a certified set) freezes ``v`` with ``Delta = 0`` (status
 ``"held"``, or ``"violation"`` when the measured position itself is outside the
@@ -44,7 +44,10 @@ import numpy as np
 from .margins import Margins
 from .navigation import NavigationField
 
-STATUSES = ("ok", "held", "violation", "invalid-input", "uninitialised")
+_MAX_ABS = 1e6
+"""Magnitude of a component of x [m, m/s] or p_des [m] beyond which the input is rejected."""
+
+STATUSES = ("ok", "held", "violation", "invalid-input", "uninitialised", "error")
 
 
 class GovernorError(RuntimeError):
@@ -60,7 +63,8 @@ class Diagnostics:
     status : str, ``"ok"``; ``"held"`` (margin below zero: state outside a certified
         level set, position still inside the geofence; v frozen); ``"violation"``
         (the measured position is outside the geofence; v frozen);
-        ``"invalid-input"`` (v held); ``"uninitialised"`` (no v yet)
+        ``"invalid-input"`` (v held); ``"uninitialised"`` (no v yet); ``"error"``
+        (a non-finite margin or an internal exception; v held)
     reason : str, human-readable explanation ("" when ``ok``)
     v : ndarray (3,), the returned reference [m]
     delta : float, dynamic safety margin used for the step (>= 0)
@@ -198,16 +202,28 @@ class Governor:
             bad = ""
         except (TypeError, ValueError) as exc:
             bad = f"ill-shaped input: {exc}"
-        if not bad and not (math.isfinite(dt) and dt > 0.0 and math.isfinite(x.sum() + p_des.sum())):
+        if not bad and not (math.isfinite(dt) and dt > 0.0
+                            and np.abs(np.concatenate((x, p_des))).max() < _MAX_ABS):
             if not math.isfinite(dt) or dt <= 0.0:
                 bad = f"dt must be finite and > 0, got {dt!r}"
             elif not np.isfinite(x).all():
                 bad = "measured state x is not finite"
-            else:
+            elif not np.isfinite(p_des).all():
                 bad = "requested position p_des is not finite"
+            else:
+                bad = f"x or p_des implausibly large (a component >= {_MAX_ABS:.0e})"
         if bad:
             return self._hold("invalid-input", bad)
 
+        try:
+            return self._advance(x, p_des, dt)
+        except GovernorError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - the control loop must not die
+            return self._hold("error", f"internal error {type(exc).__name__}: {exc}")
+
+    def _advance(self, x: np.ndarray, p_des: np.ndarray, dt: float) -> np.ndarray:
+        """One validated step (see :meth:`step`)."""
         mg = self.margins
         v = self._v
         if v is None:
@@ -231,7 +247,9 @@ class Governor:
         status, reason = "ok", ""
         fraction = 0.0
         delta = 0.0
-        if g < 0.0:
+        if not g >= 0.0 and not g < 0.0:
+            status, reason = "error", "non-finite margin (Gamma or V); v held"
+        elif g < 0.0:
             k = int(margin.argmin())
             dist = mg.distance(x[:3])
             outside = [mg.names[i] for i in np.flatnonzero(dist < 0.0)]
@@ -264,7 +282,7 @@ class Governor:
             self._v_prev = v
         self._last = (status, reason, v, delta, fraction, gamma, V, margin, x, rho, rho_a, rep, circ, xm)
         self._diag = None
-        if status == "violation" and self.raise_on_error:
+        if status in ("violation", "error") and self.raise_on_error:
             raise GovernorError(reason)
         return v.copy()
 

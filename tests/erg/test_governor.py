@@ -367,3 +367,27 @@ def test_invariant_on_random_geofences(paper_model):
         min_margin, min_dist, _ = fly_linear(b, gov, x, requests, dt, 4.0)
         assert min_margin >= 0.0, trial
         assert min_dist.min() > 0.0, trial
+
+
+def test_non_finite_margins_and_internal_errors_hold_v(bundle):
+    gov = Governor(bundle)
+    v0 = np.array([0.0, 0.0, -1.0])
+    gov.reset(v0)
+    # finite but absurd state (V would overflow): rejected as input
+    v = gov.step(np.full(6, 1e200), np.zeros(3), DT)
+    np.testing.assert_array_equal(v, v0)
+    assert gov.diagnostics.status == "invalid-input" and "implausibly large" in gov.diagnostics.reason
+
+    def broken(_v):
+        raise FloatingPointError("simulated fault")
+
+    gov.margins.gamma = broken
+    gov.reset(v0)
+    v = gov.step(equilibrium(bundle, v0), np.array([0.5, 0.5, -1.0]), DT)
+    np.testing.assert_array_equal(v, v0)
+    assert gov.diagnostics.status == "error" and "simulated fault" in gov.diagnostics.reason
+    strict = Governor(bundle, raise_on_error=True)
+    strict.margins.gamma = broken
+    strict.reset(v0)
+    with pytest.raises(GovernorError, match="simulated fault"):
+        strict.step(equilibrium(bundle, v0), np.array([0.5, 0.5, -1.0]), DT)
