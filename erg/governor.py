@@ -25,13 +25,15 @@ Model state: ``x_model = S (x - offset)`` for a model on ``[p; p_dot]``.  A mode
 with more states (``S`` of rank 6 < n) has coordinates the measurement does not
 determine; they are predicted by the model (see :meth:`Governor._setup_observer`).
 
-Robustness: a non-finite, implausibly large (>= 1e6) or ill-shaped ``x`` or ``p_des``, or ``dt`` not finite
-and positive, holds the last ``v`` (status ``"invalid-input"``); a margin below
-zero (state outside a certified set) freezes ``v`` with ``Delta = 0`` (status
-``"held"``, or ``"violation"`` when the measured position itself is outside the
-geofence, e.g. an initial state violating a constraint).  Nothing raises inside
-:meth:`step` unless ``raise_on_error=True`` (then invalid input and violations
-raise :class:`GovernorError`).
+Robustness: a non-finite, implausibly large (>= 1e6) or ill-shaped ``x`` or
+``p_des``, or ``dt`` not finite and positive, holds the last ``v`` (status
+``"invalid-input"``); a margin below zero (state outside a certified set)
+freezes ``v`` with ``Delta = 0`` (status ``"held"``, or ``"violation"`` when the
+measured position itself is outside the geofence, e.g. an initial state
+violating a constraint); a non-finite margin or an internal exception holds
+``v`` (status ``"error"``).  Nothing raises inside :meth:`step` unless
+``raise_on_error=True`` (then invalid input, violations and errors raise
+:class:`GovernorError`).
 """
 
 from __future__ import annotations
