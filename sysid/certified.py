@@ -2,8 +2,8 @@
 
 For tests, studies and scenarios that need a bundle without the file pipeline
 (``sysid synthesize`` + ``sysid bundle``).  Certificates are Lyapunov matrices from
-scipy (``A^T P0 + P0 A = -I``, scaled to cover each constraint), not the SDP of
-:mod:`sysid.lyapunov`: valid, cheaper, somewhat more conservative.
+the closed-form ``lyapunov`` objective of :mod:`sysid.lyapunov` (``A^T P0 + P0 A = -I``,
+scaled to cover each constraint), not its SDPs: valid, cheaper, more conservative.
 """
 
 from __future__ import annotations
@@ -38,12 +38,10 @@ def lyapunov_certificate(A, C, normals) -> np.ndarray:
     -------
     P : ndarray (n, n)
     """
-    A = np.asarray(A, dtype=float)
-    P0 = scipy.linalg.solve_continuous_lyapunov(A.T, -np.eye(A.shape[0]))
-    P0 = 0.5 * (P0 + P0.T)
-    Gm = np.asarray(normals, dtype=float).reshape(-1, 3) @ np.asarray(C, dtype=float)  # (k, n)
-    s = float(np.linalg.eigvalsh(Gm @ np.linalg.solve(P0, Gm.T)).max())
-    return s * P0 * (1.0 + 1e-12)
+    from .lyapunov import SynthesisOptions, synthesize
+
+    G = np.asarray(normals, dtype=float).reshape(-1, 3) @ np.asarray(C, dtype=float)  # (k, n)
+    return synthesize(np.asarray(A, dtype=float), G, SynthesisOptions(objective="lyapunov"))
 
 
 def certified_bundle(A, B, C, D, walls=(PAPER_WALL,), cylinders=(), *, P=None, dt=1.0 / 120.0,
