@@ -42,6 +42,7 @@ from erg import Governor
 from erg.bundle import Cylinder, Wall
 from erg.estimator import VelocityKF
 from sysid.certified import PAPER_ERG, certified_bundle, with_geofence
+from sysid.progress import Progress
 from sysid.scenario import closest_admissible
 
 RESULTS = Path(__file__).resolve().parent / "results" / "safety.json"
@@ -293,8 +294,10 @@ def identified_bundle(workdir, seed: int = 4):
 
 def run(n_linear: int, n_nonlinear: int, seed: int = 0, seconds_each: float = 6.0,
         n_conservative: int | None = None, conservative_window: float = 20.0, kappa: float = 2.0,
-        nonlinear_bundle=None, noise: float = 1e-3, dropout: float = 0.0) -> dict:
+        nonlinear_bundle=None, noise: float = 1e-3, dropout: float = 0.0, quiet: bool = False) -> dict:
     """Run the study; returns the JSON-ready summary.
+
+    Progress goes to stderr (a bar on a terminal, a line per 10 % otherwise) unless ``quiet``.
 
     ``kappa``: DSM gain (the paper's 2).  ``nonlinear_bundle``: the bundle whose model
     governs the simulator (geofence replaced per trial); default the simulator's
@@ -325,14 +328,22 @@ def run(n_linear: int, n_nonlinear: int, seed: int = 0, seconds_each: float = 6.
     out = {"seed": seed, "seconds_per_request": seconds_each, "erg": erg, "nonlinear_model": out_model,
            "mocap": {"position_noise_std": noise, "dropout_probability": dropout}}
     t0 = time.perf_counter()
-    lin = [linear_trial(rng, lin_bundle, seconds_each, noise=noise, dropout=dropout) for _ in range(n_linear)]
+    lin = []
+    with Progress(total=n_linear, label="safety study, linear plant", quiet=quiet) as bar:
+        for _ in range(n_linear):
+            lin.append(linear_trial(rng, lin_bundle, seconds_each, noise=noise, dropout=dropout))
+            bar.advance()
     out["linear"] = summarise(lin) if lin else None
     if n_linear:
         out["linear"]["conservativeness"] = conservativeness(
             rng, linear_trial, lin_bundle, n_cons_lin, conservative_window, delta, noise=noise, dropout=dropout)
     out["linear_seconds"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    nl = [nonlinear_trial(rng, sim_bundle, seed + i, seconds_each, mocap=mocap) for i in range(n_nonlinear)]
+    nl = []
+    with Progress(total=n_nonlinear, label="safety study, nonlinear simulator", quiet=quiet) as bar:
+        for i in range(n_nonlinear):
+            nl.append(nonlinear_trial(rng, sim_bundle, seed + i, seconds_each, mocap=mocap))
+            bar.advance()
     out["nonlinear"] = summarise(nl) if nl else None
     if n_nonlinear:
         out["nonlinear"]["conservativeness"] = conservativeness(
@@ -354,13 +365,14 @@ def main(argv=None) -> int:
     ap.add_argument("--identified", action="store_true",
                     help="govern the simulator with a model N4SID-identified from a simulated step flight")
     ap.add_argument("--out", default=str(RESULTS))
+    ap.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     args = ap.parse_args(argv)
     nl_bundle = None
     if args.identified and args.nonlinear:
         with tempfile.TemporaryDirectory(prefix="safety-study-") as tmp:
             nl_bundle = identified_bundle(tmp)
     doc = run(args.linear, args.nonlinear, args.seed, n_conservative=args.conservative, kappa=args.kappa,
-              nonlinear_bundle=nl_bundle, noise=args.noise, dropout=args.dropout)
+              nonlinear_bundle=nl_bundle, noise=args.noise, dropout=args.dropout, quiet=args.quiet)
     print(f"{'plant':10s} {'trials':>6s} {'violations':>10s} {'min dist [m]':>12s} {'free unsafe':>11s} "
           f"{'compared':>8s} {'t_gov/t_free median':>19s} {'p10':>5s} {'p90':>5s} {'not arrived':>11s}")
     for plant in ("linear", "nonlinear"):
