@@ -52,6 +52,17 @@ _MAX_ABS = 1e6
 STATUSES = ("ok", "held", "violation", "invalid-input", "uninitialised", "error")
 
 
+def _min(values: list) -> float:
+    """``min`` of a list of floats as numpy's ``min`` gives it: NaN if any is NaN, inf if empty."""
+    if not values:
+        return math.inf
+    g = min(values)
+    total = sum(values)
+    if total != total and any(a != a for a in values):
+        return math.nan
+    return g
+
+
 class GovernorError(RuntimeError):
     """Raised by :meth:`Governor.step` (only with ``raise_on_error=True``) on bad input or a violation."""
 
@@ -136,6 +147,7 @@ class Governor:
         self._identity_map = (self.S.shape == (6, 6) and np.array_equal(self.S, np.eye(6))
                               and not self.offset.any())
         self._setup_observer(bundle)
+        self._setup_kernel()
         G = self.margins.G
         self._G_inv = np.linalg.inv(G) if abs(np.linalg.det(G)) > 1e-9 else None
         self._v = None
@@ -204,8 +216,13 @@ class Governor:
             bad = ""
         except (TypeError, ValueError) as exc:
             bad = f"ill-shaped input: {exc}"
-        if not bad and not (math.isfinite(dt) and dt > 0.0
-                            and np.abs(np.concatenate((x, p_des))).max() < _MAX_ABS):
+        if not bad:
+            vals = x.tolist() + p_des.tolist()
+            # every |component| < _MAX_ABS, and no NaN (a NaN makes the sum NaN)
+            if (math.isfinite(dt) and dt > 0.0 and max(map(abs, vals)) < _MAX_ABS
+                    and math.isfinite(sum(vals))):
+                vals = None
+        if not bad and vals is not None:
             if not math.isfinite(dt) or dt <= 0.0:
                 bad = f"dt must be finite and > 0, got {dt!r}"
             elif not np.isfinite(x).all():
@@ -238,21 +255,24 @@ class Governor:
             xm = self.S @ (x - self.offset)
         else:
             xm = self._model_state(x - self.offset, v, dt)
-        xr = xm - mg.e0
-        gamma = self._gamma_v if self._gamma_v is not None else mg.gamma(v)
-        V = mg.lyapunov_centered(xr, v)
-        margin = gamma - V
-        m = mg.n_constraints
-        g = float(margin.min()) if m else math.inf
-
-        rho, rho_a, rep, circ = self.field.components(v, p_des)
+        # per-constraint values as lists of floats (tiny arrays cost more in numpy overhead)
+        gamma = self._gamma_v if self._gamma_v is not None else mg.gamma(v).tolist()
+        # one product for everything affine in v: [E v; Margins.affine(v); field terms]
+        lin = self._Lv @ v + self._lv
+        n, nz = self._n, self._nz
+        e = xm - self._e0 - lin[:n]  # x_model - x_bar(v)
+        lin = lin.tolist()
+        V = (self._Pf @ (e[:, None] * e).ravel()).tolist()
+        margin = [a - b for a, b in zip(gamma, V)]
+        g = _min(margin)
+        rho, rho_a, rep, circ, dist = self.field.components_list(v.tolist(), p_des.tolist(), lin[nz:])
         status, reason = "ok", ""
         fraction = 0.0
         delta = 0.0
         if not g >= 0.0 and not g < 0.0:
             status, reason = "error", "non-finite margin (Gamma or V); v held"
         elif g < 0.0:
-            k = int(margin.argmin())
+            k = margin.index(g)
             dist = mg.distance(x[:3])
             outside = [mg.names[i] for i in np.flatnonzero(dist < 0.0)]
             reason = (f"state outside the certified set of '{mg.names[k]}' "
@@ -264,18 +284,21 @@ class Governor:
                 status = "held"
         else:
             delta = self.kappa * g
-            diff = p_des - v
-            cap = max(float(np.sqrt(diff @ diff)), self.eta)
-            h = min(dt * delta, cap)
+            h = min(dt * delta, dist if dist > self.eta else self.eta)
             if h > 0.0:
+                # along the step v + t rho: x_bar moves by t E rho, Margins.affine by t H rho
+                lr = self._Lr @ rho
+                u, hr = lr[:n], lr[n:].tolist()
+                z_v = lin[n:nz]
                 frac = 1.0
                 for _ in range(self.max_bisections + 1):
-                    cand = v + (h * frac) * rho
-                    gamma_c = mg.gamma(cand)
-                    V_c = mg.lyapunov_centered(xr, cand)
-                    margin_c = gamma_c - V_c
-                    if not m or margin_c.min() >= 0.0:
-                        v, gamma, V, margin, fraction = cand, gamma_c, V_c, margin_c, frac
+                    t = h * frac
+                    gamma_c = mg.gamma_list([a + t * b for a, b in zip(z_v, hr)])
+                    ec = e - t * u
+                    V_c = (self._Pf @ (ec[:, None] * ec).ravel()).tolist()
+                    margin_c = [a - b for a, b in zip(gamma_c, V_c)]
+                    if _min(margin_c) >= 0.0:
+                        v, gamma, V, margin, fraction = v + t * rho, gamma_c, V_c, margin_c, frac
                         break
                     frac *= 0.5
         self._v = v
@@ -287,6 +310,20 @@ class Governor:
         if status in ("violation", "error") and self.raise_on_error:
             raise GovernorError(reason)
         return v.copy()
+
+    def _setup_kernel(self) -> None:
+        """Stack the affine maps of one step: ``v -> [E v; Margins.affine(v); field terms]``
+        (``_Lv``, ``_lv``) and ``rho -> [E rho; H rho]`` (``_Lr``)."""
+        mg, fld = self.margins, self.field
+        E = np.asarray(mg.E, dtype=float)
+        self._n = E.shape[0]
+        Lf, lf = fld._affine
+        self._Lv = np.vstack([E, mg._H, Lf])
+        self._lv = np.concatenate([np.zeros(self._n), mg._h0, lf])
+        self._nz = self._n + mg._H.shape[0]
+        self._Lr = np.vstack([E, mg._H])
+        self._Pf = mg._Pf
+        self._e0 = mg.e0
 
     def _setup_observer(self, bundle) -> None:
         """Prepare the prediction of model coordinates that [p; p_dot] does not determine.
@@ -323,10 +360,14 @@ class Governor:
             if np.all(lam.imag == 0):
                 lam, W = lam.real, W.real
             Wi = np.linalg.inv(W)
-            # modal coordinates q = W^-1 z: q' = lam q + W^-1 (U^T A S y + U^T B v)
-            self._obs = (lam, Wi @ self._UAS, Wi @ self._UB, U @ W, Wi)
+            # modal coordinates q = W^-1 z: q' = lam q + W^-1 (U^T A S y + U^T B v);
+            # F [y + y_prev; v_prev] = W^-1 (U^T A S (y + y_prev)/2 + U^T B v_prev), X [y; q] = x_model
+            F = np.hstack([0.5 * (Wi @ self._UAS), Wi @ self._UB])
+            self._obs = (lam, F, np.hstack([S, U @ W]), Wi)
         self._y_prev = None
         self._v_prev = None
+        self._obs_dt = None  # the dt of the cached (exp(lam dt), (exp(lam dt) - 1) / lam)
+        self._obs_step = None
 
     def _model_state(self, y: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
         """Model state from ``y = x - offset`` (6,): measured part ``S y`` plus predicted ``U z``."""
@@ -334,16 +375,19 @@ class Governor:
         if obs is None:
             self._z = z = self._UE @ v + self._Ue0
             return self.S @ y + self._U @ z
-        lam, WiUAS, WiUB, UW, Wi = obs
+        lam, F, X, Wi = obs
         if self._z is None:
             q = Wi @ (self._UE @ v + self._Ue0)
         else:
-            ed = np.exp(lam * dt)
-            f = WiUAS @ (0.5 * (y + self._y_prev)) + WiUB @ self._v_prev
-            q = ed * self._z + ((ed - 1.0) / lam) * f
+            if dt != self._obs_dt:
+                ed = np.exp(lam * dt)
+                self._obs_step = (ed, (ed - 1.0) / lam)
+                self._obs_dt = dt
+            ed, gain = self._obs_step
+            q = ed * self._z + gain * (F @ np.concatenate((y + self._y_prev, self._v_prev)))
         self._z = q  # modal coordinates
         self._y_prev = y
-        xm = self.S @ y + UW @ q
+        xm = X @ np.concatenate((y, q))
         return xm if xm.dtype.kind == "f" else xm.real
 
     def _hold(self, status: str, reason: str) -> np.ndarray:

@@ -32,9 +32,14 @@ and :func:`lyapunov_value` state the same equations one constraint at a time.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _TINY = 1e-300
+SCALAR_MAX = 32
+"""Up to this many constraints, :meth:`Margins.gamma_list` loops over Python floats (faster than
+numpy's per-call overhead on tiny arrays); beyond it, it uses the vectorised :meth:`Margins.gamma_affine`."""
 
 
 def wall_gamma(p_bar, c, d, P, C) -> float:
@@ -161,6 +166,8 @@ class Margins:
         self._H, self._h0 = H, h0
         self._Hp = np.vstack([c_hat, np.repeat(np.eye(3)[:1], mc, 0), np.repeat(np.eye(3)[1:2], mc, 0)])
         self._hp = np.concatenate([d_hat, -centers[:, 0], -centers[:, 1]])
+        self._wall_list = self.inv_q_wall.tolist()
+        self._cyl_list = list(zip(radii.tolist(), self.m00.tolist(), self.m11.tolist(), self.m01x2.tolist()))
 
     def equilibrium_position(self, v) -> np.ndarray:
         """``p_bar(v) = C x_bar(v) + offset[:3]`` (3,) [m]."""
@@ -168,21 +175,56 @@ class Margins:
 
     def gamma(self, v) -> np.ndarray:
         """Thresholds ``Gamma_i(v)`` (m,) of every constraint for reference ``v`` (3,) [m]."""
+        return self.gamma_affine(self._H @ v + self._h0)
+
+    def affine(self, v) -> np.ndarray:
+        """The affine image ``z = [s (walls); w_x (cylinders); w_y (cylinders)]`` of ``v`` (3,).
+
+        ``s`` is the signed distance of ``p_bar(v)`` to each wall [m], ``w`` the
+        horizontal offset of ``p_bar(v)`` from each cylinder axis [m];
+        :meth:`gamma_affine` maps it to ``Gamma``.
+        """
+        return self._H @ v + self._h0
+
+    def gamma_affine(self, z) -> np.ndarray:
+        """``Gamma_i`` (m,) from ``z = affine(v)`` (see :meth:`affine`)."""
         mw, mc = self.n_walls, self.n_cylinders
-        z = self._H @ v + self._h0
         if not mc:
             s = np.maximum(z, 0.0)
             return s * s * self.inv_q_wall
-        wx, wy = z[mw : mw + mc], z[mw + mc :]
-        sx, sy = wx * wx, wy * wy
+        q = z[mw:]
+        qq = q * q
+        sx, sy = qq[:mc], qq[mc:]
         d2 = sx + sy
         h = np.maximum(np.sqrt(d2) - self.radii, 0.0)
-        wmw = self.m00 * sx + self.m11 * sy + self.m01x2 * (wx * wy)
+        wmw = self.m00 * sx + self.m11 * sy + self.m01x2 * (q[:mc] * q[mc:])
         gc = (h * h) * d2 / np.maximum(wmw, _TINY)
         if not mw:
             return gc
         s = np.maximum(z[:mw], 0.0)
         return np.concatenate((s * s * self.inv_q_wall, gc))
+
+    def gamma_list(self, z) -> list:
+        """:meth:`gamma_affine` on a list ``z`` (of ``affine(v)``), returned as a list of floats.
+
+        The same operations in the same order on Python floats (IEEE doubles), so the values
+        are those of :meth:`gamma_affine`; vectorised beyond ``SCALAR_MAX`` constraints.
+        """
+        if self.n_constraints > SCALAR_MAX:
+            return self.gamma_affine(np.array(z, dtype=float)).tolist()
+        mw, mc = self.n_walls, self.n_cylinders
+        out = [s * s * q if s > 0.0 else 0.0 for s, q in zip(z, self._wall_list)]
+        sqrt, tiny = math.sqrt, _TINY
+        for wx, wy, (r, a, b, c) in zip(z[mw : mw + mc], z[mw + mc :], self._cyl_list):
+            sx, sy = wx * wx, wy * wy
+            d2 = sx + sy
+            h = sqrt(d2) - r
+            if h > 0.0:
+                wmw = a * sx + b * sy + c * (wx * wy)
+                out.append((h * h) * d2 / (wmw if wmw > tiny else tiny))
+            else:
+                out.append(0.0)
+        return out
 
     def lyapunov(self, x_model, v) -> np.ndarray:
         """``V_i(x, v)`` (m,) for model state ``x_model`` (n,) and reference ``v`` (3,)."""

@@ -28,6 +28,9 @@ import math
 
 import numpy as np
 
+SCALAR_MAX = 32
+"""Up to this many walls + cylinders, :meth:`NavigationField.components_list` loops over Python floats."""
+
 
 def attraction(v, p_des, eta: float) -> np.ndarray:
     """Eq. (14): ``(p_des - v) / max(||p_des - v||, eta)`` (3,)."""
@@ -91,6 +94,11 @@ class NavigationField:
         self._Rc = self._Hc.T.copy()  # (3, 2k): sums the x rows into x, the y rows into y
         self._zero = np.zeros(3)
         self._zero.flags.writeable = False
+        self._c_list = [tuple(c) for c in self.c_hat.tolist()]
+        self._zc_list = self._zeta_c.tolist()
+        # affine part of the field in v: [wall weights before clamping (k_w); v_xy - o (2 k_c)]
+        self._affine = (np.vstack([-self.c_hat * self._inv_band, self._Hc]),
+                        np.concatenate([self._zeta_w * self._inv_band, self._hc]))
 
     def __call__(self, v: np.ndarray, p_des: np.ndarray) -> np.ndarray:
         """The field rho (3,) at reference ``v`` (3,) [m] for request ``p_des`` (3,) [m]."""
@@ -98,20 +106,26 @@ class NavigationField:
 
     def components(self, v: np.ndarray, p_des: np.ndarray):
         """``(rho, attraction, repulsion, circulation)``, each (3,) (the last is None when off)."""
+        L, l0 = self._affine
+        return self.components_affine(v, p_des, L @ v + l0)[:4]
+
+    def components_affine(self, v: np.ndarray, p_des: np.ndarray, a: np.ndarray):
+        """:meth:`components` from ``a = L v + l0`` (the affine part, precomputed by the caller),
+        plus ``||p_des - v||`` [m] as a fifth value."""
         diff = p_des - v
         dist = math.sqrt(diff @ diff)
         rho_a = diff / (dist if dist > self.eta else self.eta)
         rep = self._zero
         circ = None
+        nw = self.c_hat.shape[0]
         if self._has_walls:
-            w = np.maximum((self._zeta_w - self.c_hat @ v) * self._inv_band, 0.0)
-            rep = w @ self.c_hat
+            rep = np.maximum(a[:nw], 0.0) @ self.c_hat
         if self._has_cyl:
-            z = self._Hc @ v + self._hc  # [v_x - x_o (k); v_y - y_o (k)]
+            z = a[nw:]  # [v_x - x_o (k); v_y - y_o (k)]
             k = self.centers.shape[0]
             phi = np.hypot(z[:k], z[k:])
-            if not (phi < self._zeta_c).any():  # no cylinder within its influence band
-                return rho_a + rep, rho_a, rep, circ
+            if min((phi - self._zeta_c).tolist()) >= 0.0:  # no cylinder within its influence band
+                return rho_a + rep, rho_a, rep, circ, dist
             w = np.maximum((self._zeta_c - phi) * self._inv_band, 0.0)
             kw = w / np.maximum(phi, 1e-12)
             rep = rep + self._Rc @ (np.concatenate((kw, kw)) * z)
@@ -123,8 +137,44 @@ class NavigationField:
                 side = np.where(tx * diff[0] + ty * diff[1] < 0.0, -1.0, 1.0)
                 c = self.circulation * w * push * side
                 circ = np.array([c @ tx, c @ ty, 0.0])
-                return rho_a + rep + circ, rho_a, rep, circ
-        return rho_a + rep, rho_a, rep, circ
+                return rho_a + rep + circ, rho_a, rep, circ, dist
+        return rho_a + rep, rho_a, rep, circ, dist
+
+    def components_list(self, v, p_des, a):
+        """:meth:`components_affine` with ``v``, ``p_des`` (3,) and ``a`` as lists of floats.
+
+        Python floats for small geofences (numpy's per-call overhead dominates on tiny
+        arrays); returns ``rho`` as an array (3,) and the parts as tuples.  The sums run in
+        a different order than the vectorised version (differences at rounding level).
+        Falls back to :meth:`components_affine` with circulation or beyond ``SCALAR_MAX``.
+        """
+        if self.circulation > 0.0 or len(self._c_list) + len(self._zc_list) > SCALAR_MAX:
+            return self.components_affine(np.array(v, dtype=float), np.array(p_des, dtype=float),
+                                          np.array(a, dtype=float))
+        v0, v1, v2 = v
+        p0, p1, p2 = p_des
+        d0, d1, d2 = p0 - v0, p1 - v1, p2 - v2
+        dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        den = dist if dist > self.eta else self.eta
+        a0, a1, a2 = d0 / den, d1 / den, d2 / den
+        r0 = r1 = r2 = 0.0
+        nw = len(self._c_list)
+        for w, (c0, c1, c2) in zip(a, self._c_list):
+            if w > 0.0:
+                r0 += w * c0
+                r1 += w * c1
+                r2 += w * c2
+        if self._zc_list:
+            k = len(self._zc_list)
+            ib = self._inv_band
+            for zx, zy, zc in zip(a[nw : nw + k], a[nw + k :], self._zc_list):
+                phi = math.sqrt(zx * zx + zy * zy)
+                if phi < zc:
+                    kw = (zc - phi) * ib / (phi if phi > 1e-12 else 1e-12)
+                    r0 += kw * zx
+                    r1 += kw * zy
+        rho = np.array((a0 + r0, a1 + r1, a2 + r2))
+        return rho, (a0, a1, a2), (r0, r1, r2), None, dist
 
     @classmethod
     def from_bundle(cls, bundle, circulation: float = 0.0) -> "NavigationField":
