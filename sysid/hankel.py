@@ -11,6 +11,10 @@ as the R factor of the QR decomposition of ``H^T`` (``R = L^T`` up to signs).
 :class:`StreamingR` absorbs rows chunk by chunk, so memory is bounded by the
 Hankel height times the chunk length, never by the number of samples; ``Q`` is
 never formed.
+
+The factorizations take an optional ``progress`` callable, called with the
+number of Hankel windows just absorbed (once per chunk, or per segment for the
+correlation method), e.g. the ``advance`` of a :class:`sysid.progress.Progress`.
 """
 
 from __future__ import annotations
@@ -120,7 +124,8 @@ def block_hankel(segments, horizon: int, constant: bool = False) -> np.ndarray:
     return np.vstack([hankel_windows(u, y, horizon, constant=constant) for u, y in segments]).T
 
 
-def hankel_r(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bool = False) -> tuple[np.ndarray, int]:
+def hankel_r(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bool = False,
+             progress=None) -> tuple[np.ndarray, int]:
     """Triangular factor of the stacked block-Hankel matrix, streamed over chunks.
 
     Parameters
@@ -128,6 +133,7 @@ def hankel_r(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bool 
     segments : list of (u (N_s, m), y (N_s, p)) pairs; windows never cross segments
     horizon : int, block rows ``i``
     chunk : int, windows per QR update (memory ~ chunk x height doubles)
+    progress : callable(int), optional, called with the windows absorbed after each chunk
 
     Returns
     -------
@@ -141,17 +147,21 @@ def hankel_r(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bool 
         J = n_windows(u.shape[0], horizon)
         for start in range(0, J, chunk):
             acc.add(hankel_windows(u, y, horizon, start, start + chunk, constant))
+            if progress is not None:
+                progress(min(chunk, J - start))
     J = acc.rows
     L = acc.factor().T / np.sqrt(max(J, 1))
     return L, J
 
 
-def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bool = False) -> tuple[np.ndarray, int]:
+def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bool = False,
+                progress=None) -> tuple[np.ndarray, int]:
     """``H H^T`` of the stacked block-Hankel matrix from lagged correlations, in O(N (m+p)^2 i).
 
     Exploits the block-Hankel structure: every block of ``H H^T`` is a lagged
     correlation of the samples minus a few boundary terms, so no window matrix
-    is multiplied by itself.
+    is multiplied by itself.  ``progress`` (callable(int), optional) is called
+    with the windows of each segment once it is absorbed.
 
     Returns
     -------
@@ -179,6 +189,8 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bo
                 # t >= a + J = N - s + 1 + a  ->  tail index j = a + 1
                 sums[a * q : (a + 1) * q] += total - head[a] - tail[a + 1]
         G += _window_blocks(F, w, J, s)
+        if progress is not None:
+            progress(J)
     # reorder from time-major [w_0, w_1, ...] to [u_0..u_{s-1}, y_0..y_{s-1}]
     perm = [t * q + c for t in range(s) for c in range(m)] + [t * q + m + c for t in range(s) for c in range(p)]
     G = G[np.ix_(perm, perm)]
@@ -249,7 +261,7 @@ def _lagged_products(u: np.ndarray, y: np.ndarray, s: int):
 
 
 def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = DEFAULT_CHUNK,
-                  budget: float = 1e9, constant: bool = False) -> tuple[np.ndarray, int, str]:
+                  budget: float = 1e9, constant: bool = False, progress=None) -> tuple[np.ndarray, int, str]:
     """Lower-triangular ``L`` with ``L L^T = H H^T / J``, by streaming QR or structured correlation.
 
     Parameters
@@ -260,6 +272,8 @@ def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = 
         squares the condition number, so it falls back to 'qr' when the
         correlation matrix is not safely positive definite);
         'auto': 'qr' while ``2 J height^2 <= budget`` flops, else 'correlation'.
+    progress : callable(int), optional, called with the Hankel windows absorbed, chunk by chunk
+        (a fallback from 'correlation' to 'qr' absorbs them a second time)
 
     Returns
     -------
@@ -272,7 +286,7 @@ def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = 
     if method == "auto":
         method = "qr" if 2.0 * J * k * k <= budget else "correlation"
     if method == "correlation":
-        G, J = hankel_gram(segments, horizon, chunk, constant)
+        G, J = hankel_gram(segments, horizon, chunk, constant, progress)
         G = G / max(J, 1)
         d = np.sqrt(np.maximum(np.diag(G), 1e-300))
         try:
@@ -285,5 +299,5 @@ def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = 
         method = "qr"
     if method != "qr":
         raise ValueError(f"method must be 'auto', 'qr' or 'correlation', got {method!r}")
-    L, J = hankel_r(segments, horizon, chunk, constant)
+    L, J = hankel_r(segments, horizon, chunk, constant, progress)
     return L, J, "qr"

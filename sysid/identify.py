@@ -21,7 +21,8 @@ from .n4sid import N4SID
 from .order import nrmse_fit
 
 
-def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, **n4sid_options) -> StateSpaceModel:
+def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, progress=None,
+             **n4sid_options) -> StateSpaceModel:
     """Identify a model from ingested flights.
 
     Parameters
@@ -29,6 +30,7 @@ def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, **n4
     datasets : list of Dataset, one per flight
     holdout : {'last', 'none'}, see :func:`sysid.dataset.split_segments`
     paths : list of str or None, where each dataset was read from (for provenance)
+    progress : sysid.progress.ProgressSink, optional, reports the Hankel factorizations of long data
     **n4sid_options : options of :class:`sysid.n4sid.N4SID` (a misspelt one is an error)
 
     Returns
@@ -42,7 +44,7 @@ def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, **n4
         raise TypeError(f"identify() got unknown N4SID option(s) {unknown}; known: {sorted(known)}")
     datasets = list(datasets)
     train, val = split_segments(datasets, holdout)
-    est = N4SID(**n4sid_options).fit(train)
+    est = N4SID(**n4sid_options).fit(train, progress=progress)
     model = est.model_
     paths = list(paths) if paths is not None else [None] * len(datasets)
     provenance = {
@@ -77,7 +79,8 @@ def _holdout_fit(model: StateSpaceModel, segments) -> dict:
     return {name: float(f) for name, f in zip(model.outputs, fit)}
 
 
-def identify_paths(paths, *, holdout: str = "last", **n4sid_options) -> StateSpaceModel:
+def identify_paths(paths, *, holdout: str = "last", progress=None, **n4sid_options) -> StateSpaceModel:
     """:func:`identify` on dataset directories (read with :meth:`Dataset.load`)."""
     paths = [Path(p) for p in paths]
-    return identify([Dataset.load(p) for p in paths], holdout=holdout, paths=paths, **n4sid_options)
+    return identify([Dataset.load(p) for p in paths], holdout=holdout, paths=paths, progress=progress,
+                    **n4sid_options)

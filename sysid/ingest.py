@@ -60,17 +60,18 @@ from .velocity import METHODS, estimate_velocity
 TIME_SOURCES = ("header", "log")
 
 
-def ingest(paths: list, **options) -> list[Dataset]:
+def ingest(paths: list, *, progress=None, **options) -> list[Dataset]:
     """Ingest every log of ``paths``; one :class:`Dataset` per log, in order.
 
     Parameters
     ----------
     paths : list of str or Path, log files (or ROS 2 bag directories)
+    progress : sysid.progress.ProgressSink, optional, reports the reading of each long log
     **options : see :func:`ingest_log`
     """
     if isinstance(paths, (str, Path)):
         raise TypeError("ingest() takes a list of paths; use ingest_log() for one log")
-    return [ingest_log(p, **options) for p in paths]
+    return [ingest_log(p, progress=progress, **options) for p in paths]
 
 
 READER_FLAGS = {
@@ -89,12 +90,15 @@ def read_log(
     pose_topic: str | None = None,
     ref_topic: str | None = None,
     time_source: str = "header",
+    progress=None,
     **reader_options,
 ) -> RawLog:
     """Read one log with the reader of its format (detected unless ``fmt`` is given).
 
     ``reader_options`` (keys of :data:`READER_FLAGS`) are passed on when not None;
     one the format's reader does not take is an :class:`~sysid.errors.InputError`.
+    ``progress`` (a :class:`sysid.progress.ProgressSink`) goes to readers that report
+    progress (MCAP); the others read without reporting.
     """
     path = str(path)
     if time_source not in TIME_SOURCES:
@@ -104,6 +108,8 @@ def read_log(
         raise InputError("--format", f"unknown log format {fmt!r}; expected one of {', '.join(registry.FORMATS)}")
     reader = registry.module(fmt).read
     kwargs = _options_for(reader, fmt, path, reader_options)
+    if progress is not None and "progress" in inspect.signature(reader).parameters:
+        kwargs["progress"] = progress
     return reader(path, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source, **kwargs)
 
 
@@ -145,6 +151,7 @@ def ingest_log(
     columns: dict | None = None,
     ref_field: str | None = None,
     reference: str | None = None,
+    progress=None,
     **options,
 ) -> Dataset:
     """Read and ingest one log.
@@ -159,11 +166,13 @@ def ingest_log(
     columns : dict, column mapping for plain CSV logs
     ref_field : str, field path of the reference in a message of another type (bags)
     reference : str, side reference file of a Motive export
+    progress : sysid.progress.ProgressSink, optional, reports the reading of a long log
     **options : see :func:`ingest_raw`
     """
     chosen = {"rigid_body": rigid_body, "columns": columns, "ref_field": ref_field, "reference": reference}
     chosen = {k: v for k, v in chosen.items() if v is not None}
-    raw = read_log(path, fmt=fmt, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source, **chosen)
+    raw = read_log(path, fmt=fmt, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
+                   progress=progress, **chosen)
     return ingest_raw(raw, reader_options={k: str(v) if k == "reference" else v for k, v in chosen.items()}, **options)
 
 

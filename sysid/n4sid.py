@@ -32,6 +32,7 @@ from .errors import IdentificationError
 from .hankel import hankel_factor, n_windows
 from .model import Matrices, StateSpaceModel
 from .order import Candidate, aic, gap_order, nrmse_fit, select_order
+from .progress import start
 from .realization import (
     cb_zero_constraint,
     d2c_zoh,
@@ -235,8 +236,15 @@ class N4SID:
         return m, p
 
     # -- fit -----------------------------------------------------------------------------
-    def fit(self, data) -> "N4SID":
+    def fit(self, data, *, progress=None) -> "N4SID":
         """Identify the model from a Dataset, a list of Datasets, or a list of IOData segments.
+
+        Parameters
+        ----------
+        data : Dataset, list of Dataset, or list of IOData
+        progress : sysid.progress.ProgressSink, optional
+            Reports the Hankel factorizations of each identified block (by Hankel
+            windows, once per chunk) when the block's data is long.
 
         Returns
         -------
@@ -254,7 +262,7 @@ class N4SID:
         else:
             groups = [[(np.asarray(s.u, float), np.asarray(s.y, float)) for s in segs]]
             labels = ["all"]
-        blocks = [self._fit_block(g, names, lab, dt) for g, lab in zip(groups, labels)]
+        blocks = [self._fit_block(g, names, lab, dt, progress) for g, lab in zip(groups, labels)]
         self._assemble(blocks, segs, dt, m, p)
         return self
 
@@ -270,7 +278,7 @@ class N4SID:
             i -= 1
         return i
 
-    def _fit_block(self, segs, names, label, dt) -> _Block:
+    def _fit_block(self, segs, names, label, dt, progress=None) -> _Block:
         m, p = segs[0][0].shape[1], segs[0][1].shape[1]
         if self.order == "auto":
             n_max = self.max_order or (4 if self.structure == "decoupled" else 9)
@@ -296,12 +304,21 @@ class N4SID:
                 f"too few samples for the horizon on axis {label}: {columns} Hankel columns in all segments, "
                 f"horizon {i} needs at least {height} (pass a smaller horizon or more data)",
             )
+        folds = _folds(segs, i) if self.order == "auto" else []
+        work = columns + sum(n_windows(u.shape[0], i) for fit_segs, _ in folds for u, _ in fit_segs)
+        what = "identify" if label == "all" else f"identify, axis {label}"
+        with start(progress, work, what, items=sum(u.shape[0] for u, _ in segs)) as bar:
+            return self._identify_block(segs, label, dt, i, n_max, folds, bar.advance)
+
+    def _identify_block(self, segs, label, dt, i, n_max, folds, advance) -> _Block:
+        """Order selection (on ``folds`` when 'auto') and the model at the chosen order;
+        ``advance(windows)`` is told of every Hankel chunk absorbed."""
+        m, p = segs[0][0].shape[1], segs[0][1].shape[1]
         decisions = {"horizon": i, "weight": self.weight}
         if self.order == "auto":
-            folds = _folds(segs, i)
             per_fold = []
             for fit_segs, val_segs in folds:
-                sub = self._subspace(fit_segs, i, m, p)
+                sub = self._subspace(fit_segs, i, m, p, advance)
                 top = min(n_max, sub.max_order())
                 per_fold.append([self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in range(1, top + 1)])
             cands = _pool_folds(per_fold)
@@ -316,7 +333,7 @@ class N4SID:
         else:
             n = int(self.order)
             decisions["order"] = {"mode": "given", "chosen": n}
-        sub = self._subspace(segs, i, m, p)
+        sub = self._subspace(segs, i, m, p, advance)
         decisions["order"]["by_gap"] = gap_order(sub.singular_values, min(n_max, sub.max_order()))
         if n > sub.max_order():
             raise IdentificationError(f"order={n}", f"horizon {i} supports at most order {sub.max_order()}")
@@ -349,9 +366,10 @@ class N4SID:
         raise IdentificationError(f"axis {label}" if label != "all" else "data",
                                   f"no candidate order gives a usable model: {failures}")
 
-    def _subspace(self, segs, i, m, p) -> Subspace:
+    def _subspace(self, segs, i, m, p, advance=None) -> Subspace:
         const = self.offsets == "estimate"
-        L, _, used = hankel_factor(segs, i, method=self.factorization, chunk=self.chunk, constant=const)
+        L, _, used = hankel_factor(segs, i, method=self.factorization, chunk=self.chunk, constant=const,
+                                   progress=advance)
         sub = Subspace(L, i, m, p, self.weight, constant=const)
         sub.factorization = used
         return sub

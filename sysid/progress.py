@@ -8,6 +8,15 @@
 On a terminal (``stream.isatty()``) the bar redraws in place at most every
 0.1 s; elsewhere (CI, pipes, log files) one line is written per 10 % of the
 work, so logs stay readable.  ``quiet=True`` silences it.
+
+Library functions that can take long (reading a big MCAP, the Hankel factor of
+a long identification) take an optional ``progress`` argument, a
+:class:`ProgressSink` (or any callable with its signature); without one they
+report nothing.  The sink decides where the reports go and how long work must
+be before it is reported at all, so short inputs stay silent:
+
+    datasets = ingest(paths, progress=ProgressSink())              # stderr, long logs only
+    model = identify(datasets, progress=ProgressSink(min_items=0))   # every input
 """
 
 from __future__ import annotations
@@ -15,7 +24,7 @@ from __future__ import annotations
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import TextIO
+from typing import Callable, TextIO
 
 
 @dataclass
@@ -71,3 +80,60 @@ class Progress:
             self._last_decile = decile
             self.stream.write(f"{self.label}: {self.done}/{self.total} ({100 * frac:.0f} %) {elapsed:.1f} s\n")
         self.stream.flush()
+
+
+@dataclass(frozen=True)
+class ProgressSink:
+    """Makes the :class:`Progress` of one piece of long work; silent ones for short work.
+
+    Parameters
+    ----------
+    stream : text stream the reports go to (default: ``sys.stderr``)
+    quiet : bool, report nothing
+    min_items : int, work covering fewer messages or samples than this is not reported
+    """
+
+    stream: TextIO = field(default_factory=lambda: sys.stderr)
+    quiet: bool = False
+    min_items: int = 200_000
+
+    def __call__(self, total: int, label: str, *, items: int | None = None) -> Progress:
+        """A :class:`Progress` over ``total`` units of work (bytes, windows, ...).
+
+        ``items`` is the number of messages or samples the work covers (default
+        ``total``); below ``min_items`` the progress is quiet.
+        """
+        size = total if items is None else items
+        return Progress(total=total, label=label, stream=self.stream, quiet=self.quiet or size < self.min_items)
+
+
+SinkLike = Callable[..., Progress]
+"""What a ``progress`` argument takes: a :class:`ProgressSink` or a callable like it."""
+
+
+def start(progress: SinkLike | None, total: int, label: str, *, items: int | None = None) -> Progress:
+    """``progress(total, label, items=items)``, or a quiet :class:`Progress` when ``progress`` is None."""
+    if progress is None:
+        return Progress(total=total, label=label, quiet=True)
+    return progress(total, label, items=items)
+
+
+def sink_for(verbosity: int) -> ProgressSink | None:
+    """The sink of a command's ``-q`` / default / ``-v``: none (0), long work only (1), all work (2+)."""
+    if verbosity <= 0:
+        return None
+    return ProgressSink() if verbosity == 1 else ProgressSink(min_items=0)
+
+
+def add_verbosity_arguments(parser) -> None:
+    """``-q/--quiet`` and ``-v/--verbose`` of a command that reports progress on stderr;
+    :func:`verbosity_of` reads them back."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    group.add_argument("-v", "--verbose", action="store_true",
+                       help="progress output for short inputs too (default: long ones only)")
+
+
+def verbosity_of(args) -> int:
+    """0 with ``-q``, 2 with ``-v``, else 1."""
+    return 0 if args.quiet else 2 if args.verbose else 1

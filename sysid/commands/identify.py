@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import IdentificationError
+from ..progress import add_verbosity_arguments, sink_for, verbosity_of
 
 
 def _order(text: str):
@@ -40,6 +41,7 @@ def register(subparsers) -> None:
     p.add_argument("--cb-zero", action="store_true",
                    help="constrain C B = 0 so the second state block is exactly the velocity")
     p.add_argument("--no-enforce-stability", action="store_true", help="keep an unstable A as identified")
+    add_verbosity_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -58,6 +60,7 @@ def run(args) -> int:
         dc_gain_identity=args.dc_gain_identity,
         cb_zero=args.cb_zero,
         enforce_stability=not args.no_enforce_stability,
+        progress=sink_for(verbosity_of(args)),
     )
     path = model.save(Path(args.out) / "model.json")
     eig = np.linalg.eigvals(model.continuous.A)

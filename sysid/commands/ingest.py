@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..logs import registry
+from ..progress import add_verbosity_arguments, sink_for, verbosity_of
 
 
 def register(subparsers) -> None:
@@ -44,6 +45,7 @@ def register(subparsers) -> None:
     p.add_argument("--gap-max", type=float, default=0.05, metavar="S", help="longest gap interpolated [s] (0.05)")
     p.add_argument("--min-segment", type=float, default=3.0, metavar="S", help="shortest segment kept [s] (3)")
     p.add_argument("--drop-duplicates", action="store_true", help="drop frames with a repeated timestamp (default: error)")
+    add_verbosity_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -101,6 +103,7 @@ def run(args) -> int:
         gap_interpolate_max=args.gap_max,
         min_segment_s=args.min_segment,
         drop_duplicates=args.drop_duplicates,
+        progress=sink_for(verbosity_of(args)),
     )
     for ds in datasets:
         for w in ds.metadata.get("warnings", []):

@@ -348,6 +348,7 @@ def read(
     time_source: str = "header",
     rigid_body: str | None = None,
     ref_field: str | None = None,
+    progress=None,
 ) -> RawLog:
     """Read the pose and the reference of an MCAP log of JSON messages.
 
@@ -355,7 +356,7 @@ def read(
     (which also reads mixed files); ``RawLog.format`` is ``mcap-json``.
     """
     return mcap_ros2.read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
-                               rigid_body=rigid_body, ref_field=ref_field)
+                               rigid_body=rigid_body, ref_field=ref_field, progress=progress)
 
 
 def list_channels(path: str | os.PathLike) -> list[ChannelInfo]:

@@ -462,6 +462,7 @@ def read_mcap(
     time_source: str = "header",
     rigid_body: str | None = None,
     ref_field: str | None = None,
+    progress=None,
 ) -> RawLog:
     """Read pose and reference from an MCAP file of CDR or JSON messages (see :func:`read`)."""
     from ..errors import InputError
@@ -474,7 +475,7 @@ def read_mcap(
     if not os.path.isfile(path_s):
         raise LogFormatError(path_s, "no such file")
     wanted = _candidate if ref_field is None else (lambda c, s: _candidate(c, s) or c.topic == ref_topic)
-    result = _Scanner(path_s, wanted).run()
+    result = _Scanner(path_s, wanted, progress).run()
     if result.n_messages == 0:
         if result.truncated_at is not None:
             raise LogFormatError(path_s, "truncated MCAP file: no complete message could be read")
@@ -534,6 +535,7 @@ def read(
     time_source: str = "header",
     rigid_body: str | None = None,
     ref_field: str | None = None,
+    progress=None,
 ) -> RawLog:
     """Read the pose and the reference of an MCAP log (ROS 2 CDR, JSON channels too).
 
@@ -546,6 +548,7 @@ def read(
     rigid_body : str, optional, body name on a ``RigidBodies`` topic (needed when it carries several)
     ref_field : str, optional, dotted path to an ``x, y, z`` object inside the messages of
         ``ref_topic`` (required with it), for reference topics of any other type
+    progress : sysid.progress.ProgressSink, optional, reports the bytes read of a long file
 
     Returns
     -------
@@ -560,7 +563,7 @@ def read(
         Empty, not MCAP, truncated with nothing readable, unknown/wrong-type/ambiguous topics.
     """
     return read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
-                     rigid_body=rigid_body, ref_field=ref_field)
+                     rigid_body=rigid_body, ref_field=ref_field, progress=progress)
 
 
 def list_channels(path: str | os.PathLike) -> list[ChannelInfo]:

@@ -9,6 +9,10 @@ of equal-length records (the mocap stream) in one numpy step, and the messages
 of the wanted channels are gathered into ``(n, length)`` byte matrices by
 strided-window indexing.  Schema, Channel and Metadata records are parsed by
 the mcap library's own record classes.
+
+Progress (an optional :class:`sysid.progress.ProgressSink`) is reported by
+bytes of the file, once per chunk; the number of messages the file holds is
+estimated from the first chunk, so a short file reports nothing.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import LogFormatError
+from ..progress import Progress, SinkLike
 from . import cdr
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -91,12 +96,14 @@ def _read_record(path: str, cls, body: bytes):
 class _Scanner:
     """Streams one MCAP file; ``gather(channel, schema) -> bool`` says whose bytes to keep."""
 
-    def __init__(self, path: str, gather):
+    def __init__(self, path: str, gather, progress: SinkLike | None = None):
         self.path = path
         self.gather = gather
+        self.progress = progress
         self.scan = Scan()
         self._wanted: set[int] = set()
         self._cut = False
+        self._bar: Progress | None = None
 
     # -- records -------------------------------------------------------------
     def _schema(self, body: bytes) -> None:
@@ -262,11 +269,35 @@ class _Scanner:
         self._block(buf)
         return "ok" if intact else bad
 
+    def _report(self, at: int, size: int) -> None:
+        """Bytes read so far (called once per chunk or block); the bar opens once messages were
+        seen, with the file's message count estimated from them."""
+        if self.progress is None:
+            return
+        if self._bar is None:
+            if not self.scan.n_messages:
+                return
+            items = self.scan.n_messages * size // max(at, 1)
+            self._bar = self.progress(size, f"reading {os.path.basename(self.path)}", items=items)
+            self._bar.__enter__()
+        self._bar.advance(at - self._bar.done)
+
     def run(self) -> Scan:
         path = self.path
         size = os.path.getsize(path)
         if size == 0:
             raise LogFormatError(path, "file is empty")
+        try:
+            result = self._records(size)
+            if self._bar is not None:
+                self._bar.advance(size - self._bar.done)
+            return result
+        finally:
+            if self._bar is not None:
+                self._bar.__exit__(None, None, None)
+
+    def _records(self, size: int) -> Scan:
+        path = self.path
         loose = bytearray()
         with open(path, "rb") as fh:
             if fh.read(8) != MAGIC:
@@ -288,6 +319,7 @@ class _Scanner:
                         break
                     if state == "corrupt":
                         self.scan.warnings.append(f"chunk at byte {at} is corrupt: its messages were skipped")
+                    self._report(fh.tell(), size)
                     continue
                 if op == _OP_MESSAGE:
                     body = fh.read(avail)
@@ -297,6 +329,7 @@ class _Scanner:
                     if len(loose) > CHUNK_SIZE:
                         self._block(bytes(loose))
                         loose.clear()
+                        self._report(fh.tell(), size)
                     continue
                 if op in (_OP_HEADER, _OP_SCHEMA, _OP_CHANNEL, _OP_METADATA, _OP_FOOTER):
                     body = fh.read(avail)
@@ -334,9 +367,10 @@ class _Scanner:
         self.scan.size = size
 
 
-def scan(path: str | os.PathLike, gather=lambda channel, schema: False) -> Scan:
+def scan(path: str | os.PathLike, gather=lambda channel, schema: False, progress: SinkLike | None = None) -> Scan:
     """One streaming pass over an MCAP file (see :class:`Scan`).
 
-    ``gather(channel, schema) -> bool`` selects the channels whose message bytes are kept.
+    ``gather(channel, schema) -> bool`` selects the channels whose message bytes are kept;
+    ``progress`` (a :class:`sysid.progress.ProgressSink`) reports the bytes read.
     """
-    return _Scanner(str(path), gather).run()
+    return _Scanner(str(path), gather, progress).run()

@@ -50,7 +50,9 @@ def clean_stale_temporaries(root: Path) -> list[Path]:
 def execute(stage: Stage, verbosity: int = 1) -> bool:
     """Run one stage's subcommand into a fresh directory and swap it in atomically.
 
-    Returns False (the previous artifact left intact) when the subcommand fails.
+    At ``verbosity`` 0 the stage's ``quiet`` arguments silence its progress output
+    (stderr); from 2 on the subcommand's stdout is shown too.  Returns False (the
+    previous artifact left intact) when the subcommand fails.
     """
     from ..cli import main
 
@@ -58,7 +60,7 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
     try:
         with atomic_dir(stage.out_dir) as tmp:
             out = tmp / stage.out_name if stage.out_name else tmp
-            argv = [str(out) if a == OUT else a for a in stage.argv]
+            argv = [str(out) if a == OUT else a for a in stage.argv] + list(stage.quiet if verbosity <= 0 else ())
             captured = io.StringIO()
             with redirect_stdout(captured if verbosity < 2 else sys.stdout):
                 try:

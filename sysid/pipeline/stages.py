@@ -32,6 +32,8 @@ class Stage:
     file_dep : tuple of Path, files whose content the stage depends on
     targets : tuple of Path, the files it produces (downstream stages depend on these)
     params : dict, parameters that make the stage stale when changed (with the package version)
+    quiet : tuple of str, arguments silencing the command's progress output, added when the
+        pipeline runs with ``-q`` (not part of the recorded command or the parameters)
     """
 
     stage: str
@@ -42,6 +44,7 @@ class Stage:
     file_dep: tuple[Path, ...]
     targets: tuple[Path, ...]
     params: dict = field(default_factory=dict)
+    quiet: tuple[str, ...] = ()
 
 
 STAGE_ORDER = ("ingest", "identify", "validate", "synthesize", "bundle", "scenarios")
@@ -97,6 +100,7 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
             tuple(_log_files(log.path)),
             (dataset / "dataset.json", dataset / "samples.parquet"),
             {**version, "log": str(log.path), **P["ingest"], **log.options},
+            quiet=("-q",),
         ))
         datasets.append(dataset)
 
@@ -112,6 +116,7 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
         tuple(p for d in datasets for p in (d / "dataset.json", d / "samples.parquet")),
         (model,),
         {**version, **P["identify"]},
+        quiet=("-q",),
     ))
 
     val = root / "validate"
