@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from operator import sub as _sub
 
 import numpy as np
 
@@ -146,6 +147,7 @@ class Governor:
         self.offset = np.asarray(bundle.offset, dtype=float).reshape(6)
         self._identity_map = (self.S.shape == (6, 6) and np.array_equal(self.S, np.eye(6))
                               and not self.offset.any())
+        self._has_offset = bool(self.offset.any())
         self._setup_observer(bundle)
         self._setup_kernel()
         G = self.margins.G
@@ -252,18 +254,18 @@ class Governor:
         if self._identity_map:
             xm = x
         elif self._U is None:
-            xm = self.S @ (x - self.offset)
+            xm = self.S @ (x - self.offset if self._has_offset else x)
         else:
-            xm = self._model_state(x - self.offset, v, dt)
+            xm = self._model_state(x - self.offset if self._has_offset else x, v, dt)
         # per-constraint values as lists of floats (tiny arrays cost more in numpy overhead)
         gamma = self._gamma_v if self._gamma_v is not None else mg.gamma(v).tolist()
-        # one product for everything affine in v: [E v; Margins.affine(v); field terms]
+        # one product for everything affine in v: [E v + e0; Margins.affine(v); field terms]
         lin = self._Lv @ v + self._lv
         n, nz = self._n, self._nz
-        e = xm - self._e0 - lin[:n]  # x_model - x_bar(v)
+        e = xm - lin[:n]  # x_model - x_bar(v), x_bar(v) = E v + e0
         lin = lin.tolist()
         V = (self._Pf @ (e[:, None] * e).ravel()).tolist()
-        margin = [a - b for a, b in zip(gamma, V)]
+        margin = list(map(_sub, gamma, V))
         g = _min(margin)
         rho, rho_a, rep, circ, dist = self.field.components_list(v.tolist(), p_des.tolist(), lin[nz:])
         status, reason = "ok", ""
@@ -293,10 +295,9 @@ class Governor:
                 frac = 1.0
                 for _ in range(self.max_bisections + 1):
                     t = h * frac
-                    gamma_c = mg.gamma_list([a + t * b for a, b in zip(z_v, hr)])
                     ec = e - t * u
                     V_c = (self._Pf @ (ec[:, None] * ec).ravel()).tolist()
-                    margin_c = [a - b for a, b in zip(gamma_c, V_c)]
+                    gamma_c, margin_c = mg.margins_along(z_v, hr, t, V_c)
                     if _min(margin_c) >= 0.0:
                         v, gamma, V, margin, fraction = v + t * rho, gamma_c, V_c, margin_c, frac
                         break
@@ -312,18 +313,18 @@ class Governor:
         return v.copy()
 
     def _setup_kernel(self) -> None:
-        """Stack the affine maps of one step: ``v -> [E v; Margins.affine(v); field terms]``
-        (``_Lv``, ``_lv``) and ``rho -> [E rho; H rho]`` (``_Lr``)."""
+        """Stack the affine maps of one step into two products: ``_Lv v + _lv`` =
+        ``[x_bar(v) = E v + e0; Margins.affine(v); the field's affine part]`` and
+        ``_Lr rho = [E rho; H rho]`` (their change along the step direction)."""
         mg, fld = self.margins, self.field
         E = np.asarray(mg.E, dtype=float)
         self._n = E.shape[0]
         Lf, lf = fld._affine
         self._Lv = np.vstack([E, mg._H, Lf])
-        self._lv = np.concatenate([np.zeros(self._n), mg._h0, lf])
+        self._lv = np.concatenate([mg.e0, mg._h0, lf])
         self._nz = self._n + mg._H.shape[0]
         self._Lr = np.vstack([E, mg._H])
         self._Pf = mg._Pf
-        self._e0 = mg.e0
 
     def _setup_observer(self, bundle) -> None:
         """Prepare the prediction of model coordinates that [p; p_dot] does not determine.

@@ -38,7 +38,7 @@ import numpy as np
 
 _TINY = 1e-300
 SCALAR_MAX = 32
-"""Up to this many constraints, :meth:`Margins.gamma_list` loops over Python floats (faster than
+"""Up to this many constraints, :meth:`Margins.margins_along` loops over Python floats (faster than
 numpy's per-call overhead on tiny arrays); beyond it, it uses the vectorised :meth:`Margins.gamma_affine`."""
 
 
@@ -204,27 +204,39 @@ class Margins:
         s = np.maximum(z[:mw], 0.0)
         return np.concatenate((s * s * self.inv_q_wall, gc))
 
-    def gamma_list(self, z) -> list:
-        """:meth:`gamma_affine` on a list ``z`` (of ``affine(v)``), returned as a list of floats.
+    def margins_along(self, z, dz, t, V) -> tuple:
+        """``Gamma_i`` at ``affine = z + t dz`` and ``Gamma_i - V_i``, both as lists.
 
-        The same operations in the same order on Python floats (IEEE doubles), so the values
-        are those of :meth:`gamma_affine`; vectorised beyond ``SCALAR_MAX`` constraints.
+        ``z``, ``dz`` : lists (of :meth:`affine` at ``v`` and of its change per unit step along
+        a direction), ``t`` : float, ``V`` : list (m,) of ``V_i``.  The operations of
+        :meth:`gamma_affine`, in the same order, on Python floats (IEEE doubles: the same
+        values), one pass over the constraints; vectorised beyond ``SCALAR_MAX`` constraints.
         """
         if self.n_constraints > SCALAR_MAX:
-            return self.gamma_affine(np.array(z, dtype=float)).tolist()
+            g = self.gamma_affine(np.array(z, dtype=float) + t * np.array(dz, dtype=float))
+            return g.tolist(), (g - np.array(V, dtype=float)).tolist()
         mw, mc = self.n_walls, self.n_cylinders
-        out = [s * s * q if s > 0.0 else 0.0 for s, q in zip(z, self._wall_list)]
+        gam, mar = [], []
+        for a, b, q, Vi in zip(z, dz, self._wall_list, V):
+            s = a + t * b
+            gi = s * s * q if s > 0.0 else (0.0 if s == s else s)  # NaN stays NaN, as in numpy
+            gam.append(gi)
+            mar.append(gi - Vi)
         sqrt, tiny = math.sqrt, _TINY
-        for wx, wy, (r, a, b, c) in zip(z[mw : mw + mc], z[mw + mc :], self._cyl_list):
+        for ax, bx, ay, by, (r, a, b, c), Vi in zip(z[mw : mw + mc], dz[mw : mw + mc], z[mw + mc :],
+                                                   dz[mw + mc :], self._cyl_list, V[mw:]):
+            wx, wy = ax + t * bx, ay + t * by
             sx, sy = wx * wx, wy * wy
             d2 = sx + sy
             h = sqrt(d2) - r
             if h > 0.0:
                 wmw = a * sx + b * sy + c * (wx * wy)
-                out.append((h * h) * d2 / (wmw if wmw > tiny else tiny))
+                gi = (h * h) * d2 / (wmw if wmw > tiny else tiny)
             else:
-                out.append(0.0)
-        return out
+                gi = 0.0 if h == h else h
+            gam.append(gi)
+            mar.append(gi - Vi)
+        return gam, mar
 
     def lyapunov(self, x_model, v) -> np.ndarray:
         """``V_i(x, v)`` (m,) for model state ``x_model`` (n,) and reference ``v`` (3,)."""
