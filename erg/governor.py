@@ -15,6 +15,15 @@ trial passes it keeps ``v``.  Hence, for ANY ``dt``:
     if min_i(Gamma_i(v) - V_i(x, v)) >= 0 before the step, the same holds for the
     returned ``v`` and the same ``x``.
 
+The trial margins are the same equations evaluated along the step direction:
+``x_bar(v + t rho) = x_bar(v) + t E rho`` and, for ``Gamma``, the affine image
+``Margins.affine(v + t rho) = affine(v) + t H rho``, so one trial costs a
+Lyapunov product and a pass over the constraints; the values differ from
+evaluating ``Gamma_i(v_new)`` and ``V_i(x, v_new)`` from scratch only by rounding
+(~1e-15 relative; ``tests/erg/test_governor_reference.py``), and the margins
+reported in :attr:`Governor.diagnostics` are exactly the ones that were checked.
+With ``Delta = 0`` (or a negative margin) no trial is evaluated.
+
 On the linear model with ``v`` held between steps, ``V_i(x(t), v)`` is
 non-increasing (``A^T P_i + P_i A <= 0``), so the state stays in the level set
 ``{V_i <= Gamma_i(v)}``, which lies inside constraint ``i``; by induction no
@@ -367,7 +376,7 @@ class Governor:
             self._obs = (lam, F, np.hstack([S, U @ W]), Wi)
         self._y_prev = None
         self._v_prev = None
-        self._obs_dt = None  # the dt of the cached (exp(lam dt), (exp(lam dt) - 1) / lam)
+        self._obs_dt = None  # the dt of the cached (exp(lam dt), (exp(lam dt) - 1) / lam, one-product map)
         self._obs_step = None
 
     def _model_state(self, y: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
@@ -379,12 +388,29 @@ class Governor:
         lam, F, X, Wi = obs
         if self._z is None:
             q = Wi @ (self._UE @ v + self._Ue0)
+        elif dt == self._obs_dt and self._obs_step[2] is not None:
+            # the same dt again: [q'; x_model] = M [q; y; y_prev; v_prev] in one product
+            out = self._obs_step[2] @ np.concatenate((self._z, y, self._y_prev, self._v_prev))
+            k = lam.shape[0]
+            self._z = out[:k]
+            self._y_prev = y
+            xm = out[k:]
+            return xm if xm.dtype.kind == "f" else xm.real
         else:
             if dt != self._obs_dt:
                 ed = np.exp(lam * dt)
-                self._obs_step = (ed, (ed - 1.0) / lam)
+                self._obs_step = (ed, (ed - 1.0) / lam, None)
                 self._obs_dt = dt
-            ed, gain = self._obs_step
+            else:  # dt repeated: build the one-product map for the next steps at this dt
+                ed, gain, _ = self._obs_step
+                k = lam.shape[0]
+                Fy, Fv = gain[:, None] * F[:, :6], gain[:, None] * F[:, 6:]
+                Mq = np.hstack([np.diag(ed), Fy, Fy, Fv])
+                Xy, Xq = X[:, :6], X[:, 6:]
+                Mx = Xq @ Mq
+                Mx[:, k : k + 6] += Xy
+                self._obs_step = (ed, gain, np.vstack([Mq, Mx]))
+            ed, gain, _ = self._obs_step
             q = ed * self._z + gain * (F @ np.concatenate((y + self._y_prev, self._v_prev)))
         self._z = q  # modal coordinates
         self._y_prev = y

@@ -24,10 +24,14 @@ constraint ``i`` (with ``C @ S = [I3 0]``, the position of a model state is
   (convex) cylinder, so the level set avoids it.  (The seed paper's eqs. 11-12,
   as its code uses them, take the far-side point and overestimate Gamma.)
 
-:class:`Margins` precomputes every per-constraint quantity at construction so
-that one evaluation is a handful of small numpy operations, without a Python loop
-over constraints.  The scalar functions :func:`wall_gamma`, :func:`cylinder_gamma`
-and :func:`lyapunov_value` state the same equations one constraint at a time.
+:class:`Margins` precomputes every per-constraint quantity at construction.
+``Gamma`` depends on ``v`` only through the affine image ``z = affine(v)`` (wall
+distances and cylinder offsets of ``p_bar(v)``): :meth:`Margins.gamma_affine`
+evaluates it with a handful of numpy operations, :meth:`Margins.margins_along` with
+the same operations on Python floats in one pass (faster for the small geofences of
+flight, where numpy's per-call overhead dominates).  The scalar functions
+:func:`wall_gamma`, :func:`cylinder_gamma` and :func:`lyapunov_value` state the same
+equations one constraint at a time.
 """
 
 from __future__ import annotations

@@ -96,7 +96,7 @@ class NavigationField:
         self._zero.flags.writeable = False
         self._c_list = [tuple(c) for c in self.c_hat.tolist()]
         self._zc_list = self._zeta_c.tolist()
-        self._scalar = self.circulation == 0.0 and len(self._c_list) + len(self._zc_list) <= SCALAR_MAX
+        self._small = len(self._c_list) + len(self._zc_list) <= SCALAR_MAX
         # affine part of the field in v: [wall weights before clamping (k_w); v_xy - o (2 k_c)]
         self._affine = (np.vstack([-self.c_hat * self._inv_band, self._Hc]),
                         np.concatenate([self._zeta_w * self._inv_band, self._hc]))
@@ -149,7 +149,7 @@ class NavigationField:
         a different order than the vectorised version (differences at rounding level).
         Falls back to :meth:`components_affine` with circulation or beyond ``SCALAR_MAX``.
         """
-        if not self._scalar:
+        if self.circulation > 0.0 or not self._small:
             return self.components_affine(np.array(v, dtype=float), np.array(p_des, dtype=float),
                                           np.array(a, dtype=float))
         v0, v1, v2 = v

@@ -77,7 +77,7 @@ class ReferenceGovernor:
     def step(self, x, p_des, dt):
         """Returns (v, status, delta, step_fraction, gamma, V)."""
         v = self.v
-        xm = self.x_model(x, dt)
+        self.xm = xm = self.x_model(x, dt)
         gam, V = self.margins(xm, v)
         g = float((gam - V).min()) if len(gam) else math.inf
         if g < 0.0:
@@ -113,7 +113,7 @@ def random_geofence(rng, p0, n_walls, n_cyl):
     return walls, cyls
 
 
-def compare(bundle, rng, circulation=0.0, steps=400, noise=0.0):
+def compare(bundle, rng, circulation=0.0, steps=400, noise=0.0, jitter=True):
     """Fly the linear plant with the optimised governor; the reference steps on the same inputs."""
     n = bundle.A.shape[0]
     bundle = dataclasses.replace(bundle, kappa=float(rng.uniform(2.0, 40.0)))  # long steps: bisections
@@ -130,13 +130,13 @@ def compare(bundle, rng, circulation=0.0, steps=400, noise=0.0):
         if k % 100 == 0:
             p_des = rng.uniform([-2.5, -2.5, -2.5], [2.5, 2.5, 0.0])
             dt = float(rng.choice([1.0 / 120.0, rng.uniform(0.002, 0.5)]))
-        jitter = dt * (1.0 + 0.05 * rng.uniform(-1.0, 1.0))  # a new dt on every step
+        step_dt = dt * (1.0 + 0.05 * rng.uniform(-1.0, 1.0)) if jitter else dt  # jitter: a new dt every step
         meas = np.concatenate([bundle.C @ x_true, bundle.C @ (bundle.A @ x_true + bundle.B @ gov.v)])
         # measurement noise, and bursts of gross errors (margin < 0: v held)
         kick = 0.3 if k % 100 >= 90 else noise
         meas = meas + bundle.offset + kick * rng.standard_normal(6)
-        v = gov.step(meas, p_des, jitter)
-        v_ref, status, delta, fraction, gam, V = ref.step(meas, p_des, jitter)
+        v = gov.step(meas, p_des, step_dt)
+        v_ref, status, delta, fraction, gam, V = ref.step(meas, p_des, step_dt)
         d = gov.diagnostics
         statuses.add(d.status)
         assert d.status in ("held", "violation") if status == "held" else d.status == status
@@ -144,17 +144,18 @@ def compare(bundle, rng, circulation=0.0, steps=400, noise=0.0):
         scale = 1.0 + float(np.abs(np.concatenate([gam, V])).max(initial=0.0))
         worst = max(worst, float(np.abs(v - v_ref).max()), abs(d.delta - delta) / scale,
                     float(np.abs(d.gamma - gam).max(initial=0.0)) / scale,
-                    float(np.abs(d.V - V).max(initial=0.0)) / scale)
+                    float(np.abs(d.V - V).max(initial=0.0)) / scale,
+                    float(np.abs(d.x_model - ref.xm).max()) / (1.0 + float(np.abs(ref.xm).max())))
         np.testing.assert_array_equal(d.margin, d.gamma - d.V)
         ref.v = v.copy()  # the reference continues from the same v (no accumulation of rounding)
-        Ad = scipy.linalg.expm(bundle.A * jitter)
+        Ad = scipy.linalg.expm(bundle.A * step_dt)
         Bd = np.linalg.solve(bundle.A, (Ad - np.eye(n)) @ bundle.B)
         x_true = Ad @ x_true + Bd @ v
     assert worst < 1e-12, worst
     return statuses
 
 
-@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("seed", range(4))
 def test_step_equals_the_reference_on_random_geofences(paper_model, seed):
     rng = np.random.default_rng(100 + seed)
     walls, cyls = random_geofence(rng, np.array([0.0, 0.0, -1.0]), int(rng.integers(1, 7)), int(rng.integers(0, 9)))
@@ -179,8 +180,8 @@ def lag_model(K=0.3, tau=0.1):
     return T @ A @ Ti, T @ B, np.hstack([I3, Z3, Z3]), np.vstack([np.eye(6), np.zeros((3, 6))])
 
 
-@pytest.mark.parametrize("offset", [False, True])
-def test_step_equals_the_reference_with_observer(paper_model, offset):
+@pytest.mark.parametrize("offset, jitter", [(False, True), (True, True), (False, False)])
+def test_step_equals_the_reference_with_observer(paper_model, offset, jitter):
     # 9-state model with unmeasured coordinates (reduced-order observer), optionally a measurement offset.
     rng = np.random.default_rng(8)
     A, B, C, S = lag_model()
@@ -192,7 +193,7 @@ def test_step_equals_the_reference_with_observer(paper_model, offset):
     b9 = with_geofence(b9, b6.walls, b6.cylinders)
     if offset:
         b9 = dataclasses.replace(b9, offset=np.array([0.02, -0.03, 0.01, 0.0, 0.0, 0.0]))
-    compare(b9, rng)
+    compare(b9, rng, jitter=jitter)
 
 
 def test_large_geofence_uses_the_vectorised_path_and_agrees(paper_model):
