@@ -54,6 +54,7 @@ from .dataset import Dataset
 from .errors import InputError, LogFormatError
 from .logs import registry
 from .logs.types import RawLog
+from .progress import start
 from .segmentation import segment
 from .velocity import METHODS, estimate_velocity
 
@@ -66,7 +67,7 @@ def ingest(paths: list, *, progress=None, **options) -> list[Dataset]:
     Parameters
     ----------
     paths : list of str or Path, log files (or ROS 2 bag directories)
-    progress : sysid.progress.ProgressSink, optional, reports the reading of each long log
+    progress : sysid.progress.ProgressSink, optional, reports the reading and processing of each long log
     **options : see :func:`ingest_log`
     """
     if isinstance(paths, (str, Path)):
@@ -166,14 +167,15 @@ def ingest_log(
     columns : dict, column mapping for plain CSV logs
     ref_field : str, field path of the reference in a message of another type (bags)
     reference : str, side reference file of a Motive export
-    progress : sysid.progress.ProgressSink, optional, reports the reading of a long log
+    progress : sysid.progress.ProgressSink, optional, reports the reading and processing of a long log
     **options : see :func:`ingest_raw`
     """
     chosen = {"rigid_body": rigid_body, "columns": columns, "ref_field": ref_field, "reference": reference}
     chosen = {k: v for k, v in chosen.items() if v is not None}
     raw = read_log(path, fmt=fmt, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
                    progress=progress, **chosen)
-    return ingest_raw(raw, reader_options={k: str(v) if k == "reference" else v for k, v in chosen.items()}, **options)
+    return ingest_raw(raw, reader_options={k: str(v) if k == "reference" else v for k, v in chosen.items()},
+                      progress=progress, **options)
 
 
 def ingest_raw(
@@ -194,6 +196,7 @@ def ingest_raw(
     min_segment_s: float = 3.0,
     max_position: float = 50.0,
     reader_options: dict | None = None,
+    progress=None,
 ) -> Dataset:
     """Turn the streams of one log into a dataset.
 
@@ -214,6 +217,8 @@ def ingest_raw(
     min_segment_s : float, shortest segment kept [s]
     max_position : float, largest plausible |coordinate| [m]; beyond it the log is not in metres
     reader_options : dict, reader options used (recorded in the metadata)
+    progress : sysid.progress.ProgressSink, optional, reports the steps of a long log (checks,
+        frame, outliers, grid, segments and velocity)
 
     Returns
     -------
@@ -229,159 +234,166 @@ def ingest_raw(
         raise InputError("--rate", f"must be a positive rate in Hz, got {rate!r}")
     warnings = list(raw.warnings)
 
-    # -- raw streams: values, timestamps ------------------------------------------
-    pose_t = np.asarray(raw.pose.t_ns, dtype=np.int64)
-    pos_src = np.asarray(raw.pose.position, dtype=float).reshape(-1, 3)
-    quat_src = np.asarray(raw.pose.quaternion, dtype=float).reshape(-1, 4)
-    if not (pose_t.size == pos_src.shape[0] == quat_src.shape[0]):
-        raise LogFormatError(path, "pose timestamps, positions and quaternions differ in length")
-    missing = quality.missing_frames(path, pos_src, quat_src)
-    keep, ts_warn = quality.check_pose_timestamps(path, pose_t, drop_duplicates=drop_duplicates)
-    warnings += ts_warn
-    n_dup = int((~keep).sum())
-    pose_t, pos_src, quat_src, missing = pose_t[keep], pos_src[keep], quat_src[keep], missing[keep]
+    with start(progress, 5, f"ingesting {Path(path).name}", items=int(np.size(raw.pose.t_ns))) as bar:
+        # -- raw streams: values, timestamps ------------------------------------------
+        pose_t = np.asarray(raw.pose.t_ns, dtype=np.int64)
+        pos_src = np.asarray(raw.pose.position, dtype=float).reshape(-1, 3)
+        quat_src = np.asarray(raw.pose.quaternion, dtype=float).reshape(-1, 4)
+        if not (pose_t.size == pos_src.shape[0] == quat_src.shape[0]):
+            raise LogFormatError(path, "pose timestamps, positions and quaternions differ in length")
+        missing = quality.missing_frames(path, pos_src, quat_src)
+        keep, ts_warn = quality.check_pose_timestamps(path, pose_t, drop_duplicates=drop_duplicates)
+        warnings += ts_warn
+        n_dup = int((~keep).sum())
+        pose_t, pos_src, quat_src, missing = pose_t[keep], pos_src[keep], quat_src[keep], missing[keep]
 
-    ref_t = np.asarray(raw.reference.t_ns, dtype=np.int64)
-    ref_src = np.asarray(raw.reference.position, dtype=float).reshape(-1, 3)
-    if ref_t.size != ref_src.shape[0]:
-        raise LogFormatError(path, "reference timestamps and values differ in length")
-    quality.check_reference_values(path, ref_src)
-    quality.check_units(path, "pose position", pos_src, max_abs=max_position)
-    quality.check_units(path, "reference", ref_src, max_abs=max_position)
-    rkeep, n_ref_dup = quality.check_reference_timestamps(path, ref_t)
-    ref_t, ref_src = ref_t[rkeep], ref_src[rkeep]
+        ref_t = np.asarray(raw.reference.t_ns, dtype=np.int64)
+        ref_src = np.asarray(raw.reference.position, dtype=float).reshape(-1, 3)
+        if ref_t.size != ref_src.shape[0]:
+            raise LogFormatError(path, "reference timestamps and values differ in length")
+        quality.check_reference_values(path, ref_src)
+        quality.check_units(path, "pose position", pos_src, max_abs=max_position)
+        quality.check_units(path, "reference", ref_src, max_abs=max_position)
+        rkeep, n_ref_dup = quality.check_reference_timestamps(path, ref_t)
+        ref_t, ref_src = ref_t[rkeep], ref_src[rkeep]
 
-    # -- frame ------------------------------------------------------------------------
-    pos = frames.position_to_paper(frame, pos_src)
-    quat = frames.quaternion_to_paper(frame, quat_src)
-    ref = frames.position_to_paper(frame, ref_src)
+        bar.advance()
+        # -- frame ------------------------------------------------------------------------
+        pos = frames.position_to_paper(frame, pos_src)
+        quat = frames.quaternion_to_paper(frame, quat_src)
+        ref = frames.position_to_paper(frame, ref_src)
 
-    # -- outliers, rate ------------------------------------------------------------
-    present = ~missing
-    if present.sum() < 2:
-        raise LogFormatError(path, f"pose stream has {int(present.sum())} frame(s) with a position; at least 2 are needed")
-    period_ns = quality.nominal_period_ns(pose_t[present])  # logs that drop occluded frames agree
-    outlier_raw, shifts = quality.find_outliers(
-        pose_t, pos, present, v_max=v_max, tolerance=outlier_tolerance
-    )
-    good = present & ~outlier_raw
-    rate_changes = quality.rate_changes(pose_t, period_ns, window=max(10, int(round(1e9 / period_ns))))
-    mocap_rate = 1e9 / period_ns
-    grid_rate = float(rate) if rate is not None else mocap_rate
-
-    # -- grid ------------------------------------------------------------------------
-    tg, gp, gq, valid, interp, gaps = _grid(pose_t[good], pos[good], quat[good], grid_rate, period_ns, gap_interpolate_max)
-    t0 = int(tg[0])
-    outlier = np.zeros(tg.size, dtype=bool)
-    if outlier_raw.any():
-        k = np.rint((pose_t[outlier_raw] - t0) * grid_rate / 1e9).astype(np.int64)
-        outlier[k[(k >= 0) & (k < tg.size)]] = True
-    at_frame_rate = abs(grid_rate * period_ns / 1e9 - 1.0) < 1e-3
-    gref, n_before = _zero_order_hold(ref_t, ref, _frame_times(pose_t, tg, period_ns) if at_frame_rate else tg)
-    if n_before:
-        warnings.append(
-            f"the first reference message comes {(ref_t[0] - t0) / 1e9:.3f} s after the first pose frame; "
-            f"its value is held backwards over the first {n_before} sample(s)"
+        bar.advance()
+        # -- outliers, rate ------------------------------------------------------------
+        present = ~missing
+        if present.sum() < 2:
+            raise LogFormatError(path, f"pose stream has {int(present.sum())} frame(s) with a position; at least 2 are needed")
+        period_ns = quality.nominal_period_ns(pose_t[present])  # logs that drop occluded frames agree
+        outlier_raw, shifts = quality.find_outliers(
+            pose_t, pos, present, v_max=v_max, tolerance=outlier_tolerance
         )
-    dt = 1.0 / grid_rate
-    warnings += _findings(rate_changes, outlier_raw, shifts, gaps, t0)
+        good = present & ~outlier_raw
+        rate_changes = quality.rate_changes(pose_t, period_ns, window=max(10, int(round(1e9 / period_ns))))
+        mocap_rate = 1e9 / period_ns
+        grid_rate = float(rate) if rate is not None else mocap_rate
 
-    # -- segments, velocity -------------------------------------------------------------
-    seg = segment(
-        gp, gref, valid, dt,
-        altitude_min=altitude_min, settle_s=settle_s, landing_margin_s=landing_margin_s, min_length_s=min_segment_s,
-    )
-    warnings += list(seg.warnings)
-    if not seg.phases:
-        raise LogFormatError(
-            path,
-            f"the drone is never airborne (altitude never above {altitude_min:g} m in the paper frame, z down, "
-            f"after the {frame!r} -> ned transform); check --frame",
-        )
-    if not seg.segments:
-        raise LogFormatError(
-            path, f"no airborne stretch without a long gap lasts min_segment = {min_segment_s:g} s"
-        )
-    measured = np.where((valid & ~interp)[:, None], gp, np.nan)
-    vel = estimate_velocity(measured, dt, method=velocity, R=kf_R, Q=kf_Q, runs=_valid_runs(valid))
+        bar.advance()
+        # -- grid ------------------------------------------------------------------------
+        tg, gp, gq, valid, interp, gaps = _grid(pose_t[good], pos[good], quat[good], grid_rate, period_ns, gap_interpolate_max)
+        t0 = int(tg[0])
+        outlier = np.zeros(tg.size, dtype=bool)
+        if outlier_raw.any():
+            k = np.rint((pose_t[outlier_raw] - t0) * grid_rate / 1e9).astype(np.int64)
+            outlier[k[(k >= 0) & (k < tg.size)]] = True
+        at_frame_rate = abs(grid_rate * period_ns / 1e9 - 1.0) < 1e-3
+        gref, n_before = _zero_order_hold(ref_t, ref, _frame_times(pose_t, tg, period_ns) if at_frame_rate else tg)
+        if n_before:
+            warnings.append(
+                f"the first reference message comes {(ref_t[0] - t0) / 1e9:.3f} s after the first pose frame; "
+                f"its value is held backwards over the first {n_before} sample(s)"
+            )
+        dt = 1.0 / grid_rate
+        warnings += _findings(rate_changes, outlier_raw, shifts, gaps, t0)
 
-    metadata = {
-        "source": str(path),
-        "sha256": raw.sha256,
-        "format": raw.format,
-        "sysid_version": __version__,
-        "topics": {"pose": raw.pose.source, "reference": raw.reference.source},
-        "types": {"pose": raw.pose.type_name, "reference": raw.reference.type_name},
-        "reader_options": dict(reader_options or {}),
-        "frame": {
-            "source": frame,
-            "declared": raw.frame,
-            "target": "ned",
-            "matrix": frames.rotation(frame).tolist(),
-            "rule": "p_paper = M p_src; R_paper = M R_src M^T",
-        },
-        "time_source": raw.time_source,
-        "t0_ns": t0,
-        "rate_hz": grid_rate,
-        "mocap_rate_hz": mocap_rate,
-        "rate_source": "--rate" if rate is not None else "estimated from the frame times",
-        "n_frames": int(pose_t.size),
-        "n_missing_frames": int(missing.sum()),
-        "n_reference_messages": int(ref_t.size),
-        "gaps": [g.to_dict(t0) for g in gaps],
-        "quality": {
-            "duplicate_timestamps": n_dup,
-            "duplicate_policy": "drop" if drop_duplicates else "error",
-            "backwards_timestamps": 0,
-            "reference_duplicate_timestamps": n_ref_dup,
-            "rate_changes": [
-                {"start_s": (r["start_ns"] - t0) / 1e9, "end_s": (r["end_ns"] - t0) / 1e9, "rate_hz": r["rate_hz"]}
-                for r in rate_changes
-            ],
-            "outliers": {
-                "count": int(outlier_raw.sum()),
-                "grid_indices": np.flatnonzero(outlier).tolist(),
-                "v_max": v_max,
-                "tolerance_m": outlier_tolerance,
+        bar.advance()
+        # -- segments, velocity -------------------------------------------------------------
+        seg = segment(
+            gp, gref, valid, dt,
+            altitude_min=altitude_min, settle_s=settle_s, landing_margin_s=landing_margin_s, min_length_s=min_segment_s,
+        )
+        warnings += list(seg.warnings)
+        if not seg.phases:
+            raise LogFormatError(
+                path,
+                f"the drone is never airborne (altitude never above {altitude_min:g} m in the paper frame, z down, "
+                f"after the {frame!r} -> ned transform); check --frame",
+            )
+        if not seg.segments:
+            raise LogFormatError(
+                path, f"no airborne stretch without a long gap lasts min_segment = {min_segment_s:g} s"
+            )
+        measured = np.where((valid & ~interp)[:, None], gp, np.nan)
+        vel = estimate_velocity(measured, dt, method=velocity, R=kf_R, Q=kf_Q, runs=_valid_runs(valid))
+
+        bar.advance()
+
+        metadata = {
+            "source": str(path),
+            "sha256": raw.sha256,
+            "format": raw.format,
+            "sysid_version": __version__,
+            "topics": {"pose": raw.pose.source, "reference": raw.reference.source},
+            "types": {"pose": raw.pose.type_name, "reference": raw.reference.type_name},
+            "reader_options": dict(reader_options or {}),
+            "frame": {
+                "source": frame,
+                "declared": raw.frame,
+                "target": "ned",
+                "matrix": frames.rotation(frame).tolist(),
+                "rule": "p_paper = M p_src; R_paper = M R_src M^T",
             },
-            "level_shifts": [{"t_s": (s["t_ns"] - t0) / 1e9, "jump_m": s["jump_m"]} for s in shifts],
-            "n_interpolated": int(interp.sum()),
-            "n_invalid": int((~valid).sum()),
-        },
-        "segmentation": dict(
-            seg.to_dict(dt),
-            altitude_min=altitude_min,
-            settle_s=settle_s,
-            landing_margin_s=landing_margin_s,
-            min_segment_s=min_segment_s,
-        ),
-        "segments": [{"name": s.name, "start": s.start, "stop": s.stop, "axes": list(s.axes)} for s in seg.segments],
-        "velocity": {
-            "method": velocity,
-            "model": "constant velocity per axis, position measured (erg.estimator)",
-            "R": _jsonable(kf_R),
-            "Q": _jsonable(kf_Q),
-            "R_unit": "m^2 (position measurement variance)",
-            "Q_unit": "m^2/s^3 (white-acceleration intensity, discretised exactly over dt)",
-            "measurements": "valid samples not interpolated; estimated separately on each valid stretch",
-        },
-        "gap_interpolate_max_s": gap_interpolate_max,
-        "reader_warnings": list(raw.warnings),
-        "warnings": warnings,
-    }
-    return Dataset(
-        dt=dt,
-        t=(tg - t0) / 1e9,
-        position=gp,
-        quaternion=gq,
-        reference=gref,
-        velocity=vel,
-        valid=valid,
-        interpolated=interp,
-        outlier=outlier,
-        segments=seg.segments,
-        metadata=metadata,
-    )
+            "time_source": raw.time_source,
+            "t0_ns": t0,
+            "rate_hz": grid_rate,
+            "mocap_rate_hz": mocap_rate,
+            "rate_source": "--rate" if rate is not None else "estimated from the frame times",
+            "n_frames": int(pose_t.size),
+            "n_missing_frames": int(missing.sum()),
+            "n_reference_messages": int(ref_t.size),
+            "gaps": [g.to_dict(t0) for g in gaps],
+            "quality": {
+                "duplicate_timestamps": n_dup,
+                "duplicate_policy": "drop" if drop_duplicates else "error",
+                "backwards_timestamps": 0,
+                "reference_duplicate_timestamps": n_ref_dup,
+                "rate_changes": [
+                    {"start_s": (r["start_ns"] - t0) / 1e9, "end_s": (r["end_ns"] - t0) / 1e9, "rate_hz": r["rate_hz"]}
+                    for r in rate_changes
+                ],
+                "outliers": {
+                    "count": int(outlier_raw.sum()),
+                    "grid_indices": np.flatnonzero(outlier).tolist(),
+                    "v_max": v_max,
+                    "tolerance_m": outlier_tolerance,
+                },
+                "level_shifts": [{"t_s": (s["t_ns"] - t0) / 1e9, "jump_m": s["jump_m"]} for s in shifts],
+                "n_interpolated": int(interp.sum()),
+                "n_invalid": int((~valid).sum()),
+            },
+            "segmentation": dict(
+                seg.to_dict(dt),
+                altitude_min=altitude_min,
+                settle_s=settle_s,
+                landing_margin_s=landing_margin_s,
+                min_segment_s=min_segment_s,
+            ),
+            "segments": [{"name": s.name, "start": s.start, "stop": s.stop, "axes": list(s.axes)} for s in seg.segments],
+            "velocity": {
+                "method": velocity,
+                "model": "constant velocity per axis, position measured (erg.estimator)",
+                "R": _jsonable(kf_R),
+                "Q": _jsonable(kf_Q),
+                "R_unit": "m^2 (position measurement variance)",
+                "Q_unit": "m^2/s^3 (white-acceleration intensity, discretised exactly over dt)",
+                "measurements": "valid samples not interpolated; estimated separately on each valid stretch",
+            },
+            "gap_interpolate_max_s": gap_interpolate_max,
+            "reader_warnings": list(raw.warnings),
+            "warnings": warnings,
+        }
+        return Dataset(
+            dt=dt,
+            t=(tg - t0) / 1e9,
+            position=gp,
+            quaternion=gq,
+            reference=gref,
+            velocity=vel,
+            valid=valid,
+            interpolated=interp,
+            outlier=outlier,
+            segments=seg.segments,
+            metadata=metadata,
+        )
 
 
 def _findings(rate_changes, outlier_raw, shifts, gaps, t0) -> list[str]:

@@ -1,4 +1,4 @@
-"""Progress of the long stages: the MCAP scan, the Hankel factor of N4SID, the CLI flags.
+"""Progress of the long stages: the MCAP scan, ingest, the Hankel factor of N4SID, the CLI flags.
 
 On a non-terminal stream long work writes one line per 10 %, short work writes
 nothing, and ``-q`` silences it; thresholds are lowered through the sink's
@@ -130,7 +130,8 @@ def test_cli_reports_on_stderr_with_v_only(chunky_mcap, tmp_path, capsys):
         out, err = capsys.readouterr()
         assert "samples at" in out and "%" not in out
         assert (percents(err, "reading flight-01.mcap")[-1:] == [100]) is expect, err
-        assert ("reading" in err) is expect
+        assert (percents(err, "ingesting flight-01.mcap") == [0, 20, 40, 60, 80, 100]) is expect, err
+        assert ("reading" in err or "ingesting" in err) is expect
     for flags, expect in ((["-v"], True), ([], False), (["-q"], False)):
         assert main(["identify", str(tmp_path / "ds"), "--out", str(tmp_path / "m"), "--order", "2",
                      "--holdout", "none", *flags]) == 0
