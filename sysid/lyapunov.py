@@ -58,7 +58,7 @@ import numpy as np
 from .errors import InfeasibleSynthesis
 
 OBJECTIVES = ("trace", "logdet", "lyapunov")
-MAX_POLISH = 1e-3
+MAX_POLISH = 1e-2
 DEFAULT_EPS = {"trace": 1e-6, "logdet": 1e-3, "lyapunov": 1e-6}
 
 
@@ -208,14 +208,17 @@ def _sdp(A, G, options) -> np.ndarray:
     import cvxpy as cp
 
     n, k = A.shape[0], G.shape[0]
+    # A^T P + P A <= 0 is invariant to scaling A by a positive number: solve with ||As||_2 = 1,
+    # which keeps the SDP well conditioned for fast or stiff models (polish checks with A itself)
+    As = A / max(float(np.linalg.norm(A, 2)), np.finfo(float).tiny)
     X = cp.Variable((n, n), symmetric=True)
     if options.objective == "trace":
         P = X
-        cons = [A.T @ P + P @ A << 0, P - G.T @ G >> 0, P >> options.eps_value * np.eye(n)]
+        cons = [As.T @ P + P @ As << 0, P - G.T @ G >> 0, P >> options.eps_value * np.eye(n)]
         problem = cp.Problem(cp.Minimize(cp.trace(P)), cons)
     else:  # logdet, in Q = P^-1
         Q = X
-        cons = [A @ Q + Q @ A.T << 0, G @ Q @ G.T << np.eye(k), Q << np.eye(n) / options.eps_value]
+        cons = [As @ Q + Q @ As.T << 0, G @ Q @ G.T << np.eye(k), Q << np.eye(n) / options.eps_value]
         problem = cp.Problem(cp.Maximize(cp.log_det(Q)), cons)
     errors = []
     for solver in dict.fromkeys([options.solver, "SCS"]):

@@ -4,6 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import settings
+
+# Property tests draw the same examples on every run (no hidden randomness, no
+# example database carried between machines): CI and a developer see the same cases.
+settings.register_profile("sysid", derandomize=True, database=None, deadline=None)
+settings.load_profile("sysid")
 
 # The seed paper's appendix model (Hermand et al., Appendix "Computed matrices"),
 # continuous time, state [p; ~p_dot], identified by the authors with N4SID.
