@@ -20,8 +20,10 @@ An SDP solution satisfies its constraints only to the solver's tolerance
 ``P <- P + tau P_L`` with ``A^T P_L + P_L A = -I`` and the smallest
 ``tau >= 0`` giving ``A^T P + P A <= 0``, then ``P <- s P`` with the smallest
 ``s >= 1`` giving ``P >= G^T G``.  A relative change above ``MAX_POLISH``
-means the solver did not converge: that solver's result is rejected (the next
-solver is tried, then :class:`InfeasibleSynthesis`).
+(1 %: the certificate stays valid, at most 1 % more conservative) means the
+solver did not converge: that solver's result is rejected (the next solver is
+tried, then the same problem with ``A / ||A||_2``, which has the same feasible
+set and rescues stiff models, then :class:`InfeasibleSynthesis`).
 
 Objectives
 ----------
@@ -205,41 +207,56 @@ def _lyapunov(A, G) -> np.ndarray:
 
 
 def _sdp(A, G, options) -> np.ndarray:
+    """Solve the SDP with A as given; if every solver fails, once more with ``A / ||A||_2``.
+
+    ``A^T P + P A <= 0`` is invariant to scaling A by a positive number, so the
+    rescaled problem has the same feasible set; it rescues stiff or fast models
+    whose unscaled problem the solvers cannot finish.  ``polish`` always checks
+    against A itself.
+    """
+    errors: list[str] = []
+    scale = float(np.linalg.norm(A, 2))
+    for Ahat, label in ((A, ""), (A / scale, " (A scaled to unit norm)")):
+        try:
+            return _solve(A, Ahat, G, options, errors, label)
+        except InfeasibleSynthesis:
+            if not scale > 0:
+                break
+    raise InfeasibleSynthesis(f"{options.objective} synthesis failed ({'; '.join(errors)})")
+
+
+def _solve(A, Ahat, G, options, errors: list[str], label: str) -> np.ndarray:
     import cvxpy as cp
 
     n, k = A.shape[0], G.shape[0]
-    # A^T P + P A <= 0 is invariant to scaling A by a positive number: solve with ||As||_2 = 1,
-    # which keeps the SDP well conditioned for fast or stiff models (polish checks with A itself)
-    As = A / max(float(np.linalg.norm(A, 2)), np.finfo(float).tiny)
     X = cp.Variable((n, n), symmetric=True)
     if options.objective == "trace":
         P = X
-        cons = [As.T @ P + P @ As << 0, P - G.T @ G >> 0, P >> options.eps_value * np.eye(n)]
+        cons = [Ahat.T @ P + P @ Ahat << 0, P - G.T @ G >> 0, P >> options.eps_value * np.eye(n)]
         problem = cp.Problem(cp.Minimize(cp.trace(P)), cons)
     else:  # logdet, in Q = P^-1
         Q = X
-        cons = [As @ Q + Q @ As.T << 0, G @ Q @ G.T << np.eye(k), Q << np.eye(n) / options.eps_value]
+        cons = [Ahat @ Q + Q @ Ahat.T << 0, G @ Q @ G.T << np.eye(k), Q << np.eye(n) / options.eps_value]
         problem = cp.Problem(cp.Maximize(cp.log_det(Q)), cons)
-    errors = []
     for solver in dict.fromkeys([options.solver, "SCS"]):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)
                 problem.solve(solver=solver)
         except cp.error.SolverError as exc:
-            errors.append(f"{solver}: {exc}")
+            errors.append(f"{solver}{label}: {exc}")
             continue
         value = None
         if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and X.value is not None:
             value = _to_P(X.value, options.objective)
         if value is None:
-            errors.append(f"{solver}: status {problem.status}")
+            errors.append(f"{solver}{label}: status {problem.status}")
             continue
         try:  # an inaccurate solution is kept only if a small polish repairs it
             return polish(A, G, value)
         except InfeasibleSynthesis as exc:
-            errors.append(f"{solver} ({problem.status}): {exc}")
-    raise InfeasibleSynthesis(f"{options.objective} synthesis failed ({'; '.join(errors)})")
+            errors.append(f"{solver}{label} ({problem.status}): {exc}")
+    raise InfeasibleSynthesis("no solver succeeded")
 
 
 def _to_P(value, objective):

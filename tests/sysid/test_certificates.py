@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from sysid.certificates import (
     CertificatesFormatError,
@@ -71,6 +71,7 @@ def test_random_stable_systems_give_checked_certificates(seed, n, structure, obj
 
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), objective=st.sampled_from(["trace", "logdet", "lyapunov"]))
+@example(seed=3_249_887_060, objective="logdet")  # a dense 6-state A whose unscaled logdet SDP no solver finished
 def test_wall_gamma_level_set_never_crosses_the_wall(seed, objective):
     rng = np.random.default_rng(seed)
     A, C = random_system(rng, int(rng.integers(4, 7)), str(rng.choice(["blocks", "dense"])))
