@@ -252,7 +252,8 @@ def run(spec: PipelineSpec, wanted: list[str] | None = None, *, build_root: str 
     todo = upstream_closure(stages, chosen)
     loader = _loader(stages, root / ".doit.json", verbosity)
     if force and chosen:
-        DoitMain(loader).run(["forget", *[st.name for st in chosen]])
+        with redirect_stdout(io.StringIO()):  # doit prints a line per forgotten task
+            DoitMain(loader).run(["forget", *[st.name for st in chosen]])
     for level in LEVELS:
         names = [st.name for st in todo if st.stage in level]
         if not names:
