@@ -19,7 +19,6 @@ each implementation (the least disturbed pass on a shared machine).  Results: ``
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import platform
 import sys
@@ -32,6 +31,7 @@ import scipy.linalg
 from erg import Governor
 from erg.bundle import Cylinder, Wall
 from sysid.certified import PAPER_WALL, certified_bundle
+from sysid.atomic import write_json
 
 RESULTS = Path(__file__).resolve().parent / "results" / "erg.json"
 
@@ -222,11 +222,7 @@ def main(argv=None) -> int:
               f"{r['max_abs_v_difference']:9.1e}")
     doc = {"topic": "erg", "python": sys.version.split()[0], "numpy": np.__version__,
            "machine": platform.machine(), "repeat": args.repeat, "rows": rows}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    tmp.replace(out)
+    out = write_json(args.out, doc)
     print(f"wrote {out}")
     return 0
 

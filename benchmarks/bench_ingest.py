@@ -259,10 +259,9 @@ def main(argv: list[str] | None = None) -> int:
             "sysid_at_least_mcap_raw_rate": ours["msgs_per_s"] >= base["msgs_per_s"],
             "sysid_peak_rss_under_1gb": ours["peak_rss_mb"] < 1024.0,
         }
-    from sysid.atomic import atomic_file
+    from sysid.atomic import write_json
 
-    with atomic_file(args.out) as fh:
-        json.dump(report, fh, indent=2)
+    write_json(args.out, report)
     print(f"\nIngest benchmark: {args.n:,} PoseStamped messages, {path.stat().st_size / 1e6:.1f} MB")
     print(table(results))
     print(f"counts equal n: {report['all_counts_equal_n']}; decoded checksums agree: {report['decoded_checksums_agree']}")

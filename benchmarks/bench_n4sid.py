@@ -259,10 +259,9 @@ def benchmark(sizes=SIZES, tools=TOOLS, *, horizon=HORIZON, mem_gb=4.0, timeout=
         "results": rows,
     }
     if out is not None:
-        from sysid.atomic import atomic_file
+        from sysid.atomic import write_json
 
-        with atomic_file(out) as fh:
-            json.dump(doc, fh, indent=2)
+        write_json(out, doc)
     return doc
 
 

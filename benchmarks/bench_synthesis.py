@@ -18,7 +18,6 @@ Results: ``benchmarks/results/synthesis.json``.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import sys
 import time
@@ -30,6 +29,7 @@ from sysid.certificates import certify, check_certificate, cover_for
 from sysid.geofence import parse_geofence
 from sysid.lyapunov import OBJECTIVES, SynthesisOptions, synthesize
 from sysid.model import load_model
+from sysid.atomic import write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "synthesis.json"
@@ -138,8 +138,7 @@ def main(argv=None) -> int:
         "rows": rows,
         "paper_wall_reproduction": reproduction,
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(doc, indent=1) + "\n")
+    write_json(RESULTS, doc, indent=1)
     head = f"{'model':16s} {'objective':9s} {'solves':>6s} {'certify [s]':>11s} {'each [s]':>9s} " \
            f"{'max eig(AP+PA)':>15s} {'min eig(P-GG)':>14s} {'min eig P':>10s}"
     print(head)

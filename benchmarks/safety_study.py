@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import tempfile
 import math
 import sys
@@ -44,6 +43,7 @@ from erg.estimator import VelocityKF
 from sysid.certified import PAPER_ERG, certified_bundle, with_geofence
 from sysid.progress import Progress
 from sysid.scenario import closest_admissible
+from sysid.atomic import write_json
 
 RESULTS = Path(__file__).resolve().parent / "results" / "safety.json"
 DT = 1.0 / 120.0
@@ -386,11 +386,7 @@ def main(argv=None) -> int:
               f"{fmt(c['ratio_p10']):>5s} {fmt(c['ratio_p90']):>5s} {c['governed_not_arrived']:11d}")
         if s["violations"]:
             print(f"  violation depths [m]: {s['violation_depths_m']}")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    tmp.replace(out)
+    out = write_json(args.out, doc)
     print(f"wrote {out}")
     return 0
 

@@ -61,3 +61,12 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def write_json(path: str | os.PathLike, doc, indent: int = 2) -> Path:
+    """Write ``doc`` as JSON (with a trailing newline) to ``path`` atomically; returns the path."""
+    import json
+
+    with atomic_file(path) as fh:
+        fh.write(json.dumps(doc, indent=indent) + "\n")
+    return Path(path)
