@@ -38,12 +38,14 @@ def _tree_hashes(root: Path) -> dict:
 
 def clean_stale_temporaries(root: Path) -> list[Path]:
     """Remove temporaries left by a killed run (``.<name>.*.tmp`` / ``.old`` siblings)."""
-    removed = []
-    if root.is_dir():
-        for p in root.rglob(".*"):
-            if p.name.endswith((".tmp", ".old")):
-                shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
-                removed.append(p)
+    if not root.is_dir():
+        return []
+    removed = [p for p in root.rglob(".*") if p.name.endswith((".tmp", ".old"))]
+    for p in removed:  # listed first: the walk must not see directories it is deleting
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
     return removed
 
 
