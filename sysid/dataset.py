@@ -34,6 +34,17 @@ _COLUMNS = (
     + ["valid", "interpolated", "outlier"]
 )
 
+INPUT_CHANNELS: dict[str, tuple[str, ...]] = {
+    "position": tuple(f"ref_{a}" for a in AXES),
+    "velocity": tuple(f"ref_v{a}" for a in AXES),
+    "acceleration": tuple(f"ref_a{a}" for a in AXES),
+}
+"""Reference channels an identification may use as inputs, by input name (the
+``--inputs`` vocabulary), and the names of their columns in ``samples.parquet``
+and in ``model.json``'s ``inputs``."""
+
+_OPTIONAL = {"velocity": "reference_velocity", "acceleration": "reference_acceleration"}
+
 
 @dataclass(frozen=True)
 class Segment:
@@ -62,7 +73,9 @@ class IOData:
     Attributes
     ----------
     name : str, ``<dataset id>:<segment name>``
-    u : ndarray (n, m), input = applied reference [m]
+    u : ndarray (n, m), input = applied reference: the columns of the requested
+        inputs in :data:`INPUT_CHANNELS` order, e.g. ``ref_x, ref_y, ref_z`` [m]
+        then ``ref_vx, ref_vy, ref_vz`` [m/s]
     y : ndarray (n, p), output = measured position [m]
     dt : float, sample period [s]
     axes : tuple of str, excited axes
@@ -92,6 +105,10 @@ class Dataset:
     outlier : ndarray (n,), bool, True where a physically impossible jump was flagged
     segments : tuple of Segment
     metadata : dict, provenance (source path, sha256, topics, frame, rate, gaps, ...)
+    reference_velocity : ndarray (n, 3) or None, logged reference velocity
+        (feed-forward) held by zero-order hold like ``reference`` [m/s]; None when
+        the log carries none
+    reference_acceleration : ndarray (n, 3) or None, likewise [m/s^2]
     """
 
     dt: float
@@ -105,19 +122,52 @@ class Dataset:
     outlier: np.ndarray
     segments: tuple[Segment, ...]
     metadata: dict = field(default_factory=dict)
+    reference_velocity: np.ndarray | None = None
+    reference_acceleration: np.ndarray | None = None
 
     @property
     def id(self) -> str:
         """Short identity of the dataset: first 12 hex digits of its source sha256."""
         return str(self.metadata.get("sha256", "unknown"))[:12]
 
-    def io_segments(self, names: list[str] | None = None) -> list[IOData]:
-        """Input/output data of every segment (or of those named, by segment name)."""
+    @property
+    def has_orientation(self) -> bool:
+        """Whether the source carried an attitude (position-only mocap does not)."""
+        return bool(np.isfinite(self.quaternion).any())
+
+    def input_names(self) -> tuple[str, ...]:
+        """Names of the input channels this dataset holds (keys of :data:`INPUT_CHANNELS`)."""
+        return ("position",) + tuple(k for k, attr in _OPTIONAL.items() if getattr(self, attr) is not None)
+
+    def inputs(self, inputs: tuple[str, ...] | list[str] = ("position",)) -> np.ndarray:
+        """The reference channels of ``inputs`` side by side, (n, 3 * len(inputs)).
+
+        Raises DatasetError naming the missing channel when the log carried none.
+        """
+        cols = []
+        for name in inputs:
+            if name not in INPUT_CHANNELS:
+                raise DatasetError("inputs", f"unknown input {name!r}; expected one of {', '.join(INPUT_CHANNELS)}")
+            arr = self.reference if name == "position" else getattr(self, _OPTIONAL[name])
+            if arr is None:
+                src = self.metadata.get("source", "dataset")
+                raise DatasetError(
+                    str(src), f"holds no reference {name} (inputs = {name!r} needs a log that records it)"
+                )
+            cols.append(arr)
+        return np.column_stack(cols)
+
+    def io_segments(self, names: list[str] | None = None, inputs: tuple[str, ...] | list[str] = ("position",)) -> list[IOData]:
+        """Input/output data of every segment (or of those named, by segment name).
+
+        ``inputs`` names the reference channels that form ``u`` (see :meth:`inputs`).
+        """
         chosen = [s for s in self.segments if names is None or s.name in names]
+        u_all = self.inputs(inputs)
         return [
             IOData(
                 name=f"{self.id}:{s.name}",
-                u=self.reference[s.start : s.stop].copy(),
+                u=u_all[s.start : s.stop].copy(),
                 y=self.position[s.start : s.stop].copy(),
                 dt=self.dt,
                 axes=s.axes,
@@ -150,11 +200,18 @@ class Dataset:
         )
         for c in ("valid", "interpolated", "outlier"):
             frame[c] = frame[c].astype(bool)
+        columns = list(_COLUMNS)
+        for name, attr in _OPTIONAL.items():
+            arr = getattr(self, attr)
+            if arr is not None:
+                for col, values in zip(INPUT_CHANNELS[name], np.asarray(arr, dtype=float).T):
+                    frame[col] = values
+                    columns.append(col)
         meta = {
             "format_version": FORMAT_VERSION,
             "dt": self.dt,
             "n_samples": int(self.t.size),
-            "columns": _COLUMNS,
+            "columns": columns,
             "segments": [
                 {"name": s.name, "start": s.start, "stop": s.stop, "axes": list(s.axes)}
                 for s in self.segments
@@ -203,10 +260,17 @@ class Dataset:
                 Segment(s["name"], int(s["start"]), int(s["stop"]), tuple(s["axes"])) for s in meta["segments"]
             ),
             metadata=meta.get("metadata", {}),
+            **{
+                attr: cols(list(INPUT_CHANNELS[name]))
+                for name, attr in _OPTIONAL.items()
+                if all(c in frame.columns for c in INPUT_CHANNELS[name])
+            },
         )
 
 
-def split_segments(datasets: list[Dataset], holdout: str = "last") -> tuple[list[IOData], list[IOData]]:
+def split_segments(
+    datasets: list[Dataset], holdout: str = "last", inputs: tuple[str, ...] | list[str] = ("position",)
+) -> tuple[list[IOData], list[IOData]]:
     """Split segments into (training, validation) the same way in every stage.
 
     ``holdout='last'``: with several datasets (flights), the last dataset is
@@ -214,7 +278,7 @@ def split_segments(datasets: list[Dataset], holdout: str = "last") -> tuple[list
     with a single segment, nothing can be held out and a DatasetError is raised.
     ``holdout='none'``: everything trains, nothing validates.
     """
-    segs = [ds.io_segments() for ds in datasets]
+    segs = [ds.io_segments(inputs=inputs) for ds in datasets]
     if holdout == "none":
         return [s for group in segs for s in group], []
     if holdout != "last":

@@ -21,7 +21,9 @@ class PoseStream:
     ----------
     t_ns : ndarray (n,), int64, timestamps [ns]
     position : ndarray (n, 3), position [m] in the source frame; NaN rows = missing frames
-    quaternion : ndarray (n, 4), attitude [x, y, z, w]; NaN rows = missing frames
+    quaternion : ndarray (n, 4), attitude [x, y, z, w]; NaN rows = missing frames.
+        All NaN when the source carries no orientation (position-only mocap):
+        nothing downstream needs it, and a row is missing only if its position is
     source : str, topic or column group it came from
     type_name : str, message type (e.g. ``geometry_msgs/msg/PoseStamped``) or ``csv``
     """
@@ -35,7 +37,7 @@ class PoseStream:
 
 @dataclass(frozen=True)
 class ReferenceStream:
-    """Commanded position reference (piecewise constant; held by zero-order hold).
+    """Commanded reference (piecewise constant; held by zero-order hold).
 
     Attributes
     ----------
@@ -43,12 +45,17 @@ class ReferenceStream:
     position : ndarray (m, 3), reference [m] in the source frame
     source : str
     type_name : str
+    velocity : ndarray (m, 3) or None, reference velocity (feed-forward) [m/s] in
+        the source frame, when the log carries one
+    acceleration : ndarray (m, 3) or None, reference acceleration [m/s^2], likewise
     """
 
     t_ns: np.ndarray
     position: np.ndarray
     source: str
     type_name: str
+    velocity: np.ndarray | None = None
+    acceleration: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -18,9 +18,14 @@ class Flight:
     ----------
     t_ns : ndarray (n,), int64, mocap frame timestamps [ns] (with jitter), from ``EPOCH_NS``
     position : ndarray (n, 3), measured position [m]; NaN rows = occluded frames
-    quaternion : ndarray (n, 4), measured attitude [x, y, z, w]; NaN rows = occluded frames
+    quaternion : ndarray (n, 4), measured attitude [x, y, z, w]; NaN rows = occluded frames;
+        all NaN for a position-only mocap (``meta['mocap']['orientation'] == False``):
+        writers then write no orientation at all
     ref_t_ns : ndarray (m,), int64, times the reference was published [ns]
     ref_position : ndarray (m, 3), published reference [m]
+    ref_velocity : ndarray (m, 3) or None, published reference velocity (feed-forward
+        of trajectory setpoints) [m/s]; None for step programs
+    ref_acceleration : ndarray (m, 3) or None, published reference acceleration [m/s^2]
     truth_position, truth_velocity : ndarray (n, 3), true state at ``t_ns`` [m], [m/s]
     truth_quaternion : ndarray (n, 4), true attitude at ``t_ns``
     truth_reference : ndarray (n, 3), reference applied to the PD loop at ``t_ns`` [m]
@@ -41,6 +46,13 @@ class Flight:
     truth_reference: np.ndarray
     meta: dict = field(default_factory=dict)
     requested: np.ndarray | None = None
+    ref_velocity: np.ndarray | None = None
+    ref_acceleration: np.ndarray | None = None
+
+    @property
+    def has_orientation(self) -> bool:
+        """False for a position-only mocap: writers then omit the attitude."""
+        return bool(np.isfinite(self.quaternion).any())
 
     @property
     def n_samples(self) -> int:
