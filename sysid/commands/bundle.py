@@ -46,6 +46,9 @@ def run(args) -> int:
     from ..geofence import load_geofence
     from ..model import load_model
 
+    from ..outputs import check_out
+
+    check_out(args.out, stage="bundle", inputs=[args.model, args.certificates, args.geofence, args.validation])
     model_path = Path(args.model)
     if model_path.is_dir():
         model_path = model_path / "model.json"

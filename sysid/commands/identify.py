@@ -47,7 +47,9 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from ..identify import identify_paths
+    from ..outputs import check_out
 
+    check_out(args.out, stage="identify", inputs=args.datasets)
     if args.horizon is not None and args.horizon < 2:
         raise IdentificationError("--horizon", f"must be >= 2, got {args.horizon}")
     model = identify_paths(

@@ -44,6 +44,9 @@ def run(args) -> int:
     from ..scenario import run_scenario
     from ..scenario_plots import write_plots
 
+    from ..outputs import check_out
+
+    check_out(args.out, stage="scenario", inputs=[args.bundle])
     bundle = _load(args.bundle)
     if not bundle.walls and not bundle.cylinders:
         raise ScenarioError(args.bundle, "the bundle has no constraint to fly against")

@@ -41,6 +41,9 @@ def run(args) -> int:
     from ..lyapunov import SynthesisOptions
     from ..model import load_model
 
+    from ..outputs import check_out
+
+    check_out(args.out, stage="synthesize", inputs=[args.model, args.geofence])
     if args.eps is not None and not args.eps > 0:
         raise InputError("--eps", f"must be > 0, got {args.eps}")
     model = load_model(args.model)

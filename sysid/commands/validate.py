@@ -43,6 +43,9 @@ def run(args) -> int:
         raise InputError("--max-lag", f"must be >= 1, got {args.max_lag}")
     if not 0.0 < args.confidence < 1.0:
         raise InputError("--confidence", f"must be in (0, 1), got {args.confidence}")
+    from ..outputs import check_out
+
+    check_out(args.out, stage="validate", inputs=[args.model, *args.data])
     model_path = Path(args.model)
     model = load_model(model_path)
     model_src = str(model_path / "model.json" if model_path.is_dir() else model_path)

@@ -1,0 +1,188 @@
+"""Where a stage may write: the ``--out`` guard every ``sysid`` stage calls first.
+
+The rule, the same for every stage:
+
+- ``--out`` is never one of the stage's inputs, never contains one (``--out .``
+  around the datasets), and never lies inside an input directory (a dataset);
+- an existing ``--out`` is replaced only when it is an earlier output of the
+  same stage, recognised by its content; an empty directory may be filled;
+- anything else (a user's file, an unrelated directory, a file where a
+  directory is expected, or the reverse) is refused before any work is done,
+  with one line naming the path, and nothing is touched.
+
+A directory output replaced as a whole (validate, scenario) must hold nothing
+the stage did not write: a user's notes beside an old report block the
+replacement.  A directory that receives one file (identify: ``model.json``,
+synthesize: ``certificates.json``) must be new, empty, or hold that file as
+an earlier output of the stage; its other files are kept.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+from .errors import InputError
+
+MAX_PEEK_BYTES = 64 << 20
+"""Largest file read to recognise it as an earlier output [bytes]."""
+
+
+class OutputError(InputError):
+    """``--out`` would overwrite or delete something the stage did not create."""
+
+
+def _json(path: Path):
+    try:
+        if path.stat().st_size > MAX_PEEK_BYTES:
+            return None
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _is_model(path: Path) -> bool:
+    doc = _json(path)
+    return isinstance(doc, dict) and doc.get("format") == "sysid-model" and isinstance(
+        doc.get("provenance"), dict) and "split" in doc["provenance"]
+
+
+def _is_certificates(path: Path) -> bool:
+    doc = _json(path)
+    return isinstance(doc, dict) and doc.get("format") == "sysid-certificates"
+
+
+def _is_validation(path: Path) -> bool:
+    doc = _json(path)
+    return isinstance(doc, dict) and "fit_percent" in doc and "evaluated_on" in doc
+
+
+def _is_scenario(path: Path) -> bool:
+    doc = _json(path)
+    return isinstance(doc, dict) and "min_margin" in doc and "settle_time" in doc
+
+
+def _is_bundle(path: Path) -> bool:
+    doc = _json(path)
+    return isinstance(doc, dict) and "bundle_id" in doc and "schema_version" in doc
+
+
+@dataclass(frozen=True)
+class OutputKind:
+    """What a stage writes at ``--out``.
+
+    Attributes
+    ----------
+    stage : str, the ``sysid`` subcommand
+    layout : {'file', 'file-in-dir', 'dir'}: ``--out`` is the file written; a
+        directory that receives ``primary``; or a directory replaced as a whole
+    primary : str, for 'file-in-dir' and 'dir': the artifact that identifies an earlier output
+    recognise : callable(Path) -> bool, whether a file is an earlier output of the stage
+    members : tuple of glob patterns, 'dir' only: every name the stage writes there
+    """
+
+    stage: str
+    layout: str
+    recognise: Callable[[Path], bool]
+    primary: str = ""
+    members: tuple[str, ...] = ()
+
+
+KINDS: dict[str, OutputKind] = {
+    "identify": OutputKind("identify", "file-in-dir", _is_model, primary="model.json"),
+    "synthesize": OutputKind("synthesize", "file-in-dir", _is_certificates, primary="certificates.json"),
+    "validate": OutputKind("validate", "dir", _is_validation, primary="metrics.json",
+                           members=("metrics.json", "report.html", "*.png", "*.svg", "*.pdf", "manifest.json")),
+    "scenario": OutputKind("scenario", "dir", _is_scenario, primary="metrics.json",
+                           members=("metrics.json", "*.png", "*.svg", "*.pdf", "manifest.json")),
+    "bundle": OutputKind("bundle", "file", _is_bundle),
+}
+"""The output of every stage that writes through :func:`check_out` (ingest keeps its own check)."""
+
+
+def _resolved(path) -> Path:
+    return Path(os.path.abspath(Path(path).expanduser())).resolve()
+
+
+def check_out(out, *, stage: str | OutputKind, inputs: Iterable = ()) -> Path:
+    """Refuse an ``--out`` that would overwrite or delete what the stage did not create.
+
+    Parameters
+    ----------
+    out : path given as ``--out``
+    stage : str (a key of :data:`KINDS`) or OutputKind
+    inputs : paths the stage reads (files or directories, as given)
+
+    Returns
+    -------
+    Path, ``out`` made absolute (safe to hand to :func:`sysid.atomic.atomic_dir`
+    even when given as ``.``)
+
+    Raises
+    ------
+    OutputError naming ``out`` and the reason; nothing is touched.
+    """
+    kind = KINDS[stage] if isinstance(stage, str) else stage
+    given = str(out)
+    res = _resolved(out)
+    for inp in inputs:
+        if inp is None:
+            continue
+        ip = _resolved(inp)
+        if res == ip:
+            raise OutputError(given, f"--out is the input {inp}; choose another path")
+        if res in ip.parents:
+            raise OutputError(given, f"--out contains the input {inp}; choose another path")
+        if ip in res.parents and ip.is_dir():
+            raise OutputError(given, f"--out lies inside the input {inp}; choose another path")
+    _check_writable(given, res)
+    if not (res.exists() or res.is_symlink()):
+        return res
+    what = f"sysid {kind.stage}"
+    if kind.layout == "file":
+        if res.is_dir():
+            raise OutputError(given, f"--out is an existing directory; {what} writes a file (e.g. {given.rstrip('/')}/bundle.json)")
+        if not kind.recognise(res):
+            raise OutputError(given, f"--out exists and was not written by {what}; refusing to overwrite it")
+        return res
+    if not res.is_dir():
+        raise OutputError(given, f"--out exists and is not a directory; refusing to overwrite it")
+    children = sorted(p.name for p in res.iterdir())
+    if not children:
+        return res
+    primary = res / kind.primary
+    if kind.layout == "file-in-dir":
+        if primary.exists() or primary.is_symlink():
+            if not (primary.is_file() and kind.recognise(primary)):
+                raise OutputError(given, f"--out holds a {kind.primary} that {what} did not write; "
+                                         f"refusing to overwrite it")
+            return res
+        raise OutputError(given, f"--out is an existing directory that holds no earlier {what} output "
+                                 f"({kind.primary}); choose a new or empty directory")
+    foreign = [c for c in children if not any(fnmatch.fnmatchcase(c, m) for m in kind.members)]
+    if foreign or not (primary.is_file() and kind.recognise(primary)):
+        shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+        detail = f" (it holds {shown})" if foreign else ""
+        raise OutputError(given, f"--out exists and is not an earlier output of {what}{detail}; "
+                                 f"refusing to replace it")
+    if res == _resolved(Path.cwd()) or res in _resolved(Path.cwd()).parents:
+        raise OutputError(given, "--out is the working directory or one of its parents; choose another path")
+    return res
+
+
+def _check_writable(given: str, res: Path) -> None:
+    """Refuse, before any work, an ``--out`` whose nearest existing ancestor cannot be written."""
+    probe = res.parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise OutputError(given, f"{probe} is not a directory")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise OutputError(given, f"cannot write in {probe} (permission denied)")
+
+
+__all__ = ["check_out", "OutputError", "OutputKind", "KINDS"]

@@ -1,0 +1,212 @@
+"""No stage deletes or overwrites what it did not create (issue 17, item 1).
+
+A table of hostile ``--out`` values per stage: each must give one line on
+stderr, exit code 2, and leave every file in the tree exactly as it was.
+Then a property test throws random ``--out`` collisions at every stage.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sysid.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+DATA = ROOT / "data"
+GEOFENCE = ROOT / "pipelines" / "geofences" / "paper-2.toml"
+
+
+def _run(argv, capsys):
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    """A user's working tree: datasets, a model, a validation, certificates, a bundle, notes."""
+    import contextlib
+    import io
+
+    root = tmp_path_factory.mktemp("guard") / "lab" / "work"  # '..' is a directory of this test's own
+    root.mkdir(parents=True)
+    logs = [DATA / "flight-01.mcap", DATA / "flight-04.mcap"]
+    sink = io.StringIO()
+    with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+        assert main(["ingest", *map(str, logs), "--out", str(root / "ds"), "-q"]) == 0
+        assert main(["identify", str(root / "ds/flight-01"), str(root / "ds/flight-04"),
+                     "--out", str(root / "model"), "-q"]) == 0
+        assert main(["validate", str(root / "model/model.json"), "--data", str(root / "ds/flight-01"),
+                     str(root / "ds/flight-04"), "--out", str(root / "validation")]) == 0
+        assert main(["synthesize", str(root / "model/model.json"), "--geofence", str(GEOFENCE),
+                     "--out", str(root / "certs")]) == 0
+        assert main(["bundle", "--model", str(root / "model/model.json"), "--certificates",
+                     str(root / "certs/certificates.json"), "--validation", str(root / "validation/metrics.json"),
+                     "--out", str(root / "bundle.json")]) == 0
+    (root / "model" / "notes.txt").write_text("my notes on this model\n")
+    (root / "notes.txt").write_text("lab notebook\n")
+    (root / "unrelated").mkdir()
+    (root / "unrelated" / "photo.txt").write_text("not an artifact\n")
+    (root / "empty").mkdir()
+    return root
+
+
+def _snapshot(root: Path) -> dict:
+    """Every path under ``root`` with the digest of its content (directories as None)."""
+    out = {}
+    for p in sorted(root.rglob("*")):
+        rel = str(p.relative_to(root))
+        out[rel] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
+    return out
+
+
+def _stage_argv(stage: str, root: Path, out) -> list:
+    m, ds1, ds4 = root / "model/model.json", root / "ds/flight-01", root / "ds/flight-04"
+    return {
+        "identify": ["identify", ds1, ds4, "--out", out, "-q"],
+        "validate": ["validate", m, "--data", ds1, ds4, "--out", out],
+        "synthesize": ["synthesize", m, "--geofence", GEOFENCE, "--out", out],
+        "bundle": ["bundle", "--model", m, "--certificates", root / "certs/certificates.json", "--out", out],
+        "scenario": ["scenario", root / "bundle.json", "--scenario", "paper-2", "--out", out],
+    }[stage]
+
+
+# (stage, --out relative to the work tree, why it must be refused)
+HOSTILE = [
+    ("identify", "ds/flight-01", "its own input"),
+    ("identify", "ds", "a directory of datasets"),
+    ("identify", "ds/flight-01/model", "inside an input dataset"),
+    ("identify", "notes.txt", "a user file"),
+    ("identify", "bundle.json", "another stage's file"),
+    ("identify", ".", "the working directory holding its inputs"),
+    ("identify", "..", "the parent of the working directory"),
+    ("validate", "ds", "a directory of datasets"),
+    ("validate", "ds/flight-04", "its own input"),
+    ("validate", "model", "the model's directory, with the user's notes"),
+    ("validate", "notes.txt", "a user file"),
+    ("validate", "unrelated", "an existing unrelated directory"),
+    ("validate", "certs", "another stage's directory"),
+    ("validate", ".", "the working directory"),
+    ("validate", "..", "the parent of the working directory"),
+    ("synthesize", "model", "the model's directory"),
+    ("synthesize", "ds", "a directory of datasets"),
+    ("synthesize", "notes.txt", "a user file"),
+    ("synthesize", ".", "the working directory"),
+    ("synthesize", "..", "the parent"),
+    ("bundle", "model/model.json", "its own input (the model)"),
+    ("bundle", "certs/certificates.json", "its own input (the certificates)"),
+    ("bundle", "notes.txt", "a user file"),
+    ("bundle", "unrelated", "an existing directory"),
+    ("bundle", ".", "the working directory"),
+    ("bundle", "..", "the parent"),
+    ("bundle", "validation/metrics.json", "another stage's file"),
+    ("scenario", ".", "the working directory holding the bundle"),
+    ("scenario", "..", "the parent"),
+    ("scenario", "bundle.json", "its own input"),
+    ("scenario", "notes.txt", "a user file"),
+    ("scenario", "unrelated", "an existing unrelated directory"),
+    ("scenario", "validation", "another stage's directory"),
+    ("scenario", "model", "the model's directory, with the user's notes"),
+]
+
+
+@pytest.mark.parametrize("stage,out,why", HOSTILE, ids=[f"{s}:{o}:{w}" for s, o, w in HOSTILE])
+def test_hostile_out_is_refused_and_nothing_changes(work, stage, out, why, capsys, monkeypatch):
+    monkeypatch.chdir(work)
+    before = _snapshot(work.parent)
+    rc, _, err = _run(_stage_argv(stage, work, out), capsys)
+    assert rc == 2, f"{stage} --out {out} ({why}) was not refused"
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and out.rstrip("/") in lines[0] and "Traceback" not in err, err
+    assert _snapshot(work.parent) == before
+
+
+def test_unwritable_out_is_one_line(work, capsys, tmp_path):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        if os.access(locked, os.W_OK):  # root ignores permission bits: make the parent a file instead
+            target = tmp_path / "a-file" / "model"
+            (tmp_path / "a-file").write_text("x")
+        else:
+            target = locked / "model"
+        rc, _, err = _run(_stage_argv("identify", work, target), capsys)
+    finally:
+        locked.chmod(0o700)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+@pytest.mark.parametrize("stage", ["identify", "validate", "synthesize", "bundle", "scenario"])
+def test_an_earlier_output_of_the_same_stage_is_replaced(work, stage, capsys, tmp_path):
+    out = tmp_path / ("bundle.json" if stage == "bundle" else "out")
+    assert _run(_stage_argv(stage, work, out), capsys)[0] == 0
+    if out.is_dir():
+        (out / "keep.txt").write_text("mine") if stage in ("identify", "synthesize") else None
+    assert _run(_stage_argv(stage, work, out), capsys)[0] == 0
+    if stage in ("identify", "synthesize"):
+        assert (out / "keep.txt").read_text() == "mine"  # a file-in-directory stage leaves the rest alone
+
+
+def test_empty_directory_may_be_filled(work, capsys, tmp_path):
+    (tmp_path / "v").mkdir()
+    assert _run(_stage_argv("validate", work, tmp_path / "v"), capsys)[0] == 0
+    assert (tmp_path / "v" / "report.html").is_file()
+
+
+CANDIDATES = [
+    ".", "..", "ds", "ds/flight-01", "ds/flight-01/dataset.json", "ds/flight-01/x", "ds/flight-04",
+    "model", "model/model.json", "model/model.json/x", "model/notes.txt", "validation",
+    "validation/metrics.json", "validation/report.html", "certs", "certs/certificates.json", "bundle.json",
+    "notes.txt", "unrelated", "unrelated/photo.txt", "empty", "new-dir", "new-file.json",
+]
+"""--out values the property test draws from: every kind of path in the work tree, plus new ones."""
+
+
+@settings(max_examples=40)
+@given(data=st.data())
+def test_random_out_collisions_never_change_a_file_the_stage_did_not_write(work_copy, data):
+    """Any --out at any stage: either refused with nothing changed, or only the stage's own output changed."""
+    root = work_copy
+    stage = data.draw(st.sampled_from(["identify", "validate", "synthesize", "bundle", "scenario"]))
+    out = data.draw(st.sampled_from(CANDIDATES))
+    before = _snapshot(root.parent)
+    cwd = os.getcwd()
+    os.chdir(root)
+    try:
+        import contextlib
+        import io
+
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            rc = main([str(a) for a in _stage_argv(stage, root, out)])
+    finally:
+        os.chdir(cwd)
+    after = _snapshot(root.parent)
+    assert rc in (0, 2)
+    if rc == 2:
+        assert after == before
+        return
+    target = (root / out).resolve()
+    allowed = {target} | ({target / "model.json"} if stage == "identify" else set()) | (
+        {target / "certificates.json"} if stage == "synthesize" else set())
+    for rel, digest in before.items():
+        p = (root.parent / rel).resolve()
+        if any(p == a or a in p.parents for a in allowed):
+            continue
+        assert after.get(rel, "gone") == digest, f"{stage} --out {out} changed {rel}"
+
+
+@pytest.fixture(scope="module")
+def work_copy(work, tmp_path_factory):
+    """A copy of the work tree that the property test may let stages write into."""
+    dst = tmp_path_factory.mktemp("prop") / "lab" / "work"
+    dst.parent.mkdir()
+    shutil.copytree(work, dst)
+    return dst
