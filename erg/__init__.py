@@ -2,10 +2,13 @@
 
     bundle = erg.load_bundle("bundle.json")
     gov = erg.Governor(bundle)
+    kf = erg.VelocityKF.from_bundle(bundle)
     v = gov.step(x, p_des, dt)
 """
 
+from . import estimator
 from .bundle import Bundle, BundleError, load_bundle
+from .estimator import VelocityKF
 from .governor import Governor
 
-__all__ = ["Bundle", "BundleError", "Governor", "load_bundle"]
+__all__ = ["Bundle", "BundleError", "Governor", "VelocityKF", "estimator", "load_bundle"]

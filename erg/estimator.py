@@ -26,8 +26,16 @@ H = np.array([1.0, 0.0])
 
 
 def per_axis(value, name: str) -> np.ndarray:
-    """Broadcast a scalar or per-axis noise parameter to shape (3,), checked positive."""
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (N_AXES,)).copy()
+    """Broadcast a scalar, per-axis (3,) or diagonal (3, 3) noise parameter to shape (3,), checked positive."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape == (N_AXES, N_AXES):
+        if np.any(arr[~np.eye(N_AXES, dtype=bool)] != 0):
+            raise ValueError(f"{name} must be diagonal (the filter is one independent filter per axis), got {value!r}")
+        arr = np.diag(arr)
+    try:
+        arr = np.broadcast_to(arr, (N_AXES,)).copy()
+    except ValueError:
+        raise ValueError(f"{name} must be a scalar, 3 values or a diagonal 3x3 matrix, got shape {arr.shape}") from None
     if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
         raise ValueError(f"{name} must be finite and positive (scalar or 3 values), got {value!r}")
     return arr
@@ -83,8 +91,8 @@ class VelocityKF:
     Parameters
     ----------
     dt : float, nominal sample period [s] (used when :meth:`step` gets no ``dt``)
-    R : float or array (3,), position measurement variance [m^2] (paper: 1e-6)
-    Q : float or array (3,), white-acceleration noise intensity [m^2/s^3] (paper: 0.01)
+    R : float, array (3,) or diagonal (3, 3), position measurement variance [m^2] (paper: 1e-6)
+    Q : float, array (3,) or diagonal (3, 3), white-acceleration noise intensity [m^2/s^3] (paper: 0.01)
     v0_std : float, standard deviation of the initial velocity [m/s]
 
     Examples
@@ -92,7 +100,25 @@ class VelocityKF:
     >>> kf = VelocityKF(1 / 120)
     >>> kf.reset(np.zeros(3))
     >>> p_hat, v_hat = kf.step(np.array([0.001, 0.0, 0.0]))
+
+    The filter a bundle was certified with: ``VelocityKF.from_bundle(bundle)``.
     """
+
+    @classmethod
+    def from_bundle(cls, bundle, v0_std: float = 1.0) -> "VelocityKF":
+        """The filter whose settings ``bundle.estimator`` carries (rate, R, Q).
+
+        Parameters
+        ----------
+        bundle : erg.Bundle (or its ``estimator`` dict)
+        """
+        est = getattr(bundle, "estimator", bundle)
+        if not isinstance(est, dict) or est.get("kind") != "constant-velocity-kf":
+            raise ValueError(f"bundle estimator is not a constant-velocity-kf: {est!r}")
+        rate = float(est["rate_hz"])
+        if not (np.isfinite(rate) and rate > 0):
+            raise ValueError(f"estimator.rate_hz must be finite and positive, got {rate!r}")
+        return cls(1.0 / rate, R=per_axis(est["R"], "R"), Q=per_axis(est["Q"], "Q"), v0_std=v0_std)
 
     def __init__(self, dt: float, R=1e-6, Q=0.01, v0_std: float = 1.0):
         self.dt = dt

@@ -136,3 +136,19 @@ def test_estimator_module_imports_numpy_only():
         elif isinstance(node, ast.ImportFrom) and node.level == 0:
             imported.add(node.module.split(".")[0])
     assert imported <= {"numpy", "__future__"}
+
+
+def test_from_bundle_uses_the_bundles_rate_and_noise():
+    from erg.estimator import VelocityKF
+
+    est = {"kind": "constant-velocity-kf", "rate_hz": 100.0,
+           "R": (2e-6 * np.eye(3)).tolist(), "Q": np.diag([0.01, 0.02, 0.03]).tolist()}
+    kf = VelocityKF.from_bundle(est)
+    assert kf.dt == pytest.approx(0.01)
+    kf.reset(np.zeros(3))
+    assert np.allclose(kf.covariance[:, 0, 0], 2e-6)
+    kf.step(np.array([0.001, 0.0, -0.001]))
+    with pytest.raises(ValueError, match="diagonal"):
+        VelocityKF.from_bundle(dict(est, R=[[1e-6, 1e-7, 0], [1e-7, 1e-6, 0], [0, 0, 1e-6]])).reset(np.zeros(3))
+    with pytest.raises(ValueError, match="constant-velocity-kf"):
+        VelocityKF.from_bundle({"kind": "ekf"})

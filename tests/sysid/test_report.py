@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
 import re
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -14,7 +16,14 @@ from sysid.plots import png_bytes, validation_figures
 from sysid.report import render_report
 from sysid.validate import validate
 
-CHROMIUM = "/usr/bin/chromium"
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+HAVE_CHROMIUM = Path(CHROMIUM).is_file()
+# Chromium is a system program the README's two commands cannot install (.ci/run apt-installs
+# it): without it the browser tests skip on a developer's machine and are required under CI=true.
+needs_chromium = pytest.mark.skipif(
+    not HAVE_CHROMIUM and os.environ.get("CI") != "true",
+    reason="needs Debian's chromium (apt-get install chromium); required when CI=true",
+)
 CHROMIUM_FLAGS = [
     "--headless",
     "--no-sandbox",
@@ -63,6 +72,7 @@ def report(tmp_path_factory):
     return page, images, metrics
 
 
+@needs_chromium
 def test_every_image_loads_in_headless_chromium(report, tmp_path):
     page, images, _ = report
     probe = tmp_path / "report_probe.html"
@@ -77,6 +87,7 @@ def test_every_image_loads_in_headless_chromium(report, tmp_path):
         assert s["complete"] and s["w"] > 0 and s["h"] > 0, s
 
 
+@needs_chromium
 def test_screenshot_renders(report, tmp_path):
     page, _, _ = report
     html = tmp_path / "report.html"
