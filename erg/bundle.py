@@ -145,13 +145,20 @@ def load_bundle(path) -> Bundle:
     path = os.fspath(path)
     try:
         with open(path, "rb") as fh:
-            text = fh.read().decode("utf-8")
+            data = fh.read(MAX_BUNDLE_BYTES + 1)
+        if len(data) > MAX_BUNDLE_BYTES:
+            raise BundleError(f"{path}: larger than {MAX_BUNDLE_BYTES} bytes; not a bundle")
+        text = data.decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise BundleError(f"{path}: cannot read bundle ({exc})") from None
     try:
         doc = json.loads(text, object_pairs_hook=_no_duplicates)
+    except RecursionError:
+        raise BundleError(f"{path}: nested deeper than {MAX_BUNDLE_DEPTH} levels; not a bundle") from None
     except ValueError as exc:
         raise BundleError(f"{path}: not a valid bundle JSON document ({exc})") from None
+    if _depth(doc) > MAX_BUNDLE_DEPTH:
+        raise BundleError(f"{path}: nested deeper than {MAX_BUNDLE_DEPTH} levels; not a bundle")
     try:
         return _verify(doc)
     except _Refused as exc:
@@ -160,6 +167,24 @@ def load_bundle(path) -> Bundle:
 
 class _Refused(Exception):
     pass
+
+
+MAX_BUNDLE_BYTES = 64 << 20
+"""Largest bundle file read [bytes]."""
+
+MAX_BUNDLE_DEPTH = 32
+"""Deepest JSON nesting accepted (a bundle nests about 6 deep)."""
+
+
+def _depth(doc) -> int:
+    """Nesting depth of a parsed JSON value, without recursion; stops counting past the limit."""
+    deepest, stack = 0, [(doc, 1)]
+    while stack and deepest <= MAX_BUNDLE_DEPTH:
+        node, d = stack.pop()
+        if isinstance(node, (list, dict)):
+            deepest = max(deepest, d)
+            stack.extend((c, d + 1) for c in (node.values() if isinstance(node, dict) else node))
+    return deepest
 
 
 def _no_duplicates(pairs):

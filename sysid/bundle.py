@@ -182,10 +182,9 @@ def model_section(model) -> dict:
 def validation_summary(path) -> dict:
     """Summary of a validation metrics.json (``sysid validate``) for the bundle."""
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise MetricsFormatError(path, f"cannot read validation metrics ({exc})") from None
+    from .jsonio import read_json
+
+    doc = read_json(path, MetricsFormatError, "validation metrics.json")
     if not isinstance(doc, dict) or not isinstance(doc.get("fit_percent"), dict):
         raise MetricsFormatError(path, "missing 'fit_percent' {x, y, z}")
     summary = {"fit_percent": doc["fit_percent"],

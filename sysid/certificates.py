@@ -236,10 +236,11 @@ def read_certificates(path, rtol: float = DEFAULT_RTOL) -> CertificateSet:
         A stored certificate fails its check.
     """
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise CertificatesFormatError(path, f"cannot read certificates ({exc})") from None
+    from .jsonio import read_json
+
+    doc = read_json(path, CertificatesFormatError, "certificates.json")
+    if not isinstance(doc, dict):
+        raise CertificatesFormatError(path, "top level must be a JSON object")
     try:
         if doc.get("format") != FORMAT or doc.get("format_version") != FORMAT_VERSION:
             raise CertificatesFormatError(

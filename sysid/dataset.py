@@ -232,23 +232,31 @@ class Dataset:
         meta_path = path / "dataset.json"
         if not meta_path.is_file():
             raise DatasetError(str(path), "not a dataset directory (no dataset.json); run `sysid ingest` first")
-        try:
-            meta = json.loads(meta_path.read_text())
-            frame = pd.read_parquet(path / "samples.parquet")
-        except (OSError, ValueError) as exc:
-            raise DatasetError(str(path), f"cannot read dataset: {exc}") from None
+        from .jsonio import read_json
+
+        meta = read_json(meta_path, DatasetError, "dataset.json")
+        if not isinstance(meta, dict):
+            raise DatasetError(str(meta_path), "top level must be a JSON object")
         if meta.get("format_version") != FORMAT_VERSION:
             raise DatasetError(str(path), f"unsupported dataset format_version {meta.get('format_version')!r}")
+        try:
+            frame = pd.read_parquet(path / "samples.parquet")
+        except (OSError, ValueError) as exc:
+            raise DatasetError(str(path / "samples.parquet"), f"cannot read: {str(exc).splitlines()[0]}") from None
         missing = [c for c in _COLUMNS if c not in frame.columns]
         if missing:
             raise DatasetError(str(path), f"samples.parquet lacks columns {missing}")
 
         def cols(names):
-            return frame[names].to_numpy(dtype=float)
+            try:
+                return frame[names].to_numpy(dtype=float)
+            except (TypeError, ValueError):
+                raise DatasetError(str(path / "samples.parquet"), f"columns {names} are not numeric") from None
 
+        dt, segments = _checked_grid(path, meta, cols(["t"])[:, 0])
         return cls(
-            dt=float(meta["dt"]),
-            t=frame["t"].to_numpy(dtype=float),
+            dt=dt,
+            t=cols(["t"])[:, 0],
             position=cols([f"p{a}" for a in AXES]),
             quaternion=cols([f"q{c}" for c in "xyzw"]),
             reference=cols([f"ref_{a}" for a in AXES]),
@@ -256,16 +264,61 @@ class Dataset:
             valid=frame["valid"].to_numpy(dtype=bool),
             interpolated=frame["interpolated"].to_numpy(dtype=bool),
             outlier=frame["outlier"].to_numpy(dtype=bool),
-            segments=tuple(
-                Segment(s["name"], int(s["start"]), int(s["stop"]), tuple(s["axes"])) for s in meta["segments"]
-            ),
-            metadata=meta.get("metadata", {}),
+            segments=segments,
+            metadata=meta.get("metadata", {}) if isinstance(meta.get("metadata"), dict) else {},
             **{
                 attr: cols(list(INPUT_CHANNELS[name]))
                 for name, attr in _OPTIONAL.items()
                 if all(c in frame.columns for c in INPUT_CHANNELS[name])
             },
         )
+
+
+DT_RTOL = 1e-6
+"""Relative disagreement allowed between ``dt`` and the spacing of the time column."""
+
+
+def _checked_grid(path: Path, meta: dict, t: np.ndarray) -> tuple[float, tuple[Segment, ...]]:
+    """``dt`` and the segments of a dataset.json, checked against its time column ``t`` [s].
+
+    A ``dt`` that disagrees with the grid would give wrong poles; a segment
+    outside the samples would be truncated silently.  Both are refused.
+    """
+    src = str(path / "dataset.json")
+    dt = meta.get("dt")
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not np.isfinite(dt) or dt <= 0:
+        raise DatasetError(src, f"dt must be a positive number of seconds, got {dt!r}")
+    dt = float(dt)
+    n = t.size
+    if n >= 2:
+        if not np.all(np.isfinite(t)):
+            raise DatasetError(str(path / "samples.parquet"), "the time column holds non-finite values")
+        spacing = np.diff(t)
+        worst = float(np.max(np.abs(spacing - dt)))
+        if worst > DT_RTOL * dt + 1e-12 * max(1.0, float(np.max(np.abs(t)))):
+            raise DatasetError(src, f"dt = {dt:g} s disagrees with the time column (its spacing is "
+                                    f"{float(np.median(spacing)):g} s, worst deviation {worst:.3g} s)")
+    raw = meta.get("segments")
+    if not isinstance(raw, list):
+        raise DatasetError(src, f"segments must be a list, got {type(raw).__name__}")
+    segments, names = [], set()
+    for i, s in enumerate(raw):
+        if not isinstance(s, dict):
+            raise DatasetError(src, f"segment {i} must be an object")
+        name, start, stop, axes = s.get("name"), s.get("start"), s.get("stop"), s.get("axes", [])
+        if not isinstance(name, str) or not name or name in names:
+            raise DatasetError(src, f"segment {i}: name must be a unique non-empty string, got {name!r}")
+        for key, value in (("start", start), ("stop", stop)):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise DatasetError(src, f"segment {name}: {key} must be an integer sample index, got {value!r}")
+        if not 0 <= start < stop <= n:
+            raise DatasetError(src, f"segment {name}: samples [{start}, {stop}) do not lie within the "
+                                    f"{n} samples of samples.parquet")
+        if not isinstance(axes, list) or not all(a in AXES for a in axes):
+            raise DatasetError(src, f"segment {name}: axes must be a list of {', '.join(AXES)}, got {axes!r}")
+        names.add(name)
+        segments.append(Segment(name, start, stop, tuple(axes)))
+    return dt, tuple(segments)
 
 
 def split_segments(

@@ -405,14 +405,9 @@ def load_model(path) -> StateSpaceModel:
     if path.is_dir():
         path = path / "model.json"
     src = str(path)
-    try:
-        raw = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ModelFormatError(src, "no such model file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ModelFormatError(src, f"cannot read: {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise ModelFormatError(src, f"not valid JSON: {exc}") from None
+    from .jsonio import read_json
+
+    raw = read_json(path, ModelFormatError, "model.json")
     if not isinstance(raw, dict):
         raise ModelFormatError(src, "top level must be a JSON object")
     dt = raw.get("dt")

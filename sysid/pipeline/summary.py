@@ -13,7 +13,7 @@ from .stages import plan
 def _load(path: Path):
     try:
         return json.loads(path.read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return None
 
 

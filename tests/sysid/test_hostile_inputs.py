@@ -1,0 +1,153 @@
+"""Hostile artifacts handed to the stages after ingest (issue 17): one line, exit 2, no traceback.
+
+Each case is one row: a name, a function that damages a copy of a good
+artifact, and the stage command that reads it.  Adding a case is one line.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from sysid.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+DATA = ROOT / "data"
+PAPER_MODEL = ROOT / "pipelines/models/paper-appendix.json"
+GEOFENCE = ROOT / "pipelines/geofences/paper-2.toml"
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory):
+    root = tmp_path_factory.mktemp("hostile")
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        assert main(["ingest", str(DATA / "flight-01.mcap"), "--out", str(root / "ds"), "-q"]) == 0
+        assert main(["synthesize", str(PAPER_MODEL), "--geofence", str(GEOFENCE), "--out", str(root / "certs")]) == 0
+        assert main(["bundle", "--model", str(PAPER_MODEL), "--certificates", str(root / "certs"),
+                     "--out", str(root / "bundle.json")]) == 0
+    return root
+
+
+def _edit_json(path: Path, fn) -> None:
+    doc = json.loads(path.read_text())
+    fn(doc)
+    path.write_text(json.dumps(doc))
+
+
+def _meta(fn):
+    return lambda d: _edit_json(d / "dataset.json", fn)
+
+
+def _parquet(fn):
+    def damage(d):
+        frame = pd.read_parquet(d / "samples.parquet")
+        fn(frame).to_parquet(d / "samples.parquet", index=False)
+    return damage
+
+
+def _nested(depth: int) -> str:
+    return "[" * depth + "]" * depth
+
+
+def _set(key, value):
+    def fn(doc):
+        doc[key] = value
+    return fn
+
+
+def _segment(**changes):
+    def fn(doc):
+        doc["segments"][0].update(changes)
+    return fn
+
+
+DATASET_CASES = [
+    ("dt missing", _meta(lambda m: m.pop("dt")), "dt"),
+    ("dt a string", _meta(_set("dt", "0.01")), "dt"),
+    ("dt disagrees with the time column", _meta(lambda m: m.update(dt=m["dt"] * 1.25)), "disagrees"),
+    ("segments missing", _meta(lambda m: m.pop("segments")), "segments"),
+    ("segment start 'abc'", _meta(_segment(start="abc")), "start"),
+    ("segment start > stop", _meta(lambda m: m["segments"][0].update(start=m["segments"][0]["stop"] + 5)), "within"),
+    ("negative segment start", _meta(_segment(start=-10)), "within"),
+    ("segment beyond the samples", _meta(lambda m: m["segments"][0].update(stop=10**9)), "within"),
+    ("parquet shorter than its segments", _parquet(lambda f: f.iloc[: len(f) // 3]), "within"),
+    ("dataset.json a list", lambda d: (d / "dataset.json").write_text("[1, 2]"), "object"),
+    ("dataset.json nested 100000 deep", lambda d: (d / "dataset.json").write_text(_nested(100000)), "nested"),
+    ("dataset.json not UTF-8", lambda d: (d / "dataset.json").write_bytes(b"\xff\xfe{}"), "UTF-8"),
+    ("a string column in the parquet", _parquet(lambda f: f.assign(px="north")), "numeric"),
+    ("parquet not parquet", lambda d: (d / "samples.parquet").write_text("PAR1 nope"), "samples.parquet"),
+]
+
+
+@pytest.mark.parametrize("name,damage,word", DATASET_CASES, ids=[c[0] for c in DATASET_CASES])
+def test_damaged_dataset_is_one_line_exit_2(good, tmp_path, capsys, name, damage, word):
+    ds = tmp_path / "ds"
+    shutil.copytree(good / "ds", ds)
+    damage(ds)
+    for argv in (["identify", str(ds), "--out", str(tmp_path / "model"), "-q"],
+                 ["validate", str(PAPER_MODEL), "--data", str(ds), "--out", str(tmp_path / "val")]):
+        rc = main(argv)
+        err = capsys.readouterr().err
+        assert rc == 2, f"{name}: {argv[0]} gave {rc}"
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and word in lines[0] and "Traceback" not in err, err
+    assert not (tmp_path / "model").exists() and not (tmp_path / "val").exists()
+
+
+JSON_CASES = [
+    ("model nested", "model", lambda p: p.write_text(_nested(50000))),
+    ("model a list", "model", lambda p: p.write_text("[]")),
+    ("model not UTF-8", "model", lambda p: p.write_bytes(b"\x80\x81")),
+    ("certificates nested", "certificates", lambda p: p.write_text(_nested(50000))),
+    ("certificates a list", "certificates", lambda p: p.write_text("[1]")),
+    ("validation nested", "validation", lambda p: p.write_text(_nested(50000))),
+    ("bundle nested", "bundle", lambda p: p.write_text(_nested(50000))),
+    ("bundle 40 deep", "bundle", lambda p: p.write_text(json.dumps({"a": json.loads(_nested(40))}))),
+]
+
+
+@pytest.mark.parametrize("name,what,damage", JSON_CASES, ids=[c[0] for c in JSON_CASES])
+def test_hostile_json_is_one_line_exit_2(good, tmp_path, capsys, name, what, damage):
+    model = tmp_path / "model.json"
+    certs = tmp_path / "certificates.json"
+    metrics = tmp_path / "metrics.json"
+    bundle = tmp_path / "bundle.json"
+    shutil.copy(PAPER_MODEL, model)
+    shutil.copy(good / "certs/certificates.json", certs)
+    metrics.write_text(json.dumps({"fit_percent": {"x": 90, "y": 90, "z": 90}}))
+    shutil.copy(good / "bundle.json", bundle)
+    damage({"model": model, "certificates": certs, "validation": metrics, "bundle": bundle}[what])
+    if what == "bundle":
+        argv = ["scenario", str(bundle), "--scenario", "paper-1", "--out", str(tmp_path / "run")]
+    elif what == "model":
+        argv = ["synthesize", str(model), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c2")]
+    else:
+        argv = ["bundle", "--model", str(model), "--certificates", str(certs), "--validation", str(metrics),
+                "--out", str(tmp_path / "b2.json")]
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert not any((tmp_path / n).exists() for n in ("run", "c2", "b2.json"))
+
+
+def test_erg_load_bundle_bounds_depth(tmp_path):
+    import erg
+
+    p = tmp_path / "deep.json"
+    p.write_text(_nested(200000))
+    with pytest.raises(erg.BundleError, match="nested"):
+        erg.load_bundle(p)
+
+
+def test_good_dataset_still_loads(good):
+    from sysid.dataset import Dataset
+
+    ds = Dataset.load(good / "ds")
+    assert ds.t.size > 100 and np.allclose(np.diff(ds.t), ds.dt)
