@@ -46,8 +46,11 @@ def run(args) -> int:
             if st.name in selected and st.state == "fresh" and not args.force:
                 print(f"   {st.name:<24}   fresh")
     t0 = time.perf_counter()
-    rc = engine.run(spec, args.stages, build_root=args.build_dir, force=args.force, jobs=args.jobs,
-                    verbosity=verbosity)
+    try:
+        rc = engine.run(spec, args.stages, build_root=args.build_dir, force=args.force, jobs=args.jobs,
+                        verbosity=verbosity)
+    except KeyboardInterrupt:
+        return _interrupted(spec, args, selected)
     if rc != 0:
         print(f"sysid run: pipeline {spec.name} stopped; fix the problem above and run again")
         return rc
@@ -55,3 +58,18 @@ def run(args) -> int:
         print(f"done in {time.perf_counter() - t0:.1f} s")
         print(summary.render(spec, args.build_dir))
     return 0
+
+
+def _interrupted(spec, args, selected) -> int:
+    """Ctrl-C: say what finished and what the next run redoes; exit code 130."""
+    import sys
+
+    try:
+        after = {st.name: st.state for st in engine.status(spec, args.build_dir) if st.name in selected}
+    except Exception:  # the database may be mid-write; the next run sorts it out
+        after = {}
+    done = [n for n, state in after.items() if state == "fresh"]
+    redo = [n for n, state in after.items() if state != "fresh"]
+    print(f"sysid run: interrupted; up to date: {', '.join(done) or 'nothing'}; "
+          f"re-run next time: {', '.join(redo) or 'nothing'}", file=sys.stderr)
+    return 130

@@ -4,13 +4,26 @@ doit decides what is stale: a stage runs when the MD5 of one of its
 ``file_dep`` changed, a target is missing, or its parameters (with the package
 version, through ``doit.tools.config_changed``) changed.  Its database lives in
 ``build/<pipeline>/.doit.json``.
+
+Guarantees beyond doit's:
+
+- one ``sysid run`` per build directory at a time (``build/<pipeline>/.lock``,
+  an advisory ``flock`` that the kernel releases when the process dies);
+- the inputs of a stage are hashed before it reads them and again after it
+  ran: a log that changed meanwhile fails the stage (its previous artifact is
+  kept), so doit never records the hash of bytes the stage did not read;
+- a corrupt dependency database is moved aside (``.doit.json.corrupt``) with
+  one warning, and every stage re-runs;
+- Ctrl-C stops with exit code 130, naming what finished and what re-runs.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
+import os
 import shutil
 import sys
 import time
@@ -60,6 +73,11 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
 
     t0 = time.perf_counter()
     try:
+        read = {str(p): _sha256(p) for p in stage.file_dep}  # the bytes the stage is about to read
+    except OSError as exc:
+        print(f"sysid run: stage {stage.name}: cannot read its input ({exc})", file=sys.stderr)
+        return False
+    try:
         with atomic_dir(stage.out_dir) as tmp:
             out = tmp / stage.out_name if stage.out_name else tmp
             argv = [str(out) if a == OUT else a for a in stage.argv] + list(stage.quiet if verbosity <= 0 else ())
@@ -69,14 +87,21 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
                     rc = main(argv)
                 except SystemExit as exc:  # argparse refused the stage's parameters
                     rc = exc.code if isinstance(exc.code, int) else 2
+            if rc == 130:  # the stage's command caught Ctrl-C: stop the whole run
+                raise KeyboardInterrupt
             if rc != 0:
                 raise _StageFailed(rc)
+            changed = [p for p, digest in read.items() if not Path(p).is_file() or _sha256(Path(p)) != digest]
+            if changed:
+                print(f"sysid run: stage {stage.name}: {changed[0]} changed while the stage read it; "
+                      f"its result is not kept (run again)", file=sys.stderr)
+                raise _StageFailed(2)
             manifest = {
                 "stage": stage.stage,
                 "task": stage.name,
                 "command": ["sysid"] + [str(stage.out_dir / stage.out_name) if a == OUT else a for a in stage.argv],
                 "parameters": stage.params,
-                "inputs": {str(p): _sha256(p) for p in stage.file_dep},
+                "inputs": read,
                 "outputs": _tree_hashes(tmp),
                 "duration_s": round(time.perf_counter() - t0, 3),
             }
@@ -97,6 +122,53 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
 class _StageFailed(Exception):
     def __init__(self, rc: int):
         self.rc = rc
+
+
+@contextlib.contextmanager
+def build_lock(root: Path):
+    """Hold ``root/.lock`` for the duration: one ``sysid run`` per build directory.
+
+    Raises PipelineError naming the process that holds it.
+    """
+    import fcntl
+
+    from ..errors import PipelineError
+
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / ".lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "unknown"
+            raise PipelineError(str(root), f"another `sysid run` ({holder}) is using this build directory; "
+                                           f"wait for it to finish, or stop it") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()}, started {time.strftime('%Y-%m-%d %H:%M:%S')}".encode(), 0)
+        yield path
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+DEP_FILE = ".doit.json"
+
+
+def check_dep_file(root: Path) -> str | None:
+    """Move a corrupt dependency database aside; returns a warning line, or None when it is sound."""
+    path = root / DEP_FILE
+    if not path.exists():
+        return None
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(doc, dict):
+            raise ValueError("top level is not an object")
+    except (OSError, ValueError, RecursionError) as exc:
+        aside = path.with_name(DEP_FILE + ".corrupt")
+        os.replace(path, aside)
+        return (f"{path}: corrupt dependency database ({str(exc).splitlines()[0][:80]}); moved to {aside.name}, "
+                f"every stage re-runs (artifacts are kept until replaced)")
+    return None
 
 
 def _task_dicts(stages: list[Stage], verbosity: int) -> list[dict]:
@@ -168,7 +240,12 @@ def status(spec: PipelineSpec, build_root: str | Path = "build") -> list[StageSt
     producer = {t: st.name for st in stages for t in map(str, st.targets)}
     out: list[StageStatus] = []
     running: set[str] = set()
-    dep = Dependency(JsonDB, str(dep_file), checker_cls=MD5Checker) if dep_file.exists() else None
+    dep = None
+    if dep_file.exists():
+        try:
+            dep = Dependency(JsonDB, str(dep_file), checker_cls=MD5Checker)
+        except Exception:  # doit raises its own DatabaseException on a corrupt file: all stages re-run
+            dep = None
     for st in stages:
         task = tasks[st.name]
         reasons: list[str] = []
@@ -244,11 +321,18 @@ def run(spec: PipelineSpec, wanted: list[str] | None = None, *, build_root: str 
     Returns 0, or 2 when a stage failed (its previous artifact is kept and the
     pipeline stops there).
     """
+    root = Path(build_root) / spec.name
+    with build_lock(root):
+        warning = check_dep_file(root)
+        if warning:
+            print(f"sysid run: warning: {warning}", file=sys.stderr)
+        clean_stale_temporaries(root)  # under the lock: no other run's temporaries can be here
+        return _run_locked(spec, wanted, root, build_root, force, jobs, verbosity)
+
+
+def _run_locked(spec, wanted, root, build_root, force, jobs, verbosity) -> int:
     from doit.doit_cmd import DoitMain
 
-    root = Path(build_root) / spec.name
-    root.mkdir(parents=True, exist_ok=True)
-    clean_stale_temporaries(root)
     stages = plan(spec, build_root)
     chosen = select(stages, wanted or [])
     todo = upstream_closure(stages, chosen)
@@ -263,7 +347,7 @@ def run(spec: PipelineSpec, wanted: list[str] | None = None, *, build_root: str 
         argv = ["run", "--reporter", "zero"]
         if jobs > 1 and len(names) > 1:
             argv += ["-n", str(jobs), "-P", "process"]
-        if DoitMain(loader).run(argv + names) != 0:
+        if DoitMain(loader).run(argv + names) != 0:  # Ctrl-C propagates (doit saves what finished)
             return 2
     return 0
 

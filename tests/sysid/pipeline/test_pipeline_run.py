@@ -49,7 +49,7 @@ def project(tmp_path, logs):
         {entries}
         ]
         [identify]
-        order = 2
+        order = 6
         structure = "decoupled"
         [[geofence]]
         name = "wall"
@@ -93,7 +93,7 @@ def test_second_run_does_nothing_and_changes_rerun_only_downstream(project, logs
     assert changed == {"synthesize:wall", "bundle:wall"}
 
     # a parameter of identify: identify and everything after it
-    text = (project / "p.toml").read_text().replace("order = 2", "order = 3")
+    text = (project / "p.toml").read_text().replace("order = 6", "order = 9")
     (project / "p.toml").write_text(text)
     st = states(project)
     assert {k for k, v in st.items() if v != "fresh"} == {"identify", "validate", "synthesize:wall", "bundle:wall"}
@@ -155,7 +155,7 @@ def test_failed_stage_keeps_previous_artifact(project, capsys):
     assert run(project, "ingest", "identify") == 0
     model = project / "build" / "t" / "identify" / "model" / "model.json"
     before = model.read_bytes()
-    text = (project / "p.toml").read_text().replace("order = 2", "order = 0")
+    text = (project / "p.toml").read_text().replace("order = 6", "order = 0")
     (project / "p.toml").write_text(text)
     assert run(project, "identify") == 2
     err = capsys.readouterr().err
@@ -168,3 +168,65 @@ def test_bad_pipeline_file_is_one_line(tmp_path, capsys):
     assert main(["run", str(tmp_path / "p.toml")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(tmp_path / "p.toml") in err[0]
+
+
+def test_second_run_on_a_locked_build_directory_is_refused(project, capsys):
+    from sysid.pipeline.engine import build_lock
+
+    spec = load_pipeline(project / "p.toml")
+    with build_lock(project / "build" / spec.name):
+        rc = main(["run", str(project / "p.toml"), "--build-dir", str(project / "build"), "-q"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "another `sysid run`" in err and f"pid {__import__('os').getpid()}" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_corrupt_dependency_database_is_moved_aside_and_everything_reruns(project, capsys):
+    assert run(project) == 0
+    db = project / "build" / "t" / ".doit.json"
+    db.write_text('{"ingest:a": {')
+    assert set(states(project).values()) == {"stale"}  # status survives the corrupt file
+    assert run(project) == 0
+    err = capsys.readouterr().err
+    assert "corrupt dependency database" in err and (db.parent / ".doit.json.corrupt").is_file()
+    assert set(states(project).values()) == {"fresh"}
+
+
+def test_input_changed_while_a_stage_reads_it_fails_the_stage(project, logs, monkeypatch, capsys):
+    """The stage read bytes that are no longer on disk: nothing is recorded, the next run redoes it."""
+    import sysid.pipeline.engine as eng
+
+    target = logs[0]
+    original = target.read_bytes()
+    real_main = __import__("sysid.cli", fromlist=["main"]).main
+
+    def main_that_sees_the_log_change(argv):
+        rc = real_main(argv)
+        if argv[0] == "ingest" and str(target) in argv:
+            target.write_bytes(original + b"\0")  # appended while "reading"
+        return rc
+
+    monkeypatch.setattr("sysid.cli.main", main_that_sees_the_log_change)
+    try:
+        assert run(project, "ingest") == 2
+        assert "changed while the stage read it" in capsys.readouterr().err
+        st = states(project)
+        assert st["ingest:a"] == "stale"
+    finally:
+        target.write_bytes(original)
+    assert eng  # the module under test
+
+
+def test_ctrl_c_exits_130_and_says_what_reruns(project, monkeypatch, capsys):
+    real_main = __import__("sysid.cli", fromlist=["main"]).main
+
+    def interrupted_identify(argv):
+        if argv[0] == "identify":
+            raise KeyboardInterrupt
+        return real_main(argv)
+
+    monkeypatch.setattr("sysid.cli.main", interrupted_identify)
+    rc = main(["run", str(project / "p.toml"), "--build-dir", str(project / "build"), "-q"])
+    err = capsys.readouterr().err
+    assert rc == 130 and "interrupted" in err and "identify" in err.split("re-run next time:")[1]
+    assert states(project)["ingest:a"] == "fresh"
