@@ -287,6 +287,7 @@ def _verify(doc) -> Bundle:
     if len(entries) != len(constraints):
         raise _Refused(f"{len(entries)} certificates for {len(constraints)} constraints")
     certificates = tuple(_certificate(e, i, con, A, C, n) for i, (e, con) in enumerate(zip(entries, constraints)))
+    _check_blocks_agree(doc, A, B, C, D, dt, Ad, Bd, E, e0)
 
     erg = {k: _number(_get(doc, f"erg.{k}"), f"erg.{k}") for k in ("kappa", "eta", "zeta", "delta")}
     if not erg["zeta"] > erg["delta"]:
@@ -307,6 +308,66 @@ def _verify(doc) -> Bundle:
         kappa=erg["kappa"], eta=erg["eta"], zeta=erg["zeta"], delta=erg["delta"],
         estimator=estimator, raw=doc,
     )
+
+
+BLOCK_RTOL = 1e-7
+"""Relative disagreement allowed between blocks that must agree (discrete vs
+continuous, equilibrium map vs model): N4SID's d2c round trip is good to about
+1e-12, a tampered or mismatched block is off by far more."""
+
+
+def expm(M: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring with a (6, 6) Pade approximant (numpy only).
+
+    Accurate to about 1e-15 relative for the well-scaled matrices of a bundle;
+    used to check, not to compute, the discrete model.
+    """
+    M = np.asarray(M, dtype=float)
+    norm = float(np.max(np.sum(np.abs(M), axis=1))) if M.size else 0.0
+    s = max(0, int(np.ceil(np.log2(norm / 0.5))) if norm > 0.5 else 0)
+    X = M / (2.0**s)
+    c = [1.0, 1 / 2, 5 / 44, 1 / 66, 1 / 792, 1 / 15840, 1 / 665280]  # Pade (6, 6) coefficients
+    eye = np.eye(M.shape[0])
+    N, Dm, P = eye.copy(), eye.copy(), eye.copy()
+    for k in range(1, 7):
+        P = P @ X
+        N = N + c[k] * P
+        Dm = Dm + ((-1) ** k) * c[k] * P
+    R = np.linalg.solve(Dm, N)
+    for _ in range(s):
+        R = R @ R
+    return R
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
+
+
+def _check_blocks_agree(doc, A, B, C, D, dt, Ad, Bd, E, e0) -> None:
+    """Refuse a bundle whose discrete model, equilibrium map or DC gain is not its continuous model's."""
+    n = A.shape[0]
+    aug = np.zeros((n + 3, n + 3))
+    aug[:n, :n], aug[:n, n:] = A * dt, B * dt
+    F = expm(aug)
+    for name, got, want in (("model.discrete.A", Ad, F[:n, :n]), ("model.discrete.B", Bd, F[:n, n:])):
+        err = _rel(got, want)
+        if not err <= BLOCK_RTOL:
+            raise _Refused(f"{name} is not the zero-order-hold discretisation of model.continuous at "
+                           f"dt = {dt:g} s (relative error {err:.3g})")
+    err = _rel(A @ E, -B)
+    if not err <= BLOCK_RTOL:
+        raise _Refused(f"model.equilibrium.E is not the equilibrium map -A^-1 B of model.continuous "
+                       f"(relative error {err:.3g})")
+    dc = np.array(_get(doc, "model.dc_gain"), dtype=float)
+    err = _rel(dc, C @ E + D)
+    if not err <= BLOCK_RTOL:
+        raise _Refused(f"model.dc_gain is not C E + D of the model (relative error {err:.3g})")
+    if "u0" in doc["model"] and "y0" in doc["model"]:
+        u0 = _array(doc["model"]["u0"], (3,), "model.u0")
+        y0 = _array(doc["model"]["y0"], (3,), "model.y0")
+        err = _rel(e0, np.linalg.pinv(C) @ y0 - E @ u0)
+        if not err <= BLOCK_RTOL:
+            raise _Refused(f"model.equilibrium.e0 does not match the model's offsets u0, y0 (relative error {err:.3g})")
 
 
 def _list(doc, key) -> list:

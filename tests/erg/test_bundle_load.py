@@ -174,3 +174,51 @@ def test_structural_problems_are_refused(tmp_path, paper_doc):
     path.write_text("{not json")
     refused(path, "not a valid bundle JSON")
     refused(tmp_path / "absent.json", "cannot read")
+
+
+def _scaled(doc, key, factor, row=None):
+    section, name = key.rsplit(".", 1)
+    node = doc
+    for part in section.split("."):
+        node = node[part]
+    M = np.array(node[name], dtype=float)
+    if row is None:
+        M = M * factor
+    else:
+        M[row] = M[row] * factor
+    node[name] = M.tolist()
+
+
+@pytest.mark.parametrize("key,factor,needle", [
+    ("model.discrete.A", 1.0 + 1e-4, "model.discrete.A"),
+    ("model.discrete.B", 1.01, "model.discrete.B"),
+    ("model.equilibrium.E", 1.1, "model.equilibrium.E"),
+    ("model.dc_gain", 0.9, "model.dc_gain"),
+    ("model.equilibrium.e0", 0.0, "e0"),
+])
+def test_rehashed_bundle_whose_blocks_disagree_is_refused(tmp_path, paper_doc, key, factor, needle):
+    """Issue 17: a re-hashed bundle with a changed Ad, Bd, E or DC gain no longer loads."""
+    doc = json.loads(json.dumps(paper_doc))
+    if key == "model.equilibrium.e0":
+        doc["model"]["y0"] = [0.1, 0.0, 0.0]  # offsets that the stored e0 no longer matches
+    else:
+        _scaled(doc, key, factor)
+    refused(save(tmp_path, doc), needle)
+
+
+def test_continuous_model_three_times_the_discrete_one_is_refused(tmp_path, paper_doc):
+    doc = json.loads(json.dumps(paper_doc))
+    for k in ("A", "B"):
+        doc["model"]["continuous"][k] = (3 * np.array(doc["model"]["continuous"][k])).tolist()
+    refused(save(tmp_path, doc))
+
+
+def test_expm_matches_scipy(rng):
+    from scipy.linalg import expm as scipy_expm
+
+    from erg.bundle import expm
+
+    for scale in (1e-3, 0.1, 1.0, 30.0):
+        M = scale * rng.normal(size=(9, 9))
+        ref = scipy_expm(M)
+        assert np.max(np.abs(expm(M) - ref)) <= 1e-12 * max(1.0, np.max(np.abs(ref))) * max(1.0, scale)
