@@ -6,9 +6,9 @@
     v = gov.step(x, p_des, dt)
 """
 
-from . import estimator
+from . import estimator, frames
 from .bundle import Bundle, BundleError, load_bundle
 from .estimator import VelocityKF
 from .governor import Governor
 
-__all__ = ["Bundle", "BundleError", "Governor", "VelocityKF", "estimator", "load_bundle"]
+__all__ = ["Bundle", "BundleError", "Governor", "VelocityKF", "estimator", "frames", "load_bundle"]
