@@ -29,7 +29,11 @@ class Flight:
     truth_position, truth_velocity : ndarray (n, 3), true state at ``t_ns`` [m], [m/s]
     truth_quaternion : ndarray (n, 4), true attitude at ``t_ns``
     truth_reference : ndarray (n, 3), reference applied to the PD loop at ``t_ns`` [m]
-    meta : dict, JSON-serialisable parameters (plant, mocap, program, seed, scenario)
+    meta : dict, JSON-serialisable parameters (plant, mocap, program, seed, scenario);
+        ``latency_s`` is the transport delay of the reference into the loop [s],
+        ``feedforward`` says which reference derivatives the loop used, and
+        ``mocap['freezes']`` lists the frozen runs ``[first frame, frames]``
+        (:func:`sysid.sim.mocap.freeze_mask` turns them into a mask)
     requested : ndarray (n, 3) or None, governed flights only: the program's request
         ``p_des`` handed to the governor at each frame [m] (``truth_reference`` then
         holds the governor's output ``v``)

@@ -1,4 +1,4 @@
-"""Motion-capture sampling: frame times with jitter, measurement noise, occlusion gaps.
+"""Motion-capture sampling: frame times with jitter, measurement noise, occlusion gaps, frozen frames.
 
 Every random draw of a flight is made up front from an explicit generator, so
 the same seed gives the same frames whatever the plant does (and a governor in
@@ -28,6 +28,14 @@ class MocapParams:
     dropout_mean_gap : float >= 1, mean length of an occlusion gap [frames]
     timestamp_jitter_std_ns : float, std of the frame-time jitter [ns]; it is
         clipped to +-0.45 frame so timestamps stay strictly increasing
+    orientation : bool, the system reports an attitude; False = position only
+        (the measured quaternion is all NaN)
+    freeze_probability : float in [0, 1), probability per tracked frame that
+        the system loses the body and, as NatNet and VRPN do, repeats the last
+        pose bit for bit until it finds it again (the true pose then resumes:
+        a jump)
+    freeze_frames : (int, int), shortest and longest freeze [frames], lengths
+        uniform in between (inclusive); at 100 Hz, (3, 20) is up to 0.2 s
     """
 
     rate_hz: float = 120.0
@@ -36,6 +44,9 @@ class MocapParams:
     dropout_probability: float = 0.0
     dropout_mean_gap: float = 3.0
     timestamp_jitter_std_ns: float = 2e5
+    orientation: bool = True
+    freeze_probability: float = 0.0
+    freeze_frames: tuple[int, int] = (3, 20)
 
     def __post_init__(self):
         if not (self.rate_hz > 0 and math.isfinite(self.rate_hz)):
@@ -48,6 +59,14 @@ class MocapParams:
             raise ValueError(f"dropout_probability must be in [0, 1), got {self.dropout_probability!r}")
         if not (self.dropout_mean_gap >= 1.0):
             raise ValueError(f"dropout_mean_gap must be >= 1 frame, got {self.dropout_mean_gap!r}")
+        if not isinstance(self.orientation, (bool, np.bool_)):
+            raise ValueError(f"orientation must be True or False, got {self.orientation!r}")
+        if not (0.0 <= self.freeze_probability < 1.0):
+            raise ValueError(f"freeze_probability must be in [0, 1), got {self.freeze_probability!r}")
+        lengths = tuple(self.freeze_frames) if np.ndim(self.freeze_frames) == 1 else ()
+        if len(lengths) != 2 or any(int(n) != n for n in lengths) or not 1 <= lengths[0] <= lengths[1]:
+            raise ValueError(f"freeze_frames must be two whole numbers 1 <= min <= max [frames], got {self.freeze_frames!r}")
+        object.__setattr__(self, "freeze_frames", (int(lengths[0]), int(lengths[1])))
         if self.dropout_probability > 0 and self._p_start() > 1.0:
             raise ValueError(
                 f"dropout_probability {self.dropout_probability} is unreachable with mean gap "
@@ -60,7 +79,10 @@ class MocapParams:
         return p * b / (1.0 - p)
 
     def to_dict(self) -> dict:
-        return {k: float(v) for k, v in asdict(self).items()}
+        out = {k: float(v) for k, v in asdict(self).items() if k not in ("orientation", "freeze_frames")}
+        out["orientation"] = bool(self.orientation)
+        out["freeze_frames"] = list(self.freeze_frames)
+        return out
 
 
 @dataclass(frozen=True)
@@ -73,12 +95,20 @@ class MocapDraws:
     position_noise : ndarray (n, 3), [m]
     attitude_noise : ndarray (n, 3), rotation vectors of the body-frame noise [rad]
     occluded : ndarray (n,), bool
+    frozen : ndarray (n,), bool, frames that repeat the previous report bit for
+        bit (whatever their occlusion); never the first frame, nor a frame just
+        after an occluded one
     """
 
     jitter_s: np.ndarray
     position_noise: np.ndarray
     attitude_noise: np.ndarray
     occluded: np.ndarray
+    frozen: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.frozen is None:
+            object.__setattr__(self, "frozen", np.zeros(self.occluded.shape, dtype=bool))
 
 
 def draw(params: MocapParams, n: int, seed) -> MocapDraws:
@@ -89,10 +119,10 @@ def draw(params: MocapParams, n: int, seed) -> MocapDraws:
     params : MocapParams
     n : int, number of frames
     seed : int or numpy.random.SeedSequence; each kind of draw has its own
-        child stream, so e.g. enabling dropouts does not change the noise.
+        child stream, so e.g. enabling dropouts or freezes does not change the noise.
     """
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-    g_jit, g_pos, g_att, g_drop = (np.random.default_rng(s) for s in ss.spawn(4))
+    g_jit, g_pos, g_att, g_drop, g_frz = (np.random.default_rng(s) for s in ss.spawn(5))
     period = 1.0 / params.rate_hz
     jitter = g_jit.normal(0.0, params.timestamp_jitter_std_ns * 1e-9, n)
     jitter = np.clip(jitter, -0.45 * period, 0.45 * period)
@@ -109,7 +139,39 @@ def draw(params: MocapParams, n: int, seed) -> MocapDraws:
             if k:
                 state = (u[k] >= b) if state else (u[k] < a)
             occluded[k] = state
-    return MocapDraws(jitter, pos, att, occluded)
+    frozen = np.zeros(n, dtype=bool)
+    if params.freeze_probability > 0 and n:
+        lo, hi = params.freeze_frames
+        u = g_frz.random(n)
+        lengths = g_frz.integers(lo, hi + 1, n)
+        k = 1
+        while k < n:
+            if u[k] < params.freeze_probability and not occluded[k - 1]:
+                frozen[k:k + lengths[k]] = True
+                k += int(lengths[k]) + 1  # the true pose shows for at least one frame
+            else:
+                k += 1
+    return MocapDraws(jitter, pos, att, occluded, frozen)
+
+
+def freeze_runs(frozen) -> list[list[int]]:
+    """Runs of True in ``frozen`` (n,) as ``[first frame, number of frames]`` pairs."""
+    edges = np.diff(np.r_[0, np.asarray(frozen, dtype=np.int8), 0])
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return [[int(a), int(b - a)] for a, b in zip(starts, stops)]
+
+
+def freeze_mask(flight) -> np.ndarray:
+    """Ground-truth mask (n,) of the frozen frames of a simulated ``flight``.
+
+    True where the mocap repeated the previous frame's pose bit for bit (the
+    last tracked frame before a freeze is not included), from
+    ``flight.meta['mocap']['freezes']``.
+    """
+    mask = np.zeros(flight.n_samples, dtype=bool)
+    for start, length in flight.meta["mocap"].get("freezes", []):
+        mask[start:start + length] = True
+    return mask
 
 
 def rotvec_to_quat(r: np.ndarray) -> np.ndarray:
@@ -121,7 +183,7 @@ def rotvec_to_quat(r: np.ndarray) -> np.ndarray:
     return np.concatenate([r * k, np.cos(half)], axis=-1)
 
 
-def measure(truth_position, truth_quaternion, draws: MocapDraws, index=slice(None)):
+def measure(truth_position, truth_quaternion, draws: MocapDraws, index=slice(None), orientation=True):
     """What the mocap reports for the true pose of frames ``index``.
 
     Parameters
@@ -129,11 +191,13 @@ def measure(truth_position, truth_quaternion, draws: MocapDraws, index=slice(Non
     truth_position : ndarray (k, 3) [m]
     truth_quaternion : ndarray (k, 4) [x, y, z, w]
     draws : MocapDraws
-    index : slice or index array selecting the ``k`` frames in ``draws``
+    index : slice or index array selecting the ``k`` consecutive frames in
+        ``draws`` (a frozen frame repeats the frame before it in the selection)
+    orientation : bool, False = position only (quaternion all NaN)
 
     Returns
     -------
-    position : ndarray (k, 3), NaN rows where occluded
+    position : ndarray (k, 3), NaN rows where occluded, repeated rows where frozen
     quaternion : ndarray (k, 4), NaN rows where occluded, ``w >= 0``
     """
     p = np.asarray(truth_position, dtype=float) + draws.position_noise[index]
@@ -142,6 +206,14 @@ def measure(truth_position, truth_quaternion, draws: MocapDraws, index=slice(Non
     occ = draws.occluded[index]
     p[occ] = np.nan
     q[occ] = np.nan
+    frozen = draws.frozen[index]
+    if frozen.any():
+        if frozen[0]:
+            raise ValueError("measure: the first selected frame is frozen; include the frame before it")
+        source = np.maximum.accumulate(np.where(frozen, 0, np.arange(frozen.size)))
+        p, q = p[source], q[source]
+    if not orientation:
+        q = np.full_like(q, np.nan)
     return p, q
 
 
@@ -150,15 +222,28 @@ class FrameMeasurer:
 
     ``FrameMeasurer(draws)(k, p, q)`` returns the measured position (3,) and
     attitude (4,) of frame ``k`` for the true ``p`` (3 floats) and ``q``
-    (4 floats); equal to :func:`measure` to rounding.
+    (4 floats); equal to :func:`measure` to rounding.  Frames are measured in
+    order: a frozen frame repeats the previous call's answer.
     """
 
-    def __init__(self, draws: MocapDraws):
+    def __init__(self, draws: MocapDraws, orientation: bool = True):
         self._noise_p = draws.position_noise.tolist()
         self._noise_q = rotvec_to_quat(draws.attitude_noise).tolist()
         self._occluded = draws.occluded.tolist()
+        self._frozen = draws.frozen.tolist()
+        self._orientation = bool(orientation)
+        self._last = None
 
     def __call__(self, k: int, p, q) -> tuple[np.ndarray, np.ndarray]:
+        if self._frozen[k] and self._last is not None:
+            return self._last[0].copy(), self._last[1].copy()
+        out = self._measure(k, p, q)
+        if not self._orientation:
+            out = (out[0], np.full(4, np.nan))
+        self._last = out
+        return out[0].copy(), out[1].copy()
+
+    def _measure(self, k: int, p, q) -> tuple[np.ndarray, np.ndarray]:
         if self._occluded[k]:
             return np.full(3, np.nan), np.full(4, np.nan)
         nx, ny, nz = self._noise_p[k]

@@ -11,6 +11,12 @@ PD law with gravity compensation, eq. (3)-(4) of the seed paper::
 
     F = -Kp (p - v) - Kd p_dot - m g e3,        T = ||F||
 
+Flying trajectory setpoints (position ``v``, velocity ``v_ref``, acceleration
+``a_ref``), the law feeds the reference derivatives forward, as the Crazyflie
+PID position controller does (:mod:`sysid.sim.crazyflie`)::
+
+    F = -Kp (p - v) - Kd (p_dot - v_ref) + k_a m a_ref - m g e3
+
 Attitude command, eq. (5): the minimal (zero-yaw) rotation taking the body
 thrust axis onto ``-F / ||F||``, so that ``-T R(q_C) e3 = F``.  With z down,
 eq. (5)'s ``alpha = arctan(sqrt(Fx^2 + Fy^2) / F_z)`` must be read with
@@ -19,7 +25,8 @@ identity.  The inner attitude loop is a first-order tracker on SO(3): the body
 rate is the rotation vector of ``q^-1 q_C`` divided by ``attitude_tau``.  With
 ``attitude_tau = 0`` the attitude is ideal (``q = q_C``) and, without drag,
 disturbance and active thrust limits, the closed loop is exactly the linear
-model of :func:`linear_pd_model`.
+model of :func:`linear_pd_model` (:func:`linear_ff_model` with feed-forward,
+which also linearises the attitude lag).
 """
 
 from __future__ import annotations
@@ -57,6 +64,9 @@ class QuadrotorParams:
     thrust_min, thrust_max : float, thrust limits [N]; ``thrust_max=None`` = unlimited
     disturbance : 3 floats [N] (constant world-frame force) or a callable
         ``f(t [s]) -> (3,)`` [N]
+    acceleration_feedforward : float, gain on the reference acceleration of
+        trajectory setpoints: the law adds ``acceleration_feedforward m r_a``
+        (0 = the Crazyflie PID controller, 1 = full feed-forward as in Mellinger's)
     """
 
     mass: float = 0.47
@@ -68,6 +78,7 @@ class QuadrotorParams:
     thrust_min: float = 0.0
     thrust_max: float | None = None
     disturbance: Disturbance = field(default=(0.0, 0.0, 0.0))
+    acceleration_feedforward: float = 0.0
 
     def __post_init__(self):
         for name in ("kp", "kd", "drag"):
@@ -84,6 +95,8 @@ class QuadrotorParams:
             raise ValueError(f"kp and kd must be positive, got kp={self.kp}, kd={self.kd}")
         if min(self.drag) < 0:
             raise ValueError(f"drag must be >= 0, got {self.drag}")
+        if not (self.acceleration_feedforward >= 0 and math.isfinite(self.acceleration_feedforward)):
+            raise ValueError(f"acceleration_feedforward must be >= 0, got {self.acceleration_feedforward!r}")
         if not (self.thrust_min >= 0):
             raise ValueError(f"thrust_min must be >= 0 [N], got {self.thrust_min!r}")
         if self.thrust_max is not None and not (self.thrust_max > self.thrust_min):
@@ -108,6 +121,7 @@ class QuadrotorParams:
             "thrust_min": float(self.thrust_min),
             "thrust_max": None if self.thrust_max is None else float(self.thrust_max),
             "disturbance": dist,
+            "acceleration_feedforward": float(self.acceleration_feedforward),
         }
 
 
@@ -134,10 +148,177 @@ def linear_pd_model(params: QuadrotorParams | None = None):
     return A, B, C, np.zeros((3, 3))
 
 
-def pd_force(params: QuadrotorParams, p, p_dot, v) -> np.ndarray:
-    """Required force ``F`` of eq. (4) [N], shape (..., 3), from p, p_dot, v (..., 3)."""
+INPUT_NAMES = {
+    "position": ("ref_x", "ref_y", "ref_z"),
+    "velocity": ("ref_vx", "ref_vy", "ref_vz"),
+    "acceleration": ("ref_ax", "ref_ay", "ref_az"),
+}
+"""Input channel names of :func:`linear_ff_model`, as in :data:`sysid.dataset.INPUT_CHANNELS`."""
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """A continuous LTI model whose inputs arrive after a transport delay.
+
+    ``x_dot(t) = A x(t) + B u(t - delay)``, ``y(t) = C x(t) + D u(t - delay)``.
+
+    Attributes
+    ----------
+    A : ndarray (n, n); B : ndarray (n, m); C : ndarray (p, n); D : ndarray (p, m)
+    delay : float, input transport delay [s]
+    inputs : tuple of m names (``ref_x`` ... [m], ``ref_vx`` ... [m/s], ``ref_ax`` ... [m/s^2])
+    outputs : tuple of p names (``x, y, z`` [m])
+    states : tuple of n names (``p_x`` [m], ``v_x`` [m/s], ``f_x`` [N], ...)
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    delay: float
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    states: tuple[str, ...]
+
+    def poles(self) -> np.ndarray:
+        """Eigenvalues of ``A`` [1/s] (the delay adds none in continuous time)."""
+        return np.linalg.eigvals(self.A)
+
+    def dc_gain(self) -> np.ndarray:
+        """Steady-state gain ``D - C A^-1 B``, shape (p, m)."""
+        return self.D - self.C @ np.linalg.solve(self.A, self.B)
+
+    def discretize(self, dt: float):
+        """Exact discrete model for inputs held constant over each period ``dt`` [s].
+
+        The delay becomes ``d = ceil(delay / dt)`` blocks of shifted inputs
+        appended to the state (a fractional part is exact too: the input of
+        each period splits at ``delay - (d - 1) dt``), so the result is a plain
+        LTI model ``x[k+1] = Ad x[k] + Bd u[k]``, ``y[k] = Cd x[k] + Dd u[k]``.
+
+        Returns
+        -------
+        Ad : ndarray (n + d m, n + d m); Bd : ndarray (n + d m, m);
+        Cd : ndarray (p, n + d m); Dd : ndarray (p, m)
+        """
+        from scipy.linalg import expm
+
+        dt = float(dt)
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"dt must be positive [s], got {dt!r}")
+        n, m = self.B.shape
+
+        def zoh(T):
+            """(e^{A T}, int_0^T e^{A s} ds B)."""
+            M = np.zeros((n + m, n + m))
+            M[:n, :n], M[:n, n:] = self.A * T, self.B * T
+            E = expm(M)
+            return E[:n, :n], E[:n, n:]
+
+        Phi, Gam = zoh(dt)
+        if self.delay == 0:
+            return Phi, Gam, self.C.copy(), self.D.copy()
+        d = int(math.ceil(self.delay / dt - 1e-9))
+        frac = self.delay - (d - 1) * dt  # in (0, dt]
+        E_rest, G_rest = zoh(dt - frac)
+        _, G_frac = zoh(frac)
+        gam_old, gam_new = E_rest @ G_frac, G_rest  # inputs u[k-d] and u[k-d+1]
+        N = n + d * m
+        Ad, Bd = np.zeros((N, N)), np.zeros((N, m))
+        Ad[:n, :n] = Phi
+        Ad[:n, n + (d - 1) * m:] = gam_old
+        if d == 1:
+            Bd[:n] = gam_new
+        else:
+            Ad[:n, n + (d - 2) * m: n + (d - 1) * m] = gam_new
+        Bd[n:n + m] = np.eye(m)
+        for j in range(1, d):
+            Ad[n + j * m: n + (j + 1) * m, n + (j - 1) * m: n + j * m] = np.eye(m)
+        Cd = np.zeros((self.C.shape[0], N))
+        Cd[:, :n] = self.C
+        Cd[:, n + (d - 1) * m:] += self.D
+        return Ad, Bd, Cd, np.zeros_like(self.D)
+
+
+def linear_ff_model(
+    params: QuadrotorParams | None = None,
+    delay: float = 0.0,
+    inputs=("position", "velocity"),
+    attitude_lag: bool = True,
+) -> LinearModel:
+    """Linearisation about hover of the closed loop flying trajectory setpoints.
+
+    Per axis ``m p_ddot = F - D p_dot`` with the feed-forward law
+    ``F = -Kp (p - r) - Kd (p_dot - r_v) + k_a m r_a`` (:func:`pd_force`).
+    With ``attitude_lag`` and ``attitude_tau > 0`` the horizontal force lags the
+    command, ``tau f_dot = F - f`` (the thrust axis tracks the attitude command
+    at first order; the thrust magnitude is instantaneous, so z has no lag):
+    8 states ``[p (3); p_dot (3); f_x, f_y]``, otherwise 6 ``[p; p_dot]``.
+    With ``attitude_tau = 0`` (and no drag, disturbance or active thrust
+    limit) the nonlinear simulator is exactly this model.
+
+    Parameters
+    ----------
+    params : QuadrotorParams, default the AR Drone values
+    delay : float, transport delay of the reference into the loop [s] (e.g. the
+        ``latency_s`` of a simulated flight's metadata)
+    inputs : names among 'position', 'velocity', 'acceleration', in that order
+        of columns (``ref_x, ref_y, ref_z, ref_vx, ...``)
+    attitude_lag : bool, model the attitude lag as states
+
+    Returns
+    -------
+    LinearModel, outputs x, y, z [m]
+    """
+    params = QuadrotorParams() if params is None else params
+    inputs = tuple(inputs)
+    if not inputs or any(i not in INPUT_NAMES for i in inputs) or len(set(inputs)) != len(inputs):
+        raise ValueError(f"inputs must be distinct names among {', '.join(INPUT_NAMES)}, got {inputs!r}")
+    if not (delay >= 0 and math.isfinite(delay)):
+        raise ValueError(f"delay must be >= 0 [s], got {delay!r}")
+    m = params.mass
+    kp, kd, dr = np.diag(params.kp), np.diag(params.kd), np.diag(params.drag)
+    ka = params.acceleration_feedforward * m * np.eye(3)
+    gain = {"position": kp, "velocity": kd, "acceleration": ka}  # force per unit input [N]
+    G = np.hstack([gain[i] for i in inputs])  # F = -Kp p - Kd p_dot + G u
+    names = [n for i in inputs for n in INPUT_NAMES[i]]
+    Z, I = np.zeros((3, 3)), np.eye(3)
+    lag = attitude_lag and params.attitude_tau > 0
+    if not lag:
+        A = np.block([[Z, I], [-kp / m, -(kd + dr) / m]])
+        B = np.vstack([np.zeros_like(G), G / m])
+        states = [f"{q}_{a}" for q in ("p", "v") for a in "xyz"]
+    else:
+        tau = params.attitude_tau
+        A = np.zeros((8, 8))
+        A[0:3, 3:6] = I
+        A[3:6, 3:6] = -dr / m
+        A[3:5, 6:8] = np.eye(2) / m  # horizontal acceleration from the lagged force
+        A[5, 2], A[5, 5] = -kp[2, 2] / m, -(kd[2, 2] + dr[2, 2]) / m
+        A[6:8, 0:2] = -kp[:2, :2] / tau
+        A[6:8, 3:5] = -kd[:2, :2] / tau
+        A[6:8, 6:8] = -np.eye(2) / tau
+        B = np.zeros((8, G.shape[1]))
+        B[5] = G[2] / m
+        B[6:8] = G[:2] / tau
+        states = [f"{q}_{a}" for q in ("p", "v") for a in "xyz"] + ["f_x", "f_y"]
+    C = np.zeros((3, A.shape[0]))
+    C[:, :3] = I
+    return LinearModel(A, B, C, np.zeros((3, B.shape[1])), float(delay), tuple(names), ("x", "y", "z"), tuple(states))
+
+
+def pd_force(params: QuadrotorParams, p, p_dot, v, v_ref=None, a_ref=None) -> np.ndarray:
+    """Required force ``F`` of eq. (4) [N], shape (..., 3), from p, p_dot, v (..., 3).
+
+    With trajectory setpoints, ``v_ref`` [m/s] and ``a_ref`` [m/s^2] (..., 3) are
+    fed forward: ``F = -Kp (p - v) - Kd (p_dot - v_ref) + k_a m a_ref - m g e3``.
+    """
     p, p_dot, v = (np.asarray(a, dtype=float) for a in (p, p_dot, v))
+    if v_ref is not None:
+        p_dot = p_dot - np.asarray(v_ref, dtype=float)
     F = -np.asarray(params.kp) * (p - v) - np.asarray(params.kd) * p_dot
+    if a_ref is not None:
+        F = F + params.acceleration_feedforward * params.mass * np.asarray(a_ref, dtype=float)
     F[..., 2] -= params.mass * params.gravity
     return F
 
@@ -158,19 +339,21 @@ def attitude_command(F) -> np.ndarray:
     return np.where(flipped[..., None], np.array([1.0, 0.0, 0.0, 0.0]), q)
 
 
-def make_stepper(params: QuadrotorParams, h: float):
+def make_stepper(params: QuadrotorParams, h: float, feedforward: bool = False):
     """A fast RK4 step of the full plant, in plain Python floats.
 
     Parameters
     ----------
     params : QuadrotorParams
     h : float, default step [s]
+    feedforward : bool, the reference ``v`` is a trajectory setpoint of 9 floats
+        (position [m], velocity [m/s], acceleration [m/s^2]) instead of 3
 
     Returns
     -------
     step : callable ``step(state, v, t, dt=h) -> state``; ``state`` is a list of
         10 floats ``[p (3) [m], p_dot (3) [m/s], q (4) [x, y, z, w]]``, ``v`` a
-        tuple of 3 floats [m], ``t`` the start time [s].  ``dt`` may be negative
+        tuple of 3 (or 9) floats, ``t`` the start time [s].  ``dt`` may be negative
         (used to sample between grid points).  Ground contact (``z <= 0``) is
         enforced after the step.
     """
@@ -184,6 +367,8 @@ def make_stepper(params: QuadrotorParams, h: float):
     ideal = tau == 0.0
     inv_tau = 0.0 if ideal else 1.0 / tau
     mg = m * g
+    ff = bool(feedforward)
+    ka = float(params.acceleration_feedforward) * m
     dist = params.disturbance
     const_dist = not callable(dist)
     if const_dist:
@@ -203,10 +388,16 @@ def make_stepper(params: QuadrotorParams, h: float):
 
     def deriv(s, v, t):
         px, py, pz, vx, vy, vz, qx, qy, qz, qw = s
-        rx, ry, rz = v
-        fx = -kpx * (px - rx) - kdx * vx
-        fy = -kpy * (py - ry) - kdy * vy
-        fz = -kpz * (pz - rz) - kdz * vz - mg
+        if ff:
+            rx, ry, rz, ux, uy, uz, bx, by, bz = v
+            fx = -kpx * (px - rx) - kdx * (vx - ux) + ka * bx
+            fy = -kpy * (py - ry) - kdy * (vy - uy) + ka * by
+            fz = -kpz * (pz - rz) - kdz * (vz - uz) + ka * bz - mg
+        else:
+            rx, ry, rz = v
+            fx = -kpx * (px - rx) - kdx * vx
+            fy = -kpy * (py - ry) - kdy * vy
+            fz = -kpz * (pz - rz) - kdz * vz - mg
         T = sqrt(fx * fx + fy * fy + fz * fz)
         if T < tmin:
             T = tmin
@@ -272,7 +463,14 @@ def make_stepper(params: QuadrotorParams, h: float):
             out[2] = 0.0
             if out[5] > 0.0:
                 out[5] = 0.0
-        if ideal:
+        if ideal and ff:
+            cx, cy, cw = qcmd(
+                -kpx * (out[0] - v[0]) - kdx * (out[3] - v[3]) + ka * v[6],
+                -kpy * (out[1] - v[1]) - kdy * (out[4] - v[4]) + ka * v[7],
+                -kpz * (out[2] - v[2]) - kdz * (out[5] - v[5]) + ka * v[8] - mg,
+            )
+            out[6:10] = (cx, cy, 0.0, cw)
+        elif ideal:
             cx, cy, cw = qcmd(
                 -kpx * (out[0] - v[0]) - kdx * out[3],
                 -kpy * (out[1] - v[1]) - kdy * out[4],

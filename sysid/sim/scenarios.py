@@ -1,15 +1,22 @@
-"""Named flights: a reference program plus default settings, flown by :func:`simulate`."""
+"""Named flights: a reference program plus default settings, flown by :func:`simulate`.
+
+The ``paper-*``, ``random-steps`` and ``hover`` scenarios fly the seed paper's AR
+Drone (:class:`QuadrotorParams` defaults) under its 120 Hz mocap; the ``cf-*``
+scenarios fly the Crazyflie-class profile of :mod:`sysid.sim.crazyflie`:
+trajectory setpoints with velocity feed-forward streamed at 100 Hz, 30 ms of
+input latency, a 100 Hz position-only mocap with frozen frames.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import inspect
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from . import programs
+from . import crazyflie, programs, trajectories
 from .flight import Flight
 from .mocap import MocapParams
 from .quadrotor import QuadrotorParams
@@ -24,12 +31,18 @@ class Scenario:
     ----------
     name : str
     description : str
-    program : callable ``program(seed, **kwargs) -> ReferenceProgram``
+    program : callable ``program(seed, **kwargs) -> ReferenceProgram | TrajectoryProgram``
+    plant : QuadrotorParams or None, default plant (None = the AR Drone defaults)
+    mocap : MocapParams or None, default mocap (None = the OptiTrack-like defaults)
+    settings : dict, default keywords of :func:`simulate` (e.g. ``latency``, ``ref_rate_hz``)
     """
 
     name: str
     description: str
-    program: Callable[..., programs.ReferenceProgram]
+    program: Callable[..., programs.ReferenceProgram | trajectories.TrajectoryProgram]
+    plant: QuadrotorParams | None = None
+    mocap: MocapParams | None = None
+    settings: dict = field(default_factory=dict)
 
 
 def _fixed(factory):
@@ -46,6 +59,25 @@ def _random_steps(seed, **kwargs):
 
 _random_steps.__signature__ = inspect.Signature(
     [p for name, p in inspect.signature(programs.random_steps).parameters.items() if name != "rng"]
+)
+
+
+def _seeded(factory, stream):
+    """``factory(rng, **kwargs)`` with a generator drawn from the flight seed and ``stream``."""
+
+    def build(seed, **kwargs):
+        return factory(np.random.default_rng(np.random.SeedSequence([int(seed), stream])), **kwargs)
+
+    build.__signature__ = inspect.Signature(
+        [p for name, p in inspect.signature(factory).parameters.items() if name != "rng"]
+    )
+    return build
+
+
+_CF = dict(
+    plant=crazyflie.crazyflie_plant(),
+    mocap=crazyflie.crazyflie_mocap(),
+    settings={"latency": crazyflie.LATENCY, "ref_rate_hz": crazyflie.SETPOINT_RATE_HZ},
 )
 
 SCENARIOS: dict[str, Scenario] = {
@@ -72,10 +104,31 @@ SCENARIOS: dict[str, Scenario] = {
             "seed paper scenario 2, ungoverned: (0,0,-0.9), (-1,1.2,-0.9)",
             _fixed(programs.paper_scenario_2),
         ),
+        Scenario(
+            "cf-square",
+            "Crazyflie-class: laps of a 1 m square with minimum-jerk legs at three altitudes, "
+            "velocity feed-forward, 30 ms latency, position-only 100 Hz mocap with freezes",
+            _fixed(trajectories.smoothed_square),
+            **_CF,
+        ),
+        Scenario(
+            "cf-random",
+            "Crazyflie-class: smooth spline through random waypoints (program depends on the seed), "
+            "velocity feed-forward, 30 ms latency, position-only 100 Hz mocap with freezes",
+            _seeded(trajectories.random_waypoints, 3),
+            **_CF,
+        ),
+        Scenario(
+            "cf-multisine",
+            "Crazyflie-class: multisine on x, y, z at once (phases depend on the seed), "
+            "velocity feed-forward, 30 ms latency, position-only 100 Hz mocap with freezes",
+            _seeded(trajectories.multisine, 4),
+            **_CF,
+        ),
     )
 }
 
-_SIMULATE_KW = ("plant", "mocap", "duration", "x0", "governor", "ref_rate_hz", "substeps")
+_SIMULATE_KW = ("plant", "mocap", "duration", "x0", "governor", "ref_rate_hz", "substeps", "latency")
 _PLANT_KW = tuple(f.name for f in dataclasses.fields(QuadrotorParams))
 _MOCAP_KW = tuple(f.name for f in dataclasses.fields(MocapParams))
 
@@ -86,12 +139,15 @@ def simulate_scenario(name: str, seed: int = 0, **overrides) -> Flight:
     Parameters
     ----------
     name : str, a key of :data:`SCENARIOS`
-    seed : int, seeds the mocap draws (and the program of 'random-steps')
+    seed : int, seeds the mocap draws (and the program of 'random-steps',
+        'cf-random' and 'cf-multisine')
     **overrides : any keyword of :func:`simulate` (``plant``, ``mocap``,
-        ``duration``, ``x0``, ``governor``, ``ref_rate_hz``, ``substeps``), any
+        ``duration``, ``x0``, ``governor``, ``ref_rate_hz``, ``substeps``,
+        ``latency``), any
         field of :class:`QuadrotorParams` or :class:`MocapParams` (e.g.
         ``attitude_tau=0``, ``dropout_probability=0.02``), or any keyword of
-        the scenario's program factory (e.g. ``hold=10``).
+        the scenario's program factory (e.g. ``hold=10``).  Plant and mocap
+        fields replace those of the scenario's own plant and mocap.
 
     Returns
     -------
@@ -120,6 +176,11 @@ def simulate_scenario(name: str, seed: int = 0, **overrides) -> Flight:
         else:
             allowed = sorted(set(_SIMULATE_KW + _PLANT_KW + _MOCAP_KW + program_kw))
             raise TypeError(f"simulate_scenario({name!r}): unknown override {key!r}; allowed: {', '.join(allowed)}")
+    sim = {**scenario.settings, **sim}
+    if scenario.plant is not None:
+        sim.setdefault("plant", scenario.plant)
+    if scenario.mocap is not None:
+        sim.setdefault("mocap", scenario.mocap)
     if plant:
         sim["plant"] = dataclasses.replace(sim.get("plant", QuadrotorParams()), **plant)
     if mocap:

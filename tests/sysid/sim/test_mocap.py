@@ -127,3 +127,101 @@ def test_frame_measurer_agrees_with_the_vectorised_measure(rng):
     assert np.allclose(np.array(fp), vp, atol=1e-15, equal_nan=True)
     assert np.allclose(np.array(fq), vq, atol=1e-15, equal_nan=True)
     assert np.isnan(vp[:, 0]).any()
+
+
+# --- frozen frames and position-only mocap -----------------------------------------
+
+
+def _freeze_flight(**mocap):
+    params = MocapParams(rate_hz=100.0, freeze_probability=0.01, freeze_frames=(3, 20), **mocap)
+    return simulate(hover(duration=30.0), mocap=params, seed=12)
+
+
+def test_frozen_frames_repeat_the_last_position_bit_for_bit_then_the_truth_resumes():
+    flight = _freeze_flight()
+    mask = mc.freeze_mask(flight)
+    p = flight.position
+    assert mask.sum() == flight.meta["mocap"]["frozen_frames"] > 50
+    assert not mask[0]
+    k = np.flatnonzero(mask)
+    assert np.array_equal(p[k], p[k - 1])  # bit for bit, and so for the whole run
+    assert np.array_equal(flight.quaternion[k], flight.quaternion[k - 1])
+    # outside the freezes no two consecutive frames agree (1 mm noise)
+    fresh = np.flatnonzero(~mask[1:]) + 1
+    assert not np.any(np.all(p[fresh] == p[fresh - 1], axis=1))
+    # the frame after a freeze is the measured truth again: a jump back
+    after = np.array([s + n for s, n in flight.meta["mocap"]["freezes"] if s + n < flight.n_samples])
+    err = p[after] - flight.truth_position[after]
+    assert np.all(np.abs(err) < 6e-3)
+    assert np.all(np.isfinite(flight.truth_position))
+
+
+@pytest.mark.parametrize("probability,lengths", [(0.002, (3, 20)), (0.01, (3, 30)), (0.005, (5, 5))])
+def test_freezes_have_the_configured_rate_and_lengths(probability, lengths):
+    params = MocapParams(freeze_probability=probability, freeze_frames=lengths)
+    frozen = mc.draw(params, 300_000, np.random.SeedSequence(13)).frozen
+    runs = np.array(mc.freeze_runs(frozen))
+    starts, sizes = runs[:, 0], runs[:, 1]
+    # a freeze may start at any tracked frame that is not frozen nor the frame right after one
+    eligible = frozen.size - frozen.sum() - len(runs)
+    assert abs(len(runs) / eligible / probability - 1.0) < 0.1
+    assert sizes.min() >= lengths[0] and sizes.max() <= lengths[1]
+    assert abs(sizes.mean() / (0.5 * (lengths[0] + lengths[1])) - 1.0) < 0.05
+    assert set(np.unique(sizes)) == set(range(lengths[0], lengths[1] + 1))
+    assert np.all(np.diff(starts) > sizes[:-1])  # runs are separated by a tracked frame
+    assert np.array_equal(mc.freeze_runs(frozen), runs.tolist())
+
+
+def test_freezes_do_not_change_the_other_draws_and_are_off_by_default():
+    a = mc.draw(MocapParams(dropout_probability=0.05), 5000, np.random.SeedSequence(14))
+    b = mc.draw(MocapParams(dropout_probability=0.05, freeze_probability=0.01), 5000, np.random.SeedSequence(14))
+    for name in ("jitter_s", "position_noise", "attitude_noise", "occluded"):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+    assert not a.frozen.any() and b.frozen.any()
+    # a freeze holds the last tracked pose: it never starts right after an occluded frame
+    starts = np.array([s for s, _ in mc.freeze_runs(b.frozen)])
+    assert not b.occluded[starts - 1].any()
+
+
+def test_position_only_mocap_reports_no_orientation():
+    with_q = _freeze_flight()
+    without = _freeze_flight(orientation=False)
+    assert with_q.has_orientation and not without.has_orientation
+    assert np.isnan(without.quaternion).all()
+    assert without.meta["mocap"]["orientation"] is False and with_q.meta["mocap"]["orientation"] is True
+    assert np.array_equal(without.position, with_q.position)
+    assert np.array_equal(without.truth_quaternion, with_q.truth_quaternion)
+
+
+def test_frame_measurer_freezes_like_the_vectorised_measure(rng):
+    params = MocapParams(dropout_probability=0.1, freeze_probability=0.05, attitude_noise_std=0.05)
+    n = 800
+    draws = mc.draw(params, n, np.random.SeedSequence(15))
+    assert draws.frozen.any() and draws.occluded.any()
+    p = rng.normal(size=(n, 3))
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    for orientation in (True, False):
+        vp, vq = mc.measure(p, q, draws, orientation=orientation)
+        one = mc.FrameMeasurer(draws, orientation=orientation)
+        fp, fq = zip(*(one(k, p[k].tolist(), q[k].tolist()) for k in range(n)))
+        assert np.allclose(np.array(fp), vp, atol=1e-15, equal_nan=True)
+        assert np.allclose(np.array(fq), vq, atol=1e-15, equal_nan=True)
+        assert np.isnan(vq).all() != orientation
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"freeze_probability": 1.0},
+        {"freeze_probability": -0.1},
+        {"freeze_frames": (0, 3)},
+        {"freeze_frames": (5, 3)},
+        {"freeze_frames": (2.5, 3)},
+        {"freeze_frames": 3},
+        {"orientation": "no"},
+    ],
+)
+def test_bad_freeze_and_orientation_settings_are_refused(kwargs):
+    with pytest.raises(ValueError, match="freeze|orientation"):
+        MocapParams(**kwargs)

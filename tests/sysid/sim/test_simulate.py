@@ -205,3 +205,30 @@ def test_published_reference_carries_the_new_setpoint_at_every_switch():
         k = np.searchsorted(published_s, t_switch - 1e-9)  # the message stamped at the switch
         assert abs(published_s[k] - t_switch) < 1e-9
         np.testing.assert_array_equal(flight.ref_position[k], value)
+
+
+def test_step_flights_carry_no_feedforward_and_no_latency():
+    f = simulate(SHORT, seed=1)
+    assert f.ref_velocity is None and f.ref_acceleration is None
+    assert f.meta["latency_s"] == 0.0 and f.meta["feedforward"] == {"velocity": False, "acceleration": False}
+    assert f.meta["mocap"]["freezes"] == [] and f.has_orientation
+
+
+def test_latency_delays_the_steps_of_a_step_program():
+    quiet = MocapParams(position_noise_std=0.0, timestamp_jitter_std_ns=0.0)
+    now = simulate(SHORT, mocap=quiet, seed=1)
+    later = simulate(SHORT, mocap=quiet, seed=1, latency=0.025)  # 3 frames at 120 Hz
+    assert np.array_equal(now.ref_t_ns, later.ref_t_ns) and np.array_equal(now.ref_position, later.ref_position)
+    t = _times(now)
+    first_now = t[np.flatnonzero(np.any(now.truth_reference != now.truth_reference[0], axis=1))[0]]
+    first_later = t[np.flatnonzero(np.any(later.truth_reference != later.truth_reference[0], axis=1))[0]]
+    assert first_now == pytest.approx(2.0, abs=1 / 120) and first_later - first_now == pytest.approx(0.025, abs=1 / 120)
+    with pytest.raises(ValueError, match="latency"):
+        simulate(SHORT, latency=-0.01)
+
+
+def test_a_trajectory_needs_a_setpoint_rate():
+    from sysid.sim import smoothed_square
+
+    with pytest.raises(ValueError, match="ref_rate_hz"):
+        simulate(smoothed_square(), ref_rate_hz=None)
