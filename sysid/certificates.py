@@ -138,7 +138,28 @@ def check_values(A: np.ndarray, P: np.ndarray, G: np.ndarray, rtol: float = DEFA
 def check_certificate(A, P, G, name: str = "constraint", rtol: float = DEFAULT_RTOL) -> dict:
     """Check values of P, raising :class:`InfeasibleSynthesis` if any check fails."""
     checks = check_values(A, P, G, rtol)
-    tol = checks["tolerance"]
+    failures = check_failures(checks)
+    if not failures:
+        try:
+            np.linalg.cholesky(0.5 * (np.asarray(P) + np.asarray(P).T))
+        except np.linalg.LinAlgError:
+            failures.append("Cholesky factorisation of P failed")
+    if failures:
+        raise InfeasibleSynthesis(f"certificate '{name}' fails its check: " + "; ".join(failures))
+    return checks
+
+
+def check_failures(checks: dict) -> list[str]:
+    """What fails in a certificate's check values (see :func:`check_values`); empty when it passes.
+
+    Missing or non-numeric values fail.
+    """
+    try:
+        tol = float(checks["tolerance"])
+        values = {k: float(checks[k]) for k in ("lyapunov_max_eig", "cover_min_eig", "P_min_eig", "symmetry_error")}
+    except (KeyError, TypeError, ValueError):
+        return ["check values missing or not numbers"]
+    checks = values
     failures = []
     if not checks["lyapunov_max_eig"] <= tol:
         failures.append(f"max eig(A^T P + P A) = {checks['lyapunov_max_eig']:.3g} > {tol:.3g}")
@@ -148,14 +169,7 @@ def check_certificate(A, P, G, name: str = "constraint", rtol: float = DEFAULT_R
         failures.append(f"P not positive definite (min eig {checks['P_min_eig']:.3g})")
     if not checks["symmetry_error"] <= tol:
         failures.append(f"P not symmetric (max |P - P^T| = {checks['symmetry_error']:.3g})")
-    if not failures:
-        try:
-            np.linalg.cholesky(0.5 * (np.asarray(P) + np.asarray(P).T))
-        except np.linalg.LinAlgError:
-            failures.append("Cholesky factorisation of P failed")
-    if failures:
-        raise InfeasibleSynthesis(f"certificate '{name}' fails its check: " + "; ".join(failures))
-    return checks
+    return failures
 
 
 def certify(A, C, geofence: Geofence, options: SynthesisOptions = SynthesisOptions(),

@@ -41,10 +41,9 @@ def run(args) -> int:
         return 0
     if verbosity:
         stale = [s for s in statuses if s.name in selected and (s.state != "fresh" or args.force)]
-        print(f"pipeline {spec.name}: {len(stale)} of {len(selected)} stage(s) to run")
-        for st in statuses:
-            if st.name in selected and st.state == "fresh" and not args.force:
-                print(f"   {st.name:<24}   fresh")
+        fresh = len(selected) - len(stale)
+        print(f"pipeline {spec.name} ({engine.build_dir(spec, args.build_dir)}): "
+              f"{len(stale)} of {len(selected)} stage(s) to run" + (f", {fresh} fresh" if fresh else ""))
     t0 = time.perf_counter()
     try:
         rc = engine.run(spec, args.stages, build_root=args.build_dir, force=args.force, jobs=args.jobs,
@@ -55,8 +54,10 @@ def run(args) -> int:
         print(f"sysid run: pipeline {spec.name} stopped; fix the problem above and run again")
         return rc
     if verbosity:
-        print(f"done in {time.perf_counter() - t0:.1f} s")
-        print(summary.render(spec, args.build_dir))
+        if stale:
+            print(f"done in {time.perf_counter() - t0:.1f} s")
+        after = {st.name: st.state for st in engine.status(spec, args.build_dir)}
+        print(summary.render(spec, args.build_dir, states=after))
     return 0
 
 

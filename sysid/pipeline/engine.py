@@ -72,21 +72,27 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
     from ..cli import main
 
     t0 = time.perf_counter()
+    if verbosity >= 1:
+        print(f"   {stage.name:<24} running ...", flush=True)
     try:
         read = {str(p): _sha256(p) for p in stage.file_dep}  # the bytes the stage is about to read
     except OSError as exc:
         print(f"sysid run: stage {stage.name}: cannot read its input ({exc})", file=sys.stderr)
+        _mark_failed(stage, f"cannot read its input ({exc})")
         return False
     try:
         with atomic_dir(stage.out_dir) as tmp:
             out = tmp / stage.out_name if stage.out_name else tmp
             argv = [str(out) if a == OUT else a for a in stage.argv] + list(stage.quiet if verbosity <= 0 else ())
             captured = io.StringIO()
-            with redirect_stdout(captured if verbosity < 2 else sys.stdout):
+            with redirect_stdout(captured):
                 try:
                     rc = main(argv)
                 except SystemExit as exc:  # argparse refused the stage's parameters
                     rc = exc.code if isinstance(exc.code, int) else 2
+            if verbosity >= 2:  # the command's own lines, naming where its artifact ends up, not the temporary
+                final = stage.out_dir / stage.out_name if stage.out_name else stage.out_dir
+                sys.stdout.write(captured.getvalue().replace(str(out), str(final)).replace(str(tmp), str(stage.out_dir)))
             if rc == 130:  # the stage's command caught Ctrl-C: stop the whole run
                 raise KeyboardInterrupt
             if rc != 0:
@@ -108,15 +114,29 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
             (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True))
     except _StageFailed as exc:
         print(f"sysid run: stage {stage.name} failed (exit {exc.rc}); previous artifact kept", file=sys.stderr)
+        _mark_failed(stage, f"exit {exc.rc}")
         return False
     except Exception as exc:  # an internal error inside a stage: stop the pipeline with one line
         print(f"sysid run: stage {stage.name}: internal error: {exc!r}", file=sys.stderr)
         if verbosity >= 2:
             traceback.print_exc()
+        _mark_failed(stage, f"internal error {exc!r}")
         return False
+    _failure_marker(stage).unlink(missing_ok=True)
     if verbosity >= 1:
-        print(f"   {stage.name:<24} {time.perf_counter() - t0:7.2f} s")
+        print(f"   {stage.name:<24} done in {time.perf_counter() - t0:.2f} s", flush=True)
     return True
+
+
+def _failure_marker(stage: Stage) -> Path:
+    """``.<name>.failed`` beside the stage's artifact: the last run of the stage failed."""
+    return stage.out_dir.parent / f".{stage.out_dir.name}.failed"
+
+
+def _mark_failed(stage: Stage, why: str) -> None:
+    with contextlib.suppress(OSError):
+        stage.out_dir.parent.mkdir(parents=True, exist_ok=True)
+        _failure_marker(stage).write_text(why + "\n")
 
 
 class _StageFailed(Exception):
@@ -258,7 +278,15 @@ def status(spec: PipelineSpec, build_root: str | Path = "build") -> list[StageSt
             elif result.status != "up-to-date":
                 reasons += _explain(result.reasons)
         upstream = sorted({producer[str(p)] for p in st.file_dep if producer.get(str(p)) in running})
-        if reasons:
+        if "parameters or package version changed" in reasons:
+            reasons[reasons.index("parameters or package version changed")] = _changed_parameters(st)
+        failed = _failure_marker(st)
+        if failed.is_file():
+            kept = "previous artifact kept" if st.out_dir.exists() else "no artifact yet"
+            why = failed.read_text(errors="replace").strip()
+            out.append(StageStatus(st.name, "failed", (f"last run failed ({why}); {kept}", *reasons)))
+            running.add(st.name)
+        elif reasons:
             out.append(StageStatus(st.name, "stale", tuple(reasons)))
             running.add(st.name)
         elif upstream:
@@ -269,6 +297,34 @@ def status(spec: PipelineSpec, build_root: str | Path = "build") -> list[StageSt
     if dep is not None:
         dep.close()
     return out
+
+
+def build_dir(spec: PipelineSpec, build_root: str | Path = "build") -> Path:
+    """Where the artifacts of ``spec`` live: ``build_root/<pipeline name>``, made absolute."""
+    return (Path(build_root) / spec.name).absolute()
+
+
+def _changed_parameters(stage: Stage) -> str:
+    """Name the parameters that differ from those the stage's artifact was made with."""
+    from .. import __version__
+
+    manifest = stage.out_dir / "manifest.json"
+    try:
+        old = json.loads(manifest.read_text()).get("parameters", {})
+    except (OSError, ValueError, AttributeError):
+        return "parameters or package version changed"
+    new = stage.params
+    if not isinstance(old, dict) or not isinstance(new, dict):
+        return "parameters or package version changed"
+    keys = sorted(k for k in set(old) | set(new) if old.get(k, "<unset>") != new.get(k, "<unset>"))
+    shown = [k for k in keys if k != "version"]
+    parts = []
+    if shown:
+        parts.append("parameter(s) changed: " + ", ".join(
+            f"{k} {json.dumps(old.get(k, None))} -> {json.dumps(new.get(k, None))}" for k in shown[:4]))
+    if "version" in keys or (not shown and old.get("version") != __version__):
+        parts.append("package version changed")
+    return "; ".join(parts) or "parameters or package version changed"
 
 
 def _short(path) -> str:
@@ -362,4 +418,4 @@ def manifests(spec: PipelineSpec, build_root: str | Path = "build") -> dict[str,
     return out
 
 
-__all__ = ["execute", "run", "status", "select", "manifests", "clean_stale_temporaries", "StageStatus"]
+__all__ = ["build_dir", "execute", "run", "status", "select", "manifests", "clean_stale_temporaries", "StageStatus"]

@@ -1,61 +1,104 @@
-"""The closing summary of ``sysid run``: where the artifacts are and what they say."""
+"""The closing summary of ``sysid run``: where the artifacts are and what they say.
+
+It never fails on what a run may leave missing (a stage not run, a scenario
+that did not settle, a metric absent from an older artifact): those read
+"not run" or "-".  A result whose stage is stale is marked ``(stale)``, so an
+old fit is never shown as if it were current.
+"""
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
-from .engine import manifests
+from ..certificates import check_failures
 from .spec import PipelineSpec
 from .stages import plan
 
 
 def _load(path: Path):
     try:
-        return json.loads(path.read_text())
+        doc = json.loads(Path(path).read_text())
     except (OSError, ValueError, RecursionError):
         return None
+    return doc if isinstance(doc, dict) else None
 
 
-def render(spec: PipelineSpec, build_root: str | Path = "build") -> str:
-    """A plain-text report of the latest artifacts of ``spec``."""
+def _num(value, fmt: str, unit: str = "") -> str:
+    """``value`` formatted, or ``-`` when it is missing or not a finite number."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return "-"
+    return f"{value:{fmt}}{unit}"
+
+
+def render(spec: PipelineSpec, build_root: str | Path = "build", states: dict[str, str] | None = None) -> str:
+    """A plain-text report of the latest artifacts of ``spec``.
+
+    Parameters
+    ----------
+    states : {task name: 'fresh' | 'stale' | 'after' | ...} or None; results of
+        stages that are not fresh are marked ``(stale)``
+    """
     stages = {s.name: s for s in plan(spec, build_root)}
+    states = states or {}
+
+    def mark(name: str) -> str:
+        return "" if states.get(name, "fresh") == "fresh" else "  (stale: re-run to update)"
+
     lines = []
-    times = manifests(spec, build_root)
-    if times:
-        lines.append("stage times (last run of each stage):")
-        lines += [f"   {name:<24} {m.get('duration_s', float('nan')):7.2f} s" for name, m in times.items()]
     val = stages["validate"]
     metrics = _load(val.targets[0])
-    if metrics:
-        fit = metrics.get("fit_percent", {})
-        ident = metrics.get("baselines", {}).get("identity", {})
-        lines.append("held-out simulation fit [%]      x        y        z")
-        lines.append("   model                   " + "".join(f"{fit.get(a, float('nan')):9.2f}" for a in "xyz"))
-        lines.append("   identity baseline       " + "".join(f"{ident.get(a, float('nan')):9.2f}" for a in "xyz"))
+    if metrics is None:
+        lines.append("validation: not run")
+    else:
+        fit = metrics.get("fit_percent") if isinstance(metrics.get("fit_percent"), dict) else {}
+        base = metrics.get("baselines") if isinstance(metrics.get("baselines"), dict) else {}
+        ident = base.get("identity") if isinstance(base.get("identity"), dict) else {}
+        lines.append(f"held-out simulation fit [%]      x        y        z{mark('validate')}")
+        lines.append("   model                   " + "".join(f"{_num(fit.get(a), '9.2f'):>9}" for a in "xyz"))
+        lines.append("   identity baseline       " + "".join(f"{_num(ident.get(a), '9.2f'):>9}" for a in "xyz"))
+        verdict = metrics.get("verdict")
+        if isinstance(verdict, dict) and isinstance(verdict.get("summary"), str):
+            lines.append(f"   verdict: {verdict['summary']}")
         lines.append(f"report:   {val.targets[1]}")
     for g in spec.geofences:
-        certs = _load(stages[f"synthesize:{g.name}"].targets[0])
-        if certs:
-            entries = certs.get("certificates", certs) if isinstance(certs, dict) else certs
+        synth = f"synthesize:{g.name}"
+        certs = _load(stages[synth].targets[0])
+        if certs is None:
+            lines.append(f"certificates {g.name}: not run")
+        else:
+            entries = certs.get("certificates")
             for c in entries if isinstance(entries, list) else []:
-                ch = c.get("checks", {})
+                if not isinstance(c, dict):
+                    continue
+                ch = c.get("checks") if isinstance(c.get("checks"), dict) else {}
+                word = "FAIL" if check_failures(ch) else "pass"
                 lines.append(
-                    f"certificate {g.name}/{c.get('name')} ({c.get('kind')}): "
-                    f"max eig(A'P+PA) = {ch.get('lyapunov_max_eig', float('nan')):.2e}, "
-                    f"min eig(P - cc') = {ch.get('cover_min_eig', float('nan')):.2e}"
+                    f"certificate {g.name}/{c.get('name')} ({c.get('kind')}): {word}: "
+                    f"max eig(A'P+PA) = {_num(ch.get('lyapunov_max_eig'), '.2e')}, "
+                    f"min eig(P - cc') = {_num(ch.get('cover_min_eig'), '.2e')}{mark(synth)}"
                 )
-        bundle = stages[f"bundle:{g.name}"].targets[0]
-        if bundle.is_file():
-            doc = _load(bundle) or {}
-            lines.append(f"bundle {g.name}: {bundle}  (id {str(doc.get('bundle_id', '?'))[:16]})")
+        name = f"bundle:{g.name}"
+        bundle = stages[name].targets[0]
+        doc = _load(bundle) if bundle.is_file() else None
+        if doc is None:
+            lines.append(f"bundle {g.name}: not built")
+        else:
+            lines.append(f"bundle {g.name}: {bundle}  (id {str(doc.get('bundle_id', '?'))[:16]}){mark(name)}")
         scen = stages.get(f"scenarios:{g.name}")
-        if scen is not None:
-            m = _load(scen.targets[0])
-            if m:
-                margins = ", ".join(f"{k} {v:+.3f} m" for k, v in m.get("min_margin", {}).items())
-                lines.append(
-                    f"scenario {g.scenario}: min margin {margins}; final error {m.get('final_error', float('nan')):.3f} m;"
-                    f" settle {m.get('settle_time', float('nan')):.1f} s; plots in {scen.targets[0].parent}"
-                )
+        if scen is None:
+            continue
+        m = _load(scen.targets[0])
+        if m is None:
+            lines.append(f"scenario {g.scenario}: not flown")
+            continue
+        mm = m.get("min_margin") if isinstance(m.get("min_margin"), dict) else {}
+        margins = ", ".join(f"{k} {_num(v, '+.3f', ' m')}" for k, v in mm.items()) or "-"
+        settle = m.get("settle_time")
+        settle_text = "did not settle" if settle is None else f"settled in {_num(settle, '.1f', ' s')}"
+        lines.append(
+            f"scenario {g.scenario}: min margin {margins}; final error {_num(m.get('final_error'), '.3f', ' m')}; "
+            f"{settle_text}; plots in {scen.targets[0].parent}{mark(scen.name)}"
+        )
     return "\n".join(lines)

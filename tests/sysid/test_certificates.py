@@ -170,7 +170,7 @@ def test_certificates_json_round_trip_and_tampering(tmp_path, paper_model):
     with pytest.raises(InfeasibleSynthesis, match="'net'"):
         read_certificates(path)
     path.write_text("{")
-    with pytest.raises(CertificatesFormatError, match="cannot read"):
+    with pytest.raises(CertificatesFormatError, match="not valid JSON"):
         read_certificates(path)
     path.write_text(json.dumps({"format": "other"}))
     with pytest.raises(CertificatesFormatError, match="not a sysid-certificates"):

@@ -211,7 +211,7 @@ def test_input_changed_while_a_stage_reads_it_fails_the_stage(project, logs, mon
         assert run(project, "ingest") == 2
         assert "changed while the stage read it" in capsys.readouterr().err
         st = states(project)
-        assert st["ingest:a"] == "stale"
+        assert st["ingest:a"] == "failed"  # redone by the next run
     finally:
         target.write_bytes(original)
     assert eng  # the module under test
@@ -230,3 +230,24 @@ def test_ctrl_c_exits_130_and_says_what_reruns(project, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert rc == 130 and "interrupted" in err and "identify" in err.split("re-run next time:")[1]
     assert states(project)["ingest:a"] == "fresh"
+
+
+def test_status_names_changed_parameters_and_failed_stages(project, capsys):
+    assert run(project) == 0
+    text = (project / "p.toml").read_text()
+    (project / "p.toml").write_text(text.replace("order = 6", "order = 9"))
+    spec = load_pipeline(project / "p.toml")
+    identify = next(s for s in engine.status(spec, project / "build") if s.name == "identify")
+    assert identify.state == "stale" and any("order 6 -> 9" in r for r in identify.reasons), identify
+    (project / "p.toml").write_text(text.replace("order = 6", "order = 0"))
+    assert run(project) == 2
+    spec = load_pipeline(project / "p.toml")
+    identify = next(s for s in engine.status(spec, project / "build") if s.name == "identify")
+    assert identify.state == "failed" and "previous artifact kept" in identify.reasons[0]
+    capsys.readouterr()
+    assert main(["status", str(project / "p.toml"), "--build-dir", str(project / "build")]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[0] == f"build directory: {(project / 'build' / 't').absolute()}"
+    (project / "p.toml").write_text(text)
+    assert run(project) == 0
+    assert states(project)["identify"] == "fresh"
