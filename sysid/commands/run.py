@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 from ..pipeline import engine, summary
+from ..pipeline.executors import EXECUTORS, ExecutorOptions
 from ..pipeline.spec import load_pipeline
 
 
@@ -22,6 +23,12 @@ def register(sub) -> None:
     p.add_argument("--dry-run", action="store_true", help="list what would run and why; run nothing")
     p.add_argument("--jobs", "-j", type=int, default=1, help="stages to run in parallel (processes)")
     p.add_argument("--build-dir", default="build", help="artifact root (default: build)")
+    p.add_argument("--executor", choices=EXECUTORS, default="local",
+                   help="where stale stages run: this process, or a Dask cluster (default: local)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="Dask scheduler to use (default: start a LocalCluster for the run)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes of the LocalCluster, and stages run at once (default: 2)")
     p.add_argument("-v", "--verbose", action="count", default=1, help="more output (stage commands' own output)")
     p.add_argument("-q", "--quiet", action="store_true", help="only errors")
     p.set_defaults(func=run, extra_positionals="stages")
@@ -47,7 +54,8 @@ def run(args) -> int:
     t0 = time.perf_counter()
     try:
         rc = engine.run(spec, args.stages, build_root=args.build_dir, force=args.force, jobs=args.jobs,
-                        verbosity=verbosity)
+                        verbosity=verbosity,
+                        executor=ExecutorOptions(args.executor, args.scheduler, args.workers))
     except KeyboardInterrupt:
         return _interrupted(spec, args, selected)
     if rc != 0:

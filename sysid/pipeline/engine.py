@@ -191,13 +191,14 @@ def check_dep_file(root: Path) -> str | None:
     return None
 
 
-def _task_dicts(stages: list[Stage], verbosity: int) -> list[dict]:
+def _task_dicts(stages: list[Stage], verbosity: int, action=None) -> list[dict]:
+    """doit task dictionaries; ``action(stage) -> bool`` replaces local execution (e.g. on Dask)."""
     from doit.tools import config_changed
 
     return [
         {
             "name": st.name,
-            "actions": [(execute, [st], {"verbosity": verbosity})],
+            "actions": [(execute, [st], {"verbosity": verbosity}) if action is None else (action, [st])],
             "file_dep": [str(p) for p in st.file_dep],
             "targets": [str(p) for p in st.targets],
             "uptodate": [config_changed(st.params)],
@@ -208,11 +209,11 @@ def _task_dicts(stages: list[Stage], verbosity: int) -> list[dict]:
     ]
 
 
-def _loader(stages: list[Stage], dep_file: Path, verbosity: int):
+def _loader(stages: list[Stage], dep_file: Path, verbosity: int, action=None):
     from doit.cmd_base import TaskLoader2
     from doit.task import dict_to_task
 
-    dicts = _task_dicts(stages, verbosity)
+    dicts = _task_dicts(stages, verbosity, action)
 
     class Loader(TaskLoader2):
         def setup(self, opt_values):
@@ -371,28 +372,41 @@ def upstream_closure(stages: list[Stage], chosen: list[Stage]) -> list[Stage]:
 
 
 def run(spec: PipelineSpec, wanted: list[str] | None = None, *, build_root: str | Path = "build",
-        force: bool = False, jobs: int = 1, verbosity: int = 1) -> int:
+        force: bool = False, jobs: int = 1, verbosity: int = 1, executor=None) -> int:
     """Bring the ``wanted`` stages (default: all) and what they need up to date.
+
+    Parameters
+    ----------
+    executor : sysid.pipeline.executors.ExecutorOptions or None (local, in this process)
 
     Returns 0, or 2 when a stage failed (its previous artifact is kept and the
     pipeline stops there).
     """
+    from .executors import ExecutorOptions, dask_actions
+
+    options = (executor or ExecutorOptions()).validated()
     root = Path(build_root) / spec.name
     with build_lock(root):
         warning = check_dep_file(root)
         if warning:
             print(f"sysid run: warning: {warning}", file=sys.stderr)
         clean_stale_temporaries(root)  # under the lock: no other run's temporaries can be here
-        return _run_locked(spec, wanted, root, build_root, force, jobs, verbosity)
+        stages = plan(spec, build_root)
+        todo = {st.name for st in upstream_closure(stages, select(stages, wanted or []))}
+        stale = force or any(st.state != "fresh" for st in status(spec, build_root) if st.name in todo)
+        if options.executor == "local" or not stale:  # nothing to execute: no cluster started
+            return _run_locked(spec, wanted, root, build_root, force, jobs, verbosity)
+        with dask_actions(options, verbosity) as (action, parallel):
+            return _run_locked(spec, wanted, root, build_root, force, parallel, verbosity, action=action)
 
 
-def _run_locked(spec, wanted, root, build_root, force, jobs, verbosity) -> int:
+def _run_locked(spec, wanted, root, build_root, force, jobs, verbosity, action=None) -> int:
     from doit.doit_cmd import DoitMain
 
     stages = plan(spec, build_root)
     chosen = select(stages, wanted or [])
     todo = upstream_closure(stages, chosen)
-    loader = _loader(stages, root / ".doit.json", verbosity)
+    loader = _loader(stages, root / ".doit.json", verbosity, action)
     if force and chosen:
         with redirect_stdout(io.StringIO()):  # doit prints a line per forgotten task
             DoitMain(loader).run(["forget", *[st.name for st in chosen]])
@@ -401,8 +415,8 @@ def _run_locked(spec, wanted, root, build_root, force, jobs, verbosity) -> int:
         if not names:
             continue
         argv = ["run", "--reporter", "zero"]
-        if jobs > 1 and len(names) > 1:
-            argv += ["-n", str(jobs), "-P", "process"]
+        if jobs > 1 and len(names) > 1:  # on Dask, threads here only wait for the workers
+            argv += ["-n", str(jobs), "-P", "thread" if action is not None else "process"]
         if DoitMain(loader).run(argv + names) != 0:  # Ctrl-C propagates (doit saves what finished)
             return 2
     return 0

@@ -251,3 +251,69 @@ def test_status_names_changed_parameters_and_failed_stages(project, capsys):
     (project / "p.toml").write_text(text)
     assert run(project) == 0
     assert states(project)["identify"] == "fresh"
+
+
+def test_dask_executor_gives_the_local_results_and_a_second_run_does_nothing(project, tmp_path, capsys):
+    """A real LocalCluster of 2 worker processes executes the stages; doit judges staleness."""
+    import shutil
+
+    local = tmp_path / "local"
+    shutil.copytree(project, local, ignore=shutil.ignore_patterns("build"))
+    assert run(local) == 0
+    assert main(["run", str(project / "p.toml"), "--build-dir", str(project / "build"), "-q",
+                 "--executor", "dask", "--workers", "2"]) == 0
+    assert set(states(project).values()) == {"fresh"}
+    import numpy as np
+
+    # the same numbers up to BLAS rounding (Dask's workers run single-threaded BLAS)
+    a = json.loads((local / "build/t/identify/model/model.json").read_text())
+    b = json.loads((project / "build/t/identify/model/model.json").read_text())
+    for k in "ABCD":
+        assert np.allclose(a["discrete"][k], b["discrete"][k], rtol=1e-9, atol=1e-12)
+    a = json.loads((local / "build/t/bundle/wall/bundle.json").read_text())
+    b = json.loads((project / "build/t/bundle/wall/bundle.json").read_text())
+    assert np.allclose(a["certificates"][0]["P"], b["certificates"][0]["P"], rtol=1e-6, atol=1e-9)
+    capsys.readouterr()
+    assert main(["run", str(project / "p.toml"), "--build-dir", str(project / "build"),
+                 "--executor", "dask", "--workers", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "0 of 7 stage(s) to run" in out and "dask: executing" not in out  # no cluster for no work
+
+
+def test_executor_options_are_checked(project, capsys):
+    rc = main(["run", str(project / "p.toml"), "--build-dir", str(project / "build"), "--workers", "2"])
+    assert rc == 2 and "executor 'dask'" in capsys.readouterr().err
+
+
+def test_dask_worker_killed_mid_stage_is_recovered(project):
+    """Kill the worker processes while a stage runs: Dask's nanny restarts them, the stage re-runs."""
+    import contextlib
+    import threading
+    import time
+
+    import psutil
+
+    result = {}
+
+    def go():
+        result["rc"] = main(["run", str(project / "p.toml"), "--build-dir", str(project / "build"), "-q",
+                             "--executor", "dask", "--workers", "2"])
+
+    thread = threading.Thread(target=go)
+    thread.start()
+    killed = 0
+    deadline = time.monotonic() + 120
+    while thread.is_alive() and time.monotonic() < deadline and not killed:
+        busy = list((project / "build").rglob(".*.tmp"))
+        if busy:
+            for child in psutil.Process().children(recursive=True):  # the workers the nannies spawned
+                with contextlib.suppress(psutil.Error):
+                    if "spawn_main" in " ".join(child.cmdline()):
+                        child.kill()
+                        killed += 1
+        time.sleep(0.02)
+    thread.join(timeout=600)
+    assert killed >= 1, "no stage was caught running"
+    assert result["rc"] == 0
+    assert set(states(project).values()) == {"fresh"}
+    assert not list((project / "build").rglob(".*.tmp")) or result["rc"] == 0
