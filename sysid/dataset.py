@@ -109,6 +109,9 @@ class Dataset:
         (feed-forward) held by zero-order hold like ``reference`` [m/s]; None when
         the log carries none
     reference_acceleration : ndarray (n, 3) or None, likewise [m/s^2]
+    frozen : ndarray (n,) bool or None, True where the mocap repeated its last frame bit
+        for bit (a frozen frame, treated as missing: such samples are interpolated or
+        invalid, never measured); None for datasets written before it was recorded
     """
 
     dt: float
@@ -124,6 +127,7 @@ class Dataset:
     metadata: dict = field(default_factory=dict)
     reference_velocity: np.ndarray | None = None
     reference_acceleration: np.ndarray | None = None
+    frozen: np.ndarray | None = None
 
     @property
     def id(self) -> str:
@@ -207,6 +211,9 @@ class Dataset:
                 for col, values in zip(INPUT_CHANNELS[name], np.asarray(arr, dtype=float).T):
                     frame[col] = values
                     columns.append(col)
+        if self.frozen is not None:
+            frame["frozen"] = np.asarray(self.frozen, dtype=bool)
+            columns.append("frozen")
         meta = {
             "format_version": FORMAT_VERSION,
             "dt": self.dt,
@@ -266,6 +273,7 @@ class Dataset:
             outlier=frame["outlier"].to_numpy(dtype=bool),
             segments=segments,
             metadata=meta.get("metadata", {}) if isinstance(meta.get("metadata"), dict) else {},
+            frozen=frame["frozen"].to_numpy(dtype=bool) if "frozen" in frame.columns else None,
             **{
                 attr: cols(list(INPUT_CHANNELS[name]))
                 for name, attr in _OPTIONAL.items()

@@ -9,7 +9,10 @@ The pipeline works in the seed paper's frame: right-handed, z pointing DOWN
 ``ned``        the paper's frame itself (identity)
 
 Each transform is a proper rotation ``M`` (det +1): ``p_paper = M p_src`` and,
-for the body-to-world attitude, ``R_paper = M R_src M^T``.
+for the body-to-world attitude, ``R_paper = M R_src M^T``.  There is no
+translation, so reference velocities and accelerations rotate exactly like
+positions (:func:`position_to_paper`).  A position-only stream has no attitude:
+its all-NaN quaternions stay NaN without any rotation work.
 """
 
 from __future__ import annotations
@@ -88,7 +91,7 @@ def _conjugate(M: np.ndarray, q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     out = np.full_like(q, np.nan)
     ok = np.all(np.isfinite(q), axis=-1)
-    if np.any(ok):
+    if np.any(ok):  # position-only streams (all NaN) skip the rotation entirely
         qm = _matrix_quaternion(M)
         qm_conj = qm * np.array([-1.0, -1.0, -1.0, 1.0])
         qn = q[ok] / np.linalg.norm(q[ok], axis=-1, keepdims=True)

@@ -2,15 +2,19 @@
 
 Steps, in order: read the log with the reader of its format
 (:mod:`sysid.logs.registry`); check values and timestamps
-(:mod:`sysid.quality`); rotate into the paper frame (z down,
-:mod:`sysid.frames`); flag outliers; put the pose on a uniform grid at the mocap
-rate (linear interpolation between neighbouring frames and across short gaps
-only; long gaps stay NaN and invalid); hold the reference by zero-order hold
-(references are piecewise constant, never interpolated), taking for each grid
-sample the reference in force at the time of its mocap frame (at a ``--rate``
-other than the mocap rate: at the grid time); segment
-(:mod:`sysid.segmentation`); estimate the velocity (:mod:`sysid.velocity`)
-separately on each valid stretch, using measured samples only.
+(:mod:`sysid.quality`); find frozen frames (the mocap repeating its last
+position bit for bit, :func:`sysid.quality.find_frozen`) and treat them as
+missing; rotate into the paper frame (z down, :mod:`sysid.frames`; a
+position-only pose stream has no attitude to rotate); flag outliers; put the
+pose on a uniform grid at the mocap rate (linear interpolation between
+neighbouring frames and across short gaps only; long gaps stay NaN and
+invalid); hold the reference -- and its velocity and acceleration when the log
+carries them -- by zero-order hold (references are piecewise constant, never
+interpolated), taking for each grid sample the reference in force at the time
+of its mocap frame (at a ``--rate`` other than the mocap rate: at the grid
+time); segment (:mod:`sysid.segmentation`); estimate the velocity
+(:mod:`sysid.velocity`) separately on each valid stretch, using measured samples
+only.
 
 Timestamps stay int64 nanoseconds until the grid is made; the grid starts at
 the first good pose frame (``metadata['t0_ns']``) and ``Dataset.t`` is seconds
@@ -28,15 +32,22 @@ Dataset metadata written here (JSON values):
     rotation ``matrix`` M and its ``rule``
 ``time_source``, ``t0_ns``, ``rate_hz``, ``mocap_rate_hz``, ``rate_source``
 ``n_frames``, ``n_missing_frames``, ``n_reference_messages``
+``orientation``
+    whether the pose stream carries an attitude (False: position-only mocap,
+    quaternion columns all NaN)
+``reference_channels``
+    ``position`` [, ``velocity``] [, ``acceleration``]: what the reference holds
 ``gaps``
     one entry per gap: ``start_s``, ``end_s`` (good frames around it, grid
     time), ``length_s``, ``n_missing``, ``interpolated``
 ``quality``
     duplicate timestamps and the policy, reference duplicates, rate changes,
-    outliers (count, grid indices, thresholds), level shifts, counts of
-    interpolated and invalid samples
+    outliers (count, grid indices, thresholds), level shifts, ``frozen``
+    (``runs``, ``frames``, ``longest_s``, the run times and the rule's
+    parameters), counts of interpolated and invalid samples
 ``segmentation``
-    reference ``steps`` (index, axis, before, after, t_s), airborne ``phases``,
+    reference ``steps`` (index, axis, before, after, t_s; the first 1000 of
+    ``n_steps``: a trajectory reference changes at every sample), airborne ``phases``,
     ``dropped`` short segments, and the thresholds used
 ``segments``, ``velocity`` (method, model, R, Q and their units),
 ``gap_interpolate_max_s``, ``reader_warnings``, ``warnings`` (every tolerated finding)
@@ -79,6 +90,8 @@ READER_FLAGS = {
     "rigid_body": "--rigid-body",
     "columns": "--columns",
     "ref_field": "--ref-field",
+    "ref_velocity_field": "--ref-velocity-field",
+    "ref_acceleration_field": "--ref-acceleration-field",
     "reference": "--reference",
 }
 """Reader options ingestion forwards (when given) and the command-line flag of each."""
@@ -151,6 +164,8 @@ def ingest_log(
     rigid_body: str | None = None,
     columns: dict | None = None,
     ref_field: str | None = None,
+    ref_velocity_field: str | None = None,
+    ref_acceleration_field: str | None = None,
     reference: str | None = None,
     progress=None,
     **options,
@@ -165,12 +180,16 @@ def ingest_log(
     time_source : ``header`` (message stamps) or ``log`` (recording time)
     rigid_body : str, rigid body name (Motive; mocap4r2 RigidBodies)
     columns : dict, column mapping for plain CSV logs
-    ref_field : str, field path of the reference in a message of another type (bags)
+    ref_field : str, field path of the reference in a message of another type (bags, MCAP)
+    ref_velocity_field, ref_acceleration_field : str, field paths of the reference
+        velocity and acceleration (see :mod:`sysid.logs.setpoint`)
     reference : str, side reference file of a Motive export
     progress : sysid.progress.ProgressSink, optional, reports the reading and processing of a long log
     **options : see :func:`ingest_raw`
     """
-    chosen = {"rigid_body": rigid_body, "columns": columns, "ref_field": ref_field, "reference": reference}
+    chosen = {"rigid_body": rigid_body, "columns": columns, "ref_field": ref_field,
+              "ref_velocity_field": ref_velocity_field, "ref_acceleration_field": ref_acceleration_field,
+              "reference": reference}
     chosen = {k: v for k, v in chosen.items() if v is not None}
     raw = read_log(path, fmt=fmt, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
                    progress=progress, **chosen)
@@ -195,6 +214,7 @@ def ingest_raw(
     landing_margin_s: float = 1.0,
     min_segment_s: float = 3.0,
     max_position: float = 50.0,
+    freeze_max: float = 1.0,
     reader_options: dict | None = None,
     progress=None,
 ) -> Dataset:
@@ -216,6 +236,8 @@ def ingest_raw(
     settle_s, landing_margin_s : float, trimmed after take-off and before landing [s]
     min_segment_s : float, shortest segment kept [s]
     max_position : float, largest plausible |coordinate| [m]; beyond it the log is not in metres
+    freeze_max : float, longest run of frozen frames [s] (:func:`sysid.quality.find_frozen`);
+        0 turns the frozen-frame detection off
     reader_options : dict, reader options used (recorded in the metadata)
     progress : sysid.progress.ProgressSink, optional, reports the steps of a long log (checks,
         frame, outliers, grid, segments and velocity)
@@ -232,6 +254,8 @@ def ingest_raw(
         raise InputError("--velocity", f"must be one of {', '.join(METHODS)}, got {velocity!r}")
     if rate is not None and not (np.isfinite(rate) and rate > 0):
         raise InputError("--rate", f"must be a positive rate in Hz, got {rate!r}")
+    if not (np.isfinite(freeze_max) and freeze_max >= 0):
+        raise InputError("--freeze-max", f"must be a duration >= 0 in seconds, got {freeze_max!r}")
     warnings = list(raw.warnings)
 
     with start(progress, 5, f"ingesting {Path(path).name}", items=int(np.size(raw.pose.t_ns))) as bar:
@@ -246,26 +270,43 @@ def ingest_raw(
         warnings += ts_warn
         n_dup = int((~keep).sum())
         pose_t, pos_src, quat_src, missing = pose_t[keep], pos_src[keep], quat_src[keep], missing[keep]
+        orientation = bool(np.isfinite(quat_src).any())
 
         ref_t = np.asarray(raw.reference.t_ns, dtype=np.int64)
         ref_src = np.asarray(raw.reference.position, dtype=float).reshape(-1, 3)
         if ref_t.size != ref_src.shape[0]:
             raise LogFormatError(path, "reference timestamps and values differ in length")
+        ref_extra = {}  # reference velocity / acceleration, source frame
+        for name in ("velocity", "acceleration"):
+            values = getattr(raw.reference, name)
+            if values is None:
+                continue
+            values = np.asarray(values, dtype=float).reshape(-1, 3)
+            if values.shape[0] != ref_t.size:
+                raise LogFormatError(path, f"reference timestamps and {name} values differ in length")
+            quality.check_reference_values(path, values, field=f"reference {name}")
+            ref_extra[name] = values
         quality.check_reference_values(path, ref_src)
         quality.check_units(path, "pose position", pos_src, max_abs=max_position)
         quality.check_units(path, "reference", ref_src, max_abs=max_position)
         rkeep, n_ref_dup = quality.check_reference_timestamps(path, ref_t)
         ref_t, ref_src = ref_t[rkeep], ref_src[rkeep]
+        ref_extra = {name: v[rkeep] for name, v in ref_extra.items()}
+        frozen_raw, frozen_runs, long_constant = quality.find_frozen(pose_t, pos_src, ~missing, max_s=freeze_max)
 
         bar.advance()
         # -- frame ------------------------------------------------------------------------
         pos = frames.position_to_paper(frame, pos_src)
-        quat = frames.quaternion_to_paper(frame, quat_src)
-        ref = frames.position_to_paper(frame, ref_src)
+        quat = frames.quaternion_to_paper(frame, quat_src) if orientation else np.full_like(quat_src, np.nan)
+        ref_frame = raw.reference.frame or frame
+        if ref_frame not in frames.FRAMES:
+            raise LogFormatError(path, f"reference is in an unknown frame {ref_frame!r}")
+        ref = frames.position_to_paper(ref_frame, ref_src)
+        ref_extra = {name: frames.position_to_paper(ref_frame, v) for name, v in ref_extra.items()}
 
         bar.advance()
         # -- outliers, rate ------------------------------------------------------------
-        present = ~missing
+        present = ~missing & ~frozen_raw
         if present.sum() < 2:
             raise LogFormatError(path, f"pose stream has {int(present.sum())} frame(s) with a position; at least 2 are needed")
         period_ns = quality.nominal_period_ns(pose_t[present])  # logs that drop occluded frames agree
@@ -279,14 +320,15 @@ def ingest_raw(
 
         bar.advance()
         # -- grid ------------------------------------------------------------------------
-        tg, gp, gq, valid, interp, gaps = _grid(pose_t[good], pos[good], quat[good], grid_rate, period_ns, gap_interpolate_max)
+        tg, gp, gq, valid, interp, gaps = _grid(pose_t[good], pos[good], quat[good] if orientation else None,
+                                                grid_rate, period_ns, gap_interpolate_max)
         t0 = int(tg[0])
-        outlier = np.zeros(tg.size, dtype=bool)
-        if outlier_raw.any():
-            k = np.rint((pose_t[outlier_raw] - t0) * grid_rate / 1e9).astype(np.int64)
-            outlier[k[(k >= 0) & (k < tg.size)]] = True
+        outlier = _on_grid(pose_t[outlier_raw], t0, grid_rate, tg.size)
+        frozen = _on_grid(pose_t[frozen_raw], t0, grid_rate, tg.size)
         at_frame_rate = abs(grid_rate * period_ns / 1e9 - 1.0) < 1e-3
-        gref, n_before = _zero_order_hold(ref_t, ref, _frame_times(pose_t, tg, period_ns) if at_frame_rate else tg)
+        hold_at = _frame_times(pose_t, tg, period_ns) if at_frame_rate else tg
+        gref, n_before = _zero_order_hold(ref_t, ref, hold_at)
+        gref_extra = {name: _zero_order_hold(ref_t, v, hold_at)[0] for name, v in ref_extra.items()}
         if n_before:
             warnings.append(
                 f"the first reference message comes {(ref_t[0] - t0) / 1e9:.3f} s after the first pose frame; "
@@ -294,6 +336,7 @@ def ingest_raw(
             )
         dt = 1.0 / grid_rate
         warnings += _findings(rate_changes, outlier_raw, shifts, gaps, t0)
+        warnings += _frozen_findings(frozen_runs, long_constant, t0)
 
         bar.advance()
         # -- segments, velocity -------------------------------------------------------------
@@ -340,6 +383,8 @@ def ingest_raw(
             "n_frames": int(pose_t.size),
             "n_missing_frames": int(missing.sum()),
             "n_reference_messages": int(ref_t.size),
+            "orientation": orientation,
+            "reference_channels": ["position", *ref_extra],
             "gaps": [g.to_dict(t0) for g in gaps],
             "quality": {
                 "duplicate_timestamps": n_dup,
@@ -357,6 +402,17 @@ def ingest_raw(
                     "tolerance_m": outlier_tolerance,
                 },
                 "level_shifts": [{"t_s": (s["t_ns"] - t0) / 1e9, "jump_m": s["jump_m"]} for s in shifts],
+                "frozen": {
+                    "runs": len(frozen_runs),
+                    "frames": int(frozen_raw.sum()),
+                    "longest_s": max((r.length_s for r in frozen_runs), default=0.0),
+                    "at_s": [(r.start_ns - t0) / 1e9 for r in frozen_runs],
+                    "n_frames": [r.n_frames for r in frozen_runs],
+                    "grid_samples": int(frozen.sum()),
+                    "max_s": freeze_max,
+                    "rule": "runs of bit-identical positions with fewer than 1e-3 such runs expected from the "
+                            "stream's own repeat statistics (sysid.quality.find_frozen); treated as missing frames",
+                },
                 "n_interpolated": int(interp.sum()),
                 "n_invalid": int((~valid).sum()),
             },
@@ -393,6 +449,9 @@ def ingest_raw(
             outlier=outlier,
             segments=seg.segments,
             metadata=metadata,
+            reference_velocity=gref_extra.get("velocity"),
+            reference_acceleration=gref_extra.get("acceleration"),
+            frozen=frozen,
         )
 
 
@@ -416,8 +475,36 @@ def _findings(rate_changes, outlier_raw, shifts, gaps, t0) -> list[str]:
     return out
 
 
+def _on_grid(t_ns, t0, rate, n):
+    """Mask (n,) of the grid samples nearest to frame times ``t_ns`` [ns]."""
+    mask = np.zeros(n, dtype=bool)
+    if t_ns.size:
+        k = np.rint((t_ns - t0) * rate / 1e9).astype(np.int64)
+        mask[k[(k >= 0) & (k < n)]] = True
+    return mask
+
+
+def _frozen_findings(runs, long_constant, t0) -> list[str]:
+    """Warning lines for frozen runs (treated as missing) and long constant stretches (kept)."""
+    out = []
+    if runs:
+        out.append(
+            f"{len(runs)} frozen run(s) of the mocap ({sum(r.n_frames for r in runs)} frame(s), longest "
+            f"{max(r.length_s for r in runs):.3f} s): the last position repeated bit for bit; treated as missing"
+        )
+    for r in long_constant:
+        out.append(
+            f"position is bit-identical for {r.length_s:.2f} s from t = {(r.start_ns - t0) / 1e9:.2f} s: "
+            "a body at rest or lost tracking; kept (longer than --freeze-max)"
+        )
+    return out
+
+
 def _grid(t_ns, pos, quat, rate, period_ns, gap_max):
-    """Resample good frames (m,) onto a uniform grid from the first to the last frame."""
+    """Resample good frames (m,) onto a uniform grid from the first to the last frame.
+
+    ``quat`` None (position-only pose): the grid attitude is all NaN.
+    """
     t0, t1 = int(t_ns[0]), int(t_ns[-1])
     n = int(np.floor((t1 - t0) * rate / 1e9 + 1e-9)) + 1
     tg = t0 + np.rint(np.arange(n) * (1e9 / rate)).astype(np.int64)
@@ -436,6 +523,8 @@ def _grid(t_ns, pos, quat, rate, period_ns, gap_max):
     valid = ~long_gap
     interp = in_gap & valid
     gp[long_gap] = np.nan
+    if quat is None:
+        return tg, gp, np.full((tg.size, 4), np.nan), valid, interp, gaps
     q0, q1 = quat[i0], quat[i1]
     q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)
     gq = q0 + w[:, None] * (q1 - q0)

@@ -79,15 +79,18 @@ def missing_frames(path: str, position: np.ndarray, quaternion: np.ndarray) -> n
     return missing
 
 
-def check_reference_values(path: str, position: np.ndarray) -> None:
-    """Raise if any reference value (m, 3) is NaN or Inf (a reference has no missing frames)."""
+def check_reference_values(path: str, position: np.ndarray, *, field: str = "reference") -> None:
+    """Raise if any reference value (m, 3) is NaN or Inf (a reference has no missing frames).
+
+    ``field`` names the values in the message (``reference``, ``reference velocity``, ...).
+    """
     position = np.asarray(position, dtype=float)
     bad = ~np.isfinite(position)
     if np.any(bad):
         i, j = np.argwhere(bad)[0]
         raise LogFormatError(
             path,
-            f"reference {AXES[j]} is {_word(position[i, j])} at reference sample index {i}",
+            f"{field} {AXES[j]} is {_word(position[i, j])} at reference sample index {i}",
         )
 
 
@@ -335,3 +338,169 @@ def find_gaps(t_ns: np.ndarray, period_ns: float, interpolate_max: float) -> lis
             )
         )
     return out
+
+
+# -- frozen frames --------------------------------------------------------------------
+@dataclass(frozen=True)
+class FrozenRun:
+    """Frames that repeat the last genuine frame bit for bit (a mocap that lost the body).
+
+    Attributes
+    ----------
+    start_ns, end_ns : int, timestamps of the first and last frozen frame [ns]
+    n_frames : int, frozen frames (the genuine frame they repeat is not counted)
+    length_s : float, time the position stayed stale: from the genuine frame to the last frozen one [s]
+    expected : float, expected number of runs this long (or longer) in the whole stream
+        had the tracking been fine (the statistic the rule thresholds)
+    """
+
+    start_ns: int
+    end_ns: int
+    n_frames: int
+    length_s: float
+    expected: float
+
+
+def find_frozen(
+    t_ns: np.ndarray,
+    position: np.ndarray,
+    present: np.ndarray,
+    *,
+    alpha: float = 1e-3,
+    window_s: float = 1.0,
+    max_s: float = 1.0,
+) -> tuple[np.ndarray, list[FrozenRun], list[FrozenRun]]:
+    """Frozen frames: runs of bit-identical positions the stream's own noise makes implausible.
+
+    Motion-capture servers (NatNet, VRPN) repeat the last pose while they have lost
+    the body.  A measured position repeats exactly only when the noise is below the
+    resolution of the numbers (quantised exports, a body at rest), so the rule asks
+    the data itself how often that happens.  For each run of ``L`` repeated frames
+    (pairs of consecutive present frames equal on all three axes) it looks at the
+    ``window_s`` before the run and the ``window_s`` after it, and in each counts per
+    axis the fraction ``p_a`` of consecutive pairs that are equal and the fraction
+    ``c_a`` of equal pairs followed by another equal pair.  A run of normal tracking
+    that long has the probability ``P = p1 * prod_a c_a^(L-1)``, with ``p1`` the
+    larger of ``prod_a p_a`` (independent axes) and the window's own rate of
+    all-axis repeats; the run is frozen when ``N * P < alpha`` on both sides (``N``
+    pairs in the stream: fewer than ``alpha`` such runs expected by chance), so a
+    run beside a change of regime (a take-off after a rest) is judged by the side
+    it belongs to.  Small-sample estimates are shrunk
+    (``p_a = (k + 1/2) / (n + 1)``, ``c_a = (k11 + p_a) / (k1 + 1)``).  Freezes close
+    together would vouch for each other, so the windows are counted without any
+    abrupt run (below): on a quantised stream at rest few all-axis runs are abrupt,
+    and in flight nearly all of them are freezes.
+
+    A run must also start and end abruptly (:func:`_abrupt`: at least two axes change
+    at each end), as lost tracking does, unlike a body falling quiet on a quantised
+    stream one axis at a time.
+
+    Traps this is designed against: on noisy float data (1 mm noise) exact repeats
+    essentially never happen, and any run is a freeze; on a quantised stream of a
+    body at rest the windows are full of repeats, ``p_a`` and ``c_a`` are large and
+    only runs far longer than its own are flagged.  A run longer than ``max_s`` is
+    never frozen (a body at rest on a noise-free stream looks like that); it is
+    returned separately for a warning.
+
+    Parameters
+    ----------
+    t_ns : ndarray (n,), int64, frame timestamps [ns]
+    position : ndarray (n, 3), positions as logged (bit-exact) [m]
+    present : ndarray (n,), bool, frames that hold a position
+    alpha : float, expected number of false runs tolerated in the stream
+    window_s : float, half-width of the window that measures the normal repeat rate [s]
+    max_s : float, longest freeze [s]; 0 turns the detection off
+
+    Returns
+    -------
+    frozen : ndarray (n,), bool, frozen frames (the repeated genuine frame itself is kept)
+    runs : list of FrozenRun, flagged runs in time order
+    long_runs : list of FrozenRun, implausible runs longer than ``max_s``, not flagged
+    """
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    frozen = np.zeros(t_ns.size, dtype=bool)
+    idx = np.flatnonzero(present)
+    if max_s <= 0 or idx.size < 3:
+        return frozen, [], []
+    pp = np.asarray(position, dtype=float)[idx]
+    tp = t_ns[idx]
+    eq = pp[1:] == pp[:-1]  # (N, 3): pair j joins present frames j and j + 1
+    same = eq.all(axis=1)
+    n_pairs = same.size
+    from .segmentation import runs as true_runs
+
+    candidates = np.array(true_runs(same), dtype=np.int64).reshape(-1, 2)
+    if not candidates.size:
+        return frozen, [], []
+    period = float(np.median(np.diff(tp)))
+    half = max(20, int(round(window_s * 1e9 / period)))
+    abrupt = candidates[_abrupt(eq, candidates[:, 0], candidates[:, 1])]
+    lengths_s = (tp[abrupt[:, 1]] - tp[abrupt[:, 0]]) / 1e9
+    excluded = np.zeros(n_pairs, dtype=bool)  # every abrupt run: suspects never vouch for each other
+    for a, b in abrupt[lengths_s <= max_s + 1e-12].tolist():
+        excluded[a:b] = True
+    expected = _expected_runs(_repeat_stats(eq, same, excluded), abrupt[:, 0], abrupt[:, 1], half, n_pairs)
+    out, long_runs = [], []
+    for (a, b), e in zip(abrupt.tolist(), expected.tolist()):
+        if not e < alpha:  # NaN: too few pairs around to judge
+            continue
+        run = FrozenRun(int(tp[a + 1]), int(tp[b]), b - a, float((tp[b] - tp[a]) / 1e9), float(e))
+        if run.length_s > max_s + 1e-12:
+            long_runs.append(run)
+            continue
+        frozen[idx[a + 1 : b + 1]] = True
+        out.append(run)
+    return frozen, out, long_runs
+
+
+def _abrupt(eq: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Which runs of pairs ``a:b`` (arrays (r,)) start and end abruptly: at least two axes
+    change across the pair before and across the pair after (where there is one).
+
+    Tracking that is lost and regained stops and restarts every axis at once; a body
+    at rest on a quantised stream falls quiet (and wakes) one axis at a time.
+    """
+    changes = np.concatenate([(~eq).sum(axis=1), [3]])  # a virtual pair past the end: no constraint
+    before = np.where(a >= 1, changes[np.maximum(a - 1, 0)], 3)
+    after = changes[np.minimum(b, eq.shape[0])]
+    return (before >= 2) & (after >= 2) & ((a >= 1) | (b < eq.shape[0]))
+
+
+def _repeat_stats(eq: np.ndarray, same: np.ndarray, excluded: np.ndarray) -> dict:
+    """Cumulative counts (N + 1, ...) of the pairs outside ``excluded``: pairs, per-axis
+    repeats, all-axis repeats, per-axis repeats followed by a repeat."""
+    keep = ~excluded
+    nxt = np.zeros_like(eq)
+    nxt[:-1] = eq[:-1] & eq[1:] & keep[1:, None]
+
+    def cum(x):
+        x = np.asarray(x, dtype=np.int64)
+        return np.concatenate([np.zeros((1,) + x.shape[1:], np.int64), np.cumsum(x, axis=0)])
+
+    return {
+        "n": cum(keep),
+        "eq": cum(eq & keep[:, None]),
+        "same": cum(same & keep),
+        "eq_next": cum(nxt & keep[:, None]),
+    }
+
+
+def _expected_runs(stats: dict, a: np.ndarray, b: np.ndarray, half: int, n_pairs: int) -> np.ndarray:
+    """Expected number of chance runs of ``b - a`` repeats in the stream (r,), for runs of
+    pairs ``a:b``, judged from the window before each run and from the window after it,
+    whichever finds the run more plausible (so a run next to a change of regime, e.g. a
+    take-off, is judged by the side it belongs to); NaN when neither side holds enough
+    pairs to judge."""
+    best = np.full(a.shape, -np.inf)
+    for lo, hi in ((np.maximum(0, a - half), a), (b, np.minimum(n_pairs, b + half))):
+        n = (stats["n"][hi] - stats["n"][lo]).astype(float)
+        k = (stats["eq"][hi] - stats["eq"][lo]).astype(float)
+        p = (k + 0.5) / (n[:, None] + 1.0)
+        k11 = (stats["eq_next"][hi] - stats["eq_next"][lo]).astype(float)
+        c = np.minimum((k11 + p) / (k + 1.0), 1.0)
+        joint = (stats["same"][hi] - stats["same"][lo]) / np.maximum(n, 1.0)
+        p1 = np.maximum(np.prod(p, axis=1), joint)
+        log_e = np.log(n_pairs) + np.log(p1) + (b - a - 1) * np.sum(np.log(c), axis=1)
+        best = np.where(n >= 20, np.maximum(best, log_e), best)
+    with np.errstate(over="ignore"):
+        return np.where(np.isfinite(best), np.exp(best), np.nan)

@@ -18,6 +18,10 @@ import numpy as np
 from .dataset import AXES, Segment
 
 
+MAX_LISTED_STEPS = 1000
+"""Reference steps listed in a dataset's metadata (step programs have a few dozen)."""
+
+
 @dataclass(frozen=True)
 class StepEvent:
     """A change of the (piecewise constant) reference on one axis.
@@ -55,8 +59,11 @@ class Segmentation:
     warnings: tuple[str, ...]
 
     def to_dict(self, dt: float) -> dict:
+        """JSON summary; a trajectory reference changes at every sample, so only the first
+        :data:`MAX_LISTED_STEPS` steps are listed (``n_steps`` counts them all)."""
         return {
-            "steps": [dict(asdict(s), t_s=s.index * dt) for s in self.steps],
+            "steps": [dict(asdict(s), t_s=s.index * dt) for s in self.steps[:MAX_LISTED_STEPS]],
+            "n_steps": len(self.steps),
             "phases": [{"start": a, "stop": b, "start_s": a * dt, "stop_s": b * dt} for a, b in self.phases],
             "dropped": [{"start": a, "stop": b, "length_s": (b - a) * dt} for a, b in self.dropped],
         }

@@ -38,12 +38,17 @@ def register(subparsers) -> None:
     p.add_argument("--rigid-body", metavar="NAME", help="rigid body to read (Motive, mocap4r2 RigidBodies)")
     p.add_argument("--columns", metavar="K=V,...", help="CSV column mapping, e.g. t=time,px=x")
     p.add_argument("--ref-field", metavar="PATH", help="field path of the reference in other message types")
+    p.add_argument("--ref-velocity-field", metavar="PATH",
+                   help="field path of the reference velocity (feed-forward), e.g. points.0.velocities.0.linear")
+    p.add_argument("--ref-acceleration-field", metavar="PATH", help="field path of the reference acceleration")
     p.add_argument("--reference", metavar="FILE", help="side reference CSV of a Motive export")
     p.add_argument("--velocity", default="smoother", metavar="M", help="smoother (RTS, default) or filter")
     p.add_argument("--kf-r", type=float, default=1e-6, metavar="R", help="KF position variance [m^2] (1e-6)")
     p.add_argument("--kf-q", type=float, default=0.01, metavar="Q", help="KF acceleration intensity [m^2/s^3] (0.01)")
     p.add_argument("--gap-max", type=float, default=0.05, metavar="S", help="longest gap interpolated [s] (0.05)")
     p.add_argument("--min-segment", type=float, default=3.0, metavar="S", help="shortest segment kept [s] (3)")
+    p.add_argument("--freeze-max", type=float, default=1.0, metavar="S",
+                   help="longest run of frozen mocap frames (repeated bit for bit) treated as missing [s] (1; 0: off)")
     p.add_argument("--drop-duplicates", action="store_true", help="drop frames with a repeated timestamp (default: error)")
     add_verbosity_arguments(p)
     p.set_defaults(func=run)
@@ -67,6 +72,8 @@ def run(args) -> int:
         "rigid_body": args.rigid_body,
         "columns": parse_columns(args.columns),
         "ref_field": args.ref_field,
+        "ref_velocity_field": args.ref_velocity_field,
+        "ref_acceleration_field": args.ref_acceleration_field,
         "reference": args.reference,
     }
     if args.list:
@@ -102,6 +109,7 @@ def run(args) -> int:
         kf_Q=args.kf_q,
         gap_interpolate_max=args.gap_max,
         min_segment_s=args.min_segment,
+        freeze_max=args.freeze_max,
         drop_duplicates=args.drop_duplicates,
         progress=sink_for(verbosity_of(args)),
     )
@@ -122,9 +130,26 @@ def run(args) -> int:
         segs = ", ".join(f"{s.name}[{''.join(s.axes) or '-'}] {len(s) * ds.dt:.1f} s" for s in ds.segments)
         print(
             f"{target}: {ds.t.size} samples at {1 / ds.dt:.2f} Hz, {len(ds.metadata['gaps'])} gap(s), "
-            f"segments: {segs}"
+            f"{_frozen_summary(ds.metadata['quality']['frozen'])}, {_channels_summary(ds)}segments: {segs}"
         )
     return 0
+
+
+def _frozen_summary(frozen: dict) -> str:
+    if not frozen["runs"]:
+        return "0 frozen run(s)"
+    return f"{frozen['runs']} frozen run(s) ({frozen['frames']} frames, longest {frozen['longest_s']:.3f} s)"
+
+
+def _channels_summary(ds) -> str:
+    """``position only, `` / ``reference velocity, `` notes (nothing for a plain pose and position reference)."""
+    notes = []
+    if not ds.metadata.get("orientation", True):
+        notes.append("position-only pose")
+    extra = [c for c in ds.metadata.get("reference_channels", ["position"]) if c != "position"]
+    if extra:
+        notes.append("reference " + " + ".join(["position", *extra]))
+    return "".join(n + ", " for n in notes)
 
 
 def _print_channels(log: str, fmt: str | None, reader_options: dict, chosen: dict) -> None:
@@ -138,14 +163,26 @@ def _print_channels(log: str, fmt: str | None, reader_options: dict, chosen: dic
             roles = {name: ("" if r == role else r) for name, r in roles.items()}
             if topic in roles:
                 roles[topic] = role
-    rows = [("TOPIC/COLUMN", "TYPE", "COUNT", "RATE_HZ", "PICKED")]
+    rows = [("TOPIC/COLUMN", "TYPE", "COUNT", "RATE_HZ", "PICKED", "CARRIES")]
     for c in channels:
         rate = "-" if not math.isfinite(c.rate_hz) else f"{c.rate_hz:.2f}"
-        rows.append((c.name, c.type_name, str(c.count), rate, roles[c.name] or "-"))
-    widths = [max(len(r[i]) for r in rows) for i in range(5)]
+        role = roles[c.name]
+        carries = ",".join(c.carries) if role and c.carries else "-"
+        if role and role != c.role:  # re-assigned by a topic flag: what its type carries
+            carries = ",".join(_carries(c, role))
+        rows.append((c.name, c.type_name, str(c.count), rate, role or "-", carries))
+    widths = [max(len(r[i]) for r in rows) for i in range(6)]
     print(f"{log} ({fmt}):")
     for r in rows:
         print("  " + "  ".join(v.ljust(w) for v, w in zip(r, widths)).rstrip())
+
+
+def _carries(channel, role: str) -> tuple[str, ...]:
+    from ..logs import rosmsg, setpoint
+
+    if role == "reference":
+        return setpoint.carries(channel.type_name)
+    return ("position", "orientation") if rosmsg.has_orientation(channel.type_name) else ("position",)
 
 
 def _stem(log: str) -> str:

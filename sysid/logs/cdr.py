@@ -3,7 +3,7 @@
 A ROS 2 message on the wire is a 4-byte encapsulation header (``00 01 00 00``
 for little-endian CDR) followed by the fields, each aligned to its own size
 relative to the end of the encapsulation header.  The stamped geometry types
-(``PoseStamped``, ``PointStamped``, ``TransformStamped``, ``Odometry``) are
+(``PoseStamped``, ``PointStamped``, ``Vector3Stamped``, ``TransformStamped``, ``Odometry``) are
 fixed-layout except for their frame id strings: once the string lengths are
 known, every float64 sits at a known offset.  So a batch of messages of equal
 length and equal string lengths is one structured numpy array -- no per-message
@@ -60,6 +60,7 @@ class Layout:
 LAYOUTS: dict[str, Layout] = {
     rosmsg.POSE_STAMPED: Layout(rosmsg.POSE_STAMPED, 1, 7, {"position": (0, 3), "quaternion": (3, 4)}),
     rosmsg.POINT_STAMPED: Layout(rosmsg.POINT_STAMPED, 1, 3, {"position": (0, 3)}),
+    rosmsg.VECTOR3_STAMPED: Layout(rosmsg.VECTOR3_STAMPED, 1, 3, {"position": (0, 3)}),
     rosmsg.TRANSFORM_STAMPED: Layout(rosmsg.TRANSFORM_STAMPED, 2, 7, {"position": (0, 3), "quaternion": (3, 4)}),
     # pose (7), pose covariance (36), twist (6), twist covariance (36)
     rosmsg.ODOMETRY: Layout(rosmsg.ODOMETRY, 2, 85, {"position": (0, 3), "quaternion": (3, 4)}),

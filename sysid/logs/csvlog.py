@@ -2,13 +2,21 @@
 
 Layout (header row, then one row per frame)::
 
-    t,px,py,pz,qx,qy,qz,qw,ref_x,ref_y,ref_z
+    t,px,py,pz,qx,qy,qz,qw,ref_x,ref_y,ref_z[,ref_vx,ref_vy,ref_vz][,ref_ax,ref_ay,ref_az]
 
 ``t`` is seconds since the first sample (written with nanosecond digits),
 positions in metres, quaternion ``[x, y, z, w]``, all in the paper frame
 (``ned``, z down).  Occluded frames have blank pose cells; the reference
 columns hold the reference in force at each row (zero-order hold of what was
-published, blank before the first publication).  A CSV therefore knows a
+published, blank before the first publication).  Optional column groups:
+
+* the quaternion: a position-only mocap has no ``qx..qw`` columns (or leaves
+  them blank, or NaN); a frame is missing only when its position is;
+* the reference velocity ``ref_vx, ref_vy, ref_vz`` [m/s] and acceleration
+  ``ref_ax, ref_ay, ref_az`` [m/s^2] (trajectory setpoints with feed-forward),
+  held like the reference position.
+
+A group is either wholly present or absent.  A CSV therefore knows a
 reference step only at the first row after it: steps read back up to one frame
 late compared with a bag or MCAP log of the same flight.
 
@@ -34,7 +42,17 @@ FRAME = "ned"
 POSITION = ("px", "py", "pz")
 QUATERNION = ("qx", "qy", "qz", "qw")
 REFERENCE = ("ref_x", "ref_y", "ref_z")
-CANONICAL = ("t",) + POSITION + QUATERNION + REFERENCE
+REFERENCE_VELOCITY = ("ref_vx", "ref_vy", "ref_vz")
+REFERENCE_ACCELERATION = ("ref_ax", "ref_ay", "ref_az")
+CANONICAL = ("t",) + POSITION + QUATERNION + REFERENCE + REFERENCE_VELOCITY + REFERENCE_ACCELERATION
+"""Every column name the reader knows (the ``--columns`` vocabulary)."""
+REQUIRED = ("t",) + POSITION + REFERENCE
+OPTIONAL_GROUPS: dict[str, tuple[str, ...]] = {
+    "quaternion": QUATERNION,
+    "velocity": REFERENCE_VELOCITY,
+    "acceleration": REFERENCE_ACCELERATION,
+}
+"""Column groups a log may lack as a whole."""
 TIME_SOURCES = ("header", "log")
 
 
@@ -54,29 +72,36 @@ def held_reference(t_ns: np.ndarray, ref_t_ns: np.ndarray, ref_position: np.ndar
     ----------
     t_ns : ndarray (n,), int64, query times [ns]
     ref_t_ns : ndarray (m,), int64, publication times [ns], non-decreasing
-    ref_position : ndarray (m, 3), published reference [m]
+    ref_position : ndarray (m, k), published reference (position [m], or velocity [m/s], ...)
 
     Returns
     -------
-    ndarray (n, 3), NaN before the first publication.
+    ndarray (n, k), NaN before the first publication.
     """
+    values = np.asarray(ref_position, dtype=float)
     idx = np.searchsorted(np.asarray(ref_t_ns, dtype=np.int64), t_ns, side="right") - 1
-    out = np.full((len(t_ns), 3), np.nan)
+    out = np.full((len(t_ns), values.shape[1] if values.ndim == 2 else 3), np.nan)
     ok = idx >= 0
-    out[ok] = np.asarray(ref_position, dtype=float)[idx[ok]]
+    out[ok] = values[idx[ok]]
     return out
 
 
-def change_points(t_ns: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def change_points(t_ns: np.ndarray, position: np.ndarray, *others) -> tuple:
     """Keep the first sample and every sample whose value differs from the previous one.
 
-    Under zero-order hold the result describes the same signal.
+    Under zero-order hold the result describes the same signal.  ``others`` are
+    further (m, k) arrays held alongside (reference velocity, acceleration; None
+    allowed): a change in any of them is a change point, and they are returned
+    subsampled after ``t_ns, position``.
     """
+    arrays = [position] + [o for o in others if o is not None]
     if len(t_ns) == 0:
-        return t_ns, position
-    keep = np.ones(len(t_ns), dtype=bool)
-    keep[1:] = np.any(position[1:] != position[:-1], axis=1)
-    return t_ns[keep], position[keep]
+        keep = np.ones(0, dtype=bool)
+    else:
+        keep = np.ones(len(t_ns), dtype=bool)
+        keep[1:] = np.any(np.hstack([a[1:] != a[:-1] for a in arrays]), axis=1)
+    out = (t_ns[keep], position[keep]) + tuple(None if o is None else o[keep] for o in others)
+    return out
 
 
 def format_seconds(d_ns: int) -> str:
@@ -100,14 +125,26 @@ def write(flight, path: str | Path) -> None:
     """
     t_ns = np.asarray(flight.t_ns, dtype=np.int64)
     pos = np.asarray(flight.position, dtype=float)
-    quat = np.asarray(flight.quaternion, dtype=float)
+    columns = ("t",) + POSITION
+    if flight.has_orientation:
+        quat = np.asarray(flight.quaternion, dtype=float)
+        columns += QUATERNION
+    else:
+        quat = np.zeros((pos.shape[0], 0))
     occluded = ~(np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1))
-    ref = held_reference(t_ns, flight.ref_t_ns, flight.ref_position)
+    held = [held_reference(t_ns, flight.ref_t_ns, flight.ref_position)]
+    columns += REFERENCE
+    for values, names in ((flight.ref_velocity, REFERENCE_VELOCITY), (flight.ref_acceleration, REFERENCE_ACCELERATION)):
+        if values is not None:
+            held.append(held_reference(t_ns, flight.ref_t_ns, values))
+            columns += names
+    ref = np.hstack(held)
+    width = pos.shape[1] + quat.shape[1]
     times = [format_seconds(d) for d in (t_ns - t_ns[0]).tolist()] if t_ns.size else []
     buf = io.StringIO()
-    buf.write(",".join(CANONICAL) + "\n")
+    buf.write(",".join(columns) + "\n")
     for k, t in enumerate(times):
-        pose = ["" for _ in range(7)] if occluded[k] else [_format_float(v) for v in (*pos[k], *quat[k])]
+        pose = ["" for _ in range(width)] if occluded[k] else [_format_float(v) for v in (*pos[k], *quat[k])]
         buf.write(",".join([t, *pose, *(_format_float(v) for v in ref[k])]) + "\n")
     with atomic_file(path, "w") as fh:
         fh.write(buf.getvalue())
@@ -131,23 +168,30 @@ def _read_table(path: Path):
 
 
 def _resolve_columns(path: Path, table, columns: dict[str, str] | None) -> dict[str, str]:
+    """Canonical name -> the file's column, for the required columns and the optional
+    groups the file holds (a group named in ``columns`` is required)."""
     mapping = {name: name for name in CANONICAL}
-    if columns:
-        unknown = sorted(set(columns) - set(CANONICAL))
-        if unknown:
-            raise InputError(
-                "--columns",
-                f"unknown canonical column name(s) {', '.join(unknown)}; expected some of {', '.join(CANONICAL)}",
-            )
-        mapping.update(columns)
-    missing = [name for name in CANONICAL if mapping[name] not in table.columns]
+    columns = dict(columns or {})
+    unknown = sorted(set(columns) - set(CANONICAL))
+    if unknown:
+        raise InputError(
+            "--columns",
+            f"unknown canonical column name(s) {', '.join(unknown)}; expected some of {', '.join(CANONICAL)}",
+        )
+    mapping.update(columns)
+    wanted = list(REQUIRED)
+    for group in OPTIONAL_GROUPS.values():
+        present = [n for n in group if mapping[n] in table.columns]
+        if present or any(n in columns for n in group):
+            wanted += list(group)
+    missing = [name for name in wanted if mapping[name] not in table.columns]
     if missing:
         shown = ", ".join(f"{n}" if mapping[n] == n else f"{n} (as {mapping[n]!r})" for n in missing)
         raise LogFormatError(
             str(path),
             f"missing column(s) {shown}; map them with --columns NAME=COLUMN",
         )
-    return mapping
+    return {name: mapping[name] for name in CANONICAL if name in wanted}
 
 
 def _numeric(path: Path, table, column: str) -> np.ndarray:
@@ -180,13 +224,17 @@ def read(
     time_source : {'header', 'log'}
         A CSV has one time column; recorded in the result as given.
     columns : dict, optional
-        Canonical name (``t``, ``px`` ... ``ref_z``) -> the file's column name.
+        Canonical name (``t``, ``px`` ... ``ref_z``, ``ref_vx`` ... ``ref_az``) -> the
+        file's column name.
 
     Returns
     -------
     RawLog
-        Pose at every row (NaN rows where cells are blank), reference at its
-        change points; times ``t_ns = round(t * 1e9)`` [ns]; frame ``ned``.
+        Pose at every row (NaN position rows where a position cell is blank; the
+        quaternion all NaN without quaternion columns, and NaN on rows where one of
+        its cells is blank or NaN), reference (with its velocity and acceleration
+        when the columns exist) at its change points; times ``t_ns = round(t * 1e9)``
+        [ns]; frame ``ned``.
     """
     path = Path(path)
     _check_common(path, pose_topic, ref_topic, time_source)
@@ -199,22 +247,36 @@ def read(
         row = int(np.flatnonzero(~np.isfinite(t))[0]) + 1
         raise LogFormatError(str(path), f"column {mapping['t']!r} is blank or not finite in data row {row}")
     t_ns = np.round(t * 1e9).astype(np.int64)
-    pos = np.column_stack([_numeric(path, table, mapping[c]) for c in POSITION])
-    quat = np.column_stack([_numeric(path, table, mapping[c]) for c in QUATERNION])
-    ref = np.column_stack([_numeric(path, table, mapping[c]) for c in REFERENCE])
-    missing = np.any(np.isnan(pos), axis=1) | np.any(np.isnan(quat), axis=1)  # a blank cell; Inf is kept for ingest to flag
-    pos[missing] = np.nan
-    quat[missing] = np.nan
+    def group(names):
+        if names[0] not in mapping:
+            return None
+        return np.column_stack([_numeric(path, table, mapping[c]) for c in names])
+
+    pos = group(POSITION)
+    quat = group(QUATERNION)
+    quat = np.full((len(table), 4), np.nan) if quat is None else quat
+    ref = group(REFERENCE)
+    pos[np.any(np.isnan(pos), axis=1)] = np.nan  # a blank cell; Inf is kept for ingest to flag
+    quat[np.any(np.isnan(quat), axis=1) | np.any(np.isnan(pos), axis=1)] = np.nan
+    extra = {name: group(OPTIONAL_GROUPS[name]) for name in ("velocity", "acceleration")}
     has_ref = ~np.any(np.isnan(ref), axis=1)
     if not np.any(has_ref):
         raise LogFormatError(str(path), f"reference columns {', '.join(mapping[c] for c in REFERENCE)} are all blank")
-    ref_t, ref_p = change_points(t_ns[has_ref], ref[has_ref])
+    for name, values in extra.items():
+        if values is not None and np.any(np.isnan(values[has_ref])):
+            row = int(np.flatnonzero(has_ref & np.any(np.isnan(values), axis=1))[0]) + 1
+            cols = ", ".join(mapping[c] for c in OPTIONAL_GROUPS[name])
+            raise LogFormatError(str(path), f"reference {name} columns {cols} are blank in data row {row}, where the reference is set")
+    ref_t, ref_p, ref_v, ref_a = change_points(
+        t_ns[has_ref], ref[has_ref], *(None if v is None else v[has_ref] for v in extra.values())
+    )
     return RawLog(
         path=str(path),
         sha256=sha256_file(path),
         format=FORMAT,
         pose=PoseStream(t_ns, pos, quat, source=",".join(mapping[c] for c in POSITION), type_name="csv"),
-        reference=ReferenceStream(ref_t, ref_p, source=",".join(mapping[c] for c in REFERENCE), type_name="csv"),
+        reference=ReferenceStream(ref_t, ref_p, source=",".join(mapping[c] for c in REFERENCE), type_name="csv",
+                                  velocity=ref_v, acceleration=ref_a),
         frame=FRAME,
         time_source=time_source,
     )
@@ -239,12 +301,14 @@ def list_channels(path: str | Path, *, columns: dict[str, str] | None = None) ->
     t_ns = np.round(_numeric(path, table, mapping["t"]) * 1e9).astype(np.int64)
     out = []
     used = set(mapping.values())
+    orientation = QUATERNION[0] in mapping
+    ref_groups = [n for n in ("velocity", "acceleration") if OPTIONAL_GROUPS[n][0] in mapping]
     groups = [
-        (POSITION + QUATERNION, "pose"),
-        (REFERENCE, "reference"),
+        (POSITION + (QUATERNION if orientation else ()), "pose", ("position",) + (("orientation",) if orientation else ())),
+        (REFERENCE + sum((OPTIONAL_GROUPS[n] for n in ref_groups), ()), "reference", ("position", *ref_groups)),
     ]
-    for names, role in groups:
-        have = np.all(np.column_stack([table[mapping[c]].notna().to_numpy() for c in names]), axis=1)
+    for names, role, carries in groups:
+        have = np.all(np.column_stack([table[mapping[c]].notna().to_numpy() for c in names[:3]]), axis=1)
         out.append(
             ChannelInfo(
                 name=",".join(mapping[c] for c in names),
@@ -252,6 +316,7 @@ def list_channels(path: str | Path, *, columns: dict[str, str] | None = None) ->
                 count=int(have.sum()),
                 rate_hz=median_rate(t_ns[have]),
                 role=role,
+                carries=carries,
             )
         )
     for column in table.columns:

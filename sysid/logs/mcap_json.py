@@ -60,6 +60,20 @@ SCHEMAS: dict[str, dict] = {
             "items": _obj(rigid_body_name={"type": "string"}, markers={"type": "array"}, pose=_POSE),
         },
     ),
+    rosmsg.VECTOR3_STAMPED: _obj(header=_HEADER, vector=_XYZ),
+    rosmsg.MULTI_DOF_TRAJECTORY: _obj(
+        header=_HEADER,
+        joint_names={"type": "array", "items": {"type": "string"}},
+        points={
+            "type": "array",
+            "items": _obj(
+                transforms={"type": "array", "items": _obj(translation=_XYZ, rotation=_QUAT)},
+                velocities={"type": "array", "items": _obj(linear=_XYZ, angular=_XYZ)},
+                accelerations={"type": "array", "items": _obj(linear=_XYZ, angular=_XYZ)},
+                time_from_start=_obj(sec={"type": "integer"}, nanosec={"type": "integer"}),
+            ),
+        },
+    ),
     rosmsg.STRING: _obj(data={"type": "string"}),
 }
 """JSON Schema (draft 2020-12 subset) of each written type, by ROS 2 type name."""
@@ -84,9 +98,20 @@ def _quat(v) -> dict:
     return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2]), "w": float(v[3])}
 
 
-def _message(type_name: str, k: int, t: int, p, q, frame: str, wand) -> dict:
+def _message(type_name: str, k: int, t: int, p, q, frame: str, wand, v=None, a=None) -> dict:
     if type_name == rosmsg.POINT_STAMPED:
         return {"header": _header(t), "point": _xyz(p)}
+    if type_name == rosmsg.VECTOR3_STAMPED:
+        return {"header": _header(t), "vector": _xyz(p)}
+    if type_name == rosmsg.MULTI_DOF_TRAJECTORY:
+        zero = _xyz([0, 0, 0])
+        point = {
+            "transforms": [{"translation": _xyz(p), "rotation": _quat([0, 0, 0, 1])}],
+            "velocities": [] if v is None else [{"linear": _xyz(v), "angular": zero}],
+            "accelerations": [] if a is None else [{"linear": _xyz(a), "angular": zero}],
+            "time_from_start": {"sec": 0, "nanosec": 0},
+        }
+        return {"header": _header(t), "joint_names": [mcap_ros2.BODY_NAME], "points": [point]}
     if type_name == rosmsg.POSE_STAMPED:
         return {"header": _header(t), "pose": {"position": _xyz(p), "orientation": _quat(q)}}
     if type_name == rosmsg.TRANSFORM_STAMPED:
@@ -116,12 +141,19 @@ def _message(type_name: str, k: int, t: int, p, q, frame: str, wand) -> dict:
     raise ValueError(f"cannot write JSON messages of type {type_name!r}")
 
 
-def _encode(type_name: str, t, p, q, frame: str) -> list:
+def _encode(type_name: str, t, p, q, frame: str, v=None, a=None) -> list:
     dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
     if type_name == rosmsg.STRING:
         return [dumps({"data": f"mode=position armed=true t={k}s"}).encode() for k in range(t.size)]
     wand = mcap_ros2._second_body(t.size, frame)
-    return [dumps(_message(type_name, k, int(t[k]), p[k], q[k], frame, wand)).encode() for k in range(t.size)]
+
+    def row(x, k):
+        return None if x is None else x[k]
+
+    return [
+        dumps(_message(type_name, k, int(t[k]), p[k], q[k], frame, wand, row(v, k), row(a, k))).encode()
+        for k in range(t.size)
+    ]
 
 
 def write(
@@ -131,8 +163,8 @@ def write(
     frame: str = DEFAULT_FRAME[FORMAT],
     pose_topic: str = "/mocap/drone/pose",
     ref_topic: str = "/reference",
-    pose_type: str = rosmsg.POSE_STAMPED,
-    ref_type: str = rosmsg.POINT_STAMPED,
+    pose_type: str | None = None,
+    ref_type: str | None = None,
     extra_topics: bool = True,
 ) -> None:
     """Write ``flight`` as an MCAP file of JSON messages (atomic, deterministic).
@@ -143,7 +175,7 @@ def write(
     """
     streams = mcap_ros2.outgoing(
         flight, frame, pose_topic, ref_topic, pose_type, ref_type, extra_topics,
-        lambda ty, t, p, q: _encode(ty, t, p, q, frame),
+        lambda ty, t, p, q, v, a: _encode(ty, t, p, q, frame, v, a),
     )
     mcap_ros2.write_streams(
         path, streams, profile="", schema_encoding="jsonschema", message_encoding="json",
@@ -269,6 +301,7 @@ _NAN4 = (np.nan,) * 4
 _EXTRACT = {
     rosmsg.POSE_STAMPED: lambda m: (_p(m["pose"]["position"]), _q(m["pose"]["orientation"])),
     rosmsg.POINT_STAMPED: lambda m: (_p(m["point"]), _NAN4),
+    rosmsg.VECTOR3_STAMPED: lambda m: (_p(m["vector"]), _NAN4),
     rosmsg.TRANSFORM_STAMPED: lambda m: (_p(m["transform"]["translation"]), _q(m["transform"]["rotation"])),
     rosmsg.ODOMETRY: lambda m: (_p(m["pose"]["pose"]["position"]), _q(m["pose"]["pose"]["orientation"])),
 }
@@ -288,6 +321,7 @@ def _xyzw_paths(*prefix):
 _BULK = {
     rosmsg.POSE_STAMPED: _STAMP + _xyz_paths("pose", "position") + _xyzw_paths("pose", "orientation"),
     rosmsg.POINT_STAMPED: _STAMP + _xyz_paths("point"),
+    rosmsg.VECTOR3_STAMPED: _STAMP + _xyz_paths("vector"),
     rosmsg.TRANSFORM_STAMPED: _STAMP + _xyz_paths("transform", "translation") + _xyzw_paths("transform", "rotation"),
     rosmsg.ODOMETRY: _STAMP + _xyz_paths("pose", "pose", "position") + _xyzw_paths("pose", "pose", "orientation"),
 }
@@ -348,6 +382,8 @@ def read(
     time_source: str = "header",
     rigid_body: str | None = None,
     ref_field: str | None = None,
+    ref_velocity_field: str | None = None,
+    ref_acceleration_field: str | None = None,
     progress=None,
 ) -> RawLog:
     """Read the pose and the reference of an MCAP log of JSON messages.
@@ -356,7 +392,8 @@ def read(
     (which also reads mixed files); ``RawLog.format`` is ``mcap-json``.
     """
     return mcap_ros2.read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
-                               rigid_body=rigid_body, ref_field=ref_field, progress=progress)
+                               rigid_body=rigid_body, ref_field=ref_field, ref_velocity_field=ref_velocity_field,
+                               ref_acceleration_field=ref_acceleration_field, progress=progress)
 
 
 def list_channels(path: str | os.PathLike) -> list[ChannelInfo]:

@@ -23,7 +23,7 @@ import numpy as np
 from .. import __version__, frames
 from ..atomic import atomic_file
 from ..errors import LogFormatError
-from . import cdr, rosmsg
+from . import cdr, rosmsg, setpoint
 from .mcap_scan import CHUNK_SIZE, Scan, _Scanner, scan
 from .registry import DEFAULT_FRAME
 from .types import ChannelInfo, PoseStream, RawLog, ReferenceStream
@@ -54,14 +54,44 @@ class _Outgoing:
 
 
 def _flight_streams(flight, frame: str):
-    """Pose (valid frames only) and reference of ``flight`` in ``frame``: (t, p, q), (t, r)."""
+    """Pose (valid frames only) and reference of ``flight`` in ``frame``: (t, p, q), (t, r, v, a).
+
+    A position-only flight (no orientation) has every frame with a position valid
+    and an all-NaN ``q``; ``v`` and ``a`` are None when the flight carries none.
+    """
     p = frames.position_from_paper(frame, flight.position)
-    q = frames.quaternion_from_paper(frame, flight.quaternion)
-    valid = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
+    valid = np.all(np.isfinite(p), axis=1)
+    if flight.has_orientation:
+        q = frames.quaternion_from_paper(frame, flight.quaternion)
+        valid &= np.all(np.isfinite(q), axis=1)
+    else:
+        q = np.full((p.shape[0], 4), np.nan)
     t = np.asarray(flight.t_ns, dtype=np.int64)[valid]
     ref_t = np.asarray(flight.ref_t_ns, dtype=np.int64)
     ref = frames.position_from_paper(frame, flight.ref_position)
-    return (t, p[valid], q[valid]), (ref_t, ref)
+    v, a = (None if x is None else frames.position_from_paper(frame, x) for x in (flight.ref_velocity, flight.ref_acceleration))
+    return (t, p[valid], q[valid]), (ref_t, ref, v, a)
+
+
+def default_types(flight, pose_type: str | None, ref_type: str | None) -> tuple[str, str]:
+    """Message types a writer uses for ``flight`` when not given.
+
+    Pose: ``PoseStamped``, or ``PointStamped`` for a position-only flight.  Reference:
+    ``PointStamped``, or ``MultiDOFJointTrajectory`` when the flight carries a reference
+    velocity (trajectory setpoints).  A pose type with an orientation is refused for a
+    position-only flight (ValueError).
+    """
+    if pose_type is None:
+        pose_type = rosmsg.POSE_STAMPED if flight.has_orientation else rosmsg.POINT_STAMPED
+    if ref_type is None:
+        ref_type = rosmsg.POINT_STAMPED if flight.ref_velocity is None else rosmsg.MULTI_DOF_TRAJECTORY
+    pose_type, ref_type = _check_types(pose_type, ref_type)
+    if not flight.has_orientation and rosmsg.has_orientation(pose_type):
+        raise ValueError(
+            f"pose_type {pose_type!r} carries an orientation, the flight has none; "
+            f"use one of {', '.join(rosmsg.POSITION_ONLY_TYPES)}"
+        )
+    return pose_type, ref_type
 
 
 def _status_times(flight) -> np.ndarray:
@@ -78,6 +108,21 @@ def _second_body(n: int, frame: str) -> tuple[np.ndarray, np.ndarray]:
     return p, q
 
 
+def _cdr_multi_dof(t: np.ndarray, p: np.ndarray, v, a) -> list:
+    """Serialized ``MultiDOFJointTrajectory`` messages: one point each (position [, velocity] [, acceleration])."""
+    out = []
+    for k in range(t.size):
+        w = cdr.CdrWriter().stamp(t[k]).string(FRAME_ID).uint32(1).string(BODY_NAME).uint32(1)
+        w.uint32(1).float64(*p[k], 0.0, 0.0, 0.0, 1.0)
+        for x in (v, a):
+            if x is None:
+                w.uint32(0)
+            else:
+                w.uint32(1).float64(*x[k], 0.0, 0.0, 0.0)
+        out.append(w.int32(0).uint32(0).getvalue())
+    return out
+
+
 def _cdr_pose(type_name: str, t: np.ndarray, p: np.ndarray, q: np.ndarray, frame: str) -> list:
     """Serialized pose messages of ``type_name`` (list of bytes)."""
     if type_name == rosmsg.RIGID_BODIES:
@@ -89,7 +134,7 @@ def _cdr_pose(type_name: str, t: np.ndarray, p: np.ndarray, q: np.ndarray, frame
                 w.string(name).uint32(0).float64(*pk, *qk)
             out.append(w.getvalue())
         return out
-    if type_name == rosmsg.POINT_STAMPED:
+    if type_name in rosmsg.POSITION_ONLY_TYPES:
         values = p
     elif type_name == rosmsg.ODOMETRY:
         cov = np.diag([1e-6] * 3 + [1e-4] * 3).ravel()
@@ -104,12 +149,16 @@ def _cdr_status(t: np.ndarray) -> list:
     return [cdr.CdrWriter().string(f"mode=position armed=true t={k}s").getvalue() for k in range(t.size)]
 
 
+WRITTEN_REFERENCE_TYPES: tuple[str, ...] = (rosmsg.POINT_STAMPED, rosmsg.POSE_STAMPED, rosmsg.MULTI_DOF_TRAJECTORY)
+"""Reference types the MCAP writers can write."""
+
+
 def _check_types(pose_type: str, ref_type: str) -> tuple[str, str]:
     pose_type, ref_type = rosmsg.normalize_type(pose_type), rosmsg.normalize_type(ref_type)
     if pose_type not in rosmsg.POSE_TYPES:
         raise ValueError(f"pose_type {pose_type!r} is not one of {', '.join(rosmsg.POSE_TYPES)}")
-    if ref_type not in rosmsg.REFERENCE_TYPES:
-        raise ValueError(f"ref_type {ref_type!r} is not one of {', '.join(rosmsg.REFERENCE_TYPES)}")
+    if ref_type not in WRITTEN_REFERENCE_TYPES:
+        raise ValueError(f"ref_type {ref_type!r} is not one of {', '.join(WRITTEN_REFERENCE_TYPES)}")
     return pose_type, ref_type
 
 
@@ -124,19 +173,21 @@ def _log_times(stamp_ns: np.ndarray) -> np.ndarray:
     return np.maximum.accumulate(stamp_ns + TRANSPORT_DELAY_NS)
 
 
-def outgoing(flight, frame: str, pose_topic: str, ref_topic: str, pose_type: str, ref_type: str, extra_topics: bool, encode):
-    """The topics of a written log, serialized by ``encode(type_name, t, p, q) -> list[bytes]``."""
-    pose_type, ref_type = _check_types(pose_type, ref_type)
+def outgoing(flight, frame: str, pose_topic: str, ref_topic: str, pose_type: str | None, ref_type: str | None,
+             extra_topics: bool, encode):
+    """The topics of a written log, serialized by ``encode(type_name, t, p, q, v, a) -> list[bytes]``
+    (``v``, ``a``: reference velocity and acceleration, None when absent or not a reference)."""
+    pose_type, ref_type = default_types(flight, pose_type, ref_type)
     frames.rotation(frame)
-    (t, p, q), (rt, r) = _flight_streams(flight, frame)
+    (t, p, q), (rt, r, rv, ra) = _flight_streams(flight, frame)
     rq = np.tile([0.0, 0.0, 0.0, 1.0], (rt.size, 1))
     streams = [
-        _Outgoing(pose_topic, pose_type, _log_times(t), t, encode(pose_type, t, p, q)),
-        _Outgoing(ref_topic, ref_type, _log_times(rt), rt, encode(ref_type, rt, r, rq)),
+        _Outgoing(pose_topic, pose_type, _log_times(t), t, encode(pose_type, t, p, q, None, None)),
+        _Outgoing(ref_topic, ref_type, _log_times(rt), rt, encode(ref_type, rt, r, rq, rv, ra)),
     ]
     if extra_topics:
         st = _status_times(flight)
-        streams.append(_Outgoing(STATUS_TOPIC, rosmsg.STRING, st, st, encode(rosmsg.STRING, st, None, None)))
+        streams.append(_Outgoing(STATUS_TOPIC, rosmsg.STRING, st, st, encode(rosmsg.STRING, st, None, None, None, None)))
     return streams
 
 
@@ -178,9 +229,11 @@ def write_streams(path, streams: list[_Outgoing], *, profile: str, schema_encodi
         writer.finish()
 
 
-def _cdr_encode(type_name, t, p, q, frame):
+def _cdr_encode(type_name, t, p, q, v, a, frame):
     if type_name == rosmsg.STRING:
         return _cdr_status(t)
+    if type_name == rosmsg.MULTI_DOF_TRAJECTORY:
+        return _cdr_multi_dof(t, p, v, a)
     return _cdr_pose(type_name, t, p, q, frame)
 
 
@@ -191,8 +244,8 @@ def write(
     frame: str = DEFAULT_FRAME[FORMAT],
     pose_topic: str = "/mocap/drone/pose",
     ref_topic: str = "/reference",
-    pose_type: str = rosmsg.POSE_STAMPED,
-    ref_type: str = rosmsg.POINT_STAMPED,
+    pose_type: str | None = None,
+    ref_type: str | None = None,
     extra_topics: bool = True,
 ) -> None:
     """Write ``flight`` as an MCAP file of ROS 2 CDR messages (atomic, deterministic).
@@ -204,8 +257,11 @@ def write(
     frame : str, frame the positions are written in (ROS REP-103: ``enu``)
     pose_topic, ref_topic : str, topic names
     pose_type : str, one of :data:`rosmsg.POSE_TYPES`; ``RigidBodies`` carries bodies
-        ``drone`` (the flight) and ``wand`` (static)
-    ref_type : str, one of :data:`rosmsg.REFERENCE_TYPES`
+        ``drone`` (the flight) and ``wand`` (static); default :func:`default_types`
+        (``PoseStamped``, or ``PointStamped`` for a position-only flight)
+    ref_type : str, one of :data:`WRITTEN_REFERENCE_TYPES`; default ``PointStamped``, or
+        ``MultiDOFJointTrajectory`` (first point: position, velocity [, acceleration])
+        when the flight carries a reference velocity
     extra_topics : bool, add a 1 Hz ``/status`` (``std_msgs/msg/String``) distractor
 
     Pose messages are stamped at ``flight.t_ns`` (occluded frames are not
@@ -215,7 +271,7 @@ def write(
     """
     streams = outgoing(
         flight, frame, pose_topic, ref_topic, pose_type, ref_type, extra_topics,
-        lambda ty, t, p, q: _cdr_encode(ty, t, p, q, frame),
+        lambda ty, t, p, q, v, a: _cdr_encode(ty, t, p, q, v, a, frame),
     )
     write_streams(
         path, streams, profile="ros2", schema_encoding="ros2msg", message_encoding="cdr",
@@ -284,8 +340,8 @@ def _generic(scan: Scan, channel_id: int):
 def _pose_of(msg, type_name: str):
     """(stamp_ns, position, quaternion) of one generically decoded message of a fixed type."""
     stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-    if type_name == rosmsg.POINT_STAMPED:
-        pt = msg.point
+    if type_name in rosmsg.POSITION_ONLY_TYPES:
+        pt = msg.point if type_name == rosmsg.POINT_STAMPED else msg.vector
         return stamp, (pt.x, pt.y, pt.z), (np.nan,) * 4
     if type_name == rosmsg.TRANSFORM_STAMPED:
         pos, ori = msg.transform.translation, msg.transform.rotation
@@ -368,53 +424,58 @@ def decode_cdr(path: str, scan: Scan, channel_id: int, rigid_body: str | None = 
     return Messages(log[order], stamp[order], pos[order], quat[order])
 
 
-def decode_field(path: str, scan: Scan, channel_id: int, field_path: str) -> Messages:
-    """Decode the ``x, y, z`` object at dotted ``field_path`` of every message of one channel.
+def decode_reference(
+    path: str,
+    scan: Scan,
+    channel_id: int,
+    *,
+    ref_field: str | None = None,
+    velocity_field: str | None = None,
+    acceleration_field: str | None = None,
+) -> tuple[Messages, "setpoint.Setpoints"]:
+    """Decode the reference messages of one channel: log and header times, and their setpoints.
 
-    For reference topics of any type (e.g. ``pose.position`` of a custom setpoint
-    message); the header stamp is used when the message has one (else 0, so the
-    log time is taken).  CDR messages go through mcap-ros2-support's decoder,
-    JSON messages through ``json.loads``.
+    ``PointStamped`` / ``PoseStamped`` references without field options take the bulk
+    path of the pose; any other type (and any field path) is decoded message by
+    message (CDR by mcap-ros2-support from the embedded schema, JSON by
+    ``json.loads``) and read by :func:`sysid.logs.setpoint.extract`.  The header stamp
+    is used when the message has one (else 0, so the log time is taken).
     """
     import json
 
     ch = scan.channels[channel_id]
+    type_name = rosmsg.normalize_type(scan.type_name(channel_id))
+    if ref_field is None and velocity_field is None and acceleration_field is None and type_name in (
+        rosmsg.POINT_STAMPED, rosmsg.POSE_STAMPED,
+    ):
+        msgs = _decode(path, scan, channel_id, None)
+        return msgs, setpoint.Setpoints(msgs.position, None, None, None)
     blocks = scan.rows.get(channel_id, [])
     log = np.concatenate([b[0] for b in blocks]) if blocks else np.zeros(0, np.int64)
     if ch.message_encoding == "json":
-        get = lambda obj, name: obj[name]  # noqa: E731
         decode = json.loads
         items = [r for _, rows in blocks for r in rows]
     else:
-        get = getattr
         decode = _generic(scan, channel_id)
         if decode is None:
             raise LogFormatError(path, f"topic {ch.topic!r}: cannot decode {ch.message_encoding!r} messages")
         items = [r.tobytes() for _, rows in blocks for r in rows]
-    n = log.size
-    stamp = np.zeros(n, np.int64)
-    pos = np.full((n, 3), np.nan)
+    decoded = []
     for k, raw in enumerate(items):
         try:
-            msg = decode(raw)
+            decoded.append(decode(raw))
         except Exception as exc:
             raise LogFormatError(path, f"topic {ch.topic!r}: cannot decode message {k} ({exc})") from None
-        obj = msg
-        try:
-            for part in field_path.split("."):
-                obj = get(obj, part)
-            pos[k] = (get(obj, "x"), get(obj, "y"), get(obj, "z"))
-        except (AttributeError, KeyError, TypeError):
-            raise LogFormatError(
-                path, f"topic {ch.topic!r} ({scan.type_name(channel_id)}) has no x, y, z field at {field_path!r} (--ref-field)"
-            ) from None
-        try:
-            st = get(get(msg, "header"), "stamp")
-            stamp[k] = int(get(st, "sec")) * 1_000_000_000 + int(get(st, "nanosec"))
-        except (AttributeError, KeyError, TypeError):
-            pass
+    sp = setpoint.extract(path, ch.topic, type_name, decoded, ref_field=ref_field,
+                          velocity_field=velocity_field, acceleration_field=acceleration_field)
+    stamp = np.array([setpoint.stamp_ns(m) for m in decoded], dtype=np.int64).reshape(-1)
     order = np.argsort(log, kind="stable")
-    return Messages(log[order], stamp[order], pos[order], np.full((n, 4), np.nan))
+
+    def ordered(x):
+        return None if x is None else x[order]
+
+    msgs = Messages(log[order], stamp[order], sp.position[order], np.full((log.size, 4), np.nan))
+    return msgs, setpoint.Setpoints(sp.position[order], ordered(sp.velocity), ordered(sp.acceleration), sp.frame, sp.warnings)
 
 
 # ======================================================================== reading
@@ -462,16 +523,15 @@ def read_mcap(
     time_source: str = "header",
     rigid_body: str | None = None,
     ref_field: str | None = None,
+    ref_velocity_field: str | None = None,
+    ref_acceleration_field: str | None = None,
     progress=None,
 ) -> RawLog:
     """Read pose and reference from an MCAP file of CDR or JSON messages (see :func:`read`)."""
-    from ..errors import InputError
-
     path_s = _path_str(path)
     if time_source not in rosmsg.TIME_SOURCES:
         rosmsg.stamp_or_logtime(np.zeros(0), np.zeros(0), time_source)
-    if ref_field is not None and ref_topic is None:
-        raise InputError("--ref-field", "needs --ref-topic naming the topic it applies to")
+    rosmsg.check_field_options(ref_topic, ref_field, ref_velocity_field, ref_acceleration_field)
     if not os.path.isfile(path_s):
         raise LogFormatError(path_s, "no such file")
     wanted = _candidate if ref_field is None else (lambda c, s: _candidate(c, s) or c.topic == ref_topic)
@@ -491,10 +551,12 @@ def read_mcap(
     used = {}
     for role, topic in (("pose", pose_name), ("reference", ref_name)):
         cid = by_topic[topic]
-        if role == "reference" and ref_field is not None:
-            msgs = decode_field(path_s, result, cid, ref_field)
+        if role == "reference":
+            msgs, sp = decode_reference(path_s, result, cid, ref_field=ref_field, velocity_field=ref_velocity_field,
+                                        acceleration_field=ref_acceleration_field)
+            warnings += list(sp.warnings)
         else:
-            msgs = _decode(path_s, result, cid, rigid_body if role == "pose" else None)
+            msgs = _decode(path_s, result, cid, rigid_body)
         if msgs.log_ns.size == 0:
             raise LogFormatError(path_s, f"{role} topic {topic!r} holds no messages")
         t, used[role] = rosmsg.stamp_or_logtime(msgs.stamp_ns, msgs.log_ns, time_source)
@@ -510,7 +572,8 @@ def read_mcap(
     t, m = streams["pose"]
     pose = PoseStream(t, m.position, m.quaternion, pose_name, rosmsg.normalize_type(result.type_name(by_topic[pose_name])))
     t, m = streams["reference"]
-    ref = ReferenceStream(t, m.position, ref_name, rosmsg.normalize_type(result.type_name(by_topic[ref_name])))
+    ref = ReferenceStream(t, m.position, ref_name, rosmsg.normalize_type(result.type_name(by_topic[ref_name])),
+                          velocity=sp.velocity, acceleration=sp.acceleration, frame=sp.frame)
     frame = result.metadata.get(METADATA_NAME, {}).get("frame", DEFAULT_FRAME[fmt])
     if frame not in frames.FRAMES:
         warnings.append(f"unknown frame {frame!r} in the file's metadata: assuming {DEFAULT_FRAME[fmt]}")
@@ -535,6 +598,8 @@ def read(
     time_source: str = "header",
     rigid_body: str | None = None,
     ref_field: str | None = None,
+    ref_velocity_field: str | None = None,
+    ref_acceleration_field: str | None = None,
     progress=None,
 ) -> RawLog:
     """Read the pose and the reference of an MCAP log (ROS 2 CDR, JSON channels too).
@@ -548,6 +613,9 @@ def read(
     rigid_body : str, optional, body name on a ``RigidBodies`` topic (needed when it carries several)
     ref_field : str, optional, dotted path to an ``x, y, z`` object inside the messages of
         ``ref_topic`` (required with it), for reference topics of any other type
+        (see :mod:`sysid.logs.setpoint` for the path syntax)
+    ref_velocity_field, ref_acceleration_field : str, optional, likewise for the reference
+        velocity [m/s] and acceleration [m/s^2] (known types: see :data:`sysid.logs.setpoint.FIELDS`)
     progress : sysid.progress.ProgressSink, optional, reports the bytes read of a long file
 
     Returns
@@ -563,7 +631,8 @@ def read(
         Empty, not MCAP, truncated with nothing readable, unknown/wrong-type/ambiguous topics.
     """
     return read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
-                     rigid_body=rigid_body, ref_field=ref_field, progress=progress)
+                     rigid_body=rigid_body, ref_field=ref_field, ref_velocity_field=ref_velocity_field,
+                     ref_acceleration_field=ref_acceleration_field, progress=progress)
 
 
 def list_channels(path: str | os.PathLike) -> list[ChannelInfo]:

@@ -12,10 +12,15 @@ Layout, as Motive writes it (Format Version 1.23)::
     0,0.000000000,<qx>,<qy>,<qz>,<qw>,<px>,<py>,<pz>,...
 
 Each rigid body has quaternion X, Y, Z, W then position X, Y, Z; occluded
-frames are blank cells.  The frame is Motive's default ``motive-yup``.  Motive
-does not record the commanded reference, so it travels in a side file
-``<stem>.reference.csv`` with columns ``time,ref_x,ref_y,ref_z`` (seconds on
-the Motive ``Time (Seconds)`` base; same frame and length units as the export).
+frames are blank cells.  A position-only export has no Rotation columns for the
+body (its quaternion is then all NaN); an export whose Rotation Type is not
+Quaternion (Euler angles) is read for its positions alone, with a warning.  The
+frame is Motive's default ``motive-yup``.  Motive does not record the commanded
+reference, so it travels in a side file ``<stem>.reference.csv`` with columns
+``time,ref_x,ref_y,ref_z`` (seconds on the Motive ``Time (Seconds)`` base; same
+frame and length units as the export), and optionally the reference velocity
+``ref_vx,ref_vy,ref_vz`` [units/s] and acceleration ``ref_ax,ref_ay,ref_az``
+[units/s^2] of trajectory setpoints.
 
 Times: ``t_ns = epoch + round(Time (Seconds) * 1e9)`` where ``epoch`` is the
 ``Capture Start Time`` of the metadata row read as UTC (Motive writes local
@@ -44,8 +49,15 @@ TIME_SOURCES = ("header", "log")
 UNITS: dict[str, float] = {"Meters": 1.0, "Centimeters": 1e-2, "Millimeters": 1e-3}
 """Motive ``Length Units`` -> metres per unit."""
 _START_TIME_FORMATS = ("%Y-%m-%d %I.%M.%S.%f %p", "%Y-%m-%d %I.%M.%S %p", "%Y-%m-%d %H.%M.%S.%f", "%Y-%m-%d %H:%M:%S.%f")
-_BODY_COLUMNS = (("Rotation", "X"), ("Rotation", "Y"), ("Rotation", "Z"), ("Rotation", "W"),
-                 ("Position", "X"), ("Position", "Y"), ("Position", "Z"))  # fmt: skip
+_ROTATION_COLUMNS = (("Rotation", "X"), ("Rotation", "Y"), ("Rotation", "Z"), ("Rotation", "W"))
+_POSITION_COLUMNS = (("Position", "X"), ("Position", "Y"), ("Position", "Z"))
+_BODY_COLUMNS = _ROTATION_COLUMNS + _POSITION_COLUMNS
+_REFERENCE_GROUPS = {
+    "position": ("ref_x", "ref_y", "ref_z"),
+    "velocity": ("ref_vx", "ref_vy", "ref_vz"),
+    "acceleration": ("ref_ax", "ref_ay", "ref_az"),
+}
+"""Columns of the side reference file (after ``time``); velocity and acceleration optional."""
 _MAX_HEADER_LINES = 64
 
 
@@ -110,15 +122,21 @@ def write(
     if frame_rate is None:
         frame_rate = (t_ns.size - 1) * 1e9 / (t_ns[-1] - t_ns[0]) if t_ns.size > 1 else 120.0
 
-    bodies = [(rigid_body, 1, flight.position, flight.quaternion)]
+    bodies = [(rigid_body, 1, flight.position, flight.quaternion if flight.has_orientation else None)]
     if wand:
         bodies.append(("wand", 2, *_wand(t_ns)))
-    blocks = []
+    blocks, layouts = [], []
     for _, _, pos, quat in bodies:
         pos = np.asarray(pos, dtype=float)
-        quat = np.asarray(quat, dtype=float)
-        bad = ~(np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1))
-        block = np.column_stack([quaternion_from_paper(FRAME, quat), position_from_paper(FRAME, pos) * scale])
+        if quat is None:  # position-only mocap: no Rotation columns
+            bad = ~np.all(np.isfinite(pos), axis=1)
+            block = position_from_paper(FRAME, pos) * scale
+            layouts.append(_POSITION_COLUMNS)
+        else:
+            quat = np.asarray(quat, dtype=float)
+            bad = ~(np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1))
+            block = np.column_stack([quaternion_from_paper(FRAME, quat), position_from_paper(FRAME, pos) * scale])
+            layouts.append(_BODY_COLUMNS)
         block[bad] = np.nan
         blocks.append(block)
     data = np.hstack(blocks)
@@ -139,11 +157,11 @@ def write(
         ("Coordinate Space", "Global"),
     ]
     rows = [[cell for pair in meta for cell in pair], []]
-    rows.append(["", "Type"] + ["Rigid Body"] * (7 * len(bodies)))
-    rows.append(["", "Name"] + [name for name, *_ in bodies for _ in range(7)])
-    rows.append(["", "ID"] + [str(ident) for _, ident, *_ in bodies for _ in range(7)])
-    rows.append(["", ""] + [kind for _ in bodies for kind, _ in _BODY_COLUMNS])
-    rows.append(["Frame", "Time (Seconds)"] + [axis for _ in bodies for _, axis in _BODY_COLUMNS])
+    rows.append(["", "Type"] + ["Rigid Body"] * sum(len(lay) for lay in layouts))
+    rows.append(["", "Name"] + [b[0] for b, lay in zip(bodies, layouts) for _ in lay])
+    rows.append(["", "ID"] + [str(b[1]) for b, lay in zip(bodies, layouts) for _ in lay])
+    rows.append(["", ""] + [kind for lay in layouts for kind, _ in lay])
+    rows.append(["Frame", "Time (Seconds)"] + [axis for lay in layouts for _, axis in lay])
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerows(rows)
@@ -152,9 +170,15 @@ def write(
         buf.write(f"{k},{format_seconds(int(t_ns[k]) - epoch)},{','.join(cells)}\n")
 
     ref_t = np.asarray(flight.ref_t_ns, dtype=np.int64)
-    ref_p = position_from_paper(FRAME, flight.ref_position) * scale
+    ref_cols = ["time", *_REFERENCE_GROUPS["position"]]
+    ref_values = [position_from_paper(FRAME, flight.ref_position) * scale]
+    for name, values in (("velocity", flight.ref_velocity), ("acceleration", flight.ref_acceleration)):
+        if values is not None:
+            ref_cols += _REFERENCE_GROUPS[name]
+            ref_values.append(position_from_paper(FRAME, values) * scale)
+    ref_p = np.hstack(ref_values)
     ref_buf = io.StringIO()
-    ref_buf.write("time,ref_x,ref_y,ref_z\n")
+    ref_buf.write(",".join(ref_cols) + "\n")
     for k in range(ref_t.size):
         ref_buf.write(f"{format_seconds(int(ref_t[k]) - epoch)},{','.join(f'{v:.{decimals}f}' for v in ref_p[k])}\n")
 
@@ -212,11 +236,7 @@ class _Header:
         path = str(self.path)
         if not self.meta:
             raise LogFormatError(path, "first row is not Motive's 'Format Version,...' metadata row")
-        rotation = self.meta.get("Rotation Type")
-        if rotation != "Quaternion":
-            raise LogFormatError(
-                path, f"Rotation Type is {rotation!r}; only Quaternion exports are supported (re-export with Rotation Type Quaternion)"
-            )
+        self.rotation = self.meta.get("Rotation Type")
         units = self.meta.get("Length Units")
         if units is None:
             self.warnings.append(f"{path}: no Length Units in the metadata row; assuming Meters")
@@ -267,21 +287,42 @@ class _Header:
                 names.append(self.names[j])
         return names
 
-    def body_columns(self, name: str) -> list[int]:
-        """Column indices of quaternion X, Y, Z, W then position X, Y, Z of body ``name``."""
-        out = []
-        for kind, axis in _BODY_COLUMNS:
-            match = [
-                j
-                for j in range(2, len(self.columns))
-                if self.types[j] == "Rigid Body" and self.names[j] == name and self.kinds[j] == kind and self.columns[j] == axis
-            ]
+    def _matches(self, name: str, kind: str, axis: str) -> list[int]:
+        return [
+            j
+            for j in range(2, len(self.columns))
+            if self.types[j] == "Rigid Body" and self.names[j] == name and self.kinds[j] == kind and self.columns[j] == axis
+        ]
+
+    def body_columns(self, name: str) -> tuple[list[int], list[int]]:
+        """Column indices of quaternion X, Y, Z, W (empty when the export has no
+        quaternion for the body) and of position X, Y, Z of body ``name``."""
+        pos = []
+        for kind, axis in _POSITION_COLUMNS:
+            match = self._matches(name, kind, axis)
             if len(match) != 1:
                 raise LogFormatError(
                     str(self.path), f"rigid body {name!r} has {len(match)} '{kind} {axis}' columns; expected 1"
                 )
-            out.append(match[0])
-        return out
+            pos.append(match[0])
+        has_rotation = any(self.kinds[j] == "Rotation" for j in range(2, len(self.columns)) if self.names[j] == name)
+        if not has_rotation:
+            return [], pos
+        if self.rotation != "Quaternion":
+            warning = (f"{self.path}: Rotation Type is {self.rotation!r}; only quaternions are read, "
+                       "so the orientation is left out (positions only)")
+            if warning not in self.warnings:
+                self.warnings.append(warning)
+            return [], pos
+        rot = []
+        for kind, axis in _ROTATION_COLUMNS:
+            match = self._matches(name, kind, axis)
+            if len(match) != 1:
+                raise LogFormatError(
+                    str(self.path), f"rigid body {name!r} has {len(match)} '{kind} {axis}' columns; expected 1"
+                )
+            rot.append(match[0])
+        return rot, pos
 
     def choose(self, rigid_body: str | None) -> str:
         bodies = self.rigid_bodies()
@@ -326,7 +367,8 @@ class _Header:
         return np.array(values[1], dtype=float), np.array(values[cols], dtype=float)
 
 
-def _read_reference(path: Path, ref_path: Path, scale: float, epoch_ns: int) -> tuple[np.ndarray, np.ndarray]:
+def _read_reference(path: Path, ref_path: Path, scale: float, epoch_ns: int) -> tuple:
+    """Side reference file -> change points ``(t_ns, position, velocity or None, acceleration or None)``."""
     import pandas as pd
 
     if not ref_path.is_file():
@@ -338,17 +380,30 @@ def _read_reference(path: Path, ref_path: Path, scale: float, epoch_ns: int) -> 
     except pd.errors.EmptyDataError:
         raise LogFormatError(str(ref_path), "file is empty") from None
     table.columns = [str(c).strip() for c in table.columns]
-    missing = [c for c in ("time", "ref_x", "ref_y", "ref_z") if c not in table.columns]
+    missing = [c for c in ("time", *_REFERENCE_GROUPS["position"]) if c not in table.columns]
     if missing:
         raise LogFormatError(str(ref_path), f"missing column(s) {', '.join(missing)}; expected time,ref_x,ref_y,ref_z")
-    values = table[["time", "ref_x", "ref_y", "ref_z"]].apply(pd.to_numeric, errors="coerce").to_numpy(dtype=float)
+    cols = ["time", *_REFERENCE_GROUPS["position"]]
+    groups = []
+    for name in ("velocity", "acceleration"):
+        names = _REFERENCE_GROUPS[name]
+        present = [c for c in names if c in table.columns]
+        if present and len(present) != 3:
+            lacking = ", ".join(c for c in names if c not in table.columns)
+            raise LogFormatError(str(ref_path), f"reference {name} column(s) {lacking} missing beside {', '.join(present)}")
+        if present:
+            cols += names
+        groups.append(bool(present))
+    values = table[cols].apply(pd.to_numeric, errors="coerce").to_numpy(dtype=float)
     if len(values) == 0:
         raise LogFormatError(str(ref_path), "file has a header but no data rows")
     if not np.all(np.isfinite(values)):
         row = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0]) + 1
         raise LogFormatError(str(ref_path), f"blank or non-numeric value in data row {row}")
     t_ns = epoch_ns + np.round(values[:, 0] * 1e9).astype(np.int64)
-    return change_points(t_ns, values[:, 1:] * scale)
+    blocks = iter(values[:, k : k + 3] * scale for k in range(4, values.shape[1], 3))
+    others = [next(blocks) if present else None for present in groups]
+    return change_points(t_ns, values[:, 1:4] * scale, *others)
 
 
 def read(
@@ -386,24 +441,26 @@ def read(
     reference = _alias(path, reference, ref_topic, "reference", "--ref-topic")
     header = _Header(path)
     body = header.choose(rigid_body)
-    times, values = header.data(header.body_columns(body))
+    rot_cols, pos_cols = header.body_columns(body)
+    times, values = header.data(rot_cols + pos_cols)
     if not np.all(np.isfinite(times)):
         row = int(np.flatnonzero(~np.isfinite(times))[0]) + 1
         raise LogFormatError(str(path), f"blank Time (Seconds) in data row {row}")
     header.check_data(times)
     t_ns = header.epoch_ns + np.round(times * 1e9).astype(np.int64)
-    missing = np.any(np.isnan(values), axis=1)  # a blank cell; Inf is kept for ingest to flag
-    values[missing] = np.nan
-    quat = values[:, :4]
-    pos = values[:, 4:] * header.scale
+    pos = values[:, len(rot_cols):] * header.scale
+    quat = values[:, : len(rot_cols)] if rot_cols else np.full((times.size, 4), np.nan)
+    missing = np.any(np.isnan(pos), axis=1)  # a blank cell; Inf is kept for ingest to flag
+    pos[missing] = np.nan
+    quat[missing | np.any(np.isnan(quat), axis=1)] = np.nan
     ref_path = Path(reference) if reference is not None else reference_path(path)
-    ref_t, ref_p = _read_reference(path, ref_path, header.scale, header.epoch_ns)
+    ref_t, ref_p, ref_v, ref_a = _read_reference(path, ref_path, header.scale, header.epoch_ns)
     return RawLog(
         path=str(path),
         sha256=sha256_file(path),
         format=FORMAT,
         pose=PoseStream(t_ns, pos, quat, source=body, type_name="motive-csv rigid body"),
-        reference=ReferenceStream(ref_t, ref_p, source=str(ref_path), type_name="csv"),
+        reference=ReferenceStream(ref_t, ref_p, source=str(ref_path), type_name="csv", velocity=ref_v, acceleration=ref_a),
         frame=FRAME,
         time_source=time_source,
         warnings=tuple(header.warnings),
@@ -429,15 +486,22 @@ def list_channels(path: str | Path) -> list[ChannelInfo]:
     bodies = header.rigid_bodies()
     out = []
     for name in bodies:
-        times, values = header.data(header.body_columns(name))
+        rot_cols, pos_cols = header.body_columns(name)
+        times, values = header.data(pos_cols)
         have = np.all(np.isfinite(values), axis=1) & np.isfinite(times)
         t_ns = np.round(times[have] * 1e9).astype(np.int64)
-        out.append(ChannelInfo(name, "motive-csv rigid body", int(have.sum()), median_rate(t_ns), "pose" if len(bodies) == 1 else ""))
+        carries = ("position", "orientation") if rot_cols else ("position",)
+        out.append(ChannelInfo(name, "motive-csv rigid body", int(have.sum()), median_rate(t_ns),
+                               "pose" if len(bodies) == 1 else "", carries))  # fmt: skip
     ref_path = reference_path(path)
     if ref_path.is_file():
         import pandas as pd
 
-        times = pd.to_numeric(pd.read_csv(ref_path)["time"], errors="coerce").to_numpy(dtype=float)
+        table = pd.read_csv(ref_path, skipinitialspace=True)
+        table.columns = [str(c).strip() for c in table.columns]
+        times = pd.to_numeric(table["time"], errors="coerce").to_numpy(dtype=float)
         times = times[np.isfinite(times)]
-        out.append(ChannelInfo(ref_path.name, "csv", int(times.size), median_rate(np.round(times * 1e9).astype(np.int64)), "reference"))
+        carries = tuple(n for n, cols in _REFERENCE_GROUPS.items() if all(c in table.columns for c in cols))
+        out.append(ChannelInfo(ref_path.name, "csv", int(times.size), median_rate(np.round(times * 1e9).astype(np.int64)),
+                               "reference", carries))  # fmt: skip
     return out

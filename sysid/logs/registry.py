@@ -23,6 +23,7 @@ FORMATS: dict[str, str] = {
     "bag2": "sysid.logs.rosbag2",
     "motive-csv": "sysid.logs.motive",
     "csv": "sysid.logs.csvlog",
+    "ulog": "sysid.logs.ulog",
 }
 
 DEFAULT_FRAME: dict[str, str] = {
@@ -32,8 +33,9 @@ DEFAULT_FRAME: dict[str, str] = {
     "bag2": "enu",
     "motive-csv": "motive-yup",
     "csv": "ned",
+    "ulog": "ned",
 }
-"""Frame each format's writer uses (ROS REP-103 ENU; Motive Y-up; plain CSV in the paper frame)."""
+"""Frame each format's writer uses (ROS REP-103 ENU; Motive Y-up; plain CSV and PX4 ULog in the paper frame, NED)."""
 
 
 def module(fmt: str):
@@ -62,6 +64,8 @@ def detect(path: str | Path) -> str:
         return "mcap-json" if b'"json"' in head or b"jsonschema" in head else "mcap"
     if suffix == ".bag" or head.startswith(b"#ROSBAG"):
         return "bag1"
+    if suffix == ".ulg" or head.startswith(b"ULog\x01\x12\x35"):
+        return "ulog"
     if suffix == ".csv":
         text = head.decode("utf-8", errors="replace")
         return "motive-csv" if text.startswith("Format Version") else "csv"

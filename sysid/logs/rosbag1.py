@@ -21,7 +21,7 @@ def write(
     flight,
     path: str | Path,
     *,
-    pose_type: str = "PoseStamped",
+    pose_type: str | None = None,
     pose_topic: str = rosbags_common.POSE_TOPIC,
     ref_topic: str = rosbags_common.REF_TOPIC,
 ) -> None:
@@ -31,7 +31,9 @@ def write(
     ----------
     flight : sysid.sim.Flight
     path : str or Path, destination (should end in ``.bag``)
-    pose_type : {'PoseStamped', 'TransformStamped', 'Odometry'}
+    pose_type : {'PoseStamped', 'TransformStamped', 'Odometry', 'PointStamped', 'Vector3Stamped'}, default
+        ``PoseStamped`` (``PointStamped`` for a position-only flight); see
+        :func:`sysid.logs.rosbags_common.flight_messages`
     pose_topic, ref_topic : str, topic names
     """
     from rosbags.rosbag1 import Writer
@@ -62,10 +64,13 @@ def read(
     ref_topic: str | None = None,
     time_source: str = "header",
     ref_field: str | None = None,
+    ref_velocity_field: str | None = None,
+    ref_acceleration_field: str | None = None,
 ) -> RawLog:
     """Read pose and reference of a ROS 1 bag; see :func:`sysid.logs.rosbags_common.read`."""
     return rosbags_common.read(
-        path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source, ref_field=ref_field
+        path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source, ref_field=ref_field,
+        ref_velocity_field=ref_velocity_field, ref_acceleration_field=ref_acceleration_field,
     )
 
 

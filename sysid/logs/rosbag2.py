@@ -28,7 +28,7 @@ def write(
     path: str | Path,
     *,
     storage: str = "sqlite3",
-    pose_type: str = "PoseStamped",
+    pose_type: str | None = None,
     pose_topic: str = rosbags_common.POSE_TOPIC,
     ref_topic: str = rosbags_common.REF_TOPIC,
     type_definitions: bool = True,
@@ -40,7 +40,9 @@ def write(
     flight : sysid.sim.Flight
     path : str or Path, destination directory (``<path>/<name>.db3`` or ``.mcap`` + ``metadata.yaml``)
     storage : {'sqlite3', 'mcap'}
-    pose_type : {'PoseStamped', 'TransformStamped', 'Odometry', 'RigidBodies'}
+    pose_type : {'PoseStamped', 'TransformStamped', 'Odometry', 'RigidBodies', 'PointStamped', 'Vector3Stamped'},
+        default ``PoseStamped`` (``PointStamped`` for a position-only flight); see
+        :func:`sysid.logs.rosbags_common.flight_messages`
     pose_topic, ref_topic : str, topic names
     type_definitions : bool
         ``False`` writes the layout of a ROS 2 Humble recorder (sqlite3 schema 3,
@@ -121,6 +123,8 @@ def read(
     time_source: str = "header",
     rigid_body: str | None = None,
     ref_field: str | None = None,
+    ref_velocity_field: str | None = None,
+    ref_acceleration_field: str | None = None,
 ) -> RawLog:
     """Read pose and reference of a ROS 2 bag directory; see :func:`sysid.logs.rosbags_common.read`."""
     return rosbags_common.read(
@@ -131,6 +135,8 @@ def read(
         time_source=time_source,
         rigid_body=rigid_body,
         ref_field=ref_field,
+        ref_velocity_field=ref_velocity_field,
+        ref_acceleration_field=ref_acceleration_field,
     )
 
 

@@ -5,9 +5,13 @@ Written bags (ROS REP-103 world frame ``enu``) hold
 
 ``/mocap/drone/pose``  the pose, ``geometry_msgs/PoseStamped`` (or
                        ``TransformStamped``, ``nav_msgs/Odometry``, and in ROS 2
-                       ``mocap4r2_msgs/RigidBodies``), one message per tracked
-                       frame (none for occluded frames);
-``/reference``         ``geometry_msgs/PointStamped``, one per publication;
+                       ``mocap4r2_msgs/RigidBodies``; ``PointStamped`` for a
+                       position-only flight), one message per tracked frame
+                       (none for occluded frames);
+``/reference``         ``geometry_msgs/PointStamped``, one per publication
+                       (``trajectory_msgs/MultiDOFJointTrajectory`` when the flight
+                       carries a reference velocity: its first point holds the
+                       position, velocity and, if any, acceleration);
 ``/status``            ``std_msgs/String`` at 1 Hz, a distractor.
 
 Header stamps are the flight's times; the bag (log) time is the header stamp
@@ -26,7 +30,7 @@ import numpy as np
 
 from ..errors import InputError, LogFormatError
 from ..frames import position_from_paper, quaternion_from_paper
-from . import rosmsg
+from . import rosmsg, setpoint
 from .types import ChannelInfo, PoseStream, RawLog, ReferenceStream
 
 FRAME = "enu"
@@ -42,6 +46,8 @@ POSE_TYPE_NAMES: dict[str, str] = {
     "TransformStamped": rosmsg.TRANSFORM_STAMPED,
     "Odometry": rosmsg.ODOMETRY,
     "RigidBodies": rosmsg.RIGID_BODIES,
+    "PointStamped": rosmsg.POINT_STAMPED,
+    "Vector3Stamped": rosmsg.VECTOR3_STAMPED,
 }
 """Writer option ``pose_type`` -> ROS 2 message type name."""
 
@@ -87,7 +93,7 @@ def flight_messages(
     typestore,
     *,
     ros1: bool,
-    pose_type: str = "PoseStamped",
+    pose_type: str | None = None,
     pose_topic: str = POSE_TOPIC,
     ref_topic: str = REF_TOPIC,
     status: bool = True,
@@ -99,13 +105,22 @@ def flight_messages(
     flight : sysid.sim.Flight (paper frame); written in ``enu``
     typestore : rosbags Typestore providing the message classes
     ros1 : bool, whether headers carry a ``seq`` field (ROS 1)
-    pose_type : {'PoseStamped', 'TransformStamped', 'Odometry', 'RigidBodies'}
+    pose_type : {'PoseStamped', 'TransformStamped', 'Odometry', 'RigidBodies', 'PointStamped', 'Vector3Stamped'}
+        default ``PoseStamped``, or ``PointStamped`` for a position-only flight
+        (``flight.has_orientation`` False; types with an orientation are refused then)
     pose_topic, ref_topic : str, topic names
     status : bool, add the 1 Hz ``/status`` distractor
+
+    The reference is ``PointStamped``, or ``MultiDOFJointTrajectory`` when the flight
+    carries a reference velocity (``flight.ref_velocity``).
     """
+    if pose_type is None:
+        pose_type = "PoseStamped" if flight.has_orientation else "PointStamped"
     if pose_type not in POSE_TYPE_NAMES or (ros1 and pose_type == "RigidBodies"):
         allowed = [k for k in POSE_TYPE_NAMES if not (ros1 and k == "RigidBodies")]
         raise InputError("pose_type", f"{pose_type!r}; expected one of {', '.join(allowed)}")
+    if not flight.has_orientation and rosmsg.has_orientation(POSE_TYPE_NAMES[pose_type]):
+        raise InputError("pose_type", f"{pose_type!r} carries an orientation, the flight has none; use PointStamped")
     T = typestore.types
     Time = T["builtin_interfaces/msg/Time"]
     Header = T["std_msgs/msg/Header"]
@@ -122,8 +137,12 @@ def flight_messages(
 
     t_ns = np.asarray(flight.t_ns, dtype=np.int64)
     pos = position_from_paper(FRAME, flight.position)
-    quat = quaternion_from_paper(FRAME, flight.quaternion)
-    tracked = np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1)
+    tracked = np.all(np.isfinite(pos), axis=1)
+    if flight.has_orientation:
+        quat = quaternion_from_paper(FRAME, flight.quaternion)
+        tracked &= np.all(np.isfinite(quat), axis=1)
+    else:
+        quat = np.zeros((pos.shape[0], 4))
     msgtype = POSE_TYPE_NAMES[pose_type]
     out: list[tuple[int, int, OutMessage]] = []
     zeros36 = np.zeros(36, dtype=np.float64)
@@ -133,6 +152,10 @@ def flight_messages(
         q = Quaternion(x=float(quat[k, 0]), y=float(quat[k, 1]), z=float(quat[k, 2]), w=float(quat[k, 3]))
         if pose_type == "PoseStamped":
             msg = T[msgtype](header=header(ns, "pose"), pose=Pose(position=p, orientation=q))
+        elif pose_type == "PointStamped":
+            msg = T[msgtype](header=header(ns, "pose"), point=p)
+        elif pose_type == "Vector3Stamped":
+            msg = T[msgtype](header=header(ns, "pose"), vector=T["geometry_msgs/msg/Vector3"](x=p.x, y=p.y, z=p.z))
         elif pose_type == "TransformStamped":
             V = T["geometry_msgs/msg/Vector3"]
             tf = T["geometry_msgs/msg/Transform"](translation=V(x=p.x, y=p.y, z=p.z), rotation=q)
@@ -154,11 +177,16 @@ def flight_messages(
         out.append((ns + TRANSPORT_DELAY_NS, 0, OutMessage(pose_topic, msgtype, ns + TRANSPORT_DELAY_NS, msg)))
 
     ref = position_from_paper(FRAME, flight.ref_position)
+    ref_v, ref_a = (None if x is None else position_from_paper(FRAME, x) for x in (flight.ref_velocity, flight.ref_acceleration))
     PointStamped = T[rosmsg.POINT_STAMPED]
+    ref_type = rosmsg.POINT_STAMPED if ref_v is None else rosmsg.MULTI_DOF_TRAJECTORY
     for k, ns in enumerate(np.asarray(flight.ref_t_ns, dtype=np.int64).tolist()):
         p = Point(x=float(ref[k, 0]), y=float(ref[k, 1]), z=float(ref[k, 2]))
-        msg = PointStamped(header=header(ns, "ref"), point=p)
-        out.append((ns + TRANSPORT_DELAY_NS, 1, OutMessage(ref_topic, rosmsg.POINT_STAMPED, ns + TRANSPORT_DELAY_NS, msg)))
+        if ref_v is None:
+            msg = PointStamped(header=header(ns, "ref"), point=p)
+        else:
+            msg = _trajectory_point(T, header(ns, "ref"), p, ref_v[k], None if ref_a is None else ref_a[k])
+        out.append((ns + TRANSPORT_DELAY_NS, 1, OutMessage(ref_topic, ref_type, ns + TRANSPORT_DELAY_NS, msg)))
 
     if status and t_ns.size:
         String = T[rosmsg.STRING]
@@ -169,22 +197,45 @@ def flight_messages(
     return [m for *_, m in out]
 
 
+def _trajectory_point(T, header, p, v, a):
+    """A ``MultiDOFJointTrajectory`` of one point: position ``p``, velocity ``v`` (3,) [, acceleration ``a``]."""
+    V = T["geometry_msgs/msg/Vector3"]
+    Twist = T["geometry_msgs/msg/Twist"]
+    zero = V(x=0.0, y=0.0, z=0.0)
+
+    def twist(x):
+        return Twist(linear=V(x=float(x[0]), y=float(x[1]), z=float(x[2])), angular=zero)
+
+    tf = T["geometry_msgs/msg/Transform"](
+        translation=V(x=p.x, y=p.y, z=p.z), rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
+    )
+    duration = T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0)
+    point = T["trajectory_msgs/msg/MultiDOFJointTrajectoryPoint"](
+        transforms=[tf], velocities=[twist(v)], accelerations=[] if a is None else [twist(a)], time_from_start=duration
+    )
+    return T[rosmsg.MULTI_DOF_TRAJECTORY](header=header, joint_names=[BODY_FRAME_ID], points=[point])
+
+
 def register_extra_types(typestore) -> None:
-    """Add the message types a stock typestore lacks (``mocap4r2_msgs``) to ``typestore``."""
+    """Add the message types a stock typestore lacks (``mocap4r2_msgs/RigidBodies``,
+    ``mavros_msgs/PositionTarget``) to ``typestore``."""
     from rosbags.typesys import get_types_from_msg
 
-    if rosmsg.RIGID_BODIES in typestore.fielddefs:
-        return
     sep = "=" * 80 + "\n"
-    text = rosmsg.MSG_DEFINITIONS[rosmsg.RIGID_BODIES]
-    parts = text.split(sep)
-    types = dict(get_types_from_msg(parts[0], rosmsg.RIGID_BODIES))
-    for part in parts[1:]:
-        head, body = part.split("\n", 1)
-        name = head.removeprefix("MSG: ").strip()
-        if name.startswith("mocap4r2_msgs/"):
-            types.update(get_types_from_msg(body, rosmsg.normalize_type(name)))
-    typestore.register(types)
+    types = {}
+    for main in (rosmsg.RIGID_BODIES, rosmsg.POSITION_TARGET):
+        if main in typestore.fielddefs:
+            continue
+        package = main.split("/", 1)[0] + "/"
+        parts = rosmsg.MSG_DEFINITIONS[main].split(sep)
+        types.update(get_types_from_msg(parts[0], main))
+        for part in parts[1:]:
+            head, body = part.split("\n", 1)
+            name = head.removeprefix("MSG: ").strip()
+            if name.startswith(package):
+                types.update(get_types_from_msg(body, rosmsg.normalize_type(name)))
+    if types:
+        typestore.register(types)
 
 
 # -- reading -------------------------------------------------------------------
@@ -205,13 +256,6 @@ def _xyzw(obj) -> tuple[float, float, float, float]:
     return float(obj.x), float(obj.y), float(obj.z), float(obj.w)
 
 
-def _field(msg, path: str):
-    obj = msg
-    for part in path.split("."):
-        obj = getattr(obj, part)
-    return obj
-
-
 class _PoseExtractor:
     """Position (3,) and quaternion (4,) of one pose message of a given type."""
 
@@ -224,6 +268,10 @@ class _PoseExtractor:
         t = self.msgtype
         if t == rosmsg.POSE_STAMPED:
             return _xyz(msg.pose.position), _xyzw(msg.pose.orientation)
+        if t == rosmsg.POINT_STAMPED:
+            return _xyz(msg.point), (np.nan,) * 4
+        if t == rosmsg.VECTOR3_STAMPED:
+            return _xyz(msg.vector), (np.nan,) * 4
         if t == rosmsg.TRANSFORM_STAMPED:
             return _xyz(msg.transform.translation), _xyzw(msg.transform.rotation)
         if t == rosmsg.ODOMETRY:
@@ -248,14 +296,6 @@ class _PoseExtractor:
                 )
             self.chosen = next(iter(bodies))
         return self.chosen
-
-
-def _reference_point(msgtype: str, ref_field: str | None):
-    if ref_field is not None:
-        return lambda msg: _xyz(_field(msg, ref_field))
-    if msgtype == rosmsg.POINT_STAMPED:
-        return lambda msg: _xyz(msg.point)
-    return lambda msg: _xyz(msg.pose.position)
 
 
 def _open(path: Path, fmt: str, default_store):
@@ -327,6 +367,8 @@ def read(
     time_source: str = "header",
     rigid_body: str | None = None,
     ref_field: str | None = None,
+    ref_velocity_field: str | None = None,
+    ref_acceleration_field: str | None = None,
 ) -> RawLog:
     """Read the pose and reference streams of a ROS 1 or ROS 2 bag.
 
@@ -340,7 +382,10 @@ def read(
     ref_field : str, optional
         Dotted field path to an ``x, y, z`` object inside the reference message
         (e.g. ``pose.position``), for reference types other than PointStamped /
-        PoseStamped; needs ``ref_topic``.
+        PoseStamped; needs ``ref_topic``.  See :mod:`sysid.logs.setpoint` for the path syntax.
+    ref_velocity_field, ref_acceleration_field : str, optional
+        Likewise for the reference velocity and acceleration (types that carry them,
+        :data:`sysid.logs.setpoint.FIELDS`, need none).
 
     Returns
     -------
@@ -349,8 +394,7 @@ def read(
     path = Path(path)
     if time_source not in rosmsg.TIME_SOURCES:
         raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(rosmsg.TIME_SOURCES)}")
-    if ref_field is not None and ref_topic is None:
-        raise InputError("--ref-field", "needs --ref-topic naming the topic it applies to")
+    rosmsg.check_field_options(ref_topic, ref_field, ref_velocity_field, ref_acceleration_field)
     from rosbags.highlevel import AnyReaderError
 
     reader = _open(path, fmt, default_typestore(fmt))
@@ -365,7 +409,7 @@ def read(
         pose_name, ref_name = rosmsg.pick_channels(path, pick_from, pose_topic, ref_topic)
         types = {c.name: c.type_name for c in channels}
         pose_fn = _PoseExtractor(str(path), pose_name, types[pose_name], rigid_body)
-        ref_fn = _reference_point(types[ref_name], ref_field)
+        ref_msgs = []
         streams = {pose_name: ([], [], [], []), ref_name: ([], [], [], [])}
         conns = [c for c in reader.connections if c.topic in streams]
         for conn, log_ns, raw in reader.messages(connections=conns):
@@ -382,7 +426,7 @@ def read(
                     a.append(p)
                     b.append(q)
                 else:
-                    a.append(ref_fn(msg))
+                    ref_msgs.append(msg)
             except AttributeError as exc:
                 raise LogFormatError(
                     str(path), f"message on {conn.topic} ({conn.msgtype}) lacks field {exc.name!r}"
@@ -399,11 +443,13 @@ def read(
             f"no rigid body named {pose_fn.chosen!r} on {pose_name!r}; rigid bodies: {', '.join(sorted(pose_fn.seen)) or '(none)'}",
         )
     t_pose, used = rosmsg.stamp_or_logtime(np.array(hdr, dtype=np.int64), np.array(log, dtype=np.int64), time_source)
-    rhdr, rlog, rp, _ = streams[ref_name]
+    rhdr, rlog, _, _ = streams[ref_name]
     if not rlog:
         raise LogFormatError(str(path), f"reference topic {ref_name!r} has no messages")
+    sp = setpoint.extract(str(path), ref_name, types[ref_name], ref_msgs, ref_field=ref_field,
+                          velocity_field=ref_velocity_field, acceleration_field=ref_acceleration_field)
     t_ref, ref_used = rosmsg.stamp_or_logtime(np.array(rhdr, dtype=np.int64), np.array(rlog, dtype=np.int64), used)
-    warnings = []
+    warnings = list(sp.warnings)
     if used != time_source:
         warnings.append(f"{path}: pose topic {pose_name!r} has zero header stamps; using log times for pose and reference")
     if ref_used != used:
@@ -415,7 +461,8 @@ def read(
         pose=PoseStream(
             t_pose, np.array(p, dtype=float).reshape(-1, 3), np.array(q, dtype=float).reshape(-1, 4), pose_name, types[pose_name]
         ),
-        reference=ReferenceStream(t_ref, np.array(rp, dtype=float).reshape(-1, 3), ref_name, types[ref_name]),
+        reference=ReferenceStream(t_ref, sp.position, ref_name, types[ref_name], velocity=sp.velocity,
+                                  acceleration=sp.acceleration, frame=sp.frame),
         frame=FRAME,
         time_source=used,
         warnings=tuple(warnings),

@@ -20,16 +20,31 @@ from .types import ChannelInfo
 
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
 TRANSFORM_STAMPED = "geometry_msgs/msg/TransformStamped"
 ODOMETRY = "nav_msgs/msg/Odometry"
 RIGID_BODIES = "mocap4r2_msgs/msg/RigidBodies"
+MULTI_DOF_TRAJECTORY = "trajectory_msgs/msg/MultiDOFJointTrajectory"
+POSITION_TARGET = "mavros_msgs/msg/PositionTarget"
+TRAJECTORY_SETPOINT = "px4_msgs/msg/TrajectorySetpoint"
 STRING = "std_msgs/msg/String"
 
-POSE_TYPES: tuple[str, ...] = (POSE_STAMPED, TRANSFORM_STAMPED, ODOMETRY, RIGID_BODIES)
-"""Message types that can carry the measured pose (ROS 2 spelling)."""
+POSE_TYPES: tuple[str, ...] = (POSE_STAMPED, TRANSFORM_STAMPED, ODOMETRY, RIGID_BODIES, POINT_STAMPED, VECTOR3_STAMPED)
+"""Message types that can carry the measured pose (ROS 2 spelling); the last two
+carry a position only (position-only mocap: the quaternion is all NaN)."""
 
-REFERENCE_TYPES: tuple[str, ...] = (POINT_STAMPED, POSE_STAMPED)
-"""Message types that can carry the commanded position reference (ROS 2 spelling)."""
+POSITION_ONLY_TYPES: tuple[str, ...] = (POINT_STAMPED, VECTOR3_STAMPED)
+"""Pose types without an orientation."""
+
+REFERENCE_TYPES: tuple[str, ...] = (
+    POINT_STAMPED, POSE_STAMPED, MULTI_DOF_TRAJECTORY, POSITION_TARGET, TRAJECTORY_SETPOINT, ODOMETRY,
+)
+"""Message types that can carry the commanded reference (ROS 2 spelling).  The last
+four may carry a reference velocity (and acceleration) too; see :mod:`sysid.logs.setpoint`."""
+
+NAMED_ONLY_REFERENCE_TYPES: tuple[str, ...] = (ODOMETRY,)
+"""Reference types taken only when ``--ref-topic`` names them (an Odometry topic is
+usually a state estimate, not a setpoint)."""
 
 TIME_SOURCES: tuple[str, ...] = ("header", "log")
 
@@ -138,9 +153,50 @@ MSG_DEFINITIONS: dict[str, str] = {
         ("geometry_msgs/Point", _POINT),
         ("geometry_msgs/Quaternion", _QUATERNION),
     ),
+    VECTOR3_STAMPED: _defs(
+        "std_msgs/Header header\nVector3 vector\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/Vector3", _VECTOR3),
+    ),
+    MULTI_DOF_TRAJECTORY: _defs(
+        "std_msgs/Header header\nstring[] joint_names\nMultiDOFJointTrajectoryPoint[] points\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        (
+            "trajectory_msgs/MultiDOFJointTrajectoryPoint",
+            "geometry_msgs/Transform[] transforms\ngeometry_msgs/Twist[] velocities\n"
+            "geometry_msgs/Twist[] accelerations\nbuiltin_interfaces/Duration time_from_start\n",
+        ),
+        ("geometry_msgs/Transform", _TRANSFORM),
+        ("geometry_msgs/Vector3", _VECTOR3),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+        ("geometry_msgs/Twist", _TWIST),
+        ("builtin_interfaces/Duration", _TIME),
+    ),
+    POSITION_TARGET: _defs(
+        "std_msgs/Header header\n"
+        "uint8 coordinate_frame\nuint8 FRAME_LOCAL_NED = 1\nuint8 FRAME_LOCAL_OFFSET_NED = 7\n"
+        "uint8 FRAME_BODY_NED = 8\nuint8 FRAME_BODY_OFFSET_NED = 9\n"
+        "uint16 type_mask\nuint16 IGNORE_PX = 1\nuint16 IGNORE_PY = 2\nuint16 IGNORE_PZ = 4\n"
+        "uint16 IGNORE_VX = 8\nuint16 IGNORE_VY = 16\nuint16 IGNORE_VZ = 32\nuint16 IGNORE_AFX = 64\n"
+        "uint16 IGNORE_AFY = 128\nuint16 IGNORE_AFZ = 256\nuint16 FORCE = 512\nuint16 IGNORE_YAW = 1024\n"
+        "uint16 IGNORE_YAW_RATE = 2048\n"
+        "geometry_msgs/Point position\ngeometry_msgs/Vector3 velocity\ngeometry_msgs/Vector3 acceleration_or_force\n"
+        "float32 yaw\nfloat32 yaw_rate\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/Point", _POINT),
+        ("geometry_msgs/Vector3", _VECTOR3),
+    ),
+    TRAJECTORY_SETPOINT: (
+        "uint64 timestamp\nfloat32[3] position\nfloat32[3] velocity\nfloat32[3] acceleration\n"
+        "float32[3] jerk\nfloat32 yaw\nfloat32 yawspeed\n"
+    ),
     STRING: "string data\n",
 }
-"""ROS 2 message definition text per type, as embedded in MCAP ``ros2msg`` schemas."""
+"""ROS 2 message definition text per type, as embedded in MCAP ``ros2msg`` schemas
+(``px4_msgs/msg/TrajectorySetpoint`` as PX4 v1.14+ defines it, NED frame)."""
 
 
 def normalize_type(name: str) -> str:
@@ -164,6 +220,15 @@ def is_pose_type(name: str) -> bool:
 def is_reference_type(name: str) -> bool:
     """Whether type ``name`` (either spelling) can carry the reference."""
     return normalize_type(name) in REFERENCE_TYPES
+
+
+def _auto_reference(name: str) -> bool:
+    return is_reference_type(name) and normalize_type(name) not in NAMED_ONLY_REFERENCE_TYPES
+
+
+def has_orientation(name: str) -> bool:
+    """Whether pose type ``name`` (either spelling) carries an orientation."""
+    return normalize_type(name) not in POSITION_ONLY_TYPES
 
 
 def _looks_like_reference(topic: str) -> bool:
@@ -192,11 +257,19 @@ def _check_named(path: str, channels: list[ChannelInfo], topic: str, flag: str, 
 
 
 def _choose(path: str, candidates: list[ChannelInfo], prefer_reference_names: bool, flag: str, role: str) -> str | None:
-    """The single candidate, after the name preference; ``None`` if there is none."""
+    """The single candidate, after the name preference; ``None`` if there is none.
+
+    For the pose, a type with an orientation is preferred next (a position-only
+    ``PointStamped`` is then more likely a reference of an unhinted name).
+    """
     if not candidates:
         return None
     if len(candidates) > 1:
         preferred = [c for c in candidates if _looks_like_reference(c.name) == prefer_reference_names]
+        if preferred:
+            candidates = preferred
+    if len(candidates) > 1 and role == "pose":
+        preferred = [c for c in candidates if has_orientation(c.type_name)]
         if preferred:
             candidates = preferred
     if len(candidates) > 1:
@@ -253,12 +326,13 @@ def pick_channels(
         if ref == pose:
             raise LogFormatError(path, f"topic {ref!r} cannot be both the pose and the reference")
     else:
-        cands = [c for c in channels if is_reference_type(c.type_name) and c.name != pose and c.count > 0]
+        cands = [c for c in channels if _auto_reference(c.type_name) and c.name != pose and c.count > 0]
         ref = _choose(path, cands, True, "--ref-topic", "reference")
         if ref is None:
+            auto = [t for t in REFERENCE_TYPES if t not in NAMED_ONLY_REFERENCE_TYPES]
             raise LogFormatError(
                 path,
-                f"no reference topic (expected a message of type {', '.join(REFERENCE_TYPES)} "
+                f"no reference topic (expected a message of type {', '.join(auto)} "
                 f"besides the pose topic {pose!r}); {_describe(channels)}; pass --ref-topic",
             )
     return pose, ref
@@ -282,7 +356,26 @@ def roles(channels: list[ChannelInfo], pose_topic: str | None = None, ref_topic:
                 pose = _choose("", cands, False, "--pose-topic", "pose")
         except LogFormatError:
             pose = None
-    return [replace(c, role="pose" if c.name == pose else "reference" if c.name == ref else "") for c in channels]
+    from .setpoint import carries
+
+    def what(c, role):
+        if role == "pose":
+            return ("position", "orientation") if has_orientation(c.type_name) else ("position",)
+        return carries(c.type_name) if role == "reference" else c.carries
+
+    out = []
+    for c in channels:
+        role = "pose" if c.name == pose else "reference" if c.name == ref else ""
+        out.append(replace(c, role=role, carries=what(c, role)))
+    return out
+
+
+def check_field_options(ref_topic, ref_field, velocity_field=None, acceleration_field=None) -> None:
+    """Field-path options name fields of one topic: they need ``--ref-topic``."""
+    for flag, value in (("--ref-field", ref_field), ("--ref-velocity-field", velocity_field),
+                        ("--ref-acceleration-field", acceleration_field)):  # fmt: skip
+        if value is not None and ref_topic is None:
+            raise InputError(flag, "needs --ref-topic naming the topic it applies to")
 
 
 def median_rate(t_ns: np.ndarray) -> float:

@@ -48,6 +48,8 @@ class ReferenceStream:
     velocity : ndarray (m, 3) or None, reference velocity (feed-forward) [m/s] in
         the source frame, when the log carries one
     acceleration : ndarray (m, 3) or None, reference acceleration [m/s^2], likewise
+    frame : str or None, frame of these values when the message type fixes one that
+        differs from the log's (PX4 setpoints: ``ned``); None = the log's frame
     """
 
     t_ns: np.ndarray
@@ -56,6 +58,12 @@ class ReferenceStream:
     type_name: str
     velocity: np.ndarray | None = None
     acceleration: np.ndarray | None = None
+    frame: str | None = None
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """Reference channels present: ``position`` [, ``velocity``] [, ``acceleration``]."""
+        return ("position",) + tuple(n for n in ("velocity", "acceleration") if getattr(self, n) is not None)
 
 
 @dataclass(frozen=True)
@@ -95,6 +103,9 @@ class ChannelInfo:
     count : int, number of messages / rows
     rate_hz : float, median message rate [Hz] (NaN when fewer than 2 messages)
     role : str, ``pose``, ``reference`` or ``""`` (what ingest would pick it as)
+    carries : tuple of str, for a reference: the channels its type (or columns) hold,
+        ``position`` [, ``velocity``] [, ``acceleration``]; for a pose: ``position``
+        [, ``orientation``]; empty when unknown
     """
 
     name: str
@@ -102,3 +113,4 @@ class ChannelInfo:
     count: int
     rate_hz: float
     role: str = ""
+    carries: tuple[str, ...] = ()

@@ -36,3 +36,18 @@ def test_enu_up_is_paper_minus_z():
     np.testing.assert_array_equal(frames.position_to_paper("enu", np.array([[1.0, 2.0, 3.0]])), [[2.0, 1.0, -3.0]])
     with pytest.raises(ValueError, match="unknown frame 'xyz'"):
         frames.rotation("xyz")
+
+
+@pytest.mark.parametrize("name", sorted(frames.FRAMES))
+def test_position_only_stream_has_no_attitude_to_rotate(name, monkeypatch):
+    calls = []
+    monkeypatch.setattr(frames, "_matrix_quaternion", lambda M: calls.append(M))
+    out = frames.quaternion_to_paper(name, np.full((7, 4), np.nan))
+    assert out.shape == (7, 4) and np.isnan(out).all() and calls == []
+
+
+def test_velocities_rotate_like_positions():
+    v_enu = np.array([[1.0, 2.0, 3.0], [-0.5, 0.0, 0.25]])
+    M = frames.rotation("enu")
+    np.testing.assert_array_equal(frames.position_to_paper("enu", v_enu), v_enu @ M.T)
+    np.testing.assert_array_equal(frames.position_from_paper("enu", frames.position_to_paper("enu", v_enu)), v_enu)

@@ -311,3 +311,85 @@ def test_grid_invariants_hold_for_any_log(seed, drop, jitter, n_ref):
         assert gap["interpolated"] == (gap["length_s"] <= 0.05 + 1e-12)
     for s in ds.segments:
         assert ds.valid[s.start : s.stop].all()
+
+
+# -- real flights: position-only pose, frozen frames, reference velocity -------------------
+def test_position_only_pose_gives_the_same_dataset_without_attitude(truth, clean):
+    raw = make_rawlog(truth)
+    ds = ingest_raw(with_pose(raw, quaternion=np.full_like(raw.pose.quaternion, np.nan)))
+    assert ds.metadata["orientation"] is False and clean.metadata["orientation"] is True
+    assert not ds.has_orientation and np.isnan(ds.quaternion).all()
+    np.testing.assert_array_equal(ds.position, clean.position)
+    np.testing.assert_array_equal(ds.velocity, clean.velocity)
+    assert ds.segments == clean.segments
+    # a mixed stream (attitude on some frames only) keeps every frame with a position
+    q = raw.pose.quaternion.copy()
+    q[::3] = np.nan
+    mixed = ingest_raw(with_pose(raw, quaternion=q))
+    np.testing.assert_array_equal(mixed.position, clean.position)
+    assert mixed.metadata["orientation"] is True and mixed.metadata["n_missing_frames"] == 0
+
+
+def test_frozen_frames_are_missing_frames_and_explain_the_jump(truth):
+    raw = make_rawlog(truth)
+    p = raw.pose.position.copy()
+    p[171:201] = p[170]  # 30 frames (0.25 s) during the climb: split
+    p[1021:1024] = p[1020]  # 3 frames during a step: interpolated
+    raw = with_pose(raw, position=p)
+    kept = ingest_raw(raw, freeze_max=0)
+    assert any("jumps" in w for w in kept.metadata["warnings"])  # what a freeze looks like when taken as data
+    assert kept.metadata["quality"]["frozen"] == dict(kept.metadata["quality"]["frozen"], runs=0, frames=0)
+    ds = ingest_raw(raw)
+    frozen = ds.metadata["quality"]["frozen"]
+    assert (frozen["runs"], frozen["frames"], frozen["n_frames"]) == (2, 33, [30, 3])
+    assert frozen["longest_s"] == pytest.approx(30 / 120)
+    assert frozen["at_s"] == pytest.approx([171 / 120, 1021 / 120])
+    assert not any("jumps" in w for w in ds.metadata["warnings"])
+    assert any(w.startswith("2 frozen run(s) of the mocap (33 frame(s), longest 0.250 s)") for w in ds.metadata["warnings"])
+    assert np.flatnonzero(ds.frozen).tolist() == list(range(171, 201)) + [1021, 1022, 1023]
+    assert not ds.valid[171:201].any() and ds.interpolated[1021:1024].all() and ds.valid[1021:1024].all()
+    assert np.abs(ds.position[1021:1024] - truth["position"][1021:1024]).max() < 5e-3
+    assert not any(s.start < 201 and s.stop > 171 for s in ds.segments)
+
+
+def _with_reference(raw, **fields):
+    return replace(raw, reference=replace(raw.reference, **fields))
+
+
+def test_reference_velocity_and_acceleration_held_on_the_grid_in_the_paper_frame(truth, tmp_path):
+    raw = make_rawlog(truth, frame="enu")
+    m = raw.reference.t_ns.size
+    rng = np.random.default_rng(5)
+    v_ned, a_ned = rng.normal(size=(m, 3)), rng.normal(size=(m, 3))
+    ds = ingest_raw(_with_reference(raw, velocity=frames.position_from_paper("enu", v_ned),
+                                    acceleration=frames.position_from_paper("enu", a_ned)))  # fmt: skip
+    assert ds.metadata["reference_channels"] == ["position", "velocity", "acceleration"]
+    k = np.clip(np.searchsorted(truth["ref_t_ns"], _grid_ns(ds), side="right") - 1, 0, None)
+    np.testing.assert_allclose(ds.reference_velocity, v_ned[k], atol=1e-15)
+    np.testing.assert_allclose(ds.reference_acceleration, a_ned[k], atol=1e-15)
+    back = Dataset.load(ds.save(tmp_path / "ds"))
+    np.testing.assert_array_equal(back.reference_velocity, ds.reference_velocity)
+    np.testing.assert_array_equal(back.frozen, ds.frozen)
+    assert back.inputs(("position", "velocity")).shape == (ds.t.size, 6)
+    plain = ingest_raw(raw)
+    assert plain.reference_velocity is None and plain.metadata["reference_channels"] == ["position"]
+
+
+def test_reference_in_a_frame_of_its_own(truth):
+    raw = make_rawlog(truth, frame="enu")
+    ned = ingest_raw(raw)
+    px4 = _with_reference(raw, position=truth["ref_position"].copy(), velocity=np.tile([1.0, 2.0, 3.0], (raw.reference.t_ns.size, 1)),
+                          frame="ned")  # fmt: skip
+    ds = ingest_raw(px4)
+    np.testing.assert_allclose(ds.reference, ned.reference, atol=1e-15)
+    np.testing.assert_array_equal(ds.reference_velocity[0], [1.0, 2.0, 3.0])
+
+
+def test_non_finite_reference_velocity_is_an_error(truth):
+    raw = make_rawlog(truth)
+    v = np.zeros((raw.reference.t_ns.size, 3))
+    v[4, 1] = np.nan
+    with pytest.raises(LogFormatError, match=r"^synthetic.mcap: reference velocity y is NaN at reference sample index 4$"):
+        ingest_raw(_with_reference(raw, velocity=v))
+    with pytest.raises(InputError, match="--freeze-max"):
+        ingest_raw(raw, freeze_max=-1.0)

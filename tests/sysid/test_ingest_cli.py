@@ -65,7 +65,7 @@ def test_one_log_writes_the_dataset_to_out(logs, tmp_path, capsys):
     assert code == 0 and err == ""
     ds = Dataset.load(out)
     assert ds.metadata["format"] == "mcap" and ds.metadata["source"] == str(logs / "flight.mcap")
-    assert stdout.startswith(f"{out}: {ds.t.size} samples at 120.00 Hz, 0 gap(s), segments: seg0[xyz]")
+    assert stdout.startswith(f"{out}: {ds.t.size} samples at 120.00 Hz, 0 gap(s), 0 frozen run(s), segments: seg0[xyz]")
 
 
 def test_several_logs_write_one_subdirectory_each(logs, tmp_path, capsys):
@@ -89,12 +89,52 @@ def test_list_prints_channels_and_picks(logs, capsys):
     assert code == 0
     lines = stdout.splitlines()
     assert lines[0] == f"{logs / 'flight.mcap'} (mcap):"
-    assert lines[1].split() == ["TOPIC/COLUMN", "TYPE", "COUNT", "RATE_HZ", "PICKED"]
+    assert lines[1].split() == ["TOPIC/COLUMN", "TYPE", "COUNT", "RATE_HZ", "PICKED", "CARRIES"]
     rows = {ln.split()[0]: ln.split() for ln in lines[2:]}
     assert rows["/mocap/drone/pose"][1] == "geometry_msgs/msg/PoseStamped"
     assert rows["/mocap/drone/pose"][4] == "pose" and rows["/reference"][4] == "reference"
     assert rows["/status"][4] == "-"
     assert float(rows["/mocap/drone/pose"][3]) == pytest.approx(120.0, rel=0.01)
+
+
+def _real_setup(flight):
+    """``flight`` as a real setup logs it: position-only mocap that freezes, setpoints with feed-forward."""
+    pos = flight.position.copy()
+    k = int(np.flatnonzero(flight.truth_position[:, 2] < -0.5)[0]) + 200  # airborne
+    pos[k + 1 : k + 5] = pos[k]  # a 4-frame freeze
+    velocity = np.gradient(flight.ref_position, axis=0)
+    return dataclasses.replace(flight, position=pos, quaternion=np.full_like(flight.quaternion, np.nan),
+                               ref_velocity=velocity)  # fmt: skip
+
+
+def test_real_setup_summary_and_list(flight, tmp_path, capsys):
+    log = tmp_path / "cf.mcap"
+    registry.module("mcap").write(_real_setup(flight), log)
+    code, stdout, _ = _run(["--list", log], capsys)
+    rows = {ln.split()[0]: ln.split() for ln in stdout.splitlines()[2:]}
+    assert rows["/mocap/drone/pose"][1:] == ["geometry_msgs/msg/PointStamped", rows["/mocap/drone/pose"][2],
+                                             rows["/mocap/drone/pose"][3], "pose", "position"]  # fmt: skip
+    assert rows["/reference"][1] == "trajectory_msgs/msg/MultiDOFJointTrajectory"
+    assert rows["/reference"][4:] == ["reference", "position,velocity,acceleration"]
+    out = tmp_path / "ds"
+    code, stdout, err = _run([log, "--out", out], capsys)
+    assert code == 0, err
+    ds = Dataset.load(out)
+    assert ds.metadata["quality"]["frozen"]["runs"] == 1 and ds.reference_velocity is not None
+    assert ", 1 gap(s), 1 frozen run(s) (4 frames, longest 0.03" in stdout  # the freeze is a short, interpolated gap
+    assert "position-only pose, reference position + velocity, segments:" in stdout
+
+
+def test_field_options_need_their_topic(logs, tmp_path, capsys):
+    assert _bad([logs / "flight.mcap", "--ref-velocity-field", "twist.linear"], tmp_path / "out", capsys) == (
+        "sysid ingest: error: --ref-velocity-field: needs --ref-topic naming the topic it applies to"
+    )
+    assert _bad([logs / "flight.csv", "--ref-velocity-field", "v"], tmp_path / "out", capsys) == (
+        f"sysid ingest: error: --ref-velocity-field: does not apply to csv logs ({logs / 'flight.csv'})"
+    )
+    assert _bad([logs / "flight.mcap", "--freeze-max", "-1"], tmp_path / "out", capsys) == (
+        "sysid ingest: error: --freeze-max: must be a duration >= 0 in seconds, got -1.0"
+    )
 
 
 def test_time_source_log_and_velocity_filter_are_recorded(logs, tmp_path, capsys):
@@ -171,7 +211,8 @@ def test_wrong_message_type(logs, tmp_path, capsys):
     assert _bad([log, "--ref-topic", "/status"], tmp_path / "out", capsys) == (
         f"sysid ingest: error: {log}: topic '/status' given by --ref-topic has type std_msgs/msg/String, "
         "which cannot carry the reference (expected one of geometry_msgs/msg/PointStamped, "
-        "geometry_msgs/msg/PoseStamped)"
+        "geometry_msgs/msg/PoseStamped, trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, "
+        "px4_msgs/msg/TrajectorySetpoint, nav_msgs/msg/Odometry)"
     )
 
 
@@ -181,7 +222,7 @@ def test_no_reference_topic(flight, tmp_path, capsys):
     registry.module("mcap").write(empty, log)
     assert _bad([log], tmp_path / "out", capsys) == (
         f"sysid ingest: error: {log}: no reference topic (expected a message of type geometry_msgs/msg/PointStamped, "
-        "geometry_msgs/msg/PoseStamped besides the pose topic '/mocap/drone/pose'); topics: "
+        "geometry_msgs/msg/PoseStamped, trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, px4_msgs/msg/TrajectorySetpoint besides the pose topic '/mocap/drone/pose'); topics: "
         "/mocap/drone/pose (geometry_msgs/msg/PoseStamped), /reference (geometry_msgs/msg/PointStamped), "
         "/status (std_msgs/msg/String); pass --ref-topic"
     )
@@ -280,8 +321,7 @@ def test_wrong_frame_says_which_flag(logs, tmp_path, capsys):
     [
         (["--columns", "t"], "--columns: expected KEY=COLUMN pairs separated by commas, got 't'"),
         (["--frame", "xyz"], "--frame: unknown frame 'xyz'; expected one of ned, enu, nwu, motive-yup"),
-        (["--format", "hdf5"], "--format: unknown log format 'hdf5'; expected one of "
-         "mcap, mcap-json, bag1, bag2, motive-csv, csv"),
+        (["--format", "hdf5"], f"--format: unknown log format 'hdf5'; expected one of {', '.join(registry.FORMATS)}"),
         (["--time-source", "wall"], "--time-source: must be one of header, log, got 'wall'"),
         (["--gap-max", "-1"], "--gap-max: must be a positive number, got -1.0"),
     ],

@@ -47,6 +47,8 @@ def datasets(flight, tmp_path_factory):
     for fmt, name in NAMES.items():
         registry.module(fmt).write(flight, d / name)
         out[fmt] = ingest([d / name])[0]
+    registry.module("ulog").write(flight, d / "flight.ulg")  # float32, us: compared in tests/sysid/logs/test_ulog.py
+    out["ulog"] = ingest([d / "flight.ulg"])[0]
     registry.module("motive-csv").write(flight, d / "flight_mm.csv", units="Millimeters")
     out["motive-mm"] = ingest([d / "flight_mm.csv"])[0]
     for name, fmt, path, write_options, read_options in VARIANTS:
@@ -161,3 +163,51 @@ def test_log_time_gives_the_same_dataset_shifted_by_the_transport_delay(datasets
     assert b.metadata["t0_ns"] - a.metadata["t0_ns"] == TRANSPORT_DELAY_NS
     np.testing.assert_allclose(b.position, a.position, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(b.reference, a.reference)
+
+
+# -- a real setup: position-only mocap that freezes, trajectory setpoints with feed-forward ---
+FREEZES = ((900, 3), (1500, 9), (2100, 25))  # (frame, frames): interpolated, interpolated, split at 120 Hz
+
+
+@pytest.fixture(scope="module")
+def real_setup(flight, tmp_path_factory):
+    import dataclasses
+
+    pos = flight.position.copy()
+    for k, length in FREEZES:
+        assert np.isfinite(pos[k : k + length + 2]).all()
+        pos[k + 1 : k + 1 + length] = pos[k]
+    m = flight.ref_t_ns.size
+    rng = np.random.default_rng(3)
+    f = dataclasses.replace(flight, position=pos, quaternion=np.full_like(flight.quaternion, np.nan),
+                            ref_velocity=rng.normal(0, 0.3, (m, 3)), ref_acceleration=rng.normal(0, 1.0, (m, 3)))  # fmt: skip
+    d = tmp_path_factory.mktemp("real")
+    out = {}
+    for fmt, name in NAMES.items():
+        registry.module(fmt).write(f, d / name)
+        out[fmt] = ingest([d / name])[0]
+    return f, out
+
+
+@pytest.mark.parametrize("fmt", list(NAMES))
+def test_real_setup_through_every_format(real_setup, fmt):
+    f, datasets = real_setup
+    ds, ref = datasets[fmt], datasets["mcap"]
+    assert ds.metadata["orientation"] is False and np.isnan(ds.quaternion).all()
+    frozen = ds.metadata["quality"]["frozen"]
+    assert (frozen["runs"], frozen["n_frames"]) == (len(FREEZES), [n for _, n in FREEZES])
+    want = np.zeros(ds.t.size, dtype=bool)
+    for k, length in FREEZES:
+        want[k + 1 : k + 1 + length] = True
+    np.testing.assert_array_equal(ds.frozen, want)
+    assert not (ds.valid & ~ds.interpolated & ds.frozen).any()  # never a measurement
+    assert not any("jumps" in w for w in ds.metadata["warnings"])
+    # the reference channels are held like the position reference, in the paper frame
+    k = np.searchsorted(f.ref_t_ns, f.t_ns[: ds.t.size], side="right") - 1
+    tol = 2 * MOTIVE_PRECISION if fmt == "motive-csv" else 1e-12
+    assert ds.metadata["reference_channels"] == ["position", "velocity", "acceleration"]
+    ok = (k >= 0) & np.all(np.isfinite(f.position[: ds.t.size]), axis=1)  # an occluded frame's sample holds at the grid time
+    np.testing.assert_allclose(ds.reference_velocity[ok], f.ref_velocity[k[ok]], rtol=0, atol=tol)
+    np.testing.assert_allclose(ds.reference_acceleration[ok], f.ref_acceleration[k[ok]], rtol=0, atol=tol)
+    np.testing.assert_array_equal(ds.valid, ref.valid)
+    assert ds.segments == ref.segments

@@ -163,3 +163,124 @@ def test_a_bad_first_frame_is_the_outlier_not_a_shift():
     p[0] = [3.0, 0.0, 0.0]
     out, shifts = quality.find_outliers(t, p, np.ones(n, bool))
     assert np.flatnonzero(out).tolist() == [0] and shifts == []
+
+
+# -- frozen frames ---------------------------------------------------------------------
+RATE = 100.0
+
+
+def _stream(rng, n, *, noise, resolution=0.0, motion=0.3, wander=0.0):
+    """Positions (n, 3) [m] at 100 Hz: a smooth flight (``motion`` [m] amplitude) or a
+    hover ``wander`` [m], white ``noise`` [m], rounded to ``resolution`` [m] (0: float64)."""
+    s = np.arange(n) / RATE
+    ph = rng.uniform(0, 2 * np.pi, (3, 3))
+    f = rng.uniform(0.05, 0.4, (3, 3))
+    path = np.stack([np.sin(2 * np.pi * f[a][:, None] * s + ph[a][:, None]).sum(0) for a in range(3)], 1)
+    p = np.array([0.2, -0.4, -1.0]) + (motion + wander) * path / 3 + rng.normal(0.0, noise, (n, 3))
+    return p if resolution == 0 else np.round(p / resolution) * resolution
+
+
+def _freeze(p, runs):
+    """Copy of ``p`` where frames k+1 .. k+L repeat frame k, for each (k, L); and the truth mask."""
+    p = p.copy()
+    mask = np.zeros(p.shape[0], dtype=bool)
+    for k, length in runs:
+        p[k + 1 : k + 1 + length] = p[k]
+        mask[k + 1 : k + 1 + length] = True
+    return p, mask
+
+
+def _times100(n):
+    return np.rint(np.arange(n) * 1e7).astype(np.int64) + 10**18
+
+
+@pytest.mark.parametrize("resolution", [0.0, 1e-6, 1e-4])
+def test_freezes_of_3_to_30_frames_are_found_exactly(rng, resolution):
+    n = 6000
+    p, truth = _freeze(_stream(rng, n, noise=1e-3, resolution=resolution), [(500, 3), (1500, 7), (2600, 12), (3800, 20), (5000, 30)])
+    frozen, runs, long_runs = quality.find_frozen(_times100(n), p, np.ones(n, dtype=bool))
+    np.testing.assert_array_equal(frozen, truth)
+    assert [r.n_frames for r in runs] == [3, 7, 12, 20, 30] and not long_runs
+    assert runs[0].start_ns == _times100(n)[501] and runs[-1].end_ns == _times100(n)[530 + 5000 - 500]
+    assert runs[-1].length_s == pytest.approx(0.30, abs=1e-9)
+    assert all(r.expected < 1e-3 for r in runs)
+
+
+def test_neighbouring_freezes_do_not_hide_each_other(rng):
+    n = 3000
+    p, truth = _freeze(_stream(rng, n, noise=1e-3), [(1000, 19), (1080, 19), (1140, 4), (1200, 14)])
+    frozen, runs, _ = quality.find_frozen(_times100(n), p, np.ones(n, dtype=bool))
+    np.testing.assert_array_equal(frozen, truth)
+
+
+@pytest.mark.parametrize("resolution", [0.0, 1e-6])
+def test_no_false_positive_on_1mm_noise(rng, resolution):
+    n = 20_000
+    p = _stream(rng, n, noise=1e-3, resolution=resolution)
+    frozen, runs, long_runs = quality.find_frozen(_times100(n), p, np.ones(n, dtype=bool))
+    assert not frozen.any() and runs == [] and long_runs == []
+
+
+@pytest.mark.parametrize(
+    "noise, motion, wander",
+    [
+        (1e-5, 0.0, 0.0),  # at rest on the ground, noise far below the 0.1 mm resolution
+        (3e-5, 0.0, 0.0),
+        (1e-4, 0.0, 0.0),
+        (3e-4, 0.0, 0.0),
+        (5e-5, 0.0, 5e-3),  # hovering: a few mm of wander
+        (1e-4, 0.0, 2e-2),
+        (3e-4, 0.0, 5e-3),
+        (1e-3, 0.0, 2e-2),
+    ],
+)
+def test_no_false_positive_on_a_quantised_stream_at_rest_or_hovering(noise, motion, wander):
+    n = 6000
+    for seed in range(5):
+        p = _stream(np.random.default_rng(seed), n, noise=noise, resolution=1e-4, motion=motion, wander=wander)
+        repeats = np.all(p[1:] == p[:-1], axis=1).mean()
+        frozen, runs, _ = quality.find_frozen(_times100(n), p, np.ones(n, dtype=bool))
+        assert not frozen.any(), f"seed {seed}: {len(runs)} false run(s) where {repeats:.1%} of frames repeat"
+        assert (p[1:] == p[:-1]).mean() > 0.02  # the trap is real: exact repeats are common there
+
+
+def test_a_freeze_on_a_quantised_hover_is_found(rng):
+    n = 4000
+    p = _stream(rng, n, noise=3e-4, resolution=1e-4, motion=0.0, wander=2e-2)
+    p, truth = _freeze(p, [(1000, 5), (2500, 15)])
+    frozen, _, _ = quality.find_frozen(_times100(n), p, np.ones(n, dtype=bool))
+    np.testing.assert_array_equal(frozen, truth)
+
+
+def test_rest_before_take_off_is_judged_by_its_own_side(rng):
+    n = 3000
+    s = np.arange(n) / RATE
+    climb = np.clip((s - 10) / 2, 0, 1)[:, None]
+    p = np.array([0.3, -0.2, -0.05]) - climb * [0, 0, 1.0] + rng.normal(0.0, 2e-5, (n, 3)) * (0.2 + climb)
+    p = np.round(p / 1e-4) * 1e-4
+    frozen, runs, _ = quality.find_frozen(_times100(n), p, np.ones(n, dtype=bool))
+    assert not frozen.any()
+
+
+def test_long_constant_stretch_is_not_frozen_unless_allowed(rng):
+    n = 3000
+    p, truth = _freeze(_stream(rng, n, noise=1e-3), [(1000, 150)])  # 1.5 s
+    frozen, runs, long_runs = quality.find_frozen(_times100(n), p, np.ones(n, dtype=bool))
+    assert not frozen.any() and runs == [] and [r.n_frames for r in long_runs] == [150]
+    frozen, runs, _ = quality.find_frozen(_times100(n), p, np.ones(n, dtype=bool), max_s=2.0)
+    np.testing.assert_array_equal(frozen, truth)
+    off, runs, long_runs = quality.find_frozen(_times100(n), p, np.ones(n, dtype=bool), max_s=0)
+    assert not off.any() and runs == long_runs == []
+
+
+def test_missing_frames_are_skipped_not_compared(rng):
+    n = 2000
+    p, truth = _freeze(_stream(rng, n, noise=1e-3), [(700, 6)])
+    present = np.ones(n, dtype=bool)
+    present[703] = False  # an occluded frame inside the freeze
+    p[703] = np.nan
+    present[1200:1205] = False  # a dropout alone is no freeze
+    p[1200:1205] = np.nan
+    frozen, runs, _ = quality.find_frozen(_times100(n), p, present)
+    np.testing.assert_array_equal(frozen, truth & present)
+    assert [r.n_frames for r in runs] == [5]

@@ -97,3 +97,16 @@ def test_segment_without_a_step_is_kept_with_a_warning():
     s = segment(p, ref, valid, DT, settle_s=1.0, landing_margin_s=0.5)
     assert [(g.name, g.axes) for g in s.segments] == [("seg0", ())]
     assert s.warnings == ("segment seg0 (28.50 s at t = 6.00 s) has no reference step",)
+
+
+def test_a_trajectory_reference_lists_only_the_first_steps():
+    from sysid.segmentation import MAX_LISTED_STEPS
+
+    n = 3000
+    ref = np.column_stack([np.linspace(0, 1, n), np.zeros(n), np.full(n, -1.0)])
+    pos = ref.copy()
+    seg = segment(pos, ref, np.ones(n, bool), 0.01, settle_s=0.0, landing_margin_s=0.0)
+    d = seg.to_dict(0.01)
+    assert d["n_steps"] == n - 1 == len(seg.steps)
+    assert len(d["steps"]) == MAX_LISTED_STEPS and d["steps"][-1]["index"] == MAX_LISTED_STEPS
+    assert seg.segments[0].axes == ("x",)

@@ -11,7 +11,8 @@ import pytest
 from sysid.cli import main
 from sysid.logs import registry
 
-SUFFIX = {"mcap": ".mcap", "mcap-json": ".mcap", "bag1": ".bag", "bag2": "", "motive-csv": ".csv", "csv": ".csv"}
+SUFFIX = {"mcap": ".mcap", "mcap-json": ".mcap", "bag1": ".bag", "bag2": "", "motive-csv": ".csv", "csv": ".csv",
+          "ulog": ".ulg"}
 
 
 def digest(path: Path) -> str:

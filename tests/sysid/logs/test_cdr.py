@@ -22,6 +22,8 @@ def _as_dict(type_name, sec, nsec, frame, child, v):
         return {"header": header, "pose": {"position": xyz(v[0:3]), "orientation": quat(v[3:7])}}
     if type_name == rosmsg.POINT_STAMPED:
         return {"header": header, "point": xyz(v[0:3])}
+    if type_name == rosmsg.VECTOR3_STAMPED:
+        return {"header": header, "vector": xyz(v[0:3])}
     if type_name == rosmsg.TRANSFORM_STAMPED:
         return {
             "header": header,
@@ -82,6 +84,8 @@ def test_bulk_encode_is_read_by_peer_decoder(type_name, rng):
             want = [v[i, 0], v[i, 1], v[i, 2], v[i, 6]]
         elif type_name == rosmsg.POINT_STAMPED:
             got, want = [msg.point.x, msg.point.y, msg.point.z], list(v[i, :3])
+        elif type_name == rosmsg.VECTOR3_STAMPED:
+            got, want = [msg.vector.x, msg.vector.y, msg.vector.z], list(v[i, :3])
         elif type_name == rosmsg.TRANSFORM_STAMPED:
             assert msg.child_frame_id == "drone"
             got = [msg.transform.translation.z, msg.transform.rotation.x, msg.transform.rotation.w]

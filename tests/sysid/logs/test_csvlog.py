@@ -28,7 +28,7 @@ def test_round_trip_with_pandas_and_reader(flight, tmp_path):
     csvlog.write(flight, path)
 
     table = pd.read_csv(path)
-    assert list(table.columns) == list(csvlog.CANONICAL)
+    assert list(table.columns) == ["t", *csvlog.POSITION, *csvlog.QUATERNION, *csvlog.REFERENCE]
     assert len(table) == flight.n_samples
     pos = table[["px", "py", "pz"]].to_numpy()
     np.testing.assert_array_equal(np.isnan(pos), np.isnan(flight.position))
@@ -71,7 +71,7 @@ def test_column_mapping_for_a_users_csv(flight, tmp_path):
     path = tmp_path / "mine.csv"
     csvlog.write(flight, path)
     table = pd.read_csv(path)
-    renamed = {c: f"my_{c}" for c in csvlog.CANONICAL}
+    renamed = {c: f"my_{c}" for c in (*csvlog.REQUIRED, *csvlog.QUATERNION)}
     table.rename(columns=renamed).assign(battery=12.0).to_csv(path, index=False)
 
     log = csvlog.read(path, columns=renamed)
@@ -173,3 +173,65 @@ def test_infinite_values_are_kept_for_ingest_to_flag(flight, tmp_path):
     log = csvlog.read(path)
     assert log.pose.position[20, 1] == np.inf and np.isfinite(log.pose.quaternion[20]).all()
     assert np.isnan(log.pose.position[100]).all()  # a blank (occluded) row stays missing
+
+
+# -- position-only mocap and reference velocity ----------------------------------------
+def test_quaternion_columns_are_optional_and_blank_or_nan_quaternions_keep_the_frame(flight, tmp_path):
+    path = tmp_path / "flight.csv"
+    csvlog.write(flight, path)
+    table = pd.read_csv(path)
+    table.drop(columns=list(csvlog.QUATERNION)).to_csv(tmp_path / "noq.csv", index=False)
+    log = csvlog.read(tmp_path / "noq.csv")
+    assert np.isnan(log.pose.quaternion).all() and log.pose.quaternion.shape == (len(table), 4)
+    np.testing.assert_array_equal(log.pose.position, flight.position)
+    blank = table.copy()
+    blank[list(csvlog.QUATERNION)] = np.nan  # every quaternion cell empty ("nan" written by pandas: NaN too)
+    blank.loc[5, "qx"] = 0.1  # a partly blank quaternion is no attitude for that frame
+    blank.to_csv(tmp_path / "blankq.csv", index=False)
+    log = csvlog.read(tmp_path / "blankq.csv")
+    assert np.isnan(log.pose.quaternion).all()
+    np.testing.assert_array_equal(log.pose.position, flight.position)
+    pose, _ = csvlog.list_channels(tmp_path / "noq.csv")
+    assert pose.name == "px,py,pz" and pose.carries == ("position",)
+
+
+def test_reference_velocity_columns_and_their_mapping(flight, tmp_path):
+    path = tmp_path / "flight.csv"
+    csvlog.write(flight, path)
+    table = pd.read_csv(path)
+    ref = table[["ref_x", "ref_y", "ref_z"]].to_numpy()
+    table = table.assign(vx=2 * ref[:, 0], vy=2 * ref[:, 1], vz=2 * ref[:, 2])
+    table.to_csv(path, index=False)
+    plain = csvlog.read(path)
+    assert plain.reference.velocity is None and "vx" in [c.name for c in csvlog.list_channels(path)]
+    mapping = {"ref_vx": "vx", "ref_vy": "vy", "ref_vz": "vz"}
+    log = csvlog.read(path, columns=mapping)
+    np.testing.assert_array_equal(log.reference.velocity, 2 * log.reference.position)
+    assert log.reference.acceleration is None
+    _, ch = csvlog.list_channels(path, columns=mapping)[:2]
+    assert ch.carries == ("position", "velocity") and ch.name == "ref_x,ref_y,ref_z,vx,vy,vz"
+    # a velocity change alone is a change point of the held reference
+    table.loc[300:, "vx"] = 9.0
+    table.to_csv(path, index=False)
+    log = csvlog.read(path, columns=mapping)
+    assert 9.0 in log.reference.velocity[:, 0] and log.reference.t_ns.size == plain.reference.t_ns.size + 1
+
+
+def test_partial_optional_groups_are_errors(flight, tmp_path):
+    path = tmp_path / "flight.csv"
+    csvlog.write(flight, path)
+    table = pd.read_csv(path)
+    table.drop(columns=["qw"]).to_csv(path, index=False)
+    with pytest.raises(LogFormatError, match=r"missing column\(s\) qw; map them"):
+        csvlog.read(path)
+    table.assign(ref_vx=0.0, ref_vy=0.0).to_csv(path, index=False)
+    with pytest.raises(LogFormatError, match=r"missing column\(s\) ref_vz; map them"):
+        csvlog.read(path)
+    table.to_csv(path, index=False)
+    with pytest.raises(LogFormatError, match=r"missing column\(s\) ref_ax \(as 'ax'\), ref_ay, ref_az; map them"):
+        csvlog.read(path, columns={"ref_ax": "ax"})
+    v = table.assign(ref_vx=0.0, ref_vy=0.0, ref_vz=0.0)
+    v.loc[10, "ref_vz"] = np.nan
+    v.to_csv(path, index=False)
+    with pytest.raises(LogFormatError, match=r"reference velocity columns ref_vx, ref_vy, ref_vz are blank in data row 11"):
+        csvlog.read(path)

@@ -290,7 +290,7 @@ def test_wrong_message_type(tmp_path, flight):
     assert str(err.value) == (
         f"{path}: topic '/status' given by --pose-topic has type std_msgs/msg/String, which cannot carry the pose "
         "(expected one of geometry_msgs/msg/PoseStamped, geometry_msgs/msg/TransformStamped, nav_msgs/msg/Odometry, "
-        "mocap4r2_msgs/msg/RigidBodies)"
+        "mocap4r2_msgs/msg/RigidBodies, geometry_msgs/msg/PointStamped, geometry_msgs/msg/Vector3Stamped)"
     )
 
 
@@ -300,7 +300,7 @@ def test_no_reference_topic(tmp_path):
         mcap_ros2.read(path)
     assert str(err.value) == (
         f"{path}: no reference topic (expected a message of type geometry_msgs/msg/PointStamped, "
-        "geometry_msgs/msg/PoseStamped besides the pose topic '/pose'); topics: /pose "
+        "geometry_msgs/msg/PoseStamped, trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, px4_msgs/msg/TrajectorySetpoint besides the pose topic '/pose'); topics: /pose "
         "(geometry_msgs/msg/PoseStamped); pass --ref-topic"
     )
 

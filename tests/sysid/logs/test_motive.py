@@ -121,16 +121,15 @@ def test_frame_row_located_not_assumed(flight, tmp_path):
     np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position), flight.position, atol=5e-7)
 
 
-def test_euler_rotation_rejected(flight, tmp_path):
+def test_euler_rotation_is_left_out_and_positions_read(flight, tmp_path):
     path = tmp_path / "take.csv"
     motive.write(flight, path)
     path.write_text(path.read_text().replace("Rotation Type,Quaternion", "Rotation Type,XYZ", 1))
-    with pytest.raises(LogFormatError) as err:
-        motive.read(path)
-    assert str(err.value) == (
-        f"{path}: Rotation Type is 'XYZ'; only Quaternion exports are supported "
-        "(re-export with Rotation Type Quaternion)"
-    )
+    log = motive.read(path)
+    assert np.isnan(log.pose.quaternion).all()
+    tracked = np.all(np.isfinite(flight.position), axis=1)
+    np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position[tracked]), flight.position[tracked], atol=5e-7)
+    assert f"{path}: Rotation Type is 'XYZ'; only quaternions are read, so the orientation is left out (positions only)" in log.warnings
 
 
 def test_missing_reference_file(flight, tmp_path):
@@ -233,3 +232,45 @@ def test_frame_rate_mismatch_warns(flight, tmp_path):
     motive.write(flight, path, frame_rate=240.0)
     (warning,) = motive.read(path).warnings
     assert warning.startswith(f"{path}: frames come at 1") and warning.endswith("Hz, the metadata row says 240.000 Hz")
+
+
+# -- position-only rigid bodies and reference velocity ---------------------------------
+def _position_only(flight, rng):
+    from dataclasses import replace
+
+    m = flight.ref_t_ns.size
+    return replace(flight, quaternion=np.full_like(flight.quaternion, np.nan), ref_velocity=rng.normal(size=(m, 3)))
+
+
+def test_position_only_body_beside_a_tracked_wand(flight, rng, tmp_path):
+    f = _position_only(flight, rng)
+    path = tmp_path / "take.csv"
+    motive.write(f, path, wand=True)
+    rows = _rows(path)
+    frame_row = next(i for i, r in enumerate(rows) if r and r[0] == "Frame")
+    names, kinds = rows[frame_row - 3], rows[frame_row - 1]
+    assert [k for n, k in zip(names, kinds) if n == "drone"] == ["Position"] * 3
+    assert [k for n, k in zip(names, kinds) if n == "wand"] == ["Rotation"] * 4 + ["Position"] * 3
+    log = motive.read(path, rigid_body="drone")
+    assert np.isnan(log.pose.quaternion).all()
+    tracked = np.all(np.isfinite(f.position), axis=1)
+    np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position[tracked]), f.position[tracked], atol=5e-7)
+    assert np.isnan(log.pose.position[~tracked]).all()
+    np.testing.assert_allclose(position_to_paper("motive-yup", log.reference.velocity), f.ref_velocity, atol=5e-7)
+    wand = motive.read(path, rigid_body="wand")
+    assert np.isfinite(wand.pose.quaternion).all()
+    carries = {c.name: c.carries for c in motive.list_channels(path)}
+    assert carries == {"drone": ("position",), "wand": ("position", "orientation"), "take.reference.csv": ("position", "velocity")}
+
+
+def test_reference_velocity_in_export_units(flight, rng, tmp_path):
+    f = _position_only(flight, rng)
+    path = tmp_path / "take.csv"
+    motive.write(f, path, units="Millimeters")
+    side = pd.read_csv(motive.reference_path(path))
+    assert list(side.columns) == ["time", "ref_x", "ref_y", "ref_z", "ref_vx", "ref_vy", "ref_vz"]
+    log = motive.read(path)
+    np.testing.assert_allclose(position_to_paper("motive-yup", log.reference.velocity), f.ref_velocity, atol=5e-9)
+    side.drop(columns=["ref_vy"]).to_csv(motive.reference_path(path), index=False)
+    with pytest.raises(LogFormatError, match=r"take.reference.csv: reference velocity column\(s\) ref_vy missing beside ref_vx, ref_vz"):
+        motive.read(path)

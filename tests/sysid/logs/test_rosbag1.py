@@ -119,7 +119,7 @@ def test_no_reference_topic(flight, tmp_path):
         rosbag1.read(path)
     assert str(err.value) == (
         f"{path}: no reference topic (expected a message of type geometry_msgs/msg/PointStamped, "
-        "geometry_msgs/msg/PoseStamped besides the pose topic '/mocap/drone/pose'); topics: "
+        "geometry_msgs/msg/PoseStamped, trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, px4_msgs/msg/TrajectorySetpoint besides the pose topic '/mocap/drone/pose'); topics: "
         "/mocap/drone/pose (geometry_msgs/msg/PoseStamped), /status (std_msgs/msg/String); pass --ref-topic"
     )
 
@@ -143,7 +143,8 @@ def test_wrong_type(flight, tmp_path):
     assert str(err.value) == (
         f"{path}: topic '/status' given by --pose-topic has type std_msgs/msg/String, which cannot carry the pose "
         "(expected one of geometry_msgs/msg/PoseStamped, geometry_msgs/msg/TransformStamped, "
-        "nav_msgs/msg/Odometry, mocap4r2_msgs/msg/RigidBodies)"
+        "nav_msgs/msg/Odometry, mocap4r2_msgs/msg/RigidBodies, geometry_msgs/msg/PointStamped, "
+        "geometry_msgs/msg/Vector3Stamped)"
     )
 
 

@@ -152,7 +152,7 @@ def test_no_reference_topic(flight, tmp_path):
         rosbag2.read(path)
     assert str(err.value) == (
         f"{path}: no reference topic (expected a message of type geometry_msgs/msg/PointStamped, "
-        "geometry_msgs/msg/PoseStamped besides the pose topic '/mocap/drone/pose'); topics: "
+        "geometry_msgs/msg/PoseStamped, trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, px4_msgs/msg/TrajectorySetpoint besides the pose topic '/mocap/drone/pose'); topics: "
         "/mocap/drone/pose (geometry_msgs/msg/PoseStamped), /status (std_msgs/msg/String); pass --ref-topic"
     )
 
@@ -170,7 +170,9 @@ def test_unknown_topic_and_wrong_type(flight, tmp_path):
         rosbag2.read(path, ref_topic="/status")
     assert str(err.value) == (
         f"{path}: topic '/status' given by --ref-topic has type std_msgs/msg/String, which cannot carry the "
-        "reference (expected one of geometry_msgs/msg/PointStamped, geometry_msgs/msg/PoseStamped)"
+        "reference (expected one of geometry_msgs/msg/PointStamped, geometry_msgs/msg/PoseStamped, "
+        "trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, px4_msgs/msg/TrajectorySetpoint, "
+        "nav_msgs/msg/Odometry)"
     )
 
 

@@ -55,7 +55,9 @@ def test_unknown_and_wrong_type_topics():
         rosmsg.pick_channels("f.mcap", [POSE, REF, STATUS], ref_topic="/status")
     assert str(err.value) == (
         "f.mcap: topic '/status' given by --ref-topic has type std_msgs/msg/String, which cannot carry the "
-        "reference (expected one of geometry_msgs/msg/PointStamped, geometry_msgs/msg/PoseStamped)"
+        "reference (expected one of geometry_msgs/msg/PointStamped, geometry_msgs/msg/PoseStamped, "
+        "trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, px4_msgs/msg/TrajectorySetpoint, "
+        "nav_msgs/msg/Odometry)"
     )
 
 
@@ -88,3 +90,40 @@ def test_median_rate():
     t = np.arange(0, 10**9, 10**9 // 120, dtype=np.int64)
     assert rosmsg.median_rate(t) == pytest.approx(120.0, rel=1e-6)
     assert np.isnan(rosmsg.median_rate(t[:1]))
+
+
+def test_position_only_pose_and_trajectory_references_are_picked():
+    point_pose = ChannelInfo("/cf1/position", rosmsg.POINT_STAMPED, 6000, 100.0)
+    traj = ChannelInfo("/cf1/cmd_full_state", rosmsg.MULTI_DOF_TRAJECTORY, 6000, 100.0)
+    assert rosmsg.pick_channels("f.mcap", [point_pose, traj, STATUS]) == ("/cf1/position", "/cf1/cmd_full_state")
+    vec = ChannelInfo("/vrpn/cf1", rosmsg.VECTOR3_STAMPED, 6000, 100.0)
+    assert rosmsg.pick_channels("f.mcap", [vec, REF]) == ("/vrpn/cf1", "/reference")
+    # unhinted names: the type with an orientation is the pose, the point the reference
+    waypoint = ChannelInfo("/waypoint", rosmsg.POINT_STAMPED, 20, 1.0)
+    assert rosmsg.pick_channels("f.mcap", [waypoint, POSE]) == ("/mocap/drone/pose", "/waypoint")
+    # two position-only candidates without a hint: ambiguous
+    other = ChannelInfo("/vrpn/cf2", rosmsg.POINT_STAMPED, 6000, 100.0)
+    with pytest.raises(LogFormatError, match="ambiguous pose topic: /vrpn/cf1, /vrpn/cf2"):
+        rosmsg.pick_channels("f.mcap", [vec, other, REF])
+
+
+def test_odometry_is_a_reference_only_when_named():
+    odom = ChannelInfo("/odom_setpoint", rosmsg.ODOMETRY, 100, 10.0)
+    point_pose = ChannelInfo("/cf1/position", rosmsg.POINT_STAMPED, 6000, 100.0)
+    with pytest.raises(LogFormatError, match="no reference topic"):
+        rosmsg.pick_channels("f.mcap", [point_pose, odom], pose_topic="/cf1/position")
+    assert rosmsg.pick_channels("f.mcap", [point_pose, odom], pose_topic="/cf1/position", ref_topic="/odom_setpoint") == (
+        "/cf1/position", "/odom_setpoint",
+    )  # fmt: skip
+
+
+def test_roles_say_what_each_picked_topic_carries():
+    traj = ChannelInfo("/cf1/trajectory", rosmsg.MULTI_DOF_TRAJECTORY, 100, 10.0)
+    point_pose = ChannelInfo("/cf1/position", rosmsg.POINT_STAMPED, 6000, 100.0)
+    got = {c.name: (c.role, c.carries) for c in rosmsg.roles([point_pose, traj, STATUS])}
+    assert got == {
+        "/cf1/position": ("pose", ("position",)),
+        "/cf1/trajectory": ("reference", ("position", "velocity", "acceleration")),
+        "/status": ("", ()),
+    }
+    assert rosmsg.roles([POSE, REF])[0].carries == ("position", "orientation")
