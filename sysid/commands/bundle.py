@@ -55,6 +55,11 @@ def run(args) -> int:
     certs_path = Path(args.certificates)
     if certs_path.is_dir():
         certs_path = certs_path / "certificates.json"
+    for flag, given, path in (("--model", args.model, model_path), ("--certificates", args.certificates, certs_path),
+                              ("--geofence", args.geofence, args.geofence), ("--validation", args.validation,
+                                                                            args.validation)):
+        if given is not None and not Path(path).is_file():
+            raise InputError(str(given), f"no such file (given as {flag})")
     model = load_model(model_path)
     erg = ErgParameters(kappa=args.kappa, eta=args.eta, zeta=args.zeta, delta=args.delta).validated()
     estimator = None

@@ -44,8 +44,8 @@ def run(args) -> int:
     from ..outputs import check_out
 
     check_out(args.out, stage="synthesize", inputs=[args.model, args.geofence])
-    if args.eps is not None and not args.eps > 0:
-        raise InputError("--eps", f"must be > 0, got {args.eps}")
+    if args.eps is not None and not (args.eps > 0 and args.eps < float("inf")):
+        raise InputError("--eps", f"must be a finite number > 0, got {args.eps}")
     model = load_model(args.model)
     if model.continuous is None:
         raise ModelFormatError(args.model, "needs the continuous matrices (certificates are continuous-time)")

@@ -151,3 +151,24 @@ def test_good_dataset_still_loads(good):
 
     ds = Dataset.load(good / "ds")
     assert ds.t.size > 100 and np.allclose(np.diff(ds.t), ds.dt)
+
+
+OPTION_CASES = [
+    ("synthesize --eps inf", ["synthesize", PAPER_MODEL, "--geofence", GEOFENCE, "--eps", "inf", "--out", "{t}/c"]),
+    ("synthesize --eps nan", ["synthesize", PAPER_MODEL, "--geofence", GEOFENCE, "--eps", "nan", "--out", "{t}/c"]),
+    ("bundle, certificates missing", ["bundle", "--model", PAPER_MODEL, "--certificates", "{t}/none.json",
+                                      "--out", "{t}/b.json"]),
+    ("bundle, validation missing", ["bundle", "--model", PAPER_MODEL, "--certificates", "{g}/certs",
+                                    "--validation", "{t}/none.json", "--out", "{t}/b.json"]),
+    ("synthesize, geofence not UTF-8", ["synthesize", PAPER_MODEL, "--geofence", "{t}/latin1.toml", "--out", "{t}/c"]),
+]
+
+
+@pytest.mark.parametrize("name,argv", OPTION_CASES, ids=[c[0] for c in OPTION_CASES])
+def test_bad_option_or_missing_file_is_one_line_exit_2(good, tmp_path, capsys, name, argv):
+    (tmp_path / "latin1.toml").write_bytes('[[wall]]\nname = "caf\xe9"\n'.encode("latin-1"))
+    argv = [str(a).format(t=tmp_path, g=good) for a in argv]
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert not (tmp_path / "c").exists() and not (tmp_path / "b.json").exists()
