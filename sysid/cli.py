@@ -4,15 +4,19 @@ Each subcommand lives in its own module under :mod:`sysid.commands` and
 exposes ``register(subparsers)``, which adds its parser and sets
 ``func=run`` (a callable taking the parsed arguments and returning an exit
 code).  Bad input (:class:`sysid.errors.InputError`) becomes one line on stderr
-and exit code 2; anything else is an internal error, exit code 1.
+and exit code 2, and so does an operating-system refusal (permissions, a full disk);
+anything else is an internal error: one line and exit code 1, with the
+traceback when ``SYSID_TRACEBACK=1``.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
+import traceback
 
 from . import __version__
 from .errors import InputError
@@ -47,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
-        print(f"sysid {args.command}: error: {exc}", file=sys.stderr)
+        print(f"sysid {args.command}: error: {_one_line(str(exc))}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # output piped into e.g. `head`, which stopped reading
         sys.stderr.close()
@@ -55,6 +59,21 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"sysid {args.command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # the machine refused: permissions, a full disk, a vanished file
+        where = exc.filename or "output"
+        print(f"sysid {args.command}: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # a bug of ours: one line, the traceback on request
+        if os.environ.get("SYSID_TRACEBACK"):
+            traceback.print_exc()
+        print(f"sysid {args.command}: internal error: {type(exc).__name__}: {_one_line(str(exc))} "
+              f"(a bug; SYSID_TRACEBACK=1 shows the traceback)", file=sys.stderr)
+        return 1
+
+
+def _one_line(text: str) -> str:
+    """Messages stay one line, whatever a library put in them."""
+    return " ".join(text.split())
 
 
 if __name__ == "__main__":  # pragma: no cover

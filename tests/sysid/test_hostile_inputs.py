@@ -172,3 +172,31 @@ def test_bad_option_or_missing_file_is_one_line_exit_2(good, tmp_path, capsys, n
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert not (tmp_path / "c").exists() and not (tmp_path / "b.json").exists()
+
+
+def test_an_internal_error_is_one_line_exit_1(monkeypatch, capsys, tmp_path):
+    """A bug (here: a stage function that raises) is one line and exit 1, the traceback on request."""
+    import sysid.commands.synthesize as synth
+
+    def broken(args):
+        raise ZeroDivisionError("division by zero\nsecond line")
+
+    monkeypatch.setattr(synth, "run", broken)
+    rc = main(["synthesize", str(PAPER_MODEL), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c")])
+    err = capsys.readouterr().err
+    assert rc == 1 and len(err.strip().splitlines()) == 1 and "internal error: ZeroDivisionError" in err
+    monkeypatch.setenv("SYSID_TRACEBACK", "1")
+    assert main(["synthesize", str(PAPER_MODEL), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c")]) == 1
+    assert "Traceback" in capsys.readouterr().err
+
+
+def test_permission_refused_by_the_system_is_one_line_exit_2(monkeypatch, capsys, tmp_path):
+    import sysid.commands.synthesize as synth
+
+    def refused(args):
+        raise PermissionError(13, "Permission denied", str(tmp_path / "c" / "certificates.json"))
+
+    monkeypatch.setattr(synth, "run", refused)
+    rc = main(["synthesize", str(PAPER_MODEL), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "Permission denied" in err and "certificates.json" in err and len(err.splitlines()) == 1
