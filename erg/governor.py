@@ -126,6 +126,20 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
+_REAL_SCALARS = frozenset({float, int, np.float64, np.float32, np.float16, np.int64, np.int32, np.int16, np.int8,
+                           np.uint64, np.uint32, np.uint16, np.uint8})
+"""Types ``dt`` may have: real numbers, not a bool, a string, an array or a complex."""
+
+
+def _not_real(value, name: str) -> str:
+    """Why ``value`` is not an array of real numbers ('' when it is)."""
+    kind = np.asarray(value).dtype.kind
+    if kind in "fiu":
+        return ""
+    what = {"c": "complex", "b": "boolean", "U": "text", "S": "bytes", "O": "non-numeric"}.get(kind, kind)
+    return f"{name} must hold real numbers, got {what} values"
+
+
 class Governor:
     """Explicit Reference Governor for the geofence of a bundle.
 
@@ -221,10 +235,13 @@ class Governor:
         v : ndarray (3,), the applied reference [m] (a new array)
         """
         try:
-            x = np.array(x, dtype=float).reshape(6)
-            p_des = np.array(p_des, dtype=float).reshape(3)
-            dt = float(dt)
-            bad = ""
+            bad = _not_real(x, "x") or _not_real(p_des, "p_des")
+            if not bad and (type(dt) not in _REAL_SCALARS):
+                bad = f"dt must be a real number [s], got {type(dt).__name__} {dt!r}"[:120]
+            if not bad:
+                x = np.array(x, dtype=float).reshape(6)
+                p_des = np.array(p_des, dtype=float).reshape(3)
+                dt = float(dt)
         except (TypeError, ValueError) as exc:
             bad = f"ill-shaped input: {exc}"
         if not bad:

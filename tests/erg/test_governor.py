@@ -391,3 +391,24 @@ def test_non_finite_margins_and_internal_errors_hold_v(bundle):
     strict.reset(v0)
     with pytest.raises(GovernorError, match="simulated fault"):
         strict.step(equilibrium(bundle, v0), np.array([0.5, 0.5, -1.0]), DT)
+
+
+@pytest.mark.parametrize("dt", ["0.01", True, np.array([0.01]), 0.01 + 0j, None, [0.01]])
+def test_step_rejects_a_dt_that_is_not_a_real_number(bundle, dt):
+    """Issue 17: a string, a bool, an array or a complex dt holds v with status invalid-input."""
+    gov = Governor(bundle)
+    x = np.array([0.0, 0.0, -1.0, 0, 0, 0])
+    v0 = gov.step(x, np.array([0.0, 0.0, -1.0]), 0.01).copy()
+    v = gov.step(x, np.array([0.1, 0.0, -1.0]), dt)
+    assert gov.diagnostics.status == "invalid-input" and np.array_equal(v, v0)
+
+
+@pytest.mark.parametrize("bad", [np.array([0, 0, -1, 0, 0, 0], dtype=complex), ["0", "0", "-1", "0", "0", "0"],
+                                 np.zeros(6, dtype=bool)])
+def test_step_rejects_complex_text_or_boolean_state(bundle, bad):
+    gov = Governor(bundle)
+    gov.step(np.array([0.0, 0.0, -1.0, 0, 0, 0]), np.array([0.0, 0.0, -1.0]), 0.01)
+    gov.step(bad, np.array([0.0, 0.0, -1.0]), 0.01)
+    assert gov.diagnostics.status == "invalid-input"
+    gov.step(np.array([0.0, 0.0, -1.0, 0, 0, 0]), np.array([0.0, 0.0, -1.0]) + 0j, 0.01)
+    assert gov.diagnostics.status == "invalid-input"
