@@ -11,6 +11,8 @@ peak resident memory (``resource.getrusage`` in the child) is its own:
 (b) ``mcap-ros2``       mcap-ros2-support's decoded iteration (``read_ros2_messages``)
 (c) ``rosbags``         mcap's iteration + rosbags' typestore ``deserialize_cdr`` per message
 (d) ``sysid``           :func:`sysid.logs.mcap_ros2.read` end to end (topic picking, sha256, bulk decode)
+(e) ``sysid-ingest``    the whole ``sysid ingest``: read, checks, grid, segments, RTS smoother, and the
+                        dataset written (parquet + JSON) -- issue 12's target: >= 1,000,000 msg/s, < 300 MB
 
 Every decoding reader returns the pose positions; their checksums must agree.
 Rates are pose messages per second of wall time; ratios are relative to (a).
@@ -33,12 +35,13 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 POSE_TOPIC = "/mocap/drone/pose"
-METHODS = ("mcap-raw", "mcap-ros2", "rosbags", "sysid")
+METHODS = ("mcap-raw", "mcap-ros2", "rosbags", "sysid", "sysid-ingest")
 LABELS = {
     "mcap-raw": "(a) mcap reader, no decoding",
     "mcap-ros2": "(b) mcap-ros2-support decoded",
     "rosbags": "(c) rosbags deserialize_cdr",
     "sysid": "(d) sysid mcap_ros2.read",
+    "sysid-ingest": "(e) sysid ingest, end to end",
 }
 
 
@@ -125,7 +128,19 @@ def _read_sysid(path: str):
     return log.pose.t_ns.size, log.pose.position
 
 
-READERS = {"mcap-raw": _read_mcap_raw, "mcap-ros2": _read_mcap_ros2, "rosbags": _read_rosbags, "sysid": _read_sysid}
+def _ingest_sysid(path: str):
+    import tempfile
+
+    from sysid.ingest import ingest_log
+
+    with tempfile.TemporaryDirectory(prefix="bench-ingest-") as tmp:
+        ds = ingest_log(path)
+        ds.save(Path(tmp) / "dataset")
+    return int(ds.metadata["n_frames"]), None  # gridded positions: not comparable with the raw checksums
+
+
+READERS = {"mcap-raw": _read_mcap_raw, "mcap-ros2": _read_mcap_ros2, "rosbags": _read_rosbags, "sysid": _read_sysid,
+           "sysid-ingest": _ingest_sysid}
 
 
 def _rss_mb() -> float:
@@ -150,6 +165,11 @@ def child(method: str, path: str) -> dict:
     import mcap_ros2.reader  # noqa: F401
     import rosbags.typesys  # noqa: F401
 
+    import pandas  # noqa: F401
+    import pyarrow.parquet  # noqa: F401
+    import scipy.signal  # noqa: F401
+
+    import sysid.ingest  # noqa: F401
     import sysid.logs.mcap_ros2  # noqa: F401
 
     base = _rss_mb()
@@ -259,6 +279,10 @@ def main(argv: list[str] | None = None) -> int:
             "sysid_at_least_mcap_raw_rate": ours["msgs_per_s"] >= base["msgs_per_s"],
             "sysid_peak_rss_under_1gb": ours["peak_rss_mb"] < 1024.0,
         }
+    whole = next((r for r in results if r["method"] == "sysid-ingest"), None)
+    if whole is not None:
+        report["targets"]["sysid_ingest_at_least_1m_msgs_per_s"] = whole["msgs_per_s"] >= 1e6
+        report["targets"]["sysid_ingest_peak_rss_under_300mb"] = whole["peak_rss_mb"] < 300.0
     from sysid.atomic import write_json
 
     write_json(args.out, report)

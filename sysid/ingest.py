@@ -27,6 +27,9 @@ Dataset metadata written here (JSON values):
 ``topics``, ``types``, ``reader_options``
     pose and reference topic (or column group) and message type; rigid body,
     column mapping, ... as passed to the reader
+``pose_field``, ``pose_frames``
+    only for poses read generically: the field path used, and for ``/tf`` the
+    ``parent`` (the frame the pose is in) and ``child`` frame ids
 ``frame``
     ``source`` frame used, ``declared`` by the log, ``target`` (``ned``), the
     rotation ``matrix`` M and its ``rule``
@@ -93,6 +96,9 @@ READER_FLAGS = {
     "ref_velocity_field": "--ref-velocity-field",
     "ref_acceleration_field": "--ref-acceleration-field",
     "reference": "--reference",
+    "pose_field": "--pose-field",
+    "child_frame": "--child-frame",
+    "time_unit": "--time-unit",
 }
 """Reader options ingestion forwards (when given) and the command-line flag of each."""
 
@@ -120,6 +126,7 @@ def read_log(
     fmt = fmt or registry.detect(path)
     if fmt not in registry.FORMATS:
         raise InputError("--format", f"unknown log format {fmt!r}; expected one of {', '.join(registry.FORMATS)}")
+    registry.check_path(path, fmt)
     reader = registry.module(fmt).read
     kwargs = _options_for(reader, fmt, path, reader_options)
     if progress is not None and "progress" in inspect.signature(reader).parameters:
@@ -133,10 +140,21 @@ def list_channels(path, *, fmt: str | None = None, **reader_options):
     fmt = fmt or registry.detect(path)
     if fmt not in registry.FORMATS:
         raise InputError("--format", f"unknown log format {fmt!r}; expected one of {', '.join(registry.FORMATS)}")
+    registry.check_path(path, fmt)
     lister = registry.module(fmt).list_channels
     accepted = inspect.signature(lister).parameters
     kwargs = {k: v for k, v in reader_options.items() if v is not None and k in accepted}
     return fmt, lister(path, **kwargs)
+
+
+def list_notes(path, *, fmt: str, **reader_options) -> list[str]:
+    """Lines ``sysid ingest --list`` prints under the table of a log (the format module's
+    ``list_notes``, e.g. a CSV's proposed ``--columns`` mapping); empty if it has none."""
+    fn = getattr(registry.module(fmt), "list_notes", None)
+    if fn is None:
+        return []
+    accepted = inspect.signature(fn).parameters
+    return fn(str(path), **{k: v for k, v in reader_options.items() if v is not None and k in accepted})
 
 
 def _options_for(fn, fmt, path, options):
@@ -167,6 +185,9 @@ def ingest_log(
     ref_velocity_field: str | None = None,
     ref_acceleration_field: str | None = None,
     reference: str | None = None,
+    pose_field: str | None = None,
+    child_frame: str | None = None,
+    time_unit: str | None = None,
     progress=None,
     **options,
 ) -> Dataset:
@@ -184,12 +205,15 @@ def ingest_log(
     ref_velocity_field, ref_acceleration_field : str, field paths of the reference
         velocity and acceleration (see :mod:`sysid.logs.setpoint`)
     reference : str, side reference file of a Motive export
+    pose_field : str, field path of the pose in a message of another type (bags, MCAP; :mod:`sysid.logs.posefield`)
+    child_frame : str, child frame id of the body on a ``/tf`` topic (:mod:`sysid.logs.tf`)
+    time_unit : {'s', 'ms', 'us', 'ns'}, unit of a plain CSV's time column (default: detected)
     progress : sysid.progress.ProgressSink, optional, reports the reading and processing of a long log
     **options : see :func:`ingest_raw`
     """
     chosen = {"rigid_body": rigid_body, "columns": columns, "ref_field": ref_field,
               "ref_velocity_field": ref_velocity_field, "ref_acceleration_field": ref_acceleration_field,
-              "reference": reference}
+              "reference": reference, "pose_field": pose_field, "child_frame": child_frame, "time_unit": time_unit}
     chosen = {k: v for k, v in chosen.items() if v is not None}
     raw = read_log(path, fmt=fmt, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
                    progress=progress, **chosen)
@@ -367,6 +391,7 @@ def ingest_raw(
             "sysid_version": __version__,
             "topics": {"pose": raw.pose.source, "reference": raw.reference.source},
             "types": {"pose": raw.pose.type_name, "reference": raw.reference.type_name},
+            **_pose_origin(raw.pose),
             "reader_options": dict(reader_options or {}),
             "frame": {
                 "source": frame,
@@ -453,6 +478,16 @@ def ingest_raw(
             reference_acceleration=gref_extra.get("acceleration"),
             frozen=frozen,
         )
+
+
+def _pose_origin(pose) -> dict:
+    """``pose_field`` and ``pose_frames`` (TF parent and child frame ids) entries, when the reader set them."""
+    out = {}
+    if pose.field is not None:
+        out["pose_field"] = pose.field
+    if pose.parent_frame is not None or pose.child_frame is not None:
+        out["pose_frames"] = {"parent": pose.parent_frame, "child": pose.child_frame}
+    return out
 
 
 def _findings(rate_changes, outlier_raw, shifts, gaps, t0) -> list[str]:

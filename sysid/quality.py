@@ -17,8 +17,8 @@ Policy
   last); backwards reference timestamps: error.
 * Gaps: short ones (no longer than ``interpolate_max`` seconds between the
   surrounding good frames) are interpolated and flagged, long ones split segments.
-* Units: positions or references beyond 50 m of the origin are not metres
-  (millimetres, typically): error.
+* Units: positions or references beyond 50 m of the origin are not a drone
+  arena, or not metres (millimetres, typically): error.
 * Outliers: a frame that jumps from the last good frame faster than ``v_max``
   (plus a noise allowance) is flagged and treated as missing.
 """
@@ -98,7 +98,8 @@ def check_units(path: str, field: str, values: np.ndarray, *, max_abs: float = 5
     """Raise if positions (n, 3) [m] reach beyond ``max_abs`` metres: the log is not in metres.
 
     Motion-capture arenas span a few metres; positions of hundreds or thousands
-    are millimetres (or centimetres) that were taken for metres.
+    are millimetres (or centimetres) taken for metres, or not an arena at all (a GPS
+    origin far away): the message says both.
     """
     values = np.asarray(values, dtype=float)
     finite = np.isfinite(values)
@@ -107,11 +108,10 @@ def check_units(path: str, field: str, values: np.ndarray, *, max_abs: float = 5
     peak = float(np.max(np.abs(values[finite])))
     if peak > max_abs:
         i, j = np.argwhere(finite & (np.abs(values) == peak))[0]
-        unit = "millimetres" if peak > 20 * max_abs else "centimetres or millimetres"
         raise LogFormatError(
             path,
-            f"{field} {AXES[j]} reaches {values[i, j]:.6g} at sample index {i}, beyond {max_abs:g} m: "
-            f"the values look like {unit}, not metres (convert the log to metres)",
+            f"{field} {AXES[j]} reaches {values[i, j]:.6g} at sample index {i}, beyond {max_abs:g} m of the origin: "
+            "not a drone arena, or not metres (convert a log in millimetres or centimetres to metres)",
         )
 
 

@@ -42,6 +42,10 @@ def register(subparsers) -> None:
                    help="field path of the reference velocity (feed-forward), e.g. points.0.velocities.0.linear")
     p.add_argument("--ref-acceleration-field", metavar="PATH", help="field path of the reference acceleration")
     p.add_argument("--reference", metavar="FILE", help="side reference CSV of a Motive export")
+    p.add_argument("--pose-field", metavar="PATH",
+                   help="field path of the pose in other message types, e.g. poses.0 or poses[name=cf1].pose")
+    p.add_argument("--child-frame", metavar="NAME", help="child frame of the body on /tf (TFMessage)")
+    p.add_argument("--time-unit", metavar="U", help="unit of a CSV time column: s, ms, us, ns (default: detected)")
     p.add_argument("--velocity", default="smoother", metavar="M", help="smoother (RTS, default) or filter")
     p.add_argument("--kf-r", type=float, default=1e-6, metavar="R", help="KF position variance [m^2] (1e-6)")
     p.add_argument("--kf-q", type=float, default=0.01, metavar="Q", help="KF acceleration intensity [m^2/s^3] (0.01)")
@@ -75,6 +79,9 @@ def run(args) -> int:
         "ref_velocity_field": args.ref_velocity_field,
         "ref_acceleration_field": args.ref_acceleration_field,
         "reference": args.reference,
+        "pose_field": args.pose_field,
+        "child_frame": args.child_frame,
+        "time_unit": args.time_unit,
     }
     if args.list:
         for log in args.logs:
@@ -154,11 +161,14 @@ def _channels_summary(ds) -> str:
 
 def _print_channels(log: str, fmt: str | None, reader_options: dict, chosen: dict) -> None:
     """Table of the channels of ``log``; ``chosen`` = topics forced by --pose-topic / --ref-topic."""
-    from ..ingest import list_channels
+    from ..ingest import list_channels, list_notes
 
     fmt, channels = list_channels(log, fmt=fmt, **reader_options)
+    notes = list_notes(log, fmt=fmt, **reader_options)
     roles = {c.name: c.role for c in channels}
     for role, topic in chosen.items():
+        if topic is not None and any(name.startswith(topic + "[") for name in roles):
+            continue  # a TF topic: the role is on the child frame picked (--child-frame)
         if topic is not None:
             roles = {name: ("" if r == role else r) for name, r in roles.items()}
             if topic in roles:
@@ -175,6 +185,8 @@ def _print_channels(log: str, fmt: str | None, reader_options: dict, chosen: dic
     print(f"{log} ({fmt}):")
     for r in rows:
         print("  " + "  ".join(v.ljust(w) for v, w in zip(r, widths)).rstrip())
+    for line in notes:
+        print("  " + line)
 
 
 def _carries(channel, role: str) -> tuple[str, ...]:

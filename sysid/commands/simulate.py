@@ -16,13 +16,14 @@ def register(sub) -> None:
 
     p = sub.add_parser(
         "simulate",
-        help="simulate a step-response flight and write it as a log",
+        help="simulate a flight of a named scenario (steps, hover, Crazyflie-style inputs) and write it as a log",
         description="Fly a named scenario on the quadrotor simulator (mocap noise, attitude lag) "
         "and write the flight in one of the log formats the pipeline reads.",
     )
     p.add_argument("--out", required=True, help="output log file (a directory for bag2)")
     p.add_argument("--format", choices=sorted(registry.FORMATS), default=None,
-                   help="log format (default: from the suffix; .mcap -> mcap, .bag -> bag1, .csv -> csv)")
+                   help="log format (default: from the suffix; .mcap -> mcap, .bag -> bag1, .csv -> csv, "
+                        ".ulg -> ulog)")
     p.add_argument("--seed", type=int, default=0, help="random seed (mocap noise, random programs)")
     p.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper-steps", help="what to fly")
     p.add_argument("--truth", default=None, help="also write the ground truth arrays to this .npz file")
@@ -30,7 +31,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-_SUFFIX = {".mcap": "mcap", ".bag": "bag1", ".csv": "csv"}
+_SUFFIX = {".mcap": "mcap", ".bag": "bag1", ".csv": "csv", ".ulg": "ulog"}
 
 
 def run(args) -> int:
@@ -39,7 +40,7 @@ def run(args) -> int:
     out = Path(args.out)
     fmt = args.format or _SUFFIX.get(out.suffix.lower())
     if fmt is None:
-        raise InputError(str(out), "cannot tell the format from the suffix; pass --format")
+        raise InputError(str(out), f"cannot tell the format from the suffix; pass --format {'|'.join(registry.FORMATS)}")
     if out.exists() and not args.force:
         raise InputError(str(out), "exists already; pass --force to overwrite it")
     flight = simulate_scenario(args.scenario, seed=args.seed)

@@ -28,12 +28,14 @@ from __future__ import annotations
 
 import hashlib
 import io
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ..atomic import atomic_file
 from ..errors import InputError, LogFormatError
+from . import csvguess, csvtime, sideref
 from .rosmsg import median_rate
 from .types import ChannelInfo, PoseStream, RawLog, ReferenceStream
 
@@ -115,14 +117,20 @@ def _format_float(x: float) -> str:
     return "" if not np.isfinite(x) else repr(float(x))
 
 
-def write(flight, path: str | Path) -> None:
+def write(flight, path: str | Path, *, time_unit: str = "s", reference: bool = True) -> None:
     """Write ``flight`` as a plain CSV log (paper frame), atomically.
 
     Parameters
     ----------
     flight : sysid.sim.Flight
     path : str or Path, destination ``.csv``
+    time_unit : {'s', 'ms', 'us', 'ns'}
+        ``s`` (default): seconds since the first frame, nine decimals.  ``ns``:
+        integer nanoseconds since the epoch, as EuRoC ground truth is written;
+        ``us`` / ``ms``: integer micro- / milliseconds since the epoch (rounded).
+    reference : bool, write the reference columns (False: a pose-only log)
     """
+    csvtime.check_unit(time_unit)
     t_ns = np.asarray(flight.t_ns, dtype=np.int64)
     pos = np.asarray(flight.position, dtype=float)
     columns = ("t",) + POSITION
@@ -132,15 +140,19 @@ def write(flight, path: str | Path) -> None:
     else:
         quat = np.zeros((pos.shape[0], 0))
     occluded = ~(np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1))
-    held = [held_reference(t_ns, flight.ref_t_ns, flight.ref_position)]
-    columns += REFERENCE
+    held = [held_reference(t_ns, flight.ref_t_ns, flight.ref_position)] if reference else [np.zeros((t_ns.size, 0))]
+    columns += REFERENCE if reference else ()
     for values, names in ((flight.ref_velocity, REFERENCE_VELOCITY), (flight.ref_acceleration, REFERENCE_ACCELERATION)):
-        if values is not None:
+        if values is not None and reference:
             held.append(held_reference(t_ns, flight.ref_t_ns, values))
             columns += names
     ref = np.hstack(held)
     width = pos.shape[1] + quat.shape[1]
-    times = [format_seconds(d) for d in (t_ns - t_ns[0]).tolist()] if t_ns.size else []
+    if time_unit == "s":
+        times = [format_seconds(d) for d in (t_ns - t_ns[0]).tolist()] if t_ns.size else []
+    else:
+        f = csvtime.UNITS[time_unit]
+        times = [str(v) for v in ((t_ns + f // 2) // f).tolist()]
     buf = io.StringIO()
     buf.write(",".join(columns) + "\n")
     for k, t in enumerate(times):
@@ -158,16 +170,18 @@ def _read_table(path: Path):
     if path.stat().st_size == 0:
         raise LogFormatError(str(path), "file is empty")
     try:
-        table = pd.read_csv(path, skipinitialspace=True)
+        with warnings.catch_warnings():  # pandas' DtypeWarning/ParserWarning would add lines to stderr
+            warnings.simplefilter("ignore")
+            table = pd.read_csv(path, skipinitialspace=True, low_memory=False)
     except pd.errors.EmptyDataError:
         raise LogFormatError(str(path), "file is empty") from None
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise LogFormatError(str(path), f"not a readable CSV table ({exc})") from None
+        raise LogFormatError(str(path), f"not a readable CSV table ({' '.join(str(exc).split())})") from None
     table.columns = [str(c).strip() for c in table.columns]
     return table
 
 
-def _resolve_columns(path: Path, table, columns: dict[str, str] | None) -> dict[str, str]:
+def _resolve_columns(path: Path, table, columns: dict[str, str] | None, need_reference: bool = True) -> dict[str, str]:
     """Canonical name -> the file's column, for the required columns and the optional
     groups the file holds (a group named in ``columns`` is required)."""
     mapping = {name: name for name in CANONICAL}
@@ -179,19 +193,49 @@ def _resolve_columns(path: Path, table, columns: dict[str, str] | None) -> dict[
             f"unknown canonical column name(s) {', '.join(unknown)}; expected some of {', '.join(CANONICAL)}",
         )
     mapping.update(columns)
-    wanted = list(REQUIRED)
-    for group in OPTIONAL_GROUPS.values():
+    guessed = csvguess.guess([c for c in table.columns if c not in mapping.values()])
+    partial = {n for g in OPTIONAL_GROUPS.values() if not all(m in guessed or mapping[m] in table.columns for m in g)
+               for n in g}  # fmt: skip
+    for name, col in guessed.items():
+        if name not in columns and mapping[name] not in table.columns and name not in partial:
+            mapping[name] = col
+    wanted = list(REQUIRED) if need_reference else [n for n in REQUIRED if n not in REFERENCE]
+    for group in OPTIONAL_GROUPS.values() if need_reference else [QUATERNION]:
         present = [n for n in group if mapping[n] in table.columns]
         if present or any(n in columns for n in group):
             wanted += list(group)
     missing = [name for name in wanted if mapping[name] not in table.columns]
     if missing:
         shown = ", ".join(f"{n}" if mapping[n] == n else f"{n} (as {mapping[n]!r})" for n in missing)
+        hint = ""
+        if any(n in missing for n in REFERENCE):
+            hint = (
+                "; identification needs the commanded reference: map its columns with --columns "
+                "ref_x=COLUMN,ref_y=COLUMN,ref_z=COLUMN, or give a side CSV with --reference FILE "
+                "(columns time,ref_x,ref_y,ref_z; time as in this file)"
+            )
         raise LogFormatError(
             str(path),
-            f"missing column(s) {shown}; map them with --columns NAME=COLUMN",
+            f"missing column(s) {shown}; map them with --columns NAME=COLUMN{hint}",
         )
     return {name: mapping[name] for name in CANONICAL if name in wanted}
+
+
+def _times(path: Path, table, column: str, time_unit: str | None) -> tuple[np.ndarray, str]:
+    """The time column as int64 ns, parsed exactly from its text (see :mod:`sysid.logs.csvtime`)."""
+    import pandas as pd
+
+    t = _numeric(path, table, column)
+    if not np.all(np.isfinite(t)):
+        row = int(np.flatnonzero(~np.isfinite(t))[0]) + 1
+        raise LogFormatError(str(path), f"column {column!r} is blank or not finite in data row {row}")
+    if pd.api.types.is_integer_dtype(table[column].dtype):
+        text = table[column].to_numpy().astype(str)
+    else:
+        index = list(table.columns).index(column)
+        text = pd.read_csv(path, usecols=[index], dtype=str, skipinitialspace=True, keep_default_na=False).iloc[:, 0]
+        text = text.to_numpy().astype(str)
+    return csvtime.to_ns(str(path), column, text, time_unit)
 
 
 def _numeric(path: Path, table, column: str) -> np.ndarray:
@@ -213,6 +257,8 @@ def read(
     ref_topic: str | None = None,
     time_source: str = "header",
     columns: dict[str, str] | None = None,
+    time_unit: str | None = None,
+    reference: str | Path | None = None,
 ) -> RawLog:
     """Read a plain CSV log.
 
@@ -226,6 +272,9 @@ def read(
     columns : dict, optional
         Canonical name (``t``, ``px`` ... ``ref_z``, ``ref_vx`` ... ``ref_az``) -> the
         file's column name.
+    time_unit : {'s', 'ms', 'us', 'ns'}, optional
+        Unit of the time column; default detected from its values (integer ns since
+        the epoch as EuRoC writes, ms, us, or seconds; see :mod:`sysid.logs.csvtime`).
 
     Returns
     -------
@@ -233,20 +282,22 @@ def read(
         Pose at every row (NaN position rows where a position cell is blank; the
         quaternion all NaN without quaternion columns, and NaN on rows where one of
         its cells is blank or NaN), reference (with its velocity and acceleration
-        when the columns exist) at its change points; times ``t_ns = round(t * 1e9)``
-        [ns]; frame ``ned``.
+        when the columns exist) at its change points; times int64 [ns], parsed
+        exactly from the text of the time column; frame ``ned``.
+    reference : path, optional
+        Side reference CSV (:mod:`sysid.logs.sideref`; time in the unit of this file's
+        time column) replacing the reference columns.
     """
     path = Path(path)
     _check_common(path, pose_topic, ref_topic, time_source)
+    csvtime.check_unit(time_unit)
     table = _read_table(path)
-    mapping = _resolve_columns(path, table, columns)
+    if reference is not None and any(n in (columns or {}) for n in REFERENCE + REFERENCE_VELOCITY + REFERENCE_ACCELERATION):
+        raise InputError("--reference", "replaces the reference columns; do not map ref_* columns with --columns too")
+    mapping = _resolve_columns(path, table, columns, need_reference=reference is None)
     if len(table) == 0:
         raise LogFormatError(str(path), "file has a header but no data rows")
-    t = _numeric(path, table, mapping["t"])
-    if not np.all(np.isfinite(t)):
-        row = int(np.flatnonzero(~np.isfinite(t))[0]) + 1
-        raise LogFormatError(str(path), f"column {mapping['t']!r} is blank or not finite in data row {row}")
-    t_ns = np.round(t * 1e9).astype(np.int64)
+    t_ns, unit = _times(path, table, mapping["t"], time_unit)
     def group(names):
         if names[0] not in mapping:
             return None
@@ -255,9 +306,13 @@ def read(
     pos = group(POSITION)
     quat = group(QUATERNION)
     quat = np.full((len(table), 4), np.nan) if quat is None else quat
-    ref = group(REFERENCE)
     pos[np.any(np.isnan(pos), axis=1)] = np.nan  # a blank cell; Inf is kept for ingest to flag
     quat[np.any(np.isnan(quat), axis=1) | np.any(np.isnan(pos), axis=1)] = np.nan
+    pose = PoseStream(t_ns, pos, quat, source=",".join(mapping[c] for c in POSITION), type_name="csv")
+    if reference is not None:
+        return RawLog(path=str(path), sha256=sha256_file(path), format=FORMAT, pose=pose,
+                      reference=sideref.read(reference, time_unit or unit), frame=FRAME, time_source=time_source)
+    ref = group(REFERENCE)
     extra = {name: group(OPTIONAL_GROUPS[name]) for name in ("velocity", "acceleration")}
     has_ref = ~np.any(np.isnan(ref), axis=1)
     if not np.any(has_ref):
@@ -274,7 +329,7 @@ def read(
         path=str(path),
         sha256=sha256_file(path),
         format=FORMAT,
-        pose=PoseStream(t_ns, pos, quat, source=",".join(mapping[c] for c in POSITION), type_name="csv"),
+        pose=pose,
         reference=ReferenceStream(ref_t, ref_p, source=",".join(mapping[c] for c in REFERENCE), type_name="csv",
                                   velocity=ref_v, acceleration=ref_a),
         frame=FRAME,
@@ -290,31 +345,108 @@ def _check_common(path: Path, pose_topic, ref_topic, time_source) -> None:
         raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
 
 
-def list_channels(path: str | Path, *, columns: dict[str, str] | None = None) -> list[ChannelInfo]:
-    """Column groups of a plain CSV log: pose, reference, then any other column.
+def proposed_mapping(path: str | Path, *, columns: dict[str, str] | None = None) -> tuple[dict[str, str], list[str]]:
+    """The mapping ingest would use (canonical name -> column) and the canonical names still missing.
 
-    Counts are rows with a value; rates are median row rates [Hz].
+    The user's ``columns`` come first; the file's own canonical names next; then
+    :func:`sysid.logs.csvguess.guess`.  Optional groups appear only when complete.
     """
+    table = _read_table(Path(path))
+    return _proposal(table, columns)
+
+
+def _proposal(table, columns) -> tuple[dict[str, str], list[str]]:
+    names = list(table.columns)
+    mapping = {n: n for n in CANONICAL if n in names}
+    for k, v in csvguess.guess([c for c in names if c not in mapping.values()]).items():
+        mapping.setdefault(k, v)
+    mapping.update(columns or {})
+    for group in OPTIONAL_GROUPS.values():
+        if not all(n in mapping and mapping[n] in names for n in group):
+            for n in group:
+                if (columns or {}).get(n) is None:
+                    mapping.pop(n, None)
+    missing = [n for n in REQUIRED if n not in mapping or mapping[n] not in names]
+    return {n: mapping[n] for n in CANONICAL if n in mapping}, missing
+
+
+def columns_option(mapping: dict[str, str]) -> str:
+    """``mapping`` as a ready ``--columns`` argument, shell-quoted when needed."""
+    import shlex
+
+    return shlex.quote(",".join(f"{k}={v}" for k, v in mapping.items()))
+
+
+def list_notes(path: str | Path, *, columns: dict[str, str] | None = None, time_unit: str | None = None) -> list[str]:
+    """Lines ``sysid ingest --list`` prints under the table: the mapping, what is missing, the time unit."""
     path = Path(path)
     table = _read_table(path)
-    mapping = _resolve_columns(path, table, columns)
-    t_ns = np.round(_numeric(path, table, mapping["t"]) * 1e9).astype(np.int64)
+    mapping, missing = _proposal(table, columns)
+    lines = [f"columns: {', '.join(map(str, table.columns))}"]
+    lines.append(f"mapping: --columns {columns_option(mapping)}" if mapping else "mapping: none of the columns could be matched")
+    if "t" in mapping and mapping["t"] in table.columns and len(table):
+        try:
+            _, unit = _times(path, table, mapping["t"], time_unit)
+            lines.append(f"time: column {mapping['t']!r} in {unit}" + ("" if time_unit else " (detected; --time-unit to override)"))
+        except LogFormatError as exc:
+            lines.append(f"time: {exc.problem}")
+    else:
+        lines.append("time: no time column found; map it with --columns t=COLUMN")
+    if missing:
+        what = []
+        if "t" in missing:
+            what.append("the time column (t=COLUMN)")
+        if any(n in missing for n in POSITION):
+            what.append("the pose position (px=, py=, pz=)")
+        if any(n in missing for n in REFERENCE):
+            what.append("the commanded reference (ref_x=, ref_y=, ref_z=), which identification needs")
+        side = " (or give the reference as a side CSV with --reference FILE)" if any(n in missing for n in REFERENCE) else ""
+        lines.append(f"missing: {', '.join(missing)}: {'; '.join(what)}; map them with --columns NAME=COLUMN{side}")
+    return lines
+
+
+def list_channels(path: str | Path, *, columns: dict[str, str] | None = None,
+                  time_unit: str | None = None) -> list[ChannelInfo]:
+    """Column groups of a plain CSV log: pose, reference, then any other column.
+
+    Works before any mapping: the groups are those of :func:`proposed_mapping` (a group
+    whose columns are missing is not shown; :func:`list_notes` says what is missing).
+    Counts are rows with a value; rates are median row rates [Hz] (NaN without a time column).
+    """
+    path = Path(path)
+    csvtime.check_unit(time_unit)
+    table = _read_table(path)
+    _resolve_columns_known(columns)
+    mapping, missing = _proposal(table, columns)
+    if "t" in missing or not len(table):
+        t_ns = None
+    else:
+        try:
+            t_ns, _ = _times(path, table, mapping["t"], time_unit)
+        except LogFormatError:
+            t_ns = None
+
+    def rate(have):
+        return median_rate(t_ns[have]) if t_ns is not None else float("nan")
+
     out = []
-    used = set(mapping.values())
-    orientation = QUATERNION[0] in mapping
-    ref_groups = [n for n in ("velocity", "acceleration") if OPTIONAL_GROUPS[n][0] in mapping]
+    used = {v for k, v in mapping.items() if k not in missing}
+    orientation = all(n in mapping for n in QUATERNION)
+    ref_groups = [n for n in ("velocity", "acceleration") if all(c in mapping for c in OPTIONAL_GROUPS[n])]
     groups = [
         (POSITION + (QUATERNION if orientation else ()), "pose", ("position",) + (("orientation",) if orientation else ())),
         (REFERENCE + sum((OPTIONAL_GROUPS[n] for n in ref_groups), ()), "reference", ("position", *ref_groups)),
     ]
     for names, role, carries in groups:
+        if any(n in missing for n in names[:3]):
+            continue
         have = np.all(np.column_stack([table[mapping[c]].notna().to_numpy() for c in names[:3]]), axis=1)
         out.append(
             ChannelInfo(
                 name=",".join(mapping[c] for c in names),
                 type_name="csv",
                 count=int(have.sum()),
-                rate_hz=median_rate(t_ns[have]),
+                rate_hz=rate(have),
                 role=role,
                 carries=carries,
             )
@@ -323,5 +455,14 @@ def list_channels(path: str | Path, *, columns: dict[str, str] | None = None) ->
         if column in used:
             continue
         have = table[column].notna().to_numpy()
-        out.append(ChannelInfo(column, "csv", int(have.sum()), median_rate(t_ns[have]), ""))
+        out.append(ChannelInfo(column, "csv", int(have.sum()), rate(have), ""))
     return out
+
+
+def _resolve_columns_known(columns) -> None:
+    unknown = sorted(set(columns or {}) - set(CANONICAL))
+    if unknown:
+        raise InputError(
+            "--columns",
+            f"unknown canonical column name(s) {', '.join(unknown)}; expected some of {', '.join(CANONICAL)}",
+        )

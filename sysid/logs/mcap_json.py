@@ -75,6 +75,13 @@ SCHEMAS: dict[str, dict] = {
         },
     ),
     rosmsg.STRING: _obj(data={"type": "string"}),
+    rosmsg.TF_MESSAGE: _obj(transforms={"type": "array", "items": _obj(
+        header=_HEADER, child_frame_id={"type": "string"}, transform=_obj(translation=_XYZ, rotation=_QUAT))}),
+    rosmsg.POSE_ARRAY: _obj(header=_HEADER, poses={"type": "array", "items": _POSE}),
+    rosmsg.POSE_WITH_COVARIANCE_STAMPED: _obj(header=_HEADER, pose=_obj(pose=_POSE, covariance=_COV)),
+    rosmsg.NAMED_POSE_ARRAY: _obj(
+        header=_HEADER, poses={"type": "array", "items": _obj(name={"type": "string"}, pose=_POSE)}
+    ),
 }
 """JSON Schema (draft 2020-12 subset) of each written type, by ROS 2 type name."""
 
@@ -98,7 +105,26 @@ def _quat(v) -> dict:
     return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2]), "w": float(v[3])}
 
 
-def _message(type_name: str, k: int, t: int, p, q, frame: str, wand, v=None, a=None) -> dict:
+def _pose(p, q) -> dict:
+    return {"position": _xyz(p), "orientation": _quat(q)}
+
+
+def _message(type_name: str, k: int, t: int, p, q, frame: str, wand, v=None, a=None, extra_bodies=True) -> dict:
+    if type_name == rosmsg.TF_MESSAGE:
+        tree = mcap_ros2.scene(np.array([t]), [p], [q], frame, extra_bodies)[0]
+        return {"transforms": [
+            {"header": {**_header(t), "frame_id": parent}, "child_frame_id": child,
+             "transform": {"translation": _xyz(pk), "rotation": _quat(qk)}}
+            for parent, child, pk, qk in tree
+        ]}  # fmt: skip
+    if type_name == rosmsg.POSE_ARRAY:
+        return {"header": _header(t), "poses": [_pose(p, q)]}
+    if type_name == rosmsg.POSE_WITH_COVARIANCE_STAMPED:
+        cov = np.diag([1e-6] * 3 + [1e-4] * 3).ravel().tolist()
+        return {"header": _header(t), "pose": {"pose": _pose(p, q), "covariance": cov}}
+    if type_name == rosmsg.NAMED_POSE_ARRAY:
+        bodies = [(mcap_ros2.BODY_NAME, p, q)] + ([(mcap_ros2.SECOND_BODY, wand[0][k], wand[1][k])] if extra_bodies else [])
+        return {"header": _header(t), "poses": [{"name": n, "pose": _pose(pb, qb)} for n, pb, qb in bodies]}
     if type_name == rosmsg.POINT_STAMPED:
         return {"header": _header(t), "point": _xyz(p)}
     if type_name == rosmsg.VECTOR3_STAMPED:
@@ -141,7 +167,14 @@ def _message(type_name: str, k: int, t: int, p, q, frame: str, wand, v=None, a=N
     raise ValueError(f"cannot write JSON messages of type {type_name!r}")
 
 
-def _encode(type_name: str, t, p, q, frame: str, v=None, a=None) -> list:
+def _static(t) -> list:
+    msg = {"transforms": [{"header": {**_header(int(t[0])), "frame_id": mcap_ros2.BODY_NAME},
+                           "child_frame_id": mcap_ros2.STATIC_CHILD,
+                           "transform": {"translation": _xyz([0, 0, 0.01]), "rotation": _quat([0, 0, 0, 1])}}]}
+    return [json.dumps(msg, separators=(",", ":")).encode()]
+
+
+def _encode(type_name: str, t, p, q, frame: str, v=None, a=None, extra_bodies=True) -> list:
     dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
     if type_name == rosmsg.STRING:
         return [dumps({"data": f"mode=position armed=true t={k}s"}).encode() for k in range(t.size)]
@@ -151,7 +184,7 @@ def _encode(type_name: str, t, p, q, frame: str, v=None, a=None) -> list:
         return None if x is None else x[k]
 
     return [
-        dumps(_message(type_name, k, int(t[k]), p[k], q[k], frame, wand, row(v, k), row(a, k))).encode()
+        dumps(_message(type_name, k, int(t[k]), p[k], q[k], frame, wand, row(v, k), row(a, k), extra_bodies)).encode()
         for k in range(t.size)
     ]
 
@@ -161,11 +194,12 @@ def write(
     path: str | os.PathLike,
     *,
     frame: str = DEFAULT_FRAME[FORMAT],
-    pose_topic: str = "/mocap/drone/pose",
+    pose_topic: str | None = None,
     ref_topic: str = "/reference",
     pose_type: str | None = None,
     ref_type: str | None = None,
     extra_topics: bool = True,
+    extra_bodies: bool = True,
 ) -> None:
     """Write ``flight`` as an MCAP file of JSON messages (atomic, deterministic).
 
@@ -175,7 +209,7 @@ def write(
     """
     streams = mcap_ros2.outgoing(
         flight, frame, pose_topic, ref_topic, pose_type, ref_type, extra_topics,
-        lambda ty, t, p, q, v, a: _encode(ty, t, p, q, frame, v, a),
+        lambda ty, t, p, q, v, a: _encode(ty, t, p, q, frame, v, a, extra_bodies), _static,
     )
     mcap_ros2.write_streams(
         path, streams, profile="", schema_encoding="jsonschema", message_encoding="json",
@@ -384,6 +418,9 @@ def read(
     ref_field: str | None = None,
     ref_velocity_field: str | None = None,
     ref_acceleration_field: str | None = None,
+    pose_field: str | None = None,
+    child_frame: str | None = None,
+    reference: str | os.PathLike | None = None,
     progress=None,
 ) -> RawLog:
     """Read the pose and the reference of an MCAP log of JSON messages.
@@ -393,9 +430,10 @@ def read(
     """
     return mcap_ros2.read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
                                rigid_body=rigid_body, ref_field=ref_field, ref_velocity_field=ref_velocity_field,
-                               ref_acceleration_field=ref_acceleration_field, progress=progress)
+                               ref_acceleration_field=ref_acceleration_field, pose_field=pose_field,
+                               child_frame=child_frame, reference=reference, progress=progress)
 
 
-def list_channels(path: str | os.PathLike) -> list[ChannelInfo]:
+def list_channels(path: str | os.PathLike, *, child_frame: str | None = None) -> list[ChannelInfo]:
     """Every topic: type, message count, median rate [Hz] and role (see :func:`mcap_ros2.list_channels`)."""
-    return mcap_ros2.list_channels(path)
+    return mcap_ros2.list_channels(path, child_frame=child_frame)

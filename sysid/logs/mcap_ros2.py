@@ -23,7 +23,7 @@ import numpy as np
 from .. import __version__, frames
 from ..atomic import atomic_file
 from ..errors import LogFormatError
-from . import cdr, rosmsg, setpoint
+from . import cdr, posefield, rosmsg, setpoint, sideref, tf
 from .mcap_scan import CHUNK_SIZE, Scan, _Scanner, scan
 from .registry import DEFAULT_FRAME
 from .types import ChannelInfo, PoseStream, RawLog, ReferenceStream
@@ -145,6 +145,64 @@ def _cdr_pose(type_name: str, t: np.ndarray, p: np.ndarray, q: np.ndarray, frame
     return [r.tobytes() for r in rows]
 
 
+CAMERA_FRAME = "drone/camera"
+CAMERA_OFFSET = (0.05, 0.0, -0.02)
+"""Child frame of the body (a camera mount) written on ``/tf``, and its offset [m]."""
+STATIC_CHILD = "drone/imu"
+
+
+def scene(t: np.ndarray, p: np.ndarray, q: np.ndarray, frame: str, extra_bodies: bool) -> list:
+    """Per message, the ``(parent, child, position (3,), quaternion (4,))`` transforms of a written TF
+    tree: ``world -> drone`` (the flight), and with ``extra_bodies`` ``world -> wand`` (static on the
+    floor) and ``drone -> drone/camera`` (a fixed mount)."""
+    wp, wq = _second_body(t.size, frame)
+    ident = (0.0, 0.0, 0.0, 1.0)
+    out = []
+    for k in range(t.size):
+        tr = [(FRAME_ID, BODY_NAME, p[k], q[k])]
+        if extra_bodies:
+            tr += [(FRAME_ID, SECOND_BODY, wp[k], wq[k]), (BODY_NAME, CAMERA_FRAME, CAMERA_OFFSET, ident)]
+        out.append(tr)
+    return out
+
+
+def _cdr_generic_pose(type_name: str, t: np.ndarray, p: np.ndarray, q: np.ndarray, frame: str,
+                      extra_bodies: bool) -> list:
+    """Serialized TF / PoseArray / PoseWithCovarianceStamped / NamedPoseArray messages."""
+    out = []
+    if type_name == rosmsg.TF_MESSAGE:
+        for k, tr in enumerate(scene(t, p, q, frame, extra_bodies)):
+            w = cdr.CdrWriter().uint32(len(tr))
+            for parent, child, pk, qk in tr:
+                w.stamp(t[k]).string(parent).string(child).float64(*pk, *qk)
+            out.append(w.getvalue())
+        return out
+    wp, wq = _second_body(t.size, frame)
+    cov = np.diag([1e-6] * 3 + [1e-4] * 3).ravel()
+    for k in range(t.size):
+        w = cdr.CdrWriter().stamp(t[k]).string(FRAME_ID)
+        if type_name == rosmsg.POSE_WITH_COVARIANCE_STAMPED:
+            w.float64(*p[k], *q[k], *cov)
+        elif type_name == rosmsg.POSE_ARRAY:
+            w.uint32(1).float64(*p[k], *q[k])
+        else:  # NamedPoseArray
+            bodies = [(BODY_NAME, p[k], q[k])] + ([(SECOND_BODY, wp[k], wq[k])] if extra_bodies else [])
+            w.uint32(len(bodies))
+            for name, pk, qk in bodies:
+                w.string(name).float64(*pk, *qk)
+        out.append(w.getvalue())
+    return out
+
+
+GENERIC_POSE_TYPES = (rosmsg.TF_MESSAGE, rosmsg.POSE_ARRAY, rosmsg.POSE_WITH_COVARIANCE_STAMPED, rosmsg.NAMED_POSE_ARRAY)
+"""Pose types the writers can write that readers decode message by message."""
+
+
+def _cdr_static(t: np.ndarray) -> list:
+    w = cdr.CdrWriter().uint32(1).stamp(t[0]).string(BODY_NAME).string(STATIC_CHILD)
+    return [w.float64(0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 1.0).getvalue()]
+
+
 def _cdr_status(t: np.ndarray) -> list:
     return [cdr.CdrWriter().string(f"mode=position armed=true t={k}s").getvalue() for k in range(t.size)]
 
@@ -173,18 +231,31 @@ def _log_times(stamp_ns: np.ndarray) -> np.ndarray:
     return np.maximum.accumulate(stamp_ns + TRANSPORT_DELAY_NS)
 
 
-def outgoing(flight, frame: str, pose_topic: str, ref_topic: str, pose_type: str | None, ref_type: str | None,
-             extra_topics: bool, encode):
+POSE_TOPIC = "/mocap/drone/pose"
+TF_TOPIC = "/tf"
+
+
+def outgoing(flight, frame: str, pose_topic: str | None, ref_topic: str, pose_type: str | None, ref_type: str | None,
+             extra_topics: bool, encode, encode_static=None):
     """The topics of a written log, serialized by ``encode(type_name, t, p, q, v, a) -> list[bytes]``
-    (``v``, ``a``: reference velocity and acceleration, None when absent or not a reference)."""
+    (``v``, ``a``: reference velocity and acceleration, None when absent or not a reference).
+
+    ``pose_topic`` None: ``/tf`` for a TF pose, else :data:`POSE_TOPIC`.  A TF pose comes with
+    one ``/tf_static`` message (``encode_static(t) -> list[bytes]``) when ``extra_topics``.
+    """
     pose_type, ref_type = default_types(flight, pose_type, ref_type)
     frames.rotation(frame)
+    if pose_topic is None:
+        pose_topic = TF_TOPIC if pose_type == rosmsg.TF_MESSAGE else POSE_TOPIC
     (t, p, q), (rt, r, rv, ra) = _flight_streams(flight, frame)
     rq = np.tile([0.0, 0.0, 0.0, 1.0], (rt.size, 1))
     streams = [
         _Outgoing(pose_topic, pose_type, _log_times(t), t, encode(pose_type, t, p, q, None, None)),
         _Outgoing(ref_topic, ref_type, _log_times(rt), rt, encode(ref_type, rt, r, rq, rv, ra)),
     ]
+    if pose_type == rosmsg.TF_MESSAGE and extra_topics and encode_static is not None and t.size:
+        st = t[:1]
+        streams.append(_Outgoing(rosmsg.TF_STATIC_TOPIC, rosmsg.TF_MESSAGE, st, st, encode_static(st)))
     if extra_topics:
         st = _status_times(flight)
         streams.append(_Outgoing(STATUS_TOPIC, rosmsg.STRING, st, st, encode(rosmsg.STRING, st, None, None, None, None)))
@@ -229,9 +300,11 @@ def write_streams(path, streams: list[_Outgoing], *, profile: str, schema_encodi
         writer.finish()
 
 
-def _cdr_encode(type_name, t, p, q, v, a, frame):
+def _cdr_encode(type_name, t, p, q, v, a, frame, extra_bodies=True):
     if type_name == rosmsg.STRING:
         return _cdr_status(t)
+    if type_name in GENERIC_POSE_TYPES:
+        return _cdr_generic_pose(type_name, t, p, q, frame, extra_bodies)
     if type_name == rosmsg.MULTI_DOF_TRAJECTORY:
         return _cdr_multi_dof(t, p, v, a)
     return _cdr_pose(type_name, t, p, q, frame)
@@ -242,11 +315,12 @@ def write(
     path: str | os.PathLike,
     *,
     frame: str = DEFAULT_FRAME[FORMAT],
-    pose_topic: str = "/mocap/drone/pose",
+    pose_topic: str | None = None,
     ref_topic: str = "/reference",
     pose_type: str | None = None,
     ref_type: str | None = None,
     extra_topics: bool = True,
+    extra_bodies: bool = True,
 ) -> None:
     """Write ``flight`` as an MCAP file of ROS 2 CDR messages (atomic, deterministic).
 
@@ -255,14 +329,19 @@ def write(
     flight : sysid.sim.Flight, paper frame (z down)
     path : path of the ``.mcap`` file to create (replaced only once complete)
     frame : str, frame the positions are written in (ROS REP-103: ``enu``)
-    pose_topic, ref_topic : str, topic names
+    pose_topic, ref_topic : str, topic names (pose: default ``/tf`` for TF, else ``/mocap/drone/pose``)
     pose_type : str, one of :data:`rosmsg.POSE_TYPES`; ``RigidBodies`` carries bodies
         ``drone`` (the flight) and ``wand`` (static); default :func:`default_types`
-        (``PoseStamped``, or ``PointStamped`` for a position-only flight)
+        (``PoseStamped``, or ``PointStamped`` for a position-only flight).  ``TFMessage``
+        writes the tree of :func:`scene` (child frames ``drone``, ``wand``, ``drone/camera``)
+        and, with ``extra_topics``, one ``/tf_static`` message; ``NamedPoseArray`` holds
+        ``drone`` and ``wand``; ``PoseArray`` the flight's pose alone
     ref_type : str, one of :data:`WRITTEN_REFERENCE_TYPES`; default ``PointStamped``, or
         ``MultiDOFJointTrajectory`` (first point: position, velocity [, acceleration])
         when the flight carries a reference velocity
     extra_topics : bool, add a 1 Hz ``/status`` (``std_msgs/msg/String``) distractor
+    extra_bodies : bool, write the distractor bodies of ``TFMessage`` and ``NamedPoseArray``
+        (False: the flight's body alone)
 
     Pose messages are stamped at ``flight.t_ns`` (occluded frames are not
     published) and logged :data:`TRANSPORT_DELAY_NS` later, in the flight's
@@ -271,7 +350,7 @@ def write(
     """
     streams = outgoing(
         flight, frame, pose_topic, ref_topic, pose_type, ref_type, extra_topics,
-        lambda ty, t, p, q, v, a: _cdr_encode(ty, t, p, q, v, a, frame),
+        lambda ty, t, p, q, v, a: _cdr_encode(ty, t, p, q, v, a, frame, extra_bodies), _cdr_static,
     )
     write_streams(
         path, streams, profile="ros2", schema_encoding="ros2msg", message_encoding="cdr",
@@ -329,12 +408,32 @@ def rigid_body_pose(path: str, topic: str, bodies: list, rigid_body: str | None)
 
 
 def _generic(scan: Scan, channel_id: int):
+    """A ``decode(bytes) -> message`` for one channel from its embedded schema (None if there is none):
+    mcap-ros2-support for ``cdr`` / ``ros2msg``, rosbags for ``ros1`` / ``ros1msg``."""
     from mcap_ros2.decoder import DecoderFactory
 
     ch = scan.channels[channel_id]
     schema = scan.schemas.get(ch.schema_id)
-    decoder = DecoderFactory().decoder_for(ch.message_encoding, schema) if schema is not None else None
-    return decoder
+    if schema is None:
+        return None
+    if ch.message_encoding == "ros1":
+        return _ros1_decoder(schema)
+    return DecoderFactory().decoder_for(ch.message_encoding, schema)
+
+
+def _ros1_decoder(schema):
+    """rosbags' ROS 1 deserializer for a ``ros1msg`` schema (the concatenated ``.msg`` definitions)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.EMPTY)
+    name = rosmsg.normalize_type(schema.name)
+    parts = schema.data.decode("utf-8").split(rosmsg._SEP)
+    types = dict(get_types_from_msg(parts[0], name))
+    for part in parts[1:]:
+        head, _, body = part.partition("\n")
+        types.update(get_types_from_msg(body, rosmsg.normalize_type(head.removeprefix("MSG: ").strip())))
+    store.register(types)
+    return lambda raw: store.deserialize_ros1(raw, name)
 
 
 def _pose_of(msg, type_name: str):
@@ -424,6 +523,51 @@ def decode_cdr(path: str, scan: Scan, channel_id: int, rigid_body: str | None = 
     return Messages(log[order], stamp[order], pos[order], quat[order])
 
 
+def decoded_messages(path: str, scan: Scan, channel_id: int) -> tuple[np.ndarray, list]:
+    """Log times (n,) [ns] and the messages of one gathered channel decoded one by one
+    (CDR and ros1msg by mcap-ros2-support / rosbags from the embedded schema, JSON by ``json.loads``),
+    in file order."""
+    import json
+
+    ch = scan.channels[channel_id]
+    blocks = scan.rows.get(channel_id, [])
+    log = np.concatenate([b[0] for b in blocks]) if blocks else np.zeros(0, np.int64)
+    if ch.message_encoding == "json":
+        decode = json.loads
+        items = [r for _, rows in blocks for r in rows]
+    else:
+        decode = _generic(scan, channel_id)
+        if decode is None:
+            raise LogFormatError(path, f"topic {ch.topic!r}: cannot decode {ch.message_encoding!r} messages")
+        items = [bytes(r) for _, rows in blocks for r in rows]
+    decoded = []
+    for k, raw in enumerate(items):
+        try:
+            decoded.append(decode(raw))
+        except Exception as exc:
+            raise LogFormatError(path, f"topic {ch.topic!r}: cannot decode message {k} ({exc})") from None
+    return log, decoded
+
+
+def decode_generic_pose(path: str, scan: Scan, channel_id: int, *, pose_field=None, child_frame=None,
+                        rigid_body=None) -> "posefield.PoseRows":
+    """The pose of one channel of a type read generically (TF, PoseArray, named arrays, ``--pose-field``)."""
+    ch = scan.channels[channel_id]
+    type_name = rosmsg.normalize_type(scan.type_name(channel_id))
+    log, decoded = decoded_messages(path, scan, channel_id)
+    if tf.is_tf(type_name) and pose_field is None:
+        return tf.pose_rows(path, ch.topic, decoded, log, child_frame)
+    rows = posefield.extract(path, ch.topic, type_name, decoded, log, pose_field=pose_field, rigid_body=rigid_body)
+    order = np.argsort(rows.log_ns, kind="stable")
+    return replace(rows, log_ns=rows.log_ns[order], stamp_ns=rows.stamp_ns[order], position=rows.position[order],
+                   quaternion=rows.quaternion[order])
+
+
+def generic_pose(type_name: str, pose_field) -> bool:
+    """Whether the pose of ``type_name`` is read by :func:`decode_generic_pose`."""
+    return pose_field is not None or tf.is_tf(type_name) or posefield.default_field(type_name)
+
+
 def decode_reference(
     path: str,
     scan: Scan,
@@ -441,8 +585,6 @@ def decode_reference(
     ``json.loads``) and read by :func:`sysid.logs.setpoint.extract`.  The header stamp
     is used when the message has one (else 0, so the log time is taken).
     """
-    import json
-
     ch = scan.channels[channel_id]
     type_name = rosmsg.normalize_type(scan.type_name(channel_id))
     if ref_field is None and velocity_field is None and acceleration_field is None and type_name in (
@@ -450,22 +592,7 @@ def decode_reference(
     ):
         msgs = _decode(path, scan, channel_id, None)
         return msgs, setpoint.Setpoints(msgs.position, None, None, None)
-    blocks = scan.rows.get(channel_id, [])
-    log = np.concatenate([b[0] for b in blocks]) if blocks else np.zeros(0, np.int64)
-    if ch.message_encoding == "json":
-        decode = json.loads
-        items = [r for _, rows in blocks for r in rows]
-    else:
-        decode = _generic(scan, channel_id)
-        if decode is None:
-            raise LogFormatError(path, f"topic {ch.topic!r}: cannot decode {ch.message_encoding!r} messages")
-        items = [r.tobytes() for _, rows in blocks for r in rows]
-    decoded = []
-    for k, raw in enumerate(items):
-        try:
-            decoded.append(decode(raw))
-        except Exception as exc:
-            raise LogFormatError(path, f"topic {ch.topic!r}: cannot decode message {k} ({exc})") from None
+    log, decoded = decoded_messages(path, scan, channel_id)
     sp = setpoint.extract(path, ch.topic, type_name, decoded, ref_field=ref_field,
                           velocity_field=velocity_field, acceleration_field=acceleration_field)
     stamp = np.array([setpoint.stamp_ns(m) for m in decoded], dtype=np.int64).reshape(-1)
@@ -501,6 +628,9 @@ def _infos(scan: Scan) -> list[ChannelInfo]:
 
 def _decode(path: str, scan: Scan, channel_id: int, rigid_body) -> Messages:
     enc = scan.channels[channel_id].message_encoding
+    if enc == "ros1":
+        r = decode_generic_pose(path, scan, channel_id, rigid_body=rigid_body)
+        return Messages(r.log_ns, r.stamp_ns, r.position, r.quaternion)
     if enc == "cdr":
         return decode_cdr(path, scan, channel_id, rigid_body)
     if enc == "json":
@@ -514,6 +644,25 @@ def _path_str(path) -> str:
     return str(Path(path))
 
 
+def _check_file(path_s: str) -> None:
+    if os.path.isdir(path_s):
+        raise LogFormatError(path_s, "is a directory, not an MCAP file (a ROS 2 bag directory: pass --format bag2)")
+    if not os.path.isfile(path_s):
+        raise LogFormatError(path_s, "no such file")
+
+
+def result_topic_id(result: Scan, topic: str) -> int:
+    """Channel id of ``topic`` in a scan."""
+    return next(cid for cid, ch in result.channels.items() if ch.topic == topic)
+
+
+def pose_extras(rows) -> dict:
+    """``PoseStream`` keyword arguments recording how a generic pose was read (none for the bulk types)."""
+    if rows is None:
+        return {}
+    return {"field": rows.field, "parent_frame": rows.parent, "child_frame": rows.child}
+
+
 def read_mcap(
     path: str | os.PathLike,
     fmt: str,
@@ -525,36 +674,50 @@ def read_mcap(
     ref_field: str | None = None,
     ref_velocity_field: str | None = None,
     ref_acceleration_field: str | None = None,
+    pose_field: str | None = None,
+    child_frame: str | None = None,
+    reference: str | os.PathLike | None = None,
     progress=None,
 ) -> RawLog:
     """Read pose and reference from an MCAP file of CDR or JSON messages (see :func:`read`)."""
     path_s = _path_str(path)
     if time_source not in rosmsg.TIME_SOURCES:
         rosmsg.stamp_or_logtime(np.zeros(0), np.zeros(0), time_source)
-    rosmsg.check_field_options(ref_topic, ref_field, ref_velocity_field, ref_acceleration_field)
-    if not os.path.isfile(path_s):
-        raise LogFormatError(path_s, "no such file")
-    wanted = _candidate if ref_field is None else (lambda c, s: _candidate(c, s) or c.topic == ref_topic)
+    rosmsg.check_field_options(ref_topic, ref_field, ref_velocity_field, ref_acceleration_field, pose_topic, pose_field)
+    sideref.check_exclusive(reference, ref_topic, ref_field, ref_velocity_field, ref_acceleration_field)
+    _check_file(path_s)
+    named = {t for t, f in ((ref_topic, ref_field), (pose_topic, pose_field)) if f is not None}
+    wanted = _candidate if not named else (lambda c, s: _candidate(c, s) or c.topic in named)
     result = _Scanner(path_s, wanted, progress).run()
     if result.n_messages == 0:
         if result.truncated_at is not None:
             raise LogFormatError(path_s, "truncated MCAP file: no complete message could be read")
         raise LogFormatError(path_s, "MCAP file holds no messages")
     infos = _infos(result)
-    pick_from = infos
-    if ref_field is not None:  # any type will do for the reference: its field is named
-        pick_from = [replace(c, type_name=rosmsg.POINT_STAMPED) if c.name == ref_topic else c for c in infos]
-    pose_name, ref_name = rosmsg.pick_channels(path_s, pick_from, pose_topic, ref_topic)
+    pose_name, ref_name = rosmsg.pick_channels(  # any type will do for a topic whose field is named
+        path_s, infos, pose_topic, ref_topic, child_frame, reference_given=reference is not None,
+        pose_any_type=pose_field is not None, ref_any_type=ref_field is not None,
+    )
+    if child_frame is not None and not tf.is_tf(result.type_name(result_topic_id(result, pose_name))):
+        raise LogFormatError(path_s, f"--child-frame applies to a TF topic; pose topic {pose_name!r} is "
+                             f"{result.type_name(result_topic_id(result, pose_name))}")
     by_topic = {ch.topic: cid for cid, ch in result.channels.items()}
     warnings = list(result.warnings)
     streams = {}
     used = {}
+    pose_rows = None
     for role, topic in (("pose", pose_name), ("reference", ref_name)):
+        if topic is None:  # a side reference file
+            continue
         cid = by_topic[topic]
         if role == "reference":
             msgs, sp = decode_reference(path_s, result, cid, ref_field=ref_field, velocity_field=ref_velocity_field,
                                         acceleration_field=ref_acceleration_field)
             warnings += list(sp.warnings)
+        elif generic_pose(result.type_name(cid), pose_field):
+            pose_rows = decode_generic_pose(path_s, result, cid, pose_field=pose_field, child_frame=child_frame,
+                                            rigid_body=rigid_body)
+            msgs = Messages(pose_rows.log_ns, pose_rows.stamp_ns, pose_rows.position, pose_rows.quaternion)
         else:
             msgs = _decode(path_s, result, cid, rigid_body)
         if msgs.log_ns.size == 0:
@@ -564,16 +727,21 @@ def read_mcap(
             warnings.append(f"{role} topic {topic!r} has zero header stamps: using log times")
         streams[role] = (t, msgs)
     if result.truncated_at is not None:
+        refs = f" and {streams['reference'][0].size} reference" if "reference" in streams else ""
         warnings.insert(
             0,
             f"file is truncated at byte {result.truncated_at} of {result.size} (recording stopped mid-write?): "
-            f"read the {streams['pose'][0].size} pose and {streams['reference'][0].size} reference messages before it",
+            f"read the {streams['pose'][0].size} pose{refs} messages before it",
         )
     t, m = streams["pose"]
-    pose = PoseStream(t, m.position, m.quaternion, pose_name, rosmsg.normalize_type(result.type_name(by_topic[pose_name])))
-    t, m = streams["reference"]
-    ref = ReferenceStream(t, m.position, ref_name, rosmsg.normalize_type(result.type_name(by_topic[ref_name])),
-                          velocity=sp.velocity, acceleration=sp.acceleration, frame=sp.frame)
+    pose = PoseStream(t, m.position, m.quaternion, pose_name, rosmsg.normalize_type(result.type_name(by_topic[pose_name])),
+                      **pose_extras(pose_rows))
+    if ref_name is None:
+        ref = sideref.read(reference)
+    else:
+        t, m = streams["reference"]
+        ref = ReferenceStream(t, m.position, ref_name, rosmsg.normalize_type(result.type_name(by_topic[ref_name])),
+                              velocity=sp.velocity, acceleration=sp.acceleration, frame=sp.frame)
     frame = result.metadata.get(METADATA_NAME, {}).get("frame", DEFAULT_FRAME[fmt])
     if frame not in frames.FRAMES:
         warnings.append(f"unknown frame {frame!r} in the file's metadata: assuming {DEFAULT_FRAME[fmt]}")
@@ -600,9 +768,12 @@ def read(
     ref_field: str | None = None,
     ref_velocity_field: str | None = None,
     ref_acceleration_field: str | None = None,
+    pose_field: str | None = None,
+    child_frame: str | None = None,
+    reference: str | os.PathLike | None = None,
     progress=None,
 ) -> RawLog:
-    """Read the pose and the reference of an MCAP log (ROS 2 CDR, JSON channels too).
+    """Read the pose and the reference of an MCAP log (ROS 2 CDR, ROS 1 ``ros1msg``, JSON channels too).
 
     Parameters
     ----------
@@ -616,6 +787,10 @@ def read(
         (see :mod:`sysid.logs.setpoint` for the path syntax)
     ref_velocity_field, ref_acceleration_field : str, optional, likewise for the reference
         velocity [m/s] and acceleration [m/s^2] (known types: see :data:`sysid.logs.setpoint.FIELDS`)
+    pose_field : str, optional, field path of the pose inside the messages of ``pose_topic``
+        (required with it), for pose topics of any type (see :mod:`sysid.logs.posefield`)
+    child_frame : str, optional, child frame id of the body on a TF topic (see :mod:`sysid.logs.tf`)
+    reference : path, optional, side reference CSV replacing a reference topic (:mod:`sysid.logs.sideref`)
     progress : sysid.progress.ProgressSink, optional, reports the bytes read of a long file
 
     Returns
@@ -632,12 +807,20 @@ def read(
     """
     return read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
                      rigid_body=rigid_body, ref_field=ref_field, ref_velocity_field=ref_velocity_field,
-                     ref_acceleration_field=ref_acceleration_field, progress=progress)
+                     ref_acceleration_field=ref_acceleration_field, pose_field=pose_field, child_frame=child_frame,
+                     reference=reference, progress=progress)
 
 
-def list_channels(path: str | os.PathLike) -> list[ChannelInfo]:
-    """Every topic of an MCAP file: type, message count, median log-time rate [Hz], and role."""
+def list_channels(path: str | os.PathLike, *, child_frame: str | None = None) -> list[ChannelInfo]:
+    """Every topic of an MCAP file: type, message count, median log-time rate [Hz], and role;
+    each TF topic is followed by its child frames (see :func:`sysid.logs.tf.expand`)."""
     path_s = _path_str(path)
-    if not os.path.isfile(path_s):
-        raise LogFormatError(path_s, "no such file")
-    return rosmsg.roles(_infos(scan(path_s)))
+    _check_file(path_s)
+    result = scan(path_s, lambda c, s: s is not None and tf.is_tf(s.name))
+    infos = rosmsg.roles(_infos(result), child_frame=child_frame)
+    frames = {}
+    for cid, ch in result.channels.items():
+        if tf.is_tf(result.type_name(cid)):
+            log, decoded = decoded_messages(path_s, result, cid)
+            frames[ch.topic] = tf.split(path_s, ch.topic, decoded, log)
+    return tf.expand(infos, frames, child_frame)

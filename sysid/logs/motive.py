@@ -239,7 +239,7 @@ class _Header:
         self.rotation = self.meta.get("Rotation Type")
         units = self.meta.get("Length Units")
         if units is None:
-            self.warnings.append(f"{path}: no Length Units in the metadata row; assuming Meters")
+            self.warnings.append("no Length Units in the metadata row; assuming Meters")
             units = "Meters"
         if units not in UNITS:
             raise LogFormatError(path, f"unknown Length Units {units!r}; expected one of {', '.join(UNITS)}")
@@ -260,12 +260,12 @@ class _Header:
         total = self.meta.get("Total Exported Frames")
         if total is not None and total.isdigit() and int(total) != times.size:
             self.warnings.append(
-                f"{self.path}: {times.size} data rows but Total Exported Frames is {total} (truncated export?)"
+                f"{times.size} data rows but Total Exported Frames is {total} (truncated export?)"
             )
         rate = self.export_rate if np.isfinite(self.export_rate) else self.frame_rate
         measured = median_rate(np.round(times * 1e9).astype(np.int64))
         if np.isfinite(rate) and np.isfinite(measured) and abs(measured - rate) > 0.05 * rate:
-            self.warnings.append(f"{self.path}: frames come at {measured:.3f} Hz, the metadata row says {rate:.3f} Hz")
+            self.warnings.append(f"frames come at {measured:.3f} Hz, the metadata row says {rate:.3f} Hz")
 
     def _parse_start(self, text: str | None) -> int:
         if text:
@@ -276,7 +276,7 @@ class _Header:
                     continue
                 whole = int(t.replace(microsecond=0).timestamp())
                 return whole * 10**9 + t.microsecond * 1000
-        self.warnings.append(f"{self.path}: Capture Start Time {text!r} unreadable; times start at epoch 0")
+        self.warnings.append(f"Capture Start Time {text!r} unreadable; times start at epoch 0")
         return 0
 
     def rigid_bodies(self) -> list[str]:
@@ -309,7 +309,7 @@ class _Header:
         if not has_rotation:
             return [], pos
         if self.rotation != "Quaternion":
-            warning = (f"{self.path}: Rotation Type is {self.rotation!r}; only quaternions are read, "
+            warning = (f"Rotation Type is {self.rotation!r}; only quaternions are read, "
                        "so the orientation is left out (positions only)")
             if warning not in self.warnings:
                 self.warnings.append(warning)
@@ -327,7 +327,9 @@ class _Header:
     def choose(self, rigid_body: str | None) -> str:
         bodies = self.rigid_bodies()
         if not bodies:
-            raise LogFormatError(str(self.path), "export holds no rigid body (re-export with Rigid Bodies enabled)")
+            raise LogFormatError(
+                str(self.path), "export holds no rigid body, only markers (re-export from Motive with Rigid Bodies enabled)"
+            )
         if rigid_body is not None:
             if rigid_body not in bodies:
                 raise LogFormatError(
@@ -475,15 +477,25 @@ def _alias(path: Path, value, alias, name: str, flag: str):
     return alias
 
 
-def list_channels(path: str | Path) -> list[ChannelInfo]:
+def list_channels(path: str | Path, *, rigid_body: str | None = None, reference: str | Path | None = None
+                  ) -> list[ChannelInfo]:
     """Rigid bodies of a Motive export (and its side reference file, if present).
 
-    A rigid body gets role ``pose`` when it is the only one; counts are frames
-    with the body tracked; rates are median rates [Hz].
+    A rigid body gets role ``pose`` when it is the one ``read`` would take (``rigid_body``,
+    else the only one); counts are frames with the body tracked; rates are median rates
+    [Hz].  The side reference is ``reference`` (else :func:`reference_path`).  An export
+    without any rigid body (markers only) is an error here already, as it is for ``read``.
     """
     path = Path(path)
     header = _Header(path)
     bodies = header.rigid_bodies()
+    if not bodies:
+        raise LogFormatError(
+            str(path), "export holds no rigid body, only markers (re-export from Motive with Rigid Bodies enabled)"
+        )
+    if rigid_body is not None:
+        header.choose(rigid_body)
+    picked = rigid_body if rigid_body is not None else (bodies[0] if len(bodies) == 1 else None)
     out = []
     for name in bodies:
         rot_cols, pos_cols = header.body_columns(name)
@@ -492,13 +504,17 @@ def list_channels(path: str | Path) -> list[ChannelInfo]:
         t_ns = np.round(times[have] * 1e9).astype(np.int64)
         carries = ("position", "orientation") if rot_cols else ("position",)
         out.append(ChannelInfo(name, "motive-csv rigid body", int(have.sum()), median_rate(t_ns),
-                               "pose" if len(bodies) == 1 else "", carries))  # fmt: skip
-    ref_path = reference_path(path)
+                               "pose" if name == picked else "", carries))  # fmt: skip
+    ref_path = Path(reference) if reference is not None else reference_path(path)
+    if reference is not None and not ref_path.is_file():
+        raise LogFormatError(str(ref_path), "side reference file (--reference) not found")
     if ref_path.is_file():
         import pandas as pd
 
         table = pd.read_csv(ref_path, skipinitialspace=True)
         table.columns = [str(c).strip() for c in table.columns]
+        if "time" not in table.columns:
+            raise LogFormatError(str(ref_path), "missing column(s) time; expected time,ref_x,ref_y,ref_z")
         times = pd.to_numeric(table["time"], errors="coerce").to_numpy(dtype=float)
         times = times[np.isfinite(times)]
         carries = tuple(n for n, cols in _REFERENCE_GROUPS.items() if all(c in table.columns for c in cols))

@@ -5,6 +5,7 @@ Every format module exposes::
     write(flight: sysid.sim.Flight, path, **options) -> None          (atomic)
     read(path, *, pose_topic=None, ref_topic=None, time_source="header", **options) -> RawLog
     list_channels(path) -> list[ChannelInfo]
+    list_notes(path, **options) -> list[str]                           (optional: lines under the --list table)
 
 Readers raise :class:`sysid.errors.LogFormatError` naming the file and the problem.
 """
@@ -46,6 +47,43 @@ def module(fmt: str):
         raise ValueError(f"unknown log format {fmt!r}; expected one of {', '.join(FORMATS)}") from None
 
 
+LFS_POINTER = b"version https://git-lfs.github.com/spec/"
+"""How a Git LFS pointer file (the placeholder of a file not yet fetched) begins."""
+
+
+def check_path(path: str | Path, fmt: str | None = None) -> None:
+    """Refuse what cannot be a log of format ``fmt`` (any format when None) before reading it.
+
+    A missing path, an empty file, a Git LFS pointer file (the log was never fetched:
+    ``git lfs pull``), and a directory given for a file format each get their own message.
+    """
+    path = Path(path)
+    if path.is_dir():
+        if fmt is not None and fmt != "bag2":
+            raise LogFormatError(
+                str(path), f"is a directory; --format {fmt} reads a file (only a ROS 2 bag, --format bag2, is a directory)"
+            )
+        return
+    if not path.exists():
+        raise LogFormatError(str(path), "no such file or directory")
+    if path.stat().st_size == 0:
+        raise LogFormatError(str(path), "file is empty")
+    with path.open("rb") as fh:
+        head = fh.read(len(LFS_POINTER))
+    if head == LFS_POINTER:
+        raise LogFormatError(str(path), "is a Git LFS pointer file, not the log itself; run git lfs pull to fetch it")
+
+
+def bag_directory(path: str | Path) -> Path | None:
+    """The ROS 2 bag directory a ``.db3`` / ``.mcap`` file or a ``metadata.yaml`` inside it stands for (else None)."""
+    path = Path(path)
+    if path.is_file() and (path.parent / "metadata.yaml").is_file() and (
+        path.name == "metadata.yaml" or path.suffix.lower() == ".db3"
+    ):
+        return path.parent
+    return None
+
+
 def detect(path: str | Path) -> str:
     """Guess the format of ``path`` from its name and first bytes."""
     path = Path(path)
@@ -53,10 +91,9 @@ def detect(path: str | Path) -> str:
         if (path / "metadata.yaml").is_file():
             return "bag2"
         raise LogFormatError(str(path), "directory is not a ROS 2 bag (no metadata.yaml)")
-    if not path.exists():
-        raise LogFormatError(str(path), "no such file")
-    if path.stat().st_size == 0:
-        raise LogFormatError(str(path), "file is empty")
+    check_path(path)
+    if bag_directory(path) is not None:
+        return "bag2"
     suffix = path.suffix.lower()
     with path.open("rb") as fh:
         head = fh.read(4096)
@@ -69,4 +106,4 @@ def detect(path: str | Path) -> str:
     if suffix == ".csv":
         text = head.decode("utf-8", errors="replace")
         return "motive-csv" if text.startswith("Format Version") else "csv"
-    raise LogFormatError(str(path), f"unrecognised log format (suffix {suffix!r}); pass --format")
+    raise LogFormatError(str(path), f"unrecognised log format (suffix {suffix!r}); pass --format {'|'.join(FORMATS)}")

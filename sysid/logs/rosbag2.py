@@ -29,9 +29,10 @@ def write(
     *,
     storage: str = "sqlite3",
     pose_type: str | None = None,
-    pose_topic: str = rosbags_common.POSE_TOPIC,
+    pose_topic: str | None = None,
     ref_topic: str = rosbags_common.REF_TOPIC,
     type_definitions: bool = True,
+    extra_bodies: bool = True,
 ) -> None:
     """Write ``flight`` as a ROS 2 bag directory, atomically.
 
@@ -43,7 +44,8 @@ def write(
     pose_type : {'PoseStamped', 'TransformStamped', 'Odometry', 'RigidBodies', 'PointStamped', 'Vector3Stamped'},
         default ``PoseStamped`` (``PointStamped`` for a position-only flight); see
         :func:`sysid.logs.rosbags_common.flight_messages`
-    pose_topic, ref_topic : str, topic names
+    pose_topic, ref_topic : str, topic names (pose: default ``/tf`` for TF, else ``/mocap/drone/pose``)
+    extra_bodies : bool, write the distractor bodies of ``TFMessage`` and ``NamedPoseArray``
     type_definitions : bool
         ``False`` writes the layout of a ROS 2 Humble recorder (sqlite3 schema 3,
         metadata version 5): no embedded message definitions.  sqlite3 only.
@@ -59,7 +61,8 @@ def write(
     store = get_typestore(Stores.ROS2_HUMBLE)
     rosbags_common.register_extra_types(store)
     messages = rosbags_common.flight_messages(
-        flight, store, ros1=False, pose_type=pose_type, pose_topic=pose_topic, ref_topic=ref_topic
+        flight, store, ros1=False, pose_type=pose_type, pose_topic=pose_topic, ref_topic=ref_topic,
+        extra_bodies=extra_bodies,
     )
     plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
     with atomic_dir(path) as tmp:
@@ -125,6 +128,9 @@ def read(
     ref_field: str | None = None,
     ref_velocity_field: str | None = None,
     ref_acceleration_field: str | None = None,
+    pose_field: str | None = None,
+    child_frame: str | None = None,
+    reference: str | Path | None = None,
 ) -> RawLog:
     """Read pose and reference of a ROS 2 bag directory; see :func:`sysid.logs.rosbags_common.read`."""
     return rosbags_common.read(
@@ -137,9 +143,12 @@ def read(
         ref_field=ref_field,
         ref_velocity_field=ref_velocity_field,
         ref_acceleration_field=ref_acceleration_field,
+        pose_field=pose_field,
+        child_frame=child_frame,
+        reference=reference,
     )
 
 
-def list_channels(path: str | Path) -> list[ChannelInfo]:
-    """Every topic with type, count, median rate [Hz] and the role ingest would pick."""
-    return rosbags_common.list_channels(path, FORMAT)
+def list_channels(path: str | Path, *, child_frame: str | None = None) -> list[ChannelInfo]:
+    """Every topic with type, count, median rate [Hz] and the role ingest would pick (TF: per child frame)."""
+    return rosbags_common.list_channels(path, FORMAT, child_frame=child_frame)

@@ -16,6 +16,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..errors import InputError, LogFormatError
+from . import sideref
 from .types import ChannelInfo
 
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
@@ -28,10 +29,22 @@ MULTI_DOF_TRAJECTORY = "trajectory_msgs/msg/MultiDOFJointTrajectory"
 POSITION_TARGET = "mavros_msgs/msg/PositionTarget"
 TRAJECTORY_SETPOINT = "px4_msgs/msg/TrajectorySetpoint"
 STRING = "std_msgs/msg/String"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+POSE_ARRAY = "geometry_msgs/msg/PoseArray"
+POSE_WITH_COVARIANCE_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
+NAMED_POSE_ARRAY = "motion_capture_tracking_interfaces/msg/NamedPoseArray"
 
-POSE_TYPES: tuple[str, ...] = (POSE_STAMPED, TRANSFORM_STAMPED, ODOMETRY, RIGID_BODIES, POINT_STAMPED, VECTOR3_STAMPED)
-"""Message types that can carry the measured pose (ROS 2 spelling); the last two
-carry a position only (position-only mocap: the quaternion is all NaN)."""
+POSE_TYPES: tuple[str, ...] = (
+    POSE_STAMPED, TRANSFORM_STAMPED, ODOMETRY, RIGID_BODIES, POINT_STAMPED, VECTOR3_STAMPED,
+    TF_MESSAGE, POSE_WITH_COVARIANCE_STAMPED, POSE_ARRAY, NAMED_POSE_ARRAY,
+)
+"""Message types that can carry the measured pose (ROS 2 spelling); ``PointStamped`` and
+``Vector3Stamped`` carry a position only (position-only mocap: the quaternion is all NaN).
+A ``TFMessage`` topic is taken only when no other pose topic exists (or ``--child-frame``
+or ``--pose-topic`` asks for it), and ``/tf_static`` only when named; any other type
+carries the pose through ``--pose-field``."""
+
+TF_STATIC_TOPIC = "/tf_static"
 
 POSITION_ONLY_TYPES: tuple[str, ...] = (POINT_STAMPED, VECTOR3_STAMPED)
 """Pose types without an orientation."""
@@ -101,6 +114,7 @@ def _defs(main: str, *deps: tuple[str, str]) -> str:
 
 
 _STD_HEADER = ("std_msgs/Header", _HEADER)
+_TRANSFORM_STAMPED_DEF = "std_msgs/Header header\nstring child_frame_id\nTransform transform\n"
 _BUILTIN_TIME = ("builtin_interfaces/Time", _TIME)
 
 MSG_DEFINITIONS: dict[str, str] = {
@@ -194,6 +208,41 @@ MSG_DEFINITIONS: dict[str, str] = {
         "float32[3] jerk\nfloat32 yaw\nfloat32 yawspeed\n"
     ),
     STRING: "string data\n",
+    TF_MESSAGE: _defs(
+        "geometry_msgs/TransformStamped[] transforms\n",
+        ("geometry_msgs/TransformStamped", _TRANSFORM_STAMPED_DEF),
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/Transform", _TRANSFORM),
+        ("geometry_msgs/Vector3", _VECTOR3),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    ),
+    POSE_ARRAY: _defs(
+        "std_msgs/Header header\nPose[] poses\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/Pose", _POSE),
+        ("geometry_msgs/Point", _POINT),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    ),
+    POSE_WITH_COVARIANCE_STAMPED: _defs(
+        "std_msgs/Header header\nPoseWithCovariance pose\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/PoseWithCovariance", _POSE_COV),
+        ("geometry_msgs/Pose", _POSE),
+        ("geometry_msgs/Point", _POINT),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    ),
+    NAMED_POSE_ARRAY: _defs(
+        "std_msgs/Header header\nNamedPose[] poses\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("motion_capture_tracking_interfaces/NamedPose", "string name\ngeometry_msgs/Pose pose\n"),
+        ("geometry_msgs/Pose", _POSE),
+        ("geometry_msgs/Point", _POINT),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    ),
 }
 """ROS 2 message definition text per type, as embedded in MCAP ``ros2msg`` schemas
 (``px4_msgs/msg/TrajectorySetpoint`` as PX4 v1.14+ defines it, NED frame)."""
@@ -208,8 +257,9 @@ def normalize_type(name: str) -> str:
     """
     parts = [p for p in str(name).strip().replace("::", "/").split("/") if p]
     if len(parts) == 2:
-        return f"{parts[0]}/msg/{parts[1]}"
-    return "/".join(parts)
+        parts = [parts[0], "msg", parts[1]]
+    name = "/".join(parts)
+    return TF_MESSAGE if name == "tf/msg/tfMessage" else name
 
 
 def is_pose_type(name: str) -> bool:
@@ -241,17 +291,20 @@ def _describe(channels: list[ChannelInfo]) -> str:
     return "topics: " + ", ".join(f"{c.name} ({c.type_name})" for c in channels)
 
 
-def _check_named(path: str, channels: list[ChannelInfo], topic: str, flag: str, allowed: tuple[str, ...]) -> str:
+def _check_named(path: str, channels: list[ChannelInfo], topic: str, flag: str, allowed: tuple[str, ...],
+                 any_type: bool = False) -> str:
     by_name = {c.name: c for c in channels}
     if topic not in by_name:
         raise LogFormatError(path, f"unknown topic {topic!r} given by {flag}; {_describe(channels)}")
     type_name = normalize_type(by_name[topic].type_name)
-    if type_name not in allowed:
+    if type_name not in allowed and not any_type:
         role = "pose" if flag == "--pose-topic" else "reference"
+        field = "--pose-field" if role == "pose" else "--ref-field"
         raise LogFormatError(
             path,
             f"topic {topic!r} given by {flag} has type {by_name[topic].type_name}, "
-            f"which cannot carry the {role} (expected one of {', '.join(allowed)})",
+            f"which cannot carry the {role} (expected one of {', '.join(allowed)}); "
+            f"if its messages hold it, name the field with {field} PATH",
         )
     return topic
 
@@ -269,6 +322,10 @@ def _choose(path: str, candidates: list[ChannelInfo], prefer_reference_names: bo
         if preferred:
             candidates = preferred
     if len(candidates) > 1 and role == "pose":
+        preferred = [c for c in candidates if normalize_type(c.type_name) != TF_MESSAGE]
+        if preferred:
+            candidates = preferred
+    if len(candidates) > 1 and role == "pose":
         preferred = [c for c in candidates if has_orientation(c.type_name)]
         if preferred:
             candidates = preferred
@@ -283,7 +340,11 @@ def pick_channels(
     channels: list[ChannelInfo],
     pose_topic: str | None = None,
     ref_topic: str | None = None,
-) -> tuple[str, str]:
+    child_frame: str | None = None,
+    reference_given: bool = False,
+    pose_any_type: bool = False,
+    ref_any_type: bool = False,
+) -> tuple[str, str | None]:
     """Choose the pose and the reference topic of a log.
 
     Rule: a topic named by the user must exist and have a suitable type.
@@ -298,6 +359,12 @@ def pick_channels(
     path : str or path-like, the log (named in error messages)
     channels : list of ChannelInfo, every topic of the log (``type_name`` in either spelling)
     pose_topic, ref_topic : str, optional, the user's ``--pose-topic`` / ``--ref-topic``
+    child_frame : str, optional, ``--child-frame``: without ``pose_topic``, the pose is
+        then the TF topic (``/tf``, else the one ``TFMessage`` topic)
+    reference_given : bool, the reference comes from elsewhere (``--reference``): only the
+        pose is picked, and ``ref_name`` is None
+    pose_any_type, ref_any_type : bool, the named topic may have any type (its field is
+        named by ``--pose-field`` / ``--ref-field``)
 
     Returns
     -------
@@ -311,18 +378,19 @@ def pick_channels(
     path = str(path)
     channels = list(channels)
     if pose_topic is not None:
-        pose = _check_named(path, channels, pose_topic, "--pose-topic", POSE_TYPES)
+        pose = _check_named(path, channels, pose_topic, "--pose-topic", POSE_TYPES, pose_any_type)
     else:
-        cands = [c for c in channels if is_pose_type(c.type_name) and c.name != ref_topic and c.count > 0]
-        pose = _choose(path, cands, False, "--pose-topic", "pose")
+        pose = _auto_pose(path, channels, ref_topic, child_frame)
         if pose is None:
             raise LogFormatError(
                 path,
                 f"no pose topic (expected a message of type {', '.join(POSE_TYPES)}); "
-                f"{_describe(channels)}; pass --pose-topic",
+                f"{_describe(channels)}; pass --pose-topic TOPIC (with --pose-field PATH for a type of your own)",
             )
+    if reference_given:
+        return pose, None
     if ref_topic is not None:
-        ref = _check_named(path, channels, ref_topic, "--ref-topic", REFERENCE_TYPES)
+        ref = _check_named(path, channels, ref_topic, "--ref-topic", REFERENCE_TYPES, ref_any_type)
         if ref == pose:
             raise LogFormatError(path, f"topic {ref!r} cannot be both the pose and the reference")
     else:
@@ -333,27 +401,40 @@ def pick_channels(
             raise LogFormatError(
                 path,
                 f"no reference topic (expected a message of type {', '.join(auto)} "
-                f"besides the pose topic {pose!r}); {_describe(channels)}; pass --ref-topic",
+                f"besides the pose topic {pose!r}); {_describe(channels)}; {sideref.HINT}",
             )
     return pose, ref
 
 
-def roles(channels: list[ChannelInfo], pose_topic: str | None = None, ref_topic: str | None = None) -> list[ChannelInfo]:
+def _auto_pose(path: str, channels: list[ChannelInfo], ref_topic, child_frame) -> str | None:
+    """The pose topic picked without ``--pose-topic`` (None if there is no candidate)."""
+    cands = [c for c in channels if is_pose_type(c.type_name) and c.name != ref_topic and c.count > 0
+             and c.name != TF_STATIC_TOPIC]  # fmt: skip
+    if child_frame is not None:
+        tfs = [c for c in cands if normalize_type(c.type_name) == TF_MESSAGE]
+        named = [c for c in tfs if c.name == "/tf"]
+        if not tfs:
+            raise LogFormatError(path, f"--child-frame {child_frame!r} given, but the log has no TF topic; {_describe(channels)}")
+        cands = named or tfs
+    return _choose(path, cands, False, "--pose-topic", "pose")
+
+
+def roles(channels: list[ChannelInfo], pose_topic: str | None = None, ref_topic: str | None = None,
+          child_frame: str | None = None) -> list[ChannelInfo]:
     """``channels`` with ``role`` filled in as :func:`pick_channels` would pick (never raises).
 
     When the pose is ambiguous no role is assigned; when only the reference is
     missing or ambiguous, the pose still gets its role.
     """
     try:
-        pose, ref = pick_channels("", channels, pose_topic, ref_topic)
+        pose, ref = pick_channels("", channels, pose_topic, ref_topic, child_frame)
     except LogFormatError:
         ref = None
         try:
             if pose_topic is not None:
                 pose = _check_named("", channels, pose_topic, "--pose-topic", POSE_TYPES)
             else:
-                cands = [c for c in channels if is_pose_type(c.type_name) and c.name != ref_topic and c.count > 0]
-                pose = _choose("", cands, False, "--pose-topic", "pose")
+                pose = _auto_pose("", channels, ref_topic, child_frame)
         except LogFormatError:
             pose = None
     from .setpoint import carries
@@ -370,12 +451,15 @@ def roles(channels: list[ChannelInfo], pose_topic: str | None = None, ref_topic:
     return out
 
 
-def check_field_options(ref_topic, ref_field, velocity_field=None, acceleration_field=None) -> None:
-    """Field-path options name fields of one topic: they need ``--ref-topic``."""
+def check_field_options(ref_topic, ref_field, velocity_field=None, acceleration_field=None,
+                        pose_topic=None, pose_field=None) -> None:
+    """Field-path options name fields of one topic: they need ``--ref-topic`` (``--pose-topic``)."""
     for flag, value in (("--ref-field", ref_field), ("--ref-velocity-field", velocity_field),
                         ("--ref-acceleration-field", acceleration_field)):  # fmt: skip
         if value is not None and ref_topic is None:
             raise InputError(flag, "needs --ref-topic naming the topic it applies to")
+    if pose_field is not None and pose_topic is None:
+        raise InputError("--pose-field", "needs --pose-topic naming the topic it applies to")
 
 
 def median_rate(t_ns: np.ndarray) -> float:

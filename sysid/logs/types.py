@@ -26,6 +26,8 @@ class PoseStream:
         nothing downstream needs it, and a row is missing only if its position is
     source : str, topic or column group it came from
     type_name : str, message type (e.g. ``geometry_msgs/msg/PoseStamped``) or ``csv``
+    field : str or None, field path the pose was read at (generic types, ``--pose-field``)
+    parent_frame, child_frame : str or None, TF parent and child frame ids (``/tf`` poses)
     """
 
     t_ns: np.ndarray
@@ -33,6 +35,9 @@ class PoseStream:
     quaternion: np.ndarray
     source: str
     type_name: str
+    field: str | None = None
+    parent_frame: str | None = None
+    child_frame: str | None = None
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,10 @@ Four step-response flights of the simulated AR Drone (default plant: m = 0.47 kg
 Kp = diag(0.5, 0.5, 0.8), Kd = diag(0.5, 0.5, 0.4), attitude lag 0.1 s; mocap at
 120 Hz with 1 mm noise), each in a different format, so the demo exercises the
 readers.  The last flight is the held-out validation flight.
+
+Three Crazyflie-class flights (``sysid.sim.crazyflie``): trajectory setpoints with
+velocity feed-forward, 30 ms input latency, a 100 Hz position-only mocap with
+frozen frames, as a real lab's exports look.
 """
 
 from __future__ import annotations
@@ -22,6 +26,11 @@ SAMPLES = (
     ("flight-02.bag", "bag1", "random-steps", 2, {"n_steps": 18}),
     ("flight-03.csv", "motive-csv", "paper-steps", 3, {"dropout_probability": 0.002}),
     ("flight-04.mcap", "mcap", "random-steps", 4, {"n_steps": 18}),
+    # Crazyflie-class flights (pipelines/crazyflie.toml): trajectory setpoints with velocity
+    # feed-forward, 30 ms latency, 100 Hz position-only mocap that freezes
+    ("cf-01.csv", "csv", "cf-random", 21, {}),
+    ("cf-02.csv", "csv", "cf-multisine", 22, {}),
+    ("cf-03.mcap", "mcap", "cf-square", 23, {}),
 )
 
 

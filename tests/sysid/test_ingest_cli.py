@@ -212,7 +212,8 @@ def test_wrong_message_type(logs, tmp_path, capsys):
         f"sysid ingest: error: {log}: topic '/status' given by --ref-topic has type std_msgs/msg/String, "
         "which cannot carry the reference (expected one of geometry_msgs/msg/PointStamped, "
         "geometry_msgs/msg/PoseStamped, trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, "
-        "px4_msgs/msg/TrajectorySetpoint, nav_msgs/msg/Odometry)"
+        "px4_msgs/msg/TrajectorySetpoint, nav_msgs/msg/Odometry); if its messages hold it, name the field with "
+        "--ref-field PATH"
     )
 
 
@@ -224,7 +225,10 @@ def test_no_reference_topic(flight, tmp_path, capsys):
         f"sysid ingest: error: {log}: no reference topic (expected a message of type geometry_msgs/msg/PointStamped, "
         "geometry_msgs/msg/PoseStamped, trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, px4_msgs/msg/TrajectorySetpoint besides the pose topic '/mocap/drone/pose'); topics: "
         "/mocap/drone/pose (geometry_msgs/msg/PoseStamped), /reference (geometry_msgs/msg/PointStamped), "
-        "/status (std_msgs/msg/String); pass --ref-topic"
+        "/status (std_msgs/msg/String); "
+        "identification needs the commanded reference: name its topic with --ref-topic TOPIC, point at its x, y, z "
+        "inside a topic of another type with --ref-topic TOPIC --ref-field FIELD, or give a side CSV with "
+        "--reference FILE (columns time,ref_x,ref_y,ref_z; time on the log's clock)"
     )
 
 
@@ -292,7 +296,8 @@ def test_csv_in_millimetres(logs, tmp_path, capsys):
     i, j = np.argwhere(np.abs(p) == np.nanmax(np.abs(p)))[0]
     assert _bad([log], tmp_path / "out", capsys) == (
         f"sysid ingest: error: {log}: pose position {'xyz'[j]} reaches {p[i, j]:.6g} at sample index {i}, "
-        "beyond 50 m: the values look like millimetres, not metres (convert the log to metres)"
+        "beyond 50 m of the origin: not a drone arena, or not metres (convert a log in millimetres or centimetres "
+        "to metres)"
     )
 
 

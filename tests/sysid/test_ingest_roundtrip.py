@@ -29,6 +29,18 @@ VARIANTS = (  # (name, format, file, writer options, ingest options): other mess
     ("bag1-transform", "bag1", "tf.bag", {"pose_type": "TransformStamped"}, {}),
     ("bag2-mcap", "bag2", "bag2_mcap", {"storage": "mcap"}, {}),
     ("bag2-no-typedefs", "bag2", "bag2_humble", {"type_definitions": False}, {}),
+    # /tf with several child frames (drone, wand, drone/camera) and a /tf_static
+    ("mcap-tf", "mcap", "tf.mcap", {"pose_type": rosmsg.TF_MESSAGE}, {"child_frame": "drone"}),
+    ("mcap-json-tf", "mcap-json", "tf_json.mcap", {"pose_type": rosmsg.TF_MESSAGE}, {"child_frame": "drone"}),
+    ("bag1-tf", "bag1", "tfmessage.bag", {"pose_type": "TFMessage"}, {"child_frame": "drone"}),
+    ("bag2-tf", "bag2", "bag2_tf", {"pose_type": "TFMessage", "storage": "mcap"}, {"child_frame": "drone"}),
+    # other pose-carrying types, and a type read through --pose-field
+    ("mcap-named", "mcap", "named.mcap", {"pose_type": rosmsg.NAMED_POSE_ARRAY}, {"rigid_body": "drone"}),
+    ("bag2-named-field", "bag2", "bag2_named", {"pose_type": "NamedPoseArray"},
+     {"pose_topic": "/mocap/drone/pose", "pose_field": "poses[name=drone].pose"}),
+    ("bag2-posecov", "bag2", "bag2_posecov", {"pose_type": "PoseWithCovarianceStamped"}, {}),
+    ("bag1-posearray", "bag1", "posearray.bag", {"pose_type": "PoseArray"}, {}),
+    ("mcap-json-posearray", "mcap-json", "posearray_json.mcap", {"pose_type": rosmsg.POSE_ARRAY}, {}),
 )
 
 
@@ -151,6 +163,15 @@ def test_variants_really_use_other_message_types_and_storages(datasets):
     assert datasets["bag1-transform"].metadata["types"]["pose"].endswith("TransformStamped")
     assert datasets["bag2-mcap"].metadata["format"] == datasets["bag2-no-typedefs"].metadata["format"] == "bag2"
     assert datasets["bag2-mcap"].metadata["sha256"] != datasets["bag2"].metadata["sha256"]
+    for name in ("mcap-tf", "mcap-json-tf", "bag1-tf", "bag2-tf"):
+        meta = datasets[name].metadata
+        assert rosmsg.normalize_type(meta["types"]["pose"]) == rosmsg.TF_MESSAGE
+        assert meta["pose_frames"] == {"parent": "world", "child": "drone"}
+        assert meta["topics"]["pose"] == "/tf"
+    assert datasets["bag2-named-field"].metadata["pose_field"] == "poses[name=drone].pose"
+    assert datasets["mcap-named"].metadata["pose_field"] == "poses[name=drone].pose"
+    assert rosmsg.normalize_type(datasets["bag1-posearray"].metadata["types"]["pose"]) == rosmsg.POSE_ARRAY
+    assert "pose_frames" not in datasets["mcap"].metadata and "pose_field" not in datasets["mcap"].metadata
 
 
 def test_log_time_gives_the_same_dataset_shifted_by_the_transport_delay(datasets, flight, tmp_path):

@@ -146,11 +146,11 @@ def test_positions_beyond_an_arena_are_not_metres():
     with pytest.raises(LogFormatError) as exc:
         quality.check_units("f.csv", "pose position", p)
     assert str(exc.value) == (
-        "f.csv: pose position z reaches -1200 at sample index 4, beyond 50 m: "
-        "the values look like millimetres, not metres (convert the log to metres)"
+        "f.csv: pose position z reaches -1200 at sample index 4, beyond 50 m of the origin: "
+        "not a drone arena, or not metres (convert a log in millimetres or centimetres to metres)"
     )
     p[4, 2] = -120.0
-    with pytest.raises(LogFormatError, match="look like centimetres or millimetres"):
+    with pytest.raises(LogFormatError, match="not a drone arena, or not metres"):
         quality.check_units("f.csv", "pose position", p)
     p[4, 2] = -12.0
     quality.check_units("f.csv", "pose position", p)  # a large hall, still metres

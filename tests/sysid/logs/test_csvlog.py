@@ -9,6 +9,7 @@ import pytest
 from sysid.errors import InputError, LogFormatError
 from sysid.frames import position_to_paper
 from sysid.logs import csvlog
+from sysid.logs.rosmsg import median_rate
 import _flights
 
 
@@ -98,7 +99,11 @@ def test_missing_column(flight, tmp_path):
     pd.read_csv(path).drop(columns=["pz", "ref_y"]).to_csv(path, index=False)
     with pytest.raises(LogFormatError) as err:
         csvlog.read(path)
-    assert str(err.value) == f"{path}: missing column(s) pz, ref_y; map them with --columns NAME=COLUMN"
+    assert str(err.value) == (
+        f"{path}: missing column(s) pz, ref_y; map them with --columns NAME=COLUMN; identification needs the "
+        "commanded reference: map its columns with --columns ref_x=COLUMN,ref_y=COLUMN,ref_z=COLUMN, or give a "
+        "side CSV with --reference FILE (columns time,ref_x,ref_y,ref_z; time as in this file)"
+    )
 
 
 def test_missing_mapped_column(flight, tmp_path):
@@ -235,3 +240,40 @@ def test_partial_optional_groups_are_errors(flight, tmp_path):
     v.to_csv(path, index=False)
     with pytest.raises(LogFormatError, match=r"reference velocity columns ref_vx, ref_vy, ref_vz are blank in data row 11"):
         csvlog.read(path)
+
+
+@pytest.mark.parametrize("unit", ["ns", "us", "ms"])
+def test_integer_epoch_time_columns_read_back_exactly(flight, tmp_path, unit):
+    path = tmp_path / f"{unit}.csv"
+    csvlog.write(flight, path, time_unit=unit)
+    text = path.read_text().splitlines()[1].split(",")[0]
+    assert text.isdigit() and len(text) == {"ns": 19, "us": 16, "ms": 13}[unit]  # integers since the epoch
+    log = csvlog.read(path)
+    f = {"ns": 1, "us": 1_000, "ms": 1_000_000}[unit]
+    np.testing.assert_array_equal(log.pose.t_ns, (flight.t_ns + f // 2) // f * f)
+    csvlog.write(flight, tmp_path / "s.csv")
+    seconds = csvlog.read(tmp_path / "s.csv")
+    np.testing.assert_array_equal(log.pose.position, seconds.pose.position)
+    np.testing.assert_array_equal(seconds.pose.t_ns, flight.t_ns - flight.t_ns[0])
+    (pose, _) = csvlog.list_channels(path)[:2]
+    tracked = np.all(np.isfinite(log.pose.position), axis=1)
+    assert pose.rate_hz == median_rate(log.pose.t_ns[tracked]) == pytest.approx(120.0, rel=0.05)  # ms: 8 or 9 ms
+    with pytest.raises(LogFormatError, match="beyond the int64 ns range; check --time-unit"):
+        csvlog.read(path, time_unit="s")
+
+
+def test_pose_only_csv_lists_and_takes_a_side_reference(flight, tmp_path):
+    path = tmp_path / "pose.csv"
+    csvlog.write(flight, path, time_unit="ns", reference=False)
+    assert "ref_x" not in path.read_text().splitlines()[0]
+    notes = csvlog.list_notes(path)
+    assert notes[1] == "mapping: --columns t=t,px=px,py=py,pz=pz,qx=qx,qy=qy,qz=qz,qw=qw"
+    assert notes[-1].startswith("missing: ref_x, ref_y, ref_z: the commanded reference")
+    side = tmp_path / "ref.csv"
+    side.write_text("time,ref_x,ref_y,ref_z\n" + "".join(
+        f"{t},{p[0]!r},{p[1]!r},{p[2]!r}\n" for t, p in zip(flight.ref_t_ns.tolist(), flight.ref_position.tolist())))
+    log = csvlog.read(path, reference=side)
+    np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns)
+    np.testing.assert_array_equal(log.reference.position, flight.ref_position)
+    with pytest.raises(InputError, match="--reference: replaces the reference columns"):
+        csvlog.read(path, reference=side, columns={"ref_x": "px"})

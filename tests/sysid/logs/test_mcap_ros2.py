@@ -290,7 +290,10 @@ def test_wrong_message_type(tmp_path, flight):
     assert str(err.value) == (
         f"{path}: topic '/status' given by --pose-topic has type std_msgs/msg/String, which cannot carry the pose "
         "(expected one of geometry_msgs/msg/PoseStamped, geometry_msgs/msg/TransformStamped, nav_msgs/msg/Odometry, "
-        "mocap4r2_msgs/msg/RigidBodies, geometry_msgs/msg/PointStamped, geometry_msgs/msg/Vector3Stamped)"
+        "mocap4r2_msgs/msg/RigidBodies, geometry_msgs/msg/PointStamped, geometry_msgs/msg/Vector3Stamped, "
+        "tf2_msgs/msg/TFMessage, geometry_msgs/msg/PoseWithCovarianceStamped, geometry_msgs/msg/PoseArray, "
+        "motion_capture_tracking_interfaces/msg/NamedPoseArray); if its messages hold it, name the field with "
+        "--pose-field PATH"
     )
 
 
@@ -301,7 +304,10 @@ def test_no_reference_topic(tmp_path):
     assert str(err.value) == (
         f"{path}: no reference topic (expected a message of type geometry_msgs/msg/PointStamped, "
         "geometry_msgs/msg/PoseStamped, trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, px4_msgs/msg/TrajectorySetpoint besides the pose topic '/pose'); topics: /pose "
-        "(geometry_msgs/msg/PoseStamped); pass --ref-topic"
+        "(geometry_msgs/msg/PoseStamped); "
+        "identification needs the commanded reference: name its topic with --ref-topic TOPIC, point at its x, y, z "
+        "inside a topic of another type with --ref-topic TOPIC --ref-field FIELD, or give a side CSV with "
+        "--reference FILE (columns time,ref_x,ref_y,ref_z; time on the log's clock)"
     )
 
 

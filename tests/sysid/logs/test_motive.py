@@ -129,7 +129,7 @@ def test_euler_rotation_is_left_out_and_positions_read(flight, tmp_path):
     assert np.isnan(log.pose.quaternion).all()
     tracked = np.all(np.isfinite(flight.position), axis=1)
     np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position[tracked]), flight.position[tracked], atol=5e-7)
-    assert f"{path}: Rotation Type is 'XYZ'; only quaternions are read, so the orientation is left out (positions only)" in log.warnings
+    assert "Rotation Type is 'XYZ'; only quaternions are read, so the orientation is left out (positions only)" in log.warnings
 
 
 def test_missing_reference_file(flight, tmp_path):
@@ -222,7 +222,7 @@ def test_truncated_export_warns(flight, tmp_path):
     path.write_text("".join(lines[:-100]))
     log = motive.read(path)
     assert log.warnings == (
-        f"{path}: {flight.n_samples - 100} data rows but Total Exported Frames is {flight.n_samples} (truncated export?)",
+        f"{flight.n_samples - 100} data rows but Total Exported Frames is {flight.n_samples} (truncated export?)",
     )
     assert log.pose.t_ns.size == flight.n_samples - 100
 
@@ -231,7 +231,7 @@ def test_frame_rate_mismatch_warns(flight, tmp_path):
     path = tmp_path / "take.csv"
     motive.write(flight, path, frame_rate=240.0)
     (warning,) = motive.read(path).warnings
-    assert warning.startswith(f"{path}: frames come at 1") and warning.endswith("Hz, the metadata row says 240.000 Hz")
+    assert warning.startswith("frames come at 1") and warning.endswith("Hz, the metadata row says 240.000 Hz")
 
 
 # -- position-only rigid bodies and reference velocity ---------------------------------

@@ -120,7 +120,10 @@ def test_no_reference_topic(flight, tmp_path):
     assert str(err.value) == (
         f"{path}: no reference topic (expected a message of type geometry_msgs/msg/PointStamped, "
         "geometry_msgs/msg/PoseStamped, trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, px4_msgs/msg/TrajectorySetpoint besides the pose topic '/mocap/drone/pose'); topics: "
-        "/mocap/drone/pose (geometry_msgs/msg/PoseStamped), /status (std_msgs/msg/String); pass --ref-topic"
+        "/mocap/drone/pose (geometry_msgs/msg/PoseStamped), /status (std_msgs/msg/String); "
+        "identification needs the commanded reference: name its topic with --ref-topic TOPIC, point at its x, y, z "
+        "inside a topic of another type with --ref-topic TOPIC --ref-field FIELD, or give a side CSV with "
+        "--reference FILE (columns time,ref_x,ref_y,ref_z; time on the log's clock)"
     )
 
 
@@ -144,7 +147,9 @@ def test_wrong_type(flight, tmp_path):
         f"{path}: topic '/status' given by --pose-topic has type std_msgs/msg/String, which cannot carry the pose "
         "(expected one of geometry_msgs/msg/PoseStamped, geometry_msgs/msg/TransformStamped, "
         "nav_msgs/msg/Odometry, mocap4r2_msgs/msg/RigidBodies, geometry_msgs/msg/PointStamped, "
-        "geometry_msgs/msg/Vector3Stamped)"
+        "geometry_msgs/msg/Vector3Stamped, tf2_msgs/msg/TFMessage, geometry_msgs/msg/PoseWithCovarianceStamped, "
+        "geometry_msgs/msg/PoseArray, motion_capture_tracking_interfaces/msg/NamedPoseArray); "
+        "if its messages hold it, name the field with --pose-field PATH"
     )
 
 
@@ -196,5 +201,16 @@ def test_truncated_bag(flight, tmp_path):
     with pytest.raises(LogFormatError) as err:
         rosbag1.read(path)
     message = str(err.value)
-    assert message.startswith(f"{path}: not a readable ROS 1 bag (")
-    assert message.endswith("; if the recording was cut short, run `rosbag reindex` on it")
+    assert message.startswith(f"{path}: not a readable ROS 1 bag (")  # one chunk of 1 MiB: nothing complete
+    assert message.endswith("and no complete chunk to salvage before byte 4109 (recording stopped mid-write "
+                            "before its first chunk was written?)")
+    rosbag1.write(flight, path, chunk_size=16 * 1024)  # small chunks: the complete ones are salvaged
+    whole = rosbag1.read(path)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    part = rosbag1.read(path)
+    (warning,) = part.warnings
+    assert warning.startswith("file is truncated at byte ") and "complete chunk(s)" in warning
+    n = part.pose.t_ns.size
+    assert 0 < n < whole.pose.t_ns.size
+    np.testing.assert_array_equal(part.pose.position, whole.pose.position[:n])

@@ -153,7 +153,10 @@ def test_no_reference_topic(flight, tmp_path):
     assert str(err.value) == (
         f"{path}: no reference topic (expected a message of type geometry_msgs/msg/PointStamped, "
         "geometry_msgs/msg/PoseStamped, trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, px4_msgs/msg/TrajectorySetpoint besides the pose topic '/mocap/drone/pose'); topics: "
-        "/mocap/drone/pose (geometry_msgs/msg/PoseStamped), /status (std_msgs/msg/String); pass --ref-topic"
+        "/mocap/drone/pose (geometry_msgs/msg/PoseStamped), /status (std_msgs/msg/String); "
+        "identification needs the commanded reference: name its topic with --ref-topic TOPIC, point at its x, y, z "
+        "inside a topic of another type with --ref-topic TOPIC --ref-field FIELD, or give a side CSV with "
+        "--reference FILE (columns time,ref_x,ref_y,ref_z; time on the log's clock)"
     )
 
 
@@ -172,7 +175,7 @@ def test_unknown_topic_and_wrong_type(flight, tmp_path):
         f"{path}: topic '/status' given by --ref-topic has type std_msgs/msg/String, which cannot carry the "
         "reference (expected one of geometry_msgs/msg/PointStamped, geometry_msgs/msg/PoseStamped, "
         "trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, px4_msgs/msg/TrajectorySetpoint, "
-        "nav_msgs/msg/Odometry)"
+        "nav_msgs/msg/Odometry); if its messages hold it, name the field with --ref-field PATH"
     )
 
 
@@ -246,5 +249,5 @@ def test_zero_header_stamps_fall_back_to_log_time(flight, tmp_path):
     np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns[_tracked(flight)] + rosbags_common.TRANSPORT_DELAY_NS)
     np.testing.assert_array_equal(log.reference.t_ns, flight.ref_t_ns + rosbags_common.TRANSPORT_DELAY_NS)
     assert log.warnings == (
-        f"{path}: pose topic '/mocap/drone/pose' has zero header stamps; using log times for pose and reference",
+        "pose topic '/mocap/drone/pose' has zero header stamps; using log times for pose and reference",
     )

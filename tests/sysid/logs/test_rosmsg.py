@@ -57,13 +57,15 @@ def test_unknown_and_wrong_type_topics():
         "f.mcap: topic '/status' given by --ref-topic has type std_msgs/msg/String, which cannot carry the "
         "reference (expected one of geometry_msgs/msg/PointStamped, geometry_msgs/msg/PoseStamped, "
         "trajectory_msgs/msg/MultiDOFJointTrajectory, mavros_msgs/msg/PositionTarget, px4_msgs/msg/TrajectorySetpoint, "
-        "nav_msgs/msg/Odometry)"
+        "nav_msgs/msg/Odometry); if its messages hold it, name the field with --ref-field PATH"
     )
 
 
 def test_no_reference_topic():
-    with pytest.raises(LogFormatError, match=r"^f.mcap: no reference topic .*pass --ref-topic$"):
+    with pytest.raises(LogFormatError, match=r"^f.mcap: no reference topic .*identification needs the commanded "
+                       r"reference: .*--ref-topic TOPIC.*--ref-field FIELD.*--reference FILE"):
         rosmsg.pick_channels("f.mcap", [POSE, STATUS])
+    assert rosmsg.pick_channels("f.mcap", [POSE, STATUS], reference_given=True) == ("/mocap/drone/pose", None)
 
 
 def test_roles_never_raise():
