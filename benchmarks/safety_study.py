@@ -104,8 +104,11 @@ def arrival_times(t, p, requests, switch_times, tol=TOL):
 
 
 def linear_trial(rng, bundle_for, seconds_each=6.0, noise=1e-3, requests=None, p0=None, fence=None,
-                 dropout=0.0):
-    """One governed and one ungoverned flight on the linear model; returns a result dict."""
+                 dropout=0.0, make_governor=Governor):
+    """One governed and one ungoverned flight on the linear model; returns a result dict.
+
+    ``make_governor(bundle)``: the runtime in the loop (default :class:`erg.Governor`; e.g. the
+    C runtime, :class:`benchmarks.erg_c.CGovernor`)."""
     if p0 is None:
         p0 = random_start(rng)
     walls, cylinders = random_geofence(rng, p0) if fence is None else fence
@@ -115,7 +118,7 @@ def linear_trial(rng, bundle_for, seconds_each=6.0, noise=1e-3, requests=None, p
     Ad, Bd = M[:n, :n], M[:n, n:]
     requests = random_requests(rng) if requests is None else requests
     v0 = np.linalg.solve(b.C @ b.E, p0)
-    gov = Governor(b)
+    gov = make_governor(b)
     gov.reset(v0)
     steps = int(seconds_each / DT)
     mg = gov.margins
@@ -294,7 +297,8 @@ def identified_bundle(workdir, seed: int = 4):
 
 def run(n_linear: int, n_nonlinear: int, seed: int = 0, seconds_each: float = 6.0,
         n_conservative: int | None = None, conservative_window: float = 20.0, kappa: float = 2.0,
-        nonlinear_bundle=None, noise: float = 1e-3, dropout: float = 0.0, quiet: bool = False) -> dict:
+        nonlinear_bundle=None, noise: float = 1e-3, dropout: float = 0.0, quiet: bool = False,
+        make_governor=Governor) -> dict:
     """Run the study; returns the JSON-ready summary.
 
     Progress goes to stderr (a bar on a terminal, a line per 10 % otherwise) unless ``quiet``.
@@ -303,7 +307,8 @@ def run(n_linear: int, n_nonlinear: int, seed: int = 0, seconds_each: float = 6.
     governs the simulator (geofence replaced per trial); default the simulator's
     linear PD model.  ``noise`` [m] and ``dropout`` (fraction of occluded frames):
     the motion capture of both plants (the linear plant's occluded frames only
-    predict in the KF).
+    predict in the KF).  ``make_governor``: the runtime on the linear plant (see
+    :func:`linear_trial`).
     """
     from sysid.sim.mocap import MocapParams
 
@@ -331,12 +336,14 @@ def run(n_linear: int, n_nonlinear: int, seed: int = 0, seconds_each: float = 6.
     lin = []
     with Progress(total=n_linear, label="safety study, linear plant", quiet=quiet) as bar:
         for _ in range(n_linear):
-            lin.append(linear_trial(rng, lin_bundle, seconds_each, noise=noise, dropout=dropout))
+            lin.append(linear_trial(rng, lin_bundle, seconds_each, noise=noise, dropout=dropout,
+                                    make_governor=make_governor))
             bar.advance()
     out["linear"] = summarise(lin) if lin else None
     if n_linear:
         out["linear"]["conservativeness"] = conservativeness(
-            rng, linear_trial, lin_bundle, n_cons_lin, conservative_window, delta, noise=noise, dropout=dropout)
+            rng, linear_trial, lin_bundle, n_cons_lin, conservative_window, delta, noise=noise, dropout=dropout,
+            make_governor=make_governor)
     out["linear_seconds"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     nl = []
@@ -364,15 +371,28 @@ def main(argv=None) -> int:
     ap.add_argument("--dropout", type=float, default=0.0, help="fraction of occluded mocap frames")
     ap.add_argument("--identified", action="store_true",
                     help="govern the simulator with a model N4SID-identified from a simulated step flight")
-    ap.add_argument("--out", default=str(RESULTS))
+    ap.add_argument("--runtime", choices=("python", "c", "c-float"), default="python",
+                    help="governor on the linear plant: erg.Governor or the C runtime (double / float build)")
+    ap.add_argument("--out", default=None, help=f"results (default {RESULTS.name}, or safety_<runtime>.json)")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     args = ap.parse_args(argv)
+    make_governor = Governor
+    if args.runtime != "python":
+        from benchmarks.erg_c import CGovernor, build, load
+
+        lib = load(build("float" if args.runtime == "c-float" else "double"))
+        make_governor = lambda b: CGovernor(b, lib)  # noqa: E731
+    if args.out is None:
+        args.out = str(RESULTS if args.runtime == "python" else RESULTS.with_name(
+            f"safety_{args.runtime.replace('-', '_')}.json"))
     nl_bundle = None
     if args.identified and args.nonlinear:
         with tempfile.TemporaryDirectory(prefix="safety-study-") as tmp:
             nl_bundle = identified_bundle(tmp)
     doc = run(args.linear, args.nonlinear, args.seed, n_conservative=args.conservative, kappa=args.kappa,
-              nonlinear_bundle=nl_bundle, noise=args.noise, dropout=args.dropout, quiet=args.quiet)
+              nonlinear_bundle=nl_bundle, noise=args.noise, dropout=args.dropout, quiet=args.quiet,
+              make_governor=make_governor)
+    doc["runtime"] = args.runtime
     print(f"{'plant':10s} {'trials':>6s} {'violations':>10s} {'min dist [m]':>12s} {'free unsafe':>11s} "
           f"{'compared':>8s} {'t_gov/t_free median':>19s} {'p10':>5s} {'p90':>5s} {'not arrived':>11s}")
     for plant in ("linear", "nonlinear"):

@@ -1,5 +1,7 @@
-"""Tests of sysid.export_c: the header compiles with gcc -std=c99 -Wall -Werror and
-holds exactly the bundle's values."""
+"""Tests of sysid.export_c and ``sysid export-c BUNDLE --out DIR``: the header compiles with
+gcc -std=c99 -Wall -Werror and holds exactly the bundle's values; the exported directory
+builds with ``cc -std=c99 -O2 DIR/*.c main.c -lm`` into a governor that returns what
+erg.Governor returns for the same bundle file; --out is guarded."""
 
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ import pytest
 
 from erg import load_bundle
 from sysid.cli import main
+from sysid.export_c import header_text
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_MODEL = ROOT / "pipelines/models/paper-appendix.json"
@@ -40,7 +43,7 @@ def printer(bundle) -> str:
     if bundle.cylinders:
         arrays["ERG_CYLINDER_CENTER"] = np.array([c.center for c in bundle.cylinders])
         arrays["ERG_CYLINDER_RADIUS"] = np.array([c.radius for c in bundle.cylinders])
-    body = ['#include <stdio.h>', '#include "bundle.h"', "int main(void) {",
+    body = ['#include <stdio.h>', '#include "c/bundle.h"', "int main(void) {",
             'printf("ID %s\\n", ERG_BUNDLE_ID);', 'printf("VERSION %s\\n", ERG_SCHEMA_VERSION);',
             'printf("DIMS %d %d %d %d %d %d\\n", ERG_N_STATES, ERG_N_INPUTS, ERG_N_OUTPUTS, '
             'ERG_N_WALLS, ERG_N_CYLINDERS, ERG_N_CERTIFICATES);']
@@ -58,7 +61,7 @@ def printer(bundle) -> str:
 @pytest.mark.parametrize("fence", ["paper-1.toml", "paper-2.toml"])
 def test_header_compiles_and_matches_json(tmp_path, fence):
     path = make_bundle(tmp_path, ROOT / "pipelines/geofences" / fence)
-    assert main(["export-c", str(path), "--out", str(tmp_path / "bundle.h")]) == 0
+    assert main(["export-c", str(path), "--out", str(tmp_path / "c")]) == 0
     bundle = load_bundle(path)
     source, arrays = printer(bundle)
     (tmp_path / "main.c").write_text(source)
@@ -89,14 +92,14 @@ def test_header_compiles_and_matches_json(tmp_path, fence):
     np.testing.assert_array_equal(np.array([v for _, v in got["ERG_P"]]).reshape(arrays["ERG_P"].shape),
                                   np.array([c["P"] for c in doc["certificates"]]))
     assert lines[-1] == "NAME net"
-    text = (tmp_path / "bundle.h").read_text()
+    text = (tmp_path / "c" / "bundle.h").read_text()
     assert text.count("#ifndef ERG_BUNDLE_H") == 1 and text.rstrip().endswith("#endif /* ERG_BUNDLE_H */")
 
 
 def test_header_included_twice_and_partly_used(tmp_path):
     path = make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-2.toml")
-    assert main(["export-c", str(path), "--out", str(tmp_path / "bundle.h")]) == 0
-    (tmp_path / "main.c").write_text('#include "bundle.h"\n#include "bundle.h"\n'
+    assert main(["export-c", str(path), "--out", str(tmp_path / "c")]) == 0
+    (tmp_path / "main.c").write_text('#include "c/bundle.h"\n#include "c/bundle.h"\n'
                                      "int main(void) { return ERG_A[0][0] < 0.0 ? 0 : 1; }\n")
     subprocess.run([GCC, "-std=c99", "-Wall", "-Werror", "main.c", "-o", "main"],
                    cwd=tmp_path, check=True, capture_output=True, timeout=120)
@@ -107,7 +110,132 @@ def test_tampered_bundle_is_not_exported(tmp_path, capsys):
     path = make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-1.toml")
     text = path.read_text().replace('"kappa": 2.0', '"kappa": 2.5')
     path.write_text(text)
-    assert main(["export-c", str(path), "--out", str(tmp_path / "bundle.h")]) == 2
+    assert main(["export-c", str(path), "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err
     assert "bundle_id mismatch" in err and len(err.strip().splitlines()) == 1
-    assert not (tmp_path / "bundle.h").exists()
+    assert not (tmp_path / "c").exists()
+
+
+def nine_state_bundle(tmp_path) -> Path:
+    """A hand-written 9-state model (attitude-lag state per axis) certified and bundled by the CLI:
+    its state map has rank 6 < 9, so the exported runtime runs the observer."""
+    from benchmarks.erg_c import lag_model
+
+    A, B, C, _ = lag_model()
+    model = tmp_path / "model9.json"
+    model.write_text(json.dumps({"dt": 1.0 / 120.0, "continuous": {
+        "A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": np.zeros((3, 3)).tolist()}}))
+    certs = tmp_path / "certs9"
+    assert main(["synthesize", str(model), "--geofence", str(ROOT / "pipelines/geofences/paper-2.toml"),
+                 "--out", str(certs)]) == 0
+    path = tmp_path / "bundle9.json"
+    assert main(["bundle", "--model", str(model), "--certificates", str(certs), "--out", str(path)]) == 0
+    return path
+
+
+def flight_program(records) -> str:
+    """A C program that replays step records (ops, v0, x, p_des, dt) through the exported governor
+    and prints ``status v0 v1 v2`` per step."""
+    rows = ",\n".join("{" + ", ".join(repr(float(a)) if np.isfinite(a) else
+                                      ("(1.0/0.0)" if a > 0 else "(-1.0/0.0)") if np.isinf(a) else "NAN_"
+                                      for a in r) + "}" for r in records)
+    return f"""#include <math.h>
+#include <stdio.h>
+#include "erg.h"
+#include "bundle.h"
+#define NAN_ (0.0/0.0)
+static const double REC[{len(records)}][14] = {{
+{rows}
+}};
+int main(void) {{
+    static erg_governor gov;
+    int k, rc = erg_init(&gov, &ERG_BUNDLE);
+    if (rc != 0) {{ printf("init %d\\n", rc); return 1; }}
+    for (k = 0; k < {len(records)}; ++k) {{
+        double v[3];
+        erg_status s;
+        if (REC[k][0] == 1.0) erg_reset(&gov, &REC[k][1]);
+        else if (REC[k][0] == 2.0) erg_reset(&gov, 0);
+        s = erg_step(&gov, &REC[k][4], &REC[k][10], REC[k][13], v);
+        printf("%s %.17g %.17g %.17g\\n", erg_status_name(s), v[0], v[1], v[2]);
+    }}
+    return 0;
+}}
+"""
+
+
+@pytest.fixture(scope="module")
+def bundle9(tmp_path_factory) -> Path:
+    return nine_state_bundle(tmp_path_factory.mktemp("nine"))
+
+
+@pytest.mark.parametrize("states", [6, 9])
+def test_exported_directory_builds_and_flies_like_the_python_runtime(tmp_path, states, bundle9):
+    from benchmarks.erg_c import STATUS_NAMES, fly
+
+    path = make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-2.toml") if states == 6 else bundle9
+    out = tmp_path / "flight"
+    assert main(["export-c", str(path), "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["bundle.h", "erg.c", "erg.h", "export-c.json"]
+    assert json.loads((out / "export-c.json").read_text())["bundle_id"] == json.loads(path.read_text())["bundle_id"]
+    bundle = load_bundle(path)
+    assert bundle.n_states == states
+    rec, py = fly(bundle, np.random.default_rng(states), 600, p0=np.array([0.0, 0.0, -1.0]), noise=1e-3)
+    (tmp_path / "main.c").write_text(flight_program(rec))
+    # the documented build line, then the strict one
+    subprocess.run(f"cc -std=c99 -O2 {out}/*.c main.c -I{out} -lm -o fly", shell=True, cwd=tmp_path,
+                   check=True, capture_output=True, text=True, timeout=300)
+    subprocess.run([GCC, *"-std=c99 -Wall -Wextra -Werror -pedantic -O2".split(), str(out / "erg.c"), "main.c",
+                    f"-I{out}", "-lm", "-o", "fly_strict"], cwd=tmp_path, check=True, capture_output=True,
+                   text=True, timeout=300)
+    for exe in ("fly", "fly_strict"):
+        lines = subprocess.run([str(tmp_path / exe)], check=True, capture_output=True, text=True,
+                               timeout=60).stdout.splitlines()
+        assert len(lines) == len(rec)
+        status = [ln.split()[0] for ln in lines]
+        v = np.array([[float(a) for a in ln.split()[1:]] for ln in lines])
+        assert status == [STATUS_NAMES[int(s)] for s in py[:, 0]]
+        both_nan = np.isnan(v) & np.isnan(py[:, 1:4])
+        assert np.all(both_nan | (np.abs(v - py[:, 1:4]) <= 1e-9))
+    assert {"ok", "invalid-input"} <= set(status) and {"held", "violation"} & set(status)
+
+
+def test_out_is_guarded_and_an_earlier_export_is_replaced(tmp_path, capsys):
+    path = make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-1.toml")
+    out = tmp_path / "c"
+    assert main(["export-c", str(path), "--out", str(out)]) == 0
+    (out / "erg.c").write_text("stale")
+    assert main(["export-c", str(path), "--out", str(out)]) == 0  # an earlier export: replaced
+    assert (out / "erg.c").read_text() == (ROOT / "erg/c/erg.c").read_text()
+    capsys.readouterr()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    user_file = tmp_path / "flight.h"
+    user_file.write_text("keep me too")
+    for target in (mine, user_file, path, tmp_path):
+        assert main(["export-c", str(path), "--out", str(target)]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "--out" in err
+    assert (mine / "notes.txt").read_text() == "keep me" and user_file.read_text() == "keep me too"
+    assert load_bundle(path).bundle_id
+
+
+def test_observer_basis_is_the_python_runtimes(tmp_path, bundle9):
+    # the exported U spans the coordinates erg.Governor predicts, and it predicts them too
+    from erg import Governor
+    from sysid.export_c import observer_basis
+
+    for path, k in ((make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-1.toml"), 0),
+                    (bundle9, 3)):
+        bundle = load_bundle(path)
+        U, predict = observer_basis(bundle)
+        gov = Governor(bundle)
+        assert U.shape == (bundle.n_states, k)
+        if k:
+            np.testing.assert_allclose(U @ U.T, gov._U @ gov._U.T, atol=1e-12)
+            np.testing.assert_allclose(U.T @ bundle.S, 0.0, atol=1e-12)
+            assert predict is (gov._obs is not None) is True
+        else:
+            assert gov._U is None and not predict
+        assert f"#define ERG_N_UNMEASURED {k}" in header_text(bundle)

@@ -1,0 +1,600 @@
+"""The C runtime (``erg/c``) from Python: build it with the system compiler, step it, compare it.
+
+- :func:`build` compiles ``erg/c/erg.c`` with the glue ``benchmarks/erg_c_shim.c``
+  into a shared library (or, with the driver, an executable) with ``cc``;
+- :class:`CGovernor` is a ctypes wrapper with the interface of :class:`erg.Governor`
+  that the studies use (``reset``, ``step``, ``diagnostics``, ``margins``);
+- :func:`run_equivalence` flies random bundles (walls and cylinders, 6- and 9-state
+  models, jittered ``dt``, NaN and huge inputs, initial violations, held states,
+  resets) with :class:`erg.Governor` in the loop, replays the same inputs through the
+  C runtime and reports the largest ``|v_c - v_py|`` and every status mismatch.
+
+    .venv/bin/python -m benchmarks.erg_c [--steps N] [--seed S]    (the 100,000-step run)
+
+Results: ``benchmarks/results/erg_c_equivalence.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import dataclasses
+import hashlib
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg
+
+from erg import Governor
+from erg.bundle import Cylinder, Wall
+from erg.margins import Margins
+from sysid.certified import certified_bundle, with_geofence
+from sysid.export_c import observer_basis
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNTIME = ROOT / "erg" / "c"
+SHIM = Path(__file__).resolve().parent / "erg_c_shim.c"
+DRIVER = Path(__file__).resolve().parent / "erg_c_driver.c"
+RESULTS = Path(__file__).resolve().parent / "results" / "erg_c_equivalence.json"
+STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
+STATUS_NAMES = ("ok", "held", "violation", "invalid-input", "uninitialised", "error")
+
+PAPER_A = np.array([
+    [-0.0703, 0, 0, 0.9938, 0, 0], [0, -0.064, 0, 0, 0.9980, 0], [0, 0, -0.0534, 0, 0, 0.9923],
+    [-1.7872, 0, 0, -1.1057, 0, 0], [0, -1.6302, 0, 0, -1.0044, 0], [0, 0, -1.2956, 0, 0, -1.0573]])
+PAPER_B = np.array([[0.0616, 0, 0], [0, 0.0556, 0], [0, 0, 0.0532], [1.5874, 0, 0], [0, 1.4382, 0],
+                    [0, 0, 1.2917]])
+PAPER_C = np.hstack([np.eye(3), np.zeros((3, 3))])
+PAPER_D = np.zeros((3, 3))
+"""The seed paper's appendix model (same numbers as tests/conftest.py)."""
+
+
+def compiler() -> str:
+    """The system C compiler (``$CC``, else ``cc``, else ``gcc``)."""
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise RuntimeError("no C compiler found (set CC or install gcc)")
+    return cc
+
+
+def build(real: str = "double", *, kind: str = "shared", flags=(), workdir=None, cc: str | None = None) -> Path:
+    """Compile the runtime plus the glue; returns the library (``kind='shared'``) or the driver.
+
+    Parameters
+    ----------
+    real : 'double' or 'float', ``ERG_REAL``
+    kind : 'shared' (for :class:`CGovernor`) or 'driver' (the stand-alone program)
+    flags : extra compiler flags (e.g. ``-fsanitize=address,undefined``, ``-DERG_MAX_STATES=9``)
+    workdir : directory for the output; default a cache directory keyed by the sources and flags
+    cc : compiler; default :func:`compiler`
+
+    Returns
+    -------
+    Path of the built file (compiled with ``-std=c99 -Wall -Wextra -Werror -pedantic -O2``)
+    """
+    cc = cc or compiler()
+    sources = [RUNTIME / "erg.c", SHIM] + ([DRIVER] if kind == "driver" else [])
+    args = [*STRICT, "-O2", f"-DERG_REAL={real}", *flags, f"-I{RUNTIME}"]
+    if kind == "shared":
+        args += ["-fPIC", "-shared"]
+    key = hashlib.sha256(repr((cc, args, kind)).encode()
+                         + b"".join(p.read_bytes() for p in [*sources, RUNTIME / "erg.h"])).hexdigest()[:16]
+    if workdir is None:
+        workdir = Path(tempfile.gettempdir()) / f"erg-c-{os.getuid() if hasattr(os, 'getuid') else 0}"
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    out = workdir / (f"liberg-{key}.so" if kind == "shared" else f"erg-driver-{key}")
+    if not out.exists():
+        tmp = workdir / f".{out.name}.{os.getpid()}.tmp"
+        subprocess.run([cc, *args, *map(str, sources), "-o", str(tmp), "-lm"], check=True,
+                       capture_output=True, text=True, timeout=300)
+        os.replace(tmp, out)
+    return out
+
+
+def flatten(bundle, *, circulation: float = 0.0, max_bisections: int = 12) -> np.ndarray:
+    """The flat array of doubles ``shim_init_flat`` reads (layout in erg_c_shim.c)."""
+    U, predict = observer_basis(bundle)
+    n, mw, mc = bundle.n_states, len(bundle.walls), len(bundle.cylinders)
+    head = [n, mw, mc, U.shape[1], 1.0 if predict else 0.0, max_bisections, circulation,
+            bundle.kappa, bundle.eta, bundle.zeta, bundle.delta]
+    parts = [np.asarray(a, dtype=float).ravel() for a in (
+        bundle.A, bundle.B, bundle.C, bundle.S, bundle.offset, bundle.E, bundle.e0)]
+    parts += [np.array([w.c for w in bundle.walls], dtype=float).ravel(),
+              np.array([w.d for w in bundle.walls], dtype=float).ravel(),
+              np.array([c.center for c in bundle.cylinders], dtype=float).ravel(),
+              np.array([c.radius for c in bundle.cylinders], dtype=float).ravel(),
+              np.array([c.P for c in bundle.certificates], dtype=float).ravel(), U.ravel()]
+    return np.ascontiguousarray(np.concatenate([np.array(head, dtype=float), *parts]))
+
+
+_DP = ctypes.POINTER(ctypes.c_double)
+
+
+def load(path) -> ctypes.CDLL:
+    """The shared library built by :func:`build`, with its argument types set."""
+    lib = ctypes.CDLL(str(path))
+    lib.shim_sizeof.restype = ctypes.c_int
+    lib.shim_init_flat.argtypes = [ctypes.c_void_p, _DP]
+    lib.shim_init_flat.restype = ctypes.c_int
+    lib.shim_run.argtypes = [ctypes.c_void_p, ctypes.c_int, _DP, _DP]
+    lib.shim_run.restype = None
+    lib.erg_step.argtypes = [ctypes.c_void_p, _DP, _DP, ctypes.c_double, _DP]
+    lib.erg_step.restype = ctypes.c_int
+    lib.erg_reset.argtypes = [ctypes.c_void_p, _DP]
+    lib.erg_reset.restype = None
+    lib.shim_diag.argtypes = [ctypes.c_void_p, _DP]
+    lib.shim_diag.restype = None
+    return lib
+
+
+def _ptr(a: np.ndarray):
+    return a.ctypes.data_as(_DP)
+
+
+@dataclasses.dataclass(frozen=True)
+class CDiagnostics:
+    """What the last C step did: ``status``, ``delta``, ``step_fraction``, and per constraint
+    ``gamma``, ``V`` and (float build) ``eps``, the rounding bound the accepted margin beat."""
+
+    status: str
+    delta: float
+    step_fraction: float
+    gamma: np.ndarray
+    V: np.ndarray
+    eps: np.ndarray
+
+
+class CGovernor:
+    """:class:`erg.Governor`'s interface on the C runtime (through ctypes).
+
+    Parameters
+    ----------
+    bundle : erg.bundle.Bundle
+    lib : ctypes.CDLL from :func:`load`
+    circulation, max_bisections : as for :class:`erg.Governor`
+    """
+
+    def __init__(self, bundle, lib, *, circulation: float = 0.0, max_bisections: int = 12):
+        self.lib = lib
+        self.bundle = bundle
+        self._mem = ctypes.create_string_buffer(lib.shim_sizeof())
+        self._flat = flatten(bundle, circulation=circulation, max_bisections=max_bisections)
+        rc = lib.shim_init_flat(self._mem, _ptr(self._flat))
+        if rc != 0:
+            raise ValueError(f"erg_init refused the bundle (code {rc})")
+        self.margins = Margins.from_bundle(bundle)
+        m = len(bundle.certificates)
+        self._m = m
+        self._x = (ctypes.c_double * 6)()
+        self._p = (ctypes.c_double * 3)()
+        self._v = (ctypes.c_double * 3)()
+        self._v0 = (ctypes.c_double * 3)()
+        self._diag = np.zeros(3 + 3 * m)
+        self.status = "uninitialised"
+
+    def reset(self, v0=None) -> None:
+        """``erg_reset``: ``v0`` (3,) [m] or None (start from the next measured position)."""
+        if v0 is None:
+            self.lib.erg_reset(self._mem, None)
+        else:
+            self._v0[:] = [float(a) for a in np.asarray(v0, dtype=float).reshape(3)]
+            self.lib.erg_reset(self._mem, self._v0)
+
+    def step(self, x, p_des, dt) -> np.ndarray:
+        """``erg_step``: returns v (3,) [m]; the status is in :attr:`status`."""
+        self._x[:] = [float(a) for a in x]
+        self._p[:] = [float(a) for a in p_des]
+        s = self.lib.erg_step(self._mem, self._x, self._p, float(dt), self._v)
+        self.status = STATUS_NAMES[s]
+        return np.array(self._v[:])
+
+    def run(self, records: np.ndarray) -> np.ndarray:
+        """A batch of step records (k, 14) -> outputs (k, 6) (layouts in erg_c_shim.c)."""
+        rec = np.ascontiguousarray(records, dtype=float)
+        out = np.zeros((rec.shape[0], 6))
+        self.lib.shim_run(self._mem, rec.shape[0], _ptr(rec), _ptr(out))
+        return out
+
+    @property
+    def diagnostics(self) -> CDiagnostics:
+        self.lib.shim_diag(self._mem, _ptr(self._diag))
+        d, m = self._diag, self._m
+        return CDiagnostics(STATUS_NAMES[int(d[0])], float(d[1]), float(d[2]), d[3:3 + m].copy(),
+                            d[3 + m:3 + 2 * m].copy(), d[3 + 2 * m:].copy())
+
+
+def run_driver(driver, bundle, records, *, circulation=0.0, max_bisections=12, env=None) -> np.ndarray:
+    """Run the stand-alone driver on step records (k, 14); returns the outputs (k, 6)."""
+    flat = flatten(bundle, circulation=circulation, max_bisections=max_bisections)
+    rec = np.ascontiguousarray(records, dtype=float)
+    data = np.concatenate([[float(flat.size)], flat, [float(rec.shape[0])], rec.ravel()]).astype(float)
+    proc = subprocess.run([str(driver)], input=data.tobytes(), capture_output=True, timeout=600, env=env)
+    if proc.returncode != 0:
+        raise RuntimeError(f"driver exited {proc.returncode}: {proc.stderr.decode(errors='replace')[-2000:]}")
+    return np.frombuffer(proc.stdout, dtype=float).reshape(rec.shape[0], 6)
+
+
+# ---------------------------------------------------------------- random bundles and flights
+
+
+def lag_model(K=0.3, tau=0.1):
+    """9-state ``[p; p_dot; a + K p]`` model (a: lagged acceleration), ``S = [I6; 0]``."""
+    m, kp, kd = 0.47, np.diag([0.5, 0.5, 0.8]), np.diag([0.5, 0.5, 0.4])
+    I3, Z3 = np.eye(3), np.zeros((3, 3))
+    A = np.block([[Z3, I3, Z3], [Z3, Z3, I3], [-kp / (m * tau), -kd / (m * tau), -I3 / tau]])
+    B = np.vstack([Z3, Z3, kp / (m * tau)])
+    T = np.block([[I3, Z3, Z3], [Z3, I3, Z3], [K * I3, Z3, I3]])
+    Ti = np.linalg.inv(T)
+    return T @ A @ Ti, T @ B, np.hstack([I3, Z3, Z3]), np.vstack([np.eye(6), np.zeros((3, 6))])
+
+
+def random_six_state(rng):
+    """A random Hurwitz model on ``[p; ~p_dot]`` with ``C = [I3 0]`` (second-order axes, weak coupling)."""
+    while True:
+        kp, kd = rng.uniform(0.5, 3.0, 3), rng.uniform(0.6, 3.0, 3)
+        A = np.block([[rng.uniform(-0.08, 0.0, 3) * np.eye(3), np.diag(rng.uniform(0.95, 1.0, 3))],
+                      [-np.diag(kp), -np.diag(kd)]])
+        A = A + 0.03 * rng.standard_normal((6, 6)) * (rng.random() < 0.5)
+        B = np.vstack([np.diag(rng.uniform(0.0, 0.07, 3)), np.diag(kp * rng.uniform(0.85, 1.0, 3))])
+        if np.linalg.eigvals(A).real.max() < -0.05:
+            return A, B, PAPER_C.copy(), PAPER_D.copy()
+
+
+def random_geofence(rng, p0, n_walls, n_cyl, clearance=0.15):
+    """Walls (random normals, any length) and vertical cylinders, all at least ``clearance`` from ``p0``."""
+    walls = []
+    for i in range(n_walls):
+        n = rng.normal(size=3)
+        n[2] *= rng.uniform(0.2, 1.0)
+        n /= np.linalg.norm(n)
+        scale = float(rng.uniform(0.5, 3.0))
+        walls.append(Wall(f"w{i}", scale * n, scale * float(rng.uniform(clearance, 1.5) - n @ p0)))
+    cyls = []
+    while len(cyls) < n_cyl:
+        c = p0[:2] + rng.uniform(-2.0, 2.0, 2)
+        r = float(rng.uniform(0.03, 0.3))
+        if np.hypot(*(c - p0[:2])) > r + clearance:
+            cyls.append(Cylinder(f"c{len(cyls)}", c, r))
+    return walls, cyls
+
+
+def random_bundle(rng, states: int):
+    """A certified bundle on a random geofence: 6 states (the appendix model or a random one) or
+    9 states (a lag model in a random basis, sometimes with a measurement offset)."""
+    p0 = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-1.5, -0.8)])
+    n_walls = int(rng.integers(0, 7))
+    n_cyl = int(rng.integers(0 if n_walls else 1, 9))
+    walls, cyls = random_geofence(rng, p0, n_walls, n_cyl)
+    zeta = float(rng.uniform(0.3, 0.8))
+    erg = {"kappa": float(rng.uniform(1.0, 40.0)), "eta": float(rng.uniform(0.02, 0.2)),
+           "zeta": zeta, "delta": float(rng.uniform(0.05, zeta - 0.05))}
+    if states == 6:
+        model = (PAPER_A, PAPER_B, PAPER_C, PAPER_D) if rng.random() < 0.4 else random_six_state(rng)
+        return certified_bundle(*model, walls=walls, cylinders=cyls, erg=erg), p0
+    A, B, C, S = lag_model(K=float(rng.uniform(0.0, 0.5)), tau=float(rng.uniform(0.05, 0.2)))
+    Q, _ = np.linalg.qr(rng.standard_normal((9, 9)))  # a random, well-conditioned basis
+    T = Q @ np.diag(rng.uniform(0.5, 2.0, 9))
+    Ti = np.linalg.inv(T)
+    A, B, C, S = T @ A @ Ti, T @ B, C @ Ti, T @ S
+    base = certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=[], cylinders=[], erg=erg)
+    M = scipy.linalg.expm(np.block([[A, B], [np.zeros((3, 12))]]) / 120.0)
+    b = dataclasses.replace(base, A=A, B=B, C=C, Ad=M[:9, :9], Bd=M[:9, 9:], S=S,
+                            E=-np.linalg.solve(A, B), e0=np.zeros(9))
+    if rng.random() < 0.5:
+        b = dataclasses.replace(b, offset=np.concatenate([rng.uniform(-0.05, 0.05, 3), np.zeros(3)]))
+    return with_geofence(b, walls, cyls), p0
+
+
+def fly(bundle, rng, steps: int, *, p0, circulation: float = 0.0, noise: float | None = None,
+        max_dt: float = 0.05, resync: bool = False):
+    """A closed-loop flight of the linear plant with :class:`erg.Governor`; returns the step
+    records (steps, 14) and the Python outputs (steps, 6) (layouts in erg_c_shim.c).
+
+    Events, all random: new requests (admissible or not, sometimes NaN or huge), a new
+    nominal ``dt`` now and then, jittered every step (sometimes 0, negative or NaN),
+    noise bursts that leave the certified set (held), gross measurement errors, resets
+    to a given ``v0`` (possibly inadmissible) or to the measured state after a jump out
+    of the geofence (initial violation), invalid input before the first step
+    (uninitialised).
+
+    ``resync``: every step after an ``ok`` one starts the C runtime from the Python ``v``
+    (record op 3), so each step is compared from the same reference (as
+    ``tests/erg/test_governor_reference.py`` does): long steps (``kappa dt`` large) make the
+    governor's Euler map unstable near the field's rest point, and a free-running
+    comparison then measures the amplification of rounding, not the implementation."""
+    n = bundle.n_states
+    A, B, C = bundle.A, bundle.B, bundle.C
+    offset = np.asarray(bundle.offset, dtype=float)
+    gov = Governor(bundle, circulation=circulation)
+    G = C @ bundle.E
+    g0 = C @ bundle.e0 + offset[:3]
+    noise = float(rng.choice([0.0, 1e-3, 3e-3])) if noise is None else noise
+    rec = np.zeros((steps, 14))
+    out = np.zeros((steps, 8))
+    x_true = bundle.E @ np.linalg.solve(G, p0 - g0) + bundle.e0
+    v_plant = np.linalg.solve(G, p0 - g0)
+    p_des = p0.copy()
+    dt_nom = 1.0 / 120.0
+    lam, W = np.linalg.eig(A)
+    Wi = np.linalg.inv(W)
+    WiB = Wi @ B
+    mg = gov.margins
+    back_at = -1
+    for k in range(steps):
+        op, v0 = 0, np.zeros(3)
+        if k == back_at:  # back inside at the start, from rest
+            v0 = np.linalg.solve(G, p0 - g0)
+            x_true = bundle.E @ v0 + bundle.e0
+            op, v_plant = 1, v0
+        elif k == 0 or rng.random() < 0.004:
+            r = rng.random()
+            if r < 0.4:
+                op, v0 = 1, np.linalg.solve(G, C @ x_true + offset[:3] - g0) + rng.normal(0, 0.02, 3)
+            elif r < 0.7:
+                op = 2
+            else:  # jump outside the geofence, then start from the measurement: initial violation
+                op = 2
+                back_at = k + int(rng.integers(10, 60))
+                if mg.n_constraints:
+                    i = int(rng.integers(mg.n_constraints))
+                    p = C @ x_true + offset[:3]
+                    if i < mg.n_walls:
+                        p = p - (mg.distance(p)[i] + rng.uniform(0.01, 0.3)) * mg.c_hat[i]
+                    else:
+                        j = i - mg.n_walls
+                        p = np.r_[mg.centers[j] + rng.uniform(-0.5, 0.5, 2) * mg.radii[j], p[2]]
+                    x_true = bundle.E @ np.linalg.solve(G, p - g0) + bundle.e0 + rng.normal(0, 0.01, n)
+        if rng.random() < 0.006 or k == 0:
+            p_des = rng.uniform([-3.0, -3.0, -2.5], [3.0, 3.0, 0.0])
+            if rng.random() < 0.3 and mg.n_cylinders:  # straight behind a cylinder
+                j = int(rng.integers(mg.n_cylinders))
+                p_des = np.r_[2 * mg.centers[j] - (C @ x_true)[:2], p_des[2]]
+        if rng.random() < 0.01:
+            dt_nom = float(rng.choice([1.0 / 120.0, 1.0 / 500.0, 1.0 / 60.0, rng.uniform(0.002, max_dt)]))
+        dt = dt_nom * (1.0 + 0.05 * rng.uniform(-1.0, 1.0)) if rng.random() < 0.7 else dt_nom
+        if rng.random() < 0.003:
+            dt = float(rng.uniform(0.1, 10 * max_dt))  # a gap: frames lost
+        meas = np.concatenate([C @ x_true, C @ (A @ x_true + B @ v_plant)]) + offset
+        meas = meas + noise * rng.standard_normal(6)
+        if k % 400 >= 385:
+            meas = meas + 0.3 * rng.standard_normal(6)  # burst: outside the certified set
+        p_step = p_des.copy()
+        r = rng.random()
+        if r < 0.004:
+            meas[int(rng.integers(6))] = rng.choice([np.nan, np.inf, -np.inf, 1e7, -3e6, 1e300])
+        elif r < 0.008:
+            p_step[int(rng.integers(3))] = rng.choice([np.nan, np.inf, 2e6, -1e9])
+        elif r < 0.010:
+            dt = float(rng.choice([0.0, -dt_nom, np.nan, np.inf]))
+        elif r < 0.011:
+            meas[int(rng.integers(6))] = rng.choice([999999.0, -999999.0])  # large but valid
+        if op == 1:
+            gov.reset(v0)
+        elif op == 2:
+            gov.reset(None)
+            if rng.random() < 0.3:
+                dt = np.nan  # invalid input before the first step: uninitialised
+        with np.errstate(all="ignore"):  # overflowing margins are part of the test
+            v = gov.step(meas, p_step, dt)
+        d = gov.diagnostics
+        if resync and op == 0 and k and out[k - 1, 0] == 0:
+            op, v0 = 3, out[k - 1, 1:4]
+        rec[k] = np.concatenate([[op], v0, meas, p_step, [dt]])
+        out[k] = np.concatenate([[STATUS_NAMES.index(d.status)], v, [d.delta, d.step_fraction],
+                                 _tie_columns(d)])
+        if np.all(np.isfinite(v)) and np.all(np.abs(v) < 1e3):
+            v_plant = v
+        h = dt if (math.isfinite(dt) and 0.0 < dt < 10.0) else dt_nom
+        ed = np.exp(lam * h)  # exact discretisation in the modal basis of A (Hurwitz)
+        x_true = (W @ (ed * (Wi @ x_true) + (ed - 1.0) / lam * (WiB @ v_plant))).real
+    return rec, out
+
+
+TIE = 1e-12
+"""A step whose smallest margin is within ``TIE`` x (1 + |Gamma| + |V|) of zero is a tie: its
+sign, hence ok vs held and the accepted step fraction (a step of ~0 length either way), is
+decided by the last bits of the sums, whose order differs between numpy's BLAS and C."""
+
+
+def _tie_columns(d) -> list:
+    """Python's smallest margin and the magnitude it is the difference of (for :func:`compare`)."""
+    finite = np.isfinite(d.margin)
+    if not finite.any():
+        return [math.inf, 0.0]
+    i = int(np.argmin(np.where(finite, d.margin, np.inf)))
+    return [float(d.margin[i]), float(abs(d.gamma[i]) + abs(d.V[i]))]
+
+
+def compare(py: np.ndarray, c: np.ndarray) -> dict:
+    """Largest |v_c - v_py| [m] (NaN = NaN), status and step-fraction mismatches (outside ties:
+    see :data:`TIE`), ties, and the largest relative difference of Delta.
+
+    ``py`` (k, 8): the Python outputs with its smallest margin and its magnitude; ``c`` (k, 6)."""
+    v_py, v_c = py[:, 1:4], c[:, 1:4]
+    tie = np.abs(py[:, 6]) <= TIE * (1.0 + py[:, 7])
+    status_bad = py[:, 0] != c[:, 0]
+    fraction_bad = py[:, 5] != c[:, 5]
+    both_nan = np.isnan(v_py) & np.isnan(v_c)
+    dv = np.where(both_nan, 0.0, np.abs(v_c - v_py))
+    dv = np.where(np.isnan(dv), np.inf, dv)
+    scale = 1.0 + np.abs(py[:, 4])
+    with np.errstate(invalid="ignore"):  # inf - inf where Delta overflowed in both
+        dd = np.abs(c[:, 4] - py[:, 4]) / scale
+    dd = np.where((py[:, 4] == c[:, 4]), 0.0, dd)
+    dd = np.where(tie, 0.0, dd)
+    return {
+        "max_abs_dv": float(dv.max(initial=0.0)),
+        "status_mismatches": int((status_bad & ~tie).sum()),
+        "fraction_mismatches": int((fraction_bad & ~tie).sum()),
+        "tie_steps": int(tie.sum()),
+        "ties_decided_differently": int(((status_bad | fraction_bad) & tie).sum()),
+        "max_rel_delta_error": float(np.nan_to_num(dd, nan=np.inf).max(initial=0.0)),
+        "statuses": {name: int((py[:, 0] == i).sum()) for i, name in enumerate(STATUS_NAMES)},
+    }
+
+
+def error_flight(steps: int = 40):
+    """A bundle and inputs whose margins overflow (P scaled by 1e300, the state far from the
+    equilibrium and the equilibrium far from the wall): Gamma = V = inf, a NaN margin, status
+    ``error``; then a reset and ordinary steps.  Returns (bundle, records)."""
+    wall = Wall("far", np.array([1.0, 0.0, 0.0]), 5e4)
+    b = certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=[wall])
+    b = with_geofence(b, [wall], [], P=[1e300 * b.certificates[0].P])
+    rec = np.zeros((steps, 14))
+    for k in range(steps):
+        far = k < steps // 2
+        x = np.array([0.0, 0.0, -1.0, 9e5 if far else 0.0, 0.0, 0.0])
+        op = 2 if k == steps // 2 else 0
+        rec[k] = np.concatenate([[op], np.zeros(3), x, [1.0, 0.0, -1.0], [1.0 / 120.0]])
+    return b, rec
+
+
+def replay(bundle, rec, *, circulation=0.0):
+    """Python outputs (k, 6) of step records (k, 14)."""
+    gov = Governor(bundle, circulation=circulation)
+    out = np.zeros((rec.shape[0], 8))
+    for k, r in enumerate(rec):
+        if r[0] == 1:
+            gov.reset(r[1:4])
+        elif r[0] == 2:
+            gov.reset(None)
+        with np.errstate(all="ignore"):
+            v = gov.step(r[4:10], r[10:13], r[13])
+        d = gov.diagnostics
+        out[k] = np.concatenate([[STATUS_NAMES.index(d.status)], v, [d.delta, d.step_fraction],
+                                 _tie_columns(d)])
+    return out
+
+
+def run_equivalence(total_steps: int, seed: int, lib, *, steps_per_flight: int = 1000) -> dict:
+    """Random flights until ``total_steps``: half 6-state, half 9-state bundles; each replayed in C.
+
+    Returns
+    -------
+    dict: ``steps``, ``flights``, the worst of :func:`compare` over all flights, status
+    counts, and the flights' kinds (states, walls, cylinders, circulation)
+    """
+    rng = np.random.default_rng(seed)
+    worst = {"max_abs_dv": 0.0, "status_mismatches": 0, "fraction_mismatches": 0, "tie_steps": 0,
+             "ties_decided_differently": 0, "max_rel_delta_error": 0.0}
+    statuses = dict.fromkeys(STATUS_NAMES, 0)
+    flights = []
+    done = 0
+    while done < total_steps:
+        states = 6 if len(flights) % 2 == 0 else 9
+        resync = len(flights) % 4 >= 2  # half free-running at flight rates, half from the same v
+        bundle, p0 = random_bundle(rng, states)
+        if not resync:
+            bundle = dataclasses.replace(bundle, kappa=float(rng.uniform(1.0, 8.0)))
+        circ = 0.0 if rng.random() < 0.5 else float(rng.uniform(0.3, 2.0))
+        steps = min(steps_per_flight, total_steps - done)
+        rec, py = fly(bundle, rng, steps, p0=p0, circulation=circ, resync=resync,
+                      max_dt=0.5 if resync else 1.0 / 60.0)
+        c = CGovernor(bundle, lib, circulation=circ).run(rec)
+        res = compare(py, c)
+        for key in ("max_abs_dv", "max_rel_delta_error"):
+            worst[key] = max(worst[key], res[key])
+        for key in ("status_mismatches", "fraction_mismatches", "tie_steps", "ties_decided_differently"):
+            worst[key] += res[key]
+        for name in STATUS_NAMES:
+            statuses[name] += res["statuses"][name]
+        flights.append({"states": states, "walls": len(bundle.walls), "cylinders": len(bundle.cylinders),
+                        "circulation": circ, "kappa": bundle.kappa, "resync": resync, "steps": steps, "max_abs_dv": res["max_abs_dv"],
+                        "status_mismatches": res["status_mismatches"]})
+        done += steps
+    b, rec = error_flight()
+    res = compare(replay(b, rec), CGovernor(b, lib).run(rec))
+    for name in STATUS_NAMES:
+        statuses[name] += res["statuses"][name]
+    worst["max_abs_dv"] = max(worst["max_abs_dv"], res["max_abs_dv"])
+    worst["status_mismatches"] += res["status_mismatches"]
+    return {"steps": done + rec.shape[0], "flights": len(flights) + 1, **worst, "statuses": statuses,
+            "flight_kinds": flights}
+
+
+def float_study(total_steps: int, seed: int, lib_float, *, steps_per_flight: int = 1000) -> dict:
+    """The single-precision build against :class:`erg.Governor` on random 6-state bundles
+    (identity state map, so the model state is the measurement itself).
+
+    Each step starts the float runtime from the Python ``v`` (record op 3) and compares:
+    ``dv`` = |v_float - v_python| [m] and the statuses; and, on every accepted float step,
+    the margins recomputed in double at the returned ``v`` (``margin_double``, which must be
+    >= 0: rounding never certifies a crossing) and how much of the rounding bound ``eps``
+    the float error used (``|m_float - m_double| / (eps / 2)``, < 1 if the bound holds).
+    """
+    rng = np.random.default_rng(seed)
+    dvs, agree, n_steps, accepted = [], 0, 0, 0
+    worst_margin, worst_ratio, tightened = math.inf, 0.0, 0
+    while n_steps < total_steps:
+        bundle, p0 = random_bundle(rng, 6)
+        steps = min(steps_per_flight, total_steps - n_steps)
+        rec, py = fly(bundle, rng, steps, p0=p0, resync=True, max_dt=0.1)
+        gov = CGovernor(bundle, lib_float)
+        mg = Margins.from_bundle(bundle)
+        for k, r in enumerate(rec):
+            if r[0] == 1:
+                gov.reset(r[1:4])
+            elif r[0] == 2:
+                gov.reset(None)
+            elif r[0] == 3:
+                gov.reset(r[1:4])  # continue from the Python v (no observer state to keep: 6 states)
+            v = gov.step(r[4:10], r[10:13], r[13])
+            d = gov.diagnostics
+            n_steps += 1
+            agree += d.status == STATUS_NAMES[int(py[k, 0])]
+            if np.all(np.isfinite(v)) and np.all(np.isfinite(py[k, 1:4])):
+                dvs.append(float(np.abs(v - py[k, 1:4]).max()))
+            if d.status == "ok" and d.step_fraction > 0 and mg.n_constraints:
+                accepted += 1
+                tightened += d.step_fraction < py[k, 5]
+                with np.errstate(all="ignore"):
+                    gam = mg.gamma(v)
+                    m_double = gam - mg.lyapunov(r[4:10], v)
+                scale = 1.0 + np.abs(gam) + np.abs(d.V)
+                worst_margin = min(worst_margin, float((m_double / scale).min()))
+                err = np.abs((d.gamma - d.V) - m_double)
+                worst_ratio = max(worst_ratio, float((err / (0.5 * d.eps)).max()))
+    dv = np.array(dvs)
+    return {"steps": n_steps, "status_agreement": agree / n_steps, "accepted_float_steps": accepted,
+            "steps_shortened_by_the_bound": int(tightened),
+            "dv_median_m": float(np.median(dv)), "dv_p99_m": float(np.quantile(dv, 0.99)),
+            "dv_max_m": float(dv.max()),
+            "min_double_margin_relative": worst_margin, "max_error_over_half_bound": worst_ratio}
+
+
+def main(argv=None) -> int:
+    from sysid.atomic import write_json
+
+    ap = argparse.ArgumentParser(description="C runtime vs erg.Governor on random flights")
+    ap.add_argument("--steps", type=int, default=100_000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=str(RESULTS))
+    args = ap.parse_args(argv)
+    lib = load(build("double"))
+    t0 = time.perf_counter()
+    res = run_equivalence(args.steps, args.seed, lib)
+    res["seconds"] = time.perf_counter() - t0
+    res["seed"] = args.seed
+    res["float"] = flt = float_study(max(1000, args.steps // 10), args.seed, load(build("float")))
+    print(f"float build ({flt['steps']} steps from the Python v): |v_f - v_py| median {flt['dv_median_m']:.2g} m, "
+          f"max {flt['dv_max_m']:.2g} m; statuses agree {100 * flt['status_agreement']:.2f} %; "
+          f"double margin at accepted float steps >= {flt['min_double_margin_relative']:.3g} (relative); "
+          f"rounding error <= {flt['max_error_over_half_bound']:.3f} of the bound")
+    print(f"steps {res['steps']}  flights {res['flights']}  max |v_c - v_py| {res['max_abs_dv']:.3g} m  "
+          f"status mismatches {res['status_mismatches']}  step-fraction mismatches {res['fraction_mismatches']}")
+    print("statuses: " + ", ".join(f"{k} {v}" for k, v in res["statuses"].items()))
+    write_json(args.out, res)
+    print(f"wrote {args.out}")
+    return 0 if res["max_abs_dv"] <= 1e-9 and res["status_mismatches"] == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

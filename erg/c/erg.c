@@ -1,0 +1,738 @@
+/* Explicit Reference Governor runtime in C99 (see erg.h and docs/governor.md).
+ *
+ * Mirrors erg.Governor.step operation for operation where that is cheap (the
+ * same trial sequence, the same clamps, the same caching of Gamma at the
+ * accepted trial), so the double build returns the Python runtime's v to
+ * rounding (tests/erg/test_c_equivalence.py).  Sums run in another order than
+ * numpy's BLAS; that changes the last bits only.
+ *
+ * Step:  x_model = S (x - offset) (+ U z, the observer), e = x_model - x_bar(v),
+ * V_i = e^T P_i e, margin_i = Gamma_i(v) - V_i, Delta = kappa max(min_i margin_i, 0),
+ * h = min(dt Delta, max(||p_des - v||, eta)), and the trials v + t rho,
+ * t = h, h/2, ..., accepted at the first t where every margin is >= 0 (in
+ * the single-precision build: >= the rounding bound eps_i below).
+ *
+ * Single precision (-DERG_REAL=float): the initialisation runs in double
+ * (once), the step in float.  A trial is accepted only if, for every
+ * constraint, the computed margin m^ = Gamma^ - V^ satisfies m^ >= eps with
+ *
+ *   eps = 2 (eps_Gamma + eps_V + u (|Gamma^| + |V^|)),  u = 2^-24,
+ *
+ * where eps_Gamma and eps_V bound |Gamma^ - Gamma| and |V^ - V| from the
+ * standard model fl(a op b) = (a op b)(1 + d), |d| <= u, with
+ * g(K) = K u / (1 - K u), for the stored (rounded) trial reference v^:
+ *
+ *   e^ = x_model^ - x_bar(v^), componentwise error de <= g(n + 16) (mx + 2 (|E||v| + |e0|
+ *        + t |E||rho|) + |e^|), mx = |S| (|x| + |offset|) + |U| |z| (terms of x_model);
+ *   eps_V = g(n(n+1)/2 + 3) s ||e^||^2 + s (2 ||e^|| de + de^2),   s = sum |P_jk|;
+ *   wall:  ds <= g(16) (|H||v| + |h0| + t |H||rho| + |s^|), a = max(s^, 0),
+ *          eps_Gamma = q (1 + g(4)) (g(4) a^2 + (2 a + ds) ds),  q = 1 / (c_x^T P^-1 c_x);
+ *   cylinder: the threshold certified is that of the tangent half-space whose
+ *          normal is the computed offset w^ normalised exactly (any unit normal
+ *          gives a half-space that excludes the cylinder, so a valid Gamma);
+ *          dh <= g(3) (||w^|| + r) + dw_x + dw_y, f^ = ||w^||^2 / w^T M w^ has
+ *          relative error <= phi = 2 g(8) k + g(3), k = max(1, (|M00| + |M11| + |M01|) / lmin(M)),
+ *          eps_Gamma = f^ / (1 - phi) ((phi + g(4)) a^2 + (2 a + dh) dh),  a = max(h^, 0).
+ *
+ * The factor 2 covers the rounding of the bounds themselves and the double
+ * rounding of the tables (~1e-16, far below u).  Then Gamma_i(v^) - V_i(x, v^)
+ * >= 0 holds exactly for the model state the step used: rounding cannot turn
+ * a certified step into a crossing.  The bounds are checked against a double
+ * evaluation in tests/erg/test_c_float.py.
+ */
+#include "erg.h"
+
+#include <math.h>
+
+#define ERG_CAT_(a, b) a##b
+#define ERG_CAT(a, b) ERG_CAT_(a, b)
+#define ERG_IS_SINGLE_float 1
+#if ERG_CAT(ERG_IS_SINGLE_, ERG_REAL)
+#define ERG_SINGLE 1
+#define RSQRT(x) sqrtf(x)
+#define RFABS(x) fabsf(x)
+#define ERG_TINY 1e-37f
+#define ERG_TAYLOR 9
+#else
+#define ERG_SINGLE 0
+#define RSQRT(x) sqrt(x)
+#define RFABS(x) fabs(x)
+#define ERG_TINY 1e-300
+#define ERG_TAYLOR 16
+#endif
+#define R(x) ((erg_real)(x))
+#define NMAX ERG_MAX_STATES
+#define MMAX ERG_MAX_CONSTRAINTS
+#define ERG_MAGIC 0x45524731u /* "ERG1" */
+
+const erg_options ERG_DEFAULT_OPTIONS = {0.0, ERG_DEFAULT_MAX_BISECTIONS};
+
+static const double U_FLOAT = 5.9604644775390625e-08; /* 2^-24 */
+
+static double gamma_k(double k) { return k * U_FLOAT / (1.0 - k * U_FLOAT); }
+
+static int finite_all(const double *a, int len) {
+    int i;
+    if (len > 0 && !a) return 0;
+    for (i = 0; i < len; ++i)
+        if (!isfinite(a[i])) return 0;
+    return 1;
+}
+
+/* Cholesky L L^T of the symmetric (n, n) P (row-major); 0 on success. */
+static int cholesky(const double *P, int n, double *L) {
+    int i, j, k;
+    for (i = 0; i < n * n; ++i) L[i] = 0.0;
+    for (j = 0; j < n; ++j) {
+        double d = P[j * n + j];
+        for (k = 0; k < j; ++k) d -= L[j * n + k] * L[j * n + k];
+        if (!(d > 0.0)) return 1;
+        L[j * n + j] = sqrt(d);
+        for (i = j + 1; i < n; ++i) {
+            double s = P[i * n + j];
+            for (k = 0; k < j; ++k) s -= L[i * n + k] * L[j * n + k];
+            L[i * n + j] = s / L[j * n + j];
+        }
+    }
+    return 0;
+}
+
+/* M = C P^-1 C^T (3, 3) from the Cholesky factor L of P. */
+static void cpc(const double *C, const double *L, int n, double M[9]) {
+    double Y[3 * NMAX];
+    int r, i, k;
+    for (r = 0; r < 3; ++r) {
+        for (i = 0; i < n; ++i) {
+            double s = C[r * n + i];
+            for (k = 0; k < i; ++k) s -= L[i * n + k] * Y[r * NMAX + k];
+            Y[r * NMAX + i] = s / L[i * n + i];
+        }
+    }
+    for (r = 0; r < 3; ++r)
+        for (i = 0; i < 3; ++i) {
+            double s = 0.0;
+            for (k = 0; k < n; ++k) s += Y[r * NMAX + k] * Y[i * NMAX + k];
+            M[r * 3 + i] = s;
+        }
+}
+
+static void zero_bytes(void *p, unsigned long size) {
+    unsigned char *c = (unsigned char *)p;
+    unsigned long i;
+    for (i = 0; i < size; ++i) c[i] = 0;
+}
+
+int erg_init(erg_governor *g, const erg_bundle *b) { return erg_init_options(g, b, &ERG_DEFAULT_OPTIONS); }
+
+int erg_init_options(erg_governor *g, const erg_bundle *b, const erg_options *opt) {
+    int n, mw, mc, m, k, i, j, r, c;
+    double G[9], g0[3], det, ib, L[NMAX * NMAX];
+    if (!g) return ERG_E_NULL;
+    g->magic = 0;
+    if (!b || !opt) return ERG_E_NULL;
+    if (b->abi != ERG_ABI) return ERG_E_ABI;
+    n = b->n_states;
+    mw = b->n_walls;
+    mc = b->n_cylinders;
+    k = b->n_unmeasured;
+    if (n < 3 || n > NMAX || mw < 0 || mc < 0 || mw + mc > MMAX || k < 0 || k > n) return ERG_E_SIZE;
+    m = mw + mc;
+    if (!b->A || !b->B || !b->C || !b->S || !b->offset || !b->E || !b->e0 || (m > 0 && !b->P) ||
+        (mw > 0 && (!b->wall_c || !b->wall_d)) || (mc > 0 && (!b->cyl_center || !b->cyl_radius)) ||
+        (k > 0 && !b->U))
+        return ERG_E_NULL;
+    if (!finite_all(b->A, n * n) || !finite_all(b->B, n * 3) || !finite_all(b->C, 3 * n) ||
+        !finite_all(b->S, n * 6) || !finite_all(b->offset, 6) || !finite_all(b->E, n * 3) ||
+        !finite_all(b->e0, n) || !finite_all(b->P, m * n * n) || !finite_all(b->wall_c, 3 * mw) ||
+        !finite_all(b->wall_d, mw) || !finite_all(b->cyl_center, 2 * mc) || !finite_all(b->cyl_radius, mc) ||
+        !finite_all(b->U, n * k) || !isfinite(b->kappa) || !isfinite(b->eta) || !isfinite(b->zeta) ||
+        !isfinite(b->delta) || !isfinite(opt->circulation))
+        return ERG_E_NONFINITE;
+    if (!(b->kappa > 0.0) || !(b->eta > 0.0) || !(b->zeta > b->delta) || !(b->delta >= 0.0) ||
+        !(opt->circulation >= 0.0))
+        return ERG_E_PARAMETER;
+    zero_bytes(g, sizeof *g);
+    g->n = n;
+    g->mw = mw;
+    g->mc = mc;
+    g->m = m;
+    g->k = k;
+    g->observer = b->observer ? 1 : 0;
+    g->max_bisections = opt->max_bisections;
+    g->kappa = R(b->kappa);
+    g->eta = R(b->eta);
+    g->zeta = R(b->zeta);
+    g->delta = R(b->delta);
+    ib = 1.0 / (b->zeta - b->delta);
+    g->inv_band = R(ib);
+    g->circulation = R(opt->circulation);
+    g->rb_e = R(gamma_k(n + 16.0));
+    g->rb_v = R(gamma_k(n * (n + 1) / 2.0 + 3.0));
+    g->rb_16 = R(gamma_k(16.0));
+    g->rb_4 = R(gamma_k(4.0));
+    g->rb_3 = R(gamma_k(3.0));
+
+    g->identity_map = (n == 6);
+    for (i = 0; i < n * 6; ++i) {
+        g->S[i] = R(b->S[i]);
+        if (b->S[i] != ((i / 6 == i % 6) ? 1.0 : 0.0)) g->identity_map = 0;
+    }
+    for (i = 0; i < 6; ++i) {
+        g->offset[i] = R(b->offset[i]);
+        if (b->offset[i] != 0.0) g->has_offset = 1;
+    }
+    if (g->has_offset) g->identity_map = 0;
+    for (i = 0; i < n * 3; ++i) g->E[i] = R(b->E[i]);
+    for (i = 0; i < n; ++i) g->e0[i] = R(b->e0[i]);
+
+    /* equilibrium position p_bar(v) = G v + g0 */
+    for (r = 0; r < 3; ++r) {
+        double s0 = 0.0;
+        for (c = 0; c < 3; ++c) {
+            double s = 0.0;
+            for (j = 0; j < n; ++j) s += b->C[r * n + j] * b->E[j * 3 + c];
+            G[r * 3 + c] = s;
+        }
+        for (j = 0; j < n; ++j) s0 += b->C[r * n + j] * b->e0[j];
+        g0[r] = s0 + b->offset[r];
+    }
+    det = G[0] * (G[4] * G[8] - G[5] * G[7]) - G[1] * (G[3] * G[8] - G[5] * G[6]) +
+          G[2] * (G[3] * G[7] - G[4] * G[6]);
+    for (i = 0; i < 9; ++i) g->G[i] = R(G[i]);
+    for (i = 0; i < 3; ++i) g->g0[i] = R(g0[i]);
+    if (fabs(det) > 1e-9) {
+        double adj[9];
+        adj[0] = G[4] * G[8] - G[5] * G[7];
+        adj[1] = G[2] * G[7] - G[1] * G[8];
+        adj[2] = G[1] * G[5] - G[2] * G[4];
+        adj[3] = G[5] * G[6] - G[3] * G[8];
+        adj[4] = G[0] * G[8] - G[2] * G[6];
+        adj[5] = G[2] * G[3] - G[0] * G[5];
+        adj[6] = G[3] * G[7] - G[4] * G[6];
+        adj[7] = G[1] * G[6] - G[0] * G[7];
+        adj[8] = G[0] * G[4] - G[1] * G[3];
+        for (i = 0; i < 9; ++i) g->Ginv[i] = R(adj[i] / det);
+        g->has_ginv = 1;
+    }
+
+    /* constraints */
+    for (i = 0; i < m; ++i) {
+        const double *P = b->P + (long)i * n * n;
+        double M[9], scale = 1.0, sigma = 0.0;
+        int p = 0;
+        for (j = 0; j < n * n; ++j)
+            if (fabs(P[j]) > scale) scale = fabs(P[j]);
+        for (r = 0; r < n; ++r)
+            for (c = 0; c < n; ++c) {
+                if (!(fabs(P[r * n + c] - P[c * n + r]) <= 1e-9 * scale)) return ERG_E_CERTIFICATE;
+                sigma += fabs(P[r * n + c]);
+            }
+        if (cholesky(P, n, L)) return ERG_E_CERTIFICATE;
+        cpc(b->C, L, n, M);
+        for (r = 0; r < n; ++r)
+            for (c = r; c < n; ++c) g->Pp[i * ERG_N_PACKED + p++] = R(r == c ? P[r * n + r] : P[r * n + c] + P[c * n + r]);
+        g->p_abs[i] = R(sigma * (1.0 + 4.0 * U_FLOAT));
+        if (i < mw) {
+            const double *cw = b->wall_c + 3 * i;
+            double norm = sqrt(cw[0] * cw[0] + cw[1] * cw[1] + cw[2] * cw[2]), ch[3], dh, q = 0.0;
+            if (!(norm > 0.0)) return ERG_E_GEOFENCE;
+            for (j = 0; j < 3; ++j) ch[j] = cw[j] / norm;
+            dh = b->wall_d[i] / norm;
+            for (r = 0; r < 3; ++r)
+                for (c = 0; c < 3; ++c) q += ch[r] * M[r * 3 + c] * ch[c];
+            if (!(q > 0.0)) return ERG_E_CERTIFICATE;
+            g->inv_q[i] = R(1.0 / q);
+            for (j = 0; j < 3; ++j) {
+                g->c_hat[3 * i + j] = R(ch[j]);
+                g->H[3 * i + j] = R(ch[0] * G[0 * 3 + j] + ch[1] * G[1 * 3 + j] + ch[2] * G[2 * 3 + j]);
+                g->Fw[3 * i + j] = R(-ch[j] * ib);
+            }
+            g->d_hat[i] = R(dh);
+            g->h0[i] = R(ch[0] * g0[0] + ch[1] * g0[1] + ch[2] * g0[2] + dh);
+            g->fw0[i] = R((b->zeta - dh) * ib);
+        } else {
+            int cy = i - mw, rx = mw + cy, ry = mw + mc + cy;
+            double ox = b->cyl_center[2 * cy], oy = b->cyl_center[2 * cy + 1], rad = b->cyl_radius[cy];
+            double a = M[0], d = M[4], o = M[1], lmin, kap, phi;
+            if (!(rad > 0.0)) return ERG_E_GEOFENCE;
+            g->center[2 * cy] = R(ox);
+            g->center[2 * cy + 1] = R(oy);
+            g->radius[cy] = R(rad);
+            g->zeta_c[cy] = R(b->zeta + rad);
+            g->m00[cy] = R(a);
+            g->m11[cy] = R(d);
+            g->m01x2[cy] = R(2.0 * o);
+            for (j = 0; j < 3; ++j) {
+                g->H[3 * rx + j] = R(G[0 * 3 + j]);
+                g->H[3 * ry + j] = R(G[1 * 3 + j]);
+            }
+            g->h0[rx] = R(g0[0] - ox);
+            g->h0[ry] = R(g0[1] - oy);
+            lmin = 0.5 * (a + d) - sqrt(0.25 * (a - d) * (a - d) + o * o);
+            kap = lmin > 0.0 ? (fabs(a) + fabs(d) + fabs(o)) / lmin : 1e30;
+            if (kap < 1.0) kap = 1.0;
+            phi = 2.0 * gamma_k(8.0) * kap + gamma_k(3.0);
+            g->cyl_phi[cy] = R(phi < 0.25 ? phi * (1.0 + 4.0 * U_FLOAT) : 1e30);
+        }
+    }
+
+    /* observer of the coordinates [p; p_dot] does not fix */
+    if (k > 0) {
+        for (i = 0; i < k; ++i)
+            for (j = 0; j < k; ++j) {
+                double s = 0.0;
+                for (r = 0; r < n; ++r) s += b->U[r * k + i] * b->U[r * k + j];
+                if (!(fabs(s - (i == j ? 1.0 : 0.0)) <= 1e-9)) return ERG_E_OBSERVER;
+            }
+        for (i = 0; i < k; ++i)
+            for (j = 0; j < 6; ++j) {
+                double s = 0.0, sn = 0.0;
+                for (r = 0; r < n; ++r) {
+                    s += b->U[r * k + i] * b->S[r * 6 + j];
+                    sn += fabs(b->S[r * 6 + j]);
+                }
+                if (!(fabs(s) <= 1e-9 * (1.0 + sn))) return ERG_E_OBSERVER;
+            }
+        for (i = 0; i < n * k; ++i) g->U[i] = R(b->U[i]);
+        for (i = 0; i < k; ++i) {
+            double s;
+            for (j = 0; j < k; ++j) {
+                s = 0.0;
+                for (r = 0; r < n; ++r) {
+                    double t = 0.0;
+                    for (c = 0; c < n; ++c) t += b->A[r * n + c] * b->U[c * k + j];
+                    s += b->U[r * k + i] * t;
+                }
+                g->Auu[i * NMAX + j] = R(s);
+            }
+            for (j = 0; j < 6; ++j) {
+                s = 0.0;
+                for (r = 0; r < n; ++r) {
+                    double t = 0.0;
+                    for (c = 0; c < n; ++c) t += b->A[r * n + c] * b->S[c * 6 + j];
+                    s += b->U[r * k + i] * t;
+                }
+                g->UAS[i * 6 + j] = R(s);
+            }
+            for (j = 0; j < 3; ++j) {
+                double sb = 0.0, se = 0.0;
+                for (r = 0; r < n; ++r) {
+                    sb += b->U[r * k + i] * b->B[r * 3 + j];
+                    se += b->U[r * k + i] * b->E[r * 3 + j];
+                }
+                g->UB[i * 3 + j] = R(sb);
+                g->UE[i * 3 + j] = R(se);
+            }
+            s = 0.0;
+            for (r = 0; r < n; ++r) s += b->U[r * k + i] * b->e0[r];
+            g->Ue0[i] = R(s);
+        }
+    }
+    g->status = ERG_UNINITIALISED;
+    g->magic = ERG_MAGIC;
+    return 0;
+}
+
+void erg_reset(erg_governor *g, const double v0[3]) {
+    int i;
+    if (!g || g->magic != ERG_MAGIC) return;
+    g->has_v = 0;
+    if (v0 && isfinite(v0[0]) && isfinite(v0[1]) && isfinite(v0[2])) {
+        for (i = 0; i < 3; ++i) g->v[i] = R(v0[i]);
+        g->has_v = 1;
+    }
+    g->has_gamma = 0;
+    g->z_valid = 0;
+}
+
+const char *erg_status_name(erg_status s) {
+    switch (s) {
+    case ERG_OK: return "ok";
+    case ERG_HELD: return "held";
+    case ERG_VIOLATION: return "violation";
+    case ERG_INVALID_INPUT: return "invalid-input";
+    case ERG_UNINITIALISED: return "uninitialised";
+    case ERG_ERROR: return "error";
+    }
+    return "error";
+}
+
+/* Phi = exp(Auu dt), Gint = int_0^dt exp(Auu s) ds: scaling, Taylor series, squaring. */
+static void discretise(erg_governor *g, double dt) {
+    erg_real T[NMAX * NMAX], X[NMAX * NMAX], W[NMAX * NMAX];
+    erg_real *Phi = g->Phi, *Gi = g->Gint;
+    erg_real norm = R(0), tau = R(dt);
+    int k = g->k, i, j, l, s = 0, p;
+    for (i = 0; i < k; ++i) {
+        erg_real row = R(0);
+        for (j = 0; j < k; ++j) row += RFABS(g->Auu[i * NMAX + j]);
+        if (row > norm) norm = row;
+    }
+    while (norm * tau > R(0.5) && s < 1100) {
+        tau *= R(0.5);
+        ++s;
+    }
+    for (i = 0; i < k; ++i)
+        for (j = 0; j < k; ++j) {
+            erg_real id = R(i == j ? 1 : 0);
+            X[i * NMAX + j] = g->Auu[i * NMAX + j] * tau;
+            T[i * NMAX + j] = id;
+            Phi[i * NMAX + j] = id;
+            Gi[i * NMAX + j] = id;
+        }
+    for (p = 1; p <= ERG_TAYLOR; ++p) { /* T = X^p / p!; Phi += T; Gi += T / (p + 1) */
+        for (i = 0; i < k; ++i)
+            for (j = 0; j < k; ++j) {
+                erg_real acc = R(0);
+                for (l = 0; l < k; ++l) acc += T[i * NMAX + l] * X[l * NMAX + j];
+                W[i * NMAX + j] = acc / R(p);
+            }
+        for (i = 0; i < k; ++i)
+            for (j = 0; j < k; ++j) {
+                T[i * NMAX + j] = W[i * NMAX + j];
+                Phi[i * NMAX + j] += W[i * NMAX + j];
+                Gi[i * NMAX + j] += W[i * NMAX + j] / R(p + 1);
+            }
+    }
+    for (i = 0; i < k; ++i)
+        for (j = 0; j < k; ++j) Gi[i * NMAX + j] *= tau;
+    while (s-- > 0) { /* Gi <- Gi + Phi Gi, Phi <- Phi Phi */
+        for (i = 0; i < k; ++i)
+            for (j = 0; j < k; ++j) {
+                erg_real a = R(0), c = R(0);
+                for (l = 0; l < k; ++l) {
+                    a += Phi[i * NMAX + l] * Gi[l * NMAX + j];
+                    c += Phi[i * NMAX + l] * Phi[l * NMAX + j];
+                }
+                W[i * NMAX + j] = Gi[i * NMAX + j] + a;
+                T[i * NMAX + j] = c;
+            }
+        for (i = 0; i < k; ++i)
+            for (j = 0; j < k; ++j) {
+                Gi[i * NMAX + j] = W[i * NMAX + j];
+                Phi[i * NMAX + j] = T[i * NMAX + j];
+            }
+    }
+    g->obs_dt = dt;
+    g->obs_valid = 1;
+}
+
+/* x_model from y = x - offset (the measured part S y plus the predicted U z). */
+static void model_state(erg_governor *g, const erg_real y[6], const erg_real v[3], double dt, erg_real *xm) {
+    int n = g->n, k = g->k, i, j;
+    for (i = 0; i < n; ++i) {
+        erg_real s = R(0);
+        for (j = 0; j < 6; ++j) s += g->S[i * 6 + j] * y[j];
+        xm[i] = s;
+    }
+    if (k == 0) return;
+    if (!g->observer || !g->z_valid) {
+        for (i = 0; i < k; ++i) g->z[i] = g->UE[i * 3] * v[0] + g->UE[i * 3 + 1] * v[1] + g->UE[i * 3 + 2] * v[2] + g->Ue0[i];
+    } else {
+        erg_real f[NMAX], z[NMAX];
+        if (!g->obs_valid || dt != g->obs_dt) discretise(g, dt);
+        for (i = 0; i < k; ++i) {
+            erg_real s = R(0);
+            for (j = 0; j < 6; ++j) s += g->UAS[i * 6 + j] * (y[j] + g->y_prev[j]);
+            f[i] = R(0.5) * s + (g->UB[i * 3] * g->v_prev[0] + g->UB[i * 3 + 1] * g->v_prev[1] +
+                                 g->UB[i * 3 + 2] * g->v_prev[2]);
+        }
+        for (i = 0; i < k; ++i) {
+            erg_real s = R(0);
+            for (j = 0; j < k; ++j) s += g->Phi[i * NMAX + j] * g->z[j] + g->Gint[i * NMAX + j] * f[j];
+            z[i] = s;
+        }
+        for (i = 0; i < k; ++i) g->z[i] = z[i];
+    }
+    if (g->observer) {
+        g->z_valid = 1;
+        for (j = 0; j < 6; ++j) g->y_prev[j] = y[j];
+    }
+    for (i = 0; i < n; ++i) {
+        erg_real s = R(0);
+        for (j = 0; j < k; ++j) s += g->U[i * k + j] * g->z[j];
+        xm[i] += s;
+    }
+}
+
+/* Products e_j e_k (j <= k) of the packed quadratic form. */
+static void outer_packed(const erg_real *e, int n, erg_real *ee) {
+    int r, c, p = 0;
+    for (r = 0; r < n; ++r)
+        for (c = r; c < n; ++c) ee[p++] = e[r] * e[c];
+}
+
+/* sum_p Pp[p] ee[p], in four partial sums (independent chains: a superscalar FPU overlaps them) */
+static erg_real quad(const erg_real *Pp, const erg_real *ee, int np) {
+    erg_real s0 = R(0), s1 = R(0), s2 = R(0), s3 = R(0);
+    int p = 0;
+    for (; p + 4 <= np; p += 4) {
+        s0 += Pp[p] * ee[p];
+        s1 += Pp[p + 1] * ee[p + 1];
+        s2 += Pp[p + 2] * ee[p + 2];
+        s3 += Pp[p + 3] * ee[p + 3];
+    }
+    for (; p < np; ++p) s0 += Pp[p] * ee[p];
+    return (s0 + s1) + (s2 + s3);
+}
+
+/* Gamma of constraint i at the affine image z (walls: s; cylinders: w_x, w_y). */
+static erg_real gamma_of(const erg_governor *g, int i, const erg_real *z) {
+    if (i < g->mw) {
+        erg_real s = z[i];
+        return s > R(0) ? s * s * g->inv_q[i] : (s == s ? R(0) : s);
+    } else {
+        int cy = i - g->mw;
+        erg_real wx = z[g->mw + cy], wy = z[g->mw + g->mc + cy];
+        erg_real sx = wx * wx, sy = wy * wy, d2 = sx + sy, h = RSQRT(d2) - g->radius[cy];
+        if (h > R(0)) {
+            erg_real wmw = g->m00[cy] * sx + g->m11[cy] * sy + g->m01x2[cy] * (wx * wy);
+            return (h * h) * d2 / (wmw > ERG_TINY ? wmw : ERG_TINY);
+        }
+        return h == h ? R(0) : h;
+    }
+}
+
+static erg_status hold(erg_governor *g, erg_status status, double v[3]) {
+    int i;
+    if (!g->has_v) {
+        status = ERG_UNINITIALISED;
+        for (i = 0; i < 3; ++i) v[i] = NAN;
+    } else {
+        for (i = 0; i < 3; ++i) v[i] = (double)g->v[i];
+    }
+    g->status = status;
+    g->last_delta = R(0);
+    g->step_fraction = R(0);
+    return status;
+}
+
+erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], double dt, double v_out[3]) {
+    erg_real xr[6], y[6], p[3], v[3], xm[NMAX], e[NMAX], ee[ERG_N_PACKED];
+    erg_real zv[2 * MMAX], fa[MMAX], gam[MMAX], Vv[MMAX], rho[3], d[3], ra[3], rep[3], circ[3];
+    erg_real gmin, dist, den, delta = R(0), fraction = R(0), dtr;
+    int n, mw, mc, m, i, j, nan_margin = 0, np;
+    erg_status status = ERG_OK;
+    if (!g || !v_out) return ERG_ERROR;
+    if (g->magic != ERG_MAGIC) {
+        for (i = 0; i < 3; ++i) v_out[i] = NAN;
+        return ERG_ERROR;
+    }
+    {
+        int ok = x && p_des && isfinite(dt) && dt > 0.0;
+        for (i = 0; ok && i < 6; ++i) ok = isfinite(x[i]) && fabs(x[i]) < ERG_MAX_ABS;
+        for (i = 0; ok && i < 3; ++i) ok = isfinite(p_des[i]) && fabs(p_des[i]) < ERG_MAX_ABS;
+        if (!ok) return hold(g, ERG_INVALID_INPUT, v_out);
+    }
+    n = g->n;
+    mw = g->mw;
+    mc = g->mc;
+    m = g->m;
+    np = n * (n + 1) / 2;
+    dtr = R(dt);
+    for (i = 0; i < 6; ++i) xr[i] = R(x[i]);
+    for (i = 0; i < 3; ++i) p[i] = R(p_des[i]);
+    if (g->has_v) {
+        for (i = 0; i < 3; ++i) v[i] = g->v[i];
+    } else {
+        erg_real q[3];
+        for (i = 0; i < 3; ++i) q[i] = xr[i] - g->g0[i];
+        for (i = 0; i < 3; ++i)
+            v[i] = g->has_ginv ? g->Ginv[3 * i] * q[0] + g->Ginv[3 * i + 1] * q[1] + g->Ginv[3 * i + 2] * q[2] : xr[i];
+        g->has_gamma = 0;
+    }
+    for (i = 0; i < 6; ++i) y[i] = g->has_offset ? xr[i] - g->offset[i] : xr[i];
+    if (g->identity_map) {
+        for (i = 0; i < 6; ++i) xm[i] = xr[i];
+    } else {
+        model_state(g, y, v, dt, xm);
+    }
+    /* affine images of v: x_bar, Gamma's z, the field's wall weights */
+    for (i = 0; i < n; ++i)
+        e[i] = xm[i] - (g->E[3 * i] * v[0] + g->E[3 * i + 1] * v[1] + g->E[3 * i + 2] * v[2] + g->e0[i]);
+    for (i = 0; i < mw + 2 * mc; ++i)
+        zv[i] = g->H[3 * i] * v[0] + g->H[3 * i + 1] * v[1] + g->H[3 * i + 2] * v[2] + g->h0[i];
+    for (i = 0; i < mw; ++i) fa[i] = g->Fw[3 * i] * v[0] + g->Fw[3 * i + 1] * v[1] + g->Fw[3 * i + 2] * v[2] + g->fw0[i];
+    outer_packed(e, n, ee);
+    gmin = R(INFINITY);
+    for (i = 0; i < m; ++i) {
+        erg_real mg;
+        gam[i] = g->has_gamma ? g->gamma_v[i] : gamma_of(g, i, zv);
+        Vv[i] = quad(g->Pp + i * ERG_N_PACKED, ee, np);
+        mg = gam[i] - Vv[i];
+        if (mg != mg) nan_margin = 1;
+        else if (mg < gmin) gmin = mg;
+    }
+    /* navigation field at v */
+    for (i = 0; i < 3; ++i) d[i] = p[i] - v[i];
+    dist = RSQRT(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    den = dist > g->eta ? dist : g->eta;
+    for (i = 0; i < 3; ++i) {
+        ra[i] = d[i] / den;
+        rep[i] = R(0);
+        circ[i] = R(0);
+    }
+    for (i = 0; i < mw; ++i)
+        if (fa[i] > R(0))
+            for (j = 0; j < 3; ++j) rep[j] += fa[i] * g->c_hat[3 * i + j];
+    for (i = 0; i < mc; ++i) {
+        erg_real zx = v[0] - g->center[2 * i], zy = v[1] - g->center[2 * i + 1];
+        erg_real phi = RSQRT(zx * zx + zy * zy), zc = g->zeta_c[i];
+        if (phi < zc) {
+            erg_real ph = phi > R(1e-12) ? phi : R(1e-12), w = (zc - phi) * g->inv_band, kw = w / ph;
+            rep[0] += kw * zx;
+            rep[1] += kw * zy;
+            if (g->circulation > R(0)) {
+                erg_real nx = zx / ph, ny = zy / ph, push = -(nx * ra[0] + ny * ra[1]), c;
+                erg_real tx = -ny, ty = nx, side = (tx * d[0] + ty * d[1] < R(0)) ? R(-1) : R(1);
+                if (push < R(0)) push = R(0);
+                c = g->circulation * w * push * side;
+                circ[0] += c * tx;
+                circ[1] += c * ty;
+            }
+        }
+    }
+    for (i = 0; i < 3; ++i) rho[i] = ra[i] + rep[i] + circ[i];
+
+    if (nan_margin) {
+        status = ERG_ERROR;
+    } else if (gmin < R(0)) {
+        status = ERG_HELD;
+        for (i = 0; i < mw; ++i)
+            if (g->c_hat[3 * i] * xr[0] + g->c_hat[3 * i + 1] * xr[1] + g->c_hat[3 * i + 2] * xr[2] + g->d_hat[i] < R(0))
+                status = ERG_VIOLATION;
+        for (i = 0; i < mc; ++i) {
+            erg_real dx = xr[0] - g->center[2 * i], dy = xr[1] - g->center[2 * i + 1];
+            if (RSQRT(dx * dx + dy * dy) - g->radius[i] < R(0)) status = ERG_VIOLATION;
+        }
+    } else {
+        erg_real h, cap = dist > g->eta ? dist : g->eta;
+        delta = g->kappa * gmin;
+        h = dtr * delta;
+        if (cap < h) h = cap;
+        if (h > R(0)) {
+            erg_real u[NMAX], hr[2 * MMAX], ec[NMAX], gc[MMAX], Vc[MMAX], frac = R(1);
+            int it;
+#if ERG_SINGLE
+            erg_real mx[NMAX], ev[NMAX], er[NMAX], ms[2 * MMAX], mh[2 * MMAX], eps[MMAX];
+#endif
+            for (i = 0; i < n; ++i) u[i] = g->E[3 * i] * rho[0] + g->E[3 * i + 1] * rho[1] + g->E[3 * i + 2] * rho[2];
+            for (i = 0; i < mw + 2 * mc; ++i)
+                hr[i] = g->H[3 * i] * rho[0] + g->H[3 * i + 1] * rho[1] + g->H[3 * i + 2] * rho[2];
+#if ERG_SINGLE
+            for (i = 0; i < n; ++i) {
+                erg_real s = R(0);
+                if (g->identity_map) {
+                    s = RFABS(xr[i]);
+                } else {
+                    for (j = 0; j < 6; ++j) s += RFABS(g->S[i * 6 + j]) * (RFABS(xr[j]) + RFABS(g->offset[j]));
+                    for (j = 0; j < g->k; ++j) s += RFABS(g->U[i * g->k + j]) * RFABS(g->z[j]);
+                }
+                mx[i] = s;
+                ev[i] = RFABS(g->E[3 * i]) * RFABS(v[0]) + RFABS(g->E[3 * i + 1]) * RFABS(v[1]) +
+                        RFABS(g->E[3 * i + 2]) * RFABS(v[2]) + RFABS(g->e0[i]);
+                er[i] = RFABS(g->E[3 * i]) * RFABS(rho[0]) + RFABS(g->E[3 * i + 1]) * RFABS(rho[1]) +
+                        RFABS(g->E[3 * i + 2]) * RFABS(rho[2]);
+            }
+            for (i = 0; i < mw + 2 * mc; ++i) {
+                ms[i] = RFABS(g->H[3 * i]) * RFABS(v[0]) + RFABS(g->H[3 * i + 1]) * RFABS(v[1]) +
+                        RFABS(g->H[3 * i + 2]) * RFABS(v[2]) + RFABS(g->h0[i]);
+                mh[i] = RFABS(g->H[3 * i]) * RFABS(rho[0]) + RFABS(g->H[3 * i + 1]) * RFABS(rho[1]) +
+                        RFABS(g->H[3 * i + 2]) * RFABS(rho[2]);
+            }
+#endif
+            for (it = 0; it <= g->max_bisections; ++it) {
+                erg_real t = h * frac;
+                int pass = 1;
+#if ERG_SINGLE
+                erg_real enorm = R(0), de = R(0);
+#endif
+                for (i = 0; i < n; ++i) ec[i] = e[i] - t * u[i];
+#if ERG_SINGLE
+                for (i = 0; i < n; ++i) {
+                    erg_real a = RFABS(ec[i]), b = g->rb_e * (mx[i] + R(2) * (ev[i] + t * er[i]) + a);
+                    if (a > enorm) enorm = a;
+                    if (b > de) de = b;
+                }
+#endif
+                outer_packed(ec, n, ee);
+                for (i = 0; i < m && pass; ++i) {
+                    erg_real s;
+                    if (i < mw) {
+                        s = zv[i] + t * hr[i];
+                        gc[i] = s > R(0) ? s * s * g->inv_q[i] : (s == s ? R(0) : s);
+                    } else {
+                        int cy = i - mw;
+                        erg_real wx = zv[mw + cy] + t * hr[mw + cy], wy = zv[mw + mc + cy] + t * hr[mw + mc + cy];
+                        erg_real sx = wx * wx, sy = wy * wy, d2 = sx + sy, hh = RSQRT(d2) - g->radius[cy];
+                        if (hh > R(0)) {
+                            erg_real wmw = g->m00[cy] * sx + g->m11[cy] * sy + g->m01x2[cy] * (wx * wy);
+                            gc[i] = (hh * hh) * d2 / (wmw > ERG_TINY ? wmw : ERG_TINY);
+                        } else {
+                            gc[i] = hh == hh ? R(0) : hh;
+                        }
+                    }
+                    Vc[i] = quad(g->Pp + i * ERG_N_PACKED, ee, np);
+#if ERG_SINGLE
+                    {
+                        erg_real sg = g->p_abs[i], eg, ev2;
+                        ev2 = g->rb_v * sg * enorm * enorm + sg * (R(2) * enorm * de + de * de);
+                        if (i < mw) {
+                            erg_real a = s > R(0) ? s : R(0);
+                            erg_real ds = g->rb_16 * (ms[i] + t * mh[i] + RFABS(s));
+                            eg = g->inv_q[i] * (R(1) + g->rb_4) * (g->rb_4 * a * a + (R(2) * a + ds) * ds);
+                        } else {
+                            int cy = i - mw, rx = mw + cy, ry = mw + mc + cy;
+                            erg_real wx = zv[rx] + t * hr[rx], wy = zv[ry] + t * hr[ry];
+                            erg_real d2 = wx * wx + wy * wy, nw = RSQRT(d2), a = nw - g->radius[cy];
+                            eg = R(0);
+                            if (gc[i] > R(0)) {
+                                erg_real wmw = g->m00[cy] * (wx * wx) + g->m11[cy] * (wy * wy) + g->m01x2[cy] * (wx * wy);
+                                erg_real dw = g->rb_16 * (ms[rx] + t * mh[rx] + RFABS(wx) + ms[ry] + t * mh[ry] + RFABS(wy));
+                                erg_real dh = g->rb_3 * (nw + g->radius[cy]) + dw, ph = g->cyl_phi[cy];
+                                if (a < R(0)) a = R(0);
+                                eg = (wmw > ERG_TINY && ph < R(0.25))
+                                         ? d2 / wmw / (R(1) - ph) * ((ph + g->rb_4) * a * a + (R(2) * a + dh) * dh)
+                                         : R(INFINITY);
+                            }
+                        }
+                        eps[i] = R(2) * (eg + ev2 + R(U_FLOAT) * (RFABS(gc[i]) + RFABS(Vc[i])));
+                        if (!(gc[i] - Vc[i] >= eps[i])) pass = 0;
+                    }
+#else
+                    if (!(gc[i] - Vc[i] >= R(0))) pass = 0;
+#endif
+                }
+                if (pass) {
+                    for (j = 0; j < 3; ++j) v[j] = v[j] + t * rho[j];
+                    for (i = 0; i < m; ++i) {
+                        gam[i] = gc[i];
+                        Vv[i] = Vc[i];
+#if ERG_SINGLE
+                        g->eps[i] = eps[i];
+#endif
+                    }
+                    fraction = frac;
+                    break;
+                }
+                frac *= R(0.5);
+            }
+        }
+    }
+    for (i = 0; i < 3; ++i) {
+        g->v[i] = v[i];
+        if (g->k) g->v_prev[i] = v[i];
+        v_out[i] = (double)v[i];
+    }
+    g->has_v = 1;
+    for (i = 0; i < m; ++i) {
+        g->gamma_v[i] = gam[i];
+        g->gamma[i] = gam[i];
+        g->V[i] = Vv[i];
+    }
+    g->has_gamma = 1;
+    g->status = status;
+    g->last_delta = delta;
+    g->step_fraction = fraction;
+    return status;
+}
