@@ -147,10 +147,41 @@ def state_map(model) -> tuple[np.ndarray, np.ndarray]:
     return S, offset
 
 
+FEEDFORWARD_NOTE = (
+    "flight code must send the governor's output v as the position setpoint with ZERO velocity and "
+    "acceleration feed-forward: the model, equilibrium map and certificates of this bundle are those of "
+    "the identified system driven by the position reference alone"
+)
+
+
+def governed_model(model):
+    """The model the governor commands: position-reference inputs only, zero feed-forward.
+
+    A model identified with more reference channels (``ref_vx..``) keeps its
+    states, ``A`` and ``C``, and only the position columns of ``B`` and ``D``
+    (:meth:`sysid.model.StateSpaceModel.position_model`).
+
+    Raises
+    ------
+    ModelFormatError
+        The model has no position-reference inputs.
+    """
+    if model.n_inputs == 3 and model.input_kinds() in (None, ("position",)):
+        return model
+    return model.position_model()
+
+
 def model_section(model) -> dict:
-    """The ``model`` entry of the bundle from a :class:`sysid.model.StateSpaceModel`."""
+    """The ``model`` entry of the bundle from a :class:`sysid.model.StateSpaceModel`.
+
+    Built on :func:`governed_model` (position columns of ``B``); a model with an
+    input delay (:mod:`sysid.delay`) gets the discrete matrices by zero-order hold
+    of its continuous ones, so both blocks of the bundle describe one system.
+    """
     from .realization import c2d_zoh
 
+    identified_inputs = list(model.inputs)
+    model = governed_model(model)
     c = model.continuous
     if c is None:
         raise ModelFormatError("model", "the bundle needs the continuous matrices (certificates are continuous-time)")
@@ -159,7 +190,7 @@ def model_section(model) -> dict:
         raise ModelFormatError("model", f"expected 3 inputs and 3 position outputs, got {m} and {p}")
     if model.dt is None:
         raise ModelFormatError("model", "dt is needed for the discrete model of the bundle")
-    if model.discrete is not None:
+    if model.discrete is not None and not model.delay:
         Ad, Bd = model.discrete.A, model.discrete.B
     else:
         Ad, Bd = c2d_zoh(c.A, c.B, model.dt)
@@ -176,6 +207,10 @@ def model_section(model) -> dict:
         "dc_gain": np.asarray(model.dc_gain(), float).tolist(),
         "u0": np.asarray(model.u0, float).tolist(),
         "y0": np.asarray(model.y0, float).tolist(),
+        "inputs": ["ref_x", "ref_y", "ref_z"],
+        "identified_inputs": identified_inputs,
+        "feedforward": {"velocity": "zero", "acceleration": "zero", "requirement": FEEDFORWARD_NOTE},
+        "delay": model.delay,
     }
 
 

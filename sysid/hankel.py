@@ -301,3 +301,71 @@ def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = 
         raise ValueError(f"method must be 'auto', 'qr' or 'correlation', got {method!r}")
     L, J = hankel_r(segments, horizon, chunk, constant, progress)
     return L, J, "qr"
+
+
+class DelayedHankel:
+    """Triangular factors of the block-Hankel matrices of one data set under several input delays.
+
+    For a delay ``d`` the Hankel matrix pairs the outputs with the inputs ``d``
+    samples earlier, ``[u[j-d..j-d+2i-1]; (1); y[j..j+2i-1]]``.  All candidates
+    ``0 <= d <= max_delay`` are rows of one extended matrix whose windows hold
+    ``2i + max_delay`` input samples, so each segment is factorized once (a
+    streaming QR of the extended windows) and the factor of any delay is the QR
+    of a column selection of the extended factor (``H_d^T = Q R[:, S_d]``),
+    never a Gram matrix.  Every delay sees the same windows (``N - 2i - max_delay
+    + 1`` per segment).
+
+    Parameters
+    ----------
+    horizon : int, block rows ``i``;  m, p : int, inputs and outputs
+    max_delay : int >= 0 [samples];  constant : bool, the row of ones after the inputs
+    """
+
+    def __init__(self, horizon: int, m: int, p: int, max_delay: int, constant: bool = False):
+        self.i, self.m, self.p = int(horizon), int(m), int(p)
+        self.max_delay, self.constant = int(max_delay), bool(constant)
+        self.lags = 2 * self.i + self.max_delay
+        self.width = self.lags * self.m + int(self.constant) + 2 * self.i * self.p
+
+    def windows(self, u: np.ndarray, y: np.ndarray) -> int:
+        """Extended windows of a segment of ``u.shape[0]`` samples."""
+        return max(0, u.shape[0] - self.lags + 1)
+
+    def segment_factor(self, u: np.ndarray, y: np.ndarray, chunk: int = DEFAULT_CHUNK, progress=None):
+        """``(R, J)``: upper-triangular factor (width, width) of one segment's extended windows and their count."""
+        acc = StreamingR(self.width)
+        J = self.windows(u, y)
+        mu = self.lags * self.m
+        for start in range(0, J, chunk):
+            stop = min(J, start + chunk)
+            rows = stop - start
+            uw = sliding_window_view(u[start : stop + self.lags - 1], self.lags, axis=0)
+            yw = sliding_window_view(y[start + self.max_delay : stop + self.lags - 1], 2 * self.i, axis=0)
+            out = np.empty((rows, self.width))
+            out[:, :mu] = uw.transpose(0, 2, 1).reshape(rows, -1)
+            if self.constant:
+                out[:, mu] = 1.0
+            out[:, mu + int(self.constant) :] = yw.transpose(0, 2, 1).reshape(rows, -1)
+            acc.add(out)
+            if progress is not None:
+                progress(rows)
+        return acc.factor(), J
+
+    def combine(self, factors) -> tuple[np.ndarray, int]:
+        """Factor of several segments' windows together from their ``(R, J)``."""
+        acc = StreamingR(self.width)
+        for R, _ in factors:
+            acc.add(R)
+        return acc.factor(), sum(J for _, J in factors)
+
+    def factor(self, R: np.ndarray, J: int, delay: int) -> np.ndarray:
+        """``L`` (height, height), lower triangular with ``L L^T = H_d H_d^T / J`` for input delay ``delay``."""
+        d = int(delay)
+        if not 0 <= d <= self.max_delay:
+            raise ValueError(f"delay must be in 0..{self.max_delay}, got {delay}")
+        first = (self.max_delay - d) * self.m
+        mu = self.lags * self.m
+        cols = np.r_[first : first + 2 * self.i * self.m, mu : self.width]
+        acc = StreamingR(cols.size)
+        acc.add(R[:, cols])
+        return acc.factor().T / np.sqrt(max(J, 1))

@@ -79,6 +79,8 @@ class StateSpaceModel:
         axes' values, sorted; per axis in ``decisions['per_axis'][axis]['singular_values']``)
     decisions : dict, order selection, stability enforcement, constraints ...
     provenance : dict, datasets, split, parameters, version
+    delay : dict or None, input delay per axis ``{axis: {"samples": d, "seconds": d dt}}``
+        already included in the matrices as states (see :mod:`sysid.delay`); None: no delay
     """
 
     dt: float | None
@@ -96,6 +98,7 @@ class StateSpaceModel:
     singular_values: np.ndarray | None = None
     decisions: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
+    delay: dict | None = None
 
     def __post_init__(self):
         src = "model"
@@ -154,6 +157,65 @@ class StateSpaceModel:
     @property
     def n_outputs(self) -> int:
         return len(self.outputs)
+
+    def input_kinds(self) -> tuple[str, ...] | None:
+        """The reference channels the inputs are, as ``--inputs`` names (keys of
+        :data:`sysid.dataset.INPUT_CHANNELS`), e.g. ``('position', 'velocity')``.
+
+        Input names ``x, y, z`` (models written before inputs were named, and
+        hand-written models without ``inputs``) mean the position reference.
+        None when the names are not reference channels.
+        """
+        from .dataset import INPUT_CHANNELS
+
+        names = tuple(self.inputs)
+        if names == ("x", "y", "z"):
+            return ("position",)
+        by_cols = {cols: kind for kind, cols in INPUT_CHANNELS.items()}
+        kinds = []
+        for k in range(0, len(names), 3):
+            kind = by_cols.get(names[k : k + 3])
+            if kind is None or kind in kinds:
+                return None
+            kinds.append(kind)
+        return tuple(kinds) if kinds else None
+
+    def position_columns(self) -> list[int]:
+        """Indices of the position-reference inputs (x, y, z order); raises ModelFormatError if there are none."""
+        from .dataset import INPUT_CHANNELS
+
+        names = tuple(self.inputs)
+        if names == ("x", "y", "z"):
+            return [0, 1, 2]
+        try:
+            return [names.index(c) for c in INPUT_CHANNELS["position"]]
+        except ValueError:
+            raise ModelFormatError(
+                "model", f"inputs {list(names)} hold no position reference {list(INPUT_CHANNELS['position'])}"
+            ) from None
+
+    def position_model(self) -> "StateSpaceModel":
+        """The model seen by a reference governor that sends zero feed-forward.
+
+        Only the position-reference columns of ``B`` and ``D`` are kept (the
+        other reference channels are held at zero): same states, same ``A``,
+        ``C``, offsets and delay states.  A position-only model is returned as is.
+        """
+        import dataclasses
+
+        from .dataset import INPUT_CHANNELS
+
+        cols = self.position_columns()
+        if cols == list(range(self.n_inputs)):
+            return self
+
+        def cut(mats):
+            return None if mats is None else Matrices(mats.A, mats.B[:, cols], mats.C, mats.D[:, cols])
+
+        return dataclasses.replace(
+            self, discrete=cut(self.discrete), continuous=cut(self.continuous),
+            inputs=INPUT_CHANNELS["position"], u0=self.u0[cols],
+        )
 
     def _discrete(self) -> Matrices:
         if self.discrete is None:
@@ -320,6 +382,7 @@ class StateSpaceModel:
             "y0": self.y0.tolist(),
             "state_basis": self.state_basis,
             "singular_values": None if self.singular_values is None else self.singular_values.tolist(),
+            "delay": None if self.delay is None else _jsonable(self.delay),
             "decisions": _jsonable(self.decisions),
             "provenance": _jsonable(self.provenance),
         }
@@ -438,7 +501,7 @@ def load_model(path) -> StateSpaceModel:
                 kwargs[key] = np.array(raw[key], dtype=float).reshape(-1)
             except (TypeError, ValueError):
                 raise ModelFormatError(src, f"{key} must be a list of numbers") from None
-    for key in ("decisions", "provenance"):
+    for key in ("decisions", "provenance", "delay"):
         if raw.get(key) is not None:
             if not isinstance(raw[key], dict):
                 raise ModelFormatError(src, f"{key} must be an object")

@@ -3,6 +3,8 @@
 Pipeline for every identified block (the MIMO system, or one axis
 ``reference_i -> position_i`` when ``structure='decoupled'``):
 
+0. input delay: given, or chosen on held-out fit; the plant is identified on
+   inputs shifted by it, and the delay is added back as states (:mod:`sysid.delay`);
 1. block-Hankel matrix per segment, stacked column-wise; only its triangular
    factor, streamed over chunks (:mod:`sysid.hankel`);
 2. weighted SVD of the oblique projection, ``A`` and ``C`` by shift
@@ -15,8 +17,11 @@ Pipeline for every identified block (the MIMO system, or one axis
 6. Kalman gain by DARE, continuous model by the exact inverse of ZOH,
    basis with ``C = [I 0]`` and velocity as second block.
 
-Signals are arrays ``(n_samples, n_channels)``; inputs are references [m],
-outputs positions [m], ``dt`` in seconds.
+Signals are arrays ``(n_samples, n_channels)``; inputs are references
+(position [m], then optionally velocity [m/s] and acceleration [m/s^2], in
+the column order of :data:`sysid.dataset.INPUT_CHANNELS`), outputs positions
+[m], ``dt`` in seconds.  In the decoupled structure axis ``i`` is driven by
+its own reference channels (``ref_i``, ``ref_v_i``, ...).
 """
 
 from __future__ import annotations
@@ -27,9 +32,10 @@ import numpy as np
 
 from . import __version__
 from .bdx0 import estimate_x0_segment, fit_bdx0, simulate_segment
-from .dataset import AXES, Dataset, IOData
+from .dataset import AXES, INPUT_CHANNELS, Dataset, IOData
+from .delay import CONTINUOUS_APPROXIMATION, augment, shift_segment
 from .errors import IdentificationError
-from .hankel import hankel_factor, n_windows
+from .hankel import DelayedHankel, hankel_factor, n_windows
 from .model import Matrices, StateSpaceModel
 from .order import Candidate, aic, gap_order, nrmse_fit, select_order
 from .progress import start
@@ -50,6 +56,11 @@ OFFSETS = ("estimate", "none")
 BASES = ("position-velocity", "none")
 FACTORIZATIONS = ("auto", "qr", "correlation")
 HORIZON_SECONDS = 0.5
+MAX_DELAY_SECONDS = 0.08
+"""Largest input delay tried by ``delay='auto'`` when ``max_delay`` is None [s]."""
+DELAY_TOLERANCE = 0.02
+"""``delay='auto'`` takes the smallest delay whose held-out error (100 - fit) is within this
+fraction of the best delay's."""
 
 
 def as_segments(data) -> list[IOData]:
@@ -86,6 +97,7 @@ class _Block:
     labels: list
     singular_values: np.ndarray
     decisions: dict
+    delay_labels: tuple = ()
 
 
 class N4SID:
@@ -93,12 +105,21 @@ class N4SID:
 
     Parameters
     ----------
-    order : int or 'auto'
-        State dimension (per axis when ``structure='decoupled'``), or chosen
-        automatically on held-out fit.
+    order : int, dict or 'auto'
+        State dimension of the whole model (MATLAB ``n4sid`` / SLICOT
+        convention), not counting delay states; with ``structure='decoupled'``
+        an integer is split evenly over the axes (6 -> 2 per axis; one that
+        does not split evenly is refused) and a dict gives each axis its own,
+        e.g. ``{'x': 3, 'y': 3, 'z': 2}``.  'auto': chosen per identified block
+        on held-out fit.
     structure : {'decoupled', 'full'}
-        'decoupled': one model per axis (reference_i -> position_i), assembled
-        block-diagonally; 'full': one MIMO model.
+        'decoupled': one model per axis (axis i's reference channels ->
+        position_i), assembled block-diagonally; 'full': one MIMO model.
+    delay : int, dict or 'auto'
+        Input delay [samples] per axis (the same for every reference channel of
+        the axis), added to the model as states (:mod:`sysid.delay`); a dict
+        per axis, or 'auto': chosen per axis on held-out fit inside the
+        training data, like the order ('full' structure: one delay for all).
     weight : {'n4sid', 'moesp', 'cva'}
     horizon : int or None
         Block rows ``i`` of the past and the future; None: about 0.5 s of samples
@@ -112,8 +133,12 @@ class N4SID:
     dc_gain_identity : bool, constrain the DC gain to the identity (re-estimating B)
     cb_zero : bool, constrain ``C B = 0`` (continuous), making the second state block exactly the velocity
     basis : {'position-velocity', 'none'}
-    max_order : int or None, largest candidate for 'auto' (default 4 per axis decoupled, 9 full)
+    max_order : int or None, largest candidate for 'auto' per identified block (default 4 per axis
+        decoupled, 9 full)
+    max_delay : int or None, largest delay tried by ``delay='auto'`` [samples]
+        (default: ``MAX_DELAY_SECONDS`` of samples)
     order_tolerance : float, held-out fit [percentage points] given up for a smaller order
+        (a smaller delay: see ``DELAY_TOLERANCE``)
     factorization : {'auto', 'qr', 'correlation'}
         How the Hankel triangular factor is computed (:func:`sysid.hankel.hankel_factor`):
         streaming QR, or Cholesky of the structure-exploiting correlation matrix
@@ -126,7 +151,8 @@ class N4SID:
     K_ : ndarray (n, p) or None, Kalman gain (innovation form)
     x0s_ : list of ndarray (n,), initial state of every training segment, in input order
     singular_values_ : ndarray, of the subspace step (see :class:`sysid.model.StateSpaceModel`)
-    order_ : int, total state dimension
+    order_ : int, total state dimension (delay states included)
+    delay_ : dict {axis: int}, input delay per axis [samples]
     model_ : StateSpaceModel, everything above plus continuous model, offsets and decisions
     """
 
@@ -146,6 +172,8 @@ class N4SID:
         order_tolerance=0.1,
         factorization="auto",
         chunk=16384,
+        delay=0,
+        max_delay=None,
     ):
         self.order = order
         self.structure = structure
@@ -161,6 +189,8 @@ class N4SID:
         self.order_tolerance = order_tolerance
         self.factorization = factorization
         self.chunk = chunk
+        self.delay = delay
+        self.max_delay = max_delay
 
     # -- learned attributes -------------------------------------------------------------
     def _fitted(self, name):
@@ -176,6 +206,7 @@ class N4SID:
     x0s_ = property(lambda self: self._fitted("x0s_"))
     singular_values_ = property(lambda self: self._fitted("singular_values_"))
     order_ = property(lambda self: self._fitted("order_"))
+    delay_ = property(lambda self: self._fitted("delay_"))
     model_ = property(lambda self: self._fitted("model_"))
 
     # -- options --------------------------------------------------------------------------
@@ -189,8 +220,16 @@ class N4SID:
             raise IdentificationError(src, f"offsets must be one of {OFFSETS}, got {self.offsets!r}")
         if self.basis not in BASES:
             raise IdentificationError(src, f"basis must be one of {BASES}, got {self.basis!r}")
-        if not (self.order == "auto" or (isinstance(self.order, (int, np.integer)) and self.order >= 1)):
-            raise IdentificationError(src, f"order must be a positive integer or 'auto', got {self.order!r}")
+        if not (self.order == "auto" or _positive_int(self.order) or isinstance(self.order, dict)):
+            raise IdentificationError(
+                src, f"order must be a positive integer, a dict of per-axis orders or 'auto', got {self.order!r}"
+            )
+        if not (self.delay == "auto" or _natural(self.delay) or isinstance(self.delay, dict)):
+            raise IdentificationError(
+                src, f"delay must be an integer >= 0 [samples], a dict per axis or 'auto', got {self.delay!r}"
+            )
+        if self.max_delay is not None and not _natural(self.max_delay):
+            raise IdentificationError(src, f"max_delay must be an integer >= 0 or None, got {self.max_delay!r}")
         if self.horizon is not None and not (isinstance(self.horizon, (int, np.integer)) and self.horizon >= 2):
             raise IdentificationError(src, f"horizon must be an integer >= 2 or None, got {self.horizon!r}")
         if self.factorization not in FACTORIZATIONS:
@@ -223,17 +262,28 @@ class N4SID:
                     )
             if not (s.dt > 0) or abs(s.dt - segs[0].dt) > 1e-4 * segs[0].dt:  # one mocap rate, estimated per log
                 raise IdentificationError(s.name, f"sample period {s.dt} differs from {segs[0].dt} of {segs[0].name}")
-        if self.structure == "decoupled" and m != p:
-            raise IdentificationError("data", f"structure 'decoupled' needs as many inputs as outputs, got {m} and {p}")
+        if self.structure == "decoupled" and (m % p or m // p > len(INPUT_CHANNELS)):
+            raise IdentificationError(
+                "data", f"structure 'decoupled' needs 1 to {len(INPUT_CHANNELS)} reference channels per output, "
+                f"got {m} inputs for {p} outputs"
+            )
+        names = _input_names(m, p)
         scale = max(1.0, max(float(np.abs(s.u).max()) for s in segs))
         for j in range(m):
             spread = max(float(np.ptp(s.u[:, j])) for s in segs)
             if spread <= 1e-9 * scale:
                 raise IdentificationError(
                     ", ".join(s.name for s in segs),
-                    f"reference on axis {_axis(j)} is constant in every segment: the input does not excite it",
+                    f"input {names[j]} (axis {_axis(j % p)}) is constant in every segment: "
+                    "it does not excite the system",
                 )
         return m, p
+
+    def _block_options(self, p: int):
+        """Order and delay of each identified block (per axis, or the one MIMO block)."""
+        blocks = [_axis(a) for a in range(p)] if self.structure == "decoupled" else ["all"]
+        return _per_block(self.order, "order", blocks, p, self.structure), \
+            _per_block(self.delay, "delay", blocks, p, self.structure)
 
     # -- fit -----------------------------------------------------------------------------
     def fit(self, data, *, progress=None) -> "N4SID":
@@ -255,15 +305,20 @@ class N4SID:
         m, p = self._check_data(segs)
         dt = float(segs[0].dt)
         names = [s.name for s in segs]
+        orders, delays = self._block_options(p)
         if self.structure == "decoupled":
-            groups = [[(np.asarray(s.u, float)[:, [a]], np.asarray(s.y, float)[:, [a]]) for s in segs]
-                      for a in range(p)]
+            cols = [[a + k * p for k in range(m // p)] for a in range(p)]
+            groups = [[(np.asarray(s.u, float)[:, c], np.asarray(s.y, float)[:, [a]]) for s in segs]
+                      for a, c in enumerate(cols)]
             labels = [_axis(a) for a in range(p)]
         else:
+            cols = [list(range(m))]
             groups = [[(np.asarray(s.u, float), np.asarray(s.y, float)) for s in segs]]
             labels = ["all"]
-        blocks = [self._fit_block(g, names, lab, dt, progress) for g, lab in zip(groups, labels)]
-        self._assemble(blocks, segs, dt, m, p)
+        in_names = _input_names(m, p)
+        blocks = [self._fit_block(g, names, lab, dt, n, d, [in_names[j] for j in c], progress)
+                  for g, lab, n, d, c in zip(groups, labels, orders, delays, cols)]
+        self._assemble(blocks, segs, dt, m, p, cols)
         return self
 
     def _horizon(self, n_max: int, p: int, segs, dt: float) -> int:
@@ -278,13 +333,22 @@ class N4SID:
             i -= 1
         return i
 
-    def _fit_block(self, segs, names, label, dt, progress=None) -> _Block:
+    def _fit_block(self, segs, names, label, dt, order, delay, in_names, progress=None) -> _Block:
         m, p = segs[0][0].shape[1], segs[0][1].shape[1]
-        if self.order == "auto":
+        if order == "auto":
             n_max = self.max_order or (4 if self.structure == "decoupled" else 9)
         else:
-            n_max = int(self.order)
-        i = self._horizon(n_max, p, segs, dt)
+            n_max = int(order)
+        if delay == "auto":
+            top = int(round(MAX_DELAY_SECONDS / dt)) if self.max_delay is None else int(self.max_delay)
+            delay_candidates = list(range(0, top + 1))
+        else:
+            delay_candidates = [int(delay)]
+        shortest = min(u.shape[0] for u, _ in segs)
+        if max(delay_candidates) >= shortest // 2:
+            raise IdentificationError(f"delay={max(delay_candidates)}",
+                                      f"longer than half the shortest segment ({shortest} samples)")
+        i = self._horizon(n_max, p, [shift_segment(u, y, [max(delay_candidates)] * m) for u, y in segs], dt)
         if p * (i - 1) < n_max:
             raise IdentificationError(
                 f"horizon={i}", f"order {n_max} needs a horizon of at least {n_max // p + 2} block rows"
@@ -304,24 +368,102 @@ class N4SID:
                 f"too few samples for the horizon on axis {label}: {columns} Hankel columns in all segments, "
                 f"horizon {i} needs at least {height} (pass a smaller horizon or more data)",
             )
-        folds = _folds(segs, i) if self.order == "auto" else []
+        folds = _folds(segs, i) if order == "auto" else []
         work = columns + sum(n_windows(u.shape[0], i) for fit_segs, _ in folds for u, _ in fit_segs)
+        if len(delay_candidates) > 1:
+            work += sum(max(0, u.shape[0] - 2 * i - max(delay_candidates) + 1) for u, _ in segs)
         what = "identify" if label == "all" else f"identify, axis {label}"
         with start(progress, work, what, items=sum(u.shape[0] for u, _ in segs)) as bar:
-            return self._identify_block(segs, label, dt, i, n_max, folds, bar.advance)
+            d, delay_dec = self._choose_delay(segs, label, dt, i, n_max, order, delay_candidates, bar.advance)
+            shifted = [shift_segment(u, y, [d] * m) for u, y in segs]
+            folds = _folds(shifted, i) if order == "auto" else []
+            block = self._identify_block(shifted, label, dt, i, n_max, order, folds, bar.advance)
+        delay_dec.update(chosen=d, seconds=d * dt)
+        if d:
+            delay_dec["continuous"] = CONTINUOUS_APPROXIMATION
+        block.decisions["delay"] = delay_dec
+        return self._delayed(block, d, dt, in_names) if d else block
 
-    def _identify_block(self, segs, label, dt, i, n_max, folds, advance) -> _Block:
+    def _choose_delay(self, segs, label, dt, i, n_max, order, candidates, advance):
+        """The input delay [samples] with the best held-out fit over the training folds.
+
+        Each fold's Hankel factor for every candidate delay comes from one
+        factorization per segment (:class:`sysid.hankel.DelayedHankel`)."""
+        if len(candidates) == 1:
+            return candidates[0], {"mode": "given"}
+        src = f"axis {label}" if label != "all" else "data"
+        m, p = segs[0][0].shape[1], segs[0][1].shape[1]
+        top = max(candidates)
+        pieces, folds = _fold_pieces(segs, i + (top + 1) // 2)
+        if not folds:
+            raise IdentificationError(src, "delay='auto' needs training data to hold out (a longer segment)")
+        hk = DelayedHankel(i, m, p, top, constant=self.offsets == "estimate")
+        factors = [hk.segment_factor(u, y, self.chunk, advance) for u, y in pieces]
+        fold_factors = [hk.combine([factors[j] for j in fit]) for fit, _ in folds]
+        scored = []
+        for d in candidates:
+            shifted = [shift_segment(u, y, [d] * m) for u, y in pieces]
+            per_fold = []
+            for (fit, val), (R, J) in zip(folds, fold_factors):
+                sub = Subspace(hk.factor(R, J, d), i, m, p, self.weight, constant=self.offsets == "estimate")
+                top_n = min(n_max, sub.max_order())
+                orders = range(1, top_n + 1) if order == "auto" else [n for n in [int(order)] if n <= top_n]
+                fit_segs, val_segs = [shifted[j] for j in fit], [shifted[j] for j in val]
+                per_fold.append([self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in orders])
+            cands = _pool_folds(per_fold)
+            try:
+                n, _ = select_order(cands, tolerance=self.order_tolerance, allow_unstable=self.enforce_stability)
+            except ValueError:
+                scored.append({"delay": d, "order": None, "heldout_fit": float("nan")})
+                continue
+            scored.append({"delay": d, "order": n, "heldout_fit": next(c.fit for c in cands if c.order == n)})
+        usable = [c for c in scored if np.isfinite(c["heldout_fit"])]
+        if not usable:
+            raise IdentificationError(src, f"no delay candidate gives a usable model: {scored}")
+        best = max(c["heldout_fit"] for c in usable)
+        # relative to the best held-out error: a delay of tens of ms changes a fit of 99.8 % by
+        # hundredths of a point, far less than an absolute tolerance would resolve
+        limit = (100.0 - best) * (1.0 + DELAY_TOLERANCE)
+        chosen = min(c["delay"] for c in usable if 100.0 - c["heldout_fit"] <= limit)
+        return chosen, {
+            "mode": "auto",
+            "rule": "smallest delay whose held-out error (100 - fit) is within "
+                    f"{100 * DELAY_TOLERANCE:g} % of the best over the training folds "
+                    "(order chosen per delay as for 'order')",
+            "best_fit": best,
+            "internal_validation": (f"{len(folds)}-fold cross-validation over training segments"
+                                    if len(segs) > 1 else "last quarter of the single training segment"),
+            "candidates": scored,
+        }
+
+    def _order_candidates(self, folds, label, dt, i, n_max, order, m, p, advance):
+        """Candidates pooled over folds: every order up to ``n_max`` ('auto') or the given one."""
+        per_fold = []
+        for fit_segs, val_segs in folds:
+            sub = self._subspace(fit_segs, i, m, p, advance)
+            top = min(n_max, sub.max_order())
+            orders = range(1, top + 1) if order == "auto" else [n for n in [int(order)] if n <= top]
+            per_fold.append([self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in orders])
+        return _pool_folds(per_fold)
+
+    def _delayed(self, block: _Block, d: int, dt: float, in_names) -> _Block:
+        """The block with ``d`` shift-register (discrete) / lag-chain (continuous) states per input."""
+        m = block.Bd.shape[1]
+        Ad, Bd, Ac, Bc, C, D = augment(block.Ad, block.Bd, block.Ac, block.Bc, block.C, block.D, [d] * m, dt)
+        extra = Ad.shape[0] - block.Ad.shape[0]
+        K = None if block.K is None else np.vstack([block.K, np.zeros((extra, block.K.shape[1]))])
+        labels = tuple(f"{name}[k-{lag}]" for name in in_names for lag in range(1, d + 1))
+        return _Block(Ad=Ad, Bd=Bd, Ac=Ac, Bc=Bc, C=C, D=D, c=block.c, K=K, Re=block.Re,
+                      x0s=(), labels=block.labels, singular_values=block.singular_values,
+                      decisions=block.decisions, delay_labels=labels)
+
+    def _identify_block(self, segs, label, dt, i, n_max, order, folds, advance) -> _Block:
         """Order selection (on ``folds`` when 'auto') and the model at the chosen order;
         ``advance(windows)`` is told of every Hankel chunk absorbed."""
         m, p = segs[0][0].shape[1], segs[0][1].shape[1]
         decisions = {"horizon": i, "weight": self.weight}
-        if self.order == "auto":
-            per_fold = []
-            for fit_segs, val_segs in folds:
-                sub = self._subspace(fit_segs, i, m, p, advance)
-                top = min(n_max, sub.max_order())
-                per_fold.append([self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in range(1, top + 1)])
-            cands = _pool_folds(per_fold)
+        if order == "auto":
+            cands = self._order_candidates(folds, label, dt, i, n_max, order, m, p, advance)
             # unstable-as-identified candidates were stabilised before scoring when enforcement is on
             n, dec = select_order(cands, tolerance=self.order_tolerance, allow_unstable=self.enforce_stability)
             dec["mode"] = "auto"
@@ -331,7 +473,7 @@ class N4SID:
             )
             decisions["order"] = dec
         else:
-            n = int(self.order)
+            n = int(order)
             decisions["order"] = {"mode": "given", "chosen": n}
         sub = self._subspace(segs, i, m, p, advance)
         decisions["order"]["by_gap"] = gap_order(sub.singular_values, min(n_max, sub.max_order()))
@@ -339,7 +481,7 @@ class N4SID:
             raise IdentificationError(f"order={n}", f"horizon {i} supports at most order {sub.max_order()}")
         decisions["input_rank"] = {"rank": sub.input_rank, "of": m * i}
         decisions["factorization"] = sub.factorization
-        if self.order != "auto":
+        if order != "auto":
             return self._build(sub, n, segs, dt, label, decisions)
         failures, unstable = {}, None
         for n in decisions["order"]["ranking"]:
@@ -379,10 +521,15 @@ class N4SID:
         m, p = segs[0][0].shape[1], C.shape[0]
         cons, report = [], {}
         if self.dc_gain_identity:
-            if m != p:
-                raise IdentificationError("dc_gain_identity", f"needs as many inputs as outputs, got {m} and {p}")
-            cons.append(dc_gain_constraint(Ad, C, np.eye(p), with_d=not self.d_zero))
-            report["dc_gain_identity"] = True
+            if m < p:
+                raise IdentificationError("dc_gain_identity", f"needs a position reference per output, got {m} "
+                                          f"inputs for {p} outputs")
+            # the position-reference columns (the first p) get the identity; other channels are free
+            target = np.hstack([np.eye(p), np.zeros((p, m - p))])
+            EB, ED, f = dc_gain_constraint(Ad, C, target, with_d=not self.d_zero)
+            rows = [r * m + b for r in range(p) for b in range(p)]
+            cons.append((EB[rows], None if ED is None else ED[rows], f[rows]))
+            report["dc_gain_identity"] = True if m == p else "position-reference columns"
         if self.cb_zero:
             if Ad.shape[0] >= 2 * p:
                 cons.append(cb_zero_constraint(log_real(Ad, dt, source=f"axis {label}"), C, dt, m))
@@ -452,7 +599,7 @@ class N4SID:
         )
 
     # -- assembly ---------------------------------------------------------------------------
-    def _assemble(self, blocks, segs, dt, m, p):
+    def _assemble(self, blocks, segs, dt, m, p, cols):
         sizes = [b.Ad.shape[0] for b in blocks]
         n = sum(sizes)
         Ad, Ac = np.zeros((n, n)), np.zeros((n, n))
@@ -461,31 +608,41 @@ class N4SID:
         K = np.zeros((n, p))
         Re = np.zeros((p, p))
         c = np.zeros(p)
-        keys, o = [], 0
+        keys, texts, o = [], [], 0
         have_k = all(b.K is not None for b in blocks)
         for a, b in enumerate(blocks):
             s = slice(o, o + sizes[a])
-            if len(blocks) == 1:
-                rows, cols = slice(0, p), slice(0, m)
-            else:
-                rows, cols = slice(a, a + 1), slice(a, a + 1)
+            rows = slice(0, p) if len(blocks) == 1 else slice(a, a + 1)
+            cc = cols[a]
             Ad[s, s], Ac[s, s] = b.Ad, b.Ac
-            Bd[s, cols], Bc[s, cols] = b.Bd, b.Bc
-            C[rows, s], D[rows, cols] = b.C, b.D
+            Bd[s, cc], Bc[s, cc] = b.Bd, b.Bc
+            C[rows, s] = b.C
+            D[rows, cc] = b.D
             c[rows] = b.c
             if have_k:
                 K[s, rows] = b.K
                 Re[rows, rows] = b.Re
             for lev, out in b.labels:
-                keys.append((np.inf if lev is None else lev, out if len(blocks) == 1 else a))
+                axis = out if len(blocks) == 1 else a
+                keys.append((np.inf if lev is None else lev, axis))
+                texts.append(f"x{len(texts)}" if lev is None else f"d{lev}/dt{lev} y_{_axis(axis)}")
+            for text in b.delay_labels:
+                keys.append((np.inf, a))
+                texts.append(text)
             o += sizes[a]
         perm = sorted(range(n), key=lambda j: (keys[j][0], keys[j][1], j))
         P = np.eye(n)[perm]
         Ad, Ac, Bd, Bc, C = P @ Ad @ P.T, P @ Ac @ P.T, P @ Bd, P @ Bc, C @ P.T
         K = P @ K if have_k else None
-        x0s = [P @ np.concatenate([b.x0s[j] for b in blocks]) for j in range(len(segs))]
+        x0s = []
+        for u, y in ((np.asarray(s.u, float), np.asarray(s.y, float)) for s in segs):
+            x0s.append(estimate_x0_segment(Ad, Bd, C, D, c, u, y) if any(b.delay_labels for b in blocks)
+                       else None)
+        if all(x is None for x in x0s):
+            x0s = [P @ np.concatenate([b.x0s[j] for b in blocks]) for j in range(len(segs))]
         labels = [keys[j] for j in perm]
-        basis, basis_dec = _describe_basis(labels, Ac, Bc, C, p, self.basis)
+        texts = [texts[j] for j in perm]
+        basis, basis_dec = _describe_basis(labels, texts, Ac, Bc, C, p, self.basis)
         self._A_, self._B_, self._C_, self._D_ = Ad, Bd, C, D
         self._K_ = K
         self._x0s_ = x0s
@@ -494,13 +651,25 @@ class N4SID:
         # (each axis's own values are in decisions['per_axis'][axis]['singular_values'])
         self._singular_values_ = sv[0] if len(sv) == 1 else np.sort(np.concatenate(sv))[::-1]
         self._order_ = n
+        dyn = [size - len(b.delay_labels) for size, b in zip(sizes, blocks)]
         if len(blocks) == 1:
             decisions = dict(blocks[0].decisions)
+            decisions["order"] = {**decisions["order"], "states": n, "delay_states": n - dyn[0]}
+            d = int(blocks[0].decisions["delay"]["chosen"])
+            delay = {_axis(a): d for a in range(p)}
         else:
             decisions = {"per_axis": {_axis(a): {**b.decisions, "singular_values": b.singular_values.tolist()}
                                       for a, b in enumerate(blocks)}}
-            decisions["order"] = {"chosen": n, "per_axis": {_axis(a): s for a, s in enumerate(sizes)},
-                                  "mode": "auto" if self.order == "auto" else "given"}
+            decisions["order"] = {"chosen": sum(dyn), "per_axis": {_axis(a): k for a, k in enumerate(dyn)},
+                                  "mode": "auto" if self.order == "auto" else "given",
+                                  "states": n, "delay_states": n - sum(dyn)}
+            delay = {_axis(a): int(b.decisions["delay"]["chosen"]) for a, b in enumerate(blocks)}
+        self._delay_ = delay
+        decisions["delay"] = {
+            "mode": "auto" if self.delay == "auto" else "given",
+            "per_axis": {a: {"samples": k, "seconds": k * dt} for a, k in delay.items()},
+            **({"continuous": CONTINUOUS_APPROXIMATION} if any(delay.values()) else {}),
+        }
         decisions["basis"] = basis_dec
         decisions["offsets"] = {"mode": self.offsets, "y0": c.tolist(), "u0": [0.0] * m}
         decisions["d_zero"] = bool(self.d_zero)
@@ -515,7 +684,7 @@ class N4SID:
             noise_cov=Re if have_k else None,
             order=n,
             structure=self.structure,
-            inputs=tuple(_axis(j) for j in range(m)),
+            inputs=_input_names(m, p),
             outputs=tuple(_axis(j) for j in range(p)),
             u0=np.zeros(m),
             y0=c,
@@ -524,17 +693,75 @@ class N4SID:
             decisions=decisions,
             provenance={"segments": [s.name for s in segs], "parameters": self.get_params(),
                         "version": __version__},
+            delay={a: {"samples": k, "seconds": k * dt} for a, k in delay.items()} if any(delay.values()) else None,
         )
 
     def get_params(self) -> dict:
         """The constructor options (scikit-learn convention)."""
         keys = ("order", "structure", "weight", "horizon", "d_zero", "offsets", "enforce_stability",
-                "dc_gain_identity", "cb_zero", "basis", "max_order", "order_tolerance", "factorization", "chunk")
+                "dc_gain_identity", "cb_zero", "basis", "max_order", "order_tolerance", "factorization", "chunk",
+                "delay", "max_delay")
         return {k: getattr(self, k) for k in keys}
 
 
 def _axis(j: int) -> str:
     return AXES[j] if j < len(AXES) else str(j)
+
+
+def _positive_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1
+
+
+def _natural(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 0
+
+
+def _input_names(m: int, p: int) -> tuple[str, ...]:
+    """Channel names of ``m`` inputs: the reference channels of :data:`INPUT_CHANNELS` in order
+    (``ref_x, ref_y, ref_z`` then ``ref_vx, ...``) when ``m`` is a multiple of 3 outputs, else ``u0, u1, ...``."""
+    kinds = list(INPUT_CHANNELS.values())
+    if p == len(AXES) and m % p == 0 and m // p <= len(kinds):
+        return tuple(name for cols in kinds[: m // p] for name in cols)
+    return tuple(f"u{j}" for j in range(m))
+
+
+def _per_block(value, what: str, blocks: list, p: int, structure: str) -> list:
+    """``order`` / ``delay`` of each block from an integer, 'auto' or a per-axis dict."""
+    src = f"N4SID {what}"
+    if value == "auto":
+        return ["auto"] * len(blocks)
+    if isinstance(value, dict):
+        axes = [_axis(a) for a in range(p)]
+        unknown = sorted(set(map(str, value)) - set(axes))
+        missing = [a for a in axes if a not in value]
+        if unknown or missing:
+            raise IdentificationError(src, f"per-axis {what} needs exactly the axes {axes}; "
+                                      f"unknown {unknown}, missing {missing}")
+        ok = _positive_int if what == "order" else _natural
+        bad = {k: v for k, v in value.items() if not ok(v)}
+        if bad:
+            kind = "positive integers" if what == "order" else "integers >= 0 [samples]"
+            raise IdentificationError(src, f"per-axis {what} values must be {kind}, got {bad}")
+        if structure != "decoupled":
+            if what == "order":
+                raise IdentificationError(src, "per-axis orders need structure 'decoupled'; "
+                                          "give the total state dimension for 'full'")
+            if len(set(value.values())) != 1:
+                raise IdentificationError(src, "structure 'full' takes one delay for all axes, "
+                                          f"got {dict(value)}")
+            return [int(next(iter(value.values())))]
+        return [int(value[a]) for a in axes]
+    value = int(value)
+    if what == "delay" or structure != "decoupled":
+        return [value] * len(blocks)
+    if value % len(blocks):
+        example = ",".join(f"{a}={max(1, value // len(blocks) + (1 if k < value % len(blocks) else 0))}"
+                           for k, a in enumerate(blocks))
+        raise IdentificationError(
+            src, f"order {value} (the state dimension of the whole model) does not split evenly over the "
+            f"{len(blocks)} axes of the decoupled structure; give per-axis orders, e.g. {example}"
+        )
+    return [value // len(blocks)] * len(blocks)
 
 
 def _folds(segs, i, max_folds: int = 3):
@@ -548,6 +775,21 @@ def _folds(segs, i, max_folds: int = 3):
     if n_windows(cut, i) < 1 or u.shape[0] - cut < 2 * i:
         return [(segs, [])]
     return [([(u[:cut], y[:cut])], [(u[cut:], y[cut:])])]
+
+
+def _fold_pieces(segs, i, max_folds: int = 3):
+    """The pieces of the training data and the folds over them, as index lists: ``(pieces, [(fit, val)])``.
+
+    The same splits as :func:`_folds`: each of the last ``max_folds`` segments
+    held out in turn, or the last quarter of a single segment (no fold if too short)."""
+    if len(segs) >= 2:
+        k = min(max_folds, len(segs))
+        return list(segs), [([j for j in range(len(segs)) if j != h], [h]) for h in range(len(segs) - k, len(segs))]
+    u, y = segs[0]
+    cut = int(0.75 * u.shape[0])
+    if n_windows(cut, i) < 1 or u.shape[0] - cut < 2 * i:
+        return list(segs), []
+    return [(u[:cut], y[:cut]), (u[cut:], y[cut:])], [([0], [1])]
 
 
 def _pool_folds(per_fold):
@@ -568,14 +810,16 @@ def _pool_folds(per_fold):
     return out
 
 
-def _describe_basis(labels, Ac, Bc, C, p, basis):
+def _describe_basis(labels, texts, Ac, Bc, C, p, basis):
     if basis != "position-velocity":
+        if any("[k-" in t for t in texts):
+            return ("subspace basis (no transformation), then the input delay states ["
+                    + ", ".join(t for t in texts if "[k-" in t) + "]"), {"kind": "subspace", "labels": texts}
         return "subspace basis (no transformation)", {"kind": "subspace"}
     levels = [lev for lev, _ in labels]
     n = len(labels)
     CB = C @ Bc
-    dec = {"kind": "derivative", "labels": [f"d{lev}/dt{lev} y_{_axis(o)}" for lev, o in labels],
-           "CB": CB.tolist()}
+    dec = {"kind": "derivative", "labels": list(texts), "CB": CB.tolist()}
     if n == 2 * p and levels == [0] * p + [1] * p:
         scale = max(float(np.abs(Bc).max()), 1e-300)
         if float(np.abs(CB).max()) <= 1e-9 * scale:

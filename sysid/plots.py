@@ -304,6 +304,8 @@ def validation_figures(result) -> dict[str, Figure]:
     dt = model.dt
     label = {
         "held-out": "Held-out segments (never seen by identification)",
+        "unseen": "Unseen flights (never given to identification)",
+        "held-out + unseen": "Held-out segments and unseen flights (never seen by identification)",
         "training": "TRAINING segments (not a held-out validation)",
     }.get(result.split["evaluated_on"], "Segments (model records no split)")
     figs = {
@@ -318,7 +320,9 @@ def validation_figures(result) -> dict[str, Figure]:
         ),
     }
     if model.singular_values is not None and model.singular_values.size:
-        figs["singular_values"] = plot_singular_values(model.singular_values, model.order)
+        # the order of the subspace step (delay states are added after it)
+        chosen = (model.decisions or {}).get("order", {}).get("chosen", model.order)
+        figs["singular_values"] = plot_singular_values(model.singular_values, int(chosen))
     if result.steps:
         by_name = {s.name: s for s in segs}
         data = [[] for _ in names]

@@ -134,13 +134,24 @@ def _decision_summary(dec: dict) -> str:
         rule = _find(d, "order", "rule")
         stab = _find(d, "stability")
         changed = stab.get("changed") if isinstance(stab, dict) else None
+        delay = _find(d, "delay", "chosen")
         rows.append(
-            [_e(axis), _scalar(order), _e(rule or ""), "&ndash;" if changed is None else ("yes" if changed else "no"),
-             _tree(_find(d, "constraints") or {})]
+            [_e(axis), _scalar(order), _scalar(delay), _e(rule or ""),
+             "&ndash;" if changed is None else ("yes" if changed else "no"), _tree(_find(d, "constraints") or {})]
         )
-    table = _table(["block", "order", "order rule", "stability enforcement changed the model", "constraints"], rows)
-    top = {k: v for k, v in dec.items() if k != "per_axis" and (_is_scalar(v) or k in ("order", "stable", "dc_gain"))}
+    table = _table(["block", "order (states)", "input delay [samples]", "order rule",
+                    "stability enforcement changed the model", "constraints"], rows)
+    top = {k: v for k, v in dec.items()
+           if k != "per_axis" and (_is_scalar(v) or k in ("order", "delay", "stable", "dc_gain"))}
     return (table if rows else "") + (_tree(top) if top else ("" if rows else "<p>none recorded</p>"))
+
+
+def _delay_text(delay) -> str:
+    """Input delay per axis, e.g. 'x 3 samples (30 ms), ...'; 'none' without one."""
+    if not delay:
+        return "none"
+    return _e(", ".join(f"{a} {d['samples']} samples ({1e3 * d['seconds']:.0f} ms)" for a, d in delay.items())
+              + " (as states; see decisions['delay'])")
 
 
 def _summary(metrics: dict, axes: list, on: str) -> str:
@@ -179,6 +190,9 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
     cls = {"held-out": "heldout", "training": "training"}.get(on, "unseen")
     banner = {
         "held-out": "Evaluated on HELD-OUT segments never seen by identification.",
+        "unseen": "Evaluated on UNSEEN flights: identification never saw these flights.",
+        "held-out + unseen": "Evaluated on the model's HELD-OUT segments and on UNSEEN flights identification "
+                             "never saw (fits per role below).",
         "training": "Evaluated on TRAINING data (--on-training): these numbers are NOT a held-out validation.",
     }.get(on, "The model records no training/validation split: every segment given is assumed unseen.")
     parts = [
@@ -191,6 +205,13 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
     for note in metrics.get("notes", []):
         parts.append(f"<p><strong>Note:</strong> {_e(note)}</p>")
     parts.append(_summary(metrics, axes, on))
+    if metrics.get("by_role"):
+        rows = []
+        for role, r in metrics["by_role"].items():
+            rows.append([_e(role), str(len(r["segments"]))] + [_f(r["fit_percent"][a]) for a in axes]
+                        + [_f(r["baselines"].get("identity", {}).get(a)) for a in axes])
+        parts.append("<h3 id=\"by-role\">Fit by role (held-out split vs unseen flights)</h3>" + _table(
+            ["role", "segments"] + [f"model {a} [%]" for a in axes] + [f"identity {a} [%]" for a in axes], rows, 1))
 
     # -- provenance
     parts.append("<h2>Data provenance</h2>")
@@ -202,6 +223,8 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
                 ["training (identification)", _e(", ".join(split.get("training") or []) or "none recorded")],
                 ["validation (held out)", _e(", ".join(split.get("validation") or []) or "none recorded")],
                 [f"evaluated here ({_e(on)})", _e(", ".join(split.get("evaluated") or []))],
+                ["unseen flights (never given to identification)", _e(", ".join(split.get("unseen") or []) or "none")],
+                ["training segments skipped", _e(", ".join(split.get("skipped_training") or []) or "none")],
             ],
             left=2,
         )
@@ -234,10 +257,11 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
         _table(
             ["item", "value"],
             [
-                ["order", _e(m["order"])],
+                ["order (state dimension of the whole model, delay states included)", _e(m["order"])],
                 ["structure", _e(m["structure"])],
                 ["sample period [s]", _f(m["dt"], 6)],
                 ["inputs / outputs", _e(f"{m['inputs']} -> {m['outputs']}")],
+                ["input delay", _delay_text(m.get("delay"))],
                 ["state basis", _e(getattr(model, "state_basis", ""))],
             ],
             left=2,

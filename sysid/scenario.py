@@ -195,6 +195,10 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
         "requests": per_request,
         "scenario": name, "seed": int(seed), "circulation": float(circulation),
         "bundle_id": bundle.bundle_id, "constraints": list(mg.names),
+        # the governor's v is flown as the position setpoint with zero feed-forward (docs/bundle.md)
+        "reference": {"inputs": ["ref_x", "ref_y", "ref_z"], "feedforward": "zero",
+                      "identified_inputs": (bundle.raw.get("model") or {}).get("identified_inputs",
+                                                                             ["ref_x", "ref_y", "ref_z"])},
         "last_request": program.positions[-1].tolist(), "target": target.tolist(),
         "final_position": p[-1].tolist(), "final_reference": np.asarray(log["v"][-1]).tolist(),
         "frames": int(t.size),

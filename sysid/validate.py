@@ -4,11 +4,18 @@ Convention: signals are arrays ``(n_samples, n_channels)``; input = reference
 [m], output = measured position [m], one :class:`~sysid.dataset.IOData` per
 segment; no statistic joins samples across segments.
 
-By default only the held-out segments recorded in the model's provenance
-(``provenance['split']['validation']``, names ``<dataset id>:<segment name>``)
-are evaluated.  Evaluating the training segments needs ``on_training=True`` and
-is labelled as such in every output.  A model without a recorded split (e.g. a
-published, hand-written model) is evaluated on every segment given.
+Every segment given that the model was not trained on is evaluated, with its
+role: ``held-out`` (the model's own validation split,
+``provenance['split']['validation']``, names ``<dataset id>:<segment name>``)
+or ``unseen`` (a flight identification never saw: its dataset is not among
+``provenance['datasets']``).  Training segments are skipped with a note;
+evaluating them needs ``on_training=True`` and is labelled as such in every
+output.  A model without a recorded split (e.g. a published, hand-written
+model) is evaluated on every segment given, as ``unseen``.
+
+The model's inputs (``model.inputs``: ``ref_x..`` and optionally ``ref_vx..``)
+say which reference channels of the datasets drive it; the baselines and
+step characteristics use the position reference.
 """
 
 from __future__ import annotations
@@ -52,8 +59,13 @@ def check_compatible(model, datasets, model_source: str = "model", dataset_sourc
         Naming the dataset and the mismatch (channel counts or sample rates).
     """
     sources = list(dataset_sources) if dataset_sources is not None else [f"dataset {ds.id}" for ds in datasets]
+    kinds = input_kinds(model)
     for ds, src in zip(datasets, sources):
-        m, p = ds.reference.shape[1], ds.position.shape[1]
+        missing = [k for k in kinds if k not in ds.input_names()]
+        if missing:
+            raise DatasetError(src, f"holds no reference {', '.join(missing)}, but model {model_source} has "
+                               f"inputs {list(model.inputs)}")
+        m, p = 3 * len(kinds), ds.position.shape[1]
         if (model.n_inputs, model.n_outputs) != (m, p):
             raise DatasetError(
                 src,
@@ -72,6 +84,19 @@ def check_compatible(model, datasets, model_source: str = "model", dataset_sourc
                 f"sample period {ds.dt:.6g} s ({1.0 / ds.dt:.6g} Hz) differs from the {model.dt:.6g} s "
                 f"({1.0 / model.dt:.6g} Hz) of model {model_source}; re-ingest at {1.0 / model.dt:.6g} Hz",
             )
+
+
+def input_kinds(model) -> tuple[str, ...]:
+    """The dataset reference channels the model's inputs are (``('position',)``, ``('position', 'velocity')``);
+    inputs not named as reference channels are taken as the position reference (a hand-written model)."""
+    return model.input_kinds() or ("position",)
+
+
+def _position_columns(model) -> list[int] | None:
+    try:
+        return model.position_columns() if model.n_outputs == 3 else None
+    except ModelFormatError:
+        return [0, 1, 2] if model.n_inputs == 3 and model.n_outputs == 3 else None
 
 
 def _with_dt(model, dt: float, model_source: str):
@@ -94,40 +119,68 @@ def _with_dt(model, dt: float, model_source: str):
 # -- split -------------------------------------------------------------------------------
 
 
-def select_segments(model, datasets, on_training: bool = False) -> tuple[list[IOData], list[IOData], dict]:
-    """Segments to evaluate and training segments, by the split the model records.
+ROLES = ("held-out", "unseen", "training")
+"""Roles of an evaluated segment: the model's own held-out split, a flight identification never
+saw, or (only with ``on_training``) a training segment."""
+
+
+def select_segments(model, datasets, on_training: bool = False, inputs=None):
+    """Segments to evaluate, with their roles, and the training segments given.
+
+    Parameters
+    ----------
+    model : StateSpaceModel, its ``provenance`` ``split`` and ``datasets`` say what it was trained on
+    datasets : list of Dataset
+    on_training : bool, evaluate the training segments instead (role 'training')
+    inputs : sequence of str, reference channels of the segments (default: position)
 
     Returns
     -------
     evaluated : list of IOData
     training : list of IOData (those of the model's training segments that were given)
-    split : dict, ``training`` / ``validation`` names (as recorded), ``evaluated``
-        names, ``evaluated_on`` ('held-out' | 'training' | 'unseen (no split recorded)'),
-        ``missing`` (recorded names not found in the datasets)
+    split : dict, ``training`` / ``validation`` names (as recorded), ``evaluated`` names,
+        ``roles`` {name: role}, ``held_out`` and ``unseen`` (evaluated names by role),
+        ``skipped_training`` (training segments given and not evaluated), ``evaluated_on``
+        ('held-out', 'unseen', 'held-out + unseen', 'training' or 'unseen (no split recorded)'),
+        ``missing`` (recorded validation names not found in the datasets)
 
     Raises
     ------
     DatasetError
-        When none of the segments to evaluate is in the datasets given.
+        When nothing given is evaluable (every segment is a training segment, or, with
+        ``on_training``, none is).
     """
+    inputs = ("position",) if inputs is None else tuple(inputs)
     pool: dict[str, IOData] = {}
     for ds in datasets:
-        for seg in ds.io_segments():
+        for seg in ds.io_segments(inputs=inputs):
             pool.setdefault(seg.name, seg)
-    recorded = (model.provenance or {}).get("split") or {}
+    prov = model.provenance or {}
+    recorded = prov.get("split") or {}
     train_names = list(recorded.get("training") or [])
     val_names = list(recorded.get("validation") or [])
+    seen_ids = {str(d.get("id", "")) if isinstance(d, dict) else str(d) for d in prov.get("datasets") or []}
+    seen_ids |= {n.split(":", 1)[0] for n in train_names + val_names}
     training = [pool[n] for n in train_names if n in pool]
+    roles: dict[str, str] = {}
+    skipped: list[str] = []
     if not recorded:
         if on_training:
             raise DatasetError(
                 "--on-training", "the model records no training segments (no provenance split) to evaluate"
             )
-        evaluated, label, wanted = list(pool.values()), "unseen (no split recorded)", list(pool)
+        roles = {name: "unseen" for name in pool}
+    elif on_training:
+        roles = {n: "training" for n in train_names if n in pool}
     else:
-        wanted = train_names if on_training else val_names
-        label = "training" if on_training else "held-out"
-        evaluated = [pool[n] for n in wanted if n in pool]
+        for name in pool:
+            if name in val_names:
+                roles[name] = "held-out"
+            elif name.split(":", 1)[0] not in seen_ids:
+                roles[name] = "unseen"
+            else:
+                skipped.append(name)  # a training segment (or one of a flight identification saw)
+    evaluated = [pool[n] for n in roles]
     for seg in evaluated:
         bad = ~(np.all(np.isfinite(seg.u), axis=1) & np.all(np.isfinite(seg.y), axis=1))
         if bad.any():
@@ -135,20 +188,31 @@ def select_segments(model, datasets, on_training: bool = False) -> tuple[list[IO
                 seg.name, f"{int(bad.sum())} samples are not finite (first at sample {int(np.argmax(bad))}); re-ingest"
             )
     if not evaluated:
-        what = "training" if on_training else "held-out validation"
-        hint = "" if on_training else "; pass the held-out flight, or --on-training to evaluate on training data"
+        if on_training:
+            what, hint = f"none of the model's training segments {train_names}", ""
+        else:
+            what = "every segment given is a training segment of the model"
+            hint = "; pass a held-out or new flight, or --on-training to evaluate on training data"
         raise DatasetError(
             ", ".join(sorted({ds.id for ds in datasets})) or "datasets",
-            f"none of the model's {what} segments {wanted} is in the datasets given "
-            f"(they hold {sorted(pool)}){hint}",
+            f"nothing to evaluate: {what} (they hold {sorted(pool)}){hint}",
         )
+    present = [r for r in ROLES if r in roles.values()]
+    if not recorded:
+        label = "unseen (no split recorded)"
+    else:
+        label = " + ".join(present)
     split = {
         "training": train_names,
         "validation": val_names,
         "holdout": recorded.get("holdout"),
         "evaluated": [s.name for s in evaluated],
         "evaluated_on": label,
-        "missing": [n for n in wanted if n not in pool],
+        "roles": roles,
+        "held_out": [n for n, r in roles.items() if r == "held-out"],
+        "unseen": [n for n, r in roles.items() if r == "unseen"],
+        "skipped_training": skipped,
+        "missing": [] if on_training else [n for n in val_names if n not in pool],
     }
     return evaluated, training, split
 
@@ -236,6 +300,8 @@ class ValidationResult:
     baseline_rmse : dict {name: ndarray (p,)} [m]
     low_order : FirstOrderBaseline or None
     notes : tuple of str, what the reader must know (e.g. evaluated on training data)
+    by_role : dict {role: {"fit_percent": ndarray (p,), "baselines": {name: ndarray (p,)}, "segments": [...]}},
+        the same fits pooled over each role's segments alone (see :data:`ROLES`)
     """
 
     model: object
@@ -254,6 +320,7 @@ class ValidationResult:
     baseline_rmse: dict
     low_order: FirstOrderBaseline | None
     notes: tuple[str, ...] = field(default_factory=tuple)
+    by_role: dict = field(default_factory=dict)
 
     @property
     def on_training(self) -> bool:
@@ -347,9 +414,18 @@ class ValidationResult:
             "model_unit_step": {
                 n: {k: _num(v) for k, v in ch.as_dict().items()} for n, ch in zip(ax, self.model_steps)
             },
+            "by_role": {
+                role: {
+                    "segments": list(r["segments"]),
+                    "fit_percent": per(r["fit_percent"]),
+                    "baselines": {name: per(f) for name, f in r["baselines"].items()},
+                }
+                for role, r in self.by_role.items()
+            },
             "segments": [
                 {
                     "name": s.name,
+                    "role": self.split.get("roles", {}).get(s.name, self.split["evaluated_on"]),
                     "n_samples": int(s.y.shape[0]),
                     "duration_s": _num(s.y.shape[0] * s.dt),
                     "fit_percent": per(M.fit_percent(s.y, s.y_sim)),
@@ -363,6 +439,7 @@ class ValidationResult:
                 "dt": model.dt,
                 "inputs": list(model.inputs),
                 "outputs": list(ax),
+                "delay": model.delay,
             },
             "notes": list(self.notes),
         }
@@ -420,20 +497,28 @@ def validate(
     if model.discrete is None:
         model = _with_dt(model, datasets[0].dt, model_source)
         notes.append(f"continuous-only model sampled by zero-order hold at the data period {model.dt:.6g} s")
-    evaluated, training, split = select_segments(model, datasets, on_training)
+    kinds = input_kinds(model)
+    evaluated, training, split = select_segments(model, datasets, on_training, inputs=kinds)
     if split["evaluated_on"] == "training":
         notes.append("EVALUATED ON TRAINING DATA: these numbers are not a held-out validation")
-    elif split["evaluated_on"].startswith("unseen"):
+    elif split["evaluated_on"].startswith("unseen ("):
         notes.append("the model records no split: every segment given is assumed unseen by its identification")
+    if split["unseen"] and split["held_out"]:
+        notes.append(f"{len(split['unseen'])} segment(s) of flights identification never saw (unseen) and "
+                     f"{len(split['held_out'])} of its own held-out split are evaluated; fits per role are "
+                     "reported beside the pooled ones")
+    if split["skipped_training"]:
+        notes.append(f"training segments skipped (pass --on-training to evaluate them): {split['skipped_training']}")
     if split["missing"]:
-        notes.append(f"recorded segments not in the datasets given: {split['missing']}")
+        notes.append(f"recorded held-out segments not in the datasets given: {split['missing']}")
     dt = model.dt
-    per_axis = model.n_inputs == model.n_outputs
+    pos = _position_columns(model)
+    per_axis = pos is not None
 
     low = None
     if per_axis:
         fit_on = training if training and not on_training else evaluated
-        low = fit_first_order([(s.name, s.u, s.y) for s in fit_on], dt)
+        low = fit_first_order([(s.name, s.u[:, pos], s.y) for s in fit_on], dt)
         if fit_on is evaluated:
             notes.append(
                 "first-order baseline fitted on the evaluated segments (training segments not given): "
@@ -454,7 +539,7 @@ def validate(
                 y_sim=model.simulate(s.u, x0),
                 xp0=xp,
                 y_pred=model.predict(s.u, s.y, 1, xp),
-                y_low=None if low is None else low.simulate(s.u, s.y[0]),
+                y_low=None if low is None else low.simulate(s.u[:, pos], s.y[0]),
             )
         )
     ys = [s.y for s in segs]
@@ -466,11 +551,24 @@ def validate(
 
     baselines, baseline_rmse = {}, {}
     if per_axis:
-        ident = [identity_response(s.u) for s in segs]
+        ident = [identity_response(s.u[:, pos]) for s in segs]
         baselines["identity"] = M.fit_percent(ys, ident)
         baseline_rmse["identity"] = M.rmse(ys, ident)
         baselines["low_order"] = M.fit_percent(ys, [s.y_low for s in segs])
         baseline_rmse["low_order"] = M.rmse(ys, [s.y_low for s in segs])
+    by_role = {}
+    roles = split.get("roles", {})
+    present = [r for r in ROLES if r in roles.values()]
+    if len(present) > 1:
+        for role in present:
+            chosen = [s for s in segs if roles.get(s.name) == role]
+            yr = [s.y for s in chosen]
+            base = {}
+            if per_axis:
+                base["identity"] = M.fit_percent(yr, [identity_response(s.u[:, pos]) for s in chosen])
+                base["low_order"] = M.fit_percent(yr, [s.y_low for s in chosen])
+            by_role[role] = {"segments": [s.name for s in chosen],
+                             "fit_percent": M.fit_percent(yr, [s.y_sim for s in chosen]), "baselines": base}
 
     residuals = [s.residuals for s in segs]
     kind = (
@@ -489,12 +587,13 @@ def validate(
         residual_kind=kind,
         whiteness=M.whiteness_test(residuals, max_lag, confidence),
         independence=M.independence_test([s.u for s in segs], residuals, max_lag, confidence),
-        steps=tuple(_step_comparisons(segs, min_step)) if per_axis else (),
+        steps=tuple(_step_comparisons(segs, min_step, pos)) if per_axis else (),
         model_steps=tuple(model_unit_steps(model)) if per_axis else (),
         baselines=baselines,
         baseline_rmse=baseline_rmse,
         low_order=low,
         notes=tuple(notes),
+        by_role=by_role,
     )
 
 
@@ -531,10 +630,10 @@ def predictor_x0(model, u, y) -> np.ndarray:
     return x0.reshape(n)
 
 
-def _step_comparisons(segs, min_step: float) -> list[StepComparison]:
+def _step_comparisons(segs, min_step: float, pos) -> list[StepComparison]:
     out = []
     for s in segs:
-        for st in M.detect_steps(s.u, min_step):
+        for st in M.detect_steps(s.u[:, pos], min_step):
             if (st.stop - st.index) * s.dt < MIN_STEP_WINDOW_S:
                 continue
             j, w = st.channel, slice(st.index, st.stop)
@@ -553,7 +652,8 @@ def _step_comparisons(segs, min_step: float) -> list[StepComparison]:
 
 
 def model_unit_step(model, channel: int, horizon_s: float = MODEL_STEP_HORIZON_S) -> np.ndarray:
-    """The model's response (n, p) [m] to a 1 m step of input ``channel``, from rest (deviations)."""
+    """The model's response (n, p) [m] to a 1 m step of input ``channel``, from rest (deviations);
+    the other inputs (e.g. the velocity feed-forward) stay at their offsets."""
     n = int(round(horizon_s / model.dt)) + 1
     u = np.tile(model.u0, (n, 1))
     u[:, channel] += 1.0
@@ -563,7 +663,8 @@ def model_unit_step(model, channel: int, horizon_s: float = MODEL_STEP_HORIZON_S
 def model_unit_steps(model, horizon_s: float = MODEL_STEP_HORIZON_S) -> list[M.StepCharacteristics]:
     """Characteristics of the model's own unit step per axis (final value = DC gain)."""
     gain = model.dc_gain()
+    pos = _position_columns(model) or list(range(model.n_outputs))
     return [
-        M.step_characteristics(model_unit_step(model, j, horizon_s)[:, j], model.dt, initial=0.0, final=gain[j, j])
-        for j in range(model.n_outputs)
+        M.step_characteristics(model_unit_step(model, c, horizon_s)[:, j], model.dt, initial=0.0, final=gain[j, c])
+        for j, c in enumerate(pos)
     ]

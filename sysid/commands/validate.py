@@ -1,9 +1,11 @@
 """``sysid validate MODEL --data DATASET... --out DIR``: held-out fit, residual tests, plots, report.
 
 Writes ``DIR/metrics.json``, one PNG per plot and ``DIR/report.html``
-(self-contained).  By default only the segments the model's identification
-held out are evaluated; ``--on-training`` evaluates its training segments
-instead and says so in every output.  ``DIR`` appears complete or not at all.
+(self-contained).  Every segment given that the model was not trained on is
+evaluated: its own held-out split, and flights identification never saw
+(labelled ``unseen``); training segments are skipped with a note.
+``--on-training`` evaluates the training segments instead and says so in every
+output.  ``DIR`` appears complete or not at all.
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ def register(subparsers) -> None:
         description=__doc__.split("\n\n", 1)[1],
     )
     p.add_argument("model", metavar="MODEL", help="model.json (or the directory holding it)")
-    p.add_argument("--data", nargs="+", required=True, metavar="DATASET", help="dataset directories (sysid ingest)")
+    p.add_argument("--data", nargs="+", required=True, metavar="DATASET",
+                   help="dataset directories (sysid ingest; a directory holding several means all of them)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument(
         "--on-training", action="store_true", help="evaluate the TRAINING segments (labelled so; not a validation)"
@@ -34,6 +37,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from ..atomic import atomic_dir
     from ..dataset import Dataset
+    from ..identify import dataset_paths
     from ..model import load_model
     from ..plots import png_bytes, validation_figures
     from ..report import render_report
@@ -49,7 +53,8 @@ def run(args) -> int:
     model_path = Path(args.model)
     model = load_model(model_path)
     model_src = str(model_path / "model.json" if model_path.is_dir() else model_path)
-    datasets = [Dataset.load(p) for p in args.data]
+    data = [str(p) for p in dataset_paths(args.data)]  # a directory of datasets means all of them
+    datasets = [Dataset.load(p) for p in data]
     out = Path(args.out)
     for p in args.data:
         if Path(p).resolve() == out.resolve():
@@ -61,14 +66,14 @@ def run(args) -> int:
         max_lag=args.max_lag,
         confidence=args.confidence,
         model_source=model_src,
-        dataset_sources=list(args.data),
+        dataset_sources=data,
     )
     metrics = result.metrics()
-    metrics["inputs"] = {"model": model_src, "datasets": list(args.data)}
+    metrics["inputs"] = {"model": model_src, "datasets": data}
     figures = validation_figures(result)
     images = {stem: png_bytes(fig) for stem, fig in figures.items()}
     title = "Model validation" + (" (ON TRAINING DATA)" if result.on_training else "")
-    page = render_report(metrics, images, model=result.model, datasets=list(zip(args.data, datasets)), title=title)
+    page = render_report(metrics, images, model=result.model, datasets=list(zip(data, datasets)), title=title)
     with atomic_dir(out) as tmp:
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
         for stem, png in images.items():
@@ -78,5 +83,7 @@ def run(args) -> int:
     base = metrics["baselines"].get("identity", {})
     ident = ", ".join(f"{a} {v:.1f} %" for a, v in base.items() if v is not None)
     print(f"validated on {metrics['evaluated_on']} segments: fit {fit}" + (f" (identity baseline {ident})" if ident else ""))
+    for role, r in metrics.get("by_role", {}).items():
+        print(f"   {role}: fit " + ", ".join(f"{a} {v:.1f} %" for a, v in r["fit_percent"].items() if v is not None))
     print(f"wrote {out}/metrics.json, {len(images)} plots, report.html")
     return 0

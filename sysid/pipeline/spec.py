@@ -6,10 +6,12 @@ Example (``pipelines/paper.toml``)::
     description = "the seed paper's model-and-validate workflow"
 
     [inputs]
-    logs = [{ path = "../data/flight-01.mcap" }, { path = "../data/flight-*.bag", frame = "enu" }]
+    logs = [{ path = "../data/flight-01.mcap" }, { path = "../data/flight-*.bag", frame = "enu" },
+            { path = "../data/new-flight.mcap", role = "validate" }]   # validate only: an unseen flight
 
     [ingest]        # options of `sysid ingest` (rate, time_source, velocity, ...)
-    [identify]      # order, structure, weight, holdout, dc_gain_identity
+    [identify]      # order (int total, "auto" or {x = 3, y = 3, z = 2}), structure, weight, holdout,
+                    # dc_gain_identity, inputs (["position", "velocity"]), delay ("auto" or samples)
     [validate]      # on_training
     [bundle]        # kappa, eta, zeta, delta
 
@@ -32,10 +34,13 @@ from pathlib import Path
 
 from ..errors import PipelineError
 
-LOG_KEYS = {"path", "format", "pose_topic", "ref_topic", "frame", "rigid_body", "time_source", "columns"}
+LOG_KEYS = {"path", "format", "pose_topic", "ref_topic", "frame", "rigid_body", "time_source", "columns", "role"}
+ROLES = ("identify", "validate")
+"""``role`` of a log: ``identify`` (default: identification and validation see it) or ``validate``
+(only validation: a flight identification never saw, evaluated as ``unseen``)."""
 STAGE_KEYS = {
     "ingest": {"rate", "time_source", "velocity"},
-    "identify": {"order", "structure", "weight", "holdout", "dc_gain_identity", "horizon"},
+    "identify": {"order", "structure", "weight", "holdout", "dc_gain_identity", "horizon", "inputs", "delay"},
     "validate": {"on_training"},
     "bundle": {"kappa", "eta", "zeta", "delta"},
     "scenarios": {"seed"},
@@ -51,6 +56,7 @@ class LogInput:
 
     path: Path
     options: dict = field(default_factory=dict)
+    role: str = "identify"
 
     @property
     def name(self) -> str:
@@ -141,8 +147,13 @@ def _logs(entries, base: Path, src: str) -> tuple[LogInput, ...]:
         matches = sorted(glob.glob(pattern)) if glob.has_magic(pattern) else [pattern]
         if not matches or not Path(matches[0]).exists():
             raise PipelineError(src, f"[inputs] logs #{i + 1}: no log matches {entry['path']!r}")
-        options = {k: v for k, v in entry.items() if k != "path"}
-        out.extend(LogInput(Path(m).resolve(), options) for m in matches)
+        role = entry.get("role", "identify")
+        if role not in ROLES:
+            raise PipelineError(src, f"[inputs] logs #{i + 1}: role must be one of {list(ROLES)}, got {role!r}")
+        options = {k: v for k, v in entry.items() if k not in ("path", "role")}
+        out.extend(LogInput(Path(m).resolve(), options, role) for m in matches)
+    if not any(log.role == "identify" for log in out):
+        raise PipelineError(src, "[inputs] every log has role = \"validate\"; identification needs at least one")
     names = [log.name for log in out]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:

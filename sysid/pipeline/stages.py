@@ -61,6 +61,8 @@ def _flags(options: dict, mapping: dict) -> list[str]:
                 args.append(flag)
         elif isinstance(value, dict):
             args += [flag, ",".join(f"{k}={v}" for k, v in value.items())]
+        elif isinstance(value, list):
+            args += [flag, ",".join(str(v) for v in value)]
         else:
             args += [flag, str(value)]
     return args
@@ -85,6 +87,7 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
     version = {"version": __version__}
 
     datasets: list[Path] = []
+    identify_datasets: list[Path] = []
     for log in spec.logs:
         out_dir = root / "ingest" / log.name
         dataset = out_dir / "dataset"
@@ -103,17 +106,20 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
             quiet=("-q",),
         ))
         datasets.append(dataset)
+        if log.role == "identify":
+            identify_datasets.append(dataset)
 
     ident = root / "identify"
     model = ident / "model" / "model.json"
     stages.append(Stage(
         "identify", "identify", ident,
-        ("identify", *map(str, datasets), "--out", OUT,
+        ("identify", *map(str, identify_datasets), "--out", OUT,
          *_flags(P["identify"], {"order": "--order", "structure": "--structure", "weight": "--weight",
                                  "holdout": "--holdout", "horizon": "--horizon",
-                                 "dc_gain_identity": "--dc-gain-identity"})),
+                                 "dc_gain_identity": "--dc-gain-identity", "inputs": "--inputs",
+                                 "delay": "--delay"})),
         "model",
-        tuple(p for d in datasets for p in (d / "dataset.json", d / "samples.parquet")),
+        tuple(p for d in identify_datasets for p in (d / "dataset.json", d / "samples.parquet")),
         (model,),
         {**version, **P["identify"]},
         quiet=("-q",),

@@ -58,6 +58,9 @@ def render(spec: PipelineSpec, build_root: str | Path = "build", states: dict[st
         lines.append(f"held-out simulation fit [%]      x        y        z{mark('validate')}")
         lines.append("   model                   " + "".join(f"{_num(fit.get(a), '9.2f'):>9}" for a in "xyz"))
         lines.append("   identity baseline       " + "".join(f"{_num(ident.get(a), '9.2f'):>9}" for a in "xyz"))
+        for role, r in (metrics.get("by_role") if isinstance(metrics.get("by_role"), dict) else {}).items():
+            rf = r.get("fit_percent") if isinstance(r, dict) and isinstance(r.get("fit_percent"), dict) else {}
+            lines.append(f"   model, {role:<16} " + "".join(f"{_num(rf.get(a), '9.2f'):>9}" for a in "xyz"))
         verdict = metrics.get("verdict")
         if isinstance(verdict, dict) and isinstance(verdict.get("summary"), str):
             lines.append(f"   verdict: {verdict['summary']}")

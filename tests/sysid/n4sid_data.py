@@ -74,3 +74,70 @@ def rel_eig_error(found, true):
     cost = np.abs(f[:, None] - t[None, :]) / np.abs(t)[None, :]
     r, c = linear_sum_assignment(cost)
     return float(cost[r, c].max())
+
+
+FF_DT = 0.01
+FF_GAINS = ((6.0, 4.0), (6.0, 4.0), (9.0, 5.0))
+"""Per axis (Kp, Kd) of the feed-forward loop ``p'' = Kp (r - p) + Kd (r_v - p')`` [1/s^2, 1/s]."""
+
+
+def ff_axis(kp, kd):
+    """Continuous (A, B, C) of one axis driven by (r, r_v): x = [p, p'], position out."""
+    return (np.array([[0.0, 1.0], [-kp, -kd]]), np.array([[0.0, 0.0], [kp, kd]]), np.array([[1.0, 0.0]]))
+
+
+def ff_segments(rng, *, n_segments=3, seconds=30.0, delay=0, noise=5e-4, name="ff", steps=False, lead=20):
+    """Flights of a loop with velocity feed-forward and an input delay of ``delay`` samples.
+
+    References: smoothed random waypoints r with r_v the velocity ``lead`` samples ahead (a planner
+    feeding forward where it is heading; with r_v = dr/dt exactly, the columns of r and r_v would
+    not be separately informative: (Kp + Kd s) r is a position-only model with a zero), or with
+    ``steps`` piecewise-constant steps with r_v = 0.  Returns IOData with u = [r_x, r_y, r_z, r_vx, r_vy, r_vz], y = position.
+    """
+    dt = FF_DT
+    out = []
+    for s in range(n_segments):
+        n = int(seconds / dt)
+        U, Y = np.zeros((n, 6)), np.zeros((n, 3))
+        for a, (kp, kd) in enumerate(FF_GAINS):
+            if steps:
+                r = step_program(rng, n, hold=(1.0, 3.0), amplitude=0.5, axes=(a,), dt=dt)[:, a]
+                rv = np.zeros(n)
+            else:
+                knots = np.cumsum(rng.uniform(0.8, 2.0, size=int(seconds) + 2))
+                vals = rng.uniform(-0.6, 0.6, size=knots.size)
+                t = np.arange(n) * dt
+                r = np.interp(t, knots - knots[0], vals)
+                w = int(0.5 / dt)
+                kernel = np.ones(w) / w
+                r = np.convolve(np.pad(r, (w, w), mode="edge"), kernel, mode="same")[w:-w]
+                rv = np.gradient(r, dt)
+                rv = np.concatenate([rv[lead:], np.full(lead, rv[-1])])
+            A, B, C = ff_axis(kp, kd)
+            Ad, Bd = c2d_zoh(A, B, dt)
+            u = np.column_stack([r, rv])
+            x = np.array([r[0], 0.0])
+            ys = np.empty(n)
+            for k in range(n):
+                ys[k] = x[0]
+                x = Ad @ x + Bd @ u[max(k - delay, 0)]
+            U[:, a], U[:, 3 + a] = r, rv
+            Y[:, a] = ys + rng.normal(scale=noise, size=n)
+        out.append(IOData(f"{name}{s}:seg0", U, Y, dt))
+    return out
+
+
+def ff_dataset(seg, sha: str, *, velocity: bool = True, n_segments: int = 1):
+    """A Dataset of one feed-forward flight (IOData from :func:`ff_segments`), split into ``n_segments``."""
+    from sysid.dataset import Dataset, Segment
+
+    n = seg.u.shape[0]
+    cuts = np.linspace(0, n, n_segments + 1).astype(int)
+    segs = tuple(Segment(f"seg{j}", int(a), int(b), ("x", "y", "z")) for j, (a, b) in enumerate(zip(cuts, cuts[1:])))
+    return Dataset(
+        dt=seg.dt, t=np.arange(n) * seg.dt, position=seg.y, quaternion=np.full((n, 4), np.nan),
+        reference=seg.u[:, :3], velocity=np.zeros((n, 3)), valid=np.ones(n, bool),
+        interpolated=np.zeros(n, bool), outlier=np.zeros(n, bool), segments=segs,
+        metadata={"sha256": sha * 64, "source": f"ff-{sha}.csv"},
+        reference_velocity=seg.u[:, 3:] if velocity else None,
+    )

@@ -235,3 +235,55 @@ def test_continuous_only_model_without_dt(tmp_path, capsys):
     err = capsys.readouterr().err
     assert str(model) in err and "dt is needed" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "b.json").exists()
+
+
+# -- a model identified with velocity feed-forward and an input delay ----------------------
+
+
+@pytest.fixture(scope="module")
+def ff_delay_model():
+    sys.path.insert(0, str(Path(__file__).parent))
+    from n4sid_data import ff_dataset, ff_segments
+
+    from sysid.identify import identify
+
+    segs = ff_segments(np.random.default_rng(61), n_segments=3, seconds=20.0, delay=2)
+    return identify([ff_dataset(s, sha) for s, sha in zip(segs, "klm")], order=6,
+                    inputs=("position", "velocity"), delay=2)
+
+
+def test_bundle_of_a_feedforward_model_is_the_zero_feedforward_system(ff_delay_model, tmp_path):
+    from erg.governor import Governor
+    from sysid.realization import c2d_zoh
+
+    model = ff_delay_model
+    assert model.n_inputs == 6 and model.order == 6 + 2 * 2 * 3
+    fence = load_geofence(PAPER_1)
+    A, C = model.continuous.A, model.continuous.C
+    path = write_certificates(tmp_path / "certificates.json", A, C, fence, SynthesisOptions(),
+                              certify(A, C, fence, SynthesisOptions()))
+    doc = build_bundle(model, read_certificates(path), geofence=fence, created_at="2026-01-01T00:00:00Z")
+    out = write_bundle(tmp_path / "bundle.json", doc)
+    b = load_bundle(out)  # the flight-side loader: a 3-input model
+    pos = [0, 1, 2]
+    np.testing.assert_array_equal(b.B, model.continuous.B[:, pos])
+    np.testing.assert_array_equal(b.A, A)
+    np.testing.assert_allclose(b.E, -np.linalg.solve(A, model.continuous.B[:, pos]), atol=1e-12)
+    dc = np.asarray(doc["model"]["dc_gain"])
+    np.testing.assert_allclose(dc, model.dc_gain()[:, pos], atol=1e-12)
+    np.testing.assert_allclose(np.diag(dc), 1.0, atol=0.02)
+    # both blocks describe one system: the discrete block is the ZOH of the continuous one
+    Ad, Bd = c2d_zoh(b.A, b.B, b.dt)
+    np.testing.assert_allclose(b.Ad, Ad, atol=1e-12)
+    np.testing.assert_allclose(b.Bd, Bd, atol=1e-12)
+    m = doc["model"]
+    assert m["inputs"] == ["ref_x", "ref_y", "ref_z"] and m["identified_inputs"][3:] == ["ref_vx", "ref_vy", "ref_vz"]
+    assert m["feedforward"]["velocity"] == "zero" and "ZERO velocity" in m["feedforward"]["requirement"]
+    assert m["delay"]["x"]["samples"] == 2
+    assert conforms(doc, json.loads(SCHEMA.read_text())) == []
+    # the governor runs on it: a state at the equilibrium of the current reference is admissible
+    gov = Governor(b)
+    v0 = np.array([0.0, 0.0, -1.0])
+    gov.reset(v0)
+    v = gov.step(np.concatenate([v0, np.zeros(3)]), np.array([0.2, 0.1, -1.0]), b.dt)
+    assert gov.diagnostics.status == "ok" and np.all(np.isfinite(v))

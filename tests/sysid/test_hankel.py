@@ -107,3 +107,23 @@ def test_hankel_windows_slices(rng):
     full = hankel_windows(u, y, 3)
     np.testing.assert_array_equal(hankel_windows(u, y, 3, 5, 11), full[5:11])
     assert hankel_windows(u[:5], y[:5], 3).shape == (0, 24)
+
+
+def test_delayed_hankel_factor_is_the_factor_of_the_shifted_data(rng):
+    """One extended factorization per segment gives every delay's Hankel factor (L L^T equal)."""
+    from sysid.delay import shift_segment
+    from sysid.hankel import DelayedHankel, block_hankel
+
+    i, top = 4, 3
+    segs = [(rng.normal(size=(60, 2)), rng.normal(size=(60, 1))) for _ in range(2)]
+    hk = DelayedHankel(i, 2, 1, top, constant=True)
+    R, J = hk.combine([hk.segment_factor(u, y, chunk=7) for u, y in segs])
+    for d in range(top + 1):
+        L = hk.factor(R, J, d)
+        # the same windows: the shifted data trimmed so that every delay sees N - 2i - top + 1 of them
+        trimmed = [shift_segment(u, y, [d, d]) for u, y in segs]
+        trimmed = [(u[top - d :], y[top - d :]) for u, y in trimmed]
+        H = block_hankel(trimmed, i, constant=True)
+        assert H.shape[1] == J
+        np.testing.assert_allclose(L @ L.T, H @ H.T / J, atol=1e-10)
+        assert np.allclose(L, np.tril(L))

@@ -43,13 +43,13 @@ def flights():
 
 
 def test_identify_records_split_and_provenance(flights):
-    m = identify(flights, order=2)
+    m = identify(flights, order=6)
     prov = m.provenance
     assert [d["id"] for d in prov["datasets"]] == ["a" * 12, "b" * 12, "c" * 12]
     assert prov["split"]["validation"] == ["cccccccccccc:seg0", "cccccccccccc:seg1"]
     assert "aaaaaaaaaaaa:seg1" in prov["split"]["training"]
     assert not set(prov["split"]["training"]) & set(prov["split"]["validation"])
-    assert prov["parameters"]["order"] == 2 and prov["version"]
+    assert prov["parameters"]["order"] == 6 and prov["version"]
     assert all(v > 98 for v in m.decisions["holdout_fit"].values())
 
 
@@ -63,20 +63,20 @@ def test_identify_single_segment_cannot_hold_out(flights):
     single = Dataset(**{**one.__dict__, "segments": one.segments[:1]})
     with pytest.raises(DatasetError, match="held out"):
         identify([single])
-    m = identify([single], holdout="none", order=2)
+    m = identify([single], holdout="none", order=6)
     assert m.provenance["split"]["validation"] == []
 
 
 def test_cli_writes_model_json(flights, tmp_path, capsys):
     paths = [str(ds.save(tmp_path / f"ds{j}")) for j, ds in enumerate(flights)]
     out = tmp_path / "model"
-    code = main(["identify", *paths, "--out", str(out), "--order", "2", "--structure", "decoupled"])
+    code = main(["identify", *paths, "--out", str(out), "--order", "6", "--structure", "decoupled"])
     assert code == 0
     raw = json.loads((out / "model.json").read_text())
     for key in ("dt", "discrete", "continuous", "order", "structure", "inputs", "outputs", "K", "noise_cov",
                 "u0", "y0", "state_basis", "singular_values", "decisions", "provenance"):
         assert key in raw
-    assert raw["order"] == 6 and raw["structure"] == "decoupled" and raw["inputs"] == ["x", "y", "z"]
+    assert raw["order"] == 6 and raw["structure"] == "decoupled" and raw["inputs"] == ["ref_x", "ref_y", "ref_z"]
     assert raw["provenance"]["datasets"][0]["path"] == paths[0]
     m = load_model(out / "model.json")
     eig = np.linalg.eigvals(m.continuous.A)
@@ -100,7 +100,7 @@ def test_cli_bad_input_exit_2_one_line_no_partial_output(flights, tmp_path, caps
     flat = flight(PAPER_A, PAPER_B, PAPER_C, np.random.default_rng(1), sha="d", constant_axis=1)
     paths = [str(flat.save(tmp_path / "flat")), str(flights[1].save(tmp_path / "ok"))]
     # only the flat flight trains: its y reference never moves
-    assert main(["identify", *paths, "--out", str(out), "--order", "2"]) == 2
+    assert main(["identify", *paths, "--out", str(out), "--order", "6"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "axis y" in err[0] and "dddddddddddd:seg0" in err[0]
     assert not out.exists() or not any(out.iterdir())
@@ -127,3 +127,66 @@ def test_nonlinear_simulator_flights_end_to_end(tmp_path, capsys):
     slow = eig[np.abs(eig) < 3]
     assert slow.size == 6 and np.all(np.abs(slow.imag) > 0.5)
     capsys.readouterr()
+
+
+# -- reference channels, delay, dataset directories, the order convention -----------------
+
+
+@pytest.fixture(scope="module")
+def ff_sets():
+    from n4sid_data import ff_dataset, ff_segments
+
+    segs = ff_segments(np.random.default_rng(31), n_segments=3, seconds=20.0)
+    return [ff_dataset(s, sha) for s, sha in zip(segs, "def")]
+
+
+def test_identify_with_velocity_inputs_names_them(ff_sets):
+    m = identify(ff_sets, order=6, inputs=("velocity", "position"))
+    assert m.inputs == ("ref_x", "ref_y", "ref_z", "ref_vx", "ref_vy", "ref_vz")
+    assert m.provenance["parameters"]["inputs"] == ["position", "velocity"]
+    assert all(v > 99 for v in m.decisions["holdout_fit"].values())
+    assert m.input_kinds() == ("position", "velocity")
+
+
+def test_missing_reference_channel_is_one_line_naming_the_flag(ff_sets, tmp_path, capsys):
+    import dataclasses
+
+    from sysid.identify import MissingInputError
+
+    bare = dataclasses.replace(ff_sets[0], reference_velocity=None)
+    with pytest.raises(MissingInputError, match="holds no reference velocity"):
+        identify([bare, ff_sets[1]], order=6, inputs=("position", "velocity"))
+    paths = [str(bare.save(tmp_path / "bare")), str(ff_sets[1].save(tmp_path / "ok"))]
+    out = tmp_path / "m"
+    assert main(["identify", *paths, "--out", str(out), "--order", "6", "--inputs", "position,velocity"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--inputs = position,velocity" in err[0] and "bare" in err[0]
+    assert not out.exists()
+
+
+def test_cli_directory_of_datasets_means_all_of_them_in_order(ff_sets, tmp_path, capsys):
+    root = tmp_path / "ingested"
+    for name, ds in zip(("c", "a", "b"), ff_sets):
+        ds.save(root / name)
+    out = tmp_path / "model"
+    assert main(["identify", str(root), "--out", str(out), "--order", "x=2,y=2,z=2",
+                 "--inputs", "position,velocity", "--delay", "0", "-q"]) == 0
+    raw = json.loads((out / "model.json").read_text())
+    assert [d["path"] for d in raw["provenance"]["datasets"]] == [str(root / n) for n in "abc"]
+    assert raw["order"] == 6 and raw["inputs"][3:] == ["ref_vx", "ref_vy", "ref_vz"]
+    assert "inputs ref_x" in capsys.readouterr().out
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["identify", str(empty), "--out", str(tmp_path / "m2")]) == 2
+    assert "holds no datasets" in capsys.readouterr().err
+
+
+def test_cli_order_is_the_whole_state_dimension(flights, tmp_path, capsys):
+    paths = [str(ds.save(tmp_path / f"ds{j}")) for j, ds in enumerate(flights)]
+    assert main(["identify", *paths, "--out", str(tmp_path / "m"), "--order", "7"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--order x=3,y=3,z=2" in err[0] and "split evenly" in err[0]
+    with pytest.raises(SystemExit):
+        main(["identify", *paths, "--out", str(tmp_path / "m"), "--order", "x=2,y=2"])
+    with pytest.raises(SystemExit):
+        main(["identify", *paths, "--out", str(tmp_path / "m"), "--delay", "-1"])

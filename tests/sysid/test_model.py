@@ -201,3 +201,34 @@ def test_simulate_defective_state_matrix_matches_python_control(rng):
     resp = control.forced_response(m.to_control("discrete"), U=u.T, X0=[0.3, -0.1])
     np.testing.assert_allclose(m.simulate(u, [0.3, -0.1])[:, 0], resp.outputs, atol=1e-9)
     np.testing.assert_allclose(m.estimate_x0(u, resp.outputs[:, None]), [0.3, -0.1], atol=1e-8)
+
+
+def test_input_names_delay_and_the_position_only_view_round_trip(tmp_path):
+    from sysid.model import load_model
+
+    A = np.array([[-1.0, 0.0], [0.0, -2.0]])
+    B = np.array([[1.0, 0.5], [2.0, 0.0]])
+    C = np.array([[1.0, 1.0]])
+    m = StateSpaceModel(dt=None, discrete=None, continuous=Matrices(A, B, C, np.zeros((1, 2))),
+                        inputs=("ref_x", "ref_vx"), outputs=("x",), u0=np.array([0.1, 0.0]),
+                        delay={"x": {"samples": 2, "seconds": 0.02}})
+    back = load_model(m.save(tmp_path / "model.json"))
+    assert back.inputs == ("ref_x", "ref_vx") and back.delay == {"x": {"samples": 2, "seconds": 0.02}}
+    assert json.loads((tmp_path / "model.json").read_text())["delay"]["x"]["samples"] == 2
+    # a 3-axis model: names as reference channels, and the old spelling x, y, z means position
+    A3 = -np.eye(3)
+    m3 = StateSpaceModel(dt=None, discrete=None,
+                         continuous=Matrices(A3, np.hstack([np.eye(3), 0.3 * np.eye(3)]), np.eye(3), np.zeros((3, 6))),
+                         inputs=("ref_x", "ref_y", "ref_z", "ref_vx", "ref_vy", "ref_vz"))
+    assert m3.input_kinds() == ("position", "velocity")
+    p3 = m3.position_model()
+    assert p3.inputs == ("ref_x", "ref_y", "ref_z") and p3.n_inputs == 3
+    np.testing.assert_array_equal(p3.continuous.B, np.eye(3))
+    np.testing.assert_allclose(p3.dc_gain(), np.eye(3))
+    legacy = StateSpaceModel(dt=None, discrete=None, continuous=Matrices(A3, np.eye(3), np.eye(3), np.zeros((3, 3))))
+    assert legacy.input_kinds() == ("position",) and legacy.position_model() is legacy
+    odd = StateSpaceModel(dt=None, discrete=None, continuous=Matrices(A3, np.eye(3), np.eye(3), np.zeros((3, 3))),
+                          inputs=("a", "b", "c"))
+    assert odd.input_kinds() is None
+    with pytest.raises(ModelFormatError, match="no position reference"):
+        odd.position_columns()

@@ -98,16 +98,16 @@ def flights():
 
 def test_long_identification_reports_each_axis(flights):
     out = io.StringIO()
-    est = N4SID(order=2, factorization="qr", chunk=64).fit(flights, progress=ProgressSink(stream=out, min_items=1000))
+    est = N4SID(order=6, factorization="qr", chunk=64).fit(flights, progress=ProgressSink(stream=out, min_items=1000))
     for axis in "xyz":
         assert percents(out.getvalue(), f"identify, axis {axis}") == DECILES
-    quiet = N4SID(order=2, factorization="qr", chunk=64).fit(flights)
+    quiet = N4SID(order=6, factorization="qr", chunk=64).fit(flights)
     np.testing.assert_array_equal(est.A_, quiet.A_)
 
 
 def test_short_identification_reports_nothing(flights):
     out = io.StringIO()
-    N4SID(order=2, factorization="qr", chunk=64).fit(flights, progress=ProgressSink(stream=out, min_items=10**6))
+    N4SID(order=6, factorization="qr", chunk=64).fit(flights, progress=ProgressSink(stream=out, min_items=10**6))
     assert out.getvalue() == ""
 
 
@@ -133,7 +133,7 @@ def test_cli_reports_on_stderr_with_v_only(chunky_mcap, tmp_path, capsys):
         assert (percents(err, "ingesting flight-01.mcap") == [0, 20, 40, 60, 80, 100]) is expect, err
         assert ("reading" in err or "ingesting" in err) is expect
     for flags, expect in ((["-v"], True), ([], False), (["-q"], False)):
-        assert main(["identify", str(tmp_path / "ds"), "--out", str(tmp_path / "m"), "--order", "2",
+        assert main(["identify", str(tmp_path / "ds"), "--out", str(tmp_path / "m"), "--order", "6",
                      "--holdout", "none", *flags]) == 0
         out, err = capsys.readouterr()
         assert all((percents(err, f"identify, axis {a}")[-1:] == [100]) is expect for a in "xyz"), err

@@ -236,7 +236,7 @@ def test_simulator_true_model_is_white_wrong_order_is_not(tmp_path):
     A, B, C, D = linear_pd_model()
     dt = flights[0].dt
     Ad, Bd = c2d_zoh(A, B, dt)
-    wrong = identify(flights, holdout="last", order=1, structure="decoupled")
+    wrong = identify(flights, holdout="last", order=3, structure="decoupled")
     truth = StateSpaceModel(
         dt=dt, discrete=Matrices(Ad, Bd, C, D), continuous=Matrices(A, B, C, D), structure="decoupled",
         provenance={"split": wrong.provenance["split"]},
@@ -248,3 +248,74 @@ def test_simulator_true_model_is_white_wrong_order_is_not(tmp_path):
     # a deliberately wrong order (1 state per axis) cannot explain the oscillatory response
     assert not r_wrong.whiteness.white.any()
     assert np.all(r_wrong.fit_percent < r_true.fit_percent - 10.0)
+
+
+# -- flights identification never saw -------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def new_flight():
+    return appendix_dataset(13, n_segments=1, name="new")
+
+
+def test_unseen_flight_is_evaluated_and_labelled_apart_from_the_held_out_split(flights, new_flight):
+    r = validate(true_model(flights), [*flights, new_flight])
+    split = r.split
+    held = [s.name for s in flights[-1].io_segments()]
+    unseen = [s.name for s in new_flight.io_segments()]
+    assert split["held_out"] == held and split["unseen"] == unseen
+    assert split["evaluated_on"] == "held-out + unseen"
+    assert split["skipped_training"] == [s.name for s in flights[0].io_segments()]
+    assert {s.name for s in r.segments} == set(held + unseen)
+    assert any("training segments skipped" in n for n in r.notes)
+    m = r.metrics()
+    assert {s["name"]: s["role"] for s in m["segments"]} == {**{n: "held-out" for n in held},
+                                                            **{n: "unseen" for n in unseen}}
+    assert set(m["by_role"]) == {"held-out", "unseen"}
+    assert m["by_role"]["unseen"]["segments"] == unseen
+    for role in ("held-out", "unseen"):
+        fit = m["by_role"][role]["fit_percent"]
+        ident = m["by_role"][role]["baselines"]["identity"]
+        assert all(fit[a] > 98 and fit[a] > ident[a] for a in "xyz")
+    # metrics.json keeps the pooled keys outside tools read
+    assert set(m["fit_percent"]) == set("xyz") and set(m["baselines"]["identity"]) == set("xyz")
+    json.dumps(m, allow_nan=False)
+
+
+def test_a_new_flight_alone_validates(flights, new_flight):
+    r = validate(true_model(flights), [new_flight])
+    assert r.split["evaluated_on"] == "unseen" and r.split["held_out"] == []
+    assert r.split["missing"] == [s.name for s in flights[-1].io_segments()]
+    assert np.all(r.fit_percent > 98)
+
+
+def test_refused_only_when_nothing_given_is_evaluable(flights):
+    with pytest.raises(DatasetError, match="nothing to evaluate: every segment given is a training segment"):
+        validate(true_model(flights), [flights[0]])
+    r = validate(true_model(flights), [flights[0]], on_training=True)
+    assert r.split["evaluated_on"] == "training"
+
+
+def test_feedforward_model_is_validated_on_its_reference_channels():
+    from n4sid_data import ff_dataset, ff_segments
+
+    from sysid.identify import identify
+
+    segs = ff_segments(np.random.default_rng(41), n_segments=4, seconds=20.0)
+    sets = [ff_dataset(s, sha) for s, sha in zip(segs, "ghij")]
+    model = identify(sets[:3], order=6, inputs=("position", "velocity"))
+    r = validate(model, sets)
+    assert r.split["unseen"] == [s.name for s in sets[3].io_segments()]
+    assert np.all(r.fit_percent > 99) and np.all(r.fit_percent > r.baselines["identity"])
+    m = r.metrics()
+    assert m["model"]["inputs"][3:] == ["ref_vx", "ref_vy", "ref_vz"]
+    assert "ref_vx->x" in m["cross_correlation"]["independent"]
+    # the identity baseline is position = position reference
+    np.testing.assert_allclose(r.baselines["identity"][0],
+                               100 * (1 - np.linalg.norm(np.vstack([s.y[:, 0] - s.u[:, 0] for s in r.segments]))
+                                      / np.linalg.norm(np.concatenate([s.y[:, 0] for s in r.segments])
+                                                       - np.mean(np.concatenate([s.y[:, 0] for s in r.segments])))))
+    import dataclasses as dc
+
+    with pytest.raises(DatasetError, match="holds no reference velocity"):
+        validate(model, [dc.replace(sets[3], reference_velocity=None)])

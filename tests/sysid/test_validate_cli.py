@@ -82,5 +82,30 @@ def test_missing_held_out_flight_and_bad_files(files, tmp_path, capsys):
     assert "--on-training" in err
     err = _bad(capsys, ["validate", str(root / "nope.json"), "--data", *data, "--out", str(out)], out)
     assert "nope.json" in err
-    err = _bad(capsys, ["validate", model, "--data", str(root), "--out", str(out)], out)
-    assert "dataset.json" in err
+    empty = tmp_path / "no_datasets"  # (a directory holding datasets means all of them)
+    empty.mkdir()
+    err = _bad(capsys, ["validate", model, "--data", str(empty), "--out", str(out)], out)
+    assert "dataset.json" in err and str(empty) in err
+
+
+def test_directory_of_datasets_and_an_unseen_flight(files, tmp_path, capsys):
+    root, model, data, flights = files
+    lab = tmp_path / "ingested"  # what `sysid ingest a b c --out DIR` writes
+    flights[1].save(lab / "cb")
+    appendix_dataset(53, n_segments=1, segment_s=25.0, name="new").save(lab / "new")
+    out = tmp_path / "val"
+    assert main(["validate", model, "--data", str(lab), "--out", str(out)]) == 0
+    d = json.loads((out / "metrics.json").read_text())
+    assert d["inputs"]["datasets"] == [str(lab / "cb"), str(lab / "new")]
+    assert d["evaluated_on"] == "held-out + unseen"
+    assert {s["role"] for s in d["segments"]} == {"held-out", "unseen"}
+    page = (out / "report.html").read_text()
+    assert "UNSEEN flights" in page and 'id="by-role"' in page
+    text = capsys.readouterr().out
+    assert "unseen: fit" in text and "held-out: fit" in text
+    # only training data given: one line, exit 2
+    only_train = tmp_path / "train"
+    flights[0].save(only_train / "ca")
+    assert main(["validate", model, "--data", str(only_train), "--out", str(tmp_path / "v2")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nothing to evaluate" in err[0] and "--on-training" in err[0]
