@@ -114,8 +114,29 @@ def closest_admissible(p, bundle: Bundle, offset: float = 0.0, iterations: int =
     return q
 
 
+PLANTS = ("ardrone", "crazyflie")
+"""Simulated vehicles a scenario can fly: the paper's AR Drone (step programs,
+120 Hz mocap) or the Crazyflie-class profile of :mod:`sysid.sim.crazyflie`
+(30 ms input latency, 100 Hz position-only mocap with frozen frames)."""
+
+
+def plant_profile(name: str):
+    """``(QuadrotorParams, MocapParams, latency [s])`` of a named vehicle (see :data:`PLANTS`)."""
+    from sysid.errors import InputError
+    from sysid.sim.mocap import MocapParams
+    from sysid.sim.quadrotor import QuadrotorParams
+
+    if name == "ardrone":
+        return QuadrotorParams(), MocapParams(), 0.0
+    if name == "crazyflie":
+        from sysid.sim.crazyflie import crazyflie_mocap, crazyflie_plant
+
+        return crazyflie_plant(), crazyflie_mocap(), 0.030
+    raise InputError("plant", f"unknown plant {name!r}; expected one of {', '.join(PLANTS)}")
+
+
 def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float = 0.0,
-                 plant=None, mocap=None, program=None) -> ScenarioResult:
+                 plant=None, mocap=None, program=None, latency: float = 0.0) -> ScenarioResult:
     """Fly a paper scenario on the nonlinear simulator with the governor in the loop.
 
     The governor runs at every mocap frame on ``x = [p_hat; v_hat]`` from the
@@ -131,6 +152,7 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
     plant : sysid.sim.quadrotor.QuadrotorParams, default the AR Drone
     mocap : sysid.sim.mocap.MocapParams, default OptiTrack-like
     program : ReferenceProgram, default the scenario's
+    latency : float, transport delay of the governor's reference into the loop [s]
 
     Returns
     -------
@@ -174,7 +196,7 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
         log["status"].append(d.status)
         return v
 
-    flight = simulate(program, plant=plant, mocap=mocap, seed=seed, governor=governor)
+    flight = simulate(program, plant=plant, mocap=mocap, seed=seed, governor=governor, latency=latency)
     t = np.asarray(log["t"])
     p = flight.truth_position
     p_des = program.at(t)

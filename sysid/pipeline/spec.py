@@ -34,17 +34,22 @@ from pathlib import Path
 
 from ..errors import PipelineError
 
-LOG_KEYS = {"path", "format", "pose_topic", "ref_topic", "frame", "rigid_body", "time_source", "columns", "role"}
+LOG_KEYS = {"path", "format", "pose_topic", "ref_topic", "frame", "rigid_body", "time_source", "columns", "role",
+            "child_frame", "pose_field", "ref_field", "ref_velocity_field", "reference", "time_unit"}
 ROLES = ("identify", "validate")
 """``role`` of a log: ``identify`` (default: identification and validation see it) or ``validate``
 (only validation: a flight identification never saw, evaluated as ``unseen``)."""
 STAGE_KEYS = {
-    "ingest": {"rate", "time_source", "velocity"},
-    "identify": {"order", "structure", "weight", "holdout", "dc_gain_identity", "horizon", "inputs", "delay"},
-    "validate": {"on_training"},
-    "bundle": {"kappa", "eta", "zeta", "delta"},
-    "scenarios": {"seed"},
+    "ingest": {"rate", "time_source", "velocity", "kf_r", "kf_q", "gap_max", "min_segment", "freeze_max",
+               "drop_duplicates"},
+    "identify": {"order", "structure", "weight", "holdout", "dc_gain_identity", "horizon", "inputs", "delay",
+                 "cb_zero", "enforce_stability"},
+    "validate": {"on_training", "max_lag", "confidence"},
+    "bundle": {"kappa", "eta", "zeta", "delta", "rate"},
+    "scenarios": {"seed", "plant", "circulation"},
 }
+"""Keys of each stage's table; each is the stage command's flag of the same name
+(``gap_max`` -> ``--gap-max``; see :func:`sysid.pipeline.stages.flag_of`)."""
 GEOFENCE_KEYS = {"name", "file", "objective", "scenario"}
 TOP_KEYS = {"name", "description", "inputs", "geofence"} | set(STAGE_KEYS)
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")

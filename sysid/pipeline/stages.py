@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .. import __version__
-from .spec import PipelineSpec
+from .spec import LOG_KEYS, STAGE_KEYS, PipelineSpec
 
 OUT = "{out}"
 """Placeholder in a stage's argv for the fresh path the subcommand writes to."""
@@ -50,13 +50,27 @@ class Stage:
 STAGE_ORDER = ("ingest", "identify", "validate", "synthesize", "bundle", "scenarios")
 
 
-def _flags(options: dict, mapping: dict) -> list[str]:
+INVERTED = {"enforce_stability": "--no-enforce-stability"}
+"""Keys whose command flag switches the default off (``enforce_stability = false``)."""
+
+
+def flag_of(key: str) -> str:
+    """The command-line flag a pipeline key stands for: ``gap_max`` -> ``--gap-max``."""
+    return INVERTED.get(key, "--" + key.replace("_", "-"))
+
+
+def _flags(options: dict, keys) -> list[str]:
+    """Command-line arguments for the ``keys`` present in ``options`` (pipeline key -> its flag)."""
     args: list[str] = []
-    for key, flag in mapping.items():
+    for key in sorted(keys) if isinstance(keys, (set, frozenset)) else keys:
         if key not in options:
             continue
+        flag = flag_of(key)
         value = options[key]
-        if isinstance(value, bool):
+        if key in INVERTED:
+            if value is False:
+                args.append(flag)
+        elif isinstance(value, bool):
             if value:
                 args.append(flag)
         elif isinstance(value, dict):
@@ -91,12 +105,7 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
     for log in spec.logs:
         out_dir = root / "ingest" / log.name
         dataset = out_dir / "dataset"
-        flags = _flags(
-            {**P["ingest"], **log.options},
-            {"format": "--format", "pose_topic": "--pose-topic", "ref_topic": "--ref-topic", "frame": "--frame",
-             "rigid_body": "--rigid-body", "time_source": "--time-source", "rate": "--rate",
-             "velocity": "--velocity", "columns": "--columns"},
-        )
+        flags = _flags({**P["ingest"], **log.options}, (STAGE_KEYS["ingest"] | LOG_KEYS) - {"path", "role"})
         stages.append(Stage(
             "ingest", f"ingest:{log.name}", out_dir,
             ("ingest", str(log.path), "--out", OUT, *flags), "dataset",
@@ -114,10 +123,7 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
     stages.append(Stage(
         "identify", "identify", ident,
         ("identify", *map(str, identify_datasets), "--out", OUT,
-         *_flags(P["identify"], {"order": "--order", "structure": "--structure", "weight": "--weight",
-                                 "holdout": "--holdout", "horizon": "--horizon",
-                                 "dc_gain_identity": "--dc-gain-identity", "inputs": "--inputs",
-                                 "delay": "--delay"})),
+         *_flags(P["identify"], STAGE_KEYS["identify"])),
         "model",
         tuple(p for d in identify_datasets for p in (d / "dataset.json", d / "samples.parquet")),
         (model,),
@@ -130,7 +136,7 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
     stages.append(Stage(
         "validate", "validate", val,
         ("validate", str(model), "--data", *map(str, datasets), "--out", OUT,
-         *_flags(P["validate"], {"on_training": "--on-training"})),
+         *_flags(P["validate"], STAGE_KEYS["validate"])),
         "report",
         (model, *(p for d in datasets for p in (d / "dataset.json", d / "samples.parquet"))),
         (metrics, val / "report" / "report.html"),
@@ -151,7 +157,7 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
             "bundle", f"bundle:{g.name}", bun,
             ("bundle", "--model", str(model), "--certificates", str(certs), "--geofence", str(g.file),
              "--validation", str(metrics), "--out", OUT,
-             *_flags(P["bundle"], {"kappa": "--kappa", "eta": "--eta", "zeta": "--zeta", "delta": "--delta"})),
+             *_flags(P["bundle"], STAGE_KEYS["bundle"])),
             "bundle.json", (model, certs, g.file, metrics), (bundle,), {**version, **P["bundle"]},
         ))
         if g.scenario:
@@ -159,7 +165,7 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
             stages.append(Stage(
                 "scenarios", f"scenarios:{g.name}", scen,
                 ("scenario", str(bundle), "--scenario", g.scenario, "--out", OUT,
-                 *_flags(P["scenarios"], {"seed": "--seed"})),
+                 *_flags(P["scenarios"], STAGE_KEYS["scenarios"])),
                 "run", (bundle,), (scen / "run" / "metrics.json",),
                 {**version, "scenario": g.scenario, **P["scenarios"]},
             ))

@@ -68,3 +68,20 @@ def test_unknown_identify_key_is_still_refused(tmp_path, capsys):
     p = _write(tmp_path, "inputz = [\"position\"]")
     assert main(["run", str(p), "--dry-run"]) == 2
     assert "inputz" in capsys.readouterr().err
+
+
+def test_every_pipeline_key_is_a_flag_of_its_stage_command():
+    """Pipeline keys and command flags cannot drift: each key's flag exists in the stage's parser."""
+    from sysid.cli import build_parser
+    from sysid.pipeline.spec import LOG_KEYS, STAGE_KEYS
+    from sysid.pipeline.stages import flag_of
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    command = {"ingest": "ingest", "identify": "identify", "validate": "validate", "bundle": "bundle",
+               "scenarios": "scenario"}
+    for stage, keys in STAGE_KEYS.items():
+        extra = (LOG_KEYS - {"path", "role"}) if stage == "ingest" else set()
+        options = {o for a in sub.choices[command[stage]]._actions for o in a.option_strings}
+        missing = sorted(k for k in keys | extra if flag_of(k) not in options)
+        assert not missing, f"[{stage}] keys without a {command[stage]} flag: {missing}"
