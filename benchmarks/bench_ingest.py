@@ -14,7 +14,8 @@ peak resident memory (``resource.getrusage`` in the child) is its own:
 (e) ``sysid-ingest``    the whole ``sysid ingest``: read, checks, grid, segments, RTS smoother, and the
                         dataset written (parquet + JSON) -- issue 12's target: >= 1,000,000 msg/s, < 300 MB
 
-Every decoding reader returns the pose positions; their checksums must agree.
+Every decoding reader returns the pose positions; their checksums must agree.  A child
+imports only the modules its reader needs (:data:`IMPORTS`) before its baseline is taken.
 Rates are pose messages per second of wall time; ratios are relative to (a).
 Results go to ``benchmarks/results/ingest.json``.
 """
@@ -159,18 +160,23 @@ def _hwm_mb() -> float | None:
     return None
 
 
+IMPORTS = {
+    "mcap-raw": ("mcap.reader",),
+    "mcap-ros2": ("mcap_ros2.reader",),
+    "rosbags": ("mcap.reader", "rosbags.typesys"),
+    "sysid": ("sysid.logs.mcap_ros2",),
+    "sysid-ingest": ("sysid.ingest", "sysid.logs.mcap_ros2", "pyarrow.parquet"),
+}
+"""Modules each reader needs, imported before the clock starts and the baseline is taken
+(a reader's peak RSS then holds its own libraries, not the other readers')."""
+
+
 def child(method: str, path: str) -> dict:
     """Run one reader in this process; time it and report its peak RSS."""
-    import mcap  # noqa: F401  (imports are not part of the measurement)
-    import mcap_ros2.reader  # noqa: F401
-    import rosbags.typesys  # noqa: F401
+    import importlib
 
-    import pandas  # noqa: F401
-    import pyarrow.parquet  # noqa: F401
-    import scipy.signal  # noqa: F401
-
-    import sysid.ingest  # noqa: F401
-    import sysid.logs.mcap_ros2  # noqa: F401
+    for name in IMPORTS[method]:  # imports are not part of the measurement
+        importlib.import_module(name)
 
     base = _rss_mb()
     t0 = time.perf_counter()

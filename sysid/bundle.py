@@ -222,7 +222,11 @@ def validation_summary(path) -> dict:
     doc = read_json(path, MetricsFormatError, "validation metrics.json")
     if not isinstance(doc, dict) or not isinstance(doc.get("fit_percent"), dict):
         raise MetricsFormatError(path, "missing 'fit_percent' {x, y, z}")
-    summary = {"fit_percent": doc["fit_percent"],
+    graded = doc.get("model")
+    if not isinstance(graded, dict) or not isinstance(graded.get("sha256"), str):
+        raise MetricsFormatError(path, "names no model it graded (no model.sha256); re-run sysid validate")
+    summary = {"model_sha256": graded["sha256"],
+               "fit_percent": doc["fit_percent"],
                "baselines": doc.get("baselines", {}),
                "split": doc.get("split", {})}
     for key in ("fit_percent_mean", "on_training", "evaluated_on"):

@@ -45,6 +45,9 @@ and in ``model.json``'s ``inputs``."""
 
 _OPTIONAL = {"velocity": "reference_velocity", "acceleration": "reference_acceleration"}
 
+ROW_GROUP = 1 << 16
+"""Samples per parquet row group written by :meth:`Dataset.save` (bounds its memory)."""
+
 
 @dataclass(frozen=True)
 class Segment:
@@ -181,43 +184,35 @@ class Dataset:
 
     # -- persistence -------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
-        """Write the dataset directory atomically; returns its path."""
-        import pandas as pd
+        """Write the dataset directory atomically; returns its path.
+
+        ``samples.parquet`` holds float64 columns (flags as bool), written by pyarrow
+        in row groups of :data:`ROW_GROUP` samples, one group in memory at a time.
+        """
+        import pyarrow as pa
+        import pyarrow.parquet as pq
 
         from .atomic import atomic_dir
 
         path = Path(path)
-        frame = pd.DataFrame(
-            np.column_stack(
-                [
-                    self.t,
-                    self.position,
-                    self.quaternion,
-                    self.reference,
-                    self.velocity,
-                    self.valid.astype(float),
-                    self.interpolated.astype(float),
-                    self.outlier.astype(float),
-                ]
-            ),
-            columns=_COLUMNS,
-        )
-        for c in ("valid", "interpolated", "outlier"):
-            frame[c] = frame[c].astype(bool)
-        columns = list(_COLUMNS)
+        floats = [np.asarray(x, dtype=float) for x in (self.position, self.quaternion, self.reference, self.velocity)]
+        flags = [np.asarray(x, dtype=bool) for x in (self.valid, self.interpolated, self.outlier)]
+        arrays = dict(zip(_COLUMNS, [np.asarray(self.t, dtype=float), *(c for x in floats for c in x.T), *flags]))
         for name, attr in _OPTIONAL.items():
             arr = getattr(self, attr)
             if arr is not None:
-                for col, values in zip(INPUT_CHANNELS[name], np.asarray(arr, dtype=float).T):
-                    frame[col] = values
-                    columns.append(col)
+                arr = np.asarray(arr, dtype=float)
+                for j, col in enumerate(INPUT_CHANNELS[name]):
+                    arrays[col] = arr[:, j]
         if self.frozen is not None:
-            frame["frozen"] = np.asarray(self.frozen, dtype=bool)
-            columns.append("frozen")
+            arrays["frozen"] = np.asarray(self.frozen, dtype=bool)
+        columns = list(arrays)
+        schema = pa.schema([(c, pa.bool_() if arrays[c].dtype == bool else pa.float64()) for c in columns])
+        n = int(self.t.size)
         meta = {
             "format_version": FORMAT_VERSION,
             "dt": self.dt,
-            "n_samples": int(self.t.size),
+            "n_samples": n,
             "columns": columns,
             "segments": [
                 {"name": s.name, "start": s.start, "stop": s.stop, "axes": list(s.axes)}
@@ -226,7 +221,11 @@ class Dataset:
             "metadata": self.metadata,
         }
         with atomic_dir(path) as tmp:
-            frame.to_parquet(tmp / "samples.parquet", index=False)
+            with pq.ParquetWriter(tmp / "samples.parquet", schema, use_dictionary=False) as writer:
+                for a in range(0, max(n, 1), ROW_GROUP):
+                    writer.write_table(pa.table(
+                        [pa.array(np.ascontiguousarray(arrays[c][a : a + ROW_GROUP])) for c in columns], schema=schema
+                    ))
             (tmp / "dataset.json").write_text(json.dumps(meta, indent=2, sort_keys=True))
         return path
 

@@ -27,6 +27,11 @@ FRAMES: dict[str, np.ndarray] = {
 }
 
 
+_BLOCK = 1 << 15
+"""Rows rotated per block by :func:`position_to_paper` and :func:`_conjugate` (bounds their
+temporaries)."""
+
+
 def rotation(frame: str) -> np.ndarray:
     """Matrix ``M`` (3, 3) mapping a vector in ``frame`` into the paper frame."""
     try:
@@ -64,8 +69,20 @@ def canonical(q: np.ndarray) -> np.ndarray:
 
 
 def position_to_paper(frame: str, p: np.ndarray) -> np.ndarray:
-    """Positions ``p`` (n, 3) in ``frame`` -> paper frame (n, 3)."""
-    return np.asarray(p, dtype=float) @ rotation(frame).T
+    """Positions ``p`` (n, 3) in ``frame`` -> paper frame (n, 3).
+
+    Long records are rotated in blocks of :data:`_BLOCK` rows: small products stay
+    on one thread (a large one wakes every BLAS thread, slow on a loaded machine),
+    with the same arithmetic per row.
+    """
+    p = np.asarray(p, dtype=float)
+    M = rotation(frame).T
+    if p.ndim != 2 or p.shape[0] <= _BLOCK:
+        return p @ M
+    out = np.empty(p.shape)
+    for a in range(0, p.shape[0], _BLOCK):
+        np.matmul(p[a : a + _BLOCK], M, out=out[a : a + _BLOCK])
+    return out
 
 
 def position_from_paper(frame: str, p: np.ndarray) -> np.ndarray:
@@ -87,13 +104,25 @@ def quaternion_from_paper(frame: str, q: np.ndarray) -> np.ndarray:
 
 
 def _conjugate(M: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Quaternions of ``M R(q) M^T`` (w >= 0), NaN rows kept: q' = q_M q q_M^*."""
+    """Quaternions of ``M R(q) M^T`` (w >= 0), NaN rows kept: q' = q_M q q_M^*.
+
+    Row by row the same arithmetic whatever the block size, so the result does not
+    depend on it (bit for bit).
+    """
     q = np.asarray(q, dtype=float)
-    out = np.full_like(q, np.nan)
-    ok = np.all(np.isfinite(q), axis=-1)
-    if np.any(ok):  # position-only streams (all NaN) skip the rotation entirely
+    shape = q.shape
+    q = q.reshape(-1, 4) if q.ndim != 2 else q
+    ok = np.isfinite(q).all(axis=1)
+    everywhere = bool(ok.all())
+    out = np.empty_like(q) if everywhere else np.full_like(q, np.nan)
+    if everywhere or ok.any():  # position-only streams (all NaN) skip the rotation entirely
         qm = _matrix_quaternion(M)
         qm_conj = qm * np.array([-1.0, -1.0, -1.0, 1.0])
-        qn = q[ok] / np.linalg.norm(q[ok], axis=-1, keepdims=True)
-        out[ok] = canonical(quat_multiply(quat_multiply(qm, qn), qm_conj))
-    return out
+        rows = None if everywhere else np.flatnonzero(ok)
+        n = q.shape[0] if everywhere else rows.size
+        for a in range(0, n, _BLOCK):
+            pick = slice(a, a + _BLOCK) if everywhere else rows[a : a + _BLOCK]
+            qb = q[pick]
+            qn = qb / np.linalg.norm(qb, axis=-1, keepdims=True)
+            out[pick] = canonical(quat_multiply(quat_multiply(qm, qn), qm_conj))
+    return out.reshape(shape)

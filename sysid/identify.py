@@ -115,6 +115,7 @@ def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, prog
         if missing:
             src = p if p is not None else ds.metadata.get("source", f"dataset {ds.id}")
             raise MissingInputError(src, missing, inputs)
+    _refuse_repeated_flights(datasets, paths)
     train, val = split_segments(datasets, holdout, inputs=inputs)
     est = N4SID(**n4sid_options).fit(train, progress=progress)
     names = tuple(c for k in inputs for c in INPUT_CHANNELS[k])
@@ -136,6 +137,19 @@ def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, prog
     if val:
         decisions["holdout_fit"] = _holdout_fit(model, val)
     return dataclasses.replace(model, provenance=provenance, decisions=decisions)
+
+
+def _refuse_repeated_flights(datasets, paths) -> None:
+    """A flight given twice (the same log, or a copy of it, by content hash) would train
+    twice, or be trained on and reported as held out: refuse it, naming both."""
+    seen: dict[str, str] = {}
+    for ds, p in zip(datasets, paths):
+        digest = str(ds.metadata.get("sha256", ""))
+        src = str(p if p is not None else ds.metadata.get("source", f"dataset {ds.id}"))
+        if digest and digest in seen:
+            raise DatasetError(src, f"is the same flight as {seen[digest]} (sha256 {digest[:12]} of the log); "
+                                    f"give each flight once")
+        seen[digest] = src
 
 
 def _holdout_fit(model: StateSpaceModel, segments) -> dict:

@@ -215,10 +215,14 @@ def ingest_log(
               "ref_velocity_field": ref_velocity_field, "ref_acceleration_field": ref_acceleration_field,
               "reference": reference, "pose_field": pose_field, "child_frame": child_frame, "time_unit": time_unit}
     chosen = {k: v for k, v in chosen.items() if v is not None}
-    raw = read_log(path, fmt=fmt, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
-                   progress=progress, **chosen)
-    return ingest_raw(raw, reader_options={k: str(v) if k == "reference" else v for k, v in chosen.items()},
-                      progress=progress, **options)
+    raw = _HandedOver(read_log(path, fmt=fmt, pose_topic=pose_topic, ref_topic=ref_topic,
+                               time_source=time_source, progress=progress, **chosen))
+    _release_freed_memory()
+    return ingest_raw(
+        raw,
+        reader_options={k: str(v) if k == "reference" else v for k, v in chosen.items()},
+        progress=progress, **options,
+    )
 
 
 def ingest_raw(
@@ -270,6 +274,10 @@ def ingest_raw(
     -------
     Dataset, with ``metadata`` describing the source, choices and findings.
     """
+    if isinstance(raw, _HandedOver):  # from ingest_log, which keeps no reference to it
+        box = raw
+        raw, box.raw = box.raw, None
+        del box
     path = raw.path
     frame = frame or raw.frame
     if frame not in frames.FRAMES:
@@ -281,6 +289,14 @@ def ingest_raw(
     if not (np.isfinite(freeze_max) and freeze_max >= 0):
         raise InputError("--freeze-max", f"must be a duration >= 0 in seconds, got {freeze_max!r}")
     warnings = list(raw.warnings)
+    origin = {
+        "sha256": raw.sha256,
+        "format": raw.format,
+        "topics": {"pose": raw.pose.source, "reference": raw.reference.source},
+        "types": {"pose": raw.pose.type_name, "reference": raw.reference.type_name},
+        **_pose_origin(raw.pose),
+    }
+    declared, time_source, reader_warnings = raw.frame, raw.time_source, list(raw.warnings)
 
     with start(progress, 5, f"ingesting {Path(path).name}", items=int(np.size(raw.pose.t_ns))) as bar:
         # -- raw streams: values, timestamps ------------------------------------------
@@ -293,7 +309,8 @@ def ingest_raw(
         keep, ts_warn = quality.check_pose_timestamps(path, pose_t, drop_duplicates=drop_duplicates)
         warnings += ts_warn
         n_dup = int((~keep).sum())
-        pose_t, pos_src, quat_src, missing = pose_t[keep], pos_src[keep], quat_src[keep], missing[keep]
+        if not keep.all():
+            pose_t, pos_src, quat_src, missing = pose_t[keep], pos_src[keep], quat_src[keep], missing[keep]
         orientation = bool(np.isfinite(quat_src).any())
 
         ref_t = np.asarray(raw.reference.t_ns, dtype=np.int64)
@@ -316,18 +333,22 @@ def ingest_raw(
         rkeep, n_ref_dup = quality.check_reference_timestamps(path, ref_t)
         ref_t, ref_src = ref_t[rkeep], ref_src[rkeep]
         ref_extra = {name: v[rkeep] for name, v in ref_extra.items()}
+        ref_frame = raw.reference.frame or frame
+        del raw  # the raw streams are freed once no longer needed (unless the caller holds them)
         frozen_raw, frozen_runs, long_constant = quality.find_frozen(pose_t, pos_src, ~missing, max_s=freeze_max)
 
+        _release_freed_memory()
         bar.advance()
         # -- frame ------------------------------------------------------------------------
         pos = frames.position_to_paper(frame, pos_src)
-        quat = frames.quaternion_to_paper(frame, quat_src) if orientation else np.full_like(quat_src, np.nan)
-        ref_frame = raw.reference.frame or frame
+        quat = frames.quaternion_to_paper(frame, quat_src) if orientation else None
+        del pos_src, quat_src
         if ref_frame not in frames.FRAMES:
             raise LogFormatError(path, f"reference is in an unknown frame {ref_frame!r}")
         ref = frames.position_to_paper(ref_frame, ref_src)
         ref_extra = {name: frames.position_to_paper(ref_frame, v) for name, v in ref_extra.items()}
 
+        _release_freed_memory()
         bar.advance()
         # -- outliers, rate ------------------------------------------------------------
         present = ~missing & ~frozen_raw
@@ -342,10 +363,18 @@ def ingest_raw(
         mocap_rate = 1e9 / period_ns
         grid_rate = float(rate) if rate is not None else mocap_rate
 
+        _release_freed_memory()
         bar.advance()
         # -- grid ------------------------------------------------------------------------
-        tg, gp, gq, valid, interp, gaps = _grid(pose_t[good], pos[good], quat[good] if orientation else None,
+        tg, gp, gq, valid, interp, gaps = _grid(_pick(pose_t, good), _pick(pos, good),
+                                                None if quat is None else _pick(quat, good),
                                                 grid_rate, period_ns, gap_interpolate_max)
+        del pos, quat
+        dt = 1.0 / grid_rate
+        # the velocity first, while the fewest other grid arrays are held
+        measured = np.where((valid & ~interp)[:, None], gp, np.nan)
+        vel = estimate_velocity(measured, dt, method=velocity, R=kf_R, Q=kf_Q, runs=_valid_runs(valid))
+        del measured
         t0 = int(tg[0])
         outlier = _on_grid(pose_t[outlier_raw], t0, grid_rate, tg.size)
         frozen = _on_grid(pose_t[frozen_raw], t0, grid_rate, tg.size)
@@ -353,15 +382,16 @@ def ingest_raw(
         hold_at = _frame_times(pose_t, tg, period_ns) if at_frame_rate else tg
         gref, n_before = _zero_order_hold(ref_t, ref, hold_at)
         gref_extra = {name: _zero_order_hold(ref_t, v, hold_at)[0] for name, v in ref_extra.items()}
+        del hold_at
         if n_before:
             warnings.append(
                 f"the first reference message comes {(ref_t[0] - t0) / 1e9:.3f} s after the first pose frame; "
                 f"its value is held backwards over the first {n_before} sample(s)"
             )
-        dt = 1.0 / grid_rate
         warnings += _findings(rate_changes, outlier_raw, shifts, gaps, t0)
         warnings += _frozen_findings(frozen_runs, long_constant, t0)
 
+        _release_freed_memory()
         bar.advance()
         # -- segments, velocity -------------------------------------------------------------
         seg = segment(
@@ -379,28 +409,25 @@ def ingest_raw(
             raise LogFormatError(
                 path, f"no airborne stretch without a long gap lasts min_segment = {min_segment_s:g} s"
             )
-        measured = np.where((valid & ~interp)[:, None], gp, np.nan)
-        vel = estimate_velocity(measured, dt, method=velocity, R=kf_R, Q=kf_Q, runs=_valid_runs(valid))
 
+        _release_freed_memory()
         bar.advance()
 
         metadata = {
             "source": str(path),
-            "sha256": raw.sha256,
-            "format": raw.format,
+            "sha256": origin.pop("sha256"),
+            "format": origin.pop("format"),
             "sysid_version": __version__,
-            "topics": {"pose": raw.pose.source, "reference": raw.reference.source},
-            "types": {"pose": raw.pose.type_name, "reference": raw.reference.type_name},
-            **_pose_origin(raw.pose),
+            **origin,
             "reader_options": dict(reader_options or {}),
             "frame": {
                 "source": frame,
-                "declared": raw.frame,
+                "declared": declared,
                 "target": "ned",
                 "matrix": frames.rotation(frame).tolist(),
                 "rule": "p_paper = M p_src; R_paper = M R_src M^T",
             },
-            "time_source": raw.time_source,
+            "time_source": time_source,
             "t0_ns": t0,
             "rate_hz": grid_rate,
             "mocap_rate_hz": mocap_rate,
@@ -459,7 +486,7 @@ def ingest_raw(
                 "measurements": "valid samples not interpolated; estimated separately on each valid stretch",
             },
             "gap_interpolate_max_s": gap_interpolate_max,
-            "reader_warnings": list(raw.warnings),
+            "reader_warnings": reader_warnings,
             "warnings": warnings,
         }
         return Dataset(
@@ -478,6 +505,32 @@ def ingest_raw(
             reference_acceleration=gref_extra.get("acceleration"),
             frozen=frozen,
         )
+
+
+class _HandedOver:
+    """A RawLog handed to :func:`ingest_raw` by a caller that keeps no reference to it,
+    so that its streams are freed as soon as ingestion no longer needs them."""
+
+    __slots__ = ("raw",)
+
+    def __init__(self, raw: RawLog):
+        self.raw = raw
+
+
+def _release_freed_memory() -> None:
+    """Give memory freed by the C heap back to the operating system (glibc ``malloc_trim``).
+
+    Reading a large log frees many chunk-sized buffers; glibc keeps them mapped, and the
+    large arrays allocated next are mapped anew beside them, so without this the peak
+    resident size adds up the steps instead of their largest.  No-op elsewhere.
+    """
+    import ctypes
+    import ctypes.util
+
+    try:
+        ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
 
 
 def _pose_origin(pose) -> dict:
@@ -510,6 +563,11 @@ def _findings(rate_changes, outlier_raw, shifts, gaps, t0) -> list[str]:
     return out
 
 
+def _pick(x, mask):
+    """``x[mask]``, without a copy when ``mask`` (n,) selects everything."""
+    return x if mask.all() else x[mask]
+
+
 def _on_grid(t_ns, t0, rate, n):
     """Mask (n,) of the grid samples nearest to frame times ``t_ns`` [ns]."""
     mask = np.zeros(n, dtype=bool)
@@ -535,36 +593,59 @@ def _frozen_findings(runs, long_constant, t0) -> list[str]:
     return out
 
 
+_BLOCK = 1 << 16
+"""Grid samples interpolated per block by :func:`_grid` (bounds its temporaries)."""
+
+
 def _grid(t_ns, pos, quat, rate, period_ns, gap_max):
     """Resample good frames (m,) onto a uniform grid from the first to the last frame.
 
-    ``quat`` None (position-only pose): the grid attitude is all NaN.
+    ``quat`` None (position-only pose): the grid attitude is all NaN.  The grid is
+    filled block by block; every sample depends on its own neighbours only.
     """
     t0, t1 = int(t_ns[0]), int(t_ns[-1])
     n = int(np.floor((t1 - t0) * rate / 1e9 + 1e-9)) + 1
     tg = t0 + np.rint(np.arange(n) * (1e9 / rate)).astype(np.int64)
     tg = tg[tg <= t1]
     gaps = quality.find_gaps(t_ns, period_ns, gap_max)
-    j = np.searchsorted(t_ns, tg, side="right")
-    i0 = np.clip(j - 1, 0, t_ns.size - 1)
-    i1 = np.clip(j, 0, t_ns.size - 1)
-    exact = t_ns[i0] == tg
-    i1 = np.where(exact, i0, i1)
-    span = (t_ns[i1] - t_ns[i0]).astype(float)
-    w = np.where(span > 0, (tg - t_ns[i0]) / np.where(span > 0, span, 1.0), 0.0)
-    gp = pos[i0] + w[:, None] * (pos[i1] - pos[i0])
-    in_gap = span > 1.5 * period_ns
-    long_gap = in_gap & (span / 1e9 > gap_max + 1e-12)
-    valid = ~long_gap
-    interp = in_gap & valid
-    gp[long_gap] = np.nan
-    if quat is None:
-        return tg, gp, np.full((tg.size, 4), np.nan), valid, interp, gaps
-    q0, q1 = quat[i0], quat[i1]
-    q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)
-    gq = q0 + w[:, None] * (q1 - q0)
-    gq = gq / np.linalg.norm(gq, axis=1, keepdims=True)
-    gq[long_gap] = np.nan
+    m = tg.size
+    gp = np.empty((m, 3))
+    gq = np.full((m, 4), np.nan) if quat is None else np.empty((m, 4))
+    valid = np.empty(m, dtype=bool)
+    interp = np.empty(m, dtype=bool)
+    for a in range(0, m, _BLOCK):
+        blk = slice(a, a + _BLOCK)
+        tb = tg[blk]
+        j = np.searchsorted(t_ns, tb, side="right")
+        i0 = np.clip(j - 1, 0, t_ns.size - 1)
+        i1 = np.clip(j, 0, t_ns.size - 1)
+        exact = t_ns[i0] == tb
+        i1 = np.where(exact, i0, i1)
+        if exact.all():  # every grid time is a frame time: w = 0, i1 = i0 (the general formula, exactly)
+            valid[blk], interp[blk] = True, False
+            rows = slice(i0[0], i0[-1] + 1) if i0[-1] - i0[0] == i0.size - 1 else i0
+            gp[blk] = pos[rows] + 0.0
+            if quat is not None:
+                gb = quat[rows] + 0.0
+                gq[blk] = gb / np.linalg.norm(gb, axis=1, keepdims=True)
+            continue
+        span = (t_ns[i1] - t_ns[i0]).astype(float)
+        w = np.where(span > 0, (tb - t_ns[i0]) / np.where(span > 0, span, 1.0), 0.0)
+        p0 = pos[i0]
+        gp[blk] = p0 + w[:, None] * (pos[i1] - p0)
+        in_gap = span > 1.5 * period_ns
+        long_gap = in_gap & (span / 1e9 > gap_max + 1e-12)
+        valid[blk] = ~long_gap
+        interp[blk] = in_gap & ~long_gap
+        gp[blk][long_gap] = np.nan
+        if quat is None:
+            continue
+        q0, q1 = quat[i0], quat[i1]
+        q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)
+        gb = q0 + w[:, None] * (q1 - q0)
+        gb = gb / np.linalg.norm(gb, axis=1, keepdims=True)
+        gb[long_gap] = np.nan
+        gq[blk] = gb
     return tg, gp, gq, valid, interp, gaps
 
 
@@ -576,17 +657,21 @@ def _frame_times(frame_t, tg, period_ns):
     published messages (MCAP, bags) give the same dataset.  Grid times with no
     frame nearby (inside gaps of absent frames) keep their own time.
     """
-    j = np.clip(np.searchsorted(frame_t, tg), 1, frame_t.size - 1)
-    before, after = frame_t[j - 1], frame_t[j]
-    nearest = np.where(tg - before <= after - tg, before, after)
-    return np.where(np.abs(nearest - tg) <= 0.5 * period_ns, nearest, tg)
+    out = np.empty_like(tg)
+    for a in range(0, tg.size, _BLOCK):
+        tb = tg[a : a + _BLOCK]
+        j = np.clip(np.searchsorted(frame_t, tb), 1, frame_t.size - 1)
+        before, after = frame_t[j - 1], frame_t[j]
+        nearest = np.where(tb - before <= after - tb, before, after)
+        out[a : a + _BLOCK] = np.where(np.abs(nearest - tb) <= 0.5 * period_ns, nearest, tb)
+    return out
 
 
 def _zero_order_hold(ref_t, ref, tg):
     """Reference (m, 3) published at ``ref_t`` held onto grid times ``tg``; count of back-held samples."""
     k = np.searchsorted(ref_t, tg, side="right") - 1
     n_before = int((k < 0).sum())
-    return ref[np.clip(k, 0, None)].copy(), n_before
+    return ref[np.clip(k, 0, None)], n_before
 
 
 def _valid_runs(valid):

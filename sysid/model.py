@@ -451,6 +451,31 @@ def _matrices(block, name: str, source: str, n_out_default: int | None = None) -
     return mats
 
 
+BLOCK_RTOL = 1e-6
+"""Relative disagreement allowed between the discrete block and the ZOH of the
+continuous one (the d2c round trip of N4SID is good to about 1e-10)."""
+
+
+def _check_blocks_agree(src: str, cont: "Matrices", disc: "Matrices", dt: float) -> None:
+    """Refuse a model.json whose continuous and discrete blocks describe different systems.
+
+    Validation scores the discrete block and synthesis certifies the continuous one,
+    so they must be one system.  (Models with input-delay states are exempt: their
+    continuous delay is a lag chain, not the ZOH of the discrete shift register.)
+    """
+    from .realization import c2d_zoh
+
+    if cont.A.shape != disc.A.shape or cont.B.shape != disc.B.shape:
+        raise ModelFormatError(src, f"continuous {cont.shape} and discrete {disc.shape} shapes differ")
+    Ad, Bd = c2d_zoh(cont.A, cont.B, dt)
+    for name, want, got in (("A", Ad, disc.A), ("B", Bd, disc.B), ("C", cont.C, disc.C), ("D", cont.D, disc.D)):
+        err = float(np.max(np.abs(got - want)) / max(1.0, float(np.max(np.abs(want)))))
+        if not err <= BLOCK_RTOL:
+            raise ModelFormatError(src, f"discrete {name} is not the zero-order hold of the continuous model at "
+                                        f"dt = {dt:g} s (relative error {err:.2g}); give one block only "
+                                        f"(the other is derived)")
+
+
 def load_model(path) -> StateSpaceModel:
     """Read a model.json (written by :meth:`StateSpaceModel.save` or by hand).
 
@@ -489,6 +514,8 @@ def load_model(path) -> StateSpaceModel:
     if disc is None and cont is not None and dt is not None:
         Ad, Bd = c2d_zoh(cont.A, cont.B, dt)
         disc = Matrices(Ad, Bd, cont.C, cont.D)
+    elif disc is not None and cont is not None and not raw.get("delay"):
+        _check_blocks_agree(src, cont, disc, dt)
     mats = disc if disc is not None else cont
     n, m, p = mats.shape
     kwargs = {}

@@ -32,6 +32,8 @@ import numpy as np
 from .errors import LogFormatError
 
 AXES = ("x", "y", "z")
+_BLOCK = 1 << 16
+"""Frames examined per block by the checks that would otherwise hold (n, 3) temporaries."""
 
 
 @dataclass(frozen=True)
@@ -71,6 +73,8 @@ def missing_frames(path: str, position: np.ndarray, quaternion: np.ndarray) -> n
     """
     position = np.asarray(position, dtype=float)
     quaternion = np.asarray(quaternion, dtype=float)
+    if np.isfinite(position).all() and np.isfinite(quaternion).all():  # the common case: nothing to report
+        return np.zeros(position.shape[0], dtype=bool)
     _no_inf(path, "pose position", position, AXES)
     _no_inf(path, "pose quaternion", quaternion, tuple("xyzw"))
     missing = np.all(np.isnan(position), axis=1)
@@ -105,7 +109,8 @@ def check_units(path: str, field: str, values: np.ndarray, *, max_abs: float = 5
     finite = np.isfinite(values)
     if not finite.any():
         return
-    peak = float(np.max(np.abs(values[finite])))
+    peak = max(float(np.max(values, where=finite, initial=-np.inf)),
+               -float(np.min(values, where=finite, initial=np.inf)))  # max |finite value|, no copies
     if peak > max_abs:
         i, j = np.argwhere(finite & (np.abs(values) == peak))[0]
         raise LogFormatError(
@@ -282,10 +287,16 @@ def find_outliers(
     shifts: list[dict] = []
     if idx.size < 2:
         return outlier, shifts
-    tp = np.asarray(t_ns, dtype=np.int64)[idx]
-    pp = np.asarray(position, dtype=float)[idx]
-    steps = np.linalg.norm(np.diff(pp, axis=0), axis=1)
-    violations = np.flatnonzero(steps > v_max * np.diff(tp) / 1e9 + tolerance) + 1
+    everything = idx.size == len(t_ns)
+    tp = np.asarray(t_ns, dtype=np.int64)
+    pp = np.asarray(position, dtype=float)
+    tp, pp = (tp, pp) if everything else (tp[idx], pp[idx])
+    violations = []
+    for a in range(0, idx.size - 1, _BLOCK):  # steps j -> j + 1 for j in a:b, block by block
+        b = min(a + _BLOCK, idx.size - 1)
+        steps = np.linalg.norm(np.diff(pp[a : b + 1], axis=0), axis=1)
+        violations.append(np.flatnonzero(steps > v_max * np.diff(tp[a : b + 1]) / 1e9 + tolerance) + a + 1)
+    violations = np.concatenate(violations)
 
     def within(i, j):
         return float(np.linalg.norm(pp[j] - pp[i])) <= v_max * (tp[j] - tp[i]) / 1e9 + tolerance
@@ -422,8 +433,8 @@ def find_frozen(
     idx = np.flatnonzero(present)
     if max_s <= 0 or idx.size < 3:
         return frozen, [], []
-    pp = np.asarray(position, dtype=float)[idx]
-    tp = t_ns[idx]
+    pp = np.asarray(position, dtype=float)
+    pp, tp = (pp, t_ns) if idx.size == t_ns.size else (pp[idx], t_ns[idx])
     eq = pp[1:] == pp[:-1]  # (N, 3): pair j joins present frames j and j + 1
     same = eq.all(axis=1)
     n_pairs = same.size

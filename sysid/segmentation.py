@@ -18,6 +18,9 @@ import numpy as np
 from .dataset import AXES, Segment
 
 
+_BLOCK = 1 << 16
+"""Samples compared per block by :func:`step_events` (bounds its temporaries)."""
+
 MAX_LISTED_STEPS = 1000
 """Reference steps listed in a dataset's metadata (step programs have a few dozen)."""
 
@@ -72,10 +75,11 @@ class Segmentation:
 def step_events(reference: np.ndarray, *, tolerance: float = 1e-9) -> list[StepEvent]:
     """Reference steps of ``reference`` (n, 3) [m], in time order (axis order within a sample)."""
     reference = np.asarray(reference, dtype=float)
-    jumps = np.abs(np.diff(reference, axis=0)) > tolerance
     out = []
-    for k, j in np.argwhere(jumps):
-        out.append(StepEvent(int(k) + 1, AXES[j], float(reference[k, j]), float(reference[k + 1, j])))
+    for a in range(0, max(reference.shape[0] - 1, 0), _BLOCK):  # samples a..b, without (n, 3) temporaries
+        jumps = np.abs(np.diff(reference[a : a + _BLOCK + 1], axis=0)) > tolerance
+        for k, j in np.argwhere(jumps) + [a, 0]:
+            out.append(StepEvent(int(k) + 1, AXES[j], float(reference[k, j]), float(reference[k + 1, j])))
     return out
 
 

@@ -14,6 +14,9 @@ the start and around missing samples the exact time-varying recursion runs;
 after a gap of whole missing frames entered from the steady state, the gains of
 the recovery are computed once per gap length and reused.  Both paths agree
 with the textbook recursion to rounding (see ``tests/sysid/test_velocity.py``).
+The bulk recursions run block by block, the filter state handed on (bit for bit
+one pass), and the smoother writes over the filtered states, so a record holds
+one ``(n, 3, 2)`` state array.
 """
 
 from __future__ import annotations
@@ -100,25 +103,35 @@ class _Model:
         return bool((np.abs(P - self.Pf) <= _RTOL * np.abs(self.Pf)).all())
 
 
-def _modal_run(M, B, x0, u):
+_BLOCK = 1 << 15
+"""Samples per block of :func:`_modal_run` (the recursion carries its state across blocks exactly)."""
+
+
+def _modal_run(M, B, x0, u, out=None):
     """``x_k = M x_{k-1} + B u_k`` for k = 0..m-1 from ``x_{-1} = x0``, per axis.
 
-    M : (3, 2, 2); B : (3, 2, p); x0 : (3, 2); u : (m, 3, p) -> x : (m, 3, 2)
+    M : (3, 2, 2); B : (3, 2, p); x0 : (3, 2); u : (m, 3, p) -> x : (m, 3, 2), written
+    into ``out`` when given.  Run block by block, the filter state handed on, which is
+    the same arithmetic as one pass.
     """
     m, p = u.shape[0], u.shape[2]
-    out = np.empty((m, 3, 2))
+    out = np.empty((m, 3, 2)) if out is None else out
     for a in range(3):
         lam, V = np.linalg.eig(M[a])
         Vi = np.linalg.inv(V)
         G = Vi @ B[a]  # (2, p)
         z0 = Vi @ x0[a]
-        ua = [np.ascontiguousarray(u[:, a, j]) for j in range(p)]
-        modes = []
-        for i in range(2):
-            drive = sum(G[i, j] * ua[j] for j in range(p))
-            modes.append(lfilter([1.0], [1.0, -lam[i]], drive, zi=[lam[i] * z0[i]])[0])
-        for r in range(2):
-            out[:, a, r] = (V[r, 0] * modes[0] + V[r, 1] * modes[1]).real
+        state = [[lam[i] * z0[i]] for i in range(2)]
+        for b in range(0, m, _BLOCK):
+            blk = slice(b, b + _BLOCK)
+            ua = [np.ascontiguousarray(u[blk, a, j]) for j in range(p)]
+            modes = []
+            for i in range(2):
+                drive = sum(G[i, j] * ua[j] for j in range(p))
+                y, state[i] = lfilter([1.0], [1.0, -lam[i]], drive, zi=state[i])
+                modes.append(y)
+            for r in range(2):
+                out[blk, a, r] = (V[r, 0] * modes[0] + V[r, 1] * modes[1]).real
     return out
 
 
@@ -146,10 +159,20 @@ def _forward(y, model: _Model, v0_std):
     finite = np.isfinite(y)
     measured = finite.all(axis=1)
     blank = ~finite.any(axis=1)
-    # for each k: index of the next sample not fully measured / next sample not blank
-    nxt = np.minimum.accumulate(np.where(~measured, np.arange(n), n)[::-1])[::-1]
-    nxt_seen = np.minimum.accumulate(np.where(~blank, np.arange(n), n)[::-1])[::-1]
-    n_unmeasured = np.concatenate([[0], np.cumsum(~measured)])
+    unmeasured = np.flatnonzero(~measured)  # (u,), few: the index lists stand for (n,) tables
+    blank_at = np.flatnonzero(blank)
+    run_last = np.append(np.flatnonzero(np.diff(blank_at) != 1), blank_at.size - 1)
+
+    def nxt(k):  # index of the next sample (>= k) not fully measured
+        i = np.searchsorted(unmeasured, k)
+        return int(unmeasured[i]) if i < unmeasured.size else n
+
+    def nxt_seen(k):  # for a blank k: index of the next sample not blank
+        return int(blank_at[run_last[np.searchsorted(run_last, np.searchsorted(blank_at, k))]]) + 1
+
+    def n_unmeasured(a, b):  # samples not fully measured in a:b
+        return int(np.searchsorted(unmeasured, b) - np.searchsorted(unmeasured, a))
+
     xf = np.empty((n, 3, 2))
     steady = np.zeros(n, dtype=bool)
     gains: dict[int, np.ndarray] = {}
@@ -161,18 +184,18 @@ def _forward(y, model: _Model, v0_std):
     k = 1
     while k < n:
         if is_steady and measured[k]:
-            j = int(nxt[k])
-            xf[k:j] = _modal_run(model.A, model.K[:, :, None], xf[k - 1], y[k:j][:, :, None])
+            j = nxt(k)
+            _modal_run(model.A, model.K[:, :, None], xf[k - 1], y[k:j][:, :, None], out=xf[k:j])
             steady[k:j] = True
             k = j
             continue
         if is_steady and blank[k]:
-            m = int(nxt_seen[k]) - k
+            m = nxt_seen(k) - k
             rec = model.recovery(m)
             if rec is not None and k + len(rec[0]) <= n:
                 K_seq, C_seq = rec
                 T = len(K_seq)
-                if n_unmeasured[k + T] - n_unmeasured[k + m] == 0:
+                if n_unmeasured(k + m, k + T) == 0:
                     x = xf[k - 1]
                     for j in range(T):
                         x = x @ model.F.T
@@ -218,12 +241,15 @@ def kalman_filter(y: np.ndarray, dt: float, *, R=1e-6, Q=0.01, v0_std: float = 1
 
 def rts_smoother(y: np.ndarray, dt: float, *, R=1e-6, Q=0.01, v0_std: float = 1.0) -> StateEstimate:
     """Rauch-Tung-Striebel smoother over a position record (same arguments as :func:`kalman_filter`)."""
-    y = _check(y)
-    model = _Model(dt, R, Q)
-    xf, steady, gains = _forward(y, model, v0_std)
+    xs = _smoothed(_check(y), _Model(dt, R, Q), v0_std)
+    return StateEstimate(xs[:, :, 0].copy(), xs[:, :, 1].copy(), "smoother")
+
+
+def _smoothed(y: np.ndarray, model: _Model, v0_std: float) -> np.ndarray:
+    """Smoothed states (n, 3, 2) of ``y`` (n, 3), written over the filtered ones (the
+    backward pass reads each filtered state just before it replaces it)."""
+    xs, steady, gains = _forward(y, model, v0_std)
     n = y.shape[0]
-    xs = np.empty_like(xf)
-    xs[n - 1] = xf[n - 1]
     # start index of the steady stretch each k belongs to
     start = np.where(~steady, np.arange(n), -1)
     start = np.maximum.accumulate(start) + 1
@@ -231,13 +257,13 @@ def rts_smoother(y: np.ndarray, dt: float, *, R=1e-6, Q=0.01, v0_std: float = 1.
     while k >= 0:
         if steady[k]:
             i = int(start[k])
-            u = xf[i : k + 1][::-1]
-            xs[i : k + 1] = _modal_run(model.C, model.D, xs[k + 1], u)[::-1]
+            run = xs[i : k + 1][::-1]
+            _modal_run(model.C, model.D, xs[k + 1], run, out=run)
             k = i - 1
             continue
-        xs[k] = xf[k] + np.einsum("aij,aj->ai", gains[k], xs[k + 1] - xf[k] @ model.F.T)
+        xs[k] = xs[k] + np.einsum("aij,aj->ai", gains[k], xs[k + 1] - xs[k] @ model.F.T)
         k -= 1
-    return StateEstimate(xs[:, :, 0].copy(), xs[:, :, 1].copy(), "smoother")
+    return xs
 
 
 def estimate_velocity(
@@ -264,12 +290,13 @@ def estimate_velocity(
     if method not in METHODS:
         raise ValueError(f"velocity method must be one of {METHODS}, got {method!r}")
     y = _check(y)
-    fn = rts_smoother if method == "smoother" else kalman_filter
+    model = _Model(dt, R, Q)
     out = np.full(y.shape, np.nan)
     for start, stop in [(0, y.shape[0])] if runs is None else runs:
         part = y[start:stop]
         if stop > start and np.all(np.isfinite(part).any(axis=0)):
-            out[start:stop] = fn(part, dt, R=R, Q=Q).velocity
+            x = _smoothed(part, model, 1.0) if method == "smoother" else _forward(part, model, 1.0)[0]
+            out[start:stop] = x[:, :, 1]
     return out
 
 

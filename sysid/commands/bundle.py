@@ -76,6 +76,10 @@ def run(args) -> int:
     validation = None
     if args.validation:
         validation = validation_summary(args.validation)
+        if validation["model_sha256"] != file_sha256(model_path):
+            raise InputError(str(args.validation), f"grades another model (sha256 {validation['model_sha256'][:12]}), "
+                                                   f"not {model_path} ({file_sha256(model_path)[:12]}); "
+                                                   f"validate this model first")
         inputs.append({"path": str(args.validation), "sha256": file_sha256(args.validation), "role": "validation"})
     try:
         certs = read_certificates(certs_path)

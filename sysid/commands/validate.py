@@ -69,7 +69,10 @@ def run(args) -> int:
         dataset_sources=data,
     )
     metrics = result.metrics()
+    from ..bundle import file_sha256
+
     metrics["inputs"] = {"model": model_src, "datasets": data}
+    metrics.setdefault("model", {}).update(path=model_src, sha256=file_sha256(model_src))  # what these figures grade
     figures = validation_figures(result)
     images = {stem: png_bytes(fig) for stem, fig in figures.items()}
     title = "Model validation" + (" (ON TRAINING DATA)" if result.on_training else "")

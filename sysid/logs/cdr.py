@@ -146,7 +146,7 @@ def decode(type_name: str, rows: np.ndarray) -> Decoded:
             if pos + 4 > length:
                 good &= ~sel
                 continue
-            slen[sel] = _u32(rows[sel], int(pos))
+            slen[sel] = _u32(rows, int(pos))[sel]
         good &= (slen >= 1) & (at + 4 + slen <= length)
         keys.append(slen)
         at = np.where(good, ((at + 4 + slen - _ENC + 3) // 4) * 4 + _ENC, at)
@@ -164,7 +164,8 @@ def decode(type_name: str, rows: np.ndarray) -> Decoded:
         first = _align(pos - _ENC, 8) + _ENC
         if first + 8 * layout.n_doubles != length:
             continue
-        block = rows[sel]
+        whole = bool(sel.all())  # the usual batch: one layout throughout, no copy of the rows
+        block = rows if whole else rows[sel]
         terminated = np.all(block[:, str_ends] == 0, axis=1)
         dtype = np.dtype(
             {
@@ -175,11 +176,16 @@ def decode(type_name: str, rows: np.ndarray) -> Decoded:
             }
         )
         rec = np.ascontiguousarray(block).reshape(-1).view(dtype)
-        idx = np.flatnonzero(sel)[terminated]
-        stamp[idx] = _stamp_ns(rec["sec"][terminated], rec["nanosec"][terminated])
-        values[idx] = rec["v"][terminated]
-        ok[idx] = True
-        if idx.size:
+        if whole and terminated.all():
+            stamp[:] = _stamp_ns(rec["sec"], rec["nanosec"])
+            values[:] = rec["v"]
+            ok[:] = True
+        else:
+            idx = np.flatnonzero(sel)[terminated]
+            stamp[idx] = _stamp_ns(rec["sec"][terminated], rec["nanosec"][terminated])
+            values[idx] = rec["v"][terminated]
+            ok[idx] = True
+        if np.any(terminated):
             start = _ENC + 8 + 4
             names = block[terminated, start : start + int(combo[0]) - 1]
             unique_names = distinct(names)

@@ -517,9 +517,9 @@ def decode_cdr(path: str, scan: Scan, channel_id: int, rigid_body: str | None = 
                     raise undecodable(exc) from None
                 stamp[at + i], pos[at + i], quat[at + i] = s, p, q
             at += k
-    order = np.argsort(log, kind="stable")
-    if np.all(order == np.arange(n)):
+    if np.all(log[1:] >= log[:-1]):  # in log-time order already (a stable sort would keep it)
         return Messages(log, stamp, pos, quat)
+    order = np.argsort(log, kind="stable")
     return Messages(log[order], stamp[order], pos[order], quat[order])
 
 

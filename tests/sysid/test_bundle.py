@@ -38,6 +38,7 @@ METRICS = {  # the keys of a `sysid validate` metrics.json that the bundle summa
     "baselines": {"identity": {"x": 60.0, "y": 61.0, "z": 70.0}},
     "split": {"training": ["d:seg0"], "validation": ["d:seg1"]},
     "on_training": False,
+    "model": {"path": "model.json", "sha256": "0" * 64},  # the model graded (bundle checks it against --model)
 }
 
 

@@ -200,3 +200,56 @@ def test_permission_refused_by_the_system_is_one_line_exit_2(monkeypatch, capsys
     rc = main(["synthesize", str(PAPER_MODEL), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c")])
     err = capsys.readouterr().err
     assert rc == 2 and "Permission denied" in err and "certificates.json" in err and len(err.splitlines()) == 1
+
+
+def test_model_whose_continuous_block_is_three_times_the_discrete_one_is_refused(tmp_path, capsys):
+    """Issue 17: validate would score one system and synthesize certify another."""
+    from sysid.model import load_model
+
+    doc = json.loads(PAPER_MODEL.read_text())
+    doc["dt"] = 0.01
+    from sysid.realization import c2d_zoh
+
+    A, B = np.array(doc["continuous"]["A"]), np.array(doc["continuous"]["B"])
+    Ad, Bd = c2d_zoh(A, B, 0.01)
+    doc["discrete"] = {"A": Ad.tolist(), "B": Bd.tolist(), "C": doc["continuous"]["C"], "D": doc["continuous"]["D"]}
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps(doc))
+    load_model(good)  # consistent blocks load
+    doc["continuous"]["A"] = (3 * A).tolist()
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    rc = main(["synthesize", str(bad), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "zero-order hold of the continuous model" in err and len(err.splitlines()) == 1
+
+
+def test_same_flight_twice_is_refused_whatever_the_path(good, tmp_path, capsys):
+    copy = tmp_path / "copy"
+    shutil.copytree(good / "ds", copy)
+    rc = main(["identify", str(good / "ds"), str(copy), "--out", str(tmp_path / "m"), "-q"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "same flight" in err and not (tmp_path / "m").exists()
+
+
+def test_bundle_refuses_the_validation_of_another_model(good, tmp_path, capsys):
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(["validate", str(PAPER_MODEL), "--data", str(good / "ds"), "--out", str(tmp_path / "v"),
+                     "--on-training"]) in (0, 2)
+    metrics = tmp_path / "v" / "metrics.json"
+    if not metrics.is_file():  # the paper model at another rate: make a metrics file that names it
+        metrics.parent.mkdir(parents=True, exist_ok=True)
+        from sysid.bundle import file_sha256
+
+        metrics.write_text(json.dumps({"fit_percent": {"x": 1, "y": 1, "z": 1},
+                                       "model": {"path": str(PAPER_MODEL), "sha256": file_sha256(PAPER_MODEL)}}))
+    other = tmp_path / "other.json"
+    doc = json.loads(PAPER_MODEL.read_text())
+    doc["continuous"]["A"][0][0] -= 0.01
+    other.write_text(json.dumps(doc))
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(["synthesize", str(other), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c")]) == 0
+    rc = main(["bundle", "--model", str(other), "--certificates", str(tmp_path / "c"), "--validation", str(metrics),
+               "--out", str(tmp_path / "b.json")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "grades another model" in err and not (tmp_path / "b.json").exists()
