@@ -24,6 +24,9 @@ def register(subparsers) -> None:
     p.add_argument("--scenario", required=True, choices=["paper-1", "paper-2"])
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--seed", type=int, default=0, help="simulator seed (mocap noise, jitter)")
+    p.add_argument("--plant", default="ardrone", choices=("ardrone", "crazyflie"),
+                   help="simulated vehicle: the paper's AR Drone, or the Crazyflie-class profile "
+                        "(30 ms latency, 100 Hz position-only mocap that freezes) (default: ardrone)")
     p.add_argument("--circulation", type=float, default=0.0,
                    help="tangential gain around cylinders (0 = the paper's field)")
     p.set_defaults(func=run)
@@ -52,7 +55,11 @@ def run(args) -> int:
         raise ScenarioError(args.bundle, "the bundle has no constraint to fly against")
     if not (args.circulation >= 0 and math.isfinite(args.circulation)):
         raise ScenarioError("--circulation", f"must be a finite number >= 0, got {args.circulation}")
-    result = run_scenario(bundle, args.scenario, seed=args.seed, circulation=args.circulation)
+    from ..scenario import plant_profile
+
+    plant, mocap, latency = plant_profile(args.plant)
+    result = run_scenario(bundle, args.scenario, seed=args.seed, circulation=args.circulation,
+                          plant=plant, mocap=mocap, latency=latency)
     with atomic_dir(args.out) as tmp:
         (tmp / "metrics.json").write_text(json.dumps(result.metrics, indent=2, sort_keys=True) + "\n")
         write_plots(result, bundle, tmp)
