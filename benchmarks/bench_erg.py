@@ -1,4 +1,4 @@
-"""Cost of one governor step: erg.Governor vs a naive per-constraint Python loop.
+"""Cost of one governor step: erg.Governor vs a naive per-constraint Python loop, and the C runtime.
 
 Two geofences on the seed paper's appendix model: the paper's wall alone, and 6
 walls (a box) + 8 cylinders; and the latter on an N4SID model of the simulator
@@ -9,6 +9,11 @@ equations constraint by constraint each step (``np.linalg.solve`` for each
 ``c^T P^-1 c``, per-constraint V, per-constraint repulsion, the same checked
 Euler step); it is checked to return the same ``v``.  A second loop variant
 keeps ``P^-1`` per constraint, to separate precomputation from vectorisation.
+
+The C runtime (``erg/c``, built with the system ``cc -O2`` by :mod:`benchmarks.erg_c`)
+steps the same states in one batch call (``erg_step`` in a C loop; double and
+``ERG_REAL=float`` builds), checked against ``erg.Governor``'s ``v``; its time is
+reported in ns per ``erg_step`` and as the ratio Python / C.
 
 Timing: process CPU time per step, best of ``--repeat`` interleaved passes of
 each implementation (the least disturbed pass on a shared machine).  Results: ``benchmarks/results/erg.json``.
@@ -168,6 +173,60 @@ def time_pass(make, v0, xs, ps, dt):
     return (time.process_time() - t0) / len(xs) * 1e6
 
 
+def update_rows(bundle, requests, dt, steps, repeat) -> list:
+    """Step cost with geofences that change in flight (issue 14): erg.Governor alone, no naive loop.
+
+    ``after update``: the same geofence put in force by ``update_geofence`` (family
+    certificates); ``moving fix``: plus a moving pillar whose position fix arrives every
+    12 steps (0.1 s; each fix rebuilds the margins); ``L-room``: two box cells, a
+    request around the corner (routing and the pending cell check run every step).
+    """
+    from sysid.families import with_families
+    from sysid.geofence import parse_geofence
+
+    fam = with_families(bundle, families=("wall/any", "cylinder"))
+    walls = [(w.c, w.d, w.name) for w in bundle.walls]
+    cyls = [(c.center, c.radius, c.name) for c in bundle.cylinders]
+    room = parse_geofence({"family": [{"kind": "wall", "normals": "any"}],
+                           "cell": [{"name": "hall", "min": [-1.0, -1.0, -2.5], "max": [3.0, 1.0, 0.0]},
+                                    {"name": "wing", "min": [1.0, -1.0, -2.5], "max": [3.0, 4.0, 0.0]}]},
+                          toml_layout=True)
+    cells = with_families(certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=[], cylinders=[]),
+                          families=("wall/any",), cells=room.cells)
+    v0, xs, ps = recorded_states(bundle, requests, dt, steps * dt / len(requests))
+
+    def updated():
+        g = Governor(fam)
+        g.update_geofence(walls=walls, cylinders=cyls)
+        return g
+
+    class Moving:
+        def __init__(self):
+            self.g, self.k = updated(), 0
+
+        def reset(self, v):
+            self.g.reset(v)
+
+        def step(self, x, p, dt):
+            self.k += 1
+            if self.k % 12 == 0:
+                o = (0.5 + 0.001 * self.k, -1.5)
+                self.g.update_geofence(walls=walls, cylinders=cyls + [(o, 0.1, "mover", 0.1)], reaction_time=0.1)
+            return self.g.step(x, p, dt)
+
+    c0, cx, cp = recorded_states(cells, [(2.5, 3.5, -1.0)], dt, steps * dt)
+    out = []
+    for name, make, v, x, p, m in (("6 walls + 8 cylinders, after update_geofence", updated, v0, xs, ps, 14),
+                                   ("same + moving obstacle fix every 0.1 s", Moving, v0, xs, ps, 15),
+                                   ("L-room, 2 box cells (12 walls)", lambda: Governor(cells), c0, cx, cp, 12)):
+        best = min(time_pass(make, v, x, p, dt) for _ in range(max(1, repeat // 3)))
+        out.append({"geofence": name, "constraints": m, "steps": len(x), "erg_us_per_step": best,
+                    "naive_us_per_step": math.nan, "speedup": math.nan, "loop_precomputed_us_per_step": math.nan,
+                    "speedup_vs_loop_precomputed": math.nan, "max_abs_v_difference": math.nan,
+                    "headroom_at_120Hz": (1e6 / 120.0) / best, "n_states": 6, "note": "issue 14: updates"})
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000, help="recorded steps per geofence")
@@ -192,6 +251,9 @@ def main(argv=None) -> int:
             ident = identified_bundle(tmp)
         cases[f"6 walls + 8 cylinders, N4SID {ident.n_states}-state"] = with_geofence(ident, walls, cyl)
     requests = [(-1.0, -1.0, -1.2), (1.8, 1.5, -1.0), (-1.5, 1.2, -0.5)]
+    from benchmarks.erg_c import CGovernor, build, load
+
+    libs = {"double": load(build("double")), "float": load(build("float"))}
     rows = []
     for name, bundle in cases.items():
         v0, xs, ps = recorded_states(bundle, requests, dt, args.steps * dt / len(requests))
@@ -200,8 +262,20 @@ def main(argv=None) -> int:
         a.reset(v0)
         b.reset(v0)
         diff = max(float(np.abs(a.step(x, p, dt) - b.step(x, p, dt)).max()) for x, p in zip(xs, ps))
+        rec = np.array([[1.0 if k == 0 else 0.0, *v0, *x, *p, dt] for k, (x, p) in enumerate(zip(xs, ps))])
+        c_gov = {real: CGovernor(bundle, lib) for real, lib in libs.items()}
+        ref = Governor(bundle)
+        ref.reset(v0)
+        v_py = np.array([ref.step(x, p, dt) for x, p in zip(xs, ps)])
+        c_diff = {real: float(np.abs(g.run(rec)[:, 1:4] - v_py).max()) for real, g in c_gov.items()}
         fast = naive = loop = math.inf
+        c_ns = dict.fromkeys(libs, math.inf)
         for _ in range(args.repeat):  # interleaved, best pass of each
+            for real, g in c_gov.items():
+                t0 = time.process_time()
+                for _ in range(20):
+                    g.run(rec)
+                c_ns[real] = min(c_ns[real], (time.process_time() - t0) / (20 * len(rec)) * 1e9)
             fast = min(fast, time_pass(lambda: Governor(bundle), v0, xs, ps, dt))
             naive = min(naive, time_pass(lambda: NaiveGovernor(bundle), v0, xs, ps, dt))
             loop = min(loop, time_pass(lambda: NaiveGovernor(bundle, precompute=True), v0, xs, ps, dt))
@@ -209,10 +283,14 @@ def main(argv=None) -> int:
                      "erg_us_per_step": fast, "naive_us_per_step": naive, "speedup": naive / fast,
                      "loop_precomputed_us_per_step": loop, "speedup_vs_loop_precomputed": loop / fast,
                      "max_abs_v_difference": diff,
+                     "c_ns_per_step": c_ns["double"], "c_float_ns_per_step": c_ns["float"],
+                     "python_over_c": fast * 1e3 / c_ns["double"],
+                     "c_max_abs_v_difference": c_diff["double"], "c_float_max_abs_v_difference": c_diff["float"],
                      "headroom_at_120Hz": (1e6 / 120.0) / fast,
                      "n_states": bundle.n_states,
                      "note": ("the naive loops zero the unmeasured model coordinates (no observer): "
                               "their v differs" if bundle.n_states > 6 else "")})
+    rows += update_rows(cases["6 walls + 8 cylinders"], requests, dt, args.steps, args.repeat)
     print(f"{'geofence':40s} {'m':>3s} {'erg [us]':>9s} {'naive [us]':>11s} {'naive/erg':>9s} "
           f"{'loop+P^-1 [us]':>14s} {'loop/erg':>8s} {'120 Hz budget/erg':>17s} {'max |dv|':>9s}")
     for r in rows:
@@ -220,6 +298,12 @@ def main(argv=None) -> int:
               f"{r['naive_us_per_step']:11.1f} {r['speedup']:9.1f} {r['loop_precomputed_us_per_step']:14.1f} "
               f"{r['speedup_vs_loop_precomputed']:8.1f} {r['headroom_at_120Hz']:17.0f} "
               f"{r['max_abs_v_difference']:9.1e}")
+    print(f"{'geofence':40s} {'C double [ns]':>13s} {'python/C':>9s} {'C float [ns]':>12s} "
+          f"{'max |dv| C':>10s} {'max |dv| C float':>16s}")
+    for r in (r for r in rows if "c_ns_per_step" in r):
+        print(f"{r['geofence']:40s} {r['c_ns_per_step']:13.0f} {r['python_over_c']:9.0f} "
+              f"{r['c_float_ns_per_step']:12.0f} {r['c_max_abs_v_difference']:10.1e} "
+              f"{r['c_float_max_abs_v_difference']:16.1e}")
     doc = {"topic": "erg", "python": sys.version.split()[0], "numpy": np.__version__,
            "machine": platform.machine(), "repeat": args.repeat, "rows": rows}
     out = write_json(args.out, doc)

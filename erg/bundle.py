@@ -14,7 +14,12 @@ See ``docs/bundle.md`` for the contract.  :func:`load_bundle` refuses (with a
   bundle's own model, ``max eig(A^T P + P A) <= tol`` and
   ``min eig(P - G^T G) >= -tol`` (tol capped at ``MAX_TOLERANCE`` x max(1, ||P||));
 - whose state map violates ``C @ S = [I3 0]``;
-- with non-positive ERG or estimator parameters, or ``zeta <= delta``.
+- with non-positive ERG or estimator parameters, or ``zeta <= delta``;
+- (schema 1.1) whose family certificates (``families``, for run-time updates)
+  fail the same checks with their family's cover matrix (``C_xy`` for walls with
+  horizontal normals and for cylinders, ``C`` for walls of any normal), or whose
+  cells (``cells``) have a wall no family certifies or an overlap portal outside
+  the two cells it joins.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 SCHEMA_MAJOR = 1
-SCHEMA_MINOR = 0
+SCHEMA_MINOR = 1
 UNHASHED_KEYS = ("bundle_id", "created_at")
 MAX_TOLERANCE = 1e-5
 
@@ -66,6 +71,44 @@ class Certificate:
 
 
 @dataclass(frozen=True)
+class Family:
+    """A certified family of constraints for run-time updates, with its one Lyapunov matrix.
+
+    ``kind`` "wall" with ``normals`` "horizontal" (every wall whose normal is horizontal)
+    or "any"; ``kind`` "cylinder" (every vertical cylinder).
+    """
+
+    kind: str
+    normals: str | None
+    P: np.ndarray  # (n, n)
+    checks: dict
+
+    def covers_wall(self, c) -> bool:
+        """Whether a wall of normal ``c`` (3,) belongs to this family."""
+        if self.kind != "wall":
+            return False
+        c = np.asarray(c, dtype=float)
+        return self.normals == "any" or abs(float(c[2])) <= 1e-12 * float(np.linalg.norm(c))
+
+
+@dataclass(frozen=True)
+class Cell:
+    """A convex cell of the arena: the intersection of its walls (admissible ``c . p + d >= 0``)."""
+
+    name: str
+    walls: tuple[Wall, ...]
+
+
+@dataclass(frozen=True)
+class Overlap:
+    """Two cells (indices) whose intersection has an interior; ``portal`` (3,) is deep inside it [m]."""
+
+    cells: tuple[int, int]
+    portal: np.ndarray
+    clearance: float
+
+
+@dataclass(frozen=True)
 class Bundle:
     """An immutable, verified controller bundle.
 
@@ -84,6 +127,9 @@ class Bundle:
     kappa, eta, zeta, delta : float, ERG parameters
     estimator : dict, velocity Kalman filter settings
     raw : dict, the parsed document (read-only by convention)
+    families : tuple of Family, certified for run-time updates (schema 1.1; empty before)
+    cells : tuple of Cell, the arena as a union of convex cells (empty: none)
+    overlaps : tuple of Overlap, the cell graph's edges
     """
 
     schema_version: str
@@ -108,6 +154,9 @@ class Bundle:
     delta: float
     estimator: dict
     raw: dict
+    families: tuple = ()
+    cells: tuple = ()
+    overlaps: tuple = ()
 
     @property
     def n_states(self) -> int:
@@ -302,12 +351,100 @@ def _verify(doc) -> Bundle:
         M = _array(_get(doc, f"estimator.{key}"), (3, 3), f"estimator.{key}")
         if not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) <= 0:
             raise _Refused(f"estimator.{key} must be symmetric positive definite")
+    families = _families(doc, A, C, n)
+    cells, overlaps = _cells(doc, families)
     return Bundle(
         schema_version=version, bundle_id=recorded, A=A, B=B, C=C, D=D, dt=dt, Ad=Ad, Bd=Bd,
         S=S, offset=offset, E=E, e0=e0, walls=walls, cylinders=cylinders, certificates=certificates,
         kappa=erg["kappa"], eta=erg["eta"], zeta=erg["zeta"], delta=erg["delta"],
-        estimator=estimator, raw=doc,
+        estimator=estimator, raw=doc, families=families, cells=cells, overlaps=overlaps,
     )
+
+
+def _check_P(P, entry, key, label, A, G) -> None:
+    """Symmetry, Cholesky, recorded tolerance, ``max eig(A^T P + P A) <= tol``, ``min eig(P - G^T G) >= -tol``."""
+    sym = float(np.max(np.abs(P - P.T)))
+    scale = max(1.0, float(np.max(np.abs(P))))
+    if not sym <= 1e-9 * scale:
+        raise _Refused(f"{key}.P ({label}) is not symmetric (max |P - P^T| = {sym:.3g})")
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        raise _Refused(f"{key}.P ({label}) is not positive definite") from None
+    tol = _number(_get(entry, "checks.tolerance"), f"{key}.checks.tolerance")
+    if tol > MAX_TOLERANCE * scale:
+        raise _Refused(f"{key}.checks.tolerance {tol:.3g} is larger than {MAX_TOLERANCE} x max(1, |P|)")
+    lyap = A.T @ P + P @ A
+    worst = float(np.max(np.linalg.eigvalsh(0.5 * (lyap + lyap.T))))
+    if not worst <= tol:
+        raise _Refused(f"{key}.P ({label}): max eig(A^T P + P A) = {worst:.3g} > tolerance {tol:.3g}")
+    cover = float(np.min(np.linalg.eigvalsh(P - G.T @ G)))
+    if not cover >= -tol:
+        raise _Refused(f"{key}.P ({label}): min eig(P - G^T G) = {cover:.3g} < -tolerance {tol:.3g}")
+
+
+def _families(doc, A, C, n) -> tuple:
+    if "families" not in doc:
+        return ()
+    out, seen = [], set()
+    for i, entry in enumerate(_list(doc, "families")):
+        key = f"families[{i}]"
+        if not isinstance(entry, dict):
+            raise _Refused(f"{key} must be an object")
+        kind, normals = entry.get("kind"), entry.get("normals")
+        if kind == "cylinder" and normals is None:
+            G = C[:2]
+        elif kind == "wall" and normals in ("horizontal", "any"):
+            G = C[:2] if normals == "horizontal" else C
+        else:
+            raise _Refused(f"{key}: unknown family kind {kind!r} / normals {normals!r} "
+                           "(this runtime knows wall/horizontal, wall/any, cylinder)")
+        if (kind, normals) in seen:
+            raise _Refused(f"{key}: family {kind}/{normals} given twice")
+        seen.add((kind, normals))
+        P = _array(_get(entry, "P"), (n, n), f"{key}.P")
+        checks = _get(entry, "checks")
+        if not isinstance(checks, dict):
+            raise _Refused(f"{key}.checks must be an object")
+        _check_P(P, entry, key, f"family {kind}", A, G)
+        out.append(Family(kind=kind, normals=normals, P=P, checks=dict(checks)))
+    return tuple(out)
+
+
+def _cells(doc, families) -> tuple:
+    if "cells" not in doc:
+        return (), ()
+    sec = _get(doc, "cells")
+    if not isinstance(sec, dict):
+        raise _Refused("cells must be an object {cells, overlaps}")
+    cells = []
+    for i, entry in enumerate(_list(sec, "cells")):
+        key = f"cells.cells[{i}]"
+        name = _name(entry, key)
+        walls = tuple(_wall(w, j, f"{key}.walls") for j, w in enumerate(_list(entry, "walls")))
+        if not walls:
+            raise _Refused(f"{key} ('{name}') has no wall")
+        for w in walls:
+            if not any(f.covers_wall(w.c) for f in families):
+                raise _Refused(f"{key} ('{name}'): wall '{w.name}' is in no certified family")
+        cells.append(Cell(name=name, walls=walls))
+    overlaps = []
+    for i, entry in enumerate(_list(sec, "overlaps")):
+        key = f"cells.overlaps[{i}]"
+        pair = _get(entry, "cells")
+        if (not isinstance(pair, list) or len(pair) != 2 or not all(type(k) is int for k in pair)
+                or not all(0 <= k < len(cells) for k in pair) or pair[0] == pair[1]):
+            raise _Refused(f"{key}.cells must be two distinct cell indices, got {pair!r}")
+        portal = _array(_get(entry, "portal"), (3,), f"{key}.portal")
+        clearance = _number(_get(entry, "clearance"), f"{key}.clearance")
+        for k in pair:
+            for w in cells[k].walls:
+                s = float(w.c @ portal + w.d) / float(np.linalg.norm(w.c))
+                if not s >= clearance - 1e-6:
+                    raise _Refused(f"{key}.portal is {s:.3g} m from wall '{w.name}' of cell "
+                                   f"'{cells[k].name}', less than its clearance {clearance:.3g} m")
+        overlaps.append(Overlap(cells=(pair[0], pair[1]), portal=portal, clearance=clearance))
+    return tuple(cells), tuple(overlaps)
 
 
 BLOCK_RTOL = 1e-7
@@ -386,8 +523,8 @@ def _name(entry, key) -> str:
     return name
 
 
-def _wall(entry, i) -> Wall:
-    key = f"constraints.walls[{i}]"
+def _wall(entry, i, where="constraints.walls") -> Wall:
+    key = f"{where}[{i}]"
     name = _name(entry, key)
     c = _array(_get(entry, "c"), (3,), f"{key}.c")
     if not np.linalg.norm(c) > 0:

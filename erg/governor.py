@@ -43,6 +43,12 @@ violating a constraint); a non-finite margin or an internal exception holds
 ``v`` (status ``"error"``).  Nothing raises inside :meth:`step` unless
 ``raise_on_error=True`` (then invalid input, violations and errors raise
 :class:`GovernorError`).
+
+Geofences that change in flight (:meth:`Governor.update_geofence`, moving
+obstacles, bundles with cells) are :mod:`erg.updates`: a constraint comes in
+force only when the current state satisfies it, so the guarantee above carries
+over to every switch (``docs/governor.md``).  A governor that uses none of it
+runs exactly the step above.
 """
 
 from __future__ import annotations
@@ -55,6 +61,7 @@ import numpy as np
 
 from .margins import Margins
 from .navigation import NavigationField
+from .updates import DynamicGeofence
 
 _MAX_ABS = 1e6
 """Magnitude of a component of x [m, m/s] or p_des [m] beyond which the input is rejected."""
@@ -100,6 +107,11 @@ class Diagnostics:
     active : str or None, the constraint of smallest margin
     rho, attraction, repulsion, circulation : ndarray (3,), the navigation field and its parts
     x_model : ndarray (n,), the model state used (measured part plus predicted unmeasured part)
+    update : str, status of the last :meth:`Governor.update_geofence`: ``""`` (none yet),
+        ``"ok"`` (in force), ``"pending"`` (retreating until the state satisfies it) or ``"refused"``
+    update_reason : str, its explanation (``"ok"``, or why it is pending or refused)
+    pending : tuple of str, constraints waiting to come into force (update or next cell)
+    cell : str or None, the cell in force (bundles with cells)
     """
 
     status: str
@@ -118,6 +130,10 @@ class Diagnostics:
     repulsion: np.ndarray
     circulation: np.ndarray
     x_model: np.ndarray
+    update: str = ""
+    update_reason: str = ""
+    pending: tuple = ()
+    cell: str | None = None
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -182,6 +198,10 @@ class Governor:
                       nan_m, nan_m, nan_m, None, *(np.zeros(3) for _ in range(4)),
                       np.full(self.S.shape[0], np.nan))
         self._diag = None
+        self._diag_margins = None  # set by erg.updates while the last step's arrays belong to replaced constraints
+        self._dynamic = None  # erg.updates.DynamicGeofence, created on the first update (or with cells)
+        if getattr(bundle, "cells", ()):
+            self._dynamic = DynamicGeofence(self)
 
     @property
     def v(self) -> np.ndarray | None:
@@ -194,14 +214,17 @@ class Governor:
         if self._diag is None:
             (status, reason, v, delta, fraction, gamma, V, margin, x,
              rho, rho_a, rep, circ, xm) = self._last
-            mg = self.margins
+            mg = self.margins if self._diag_margins is None else self._diag_margins
             m = mg.n_constraints
             dist = mg.distance(x[:3]) if x is not None else np.full(m, np.nan)
             active = mg.names[int(np.argmin(margin))] if m and np.isfinite(margin).all() else None
+            dyn = self._dynamic
+            extra = {} if dyn is None else {"update": dyn.status, "update_reason": dyn.reason,
+                                             "pending": dyn.pending_names, "cell": dyn.cell_name}
             self._diag = Diagnostics(
                 status, reason, _frozen(v), float(delta), float(fraction), mg.names,
                 _frozen(gamma), _frozen(V), _frozen(margin), _frozen(dist), active,
-                _frozen(rho), _frozen(rho_a), _frozen(rep), _frozen(circ), _frozen(xm),
+                _frozen(rho), _frozen(rho_a), _frozen(rep), _frozen(circ), _frozen(xm), **extra,
             )
         return self._diag
 
@@ -263,11 +286,41 @@ class Governor:
             return self._hold("invalid-input", bad)
 
         try:
+            if self._dynamic is not None:
+                return self._dynamic.step(x, p_des, dt)
             return self._advance(x, p_des, dt)
         except GovernorError:
             raise
         except Exception as exc:  # noqa: BLE001 - the control loop must not die
             return self._hold("error", f"internal error {type(exc).__name__}: {exc}")
+
+    def update_geofence(self, walls=(), cylinders=(), *, reaction_time: float = 0.0) -> str:
+        """Replace the geofence in flight (walls and vertical cylinders), with no solver on board.
+
+        Parameters
+        ----------
+        walls : sequence of ``(c (3,), d)`` or ``(c, d, name)`` (or :class:`erg.bundle.Wall`),
+            admissible ``c . p + d >= 0``
+        cylinders : sequence of ``(center (2,), radius)``, ``(center, radius, name)`` or
+            ``(center, radius, name, max_speed)`` [m, m, -, m/s] (or :class:`erg.bundle.Cylinder`);
+            a moving obstacle (``max_speed > 0``) is put in force with its radius grown by
+            ``max_speed * reaction_time``
+        reaction_time : float, longest time [s] until the next update of a moving obstacle is applied
+
+        Returns
+        -------
+        str
+            ``"ok"``: the new geofence is in force (the current state satisfies it, so the
+            guarantee of :meth:`step` carries over).  ``"pending: ..."``: it does not yet;
+            the old constraints stay in force and the reference retreats inside them until
+            it does, then the update is applied (see ``diagnostics.update``).
+            ``"refused: ..."``: a constraint outside the bundle's certified families (or
+            malformed input); nothing changes.  The lists replace the whole current
+            geofence (the bundle's included); cells, if any, stay.
+        """
+        if self._dynamic is None:
+            self._dynamic = DynamicGeofence(self)
+        return self._dynamic.update(walls, cylinders, reaction_time)
 
     def _advance(self, x: np.ndarray, p_des: np.ndarray, dt: float) -> np.ndarray:
         """One validated step (see :meth:`step`)."""

@@ -301,6 +301,9 @@ def build_bundle(model, certificates: CertificateSet, *, geofence: Geofence | No
         "erg": asdict(erg),
         "validation": validation,
     }
+    from .families import bundle_sections  # run-time update families and cells (absent when none)
+
+    doc.update(bundle_sections(certificates, A, C))
     doc = json.loads(json.dumps(doc, allow_nan=False))  # plain JSON types, as the loader will see them
     doc["bundle_id"] = content_digest(doc)
     return doc

@@ -96,6 +96,7 @@ class CertificateSet:
     geofence: Geofence
     options: SynthesisOptions
     certificates: tuple[Certificate, ...]
+    families: tuple = ()  # sysid.families.FamilyCertificate, one per [[family]] of the geofence
 
 
 def cover_for(C: np.ndarray, constraint) -> np.ndarray:
@@ -216,9 +217,9 @@ def model_digest(A, C) -> str:
 
 
 def certificates_document(A, C, geofence: Geofence, options: SynthesisOptions,
-                          certificates) -> dict:
-    """The JSON document of certificates.json."""
-    return {
+                          certificates, families=()) -> dict:
+    """The JSON document of certificates.json (``families``: :mod:`sysid.families`, key absent when none)."""
+    doc = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "model": {"A": np.asarray(A, float).tolist(), "C": np.asarray(C, float).tolist(),
@@ -227,11 +228,15 @@ def certificates_document(A, C, geofence: Geofence, options: SynthesisOptions,
         "options": {"objective": options.objective, "eps": options.eps_value, "solver": options.solver},
         "certificates": [c.to_dict() for c in certificates],
     }
+    if families:
+        doc["families"] = [f.to_dict() for f in families]
+    return doc
 
 
-def write_certificates(path, A, C, geofence: Geofence, options: SynthesisOptions, certificates) -> Path:
+def write_certificates(path, A, C, geofence: Geofence, options: SynthesisOptions, certificates,
+                       families=()) -> Path:
     """Write certificates.json atomically; returns the path."""
-    doc = certificates_document(A, C, geofence, options, certificates)
+    doc = certificates_document(A, C, geofence, options, certificates, families)
     path = Path(path)
     with atomic_file(path) as fh:
         json.dump(doc, fh, indent=1, allow_nan=False)
@@ -284,9 +289,13 @@ def read_certificates(path, rtol: float = DEFAULT_RTOL) -> CertificateSet:
                 raise CertificatesFormatError(path, f"certificate '{con.name}' P has shape {P.shape}, expected {(n, n)}")
             checks = check_certificate(A, P, cover_for(C, con), con.name, rtol)
             certs.append(Certificate(con.name, kind, P, entry["objective"], checks))
+        from .families import read_family_entries
+
+        families = read_family_entries(doc.get("families", []), A, C, fence, path, rtol)
     except (KeyError, TypeError, AttributeError) as exc:
         raise CertificatesFormatError(path, f"malformed certificates: missing or bad key {exc}") from None
-    return CertificateSet(A=A, C=C, geofence=fence, options=options, certificates=tuple(certs))
+    return CertificateSet(A=A, C=C, geofence=fence, options=options, certificates=tuple(certs),
+                          families=families)
 
 
 def _matrix(value, path, what) -> np.ndarray:

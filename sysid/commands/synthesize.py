@@ -1,7 +1,9 @@
 """``sysid synthesize MODEL --geofence FILE --out DIR [--objective trace|logdet|lyapunov]``.
 
 Computes one Lyapunov certificate per geofence constraint for the model's
-continuous state matrix, checks each independently of the solver, and writes
+continuous state matrix, and one per ``[[family]]`` (every wall with a
+horizontal normal, every vertical cylinder, ...: what run-time updates may
+use), checks each independently of the solver, and writes
 ``DIR/certificates.json`` (the geofence and the model's A, C included).  A
 hand-written model.json holding only ``continuous`` is accepted.
 
@@ -54,15 +56,22 @@ def run(args) -> int:
     fence = load_geofence(args.geofence)
     options = SynthesisOptions(objective=args.objective, eps=args.eps)
     A, C = model.continuous.A, model.continuous.C
+    from ..families import certify_families
+
     try:
         certs = certify(A, C, fence, options)
+        families = certify_families(A, C, fence, options)
     except InfeasibleSynthesis as exc:
         print(f"sysid synthesize: error: {args.model} with {args.geofence}: {exc}", file=sys.stderr)
         return 2
-    out = write_certificates(Path(args.out) / "certificates.json", A, C, fence, options, certs)
+    out = write_certificates(Path(args.out) / "certificates.json", A, C, fence, options, certs, families)
     for cert in certs:
         ch = cert.checks
         print(f"{cert.name:>12s} {cert.kind:8s} max eig(A'P+PA) {ch['lyapunov_max_eig']: .3e}  "
+              f"min eig(P-GG') {ch['cover_min_eig']: .3e}  min eig(P) {ch['P_min_eig']:.3e}")
+    for fam in families:
+        ch = fam.checks
+        print(f"{'family':>12s} {fam.key:8s} max eig(A'P+PA) {ch['lyapunov_max_eig']: .3e}  "
               f"min eig(P-GG') {ch['cover_min_eig']: .3e}  min eig(P) {ch['P_min_eig']:.3e}")
     print(f"wrote {out}")
     return 0
