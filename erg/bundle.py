@@ -549,26 +549,9 @@ def _certificate(entry, i, constraint, A, C, n) -> Certificate:
     checks = _get(entry, "checks")
     if not isinstance(checks, dict):
         raise _Refused(f"{key}.checks must be an object")
-    sym = float(np.max(np.abs(P - P.T)))
-    scale = max(1.0, float(np.max(np.abs(P))))
-    if not sym <= 1e-9 * scale:
-        raise _Refused(f"{key}.P ('{name}') is not symmetric (max |P - P^T| = {sym:.3g})")
-    try:
-        np.linalg.cholesky(P)
-    except np.linalg.LinAlgError:
-        raise _Refused(f"{key}.P ('{name}') is not positive definite") from None
-    tol = _number(_get(entry, "checks.tolerance"), f"{key}.checks.tolerance")
-    if tol > MAX_TOLERANCE * scale:
-        raise _Refused(f"{key}.checks.tolerance {tol:.3g} is larger than {MAX_TOLERANCE} x max(1, |P|)")
-    lyap = A.T @ P + P @ A
-    worst = float(np.max(np.linalg.eigvalsh(0.5 * (lyap + lyap.T))))
-    if not worst <= tol:
-        raise _Refused(f"{key}.P ('{name}'): max eig(A^T P + P A) = {worst:.3g} > tolerance {tol:.3g}")
     if kind == "wall":
         G = (C.T @ (con.c / np.linalg.norm(con.c)))[None, :]
     else:
         G = C[:2]
-    cover = float(np.min(np.linalg.eigvalsh(P - G.T @ G)))
-    if not cover >= -tol:
-        raise _Refused(f"{key}.P ('{name}'): min eig(P - G^T G) = {cover:.3g} < -tolerance {tol:.3g}")
+    _check_P(P, entry, key, f"'{name}'", A, G)
     return Certificate(name=name, kind=kind, P=P, checks=dict(checks))
