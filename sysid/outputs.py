@@ -150,7 +150,7 @@ def check_out(out, *, stage: str | OutputKind, inputs: Iterable = ()) -> Path:
             raise OutputError(given, f"--out exists and was not written by {what}; refusing to overwrite it")
         return res
     if not res.is_dir():
-        raise OutputError(given, f"--out exists and is not a directory; refusing to overwrite it")
+        raise OutputError(given, "--out exists and is not a directory; refusing to overwrite it")
     children = sorted(p.name for p in res.iterdir())
     if not children:
         return res

@@ -114,6 +114,14 @@ def closest_admissible(p, bundle: Bundle, offset: float = 0.0, iterations: int =
     return q
 
 
+def scenario_filter(bundle: Bundle, frame_dt: float):
+    """The velocity Kalman filter of ``bundle.estimator`` (paper defaults where absent) at the mocap period [s]."""
+    from erg.estimator import VelocityKF
+
+    est = bundle.estimator or {}
+    return VelocityKF(frame_dt, R=est.get("R", 1e-6 * np.eye(3)), Q=est.get("Q", 0.01 * np.eye(3)))
+
+
 PLANTS = ("ardrone", "crazyflie")
 """Simulated vehicles a scenario can fly: the paper's AR Drone (step programs,
 120 Hz mocap) or the Crazyflie-class profile of :mod:`sysid.sim.crazyflie`
@@ -158,7 +166,6 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
     -------
     ScenarioResult
     """
-    from erg.estimator import VelocityKF
     from erg.governor import Governor
     from sysid.sim.mocap import MocapParams
     from sysid.sim.quadrotor import QuadrotorParams
@@ -168,11 +175,8 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
     bundle = scenario_bundle(bundle, name)
     plant = QuadrotorParams() if plant is None else plant
     mocap = MocapParams() if mocap is None else mocap
-    est = bundle.estimator or {}
-    R = np.diag(np.asarray(est.get("R", 1e-6 * np.eye(3)), dtype=float))
-    Q = np.diag(np.asarray(est.get("Q", 0.01 * np.eye(3)), dtype=float))
     frame_dt = 1.0 / float(mocap.rate_hz)
-    kf = VelocityKF(frame_dt, R=R, Q=Q)
+    kf = scenario_filter(bundle, frame_dt)
     gov = Governor(bundle, circulation=circulation)
     log = {"t": [], "v": [], "delta": [], "active": [], "status": []}
     state = {"t": None}

@@ -136,10 +136,9 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
     ScenarioUnsupported
         The bundle lacks what the scenario needs.
     """
-    from erg.estimator import VelocityKF
     from erg.governor import Governor
     from sysid.moving import speed_bound
-    from sysid.scenario import closest_admissible, scenario_metrics
+    from sysid.scenario import closest_admissible, scenario_filter, scenario_metrics
     from sysid.sim.mocap import MocapParams
     from sysid.sim.quadrotor import QuadrotorParams
     from sysid.sim.simulate import simulate
@@ -150,11 +149,8 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
     program = _program(bundle, name)
     plant = QuadrotorParams() if plant is None else plant
     mocap = MocapParams() if mocap is None else mocap
-    est = bundle.estimator or {}
-    R = np.diag(np.asarray(est.get("R", 1e-6 * np.eye(3)), dtype=float))
-    Q = np.diag(np.asarray(est.get("Q", 0.01 * np.eye(3)), dtype=float))
     frame_dt = 1.0 / float(mocap.rate_hz)
-    kf = VelocityKF(frame_dt, R=R, Q=Q)
+    kf = scenario_filter(bundle, frame_dt)
     gov = Governor(bundle, circulation=circulation)
     walls0 = [(w.c, w.d, w.name) for w in bundle.walls]
     cyls0 = [(c.center, c.radius, c.name) for c in bundle.cylinders]
