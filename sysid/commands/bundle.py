@@ -92,4 +92,21 @@ def run(args) -> int:
         return 2
     out = write_bundle(args.out, doc)
     print(f"wrote {out} (bundle_id {doc['bundle_id']})")
+    feed = input_feed(doc)
+    if feed > FEED_WARN:
+        print(f"sysid bundle: warning: {model_path}: C B reaches {feed:.2g} 1/s; the governor takes the measured "
+              f"velocity as the model's velocity states, so it may hold; identify with --cb-zero", file=sys.stderr)
     return 0
+
+
+FEED_WARN = 0.5
+"""Largest |C B| [1/s] of a bundled model before ``sysid bundle`` warns (the paper's model: 0.06)."""
+
+
+def input_feed(doc: dict) -> float:
+    """max |C B| of the bundle's continuous model: how far the measured velocity is from the
+    model's velocity states per metre of reference (0 when the model was identified with C B = 0)."""
+    import numpy as np
+
+    c = doc["model"]["continuous"]
+    return float(np.max(np.abs(np.asarray(c["C"], float) @ np.asarray(c["B"], float))))

@@ -253,3 +253,24 @@ def test_bundle_refuses_the_validation_of_another_model(good, tmp_path, capsys):
                "--out", str(tmp_path / "b.json")])
     err = capsys.readouterr().err
     assert rc == 2 and "grades another model" in err and not (tmp_path / "b.json").exists()
+
+
+def test_bundle_warns_when_the_model_feeds_its_input_into_the_velocity(tmp_path, capsys):
+    """A model with a large C B makes the governor's velocity states differ from the measured velocity."""
+    doc = json.loads(PAPER_MODEL.read_text())
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(["synthesize", str(PAPER_MODEL), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c")]) == 0
+        assert main(["bundle", "--model", str(PAPER_MODEL), "--certificates", str(tmp_path / "c"),
+                     "--out", str(tmp_path / "b.json")]) == 0
+    assert "warning" not in capsys.readouterr().err  # the paper's model: C B = 0.06
+    B = np.array(doc["continuous"]["B"])
+    B[:3] = np.diag([2.0, 2.0, 2.0])  # an instantaneous velocity response to the reference
+    doc["continuous"]["B"] = B.tolist()
+    fed = tmp_path / "fed.json"
+    fed.write_text(json.dumps(doc))
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(["synthesize", str(fed), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c2")]) == 0
+        assert main(["bundle", "--model", str(fed), "--certificates", str(tmp_path / "c2"),
+                     "--out", str(tmp_path / "b2.json")]) == 0
+    err = capsys.readouterr().err
+    assert "C B reaches 2" in err and "--cb-zero" in err and len(err.strip().splitlines()) == 1
