@@ -55,7 +55,7 @@ from erg.estimator import VelocityKF
 from sysid.atomic import write_json
 from sysid.certified import certified_bundle, with_geofence
 from sysid.families import with_families
-from sysid.geofence import Cell, Wall, cell_overlaps
+from sysid.geofence import box_cell, cell_overlaps
 from sysid.moving import speed_bound
 from sysid.progress import Progress
 
@@ -201,16 +201,7 @@ def random_room(rng):
     # origin the field, which works on the reference, rests short of a request near a wall)
 
     def box(name, x0, x1, y0, y1):
-        lo, hi = (x0 - c, y0 - c, z[0]), (x1 - c, y1 - c, z[1])
-        walls = []
-        for k, axis in enumerate("xyz"):
-            e = [0.0, 0.0, 0.0]
-            e[k] = 1.0
-            walls.append(Wall(f"{name}.{axis}min", tuple(e), -lo[k]))
-            e = [0.0, 0.0, 0.0]
-            e[k] = -1.0
-            walls.append(Wall(f"{name}.{axis}max", tuple(e), hi[k]))
-        return Cell(name, tuple(walls))
+        return box_cell(name, (x0 - c, y0 - c, z[0]), (x1 - c, y1 - c, z[1]))
 
     cells = [box("leg1", 0.0, a, 0.0, w), box("base", a - w, a, 0.0, a)]
     kind, goal = "L", (a - 0.5 * w - c, a - 0.5 * w - c)

@@ -36,6 +36,7 @@ from erg import Governor
 from erg.bundle import Cylinder, Wall
 from erg.margins import Margins
 from sysid.certified import certified_bundle, with_geofence
+from benchmarks.safety_study import PAPER_A, PAPER_B, PAPER_C, PAPER_D  # the seed paper's appendix model
 from sysid.export_c import observer_basis
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -46,14 +47,6 @@ RESULTS = Path(__file__).resolve().parent / "results" / "erg_c_equivalence.json"
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
 STATUS_NAMES = ("ok", "held", "violation", "invalid-input", "uninitialised", "error")
 
-PAPER_A = np.array([
-    [-0.0703, 0, 0, 0.9938, 0, 0], [0, -0.064, 0, 0, 0.9980, 0], [0, 0, -0.0534, 0, 0, 0.9923],
-    [-1.7872, 0, 0, -1.1057, 0, 0], [0, -1.6302, 0, 0, -1.0044, 0], [0, 0, -1.2956, 0, 0, -1.0573]])
-PAPER_B = np.array([[0.0616, 0, 0], [0, 0.0556, 0], [0, 0, 0.0532], [1.5874, 0, 0], [0, 1.4382, 0],
-                    [0, 0, 1.2917]])
-PAPER_C = np.hstack([np.eye(3), np.zeros((3, 3))])
-PAPER_D = np.zeros((3, 3))
-"""The seed paper's appendix model (same numbers as tests/conftest.py)."""
 
 
 def compiler() -> str:

@@ -408,6 +408,18 @@ def _family(table, index, source) -> Family:
     return Family("wall", normals)
 
 
+def box_cell(name: str, lo, hi) -> Cell:
+    """The axis-aligned box ``lo <= p <= hi`` [m] as a cell of six walls ``<name>.xmin`` ... ``<name>.zmax``."""
+    walls = []
+    for k, axis in enumerate("xyz"):
+        e = [0.0, 0.0, 0.0]
+        e[k] = 1.0
+        walls.append(Wall(f"{name}.{axis}min", tuple(e), -float(lo[k])))
+        e[k] = -1.0
+        walls.append(Wall(f"{name}.{axis}max", tuple(e), float(hi[k])))
+    return Cell(name, tuple(walls))
+
+
 def _cell(table, index, source) -> Cell:
     what = f"cell #{index}"
     name = _keys(table, _CELL_KEYS, what, source, optional={"min", "max", "walls"})
@@ -420,15 +432,7 @@ def _cell(table, index, source) -> Cell:
         hi = _vector(table["max"], 3, f"{what} max", source)
         if not all(a < b for a, b in zip(lo, hi)):
             raise GeofenceError(source, f"{what}: min {list(lo)} must be below max {list(hi)} on every axis")
-        walls = []
-        for k, axis in enumerate("xyz"):
-            e = [0.0, 0.0, 0.0]
-            e[k] = 1.0
-            walls.append(Wall(f"{name}.{axis}min", tuple(e), -lo[k]))
-            e = [0.0, 0.0, 0.0]
-            e[k] = -1.0
-            walls.append(Wall(f"{name}.{axis}max", tuple(e), hi[k]))
-        return Cell(name, tuple(walls))
+        return box_cell(name, lo, hi)
     tables = table["walls"]
     if not isinstance(tables, list) or not tables or not all(isinstance(t, dict) for t in tables):
         raise GeofenceError(source, f"{what}: 'walls' must be a non-empty array of tables {{c, d}}")

@@ -11,6 +11,35 @@ from erg.bundle import Bundle
 from .scenario import ScenarioResult, scenario_bundle
 
 
+def finish_top_view(fig, ax, result, lo, hi, out_dir: Path, marks=()) -> Path:
+    """Draw the flown path over a top view whose geofence is drawn, frame it, save ``top_view.png``.
+
+    ``marks``: extra points ``(xy, style, size, label)`` drawn between the requests and the end point.
+    """
+    import matplotlib.pyplot as plt
+
+    p, v = result.p, result.v
+    ax.plot(p[:, 0], p[:, 1], "b-", label="position p")
+    ax.plot(v[:, 0], v[:, 1], "r--", lw=1, label="applied reference v")
+    req = np.unique(result.p_des, axis=0)
+    ax.plot(req[:, 0], req[:, 1], "g*", ms=14, label="requested")
+    for xy, style, size, label in marks:
+        ax.plot(xy[0], xy[1], style, ms=size, label=label)
+    ax.plot(p[-1, 0], p[-1, 1], "bo", ms=8, label="reached")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{result.name}: top view")
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    path = Path(out_dir) / "top_view.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_plots(result: ScenarioResult, bundle: Bundle, out_dir) -> list:
     """PNG plots like the paper's Fig. 7/8; returns the written paths.
 
@@ -47,24 +76,8 @@ def write_plots(result: ScenarioResult, bundle: Bundle, out_dir) -> list:
     for cy in bundle.cylinders:
         ax.add_patch(plt.Circle(cy.center, cy.radius, color="tab:gray", label=cy.name))
         ax.add_patch(plt.Circle(cy.center, cy.radius + bundle.delta, fill=False, ls=":", color="tab:gray"))
-    ax.plot(p[:, 0], p[:, 1], "b-", label="position p")
-    ax.plot(v[:, 0], v[:, 1], "r--", lw=1, label="applied reference v")
-    req = np.unique(result.p_des, axis=0)
-    ax.plot(req[:, 0], req[:, 1], "g*", ms=14, label="requested")
-    ax.plot(p[0, 0], p[0, 1], "ks", ms=8, label="take-off")
-    ax.plot(p[-1, 0], p[-1, 1], "bo", ms=8, label="reached")
-    ax.plot(result.target[0], result.target[1], "mx", ms=10, label="closest admissible")
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(f"{result.name}: top view")
-    ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    paths.append(out_dir / "top_view.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(finish_top_view(fig, ax, result, lo, hi, out_dir, marks=(
+        (p[0, :2], "ks", 8, "take-off"), (result.target[:2], "mx", 10, "closest admissible"))))
 
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True)
     for i, ax in enumerate(axes):

@@ -309,6 +309,8 @@ def write_dynamic_plots(result: DynamicResult, out_dir) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .scenario_plots import finish_top_view
+
     out_dir = Path(out_dir)
     sh = result.shapes
     p, v, t = result.p, result.v, result.t
@@ -337,22 +339,7 @@ def write_dynamic_plots(result: DynamicResult, out_dir) -> list:
         ax.plot(tr[:, 0], tr[:, 1], color="tab:orange", lw=1, label="obstacle track")
         for k in np.linspace(0, len(tr) - 1, 6).astype(int):
             ax.add_patch(plt.Circle(tr[k], sh["person_radius"], color="tab:orange", alpha=0.3))
-    ax.plot(p[:, 0], p[:, 1], "b-", label="position p")
-    ax.plot(v[:, 0], v[:, 1], "r--", lw=1, label="applied reference v")
-    req = np.unique(result.p_des, axis=0)
-    ax.plot(req[:, 0], req[:, 1], "g*", ms=14, label="requested")
-    ax.plot(p[-1, 0], p[-1, 1], "bo", ms=8, label="reached")
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(f"{result.name}: top view")
-    ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    paths.append(out_dir / "top_view.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(finish_top_view(fig, ax, result, lo, hi, out_dir))
 
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True)
     for i, ax in enumerate(axes):
