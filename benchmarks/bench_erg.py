@@ -36,7 +36,7 @@ import scipy.linalg
 from erg import Governor
 from erg.bundle import Cylinder, Wall
 from benchmarks.safety_study import PAPER_A, PAPER_B, PAPER_C, PAPER_D  # the seed paper's appendix model
-from sysid.certified import PAPER_WALL, certified_bundle
+from sysid.deploy.inprocess import PAPER_WALL, certified_bundle
 from sysid.atomic import write_json
 
 RESULTS = Path(__file__).resolve().parent / "results" / "erg.json"
@@ -174,8 +174,8 @@ def update_rows(bundle, requests, dt, steps, repeat) -> list:
     12 steps (0.1 s; each fix rebuilds the margins); ``L-room``: two box cells, a
     request around the corner (routing and the pending cell check run every step).
     """
-    from sysid.families import with_families
-    from sysid.geofence import parse_geofence
+    from sysid.certification.families import with_families
+    from sysid.certification.geofence import parse_geofence
 
     fam = with_families(bundle, families=("wall/any", "cylinder"))
     walls = [(w.c, w.d, w.name) for w in bundle.walls]
@@ -238,7 +238,7 @@ def main(argv=None) -> int:
         import tempfile
 
         from benchmarks.safety_study import identified_bundle
-        from sysid.certified import with_geofence
+        from sysid.deploy.inprocess import with_geofence
 
         with tempfile.TemporaryDirectory(prefix="bench-erg-") as tmp:
             ident = identified_bundle(tmp)

@@ -9,7 +9,7 @@ physics: the detector sees positions only):
   about 1 m/s) with white noise, written as float64, as Motive's 6-decimal export
   (1 um) or at 0.1 mm resolution.  Freezes of 3 to 30 frames are injected (each
   repeats the frame before it bit for bit; the true motion resumes after it, a
-  jump) and :func:`sysid.quality.find_frozen` must find them.
+  jump) and :func:`sysid.data.quality.find_frozen` must find them.
 * ``rest``: a drone sitting still on the ground, 0.1 mm resolution, noise from
   0.01 to 0.3 mm; ``hover``: a slow hover wander of 1 to 20 mm at 0.1 mm
   resolution and 0.02 to 1 mm noise; ``noise-1mm``: the flight stream with 1 mm
@@ -94,14 +94,14 @@ def inject(rng: np.random.Generator, p: np.ndarray, lengths, spacing: int) -> tu
 
 
 def _detect(p: np.ndarray) -> np.ndarray:
-    from sysid.quality import find_frozen
+    from sysid.data.quality import find_frozen
 
     frozen, _, _ = find_frozen(_times(p.shape[0]), p, np.ones(p.shape[0], dtype=bool))
     return frozen
 
 
 def _false(frozen: np.ndarray) -> tuple[int, int]:
-    from sysid.segmentation import runs
+    from sysid.data.segmentation import runs
 
     return int(frozen.sum()), len(runs(frozen))
 
@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     results = run(args.seeds, args.duration)
     seconds = time.perf_counter() - t
     doc = {
-        "benchmark": "frozen-frame detection (sysid.quality.find_frozen, default alpha, window and max_s)",
+        "benchmark": "frozen-frame detection (sysid.data.quality.find_frozen, default alpha, window and max_s)",
         "sysid_version": __version__,
         "rate_hz": RATE_HZ,
         "seeds": args.seeds,

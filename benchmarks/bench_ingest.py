@@ -3,14 +3,14 @@
     .venv/bin/python -m benchmarks.bench_ingest [--n 1000000]
 
 The file (``n`` ``geometry_msgs/msg/PoseStamped`` messages at 120 Hz plus a 1 Hz
-``PointStamped`` reference, written by :func:`sysid.logs.mcap_ros2.write`) is
+``PointStamped`` reference, written by :func:`sysid.data.logs.mcap_ros2.write`) is
 cached under ``build/bench/``.  Each reader runs in its own subprocess, so its
 peak resident memory (``resource.getrusage`` in the child) is its own:
 
 (a) ``mcap-raw``        mcap's reader iterating every message, no decoding
 (b) ``mcap-ros2``       mcap-ros2-support's decoded iteration (``read_ros2_messages``)
 (c) ``rosbags``         mcap's iteration + rosbags' typestore ``deserialize_cdr`` per message
-(d) ``sysid``           :func:`sysid.logs.mcap_ros2.read` end to end (topic picking, sha256, bulk decode)
+(d) ``sysid``           :func:`sysid.data.logs.mcap_ros2.read` end to end (topic picking, sha256, bulk decode)
 (e) ``sysid-ingest``    the whole ``sysid ingest``: read, checks, grid, segments, RTS smoother, and the
                         dataset written (parquet + JSON) -- issue 12's target: >= 1,000,000 msg/s, < 300 MB
 
@@ -62,7 +62,7 @@ def bench_flight(n: int, seed: int = 0):
 
 
 def _write_file(n: int, path: Path) -> None:
-    from sysid.logs import mcap_ros2
+    from sysid.data.logs import mcap_ros2
 
     mcap_ros2.write(bench_flight(n), path, extra_topics=False)
 
@@ -123,7 +123,7 @@ def _read_rosbags(path: str):
 
 
 def _read_sysid(path: str):
-    from sysid.logs import mcap_ros2
+    from sysid.data.logs import mcap_ros2
 
     log = mcap_ros2.read(path)
     return log.pose.t_ns.size, log.pose.position
@@ -132,7 +132,7 @@ def _read_sysid(path: str):
 def _ingest_sysid(path: str):
     import tempfile
 
-    from sysid.ingest import ingest_log
+    from sysid.data.ingest import ingest_log
 
     with tempfile.TemporaryDirectory(prefix="bench-ingest-") as tmp:
         ds = ingest_log(path)
@@ -164,8 +164,8 @@ IMPORTS = {
     "mcap-raw": ("mcap.reader",),
     "mcap-ros2": ("mcap_ros2.reader",),
     "rosbags": ("mcap.reader", "rosbags.typesys"),
-    "sysid": ("sysid.logs.mcap_ros2",),
-    "sysid-ingest": ("sysid.ingest", "sysid.logs.mcap_ros2", "pyarrow.parquet"),
+    "sysid": ("sysid.data.logs.mcap_ros2",),
+    "sysid-ingest": ("sysid.data.ingest", "sysid.data.logs.mcap_ros2", "pyarrow.parquet"),
 }
 """Modules each reader needs, imported before the clock starts and the baseline is taken
 (a reader's peak RSS then holds its own libraries, not the other readers')."""

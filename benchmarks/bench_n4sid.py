@@ -70,8 +70,8 @@ PAPER_C = np.hstack([np.eye(3), np.zeros((3, 3))])
 # -- data -------------------------------------------------------------------------------
 def make_record(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Random step sequences (n, 3) and the noisy response (n, 3) of the appendix model."""
-    from sysid.bdx0 import simulate_segment
-    from sysid.realization import c2d_zoh
+    from sysid.identification.bdx0 import simulate_segment
+    from sysid.identification.realization import c2d_zoh
 
     hover = np.array([0.0, 0.0, -1.0])
     u = np.empty((n, 3))
@@ -88,7 +88,7 @@ def make_record(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarra
 
 # -- the tools (run in the child) -------------------------------------------------------------
 def _ours(u, y, horizon, factorization, structure="full"):
-    from sysid.n4sid import N4SID
+    from sysid.identification.n4sid import N4SID
 
     order = ORDER if structure == "full" else ORDER // 3
     est = N4SID(order=order, structure=structure, weight="moesp", horizon=horizon, factorization=factorization)
@@ -98,7 +98,7 @@ def _ours(u, y, horizon, factorization, structure="full"):
 
 
 def _iodata(u, y):
-    from sysid.dataset import IOData
+    from sysid.data.dataset import IOData
 
     return IOData(name="bench:seg0", u=u, y=y, dt=DT)
 
@@ -146,8 +146,8 @@ def _nfoursid(u, y, horizon):
 def _metrics(A, B, C, D, c, u_val, y_val):
     from scipy.optimize import linear_sum_assignment
 
-    from sysid.bdx0 import estimate_x0_segment, simulate_segment
-    from sysid.order import nrmse_fit
+    from sysid.identification.bdx0 import estimate_x0_segment, simulate_segment
+    from sysid.identification.order import nrmse_fit
 
     z = np.linalg.eigvals(A).astype(complex)
     s = np.log(z) / DT
@@ -168,9 +168,9 @@ def _metrics(A, B, C, D, c, u_val, y_val):
 
 
 WARM = {
-    "ours": ("sysid.n4sid", "sysid.dataset"),
-    "ours-qr": ("sysid.n4sid", "sysid.dataset"),
-    "ours-decoupled": ("sysid.n4sid", "sysid.dataset"),
+    "ours": ("sysid.identification.n4sid", "sysid.data.dataset"),
+    "ours-qr": ("sysid.identification.n4sid", "sysid.data.dataset"),
+    "ours-decoupled": ("sysid.identification.n4sid", "sysid.data.dataset"),
     "slicot": ("ctrlsys",),
     "sippy": ("sippy_unipi.OLSims_methods",),
     "nfoursid": ("nfoursid.nfoursid", "pandas"),

@@ -6,7 +6,7 @@ PID position controller with velocity feed-forward, 30 ms input latency,
 ``cf-random`` and ``cf-multisine``.  Training: ``cf-square`` (seed 0),
 ``cf-random`` (seed 1), ``cf-multisine`` (seed 2); held out (the last flight,
 ``holdout='last'``): ``cf-random`` (seed 3); unseen by identification and
-evaluated by ``sysid.validate``: ``cf-square`` (seed 5).
+evaluated by ``sysid.validation.validate``: ``cf-square`` (seed 5).
 
 Configurations: inputs position vs position + velocity, input delay 0 vs
 ``'auto'``, frozen-frame detection on (ingest default) vs off
@@ -31,11 +31,11 @@ import time
 from pathlib import Path
 
 from sysid.atomic import write_json
-from sysid.identify import identify
-from sysid.ingest import ingest_raw
-from sysid.logs.types import PoseStream, RawLog, ReferenceStream
+from sysid.identification.identify import identify
+from sysid.data.ingest import ingest_raw
+from sysid.data.logs.types import PoseStream, RawLog, ReferenceStream
 from sysid.sim.scenarios import simulate_scenario
-from sysid.validate import validate
+from sysid.validation.validate import validate
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "real_flights.json"

@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sysid.certificates import certify, check_certificate, cover_for
-from sysid.geofence import parse_geofence
-from sysid.lyapunov import OBJECTIVES, SynthesisOptions, synthesize
-from sysid.model import load_model
+from sysid.certification.certificates import certify, check_certificate, cover_for
+from sysid.certification.geofence import parse_geofence
+from sysid.certification.lyapunov import OBJECTIVES, SynthesisOptions, synthesize
+from sysid.identification.model import load_model
 from sysid.atomic import write_json
 
 ROOT = Path(__file__).resolve().parents[1]

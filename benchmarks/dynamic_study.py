@@ -16,7 +16,7 @@ updates
 moving
     A vertical cylinder (radius 0.15 m) crossing the arena on a straight line that
     passes within 0.3 m of the drone's start, at ``f`` times the bound of
-    :func:`sysid.moving.speed_bound` (fixes every 0.1 s); the drone hovers with the
+    :func:`sysid.certification.moving.speed_bound` (fixes every 0.1 s); the drone hovers with the
     request at its start (the request pulls it back towards the obstacle: the worst
     case of the bound).  A violation: the true position inside the TRUE obstacle.
 rooms
@@ -53,10 +53,10 @@ from benchmarks.safety_study import (PAPER_A, PAPER_B, PAPER_C, PAPER_D, TOL, ar
 from erg import Governor
 from erg.estimator import VelocityKF
 from sysid.atomic import write_json
-from sysid.certified import certified_bundle, with_geofence
-from sysid.families import with_families
-from sysid.geofence import box_cell, cell_overlaps
-from sysid.moving import speed_bound
+from sysid.deploy.inprocess import certified_bundle, with_geofence
+from sysid.certification.families import with_families
+from sysid.certification.geofence import box_cell, cell_overlaps
+from sysid.certification.moving import speed_bound
 from sysid.progress import Progress
 
 RESULTS = Path(__file__).resolve().parent / "results" / "dynamic.json"

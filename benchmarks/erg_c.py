@@ -35,9 +35,9 @@ import scipy.linalg
 from erg import Governor
 from erg.bundle import Cylinder, Wall
 from erg.margins import Margins
-from sysid.certified import certified_bundle, with_geofence
+from sysid.deploy.inprocess import certified_bundle, with_geofence
 from benchmarks.safety_study import PAPER_A, PAPER_B, PAPER_C, PAPER_D  # the seed paper's appendix model
-from sysid.export_c import observer_basis
+from sysid.deploy.export_c import observer_basis
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNTIME = ROOT / "erg" / "c"

@@ -40,9 +40,9 @@ import scipy.linalg
 from erg import Governor
 from erg.bundle import Cylinder, Wall
 from erg.estimator import VelocityKF
-from sysid.certified import PAPER_ERG, certified_bundle, with_geofence
+from sysid.deploy.inprocess import PAPER_ERG, certified_bundle, with_geofence
 from sysid.progress import Progress
-from sysid.scenario import closest_admissible
+from sysid.closedloop.governed import closest_admissible
 from sysid.atomic import write_json
 
 RESULTS = Path(__file__).resolve().parent / "results" / "safety.json"

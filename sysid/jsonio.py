@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .errors import InputError
+from sysid.errors import InputError
 
 MAX_BYTES = 256 << 20
 """Largest JSON artifact read [bytes] (a 1e6-sample model's singular values fit many times over)."""

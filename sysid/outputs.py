@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
-from .errors import InputError
+from sysid.errors import InputError
 
 MAX_PEEK_BYTES = 64 << 20
 """Largest file read to recognise it as an earlier output [bytes]."""

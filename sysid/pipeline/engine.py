@@ -32,9 +32,9 @@ from contextlib import redirect_stdout
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..atomic import atomic_dir
-from .spec import PipelineSpec
-from .stages import OUT, STAGE_ORDER, Stage, plan
+from sysid.atomic import atomic_dir
+from sysid.pipeline.spec import PipelineSpec
+from sysid.pipeline.stages import OUT, STAGE_ORDER, Stage, plan
 
 
 def _sha256(path: Path) -> str:
@@ -69,7 +69,7 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
     (stderr); from 2 on the subcommand's stdout is shown too.  Returns False (the
     previous artifact left intact) when the subcommand fails.
     """
-    from ..cli import main
+    from sysid.cli import main
 
     t0 = time.perf_counter()
     if verbosity >= 1:
@@ -152,7 +152,7 @@ def build_lock(root: Path):
     """
     import fcntl
 
-    from ..errors import PipelineError
+    from sysid.errors import PipelineError
 
     root.mkdir(parents=True, exist_ok=True)
     path = root / ".lock"
@@ -241,7 +241,7 @@ def select(stages: list[Stage], wanted: list[str]) -> list[Stage]:
     """Stages named by ``wanted`` (a stage like ``synthesize`` or a task like ``bundle:paper-1``)."""
     if not wanted:
         return stages
-    from ..errors import PipelineError
+    from sysid.errors import PipelineError
 
     known = set(STAGE_ORDER) | {s.name for s in stages}
     bad = [w for w in wanted if w not in known]
@@ -307,7 +307,7 @@ def build_dir(spec: PipelineSpec, build_root: str | Path = "build") -> Path:
 
 def _changed_parameters(stage: Stage) -> str:
     """Name the parameters that differ from those the stage's artifact was made with."""
-    from .. import __version__
+    from sysid import __version__
 
     manifest = stage.out_dir / "manifest.json"
     try:
@@ -382,7 +382,7 @@ def run(spec: PipelineSpec, wanted: list[str] | None = None, *, build_root: str 
     Returns 0, or 2 when a stage failed (its previous artifact is kept and the
     pipeline stops there).
     """
-    from .executors import ExecutorOptions, dask_actions
+    from sysid.pipeline.executors import ExecutorOptions, dask_actions
 
     options = (executor or ExecutorOptions()).validated()
     root = Path(build_root) / spec.name

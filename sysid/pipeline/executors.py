@@ -44,7 +44,7 @@ class ExecutorOptions:
     workers: int | None = None
 
     def validated(self) -> "ExecutorOptions":
-        from ..errors import PipelineError
+        from sysid.errors import PipelineError
 
         if self.executor not in EXECUTORS:
             raise PipelineError("executor", f"must be one of {', '.join(EXECUTORS)}, got {self.executor!r}")
@@ -58,7 +58,7 @@ class ExecutorOptions:
 
 def _remote(stage, verbosity: int) -> tuple[bool, str, str]:
     """Run on a worker: the stage, with its output captured to send back."""
-    from .engine import execute
+    from sysid.pipeline.engine import execute
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -74,7 +74,7 @@ def dask_actions(options: ExecutorOptions, verbosity: int) -> Iterator[tuple[Cal
     """
     from distributed import Client, LocalCluster
 
-    from ..errors import PipelineError
+    from sysid.errors import PipelineError
 
     cluster = None
     try:

@@ -32,7 +32,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import PipelineError
+from sysid.errors import PipelineError
 
 LOG_KEYS = {"path", "format", "pose_topic", "ref_topic", "frame", "rigid_body", "time_source", "columns", "role",
             "child_frame", "pose_field", "ref_field", "ref_velocity_field", "reference", "time_unit"}

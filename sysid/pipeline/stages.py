@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .. import __version__
-from .spec import LOG_KEYS, STAGE_KEYS, PipelineSpec
+from sysid import __version__
+from sysid.pipeline.spec import LOG_KEYS, STAGE_KEYS, PipelineSpec
 
 OUT = "{out}"
 """Placeholder in a stage's argv for the fresh path the subcommand writes to."""

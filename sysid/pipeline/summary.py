@@ -12,9 +12,9 @@ import json
 import math
 from pathlib import Path
 
-from ..certificates import check_failures
-from .spec import PipelineSpec
-from .stages import plan
+from sysid.certification.certificates import check_failures
+from sysid.pipeline.spec import PipelineSpec
+from sysid.pipeline.stages import plan
 
 
 def _load(path: Path):

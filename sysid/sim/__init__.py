@@ -1,9 +1,9 @@
 """Quadrotor flight simulator with motion-capture sampling (ground truth for tests)."""
 
-from .crazyflie import crazyflie_mocap, crazyflie_plant
-from .flight import EPOCH_NS, Flight
-from .mocap import MocapParams, freeze_mask
-from .programs import (
+from sysid.sim.crazyflie import crazyflie_mocap, crazyflie_plant
+from sysid.sim.flight import EPOCH_NS, Flight
+from sysid.sim.mocap import MocapParams, freeze_mask
+from sysid.sim.programs import (
     ReferenceProgram,
     hover,
     paper_identification_steps,
@@ -11,7 +11,7 @@ from .programs import (
     paper_scenario_2,
     random_steps,
 )
-from .quadrotor import (
+from sysid.sim.quadrotor import (
     LinearModel,
     QuadrotorParams,
     attitude_command,
@@ -19,9 +19,9 @@ from .quadrotor import (
     linear_pd_model,
     pd_force,
 )
-from .scenarios import SCENARIOS, simulate_scenario
-from .simulate import simulate
-from .trajectories import (
+from sysid.sim.scenarios import SCENARIOS, simulate_scenario
+from sysid.sim.simulate import simulate
+from sysid.sim.trajectories import (
     Multisine,
     TrajectoryProgram,
     multisine,

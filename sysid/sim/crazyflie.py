@@ -36,8 +36,8 @@ from __future__ import annotations
 
 import math
 
-from .mocap import MocapParams
-from .quadrotor import QuadrotorParams
+from sysid.sim.mocap import MocapParams
+from sysid.sim.quadrotor import QuadrotorParams
 
 MASS = 0.030
 """Crazyflie 2.1 (27 g) with mocap markers [kg]."""

@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..frames import canonical, quat_multiply  # noqa: F401  (re-exported for the simulator)
+from sysid.data.frames import canonical, quat_multiply  # noqa: F401  (re-exported for the simulator)
 
 
 @dataclass(frozen=True)

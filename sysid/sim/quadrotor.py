@@ -1,7 +1,7 @@
 """The plant: a quadrotor under the seed paper's PD position law and a lagging attitude loop.
 
 Paper frame, z pointing DOWN (gravity ``+z``); quaternions ``[x, y, z, w]``
-(Hamilton, body-to-world, as in :mod:`sysid.frames`).
+(Hamilton, body-to-world, as in :mod:`sysid.data.frames`).
 
 Translational dynamics (``e3 = [0, 0, 1]``)::
 
@@ -153,7 +153,7 @@ INPUT_NAMES = {
     "velocity": ("ref_vx", "ref_vy", "ref_vz"),
     "acceleration": ("ref_ax", "ref_ay", "ref_az"),
 }
-"""Input channel names of :func:`linear_ff_model`, as in :data:`sysid.dataset.INPUT_CHANNELS`."""
+"""Input channel names of :func:`linear_ff_model`, as in :data:`sysid.data.dataset.INPUT_CHANNELS`."""
 
 
 @dataclass(frozen=True)

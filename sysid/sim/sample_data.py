@@ -17,8 +17,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ..logs import registry
-from .scenarios import simulate_scenario
+from sysid.data.logs import registry
+from sysid.sim.scenarios import simulate_scenario
 
 SAMPLES = (
     # file name, format, scenario, seed, overrides

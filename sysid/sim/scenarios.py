@@ -16,11 +16,11 @@ from typing import Callable
 
 import numpy as np
 
-from . import crazyflie, programs, trajectories
-from .flight import Flight
-from .mocap import MocapParams
-from .quadrotor import QuadrotorParams
-from .simulate import simulate
+from sysid.sim import crazyflie, programs, trajectories
+from sysid.sim.flight import Flight
+from sysid.sim.mocap import MocapParams
+from sysid.sim.quadrotor import QuadrotorParams
+from sysid.sim.simulate import simulate
 
 
 @dataclass(frozen=True)

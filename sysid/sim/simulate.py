@@ -25,12 +25,12 @@ from typing import Callable
 
 import numpy as np
 
-from . import mocap as _mocap
-from .flight import EPOCH_NS, Flight
-from .mocap import MocapParams
-from .programs import ReferenceProgram
-from .quadrotor import QuadrotorParams, attitude_command, make_stepper, pd_force
-from .trajectories import TrajectoryProgram
+from sysid.sim import mocap as _mocap
+from sysid.sim.flight import EPOCH_NS, Flight
+from sysid.sim.mocap import MocapParams
+from sysid.sim.programs import ReferenceProgram
+from sysid.sim.quadrotor import QuadrotorParams, attitude_command, make_stepper, pd_force
+from sysid.sim.trajectories import TrajectoryProgram
 
 Governor = Callable[[float, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 

@@ -11,7 +11,7 @@ from erg import frames
 
 @pytest.mark.parametrize("name", frames.frames())
 def test_rotations_are_proper_and_match_the_ingest_side(name):
-    from sysid.frames import rotation as ingest_rotation
+    from sysid.data.frames import rotation as ingest_rotation
 
     M = frames.rotation(name)
     assert np.allclose(M @ M.T, np.eye(3)) and np.isclose(np.linalg.det(M), 1.0)

@@ -11,11 +11,11 @@ from scipy.linalg import solve_continuous_lyapunov
 
 from erg import BundleError, load_bundle
 from erg.bundle import content_digest
-from sysid.bundle import build_bundle, write_bundle
-from sysid.certificates import certify, read_certificates, write_certificates
-from sysid.geofence import load_geofence
-from sysid.lyapunov import SynthesisOptions
-from sysid.model import load_model
+from sysid.deploy.bundle import build_bundle, write_bundle
+from sysid.certification.certificates import certify, read_certificates, write_certificates
+from sysid.certification.geofence import load_geofence
+from sysid.certification.lyapunov import SynthesisOptions
+from sysid.identification.model import load_model
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from benchmarks import erg_c
-from sysid.certified import PAPER_CYLINDER, PAPER_WALL, certified_bundle
-from sysid.export_c import header_text
+from sysid.deploy.inprocess import PAPER_CYLINDER, PAPER_WALL, certified_bundle
+from sysid.deploy.export_c import header_text
 
 ERG_E_SIZE, ERG_E_NONFINITE, ERG_E_PARAMETER, ERG_E_CERTIFICATE, ERG_E_GEOFENCE, ERG_E_OBSERVER = 3, 4, 5, 6, 7, 8
 PAPER = (erg_c.PAPER_A, erg_c.PAPER_B, erg_c.PAPER_C, erg_c.PAPER_D)

@@ -23,7 +23,7 @@ def test_tiny_dynamic_study():
 
 def test_random_rooms_are_connected_L_or_U_shapes():
     rng = np.random.default_rng(0)
-    from sysid.geofence import cell_overlaps
+    from sysid.certification.geofence import cell_overlaps
 
     for _ in range(10):
         kind, cells, start, goal = dynamic_study.random_room(rng)

@@ -13,7 +13,7 @@ from erg import Governor
 from erg.bundle import Cylinder, Wall
 from erg.governor import GovernorError
 from erg.margins import wall_gamma
-from sysid.certified import PAPER_CYLINDER, PAPER_WALL, certified_bundle
+from sysid.deploy.inprocess import PAPER_CYLINDER, PAPER_WALL, certified_bundle
 
 DT = 1.0 / 120.0
 
@@ -295,7 +295,7 @@ def test_request_straight_behind_the_pipe_needs_circulation(bundle, circulation)
 def lag_model_bundle(paper_model, K=0.3, tau=0.1):
     """A 9-state [p; p_dot; z] model, z = a + K p (a: lagged acceleration), S = [I6; 0]: the
     measurement [p; p_dot] does not determine z, and z_bar = K p_bar != 0 at rest."""
-    from sysid.certified import with_geofence
+    from sysid.deploy.inprocess import with_geofence
 
     m, kp, kd = 0.47, np.diag([0.5, 0.5, 0.8]), np.diag([0.5, 0.5, 0.4])
     I3, Z3 = np.eye(3), np.zeros((3, 3))
@@ -342,7 +342,7 @@ def test_invariant_on_random_geofences(paper_model):
     # 25 random geofences (1-3 walls, 0-3 cylinders around an admissible start at rest), random
     # requests, random control periods up to 0.2 s: the margin is never negative and the true
     # position never leaves the geofence on the linear plant.
-    from sysid.certified import certified_bundle as make
+    from sysid.deploy.inprocess import certified_bundle as make
 
     rng = np.random.default_rng(11)
     for trial in range(25):

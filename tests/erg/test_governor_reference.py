@@ -15,7 +15,7 @@ from erg import Governor
 from erg.bundle import Cylinder, Wall
 from erg.margins import SCALAR_MAX, Margins, cylinder_gamma, lyapunov_value, wall_gamma
 from erg.navigation import attraction, cylinder_repulsion, wall_repulsion
-from sysid.certified import certified_bundle, with_geofence
+from sysid.deploy.inprocess import certified_bundle, with_geofence
 
 
 class ReferenceGovernor:

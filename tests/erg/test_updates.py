@@ -12,9 +12,9 @@ import scipy.linalg
 
 from erg import Governor
 from erg.bundle import Cylinder, Wall
-from sysid.certified import PAPER_WALL, certified_bundle
-from sysid.families import with_families
-from sysid.geofence import parse_geofence
+from sysid.deploy.inprocess import PAPER_WALL, certified_bundle
+from sysid.certification.families import with_families
+from sysid.certification.geofence import parse_geofence
 
 from benchmarks.safety_study import PAPER_A, PAPER_B, PAPER_C, PAPER_D
 
@@ -175,7 +175,7 @@ def test_moving_obstacle_is_grown_by_its_reach_over_the_reaction_time():
 @pytest.mark.parametrize("fraction", [0.5, 0.95])
 def test_a_moving_obstacle_below_the_bound_is_avoided_with_every_fix_applied(fraction):
     """An obstacle aimed 5 cm beside the hovering drone, the request pulling it back; fixes at 10 Hz."""
-    from sysid.moving import speed_bound
+    from sysid.certification.moving import speed_bound
 
     b = _bundle(walls=())
     gov = Governor(b)

@@ -1,4 +1,4 @@
-"""Synthetic step-response flights as :class:`~sysid.logs.types.RawLog` objects (for ingestion tests).
+"""Synthetic step-response flights as :class:`~sysid.data.logs.types.RawLog` objects (for ingestion tests).
 
 The plant is the paper's pre-stabilised quadrotor linearised: per axis
 ``m p_ddot = -Kp (p - r) - Kd p_dot`` (m = 0.47 kg, Kp = diag(0.5, 0.5, 0.8),
@@ -12,8 +12,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from sysid import frames
-from sysid.logs.types import PoseStream, RawLog, ReferenceStream
+from sysid.data import frames
+from sysid.data.logs.types import PoseStream, RawLog, ReferenceStream
 
 EPOCH_NS = 1_700_000_000_000_000_000
 M, KP, KD = 0.47, np.array([0.5, 0.5, 0.8]), np.array([0.5, 0.5, 0.4])

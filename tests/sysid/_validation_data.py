@@ -13,9 +13,9 @@ import hashlib
 import numpy as np
 from conftest import PAPER_A, PAPER_B, PAPER_C, PAPER_D
 
-from sysid.dataset import Dataset, Segment
-from sysid.model import Matrices, StateSpaceModel
-from sysid.realization import c2d_zoh
+from sysid.data.dataset import Dataset, Segment
+from sysid.identification.model import Matrices, StateSpaceModel
+from sysid.identification.realization import c2d_zoh
 
 DT = 1.0 / 120.0
 BASE = np.array([0.0, 0.0, -1.2])
@@ -75,7 +75,7 @@ def appendix_dataset(seed, n_segments=3, segment_s=40.0, noise=1e-3, dt=DT, name
 
 def split_of(datasets):
     """The provenance split identify records with holdout='last' (last flight held out)."""
-    from sysid.dataset import split_segments
+    from sysid.data.dataset import split_segments
 
     train, val = split_segments(datasets, "last")
     return {"training": [s.name for s in train], "validation": [s.name for s in val], "holdout": "last"}
@@ -111,7 +111,7 @@ def true_model(datasets, dt=DT, K=None, noise_cov=None):
 
 def wrong_order_model(datasets, dt=DT):
     """A deliberately wrong (order 3: first order per axis) model, least-squares fitted on the training segments."""
-    from sysid.baselines import fit_first_order
+    from sysid.validation.baselines import fit_first_order
 
     train = [s for d in datasets[:-1] for s in d.io_segments()]
     fo = fit_first_order([(s.name, s.u, s.y) for s in train], dt)

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sysid.dataset import IOData
-from sysid.realization import c2d_zoh
+from sysid.data.dataset import IOData
+from sysid.identification.realization import c2d_zoh
 
 DT = 1.0 / 120.0
 HOVER = np.array([0.0, 0.0, -1.0])
@@ -129,7 +129,7 @@ def ff_segments(rng, *, n_segments=3, seconds=30.0, delay=0, noise=5e-4, name="f
 
 def ff_dataset(seg, sha: str, *, velocity: bool = True, n_segments: int = 1):
     """A Dataset of one feed-forward flight (IOData from :func:`ff_segments`), split into ``n_segments``."""
-    from sysid.dataset import Dataset, Segment
+    from sysid.data.dataset import Dataset, Segment
 
     n = seg.u.shape[0]
     cuts = np.linspace(0, n, n_segments + 1).astype(int)

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import sysid.bdx0 as bdx0
-from sysid.bdx0 import estimate_x0_segment, fit_bdx0, simulate_segment
-from sysid.model import Matrices, StateSpaceModel
-from sysid.realization import c2d_zoh, dc_gain_constraint
+import sysid.identification.bdx0 as bdx0
+from sysid.identification.bdx0 import estimate_x0_segment, fit_bdx0, simulate_segment
+from sysid.identification.model import Matrices, StateSpaceModel
+from sysid.identification.realization import c2d_zoh, dc_gain_constraint
 
 DT = 1 / 120
 

@@ -1,4 +1,4 @@
-"""Tests of sysid.bundle and the `synthesize` / `bundle` commands."""
+"""Tests of sysid.deploy.bundle and the `synthesize` / `bundle` commands."""
 
 from __future__ import annotations
 
@@ -12,25 +12,25 @@ import numpy as np
 import pytest
 
 from erg.bundle import content_digest, load_bundle
-from sysid.bundle import (
+from sysid.deploy.bundle import (
     ErgParameters,
     build_bundle,
     state_map,
     validation_summary,
     write_bundle,
 )
-from sysid.certificates import CertificatesFormatError, certify, read_certificates, write_certificates
+from sysid.certification.certificates import CertificatesFormatError, certify, read_certificates, write_certificates
 from sysid.cli import main
 from sysid.errors import InputError
-from sysid.geofence import load_geofence
-from sysid.lyapunov import SynthesisOptions
-from sysid.model import Matrices, StateSpaceModel, load_model
+from sysid.certification.geofence import load_geofence
+from sysid.certification.lyapunov import SynthesisOptions
+from sysid.identification.model import Matrices, StateSpaceModel, load_model
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_MODEL = ROOT / "pipelines/models/paper-appendix.json"
 PAPER_1 = ROOT / "pipelines/geofences/paper-1.toml"
 PAPER_2 = ROOT / "pipelines/geofences/paper-2.toml"
-SCHEMA = ROOT / "sysid/schemas/bundle.schema.json"
+SCHEMA = ROOT / "sysid/deploy/schemas/bundle.schema.json"
 
 METRICS = {  # the keys of a `sysid validate` metrics.json that the bundle summarises
     "fit_percent": {"x": 91.5, "y": 90.25, "z": 95.0},
@@ -246,7 +246,7 @@ def ff_delay_model():
     sys.path.insert(0, str(Path(__file__).parent))
     from n4sid_data import ff_dataset, ff_segments
 
-    from sysid.identify import identify
+    from sysid.identification.identify import identify
 
     segs = ff_segments(np.random.default_rng(61), n_segments=3, seconds=20.0, delay=2)
     return identify([ff_dataset(s, sha) for s, sha in zip(segs, "klm")], order=6,
@@ -255,7 +255,7 @@ def ff_delay_model():
 
 def test_bundle_of_a_feedforward_model_is_the_zero_feedforward_system(ff_delay_model, tmp_path):
     from erg.governor import Governor
-    from sysid.realization import c2d_zoh
+    from sysid.identification.realization import c2d_zoh
 
     model = ff_delay_model
     assert model.n_inputs == 6 and model.order == 6 + 2 * 2 * 3

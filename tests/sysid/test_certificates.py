@@ -1,4 +1,4 @@
-"""Tests of sysid.certificates: independent checks, certify, certificates.json, Gamma."""
+"""Tests of sysid.certification.certificates: independent checks, certify, certificates.json, Gamma."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import example, given, settings, strategies as st
 
-from sysid.certificates import (
+from sysid.certification.certificates import (
     CertificatesFormatError,
     certify,
     check_certificate,
@@ -19,8 +19,8 @@ from sysid.certificates import (
     write_certificates,
 )
 from sysid.errors import InfeasibleSynthesis
-from sysid.geofence import Cylinder, Geofence, Wall
-from sysid.lyapunov import SynthesisOptions
+from sysid.certification.geofence import Cylinder, Geofence, Wall
+from sysid.certification.lyapunov import SynthesisOptions
 
 PAPER2 = Geofence(
     walls=(Wall("net", (1.0, 1.0, 0.0), 1.0),),

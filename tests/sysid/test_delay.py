@@ -1,12 +1,12 @@
-"""Input delay as states (sysid.delay): Markov parameters, DC gain, stability, alignment."""
+"""Input delay as states (sysid.identification.delay): Markov parameters, DC gain, stability, alignment."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sysid.delay import augment, shift_segment
-from sysid.realization import c2d_zoh
+from sysid.identification.delay import augment, shift_segment
+from sysid.identification.realization import c2d_zoh
 
 DT = 0.01
 

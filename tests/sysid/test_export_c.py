@@ -1,4 +1,4 @@
-"""Tests of sysid.export_c and ``sysid export-c BUNDLE --out DIR``: the header compiles with
+"""Tests of sysid.deploy.export_c and ``sysid export-c BUNDLE --out DIR``: the header compiles with
 gcc -std=c99 -Wall -Werror and holds exactly the bundle's values; the exported directory
 builds with ``cc -std=c99 -O2 DIR/*.c main.c -lm`` into a governor that returns what
 erg.Governor returns for the same bundle file; --out is guarded."""
@@ -15,7 +15,7 @@ import pytest
 
 from erg import load_bundle
 from sysid.cli import main
-from sysid.export_c import header_text
+from sysid.deploy.export_c import header_text
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_MODEL = ROOT / "pipelines/models/paper-appendix.json"
@@ -224,7 +224,7 @@ def test_out_is_guarded_and_an_earlier_export_is_replaced(tmp_path, capsys):
 def test_observer_basis_is_the_python_runtimes(tmp_path, bundle9):
     # the exported U spans the coordinates erg.Governor predicts, and it predicts them too
     from erg import Governor
-    from sysid.export_c import observer_basis
+    from sysid.deploy.export_c import observer_basis
 
     for path, k in ((make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-1.toml"), 0),
                     (bundle9, 3)):

@@ -1,4 +1,4 @@
-"""Family certificates (sysid.families): one P per family, valid for every member, carried to the bundle."""
+"""Family certificates (sysid.certification.families): one P per family, valid for every member, carried to the bundle."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ import pytest
 
 from erg import BundleError, Governor, load_bundle
 from erg.bundle import content_digest
-from sysid.certificates import read_certificates
+from sysid.certification.certificates import read_certificates
 from sysid.cli import main
-from sysid.families import certify_families, family_cover
-from sysid.geofence import Family, Geofence
-from sysid.lyapunov import SynthesisOptions
+from sysid.certification.families import certify_families, family_cover
+from sysid.certification.geofence import Family, Geofence
+from sysid.certification.lyapunov import SynthesisOptions
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "pipelines/models/paper-appendix.json"

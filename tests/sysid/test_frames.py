@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sysid import frames
+from sysid.data import frames
 
 
 @pytest.mark.parametrize("name", sorted(frames.FRAMES))

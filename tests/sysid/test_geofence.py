@@ -1,4 +1,4 @@
-"""Tests of sysid.geofence: TOML parsing and validation."""
+"""Tests of sysid.certification.geofence: TOML parsing and validation."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from sysid.errors import GeofenceError
-from sysid.geofence import Cylinder, Geofence, Wall, load_geofence, parse_geofence
+from sysid.certification.geofence import Cylinder, Geofence, Wall, load_geofence, parse_geofence
 
 ROOT = Path(__file__).resolve().parents[2]
 

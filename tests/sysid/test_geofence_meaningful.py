@@ -15,7 +15,7 @@ import pytest
 
 from sysid.cli import main
 from sysid.errors import GeofenceError
-from sysid.geofence import DEFAULT_ALTITUDE, c_identifier, load_geofence
+from sysid.certification.geofence import DEFAULT_ALTITUDE, c_identifier, load_geofence
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "pipelines/models/paper-appendix.json"

@@ -7,7 +7,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from sysid.hankel import (
+from sysid.identification.hankel import (
     StreamingR,
     block_hankel,
     hankel_factor,
@@ -111,8 +111,8 @@ def test_hankel_windows_slices(rng):
 
 def test_delayed_hankel_factor_is_the_factor_of_the_shifted_data(rng):
     """One extended factorization per segment gives every delay's Hankel factor (L L^T equal)."""
-    from sysid.delay import shift_segment
-    from sysid.hankel import DelayedHankel, block_hankel
+    from sysid.identification.delay import shift_segment
+    from sysid.identification.hankel import DelayedHankel, block_hankel
 
     i, top = 4, 3
     segs = [(rng.normal(size=(60, 2)), rng.normal(size=(60, 1))) for _ in range(2)]

@@ -147,7 +147,7 @@ def test_erg_load_bundle_bounds_depth(tmp_path):
 
 
 def test_good_dataset_still_loads(good):
-    from sysid.dataset import Dataset
+    from sysid.data.dataset import Dataset
 
     ds = Dataset.load(good / "ds")
     assert ds.t.size > 100 and np.allclose(np.diff(ds.t), ds.dt)
@@ -176,7 +176,7 @@ def test_bad_option_or_missing_file_is_one_line_exit_2(good, tmp_path, capsys, n
 
 def test_an_internal_error_is_one_line_exit_1(monkeypatch, capsys, tmp_path):
     """A bug (here: a stage function that raises) is one line and exit 1, the traceback on request."""
-    import sysid.commands.synthesize as synth
+    import sysid.cli.synthesize as synth
 
     def broken(args):
         raise ZeroDivisionError("division by zero\nsecond line")
@@ -191,7 +191,7 @@ def test_an_internal_error_is_one_line_exit_1(monkeypatch, capsys, tmp_path):
 
 
 def test_permission_refused_by_the_system_is_one_line_exit_2(monkeypatch, capsys, tmp_path):
-    import sysid.commands.synthesize as synth
+    import sysid.cli.synthesize as synth
 
     def refused(args):
         raise PermissionError(13, "Permission denied", str(tmp_path / "c" / "certificates.json"))
@@ -204,11 +204,11 @@ def test_permission_refused_by_the_system_is_one_line_exit_2(monkeypatch, capsys
 
 def test_model_whose_continuous_block_is_three_times_the_discrete_one_is_refused(tmp_path, capsys):
     """Issue 17: validate would score one system and synthesize certify another."""
-    from sysid.model import load_model
+    from sysid.identification.model import load_model
 
     doc = json.loads(PAPER_MODEL.read_text())
     doc["dt"] = 0.01
-    from sysid.realization import c2d_zoh
+    from sysid.identification.realization import c2d_zoh
 
     A, B = np.array(doc["continuous"]["A"]), np.array(doc["continuous"]["B"])
     Ad, Bd = c2d_zoh(A, B, 0.01)
@@ -239,7 +239,7 @@ def test_bundle_refuses_the_validation_of_another_model(good, tmp_path, capsys):
     metrics = tmp_path / "v" / "metrics.json"
     if not metrics.is_file():  # the paper model at another rate: make a metrics file that names it
         metrics.parent.mkdir(parents=True, exist_ok=True)
-        from sysid.bundle import file_sha256
+        from sysid.deploy.bundle import file_sha256
 
         metrics.write_text(json.dumps({"fit_percent": {"x": 1, "y": 1, "z": 1},
                                        "model": {"path": str(PAPER_MODEL), "sha256": file_sha256(PAPER_MODEL)}}))

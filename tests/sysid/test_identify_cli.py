@@ -9,10 +9,10 @@ import pytest
 from n4sid_data import DT, simulate, step_program
 
 from sysid.cli import main
-from sysid.dataset import Dataset, Segment
+from sysid.data.dataset import Dataset, Segment
 from sysid.errors import DatasetError
-from sysid.identify import identify
-from sysid.model import load_model
+from sysid.identification.identify import identify
+from sysid.identification.model import load_model
 
 
 def flight(A, B, C, rng, *, n_segments=2, seconds=30.0, sha="0", constant_axis=None):
@@ -151,7 +151,7 @@ def test_identify_with_velocity_inputs_names_them(ff_sets):
 def test_missing_reference_channel_is_one_line_naming_the_flag(ff_sets, tmp_path, capsys):
     import dataclasses
 
-    from sysid.identify import MissingInputError
+    from sysid.identification.identify import MissingInputError
 
     bare = dataclasses.replace(ff_sets[0], reference_velocity=None)
     with pytest.raises(MissingInputError, match="holds no reference velocity"):

@@ -1,4 +1,4 @@
-"""Ingestion of RawLog streams into a Dataset (sysid.ingest), without any file format."""
+"""Ingestion of RawLog streams into a Dataset (sysid.data.ingest), without any file format."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from _ingest_flights import EPOCH_NS, make_rawlog, simulate, with_pose
 
-from sysid import frames
-from sysid.dataset import Dataset
+from sysid.data import frames
+from sysid.data.dataset import Dataset
 from sysid.errors import InputError, LogFormatError
-from sysid.ingest import ingest, ingest_raw, read_log
-from sysid.logs.types import PoseStream, RawLog, ReferenceStream
+from sysid.data.ingest import ingest, ingest_raw, read_log
+from sysid.data.logs.types import PoseStream, RawLog, ReferenceStream
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from sysid.cli import main
-from sysid.dataset import Dataset
-from sysid.logs import registry
+from sysid.data.dataset import Dataset
+from sysid.data.logs import registry
 from sysid.sim.scenarios import simulate_scenario
 
 

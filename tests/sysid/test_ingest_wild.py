@@ -13,9 +13,9 @@ import pandas as pd
 import pytest
 
 from sysid.cli import main
-from sysid.ingest import ingest
-from sysid.logs import csvlog, mcap_ros2, motive, rosbag1
-from sysid.logs.rosmsg import median_rate
+from sysid.data.ingest import ingest
+from sysid.data.logs import csvlog, mcap_ros2, motive, rosbag1
+from sysid.data.logs.rosmsg import median_rate
 from sysid.sim.scenarios import simulate_scenario
 
 REAL_LOGS = Path(__file__).resolve().parents[2] / ".." / "shared" / "real-logs"

@@ -1,4 +1,4 @@
-"""Tests of sysid.lyapunov: the SDPs, the paper's appendix, polishing."""
+"""Tests of sysid.certification.lyapunov: the SDPs, the paper's appendix, polishing."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from sysid.certificates import check_certificate, check_values
+from sysid.certification.certificates import check_certificate, check_values
 from sysid.errors import InfeasibleSynthesis
-from sysid.lyapunov import (
+from sysid.certification.lyapunov import (
     SynthesisOptions,
     cylinder_cover,
     polish,

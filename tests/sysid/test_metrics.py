@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
-from sysid import metrics as M
+from sysid.validation import metrics as M
 
 
 # -- fit / RMSE -------------------------------------------------------------------------

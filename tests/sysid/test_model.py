@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from sysid.errors import ModelFormatError
-from sysid.model import Matrices, StateSpaceModel, load_model
-from sysid.realization import c2d_zoh
+from sysid.identification.model import Matrices, StateSpaceModel, load_model
+from sysid.identification.realization import c2d_zoh
 
 DT = 1 / 120
 PAPER_A = PAPER_B = PAPER_C = PAPER_D = None
@@ -204,7 +204,7 @@ def test_simulate_defective_state_matrix_matches_python_control(rng):
 
 
 def test_input_names_delay_and_the_position_only_view_round_trip(tmp_path):
-    from sysid.model import load_model
+    from sysid.identification.model import load_model
 
     A = np.array([[-1.0, 0.0], [0.0, -2.0]])
     B = np.array([[1.0, 0.5], [2.0, 0.0]])

@@ -1,4 +1,4 @@
-"""The derived speed bound of a moving obstacle (sysid.moving): its invariants on the appendix model."""
+"""The derived speed bound of a moving obstacle (sysid.certification.moving): its invariants on the appendix model."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from benchmarks.safety_study import PAPER_A, PAPER_B, PAPER_C, PAPER_D
-from sysid.certified import certified_bundle
-from sysid.families import with_families
-from sysid.moving import pursuit_constants, speed_bound, sustainable
+from sysid.deploy.inprocess import certified_bundle
+from sysid.certification.families import with_families
+from sysid.certification.moving import pursuit_constants, speed_bound, sustainable
 
 
 @pytest.fixture(scope="module")

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from n4sid_data import DT, HOVER, rel_eig_error, segments, simulate, step_program
 
-from sysid.dataset import Dataset, IOData, Segment
+from sysid.data.dataset import Dataset, IOData, Segment
 from sysid.errors import IdentificationError
-from sysid.n4sid import N4SID
-from sysid.order import nrmse_fit
+from sysid.identification.n4sid import N4SID
+from sysid.identification.order import nrmse_fit
 
 
 @pytest.fixture(scope="module")
@@ -253,7 +253,7 @@ def test_bad_input_mismatched_lengths(flights):
 
 
 def test_continuous_model_is_exact_inverse_of_zoh(flights):
-    from sysid.realization import c2d_zoh
+    from sysid.identification.realization import c2d_zoh
 
     m = N4SID(order=6).fit(flights[:3]).model_
     Ad, Bd = c2d_zoh(m.continuous.A, m.continuous.B, m.dt)

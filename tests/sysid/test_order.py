@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sysid.order import Candidate, aic, gap_order, nrmse_fit, select_order
+from sysid.identification.order import Candidate, aic, gap_order, nrmse_fit, select_order
 
 
 def test_nrmse_fit_conventions(rng):

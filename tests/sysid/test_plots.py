@@ -10,8 +10,8 @@ import pytest
 from _validation_data import appendix_dataset, true_model
 from matplotlib import image as mpimg
 
-from sysid import plots
-from sysid.validate import validate
+from sysid.validation import plots
+from sysid.validation.validate import validate
 
 
 def labelled(ax):

@@ -16,9 +16,9 @@ from conftest import PAPER_A, PAPER_B, PAPER_C
 from n4sid_data import segments
 
 from sysid.cli import build_parser, main
-from sysid.hankel import hankel_factor, n_windows
-from sysid.logs.mcap_scan import scan
-from sysid.n4sid import N4SID
+from sysid.identification.hankel import hankel_factor, n_windows
+from sysid.data.logs.mcap_scan import scan
+from sysid.identification.n4sid import N4SID
 from sysid.progress import ProgressSink, sink_for, verbosity_of
 
 DECILES = list(range(0, 101, 10))

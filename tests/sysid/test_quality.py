@@ -1,11 +1,11 @@
-"""Data-quality checks of raw streams (sysid.quality)."""
+"""Data-quality checks of raw streams (sysid.data.quality)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sysid import quality
+from sysid.data import quality
 from sysid.errors import LogFormatError
 
 PERIOD = 1e9 / 120

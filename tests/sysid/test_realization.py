@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sysid.errors import IdentificationError
-from sysid.realization import (
+from sysid.identification.realization import (
     c2d_zoh,
     cb_zero_constraint,
     d2c_zoh,

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 from _validation_data import appendix_dataset, true_model, wrong_order_model
 
-from sysid.plots import png_bytes, validation_figures
-from sysid.report import render_report
-from sysid.validate import validate
+from sysid.validation.plots import png_bytes, validation_figures
+from sysid.validation.report import render_report
+from sysid.validation.validate import validate
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 HAVE_CHROMIUM = Path(CHROMIUM).is_file()

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from sysid.cli import main
-from sysid.certified import PAPER_CYLINDER, PAPER_WALL, certified_bundle
-from sysid.scenario import closest_admissible, run_scenario, scenario_metrics
-from sysid.scenario_plots import write_plots
+from sysid.deploy.inprocess import PAPER_CYLINDER, PAPER_WALL, certified_bundle
+from sysid.closedloop.governed import closest_admissible, run_scenario, scenario_metrics
+from sysid.closedloop.plots import write_plots
 
 
 @pytest.fixture(scope="module")
@@ -149,7 +149,7 @@ def test_scenario_1_on_a_bundle_identified_from_simulated_step_logs(tmp_path, ca
 
 def test_with_geofence_certificates_are_valid(bundle):
     from erg.bundle import Cylinder, Wall
-    from sysid.certified import with_geofence
+    from sysid.deploy.inprocess import with_geofence
 
     walls = [Wall("a", np.array([0.0, 1.0, 0.2]), 2.0)]
     cyls = [Cylinder("b", np.array([1.0, 1.0]), 0.1)]

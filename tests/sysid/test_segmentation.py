@@ -1,11 +1,11 @@
-"""Segmentation of a gridded flight (sysid.segmentation)."""
+"""Segmentation of a gridded flight (sysid.data.segmentation)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sysid.segmentation import flight_phases, runs, segment, step_events
+from sysid.data.segmentation import flight_phases, runs, segment, step_events
 
 DT = 0.01
 
@@ -100,7 +100,7 @@ def test_segment_without_a_step_is_kept_with_a_warning():
 
 
 def test_a_trajectory_reference_lists_only_the_first_steps():
-    from sysid.segmentation import MAX_LISTED_STEPS
+    from sysid.data.segmentation import MAX_LISTED_STEPS
 
     n = 3000
     ref = np.column_stack([np.linspace(0, 1, n), np.zeros(n), np.full(n, -1.0)])

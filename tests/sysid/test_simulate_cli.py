@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sysid.cli import main
-from sysid.logs import registry
+from sysid.data.logs import registry
 
 SUFFIX = {"mcap": ".mcap", "mcap-json": ".mcap", "bag1": ".bag", "bag2": "", "motive-csv": ".csv", "csv": ".csv",
           "ulog": ".ulg"}

@@ -10,8 +10,8 @@ import pytest
 from _validation_data import appendix_dataset, kalman_gain, true_model, wrong_order_model
 
 from sysid.errors import DatasetError
-from sysid.model import StateSpaceModel
-from sysid.validate import model_unit_steps, predictor_x0, validate
+from sysid.identification.model import StateSpaceModel
+from sysid.validation.validate import model_unit_steps, predictor_x0, validate
 
 
 @pytest.fixture(scope="module")
@@ -163,8 +163,8 @@ def test_predictor_x0_minimises_prediction_errors(flights):
 # -- on simulator logs: nonlinear quadrotor (lagging attitude loop), written as CSV logs, ingested, identified
 @pytest.fixture(scope="module")
 def sim_flights(tmp_path_factory):
-    from sysid.ingest import ingest_log
-    from sysid.logs import registry
+    from sysid.data.ingest import ingest_log
+    from sysid.data.logs import registry
     from sysid.sim.scenarios import simulate_scenario
 
     root = tmp_path_factory.mktemp("sim_flights")
@@ -178,7 +178,7 @@ def sim_flights(tmp_path_factory):
 
 
 def test_simulator_held_out_fit_and_baselines(sim_flights):
-    from sysid.identify import identify
+    from sysid.identification.identify import identify
 
     model = identify(sim_flights, holdout="last", order="auto", structure="decoupled", max_order=3)
     # x, y: PD loop + attitude lag (3 states); z: thrust acts directly (2 states)
@@ -217,11 +217,11 @@ def test_simulator_true_model_is_white_wrong_order_is_not(tmp_path):
     jitter the grid interpolation and sub-frame reference switches colour even
     the true model's residuals slightly; see the report's residual plot.)
     """
-    from sysid.identify import identify
-    from sysid.ingest import ingest_log
-    from sysid.logs import registry
-    from sysid.model import Matrices
-    from sysid.realization import c2d_zoh
+    from sysid.identification.identify import identify
+    from sysid.data.ingest import ingest_log
+    from sysid.data.logs import registry
+    from sysid.identification.model import Matrices
+    from sysid.identification.realization import c2d_zoh
     from sysid.sim.quadrotor import linear_pd_model
     from sysid.sim.scenarios import simulate_scenario
 
@@ -299,7 +299,7 @@ def test_refused_only_when_nothing_given_is_evaluable(flights):
 def test_feedforward_model_is_validated_on_its_reference_channels():
     from n4sid_data import ff_dataset, ff_segments
 
-    from sysid.identify import identify
+    from sysid.identification.identify import identify
 
     segs = ff_segments(np.random.default_rng(41), n_segments=4, seconds=20.0)
     sets = [ff_dataset(s, sha) for s, sha in zip(segs, "ghij")]

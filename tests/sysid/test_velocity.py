@@ -1,4 +1,4 @@
-"""Offline velocity estimate (sysid.velocity) against exact simulated truth."""
+"""Offline velocity estimate (sysid.data.velocity) against exact simulated truth."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 from _ingest_flights import simulate
 
 from erg.estimator import VelocityKF
-from sysid.velocity import estimate_velocity, kalman_filter, rts_smoother
+from sysid.data.velocity import estimate_velocity, kalman_filter, rts_smoother
 
 DT = 1.0 / 120.0
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
 
-from sysid.logs import cdr, rosmsg
+from sysid.data.logs import cdr, rosmsg
 
 
 def _peer(type_name):

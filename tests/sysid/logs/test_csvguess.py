@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sysid.logs.csvguess import guess
+from sysid.data.logs.csvguess import guess
 
 EUROC_HEADER = [  # EuRoC MAV state_groundtruth_estimate0/data.csv
     "#timestamp", "p_RS_R_x [m]", "p_RS_R_y [m]", "p_RS_R_z [m]", "q_RS_w []", "q_RS_x []", "q_RS_y []", "q_RS_z []",

@@ -7,9 +7,9 @@ import pandas as pd
 import pytest
 
 from sysid.errors import InputError, LogFormatError
-from sysid.frames import position_to_paper
-from sysid.logs import csvlog
-from sysid.logs.rosmsg import median_rate
+from sysid.data.frames import position_to_paper
+from sysid.data.logs import csvlog
+from sysid.data.logs.rosmsg import median_rate
 import _flights
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sysid.errors import InputError, LogFormatError
-from sysid.logs import csvtime
+from sysid.data.logs import csvtime
 
 EUROC_NS = np.array([1403636579758555392, 1403636579763555584, 1403636579768555520, 1403636579773555457])
 """EuRoC MAV ground-truth stamps (ns since the epoch, 200 Hz; the last one moved off the float64 grid of

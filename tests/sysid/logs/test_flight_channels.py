@@ -21,8 +21,8 @@ from _flights import make_flight
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from sysid import frames
-from sysid.logs import motive, registry, rosmsg
+from sysid.data import frames
+from sysid.data.logs import motive, registry, rosmsg
 
 FILES = {"mcap": "f.mcap", "mcap-json": "f_json.mcap", "bag1": "f.bag", "bag2": "f_bag2", "motive-csv": "f_motive.csv",
          "csv": "f.csv"}  # fmt: skip

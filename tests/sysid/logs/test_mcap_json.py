@@ -10,9 +10,9 @@ from _mcap_flight import make_flight
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from sysid import frames
+from sysid.data import frames
 from sysid.errors import LogFormatError
-from sysid.logs import mcap_json, mcap_ros2, registry, rosmsg
+from sysid.data.logs import mcap_json, mcap_ros2, registry, rosmsg
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sysid.ingest import ingest
-from sysid.logs import rosbag1, rosbags_common, mcap_ros2
+from sysid.data.ingest import ingest
+from sysid.data.logs import rosbag1, rosbags_common, mcap_ros2
 from sysid.sim.scenarios import simulate_scenario
 
 

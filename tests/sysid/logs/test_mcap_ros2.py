@@ -11,9 +11,9 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from mcap_ros2.writer import Writer as PeerWriter
 
-from sysid import frames
+from sysid.data import frames
 from sysid.errors import LogFormatError
-from sysid.logs import mcap_ros2, mcap_scan, registry, rosmsg
+from sysid.data.logs import mcap_ros2, mcap_scan, registry, rosmsg
 
 POSE_TYPES = [rosmsg.POSE_STAMPED, rosmsg.TRANSFORM_STAMPED, rosmsg.ODOMETRY, rosmsg.RIGID_BODIES]
 
@@ -420,7 +420,7 @@ def _unchunked(path, topic=b"/pose"):
     """An MCAP without chunks (messages as top-level records), written with mcap's own Writer."""
     from mcap.writer import Writer
 
-    from sysid.logs import cdr
+    from sysid.data.logs import cdr
 
     with open(path, "wb") as fh:
         w = Writer(fh, use_chunking=False)

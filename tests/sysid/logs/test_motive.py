@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 
 from sysid.errors import LogFormatError
-from sysid.frames import position_to_paper, quaternion_to_paper
-from sysid.logs import motive
+from sysid.data.frames import position_to_paper, quaternion_to_paper
+from sysid.data.logs import motive
 import _flights
 
 

@@ -11,8 +11,8 @@ from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_typestore
 
 from sysid.errors import InputError, LogFormatError
-from sysid.frames import position_to_paper, quaternion_to_paper
-from sysid.logs import rosbag1, rosbags_common
+from sysid.data.frames import position_to_paper, quaternion_to_paper
+from sysid.data.logs import rosbag1, rosbags_common
 import _flights
 
 

@@ -13,8 +13,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from sysid.errors import LogFormatError
-from sysid.frames import position_to_paper
-from sysid.logs import rosbag2, rosbags_common
+from sysid.data.frames import position_to_paper
+from sysid.data.logs import rosbag2, rosbags_common
 import _flights
 
 

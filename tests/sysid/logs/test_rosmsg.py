@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from sysid.errors import InputError, LogFormatError
-from sysid.logs import rosmsg
-from sysid.logs.types import ChannelInfo
+from sysid.data.logs import rosmsg
+from sysid.data.logs.types import ChannelInfo
 
 POSE = ChannelInfo("/mocap/drone/pose", rosmsg.POSE_STAMPED, 1200, 120.0)
 REF = ChannelInfo("/reference", rosmsg.POINT_STAMPED, 20, 1.0)

@@ -11,7 +11,7 @@ import pytest
 from mcap_ros2.writer import Writer as PeerWriter
 
 from sysid.errors import InputError, LogFormatError
-from sysid.logs import mcap_ros2, rosbag2, rosmsg, setpoint
+from sysid.data.logs import mcap_ros2, rosbag2, rosmsg, setpoint
 
 N = 40
 T0 = 1_000_000_000
@@ -226,7 +226,7 @@ def test_humble_bag_without_definitions_still_reads_mavros_position_targets(tmp_
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from sysid.logs import rosbags_common
+    from sysid.data.logs import rosbags_common
 
     store = get_typestore(Stores.ROS2_HUMBLE)
     rosbags_common.register_extra_types(store)  # what a mavros installation provides

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from sysid.errors import InputError, LogFormatError
-from sysid.frames import position_from_paper
-from sysid.logs import mcap_json, mcap_ros2, posefield, rosbag1, rosbag2, rosmsg, tf
-from sysid.logs.types import ChannelInfo
+from sysid.data.frames import position_from_paper
+from sysid.data.logs import mcap_json, mcap_ros2, posefield, rosbag1, rosbag2, rosmsg, tf
+from sysid.data.logs.types import ChannelInfo
 from _mcap_flight import make_flight
 
 WRITERS = {  # name: (module, file name, TF pose type option)

@@ -18,10 +18,10 @@ from _mcap_flight import make_flight
 from pyulog import ULog
 
 from sysid.cli import main
-from sysid.dataset import Dataset
+from sysid.data.dataset import Dataset
 from sysid.errors import InputError, LogFormatError
-from sysid.ingest import ingest
-from sysid.logs import mcap_ros2, registry, ulog
+from sysid.data.ingest import ingest
+from sysid.data.logs import mcap_ros2, registry, ulog
 from sysid.sim.scenarios import simulate_scenario
 
 REAL = Path(__file__).resolve().parents[3] / ".." / "shared" / "real-logs"

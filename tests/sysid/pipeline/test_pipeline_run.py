@@ -14,7 +14,7 @@ import textwrap
 import pytest
 
 from sysid.cli import main
-from sysid.logs import registry
+from sysid.data.logs import registry
 from sysid.pipeline import engine
 from sysid.pipeline.spec import load_pipeline
 from sysid.sim.scenarios import simulate_scenario

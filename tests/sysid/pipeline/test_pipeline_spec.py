@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from sysid.cli import main
-from sysid.commands.identify import _delay, _inputs, _order
+from sysid.cli.identify import _delay, _inputs, _order
 from sysid.errors import PipelineError
 from sysid.pipeline.spec import load_pipeline
 from sysid.pipeline.stages import plan

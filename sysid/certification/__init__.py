@@ -1,0 +1,1 @@
+"""Certification: geofences, Lyapunov synthesis (cvxpy), checked certificates, families, moving obstacles."""

@@ -1,0 +1,78 @@
+"""The ``sysid`` command line.
+
+Each subcommand lives in its own module of this package and
+exposes ``register(subparsers)``, which adds its parser and sets
+``func=run`` (a callable taking the parsed arguments and returning an exit
+code).  Bad input (:class:`sysid.errors.InputError`) becomes one line on stderr
+and exit code 2, and so does an operating-system refusal (permissions, a full disk);
+anything else is an internal error: one line and exit code 1, with the
+traceback when ``SYSID_TRACEBACK=1``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import pkgutil
+import sys
+import traceback
+
+from sysid import __version__
+from sysid.errors import InputError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sysid",
+        description="Identify a quadrotor model from mocap logs, certify a geofence, bundle an ERG.",
+    )
+    parser.add_argument("--version", action="version", version=f"sysid {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+        if info.name.startswith("_"):
+            continue
+        importlib.import_module(f"{__name__}.{info.name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    spill = getattr(args, "extra_positionals", None)
+    if extra and spill and not any(e.startswith("-") for e in extra):
+        # argparse gives a '*' positional only the words before the first option;
+        # commands that allow it collect the words after it too (`sysid run P --force identify`)
+        setattr(args, spill, list(getattr(args, spill)) + extra)
+    elif extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    try:
+        return int(args.func(args) or 0)
+    except InputError as exc:
+        print(f"sysid {args.command}: error: {_one_line(str(exc))}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # output piped into e.g. `head`, which stopped reading
+        sys.stderr.close()
+        return 0
+    except KeyboardInterrupt:
+        print(f"sysid {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:  # the machine refused: permissions, a full disk, a vanished file
+        where = exc.filename or "output"
+        print(f"sysid {args.command}: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # a bug of ours: one line, the traceback on request
+        if os.environ.get("SYSID_TRACEBACK"):
+            traceback.print_exc()
+        print(f"sysid {args.command}: internal error: {type(exc).__name__}: {_one_line(str(exc))} "
+              f"(a bug; SYSID_TRACEBACK=1 shows the traceback)", file=sys.stderr)
+        return 1
+
+
+def _one_line(text: str) -> str:
+    """Messages stay one line, whatever a library put in them."""
+    return " ".join(text.split())
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

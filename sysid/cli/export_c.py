@@ -1,0 +1,44 @@
+"""``sysid export-c BUNDLE --out DIR``: the bundle as a C99 header plus the governor runtime.
+
+Writes DIR/bundle.h (the bundle's constants and ``static const erg_bundle
+ERG_BUNDLE``), DIR/erg.h and DIR/erg.c (the C99 governor: ``erg_init``,
+``erg_reset``, ``erg_step``) and DIR/export-c.json; then
+``cc -std=c99 -O2 DIR/*.c main.c -lm`` builds.  The bundle is verified with
+:func:`erg.load_bundle` first (a tampered or invalid bundle is refused, exit
+code 2).  An existing DIR is replaced only if an earlier export-c wrote it.
+"""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "export-c",
+        help="export a verified bundle as a C99 header plus the C governor runtime",
+        description=__doc__.split("\n\n", 1)[1],
+    )
+    p.add_argument("bundle", metavar="BUNDLE", help="bundle.json")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="directory to write (bundle.h, erg.h, erg.c, export-c.json)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from erg.bundle import BundleError, load_bundle
+
+    from sysid.errors import InputError
+    from sysid.deploy.export_c import HEADER, MARKER, RUNTIME_FILES, export_dir, is_marker
+    from sysid.outputs import OutputKind, check_out
+
+    kind = OutputKind("export-c", "dir", is_marker, primary=MARKER, members=(HEADER, *RUNTIME_FILES, MARKER))
+    out = check_out(args.out, stage=kind, inputs=[args.bundle])
+    try:
+        bundle = load_bundle(args.bundle)
+    except BundleError as exc:
+        raise InputError(args.bundle, str(exc).removeprefix(f"{args.bundle}: ")) from None
+    if getattr(bundle, "cells", ()):
+        raise InputError(args.bundle, "the bundle has geofence cells, which the C runtime does not implement "
+                                      "(it governs one fixed geofence); export a bundle without cells")
+    export_dir(out, bundle, source=args.bundle)
+    print(f"wrote {args.out} ({', '.join([HEADER, *RUNTIME_FILES])})")
+    return 0

@@ -1,0 +1,1 @@
+"""Closed loop: governed scenario flights (static and dynamic geofences) and their plots."""

@@ -1,0 +1,396 @@
+"""Scenarios of geofences that change in flight, flown like the paper's (simulator + KF + governor at 120 Hz).
+
+``pipe-appears``
+    Scenario 2's flight to (-1, 1.2, -0.9) with only the net known; 0.8 s into the
+    leg the pipe (radius 0.045 m at (-0.6, 0.6)) is added by ``update_geofence``.
+``net-moves``
+    Scenario 1's requests; at 20 s (hovering at (-0.5, 0.5)) the net moves in, from
+    ``px + py + 1 >= 0`` to ``px + py + 0.3 >= 0``: the state does not satisfy it, so
+    the governor retreats and applies it; the last request lies beyond the new net.
+``obstacle-crosses``
+    Hovering at (0, 0, -1); a person (cylinder of radius 0.15 m) walks across the
+    arena along y = 0.05 at ``speed`` (default half the bound of
+    :func:`sysid.certification.moving.speed_bound`), position fixes at 10 Hz.
+``l-room``
+    The bundle's cells (an L-shaped room, ``pipelines/geofences/l-room.toml``): from
+    the centre of the first cell, a request at the centre of the last one, around the
+    corner; the flight starts hovering 1 m up (a floor at the take-off height would
+    hold the governor at a zero margin).
+
+The bundle must certify the families the scenario updates with (``[[family]]`` in
+its geofence), and ``l-room`` needs cells.  Metrics as :mod:`sysid.closedloop.governed`:
+``min_margin`` {constraint: m} (signed distance of the true position, over the
+time the constraint was in force; a moving obstacle at its TRUE position with its
+true radius; cells as the one constraint ``room``), ``final_error`` [m],
+``settle_time`` [s], plus what the updates did.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from erg.bundle import Bundle
+
+SCENARIOS = ("pipe-appears", "net-moves", "obstacle-crosses", "l-room")
+FIX_PERIOD = 0.1
+"""Time between position fixes of a moving obstacle [s] (its reaction time)."""
+MOVED_NET_D = -0.1
+"""Offset of the moved net ``px + py + d >= 0`` in ``net-moves`` [m * sqrt(2)]."""
+
+
+class ScenarioUnsupported(ValueError):
+    """The bundle lacks a family or the cells a scenario needs."""
+
+
+@dataclass(frozen=True)
+class DynamicResult:
+    """One governed flight with a geofence that changes.
+
+    Attributes
+    ----------
+    name : str; t : (k,) [s]; p : (k, 3) true position [m]; v, p_des : (k, 3) [m]
+    names : tuple of str, every constraint that was in force at some time
+    distance : ndarray (k, m), signed distance of the true position to each (NaN while not in force)
+    events : list of dict, {t, what, status} of each update
+    cells : tuple of str, the cell in force at each frame ("" without cells)
+    shapes : dict, geometry for the plots (walls, cylinders, cells, obstacle track)
+    target : (3,) [m]; metrics : dict
+    """
+
+    name: str
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    p_des: np.ndarray
+    names: tuple
+    distance: np.ndarray
+    events: list
+    cells: tuple
+    shapes: dict
+    target: np.ndarray
+    metrics: dict
+
+
+def _need(bundle: Bundle, name: str) -> None:
+    kinds = {(f.kind, f.normals) for f in bundle.families}
+    has_wall = any(k == "wall" for k, _ in kinds)
+    has_cyl = ("cylinder", None) in kinds
+    if name == "l-room" and not bundle.cells:
+        raise ScenarioUnsupported("scenario l-room needs a bundle with [[cell]]s (e.g. pipelines/geofences/l-room.toml)")
+    if name in ("pipe-appears", "obstacle-crosses") and not has_cyl:
+        raise ScenarioUnsupported(f"scenario {name} adds a cylinder: the bundle needs [[family]] kind = \"cylinder\"")
+    if name in ("pipe-appears", "net-moves") and not has_wall:
+        raise ScenarioUnsupported(f"scenario {name} updates walls: the bundle needs [[family]] kind = \"wall\"")
+
+
+def _program(bundle: Bundle, name: str):
+    from sysid.sim.programs import ReferenceProgram, paper_scenario_1, paper_scenario_2
+
+    if name == "pipe-appears":
+        return paper_scenario_2()
+    if name == "net-moves":
+        return paper_scenario_1()
+    if name == "obstacle-crosses":
+        return ReferenceProgram([0.0], [(0.0, 0.0, -1.0)], 50.0, "obstacle-crosses")
+    a, z = _far_corners(bundle.cells[0], bundle.cells[-1])
+    return ReferenceProgram([0.0, 6.0], [(a[0], a[1], -1.0), (z[0], z[1], -1.0)], 40.0, "l-room")
+
+
+def _far_corners(first, last, inset: float = 0.5):
+    """A point of ``first`` and one of ``last`` [m] (xy), ``inset`` inside them, as far apart as their
+    vertices allow (the corners of boxes; the largest inscribed ball's centre otherwise)."""
+    from sysid.certification.geofence import _chebyshev
+
+    def corners(cell):
+        box = _box_xy([w for w in cell.walls if abs(w.c[2]) < 1e-12])
+        if box is None:
+            hs = [(w.c / np.linalg.norm(w.c), w.d / np.linalg.norm(w.c)) for w in cell.walls]
+            return [_chebyshev(hs)[0][:2]]
+        (x0, x1), (y0, y1) = box
+        return [np.array([x, y]) for x in (x0 + inset, x1 - inset) for y in (y0 + inset, y1 - inset)]
+
+    pairs = [(a, z) for a in corners(first) for z in corners(last)]
+    return max(pairs, key=lambda az: float(np.linalg.norm(az[0] - az[1])))
+
+
+def _room_margin(cells, p) -> float:
+    return max(min(float(w.c @ p + w.d) / float(np.linalg.norm(w.c)) for w in c.walls) for c in cells)
+
+
+def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float = 0.0,
+                         speed: float | None = None, plant=None, mocap=None) -> DynamicResult:
+    """Fly a scenario of :data:`SCENARIOS` on the nonlinear simulator with the governor in the loop.
+
+    Parameters
+    ----------
+    bundle : Bundle, with the families (and cells) the scenario needs
+    name : str
+    seed : int, simulator seed; circulation : float, tangential gain around cylinders
+    speed : float or None, obstacle speed of ``obstacle-crosses`` [m/s] (None: half the bound)
+    plant, mocap : simulator parameters (default AR Drone, OptiTrack-like)
+
+    Raises
+    ------
+    ScenarioUnsupported
+        The bundle lacks what the scenario needs.
+    """
+    from erg.governor import Governor
+    from sysid.certification.moving import speed_bound
+    from sysid.closedloop.governed import closest_admissible, scenario_filter, scenario_metrics
+    from sysid.sim.mocap import MocapParams
+    from sysid.sim.quadrotor import QuadrotorParams
+    from sysid.sim.simulate import simulate
+
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; expected one of {SCENARIOS}")
+    _need(bundle, name)
+    program = _program(bundle, name)
+    plant = QuadrotorParams() if plant is None else plant
+    mocap = MocapParams() if mocap is None else mocap
+    frame_dt = 1.0 / float(mocap.rate_hz)
+    kf = scenario_filter(bundle, frame_dt)
+    gov = Governor(bundle, circulation=circulation)
+    walls0 = [(w.c, w.d, w.name) for w in bundle.walls]
+    cyls0 = [(c.center, c.radius, c.name) for c in bundle.cylinders]
+    person_r, bound = 0.15, None
+    if name == "obstacle-crosses":
+        P = next(f.P for f in bundle.families if f.kind == "cylinder")
+        bound = speed_bound(bundle, P, FIX_PERIOD)
+        speed = 0.5 * bound if speed is None else float(speed)
+        if not speed > 0:
+            raise ScenarioUnsupported(f"obstacle speed must be > 0 m/s, got {speed}")
+    schedule = {
+        "pipe-appears": [(15.8, "pipe appears", lambda g: g.update_geofence(
+            walls=walls0, cylinders=cyls0 + [((-0.6, 0.6), 0.045, "pipe")]))],
+        "net-moves": [(20.0, "net moves in", lambda g: g.update_geofence(
+            walls=[((1.0, 1.0, 0.0), MOVED_NET_D, "net")] + [w for w in walls0 if w[2] != "net"], cylinders=cyls0))],
+    }.get(name, [])
+    person = (lambda t: np.array([-1.5 + speed * t, 0.05])) if name == "obstacle-crosses" else None
+    log = {"t": [], "v": [], "status": [], "cell": [], "names": [], "net_d": [], "update": []}
+    events, state = [], {"t": None, "k": 0, "next_fix": 0.0}
+
+    def governor(t, p_meas, q_meas, p_des):
+        if state["t"] is None:
+            p0 = p_meas if np.all(np.isfinite(p_meas)) else np.zeros(3)
+            kf.reset(p0)
+            p_hat, v_hat, dt = p0, np.zeros(3), frame_dt
+        else:
+            dt = t - state["t"]
+            p_hat, v_hat = kf.step(p_meas, dt)
+        state["t"] = t
+        while state["k"] < len(schedule) and t >= schedule[state["k"]][0]:
+            _, what, fn = schedule[state["k"]]
+            events.append({"t": float(t), "what": what, "status": fn(gov)})
+            state["k"] += 1
+        if person is not None and t >= state["next_fix"] and state["t"] is not None and log["t"]:
+            status = gov.update_geofence(walls=walls0, cylinders=cyls0 + [(person(t), person_r, "person", speed)],
+                                         reaction_time=FIX_PERIOD)
+            events.append({"t": float(t), "what": "fix", "status": status})
+            state["next_fix"] = t + FIX_PERIOD - 1e-9
+        v = gov.step(np.concatenate([p_hat, v_hat]), p_des, dt)
+        d = gov.diagnostics
+        log["t"].append(t)
+        log["v"].append(v)
+        log["status"].append(d.status)
+        log["cell"].append(d.cell or "")
+        log["update"].append(d.update)
+        names_now = gov.margins.names
+        log["names"].append(names_now)
+        log["net_d"].append(float(gov.margins.d_hat[names_now.index("net")]) if "net" in names_now[
+            :gov.margins.n_walls] else np.nan)
+        return v
+
+    x0 = np.concatenate([program.positions[0] * ([1.0, 1.0, 1.0] if name == "l-room" else [1.0, 1.0, 0.0]),
+                         np.zeros(3)])
+    flight = simulate(program, plant=plant, mocap=mocap, seed=seed, governor=governor, x0=x0)
+    t = np.asarray(log["t"])
+    p = flight.truth_position
+    p_des = program.at(t)
+    # signed distances of the true position to every constraint, while it was in force
+    geo = {w.name: ("wall", np.asarray(w.c, float), float(w.d)) for w in bundle.walls}
+    geo.update({c.name: ("cyl", np.asarray(c.center, float), float(c.radius)) for c in bundle.cylinders})
+    if name == "pipe-appears":
+        geo["pipe"] = ("cyl", np.array([-0.6, 0.6]), 0.045)
+    if name == "net-moves":
+        geo["net"] = ("wall", np.array([1.0, 1.0, 0.0]), 1.0)
+        geo["net (moved)"] = ("wall", np.array([1.0, 1.0, 0.0]), MOVED_NET_D)
+    names = [n for n in geo]
+    if person is not None:
+        names.append("person")
+    if bundle.cells:
+        names.append("room")
+    dist = np.full((t.size, len(names)), np.nan)
+    net_d = np.asarray(log["net_d"])
+    net_on = ~np.isclose(net_d, MOVED_NET_D / np.sqrt(2.0))  # the old net until the moved one is in force
+    if name == "net-moves":
+        moved = np.flatnonzero(~net_on)
+        metrics_applied = float(t[moved[0]]) if moved.size else None
+    for j, n in enumerate(names):
+        if n == "room":
+            dist[:, j] = [_room_margin(bundle.cells, q) for q in p]
+            continue
+        if n == "person":
+            dist[:, j] = np.hypot(*(p[:, :2] - np.array([person(tk) for tk in t])).T) - person_r
+            continue
+        kind, a, b = geo[n]
+        val = (p @ a + b) / np.linalg.norm(a) if kind == "wall" else np.hypot(*(p[:, :2] - a).T) - b
+        inforce = np.array([n.split(" ")[0] in nm for nm in log["names"]])
+        if name == "net-moves" and n == "net":
+            inforce = net_on
+        if name == "net-moves" and n == "net (moved)":
+            inforce = ~net_on
+        dist[inforce, j] = val[inforce]
+    final = _final_fence(bundle, name)
+    target = closest_admissible(program.positions[-1], final, bundle.delta)
+    if bundle.cells:
+        from erg.cells import project
+
+        cell = bundle.cells[-1]
+        target = project(program.positions[-1], [(w.c / np.linalg.norm(w.c), w.d / np.linalg.norm(w.c), bundle.delta)
+                                                for w in cell.walls])
+    safe = np.where(np.isnan(dist), np.inf, dist)
+    metrics = scenario_metrics(t, p, safe, names, target, float(program.times[-1]))
+    metrics["min_margin"] = {n: (None if not np.isfinite(safe[:, i]).any() else float(np.min(safe[:, i])))
+                             for i, n in enumerate(names)}
+    fixes = [e for e in events if e["what"] == "fix"]
+    for e in events:  # when each update came in force (None: never)
+        if e["what"] != "fix":
+            e["in_force_at"] = next((float(tk) for tk, u in zip(t, log["update"]) if tk >= e["t"] and u == "ok"),
+                                    None)
+    metrics.update({
+        "scenario": name, "seed": int(seed), "circulation": float(circulation),
+        "bundle_id": bundle.bundle_id, "constraints": names, "target": target.tolist(),
+        "final_position": p[-1].tolist(), "frames": int(t.size),
+        "updates": [e for e in events if e["what"] != "fix"],
+        "fixes": {"count": len(fixes), "applied": sum(e["status"] == "ok" for e in fixes)},
+        "cell_switches": int(sum(a != b for a, b in zip(log["cell"][:-1], log["cell"][1:]))),
+        "statuses": {s: int(log["status"].count(s)) for s in sorted(set(log["status"]))},
+    })
+    if name == "net-moves":
+        metrics["moved_net_in_force_at"] = metrics_applied
+    if name == "obstacle-crosses":
+        metrics.update({"obstacle_speed": speed, "speed_bound": bound, "fix_period": FIX_PERIOD,
+                        "obstacle_radius": person_r})
+    shapes = {"walls": [(np.asarray(w.c, float), float(w.d), w.name) for w in bundle.walls],
+              "cylinders": [(np.asarray(c.center, float), float(c.radius), c.name) for c in bundle.cylinders],
+              "cells": [c.walls for c in bundle.cells], "delta": bundle.delta}
+    if name == "pipe-appears":
+        shapes["cylinders"].append((np.array([-0.6, 0.6]), 0.045, "pipe (appears)"))
+    if name == "net-moves":
+        shapes["walls"].append((np.array([1.0, 1.0, 0.0]), MOVED_NET_D, "net (moved)"))
+    if person is not None:
+        shapes["track"] = np.array([person(tk) for tk in t])
+        shapes["person_radius"] = person_r
+    return DynamicResult(name, t, p, np.asarray(log["v"]), p_des, tuple(names), dist, events,
+                         tuple(log["cell"]), shapes, target, metrics)
+
+
+def _final_fence(bundle: Bundle, name: str) -> Bundle:
+    import dataclasses
+
+    from erg.bundle import Cylinder, Wall
+
+    if name == "pipe-appears":
+        return dataclasses.replace(bundle, cylinders=bundle.cylinders + (Cylinder("pipe", np.array([-0.6, 0.6]), 0.045),))
+    if name == "net-moves":
+        walls = tuple(w for w in bundle.walls if w.name != "net") + (Wall("net", np.array([1.0, 1.0, 0.0]), MOVED_NET_D),)
+        return dataclasses.replace(bundle, walls=walls)
+    return bundle
+
+
+def write_dynamic_plots(result: DynamicResult, out_dir) -> list:
+    """``top_view.png``, ``time_series.png``, ``margin.png`` (distance per constraint while in force)."""
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sysid.closedloop.plots import finish_top_view
+
+    out_dir = Path(out_dir)
+    sh = result.shapes
+    p, v, t = result.p, result.v, result.t
+    boxes = [_box_xy([w for w in walls if abs(w.c[2]) < 1e-12]) for walls in sh["cells"]]
+    corners = [np.array([[x0, y0], [x1, y1]]) for (x0, x1), (y0, y1) in (b for b in boxes if b is not None)]
+    pts = np.vstack([p[:, :2], v[:, :2], result.p_des[:, :2]] + corners)
+    lo, hi = pts.min(axis=0) - 0.6, pts.max(axis=0) + 0.6
+    paths = []
+    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    gx = np.linspace(lo[0], hi[0], 2)
+    for c, d, nm in sh["walls"]:
+        if abs(c[1]) > 1e-9:
+            ax.plot(gx, -(c[0] * gx + d) / c[1], "k-" if "moved" not in nm else "k--", lw=2, label=nm)
+        elif abs(c[0]) > 1e-9:
+            ax.axvline(-d / c[0], color="k", ls="-" if "moved" not in nm else "--", label=nm)
+    for o, r, nm in sh["cylinders"]:
+        ax.add_patch(plt.Circle(o, r, color="tab:gray", alpha=0.5 if "appears" in nm else 1.0, label=nm))
+    for walls in sh["cells"]:
+        xs = [w for w in walls if abs(w.c[2]) < 1e-12]
+        box = _box_xy(xs)
+        if box is not None:
+            (x0, x1), (y0, y1) = box
+            ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1.5, ec="tab:green"))
+    if "track" in sh:
+        tr = sh["track"]
+        ax.plot(tr[:, 0], tr[:, 1], color="tab:orange", lw=1, label="obstacle track")
+        for k in np.linspace(0, len(tr) - 1, 6).astype(int):
+            ax.add_patch(plt.Circle(tr[k], sh["person_radius"], color="tab:orange", alpha=0.3))
+    paths.append(finish_top_view(fig, ax, result, lo, hi, out_dir))
+
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True)
+    for i, ax in enumerate(axes):
+        ax.plot(t, p[:, i], "b-", label="p")
+        ax.plot(t, v[:, i], "r--", label="v")
+        ax.plot(t, result.p_des[:, i], "g:", label="p_des")
+        ax.set_ylabel(f"{'xyz'[i]} [m]")
+        ax.grid(True, alpha=0.3)
+        for e in result.events:
+            if e["what"] != "fix":
+                ax.axvline(e["t"], color="tab:purple", lw=0.8)
+    axes[0].legend(fontsize=8, ncol=3)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"{result.name}: position, applied and requested reference")
+    fig.tight_layout()
+    paths.append(out_dir / "time_series.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.0))
+    for i, n in enumerate(result.names):
+        ax.plot(t, result.distance[:, i], label=n)
+    ax.axhline(0.0, color="r", lw=1)
+    for e in result.events:
+        if e["what"] != "fix":
+            ax.axvline(e["t"], color="tab:purple", lw=0.8)
+    ax.set_ylabel("distance while in force [m]")
+    ax.set_xlabel("t [s]")
+    ax.legend(fontsize=8)
+    ax.grid(True, alpha=0.3)
+    fig.suptitle(f"{result.name}: margin per constraint (negative = violated)")
+    fig.tight_layout()
+    paths.append(out_dir / "margin.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths
+
+
+def _box_xy(walls):
+    """x and y bounds of axis-aligned vertical walls, or None."""
+    x0 = x1 = y0 = y1 = None
+    for w in walls:
+        c = np.asarray(w.c, float)
+        if abs(c[1]) < 1e-12 and c[0] > 0:
+            x0 = -w.d / c[0]
+        elif abs(c[1]) < 1e-12 and c[0] < 0:
+            x1 = -w.d / c[0]
+        elif abs(c[0]) < 1e-12 and c[1] > 0:
+            y0 = -w.d / c[1]
+        elif abs(c[0]) < 1e-12 and c[1] < 0:
+            y1 = -w.d / c[1]
+    if None in (x0, x1, y0, y1):
+        return None
+    return (x0, x1), (y0, y1)

@@ -1,1 +1,0 @@
-"""Subcommands of ``sysid``; each module exposes ``register(subparsers)``."""

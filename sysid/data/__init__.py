@@ -1,0 +1,1 @@
+"""Data: flight logs -> canonical datasets (readers, quality checks, grid, segments, frames)."""

@@ -1,0 +1,468 @@
+"""Plain CSV flight logs: one row per mocap frame, the reference held beside it.
+
+Layout (header row, then one row per frame)::
+
+    t,px,py,pz,qx,qy,qz,qw,ref_x,ref_y,ref_z[,ref_vx,ref_vy,ref_vz][,ref_ax,ref_ay,ref_az]
+
+``t`` is seconds since the first sample (written with nanosecond digits),
+positions in metres, quaternion ``[x, y, z, w]``, all in the paper frame
+(``ned``, z down).  Occluded frames have blank pose cells; the reference
+columns hold the reference in force at each row (zero-order hold of what was
+published, blank before the first publication).  Optional column groups:
+
+* the quaternion: a position-only mocap has no ``qx..qw`` columns (or leaves
+  them blank, or NaN); a frame is missing only when its position is;
+* the reference velocity ``ref_vx, ref_vy, ref_vz`` [m/s] and acceleration
+  ``ref_ax, ref_ay, ref_az`` [m/s^2] (trajectory setpoints with feed-forward),
+  held like the reference position.
+
+A group is either wholly present or absent.  A CSV therefore knows a
+reference step only at the first row after it: steps read back up to one frame
+late compared with a bag or MCAP log of the same flight.
+
+Users' own CSVs are read with ``columns``, a mapping from the canonical names
+above to the file's column names.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from sysid.atomic import atomic_file
+from sysid.errors import InputError, LogFormatError
+from sysid.data.logs import csvguess, csvtime, sideref
+from sysid.data.logs.rosmsg import median_rate
+from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream
+
+FORMAT = "csv"
+FRAME = "ned"
+POSITION = ("px", "py", "pz")
+QUATERNION = ("qx", "qy", "qz", "qw")
+REFERENCE = ("ref_x", "ref_y", "ref_z")
+REFERENCE_VELOCITY = ("ref_vx", "ref_vy", "ref_vz")
+REFERENCE_ACCELERATION = ("ref_ax", "ref_ay", "ref_az")
+CANONICAL = ("t",) + POSITION + QUATERNION + REFERENCE + REFERENCE_VELOCITY + REFERENCE_ACCELERATION
+"""Every column name the reader knows (the ``--columns`` vocabulary)."""
+REQUIRED = ("t",) + POSITION + REFERENCE
+OPTIONAL_GROUPS: dict[str, tuple[str, ...]] = {
+    "quaternion": QUATERNION,
+    "velocity": REFERENCE_VELOCITY,
+    "acceleration": REFERENCE_ACCELERATION,
+}
+"""Column groups a log may lack as a whole."""
+TIME_SOURCES = ("header", "log")
+
+
+def sha256_file(path: str | Path) -> str:
+    """Hex sha256 digest of the bytes of ``path``."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def held_reference(t_ns: np.ndarray, ref_t_ns: np.ndarray, ref_position: np.ndarray) -> np.ndarray:
+    """Reference in force at each time ``t_ns`` (zero-order hold).
+
+    Parameters
+    ----------
+    t_ns : ndarray (n,), int64, query times [ns]
+    ref_t_ns : ndarray (m,), int64, publication times [ns], non-decreasing
+    ref_position : ndarray (m, k), published reference (position [m], or velocity [m/s], ...)
+
+    Returns
+    -------
+    ndarray (n, k), NaN before the first publication.
+    """
+    values = np.asarray(ref_position, dtype=float)
+    idx = np.searchsorted(np.asarray(ref_t_ns, dtype=np.int64), t_ns, side="right") - 1
+    out = np.full((len(t_ns), values.shape[1] if values.ndim == 2 else 3), np.nan)
+    ok = idx >= 0
+    out[ok] = values[idx[ok]]
+    return out
+
+
+def change_points(t_ns: np.ndarray, position: np.ndarray, *others) -> tuple:
+    """Keep the first sample and every sample whose value differs from the previous one.
+
+    Under zero-order hold the result describes the same signal.  ``others`` are
+    further (m, k) arrays held alongside (reference velocity, acceleration; None
+    allowed): a change in any of them is a change point, and they are returned
+    subsampled after ``t_ns, position``.
+    """
+    arrays = [position] + [o for o in others if o is not None]
+    if len(t_ns) == 0:
+        keep = np.ones(0, dtype=bool)
+    else:
+        keep = np.ones(len(t_ns), dtype=bool)
+        keep[1:] = np.any(np.hstack([a[1:] != a[:-1] for a in arrays]), axis=1)
+    out = (t_ns[keep], position[keep]) + tuple(None if o is None else o[keep] for o in others)
+    return out
+
+
+def format_seconds(d_ns: int) -> str:
+    """Duration ``d_ns`` [ns] as decimal seconds with all nine digits (exact round trip)."""
+    d_ns = int(d_ns)
+    sign = "-" if d_ns < 0 else ""
+    return f"{sign}{abs(d_ns) // 10**9}.{abs(d_ns) % 10**9:09d}"
+
+
+def _format_float(x: float) -> str:
+    return "" if not np.isfinite(x) else repr(float(x))
+
+
+def write(flight, path: str | Path, *, time_unit: str = "s", reference: bool = True) -> None:
+    """Write ``flight`` as a plain CSV log (paper frame), atomically.
+
+    Parameters
+    ----------
+    flight : sysid.sim.Flight
+    path : str or Path, destination ``.csv``
+    time_unit : {'s', 'ms', 'us', 'ns'}
+        ``s`` (default): seconds since the first frame, nine decimals.  ``ns``:
+        integer nanoseconds since the epoch, as EuRoC ground truth is written;
+        ``us`` / ``ms``: integer micro- / milliseconds since the epoch (rounded).
+    reference : bool, write the reference columns (False: a pose-only log)
+    """
+    csvtime.check_unit(time_unit)
+    t_ns = np.asarray(flight.t_ns, dtype=np.int64)
+    pos = np.asarray(flight.position, dtype=float)
+    columns = ("t",) + POSITION
+    if flight.has_orientation:
+        quat = np.asarray(flight.quaternion, dtype=float)
+        columns += QUATERNION
+    else:
+        quat = np.zeros((pos.shape[0], 0))
+    occluded = ~(np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1))
+    held = [held_reference(t_ns, flight.ref_t_ns, flight.ref_position)] if reference else [np.zeros((t_ns.size, 0))]
+    columns += REFERENCE if reference else ()
+    for values, names in ((flight.ref_velocity, REFERENCE_VELOCITY), (flight.ref_acceleration, REFERENCE_ACCELERATION)):
+        if values is not None and reference:
+            held.append(held_reference(t_ns, flight.ref_t_ns, values))
+            columns += names
+    ref = np.hstack(held)
+    width = pos.shape[1] + quat.shape[1]
+    if time_unit == "s":
+        times = [format_seconds(d) for d in (t_ns - t_ns[0]).tolist()] if t_ns.size else []
+    else:
+        f = csvtime.UNITS[time_unit]
+        times = [str(v) for v in ((t_ns + f // 2) // f).tolist()]
+    buf = io.StringIO()
+    buf.write(",".join(columns) + "\n")
+    for k, t in enumerate(times):
+        pose = ["" for _ in range(width)] if occluded[k] else [_format_float(v) for v in (*pos[k], *quat[k])]
+        buf.write(",".join([t, *pose, *(_format_float(v) for v in ref[k])]) + "\n")
+    with atomic_file(path, "w") as fh:
+        fh.write(buf.getvalue())
+
+
+def _read_table(path: Path):
+    import pandas as pd
+
+    if not path.is_file():
+        raise LogFormatError(str(path), "no such file")
+    if path.stat().st_size == 0:
+        raise LogFormatError(str(path), "file is empty")
+    try:
+        with warnings.catch_warnings():  # pandas' DtypeWarning/ParserWarning would add lines to stderr
+            warnings.simplefilter("ignore")
+            table = pd.read_csv(path, skipinitialspace=True, low_memory=False)
+    except pd.errors.EmptyDataError:
+        raise LogFormatError(str(path), "file is empty") from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise LogFormatError(str(path), f"not a readable CSV table ({' '.join(str(exc).split())})") from None
+    table.columns = [str(c).strip() for c in table.columns]
+    return table
+
+
+def _resolve_columns(path: Path, table, columns: dict[str, str] | None, need_reference: bool = True) -> dict[str, str]:
+    """Canonical name -> the file's column, for the required columns and the optional
+    groups the file holds (a group named in ``columns`` is required)."""
+    mapping = {name: name for name in CANONICAL}
+    columns = dict(columns or {})
+    unknown = sorted(set(columns) - set(CANONICAL))
+    if unknown:
+        raise InputError(
+            "--columns",
+            f"unknown canonical column name(s) {', '.join(unknown)}; expected some of {', '.join(CANONICAL)}",
+        )
+    mapping.update(columns)
+    guessed = csvguess.guess([c for c in table.columns if c not in mapping.values()])
+    partial = {n for g in OPTIONAL_GROUPS.values() if not all(m in guessed or mapping[m] in table.columns for m in g)
+               for n in g}  # fmt: skip
+    for name, col in guessed.items():
+        if name not in columns and mapping[name] not in table.columns and name not in partial:
+            mapping[name] = col
+    wanted = list(REQUIRED) if need_reference else [n for n in REQUIRED if n not in REFERENCE]
+    for group in OPTIONAL_GROUPS.values() if need_reference else [QUATERNION]:
+        present = [n for n in group if mapping[n] in table.columns]
+        if present or any(n in columns for n in group):
+            wanted += list(group)
+    missing = [name for name in wanted if mapping[name] not in table.columns]
+    if missing:
+        shown = ", ".join(f"{n}" if mapping[n] == n else f"{n} (as {mapping[n]!r})" for n in missing)
+        hint = ""
+        if any(n in missing for n in REFERENCE):
+            hint = (
+                "; identification needs the commanded reference: map its columns with --columns "
+                "ref_x=COLUMN,ref_y=COLUMN,ref_z=COLUMN, or give a side CSV with --reference FILE "
+                "(columns time,ref_x,ref_y,ref_z; time as in this file)"
+            )
+        raise LogFormatError(
+            str(path),
+            f"missing column(s) {shown}; map them with --columns NAME=COLUMN{hint}",
+        )
+    return {name: mapping[name] for name in CANONICAL if name in wanted}
+
+
+def _times(path: Path, table, column: str, time_unit: str | None) -> tuple[np.ndarray, str]:
+    """The time column as int64 ns, parsed exactly from its text (see :mod:`sysid.data.logs.csvtime`)."""
+    import pandas as pd
+
+    t = _numeric(path, table, column)
+    if not np.all(np.isfinite(t)):
+        row = int(np.flatnonzero(~np.isfinite(t))[0]) + 1
+        raise LogFormatError(str(path), f"column {column!r} is blank or not finite in data row {row}")
+    if pd.api.types.is_integer_dtype(table[column].dtype):
+        text = table[column].to_numpy().astype(str)
+    else:
+        index = list(table.columns).index(column)
+        text = pd.read_csv(path, usecols=[index], dtype=str, skipinitialspace=True, keep_default_na=False).iloc[:, 0]
+        text = text.to_numpy().astype(str)
+    return csvtime.to_ns(str(path), column, text, time_unit)
+
+
+def _numeric(path: Path, table, column: str) -> np.ndarray:
+    import pandas as pd
+
+    values = pd.to_numeric(table[column], errors="coerce").to_numpy(dtype=float)
+    bad = np.flatnonzero(np.isnan(values) & table[column].notna().to_numpy())
+    if bad.size:
+        raise LogFormatError(
+            str(path), f"column {column!r} holds a non-numeric value {table[column].iloc[bad[0]]!r} (data row {bad[0] + 1})"
+        )
+    return values
+
+
+def read(
+    path: str | Path,
+    *,
+    pose_topic: str | None = None,
+    ref_topic: str | None = None,
+    time_source: str = "header",
+    columns: dict[str, str] | None = None,
+    time_unit: str | None = None,
+    reference: str | Path | None = None,
+) -> RawLog:
+    """Read a plain CSV log.
+
+    Parameters
+    ----------
+    path : str or Path
+    pose_topic, ref_topic : None
+        Not applicable to CSV (use ``columns``); anything else is an error.
+    time_source : {'header', 'log'}
+        A CSV has one time column; recorded in the result as given.
+    columns : dict, optional
+        Canonical name (``t``, ``px`` ... ``ref_z``, ``ref_vx`` ... ``ref_az``) -> the
+        file's column name.
+    time_unit : {'s', 'ms', 'us', 'ns'}, optional
+        Unit of the time column; default detected from its values (integer ns since
+        the epoch as EuRoC writes, ms, us, or seconds; see :mod:`sysid.data.logs.csvtime`).
+
+    Returns
+    -------
+    RawLog
+        Pose at every row (NaN position rows where a position cell is blank; the
+        quaternion all NaN without quaternion columns, and NaN on rows where one of
+        its cells is blank or NaN), reference (with its velocity and acceleration
+        when the columns exist) at its change points; times int64 [ns], parsed
+        exactly from the text of the time column; frame ``ned``.
+    reference : path, optional
+        Side reference CSV (:mod:`sysid.data.logs.sideref`; time in the unit of this file's
+        time column) replacing the reference columns.
+    """
+    path = Path(path)
+    _check_common(path, pose_topic, ref_topic, time_source)
+    csvtime.check_unit(time_unit)
+    table = _read_table(path)
+    if reference is not None and any(n in (columns or {}) for n in REFERENCE + REFERENCE_VELOCITY + REFERENCE_ACCELERATION):
+        raise InputError("--reference", "replaces the reference columns; do not map ref_* columns with --columns too")
+    mapping = _resolve_columns(path, table, columns, need_reference=reference is None)
+    if len(table) == 0:
+        raise LogFormatError(str(path), "file has a header but no data rows")
+    t_ns, unit = _times(path, table, mapping["t"], time_unit)
+    def group(names):
+        if names[0] not in mapping:
+            return None
+        return np.column_stack([_numeric(path, table, mapping[c]) for c in names])
+
+    pos = group(POSITION)
+    quat = group(QUATERNION)
+    quat = np.full((len(table), 4), np.nan) if quat is None else quat
+    pos[np.any(np.isnan(pos), axis=1)] = np.nan  # a blank cell; Inf is kept for ingest to flag
+    quat[np.any(np.isnan(quat), axis=1) | np.any(np.isnan(pos), axis=1)] = np.nan
+    pose = PoseStream(t_ns, pos, quat, source=",".join(mapping[c] for c in POSITION), type_name="csv")
+    if reference is not None:
+        return RawLog(path=str(path), sha256=sha256_file(path), format=FORMAT, pose=pose,
+                      reference=sideref.read(reference, time_unit or unit), frame=FRAME, time_source=time_source)
+    ref = group(REFERENCE)
+    extra = {name: group(OPTIONAL_GROUPS[name]) for name in ("velocity", "acceleration")}
+    has_ref = ~np.any(np.isnan(ref), axis=1)
+    if not np.any(has_ref):
+        raise LogFormatError(str(path), f"reference columns {', '.join(mapping[c] for c in REFERENCE)} are all blank")
+    for name, values in extra.items():
+        if values is not None and np.any(np.isnan(values[has_ref])):
+            row = int(np.flatnonzero(has_ref & np.any(np.isnan(values), axis=1))[0]) + 1
+            cols = ", ".join(mapping[c] for c in OPTIONAL_GROUPS[name])
+            raise LogFormatError(str(path), f"reference {name} columns {cols} are blank in data row {row}, where the reference is set")
+    ref_t, ref_p, ref_v, ref_a = change_points(
+        t_ns[has_ref], ref[has_ref], *(None if v is None else v[has_ref] for v in extra.values())
+    )
+    return RawLog(
+        path=str(path),
+        sha256=sha256_file(path),
+        format=FORMAT,
+        pose=pose,
+        reference=ReferenceStream(ref_t, ref_p, source=",".join(mapping[c] for c in REFERENCE), type_name="csv",
+                                  velocity=ref_v, acceleration=ref_a),
+        frame=FRAME,
+        time_source=time_source,
+    )
+
+
+def _check_common(path: Path, pose_topic, ref_topic, time_source) -> None:
+    for flag, value in (("--pose-topic", pose_topic), ("--ref-topic", ref_topic)):
+        if value is not None:
+            raise InputError(str(path), f"{flag} does not apply to a plain CSV log; map columns with --columns")
+    if time_source not in TIME_SOURCES:
+        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
+
+
+def proposed_mapping(path: str | Path, *, columns: dict[str, str] | None = None) -> tuple[dict[str, str], list[str]]:
+    """The mapping ingest would use (canonical name -> column) and the canonical names still missing.
+
+    The user's ``columns`` come first; the file's own canonical names next; then
+    :func:`sysid.data.logs.csvguess.guess`.  Optional groups appear only when complete.
+    """
+    table = _read_table(Path(path))
+    return _proposal(table, columns)
+
+
+def _proposal(table, columns) -> tuple[dict[str, str], list[str]]:
+    names = list(table.columns)
+    mapping = {n: n for n in CANONICAL if n in names}
+    for k, v in csvguess.guess([c for c in names if c not in mapping.values()]).items():
+        mapping.setdefault(k, v)
+    mapping.update(columns or {})
+    for group in OPTIONAL_GROUPS.values():
+        if not all(n in mapping and mapping[n] in names for n in group):
+            for n in group:
+                if (columns or {}).get(n) is None:
+                    mapping.pop(n, None)
+    missing = [n for n in REQUIRED if n not in mapping or mapping[n] not in names]
+    return {n: mapping[n] for n in CANONICAL if n in mapping}, missing
+
+
+def columns_option(mapping: dict[str, str]) -> str:
+    """``mapping`` as a ready ``--columns`` argument, shell-quoted when needed."""
+    import shlex
+
+    return shlex.quote(",".join(f"{k}={v}" for k, v in mapping.items()))
+
+
+def list_notes(path: str | Path, *, columns: dict[str, str] | None = None, time_unit: str | None = None) -> list[str]:
+    """Lines ``sysid ingest --list`` prints under the table: the mapping, what is missing, the time unit."""
+    path = Path(path)
+    table = _read_table(path)
+    mapping, missing = _proposal(table, columns)
+    lines = [f"columns: {', '.join(map(str, table.columns))}"]
+    lines.append(f"mapping: --columns {columns_option(mapping)}" if mapping else "mapping: none of the columns could be matched")
+    if "t" in mapping and mapping["t"] in table.columns and len(table):
+        try:
+            _, unit = _times(path, table, mapping["t"], time_unit)
+            lines.append(f"time: column {mapping['t']!r} in {unit}" + ("" if time_unit else " (detected; --time-unit to override)"))
+        except LogFormatError as exc:
+            lines.append(f"time: {exc.problem}")
+    else:
+        lines.append("time: no time column found; map it with --columns t=COLUMN")
+    if missing:
+        what = []
+        if "t" in missing:
+            what.append("the time column (t=COLUMN)")
+        if any(n in missing for n in POSITION):
+            what.append("the pose position (px=, py=, pz=)")
+        if any(n in missing for n in REFERENCE):
+            what.append("the commanded reference (ref_x=, ref_y=, ref_z=), which identification needs")
+        side = " (or give the reference as a side CSV with --reference FILE)" if any(n in missing for n in REFERENCE) else ""
+        lines.append(f"missing: {', '.join(missing)}: {'; '.join(what)}; map them with --columns NAME=COLUMN{side}")
+    return lines
+
+
+def list_channels(path: str | Path, *, columns: dict[str, str] | None = None,
+                  time_unit: str | None = None) -> list[ChannelInfo]:
+    """Column groups of a plain CSV log: pose, reference, then any other column.
+
+    Works before any mapping: the groups are those of :func:`proposed_mapping` (a group
+    whose columns are missing is not shown; :func:`list_notes` says what is missing).
+    Counts are rows with a value; rates are median row rates [Hz] (NaN without a time column).
+    """
+    path = Path(path)
+    csvtime.check_unit(time_unit)
+    table = _read_table(path)
+    _resolve_columns_known(columns)
+    mapping, missing = _proposal(table, columns)
+    if "t" in missing or not len(table):
+        t_ns = None
+    else:
+        try:
+            t_ns, _ = _times(path, table, mapping["t"], time_unit)
+        except LogFormatError:
+            t_ns = None
+
+    def rate(have):
+        return median_rate(t_ns[have]) if t_ns is not None else float("nan")
+
+    out = []
+    used = {v for k, v in mapping.items() if k not in missing}
+    orientation = all(n in mapping for n in QUATERNION)
+    ref_groups = [n for n in ("velocity", "acceleration") if all(c in mapping for c in OPTIONAL_GROUPS[n])]
+    groups = [
+        (POSITION + (QUATERNION if orientation else ()), "pose", ("position",) + (("orientation",) if orientation else ())),
+        (REFERENCE + sum((OPTIONAL_GROUPS[n] for n in ref_groups), ()), "reference", ("position", *ref_groups)),
+    ]
+    for names, role, carries in groups:
+        if any(n in missing for n in names[:3]):
+            continue
+        have = np.all(np.column_stack([table[mapping[c]].notna().to_numpy() for c in names[:3]]), axis=1)
+        out.append(
+            ChannelInfo(
+                name=",".join(mapping[c] for c in names),
+                type_name="csv",
+                count=int(have.sum()),
+                rate_hz=rate(have),
+                role=role,
+                carries=carries,
+            )
+        )
+    for column in table.columns:
+        if column in used:
+            continue
+        have = table[column].notna().to_numpy()
+        out.append(ChannelInfo(column, "csv", int(have.sum()), rate(have), ""))
+    return out
+
+
+def _resolve_columns_known(columns) -> None:
+    unknown = sorted(set(columns or {}) - set(CANONICAL))
+    if unknown:
+        raise InputError(
+            "--columns",
+            f"unknown canonical column name(s) {', '.join(unknown)}; expected some of {', '.join(CANONICAL)}",
+        )

@@ -1,0 +1,376 @@
+"""One streaming pass over an MCAP file, gathering the message bytes of chosen topics.
+
+The file is read record by record, never seeking, so a recording killed
+mid-write (no summary, no footer, a half-written chunk) is read up to its last
+complete message -- partial zstd/lz4 chunk data is decompressed as far as it
+goes -- and :attr:`Scan.truncated_at` says where it stopped.  Each chunk is
+decompressed once; message records are located by a walk that verifies runs
+of equal-length records (the mocap stream) in one numpy step, and the messages
+of the wanted channels are gathered into ``(n, length)`` byte matrices by
+strided-window indexing.  Schema, Channel and Metadata records are parsed by
+the mcap library's own record classes.
+
+Progress (an optional :class:`sysid.progress.ProgressSink`) is reported by
+bytes of the file, once per chunk; the number of messages the file holds is
+estimated from the first chunk, so a short file reports nothing.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sysid.errors import LogFormatError
+from sysid.progress import Progress, SinkLike
+from sysid.data.logs import cdr
+
+MAGIC = b"\x89MCAP0\r\n"
+CHUNK_SIZE = 1 << 20
+"""Chunk size of written files, and the batch size of loose (unchunked) messages [bytes]."""
+
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+_OP_METADATA = 0x0C
+_REC = struct.Struct("<BQ")
+_MSG_HEAD = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
+
+
+@dataclass
+class Scan:
+    """What one pass over an MCAP file found.
+
+    Attributes
+    ----------
+    schemas : dict, schema id -> mcap.records.Schema
+    channels : dict, channel id -> mcap.records.Channel
+    metadata : dict, metadata record name -> dict of str
+    log_ns : dict, channel id -> list of int64 arrays of log times [ns] (file order)
+    rows : dict, channel id -> list of (log_ns (k,), rows) for gathered channels: rows (k, L)
+        uint8 for CDR channels (one block per message length), a list of k bytes otherwise
+    warnings : list of str
+    n_messages : int, message records read
+    profile : str, MCAP header profile (``ros2`` for ROS 2 logs)
+    truncated_at : int or None, byte offset of the first incomplete record of a truncated file
+    size : int, file size [bytes] (set for a truncated file)
+    """
+
+    schemas: dict = field(default_factory=dict)
+    channels: dict = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)
+    log_ns: dict = field(default_factory=dict)
+    rows: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    n_messages: int = 0
+    profile: str = ""
+    truncated_at: int | None = None
+    size: int = 0
+
+    def type_name(self, channel_id: int) -> str:
+        ch = self.channels[channel_id]
+        schema = self.schemas.get(ch.schema_id)
+        return schema.name if schema is not None else ""
+
+    def times(self, channel_id: int) -> np.ndarray:
+        parts = self.log_ns.get(channel_id, [])
+        return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+
+def _windows(u8: np.ndarray, length: int) -> np.ndarray:
+    """All ``length``-byte windows of ``u8``; indexing rows of it gathers records fast."""
+    return np.lib.stride_tricks.sliding_window_view(u8, length)
+
+
+def _read_record(path: str, cls, body: bytes):
+    """Parse one record body with the mcap library's record class ``cls``."""
+    from mcap.data_stream import ReadDataStream
+
+    try:
+        return cls.read(ReadDataStream(io.BytesIO(body)))
+    except Exception as exc:  # struct.error, UnicodeDecodeError, EndOfFile, ...
+        raise LogFormatError(path, f"corrupt MCAP {cls.__name__} record ({type(exc).__name__}: {exc})") from None
+
+
+class _Scanner:
+    """Streams one MCAP file; ``gather(channel, schema) -> bool`` says whose bytes to keep."""
+
+    def __init__(self, path: str, gather, progress: SinkLike | None = None):
+        self.path = path
+        self.gather = gather
+        self.progress = progress
+        self.scan = Scan()
+        self._wanted: set[int] = set()
+        self._cut = False
+        self._bar: Progress | None = None
+
+    # -- records -------------------------------------------------------------
+    def _schema(self, body: bytes) -> None:
+        from mcap.records import Schema
+
+        s = _read_record(self.path, Schema, body)
+        self.scan.schemas.setdefault(s.id, s)
+
+    def _channel(self, body: bytes) -> None:
+        from mcap.records import Channel
+
+        c = _read_record(self.path, Channel, body)
+        if c.id in self.scan.channels:
+            return
+        self.scan.channels[c.id] = c
+        if self.gather(c, self.scan.schemas.get(c.schema_id)):
+            self._wanted.add(c.id)
+
+    def _walk(self, buf: bytes) -> np.ndarray:
+        """Offsets (n,) of the message records in a block of records.
+
+        Records are walked one by one, except that a stretch of equal-length
+        message records (the mocap stream) is verified in one numpy step: if
+        every record ``k`` strides along is a message of the same length, the
+        stretch is a run of records by induction.
+        """
+        n = len(buf)
+        off = 0
+        unpack = _REC.unpack_from
+        parts = []
+        offs = []
+        seen: dict[int, int] = {}
+        last_run: dict[int, int] = {}
+        heads = None
+        count = resume = misses = 0
+        prev = -1
+        while off + 9 <= n:
+            op, ln = unpack(buf, off)
+            end = off + 9 + ln
+            if end > n:
+                break
+            if op == _OP_MESSAGE:
+                offs.append(off)
+                count += 1
+                seen[ln] = seen.get(ln, 0) + 1
+                repeat, prev = ln == prev, ln
+                if repeat and seen[ln] >= 8 and count >= resume and end + 9 + ln <= n:
+                    if heads is None:
+                        heads = _windows(np.frombuffer(buf, np.uint8), 9)
+                    run = self._run(heads, end, ln, n, last_run.get(ln, 16))
+                    if run.size < 4:  # lengths vary (e.g. JSON): walk for a while, longer each time
+                        misses += 1
+                        resume = count + (32 << min(misses, 7))
+                    else:
+                        misses = 0
+                    if run.size:
+                        last_run[ln] = run.size
+                        parts += [np.asarray(offs, np.int64), run]
+                        offs = []
+                        off = int(run[-1]) + 9 + ln
+                        continue
+            elif op == _OP_SCHEMA:
+                self._schema(buf[off + 9 : end])
+            elif op == _OP_CHANNEL:
+                self._channel(buf[off + 9 : end])
+            off = end
+        parts.append(np.asarray(offs, np.int64))
+        return np.concatenate(parts)
+
+    @staticmethod
+    def _run(heads: np.ndarray, off: int, ln: int, n: int, guess: int) -> np.ndarray:
+        """Offsets of the longest run of message records of length ``ln`` starting at ``off``."""
+        stride = 9 + ln
+        pattern = np.frombuffer(_REC.pack(_OP_MESSAGE, ln), np.uint8)
+        window = max(guess + 1, 16)
+        found = []
+        while True:
+            count = min(window, (n - off) // stride)
+            if count <= 0:
+                break
+            starts = off + stride * np.arange(count, dtype=np.int64)
+            match = np.all(heads[starts] == pattern, axis=1)
+            good = count if match.all() else int(np.argmin(match))
+            found.append(starts[:good])
+            off += stride * good
+            if good < count:
+                break
+            window = min(window * 4, 1 << 16)
+        return np.concatenate(found) if found else np.zeros(0, np.int64)
+
+    def _block(self, buf: bytes) -> None:
+        """Process a block of records (a decompressed chunk, or loose top-level records)."""
+        offs = self._walk(buf)
+        if not offs.size:
+            return
+        u8 = np.frombuffer(buf, np.uint8)
+        lens = _windows(u8, 8)[offs + 1].view("<i8").ravel()
+        ok = lens >= _MSG_HEAD
+        offs, lens = offs[ok], lens[ok]
+        cid = u8[offs + 9].astype(np.int64) | (u8[offs + 10].astype(np.int64) << 8)
+        log = _windows(u8, 8)[offs + 9 + 6].view("<i8").ravel()
+        start = offs + 9 + _MSG_HEAD
+        dlen = lens - _MSG_HEAD
+        self.scan.n_messages += offs.size
+        channels = cdr.distinct(cid)
+        for c in channels.tolist():
+            sel = cid == c if channels.size > 1 else slice(None)
+            if c not in self.scan.channels:
+                note = f"messages on undeclared channel id {c} skipped"
+                if note not in self.scan.warnings:
+                    self.scan.warnings.append(note)
+                continue
+            self.scan.log_ns.setdefault(c, []).append(log[sel])
+            if c not in self._wanted:
+                continue
+            s_start, s_len, s_log = start[sel], dlen[sel], log[sel]
+            if self.scan.channels[c].message_encoding != "cdr":
+                raw = [buf[a : a + b] for a, b in zip(s_start.tolist(), s_len.tolist())]
+                self.scan.rows.setdefault(c, []).append((s_log, raw))
+                continue
+            lengths = cdr.distinct(s_len)
+            for length in lengths.tolist():
+                pick = s_len == length if lengths.size > 1 else slice(None)
+                rows = _windows(u8, length)[s_start[pick]]
+                self.scan.rows.setdefault(c, []).append((s_log[pick], rows))
+
+    # -- top level -----------------------------------------------------------
+    def _chunk(self, body: bytes, complete: bool) -> str:
+        """Decompress and process one chunk: ``ok``, ``cut`` (file ends inside it) or ``corrupt``."""
+        head = 8 + 8 + 8 + 4
+        bad = "corrupt" if complete else "cut"
+        if len(body) < head + 4:
+            return bad
+        usize = struct.unpack_from("<Q", body, 16)[0]
+        (clen,) = struct.unpack_from("<I", body, head)
+        compression = body[head + 4 : head + 4 + clen].decode("utf-8", "replace")
+        at = head + 4 + clen
+        if len(body) < at + 8:
+            return bad
+        (rlen,) = struct.unpack_from("<Q", body, at)
+        data = body[at + 8 : at + 8 + rlen]
+        intact = complete and len(data) == rlen
+        try:
+            if compression == "zstd":
+                import zstandard
+
+                if intact:
+                    buf = zstandard.ZstdDecompressor().decompress(data, max_output_size=usize)
+                else:
+                    buf = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+            elif compression == "lz4":
+                import lz4.frame
+
+                buf = lz4.frame.decompress(data) if intact else lz4.frame.LZ4FrameDecompressor().decompress(data)
+            elif compression == "":
+                buf = data
+            else:
+                raise LogFormatError(self.path, f"unsupported chunk compression {compression!r}")
+        except LogFormatError:
+            raise
+        except Exception:  # corrupt or cut compressed data: nothing of this chunk is usable
+            return bad
+        self._block(buf)
+        return "ok" if intact else bad
+
+    def _report(self, at: int, size: int) -> None:
+        """Bytes read so far (called once per chunk or block); the bar opens once messages were
+        seen, with the file's message count estimated from them."""
+        if self.progress is None:
+            return
+        if self._bar is None:
+            if not self.scan.n_messages:
+                return
+            items = self.scan.n_messages * size // max(at, 1)
+            self._bar = self.progress(size, f"reading {os.path.basename(self.path)}", items=items)
+            self._bar.__enter__()
+        self._bar.advance(at - self._bar.done)
+
+    def run(self) -> Scan:
+        path = self.path
+        size = os.path.getsize(path)
+        if size == 0:
+            raise LogFormatError(path, "file is empty")
+        try:
+            result = self._records(size)
+            if self._bar is not None:
+                self._bar.advance(size - self._bar.done)
+            return result
+        finally:
+            if self._bar is not None:
+                self._bar.__exit__(None, None, None)
+
+    def _records(self, size: int) -> Scan:
+        path = self.path
+        loose = bytearray()
+        with open(path, "rb") as fh:
+            if fh.read(8) != MAGIC:
+                raise LogFormatError(path, "not an MCAP file (bad magic bytes)")
+            footer = False
+            at = fh.tell()
+            while True:
+                at = fh.tell()
+                head = fh.read(9)
+                if len(head) < 9:
+                    break
+                op, ln = _REC.unpack(head)
+                avail = min(ln, size - at - 9)
+                if op == _OP_CHUNK:
+                    body = fh.read(avail)
+                    state = self._chunk(body, avail == ln)
+                    if state == "cut":
+                        self._truncated(at, size)
+                        break
+                    if state == "corrupt":
+                        self.scan.warnings.append(f"chunk at byte {at} is corrupt: its messages were skipped")
+                    self._report(fh.tell(), size)
+                    continue
+                if op == _OP_MESSAGE:
+                    body = fh.read(avail)
+                    if len(body) < ln:
+                        break
+                    loose += head + body
+                    if len(loose) > CHUNK_SIZE:
+                        self._block(bytes(loose))
+                        loose.clear()
+                        self._report(fh.tell(), size)
+                    continue
+                if op in (_OP_HEADER, _OP_SCHEMA, _OP_CHANNEL, _OP_METADATA, _OP_FOOTER):
+                    body = fh.read(avail)
+                    if len(body) < ln:
+                        break
+                    if op == _OP_SCHEMA:
+                        self._schema(body)
+                    elif op == _OP_CHANNEL:
+                        self._channel(body)
+                    elif op == _OP_HEADER:
+                        from mcap.records import Header
+
+                        self.scan.profile = _read_record(self.path, Header, body).profile
+                    elif op == _OP_METADATA:
+                        from mcap.records import Metadata
+
+                        m = _read_record(self.path, Metadata, body)
+                        self.scan.metadata[m.name] = dict(m.metadata)
+                    else:
+                        footer = fh.read(8) == MAGIC
+                        break
+                    continue
+                if at + 9 + ln > size:
+                    break
+                fh.seek(ln, io.SEEK_CUR)
+            if loose:
+                self._block(bytes(loose))
+            if not footer and not self._cut:
+                self._truncated(at, size)
+        return self.scan
+
+    def _truncated(self, at: int, size: int) -> None:
+        self._cut = True
+        self.scan.truncated_at = at
+        self.scan.size = size
+
+
+def scan(path: str | os.PathLike, gather=lambda channel, schema: False, progress: SinkLike | None = None) -> Scan:
+    """One streaming pass over an MCAP file (see :class:`Scan`).
+
+    ``gather(channel, schema) -> bool`` selects the channels whose message bytes are kept;
+    ``progress`` (a :class:`sysid.progress.ProgressSink`) reports the bytes read.
+    """
+    return _Scanner(str(path), gather, progress).run()

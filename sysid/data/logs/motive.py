@@ -1,0 +1,523 @@
+"""OptiTrack Motive CSV exports (rigid bodies, quaternion rotation, Y-up frame).
+
+Layout, as Motive writes it (Format Version 1.23)::
+
+    Format Version,1.23,Take Name,...,Capture Frame Rate,120.000000,...,Rotation Type,Quaternion,Length Units,Meters,Coordinate Space,Global
+    <empty row>
+    ,Type,Rigid Body,Rigid Body,...
+    ,Name,drone,drone,...
+    ,ID,1,1,...
+    ,,Rotation,Rotation,Rotation,Rotation,Position,Position,Position,...
+    Frame,Time (Seconds),X,Y,Z,W,X,Y,Z,...
+    0,0.000000000,<qx>,<qy>,<qz>,<qw>,<px>,<py>,<pz>,...
+
+Each rigid body has quaternion X, Y, Z, W then position X, Y, Z; occluded
+frames are blank cells.  A position-only export has no Rotation columns for the
+body (its quaternion is then all NaN); an export whose Rotation Type is not
+Quaternion (Euler angles) is read for its positions alone, with a warning.  The
+frame is Motive's default ``motive-yup``.  Motive does not record the commanded
+reference, so it travels in a side file ``<stem>.reference.csv`` with columns
+``time,ref_x,ref_y,ref_z`` (seconds on the Motive ``Time (Seconds)`` base; same
+frame and length units as the export), and optionally the reference velocity
+``ref_vx,ref_vy,ref_vz`` [units/s] and acceleration ``ref_ax,ref_ay,ref_az``
+[units/s^2] of trajectory setpoints.
+
+Times: ``t_ns = epoch + round(Time (Seconds) * 1e9)`` where ``epoch`` is the
+``Capture Start Time`` of the metadata row read as UTC (Motive writes local
+time without a zone), or 0 with a warning when it is absent or unreadable.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import io
+from pathlib import Path
+
+import numpy as np
+
+from sysid.atomic import atomic_file
+from sysid.errors import InputError, LogFormatError
+from sysid.data.frames import position_from_paper, quaternion_from_paper
+from sysid.data.logs.csvlog import change_points, format_seconds, sha256_file
+from sysid.data.logs.rosmsg import median_rate
+from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream
+
+FORMAT = "motive-csv"
+FRAME = "motive-yup"
+TIME_SOURCES = ("header", "log")
+UNITS: dict[str, float] = {"Meters": 1.0, "Centimeters": 1e-2, "Millimeters": 1e-3}
+"""Motive ``Length Units`` -> metres per unit."""
+_START_TIME_FORMATS = ("%Y-%m-%d %I.%M.%S.%f %p", "%Y-%m-%d %I.%M.%S %p", "%Y-%m-%d %H.%M.%S.%f", "%Y-%m-%d %H:%M:%S.%f")
+_ROTATION_COLUMNS = (("Rotation", "X"), ("Rotation", "Y"), ("Rotation", "Z"), ("Rotation", "W"))
+_POSITION_COLUMNS = (("Position", "X"), ("Position", "Y"), ("Position", "Z"))
+_BODY_COLUMNS = _ROTATION_COLUMNS + _POSITION_COLUMNS
+_REFERENCE_GROUPS = {
+    "position": ("ref_x", "ref_y", "ref_z"),
+    "velocity": ("ref_vx", "ref_vy", "ref_vz"),
+    "acceleration": ("ref_ax", "ref_ay", "ref_az"),
+}
+"""Columns of the side reference file (after ``time``); velocity and acceleration optional."""
+_MAX_HEADER_LINES = 64
+
+
+def reference_path(path: str | Path) -> Path:
+    """The side reference file of Motive export ``path``: ``<stem>.reference.csv``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.reference.csv")
+
+
+# -- writing -------------------------------------------------------------------
+
+
+def _format_start_time(epoch_ns: int) -> str:
+    t = _dt.datetime.fromtimestamp(epoch_ns // 10**9, tz=_dt.timezone.utc).replace(tzinfo=None)
+    ms = (epoch_ns // 10**6) % 1000
+    return f"{t:%Y-%m-%d %I.%M.%S}.{ms:03d} {t:%p}"
+
+
+def _wand(t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A deterministic second rigid body (paper frame): a slow circle, level attitude."""
+    s = (t_ns - t_ns[0]) / 1e9
+    pos = np.column_stack([1.5 + 0.1 * np.cos(0.5 * s), -1.0 + 0.1 * np.sin(0.5 * s), -0.8 + 0 * s])
+    half = 0.25 * s
+    quat = np.column_stack([0 * s, 0 * s, np.sin(half), np.cos(half)])
+    return pos, quat
+
+
+def write(
+    flight,
+    path: str | Path,
+    *,
+    rigid_body: str = "drone",
+    wand: bool = False,
+    units: str = "Meters",
+    decimals: int = 6,
+    take_name: str | None = None,
+    frame_rate: float | None = None,
+) -> None:
+    """Write ``flight`` as a Motive CSV export plus its side reference file, atomically.
+
+    Parameters
+    ----------
+    flight : sysid.sim.Flight
+    path : str or Path, destination ``.csv``; the reference goes to :func:`reference_path`
+    rigid_body : str, name of the drone's rigid body
+    wand : bool, also export a second rigid body ``wand`` (a distractor)
+    units : {'Meters', 'Centimeters', 'Millimeters'}, Length Units of the export
+    decimals : int, decimals of positions (in ``units``) and quaternion components
+    take_name : str, optional, defaults to ``Take <capture start time>``
+    frame_rate : float, optional, Capture/Export Frame Rate [Hz] of the metadata row;
+        default: the mean frame rate of ``flight.t_ns``
+    """
+    if units not in UNITS:
+        raise InputError("units", f"{units!r}; expected one of {', '.join(UNITS)}")
+    path = Path(path)
+    t_ns = np.asarray(flight.t_ns, dtype=np.int64)
+    if t_ns.size == 0:
+        raise InputError("flight", "has no samples to export")
+    scale = 1.0 / UNITS[units]
+    epoch = int(t_ns[0]) // 10**6 * 10**6
+    start_time = _format_start_time(epoch)
+    if frame_rate is None:
+        frame_rate = (t_ns.size - 1) * 1e9 / (t_ns[-1] - t_ns[0]) if t_ns.size > 1 else 120.0
+
+    bodies = [(rigid_body, 1, flight.position, flight.quaternion if flight.has_orientation else None)]
+    if wand:
+        bodies.append(("wand", 2, *_wand(t_ns)))
+    blocks, layouts = [], []
+    for _, _, pos, quat in bodies:
+        pos = np.asarray(pos, dtype=float)
+        if quat is None:  # position-only mocap: no Rotation columns
+            bad = ~np.all(np.isfinite(pos), axis=1)
+            block = position_from_paper(FRAME, pos) * scale
+            layouts.append(_POSITION_COLUMNS)
+        else:
+            quat = np.asarray(quat, dtype=float)
+            bad = ~(np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1))
+            block = np.column_stack([quaternion_from_paper(FRAME, quat), position_from_paper(FRAME, pos) * scale])
+            layouts.append(_BODY_COLUMNS)
+        block[bad] = np.nan
+        blocks.append(block)
+    data = np.hstack(blocks)
+
+    n = t_ns.size
+    meta = [
+        ("Format Version", "1.23"),
+        ("Take Name", take_name if take_name is not None else f"Take {start_time}"),
+        ("Take Notes", ""),
+        ("Capture Frame Rate", f"{frame_rate:.6f}"),
+        ("Export Frame Rate", f"{frame_rate:.6f}"),
+        ("Capture Start Time", start_time),
+        ("Capture Start Frame", "0"),
+        ("Total Frames in Take", str(n)),
+        ("Total Exported Frames", str(n)),
+        ("Rotation Type", "Quaternion"),
+        ("Length Units", units),
+        ("Coordinate Space", "Global"),
+    ]
+    rows = [[cell for pair in meta for cell in pair], []]
+    rows.append(["", "Type"] + ["Rigid Body"] * sum(len(lay) for lay in layouts))
+    rows.append(["", "Name"] + [b[0] for b, lay in zip(bodies, layouts) for _ in lay])
+    rows.append(["", "ID"] + [str(b[1]) for b, lay in zip(bodies, layouts) for _ in lay])
+    rows.append(["", ""] + [kind for lay in layouts for kind, _ in lay])
+    rows.append(["Frame", "Time (Seconds)"] + [axis for lay in layouts for _, axis in lay])
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerows(rows)
+    for k in range(n):
+        cells = ["" if not np.isfinite(v) else f"{v:.{decimals}f}" for v in data[k]]
+        buf.write(f"{k},{format_seconds(int(t_ns[k]) - epoch)},{','.join(cells)}\n")
+
+    ref_t = np.asarray(flight.ref_t_ns, dtype=np.int64)
+    ref_cols = ["time", *_REFERENCE_GROUPS["position"]]
+    ref_values = [position_from_paper(FRAME, flight.ref_position) * scale]
+    for name, values in (("velocity", flight.ref_velocity), ("acceleration", flight.ref_acceleration)):
+        if values is not None:
+            ref_cols += _REFERENCE_GROUPS[name]
+            ref_values.append(position_from_paper(FRAME, values) * scale)
+    ref_p = np.hstack(ref_values)
+    ref_buf = io.StringIO()
+    ref_buf.write(",".join(ref_cols) + "\n")
+    for k in range(ref_t.size):
+        ref_buf.write(f"{format_seconds(int(ref_t[k]) - epoch)},{','.join(f'{v:.{decimals}f}' for v in ref_p[k])}\n")
+
+    with atomic_file(reference_path(path), "w") as fh:
+        fh.write(ref_buf.getvalue())
+    with atomic_file(path, "w") as fh:
+        fh.write(buf.getvalue())
+
+
+# -- reading -------------------------------------------------------------------
+
+
+class _Header:
+    """The parsed header of a Motive export (everything above the data rows)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        if not path.is_file():
+            raise LogFormatError(str(path), "no such file")
+        if path.stat().st_size == 0:
+            raise LogFormatError(str(path), "file is empty")
+        lines: list[list[str]] = []
+        with path.open("r", newline="", encoding="utf-8-sig", errors="replace") as fh:
+            reader = csv.reader(fh)
+            for row in reader:
+                lines.append([c.strip() for c in row])
+                if row and row[0].strip() == "Frame":
+                    break
+                if len(lines) >= _MAX_HEADER_LINES:
+                    break
+        if not lines or lines[-1][:1] != ["Frame"]:
+            raise LogFormatError(str(path), "no 'Frame,Time (Seconds),...' header row; not a Motive CSV export")
+        self.frame_row = len(lines) - 1
+        self.columns = lines[-1]
+        if len(self.columns) < 2 or self.columns[1] != "Time (Seconds)":
+            raise LogFormatError(str(path), "the 'Frame' header row lacks its 'Time (Seconds)' column")
+        first = lines[0]
+        self.meta = {first[i]: first[i + 1] for i in range(0, len(first) - 1, 2)} if first[:1] == ["Format Version"] else {}
+        self.warnings: list[str] = []
+        self._parse_meta()
+        labelled = {row[1]: row for row in lines[:-1] if len(row) > 1 and row[0] == "" and row[1]}
+        kinds = lines[-2] if self.frame_row >= 1 else []
+        width = len(self.columns)
+
+        def cells(row):
+            return list(row) + [""] * (width - len(row))
+
+        self.types = cells(labelled.get("Type", []))
+        self.names = cells(labelled.get("Name", []))
+        self.kinds = cells(kinds)
+        if "Name" not in labelled or "Type" not in labelled:
+            raise LogFormatError(str(path), "header lacks the ',Type,...' and ',Name,...' rows naming the rigid bodies")
+
+    def _parse_meta(self) -> None:
+        path = str(self.path)
+        if not self.meta:
+            raise LogFormatError(path, "first row is not Motive's 'Format Version,...' metadata row")
+        self.rotation = self.meta.get("Rotation Type")
+        units = self.meta.get("Length Units")
+        if units is None:
+            self.warnings.append("no Length Units in the metadata row; assuming Meters")
+            units = "Meters"
+        if units not in UNITS:
+            raise LogFormatError(path, f"unknown Length Units {units!r}; expected one of {', '.join(UNITS)}")
+        self.units = units
+        self.scale = UNITS[units]
+        self.frame_rate = self._number("Capture Frame Rate")
+        self.export_rate = self._number("Export Frame Rate")
+        self.epoch_ns = self._parse_start(self.meta.get("Capture Start Time"))
+
+    def _number(self, key: str) -> float:
+        try:
+            return float(self.meta.get(key, "nan"))
+        except ValueError:
+            raise LogFormatError(str(self.path), f"{key} {self.meta[key]!r} is not a number") from None
+
+    def check_data(self, times: np.ndarray) -> None:
+        """Warn when the data rows disagree with the metadata row (frame count, frame rate)."""
+        total = self.meta.get("Total Exported Frames")
+        if total is not None and total.isdigit() and int(total) != times.size:
+            self.warnings.append(
+                f"{times.size} data rows but Total Exported Frames is {total} (truncated export?)"
+            )
+        rate = self.export_rate if np.isfinite(self.export_rate) else self.frame_rate
+        measured = median_rate(np.round(times * 1e9).astype(np.int64))
+        if np.isfinite(rate) and np.isfinite(measured) and abs(measured - rate) > 0.05 * rate:
+            self.warnings.append(f"frames come at {measured:.3f} Hz, the metadata row says {rate:.3f} Hz")
+
+    def _parse_start(self, text: str | None) -> int:
+        if text:
+            for fmt in _START_TIME_FORMATS:
+                try:
+                    t = _dt.datetime.strptime(text, fmt).replace(tzinfo=_dt.timezone.utc)
+                except ValueError:
+                    continue
+                whole = int(t.replace(microsecond=0).timestamp())
+                return whole * 10**9 + t.microsecond * 1000
+        self.warnings.append(f"Capture Start Time {text!r} unreadable; times start at epoch 0")
+        return 0
+
+    def rigid_bodies(self) -> list[str]:
+        """Names of the rigid bodies, in column order."""
+        names: list[str] = []
+        for j in range(2, len(self.columns)):
+            if self.types[j] == "Rigid Body" and self.names[j] and self.names[j] not in names:
+                names.append(self.names[j])
+        return names
+
+    def _matches(self, name: str, kind: str, axis: str) -> list[int]:
+        return [
+            j
+            for j in range(2, len(self.columns))
+            if self.types[j] == "Rigid Body" and self.names[j] == name and self.kinds[j] == kind and self.columns[j] == axis
+        ]
+
+    def body_columns(self, name: str) -> tuple[list[int], list[int]]:
+        """Column indices of quaternion X, Y, Z, W (empty when the export has no
+        quaternion for the body) and of position X, Y, Z of body ``name``."""
+        pos = []
+        for kind, axis in _POSITION_COLUMNS:
+            match = self._matches(name, kind, axis)
+            if len(match) != 1:
+                raise LogFormatError(
+                    str(self.path), f"rigid body {name!r} has {len(match)} '{kind} {axis}' columns; expected 1"
+                )
+            pos.append(match[0])
+        has_rotation = any(self.kinds[j] == "Rotation" for j in range(2, len(self.columns)) if self.names[j] == name)
+        if not has_rotation:
+            return [], pos
+        if self.rotation != "Quaternion":
+            warning = (f"Rotation Type is {self.rotation!r}; only quaternions are read, "
+                       "so the orientation is left out (positions only)")
+            if warning not in self.warnings:
+                self.warnings.append(warning)
+            return [], pos
+        rot = []
+        for kind, axis in _ROTATION_COLUMNS:
+            match = self._matches(name, kind, axis)
+            if len(match) != 1:
+                raise LogFormatError(
+                    str(self.path), f"rigid body {name!r} has {len(match)} '{kind} {axis}' columns; expected 1"
+                )
+            rot.append(match[0])
+        return rot, pos
+
+    def choose(self, rigid_body: str | None) -> str:
+        bodies = self.rigid_bodies()
+        if not bodies:
+            raise LogFormatError(
+                str(self.path), "export holds no rigid body, only markers (re-export from Motive with Rigid Bodies enabled)"
+            )
+        if rigid_body is not None:
+            if rigid_body not in bodies:
+                raise LogFormatError(
+                    str(self.path), f"no rigid body named {rigid_body!r}; rigid bodies: {', '.join(bodies)}"
+                )
+            return rigid_body
+        if len(bodies) > 1:
+            raise LogFormatError(
+                str(self.path), f"several rigid bodies ({', '.join(bodies)}); pass --rigid-body NAME to pick one"
+            )
+        return bodies[0]
+
+    def data(self, cols: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Time (Seconds) (n,) and the values of ``cols`` (n, len(cols)), NaN where blank."""
+        import pandas as pd
+
+        try:
+            table = pd.read_csv(
+                self.path,
+                header=None,
+                skiprows=self.frame_row + 1,
+                usecols=[1, *cols],
+                encoding="utf-8-sig",
+                skip_blank_lines=True,
+            )
+        except pd.errors.EmptyDataError:
+            raise LogFormatError(str(self.path), "export has a header but no data rows") from None
+        except (pd.errors.ParserError, ValueError) as exc:
+            raise LogFormatError(str(self.path), f"unreadable data rows ({exc})") from None
+        values = table.apply(pd.to_numeric, errors="coerce")
+        bad = values.isna() & table.notna()
+        if bad.to_numpy().any():
+            i, j = np.argwhere(bad.to_numpy())[0]
+            raise LogFormatError(
+                str(self.path), f"non-numeric cell {table.iat[i, j]!r} in data row {i + 1}"
+            )
+        return np.array(values[1], dtype=float), np.array(values[cols], dtype=float)
+
+
+def _read_reference(path: Path, ref_path: Path, scale: float, epoch_ns: int) -> tuple:
+    """Side reference file -> change points ``(t_ns, position, velocity or None, acceleration or None)``."""
+    import pandas as pd
+
+    if not ref_path.is_file():
+        raise LogFormatError(
+            str(path), f"side reference file {ref_path} is missing (Motive does not record the reference)"
+        )
+    try:
+        table = pd.read_csv(ref_path, skipinitialspace=True)
+    except pd.errors.EmptyDataError:
+        raise LogFormatError(str(ref_path), "file is empty") from None
+    table.columns = [str(c).strip() for c in table.columns]
+    missing = [c for c in ("time", *_REFERENCE_GROUPS["position"]) if c not in table.columns]
+    if missing:
+        raise LogFormatError(str(ref_path), f"missing column(s) {', '.join(missing)}; expected time,ref_x,ref_y,ref_z")
+    cols = ["time", *_REFERENCE_GROUPS["position"]]
+    groups = []
+    for name in ("velocity", "acceleration"):
+        names = _REFERENCE_GROUPS[name]
+        present = [c for c in names if c in table.columns]
+        if present and len(present) != 3:
+            lacking = ", ".join(c for c in names if c not in table.columns)
+            raise LogFormatError(str(ref_path), f"reference {name} column(s) {lacking} missing beside {', '.join(present)}")
+        if present:
+            cols += names
+        groups.append(bool(present))
+    values = table[cols].apply(pd.to_numeric, errors="coerce").to_numpy(dtype=float)
+    if len(values) == 0:
+        raise LogFormatError(str(ref_path), "file has a header but no data rows")
+    if not np.all(np.isfinite(values)):
+        row = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0]) + 1
+        raise LogFormatError(str(ref_path), f"blank or non-numeric value in data row {row}")
+    t_ns = epoch_ns + np.round(values[:, 0] * 1e9).astype(np.int64)
+    blocks = iter(values[:, k : k + 3] * scale for k in range(4, values.shape[1], 3))
+    others = [next(blocks) if present else None for present in groups]
+    return change_points(t_ns, values[:, 1:4] * scale, *others)
+
+
+def read(
+    path: str | Path,
+    *,
+    pose_topic: str | None = None,
+    ref_topic: str | None = None,
+    time_source: str = "header",
+    rigid_body: str | None = None,
+    reference: str | Path | None = None,
+) -> RawLog:
+    """Read a Motive CSV export and its side reference file.
+
+    Parameters
+    ----------
+    path : str or Path, the Motive export
+    pose_topic : str, optional
+        Same as ``rigid_body`` (the pose "channel" of a Motive export is a rigid
+        body), so the generic ``--pose-topic`` flag works.
+    ref_topic : str, optional, same as ``reference``
+    time_source : {'header', 'log'}, Motive has one clock; recorded as given
+    rigid_body : str, optional, default: the only rigid body of the export
+    reference : str or Path, optional, default :func:`reference_path`
+
+    Returns
+    -------
+    RawLog
+        Positions [m] (scaled from Length Units) and quaternions in ``motive-yup``;
+        NaN rows for occluded frames; int64 ns times.
+    """
+    path = Path(path)
+    if time_source not in TIME_SOURCES:
+        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
+    rigid_body = _alias(path, rigid_body, pose_topic, "rigid_body", "--pose-topic")
+    reference = _alias(path, reference, ref_topic, "reference", "--ref-topic")
+    header = _Header(path)
+    body = header.choose(rigid_body)
+    rot_cols, pos_cols = header.body_columns(body)
+    times, values = header.data(rot_cols + pos_cols)
+    if not np.all(np.isfinite(times)):
+        row = int(np.flatnonzero(~np.isfinite(times))[0]) + 1
+        raise LogFormatError(str(path), f"blank Time (Seconds) in data row {row}")
+    header.check_data(times)
+    t_ns = header.epoch_ns + np.round(times * 1e9).astype(np.int64)
+    pos = values[:, len(rot_cols):] * header.scale
+    quat = values[:, : len(rot_cols)] if rot_cols else np.full((times.size, 4), np.nan)
+    missing = np.any(np.isnan(pos), axis=1)  # a blank cell; Inf is kept for ingest to flag
+    pos[missing] = np.nan
+    quat[missing | np.any(np.isnan(quat), axis=1)] = np.nan
+    ref_path = Path(reference) if reference is not None else reference_path(path)
+    ref_t, ref_p, ref_v, ref_a = _read_reference(path, ref_path, header.scale, header.epoch_ns)
+    return RawLog(
+        path=str(path),
+        sha256=sha256_file(path),
+        format=FORMAT,
+        pose=PoseStream(t_ns, pos, quat, source=body, type_name="motive-csv rigid body"),
+        reference=ReferenceStream(ref_t, ref_p, source=str(ref_path), type_name="csv", velocity=ref_v, acceleration=ref_a),
+        frame=FRAME,
+        time_source=time_source,
+        warnings=tuple(header.warnings),
+    )
+
+
+def _alias(path: Path, value, alias, name: str, flag: str):
+    if alias is None:
+        return value
+    if value is not None and str(value) != str(alias):
+        raise InputError(str(path), f"{flag} {alias!r} contradicts {name}={value!r}")
+    return alias
+
+
+def list_channels(path: str | Path, *, rigid_body: str | None = None, reference: str | Path | None = None
+                  ) -> list[ChannelInfo]:
+    """Rigid bodies of a Motive export (and its side reference file, if present).
+
+    A rigid body gets role ``pose`` when it is the one ``read`` would take (``rigid_body``,
+    else the only one); counts are frames with the body tracked; rates are median rates
+    [Hz].  The side reference is ``reference`` (else :func:`reference_path`).  An export
+    without any rigid body (markers only) is an error here already, as it is for ``read``.
+    """
+    path = Path(path)
+    header = _Header(path)
+    bodies = header.rigid_bodies()
+    if not bodies:
+        raise LogFormatError(
+            str(path), "export holds no rigid body, only markers (re-export from Motive with Rigid Bodies enabled)"
+        )
+    if rigid_body is not None:
+        header.choose(rigid_body)
+    picked = rigid_body if rigid_body is not None else (bodies[0] if len(bodies) == 1 else None)
+    out = []
+    for name in bodies:
+        rot_cols, pos_cols = header.body_columns(name)
+        times, values = header.data(pos_cols)
+        have = np.all(np.isfinite(values), axis=1) & np.isfinite(times)
+        t_ns = np.round(times[have] * 1e9).astype(np.int64)
+        carries = ("position", "orientation") if rot_cols else ("position",)
+        out.append(ChannelInfo(name, "motive-csv rigid body", int(have.sum()), median_rate(t_ns),
+                               "pose" if name == picked else "", carries))  # fmt: skip
+    ref_path = Path(reference) if reference is not None else reference_path(path)
+    if reference is not None and not ref_path.is_file():
+        raise LogFormatError(str(ref_path), "side reference file (--reference) not found")
+    if ref_path.is_file():
+        import pandas as pd
+
+        table = pd.read_csv(ref_path, skipinitialspace=True)
+        table.columns = [str(c).strip() for c in table.columns]
+        if "time" not in table.columns:
+            raise LogFormatError(str(ref_path), "missing column(s) time; expected time,ref_x,ref_y,ref_z")
+        times = pd.to_numeric(table["time"], errors="coerce").to_numpy(dtype=float)
+        times = times[np.isfinite(times)]
+        carries = tuple(n for n, cols in _REFERENCE_GROUPS.items() if all(c in table.columns for c in cols))
+        out.append(ChannelInfo(ref_path.name, "csv", int(times.size), median_rate(np.round(times * 1e9).astype(np.int64)),
+                               "reference", carries))  # fmt: skip
+    return out

@@ -1,0 +1,728 @@
+"""What the ROS 1 and ROS 2 bag formats share: building messages from a Flight,
+and reading pose and reference streams with rosbags' :class:`AnyReader`.
+
+Written bags (ROS REP-103 world frame ``enu``) hold
+
+``/mocap/drone/pose``  the pose, ``geometry_msgs/PoseStamped`` (or
+                       ``TransformStamped``, ``nav_msgs/Odometry``, and in ROS 2
+                       ``mocap4r2_msgs/RigidBodies``; ``PointStamped`` for a
+                       position-only flight), one message per tracked frame
+                       (none for occluded frames);
+``/reference``         ``geometry_msgs/PointStamped``, one per publication
+                       (``trajectory_msgs/MultiDOFJointTrajectory`` when the flight
+                       carries a reference velocity: its first point holds the
+                       position, velocity and, if any, acceleration);
+``/status``            ``std_msgs/String`` at 1 Hz, a distractor.
+
+Header stamps are the flight's times; the bag (log) time is the header stamp
+plus a fixed transport delay of :data:`TRANSPORT_DELAY_NS`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sysid.errors import InputError, LogFormatError
+from sysid.data.frames import position_from_paper, quaternion_from_paper
+from sysid.data.logs import posefield, rosmsg, setpoint, sideref, tf
+from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream
+
+FRAME = "enu"
+TRANSPORT_DELAY_NS = 2_000_000
+"""Bag time minus header stamp of every written message [ns]."""
+POSE_TOPIC = "/mocap/drone/pose"
+REF_TOPIC = "/reference"
+STATUS_TOPIC = "/status"
+WORLD_FRAME_ID = "world"
+BODY_FRAME_ID = "drone"
+POSE_TYPE_NAMES: dict[str, str] = {
+    "PoseStamped": rosmsg.POSE_STAMPED,
+    "TransformStamped": rosmsg.TRANSFORM_STAMPED,
+    "Odometry": rosmsg.ODOMETRY,
+    "RigidBodies": rosmsg.RIGID_BODIES,
+    "PointStamped": rosmsg.POINT_STAMPED,
+    "Vector3Stamped": rosmsg.VECTOR3_STAMPED,
+    "TFMessage": rosmsg.TF_MESSAGE,
+    "PoseArray": rosmsg.POSE_ARRAY,
+    "PoseWithCovarianceStamped": rosmsg.POSE_WITH_COVARIANCE_STAMPED,
+    "NamedPoseArray": rosmsg.NAMED_POSE_ARRAY,
+}
+"""Writer option ``pose_type`` -> ROS 2 message type name."""
+
+
+# -- hashing -------------------------------------------------------------------
+
+
+def sha256_path(path: str | os.PathLike) -> str:
+    """Hex sha256 of a file, or of every file of a directory concatenated in name order."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    if path.is_dir():
+        files = sorted((p for p in path.rglob("*") if p.is_file()), key=lambda p: p.relative_to(path).as_posix())
+    else:
+        files = [path]
+    for file in files:
+        with file.open("rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+# -- writing -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class OutMessage:
+    """One message to write: topic, ROS 2 type name, bag time [ns], message object."""
+
+    topic: str
+    msgtype: str
+    log_ns: int
+    msg: object
+
+
+def _time(T, ns: int):
+    ns = int(ns)
+    return T(sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def flight_messages(
+    flight,
+    typestore,
+    *,
+    ros1: bool,
+    pose_type: str | None = None,
+    pose_topic: str | None = None,
+    ref_topic: str = REF_TOPIC,
+    status: bool = True,
+    extra_bodies: bool = True,
+) -> list[OutMessage]:
+    """The messages of a bag of ``flight``, sorted by bag time.
+
+    Parameters
+    ----------
+    flight : sysid.sim.Flight (paper frame); written in ``enu``
+    typestore : rosbags Typestore providing the message classes
+    ros1 : bool, whether headers carry a ``seq`` field (ROS 1)
+    pose_type : {'PoseStamped', 'TransformStamped', 'Odometry', 'RigidBodies', 'PointStamped', 'Vector3Stamped',
+        'TFMessage', 'PoseArray', 'PoseWithCovarianceStamped', 'NamedPoseArray'}
+        default ``PoseStamped``, or ``PointStamped`` for a position-only flight
+        (``flight.has_orientation`` False; types with an orientation are refused then).
+        ``TFMessage`` writes the tree of :func:`sysid.data.logs.mcap_ros2.scene` on ``/tf`` (child
+        frames ``drone``, ``wand``, ``drone/camera``) and one ``/tf_static`` message;
+        ``NamedPoseArray`` (motion_capture_tracking) holds ``drone`` and ``wand``
+    pose_topic, ref_topic : str, topic names (pose: default ``/tf`` for TF, else ``/mocap/drone/pose``)
+    status : bool, add the 1 Hz ``/status`` distractor
+    extra_bodies : bool, write the distractor bodies of ``TFMessage`` and ``NamedPoseArray``
+
+    The reference is ``PointStamped``, or ``MultiDOFJointTrajectory`` when the flight
+    carries a reference velocity (``flight.ref_velocity``).
+    """
+    if pose_type is None:
+        pose_type = "PoseStamped" if flight.has_orientation else "PointStamped"
+    if pose_topic is None:
+        pose_topic = "/tf" if pose_type == "TFMessage" else POSE_TOPIC
+    if pose_type not in POSE_TYPE_NAMES or (ros1 and pose_type == "RigidBodies"):
+        allowed = [k for k in POSE_TYPE_NAMES if not (ros1 and k == "RigidBodies")]
+        raise InputError("pose_type", f"{pose_type!r}; expected one of {', '.join(allowed)}")
+    if not flight.has_orientation and rosmsg.has_orientation(POSE_TYPE_NAMES[pose_type]):
+        raise InputError("pose_type", f"{pose_type!r} carries an orientation, the flight has none; use PointStamped")
+    T = typestore.types
+    Time = T["builtin_interfaces/msg/Time"]
+    Header = T["std_msgs/msg/Header"]
+    Point = T["geometry_msgs/msg/Point"]
+    Quaternion = T["geometry_msgs/msg/Quaternion"]
+    Pose = T["geometry_msgs/msg/Pose"]
+    seq = {"pose": 0, "ref": 0, "status": 0}
+
+    def header(ns: int, key: str, frame_id: str = WORLD_FRAME_ID):
+        if ros1:
+            seq[key] += 1
+            return Header(seq=seq[key] - 1, stamp=_time(Time, ns), frame_id=frame_id)
+        return Header(stamp=_time(Time, ns), frame_id=frame_id)
+
+    t_ns = np.asarray(flight.t_ns, dtype=np.int64)
+    pos = position_from_paper(FRAME, flight.position)
+    tracked = np.all(np.isfinite(pos), axis=1)
+    if flight.has_orientation:
+        quat = quaternion_from_paper(FRAME, flight.quaternion)
+        tracked &= np.all(np.isfinite(quat), axis=1)
+    else:
+        quat = np.zeros((pos.shape[0], 4))
+    msgtype = POSE_TYPE_NAMES[pose_type]
+    out: list[tuple[int, int, OutMessage]] = []
+    zeros36 = np.zeros(36, dtype=np.float64)
+    for k in np.flatnonzero(tracked):
+        ns = int(t_ns[k])
+        p = Point(x=float(pos[k, 0]), y=float(pos[k, 1]), z=float(pos[k, 2]))
+        q = Quaternion(x=float(quat[k, 0]), y=float(quat[k, 1]), z=float(quat[k, 2]), w=float(quat[k, 3]))
+        if pose_type == "PoseStamped":
+            msg = T[msgtype](header=header(ns, "pose"), pose=Pose(position=p, orientation=q))
+        elif pose_type == "PointStamped":
+            msg = T[msgtype](header=header(ns, "pose"), point=p)
+        elif pose_type == "Vector3Stamped":
+            msg = T[msgtype](header=header(ns, "pose"), vector=T["geometry_msgs/msg/Vector3"](x=p.x, y=p.y, z=p.z))
+        elif pose_type == "TransformStamped":
+            V = T["geometry_msgs/msg/Vector3"]
+            tf = T["geometry_msgs/msg/Transform"](translation=V(x=p.x, y=p.y, z=p.z), rotation=q)
+            msg = T[msgtype](header=header(ns, "pose"), child_frame_id=BODY_FRAME_ID, transform=tf)
+        elif pose_type == "Odometry":
+            V = T["geometry_msgs/msg/Vector3"]
+            twist = T["geometry_msgs/msg/Twist"](linear=V(x=0.0, y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=0.0))
+            msg = T[msgtype](
+                header=header(ns, "pose"),
+                child_frame_id=BODY_FRAME_ID,
+                pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=Pose(position=p, orientation=q), covariance=zeros36),
+                twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=zeros36),
+            )
+        elif pose_type == "RigidBodies":
+            body = T["mocap4r2_msgs/msg/RigidBody"](
+                rigid_body_name=BODY_FRAME_ID, markers=[], pose=Pose(position=p, orientation=q)
+            )
+            msg = T[msgtype](header=header(ns, "pose"), frame_number=int(k), rigidbodies=[body])
+        else:
+            msg = _generic_pose_message(T, msgtype, header(ns, "pose"), ns, pos[k], quat[k], extra_bodies, ros1)
+        out.append((ns + TRANSPORT_DELAY_NS, 0, OutMessage(pose_topic, msgtype, ns + TRANSPORT_DELAY_NS, msg)))
+
+    ref = position_from_paper(FRAME, flight.ref_position)
+    ref_v, ref_a = (None if x is None else position_from_paper(FRAME, x) for x in (flight.ref_velocity, flight.ref_acceleration))
+    PointStamped = T[rosmsg.POINT_STAMPED]
+    ref_type = rosmsg.POINT_STAMPED if ref_v is None else rosmsg.MULTI_DOF_TRAJECTORY
+    for k, ns in enumerate(np.asarray(flight.ref_t_ns, dtype=np.int64).tolist()):
+        p = Point(x=float(ref[k, 0]), y=float(ref[k, 1]), z=float(ref[k, 2]))
+        if ref_v is None:
+            msg = PointStamped(header=header(ns, "ref"), point=p)
+        else:
+            msg = _trajectory_point(T, header(ns, "ref"), p, ref_v[k], None if ref_a is None else ref_a[k])
+        out.append((ns + TRANSPORT_DELAY_NS, 1, OutMessage(ref_topic, ref_type, ns + TRANSPORT_DELAY_NS, msg)))
+
+    if pose_type == "TFMessage" and status and np.any(tracked):
+        ns = int(t_ns[np.flatnonzero(tracked)[0]])
+        msg = _tf_message(T, [(BODY_FRAME_ID, "drone/imu", (0.0, 0.0, 0.01), (0.0, 0.0, 0.0, 1.0))], ns, ros1)
+        out.append((ns + TRANSPORT_DELAY_NS, 3, OutMessage(rosmsg.TF_STATIC_TOPIC, msgtype, ns + TRANSPORT_DELAY_NS, msg)))
+
+    if status and t_ns.size:
+        String = T[rosmsg.STRING]
+        for k, ns in enumerate(range(int(t_ns[0]), int(t_ns[-1]) + 1, 10**9)):
+            msg = String(data=f"flying {k}")
+            out.append((ns + TRANSPORT_DELAY_NS, 2, OutMessage(STATUS_TOPIC, rosmsg.STRING, ns + TRANSPORT_DELAY_NS, msg)))
+    out.sort(key=lambda item: (item[0], item[1]))
+    return [m for *_, m in out]
+
+
+def _pose_obj(T, p, q):
+    return T["geometry_msgs/msg/Pose"](
+        position=T["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=float(p[2])),
+        orientation=T["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])),
+    )
+
+
+def _tf_message(T, tree, ns: int, ros1: bool):
+    """A ``TFMessage`` of transforms ``(parent, child, p (3,), q (4,))`` stamped ``ns``."""
+    V = T["geometry_msgs/msg/Vector3"]
+    Q = T["geometry_msgs/msg/Quaternion"]
+    Time = T["builtin_interfaces/msg/Time"]
+    Header = T["std_msgs/msg/Header"]
+    transforms = []
+    for parent, child, p, q in tree:
+        hdr = Header(seq=0, stamp=_time(Time, ns), frame_id=parent) if ros1 else Header(stamp=_time(Time, ns), frame_id=parent)
+        tf = T["geometry_msgs/msg/Transform"](
+            translation=V(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+            rotation=Q(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])),
+        )
+        transforms.append(T[rosmsg.TRANSFORM_STAMPED](header=hdr, child_frame_id=child, transform=tf))
+    return T[rosmsg.TF_MESSAGE](transforms=transforms)
+
+
+def _generic_pose_message(T, msgtype, header, ns, p, q, extra_bodies, ros1):
+    """A TF / PoseArray / PoseWithCovarianceStamped / NamedPoseArray message of pose ``p``, ``q``."""
+    from sysid.data.logs.mcap_ros2 import scene
+
+    wand_p = position_from_paper(FRAME, np.array([[0.5, -0.5, 0.0]]))[0]
+    wand_q = (0.0, 0.0, 0.0, 1.0)
+    if msgtype == rosmsg.TF_MESSAGE:
+        return _tf_message(T, scene(np.array([ns]), [p], [q], FRAME, extra_bodies)[0], ns, ros1)
+    if msgtype == rosmsg.POSE_ARRAY:
+        return T[msgtype](header=header, poses=[_pose_obj(T, p, q)])
+    if msgtype == rosmsg.POSE_WITH_COVARIANCE_STAMPED:
+        cov = np.diag([1e-6] * 3 + [1e-4] * 3).ravel()
+        return T[msgtype](header=header, pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=_pose_obj(T, p, q), covariance=cov))
+    named = T["motion_capture_tracking_interfaces/msg/NamedPose"]
+    bodies = [named(name=BODY_FRAME_ID, pose=_pose_obj(T, p, q))]
+    if extra_bodies:
+        bodies.append(named(name="wand", pose=_pose_obj(T, wand_p, wand_q)))
+    return T[msgtype](header=header, poses=bodies)
+
+
+def _trajectory_point(T, header, p, v, a):
+    """A ``MultiDOFJointTrajectory`` of one point: position ``p``, velocity ``v`` (3,) [, acceleration ``a``]."""
+    V = T["geometry_msgs/msg/Vector3"]
+    Twist = T["geometry_msgs/msg/Twist"]
+    zero = V(x=0.0, y=0.0, z=0.0)
+
+    def twist(x):
+        return Twist(linear=V(x=float(x[0]), y=float(x[1]), z=float(x[2])), angular=zero)
+
+    tf = T["geometry_msgs/msg/Transform"](
+        translation=V(x=p.x, y=p.y, z=p.z), rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
+    )
+    duration = T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0)
+    point = T["trajectory_msgs/msg/MultiDOFJointTrajectoryPoint"](
+        transforms=[tf], velocities=[twist(v)], accelerations=[] if a is None else [twist(a)], time_from_start=duration
+    )
+    return T[rosmsg.MULTI_DOF_TRAJECTORY](header=header, joint_names=[BODY_FRAME_ID], points=[point])
+
+
+def register_extra_types(typestore) -> None:
+    """Add the message types a stock typestore lacks (``mocap4r2_msgs/RigidBodies``,
+    ``mavros_msgs/PositionTarget``) to ``typestore``."""
+    from rosbags.typesys import get_types_from_msg
+
+    sep = "=" * 80 + "\n"
+    types = {}
+    for main in (rosmsg.RIGID_BODIES, rosmsg.POSITION_TARGET, rosmsg.NAMED_POSE_ARRAY, rosmsg.TF_MESSAGE):
+        if main in typestore.fielddefs:
+            continue
+        package = main.split("/", 1)[0] + "/"
+        parts = rosmsg.MSG_DEFINITIONS[main].split(sep)
+        types.update(get_types_from_msg(parts[0], main))
+        for part in parts[1:]:
+            head, body = part.split("\n", 1)
+            name = head.removeprefix("MSG: ").strip()
+            if name.startswith(package):
+                types.update(get_types_from_msg(body, rosmsg.normalize_type(name)))
+    if types:
+        typestore.register(types)
+
+
+# -- reading -------------------------------------------------------------------
+
+
+def _header_ns(msg) -> int:
+    header = getattr(msg, "header", None)
+    if header is None:
+        return 0
+    return int(header.stamp.sec) * 10**9 + int(header.stamp.nanosec)
+
+
+def _xyz(obj) -> tuple[float, float, float]:
+    return float(obj.x), float(obj.y), float(obj.z)
+
+
+def _xyzw(obj) -> tuple[float, float, float, float]:
+    return float(obj.x), float(obj.y), float(obj.z), float(obj.w)
+
+
+class _PoseExtractor:
+    """Position (3,) and quaternion (4,) of one pose message of a given type."""
+
+    def __init__(self, source: str, topic: str, msgtype: str, rigid_body: str | None):
+        self.source, self.topic, self.msgtype, self.rigid_body = source, topic, msgtype, rigid_body
+        self.chosen: str | None = None
+        self.seen: set[str] = set()
+
+    def __call__(self, msg):
+        t = self.msgtype
+        if t == rosmsg.POSE_STAMPED:
+            return _xyz(msg.pose.position), _xyzw(msg.pose.orientation)
+        if t == rosmsg.POINT_STAMPED:
+            return _xyz(msg.point), (np.nan,) * 4
+        if t == rosmsg.VECTOR3_STAMPED:
+            return _xyz(msg.vector), (np.nan,) * 4
+        if t == rosmsg.TRANSFORM_STAMPED:
+            return _xyz(msg.transform.translation), _xyzw(msg.transform.rotation)
+        if t == rosmsg.ODOMETRY:
+            return _xyz(msg.pose.pose.position), _xyzw(msg.pose.pose.orientation)
+        if t == rosmsg.RIGID_BODIES:
+            bodies = {b.rigid_body_name: b for b in msg.rigidbodies}
+            self.seen.update(bodies)
+            name = self._choose(bodies)
+            if name not in bodies:
+                return (np.nan,) * 3, (np.nan,) * 4
+            return _xyz(bodies[name].pose.position), _xyzw(bodies[name].pose.orientation)
+        raise LogFormatError(self.source, f"topic {self.topic!r} has type {t}, which cannot carry the pose")
+
+    def _choose(self, bodies: dict) -> str:
+        if self.rigid_body is not None:
+            self.chosen = self.rigid_body
+        elif self.chosen is None:
+            if len(bodies) != 1:
+                raise LogFormatError(
+                    self.source,
+                    f"topic {self.topic!r} carries rigid bodies {', '.join(bodies) or '(none)'}; pass --rigid-body NAME",
+                )
+            self.chosen = next(iter(bodies))
+        return self.chosen
+
+
+def _bag_path(path: Path, fmt: str) -> Path:
+    """The bag a path means: a ROS 2 bag's ``.db3`` / ``.mcap`` / ``metadata.yaml`` means its directory."""
+    from sysid.data.logs.registry import bag_directory
+
+    if fmt == "bag2" and (bag_directory(path) is not None or (path.suffix == ".mcap" and (path.parent / "metadata.yaml").is_file())):
+        return path.parent
+    return path
+
+
+def _open(path: Path, fmt: str, default_store):
+    from rosbags.highlevel import AnyReader, AnyReaderError
+
+    if not path.exists():
+        raise LogFormatError(str(path), "no such file or directory")
+    if path.is_file() and path.stat().st_size == 0:
+        raise LogFormatError(str(path), "file is empty")
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        raise LogFormatError(str(path), "directory is not a ROS 2 bag (no metadata.yaml)")
+    target, tmp = path, None
+    if fmt == "bag1" and path.suffix != ".bag":  # rosbags tells ROS 1 from ROS 2 by the suffix
+        import tempfile
+
+        tmp = tempfile.TemporaryDirectory(prefix="sysid-bag1-")
+        target = Path(tmp.name) / "log.bag"
+        target.symlink_to(path.resolve())
+    try:
+        reader = AnyReader([target], default_typestore=default_store)
+        reader.open()
+        reader._sysid_tmp = tmp
+        reader._sysid_warnings = []
+    except (AnyReaderError, FileNotFoundError) as exc:
+        if fmt == "bag1" and path.is_file():
+            salvaged = _salvage(path, default_store, tmp, str(exc).replace(str(target), str(path)))
+            if salvaged is not None:
+                return salvaged
+        hint = "; if the recording was cut short, run `rosbag reindex` on it" if fmt == "bag1" and "index" in str(exc) else ""
+        if tmp is not None:
+            tmp.cleanup()
+        raise LogFormatError(str(path), f"not a readable {_KIND[fmt]} ({str(exc).replace(str(target), str(path))}){hint}") from None
+    return reader
+
+
+def _salvage(path: Path, default_store, tmp, reason: str):
+    """An open reader of the complete chunks of truncated ROS 1 bag ``path`` (None: not a bag at all).
+
+    ``reason`` is why rosbags could not open it, for the error when nothing can be salvaged.
+    """
+    import tempfile
+
+    from rosbags.highlevel import AnyReader, AnyReaderError
+
+    from sysid.data.logs import bag1_salvage
+
+    with path.open("rb") as fh:
+        if fh.read(len(bag1_salvage.MAGIC)) != bag1_salvage.MAGIC:
+            return None
+    found = bag1_salvage.walk(path)
+    if not found.messages:
+        raise LogFormatError(
+            str(path), f"not a readable ROS 1 bag ({reason}), and no complete chunk to salvage before byte "
+            f"{found.cut_at} (recording stopped mid-write before its first chunk was written?)"
+        )
+    tmp = tmp or tempfile.TemporaryDirectory(prefix="sysid-bag1-")
+    out = Path(tmp.name) / "salvaged.bag"
+    n = bag1_salvage.rewrite(found, out)
+    try:
+        reader = AnyReader([out], default_typestore=default_store)
+        reader.open()
+    except AnyReaderError as exc:
+        tmp.cleanup()
+        raise LogFormatError(str(path), f"truncated ROS 1 bag that could not be salvaged ({exc})") from None
+    reader._sysid_tmp = tmp
+    reader._sysid_warnings = [
+        f"file is truncated at byte {found.cut_at} of {path.stat().st_size} (recording stopped mid-write?): "
+        f"read the {n} messages of its {found.chunks} complete chunk(s)"
+    ]
+    return reader
+
+
+def _close(reader) -> None:
+    reader.close()
+    if getattr(reader, "_sysid_tmp", None) is not None:
+        reader._sysid_tmp.cleanup()
+
+
+_KIND = {"bag1": "ROS 1 bag", "bag2": "ROS 2 bag"}
+
+
+def default_typestore(fmt: str):
+    """Typestore used when a bag carries no type definitions (ROS 1 Noetic / ROS 2 Humble + mocap4r2)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC if fmt == "bag1" else Stores.ROS2_HUMBLE)
+    register_extra_types(store)
+    return store
+
+
+def _channels(reader, rates: bool, tf_messages: dict | None = None, path: Path | None = None) -> list[ChannelInfo]:
+    """Topics of an open reader; bag-time rates only when ``rates`` (that reads every message).
+
+    A topic whose metadata counts no messages (some ROS 2 recorders leave 0 in
+    ``metadata.yaml``) is counted by reading it.  ``tf_messages`` (a dict) collects
+    ``topic -> (log times, decoded messages)`` of the TF topics while reading.
+    """
+    counts: dict[str, int] = {}
+    types: dict[str, str] = {}
+    for conn in reader.connections:
+        counts[conn.topic] = counts.get(conn.topic, 0) + max(int(conn.msgcount), 0)
+        types.setdefault(conn.topic, rosmsg.normalize_type(conn.msgtype))
+    times: dict[str, list[int]] = {topic: [] for topic in counts}
+    direct = _direct(reader, path) if path is not None else False
+    uncounted = {c.topic for c in reader.connections if counts[c.topic] == 0}
+    if direct:
+        counts = {t: 0 for t in counts}
+        uncounted = set(counts)
+    if rates or uncounted:
+        for conn, log_ns, raw in _messages(reader, path, None if rates else uncounted, direct):
+            times[conn.topic].append(log_ns)
+            if tf_messages is not None and tf.is_tf(conn.msgtype):
+                log, msgs = tf_messages.setdefault(conn.topic, ([], []))
+                log.append(log_ns)
+                msgs.append(_deserialize(reader, raw, conn))
+    return [
+        ChannelInfo(topic, types[topic], len(times[topic]) if rates or topic in uncounted else counts[topic],
+                    rosmsg.median_rate(np.asarray(times[topic], dtype=np.int64)))
+        for topic in sorted(counts)
+    ]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Conn:
+    """Topic and type of a message read from a sqlite3 file directly (see :func:`_messages`)."""
+
+    topic: str
+    msgtype: str
+
+
+def _sqlite_counts(path: Path) -> dict[str, int] | None:
+    """Messages per topic name counted in the ``.db3`` files of a ROS 2 bag directory (None: not sqlite3)."""
+    import sqlite3
+
+    files = sorted(path.glob("*.db3")) if path.is_dir() else []
+    if not files:
+        return None
+    counts: dict[str, int] = {}
+    for f in files:
+        db = sqlite3.connect(f"file:{f}?immutable=1", uri=True)
+        try:
+            for name, n in db.execute(
+                "SELECT topics.name, COUNT(messages.id) FROM topics LEFT JOIN messages ON messages.topic_id = topics.id "
+                "GROUP BY topics.id"
+            ):
+                counts[name] = counts.get(name, 0) + int(n)
+        except sqlite3.DatabaseError:
+            return None
+        finally:
+            db.close()
+    return counts
+
+
+def _direct(reader, path: Path) -> bool:
+    """Whether the messages of a ROS 2 bag are read from its uncompressed ``.db3`` files directly
+    (rows decoded by rosbags all the same).  rosbags' own sqlite3 path yields no message at all from
+    some bags older recorders wrote (``metadata.yaml`` version 4, e.g. rosbag2's talker test bag)."""
+    if _sqlite_counts(path) is None:
+        return False
+    from ruamel.yaml import YAML
+
+    try:
+        info = YAML(typ="safe").load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    except Exception:  # unreadable metadata: rosbags has already said so when opening
+        return False
+    return not (info.get("compression_mode") or "").strip() and not (info.get("compression_format") or "").strip()
+
+
+def _messages(reader, path: Path, topics: set | None, direct: bool):
+    """``(conn, log_ns, raw)`` of the messages of ``topics`` (all when None) in bag-time order."""
+    if not direct:
+        conns = None if topics is None else [c for c in reader.connections if c.topic in topics]
+        yield from reader.messages(connections=conns)
+        return
+    import sqlite3
+
+    rows = []
+    for f in sorted(path.glob("*.db3")):
+        db = sqlite3.connect(f"file:{f}?immutable=1", uri=True)
+        try:
+            rows += db.execute(
+                "SELECT topics.name, topics.type, messages.timestamp, messages.data FROM messages "
+                "JOIN topics ON messages.topic_id = topics.id ORDER BY messages.timestamp"
+            ).fetchall()
+        finally:
+            db.close()
+    rows.sort(key=lambda r: r[2])
+    for name, msgtype, ts, data in rows:
+        if topics is None or name in topics:
+            yield _Conn(name, msgtype), int(ts), bytes(data)
+
+
+def _deserialize(reader, raw, conn):
+    from rosbags.highlevel import AnyReaderError
+
+    try:
+        return reader.deserialize(raw, conn.msgtype)
+    except (AnyReaderError, struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:  # corrupt data
+        raise LogFormatError(_source(reader), f"cannot decode a {conn.msgtype} message on {conn.topic} ({exc})") from None
+
+
+def _source(reader) -> str:
+    return str(getattr(reader, "paths", ["bag"])[0])
+
+
+def list_channels(path: str | os.PathLike, fmt: str, *, child_frame: str | None = None) -> list[ChannelInfo]:
+    """Every topic of bag ``path`` with type, message count, median bag-time rate and role;
+    each TF topic is followed by its child frames (see :func:`sysid.data.logs.tf.expand`)."""
+    path = _bag_path(Path(path), fmt)
+    reader = _open(path, fmt, default_typestore(fmt))
+    tf_messages: dict = {}
+    try:
+        infos = rosmsg.roles(_channels(reader, rates=True, tf_messages=tf_messages, path=path), child_frame=child_frame)
+    finally:
+        _close(reader)
+    frames = {topic: tf.split(str(path), topic, msgs, np.asarray(log, np.int64)) for topic, (log, msgs) in tf_messages.items()}
+    return tf.expand(infos, frames, child_frame)
+
+
+def read(
+    path: str | os.PathLike,
+    fmt: str,
+    *,
+    pose_topic: str | None = None,
+    ref_topic: str | None = None,
+    time_source: str = "header",
+    rigid_body: str | None = None,
+    ref_field: str | None = None,
+    ref_velocity_field: str | None = None,
+    ref_acceleration_field: str | None = None,
+    pose_field: str | None = None,
+    child_frame: str | None = None,
+    reference: str | os.PathLike | None = None,
+) -> RawLog:
+    """Read the pose and reference streams of a ROS 1 or ROS 2 bag.
+
+    Parameters
+    ----------
+    path : bag file (ROS 1) or bag directory (ROS 2)
+    fmt : {'bag1', 'bag2'}
+    pose_topic, ref_topic : str, optional, see :func:`sysid.data.logs.rosmsg.pick_channels`
+    time_source : {'header', 'log'}, see :func:`sysid.data.logs.rosmsg.stamp_or_logtime`
+    rigid_body : str, optional, body name inside ``mocap4r2_msgs/RigidBodies``
+    ref_field : str, optional
+        Dotted field path to an ``x, y, z`` object inside the reference message
+        (e.g. ``pose.position``), for reference types other than PointStamped /
+        PoseStamped; needs ``ref_topic``.  See :mod:`sysid.data.logs.setpoint` for the path syntax.
+    ref_velocity_field, ref_acceleration_field : str, optional
+        Likewise for the reference velocity and acceleration (types that carry them,
+        :data:`sysid.data.logs.setpoint.FIELDS`, need none).
+    pose_field : str, optional
+        Field path of the pose inside the messages of ``pose_topic`` (needs it), for any
+        type; see :mod:`sysid.data.logs.posefield`.
+    child_frame : str, optional, child frame id of the body on a TF topic (:mod:`sysid.data.logs.tf`)
+    reference : path, optional, side reference CSV replacing a reference topic (:mod:`sysid.data.logs.sideref`)
+
+    Returns
+    -------
+    RawLog, positions and quaternions in the bag's frame (``enu``), int64 ns times.
+    """
+    path = _bag_path(Path(path), fmt)
+    if time_source not in rosmsg.TIME_SOURCES:
+        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(rosmsg.TIME_SOURCES)}")
+    rosmsg.check_field_options(ref_topic, ref_field, ref_velocity_field, ref_acceleration_field, pose_topic, pose_field)
+    sideref.check_exclusive(reference, ref_topic, ref_field, ref_velocity_field, ref_acceleration_field)
+    from rosbags.highlevel import AnyReaderError
+
+    reader = _open(path, fmt, default_typestore(fmt))
+    try:
+        channels = _channels(reader, rates=False, path=path)
+        direct = _direct(reader, path)
+        pose_name, ref_name = rosmsg.pick_channels(  # any type will do for a topic whose field is named
+            path, channels, pose_topic, ref_topic, child_frame, reference_given=reference is not None,
+            pose_any_type=pose_field is not None, ref_any_type=ref_field is not None,
+        )
+        types = {c.name: c.type_name for c in channels}
+        if child_frame is not None and not tf.is_tf(types[pose_name]):
+            raise LogFormatError(str(path), f"--child-frame applies to a TF topic; pose topic {pose_name!r} is {types[pose_name]}")
+        generic = pose_field is not None or tf.is_tf(types[pose_name]) or posefield.default_field(types[pose_name])
+        generic_msgs = []
+        pose_fn = _PoseExtractor(str(path), pose_name, types[pose_name], rigid_body)
+        ref_msgs = []
+        streams = {pose_name: ([], [], [], [])}
+        if ref_name is not None:
+            streams[ref_name] = ([], [], [], [])
+        for conn, log_ns, raw in _messages(reader, path, set(streams), direct):
+            try:
+                msg = reader.deserialize(raw, conn.msgtype)
+            except (AnyReaderError, struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:  # corrupt data
+                raise LogFormatError(str(path), f"cannot decode a {conn.msgtype} message on {conn.topic} ({exc})") from None
+            hdr, log, a, b = streams[conn.topic]
+            hdr.append(_header_ns(msg))
+            log.append(log_ns)
+            try:
+                if conn.topic == pose_name and generic:
+                    generic_msgs.append(msg)
+                elif conn.topic == pose_name:
+                    p, q = pose_fn(msg)
+                    a.append(p)
+                    b.append(q)
+                else:
+                    ref_msgs.append(msg)
+            except AttributeError as exc:
+                raise LogFormatError(
+                    str(path), f"message on {conn.topic} ({conn.msgtype}) lacks field {exc.name!r}"
+                ) from None
+    finally:
+        _close(reader)
+
+    hdr, log, p, q = streams[pose_name]
+    if not log:
+        raise LogFormatError(str(path), f"pose topic {pose_name!r} has no messages")
+    rows = None
+    if generic:
+        log_a = np.asarray(log, dtype=np.int64)
+        if tf.is_tf(types[pose_name]) and pose_field is None:
+            rows = tf.pose_rows(str(path), pose_name, generic_msgs, log_a, child_frame)
+        else:
+            rows = posefield.extract(str(path), pose_name, types[pose_name], generic_msgs, log_a,
+                                     pose_field=pose_field, rigid_body=rigid_body)
+        hdr, log, p, q = rows.stamp_ns, rows.log_ns, rows.position, rows.quaternion
+    if pose_fn.chosen is not None and pose_fn.chosen not in pose_fn.seen:
+        raise LogFormatError(
+            str(path),
+            f"no rigid body named {pose_fn.chosen!r} on {pose_name!r}; rigid bodies: {', '.join(sorted(pose_fn.seen)) or '(none)'}",
+        )
+    t_pose, used = rosmsg.stamp_or_logtime(np.array(hdr, dtype=np.int64), np.array(log, dtype=np.int64), time_source)
+    warnings = list(getattr(reader, "_sysid_warnings", []))
+    if ref_name is None:
+        side = sideref.read(reference)
+        ref_used = used
+    else:
+        rhdr, rlog, _, _ = streams[ref_name]
+        if not rlog:
+            raise LogFormatError(str(path), f"reference topic {ref_name!r} has no messages")
+        sp = setpoint.extract(str(path), ref_name, types[ref_name], ref_msgs, ref_field=ref_field,
+                              velocity_field=ref_velocity_field, acceleration_field=ref_acceleration_field)
+        t_ref, ref_used = rosmsg.stamp_or_logtime(np.array(rhdr, dtype=np.int64), np.array(rlog, dtype=np.int64), used)
+        warnings += list(sp.warnings)
+        side = ReferenceStream(t_ref, sp.position, ref_name, types[ref_name], velocity=sp.velocity,
+                               acceleration=sp.acceleration, frame=sp.frame)
+    if used != time_source:
+        warnings.append(f"pose topic {pose_name!r} has zero header stamps; using log times for pose and reference")
+    if ref_used != used:
+        warnings.append(f"reference topic {ref_name!r} is timed by {ref_used} time, the pose by {used} time")
+    return RawLog(
+        path=str(path),
+        sha256=sha256_path(path),
+        format=fmt,
+        pose=PoseStream(
+            t_pose, np.array(p, dtype=float).reshape(-1, 3), np.array(q, dtype=float).reshape(-1, 4), pose_name, types[pose_name],
+            **({} if rows is None else {"field": rows.field, "parent_frame": rows.parent, "child_frame": rows.child}),
+        ),
+        reference=side,
+        frame=FRAME,
+        time_source=used,
+        warnings=tuple(warnings),
+    )

@@ -1,0 +1,500 @@
+"""ROS message knowledge shared by the MCAP and bag readers.
+
+What lives here: the ROS 2 message definition texts the writers embed as
+schemas, which message types can carry the pose and the reference, the type-name
+normaliser (ROS 1 ``geometry_msgs/PoseStamped`` and ROS 2
+``geometry_msgs/msg/PoseStamped`` are the same type), the topic-picking rule
+every reader applies, and the choice between header stamps and log times.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import replace
+
+import numpy as np
+
+from sysid.errors import InputError, LogFormatError
+from sysid.data.logs import sideref
+from sysid.data.logs.types import ChannelInfo
+
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
+TRANSFORM_STAMPED = "geometry_msgs/msg/TransformStamped"
+ODOMETRY = "nav_msgs/msg/Odometry"
+RIGID_BODIES = "mocap4r2_msgs/msg/RigidBodies"
+MULTI_DOF_TRAJECTORY = "trajectory_msgs/msg/MultiDOFJointTrajectory"
+POSITION_TARGET = "mavros_msgs/msg/PositionTarget"
+TRAJECTORY_SETPOINT = "px4_msgs/msg/TrajectorySetpoint"
+STRING = "std_msgs/msg/String"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+POSE_ARRAY = "geometry_msgs/msg/PoseArray"
+POSE_WITH_COVARIANCE_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
+NAMED_POSE_ARRAY = "motion_capture_tracking_interfaces/msg/NamedPoseArray"
+
+POSE_TYPES: tuple[str, ...] = (
+    POSE_STAMPED, TRANSFORM_STAMPED, ODOMETRY, RIGID_BODIES, POINT_STAMPED, VECTOR3_STAMPED,
+    TF_MESSAGE, POSE_WITH_COVARIANCE_STAMPED, POSE_ARRAY, NAMED_POSE_ARRAY,
+)
+"""Message types that can carry the measured pose (ROS 2 spelling); ``PointStamped`` and
+``Vector3Stamped`` carry a position only (position-only mocap: the quaternion is all NaN).
+A ``TFMessage`` topic is taken only when no other pose topic exists (or ``--child-frame``
+or ``--pose-topic`` asks for it), and ``/tf_static`` only when named; any other type
+carries the pose through ``--pose-field``."""
+
+TF_STATIC_TOPIC = "/tf_static"
+
+POSITION_ONLY_TYPES: tuple[str, ...] = (POINT_STAMPED, VECTOR3_STAMPED)
+"""Pose types without an orientation."""
+
+REFERENCE_TYPES: tuple[str, ...] = (
+    POINT_STAMPED, POSE_STAMPED, MULTI_DOF_TRAJECTORY, POSITION_TARGET, TRAJECTORY_SETPOINT, ODOMETRY,
+)
+"""Message types that can carry the commanded reference (ROS 2 spelling).  The last
+four may carry a reference velocity (and acceleration) too; see :mod:`sysid.data.logs.setpoint`."""
+
+NAMED_ONLY_REFERENCE_TYPES: tuple[str, ...] = (ODOMETRY,)
+"""Reference types taken only when ``--ref-topic`` names them (an Odometry topic is
+usually a state estimate, not a setpoint)."""
+
+TIME_SOURCES: tuple[str, ...] = ("header", "log")
+
+_REFERENCE_HINT = re.compile(r"ref|setpoint|set_point|goal|target|command|cmd|desired", re.IGNORECASE)
+
+# -- message definitions (ROS 2 .msg text, concatenated the way rosbag2 / mcap store them) --
+
+_SEP = "=" * 80 + "\n"
+
+_HEADER = """\
+builtin_interfaces/Time stamp
+string frame_id
+"""
+_TIME = """\
+int32 sec
+uint32 nanosec
+"""
+_POSE = """\
+Point position
+Quaternion orientation
+"""
+_POINT = """\
+float64 x
+float64 y
+float64 z
+"""
+_QUATERNION = """\
+float64 x 0
+float64 y 0
+float64 z 0
+float64 w 1
+"""
+_VECTOR3 = _POINT
+_TRANSFORM = """\
+Vector3 translation
+Quaternion rotation
+"""
+_POSE_COV = """\
+Pose pose
+float64[36] covariance
+"""
+_TWIST = """\
+Vector3  linear
+Vector3  angular
+"""
+_TWIST_COV = """\
+Twist twist
+float64[36] covariance
+"""
+
+
+def _defs(main: str, *deps: tuple[str, str]) -> str:
+    return main + "".join(f"{_SEP}MSG: {name}\n{text}" for name, text in deps)
+
+
+_STD_HEADER = ("std_msgs/Header", _HEADER)
+_TRANSFORM_STAMPED_DEF = "std_msgs/Header header\nstring child_frame_id\nTransform transform\n"
+_BUILTIN_TIME = ("builtin_interfaces/Time", _TIME)
+
+MSG_DEFINITIONS: dict[str, str] = {
+    POSE_STAMPED: _defs(
+        "std_msgs/Header header\nPose pose\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/Pose", _POSE),
+        ("geometry_msgs/Point", _POINT),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    ),
+    POINT_STAMPED: _defs(
+        "std_msgs/Header header\nPoint point\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/Point", _POINT),
+    ),
+    TRANSFORM_STAMPED: _defs(
+        "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/Transform", _TRANSFORM),
+        ("geometry_msgs/Vector3", _VECTOR3),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    ),
+    ODOMETRY: _defs(
+        "std_msgs/Header header\nstring child_frame_id\n"
+        "geometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/PoseWithCovariance", _POSE_COV),
+        ("geometry_msgs/Pose", _POSE),
+        ("geometry_msgs/Point", _POINT),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+        ("geometry_msgs/TwistWithCovariance", _TWIST_COV),
+        ("geometry_msgs/Twist", _TWIST),
+        ("geometry_msgs/Vector3", _VECTOR3),
+    ),
+    RIGID_BODIES: _defs(
+        "std_msgs/Header header\nuint32 frame_number\nRigidBody[] rigidbodies\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("mocap4r2_msgs/RigidBody", "string rigid_body_name\nMarker[] markers\ngeometry_msgs/Pose pose\n"),
+        (
+            "mocap4r2_msgs/Marker",
+            "int8 USE_NAME=0\nint8 USE_INDEX=1\nint8 id_type\nint32 marker_index\n"
+            "string marker_name\ngeometry_msgs/Point translation\n",
+        ),
+        ("geometry_msgs/Pose", _POSE),
+        ("geometry_msgs/Point", _POINT),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    ),
+    VECTOR3_STAMPED: _defs(
+        "std_msgs/Header header\nVector3 vector\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/Vector3", _VECTOR3),
+    ),
+    MULTI_DOF_TRAJECTORY: _defs(
+        "std_msgs/Header header\nstring[] joint_names\nMultiDOFJointTrajectoryPoint[] points\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        (
+            "trajectory_msgs/MultiDOFJointTrajectoryPoint",
+            "geometry_msgs/Transform[] transforms\ngeometry_msgs/Twist[] velocities\n"
+            "geometry_msgs/Twist[] accelerations\nbuiltin_interfaces/Duration time_from_start\n",
+        ),
+        ("geometry_msgs/Transform", _TRANSFORM),
+        ("geometry_msgs/Vector3", _VECTOR3),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+        ("geometry_msgs/Twist", _TWIST),
+        ("builtin_interfaces/Duration", _TIME),
+    ),
+    POSITION_TARGET: _defs(
+        "std_msgs/Header header\n"
+        "uint8 coordinate_frame\nuint8 FRAME_LOCAL_NED = 1\nuint8 FRAME_LOCAL_OFFSET_NED = 7\n"
+        "uint8 FRAME_BODY_NED = 8\nuint8 FRAME_BODY_OFFSET_NED = 9\n"
+        "uint16 type_mask\nuint16 IGNORE_PX = 1\nuint16 IGNORE_PY = 2\nuint16 IGNORE_PZ = 4\n"
+        "uint16 IGNORE_VX = 8\nuint16 IGNORE_VY = 16\nuint16 IGNORE_VZ = 32\nuint16 IGNORE_AFX = 64\n"
+        "uint16 IGNORE_AFY = 128\nuint16 IGNORE_AFZ = 256\nuint16 FORCE = 512\nuint16 IGNORE_YAW = 1024\n"
+        "uint16 IGNORE_YAW_RATE = 2048\n"
+        "geometry_msgs/Point position\ngeometry_msgs/Vector3 velocity\ngeometry_msgs/Vector3 acceleration_or_force\n"
+        "float32 yaw\nfloat32 yaw_rate\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/Point", _POINT),
+        ("geometry_msgs/Vector3", _VECTOR3),
+    ),
+    TRAJECTORY_SETPOINT: (
+        "uint64 timestamp\nfloat32[3] position\nfloat32[3] velocity\nfloat32[3] acceleration\n"
+        "float32[3] jerk\nfloat32 yaw\nfloat32 yawspeed\n"
+    ),
+    STRING: "string data\n",
+    TF_MESSAGE: _defs(
+        "geometry_msgs/TransformStamped[] transforms\n",
+        ("geometry_msgs/TransformStamped", _TRANSFORM_STAMPED_DEF),
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/Transform", _TRANSFORM),
+        ("geometry_msgs/Vector3", _VECTOR3),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    ),
+    POSE_ARRAY: _defs(
+        "std_msgs/Header header\nPose[] poses\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/Pose", _POSE),
+        ("geometry_msgs/Point", _POINT),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    ),
+    POSE_WITH_COVARIANCE_STAMPED: _defs(
+        "std_msgs/Header header\nPoseWithCovariance pose\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("geometry_msgs/PoseWithCovariance", _POSE_COV),
+        ("geometry_msgs/Pose", _POSE),
+        ("geometry_msgs/Point", _POINT),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    ),
+    NAMED_POSE_ARRAY: _defs(
+        "std_msgs/Header header\nNamedPose[] poses\n",
+        _STD_HEADER,
+        _BUILTIN_TIME,
+        ("motion_capture_tracking_interfaces/NamedPose", "string name\ngeometry_msgs/Pose pose\n"),
+        ("geometry_msgs/Pose", _POSE),
+        ("geometry_msgs/Point", _POINT),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    ),
+}
+"""ROS 2 message definition text per type, as embedded in MCAP ``ros2msg`` schemas
+(``px4_msgs/msg/TrajectorySetpoint`` as PX4 v1.14+ defines it, NED frame)."""
+
+
+def normalize_type(name: str) -> str:
+    """ROS 2 spelling of a message type name.
+
+    ``geometry_msgs/PoseStamped`` (ROS 1) and ``geometry_msgs/msg/PoseStamped``
+    (ROS 2) both give ``geometry_msgs/msg/PoseStamped``; ``::`` (IDL) separators
+    are accepted too.
+    """
+    parts = [p for p in str(name).strip().replace("::", "/").split("/") if p]
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    name = "/".join(parts)
+    return TF_MESSAGE if name == "tf/msg/tfMessage" else name
+
+
+def is_pose_type(name: str) -> bool:
+    """Whether type ``name`` (either spelling) can carry the pose."""
+    return normalize_type(name) in POSE_TYPES
+
+
+def is_reference_type(name: str) -> bool:
+    """Whether type ``name`` (either spelling) can carry the reference."""
+    return normalize_type(name) in REFERENCE_TYPES
+
+
+def _auto_reference(name: str) -> bool:
+    return is_reference_type(name) and normalize_type(name) not in NAMED_ONLY_REFERENCE_TYPES
+
+
+def has_orientation(name: str) -> bool:
+    """Whether pose type ``name`` (either spelling) carries an orientation."""
+    return normalize_type(name) not in POSITION_ONLY_TYPES
+
+
+def _looks_like_reference(topic: str) -> bool:
+    return bool(_REFERENCE_HINT.search(topic))
+
+
+def _describe(channels: list[ChannelInfo]) -> str:
+    if not channels:
+        return "the log has no topics"
+    return "topics: " + ", ".join(f"{c.name} ({c.type_name})" for c in channels)
+
+
+def _check_named(path: str, channels: list[ChannelInfo], topic: str, flag: str, allowed: tuple[str, ...],
+                 any_type: bool = False) -> str:
+    by_name = {c.name: c for c in channels}
+    if topic not in by_name:
+        raise LogFormatError(path, f"unknown topic {topic!r} given by {flag}; {_describe(channels)}")
+    type_name = normalize_type(by_name[topic].type_name)
+    if type_name not in allowed and not any_type:
+        role = "pose" if flag == "--pose-topic" else "reference"
+        field = "--pose-field" if role == "pose" else "--ref-field"
+        raise LogFormatError(
+            path,
+            f"topic {topic!r} given by {flag} has type {by_name[topic].type_name}, "
+            f"which cannot carry the {role} (expected one of {', '.join(allowed)}); "
+            f"if its messages hold it, name the field with {field} PATH",
+        )
+    return topic
+
+
+def _choose(path: str, candidates: list[ChannelInfo], prefer_reference_names: bool, flag: str, role: str) -> str | None:
+    """The single candidate, after the name preference; ``None`` if there is none.
+
+    For the pose, a type with an orientation is preferred next (a position-only
+    ``PointStamped`` is then more likely a reference of an unhinted name).
+    """
+    if not candidates:
+        return None
+    if len(candidates) > 1:
+        preferred = [c for c in candidates if _looks_like_reference(c.name) == prefer_reference_names]
+        if preferred:
+            candidates = preferred
+    if len(candidates) > 1 and role == "pose":
+        preferred = [c for c in candidates if normalize_type(c.type_name) != TF_MESSAGE]
+        if preferred:
+            candidates = preferred
+    if len(candidates) > 1 and role == "pose":
+        preferred = [c for c in candidates if has_orientation(c.type_name)]
+        if preferred:
+            candidates = preferred
+    if len(candidates) > 1:
+        names = ", ".join(c.name for c in candidates)
+        raise LogFormatError(path, f"ambiguous {role} topic: {names} could all be the {role}; pass {flag}")
+    return candidates[0].name
+
+
+def pick_channels(
+    path: str | os.PathLike,
+    channels: list[ChannelInfo],
+    pose_topic: str | None = None,
+    ref_topic: str | None = None,
+    child_frame: str | None = None,
+    reference_given: bool = False,
+    pose_any_type: bool = False,
+    ref_any_type: bool = False,
+) -> tuple[str, str | None]:
+    """Choose the pose and the reference topic of a log.
+
+    Rule: a topic named by the user must exist and have a suitable type.
+    Otherwise the pose is the one topic of a pose type (topics whose names look
+    like a reference -- ``ref``, ``setpoint``, ``goal``, ``target``, ``cmd`` --
+    are passed over when another candidate exists), and the reference is the one
+    remaining topic of a reference type (names that look like a reference
+    preferred).  Anything else is an error that says which flag to pass.
+
+    Parameters
+    ----------
+    path : str or path-like, the log (named in error messages)
+    channels : list of ChannelInfo, every topic of the log (``type_name`` in either spelling)
+    pose_topic, ref_topic : str, optional, the user's ``--pose-topic`` / ``--ref-topic``
+    child_frame : str, optional, ``--child-frame``: without ``pose_topic``, the pose is
+        then the TF topic (``/tf``, else the one ``TFMessage`` topic)
+    reference_given : bool, the reference comes from elsewhere (``--reference``): only the
+        pose is picked, and ``ref_name`` is None
+    pose_any_type, ref_any_type : bool, the named topic may have any type (its field is
+        named by ``--pose-field`` / ``--ref-field``)
+
+    Returns
+    -------
+    (pose_name, ref_name) : tuple of str
+
+    Raises
+    ------
+    LogFormatError
+        Unknown topic, wrong message type, no candidate, or an ambiguous choice.
+    """
+    path = str(path)
+    channels = list(channels)
+    if pose_topic is not None:
+        pose = _check_named(path, channels, pose_topic, "--pose-topic", POSE_TYPES, pose_any_type)
+    else:
+        pose = _auto_pose(path, channels, ref_topic, child_frame)
+        if pose is None:
+            raise LogFormatError(
+                path,
+                f"no pose topic (expected a message of type {', '.join(POSE_TYPES)}); "
+                f"{_describe(channels)}; pass --pose-topic TOPIC (with --pose-field PATH for a type of your own)",
+            )
+    if reference_given:
+        return pose, None
+    if ref_topic is not None:
+        ref = _check_named(path, channels, ref_topic, "--ref-topic", REFERENCE_TYPES, ref_any_type)
+        if ref == pose:
+            raise LogFormatError(path, f"topic {ref!r} cannot be both the pose and the reference")
+    else:
+        cands = [c for c in channels if _auto_reference(c.type_name) and c.name != pose and c.count > 0]
+        ref = _choose(path, cands, True, "--ref-topic", "reference")
+        if ref is None:
+            auto = [t for t in REFERENCE_TYPES if t not in NAMED_ONLY_REFERENCE_TYPES]
+            raise LogFormatError(
+                path,
+                f"no reference topic (expected a message of type {', '.join(auto)} "
+                f"besides the pose topic {pose!r}); {_describe(channels)}; {sideref.HINT}",
+            )
+    return pose, ref
+
+
+def _auto_pose(path: str, channels: list[ChannelInfo], ref_topic, child_frame) -> str | None:
+    """The pose topic picked without ``--pose-topic`` (None if there is no candidate)."""
+    cands = [c for c in channels if is_pose_type(c.type_name) and c.name != ref_topic and c.count > 0
+             and c.name != TF_STATIC_TOPIC]  # fmt: skip
+    if child_frame is not None:
+        tfs = [c for c in cands if normalize_type(c.type_name) == TF_MESSAGE]
+        named = [c for c in tfs if c.name == "/tf"]
+        if not tfs:
+            raise LogFormatError(path, f"--child-frame {child_frame!r} given, but the log has no TF topic; {_describe(channels)}")
+        cands = named or tfs
+    return _choose(path, cands, False, "--pose-topic", "pose")
+
+
+def roles(channels: list[ChannelInfo], pose_topic: str | None = None, ref_topic: str | None = None,
+          child_frame: str | None = None) -> list[ChannelInfo]:
+    """``channels`` with ``role`` filled in as :func:`pick_channels` would pick (never raises).
+
+    When the pose is ambiguous no role is assigned; when only the reference is
+    missing or ambiguous, the pose still gets its role.
+    """
+    try:
+        pose, ref = pick_channels("", channels, pose_topic, ref_topic, child_frame)
+    except LogFormatError:
+        ref = None
+        try:
+            if pose_topic is not None:
+                pose = _check_named("", channels, pose_topic, "--pose-topic", POSE_TYPES)
+            else:
+                pose = _auto_pose("", channels, ref_topic, child_frame)
+        except LogFormatError:
+            pose = None
+    from sysid.data.logs.setpoint import carries
+
+    def what(c, role):
+        if role == "pose":
+            return ("position", "orientation") if has_orientation(c.type_name) else ("position",)
+        return carries(c.type_name) if role == "reference" else c.carries
+
+    out = []
+    for c in channels:
+        role = "pose" if c.name == pose else "reference" if c.name == ref else ""
+        out.append(replace(c, role=role, carries=what(c, role)))
+    return out
+
+
+def check_field_options(ref_topic, ref_field, velocity_field=None, acceleration_field=None,
+                        pose_topic=None, pose_field=None) -> None:
+    """Field-path options name fields of one topic: they need ``--ref-topic`` (``--pose-topic``)."""
+    for flag, value in (("--ref-field", ref_field), ("--ref-velocity-field", velocity_field),
+                        ("--ref-acceleration-field", acceleration_field)):  # fmt: skip
+        if value is not None and ref_topic is None:
+            raise InputError(flag, "needs --ref-topic naming the topic it applies to")
+    if pose_field is not None and pose_topic is None:
+        raise InputError("--pose-field", "needs --pose-topic naming the topic it applies to")
+
+
+def median_rate(t_ns: np.ndarray) -> float:
+    """Median message rate [Hz] of timestamps ``t_ns`` (n,) int64 [ns]; NaN below 2 messages."""
+    t = np.sort(np.asarray(t_ns, dtype=np.int64))
+    if t.size < 2:
+        return float("nan")
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    if dt.size == 0:
+        return float("nan")
+    return float(1e9 / np.median(dt))
+
+
+def stamp_or_logtime(header_ns: np.ndarray, log_ns: np.ndarray, time_source: str = "header") -> tuple[np.ndarray, str]:
+    """Timestamps to use for a stream: header stamps or log (receive) times.
+
+    Parameters
+    ----------
+    header_ns : ndarray (n,), int64, header stamps [ns] (0 where the publisher left them unset)
+    log_ns : ndarray (n,), int64, log times [ns]
+    time_source : {'header', 'log'}
+        ``header`` (default) uses the header stamps, falling back to the log
+        times when every stamp is zero; ``log`` always uses the log times.
+
+    Returns
+    -------
+    (t_ns, source_used) : ndarray (n,) int64, and ``'header'`` or ``'log'``
+    """
+    if time_source not in TIME_SOURCES:
+        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
+    header_ns = np.asarray(header_ns, dtype=np.int64)
+    log_ns = np.asarray(log_ns, dtype=np.int64)
+    if header_ns.shape != log_ns.shape:
+        raise ValueError(f"header_ns {header_ns.shape} and log_ns {log_ns.shape} differ in shape")
+    if time_source == "header" and (header_ns.size == 0 or np.any(header_ns != 0)):
+        return header_ns, "header"
+    return log_ns, "log"

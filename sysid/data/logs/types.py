@@ -1,0 +1,121 @@
+"""The raw streams a log reader returns, before any resampling.
+
+Convention (used everywhere): arrays are ``(n_samples, n_channels)``;
+timestamps are int64 nanoseconds until they become a uniform grid.
+Positions and quaternions are in the SOURCE frame here; ingestion applies the
+named frame transform of :mod:`sysid.data.frames`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PoseStream:
+    """Measured rigid-body pose.
+
+    Attributes
+    ----------
+    t_ns : ndarray (n,), int64, timestamps [ns]
+    position : ndarray (n, 3), position [m] in the source frame; NaN rows = missing frames
+    quaternion : ndarray (n, 4), attitude [x, y, z, w]; NaN rows = missing frames.
+        All NaN when the source carries no orientation (position-only mocap):
+        nothing downstream needs it, and a row is missing only if its position is
+    source : str, topic or column group it came from
+    type_name : str, message type (e.g. ``geometry_msgs/msg/PoseStamped``) or ``csv``
+    field : str or None, field path the pose was read at (generic types, ``--pose-field``)
+    parent_frame, child_frame : str or None, TF parent and child frame ids (``/tf`` poses)
+    """
+
+    t_ns: np.ndarray
+    position: np.ndarray
+    quaternion: np.ndarray
+    source: str
+    type_name: str
+    field: str | None = None
+    parent_frame: str | None = None
+    child_frame: str | None = None
+
+
+@dataclass(frozen=True)
+class ReferenceStream:
+    """Commanded reference (piecewise constant; held by zero-order hold).
+
+    Attributes
+    ----------
+    t_ns : ndarray (m,), int64, timestamps [ns]
+    position : ndarray (m, 3), reference [m] in the source frame
+    source : str
+    type_name : str
+    velocity : ndarray (m, 3) or None, reference velocity (feed-forward) [m/s] in
+        the source frame, when the log carries one
+    acceleration : ndarray (m, 3) or None, reference acceleration [m/s^2], likewise
+    frame : str or None, frame of these values when the message type fixes one that
+        differs from the log's (PX4 setpoints: ``ned``); None = the log's frame
+    """
+
+    t_ns: np.ndarray
+    position: np.ndarray
+    source: str
+    type_name: str
+    velocity: np.ndarray | None = None
+    acceleration: np.ndarray | None = None
+    frame: str | None = None
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """Reference channels present: ``position`` [, ``velocity``] [, ``acceleration``]."""
+        return ("position",) + tuple(n for n in ("velocity", "acceleration") if getattr(self, n) is not None)
+
+
+@dataclass(frozen=True)
+class RawLog:
+    """Everything a reader extracted from one log file.
+
+    Attributes
+    ----------
+    path : str
+    sha256 : str, hex digest of the file (of every file, concatenated in name order, for a bag directory)
+    format : str, e.g. ``mcap``, ``mcap-json``, ``bag1``, ``bag2``, ``motive-csv``, ``csv``
+    pose : PoseStream
+    reference : ReferenceStream
+    frame : str, the source frame name (a key of :data:`sysid.data.frames.FRAMES`)
+    time_source : str, ``header`` or ``log``
+    warnings : tuple of str, problems found and tolerated (e.g. a truncated file)
+    """
+
+    path: str
+    sha256: str
+    format: str
+    pose: PoseStream
+    reference: ReferenceStream
+    frame: str
+    time_source: str = "header"
+    warnings: tuple[str, ...] = field(default_factory=tuple)
+
+
+@dataclass(frozen=True)
+class ChannelInfo:
+    """One topic (bag, MCAP) or column group (CSV) as ``sysid ingest --list`` shows it.
+
+    Attributes
+    ----------
+    name : str, topic or column group
+    type_name : str, message type or ``csv``
+    count : int, number of messages / rows
+    rate_hz : float, median message rate [Hz] (NaN when fewer than 2 messages)
+    role : str, ``pose``, ``reference`` or ``""`` (what ingest would pick it as)
+    carries : tuple of str, for a reference: the channels its type (or columns) hold,
+        ``position`` [, ``velocity``] [, ``acceleration``]; for a pose: ``position``
+        [, ``orientation``]; empty when unknown
+    """
+
+    name: str
+    type_name: str
+    count: int
+    rate_hz: float
+    role: str = ""
+    carries: tuple[str, ...] = ()

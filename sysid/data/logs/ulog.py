@@ -1,0 +1,908 @@
+"""PX4 ULog flight logs (``.ulg``): reader (through pyulog) and writer of PX4-style flights.
+
+A ULog holds uORB topics, each with its own message format; a topic logged in
+several instances (``multi_id``) is named here ``name`` for instance 0 and
+``name:k`` for instance ``k >= 1`` (``name:0`` is accepted too).
+
+Pose (first present of :data:`POSE_TOPICS`, or ``--pose-topic``)
+    ``vehicle_mocap_odometry``, ``vehicle_visual_odometry`` (``position[3]``,
+    ``q[4]``; logs before PX4 v1.14: ``x, y, z``) or ``vehicle_local_position``
+    (``x, y, z``, no attitude; rows its ``xy_valid`` / ``z_valid`` flags mark
+    invalid are missing frames).  PX4 quaternions are ``[w, x, y, z]``; they
+    are returned ``[x, y, z, w]``.
+Reference (first usable of :data:`REFERENCE_TOPICS`, or ``--ref-topic``)
+    ``trajectory_setpoint`` (``position[3]``, ``velocity[3]``,
+    ``acceleration[3]``; older logs ``x, y, z``, ``vx, vy, vz``) or
+    ``vehicle_local_position_setpoint`` (``x, y, z``, ``vx, vy, vz``,
+    ``acceleration[3]``).  PX4 writes NaN for what a setpoint does not control:
+    a message whose position is not finite on every axis is not a position
+    setpoint (velocity, acceleration or thrust control), so it is not a
+    reference value, and pose frames taken while such a message is in force are
+    treated as missing (with a warning).  A NaN velocity (acceleration) beside a
+    finite position is no feed-forward, i.e. zero, as in PX4's position
+    controller.  A topic is usable as the reference when it holds at least
+    :data:`MIN_REFERENCE_MESSAGES` position setpoints.
+Time
+    ULog timestamps are integer microseconds since boot; they become int64
+    nanoseconds by exact integer multiplication.  ``time_source='header'`` uses
+    a topic's ``timestamp_sample`` (the measurement time) when it has one,
+    ``'log'`` its ``timestamp`` (publication time).
+Frame
+    PX4's local frame is NED, the paper frame: ``frame = 'ned'``.
+
+The writer produces a valid ULog (header, flag bits, format, info, parameter,
+add-logged, logging and data messages; see the PX4 "ULog File Format" spec) of
+what a PX4 offboard step flight logs: ``vehicle_local_position``,
+``trajectory_setpoint`` and ``vehicle_attitude``.  It is deterministic: no wall
+clock, fixed order, byte-identical output for the same flight.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sysid import __version__
+from sysid.atomic import atomic_file
+from sysid.errors import InputError, LogFormatError
+from sysid.data.logs.csvlog import change_points, sha256_file
+from sysid.data.logs.rosmsg import median_rate
+from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream
+
+FORMAT = "ulog"
+FRAME = "ned"
+POSE_TOPICS = ("vehicle_mocap_odometry", "vehicle_visual_odometry", "vehicle_local_position")
+"""Pose topics ingest picks from, in order of preference (external mocap first, the EKF estimate last)."""
+REFERENCE_TOPICS = ("trajectory_setpoint", "vehicle_local_position_setpoint")
+"""Reference topics ingest picks from, in order of preference (the commanded setpoint first)."""
+VELOCITY_FIELDS = ("velocity", "vx,vy,vz")
+ACCELERATION_FIELDS = ("acceleration", "acc_x,acc_y,acc_z", "a_x,a_y,a_z")
+"""Where a setpoint keeps its feed-forward, beside its position (PX4 v1.14 arrays, older scalars)."""
+MIN_REFERENCE_MESSAGES = 2
+"""Fewest position setpoints a topic must hold to be the reference (one message commands nothing over time)."""
+TIME_SOURCES = ("header", "log")
+MAGIC = b"ULog\x01\x12\x35"
+SYNC_MAGIC = b"\x2f\x73\x13\x20\x25\x0c\xbb\x12"
+_MAX_US = (2**63 - 1) // 1000
+SUPPLY_HINT = (
+    "identification needs the commanded reference: name a setpoint topic with --ref-topic TOPIC, "
+    "point at its x, y, z inside another topic with --ref-topic TOPIC --ref-field FIELD "
+    "(e.g. --ref-topic position_setpoint_triplet --ref-field current), "
+    "or give a side CSV with --reference FILE (columns time,ref_x,ref_y,ref_z; time in s on the log's clock, NED metres)"
+)
+
+
+# ======================================================================== reading
+@dataclass(frozen=True)
+class _Topic:
+    """One logged topic instance: its name here, format name, instance and field arrays."""
+
+    name: str
+    base: str
+    multi_id: int
+    data: dict
+
+    @property
+    def count(self) -> int:
+        return int(self.data["timestamp"].size)
+
+
+def _topic_name(base: str, multi_id: int) -> str:
+    return base if multi_id == 0 else f"{base}:{multi_id}"
+
+
+def _split_name(name: str) -> tuple[str, int]:
+    base, sep, inst = name.rpartition(":")
+    if sep and inst.isdigit():
+        return base, int(inst)
+    return name, 0
+
+
+def _load(path: Path, names: list[str] | None = None):
+    """Parse ``path`` with pyulog (only topics ``names`` when given).
+
+    Returns (ULog, warnings, offset of a message cut by the end of the file or None).
+    """
+    from pyulog import ULog
+    from pyulog.exceptions import ULogException
+
+    if path.is_dir():
+        raise LogFormatError(str(path), "is a directory, not a ULog file")
+    if not path.is_file():
+        raise LogFormatError(str(path), "no such file")
+    size = path.stat().st_size
+    if size == 0:
+        raise LogFormatError(str(path), "file is empty")
+    with path.open("rb") as fh:
+        head = fh.read(64)
+    if head.startswith(b"version https://git-lfs"):
+        raise LogFormatError(str(path), "is a Git LFS pointer, not the ULog itself; run git lfs pull")
+    if head[: len(MAGIC)] != MAGIC[: len(head[: len(MAGIC)])]:
+        raise LogFormatError(str(path), "not a PX4 ULog file (it does not start with the ULog magic bytes)")
+    if len(head) < 16:
+        raise LogFormatError(str(path), f"truncated ULog: the 16-byte header is cut at byte {len(head)}")
+    chatter = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(chatter):
+            log = ULog(str(path), message_name_filter_list=names, disable_str_exceptions=True)
+    except ULogException as exc:
+        raise LogFormatError(str(path), f"not a readable ULog ({exc})") from None
+    except Exception as exc:  # pyulog on a damaged file
+        raise LogFormatError(str(path), f"pyulog cannot parse the file ({type(exc).__name__}: {exc})") from None
+    warnings = []
+    cut = _truncated_at(path)
+    if log.file_corruption and cut is None:
+        warnings.append("pyulog found corrupt data in the file and skipped it")
+    said = sorted({ln.strip() for ln in chatter.getvalue().splitlines() if ln.strip()})
+    if said and not log.file_corruption:
+        warnings.append("pyulog: " + "; ".join(said))
+    return log, warnings, cut
+
+
+def _truncated_at(path: Path) -> int | None:
+    """Offset of the first message that runs past the end of the file, or None when none does."""
+    import mmap
+
+    with path.open("rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+        n = len(buf)
+        pos = 16
+        unpack = struct.Struct("<H").unpack_from
+        while pos < n:
+            if pos + 3 > n:
+                return pos
+            end = pos + 3 + unpack(buf, pos)[0]
+            if end > n:
+                return pos
+            pos = end
+    return None
+
+
+def _topics(log) -> dict[str, _Topic]:
+    out = {}
+    for d in log.data_list:
+        name = _topic_name(d.name, d.multi_id)
+        out[name] = _Topic(name, d.name, int(d.multi_id), d.data)
+    return out
+
+
+def _lookup(topics: dict[str, _Topic], name: str) -> _Topic | None:
+    base, inst = _split_name(name)
+    return topics.get(_topic_name(base, inst))
+
+
+def _group(data: dict, field: str) -> tuple[str, ...] | None:
+    """The three field names ``field`` denotes in a flattened ULog message, or None.
+
+    ``field`` is an array (``position`` -> ``position[0..2]``), a nested
+    struct or prefix with ``x, y, z`` (``current`` -> ``current.x`` ...), or
+    three comma-separated names (``current.vx,vy,vz``; the first one's prefix
+    applies to the others).
+    """
+    if "," in field:
+        names = [s.strip() for s in field.split(",")]
+        if len(names) != 3:
+            return None
+        head = names[0].rpartition(".")[0]
+        names = [names[0]] + [n if "." in n or not head else f"{head}.{n}" for n in names[1:]]
+        return tuple(names) if all(n in data for n in names) else None
+    for names in ((f"{field}[0]", f"{field}[1]", f"{field}[2]"), (f"{field}.x", f"{field}.y", f"{field}.z")):
+        if all(n in data for n in names):
+            return names
+    return None
+
+
+def _prefix_of(field: str | None, names: tuple[str, ...]) -> str:
+    """Prefix under which the companions (velocity, quaternion, flags) of position ``names`` sit."""
+    if field is None:
+        return ""
+    if names[0].endswith(".x"):
+        return names[0][:-1]
+    return names[0].rpartition(".")[0] + "." if "." in names[0] else ""
+
+
+def _position_fields(data: dict, field: str | None) -> tuple[str, ...] | None:
+    if field is not None:
+        return _group(data, field)
+    return _group(data, "position") or _group(data, "x,y,z")
+
+
+def _companion(data: dict, prefix: str, choices: tuple[str, ...]) -> tuple[str, ...] | None:
+    for c in choices:
+        names = _group(data, prefix + c)
+        if names is not None:
+            return names
+    return None
+
+
+def _stack(data: dict, names: tuple[str, ...]) -> np.ndarray:
+    return np.column_stack([np.asarray(data[n], dtype=np.float64) for n in names])
+
+
+def _decimal(values: np.ndarray) -> np.ndarray:
+    """float32 values as the float64 of their shortest decimal spelling (commanded 1.2 reads 1.2, not 1.2000000477)."""
+    v = np.asarray(values, dtype=np.float32)
+    out = v.astype(np.float64)
+    ok = np.isfinite(v)
+    out[ok] = v[ok].astype(str).astype(np.float64)
+    return out
+
+
+def _times(path: str, topic: _Topic, time_source: str) -> tuple[np.ndarray, str]:
+    """Timestamps [ns] (int64) of ``topic`` and which field gave them (``header`` or ``log``)."""
+    use = "log"
+    t_us = topic.data["timestamp"]
+    if time_source == "header" and "timestamp_sample" in topic.data:
+        sample = topic.data["timestamp_sample"]
+        if sample.size and np.all(sample > 0):
+            t_us, use = sample, "header"
+    t_us = np.asarray(t_us, dtype=np.uint64)
+    if t_us.size and int(t_us.max()) > _MAX_US:
+        raise LogFormatError(path, f"topic {topic.name!r} has a timestamp beyond int64 nanoseconds ({int(t_us.max())} us)")
+    return t_us.astype(np.int64) * 1000, use
+
+
+def _position_topics(topics: dict[str, _Topic]) -> str:
+    names = [t.name for t in topics.values() if _position_fields(t.data, None) is not None]
+    return ", ".join(names) if names else "none"
+
+
+def _describe_reference(topics: dict[str, _Topic], formats) -> list[str]:
+    """Why each of :data:`REFERENCE_TOPICS` is not usable (one phrase each)."""
+    out = []
+    for base in REFERENCE_TOPICS:
+        inst = [t for t in topics.values() if t.base == base]
+        if not inst:
+            out.append(f"{base} ({'format defined but never logged' if base in formats else 'absent'})")
+            continue
+        for t in inst:
+            if _position_fields(t.data, None) is None:
+                out.append(f"{t.name} (no position field)")
+                continue
+            n_pos = _n_position_setpoints(t)
+            if n_pos == 0:
+                out.append(f"{t.name} ({t.count} message(s), none with a finite position: velocity or thrust control)")
+            else:
+                out.append(
+                    f"{t.name} ({t.count} message(s), {n_pos} with a position; a reference needs at least "
+                    f"{MIN_REFERENCE_MESSAGES})"
+                )
+    return out
+
+
+def _n_position_setpoints(topic: _Topic) -> int:
+    names = _position_fields(topic.data, None)
+    if names is None:
+        return 0
+    return int(np.all(np.isfinite(_stack(topic.data, names)), axis=1).sum())
+
+
+def _pick_pose(path: str, topics: dict[str, _Topic], pose_topic: str | None, pose_field: str | None) -> _Topic:
+    if pose_topic is not None:
+        t = _lookup(topics, pose_topic)
+        if t is None:
+            raise LogFormatError(
+                path, f"unknown topic {pose_topic!r} given by --pose-topic; topics with a position: {_position_topics(topics)}"
+            )
+        return t
+    if pose_field is not None:
+        raise InputError("--pose-field", "needs --pose-topic naming the topic it applies to")
+    for base in POSE_TOPICS:
+        inst = [t for t in topics.values() if t.base == base and t.count > 0]
+        if len(inst) == 1:
+            return inst[0]
+        if len(inst) > 1:
+            raise LogFormatError(
+                path, f"ambiguous pose topic: {', '.join(t.name for t in inst)} are instances of {base}; pass --pose-topic"
+            )
+    raise LogFormatError(
+        path,
+        f"no pose topic (looked for {', '.join(POSE_TOPICS)}); topics with a position: {_position_topics(topics)}; "
+        "pass --pose-topic",
+    )
+
+
+def _pick_reference(path: str, topics: dict[str, _Topic], formats, ref_topic: str | None, pose: _Topic | None) -> _Topic:
+    if ref_topic is not None:
+        t = _lookup(topics, ref_topic)
+        if t is None:
+            raise LogFormatError(
+                path, f"unknown topic {ref_topic!r} given by --ref-topic; topics with a position: {_position_topics(topics)}"
+            )
+        if pose is not None and t.name == pose.name:
+            raise LogFormatError(path, f"topic {t.name!r} cannot be both the pose and the reference")
+        return t
+    for base in REFERENCE_TOPICS:
+        inst = [t for t in topics.values() if t.base == base and _n_position_setpoints(t) >= MIN_REFERENCE_MESSAGES]
+        if len(inst) == 1:
+            return inst[0]
+        if len(inst) > 1:
+            raise LogFormatError(
+                path, f"ambiguous reference topic: {', '.join(t.name for t in inst)} are instances of {base}; pass --ref-topic"
+            )
+    raise LogFormatError(
+        path,
+        f"holds no usable position reference (looked for {'; '.join(_describe_reference(topics, formats))}); {SUPPLY_HINT}",
+    )
+
+
+def _pose_stream(path: str, topic: _Topic, pose_field: str | None, time_source: str) -> tuple[PoseStream, str, list[str]]:
+    data = topic.data
+    names = _position_fields(data, pose_field)
+    if names is None:
+        where = f"at {pose_field!r} (--pose-field)" if pose_field else "(x, y, z or position[3]); name its fields with --pose-field"
+        raise LogFormatError(path, f"topic {topic.name!r} given by --pose-topic has no position field {where}")
+    prefix = _prefix_of(pose_field, names)
+    keep = np.asarray(data["timestamp"]) != 0
+    warnings = []
+    if not keep.all():
+        warnings.append(f"pose topic {topic.name!r}: dropped {int((~keep).sum())} message(s) with a zero timestamp")
+    t_ns, used = _times(path, topic, time_source)
+    position = _stack(data, names)
+    q_keys = tuple(f"{prefix}q[{i}]" for i in range(4))
+    if all(k in data for k in q_keys):
+        wxyz = _stack(data, q_keys)
+        quaternion = wxyz[:, [1, 2, 3, 0]]
+    else:
+        quaternion = np.full((position.shape[0], 4), np.nan)
+    invalid = np.zeros(position.shape[0], dtype=bool)
+    for flag in ("xy_valid", "z_valid"):
+        if prefix + flag in data:
+            invalid |= np.asarray(data[prefix + flag]) == 0
+    if invalid.any():
+        warnings.append(
+            f"pose topic {topic.name!r}: {int(invalid.sum())} of {invalid.size} message(s) flag their position "
+            "invalid (xy_valid/z_valid false): treated as missing frames"
+        )
+    missing = invalid | ~np.all(np.isfinite(position), axis=1)
+    position[missing] = np.nan
+    quaternion[missing] = np.nan
+    for frame_field in (prefix + "pose_frame", prefix + "local_frame"):
+        if frame_field in data:
+            codes = np.unique(np.asarray(data[frame_field])[keep])
+            ned = 1 if frame_field.endswith("pose_frame") else 0
+            if codes.size and not np.all(codes == ned):
+                warnings.append(
+                    f"pose topic {topic.name!r}: {frame_field} is {', '.join(map(str, codes.tolist()))}, not NED "
+                    "(FRD: heading not aligned with north); read as NED"
+                )
+            break
+    stream = PoseStream(t_ns[keep], position[keep], quaternion[keep], source=topic.name, type_name=topic.base)
+    return stream, used, warnings
+
+
+def _reference_stream(path: str, topic: _Topic, ref_field: str | None, time_source: str,
+                      given: dict[str, str | None] | None = None):
+    """Reference of ``topic``: (ReferenceStream of its position setpoints, times [ns] of all its
+    messages, which of them are position setpoints, warnings).
+
+    ``given`` maps ``velocity`` / ``acceleration`` to a field the user named for it.
+    """
+    given = given or {}
+    data = topic.data
+    names = _position_fields(data, ref_field)
+    if names is None:
+        where = f"at {ref_field!r} (--ref-field)" if ref_field else "(x, y, z or position[3]); name its fields with --ref-field"
+        raise LogFormatError(path, f"topic {topic.name!r} given by --ref-topic has no position field {where}")
+    prefix = _prefix_of(ref_field, names) if ref_field is not None else ""
+    keep = np.asarray(data["timestamp"]) != 0
+    t_ns, _ = _times(path, topic, time_source)
+    position = _decimal(_stack(data, names))[keep]
+    t_ns = t_ns[keep]
+    is_sp = np.all(np.isfinite(position), axis=1)
+    n_sp = int(is_sp.sum())
+    if n_sp < MIN_REFERENCE_MESSAGES:
+        raise LogFormatError(
+            path,
+            f"reference topic {topic.name!r} holds {n_sp} position setpoint(s) in {t_ns.size} message(s) "
+            f"(at least {MIN_REFERENCE_MESSAGES} needed; NaN positions are velocity or thrust control); {SUPPLY_HINT}",
+        )
+    warnings = []
+    extra = {}
+    for key, choices in (("velocity", VELOCITY_FIELDS), ("acceleration", ACCELERATION_FIELDS)):
+        if given.get(key) is not None:
+            vn = _group(data, given[key])
+            if vn is None:
+                raise LogFormatError(
+                    path, f"topic {topic.name!r} has no x, y, z field at {given[key]!r} (--ref-{key}-field)"
+                )
+        else:
+            vn = _companion(data, prefix, choices)
+        if vn is None:
+            extra[key] = None
+            continue
+        v = _decimal(_stack(data, vn))[keep][is_sp]
+        lacking = ~np.all(np.isfinite(v), axis=1)
+        if lacking.all():
+            extra[key] = None
+            continue
+        if lacking.any():
+            warnings.append(
+                f"{int(lacking.sum())} of {n_sp} position setpoint(s) on {topic.name!r} carry no {key}: "
+                "held as zero feed-forward (as PX4's position controller does)"
+            )
+        extra[key] = np.where(np.isfinite(v), v, 0.0)
+    if not is_sp.all():
+        warnings.append(
+            f"{int((~is_sp).sum())} of {is_sp.size} message(s) on {topic.name!r} carry no finite position "
+            "(velocity, acceleration or thrust control): not position references"
+        )
+    stream = ReferenceStream(
+        t_ns[is_sp], position[is_sp], source=topic.name + (f" ({ref_field})" if ref_field else ""), type_name=topic.base,
+        velocity=extra["velocity"], acceleration=extra["acceleration"],
+    )
+    return stream, t_ns, is_sp, warnings
+
+
+def _mask_uncontrolled(pose: PoseStream, msg_t: np.ndarray, is_sp: np.ndarray) -> tuple[PoseStream, int]:
+    """Pose with the frames taken while a non-position setpoint is in force made missing."""
+    if is_sp.all():
+        return pose, 0
+    k = np.searchsorted(msg_t, pose.t_ns, side="right") - 1
+    hit = (k >= 0) & ~is_sp[np.clip(k, 0, None)]
+    hit &= np.all(np.isfinite(pose.position), axis=1)
+    if not hit.any():
+        return pose, 0
+    position, quaternion = pose.position.copy(), pose.quaternion.copy()
+    position[hit] = np.nan
+    quaternion[hit] = np.nan
+    return PoseStream(pose.t_ns, position, quaternion, pose.source, pose.type_name), int(hit.sum())
+
+
+def _side_reference(path: str, reference: str | os.PathLike) -> ReferenceStream:
+    """Side CSV reference: columns ``time`` [s, the log's clock], ``ref_x, ref_y, ref_z`` [m, NED]."""
+    import pandas as pd
+
+    ref_path = Path(reference)
+    if not ref_path.is_file():
+        raise LogFormatError(str(ref_path), "side reference file (--reference) not found")
+    try:
+        table = pd.read_csv(ref_path, skipinitialspace=True)
+    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise LogFormatError(str(ref_path), f"not a readable reference CSV ({type(exc).__name__})") from None
+    table.columns = [str(c).strip() for c in table.columns]
+    cols = ["time", "ref_x", "ref_y", "ref_z"]
+    missing = [c for c in cols if c not in table.columns]
+    if missing:
+        raise LogFormatError(str(ref_path), f"missing column(s) {', '.join(missing)}; expected time,ref_x,ref_y,ref_z")
+    values = table[cols].apply(pd.to_numeric, errors="coerce").to_numpy(dtype=float)
+    if len(values) == 0:
+        raise LogFormatError(str(ref_path), "file has a header but no data rows")
+    bad = ~np.all(np.isfinite(values), axis=1)
+    if bad.any():
+        raise LogFormatError(str(ref_path), f"blank or non-numeric value in data row {int(np.flatnonzero(bad)[0]) + 1}")
+    t_ns, p = change_points(np.round(values[:, 0] * 1e9).astype(np.int64), values[:, 1:])
+    return ReferenceStream(t_ns, p, source=str(ref_path), type_name="csv")
+
+
+def read(
+    path: str | os.PathLike,
+    *,
+    pose_topic: str | None = None,
+    ref_topic: str | None = None,
+    time_source: str = "header",
+    ref_field: str | None = None,
+    ref_velocity_field: str | None = None,
+    ref_acceleration_field: str | None = None,
+    pose_field: str | None = None,
+    reference: str | os.PathLike | None = None,
+) -> RawLog:
+    """Read the pose and the reference of a PX4 ULog.
+
+    Parameters
+    ----------
+    path : the ``.ulg`` file
+    pose_topic, ref_topic : str, optional, topics to use (``name`` or ``name:k`` for
+        instance ``k``); default: the first present of :data:`POSE_TOPICS` and the
+        first usable of :data:`REFERENCE_TOPICS`
+    time_source : {'header', 'log'}, ``timestamp_sample`` where a topic has one, else
+        (and with ``'log'``) ``timestamp``
+    ref_field, pose_field : str, optional, where the position sits in a topic of another
+        kind (needs ``ref_topic`` / ``pose_topic``): an array (``position``), a prefix
+        with ``x, y, z`` (``current`` of ``position_setpoint_triplet``), or three
+        comma-separated fields; the velocity (acceleration) is looked for beside it
+    ref_velocity_field, ref_acceleration_field : str, optional, the reference topic's field
+        (same forms) of the velocity / acceleration feed-forward, overriding the search
+    reference : path, optional, side CSV (``time`` [s on the log's clock, i.e. the ULog
+        timestamp / 1e6], ``ref_x, ref_y, ref_z`` [m, NED]) replacing any reference topic
+
+    Returns
+    -------
+    RawLog
+        Timestamps int64 [ns] (the ULog's microseconds times 1000), positions [m]
+        and quaternions ``[x, y, z, w]`` in NED, the reference at its position
+        setpoints with velocity / acceleration feed-forward when the topic carries
+        them; ``frame = 'ned'``.
+
+    Raises
+    ------
+    LogFormatError
+        Not a ULog, truncated before any data, unknown or ambiguous topics, a topic
+        without a position, no usable reference (the message says how to supply one).
+    """
+    path_p = Path(path)
+    path_s = str(path_p)
+    if time_source not in TIME_SOURCES:
+        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
+    if ref_field is not None and ref_topic is None:
+        raise InputError("--ref-field", "needs --ref-topic naming the topic it applies to")
+    fields = (ref_field, ref_velocity_field, ref_acceleration_field)
+    if reference is not None and (ref_topic is not None or any(f is not None for f in fields)):
+        raise InputError(
+            "--reference", "replaces the reference topic; do not combine it with --ref-topic or the --ref-*-field options"
+        )
+    wanted = set(POSE_TOPICS) | set(REFERENCE_TOPICS)
+    for name in (pose_topic, ref_topic):
+        if name is not None:
+            wanted.add(_split_name(name)[0])
+    log, warnings, cut = _load(path_p, sorted(wanted))
+    topics = _topics(log)
+    if not log.data_list and cut is not None:
+        raise LogFormatError(path_s, f"truncated ULog: no logged data before byte {cut}")
+    if not log.data_list:
+        raise LogFormatError(path_s, "ULog holds no logged data (no data message of any topic)")
+    pose_t = _pick_pose(path_s, topics, pose_topic, pose_field)
+    if reference is not None:
+        ref = _side_reference(path_s, reference)
+        msg_t, is_sp = ref.t_ns, np.ones(ref.t_ns.size, dtype=bool)
+    else:
+        ref_t = _pick_reference(path_s, topics, log.message_formats, ref_topic, pose_t)
+        ref, msg_t, is_sp, ref_warn = _reference_stream(
+            path_s, ref_t, ref_field, time_source,
+            {"velocity": ref_velocity_field, "acceleration": ref_acceleration_field},
+        )
+        warnings += ref_warn
+    pose, used, pose_warn = _pose_stream(path_s, pose_t, pose_field, time_source)
+    warnings += pose_warn
+    if time_source == "header" and used == "log":
+        warnings.append(f"pose topic {pose_t.name!r} has no timestamp_sample: using its timestamp (publication time)")
+    if cut is not None:
+        warnings.insert(
+            0,
+            f"file is truncated at byte {cut} of {path_p.stat().st_size} (recording stopped mid-write?): "
+            f"read the {pose.t_ns.size} pose and {msg_t.size} reference messages before it",
+        )
+    pose, n_masked = _mask_uncontrolled(pose, msg_t, is_sp)
+    if n_masked:
+        warnings.append(
+            f"{n_masked} pose frame(s) fall while {ref.source!r} commands no position: treated as missing frames"
+        )
+    return RawLog(
+        path=path_s,
+        sha256=sha256_file(path_p),
+        format=FORMAT,
+        pose=pose,
+        reference=ref,
+        frame=FRAME,
+        time_source=used,
+        warnings=tuple(warnings),
+    )
+
+
+def list_channels(path: str | os.PathLike) -> list[ChannelInfo]:
+    """Every logged topic instance of a ULog: format name, message count, median rate [Hz], role.
+
+    Roles are what :func:`read` would pick without ``--pose-topic`` / ``--ref-topic``
+    (none when the choice is ambiguous or nothing qualifies); rates use ``timestamp``.
+    """
+    path_p = Path(path)
+    log, _, _ = _load(path_p)
+    topics = _topics(log)
+    roles = {}
+    try:
+        roles[_pick_pose("", topics, None, None).name] = "pose"
+    except LogFormatError:
+        pass
+    try:
+        roles[_pick_reference("", topics, log.message_formats, None, None).name] = "reference"
+    except LogFormatError:
+        pass
+    out = []
+    for t in topics.values():
+        t_ns = np.asarray(t.data["timestamp"], dtype=np.uint64)
+        t_ns = t_ns[(t_ns > 0) & (t_ns <= _MAX_US)].astype(np.int64) * 1000
+        role = roles.get(t.name, "")
+        out.append(ChannelInfo(t.name, t.base, t.count, median_rate(t_ns), role, _carries(t, role)))
+    return out
+
+
+def _carries(topic: _Topic, role: str) -> tuple[str, ...]:
+    """What a picked topic holds: pose ``position`` [, ``orientation``]; reference ``position``
+    [, ``velocity``] [, ``acceleration``] (present with a finite value beside a finite position)."""
+    data = topic.data
+    if role == "pose":
+        return ("position",) + (("orientation",) if "q[0]" in data else ())
+    if role != "reference":
+        return ()
+    names = _position_fields(data, None)
+    is_sp = np.all(np.isfinite(_stack(data, names)), axis=1)
+    out = ["position"]
+    for key, choices in (("velocity", VELOCITY_FIELDS), ("acceleration", ACCELERATION_FIELDS)):
+        fields = _companion(data, "", choices)
+        if fields is not None and np.isfinite(_stack(data, fields)[is_sp]).all(axis=1).any():
+            out.append(key)
+    return tuple(out)
+
+
+# ======================================================================== writing
+_NUMPY = {"uint64_t": "<u8", "int64_t": "<i8", "uint32_t": "<u4", "int32_t": "<i4", "uint16_t": "<u2",
+          "int16_t": "<i2", "uint8_t": "u1", "int8_t": "i1", "bool": "u1", "char": "S1", "float": "<f4", "double": "<f8"}
+_SIZE = {"uint64_t": 8, "int64_t": 8, "uint32_t": 4, "int32_t": 4, "uint16_t": 2, "int16_t": 2,
+         "uint8_t": 1, "int8_t": 1, "bool": 1, "char": 1, "float": 4, "double": 8}
+
+_ODOMETRY_V114 = (
+    ("uint64_t", "timestamp", 0), ("uint64_t", "timestamp_sample", 0), ("float", "position", 3), ("float", "q", 4),
+    ("float", "velocity", 3), ("float", "angular_velocity", 3), ("float", "position_variance", 3),
+    ("float", "orientation_variance", 3), ("float", "velocity_variance", 3), ("uint8_t", "pose_frame", 0),
+    ("uint8_t", "velocity_frame", 0), ("uint8_t", "reset_counter", 0), ("int8_t", "quality", 0),
+)
+_ODOMETRY_V112 = (
+    ("uint64_t", "timestamp", 0), ("uint64_t", "timestamp_sample", 0), ("float", "x", 0), ("float", "y", 0),
+    ("float", "z", 0), ("float", "q", 4), ("float", "vx", 0), ("float", "vy", 0), ("float", "vz", 0),
+    ("uint8_t", "local_frame", 0), ("uint8_t", "velocity_frame", 0),
+)
+_LOCAL_POSITION = (
+    ("uint64_t", "timestamp", 0), ("uint64_t", "timestamp_sample", 0), ("float", "x", 0), ("float", "y", 0),
+    ("float", "z", 0), ("float", "vx", 0), ("float", "vy", 0), ("float", "vz", 0), ("float", "heading", 0),
+    ("bool", "xy_valid", 0), ("bool", "z_valid", 0), ("bool", "v_xy_valid", 0), ("bool", "v_z_valid", 0),
+    ("uint8_t", "xy_reset_counter", 0), ("uint8_t", "z_reset_counter", 0),
+)
+LAYOUTS: dict[str, dict[str, tuple]] = {
+    "v1.14": {
+        "vehicle_local_position": _LOCAL_POSITION,
+        "vehicle_odometry": _ODOMETRY_V114,
+        "trajectory_setpoint": (
+            ("uint64_t", "timestamp", 0), ("float", "position", 3), ("float", "velocity", 3),
+            ("float", "acceleration", 3), ("float", "jerk", 3), ("float", "yaw", 0), ("float", "yawspeed", 0),
+        ),
+        "vehicle_local_position_setpoint": (
+            ("uint64_t", "timestamp", 0), ("float", "x", 0), ("float", "y", 0), ("float", "z", 0), ("float", "vx", 0),
+            ("float", "vy", 0), ("float", "vz", 0), ("float", "acceleration", 3), ("float", "thrust", 3),
+            ("float", "yaw", 0), ("float", "yawspeed", 0),
+        ),
+        "vehicle_attitude": (
+            ("uint64_t", "timestamp", 0), ("uint64_t", "timestamp_sample", 0), ("float", "q", 4),
+            ("float", "delta_q_reset", 4), ("uint8_t", "quat_reset_counter", 0),
+        ),
+    },
+    "v1.12": {
+        "vehicle_local_position": _LOCAL_POSITION,
+        "vehicle_odometry": _ODOMETRY_V112,
+        "trajectory_setpoint": (
+            ("uint64_t", "timestamp", 0), ("float", "x", 0), ("float", "y", 0), ("float", "z", 0), ("float", "yaw", 0),
+            ("float", "yawspeed", 0), ("float", "vx", 0), ("float", "vy", 0), ("float", "vz", 0),
+            ("float", "acceleration", 3), ("float", "jerk", 3), ("float", "thrust", 3),
+        ),
+        "vehicle_local_position_setpoint": (
+            ("uint64_t", "timestamp", 0), ("float", "x", 0), ("float", "y", 0), ("float", "z", 0), ("float", "yaw", 0),
+            ("float", "yawspeed", 0), ("float", "vx", 0), ("float", "vy", 0), ("float", "vz", 0),
+            ("float", "acc_x", 0), ("float", "acc_y", 0), ("float", "acc_z", 0), ("float", "thrust", 3),
+        ),
+        "vehicle_attitude": (
+            ("uint64_t", "timestamp", 0), ("float", "q", 4), ("float", "delta_q_reset", 4),
+            ("uint8_t", "quat_reset_counter", 0),
+        ),
+    },
+}
+"""Message layouts the writer uses, per PX4 generation: (type, field, array length or 0), in
+PX4's order (largest types first); a ``_padding0`` field rounds each to 8 bytes."""
+
+BOOT_US = 20_000_000
+"""ULog time [us since boot] of a written flight's first event (logging starts 20 s after boot)."""
+PUBLISH_DELAY_US = 2_000
+"""``timestamp`` minus ``timestamp_sample`` of written pose messages [us] (estimator latency)."""
+_MOCAP_TOPICS = ("vehicle_mocap_odometry", "vehicle_visual_odometry")
+
+
+def _padded(layout: tuple) -> tuple:
+    size = sum(_SIZE[t] * max(n, 1) for t, _, n in layout)
+    pad = -size % 8
+    return layout + ((("uint8_t", "_padding0", pad),) if pad else ())
+
+
+def _format_text(name: str, layout: tuple) -> bytes:
+    return (name + ":" + "".join(f"{t}[{n}] {f};" if n else f"{t} {f};" for t, f, n in _padded(layout))).encode()
+
+
+def _dtype(layout: tuple) -> np.dtype:
+    return np.dtype([(f, _NUMPY[t], (n,)) if n else (f, _NUMPY[t]) for t, f, n in layout])
+
+
+def _msg(kind: str, payload: bytes) -> bytes:
+    if len(payload) > 0xFFFF:
+        raise ValueError(f"ULog message of {len(payload)} bytes exceeds the 65535-byte limit")
+    return struct.pack("<HB", len(payload), ord(kind)) + payload
+
+
+def _info(kind: str, type_str: str, key: str, value: bytes) -> bytes:
+    k = f"{type_str} {key}".encode()
+    return _msg(kind, bytes([len(k)]) + k + value)
+
+
+def _string_info(key: str, value: str) -> bytes:
+    v = value.encode()
+    return _info("I", f"char[{len(v)}]", key, v)
+
+
+def origin_ns(flight) -> int:
+    """The flight time [ns] written as :data:`BOOT_US`: its first pose frame or setpoint, whichever comes first."""
+    times = [np.asarray(t, dtype=np.int64) for t in (flight.t_ns, flight.ref_t_ns)]
+    return int(min(int(t.min()) for t in times if t.size))
+
+
+def to_ulog_us(t_ns, origin: int) -> np.ndarray:
+    """Flight times [ns] -> ULog timestamps [us since boot]: ``(t_ns - origin)`` rounded half up to
+    microseconds in exact integer arithmetic, plus :data:`BOOT_US`."""
+    d = np.asarray(t_ns, dtype=np.int64) - np.int64(origin)
+    us = np.floor_divide(d + 500, 1000) + BOOT_US
+    if us.size and us.min() < 1:
+        raise ValueError(f"a time lies {-(int(us.min()) - BOOT_US) / 1e6:.3f} s before origin, before PX4 booted")
+    return us.astype(np.uint64)
+
+
+def _yaw(q_xyzw: np.ndarray) -> np.ndarray:
+    x, y, z, w = q_xyzw.T
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _records(layout: tuple, n: int, values: dict) -> np.ndarray:
+    rec = np.zeros(n, dtype=_dtype(layout))
+    for f, v in values.items():
+        rec[f] = v
+    return rec
+
+
+def write(
+    flight,
+    path: str | os.PathLike,
+    *,
+    pose_topics: tuple[str, ...] = ("vehicle_local_position",),
+    ref_topic: str = "trajectory_setpoint",
+    layout: str = "v1.14",
+    extra_topics: bool = True,
+) -> None:
+    """Write ``flight`` as a PX4 ULog (atomic, deterministic).
+
+    Parameters
+    ----------
+    flight : sysid.sim.Flight, paper frame (NED, as PX4's local frame)
+    path : path of the ``.ulg`` file (replaced only once complete)
+    pose_topics : tuple of str, pose topics to write, each one of :data:`POSE_TOPICS`,
+        optionally ``name:k`` for instance ``k`` (all carry the same measurement)
+    ref_topic : str, one of :data:`REFERENCE_TOPICS`
+    layout : str, PX4 message generation, a key of :data:`LAYOUTS` (``v1.12``: older
+        ``x, y, z`` fields)
+    extra_topics : bool, add ``vehicle_attitude`` (when the flight has an attitude)
+
+    Pose messages are written at every unoccluded frame: ``timestamp_sample`` the
+    frame time, ``timestamp`` :data:`PUBLISH_DELAY_US` later (never decreasing);
+    times are on PX4's boot clock, the flight's first event at :data:`BOOT_US`
+    (:func:`origin_ns`, :func:`to_ulog_us`).  Setpoints
+    are written at ``flight.ref_t_ns`` with ``flight.ref_velocity`` /
+    ``ref_acceleration`` as feed-forward, NaN where the flight has none (PX4's
+    "not controlled"); NaN ``ref_position`` rows are written as they are
+    (velocity-controlled phases).
+    """
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout {layout!r} is not one of {', '.join(LAYOUTS)}")
+    if ref_topic not in REFERENCE_TOPICS:
+        raise ValueError(f"ref_topic {ref_topic!r} is not one of {', '.join(REFERENCE_TOPICS)}")
+    lay = LAYOUTS[layout]
+    streams = []  # (name, multi_id, format name, records (n,) structured)
+
+    pos = np.asarray(flight.position, dtype=float)
+    quat = np.asarray(flight.quaternion, dtype=float)
+    has_q = bool(np.isfinite(quat).any())
+    ok = np.all(np.isfinite(pos), axis=1) & (np.all(np.isfinite(quat), axis=1) if has_q else True)
+    origin = origin_ns(flight)
+    sample_us = to_ulog_us(np.asarray(flight.t_ns)[ok], origin)
+    pub_us = np.maximum.accumulate(sample_us + np.uint64(PUBLISH_DELAY_US)) if sample_us.size else sample_us
+    p, q = pos[ok], quat[ok]
+    v = np.asarray(flight.truth_velocity, dtype=float)[ok]
+    q_wxyz = q[:, [3, 0, 1, 2]] if has_q else np.full((p.shape[0], 4), np.nan)
+    n = p.shape[0]
+    for name in pose_topics:
+        base, inst = _split_name(name)
+        if base not in POSE_TOPICS:
+            raise ValueError(f"pose topic {name!r} is not one of {', '.join(POSE_TOPICS)}")
+        if base == "vehicle_local_position":
+            values = {"timestamp": pub_us, "timestamp_sample": sample_us, "x": p[:, 0], "y": p[:, 1], "z": p[:, 2],
+                      "vx": v[:, 0], "vy": v[:, 1], "vz": v[:, 2], "heading": _yaw(q) if has_q else np.nan,
+                      "xy_valid": 1, "z_valid": 1, "v_xy_valid": 1, "v_z_valid": 1}
+            streams.append((base, inst, base, lay[base], _records(lay[base], n, values)))
+        else:
+            odo = lay["vehicle_odometry"]
+            if layout == "v1.14":
+                values = {"timestamp": pub_us, "timestamp_sample": sample_us, "position": p, "q": q_wxyz,
+                          "velocity": np.nan, "angular_velocity": np.nan, "position_variance": 1e-6,
+                          "orientation_variance": 1e-4, "velocity_variance": np.nan, "pose_frame": 1,
+                          "velocity_frame": 0, "quality": 100}
+            else:
+                values = {"timestamp": pub_us, "timestamp_sample": sample_us, "x": p[:, 0], "y": p[:, 1], "z": p[:, 2],
+                          "q": q_wxyz, "vx": np.nan, "vy": np.nan, "vz": np.nan, "local_frame": 0, "velocity_frame": 0}
+            streams.append((base, inst, base, odo, _records(odo, n, values)))
+
+    ref_us = to_ulog_us(flight.ref_t_ns, origin)
+    m = ref_us.size
+    rp = np.asarray(flight.ref_position, dtype=float).reshape(m, 3)
+    rv = np.full((m, 3), np.nan) if flight.ref_velocity is None else np.asarray(flight.ref_velocity, float).reshape(m, 3)
+    ra = np.full((m, 3), np.nan) if flight.ref_acceleration is None else np.asarray(flight.ref_acceleration, float).reshape(m, 3)
+    ref_layout = lay[ref_topic]
+    fields = {f for _, f, _ in ref_layout}
+    values = {"timestamp": ref_us}
+    if "position" in fields:
+        values.update(position=rp, velocity=rv, acceleration=ra, jerk=np.nan)
+    else:
+        values.update(x=rp[:, 0], y=rp[:, 1], z=rp[:, 2], vx=rv[:, 0], vy=rv[:, 1], vz=rv[:, 2])
+        if "acceleration" in fields:
+            values["acceleration"] = ra
+        else:
+            values.update(acc_x=ra[:, 0], acc_y=ra[:, 1], acc_z=ra[:, 2])
+        if "jerk" in fields:
+            values["jerk"] = np.nan
+    values.update(yaw=0.0, yawspeed=np.nan)
+    if "thrust" in fields:
+        values["thrust"] = np.nan
+    streams.append((ref_topic, 0, ref_topic, ref_layout, _records(ref_layout, m, values)))
+
+    if extra_topics and has_q:
+        att = lay["vehicle_attitude"]
+        values = {"timestamp": pub_us, "q": q_wxyz, "delta_q_reset": 0.0}
+        if "timestamp_sample" in {f for _, f, _ in att}:
+            values["timestamp_sample"] = sample_us
+        streams.append(("vehicle_attitude", 0, "vehicle_attitude", att, _records(att, n, values)))
+
+    names = [_topic_name(s[0], s[1]) for s in streams]
+    if len(set(names)) != len(names):
+        raise ValueError(f"a topic is written twice: {', '.join(names)}")
+    with atomic_file(path, "wb") as fh:
+        fh.write(_encode(flight, streams, layout))
+
+
+def _encode(flight, streams, layout: str) -> bytes:
+    stamps = [s[4]["timestamp"].astype(np.uint64) for s in streams]
+    start = int(min((int(t.min()) for t in stamps if t.size), default=BOOT_US))
+    out = bytearray(MAGIC + b"\x01" + struct.pack("<Q", start))
+    out += _msg("B", bytes(16) + struct.pack("<3Q", 0, 0, 0))
+    formats = {}
+    for _, _, fmt_name, lay, _ in streams:
+        formats.setdefault(fmt_name, lay)
+    for fmt_name in sorted(formats):
+        out += _msg("F", _format_text(fmt_name, formats[fmt_name]))
+    out += _string_info("sys_name", "PX4")
+    out += _string_info("ver_hw", "SITL")
+    out += _string_info("sys_os_name", "sysid-sim")
+    out += _string_info("sysid_writer", f"sysid-geofence/{__version__} (sysid.data.logs.ulog, layout {layout})")
+    out += _string_info("sysid_frame", FRAME)
+    meta = json.dumps(getattr(flight, "meta", {}) or {}, sort_keys=True, separators=(",", ":"), default=str)
+    if len(meta) < 60000:
+        out += _string_info("sysid_flight", meta)
+    out += _info("I", "int32_t", "time_ref_utc", struct.pack("<i", 0))
+    out += _info("P", "int32_t", "SDLOG_MODE", struct.pack("<i", 0))
+    out += _info("P", "int32_t", "SDLOG_PROFILE", struct.pack("<i", 1))
+    for msg_id, (base, inst, _, _, _) in enumerate(streams):
+        out += _msg("A", struct.pack("<BH", inst, msg_id) + base.encode())
+    scenario = (getattr(flight, "meta", {}) or {}).get("scenario", "unnamed")
+    seed = (getattr(flight, "meta", {}) or {}).get("seed", "?")
+    out += _msg("L", struct.pack("<BQ", ord("6"), start) + f"[sysid] simulated flight, scenario {scenario}, seed {seed}".encode())
+    t_all = np.concatenate(stamps)
+    which = np.concatenate([np.full(t.size, i) for i, t in enumerate(stamps)])
+    index = np.concatenate([np.arange(t.size) for t in stamps])
+    order = np.lexsort((index, which, t_all))
+    rows = [s[4].tobytes() for s in streams]
+    sizes = [s[4].dtype.itemsize for s in streams]
+    heads = [struct.pack("<HBH", sizes[i] + 2, ord("D"), i) for i in range(len(streams))]
+    last_sync = None
+    for i, k in zip(which[order].tolist(), index[order].tolist()):
+        t = int(stamps[i][k])
+        if last_sync is None or t - last_sync >= 1_000_000:
+            out += _msg("S", SYNC_MAGIC)
+            last_sync = t
+        out += heads[i] + rows[i][k * sizes[i]:(k + 1) * sizes[i]]
+    return bytes(out)

@@ -1,0 +1,318 @@
+"""The controller bundle: build the bundle.json document, hash it, write it atomically.
+
+The layout is the contract of ``docs/bundle.md`` (schema
+``sysid/deploy/schemas/bundle.schema.json``); the canonical hashing is shared with
+the flight-side loader (:func:`erg.bundle.content_digest`), so a bundle
+written here is verified there byte for byte.
+
+Determinism: the same model, certificates, geofence, validation and
+parameters give the same ``bundle_id``.  ``created_at`` is not hashed; input
+paths are recorded as given on the command line, their content by sha256.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+from dataclasses import asdict, dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from erg.bundle import SCHEMA_MAJOR, SCHEMA_MINOR, content_digest
+
+from sysid import __version__
+from sysid.atomic import atomic_file
+from sysid.certification.certificates import CertificateSet, CertificatesFormatError, check_certificate, cover_for
+from sysid.errors import InputError, ModelFormatError
+from sysid.certification.geofence import Geofence
+
+SCHEMA_VERSION = f"{SCHEMA_MAJOR}.{SCHEMA_MINOR}.0"
+POSITION_VELOCITY = "position-velocity"
+
+
+class MetricsFormatError(InputError):
+    """A validation metrics.json is malformed."""
+
+
+@dataclass(frozen=True)
+class ErgParameters:
+    """Explicit Reference Governor tuning.
+
+    Attributes
+    ----------
+    kappa : float, gain of the dynamic safety margin [1/s] (paper: 2)
+    eta : float, smoothing radius of the attraction field [m]; 0.05 m keeps
+        ``rho_a`` a unit vector until the reference is 5 cm from the request
+        (about the 4.5 cm obstacle radius of the paper), then shrinks it linearly
+    zeta : float, influence distance of the repulsion [m] (paper: 0.5)
+    delta : float, static safety margin [m] (paper: 0.4), < zeta
+    """
+
+    kappa: float = 2.0
+    eta: float = 0.05
+    zeta: float = 0.5
+    delta: float = 0.4
+
+    def validated(self) -> "ErgParameters":
+        """Return self, or raise :class:`InputError` naming the bad option."""
+        for name, value in asdict(self).items():
+            if not (np.isfinite(value) and value > 0):
+                raise InputError(f"--{name}", f"must be a finite number > 0, got {value}")
+        if not self.zeta > self.delta:
+            raise InputError("--zeta", f"must exceed --delta ({self.delta}), got {self.zeta}")
+        return self
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """Constant-velocity Kalman filter the flight code runs on mocap positions.
+
+    Attributes
+    ----------
+    rate_hz : float, mocap/estimator rate [Hz]
+    r : float, measurement noise variance per axis [m^2] (paper: 1e-6)
+    q : float, process noise intensity per axis (paper: 0.01)
+    """
+
+    rate_hz: float = 120.0
+    r: float = 1e-6
+    q: float = 0.01
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": "constant-velocity-kf",
+            "rate_hz": float(self.rate_hz),
+            "R": (self.r * np.eye(3)).tolist(),
+            "Q": (self.q * np.eye(3)).tolist(),
+        }
+
+
+def file_sha256(path) -> str:
+    """sha256 hex of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def git_revision() -> str | None:
+    """Commit of the source tree this package runs from, or None."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+            capture_output=True, text=True, timeout=5, check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    rev = out.stdout.strip()
+    return rev if out.returncode == 0 and len(rev) == 40 else None
+
+
+def state_map(model) -> tuple[np.ndarray, np.ndarray]:
+    """Map from the measured ``x_meas = [p; p_dot]`` to the model state.
+
+    ``x_model = S @ (x_meas - offset)``.  A model whose ``state_basis`` is
+    exactly ``"position-velocity"`` is used as is (``S = I``).  Otherwise
+    ``S = pinv([C; C A])`` (``p = C x``, ``p_dot ~= C A x`` neglecting the
+    direct ``C B v`` term, exact for positions) and ``offset = [0; -C A C^+ y0]``
+    accounts for the model's absolute-state shift (see
+    :meth:`sysid.identification.model.StateSpaceModel.equilibrium_map`).
+
+    Returns
+    -------
+    S : ndarray (n, 6); offset : ndarray (6,)
+
+    Raises
+    ------
+    ModelFormatError
+        The velocities are not observable from the state (rank of [C; C A] < 6).
+    """
+    c = model.continuous
+    A, C = c.A, c.C
+    n = A.shape[0]
+    if model.state_basis == POSITION_VELOCITY:
+        if n != 6:
+            raise ModelFormatError("model", f"state_basis '{POSITION_VELOCITY}' needs 6 states, got {n}")
+        return np.eye(6), np.zeros(6)
+    O = np.vstack([C, C @ A])
+    if np.linalg.matrix_rank(O) < 6:
+        raise ModelFormatError("model", "positions and velocities do not determine the state ([C; CA] rank < 6)")
+    S = np.linalg.pinv(O)
+    y0 = np.zeros(3) if model.y0 is None else np.asarray(model.y0, float)
+    offset = np.concatenate([np.zeros(3), -(C @ A @ np.linalg.pinv(C) @ y0)])
+    return S, offset
+
+
+FEEDFORWARD_NOTE = (
+    "flight code must send the governor's output v as the position setpoint with ZERO velocity and "
+    "acceleration feed-forward: the model, equilibrium map and certificates of this bundle are those of "
+    "the identified system driven by the position reference alone"
+)
+
+
+def governed_model(model):
+    """The model the governor commands: position-reference inputs only, zero feed-forward.
+
+    A model identified with more reference channels (``ref_vx..``) keeps its
+    states, ``A`` and ``C``, and only the position columns of ``B`` and ``D``
+    (:meth:`sysid.identification.model.StateSpaceModel.position_model`).
+
+    Raises
+    ------
+    ModelFormatError
+        The model has no position-reference inputs.
+    """
+    if model.n_inputs == 3 and model.input_kinds() in (None, ("position",)):
+        return model
+    return model.position_model()
+
+
+def model_section(model) -> dict:
+    """The ``model`` entry of the bundle from a :class:`sysid.identification.model.StateSpaceModel`.
+
+    Built on :func:`governed_model` (position columns of ``B``); a model with an
+    input delay (:mod:`sysid.identification.delay`) gets the discrete matrices by zero-order hold
+    of its continuous ones, so both blocks of the bundle describe one system.
+    """
+    from sysid.identification.realization import c2d_zoh
+
+    identified_inputs = list(model.inputs)
+    model = governed_model(model)
+    c = model.continuous
+    if c is None:
+        raise ModelFormatError("model", "the bundle needs the continuous matrices (certificates are continuous-time)")
+    n, m, p = c.shape
+    if m != 3 or p != 3:
+        raise ModelFormatError("model", f"expected 3 inputs and 3 position outputs, got {m} and {p}")
+    if model.dt is None:
+        raise ModelFormatError("model", "dt is needed for the discrete model of the bundle")
+    if model.discrete is not None and not model.delay:
+        Ad, Bd = model.discrete.A, model.discrete.B
+    else:
+        Ad, Bd = c2d_zoh(c.A, c.B, model.dt)
+    S, offset = state_map(model)
+    E, e0 = model.equilibrium_map()
+    return {
+        "n_states": int(n),
+        "dt": float(model.dt),
+        "continuous": {k: np.asarray(getattr(c, k), float).tolist() for k in "ABCD"},
+        "discrete": {"A": np.asarray(Ad, float).tolist(), "B": np.asarray(Bd, float).tolist()},
+        "state_basis": str(model.state_basis),
+        "state_map": {"S": S.tolist(), "offset": offset.tolist()},
+        "equilibrium": {"E": np.asarray(E, float).tolist(), "e0": np.asarray(e0, float).reshape(-1).tolist()},
+        "dc_gain": np.asarray(model.dc_gain(), float).tolist(),
+        "u0": np.asarray(model.u0, float).tolist(),
+        "y0": np.asarray(model.y0, float).tolist(),
+        "inputs": ["ref_x", "ref_y", "ref_z"],
+        "identified_inputs": identified_inputs,
+        "feedforward": {"velocity": "zero", "acceleration": "zero", "requirement": FEEDFORWARD_NOTE},
+        "delay": model.delay,
+    }
+
+
+def validation_summary(path) -> dict:
+    """Summary of a validation metrics.json (``sysid validate``) for the bundle."""
+    path = Path(path)
+    from sysid.jsonio import read_json
+
+    doc = read_json(path, MetricsFormatError, "validation metrics.json")
+    if not isinstance(doc, dict) or not isinstance(doc.get("fit_percent"), dict):
+        raise MetricsFormatError(path, "missing 'fit_percent' {x, y, z}")
+    graded = doc.get("model")
+    if not isinstance(graded, dict) or not isinstance(graded.get("sha256"), str):
+        raise MetricsFormatError(path, "names no model it graded (no model.sha256); re-run sysid validate")
+    summary = {"model_sha256": graded["sha256"],
+               "fit_percent": doc["fit_percent"],
+               "baselines": doc.get("baselines", {}),
+               "split": doc.get("split", {})}
+    for key in ("fit_percent_mean", "on_training", "evaluated_on"):
+        if key in doc:
+            summary[key] = doc[key]
+    try:
+        json.dumps(summary, allow_nan=False)
+    except ValueError:
+        raise MetricsFormatError(path, "non-finite numbers in the validation summary") from None
+    return summary
+
+
+def build_bundle(model, certificates: CertificateSet, *, geofence: Geofence | None = None,
+                 validation: dict | None = None, erg: ErgParameters = ErgParameters(),
+                 estimator: EstimatorSettings | None = None, inputs: list | None = None,
+                 parameters: dict | None = None, created_at: str | None = None,
+                 source: str = "certificates") -> dict:
+    """The bundle document (with ``bundle_id``).
+
+    Parameters
+    ----------
+    model : StateSpaceModel (continuous matrices and dt needed)
+    certificates : CertificateSet, as read from certificates.json
+    geofence : Geofence or None; if given it must equal the certified one
+    validation : dict or None, :func:`validation_summary`
+    erg : ErgParameters
+    estimator : EstimatorSettings or None (default: rate 1/dt, R = 1e-6 I, Q = 0.01 I)
+    inputs : list of {path, sha256, role}, provenance of the input files
+    parameters : dict {stage: {...}}, stage parameters for the provenance
+    created_at : str or None, ISO 8601 UTC (now if None; not hashed)
+    source : str, name of the certificates file for error messages
+
+    Raises
+    ------
+    CertificatesFormatError
+        The certificates were computed for another model or geofence, or fail
+        their check with this model.
+    """
+    erg = erg.validated()
+    section = model_section(model)
+    A = np.asarray(model.continuous.A, float)
+    C = np.asarray(model.continuous.C, float)
+    if certificates.A.shape != A.shape or not np.allclose(certificates.A, A, rtol=0, atol=1e-12) \
+            or not np.allclose(certificates.C, C, rtol=0, atol=1e-12):
+        raise CertificatesFormatError(source, "the certificates were computed for a different model (A or C differ)")
+    fence = certificates.geofence
+    if geofence is not None and (geofence.walls, geofence.cylinders) != (fence.walls, fence.cylinders):
+        raise CertificatesFormatError(source, "the certificates were computed for a different geofence than --geofence")
+    for cert, con in zip(certificates.certificates, fence.constraints):
+        check_certificate(A, cert.P, cover_for(C, con), con.name)
+    if estimator is None:
+        estimator = EstimatorSettings(rate_hz=1.0 / float(model.dt))
+    provenance_params = {"synthesize": {"objective": certificates.options.objective,
+                                        "eps": certificates.options.eps_value,
+                                        "solver": certificates.options.solver},
+                         "bundle": {**asdict(erg), "estimator": asdict(estimator)}}
+    provenance_params.update(parameters or {})
+    doc = {
+        "schema_version": SCHEMA_VERSION,
+        "created_at": created_at or datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "producer": {"name": "sysid", "version": __version__, "git_revision": git_revision()},
+        "provenance": {
+            "inputs": list(inputs or []),
+            "parameters": provenance_params,
+            "model": dict(model.provenance or {}),
+        },
+        "model": section,
+        "estimator": estimator.to_dict(),
+        "constraints": {"walls": [w.to_dict() for w in fence.walls],
+                        "cylinders": [c.to_dict() for c in fence.cylinders]},
+        "certificates": [c.to_dict() for c in certificates.certificates],
+        "erg": asdict(erg),
+        "validation": validation,
+    }
+    from sysid.certification.families import bundle_sections  # run-time update families and cells (absent when none)
+
+    doc.update(bundle_sections(certificates, A, C))
+    doc = json.loads(json.dumps(doc, allow_nan=False))  # plain JSON types, as the loader will see them
+    doc["bundle_id"] = content_digest(doc)
+    return doc
+
+
+def write_bundle(path, doc: dict) -> Path:
+    """Write the bundle document atomically (pretty-printed; the hash is layout-independent)."""
+    path = Path(path)
+    with atomic_file(path) as fh:
+        json.dump(doc, fh, indent=1, sort_keys=True, allow_nan=False)
+        fh.write("\n")
+    return path

@@ -1,0 +1,270 @@
+"""C99 export of a verified controller bundle: its header and the governor runtime.
+
+:func:`export_dir` writes, into one directory, ``bundle.h`` (below), the runtime
+sources ``erg.h`` and ``erg.c`` (shipped in ``erg/c/``, the C twin of
+:class:`erg.Governor`) and the marker ``export-c.json``, so that
+``cc -std=c99 -O2 DIR/*.c main.c -lm`` builds a program that calls
+``erg_init(&gov, &ERG_BUNDLE)`` and ``erg_step``.
+
+The header defines, with the prefix ``ERG_``: the bundle id and schema
+version (string macros), dimensions (integer macros), the model, state map,
+equilibrium map and estimator matrices, walls, cylinders, one P per
+certificate and the ERG parameters.  Arrays are ``static const double`` with
+an ``unused`` attribute under GCC/Clang, so a file that includes the header
+and uses only part of it still compiles with ``-Wall -Werror``.  Doubles are
+written with Python's shortest round-trip repr, so the C values equal the
+JSON values bit for bit.  Zero-length arrays are not valid C: the wall
+(cylinder) arrays are omitted when there is no wall (cylinder); the count
+macros say so.  It ends with ``static const erg_bundle ERG_BUNDLE``, the
+initialiser ``erg_init`` takes (it includes ``erg.h``); it adds the observer basis
+``ERG_U`` (see :func:`observer_basis`), which the Python runtime derives at load.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+import erg
+from sysid.atomic import atomic_dir, atomic_file
+
+GUARD = "ERG_BUNDLE_H"
+RUNTIME_DIR = Path(erg.__file__).resolve().parent / "c"
+RUNTIME_FILES = ("erg.h", "erg.c")
+MARKER = "export-c.json"
+"""The file that marks a directory as written by ``sysid export-c``."""
+HEADER = "bundle.h"
+
+
+def _double(x) -> str:
+    text = repr(float(x))
+    return text if any(ch in text for ch in ".e") else text + ".0"
+
+
+def _init(a) -> str:
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 0:
+        return _double(a)
+    return "{" + ", ".join(_init(v) for v in a) + "}"
+
+
+def _string(s: str) -> str:
+    out = []
+    for ch in s.encode("utf-8"):
+        c = chr(ch)
+        if c in '"\\?':
+            out.append("\\" + c)
+        elif 32 <= ch < 127:
+            out.append(c)
+        else:
+            out.append(f"\\{ch:03o}")
+    return '"' + "".join(out) + '"'
+
+
+def _array(name: str, a) -> str:
+    a = np.asarray(a, dtype=float)
+    dims = "".join(f"[{d}]" for d in a.shape)
+    return f"static const double {name}{dims} ERG_UNUSED = {_init(a)};"
+
+
+def _names(name: str, names) -> str:
+    return f"static const char *const {name}[{len(names)}] ERG_UNUSED = {{{', '.join(_string(n) for n in names)}}};"
+
+
+def observer_basis(bundle) -> tuple[np.ndarray, bool]:
+    """The model coordinates ``[p; p_dot]`` does not fix, as :class:`erg.Governor` finds them.
+
+    The same rule as ``Governor._setup_observer``: none for the identity state map
+    or a state map of full rank ``n``; otherwise ``U`` = the left singular vectors of
+    ``S`` beyond its rank (singular values above ``1e-9`` of the largest), and the
+    coordinates ``U^T x_model`` are predicted by the model when ``A_uu = U^T A U``
+    is Hurwitz with a well-conditioned eigenvector matrix (``cond < 1e8``), else
+    taken at the equilibrium.
+
+    Parameters
+    ----------
+    bundle : erg.bundle.Bundle
+
+    Returns
+    -------
+    U : ndarray (n, k), orthonormal, ``k = 0`` when nothing is unmeasured
+    predict : bool, whether the runtime predicts ``U^T x_model`` (the observer)
+    """
+    S = np.asarray(bundle.S, dtype=float)
+    n = S.shape[0]
+    offset = np.asarray(bundle.offset, dtype=float)
+    if S.shape == (6, 6) and np.array_equal(S, np.eye(6)) and not offset.any():
+        return np.zeros((n, 0)), False
+    Us, sv, _ = np.linalg.svd(S, full_matrices=True)
+    rank = int((sv > 1e-9 * max(sv.max(), 1e-300)).sum())
+    if rank >= n:
+        return np.zeros((n, 0)), False
+    U = Us[:, rank:]
+    lam, W = np.linalg.eig(U.T @ np.asarray(bundle.A, dtype=float) @ U)
+    return U, bool(np.all(lam.real < 0) and np.linalg.cond(W) < 1e8)
+
+
+def _bundle_struct(bundle, k: int, predict: bool) -> list[str]:
+    """``static const erg_bundle ERG_BUNDLE = {...}`` over the arrays of the header."""
+    dims = {"ERG_A": 2, "ERG_B": 2, "ERG_C": 2, "ERG_S": 2, "ERG_OFFSET": 1, "ERG_E": 2, "ERG_E0": 1,
+            "ERG_WALL_C": 2, "ERG_WALL_D": 1, "ERG_CYLINDER_CENTER": 2, "ERG_CYLINDER_RADIUS": 1,
+            "ERG_P": 3, "ERG_U": 2}
+
+    def first(name, present):
+        return f"&{name}{'[0]' * dims[name]}" if present else "0"
+
+    walls, cyls = bool(bundle.walls), bool(bundle.cylinders)
+    fields = [
+        ("abi", "ERG_ABI"), ("n_states", "ERG_N_STATES"), ("n_walls", "ERG_N_WALLS"),
+        ("n_cylinders", "ERG_N_CYLINDERS"), ("A", first("ERG_A", True)), ("B", first("ERG_B", True)),
+        ("C", first("ERG_C", True)), ("S", first("ERG_S", True)), ("offset", first("ERG_OFFSET", True)),
+        ("E", first("ERG_E", True)), ("e0", first("ERG_E0", True)),
+        ("wall_c", first("ERG_WALL_C", walls)), ("wall_d", first("ERG_WALL_D", walls)),
+        ("cyl_center", first("ERG_CYLINDER_CENTER", cyls)), ("cyl_radius", first("ERG_CYLINDER_RADIUS", cyls)),
+        ("P", first("ERG_P", bool(bundle.certificates))),
+        ("kappa", "ERG_KAPPA"), ("eta", "ERG_ETA"), ("zeta", "ERG_ZETA"), ("delta", "ERG_DELTA"),
+        ("n_unmeasured", "ERG_N_UNMEASURED"), ("U", first("ERG_U", k > 0)),
+        ("observer", "1" if predict else "0"), ("bundle_id", "ERG_BUNDLE_ID"),
+    ]
+    return (["/* the bundle as erg_init takes it: erg_init(&gov, &ERG_BUNDLE) */",
+             "static const erg_bundle ERG_BUNDLE ERG_UNUSED = {"]
+            + [f"    {value}, /* {name} */" for name, value in fields] + ["};"])
+
+
+def header_text(bundle) -> str:
+    """The header for a :class:`erg.bundle.Bundle` (as returned by ``erg.load_bundle``)."""
+    n = bundle.n_states
+    U, predict = observer_basis(bundle)
+    k = U.shape[1]
+    walls, cyls, certs = bundle.walls, bundle.cylinders, bundle.certificates
+    est = bundle.estimator
+    lines = [
+        f"/* Controller bundle {bundle.bundle_id}",
+        " * generated by `sysid export-c`; do not edit. Units: metres, seconds; z down. */",
+        f"#ifndef {GUARD}",
+        f"#define {GUARD}",
+        "",
+        '#include "erg.h"',
+        "",
+        "#if defined(__GNUC__) || defined(__clang__)",
+        "#define ERG_UNUSED __attribute__((unused))",
+        "#else",
+        "#define ERG_UNUSED",
+        "#endif",
+        "",
+        f"#define ERG_BUNDLE_ID {_string(bundle.bundle_id)}",
+        f"#define ERG_SCHEMA_VERSION {_string(bundle.schema_version)}",
+        f"#define ERG_N_STATES {n}",
+        "#define ERG_N_INPUTS 3",
+        "#define ERG_N_OUTPUTS 3",
+        f"#define ERG_N_WALLS {len(walls)}",
+        f"#define ERG_N_CYLINDERS {len(cyls)}",
+        f"#define ERG_N_CERTIFICATES {len(certs)}",
+        f"#define ERG_N_UNMEASURED {k}",
+        "",
+        "/* ERG parameters and sample period */",
+        f"#define ERG_KAPPA ({_double(bundle.kappa)})",
+        f"#define ERG_ETA ({_double(bundle.eta)})",
+        f"#define ERG_ZETA ({_double(bundle.zeta)})",
+        f"#define ERG_DELTA ({_double(bundle.delta)})",
+        f"#define ERG_DT ({_double(bundle.dt)})",
+        f"#define ERG_KF_RATE_HZ ({_double(est['rate_hz'])})",
+        "",
+        "/* continuous model x' = A x + B v, p = C x + D v; discrete (ZOH at ERG_DT) */",
+        _array("ERG_A", bundle.A),
+        _array("ERG_B", bundle.B),
+        _array("ERG_C", bundle.C),
+        _array("ERG_D", bundle.D),
+        _array("ERG_AD", bundle.Ad),
+        _array("ERG_BD", bundle.Bd),
+        "/* x_model = S (x_meas - offset), x_meas = [p; p_dot]; x_bar(v) = E v + e0 */",
+        _array("ERG_S", bundle.S),
+        _array("ERG_OFFSET", bundle.offset),
+        _array("ERG_E", bundle.E),
+        _array("ERG_E0", bundle.e0),
+        "/* constant-velocity Kalman filter covariances */",
+        _array("ERG_KF_R", est["R"]),
+        _array("ERG_KF_Q", est["Q"]),
+    ]
+    if walls:
+        lines += [
+            "/* walls: admissible c . p + d >= 0 */",
+            _names("ERG_WALL_NAMES", [w.name for w in walls]),
+            _array("ERG_WALL_C", [w.c for w in walls]),
+            _array("ERG_WALL_D", [w.d for w in walls]),
+        ]
+    if cyls:
+        lines += [
+            "/* vertical cylinders: admissible ||p_xy - center|| >= radius */",
+            _names("ERG_CYLINDER_NAMES", [c.name for c in cyls]),
+            _array("ERG_CYLINDER_CENTER", [c.center for c in cyls]),
+            _array("ERG_CYLINDER_RADIUS", [c.radius for c in cyls]),
+        ]
+    if certs:
+        lines += [
+            "/* Lyapunov matrices, walls first then cylinders (same order as above) */",
+            _names("ERG_CERTIFICATE_NAMES", [c.name for c in certs]),
+            _array("ERG_P", [c.P for c in certs]),
+        ]
+    if k:
+        lines += [
+            "/* observer basis: orthonormal complement of range(S) (model coordinates not measured) */",
+            _array("ERG_U", U),
+        ]
+    lines += [
+        "",
+        "#if ERG_N_STATES > ERG_MAX_STATES || ERG_N_WALLS + ERG_N_CYLINDERS > ERG_MAX_CONSTRAINTS",
+        "#error \"bundle too large: build with -DERG_MAX_STATES=... -DERG_MAX_CONSTRAINTS=... (every file)\"",
+        "#endif",
+        *_bundle_struct(bundle, k, predict),
+        "",
+        f"#endif /* {GUARD} */",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_header(path, bundle) -> Path:
+    """Write the header atomically; returns the path."""
+    path = Path(path)
+    with atomic_file(path) as fh:
+        fh.write(header_text(bundle))
+    return path
+
+
+def export_dir(out, bundle, source: str = "") -> Path:
+    """Write ``bundle.h``, the runtime ``erg.h``/``erg.c`` and the marker into directory ``out``.
+
+    The directory is written whole and swapped in (:func:`sysid.atomic.atomic_dir`).
+
+    Parameters
+    ----------
+    out : str or os.PathLike, the directory
+    bundle : erg.bundle.Bundle, verified
+    source : str, the bundle file (recorded in the marker)
+
+    Returns
+    -------
+    Path of the directory
+    """
+    out = Path(out)
+    with atomic_dir(out) as tmp:
+        (tmp / HEADER).write_text(header_text(bundle))
+        for name in RUNTIME_FILES:
+            shutil.copyfile(RUNTIME_DIR / name, tmp / name)
+        marker = {"stage": "export-c", "bundle_id": bundle.bundle_id, "bundle": str(source),
+                  "files": [HEADER, *RUNTIME_FILES]}
+        (tmp / MARKER).write_text(json.dumps(marker, indent=2) + "\n")
+    return out
+
+
+def is_marker(path) -> bool:
+    """Whether ``path`` is the marker :func:`export_dir` writes (an earlier export-c output)."""
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and doc.get("stage") == "export-c" and "bundle_id" in doc

@@ -1,0 +1,418 @@
+"""B, D, the output intercept and every segment's initial state by one linear least-squares problem.
+
+With ``A`` and ``C`` fixed, the output of segment ``s`` is linear in the
+unknowns::
+
+    y_s[k] = C A^k x0_s + sum_{j<k} C A^(k-1-j) B u_s[j] + D u_s[k] + c
+
+The regressors are generated on the modal form of ``A`` with first-order
+recursive filters (:func:`scipy.signal.lfilter`) chunk by chunk, and absorbed
+by streaming QR: each segment's ``x0_s`` is eliminated by its own triangular
+factor and the shared unknowns ``(B, D, c)`` are solved from the stacked
+reduced factors -- exactly the joint least-squares solution, in memory
+bounded by the chunk length.  Optional linear equality constraints on
+``(B, D)`` (unit DC gain, zero ``C B``) are imposed by the null-space method.
+
+Arrays are ``(n_samples, n_channels)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import blas
+from scipy.signal import lfilter
+
+from sysid.identification.hankel import StreamingR
+
+CHUNK = 32768
+
+
+@dataclass(frozen=True)
+class BDX0:
+    """Result of :func:`fit_bdx0`.
+
+    Attributes
+    ----------
+    B : ndarray (n, m);  D : ndarray (p, m);  c : ndarray (p,), output intercept [m]
+    x0s : tuple of ndarray (n,), initial state of every segment
+    """
+
+    B: np.ndarray
+    D: np.ndarray
+    c: np.ndarray
+    x0s: tuple
+
+
+class _Modal:
+    """Real modal form of ``(A, C)`` for fast filtering; falls back to a state loop if ill-conditioned.
+
+    With ``A = V diag(lam) V^-1`` and ``M[a] = (C V)[:, a] Vinv[a, :]``, the
+    response ``C A^k`` is ``Re sum_a M[a] lam_a^k``; a complex pair contributes
+    ``2 Re(M[a] lam_a^k)``, so one filter per pair and real arithmetic suffice.
+    """
+
+    def __init__(self, A: np.ndarray, C: np.ndarray):
+        self.A, self.C = A, C
+        self.n, self.p = A.shape[0], C.shape[0]
+        lam, V = np.linalg.eig(A)
+        self.ok = bool(np.all(np.isfinite(V))) and np.linalg.cond(V) < 1e8
+        if not self.ok:
+            return
+        M = (C @ V).T[:, :, None] * np.linalg.inv(V)[:, None, :]  # (n, p, n)
+        reps, parts, rows = [], [], []
+        a = 0
+        while a < self.n:
+            if lam[a].imag == 0:
+                reps.append((lam[a].real, False))
+                rows.append(M[a].real)
+                a += 1
+            else:
+                if a + 1 >= self.n or lam[a + 1] != np.conj(lam[a]):
+                    self.ok = False
+                    return
+                z = lam[a] if lam[a].imag > 0 else lam[a + 1]
+                Ma = M[a] if lam[a].imag > 0 else M[a + 1]
+                reps.append((z, True))
+                parts.append(len(rows))
+                rows.extend([2 * Ma.real, -2 * Ma.imag])
+                a += 2
+        self.reps = reps
+        self.Mr = np.array(rows)  # (n, p, n), real
+        self.Mflat = self.Mr.reshape(self.n, self.p * self.n)
+
+    def _filter(self, u: np.ndarray, zi):
+        """Real modal states Zr (L, n, m): real modes, then (Re, Im) of each complex pair.
+
+        A pair ``z = r e^{i t}`` is filtered by two real second-order recursions
+        (``Re`` and ``Im`` of ``q^-1 / (1 - z q^-1)``), so everything stays real."""
+        L, m = u.shape
+        Z = np.empty((L, self.n, m))
+        zf = []
+        r = 0
+        for j, (z, cplx) in enumerate(self.reps):
+            if cplx:
+                den = [1.0, -2 * z.real, abs(z) ** 2]
+                zr, zim = (np.zeros((2, m)), np.zeros((2, m))) if zi is None else zi[j]
+                Z[:, r], fr = lfilter([0.0, 1.0, -z.real], den, u, axis=0, zi=zr)
+                Z[:, r + 1], fi = lfilter([0.0, 0.0, z.imag], den, u, axis=0, zi=zim)
+                zf.append((fr, fi))
+                r += 2
+            else:
+                init = np.zeros((1, m)) if zi is None else zi[j]
+                Z[:, r], f = lfilter([0.0, 1.0], [1.0, -z], u, axis=0, zi=init)
+                zf.append(f)
+                r += 1
+        return Z, zf
+
+    def _powers(self, k0: int, L: int) -> np.ndarray | None:
+        """Pr (L, n) with ``C A^k = Pr[k] @ Mflat``; None once every mode has decayed below 1e-20."""
+        rho = max(abs(z) for z, _ in self.reps)
+        if rho < 1 and k0 * np.log(max(rho, 1e-300)) < np.log(1e-20):
+            return None
+        k = np.arange(k0, k0 + L, dtype=float)
+        cols = []
+        for z, cplx in self.reps:
+            if cplx:
+                w = np.exp(k * np.log(z))
+                cols.extend([w.real, w.imag])
+            elif z == 0:
+                cols.append((k == 0).astype(float))
+            else:
+                cols.append(np.sign(z) ** np.arange(k0, k0 + L) * np.exp(k * np.log(abs(z))))
+        return np.column_stack(cols)
+
+    def regressors(self, u: np.ndarray, k0: int, zi, out: np.ndarray, bcols: slice, xcols: slice):
+        """Write chunk regressors into ``out (L, p, w)``: x0 at ``xcols``, B at ``bcols`` in
+        input-major order (column ``b n + j`` is ``B[j, b]``)."""
+        L, m = u.shape
+        n, p = self.n, self.p
+        if self.ok:
+            Z, zf = self._filter(u, zi)
+            for b in range(m):
+                s = bcols.start + b * n
+                out[:, :, s : s + n] = (Z[:, :, b] @ self.Mflat).reshape(L, p, n)
+            P = self._powers(k0, L)
+            out[:, :, xcols] = 0.0 if P is None else (P @ self.Mflat).reshape(L, p, n)
+            return zf
+        # state loop: S[k] = sum_{j<k} A^(k-1-j) [u_0[j] I, u_1[j] I, ...]  (n, m*n);  P[k] = A^k
+        S, P = (np.zeros((n, m * n)), np.linalg.matrix_power(self.A, k0)) if zi is None else zi
+        eye = np.eye(n)
+        for t in range(L):
+            out[t, :, bcols] = self.C @ S
+            out[t, :, xcols] = self.C @ P
+            S = self.A @ S + np.kron(u[t], eye)
+            P = self.A @ P
+        return (S, P)
+
+    def forced_output(self, u: np.ndarray, B: np.ndarray, zi):
+        """C x_forced[k] for a chunk (L, p) and the carried state."""
+        if self.ok:
+            Z, zf = self._filter(u, zi)
+            Q = np.einsum("rij,jb->rbi", self.Mr, B).reshape(self.n * u.shape[1], self.p)
+            return Z.reshape(u.shape[0], -1) @ Q, zf
+        x = np.zeros(self.n) if zi is None else zi
+        y = np.empty((u.shape[0], self.p))
+        for t in range(u.shape[0]):
+            y[t] = self.C @ x
+            x = self.A @ x + B @ u[t]
+        return y, x
+
+    def free_response(self, k0: int, L: int):
+        """C A^k for k0 <= k < k0 + L: (L, p, n)."""
+        if self.ok:
+            P = self._powers(k0, L)
+            if P is None:
+                return np.zeros((L, self.p, self.n))
+            return (P @ self.Mflat).reshape(L, self.p, self.n)
+        out = np.empty((L, self.p, self.n))
+        P = self.C @ np.linalg.matrix_power(self.A, k0)
+        for t in range(L):
+            out[t] = P
+            P = P @ self.A
+        return out
+
+
+def _layout(n, m, p, d_zero, intercept):
+    sizes = {"B": n * m, "D": 0 if d_zero else p * m, "c": p if intercept else 0}
+    offs, o = {}, 0
+    for k, v in sizes.items():
+        offs[k] = slice(o, o + v)
+        o += v
+    return offs, o
+
+
+def fit_bdx0(A, C, segments, *, d_zero=True, intercept=True, constraints=None, chunk=CHUNK,
+             method="auto") -> BDX0:
+    """Joint least squares for ``B``, ``D``, intercept ``c`` and each segment's ``x0``.
+
+    Parameters
+    ----------
+    A : ndarray (n, n), C : ndarray (p, n), discrete
+    segments : list of (u (N_s, m), y (N_s, p))
+    d_zero : bool, fix ``D = 0``
+    intercept : bool, estimate a constant output offset ``c``
+    constraints : list of (E_B (r, n*m), E_D (r, p*m) or None, f (r,)) or None
+        Linear equalities ``E_B vec(B) + E_D vec(D) = f`` (row-major vec).
+    method : {'auto', 'qr', 'normal'}
+        'qr': streaming QR of the regressors (backward stable);
+        'normal': equilibrated normal equations (one pass of level-3 BLAS), used by
+        'auto' unless the equilibrated system is ill-conditioned (then QR).
+
+    Returns
+    -------
+    BDX0
+    """
+    A = np.asarray(A, float)
+    C = np.asarray(C, float)
+    n, p = A.shape[0], C.shape[0]
+    m = segments[0][0].shape[1]
+    offs, q = _layout(n, m, p, d_zero, intercept)
+    if constraints:
+        # external row-major vec(B) (index j m + b) -> internal input-major (index b n + j)
+        perm = np.array([j * m + b for b in range(m) for j in range(n)])
+        constraints = [(np.asarray(EB, float)[:, perm], ED, f) for EB, ED, f in constraints]
+    modal = _Modal(A, C)
+    if method in ("auto", "normal"):
+        out = _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, chunk)
+        if out is not None:
+            return out
+    elif method != "qr":
+        raise ValueError(f"method must be 'auto', 'qr' or 'normal', got {method!r}")
+    shared = StreamingR(q + 1)
+    tops = []
+    for u, y in segments:
+        acc = StreamingR(n + q + 1)
+        for rows in _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
+            acc.add(rows)
+        Rs = acc.factor()
+        tops.append(Rs[:n])
+        shared.add(Rs[n:, n:])
+    R = shared.factor()
+    theta = _solve_constrained(R[:q, :q], R[:q, q], constraints, offs, q)
+    x0s = []
+    for top in tops:
+        rhs = top[:, -1] - top[:, n:-1] @ theta
+        x0, *_ = np.linalg.lstsq(top[:, :n], rhs, rcond=1e-12)
+        x0s.append(x0)
+    return _result(theta, x0s, offs, n, m, p, d_zero, intercept)
+
+
+def _result(theta, x0s, offs, n, m, p, d_zero, intercept) -> BDX0:
+    B = theta[offs["B"]].reshape(m, n).T
+    D = np.zeros((p, m)) if d_zero else theta[offs["D"]].reshape(p, m)
+    c = theta[offs["c"]] if intercept else np.zeros(p)
+    return BDX0(B=B, D=D, c=c, x0s=tuple(x0s))
+
+
+def _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
+    """Regressor rows ``(L p, n + q + 1)`` of one segment, chunk by chunk: [x0 | B | D | c | y]."""
+    zi = None
+    w = n + q + 1
+    bcols = slice(n + offs["B"].start, n + offs["B"].stop)
+    for k0 in range(0, u.shape[0], chunk):
+        uc, yc = u[k0 : k0 + chunk], y[k0 : k0 + chunk]
+        L = uc.shape[0]
+        rows = np.empty((L, p, w))
+        zi = modal.regressors(uc, k0, zi, rows, bcols, slice(0, n))
+        if not d_zero:
+            dcols = rows[:, :, n + offs["D"].start : n + offs["D"].stop]
+            dcols[...] = 0.0
+            for i in range(p):
+                dcols[:, i, i * m : (i + 1) * m] = uc
+        if intercept:
+            rows[:, :, n + offs["c"].start : n + offs["c"].stop] = np.eye(p)[None]
+        rows[:, :, -1] = yc
+        yield rows.reshape(L * p, w)
+
+
+def _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, chunk):
+    """Normal-equation solution with x0 eliminated per segment; None if ill-conditioned."""
+    H = np.zeros((q + 1, q + 1))
+    blocks = []
+    for u, y in segments:
+        G = _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk)
+        d = np.sqrt(np.maximum(np.diag(G), 1e-300))
+        Gs = G / np.outer(d, d)
+        Gxx = Gs[:n, :n]
+        ev = np.linalg.eigvalsh(Gxx)
+        if ev[0] <= 1e-10 * ev[-1]:
+            return None
+        S = np.linalg.solve(Gxx, Gs[:n, n:])  # (n, q+1), scaled
+        red = Gs[n:, n:] - Gs[n:, :n] @ S
+        H += red * np.outer(d[n:], d[n:])
+        blocks.append((S, d))
+    d = np.sqrt(np.maximum(np.diag(H)[:q], 1e-300))
+    Hs = H[:q, :q] / np.outer(d, d)
+    ev = np.linalg.eigvalsh(Hs)
+    if ev[0] <= 1e-10 * ev[-1]:
+        return None
+    # a triangular factor of the scaled normal matrix stands in for R in the constrained solve
+    Rf = np.linalg.cholesky(Hs).T
+    rf = np.linalg.solve(Rf.T, H[:q, q] / d)
+    scale = _ScaledConstraints(constraints, d, offs, q)
+    theta = _solve_constrained(Rf, rf, scale.constraints, scale.offs, q) / d
+    x0s = []
+    for S, ds in blocks:
+        v = np.concatenate([theta, [-1.0]]) * ds[n:]
+        x0s.append(-(S @ v) / ds[:n])
+    return _result(theta, x0s, offs, n, m, p, d_zero, intercept)
+
+
+def _syrk(G, X):
+    """``G += X^T X`` (upper triangle) for a C-ordered ``X (rows, w)``."""
+    return blas.dsyrk(1.0, X.T, beta=1.0, c=G, trans=0, lower=0, overwrite_c=1)
+
+
+def _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
+    """Gram matrix ``Phi^T Phi`` ((w, w), w = n + q + 1) of one segment's regressors [x0 | B | D | c | y].
+
+    On the modal path the rows of ``Phi`` for output ``i`` are ``v_k^T T_i`` with
+    the per-sample vector ``v_k = [modal states, modal powers, u_k, 1, y_k]``, so
+    only ``V = sum_k v_k v_k^T`` is accumulated and ``G = sum_i T_i^T V T_i``."""
+    w = n + q + 1
+    if not (modal.ok and np.max(np.abs(modal.Mr)) < 1e4 * max(1.0, np.max(np.abs(modal.C)))):
+        G = np.zeros((w, w))
+        for rows in _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
+            G = _syrk(G, rows)
+        return np.triu(G) + np.triu(G, 1).T
+    nm = n * m
+    iP, iu, ione, iy = nm, nm + n, nm + n + m, nm + n + m + 1
+    dim = iy + p
+    V = np.zeros((dim, dim))
+    zi = None
+    for k0 in range(0, u.shape[0], chunk):
+        uc, yc = u[k0 : k0 + chunk], y[k0 : k0 + chunk]
+        L = uc.shape[0]
+        v = np.empty((L, dim))
+        Z, zi = modal._filter(uc, zi)
+        v[:, :nm] = Z.reshape(L, nm)
+        P = modal._powers(k0, L)
+        v[:, iP:iu] = 0.0 if P is None else P
+        v[:, iu:ione] = uc
+        v[:, ione] = 1.0
+        v[:, iy:] = yc
+        V = _syrk(V, v)
+    V = np.triu(V) + np.triu(V, 1).T
+    G = np.zeros((w, w))
+    Mr = modal.Mr  # (n, p, n): [r, i, j]
+    b0 = n + offs["B"].start
+    for i in range(p):
+        T = np.zeros((dim, w))
+        T[iP:iu, :n] = Mr[:, i, :]
+        for b in range(m):
+            T[b : nm : m, b0 + b * n : b0 + (b + 1) * n] = Mr[:, i, :]
+        if not d_zero:
+            T[iu:ione, n + offs["D"].start + i * m : n + offs["D"].start + (i + 1) * m] = np.eye(m)
+        if intercept:
+            T[ione, n + offs["c"].start + i] = 1.0
+        T[iy + i, w - 1] = 1.0
+        G += T.T @ V @ T
+    return G
+
+
+class _ScaledConstraints:
+    """Constraints rewritten for the column-scaled unknowns ``d * theta``."""
+
+    def __init__(self, constraints, d, offs, q):
+        self.offs = offs
+        if not constraints:
+            self.constraints = None
+            return
+        out = []
+        for EB, ED, f in constraints:
+            EBs = EB / d[offs["B"]][None, :]
+            EDs = None if ED is None or offs["D"].stop == offs["D"].start else ED / d[offs["D"]][None, :]
+            out.append((EBs, EDs, f))
+        self.constraints = out
+
+
+def _solve_constrained(R, r, constraints, offs, q):
+    if not constraints:
+        theta, *_ = np.linalg.lstsq(R, r, rcond=1e-12)
+        return theta
+    rows, rhs = [], []
+    for EB, ED, f in constraints:
+        E = np.zeros((np.shape(f)[0], q))
+        E[:, offs["B"]] = EB
+        if ED is not None and offs["D"].stop > offs["D"].start:
+            E[:, offs["D"]] = ED
+        rows.append(E)
+        rhs.append(np.asarray(f, float))
+    E = np.vstack(rows)
+    f = np.concatenate(rhs)
+    theta_p, *_ = np.linalg.lstsq(E, f, rcond=1e-12)
+    _, s, Vt = np.linalg.svd(E)
+    rank = int(np.sum(s > 1e-10 * max(s.max(), 1e-300)))
+    N = Vt[rank:].T
+    z, *_ = np.linalg.lstsq(R @ N, r - R @ theta_p, rcond=1e-12)
+    return theta_p + N @ z
+
+
+def simulate_segment(A, B, C, D, c, u, x0, modal=None, chunk=CHUNK) -> np.ndarray:
+    """Output (N, p) of the discrete model from ``x0`` with intercept ``c``."""
+    modal = modal or _Modal(np.asarray(A, float), np.asarray(C, float))
+    out = np.empty((u.shape[0], C.shape[0]))
+    zi = None
+    for k0 in range(0, u.shape[0], chunk):
+        uc = u[k0 : k0 + chunk]
+        yf, zi = modal.forced_output(uc, B, zi)
+        out[k0 : k0 + uc.shape[0]] = yf + modal.free_response(k0, uc.shape[0]) @ x0 + uc @ D.T + c
+    return out
+
+
+def estimate_x0_segment(A, B, C, D, c, u, y, modal=None, chunk=CHUNK) -> np.ndarray:
+    """Least-squares initial state (n,) of one segment with the model fixed."""
+    modal = modal or _Modal(np.asarray(A, float), np.asarray(C, float))
+    n = A.shape[0]
+    forced = simulate_segment(A, B, C, D, c, u, np.zeros(n), modal, chunk)
+    acc = StreamingR(n + 1)
+    for k0 in range(0, u.shape[0], chunk):
+        L = min(chunk, u.shape[0] - k0)
+        O = modal.free_response(k0, L)
+        e = (y[k0 : k0 + L] - forced[k0 : k0 + L])[:, :, None]
+        acc.add(np.concatenate([O, e], axis=2).reshape(L * C.shape[0], n + 1))
+    R = acc.factor()
+    x0, *_ = np.linalg.lstsq(R[:n, :n], R[:n, n], rcond=1e-12)
+    return x0

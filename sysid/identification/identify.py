@@ -1,0 +1,174 @@
+"""The identify stage: datasets -> training/validation split -> N4SID -> model with provenance.
+
+A pure function of its inputs: the same datasets and options give the same
+model.  The split is the one every stage uses (:func:`sysid.data.dataset.split_segments`)
+and is recorded in the model's provenance, so validation can refuse to score
+a model on its own training data.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from sysid import __version__
+from sysid.identification.bdx0 import estimate_x0_segment, simulate_segment
+from sysid.data.dataset import INPUT_CHANNELS, Dataset, split_segments
+from sysid.errors import DatasetError
+from sysid.identification.model import StateSpaceModel
+from sysid.identification.n4sid import N4SID
+from sysid.identification.order import nrmse_fit
+
+
+class MissingInputError(DatasetError):
+    """A dataset lacks a reference channel the identification was asked to use.
+
+    Attributes
+    ----------
+    missing : tuple of str, the absent input names;  requested : tuple of str
+    """
+
+    def __init__(self, source, missing, requested, option: str = "inputs"):
+        self.missing, self.requested = tuple(missing), tuple(requested)
+        super().__init__(source, f"holds no reference {', '.join(missing)} ({option} = "
+                         f"{','.join(requested)} needs a log that records it)")
+
+
+INPUTS = ("position",)
+"""Default identification inputs: the position reference alone."""
+
+
+def normalize_inputs(inputs) -> tuple[str, ...]:
+    """The reference channels of ``inputs`` in :data:`INPUT_CHANNELS` order, position first.
+
+    Raises
+    ------
+    DatasetError
+        Naming ``inputs``: an unknown channel, a repeated one, or no position
+        reference (the governor commands a position).
+    """
+    names = [inputs] if isinstance(inputs, str) else list(inputs)
+    unknown = [n for n in names if n not in INPUT_CHANNELS]
+    if unknown:
+        raise DatasetError("inputs", f"unknown input(s) {unknown}; expected some of {', '.join(INPUT_CHANNELS)}")
+    if len(set(names)) != len(names):
+        raise DatasetError("inputs", f"an input is named twice in {names}")
+    if "position" not in names:
+        raise DatasetError("inputs", f"must include 'position' (the reference the governor commands), got {names}")
+    return tuple(k for k in INPUT_CHANNELS if k in names)
+
+
+def dataset_paths(paths) -> list[Path]:
+    """Dataset directories from stage arguments: a directory holding datasets (what
+    ``sysid ingest --out DIR`` writes for several logs, ``DIR/<name>/dataset.json``) means all
+    of them, in sorted order; a dataset directory means itself.
+
+    Raises
+    ------
+    DatasetError
+        Naming a path that is neither.
+    """
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if (p / "dataset.json").is_file() or not p.is_dir():
+            out.append(p)
+            continue
+        inner = sorted(q.parent for q in p.glob("*/dataset.json"))
+        if not inner:
+            raise DatasetError(str(p), "not a dataset directory and holds no datasets (no dataset.json, "
+                               "no */dataset.json); run `sysid ingest` first")
+        out.extend(inner)
+    return out
+
+
+def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, progress=None,
+             inputs=INPUTS, **n4sid_options) -> StateSpaceModel:
+    """Identify a model from ingested flights.
+
+    Parameters
+    ----------
+    datasets : list of Dataset, one per flight
+    holdout : {'last', 'none'}, see :func:`sysid.data.dataset.split_segments`
+    inputs : sequence of str, reference channels the model is driven by (keys of
+        :data:`sysid.data.dataset.INPUT_CHANNELS`; must include 'position'), e.g.
+        ``('position', 'velocity')``: in the decoupled structure axis i gets (ref_i, ref_v_i)
+    paths : list of str or None, where each dataset was read from (for provenance)
+    progress : sysid.progress.ProgressSink, optional, reports the Hankel factorizations of long data
+    **n4sid_options : options of :class:`sysid.identification.n4sid.N4SID` (a misspelt one is an error)
+
+    Returns
+    -------
+    StateSpaceModel, with ``provenance`` {'datasets', 'split', 'parameters', 'version'}
+    and, when something was held out, ``decisions['holdout_fit']`` [%] per output.
+    """
+    known = set(N4SID().get_params())
+    unknown = sorted(set(n4sid_options) - known)
+    if unknown:
+        raise TypeError(f"identify() got unknown N4SID option(s) {unknown}; known: {sorted(known)}")
+    datasets = list(datasets)
+    inputs = normalize_inputs(inputs)
+    paths = list(paths) if paths is not None else [None] * len(datasets)
+    for ds, p in zip(datasets, paths):
+        missing = [k for k in inputs if k not in ds.input_names()]
+        if missing:
+            src = p if p is not None else ds.metadata.get("source", f"dataset {ds.id}")
+            raise MissingInputError(src, missing, inputs)
+    _refuse_repeated_flights(datasets, paths)
+    train, val = split_segments(datasets, holdout, inputs=inputs)
+    est = N4SID(**n4sid_options).fit(train, progress=progress)
+    names = tuple(c for k in inputs for c in INPUT_CHANNELS[k])
+    model = dataclasses.replace(est.model_, inputs=names)
+    provenance = {
+        "datasets": [
+            {
+                "path": str(p) if p is not None else str(ds.metadata.get("source", "")),
+                "sha256": str(ds.metadata.get("sha256", "")),
+                "id": ds.id,
+            }
+            for ds, p in zip(datasets, paths)
+        ],
+        "split": {"training": [s.name for s in train], "validation": [s.name for s in val], "holdout": holdout},
+        "parameters": {**est.get_params(), "inputs": list(inputs)},
+        "version": __version__,
+    }
+    decisions = dict(model.decisions)
+    if val:
+        decisions["holdout_fit"] = _holdout_fit(model, val)
+    return dataclasses.replace(model, provenance=provenance, decisions=decisions)
+
+
+def _refuse_repeated_flights(datasets, paths) -> None:
+    """A flight given twice (the same log, or a copy of it, by content hash) would train
+    twice, or be trained on and reported as held out: refuse it, naming both."""
+    seen: dict[str, str] = {}
+    for ds, p in zip(datasets, paths):
+        digest = str(ds.metadata.get("sha256", ""))
+        src = str(p if p is not None else ds.metadata.get("source", f"dataset {ds.id}"))
+        if digest and digest in seen:
+            raise DatasetError(src, f"is the same flight as {seen[digest]} (sha256 {digest[:12]} of the log); "
+                                    f"give each flight once")
+        seen[digest] = src
+
+
+def _holdout_fit(model: StateSpaceModel, segments) -> dict:
+    """Simulation fit [%] per output on held-out segments (x0 estimated per segment)."""
+    d = model.discrete
+    ys, yh = [], []
+    for s in segments:
+        u = s.u - model.u0
+        x0 = estimate_x0_segment(d.A, d.B, d.C, d.D, model.y0, u, s.y)
+        ys.append(s.y)
+        yh.append(simulate_segment(d.A, d.B, d.C, d.D, model.y0, u, x0))
+    fit = nrmse_fit(np.vstack(ys), np.vstack(yh))
+    return {name: float(f) for name, f in zip(model.outputs, fit)}
+
+
+def identify_paths(paths, *, holdout: str = "last", progress=None, inputs=INPUTS,
+                   **n4sid_options) -> StateSpaceModel:
+    """:func:`identify` on dataset directories (read with :meth:`Dataset.load`); a directory
+    holding several datasets means all of them (:func:`dataset_paths`)."""
+    paths = dataset_paths(paths)
+    return identify([Dataset.load(p) for p in paths], holdout=holdout, paths=paths, progress=progress,
+                    inputs=inputs, **n4sid_options)

@@ -1,0 +1,830 @@
+"""N4SID: subspace identification of the pre-stabilised drone from step logs.
+
+Pipeline for every identified block (the MIMO system, or one axis
+``reference_i -> position_i`` when ``structure='decoupled'``):
+
+0. input delay: given, or chosen on held-out fit; the plant is identified on
+   inputs shifted by it, and the delay is added back as states (:mod:`sysid.identification.delay`);
+1. block-Hankel matrix per segment, stacked column-wise; only its triangular
+   factor, streamed over chunks (:mod:`sysid.identification.hankel`);
+2. weighted SVD of the oblique projection, ``A`` and ``C`` by shift
+   invariance, noise covariances from the state residuals (:mod:`sysid.identification.subspace`);
+3. order: given, or chosen on held-out fit (:mod:`sysid.identification.order`);
+4. stability check / enforcement (:func:`sysid.identification.realization.enforce_stability`);
+5. ``B``, ``D``, output offset and every segment's initial state by one
+   least-squares problem, optionally under unit-DC-gain / zero-``CB``
+   constraints (:mod:`sysid.identification.bdx0`);
+6. Kalman gain by DARE, continuous model by the exact inverse of ZOH,
+   basis with ``C = [I 0]`` and velocity as second block.
+
+Signals are arrays ``(n_samples, n_channels)``; inputs are references
+(position [m], then optionally velocity [m/s] and acceleration [m/s^2], in
+the column order of :data:`sysid.data.dataset.INPUT_CHANNELS`), outputs positions
+[m], ``dt`` in seconds.  In the decoupled structure axis ``i`` is driven by
+its own reference channels (``ref_i``, ``ref_v_i``, ...).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sysid import __version__
+from sysid.identification.bdx0 import estimate_x0_segment, fit_bdx0, simulate_segment
+from sysid.data.dataset import AXES, INPUT_CHANNELS, Dataset, IOData
+from sysid.identification.delay import CONTINUOUS_APPROXIMATION, augment, shift_segment
+from sysid.errors import IdentificationError
+from sysid.identification.hankel import DelayedHankel, hankel_factor, n_windows
+from sysid.identification.model import Matrices, StateSpaceModel
+from sysid.identification.order import Candidate, aic, gap_order, nrmse_fit, select_order
+from sysid.progress import start
+from sysid.identification.realization import (
+    cb_zero_constraint,
+    d2c_zoh,
+    dc_gain_constraint,
+    derivative_basis,
+    enforce_stability,
+    is_stable_discrete,
+    kalman_gain,
+    log_real,
+)
+from sysid.identification.subspace import WEIGHTS, Subspace
+
+STRUCTURES = ("decoupled", "full")
+OFFSETS = ("estimate", "none")
+BASES = ("position-velocity", "none")
+FACTORIZATIONS = ("auto", "qr", "correlation")
+HORIZON_SECONDS = 0.5
+MAX_DELAY_SECONDS = 0.08
+"""Largest input delay tried by ``delay='auto'`` when ``max_delay`` is None [s]."""
+DELAY_TOLERANCE = 0.02
+"""``delay='auto'`` takes the smallest delay whose held-out error (100 - fit) is within this
+fraction of the best delay's."""
+
+
+def as_segments(data) -> list[IOData]:
+    """Normalise a Dataset, a list of Datasets or a list of IOData to a list of IOData.
+
+    Segments are kept apart (never joined)."""
+    if isinstance(data, (Dataset, IOData)):
+        data = [data]
+    out: list[IOData] = []
+    for item in list(data):
+        if isinstance(item, Dataset):
+            out.extend(item.io_segments())
+        elif isinstance(item, IOData):
+            out.append(item)
+        else:
+            raise TypeError(f"expected Dataset or IOData, got {type(item).__name__}")
+    return out
+
+
+@dataclass(frozen=True)
+class _Block:
+    """One identified block in the derivative basis (internal)."""
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    Ac: np.ndarray
+    Bc: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    c: np.ndarray
+    K: np.ndarray | None
+    Re: np.ndarray | None
+    x0s: tuple
+    labels: list
+    singular_values: np.ndarray
+    decisions: dict
+    delay_labels: tuple = ()
+
+
+class N4SID:
+    """Subspace identification (N4SID / MOESP / CVA weighting), scikit-learn style.
+
+    Parameters
+    ----------
+    order : int, dict or 'auto'
+        State dimension of the whole model (MATLAB ``n4sid`` / SLICOT
+        convention), not counting delay states; with ``structure='decoupled'``
+        an integer is split evenly over the axes (6 -> 2 per axis; one that
+        does not split evenly is refused) and a dict gives each axis its own,
+        e.g. ``{'x': 3, 'y': 3, 'z': 2}``.  'auto': chosen per identified block
+        on held-out fit.
+    structure : {'decoupled', 'full'}
+        'decoupled': one model per axis (axis i's reference channels ->
+        position_i), assembled block-diagonally; 'full': one MIMO model.
+    delay : int, dict or 'auto'
+        Input delay [samples] per axis (the same for every reference channel of
+        the axis), added to the model as states (:mod:`sysid.identification.delay`); a dict
+        per axis, or 'auto': chosen per axis on held-out fit inside the
+        training data, like the order ('full' structure: one delay for all).
+    weight : {'n4sid', 'moesp', 'cva'}
+    horizon : int or None
+        Block rows ``i`` of the past and the future; None: about 0.5 s of samples
+        (at most 60), at least ``max_order / p + 2``.
+    d_zero : bool, fix the feed-through ``D = 0``
+    offsets : {'estimate', 'none'}
+        'estimate': a constant output offset ``y0`` (hover trim, mocap origin) is
+        estimated -- a row of ones in the Hankel matrix (a future-input instrument)
+        and an intercept in the B/D/x0 least squares; the model has ``u0 = 0``.
+    enforce_stability : bool, reflect unstable discrete eigenvalues inside the unit circle
+    dc_gain_identity : bool, constrain the DC gain to the identity (re-estimating B)
+    cb_zero : bool, constrain ``C B = 0`` (continuous), making the second state block exactly the velocity
+    basis : {'position-velocity', 'none'}
+    max_order : int or None, largest candidate for 'auto' per identified block (default 4 per axis
+        decoupled, 9 full)
+    max_delay : int or None, largest delay tried by ``delay='auto'`` [samples]
+        (default: ``MAX_DELAY_SECONDS`` of samples)
+    order_tolerance : float, held-out fit [percentage points] given up for a smaller order
+        (a smaller delay: see ``DELAY_TOLERANCE``)
+    factorization : {'auto', 'qr', 'correlation'}
+        How the Hankel triangular factor is computed (:func:`sysid.identification.hankel.hankel_factor`):
+        streaming QR, or Cholesky of the structure-exploiting correlation matrix
+        (fast for long logs); 'auto' uses QR unless its cost is large.
+    chunk : int, Hankel windows per streaming QR update
+
+    Attributes
+    ----------
+    A_, B_, C_, D_ : ndarray, discrete model in the final basis, (n, n), (n, m), (p, n), (p, m)
+    K_ : ndarray (n, p) or None, Kalman gain (innovation form)
+    x0s_ : list of ndarray (n,), initial state of every training segment, in input order
+    singular_values_ : ndarray, of the subspace step (see :class:`sysid.identification.model.StateSpaceModel`)
+    order_ : int, total state dimension (delay states included)
+    delay_ : dict {axis: int}, input delay per axis [samples]
+    model_ : StateSpaceModel, everything above plus continuous model, offsets and decisions
+    """
+
+    def __init__(
+        self,
+        order="auto",
+        structure="decoupled",
+        weight="moesp",
+        horizon=None,
+        d_zero=True,
+        offsets="estimate",
+        enforce_stability=True,
+        dc_gain_identity=False,
+        cb_zero=False,
+        basis="position-velocity",
+        max_order=None,
+        order_tolerance=0.1,
+        factorization="auto",
+        chunk=16384,
+        delay=0,
+        max_delay=None,
+    ):
+        self.order = order
+        self.structure = structure
+        self.weight = weight
+        self.horizon = horizon
+        self.d_zero = d_zero
+        self.offsets = offsets
+        self.enforce_stability = enforce_stability
+        self.dc_gain_identity = dc_gain_identity
+        self.cb_zero = cb_zero
+        self.basis = basis
+        self.max_order = max_order
+        self.order_tolerance = order_tolerance
+        self.factorization = factorization
+        self.chunk = chunk
+        self.delay = delay
+        self.max_delay = max_delay
+
+    # -- learned attributes -------------------------------------------------------------
+    def _fitted(self, name):
+        if "_model_" not in self.__dict__:
+            raise AttributeError(f"N4SID.{name} is not available: call fit(data) first")
+        return self.__dict__["_" + name]
+
+    A_ = property(lambda self: self._fitted("A_"))
+    B_ = property(lambda self: self._fitted("B_"))
+    C_ = property(lambda self: self._fitted("C_"))
+    D_ = property(lambda self: self._fitted("D_"))
+    K_ = property(lambda self: self._fitted("K_"))
+    x0s_ = property(lambda self: self._fitted("x0s_"))
+    singular_values_ = property(lambda self: self._fitted("singular_values_"))
+    order_ = property(lambda self: self._fitted("order_"))
+    delay_ = property(lambda self: self._fitted("delay_"))
+    model_ = property(lambda self: self._fitted("model_"))
+
+    # -- options --------------------------------------------------------------------------
+    def _check_options(self):
+        src = "N4SID"
+        if self.structure not in STRUCTURES:
+            raise IdentificationError(src, f"structure must be one of {STRUCTURES}, got {self.structure!r}")
+        if self.weight not in WEIGHTS:
+            raise IdentificationError(src, f"weight must be one of {WEIGHTS}, got {self.weight!r}")
+        if self.offsets not in OFFSETS:
+            raise IdentificationError(src, f"offsets must be one of {OFFSETS}, got {self.offsets!r}")
+        if self.basis not in BASES:
+            raise IdentificationError(src, f"basis must be one of {BASES}, got {self.basis!r}")
+        if not (self.order == "auto" or _positive_int(self.order) or isinstance(self.order, dict)):
+            raise IdentificationError(
+                src, f"order must be a positive integer, a dict of per-axis orders or 'auto', got {self.order!r}"
+            )
+        if not (self.delay == "auto" or _natural(self.delay) or isinstance(self.delay, dict)):
+            raise IdentificationError(
+                src, f"delay must be an integer >= 0 [samples], a dict per axis or 'auto', got {self.delay!r}"
+            )
+        if self.max_delay is not None and not _natural(self.max_delay):
+            raise IdentificationError(src, f"max_delay must be an integer >= 0 or None, got {self.max_delay!r}")
+        if self.horizon is not None and not (isinstance(self.horizon, (int, np.integer)) and self.horizon >= 2):
+            raise IdentificationError(src, f"horizon must be an integer >= 2 or None, got {self.horizon!r}")
+        if self.factorization not in FACTORIZATIONS:
+            raise IdentificationError(src, f"factorization must be one of {FACTORIZATIONS}, got {self.factorization!r}")
+        if self.max_order is not None and not (isinstance(self.max_order, (int, np.integer)) and self.max_order >= 1):
+            raise IdentificationError(src, f"max_order must be a positive integer or None, got {self.max_order!r}")
+        if not (isinstance(self.chunk, (int, np.integer)) and self.chunk >= 1):
+            raise IdentificationError(src, f"chunk must be a positive integer, got {self.chunk!r}")
+
+    def _check_data(self, segs: list[IOData]):
+        if not segs:
+            raise IdentificationError("data", "no segments to identify from")
+        m, p = np.shape(segs[0].u)[-1], np.shape(segs[0].y)[-1]
+        for s in segs:
+            u, y = np.asarray(s.u), np.asarray(s.y)
+            if u.ndim != 2 or y.ndim != 2:
+                raise IdentificationError(s.name, f"u and y must be 2-D (n_samples, channels), got {u.shape} and {y.shape}")
+            if u.shape[0] != y.shape[0]:
+                raise IdentificationError(
+                    s.name, f"mismatched lengths: {u.shape[0]} input samples but {y.shape[0]} output samples"
+                )
+            if u.shape[1] != m or y.shape[1] != p:
+                raise IdentificationError(s.name, f"channel counts {u.shape[1]}/{y.shape[1]} differ from {m}/{p}")
+            for what, a in (("reference", u), ("position", y)):
+                bad = ~np.isfinite(a)
+                if bad.any():
+                    k, j = np.argwhere(bad)[0]
+                    raise IdentificationError(
+                        s.name, f"{what} on axis {_axis(j)} is not finite (NaN/inf) at sample {k}"
+                    )
+            if not (s.dt > 0) or abs(s.dt - segs[0].dt) > 1e-4 * segs[0].dt:  # one mocap rate, estimated per log
+                raise IdentificationError(s.name, f"sample period {s.dt} differs from {segs[0].dt} of {segs[0].name}")
+        if self.structure == "decoupled" and (m % p or m // p > len(INPUT_CHANNELS)):
+            raise IdentificationError(
+                "data", f"structure 'decoupled' needs 1 to {len(INPUT_CHANNELS)} reference channels per output, "
+                f"got {m} inputs for {p} outputs"
+            )
+        names = _input_names(m, p)
+        scale = max(1.0, max(float(np.abs(s.u).max()) for s in segs))
+        for j in range(m):
+            spread = max(float(np.ptp(s.u[:, j])) for s in segs)
+            if spread <= 1e-9 * scale:
+                raise IdentificationError(
+                    ", ".join(s.name for s in segs),
+                    f"input {names[j]} (axis {_axis(j % p)}) is constant in every segment: "
+                    "it does not excite the system",
+                )
+        return m, p
+
+    def _block_options(self, p: int):
+        """Order and delay of each identified block (per axis, or the one MIMO block)."""
+        blocks = [_axis(a) for a in range(p)] if self.structure == "decoupled" else ["all"]
+        return _per_block(self.order, "order", blocks, p, self.structure), \
+            _per_block(self.delay, "delay", blocks, p, self.structure)
+
+    # -- fit -----------------------------------------------------------------------------
+    def fit(self, data, *, progress=None) -> "N4SID":
+        """Identify the model from a Dataset, a list of Datasets, or a list of IOData segments.
+
+        Parameters
+        ----------
+        data : Dataset, list of Dataset, or list of IOData
+        progress : sysid.progress.ProgressSink, optional
+            Reports the Hankel factorizations of each identified block (by Hankel
+            windows, once per chunk) when the block's data is long.
+
+        Returns
+        -------
+        self
+        """
+        self._check_options()
+        segs = as_segments(data)
+        m, p = self._check_data(segs)
+        dt = float(segs[0].dt)
+        names = [s.name for s in segs]
+        orders, delays = self._block_options(p)
+        if self.structure == "decoupled":
+            cols = [[a + k * p for k in range(m // p)] for a in range(p)]
+            groups = [[(np.asarray(s.u, float)[:, c], np.asarray(s.y, float)[:, [a]]) for s in segs]
+                      for a, c in enumerate(cols)]
+            labels = [_axis(a) for a in range(p)]
+        else:
+            cols = [list(range(m))]
+            groups = [[(np.asarray(s.u, float), np.asarray(s.y, float)) for s in segs]]
+            labels = ["all"]
+        in_names = _input_names(m, p)
+        blocks = [self._fit_block(g, names, lab, dt, n, d, [in_names[j] for j in c], progress)
+                  for g, lab, n, d, c in zip(groups, labels, orders, delays, cols)]
+        self._assemble(blocks, segs, dt, m, p, cols)
+        return self
+
+    def _horizon(self, n_max: int, p: int, segs, dt: float) -> int:
+        """Block rows: about 0.5 s of data (slow modes need a window that sees curvature),
+        at least ``n_max / p + 2``, shrunk for short segments."""
+        if self.horizon is not None:
+            return int(self.horizon)
+        low = n_max // p + 2
+        i = max(low, min(int(round(HORIZON_SECONDS / dt)), 60))
+        shortest = min(u.shape[0] for u, _ in segs)
+        while i > low and n_windows(shortest, i) < 4 * i:
+            i -= 1
+        return i
+
+    def _fit_block(self, segs, names, label, dt, order, delay, in_names, progress=None) -> _Block:
+        m, p = segs[0][0].shape[1], segs[0][1].shape[1]
+        if order == "auto":
+            n_max = self.max_order or (4 if self.structure == "decoupled" else 9)
+        else:
+            n_max = int(order)
+        if delay == "auto":
+            top = int(round(MAX_DELAY_SECONDS / dt)) if self.max_delay is None else int(self.max_delay)
+            delay_candidates = list(range(0, top + 1))
+        else:
+            delay_candidates = [int(delay)]
+        shortest = min(u.shape[0] for u, _ in segs)
+        if max(delay_candidates) >= shortest // 2:
+            raise IdentificationError(f"delay={max(delay_candidates)}",
+                                      f"longer than half the shortest segment ({shortest} samples)")
+        i = self._horizon(n_max, p, [shift_segment(u, y, [max(delay_candidates)] * m) for u, y in segs], dt)
+        if p * (i - 1) < n_max:
+            raise IdentificationError(
+                f"horizon={i}", f"order {n_max} needs a horizon of at least {n_max // p + 2} block rows"
+            )
+        for (u, _), name in zip(segs, names):
+            if n_windows(u.shape[0], i) < 1:
+                raise IdentificationError(
+                    name,
+                    f"too few samples for the horizon on axis {label}: {u.shape[0]} samples, "
+                    f"horizon {i} needs at least {2 * i}",
+                )
+        columns = sum(n_windows(u.shape[0], i) for u, _ in segs)
+        height = 2 * i * (m + p) + 1
+        if columns < height:
+            raise IdentificationError(
+                ", ".join(names),
+                f"too few samples for the horizon on axis {label}: {columns} Hankel columns in all segments, "
+                f"horizon {i} needs at least {height} (pass a smaller horizon or more data)",
+            )
+        folds = _folds(segs, i) if order == "auto" else []
+        work = columns + sum(n_windows(u.shape[0], i) for fit_segs, _ in folds for u, _ in fit_segs)
+        if len(delay_candidates) > 1:
+            work += sum(max(0, u.shape[0] - 2 * i - max(delay_candidates) + 1) for u, _ in segs)
+        what = "identify" if label == "all" else f"identify, axis {label}"
+        with start(progress, work, what, items=sum(u.shape[0] for u, _ in segs)) as bar:
+            d, delay_dec = self._choose_delay(segs, label, dt, i, n_max, order, delay_candidates, bar.advance)
+            shifted = [shift_segment(u, y, [d] * m) for u, y in segs]
+            folds = _folds(shifted, i) if order == "auto" else []
+            block = self._identify_block(shifted, label, dt, i, n_max, order, folds, bar.advance)
+        delay_dec.update(chosen=d, seconds=d * dt)
+        if d:
+            delay_dec["continuous"] = CONTINUOUS_APPROXIMATION
+        block.decisions["delay"] = delay_dec
+        return self._delayed(block, d, dt, in_names) if d else block
+
+    def _choose_delay(self, segs, label, dt, i, n_max, order, candidates, advance):
+        """The input delay [samples] with the best held-out fit over the training folds.
+
+        Each fold's Hankel factor for every candidate delay comes from one
+        factorization per segment (:class:`sysid.identification.hankel.DelayedHankel`)."""
+        if len(candidates) == 1:
+            return candidates[0], {"mode": "given"}
+        src = f"axis {label}" if label != "all" else "data"
+        m, p = segs[0][0].shape[1], segs[0][1].shape[1]
+        top = max(candidates)
+        pieces, folds = _fold_pieces(segs, i + (top + 1) // 2)
+        if not folds:
+            raise IdentificationError(src, "delay='auto' needs training data to hold out (a longer segment)")
+        hk = DelayedHankel(i, m, p, top, constant=self.offsets == "estimate")
+        factors = [hk.segment_factor(u, y, self.chunk, advance) for u, y in pieces]
+        fold_factors = [hk.combine([factors[j] for j in fit]) for fit, _ in folds]
+        scored = []
+        for d in candidates:
+            shifted = [shift_segment(u, y, [d] * m) for u, y in pieces]
+            per_fold = []
+            for (fit, val), (R, J) in zip(folds, fold_factors):
+                sub = Subspace(hk.factor(R, J, d), i, m, p, self.weight, constant=self.offsets == "estimate")
+                top_n = min(n_max, sub.max_order())
+                orders = range(1, top_n + 1) if order == "auto" else [n for n in [int(order)] if n <= top_n]
+                fit_segs, val_segs = [shifted[j] for j in fit], [shifted[j] for j in val]
+                per_fold.append([self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in orders])
+            cands = _pool_folds(per_fold)
+            try:
+                n, _ = select_order(cands, tolerance=self.order_tolerance, allow_unstable=self.enforce_stability)
+            except ValueError:
+                scored.append({"delay": d, "order": None, "heldout_fit": float("nan")})
+                continue
+            scored.append({"delay": d, "order": n, "heldout_fit": next(c.fit for c in cands if c.order == n)})
+        usable = [c for c in scored if np.isfinite(c["heldout_fit"])]
+        if not usable:
+            raise IdentificationError(src, f"no delay candidate gives a usable model: {scored}")
+        best = max(c["heldout_fit"] for c in usable)
+        # relative to the best held-out error: a delay of tens of ms changes a fit of 99.8 % by
+        # hundredths of a point, far less than an absolute tolerance would resolve
+        limit = (100.0 - best) * (1.0 + DELAY_TOLERANCE)
+        chosen = min(c["delay"] for c in usable if 100.0 - c["heldout_fit"] <= limit)
+        return chosen, {
+            "mode": "auto",
+            "rule": "smallest delay whose held-out error (100 - fit) is within "
+                    f"{100 * DELAY_TOLERANCE:g} % of the best over the training folds "
+                    "(order chosen per delay as for 'order')",
+            "best_fit": best,
+            "internal_validation": (f"{len(folds)}-fold cross-validation over training segments"
+                                    if len(segs) > 1 else "last quarter of the single training segment"),
+            "candidates": scored,
+        }
+
+    def _order_candidates(self, folds, label, dt, i, n_max, order, m, p, advance):
+        """Candidates pooled over folds: every order up to ``n_max`` ('auto') or the given one."""
+        per_fold = []
+        for fit_segs, val_segs in folds:
+            sub = self._subspace(fit_segs, i, m, p, advance)
+            top = min(n_max, sub.max_order())
+            orders = range(1, top + 1) if order == "auto" else [n for n in [int(order)] if n <= top]
+            per_fold.append([self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in orders])
+        return _pool_folds(per_fold)
+
+    def _delayed(self, block: _Block, d: int, dt: float, in_names) -> _Block:
+        """The block with ``d`` shift-register (discrete) / lag-chain (continuous) states per input."""
+        m = block.Bd.shape[1]
+        Ad, Bd, Ac, Bc, C, D = augment(block.Ad, block.Bd, block.Ac, block.Bc, block.C, block.D, [d] * m, dt)
+        extra = Ad.shape[0] - block.Ad.shape[0]
+        K = None if block.K is None else np.vstack([block.K, np.zeros((extra, block.K.shape[1]))])
+        labels = tuple(f"{name}[k-{lag}]" for name in in_names for lag in range(1, d + 1))
+        return _Block(Ad=Ad, Bd=Bd, Ac=Ac, Bc=Bc, C=C, D=D, c=block.c, K=K, Re=block.Re,
+                      x0s=(), labels=block.labels, singular_values=block.singular_values,
+                      decisions=block.decisions, delay_labels=labels)
+
+    def _identify_block(self, segs, label, dt, i, n_max, order, folds, advance) -> _Block:
+        """Order selection (on ``folds`` when 'auto') and the model at the chosen order;
+        ``advance(windows)`` is told of every Hankel chunk absorbed."""
+        m, p = segs[0][0].shape[1], segs[0][1].shape[1]
+        decisions = {"horizon": i, "weight": self.weight}
+        if order == "auto":
+            cands = self._order_candidates(folds, label, dt, i, n_max, order, m, p, advance)
+            # unstable-as-identified candidates were stabilised before scoring when enforcement is on
+            n, dec = select_order(cands, tolerance=self.order_tolerance, allow_unstable=self.enforce_stability)
+            dec["mode"] = "auto"
+            dec["internal_validation"] = (
+                f"{len(folds)}-fold cross-validation over training segments" if len(segs) > 1
+                else "last quarter of the single training segment"
+            )
+            decisions["order"] = dec
+        else:
+            n = int(order)
+            decisions["order"] = {"mode": "given", "chosen": n}
+        sub = self._subspace(segs, i, m, p, advance)
+        decisions["order"]["by_gap"] = gap_order(sub.singular_values, min(n_max, sub.max_order()))
+        if n > sub.max_order():
+            raise IdentificationError(f"order={n}", f"horizon {i} supports at most order {sub.max_order()}")
+        decisions["input_rank"] = {"rank": sub.input_rank, "of": m * i}
+        decisions["factorization"] = sub.factorization
+        if order != "auto":
+            return self._build(sub, n, segs, dt, label, decisions)
+        failures, unstable = {}, None
+        for n in decisions["order"]["ranking"]:
+            if n > sub.max_order():
+                continue
+            try:
+                block = self._build(sub, n, segs, dt, label, dict(decisions))
+            except IdentificationError as exc:
+                failures[str(n)] = exc.problem
+                continue
+            if not is_stable_discrete(block.Ad):  # only possible with enforcement off
+                failures[str(n)] = "unstable on all training data"
+                unstable = unstable or (n, block)
+                continue
+            block.decisions["order"]["chosen"] = n
+            if failures:
+                block.decisions["order"]["rejected_on_all_data"] = failures
+            return block
+        if unstable is not None:
+            n, block = unstable
+            block.decisions["order"].update(chosen=n, rejected_on_all_data=failures,
+                                            warning="every usable order is unstable; enforcement is off")
+            return block
+        raise IdentificationError(f"axis {label}" if label != "all" else "data",
+                                  f"no candidate order gives a usable model: {failures}")
+
+    def _subspace(self, segs, i, m, p, advance=None) -> Subspace:
+        const = self.offsets == "estimate"
+        L, _, used = hankel_factor(segs, i, method=self.factorization, chunk=self.chunk, constant=const,
+                                   progress=advance)
+        sub = Subspace(L, i, m, p, self.weight, constant=const)
+        sub.factorization = used
+        return sub
+
+    def _ls(self, Ad, C, segs, dt, label):
+        """B, D, c, x0s under the configured constraints; returns (BDX0, constraint report)."""
+        m, p = segs[0][0].shape[1], C.shape[0]
+        cons, report = [], {}
+        if self.dc_gain_identity:
+            if m < p:
+                raise IdentificationError("dc_gain_identity", f"needs a position reference per output, got {m} "
+                                          f"inputs for {p} outputs")
+            # the position-reference columns (the first p) get the identity; other channels are free
+            target = np.hstack([np.eye(p), np.zeros((p, m - p))])
+            EB, ED, f = dc_gain_constraint(Ad, C, target, with_d=not self.d_zero)
+            rows = [r * m + b for r in range(p) for b in range(p)]
+            cons.append((EB[rows], None if ED is None else ED[rows], f[rows]))
+            report["dc_gain_identity"] = True if m == p else "position-reference columns"
+        if self.cb_zero:
+            if Ad.shape[0] >= 2 * p:
+                cons.append(cb_zero_constraint(log_real(Ad, dt, source=f"axis {label}"), C, dt, m))
+                report["cb_zero"] = True
+            else:
+                report["cb_zero"] = f"not applied: order {Ad.shape[0]} < {2 * p} has no velocity block"
+        r = fit_bdx0(Ad, C, segs, d_zero=self.d_zero, intercept=self.offsets == "estimate",
+                     constraints=cons or None)
+        return r, report
+
+    def _candidate(self, sub, n, fit_segs, val_segs, dt, label) -> Candidate:
+        A, C = sub.ac(n)
+        stable = is_stable_discrete(A)
+        if not stable and self.enforce_stability:
+            A, _ = enforce_stability(A)
+        try:
+            log_real(A, dt, source=f"axis {label}")
+            r, _ = self._ls(A, C, fit_segs, dt, label)
+        except (IdentificationError, np.linalg.LinAlgError, ValueError) as exc:
+            return Candidate(n, float("nan"), float("inf"), stable, False, str(exc))
+        ss, count = 0.0, 0
+        for (u, y), x0 in zip(fit_segs, r.x0s):
+            e = y - simulate_segment(A, r.B, C, r.D, r.c, u, x0)
+            ss += float(np.sum(e**2))
+            count += e.size
+        m, p = fit_segs[0][0].shape[1], C.shape[0]
+        n_par = n * (m + p) + (0 if self.d_zero else p * m) + n * len(fit_segs)
+        fits = []
+        for u, y in val_segs:
+            x0 = estimate_x0_segment(A, r.B, C, r.D, r.c, u, y)
+            fits.append(nrmse_fit(y, simulate_segment(A, r.B, C, r.D, r.c, u, x0)))
+        fit = float(np.mean(fits)) if fits else float("nan")
+        return Candidate(n, fit, aic(ss, count, n_par), stable)
+
+    def _build(self, sub, n, segs, dt, label, decisions) -> _Block:
+        src = f"axis {label}" if label != "all" else "model"
+        A, C = sub.ac(n)
+        cov = sub.noise_covariances(A, C)
+        stable = is_stable_discrete(A)
+        if stable:
+            decisions["stability"] = {"stable_as_identified": True, "changed": False}
+        elif self.enforce_stability:
+            A, rep = enforce_stability(A)
+            decisions["stability"] = {"stable_as_identified": False, **rep}
+        else:
+            decisions["stability"] = {"stable_as_identified": False, "changed": False,
+                                      "warning": "A is unstable and enforcement is off"}
+        log_real(A, dt, source=src)
+        r, cons = self._ls(A, C, segs, dt, label)
+        decisions["constraints"] = cons
+        Ac, Bc = d2c_zoh(A, r.B, dt, source=src)
+        try:
+            K, Re = kalman_gain(A, C, cov)
+            decisions["kalman"] = {"method": "DARE on state-residual covariances"}
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            K, Re = None, None
+            decisions["kalman"] = {"method": "none", "reason": f"DARE failed: {exc}"}
+        if self.basis == "position-velocity":
+            T, labels = derivative_basis(Ac, C)
+        else:
+            T, labels = np.eye(n), [(None, j) for j in range(n)]
+        Ti = np.linalg.inv(T)
+        return _Block(
+            Ad=T @ A @ Ti, Bd=T @ r.B, Ac=T @ Ac @ Ti, Bc=T @ Bc, C=C @ Ti, D=r.D, c=r.c,
+            K=None if K is None else T @ K, Re=Re, x0s=tuple(T @ x for x in r.x0s), labels=labels,
+            singular_values=sub.singular_values, decisions=decisions,
+        )
+
+    # -- assembly ---------------------------------------------------------------------------
+    def _assemble(self, blocks, segs, dt, m, p, cols):
+        sizes = [b.Ad.shape[0] for b in blocks]
+        n = sum(sizes)
+        Ad, Ac = np.zeros((n, n)), np.zeros((n, n))
+        Bd, Bc = np.zeros((n, m)), np.zeros((n, m))
+        C, D = np.zeros((p, n)), np.zeros((p, m))
+        K = np.zeros((n, p))
+        Re = np.zeros((p, p))
+        c = np.zeros(p)
+        keys, texts, o = [], [], 0
+        have_k = all(b.K is not None for b in blocks)
+        for a, b in enumerate(blocks):
+            s = slice(o, o + sizes[a])
+            rows = slice(0, p) if len(blocks) == 1 else slice(a, a + 1)
+            cc = cols[a]
+            Ad[s, s], Ac[s, s] = b.Ad, b.Ac
+            Bd[s, cc], Bc[s, cc] = b.Bd, b.Bc
+            C[rows, s] = b.C
+            D[rows, cc] = b.D
+            c[rows] = b.c
+            if have_k:
+                K[s, rows] = b.K
+                Re[rows, rows] = b.Re
+            for lev, out in b.labels:
+                axis = out if len(blocks) == 1 else a
+                keys.append((np.inf if lev is None else lev, axis))
+                texts.append(f"x{len(texts)}" if lev is None else f"d{lev}/dt{lev} y_{_axis(axis)}")
+            for text in b.delay_labels:
+                keys.append((np.inf, a))
+                texts.append(text)
+            o += sizes[a]
+        perm = sorted(range(n), key=lambda j: (keys[j][0], keys[j][1], j))
+        P = np.eye(n)[perm]
+        Ad, Ac, Bd, Bc, C = P @ Ad @ P.T, P @ Ac @ P.T, P @ Bd, P @ Bc, C @ P.T
+        K = P @ K if have_k else None
+        x0s = []
+        for u, y in ((np.asarray(s.u, float), np.asarray(s.y, float)) for s in segs):
+            x0s.append(estimate_x0_segment(Ad, Bd, C, D, c, u, y) if any(b.delay_labels for b in blocks)
+                       else None)
+        if all(x is None for x in x0s):
+            x0s = [P @ np.concatenate([b.x0s[j] for b in blocks]) for j in range(len(segs))]
+        labels = [keys[j] for j in perm]
+        texts = [texts[j] for j in perm]
+        basis, basis_dec = _describe_basis(labels, texts, Ac, Bc, C, p, self.basis)
+        self._A_, self._B_, self._C_, self._D_ = Ad, Bd, C, D
+        self._K_ = K
+        self._x0s_ = x0s
+        sv = [b.singular_values for b in blocks]
+        # one block: its singular values; decoupled: the union of the axes' values, sorted
+        # (each axis's own values are in decisions['per_axis'][axis]['singular_values'])
+        self._singular_values_ = sv[0] if len(sv) == 1 else np.sort(np.concatenate(sv))[::-1]
+        self._order_ = n
+        dyn = [size - len(b.delay_labels) for size, b in zip(sizes, blocks)]
+        if len(blocks) == 1:
+            decisions = dict(blocks[0].decisions)
+            decisions["order"] = {**decisions["order"], "states": n, "delay_states": n - dyn[0]}
+            d = int(blocks[0].decisions["delay"]["chosen"])
+            delay = {_axis(a): d for a in range(p)}
+        else:
+            decisions = {"per_axis": {_axis(a): {**b.decisions, "singular_values": b.singular_values.tolist()}
+                                      for a, b in enumerate(blocks)}}
+            decisions["order"] = {"chosen": sum(dyn), "per_axis": {_axis(a): k for a, k in enumerate(dyn)},
+                                  "mode": "auto" if self.order == "auto" else "given",
+                                  "states": n, "delay_states": n - sum(dyn)}
+            delay = {_axis(a): int(b.decisions["delay"]["chosen"]) for a, b in enumerate(blocks)}
+        self._delay_ = delay
+        decisions["delay"] = {
+            "mode": "auto" if self.delay == "auto" else "given",
+            "per_axis": {a: {"samples": k, "seconds": k * dt} for a, k in delay.items()},
+            **({"continuous": CONTINUOUS_APPROXIMATION} if any(delay.values()) else {}),
+        }
+        decisions["basis"] = basis_dec
+        decisions["offsets"] = {"mode": self.offsets, "y0": c.tolist(), "u0": [0.0] * m}
+        decisions["d_zero"] = bool(self.d_zero)
+        G = -C @ np.linalg.solve(Ac, Bc) + D
+        decisions["dc_gain"] = {"value": G.tolist(), "constrained_to_identity": bool(self.dc_gain_identity)}
+        decisions["stable"] = bool(is_stable_discrete(Ad))
+        self._model_ = StateSpaceModel(
+            dt=dt,
+            discrete=Matrices(Ad, Bd, C, D),
+            continuous=Matrices(Ac, Bc, C, D),
+            K=K,
+            noise_cov=Re if have_k else None,
+            order=n,
+            structure=self.structure,
+            inputs=_input_names(m, p),
+            outputs=tuple(_axis(j) for j in range(p)),
+            u0=np.zeros(m),
+            y0=c,
+            state_basis=basis,
+            singular_values=self._singular_values_,
+            decisions=decisions,
+            provenance={"segments": [s.name for s in segs], "parameters": self.get_params(),
+                        "version": __version__},
+            delay={a: {"samples": k, "seconds": k * dt} for a, k in delay.items()} if any(delay.values()) else None,
+        )
+
+    def get_params(self) -> dict:
+        """The constructor options (scikit-learn convention)."""
+        keys = ("order", "structure", "weight", "horizon", "d_zero", "offsets", "enforce_stability",
+                "dc_gain_identity", "cb_zero", "basis", "max_order", "order_tolerance", "factorization", "chunk",
+                "delay", "max_delay")
+        return {k: getattr(self, k) for k in keys}
+
+
+def _axis(j: int) -> str:
+    return AXES[j] if j < len(AXES) else str(j)
+
+
+def _positive_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1
+
+
+def _natural(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 0
+
+
+def _input_names(m: int, p: int) -> tuple[str, ...]:
+    """Channel names of ``m`` inputs: the reference channels of :data:`INPUT_CHANNELS` in order
+    (``ref_x, ref_y, ref_z`` then ``ref_vx, ...``) when ``m`` is a multiple of 3 outputs, else ``u0, u1, ...``."""
+    kinds = list(INPUT_CHANNELS.values())
+    if p == len(AXES) and m % p == 0 and m // p <= len(kinds):
+        return tuple(name for cols in kinds[: m // p] for name in cols)
+    return tuple(f"u{j}" for j in range(m))
+
+
+def _per_block(value, what: str, blocks: list, p: int, structure: str) -> list:
+    """``order`` / ``delay`` of each block from an integer, 'auto' or a per-axis dict."""
+    src = f"N4SID {what}"
+    if value == "auto":
+        return ["auto"] * len(blocks)
+    if isinstance(value, dict):
+        axes = [_axis(a) for a in range(p)]
+        unknown = sorted(set(map(str, value)) - set(axes))
+        missing = [a for a in axes if a not in value]
+        if unknown or missing:
+            raise IdentificationError(src, f"per-axis {what} needs exactly the axes {axes}; "
+                                      f"unknown {unknown}, missing {missing}")
+        ok = _positive_int if what == "order" else _natural
+        bad = {k: v for k, v in value.items() if not ok(v)}
+        if bad:
+            kind = "positive integers" if what == "order" else "integers >= 0 [samples]"
+            raise IdentificationError(src, f"per-axis {what} values must be {kind}, got {bad}")
+        if structure != "decoupled":
+            if what == "order":
+                raise IdentificationError(src, "per-axis orders need structure 'decoupled'; "
+                                          "give the total state dimension for 'full'")
+            if len(set(value.values())) != 1:
+                raise IdentificationError(src, "structure 'full' takes one delay for all axes, "
+                                          f"got {dict(value)}")
+            return [int(next(iter(value.values())))]
+        return [int(value[a]) for a in axes]
+    value = int(value)
+    if what == "delay" or structure != "decoupled":
+        return [value] * len(blocks)
+    if value % len(blocks):
+        example = ",".join(f"{a}={max(1, value // len(blocks) + (1 if k < value % len(blocks) else 0))}"
+                           for k, a in enumerate(blocks))
+        raise IdentificationError(
+            src, f"order {value} (the state dimension of the whole model) does not split evenly over the "
+            f"{len(blocks)} axes of the decoupled structure; give per-axis orders, e.g. {example}"
+        )
+    return [value // len(blocks)] * len(blocks)
+
+
+def _folds(segs, i, max_folds: int = 3):
+    """Order-selection splits of the training segments: each of the last ``max_folds``
+    segments held out in turn (the last quarter of a single segment)."""
+    if len(segs) >= 2:
+        k = min(max_folds, len(segs))
+        return [([s for j, s in enumerate(segs) if j != h], [segs[h]]) for h in range(len(segs) - k, len(segs))]
+    u, y = segs[0]
+    cut = int(0.75 * u.shape[0])
+    if n_windows(cut, i) < 1 or u.shape[0] - cut < 2 * i:
+        return [(segs, [])]
+    return [([(u[:cut], y[:cut])], [(u[cut:], y[cut:])])]
+
+
+def _fold_pieces(segs, i, max_folds: int = 3):
+    """The pieces of the training data and the folds over them, as index lists: ``(pieces, [(fit, val)])``.
+
+    The same splits as :func:`_folds`: each of the last ``max_folds`` segments
+    held out in turn, or the last quarter of a single segment (no fold if too short)."""
+    if len(segs) >= 2:
+        k = min(max_folds, len(segs))
+        return list(segs), [([j for j in range(len(segs)) if j != h], [h]) for h in range(len(segs) - k, len(segs))]
+    u, y = segs[0]
+    cut = int(0.75 * u.shape[0])
+    if n_windows(cut, i) < 1 or u.shape[0] - cut < 2 * i:
+        return list(segs), []
+    return [(u[:cut], y[:cut]), (u[cut:], y[cut:])], [([0], [1])]
+
+
+def _pool_folds(per_fold):
+    """Candidates averaged over folds: usable/stable only if in every fold."""
+    top = min(len(f) for f in per_fold)
+    out = []
+    for j in range(top):
+        cs = [f[j] for f in per_fold]
+        usable = all(c.usable for c in cs)
+        out.append(Candidate(
+            order=cs[0].order,
+            fit=float(np.mean([c.fit for c in cs])) if usable else float("nan"),
+            criterion=float(np.mean([c.criterion for c in cs])),
+            stable=all(c.stable for c in cs),
+            usable=usable,
+            note="; ".join(c.note for c in cs if c.note),
+        ))
+    return out
+
+
+def _describe_basis(labels, texts, Ac, Bc, C, p, basis):
+    if basis != "position-velocity":
+        if any("[k-" in t for t in texts):
+            return ("subspace basis (no transformation), then the input delay states ["
+                    + ", ".join(t for t in texts if "[k-" in t) + "]"), {"kind": "subspace", "labels": texts}
+        return "subspace basis (no transformation)", {"kind": "subspace"}
+    levels = [lev for lev, _ in labels]
+    n = len(labels)
+    CB = C @ Bc
+    dec = {"kind": "derivative", "labels": list(texts), "CB": CB.tolist()}
+    if n == 2 * p and levels == [0] * p + [1] * p:
+        scale = max(float(np.abs(Bc).max()), 1e-300)
+        if float(np.abs(CB).max()) <= 1e-9 * scale:
+            return "position-velocity", dec
+        dec["velocity_offset"] = "x[p:] = dp/dt - (C B) u"
+        return "position-velocity: x = [p; dp/dt - CB u] with CB = decisions['basis']['CB'] (C = [I 0])", dec
+    return ("derivative basis: x = [" + ", ".join(dec["labels"]) + "] minus input feed terms (C = [I 0] on "
+            "the position states)"), dec

@@ -1,0 +1,234 @@
+"""Realisations of a linear model: sampling, basis changes, constraints, stability.
+
+Everything here is a pure function of matrices.  Conventions: discrete models
+``x[k+1] = A x[k] + B u[k]``, ``y[k] = C x[k] + D u[k]``; continuous models
+``x' = A x + B u``, ``y = C x + D u``; ``dt`` is the sample period [s].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from sysid.errors import IdentificationError
+
+
+def c2d_zoh(A, B, dt):
+    """Zero-order-hold discretisation.
+
+    Parameters
+    ----------
+    A : ndarray (n, n), continuous state matrix [1/s]
+    B : ndarray (n, m), continuous input matrix
+    dt : float, sample period [s]
+
+    Returns
+    -------
+    Ad : ndarray (n, n), Bd : ndarray (n, m)
+    """
+    A = np.asarray(A, float)
+    B = np.asarray(B, float)
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = sla.expm(M * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+def d2c_zoh(Ad, Bd, dt, *, source="model"):
+    """Exact inverse of zero-order hold via the logarithm of the augmented matrix.
+
+    ``logm([[Ad, Bd], [0, I]]) / dt = [[A, B], [0, 0]]``.  A discrete eigenvalue
+    on the closed negative real axis (or at 0) has no real logarithm: the model
+    cannot come from sampling any real continuous system and is refused.
+
+    Parameters
+    ----------
+    Ad : ndarray (n, n), Bd : ndarray (n, m), dt : float [s]
+    source : str, named in the error message
+
+    Returns
+    -------
+    A : ndarray (n, n) [1/s], B : ndarray (n, m)
+
+    Raises
+    ------
+    IdentificationError
+        When an eigenvalue of ``Ad`` is real and <= 0 (no real logarithm).
+    """
+    Ad = np.asarray(Ad, float)
+    Bd = np.asarray(Bd, float)
+    n, m = Bd.shape
+    lam = np.linalg.eigvals(Ad)
+    bad = [z for z in lam if abs(z.imag) <= 1e-9 * max(1.0, abs(z)) and z.real <= 0]
+    if bad:
+        raise IdentificationError(
+            source,
+            f"discrete eigenvalue {bad[0].real:.6g} has no real logarithm "
+            "(on the negative real axis or zero): no continuous model samples to it by zero-order hold",
+        )
+    M = np.eye(n + m)
+    M[:n, :n] = Ad
+    M[:n, n:] = Bd
+    L = sla.logm(M)
+    if np.iscomplexobj(L):
+        if np.max(np.abs(L.imag)) > 1e-8 * max(1.0, np.max(np.abs(L.real))):
+            raise IdentificationError(source, "matrix logarithm of the sampled model is not real")
+        L = L.real
+    L = L / dt
+    return L[:n, :n], L[:n, n:]
+
+
+def enforce_stability(A, *, margin: float = 1e-6):
+    """Reflect discrete eigenvalues outside the unit circle to the inside.
+
+    An eigenvalue ``z`` with ``|z| >= 1`` becomes ``1/conj(z)`` (the all-pass
+    reflection, which keeps the magnitude response of the mode), pulled to
+    ``|z| <= 1 - margin``; the eigenvectors are kept.
+
+    Parameters
+    ----------
+    A : ndarray (n, n), discrete state matrix
+
+    Returns
+    -------
+    A_new : ndarray (n, n)
+    report : dict, ``changed`` (bool), ``before`` / ``after`` eigenvalues ([re, im] pairs) of the changed modes
+    """
+    A = np.asarray(A, float)
+    lam, V = np.linalg.eig(A)
+    bad = np.abs(lam) >= 1 - margin
+    if not bad.any():
+        return A.copy(), {"changed": False, "spectral_radius": float(np.max(np.abs(lam), initial=0.0))}
+    new = lam.copy()
+    r = np.abs(lam[bad])
+    refl = lam[bad] / np.maximum(r, 1e-300) ** 2
+    new[bad] = refl * np.minimum(1.0, (1 - margin) / np.abs(refl))
+    if np.linalg.cond(V) < 1e10:
+        A_new = (V * new) @ np.linalg.inv(V)
+        A_new = A_new.real
+        method = "reflection 1/conj(z) of the unstable modes"
+    else:
+        rho = np.max(np.abs(lam))
+        A_new = A * ((1 - margin) / rho)
+        method = "uniform scaling (eigenvectors ill-conditioned)"
+    return A_new, {
+        "changed": True,
+        "method": method,
+        "before": [[float(z.real), float(z.imag)] for z in lam[bad]],
+        "after": [[float(z.real), float(z.imag)] for z in new[bad]],
+        "spectral_radius": float(np.max(np.abs(np.linalg.eigvals(A_new)))),
+    }
+
+
+def is_stable_discrete(A, margin: float = 0.0) -> bool:
+    """All eigenvalues strictly inside the circle of radius ``1 - margin``."""
+    return bool(np.all(np.abs(np.linalg.eigvals(A)) < 1 - margin))
+
+
+def kalman_gain(A, C, cov):
+    """Steady-state Kalman gain of the innovation form from noise covariances.
+
+    Parameters
+    ----------
+    A : ndarray (n, n), C : ndarray (p, n), discrete
+    cov : ndarray (n+p, n+p), joint covariance ``[[Q, S], [S^T, R]]`` of process and measurement noise
+
+    Returns
+    -------
+    K : ndarray (n, p), innovation-form gain ``x[k+1] = A x + B u + K e``
+    Re : ndarray (p, p), innovation covariance ``C P C^T + R``
+    """
+    n = A.shape[0]
+    cov = (cov + cov.T) / 2
+    w, V = np.linalg.eigh(cov)
+    w = np.maximum(w, 1e-12 * max(w.max(), 1e-300))
+    cov = (V * w) @ V.T
+    Q, S, R = cov[:n, :n], cov[:n, n:], cov[n:, n:]
+    P = sla.solve_discrete_are(A.T, C.T, Q, R, s=S)
+    Re = C @ P @ C.T + R
+    K = np.linalg.solve(Re.T, (A @ P @ C.T + S).T).T
+    return K, (Re + Re.T) / 2
+
+
+def derivative_basis(A, C, *, tol: float = 1e-9):
+    """Similarity ``T`` whose new state stacks outputs and their time derivatives.
+
+    Rows of ``T`` are chosen greedily from ``[C; C A; C A^2; ...]`` (continuous
+    ``A``): first every output (so ``C T^-1 = [I 0]``), then first derivatives
+    (``C A x = dy/dt - C B u``), and so on, until ``n`` independent rows.
+
+    Returns
+    -------
+    T : ndarray (n, n), new state ``x' = T x``
+    labels : list of (level, output index), the meaning of each new state
+    """
+    A = np.asarray(A, float)
+    C = np.asarray(C, float)
+    n, p = A.shape[0], C.shape[0]
+    rows, labels = [], []
+    block = C.copy()
+    for level in range(n):
+        for i in range(p):
+            cand = np.vstack(rows + [block[i]])
+            s = np.linalg.svd(cand, compute_uv=False)
+            if s[-1] > tol * s[0] * np.sqrt(len(rows) + 1):
+                rows.append(block[i])
+                labels.append((level, i))
+            if len(rows) == n:
+                break
+        if len(rows) == n:
+            break
+        block = block @ A
+    if len(rows) < n:
+        raise IdentificationError("model", f"(A, C) is not observable: only {len(rows)} of {n} states")
+    return np.vstack(rows), labels
+
+
+def transform(A, B, C, T):
+    """``(T A T^-1, T B, C T^-1)``."""
+    Ti = np.linalg.inv(T)
+    return T @ A @ Ti, T @ B, C @ Ti
+
+
+def dc_gain_constraint(Ad, C, target, *, with_d: bool):
+    """Linear constraint rows for ``C (I - Ad)^-1 B + D = target`` (row-major vec).
+
+    Returns
+    -------
+    (E_B (p*m, n*m), E_D (p*m, p*m) or None, f (p*m,))
+    """
+    n = Ad.shape[0]
+    target = np.asarray(target, float)
+    p, m = target.shape
+    M = C @ np.linalg.inv(np.eye(n) - Ad)
+    EB = np.kron(M, np.eye(m))
+    ED = np.eye(p * m) if with_d else None
+    return EB, ED, target.reshape(-1)
+
+
+def cb_zero_constraint(Ac, C, dt, m: int):
+    """Constraint rows for ``C B_c = 0`` on the discrete ``B_d = Psi B_c`` (row-major vec).
+
+    ``Psi = int_0^dt exp(Ac s) ds``, so ``C B_c = C Psi^-1 B_d``: with it the
+    second block of the derivative basis is exactly the output velocity.
+
+    Returns
+    -------
+    (E_B (p*m, n*m), None, f (p*m,))
+    """
+    n = Ac.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = Ac
+    M[:n, n:] = np.eye(n)
+    Psi = sla.expm(M * dt)[:n, n:]
+    W = C @ np.linalg.inv(Psi)
+    return np.kron(W, np.eye(m)), None, np.zeros(C.shape[0] * m)
+
+
+def log_real(Ad, dt, *, source="model"):
+    """Continuous state matrix ``logm(Ad) / dt``, refusing eigenvalues without a real logarithm."""
+    n = Ad.shape[0]
+    Ac, _ = d2c_zoh(Ad, np.zeros((n, 1)), dt, source=source)
+    return Ac

@@ -1,0 +1,131 @@
+"""The subspace step: from the triangular factor of the block-Hankel matrix to (A, C) and noise covariances.
+
+Works only on the small ``(2i(m+p), 2i(m+p))`` factor ``L`` of
+:func:`sysid.identification.hankel.hankel_r` (rows ``[U_p; U_f; Y_p; Y_f]``, ``L L^T = H H^T / J``).
+Every data matrix is written as ``M Q^T`` with the (never formed) orthonormal
+``Q``; projections become products of small matrices.
+
+Weightings (Van Overschee & De Moor's unifying theorem, ``O_i = Y_f /_{U_f} W_p``):
+
+- ``'n4sid'``: SVD of ``O_i``
+- ``'moesp'``: SVD of ``O_i Pi_{U_f^perp}`` (the robust combined algorithm's choice)
+- ``'cva'``:   SVD of ``(Y_f Pi Y_f^T)^{-1/2} O_i Pi_{U_f^perp}``
+
+``A`` and ``C`` come from the shift invariance of the extended observability
+matrix; process/measurement noise covariances from the state-sequence
+residuals (for the Kalman gain).  With ``constant=True`` the factor holds a
+row of ones after the inputs (:func:`sysid.identification.hankel.hankel_windows`), treated as a
+future input: a constant output offset is projected out with ``U_f``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+WEIGHTS = ("n4sid", "moesp", "cva")
+
+
+def _regress(L: np.ndarray, rows: slice, upto: int) -> np.ndarray:
+    """Coefficients of rows ``rows`` of ``H`` regressed on rows ``[0, upto)`` (rank-revealing)."""
+    T = L[rows, :upto]
+    P = L[:upto, :upto]
+    coef, *_ = np.linalg.lstsq(P.T, T.T, rcond=1e-10)
+    return coef.T
+
+
+def _sqrt_inv(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    w, V = np.linalg.eigh((S + S.T) / 2)
+    w = np.maximum(w, 1e-14 * max(w.max(), 1e-300))
+    return (V / np.sqrt(w)) @ V.T, (V * np.sqrt(w)) @ V.T
+
+
+class Subspace:
+    """Weighted SVD of the oblique projection and everything derived from it.
+
+    Parameters
+    ----------
+    L : ndarray (2i(m+p), 2i(m+p)), lower-triangular factor
+    horizon : int, block rows ``i``
+    m, p : int, inputs and outputs
+    weight : str, one of ``WEIGHTS``
+    """
+
+    def __init__(self, L: np.ndarray, horizon: int, m: int, p: int, weight: str, constant: bool = False):
+        i = int(horizon)
+        self.i, self.m, self.p = i, m, p
+        self.L = L
+        k = L.shape[0]
+        c = int(bool(constant))
+        up, uf = slice(0, m * i), slice(m * i, 2 * m * i + c)  # the constant row counts as a future input
+        yp, yf = slice(2 * m * i + c, 2 * m * i + c + p * i), slice(2 * m * i + c + p * i, k)
+        self.rows = dict(up=up, uf=uf, yp=yp, yf=yf)
+        self.constant = c
+        # O_i = Y_f /_{U_f} W_p
+        th = _regress(L, yf, yf.start)
+        self.Oi = th[:, up] @ L[up] + th[:, yp] @ L[yp]
+        # O_{i-1} = Y_{i+1..2i-1} /_{U_{i+1..2i-1}} [U_0..i; Y_0..i]
+        yfm = slice(yf.start + p, k)
+        th1 = _regress(L, yfm, yfm.start)
+        u0i = slice(0, m * (i + 1))
+        y0i = slice(yp.start, yp.start + p * (i + 1))
+        self.Oim1 = th1[:, u0i] @ L[u0i] + th1[:, y0i] @ L[y0i]
+        # projector onto the orthogonal complement of the row space of U_f
+        Uf = L[uf]
+        Uu, s, Vt = np.linalg.svd(Uf, full_matrices=False)
+        r = int(np.sum(s > 1e-10 * max(s.max(), 1e-300)))
+        self.input_rank = r
+        Vu = Vt[:r].T
+        self.Pperp = np.eye(k) - Vu @ Vu.T
+        W1 = np.eye(p * i)
+        W1inv = np.eye(p * i)
+        if weight == "n4sid":
+            M = self.Oi
+        elif weight == "moesp":
+            M = self.Oi @ self.Pperp
+        elif weight == "cva":
+            Yperp = L[yf] @ self.Pperp
+            W1, W1inv = _sqrt_inv(Yperp @ Yperp.T)
+            M = W1 @ self.Oi @ self.Pperp
+        else:
+            raise ValueError(f"weight must be one of {WEIGHTS}, got {weight!r}")
+        U, s, _ = np.linalg.svd(M, full_matrices=False)
+        self.U, self.s, self.W1inv = U, s, W1inv
+
+    @property
+    def singular_values(self) -> np.ndarray:
+        return self.s.copy()
+
+    def max_order(self) -> int:
+        """Largest order the horizon supports: ``p i - p`` (shift invariance needs ``Gamma_{i-1}`` full rank)."""
+        return self.p * (self.i - 1)
+
+    def gamma(self, n: int) -> np.ndarray:
+        """Extended observability matrix (p i, n) of order ``n``."""
+        return self.W1inv @ self.U[:, :n] * np.sqrt(self.s[:n])
+
+    def ac(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(A (n, n), C (p, n))`` of order ``n`` by shift invariance."""
+        G = self.gamma(n)
+        p = self.p
+        A, *_ = np.linalg.lstsq(G[:-p], G[p:], rcond=None)
+        return A, G[:p].copy()
+
+    def noise_covariances(self, A: np.ndarray, C: np.ndarray) -> np.ndarray:
+        """Joint covariance ``[[Q, S], [S^T, R]]`` ((n+p), (n+p)) of the state-sequence residuals.
+
+        States ``X_i = Gamma_i^+ O_i`` and ``X_{i+1} = Gamma_{i-1}^+ O_{i-1}`` in the
+        basis of ``(A, C)`` (which must be the one returned by :meth:`ac`);
+        ``B`` and ``D`` of the residual fit are least squares on ``u_i``.
+        """
+        n, p, m = A.shape[0], self.p, self.m
+        G = self.gamma(n)
+        Xi = np.linalg.pinv(G) @ self.Oi
+        Xi1 = np.linalg.pinv(G[:-p]) @ self.Oim1
+        ui = self.L[self.rows["uf"].start : self.rows["uf"].start + m]
+        if self.constant:
+            ui = np.vstack([ui, self.L[self.rows["uf"].stop - 1]])
+        yi = self.L[self.rows["yf"].start : self.rows["yf"].start + p]
+        lhs = np.vstack([Xi1 - A @ Xi, yi - C @ Xi])
+        coef, *_ = np.linalg.lstsq(ui.T, lhs.T, rcond=1e-10)
+        res = lhs - coef.T @ ui
+        return res @ res.T

@@ -1,0 +1,1 @@
+"""Validation: held-out metrics, baselines, residual tests, plots and the report."""

@@ -1,0 +1,670 @@
+"""The validation stage: an identified model against flights it was not fitted on.
+
+Convention: signals are arrays ``(n_samples, n_channels)``; input = reference
+[m], output = measured position [m], one :class:`~sysid.data.dataset.IOData` per
+segment; no statistic joins samples across segments.
+
+Every segment given that the model was not trained on is evaluated, with its
+role: ``held-out`` (the model's own validation split,
+``provenance['split']['validation']``, names ``<dataset id>:<segment name>``)
+or ``unseen`` (a flight identification never saw: its dataset is not among
+``provenance['datasets']``).  Training segments are skipped with a note;
+evaluating them needs ``on_training=True`` and is labelled as such in every
+output.  A model without a recorded split (e.g. a published, hand-written
+model) is evaluated on every segment given, as ``unseen``.
+
+The model's inputs (``model.inputs``: ``ref_x..`` and optionally ``ref_vx..``)
+say which reference channels of the datasets drive it; the baselines and
+step characteristics use the position reference.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sysid.validation import metrics as M
+from sysid.validation.baselines import FirstOrderBaseline, fit_first_order, identity_response
+from sysid.data.dataset import Dataset, IOData
+from sysid.errors import DatasetError, ModelFormatError
+
+PREDICTION_HORIZONS_S = (0.1, 1.0)
+"""k-step-ahead prediction horizons [s] evaluated besides k = 1."""
+
+MIN_STEP_WINDOW_S = 2.0
+"""Steps followed by less than this much data [s] are not characterised."""
+
+MODEL_STEP_HORIZON_S = 15.0
+"""Length of the model's own unit step response [s]."""
+
+
+# -- compatibility -----------------------------------------------------------------------
+
+
+def check_compatible(model, datasets, model_source: str = "model", dataset_sources=None) -> None:
+    """Refuse datasets whose channels or sample period do not match the model.
+
+    Parameters
+    ----------
+    model : StateSpaceModel
+    datasets : list of Dataset
+    model_source : str, named in error messages (the model file)
+    dataset_sources : list of str, one per dataset (the dataset directories)
+
+    Raises
+    ------
+    DatasetError
+        Naming the dataset and the mismatch (channel counts or sample rates).
+    """
+    sources = list(dataset_sources) if dataset_sources is not None else [f"dataset {ds.id}" for ds in datasets]
+    kinds = input_kinds(model)
+    for ds, src in zip(datasets, sources):
+        missing = [k for k in kinds if k not in ds.input_names()]
+        if missing:
+            raise DatasetError(src, f"holds no reference {', '.join(missing)}, but model {model_source} has "
+                               f"inputs {list(model.inputs)}")
+        m, p = 3 * len(kinds), ds.position.shape[1]
+        if (model.n_inputs, model.n_outputs) != (m, p):
+            raise DatasetError(
+                src,
+                f"has {m} reference and {p} position channels, but model {model_source} has "
+                f"{model.n_inputs} inputs {list(model.inputs)} and {model.n_outputs} outputs {list(model.outputs)}",
+            )
+        if model.dt is None and not math.isclose(ds.dt, datasets[0].dt, rel_tol=1e-6):
+            raise DatasetError(
+                src,
+                f"sample period {ds.dt:.6g} s differs from the {datasets[0].dt:.6g} s of {sources[0]}; "
+                "a continuous-only model is sampled at one rate",
+            )
+        if model.dt is not None and not math.isclose(ds.dt, model.dt, rel_tol=1e-6):
+            raise DatasetError(
+                src,
+                f"sample period {ds.dt:.6g} s ({1.0 / ds.dt:.6g} Hz) differs from the {model.dt:.6g} s "
+                f"({1.0 / model.dt:.6g} Hz) of model {model_source}; re-ingest at {1.0 / model.dt:.6g} Hz",
+            )
+
+
+def input_kinds(model) -> tuple[str, ...]:
+    """The dataset reference channels the model's inputs are (``('position',)``, ``('position', 'velocity')``);
+    inputs not named as reference channels are taken as the position reference (a hand-written model)."""
+    return model.input_kinds() or ("position",)
+
+
+def _position_columns(model) -> list[int] | None:
+    try:
+        return model.position_columns() if model.n_outputs == 3 else None
+    except ModelFormatError:
+        return [0, 1, 2] if model.n_inputs == 3 and model.n_outputs == 3 else None
+
+
+def _with_dt(model, dt: float, model_source: str):
+    """A continuous-only model sampled at the data rate (zero-order hold)."""
+    if model.discrete is not None:
+        return model
+    import dataclasses
+
+    from sysid.identification.model import Matrices
+    from sysid.identification.realization import c2d_zoh
+
+    c = model.continuous
+    Ad, Bd = c2d_zoh(c.A, c.B, dt)
+    try:
+        return dataclasses.replace(model, dt=dt, discrete=Matrices(Ad, Bd, c.C, c.D))
+    except ModelFormatError as exc:
+        raise ModelFormatError(model_source, exc.problem) from None
+
+
+# -- split -------------------------------------------------------------------------------
+
+
+ROLES = ("held-out", "unseen", "training")
+"""Roles of an evaluated segment: the model's own held-out split, a flight identification never
+saw, or (only with ``on_training``) a training segment."""
+
+
+def select_segments(model, datasets, on_training: bool = False, inputs=None):
+    """Segments to evaluate, with their roles, and the training segments given.
+
+    Parameters
+    ----------
+    model : StateSpaceModel, its ``provenance`` ``split`` and ``datasets`` say what it was trained on
+    datasets : list of Dataset
+    on_training : bool, evaluate the training segments instead (role 'training')
+    inputs : sequence of str, reference channels of the segments (default: position)
+
+    Returns
+    -------
+    evaluated : list of IOData
+    training : list of IOData (those of the model's training segments that were given)
+    split : dict, ``training`` / ``validation`` names (as recorded), ``evaluated`` names,
+        ``roles`` {name: role}, ``held_out`` and ``unseen`` (evaluated names by role),
+        ``skipped_training`` (training segments given and not evaluated), ``evaluated_on``
+        ('held-out', 'unseen', 'held-out + unseen', 'training' or 'unseen (no split recorded)'),
+        ``missing`` (recorded validation names not found in the datasets)
+
+    Raises
+    ------
+    DatasetError
+        When nothing given is evaluable (every segment is a training segment, or, with
+        ``on_training``, none is).
+    """
+    inputs = ("position",) if inputs is None else tuple(inputs)
+    pool: dict[str, IOData] = {}
+    for ds in datasets:
+        for seg in ds.io_segments(inputs=inputs):
+            pool.setdefault(seg.name, seg)
+    prov = model.provenance or {}
+    recorded = prov.get("split") or {}
+    train_names = list(recorded.get("training") or [])
+    val_names = list(recorded.get("validation") or [])
+    seen_ids = {str(d.get("id", "")) if isinstance(d, dict) else str(d) for d in prov.get("datasets") or []}
+    seen_ids |= {n.split(":", 1)[0] for n in train_names + val_names}
+    training = [pool[n] for n in train_names if n in pool]
+    roles: dict[str, str] = {}
+    skipped: list[str] = []
+    if not recorded:
+        if on_training:
+            raise DatasetError(
+                "--on-training", "the model records no training segments (no provenance split) to evaluate"
+            )
+        roles = {name: "unseen" for name in pool}
+    elif on_training:
+        roles = {n: "training" for n in train_names if n in pool}
+    else:
+        for name in pool:
+            if name in val_names:
+                roles[name] = "held-out"
+            elif name.split(":", 1)[0] not in seen_ids:
+                roles[name] = "unseen"
+            else:
+                skipped.append(name)  # a training segment (or one of a flight identification saw)
+    evaluated = [pool[n] for n in roles]
+    for seg in evaluated:
+        bad = ~(np.all(np.isfinite(seg.u), axis=1) & np.all(np.isfinite(seg.y), axis=1))
+        if bad.any():
+            raise DatasetError(
+                seg.name, f"{int(bad.sum())} samples are not finite (first at sample {int(np.argmax(bad))}); re-ingest"
+            )
+    if not evaluated:
+        if on_training:
+            what, hint = f"none of the model's training segments {train_names}", ""
+        else:
+            what = "every segment given is a training segment of the model"
+            hint = "; pass a held-out or new flight, or --on-training to evaluate on training data"
+        raise DatasetError(
+            ", ".join(sorted({ds.id for ds in datasets})) or "datasets",
+            f"nothing to evaluate: {what} (they hold {sorted(pool)}){hint}",
+        )
+    present = [r for r in ROLES if r in roles.values()]
+    if not recorded:
+        label = "unseen (no split recorded)"
+    else:
+        label = " + ".join(present)
+    split = {
+        "training": train_names,
+        "validation": val_names,
+        "holdout": recorded.get("holdout"),
+        "evaluated": [s.name for s in evaluated],
+        "evaluated_on": label,
+        "roles": roles,
+        "held_out": [n for n, r in roles.items() if r == "held-out"],
+        "unseen": [n for n, r in roles.items() if r == "unseen"],
+        "skipped_training": skipped,
+        "missing": [] if on_training else [n for n in val_names if n not in pool],
+    }
+    return evaluated, training, split
+
+
+# -- results -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SegmentEvaluation:
+    """One evaluated segment.
+
+    Attributes
+    ----------
+    name : str, ``<dataset id>:<segment name>``
+    dt : float [s]
+    u : ndarray (n, m), reference [m];  y : ndarray (n, p), measured position [m]
+    x0 : ndarray (n_states,), initial state estimated on this segment (simulation errors)
+    y_sim : ndarray (n, p), model simulation from ``x0`` [m]
+    xp0 : ndarray (n_states,), initial predictor state (estimated on the prediction errors)
+    y_pred : ndarray (n, p), one-step-ahead prediction from ``xp0`` [m]
+    y_low : ndarray (n, p) or None, first-order baseline simulation [m]
+    """
+
+    name: str
+    dt: float
+    u: np.ndarray
+    y: np.ndarray
+    x0: np.ndarray
+    y_sim: np.ndarray
+    xp0: np.ndarray
+    y_pred: np.ndarray
+    y_low: np.ndarray | None
+
+    @property
+    def t(self) -> np.ndarray:
+        """Time since the segment start (n,) [s]."""
+        return np.arange(self.y.shape[0]) * self.dt
+
+    @property
+    def residuals(self) -> np.ndarray:
+        """One-step prediction errors ``y - y_pred`` (n, p) [m]."""
+        return self.y - self.y_pred
+
+
+@dataclass(frozen=True)
+class StepComparison:
+    """One detected reference step: data vs model response on the same window.
+
+    Attributes
+    ----------
+    segment : str;  axis : int, output channel
+    index, stop : int, samples of the step and of the end of its window
+    amplitude : float, reference change [m]
+    data, model : metrics.StepCharacteristics
+    """
+
+    segment: str
+    axis: int
+    index: int
+    stop: int
+    amplitude: float
+    data: M.StepCharacteristics
+    model: M.StepCharacteristics
+
+
+@dataclass(frozen=True)
+class ValidationResult:
+    """Everything the validation stage measured.
+
+    Attributes
+    ----------
+    model : StateSpaceModel (sampled at the data rate)
+    outputs : tuple of str, channel names
+    split : dict, see :func:`select_segments`
+    segments : tuple of SegmentEvaluation
+    fit_percent : ndarray (p,), simulation fit, pooled over the evaluated segments [%]
+    rmse : ndarray (p,), simulation RMSE [m]
+    prediction_fit : dict {k [samples]: ndarray (p,)}, k-step-ahead prediction fit [%]
+    residual_kind : str, what the whiteness test was applied to
+    whiteness : metrics.WhitenessResult
+    independence : metrics.CrossCorrelationResult
+    steps : tuple of StepComparison
+    model_steps : tuple of metrics.StepCharacteristics, the model's own unit step per axis
+    baselines : dict {name: ndarray (p,)} fit [%] of each baseline
+    baseline_rmse : dict {name: ndarray (p,)} [m]
+    low_order : FirstOrderBaseline or None
+    notes : tuple of str, what the reader must know (e.g. evaluated on training data)
+    by_role : dict {role: {"fit_percent": ndarray (p,), "baselines": {name: ndarray (p,)}, "segments": [...]}},
+        the same fits pooled over each role's segments alone (see :data:`ROLES`)
+    """
+
+    model: object
+    outputs: tuple[str, ...]
+    split: dict
+    segments: tuple[SegmentEvaluation, ...]
+    fit_percent: np.ndarray
+    rmse: np.ndarray
+    prediction_fit: dict
+    residual_kind: str
+    whiteness: M.WhitenessResult
+    independence: M.CrossCorrelationResult
+    steps: tuple[StepComparison, ...]
+    model_steps: tuple[M.StepCharacteristics, ...]
+    baselines: dict
+    baseline_rmse: dict
+    low_order: FirstOrderBaseline | None
+    notes: tuple[str, ...] = field(default_factory=tuple)
+    by_role: dict = field(default_factory=dict)
+
+    @property
+    def on_training(self) -> bool:
+        return self.split["evaluated_on"] == "training"
+
+    def _step_summary(self) -> dict:
+        """Mean step characteristics per axis, data vs model (NaN-free means; null if none)."""
+        out = {}
+        for j, name in enumerate(self.outputs):
+            steps = [s for s in self.steps if s.axis == j]
+            if not steps:
+                continue
+            out[name] = {"n_steps": len(steps)}
+            for key in ("rise_time", "overshoot_percent", "settling_time"):
+                unit = "" if key.endswith("percent") else "_s"
+                out[name][key + unit] = {
+                    src: _num(_nanmean([getattr(getattr(s, src), key) for s in steps])) for src in ("data", "model")
+                }
+        return out
+
+    @property
+    def improvement(self) -> dict:
+        """Fit of the model minus fit of each baseline, per channel [percentage points]."""
+        return {name: self.fit_percent - fit for name, fit in self.baselines.items()}
+
+    def metrics(self) -> dict:
+        """The metrics.json content (plain JSON types; NaN becomes null)."""
+        ax = self.outputs
+
+        def per(a):
+            return {n: _num(v) for n, v in zip(ax, np.asarray(a, float))}
+
+        model = self.model
+        w, c = self.whiteness, self.independence
+        pairs = {
+            f"{model.inputs[i]}->{ax[j]}": (i, j) for i in range(c.ccf.shape[1]) for j in range(c.ccf.shape[2])
+        }
+        dt = self.segments[0].dt
+        return {
+            "evaluated_on": self.split["evaluated_on"],
+            "on_training": self.on_training,
+            "split": self.split,
+            "fit_percent": per(self.fit_percent),
+            "fit_percent_mean": _num(np.nanmean(self.fit_percent)),
+            "rmse_m": per(self.rmse),
+            "rmse_m_overall": _num(np.sqrt(np.mean(self.rmse**2))),
+            "prediction_fit_percent": {
+                f"k={k}": {"horizon_s": _num(k * dt), **per(f)} for k, f in self.prediction_fit.items()
+            },
+            "baselines": {name: per(f) for name, f in self.baselines.items()},
+            "baseline_rmse_m": {name: per(r) for name, r in self.baseline_rmse.items()},
+            "baseline_details": {
+                "identity": "position = reference (perfect tracking)",
+                **({"low_order": self.low_order.as_dict()} if self.low_order is not None else {}),
+            },
+            "improvement_percent_points": {name: per(d) for name, d in self.improvement.items()},
+            "whiteness": {
+                "residuals": self.residual_kind,
+                "max_lag": int(w.lags[-1]),
+                "confidence": w.confidence,
+                "band": w.band,
+                "n_samples": w.n_samples,
+                "lags_outside": {n: int(v) for n, v in zip(ax, w.outside)},
+                "allowed_outside": w.allowed,
+                "ljung_box_p": per(w.ljung_box_p),
+                "white": {n: bool(v) for n, v in zip(ax, w.white)},
+                "all_white": w.all_white,
+            },
+            "cross_correlation": {
+                "max_lag": int(c.lags[-1]),
+                "confidence": c.confidence,
+                "band": c.band,
+                "lags_outside": {k: int(c.outside[i, j]) for k, (i, j) in pairs.items()},
+                "tested": {k: bool(c.tested[i, j]) for k, (i, j) in pairs.items()},
+                "allowed_outside": c.allowed,
+                "independent": {k: bool(c.independent[i, j]) for k, (i, j) in pairs.items()},
+                "all_independent": c.all_independent,
+            },
+            "steps": [
+                {
+                    "segment": s.segment,
+                    "axis": ax[s.axis],
+                    "t_step_s": _num(s.index * dt),
+                    "amplitude_m": _num(s.amplitude),
+                    "data": {k: _num(v) for k, v in s.data.as_dict().items()},
+                    "model": {k: _num(v) for k, v in s.model.as_dict().items()},
+                }
+                for s in self.steps
+            ],
+            "step_summary": self._step_summary(),
+            "model_unit_step": {
+                n: {k: _num(v) for k, v in ch.as_dict().items()} for n, ch in zip(ax, self.model_steps)
+            },
+            "by_role": {
+                role: {
+                    "segments": list(r["segments"]),
+                    "fit_percent": per(r["fit_percent"]),
+                    "baselines": {name: per(f) for name, f in r["baselines"].items()},
+                }
+                for role, r in self.by_role.items()
+            },
+            "segments": [
+                {
+                    "name": s.name,
+                    "role": self.split.get("roles", {}).get(s.name, self.split["evaluated_on"]),
+                    "n_samples": int(s.y.shape[0]),
+                    "duration_s": _num(s.y.shape[0] * s.dt),
+                    "fit_percent": per(M.fit_percent(s.y, s.y_sim)),
+                    "rmse_m": per(M.rmse(s.y, s.y_sim)),
+                }
+                for s in self.segments
+            ],
+            "model": {
+                "order": model.order,
+                "structure": model.structure,
+                "dt": model.dt,
+                "inputs": list(model.inputs),
+                "outputs": list(ax),
+                "delay": model.delay,
+            },
+            "notes": list(self.notes),
+        }
+
+
+def _nanmean(values) -> float:
+    a = np.asarray(values, float)
+    return float(np.mean(a[np.isfinite(a)])) if np.isfinite(a).any() else float("nan")
+
+
+def _num(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+# -- the stage ---------------------------------------------------------------------------
+
+
+def validate(
+    model,
+    datasets: list[Dataset],
+    *,
+    on_training: bool = False,
+    max_lag: int = 25,
+    confidence: float = 0.99,
+    min_step: float = 0.05,
+    model_source: str = "model",
+    dataset_sources=None,
+) -> ValidationResult:
+    """Validate ``model`` on the segments of ``datasets`` it was not identified on.
+
+    Parameters
+    ----------
+    model : StateSpaceModel
+    datasets : list of Dataset (typically the same flights given to identify)
+    on_training : bool, evaluate the training segments instead (labelled so)
+    max_lag : int, lags of the residual tests [samples]
+    confidence : float, level of the residual-test bands
+    min_step : float, smallest reference jump characterised as a step [m]
+    model_source, dataset_sources : names used in error messages
+
+    Returns
+    -------
+    ValidationResult
+
+    Raises
+    ------
+    DatasetError, ModelFormatError
+        Channel-count or sample-rate mismatch; no segment to evaluate.
+    """
+    if not datasets:
+        raise DatasetError("--data", "no dataset given")
+    check_compatible(model, datasets, model_source, dataset_sources)
+    notes = []
+    if model.discrete is None:
+        model = _with_dt(model, datasets[0].dt, model_source)
+        notes.append(f"continuous-only model sampled by zero-order hold at the data period {model.dt:.6g} s")
+    kinds = input_kinds(model)
+    evaluated, training, split = select_segments(model, datasets, on_training, inputs=kinds)
+    if split["evaluated_on"] == "training":
+        notes.append("EVALUATED ON TRAINING DATA: these numbers are not a held-out validation")
+    elif split["evaluated_on"].startswith("unseen ("):
+        notes.append("the model records no split: every segment given is assumed unseen by its identification")
+    if split["unseen"] and split["held_out"]:
+        notes.append(f"{len(split['unseen'])} segment(s) of flights identification never saw (unseen) and "
+                     f"{len(split['held_out'])} of its own held-out split are evaluated; fits per role are "
+                     "reported beside the pooled ones")
+    if split["skipped_training"]:
+        notes.append(f"training segments skipped (pass --on-training to evaluate them): {split['skipped_training']}")
+    if split["missing"]:
+        notes.append(f"recorded held-out segments not in the datasets given: {split['missing']}")
+    dt = model.dt
+    pos = _position_columns(model)
+    per_axis = pos is not None
+
+    low = None
+    if per_axis:
+        fit_on = training if training and not on_training else evaluated
+        low = fit_first_order([(s.name, s.u[:, pos], s.y) for s in fit_on], dt)
+        if fit_on is evaluated:
+            notes.append(
+                "first-order baseline fitted on the evaluated segments (training segments not given): "
+                "optimistic for the baseline"
+            )
+
+    segs = []
+    for s in evaluated:
+        x0 = model.estimate_x0(s.u, s.y)
+        xp = predictor_x0(model, s.u, s.y)
+        segs.append(
+            SegmentEvaluation(
+                name=s.name,
+                dt=dt,
+                u=s.u,
+                y=s.y,
+                x0=x0,
+                y_sim=model.simulate(s.u, x0),
+                xp0=xp,
+                y_pred=model.predict(s.u, s.y, 1, xp),
+                y_low=None if low is None else low.simulate(s.u[:, pos], s.y[0]),
+            )
+        )
+    ys = [s.y for s in segs]
+    fit = M.fit_percent(ys, [s.y_sim for s in segs])
+    horizons = sorted({1} | {max(1, int(round(h / dt))) for h in PREDICTION_HORIZONS_S})
+    pred = {1: M.fit_percent(ys, [s.y_pred for s in segs])}
+    for k in horizons[1:]:
+        pred[k] = M.fit_percent(ys, [model.predict(s.u, s.y, k, s.xp0) for s in segs])
+
+    baselines, baseline_rmse = {}, {}
+    if per_axis:
+        ident = [identity_response(s.u[:, pos]) for s in segs]
+        baselines["identity"] = M.fit_percent(ys, ident)
+        baseline_rmse["identity"] = M.rmse(ys, ident)
+        baselines["low_order"] = M.fit_percent(ys, [s.y_low for s in segs])
+        baseline_rmse["low_order"] = M.rmse(ys, [s.y_low for s in segs])
+    by_role = {}
+    roles = split.get("roles", {})
+    present = [r for r in ROLES if r in roles.values()]
+    if len(present) > 1:
+        for role in present:
+            chosen = [s for s in segs if roles.get(s.name) == role]
+            yr = [s.y for s in chosen]
+            base = {}
+            if per_axis:
+                base["identity"] = M.fit_percent(yr, [identity_response(s.u[:, pos]) for s in chosen])
+                base["low_order"] = M.fit_percent(yr, [s.y_low for s in chosen])
+            by_role[role] = {"segments": [s.name for s in chosen],
+                             "fit_percent": M.fit_percent(yr, [s.y_sim for s in chosen]), "baselines": base}
+
+    residuals = [s.residuals for s in segs]
+    kind = (
+        "one-step-ahead prediction errors (Kalman predictor)"
+        if model.K is not None
+        else "simulation errors (the model has no noise model, K is None)"
+    )
+    return ValidationResult(
+        model=model,
+        outputs=tuple(model.outputs),
+        split=split,
+        segments=tuple(segs),
+        fit_percent=fit,
+        rmse=M.rmse(ys, [s.y_sim for s in segs]),
+        prediction_fit=pred,
+        residual_kind=kind,
+        whiteness=M.whiteness_test(residuals, max_lag, confidence),
+        independence=M.independence_test([s.u for s in segs], residuals, max_lag, confidence),
+        steps=tuple(_step_comparisons(segs, min_step, pos)) if per_axis else (),
+        model_steps=tuple(model_unit_steps(model)) if per_axis else (),
+        baselines=baselines,
+        baseline_rmse=baseline_rmse,
+        low_order=low,
+        notes=tuple(notes),
+        by_role=by_role,
+    )
+
+
+def predictor_x0(model, u, y) -> np.ndarray:
+    """Initial state of the Kalman predictor that minimises the one-step prediction errors.
+
+    The predictor ``x[t+1] = (A - K C) x[t] + (B - K D) du[t] + K dy[t]`` is
+    linear in its initial state, so the least-squares ``x0`` follows from its
+    free response ``C (A - K C)^t``, truncated once that has decayed.  Without a
+    noise model this is :meth:`StateSpaceModel.estimate_x0`.
+
+    Parameters
+    ----------
+    model : StateSpaceModel;  u : ndarray (n_samples, m) [m];  y : ndarray (n_samples, p) [m]
+
+    Returns
+    -------
+    x0 : ndarray (n_states,)
+    """
+    if model.K is None:
+        return model.estimate_x0(u, y)
+    d = model.discrete
+    Ak = d.A - model.K @ d.C
+    e = (y - model.predict(u, y, 1)).reshape(-1)
+    n = model.order
+    rows, CA = [], d.C.copy()
+    for _ in range(y.shape[0]):
+        rows.append(CA)
+        CA = CA @ Ak
+        if np.max(np.abs(CA)) < 1e-12:
+            break
+    O = np.vstack(rows)
+    x0, *_ = np.linalg.lstsq(O, e[: O.shape[0]], rcond=None)
+    return x0.reshape(n)
+
+
+def _step_comparisons(segs, min_step: float, pos) -> list[StepComparison]:
+    out = []
+    for s in segs:
+        for st in M.detect_steps(s.u[:, pos], min_step):
+            if (st.stop - st.index) * s.dt < MIN_STEP_WINDOW_S:
+                continue
+            j, w = st.channel, slice(st.index, st.stop)
+            out.append(
+                StepComparison(
+                    segment=s.name,
+                    axis=j,
+                    index=st.index,
+                    stop=st.stop,
+                    amplitude=st.amplitude,
+                    data=M.step_characteristics(s.y[w, j], s.dt),
+                    model=M.step_characteristics(s.y_sim[w, j], s.dt),
+                )
+            )
+    return out
+
+
+def model_unit_step(model, channel: int, horizon_s: float = MODEL_STEP_HORIZON_S) -> np.ndarray:
+    """The model's response (n, p) [m] to a 1 m step of input ``channel``, from rest (deviations);
+    the other inputs (e.g. the velocity feed-forward) stay at their offsets."""
+    n = int(round(horizon_s / model.dt)) + 1
+    u = np.tile(model.u0, (n, 1))
+    u[:, channel] += 1.0
+    return model.simulate(u) - model.y0
+
+
+def model_unit_steps(model, horizon_s: float = MODEL_STEP_HORIZON_S) -> list[M.StepCharacteristics]:
+    """Characteristics of the model's own unit step per axis (final value = DC gain)."""
+    gain = model.dc_gain()
+    pos = _position_columns(model) or list(range(model.n_outputs))
+    return [
+        M.step_characteristics(model_unit_step(model, c, horizon_s)[:, j], model.dt, initial=0.0, final=gain[j, c])
+        for j, c in enumerate(pos)
+    ]
