@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
-        print(f"sysid {args.command}: error: {_one_line(str(exc))}", file=sys.stderr)
+        print(f"sysid {args.command}: error: {_one_line(_as_flag(exc, args))}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # output piped into e.g. `head`, which stopped reading
         sys.stderr.close()
@@ -67,6 +67,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sysid {args.command}: internal error: {type(exc).__name__}: {_one_line(str(exc))} "
               f"(a bug; SYSID_TRACEBACK=1 shows the traceback)", file=sys.stderr)
         return 1
+
+
+def _as_flag(exc: InputError, args) -> str:
+    """A library error naming a parameter (``max_lag``) names the flag the user typed (``--max-lag``)."""
+    from sysid.options import ParameterError, flag_for
+
+    options = getattr(args, "options", None)
+    if isinstance(exc, ParameterError) and options is not None:
+        flag = flag_for(options, exc.parameter)
+        if flag:
+            return f"{flag}: {exc.problem}"
+    return str(exc)
 
 
 def _one_line(text: str) -> str:
