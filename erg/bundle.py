@@ -19,7 +19,12 @@ See ``docs/bundle.md`` for the contract.  :func:`load_bundle` refuses (with a
   fail the same checks with their family's cover matrix (``C_xy`` for walls with
   horizontal normals and for cylinders, ``C`` for walls of any normal), or whose
   cells (``cells``) have a wall no family certifies or an overlap portal outside
-  the two cells it joins.
+  the two cells it joins;
+- (schema 1.2) without a ``frame`` section, or whose frame is not ``ned`` (x north, y east,
+  z down) or names a source frame whose matrix is not that frame's rotation
+  (:func:`erg.frames.check_bundle_frame`).  A bundle of schema 1.0/1.1 has no ``frame``: it is
+  read as ``ned`` (every sysid version wrote its bundles in the ingest frame, which has always
+  been ned), with ``Bundle.frame["recorded"] = False`` and no source list.
 """
 
 from __future__ import annotations
@@ -33,7 +38,9 @@ from dataclasses import dataclass
 import numpy as np
 
 SCHEMA_MAJOR = 1
-SCHEMA_MINOR = 1
+SCHEMA_MINOR = 2
+FRAME_SINCE_MINOR = 2
+"""The first schema minor whose bundles must state their frame."""
 UNHASHED_KEYS = ("bundle_id", "created_at")
 MAX_TOLERANCE = 1e-5
 
@@ -130,6 +137,8 @@ class Bundle:
     families : tuple of Family, certified for run-time updates (schema 1.1; empty before)
     cells : tuple of Cell, the arena as a union of convex cells (empty: none)
     overlaps : tuple of Overlap, the cell graph's edges
+    frame : dict, the ``frame`` section (schema 1.2; see :mod:`erg.frames`), with ``recorded``
+        True; for an older bundle ``{"name": "ned", "axes": ..., "recorded": False}``
     """
 
     schema_version: str
@@ -157,6 +166,7 @@ class Bundle:
     families: tuple = ()
     cells: tuple = ()
     overlaps: tuple = ()
+    frame: dict | None = None
 
     @property
     def n_states(self) -> int:
@@ -353,12 +363,29 @@ def _verify(doc) -> Bundle:
             raise _Refused(f"estimator.{key} must be symmetric positive definite")
     families = _families(doc, A, C, n)
     cells, overlaps = _cells(doc, families)
+    frame = _frame(doc, version)
     return Bundle(
         schema_version=version, bundle_id=recorded, A=A, B=B, C=C, D=D, dt=dt, Ad=Ad, Bd=Bd,
         S=S, offset=offset, E=E, e0=e0, walls=walls, cylinders=cylinders, certificates=certificates,
         kappa=erg["kappa"], eta=erg["eta"], zeta=erg["zeta"], delta=erg["delta"],
         estimator=estimator, raw=doc, families=families, cells=cells, overlaps=overlaps,
+        frame=frame,
     )
+
+
+def _frame(doc, version) -> dict:
+    from . import frames
+
+    if "frame" not in doc:
+        if int(version.split(".")[1]) >= FRAME_SINCE_MINOR:
+            raise _Refused(f"missing key frame (required since schema 1.{FRAME_SINCE_MINOR}: the axes the "
+                           "constraints are in)")
+        return {"name": frames.BUNDLE_FRAME, "axes": dict(frames.NED_AXES), "paper_frame": True,
+                "sources": [], "recorded": False}
+    why = frames.check_bundle_frame(doc["frame"])
+    if why:
+        raise _Refused(why)
+    return {**doc["frame"], "recorded": True}
 
 
 def _check_P(P, entry, key, label, A, G) -> None:

@@ -25,7 +25,17 @@ A geofence is read from TOML (format of ``../shared/DESIGN.md``)::
     name = "wing"
     walls = [{c = [1.0, 0.0, 0.0], d = -1.0}, ...]   # ... or any convex polytope
 
-Positions are in the paper frame (z down), metres.  Validation rejects
+Positions are in the paper frame (x north, y east, z down: ``ned``), metres, unless the
+file declares its own frame with a top-level ``frame = "enu"`` (or ``"nwu"``, ``"motive-yup"``,
+``"ned"``; :mod:`sysid.data.frames`).  A declared frame is converted at parse time with the
+rotation ``M`` of :func:`sysid.data.frames.rotation` (``p_ned = M p_src``): wall normals
+``c -> M c`` (``d`` unchanged), ``start -> M start``, box cells' corners rotated (the boxes stay
+axis-aligned: every named frame is an axis permutation with signs), cylinder centres given in
+the source frame's horizontal coordinates (``enu``/``nwu``/``ned``: ``(x, y)``; ``motive-yup``:
+``(x, z)``, its floor plane) and ``altitude`` as the range of the source's vertical coordinate
+(``enu``/``nwu``: ``z`` up; ``motive-yup``: ``y`` up).  The converted geofence carries
+:attr:`Geofence.declared`: the frame name, ``M`` and the constraints as written, so
+certificates.json records both (:meth:`Geofence.to_dict`, key ``frame``).  Validation rejects
 non-finite numbers, a zero normal ``c``, a non-positive radius, empty,
 non-printable (NUL included) or duplicate names, names whose C identifiers
 (:func:`c_identifier`) collide, unknown keys, walls whose common admissible
@@ -50,8 +60,8 @@ import numpy as np
 
 from sysid.errors import GeofenceError
 
-_TOP_KEYS = {"wall", "cylinder", "start", "description", "altitude", "family", "cell"}
-_JSON_KEYS = {"walls", "cylinders", "start", "description", "altitude", "families", "cells"}
+_TOP_KEYS = {"wall", "cylinder", "start", "description", "altitude", "family", "cell", "frame"}
+_JSON_KEYS = {"walls", "cylinders", "start", "description", "altitude", "families", "cells", "frame"}
 _WALL_KEYS = {"name", "c", "d"}
 _CYLINDER_KEYS = {"name", "center", "radius"}
 _FAMILY_KEYS = {"kind", "normals"}
@@ -217,6 +227,14 @@ class Geofence:
     families: tuple[Family, ...] = ()
     cells: tuple[Cell, ...] = ()
     altitude: tuple[float, float] | None = None
+    declared: dict | None = None
+    """None (written in the paper frame), or ``{"frame", "matrix", "geofence"}``: the frame the file
+    declared, ``M`` (``p_ned = M p_src``) and the file's constraints as written (JSON layout)."""
+
+    @property
+    def frame(self) -> str:
+        """The frame the geofence file was written in (``"ned"`` unless it declared another)."""
+        return "ned" if self.declared is None else str(self.declared["frame"])
 
     @property
     def constraints(self) -> tuple:
@@ -245,6 +263,11 @@ class Geofence:
             doc["cells"] = [c.to_dict() for c in self.cells]
         if self.altitude is not None:
             doc["altitude"] = list(self.altitude)
+        if self.declared is not None:
+            doc["frame"] = {"declared": self.declared["frame"], "target": "ned",
+                            "matrix": [list(r) for r in self.declared["matrix"]],
+                            "rule": "p_ned = M p_declared; c_ned = M c_declared",
+                            "as_written": self.declared["geofence"]}
         return doc
 
 
@@ -303,6 +326,12 @@ def parse_geofence(doc: dict, source: str = "<geofence>", toml_layout: bool = Fa
     unknown = sorted(set(doc) - keys)
     if unknown:
         raise GeofenceError(source, f"unknown key(s) {unknown}; expected some of {sorted(keys)}")
+    frame = doc.get("frame", "ned")
+    if toml_layout and frame != "ned":
+        return _converted(doc, frame, source)
+    declared = None
+    if not toml_layout and "frame" in doc:
+        declared = _recorded_frame(doc["frame"], source)
     walls = tuple(_wall(t, i, source) for i, t in enumerate(_table_list(doc, wkey, source)))
     cylinders = tuple(_cylinder(t, i, source) for i, t in enumerate(_table_list(doc, ckey, source)))
     families = tuple(_family(t, i, source) for i, t in enumerate(_table_list(doc, fkey, source)))
@@ -316,9 +345,107 @@ def parse_geofence(doc: dict, source: str = "<geofence>", toml_layout: bool = Fa
         if not altitude[0] < altitude[1]:
             raise GeofenceError(source, f"altitude must be [z_min, z_max] with z_min < z_max, got {list(altitude)}")
     fence = Geofence(walls=walls, cylinders=cylinders, start=start, families=families, cells=cells,
-                     altitude=altitude)
+                     altitude=altitude, declared=declared)
     _check_consistent(fence, source)
     return fence
+
+
+_HORIZONTAL = {"ned": (0, 1), "enu": (0, 1), "nwu": (0, 1), "motive-yup": (0, 2)}
+"""Which source coordinates a cylinder centre gives (the source's floor plane)."""
+_UP = {"enu": 2, "nwu": 2, "motive-yup": 1}
+"""The source coordinate that points up (its altitude)."""
+
+
+def _frame_matrix(frame, source) -> np.ndarray:
+    from sysid.data.frames import FRAMES
+
+    if not isinstance(frame, str) or frame not in FRAMES:
+        raise GeofenceError(source, f"frame must be one of {sorted(FRAMES)}, got {frame!r}")
+    return np.asarray(FRAMES[frame], dtype=float)
+
+
+def _recorded_frame(entry, source) -> dict:
+    """The ``frame`` record of a converted geofence (JSON layout, e.g. in certificates.json)."""
+    if not isinstance(entry, dict) or not isinstance(entry.get("as_written"), dict):
+        raise GeofenceError(source, "'frame' must be the record {declared, target, matrix, rule, as_written} "
+                                    "of a converted geofence")
+    M = _frame_matrix(entry.get("declared"), source)
+    if entry.get("target") != "ned" or not np.array_equal(np.asarray(entry.get("matrix"), dtype=float), M):
+        raise GeofenceError(source, f"frame record: target must be 'ned' and matrix the rotation of "
+                                    f"{entry.get('declared')!r}")
+    return {"frame": entry["declared"], "matrix": tuple(tuple(float(v) for v in r) for r in M),
+            "geofence": entry["as_written"]}
+
+
+def _converted(doc: dict, frame, source) -> Geofence:
+    """A TOML geofence written in ``frame``: validated as written, then rotated into the paper frame."""
+    M = _frame_matrix(frame, source)
+    # every check (interior, wall-cylinder over the altitude flown, start, cells) runs on the
+    # converted geofence, in the paper frame
+    hx, hy = _HORIZONTAL[frame]
+    up = _UP[frame]
+
+    def rot_wall(w: Wall) -> Wall:
+        return Wall(w.name, tuple(float(v) for v in M @ np.asarray(w.c, dtype=float)), w.d)
+
+    walls = tuple(rot_wall(_wall(t, i, source)) for i, t in enumerate(_table_list(doc, "wall", source)))
+    cyls = []
+    for i, t in enumerate(_table_list(doc, "cylinder", source)):
+        cyl = _cylinder(t, i, source)
+        q = np.zeros(3)
+        q[hx], q[hy] = cyl.center
+        p = M @ q
+        cyls.append(Cylinder(cyl.name, (float(p[0]), float(p[1])), cyl.radius))
+    cells = []
+    for i, t in enumerate(_table_list(doc, "cell", source)):
+        if isinstance(t, dict) and "min" in t and "max" in t and "walls" not in t:
+            what = f"cell #{i}"
+            name = _keys(t, _CELL_KEYS, what, source, optional={"walls"})
+            lo = np.asarray(_vector(t["min"], 3, f"cell '{name}' min", source))
+            hi = np.asarray(_vector(t["max"], 3, f"cell '{name}' max", source))
+            if not np.all(lo < hi):
+                raise GeofenceError(source, f"cell '{name}': min {list(lo)} must be below max {list(hi)} on every axis")
+            a, b = M @ lo, M @ hi
+            cells.append(box_cell(name, np.minimum(a, b), np.maximum(a, b)))
+        else:
+            cell = _cell(t, i, source)
+            cells.append(Cell(cell.name, tuple(rot_wall(w) for w in cell.walls)))
+    families = tuple(_family(t, i, source) for i, t in enumerate(_table_list(doc, "family", source)))
+    start = doc.get("start")
+    if start is not None:
+        start = tuple(float(v) for v in M @ np.asarray(_vector(start, 3, "start", source)))
+    altitude = doc.get("altitude")
+    if altitude is not None:
+        lo, hi = _vector(altitude, 2, "altitude", source)
+        if not lo < hi:
+            raise GeofenceError(source, f"altitude must be [min, max] with min < max, got {[lo, hi]}")
+        # z_ned = sign * up: the source's up coordinate maps to -z (every named frame has z down = -up)
+        sign = float(M[2, up])
+        altitude = tuple(v + 0.0 for v in sorted((sign * lo, sign * hi)))  # + 0.0: no -0.0
+    written = {k: v for k, v in doc.items() if k != "frame"}
+    declared = {"frame": frame, "matrix": tuple(tuple(float(v) for v in r) for r in M),
+                "geofence": _plain(written)}
+    fence = Geofence(walls=walls, cylinders=tuple(cyls), start=start, families=families, cells=tuple(cells),
+                     altitude=altitude, declared=declared)
+    try:
+        _check_consistent(fence, source)
+    except GeofenceError as exc:
+        raise GeofenceError(source, f"{exc.problem} (after converting frame "
+                                    f"{frame!r} to the paper frame ned)") from None
+    return fence
+
+
+def _plain(value):
+    """A TOML value as plain JSON types (tables, arrays, numbers, strings)."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, (int, float)):
+        return float(value) if isinstance(value, float) else value
+    return str(value)
 
 
 def _table_list(doc, key, source) -> list:

@@ -300,6 +300,7 @@ def build_bundle(model, certificates: CertificateSet, *, geofence: Geofence | No
         "certificates": [c.to_dict() for c in certificates.certificates],
         "erg": asdict(erg),
         "validation": validation,
+        "frame": frame_section(model, fence),
     }
     from sysid.certification.families import bundle_sections  # run-time update families and cells (absent when none)
 
@@ -307,6 +308,54 @@ def build_bundle(model, certificates: CertificateSet, *, geofence: Geofence | No
     doc = json.loads(json.dumps(doc, allow_nan=False))  # plain JSON types, as the loader will see them
     doc["bundle_id"] = content_digest(doc)
     return doc
+
+
+def _dataset_frame(entry) -> str | None:
+    """The source frame ingest converted one dataset of the model's provenance from, or None.
+
+    From the provenance entry's ``frame`` when identify records it, else from the dataset
+    directory's ``dataset.json`` (``metadata.frame.source``) when it is still there and its
+    digest is the one the model was identified on.
+    """
+    if not isinstance(entry, dict):
+        return None
+    frame = entry.get("frame")
+    if isinstance(frame, dict):
+        frame = frame.get("source")
+    if isinstance(frame, str):
+        return frame
+    path = entry.get("path")
+    if not isinstance(path, str) or not path:
+        return None
+    meta_path = Path(path) / "dataset.json"
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8")).get("metadata", {})
+    except (OSError, ValueError, AttributeError):
+        return None
+    if not isinstance(meta, dict) or meta.get("sha256") != entry.get("sha256"):
+        return None
+    src = meta.get("frame", {}).get("source") if isinstance(meta.get("frame"), dict) else None
+    return src if isinstance(src, str) else None
+
+
+def frame_section(model, geofence: Geofence | None) -> dict:
+    """The bundle's ``frame``: axes (``ned``), and each source frame seen at ingest and in the geofence.
+
+    See :func:`erg.frames.bundle_frame`.  A dataset whose frame cannot be found (neither in the
+    model's provenance nor in its dataset directory) is listed under ``unrecorded_datasets``.
+    """
+    from erg import frames as erg_frames
+
+    seen, unknown = [], []
+    for entry in (model.provenance or {}).get("datasets", []) or []:
+        ident = str(entry.get("id") or entry.get("sha256") or entry.get("path")) if isinstance(entry, dict) else "?"
+        name = _dataset_frame(entry)
+        if name in erg_frames.frames():
+            seen.append((ident, name))
+        else:
+            unknown.append(ident)
+    declared = None if geofence is None or geofence.declared is None else geofence.frame
+    return erg_frames.bundle_frame(seen, declared, unknown)
 
 
 def write_bundle(path, doc: dict) -> Path:
