@@ -143,9 +143,9 @@ class Options:
                 parser.add_argument(flag, dest=f.name, action="store_false" if s.negated else "store_true",
                                     default=f.default, help=s.help)
                 continue
-            shown = "automatic" if f.default is None else _text(f.default)
+            shown = "" if f.default is None else f" (default: {_text(f.default)})"  # None: the help says
             parser.add_argument(flag, dest=f.name, default=f.default, metavar=s.metavar or _metavar(f),
-                                choices=s.choices, help=f"{s.help} (default: {shown})")
+                                choices=s.choices, help=f"{s.help}{shown}")
 
     @classmethod
     def from_args(cls, args: argparse.Namespace):

@@ -1,0 +1,199 @@
+"""The ingest stage: flight logs in, one dataset directory per log out.
+
+:class:`IngestOptions` is the one definition of the stage's options: the
+``sysid ingest`` flags, the keys of a pipeline's ``[ingest]`` table and of each
+``[inputs] logs`` entry, and the keywords of :func:`sysid.ingest`.
+
+Output layout: with one log, ``out`` is the dataset directory itself; with
+several, each dataset goes to ``out/<log stem>/`` (the full file names when two
+stems coincide).  Every log is ingested before anything is written, and ``out``
+appears complete or not at all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from sysid.data.logs import registry
+from sysid.errors import InputError
+from sysid.options import Options, boolean, number, one_of, option, optional
+
+
+def _columns(value):
+    """``"t=time,px=x"`` or a mapping -> dict of CSV column names."""
+    if value is None:
+        return None
+    if isinstance(value, dict):
+        items = list(value.items())
+    elif isinstance(value, str):
+        items = []
+        for item in filter(None, (s.strip() for s in value.split(","))):
+            key, sep, col = item.partition("=")
+            if not sep:
+                raise ValueError(f"expected KEY=COLUMN pairs separated by commas, got {item!r}")
+            items.append((key, col))
+    else:
+        raise ValueError(f"expected KEY=COLUMN pairs or a table, got {value!r}")
+    out = {}
+    for key, col in items:
+        if not str(key).strip() or not str(col).strip():
+            raise ValueError(f"expected KEY=COLUMN pairs, got {key!r}={col!r}")
+        out[str(key).strip()] = str(col).strip()
+    return out
+
+
+def _text(value):
+    if value is None or isinstance(value, str):
+        return value
+    raise ValueError(f"must be text, got {value!r}")
+
+
+def _positive(value) -> float:
+    x = number()(value)
+    if not x > 0:
+        raise ValueError(f"must be a positive number, got {x}")
+    return x
+
+
+def _duration(value) -> float:
+    x = number()(value)
+    if x < 0:
+        raise ValueError(f"must be a duration >= 0 in seconds, got {x}")
+    return x
+
+
+@dataclass(frozen=True)
+class IngestOptions(Options):
+    """Options of the ingest stage (how to read a log, and how to clean it)."""
+
+    stage = "ingest"
+    format: str | None = option(None, f"log format: {', '.join(registry.FORMATS)} (automatic: detected)",
+                                convert=_text, metavar="F")
+    pose_topic: str | None = option(None, "topic (or column group) of the pose", convert=_text, metavar="T")
+    ref_topic: str | None = option(None, "topic (or column group) of the reference", convert=_text, metavar="T")
+    rate: float | None = option(None, "grid rate [Hz] (automatic: the mocap rate)", convert=optional(_positive),
+                                metavar="HZ")
+    frame: str | None = option(None, "source frame: enu, nwu, motive-yup, ned (automatic: the log's)",
+                               convert=_text, metavar="F")
+    time_source: str = option("header", "time of a sample: header (message stamps) or log (receive time)",
+                              convert=_text, metavar="S")
+    rigid_body: str | None = option(None, "rigid body to read (Motive, mocap4r2 RigidBodies)", convert=_text,
+                                    metavar="NAME")
+    columns: dict | None = option(None, "CSV column mapping, e.g. t=time,px=x", convert=_columns, metavar="K=V,...",
+                                  kind="table")
+    ref_field: str | None = option(None, "field path of the reference in other message types", convert=_text,
+                                   metavar="PATH")
+    ref_velocity_field: str | None = option(
+        None, "field path of the reference velocity (feed-forward), e.g. points.0.velocities.0.linear",
+        convert=_text, metavar="PATH")
+    ref_acceleration_field: str | None = option(None, "field path of the reference acceleration", convert=_text,
+                                                metavar="PATH")
+    reference: str | None = option(None, "side reference CSV of a Motive export", convert=_text, metavar="FILE")
+    pose_field: str | None = option(
+        None, "field path of the pose in other message types, e.g. poses.0 or poses[name=cf1].pose",
+        convert=_text, metavar="PATH")
+    child_frame: str | None = option(None, "child frame of the body on /tf (TFMessage)", convert=_text,
+                                     metavar="NAME")
+    time_unit: str | None = option(None, "unit of a CSV time column: s, ms, us, ns (automatic: detected)",
+                                   convert=optional(one_of("s", "ms", "us", "ns")), metavar="U")
+    velocity: str = option("smoother", "velocity estimate: smoother (RTS) or filter (causal KF)",
+                           choices=("smoother", "filter"))
+    kf_r: float = option(1e-6, "KF position variance [m^2]", convert=_positive, metavar="R")
+    kf_q: float = option(0.01, "KF acceleration intensity [m^2/s^3]", convert=_positive, metavar="Q")
+    gap_max: float = option(0.05, "longest gap interpolated [s]", convert=_positive, metavar="S")
+    min_segment: float = option(3.0, "shortest segment kept [s]", convert=_positive, metavar="S")
+    freeze_max: float = option(1.0, "longest run of frozen mocap frames (repeated bit for bit) treated as missing "
+                                    "[s] (0: off)", convert=_duration, metavar="S")
+    drop_duplicates: bool = option(False, "drop frames with a repeated timestamp (default: an error)",
+                                   convert=boolean)
+
+    def reader_options(self) -> dict:
+        from sysid.data.ingest import READER_FLAGS
+
+        return {k: getattr(self, k) for k in READER_FLAGS}
+
+    def ingest_keywords(self) -> dict:
+        """The keywords of :func:`sysid.data.ingest.ingest`."""
+        return dict(fmt=self.format, pose_topic=self.pose_topic, ref_topic=self.ref_topic, frame=self.frame,
+                    rate=self.rate, time_source=self.time_source, **self.reader_options(),
+                    velocity=self.velocity, kf_R=self.kf_r, kf_Q=self.kf_q, gap_interpolate_max=self.gap_max,
+                    min_segment_s=self.min_segment, freeze_max=self.freeze_max,
+                    drop_duplicates=self.drop_duplicates)
+
+
+def output_names(logs) -> list[str]:
+    """Subdirectory name of each log's dataset (several logs)."""
+    names = [_stem(p) for p in logs]
+    if len(set(names)) != len(names):
+        names = [Path(p).name for p in logs]
+    if len(set(names)) != len(names):
+        raise InputError("out", f"logs share a name ({', '.join(names)}); ingest them into separate directories")
+    return names
+
+
+def run(logs, out, options: IngestOptions | None = None, *, progress=None) -> list[tuple[Path, object]]:
+    """Ingest ``logs`` (paths; one path is one log) into ``out``; returns ``[(directory, Dataset)]``."""
+    from sysid.atomic import atomic_dir
+    from sysid.data.ingest import ingest
+
+    options = (options or IngestOptions()).validated()
+    logs = [str(p) for p in ([logs] if isinstance(logs, (str, Path)) else logs)]
+    out = Path(out)
+    names = output_names(logs)
+    check_out(out, logs)
+    datasets = ingest(logs, progress=progress, **options.ingest_keywords())
+    if len(datasets) == 1:
+        datasets[0].save(out)
+        return [(out, datasets[0])]
+    with atomic_dir(out) as tmp:
+        for name, ds in zip(names, datasets):
+            ds.save(tmp / name)
+    return [(out / n, ds) for n, ds in zip(names, datasets)]
+
+
+def summary_line(target, ds) -> str:
+    segs = ", ".join(f"{s.name}[{''.join(s.axes) or '-'}] {len(s) * ds.dt:.1f} s" for s in ds.segments)
+    return (f"{target}: {ds.t.size} samples at {1 / ds.dt:.2f} Hz, {len(ds.metadata['gaps'])} gap(s), "
+            f"{_frozen_summary(ds.metadata['quality']['frozen'])}, {_channels_summary(ds)}segments: {segs}")
+
+
+def _frozen_summary(frozen: dict) -> str:
+    if not frozen["runs"]:
+        return "0 frozen run(s)"
+    return f"{frozen['runs']} frozen run(s) ({frozen['frames']} frames, longest {frozen['longest_s']:.3f} s)"
+
+
+def _channels_summary(ds) -> str:
+    """``position only, `` / ``reference velocity, `` notes (nothing for a plain pose and position reference)."""
+    notes = []
+    if not ds.metadata.get("orientation", True):
+        notes.append("position-only pose")
+    extra = [c for c in ds.metadata.get("reference_channels", ["position"]) if c != "position"]
+    if extra:
+        notes.append("reference " + " + ".join(["position", *extra]))
+    return "".join(n + ", " for n in notes)
+
+
+def _stem(log: str) -> str:
+    p = Path(log)
+    return p.name if p.is_dir() else p.stem
+
+
+def check_out(out: Path, logs: list[str]) -> None:
+    """Refuse an ``out`` that would overwrite an input or a directory not made by ingest."""
+    res = out.resolve()
+    for log in logs:
+        lp = Path(log).resolve()
+        if res == lp or res in lp.parents or lp in res.parents:
+            raise InputError(str(out), f"--out overlaps the input log {log}; choose another directory")
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise InputError(str(out), "--out exists and is not a directory; refusing to overwrite it")
+    children = list(out.iterdir())
+    ours = (out / "dataset.json").is_file() or (
+        children and all(c.is_dir() and (c / "dataset.json").is_file() for c in children)
+    )
+    if children and not ours:
+        raise InputError(str(out), "--out exists and is not a dataset directory; refusing to overwrite it")
