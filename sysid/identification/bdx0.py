@@ -209,10 +209,7 @@ def fit_bdx0(A, C, segments, *, d_zero=True, intercept=True, constraints=None, c
     n, p = A.shape[0], C.shape[0]
     m = segments[0][0].shape[1]
     offs, q = _layout(n, m, p, d_zero, intercept)
-    if constraints:
-        # external row-major vec(B) (index j m + b) -> internal input-major (index b n + j)
-        perm = np.array([j * m + b for b in range(m) for j in range(n)])
-        constraints = [(np.asarray(EB, float)[:, perm], ED, f) for EB, ED, f in constraints]
+    constraints = _internal_constraints(constraints, n, m)
     modal = _Modal(A, C)
     if method in ("auto", "normal"):
         out = _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, chunk)
@@ -283,6 +280,27 @@ def _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, c
         red = Gs[n:, n:] - Gs[n:, :n] @ S
         H += red * np.outer(d[n:], d[n:])
         blocks.append((S, d))
+    theta = _solve_normal(H, constraints, offs, q)
+    if theta is None:
+        return None
+    x0s = []
+    for S, ds in blocks:
+        v = np.concatenate([theta, [-1.0]]) * ds[n:]
+        x0s.append(-(S @ v) / ds[:n])
+    return _result(theta, x0s, offs, n, m, p, d_zero, intercept)
+
+
+def _internal_constraints(constraints, n, m):
+    """External row-major vec(B) (index ``j m + b``) -> internal input-major (index ``b n + j``)."""
+    if not constraints:
+        return constraints
+    perm = np.array([j * m + b for b in range(m) for j in range(n)])
+    return [(np.asarray(EB, float)[:, perm], ED, f) for EB, ED, f in constraints]
+
+
+def _solve_normal(H, constraints, offs, q):
+    """``theta`` from the summed reduced normal matrix ``H`` ((q+1, q+1), last row/column the
+    right-hand side); None if the equilibrated system is ill-conditioned."""
     d = np.sqrt(np.maximum(np.diag(H)[:q], 1e-300))
     Hs = H[:q, :q] / np.outer(d, d)
     ev = np.linalg.eigvalsh(Hs)
@@ -292,12 +310,96 @@ def _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, c
     Rf = np.linalg.cholesky(Hs).T
     rf = np.linalg.solve(Rf.T, H[:q, q] / d)
     scale = _ScaledConstraints(constraints, d, offs, q)
-    theta = _solve_constrained(Rf, rf, scale.constraints, scale.offs, q) / d
-    x0s = []
-    for S, ds in blocks:
-        v = np.concatenate([theta, [-1.0]]) * ds[n:]
-        x0s.append(-(S @ v) / ds[:n])
-    return _result(theta, x0s, offs, n, m, p, d_zero, intercept)
+    return _solve_constrained(Rf, rf, scale.constraints, scale.offs, q) / d
+
+
+@dataclass
+class ReducedBDX0:
+    """The B/D/intercept problem of some segments with every segment's ``x0`` eliminated locally.
+
+    What a process that reads logs ships for the shared unknowns ``theta = (B, D, c)`` once
+    ``A`` and ``C`` are known: for each segment the regressors ``[Phi_x0 | Phi_theta | y]``
+    are reduced by eliminating that segment's own ``x0`` (a Schur complement of its Gram
+    matrix, and equivalently the trailing block of its QR factor), so only ``(q+1, q+1)``
+    matrices leave the process, however many samples and segments it read.  Two
+    reductions are kept, so that :func:`solve_reduced` takes exactly the branch
+    :func:`fit_bdx0` takes on the same data:
+
+    Attributes
+    ----------
+    H : ndarray (q+1, q+1), sum over segments of the reduced normal matrices (``'normal'`` path)
+    R : ndarray (q+1, q+1), upper-triangular factor of the stacked reduced QR factors (``'qr'`` path)
+    normal_ok : bool, every segment's ``x0`` block was well conditioned (else the QR path is used)
+    segments : int, segments absorbed;  n, m, p : dimensions;  d_zero, intercept : the layout
+    """
+
+    H: np.ndarray
+    R: np.ndarray
+    normal_ok: bool
+    segments: int
+    n: int
+    m: int
+    p: int
+    d_zero: bool
+    intercept: bool
+
+    def merge(self, other: "ReducedBDX0") -> "ReducedBDX0":
+        """The reduction of both sets of segments (sum of ``H``, QR of the stacked ``R``)."""
+        key = (self.n, self.m, self.p, self.d_zero, self.intercept)
+        if key != (other.n, other.m, other.p, other.d_zero, other.intercept):
+            raise ValueError(f"cannot merge B/D reductions of different layouts: {key} vs "
+                             f"{(other.n, other.m, other.p, other.d_zero, other.intercept)}")
+        acc = StreamingR(self.R.shape[0])
+        acc.add(self.R).add(other.R)
+        return ReducedBDX0(self.H + other.H, acc.factor(), self.normal_ok and other.normal_ok,
+                           self.segments + other.segments, *key)
+
+
+def reduce_bdx0(A, C, segments, *, d_zero=True, intercept=True, chunk=CHUNK) -> ReducedBDX0:
+    """The x0-eliminated B/D/c problem of ``segments`` (list of ``(u, y)``) for fixed ``A``, ``C``.
+
+    Reductions of disjoint segment sets merge (:meth:`ReducedBDX0.merge`) in any order or
+    tree; :func:`solve_reduced` on the merged reduction gives the joint least-squares
+    ``B, D, c`` of :func:`fit_bdx0` on all the segments (to rounding)."""
+    A = np.asarray(A, float)
+    C = np.asarray(C, float)
+    n, p = A.shape[0], C.shape[0]
+    m = segments[0][0].shape[1]
+    offs, q = _layout(n, m, p, d_zero, intercept)
+    modal = _Modal(A, C)
+    H = np.zeros((q + 1, q + 1))
+    shared = StreamingR(q + 1)
+    ok = True
+    for u, y in segments:
+        G = _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk)
+        d = np.sqrt(np.maximum(np.diag(G), 1e-300))
+        Gs = G / np.outer(d, d)
+        Gxx = Gs[:n, :n]
+        ev = np.linalg.eigvalsh(Gxx)
+        if ev[0] <= 1e-10 * ev[-1]:
+            ok = False
+        else:
+            S = np.linalg.solve(Gxx, Gs[:n, n:])
+            H += (Gs[n:, n:] - Gs[n:, :n] @ S) * np.outer(d[n:], d[n:])
+        acc = StreamingR(n + q + 1)
+        for rows in _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
+            acc.add(rows)
+        shared.add(acc.factor()[n:, n:])
+    return ReducedBDX0(H, shared.factor(), ok, len(segments), n, m, p, bool(d_zero), bool(intercept))
+
+
+def solve_reduced(red: ReducedBDX0, constraints=None) -> BDX0:
+    """``B, D, c`` from a (merged) :class:`ReducedBDX0`, by the branch :func:`fit_bdx0` 'auto' takes.
+
+    ``constraints`` as in :func:`fit_bdx0`.  The initial states stay where their segments
+    were read (``x0s`` is empty); :func:`estimate_x0_segment` recovers one with the final model."""
+    n, m, p = red.n, red.m, red.p
+    offs, q = _layout(n, m, p, red.d_zero, red.intercept)
+    constraints = _internal_constraints(constraints, n, m)
+    theta = _solve_normal(red.H, constraints, offs, q) if red.normal_ok else None
+    if theta is None:
+        theta = _solve_constrained(red.R[:q, :q], red.R[:q, q], constraints, offs, q)
+    return _result(theta, [], offs, n, m, p, red.d_zero, red.intercept)
 
 
 def _syrk(G, X):

@@ -518,7 +518,14 @@ class N4SID:
 
     def _ls(self, Ad, C, segs, dt, label):
         """B, D, c, x0s under the configured constraints; returns (BDX0, constraint report)."""
-        m, p = segs[0][0].shape[1], C.shape[0]
+        cons, report = self._constraints(Ad, C, segs[0][0].shape[1], dt, label)
+        r = fit_bdx0(Ad, C, segs, d_zero=self.d_zero, intercept=self.offsets == "estimate",
+                     constraints=cons or None)
+        return r, report
+
+    def _constraints(self, Ad, C, m, dt, label):
+        """The linear equality constraints on (B, D) the options ask for, and their report."""
+        p = C.shape[0]
         cons, report = [], {}
         if self.dc_gain_identity:
             if m < p:
@@ -536,9 +543,7 @@ class N4SID:
                 report["cb_zero"] = True
             else:
                 report["cb_zero"] = f"not applied: order {Ad.shape[0]} < {2 * p} has no velocity block"
-        r = fit_bdx0(Ad, C, segs, d_zero=self.d_zero, intercept=self.offsets == "estimate",
-                     constraints=cons or None)
-        return r, report
+        return cons, report
 
     def _candidate(self, sub, n, fit_segs, val_segs, dt, label) -> Candidate:
         A, C = sub.ac(n)
@@ -565,6 +570,12 @@ class N4SID:
         return Candidate(n, fit, aic(ss, count, n_par), stable)
 
     def _build(self, sub, n, segs, dt, label, decisions) -> _Block:
+        A, C, cov = self._prepare(sub, n, dt, label, decisions)
+        r, cons = self._ls(A, C, segs, dt, label)
+        return self._finish(sub, A, C, cov, r, cons, dt, label, decisions)
+
+    def _prepare(self, sub, n, dt, label, decisions):
+        """``(A, C, noise covariance)`` of order ``n`` after the stability check (records it in ``decisions``)."""
         src = f"axis {label}" if label != "all" else "model"
         A, C = sub.ac(n)
         cov = sub.noise_covariances(A, C)
@@ -578,7 +589,13 @@ class N4SID:
             decisions["stability"] = {"stable_as_identified": False, "changed": False,
                                       "warning": "A is unstable and enforcement is off"}
         log_real(A, dt, source=src)
-        r, cons = self._ls(A, C, segs, dt, label)
+        return A, C, cov
+
+    def _finish(self, sub, A, C, cov, r, cons, dt, label, decisions) -> _Block:
+        """The block from ``(A, C)`` and the least-squares ``r`` (B, D, c, x0s): continuous model,
+        Kalman gain, basis."""
+        src = f"axis {label}" if label != "all" else "model"
+        n = A.shape[0]
         decisions["constraints"] = cons
         Ac, Bc = d2c_zoh(A, r.B, dt, source=src)
         try:
@@ -599,7 +616,9 @@ class N4SID:
         )
 
     # -- assembly ---------------------------------------------------------------------------
-    def _assemble(self, blocks, segs, dt, m, p, cols):
+    def _assemble(self, blocks, segs, dt, m, p, cols, names=None):
+        """The model from its blocks; ``segs`` None (merged identification): ``names`` are the
+        training segments, whose initial states stay with their logs (``x0s_`` is empty)."""
         sizes = [b.Ad.shape[0] for b in blocks]
         n = sum(sizes)
         Ad, Ac = np.zeros((n, n)), np.zeros((n, n))
@@ -635,11 +654,12 @@ class N4SID:
         Ad, Ac, Bd, Bc, C = P @ Ad @ P.T, P @ Ac @ P.T, P @ Bd, P @ Bc, C @ P.T
         K = P @ K if have_k else None
         x0s = []
-        for u, y in ((np.asarray(s.u, float), np.asarray(s.y, float)) for s in segs):
+        for u, y in ((np.asarray(s.u, float), np.asarray(s.y, float)) for s in segs or []):
             x0s.append(estimate_x0_segment(Ad, Bd, C, D, c, u, y) if any(b.delay_labels for b in blocks)
                        else None)
-        if all(x is None for x in x0s):
+        if segs is not None and all(x is None for x in x0s):
             x0s = [P @ np.concatenate([b.x0s[j] for b in blocks]) for j in range(len(segs))]
+        names = [s.name for s in segs] if segs is not None else list(names or [])
         labels = [keys[j] for j in perm]
         texts = [texts[j] for j in perm]
         basis, basis_dec = _describe_basis(labels, texts, Ac, Bc, C, p, self.basis)
@@ -691,7 +711,7 @@ class N4SID:
             state_basis=basis,
             singular_values=self._singular_values_,
             decisions=decisions,
-            provenance={"segments": [s.name for s in segs], "parameters": self.get_params(),
+            provenance={"segments": names, "parameters": self.get_params(),
                         "version": __version__},
             delay={a: {"samples": k, "seconds": k * dt} for a, k in delay.items()} if any(delay.values()) else None,
         )
