@@ -26,6 +26,7 @@ its own reference channels (``ref_i``, ``ref_v_i``, ...).
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 
 import numpy as np
@@ -286,12 +287,16 @@ class N4SID:
             _per_block(self.delay, "delay", blocks, p, self.structure)
 
     # -- fit -----------------------------------------------------------------------------
-    def fit(self, data, *, progress=None) -> "N4SID":
-        """Identify the model from a Dataset, a list of Datasets, or a list of IOData segments.
+    def fit(self, data, y=None, *, dt=None, progress=None) -> "N4SID":
+        """Identify the model from a Dataset, a list of Datasets, or a list of IOData segments,
+        or from plain arrays: ``fit(u, y, dt=...)`` or lists of them (one segment per pair).
 
         Parameters
         ----------
-        data : Dataset, list of Dataset, or list of IOData
+        data : Dataset, list of Dataset, list of IOData, or the input array(s) ``u (N, m)``
+            (a 1-D array is one channel)
+        y : array ``(N, p)`` or list of arrays, the outputs; only with arrays for ``data``
+        dt : float [s], the sample period; only with arrays
         progress : sysid.progress.ProgressSink, optional
             Reports the Hankel factorizations of each identified block (by Hankel
             windows, once per chunk) when the block's data is long.
@@ -301,7 +306,12 @@ class N4SID:
         self
         """
         self._check_options()
-        segs = as_segments(data)
+        if y is None and dt is None:
+            segs = as_segments(data)
+        elif y is None:
+            raise IdentificationError("y", "fit(u, y, dt=...) needs the output array(s) y")
+        else:
+            segs = _arrays_to_segments(data, y, dt)
         m, p = self._check_data(segs)
         dt = float(segs[0].dt)
         names = [s.name for s in segs]
@@ -716,12 +726,76 @@ class N4SID:
             delay={a: {"samples": k, "seconds": k * dt} for a, k in delay.items()} if any(delay.values()) else None,
         )
 
-    def get_params(self) -> dict:
-        """The constructor options (scikit-learn convention)."""
-        keys = ("order", "structure", "weight", "horizon", "d_zero", "offsets", "enforce_stability",
-                "dc_gain_identity", "cb_zero", "basis", "max_order", "order_tolerance", "factorization", "chunk",
-                "delay", "max_delay")
-        return {k: getattr(self, k) for k in keys}
+    # -- scikit-learn estimator protocol --------------------------------------------------
+    @classmethod
+    def _param_names(cls) -> tuple[str, ...]:
+        """The constructor parameters, in signature order (the only options; no ``**kwargs``)."""
+        sig = inspect.signature(cls.__init__)
+        return tuple(name for name in sig.parameters if name != "self")
+
+    def get_params(self, deep: bool = True) -> dict:
+        """The constructor options (scikit-learn convention).
+
+        ``deep`` is accepted for the protocol; no option holds an estimator, so it changes nothing.
+        Dict-valued options (per-axis ``order`` / ``delay``) are returned as they were given."""
+        return {k: getattr(self, k) for k in self._param_names()}
+
+    def set_params(self, **params) -> "N4SID":
+        """Set options by name and return self (scikit-learn convention).
+
+        Unknown names and invalid values raise :class:`sysid.errors.IdentificationError` naming the
+        option, and leave the estimator unchanged.  A learned model is not refitted: call ``fit``."""
+        names = self._param_names()
+        unknown = sorted(set(params) - set(names))
+        if unknown:
+            raise IdentificationError("N4SID", f"unknown parameter(s) {', '.join(unknown)}; "
+                                      f"valid: {', '.join(names)}")
+        trial = type(self)(**{**self.get_params(), **params})
+        trial._check_options()
+        for k, v in params.items():
+            setattr(self, k, v)
+        return self
+
+    def __repr__(self) -> str:
+        defaults = {k: p.default for k, p in inspect.signature(type(self).__init__).parameters.items()
+                    if k != "self"}
+        changed = [f"{k}={v!r}" for k, v in self.get_params().items() if not _same(v, defaults[k])]
+        return f"{type(self).__name__}({', '.join(changed)})"
+
+
+def _same(a, b) -> bool:
+    """Equal option values (``1 == True`` does not count: types must match too)."""
+    return type(a) is type(b) and a == b
+
+
+def _arrays_to_segments(data, y, dt) -> list[IOData]:
+    """``fit(u, y, dt=...)`` with arrays, or lists of arrays (one segment each), as IOData."""
+    if dt is None:
+        raise IdentificationError("dt", "fit(u, y) with arrays needs the sample period dt [s]")
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise IdentificationError("dt", f"must be a positive number of seconds, got {dt!r}") from None
+    if not (np.isfinite(dt) and dt > 0):
+        raise IdentificationError("dt", f"must be a positive number of seconds, got {dt!r}")
+    single = isinstance(data, np.ndarray) or (isinstance(data, (list, tuple)) and data
+                                             and np.ndim(data[0]) <= 1 and not isinstance(data[0], np.ndarray))
+    us = [data] if single else list(data)
+    ys = [y] if single else list(y)
+    if len(us) != len(ys):
+        raise IdentificationError("y", f"{len(us)} input arrays but {len(ys)} output arrays")
+    if not us:
+        raise IdentificationError("u", "no segments to identify from")
+    out = []
+    for k, (u_k, y_k) in enumerate(zip(us, ys)):
+        u_k = np.asarray(u_k, dtype=float)
+        y_k = np.asarray(y_k, dtype=float)
+        if u_k.ndim == 1:
+            u_k = u_k[:, None]
+        if y_k.ndim == 1:
+            y_k = y_k[:, None]
+        out.append(IOData(name=f"segment{k}", u=u_k, y=y_k, dt=dt))
+    return out
 
 
 def _axis(j: int) -> str:
