@@ -26,7 +26,7 @@ from sysid.data import frames
 from sysid.atomic import atomic_file
 from sysid.errors import LogFormatError
 from sysid.data.logs import cdr, posefield, rosmsg, setpoint, sideref, tf
-from sysid.data.logs.mcap_scan import CHUNK_SIZE, Scan, _Scanner, scan
+from sysid.data.logs.mcap_scan import CHUNK_SIZE, CdrSink, Scan, _Scanner, scan
 from sysid.data.logs.registry import DEFAULT_FRAME
 from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream
 
@@ -458,11 +458,6 @@ def decode_cdr(path: str, scan: Scan, channel_id: int, rigid_body: str | None = 
     ch = scan.channels[channel_id]
     type_name = rosmsg.normalize_type(scan.type_name(channel_id))
     blocks = scan.rows.get(channel_id, [])
-    log = np.concatenate([b[0] for b in blocks]) if blocks else np.zeros(0, np.int64)
-    n = log.size
-    stamp = np.zeros(n, np.int64)
-    pos = np.full((n, 3), np.nan)
-    quat = np.full((n, 4), np.nan)
     decoder = None
 
     def generic():
@@ -476,6 +471,22 @@ def decode_cdr(path: str, scan: Scan, channel_id: int, rigid_body: str | None = 
     def undecodable(exc):
         return LogFormatError(path, f"topic {ch.topic!r}: cannot decode a {type_name} message ({exc})")
 
+    if isinstance(blocks, CdrSink):  # decoded during the scan
+        log, stamp, pos, quat = blocks.arrays()
+        for i, raw in blocks.left:
+            try:
+                stamp[i], pos[i], quat[i] = _pose_of(generic()(raw), type_name)
+            except LogFormatError:
+                raise
+            except Exception as exc:
+                raise undecodable(exc) from None
+        blocks = []
+    else:
+        log = np.concatenate([b[0] for b in blocks]) if blocks else np.zeros(0, np.int64)
+        n = log.size
+        stamp = np.zeros(n, np.int64)
+        pos = np.full((n, 3), np.nan)
+        quat = np.full((n, 4), np.nan)
     if type_name == rosmsg.RIGID_BODIES:
         bodies = []
         for _, rows in blocks:
@@ -620,6 +631,27 @@ def _candidate(channel, schema) -> bool:
     return schema is not None and (rosmsg.is_pose_type(schema.name) or rosmsg.is_reference_type(schema.name))
 
 
+_BULK_TYPES = (rosmsg.POINT_STAMPED, rosmsg.POSE_STAMPED)
+"""Types :func:`decode_reference` reads in bulk as well (without field paths)."""
+
+
+def _decoding(wanted):
+    """``wanted`` that hands out a :class:`CdrSink` for CDR channels of a fixed-layout type that
+    every role decodes in bulk (:func:`decode_cdr`; no field paths given), so that their messages
+    are decoded chunk by chunk during the scan.  A type that may be a reference read message
+    by message (``Odometry``: :func:`decode_reference`) keeps its bytes."""
+
+    def gather(channel, schema):
+        keep = wanted(channel, schema)
+        if keep and channel.message_encoding == "cdr" and schema is not None:
+            type_name = rosmsg.normalize_type(schema.name)
+            if type_name in _BULK_TYPES or (type_name in cdr.LAYOUTS and not rosmsg.is_reference_type(type_name)):
+                return CdrSink(type_name)
+        return keep
+
+    return gather
+
+
 def _infos(scan: Scan) -> list[ChannelInfo]:
     out = []
     for cid in sorted(scan.channels):
@@ -690,6 +722,8 @@ def read_mcap(
     _check_file(path_s)
     named = {t for t, f in ((ref_topic, ref_field), (pose_topic, pose_field)) if f is not None}
     wanted = _candidate if not named else (lambda c, s: _candidate(c, s) or c.topic in named)
+    if not any(f is not None for f in (ref_field, ref_velocity_field, ref_acceleration_field, pose_field)):
+        wanted = _decoding(wanted)
     result = _Scanner(path_s, wanted, progress).run()
     if result.n_messages == 0:
         if result.truncated_at is not None:

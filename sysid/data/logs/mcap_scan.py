@@ -33,6 +33,7 @@ CHUNK_SIZE = 1 << 20
 """Chunk size of written files, and the batch size of loose (unchunked) messages [bytes]."""
 
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+_OP_MESSAGE_INDEX = 0x07
 _OP_METADATA = 0x0C
 _REC = struct.Struct("<BQ")
 _MSG_HEAD = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
@@ -49,7 +50,8 @@ class Scan:
     metadata : dict, metadata record name -> dict of str
     log_ns : dict, channel id -> list of int64 arrays of log times [ns] (file order)
     rows : dict, channel id -> list of (log_ns (k,), rows) for gathered channels: rows (k, L)
-        uint8 for CDR channels (one block per message length), a list of k bytes otherwise
+        uint8 for CDR channels (one block per message length), a list of k bytes otherwise;
+        or the channel's :class:`CdrSink` when ``gather`` returned one (decoded chunk by chunk)
     warnings : list of str
     n_messages : int, message records read
     profile : str, MCAP header profile (``ros2`` for ROS 2 logs)
@@ -78,6 +80,69 @@ class Scan:
         return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
 
+class CdrSink:
+    """The messages of one fixed-layout CDR channel (a key of :data:`cdr.LAYOUTS`), decoded
+    chunk by chunk as the scan reaches them, so that only their numbers are kept.
+
+    Attributes (after the scan)
+    ---------------------------
+    n : int, messages received
+    left : list of (index, bytes), the messages that do not match the fixed layout (for a
+        generic decoder; their rows hold stamp 0 and NaN values)
+
+    :meth:`arrays` gives log times, header stamps (n,) int64 [ns], positions (n, 3) and
+    quaternions (n, 4) (NaN for a position-only type), in the order the scan delivered the
+    messages (file order, within a chunk grouped by message length).  The buffers grow by
+    doubling; their untouched tail is never written, so it costs address space, not memory.
+    """
+
+    def __init__(self, type_name: str):
+        self.type_name = type_name
+        self.layout = cdr.LAYOUTS[type_name]
+        self.n = 0
+        self.left: list = []
+        self._cap = 0
+        self._log = self._stamp = np.zeros(0, np.int64)
+        self._pos = np.zeros((0, 3))
+        self._quat = np.zeros((0, 4))
+
+    def _reserve(self, k: int, expect: int) -> None:
+        need = self.n + k
+        if need <= self._cap:
+            return
+        cap = max(need, 2 * self._cap, expect, 1 << 12)
+        grown = []
+        for old in (self._log, self._stamp, self._pos, self._quat):
+            new = np.empty((cap, *old.shape[1:]), old.dtype)
+            new[: self.n] = old[: self.n]
+            grown.append(new)
+        self._log, self._stamp, self._pos, self._quat = grown
+        self._cap = cap
+
+    def add(self, log_ns: np.ndarray, rows: np.ndarray, expect: int = 0) -> None:
+        """Decode one block of equal-length messages (k, L) logged at ``log_ns`` (k,);
+        ``expect``: the number of messages the channel is expected to hold in all (sizes the buffers)."""
+        d = cdr.decode(self.type_name, rows)
+        k = rows.shape[0]
+        self._reserve(k, expect)
+        sl = slice(self.n, self.n + k)
+        self._log[sl] = log_ns
+        self._stamp[sl] = d.stamp_ns
+        self._pos[sl] = d.field("position", self.layout)
+        if "quaternion" in self.layout.fields:
+            self._quat[sl] = d.field("quaternion", self.layout)
+        else:
+            self._quat[sl] = np.nan
+        for i in np.flatnonzero(~d.ok).tolist():
+            self.left.append((self.n + i, rows[i].tobytes()))
+        self.n += k
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(log_ns, stamp_ns, position, quaternion)`` of the messages received (views)."""
+        n = self.n
+        return self._log[:n], self._stamp[:n], self._pos[:n], self._quat[:n]
+
+
 def _windows(u8: np.ndarray, length: int) -> np.ndarray:
     """All ``length``-byte windows of ``u8``; indexing rows of it gathers records fast."""
     return np.lib.stride_tricks.sliding_window_view(u8, length)
@@ -94,7 +159,8 @@ def _read_record(path: str, cls, body: bytes):
 
 
 class _Scanner:
-    """Streams one MCAP file; ``gather(channel, schema) -> bool`` says whose bytes to keep."""
+    """Streams one MCAP file; ``gather(channel, schema)`` says whose messages to keep: false
+    (none), true (their bytes), or a :class:`CdrSink` that decodes them as they come."""
 
     def __init__(self, path: str, gather, progress: SinkLike | None = None):
         self.path = path
@@ -104,6 +170,7 @@ class _Scanner:
         self._wanted: set[int] = set()
         self._cut = False
         self._bar: Progress | None = None
+        self._read = 1.0  # share of the file read when the current block was
 
     # -- records -------------------------------------------------------------
     def _schema(self, body: bytes) -> None:
@@ -119,8 +186,11 @@ class _Scanner:
         if c.id in self.scan.channels:
             return
         self.scan.channels[c.id] = c
-        if self.gather(c, self.scan.schemas.get(c.schema_id)):
+        keep = self.gather(c, self.scan.schemas.get(c.schema_id))
+        if keep:
             self._wanted.add(c.id)
+            if isinstance(keep, CdrSink) and c.message_encoding == "cdr":
+                self.scan.rows[c.id] = keep
 
     def _walk(self, buf: bytes) -> np.ndarray:
         """Offsets (n,) of the message records in a block of records.
@@ -194,9 +264,58 @@ class _Scanner:
             window = min(window * 4, 1 << 16)
         return np.concatenate(found) if found else np.zeros(0, np.int64)
 
-    def _block(self, buf: bytes) -> None:
-        """Process a block of records (a decompressed chunk, or loose top-level records)."""
-        offs = self._walk(buf)
+    def _indexed(self, buf: bytes, index: list) -> np.ndarray | None:
+        """Offsets (n,) of the message records of a chunk from the MessageIndex records that
+        follow it, verified; None when they do not account for the chunk exactly.
+
+        Every indexed offset must start a message record, the records must not overlap,
+        and the bytes between them (Schema and Channel records) are walked record by record
+        and must hold no message: so the result is what :meth:`_walk` finds.
+        """
+        n = len(buf)
+        parts = []
+        for body in index:
+            if len(body) < 6:
+                return None
+            (size,) = struct.unpack_from("<I", body, 2)
+            if size % 16 or 6 + size > len(body):
+                return None
+            parts.append(np.frombuffer(body, "<u8", size // 8, 6)[1::2])
+        if not parts:
+            return None
+        offs = np.sort(np.concatenate(parts)).astype(np.int64)
+        if offs.size == 0 or offs[-1] > n - 9 - _MSG_HEAD:
+            return None
+        u8 = np.frombuffer(buf, np.uint8)
+        heads = _windows(u8, 9)[offs]
+        if not np.all(heads[:, 0] == _OP_MESSAGE):
+            return None
+        ends = offs + 9 + heads[:, 1:].copy().view("<u8").ravel().astype(np.int64)
+        if ends[-1] > n or np.any(ends[:-1] > offs[1:]):
+            return None
+        gaps = np.flatnonzero(ends[:-1] < offs[1:])
+        spans = [(0, int(offs[0]))] + [(int(ends[i]), int(offs[i + 1])) for i in gaps.tolist()] + [(int(ends[-1]), n)]
+        unpack = _REC.unpack_from
+        for a, b in spans:
+            while a < b:
+                if a + 9 > b:
+                    return None
+                op, ln = unpack(buf, a)
+                end = a + 9 + ln
+                if op == _OP_MESSAGE or end > b:
+                    return None
+                if op == _OP_SCHEMA:
+                    self._schema(buf[a + 9 : end])
+                elif op == _OP_CHANNEL:
+                    self._channel(buf[a + 9 : end])
+                a = end
+        return offs
+
+    def _block(self, buf: bytes, offs: np.ndarray | None = None) -> None:
+        """Process a block of records (a decompressed chunk, or loose top-level records);
+        ``offs``: the offsets of its message records when known (else the block is walked)."""
+        if offs is None:
+            offs = self._walk(buf)
         if not offs.size:
             return
         u8 = np.frombuffer(buf, np.uint8)
@@ -220,6 +339,7 @@ class _Scanner:
             if c not in self._wanted:
                 continue
             s_start, s_len, s_log = start[sel], dlen[sel], log[sel]
+            sink = self.scan.rows.get(c)
             if self.scan.channels[c].message_encoding != "cdr":
                 raw = [buf[a : a + b] for a, b in zip(s_start.tolist(), s_len.tolist())]
                 self.scan.rows.setdefault(c, []).append((s_log, raw))
@@ -228,11 +348,15 @@ class _Scanner:
             for length in lengths.tolist():
                 pick = s_len == length if lengths.size > 1 else slice(None)
                 rows = _windows(u8, length)[s_start[pick]]
-                self.scan.rows.setdefault(c, []).append((s_log[pick], rows))
+                if isinstance(sink, CdrSink):  # sized from the share of the file read so far, with a margin
+                    sink.add(s_log[pick], rows, int((sink.n + rows.shape[0]) * 1.25 / max(self._read, 1e-9)) + 1024)
+                else:
+                    self.scan.rows.setdefault(c, []).append((s_log[pick], rows))
 
     # -- top level -----------------------------------------------------------
-    def _chunk(self, body: bytes, complete: bool) -> str:
-        """Decompress and process one chunk: ``ok``, ``cut`` (file ends inside it) or ``corrupt``."""
+    def _chunk(self, body: bytes, complete: bool, index: list | None = None) -> str:
+        """Decompress and process one chunk: ``ok``, ``cut`` (file ends inside it) or ``corrupt``;
+        ``index``: the bodies of the MessageIndex records that followed it."""
         head = 8 + 8 + 8 + 4
         bad = "corrupt" if complete else "cut"
         if len(body) < head + 4:
@@ -266,7 +390,7 @@ class _Scanner:
             raise
         except Exception:  # corrupt or cut compressed data: nothing of this chunk is usable
             return bad
-        self._block(buf)
+        self._block(buf, self._indexed(buf, index) if index and intact else None)
         return "ok" if intact else bad
 
     def _report(self, at: int, size: int) -> None:
@@ -304,6 +428,21 @@ class _Scanner:
                 raise LogFormatError(path, "not an MCAP file (bad magic bytes)")
             footer = False
             at = fh.tell()
+            pending = None  # a complete chunk (at, body, end), processed once its MessageIndex records are read
+            index: list = []
+
+            def flush() -> None:
+                nonlocal pending
+                if pending is None:
+                    return
+                c_at, c_body, c_end = pending
+                pending = None
+                self._read = c_end / size
+                if self._chunk(c_body, True, index) == "corrupt":
+                    self.scan.warnings.append(f"chunk at byte {c_at} is corrupt: its messages were skipped")
+                index.clear()
+                self._report(c_end, size)
+
             while True:
                 at = fh.tell()
                 head = fh.read(9)
@@ -311,14 +450,22 @@ class _Scanner:
                     break
                 op, ln = _REC.unpack(head)
                 avail = min(ln, size - at - 9)
+                if op == _OP_MESSAGE_INDEX and pending is not None:
+                    body = fh.read(avail)
+                    if len(body) < ln:
+                        break
+                    index.append(body)
+                    continue
+                flush()
                 if op == _OP_CHUNK:
                     body = fh.read(avail)
-                    state = self._chunk(body, avail == ln)
-                    if state == "cut":
+                    if avail == ln:
+                        pending = (at, body, fh.tell())
+                        continue
+                    self._read = fh.tell() / size
+                    if self._chunk(body, False) == "cut":
                         self._truncated(at, size)
                         break
-                    if state == "corrupt":
-                        self.scan.warnings.append(f"chunk at byte {at} is corrupt: its messages were skipped")
                     self._report(fh.tell(), size)
                     continue
                 if op == _OP_MESSAGE:
@@ -327,6 +474,7 @@ class _Scanner:
                         break
                     loose += head + body
                     if len(loose) > CHUNK_SIZE:
+                        self._read = fh.tell() / size
                         self._block(bytes(loose))
                         loose.clear()
                         self._report(fh.tell(), size)
@@ -355,7 +503,9 @@ class _Scanner:
                 if at + 9 + ln > size:
                     break
                 fh.seek(ln, io.SEEK_CUR)
+            flush()
             if loose:
+                self._read = 1.0
                 self._block(bytes(loose))
             if not footer and not self._cut:
                 self._truncated(at, size)
