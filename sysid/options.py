@@ -38,7 +38,12 @@ class ParameterError(InputError):
 
     def __init__(self, parameter: str, problem: str):
         self.parameter = parameter
-        super().__init__(parameter, problem)
+        self.template = problem  # may say ``{name}`` where the parameter is named again
+        super().__init__(parameter, problem.replace("{name}", parameter))
+
+    def named(self, name: str) -> str:
+        """The message with the parameter called ``name`` (a flag, a pipeline key)."""
+        return f"{name}: {self.template.replace('{name}', name)}"
 
 
 @dataclasses.dataclass(frozen=True)

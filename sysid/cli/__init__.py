@@ -77,7 +77,7 @@ def _as_flag(exc: InputError, args) -> str:
     if isinstance(exc, ParameterError) and options is not None:
         flag = flag_for(options, exc.parameter)
         if flag:
-            return f"{flag}: {exc.problem}"
+            return exc.named(flag)
     return str(exc)
 
 

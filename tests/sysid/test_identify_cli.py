@@ -104,8 +104,9 @@ def test_cli_bad_input_exit_2_one_line_no_partial_output(flights, tmp_path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "axis y" in err[0] and "dddddddddddd:seg0" in err[0]
     assert not out.exists() or not any(out.iterdir())
-    with pytest.raises(SystemExit):
-        main(["identify", paths[0], "--out", str(out), "--order", "zero"])
+    assert main(["identify", paths[0], "--out", str(out), "--order", "zero"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("sysid identify: error: --order: must be a positive integer")
 
 
 def test_nonlinear_simulator_flights_end_to_end(tmp_path, capsys):
@@ -186,7 +187,8 @@ def test_cli_order_is_the_whole_state_dimension(flights, tmp_path, capsys):
     assert main(["identify", *paths, "--out", str(tmp_path / "m"), "--order", "7"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--order x=3,y=3,z=2" in err[0] and "split evenly" in err[0]
-    with pytest.raises(SystemExit):
-        main(["identify", *paths, "--out", str(tmp_path / "m"), "--order", "x=2,y=2"])
-    with pytest.raises(SystemExit):
-        main(["identify", *paths, "--out", str(tmp_path / "m"), "--delay", "-1"])
+    for flag, value, problem in (("--order", "x=2,y=2", "order per axis needs x, y and z"),
+                                 ("--delay", "-1", "must be 'auto' or an integer >= 0")):
+        assert main(["identify", *paths, "--out", str(tmp_path / "m"), flag, value]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"sysid identify: error: {flag}: {problem}"), err
