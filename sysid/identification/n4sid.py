@@ -240,7 +240,9 @@ class N4SID:
         if not (isinstance(self.chunk, (int, np.integer)) and self.chunk >= 1):
             raise IdentificationError(src, f"chunk must be a positive integer, got {self.chunk!r}")
 
-    def _check_data(self, segs: list[IOData]):
+    def _check_data(self, segs: list[IOData], excitation: bool = True):
+        """Shapes, finiteness and sample period of every segment; with ``excitation``, also that
+        no input is constant in every segment.  Returns ``(m, p)``."""
         if not segs:
             raise IdentificationError("data", "no segments to identify from")
         m, p = np.shape(segs[0].u)[-1], np.shape(segs[0].y)[-1]
@@ -268,16 +270,8 @@ class N4SID:
                 "data", f"structure 'decoupled' needs 1 to {len(INPUT_CHANNELS)} reference channels per output, "
                 f"got {m} inputs for {p} outputs"
             )
-        names = _input_names(m, p)
-        scale = max(1.0, max(float(np.abs(s.u).max()) for s in segs))
-        for j in range(m):
-            spread = max(float(np.ptp(s.u[:, j])) for s in segs)
-            if spread <= 1e-9 * scale:
-                raise IdentificationError(
-                    ", ".join(s.name for s in segs),
-                    f"input {names[j]} (axis {_axis(j % p)}) is constant in every segment: "
-                    "it does not excite the system",
-                )
+        if excitation:
+            _check_excitation([s.name for s in segs], _input_spread(segs), m, p)
         return m, p
 
     def _block_options(self, p: int):
@@ -796,6 +790,27 @@ def _arrays_to_segments(data, y, dt) -> list[IOData]:
             y_k = y_k[:, None]
         out.append(IOData(name=f"segment{k}", u=u_k, y=y_k, dt=dt))
     return out
+
+
+def _input_spread(segs) -> tuple[np.ndarray, float]:
+    """``(largest peak-to-peak of each input over the segments (m,), largest |u|)``: what the
+    excitation check needs, and what merges over logs (elementwise max)."""
+    spread = np.max([np.ptp(np.asarray(s.u, float), axis=0) for s in segs], axis=0)
+    return spread, max(float(np.abs(s.u).max()) for s in segs)
+
+
+def _check_excitation(names, spread, m: int, p: int) -> None:
+    """Refuse an input that is constant in every segment (``spread`` from :func:`_input_spread`)."""
+    spread, umax = spread
+    scale = max(1.0, umax)
+    labels = _input_names(m, p)
+    for j in range(m):
+        if spread[j] <= 1e-9 * scale:
+            raise IdentificationError(
+                ", ".join(names),
+                f"input {labels[j]} (axis {_axis(j % p)}) is constant in every segment: "
+                "it does not excite the system",
+            )
 
 
 def _axis(j: int) -> str:
