@@ -14,11 +14,12 @@ updates
     the drone was inside a newly issued constraint before it came in force is
     reported apart (not claimed: nothing can undo an obstacle dropped on the drone).
 moving
-    A vertical cylinder (radius 0.15 m) crossing the arena on a straight line that
-    passes within 0.3 m of the drone's start, at ``f`` times the bound of
-    :func:`sysid.certification.moving.speed_bound` (fixes every 0.1 s); the drone hovers with the
-    request at its start (the request pulls it back towards the obstacle: the worst
-    case of the bound).  A violation: the true position inside the TRUE obstacle.
+    A vertical cylinder (radius 0.15 m) first seen 1.5 m from the hovering drone, heading
+    at it (missing the start by up to 0.3 m; about head-on) for 3 m, at ``f`` times the
+    bound of :func:`sysid.certification.moving.speed_bound` (fixes every 0.1 s; the pacing
+    rule of :mod:`erg.updates`); the request stays at the start (it pulls the drone back
+    towards the obstacle).  A violation: the true position inside the TRUE obstacle.
+    Conservativeness: how far the drone is pushed from its start, beside the tube.
 rooms
     Random L-shaped (2 boxes) and U-shaped (3 boxes) rooms as cells; start near the
     far end of the first leg, a request at the far end of the last (one corner in an
@@ -56,7 +57,7 @@ from sysid.atomic import write_json
 from sysid.deploy.inprocess import certified_bundle, with_geofence
 from sysid.certification.families import with_families
 from sysid.certification.geofence import box_cell, cell_overlaps
-from sysid.certification.moving import speed_bound
+from sysid.certification.moving import speed_bound, tube_per_speed
 from sysid.progress import Progress
 
 RESULTS = Path(__file__).resolve().parent / "results" / "dynamic.json"
@@ -64,8 +65,12 @@ STATIC = Path(__file__).resolve().parent / "results" / "safety.json"
 DT = 1.0 / 120.0
 FIX = 0.1
 """Time between position fixes of a moving obstacle [s]."""
-FACTORS = (0.25, 0.5, 0.9, 1.5, 3.0, 6.0)
+FACTORS = (0.25, 0.5, 0.9, 1.0, 1.5, 3.0, 6.0, 12.0)
 """Obstacle speeds, as multiples of the derived bound."""
+SIGHTING = 1.5
+"""Distance [m] from the hovering drone's start to the moving obstacle's centre at its first fix."""
+RADIUS = 0.15
+"""The moving obstacle's radius [m]."""
 
 
 class LinearPlant:
@@ -165,30 +170,41 @@ def update_trial(rng, b, seconds_each=5.0, noise=1e-3):
             "not_applied": never, "statuses": sorted(statuses)}
 
 
-def moving_trial(rng, b, factor, bound, seconds=30.0, noise=1e-3, radius=0.15):
-    """An obstacle crossing near a hovering drone at ``factor * bound`` [m/s]."""
+def moving_trial(rng, b, factor, bound, noise=1e-3, radius=0.15, settle=3.0):
+    """An obstacle first seen ``SIGHTING`` m from a hovering drone, crossing near it at ``factor * bound`` [m/s].
+
+    It heads at the drone's start (missing its centre by up to 0.3 m), travels ``2 SIGHTING`` and
+    stops; the flight lasts until ``settle`` s after that.  The request stays at the start (it pulls
+    the drone back towards the obstacle).  Returns the closest distance of the true position to the
+    TRUE obstacle, how far the drone was pushed from its start, and the fraction of steps evading.
+    """
     p0 = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), -1.0])
     speed = factor * bound
     a = rng.uniform(0, 2 * np.pi)
     u = np.array([np.cos(a), np.sin(a)])
     miss = rng.uniform(-0.3, 0.3)
-    length = min(speed * seconds, 6.0)
-    start = p0[:2] - 0.5 * length * u + miss * np.array([-u[1], u[0]])
-    duration = length / speed
+    start = p0[:2] - SIGHTING * u + miss * np.array([-u[1], u[0]])
+    travel = 2.0 * SIGHTING / speed
     gov = Governor(b)
     plant = LinearPlant(b, p0, rng, noise)
     gov.reset(plant.v0)
-    worst, fixes, applied = math.inf, 0, 0
-    for k in range(int(duration / DT)):
+    gov.step(plant.measure(), p0, DT)  # hovering before the obstacle shows up
+    plant.advance(gov.v)
+    worst, fixes, applied, pushed, evading = math.inf, 0, 0, 0.0, 0
+    steps = int((travel + settle) / DT)
+    for k in range(steps):
         t = k * DT
-        o = start + speed * t * u
-        if k % round(FIX / DT) == 1:
+        o = start + speed * min(t, travel) * u
+        if k % round(FIX / DT) == 0:
             fixes += 1
             applied += gov.update_geofence(cylinders=[(o, radius, "person", speed)], reaction_time=FIX) == "ok"
         v = gov.step(plant.measure(), p0, DT)
+        evading += gov.diagnostics.evading is not None
         p = plant.advance(v)
         worst = min(worst, math.hypot(p[0] - o[0], p[1] - o[1]) - radius)
-    return {"min_distance": worst, "fixes": fixes, "applied": applied}
+        pushed = max(pushed, float(np.linalg.norm(p - p0)))
+    return {"min_distance": worst, "fixes": fixes, "applied": applied, "pushed": pushed,
+            "evading_fraction": evading / steps}
 
 
 def random_room(rng):
@@ -307,7 +323,8 @@ def run(n_updates=1000, n_moving=100, n_rooms=200, seed=0, n_conservative=None, 
     b_upd = _paper_bundle(("wall/any", "cylinder"))
     b_mov = _paper_bundle(("cylinder",))
     P = next(f.P for f in b_mov.families if f.kind == "cylinder")
-    bound = speed_bound(b_mov, P, FIX)
+    bound = speed_bound(b_mov, P, FIX, SIGHTING, RADIUS)
+    tube_k = tube_per_speed(b_mov.A, b_mov.C, b_mov.E, P)
     out = {"seed": seed, "model": "seed paper appendix (linear), 1 mm noise, velocity KF, 120 Hz",
            "erg": {"kappa": b_upd.kappa, "eta": b_upd.eta, "zeta": b_upd.zeta, "delta": b_upd.delta}}
     t0 = time.perf_counter()
@@ -344,12 +361,19 @@ def run(n_updates=1000, n_moving=100, n_rooms=200, seed=0, n_conservative=None, 
                 res.append(moving_trial(rng, b_mov, f, bound))
                 bar.advance()
             md = np.array([r["min_distance"] for r in res])
+            pushed = np.array([r["pushed"] for r in res])
             rows.append({"speed_factor": f, "speed_m_s": f * bound, "flights": len(res),
                          "violations": int((md < 0).sum()), "min_distance_m": float(md.min()),
-                         "flights_with_a_pending_fix": int(sum(r["applied"] < r["fixes"] for r in res)),
+                         "worst_depth_m": float(max(0.0, -md.min())),
+                         "median_min_distance_m": float(np.median(md)),
+                         "tube_plus_reach_m": tube_k * f * bound + f * bound * FIX,
+                         "pushed_from_start_m": {"median": float(np.median(pushed)), "max": float(pushed.max())},
+                         "evading_fraction_median": float(np.median([r["evading_fraction"] for r in res])),
                          "fixes_applied_fraction": float(sum(r["applied"] for r in res) / max(1, sum(r["fixes"] for r in res)))})
     if rows:
-        out["moving"] = {"speed_bound_m_s": bound, "fix_period_s": FIX, "obstacle_radius_m": 0.15, "rows": rows}
+        out["moving"] = {"speed_bound_m_s": bound, "tube_per_speed_s": tube_k, "fix_period_s": FIX,
+                         "sighting_m": SIGHTING, "obstacle_radius_m": RADIUS, "rule": "pacing (erg.updates)",
+                         "rows": rows}
         out["moving_seconds"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     rooms = []
@@ -405,10 +429,12 @@ def main(argv=None) -> int:
               f"{u['applied_after_retreat']} (median wait {u['retreat_wait_s']['median']}), not applied "
               f"{u['not_applied_before_superseded_or_end']}; t_gov/t_free median {c['ratio_median']}")
     if m:
-        print(f"moving: bound {m['speed_bound_m_s']:.3f} m/s (fixes every {m['fix_period_s']} s)")
+        print(f"moving: bound {m['speed_bound_m_s']:.3f} m/s (fixes every {m['fix_period_s']} s, first seen "
+              f"{m.get('sighting_m')} m away)")
     for row in (m or {}).get("rows", []):
         print(f"  {row['speed_factor']:4.2f} x bound ({row['speed_m_s']:.3f} m/s): {row['violations']}/{row['flights']} "
-              f"violations, min distance {row['min_distance_m']:+.3f} m, fixes applied "
+              f"violations, min distance {row['min_distance_m']:+.3f} m (median {row.get('median_min_distance_m', 0):.3f}), "
+              f"pushed {row.get('pushed_from_start_m', {}).get('max', 0):.2f} m max, fixes applied "
               f"{100 * row['fixes_applied_fraction']:.1f} %")
     if r:
         c = r["conservativeness_vs_waypoints"]

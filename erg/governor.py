@@ -112,6 +112,7 @@ class Diagnostics:
     update_reason : str, its explanation (``"ok"``, or why it is pending or refused)
     pending : tuple of str, constraints waiting to come into force (update or next cell)
     cell : str or None, the cell in force (bundles with cells)
+    evading : str or None, the moving cylinder the step evaded (pacing rule of :mod:`erg.updates`)
     """
 
     status: str
@@ -134,6 +135,7 @@ class Diagnostics:
     update_reason: str = ""
     pending: tuple = ()
     cell: str | None = None
+    evading: str | None = None
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -200,6 +202,8 @@ class Governor:
         self._diag = None
         self._diag_margins = None  # set by erg.updates while the last step's arrays belong to replaced constraints
         self._dynamic = None  # erg.updates.DynamicGeofence, created on the first update (or with cells)
+        self._moving = None  # (pace, [(ox, oy, R, band, name)], tube) while moving cylinders are in force
+        self._evading = None  # name of the moving cylinder the last step evaded
         if getattr(bundle, "cells", ()):
             self._dynamic = DynamicGeofence(self)
 
@@ -220,7 +224,8 @@ class Governor:
             active = mg.names[int(np.argmin(margin))] if m and np.isfinite(margin).all() else None
             dyn = self._dynamic
             extra = {} if dyn is None else {"update": dyn.status, "update_reason": dyn.reason,
-                                             "pending": dyn.pending_names, "cell": dyn.cell_name}
+                                             "pending": dyn.pending_names, "cell": dyn.cell_name,
+                                             "evading": self._evading}
             self._diag = Diagnostics(
                 status, reason, _frozen(v), float(delta), float(fraction), mg.names,
                 _frozen(gamma), _frozen(V), _frozen(margin), _frozen(dist), active,
@@ -366,7 +371,10 @@ class Governor:
         else:
             delta = self.kappa * g
             h = min(dt * delta, dist if dist > self.eta else self.eta)
-            if h > 0.0:
+            if self._moving is not None:
+                v, gamma, V, margin, fraction, rho, reason = self._paced_step(
+                    v, rho, h, dt, e, lin[n:nz], gamma, V, margin)
+            elif h > 0.0:
                 # along the step v + t rho: x_bar moves by t E rho, Margins.affine by t H rho
                 lr = self._Lr @ rho
                 u, hr = lr[:n], lr[n:].tolist()
@@ -390,6 +398,65 @@ class Governor:
         if status in ("violation", "error") and self.raise_on_error:
             raise GovernorError(reason)
         return v.copy()
+
+    def _paced_step(self, v, rho, h, dt, e, z_v, gamma, V, margin):
+        """The step while moving cylinders are in force (the pacing rule of :mod:`erg.updates`).
+
+        Every accepted step moves ``p_bar`` by at most ``pace * dt``.  If ``p_bar`` is closer than
+        ``band = tube + s tau`` to a moving disk, the step is an evasion: ``p_bar`` moves straight
+        away from the closest one by ``pace * dt``; otherwise the field's step, accepted only if
+        ``p_bar`` stays ``band`` clear of every moving disk.  Either is checked against the static
+        margins and halved like :meth:`step`.  Returns ``(v, gamma, V, margin, fraction, rho, reason)``.
+        """
+        pace, obs, _ = self._moving
+        mg = self.margins
+        G, g0 = mg.G, mg.g0
+        pb = G @ v + g0
+        worst, k = math.inf, -1
+        for i, (ox, oy, R, band, _name) in enumerate(obs):
+            d = math.hypot(pb[0] - ox, pb[1] - oy) - R - band
+            if d < worst:
+                worst, k = d, i
+        self._evading = None
+        reason = ""
+        if worst < 0.0:
+            ox, oy, _, _, name = obs[k]
+            wx, wy = pb[0] - ox, pb[1] - oy
+            nrm = math.hypot(wx, wy)
+            away = np.array([wx / nrm, wy / nrm, 0.0]) if nrm > 0.0 else np.array([1.0, 0.0, 0.0])
+            rho = self._G_inv @ away if self._G_inv is not None else away
+            h = pace * dt
+            clear = ()
+            self._evading = name
+            reason = f"evading moving cylinder '{name}'"
+        else:
+            speed = float(np.linalg.norm(G @ rho))
+            if speed > 0.0:
+                h = min(h, pace * dt / speed)
+            clear = obs
+        fraction = 0.0
+        if not h > 0.0:
+            return v, gamma, V, margin, fraction, rho, reason
+        n = self._n
+        lr = self._Lr @ rho
+        u, hr = lr[:n], lr[n:].tolist()
+        step_p = G @ rho
+        frac = 1.0
+        for _ in range(self.max_bisections + 1):
+            t = h * frac
+            ec = e - t * u
+            V_c = (self._Pf @ (ec[:, None] * ec).ravel()).tolist()
+            gamma_c, margin_c = mg.margins_along(z_v, hr, t, V_c)
+            ok = _min(margin_c) >= 0.0
+            if ok and clear:
+                px, py = pb[0] + t * step_p[0], pb[1] + t * step_p[1]
+                ok = all(math.hypot(px - ox, py - oy) - R >= band for ox, oy, R, band, _ in clear)
+            if ok:
+                return v + t * rho, gamma_c, V_c, margin_c, frac, rho, reason
+            frac *= 0.5
+        if self._evading is not None:
+            reason += " (blocked by the static constraints: v held)"
+        return v, gamma, V, margin, fraction, rho, reason
 
     def _setup_kernel(self) -> None:
         """Stack the affine maps of one step into two products: ``_Lv v + _lv`` =

@@ -26,10 +26,17 @@ Lyapunov matrix; any other uses its family's (:class:`erg.bundle.Family`), so no
 solver runs on board.  An update with a constraint no family certifies is refused
 and changes nothing.
 
-Moving obstacles: a cylinder given with a maximum speed ``s`` [m/s] is put in force
-with its radius grown by ``s * reaction_time`` (``reaction_time`` [s]: the longest
-time until the next position fix is applied), so the in-force disk contains every
-position the obstacle can reach before it is replaced.
+Moving obstacles: a cylinder given with a maximum speed ``s > 0`` [m/s] is kept in force as a
+disk of radius ``r + s * reaction_time`` around its last fix (``reaction_time`` [s]: the longest
+time until the next fix), which contains the obstacle until then.  Its fixes are applied at
+once (never pending) and it is NOT one of the Lyapunov margins: it is enforced by the *pacing
+rule* of :func:`moving_constants` (``docs/governor.md``, "Moving obstacles"): while one is in
+force every reference step moves the equilibrium position ``p_bar`` by at most ``U dt``
+(``U`` = the largest declared speed), which keeps the state within a tube of radius
+``c = sqrt(q) beta U dt_max / (1 - exp(-mu dt_max / 2))`` of ``p_bar``; a step of the
+navigation field is accepted only if ``p_bar`` stays ``c + s tau`` clear of every moving disk,
+and when it is not (the obstacle came closer) the governor instead *evades*: ``p_bar`` moves
+straight away from that disk by ``U dt`` (checked against the static margins as any step).
 """
 
 from __future__ import annotations
@@ -41,6 +48,9 @@ import numpy as np
 from .cells import cell_of, project, route
 from .margins import Margins
 from .navigation import NavigationField
+
+MOVING_DT_MAX = 0.05
+"""Longest step [s] the tube of the pacing rule covers (a longer ``dt`` voids its guarantee)."""
 
 RETREAT_EXTRA = 0.05
 """Extra distance [m] beyond ``delta`` the retreat point keeps from pending constraints."""
@@ -74,6 +84,39 @@ def _as_vector(x, k, what) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise _Refusal(f"{what} must be finite, got {a.tolist()}")
     return a
+
+
+def moving_constants(A, C, E, P) -> dict:
+    """Constants of the pacing rule for a Lyapunov matrix ``P`` (n, n) of the model ``(A, C, E)``.
+
+    ``mu``: decay rate, ``V' <= -mu V`` with ``v`` held (``min eig`` of ``-(A^T P + P A)`` relative
+    to ``P``); ``q = max eig(C_xy P^-1 C_xy^T)`` (``|p_xy - p_bar_xy| <= sqrt(q V)``); ``beta``: the
+    largest jump of ``sqrt(V)`` per metre the equilibrium position moves (``||E G^-1 d||_P`` over unit
+    ``d``, ``G = C E``); ``k(dt) = sqrt(q) beta dt / (1 - exp(-mu dt / 2))`` [s]: the tube radius per
+    m/s of pace (:func:`tube_radius`).  ``mu <= 0`` (no decay) gives ``k = inf``.
+    """
+    A, C, E, P = (np.asarray(a, dtype=float) for a in (A, C, E, P))
+    P = 0.5 * (P + P.T)
+    Li = np.linalg.inv(np.linalg.cholesky(P))
+    Q = -(A.T @ P + P @ A)
+    mu = float(np.min(np.linalg.eigvalsh(Li @ (0.5 * (Q + Q.T)) @ Li.T)))
+    q = float(np.max(np.linalg.eigvalsh(C[:2] @ np.linalg.solve(P, C[:2].T))))
+    R = E @ np.linalg.inv(C @ E)
+    beta = math.sqrt(max(float(np.max(np.linalg.eigvalsh(R.T @ P @ R))), 0.0))
+    return {"mu": mu, "q": q, "beta": beta}
+
+
+def tube_radius(consts, pace, dt_max=MOVING_DT_MAX) -> float:
+    """Radius [m] of the tube around ``p_bar`` the state stays in when ``p_bar`` moves at most ``pace`` [m/s].
+
+    ``sqrt(q) beta pace dt_max / (1 - exp(-mu dt_max / 2))`` (``docs/governor.md``): with steps of at
+    most ``dt_max`` [s], each a jump of ``sqrt(V)`` by at most ``beta pace dt`` followed by a decay by
+    ``exp(-mu dt / 2)``, ``sqrt(V)`` never exceeds that fixed point once below it.
+    """
+    mu = consts["mu"]
+    if not mu > 0:
+        return math.inf
+    return math.sqrt(consts["q"]) * consts["beta"] * pace * dt_max / (1.0 - math.exp(-0.5 * mu * dt_max))
 
 
 def _satisfies(q, walls, cylinders, tol: float = 1e-6) -> bool:
@@ -138,6 +181,9 @@ class DynamicGeofence:
         self.status, self.reason = "", ""
         self.switches = 0  # cell switches so far
         self._cache = None  # (constraint ids, Margins) of the last pending check
+        self.moving = []  # moving cylinders in force (pacing rule; not in the margins)
+        self._new_moving = []
+        self._mconsts = None
         self._route_cache = None
         self._cell_walls = {}
         if self.cells:
@@ -162,8 +208,29 @@ class DynamicGeofence:
             self.status, self.reason = "refused", f"refused: {exc}; the geofence in force is unchanged"
             self.gov._diag = None
             return self.reason
+        self._set_moving(self._new_moving, tau)
         self.target_fence = new
         return self._decide()
+
+    def _moving_consts(self, P) -> dict:
+        if self._mconsts is None or self._mconsts[0] is not P:
+            b = self.gov.bundle
+            self._mconsts = (P, moving_constants(b.A, b.C, b.E, P))
+        return self._mconsts[1]
+
+    def _set_moving(self, moving, tau) -> None:
+        """Put the moving cylinders of an update in force at once (they bypass the margins; pacing rule)."""
+        gov = self.gov
+        self.moving = list(moving)
+        if not moving:
+            gov._moving = None
+            return
+        pace = max(c.speed for c in moving)
+        clear = tube_radius(self._moving_consts(moving[0].P), pace)
+        obs = [(float(c.center[0]), float(c.center[1]), c.radius + c.grown, clear + c.speed * tau, c.name)
+               for c in moving]
+        gov._moving = (pace, obs, clear)
+        gov._diag = None
 
     def _family(self, kind, c=None):
         for f in self.families:
@@ -220,6 +287,14 @@ class DynamicGeofence:
             if fam is None:
                 raise _Refusal(f"cylinder '{name}' is in no certified family (certified: {known})")
             out.append(_Con("cylinder", name, center=center, radius=radius, speed=speed, grown=speed * tau, P=fam.P))
+        moving = [c for c in out if c.kind == "cylinder" and c.speed > 0.0]
+        out = [c for c in out if not (c.kind == "cylinder" and c.speed > 0.0)]
+        if moving:
+            consts = self._moving_consts(moving[0].P)
+            if not consts["mu"] > 0:
+                raise _Refusal(f"moving cylinder '{moving[0].name}': its certificate gives no decay rate "
+                               f"(mu = {consts['mu']:.3g}), so no pace keeps it clear")
+        self._new_moving = moving
         for con in out:  # a constraint already in force keeps its own certificate
             for old in self.fence:
                 if con.same_geometry(old):

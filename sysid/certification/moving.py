@@ -1,80 +1,70 @@
-"""The speed of a moving obstacle the governor can outrun: a derived bound (offline analysis).
+"""The speed of a moving obstacle under which the governor keeps 0 violations: a proved bound (offline).
 
-The governor puts a moving cylinder (maximum speed ``s`` [m/s], position fixes at
-most ``tau`` [s] apart) in force with its radius grown by ``s tau``
-(:mod:`erg.updates`).  Between two applied fixes the obstacle stays inside the
-grown disk and the static guarantee holds (``docs/governor.md``).  A fix is applied
-only if the state satisfies it; it does so as long as the reference retreats at
-least as fast as the obstacle approaches.  This module bounds that retreat speed
-for the worst pursuit: the obstacle heads straight at the drone at speed ``s``
-and the pilot's request pulls the reference back towards it (attraction ``a``,
-1 = full).
+The runtime (:mod:`erg.updates`, *pacing rule*) keeps a moving cylinder (radius ``r``,
+maximum speed ``s`` [m/s], fixes at most ``tau`` [s] apart) in force as the disk
+``D_k`` of radius ``R = r + s tau`` around its last fix ``o_k``, and while it is in
+force moves the equilibrium position ``p_bar`` of the reference by at most
+``U dt`` per step (``U = s``).  Two facts, both on the linear model (proofs in
+``docs/governor.md``, "Moving obstacles"):
 
-Steady pursuit along a horizontal unit direction ``n`` on the linear model.  The
-equilibrium position must move at ``s``, so the reference moves at ``u = s / g``
-(``g``: smallest horizontal DC gain).  The state then lags its equilibrium by the
-ramp error ``e = A^-1 E u n``, at the level ``V_ss = u^2 n^T E^T A^-T P A^-1 E n``,
-whose extent along ``n`` is ``L = sqrt(q V_ss) = l u`` (``q = max_n n_x^T P^-1 n_x``).
-With the reference at distance ``phi`` from the grown disk (its equilibrium at
-``g phi``), the threshold is at least ``Gamma = (g phi)^2 / q`` and the governor moves
-the reference at ``kappa (Gamma - V_ss) (w(phi) - a)``, ``w = (zeta - phi) / (zeta - delta)``
-the repulsion weight.  Pursuit at speed ``s`` is sustainable, and every fix (a jump
-of at most ``s tau``) admissible, when some ``phi`` in ``(0, zeta)`` gives
+1. *Tube.*  With ``v`` held, ``V = e^T P e`` decays at least as ``exp(-mu t)``;
+   a step that moves ``p_bar`` by ``|d| <= U dt`` raises ``sqrt(V)`` by at most
+   ``beta |d|``.  So once ``sqrt(V) <= l = beta U dt / (1 - exp(-mu dt / 2))``
+   it stays there, and the horizontal position stays within
+   ``c = sqrt(q) l = k U`` of ``p_bar`` (:func:`erg.updates.tube_radius`).
+2. *Pacing.*  A field step is accepted only if ``p_bar`` stays ``c + s tau``
+   clear of ``D_k``; closer than that, ``p_bar`` moves straight away by ``U dt``.
+   At a fix the disk moves by at most ``s (t_{k+1} - t_k)``.  Hence
+   ``d - s (t - t_k)`` (``d``: distance of ``p_bar`` to ``D_k``) never falls at
+   a fix, never falls while evading (``U >= s``), and is ``>= c`` after a field
+   step: ``d >= c`` at all times once it holds at the first fix.
 
-    kappa ((g phi)^2 / q - V_ss) (w(phi) - a) >= u    and    (g phi - s tau)^2 / q >= V_ss.
+So the position stays out of ``D_k``, which holds the obstacle until the next fix:
+**0 violations**, for an obstacle first seen (first fix) at distance ``D`` from a
+drone at rest at its reference (``V = 0``), whenever
+``D - r - s tau >= k s``, i.e.
 
-:func:`speed_bound` returns the largest such ``s`` (bisection); on the seed paper's
-appendix model the first condition binds up to ``tau`` of about 1 s (0.111 m/s), the
-second beyond (0.056 m/s at 5 s).  It is a steady-state
-argument: it ignores the transient while the pursuit builds up (which the study
-measures) and assumes the retreat is not blocked by another constraint (an obstacle
-that pins the drone against a wall wins at any speed).
+    s <= s*(D) = (D - r) / (k + tau),     k = sqrt(q) beta dt_max / (1 - exp(-mu dt_max / 2)).
+
+Assumptions: one moving obstacle; fixes are its true position, at most ``tau``
+apart; steps at most ``dt_max`` apart; the evasion is not blocked by a static
+constraint (a wall behind the drone can pin it at any speed); the linear model
+with the governor's model state equal to the true state.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import math
+
+from erg.updates import MOVING_DT_MAX, moving_constants, tube_radius
+
+__all__ = ["moving_constants", "tube_radius", "tube_per_speed", "speed_bound"]
 
 
-def pursuit_constants(bundle, P) -> dict:
-    """``g``, ``q`` and ``l`` of the module docstring for a bundle and a cylinder certificate ``P`` (n, n)."""
-    A = np.asarray(bundle.A, dtype=float)
-    C = np.asarray(bundle.C, dtype=float)
-    E = np.asarray(bundle.E, dtype=float)
-    P = np.asarray(P, dtype=float)
-    G = (C @ E)[:2, :2]
-    g = float(np.min(np.linalg.eigvalsh(0.5 * (G + G.T))))
-    q = float(np.max(np.linalg.eigvalsh(C[:2] @ np.linalg.solve(P, C[:2].T))))
-    R = np.linalg.solve(A, E[:, :2])
-    lag = float(np.max(np.linalg.eigvalsh(R.T @ P @ R)))
-    return {"g": g, "q": q, "l": float(np.sqrt(q * lag))}
+def tube_per_speed(A, C, E, P, dt_max: float = MOVING_DT_MAX) -> float:
+    """``k`` [s]: the tube radius per m/s of pace (module docstring), for the model ``(A, C, E)`` and ``P``."""
+    return tube_radius(moving_constants(A, C, E, P), 1.0, dt_max)
 
 
-def sustainable(s, tau, consts, kappa, zeta, delta, attraction=1.0, grid=400) -> bool:
-    """Whether pursuit at speed ``s`` [m/s] with fixes ``tau`` [s] apart meets both conditions for some ``phi``."""
-    g, q, lag = consts["g"], consts["q"], consts["l"]
-    u = s / g
-    V = (lag * u) ** 2 / q
-    phi = np.linspace(zeta / grid, zeta, grid, endpoint=False)
-    w = (zeta - phi) / (zeta - delta)
-    h = g * phi
-    speed = kappa * (h * h / q - V) * (w - attraction)
-    fix = (h - s * tau) >= 0.0
-    jump = np.where(fix, (h - s * tau) ** 2 / q, -np.inf) >= V
-    return bool(np.any((speed >= u) & jump))
+def speed_bound(bundle, P, tau: float, sighting: float, radius: float, dt_max: float = MOVING_DT_MAX) -> float:
+    """Largest obstacle speed [m/s] with 0 violations guaranteed: ``(sighting - radius) / (k + tau)``.
 
+    Parameters
+    ----------
+    bundle : erg.bundle.Bundle (its A, C, E)
+    P : array (n, n), the moving cylinder's certificate (the bundle's cylinder family)
+    tau : float, longest time between applied fixes [s]
+    sighting : float, distance [m] from the hovering drone to the obstacle's centre at its first fix
+    radius : float, the obstacle's radius [m]
+    dt_max : float, longest governor step [s]
 
-def speed_bound(bundle, P, tau, attraction=1.0) -> float:
-    """Largest obstacle speed [m/s] the governor outruns in steady pursuit (module docstring)."""
-    consts = pursuit_constants(bundle, P)
-    k, z, d = float(bundle.kappa), float(bundle.zeta), float(bundle.delta)
-    lo, hi = 0.0, 10.0
-    if not sustainable(1e-9, tau, consts, k, z, d, attraction):
+    Returns 0 when the obstacle is first seen already within its radius, or the certificate
+    gives no decay rate (``k`` infinite).
+    """
+    tau, sighting, radius = float(tau), float(sighting), float(radius)
+    if not (tau >= 0 and math.isfinite(tau)):
+        raise ValueError(f"tau must be a finite number >= 0 [s], got {tau}")
+    k = tube_per_speed(bundle.A, bundle.C, bundle.E, P, dt_max)
+    if not math.isfinite(k) or sighting <= radius:
         return 0.0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if sustainable(mid, tau, consts, k, z, d, attraction):
-            lo = mid
-        else:
-            hi = mid
-    return lo
+    return (sighting - radius) / (k + tau)

@@ -8,9 +8,11 @@
     ``px + py + 1 >= 0`` to ``px + py + 0.3 >= 0``: the state does not satisfy it, so
     the governor retreats and applies it; the last request lies beyond the new net.
 ``obstacle-crosses``
-    Hovering at (0, 0, -1); a person (cylinder of radius 0.15 m) walks across the
-    arena along y = 0.05 at ``speed`` (default half the bound of
-    :func:`sysid.certification.moving.speed_bound`), position fixes at 10 Hz.
+    Hovering at (0, 0, -1); a person (cylinder of radius 0.15 m, first seen 1.5 m
+    away) walks at the drone along y = 0.05 for 3 m at ``speed`` (default half the
+    bound of :func:`sysid.certification.moving.speed_bound`), position fixes at 10 Hz,
+    then leaves (an update without it); the governor's pacing rule pushes the drone
+    ahead of the person, and it returns to the hover point once the person is gone.
 ``l-room``
     The bundle's cells (an L-shaped room, ``pipelines/geofences/l-room.toml``): from
     the centre of the first cell, a request at the centre of the last one, around the
@@ -36,6 +38,10 @@ from erg.bundle import Bundle
 SCENARIOS = ("pipe-appears", "net-moves", "obstacle-crosses", "l-room")
 FIX_PERIOD = 0.1
 """Time between position fixes of a moving obstacle [s] (its reaction time)."""
+PERSON_START = (-1.5, 0.05)
+"""Where the person of ``obstacle-crosses`` is first seen [m] (the drone hovers at the origin)."""
+PERSON_WALK = 3.0
+"""How far the person walks before leaving [m]."""
 MOVED_NET_D = -0.1
 """Offset of the moved net ``px + py + d >= 0`` in ``net-moves`` [m * sqrt(2)]."""
 
@@ -85,7 +91,7 @@ def _need(bundle: Bundle, name: str) -> None:
         raise ScenarioUnsupported(f"scenario {name} updates walls: the bundle needs [[family]] kind = \"wall\"")
 
 
-def _program(bundle: Bundle, name: str):
+def _program(bundle: Bundle, name: str, duration: float = 50.0):
     from sysid.sim.programs import ReferenceProgram, paper_scenario_1, paper_scenario_2
 
     if name == "pipe-appears":
@@ -93,7 +99,7 @@ def _program(bundle: Bundle, name: str):
     if name == "net-moves":
         return paper_scenario_1()
     if name == "obstacle-crosses":
-        return ReferenceProgram([0.0], [(0.0, 0.0, -1.0)], 50.0, "obstacle-crosses")
+        return ReferenceProgram([0.0], [(0.0, 0.0, -1.0)], duration, "obstacle-crosses")
     a, z = _far_corners(bundle.cells[0], bundle.cells[-1])
     return ReferenceProgram([0.0, 6.0], [(a[0], a[1], -1.0), (z[0], z[1], -1.0)], 40.0, "l-room")
 
@@ -157,17 +163,20 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
     person_r, bound = 0.15, None
     if name == "obstacle-crosses":
         P = next(f.P for f in bundle.families if f.kind == "cylinder")
-        bound = speed_bound(bundle, P, FIX_PERIOD)
+        bound = speed_bound(bundle, P, FIX_PERIOD, sighting=float(np.hypot(*PERSON_START)), radius=person_r)
         speed = 0.5 * bound if speed is None else float(speed)
         if not speed > 0:
             raise ScenarioUnsupported(f"obstacle speed must be > 0 m/s, got {speed}")
+        walk = PERSON_WALK / speed
+        program = _program(bundle, name, duration=max(50.0, walk + 30.0))
     schedule = {
         "pipe-appears": [(15.8, "pipe appears", lambda g: g.update_geofence(
             walls=walls0, cylinders=cyls0 + [((-0.6, 0.6), 0.045, "pipe")]))],
         "net-moves": [(20.0, "net moves in", lambda g: g.update_geofence(
             walls=[((1.0, 1.0, 0.0), MOVED_NET_D, "net")] + [w for w in walls0 if w[2] != "net"], cylinders=cyls0))],
     }.get(name, [])
-    person = (lambda t: np.array([-1.5 + speed * t, 0.05])) if name == "obstacle-crosses" else None
+    person = ((lambda t: np.array([PERSON_START[0] + speed * min(t, walk), PERSON_START[1]]))
+              if name == "obstacle-crosses" else None)
     log = {"t": [], "v": [], "status": [], "cell": [], "names": [], "net_d": [], "update": []}
     events, state = [], {"t": None, "k": 0, "next_fix": 0.0}
 
@@ -185,10 +194,15 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
             events.append({"t": float(t), "what": what, "status": fn(gov)})
             state["k"] += 1
         if person is not None and t >= state["next_fix"] and state["t"] is not None and log["t"]:
-            status = gov.update_geofence(walls=walls0, cylinders=cyls0 + [(person(t), person_r, "person", speed)],
-                                         reaction_time=FIX_PERIOD)
-            events.append({"t": float(t), "what": "fix", "status": status})
-            state["next_fix"] = t + FIX_PERIOD - 1e-9
+            if t <= walk:
+                status = gov.update_geofence(walls=walls0, cylinders=cyls0 + [(person(t), person_r, "person", speed)],
+                                             reaction_time=FIX_PERIOD)
+                events.append({"t": float(t), "what": "fix", "status": status})
+                state["next_fix"] = t + FIX_PERIOD - 1e-9
+            else:
+                events.append({"t": float(t), "what": "person leaves",
+                               "status": gov.update_geofence(walls=walls0, cylinders=cyls0)})
+                state["next_fix"] = np.inf
         v = gov.step(np.concatenate([p_hat, v_hat]), p_des, dt)
         d = gov.diagnostics
         log["t"].append(t)
@@ -233,6 +247,7 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
             continue
         if n == "person":
             dist[:, j] = np.hypot(*(p[:, :2] - np.array([person(tk) for tk in t])).T) - person_r
+            dist[t > walk, j] = np.nan  # gone
             continue
         kind, a, b = geo[n]
         val = (p @ a + b) / np.linalg.norm(a) if kind == "wall" else np.hypot(*(p[:, :2] - a).T) - b

@@ -160,16 +160,35 @@ def test_step_is_bit_for_bit_unchanged_by_families_and_by_an_identical_update():
             assert np.array_equal(va, vu)
 
 
-def test_moving_obstacle_is_grown_by_its_reach_over_the_reaction_time():
+def test_moving_obstacle_is_grown_by_its_reach_and_kept_out_of_the_margins():
+    """A moving cylinder is in force at once as its grown disk, enforced by the pacing rule, not a margin."""
+    from erg.updates import moving_constants, tube_radius
+
     b = _bundle()
     gov = Governor(b)
     plant = Plant(b, np.array([0.0, 0.0, -1.0]))
     _fly(gov, plant, np.array([0.0, 0.0, -1.0]), 2)
-    assert gov.update_geofence(cylinders=[((2.0, 0.0), 0.1, "person", 1.5)], reaction_time=0.2) == "ok"
+    assert gov.update_geofence(walls=[(w.c, w.d, w.name) for w in b.walls],
+                               cylinders=[((2.0, 0.0), 0.1, "person", 1.5)], reaction_time=0.2) == "ok"
     gov.step(plant.meas(), (0.0, 0.0, -1.0), DT)
-    assert gov.margins.radii.tolist() == pytest.approx([0.1 + 1.5 * 0.2])
-    # the drone's distance to the grown disk is what the field and margins use
-    assert gov.margins.distance(np.zeros(3))[0] == pytest.approx(2.0 - 0.4)
+    assert gov.margins.names == tuple(w.name for w in b.walls)  # the static part only
+    pace, obs, tube = gov._moving
+    P = next(f.P for f in b.families if f.kind == "cylinder")
+    assert pace == 1.5 and tube == pytest.approx(tube_radius(moving_constants(b.A, b.C, b.E, P), 1.5))
+    ((ox, oy, R, band, name),) = obs
+    assert (ox, oy, name) == (2.0, 0.0, "person")
+    assert R == pytest.approx(0.1 + 1.5 * 0.2) and band == pytest.approx(tube + 1.5 * 0.2)
+    # a later update without it removes it; a static cylinder (speed 0) is a margin as before
+    assert gov.update_geofence(cylinders=[((2.0, 0.0), 0.1, "pillar")]) == "ok"
+    gov.step(plant.meas(), (0.0, 0.0, -1.0), DT)
+    assert gov._moving is None and gov.margins.names == ("pillar",)
+
+
+def test_a_moving_obstacle_without_a_cylinder_family_is_refused():
+    b = _bundle(families=("wall/horizontal",))
+    gov = Governor(b)
+    status = gov.update_geofence(cylinders=[((2.0, 0.0), 0.1, "person", 0.2)], reaction_time=0.1)
+    assert status.startswith("refused:") and "person" in status and gov._moving is None
 
 
 @pytest.mark.parametrize("fraction", [0.5, 0.95])
@@ -181,21 +200,43 @@ def test_a_moving_obstacle_below_the_bound_is_avoided_with_every_fix_applied(fra
     gov = Governor(b)
     plant = Plant(b, np.array([0.0, 0.0, -1.0]))
     tau = 0.1
-    bound = speed_bound(b, next(f.P for f in b.families if f.kind == "cylinder"), tau)
+    bound = speed_bound(b, next(f.P for f in b.families if f.kind == "cylinder"), tau, sighting=2.0, radius=0.1)
     assert 0.05 < bound < 1.0
     speed = fraction * bound
-    fixes, worst = [], np.inf
+    fixes, worst, evaded = [], np.inf, 0
     gov.reset(plant.v0)
+    gov.step(plant.meas(), (0.0, 0.0, -1.0), DT)
     for k in range(int(120 * 4.0 / speed)):
         t = k * DT
         o = np.array([-2.0 + speed * t, 0.05])
-        if k % 12 == 1:
+        if k % 12 == 0:
             fixes.append(gov.update_geofence(cylinders=[(o, 0.1, "person", speed)], reaction_time=tau))
         v = gov.step(plant.meas(), (0.0, 0.0, -1.0), DT)
+        evaded += gov.diagnostics.evading == "person"
         p = plant.advance(v)
         worst = min(worst, np.hypot(*(p[:2] - o)) - 0.1)
     assert all(f == "ok" for f in fixes)
-    assert worst > 0.0
+    assert worst > 0.0 and evaded > 0
+
+
+def test_evasion_blocked_by_a_wall_holds_the_reference_inside_the_static_margins():
+    """A wall right behind the drone: the static guarantee wins over the evasion (not guaranteed: pinned)."""
+    b = _bundle(walls=())
+    gov = Governor(b)
+    plant = Plant(b, np.array([0.0, 0.0, -1.0]))
+    gov.reset(plant.v0)
+    wall = ((1.0, 0.0, 0.0), 0.3, "back")  # x >= -0.3, the obstacle comes from +x
+    for k in range(120 * 6):
+        o = np.array([1.5 - 0.2 * k * DT, 0.0])
+        if k % 12 == 0:
+            gov.update_geofence(walls=[wall], cylinders=[(o, 0.1, "person", 0.2)], reaction_time=0.1)
+        v = gov.step(plant.meas(), (0.0, 0.0, -1.0), DT)
+        d = gov.diagnostics
+        if d.update == "ok":
+            assert np.all(d.margin >= 0.0)
+        p = plant.advance(v)
+        assert p[0] >= -0.3  # never through the wall in force
+    assert gov.diagnostics.evading == "person"
 
 
 def _room():
