@@ -223,8 +223,8 @@ class Dataset:
         with atomic_dir(path) as tmp:
             with pq.ParquetWriter(tmp / "samples.parquet", schema, use_dictionary=False) as writer:
                 for a in range(0, max(n, 1), ROW_GROUP):
-                    writer.write_table(pa.table(
-                        [pa.array(np.ascontiguousarray(arrays[c][a : a + ROW_GROUP])) for c in columns], schema=schema
+                    writer.write_batch(pa.RecordBatch.from_arrays(
+                        [_arrow_column(pa, arrays[c][a : a + ROW_GROUP]) for c in columns], schema=schema
                     ))
             (tmp / "dataset.json").write_text(json.dumps(meta, indent=2, sort_keys=True))
         return path
@@ -283,6 +283,19 @@ class Dataset:
 
 DT_RTOL = 1e-6
 """Relative disagreement allowed between ``dt`` and the spacing of the time column."""
+
+
+def _arrow_column(pa, x: np.ndarray):
+    """A float64 or bool numpy column as a pyarrow array without nulls (NaN stays NaN).
+
+    Built from its buffers: ``pa.array`` on a numpy array imports pandas (~40 MB, 0.3 s)
+    to check for pandas types, which a dataset write never holds.
+    """
+    n = int(x.shape[0])
+    if x.dtype == bool:
+        bits = np.packbits(x, bitorder="little")
+        return pa.Array.from_buffers(pa.bool_(), n, [None, pa.py_buffer(bits)])
+    return pa.Array.from_buffers(pa.float64(), n, [None, pa.py_buffer(np.ascontiguousarray(x, dtype=np.float64))])
 
 
 def _checked_grid(path: Path, meta: dict, t: np.ndarray) -> tuple[float, tuple[Segment, ...]]:

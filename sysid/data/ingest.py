@@ -370,13 +370,12 @@ def ingest_raw(
         # -- grid ------------------------------------------------------------------------
         tg, gp, gq, valid, interp, gaps = _grid(_pick(pose_t, good), _pick(pos, good),
                                                 None if quat is None else _pick(quat, good),
-                                                grid_rate, period_ns, gap_interpolate_max)
+                                                grid_rate, period_ns, gap_interpolate_max, reuse=True)
         del pos, quat
         dt = 1.0 / grid_rate
         # the velocity first, while the fewest other grid arrays are held
-        measured = np.where((valid & ~interp)[:, None], gp, np.nan)
-        vel = estimate_velocity(measured, dt, method=velocity, R=kf_R, Q=kf_Q, runs=_valid_runs(valid))
-        del measured
+        vel = estimate_velocity(gp, dt, method=velocity, R=kf_R, Q=kf_Q, runs=_valid_runs(valid),
+                                measured=valid & ~interp)
         t0 = int(tg[0])
         outlier = _on_grid(pose_t[outlier_raw], t0, grid_rate, tg.size)
         frozen = _on_grid(pose_t[frozen_raw], t0, grid_rate, tg.size)
@@ -599,11 +598,14 @@ _BLOCK = 1 << 16
 """Grid samples interpolated per block by :func:`_grid` (bounds its temporaries)."""
 
 
-def _grid(t_ns, pos, quat, rate, period_ns, gap_max):
+def _grid(t_ns, pos, quat, rate, period_ns, gap_max, *, reuse=False):
     """Resample good frames (m,) onto a uniform grid from the first to the last frame.
 
     ``quat`` None (position-only pose): the grid attitude is all NaN.  The grid is
     filled block by block; every sample depends on its own neighbours only.
+    ``reuse``: the caller hands ``pos`` and ``quat`` over; when the grid times are the
+    frame times one for one (a log without jitter or gaps), the grid is computed in
+    place in them (the same values) instead of in new arrays.
     """
     t0, t1 = int(t_ns[0]), int(t_ns[-1])
     n = int(np.floor((t1 - t0) * rate / 1e9 + 1e-9)) + 1
@@ -611,6 +613,15 @@ def _grid(t_ns, pos, quat, rate, period_ns, gap_max):
     tg = tg[tg <= t1]
     gaps = quality.find_gaps(t_ns, period_ns, gap_max)
     m = tg.size
+    if reuse and m == t_ns.size and np.array_equal(tg, t_ns):  # every block exact, rows i0 = k
+        pos += 0.0  # as pos[rows] + 0.0 below (-0.0 -> 0.0)
+        if quat is not None:
+            for a in range(0, m, _BLOCK):
+                gb = quat[a : a + _BLOCK]
+                gb += 0.0
+                gb /= np.linalg.norm(gb, axis=1, keepdims=True)
+        gq = np.full((m, 4), np.nan) if quat is None else quat
+        return tg, pos, gq, np.ones(m, dtype=bool), np.zeros(m, dtype=bool), gaps
     gp = np.empty((m, 3))
     gq = np.full((m, 4), np.nan) if quat is None else np.empty((m, 4))
     valid = np.empty(m, dtype=bool)

@@ -15,8 +15,10 @@ after a gap of whole missing frames entered from the steady state, the gains of
 the recovery are computed once per gap length and reused.  Both paths agree
 with the textbook recursion to rounding (see ``tests/sysid/test_velocity.py``).
 The bulk recursions run block by block, the filter state handed on (bit for bit
-one pass), and the smoother writes over the filtered states, so a record holds
-one ``(n, 3, 2)`` state array.
+one pass), and the smoother writes over the filtered states.  The three axes are
+independent filters, and :func:`estimate_velocity` runs them one axis at a time
+(the same arithmetic as all three together), so a record holds one ``(n, 1, 2)``
+state array besides the velocity it returns.
 """
 
 from __future__ import annotations
@@ -49,12 +51,23 @@ class StateEstimate:
 
 
 class _Model:
-    """Matrices of the three axes and the steady state of their Riccati recursion."""
+    """Matrices of the axes (three, or one: :meth:`axis`) and the steady state of their Riccati recursion."""
 
     def __init__(self, dt, R, Q):
         self.F, self.Qd = constant_velocity_model(dt, Q)
         self.R = per_axis(R, "R")
-        P = np.tile(np.diag([1.0, 1.0]), (3, 1, 1))
+        self._steady_state(np.tile(np.diag([1.0, 1.0]), (3, 1, 1)))
+
+    def axis(self, a: int) -> "_Model":
+        """The model of axis ``a`` alone (arrays of one axis; its own recovery cache)."""
+        one = object.__new__(_Model)
+        one.F, one.Qd, one.R = self.F, self.Qd[a : a + 1], self.R[a : a + 1]
+        for name in ("Pf", "Pp", "K", "C", "A", "D"):
+            setattr(one, name, getattr(self, name)[a : a + 1])
+        one._recovery = {}
+        return one
+
+    def _steady_state(self, P) -> None:
         for _ in range(10_000):
             Pp = self.F @ P @ self.F.T + self.Qd
             _, P_new = update(np.zeros((3, 2)), Pp, np.zeros(3), self.R)
@@ -78,18 +91,18 @@ class _Model:
     def recovery(self, m: int):
         """Gains after ``m`` wholly missing frames entered from the steady state.
 
-        Returns ``(K_seq, C_seq)``: filter gains (T, 3, 2) (zero while missing) and
-        smoother gains (T, 3, 2, 2) of the T steps until the covariance is steady
+        Returns ``(K_seq, C_seq)``: filter gains (T, d, 2) (zero while missing) and
+        smoother gains (T, d, 2, 2) of the T steps until the covariance is steady
         again (the last step is steady), or None if it does not settle.
         """
         if m not in self._recovery:
             P, K_seq, C_seq = self.Pf, [], []
             for j in range(m + 10_000):
                 P = self.F @ P @ self.F.T + self.Qd
-                K = np.zeros((3, 2))
+                K = np.zeros((self.R.size, 2))
                 if j >= m:
                     K = P[:, :, 0] / (P[:, 0, 0] + self.R)[:, None]
-                    _, P = update(np.zeros((3, 2)), P, np.zeros(3), self.R)
+                    _, P = update(np.zeros((self.R.size, 2)), P, np.zeros(self.R.size), self.R)
                 K_seq.append(K)
                 C_seq.append(self.smoother_gain(P))
                 if j >= m and self.steady(P):
@@ -110,13 +123,13 @@ _BLOCK = 1 << 15
 def _modal_run(M, B, x0, u, out=None):
     """``x_k = M x_{k-1} + B u_k`` for k = 0..m-1 from ``x_{-1} = x0``, per axis.
 
-    M : (3, 2, 2); B : (3, 2, p); x0 : (3, 2); u : (m, 3, p) -> x : (m, 3, 2), written
-    into ``out`` when given.  Run block by block, the filter state handed on, which is
-    the same arithmetic as one pass.
+    M : (d, 2, 2); B : (d, 2, p); x0 : (d, 2); u : (m, d, p) -> x : (m, d, 2), written
+    into ``out`` when given (d axes).  Run block by block, the filter state handed on,
+    which is the same arithmetic as one pass.
     """
-    m, p = u.shape[0], u.shape[2]
-    out = np.empty((m, 3, 2)) if out is None else out
-    for a in range(3):
+    m, d, p = u.shape
+    out = np.empty((m, d, 2)) if out is None else out
+    for a in range(d):
         lam, V = np.linalg.eig(M[a])
         Vi = np.linalg.inv(V)
         G = Vi @ B[a]  # (2, p)
@@ -139,10 +152,11 @@ def _initial_state(y: np.ndarray, R: np.ndarray, v0_std: float) -> tuple[np.ndar
     finite = np.isfinite(y)
     if not np.all(finite.any(axis=0)):
         raise ValueError("position record has an axis without any finite sample")
+    d = y.shape[1]
     first = np.argmax(finite, axis=0)
-    p0 = y[first, np.arange(3)]
-    x0 = np.column_stack([p0, np.zeros(3)])
-    P0 = np.zeros((3, 2, 2))
+    p0 = y[first, np.arange(d)]
+    x0 = np.column_stack([p0, np.zeros(d)])
+    P0 = np.zeros((d, 2, 2))
     P0[:, 0, 0] = np.where(finite[0], R, 1.0)
     P0[:, 1, 1] = v0_std**2
     return x0, P0
@@ -173,7 +187,7 @@ def _forward(y, model: _Model, v0_std):
     def n_unmeasured(a, b):  # samples not fully measured in a:b
         return int(np.searchsorted(unmeasured, b) - np.searchsorted(unmeasured, a))
 
-    xf = np.empty((n, 3, 2))
+    xf = np.empty((n, y.shape[1], 2))
     steady = np.zeros(n, dtype=bool)
     gains: dict[int, np.ndarray] = {}
     x, P = _initial_state(y, model.R, v0_std)
@@ -246,17 +260,16 @@ def rts_smoother(y: np.ndarray, dt: float, *, R=1e-6, Q=0.01, v0_std: float = 1.
 
 
 def _smoothed(y: np.ndarray, model: _Model, v0_std: float) -> np.ndarray:
-    """Smoothed states (n, 3, 2) of ``y`` (n, 3), written over the filtered ones (the
+    """Smoothed states (n, d, 2) of ``y`` (n, d), written over the filtered ones (the
     backward pass reads each filtered state just before it replaces it)."""
     xs, steady, gains = _forward(y, model, v0_std)
     n = y.shape[0]
-    # start index of the steady stretch each k belongs to
-    start = np.where(~steady, np.arange(n), -1)
-    start = np.maximum.accumulate(start) + 1
+    off_steady = np.flatnonzero(~steady)  # few; a steady k's stretch starts after the last of them before k
     k = n - 2
     while k >= 0:
         if steady[k]:
-            i = int(start[k])
+            j = int(np.searchsorted(off_steady, k)) - 1
+            i = int(off_steady[j]) + 1 if j >= 0 else 0
             run = xs[i : k + 1][::-1]
             _modal_run(model.C, model.D, xs[k + 1], run, out=run)
             k = i - 1
@@ -274,6 +287,7 @@ def estimate_velocity(
     R=1e-6,
     Q=0.01,
     runs: list[tuple[int, int]] | None = None,
+    measured: np.ndarray | None = None,
 ) -> np.ndarray:
     """Velocity (n, 3) [m/s] of a position record, estimated separately on each run.
 
@@ -286,18 +300,40 @@ def estimate_velocity(
     runs : list of (start, stop), index ranges estimated independently (never across
         the boundaries, e.g. long gaps); default one run over everything.
         Samples outside every run get NaN.
+    measured : ndarray (n,) of bool, optional, the samples that are measurements; the
+        others count as NaN (the same as passing ``np.where(measured[:, None], y, nan)``,
+        without that copy)
+
+    Each run is estimated axis by axis (the axes are independent filters): the same
+    result as all three at once, holding one axis' states at a time.
     """
     if method not in METHODS:
         raise ValueError(f"velocity method must be one of {METHODS}, got {method!r}")
     y = _check(y)
+    if measured is not None:
+        measured = np.asarray(measured, dtype=bool)
+        if measured.shape != (y.shape[0],):
+            raise ValueError(f"measured must have shape ({y.shape[0]},), got {measured.shape}")
     model = _Model(dt, R, Q)
+    axes = [model.axis(a) for a in range(3)]
     out = np.full(y.shape, np.nan)
     for start, stop in [(0, y.shape[0])] if runs is None else runs:
-        part = y[start:stop]
-        if stop > start and np.all(np.isfinite(part).any(axis=0)):
-            x = _smoothed(part, model, 1.0) if method == "smoother" else _forward(part, model, 1.0)[0]
-            out[start:stop] = x[:, :, 1]
+        if stop <= start:
+            continue
+        if not all(np.isfinite(_column(y, measured, start, stop, a)).any() for a in range(3)):
+            continue
+        for a, one in enumerate(axes):
+            col = _column(y, measured, start, stop, a)[:, None]
+            x = _smoothed(col, one, 1.0) if method == "smoother" else _forward(col, one, 1.0)[0]
+            out[start:stop, a] = x[:, 0, 1]
+            del x, col
     return out
+
+
+def _column(y, measured, start, stop, a) -> np.ndarray:
+    """Axis ``a`` of ``y[start:stop]`` (contiguous), NaN where not ``measured``."""
+    col = y[start:stop, a]
+    return np.where(measured[start:stop], col, np.nan) if measured is not None else np.ascontiguousarray(col)
 
 
 def _check(y) -> np.ndarray:
