@@ -37,6 +37,15 @@ COLORS = {
     "band": "#c0392b",
     "chosen": "#c0392b",
 }
+AXIS_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#8c564b", "#17becf")
+"""One colour per output axis (x, y, z, ...), the same in every plot."""
+DIRECTIONS = {"x": "north", "y": "east", "z": "down"}
+"""The paper's NED frame: x north, y east, z down."""
+FRAME_NOTE = "frame: x north, y east, z down (NED, the paper's frame)"
+FORMATS = ("png", "svg", "pdf")
+"""Formats a figure can be written in (:func:`figure_bytes`)."""
+BODE_FMAX_HZ = 25.0
+"""Highest frequency shown on the Bode plot [Hz] (position loops are far slower; the estimate is noise there)."""
 FIGSIZE = (11.0, 7.5)
 """Default figure size [in]; at :data:`DPI` a PNG of 1100 x 750 px."""
 DPI = 100
@@ -48,6 +57,39 @@ def _figure(nrows: int, ncols: int, figsize=FIGSIZE, **kw) -> tuple[Figure, np.n
         FigureCanvasAgg(fig)
         axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
     return fig, axes
+
+
+def is_position_frame(axes_names) -> bool:
+    """The outputs are the x, y, z positions of the paper's frame."""
+    return tuple(axes_names)[:3] == ("x", "y", "z")
+
+
+def axis_label(name: str, unit: str | None = "m", quantity: str = "") -> str:
+    """``x [m] (north)``: the quantity with its unit, then the direction of a position axis."""
+    head = f"{quantity} {name}".strip()
+    text = f"{head} [{unit}]" if unit else head
+    return text + (f" ({DIRECTIONS[name]})" if name in DIRECTIONS else "")
+
+
+def _frame_title(fig: Figure, axes_names, title: str = "") -> None:
+    """The figure title, stating the frame when the outputs are positions."""
+    note = FRAME_NOTE if is_position_frame(axes_names) else ""
+    text = "\n".join(t for t in (title, note) if t)
+    if text:
+        with matplotlib.rc_context(STYLE):
+            fig.suptitle(text)
+
+
+def figure_bytes(fig: Figure, fmt: str = "png", dpi: int = DPI) -> bytes:
+    """``fig`` encoded as ``fmt`` (png, svg or pdf); vector formats carry no date, so equal figures give
+    equal bytes."""
+    if fmt not in FORMATS:
+        raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    meta = {"png": None, "svg": {"Date": None}, "pdf": {"CreationDate": None}}[fmt]
+    buf = io.BytesIO()
+    with matplotlib.rc_context({**STYLE, "svg.hashsalt": "sysid"} if fmt == "svg" else STYLE):
+        fig.savefig(buf, format=fmt, dpi=dpi, metadata=meta)
+    return buf.getvalue()
 
 
 def save_png(fig: Figure, path, dpi: int = DPI) -> Path:
@@ -82,7 +124,8 @@ def _join(segments, dt: float):
     return np.concatenate(t), [np.concatenate(c) for c in cols], bounds[:-1]
 
 
-def plot_tracking(segments, dt: float, axes_names=("x", "y", "z"), title="Held-out segments") -> Figure:
+def plot_tracking(segments, dt: float, axes_names=("x", "y", "z"), title="Held-out segments",
+                  fit_percent=None) -> Figure:
     """Per axis: reference, measured and model-simulated position (the seed paper's Fig. 6).
 
     Parameters
@@ -91,24 +134,27 @@ def plot_tracking(segments, dt: float, axes_names=("x", "y", "z"), title="Held-o
     dt : float, sample period [s]
     axes_names : channel names
     title : str, figure title (says whether the data are held out)
+    fit_percent : sequence (p,) or None, the model's simulation fit per axis [%], shown in each legend
 
     Returns
     -------
-    Figure with p axes, each with 3 lines (reference, measured, model)
+    Figure with p axes, each with 3 lines (reference, measured, model) and a legend
     """
     t, (u, y, ys), bounds = _join(segments, dt)
     p = y.shape[1]
     fig, axes = _figure(p, 1, sharex=True)
     for j, ax in enumerate(axes[:, 0]):
+        fit = None if fit_percent is None else fit_percent[j]
+        label = "model (simulated)" + ("" if fit is None or not np.isfinite(fit) else f", fit {fit:.1f} %")
         ax.plot(t, u[:, j], color=COLORS["reference"], ls="--", label="reference")
         ax.plot(t, y[:, j], color=COLORS["measured"], label="measured")
-        ax.plot(t, ys[:, j], color=COLORS["model"], ls="-", lw=1.0, label="model (simulated)")
+        ax.plot(t, ys[:, j], color=COLORS["model"], ls="-", lw=1.0, label=label)
         for b in bounds:
             ax.axvline(b, color="0.7", lw=0.8)
-        ax.set_ylabel(f"{axes_names[j]} [m]")
-    axes[0, 0].legend(loc="upper right", ncols=3)
+        ax.set_ylabel(axis_label(axes_names[j]))
+        ax.legend(loc="upper right", ncols=3)
     axes[-1, 0].set_xlabel("time [s] (segments end to end)")
-    fig.suptitle(title)
+    _frame_title(fig, axes_names, title)
     return fig
 
 
@@ -138,7 +184,7 @@ def plot_residuals(segments, dt: float, lags, acf, band: float, axes_names=("x",
         ax.plot(t, 1e3 * e[:, j], color=COLORS["measured"], lw=0.7)
         for b in bounds:
             ax.axvline(b, color="0.7", lw=0.8)
-        ax.set_ylabel(f"residual {axes_names[j]} [mm]")
+        ax.set_ylabel(axis_label(axes_names[j], "mm", "residual"))
         ax = axes[j, 1]
         ax.vlines(lag_s, 0.0, acf[:, j], color=COLORS["measured"])
         ax.plot(lag_s, acf[:, j], "o", ms=3, color=COLORS["measured"])
@@ -148,39 +194,60 @@ def plot_residuals(segments, dt: float, lags, acf, band: float, axes_names=("x",
     axes[-1, 0].set_xlabel("time [s] (segments end to end)")
     axes[-1, 1].set_xlabel("lag [s]")
     axes[0, 1].legend(loc="upper right")
-    fig.suptitle(f"Residuals: {kind}")
+    _frame_title(fig, axes_names, f"Residuals: {kind}")
     return fig
 
 
+def _ref_text(name: str) -> str:
+    if name.startswith("ref_v"):
+        return f"velocity reference {name[5:]}"
+    return f"reference {name[4:]}" if name.startswith("ref_") else f"reference {name}"
+
+
 def plot_cross_correlation(lags, ccf, band: float, dt: float, input_names=("x", "y", "z"),
-                           output_names=("x", "y", "z"), confidence: float = 0.99) -> Figure:
-    """Input-residual cross-correlation of each input with its own output channel, with the band.
+                           output_names=("x", "y", "z"), confidence: float = 0.99, independent=None,
+                           tested=None) -> Figure:
+    """Input-residual cross-correlation of every reference i with every residual j (the pairs the
+    independence test grades), with the band.
 
     Parameters
     ----------
     lags : ndarray (2 L + 1,) [samples];  ccf : ndarray (2 L + 1, m, p)
     band : float;  dt : float [s]
+    independent, tested : ndarrays (m, p) of bool or None, the test's verdict per pair (in the titles)
 
     Returns
     -------
-    Figure with min(m, p) axes, stems vs lag and the +-band lines
+    Figure with an m x p grid of axes (row: reference, column: residual), stems vs lag and the +-band
     """
-    k = min(ccf.shape[1], ccf.shape[2])
-    fig, axes = _figure(1, k, figsize=(FIGSIZE[0], 3.5), sharey=True)
+    m, p = ccf.shape[1], ccf.shape[2]
+    fig, axes = _figure(m, p, figsize=(FIGSIZE[0], max(4.0, 2.3 * m)), sharex=True, sharey=True)
     lag_s = np.asarray(lags) * dt
-    for j, ax in enumerate(axes[0]):
-        ax.vlines(lag_s, 0.0, np.nan_to_num(ccf[:, j, j]), color=COLORS["measured"])
-        ax.axhline(band, color=COLORS["band"], ls="--", lw=1.0, label=f"{100 * confidence:g} % band")
-        ax.axhline(-band, color=COLORS["band"], ls="--", lw=1.0)
-        ax.set_title(f"reference {input_names[j]} -> residual {output_names[j]}")
-        ax.set_xlabel("lag [s] (> 0: input leads)")
-    axes[0, 0].set_ylabel("cross-correlation [-]")
+    for i in range(m):
+        for j in range(p):
+            ax = axes[i, j]
+            ok = None if independent is None else bool(independent[i, j])
+            excited = True if tested is None else bool(tested[i, j])
+            color = COLORS["measured"] if ok in (None, True) else COLORS["band"]
+            ax.vlines(lag_s, 0.0, np.nan_to_num(ccf[:, i, j]), color=color)
+            ax.axhline(band, color=COLORS["band"], ls="--", lw=1.0,
+                       label=f"{100 * confidence:g} % band" if (i, j) == (0, 0) else None)
+            ax.axhline(-band, color=COLORS["band"], ls="--", lw=1.0)
+            ax.axvline(0.0, color="0.6", lw=0.6)
+            word = "" if ok is None else (": not excited" if not excited else (": pass" if ok else ": FAIL"))
+            ax.set_title(f"{_ref_text(input_names[i])} -> residual {output_names[j]}{word}", fontsize=9,
+                         color="k" if ok in (None, True) else COLORS["band"])
+            if i == m - 1:
+                ax.set_xlabel("lag [s] (> 0: input leads)")
+            if j == 0:
+                ax.set_ylabel("cross-corr. [-]")
     axes[0, 0].legend(loc="upper right")
+    fig.suptitle("Input-residual cross-correlation (lags >= 0, input leading, are tested)")
     return fig
 
 
 def plot_singular_values(singular_values, order: int) -> Figure:
-    """Singular values of the subspace step (log scale) with the chosen order marked.
+    """Singular values of one subspace step (log scale) with the chosen order marked.
 
     Returns
     -------
@@ -198,6 +265,95 @@ def plot_singular_values(singular_values, order: int) -> Figure:
     ax.set_ylabel("singular value [-]")
     ax.set_title(f"Subspace singular values; chosen order n = {order}")
     ax.legend(loc="upper right")
+    return fig
+
+
+def plot_singular_values_per_axis(per_axis: dict, shown: int = 20) -> Figure:
+    """The singular values of each axis's own subspace step, each with its own cut.
+
+    Parameters
+    ----------
+    per_axis : dict {axis: (singular values (k,), chosen order)}
+    shown : int, at most this many leading values are drawn
+
+    Returns
+    -------
+    Figure with one axis per block: values (1 line, the axis colour), the kept ones circled,
+    a dashed vertical line at the cut (between ``order`` and ``order + 1``)
+    """
+    names = list(per_axis)
+    fig, axes = _figure(1, len(names), figsize=(FIGSIZE[0], 4.0), sharey=True)
+    for j, (ax, name) in enumerate(zip(axes[0], names)):
+        sv, order = per_axis[name]
+        sv = np.asarray(sv, float)[:shown]
+        idx = np.arange(1, sv.size + 1)
+        col = AXIS_COLORS[j % len(AXIS_COLORS)]
+        ax.semilogy(idx, sv, "o-", ms=4, color=col, label="singular values")
+        ax.semilogy(idx[:order], sv[:order], "o", ms=9, mfc="none", mew=1.5, color="k", label=f"kept ({order})")
+        ax.axvline(order + 0.5, color=COLORS["chosen"], ls="--", lw=1.0, label="cut")
+        if order < sv.size and sv[order] > 0:
+            ax.annotate(f"gap x{sv[order - 1] / sv[order]:.0f}", (order + 0.5, np.sqrt(sv[order - 1] * sv[order])),
+                        xytext=(6, 0), textcoords="offset points", fontsize=8, va="center")
+        ax.set_title(f"axis {name}: order {order}")
+        ax.set_xlabel("index [-]")
+        ax.legend(loc="upper right")
+    axes[0, 0].set_ylabel("singular value [-]")
+    fig.suptitle("Subspace singular values per axis, each with its own cut")
+    return fig
+
+
+def plot_bode(emp, f_model, H_model, axes_names=("x", "y", "z"), threshold: float = 0.9) -> Figure:
+    """Per axis: the model's frequency response (reference j -> position j) against the H1 estimate
+    from the data, with the coherence.
+
+    Parameters
+    ----------
+    emp : sysid.validation.frequency.EmpiricalResponse
+    f_model : ndarray (k,) [Hz];  H_model : ndarray (k, p) complex, the model at ``f_model``
+    threshold : float, coherence from which estimate points are drawn solid (fainter below)
+
+    Returns
+    -------
+    Figure with 3 rows (gain [dB], phase [deg], coherence [-]) x p columns, log frequency axis
+    """
+    p = H_model.shape[1]
+    fig, axes = _figure(3, p, figsize=(FIGSIZE[0], 8.0), sharex=True, gridspec_kw={"height_ratios": [3, 2, 1.2]})
+    for j in range(p):
+        col = AXIS_COLORS[j % len(AXIS_COLORS)]
+        ok = emp.coherence[:, j] >= threshold
+        g_e = 20 * np.log10(np.maximum(np.abs(emp.H[:, j]), 1e-12))
+        ph_e = np.degrees(np.angle(emp.H[:, j]))
+        g_m = 20 * np.log10(np.maximum(np.abs(H_model[:, j]), 1e-12))
+        ph_m = np.degrees(np.unwrap(np.angle(H_model[:, j])))
+        # the estimate's phase on the model's branch (wrapped to within 180 deg of it)
+        ph_mi = np.interp(emp.f, f_model, ph_m)
+        ph_e = ph_mi + (ph_e - ph_mi + 180.0) % 360.0 - 180.0
+        a_g, a_p, a_c = axes[0, j], axes[1, j], axes[2, j]
+        a_g.semilogx(emp.f[~ok], g_e[~ok], ".", ms=3, color="0.65", label=f"data, coherence < {threshold:g}")
+        a_g.semilogx(emp.f[ok], g_e[ok], ".", ms=5, color=col, label="data (H1 estimate)")
+        a_g.semilogx(f_model, g_m, "-", color="k", lw=1.4, label="model")
+        a_p.semilogx(emp.f[~ok], ph_e[~ok], ".", ms=3, color="0.65")
+        a_p.semilogx(emp.f[ok], ph_e[ok], ".", ms=5, color=col)
+        a_p.semilogx(f_model, ph_m, "-", color="k", lw=1.4)
+        a_c.semilogx(emp.f, emp.coherence[:, j], "-", color=col, lw=1.0)
+        a_c.axhline(threshold, color=COLORS["band"], ls="--", lw=0.8)
+        a_c.set_ylim(0.0, 1.05)
+        lo = emp.f[0]
+        hi = min(f_model[-1], BODE_FMAX_HZ)
+        a_g.set_xlim(lo, hi)
+        finite = g_m[np.isfinite(g_m)]
+        a_g.set_ylim(max(-60.0, min(finite.min(), np.nanmin(g_e[ok]) if ok.any() else 0.0) - 5.0),
+                     max(finite.max(), np.nanmax(g_e[ok]) if ok.any() else 0.0) + 5.0)
+        a_g.set_title(f"reference {axes_names[j]} -> position {axes_names[j]}"
+                      + (f" ({DIRECTIONS[axes_names[j]]})" if axes_names[j] in DIRECTIONS else ""))
+        a_c.set_xlabel("frequency [Hz]")
+        if j == 0:
+            a_g.set_ylabel("gain [dB]")
+            a_p.set_ylabel("phase [deg]")
+            a_c.set_ylabel("coherence [-]")
+    axes[0, 0].legend(loc="lower left")
+    _frame_title(fig, axes_names, f"Frequency response: model vs data (Welch H1, {emp.windows} windows of "
+                                  f"{emp.nperseg} samples)")
     return fig
 
 
@@ -232,67 +388,142 @@ def plot_steps(data_steps, model_steps, dt: float, unit_steps=None, axes_names=(
         ax.axhspan(0.98, 1.02, color="0.85", alpha=0.6, lw=0)
         longest = max([d.size for d in data_steps[j]] + [0 if unit_steps is None else unit_steps[j].size]) * dt
         ax.set_xlim(0.0, min(longest, xmax))
-        ax.set_title(f"axis {axes_names[j]} ({len(data_steps[j])} steps)")
+        direction = f", {DIRECTIONS[axes_names[j]]}" if axes_names[j] in DIRECTIONS else ""
+        ax.set_title(f"axis {axes_names[j]}{direction} ({len(data_steps[j])} steps)")
         ax.set_xlabel("time since step [s]")
     axes[0, 0].set_ylabel("normalised response [-]")
     axes[0, 0].legend(loc="lower right")
+    _frame_title(fig, axes_names, "Normalised step responses")
     return fig
 
 
-def plot_poles(discrete_poles, continuous_poles, dt: float | None = None) -> Figure:
-    """Poles of the discrete model (with the unit circle) and the continuous one (left half plane).
+def _plot_pz(ax, modes, transform=None, ms=9):
+    """Poles (x) and zeros (o) per axis, each in its axis colour; later axes drawn smaller so shared
+    modes show every colour."""
+    for j, m in enumerate(modes):
+        col = AXIS_COLORS[j % len(AXIS_COLORS)]
+        size = ms - 2.0 * j
+        pz = m.poles if transform is None else transform(m.poles)
+        zz = m.zeros if transform is None else transform(m.zeros)
+        ax.plot(pz.real, pz.imag, "x", ms=size, mew=2, color=col, label=f"poles {m.axis}")
+        if zz.size:
+            ax.plot(zz.real, zz.imag, "o", ms=size - 1, mfc="none", mew=1.5, color=col, label=f"zeros {m.axis}")
+
+
+def plot_poles(discrete_poles, continuous_poles, dt: float | None = None, discrete_modes=None,
+               continuous_modes=None) -> Figure:
+    """Poles and zeros of the discrete model (with the unit circle) and the continuous one.
 
     Parameters
     ----------
     discrete_poles : ndarray (n,) complex, or None
     continuous_poles : ndarray (n,) complex [1/s], or None
     dt : float [s], for the title
+    discrete_modes, continuous_modes : list of sysid.validation.modes.AxisModes or None: poles and zeros
+        per axis (coloured by axis); without them every pole is drawn in one colour, and no zero
 
     Returns
     -------
-    Figure with 2 main axes (z plane, s plane) and, with discrete poles, an
-    inset zooming on z = 1 (where fast-sampled poles cluster)
+    Figure with 2 main axes (z plane, s plane).  The z plane has an inset zooming on z = 1 (where
+    fast-sampled poles cluster); the s plane frames the dominant modes and lists, in a box, the poles
+    and zeros outside the view.
     """
-    fig, axes = _figure(1, 2, figsize=(FIGSIZE[0], 5.0))
+    from sysid.validation.modes import dominant_span
+
+    fig, axes = _figure(1, 2, figsize=(FIGSIZE[0], 5.5))
     ax = axes[0, 0]
     th = np.linspace(0, 2 * np.pi, 400)
     ax.plot(np.cos(th), np.sin(th), color="0.5", lw=1.0, label="unit circle")
     if discrete_poles is not None:
         z = np.asarray(discrete_poles)
-        ax.plot(z.real, z.imag, "x", ms=9, mew=2, color=COLORS["model"], label="poles")
-        ax.set_title(f"discrete model (dt = {dt:.4g} s), max |z| = {np.max(np.abs(z)):.5f}" if dt else "discrete model")
-        r = max(1e-3, 1.3 * np.max(np.abs(z - 1.0)))
-        zoom = ax.inset_axes([0.08, 0.08, 0.38, 0.38])
+        if discrete_modes:
+            ax.plot(z.real, z.imag, ".", ms=4, color="0.6", label="all poles")
+            _plot_pz(ax, discrete_modes)
+        else:
+            ax.plot(z.real, z.imag, "x", ms=9, mew=2, color=COLORS["model"], label="poles")
+        ax.set_title(f"discrete model (dt = {dt:.4g} s)\nmax |z| = {np.max(np.abs(z)):.5f}" if dt else "discrete model")
+        dom = z
+        if discrete_modes:
+            dom = np.array([p for m in discrete_modes for p, w in zip(m.poles, m.weights) if w >= 0.05] or list(z))
+        r = max(1e-3, 1.3 * np.max(np.abs(dom - 1.0)))
+        zoom = ax.inset_axes([0.06, 0.06, 0.4, 0.4])
         zoom.plot(np.cos(th), np.sin(th), color="0.5", lw=1.0)
-        zoom.plot(z.real, z.imag, "x", ms=7, mew=1.5, color=COLORS["model"])
+        zoom.plot(z.real, z.imag, "x", ms=7, mew=1.5, color=COLORS["model"] if not discrete_modes else "0.6")
+        if discrete_modes:
+            _plot_pz(zoom, discrete_modes, ms=7)
         zoom.set_xlim(1.0 - r, 1.0 + 0.3 * r)
         zoom.set_ylim(-r, r)
-        zoom.set_title("zoom near z = 1", fontsize=8)
+        zoom.set_title("zoom near z = 1 (dominant poles)", fontsize=8)
         zoom.tick_params(labelsize=7)
     ax.set_xlabel("Re z [-]")
     ax.set_ylabel("Im z [-]")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="upper right")
+    ax.legend(loc="upper right", fontsize=7, ncols=2)
     ax = axes[0, 1]
     if continuous_poles is not None:
         s = np.asarray(continuous_poles)
-        span = max(1.0, 1.2 * np.max(np.abs(s)))
-        ax.axvspan(-span, 0.0, color=COLORS["baseline"], alpha=0.08, lw=0, label="stable half plane")
-        ax.plot(s.real, s.imag, "x", ms=9, mew=2, color=COLORS["model"], label="poles")
-        ax.set_xlim(-span, 0.25 * span)
+        if continuous_modes:
+            span = 1.3 * dominant_span(continuous_modes)
+        else:
+            span = 1.2 * np.max(np.abs(s))
+        span = max(span, 1e-3)
+        ax.axvspan(-10 * span, 0.0, color=COLORS["baseline"], alpha=0.08, lw=0, label="stable half plane")
+        if continuous_modes:
+            ax.plot(s.real, s.imag, ".", ms=4, color="0.6", label="all poles")
+            _plot_pz(ax, continuous_modes)
+        else:
+            ax.plot(s.real, s.imag, "x", ms=9, mew=2, color=COLORS["model"], label="poles")
+        ax.set_xlim(-span, 0.3 * span)
         ax.set_ylim(-span, span)
-        ax.set_title(f"continuous model, max Re s = {np.max(s.real):.4f} 1/s")
+        off = []
+        for m in continuous_modes or []:
+            for kind, vals in (("pole", m.poles), ("zero", m.zeros)):
+                for v in vals:
+                    if abs(v.imag) <= span and -span <= v.real <= 0.3 * span or v.imag < -1e-9:
+                        continue
+                    off.append(f"{kind} {m.axis}: {_complex_text(v)}")
+        if continuous_modes is None:
+            off = [f"pole: {_complex_text(v)}" for v in s if not (abs(v.imag) <= span and -span <= v.real)
+                   and v.imag >= -1e-9]
+        if off:
+            ax.text(0.02, 0.02, "outside this view (fast):\n" + "\n".join(sorted(set(off))[:8])
+                    + ("\n..." if len(set(off)) > 8 else ""), transform=ax.transAxes, fontsize=8,
+                    va="bottom", ha="left", bbox={"fc": "white", "ec": "0.6", "alpha": 0.9})
+        ax.set_title(f"continuous model, max Re s = {np.max(s.real):.4f} 1/s\n(view framed on the dominant modes)")
     else:
         ax.set_title("continuous model: none")
     ax.axvline(0.0, color="0.5", lw=1.0)
     ax.set_xlabel("Re s [1/s]")
     ax.set_ylabel("Im s [rad/s]")
-    ax.legend(loc="upper left")
+    if continuous_poles is not None:
+        ax.legend(loc="upper left", fontsize=7, ncols=2)
+    fig.suptitle("Poles (x) and zeros (o), coloured by axis")
     return fig
+
+
+def _complex_text(v) -> str:
+    if abs(v.imag) < 1e-9:
+        return f"{v.real:.4g} 1/s"
+    return f"{v.real:.4g} +- {abs(v.imag):.4g}j 1/s"
 
 
 def _normalised(y, initial, final):
     return (np.asarray(y, float) - initial) / (final - initial)
+
+
+def _per_axis_singular_values(model) -> dict | None:
+    """{axis: (values, chosen order)} from a decoupled model's decisions, or None."""
+    per = (model.decisions or {}).get("per_axis")
+    if not isinstance(per, dict) or not per:
+        return None
+    out = {}
+    for axis, d in per.items():
+        sv = d.get("singular_values") if isinstance(d, dict) else None
+        chosen = ((d.get("order") or {}).get("chosen") if isinstance(d, dict) else None)
+        if not sv or not isinstance(chosen, int):
+            return None
+        out[axis] = (np.asarray(sv, float), chosen)
+    return out
 
 
 def validation_figures(result) -> dict[str, Figure]:
@@ -300,6 +531,9 @@ def validation_figures(result) -> dict[str, Figure]:
 
     On training data every figure says so in its title.
     """
+    from sysid.validation.modes import axis_modes
+    from sysid.validation.validate import _position_columns
+
     segs, model, names = result.segments, result.model, result.outputs
     dt = model.dt
     label = {
@@ -308,18 +542,28 @@ def validation_figures(result) -> dict[str, Figure]:
         "held-out + unseen": "Held-out segments and unseen flights (never seen by identification)",
         "training": "TRAINING segments (not a held-out validation)",
     }.get(result.split["evaluated_on"], "Segments (model records no split)")
+    ind = result.independence
     figs = {
-        "tracking": plot_tracking([(s.u, s.y, s.y_sim) for s in segs], dt, names, label),
+        "tracking": plot_tracking([(s.u, s.y, s.y_sim) for s in segs], dt, names, label, result.fit_percent),
         "residuals": plot_residuals(
             [s.residuals for s in segs], dt, result.whiteness.lags, result.whiteness.acf,
             result.whiteness.band, names, result.whiteness.confidence, result.residual_kind,
         ),
         "cross_correlation": plot_cross_correlation(
-            result.independence.lags, result.independence.ccf, result.independence.band, dt,
-            model.inputs, names, result.independence.confidence,
+            ind.lags, ind.ccf, ind.band, dt, model.inputs, names, ind.confidence, ind.independent, ind.tested,
         ),
     }
-    if model.singular_values is not None and model.singular_values.size:
+    pos = _position_columns(model)
+    fr = getattr(result, "frequency", None)
+    if fr is not None:
+        from sysid.validation.frequency import COHERENT, model_response
+
+        f_model = np.logspace(np.log10(fr.f[0]), np.log10(0.5 / dt), 400)
+        figs["bode"] = plot_bode(fr, f_model, model_response(model, f_model, pos), names, COHERENT)
+    per_axis = _per_axis_singular_values(model)
+    if per_axis:
+        figs["singular_values"] = plot_singular_values_per_axis(per_axis)
+    elif model.singular_values is not None and model.singular_values.size:
         # the order of the subspace step (delay states are added after it)
         chosen = (model.decisions or {}).get("order", {}).get("chosen", model.order)
         figs["singular_values"] = plot_singular_values(model.singular_values, int(chosen))
@@ -337,10 +581,18 @@ def validation_figures(result) -> dict[str, Figure]:
         gain = np.diag(model.dc_gain())
         unit = [model_unit_step(model, j)[:, j] / gain[j] for j in range(len(names))]
         figs["steps"] = plot_steps(data, sim, dt, unit, names)
+    dmodes = cmodes = None
+    if pos is not None:
+        if model.discrete is not None:
+            d = model.discrete
+            dmodes = axis_modes(d.A, d.B, d.C, d.D, names, pos, continuous=False)
+        if model.continuous is not None:
+            c = model.continuous
+            cmodes = axis_modes(c.A, c.B, c.C, c.D, names, pos, continuous=True)
     figs["poles"] = plot_poles(
         None if model.discrete is None else np.linalg.eigvals(model.discrete.A),
         None if model.continuous is None else np.linalg.eigvals(model.continuous.A),
-        dt,
+        dt, dmodes, cmodes,
     )
     if result.on_training:
         for fig in figs.values():

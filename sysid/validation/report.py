@@ -1,17 +1,29 @@
 """report.html: one self-contained validation report (images embedded, no network).
 
-The report states where the data came from, what identification decided
-(order, structure, stability enforcement), the metric tables with their
-baselines, and every plot as an embedded base64 PNG, so it reads offline in
-any browser.
+The report opens with the verdict (green / amber / red, per axis, in plain
+words), states the frame of the positions, where the data came from, what
+identification decided (order, structure, stability enforcement), the metric
+tables with their baselines, and every plot as an embedded base64 PNG (or
+SVG), so it reads offline in any browser.  Plots written in other formats
+(``--format svg,pdf``) are linked beside each figure (files next to the report).
+
+The text uses plain words, not the keys of the model file: no Python list
+syntax, no ``decisions[...]`` paths.
 """
 
 from __future__ import annotations
 
 import base64
 import html
-import json
 import math
+import re
+
+from sysid.validation.verdict import STATUS_WORDS
+
+FRAME_TEXT = ("Frame: x points north, y east, z down (NED, the paper's frame); heights are negative z. "
+              "Every position in this report and its plots is in this frame.")
+BASELINE_NAMES = {"identity": "perfect tracking", "low_order": "first-order lag"}
+"""Short plain names of the baselines (metrics keys)."""
 
 CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 2em auto; max-width: 1180px;
@@ -21,9 +33,16 @@ table { border-collapse: collapse; margin: 0.6em 0 1.2em; font-size: 0.92em; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
 th { background: #f2f2f2; } td.l, th.l { text-align: left; }
 .banner { padding: 0.6em 1em; border-radius: 4px; font-weight: 600; margin: 0.8em 0; }
-.heldout { background: #e6f2e6; border: 1px solid #7fb77f; }
+.heldout { background: #eef3fa; border: 1px solid #9db3d6; font-weight: 500; }
+.verdict.green { background: #e6f2e6; border: 2px solid #5aa55a; }
+.verdict.amber { background: #fff1d0; border: 2px solid #e0a020; }
+.verdict.red { background: #fde2e2; border: 2px solid #d9534f; }
+.verdict ul { margin: 0.4em 0 0 0; font-weight: 400; } .verdict li { margin: 0.15em 0; }
+.status { font-size: 1.15em; letter-spacing: 0.03em; margin-right: 0.4em; }
+.frame { color: #333; font-size: 0.95em; margin: 0.4em 0; } .formats { font-size: 0.85em; margin-left: 0.6em; }
+.explain { font-size: 0.88em; color: #444; }
 .training { background: #fde2e2; border: 1px solid #d9534f; }
-.unseen { background: #fff5d6; border: 1px solid #e0b84c; }
+.unseen { background: #eef3fa; border: 1px solid #9db3d6; font-weight: 500; }
 .pass { color: #1d7a1d; font-weight: 600; } .fail { color: #b52a2a; font-weight: 600; }
 figure { margin: 1em 0 2em; } figure img { max-width: 100%; border: 1px solid #ddd; }
 figcaption { font-size: 0.9em; color: #555; }
@@ -33,12 +52,21 @@ details > summary { cursor: pointer; font-weight: 600; margin: 0.4em 0; }
 """
 
 CAPTIONS = {
-    "tracking": "Reference, measured and model-simulated position per axis (initial state estimated per segment).",
+    "tracking": "Reference, measured and model-simulated position per axis (initial state estimated per segment); "
+                "each legend gives the model's simulation fit on that axis.",
     "residuals": "Residuals and their autocorrelation with the confidence band.",
-    "cross_correlation": "Cross-correlation of each reference channel with its own residual, with the band.",
-    "singular_values": "Singular values of the subspace identification; the chosen order is marked.",
+    "cross_correlation": "Cross-correlation of every reference (rows) with every residual (columns), the pairs "
+                         "the independence test grades; failing pairs in red.",
+    "bode": "Frequency response per axis: the model (line) against an estimate from the evaluated flights "
+            "(Welch H1: cross-spectrum of reference and position over the reference's spectrum), with the "
+            "coherence; points where the coherence is below the dashed line are grey (the references carry "
+            "too little power there for the estimate to mean much).",
+    "singular_values": "Singular values of the subspace identification of each axis, with each axis's cut (the "
+                       "chosen order); a large gap at the cut means a clear order.",
     "steps": "Normalised step responses: data and model on the same windows, and the model's own step from rest.",
-    "poles": "Poles of the discrete model (unit circle) and of the continuous model (left half plane).",
+    "poles": "Poles (x) and zeros (o) per axis, coloured by axis, of the discrete model (unit circle, with a "
+             "zoom near z = 1) and of the continuous model (left half plane, framed on the modes that shape the "
+             "response; faster poles and zeros are listed in the box).",
 }
 
 
@@ -56,6 +84,19 @@ def _f(v, digits=2) -> str:
     return _e(v)
 
 
+SETTLE_TEXT = ('<p class="explain">Settling: the time after which the response stays within 2 % of its final '
+               "value. &ndash; means it did not settle before the window ended (the next reference step came "
+               "first, or the response kept drifting), so no settling time can be measured; a rise time "
+               "&ndash; means the response never crossed 90 % of the step in the window.</p>")
+
+
+def _ref_words(name: str) -> str:
+    name = str(name)
+    if name.startswith("ref_v"):
+        return f"velocity reference {name[5:]}"
+    return f"reference {name[4:]}" if name.startswith("ref_") else f"reference {name}"
+
+
 def _verdict(ok: bool) -> str:
     return '<span class="pass">pass</span>' if ok else '<span class="fail">fail</span>'
 
@@ -70,8 +111,10 @@ def _table(header, rows, left=1) -> str:
 
 
 def _scalar(v) -> str:
-    if isinstance(v, bool) or v is None:
-        return _e(json.dumps(v))
+    if v is None:
+        return "none"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
     if isinstance(v, float):
         return _e(f"{v:.6g}")
     return _e(v)
@@ -89,7 +132,7 @@ def _tree(obj, depth: int = 0, max_items: int = 12) -> str:
         if not obj:
             return "<em>none</em>"
         rows = "".join(
-            f'<tr><td class="l key">{_e(k)}</td><td class="l">{_tree(v, depth + 1, max_items)}</td></tr>'
+            f'<tr><td class="l key">{_e(_plain_key(k))}</td><td class="l">{_plain_value(k, v, depth, max_items)}</td></tr>'
             for k, v in obj.items()
         )
         return f'<table class="tree">{rows}</table>'
@@ -98,19 +141,58 @@ def _tree(obj, depth: int = 0, max_items: int = 12) -> str:
         return "<em>none</em>"
     if all(_is_scalar(v) for v in items):
         more = f" &hellip; ({len(items)} items)" if len(items) > max_items else ""
-        return "[" + ", ".join(_scalar(v) for v in items[:max_items]) + "]" + more
+        return ", ".join(_scalar(v) for v in items[:max_items]) + more
     if all(isinstance(v, list) and all(_is_scalar(x) for x in v) for v in items):
         rows = "".join("<tr>" + "".join(f"<td>{_scalar(x)}</td>" for x in r) + "</tr>" for r in items[:max_items])
         return f'<table class="matrix">{rows}</table>'
     if all(isinstance(v, dict) for v in items):
         keys = list(dict.fromkeys(k for v in items for k in v))
-        head = "".join(f"<th>{_e(k)}</th>" for k in keys)
+        head = "".join(f"<th>{_e(_plain_key(k))}</th>" for k in keys)
         rows = "".join(
             "<tr>" + "".join(f'<td class="l">{_tree(v.get(k, ""), depth + 1, max_items)}</td>' for k in keys) + "</tr>"
             for v in items
         )
         return f'<table class="tree"><tr>{head}</tr>{rows}</table>'
     return "<br>".join(_tree(v, depth + 1, max_items) for v in items[:max_items])
+
+
+KEY_WORDS = {
+    "per_axis": "per axis", "input_rank": "input excitation (future-input rank)",
+    "by_gap": "order by the singular-value gap", "dc_gain": "DC gain [m/m]", "d_zero": "D fixed at zero",
+    "cb_zero": "C B fixed at zero", "CB": "C B (velocity offset of the references)", "y0": "output offset [m]",
+    "u0": "input offset [m]", "holdout_fit": "fit on the held-out split at identification [%]",
+    "delay_states": "delay states", "labels": "state labels", "internal_validation": "internal validation",
+    "stable_as_identified": "stable as identified", "constrained_to_identity": "constrained to the identity",
+    "dc_gain_identity": "DC gain constrained to the identity", "enforce_stability": "enforce stability",
+    "max_order": "largest order tried", "order_tolerance": "order tolerance", "sha256": "SHA-256",
+    "time_constant_s": "time constant [s]", "offset_m": "offset [m]", "fitted_on": "fitted on",
+    "velocity_offset": "velocity offset", "singular_values": "singular values",
+}
+
+
+def _plain_key(k) -> str:
+    """A key of the model file in plain words (``input_rank`` -> 'input excitation (future-input rank)')."""
+    k = str(k)
+    return KEY_WORDS.get(k, k.replace("_", " "))
+
+
+def _plain_value(k, v, depth, max_items) -> str:
+    if k == "input_rank" and isinstance(v, dict) and {"rank", "of"} <= set(v):
+        full = v["rank"] >= v["of"]
+        return _e(f"rank {v['rank']}: " + ("full, the references excite every direction the subspace step uses"
+                                           if full else f"below {v['of']}: the references do not excite every "
+                                           "direction (poor excitation; the order may be unreliable)"))
+    if k == "singular_values" and isinstance(v, list):
+        return _e(f"{len(v)} values, largest {v[0]:.4g}" if v else "none") + " (see the singular-value plot)"
+    return _tree(v, depth + 1, max_items)
+
+
+_INTERNAL = re.compile(r"decisions(\[['\"][^'\"]*['\"]\])+")
+
+
+def plain_text(text: str) -> str:
+    """Text of the model file without internal paths: ``decisions['basis']['CB']`` becomes words."""
+    return _INTERNAL.sub("the recorded matrix (identification decisions, basis)", str(text))
 
 
 def _kv(d: dict) -> str:
@@ -151,32 +233,92 @@ def _delay_text(delay) -> str:
     if not delay:
         return "none"
     return _e(", ".join(f"{a} {d['samples']} samples ({1e3 * d['seconds']:.0f} ms)" for a, d in delay.items())
-              + " (as states; see decisions['delay'])")
+              + " (modelled as extra states)")
+
+
+def _check(passed) -> str:
+    return "not tested" if passed is None else _verdict(bool(passed))
+
+
+def _axis_name(a: str) -> str:
+    return {"x": "x (north)", "y": "y (east)", "z": "z (down)"}.get(a, a)
 
 
 def _summary(metrics: dict, axes: list, on: str) -> str:
-    w = metrics["whiteness"]
     k1 = metrics["prediction_fit_percent"].get("k=1", {})
+    v = metrics.get("verdict") or {}
     rows = []
     for a in axes:
+        checks = (v.get("axes", {}).get(a) or {}).get("checks", {})
         rows.append(
-            [_e(a), _f(metrics["fit_percent"][a]), _f(k1.get(a))]
+            [_e(_axis_name(a)), _f(metrics["fit_percent"][a]), _f(k1.get(a))]
             + [_f(metrics["baselines"][b][a]) for b in metrics["baselines"]]
-            + [_f(1e3 * metrics["rmse_m"][a]) if metrics["rmse_m"][a] is not None else "&ndash;",
-               _verdict(w["white"][a])]
+            + [_f(1e3 * metrics["rmse_m"][a]) if metrics["rmse_m"][a] is not None else "&ndash;"]
+            + [_check((checks.get(k) or {}).get("passed")) for k in ("fit", "whiteness", "input_correlation")]
         )
     header = ["axis", f"simulation fit [%] ({on})", "1-step prediction fit [%]"]
-    header += [f"{b} baseline fit [%]" for b in metrics["baselines"]] + ["RMSE [mm]", "residuals white"]
+    header += [f"{BASELINE_NAMES.get(b, b)} baseline fit [%]" for b in metrics["baselines"]] + ["RMSE [mm]"]
+    header += ["fit beats the baselines", "residuals white", "residuals independent of the references"]
     return "<h2>Summary</h2>" + _table(header, rows)
 
 
-def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=None, title="Model validation") -> str:
+def _verdict_banner(metrics: dict) -> str:
+    """The top banner: overall status, headline, the sentence of every failed check, the acceptance."""
+    v = metrics.get("verdict")
+    if not v:
+        return ""
+    items = []
+    for a, ax in v["axes"].items():
+        if ax["status"] != "green":
+            items += [f"<li>{_e(m)}</li>" for m in ax["messages"]]
+    acc = metrics.get("acceptance") or {}
+    th = acc.get("thresholds") or {}
+    set_ = [f"fit at least {th['min_fit']:g} %" for _ in [0] if th.get("min_fit") is not None]
+    set_ += ["white residuals"] if th.get("require_white") else []
+    set_ += ["residuals independent of the references"] if th.get("require_uncorrelated") else []
+    if set_:
+        if acc.get("passed"):
+            items.append(f"<li><strong>Acceptance passed</strong> (required: {_e(', '.join(set_))}).</li>")
+        else:
+            items.append(f"<li><strong>Acceptance FAILED</strong> (required: {_e(', '.join(set_))}): "
+                         + _e(" ".join(acc.get("failures") or [])) + " The bundle stage refuses this model "
+                         "unless explicitly overridden.</li>")
+    elif acc:
+        items.append("<li>No acceptance threshold is set (min_fit, require_white, require_uncorrelated): "
+                     "this verdict informs, it does not stop the model from being bundled.</li>")
+    status = v["status"]
+    return (f'<div class="banner verdict {status}" id="verdict-banner"><span class="status">'
+            f'{_e(STATUS_WORDS.get(status, status))}</span>{_e(v["headline"])}'
+            + (f"<ul>{''.join(items)}</ul>" if items else "") + "</div>")
+
+
+def _verdict_table(metrics: dict) -> str:
+    v = metrics.get("verdict")
+    if not v:
+        return ""
+    rows = []
+    for a, ax in v["axes"].items():
+        for key, label in (("fit", "fit against the baselines"), ("whiteness", "residual whiteness"),
+                           ("input_correlation", "input-residual correlation")):
+            c = ax["checks"][key]
+            rows.append([_e(_axis_name(a)), _e(label), _check(c["passed"]), _e(c["message"])])
+    return ('<h2 id="verdict">Verdict per axis</h2>' + _table(["axis", "check", "result", "what it means"], rows, 4)
+            + '<p class="explain">Fit: the model must beat perfect tracking (position = reference) and a '
+            "first-order lag fitted per axis. Whiteness: a model that explains the dynamics leaves prediction "
+            "errors that are white noise. Input-residual correlation: errors that still follow past references "
+            "mean part of the response to them is missing.</p>")
+
+
+def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=None, title="Model validation",
+                  image_format: str = "png", links: dict | None = None) -> str:
     """The report as one HTML string.
 
     Parameters
     ----------
     metrics : dict, the metrics.json content (:meth:`ValidationResult.metrics`)
-    images : dict {stem: PNG bytes}, embedded in this order
+    images : dict {stem: PNG (or SVG) bytes}, embedded in this order
+    image_format : str, 'png' or 'svg', the encoding of ``images``
+    links : dict {stem: [file names]}, the same plot in other formats (files beside the report), linked
     model : StateSpaceModel or None, for provenance, settings and decisions
     datasets : list of (source name, Dataset) or None, for the data provenance
     title : str
@@ -200,18 +342,22 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
         '<html lang="en"><head><meta charset="utf-8">',
         f"<title>{_e(title)}</title><style>{CSS}</style></head><body>",
         f"<h1>{_e(title)}</h1>",
+        _verdict_banner(metrics),
         f'<div class="banner {cls}" id="split-banner">{_e(banner)}</div>',
     ]
+    if tuple(axes)[:3] == ("x", "y", "z"):
+        parts.append(f'<p class="frame" id="frame">{_e(FRAME_TEXT)}</p>')
     for note in metrics.get("notes", []):
         parts.append(f"<p><strong>Note:</strong> {_e(note)}</p>")
     parts.append(_summary(metrics, axes, on))
+    parts.append(_verdict_table(metrics))
     if metrics.get("by_role"):
         rows = []
         for role, r in metrics["by_role"].items():
             rows.append([_e(role), str(len(r["segments"]))] + [_f(r["fit_percent"][a]) for a in axes]
                         + [_f(r["baselines"].get("identity", {}).get(a)) for a in axes])
         parts.append("<h3 id=\"by-role\">Fit by role (held-out split vs unseen flights)</h3>" + _table(
-            ["role", "segments"] + [f"model {a} [%]" for a in axes] + [f"identity {a} [%]" for a in axes], rows, 1))
+            ["role", "segments"] + [f"model {a} [%]" for a in axes] + [f"perfect tracking {a} [%]" for a in axes], rows, 1))
 
     # -- provenance
     parts.append("<h2>Data provenance</h2>")
@@ -260,9 +406,9 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
                 ["order (state dimension of the whole model, delay states included)", _e(m["order"])],
                 ["structure", _e(m["structure"])],
                 ["sample period [s]", _f(m["dt"], 6)],
-                ["inputs / outputs", _e(f"{m['inputs']} -> {m['outputs']}")],
+                ["inputs / outputs", _e(f"{', '.join(m['inputs'])} -> {', '.join(m['outputs'])}")],
                 ["input delay", _delay_text(m.get("delay"))],
-                ["state basis", _e(getattr(model, "state_basis", ""))],
+                ["state basis", _e(plain_text(getattr(model, "state_basis", "")))],
             ],
             left=2,
         )
@@ -278,19 +424,21 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
     parts.append("<h2>Fit on the evaluated segments</h2>")
     rows = [["model, simulation"] + [_f(metrics["fit_percent"][a]) for a in axes]]
     for k, d in metrics["prediction_fit_percent"].items():
-        rows.append([f"model, {k}-step prediction ({_f(d['horizon_s'], 3)} s)"] + [_f(d[a]) for a in axes])
+        steps = k.split("=", 1)[-1]
+        rows.append([f"model, {steps}-step prediction ({_f(d['horizon_s'], 3)} s ahead)"] + [_f(d[a]) for a in axes])
     for name, d in metrics["baselines"].items():
-        rows.append([f"baseline: {name}"] + [_f(d[a]) for a in axes])
+        rows.append([f"baseline: {BASELINE_NAMES.get(name, name)}"] + [_f(d[a]) for a in axes])
     for name, d in metrics["improvement_percent_points"].items():
-        rows.append([f"improvement over {name} [points]"] + [_f(d[a]) for a in axes])
+        rows.append([f"improvement over {BASELINE_NAMES.get(name, name)} [points]"] + [_f(d[a]) for a in axes])
     parts.append(_table(["NRMSE fit [%]"] + axes, rows))
     rows = [["model, simulation"] + [_f(1e3 * metrics["rmse_m"][a]) for a in axes]]
     for name, d in metrics["baseline_rmse_m"].items():
-        rows.append([f"baseline: {name}"] + [_f(1e3 * d[a]) if d[a] is not None else "&ndash;" for a in axes])
+        rows.append([f"baseline: {BASELINE_NAMES.get(name, name)}"]
+                    + [_f(1e3 * d[a]) if d[a] is not None else "&ndash;" for a in axes])
     parts.append(_table(["RMSE [mm]"] + axes, rows))
     details = metrics.get("baseline_details", {})
     if details:
-        parts.append("<h3>Baselines</h3>" + _kv(details))
+        parts.append("<h3>Baselines</h3>" + _kv({BASELINE_NAMES.get(k, k): v for k, v in details.items()}))
     if metrics.get("segments"):
         rows = [
             [_e(s["name"]), _f(s["duration_s"], 1)] + [_f(s["fit_percent"][a]) for a in axes]
@@ -319,12 +467,30 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
             return "not excited"
         return f"{c['lags_outside'][k]} lags outside, {_verdict(c['independent'][k])}"
 
-    rows = [[f"reference {_e(i)}"] + [cell(f"{i}->{a}") for a in axes] for i in inputs]
+    rows = [[_e(_ref_words(i))] + [cell(f"{i}->{a}") for a in axes] for i in inputs]
     parts.append(
         f"<p>Input-residual cross-correlation, lags 0..{c['max_lag']} (input leading), band &plusmn;{c['band']:.4f}, "
         f"at most {c['allowed_outside']} lags outside allowed.</p>"
-        + _table(["input \\ residual"] + axes, rows)
+        + _table(["reference \\ residual"] + axes, rows)
     )
+    fr = metrics.get("frequency_response")
+    if fr:
+        rows = []
+        for a, d in fr["agreement"].items():
+            band = d["coherent_band_hz"]
+            rows.append([_e(_axis_name(a)), str(d["coherent_points"]),
+                         "&ndash;" if band is None else f"{band[0]:.2f} &ndash; {band[1]:.2f}",
+                         _f(d["max_gain_error_db"], 1), _f(d["max_phase_error_deg"], 0)])
+        parts.append(
+            '<h2 id="frequency">Frequency response</h2>'
+            f"<p>The model's response from each position reference to the same axis's position, against an "
+            f"estimate from the evaluated flights (Welch, {fr['windows']} windows of {fr['window_samples']} "
+            f"samples). Where the coherence is at least {fr['coherence_threshold']:g}, the estimate is reliable "
+            "and the model should follow it:</p>"
+            + _table(["axis", "reliable points", "reliable band [Hz]", "largest gain error [dB]",
+                      "largest phase error [deg]"], rows)
+            + '<p class="explain">&ndash;: no frequency with enough coherence (the references did not excite '
+            "this axis enough).</p>")
 
     parts.append("<h2>Step responses</h2>")
     if metrics["steps"]:
@@ -344,6 +510,7 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
                 2,
             )
         )
+        parts.append(SETTLE_TEXT)
     else:
         parts.append("<p>No reference step long enough to characterise.</p>")
     if metrics.get("step_summary"):
@@ -370,11 +537,17 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
         )
 
     parts.append("<h2>Plots</h2>")
-    for stem, png in images.items():
-        b64 = base64.b64encode(png).decode("ascii")
+    if tuple(axes)[:3] == ("x", "y", "z"):
+        parts.append(f'<p class="frame">{_e(FRAME_TEXT)}</p>')
+    mime = {"png": "image/png", "svg": "image/svg+xml"}[image_format]
+    for stem, blob in images.items():
+        b64 = base64.b64encode(blob).decode("ascii")
+        other = (links or {}).get(stem) or []
+        more = ('<span class="formats">also as ' + ", ".join(
+            f'<a href="{_e(f)}">{_e(f.rsplit(".", 1)[-1].upper())}</a>' for f in other) + "</span>") if other else ""
         parts.append(
-            f'<figure id="fig-{_e(stem)}"><img alt="{_e(stem)}" src="data:image/png;base64,{b64}">'
-            f"<figcaption>{_e(CAPTIONS.get(stem, stem))}</figcaption></figure>"
+            f'<figure id="fig-{_e(stem)}"><img alt="{_e(stem)}" src="data:{mime};base64,{b64}">'
+            f"<figcaption>{_e(CAPTIONS.get(stem, stem))}{more}</figcaption></figure>"
         )
     parts.append("</body></html>")
     return "\n".join(parts)

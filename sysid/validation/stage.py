@@ -11,7 +11,17 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from sysid.options import Options, integer, number, option
+from sysid.options import Options, boolean, integer, names, number, option, optional
+
+FORMATS = ("png", "svg", "pdf")
+"""Formats the plots can be written in."""
+
+
+def _formats(v):
+    out = names(FORMATS)(v)
+    if "png" not in out and "svg" not in out:
+        raise ValueError(f"must include png or svg (the report embeds one of them), got {', '.join(out)}")
+    return tuple(dict.fromkeys(out))
 
 
 @dataclass(frozen=True)
@@ -23,12 +33,23 @@ class ValidateOptions(Options):
     max_lag: int = option(25, "lags of the residual tests [samples]", convert=integer(minimum=1), metavar="L")
     confidence: float = option(0.99, "level of the test bands",
                                convert=number(0.0, 1.0, strict_min=True, strict_max=True), metavar="C")
+    min_fit: float | None = option(None, "acceptance: smallest simulation fit accepted on every axis [percent]; "
+                                   "unset: no fit threshold", convert=optional(number(-1e9, 100.0)),
+                                   metavar="PERCENT", kind="float")
+    require_white: bool = option(False, "acceptance: the residuals must be white on every axis",
+                                 convert=boolean)
+    require_uncorrelated: bool = option(False, "acceptance: the residuals must not follow any past reference "
+                                        "on any axis", convert=boolean)
+    formats: tuple = option(("png",), "plot formats, comma-separated (png, svg, pdf); the report embeds png "
+                            "(or svg) and links the others", convert=_formats, flag="--format",
+                            metavar="png[,svg,pdf]", kind="list of \"png\" | \"svg\" | \"pdf\"")
 
 
 def run(model, datasets, out, options: ValidateOptions | None = None):
     """Validate ``model`` (a path to model.json or its directory) on ``datasets`` (dataset
     directories; a directory holding several means all of them) and write ``out/``
-    atomically: metrics.json, one PNG per plot, report.html.
+    atomically: metrics.json (with the ``verdict`` per axis and the ``acceptance`` record),
+    every plot in each of ``options.formats``, report.html.
 
     Returns the :class:`~sysid.validation.validate.ValidationResult` and the metrics
     dictionary written.
@@ -39,9 +60,10 @@ def run(model, datasets, out, options: ValidateOptions | None = None):
     from sysid.identification.identify import dataset_paths
     from sysid.identification.model import load_model
     from sysid.outputs import check_out
-    from sysid.validation.plots import png_bytes, validation_figures
+    from sysid.validation.plots import figure_bytes, validation_figures
     from sysid.validation.report import render_report
     from sysid.validation.validate import validate
+    from sysid.validation.verdict import acceptance
 
     options = (options or ValidateOptions()).validated()
     data_in = [str(p) for p in ([datasets] if isinstance(datasets, (str, Path)) else datasets)]
@@ -56,29 +78,62 @@ def run(model, datasets, out, options: ValidateOptions | None = None):
     metrics = result.metrics()
     metrics["inputs"] = {"model": model_src, "datasets": data}
     metrics.setdefault("model", {}).update(path=model_src, sha256=file_sha256(model_src))  # what these figures grade
+    metrics["acceptance"] = acceptance(metrics, min_fit=options.min_fit, require_white=options.require_white,
+                                       require_uncorrelated=options.require_uncorrelated,
+                                       verdict_=metrics["verdict"])
     figures = validation_figures(result)
-    images = {stem: png_bytes(fig) for stem, fig in figures.items()}
+    files = {(stem, fmt): figure_bytes(fig, fmt) for stem, fig in figures.items() for fmt in options.formats}
+    embed = "png" if "png" in options.formats else "svg"
+    images = {stem: files[stem, embed] for stem in figures}
+    links = {stem: [f"{stem}.{fmt}" for fmt in options.formats if fmt != embed] for stem in figures}
+    metrics["plots"] = {"formats": list(options.formats), "files": [f"{s}.{f}" for s, f in files]}
     title = "Model validation" + (" (ON TRAINING DATA)" if result.on_training else "")
-    page = render_report(metrics, images, model=result.model, datasets=list(zip(data, sets)), title=title)
+    page = render_report(metrics, images, model=result.model, datasets=list(zip(data, sets)), title=title,
+                         image_format=embed, links=links)
     out = Path(out)
     with atomic_dir(out) as tmp:
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-        for stem, png in images.items():
-            (tmp / f"{stem}.png").write_bytes(png)
+        for (stem, fmt), blob in files.items():
+            (tmp / f"{stem}.{fmt}").write_bytes(blob)
         (tmp / "report.html").write_text(page, encoding="utf-8")
     return result, metrics
 
 
 def summary_lines(result, metrics, out) -> list[str]:
-    """What the command prints after a run."""
+    """What the command prints after a run: the verdict first, then the fits and the files."""
+    from sysid.validation.verdict import STATUS_WORDS
+
+    v = metrics.get("verdict") or {}
+    lines = []
+    if v:
+        lines.append(f"verdict: {STATUS_WORDS.get(v['status'], v['status'])} ({v['status']}): {v['headline']}")
+        for axis, a in v["axes"].items():
+            checks = a["checks"]
+            words = ", ".join(f"{label} {_word(checks[key]['passed'])}" for key, label in
+                              (("fit", "fit vs baselines"), ("whiteness", "white residuals"),
+                               ("input_correlation", "residuals independent of the references")))
+            lines.append(f"   {axis}: {words}")
+            if a["status"] != "green":
+                lines += [f"      {m}" for m in a["messages"]]
+    acc = metrics.get("acceptance")
+    if acc and any(acc["thresholds"][k] for k in ("require_white", "require_uncorrelated")) \
+            or (acc and acc["thresholds"]["min_fit"] is not None):
+        lines.append("acceptance: " + ("passed" if acc["passed"] else "FAILED (the bundle stage will refuse "
+                                                                   "this model): " + " ".join(acc["failures"])))
     fit = ", ".join(f"{a} {v:.1f} %" for a, v in zip(result.outputs, result.fit_percent))
     base = metrics["baselines"].get("identity", {})
     ident = ", ".join(f"{a} {v:.1f} %" for a, v in base.items() if v is not None)
-    lines = [f"validated on {metrics['evaluated_on']} segments: fit {fit}"
-             + (f" (identity baseline {ident})" if ident else "")]
+    lines.append(f"validated on {metrics['evaluated_on']} segments: fit {fit}"
+                 + (f" (identity baseline {ident})" if ident else ""))
     for role, r in metrics.get("by_role", {}).items():
         lines.append(f"   {role}: fit " + ", ".join(f"{a} {v:.1f} %" for a, v in r["fit_percent"].items()
                                                    if v is not None))
-    n_plots = sum(1 for p in Path(out).glob("*.png"))
-    lines.append(f"wrote {out}/metrics.json, {n_plots} plots, report.html")
+    plots = metrics.get("plots") or {}
+    n_plots = len({f.rsplit(".", 1)[0] for f in plots.get("files", [])}) or sum(1 for _ in Path(out).glob("*.png"))
+    fmts = ", ".join(plots.get("formats") or ["png"])
+    lines.append(f"wrote {out}/metrics.json, {n_plots} plots ({fmts}), report.html")
     return lines
+
+
+def _word(passed) -> str:
+    return "not tested" if passed is None else ("pass" if passed else "FAIL")

@@ -189,7 +189,7 @@ def select_segments(model, datasets, on_training: bool = False, inputs=None):
             )
     if not evaluated:
         if on_training:
-            what, hint = f"none of the model's training segments {train_names}", ""
+            what, hint = f"none of the model's training segments {', '.join(train_names)}", ""
         else:
             what = "every segment given is a training segment of the model"
             hint = "; pass a held-out or new flight, or --on-training to evaluate on training data"
@@ -302,6 +302,8 @@ class ValidationResult:
     notes : tuple of str, what the reader must know (e.g. evaluated on training data)
     by_role : dict {role: {"fit_percent": ndarray (p,), "baselines": {name: ndarray (p,)}, "segments": [...]}},
         the same fits pooled over each role's segments alone (see :data:`ROLES`)
+    frequency : sysid.validation.frequency.EmpiricalResponse or None, the H1 frequency-response estimate
+        per axis (position reference j -> position j) from the evaluated segments
     """
 
     model: object
@@ -321,6 +323,7 @@ class ValidationResult:
     low_order: FirstOrderBaseline | None
     notes: tuple[str, ...] = field(default_factory=tuple)
     by_role: dict = field(default_factory=dict)
+    frequency: object = None
 
     @property
     def on_training(self) -> bool:
@@ -359,7 +362,7 @@ class ValidationResult:
             f"{model.inputs[i]}->{ax[j]}": (i, j) for i in range(c.ccf.shape[1]) for j in range(c.ccf.shape[2])
         }
         dt = self.segments[0].dt
-        return {
+        out = {
             "evaluated_on": self.split["evaluated_on"],
             "on_training": self.on_training,
             "split": self.split,
@@ -443,6 +446,22 @@ class ValidationResult:
             },
             "notes": list(self.notes),
         }
+        if self.frequency is not None:
+            from sysid.validation.frequency import COHERENT, agreement, model_response
+
+            fr = self.frequency
+            pos = _position_columns(model)
+            out["frequency_response"] = {
+                "method": "H1 = P_uy / P_uu, Welch (Hann, 50 % overlap) pooled over the evaluated segments",
+                "window_samples": fr.nperseg,
+                "windows": fr.windows,
+                "coherence_threshold": COHERENT,
+                "agreement": agreement(fr, model_response(model, fr.f, pos), ax, COHERENT),
+            }
+        from sysid.validation.verdict import verdict
+
+        out["verdict"] = verdict(out)
+        return out
 
 
 def _nanmean(values) -> float:
@@ -508,9 +527,9 @@ def validate(
                      f"{len(split['held_out'])} of its own held-out split are evaluated; fits per role are "
                      "reported beside the pooled ones")
     if split["skipped_training"]:
-        notes.append(f"training segments skipped (pass --on-training to evaluate them): {split['skipped_training']}")
+        notes.append(f"training segments skipped (pass --on-training to evaluate them): {', '.join(split['skipped_training'])}")
     if split["missing"]:
-        notes.append(f"recorded held-out segments not in the datasets given: {split['missing']}")
+        notes.append(f"recorded held-out segments not in the datasets given: {', '.join(split['missing'])}")
     dt = model.dt
     pos = _position_columns(model)
     per_axis = pos is not None
@@ -570,6 +589,14 @@ def validate(
             by_role[role] = {"segments": [s.name for s in chosen],
                              "fit_percent": M.fit_percent(yr, [s.y_sim for s in chosen]), "baselines": base}
 
+    frequency = None
+    if per_axis:
+        from sysid.validation.frequency import empirical_response
+
+        try:
+            frequency = empirical_response([(s.u, s.y) for s in segs], dt, pos)
+        except ValueError as exc:
+            notes.append(f"no frequency-response estimate: {exc}")
     residuals = [s.residuals for s in segs]
     kind = (
         "one-step-ahead prediction errors (Kalman predictor)"
@@ -594,6 +621,7 @@ def validate(
         low_order=low,
         notes=tuple(notes),
         by_role=by_role,
+        frequency=frequency,
     )
 
 

@@ -33,16 +33,20 @@ def result():
 
 def test_tracking_plot_has_reference_measured_model_per_axis(rng):
     segs = [(rng.standard_normal((50, 3)), rng.standard_normal((50, 3)), rng.standard_normal((50, 3))) for _ in range(2)]
-    fig = plots.plot_tracking(segs, 0.01, title="Held-out segments")
+    fig = plots.plot_tracking(segs, 0.01, title="Held-out segments", fit_percent=[91.25, 80.0, float("nan")])
     axes = fig.axes
     assert len(axes) == 3
+    fits = ["model (simulated), fit 91.2 %", "model (simulated), fit 80.0 %", "model (simulated)"]
     for j, ax in enumerate(axes):
-        assert [ln.get_label() for ln in labelled(ax)] == ["reference", "measured", "model (simulated)"]
-        assert ax.get_ylabel() == f"{'xyz'[j]} [m]"
+        assert [ln.get_label() for ln in labelled(ax)] == ["reference", "measured", fits[j]]
+        assert [t.get_text() for t in ax.get_legend().get_texts()] == ["reference", "measured", fits[j]]
+        assert ax.get_ylabel() == f"{'xyz'[j]} [m] ({('north', 'east', 'down')[j]})"
+        assert has_unit(ax.get_ylabel())
         # both segments laid end to end with one NaN separator
         assert labelled(ax)[1].get_xdata().size == 102
     assert has_unit(axes[-1].get_xlabel())
-    assert fig.get_suptitle() == "Held-out segments"
+    assert fig.get_suptitle() == "Held-out segments\n" + plots.FRAME_NOTE
+    assert "z down" in plots.FRAME_NOTE and "x north" in plots.FRAME_NOTE
 
 
 def test_residual_plot_shows_band_at_the_given_level(rng):
@@ -53,7 +57,7 @@ def test_residual_plot_shows_band_at_the_given_level(rng):
     assert len(fig.axes) == 6
     for j in range(3):
         ts, ac = fig.axes[2 * j], fig.axes[2 * j + 1]
-        assert ts.get_ylabel() == f"residual {'xyz'[j]} [mm]"
+        assert ts.get_ylabel() == f"residual {'xyz'[j]} [mm] ({('north', 'east', 'down')[j]})"
         assert np.allclose(ts.get_lines()[0].get_ydata()[:-1], 1e3 * e[0][:, j])  # NaN closes the segment
         levels = sorted(ln.get_ydata()[0] for ln in ac.get_lines() if ln.get_linestyle() == "--")
         assert levels == pytest.approx([-0.05, 0.05])
@@ -77,7 +81,7 @@ def test_singular_value_plot_marks_the_order():
 def test_pole_plot_places_poles_and_unit_circle(result):
     m = result.model
     zp, sp = np.linalg.eigvals(m.discrete.A), np.linalg.eigvals(m.continuous.A)
-    fig = plots.plot_poles(zp, sp, m.dt)
+    fig = plots.plot_poles(zp, sp, m.dt)  # without per-axis modes: one colour, no zeros
     z_ax, s_ax = fig.axes[0], fig.axes[1]
     assert len(fig.axes) == 2 and len(z_ax.child_axes) == 1  # z plane (with a zoom near z = 1), s plane
     zoom_poles = z_ax.child_axes[0].get_lines()[1]
@@ -92,7 +96,7 @@ def test_pole_plot_places_poles_and_unit_circle(result):
 
 def test_validation_figures_of_a_result(result, tmp_path):
     figs = plots.validation_figures(result)
-    assert set(figs) == {"tracking", "residuals", "cross_correlation", "singular_values", "steps", "poles"}
+    assert set(figs) == {"tracking", "residuals", "cross_correlation", "bode", "singular_values", "steps", "poles"}
     steps = figs["steps"]
     assert len(steps.axes) == 3
     for j, ax in enumerate(steps.axes):
@@ -110,6 +114,12 @@ def test_validation_figures_of_a_result(result, tmp_path):
     held = np.concatenate([np.r_[s.y[:, 0], np.nan] for s in result.segments])
     assert np.allclose(y_plotted, held, equal_nan=True)
     assert figs["tracking"].get_suptitle().startswith("Held-out")
+    # the fit of each axis is in its legend
+    for j, ax in enumerate(figs["tracking"].axes):
+        assert f"fit {result.fit_percent[j]:.1f} %" in ax.get_legend().get_texts()[2].get_text()
+    # every figure with positions states the frame
+    for name in ("tracking", "residuals", "bode", "steps"):
+        assert plots.FRAME_NOTE in figs[name].get_suptitle(), name
     path = plots.save_png(figs["tracking"], tmp_path / "t.png")
     h, w = mpimg.imread(path).shape[:2]
     assert w >= 1000 and h >= 700
