@@ -42,6 +42,7 @@ from sysid.deploy.export_c import observer_basis
 ROOT = Path(__file__).resolve().parents[1]
 RUNTIME = ROOT / "erg" / "c"
 SHIM = Path(__file__).resolve().parent / "erg_c_shim.c"
+UPDATE_SHIM = Path(__file__).resolve().parent / "erg_c_update_shim.c"
 DRIVER = Path(__file__).resolve().parent / "erg_c_driver.c"
 RESULTS = Path(__file__).resolve().parent / "results" / "erg_c_equivalence.json"
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
@@ -73,7 +74,7 @@ def build(real: str = "double", *, kind: str = "shared", flags=(), workdir=None,
     Path of the built file (compiled with ``-std=c99 -Wall -Wextra -Werror -pedantic -O2``)
     """
     cc = cc or compiler()
-    sources = [RUNTIME / "erg.c", SHIM] + ([DRIVER] if kind == "driver" else [])
+    sources = [RUNTIME / "erg.c", SHIM, UPDATE_SHIM] + ([DRIVER] if kind == "driver" else [])
     args = [*STRICT, "-O2", f"-DERG_REAL={real}", *flags, f"-I{RUNTIME}"]
     if kind == "shared":
         args += ["-fPIC", "-shared"]
@@ -108,6 +109,41 @@ def flatten(bundle, *, circulation: float = 0.0, max_bisections: int = 12) -> np
     return np.ascontiguousarray(np.concatenate([np.array(head, dtype=float), *parts]))
 
 
+FAMILY_KINDS = {("wall", "horizontal"): 0, ("wall", "any"): 1, ("cylinder", None): 2}
+"""erg.h's ERG_FAMILY_* codes."""
+UPDATE_STATUSES = ("ok", "pending", "refused", "")
+"""erg_update_status codes -> the status word of erg.Governor.update_geofence."""
+
+
+def flatten_geometry(bundle) -> np.ndarray:
+    """The flat geometry (families and cells) ``shim_init_geometry`` reads (layout in erg_c_update_shim.c)."""
+    fams = list(getattr(bundle, "families", ()))
+    cells = list(getattr(bundle, "cells", ()))
+    ovs = list(getattr(bundle, "overlaps", ()))
+    parts = [[len(fams), len(cells), len(ovs)], [FAMILY_KINDS[(f.kind, f.normals)] for f in fams]]
+    parts += [np.asarray(f.P, dtype=float).ravel() for f in fams]
+    parts += [[len(c.walls) for c in cells]]
+    parts += [np.asarray(w.c, dtype=float) for c in cells for w in c.walls]
+    parts += [[float(w.d) for c in cells for w in c.walls]]
+    parts += [[float(k) for o in ovs for k in o.cells]]
+    parts += [np.asarray(o.portal, dtype=float) for o in ovs]
+    parts += [[float(o.clearance) for o in ovs]]
+    return np.ascontiguousarray(np.concatenate([np.asarray(a, dtype=float).ravel() for a in parts]))
+
+
+def flatten_update(walls, cylinders, reaction_time) -> np.ndarray:
+    """The flat update ``shim_update`` reads: walls ``(c, d[, name])``, cylinders
+    ``(center, radius[, name[, max_speed]])`` as :meth:`erg.Governor.update_geofence` takes them."""
+    walls, cylinders = list(walls), list(cylinders)
+    wc = [np.asarray(w[0], dtype=float).reshape(3) for w in walls]
+    wd = [float(w[1]) for w in walls]
+    cc = [np.asarray(c[0], dtype=float).reshape(2) for c in cylinders]
+    cr = [float(c[1]) for c in cylinders]
+    cs = [float(c[3]) if len(c) == 4 else 0.0 for c in cylinders]
+    parts = [[len(walls), len(cylinders), float(reaction_time)], *wc, wd, *cc, cr, cs]
+    return np.ascontiguousarray(np.concatenate([np.asarray(a, dtype=float).ravel() for a in parts]))
+
+
 _DP = ctypes.POINTER(ctypes.c_double)
 
 
@@ -125,6 +161,12 @@ def load(path) -> ctypes.CDLL:
     lib.erg_reset.restype = None
     lib.shim_diag.argtypes = [ctypes.c_void_p, _DP]
     lib.shim_diag.restype = None
+    lib.shim_init_geometry.argtypes = [ctypes.c_void_p, _DP, _DP]
+    lib.shim_init_geometry.restype = ctypes.c_int
+    lib.shim_update.argtypes = [ctypes.c_void_p, _DP]
+    lib.shim_update.restype = ctypes.c_int
+    lib.shim_dyn_state.argtypes = [ctypes.c_void_p, _DP]
+    lib.shim_dyn_state.restype = None
     return lib
 
 
@@ -160,7 +202,11 @@ class CGovernor:
         self.bundle = bundle
         self._mem = ctypes.create_string_buffer(lib.shim_sizeof())
         self._flat = flatten(bundle, circulation=circulation, max_bisections=max_bisections)
-        rc = lib.shim_init_flat(self._mem, _ptr(self._flat))
+        if getattr(bundle, "families", ()) or getattr(bundle, "cells", ()):
+            self._geo = flatten_geometry(bundle)
+            rc = lib.shim_init_geometry(self._mem, _ptr(self._flat), _ptr(self._geo))
+        else:
+            rc = lib.shim_init_flat(self._mem, _ptr(self._flat))
         if rc != 0:
             raise ValueError(f"erg_init refused the bundle (code {rc})")
         self.margins = Margins.from_bundle(bundle)
@@ -188,6 +234,21 @@ class CGovernor:
         s = self.lib.erg_step(self._mem, self._x, self._p, float(dt), self._v)
         self.status = STATUS_NAMES[s]
         return np.array(self._v[:])
+
+    def update_geofence(self, walls=(), cylinders=(), *, reaction_time: float = 0.0) -> str:
+        """``erg_update_geofence``: ``"ok"``, ``"pending"`` or ``"refused"`` (the word of the Python status)."""
+        u = flatten_update(walls, cylinders, reaction_time)
+        return UPDATE_STATUSES[self.lib.shim_update(self._mem, _ptr(u))]
+
+    @property
+    def dynamic_state(self) -> dict:
+        """update (word), update_reason (ERG_R_*), update_index, cell, target_cell (-1: none),
+        pending (bool: an update waits), switches, m (constraints in force)."""
+        out = np.zeros(8)
+        self.lib.shim_dyn_state(self._mem, _ptr(out))
+        return {"update": UPDATE_STATUSES[int(out[0])], "update_reason": int(out[1]), "update_index": int(out[2]),
+                "cell": int(out[3]), "target_cell": int(out[4]), "pending": bool(out[5]),
+                "switches": int(out[6]), "m": int(out[7])}
 
     def run(self, records: np.ndarray) -> np.ndarray:
         """A batch of step records (k, 14) -> outputs (k, 6) (layouts in erg_c_shim.c)."""
@@ -591,3 +652,135 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+# ---------------------------------------------------------------- updates and cells, side by side
+
+
+def fly_dynamic(bundle, lib, *, p0, requests, steps: int, events=(), noise: float = 0.0, seed: int = 0,
+                circulation: float = 0.0) -> dict:
+    """Fly :class:`erg.Governor` and the C runtime side by side on the same inputs, with updates.
+
+    The linear plant follows the Python reference (exact discretisation at 120 Hz; measured
+    ``[p; p_dot]`` with optional noise); the C runtime gets the same measurement, request and
+    ``dt`` every step, and the same updates at the same steps (no resynchronisation: the C
+    governor runs free).
+
+    Parameters
+    ----------
+    bundle : erg.bundle.Bundle (with families and/or cells)
+    lib : ctypes.CDLL from :func:`load`
+    p0 : (3,) start position [m]
+    requests : {step: p_des (3,)}, the request from that step on
+    events : {step: (walls, cylinders, reaction_time)} or {step: callable(p) -> (walls, cylinders, tau)},
+        an update given to both before that step (``p``: the true position then)
+    noise : float, std of the measurement noise [m, m/s]
+
+    Returns
+    -------
+    dict: ``max_abs_dv`` [m], ``status_mismatches`` (step statuses), ``update_mismatches`` (the
+    word returned by each update, and after every step), ``cell_mismatches``, ``updates`` (the
+    Python statuses returned), ``statuses`` (Python step-status counts), ``cells`` (Python cell
+    per step), ``positions`` (steps, 3), ``in_force_min_distance`` (smallest signed distance of
+    the true position to a constraint in force, per step)
+    """
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / 120.0
+    n = bundle.n_states
+    M = scipy.linalg.expm(np.block([[bundle.A, bundle.B], [np.zeros((3, n + 3))]]) * dt)
+    Ad, Bd = M[:n, :n], M[:n, n:]
+    G = bundle.C @ bundle.E
+    g0 = bundle.C @ bundle.e0 + np.asarray(bundle.offset)[:3]
+    v = np.linalg.solve(G, np.asarray(p0, dtype=float) - g0)
+    x = bundle.E @ v + bundle.e0
+    py = Governor(bundle, circulation=circulation)
+    cg = CGovernor(bundle, lib, circulation=circulation)
+    py.reset(v)
+    cg.reset(v)
+    requests, events = dict(requests), dict(events)
+    p_des = np.asarray(requests.get(0, p0), dtype=float)
+    dv_max, st_bad, up_bad, cell_bad = 0.0, 0, 0, 0
+    updates, cells, positions, dmin, words = [], [], [], [], []
+    statuses = dict.fromkeys(STATUS_NAMES, 0)
+    names_c = {}
+    first = None
+    for k in range(steps):
+        if k in requests:
+            p_des = np.asarray(requests[k], dtype=float)
+        p_true = bundle.C @ x + np.asarray(bundle.offset)[:3]
+        if k in events:
+            ev = events[k]
+            walls, cyls, tau = ev(p_true) if callable(ev) else ev
+            s_py = py.update_geofence(walls=walls, cylinders=cyls, reaction_time=tau)
+            s_c = cg.update_geofence(walls, cyls, reaction_time=tau)
+            updates.append(s_py)
+            up_bad += s_py.split(":")[0] != s_c
+        meas = np.concatenate([p_true, bundle.C @ (bundle.A @ x + bundle.B @ v)]) + noise * rng.standard_normal(6)
+        v_py = py.step(meas, p_des, dt)
+        v_c = cg.step(meas, p_des, dt)
+        d = py.diagnostics
+        statuses[d.status] += 1
+        st_bad += d.status != cg.status
+        ds = cg.dynamic_state
+        up_bad += (d.update or "") != ds["update"]
+        words.append(d.update or "")
+        cell_py = d.cell
+        cells.append(cell_py)
+        if bundle.cells:
+            cell_c = None if ds["cell"] < 0 else bundle.cells[ds["cell"]].name
+            cell_bad += cell_py != cell_c
+        names_c[k] = ds["m"]
+        dv_max = max(dv_max, float(np.max(np.abs(v_py - v_c))))
+        if first is None and (dv_max > 1e-9 or st_bad or up_bad or cell_bad):
+            first = {"step": k, "python": {"status": d.status, "update": d.update, "reason": d.update_reason,
+                                           "pending": d.pending, "v": v_py.tolist()},
+                     "c": {"status": cg.status, **ds, "v": v_c.tolist()}}
+        v = v_py
+        x = Ad @ x + Bd @ v
+        positions.append(bundle.C @ x + np.asarray(bundle.offset)[:3])
+        mg = py.margins
+        dmin.append(float(np.min(mg.distance(positions[-1]))) if mg.n_constraints else math.inf)
+    return {"max_abs_dv": dv_max, "status_mismatches": st_bad, "update_mismatches": up_bad,
+            "cell_mismatches": cell_bad, "updates": updates, "statuses": statuses, "cells": cells,
+            "positions": np.array(positions), "in_force_min_distance": np.array(dmin), "first_divergence": first,
+            "update_words": words}
+
+
+def random_update_events(rng, bundle, steps: int, n_updates: int = 3, refused: bool = True) -> dict:
+    """Random updates at random steps for :func:`fly_dynamic`: walls (horizontal normals, or any
+    normal when the bundle certifies ``wall/any``) and static cylinders drawn -0.3 to 1.5 m from the position at that moment, so some are satisfied at once
+    and some are pending; with ``refused``, malformed or uncertified ones too (a ceiling with
+    only horizontal walls certified, a zero normal, NaN, a radius <= 0, a negative speed or
+    reaction time)."""
+    any_normal = any(f.kind == "wall" and f.normals == "any" for f in bundle.families)
+    at = sorted(int(k) for k in rng.choice(np.arange(10, steps - 10), size=n_updates, replace=False))
+    events = {}
+    for k in at:
+        seed = int(rng.integers(1 << 30))
+
+        def make(p, seed=seed):
+            r = np.random.default_rng(seed)
+            if refused and r.random() < 0.25:
+                bad = [([], [((0.0, 0.0), -0.1)], 0.0), ([((0.0, 0.0, 0.0), 1.0)], [], 0.0),
+                       ([((1.0, np.nan, 0.0), 1.0)], [], 0.0), ([], [((1.0, 1.0), 0.1, "o", -1.0)], 0.1),
+                       ([], [], -0.5)]
+                if not any_normal:
+                    bad.append(([((0.0, 0.0, 1.0), 3.0)], [], 0.0))
+                return bad[int(r.integers(len(bad)))]
+            walls, cyls = [], []
+            for i in range(int(r.integers(0, 4))):
+                nrm = r.normal(size=3)
+                nrm[2] = nrm[2] * 0.5 if any_normal and r.random() < 0.5 else 0.0
+                nrm /= np.linalg.norm(nrm)
+                walls.append((nrm * float(r.uniform(0.5, 2.0)), 0.0, f"w{i}"))
+                scale = float(np.linalg.norm(walls[-1][0]))
+                walls[-1] = (walls[-1][0], scale * float(r.uniform(-0.3, 1.5) - nrm @ p), f"w{i}")
+            for i in range(int(r.integers(0 if walls else 1, 3))):
+                a = r.uniform(0, 2 * np.pi)
+                rad = float(r.uniform(0.05, 0.3))
+                o = p[:2] + (rad + float(r.uniform(-0.3, 1.5))) * np.array([np.cos(a), np.sin(a)])
+                cyls.append((o, rad, f"c{i}"))  # static: moving obstacles are not in the C runtime
+            return walls, cyls, float(r.choice([0.0, 0.1, 0.25]))
+
+        events[k] = make
+    return events

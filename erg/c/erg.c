@@ -64,6 +64,8 @@
 #define NMAX ERG_MAX_STATES
 #define MMAX ERG_MAX_CONSTRAINTS
 #define ERG_MAGIC 0x45524731u /* "ERG1" */
+#define FENCE(g) ((g)->cons[(g)->fi])      /* the constraints in force (without the cell's walls) */
+#define TARGET(g) ((g)->cons[1 - (g)->fi]) /* the pending update */
 
 const erg_options ERG_DEFAULT_OPTIONS = {0.0, ERG_DEFAULT_MAX_BISECTIONS};
 
@@ -120,6 +122,43 @@ static void zero_bytes(void *p, unsigned long size) {
     unsigned char *c = (unsigned char *)p;
     unsigned long i;
     for (i = 0; i < size; ++i) c[i] = 0;
+}
+
+/* The constraint record: geometry in double, its normalised form in erg_real. */
+static void fence_con(erg_con *k, int kind, int src, const double *c, double d, const double *center, double radius,
+                      double grown) {
+    int j;
+    zero_bytes(k, sizeof *k);
+    k->kind = kind;
+    k->src = src;
+    if (kind == 0) {
+        double norm = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+        for (j = 0; j < 3; ++j) {
+            k->c[j] = c[j];
+            k->ch[j] = R(c[j] / norm);
+        }
+        k->d = d;
+        k->dh = R(d / norm);
+    } else {
+        k->center[0] = center[0];
+        k->center[1] = center[1];
+        k->radius = radius;
+        k->grown = grown;
+        k->cen[0] = R(center[0]);
+        k->cen[1] = R(center[1]);
+        k->rgd = radius + grown;
+        k->rg = R(k->rgd);
+    }
+}
+
+/* Rounding bound of the cylinder threshold with certificate source i (float build; see above). */
+static void src_phi(erg_governor *g, int i, const double M[9]) {
+    double a = M[0], d = M[4], o = M[1], lmin, kap, phi;
+    lmin = 0.5 * (a + d) - sqrt(0.25 * (a - d) * (a - d) + o * o);
+    kap = lmin > 0.0 ? (fabs(a) + fabs(d) + fabs(o)) / lmin : 1e30;
+    if (kap < 1.0) kap = 1.0;
+    phi = 2.0 * gamma_k(8.0) * kap + gamma_k(3.0);
+    g->src_phi[i] = R(phi < 0.25 ? phi * (1.0 + 4.0 * U_FLOAT) : 1e30);
 }
 
 int erg_init(erg_governor *g, const erg_bundle *b) { return erg_init_options(g, b, &ERG_DEFAULT_OPTIONS); }
@@ -230,8 +269,11 @@ int erg_init_options(erg_governor *g, const erg_bundle *b, const erg_options *op
         if (cholesky(P, n, L)) return ERG_E_CERTIFICATE;
         cpc(b->C, L, n, M);
         for (r = 0; r < n; ++r)
-            for (c = r; c < n; ++c) g->Pp[i * ERG_N_PACKED + p++] = R(r == c ? P[r * n + r] : P[r * n + c] + P[c * n + r]);
+            for (c = r; c < n; ++c) g->srcPp[i * ERG_N_PACKED + p++] = R(r == c ? P[r * n + r] : P[r * n + c] + P[c * n + r]);
         g->p_abs[i] = R(sigma * (1.0 + 4.0 * U_FLOAT));
+        g->pslot[i] = i;
+        for (j = 0; j < 9; ++j) g->srcM[i * 9 + j] = R(M[j]);
+        g->src_pabs[i] = g->p_abs[i];
         if (i < mw) {
             const double *cw = b->wall_c + 3 * i;
             double norm = sqrt(cw[0] * cw[0] + cw[1] * cw[1] + cw[2] * cw[2]), ch[3], dh, q = 0.0;
@@ -274,7 +316,16 @@ int erg_init_options(erg_governor *g, const erg_bundle *b, const erg_options *op
             phi = 2.0 * gamma_k(8.0) * kap + gamma_k(3.0);
             g->cyl_phi[cy] = R(phi < 0.25 ? phi * (1.0 + 4.0 * U_FLOAT) : 1e30);
         }
+        src_phi(g, i, M);
+        fence_con(&FENCE(g)[i], i < mw ? 0 : 1, i, i < mw ? b->wall_c + 3 * i : 0, i < mw ? b->wall_d[i] : 0.0,
+                  i < mw ? 0 : b->cyl_center + 2 * (i - mw), i < mw ? 0.0 : b->cyl_radius[i - mw], 0.0);
     }
+    g->m0 = m;
+    g->n_fence = m;
+    g->cell = -1;
+    g->target_cell = -1;
+    g->update_status = ERG_UPDATE_NONE;
+    for (j = 0; j < NMAX; ++j) g->xm_last[j] = R(NAN);
 
     /* observer of the coordinates [p; p_dot] does not fix */
     if (k > 0) {
@@ -507,6 +558,9 @@ static erg_status hold(erg_governor *g, erg_status status, double v[3]) {
     return status;
 }
 
+static void dyn_pre(erg_governor *g, const double x[6], erg_real p[3]);
+static void decide(erg_governor *g);
+
 erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], double dt, double v_out[3]) {
     erg_real xr[6], y[6], p[3], v[3], xm[NMAX], e[NMAX], ee[ERG_N_PACKED];
     erg_real zv[2 * MMAX], fa[MMAX], gam[MMAX], Vv[MMAX], rho[3], d[3], ra[3], rep[3], circ[3];
@@ -524,6 +578,8 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
         for (i = 0; ok && i < 3; ++i) ok = isfinite(p_des[i]) && fabs(p_des[i]) < ERG_MAX_ABS;
         if (!ok) return hold(g, ERG_INVALID_INPUT, v_out);
     }
+    for (i = 0; i < 3; ++i) p[i] = R(p_des[i]);
+    if (g->dyn) dyn_pre(g, x, p); /* cells: route; pending update: retreat point */
     n = g->n;
     mw = g->mw;
     mc = g->mc;
@@ -531,7 +587,6 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
     np = n * (n + 1) / 2;
     dtr = R(dt);
     for (i = 0; i < 6; ++i) xr[i] = R(x[i]);
-    for (i = 0; i < 3; ++i) p[i] = R(p_des[i]);
     if (g->has_v) {
         for (i = 0; i < 3; ++i) v[i] = g->v[i];
     } else {
@@ -547,6 +602,7 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
     } else {
         model_state(g, y, v, dt, xm);
     }
+    for (i = 0; i < n; ++i) g->xm_last[i] = xm[i];
     /* affine images of v: x_bar, Gamma's z, the field's wall weights */
     for (i = 0; i < n; ++i)
         e[i] = xm[i] - (g->E[3 * i] * v[0] + g->E[3 * i + 1] * v[1] + g->E[3 * i + 2] * v[2] + g->e0[i]);
@@ -558,7 +614,7 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
     for (i = 0; i < m; ++i) {
         erg_real mg;
         gam[i] = g->has_gamma ? g->gamma_v[i] : gamma_of(g, i, zv);
-        Vv[i] = quad(g->Pp + i * ERG_N_PACKED, ee, np);
+        Vv[i] = quad(g->srcPp + g->pslot[i] * ERG_N_PACKED, ee, np);
         mg = gam[i] - Vv[i];
         if (mg != mg) nan_margin = 1;
         else if (mg < gmin) gmin = mg;
@@ -672,7 +728,7 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
                             gc[i] = hh == hh ? R(0) : hh;
                         }
                     }
-                    Vc[i] = quad(g->Pp + i * ERG_N_PACKED, ee, np);
+                    Vc[i] = quad(g->srcPp + g->pslot[i] * ERG_N_PACKED, ee, np);
 #if ERG_SINGLE
                     {
                         erg_real sg = g->p_abs[i], eg, ev2;
@@ -734,5 +790,591 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
     g->status = status;
     g->last_delta = delta;
     g->step_fraction = fraction;
+    if (g->dyn && (g->has_target || g->target_cell >= 0)) decide(g); /* apply what the state satisfies */
     return status;
+}
+
+/* ------------------------------------------------------------------------------------------
+ * Geofences that change in flight and cells: the C twin of erg.updates.DynamicGeofence and
+ * erg.cells (see docs/governor.md).  Everything here runs in erg_real (it is called from
+ * erg_step); erg_update_geofence parses its double input first.
+ * ------------------------------------------------------------------------------------------ */
+
+#define RETREAT_EXTRA R(0.05)
+#define PROJECT_ITERATIONS 100
+
+typedef struct erg_oc { /* an offset constraint of project(): wall (a = c_hat, b = d_hat) or cylinder (a = centre, b = radius) */
+    erg_real a[3], b, off;
+} erg_oc;
+
+static int slot_of(int src) { return src >= 0 ? src : MMAX + (-1 - src); }
+
+static void pbar(const erg_governor *g, const erg_real v[3], erg_real out[3]) {
+    int r;
+    for (r = 0; r < 3; ++r) out[r] = g->G[3 * r] * v[0] + g->G[3 * r + 1] * v[1] + g->G[3 * r + 2] * v[2] + g->g0[r];
+}
+
+/* The reference whose equilibrium position is q (itself when that map is singular). */
+static void reference(const erg_governor *g, const erg_real q[3], erg_real out[3]) {
+    erg_real d[3];
+    int i;
+    for (i = 0; i < 3; ++i) d[i] = q[i] - g->g0[i];
+    for (i = 0; i < 3; ++i)
+        out[i] = g->has_ginv ? g->Ginv[3 * i] * d[0] + g->Ginv[3 * i + 1] * d[1] + g->Ginv[3 * i + 2] * d[2] : q[i];
+}
+
+static void oc_of(const erg_con *k, erg_real off, erg_oc *o) {
+    if (k->kind == 0) {
+        o->a[0] = k->ch[0];
+        o->a[1] = k->ch[1];
+        o->a[2] = k->ch[2];
+        o->b = k->dh;
+    } else {
+        o->a[0] = k->cen[0];
+        o->a[1] = k->cen[1];
+        o->a[2] = R(0);
+        o->b = k->rg;
+    }
+    o->off = off;
+}
+
+/* erg.cells.project: cyclic projections, walls then cylinders, at most 100 passes. */
+static void project(erg_real q[3], const erg_oc *w, int nw, const erg_oc *c, int nc) {
+    int it, i;
+    for (it = 0; it < PROJECT_ITERATIONS; ++it) {
+        int moved = 0;
+        for (i = 0; i < nw; ++i) {
+            erg_real s = w[i].a[0] * q[0] + w[i].a[1] * q[1] + w[i].a[2] * q[2] + w[i].b;
+            if (s < w[i].off - R(1e-12)) {
+                erg_real t = w[i].off - s;
+                q[0] += t * w[i].a[0];
+                q[1] += t * w[i].a[1];
+                q[2] += t * w[i].a[2];
+                moved = 1;
+            }
+        }
+        for (i = 0; i < nc; ++i) {
+            erg_real dx = q[0] - c[i].a[0], dy = q[1] - c[i].a[1], dist = RSQRT(dx * dx + dy * dy);
+            erg_real need = c[i].b + c[i].off;
+            if (dist < need - R(1e-12)) {
+                erg_real ux = R(1), uy = R(0);
+                if (dist > R(0)) {
+                    ux = dx / dist;
+                    uy = dy / dist;
+                }
+                q[0] = c[i].a[0] + need * ux;
+                q[1] = c[i].a[1] + need * uy;
+                moved = 1;
+            }
+        }
+        if (!moved) break;
+    }
+}
+
+static int satisfies(const erg_real q[3], const erg_oc *w, int nw, const erg_oc *c, int nc) {
+    int i;
+    for (i = 0; i < nw; ++i)
+        if (w[i].a[0] * q[0] + w[i].a[1] * q[1] + w[i].a[2] * q[2] + w[i].b < w[i].off - R(1e-6)) return 0;
+    for (i = 0; i < nc; ++i) {
+        erg_real dx = q[0] - c[i].a[0], dy = q[1] - c[i].a[1];
+        if (RSQRT(dx * dx + dy * dy) < c[i].b + c[i].off - R(1e-6)) return 0;
+    }
+    return 1;
+}
+
+static int same_geometry(const erg_con *a, const erg_con *b) {
+    if (a->kind != b->kind) return 0;
+    if (a->kind == 0) return a->c[0] == b->c[0] && a->c[1] == b->c[1] && a->c[2] == b->c[2] && a->d == b->d;
+    return a->center[0] == b->center[0] && a->center[1] == b->center[1] && a->rgd == b->rgd;
+}
+
+static const erg_con *cell_wall(const erg_governor *g, int cell, int j) {
+    return &g->cell_walls[cell * ERG_MAX_CELL_WALLS + j];
+}
+
+/* list = fence (or the pending update) + the walls of a cell (-1: none); returns the count */
+static int con_list(const erg_governor *g, const erg_con *fence, int nf, int cell, const erg_con **out) {
+    int i, n = 0;
+    for (i = 0; i < nf; ++i) out[n++] = &fence[i];
+    if (cell >= 0)
+        for (i = 0; i < g->cell_nw[cell]; ++i) out[n++] = cell_wall(g, cell, i);
+    return n;
+}
+
+/* Put the constraints in force (fence + the current cell's walls) into the step's tables. */
+static void rebuild(erg_governor *g) {
+    const erg_con *list[MMAX];
+    int n = con_list(g, FENCE(g), g->n_fence, g->cell, list), i, j, mw = 0, mc = 0, pass;
+    for (pass = 0; pass < 2; ++pass)
+        for (i = 0; i < n; ++i) {
+            const erg_con *k = list[i];
+            int sl = slot_of(k->src), idx;
+            const erg_real *M = g->srcM + 9 * sl;
+            if (k->kind != pass) continue;
+            idx = pass == 0 ? mw : -1;
+            if (pass == 0) {
+                erg_real q = R(0);
+                int r, c;
+                for (r = 0; r < 3; ++r)
+                    for (c = 0; c < 3; ++c) q += k->ch[r] * M[r * 3 + c] * k->ch[c];
+                g->inv_q[idx] = R(1) / q;
+#if ERG_SINGLE
+                g->inv_q[idx] *= R(1) - R(16) * R(U_FLOAT); /* computed in float: round Gamma down */
+#endif
+                for (j = 0; j < 3; ++j) {
+                    g->c_hat[3 * idx + j] = k->ch[j];
+                    g->H[3 * idx + j] = k->ch[0] * g->G[j] + k->ch[1] * g->G[3 + j] + k->ch[2] * g->G[6 + j];
+                    g->Fw[3 * idx + j] = -k->ch[j] * g->inv_band;
+                }
+                g->d_hat[idx] = k->dh;
+                g->h0[idx] = k->ch[0] * g->g0[0] + k->ch[1] * g->g0[1] + k->ch[2] * g->g0[2] + k->dh;
+                g->fw0[idx] = (g->zeta - k->dh) * g->inv_band;
+                ++mw;
+            } else {
+                idx = mw + mc;
+                g->center[2 * mc] = k->cen[0];
+                g->center[2 * mc + 1] = k->cen[1];
+                g->radius[mc] = k->rg;
+                g->zeta_c[mc] = g->zeta + k->rg;
+                g->m00[mc] = M[0];
+                g->m11[mc] = M[4];
+                g->m01x2[mc] = R(2) * M[1];
+                g->cyl_phi[mc] = g->src_phi[sl];
+                ++mc;
+            }
+            g->pslot[idx] = sl;
+            g->p_abs[idx] = g->src_pabs[sl];
+        }
+    for (i = 0; i < mc; ++i) { /* cylinder rows of the affine map, after the walls */
+        int rx = mw + i, ry = mw + mc + i;
+        for (j = 0; j < 3; ++j) {
+            g->H[3 * rx + j] = g->G[j];
+            g->H[3 * ry + j] = g->G[3 + j];
+        }
+        g->h0[rx] = g->g0[0] - g->center[2 * i];
+        g->h0[ry] = g->g0[1] - g->center[2 * i + 1];
+    }
+    g->mw = mw;
+    g->mc = mc;
+    g->m = mw + mc;
+    g->has_gamma = 0;
+}
+
+/* Index (in list) of the first constraint the last step's state does not satisfy
+ * (Gamma_i(v) - V_i(x, v) >= 0, NaN fails), or -1 when it satisfies all. */
+static int first_unsatisfied(const erg_governor *g, const erg_con *const *list, int n) {
+    erg_real pb[3], e[NMAX], ee[ERG_N_PACKED];
+    int i, nn = g->n, np = g->n * (g->n + 1) / 2;
+    pbar(g, g->v, pb);
+    for (i = 0; i < nn; ++i)
+        e[i] = g->xm_last[i] - (g->E[3 * i] * g->v[0] + g->E[3 * i + 1] * g->v[1] + g->E[3 * i + 2] * g->v[2] + g->e0[i]);
+    outer_packed(e, nn, ee);
+    for (i = 0; i < n; ++i) {
+        const erg_con *k = list[i];
+        int sl = slot_of(k->src);
+        const erg_real *M = g->srcM + 9 * sl;
+        erg_real gam, V, thr = R(0);
+        if (k->kind == 0) {
+            erg_real q = R(0), s = k->ch[0] * pb[0] + k->ch[1] * pb[1] + k->ch[2] * pb[2] + k->dh;
+            int r, c;
+            for (r = 0; r < 3; ++r)
+                for (c = 0; c < 3; ++c) q += k->ch[r] * M[r * 3 + c] * k->ch[c];
+            gam = s > R(0) ? s * s / q : (s == s ? R(0) : s);
+        } else {
+            erg_real wx = pb[0] - k->cen[0], wy = pb[1] - k->cen[1], sx = wx * wx, sy = wy * wy, d2 = sx + sy;
+            erg_real h = RSQRT(d2) - k->rg;
+            if (h > R(0)) {
+                erg_real wmw = M[0] * sx + M[4] * sy + R(2) * M[1] * (wx * wy);
+                gam = (h * h) * d2 / (wmw > ERG_TINY ? wmw : ERG_TINY);
+            } else {
+                gam = h == h ? R(0) : h;
+            }
+        }
+        V = quad(g->srcPp + sl * ERG_N_PACKED, ee, np);
+#if ERG_SINGLE
+        thr = R(64) * R(U_FLOAT) * (RFABS(gam) + RFABS(V)); /* float: a switch needs a margin above rounding */
+#endif
+        if (!(gam - V >= thr)) return i;
+    }
+    return -1;
+}
+
+/* erg.updates.DynamicGeofence._decide: apply each target (update, next cell) the state satisfies. */
+static void decide(erg_governor *g) {
+    const erg_con *list[MMAX];
+    int n, bad;
+    if (!g->has_v || g->status == ERG_UNINITIALISED) {
+        if (g->has_target) {
+            g->update_status = ERG_UPDATE_PENDING;
+            g->update_reason = ERG_R_NO_STATE;
+            g->update_index = -1;
+        }
+        return;
+    }
+    if (g->has_target) {
+        n = con_list(g, TARGET(g), g->n_target, g->cell, list);
+        bad = first_unsatisfied(g, list, n);
+        if (bad < 0) {
+            g->fi = 1 - g->fi; /* the target becomes the fence (two buffers: no copy) */
+            g->n_fence = g->n_target;
+            g->has_target = 0;
+            g->update_status = ERG_UPDATE_OK;
+            g->update_reason = ERG_R_NONE;
+            g->update_index = -1;
+            rebuild(g);
+        } else {
+            g->update_status = ERG_UPDATE_PENDING;
+            g->update_reason = ERG_R_NOT_SATISFIED;
+            g->update_index = bad;
+        }
+    }
+    if (g->target_cell >= 0) {
+        n = con_list(g, FENCE(g), g->n_fence, g->target_cell, list);
+        if (first_unsatisfied(g, list, n) < 0) {
+            g->cell = g->target_cell;
+            g->target_cell = -1;
+            g->switches += 1;
+            rebuild(g);
+        }
+    }
+}
+
+/* erg.cells.cell_of: the current cell if it contains p, else the first containing cell, else the
+ * one p violates least (*inside = 0). */
+static int cell_of(const erg_governor *g, const erg_real p[3], int current, int *inside) {
+    int k, j, best = 0;
+    erg_real best_m = R(0);
+    for (k = (current >= 0 ? -1 : 0); k < g->n_cells; ++k) {
+        int c = k < 0 ? current : k;
+        erg_real mg = R(INFINITY);
+        for (j = 0; j < g->cell_nw[c]; ++j) {
+            const erg_con *w = cell_wall(g, c, j);
+            erg_real s = w->ch[0] * p[0] + w->ch[1] * p[1] + w->ch[2] * p[2] + w->dh;
+            if (s < mg) mg = s;
+        }
+        if (k < 0) {
+            if (mg >= R(0)) {
+                *inside = 1;
+                return current;
+            }
+            continue;
+        }
+        if (k == 0 || mg > best_m) {
+            best = k;
+            best_m = mg;
+        }
+    }
+    *inside = best_m >= R(0);
+    return best;
+}
+
+static erg_real dist3(const erg_real *a, const erg_real *b) {
+    erg_real d0 = a[0] - b[0], d1 = a[1] - b[1], d2 = a[2] - b[2];
+    return RSQRT(d0 * d0 + d1 * d1 + d2 * d2);
+}
+
+static int shares_cell(const erg_governor *g, int i, int j) {
+    const int *a = g->ov_cells + 2 * i, *b = g->ov_cells + 2 * j;
+    return a[0] == b[0] || a[0] == b[1] || a[1] == b[0] || a[1] == b[1];
+}
+
+/* erg.cells.route: the overlap to cross first on the shortest path (Dijkstra over portals), or -1. */
+static int route(const erg_governor *g, int start, int goal, const erg_real p_from[3], const erg_real p_to[3]) {
+    erg_real dist[ERG_MAX_OVERLAPS], best = R(INFINITY);
+    int first[ERG_MAX_OVERLAPS], done[ERG_MAX_OVERLAPS], k = g->n_ov, i, j, best_first = -1;
+    if (start == goal) return -1;
+    for (i = 0; i < k; ++i) {
+        dist[i] = R(INFINITY);
+        first[i] = -1;
+        done[i] = 0;
+        if (g->ov_cells[2 * i] == start || g->ov_cells[2 * i + 1] == start) {
+            dist[i] = dist3(g->ov_portal + 3 * i, p_from);
+            first[i] = i;
+        }
+    }
+    for (;;) {
+        int pick = -1;
+        for (j = 0; j < k; ++j)
+            if (!done[j] && (pick < 0 || dist[j] < dist[pick])) pick = j;
+        if (pick < 0 || !(dist[pick] < R(INFINITY))) break;
+        done[pick] = 1;
+        if (g->ov_cells[2 * pick] == goal || g->ov_cells[2 * pick + 1] == goal) {
+            erg_real total = dist[pick] + dist3(p_to, g->ov_portal + 3 * pick);
+            if (total < best) {
+                best = total;
+                best_first = first[pick];
+            }
+        }
+        for (j = 0; j < k; ++j) {
+            erg_real alt;
+            if (done[j] || !shares_cell(g, pick, j)) continue;
+            alt = dist[pick] + dist3(g->ov_portal + 3 * j, g->ov_portal + 3 * pick);
+            if (alt < dist[j]) {
+                dist[j] = alt;
+                first[j] = first[pick];
+            }
+        }
+    }
+    return best_first;
+}
+
+/* erg.updates.DynamicGeofence._route: the next cell towards p and the reference to steer to. */
+static void route_step(erg_governor *g, erg_real p[3]) {
+    erg_real pf[3], q[3];
+    erg_oc w[2 * ERG_MAX_CELL_WALLS];
+    int goal, k, nxt, i, nw = 0;
+    if (g->route_valid && g->route_cell == g->cell && g->route_key[0] == p[0] && g->route_key[1] == p[1] &&
+        g->route_key[2] == p[2]) {
+        goal = g->route_goal;
+        k = g->route_k;
+        for (i = 0; i < 3; ++i) p[i] = g->route_pdes[i];
+    } else {
+        erg_real goal_p[3];
+        int inside;
+        for (i = 0; i < 3; ++i) g->route_key[i] = p[i];
+        pbar(g, p, goal_p);
+        goal = cell_of(g, goal_p, g->cell, &inside);
+        if (!inside) {
+            for (i = 0; i < g->cell_nw[goal]; ++i) oc_of(cell_wall(g, goal, i), R(0), &w[i]);
+            project(goal_p, w, g->cell_nw[goal], 0, 0);
+            reference(g, goal_p, p);
+        }
+        k = -1;
+        if (goal != g->cell) {
+            if (g->has_v) pbar(g, g->v, pf);
+            else for (i = 0; i < 3; ++i) pf[i] = goal_p[i];
+            k = route(g, g->cell, goal, pf, goal_p);
+        }
+        g->route_valid = 1;
+        g->route_cell = g->cell;
+        g->route_goal = goal;
+        g->route_k = k;
+        for (i = 0; i < 3; ++i) g->route_pdes[i] = p[i];
+    }
+    if (goal == g->cell || k < 0) {
+        g->target_cell = -1;
+        return;
+    }
+    if (g->has_v) pbar(g, g->v, pf);
+    else pbar(g, p, pf);
+    nxt = g->ov_cells[2 * k] == g->cell ? g->ov_cells[2 * k + 1] : g->ov_cells[2 * k];
+    g->target_cell = nxt;
+    {
+        erg_real inset = g->delta + RETREAT_EXTRA, half = R(0.5) * g->ov_clear[k];
+        if (half < inset) inset = half;
+        for (i = 0; i < g->cell_nw[g->cell]; ++i) oc_of(cell_wall(g, g->cell, i), inset, &w[nw++]);
+        for (i = 0; i < g->cell_nw[nxt]; ++i) oc_of(cell_wall(g, nxt, i), inset, &w[nw++]);
+    }
+    for (i = 0; i < 3; ++i) q[i] = pf[i];
+    project(q, w, nw, 0, 0);
+    reference(g, q, p);
+}
+
+/* erg.updates.DynamicGeofence._retreat_point: v moved clear of the pending constraints. */
+static void retreat(erg_governor *g, erg_real p[3]) {
+    static const erg_real scales[4] = {R(1), R(0.5), R(0.25), R(0)};
+    const erg_con *now[MMAX], *tgt[MMAX], *pend[MMAX];
+    erg_oc w[2 * MMAX], c[2 * MMAX];
+    erg_real start[3], q[3];
+    int n_now, n_tgt, n_pend = 0, i, j, s;
+    if (!g->has_v) return;
+    n_now = con_list(g, FENCE(g), g->n_fence, g->cell, now);
+    n_tgt = con_list(g, g->has_target ? TARGET(g) : FENCE(g), g->has_target ? g->n_target : g->n_fence,
+                     g->target_cell >= 0 ? g->target_cell : g->cell, tgt);
+    for (i = 0; i < n_tgt; ++i) {
+        int known = 0;
+        for (j = 0; j < n_now && !known; ++j) known = same_geometry(tgt[i], now[j]);
+        if (!known) pend[n_pend++] = tgt[i];
+    }
+    pbar(g, g->v, start);
+    for (s = 0; s < 4; ++s) {
+        erg_real off_p = scales[s] * (g->delta + RETREAT_EXTRA), off_n = scales[s] * g->delta;
+        int nw = 0, nc = 0;
+        for (i = 0; i < n_pend; ++i)
+            if (pend[i]->kind == 0) oc_of(pend[i], off_p, &w[nw++]);
+        for (i = 0; i < n_now; ++i)
+            if (now[i]->kind == 0) oc_of(now[i], off_n, &w[nw++]);
+        for (i = 0; i < n_pend; ++i)
+            if (pend[i]->kind == 1) oc_of(pend[i], off_p, &c[nc++]);
+        for (i = 0; i < n_now; ++i)
+            if (now[i]->kind == 1) oc_of(now[i], off_n, &c[nc++]);
+        for (i = 0; i < 3; ++i) q[i] = start[i];
+        project(q, w, nw, c, nc);
+        if (satisfies(q, w, nw, c, nc)) {
+            reference(g, q, p);
+            return;
+        }
+    }
+    for (i = 0; i < 3; ++i) p[i] = g->v[i];
+}
+
+/* Before the step (erg.updates.DynamicGeofence.step): the first cell, the route, the retreat point. */
+static void dyn_pre(erg_governor *g, const double x[6], erg_real p[3]) {
+    if (g->n_cells && g->cell < 0) {
+        erg_real ref[3];
+        int inside, i;
+        if (g->has_v) pbar(g, g->v, ref);
+        else for (i = 0; i < 3; ++i) ref[i] = R(x[i]);
+        g->cell = cell_of(g, ref, -1, &inside);
+        rebuild(g);
+    }
+    if (g->n_cells) route_step(g, p);
+    if (g->has_target) retreat(g, p);
+}
+
+/* C P^-1 C^T, packed P and the rounding constants of certificate slot sl from P (n, n) (double). */
+static int load_source(erg_governor *g, int sl, const double *P, const erg_bundle *b) {
+    double L[NMAX * NMAX], M[9], scale = 1.0, sigma = 0.0;
+    int n = g->n, r, c, p = 0, j;
+    for (j = 0; j < n * n; ++j)
+        if (fabs(P[j]) > scale) scale = fabs(P[j]);
+    for (r = 0; r < n; ++r)
+        for (c = 0; c < n; ++c) {
+            if (!isfinite(P[r * n + c]) || !(fabs(P[r * n + c] - P[c * n + r]) <= 1e-9 * scale)) return 1;
+            sigma += fabs(P[r * n + c]);
+        }
+    if (cholesky(P, n, L)) return 1;
+    cpc(b->C, L, n, M);
+    for (r = 0; r < n; ++r)
+        for (c = r; c < n; ++c) g->srcPp[sl * ERG_N_PACKED + p++] = R(r == c ? P[r * n + r] : P[r * n + c] + P[c * n + r]);
+    for (j = 0; j < 9; ++j) g->srcM[sl * 9 + j] = R(M[j]);
+    g->src_pabs[sl] = R(sigma * (1.0 + 4.0 * U_FLOAT));
+    src_phi(g, sl, M);
+    return 0;
+}
+
+static int family_for(const erg_governor *g, int kind, const double *c) {
+    int f;
+    for (f = 0; f < g->n_fam; ++f) {
+        int fk = g->fam_kind[f];
+        if (kind == 1 && fk == ERG_FAMILY_CYLINDER) return f;
+        if (kind == 0 && fk == ERG_FAMILY_WALL_ANY) return f;
+        if (kind == 0 && fk == ERG_FAMILY_WALL_HORIZONTAL &&
+            fabs(c[2]) <= 1e-12 * sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]))
+            return f;
+    }
+    return -1;
+}
+
+int erg_init_full(erg_governor *g, const erg_bundle *b, const erg_geometry *geo, const erg_options *opt) {
+    int rc = erg_init_options(g, b, opt), f, k, j, off = 0;
+    if (rc || !geo) return rc;
+    g->magic = 0;
+    if (geo->abi != ERG_GEOMETRY_ABI) return ERG_E_ABI;
+    if (geo->n_families < 0 || geo->n_families > ERG_MAX_FAMILIES || geo->n_cells < 0 || geo->n_cells > ERG_MAX_CELLS ||
+        geo->n_overlaps < 0 || geo->n_overlaps > ERG_MAX_OVERLAPS)
+        return ERG_E_SIZE;
+    if ((geo->n_families && (!geo->family_kind || !geo->family_P)) ||
+        (geo->n_cells && (!geo->cell_n_walls || !geo->cell_wall_c || !geo->cell_wall_d)) ||
+        (geo->n_overlaps && (!geo->overlap_cells || !geo->overlap_portal || !geo->overlap_clearance)))
+        return ERG_E_NULL;
+    g->n_fam = geo->n_families;
+    for (f = 0; f < g->n_fam; ++f) {
+        int kind = geo->family_kind[f], e;
+        if (kind < 0 || kind > 2) return ERG_E_GEOMETRY;
+        for (e = 0; e < f; ++e)
+            if (g->fam_kind[e] == kind) return ERG_E_GEOMETRY;
+        g->fam_kind[f] = kind;
+        if (load_source(g, MMAX + f, geo->family_P + (long)f * b->n_states * b->n_states, b)) return ERG_E_CERTIFICATE;
+    }
+    g->n_cells = geo->n_cells;
+    for (k = 0; k < g->n_cells; ++k) {
+        int nw = geo->cell_n_walls[k];
+        if (nw < 1 || nw > ERG_MAX_CELL_WALLS || g->m0 + nw > MMAX) return ERG_E_SIZE;
+        g->cell_nw[k] = nw;
+        for (j = 0; j < nw; ++j, ++off) {
+            const double *c = geo->cell_wall_c + 3 * off;
+            int fam;
+            if (!finite_all(c, 3) || !isfinite(geo->cell_wall_d[off])) return ERG_E_NONFINITE;
+            if (!(c[0] * c[0] + c[1] * c[1] + c[2] * c[2] > 0.0)) return ERG_E_GEOFENCE;
+            fam = family_for(g, 0, c);
+            if (fam < 0) return ERG_E_GEOMETRY;
+            fence_con(&g->cell_walls[k * ERG_MAX_CELL_WALLS + j], 0, -1 - fam, c, geo->cell_wall_d[off], 0, 0.0, 0.0);
+        }
+    }
+    g->n_ov = geo->n_overlaps;
+    for (k = 0; k < g->n_ov; ++k) {
+        int a = geo->overlap_cells[2 * k], c = geo->overlap_cells[2 * k + 1];
+        if (a < 0 || c < 0 || a >= g->n_cells || c >= g->n_cells || a == c || !finite_all(geo->overlap_portal + 3 * k, 3) ||
+            !(geo->overlap_clearance[k] > 0.0))
+            return ERG_E_GEOMETRY;
+        g->ov_cells[2 * k] = a;
+        g->ov_cells[2 * k + 1] = c;
+        for (j = 0; j < 3; ++j) g->ov_portal[3 * k + j] = R(geo->overlap_portal[3 * k + j]);
+        g->ov_clear[k] = R(geo->overlap_clearance[k]);
+    }
+    for (j = 0; j < NMAX; ++j) g->xm_last[j] = R(NAN);
+    g->dyn = g->n_cells > 0;
+    g->magic = ERG_MAGIC;
+    return 0;
+}
+
+static erg_update_status refuse(erg_governor *g, int reason, int index) {
+    g->update_status = ERG_UPDATE_REFUSED;
+    g->update_reason = reason;
+    g->update_index = index;
+    return ERG_UPDATE_REFUSED;
+}
+
+erg_update_status erg_update_geofence(erg_governor *g, const double *wall_c, const double *wall_d, int n_walls,
+                                      const double *cyl_center, const double *cyl_radius,
+                                      const double *cyl_max_speed, int n_cylinders, double reaction_time) {
+    erg_con *t;
+    int i, j, f, max_cell = 0;
+    if (!g || g->magic != ERG_MAGIC) return ERG_UPDATE_REFUSED;
+    if (n_walls < 0 || n_cylinders < 0 || (n_walls && (!wall_c || !wall_d)) || (n_cylinders && (!cyl_center || !cyl_radius)))
+        return refuse(g, ERG_R_NULL, -1);
+    if (!isfinite(reaction_time)) return refuse(g, ERG_R_NOT_FINITE, -1);
+    if (reaction_time < 0.0) return refuse(g, ERG_R_REACTION_TIME, -1);
+    for (i = 0; i < g->n_cells; ++i)
+        if (g->cell_nw[i] > max_cell) max_cell = g->cell_nw[i];
+    if (n_walls + n_cylinders + max_cell > MMAX) return refuse(g, ERG_R_TOO_MANY, -1);
+    t = TARGET(g);
+    for (i = 0; i < n_walls; ++i) {
+        const double *c = wall_c + 3 * i;
+        if (!finite_all(c, 3)) return refuse(g, ERG_R_NOT_FINITE, i);
+        if (!(sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) > 1e-12)) return refuse(g, ERG_R_ZERO_NORMAL, i);
+        if (!isfinite(wall_d[i])) return refuse(g, ERG_R_NOT_FINITE, i);
+        if (family_for(g, 0, c) < 0) return refuse(g, ERG_R_NO_FAMILY, i);
+    }
+    for (i = 0; i < n_cylinders; ++i) {
+        double sp = cyl_max_speed ? cyl_max_speed[i] : 0.0;
+        if (!finite_all(cyl_center + 2 * i, 2) || !isfinite(cyl_radius[i])) return refuse(g, ERG_R_NOT_FINITE, n_walls + i);
+        if (!(cyl_radius[i] > 0.0)) return refuse(g, ERG_R_RADIUS, n_walls + i);
+        if (!isfinite(sp)) return refuse(g, ERG_R_NOT_FINITE, n_walls + i);
+        if (sp < 0.0) return refuse(g, ERG_R_SPEED, n_walls + i);
+        if (sp > 0.0) return refuse(g, ERG_R_MOVING, n_walls + i);
+        if (family_for(g, 1, 0) < 0) return refuse(g, ERG_R_NO_FAMILY, n_walls + i);
+    }
+    /* accepted: the pending target (a later update replaces a pending one) */
+    for (i = 0; i < n_walls; ++i) {
+        f = family_for(g, 0, wall_c + 3 * i);
+        fence_con(&t[i], 0, -1 - f, wall_c + 3 * i, wall_d[i], 0, 0.0, 0.0);
+    }
+    for (i = 0; i < n_cylinders; ++i) {
+        double sp = cyl_max_speed ? cyl_max_speed[i] : 0.0;
+        f = family_for(g, 1, 0);
+        fence_con(&t[n_walls + i], 1, -1 - f, 0, 0.0, cyl_center + 2 * i, cyl_radius[i], sp * reaction_time);
+    }
+    for (i = 0; i < n_walls + n_cylinders; ++i) /* a constraint already in force keeps its own certificate */
+        for (j = 0; j < g->n_fence; ++j)
+            if (same_geometry(&t[i], &FENCE(g)[j])) {
+                t[i].src = FENCE(g)[j].src;
+                break;
+            }
+    g->n_target = n_walls + n_cylinders;
+    g->has_target = 1;
+    g->dyn = 1;
+    decide(g);
+    return g->update_status;
+}
+
+const char *erg_update_status_name(erg_update_status s) {
+    switch (s) {
+    case ERG_UPDATE_OK: return "ok";
+    case ERG_UPDATE_PENDING: return "pending";
+    case ERG_UPDATE_REFUSED: return "refused";
+    case ERG_UPDATE_NONE: return "";
+    }
+    return "";
 }

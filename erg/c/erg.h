@@ -43,6 +43,15 @@ typedef ERG_REAL erg_real;
 #define ERG_MAX_CONSTRAINTS 32
 #endif
 
+#ifndef ERG_MAX_CELLS
+#define ERG_MAX_CELLS 8 /* convex cells of a non-convex room (erg_geometry) */
+#endif
+#ifndef ERG_MAX_CELL_WALLS
+#define ERG_MAX_CELL_WALLS 8 /* walls per cell (a box has 6) */
+#endif
+#define ERG_MAX_FAMILIES 3 /* wall/horizontal, wall/any, cylinder */
+#define ERG_MAX_OVERLAPS (ERG_MAX_CELLS * (ERG_MAX_CELLS - 1) / 2)
+
 #if ERG_MAX_STATES < 6 || ERG_MAX_CONSTRAINTS < 1
 #error "ERG_MAX_STATES must be >= 6 and ERG_MAX_CONSTRAINTS >= 1"
 #endif
@@ -78,6 +87,63 @@ typedef enum erg_status {
 #define ERG_E_CERTIFICATE 6 /* a P is not symmetric positive definite */
 #define ERG_E_GEOFENCE 7    /* a wall normal is zero or a radius not > 0 */
 #define ERG_E_OBSERVER 8    /* the observer basis U does not fit the model */
+#define ERG_E_GEOMETRY 9    /* erg_geometry: bad family kind or P, a cell wall no family covers, a bad overlap */
+
+/* Geofences that change in flight (erg_update_geofence) and non-convex rooms (cells): the
+ * bundle's certified families and cell graph, as `sysid export-c` writes them (ERG_GEOMETRY in
+ * bundle.h).  Everything is copied into the erg_governor at erg_init_full: no pointer is kept. */
+#define ERG_FAMILY_WALL_HORIZONTAL 0 /* every wall whose normal is horizontal (P >= C_xy^T C_xy) */
+#define ERG_FAMILY_WALL_ANY 1        /* every wall (P >= C^T C) */
+#define ERG_FAMILY_CYLINDER 2        /* every vertical cylinder */
+typedef struct erg_geometry {
+    uint32_t abi;               /* ERG_GEOMETRY_ABI */
+    int n_families;             /* <= ERG_MAX_FAMILIES */
+    const int *family_kind;     /* (n_families) ERG_FAMILY_* */
+    const double *family_P;     /* (n_families, n, n) */
+    int n_cells;                /* <= ERG_MAX_CELLS; 0: no cells */
+    const int *cell_n_walls;    /* (n_cells), each <= ERG_MAX_CELL_WALLS */
+    const double *cell_wall_c;  /* (sum of cell_n_walls, 3), cell after cell */
+    const double *cell_wall_d;  /* (sum of cell_n_walls) */
+    int n_overlaps;             /* <= ERG_MAX_OVERLAPS */
+    const int *overlap_cells;   /* (n_overlaps, 2) */
+    const double *overlap_portal;    /* (n_overlaps, 3) [m] */
+    const double *overlap_clearance; /* (n_overlaps) [m] */
+} erg_geometry;
+#define ERG_GEOMETRY_ABI ((uint32_t)(ERG_ABI ^ (((uint32_t)ERG_MAX_CELLS << 26) | ((uint32_t)ERG_MAX_CELL_WALLS << 4))))
+
+/* erg_update_geofence results (the statuses of erg.Governor.update_geofence) */
+typedef enum erg_update_status {
+    ERG_UPDATE_OK = 0,      /* the new geofence is in force */
+    ERG_UPDATE_PENDING = 1, /* the state does not satisfy it yet: the old one stays in force, v retreats */
+    ERG_UPDATE_REFUSED = 2, /* malformed or outside the certified families: nothing changed */
+    ERG_UPDATE_NONE = 3     /* no update yet */
+} erg_update_status;
+
+/* why (erg_governor.update_reason; update_index names the wall or cylinder) */
+#define ERG_R_NONE 0
+#define ERG_R_NOT_FINITE 1    /* a number is NaN or infinite */
+#define ERG_R_ZERO_NORMAL 2   /* a wall normal cannot be normalised */
+#define ERG_R_RADIUS 3        /* a radius <= 0 */
+#define ERG_R_SPEED 4         /* a max_speed < 0 */
+#define ERG_R_REACTION_TIME 5 /* reaction_time < 0 or not finite */
+#define ERG_R_NO_FAMILY 6     /* a constraint no certified family covers */
+#define ERG_R_TOO_MANY 7      /* more constraints than ERG_MAX_CONSTRAINTS (with the cell walls) */
+#define ERG_R_NO_STATE 8      /* pending: no step yet (decided after the first step) */
+#define ERG_R_NOT_SATISFIED 9 /* pending: the current state does not satisfy constraint update_index */
+#define ERG_R_NULL 10         /* a NULL array with a count > 0, or the governor is not initialised */
+#define ERG_R_MOVING 11       /* a max_speed > 0: moving obstacles (erg.Governor's pacing rule) are not in the
+                               * C runtime; give the fix as a static cylinder of radius r + s tau (pending
+                               * until the state satisfies it) */
+
+/* One constraint with its certificate (internal). */
+typedef struct erg_con {
+    int kind;                /* 0 wall, 1 cylinder */
+    int src;                 /* certificate: >= 0 the bundle's constraint src, < 0 family -1 - src */
+    double c[3], d;          /* wall c . p + d >= 0 */
+    double center[2], radius, grown, rgd; /* cylinder, radius grown by max_speed * reaction_time; rgd = radius + grown */
+    erg_real ch[3], dh;      /* normalised wall */
+    erg_real cen[2], rg;     /* cylinder centre and radius + grown */
+} erg_con;
 
 /* A verified controller bundle: pointers to row-major arrays (written by
  * `sysid export-c`).  Constraint order: walls, then cylinders. */
@@ -130,7 +196,7 @@ typedef struct erg_governor {
     erg_real center[ERG_MAX_CONSTRAINTS * 2], radius[ERG_MAX_CONSTRAINTS], zeta_c[ERG_MAX_CONSTRAINTS];
     erg_real inv_q[ERG_MAX_CONSTRAINTS];
     erg_real m00[ERG_MAX_CONSTRAINTS], m11[ERG_MAX_CONSTRAINTS], m01x2[ERG_MAX_CONSTRAINTS];
-    erg_real Pp[ERG_MAX_CONSTRAINTS * ERG_N_PACKED];
+    int pslot[ERG_MAX_CONSTRAINTS];     /* certificate of each constraint in force: its slot in srcPp */
     erg_real p_abs[ERG_MAX_CONSTRAINTS], cyl_phi[ERG_MAX_CONSTRAINTS]; /* rounding bounds (float) */
     erg_real rb_e, rb_v, rb_16, rb_4, rb_3;                             /* gamma_K = K u / (1 - K u) */
     erg_real G[9], g0[3], Ginv[9];
@@ -143,6 +209,24 @@ typedef struct erg_governor {
     erg_real step_fraction; /* accepted fraction of the proposed step (0 = none) */
     erg_real gamma[ERG_MAX_CONSTRAINTS], V[ERG_MAX_CONSTRAINTS]; /* at the returned v */
     erg_real eps[ERG_MAX_CONSTRAINTS]; /* float build: the rounding bound the accepted margin beat */
+    /* geofences that change in flight and cells (see erg_update_geofence) */
+    int m0;                            /* the bundle's own constraints */
+    int dyn;                           /* 1 once an update was made or the bundle has cells */
+    erg_real srcPp[(ERG_MAX_CONSTRAINTS + ERG_MAX_FAMILIES) * ERG_N_PACKED]; /* every certificate, packed */
+    erg_real srcM[(ERG_MAX_CONSTRAINTS + ERG_MAX_FAMILIES) * 9];  /* its C P^-1 C^T */
+    erg_real src_pabs[ERG_MAX_CONSTRAINTS + ERG_MAX_FAMILIES], src_phi[ERG_MAX_CONSTRAINTS + ERG_MAX_FAMILIES];
+    int n_fam, fam_kind[ERG_MAX_FAMILIES];
+    erg_con cons[2][ERG_MAX_CONSTRAINTS]; /* cons[fi]: in force (plus the cell's walls); cons[1 - fi]: pending */
+    int fi, n_fence, n_target, has_target;
+    int n_cells, cell_nw[ERG_MAX_CELLS], cell, target_cell, switches;
+    erg_con cell_walls[ERG_MAX_CELLS * ERG_MAX_CELL_WALLS];
+    int n_ov, ov_cells[ERG_MAX_OVERLAPS * 2];
+    erg_real ov_portal[ERG_MAX_OVERLAPS * 3], ov_clear[ERG_MAX_OVERLAPS];
+    int route_valid, route_cell, route_goal, route_k;
+    erg_real route_key[3], route_pdes[3];
+    erg_real xm_last[ERG_MAX_STATES];
+    erg_update_status update_status; /* of the last erg_update_geofence (read-only) */
+    int update_reason, update_index; /* ERG_R_* and the constraint concerned (walls first, then cylinders) */
 } erg_governor;
 
 extern const erg_options ERG_DEFAULT_OPTIONS;
@@ -160,5 +244,24 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
 
 /* "ok", "held", "violation", "invalid-input", "uninitialised", "error" */
 const char *erg_status_name(erg_status s);
+
+/* erg_init_options plus the bundle's families and cells (geo may be NULL: none).  A bundle
+ * with cells MUST be loaded this way (bundle.h: ERG_GEOMETRY). */
+int erg_init_full(erg_governor *g, const erg_bundle *b, const erg_geometry *geo, const erg_options *opt);
+
+/* Replace the geofence in flight (erg.Governor.update_geofence): walls (n_walls, 3) c and d,
+ * admissible c . p + d >= 0; vertical cylinders (n_cylinders, 2) centre, radius and max_speed
+ * (NULL: all 0; a max_speed > 0 is refused, ERG_R_MOVING: see there).
+ * The lists replace the whole geofence (the bundle's included; cells stay).  Each constraint
+ * takes its certified family's P (one identical to a constraint in force keeps that one's).
+ * ERG_UPDATE_OK: in force; ERG_UPDATE_PENDING: the state does not satisfy it yet, the old
+ * constraints stay in force and the reference retreats inside them until it does (checked
+ * after every erg_step); ERG_UPDATE_REFUSED: nothing changed (update_reason, update_index). */
+erg_update_status erg_update_geofence(erg_governor *g, const double *wall_c, const double *wall_d, int n_walls,
+                                      const double *cyl_center, const double *cyl_radius,
+                                      const double *cyl_max_speed, int n_cylinders, double reaction_time);
+
+/* "ok", "pending", "refused", "" */
+const char *erg_update_status_name(erg_update_status s);
 
 #endif /* ERG_H */

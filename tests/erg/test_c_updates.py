@@ -1,0 +1,176 @@
+"""The C runtime's in-flight geofence updates and cells (erg_update_geofence, erg_init_full) against
+erg.Governor, step for step and with no resynchronisation: the same v (to 1e-9), the same step
+statuses, the same update status after every update and every step (ok / pending / refused,
+refused ones included), the same cell, on update and cell scenarios of the linear plant."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from benchmarks import erg_c
+from benchmarks.safety_study import PAPER_A, PAPER_B, PAPER_C, PAPER_D
+from sysid.certification.families import with_families
+from sysid.certification.geofence import parse_geofence
+from sysid.deploy.inprocess import PAPER_WALL, certified_bundle, with_geofence
+
+
+@pytest.fixture(scope="module")
+def lib():
+    return erg_c.load(erg_c.build("double"))
+
+
+@pytest.fixture(scope="module")
+def lib_float():
+    return erg_c.load(erg_c.build("float"))
+
+
+def _bundle(families=("wall/horizontal", "cylinder"), walls=(PAPER_WALL,), cells=()):
+    b = certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=walls)
+    return with_families(b, families=families, cells=cells)
+
+
+def _room(second):
+    return parse_geofence({
+        "family": [{"kind": "wall", "normals": "any"}, {"kind": "cylinder"}],
+        "cell": [{"name": "hall", "min": [-1.0, -1.0, -2.5], "max": [3.0, 1.0, 0.0]}, *second],
+        "start": [0.0, 0.0, -1.0]}, toml_layout=True)
+
+
+def _agree(res):
+    assert res["max_abs_dv"] <= 1e-9, res["max_abs_dv"]
+    assert res["status_mismatches"] == 0 and res["update_mismatches"] == 0 and res["cell_mismatches"] == 0
+
+
+def _pipe_next_to_the_drone(p):
+    return [((1.0, 1.0, 0.0), 0.5, "net")], [(p[:2] + np.array([0.15, 0.0]), 0.1, "pipe")], 0.0
+
+
+def test_a_pending_update_retreats_then_applies_as_in_python(lib):
+    b = _bundle()
+    res = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [1.5, 0.0, -1.0]}, steps=2400,
+                            events={120: _pipe_next_to_the_drone}, noise=1e-3, seed=1)
+    _agree(res)
+    assert res["updates"][0].startswith("pending")  # the pipe is too close: the old fence stays in force
+    words = res["update_words"]
+    assert words[120] == "pending" and words[-1] == "ok"  # ... until the state satisfies it
+    assert res["statuses"]["ok"] == 2400
+    assert res["in_force_min_distance"].min() > 0.0  # never crosses what is in force
+
+
+def test_refused_updates_change_nothing_in_c_either(lib):
+    b = _bundle(families=("wall/horizontal",))
+    bad = [([((0.0, 0.0, 1.0), 2.0)], [], 0.0), ([], [((1.0, 1.0), 0.1)], 0.0), ([((0.0, 0.0, 0.0), 1.0)], [], 0.0),
+           ([((1.0, np.nan, 0.0), 1.0)], [], 0.0), ([], [], -1.0), ([], [], np.inf)]
+    events = {10 + 5 * i: ev for i, ev in enumerate(bad)}
+    events[60] = ([((1.0, 0.0, 0.0), 2.0, "front")], [], 0.0)  # then one that is certified and satisfied
+    res = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [1.0, 0.5, -1.0]}, steps=200, events=events)
+    _agree(res)
+    assert [u.split(":")[0] for u in res["updates"]] == ["refused"] * len(bad) + ["ok"]
+    g = erg_c.CGovernor(b, lib)
+    g.reset([0.0, 0.0, -1.0])
+    g.step([0.0, 0.0, -1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0], 1 / 120)
+    assert g.update_geofence([((0.0, 0.0, 1.0), 2.0)], []) == "refused"
+    st = g.dynamic_state
+    assert st["update_reason"] == 6 and st["update_index"] == 0 and st["m"] == 1  # ERG_R_NO_FAMILY, unchanged
+
+
+@pytest.mark.parametrize("states", [6, 9])
+def test_random_updates_at_random_times_agree(lib, states):
+    rng = np.random.default_rng(40 + states)
+    seen = set()
+    for flight in range(6):
+        base, p0 = erg_c.random_bundle(rng, states)
+        base = dataclasses.replace(base, kappa=float(rng.uniform(1.0, 8.0)))
+        fams = ("wall/horizontal", "cylinder") if flight % 2 else ("wall/any", "cylinder")
+        b = with_families(base, families=fams)
+        reqs = {0: p0 + rng.uniform(-1.5, 1.5, 3) * [1, 1, 0.2], 600: p0}
+        res = erg_c.fly_dynamic(b, lib, p0=p0, requests=reqs, steps=1200,
+                                events=erg_c.random_update_events(rng, b, 1200, n_updates=4), noise=1e-3,
+                                seed=flight, circulation=0.7 if flight % 3 == 0 else 0.0)
+        _agree(res)
+        seen |= {u.split(":")[0] for u in res["updates"]}
+    assert seen == {"ok", "pending", "refused"}, seen
+
+
+@pytest.mark.parametrize("second", [
+    [{"name": "wing", "min": [1.0, -1.0, -2.5], "max": [3.0, 4.0, 0.0]}],  # L-shaped
+    [{"name": "wing", "min": [1.0, -1.0, -2.5], "max": [3.0, 4.0, 0.0]},   # U-shaped: three cells
+     {"name": "back", "min": [-1.0, 3.0, -2.5], "max": [3.0, 4.0, 0.0]}],
+])
+def test_cells_route_and_switch_as_in_python(lib, second):
+    fence = _room(second)
+    b = _bundle(families=("wall/any", "cylinder"), walls=(), cells=fence.cells)
+    far = [0.0, 3.5, -1.0] if len(second) == 2 else [2.0, 3.2, -1.0]
+    reqs = {0: far, 2400: [5.0, 5.0, -1.0], 3600: [0.0, 0.0, -1.0]}  # around the corner; outside every cell; back
+    events = {3000: ([], [((2.0, 0.0), 0.1, "pipe")], 0.0)}
+    res = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests=reqs, steps=5400, events=events, noise=1e-3)
+    _agree(res)
+    cells = res["cells"]
+    assert cells[0] == "hall" and len(set(cells)) == 1 + len(second)  # every cell visited
+    for p in res["positions"]:
+        assert max(c.margin(p) for c in fence.cells) >= 0.0  # never outside the room
+
+
+def test_undefined_behaviour_sanitizer_build_agrees(tmp_path):
+    lib = erg_c.load(erg_c.build("double", workdir=tmp_path,
+                                 flags=("-g", "-fsanitize=undefined", "-fno-sanitize-recover=all")))
+    rng = np.random.default_rng(77)
+    base, p0 = erg_c.random_bundle(rng, 9)
+    b = with_families(base, families=("wall/any", "cylinder"))
+    res = erg_c.fly_dynamic(b, lib, p0=p0, requests={0: p0 + [1.0, -1.0, 0.0]}, steps=800,
+                            events=erg_c.random_update_events(rng, b, 800, n_updates=5), noise=1e-3)
+    _agree(res)
+    fence = _room([{"name": "wing", "min": [1.0, -1.0, -2.5], "max": [3.0, 4.0, 0.0]}])
+    b = _bundle(families=("wall/any", "cylinder"), walls=(), cells=fence.cells)
+    _agree(erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [2.0, 3.2, -1.0]}, steps=1500))
+
+
+def test_moving_obstacles_are_refused_by_the_c_runtime(lib):
+    g = erg_c.CGovernor(_bundle(), lib)
+    g.reset([0.0, 0.0, -1.0])
+    g.step([0.0, 0.0, -1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0], 1 / 120)
+    assert g.update_geofence([], [((1.0, 1.0), 0.1, "person", 0.5)], reaction_time=0.1) == "refused"
+    assert g.dynamic_state["update_reason"] == 11 and g.dynamic_state["m"] == 1  # ERG_R_MOVING, unchanged
+    assert g.update_geofence([], [((1.0, 1.0), 0.1 + 0.5 * 0.1, "person")]) == "ok"  # its reach, given static
+
+
+def test_a_perturbed_update_is_caught(lib):
+    b = _bundle()
+    ok = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [1.5, 0.0, -1.0]}, steps=600,
+                           events={120: _pipe_next_to_the_drone})
+    _agree(ok)
+    py_only = erg_c.CGovernor(b, lib)  # the C runtime given a pipe 1 mm larger drifts away from Python
+    import erg
+
+    gov = erg.Governor(b)
+    x = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])
+    for g in (gov, py_only):
+        g.reset(np.linalg.solve(b.C @ b.E, x[:3]))
+    gov.update_geofence(cylinders=[((0.3, 0.0), 0.1, "pipe")])
+    py_only.update_geofence([], [((0.3, 0.0), 0.101, "pipe")])
+    dv = max(float(np.max(np.abs(gov.step(x, [1.5, 0.2, -1.0], 1 / 120) - py_only.step(x, [1.5, 0.2, -1.0], 1 / 120))))
+             for _ in range(200))
+    assert dv > 1e-9
+
+
+def test_single_precision_updates_and_cells_follow_double(lib_float):
+    b = _bundle()
+    res = erg_c.fly_dynamic(b, lib_float, p0=[0.0, 0.0, -1.0], requests={0: [1.5, 0.0, -1.0]}, steps=2400,
+                            events={120: _pipe_next_to_the_drone})
+    assert res["max_abs_dv"] < 1e-3 and res["status_mismatches"] == 0
+    fence = _room([{"name": "wing", "min": [1.0, -1.0, -2.5], "max": [3.0, 4.0, 0.0]}])
+    b = _bundle(families=("wall/any", "cylinder"), walls=(), cells=fence.cells)
+    res = erg_c.fly_dynamic(b, lib_float, p0=[0.0, 0.0, -1.0], requests={0: [2.0, 3.2, -1.0]}, steps=3600)
+    assert res["max_abs_dv"] < 1e-3 and res["cell_mismatches"] <= 5  # the switch may come a step apart
+    assert res["cells"][-1] == "wing"
+
+
+def test_a_bundle_with_a_cell_wall_no_family_covers_is_refused_by_erg_init_full(lib):
+    fence = _room([{"name": "wing", "min": [1.0, -1.0, -2.5], "max": [3.0, 4.0, 0.0]}])
+    b = _bundle(families=("wall/any", "cylinder"), walls=(), cells=fence.cells)
+    b = dataclasses.replace(b, families=tuple(f for f in b.families if f.kind == "cylinder"))
+    with pytest.raises(ValueError, match="code 9"):  # ERG_E_GEOMETRY
+        erg_c.CGovernor(b, lib)
