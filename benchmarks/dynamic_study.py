@@ -57,7 +57,7 @@ from sysid.atomic import write_json
 from sysid.deploy.inprocess import certified_bundle, with_geofence
 from sysid.certification.families import with_families
 from sysid.certification.geofence import box_cell, cell_overlaps
-from sysid.certification.moving import speed_bound, tube_per_speed
+from sysid.certification.moving import runtime_tube_per_speed, speed_bound
 from sysid.progress import Progress
 
 RESULTS = Path(__file__).resolve().parent / "results" / "dynamic.json"
@@ -323,8 +323,8 @@ def run(n_updates=1000, n_moving=100, n_rooms=200, seed=0, n_conservative=None, 
     b_upd = _paper_bundle(("wall/any", "cylinder"))
     b_mov = _paper_bundle(("cylinder",))
     P = next(f.P for f in b_mov.families if f.kind == "cylinder")
-    bound = speed_bound(b_mov, P, FIX, SIGHTING, RADIUS)
-    tube_k = tube_per_speed(b_mov.A, b_mov.C, b_mov.E, P)
+    bound = speed_bound(b_mov, FIX, SIGHTING, RADIUS)
+    tube_k = runtime_tube_per_speed(b_mov)
     out = {"seed": seed, "model": "seed paper appendix (linear), 1 mm noise, velocity KF, 120 Hz",
            "erg": {"kappa": b_upd.kappa, "eta": b_upd.eta, "zeta": b_upd.zeta, "delta": b_upd.delta}}
     t0 = time.perf_counter()

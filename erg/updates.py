@@ -30,7 +30,7 @@ Moving obstacles: a cylinder given with a maximum speed ``s > 0`` [m/s] is kept 
 disk of radius ``r + s * reaction_time`` around its last fix (``reaction_time`` [s]: the longest
 time until the next fix), which contains the obstacle until then.  Its fixes are applied at
 once (never pending) and it is NOT one of the Lyapunov margins: it is enforced by the *pacing
-rule* of :func:`moving_constants` (``docs/governor.md``, "Moving obstacles"): while one is in
+rule* of :func:`pacing_constants` (``docs/governor.md``, "Moving obstacles"): while one is in
 force every reference step moves the equilibrium position ``p_bar`` by at most ``U dt``
 (``U`` = the largest declared speed), which keeps the state within a tube of radius
 ``c = sqrt(q) beta U dt_max / (1 - exp(-mu dt_max / 2))`` of ``p_bar``; a step of the
@@ -104,6 +104,45 @@ def moving_constants(A, C, E, P) -> dict:
     R = E @ np.linalg.inv(C @ E)
     beta = math.sqrt(max(float(np.max(np.linalg.eigvalsh(R.T @ P @ R))), 0.0))
     return {"mu": mu, "q": q, "beta": beta}
+
+
+def lyapunov_identity(A) -> np.ndarray:
+    """``P`` with ``A^T P + P A = -I`` (one linear solve; the model's A must be Hurwitz)."""
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    eye = np.eye(n)
+    K = np.kron(eye, A.T) + np.kron(A.T, eye)
+    P = np.linalg.solve(K, -eye.reshape(-1)).reshape(n, n)
+    return 0.5 * (P + P.T)
+
+
+def pacing_constants(A, C, E, candidates=()) -> dict:
+    """The :func:`moving_constants` of the candidate giving the narrowest tube per unit pace.
+
+    Candidates: ``P`` with ``A^T P + P A = -I`` (:func:`lyapunov_identity`), then ``candidates``
+    (e.g. the bundle's cylinder family).  Any positive definite ``P`` with a decay rate ``mu > 0``
+    serves the tube (the moving obstacle is not one of the margins); a candidate that is not
+    (e.g. a non-Hurwitz A) is skipped.  Adds ``k`` = :func:`tube_radius` per m/s; ``k = inf`` when
+    none decays.  The same function runs offline (:mod:`sysid.certification.moving`).
+    """
+    best = {"mu": 0.0, "q": math.inf, "beta": math.inf, "k": math.inf}
+    cands = []
+    try:
+        cands.append(lyapunov_identity(A))
+    except np.linalg.LinAlgError:
+        pass
+    cands += [np.asarray(P, dtype=float) for P in candidates]
+    for P in cands:
+        try:
+            c = moving_constants(A, C, E, P)
+        except np.linalg.LinAlgError:
+            continue
+        if not all(math.isfinite(c[key]) for key in ("mu", "q", "beta")):
+            continue
+        c["k"] = tube_radius(c, 1.0)
+        if c["k"] < best["k"]:
+            best = c
+    return best
 
 
 def tube_radius(consts, pace, dt_max=MOVING_DT_MAX) -> float:
@@ -213,9 +252,10 @@ class DynamicGeofence:
         return self._decide()
 
     def _moving_consts(self, P) -> dict:
+        """:func:`pacing_constants` of the model with the cylinder family's ``P`` as a candidate (once)."""
         if self._mconsts is None or self._mconsts[0] is not P:
             b = self.gov.bundle
-            self._mconsts = (P, moving_constants(b.A, b.C, b.E, P))
+            self._mconsts = (P, pacing_constants(b.A, b.C, b.E, (P,)))
         return self._mconsts[1]
 
     def _set_moving(self, moving, tau) -> None:
@@ -226,7 +266,7 @@ class DynamicGeofence:
             gov._moving = None
             return
         pace = max(c.speed for c in moving)
-        clear = tube_radius(self._moving_consts(moving[0].P), pace)
+        clear = self._moving_consts(moving[0].P)["k"] * pace
         obs = [(float(c.center[0]), float(c.center[1]), c.radius + c.grown, clear + c.speed * tau, c.name)
                for c in moving]
         gov._moving = (pace, obs, clear)
@@ -291,9 +331,9 @@ class DynamicGeofence:
         out = [c for c in out if not (c.kind == "cylinder" and c.speed > 0.0)]
         if moving:
             consts = self._moving_consts(moving[0].P)
-            if not consts["mu"] > 0:
-                raise _Refusal(f"moving cylinder '{moving[0].name}': its certificate gives no decay rate "
-                               f"(mu = {consts['mu']:.3g}), so no pace keeps it clear")
+            if not math.isfinite(consts["k"]):
+                raise _Refusal(f"moving cylinder '{moving[0].name}': no Lyapunov matrix of the model gives a "
+                               "decay rate, so no pace keeps it clear")
         self._new_moving = moving
         for con in out:  # a constraint already in force keeps its own certificate
             for old in self.fence:

@@ -162,11 +162,10 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
     cyls0 = [(c.center, c.radius, c.name) for c in bundle.cylinders]
     person_r, bound = 0.15, None
     if name == "obstacle-crosses":
-        P = next(f.P for f in bundle.families if f.kind == "cylinder")
-        bound = speed_bound(bundle, P, FIX_PERIOD, sighting=float(np.hypot(*PERSON_START)), radius=person_r)
+        bound = speed_bound(bundle, FIX_PERIOD, sighting=float(np.hypot(*PERSON_START)), radius=person_r)
         speed = 0.5 * bound if speed is None else float(speed)
-        if not speed > 0:
-            raise ScenarioUnsupported(f"obstacle speed must be > 0 m/s, got {speed}")
+        if not speed >= 0.01:
+            raise ScenarioUnsupported(f"obstacle speed must be >= 0.01 m/s, got {speed:.3g} (bound {bound:.3g} m/s)")
         walk = PERSON_WALK / speed
         program = _program(bundle, name, duration=max(50.0, walk + 30.0))
     schedule = {

@@ -162,7 +162,7 @@ def test_step_is_bit_for_bit_unchanged_by_families_and_by_an_identical_update():
 
 def test_moving_obstacle_is_grown_by_its_reach_and_kept_out_of_the_margins():
     """A moving cylinder is in force at once as its grown disk, enforced by the pacing rule, not a margin."""
-    from erg.updates import moving_constants, tube_radius
+    from erg.updates import pacing_constants
 
     b = _bundle()
     gov = Governor(b)
@@ -174,7 +174,7 @@ def test_moving_obstacle_is_grown_by_its_reach_and_kept_out_of_the_margins():
     assert gov.margins.names == tuple(w.name for w in b.walls)  # the static part only
     pace, obs, tube = gov._moving
     P = next(f.P for f in b.families if f.kind == "cylinder")
-    assert pace == 1.5 and tube == pytest.approx(tube_radius(moving_constants(b.A, b.C, b.E, P), 1.5))
+    assert pace == 1.5 and tube == pytest.approx(1.5 * pacing_constants(b.A, b.C, b.E, (P,))["k"])
     ((ox, oy, R, band, name),) = obs
     assert (ox, oy, name) == (2.0, 0.0, "person")
     assert R == pytest.approx(0.1 + 1.5 * 0.2) and band == pytest.approx(tube + 1.5 * 0.2)
@@ -200,7 +200,7 @@ def test_a_moving_obstacle_below_the_bound_is_avoided_with_every_fix_applied(fra
     gov = Governor(b)
     plant = Plant(b, np.array([0.0, 0.0, -1.0]))
     tau = 0.1
-    bound = speed_bound(b, next(f.P for f in b.families if f.kind == "cylinder"), tau, sighting=2.0, radius=0.1)
+    bound = speed_bound(b, tau, sighting=2.0, radius=0.1)
     assert 0.05 < bound < 1.0
     speed = fraction * bound
     fixes, worst, evaded = [], np.inf, 0

@@ -15,9 +15,9 @@ import scipy.linalg
 
 from benchmarks.safety_study import PAPER_A, PAPER_B, PAPER_C, PAPER_D
 from erg import Governor
-from erg.updates import MOVING_DT_MAX, moving_constants, tube_radius
+from erg.updates import lyapunov_identity, moving_constants, pacing_constants, tube_radius
 from sysid.certification.families import with_families
-from sysid.certification.moving import speed_bound, tube_per_speed
+from sysid.certification.moving import runtime_tube_per_speed, speed_bound, tube_per_speed
 from sysid.deploy.inprocess import certified_bundle
 
 DT = 1.0 / 120.0
@@ -47,6 +47,17 @@ def test_first_order_model_by_hand():
     assert 1.0 / a < k < 1.0 / a + dt  # the continuous-time tube 2 beta / mu = 1/a, plus the step
 
 
+def test_the_runtime_tube_needs_no_decaying_certificate(bundle_and_P):
+    """A certificate without decay (A^T P + P A singular) is no use to the tube; A^T P + P A = -I is."""
+    b, P = bundle_and_P
+    L = lyapunov_identity(b.A)
+    assert np.allclose(b.A.T @ L + L @ b.A, -np.eye(b.A.shape[0]), atol=1e-9)
+    assert np.min(np.linalg.eigvalsh(L)) > 0
+    flat = np.eye(b.A.shape[0])  # positive definite, but V = |e|^2 need not decay on this model
+    c = pacing_constants(b.A, b.C, b.E, (flat,))
+    assert c["k"] == pytest.approx(tube_per_speed(b.A, b.C, b.E, L)) and c["mu"] > 0
+
+
 def test_no_decay_gives_no_bound():
     A = np.zeros((3, 3))  # V constant with v held: the tube is unbounded
     assert tube_per_speed(A, np.eye(3), np.eye(3), np.eye(3)) == math.inf
@@ -54,19 +65,19 @@ def test_no_decay_gives_no_bound():
 
 def test_bound_is_positive_falls_with_tau_and_grows_with_the_sighting(bundle_and_P):
     b, P = bundle_and_P
-    k = tube_per_speed(b.A, b.C, b.E, P)
-    assert 0.0 < k < 100.0
+    k = runtime_tube_per_speed(b)
+    assert 0.0 < k <= tube_per_speed(b.A, b.C, b.E, P) + 1e-9 < 100.0
     taus = [0.0, 0.05, 0.1, 0.5, 1.0, 5.0]
-    bounds = [speed_bound(b, P, t, sighting=1.5, radius=0.15) for t in taus]
+    bounds = [speed_bound(b, t, sighting=1.5, radius=0.15) for t in taus]
     assert all(s > 0 for s in bounds) and all(x > y for x, y in zip(bounds, bounds[1:]))
     assert bounds[2] == pytest.approx((1.5 - 0.15) / (k + 0.1))  # the formula, on the appendix model
-    sights = [speed_bound(b, P, 0.1, sighting=d, radius=0.15) for d in (0.5, 1.0, 2.0, 4.0)]
+    sights = [speed_bound(b, 0.1, sighting=d, radius=0.15) for d in (0.5, 1.0, 2.0, 4.0)]
     assert all(x < y for x, y in zip(sights, sights[1:]))
-    assert speed_bound(b, P, 0.1, sighting=0.1, radius=0.15) == 0.0
+    assert speed_bound(b, 0.1, sighting=0.1, radius=0.15) == 0.0
     with pytest.raises(ValueError, match="tau"):
-        speed_bound(b, P, -1.0, sighting=1.5, radius=0.15)
+        speed_bound(b, -1.0, sighting=1.5, radius=0.15)
     # a longer governor step only widens the tube
-    assert speed_bound(b, P, 0.1, 1.5, 0.15, dt_max=0.1) < bounds[2] < speed_bound(b, P, 0.1, 1.5, 0.15, dt_max=0.01)
+    assert speed_bound(b, 0.1, 1.5, 0.15, dt_max=0.1) < bounds[2] < speed_bound(b, 0.1, 1.5, 0.15, dt_max=0.01)
 
 
 def test_tube_holds_on_random_paced_reference_paths(bundle_and_P):
@@ -101,7 +112,7 @@ def test_head_on_at_0_9_of_the_bound_never_violates(bundle_and_P, miss):
     """Fact 2 in flight: an obstacle first seen 1.5 m away heads at the hovering drone at 0.9 x the bound."""
     b, P = bundle_and_P
     tau, r, sight = 0.1, 0.15, 1.5
-    s = 0.9 * speed_bound(b, P, tau, sighting=sight, radius=r)
+    s = 0.9 * speed_bound(b, tau, sighting=sight, radius=r)
     Ad, Bd = _discrete(b)
     p0 = np.array([0.3, -0.2, -1.0])
     G = b.C @ b.E
@@ -113,7 +124,7 @@ def test_head_on_at_0_9_of_the_bound_never_violates(bundle_and_P, miss):
     x = Ad @ x + Bd @ gov.step(meas(), p0, DT)
     u = np.array([1.0, 0.0])
     start = p0[:2] - sight * u + np.array([0.0, miss])
-    tube = tube_radius(moving_constants(b.A, b.C, b.E, P), s)
+    tube = runtime_tube_per_speed(b) * s
     worst, evading, applied = math.inf, 0, []
     for k in range(int(8.0 / DT)):
         t = k * DT
