@@ -1,0 +1,99 @@
+"""The scenario stage: a bundle in, a governed closed-loop flight's metrics and plots out.
+
+:class:`ScenarioOptions` is the one definition of the stage's options (the
+``sysid scenario`` flags, the pipeline's ``[scenarios]`` keys).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+from sysid.closedloop.dynamic import SCENARIOS as DYNAMIC
+from sysid.closedloop.governed import PLANTS, SCENARIOS as STATIC
+from sysid.errors import InputError
+from sysid.options import Options, integer, number, option, optional
+
+NAMES = STATIC + DYNAMIC
+
+
+class ScenarioError(InputError):
+    """The bundle cannot be flown (unreadable, or no constraint of the scenario)."""
+
+
+@dataclass(frozen=True)
+class ScenarioOptions(Options):
+    """How a scenario is flown."""
+
+    stage = "scenarios"
+    seed: int = option(0, "simulator seed (mocap noise, jitter)", convert=integer(minimum=0), metavar="N")
+    plant: str = option("ardrone", "simulated vehicle: the paper's AR Drone, or the Crazyflie-class profile "
+                                   "(30 ms latency, 100 Hz position-only mocap that freezes)", choices=PLANTS)
+    circulation: float = option(0.0, "tangential gain around cylinders (0 = the paper's field)",
+                                convert=number(0.0), metavar="K")
+    speed: float | None = option(None, "obstacle speed of obstacle-crosses [m/s] (automatic: half the derived "
+                                       "bound)", convert=optional(number(0.0, strict_min=True)), metavar="S")
+
+
+def _load(path):
+    from erg import load_bundle
+
+    try:
+        return load_bundle(path)
+    except InputError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ScenarioError(path, f"cannot use this bundle: {exc}") from None
+
+
+def fly(bundle, scenario: str, options: ScenarioOptions | None = None):
+    """Fly ``scenario`` with a loaded :class:`erg.Bundle`; returns ``(result, write_plots(dir))``."""
+    from sysid.closedloop.plots import write_plots
+
+    options = (options or ScenarioOptions()).validated()
+    if scenario not in NAMES:
+        raise InputError("scenario", f"must be one of {', '.join(NAMES)}, got {scenario!r}")
+    if scenario in STATIC:
+        from sysid.closedloop.governed import plant_profile, run_scenario
+
+        plant, mocap, latency = plant_profile(options.plant)
+        result = run_scenario(bundle, scenario, seed=options.seed, circulation=options.circulation,
+                              plant=plant, mocap=mocap, latency=latency)
+        return result, lambda tmp: write_plots(result, bundle, tmp)
+    from sysid.closedloop.dynamic import ScenarioUnsupported, run_dynamic_scenario, write_dynamic_plots
+
+    try:
+        result = run_dynamic_scenario(bundle, scenario, seed=options.seed, circulation=options.circulation,
+                                      speed=options.speed)
+    except ScenarioUnsupported as exc:
+        raise ScenarioError("bundle", str(exc)) from None
+    return result, lambda tmp: write_dynamic_plots(result, tmp)
+
+
+def run(bundle, scenario: str, out, options: ScenarioOptions | None = None):
+    """Fly ``scenario`` with ``bundle`` (bundle.json) and write ``out/``: metrics.json and plots."""
+    from sysid.atomic import atomic_dir
+    from sysid.outputs import check_out
+
+    options = (options or ScenarioOptions()).validated()
+    if scenario not in NAMES:
+        raise InputError("scenario", f"must be one of {', '.join(NAMES)}, got {scenario!r}")
+    check_out(out, stage="scenario", inputs=[str(bundle)])
+    loaded = _load(bundle)
+    if not loaded.walls and not loaded.cylinders and not loaded.cells:
+        raise ScenarioError(bundle, "the bundle has no constraint to fly against")
+    try:
+        result, plots = fly(loaded, scenario, options)
+    except ScenarioError as exc:
+        raise ScenarioError(bundle, exc.problem) from None
+    with atomic_dir(out) as tmp:
+        (tmp / "metrics.json").write_text(json.dumps(result.metrics, indent=2, sort_keys=True) + "\n")
+        plots(tmp)
+    return result
+
+
+def summary_line(scenario: str, result) -> str:
+    m = result.metrics
+    margins = ", ".join(f"{k} {v:+.3f} m" for k, v in m["min_margin"].items() if v is not None)
+    settle = "not settled" if m["settle_time"] is None else f"settled in {m['settle_time']:.2f} s"
+    return f"{scenario}: min margin {margins}; final error {m['final_error']:.3f} m; {settle}"

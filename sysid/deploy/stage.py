@@ -1,0 +1,118 @@
+"""The bundle stage: model, certificates (and geofence, validation) in, ``bundle.json`` out.
+
+:class:`BundleOptions` is the one definition of the stage's options (the
+``sysid bundle`` flags, the pipeline's ``[bundle]`` keys, the keywords of
+:func:`sysid.bundle`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from sysid.errors import InputError
+from sysid.options import Options, ParameterError, number, option, optional
+
+_positive = number(0.0, strict_min=True)
+
+FEED_WARN = 0.5
+"""Largest |C B| [1/s] of a bundled model before the bundle stage warns (the paper's model: 0.06)."""
+
+
+@dataclass(frozen=True)
+class BundleOptions(Options):
+    """The governor's parameters (seed paper, Sec. 4) and the estimator rate."""
+
+    stage = "bundle"
+    kappa: float = option(2.0, "DSM gain [1/s]", convert=_positive, metavar="K")
+    eta: float = option(0.05, "attraction smoothing radius [m]", convert=_positive, metavar="M")
+    zeta: float = option(0.5, "repulsion influence distance [m] (> delta)", convert=_positive, metavar="M")
+    delta: float = option(0.4, "static safety margin [m]", convert=_positive, metavar="M")
+    rate: float | None = option(None, "estimator rate [Hz] (automatic: 1/dt of the model)",
+                                convert=optional(_positive), metavar="HZ")
+
+    def validated(self):
+        new = super().validated()
+        if not new.zeta > new.delta:
+            raise ParameterError("zeta", f"must exceed delta ({new.delta}), got {new.zeta}")
+        return new
+
+    def erg_parameters(self):
+        from sysid.deploy.bundle import ErgParameters
+
+        return ErgParameters(kappa=self.kappa, eta=self.eta, zeta=self.zeta, delta=self.delta).validated()
+
+
+def _file(path, name: str, role: str) -> Path:
+    p = Path(path)
+    if p.is_dir():
+        p = p / name
+    if not p.is_file():
+        raise InputError(str(path), f"no such file (the {role})")
+    return p
+
+
+def build(model, certificates, *, geofence=None, validation=None, options: BundleOptions | None = None):
+    """The bundle document (not written) from the files of the earlier stages."""
+    from sysid.certification.certificates import read_certificates
+    from sysid.certification.geofence import load_geofence
+    from sysid.deploy.bundle import EstimatorSettings, build_bundle, file_sha256, validation_summary
+    from sysid.errors import ModelFormatError
+    from sysid.identification.model import load_model
+
+    options = (options or BundleOptions()).validated()
+    model_path = _file(model, "model.json", "model")
+    certs_path = _file(certificates, "certificates.json", "certificates")
+    loaded = load_model(model_path)
+    estimator = EstimatorSettings(rate_hz=options.rate) if options.rate is not None else None
+    inputs = [{"path": str(model), "sha256": file_sha256(model_path), "role": "model"},
+              {"path": str(certificates), "sha256": file_sha256(certs_path), "role": "certificates"}]
+    fence = None
+    if geofence is not None:
+        _file(geofence, "", "geofence")
+        fence = load_geofence(geofence)
+        inputs.append({"path": str(geofence), "sha256": file_sha256(geofence), "role": "geofence"})
+    summary = None
+    if validation is not None:
+        vpath = _file(validation, "metrics.json", "validation")
+        summary = validation_summary(vpath)
+        if summary["model_sha256"] != file_sha256(model_path):
+            raise InputError(str(validation), f"grades another model (sha256 {summary['model_sha256'][:12]}), "
+                                              f"not {model_path} ({file_sha256(model_path)[:12]}); "
+                                              f"validate this model first")
+        inputs.append({"path": str(validation), "sha256": file_sha256(vpath), "role": "validation"})
+    certs = read_certificates(certs_path)
+    try:
+        return build_bundle(loaded, certs, geofence=fence, validation=summary, erg=options.erg_parameters(),
+                            estimator=estimator, inputs=inputs, source=str(certs_path))
+    except ModelFormatError as exc:
+        raise ModelFormatError(model_path, exc.problem) from None
+
+
+def run(model, certificates, out, *, geofence=None, validation=None, options: BundleOptions | None = None) -> dict:
+    """Build the bundle and write it to ``out`` (bundle.json) atomically; returns the document."""
+    from sysid.deploy.bundle import write_bundle
+    from sysid.outputs import check_out
+
+    check_out(out, stage="bundle", inputs=[str(model), str(certificates), geofence and str(geofence),
+                                           validation and str(validation)])
+    doc = build(model, certificates, geofence=geofence, validation=validation, options=options)
+    write_bundle(out, doc)
+    return doc
+
+
+def input_feed(doc: dict) -> float:
+    """max |C B| of the bundle's continuous model: how far the measured velocity is from the
+    model's velocity states per metre of reference (0 when the model was identified with C B = 0)."""
+    import numpy as np
+
+    c = doc["model"]["continuous"]
+    return float(np.max(np.abs(np.asarray(c["C"], float) @ np.asarray(c["B"], float))))
+
+
+def warnings(doc: dict, model) -> list[str]:
+    feed = input_feed(doc)
+    if feed > FEED_WARN:
+        return [f"{model}: C B reaches {feed:.2g} 1/s; the governor takes the measured velocity as the model's "
+                f"velocity states, so it may hold; identify with cb_zero (--cb-zero)"]
+    return []
