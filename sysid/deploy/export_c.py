@@ -154,6 +154,65 @@ def _frame_lines(bundle) -> list[str]:
     return lines
 
 
+FAMILY_CODES = {("wall", "horizontal"): "ERG_FAMILY_WALL_HORIZONTAL", ("wall", "any"): "ERG_FAMILY_WALL_ANY",
+                ("cylinder", None): "ERG_FAMILY_CYLINDER"}
+
+
+def _ints(name: str, values) -> str:
+    values = [str(v) for v in values]
+    return f"static const int {name}[{len(values)}] ERG_UNUSED = {{{', '.join(values)}}};"
+
+
+def _geometry_lines(bundle) -> list[str]:
+    """Families, cells and overlaps (``ERG_GEOMETRY`` for ``erg_init_full``), always emitted."""
+    fams = list(getattr(bundle, "families", ()))
+    cells = list(getattr(bundle, "cells", ()))
+    ovs = list(getattr(bundle, "overlaps", ()))
+    walls = [w for c in cells for w in c.walls]
+    lines = [
+        "/* run-time updates (erg_update_geofence) and non-convex rooms (cells): load with",
+        " *     erg_init_full(&gov, &ERG_BUNDLE, &ERG_GEOMETRY, &ERG_DEFAULT_OPTIONS);",
+        " * a bundle with cells MUST be loaded this way (erg_init alone would ignore the cells) */",
+        f"#define ERG_N_FAMILIES {len(fams)}",
+        f"#define ERG_N_CELLS {len(cells)}",
+        f"#define ERG_N_CELL_WALLS_MAX {max((len(c.walls) for c in cells), default=0)}",
+        f"#define ERG_N_OVERLAPS {len(ovs)}",
+    ]
+    if fams:
+        lines += [_names("ERG_FAMILY_NAMES", [f.kind if f.kind == "cylinder" else f"wall/{f.normals}" for f in fams]),
+                  f"static const int ERG_FAMILY_KIND[{len(fams)}] ERG_UNUSED = "
+                  f"{{{', '.join(FAMILY_CODES[(f.kind, f.normals)] for f in fams)}}};",
+                  _array("ERG_FAMILY_P", [f.P for f in fams])]
+    if cells:
+        lines += [_names("ERG_CELL_NAMES", [c.name for c in cells]),
+                  _ints("ERG_CELL_N_WALLS", [len(c.walls) for c in cells]),
+                  _array("ERG_CELL_WALL_C", [w.c for w in walls]),
+                  _array("ERG_CELL_WALL_D", [w.d for w in walls])]
+    if ovs:
+        lines += [_ints("ERG_OVERLAP_CELLS", [k for o in ovs for k in o.cells]),
+                  _array("ERG_OVERLAP_PORTAL", [o.portal for o in ovs]),
+                  _array("ERG_OVERLAP_CLEARANCE", [o.clearance for o in ovs])]
+    fields = [("abi", "ERG_GEOMETRY_ABI"), ("n_families", "ERG_N_FAMILIES"),
+              ("family_kind", "&ERG_FAMILY_KIND[0]" if fams else "0"),
+              ("family_P", "&ERG_FAMILY_P[0][0][0]" if fams else "0"), ("n_cells", "ERG_N_CELLS"),
+              ("cell_n_walls", "&ERG_CELL_N_WALLS[0]" if cells else "0"),
+              ("cell_wall_c", "&ERG_CELL_WALL_C[0][0]" if cells else "0"),
+              ("cell_wall_d", "&ERG_CELL_WALL_D[0]" if cells else "0"), ("n_overlaps", "ERG_N_OVERLAPS"),
+              ("overlap_cells", "&ERG_OVERLAP_CELLS[0]" if ovs else "0"),
+              ("overlap_portal", "&ERG_OVERLAP_PORTAL[0][0]" if ovs else "0"),
+              ("overlap_clearance", "&ERG_OVERLAP_CLEARANCE[0]" if ovs else "0")]
+    lines += [
+        "#if ERG_N_CELLS > ERG_MAX_CELLS || ERG_N_CELL_WALLS_MAX > ERG_MAX_CELL_WALLS || "
+        "ERG_N_OVERLAPS > ERG_MAX_OVERLAPS",
+        "#error \"bundle has more cells than this build: -DERG_MAX_CELLS=... -DERG_MAX_CELL_WALLS=... (every file)\"",
+        "#endif",
+        "static const erg_geometry ERG_GEOMETRY ERG_UNUSED = {",
+        *[f"    {value}, /* {name} */" for name, value in fields],
+        "};",
+    ]
+    return lines
+
+
 def header_text(bundle) -> str:
     """The header for a :class:`erg.bundle.Bundle` (as returned by ``erg.load_bundle``)."""
     n = bundle.n_states
@@ -242,6 +301,8 @@ def header_text(bundle) -> str:
         "#error \"bundle too large: build with -DERG_MAX_STATES=... -DERG_MAX_CONSTRAINTS=... (every file)\"",
         "#endif",
         *_bundle_struct(bundle, k, predict),
+        "",
+        *_geometry_lines(bundle),
         "",
         f"#endif /* {GUARD} */",
         "",
