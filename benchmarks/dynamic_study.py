@@ -34,7 +34,7 @@ the same waypoints (the portal, then the request), switching at 5 cm.
 
 Results: ``benchmarks/results/dynamic.json``.
 
-    .venv/bin/python -m benchmarks.dynamic_study [--updates N] [--moving M] [--rooms R] [--seed S]
+    .venv/bin/python -m benchmarks.dynamic_study [--updates N] [--moving M] [--rooms R] [--seed S] [--factors F,...]
 """
 
 from __future__ import annotations
@@ -409,12 +409,20 @@ def main(argv=None) -> int:
     ap.add_argument("--moving", type=int, default=100, help="flights per obstacle speed")
     ap.add_argument("--rooms", type=int, default=200, help="flights in random L/U rooms")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--factors", default=",".join(str(f) for f in FACTORS),
+                    help="obstacle speeds as multiples of the bound, comma-separated")
     ap.add_argument("--out", default=str(RESULTS))
     ap.add_argument("-q", "--quiet", action="store_true")
     ap.add_argument("--merge", action="store_true",
                     help="keep the sections of an existing --out that this run does not redo (N = 0)")
     args = ap.parse_args(argv)
-    doc = run(args.updates, args.moving, args.rooms, args.seed, quiet=args.quiet)
+    try:
+        factors = tuple(float(f) for f in args.factors.split(","))
+    except ValueError:
+        ap.error(f"--factors: expected comma-separated numbers, got {args.factors!r}")
+    if not factors or not all(f > 0 for f in factors):
+        ap.error(f"--factors: every factor must be > 0, got {args.factors!r}")
+    doc = run(args.updates, args.moving, args.rooms, args.seed, quiet=args.quiet, factors=factors)
     if args.merge and Path(args.out).exists():
         doc = {**json.loads(Path(args.out).read_text()), **doc}
     u, m, r = doc.get("updates"), doc.get("moving"), doc.get("rooms")

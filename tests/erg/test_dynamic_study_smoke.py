@@ -17,6 +17,8 @@ def test_tiny_dynamic_study():
     assert 0.0 < m["speed_bound_m_s"] < 1.0
     (row,) = m["rows"]
     assert row["violations"] == 0 and row["min_distance_m"] > 0 and row["fixes_applied_fraction"] == 1.0
+    assert row["worst_depth_m"] == 0.0 and 0.0 < row["evading_fraction_median"] < 1.0  # it had to evade
+    assert row["speed_m_s"] == 0.5 * m["speed_bound_m_s"] and row["pushed_from_start_m"]["max"] > 0.0
     assert r["flights"] == 2 and r["violations"] == 0 and r["min_distance_m"] >= 0
     assert r["cell_switches"] == r["L"] + 2 * r["U"] and r["arrived"] == 2
 
