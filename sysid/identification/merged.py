@@ -453,7 +453,7 @@ def fit_dask(client, sources, options=None, *, inputs=("position",), load=load_s
               for s in sources]
     merged = _gather(client, _dask_tree(client, leaves, merge, split_every, "merge-hankel"), "round 1")
     stage = subspace_step(merged, opts)
-    req = client.scatter(stage.request, broadcast=True)
+    [req] = client.scatter([stage.request], broadcast=True, hash=False)
     parts = [client.submit(bdx0_contribution, s, req, inputs=inputs, load=load, retries=retries, pure=False)
              for s in sources]
     red = _gather(client, _dask_tree(client, parts, merge_bdx0, split_every, "merge-bdx0"), "round 2")
@@ -491,10 +491,10 @@ def fit_fleet_dask(client, logs_by_vehicle: dict, options=None, *, inputs=("posi
     merged_f = _gather(client, froot, "round 1 (fleet)")
     stages = {v: subspace_step(merged_v[v], opts) for v in vehicles}
     fleet_stage = subspace_step(merged_f, opts)
-    freq = client.scatter(fleet_stage.request, broadcast=True)
+    [freq] = client.scatter([fleet_stage.request], broadcast=True, hash=False)
     parts = {}
     for v in vehicles:
-        vreq = client.scatter(stages[v].request, broadcast=True)
+        [vreq] = client.scatter([stages[v].request], broadcast=True, hash=False)
         parts[v] = [client.submit(_bdx0_both, s, [vreq, freq], inputs, load, retries=retries, pure=False)
                     for s in logs_by_vehicle[v]]
 

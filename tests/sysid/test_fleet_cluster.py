@@ -1,0 +1,135 @@
+"""Fleet identification on a real dask LocalCluster (2 worker processes), issue 16.
+
+A small simulated fleet (4 vehicles x 3 short flights, veh-03 with the degraded motor,
+sysid.sim.fleet): merged identification over the cluster equals the in-process merge,
+the degraded vehicle is the outlier, a worker killed mid-run is recovered by Dask, and a
+bad log is reported by its name."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from sysid.errors import InputError
+from sysid.identification import merged as M
+from sysid.sim.fleet import read_vehicle_id, write_fleet
+from sysid.validation import fleet as F
+
+OPTS = {"order": 6, "horizon": 20}
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fleet")
+    manifest = write_fleet(out, vehicles=4, flights=3, steps=3, quiet=True)
+    by = {}
+    for path in sorted(out.glob("*/flight-*.mcap")):
+        by.setdefault(read_vehicle_id(path), []).append(str(path))
+    return out, manifest, by
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=40)
+    c = Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+def _markov(est, k=30):
+    A, B, C = est.A_, est.B_, est.C_
+    out, X = [], B
+    for _ in range(k):
+        out.append(C @ X)
+        X = A @ X
+    return np.array(out)
+
+
+def _same(a, b, tol=1e-10):
+    ea, eb = np.sort_complex(np.linalg.eigvals(a.A_)), np.sort_complex(np.linalg.eigvals(b.A_))
+    ma, mb = _markov(a), _markov(b)
+    return (np.max(np.abs(ea - eb) / np.abs(ea)) < tol and np.max(np.abs(ma - mb)) < tol * np.max(np.abs(ma))
+            and np.allclose(a.model_.y0, b.model_.y0, rtol=tol, atol=tol))
+
+
+def test_fleet_layout_and_metadata(fleet):
+    out, manifest, by = fleet
+    assert sorted(by) == ["veh-00", "veh-01", "veh-02", "veh-03"]
+    assert all(len(p) == 3 for p in by.values())
+    assert manifest["degraded"] == "veh-03" and manifest["vehicles"]["veh-03"]["degraded"]
+    for vid, paths in by.items():
+        assert all(os.path.basename(os.path.dirname(p)) == vid for p in paths)  # id in the path and the log
+    on_disk = json.loads((out / "fleet-manifest.json").read_text())
+    assert on_disk["vehicles"]["veh-01"]["logs"] == ["veh-01/flight-01.mcap", "veh-01/flight-02.mcap",
+                                                     "veh-01/flight-03.mcap"]
+    nominal, tired = manifest["vehicles"]["veh-00"]["plant"], manifest["vehicles"]["veh-03"]["plant"]
+    assert tired["kp"][0] < nominal["kp"][0] and tired["attitude_tau"] > nominal["attitude_tau"]
+
+
+def test_cluster_equals_local_and_finds_the_degraded_vehicle(fleet, client, tmp_path):
+    _, _, by = fleet
+    models_d, fleet_d = M.fit_fleet_dask(client, by, OPTS, split_every=2)
+    models_l, fleet_l = M.fit_fleet_local(by, OPTS, split_every=3)
+    assert _same(fleet_d, fleet_l)
+    for v in by:
+        assert _same(models_d[v], models_l[v]), v
+    fits = {v: F.fit_on(models_d[v].model_, M.load_segments(by[v][-1])) for v in by}
+    doc = F.fleet_statistics({v: m.model_ for v, m in models_d.items()}, fleet_d.model_, fits,
+                             flights={v: len(p) for v, p in by.items()})
+    assert doc["outliers"] == ["veh-03"]
+    tired, others = doc["vehicles"]["veh-03"], [doc["vehicles"][v] for v in ("veh-00", "veh-01", "veh-02")]
+    # the tired motor shows as a slower dominant pole on every axis
+    for a in ("x", "y", "z"):
+        assert tired["dominant_pole"][a][0] > max(o["dominant_pole"][a][0] for o in others)
+    assert all(o["distance"] <= doc["statistic"]["threshold"] for o in others)
+    F.write_fleet_json(tmp_path / "fleet.json", doc)
+    F.write_fleet_report(tmp_path / "report.html", doc)
+    assert json.loads((tmp_path / "fleet.json").read_text())["outliers"] == ["veh-03"]
+    page = (tmp_path / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 4 and "veh-03" in page
+    assert sorted(os.listdir(tmp_path)) == ["fleet.json", "report.html"]  # no temporaries left
+
+
+def test_worker_killed_mid_run_is_recovered(fleet, client):
+    _, _, by = fleet
+    paths = [p for v in sorted(by) for p in by[v]]
+    local = M.fit_merged(paths, OPTS)
+    pids = client.run(os.getpid)
+    victim = sorted(pids)[0]
+    killed = {}
+
+    def kill_when_busy():
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            busy = client.processing()
+            if busy.get(victim):
+                os.kill(pids[victim], signal.SIGKILL)
+                killed["pending"] = sum(len(v) for v in busy.values())
+                return
+            time.sleep(0.01)
+
+    t = threading.Thread(target=kill_when_busy)
+    t.start()
+    result = M.fit_dask(client, paths, OPTS, split_every=2)
+    t.join()
+    assert killed.get("pending", 0) >= 1  # the worker died while it held work
+    assert _same(result, local)
+    client.wait_for_workers(2, timeout=60)  # the nanny restarted it
+
+
+def test_bad_log_is_reported_by_name(fleet, client, tmp_path):
+    _, _, by = fleet
+    bad = tmp_path / "broken.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n this is not a log")
+    with pytest.raises(InputError, match="broken.mcap"):
+        M.fit_dask(client, [*by["veh-00"], str(bad)], OPTS)
