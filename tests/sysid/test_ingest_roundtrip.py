@@ -175,7 +175,7 @@ def test_variants_really_use_other_message_types_and_storages(datasets):
 
 
 def test_log_time_gives_the_same_dataset_shifted_by_the_transport_delay(datasets, flight, tmp_path):
-    from sysid.data.logs.mcap_ros2 import TRANSPORT_DELAY_NS
+    from sysid.data.logs.mcap import TRANSPORT_DELAY_NS
 
     registry.module("mcap").write(flight, tmp_path / "f.mcap")
     a = datasets["mcap"]

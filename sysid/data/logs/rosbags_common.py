@@ -114,7 +114,7 @@ def flight_messages(
         'TFMessage', 'PoseArray', 'PoseWithCovarianceStamped', 'NamedPoseArray'}
         default ``PoseStamped``, or ``PointStamped`` for a position-only flight
         (``flight.has_orientation`` False; types with an orientation are refused then).
-        ``TFMessage`` writes the tree of :func:`sysid.data.logs.mcap_ros2.scene` on ``/tf`` (child
+        ``TFMessage`` writes the tree of :func:`sysid.data.logs.mcap.scene` on ``/tf`` (child
         frames ``drone``, ``wand``, ``drone/camera``) and one ``/tf_static`` message;
         ``NamedPoseArray`` (motion_capture_tracking) holds ``drone`` and ``wand``
     pose_topic, ref_topic : str, topic names (pose: default ``/tf`` for TF, else ``/mocap/drone/pose``)
@@ -242,7 +242,7 @@ def _tf_message(T, tree, ns: int, ros1: bool):
 
 def _generic_pose_message(T, msgtype, header, ns, p, q, extra_bodies, ros1):
     """A TF / PoseArray / PoseWithCovarianceStamped / NamedPoseArray message of pose ``p``, ``q``."""
-    from sysid.data.logs.mcap_ros2 import scene
+    from sysid.data.logs.mcap import scene
 
     wand_p = position_from_paper(FRAME, np.array([[0.5, -0.5, 0.0]]))[0]
     wand_q = (0.0, 0.0, 0.0, 1.0)

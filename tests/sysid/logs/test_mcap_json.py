@@ -13,6 +13,7 @@ from mcap.writer import Writer
 from sysid.data import frames
 from sysid.errors import LogFormatError
 from sysid.data.logs import mcap_json, mcap_ros2, registry, rosmsg
+from sysid.data.logs import mcap as logs_mcap  # not the mcap package
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +161,7 @@ def test_bulk_numbers_equal_json_loads(rng):
     raw = [json.dumps(m).encode() for m in msgs]
     paths = [("header", "stamp", "sec"), ("header", "stamp", "nanosec"), ("pose", "position", "x"),
              ("pose", "position", "z"), ("pose", "orientation", "z")]
-    got = mcap_json.bulk_numbers(raw, paths)
+    got = logs_mcap.bulk_numbers(raw, paths)
     want = [[m["header"]["stamp"]["sec"], m["header"]["stamp"]["nanosec"], m["pose"]["position"]["x"],
              m["pose"]["position"]["z"], m["pose"]["orientation"]["z"]] for m in msgs]
     np.testing.assert_array_equal(got, np.array(want, dtype=float))
@@ -173,10 +174,10 @@ def test_bulk_numbers_refuse_what_they_cannot_prove(rng):
     other_frame = base[:5] + [json.dumps(_pose_json(rng, 5, frame="map")).encode()]
     escaped = base[:5] + [json.dumps(_pose_json(rng, 5, frame='cf"2')).encode()]
     longer = base[:5] + [json.dumps(_pose_json(rng, 5, extra=[1, 2])).encode()]
-    assert mcap_json.bulk_numbers(base, paths) is not None
+    assert logs_mcap.bulk_numbers(base, paths) is not None
     for raw in (swapped, other_frame, escaped, longer):
-        assert mcap_json.bulk_numbers(raw, paths) is None
-    assert mcap_json.bulk_numbers(base, [("pose", "nope")]) is None
+        assert logs_mcap.bulk_numbers(raw, paths) is None
+    assert logs_mcap.bulk_numbers(base, [("pose", "nope")]) is None
 
 
 def test_mixed_layouts_fall_back_to_per_message_parsing(tmp_path, rng):

@@ -14,6 +14,7 @@ from mcap_ros2.writer import Writer as PeerWriter
 from sysid.data import frames
 from sysid.errors import LogFormatError
 from sysid.data.logs import mcap_ros2, mcap_scan, registry, rosmsg
+from sysid.data.logs import mcap as logs_mcap  # not the mcap package
 
 POSE_TYPES = [rosmsg.POSE_STAMPED, rosmsg.TRANSFORM_STAMPED, rosmsg.ODOMETRY, rosmsg.RIGID_BODIES]
 
@@ -69,7 +70,7 @@ def test_peer_library_reads_what_we_write(tmp_path, flight, pose_type):
                 p = msg.pose.position
             got.append((p.x, p.y, p.z))
             stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
-            assert message.log_time == stamps[-1] + mcap_ros2.TRANSPORT_DELAY_NS
+            assert message.log_time == stamps[-1] + logs_mcap.TRANSPORT_DELAY_NS
     assert topics == {"/mocap/drone/pose", "/reference", "/status"}
     np.testing.assert_array_equal(np.array(got), expected)
     np.testing.assert_array_equal(stamps, flight.t_ns[ok])
@@ -86,7 +87,7 @@ def test_deterministic_and_free_of_wall_clock(tmp_path, flight, monkeypatch):
     assert a.read_bytes() != c.read_bytes()
     with open(a, "rb") as fh:
         header = make_reader(fh).get_header()
-    assert header.library == mcap_ros2.LIBRARY
+    assert header.library == logs_mcap.LIBRARY
 
 
 def test_write_is_atomic(tmp_path, flight, monkeypatch):
@@ -118,7 +119,7 @@ def test_log_time_source(tmp_path, flight):
     mcap_ros2.write(flight, path)
     log = mcap_ros2.read(path, time_source="log")
     assert log.time_source == "log"
-    np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns[_valid(flight)] + mcap_ros2.TRANSPORT_DELAY_NS)
+    np.testing.assert_array_equal(log.pose.t_ns, flight.t_ns[_valid(flight)] + logs_mcap.TRANSPORT_DELAY_NS)
 
 
 def test_list_channels(tmp_path, flight):
