@@ -18,8 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-COHERENT = 0.9
-"""Coherence from which an empirical point is called reliable (shown bold, used in the metrics)."""
+COHERENT = 0.75
+"""Coherence from which an empirical point is called reliable (drawn in colour, used in the metrics).
+With :data:`MIN_WINDOWS` windows its random gain error is about ``sqrt(1 - c) / sqrt(2 c windows)``,
+0.12 (1 dB) at 0.75 and 12 windows."""
 
 
 @dataclass(frozen=True)
@@ -41,14 +43,24 @@ class EmpiricalResponse:
     windows: int
 
 
-def welch_length(lengths, dt: float, longest_s: float = 40.0) -> int:
-    """A power-of-two Welch window: at most half the shortest segment (so each gives >= 3 windows) and
-    ``longest_s``; at least 64 samples."""
-    shortest = min(lengths)
-    n = 2 ** int(np.floor(np.log2(max(64, shortest // 2))))
-    while n * dt > longest_s and n > 64:
+MIN_WINDOWS = 12
+"""Windows averaged at least (when the segments allow): with fewer, the coherence of unrelated signals is
+often high by chance (about ``(1 - c)^(windows - 1)`` of the frequencies exceed ``c``)."""
+
+
+def _windows(n: int, nperseg: int) -> int:
+    return (n - nperseg) // (nperseg // 2) + 1 if n >= nperseg else 0
+
+
+def welch_length(lengths, dt: float, longest_s: float = 40.0, min_windows: int = MIN_WINDOWS) -> int:
+    """A power-of-two Welch window: the longest (finest frequency resolution) that still averages
+    ``min_windows`` windows (50 % overlap) over all segments (a segment shorter than the window gives
+    none) and spans at most ``longest_s``; at least 128 samples."""
+    lengths = list(lengths)
+    n = 2 ** int(np.floor(np.log2(max(128, max(lengths)))))
+    while n > 128 and (n * dt > longest_s or sum(_windows(k, n) for k in lengths) < min_windows):
         n //= 2
-    return int(min(n, shortest))
+    return int(n)
 
 
 def empirical_response(segments, dt: float, columns=None, nperseg: int | None = None) -> EmpiricalResponse:
@@ -63,16 +75,15 @@ def empirical_response(segments, dt: float, columns=None, nperseg: int | None = 
     """
     p = segments[0][1].shape[1]
     columns = list(range(p)) if columns is None else list(columns)
-    usable = [(u, y) for u, y in segments if u.shape[0] >= 64]
+    usable = [(u, y) for u, y in segments if u.shape[0] >= 128]
     if not usable:
-        raise ValueError("no segment is long enough (64 samples) for a frequency-response estimate")
+        raise ValueError("no segment is long enough (128 samples) for a frequency-response estimate")
     nperseg = nperseg or welch_length([u.shape[0] for u, _ in usable], dt)
     fs = 1.0 / dt
     suu = syy = suy = None
     total = 0
     for u, y in usable:
-        n = u.shape[0]
-        k = max(1, (n - nperseg) // (nperseg // 2) + 1) if n >= nperseg else 0
+        k = _windows(u.shape[0], nperseg)
         if k == 0:
             continue
         kw = dict(fs=fs, nperseg=nperseg, noverlap=nperseg // 2, detrend="constant", axis=0)
@@ -84,11 +95,17 @@ def empirical_response(segments, dt: float, columns=None, nperseg: int | None = 
         syy = k * yy if syy is None else syy + k * yy
         suy = k * uy if suy is None else suy + k * uy
         total += k
+    if total == 0:
+        raise ValueError(f"no segment is as long as the {nperseg}-sample window")
     keep = f > 0
     with np.errstate(divide="ignore", invalid="ignore"):
         H = suy / suu
         coh = np.abs(suy) ** 2 / (suu * syy)
     coh = np.clip(np.nan_to_num(coh, nan=0.0), 0.0, 1.0)
+    # a reference that never moves (beyond 1 um) carries no information: no estimate, coherence 0
+    moved = np.array([max(float(np.ptp(u[:, c])) for u, _ in usable) > 1e-6 for c in columns])
+    H[:, ~moved] = np.nan
+    coh[:, ~moved] = 0.0
     return EmpiricalResponse(f=f[keep], H=H[keep], coherence=coh[keep], nperseg=int(nperseg), windows=int(total))
 
 

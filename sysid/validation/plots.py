@@ -329,7 +329,7 @@ def plot_bode(emp, f_model, H_model, axes_names=("x", "y", "z"), threshold: floa
         ph_mi = np.interp(emp.f, f_model, ph_m)
         ph_e = ph_mi + (ph_e - ph_mi + 180.0) % 360.0 - 180.0
         a_g, a_p, a_c = axes[0, j], axes[1, j], axes[2, j]
-        a_g.semilogx(emp.f[~ok], g_e[~ok], ".", ms=3, color="0.65", label=f"data, coherence < {threshold:g}")
+        a_g.semilogx(emp.f[~ok], g_e[~ok], ".", ms=3, color="0.65", label=f"data, coherence < {threshold:g} (unreliable)")
         a_g.semilogx(emp.f[ok], g_e[ok], ".", ms=5, color=col, label="data (H1 estimate)")
         a_g.semilogx(f_model, g_m, "-", color="k", lw=1.4, label="model")
         a_p.semilogx(emp.f[~ok], ph_e[~ok], ".", ms=3, color="0.65")
@@ -341,6 +341,9 @@ def plot_bode(emp, f_model, H_model, axes_names=("x", "y", "z"), threshold: floa
         lo = emp.f[0]
         hi = min(f_model[-1], BODE_FMAX_HZ)
         a_g.set_xlim(lo, hi)
+        shown = (f_model >= lo) & (f_model <= hi)
+        ph_rng = np.r_[ph_m[shown], ph_e[ok & (emp.f <= hi)]]
+        a_p.set_ylim(np.nanmin(ph_rng) - 45.0, np.nanmax(ph_rng) + 45.0)
         finite = g_m[np.isfinite(g_m)]
         a_g.set_ylim(max(-60.0, min(finite.min(), np.nanmin(g_e[ok]) if ok.any() else 0.0) - 5.0),
                      max(finite.max(), np.nanmax(g_e[ok]) if ok.any() else 0.0) + 5.0)
@@ -455,9 +458,12 @@ def plot_poles(discrete_poles, continuous_poles, dt: float | None = None, discre
         zoom.set_ylim(-r, r)
         zoom.set_title("zoom near z = 1 (dominant poles)", fontsize=8)
         zoom.tick_params(labelsize=7)
+        ax.set_xlim(-1.35, 1.35)
+        ax.set_ylim(-1.35, 1.35)
+        _off_view_box(ax, discrete_modes, z, lambda v: abs(v.real) <= 1.35 and abs(v.imag) <= 1.35, "")
     ax.set_xlabel("Re z [-]")
     ax.set_ylabel("Im z [-]")
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")
     ax.legend(loc="upper right", fontsize=7, ncols=2)
     ax = axes[0, 1]
     if continuous_poles is not None:
@@ -475,20 +481,8 @@ def plot_poles(discrete_poles, continuous_poles, dt: float | None = None, discre
             ax.plot(s.real, s.imag, "x", ms=9, mew=2, color=COLORS["model"], label="poles")
         ax.set_xlim(-span, 0.3 * span)
         ax.set_ylim(-span, span)
-        off = []
-        for m in continuous_modes or []:
-            for kind, vals in (("pole", m.poles), ("zero", m.zeros)):
-                for v in vals:
-                    if abs(v.imag) <= span and -span <= v.real <= 0.3 * span or v.imag < -1e-9:
-                        continue
-                    off.append(f"{kind} {m.axis}: {_complex_text(v)}")
-        if continuous_modes is None:
-            off = [f"pole: {_complex_text(v)}" for v in s if not (abs(v.imag) <= span and -span <= v.real)
-                   and v.imag >= -1e-9]
-        if off:
-            ax.text(0.02, 0.02, "outside this view (fast):\n" + "\n".join(sorted(set(off))[:8])
-                    + ("\n..." if len(set(off)) > 8 else ""), transform=ax.transAxes, fontsize=8,
-                    va="bottom", ha="left", bbox={"fc": "white", "ec": "0.6", "alpha": 0.9})
+        inside = lambda v: abs(v.imag) <= span and -span <= v.real <= 0.3 * span  # noqa: E731
+        _off_view_box(ax, continuous_modes, s, inside, "1/s")
         ax.set_title(f"continuous model, max Re s = {np.max(s.real):.4f} 1/s\n(view framed on the dominant modes)")
     else:
         ax.set_title("continuous model: none")
@@ -501,10 +495,29 @@ def plot_poles(discrete_poles, continuous_poles, dt: float | None = None, discre
     return fig
 
 
-def _complex_text(v) -> str:
+def _complex_text(v, unit: str = "1/s") -> str:
+    u = f" {unit}" if unit else ""
     if abs(v.imag) < 1e-9:
-        return f"{v.real:.4g} 1/s"
-    return f"{v.real:.4g} +- {abs(v.imag):.4g}j 1/s"
+        return f"{v.real:.4g}{u}"
+    return f"{v.real:.4g} +- {abs(v.imag):.4g}j{u}"
+
+
+def _off_view_box(ax, modes, poles, inside, unit: str) -> None:
+    """List, in a box in the lower right corner, the poles and zeros outside the view (one of each
+    conjugate pair)."""
+    off = []
+    if modes:
+        for m in modes:
+            for kind, vals in (("pole", m.poles), ("zero", m.zeros)):
+                off += [f"{kind} {m.axis}: {_complex_text(v, unit)}" for v in vals
+                        if not inside(v) and v.imag >= -1e-9]
+    else:
+        off = [f"pole: {_complex_text(v, unit)}" for v in poles if not inside(v) and v.imag >= -1e-9]
+    off = sorted(set(off))
+    if off:
+        ax.text(0.98, 0.02, "outside this view:\n" + "\n".join(off[:8]) + ("\n..." if len(off) > 8 else ""),
+                transform=ax.transAxes, fontsize=8, va="bottom", ha="right",
+                bbox={"fc": "white", "ec": "0.6", "alpha": 0.9})
 
 
 def _normalised(y, initial, final):

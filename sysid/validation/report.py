@@ -406,7 +406,8 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
                 ["order (state dimension of the whole model, delay states included)", _e(m["order"])],
                 ["structure", _e(m["structure"])],
                 ["sample period [s]", _f(m["dt"], 6)],
-                ["inputs / outputs", _e(f"{', '.join(m['inputs'])} -> {', '.join(m['outputs'])}")],
+                ["inputs / outputs", _e(", ".join(_ref_words(i) for i in m["inputs"])
+                                        + " -> position " + ", ".join(m["outputs"]))],
                 ["input delay", _delay_text(m.get("delay"))],
                 ["state basis", _e(plain_text(getattr(model, "state_basis", "")))],
             ],
@@ -414,7 +415,9 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
         )
     )
     if model is not None:
-        parts.append("<h3>Parameters</h3>" + _kv(dict((model.provenance or {}).get("parameters") or {})))
+        params = dict((model.provenance or {}).get("parameters") or {})
+        # an unset parameter is one identification chose itself
+        parts.append("<h3>Parameters</h3>" + _kv({k: "automatic" if v is None else v for k, v in params.items()}))
         parts.append("<h3>Decisions (order selection, stability enforcement, constraints)</h3>")
         parts.append(_decision_summary(dict(model.decisions or {})))
         parts.append("<details><summary>All recorded decisions</summary>")

@@ -116,8 +116,8 @@ def summary_lines(result, metrics, out) -> list[str]:
             if a["status"] != "green":
                 lines += [f"      {m}" for m in a["messages"]]
     acc = metrics.get("acceptance")
-    if acc and any(acc["thresholds"][k] for k in ("require_white", "require_uncorrelated")) \
-            or (acc and acc["thresholds"]["min_fit"] is not None):
+    th = (acc or {}).get("thresholds") or {}
+    if th.get("min_fit") is not None or th.get("require_white") or th.get("require_uncorrelated"):
         lines.append("acceptance: " + ("passed" if acc["passed"] else "FAILED (the bundle stage will refuse "
                                                                    "this model): " + " ".join(acc["failures"])))
     fit = ", ".join(f"{a} {v:.1f} %" for a, v in zip(result.outputs, result.fit_percent))

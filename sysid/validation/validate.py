@@ -601,7 +601,7 @@ def validate(
     kind = (
         "one-step-ahead prediction errors (Kalman predictor)"
         if model.K is not None
-        else "simulation errors (the model has no noise model, K is None)"
+        else "simulation errors (the model has no noise model: no Kalman gain)"
     )
     return ValidationResult(
         model=model,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html as html_lib
 import json
 import os
 import re
@@ -125,3 +126,76 @@ def test_training_report_is_labelled(report):
     assert "TRAINING data" in page and 'class="banner training"' in page
     assert "HELD-OUT" not in page
     assert '<span class="fail">fail</span>' in page  # wrong order: residuals not white
+
+
+INTERNAL = re.compile(
+    r"decisions\[|\[\s*'|'\s*\]|input_rank|per_axis|\bref_v?[xyz]\b|low_order|\bNone\b|\bnull\b|\bTrue\b|\bFalse\b"
+    r"|\bnan\b|\b\d+ of \d+\b(?! (?:lags|windows))"
+)
+
+
+def _visible_text(page: str) -> str:
+    page = re.sub(r"<style>.*?</style>", " ", page, flags=re.S)
+    page = re.sub(r'(src|href)="[^"]*"', " ", page)
+    return html_lib.unescape(re.sub(r"<[^>]+>", " ", page))
+
+
+@pytest.fixture(scope="module")
+def identified_report():
+    """A model as `sysid identify` writes it (decisions per axis, basis with C B, input rank), validated."""
+    from sysid.identification.identify import identify
+
+    flights = [appendix_dataset(45, n_segments=2, segment_s=30.0, name="ia"),
+               appendix_dataset(46, n_segments=2, segment_s=30.0, name="ib")]
+    result = validate(identify(flights, order=6), flights)
+    images = {k: png_bytes(f) for k, f in validation_figures(result).items()}
+    metrics = result.metrics()
+    page = render_report(metrics, images, model=result.model, datasets=[(f"ds{i}", d) for i, d in enumerate(flights)])
+    return page, metrics, result
+
+
+def test_report_text_has_no_internal_names(identified_report, report):
+    page, metrics, result = identified_report
+    assert "input_rank" in json.dumps(result.model.decisions)  # the model does carry internals
+    assert "decisions['basis']" in result.model.state_basis or "CB" in json.dumps(result.model.decisions)
+    for p in (page, report[0]):
+        text = _visible_text(p)
+        bad = sorted({m.group(0) for m in INTERNAL.finditer(text)})
+        assert not bad, bad
+    text = _visible_text(page)
+    assert "ref_x" in json.dumps(metrics) and "reference x" in text
+
+
+def test_report_opens_with_the_verdict_and_states_the_frame(identified_report, report):
+    for page, metrics in ((identified_report[0], identified_report[1]), (report[0], report[2])):
+        status = metrics["verdict"]["status"]
+        first = page.index('id="verdict-banner"')
+        assert first < page.index('id="split-banner"') < page.index("<h2>Summary</h2>")
+        assert f'class="banner verdict {status}"' in page
+        assert "z down" in page and "x points north" in page
+        # the split banner is information, never a green pass over failing tests
+        assert re.search(r'class="banner heldout" id="split-banner"', page)
+        assert "#e6f2e6" not in re.search(r"\.heldout \{[^}]*\}", page).group(0)
+        for a, ax in metrics["verdict"]["axes"].items():
+            if ax["status"] != "green":
+                for m in ax["messages"]:
+                    assert html_lib.escape(m) in page[first:page.index('id="split-banner"')]
+    assert report[2]["verdict"]["status"] == "green"
+    text = _visible_text(report[0])
+    assert "PASS" in text[:400] and "Every check passes" in text[:600]
+    # every figure of the report is there, and the '–' of a settling time is explained
+    for stem in ("bode", "cross_correlation", "poles", "tracking"):
+        assert f'id="fig-{stem}"' in report[0]
+    assert "did not settle before the window ended" in report[0]
+    assert 'id="frequency"' in report[0] and 'id="verdict"' in report[0]
+
+
+def test_failing_model_gets_an_amber_or_red_banner():
+    flights = [appendix_dataset(47, n_segments=2, segment_s=20.0, name="fa"),
+               appendix_dataset(48, n_segments=1, segment_s=20.0, name="fb")]
+    result = validate(wrong_order_model(flights), flights)
+    metrics = result.metrics()
+    page = render_report(metrics, {}, model=result.model)
+    assert metrics["verdict"]["status"] in ("amber", "red")
+    assert f'class="banner verdict {metrics["verdict"]["status"]}"' in page
+    assert "model misses dynamics on x" in page and "order auto" in page

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -109,3 +110,53 @@ def test_directory_of_datasets_and_an_unseen_flight(files, tmp_path, capsys):
     assert main(["validate", model, "--data", str(only_train), "--out", str(tmp_path / "v2")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nothing to evaluate" in err[0] and "--on-training" in err[0]
+
+
+def test_every_format_and_the_acceptance_are_written(files, tmp_path, capsys):
+    _, model, data, _ = files
+    out = tmp_path / "formats"
+    argv = ["validate", model, "--data", *data, "--out", str(out), "--format", "png,svg,pdf",
+            "--min-fit", "99.99", "--require-white"]
+    assert main(argv) == 0
+    d = json.loads((out / "metrics.json").read_text())
+    stems = {f.rsplit(".", 1)[0] for f in d["plots"]["files"]}
+    assert {"tracking", "residuals", "cross_correlation", "bode", "steps", "poles"} <= stems
+    magic = {"png": b"\x89PNG\r\n\x1a\n", "svg": b"<?xml", "pdf": b"%PDF-"}
+    for stem in stems:
+        for fmt, head in magic.items():
+            blob = (out / f"{stem}.{fmt}").read_bytes()
+            assert blob.startswith(head), (stem, fmt)
+            assert fmt != "svg" or b"<svg" in blob[:2000]
+    assert d["plots"]["formats"] == ["png", "svg", "pdf"]
+    # the report embeds the PNG and links the other two, files beside it
+    page = (out / "report.html").read_text()
+    for stem in stems:
+        assert f'href="{stem}.svg"' in page and f'href="{stem}.pdf"' in page
+    hrefs = re.findall(r'href="([^"]*)"', page)
+    assert hrefs and all((out / h).is_file() for h in hrefs)
+    # thresholds recorded: the true model's fit is below 99.99 % on some axis, its residuals are white
+    acc = d["acceptance"]
+    assert acc["thresholds"] == {"min_fit": 99.99, "require_white": True, "require_uncorrelated": False}
+    below = [a for a, f in d["fit_percent"].items() if f < 99.99]
+    assert not acc["passed"] and [f[0] for f in acc["failures"]] == below
+    assert all("min_fit" in f for f in acc["failures"])
+    text = capsys.readouterr().out
+    assert text.startswith("verdict: PASS (green)") and "acceptance: FAILED" in text
+    assert "Acceptance FAILED" in page
+    # the same run with a threshold it meets
+    out2 = tmp_path / "formats2"
+    assert main(["validate", model, "--data", *data, "--out", str(out2), "--format", "svg",
+                 "--min-fit", "90"]) == 0
+    d2 = json.loads((out2 / "metrics.json").read_text())
+    assert d2["acceptance"]["passed"] and not list(out2.glob("*.png"))
+    assert "data:image/svg+xml;base64," in (out2 / "report.html").read_text()
+    assert "acceptance: passed" in capsys.readouterr().out
+
+
+def test_bad_format_and_threshold_are_clear_errors(files, tmp_path, capsys):
+    _, model, data, _ = files
+    out = tmp_path / "o4"
+    err = _bad(capsys, ["validate", model, "--data", *data, "--out", str(out), "--format", "png,gif"], out)
+    assert "--format" in err and "gif" in err
+    err = _bad(capsys, ["validate", model, "--data", *data, "--out", str(out), "--min-fit", "lots"], out)
+    assert "--min-fit" in err and "lots" in err
