@@ -69,12 +69,11 @@ from sysid.data import frames, quality
 from sysid.data.dataset import Dataset
 from sysid.errors import InputError, LogFormatError
 from sysid.data.logs import registry
-from sysid.data.logs.types import RawLog
+from sysid.data.logs.types import RawLog, check_time_source
 from sysid.progress import start
 from sysid.data.segmentation import segment
 from sysid.data.velocity import METHODS, estimate_velocity
 
-TIME_SOURCES = ("header", "log")
 
 
 def ingest(paths: list, *, progress=None, **options) -> list[Dataset]:
@@ -123,8 +122,7 @@ def read_log(
     progress (MCAP); the others read without reporting.
     """
     path = str(path)
-    if time_source not in TIME_SOURCES:
-        raise InputError("--time-source", f"must be one of {', '.join(TIME_SOURCES)}, got {time_source!r}")
+    check_time_source(time_source)
     fmt = fmt or registry.detect(path)
     if fmt not in registry.FORMATS:
         raise InputError("--format", f"unknown log format {fmt!r}; expected one of {', '.join(registry.FORMATS)}")

@@ -37,7 +37,7 @@ from sysid.atomic import atomic_file
 from sysid.errors import InputError, LogFormatError
 from sysid.data.logs import csvguess, csvtime, sideref
 from sysid.data.logs.rosmsg import median_rate
-from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream
+from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream, check_time_source
 
 FORMAT = "csv"
 FRAME = "ned"
@@ -55,7 +55,6 @@ OPTIONAL_GROUPS: dict[str, tuple[str, ...]] = {
     "acceleration": REFERENCE_ACCELERATION,
 }
 """Column groups a log may lack as a whole."""
-TIME_SOURCES = ("header", "log")
 
 
 def sha256_file(path: str | Path) -> str:
@@ -341,8 +340,7 @@ def _check_common(path: Path, pose_topic, ref_topic, time_source) -> None:
     for flag, value in (("--pose-topic", pose_topic), ("--ref-topic", ref_topic)):
         if value is not None:
             raise InputError(str(path), f"{flag} does not apply to a plain CSV log; map columns with --columns")
-    if time_source not in TIME_SOURCES:
-        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
+    check_time_source(time_source)
 
 
 def proposed_mapping(path: str | Path, *, columns: dict[str, str] | None = None) -> tuple[dict[str, str], list[str]]:

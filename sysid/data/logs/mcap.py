@@ -35,7 +35,7 @@ from sysid.errors import LogFormatError
 from sysid.data.logs import cdr, posefield, rosmsg, setpoint, sideref, tf
 from sysid.data.logs.mcap_scan import CHUNK_SIZE, CdrSink, Scan, scan
 from sysid.data.logs.registry import DEFAULT_FRAME
-from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream
+from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream, check_time_source
 
 LIBRARY = f"sysid-geofence/{__version__}"
 """Library string written into the MCAP header (no version of the mcap package, no time)."""
@@ -803,8 +803,7 @@ def read_mcap(
 ) -> RawLog:
     """Read pose and reference from an MCAP file of CDR or JSON messages (see :func:`read`)."""
     path_s = _path_str(path)
-    if time_source not in rosmsg.TIME_SOURCES:
-        rosmsg.stamp_or_logtime(np.zeros(0), np.zeros(0), time_source)
+    check_time_source(time_source)
     rosmsg.check_field_options(ref_topic, ref_field, ref_velocity_field, ref_acceleration_field, pose_topic, pose_field)
     sideref.check_exclusive(reference, ref_topic, ref_field, ref_velocity_field, ref_acceleration_field)
     _check_file(path_s)

@@ -41,11 +41,10 @@ from sysid.errors import InputError, LogFormatError
 from sysid.data.frames import position_from_paper, quaternion_from_paper
 from sysid.data.logs.csvlog import change_points, format_seconds, sha256_file
 from sysid.data.logs.rosmsg import median_rate
-from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream
+from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream, check_time_source
 
 FORMAT = "motive-csv"
 FRAME = "motive-yup"
-TIME_SOURCES = ("header", "log")
 UNITS: dict[str, float] = {"Meters": 1.0, "Centimeters": 1e-2, "Millimeters": 1e-3}
 """Motive ``Length Units`` -> metres per unit."""
 _START_TIME_FORMATS = ("%Y-%m-%d %I.%M.%S.%f %p", "%Y-%m-%d %I.%M.%S %p", "%Y-%m-%d %H.%M.%S.%f", "%Y-%m-%d %H:%M:%S.%f")
@@ -437,8 +436,7 @@ def read(
         NaN rows for occluded frames; int64 ns times.
     """
     path = Path(path)
-    if time_source not in TIME_SOURCES:
-        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
+    check_time_source(time_source)
     rigid_body = _alias(path, rigid_body, pose_topic, "rigid_body", "--pose-topic")
     reference = _alias(path, reference, ref_topic, "reference", "--ref-topic")
     header = _Header(path)

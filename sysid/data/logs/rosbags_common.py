@@ -31,7 +31,7 @@ import numpy as np
 from sysid.errors import InputError, LogFormatError
 from sysid.data.frames import position_from_paper, quaternion_from_paper
 from sysid.data.logs import posefield, rosmsg, setpoint, sideref, tf
-from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream
+from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream, check_time_source
 
 FRAME = "enu"
 TRANSPORT_DELAY_NS = 2_000_000
@@ -629,8 +629,7 @@ def read(
     RawLog, positions and quaternions in the bag's frame (``enu``), int64 ns times.
     """
     path = _bag_path(Path(path), fmt)
-    if time_source not in rosmsg.TIME_SOURCES:
-        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(rosmsg.TIME_SOURCES)}")
+    check_time_source(time_source)
     rosmsg.check_field_options(ref_topic, ref_field, ref_velocity_field, ref_acceleration_field, pose_topic, pose_field)
     sideref.check_exclusive(reference, ref_topic, ref_field, ref_velocity_field, ref_acceleration_field)
     from rosbags.highlevel import AnyReaderError

@@ -17,7 +17,7 @@ import numpy as np
 
 from sysid.errors import InputError, LogFormatError
 from sysid.data.logs import sideref
-from sysid.data.logs.types import ChannelInfo
+from sysid.data.logs.types import ChannelInfo, check_time_source
 
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 POINT_STAMPED = "geometry_msgs/msg/PointStamped"
@@ -59,7 +59,6 @@ NAMED_ONLY_REFERENCE_TYPES: tuple[str, ...] = (ODOMETRY,)
 """Reference types taken only when ``--ref-topic`` names them (an Odometry topic is
 usually a state estimate, not a setpoint)."""
 
-TIME_SOURCES: tuple[str, ...] = ("header", "log")
 
 _REFERENCE_HINT = re.compile(r"ref|setpoint|set_point|goal|target|command|cmd|desired", re.IGNORECASE)
 
@@ -489,8 +488,7 @@ def stamp_or_logtime(header_ns: np.ndarray, log_ns: np.ndarray, time_source: str
     -------
     (t_ns, source_used) : ndarray (n,) int64, and ``'header'`` or ``'log'``
     """
-    if time_source not in TIME_SOURCES:
-        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
+    check_time_source(time_source)
     header_ns = np.asarray(header_ns, dtype=np.int64)
     log_ns = np.asarray(log_ns, dtype=np.int64)
     if header_ns.shape != log_ns.shape:

@@ -54,7 +54,7 @@ from sysid.atomic import atomic_file
 from sysid.errors import InputError, LogFormatError
 from sysid.data.logs.csvlog import change_points, sha256_file
 from sysid.data.logs.rosmsg import median_rate
-from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream
+from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream, check_time_source
 
 FORMAT = "ulog"
 FRAME = "ned"
@@ -67,7 +67,6 @@ ACCELERATION_FIELDS = ("acceleration", "acc_x,acc_y,acc_z", "a_x,a_y,a_z")
 """Where a setpoint keeps its feed-forward, beside its position (PX4 v1.14 arrays, older scalars)."""
 MIN_REFERENCE_MESSAGES = 2
 """Fewest position setpoints a topic must hold to be the reference (one message commands nothing over time)."""
-TIME_SOURCES = ("header", "log")
 MAGIC = b"ULog\x01\x12\x35"
 SYNC_MAGIC = b"\x2f\x73\x13\x20\x25\x0c\xbb\x12"
 _MAX_US = (2**63 - 1) // 1000
@@ -528,8 +527,7 @@ def read(
     """
     path_p = Path(path)
     path_s = str(path_p)
-    if time_source not in TIME_SOURCES:
-        raise InputError("--time-source", f"unknown time source {time_source!r}; expected one of {', '.join(TIME_SOURCES)}")
+    check_time_source(time_source)
     if ref_field is not None and ref_topic is None:
         raise InputError("--ref-field", "needs --ref-topic naming the topic it applies to")
     fields = (ref_field, ref_velocity_field, ref_acceleration_field)

@@ -84,7 +84,7 @@ def test_stamp_or_logtime():
     assert used == "log" and np.array_equal(t, log)
     t, used = rosmsg.stamp_or_logtime(header, log, "log")
     assert used == "log" and np.array_equal(t, log)
-    with pytest.raises(InputError, match="unknown time source 'wall'"):
+    with pytest.raises(InputError, match=r"^--time-source: must be one of header, log, got 'wall'$"):
         rosmsg.stamp_or_logtime(header, log, "wall")
 
 
