@@ -216,7 +216,7 @@ class CGovernor:
         self._p = (ctypes.c_double * 3)()
         self._v = (ctypes.c_double * 3)()
         self._v0 = (ctypes.c_double * 3)()
-        self._diag = np.zeros(3 + 3 * m)
+        self._diag = np.zeros(3 + 3 * 1024)  # room for any ERG_MAX_CONSTRAINTS (updates change m)
         self.status = "uninitialised"
 
     def reset(self, v0=None) -> None:
@@ -260,7 +260,7 @@ class CGovernor:
     @property
     def diagnostics(self) -> CDiagnostics:
         self.lib.shim_diag(self._mem, _ptr(self._diag))
-        d, m = self._diag, self._m
+        d, m = self._diag, self.dynamic_state["m"]
         return CDiagnostics(STATUS_NAMES[int(d[0])], float(d[1]), float(d[2]), d[3:3 + m].copy(),
                             d[3 + m:3 + 2 * m].copy(), d[3 + 2 * m:].copy())
 

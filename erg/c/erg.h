@@ -15,11 +15,18 @@
  * constraint, and the reduced-order observer for models with more states
  * than [p; p_dot].
  *
+ * Geofences that change in flight and non-convex rooms: erg_init_full(&gov,
+ * &ERG_BUNDLE, &ERG_GEOMETRY, &opts) also loads the bundle's certified families
+ * and cell graph; erg_update_geofence replaces the geofence in flight (in force
+ * only once the state satisfies it, else pending with a retreat, as
+ * erg.Governor.update_geofence; moving obstacles are refused).
+ *
  * Rules: no malloc, no global mutable state (everything lives in the
  * erg_governor the caller owns), only <math.h> and <stdint.h>.  Sizes are fixed
- * at compile time by ERG_MAX_STATES and ERG_MAX_CONSTRAINTS (walls plus
- * cylinders); define them with -D for EVERY translation unit (erg_init checks
- * that the bundle was compiled with the same values).
+ * at compile time by ERG_MAX_STATES, ERG_MAX_CONSTRAINTS (walls plus
+ * cylinders in force), ERG_MAX_CELLS and ERG_MAX_CELL_WALLS; define them with -D
+ * for EVERY translation unit (erg_init checks that the bundle was compiled with
+ * the same values; bundle.h refuses a bundle larger than them).
  *
  * Precision: ERG_REAL (default double).  -DERG_REAL=float computes the step
  * in single precision (the Cortex-M4F FPU) and tightens every safety check by
