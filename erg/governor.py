@@ -61,7 +61,7 @@ import numpy as np
 
 from .margins import Margins
 from .navigation import NavigationField
-from .updates import DynamicGeofence
+from .updates import MOVING_DT_MAX, DynamicGeofence
 
 _MAX_ABS = 1e6
 """Magnitude of a component of x [m, m/s] or p_des [m] beyond which the input is rejected."""
@@ -374,6 +374,7 @@ class Governor:
             if self._moving is not None:
                 v, gamma, V, margin, fraction, rho, reason = self._paced_step(
                     v, rho, h, dt, e, lin[n:nz], gamma, V, margin)
+                reason = self._pace_note(reason, dt)
             elif h > 0.0:
                 # along the step v + t rho: x_bar moves by t E rho, Margins.affine by t H rho
                 lr = self._Lr @ rho
@@ -457,6 +458,13 @@ class Governor:
         if self._evading is not None:
             reason += " (blocked by the static constraints: v held)"
         return v, gamma, V, margin, fraction, rho, reason
+
+    @staticmethod
+    def _pace_note(reason: str, dt: float) -> str:
+        if dt > MOVING_DT_MAX:
+            note = f"dt = {dt:.3g} s > {MOVING_DT_MAX} s: outside the moving obstacles' guarantee"
+            return note if not reason else reason + "; " + note
+        return reason
 
     def _setup_kernel(self) -> None:
         """Stack the affine maps of one step into two products: ``_Lv v + _lv`` =

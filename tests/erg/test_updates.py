@@ -184,6 +184,20 @@ def test_moving_obstacle_is_grown_by_its_reach_and_kept_out_of_the_margins():
     assert gov._moving is None and gov.margins.names == ("pillar",)
 
 
+def test_a_step_longer_than_the_tube_covers_says_so():
+    from erg.updates import MOVING_DT_MAX
+
+    b = _bundle(walls=())
+    gov = Governor(b)
+    plant = Plant(b, np.array([0.0, 0.0, -1.0]))
+    gov.reset(plant.v0)
+    gov.update_geofence(cylinders=[((3.0, 0.0), 0.1, "person", 0.2)], reaction_time=0.1)
+    gov.step(plant.meas(), (0.0, 0.0, -1.0), DT)
+    assert gov.diagnostics.status == "ok" and "guarantee" not in gov.diagnostics.reason
+    gov.step(plant.meas(), (0.0, 0.0, -1.0), 2 * MOVING_DT_MAX)
+    assert "outside the moving obstacles' guarantee" in gov.diagnostics.reason
+
+
 def test_a_moving_obstacle_without_a_cylinder_family_is_refused():
     b = _bundle(families=("wall/horizontal",))
     gov = Governor(b)
