@@ -262,7 +262,7 @@ class CGovernor:
         self.lib.shim_diag(self._mem, _ptr(self._diag))
         d, m = self._diag, self.dynamic_state["m"]
         return CDiagnostics(STATUS_NAMES[int(d[0])], float(d[1]), float(d[2]), d[3:3 + m].copy(),
-                            d[3 + m:3 + 2 * m].copy(), d[3 + 2 * m:].copy())
+                            d[3 + m:3 + 2 * m].copy(), d[3 + 2 * m:3 + 3 * m].copy())
 
 
 def run_driver(driver, bundle, records, *, circulation=0.0, max_bisections=12, env=None) -> np.ndarray:
