@@ -233,7 +233,7 @@ def fleet_figures(doc: dict) -> dict:
                 ax.legend(loc="best")
     for ax in grid[-1]:
         ax.set_xticks(x, ids, rotation=90, fontsize=7)
-    fig.suptitle(f"Dominant pole per vehicle; band: fleet median +- {thr:g} robust z")
+    fig.suptitle(f"Dominant pole per vehicle; band: fleet median ± {thr:g} robust z (MAD units)")
     figs["poles"] = fig
 
     fig, grid = _figure(1, len(axes), figsize=(11.0, 3.8))
