@@ -631,9 +631,23 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=100_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(RESULTS))
+    ap.add_argument("--dynamic", type=int, default=0, metavar="N",
+                    help="only the updates-and-cells equivalence: N flights with random updates and N/5 rooms")
     ap.add_argument("--update-cost", action="store_true",
                     help="only time erg_step with in-flight updates and cells (writes results/erg_c_updates.json)")
     args = ap.parse_args(argv)
+    if args.dynamic:
+        t0 = time.perf_counter()
+        res = run_dynamic_equivalence(args.dynamic, max(1, args.dynamic // 5), args.seed, load(build("double")))
+        res["seconds"] = time.perf_counter() - t0
+        print(f"updates and cells: {res['steps']} steps, {res['flights']} flights with random updates, rooms "
+              f"{res['rooms']}: max |v_c - v_py| {res['max_abs_dv']:.3g} m, mismatches: status "
+              f"{res['status_mismatches']}, update {res['update_mismatches']}, cell {res['cell_mismatches']}; "
+              f"updates {res['update_statuses']}, cell switches {res['cell_switches']}")
+        path = RESULTS.parent / "erg_c_dynamic_equivalence.json"
+        write_json(path, res)
+        print(f"wrote {path}")
+        return 0 if res["max_abs_dv"] <= 1e-9 and not res["flights_diverged"] else 1
     if args.update_cost:
         rows = update_step_cost()
         for r in rows:
@@ -868,6 +882,75 @@ def update_step_cost(repeat: int = 5, steps: int = 1800, lib=None) -> list:
         ns, extra = timed(make, records, prep)
         rows.append({"case": name, "ns_per_step": ns, "steps": len(records), **extra})
     return rows
+
+
+def random_room(rng):
+    """A random L- or U-shaped room of 2 or 3 overlapping box cells (corridors 1.2-2 m wide),
+    with a start in the first cell and a request in the last; the geofence (paper frame)."""
+    from sysid.certification.geofence import parse_geofence
+
+    w = float(rng.uniform(1.2, 2.0))
+    L = float(rng.uniform(3.0, 5.0))
+    cells = [{"name": "a", "min": [-1.0, -w / 2, -2.5], "max": [L, w / 2, 0.0]},
+             {"name": "b", "min": [L - w, -w / 2, -2.5], "max": [L, L, 0.0]}]
+    u = rng.random() < 0.5
+    if u:
+        cells.append({"name": "c", "min": [-1.0, L - w, -2.5], "max": [L, L, 0.0]})
+    fence = parse_geofence({"family": [{"kind": "wall", "normals": "any"}, {"kind": "cylinder"}],
+                            "cell": cells, "start": [0.0, 0.0, -1.0]}, toml_layout=True)
+    goal = [0.0, L - w / 2, -1.0] if u else [L - w / 2, L - 0.5, -1.0]
+    return fence, np.array(goal), "U" if u else "L"
+
+
+def run_dynamic_equivalence(n_flights: int, n_rooms: int, seed: int, lib, steps: int = 1200) -> dict:
+    """:func:`fly_dynamic` on random bundles with random updates (half 6-state, half 9-state; walls
+    of horizontal or any normal, static cylinders, refused updates) and on random L/U rooms (a
+    request in the last cell, then one outside every cell, then a pillar update).  Worst of
+    every comparison, and what was exercised."""
+    from sysid.certification.families import with_families
+    from sysid.deploy.inprocess import certified_bundle
+
+    rng = np.random.default_rng(seed)
+    worst = {"max_abs_dv": 0.0, "status_mismatches": 0, "update_mismatches": 0, "cell_mismatches": 0,
+             "flights_diverged": 0}
+    words = dict.fromkeys(["ok", "pending", "refused"], 0)
+    switches, total = 0, 0
+
+    def add(res):
+        nonlocal total
+        for key in ("status_mismatches", "update_mismatches", "cell_mismatches"):
+            worst[key] += res[key]
+        worst["max_abs_dv"] = max(worst["max_abs_dv"], res["max_abs_dv"])
+        worst["flights_diverged"] += res["first_divergence"] is not None
+        total += len(res["cells"])
+
+    for k in range(n_flights):
+        states = 6 if k % 2 == 0 else 9
+        base, p0 = random_bundle(rng, states)
+        base = dataclasses.replace(base, kappa=float(rng.uniform(1.0, 8.0)))
+        b = with_families(base, families=("wall/horizontal", "cylinder") if k % 4 < 2 else ("wall/any", "cylinder"))
+        reqs = {0: p0 + rng.uniform(-1.5, 1.5, 3) * [1, 1, 0.2], steps // 2: p0}
+        res = fly_dynamic(b, lib, p0=p0, requests=reqs, steps=steps, noise=1e-3, seed=k,
+                          events=random_update_events(rng, b, steps, n_updates=4),
+                          circulation=0.7 if k % 3 == 0 else 0.0)
+        add(res)
+        for u in res["updates"]:
+            words[u.split(":")[0]] += 1
+    shapes = {"L": 0, "U": 0}
+    for k in range(n_rooms):
+        fence, goal, shape = random_room(rng)
+        shapes[shape] += 1
+        b = with_families(certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=()),
+                          families=("wall/any", "cylinder"), cells=fence.cells)
+        n = 3 * steps
+        res = fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: goal, 2 * steps: [9.0, 9.0, -1.0]},
+                          steps=n, noise=1e-3, seed=1000 + k,
+                          events={int(2.5 * steps): ([], [((0.5, 0.0), 0.1, "pillar")], 0.0)})
+        add(res)
+        cells = [c for c in res["cells"] if c is not None]
+        switches += sum(a != b2 for a, b2 in zip(cells, cells[1:]))
+    return {"flights": n_flights, "rooms": shapes, "steps": total, **worst, "update_statuses": words,
+            "cell_switches": switches}
 
 
 if __name__ == "__main__":

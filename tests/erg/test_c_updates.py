@@ -174,3 +174,9 @@ def test_a_bundle_with_a_cell_wall_no_family_covers_is_refused_by_erg_init_full(
     b = dataclasses.replace(b, families=tuple(f for f in b.families if f.kind == "cylinder"))
     with pytest.raises(ValueError, match="code 9"):  # ERG_E_GEOMETRY
         erg_c.CGovernor(b, lib)
+
+
+def test_the_dynamic_equivalence_benchmark_runs_and_agrees(lib):
+    res = erg_c.run_dynamic_equivalence(2, 2, seed=5, lib=lib, steps=600)
+    assert res["steps"] == 2 * 600 + 2 * 1800 and res["flights_diverged"] == 0
+    assert res["max_abs_dv"] <= 1e-9 and res["cell_switches"] >= 2
