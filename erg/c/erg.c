@@ -161,6 +161,26 @@ static void src_phi(erg_governor *g, int i, const double M[9]) {
     g->src_phi[i] = R(phi < 0.25 ? phi * (1.0 + 4.0 * U_FLOAT) : 1e30);
 }
 
+/* A constraint's rows of the step's tables, in double and rounded once (as erg_init's): wall
+ * H = c_hat^T G, h0 = c_hat . g0 + d_hat, 1/q = 1 / (c_hat^T C P^-1 C^T c_hat); cylinder h0 = g0 - o. */
+static void con_tables(erg_governor *g, erg_con *k) {
+    int j, sl = k->src >= 0 ? k->src : ERG_MAX_CONSTRAINTS + (-1 - k->src);
+    const double *M = g->srcMd + 9 * sl;
+    if (k->kind == 0) {
+        double norm = sqrt(k->c[0] * k->c[0] + k->c[1] * k->c[1] + k->c[2] * k->c[2]), ch[3], q = 0.0;
+        int r, c;
+        for (j = 0; j < 3; ++j) ch[j] = k->c[j] / norm;
+        for (r = 0; r < 3; ++r)
+            for (c = 0; c < 3; ++c) q += ch[r] * M[r * 3 + c] * ch[c];
+        for (j = 0; j < 3; ++j) k->tH[j] = R(ch[0] * g->Gd[j] + ch[1] * g->Gd[3 + j] + ch[2] * g->Gd[6 + j]);
+        k->th0[0] = R(ch[0] * g->g0d[0] + ch[1] * g->g0d[1] + ch[2] * g->g0d[2] + k->d / norm);
+        k->tinvq = R(1.0 / q);
+    } else {
+        k->th0[0] = R(g->g0d[0] - k->center[0]);
+        k->th0[1] = R(g->g0d[1] - k->center[1]);
+    }
+}
+
 int erg_init(erg_governor *g, const erg_bundle *b) { return erg_init_options(g, b, &ERG_DEFAULT_OPTIONS); }
 
 int erg_init_options(erg_governor *g, const erg_bundle *b, const erg_options *opt) {
@@ -239,6 +259,8 @@ int erg_init_options(erg_governor *g, const erg_bundle *b, const erg_options *op
           G[2] * (G[3] * G[7] - G[4] * G[6]);
     for (i = 0; i < 9; ++i) g->G[i] = R(G[i]);
     for (i = 0; i < 3; ++i) g->g0[i] = R(g0[i]);
+    for (i = 0; i < 9; ++i) g->Gd[i] = G[i];
+    for (i = 0; i < 3; ++i) g->g0d[i] = g0[i];
     if (fabs(det) > 1e-9) {
         double adj[9];
         adj[0] = G[4] * G[8] - G[5] * G[7];
@@ -272,7 +294,10 @@ int erg_init_options(erg_governor *g, const erg_bundle *b, const erg_options *op
             for (c = r; c < n; ++c) g->srcPp[i * ERG_N_PACKED + p++] = R(r == c ? P[r * n + r] : P[r * n + c] + P[c * n + r]);
         g->p_abs[i] = R(sigma * (1.0 + 4.0 * U_FLOAT));
         g->pslot[i] = i;
-        for (j = 0; j < 9; ++j) g->srcM[i * 9 + j] = R(M[j]);
+        for (j = 0; j < 9; ++j) {
+            g->srcM[i * 9 + j] = R(M[j]);
+            g->srcMd[i * 9 + j] = M[j];
+        }
         g->src_pabs[i] = g->p_abs[i];
         if (i < mw) {
             const double *cw = b->wall_c + 3 * i;
@@ -319,6 +344,7 @@ int erg_init_options(erg_governor *g, const erg_bundle *b, const erg_options *op
         src_phi(g, i, M);
         fence_con(&FENCE(g)[i], i < mw ? 0 : 1, i, i < mw ? b->wall_c + 3 * i : 0, i < mw ? b->wall_d[i] : 0.0,
                   i < mw ? 0 : b->cyl_center + 2 * (i - mw), i < mw ? 0.0 : b->cyl_radius[i - mw], 0.0);
+        con_tables(g, &FENCE(g)[i]);
     }
     g->m0 = m;
     g->n_fence = m;
@@ -903,7 +929,7 @@ static int con_list(const erg_governor *g, const erg_con *fence, int nf, int cel
 
 /* Put the constraints in force (fence + the current cell's walls) into the step's tables. */
 static void rebuild(erg_governor *g) {
-    const erg_con *list[MMAX];
+    const erg_con *list[MMAX], *cyl[MMAX];
     int n = con_list(g, FENCE(g), g->n_fence, g->cell, list), i, j, mw = 0, mc = 0, pass;
     for (pass = 0; pass < 2; ++pass)
         for (i = 0; i < n; ++i) {
@@ -913,21 +939,14 @@ static void rebuild(erg_governor *g) {
             if (k->kind != pass) continue;
             idx = pass == 0 ? mw : -1;
             if (pass == 0) {
-                erg_real q = R(0);
-                int r, c;
-                for (r = 0; r < 3; ++r)
-                    for (c = 0; c < 3; ++c) q += k->ch[r] * M[r * 3 + c] * k->ch[c];
-                g->inv_q[idx] = R(1) / q;
-#if ERG_SINGLE
-                g->inv_q[idx] *= R(1) - R(16) * R(U_FLOAT); /* computed in float: round Gamma down */
-#endif
+                g->inv_q[idx] = k->tinvq;
                 for (j = 0; j < 3; ++j) {
                     g->c_hat[3 * idx + j] = k->ch[j];
-                    g->H[3 * idx + j] = k->ch[0] * g->G[j] + k->ch[1] * g->G[3 + j] + k->ch[2] * g->G[6 + j];
+                    g->H[3 * idx + j] = k->tH[j];
                     g->Fw[3 * idx + j] = -k->ch[j] * g->inv_band;
                 }
                 g->d_hat[idx] = k->dh;
-                g->h0[idx] = k->ch[0] * g->g0[0] + k->ch[1] * g->g0[1] + k->ch[2] * g->g0[2] + k->dh;
+                g->h0[idx] = k->th0[0];
                 g->fw0[idx] = (g->zeta - k->dh) * g->inv_band;
                 ++mw;
             } else {
@@ -940,6 +959,7 @@ static void rebuild(erg_governor *g) {
                 g->m11[mc] = M[4];
                 g->m01x2[mc] = R(2) * M[1];
                 g->cyl_phi[mc] = g->src_phi[sl];
+                cyl[mc] = k;
                 ++mc;
             }
             g->pslot[idx] = sl;
@@ -951,8 +971,8 @@ static void rebuild(erg_governor *g) {
             g->H[3 * rx + j] = g->G[j];
             g->H[3 * ry + j] = g->G[3 + j];
         }
-        g->h0[rx] = g->g0[0] - g->center[2 * i];
-        g->h0[ry] = g->g0[1] - g->center[2 * i + 1];
+        g->h0[rx] = cyl[i]->th0[0];
+        g->h0[ry] = cyl[i]->th0[1];
     }
     g->mw = mw;
     g->mc = mc;
@@ -1237,7 +1257,10 @@ static int load_source(erg_governor *g, int sl, const double *P, const erg_bundl
     cpc(b->C, L, n, M);
     for (r = 0; r < n; ++r)
         for (c = r; c < n; ++c) g->srcPp[sl * ERG_N_PACKED + p++] = R(r == c ? P[r * n + r] : P[r * n + c] + P[c * n + r]);
-    for (j = 0; j < 9; ++j) g->srcM[sl * 9 + j] = R(M[j]);
+    for (j = 0; j < 9; ++j) {
+        g->srcM[sl * 9 + j] = R(M[j]);
+        g->srcMd[sl * 9 + j] = M[j];
+    }
     g->src_pabs[sl] = R(sigma * (1.0 + 4.0 * U_FLOAT));
     src_phi(g, sl, M);
     return 0;
@@ -1290,6 +1313,7 @@ int erg_init_full(erg_governor *g, const erg_bundle *b, const erg_geometry *geo,
             fam = family_for(g, 0, c);
             if (fam < 0) return ERG_E_GEOMETRY;
             fence_con(&g->cell_walls[k * ERG_MAX_CELL_WALLS + j], 0, -1 - fam, c, geo->cell_wall_d[off], 0, 0.0, 0.0);
+            con_tables(g, &g->cell_walls[k * ERG_MAX_CELL_WALLS + j]);
         }
     }
     g->n_ov = geo->n_overlaps;
@@ -1362,6 +1386,7 @@ erg_update_status erg_update_geofence(erg_governor *g, const double *wall_c, con
                 t[i].src = FENCE(g)[j].src;
                 break;
             }
+    for (i = 0; i < n_walls + n_cylinders; ++i) con_tables(g, &t[i]);
     g->n_target = n_walls + n_cylinders;
     g->has_target = 1;
     g->dyn = 1;

@@ -150,6 +150,8 @@ typedef struct erg_con {
     double center[2], radius, grown, rgd; /* cylinder, radius grown by max_speed * reaction_time; rgd = radius + grown */
     erg_real ch[3], dh;      /* normalised wall */
     erg_real cen[2], rg;     /* cylinder centre and radius + grown */
+    erg_real tH[3], th0[2], tinvq; /* its rows of the step's tables, computed in double (wall: H, h0, 1/q;
+                                    * cylinder: h0 of its x and y rows) */
 } erg_con;
 
 /* A verified controller bundle: pointers to row-major arrays (written by
@@ -221,6 +223,8 @@ typedef struct erg_governor {
     int dyn;                           /* 1 once an update was made or the bundle has cells */
     erg_real srcPp[(ERG_MAX_CONSTRAINTS + ERG_MAX_FAMILIES) * ERG_N_PACKED]; /* every certificate, packed */
     erg_real srcM[(ERG_MAX_CONSTRAINTS + ERG_MAX_FAMILIES) * 9];  /* its C P^-1 C^T */
+    double srcMd[(ERG_MAX_CONSTRAINTS + ERG_MAX_FAMILIES) * 9]; /* the same in double (tables of new constraints) */
+    double Gd[9], g0d[3];
     erg_real src_pabs[ERG_MAX_CONSTRAINTS + ERG_MAX_FAMILIES], src_phi[ERG_MAX_CONSTRAINTS + ERG_MAX_FAMILIES];
     int n_fam, fam_kind[ERG_MAX_FAMILIES];
     erg_con cons[2][ERG_MAX_CONSTRAINTS]; /* cons[fi]: in force (plus the cell's walls); cons[1 - fi]: pending */
