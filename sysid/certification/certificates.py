@@ -19,7 +19,10 @@ certificates.json (written atomically)::
 
     format            "sysid-certificates";  format_version 1
     model             {A (n,n), C (3,n), sha256}   the matrices certified (links to model.json)
-    geofence          {walls: [{name, c, d}], cylinders: [{name, center, radius}], start}
+    geofence          {walls: [{name, c, d}], cylinders: [{name, center, radius}], start}, in the paper
+                      frame (NED); a geofence file that declared another frame (``frame = "enu"``) adds
+                      frame {declared, target: "ned", matrix, rule, as_written}: the declaration and
+                      the file as written, beside the converted constraints it was certified on
     options           {objective, eps, solver}
     certificates      [{name, kind: wall|cylinder, P (n,n), objective, checks}]  walls, then cylinders
 
