@@ -1,11 +1,19 @@
 """``sysid validate MODEL --data DATASET... --out DIR``: held-out fit, residual tests, plots, report.
 
-Writes ``DIR/metrics.json``, one PNG per plot and ``DIR/report.html``
-(self-contained).  Every segment given that the model was not trained on is
-evaluated: its own held-out split, and flights identification never saw
-(labelled ``unseen``); training segments are skipped with a note.
-``--on-training`` evaluates the training segments instead and says so in every
-output.  ``DIR`` appears complete or not at all.
+Writes ``DIR/metrics.json``, every plot in each ``--format`` (png by default;
+svg and pdf for print) and ``DIR/report.html`` (self-contained; it embeds the
+PNG, or the SVG, and links the other formats).  Every segment given that the
+model was not trained on is evaluated: its own held-out split, and flights
+identification never saw (labelled ``unseen``); training segments are skipped
+with a note.  ``--on-training`` evaluates the training segments instead and
+says so in every output.  ``DIR`` appears complete or not at all.
+
+The verdict (printed first, in metrics.json and atop the report) grades each
+axis: the fit against the baselines, white residuals, residuals independent of
+the references, each with what it means.  ``--min-fit``, ``--require-white``
+and ``--require-uncorrelated`` make them requirements: the result is recorded
+as ``acceptance`` in metrics.json, for ``sysid bundle`` to refuse a model that
+fails it.  Positions are in the paper's frame: x north, y east, z down.
 """
 
 from __future__ import annotations

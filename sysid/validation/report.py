@@ -337,6 +337,21 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
                              "never saw (fits per role below).",
         "training": "Evaluated on TRAINING data (--on-training): these numbers are NOT a held-out validation.",
     }.get(on, "The model records no training/validation split: every segment given is assumed unseen.")
+    mime = {"png": "image/png", "svg": "image/svg+xml"}[image_format]
+    used: list[str] = []
+
+    def figure(stem: str) -> str:
+        """The plot ``stem`` as an embedded figure, in the section it illustrates ('' if not made)."""
+        if stem not in images or stem in used:
+            return ""
+        used.append(stem)
+        b64 = base64.b64encode(images[stem]).decode("ascii")
+        other = (links or {}).get(stem) or []
+        more = ('<span class="formats">also as ' + ", ".join(
+            f'<a href="{_e(f)}">{_e(f.rsplit(".", 1)[-1].upper())}</a>' for f in other) + "</span>") if other else ""
+        return (f'<figure id="fig-{_e(stem)}"><img alt="{_e(stem)}" src="data:{mime};base64,{b64}">'
+                f"<figcaption>{_e(CAPTIONS.get(stem, stem))}{more}</figcaption></figure>")
+
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
@@ -359,72 +374,8 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
         parts.append("<h3 id=\"by-role\">Fit by role (held-out split vs unseen flights)</h3>" + _table(
             ["role", "segments"] + [f"model {a} [%]" for a in axes] + [f"perfect tracking {a} [%]" for a in axes], rows, 1))
 
-    # -- provenance
-    parts.append("<h2>Data provenance</h2>")
-    split = metrics["split"]
-    parts.append(
-        _table(
-            ["role", "segments"],
-            [
-                ["training (identification)", _e(", ".join(split.get("training") or []) or "none recorded")],
-                ["validation (held out)", _e(", ".join(split.get("validation") or []) or "none recorded")],
-                [f"evaluated here ({_e(on)})", _e(", ".join(split.get("evaluated") or []))],
-                ["unseen flights (never given to identification)", _e(", ".join(split.get("unseen") or []) or "none")],
-                ["training segments skipped", _e(", ".join(split.get("skipped_training") or []) or "none")],
-            ],
-            left=2,
-        )
-    )
-    if datasets:
-        rows = []
-        for src, ds in datasets:
-            meta = ds.metadata
-            rows.append(
-                [
-                    _e(src),
-                    _e(ds.id),
-                    _e(meta.get("source", "")),
-                    f"<code>{_e(str(meta.get('sha256', ''))[:16])}</code>",
-                    _f(1.0 / ds.dt, 1),
-                    str(ds.t.size),
-                    _e(", ".join(f"{s.name} [{s.start}:{s.stop}]" for s in ds.segments)),
-                ]
-            )
-        parts.append(_table(["dataset", "id", "source log", "sha256", "rate [Hz]", "samples", "segments"], rows, 4))
-    if model is not None and model.provenance:
-        prov = {k: v for k, v in model.provenance.items() if k not in ("split", "parameters")}
-        if prov:
-            parts.append("<h3>Model provenance</h3>" + _kv(prov))
-
-    # -- identification
-    parts.append("<h2>Identification settings and decisions</h2>")
-    m = metrics["model"]
-    parts.append(
-        _table(
-            ["item", "value"],
-            [
-                ["order (state dimension of the whole model, delay states included)", _e(m["order"])],
-                ["structure", _e(m["structure"])],
-                ["sample period [s]", _f(m["dt"], 6)],
-                ["inputs / outputs", _e(", ".join(_ref_words(i) for i in m["inputs"])
-                                        + " -> position " + ", ".join(m["outputs"]))],
-                ["input delay", _delay_text(m.get("delay"))],
-                ["state basis", _e(plain_text(getattr(model, "state_basis", "")))],
-            ],
-            left=2,
-        )
-    )
-    if model is not None:
-        params = dict((model.provenance or {}).get("parameters") or {})
-        # an unset parameter is one identification chose itself
-        parts.append("<h3>Parameters</h3>" + _kv({k: "automatic" if v is None else v for k, v in params.items()}))
-        parts.append("<h3>Decisions (order selection, stability enforcement, constraints)</h3>")
-        parts.append(_decision_summary(dict(model.decisions or {})))
-        parts.append("<details><summary>All recorded decisions</summary>")
-        parts.append(_kv(dict(model.decisions or {})) + "</details>")
-
-    # -- metrics
-    parts.append("<h2>Fit on the evaluated segments</h2>")
+    # -- results first: fit, residual tests, frequency response, steps; then the data and the model
+    parts.append('<h2 id="fit">Fit on the evaluated segments</h2>')
     rows = [["model, simulation"] + [_f(metrics["fit_percent"][a]) for a in axes]]
     for k, d in metrics["prediction_fit_percent"].items():
         steps = k.split("=", 1)[-1]
@@ -449,6 +400,8 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
         ]
         parts.append("<h3>Per segment (simulation fit [%])</h3>" + _table(["segment", "duration [s]"] + axes, rows, 2))
 
+    parts.append(figure("tracking"))
+
     parts.append("<h2>Residual tests</h2>")
     w = metrics["whiteness"]
     parts.append(
@@ -462,6 +415,7 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
         ["white"] + [_verdict(w["white"][a]) for a in axes],
     ]
     parts.append(_table(["whiteness"] + axes, rows))
+    parts.append(figure("residuals"))
     c = metrics["cross_correlation"]
     inputs = metrics["model"]["inputs"]
 
@@ -476,6 +430,7 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
         f"at most {c['allowed_outside']} lags outside allowed.</p>"
         + _table(["reference \\ residual"] + axes, rows)
     )
+    parts.append(figure("cross_correlation"))
     fr = metrics.get("frequency_response")
     if fr:
         rows = []
@@ -494,6 +449,7 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
                       "largest phase error [deg]"], rows)
             + '<p class="explain">&ndash;: no frequency with enough coherence (the references did not excite '
             "this axis enough).</p>")
+        parts.append(figure("bode"))
 
     parts.append("<h2>Step responses</h2>")
     if metrics["steps"]:
@@ -539,18 +495,77 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
             + _table(["axis", "rise 10-90 % [s]", "overshoot [%]", "settling 2 % [s]", "DC gain [m/m]"], rows)
         )
 
-    parts.append("<h2>Plots</h2>")
-    if tuple(axes)[:3] == ("x", "y", "z"):
-        parts.append(f'<p class="frame">{_e(FRAME_TEXT)}</p>')
-    mime = {"png": "image/png", "svg": "image/svg+xml"}[image_format]
-    for stem, blob in images.items():
-        b64 = base64.b64encode(blob).decode("ascii")
-        other = (links or {}).get(stem) or []
-        more = ('<span class="formats">also as ' + ", ".join(
-            f'<a href="{_e(f)}">{_e(f.rsplit(".", 1)[-1].upper())}</a>' for f in other) + "</span>") if other else ""
-        parts.append(
-            f'<figure id="fig-{_e(stem)}"><img alt="{_e(stem)}" src="data:{mime};base64,{b64}">'
-            f"<figcaption>{_e(CAPTIONS.get(stem, stem))}{more}</figcaption></figure>"
+    parts.append(figure("steps"))
+
+    # -- provenance
+    parts.append("<h2>Data provenance</h2>")
+    split = metrics["split"]
+    parts.append(
+        _table(
+            ["role", "segments"],
+            [
+                ["training (identification)", _e(", ".join(split.get("training") or []) or "none recorded")],
+                ["validation (held out)", _e(", ".join(split.get("validation") or []) or "none recorded")],
+                [f"evaluated here ({_e(on)})", _e(", ".join(split.get("evaluated") or []))],
+                ["unseen flights (never given to identification)", _e(", ".join(split.get("unseen") or []) or "none")],
+                ["training segments skipped", _e(", ".join(split.get("skipped_training") or []) or "none")],
+            ],
+            left=2,
         )
+    )
+    if datasets:
+        rows = []
+        for src, ds in datasets:
+            meta = ds.metadata
+            rows.append(
+                [
+                    _e(src),
+                    _e(ds.id),
+                    _e(meta.get("source", "")),
+                    f"<code>{_e(str(meta.get('sha256', ''))[:16])}</code>",
+                    _f(1.0 / ds.dt, 1),
+                    str(ds.t.size),
+                    _e(", ".join(f"{s.name} [{s.start}:{s.stop}]" for s in ds.segments)),
+                ]
+            )
+        parts.append(_table(["dataset", "id", "source log", "sha256", "rate [Hz]", "samples", "segments"], rows, 4))
+    if model is not None and model.provenance:
+        prov = {k: v for k, v in model.provenance.items() if k not in ("split", "parameters")}
+        if prov:
+            parts.append("<h3>Model provenance</h3>" + _kv(prov))
+
+    # -- identification
+    parts.append('<h2 id="identification">Identification settings, decisions, poles and zeros</h2>')
+    m = metrics["model"]
+    parts.append(
+        _table(
+            ["item", "value"],
+            [
+                ["order (state dimension of the whole model, delay states included)", _e(m["order"])],
+                ["structure", _e(m["structure"])],
+                ["sample period [s]", _f(m["dt"], 6)],
+                ["inputs / outputs", _e(", ".join(_ref_words(i) for i in m["inputs"])
+                                        + " -> position " + ", ".join(m["outputs"]))],
+                ["input delay", _delay_text(m.get("delay"))],
+                ["state basis", _e(plain_text(getattr(model, "state_basis", "")))],
+            ],
+            left=2,
+        )
+    )
+    if model is not None:
+        params = dict((model.provenance or {}).get("parameters") or {})
+        # an unset parameter is one identification chose itself
+        parts.append("<h3>Parameters</h3>" + _kv({k: "automatic" if v is None else v for k, v in params.items()}))
+        parts.append("<h3>Decisions (order selection, stability enforcement, constraints)</h3>")
+        parts.append(_decision_summary(dict(model.decisions or {})))
+        parts.append(figure("singular_values"))
+        parts.append(figure("poles"))
+        parts.append("<details><summary>All recorded decisions</summary>")
+        parts.append(_kv(dict(model.decisions or {})) + "</details>")
+
+    rest = [figure(stem) for stem in list(images) if stem not in used]
+    if rest:
+        parts.append("<h2>Other plots</h2>")
+        parts += rest
     parts.append("</body></html>")
     return "\n".join(parts)

@@ -83,7 +83,7 @@ def test_every_image_loads_in_headless_chromium(report, tmp_path):
     m = re.search(r'<pre id="probe">(.*?)</pre>', proc.stdout, re.S)
     assert m, "the probe did not run: " + proc.stdout[-500:]
     seen = json.loads(m.group(1).replace("&quot;", '"').replace("&amp;", "&"))
-    assert [s["alt"] for s in seen] == list(images)
+    assert sorted(s["alt"] for s in seen) == sorted(images)  # each plot in the section it illustrates
     for s in seen:
         assert s["complete"] and s["w"] > 0 and s["h"] > 0, s
 
