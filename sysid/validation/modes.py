@@ -2,9 +2,9 @@
 
 A mode (eigenvalue of A) belongs to axis ``j`` when it shows in the channel
 position reference ``j`` -> position ``j``: its residue ``(C v)_j (w^T B)_j``
-(``v``, ``w^T`` right and left eigenvectors) weighted by ``1 / |lambda|``
-(its share of the DC response, continuous time) is at least ``tol`` of the
-largest on that channel.  The zeros of axis ``j`` are the invariant zeros of
+(``v``, ``w^T`` right and left eigenvectors) is not zero (at least ``tol`` of
+the largest on that channel).  Its weight, the residue over ``|lambda|`` (its
+share of the DC response, continuous time), says whether it is dominant.  The zeros of axis ``j`` are the invariant zeros of
 the channel's minimal part (its modes only), so the other axes' modes do not
 appear as spurious pole-zero pairs.
 """
@@ -51,7 +51,7 @@ def _zeros(lam, b, c, d) -> np.ndarray:
     return z[np.abs(z) < 1e8]
 
 
-def axis_modes(A, B, C, D, axes, columns=None, *, continuous: bool = True, tol: float = 1e-3) -> list[AxisModes] | None:
+def axis_modes(A, B, C, D, axes, columns=None, *, continuous: bool = True, tol: float = 1e-8) -> list[AxisModes] | None:
     """Per axis, its poles, zeros and mode weights; None when A is not diagonalisable enough to tell.
 
     Parameters
@@ -59,7 +59,9 @@ def axis_modes(A, B, C, D, axes, columns=None, *, continuous: bool = True, tol: 
     A, B, C, D : ndarrays of one realisation;  axes : names of the outputs
     columns : list of int, the position-reference input of each axis (default 0..p-1)
     continuous : bool, the matrices are continuous time (weights by 1/|s|; else 1/|1 - z|)
-    tol : float, smallest relative weight of a mode that belongs to an axis
+    tol : float, smallest residue (relative to the channel's largest) of a mode that belongs to the
+        axis: modes of the other axes of a decoupled model have none (round-off); a fast, weak mode in
+        series with the axis (an actuator lag) has a small one and belongs
     """
     A, B, C, D = (np.asarray(M, float) for M in (A, B, C, D))
     columns = list(range(C.shape[0])) if columns is None else list(columns)
@@ -73,7 +75,7 @@ def axis_modes(A, B, C, D, axes, columns=None, *, continuous: bool = True, tol: 
         c = columns[j]
         R = CV[j] * WB[:, c]
         w = _weights(lam, R, continuous)
-        keep = w >= tol
+        keep = np.abs(R) >= tol * max(np.abs(R).max(), 1e-300)
         zeros = _zeros(lam[keep], WB[keep, c], CV[j, keep], D[j, c])
         out.append(AxisModes(name, lam[keep], zeros, w[keep]))
     return out

@@ -506,13 +506,15 @@ def _off_view_box(ax, modes, poles, inside, unit: str) -> None:
     """List, in a box in the lower right corner, the poles and zeros outside the view (one of each
     conjugate pair)."""
     off = []
-    if modes:
-        for m in modes:
-            for kind, vals in (("pole", m.poles), ("zero", m.zeros)):
-                off += [f"{kind} {m.axis}: {_complex_text(v, unit)}" for v in vals
-                        if not inside(v) and v.imag >= -1e-9]
-    else:
-        off = [f"pole: {_complex_text(v, unit)}" for v in poles if not inside(v) and v.imag >= -1e-9]
+    shown = np.concatenate([m.poles for m in modes]) if modes else np.zeros(0, complex)
+    for m in modes or []:
+        for kind, vals in (("pole", m.poles), ("zero", m.zeros)):
+            off += [f"{kind} {m.axis}: {_complex_text(v, unit)}" for v in vals
+                    if not inside(v) and v.imag >= -1e-9]
+    # poles of no axis channel (uncontrollable or unobservable from it), or every pole without modes
+    for v in np.asarray(poles):
+        if not inside(v) and v.imag >= -1e-9 and not np.any(np.abs(shown - v) <= 1e-9 * max(1.0, abs(v))):
+            off.append(f"pole: {_complex_text(v, unit)}")
     off = sorted(set(off))
     if off:
         ax.text(0.98, 0.02, "outside this view:\n" + "\n".join(off[:8]) + ("\n..." if len(off) > 8 else ""),

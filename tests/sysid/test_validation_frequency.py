@@ -125,3 +125,31 @@ def test_bode_and_pole_figures(results):
     lo, hi = s_ax.get_xlim()
     eig = np.linalg.eigvals(true.model.continuous.A)
     assert lo <= eig.real.min() and hi >= 0.0
+
+
+def test_a_fast_pole_is_listed_not_framed():
+    """An actuator lag at -145 rad/s in series with axis x: the view frames the dominant poles, the box
+    names the fast one (it no longer squashes the others into the origin)."""
+    from helpers.paper import PAPER_A, PAPER_B, PAPER_C, PAPER_D
+
+    n = PAPER_A.shape[0]
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n] = PAPER_A
+    A[n, n] = -145.0
+    B = np.zeros((n + 1, 3))
+    B[:n, 1:] = PAPER_B[:, 1:]
+    B[:n, 0] = 0.0
+    A[:n, n] = PAPER_B[:, 0]  # the lag's state drives axis x as its reference did
+    B[n, 0] = 145.0
+    C = np.hstack([PAPER_C, np.zeros((3, 1))])
+    modes = axis_modes(A, B, C, PAPER_D, ("x", "y", "z"))
+    assert np.min(np.abs(modes[0].poles + 145.0)) < 1e-6
+    assert modes[0].poles.size == 3 and modes[1].poles.size == 2 and modes[2].poles.size == 2
+    eig = np.linalg.eigvals(A)
+    slow = eig[np.abs(eig) < 10]
+    fig = plots.plot_poles(None, eig, None, None, modes)
+    ax = fig.axes[1]
+    lo, hi = ax.get_xlim()
+    assert lo <= slow.real.min() and lo > -10.0  # framed on the dominant poles
+    box = [t.get_text() for t in ax.texts if t.get_text().startswith("outside this view")]
+    assert box and "pole x: -145 1/s" in box[0]
