@@ -104,7 +104,7 @@ def test_tube_holds_on_random_paced_reference_paths(bundle_and_P):
             x = Ad @ x + Bd @ v
             worst = max(worst, float(np.hypot(*(b.C @ x - G @ v)[:2])))
         assert worst <= c
-        assert worst > 0.1 * c  # not vacuous (the tube is a worst case: a ramp uses ~15 % of it)
+        assert worst > 0.1 * c  # not vacuous (the tube is a worst case: such a path uses ~15 % of it)
 
 
 @pytest.mark.parametrize("miss", [0.0, 0.05])
