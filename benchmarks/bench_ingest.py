@@ -16,7 +16,9 @@ peak resident memory (``resource.getrusage`` in the child) is its own:
 
 Every decoding reader returns the pose positions; their checksums must agree.  A child
 imports only the modules its reader needs (:data:`IMPORTS`) before its baseline is taken.
-Rates are pose messages per second of wall time; ratios are relative to (a).
+Rates are pose messages per second of wall time; ratios are relative to (a).  With
+``--repeat R`` each reader runs R times (a fresh child each time, the readers taking
+turns); the fastest run is reported, with every run's seconds and peak.
 Results go to ``benchmarks/results/ingest.json``.
 """
 
@@ -230,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cache", type=Path, default=ROOT / "build" / "bench", help="where the MCAP is cached")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "ingest.json")
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of " + ",".join(METHODS))
+    parser.add_argument("--repeat", type=int, default=1, help="runs per reader; the fastest is reported (default 1)")
     parser.add_argument("--child", choices=METHODS, help=argparse.SUPPRESS)
     parser.add_argument("--file", help=argparse.SUPPRESS)
     parser.add_argument("--write", type=Path, help=argparse.SUPPRESS)
@@ -242,18 +245,27 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.n < 1:
         parser.error("--n must be positive")
+    if args.repeat < 1:
+        parser.error("--repeat must be positive")
     methods = [m for m in args.methods.split(",") if m]
     unknown = set(methods) - set(METHODS)
     if unknown or "mcap-raw" not in methods:
         parser.error(f"--methods must include mcap-raw and name only {', '.join(METHODS)}")
     path = bench_file(args.n, args.cache)
     load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    runs = {m: [] for m in methods}
+    for _ in range(args.repeat):  # the readers take turns, so a load change hits them alike
+        for m in methods:
+            r = run_child(m, path)
+            runs[m].append(r)
+            print(f"  {LABELS[m]}: {r['seconds']:.3f} s, peak {r['peak_rss_mb']:.1f} MB", flush=True)
     results = []
     for m in methods:
-        r = run_child(m, path)
+        r = dict(min(runs[m], key=lambda x: x["seconds"]))
         r["msgs_per_s"] = args.n / r["seconds"]
+        r["runs_seconds"] = [x["seconds"] for x in runs[m]]
+        r["runs_peak_rss_mb"] = [x["peak_rss_mb"] for x in runs[m]]
         results.append(r)
-        print(f"  {LABELS[m]}: {r['seconds']:.3f} s", flush=True)
     base = next(r for r in results if r["method"] == "mcap-raw")
     sums = {r["checksum"] for r in results if r["checksum"] is not None}
     for r in results:
@@ -263,6 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         "file": {"path": str(path), "bytes": path.stat().st_size, "pose_messages": args.n,
                  "reference_messages": len(range(0, args.n, 120))},
         "rate_unit": "pose messages per second (wall time)",
+        "repeat": args.repeat,
         "memory_unit": "peak resident set size of the reader's own process [MB] (baseline: after imports)",
         "results": results,
         "all_counts_equal_n": all(r["messages"] == args.n for r in results),
