@@ -2,7 +2,27 @@
 
 from __future__ import annotations
 
-import numpy as np
+import os
+import sys
+
+# One BLAS/OpenMP thread per test process (and its subprocesses, which inherit the
+# environment), unless the caller chose otherwise.  The suite works on small matrices
+# (6 x 6 to a few hundred columns), where a threaded OpenBLAS spends its time waking
+# and spinning threads: on this project's 2-core machine, shared with other jobs,
+# tests/erg/test_governor_reference.py took 152 s with the default threads and 12 s
+# with one (scipy.linalg.expm of a 6 x 6 matrix: 23 ms -> 0.4 ms).  Set before numpy
+# is first imported, which is when OpenBLAS reads it.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+if "numpy" in sys.modules:  # a plugin imported numpy first: limit the pools already started
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn and dask
+        pass
+    else:
+        threadpool_limits(int(os.environ["OPENBLAS_NUM_THREADS"]))
+
+import numpy as np  # noqa: E402
 import pytest
 from hypothesis import settings
 
@@ -11,43 +31,10 @@ from hypothesis import settings
 settings.register_profile("sysid", derandomize=True, database=None, deadline=None)
 settings.load_profile("sysid")
 
-# The seed paper's appendix model (Hermand et al., Appendix "Computed matrices"),
-# continuous time, state [p; ~p_dot], identified by the authors with N4SID.
-PAPER_A = np.array(
-    [
-        [-0.0703, 0, 0, 0.9938, 0, 0],
-        [0, -0.064, 0, 0, 0.9980, 0],
-        [0, 0, -0.0534, 0, 0, 0.9923],
-        [-1.7872, 0, 0, -1.1057, 0, 0],
-        [0, -1.6302, 0, 0, -1.0044, 0],
-        [0, 0, -1.2956, 0, 0, -1.0573],
-    ]
-)
-PAPER_B = np.array(
-    [
-        [0.0616, 0, 0],
-        [0, 0.0556, 0],
-        [0, 0, 0.0532],
-        [1.5874, 0, 0],
-        [0, 1.4382, 0],
-        [0, 0, 1.2917],
-    ]
-)
-PAPER_C = np.hstack([np.eye(3), np.zeros((3, 3))])
-PAPER_D = np.zeros((3, 3))
-
-# Appendix P_w (x 1e-1), reproduced by min trace with the normalised wall normal
-# (see ../shared/PAPER_NOTES.md).
-PAPER_PW = 0.1 * np.array(
-    [
-        [5.0869, 5.0981, 0.0001, 0.3446, 0.3610, 0.0001],
-        [5.0981, 5.1194, 0.0001, 0.4039, 0.4261, 0.0002],
-        [0.0001, 0.0001, 0.0005, 0.0004, 0.0004, 0.0004],
-        [0.3446, 0.4039, 0.0004, 1.3942, 1.4610, 0.0006],
-        [0.3610, 0.4261, 0.0004, 1.4610, 1.5416, 0.0007],
-        [0.0001, 0.0002, 0.0004, 0.0006, 0.0007, 0.0008],
-    ]
-)
+# The seed paper's appendix model lives in tests/helpers/paper.py (test modules import it
+# from there: `from helpers.paper import PAPER_A`, never from this file).  The names stay
+# here only for the test modules of other owners that still read them from conftest.
+from helpers.paper import PAPER_A, PAPER_B, PAPER_C, PAPER_D, PAPER_PW  # noqa: F401  (re-exported, see above)
 
 
 @pytest.fixture

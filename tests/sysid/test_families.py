@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.schema import SCHEMA, conforms
 
 from erg import BundleError, Governor, load_bundle
 from erg.bundle import content_digest
@@ -125,8 +126,6 @@ def test_loader_refuses_bad_families_and_cells(built, tmp_path, damage, needle):
 
 
 def test_bundle_with_families_and_cells_conforms_to_the_schema(built):
-    from test_bundle import SCHEMA, conforms  # the schema-subset checker of the bundle tests
-
     doc = json.loads((built / "bundle.json").read_text())
     assert {"families", "cells"} <= set(doc)
     assert conforms(doc, json.loads(SCHEMA.read_text())) == []

@@ -6,7 +6,8 @@ import json
 
 import numpy as np
 import pytest
-from n4sid_data import DT, simulate, step_program
+from helpers.n4sid_data import DT, ff_dataset, ff_segments, simulate, step_program
+from helpers.paper import PAPER_A, PAPER_B, PAPER_C
 
 from sysid.cli import main
 from sysid.data.dataset import Dataset, Segment
@@ -36,8 +37,6 @@ def flight(A, B, C, rng, *, n_segments=2, seconds=30.0, sha="0", constant_axis=N
 
 @pytest.fixture(scope="module")
 def flights():
-    from conftest import PAPER_A, PAPER_B, PAPER_C
-
     rng = np.random.default_rng(99)
     return [flight(PAPER_A, PAPER_B, PAPER_C, rng, sha=s) for s in "abc"]
 
@@ -91,8 +90,6 @@ def test_cli_writes_model_json(flights, tmp_path, capsys):
 
 
 def test_cli_bad_input_exit_2_one_line_no_partial_output(flights, tmp_path, capsys):
-    from conftest import PAPER_A, PAPER_B, PAPER_C
-
     out = tmp_path / "model"
     assert main(["identify", str(tmp_path / "missing"), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -135,8 +132,6 @@ def test_nonlinear_simulator_flights_end_to_end(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def ff_sets():
-    from n4sid_data import ff_dataset, ff_segments
-
     segs = ff_segments(np.random.default_rng(31), n_segments=3, seconds=20.0)
     return [ff_dataset(s, sha) for s, sha in zip(segs, "def")]
 

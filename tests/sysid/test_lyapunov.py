@@ -15,7 +15,7 @@ from sysid.certification.lyapunov import (
     synthesize,
     wall_cover,
 )
-from conftest import PAPER_PW  # tests/conftest.py: paper appendix P_w
+from helpers.paper import PAPER_PW  # tests/helpers/paper.py: paper appendix P_w
 
 NET = np.array([1.0, 1.0, 0.0])  # paper wall px + py + 1 >= 0
 

@@ -12,8 +12,8 @@ import re
 
 import numpy as np
 import pytest
-from conftest import PAPER_A, PAPER_B, PAPER_C
-from n4sid_data import segments
+from helpers.n4sid_data import segments
+from helpers.paper import PAPER_A, PAPER_B, PAPER_C
 
 from sysid.cli import build_parser, main
 from sysid.identification.hankel import hankel_factor, n_windows

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers.paper import PAPER_A, PAPER_B, PAPER_C, PAPER_D
 
 from sysid.cli import main
 from sysid.deploy.inprocess import PAPER_CYLINDER, PAPER_WALL, certified_bundle
@@ -16,9 +17,7 @@ from sysid.closedloop.plots import write_plots
 
 @pytest.fixture(scope="module")
 def bundle():
-    # The seed paper's appendix model (tests/conftest.py) with the paper's wall and pipe.
-    from conftest import PAPER_A, PAPER_B, PAPER_C, PAPER_D
-
+    # The seed paper's appendix model (tests/helpers/paper.py) with the paper's wall and pipe.
     return certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=[PAPER_WALL], cylinders=[PAPER_CYLINDER])
 
 
