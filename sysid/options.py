@@ -181,8 +181,8 @@ class Options:
         for f in cls.option_fields():
             s = spec_of(f)
             rows.append({"key": f.name, "flag": flag_of(f) if s.cli else "", "pipeline": s.pipeline,
-                         "kind": s.kind or _kind(f.default, s.choices),
-                         "default": "automatic" if f.default is None else _text(f.default), "help": s.help})
+                         "kind": s.kind or _kind(f, s.choices),
+                         "default": "unset" if f.default is None else _text(f.default), "help": s.help})
         return rows
 
 
@@ -301,15 +301,9 @@ def _metavar(f) -> str:
     return f.name.upper()
 
 
-def _kind(default, choices) -> str:
+def _kind(f, choices) -> str:
     if choices:
         return " | ".join(f'"{c}"' for c in choices)
-    if isinstance(default, bool):
-        return "bool"
-    if isinstance(default, int):
-        return "int"
-    if isinstance(default, float):
-        return "float"
-    if isinstance(default, tuple):
-        return "list"
-    return "str"
+    annotation = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    kind = annotation.replace(" | None", "").replace("tuple", "list").replace("dict", "table")
+    return "text" if kind == "str" else kind

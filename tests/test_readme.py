@@ -29,6 +29,8 @@ def test_readme_has_the_flight_code_block():
 def demo_tree(tmp_path_factory):
     """A directory laid out as `make demo` leaves it, as far as the flight block reads it."""
     root = tmp_path_factory.mktemp("readme")
+    for shipped in ("data", "pipelines"):  # what the "From Python" block reads, as in a checkout
+        (root / shipped).symlink_to(ROOT / shipped)
     certs = root / "certs"
     bundle = root / "build/paper/bundle/paper-2/bundle.json"
     with contextlib.redirect_stdout(io.StringIO()):

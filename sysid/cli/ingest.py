@@ -45,9 +45,8 @@ def run(args) -> int:
     from sysid.data import stage
 
     written = stage.run(list(args.logs), args.out, options, progress=sink_for(verbosity_of(args)))
-    for _, ds in written:
-        for w in ds.metadata.get("warnings", []):
-            print(f"sysid ingest: warning: {ds.metadata['source']}: {w}", file=sys.stderr)
+    for line in stage.stage_warnings(written):
+        print(f"sysid ingest: warning: {line}", file=sys.stderr)
     for target, ds in written:
         print(stage.summary_line(target, ds))
     return 0

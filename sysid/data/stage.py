@@ -152,6 +152,11 @@ def run(logs, out, options: IngestOptions | None = None, *, progress=None) -> li
     return [(out / n, ds) for n, ds in zip(names, datasets)]
 
 
+def stage_warnings(written) -> list[str]:
+    """What the user should know about the datasets written (from their metadata)."""
+    return [f"{ds.metadata['source']}: {w}" for _, ds in written for w in ds.metadata.get("warnings", [])]
+
+
 def summary_line(target, ds) -> str:
     segs = ", ".join(f"{s.name}[{''.join(s.axes) or '-'}] {len(s) * ds.dt:.1f} s" for s in ds.segments)
     return (f"{target}: {ds.t.size} samples at {1 / ds.dt:.2f} Hz, {len(ds.metadata['gaps'])} gap(s), "

@@ -110,6 +110,11 @@ def input_feed(doc: dict) -> float:
     return float(np.max(np.abs(np.asarray(c["C"], float) @ np.asarray(c["B"], float))))
 
 
+def stage_warnings(doc: dict) -> list[str]:
+    """What the user should know about the bundle written."""
+    return warnings(doc, doc.get("model", {}).get("source", "model"))
+
+
 def warnings(doc: dict, model) -> list[str]:
     feed = input_feed(doc)
     if feed > FEED_WARN:

@@ -34,7 +34,7 @@ from pathlib import Path
 
 from sysid.atomic import atomic_dir
 from sysid.pipeline.spec import PipelineSpec
-from sysid.pipeline.stages import OUT, STAGE_ORDER, Stage, plan
+from sysid.pipeline.stages import FUNCTIONS, OUT, PROGRESS, STAGE_ORDER, Stage, plan
 
 
 def _sha256(path: Path) -> str:
@@ -63,13 +63,15 @@ def clean_stale_temporaries(root: Path) -> list[Path]:
 
 
 def execute(stage: Stage, verbosity: int = 1) -> bool:
-    """Run one stage's subcommand into a fresh directory and swap it in atomically.
+    """Run one stage's function into a fresh directory and swap it in atomically.
 
-    At ``verbosity`` 0 the stage's ``quiet`` arguments silence its progress output
-    (stderr); from 2 on the subcommand's stdout is shown too.  Returns False (the
-    previous artifact left intact) when the subcommand fails.
+    At ``verbosity`` 0 the stage's progress output (stderr) is silenced.  Returns
+    False (the previous artifact left intact) when the stage fails.
     """
-    from sysid.cli import main
+    import importlib
+
+    from sysid.errors import InfeasibleSynthesis, InputError
+    from sysid.progress import sink_for
 
     t0 = time.perf_counter()
     if verbosity >= 1:
@@ -83,20 +85,15 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
     try:
         with atomic_dir(stage.out_dir) as tmp:
             out = tmp / stage.out_name if stage.out_name else tmp
-            argv = [str(out) if a == OUT else a for a in stage.argv] + list(stage.quiet if verbosity <= 0 else ())
-            captured = io.StringIO()
-            with redirect_stdout(captured):
-                try:
-                    rc = main(argv)
-                except SystemExit as exc:  # argparse refused the stage's parameters
-                    rc = exc.code if isinstance(exc.code, int) else 2
-            if verbosity >= 2:  # the command's own lines, naming where its artifact ends up, not the temporary
-                final = stage.out_dir / stage.out_name if stage.out_name else stage.out_dir
-                sys.stdout.write(captured.getvalue().replace(str(out), str(final)).replace(str(tmp), str(stage.out_dir)))
-            if rc == 130:  # the stage's command caught Ctrl-C: stop the whole run
-                raise KeyboardInterrupt
-            if rc != 0:
-                raise _StageFailed(rc)
+            module = importlib.import_module(FUNCTIONS[stage.stage])
+            extra = {"progress": sink_for(verbosity)} if stage.stage in PROGRESS else {}
+            try:
+                result = module.run(*stage.args, out, options=stage.options_object(), **stage.keywords, **extra)
+                for line in getattr(module, "stage_warnings", lambda _: [])(result):
+                    print(f"sysid run: stage {stage.name}: warning: {line}", file=sys.stderr)
+            except (InputError, InfeasibleSynthesis) as exc:
+                print(f"sysid run: stage {stage.name}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+                raise _StageFailed(2) from None
             changed = [p for p, digest in read.items() if not Path(p).is_file() or _sha256(Path(p)) != digest]
             if changed:
                 print(f"sysid run: stage {stage.name}: {changed[0]} changed while the stage read it; "
@@ -105,7 +102,7 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
             manifest = {
                 "stage": stage.stage,
                 "task": stage.name,
-                "command": ["sysid"] + [str(stage.out_dir / stage.out_name) if a == OUT else a for a in stage.argv],
+                "command": ["sysid"] + [str(stage.out_dir / stage.out_name) if a == OUT else a for a in stage.command],
                 "parameters": stage.params,
                 "inputs": read,
                 "outputs": _tree_hashes(tmp),
@@ -202,7 +199,7 @@ def _task_dicts(stages: list[Stage], verbosity: int, action=None) -> list[dict]:
             "file_dep": [str(p) for p in st.file_dep],
             "targets": [str(p) for p in st.targets],
             "uptodate": [config_changed(st.params)],
-            "doc": " ".join(["sysid", *st.argv]),
+            "doc": " ".join(["sysid", *st.command]),
             "verbosity": 2,
         }
         for st in stages

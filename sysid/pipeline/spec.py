@@ -12,8 +12,9 @@ Example (``pipelines/paper.toml``)::
     [ingest]        # options of `sysid ingest` (rate, time_source, velocity, ...)
     [identify]      # order (int total, "auto" or {x = 3, y = 3, z = 2}), structure, weight, holdout,
                     # dc_gain_identity, inputs (["position", "velocity"]), delay ("auto" or samples)
-    [validate]      # on_training
-    [bundle]        # kappa, eta, zeta, delta
+    [validate]      # on_training, max_lag, confidence
+    [bundle]        # kappa, eta, zeta, delta, rate
+    [scenarios]     # seed, plant, circulation, speed
 
     [[geofence]]    # one synthesize -> bundle -> scenario chain per geofence
     name = "paper-1"
@@ -21,7 +22,9 @@ Example (``pipelines/paper.toml``)::
     objective = "trace"
     scenario = "paper-1"
 
-Paths are relative to the pipeline file.  Unknown keys are errors.
+Paths are relative to the pipeline file.  Unknown keys are errors.  Every key of a
+stage table is an option of that stage, defined once (:func:`stage_options`);
+``docs/pipeline.md`` lists them all.
 """
 
 from __future__ import annotations
@@ -34,24 +37,48 @@ from pathlib import Path
 
 from sysid.errors import PipelineError
 
-LOG_KEYS = {"path", "format", "pose_topic", "ref_topic", "frame", "rigid_body", "time_source", "columns", "role",
-            "child_frame", "pose_field", "ref_field", "ref_velocity_field", "reference", "time_unit"}
 ROLES = ("identify", "validate")
 """``role`` of a log: ``identify`` (default: identification and validation see it) or ``validate``
 (only validation: a flight identification never saw, evaluated as ``unseen``)."""
-STAGE_KEYS = {
-    "ingest": {"rate", "time_source", "velocity", "kf_r", "kf_q", "gap_max", "min_segment", "freeze_max",
-               "drop_duplicates"},
-    "identify": {"order", "structure", "weight", "holdout", "dc_gain_identity", "horizon", "inputs", "delay",
-                 "cb_zero", "enforce_stability"},
-    "validate": {"on_training", "max_lag", "confidence"},
-    "bundle": {"kappa", "eta", "zeta", "delta", "rate"},
-    "scenarios": {"seed", "plant", "circulation"},
-}
-"""Keys of each stage's table; each is the stage command's flag of the same name
-(``gap_max`` -> ``--gap-max``; see :func:`sysid.pipeline.stages.flag_of`)."""
-GEOFENCE_KEYS = {"name", "file", "objective", "scenario"}
-TOP_KEYS = {"name", "description", "inputs", "geofence"} | set(STAGE_KEYS)
+
+
+def stage_options() -> dict:
+    """Stage table -> its options class: the one definition of every key (:mod:`sysid.options`)."""
+    from sysid.certification.stage import SynthesizeOptions
+    from sysid.closedloop.stage import ScenarioOptions
+    from sysid.data.stage import IngestOptions
+    from sysid.deploy.stage import BundleOptions
+    from sysid.identification.stage import IdentifyOptions
+    from sysid.validation.stage import ValidateOptions
+
+    return {"ingest": IngestOptions, "identify": IdentifyOptions, "validate": ValidateOptions,
+            "bundle": BundleOptions, "scenarios": ScenarioOptions, "synthesize": SynthesizeOptions}
+
+
+STAGE_TABLES = ("ingest", "identify", "validate", "bundle", "scenarios")
+"""The stage tables of a pipeline file; a ``[[geofence]]`` entry holds the synthesize options."""
+TOP_KEYS = {"name", "description", "inputs", "geofence"} | set(STAGE_TABLES)
+LOG_ONLY_KEYS = {"path", "role"}
+GEOFENCE_ONLY_KEYS = {"name", "file", "scenario"}
+
+
+def log_keys() -> set[str]:
+    """Keys of an ``[inputs] logs`` entry: its path, role and any ingest option."""
+    return LOG_ONLY_KEYS | stage_options()["ingest"].keys()
+
+
+def geofence_keys() -> set[str]:
+    return GEOFENCE_ONLY_KEYS | stage_options()["synthesize"].keys()
+
+
+def checked_options(stage: str, table: dict, where: str, src: str):
+    """The options of ``stage`` from a pipeline table; a bad key or value names the file and key."""
+    from sysid.options import ParameterError
+
+    try:
+        return stage_options()[stage].from_mapping(table, where=where)
+    except ParameterError as exc:
+        raise PipelineError(src, f"{where} {exc.named(exc.parameter)}") from None
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -81,6 +108,7 @@ class GeofenceChain:
     file: Path
     objective: str = "trace"
     scenario: str | None = None
+    options: dict = field(default_factory=dict)  # the synthesize options given (objective, eps)
 
 
 @dataclass(frozen=True)
@@ -116,15 +144,26 @@ def load_pipeline(path: str | Path) -> PipelineSpec:
     _no_unknown(inputs, {"logs"}, "[inputs]", src)
     logs = _logs(inputs.get("logs", []), base, src)
     params = {}
-    for stage, keys in STAGE_KEYS.items():
+    for stage in STAGE_TABLES:
         table = doc.get(stage, {})
         if not isinstance(table, dict):
             raise PipelineError(src, f"[{stage}] must be a table")
-        _no_unknown(table, keys, f"[{stage}]", src)
+        checked_options(stage, table, f"[{stage}]", src)
         params[stage] = dict(table)
+    for i, log in enumerate(logs):
+        checked_options("ingest", {**params["ingest"], **log.options}, f"[inputs] logs #{i + 1} ({log.name})", src)
+    from sysid.closedloop.stage import NAMES as SCENARIOS
+
     geofences = []
     for i, g in enumerate(doc.get("geofence", [])):
-        _no_unknown(g, GEOFENCE_KEYS, f"[[geofence]] #{i + 1}", src)
+        if not isinstance(g, dict):
+            raise PipelineError(src, f"[[geofence]] #{i + 1} must be a table")
+        _no_unknown(g, geofence_keys(), f"[[geofence]] #{i + 1}", src)
+        checked_options("synthesize", {k: v for k, v in g.items() if k not in GEOFENCE_ONLY_KEYS},
+                        f"[[geofence]] #{i + 1}", src)
+        if g.get("scenario") is not None and g["scenario"] not in SCENARIOS:
+            raise PipelineError(src, f"[[geofence]] #{i + 1} scenario: must be one of {', '.join(SCENARIOS)}, "
+                                     f"got {g['scenario']!r}")
         if "name" not in g or "file" not in g:
             raise PipelineError(src, f"[[geofence]] #{i + 1} needs `name` and `file`")
         if not _NAME.match(str(g["name"])):
@@ -132,7 +171,8 @@ def load_pipeline(path: str | Path) -> PipelineSpec:
         gfile = (base / g["file"]).resolve()
         if not gfile.is_file():
             raise PipelineError(src, f"geofence {g['name']!r}: no such file {gfile}")
-        geofences.append(GeofenceChain(str(g["name"]), gfile, g.get("objective", "trace"), g.get("scenario")))
+        geofences.append(GeofenceChain(str(g["name"]), gfile, g.get("objective", "trace"), g.get("scenario"),
+                                       {k: v for k, v in g.items() if k not in GEOFENCE_ONLY_KEYS}))
     if len({g.name for g in geofences}) != len(geofences):
         raise PipelineError(src, "[[geofence]] names must be unique")
     return PipelineSpec(path.resolve(), name, str(doc.get("description", "")), logs, params, tuple(geofences))
@@ -147,7 +187,7 @@ def _logs(entries, base: Path, src: str) -> tuple[LogInput, ...]:
             entry = {"path": entry}
         if not isinstance(entry, dict) or "path" not in entry:
             raise PipelineError(src, f"[inputs] logs #{i + 1} must be a table with a `path`")
-        _no_unknown(entry, LOG_KEYS, f"[inputs] logs #{i + 1}", src)
+        _no_unknown(entry, log_keys(), f"[inputs] logs #{i + 1}", src)
         pattern = str(base / entry["path"])
         matches = sorted(glob.glob(pattern)) if glob.has_magic(pattern) else [pattern]
         if not matches or not Path(matches[0]).exists():

@@ -1,9 +1,11 @@
-"""The stages of a pipeline, declared (not run): command, inputs, outputs, parameters.
+"""The stages of a pipeline, declared (not run): function, inputs, outputs, parameters.
 
-Each stage is the matching ``sysid`` subcommand, so a pipeline does exactly
-what a user typing the commands would do.  Artifacts live under
+Each stage calls the stage function of its package (:data:`FUNCTIONS`), the
+same one the matching ``sysid`` subcommand calls, with the options of the
+pipeline file (defined once, :mod:`sysid.options`); ``command`` records the
+equivalent ``sysid`` command line.  Artifacts live under
 ``build/<pipeline>/<stage>/[<name>/]``; every stage directory holds the
-subcommand's output and a ``manifest.json``.
+stage's output and a ``manifest.json``.
 """
 
 from __future__ import annotations
@@ -12,10 +14,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sysid import __version__
-from sysid.pipeline.spec import LOG_KEYS, STAGE_KEYS, PipelineSpec
+from sysid.pipeline.spec import PipelineSpec, stage_options
 
 OUT = "{out}"
-"""Placeholder in a stage's argv for the fresh path the subcommand writes to."""
+"""Placeholder in a stage's command for the path the stage writes to."""
+
+FUNCTIONS = {
+    "ingest": "sysid.data.stage",
+    "identify": "sysid.identification.stage",
+    "validate": "sysid.validation.stage",
+    "synthesize": "sysid.certification.stage",
+    "bundle": "sysid.deploy.stage",
+    "scenarios": "sysid.closedloop.stage",
+}
+"""Stage -> the module whose ``run`` the stage calls."""
+
+PROGRESS = ("ingest", "identify")
+"""Stages whose function reports progress (silenced by ``sysid run -q``)."""
 
 
 @dataclass(frozen=True)
@@ -27,59 +42,39 @@ class Stage:
     stage : str, ``ingest``, ``identify``, ``validate``, ``synthesize``, ``bundle`` or ``scenarios``
     name : str, task name (``stage`` or ``stage:<item>``)
     out_dir : Path, the stage's artifact directory
-    argv : tuple of str, ``sysid`` arguments; :data:`OUT` stands for the fresh output path
-    out_name : str, name of the subcommand's output inside ``out_dir`` ('' = the directory itself)
+    args : tuple, positional arguments of the stage function before ``out``
+    keywords : dict, keyword arguments of the stage function (input paths)
+    options : dict, the stage's options as given in the pipeline file (keys of its options class)
+    out_name : str, name of the stage's output inside ``out_dir`` ('' = the directory itself)
     file_dep : tuple of Path, files whose content the stage depends on
     targets : tuple of Path, the files it produces (downstream stages depend on these)
     params : dict, parameters that make the stage stale when changed (with the package version)
-    quiet : tuple of str, arguments silencing the command's progress output, added when the
-        pipeline runs with ``-q`` (not part of the recorded command or the parameters)
+    command : tuple of str, the equivalent ``sysid`` command (:data:`OUT` for the output path)
     """
 
     stage: str
     name: str
     out_dir: Path
-    argv: tuple[str, ...]
+    args: tuple
     out_name: str
     file_dep: tuple[Path, ...]
     targets: tuple[Path, ...]
     params: dict = field(default_factory=dict)
-    quiet: tuple[str, ...] = ()
+    options: dict = field(default_factory=dict)
+    keywords: dict = field(default_factory=dict)
+    command: tuple[str, ...] = ()
+
+    def options_object(self):
+        """The stage's checked options object."""
+        return stage_options()[self.stage].from_mapping(self.options, where=f"[{self.stage}]")
 
 
 STAGE_ORDER = ("ingest", "identify", "validate", "synthesize", "bundle", "scenarios")
 
 
-INVERTED = {"enforce_stability": "--no-enforce-stability"}
-"""Keys whose command flag switches the default off (``enforce_stability = false``)."""
-
-
-def flag_of(key: str) -> str:
-    """The command-line flag a pipeline key stands for: ``gap_max`` -> ``--gap-max``."""
-    return INVERTED.get(key, "--" + key.replace("_", "-"))
-
-
-def _flags(options: dict, keys) -> list[str]:
-    """Command-line arguments for the ``keys`` present in ``options`` (pipeline key -> its flag)."""
-    args: list[str] = []
-    for key in sorted(keys) if isinstance(keys, (set, frozenset)) else keys:
-        if key not in options:
-            continue
-        flag = flag_of(key)
-        value = options[key]
-        if key in INVERTED:
-            if value is False:
-                args.append(flag)
-        elif isinstance(value, bool):
-            if value:
-                args.append(flag)
-        elif isinstance(value, dict):
-            args += [flag, ",".join(f"{k}={v}" for k, v in value.items())]
-        elif isinstance(value, list):
-            args += [flag, ",".join(str(v) for v in value)]
-        else:
-            args += [flag, str(value)]
-    return args
+def _command(stage: str, words, options: dict) -> tuple[str, ...]:
+    flags = stage_options()[stage].from_mapping(options, where=stage).to_argv()
+    return (*words, *flags)
 
 
 def _log_files(path: Path) -> list[Path]:
@@ -105,14 +100,14 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
     for log in spec.logs:
         out_dir = root / "ingest" / log.name
         dataset = out_dir / "dataset"
-        flags = _flags({**P["ingest"], **log.options}, (STAGE_KEYS["ingest"] | LOG_KEYS) - {"path", "role"})
+        options = {**P["ingest"], **log.options}
         stages.append(Stage(
-            "ingest", f"ingest:{log.name}", out_dir,
-            ("ingest", str(log.path), "--out", OUT, *flags), "dataset",
+            "ingest", f"ingest:{log.name}", out_dir, ([str(log.path)],), "dataset",
             tuple(_log_files(log.path)),
             (dataset / "dataset.json", dataset / "samples.parquet"),
             {**version, "log": str(log.path), **P["ingest"], **log.options},
-            quiet=("-q",),
+            options=options,
+            command=_command("ingest", ("ingest", str(log.path), "--out", OUT), options),
         ))
         datasets.append(dataset)
         if log.role == "identify":
@@ -121,52 +116,56 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
     ident = root / "identify"
     model = ident / "model" / "model.json"
     stages.append(Stage(
-        "identify", "identify", ident,
-        ("identify", *map(str, identify_datasets), "--out", OUT,
-         *_flags(P["identify"], STAGE_KEYS["identify"])),
-        "model",
+        "identify", "identify", ident, ([str(d) for d in identify_datasets],), "model",
         tuple(p for d in identify_datasets for p in (d / "dataset.json", d / "samples.parquet")),
         (model,),
         {**version, **P["identify"]},
-        quiet=("-q",),
+        options=dict(P["identify"]),
+        command=_command("identify", ("identify", *map(str, identify_datasets), "--out", OUT), P["identify"]),
     ))
 
     val = root / "validate"
     metrics = val / "report" / "metrics.json"
     stages.append(Stage(
-        "validate", "validate", val,
-        ("validate", str(model), "--data", *map(str, datasets), "--out", OUT,
-         *_flags(P["validate"], STAGE_KEYS["validate"])),
-        "report",
+        "validate", "validate", val, (str(model), [str(d) for d in datasets]), "report",
         (model, *(p for d in datasets for p in (d / "dataset.json", d / "samples.parquet"))),
         (metrics, val / "report" / "report.html"),
         {**version, **P["validate"]},
+        options=dict(P["validate"]),
+        command=_command("validate", ("validate", str(model), "--data", *map(str, datasets), "--out", OUT),
+                         P["validate"]),
     ))
 
     for g in spec.geofences:
         syn = root / "synthesize" / g.name
         certs = syn / "certificates" / "certificates.json"
+        syn_options = {"objective": g.objective, **g.options}
         stages.append(Stage(
-            "synthesize", f"synthesize:{g.name}", syn,
-            ("synthesize", str(model), "--geofence", str(g.file), "--out", OUT, "--objective", g.objective),
-            "certificates", (model, g.file), (certs,), {**version, "objective": g.objective},
+            "synthesize", f"synthesize:{g.name}", syn, (str(model), str(g.file)),
+            "certificates", (model, g.file), (certs,), {**version, **syn_options},
+            options=syn_options,
+            command=_command("synthesize", ("synthesize", str(model), "--geofence", str(g.file), "--out", OUT),
+                             syn_options),
         ))
         bun = root / "bundle" / g.name
         bundle = bun / "bundle.json"
         stages.append(Stage(
-            "bundle", f"bundle:{g.name}", bun,
-            ("bundle", "--model", str(model), "--certificates", str(certs), "--geofence", str(g.file),
-             "--validation", str(metrics), "--out", OUT,
-             *_flags(P["bundle"], STAGE_KEYS["bundle"])),
+            "bundle", f"bundle:{g.name}", bun, (str(model), str(certs)),
             "bundle.json", (model, certs, g.file, metrics), (bundle,), {**version, **P["bundle"]},
+            options=dict(P["bundle"]),
+            keywords={"geofence": str(g.file), "validation": str(metrics)},
+            command=_command("bundle", ("bundle", "--model", str(model), "--certificates", str(certs),
+                                        "--geofence", str(g.file), "--validation", str(metrics), "--out", OUT),
+                             P["bundle"]),
         ))
         if g.scenario:
             scen = root / "scenarios" / g.name
             stages.append(Stage(
-                "scenarios", f"scenarios:{g.name}", scen,
-                ("scenario", str(bundle), "--scenario", g.scenario, "--out", OUT,
-                 *_flags(P["scenarios"], STAGE_KEYS["scenarios"])),
+                "scenarios", f"scenarios:{g.name}", scen, (str(bundle), g.scenario),
                 "run", (bundle,), (scen / "run" / "metrics.json",),
                 {**version, "scenario": g.scenario, **P["scenarios"]},
+                options=dict(P["scenarios"]),
+                command=_command("scenarios", ("scenario", str(bundle), "--scenario", g.scenario, "--out", OUT),
+                                 P["scenarios"]),
             ))
     return stages

@@ -121,16 +121,14 @@ def test_dry_run_lists_reasons_and_runs_nothing(project, capsys):
 
 KILLER = """
 import os, sys
-import sysid.cli as cli
+import sysid.identification.stage as identify_stage
 from sysid.pipeline import engine
 from sysid.pipeline.spec import load_pipeline
-real = cli.main
-def killed_after_writing(argv):
-    rc = real(argv)
-    if argv[0] == "identify":
-        os._exit(137)   # like SIGKILL: no cleanup, the stage's output is written but not swapped in
-    return rc
-cli.main = killed_after_writing
+real = identify_stage.run
+def killed_after_writing(*args, **kwargs):
+    real(*args, **kwargs)
+    os._exit(137)   # like SIGKILL: no cleanup, the stage's output is written but not swapped in
+identify_stage.run = killed_after_writing
 sys.exit(engine.run(load_pipeline(sys.argv[1]), build_root=sys.argv[2], verbosity=0))
 """
 
@@ -198,15 +196,17 @@ def test_input_changed_while_a_stage_reads_it_fails_the_stage(project, logs, mon
 
     target = logs[0]
     original = target.read_bytes()
-    real_main = __import__("sysid.cli", fromlist=["main"]).main
+    import sysid.data.stage as ingest_stage
 
-    def main_that_sees_the_log_change(argv):
-        rc = real_main(argv)
-        if argv[0] == "ingest" and str(target) in argv:
+    real_run = ingest_stage.run
+
+    def ingest_that_sees_the_log_change(logs, out, **kwargs):
+        written = real_run(logs, out, **kwargs)
+        if str(target) in map(str, logs):
             target.write_bytes(original + b"\0")  # appended while "reading"
-        return rc
+        return written
 
-    monkeypatch.setattr("sysid.cli.main", main_that_sees_the_log_change)
+    monkeypatch.setattr(ingest_stage, "run", ingest_that_sees_the_log_change)
     try:
         assert run(project, "ingest") == 2
         assert "changed while the stage read it" in capsys.readouterr().err
@@ -218,29 +218,34 @@ def test_input_changed_while_a_stage_reads_it_fails_the_stage(project, logs, mon
 
 
 def test_ctrl_c_exits_130_and_says_what_reruns(project, monkeypatch, capsys):
-    real_main = __import__("sysid.cli", fromlist=["main"]).main
+    import sysid.identification.stage as identify_stage
 
-    def interrupted_identify(argv):
-        if argv[0] == "identify":
-            raise KeyboardInterrupt
-        return real_main(argv)
+    def interrupted_identify(*args, **kwargs):
+        raise KeyboardInterrupt
 
-    monkeypatch.setattr("sysid.cli.main", interrupted_identify)
+    monkeypatch.setattr(identify_stage, "run", interrupted_identify)
     rc = main(["run", str(project / "p.toml"), "--build-dir", str(project / "build"), "-q"])
     err = capsys.readouterr().err
     assert rc == 130 and "interrupted" in err and "identify" in err.split("re-run next time:")[1]
     assert states(project)["ingest:a"] == "fresh"
 
 
-def test_status_names_changed_parameters_and_failed_stages(project, capsys):
+def test_status_names_changed_parameters_and_failed_stages(project, capsys, monkeypatch):
     assert run(project) == 0
     text = (project / "p.toml").read_text()
     (project / "p.toml").write_text(text.replace("order = 6", "order = 9"))
     spec = load_pipeline(project / "p.toml")
     identify = next(s for s in engine.status(spec, project / "build") if s.name == "identify")
     assert identify.state == "stale" and any("order 6 -> 9" in r for r in identify.reasons), identify
-    (project / "p.toml").write_text(text.replace("order = 6", "order = 0"))
+    import sysid.identification.stage as identify_stage
+    from sysid.errors import IdentificationError
+
+    def refused(*args, **kwargs):  # the data cannot support it: found only when the stage runs
+        raise IdentificationError("datasets", "cannot support order 9")
+
+    monkeypatch.setattr(identify_stage, "run", refused)
     assert run(project) == 2
+    monkeypatch.undo()
     spec = load_pipeline(project / "p.toml")
     identify = next(s for s in engine.status(spec, project / "build") if s.name == "identify")
     assert identify.state == "failed" and "previous artifact kept" in identify.reasons[0]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from sysid.cli import main
-from sysid.cli.identify import _delay, _inputs, _order
+from sysid.identification.stage import IdentifyOptions
 from sysid.errors import PipelineError
 from sysid.pipeline.spec import load_pipeline
 from sysid.pipeline.stages import plan
@@ -20,7 +20,7 @@ def _write(tmp_path, identify: str, logs: str = '{ path = "a.mcap" }, { path = "
 
 
 def _argv(stages, name):
-    return next(s.argv for s in stages if s.name == name)
+    return next(s.command for s in stages if s.name == name)
 
 
 def test_identify_keys_become_the_command_line_flags(tmp_path):
@@ -30,9 +30,9 @@ def test_identify_keys_become_the_command_line_flags(tmp_path):
     assert argv[i + 1] == "x=3,y=3,z=2"
     assert argv[argv.index("--inputs") + 1] == "position,velocity"
     assert argv[argv.index("--delay") + 1] == "auto"
-    # each value parses back with the command's own parsers (one definition of the option)
-    assert _order(argv[i + 1]) == {"x": 3, "y": 3, "z": 2}
-    assert _inputs("position,velocity") == ("position", "velocity") and _delay("auto") == "auto"
+    # the recorded command parses back to the same options (one definition of each option)
+    back = IdentifyOptions(order=argv[i + 1], inputs=argv[argv.index("--inputs") + 1], delay="auto").validated()
+    assert back.order == {"x": 3, "y": 3, "z": 2} and back.inputs == ("position", "velocity") and back.delay == "auto"
     argv = _argv(plan(load_pipeline(_write(tmp_path, "order = 6\ndelay = 3")), tmp_path / "build"), "identify")
     assert argv[argv.index("--order") + 1] == "6" and argv[argv.index("--delay") + 1] == "3"
 
@@ -73,15 +73,38 @@ def test_unknown_identify_key_is_still_refused(tmp_path, capsys):
 def test_every_pipeline_key_is_a_flag_of_its_stage_command():
     """Pipeline keys and command flags cannot drift: each key's flag exists in the stage's parser."""
     from sysid.cli import build_parser
-    from sysid.pipeline.spec import LOG_KEYS, STAGE_KEYS
-    from sysid.pipeline.stages import flag_of
+    from sysid.options import flag_of, spec_of
+    from sysid.pipeline.spec import stage_options
 
     parser = build_parser()
     sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
     command = {"ingest": "ingest", "identify": "identify", "validate": "validate", "bundle": "bundle",
-               "scenarios": "scenario"}
-    for stage, keys in STAGE_KEYS.items():
-        extra = (LOG_KEYS - {"path", "role"}) if stage == "ingest" else set()
+               "scenarios": "scenario", "synthesize": "synthesize"}
+    for stage, cls in stage_options().items():
         options = {o for a in sub.choices[command[stage]]._actions for o in a.option_strings}
-        missing = sorted(k for k in keys | extra if flag_of(k) not in options)
+        missing = sorted(f.name for f in cls.option_fields() if spec_of(f).cli and flag_of(f) not in options)
         assert not missing, f"[{stage}] keys without a {command[stage]} flag: {missing}"
+        assert cls.keys(), stage
+
+
+@pytest.mark.parametrize("table, key", [
+    ("[identify]\norder = 0", "[identify] order: must be a positive integer"),
+    ("[validate]\nconfidence = 2.0", "[validate] confidence: must be < 1"),
+    ("[bundle]\nzeta = 0.3", "[bundle] zeta: must exceed delta"),
+    ("[scenarios]\nplant = \"blimp\"", "[scenarios] plant: must be one of ardrone, crazyflie"),
+    ("[ingest]\ngap_max = -1", "[ingest] gap_max: must be a positive number"),
+])
+def test_dry_run_checks_every_value_and_names_the_key(tmp_path, capsys, table, key):
+    p = _write(tmp_path, "order = 6")
+    p.write_text(p.read_text().replace("[identify]\norder = 6\n", "") + table + "\n")
+    assert main(["run", str(p), "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(p) in err[0] and key in err[0], err
+
+
+def test_a_bad_scenario_name_fails_the_dry_run(tmp_path, capsys):
+    (tmp_path / "g.toml").write_text("[[wall]]\nc = [1.0, 0.0, 0.0]\nd = 1.0\n")
+    p = _write(tmp_path, "order = 6")
+    p.write_text(p.read_text() + '[[geofence]]\nname = "g"\nfile = "g.toml"\nscenario = "paper-9"\n')
+    assert main(["run", str(p), "--dry-run"]) == 2
+    assert "scenario: must be one of" in capsys.readouterr().err

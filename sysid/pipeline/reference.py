@@ -1,0 +1,90 @@
+"""``docs/pipeline.md``, generated from the one definition of every option.
+
+    python -m sysid.pipeline.reference > docs/pipeline.md
+
+A test checks that the shipped file equals what this writes, so the reference
+cannot drift from the code.
+"""
+
+from __future__ import annotations
+
+import sys
+
+INTRO = """\
+# The pipeline file
+
+`sysid run PIPELINE` runs the stale stages of a pipeline file (TOML), and
+`sysid status PIPELINE` says which are stale and why.  Paths are relative to
+the pipeline file; unknown keys and bad values are errors naming the file and
+the key, found before anything runs (`sysid run PIPELINE --dry-run` checks a
+file).  Every key of a stage table is an option of that stage, with the same
+name as its `sysid <stage>` flag (`gap_max` <-> `--gap-max`) and as the keyword
+of its Python function (`sysid.ingest(..., gap_max=0.1)`); the defaults are the
+same everywhere.  This page is generated from those definitions
+(`python -m sysid.pipeline.reference`).
+
+```toml
+name = "paper"                 # the build directory: build/<name>/
+description = "..."
+
+[inputs]
+logs = [{ path = "../data/flight-01.mcap" },                  # any [ingest] key may be set per log
+        { path = "../data/flight-*.bag", frame = "enu" },     # a glob: every match is one log
+        { path = "../data/new.mcap", role = "validate" }]     # validate only: unseen by identification
+
+[ingest]                       # defaults of every log's ingest
+[identify]
+[validate]
+[bundle]
+[scenarios]
+
+[[geofence]]                   # one synthesize -> bundle -> scenario chain per geofence
+name = "paper-1"
+file = "geofences/paper-1.toml"
+objective = "trace"            # any synthesize key
+scenario = "paper-1"           # optional: fly this scenario with the bundle
+```
+
+A log entry also takes `role`: `identify` (default; identification and
+validation see it) or `validate` (only validation sees it: a flight
+identification never saw, reported as `unseen`).  A `[[geofence]]` entry needs
+`name` and `file`; `scenario` is one of: {scenarios}.
+
+A geofence file (TOML) holds `[[wall]]` entries (`c = [cx, cy, cz]`, `d`: the
+admissible side is `c . p + d >= 0`, positions in the paper's frame: x north, y
+east, z down), `[[cylinder]]` entries (`center = [x, y]`, `radius`: vertical,
+admissible outside), optional `[[family]]` entries (what in-flight updates may
+use, `docs/governor.md`), optional `[[cell]]` entries (non-convex rooms), and
+an optional `start = [x, y, z]`: the position a scenario starts from, which
+must satisfy every constraint.
+"""
+
+TABLES = (("ingest", "[ingest] (and each log entry)"), ("identify", "[identify]"), ("validate", "[validate]"),
+          ("synthesize", "[[geofence]]"), ("bundle", "[bundle]"), ("scenarios", "[scenarios]"))
+
+
+def render() -> str:
+    from sysid.closedloop.stage import NAMES
+    from sysid.pipeline.spec import stage_options
+
+    classes = stage_options()
+    parts = [INTRO.replace("{scenarios}", ", ".join(f"`{n}`" for n in NAMES))]
+    for stage, title in TABLES:
+        cls = classes[stage]
+        parts.append(f"\n## {title}\n\n{(cls.__doc__ or '').strip()}\n\n| key | type | default | flag | meaning |\n"
+                     "|---|---|---|---|---|\n")
+        for row in cls.describe():
+            if not row["pipeline"]:
+                continue
+            cells = [f"`{row['key']}`", _cell(row["kind"]), f"`{_cell(row['default'])}`",
+                     f"`{row['flag']}`", _cell(row["help"])]
+            parts.append("| " + " | ".join(cells) + " |\n")
+    return "".join(parts)
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.stdout.write(render())
