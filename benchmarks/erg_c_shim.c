@@ -34,7 +34,7 @@ static void shim_set_v(erg_governor *g, const double *v) {
 }
 
 int shim_init_flat(erg_governor *g, const double *f) {
-    erg_bundle b;
+    erg_bundle b = {0};
     erg_options o;
     int n = (int)f[0], mw = (int)f[1], mc = (int)f[2], k = (int)f[3], m = mw + mc;
     const double *p = f + 11;

@@ -36,9 +36,6 @@ def run(args) -> int:
         bundle = load_bundle(args.bundle)
     except BundleError as exc:
         raise InputError(args.bundle, str(exc).removeprefix(f"{args.bundle}: ")) from None
-    if getattr(bundle, "cells", ()):
-        raise InputError(args.bundle, "the bundle has geofence cells, which the C runtime does not implement "
-                                      "(it governs one fixed geofence); export a bundle without cells")
     export_dir(out, bundle, source=args.bundle)
     print(f"wrote {args.out} ({', '.join([HEADER, *RUNTIME_FILES])})")
     return 0

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sysid.errors import InputError
-from sysid.options import Options, ParameterError, number, option, optional
+from sysid.options import Options, ParameterError, boolean, number, option, optional
 
 _positive = number(0.0, strict_min=True)
 
@@ -30,6 +30,9 @@ class BundleOptions(Options):
     delta: float = option(0.4, "static safety margin [m]", convert=_positive, metavar="M")
     rate: float | None = option(None, "estimator rate [Hz] (automatic: 1/dt of the model)",
                                 convert=optional(_positive), metavar="HZ")
+    accept_below_thresholds: bool = option(
+        False, "bundle a model whose validation failed its acceptance thresholds (min_fit, require_white, ...); "
+               "the override is recorded in the bundle", convert=boolean)
 
     def validated(self):
         new = super().validated()
@@ -81,12 +84,37 @@ def build(model, certificates, *, geofence=None, validation=None, options: Bundl
                                               f"not {model_path} ({file_sha256(model_path)[:12]}); "
                                               f"validate this model first")
         inputs.append({"path": str(validation), "sha256": file_sha256(vpath), "role": "validation"})
+        summary.update(judged(vpath, options))
     certs = read_certificates(certs_path)
     try:
         return build_bundle(loaded, certs, geofence=fence, validation=summary, erg=options.erg_parameters(),
                             estimator=estimator, inputs=inputs, source=str(certs_path))
     except ModelFormatError as exc:
         raise ModelFormatError(model_path, exc.problem) from None
+
+
+def judged(metrics_path, options: BundleOptions) -> dict:
+    """The verdict and acceptance of a validation, for the bundle; refuses a model below its
+    thresholds unless ``accept_below_thresholds`` (then recorded as overridden)."""
+    from sysid.jsonio import read_json
+    from sysid.validation.verdict import acceptance_refusal
+
+    metrics = read_json(Path(metrics_path), InputError, "validation metrics.json")
+    out = {}
+    verdict = metrics.get("verdict") if isinstance(metrics, dict) else None
+    if isinstance(verdict, dict) and isinstance(verdict.get("axes"), dict):
+        out["verdict"] = {"status": verdict.get("status"),
+                          "axes": {a: v.get("status") for a, v in verdict["axes"].items()}}
+    acc = metrics.get("acceptance") if isinstance(metrics, dict) else None
+    if isinstance(acc, dict):
+        refusal = acceptance_refusal(metrics)
+        if refusal and not options.accept_below_thresholds:
+            raise InputError(str(metrics_path), f"{refusal}; set accept_below_thresholds "
+                                                f"(--accept-below-thresholds) to bundle it anyway, recorded")
+        out["acceptance"] = {"passed": bool(acc.get("passed")), "failures": list(acc.get("failures") or []),
+                             "thresholds": acc.get("thresholds", {}),
+                             "overridden": bool(refusal) and options.accept_below_thresholds}
+    return out
 
 
 def run(model, certificates, out, *, geofence=None, validation=None, options: BundleOptions | None = None) -> dict:

@@ -126,6 +126,7 @@ def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, prog
                 "path": str(p) if p is not None else str(ds.metadata.get("source", "")),
                 "sha256": str(ds.metadata.get("sha256", "")),
                 "id": ds.id,
+                "frame": str((ds.metadata.get("frame") or {}).get("source", "ned")),
             }
             for ds, p in zip(datasets, paths)
         ],

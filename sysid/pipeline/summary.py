@@ -62,8 +62,22 @@ def render(spec: PipelineSpec, build_root: str | Path = "build", states: dict[st
             rf = r.get("fit_percent") if isinstance(r, dict) and isinstance(r.get("fit_percent"), dict) else {}
             lines.append(f"   model, {role:<16} " + "".join(f"{_num(rf.get(a), '9.2f'):>9}" for a in "xyz"))
         verdict = metrics.get("verdict")
-        if isinstance(verdict, dict) and isinstance(verdict.get("summary"), str):
-            lines.append(f"   verdict: {verdict['summary']}")
+        if isinstance(verdict, dict):
+            axes = verdict.get("axes") if isinstance(verdict.get("axes"), dict) else {}
+            words = {"green": "pass", "amber": "residual tests fail", "red": "FAIL"}
+            per_axis = ", ".join(f"{a} {words.get(v.get('status'), '-')}" for a, v in axes.items()
+                                 if isinstance(v, dict))
+            lines.append(f"   verdict: {verdict.get('headline', '-')}" + (f" ({per_axis})" if per_axis else ""))
+            for a, v in axes.items():
+                msgs = v.get("messages") if isinstance(v, dict) and v.get("status") != "green" else None
+                for msg in msgs if isinstance(msgs, list) else []:
+                    lines.append(f"      {msg}")
+        acc = metrics.get("acceptance")
+        if isinstance(acc, dict) and any(acc.get("thresholds", {}).values() if isinstance(acc.get("thresholds"),
+                                                                                           dict) else []):
+            failures = acc.get("failures") if isinstance(acc.get("failures"), list) else []
+            lines.append("   acceptance thresholds: " + ("met" if acc.get("passed") else
+                                                         "NOT met: " + " ".join(map(str, failures))))
         lines.append(f"report:   {val.targets[1]}")
     for g in spec.geofences:
         synth = f"synthesize:{g.name}"

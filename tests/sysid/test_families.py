@@ -89,7 +89,7 @@ def test_families_and_cells_reach_the_bundle(built):
     cs = read_certificates(built / "certs" / "certificates.json")
     assert [f.key for f in cs.families] == ["wall/horizontal", "wall/any", "cylinder"]
     b = load_bundle(built / "bundle.json")
-    assert b.schema_version == "1.1.0"
+    assert b.schema_version == "1.2.0"
     assert [(f.kind, f.normals) for f in b.families] == [("wall", "horizontal"), ("wall", "any"), ("cylinder", None)]
     assert [c.name for c in b.cells] == ["hall", "wing"] and len(b.overlaps) == 1
     gov = Governor(b)
