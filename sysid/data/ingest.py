@@ -218,11 +218,13 @@ def ingest_log(
     raw = _HandedOver(read_log(path, fmt=fmt, pose_topic=pose_topic, ref_topic=ref_topic,
                                time_source=time_source, progress=progress, **chosen))
     _release_freed_memory()
-    return ingest_raw(
+    ds = ingest_raw(
         raw,
         reader_options={k: str(v) if k == "reference" else v for k, v in chosen.items()},
         progress=progress, **options,
     )
+    _release_freed_memory()  # the working arrays freed on return, before the caller writes the dataset
+    return ds
 
 
 def ingest_raw(
@@ -374,6 +376,7 @@ def ingest_raw(
         # the velocity first, while the fewest other grid arrays are held
         vel = estimate_velocity(gp, dt, method=velocity, R=kf_R, Q=kf_Q, runs=_valid_runs(valid),
                                 measured=valid & ~interp)
+        _release_freed_memory()  # the smoother's state arrays
         t0 = int(tg[0])
         outlier = _on_grid(pose_t[outlier_raw], t0, grid_rate, tg.size)
         frozen = _on_grid(pose_t[frozen_raw], t0, grid_rate, tg.size)
@@ -679,10 +682,16 @@ def _frame_times(frame_t, tg, period_ns):
 
 
 def _zero_order_hold(ref_t, ref, tg):
-    """Reference (m, 3) published at ``ref_t`` held onto grid times ``tg``; count of back-held samples."""
-    k = np.searchsorted(ref_t, tg, side="right") - 1
-    n_before = int((k < 0).sum())
-    return ref[np.clip(k, 0, None)], n_before
+    """Reference (m, 3) published at ``ref_t`` held onto grid times ``tg``; count of back-held samples.
+
+    Filled block by block (bounds the index temporaries)."""
+    out = np.empty((tg.size, *ref.shape[1:]), dtype=ref.dtype)
+    n_before = 0
+    for a in range(0, tg.size, _BLOCK):
+        k = np.searchsorted(ref_t, tg[a : a + _BLOCK], side="right") - 1
+        n_before += int((k < 0).sum())
+        out[a : a + _BLOCK] = ref[np.clip(k, 0, None)]
+    return out, n_before
 
 
 def _valid_runs(valid):
