@@ -51,3 +51,50 @@ class PipelineError(InputError):
 
 class InfeasibleSynthesis(RuntimeError):
     """The Lyapunov synthesis problem has no solution, or its result fails the check."""
+
+
+class MetricsFormatError(InputError):
+    """A validation metrics.json is malformed."""
+
+
+class OutputError(InputError):
+    """``--out`` would overwrite or delete something the stage did not create."""
+
+
+class CertificatesFormatError(InputError):
+    """A certificates.json is malformed or does not match the model."""
+
+
+class ScenarioUnsupported(ValueError):
+    """The bundle lacks a family or the cells a scenario needs."""
+
+
+class MissingInputError(DatasetError):
+    """A dataset lacks a reference channel the identification was asked to use.
+
+    Attributes
+    ----------
+    missing : tuple of str, the absent input names;  requested : tuple of str
+    """
+
+    def __init__(self, source, missing, requested, option: str = "inputs"):
+        self.missing, self.requested = tuple(missing), tuple(requested)
+        super().__init__(source, f"holds no reference {', '.join(missing)} ({option} = "
+                         f"{','.join(requested)} needs a log that records it)")
+
+
+class ScenarioError(InputError):
+    """The bundle cannot be flown (unreadable, or no constraint of the scenario)."""
+
+
+class ParameterError(InputError):
+    """A stage parameter has a bad value; ``parameter`` is its Python name (the pipeline key)."""
+
+    def __init__(self, parameter: str, problem: str):
+        self.parameter = parameter
+        self.template = problem  # may say ``{name}`` where the parameter is named again
+        super().__init__(parameter, problem.replace("{name}", parameter))
+
+    def named(self, name: str) -> str:
+        """The message with the parameter called ``name`` (a flag, a pipeline key)."""
+        return f"{name}: {self.template.replace('{name}', name)}"

@@ -28,22 +28,10 @@ import dataclasses
 import math
 from typing import Any, Callable, Iterable
 
-from sysid.errors import InputError
+from sysid.errors import InputError, ParameterError  # noqa: F401
 
 _KEY = "sysid.option"
 
-
-class ParameterError(InputError):
-    """A stage parameter has a bad value; ``parameter`` is its Python name (the pipeline key)."""
-
-    def __init__(self, parameter: str, problem: str):
-        self.parameter = parameter
-        self.template = problem  # may say ``{name}`` where the parameter is named again
-        super().__init__(parameter, problem.replace("{name}", parameter))
-
-    def named(self, name: str) -> str:
-        """The message with the parameter called ``name`` (a flag, a pipeline key)."""
-        return f"{name}: {self.template.replace('{name}', name)}"
 
 
 @dataclasses.dataclass(frozen=True)

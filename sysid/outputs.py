@@ -22,6 +22,7 @@ from __future__ import annotations
 import fnmatch
 import json
 import os
+from sysid.errors import OutputError  # noqa: F401  (defined in sysid.errors; raised here)
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
@@ -30,10 +31,6 @@ from sysid.errors import InputError
 
 MAX_PEEK_BYTES = 64 << 20
 """Largest file read to recognise it as an earlier output [bytes]."""
-
-
-class OutputError(InputError):
-    """``--out`` would overwrite or delete something the stage did not create."""
 
 
 def _json(path: Path):

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from sysid.errors import CertificatesFormatError  # noqa: F401  (defined in sysid.errors; raised here)
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,10 +47,6 @@ from sysid.certification.lyapunov import SynthesisOptions, check_stable, cylinde
 DEFAULT_RTOL = 1e-7
 FORMAT = "sysid-certificates"
 FORMAT_VERSION = 1
-
-
-class CertificatesFormatError(InputError):
-    """A certificates.json is malformed or does not match the model."""
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ true radius; cells as the one constraint ``room``), ``final_error`` [m],
 
 from __future__ import annotations
 
+from sysid.errors import ScenarioUnsupported  # noqa: F401  (defined in sysid.errors; raised here)
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,10 +45,6 @@ PERSON_WALK = 3.0
 """How far the person walks before leaving [m]."""
 MOVED_NET_D = -0.1
 """Offset of the moved net ``px + py + d >= 0`` in ``net-moves`` [m * sqrt(2)]."""
-
-
-class ScenarioUnsupported(ValueError):
-    """The bundle lacks a family or the cells a scenario needs."""
 
 
 @dataclass(frozen=True)

@@ -11,14 +11,10 @@ from dataclasses import dataclass
 
 from sysid.closedloop.dynamic import SCENARIOS as DYNAMIC
 from sysid.closedloop.governed import PLANTS, SCENARIOS as STATIC
-from sysid.errors import InputError
+from sysid.errors import InputError, ScenarioError
 from sysid.options import Options, integer, number, option, optional
 
 NAMES = STATIC + DYNAMIC
-
-
-class ScenarioError(InputError):
-    """The bundle cannot be flown (unreadable, or no constraint of the scenario)."""
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import subprocess
+from sysid.errors import MetricsFormatError  # noqa: F401  (defined in sysid.errors; raised here)
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -31,10 +32,6 @@ from sysid.certification.geofence import Geofence
 
 SCHEMA_VERSION = f"{SCHEMA_MAJOR}.{SCHEMA_MINOR}.0"
 POSITION_VELOCITY = "position-velocity"
-
-
-class MetricsFormatError(InputError):
-    """A validation metrics.json is malformed."""
 
 
 @dataclass(frozen=True)

@@ -16,24 +16,11 @@ import numpy as np
 from sysid import __version__
 from sysid.identification.bdx0 import estimate_x0_segment, simulate_segment
 from sysid.data.dataset import INPUT_CHANNELS, Dataset, split_segments
-from sysid.errors import DatasetError
+from sysid.errors import MissingInputError, DatasetError
 from sysid.identification.model import StateSpaceModel
 from sysid.identification.n4sid import N4SID
 from sysid.identification.order import nrmse_fit
 
-
-class MissingInputError(DatasetError):
-    """A dataset lacks a reference channel the identification was asked to use.
-
-    Attributes
-    ----------
-    missing : tuple of str, the absent input names;  requested : tuple of str
-    """
-
-    def __init__(self, source, missing, requested, option: str = "inputs"):
-        self.missing, self.requested = tuple(missing), tuple(requested)
-        super().__init__(source, f"holds no reference {', '.join(missing)} ({option} = "
-                         f"{','.join(requested)} needs a log that records it)")
 
 
 INPUTS = ("position",)
