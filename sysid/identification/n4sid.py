@@ -570,7 +570,7 @@ class N4SID:
         for u, y in val_segs:
             x0 = estimate_x0_segment(A, r.B, C, r.D, r.c, u, y)
             fits.append(nrmse_fit(y, simulate_segment(A, r.B, C, r.D, r.c, u, x0)))
-        fit = float(np.mean(fits)) if fits else float("nan")
+        fit = float(np.nanmean(fits)) if fits and np.isfinite(fits).any() else float("nan")
         return Candidate(n, fit, aic(ss, count, n_par), stable)
 
     def _build(self, sub, n, segs, dt, label, decisions) -> _Block:

@@ -39,11 +39,16 @@ class Candidate:
 
 
 def nrmse_fit(y: np.ndarray, y_hat: np.ndarray) -> np.ndarray:
-    """Fit per channel [%]: ``100 (1 - ||y - y_hat|| / ||y - mean(y)||)``; arrays (n_samples, p)."""
+    """Fit per channel [%] (MATLAB ``compare``): ``100 (1 - ||y - y_hat|| / ||y - mean(y)||)``.
+
+    The one NRMSE of the project (:func:`sysid.validation.metrics.fit_percent` pools segments
+    and calls it).  Arrays (n_samples, p); NaN for a constant channel (the fit is undefined).
+    """
     y = np.asarray(y, float)
-    e = np.linalg.norm(y - y_hat, axis=0)
+    e = np.linalg.norm(y - np.asarray(y_hat, float), axis=0)
     d = np.linalg.norm(y - y.mean(axis=0), axis=0)
-    return 100.0 * (1.0 - e / np.maximum(d, 1e-300))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(d > 0, 100.0 * (1.0 - e / np.where(d > 0, d, 1.0)), np.nan)
 
 
 def aic(residual_ss: float, n_values: int, n_params: int) -> float:

@@ -67,11 +67,9 @@ def fit_percent(y, y_hat) -> np.ndarray:
         segments are pooled (one mean over all of them).  NaN for a constant
         channel (the fit is undefined there).
     """
-    y, y_hat = _pair(y, y_hat)
-    num = np.linalg.norm(y - y_hat, axis=0)
-    den = np.linalg.norm(y - y.mean(axis=0), axis=0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(den > 0, 100.0 * (1.0 - num / np.where(den > 0, den, 1.0)), np.nan)
+    from sysid.identification.order import nrmse_fit
+
+    return nrmse_fit(*_pair(y, y_hat))
 
 
 def rmse(y, y_hat) -> np.ndarray:
