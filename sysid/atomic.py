@@ -63,10 +63,16 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
         raise
 
 
-def write_json(path: str | os.PathLike, doc, indent: int = 2) -> Path:
-    """Write ``doc`` as JSON (with a trailing newline) to ``path`` atomically; returns the path."""
+def write_json(path: str | os.PathLike, doc, indent: int = 2, *, sort_keys: bool = False,
+               allow_nan: bool = True) -> Path:
+    """Write ``doc`` as JSON (with a trailing newline) to ``path`` atomically; returns the path.
+
+    The one JSON writer of the artifacts; they pass ``allow_nan=False`` (strict JSON: a NaN
+    is refused before anything is written).
+    """
     import json
 
+    text = json.dumps(doc, indent=indent, sort_keys=sort_keys, allow_nan=allow_nan) + "\n"
     with atomic_file(path) as fh:
-        fh.write(json.dumps(doc, indent=indent) + "\n")
+        fh.write(text)
     return Path(path)

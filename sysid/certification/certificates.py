@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sysid.atomic import atomic_file
+from sysid.atomic import write_json
 from sysid.errors import InfeasibleSynthesis, InputError
 from sysid.certification.geofence import Cylinder, Geofence, Wall, parse_geofence
 from sysid.certification.lyapunov import SynthesisOptions, check_stable, cylinder_cover, synthesize, wall_cover
@@ -237,11 +237,7 @@ def write_certificates(path, A, C, geofence: Geofence, options: SynthesisOptions
                        families=()) -> Path:
     """Write certificates.json atomically; returns the path."""
     doc = certificates_document(A, C, geofence, options, certificates, families)
-    path = Path(path)
-    with atomic_file(path) as fh:
-        json.dump(doc, fh, indent=1, allow_nan=False)
-        fh.write("\n")
-    return path
+    return write_json(path, doc, indent=1, allow_nan=False)
 
 
 def read_certificates(path, rtol: float = DEFAULT_RTOL) -> CertificateSet:

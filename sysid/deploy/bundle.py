@@ -25,7 +25,7 @@ import numpy as np
 from erg.bundle import SCHEMA_MAJOR, SCHEMA_MINOR, content_digest
 
 from sysid import __version__
-from sysid.atomic import atomic_file
+from sysid.atomic import write_json
 from sysid.certification.certificates import CertificateSet, CertificatesFormatError, check_certificate, cover_for
 from sysid.errors import InputError, ModelFormatError
 from sysid.certification.geofence import Geofence
@@ -357,8 +357,4 @@ def frame_section(model, geofence: Geofence | None) -> dict:
 
 def write_bundle(path, doc: dict) -> Path:
     """Write the bundle document atomically (pretty-printed; the hash is layout-independent)."""
-    path = Path(path)
-    with atomic_file(path) as fh:
-        json.dump(doc, fh, indent=1, sort_keys=True, allow_nan=False)
-        fh.write("\n")
-    return path
+    return write_json(path, doc, indent=1, sort_keys=True, allow_nan=False)

@@ -389,15 +389,12 @@ class StateSpaceModel:
 
     def save(self, path) -> Path:
         """Write model.json atomically (``path`` is the file, or a directory to hold it)."""
-        from sysid.atomic import atomic_file
+        from sysid.atomic import write_json
 
         path = Path(path)
         if path.is_dir():
             path = path / "model.json"
-        text = json.dumps(self.to_dict(), indent=2, allow_nan=False)
-        with atomic_file(path) as fh:
-            fh.write(text + "\n")
-        return path
+        return write_json(path, self.to_dict(), indent=2, allow_nan=False)
 
 
 def _jsonable(obj):
