@@ -137,8 +137,9 @@ class Options:
                                     default=f.default, help=s.help)
                 continue
             shown = "" if f.default is None else f" (default: {_text(f.default)})"  # None: the help says
-            parser.add_argument(flag, dest=f.name, default=f.default, metavar=s.metavar or _metavar(f),
-                                choices=s.choices, help=f"{s.help}{shown}")
+            # choices are checked by the converter (one line naming the flag), not by argparse (a usage dump)
+            metavar = s.metavar or ("{" + ",".join(map(str, s.choices)) + "}" if s.choices else _metavar(f))
+            parser.add_argument(flag, dest=f.name, default=f.default, metavar=metavar, help=f"{s.help}{shown}")
 
     @classmethod
     def from_args(cls, args: argparse.Namespace):

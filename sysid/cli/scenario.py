@@ -15,7 +15,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("scenario", help="fly a paper scenario in closed loop with the governor",
                               description=__doc__.split("\n\n", 1)[1])
     p.add_argument("bundle", help="bundle.json")
-    p.add_argument("--scenario", required=True, choices=NAMES)
+    p.add_argument("--scenario", required=True, metavar="NAME",
+                   help=f"{', '.join(NAMES)}; with --requests, any name labelling the lab's own flight")
     p.add_argument("--out", required=True, help="output directory")
     ScenarioOptions.add_arguments(p)
     p.set_defaults(func=run, options=ScenarioOptions)

@@ -17,6 +17,38 @@ from sysid.options import Options, integer, number, option, optional
 NAMES = STATIC + DYNAMIC
 
 
+def _requests(value):
+    """Waypoints ``[[x, y, z, hold], ...]`` (paper frame: z down, [m]; hold [s]) or text ``x,y,z,hold;...``."""
+    import math
+
+    if value is None:
+        return None
+    rows = [r.split(",") for r in value.split(";") if r.strip()] if isinstance(value, str) else list(value)
+    out = []
+    for i, row in enumerate(rows):
+        try:
+            x, y, z, hold = (float(v) for v in row)
+        except (TypeError, ValueError):
+            raise ValueError(f"request #{i + 1} must be [x, y, z, hold] (numbers), got {row!r}") from None
+        if not all(math.isfinite(v) for v in (x, y, z, hold)) or hold <= 0:
+            raise ValueError(f"request #{i + 1}: finite x, y, z [m] and a hold > 0 [s] needed, got {row!r}")
+        out.append((x, y, z, hold))
+    if not out:
+        raise ValueError("needs at least one request [x, y, z, hold]")
+    return tuple(out)
+
+
+def requests_program(requests, name: str = "requests"):
+    """The reference program of waypoints held in turn (the first from take-off)."""
+    import numpy as np
+
+    from sysid.sim.programs import ReferenceProgram
+
+    holds = np.array([r[3] for r in requests])
+    times = np.concatenate([[0.0], np.cumsum(holds)[:-1]])
+    return ReferenceProgram(times, np.array([r[:3] for r in requests]), float(holds.sum()), name)
+
+
 @dataclass(frozen=True)
 class ScenarioOptions(Options):
     """How a scenario is flown."""
@@ -29,6 +61,9 @@ class ScenarioOptions(Options):
                                 convert=number(0.0), metavar="K")
     speed: float | None = option(None, "obstacle speed of obstacle-crosses [m/s] (automatic: half the derived "
                                        "bound)", convert=optional(number(0.0, strict_min=True)), metavar="S")
+    requests: tuple | None = option(None, "the lab's own flight: waypoints [x, y, z, hold] held in turn (paper "
+                                          "frame, z down [m]; hold [s]); any scenario name then labels it",
+                                    convert=_requests, metavar="x,y,z,hold;...", kind="list of [x, y, z, hold]")
 
 
 def _load(path):
@@ -47,8 +82,15 @@ def fly(bundle, scenario: str, options: ScenarioOptions | None = None):
     from sysid.closedloop.plots import write_plots
 
     options = (options or ScenarioOptions()).validated()
+    if options.requests is not None:
+        from sysid.closedloop.governed import plant_profile, run_scenario
+
+        plant, mocap, latency = plant_profile(options.plant)
+        result = run_scenario(bundle, "requests", seed=options.seed, circulation=options.circulation, plant=plant,
+                              mocap=mocap, latency=latency, program=requests_program(options.requests, scenario))
+        return result, lambda tmp: write_plots(result, bundle, tmp)
     if scenario not in NAMES:
-        raise InputError("scenario", f"must be one of {', '.join(NAMES)}, got {scenario!r}")
+        raise InputError("scenario", f"must be one of {', '.join(NAMES)} (or give requests), got {scenario!r}")
     if scenario in STATIC:
         from sysid.closedloop.governed import plant_profile, run_scenario
 
@@ -72,8 +114,8 @@ def run(bundle, scenario: str, out, options: ScenarioOptions | None = None):
     from sysid.outputs import check_out
 
     options = (options or ScenarioOptions()).validated()
-    if scenario not in NAMES:
-        raise InputError("scenario", f"must be one of {', '.join(NAMES)}, got {scenario!r}")
+    if scenario not in NAMES and options.requests is None:
+        raise InputError("scenario", f"must be one of {', '.join(NAMES)} (or give requests), got {scenario!r}")
     check_out(out, stage="scenario", inputs=[str(bundle)])
     loaded = _load(bundle)
     if not loaded.walls and not loaded.cylinders and not loaded.cells:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sysid.data.logs import registry
+from sysid.data.logs.types import TIME_SOURCES
 from sysid.errors import InputError
 from sysid.options import Options, boolean, number, one_of, option, optional
 
@@ -77,7 +78,7 @@ class IngestOptions(Options):
     frame: str | None = option(None, "source frame: enu, nwu, motive-yup, ned (automatic: the log's)",
                                convert=_text, metavar="F")
     time_source: str = option("header", "time of a sample: header (message stamps) or log (receive time)",
-                              convert=_text, metavar="S")
+                              choices=TIME_SOURCES, metavar="S")
     rigid_body: str | None = option(None, "rigid body to read (Motive, mocap4r2 RigidBodies)", convert=_text,
                                     metavar="NAME")
     columns: dict | None = option(None, "CSV column mapping, e.g. t=time,px=x", convert=_columns, metavar="K=V,...",

@@ -43,6 +43,12 @@ name = "paper-1"
 file = "geofences/paper-1.toml"
 objective = "trace"            # any synthesize key
 scenario = "paper-1"           # optional: fly this scenario with the bundle
+
+[[scenario]]                   # the lab's own flight in its own room, with a geofence's bundle
+name = "corner"
+geofence = "paper-1"
+requests = [[0.0, 0.0, -1.0, 8.0], [1.5, 1.0, -1.0, 12.0]]   # x, y, z [m] (z down), hold [s]
+plant = "crazyflie"            # any [scenarios] key
 ```
 
 A log entry also takes `role`: `identify` (default; identification and

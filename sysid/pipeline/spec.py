@@ -57,9 +57,10 @@ def stage_options() -> dict:
 
 STAGE_TABLES = ("ingest", "identify", "validate", "bundle", "scenarios")
 """The stage tables of a pipeline file; a ``[[geofence]]`` entry holds the synthesize options."""
-TOP_KEYS = {"name", "description", "inputs", "geofence"} | set(STAGE_TABLES)
+TOP_KEYS = {"name", "description", "inputs", "geofence", "scenario"} | set(STAGE_TABLES)
 LOG_ONLY_KEYS = {"path", "role"}
 GEOFENCE_ONLY_KEYS = {"name", "file", "scenario"}
+SCENARIO_ONLY_KEYS = {"name", "geofence"}
 
 
 def log_keys() -> set[str]:
@@ -112,6 +113,15 @@ class GeofenceChain:
 
 
 @dataclass(frozen=True)
+class ScenarioFlight:
+    """A ``[[scenario]]`` table: the lab's own requests flown with a geofence's bundle."""
+
+    name: str
+    geofence: str
+    options: dict = field(default_factory=dict)  # scenario options; ``requests`` among them
+
+
+@dataclass(frozen=True)
 class PipelineSpec:
     """A parsed, validated pipeline file."""
 
@@ -121,6 +131,7 @@ class PipelineSpec:
     logs: tuple[LogInput, ...]
     params: dict  # stage name -> dict of parameters
     geofences: tuple[GeofenceChain, ...]
+    flights: tuple[ScenarioFlight, ...] = ()
 
 
 def load_pipeline(path: str | Path) -> PipelineSpec:
@@ -175,7 +186,37 @@ def load_pipeline(path: str | Path) -> PipelineSpec:
                                        {k: v for k, v in g.items() if k not in GEOFENCE_ONLY_KEYS}))
     if len({g.name for g in geofences}) != len(geofences):
         raise PipelineError(src, "[[geofence]] names must be unique")
-    return PipelineSpec(path.resolve(), name, str(doc.get("description", "")), logs, params, tuple(geofences))
+    flights = _flights(doc.get("scenario", []), {g.name for g in geofences}, params["scenarios"], src)
+    taken = {g.name for g in geofences if g.scenario}
+    clash = sorted(f.name for f in flights if f.name in taken)
+    if clash:
+        raise PipelineError(src, f"[[scenario]] name(s) {clash} already name a [[geofence]] entry's scenario")
+    return PipelineSpec(path.resolve(), name, str(doc.get("description", "")), logs, params, tuple(geofences),
+                        flights)
+
+
+def _flights(entries, geofences: set, defaults: dict, src: str) -> tuple[ScenarioFlight, ...]:
+    if not isinstance(entries, list):
+        raise PipelineError(src, "[[scenario]] must be an array of tables")
+    out = []
+    for i, s in enumerate(entries):
+        where = f"[[scenario]] #{i + 1}"
+        if not isinstance(s, dict):
+            raise PipelineError(src, f"{where} must be a table")
+        _no_unknown(s, SCENARIO_ONLY_KEYS | stage_options()["scenarios"].keys(), where, src)
+        if "name" not in s or "geofence" not in s or "requests" not in s:
+            raise PipelineError(src, f"{where} needs `name`, `geofence` and `requests` ([[x, y, z, hold], ...])")
+        if not _NAME.match(str(s["name"])):
+            raise PipelineError(src, f"{where} name {s['name']!r} is not a simple identifier")
+        if s["geofence"] not in geofences:
+            raise PipelineError(src, f"{where} geofence {s['geofence']!r} is not the name of a [[geofence]] entry")
+        options = {k: v for k, v in s.items() if k not in SCENARIO_ONLY_KEYS}
+        checked_options("scenarios", {**defaults, **options}, where, src)
+        out.append(ScenarioFlight(str(s["name"]), str(s["geofence"]), options))
+    names = [f.name for f in out]
+    if len(set(names)) != len(names):
+        raise PipelineError(src, "[[scenario]] names must be unique")
+    return tuple(out)
 
 
 def _logs(entries, base: Path, src: str) -> tuple[LogInput, ...]:

@@ -168,4 +168,22 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
                 command=_command("scenarios", ("scenario", str(bundle), "--scenario", g.scenario, "--out", OUT),
                                  P["scenarios"]),
             ))
+    for f in spec.flights:
+        bundle = root / "bundle" / f.geofence / "bundle.json"
+        scen = root / "scenarios" / f.name
+        options = {**P["scenarios"], **f.options}
+        stages.append(Stage(
+            "scenarios", f"scenarios:{f.name}", scen, (str(bundle), f.name),
+            "run", (bundle,), (scen / "run" / "metrics.json",),
+            {**version, "scenario": f.name, **_plain(options)},
+            options=options,
+            command=_command("scenarios", ("scenario", str(bundle), "--scenario", f.name, "--out", OUT), options),
+        ))
     return stages
+
+
+def _plain(options: dict) -> dict:
+    """Parameters as JSON values (doit compares them)."""
+    import json
+
+    return json.loads(json.dumps(options))

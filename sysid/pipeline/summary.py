@@ -73,8 +73,8 @@ def render(spec: PipelineSpec, build_root: str | Path = "build", states: dict[st
                 for msg in msgs if isinstance(msgs, list) else []:
                     lines.append(f"      {msg}")
         acc = metrics.get("acceptance")
-        if isinstance(acc, dict) and any(acc.get("thresholds", {}).values() if isinstance(acc.get("thresholds"),
-                                                                                           dict) else []):
+        thresholds = acc.get("thresholds") if isinstance(acc, dict) else None
+        if isinstance(thresholds, dict) and any(v is not None and v is not False for v in thresholds.values()):
             failures = acc.get("failures") if isinstance(acc.get("failures"), list) else []
             lines.append("   acceptance thresholds: " + ("met" if acc.get("passed") else
                                                          "NOT met: " + " ".join(map(str, failures))))
@@ -104,18 +104,20 @@ def render(spec: PipelineSpec, build_root: str | Path = "build", states: dict[st
         else:
             lines.append(f"bundle {g.name}: {bundle}  (id {str(doc.get('bundle_id', '?'))[:16]}){mark(name)}")
         scen = stages.get(f"scenarios:{g.name}")
-        if scen is None:
-            continue
-        m = _load(scen.targets[0])
-        if m is None:
-            lines.append(f"scenario {g.scenario}: not flown")
-            continue
-        mm = m.get("min_margin") if isinstance(m.get("min_margin"), dict) else {}
-        margins = ", ".join(f"{k} {_num(v, '+.3f', ' m')}" for k, v in mm.items()) or "-"
-        settle = m.get("settle_time")
-        settle_text = "did not settle" if settle is None else f"settled in {_num(settle, '.1f', ' s')}"
-        lines.append(
-            f"scenario {g.scenario}: min margin {margins}; final error {_num(m.get('final_error'), '.3f', ' m')}; "
-            f"{settle_text}; plots in {scen.targets[0].parent}{mark(scen.name)}"
-        )
+        if scen is not None:
+            lines.append(_scenario_line(g.scenario, scen, mark))
+    for f in spec.flights:
+        lines.append(_scenario_line(f"{f.name} ({f.geofence})", stages[f"scenarios:{f.name}"], mark))
     return "\n".join(lines)
+
+
+def _scenario_line(label: str, scen, mark) -> str:
+    m = _load(scen.targets[0])
+    if m is None:
+        return f"scenario {label}: not flown"
+    mm = m.get("min_margin") if isinstance(m.get("min_margin"), dict) else {}
+    margins = ", ".join(f"{k} {_num(v, '+.3f', ' m')}" for k, v in mm.items()) or "-"
+    settle = m.get("settle_time")
+    settle_text = "did not settle" if settle is None else f"settled in {_num(settle, '.1f', ' s')}"
+    return (f"scenario {label}: min margin {margins}; final error {_num(m.get('final_error'), '.3f', ' m')}; "
+            f"{settle_text}; plots in {scen.targets[0].parent}{mark(scen.name)}")

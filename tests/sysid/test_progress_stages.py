@@ -140,13 +140,12 @@ def test_cli_reports_on_stderr_with_v_only(chunky_mcap, tmp_path, capsys):
 
 
 def test_pipeline_passes_quiet_to_stages_at_verbosity_0(tmp_path, monkeypatch):
-    import sysid.cli
+    import sysid.data.stage as ingest_stage
     from sysid.pipeline.engine import execute
-    from sysid.pipeline.stages import OUT, Stage
+    from sysid.pipeline.stages import Stage
 
     seen = []
-    monkeypatch.setattr(sysid.cli, "main", lambda argv: seen.append(argv) or 0)
-    stage = Stage("ingest", "ingest:f", tmp_path / "ingest", ("ingest", "f.mcap", "--out", OUT), "dataset",
-                  (), (), {}, quiet=("-q",))
+    monkeypatch.setattr(ingest_stage, "run", lambda logs, out, **kw: seen.append(kw["progress"]) or [])
+    stage = Stage("ingest", "ingest:f", tmp_path / "ingest", (["f.mcap"],), "dataset", (), (), {})
     assert execute(stage, verbosity=0) and execute(stage, verbosity=1)
-    assert seen[0][-1] == "-q" and "-q" not in seen[1]
+    assert seen[0] is None and seen[1] is not None  # -q: no progress sink; default: one for long work
