@@ -12,7 +12,6 @@ paths are recorded as given on the command line, their content by sha256.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import subprocess
 from sysid.errors import MetricsFormatError  # noqa: F401  (defined in sysid.errors; raised here)
@@ -26,6 +25,7 @@ from erg.bundle import SCHEMA_MAJOR, SCHEMA_MINOR, content_digest
 
 from sysid import __version__
 from sysid.atomic import write_json
+from sysid.digest import file_sha256  # noqa: F401  (the one content hash; re-exported)
 from sysid.certification.certificates import CertificateSet, CertificatesFormatError, check_certificate, cover_for
 from sysid.errors import InputError, ModelFormatError
 from sysid.certification.geofence import Geofence
@@ -85,15 +85,6 @@ class EstimatorSettings:
             "R": (self.r * np.eye(3)).tolist(),
             "Q": (self.q * np.eye(3)).tolist(),
         }
-
-
-def file_sha256(path) -> str:
-    """sha256 hex of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def git_revision() -> str | None:

@@ -20,7 +20,6 @@ Guarantees beyond doit's:
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import json
 import os
@@ -32,17 +31,13 @@ from contextlib import redirect_stdout
 from dataclasses import dataclass
 from pathlib import Path
 
+from sysid.digest import file_sha256
 from sysid.atomic import atomic_dir
 from sysid.pipeline.spec import PipelineSpec
 from sysid.pipeline.stages import FUNCTIONS, OUT, PROGRESS, STAGE_ORDER, Stage, plan
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+_sha256 = file_sha256  # the one content hash (sysid.digest)
 
 
 def _tree_hashes(root: Path) -> dict:

@@ -26,13 +26,13 @@ above to the file's column names.
 
 from __future__ import annotations
 
-import hashlib
 import io
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from sysid.digest import file_sha256
 from sysid.atomic import atomic_file
 from sysid.errors import InputError, LogFormatError
 from sysid.data.logs import csvguess, csvtime, sideref
@@ -57,13 +57,7 @@ OPTIONAL_GROUPS: dict[str, tuple[str, ...]] = {
 """Column groups a log may lack as a whole."""
 
 
-def sha256_file(path: str | Path) -> str:
-    """Hex sha256 digest of the bytes of ``path``."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+sha256_file = file_sha256  # the one content hash (sysid.digest)
 
 
 def held_reference(t_ns: np.ndarray, ref_t_ns: np.ndarray, ref_position: np.ndarray) -> np.ndarray:

@@ -19,7 +19,6 @@ The format modules (``mcap_ros2``, ``mcap_json``) import this one, never each ot
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from dataclasses import dataclass, replace
@@ -27,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sysid.digest import file_sha256
 from sysid import __version__
 
 from sysid.data import frames
@@ -709,12 +709,7 @@ def decode_json(path: str, scan, channel_id: int, rigid_body: str | None = None)
 # ======================================================================== reading
 
 
-def sha256(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+sha256 = file_sha256  # the one content hash (sysid.digest)
 
 
 def _candidate(channel, schema) -> bool:

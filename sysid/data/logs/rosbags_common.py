@@ -20,7 +20,6 @@ plus a fixed transport delay of :data:`TRANSPORT_DELAY_NS`.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import struct
 from dataclasses import dataclass
@@ -28,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sysid.digest import file_sha256
 from sysid.errors import InputError, LogFormatError
 from sysid.data.frames import position_from_paper, quaternion_from_paper
 from sysid.data.logs import posefield, rosmsg, setpoint, sideref, tf
@@ -59,19 +59,7 @@ POSE_TYPE_NAMES: dict[str, str] = {
 # -- hashing -------------------------------------------------------------------
 
 
-def sha256_path(path: str | os.PathLike) -> str:
-    """Hex sha256 of a file, or of every file of a directory concatenated in name order."""
-    path = Path(path)
-    digest = hashlib.sha256()
-    if path.is_dir():
-        files = sorted((p for p in path.rglob("*") if p.is_file()), key=lambda p: p.relative_to(path).as_posix())
-    else:
-        files = [path]
-    for file in files:
-        with file.open("rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(block)
-    return digest.hexdigest()
+sha256_path = file_sha256  # the one content hash (sysid.digest)
 
 
 # -- writing -------------------------------------------------------------------
