@@ -7,6 +7,7 @@ three short simulated flights written by the project's own log writers.
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -38,11 +39,13 @@ def logs(tmp_path_factory):
     return out
 
 
-@pytest.fixture
-def project(tmp_path, logs):
-    (tmp_path / "fence.toml").write_text(GEOFENCE.format(d=1.0))
+def write_project(root, logs):
+    if root.exists():
+        shutil.rmtree(root)
+    root.mkdir(parents=True)
+    (root / "fence.toml").write_text(GEOFENCE.format(d=1.0))
     entries = ",\n".join(f'{{ path = "{p}" }}' for p in logs)
-    (tmp_path / "p.toml").write_text(textwrap.dedent(f"""\
+    (root / "p.toml").write_text(textwrap.dedent(f"""\
         name = "t"
         [inputs]
         logs = [
@@ -55,7 +58,44 @@ def project(tmp_path, logs):
         name = "wall"
         file = "fence.toml"
         """))
-    return tmp_path
+    return root
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    """The one project path of this module: tests run one after another, each on a fresh tree there."""
+    return tmp_path_factory.mktemp("pipeline") / "project"
+
+
+@pytest.fixture
+def project(workdir, logs):
+    """A project that has never run."""
+    return write_project(workdir, logs)
+
+
+@pytest.fixture(scope="module")
+def built_copy(workdir, logs, tmp_path_factory):
+    """A project run once to completion, set aside (contents and mtimes) to be restored at ``workdir``.
+
+    The build records absolute paths (the geofence file, the stage directories), so the copy is
+    fresh only at the path it was built at: :func:`built` puts it back there.
+    """
+    write_project(workdir, logs)
+    assert run(workdir) == 0
+    saved = tmp_path_factory.mktemp("built") / "project"
+    shutil.copytree(workdir, saved)
+    shutil.rmtree(workdir)
+    return saved
+
+
+@pytest.fixture
+def built(workdir, built_copy):
+    """A project whose every stage has run (one shared run, restored for each test)."""
+    if workdir.exists():
+        shutil.rmtree(workdir)
+    shutil.copytree(built_copy, workdir)
+    assert set(states(workdir).values()) == {"fresh"}, states(workdir)
+    return workdir
 
 
 def run(project, *extra) -> int:
@@ -102,14 +142,18 @@ def test_second_run_does_nothing_and_changes_rerun_only_downstream(project, logs
     assert {k for k in second if second[k] != third[k]} == {"identify", "validate", "synthesize:wall", "bundle:wall"}
 
     # one log's content: that log's ingest and everything downstream of ingest
+    original = logs[2].read_bytes()
     flight = simulate_scenario("random-steps", seed=99, n_steps=8)
     registry.module("csv").write(flight, logs[2])
-    st = states(project)
-    assert st["ingest:c"] == "stale" and st["ingest:a"] == st["ingest:b"] == "fresh"
-    assert run(project) == 0
-    fourth = manifests(project)
-    assert {k for k in third if third[k] != fourth[k]} == {
-        "ingest:c", "identify", "validate", "synthesize:wall", "bundle:wall"}
+    try:
+        st = states(project)
+        assert st["ingest:c"] == "stale" and st["ingest:a"] == st["ingest:b"] == "fresh"
+        assert run(project) == 0
+        fourth = manifests(project)
+        assert {k for k in third if third[k] != fourth[k]} == {
+            "ingest:c", "identify", "validate", "synthesize:wall", "bundle:wall"}
+    finally:  # the other tests share the logs
+        logs[2].write_bytes(original)
 
 
 def test_dry_run_lists_reasons_and_runs_nothing(project, capsys):
@@ -149,8 +193,8 @@ def test_killed_stage_leaves_no_partial_artifact_and_is_redone(project):
     assert set(states(project).values()) == {"fresh"}
 
 
-def test_failed_stage_keeps_previous_artifact(project, capsys):
-    assert run(project, "ingest", "identify") == 0
+def test_failed_stage_keeps_previous_artifact(built, capsys):
+    project = built
     model = project / "build" / "t" / "identify" / "model" / "model.json"
     before = model.read_bytes()
     text = (project / "p.toml").read_text().replace("order = 6", "order = 0")
@@ -179,8 +223,8 @@ def test_second_run_on_a_locked_build_directory_is_refused(project, capsys):
     assert len(err.strip().splitlines()) == 1
 
 
-def test_corrupt_dependency_database_is_moved_aside_and_everything_reruns(project, capsys):
-    assert run(project) == 0
+def test_corrupt_dependency_database_is_moved_aside_and_everything_reruns(built, capsys):
+    project = built
     db = project / "build" / "t" / ".doit.json"
     db.write_text('{"ingest:a": {')
     assert set(states(project).values()) == {"stale"}  # status survives the corrupt file
@@ -230,8 +274,8 @@ def test_ctrl_c_exits_130_and_says_what_reruns(project, monkeypatch, capsys):
     assert states(project)["ingest:a"] == "fresh"
 
 
-def test_status_names_changed_parameters_and_failed_stages(project, capsys, monkeypatch):
-    assert run(project) == 0
+def test_status_names_changed_parameters_and_failed_stages(built, capsys, monkeypatch):
+    project = built
     text = (project / "p.toml").read_text()
     (project / "p.toml").write_text(text.replace("order = 6", "order = 9"))
     spec = load_pipeline(project / "p.toml")
@@ -258,13 +302,9 @@ def test_status_names_changed_parameters_and_failed_stages(project, capsys, monk
     assert states(project)["identify"] == "fresh"
 
 
-def test_dask_executor_gives_the_local_results_and_a_second_run_does_nothing(project, tmp_path, capsys):
+def test_dask_executor_gives_the_local_results_and_a_second_run_does_nothing(project, built_copy, capsys):
     """A real LocalCluster of 2 worker processes executes the stages; doit judges staleness."""
-    import shutil
-
-    local = tmp_path / "local"
-    shutil.copytree(project, local, ignore=shutil.ignore_patterns("build"))
-    assert run(local) == 0
+    local = built_copy  # the same project, run by the local executor
     assert main(["run", str(project / "p.toml"), "--build-dir", str(project / "build"), "-q",
                  "--executor", "dask", "--workers", "2"]) == 0
     assert set(states(project).values()) == {"fresh"}
