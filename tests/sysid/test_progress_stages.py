@@ -140,12 +140,18 @@ def test_cli_reports_on_stderr_with_v_only(chunky_mcap, tmp_path, capsys):
 
 
 def test_pipeline_passes_quiet_to_stages_at_verbosity_0(tmp_path, monkeypatch):
+    """`sysid run -q` (verbosity 0) gives the stage function no progress sink; the default gives one."""
     import sysid.data.stage as ingest_stage
     from sysid.pipeline.engine import execute
     from sysid.pipeline.stages import Stage
 
     seen = []
-    monkeypatch.setattr(ingest_stage, "run", lambda logs, out, **kw: seen.append(kw["progress"]) or [])
-    stage = Stage("ingest", "ingest:f", tmp_path / "ingest", (["f.mcap"],), "dataset", (), (), {})
+
+    def recording_run(*args, progress=None, **kwargs):
+        seen.append(progress)
+        return []  # what ingest returns: the datasets written (none here)
+
+    monkeypatch.setattr(ingest_stage, "run", recording_run)
+    stage = Stage("ingest", "ingest:f", tmp_path / "ingest", (), "dataset", (), ())
     assert execute(stage, verbosity=0) and execute(stage, verbosity=1)
-    assert seen[0] is None and seen[1] is not None  # -q: no progress sink; default: one for long work
+    assert seen[0] is None and isinstance(seen[1], ProgressSink)
