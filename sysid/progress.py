@@ -13,10 +13,10 @@ Library functions that can take long (reading a big MCAP, the Hankel factor of
 a long identification) take an optional ``progress`` argument, a
 :class:`ProgressSink` (or any callable with its signature); without one they
 report nothing.  The sink decides where the reports go and how long work must
-be before it is reported at all, so short inputs stay silent:
+be before it is reported at all (2 s by default), so short work stays silent:
 
-    datasets = ingest(paths, progress=ProgressSink())              # stderr, long logs only
-    model = identify(datasets, progress=ProgressSink(min_items=0))   # every input
+    datasets = ingest(paths, progress=ProgressSink())              # stderr, work longer than 2 s
+    model = identify(datasets, progress=ProgressSink(delay=0.0))   # every input
 """
 
 from __future__ import annotations
@@ -36,7 +36,9 @@ class Progress:
     stream: TextIO = field(default_factory=lambda: sys.stderr)
     quiet: bool = False
     width: int = 30
+    delay: float = 0.0  # [s] nothing is shown before the work has run this long
     done: int = 0
+    _shown: bool = False
     _last_draw: float = 0.0
     _last_decile: int = -1
     _t0: float = field(default_factory=time.perf_counter)
@@ -47,7 +49,7 @@ class Progress:
 
     def __exit__(self, *exc) -> None:
         self._draw(force=True)
-        if self._tty and not self.quiet:
+        if self._tty and not self.quiet and self._shown:
             self.stream.write("\n")
             self.stream.flush()
 
@@ -65,6 +67,9 @@ class Progress:
             return
         frac = self.done / self.total
         elapsed = time.perf_counter() - self._t0
+        if elapsed < self.delay and not (force and self._shown):
+            return  # short work stays silent
+        self._shown = True
         if self._tty:
             now = time.perf_counter()
             if not force and now - self._last_draw < 0.1:
@@ -91,11 +96,14 @@ class ProgressSink:
     stream : text stream the reports go to (default: ``sys.stderr``)
     quiet : bool, report nothing
     min_items : int, work covering fewer messages or samples than this is not reported
+    delay : float, [s] a report appears only once the work has run this long (short work stays silent,
+        long work shows whatever its size)
     """
 
     stream: TextIO = field(default_factory=lambda: sys.stderr)
     quiet: bool = False
-    min_items: int = 200_000
+    min_items: int = 0
+    delay: float = 2.0
 
     def __call__(self, total: int, label: str, *, items: int | None = None) -> Progress:
         """A :class:`Progress` over ``total`` units of work (bytes, windows, ...).
@@ -104,7 +112,8 @@ class ProgressSink:
         ``total``); below ``min_items`` the progress is quiet.
         """
         size = total if items is None else items
-        return Progress(total=total, label=label, stream=self.stream, quiet=self.quiet or size < self.min_items)
+        return Progress(total=total, label=label, stream=self.stream, quiet=self.quiet or size < self.min_items,
+                        delay=self.delay)
 
 
 SinkLike = Callable[..., Progress]
@@ -122,7 +131,7 @@ def sink_for(verbosity: int) -> ProgressSink | None:
     """The sink of a command's ``-q`` / default / ``-v``: none (0), long work only (1), all work (2+)."""
     if verbosity <= 0:
         return None
-    return ProgressSink() if verbosity == 1 else ProgressSink(min_items=0)
+    return ProgressSink() if verbosity == 1 else ProgressSink(delay=0.0)
 
 
 def add_verbosity_arguments(parser) -> None:

@@ -49,7 +49,7 @@ def chunky_mcap(tmp_path_factory):
 
 def test_sink_is_quiet_below_min_items():
     out = io.StringIO()
-    sink = ProgressSink(stream=out, min_items=100)
+    sink = ProgressSink(stream=out, min_items=100, delay=0.0)
     with sink(10, "short", items=99) as bar:
         bar.advance(10)
     assert out.getvalue() == ""
@@ -61,7 +61,7 @@ def test_sink_is_quiet_below_min_items():
 
 def test_long_mcap_scan_reports_deciles_of_bytes(chunky_mcap):
     out = io.StringIO()
-    found = scan(chunky_mcap, progress=ProgressSink(stream=out, min_items=1000))
+    found = scan(chunky_mcap, progress=ProgressSink(stream=out, min_items=1000, delay=0.0))
     assert found.n_messages == 4000
     assert percents(out.getvalue(), "reading chunky.mcap") == DECILES
     size = chunky_mcap.stat().st_size
@@ -70,7 +70,7 @@ def test_long_mcap_scan_reports_deciles_of_bytes(chunky_mcap):
 
 def test_short_mcap_scan_and_no_sink_report_nothing(chunky_mcap, capsys):
     out = io.StringIO()
-    found = scan(chunky_mcap, progress=ProgressSink(stream=out, min_items=10_000))
+    found = scan(chunky_mcap, progress=ProgressSink(stream=out, min_items=10_000, delay=0.0))
     assert out.getvalue() == ""
     assert scan(chunky_mcap).n_messages == found.n_messages == 4000
     assert capsys.readouterr() == ("", "")
@@ -98,7 +98,7 @@ def flights():
 
 def test_long_identification_reports_each_axis(flights):
     out = io.StringIO()
-    est = N4SID(order=6, factorization="qr", chunk=64).fit(flights, progress=ProgressSink(stream=out, min_items=1000))
+    est = N4SID(order=6, factorization="qr", chunk=64).fit(flights, progress=ProgressSink(stream=out, min_items=1000, delay=0.0))
     for axis in "xyz":
         assert percents(out.getvalue(), f"identify, axis {axis}") == DECILES
     quiet = N4SID(order=6, factorization="qr", chunk=64).fit(flights)
@@ -107,16 +107,30 @@ def test_long_identification_reports_each_axis(flights):
 
 def test_short_identification_reports_nothing(flights):
     out = io.StringIO()
-    N4SID(order=6, factorization="qr", chunk=64).fit(flights, progress=ProgressSink(stream=out, min_items=10**6))
+    N4SID(order=6, factorization="qr", chunk=64).fit(flights, progress=ProgressSink(stream=out, min_items=10**6, delay=0.0))
     assert out.getvalue() == ""
+
+
+def test_short_work_is_silent_and_long_work_shows_whatever_its_size():
+    import time
+
+    out = io.StringIO()
+    sink = ProgressSink(stream=out)  # the default: shown once the work has run 2 s
+    with sink(3, "quick", items=10**9) as bar:
+        bar.advance(3)
+    assert out.getvalue() == ""
+    with sink(3, "slow", items=3) as bar:  # three items, but slow ones
+        bar._t0 -= 2.5                     # as if started 2.5 s ago
+        bar.advance(3)
+    assert "slow" in out.getvalue()
 
 
 def test_verbosity_flags_choose_the_sink():
     parser = build_parser()
     for command in (["ingest", "log.mcap", "--out", "d"], ["identify", "ds", "--out", "m"]):
         assert sink_for(verbosity_of(parser.parse_args(command + ["-q"]))) is None
-        assert sink_for(verbosity_of(parser.parse_args(command))).min_items == 200_000
-        assert sink_for(verbosity_of(parser.parse_args(command + ["-v"]))).min_items == 0
+        assert sink_for(verbosity_of(parser.parse_args(command))).delay == 2.0    # work longer than 2 s
+        assert sink_for(verbosity_of(parser.parse_args(command + ["-v"]))).delay == 0.0
         with pytest.raises(SystemExit):
             parser.parse_args(command + ["-q", "-v"])
 
