@@ -527,3 +527,18 @@ def fit_fleet_local(logs_by_vehicle: dict, options=None, *, inputs=("position",)
         fparts.append(_tree([b[1] for b in both], merge_bdx0, split_every))
     models = {v: finish(stages[v], vparts[v]) for v in logs_by_vehicle}
     return models, finish(fleet_stage, _tree(fparts, merge_bdx0, split_every))
+
+
+def _register_sizeof():
+    """Tell dask the real size of the contributions (its default for unknown objects is
+    ``sys.getsizeof``, a few dozen bytes), so its memory accounting and transfer counters
+    (``Worker.transfer_outgoing_bytes_total``) count the matrices."""
+    try:
+        from dask.sizeof import sizeof
+    except ImportError:  # pragma: no cover - dask is a dependency
+        return
+    sizeof.register(Contribution)(lambda c: c.nbytes + 64 * (len(c.segments) + 8))
+    sizeof.register(BDX0Contribution)(lambda c: c.nbytes + 64 * (len(c.segments) + 4))
+
+
+_register_sizeof()

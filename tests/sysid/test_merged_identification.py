@@ -118,8 +118,7 @@ def test_merge_is_associative(logs):
 
 def test_reduced_bdx0_equals_joint_least_squares_on_both_branches(logs):
     est = N4SID(order=6, horizon=10, factorization="qr").fit([s for log in logs for s in log])
-    A, C = est.A_[:2, :2], est.C_[:1, :2]  # any fixed (A, C): the x axis block
-    A = est.model_.discrete.A[np.ix_([0, 3], [0, 3])]
+    A = est.model_.discrete.A[np.ix_([0, 3], [0, 3])]  # a fixed (A, C): the x axis block
     C = np.array([[1.0, 0.0]])
     segs = [(np.asarray(s.u)[:, [0]], np.asarray(s.y)[:, [0]]) for log in logs for s in log]
     groups = [segs[:5], segs[5:9], segs[9:]]
