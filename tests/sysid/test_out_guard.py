@@ -144,7 +144,7 @@ def test_unwritable_out_is_one_line(work, capsys, tmp_path):
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
-@pytest.mark.parametrize("stage", ["identify", "validate", "synthesize", "bundle", "scenario"])
+@pytest.mark.parametrize("stage", ["identify", "synthesize", "bundle", "scenario"])  # validate: below
 def test_an_earlier_output_of_the_same_stage_is_replaced(work, stage, capsys, tmp_path):
     out = tmp_path / ("bundle.json" if stage == "bundle" else "out")
     assert _run(_stage_argv(stage, work, out), capsys)[0] == 0
@@ -155,9 +155,12 @@ def test_an_earlier_output_of_the_same_stage_is_replaced(work, stage, capsys, tm
         assert (out / "keep.txt").read_text() == "mine"  # a file-in-directory stage leaves the rest alone
 
 
-def test_empty_directory_may_be_filled(work, capsys, tmp_path):
+def test_empty_directory_may_be_filled_and_an_earlier_validation_is_replaced(work, capsys, tmp_path):
+    # validate is the slow stage (its plots): one test fills an empty directory, then replaces that output
     (tmp_path / "v").mkdir()
     assert _run(_stage_argv("validate", work, tmp_path / "v"), capsys)[0] == 0
+    assert (tmp_path / "v" / "report.html").is_file()
+    assert _run(_stage_argv("validate", work, tmp_path / "v"), capsys)[0] == 0  # its own earlier output
     assert (tmp_path / "v" / "report.html").is_file()
 
 
