@@ -96,18 +96,19 @@ def flights():
     return segments(PAPER_A, PAPER_B, PAPER_C, np.random.default_rng(5), n_segments=3, seconds=20.0)
 
 
+# horizon 20 instead of the automatic 60 rows: progress is per Hankel chunk, the same at any horizon
 def test_long_identification_reports_each_axis(flights):
     out = io.StringIO()
-    est = N4SID(order=6, factorization="qr", chunk=64).fit(flights, progress=ProgressSink(stream=out, min_items=1000, delay=0.0))
+    est = N4SID(order=6, factorization="qr", chunk=64, horizon=20).fit(flights, progress=ProgressSink(stream=out, min_items=1000, delay=0.0))
     for axis in "xyz":
         assert percents(out.getvalue(), f"identify, axis {axis}") == DECILES
-    quiet = N4SID(order=6, factorization="qr", chunk=64).fit(flights)
+    quiet = N4SID(order=6, factorization="qr", chunk=64, horizon=20).fit(flights)
     np.testing.assert_array_equal(est.A_, quiet.A_)
 
 
 def test_short_identification_reports_nothing(flights):
     out = io.StringIO()
-    N4SID(order=6, factorization="qr", chunk=64).fit(flights, progress=ProgressSink(stream=out, min_items=10**6, delay=0.0))
+    N4SID(order=6, factorization="qr", chunk=64, horizon=20).fit(flights, progress=ProgressSink(stream=out, min_items=10**6, delay=0.0))
     assert out.getvalue() == ""
 
 
@@ -148,7 +149,7 @@ def test_cli_reports_on_stderr_with_v_only(chunky_mcap, tmp_path, capsys):
         assert ("reading" in err or "ingesting" in err) is expect
     for flags, expect in ((["-v"], True), ([], False), (["-q"], False)):
         assert main(["identify", str(tmp_path / "ds"), "--out", str(tmp_path / "m"), "--order", "6",
-                     "--holdout", "none", *flags]) == 0
+                     "--holdout", "none", "--horizon", "20", *flags]) == 0
         out, err = capsys.readouterr()
         assert all((percents(err, f"identify, axis {a}")[-1:] == [100]) is expect for a in "xyz"), err
 
