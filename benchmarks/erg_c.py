@@ -37,7 +37,7 @@ from erg.bundle import Cylinder, Wall
 from erg.margins import Margins
 from sysid.deploy.inprocess import certified_bundle, with_geofence
 from benchmarks.safety_study import PAPER_A, PAPER_B, PAPER_C, PAPER_D  # the seed paper's appendix model
-from sysid.deploy.export_c import observer_basis
+from sysid.deploy.export_c import moving_constant, observer_basis
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNTIME = ROOT / "erg" / "c"
@@ -128,6 +128,7 @@ def flatten_geometry(bundle) -> np.ndarray:
     parts += [[float(k) for o in ovs for k in o.cells]]
     parts += [np.asarray(o.portal, dtype=float) for o in ovs]
     parts += [[float(o.clearance) for o in ovs]]
+    parts += [list(moving_constant(bundle))]
     return np.ascontiguousarray(np.concatenate([np.asarray(a, dtype=float).ravel() for a in parts]))
 
 
@@ -167,6 +168,8 @@ def load(path) -> ctypes.CDLL:
     lib.shim_update.restype = ctypes.c_int
     lib.shim_dyn_state.argtypes = [ctypes.c_void_p, _DP]
     lib.shim_dyn_state.restype = None
+    lib.shim_moving_state.argtypes = [ctypes.c_void_p, _DP]
+    lib.shim_moving_state.restype = None
     return lib
 
 
@@ -249,6 +252,15 @@ class CGovernor:
         return {"update": UPDATE_STATUSES[int(out[0])], "update_reason": int(out[1]), "update_index": int(out[2]),
                 "cell": int(out[3]), "target_cell": int(out[4]), "pending": bool(out[5]),
                 "switches": int(out[6]), "m": int(out[7])}
+
+    @property
+    def moving_state(self) -> dict:
+        """The pacing rule: evading (index among the last update's cylinders, -1: none),
+        evade_blocked, dt_over (bools), n_moving, pace [m/s], tube [m]."""
+        out = np.zeros(6)
+        self.lib.shim_moving_state(self._mem, _ptr(out))
+        return {"evading": int(out[0]), "evade_blocked": bool(out[1]), "dt_over": bool(out[2]),
+                "n_moving": int(out[3]), "pace": float(out[4]), "tube": float(out[5])}
 
     def run(self, records: np.ndarray) -> np.ndarray:
         """A batch of step records (k, 14) -> outputs (k, 6) (layouts in erg_c_shim.c)."""
@@ -681,7 +693,7 @@ def main(argv=None) -> int:
 
 
 def fly_dynamic(bundle, lib, *, p0, requests, steps: int, events=(), noise: float = 0.0, seed: int = 0,
-                circulation: float = 0.0) -> dict:
+                circulation: float = 0.0, dt: float = 1.0 / 120.0, lib_float=None) -> dict:
     """Fly :class:`erg.Governor` and the C runtime side by side on the same inputs, with updates.
 
     The linear plant follows the Python reference (exact discretisation at 120 Hz; measured
@@ -698,6 +710,9 @@ def fly_dynamic(bundle, lib, *, p0, requests, steps: int, events=(), noise: floa
     events : {step: (walls, cylinders, reaction_time)} or {step: callable(p) -> (walls, cylinders, tau)},
         an update given to both before that step (``p``: the true position then)
     noise : float, std of the measurement noise [m, m/s]
+    dt : float, the step [s] (the plant is discretised exactly over it)
+    lib_float : optional second library (e.g. the float build) flown free on the same inputs;
+        its largest ``|v - v_py|`` is ``float_max_abs_dv``
 
     Returns
     -------
@@ -705,10 +720,13 @@ def fly_dynamic(bundle, lib, *, p0, requests, steps: int, events=(), noise: floa
     word returned by each update, and after every step), ``cell_mismatches``, ``updates`` (the
     Python statuses returned), ``statuses`` (Python step-status counts), ``cells`` (Python cell
     per step), ``positions`` (steps, 3), ``in_force_min_distance`` (smallest signed distance of
-    the true position to a constraint in force, per step)
+    the true position to a constraint in force, per step), ``evading_mismatches`` (the moving
+    cylinder each step evaded, ``blocked`` and ``dt > MOVING_DT_MAX`` flags of the pacing rule),
+    ``evading`` (Python's per step), ``obstacles`` (per step: the last update's moving cylinders
+    as ``(center, radius)``)
     """
     rng = np.random.default_rng(seed)
-    dt = 1.0 / 120.0
+    dt = float(dt)
     n = bundle.n_states
     M = scipy.linalg.expm(np.block([[bundle.A, bundle.B], [np.zeros((3, n + 3))]]) * dt)
     Ad, Bd = M[:n, :n], M[:n, n:]
@@ -718,8 +736,12 @@ def fly_dynamic(bundle, lib, *, p0, requests, steps: int, events=(), noise: floa
     x = bundle.E @ v + bundle.e0
     py = Governor(bundle, circulation=circulation)
     cg = CGovernor(bundle, lib, circulation=circulation)
+    cf = None if lib_float is None else CGovernor(bundle, lib_float, circulation=circulation)
     py.reset(v)
     cg.reset(v)
+    if cf is not None:
+        cf.reset(v)
+    cyl_names, moving_now, evading, obstacles, ev_bad, dvf_max = [], [], [], [], 0, 0.0
     requests, events = dict(requests), dict(events)
     p_des = np.asarray(requests.get(0, p0), dtype=float)
     dv_max, st_bad, up_bad, cell_bad = 0.0, 0, 0, 0
@@ -736,12 +758,27 @@ def fly_dynamic(bundle, lib, *, p0, requests, steps: int, events=(), noise: floa
             walls, cyls, tau = ev(p_true) if callable(ev) else ev
             s_py = py.update_geofence(walls=walls, cylinders=cyls, reaction_time=tau)
             s_c = cg.update_geofence(walls, cyls, reaction_time=tau)
+            if cf is not None:
+                cf.update_geofence(walls, cyls, reaction_time=tau)
+            if not s_py.startswith("refused"):
+                cyls = list(cyls)
+                cyl_names = [c[2] if len(c) >= 3 else f"cylinder{i}" for i, c in enumerate(cyls)]
+                moving_now = [(np.asarray(c[0], dtype=float), float(c[1])) for c in cyls
+                              if len(c) == 4 and float(c[3]) > 0.0]
             updates.append(s_py)
             up_bad += s_py.split(":")[0] != s_c
         meas = np.concatenate([p_true, bundle.C @ (bundle.A @ x + bundle.B @ v)]) + noise * rng.standard_normal(6)
         v_py = py.step(meas, p_des, dt)
         v_c = cg.step(meas, p_des, dt)
+        if cf is not None:
+            dvf_max = max(dvf_max, float(np.max(np.abs(cf.step(meas, p_des, dt) - v_py))))
         d = py.diagnostics
+        ms = cg.moving_state
+        ev_c = cyl_names[ms["evading"]] if 0 <= ms["evading"] < len(cyl_names) else None
+        evading.append(d.evading)
+        obstacles.append(list(moving_now))
+        ev_bad += (ev_c != d.evading or ms["evade_blocked"] != ("blocked by the static" in d.reason and d.evading is not None)
+                   or ms["dt_over"] != ("outside the moving obstacles' guarantee" in d.reason))
         statuses[d.status] += 1
         st_bad += d.status != cg.status
         ds = cg.dynamic_state
@@ -754,10 +791,11 @@ def fly_dynamic(bundle, lib, *, p0, requests, steps: int, events=(), noise: floa
             cell_bad += cell_py != cell_c
         names_c[k] = ds["m"]
         dv_max = max(dv_max, float(np.max(np.abs(v_py - v_c))))
-        if first is None and (dv_max > 1e-9 or st_bad or up_bad or cell_bad):
+        if first is None and (dv_max > 1e-9 or st_bad or up_bad or cell_bad or ev_bad):
             first = {"step": k, "python": {"status": d.status, "update": d.update, "reason": d.update_reason,
-                                           "pending": d.pending, "v": v_py.tolist()},
-                     "c": {"status": cg.status, **ds, "v": v_c.tolist()}}
+                                           "pending": d.pending, "v": v_py.tolist(), "evading": d.evading,
+                                           "step_reason": d.reason},
+                     "c": {"status": cg.status, **ds, **ms, "v": v_c.tolist()}}
         v = v_py
         x = Ad @ x + Bd @ v
         positions.append(bundle.C @ x + np.asarray(bundle.offset)[:3])
@@ -766,7 +804,8 @@ def fly_dynamic(bundle, lib, *, p0, requests, steps: int, events=(), noise: floa
     return {"max_abs_dv": dv_max, "status_mismatches": st_bad, "update_mismatches": up_bad,
             "cell_mismatches": cell_bad, "updates": updates, "statuses": statuses, "cells": cells,
             "positions": np.array(positions), "in_force_min_distance": np.array(dmin), "first_divergence": first,
-            "update_words": words}
+            "update_words": words, "evading_mismatches": ev_bad, "evading": evading, "obstacles": obstacles,
+            "float_max_abs_dv": dvf_max}
 
 
 def random_update_events(rng, bundle, steps: int, n_updates: int = 3, refused: bool = True) -> dict:
@@ -802,7 +841,7 @@ def random_update_events(rng, bundle, steps: int, n_updates: int = 3, refused: b
                 a = r.uniform(0, 2 * np.pi)
                 rad = float(r.uniform(0.05, 0.3))
                 o = p[:2] + (rad + float(r.uniform(-0.3, 1.5))) * np.array([np.cos(a), np.sin(a)])
-                cyls.append((o, rad, f"c{i}"))  # static: moving obstacles are not in the C runtime
+                cyls.append((o, rad, f"c{i}"))  # static (moving obstacles: tests/erg/test_c_moving.py)
             return walls, cyls, float(r.choice([0.0, 0.1, 0.25]))
 
         events[k] = make

@@ -4,7 +4,7 @@
  *
  * Bundle layout: as erg_c_shim.c.  Geometry layout (doubles): n_families, n_cells, n_overlaps,
  * family_kind (nf), family_P (nf n n), cell_n_walls (nc), cell_wall_c (total 3), cell_wall_d
- * (total), overlap_cells (no 2), overlap_portal (no 3), overlap_clearance (no).
+ * (total), overlap_cells (no 2), overlap_portal (no 3), overlap_clearance (no), moving_k, moving_dt_max.
  * Update layout: n_walls, n_cylinders, reaction_time, wall_c (nw 3), wall_d (nw), center (ny 2),
  * radius (ny), max_speed (ny). */
 #include "erg.h"
@@ -12,6 +12,7 @@
 int shim_init_geometry(erg_governor *g, const double *f, const double *geo);
 int shim_update(erg_governor *g, const double *u);
 void shim_dyn_state(const erg_governor *g, double *out);
+void shim_moving_state(const erg_governor *g, double *out);
 
 int shim_init_geometry(erg_governor *g, const double *f, const double *q) {
     erg_bundle b;
@@ -71,6 +72,9 @@ int shim_init_geometry(erg_governor *g, const double *f, const double *q) {
     geo.overlap_portal = q;
     q += 3 * geo.n_overlaps;
     geo.overlap_clearance = q;
+    q += geo.n_overlaps;
+    geo.moving_k = q[0];
+    geo.moving_dt_max = q[1];
     return erg_init_full(g, &b, &geo, &o);
 }
 
@@ -91,4 +95,14 @@ void shim_dyn_state(const erg_governor *g, double *out) {
     out[5] = (double)g->has_target;
     out[6] = (double)g->switches;
     out[7] = (double)g->m;
+}
+
+/* evading, evade_blocked, dt_over, n_mov, pace, tube */
+void shim_moving_state(const erg_governor *g, double *out) {
+    out[0] = (double)g->evading;
+    out[1] = (double)g->evade_blocked;
+    out[2] = (double)g->dt_over;
+    out[3] = (double)g->n_mov;
+    out[4] = (double)g->pace;
+    out[5] = (double)g->tube;
 }

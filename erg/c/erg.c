@@ -61,6 +61,9 @@
 #define ERG_TAYLOR 16
 #endif
 #define R(x) ((erg_real)(x))
+
+static erg_real rhypot(erg_real x, erg_real y) { return RSQRT(x * x + y * y); }
+#define RHYPOT(x, y) rhypot(x, y)
 #define NMAX ERG_MAX_STATES
 #define MMAX ERG_MAX_CONSTRAINTS
 #define ERG_MAGIC 0x45524731u /* "ERG1" */
@@ -351,6 +354,7 @@ int erg_init_options(erg_governor *g, const erg_bundle *b, const erg_options *op
     g->cell = -1;
     g->target_cell = -1;
     g->update_status = ERG_UPDATE_NONE;
+    g->evading = -1;
     for (j = 0; j < NMAX; ++j) g->xm_last[j] = R(NAN);
 
     /* observer of the coordinates [p; p_dot] does not fix */
@@ -586,6 +590,7 @@ static erg_status hold(erg_governor *g, erg_status status, double v[3]) {
 
 static void dyn_pre(erg_governor *g, const double x[6], erg_real p[3]);
 static void decide(erg_governor *g);
+static void pbar(const erg_governor *g, const erg_real v[3], erg_real out[3]);
 
 erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], double dt, double v_out[3]) {
     erg_real xr[6], y[6], p[3], v[3], xm[NMAX], e[NMAX], ee[ERG_N_PACKED];
@@ -598,6 +603,7 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
         for (i = 0; i < 3; ++i) v_out[i] = NAN;
         return ERG_ERROR;
     }
+    g->dt_over = 0;
     {
         int ok = x && p_des && isfinite(dt) && dt > 0.0;
         for (i = 0; ok && i < 6; ++i) ok = isfinite(x[i]) && fabs(x[i]) < ERG_MAX_ABS;
@@ -688,10 +694,48 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
             if (RSQRT(dx * dx + dy * dy) - g->radius[i] < R(0)) status = ERG_VIOLATION;
         }
     } else {
-        erg_real h, cap = dist > g->eta ? dist : g->eta;
+        erg_real h, cap = dist > g->eta ? dist : g->eta, pb[3] = {R(0), R(0), R(0)}, sp[3] = {R(0), R(0), R(0)};
+        int clear = 0; /* pacing rule, field step: the trial must keep p_bar band clear of every moving disk */
         delta = g->kappa * gmin;
         h = dtr * delta;
         if (cap < h) h = cap;
+        if (g->n_mov > 0) { /* erg.Governor._paced_step: evade, or pace the field's step */
+            erg_real worst = R(INFINITY);
+            int kk = -1;
+            pbar(g, v, pb);
+            for (i = 0; i < g->n_mov; ++i) {
+                erg_real dd = RHYPOT(pb[0] - g->mov_o[2 * i], pb[1] - g->mov_o[2 * i + 1]) - g->mov_R[i] - g->mov_band[i];
+                if (dd < worst) {
+                    worst = dd;
+                    kk = i;
+                }
+            }
+            g->evading = -1;
+            g->evade_blocked = 0;
+            if (worst < R(0)) {
+                erg_real wx = pb[0] - g->mov_o[2 * kk], wy = pb[1] - g->mov_o[2 * kk + 1], nrm = RHYPOT(wx, wy);
+                erg_real away[3];
+                away[0] = nrm > R(0) ? wx / nrm : R(1);
+                away[1] = nrm > R(0) ? wy / nrm : R(0);
+                away[2] = R(0);
+                for (i = 0; i < 3; ++i)
+                    rho[i] = g->has_ginv ? g->Ginv[3 * i] * away[0] + g->Ginv[3 * i + 1] * away[1] + g->Ginv[3 * i + 2] * away[2]
+                                         : away[i];
+                h = g->pace * dtr;
+                g->evading = g->mov_id[kk];
+            } else {
+                erg_real speed;
+                for (i = 0; i < 3; ++i) sp[i] = g->G[3 * i] * rho[0] + g->G[3 * i + 1] * rho[1] + g->G[3 * i + 2] * rho[2];
+                speed = RSQRT(sp[0] * sp[0] + sp[1] * sp[1] + sp[2] * sp[2]);
+                if (speed > R(0)) {
+                    erg_real hp = g->pace * dtr / speed;
+                    if (hp < h) h = hp;
+                }
+                clear = 1;
+            }
+            for (i = 0; i < 3; ++i) sp[i] = g->G[3 * i] * rho[0] + g->G[3 * i + 1] * rho[1] + g->G[3 * i + 2] * rho[2];
+            if (dt > g->moving_dt_max) g->dt_over = 1;
+        }
         if (h > R(0)) {
             erg_real u[NMAX], hr[2 * MMAX], ec[NMAX], gc[MMAX], Vc[MMAX], frac = R(1);
             int it;
@@ -785,6 +829,16 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
                     if (!(gc[i] - Vc[i] >= R(0))) pass = 0;
 #endif
                 }
+                for (i = 0; pass && clear && i < g->n_mov; ++i) { /* p_bar of the trial, band clear of each disk */
+                    erg_real px = pb[0] + t * sp[0], py = pb[1] + t * sp[1];
+                    erg_real ox = g->mov_o[2 * i], oy = g->mov_o[2 * i + 1];
+#if ERG_SINGLE /* float: the clearance must beat a bound on its rounding */
+                    erg_real tol = R(16) * R(U_FLOAT) * (RFABS(px) + RFABS(py) + RFABS(ox) + RFABS(oy) + g->mov_R[i] + g->mov_band[i]);
+#else
+                    erg_real tol = R(0);
+#endif
+                    if (!(RHYPOT(px - ox, py - oy) - g->mov_R[i] >= g->mov_band[i] + tol)) pass = 0;
+                }
                 if (pass) {
                     for (j = 0; j < 3; ++j) v[j] = v[j] + t * rho[j];
                     for (i = 0; i < m; ++i) {
@@ -800,6 +854,7 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
                 frac *= R(0.5);
             }
         }
+        if (g->n_mov > 0 && g->evading >= 0 && !(fraction > R(0))) g->evade_blocked = 1;
     }
     for (i = 0; i < 3; ++i) {
         g->v[i] = v[i];
@@ -1327,6 +1382,10 @@ int erg_init_full(erg_governor *g, const erg_bundle *b, const erg_geometry *geo,
         for (j = 0; j < 3; ++j) g->ov_portal[3 * k + j] = R(geo->overlap_portal[3 * k + j]);
         g->ov_clear[k] = R(geo->overlap_clearance[k]);
     }
+    if (!isfinite(geo->moving_k) || !isfinite(geo->moving_dt_max)) return ERG_E_NONFINITE;
+    if (geo->moving_k > 0.0 && !(geo->moving_dt_max > 0.0)) return ERG_E_GEOMETRY;
+    g->moving_k = geo->moving_k;
+    g->moving_dt_max = geo->moving_dt_max;
     for (j = 0; j < NMAX; ++j) g->xm_last[j] = R(NAN);
     g->dyn = g->n_cells > 0;
     g->magic = ERG_MAGIC;
@@ -1344,7 +1403,7 @@ erg_update_status erg_update_geofence(erg_governor *g, const double *wall_c, con
                                       const double *cyl_center, const double *cyl_radius,
                                       const double *cyl_max_speed, int n_cylinders, double reaction_time) {
     erg_con *t;
-    int i, j, f, max_cell = 0;
+    int i, j, f, max_cell = 0, n_mov = 0, first_mov = -1, ns = 0;
     if (!g || g->magic != ERG_MAGIC) return ERG_UPDATE_REFUSED;
     if (n_walls < 0 || n_cylinders < 0 || (n_walls && (!wall_c || !wall_d)) || (n_cylinders && (!cyl_center || !cyl_radius)))
         return refuse(g, ERG_R_NULL, -1);
@@ -1352,7 +1411,9 @@ erg_update_status erg_update_geofence(erg_governor *g, const double *wall_c, con
     if (reaction_time < 0.0) return refuse(g, ERG_R_REACTION_TIME, -1);
     for (i = 0; i < g->n_cells; ++i)
         if (g->cell_nw[i] > max_cell) max_cell = g->cell_nw[i];
-    if (n_walls + n_cylinders + max_cell > MMAX) return refuse(g, ERG_R_TOO_MANY, -1);
+    for (i = 0; cyl_max_speed && i < n_cylinders; ++i)
+        if (cyl_max_speed[i] > 0.0) ++n_mov;
+    if (n_walls + n_cylinders - n_mov + max_cell > MMAX || n_mov > ERG_MAX_MOVING) return refuse(g, ERG_R_TOO_MANY, -1);
     t = TARGET(g);
     for (i = 0; i < n_walls; ++i) {
         const double *c = wall_c + 3 * i;
@@ -1367,27 +1428,51 @@ erg_update_status erg_update_geofence(erg_governor *g, const double *wall_c, con
         if (!(cyl_radius[i] > 0.0)) return refuse(g, ERG_R_RADIUS, n_walls + i);
         if (!isfinite(sp)) return refuse(g, ERG_R_NOT_FINITE, n_walls + i);
         if (sp < 0.0) return refuse(g, ERG_R_SPEED, n_walls + i);
-        if (sp > 0.0) return refuse(g, ERG_R_MOVING, n_walls + i);
         if (family_for(g, 1, 0) < 0) return refuse(g, ERG_R_NO_FAMILY, n_walls + i);
+        if (sp > 0.0 && first_mov < 0) first_mov = i;
     }
-    /* accepted: the pending target (a later update replaces a pending one) */
+    if (first_mov >= 0 && !(g->moving_k > 0.0)) return refuse(g, ERG_R_NO_DECAY, n_walls + first_mov);
+    /* accepted.  Moving cylinders: in force at once (erg.updates.DynamicGeofence._set_moving) */
+    g->n_mov = 0;
+    g->pace = R(0);
+    g->tube = R(0);
+    if (first_mov >= 0) {
+        double pace = 0.0, tube;
+        for (i = 0; i < n_cylinders; ++i)
+            if (cyl_max_speed[i] > pace) pace = cyl_max_speed[i];
+        tube = g->moving_k * pace;
+        for (i = 0; i < n_cylinders; ++i) {
+            double s = cyl_max_speed[i];
+            if (!(s > 0.0)) continue;
+            g->mov_id[g->n_mov] = i;
+            g->mov_o[2 * g->n_mov] = R(cyl_center[2 * i]);
+            g->mov_o[2 * g->n_mov + 1] = R(cyl_center[2 * i + 1]);
+            g->mov_R[g->n_mov] = R(cyl_radius[i] + s * reaction_time);
+            g->mov_band[g->n_mov] = R(tube + s * reaction_time);
+            ++g->n_mov;
+        }
+        g->pace = R(pace);
+        g->tube = R(tube);
+    }
+    /* the static constraints: the pending target (a later update replaces a pending one) */
     for (i = 0; i < n_walls; ++i) {
         f = family_for(g, 0, wall_c + 3 * i);
         fence_con(&t[i], 0, -1 - f, wall_c + 3 * i, wall_d[i], 0, 0.0, 0.0);
     }
+    ns = n_walls;
     for (i = 0; i < n_cylinders; ++i) {
-        double sp = cyl_max_speed ? cyl_max_speed[i] : 0.0;
+        if (cyl_max_speed && cyl_max_speed[i] > 0.0) continue;
         f = family_for(g, 1, 0);
-        fence_con(&t[n_walls + i], 1, -1 - f, 0, 0.0, cyl_center + 2 * i, cyl_radius[i], sp * reaction_time);
+        fence_con(&t[ns++], 1, -1 - f, 0, 0.0, cyl_center + 2 * i, cyl_radius[i], 0.0);
     }
-    for (i = 0; i < n_walls + n_cylinders; ++i) /* a constraint already in force keeps its own certificate */
+    for (i = 0; i < ns; ++i) /* a constraint already in force keeps its own certificate */
         for (j = 0; j < g->n_fence; ++j)
             if (same_geometry(&t[i], &FENCE(g)[j])) {
                 t[i].src = FENCE(g)[j].src;
                 break;
             }
-    for (i = 0; i < n_walls + n_cylinders; ++i) con_tables(g, &t[i]);
-    g->n_target = n_walls + n_cylinders;
+    for (i = 0; i < ns; ++i) con_tables(g, &t[i]);
+    g->n_target = ns;
     g->has_target = 1;
     g->dyn = 1;
     decide(g);

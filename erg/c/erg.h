@@ -19,7 +19,14 @@
  * &ERG_BUNDLE, &ERG_GEOMETRY, &opts) also loads the bundle's certified families
  * and cell graph; erg_update_geofence replaces the geofence in flight (in force
  * only once the state satisfies it, else pending with a retreat, as
- * erg.Governor.update_geofence; moving obstacles are refused).
+ * erg.Governor.update_geofence).  Moving obstacles (a cylinder with max_speed > 0) follow
+ * erg.Governor's pacing rule (docs/governor.md, "Moving obstacles"): in force at once, never a
+ * Lyapunov margin, not in the navigation field; while one is in force every step moves the
+ * equilibrium position p_bar by at most U dt (U = the largest max_speed), a field step is
+ * accepted only if p_bar stays c + s tau clear of each obstacle's grown disk, and closer than
+ * that the step evades (p_bar straight away from the closest disk by U dt); static margins are
+ * checked on every step.  The tube constant c / U (one linear solve) is computed offline by
+ * `sysid export-c` (ERG_MOVING_K in bundle.h, erg_geometry.moving_k): no solver on board.
  *
  * Rules: no malloc, no global mutable state (everything lives in the
  * erg_governor the caller owns), only <math.h> and <stdint.h>.  Sizes are fixed
@@ -56,11 +63,14 @@ typedef ERG_REAL erg_real;
 #ifndef ERG_MAX_CELL_WALLS
 #define ERG_MAX_CELL_WALLS 8 /* walls per cell (a box has 6) */
 #endif
+#ifndef ERG_MAX_MOVING
+#define ERG_MAX_MOVING 4 /* moving cylinders in force at once (erg_update_geofence, max_speed > 0) */
+#endif
 #define ERG_MAX_FAMILIES 3 /* wall/horizontal, wall/any, cylinder */
 #define ERG_MAX_OVERLAPS (ERG_MAX_CELLS * (ERG_MAX_CELLS - 1) / 2)
 
-#if ERG_MAX_STATES < 6 || ERG_MAX_CONSTRAINTS < 1
-#error "ERG_MAX_STATES must be >= 6 and ERG_MAX_CONSTRAINTS >= 1"
+#if ERG_MAX_STATES < 6 || ERG_MAX_CONSTRAINTS < 1 || ERG_MAX_MOVING < 1
+#error "ERG_MAX_STATES must be >= 6, ERG_MAX_CONSTRAINTS >= 1 and ERG_MAX_MOVING >= 1"
 #endif
 
 #define ERG_VERSION "1.0.0"
@@ -115,8 +125,15 @@ typedef struct erg_geometry {
     const int *overlap_cells;   /* (n_overlaps, 2) */
     const double *overlap_portal;    /* (n_overlaps, 3) [m] */
     const double *overlap_clearance; /* (n_overlaps) [m] */
+    /* pacing rule of moving cylinders (erg.updates.pacing_constants, computed offline): the tube
+     * radius per m/s of pace, k = sqrt(q) beta dt_max / (1 - exp(-mu dt_max / 2)) [s], for steps
+     * at most moving_dt_max [s] apart.  moving_k <= 0: no Lyapunov matrix of the model decays,
+     * moving cylinders are refused (ERG_R_NO_DECAY). */
+    double moving_k;
+    double moving_dt_max;
 } erg_geometry;
-#define ERG_GEOMETRY_ABI ((uint32_t)(ERG_ABI ^ (((uint32_t)ERG_MAX_CELLS << 26) | ((uint32_t)ERG_MAX_CELL_WALLS << 4))))
+#define ERG_GEOMETRY_ABI ((uint32_t)(ERG_ABI ^ (((uint32_t)ERG_MAX_CELLS << 26) | ((uint32_t)ERG_MAX_CELL_WALLS << 4) | \
+                                                ((uint32_t)ERG_MAX_MOVING << 14))))
 
 /* erg_update_geofence results (the statuses of erg.Governor.update_geofence) */
 typedef enum erg_update_status {
@@ -134,13 +151,13 @@ typedef enum erg_update_status {
 #define ERG_R_SPEED 4         /* a max_speed < 0 */
 #define ERG_R_REACTION_TIME 5 /* reaction_time < 0 or not finite */
 #define ERG_R_NO_FAMILY 6     /* a constraint no certified family covers */
-#define ERG_R_TOO_MANY 7      /* more constraints than ERG_MAX_CONSTRAINTS (with the cell walls) */
+#define ERG_R_TOO_MANY 7      /* more constraints than ERG_MAX_CONSTRAINTS (static ones, with the cell walls),
+                               * or more moving cylinders than ERG_MAX_MOVING */
 #define ERG_R_NO_STATE 8      /* pending: no step yet (decided after the first step) */
 #define ERG_R_NOT_SATISFIED 9 /* pending: the current state does not satisfy constraint update_index */
 #define ERG_R_NULL 10         /* a NULL array with a count > 0, or the governor is not initialised */
-#define ERG_R_MOVING 11       /* a max_speed > 0: moving obstacles (erg.Governor's pacing rule) are not in the
-                               * C runtime; give the fix as a static cylinder of radius r + s tau (pending
-                               * until the state satisfies it) */
+#define ERG_R_NO_DECAY 11     /* a max_speed > 0, but no Lyapunov matrix of the model has a decay rate
+                               * (erg_geometry.moving_k <= 0): no pace keeps it clear */
 
 /* One constraint with its certificate (internal). */
 typedef struct erg_con {
@@ -237,7 +254,20 @@ typedef struct erg_governor {
     erg_real route_key[3], route_pdes[3];
     erg_real xm_last[ERG_MAX_STATES];
     erg_update_status update_status; /* of the last erg_update_geofence (read-only) */
-    int update_reason, update_index; /* ERG_R_* and the constraint concerned (walls first, then cylinders) */
+    int update_reason, update_index; /* ERG_R_* and the constraint concerned: refused, the index in the update
+                                      * (walls first, then cylinders); pending, the index among the static
+                                      * constraints of the update (moving ones are never pending) and the cell's walls */
+    /* moving cylinders (pacing rule) */
+    double moving_k, moving_dt_max;  /* erg_geometry's */
+    int n_mov, mov_id[ERG_MAX_MOVING]; /* in force; mov_id: index among the update's cylinders */
+    erg_real mov_o[2 * ERG_MAX_MOVING], mov_R[ERG_MAX_MOVING], mov_band[ERG_MAX_MOVING]; /* centre, r + s tau, c + s tau */
+    erg_real pace, tube;              /* U = max s [m/s], c = moving_k U [m] */
+    /* diagnostics of the pacing rule (read-only) */
+    int evading;       /* the moving cylinder the last paced step evaded (its index among the update's
+                        * cylinders), -1: none; as erg.Governor's diagnostics.evading it is set by each
+                        * step that runs the pacing rule (status ok) and kept by the others */
+    int evade_blocked; /* that evasion failed the static margins at every halving: v held */
+    int dt_over;       /* the last step ran the pacing rule with dt > moving_dt_max (outside its guarantee) */
 } erg_governor;
 
 extern const erg_options ERG_DEFAULT_OPTIONS;
@@ -262,7 +292,9 @@ int erg_init_full(erg_governor *g, const erg_bundle *b, const erg_geometry *geo,
 
 /* Replace the geofence in flight (erg.Governor.update_geofence): walls (n_walls, 3) c and d,
  * admissible c . p + d >= 0; vertical cylinders (n_cylinders, 2) centre, radius and max_speed
- * (NULL: all 0; a max_speed > 0 is refused, ERG_R_MOVING: see there).
+ * (NULL: all 0).  A cylinder with max_speed s > 0 is a moving obstacle (a fix, its true centre;
+ * reaction_time tau: the longest time to the next fix): in force at once as the disk of radius
+ * r + s tau, never pending, enforced by the pacing rule (top of this file), not by a margin.
  * The lists replace the whole geofence (the bundle's included; cells stay).  Each constraint
  * takes its certified family's P (one identical to a constraint in force keeps that one's).
  * ERG_UPDATE_OK: in force; ERG_UPDATE_PENDING: the state does not satisfy it yet, the old

@@ -163,12 +163,32 @@ def _ints(name: str, values) -> str:
     return f"static const int {name}[{len(values)}] ERG_UNUSED = {{{', '.join(values)}}};"
 
 
+def moving_constant(bundle) -> tuple[float, float]:
+    """The pacing rule's tube constant for the C runtime: ``(k, dt_max)``.
+
+    ``k`` [s] is the tube radius per m/s of pace that :class:`erg.Governor` uses for a moving
+    cylinder (``erg.updates.pacing_constants`` of the model with the bundle's first cylinder
+    family's ``P`` as a candidate, as ``DynamicGeofence._moving_consts`` computes it at the first
+    moving update; one linear solve), ``dt_max = erg.updates.MOVING_DT_MAX`` the step it covers.
+    ``k = -1.0`` when no candidate decays or the bundle certifies no cylinder family (the C
+    runtime then refuses moving cylinders, as the Python one does).
+    """
+    from erg.updates import MOVING_DT_MAX, pacing_constants
+
+    fam = next((f for f in getattr(bundle, "families", ()) if f.kind == "cylinder"), None)
+    if fam is None:
+        return -1.0, float(MOVING_DT_MAX)
+    k = float(pacing_constants(bundle.A, bundle.C, bundle.E, (fam.P,))["k"])
+    return (k if np.isfinite(k) and k > 0.0 else -1.0), float(MOVING_DT_MAX)
+
+
 def _geometry_lines(bundle) -> list[str]:
     """Families, cells and overlaps (``ERG_GEOMETRY`` for ``erg_init_full``), always emitted."""
     fams = list(getattr(bundle, "families", ()))
     cells = list(getattr(bundle, "cells", ()))
     ovs = list(getattr(bundle, "overlaps", ()))
     walls = [w for c in cells for w in c.walls]
+    k_moving, dt_moving = moving_constant(bundle)
     lines = [
         "/* run-time updates (erg_update_geofence) and non-convex rooms (cells): load with",
         " *     erg_init_full(&gov, &ERG_BUNDLE, &ERG_GEOMETRY, &ERG_DEFAULT_OPTIONS);",
@@ -177,6 +197,10 @@ def _geometry_lines(bundle) -> list[str]:
         f"#define ERG_N_CELLS {len(cells)}",
         f"#define ERG_N_CELL_WALLS_MAX {max((len(c.walls) for c in cells), default=0)}",
         f"#define ERG_N_OVERLAPS {len(ovs)}",
+        "/* moving cylinders (pacing rule, computed offline by erg.updates.pacing_constants): tube radius",
+        " * per m/s of pace [s] for steps at most ERG_MOVING_DT_MAX [s] apart; -1: moving cylinders refused */",
+        f"#define ERG_MOVING_K ({_double(k_moving)})",
+        f"#define ERG_MOVING_DT_MAX ({_double(dt_moving)})",
     ]
     if fams:
         lines += [_names("ERG_FAMILY_NAMES", [f.kind if f.kind == "cylinder" else f"wall/{f.normals}" for f in fams]),
@@ -200,7 +224,8 @@ def _geometry_lines(bundle) -> list[str]:
               ("cell_wall_d", "&ERG_CELL_WALL_D[0]" if cells else "0"), ("n_overlaps", "ERG_N_OVERLAPS"),
               ("overlap_cells", "&ERG_OVERLAP_CELLS[0]" if ovs else "0"),
               ("overlap_portal", "&ERG_OVERLAP_PORTAL[0][0]" if ovs else "0"),
-              ("overlap_clearance", "&ERG_OVERLAP_CLEARANCE[0]" if ovs else "0")]
+              ("overlap_clearance", "&ERG_OVERLAP_CLEARANCE[0]" if ovs else "0"),
+              ("moving_k", "ERG_MOVING_K"), ("moving_dt_max", "ERG_MOVING_DT_MAX")]
     lines += [
         "#if ERG_N_CELLS > ERG_MAX_CELLS || ERG_N_CELL_WALLS_MAX > ERG_MAX_CELL_WALLS || "
         "ERG_N_OVERLAPS > ERG_MAX_OVERLAPS",

@@ -128,13 +128,14 @@ def test_undefined_behaviour_sanitizer_build_agrees(tmp_path):
     _agree(erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [2.0, 3.2, -1.0]}, steps=1500))
 
 
-def test_moving_obstacles_are_refused_by_the_c_runtime(lib):
+def test_moving_obstacles_are_in_force_at_once_and_not_a_margin_in_c(lib):
     g = erg_c.CGovernor(_bundle(), lib)
     g.reset([0.0, 0.0, -1.0])
     g.step([0.0, 0.0, -1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0], 1 / 120)
-    assert g.update_geofence([], [((1.0, 1.0), 0.1, "person", 0.5)], reaction_time=0.1) == "refused"
-    assert g.dynamic_state["update_reason"] == 11 and g.dynamic_state["m"] == 1  # ERG_R_MOVING, unchanged
+    assert g.update_geofence([], [((1.0, 1.0), 0.1, "person", 0.5)], reaction_time=0.1) == "ok"
+    assert g.dynamic_state["m"] == 0 and g.moving_state["n_moving"] == 1  # pacing rule (tests/erg/test_c_moving.py)
     assert g.update_geofence([], [((1.0, 1.0), 0.1 + 0.5 * 0.1, "person")]) == "ok"  # its reach, given static
+    assert g.dynamic_state["m"] == 1 and g.moving_state["n_moving"] == 0
 
 
 def test_a_perturbed_update_is_caught(lib):
