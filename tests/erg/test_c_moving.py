@@ -14,6 +14,7 @@ import pytest
 
 from benchmarks import erg_c
 from benchmarks.safety_study import PAPER_A, PAPER_B, PAPER_C, PAPER_D
+from erg import Governor
 from erg.updates import MOVING_DT_MAX, pacing_constants
 from sysid.certification.families import with_families
 from sysid.certification.moving import speed_bound
@@ -149,13 +150,23 @@ def test_an_obstacle_pinning_the_drone_against_a_wall_holds_as_in_python(lib):
     _agree(res)  # includes the "blocked by the static constraints" flag at the same steps
     assert res["positions"][:, 0].min() >= -0.3
     assert res["evading"][-1] == "person"
-    g = erg_c.CGovernor(b, erg_c.load(erg_c.build("double")))
-    g.reset(np.linalg.solve(b.C @ b.E, np.array([-0.25, 0.0, -1.0]) - b.C @ b.e0))
+    # held against the wall (the state kept where it is): the evasion runs out of static margin
+    g, gov = erg_c.CGovernor(b, lib), Governor(b)
     x = np.array([-0.25, 0.0, -1.0, 0.0, 0.0, 0.0])
-    g.update_geofence([back], [((0.5, 0.0), RADIUS, "person", speed)], reaction_time=TAU)
+    v0 = np.linalg.solve(b.C @ b.E, x[:3] - b.C @ b.e0)
+    blocked = 0
+    for h in (g, gov):
+        h.reset(v0)
+        h.step(x, x[:3], 1 / 120)
+        h.update_geofence([back], [((0.5, 0.0), RADIUS, "person", speed)], reaction_time=TAU)
     for _ in range(240):
-        g.step(x, [0.0, 0.0, -1.0], 1 / 120)
-    assert g.moving_state["evading"] == 0 and g.moving_state["evade_blocked"]
+        dv = g.step(x, [0.0, 0.0, -1.0], 1 / 120) - gov.step(x, [0.0, 0.0, -1.0], 1 / 120)
+        assert np.max(np.abs(dv)) <= 1e-9
+        d, ms = gov.diagnostics, g.moving_state
+        assert d.evading == "person" and ms["evading"] == 0
+        assert ms["evade_blocked"] == ("blocked by the static constraints" in d.reason)
+        blocked += ms["evade_blocked"]
+    assert blocked > 100 and np.all(gov.diagnostics.margin >= 0.0)
 
 
 def test_refused_moving_updates_change_nothing_in_c_either(lib):
@@ -280,3 +291,52 @@ int main(void) {
                     "-lm"], check=True, capture_output=True, text=True)
     evaded, vx = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()
     assert int(evaded) == 120 and float(vx) < -0.1  # closer than c + s tau: pushed away (-x) every step
+
+
+def test_random_static_updates_while_an_obstacle_moves_agree(lib):
+    """Pending and applied static updates (walls, pillars near the drone) while the obstacle's fixes arrive."""
+    rng = np.random.default_rng(7)
+    b = _bundle()
+    seen = set()
+    for flight in range(3):
+        speed = float(rng.uniform(0.2, 0.8))
+        a = rng.uniform(0, 2 * np.pi)
+        start = 1.6 * np.array([np.cos(a), np.sin(a)])
+
+        def track(t, start=start, speed=speed):
+            return start - start / np.linalg.norm(start) * speed * min(t, 3.0 / speed)
+
+        steps = 120 * 8
+        statics = erg_c.random_update_events(rng, b, steps, n_updates=4, refused=False)
+        at = sorted(statics)
+        events = {}
+        for k in range(0, steps, FIX_EVERY):
+            src = max((s for s in at if s <= k), default=None)
+
+            def ev(p, k=k, src=src):
+                walls, cyls, _ = statics[src](p) if src is not None else ([(PAPER_WALL.c, PAPER_WALL.d, "wall")], [], 0)
+                return walls, [*cyls, (track(k / 120), RADIUS, "person", speed)], TAU
+
+            events[k] = ev
+        res = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [1.0, -0.5, -1.0]}, steps=steps,
+                                events=events, noise=1e-3, seed=flight)
+        _agree(res)
+        seen |= {u.split(":")[0] for u in res["updates"]}
+        assert any(e == "person" for e in res["evading"])
+    assert {"ok", "pending"} <= seen
+
+
+def test_a_perturbed_obstacle_speed_is_caught(lib):
+    """The comparison can fail: the C runtime told 1 % more speed drifts away from Python."""
+    b = _bundle(walls=())
+    g, gov = erg_c.CGovernor(b, lib), Governor(b)
+    x = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])
+    v0 = np.linalg.solve(b.C @ b.E, x[:3] - b.C @ b.e0)
+    for h in (g, gov):
+        h.reset(v0)
+        h.step(x, x[:3], 1 / 120)
+    gov.update_geofence(cylinders=[((1.2, 0.0), RADIUS, "person", 0.3)], reaction_time=TAU)
+    g.update_geofence([], [((1.2, 0.0), RADIUS, "person", 0.303)], reaction_time=TAU)
+    dv = max(float(np.max(np.abs(g.step(x, [0.5, 0.0, -1.0], 1 / 120) - gov.step(x, [0.5, 0.0, -1.0], 1 / 120))))
+             for _ in range(120))
+    assert dv > 1e-6
