@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench clean data lock
+.PHONY: demo test bench clean data lock fleet-data
 
 LOCK   := requirements.lock
 
@@ -25,6 +25,10 @@ bench: $(STAMP)
 
 data: $(STAMP)
 	$(BIN)/python -m sysid.sim.sample_data data
+
+# The simulated fleet of pipelines/fleet.toml (10 vehicles x 20 flights, one with a degraded motor).
+fleet-data: $(STAMP)
+	$(BIN)/python -m sysid.sim.fleet data/fleet --vehicles 10 --flights 20 --jobs 2
 
 clean:
 	rm -rf build

@@ -68,6 +68,11 @@ def _is_bundle(path: Path) -> bool:
     return isinstance(doc, dict) and "bundle_id" in doc and "schema_version" in doc
 
 
+def _is_fleet(path: Path) -> bool:
+    doc = _json(path)
+    return isinstance(doc, dict) and "vehicles" in doc and "outliers" in doc
+
+
 @dataclass(frozen=True)
 class OutputKind:
     """What a stage writes at ``--out``.
@@ -97,6 +102,8 @@ KINDS: dict[str, OutputKind] = {
     "scenario": OutputKind("scenario", "dir", _is_scenario, primary="metrics.json",
                            members=("metrics.json", "*.png", "*.svg", "*.pdf", "manifest.json")),
     "bundle": OutputKind("bundle", "file", _is_bundle),
+    "fleet": OutputKind("fleet", "dir", _is_fleet, primary="fleet.json",
+                        members=("fleet.json", "report.html", "models", "manifest.json")),
 }
 """The output of every stage that writes through :func:`check_out` (ingest keeps its own check)."""
 

@@ -15,10 +15,13 @@ def test_docs_pipeline_md_is_what_the_options_generate():
 
 
 def test_every_option_of_every_stage_is_documented_with_its_default():
-    text = render()
-    for stage, cls in stage_options().items():
-        for row in cls.describe():
-            line = next((ln for ln in text.splitlines() if ln.startswith(f"| `{row['key']}` |")
-                         and f"`{row['flag']}`" in ln), None)
+    from sysid.pipeline.reference import TABLES
+
+    sections = {chunk.split("\n", 1)[0]: chunk for chunk in render().split("\n## ")[1:]}
+    for stage, title in TABLES:
+        section = sections[title]
+        for row in stage_options()[stage].describe():
+            line = next((ln for ln in section.splitlines() if ln.startswith(f"| `{row['key']}` |")), None)
             assert line is not None, (stage, row["key"])
             assert f"`{row['default']}`" in line.replace("\\|", "|"), (stage, row["key"], line)
+    assert {s for s, _ in TABLES} == set(stage_options())  # no stage left out

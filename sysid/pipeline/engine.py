@@ -344,7 +344,7 @@ def _explain(reasons: dict) -> list[str]:
     return text
 
 
-LEVELS = (("ingest",), ("identify",), ("validate", "synthesize"), ("bundle",), ("scenarios",))
+LEVELS = (("ingest", "fleet"), ("identify",), ("validate", "synthesize"), ("bundle",), ("scenarios",))
 """Stages that can run side by side; doit runs one level per invocation, so its
 database is saved after every level and a killed run loses at most one level."""
 

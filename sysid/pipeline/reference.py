@@ -49,7 +49,13 @@ name = "corner"
 geofence = "paper-1"
 requests = [[0.0, 0.0, -1.0, 8.0], [1.5, 1.0, -1.0, 12.0]]   # x, y, z [m] (z down), hold [s]
 plant = "crazyflie"            # any [scenarios] key
+
+[fleet]                        # many vehicles: a model each, a fleet model, which one drifted (fleet.json)
+logs = "fleet/*/flight-*.mcap" # the vehicle id is the directory name (or vehicle = "metadata")
+order = 6
 ```
+
+A pipeline may hold only a `[fleet]` table (no `[inputs]`): see `pipelines/fleet.toml`.
 
 A log entry also takes `role`: `identify` (default; identification and
 validation see it) or `validate` (only validation sees it: a flight
@@ -66,7 +72,8 @@ must satisfy every constraint.
 """
 
 TABLES = (("ingest", "[ingest] (and each log entry)"), ("identify", "[identify]"), ("validate", "[validate]"),
-          ("synthesize", "[[geofence]]"), ("bundle", "[bundle]"), ("scenarios", "[scenarios]"))
+          ("synthesize", "[[geofence]]"), ("bundle", "[bundle]"), ("scenarios", "[scenarios] (and each [[scenario]])"),
+          ("fleet", "[fleet]"))
 
 
 def render() -> str:

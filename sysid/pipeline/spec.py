@@ -51,13 +51,16 @@ def stage_options() -> dict:
     from sysid.identification.stage import IdentifyOptions
     from sysid.validation.stage import ValidateOptions
 
+    from sysid.identification.fleet import FleetOptions
+
     return {"ingest": IngestOptions, "identify": IdentifyOptions, "validate": ValidateOptions,
-            "bundle": BundleOptions, "scenarios": ScenarioOptions, "synthesize": SynthesizeOptions}
+            "bundle": BundleOptions, "scenarios": ScenarioOptions, "synthesize": SynthesizeOptions,
+            "fleet": FleetOptions}
 
 
 STAGE_TABLES = ("ingest", "identify", "validate", "bundle", "scenarios")
 """The stage tables of a pipeline file; a ``[[geofence]]`` entry holds the synthesize options."""
-TOP_KEYS = {"name", "description", "inputs", "geofence", "scenario"} | set(STAGE_TABLES)
+TOP_KEYS = {"name", "description", "inputs", "geofence", "scenario", "fleet"} | set(STAGE_TABLES)
 LOG_ONLY_KEYS = {"path", "role"}
 GEOFENCE_ONLY_KEYS = {"name", "file", "scenario"}
 SCENARIO_ONLY_KEYS = {"name", "geofence"}
@@ -132,6 +135,8 @@ class PipelineSpec:
     params: dict  # stage name -> dict of parameters
     geofences: tuple[GeofenceChain, ...]
     flights: tuple[ScenarioFlight, ...] = ()
+    fleet: dict | None = None  # the [fleet] table (FleetOptions keys), or None
+    fleet_logs: tuple = ()     # the logs its glob matches
 
 
 def load_pipeline(path: str | Path) -> PipelineSpec:
@@ -153,7 +158,18 @@ def load_pipeline(path: str | Path) -> PipelineSpec:
     base = path.parent
     inputs = doc.get("inputs", {})
     _no_unknown(inputs, {"logs"}, "[inputs]", src)
-    logs = _logs(inputs.get("logs", []), base, src)
+    fleet, fleet_logs = None, ()
+    if "fleet" in doc:
+        from sysid.identification.fleet import fleet_logs as matched
+
+        fleet = doc["fleet"]
+        if not isinstance(fleet, dict) or "logs" not in fleet:
+            raise PipelineError(src, "[fleet] must be a table with `logs` (a glob of the fleet's logs)")
+        checked_options("fleet", fleet, "[fleet]", src)
+        fleet_logs = tuple(matched(str(fleet["logs"]), base))
+        if not fleet_logs:
+            raise PipelineError(src, f"[fleet] logs: no log matches {fleet['logs']!r}")
+    logs = _logs(inputs.get("logs", []), base, src) if (inputs.get("logs") or fleet is None) else ()
     params = {}
     for stage in STAGE_TABLES:
         table = doc.get(stage, {})
@@ -191,8 +207,10 @@ def load_pipeline(path: str | Path) -> PipelineSpec:
     clash = sorted(f.name for f in flights if f.name in taken)
     if clash:
         raise PipelineError(src, f"[[scenario]] name(s) {clash} already name a [[geofence]] entry's scenario")
+    if geofences and not logs:
+        raise PipelineError(src, "[[geofence]] needs [inputs] logs (the model its certificates are for)")
     return PipelineSpec(path.resolve(), name, str(doc.get("description", "")), logs, params, tuple(geofences),
-                        flights)
+                        flights, fleet, fleet_logs)
 
 
 def _flights(entries, geofences: set, defaults: dict, src: str) -> tuple[ScenarioFlight, ...]:

@@ -26,6 +26,7 @@ FUNCTIONS = {
     "synthesize": "sysid.certification.stage",
     "bundle": "sysid.deploy.stage",
     "scenarios": "sysid.closedloop.stage",
+    "fleet": "sysid.identification.fleet",
 }
 """Stage -> the module whose ``run`` the stage calls."""
 
@@ -69,7 +70,7 @@ class Stage:
         return stage_options()[self.stage].from_mapping(self.options, where=f"[{self.stage}]")
 
 
-STAGE_ORDER = ("ingest", "identify", "validate", "synthesize", "bundle", "scenarios")
+STAGE_ORDER = ("ingest", "identify", "validate", "synthesize", "bundle", "scenarios", "fleet")
 
 
 def _command(stage: str, words, options: dict) -> tuple[str, ...]:
@@ -95,6 +96,16 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
     stages: list[Stage] = []
     version = {"version": __version__}
 
+    if spec.fleet is not None:
+        fleet = root / "fleet"
+        stages.append(Stage(
+            "fleet", "fleet", fleet, ([str(p) for p in spec.fleet_logs],), "fleet",
+            tuple(spec.fleet_logs), (fleet / "fleet" / "fleet.json", fleet / "fleet" / "report.html"),
+            {**version, **_plain(spec.fleet)}, options=dict(spec.fleet),
+            command=("fleet", "(pipeline stage)", "--out", OUT),
+        ))
+    if not spec.logs:
+        return stages
     datasets: list[Path] = []
     identify_datasets: list[Path] = []
     for log in spec.logs:

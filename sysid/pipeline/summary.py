@@ -47,6 +47,18 @@ def render(spec: PipelineSpec, build_root: str | Path = "build", states: dict[st
         return "" if states.get(name, "fresh") == "fresh" else "  (stale: re-run to update)"
 
     lines = []
+    if "fleet" in stages:
+        doc = _load(stages["fleet"].targets[0])
+        if doc is None:
+            lines.append("fleet: not run")
+        else:
+            vehicles = doc.get("vehicles") if isinstance(doc.get("vehicles"), dict) else {}
+            outliers = doc.get("outliers") if isinstance(doc.get("outliers"), list) else []
+            lines.append(f"fleet: {len(vehicles)} vehicles; outliers: {', '.join(map(str, outliers)) or 'none'}"
+                         f"{mark('fleet')}")
+            lines.append(f"fleet report: {stages['fleet'].targets[1]}")
+    if "validate" not in stages:
+        return "\n".join(lines)
     val = stages["validate"]
     metrics = _load(val.targets[0])
     if metrics is None:

@@ -81,6 +81,9 @@ def test_every_pipeline_key_is_a_flag_of_its_stage_command():
     command = {"ingest": "ingest", "identify": "identify", "validate": "validate", "bundle": "bundle",
                "scenarios": "scenario", "synthesize": "synthesize"}
     for stage, cls in stage_options().items():
+        if stage not in command:  # [fleet]: a pipeline stage with no subcommand of its own
+            assert stage == "fleet"
+            continue
         options = {o for a in sub.choices[command[stage]]._actions for o in a.option_strings}
         missing = sorted(f.name for f in cls.option_fields() if spec_of(f).cli and flag_of(f) not in options)
         assert not missing, f"[{stage}] keys without a {command[stage]} flag: {missing}"

@@ -1,0 +1,146 @@
+"""The fleet stage: many vehicles' logs in; a model per vehicle, a fleet model, ``fleet.json`` and a report out.
+
+Identification never moves raw samples: each log's contribution to the Hankel
+factor and to the B/D/x0 least squares is computed where the log is read and
+merged by a tree reduction (:mod:`sysid.identification.merged`), in this process
+or on a Dask cluster (``workers`` / ``scheduler``).  The last flight of each
+vehicle (``holdout = "last"``) is held out and its simulation fit is the
+vehicle's ``fit_percent``; :mod:`sysid.validation.fleet` says which vehicles
+drifted from the fleet.
+
+:class:`FleetOptions` is the one definition of the ``[fleet]`` table's keys.
+"""
+
+from __future__ import annotations
+
+import glob
+from dataclasses import dataclass
+from pathlib import Path
+
+from sysid.errors import InputError, ParameterError
+from sysid.options import Options, integer, number, option, optional
+
+
+def _order(value):
+    from sysid.identification.stage import _order as order
+
+    out = order(value)
+    if out == "auto":
+        raise ValueError("must be given (a fleet's merged identification cannot choose it on held-out data)")
+    return out
+
+
+def _text(value):
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"must be text, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class FleetOptions(Options):
+    """Options of the fleet stage."""
+
+    stage = "fleet"
+    logs: str = option("", "glob of the fleet's logs, relative to the pipeline file (e.g. fleet/*/flight-*.mcap)",
+                       convert=_text, metavar="GLOB", cli=False)
+    vehicle: str = option("directory", "where a log's vehicle id comes from: the name of its directory, or the "
+                                       "log's metadata (MCAP 'fleet' record)", choices=("directory", "metadata"))
+    order: object = option(6, "state dimension of each model (whole model), or per axis x=..,y=..,z=..",
+                           convert=_order, kind="int | table")
+    structure: str = option("decoupled", "one model per axis (decoupled) or one MIMO model (full)",
+                            choices=("decoupled", "full"))
+    weight: str = option("moesp", "subspace weighting", choices=("moesp", "n4sid", "cva"))
+    horizon: int | None = option(None, "block rows of the Hankel matrix (automatic when not given)",
+                                 convert=optional(integer(minimum=2)), metavar="I")
+    holdout: str = option("last", "hold out each vehicle's last flight to measure its fit", choices=("last", "none"))
+    threshold: float = option(3.5, "robust z-score beyond which a vehicle is an outlier",
+                              convert=number(0.0, strict_min=True), metavar="Z")
+    workers: int = option(0, "Dask worker processes of a LocalCluster for the merges (0: in this process)",
+                          convert=integer(minimum=0), metavar="N")
+    scheduler: str | None = option(None, "address of a running Dask scheduler for the merges",
+                                   convert=optional(_text), metavar="ADDR")
+
+    def n4sid_options(self) -> dict:
+        return {"order": self.order, "structure": self.structure, "weight": self.weight, "horizon": self.horizon}
+
+
+def fleet_logs(pattern: str, base: Path | None = None) -> list[Path]:
+    full = str((base or Path(".")) / pattern) if not Path(pattern).is_absolute() else pattern
+    return [Path(p).resolve() for p in sorted(glob.glob(full))]
+
+
+def vehicles_of(logs, how: str) -> dict[str, list[str]]:
+    """{vehicle id: [log paths]} in name order."""
+    by: dict[str, list[str]] = {}
+    for log in logs:
+        if how == "metadata":
+            from sysid.sim.fleet import read_vehicle_id
+
+            vid = read_vehicle_id(log)
+        else:
+            vid = Path(log).parent.name
+        by.setdefault(vid, []).append(str(log))
+    return {v: sorted(p) for v, p in sorted(by.items())}
+
+
+def run(logs, out, options: FleetOptions | None = None) -> dict:
+    """Identify every vehicle and the fleet from ``logs`` (paths) and write ``out/``: fleet.json,
+    report.html, models/<vehicle>/model.json and models/fleet/model.json.  Returns the fleet document."""
+    from sysid.atomic import atomic_dir
+    from sysid.identification import merged
+    from sysid.identification.merged import load_segments
+    from sysid.outputs import check_out
+    from sysid.validation import fleet as F
+
+    options = (options or FleetOptions()).validated()
+    logs = [str(p) for p in logs]
+    if not logs:
+        raise ParameterError("logs", f"matches no log ({options.logs!r})")
+    check_out(out, stage="fleet", inputs=logs)
+    by = vehicles_of(logs, options.vehicle)
+    train, held = {}, {}
+    for v, paths in by.items():
+        if options.holdout == "last" and len(paths) < 2:
+            raise InputError(paths[0], f"vehicle {v} has one flight; holdout = \"last\" needs two (or holdout = "
+                                       "\"none\")")
+        train[v] = paths[:-1] if options.holdout == "last" else paths
+        held[v] = paths[-1:] if options.holdout == "last" else []
+    client, cluster = None, None
+    try:
+        if options.scheduler or options.workers:
+            from distributed import Client, LocalCluster
+
+            if options.scheduler:
+                client = Client(options.scheduler)
+            else:
+                cluster = LocalCluster(n_workers=options.workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=None)
+                client = Client(cluster)
+            models, fleet_model = merged.fit_fleet_dask(client, train, options.n4sid_options())
+        else:
+            models, fleet_model = merged.fit_fleet_local(train, options.n4sid_options())
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    fits = {v: F.fit_on(models[v].model_, [s for p in held[v] for s in load_segments(p)])
+            for v in by if held[v]} or None
+    doc = F.fleet_statistics({v: m.model_ for v, m in models.items()}, fleet_model.model_, fits,
+                             flights={v: len(p) for v, p in by.items()}, threshold=options.threshold)
+    doc["logs"] = {v: p for v, p in by.items()}
+    doc["held_out"] = {v: p for v, p in held.items() if p}
+    with atomic_dir(Path(out)) as tmp:
+        for v, m in models.items():
+            m.model_.save((tmp / "models" / v).mkdir(parents=True, exist_ok=True) or tmp / "models" / v)
+        fleet_model.model_.save((tmp / "models" / "fleet").mkdir(parents=True, exist_ok=True)
+                                or tmp / "models" / "fleet")
+        F.write_fleet_json(tmp / "fleet.json", doc)
+        F.write_fleet_report(tmp / "report.html", doc)
+    return doc
+
+
+def summary_lines(doc: dict, out) -> list[str]:
+    outliers = doc.get("outliers") or []
+    return [f"fleet: {len(doc.get('vehicles', {}))} vehicles; outliers: {', '.join(outliers) or 'none'}",
+            f"wrote {Path(out) / 'fleet.json'}, {Path(out) / 'report.html'}"]

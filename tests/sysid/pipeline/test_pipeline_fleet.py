@@ -1,0 +1,65 @@
+"""The [fleet] pipeline: per-vehicle models, a fleet model, fleet.json with the drifted vehicle, a report."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from sysid.cli import main
+from sysid.errors import PipelineError
+from sysid.pipeline.spec import load_pipeline
+from sysid.pipeline.stages import plan
+
+
+@pytest.fixture(scope="module")
+def fleet_dir(tmp_path_factory):
+    from sysid.sim.fleet import write_fleet
+
+    root = tmp_path_factory.mktemp("fleet")
+    manifest = write_fleet(root / "fleet", vehicles=4, flights=2, steps=3, quiet=True)
+    return root, manifest["degraded"]
+
+
+def _pipeline(root, fleet: str):
+    p = root / "fleet.toml"
+    p.write_text('name = "fleet"\n[fleet]\n' + fleet)
+    return p
+
+
+def test_the_fleet_table_is_one_stage_over_every_matched_log(fleet_dir):
+    root, _ = fleet_dir
+    spec = load_pipeline(_pipeline(root, 'logs = "fleet/*/flight-*.mcap"\norder = 6\n'))
+    (stage,) = plan(spec, root / "build")
+    assert stage.name == "fleet" and len(stage.file_dep) == 8 and stage.options_object().order == 6
+
+
+@pytest.mark.parametrize("table, message", [
+    ('order = 6\n', "[fleet] must be a table with `logs`"),
+    ('logs = "nowhere/*.mcap"\n', "no log matches"),
+    ('logs = "fleet/*/flight-*.mcap"\norder = "auto"\n', "[fleet] order: must be given"),
+    ('logs = "fleet/*/flight-*.mcap"\nvehicle = "serial"\n', "[fleet] vehicle: must be one of directory, metadata"),
+])
+def test_bad_fleet_tables_name_the_key(fleet_dir, table, message):
+    root, _ = fleet_dir
+    with pytest.raises(PipelineError) as err:
+        load_pipeline(_pipeline(root, table))
+    assert message in str(err.value)
+
+
+def test_the_fleet_run_finds_the_degraded_vehicle_and_a_second_run_does_nothing(fleet_dir, capsys):
+    root, degraded = fleet_dir
+    p = _pipeline(root, 'logs = "fleet/*/flight-*.mcap"\norder = 6\n')
+    build = root / "build"
+    assert main(["run", str(p), "--build-dir", str(build), "-q"]) == 0
+    out = build / "fleet" / "fleet" / "fleet"
+    doc = json.loads((out / "fleet.json").read_text())
+    assert doc["outliers"] == [degraded]
+    assert set(doc["vehicles"]) == {"veh-00", "veh-01", "veh-02", "veh-03"}
+    assert all(doc["vehicles"][v]["fit_percent"]["mean"] > 80 for v in doc["vehicles"])  # held-out flight
+    for v in [*doc["vehicles"], "fleet"]:
+        assert (out / "models" / v / "model.json").is_file()
+    assert "<img" in (out / "report.html").read_text()
+    capsys.readouterr()
+    assert main(["run", str(p), "--build-dir", str(build)]) == 0
+    assert "0 of 1 stage(s) to run" in capsys.readouterr().out
