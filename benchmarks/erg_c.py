@@ -645,9 +645,23 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(RESULTS))
     ap.add_argument("--dynamic", type=int, default=0, metavar="N",
                     help="only the updates-and-cells equivalence: N flights with random updates and N/5 rooms")
+    ap.add_argument("--moving", type=int, default=0, metavar="N",
+                    help="only the moving-obstacle equivalence: N flights (writes results/erg_c_moving_equivalence.json)")
     ap.add_argument("--update-cost", action="store_true",
                     help="only time erg_step with in-flight updates and cells (writes results/erg_c_updates.json)")
     args = ap.parse_args(argv)
+    if args.moving:
+        t0 = time.perf_counter()
+        res = run_moving_equivalence(args.moving, args.seed, load(build("double")), load(build("float")))
+        res["seconds"] = time.perf_counter() - t0
+        print(f"moving obstacles: {res['steps']} steps, {res['flights']} flights: max |v_c - v_py| "
+              f"{res['max_abs_dv']:.3g} m (float build {res['float_max_abs_dv']:.3g} m), mismatches: status "
+              f"{res['status_mismatches']}, update {res['update_mismatches']}, evading {res['evading_mismatches']}; "
+              f"steps evading {res['steps_evading']}; updates {res['update_statuses']}")
+        path = RESULTS.parent / "erg_c_moving_equivalence.json"
+        write_json(path, res)
+        print(f"wrote {path}")
+        return 0 if res["max_abs_dv"] <= 1e-9 and not res["flights_diverged"] else 1
     if args.dynamic:
         t0 = time.perf_counter()
         res = run_dynamic_equivalence(args.dynamic, max(1, args.dynamic // 5), args.seed, load(build("double")))
@@ -855,7 +869,8 @@ def update_step_cost(repeat: int = 5, steps: int = 1800, lib=None) -> list:
     force by ``erg_update_geofence`` (family certificates, ``erg_init_full``); the same with a
     pending update (a pillar dropped onto the drone's path each pass: retreat projection and the
     post-step check on every pending step); an L-shaped room of two box cells, request around
-    the corner (routing and the pending cell check every step).  Best of ``repeat`` passes over
+    the corner (routing and the pending cell check every step); the box with a moving obstacle
+    (0.4 m/s, 1.5 m away) in force: the pacing rule on every step.  Best of ``repeat`` passes over
     the same recorded measurements (``shim_run``, one C call per pass; no ctypes per step).
     """
     from benchmarks.bench_erg import box_and_pillars, recorded_states
@@ -912,11 +927,17 @@ def update_step_cost(repeat: int = 5, steps: int = 1800, lib=None) -> list:
         put_in_force(g)
         g.update_geofence(upd[0], upd[1] + [(np.asarray(xs[0][:2]) + [0.05, 0.0], 0.2, "dropped")])
 
+    def moving(g):
+        put_in_force(g)
+        o = np.asarray(xs[0][:2]) + [1.5, 0.0]
+        assert g.update_geofence(upd[0], upd[1] + [(o, 0.15, "person", 0.4)], reaction_time=0.1) == "ok"
+
     rows = []
     for name, make, records, prep in (
             ("6 walls + 8 cylinders, static (erg_init)", lambda: CGovernor(static, lib), rec, None),
             ("same, put in force by erg_update_geofence", lambda: CGovernor(fam, lib), rec, put_in_force),
             ("same + a pillar dropped on the drone (pending)", lambda: CGovernor(fam, lib), rec, pending),
+            ("same + a moving obstacle in force (pacing rule)", lambda: CGovernor(fam, lib), rec, moving),
             ("L-room, 2 box cells, request around the corner", lambda: CGovernor(lroom, lib), lrec, None)):
         ns, extra = timed(make, records, prep)
         rows.append({"case": name, "ns_per_step": ns, "steps": len(records), **extra})
@@ -990,6 +1011,67 @@ def run_dynamic_equivalence(n_flights: int, n_rooms: int, seed: int, lib, steps:
         switches += sum(a != b2 for a, b2 in zip(cells, cells[1:]))
     return {"flights": n_flights, "rooms": shapes, "steps": total, **worst, "update_statuses": words,
             "cell_switches": switches}
+
+
+def run_moving_equivalence(n_flights: int, seed: int, lib, lib_float=None, steps: int = 960) -> dict:
+    """:func:`fly_dynamic` with a moving obstacle (the pacing rule) on the appendix model: per flight
+    an obstacle (radius 0.15 m) first seen 1.5 m from the hovering drone heads at it (missing by up to
+    0.3 m) for 3 m at 0.25-3 x the proved speed bound, fixes every 0.1 s (tau = 0.1 s) with the
+    bundle's wall given again each time; every third flight also has random static updates (pending
+    and applied) meanwhile, every fifth a request 1 m away.  Worst of every comparison, what was
+    exercised, and the float build's largest ``|v_f - v_py|``."""
+    from sysid.certification.families import with_families
+    from sysid.certification.moving import speed_bound
+    from sysid.deploy.inprocess import PAPER_WALL, certified_bundle
+
+    rng = np.random.default_rng(seed)
+    b = with_families(certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=(PAPER_WALL,)),
+                      families=("wall/horizontal", "cylinder"))
+    tau, radius = 0.1, 0.15
+    bound = speed_bound(b, tau, sighting=1.5, radius=radius)
+    worst = {"max_abs_dv": 0.0, "status_mismatches": 0, "update_mismatches": 0, "evading_mismatches": 0,
+             "flights_diverged": 0, "float_max_abs_dv": 0.0}
+    words = dict.fromkeys(["ok", "pending", "refused"], 0)
+    total, evading, statuses = 0, 0, dict.fromkeys(STATUS_NAMES, 0)
+    wall = [(PAPER_WALL.c, PAPER_WALL.d, PAPER_WALL.name)]
+    for k in range(n_flights):
+        speed = float(rng.uniform(0.25, 3.0)) * bound
+        a = rng.uniform(0, 2 * np.pi)
+        start = 1.5 * np.array([np.cos(a), np.sin(a)])
+        aim = rng.uniform(-0.3, 0.3, 2)
+        head = (aim - start) / np.linalg.norm(aim - start)
+        statics = random_update_events(rng, b, steps, n_updates=3, refused=True) if k % 3 == 0 else {}
+        at = sorted(statics)
+        events = {}
+        for j in range(0, steps, 12):
+            src = max((s for s in at if s <= j), default=None)
+
+            def ev(p, j=j, src=src, start=start, head=head, speed=speed):
+                walls, cyls = (wall, [])
+                if src is not None:
+                    walls, cyls, _ = statics[src](p)
+                o = start + head * speed * min(j / 120.0, 3.0 / speed)
+                return walls, [*cyls, (o, radius, "person", speed)], tau
+
+            events[j] = ev
+        req = [0.0, 0.0, -1.0] if k % 5 else [float(np.cos(a + 2)), float(np.sin(a + 2)), -1.0]
+        res = fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: req}, steps=steps, events=events,
+                          noise=1e-3, seed=k, lib_float=lib_float)
+        for key in ("status_mismatches", "update_mismatches", "evading_mismatches"):
+            worst[key] += res[key]
+        worst["max_abs_dv"] = max(worst["max_abs_dv"], res["max_abs_dv"])
+        worst["float_max_abs_dv"] = max(worst["float_max_abs_dv"], res["float_max_abs_dv"])
+        worst["flights_diverged"] += res["first_divergence"] is not None
+        total += steps
+        evading += sum(e is not None for e in res["evading"])
+        for name, count in res["statuses"].items():
+            statuses[name] += count
+        for u in res["updates"]:
+            words[u.split(":")[0]] += 1
+    if lib_float is None:
+        worst.pop("float_max_abs_dv")
+    return {"flights": n_flights, "steps": total, "speed_bound_m_s": bound, **worst, "steps_evading": evading,
+            "statuses": statuses, "update_statuses": words}
 
 
 if __name__ == "__main__":
