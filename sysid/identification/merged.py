@@ -313,7 +313,7 @@ def subspace_step(merged: Contribution, options=None) -> Stage:
         decisions["order"]["by_gap"] = gap_order(sub.singular_values, min(n, sub.max_order()))
         if n > sub.max_order():
             raise IdentificationError(f"order={n}", f"horizon {i} supports at most order {sub.max_order()}")
-        decisions["input_rank"] = {"rank": sub.input_rank, "of": mb * i}
+        decisions["input_rank"] = {"rank": sub.input_rank, "of": sub.input_rows}
         decisions["factorization"] = "qr"
         A, C, cov = est._prepare(sub, n, dt, label, decisions)
         cons, report = est._constraints(A, C, mb, dt, label)

@@ -483,7 +483,7 @@ class N4SID:
         decisions["order"]["by_gap"] = gap_order(sub.singular_values, min(n_max, sub.max_order()))
         if n > sub.max_order():
             raise IdentificationError(f"order={n}", f"horizon {i} supports at most order {sub.max_order()}")
-        decisions["input_rank"] = {"rank": sub.input_rank, "of": m * i}
+        decisions["input_rank"] = {"rank": sub.input_rank, "of": sub.input_rows}
         decisions["factorization"] = sub.factorization
         if order != "auto":
             return self._build(sub, n, segs, dt, label, decisions)

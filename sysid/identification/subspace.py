@@ -74,6 +74,7 @@ class Subspace:
         Uu, s, Vt = np.linalg.svd(Uf, full_matrices=False)
         r = int(np.sum(s > 1e-10 * max(s.max(), 1e-300)))
         self.input_rank = r
+        self.input_rows = Uf.shape[0]  # m i future inputs, plus the constant row when offsets are estimated
         Vu = Vt[:r].T
         self.Pperp = np.eye(k) - Vu @ Vu.T
         W1 = np.eye(p * i)
