@@ -18,6 +18,9 @@ JSON values bit for bit.  Zero-length arrays are not valid C: the wall
 macros say so.  It ends with ``static const erg_bundle ERG_BUNDLE``, the
 initialiser ``erg_init`` takes (it includes ``erg.h``); it adds the observer basis
 ``ERG_U`` (see :func:`observer_basis`), which the Python runtime derives at load.
+The geometry block (``ERG_GEOMETRY`` for ``erg_init_full``) carries the certified families,
+the cells and the moving-obstacle tube constant ``ERG_MOVING_K`` (:func:`moving_constant`,
+computed here so the flight side needs no solver).
 """
 
 from __future__ import annotations

@@ -340,3 +340,10 @@ def test_a_perturbed_obstacle_speed_is_caught(lib):
     dv = max(float(np.max(np.abs(g.step(x, [0.5, 0.0, -1.0], 1 / 120) - gov.step(x, [0.5, 0.0, -1.0], 1 / 120))))
              for _ in range(120))
     assert dv > 1e-6
+
+
+def test_the_moving_equivalence_benchmark_runs_and_agrees(lib):
+    res = erg_c.run_moving_equivalence(3, seed=2, lib=lib, steps=480)
+    assert res["steps"] == 3 * 480 and res["flights_diverged"] == 0 and res["max_abs_dv"] <= 1e-9
+    assert res["evading_mismatches"] == 0 and res["steps_evading"] > 0
+    assert res["update_statuses"]["ok"] > 0
