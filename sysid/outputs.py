@@ -103,7 +103,7 @@ KINDS: dict[str, OutputKind] = {
                            members=("metrics.json", "*.png", "*.svg", "*.pdf", "manifest.json")),
     "bundle": OutputKind("bundle", "file", _is_bundle),
     "fleet": OutputKind("fleet", "dir", _is_fleet, primary="fleet.json",
-                        members=("fleet.json", "report.html", "models", "manifest.json")),
+                        members=("fleet.json", "report.html", "models", "validation", "bundles", "manifest.json")),
 }
 """The output of every stage that writes through :func:`check_out` (ingest keeps its own check)."""
 

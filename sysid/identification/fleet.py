@@ -14,6 +14,7 @@ drifted from the fleet.
 from __future__ import annotations
 
 import glob
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,6 +56,9 @@ class FleetOptions(Options):
     holdout: str = option("last", "hold out each vehicle's last flight to measure its fit", choices=("last", "none"))
     threshold: float = option(3.5, "robust z-score beyond which a vehicle is an outlier",
                               convert=number(0.0, strict_min=True), metavar="Z")
+    geofence: str | None = option(None, "geofence file (relative to the pipeline file): each vehicle and the fleet "
+                                        "also get certificates and a bundle", convert=optional(_text),
+                                  metavar="FILE")
     workers: int = option(0, "Dask worker processes of a LocalCluster for the merges (0: in this process)",
                           convert=integer(minimum=0), metavar="N")
     scheduler: str | None = option(None, "address of a running Dask scheduler for the merges",
@@ -85,8 +89,11 @@ def vehicles_of(logs, how: str) -> dict[str, list[str]]:
 
 def run(logs, out, options: FleetOptions | None = None) -> dict:
     """Identify every vehicle and the fleet from ``logs`` (paths) and write ``out/``: fleet.json,
-    report.html, models/<vehicle>/model.json and models/fleet/model.json.  Returns the fleet document."""
+    report.html, models/<vehicle>/model.json and models/fleet/model.json, validation/<vehicle>/metrics.json
+    (its held-out flight) and, with a geofence, bundles/<vehicle>/bundle.json and bundles/fleet/bundle.json.
+    Returns the fleet document."""
     from sysid.atomic import atomic_dir
+    from sysid.deploy.bundle import write_bundle
     from sysid.identification import merged
     from sysid.identification.merged import load_segments
     from sysid.outputs import check_out
@@ -130,7 +137,17 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
                              flights={v: len(p) for v, p in by.items()}, threshold=options.threshold)
     doc["logs"] = {v: p for v, p in by.items()}
     doc["held_out"] = {v: p for v, p in held.items() if p}
+    validations = _validations(models, held)
+    for v, metrics in validations.items():
+        doc["vehicles"][v]["verdict"] = metrics["verdict"]["status"]
+    bundles = _bundles(models, fleet_model, validations, options.geofence)
     with atomic_dir(Path(out)) as tmp:
+        for v, metrics in validations.items():
+            (tmp / "validation" / v).mkdir(parents=True, exist_ok=True)
+            (tmp / "validation" / v / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False))
+        for v, bdoc in bundles.items():
+            (tmp / "bundles" / v).mkdir(parents=True, exist_ok=True)
+            write_bundle(tmp / "bundles" / v / "bundle.json", bdoc)
         for v, m in models.items():
             m.model_.save((tmp / "models" / v).mkdir(parents=True, exist_ok=True) or tmp / "models" / v)
         fleet_model.model_.save((tmp / "models" / "fleet").mkdir(parents=True, exist_ok=True)
@@ -138,6 +155,36 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
         F.write_fleet_json(tmp / "fleet.json", doc)
         F.write_fleet_report(tmp / "report.html", doc)
     return doc
+
+
+def _validations(models, held) -> dict:
+    """Each vehicle's model against its held-out flight (metrics.json content, with the verdict)."""
+    from sysid.data.ingest import ingest_log
+    from sysid.validation.validate import validate
+
+    out = {}
+    for v, paths in held.items():
+        if paths:
+            model = models[v].model_
+            # on the model's grid: each log's nominal rate is estimated from its own frames
+            sets = [ingest_log(p, rate=1.0 / model.dt) for p in paths]
+            out[v] = validate(model, sets, dataset_sources=paths).metrics()
+    return out
+
+
+def _bundles(models, fleet_model, validations, geofence) -> dict:
+    """Certificates and a bundle per vehicle and for the fleet, when a geofence is given."""
+    if geofence is None:
+        return {}
+    from sysid import api
+    from sysid.certification.geofence import load_geofence
+
+    fence = load_geofence(geofence)
+    out = {}
+    for v, est in [*models.items(), ("fleet", fleet_model)]:
+        certs = api.certify(est.model_, fence)
+        out[v] = api.bundle(est.model_, certs, validation=validations.get(v))
+    return out
 
 
 def summary_lines(doc: dict, out) -> list[str]:

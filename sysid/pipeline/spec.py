@@ -166,6 +166,11 @@ def load_pipeline(path: str | Path) -> PipelineSpec:
         if not isinstance(fleet, dict) or "logs" not in fleet:
             raise PipelineError(src, "[fleet] must be a table with `logs` (a glob of the fleet's logs)")
         checked_options("fleet", fleet, "[fleet]", src)
+        if fleet.get("geofence") is not None:
+            gfile = (base / str(fleet["geofence"])).resolve()
+            if not gfile.is_file():
+                raise PipelineError(src, f"[fleet] geofence: no such file {gfile}")
+            fleet = {**fleet, "geofence": str(gfile)}
         fleet_logs = tuple(matched(str(fleet["logs"]), base))
         if not fleet_logs:
             raise PipelineError(src, f"[fleet] logs: no log matches {fleet['logs']!r}")

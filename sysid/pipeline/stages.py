@@ -100,7 +100,8 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
         fleet = root / "fleet"
         stages.append(Stage(
             "fleet", "fleet", fleet, ([str(p) for p in spec.fleet_logs],), "fleet",
-            tuple(spec.fleet_logs), (fleet / "fleet" / "fleet.json", fleet / "fleet" / "report.html"),
+            tuple(spec.fleet_logs) + ((Path(spec.fleet["geofence"]),) if spec.fleet.get("geofence") else ()),
+            (fleet / "fleet" / "fleet.json", fleet / "fleet" / "report.html"),
             {**version, **_plain(spec.fleet)}, options=dict(spec.fleet),
             command=("fleet", "(pipeline stage)", "--out", OUT),
         ))

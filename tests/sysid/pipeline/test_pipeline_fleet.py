@@ -49,7 +49,8 @@ def test_bad_fleet_tables_name_the_key(fleet_dir, table, message):
 
 def test_the_fleet_run_finds_the_degraded_vehicle_and_a_second_run_does_nothing(fleet_dir, capsys):
     root, degraded = fleet_dir
-    p = _pipeline(root, 'logs = "fleet/*/flight-*.mcap"\norder = 6\n')
+    (root / "room.toml").write_text("[[wall]]\nname = \"net\"\nc = [1.0, 1.0, 0.0]\nd = 1.0\n")
+    p = _pipeline(root, 'logs = "fleet/*/flight-*.mcap"\norder = 6\ngeofence = "room.toml"\n')
     build = root / "build"
     assert main(["run", str(p), "--build-dir", str(build), "-q"]) == 0
     out = build / "fleet" / "fleet" / "fleet"
@@ -60,6 +61,13 @@ def test_the_fleet_run_finds_the_degraded_vehicle_and_a_second_run_does_nothing(
     for v in [*doc["vehicles"], "fleet"]:
         assert (out / "models" / v / "model.json").is_file()
     assert "<img" in (out / "report.html").read_text()
+    import erg
+
+    for v in doc["vehicles"]:  # each vehicle: its held-out validation and its own certified bundle
+        metrics = json.loads((out / "validation" / v / "metrics.json").read_text())
+        assert metrics["evaluated_on"].startswith("unseen") and doc["vehicles"][v]["verdict"] in ("green", "amber", "red")
+        assert erg.load_bundle(out / "bundles" / v / "bundle.json").walls
+    assert (out / "bundles" / "fleet" / "bundle.json").is_file()
     capsys.readouterr()
     assert main(["run", str(p), "--build-dir", str(build)]) == 0
     assert "0 of 1 stage(s) to run" in capsys.readouterr().out
