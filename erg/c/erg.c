@@ -603,7 +603,8 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
         for (i = 0; i < 3; ++i) v_out[i] = NAN;
         return ERG_ERROR;
     }
-    g->dt_over = 0;
+    g->dt_over = 0; /* per-step notes of the pacing rule (as the reason of erg.Governor's diagnostics) */
+    g->evade_blocked = 0;
     {
         int ok = x && p_des && isfinite(dt) && dt > 0.0;
         for (i = 0; ok && i < 6; ++i) ok = isfinite(x[i]) && fabs(x[i]) < ERG_MAX_ABS;
@@ -711,7 +712,6 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
                 }
             }
             g->evading = -1;
-            g->evade_blocked = 0;
             if (worst < R(0)) {
                 erg_real wx = pb[0] - g->mov_o[2 * kk], wy = pb[1] - g->mov_o[2 * kk + 1], nrm = RHYPOT(wx, wy);
                 erg_real away[3];

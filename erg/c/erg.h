@@ -266,7 +266,7 @@ typedef struct erg_governor {
     int evading;       /* the moving cylinder the last paced step evaded (its index among the update's
                         * cylinders), -1: none; as erg.Governor's diagnostics.evading it is set by each
                         * step that runs the pacing rule (status ok) and kept by the others */
-    int evade_blocked; /* that evasion failed the static margins at every halving: v held */
+    int evade_blocked; /* the last step's evasion failed the static margins at every halving: v held */
     int dt_over;       /* the last step ran the pacing rule with dt > moving_dt_max (outside its guarantee) */
 } erg_governor;
 

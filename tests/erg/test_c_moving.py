@@ -347,3 +347,19 @@ def test_the_moving_equivalence_benchmark_runs_and_agrees(lib):
     assert res["steps"] == 3 * 480 and res["flights_diverged"] == 0 and res["max_abs_dv"] <= 1e-9
     assert res["evading_mismatches"] == 0 and res["steps_evading"] > 0
     assert res["update_statuses"]["ok"] > 0
+
+
+def test_undefined_behaviour_sanitizer_build_agrees_on_moving_obstacles(tmp_path):
+    lib = erg_c.load(erg_c.build("double", workdir=tmp_path,
+                                 flags=("-g", "-fsanitize=undefined", "-fno-sanitize-recover=all")))
+    b = _bundle(walls=())
+    speed = 0.6
+
+    def track(t):
+        return np.array([1.5 - speed * t, 0.1])
+
+    back = ((1.0, 0.0, 0.0), 0.6, "back")
+    res = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [0.0, 0.0, -1.0]}, steps=600,
+                            events=_fixes(track, speed, 600, walls=[back]), noise=1e-3, seed=9)
+    _agree(res)
+    assert any(e == "person" for e in res["evading"])
