@@ -4,7 +4,7 @@
 - ``sysid.data`` (logs, datasets) imports nothing from the later stages;
 - nothing outside ``sysid.cli`` imports ``sysid.cli``;
 - the heavy libraries stay in their stage: cvxpy in certification, doit in the
-  pipeline engine, dask in the pipeline executors.
+  pipeline engine, dask in the pipeline executors and the fleet's merged identification.
 """
 
 from __future__ import annotations
@@ -75,7 +75,8 @@ def test_only_the_cli_imports_the_cli():
 @pytest.mark.parametrize("library, home", [
     ("cvxpy", ("sysid/certification/",)),
     ("doit", ("sysid/pipeline/",)),
-    ("dask", ("sysid/pipeline/",)),
+    ("dask", ("sysid/pipeline/", "sysid/identification/merged.py", "sysid/identification/fleet.py")),
+    ("distributed", ("sysid/pipeline/", "sysid/identification/merged.py", "sysid/identification/fleet.py")),
 ])
 def test_heavy_libraries_stay_in_their_stage(library, home):
     files = [p for p in _files("sysid") if not str(p.relative_to(ROOT)).startswith(home)]
