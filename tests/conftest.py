@@ -32,9 +32,8 @@ settings.register_profile("sysid", derandomize=True, database=None, deadline=Non
 settings.load_profile("sysid")
 
 # The seed paper's appendix model lives in tests/helpers/paper.py (test modules import it
-# from there: `from helpers.paper import PAPER_A`, never from this file).  The names stay
-# here only for the test modules of other owners that still read them from conftest.
-from helpers.paper import PAPER_A, PAPER_B, PAPER_C, PAPER_D, PAPER_PW  # noqa: F401  (re-exported, see above)
+# from there: `from helpers.paper import PAPER_A`); the fixtures below hand out copies.
+from helpers.paper import PAPER_A, PAPER_B, PAPER_C, PAPER_D  # noqa: E402
 
 
 @pytest.fixture

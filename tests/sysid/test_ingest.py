@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from _ingest_flights import EPOCH_NS, make_rawlog, simulate, with_pose
+from helpers.ingest_flights import EPOCH_NS, make_rawlog, simulate, with_pose
 
 from sysid.data import frames
 from sysid.data.dataset import Dataset

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from n4sid_data import DT, HOVER, rel_eig_error, segments, simulate, step_program
+from helpers.n4sid_data import DT, HOVER, rel_eig_error, segments, simulate, step_program
 
 from sysid.data.dataset import Dataset, IOData, Segment
 from sysid.errors import IdentificationError
@@ -19,7 +19,7 @@ from sysid.identification.order import nrmse_fit
 
 @pytest.fixture(scope="module")
 def truth():
-    from conftest import PAPER_A, PAPER_B, PAPER_C
+    from helpers.paper import PAPER_A, PAPER_B, PAPER_C
 
     return PAPER_A.copy(), PAPER_B.copy(), PAPER_C.copy()
 
@@ -327,14 +327,14 @@ def test_bad_orders_are_refused_with_the_per_axis_form(flights, order, structure
 
 @pytest.fixture(scope="module")
 def ff_flights():
-    from n4sid_data import ff_segments
+    from helpers.n4sid_data import ff_segments
 
     return ff_segments(np.random.default_rng(21), n_segments=4, seconds=30.0)
 
 
 def test_velocity_feedforward_inputs_per_axis(ff_flights):
     """Axis i gets (ref_i, ref_v_i): recovers the loop; position-only cannot."""
-    from n4sid_data import FF_GAINS, ff_axis
+    from helpers.n4sid_data import FF_GAINS, ff_axis
 
     train, held = ff_flights[:3], ff_flights[3:]
     assert len(held) == 1
@@ -363,7 +363,7 @@ def test_velocity_feedforward_inputs_per_axis(ff_flights):
 
 
 def test_given_delay_is_states_with_zero_leading_markov_parameters():
-    from n4sid_data import ff_segments
+    from helpers.n4sid_data import ff_segments
 
     segs = ff_segments(np.random.default_rng(5), n_segments=4, seconds=20.0, delay=3, steps=True, noise=1e-4)
     pos = [IOData(s.name, s.u[:, :3], s.y, s.dt) for s in segs]
@@ -381,7 +381,7 @@ def test_given_delay_is_states_with_zero_leading_markov_parameters():
 
 
 def test_auto_delay_is_found_on_held_out_fit():
-    from n4sid_data import ff_segments
+    from helpers.n4sid_data import ff_segments
 
     segs = ff_segments(np.random.default_rng(8), n_segments=3, seconds=15.0, delay=3, steps=True, noise=1e-4)
     pos = [IOData(s.name, s.u[:, :3], s.y, s.dt) for s in segs]

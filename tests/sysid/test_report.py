@@ -11,7 +11,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from _validation_data import appendix_dataset, true_model, wrong_order_model
+from helpers.validation_data import appendix_dataset, true_model, wrong_order_model
 
 from sysid.validation.plots import png_bytes, validation_figures
 from sysid.validation.report import render_report

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from _validation_data import appendix_dataset, kalman_gain, true_model, wrong_order_model
+from helpers.validation_data import appendix_dataset, kalman_gain, true_model, wrong_order_model
 
 from sysid.errors import DatasetError
 from sysid.identification.model import StateSpaceModel
@@ -297,7 +297,7 @@ def test_refused_only_when_nothing_given_is_evaluable(flights):
 
 
 def test_feedforward_model_is_validated_on_its_reference_channels():
-    from n4sid_data import ff_dataset, ff_segments
+    from helpers.n4sid_data import ff_dataset, ff_segments
 
     from sysid.identification.identify import identify
 

@@ -7,7 +7,7 @@ import re
 
 import numpy as np
 import pytest
-from _validation_data import appendix_dataset, true_model
+from helpers.validation_data import appendix_dataset, true_model
 
 from sysid.cli import main
 

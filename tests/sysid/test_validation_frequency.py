@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _validation_data import appendix_dataset, true_model, wrong_order_model
+from helpers.validation_data import appendix_dataset, true_model, wrong_order_model
 
 from sysid.validation import plots
 from sysid.validation.frequency import empirical_response, model_response, welch_length

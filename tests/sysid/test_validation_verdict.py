@@ -5,7 +5,7 @@ from __future__ import annotations
 import copy
 
 import pytest
-from _validation_data import appendix_dataset, true_model
+from helpers.validation_data import appendix_dataset, true_model
 
 from sysid.identification.identify import identify
 from sysid.validation.stage import ValidateOptions

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _ingest_flights import simulate
+from helpers.ingest_flights import simulate
 
 from erg.estimator import VelocityKF
 from sysid.data.velocity import estimate_velocity, kalman_filter, rts_smoother

@@ -10,7 +10,7 @@ from sysid.errors import InputError, LogFormatError
 from sysid.data.frames import position_to_paper
 from sysid.data.logs import csvlog
 from sysid.data.logs.rosmsg import median_rate
-import _flights
+from helpers import flights as _flights
 
 
 def make_flight(rng, n=600, rate=120.0, gaps=((100, 104), (300, 301))):

@@ -17,7 +17,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from _flights import make_flight
+from helpers.flights import make_flight
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 

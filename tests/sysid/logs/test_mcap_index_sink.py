@@ -13,7 +13,7 @@ import struct
 
 import numpy as np
 import pytest
-from _mcap_flight import make_flight
+from helpers.mcap_flight import make_flight
 from mcap_ros2.writer import Writer as PeerWriter
 
 from sysid.data.logs import mcap_ros2, mcap_scan, rosmsg

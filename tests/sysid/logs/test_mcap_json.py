@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from _mcap_flight import make_flight
+from helpers.mcap_flight import make_flight
 from mcap.reader import make_reader
 from mcap.writer import Writer
 

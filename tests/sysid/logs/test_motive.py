@@ -11,7 +11,7 @@ import pytest
 from sysid.errors import LogFormatError
 from sysid.data.frames import position_to_paper, quaternion_to_paper
 from sysid.data.logs import motive
-import _flights
+from helpers import flights as _flights
 
 
 def make_flight(rng, n=480, rate=120.0, gaps=((50, 53), (200, 201))):

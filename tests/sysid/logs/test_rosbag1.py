@@ -13,7 +13,7 @@ from rosbags.typesys import Stores, get_typestore
 from sysid.errors import InputError, LogFormatError
 from sysid.data.frames import position_to_paper, quaternion_to_paper
 from sysid.data.logs import rosbag1, rosbags_common
-import _flights
+from helpers import flights as _flights
 
 
 make_flight = _flights.make_flight

@@ -15,7 +15,7 @@ from rosbags.typesys import Stores, get_typestore
 from sysid.errors import LogFormatError
 from sysid.data.frames import position_to_paper
 from sysid.data.logs import rosbag2, rosbags_common
-import _flights
+from helpers import flights as _flights
 
 
 make_flight = _flights.make_flight

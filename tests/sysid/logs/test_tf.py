@@ -14,7 +14,7 @@ from sysid.errors import InputError, LogFormatError
 from sysid.data.frames import position_from_paper
 from sysid.data.logs import mcap_json, mcap_ros2, posefield, rosbag1, rosbag2, rosmsg, tf
 from sysid.data.logs.types import ChannelInfo
-from _mcap_flight import make_flight
+from helpers.mcap_flight import make_flight
 
 WRITERS = {  # name: (module, file name, TF pose type option)
     "mcap": (mcap_ros2, "tf.mcap", rosmsg.TF_MESSAGE),

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _mcap_flight import make_flight
+from helpers.mcap_flight import make_flight
 from pyulog import ULog
 
 from sysid.cli import main
