@@ -29,15 +29,94 @@ def finish_top_view(fig, ax, result, lo, hi, out_dir: Path, marks=()) -> Path:
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(f"{result.name}: top view")
-    ax.legend(fontsize=7, loc="best")
+    ax.set_xlabel("x (north) [m]")
+    ax.set_ylabel("y (east) [m]")
+    ax.grid(True, alpha=0.3)
+    ax.set_title(f"{result.name}: top view (paper frame: x north, y east, z down)", fontsize=10)
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
     fig.tight_layout()
     path = Path(out_dir) / "top_view.png"
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
+
+
+DPI = 130
+"""Resolution of the scenario plots (as legible as the validation plots)."""
+
+WALL_COLORS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:olive", "tab:cyan", "tab:pink")
+
+
+def room_polygon(walls, window_lo, window_hi) -> np.ndarray:
+    """The horizontal cross-section of the walls' admissible side, clipped to a window: (k, 2) vertices.
+
+    Walls with a vertical normal component (floors, ceilings) are skipped; ``c . p + d >= 0`` is admissible.
+    """
+    (x0, y0), (x1, y1) = window_lo, window_hi
+    poly = [np.array(v, float) for v in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
+    for w in walls:
+        c = np.asarray(w.c, dtype=float)
+        if np.linalg.norm(c[:2]) < 1e-9:
+            continue
+        f = lambda q: c[0] * q[0] + c[1] * q[1] + w.d  # noqa: E731  (the wall's z-free part)
+        out = []
+        for a, b in zip(poly, poly[1:] + poly[:1]):
+            fa, fb = f(a), f(b)
+            if fa >= 0:
+                out.append(a)
+            if (fa >= 0) != (fb >= 0):
+                out.append(a + (b - a) * fa / (fa - fb))
+        poly = out
+        if not poly:
+            break
+    return np.array(poly).reshape(-1, 2)
+
+
+def geofence_frame(walls, cylinders, delta, points, pad: float = 0.3):
+    """Axis limits that show the whole room when it is bounded near the flight, else the flight and the
+    obstacles (an open half-space cannot be shown whole)."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    for cy in cylinders:
+        r = cy.radius + delta
+        lo = np.minimum(lo, np.asarray(cy.center) - r)
+        hi = np.maximum(hi, np.asarray(cy.center) + r)
+    far = room_polygon(walls, lo - 20.0, hi + 20.0)
+    if far.size and np.all(far.min(axis=0) > lo - 6.0) and np.all(far.max(axis=0) < hi + 6.0):
+        lo, hi = np.minimum(lo, far.min(axis=0)), np.maximum(hi, far.max(axis=0))  # a room: all of it
+    else:
+        lo, hi = lo - 0.5, hi + 0.5
+    return lo - pad, hi + pad
+
+
+def draw_geofence(ax, walls, cylinders, delta, lo, hi) -> None:
+    """The admissible area shaded, each wall in its own colour with its delta offset dotted, every
+    cylinder with its delta ring; one legend entry per thing drawn."""
+    import matplotlib.pyplot as plt
+
+    poly = room_polygon(walls, lo - 1.0, hi + 1.0)
+    if poly.shape[0] >= 3:
+        ax.add_patch(plt.Polygon(poly, closed=True, color="tab:green", alpha=0.07, label="admissible (walls)"))
+    gx = np.array([lo[0] - 1.0, hi[0] + 1.0])
+    first_offset = True
+    for k, w in enumerate(walls):
+        c = np.asarray(w.c, dtype=float)
+        if np.linalg.norm(c[:2]) < 1e-9:
+            continue
+        color = WALL_COLORS[k % len(WALL_COLORS)]
+        for off in (0.0, delta):
+            dd = w.d - off * np.linalg.norm(c)
+            kw = dict(color=color, lw=2.0 if off == 0 else 1.0, ls="-" if off == 0 else ":")
+            label = w.name if off == 0 else ("delta offset (dotted)" if first_offset else None)
+            if off:
+                first_offset = False
+            if abs(c[1]) > 1e-9:
+                ax.plot(gx, -(c[0] * gx + dd) / c[1], label=label, **kw)
+            else:
+                ax.axvline(-dd / c[0], label=label, **kw)
+    for cy in cylinders:
+        ax.add_patch(plt.Circle(cy.center, cy.radius, color="0.35", label=cy.name))
+        ax.add_patch(plt.Circle(cy.center, cy.radius + delta, fill=False, ls=":", color="0.35",
+                                label=f"{cy.name} + delta"))
 
 
 def write_plots(result: ScenarioResult, bundle: Bundle, out_dir) -> list:
@@ -57,25 +136,10 @@ def write_plots(result: ScenarioResult, bundle: Bundle, out_dir) -> list:
     paths = []
     p, v, t = result.p, result.v, result.t
     pts = np.vstack([p[:, :2], v[:, :2], result.p_des[:, :2]])
-    lo, hi = pts.min(axis=0) - 0.5, pts.max(axis=0) + 0.5
+    lo, hi = geofence_frame(bundle.walls, bundle.cylinders, bundle.delta, pts)
 
-    fig, ax = plt.subplots(figsize=(6.4, 6.0))
-    gx = np.linspace(lo[0], hi[0], 2)
-    for w in bundle.walls:
-        c = np.asarray(w.c, dtype=float)
-        nrm = np.linalg.norm(c[:2])
-        if nrm < 1e-9:
-            continue
-        for off, style in ((0.0, "k-"), (bundle.delta, "k:")):
-            dd = w.d - off * np.linalg.norm(c)
-            if abs(c[1]) > 1e-9:
-                ax.plot(gx, -(c[0] * gx + dd) / c[1], style, lw=2 if off == 0 else 1,
-                        label=f"{w.name}" if off == 0 else f"{w.name} + delta")
-            else:
-                ax.axvline(-dd / c[0], color="k", ls="-" if off == 0 else ":")
-    for cy in bundle.cylinders:
-        ax.add_patch(plt.Circle(cy.center, cy.radius, color="tab:gray", label=cy.name))
-        ax.add_patch(plt.Circle(cy.center, cy.radius + bundle.delta, fill=False, ls=":", color="tab:gray"))
+    fig, ax = plt.subplots(figsize=(8.0, 6.0))
+    draw_geofence(ax, bundle.walls, bundle.cylinders, bundle.delta, lo, hi)
     paths.append(finish_top_view(fig, ax, result, lo, hi, out_dir, marks=(
         (p[0, :2], "ks", 8, "take-off"), (result.target[:2], "mx", 10, "closest admissible"))))
 
@@ -91,7 +155,7 @@ def write_plots(result: ScenarioResult, bundle: Bundle, out_dir) -> list:
     fig.suptitle(f"{result.name}: position, applied and requested reference")
     fig.tight_layout()
     paths.append(out_dir / "time_series.png")
-    fig.savefig(paths[-1], dpi=110)
+    fig.savefig(paths[-1], dpi=DPI)
     plt.close(fig)
 
     fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(7.5, 6.5), sharex=True)
@@ -113,6 +177,6 @@ def write_plots(result: ScenarioResult, bundle: Bundle, out_dir) -> list:
     fig.suptitle(f"{result.name}: dynamic safety margin and active constraint")
     fig.tight_layout()
     paths.append(out_dir / "margin.png")
-    fig.savefig(paths[-1], dpi=110)
+    fig.savefig(paths[-1], dpi=DPI)
     plt.close(fig)
     return paths
