@@ -114,7 +114,12 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
         held[v] = paths[-1:] if options.holdout == "last" else []
     client, cluster = None, None
     try:
-        if options.scheduler or options.workers:
+        if _inside_a_dask_worker():  # `sysid run --executor dask`: the merges become tasks of that cluster
+            from distributed import worker_client
+
+            with worker_client() as wc:
+                models, fleet_model = merged.fit_fleet_dask(wc, train, options.n4sid_options())
+        elif options.scheduler or options.workers:
             from distributed import Client, LocalCluster
 
             if options.scheduler:
@@ -155,6 +160,16 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
         F.write_fleet_json(tmp / "fleet.json", doc)
         F.write_fleet_report(tmp / "report.html", doc)
     return doc
+
+
+def _inside_a_dask_worker() -> bool:
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):
+        return False
+    return True
 
 
 def _validations(models, held) -> dict:

@@ -71,3 +71,24 @@ def test_the_fleet_run_finds_the_degraded_vehicle_and_a_second_run_does_nothing(
     capsys.readouterr()
     assert main(["run", str(p), "--build-dir", str(build)]) == 0
     assert "0 of 1 stage(s) to run" in capsys.readouterr().out
+
+
+def test_on_a_dask_cluster_the_fleet_stage_gives_the_local_result(fleet_dir):
+    """`sysid run --executor dask`: the stage runs on a worker and its merges become tasks of the same cluster."""
+    import numpy as np
+
+    root, degraded = fleet_dir
+    p = _pipeline(root, 'logs = "fleet/*/flight-*.mcap"\norder = 6\n')
+    docs = {}
+    for executor in ("local", "dask"):
+        build = root / f"build-{executor}"
+        extra = ["--executor", "dask", "--workers", "2"] if executor == "dask" else []
+        assert main(["run", str(p), "--build-dir", str(build), "-q", *extra]) == 0
+        docs[executor] = json.loads((build / "fleet" / "fleet" / "fleet" / "fleet.json").read_text())
+    assert docs["dask"]["outliers"] == docs["local"]["outliers"] == [degraded]
+    for v, local in docs["local"]["vehicles"].items():
+        remote = docs["dask"]["vehicles"][v]
+        for key in ("dc_gain", "fit_percent"):
+            assert remote[key].keys() == local[key].keys()
+            np.testing.assert_allclose([remote[key][k] for k in local[key]], list(local[key].values()),
+                                       rtol=1e-9, atol=1e-12)
