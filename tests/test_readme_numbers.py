@@ -1,0 +1,46 @@
+"""The README's demo figures are what the demo computes (held-out fit, identity baseline, order auto)."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from sysid.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def _triple(pattern: str) -> list[float]:
+    m = re.search(pattern, " ".join(README.split()))
+    assert m, f"README no longer states {pattern!r}"
+    return [float(g) for g in m.groups()]
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    build = tmp_path_factory.mktemp("demo")
+    assert main(["run", str(ROOT / "pipelines" / "paper.toml"), "--build-dir", str(build), "-q", "validate"]) == 0
+    return build / "paper"
+
+
+def test_the_stated_held_out_fit_and_baseline_are_the_demos(demo):
+    metrics = json.loads((demo / "validate" / "report" / "metrics.json").read_text())
+    fit = _triple(r"it scores ([\d.]+) / ([\d.]+) / ([\d.]+) % held-out fit")
+    base = _triple(r"against ([\d.]+) / ([\d.]+) / ([\d.]+) % for the identity baseline")
+    assert fit == [round(metrics["fit_percent"][a], 1) for a in "xyz"]
+    assert base == [round(metrics["baselines"]["identity"][a], 1) for a in "xyz"]
+
+
+def test_the_stated_order_auto_figures_are_what_auto_finds(demo, tmp_path):
+    datasets = sorted(str(d) for d in (demo / "ingest").glob("*/dataset"))
+    out = tmp_path / "auto"
+    assert main(["identify", *datasets, "--out", str(out), "--order", "auto", "--weight", "n4sid", "-q"]) == 0
+    model = json.loads((out / "model.json").read_text())
+    fit = _triple(r"3 \+ 3 \+ 2 states, ([\d.]+) / ([\d.]+) / ([\d.]+) %")
+    assert fit == [round(model["decisions"]["holdout_fit"][a], 1) for a in "xyz"]
+    orders = {a: b["order"]["chosen"] for a, b in model["decisions"]["per_axis"].items()}
+    assert orders == {"x": 3, "y": 3, "z": 2}
