@@ -328,7 +328,14 @@ def write_dynamic_plots(result: DynamicResult, out_dir) -> list:
     boxes = [_box_xy([w for w in walls if abs(w.c[2]) < 1e-12]) for walls in sh["cells"]]
     corners = [np.array([[x0, y0], [x1, y1]]) for (x0, x1), (y0, y1) in (b for b in boxes if b is not None)]
     pts = np.vstack([p[:, :2], v[:, :2], result.p_des[:, :2]] + corners)
-    lo, hi = pts.min(axis=0) - 0.6, pts.max(axis=0) + 0.6
+    from types import SimpleNamespace
+
+    from sysid.closedloop.plots import geofence_frame
+
+    # the whole room when it is bounded near the flight (as the static scenarios' top view)
+    lo, hi = geofence_frame([SimpleNamespace(c=np.asarray(c, float), d=d, name=nm) for c, d, nm in sh["walls"]],
+                            [SimpleNamespace(center=np.asarray(o, float), radius=r) for o, r, _ in sh["cylinders"]],
+                            0.0, pts)
     paths = []
     fig, ax = plt.subplots(figsize=(6.4, 6.0))
     gx = np.linspace(lo[0], hi[0], 2)
@@ -339,12 +346,13 @@ def write_dynamic_plots(result: DynamicResult, out_dir) -> list:
             ax.axvline(-d / c[0], color="k", ls="-" if "moved" not in nm else "--", label=nm)
     for o, r, nm in sh["cylinders"]:
         ax.add_patch(plt.Circle(o, r, color="tab:gray", alpha=0.5 if "appears" in nm else 1.0, label=nm))
-    for walls in sh["cells"]:
+    for k, walls in enumerate(sh["cells"]):
         xs = [w for w in walls if abs(w.c[2]) < 1e-12]
         box = _box_xy(xs)
         if box is not None:
             (x0, x1), (y0, y1) = box
-            ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1.5, ec="tab:green"))
+            ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1.5, ec="tab:green",
+                                       label="cells (the room is their union)" if k == 0 else None))
     if "track" in sh:
         tr = sh["track"]
         ax.plot(tr[:, 0], tr[:, 1], color="tab:orange", lw=1, label="obstacle track")
