@@ -320,7 +320,7 @@ def write_dynamic_plots(result: DynamicResult, out_dir) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sysid.closedloop.plots import finish_top_view
+    from sysid.closedloop.plots import AXIS_NAMES, finish_top_view
 
     out_dir = Path(out_dir)
     sh = result.shapes
@@ -365,7 +365,7 @@ def write_dynamic_plots(result: DynamicResult, out_dir) -> list:
         ax.plot(t, p[:, i], "b-", label="p")
         ax.plot(t, v[:, i], "r--", label="v")
         ax.plot(t, result.p_des[:, i], "g:", label="p_des")
-        ax.set_ylabel(f"{'xyz'[i]} [m]")
+        ax.set_ylabel(f"{AXIS_NAMES[i]} [m]")
         ax.grid(True, alpha=0.3)
         for e in result.events:
             if e["what"] != "fix":

@@ -41,6 +41,9 @@ def finish_top_view(fig, ax, result, lo, hi, out_dir: Path, marks=()) -> Path:
     return path
 
 
+AXIS_NAMES = ("x (north)", "y (east)", "z (down)")
+"""Axis labels of the paper frame (NED): altitude is negative z."""
+
 DPI = 130
 """Resolution of the scenario plots (as legible as the validation plots)."""
 
@@ -148,7 +151,7 @@ def write_plots(result: ScenarioResult, bundle: Bundle, out_dir) -> list:
         ax.plot(t, p[:, i], "b-", label="p")
         ax.plot(t, v[:, i], "r--", label="v")
         ax.plot(t, result.p_des[:, i], "g:", label="p_des")
-        ax.set_ylabel(f"{'xyz'[i]} [m]")
+        ax.set_ylabel(f"{AXIS_NAMES[i]} [m]")
         ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=8, ncol=3)
     axes[-1].set_xlabel("t [s]")
