@@ -262,6 +262,7 @@ class Governor:
         -------
         v : ndarray (3,), the applied reference [m] (a new array)
         """
+        self._evading = None  # a per-step note: only a step that evades sets it
         try:
             bad = _not_real(x, "x") or _not_real(p_des, "p_des")
             if not bad and (type(dt) not in _REAL_SCALARS):

@@ -604,6 +604,7 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
         return ERG_ERROR;
     }
     g->dt_over = 0; /* per-step notes of the pacing rule (as the reason of erg.Governor's diagnostics) */
+    g->evading = -1; /* set only by a step that evades (erg.Governor.step resets it the same way) */
     g->evade_blocked = 0;
     {
         int ok = x && p_des && isfinite(dt) && dt > 0.0;

@@ -149,7 +149,7 @@ def test_an_obstacle_pinning_the_drone_against_a_wall_holds_as_in_python(lib):
                             events=_fixes(track, speed, steps, walls=[back]), noise=1e-3, seed=5)
     _agree(res)  # includes the "blocked by the static constraints" flag at the same steps
     assert res["positions"][:, 0].min() >= -0.3
-    assert res["evading"][-1] == "person"
+    assert "person" in res["evading"][-120:]  # still evading in the last second (evading is per step)
     # held against the wall (the state kept where it is): the evasion runs out of static margin
     g, gov = erg_c.CGovernor(b, lib), Governor(b)
     x = np.array([-0.25, 0.0, -1.0, 0.0, 0.0, 0.0])
@@ -363,3 +363,23 @@ def test_undefined_behaviour_sanitizer_build_agrees_on_moving_obstacles(tmp_path
                             events=_fixes(track, speed, 600, walls=[back]), noise=1e-3, seed=9)
     _agree(res)
     assert any(e == "person" for e in res["evading"])
+
+
+
+def test_evading_is_a_per_step_note_cleared_when_the_obstacle_is_gone(lib):
+    """An obstacle evaded, then removed by an update: no later step says it evades it, in Python and C."""
+    b = _bundle()
+    speed = 0.5 * speed_bound(b, TAU, sighting=1.5, radius=RADIUS)
+    gone = int(120 * 1.2 / speed)  # the person has come 1.2 m closer: the drone evades by then
+    steps = gone + 240
+
+    def track(t):
+        return np.array([-1.5 + speed * t, 0.05])
+
+    events = {k: e for k, e in _fixes(track, speed, gone, walls=b.walls).items()}
+    events[gone] = ([(w.c, w.d, w.name) for w in b.walls], [], TAU)  # the person leaves the arena
+    res = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [0.0, 0.0, -1.0]}, steps=steps,
+                            events=events, noise=1e-3, seed=3)
+    _agree(res)
+    assert any(e == "person" for e in res["evading"][:gone])  # it did evade while the person was there
+    assert all(e is None for e in res["evading"][gone + 1:]), res["evading"][gone + 1:gone + 5]
