@@ -131,21 +131,22 @@ def bundle(model, certificates, *, validation=None, out=None, **options) -> dict
     """
     from sysid.certification.certificates import read_certificates
     from sysid.deploy import stage
-    from sysid.deploy.bundle import EstimatorSettings, build_bundle, validation_summary, write_bundle
+    from sysid.deploy.bundle import (EstimatorSettings, build_bundle, read_validation, validation_summary,
+                                     write_bundle)
     from sysid.identification.model import load_model
 
     opts = stage.BundleOptions.from_mapping(options)
     m = load_model(model) if isinstance(model, (str, Path)) else model
     certs = read_certificates(certificates) if isinstance(certificates, (str, Path)) else certificates
     summary = None
-    if isinstance(validation, (str, Path)):
-        summary = validation_summary(validation)
-    elif validation is not None:
-        metrics = validation if isinstance(validation, dict) else validation.metrics()
-        summary = {"model_sha256": (metrics.get("model") or {}).get("sha256"),
-                   "fit_percent": metrics["fit_percent"], "baselines": metrics.get("baselines", {}),
-                   "split": metrics.get("split", {}),
-                   **{k: metrics[k] for k in ("fit_percent_mean", "on_training", "evaluated_on") if k in metrics}}
+    if validation is not None:
+        # the same summary, verdict and acceptance thresholds as `sysid bundle --validation`
+        in_file = isinstance(validation, (str, Path))
+        metrics = read_validation(validation) if in_file else (
+            validation if isinstance(validation, dict) else validation.metrics())
+        where = validation if in_file else "validation"
+        summary = validation_summary(metrics, where=where, graded=in_file)
+        summary.update(stage.judged(metrics, where, opts))
     estimator = EstimatorSettings(rate_hz=opts.rate) if opts.rate is not None else None
     doc = build_bundle(m, certs, geofence=certs.geofence, validation=summary, erg=opts.erg_parameters(),
                        estimator=estimator)

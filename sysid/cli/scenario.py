@@ -8,7 +8,7 @@ DIR/metrics.json and the plots.
 
 from __future__ import annotations
 
-from sysid.closedloop.stage import NAMES, ScenarioError, ScenarioOptions  # noqa: F401  (ScenarioError: API)
+from sysid.closedloop.stage import NAMES, ScenarioOptions
 
 
 def register(subparsers) -> None:

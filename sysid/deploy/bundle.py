@@ -202,18 +202,30 @@ def model_section(model) -> dict:
     }
 
 
-def validation_summary(path) -> dict:
-    """Summary of a validation metrics.json (``sysid validate``) for the bundle."""
-    path = Path(path)
+def read_validation(path) -> dict:
+    """The content of a validation metrics.json (``sysid validate``)."""
     from sysid.jsonio import read_json
 
-    doc = read_json(path, MetricsFormatError, "validation metrics.json")
+    return read_json(Path(path), MetricsFormatError, "validation metrics.json")
+
+
+def validation_summary(source, *, where=None, graded: bool = True) -> dict:
+    """Summary of a validation for the bundle.
+
+    ``source``: a metrics.json path, or its content (a dict; ``where`` names it in errors).
+    ``graded``: the validation must name the model file it graded (``model.sha256``), as
+    ``sysid validate`` writes it; an in-memory validation of an in-memory model names none.
+    """
+    if isinstance(source, dict):
+        doc, path = source, where or "validation"
+    else:
+        doc, path = read_validation(source), Path(source)
     if not isinstance(doc, dict) or not isinstance(doc.get("fit_percent"), dict):
         raise MetricsFormatError(path, "missing 'fit_percent' {x, y, z}")
-    graded = doc.get("model")
-    if not isinstance(graded, dict) or not isinstance(graded.get("sha256"), str):
+    model = doc.get("model") if isinstance(doc.get("model"), dict) else {}
+    if graded and not isinstance(model.get("sha256"), str):
         raise MetricsFormatError(path, "names no model it graded (no model.sha256); re-run sysid validate")
-    summary = {"model_sha256": graded["sha256"],
+    summary = {"model_sha256": model.get("sha256"),
                "fit_percent": doc["fit_percent"],
                "baselines": doc.get("baselines", {}),
                "split": doc.get("split", {})}

@@ -59,7 +59,7 @@ def build(model, certificates, *, geofence=None, validation=None, options: Bundl
     """The bundle document (not written) from the files of the earlier stages."""
     from sysid.certification.certificates import read_certificates
     from sysid.certification.geofence import load_geofence
-    from sysid.deploy.bundle import EstimatorSettings, build_bundle, file_sha256, validation_summary
+    from sysid.deploy.bundle import EstimatorSettings, build_bundle, file_sha256, read_validation, validation_summary
     from sysid.errors import ModelFormatError
     from sysid.identification.model import load_model
 
@@ -78,13 +78,14 @@ def build(model, certificates, *, geofence=None, validation=None, options: Bundl
     summary = None
     if validation is not None:
         vpath = _file(validation, "metrics.json", "validation")
-        summary = validation_summary(vpath)
+        metrics = read_validation(vpath)
+        summary = validation_summary(metrics, where=vpath)
         if summary["model_sha256"] != file_sha256(model_path):
             raise InputError(str(validation), f"grades another model (sha256 {summary['model_sha256'][:12]}), "
                                               f"not {model_path} ({file_sha256(model_path)[:12]}); "
                                               f"validate this model first")
         inputs.append({"path": str(validation), "sha256": file_sha256(vpath), "role": "validation"})
-        summary.update(judged(vpath, options))
+        summary.update(judged(metrics, vpath, options))
     certs = read_certificates(certs_path)
     try:
         return build_bundle(loaded, certs, geofence=fence, validation=summary, erg=options.erg_parameters(),
@@ -93,13 +94,12 @@ def build(model, certificates, *, geofence=None, validation=None, options: Bundl
         raise ModelFormatError(model_path, exc.problem) from None
 
 
-def judged(metrics_path, options: BundleOptions) -> dict:
-    """The verdict and acceptance of a validation, for the bundle; refuses a model below its
-    thresholds unless ``accept_below_thresholds`` (then recorded as overridden)."""
-    from sysid.jsonio import read_json
+def judged(metrics: dict, source, options: BundleOptions) -> dict:
+    """The verdict and acceptance of a validation (metrics.json content; ``source`` names it), for
+    the bundle; refuses a model below its thresholds unless ``accept_below_thresholds`` (then
+    recorded as overridden)."""
     from sysid.validation.verdict import acceptance_refusal
 
-    metrics = read_json(Path(metrics_path), InputError, "validation metrics.json")
     out = {}
     verdict = metrics.get("verdict") if isinstance(metrics, dict) else None
     if isinstance(verdict, dict) and isinstance(verdict.get("axes"), dict):
@@ -109,7 +109,7 @@ def judged(metrics_path, options: BundleOptions) -> dict:
     if isinstance(acc, dict):
         refusal = acceptance_refusal(metrics)
         if refusal and not options.accept_below_thresholds:
-            raise InputError(str(metrics_path), f"{refusal}; set accept_below_thresholds "
+            raise InputError(str(source), f"{refusal}; set accept_below_thresholds "
                                                 f"(--accept-below-thresholds) to bundle it anyway, recorded")
         out["acceptance"] = {"passed": bool(acc.get("passed")), "failures": list(acc.get("failures") or []),
                              "thresholds": acc.get("thresholds", {}),

@@ -83,6 +83,8 @@ def vehicles_of(logs, how: str) -> dict[str, list[str]]:
             vid = read_vehicle_id(log)
         else:
             vid = Path(log).parent.name
+        if vid == "fleet":
+            raise InputError(str(log), "vehicle id 'fleet' is the name of the fleet model; rename the vehicle")
         by.setdefault(vid, []).append(str(log))
     return {v: sorted(p) for v, p in sorted(by.items())}
 
@@ -153,10 +155,9 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
         for v, bdoc in bundles.items():
             (tmp / "bundles" / v).mkdir(parents=True, exist_ok=True)
             write_bundle(tmp / "bundles" / v / "bundle.json", bdoc)
-        for v, m in models.items():
-            m.model_.save((tmp / "models" / v).mkdir(parents=True, exist_ok=True) or tmp / "models" / v)
-        fleet_model.model_.save((tmp / "models" / "fleet").mkdir(parents=True, exist_ok=True)
-                                or tmp / "models" / "fleet")
+        for v, est in [*models.items(), ("fleet", fleet_model)]:
+            (tmp / "models" / v).mkdir(parents=True)
+            est.model_.save(tmp / "models" / v / "model.json")
         F.write_fleet_json(tmp / "fleet.json", doc)
         F.write_fleet_report(tmp / "report.html", doc)
     return doc

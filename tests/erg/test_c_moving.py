@@ -376,7 +376,7 @@ def test_evading_is_a_per_step_note_cleared_when_the_obstacle_is_gone(lib):
     def track(t):
         return np.array([-1.5 + speed * t, 0.05])
 
-    events = {k: e for k, e in _fixes(track, speed, gone, walls=b.walls).items()}
+    events = _fixes(track, speed, gone, walls=b.walls)
     events[gone] = ([(w.c, w.d, w.name) for w in b.walls], [], TAU)  # the person leaves the arena
     res = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [0.0, 0.0, -1.0]}, steps=steps,
                             events=events, noise=1e-3, seed=3)

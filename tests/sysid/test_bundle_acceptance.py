@@ -59,3 +59,15 @@ def test_a_model_meeting_its_thresholds_is_bundled_without_override(graded):
     import erg
 
     assert erg.load_bundle(out).walls  # the flight side reads the bundle with its validation record
+
+
+def test_the_python_front_door_refuses_and_records_the_same(graded):
+    import sysid
+    from sysid.errors import InputError
+
+    strict = graded / "strict" / "metrics.json"
+    certs = graded / "certs" / "certificates.json"
+    with pytest.raises(InputError, match="acceptance thresholds"):
+        sysid.bundle(MODEL, certs, validation=strict)
+    doc = sysid.bundle(MODEL, certs, validation=strict, accept_below_thresholds=True)
+    assert doc["validation"]["acceptance"]["overridden"] is True
