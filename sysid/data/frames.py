@@ -104,10 +104,11 @@ def quaternion_from_paper(frame: str, q: np.ndarray) -> np.ndarray:
 
 
 def _conjugate(M: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Quaternions of ``M R(q) M^T`` (w >= 0), NaN rows kept: q' = q_M q q_M^*.
+    """Quaternions of ``M R(q) M^T`` (w >= 0), NaN rows kept: q' = q_M q q_M^* / |q|.
 
-    Row by row the same arithmetic whatever the block size, so the result does not
-    depend on it (bit for bit).
+    The conjugation is linear in ``q``: one (4, 4) matrix, applied column by column
+    (only its non-zero entries: the named frames are signed permutations), so every
+    row gets the same arithmetic whatever the block size (bit for bit).
     """
     q = np.asarray(q, dtype=float)
     shape = q.shape
@@ -117,12 +118,28 @@ def _conjugate(M: np.ndarray, q: np.ndarray) -> np.ndarray:
     out = np.empty_like(q) if everywhere else np.full_like(q, np.nan)
     if everywhere or ok.any():  # position-only streams (all NaN) skip the rotation entirely
         qm = _matrix_quaternion(M)
-        qm_conj = qm * np.array([-1.0, -1.0, -1.0, 1.0])
+        # row i: the image of the i-th basis quaternion; entries within 1e-12 of an integer are
+        # that integer (products of sqrt(1/2) round: the named frames give exactly 0 and +-1)
+        T = quat_multiply(quat_multiply(qm, np.eye(4)), qm * np.array([-1.0, -1.0, -1.0, 1.0]))
+        T = np.where(np.abs(T - np.round(T)) < 1e-12, np.round(T), T)
+        terms = [[(i, float(T[i, j])) for i in range(4) if T[i, j] != 0.0] for j in range(4)]
         rows = None if everywhere else np.flatnonzero(ok)
         n = q.shape[0] if everywhere else rows.size
         for a in range(0, n, _BLOCK):
             pick = slice(a, a + _BLOCK) if everywhere else rows[a : a + _BLOCK]
-            qb = q[pick]
-            qn = qb / np.linalg.norm(qb, axis=-1, keepdims=True)
-            out[pick] = canonical(quat_multiply(quat_multiply(qm, qn), qm_conj))
+            c = q[pick].T  # (4, b)
+            scale = 1.0 / np.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3])
+            cols = []
+            for j in range(4):
+                (i, w), *rest = terms[j]
+                col = c[i] * w
+                for i, w in rest:
+                    col += c[i] * w
+                col *= scale
+                cols.append(col)
+            scale[:] = np.where(cols[3] < 0, -1.0, 1.0)  # canonical: w >= 0
+            block = np.empty((c.shape[1], 4))
+            for j in range(4):
+                np.multiply(cols[j], scale, out=block[:, j])
+            out[pick] = block
     return out.reshape(shape)

@@ -63,7 +63,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sysid import __version__
+from sysid import __version__, allocator
 
 from sysid.data import frames, quality
 from sysid.data.dataset import Dataset
@@ -215,15 +215,15 @@ def ingest_log(
               "ref_velocity_field": ref_velocity_field, "ref_acceleration_field": ref_acceleration_field,
               "reference": reference, "pose_field": pose_field, "child_frame": child_frame, "time_unit": time_unit}
     chosen = {k: v for k, v in chosen.items() if v is not None}
+    allocator.tune()  # chunk-sized buffers reused, not faulted in afresh (sysid.allocator)
     raw = _HandedOver(read_log(path, fmt=fmt, pose_topic=pose_topic, ref_topic=ref_topic,
                                time_source=time_source, progress=progress, **chosen))
-    _release_freed_memory()
     ds = ingest_raw(
         raw,
         reader_options={k: str(v) if k == "reference" else v for k, v in chosen.items()},
         progress=progress, **options,
     )
-    _release_freed_memory()  # the working arrays freed on return, before the caller writes the dataset
+    allocator.release()  # the working arrays freed on return, before the caller writes the dataset
     return ds
 
 
@@ -339,7 +339,6 @@ def ingest_raw(
         del raw  # the raw streams are freed once no longer needed (unless the caller holds them)
         frozen_raw, frozen_runs, long_constant = quality.find_frozen(pose_t, pos_src, ~missing, max_s=freeze_max)
 
-        _release_freed_memory()
         bar.advance()
         # -- frame ------------------------------------------------------------------------
         pos = frames.position_to_paper(frame, pos_src)
@@ -350,7 +349,6 @@ def ingest_raw(
         ref = frames.position_to_paper(ref_frame, ref_src)
         ref_extra = {name: frames.position_to_paper(ref_frame, v) for name, v in ref_extra.items()}
 
-        _release_freed_memory()
         bar.advance()
         # -- outliers, rate ------------------------------------------------------------
         present = ~missing & ~frozen_raw
@@ -365,7 +363,6 @@ def ingest_raw(
         mocap_rate = 1e9 / period_ns
         grid_rate = float(rate) if rate is not None else mocap_rate
 
-        _release_freed_memory()
         bar.advance()
         # -- grid ------------------------------------------------------------------------
         tg, gp, gq, valid, interp, gaps = _grid(_pick(pose_t, good), _pick(pos, good),
@@ -376,7 +373,6 @@ def ingest_raw(
         # the velocity first, while the fewest other grid arrays are held
         vel = estimate_velocity(gp, dt, method=velocity, R=kf_R, Q=kf_Q, runs=_valid_runs(valid),
                                 measured=valid & ~interp)
-        _release_freed_memory()  # the smoother's state arrays
         t0 = int(tg[0])
         outlier = _on_grid(pose_t[outlier_raw], t0, grid_rate, tg.size)
         frozen = _on_grid(pose_t[frozen_raw], t0, grid_rate, tg.size)
@@ -393,7 +389,6 @@ def ingest_raw(
         warnings += _findings(rate_changes, outlier_raw, shifts, gaps, t0)
         warnings += _frozen_findings(frozen_runs, long_constant, t0)
 
-        _release_freed_memory()
         bar.advance()
         # -- segments, velocity -------------------------------------------------------------
         seg = segment(
@@ -412,7 +407,6 @@ def ingest_raw(
                 path, f"no airborne stretch without a long gap lasts min_segment = {min_segment_s:g} s"
             )
 
-        _release_freed_memory()
         bar.advance()
 
         metadata = {
@@ -519,22 +513,6 @@ class _HandedOver:
         self.raw = raw
 
 
-def _release_freed_memory() -> None:
-    """Give memory freed by the C heap back to the operating system (glibc ``malloc_trim``).
-
-    Reading a large log frees many chunk-sized buffers; glibc keeps them mapped, and the
-    large arrays allocated next are mapped anew beside them, so without this the peak
-    resident size adds up the steps instead of their largest.  No-op elsewhere.
-    """
-    import ctypes
-    import ctypes.util
-
-    try:
-        ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim(0)
-    except (OSError, AttributeError):
-        pass
-
-
 def _pose_origin(pose) -> dict:
     """``pose_field`` and ``pose_frames`` (TF parent and child frame ids) entries, when the reader set them."""
     out = {}
@@ -602,25 +580,30 @@ _BLOCK = 1 << 16
 def _grid(t_ns, pos, quat, rate, period_ns, gap_max, *, reuse=False):
     """Resample good frames (m,) onto a uniform grid from the first to the last frame.
 
+    Grid sample k lies between frames ``i0 <= i1 = i0 + 1`` (clipped at the last frame)
+    and is ``p[i0] + w (p[i1] - p[i0])``; the attitude is the normalised linear blend of
+    the two quaternions, the second sign-flipped onto the first's hemisphere.  A grid
+    time equal to a frame time has ``w = 0``, i.e. that frame (``-0.0`` read as ``0.0``).
     ``quat`` None (position-only pose): the grid attitude is all NaN.  The grid is
-    filled block by block; every sample depends on its own neighbours only.
-    ``reuse``: the caller hands ``pos`` and ``quat`` over; when the grid times are the
-    frame times one for one (a log without jitter or gaps), the grid is computed in
-    place in them (the same values) instead of in new arrays.
+    filled block by block; every sample depends on its own neighbours only, and a
+    block whose frames are consecutive reads them as slices (no gather), with the same
+    arithmetic.  ``reuse``: the caller hands ``pos`` and ``quat`` over; when the grid
+    times are the frame times one for one (a log without jitter or gaps), the grid is
+    computed in place in them (the same values) instead of in new arrays.
     """
     t0, t1 = int(t_ns[0]), int(t_ns[-1])
     n = int(np.floor((t1 - t0) * rate / 1e9 + 1e-9)) + 1
     tg = t0 + np.rint(np.arange(n) * (1e9 / rate)).astype(np.int64)
     tg = tg[tg <= t1]
     gaps = quality.find_gaps(t_ns, period_ns, gap_max)
-    m = tg.size
+    m, last = tg.size, t_ns.size - 1
     if reuse and m == t_ns.size and np.array_equal(tg, t_ns):  # every block exact, rows i0 = k
-        pos += 0.0  # as pos[rows] + 0.0 below (-0.0 -> 0.0)
+        pos += 0.0  # as p[i0] + 0 (p[i1] - p[i0]) below (-0.0 -> 0.0)
         if quat is not None:
             for a in range(0, m, _BLOCK):
                 gb = quat[a : a + _BLOCK]
                 gb += 0.0
-                gb /= np.linalg.norm(gb, axis=1, keepdims=True)
+                _normalize(gb)
         gq = np.full((m, 4), np.nan) if quat is None else quat
         return tg, pos, gq, np.ones(m, dtype=bool), np.zeros(m, dtype=bool), gaps
     gp = np.empty((m, 3))
@@ -630,37 +613,46 @@ def _grid(t_ns, pos, quat, rate, period_ns, gap_max, *, reuse=False):
     for a in range(0, m, _BLOCK):
         blk = slice(a, a + _BLOCK)
         tb = tg[blk]
-        j = np.searchsorted(t_ns, tb, side="right")
-        i0 = np.clip(j - 1, 0, t_ns.size - 1)
-        i1 = np.clip(j, 0, t_ns.size - 1)
-        exact = t_ns[i0] == tb
-        i1 = np.where(exact, i0, i1)
-        if exact.all():  # every grid time is a frame time: w = 0, i1 = i0 (the general formula, exactly)
-            valid[blk], interp[blk] = True, False
-            rows = slice(i0[0], i0[-1] + 1) if i0[-1] - i0[0] == i0.size - 1 else i0
-            gp[blk] = pos[rows] + 0.0
-            if quat is not None:
-                gb = quat[rows] + 0.0
-                gq[blk] = gb / np.linalg.norm(gb, axis=1, keepdims=True)
-            continue
-        span = (t_ns[i1] - t_ns[i0]).astype(float)
-        w = np.where(span > 0, (tb - t_ns[i0]) / np.where(span > 0, span, 1.0), 0.0)
-        p0 = pos[i0]
-        gp[blk] = p0 + w[:, None] * (pos[i1] - p0)
+        i0 = np.searchsorted(t_ns, tb, side="right") - 1  # >= 0: tg[0] = t_ns[0] and tg <= t1
+        lo, hi = int(i0[0]), int(i0[-1]) + 1  # i0 does not decrease: consecutive iff it spans its size
+        if hi - lo == i0.size and hi <= last and bool(np.all(i0[1:] != i0[:-1])):  # each with a successor: slices
+            pick0, pick1 = slice(lo, hi), slice(lo + 1, hi + 1)
+        else:
+            pick0, pick1 = i0, np.minimum(i0 + 1, last)
+        t_a, t_b = t_ns[pick0], t_ns[pick1]
+        exact = t_a == tb
+        span = (t_b - t_a).astype(float)
+        span[exact] = 0.0  # an exact sample lies in no interval (w = 0, not in a gap)
+        w = (tb - t_a) / np.where(span > 0, span, 1.0)
+        p0 = pos[pick0]
+        out = gp[blk]
+        np.subtract(pos[pick1], p0, out=out)
+        out *= w[:, None]
+        out += p0
+        out += 0.0  # -0.0 -> 0.0, as where w = 0 (a -0.0 product plus a -0.0 frame would stay -0.0)
         in_gap = span > 1.5 * period_ns
         long_gap = in_gap & (span / 1e9 > gap_max + 1e-12)
         valid[blk] = ~long_gap
         interp[blk] = in_gap & ~long_gap
-        gp[blk][long_gap] = np.nan
+        out[long_gap] = np.nan
         if quat is None:
             continue
-        q0, q1 = quat[i0], quat[i1]
-        q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0, -q1, q1)
-        gb = q0 + w[:, None] * (q1 - q0)
-        gb = gb / np.linalg.norm(gb, axis=1, keepdims=True)
+        q0, q1 = quat[pick0], quat[pick1]
+        flip = np.where(np.einsum("ij,ij->i", q0, q1) < 0, -1.0, 1.0)
+        gb = gq[blk]
+        np.multiply(q1, flip[:, None], out=gb)
+        gb -= q0
+        gb *= w[:, None]
+        gb += q0
+        gb += 0.0
+        _normalize(gb)
         gb[long_gap] = np.nan
-        gq[blk] = gb
     return tg, gp, gq, valid, interp, gaps
+
+
+def _normalize(q):
+    """Rows of ``q`` (n, 4) divided by their norms, in place."""
+    q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
 
 
 def _frame_times(frame_t, tg, period_ns):

@@ -218,8 +218,11 @@ def nominal_period_ns(t_ns: np.ndarray) -> float:
     med = float(np.median(np.diff(t)))
     if t.size < 3:
         return med
-    k = np.concatenate([[0.0], np.cumsum(np.maximum(1.0, np.rint(np.diff(rel) / med)))])
-    slope = np.polyfit(k, rel, 1)[0]
+    k = np.empty(t.size)
+    k[0] = 0.0
+    np.cumsum(np.maximum(1.0, np.rint(np.diff(rel) / med)), out=k[1:])
+    k -= k.mean()  # least-squares slope of the centred line (what np.polyfit(k, rel, 1) fits)
+    slope = float(np.dot(k, rel - rel.mean()) / np.dot(k, k))
     return float(slope) if abs(slope / med - 1.0) < 0.05 else med
 
 

@@ -9,7 +9,7 @@ record and is the default for identification datasets.
 Long records are fast: the covariance recursion does not depend on the data,
 so once it has converged (a few dozen samples after the start or a missing
 measurement) the filter and the smoother are linear time-invariant
-recursions, run in bulk by :func:`scipy.signal.lfilter` on their modes.  Near
+recursions, run in bulk by :func:`scipy.signal.lfilter` as real second-order recursions.  Near
 the start and around missing samples the exact time-varying recursion runs;
 after a gap of whole missing frames entered from the steady state, the gains of
 the recovery are computed once per gap length and reused.  Both paths agree
@@ -26,7 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
+from scipy.signal import lfilter, lfiltic
 
 from erg.estimator import constant_velocity_model, per_axis, predict, update
 
@@ -117,34 +117,49 @@ class _Model:
 
 
 _BLOCK = 1 << 15
-"""Samples per block of :func:`_modal_run` (the recursion carries its state across blocks exactly)."""
+"""Samples per block of :func:`_lti_run` (the recursion carries its state across blocks exactly)."""
 
 
-def _modal_run(M, B, x0, u, out=None):
+def _lti_run(M, B, x0, u, out=None):
     """``x_k = M x_{k-1} + B u_k`` for k = 0..m-1 from ``x_{-1} = x0``, per axis.
 
     M : (d, 2, 2); B : (d, 2, p); x0 : (d, 2); u : (m, d, p) -> x : (m, d, 2), written
-    into ``out`` when given (d axes).  Run block by block, the filter state handed on,
-    which is the same arithmetic as one pass.
+    into ``out`` when given (d axes; ``out`` may be ``u``'s own memory, as the smoother
+    passes it: each block is read before it is written).
+
+    Each state component obeys a real second-order recursion with the characteristic
+    polynomial of ``M`` (Cayley-Hamilton: ``M^2 - t M + d I = 0``)::
+
+        x_k = t x_{k-1} - d x_{k-2} + B u_k + (M - t I) B u_{k-1}
+
+    for every k >= 0, with ``u_{-1} = 0`` and ``x_{-2} = M^{-1} x0`` (``M`` is
+    invertible: its determinant is that of the filter's or smoother's transition).  It
+    runs in :func:`scipy.signal.lfilter` on real data -- one pass per component, where
+    the modes of ``M`` (a complex pair for these filters) would need complex arithmetic.
+    Run block by block, the filter state handed on, which is the same arithmetic as one pass.
     """
     m, d, p = u.shape
     out = np.empty((m, d, 2)) if out is None else out
     for a in range(d):
-        lam, V = np.linalg.eig(M[a])
-        Vi = np.linalg.inv(V)
-        G = Vi @ B[a]  # (2, p)
-        z0 = Vi @ x0[a]
-        state = [[lam[i] * z0[i]] for i in range(2)]
+        Ma = M[a]
+        t, det = float(np.trace(Ma)), float(np.linalg.det(Ma))
+        den = [1.0, -t, det]
+        B0 = B[a]  # (2, p): gain of u_k
+        B1 = (Ma - t * np.eye(2)) @ B0  # (2, p): gain of u_{k-1}
+        x_prev = np.asarray(x0[a], dtype=float)
+        x_prev2 = np.linalg.solve(Ma, x_prev)
+        state = [lfiltic([1.0], den, [x_prev[r], x_prev2[r]]) for r in range(2)]
+        u_last = np.zeros(p)  # u_{-1}
         for b in range(0, m, _BLOCK):
             blk = slice(b, b + _BLOCK)
-            ua = [np.ascontiguousarray(u[blk, a, j]) for j in range(p)]
-            modes = []
-            for i in range(2):
-                drive = sum(G[i, j] * ua[j] for j in range(p))
-                y, state[i] = lfilter([1.0], [1.0, -lam[i]], drive, zi=state[i])
-                modes.append(y)
+            ua = [np.array(u[blk, a, j]) for j in range(p)]  # copies (always): out may alias u
+            lagged = [np.concatenate(([u_last[j]], ua[j][:-1])) for j in range(p)]
+            u_last = np.array([ua[j][-1] for j in range(p)])
             for r in range(2):
-                out[blk, a, r] = (V[r, 0] * modes[0] + V[r, 1] * modes[1]).real
+                drive = B0[r, 0] * ua[0] + B1[r, 0] * lagged[0]
+                for j in range(1, p):
+                    drive += B0[r, j] * ua[j] + B1[r, j] * lagged[j]
+                out[blk, a, r], state[r] = lfilter([1.0], den, drive, zi=state[r])
     return out
 
 
@@ -199,7 +214,7 @@ def _forward(y, model: _Model, v0_std):
     while k < n:
         if is_steady and measured[k]:
             j = nxt(k)
-            _modal_run(model.A, model.K[:, :, None], xf[k - 1], y[k:j][:, :, None], out=xf[k:j])
+            _lti_run(model.A, model.K[:, :, None], xf[k - 1], y[k:j][:, :, None], out=xf[k:j])
             steady[k:j] = True
             k = j
             continue
@@ -271,7 +286,7 @@ def _smoothed(y: np.ndarray, model: _Model, v0_std: float) -> np.ndarray:
             j = int(np.searchsorted(off_steady, k)) - 1
             i = int(off_steady[j]) + 1 if j >= 0 else 0
             run = xs[i : k + 1][::-1]
-            _modal_run(model.C, model.D, xs[k + 1], run, out=run)
+            _lti_run(model.C, model.D, xs[k + 1], run, out=run)
             k = i - 1
             continue
         xs[k] = xs[k] + np.einsum("aij,aj->ai", gains[k], xs[k + 1] - xs[k] @ model.F.T)

@@ -87,6 +87,29 @@ def test_grid_in_place_equals_the_grid_in_new_arrays(rng):
     np.testing.assert_array_equal(jit[1], ingest._grid(t_jit, pos, None, rate, period, 0.05)[1])
 
 
+@pytest.mark.parametrize("block", [7, 64, 1 << 16])
+def test_grid_does_not_depend_on_its_block_size(rng, monkeypatch, block):
+    """Blocks of consecutive frames are read as slices, the others gathered (jitter, a dropped
+    frame, an interpolated gap, a long gap): the same grid bit for bit at every block size."""
+    t, pos, quat, _ = _frames(rng, n=3000)
+    t = t + rng.integers(-200_000, 200_000, t.size)  # 0.2 ms jitter
+    keep = np.ones(t.size, dtype=bool)
+    keep[[500, 1201, 1202]] = False  # dropped frames (interpolated)
+    keep[2000:2010] = False  # 0.1 s: a long gap
+    t, pos, quat = t[keep], pos[keep], quat[keep]
+    period = quality.nominal_period_ns(t)
+    whole = ingest._grid(t, pos, quat, 1e9 / period, period, 0.05)
+    monkeypatch.setattr(ingest, "_BLOCK", block)
+    blocked = ingest._grid(t, pos, quat, 1e9 / period, period, 0.05)
+    for a, b in zip(whole[:5], blocked[:5]):
+        assert a.tobytes() == b.tobytes()
+    valid, interp = whole[3], whole[4]
+    assert interp.any() and not valid.all()  # both kinds of gap are in the record
+    assert np.all(np.signbit(whole[1][np.isfinite(whole[1])]) == (whole[1][np.isfinite(whole[1])] < 0))  # no -0.0
+    norms = np.linalg.norm(whole[2][valid], axis=1)
+    np.testing.assert_allclose(norms, 1.0, rtol=0, atol=1e-15)
+
+
 def test_dataset_written_without_pandas_reads_back_equal(tmp_path):
     """Writing a dataset imports no pandas (the dataset write builds arrow columns from buffers)."""
     code = (

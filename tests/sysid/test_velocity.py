@@ -123,3 +123,26 @@ def test_bulk_smoother_equals_the_textbook_recursion_with_random_dropouts(truth,
     kf.reset(y[0])
     online = np.array([np.zeros(3)] + [kf.step(y[k])[1] for k in range(1, n)])
     np.testing.assert_allclose(filt.velocity, online, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 70])
+@pytest.mark.parametrize("gain", ["filter", "smoother"])
+def test_bulk_recursion_equals_the_state_space_loop_also_in_place(m, gain, rng, monkeypatch):
+    """The second-order recursion (lfilter) is x_k = M x_{k-1} + B u_k from x_{-1}, also when
+    its output overwrites its input (as the backward pass does), across block boundaries."""
+    import sysid.data.velocity as velocity
+
+    model = velocity._Model(DT, 1e-6, 0.01)
+    M, B = (model.A, model.K[:, :, None]) if gain == "filter" else (model.C, model.D)
+    x0 = rng.normal(size=(3, 2))
+    u = rng.normal(size=(m, 3, B.shape[2]))
+    x, expected = x0, []
+    for k in range(m):
+        x = np.einsum("aij,aj->ai", M, x) + np.einsum("aij,aj->ai", B, u[k])
+        expected.append(x)
+    monkeypatch.setattr(velocity, "_BLOCK", 16)  # several blocks for the longest run
+    np.testing.assert_allclose(velocity._lti_run(M, B, x0, u), expected, rtol=0, atol=1e-12)
+    if B.shape[2] == 2:
+        buf = u.copy()
+        velocity._lti_run(M, B, x0, buf, out=buf)
+        np.testing.assert_allclose(buf, expected, rtol=0, atol=1e-12)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sysid.digest import file_sha256
+from sysid.digest import BackgroundSha256
 from sysid import __version__
 
 from sysid.data import frames
@@ -709,9 +709,6 @@ def decode_json(path: str, scan, channel_id: int, rigid_body: str | None = None)
 # ======================================================================== reading
 
 
-sha256 = file_sha256  # the one content hash (sysid.digest)
-
-
 def _candidate(channel, schema) -> bool:
     return schema is not None and (rosmsg.is_pose_type(schema.name) or rosmsg.is_reference_type(schema.name))
 
@@ -806,6 +803,7 @@ def read_mcap(
     wanted = _candidate if not named else (lambda c, s: _candidate(c, s) or c.topic in named)
     if not any(f is not None for f in (ref_field, ref_velocity_field, ref_acceleration_field, pose_field)):
         wanted = _decoding(wanted)
+    digest = BackgroundSha256(path_s)  # beside the scan, on the other core
     result = scan(path_s, wanted, progress)
     if result.n_messages == 0:
         if result.truncated_at is not None:
@@ -866,7 +864,7 @@ def read_mcap(
         frame = DEFAULT_FRAME[fmt]
     return RawLog(
         path=path_s,
-        sha256=sha256(path_s),
+        sha256=digest.result(),
         format=fmt,
         pose=pose,
         reference=ref,
