@@ -148,6 +148,17 @@ def _lti_run(M, B, x0, u, out=None):
         B1 = (Ma - t * np.eye(2)) @ B0  # (2, p): gain of u_{k-1}
         x_prev = np.asarray(x0[a], dtype=float)
         x_prev2 = np.linalg.solve(Ma, x_prev)
+        if p == 1:  # one input: lfilter applies the two input gains itself (numerator), u_{-1} = 0
+            nums = [[B0[r, 0], B1[r, 0]] for r in range(2)]
+            state = [lfiltic(nums[r], den, [x_prev[r], x_prev2[r]], [0.0]) for r in range(2)]
+            for b in range(0, m, _BLOCK):
+                blk = slice(b, b + _BLOCK)
+                ua = u[blk, a, 0]
+                if np.shares_memory(ua, out):
+                    ua = ua.copy()
+                for r in range(2):
+                    out[blk, a, r], state[r] = lfilter(nums[r], den, ua, zi=state[r])
+            continue
         state = [lfiltic([1.0], den, [x_prev[r], x_prev2[r]]) for r in range(2)]
         u_last = np.zeros(p)  # u_{-1}
         for b in range(0, m, _BLOCK):

@@ -167,15 +167,7 @@ def decode(type_name: str, rows: np.ndarray) -> Decoded:
         whole = bool(sel.all())  # the usual batch: one layout throughout, no copy of the rows
         block = rows if whole else rows[sel]
         terminated = np.all(block[:, str_ends] == 0, axis=1)
-        dtype = np.dtype(
-            {
-                "names": ["sec", "nanosec", "v"],
-                "formats": ["<i4", "<u4", ("<f8", (k,))],
-                "offsets": [_ENC, _ENC + 4, first],
-                "itemsize": length,
-            }
-        )
-        rec = np.ascontiguousarray(block).reshape(-1).view(dtype)
+        rec = np.ascontiguousarray(block).reshape(-1).view(record_dtype(length, first, k))
         if whole and terminated.all():
             stamp[:] = _stamp_ns(rec["sec"], rec["nanosec"])
             values[:] = rec["v"]
@@ -192,6 +184,33 @@ def decode(type_name: str, rows: np.ndarray) -> Decoded:
             for name in unique_names:
                 frame_ids.append(bytes(name).decode("utf-8", "replace"))
     return Decoded(stamp, values, ok, tuple(dict.fromkeys(frame_ids)))
+
+
+def float_offset(type_name: str, row: np.ndarray) -> int | None:
+    """Offset [bytes] of the float64 block in one message ``row`` (L,) uint8 when it matches
+    the fixed layout (the checks of :func:`decode`), else None.
+
+    Every message whose bytes before that offset equal this row's, header stamp
+    (bytes 4-11) aside, and whose length is the same, matches the layout with the same
+    offsets: the checks read only those bytes and the length.
+    """
+    d = decode(type_name, np.asarray(row, dtype=np.uint8)[None, :])
+    if not d.ok[0]:
+        return None
+    layout = LAYOUTS[rosmsg.normalize_type(type_name)]
+    return int(row.size) - 8 * layout.n_doubles
+
+
+def record_dtype(length: int, first: int, n_doubles: int) -> np.dtype:
+    """Structured dtype of one message of ``length`` bytes: header stamp and the float64 block at ``first``."""
+    return np.dtype(
+        {
+            "names": ["sec", "nanosec", "v"],
+            "formats": ["<i4", "<u4", ("<f8", (n_doubles,))],
+            "offsets": [_ENC, _ENC + 4, first],
+            "itemsize": length,
+        }
+    )
 
 
 def encode(
@@ -235,15 +254,7 @@ def encode(
     out = np.zeros((n, length), dtype=np.uint8)
     out[:, :_ENC] = np.frombuffer(ENCAPSULATION_LE, np.uint8)
     out[:, _ENC + 8 : _ENC + first] = np.frombuffer(bytes(prefix), np.uint8)
-    dtype = np.dtype(
-        {
-            "names": ["sec", "nanosec", "v"],
-            "formats": ["<i4", "<u4", ("<f8", (layout.n_doubles,))],
-            "offsets": [_ENC, _ENC + 4, _ENC + first],
-            "itemsize": length,
-        }
-    )
-    rec = out.reshape(-1).view(dtype)
+    rec = out.reshape(-1).view(record_dtype(length, _ENC + first, layout.n_doubles))
     sec = np.floor_divide(stamp_ns, 1_000_000_000)
     rec["sec"] = sec.astype(np.int32)
     rec["nanosec"] = (stamp_ns - sec * 1_000_000_000).astype(np.uint32)

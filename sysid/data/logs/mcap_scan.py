@@ -37,6 +37,9 @@ _OP_MESSAGE_INDEX = 0x07
 _OP_METADATA = 0x0C
 _REC = struct.Struct("<BQ")
 _MSG_HEAD = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
+_HEAD = np.dtype({"names": ["opcode", "length", "channel", "log"], "formats": ["u1", "<u8", "<u2", "<i8"],
+                  "offsets": [0, 1, 9, 15], "itemsize": 9 + _MSG_HEAD})
+"""A message record's opcode, record length, channel id and log time (unaligned, as in the file)."""
 
 
 @dataclass
@@ -101,6 +104,7 @@ class CdrSink:
         self.layout = cdr.LAYOUTS[type_name]
         self.n = 0
         self.left: list = []
+        self._prefixes: dict = {}  # message length -> fixed bytes of the layout (see _prefix)
         self._cap = 0
         self._log = self._stamp = np.zeros(0, np.int64)
         self._pos = np.zeros((0, 3))
@@ -119,13 +123,48 @@ class CdrSink:
         self._log, self._stamp, self._pos, self._quat = grown
         self._cap = cap
 
+    def _prefix(self, rows: np.ndarray):
+        """``(columns, bytes, dtype)`` of the fixed bytes of messages of this length (encapsulation,
+        frame id, padding: all before the float64 block but the stamp), taken from the first
+        row once it matches the layout; None when it does not (see :func:`cdr.float_offset`)."""
+        length = rows.shape[1]
+        if length not in self._prefixes:
+            first = cdr.float_offset(self.type_name, rows[0])
+            if first is None:
+                return None  # not cached: a later block may start with a matching row
+            cols = np.r_[0:4, 12:first]
+            self._prefixes[length] = (cols, rows[0, cols].copy(),
+                                      cdr.record_dtype(length, first, self.layout.n_read))
+        return self._prefixes[length]
+
     def add(self, log_ns: np.ndarray, rows: np.ndarray, expect: int = 0) -> None:
         """Decode one block of equal-length messages (k, L) logged at ``log_ns`` (k,);
-        ``expect``: the number of messages the channel is expected to hold in all (sizes the buffers)."""
-        d = cdr.decode(self.type_name, rows)
+        ``expect``: the number of messages the channel is expected to hold in all (sizes the buffers).
+
+        The usual block -- every message's fixed bytes equal to those of one that matched the
+        layout -- is read through a structured view straight into the buffers; any other goes
+        through :func:`cdr.decode` (the same values for the rows both can read)."""
         k = rows.shape[0]
         self._reserve(k, expect)
         sl = slice(self.n, self.n + k)
+        prefix = self._prefix(rows) if k else None
+        if prefix is not None and bool((rows[:, prefix[0]] == prefix[1]).all()):
+            rec = np.ascontiguousarray(rows).reshape(-1).view(prefix[2])
+            self._log[sl] = log_ns
+            stamp = self._stamp[sl]
+            np.multiply(rec["sec"], 1_000_000_000, out=stamp, dtype=np.int64)
+            stamp += rec["nanosec"]
+            values = rec["v"]
+            first, count = self.layout.fields["position"]
+            self._pos[sl] = values[:, first : first + count]
+            if "quaternion" in self.layout.fields:
+                first, count = self.layout.fields["quaternion"]
+                self._quat[sl] = values[:, first : first + count]
+            else:
+                self._quat[sl] = np.nan
+            self.n += k
+            return
+        d = cdr.decode(self.type_name, rows)
         self._log[sl] = log_ns
         self._stamp[sl] = d.stamp_ns
         self._pos[sl] = d.field("position", self.layout)
@@ -319,15 +358,25 @@ class _Scanner:
         if not offs.size:
             return
         u8 = np.frombuffer(buf, np.uint8)
-        lens = _windows(u8, 8)[offs + 1].view("<i8").ravel()
-        ok = lens >= _MSG_HEAD
-        offs, lens = offs[ok], lens[ok]
-        cid = u8[offs + 9].astype(np.int64) | (u8[offs + 10].astype(np.int64) << 8)
-        log = _windows(u8, 8)[offs + 9 + 6].view("<i8").ravel()
+        if offs[-1] + 9 + _MSG_HEAD <= u8.size:  # every record head whole: one gather of them all
+            head = _windows(u8, 9 + _MSG_HEAD)[offs].reshape(-1).view(_HEAD)
+            lens, cid, log = head["length"].astype(np.int64), head["channel"].astype(np.int64), head["log"]
+        else:  # a last record too short for a message head (its length says so: dropped below)
+            lens = _windows(u8, 8)[offs + 1].view("<u8").ravel().astype(np.int64)
+            cid = log = None
+        ok = (lens >= _MSG_HEAD) & (offs + 9 + _MSG_HEAD <= u8.size)
+        if not ok.all():
+            offs, lens = offs[ok], lens[ok]
+            cid = log = None
+        if not offs.size:
+            return
+        if cid is None:
+            head = _windows(u8, 9 + _MSG_HEAD)[offs].reshape(-1).view(_HEAD)
+            cid, log = head["channel"].astype(np.int64), head["log"]
         start = offs + 9 + _MSG_HEAD
         dlen = lens - _MSG_HEAD
         self.scan.n_messages += offs.size
-        channels = cdr.distinct(cid)
+        channels = np.flatnonzero(np.bincount(cid))  # ids are uint16: the counts of each are cheap
         for c in channels.tolist():
             sel = cid == c if channels.size > 1 else slice(None)
             if c not in self.scan.channels:

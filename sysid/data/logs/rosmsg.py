@@ -463,10 +463,12 @@ def check_field_options(ref_topic, ref_field, velocity_field=None, acceleration_
 
 def median_rate(t_ns: np.ndarray) -> float:
     """Median message rate [Hz] of timestamps ``t_ns`` (n,) int64 [ns]; NaN below 2 messages."""
-    t = np.sort(np.asarray(t_ns, dtype=np.int64))
+    t = np.asarray(t_ns, dtype=np.int64)
     if t.size < 2:
         return float("nan")
     dt = np.diff(t)
+    if np.any(dt < 0):  # not in time order: the spacings of the sorted times
+        dt = np.diff(np.sort(t))
     dt = dt[dt > 0]
     if dt.size == 0:
         return float("nan")

@@ -211,3 +211,33 @@ def test_sink_grows_past_its_first_guess():
     np.testing.assert_array_equal(stamp, t)
     np.testing.assert_array_equal(pos, values)
     assert np.isnan(quat).all() and not sink.left
+
+
+def test_sink_fast_path_reads_what_the_bulk_decode_reads():
+    """Blocks whose fixed bytes all equal a matching row's go through a structured view; a block
+    with another frame id, a broken terminator or a big-endian message goes through the bulk
+    decode: the sink's arrays equal ``cdr.decode`` row by row, whichever path a block took."""
+    from sysid.data.logs import cdr
+
+    rng = np.random.default_rng(7)
+    n = 600
+    t = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 8_333_333
+    values = rng.normal(size=(n, 7))
+    rows = cdr.encode(rosmsg.POSE_STAMPED, t, values, frame_id="world")
+    odd = cdr.encode(rosmsg.POSE_STAMPED, t[250:251], values[250:251], frame_id="wOrld")  # same length, other id
+    rows[250] = odd[0]
+    rows[400, 12 + 4 + 5] = ord("x")  # "world" loses its NUL terminator: not the layout
+    rows[500, 1] = 0x00  # big-endian encapsulation: not read in bulk
+    sink = mcap_scan.CdrSink(rosmsg.POSE_STAMPED)
+    for a in range(0, n, 100):
+        sink.add(t[a : a + 100], rows[a : a + 100])
+    log, stamp, pos, quat = sink.arrays()
+    d = cdr.decode(rosmsg.POSE_STAMPED, rows)
+    assert [i for i, _ in sink.left] == np.flatnonzero(~d.ok).tolist() == [400, 500]
+    ok = d.ok
+    np.testing.assert_array_equal(stamp[ok], d.stamp_ns[ok])
+    np.testing.assert_array_equal(pos[ok], d.field("position", cdr.LAYOUTS[rosmsg.POSE_STAMPED])[ok])
+    np.testing.assert_array_equal(quat[ok], d.field("quaternion", cdr.LAYOUTS[rosmsg.POSE_STAMPED])[ok])
+    np.testing.assert_array_equal(pos[ok], values[ok, :3])
+    assert np.isnan(pos[~ok]).all()
+    np.testing.assert_array_equal(log, t)
