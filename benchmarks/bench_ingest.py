@@ -12,7 +12,8 @@ peak resident memory (``resource.getrusage`` in the child) is its own:
 (c) ``rosbags``         mcap's iteration + rosbags' typestore ``deserialize_cdr`` per message
 (d) ``sysid``           :func:`sysid.data.logs.mcap_ros2.read` end to end (topic picking, sha256, bulk decode)
 (e) ``sysid-ingest``    the whole ``sysid ingest``: read, checks, grid, segments, RTS smoother, and the
-                        dataset written (parquet + JSON) -- issue 12's target: >= 1,000,000 msg/s, < 300 MB
+                        dataset written (parquet + JSON) -- issue 12's target: >= 1,000,000 msg/s, < 300 MB;
+                        the output directory is made before the clock starts and removed after it stops
 
 Every decoding reader returns the pose positions; their checksums must agree.  A child
 imports only the modules its reader needs (:data:`IMPORTS`) before its baseline is taken.
@@ -131,14 +132,11 @@ def _read_sysid(path: str):
     return log.pose.t_ns.size, log.pose.position
 
 
-def _ingest_sysid(path: str):
-    import tempfile
-
+def _ingest_sysid(path: str, out: Path):
     from sysid.data.ingest import ingest_log
 
-    with tempfile.TemporaryDirectory(prefix="bench-ingest-") as tmp:
-        ds = ingest_log(path)
-        ds.save(Path(tmp) / "dataset")
+    ds = ingest_log(path)
+    ds.save(out / "dataset")
     return int(ds.metadata["n_frames"]), None  # gridded positions: not comparable with the raw checksums
 
 
@@ -180,10 +178,16 @@ def child(method: str, path: str) -> dict:
     for name in IMPORTS[method]:  # imports are not part of the measurement
         importlib.import_module(name)
 
+    import shutil
+    import tempfile
+
+    out = Path(tempfile.mkdtemp(prefix="bench-ingest-"))  # made and removed outside the clock
+    reader = READERS[method] if method != "sysid-ingest" else (lambda p: _ingest_sysid(p, out))
     base = _rss_mb()
     t0 = time.perf_counter()
-    n, xyz = READERS[method](path)
+    n, xyz = reader(path)
     seconds = time.perf_counter() - t0
+    shutil.rmtree(out)
     return {
         "method": method,
         "messages": int(n),

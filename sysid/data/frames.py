@@ -28,8 +28,7 @@ FRAMES: dict[str, np.ndarray] = {
 
 
 _BLOCK = 1 << 15
-"""Rows rotated per block by :func:`position_to_paper` and :func:`_conjugate` (bounds their
-temporaries)."""
+"""Rows rotated per block by :func:`_conjugate` (bounds its temporaries)."""
 
 
 def rotation(frame: str) -> np.ndarray:
@@ -71,17 +70,23 @@ def canonical(q: np.ndarray) -> np.ndarray:
 def position_to_paper(frame: str, p: np.ndarray) -> np.ndarray:
     """Positions ``p`` (n, 3) in ``frame`` -> paper frame (n, 3).
 
-    Long records are rotated in blocks of :data:`_BLOCK` rows: small products stay
-    on one thread (a large one wakes every BLAS thread, slow on a loaded machine),
-    with the same arithmetic per row.
+    Records are rotated column by column with the matrix's non-zero entries (the
+    named frames are signed permutations: copies and sign changes), not by BLAS (a
+    large product wakes every BLAS thread, slow on a loaded machine); a NaN stays in
+    the columns it feeds.
     """
     p = np.asarray(p, dtype=float)
-    M = rotation(frame).T
-    if p.ndim != 2 or p.shape[0] <= _BLOCK:
-        return p @ M
-    out = np.empty(p.shape)
-    for a in range(0, p.shape[0], _BLOCK):
-        np.matmul(p[a : a + _BLOCK], M, out=out[a : a + _BLOCK])
+    M = rotation(frame)
+    if p.ndim != 2:
+        return p @ M.T
+    out = np.empty(p.shape, order="F")  # columns contiguous: written, and read downstream, as such
+    terms = [[(j, float(M[i, j])) for j in range(3) if M[i, j] != 0.0] for i in range(3)]
+    for i in range(3):  # column by column, the matrix's non-zero entries only (no BLAS)
+        (j, w), *rest = terms[i]
+        col = out[:, i]
+        np.multiply(p[:, j], w, out=col)
+        for j, w in rest:
+            col += p[:, j] * w
     return out
 
 
@@ -115,7 +120,7 @@ def _conjugate(M: np.ndarray, q: np.ndarray) -> np.ndarray:
     q = q.reshape(-1, 4) if q.ndim != 2 else q
     ok = np.isfinite(q).all(axis=1)
     everywhere = bool(ok.all())
-    out = np.empty_like(q) if everywhere else np.full_like(q, np.nan)
+    out = np.empty(q.shape, order="F") if everywhere else np.full(q.shape, np.nan, order="F")  # columns contiguous
     if everywhere or ok.any():  # position-only streams (all NaN) skip the rotation entirely
         qm = _matrix_quaternion(M)
         # row i: the image of the i-th basis quaternion; entries within 1e-12 of an integer are

@@ -606,8 +606,8 @@ def _grid(t_ns, pos, quat, rate, period_ns, gap_max, *, reuse=False):
                 _normalize(gb)
         gq = np.full((m, 4), np.nan) if quat is None else quat
         return tg, pos, gq, np.ones(m, dtype=bool), np.zeros(m, dtype=bool), gaps
-    gp = np.empty((m, 3))
-    gq = np.full((m, 4), np.nan) if quat is None else np.empty((m, 4))
+    gp = np.empty((m, 3), order="F")
+    gq = np.full((m, 4), np.nan, order="F") if quat is None else np.empty((m, 4), order="F")
     valid = np.empty(m, dtype=bool)
     interp = np.empty(m, dtype=bool)
     for a in range(0, m, _BLOCK):
@@ -638,7 +638,7 @@ def _grid(t_ns, pos, quat, rate, period_ns, gap_max, *, reuse=False):
         if quat is None:
             continue
         q0, q1 = quat[pick0], quat[pick1]
-        flip = np.where(np.einsum("ij,ij->i", q0, q1) < 0, -1.0, 1.0)
+        flip = np.where(_row_dot(q0, q1) < 0, -1.0, 1.0)
         gb = gq[blk]
         np.multiply(q1, flip[:, None], out=gb)
         gb -= q0
@@ -650,9 +650,18 @@ def _grid(t_ns, pos, quat, rate, period_ns, gap_max, *, reuse=False):
     return tg, gp, gq, valid, interp, gaps
 
 
+def _row_dot(a, b):
+    """Row-wise dot products of ``a`` and ``b`` (n, k), summed in column order: the same bits
+    whatever the arrays' memory layout (``einsum`` picks its order from the layout)."""
+    s = a[:, 0] * b[:, 0]
+    for j in range(1, a.shape[1]):
+        s += a[:, j] * b[:, j]
+    return s
+
+
 def _normalize(q):
     """Rows of ``q`` (n, 4) divided by their norms, in place."""
-    q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
+    q /= np.sqrt(_row_dot(q, q))[:, None]
 
 
 def _frame_times(frame_t, tg, period_ns):
@@ -677,7 +686,7 @@ def _zero_order_hold(ref_t, ref, tg):
     """Reference (m, 3) published at ``ref_t`` held onto grid times ``tg``; count of back-held samples.
 
     Filled block by block (bounds the index temporaries)."""
-    out = np.empty((tg.size, *ref.shape[1:]), dtype=ref.dtype)
+    out = np.empty((tg.size, *ref.shape[1:]), dtype=ref.dtype, order="F")  # columns contiguous (written as such)
     n_before = 0
     for a in range(0, tg.size, _BLOCK):
         k = np.searchsorted(ref_t, tg[a : a + _BLOCK], side="right") - 1

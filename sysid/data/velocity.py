@@ -342,14 +342,15 @@ def estimate_velocity(
             raise ValueError(f"measured must have shape ({y.shape[0]},), got {measured.shape}")
     model = _Model(dt, R, Q)
     axes = [model.axis(a) for a in range(3)]
-    out = np.full(y.shape, np.nan)
+    out = np.full(y.shape, np.nan, order="F")  # column by column: each axis contiguous
     for start, stop in [(0, y.shape[0])] if runs is None else runs:
         if stop <= start:
             continue
-        if not all(np.isfinite(_column(y, measured, start, stop, a)).any() for a in range(3)):
-            continue
         for a, one in enumerate(axes):
             col = _column(y, measured, start, stop, a)[:, None]
+            if not np.isfinite(col).any():  # an axis never measured: the run has no estimate
+                out[start:stop] = np.nan
+                break
             x = _smoothed(col, one, 1.0) if method == "smoother" else _forward(col, one, 1.0)[0]
             out[start:stop, a] = x[:, 0, 1]
             del x, col

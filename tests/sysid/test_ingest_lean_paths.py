@@ -90,7 +90,8 @@ def test_grid_in_place_equals_the_grid_in_new_arrays(rng):
 @pytest.mark.parametrize("block", [7, 64, 1 << 16])
 def test_grid_does_not_depend_on_its_block_size(rng, monkeypatch, block):
     """Blocks of consecutive frames are read as slices, the others gathered (jitter, a dropped
-    frame, an interpolated gap, a long gap): the same grid bit for bit at every block size."""
+    frame, an interpolated gap, a long gap): the same grid bit for bit at every block size,
+    from row-major or column-major frames."""
     t, pos, quat, _ = _frames(rng, n=3000)
     t = t + rng.integers(-200_000, 200_000, t.size)  # 0.2 ms jitter
     keep = np.ones(t.size, dtype=bool)
@@ -101,8 +102,9 @@ def test_grid_does_not_depend_on_its_block_size(rng, monkeypatch, block):
     whole = ingest._grid(t, pos, quat, 1e9 / period, period, 0.05)
     monkeypatch.setattr(ingest, "_BLOCK", block)
     blocked = ingest._grid(t, pos, quat, 1e9 / period, period, 0.05)
-    for a, b in zip(whole[:5], blocked[:5]):
-        assert a.tobytes() == b.tobytes()
+    by_column = ingest._grid(t, np.asfortranarray(pos), np.asfortranarray(quat), 1e9 / period, period, 0.05)
+    for a, b, c in zip(whole[:5], blocked[:5], by_column[:5]):
+        assert a.tobytes() == b.tobytes() == c.tobytes()  # nor on the memory layout of its input
     valid, interp = whole[3], whole[4]
     assert interp.any() and not valid.all()  # both kinds of gap are in the record
     assert np.all(np.signbit(whole[1][np.isfinite(whole[1])]) == (whole[1][np.isfinite(whole[1])] < 0))  # no -0.0

@@ -146,3 +146,12 @@ def test_bulk_recursion_equals_the_state_space_loop_also_in_place(m, gain, rng, 
         buf = u.copy()
         velocity._lti_run(M, B, x0, buf, out=buf)
         np.testing.assert_allclose(buf, expected, rtol=0, atol=1e-12)
+
+
+def test_a_run_with_an_axis_never_measured_has_no_estimate(truth, rng):
+    y = truth["position"][:3000] + 1e-3 * rng.standard_normal((3000, 3))
+    y[1500:, 2] = np.nan  # the second run never measures z
+    v = estimate_velocity(y, DT, runs=[(0, 1500), (1500, 3000)])
+    assert np.isfinite(v[:1500]).all()
+    assert np.isnan(v[1500:]).all()  # on every axis, not only z
+    np.testing.assert_array_equal(v[:1500], estimate_velocity(y[:1500], DT))
