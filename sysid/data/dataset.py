@@ -187,7 +187,8 @@ class Dataset:
         """Write the dataset directory atomically; returns its path.
 
         ``samples.parquet`` holds float64 columns (flags as bool), written by pyarrow
-        in row groups of :data:`ROW_GROUP` samples, one group in memory at a time.
+        in row groups of :data:`ROW_GROUP` samples, one group in memory at a time, with min/max
+        statistics for the time column ``t`` (the others would cost 15 % of the write for no reader).
         """
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -221,7 +222,9 @@ class Dataset:
             "metadata": self.metadata,
         }
         with atomic_dir(path) as tmp:
-            with pq.ParquetWriter(tmp / "samples.parquet", schema, use_dictionary=False) as writer:
+            # min/max statistics for the time column only (a reader selecting a time range uses them)
+            with pq.ParquetWriter(tmp / "samples.parquet", schema, use_dictionary=False,
+                                  write_statistics=["t"]) as writer:
                 for a in range(0, max(n, 1), ROW_GROUP):
                     writer.write_batch(pa.RecordBatch.from_arrays(
                         [_arrow_column(pa, arrays[c][a : a + ROW_GROUP]) for c in columns], schema=schema

@@ -117,7 +117,7 @@ class CdrSink:
         cap = max(need, 2 * self._cap, expect, 1 << 12)
         grown = []
         for old in (self._log, self._stamp, self._pos, self._quat):
-            new = np.empty((cap, *old.shape[1:]), old.dtype)
+            new = np.empty((cap, *old.shape[1:]), old.dtype, order="F")  # columns contiguous (frame change)
             new[: self.n] = old[: self.n]
             grown.append(new)
         self._log, self._stamp, self._pos, self._quat = grown
@@ -209,6 +209,7 @@ class _Scanner:
         self._wanted: set[int] = set()
         self._cut = False
         self._bar: Progress | None = None
+        self._zstd = None  # zstandard.ZstdDecompressor, made at the first zstd chunk
         self._read = 1.0  # share of the file read when the current block was
 
     # -- records -------------------------------------------------------------
@@ -417,22 +418,24 @@ class _Scanner:
         if len(body) < at + 8:
             return bad
         (rlen,) = struct.unpack_from("<Q", body, at)
-        data = body[at + 8 : at + 8 + rlen]
+        data = memoryview(body)[at + 8 : at + 8 + rlen]  # no copy of the compressed bytes
         intact = complete and len(data) == rlen
         try:
             if compression == "zstd":
-                import zstandard
+                if self._zstd is None:
+                    import zstandard
 
+                    self._zstd = zstandard.ZstdDecompressor()  # one context for every chunk
                 if intact:
-                    buf = zstandard.ZstdDecompressor().decompress(data, max_output_size=usize)
+                    buf = self._zstd.decompress(data, max_output_size=usize)
                 else:
-                    buf = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+                    buf = self._zstd.decompressobj().decompress(data)
             elif compression == "lz4":
                 import lz4.frame
 
                 buf = lz4.frame.decompress(data) if intact else lz4.frame.LZ4FrameDecompressor().decompress(data)
             elif compression == "":
-                buf = data
+                buf = bytes(data)
             else:
                 raise LogFormatError(self.path, f"unsupported chunk compression {compression!r}")
         except LogFormatError:
