@@ -213,7 +213,7 @@ def _forward(y, model: _Model, v0_std):
     def n_unmeasured(a, b):  # samples not fully measured in a:b
         return int(np.searchsorted(unmeasured, b) - np.searchsorted(unmeasured, a))
 
-    xf = np.empty((n, y.shape[1], 2))
+    xf = np.empty((2, y.shape[1], n)).transpose(2, 1, 0)  # (n, d, 2), each component contiguous in time
     steady = np.zeros(n, dtype=bool)
     gains: dict[int, np.ndarray] = {}
     x, P = _initial_state(y, model.R, v0_std)
