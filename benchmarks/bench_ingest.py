@@ -18,8 +18,9 @@ peak resident memory (``resource.getrusage`` in the child) is its own:
 Every decoding reader returns the pose positions; their checksums must agree.  A child
 imports only the modules its reader needs (:data:`IMPORTS`) before its baseline is taken.
 Rates are pose messages per second of wall time; ratios are relative to (a).  With
-``--repeat R`` each reader runs R times (a fresh child each time, the readers taking
-turns); the fastest run is reported, with every run's seconds and peak.
+``--repeat R`` (default 5) each reader runs R times (a fresh child each time, the readers
+taking turns); the fastest run is reported, with every run's seconds and peak: on a shared
+2-core virtual machine one run of the whole ingest varies by 30 % (page faults, neighbours).
 Results go to ``benchmarks/results/ingest.json``.
 """
 
@@ -236,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cache", type=Path, default=ROOT / "build" / "bench", help="where the MCAP is cached")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "ingest.json")
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of " + ",".join(METHODS))
-    parser.add_argument("--repeat", type=int, default=1, help="runs per reader; the fastest is reported (default 1)")
+    parser.add_argument("--repeat", type=int, default=5,
+                        help="runs per reader, taking turns; the fastest is reported, every run recorded (default 5)")
     parser.add_argument("--child", choices=METHODS, help=argparse.SUPPRESS)
     parser.add_argument("--file", help=argparse.SUPPRESS)
     parser.add_argument("--write", type=Path, help=argparse.SUPPRESS)

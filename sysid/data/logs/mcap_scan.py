@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sysid import allocator
 from sysid.errors import LogFormatError
 from sysid.progress import Progress, SinkLike
 from sysid.data.logs import cdr
@@ -574,5 +575,8 @@ def scan(path: str | os.PathLike, gather=lambda channel, schema: False, progress
 
     ``gather(channel, schema) -> bool`` selects the channels whose message bytes are kept;
     ``progress`` (a :class:`sysid.progress.ProgressSink`) reports the bytes read.
+    The C heap is tuned first (:func:`sysid.allocator.tune`): the pass frees and allocates
+    a buffer of about a chunk per chunk, which glibc's defaults would fault in afresh each time.
     """
+    allocator.tune()
     return _Scanner(str(path), gather, progress).run()

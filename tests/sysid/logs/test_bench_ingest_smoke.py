@@ -9,7 +9,7 @@ from benchmarks import bench_ingest
 
 def test_bench_ingest_smoke(tmp_path, capsys):
     out = tmp_path / "ingest.json"
-    assert bench_ingest.main(["--n", "2000", "--cache", str(tmp_path / "cache"), "--out", str(out)]) == 0
+    assert bench_ingest.main(["--n", "2000", "--cache", str(tmp_path / "cache"), "--out", str(out), "--repeat", "2"]) == 0
     report = json.loads(out.read_text())
     assert [r["method"] for r in report["results"]] == list(bench_ingest.METHODS)
     assert report["file"]["pose_messages"] == 2000
@@ -17,6 +17,7 @@ def test_bench_ingest_smoke(tmp_path, capsys):
     assert report["decoded_checksums_agree"] is True
     for r in report["results"]:
         assert r["messages"] == 2000
+        assert len(r["runs_seconds"]) == 2 and r["seconds"] == min(r["runs_seconds"])
         assert r["seconds"] > 0 and r["peak_rss_mb"] >= r["baseline_rss_mb"] > 0
     sysid = next(r for r in report["results"] if r["method"] == "sysid")
     assert report["targets"]["sysid_peak_rss_under_1gb"] == (sysid["peak_rss_mb"] < 1024)
