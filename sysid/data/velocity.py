@@ -133,10 +133,12 @@ def _lti_run(M, B, x0, u, out=None):
         x_k = t x_{k-1} - d x_{k-2} + B u_k + (M - t I) B u_{k-1}
 
     for every k >= 0, with ``u_{-1} = 0`` and ``x_{-2} = M^{-1} x0`` (``M`` is
-    invertible: its determinant is that of the filter's or smoother's transition).  It
-    runs in :func:`scipy.signal.lfilter` on real data -- one pass per component, where
-    the modes of ``M`` (a complex pair for these filters) would need complex arithmetic.
-    Run block by block, the filter state handed on, which is the same arithmetic as one pass.
+    invertible: ``det(I - K H) det(F) = 1 - K_0 > 0`` for the filter, ``det(P_f) / det(P_p) > 0``
+    for the smoother gain).  It runs in :func:`scipy.signal.lfilter` on real data -- one
+    pass per component, where the modes of ``M`` (a complex pair for these filters) would
+    need complex arithmetic; with one input (the filter) ``lfilter`` applies the two input
+    gains as its numerator.  Run block by block, the filter state handed on, which is the
+    same arithmetic as one pass.
     """
     m, d, p = u.shape
     out = np.empty((m, d, 2)) if out is None else out
