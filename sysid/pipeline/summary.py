@@ -77,8 +77,10 @@ def render(spec: PipelineSpec, build_root: str | Path = "build", states: dict[st
         if isinstance(verdict, dict):
             axes = verdict.get("axes") if isinstance(verdict.get("axes"), dict) else {}
             words = {"green": "pass", "amber": "residual tests fail", "red": "FAIL"}
-            per_axis = ", ".join(f"{a} {words.get(v.get('status'), '-')}" for a, v in axes.items()
-                                 if isinstance(v, dict))
+            statuses = {a: v.get("status") for a, v in axes.items() if isinstance(v, dict)}
+            # per axis only when the axes differ: the headline names the axes of one status itself
+            per_axis = ", ".join(f"{a} {words.get(st, '-')}" for a, st in statuses.items()) \
+                if len(set(statuses.values())) > 1 else ""
             lines.append(f"   verdict: {verdict.get('headline', '-')}" + (f" ({per_axis})" if per_axis else ""))
             for a, v in axes.items():
                 msgs = v.get("messages") if isinstance(v, dict) and v.get("status") != "green" else None

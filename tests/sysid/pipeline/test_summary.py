@@ -54,3 +54,18 @@ def test_certificate_lines_say_pass_or_fail_and_stale_results_are_marked(tmp_pat
     assert any("paper-2/pipe" in ln and ": FAIL:" in ln for ln in lines)
     assert any("paper-2/odd" in ln and ": FAIL:" in ln for ln in lines)
     assert "(stale" in next(ln for ln in lines if ln.startswith("held-out"))
+
+
+def test_verdict_line_names_axes_once(tmp_path):
+    """The per-axis words follow the headline only when the axes differ (else the headline says it)."""
+    spec, st = _targets(tmp_path)
+    amber = {"status": "amber", "messages": ["x: coloured"]}
+    same = {"headline": "Residual tests fail on x, y and z.", "axes": {"x": amber, "y": amber, "z": amber}}
+    _write(st["validate"].targets[0], {"fit_percent": {"x": 90, "y": 90, "z": 90}, "verdict": same})
+    line = next(ln for ln in summary.render(spec, tmp_path).splitlines() if "verdict:" in ln)
+    assert line.strip() == "verdict: Residual tests fail on x, y and z."
+    green = {"status": "green"}
+    mixed = {"headline": "Residual tests fail on x.", "axes": {"x": amber, "y": green, "z": green}}
+    _write(st["validate"].targets[0], {"fit_percent": {"x": 90, "y": 90, "z": 90}, "verdict": mixed})
+    line = next(ln for ln in summary.render(spec, tmp_path).splitlines() if "verdict:" in ln)
+    assert line.strip() == "verdict: Residual tests fail on x. (x residual tests fail, y pass, z pass)"
