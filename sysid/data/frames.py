@@ -80,13 +80,21 @@ def position_to_paper(frame: str, p: np.ndarray) -> np.ndarray:
     if p.ndim != 2:
         return p @ M.T
     out = np.empty(p.shape, order="F")  # columns contiguous: written, and read downstream, as such
-    terms = [[(j, float(M[i, j])) for j in range(3) if M[i, j] != 0.0] for i in range(3)]
-    for i in range(3):  # column by column, the matrix's non-zero entries only (no BLAS)
-        (j, w), *rest = terms[i]
-        col = out[:, i]
-        np.multiply(p[:, j], w, out=col)
-        for j, w in rest:
-            col += p[:, j] * w
+    columns = [p[:, j] for j in range(3)]
+    for i in range(3):
+        out[:, i] = _combine(M[i], columns)
+    return out
+
+
+def _combine(weights, columns) -> np.ndarray:
+    """``sum_j weights[j] * columns[j]`` over the non-zero weights only, in index order (a new
+    array): a matrix row applied to columns without BLAS, exactly a copy or a sign change for
+    a row of a signed permutation."""
+    terms = [(float(w), col) for w, col in zip(weights, columns) if w != 0.0]
+    (w, col), *rest = terms
+    out = col * w
+    for w, col in rest:
+        out += col * w
     return out
 
 
@@ -127,24 +135,16 @@ def _conjugate(M: np.ndarray, q: np.ndarray) -> np.ndarray:
         # that integer (products of sqrt(1/2) round: the named frames give exactly 0 and +-1)
         T = quat_multiply(quat_multiply(qm, np.eye(4)), qm * np.array([-1.0, -1.0, -1.0, 1.0]))
         T = np.where(np.abs(T - np.round(T)) < 1e-12, np.round(T), T)
-        terms = [[(i, float(T[i, j])) for i in range(4) if T[i, j] != 0.0] for j in range(4)]
         rows = None if everywhere else np.flatnonzero(ok)
         n = q.shape[0] if everywhere else rows.size
         for a in range(0, n, _BLOCK):
             pick = slice(a, a + _BLOCK) if everywhere else rows[a : a + _BLOCK]
             c = q[pick].T  # (4, b)
             scale = 1.0 / np.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3])
-            cols = []
-            for j in range(4):
-                (i, w), *rest = terms[j]
-                col = c[i] * w
-                for i, w in rest:
-                    col += c[i] * w
-                col *= scale
-                cols.append(col)
-            scale[:] = np.where(cols[3] < 0, -1.0, 1.0)  # canonical: w >= 0
+            cols = [_combine(T[:, j], c) * scale for j in range(4)]
+            sign = np.where(cols[3] < 0, -1.0, 1.0)  # canonical: w >= 0
             block = np.empty((c.shape[1], 4))
             for j in range(4):
-                np.multiply(cols[j], scale, out=block[:, j])
+                np.multiply(cols[j], sign, out=block[:, j])
             out[pick] = block
     return out.reshape(shape)

@@ -614,8 +614,8 @@ def _grid(t_ns, pos, quat, rate, period_ns, gap_max, *, reuse=False):
         blk = slice(a, a + _BLOCK)
         tb = tg[blk]
         i0 = np.searchsorted(t_ns, tb, side="right") - 1  # >= 0: tg[0] = t_ns[0] and tg <= t1
-        lo, hi = int(i0[0]), int(i0[-1]) + 1  # i0 does not decrease: consecutive iff it spans its size
-        if hi - lo == i0.size and hi <= last and bool(np.all(i0[1:] != i0[:-1])):  # each with a successor: slices
+        lo, hi = int(i0[0]), int(i0[-1]) + 1
+        if hi <= last and bool(np.all(np.diff(i0) == 1)):  # consecutive, each with a successor: slices
             pick0, pick1 = slice(lo, hi), slice(lo + 1, hi + 1)
         else:
             pick0, pick1 = i0, np.minimum(i0 + 1, last)

@@ -106,7 +106,8 @@ def _u32(rows: np.ndarray, at: int) -> np.ndarray:
     return np.ascontiguousarray(rows[:, at : at + 4]).view("<u4").ravel()
 
 
-def _stamp_ns(sec: np.ndarray, nanosec: np.ndarray) -> np.ndarray:
+def stamp_ns(sec: np.ndarray, nanosec: np.ndarray) -> np.ndarray:
+    """Header stamps [ns] (n,) int64 of the ``sec`` and ``nanosec`` fields."""
     return sec.astype(np.int64) * 1_000_000_000 + nanosec.astype(np.int64)
 
 
@@ -169,12 +170,12 @@ def decode(type_name: str, rows: np.ndarray) -> Decoded:
         terminated = np.all(block[:, str_ends] == 0, axis=1)
         rec = np.ascontiguousarray(block).reshape(-1).view(record_dtype(length, first, k))
         if whole and terminated.all():
-            stamp[:] = _stamp_ns(rec["sec"], rec["nanosec"])
+            stamp[:] = stamp_ns(rec["sec"], rec["nanosec"])
             values[:] = rec["v"]
             ok[:] = True
         else:
             idx = np.flatnonzero(sel)[terminated]
-            stamp[idx] = _stamp_ns(rec["sec"][terminated], rec["nanosec"][terminated])
+            stamp[idx] = stamp_ns(rec["sec"][terminated], rec["nanosec"][terminated])
             values[idx] = rec["v"][terminated]
             ok[idx] = True
         if np.any(terminated):

@@ -151,29 +151,20 @@ class CdrSink:
         prefix = self._prefix(rows) if k else None
         if prefix is not None and bool((rows[:, prefix[0]] == prefix[1]).all()):
             rec = np.ascontiguousarray(rows).reshape(-1).view(prefix[2])
-            self._log[sl] = log_ns
-            stamp = self._stamp[sl]
-            np.multiply(rec["sec"], 1_000_000_000, out=stamp, dtype=np.int64)
-            stamp += rec["nanosec"]
-            values = rec["v"]
-            first, count = self.layout.fields["position"]
-            self._pos[sl] = values[:, first : first + count]
-            if "quaternion" in self.layout.fields:
-                first, count = self.layout.fields["quaternion"]
-                self._quat[sl] = values[:, first : first + count]
-            else:
-                self._quat[sl] = np.nan
-            self.n += k
-            return
-        d = cdr.decode(self.type_name, rows)
+            stamp, values, left = cdr.stamp_ns(rec["sec"], rec["nanosec"]), rec["v"], []
+        else:
+            d = cdr.decode(self.type_name, rows)
+            stamp, values, left = d.stamp_ns, d.values, np.flatnonzero(~d.ok).tolist()
         self._log[sl] = log_ns
-        self._stamp[sl] = d.stamp_ns
-        self._pos[sl] = d.field("position", self.layout)
+        self._stamp[sl] = stamp
+        first, count = self.layout.fields["position"]
+        self._pos[sl] = values[:, first : first + count]
         if "quaternion" in self.layout.fields:
-            self._quat[sl] = d.field("quaternion", self.layout)
+            first, count = self.layout.fields["quaternion"]
+            self._quat[sl] = values[:, first : first + count]
         else:
             self._quat[sl] = np.nan
-        for i in np.flatnonzero(~d.ok).tolist():
+        for i in left:
             self.left.append((self.n + i, rows[i].tobytes()))
         self.n += k
 
@@ -360,21 +351,16 @@ class _Scanner:
         if not offs.size:
             return
         u8 = np.frombuffer(buf, np.uint8)
-        if offs[-1] + 9 + _MSG_HEAD <= u8.size:  # every record head whole: one gather of them all
-            head = _windows(u8, 9 + _MSG_HEAD)[offs].reshape(-1).view(_HEAD)
-            lens, cid, log = head["length"].astype(np.int64), head["channel"].astype(np.int64), head["log"]
-        else:  # a last record too short for a message head (its length says so: dropped below)
-            lens = _windows(u8, 8)[offs + 1].view("<u8").ravel().astype(np.int64)
-            cid = log = None
-        ok = (lens >= _MSG_HEAD) & (offs + 9 + _MSG_HEAD <= u8.size)
+        # a record ends within the block (walked or indexed), so one without room for a message
+        # head after it is shorter than a head: dropped here as below
+        offs = offs[offs + 9 + _MSG_HEAD <= u8.size]
+        head = _windows(u8, 9 + _MSG_HEAD)[offs].reshape(-1).view(_HEAD)  # every head in one gather
+        ok = head["length"] >= _MSG_HEAD
         if not ok.all():
-            offs, lens = offs[ok], lens[ok]
-            cid = log = None
+            offs, head = offs[ok], head[ok]
         if not offs.size:
             return
-        if cid is None:
-            head = _windows(u8, 9 + _MSG_HEAD)[offs].reshape(-1).view(_HEAD)
-            cid, log = head["channel"].astype(np.int64), head["log"]
+        lens, cid, log = head["length"].astype(np.int64), head["channel"].astype(np.int64), head["log"]
         start = offs + 9 + _MSG_HEAD
         dlen = lens - _MSG_HEAD
         self.scan.n_messages += offs.size
