@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import numbers
 from typing import Any, Callable, Iterable
 
 from sysid.errors import InputError, ParameterError  # noqa: F401
@@ -58,6 +59,17 @@ def option(default, help: str, *, convert=None, metavar=None, choices=None, flag
     if isinstance(default, (list, dict, set)):
         raise TypeError("option defaults must be immutable (use a tuple)")
     return dataclasses.field(default=default, metadata={_KEY: spec})
+
+
+def declared(options_cls, name: str):
+    """A field declared as ``options_cls``'s option ``name`` (the same default, help and converter).
+
+    For an options class that holds some options of another (an estimator's and the stage
+    that exposes part of them): the one declaration is reused, never written again."""
+    for f in dataclasses.fields(options_cls):
+        if f.name == name and _KEY in f.metadata:
+            return dataclasses.field(default=f.default, metadata=dict(f.metadata))
+    raise TypeError(f"{options_cls.__name__} declares no option {name!r}")
 
 
 def spec_of(f: dataclasses.Field) -> Spec:
@@ -185,10 +197,17 @@ def flag_for(options_cls, parameter: str) -> str | None:
 
 # -- converters: text or native value -> checked value --------------------------
 
+def _is_bool(v) -> bool:
+    """``True``/``False``, also as a numpy scalar: never a number here."""
+    return isinstance(v, bool) or (type(v).__module__ == "numpy" and type(v).__name__ in ("bool", "bool_"))
+
+
 def integer(minimum: int | None = None, maximum: int | None = None):
     def convert(v):
-        if isinstance(v, bool):
+        if _is_bool(v):
             raise ValueError(f"must be an integer, got {v!r}")
+        if isinstance(v, numbers.Integral):  # numpy integers too
+            v = int(v)
         if isinstance(v, str):
             try:
                 v = int(v.strip())
@@ -210,7 +229,7 @@ def number(minimum: float | None = None, maximum: float | None = None, *, strict
            strict_max: bool = False):
     """A finite float within the bounds (``strict_*``: the bound itself excluded)."""
     def convert(v):
-        if isinstance(v, bool):
+        if _is_bool(v):
             raise ValueError(f"must be a number, got {v!r}")
         try:
             x = float(v)
@@ -242,8 +261,8 @@ def optional(convert):
 
 
 def boolean(v):
-    if isinstance(v, bool):
-        return v
+    if _is_bool(v):
+        return bool(v)
     if isinstance(v, str) and v.lower() in ("true", "false"):
         return v.lower() == "true"
     raise ValueError(f"must be true or false, got {v!r}")

@@ -118,7 +118,7 @@ def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, prog
             for ds, p in zip(datasets, paths)
         ],
         "split": {"training": [s.name for s in train], "validation": [s.name for s in val], "holdout": holdout},
-        "parameters": {**est.get_params(), "inputs": list(inputs)},
+        "parameters": {**est.model_.provenance["parameters"], "inputs": list(inputs)},  # as converted
         "version": __version__,
     }
     decisions = dict(model.decisions)

@@ -89,7 +89,8 @@ def estimator(options=None) -> N4SID:
     else:
         raise IdentificationError("options", f"expected an N4SID, a dict of its parameters or None, "
                                   f"got {type(options).__name__}")
-    est._check_options()
+    est = N4SID(**est._validate().keywords())  # the values as converted, so that get_params() is what runs
+    est._validate()
     if est.order == "auto":
         raise IdentificationError("order", "a merged fit needs a given order (an integer or per-axis dict): "
                                   "'auto' scores candidates by simulating held-out raw segments")

@@ -27,6 +27,7 @@ its own reference channels (``ref_i``, ``ref_v_i``, ...).
 from __future__ import annotations
 
 import inspect
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,7 +36,7 @@ from sysid import __version__
 from sysid.identification.bdx0 import estimate_x0_segment, fit_bdx0, simulate_segment
 from sysid.data.dataset import AXES, INPUT_CHANNELS, Dataset, IOData
 from sysid.identification.delay import CONTINUOUS_APPROXIMATION, augment, shift_segment
-from sysid.errors import IdentificationError
+from sysid.errors import IdentificationError, ParameterError
 from sysid.identification.hankel import DelayedHankel, hankel_factor, n_windows
 from sysid.identification.model import Matrices, StateSpaceModel
 from sysid.identification.order import Candidate, aic, gap_order, nrmse_fit, select_order
@@ -50,7 +51,9 @@ from sysid.identification.realization import (
     kalman_gain,
     log_real,
 )
-from sysid.identification.subspace import WEIGHTS, Subspace
+from sysid.identification.stage import IdentifyOptions
+from sysid.identification.subspace import Subspace
+from sysid.options import Options, boolean, declared, integer, number, option, optional
 
 STRUCTURES = ("decoupled", "full")
 OFFSETS = ("estimate", "none")
@@ -62,6 +65,45 @@ MAX_DELAY_SECONDS = 0.08
 DELAY_TOLERANCE = 0.02
 """``delay='auto'`` takes the smallest delay whose held-out error (100 - fit) is within this
 fraction of the best delay's."""
+
+
+@dataclass(frozen=True)
+class N4SIDOptions(Options):
+    """Every option of :class:`N4SID`, each declared once: those the identify stage offers are
+    :class:`sysid.identification.stage.IdentifyOptions`' own declarations (the same default and
+    converter as ``sysid identify`` and the pipeline), the others are the estimator's.
+
+    ``N4SIDOptions(**N4SID(...).get_params()).validated()`` converts and checks them all,
+    raising :class:`sysid.errors.ParameterError` naming the option."""
+
+    stage = "N4SID"
+    order: object = declared(IdentifyOptions, "order")
+    structure: str = declared(IdentifyOptions, "structure")
+    weight: str = declared(IdentifyOptions, "weight")
+    horizon: int | None = declared(IdentifyOptions, "horizon")
+    d_zero: bool = option(True, "fix the feed-through D = 0", convert=boolean)
+    offsets: str = option("estimate", "estimate a constant output offset (hover trim, mocap origin), or none",
+                          choices=OFFSETS)
+    enforce_stability: bool = declared(IdentifyOptions, "enforce_stability")
+    dc_gain_identity: bool = declared(IdentifyOptions, "dc_gain_identity")
+    cb_zero: bool = declared(IdentifyOptions, "cb_zero")
+    basis: str = option("position-velocity", "state basis of the identified model", choices=BASES)
+    max_order: int | None = option(None, "largest candidate order per identified block for order 'auto'",
+                                   convert=optional(integer(minimum=1)))
+    order_tolerance: float = option(0.1, "held-out fit [percentage points] given up for a smaller order",
+                                    convert=number(minimum=0))
+    factorization: str = option("auto", "how the Hankel triangular factor is computed", choices=FACTORIZATIONS)
+    chunk: int = option(16384, "Hankel windows per streaming QR update", convert=integer(minimum=1))
+    delay: object = declared(IdentifyOptions, "delay")
+    max_delay: int | None = option(None, "largest delay tried by delay 'auto' [samples]",
+                                   convert=optional(integer(minimum=0)))
+
+    def keywords(self) -> dict:
+        """The options as keywords of :class:`N4SID`, in its signature order."""
+        return {f.name: getattr(self, f.name) for f in self.option_fields()}
+
+
+_DEFAULT = N4SIDOptions()
 
 
 def as_segments(data) -> list[IOData]:
@@ -104,15 +146,23 @@ class _Block:
 class N4SID:
     """Subspace identification (N4SID / MOESP / CVA weighting), scikit-learn style.
 
+    ``__init__`` only stores the options; ``fit`` (and ``set_params``) converts and checks
+    them by their one declaration, :class:`N4SIDOptions` (for those the identify stage offers,
+    :class:`sysid.identification.stage.IdentifyOptions`' own): the same converters as
+    ``sysid identify`` and the pipeline, so the text forms they read (``'true'``, ``'6'``)
+    mean what they say there, and a bad value (``cb_zero='no'``, ``horizon=True``,
+    ``order_tolerance=nan``) raises :class:`sysid.errors.ParameterError` naming the option.
+    Booleans are ``True``/``False``; integers are not bools; numbers are finite.
+
     Parameters
     ----------
     order : int, dict or 'auto'
         State dimension of the whole model (MATLAB ``n4sid`` / SLICOT
         convention), not counting delay states; with ``structure='decoupled'``
         an integer is split evenly over the axes (6 -> 2 per axis; one that
-        does not split evenly is refused) and a dict gives each axis its own,
-        e.g. ``{'x': 3, 'y': 3, 'z': 2}``.  'auto': chosen per identified block
-        on held-out fit.
+        does not split evenly is refused) and a dict gives each of the axes
+        x, y, z its own, e.g. ``{'x': 3, 'y': 3, 'z': 2}``.  'auto': chosen per
+        identified block on held-out fit.
     structure : {'decoupled', 'full'}
         'decoupled': one model per axis (axis i's reference channels ->
         position_i), assembled block-diagonally; 'full': one MIMO model.
@@ -138,7 +188,7 @@ class N4SID:
         decoupled, 9 full)
     max_delay : int or None, largest delay tried by ``delay='auto'`` [samples]
         (default: ``MAX_DELAY_SECONDS`` of samples)
-    order_tolerance : float, held-out fit [percentage points] given up for a smaller order
+    order_tolerance : float >= 0, held-out fit [percentage points] given up for a smaller order
         (a smaller delay: see ``DELAY_TOLERANCE``)
     factorization : {'auto', 'qr', 'correlation'}
         How the Hankel triangular factor is computed (:func:`sysid.identification.hankel.hankel_factor`):
@@ -159,22 +209,22 @@ class N4SID:
 
     def __init__(
         self,
-        order="auto",
-        structure="decoupled",
-        weight="moesp",
-        horizon=None,
-        d_zero=True,
-        offsets="estimate",
-        enforce_stability=True,
-        dc_gain_identity=False,
-        cb_zero=False,
-        basis="position-velocity",
-        max_order=None,
-        order_tolerance=0.1,
-        factorization="auto",
-        chunk=16384,
-        delay=0,
-        max_delay=None,
+        order=_DEFAULT.order,
+        structure=_DEFAULT.structure,
+        weight=_DEFAULT.weight,
+        horizon=_DEFAULT.horizon,
+        d_zero=_DEFAULT.d_zero,
+        offsets=_DEFAULT.offsets,
+        enforce_stability=_DEFAULT.enforce_stability,
+        dc_gain_identity=_DEFAULT.dc_gain_identity,
+        cb_zero=_DEFAULT.cb_zero,
+        basis=_DEFAULT.basis,
+        max_order=_DEFAULT.max_order,
+        order_tolerance=_DEFAULT.order_tolerance,
+        factorization=_DEFAULT.factorization,
+        chunk=_DEFAULT.chunk,
+        delay=_DEFAULT.delay,
+        max_delay=_DEFAULT.max_delay,
     ):
         self.order = order
         self.structure = structure
@@ -211,34 +261,11 @@ class N4SID:
     model_ = property(lambda self: self._fitted("model_"))
 
     # -- options --------------------------------------------------------------------------
-    def _check_options(self):
-        src = "N4SID"
-        if self.structure not in STRUCTURES:
-            raise IdentificationError(src, f"structure must be one of {STRUCTURES}, got {self.structure!r}")
-        if self.weight not in WEIGHTS:
-            raise IdentificationError(src, f"weight must be one of {WEIGHTS}, got {self.weight!r}")
-        if self.offsets not in OFFSETS:
-            raise IdentificationError(src, f"offsets must be one of {OFFSETS}, got {self.offsets!r}")
-        if self.basis not in BASES:
-            raise IdentificationError(src, f"basis must be one of {BASES}, got {self.basis!r}")
-        if not (self.order == "auto" or _positive_int(self.order) or isinstance(self.order, dict)):
-            raise IdentificationError(
-                src, f"order must be a positive integer, a dict of per-axis orders or 'auto', got {self.order!r}"
-            )
-        if not (self.delay == "auto" or _natural(self.delay) or isinstance(self.delay, dict)):
-            raise IdentificationError(
-                src, f"delay must be an integer >= 0 [samples], a dict per axis or 'auto', got {self.delay!r}"
-            )
-        if self.max_delay is not None and not _natural(self.max_delay):
-            raise IdentificationError(src, f"max_delay must be an integer >= 0 or None, got {self.max_delay!r}")
-        if self.horizon is not None and not (isinstance(self.horizon, (int, np.integer)) and self.horizon >= 2):
-            raise IdentificationError(src, f"horizon must be an integer >= 2 or None, got {self.horizon!r}")
-        if self.factorization not in FACTORIZATIONS:
-            raise IdentificationError(src, f"factorization must be one of {FACTORIZATIONS}, got {self.factorization!r}")
-        if self.max_order is not None and not (isinstance(self.max_order, (int, np.integer)) and self.max_order >= 1):
-            raise IdentificationError(src, f"max_order must be a positive integer or None, got {self.max_order!r}")
-        if not (isinstance(self.chunk, (int, np.integer)) and self.chunk >= 1):
-            raise IdentificationError(src, f"chunk must be a positive integer, got {self.chunk!r}")
+    def _validate(self) -> N4SIDOptions:
+        """The options converted and checked by their declarations (:class:`N4SIDOptions`), kept for
+        the fit (the parameters themselves stay as given); raises :class:`ParameterError` naming one."""
+        self._opts = N4SIDOptions(**self.get_params()).validated()
+        return self._opts
 
     def _check_data(self, segs: list[IOData], excitation: bool = True):
         """Shapes, finiteness and sample period of every segment; with ``excitation``, also that
@@ -247,7 +274,7 @@ class N4SID:
             raise IdentificationError("data", "no segments to identify from")
         m, p = np.shape(segs[0].u)[-1], np.shape(segs[0].y)[-1]
         for s in segs:
-            u, y = np.asarray(s.u), np.asarray(s.y)
+            u, y = _real_array(s.u, s.name, "reference"), _real_array(s.y, s.name, "position")
             if u.ndim != 2 or y.ndim != 2:
                 raise IdentificationError(s.name, f"u and y must be 2-D (n_samples, channels), got {u.shape} and {y.shape}")
             if u.shape[0] != y.shape[0]:
@@ -257,15 +284,15 @@ class N4SID:
             if u.shape[1] != m or y.shape[1] != p:
                 raise IdentificationError(s.name, f"channel counts {u.shape[1]}/{y.shape[1]} differ from {m}/{p}")
             for what, a in (("reference", u), ("position", y)):
-                bad = ~np.isfinite(a)
-                if bad.any():
-                    k, j = np.argwhere(bad)[0]
+                bad = _first_nonfinite(a)
+                if bad is not None:
                     raise IdentificationError(
-                        s.name, f"{what} on axis {_axis(j)} is not finite (NaN/inf) at sample {k}"
+                        s.name, f"{what} on axis {_axis(bad[1])} is not finite (NaN/inf) at sample {bad[0]}"
                     )
-            if not (s.dt > 0) or abs(s.dt - segs[0].dt) > 1e-4 * segs[0].dt:  # one mocap rate, estimated per log
+            _sample_period(s.dt, s.name, "sample period ")
+            if abs(s.dt - segs[0].dt) > 1e-4 * segs[0].dt:  # one mocap rate, estimated per log
                 raise IdentificationError(s.name, f"sample period {s.dt} differs from {segs[0].dt} of {segs[0].name}")
-        if self.structure == "decoupled" and (m % p or m // p > len(INPUT_CHANNELS)):
+        if self._opts.structure == "decoupled" and (m % p or m // p > len(INPUT_CHANNELS)):
             raise IdentificationError(
                 "data", f"structure 'decoupled' needs 1 to {len(INPUT_CHANNELS)} reference channels per output, "
                 f"got {m} inputs for {p} outputs"
@@ -276,9 +303,9 @@ class N4SID:
 
     def _block_options(self, p: int):
         """Order and delay of each identified block (per axis, or the one MIMO block)."""
-        blocks = [_axis(a) for a in range(p)] if self.structure == "decoupled" else ["all"]
-        return _per_block(self.order, "order", blocks, p, self.structure), \
-            _per_block(self.delay, "delay", blocks, p, self.structure)
+        blocks = [_axis(a) for a in range(p)] if self._opts.structure == "decoupled" else ["all"]
+        return _per_block(self._opts.order, "order", blocks, p, self._opts.structure), \
+            _per_block(self._opts.delay, "delay", blocks, p, self._opts.structure)
 
     # -- fit -----------------------------------------------------------------------------
     def fit(self, data, y=None, *, dt=None, progress=None) -> "N4SID":
@@ -290,7 +317,7 @@ class N4SID:
         data : Dataset, list of Dataset, list of IOData, or the input array(s) ``u (N, m)``
             (a 1-D array is one channel)
         y : array ``(N, p)`` or list of arrays, the outputs; only with arrays for ``data``
-        dt : float [s], the sample period; only with arrays
+        dt : float [s], the sample period, a positive finite real number; only with arrays
         progress : sysid.progress.ProgressSink, optional
             Reports the Hankel factorizations of each identified block (by Hankel
             windows, once per chunk) when the block's data is long.
@@ -298,8 +325,17 @@ class N4SID:
         Returns
         -------
         self
+
+        Raises
+        ------
+        sysid.errors.ParameterError
+            An option has a bad value (or one the data cannot take, e.g. a per-axis order
+            for other axes); the message names the option.
+        sysid.errors.IdentificationError
+            Bad data, naming the argument (``u``, ``y[1]``, ``dt``) or the segment: arrays must
+            hold finite real numbers (integers or floats; not complex, bool, text or objects).
         """
-        self._check_options()
+        self._validate()
         if y is None and dt is None:
             segs = as_segments(data)
         elif y is None:
@@ -310,7 +346,7 @@ class N4SID:
         dt = float(segs[0].dt)
         names = [s.name for s in segs]
         orders, delays = self._block_options(p)
-        if self.structure == "decoupled":
+        if self._opts.structure == "decoupled":
             cols = [[a + k * p for k in range(m // p)] for a in range(p)]
             groups = [[(np.asarray(s.u, float)[:, c], np.asarray(s.y, float)[:, [a]]) for s in segs]
                       for a, c in enumerate(cols)]
@@ -328,8 +364,8 @@ class N4SID:
     def _horizon(self, n_max: int, p: int, segs, dt: float) -> int:
         """Block rows: about 0.5 s of data (slow modes need a window that sees curvature),
         at least ``n_max / p + 2``, shrunk for short segments."""
-        if self.horizon is not None:
-            return int(self.horizon)
+        if self._opts.horizon is not None:
+            return int(self._opts.horizon)
         low = n_max // p + 2
         i = max(low, min(int(round(HORIZON_SECONDS / dt)), 60))
         shortest = min(u.shape[0] for u, _ in segs)
@@ -340,11 +376,11 @@ class N4SID:
     def _fit_block(self, segs, names, label, dt, order, delay, in_names, progress=None) -> _Block:
         m, p = segs[0][0].shape[1], segs[0][1].shape[1]
         if order == "auto":
-            n_max = self.max_order or (4 if self.structure == "decoupled" else 9)
+            n_max = self._opts.max_order or (4 if self._opts.structure == "decoupled" else 9)
         else:
             n_max = int(order)
         if delay == "auto":
-            top = int(round(MAX_DELAY_SECONDS / dt)) if self.max_delay is None else int(self.max_delay)
+            top = int(round(MAX_DELAY_SECONDS / dt)) if self._opts.max_delay is None else int(self._opts.max_delay)
             delay_candidates = list(range(0, top + 1))
         else:
             delay_candidates = [int(delay)]
@@ -401,22 +437,24 @@ class N4SID:
         pieces, folds = _fold_pieces(segs, i + (top + 1) // 2)
         if not folds:
             raise IdentificationError(src, "delay='auto' needs training data to hold out (a longer segment)")
-        hk = DelayedHankel(i, m, p, top, constant=self.offsets == "estimate")
-        factors = [hk.segment_factor(u, y, self.chunk, advance) for u, y in pieces]
+        hk = DelayedHankel(i, m, p, top, constant=self._opts.offsets == "estimate")
+        factors = [hk.segment_factor(u, y, self._opts.chunk, advance) for u, y in pieces]
         fold_factors = [hk.combine([factors[j] for j in fit]) for fit, _ in folds]
         scored = []
         for d in candidates:
             shifted = [shift_segment(u, y, [d] * m) for u, y in pieces]
             per_fold = []
             for (fit, val), (R, J) in zip(folds, fold_factors):
-                sub = Subspace(hk.factor(R, J, d), i, m, p, self.weight, constant=self.offsets == "estimate")
+                sub = Subspace(hk.factor(R, J, d), i, m, p, self._opts.weight,
+                               constant=self._opts.offsets == "estimate")
                 top_n = min(n_max, sub.max_order())
                 orders = range(1, top_n + 1) if order == "auto" else [n for n in [int(order)] if n <= top_n]
                 fit_segs, val_segs = [shifted[j] for j in fit], [shifted[j] for j in val]
                 per_fold.append([self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in orders])
             cands = _pool_folds(per_fold)
             try:
-                n, _ = select_order(cands, tolerance=self.order_tolerance, allow_unstable=self.enforce_stability)
+                n, _ = select_order(cands, tolerance=self._opts.order_tolerance,
+                                    allow_unstable=self._opts.enforce_stability)
             except ValueError:
                 scored.append({"delay": d, "order": None, "heldout_fit": float("nan")})
                 continue
@@ -465,11 +503,12 @@ class N4SID:
         """Order selection (on ``folds`` when 'auto') and the model at the chosen order;
         ``advance(windows)`` is told of every Hankel chunk absorbed."""
         m, p = segs[0][0].shape[1], segs[0][1].shape[1]
-        decisions = {"horizon": i, "weight": self.weight}
+        decisions = {"horizon": i, "weight": self._opts.weight}
         if order == "auto":
             cands = self._order_candidates(folds, label, dt, i, n_max, order, m, p, advance)
             # unstable-as-identified candidates were stabilised before scoring when enforcement is on
-            n, dec = select_order(cands, tolerance=self.order_tolerance, allow_unstable=self.enforce_stability)
+            n, dec = select_order(cands, tolerance=self._opts.order_tolerance,
+                                  allow_unstable=self._opts.enforce_stability)
             dec["mode"] = "auto"
             dec["internal_validation"] = (
                 f"{len(folds)}-fold cross-validation over training segments" if len(segs) > 1
@@ -513,17 +552,17 @@ class N4SID:
                                   f"no candidate order gives a usable model: {failures}")
 
     def _subspace(self, segs, i, m, p, advance=None) -> Subspace:
-        const = self.offsets == "estimate"
-        L, _, used = hankel_factor(segs, i, method=self.factorization, chunk=self.chunk, constant=const,
-                                   progress=advance)
-        sub = Subspace(L, i, m, p, self.weight, constant=const)
+        const = self._opts.offsets == "estimate"
+        L, _, used = hankel_factor(segs, i, method=self._opts.factorization, chunk=self._opts.chunk,
+                                   constant=const, progress=advance)
+        sub = Subspace(L, i, m, p, self._opts.weight, constant=const)
         sub.factorization = used
         return sub
 
     def _ls(self, Ad, C, segs, dt, label):
         """B, D, c, x0s under the configured constraints; returns (BDX0, constraint report)."""
         cons, report = self._constraints(Ad, C, segs[0][0].shape[1], dt, label)
-        r = fit_bdx0(Ad, C, segs, d_zero=self.d_zero, intercept=self.offsets == "estimate",
+        r = fit_bdx0(Ad, C, segs, d_zero=self._opts.d_zero, intercept=self._opts.offsets == "estimate",
                      constraints=cons or None)
         return r, report
 
@@ -531,17 +570,17 @@ class N4SID:
         """The linear equality constraints on (B, D) the options ask for, and their report."""
         p = C.shape[0]
         cons, report = [], {}
-        if self.dc_gain_identity:
+        if self._opts.dc_gain_identity:
             if m < p:
                 raise IdentificationError("dc_gain_identity", f"needs a position reference per output, got {m} "
                                           f"inputs for {p} outputs")
             # the position-reference columns (the first p) get the identity; other channels are free
             target = np.hstack([np.eye(p), np.zeros((p, m - p))])
-            EB, ED, f = dc_gain_constraint(Ad, C, target, with_d=not self.d_zero)
+            EB, ED, f = dc_gain_constraint(Ad, C, target, with_d=not self._opts.d_zero)
             rows = [r * m + b for r in range(p) for b in range(p)]
             cons.append((EB[rows], None if ED is None else ED[rows], f[rows]))
             report["dc_gain_identity"] = True if m == p else "position-reference columns"
-        if self.cb_zero:
+        if self._opts.cb_zero:
             if Ad.shape[0] >= 2 * p:
                 cons.append(cb_zero_constraint(log_real(Ad, dt, source=f"axis {label}"), C, dt, m))
                 report["cb_zero"] = True
@@ -552,7 +591,7 @@ class N4SID:
     def _candidate(self, sub, n, fit_segs, val_segs, dt, label) -> Candidate:
         A, C = sub.ac(n)
         stable = is_stable_discrete(A)
-        if not stable and self.enforce_stability:
+        if not stable and self._opts.enforce_stability:
             A, _ = enforce_stability(A)
         try:
             log_real(A, dt, source=f"axis {label}")
@@ -565,7 +604,7 @@ class N4SID:
             ss += float(np.sum(e**2))
             count += e.size
         m, p = fit_segs[0][0].shape[1], C.shape[0]
-        n_par = n * (m + p) + (0 if self.d_zero else p * m) + n * len(fit_segs)
+        n_par = n * (m + p) + (0 if self._opts.d_zero else p * m) + n * len(fit_segs)
         fits = []
         for u, y in val_segs:
             x0 = estimate_x0_segment(A, r.B, C, r.D, r.c, u, y)
@@ -586,7 +625,7 @@ class N4SID:
         stable = is_stable_discrete(A)
         if stable:
             decisions["stability"] = {"stable_as_identified": True, "changed": False}
-        elif self.enforce_stability:
+        elif self._opts.enforce_stability:
             A, rep = enforce_stability(A)
             decisions["stability"] = {"stable_as_identified": False, **rep}
         else:
@@ -608,7 +647,7 @@ class N4SID:
         except (np.linalg.LinAlgError, ValueError) as exc:
             K, Re = None, None
             decisions["kalman"] = {"method": "none", "reason": f"DARE failed: {exc}"}
-        if self.basis == "position-velocity":
+        if self._opts.basis == "position-velocity":
             T, labels = derivative_basis(Ac, C)
         else:
             T, labels = np.eye(n), [(None, j) for j in range(n)]
@@ -666,7 +705,7 @@ class N4SID:
         names = [s.name for s in segs] if segs is not None else list(names or [])
         labels = [keys[j] for j in perm]
         texts = [texts[j] for j in perm]
-        basis, basis_dec = _describe_basis(labels, texts, Ac, Bc, C, p, self.basis)
+        basis, basis_dec = _describe_basis(labels, texts, Ac, Bc, C, p, self._opts.basis)
         self._A_, self._B_, self._C_, self._D_ = Ad, Bd, C, D
         self._K_ = K
         self._x0s_ = x0s
@@ -685,20 +724,20 @@ class N4SID:
             decisions = {"per_axis": {_axis(a): {**b.decisions, "singular_values": b.singular_values.tolist()}
                                       for a, b in enumerate(blocks)}}
             decisions["order"] = {"chosen": sum(dyn), "per_axis": {_axis(a): k for a, k in enumerate(dyn)},
-                                  "mode": "auto" if self.order == "auto" else "given",
+                                  "mode": "auto" if self._opts.order == "auto" else "given",
                                   "states": n, "delay_states": n - sum(dyn)}
             delay = {_axis(a): int(b.decisions["delay"]["chosen"]) for a, b in enumerate(blocks)}
         self._delay_ = delay
         decisions["delay"] = {
-            "mode": "auto" if self.delay == "auto" else "given",
+            "mode": "auto" if self._opts.delay == "auto" else "given",
             "per_axis": {a: {"samples": k, "seconds": k * dt} for a, k in delay.items()},
             **({"continuous": CONTINUOUS_APPROXIMATION} if any(delay.values()) else {}),
         }
         decisions["basis"] = basis_dec
-        decisions["offsets"] = {"mode": self.offsets, "y0": c.tolist(), "u0": [0.0] * m}
-        decisions["d_zero"] = bool(self.d_zero)
+        decisions["offsets"] = {"mode": self._opts.offsets, "y0": c.tolist(), "u0": [0.0] * m}
+        decisions["d_zero"] = bool(self._opts.d_zero)
         G = -C @ np.linalg.solve(Ac, Bc) + D
-        decisions["dc_gain"] = {"value": G.tolist(), "constrained_to_identity": bool(self.dc_gain_identity)}
+        decisions["dc_gain"] = {"value": G.tolist(), "constrained_to_identity": bool(self._opts.dc_gain_identity)}
         decisions["stable"] = bool(is_stable_discrete(Ad))
         self._model_ = StateSpaceModel(
             dt=dt,
@@ -707,7 +746,7 @@ class N4SID:
             K=K,
             noise_cov=Re if have_k else None,
             order=n,
-            structure=self.structure,
+            structure=self._opts.structure,
             inputs=_input_names(m, p),
             outputs=tuple(_axis(j) for j in range(p)),
             u0=np.zeros(m),
@@ -715,7 +754,7 @@ class N4SID:
             state_basis=basis,
             singular_values=self._singular_values_,
             decisions=decisions,
-            provenance={"segments": names, "parameters": self.get_params(),
+            provenance={"segments": names, "parameters": self._opts.keywords(),
                         "version": __version__},
             delay={a: {"samples": k, "seconds": k * dt} for a, k in delay.items()} if any(delay.values()) else None,
         )
@@ -737,15 +776,16 @@ class N4SID:
     def set_params(self, **params) -> "N4SID":
         """Set options by name and return self (scikit-learn convention).
 
-        Unknown names and invalid values raise :class:`sysid.errors.IdentificationError` naming the
-        option, and leave the estimator unchanged.  A learned model is not refitted: call ``fit``."""
+        Unknown names and invalid values raise :class:`sysid.errors.ParameterError` naming the
+        option, and leave the estimator unchanged.  Values are stored as given (``fit`` converts
+        them again, by the same declarations).  A learned model is not refitted: call ``fit``."""
         names = self._param_names()
         unknown = sorted(set(params) - set(names))
         if unknown:
-            raise IdentificationError("N4SID", f"unknown parameter(s) {', '.join(unknown)}; "
-                                      f"valid: {', '.join(names)}")
+            raise ParameterError(unknown[0], f"unknown parameter(s) {', '.join(unknown)} of N4SID; "
+                                 f"valid: {', '.join(names)}")
         trial = type(self)(**{**self.get_params(), **params})
-        trial._check_options()
+        trial._validate()
         for k, v in params.items():
             setattr(self, k, v)
         return self
@@ -766,12 +806,7 @@ def _arrays_to_segments(data, y, dt) -> list[IOData]:
     """``fit(u, y, dt=...)`` with arrays, or lists of arrays (one segment each), as IOData."""
     if dt is None:
         raise IdentificationError("dt", "fit(u, y) with arrays needs the sample period dt [s]")
-    try:
-        dt = float(dt)
-    except (TypeError, ValueError):
-        raise IdentificationError("dt", f"must be a positive number of seconds, got {dt!r}") from None
-    if not (np.isfinite(dt) and dt > 0):
-        raise IdentificationError("dt", f"must be a positive number of seconds, got {dt!r}")
+    dt = _sample_period(dt, "dt")
     single = isinstance(data, np.ndarray) or (isinstance(data, (list, tuple)) and data
                                              and np.ndim(data[0]) <= 1 and not isinstance(data[0], np.ndarray))
     us = [data] if single else list(data)
@@ -782,14 +817,51 @@ def _arrays_to_segments(data, y, dt) -> list[IOData]:
         raise IdentificationError("u", "no segments to identify from")
     out = []
     for k, (u_k, y_k) in enumerate(zip(us, ys)):
-        u_k = np.asarray(u_k, dtype=float)
-        y_k = np.asarray(y_k, dtype=float)
-        if u_k.ndim == 1:
-            u_k = u_k[:, None]
-        if y_k.ndim == 1:
-            y_k = y_k[:, None]
-        out.append(IOData(name=f"segment{k}", u=u_k, y=y_k, dt=dt))
+        arrays = []
+        for arg, a in (("u", u_k), ("y", y_k)):
+            name = arg if single else f"{arg}[{k}]"
+            a = _real_array(a, name).astype(float)
+            a = a[:, None] if a.ndim == 1 else a
+            bad = _first_nonfinite(a)
+            if bad is not None:
+                raise IdentificationError(name, f"is not finite (NaN/inf) at sample {bad[0]}, channel {bad[1]}")
+            arrays.append(a)
+        out.append(IOData(name=f"segment{k}", u=arrays[0], y=arrays[1], dt=dt))
     return out
+
+
+_KINDS = {"c": "complex", "b": "bool", "U": "str", "S": "bytes", "O": "object", "M": "datetime",
+          "m": "timedelta", "V": "raw (void)"}
+
+
+def _real_array(a, source: str, what: str = "") -> np.ndarray:
+    """``a`` as an array of real numbers (integers or floats, not converted), else an
+    IdentificationError naming ``source`` (the argument or the segment) and ``what`` it holds:
+    complex values would lose their imaginary part, bools and text are no signal."""
+    prefix = f"{what} " if what else ""
+    try:
+        arr = np.asarray(a)
+    except (TypeError, ValueError):
+        raise IdentificationError(source, f"{prefix}is not a rectangular array of numbers "
+                                  "(n_samples, channels)") from None
+    if arr.dtype.kind not in "iuf":
+        kind = _KINDS.get(arr.dtype.kind, arr.dtype.kind)
+        raise IdentificationError(source, f"{prefix}must hold real numbers (integers or floats), "
+                                  f"got {kind} values (dtype {arr.dtype})")
+    return arr
+
+
+def _first_nonfinite(a: np.ndarray):
+    """``(sample, channel)`` of the first NaN/inf of a 2-D array, or None."""
+    bad = ~np.isfinite(a)
+    return tuple(int(i) for i in np.argwhere(bad)[0]) if bad.any() else None
+
+
+def _sample_period(dt, source: str, what: str = "") -> float:
+    """``dt`` [s] as a float if it is a positive finite real number (not a bool, not text)."""
+    if isinstance(dt, numbers.Real) and not isinstance(dt, bool) and np.isfinite(dt) and dt > 0:
+        return float(dt)
+    raise IdentificationError(source, f"{what}must be a positive number of seconds, got {dt!r}")
 
 
 def _input_spread(segs) -> tuple[np.ndarray, float]:
@@ -817,14 +889,6 @@ def _axis(j: int) -> str:
     return AXES[j] if j < len(AXES) else str(j)
 
 
-def _positive_int(v) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1
-
-
-def _natural(v) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 0
-
-
 def _input_names(m: int, p: int) -> tuple[str, ...]:
     """Channel names of ``m`` inputs: the reference channels of :data:`INPUT_CHANNELS` in order
     (``ref_x, ref_y, ref_z`` then ``ref_vx, ...``) when ``m`` is a multiple of 3 outputs, else ``u0, u1, ...``."""
@@ -835,8 +899,8 @@ def _input_names(m: int, p: int) -> tuple[str, ...]:
 
 
 def _per_block(value, what: str, blocks: list, p: int, structure: str) -> list:
-    """``order`` / ``delay`` of each block from an integer, 'auto' or a per-axis dict."""
-    src = f"N4SID {what}"
+    """``order`` / ``delay`` (already converted by :class:`N4SIDOptions`: an integer, 'auto' or a
+    per-axis dict of integers) of each block, checked against the data's ``p`` axes and the structure."""
     if value == "auto":
         return ["auto"] * len(blocks)
     if isinstance(value, dict):
@@ -844,30 +908,23 @@ def _per_block(value, what: str, blocks: list, p: int, structure: str) -> list:
         unknown = sorted(set(map(str, value)) - set(axes))
         missing = [a for a in axes if a not in value]
         if unknown or missing:
-            raise IdentificationError(src, f"per-axis {what} needs exactly the axes {axes}; "
-                                      f"unknown {unknown}, missing {missing}")
-        ok = _positive_int if what == "order" else _natural
-        bad = {k: v for k, v in value.items() if not ok(v)}
-        if bad:
-            kind = "positive integers" if what == "order" else "integers >= 0 [samples]"
-            raise IdentificationError(src, f"per-axis {what} values must be {kind}, got {bad}")
+            raise ParameterError(what, f"per-axis {what} needs exactly the axes {axes} of the data; "
+                                 f"unknown {unknown}, missing {missing}")
         if structure != "decoupled":
             if what == "order":
-                raise IdentificationError(src, "per-axis orders need structure 'decoupled'; "
-                                          "give the total state dimension for 'full'")
+                raise ParameterError(what, "per-axis orders need structure 'decoupled'; "
+                                     "give the total state dimension for 'full'")
             if len(set(value.values())) != 1:
-                raise IdentificationError(src, "structure 'full' takes one delay for all axes, "
-                                          f"got {dict(value)}")
-            return [int(next(iter(value.values())))]
-        return [int(value[a]) for a in axes]
-    value = int(value)
+                raise ParameterError(what, f"structure 'full' takes one delay for all axes, got {dict(value)}")
+            return [next(iter(value.values()))]
+        return [value[a] for a in axes]
     if what == "delay" or structure != "decoupled":
         return [value] * len(blocks)
     if value % len(blocks):
         example = ",".join(f"{a}={max(1, value // len(blocks) + (1 if k < value % len(blocks) else 0))}"
                            for k, a in enumerate(blocks))
-        raise IdentificationError(
-            src, f"order {value} (the state dimension of the whole model) does not split evenly over the "
+        raise ParameterError(
+            what, f"{value} (the state dimension of the whole model) does not split evenly over the "
             f"{len(blocks)} axes of the decoupled structure; give per-axis orders, e.g. {example}"
         )
     return [value // len(blocks)] * len(blocks)

@@ -12,7 +12,7 @@ import pytest
 from helpers.n4sid_data import DT, HOVER, rel_eig_error, segments, simulate, step_program
 
 from sysid.data.dataset import Dataset, IOData, Segment
-from sysid.errors import IdentificationError
+from sysid.errors import IdentificationError, ParameterError
 from sysid.identification.n4sid import N4SID
 from sysid.identification.order import nrmse_fit
 
@@ -214,8 +214,10 @@ def test_results_before_fit_raise():
 def test_init_only_stores_options():
     est = N4SID(order="nonsense", weight="bogus")
     assert est.order == "nonsense" and est.weight == "bogus"
-    with pytest.raises(IdentificationError, match="weight"):
+    with pytest.raises(ParameterError, match="^order: "):
         est.fit([])
+    with pytest.raises(ParameterError, match="^weight: "):
+        N4SID(weight="bogus").fit([])
 
 
 def _seg(name, u, y):
@@ -299,7 +301,7 @@ def test_bad_input_too_few_samples_in_total(rng):
 @pytest.mark.parametrize("option, value", [("factorization", "lu"), ("max_order", 0), ("structure", "diag"),
                                            ("offsets", "mean"), ("order", 0), ("horizon", 1)])
 def test_bad_options_are_errors_at_fit(flights, option, value):
-    with pytest.raises(IdentificationError, match=option):
+    with pytest.raises(ParameterError, match=f"^{option}: "):
         N4SID(**{option: value}).fit(flights[:1])
 
 
@@ -316,12 +318,13 @@ def test_order_is_the_state_dimension_of_the_whole_model(flights):
 
 @pytest.mark.parametrize("order, structure, match", [
     (7, "decoupled", r"does not split evenly.*per-axis orders, e\.g\. x=3,y=2,z=2"),
-    ({"x": 2, "y": 2}, "decoupled", r"missing \['z'\]"),
-    ({"x": 2, "y": 2, "z": 0}, "decoupled", "positive integers"),
+    ({"x": 2, "y": 2}, "decoupled", r"order per axis needs x, y and z"),
+    ({"x": 2, "y": 2, "z": 0}, "decoupled", r"order of axis z must be >= 1"),
     ({"x": 2, "y": 2, "z": 2}, "full", "need structure 'decoupled'"),
 ])
 def test_bad_orders_are_refused_with_the_per_axis_form(flights, order, structure, match):
-    with pytest.raises(IdentificationError, match=match):
+    # the per-axis form is IdentifyOptions' (``sysid identify --order x=3,y=3,z=2``), checked by its converter
+    with pytest.raises(ParameterError, match="^order: .*" + match):
         N4SID(order=order, structure=structure).fit(flights[:3])
 
 

@@ -8,7 +8,7 @@ import pytest
 from sklearn.base import clone
 
 from sysid.data.dataset import IOData
-from sysid.errors import IdentificationError
+from sysid.errors import IdentificationError, ParameterError
 from sysid.identification.n4sid import N4SID
 from sysid.identification.realization import c2d_zoh
 
@@ -56,10 +56,10 @@ def test_set_params_sets_validates_and_returns_self():
     est = N4SID()
     assert est.set_params(order=4, structure="full") is est
     assert (est.order, est.structure) == (4, "full")
-    with pytest.raises(IdentificationError, match="weight"):
+    with pytest.raises(ParameterError, match="^weight: "):
         est.set_params(weight="bogus")
     assert est.weight == "moesp"  # a refused value leaves the estimator unchanged
-    with pytest.raises(IdentificationError, match="unknown parameter.*colour"):
+    with pytest.raises(ParameterError, match="^colour: unknown parameter"):
         est.set_params(colour="red")
 
 
@@ -103,3 +103,125 @@ def test_fit_on_arrays_refuses_bad_calls():
         N4SID(order=6).fit([u, u], [y], dt=DT)
     with pytest.raises(IdentificationError, match="mismatched lengths"):
         N4SID(order=6).fit(u, y[:-5], dt=DT)
+
+
+# -- issue 31 item 7: options are validated once, by their declarations (IdentifyOptions) -------
+
+def test_defaults_and_converters_are_the_declared_ones():
+    import inspect
+
+    from sysid.identification.n4sid import N4SIDOptions
+    from sysid.identification.stage import IdentifyOptions
+    from sysid.identification.subspace import WEIGHTS
+    from sysid.options import spec_of
+
+    signature = inspect.signature(N4SID).parameters
+    declared = {f.name: f for f in N4SIDOptions.option_fields()}
+    assert tuple(signature) == tuple(declared)  # every estimator option is declared, none twice
+    for name, f in declared.items():
+        assert _same_value(signature[name].default, f.default), name
+    stage = {f.name: f for f in IdentifyOptions.option_fields() if f.name in signature}
+    assert set(stage) == {"order", "delay", "structure", "weight", "horizon", "dc_gain_identity", "cb_zero",
+                          "enforce_stability"}
+    for name, f in stage.items():  # the identify stage's declaration is the estimator's: no drift
+        assert _same_value(signature[name].default, f.default), name
+        assert spec_of(declared[name]) is spec_of(f), name
+    assert set(spec_of(declared["weight"]).choices) == set(WEIGHTS)
+
+
+def _same_value(a, b) -> bool:
+    return type(a) is type(b) and a == b
+
+
+@pytest.mark.parametrize("name, value, problem", [
+    ("cb_zero", "no", "must be true or false"),
+    ("d_zero", "no", "must be true or false"),
+    ("dc_gain_identity", 1, "must be true or false"),
+    ("enforce_stability", None, "must be true or false"),
+    ("order_tolerance", float("nan"), "must be a finite number"),
+    ("order_tolerance", -0.5, "must be >= 0"),
+    ("horizon", True, "must be an integer"),
+    ("max_order", True, "must be an integer"),
+    ("chunk", True, "must be an integer"),
+    ("max_delay", True, "must be an integer"),
+    ("order", True, "must be a positive integer"),
+    ("delay", False, "must be 'auto' or an integer"),
+    ("weight", "bogus", "must be one of"),
+])
+def test_bad_option_values_are_refused_naming_the_option(name, value, problem):
+    est = N4SID()
+    with pytest.raises(ParameterError, match=f"^{name}: {problem}"):
+        est.set_params(**{name: value})
+    assert est.get_params() == N4SID().get_params()  # a refused value leaves the estimator unchanged
+    est = N4SID(**{name: value})  # __init__ only stores ...
+    assert getattr(est, name) is value
+    u, y = _segment(5, 600)
+    with pytest.raises(ParameterError, match=f"^{name}: {problem}"):  # ... fit refuses it
+        est.fit(u, y, dt=DT)
+
+
+def test_a_refused_set_params_leaves_the_estimator_unchanged():
+    est = N4SID(order=6)
+    with pytest.raises(ParameterError, match="^d_zero: "):
+        est.set_params(horizon=12, d_zero="no")
+    assert est.get_params() == N4SID(order=6).get_params()
+
+
+def test_boolean_text_means_what_it_says():
+    # "false" is truthy in Python: it used to switch the C B = 0 constraint on
+    u, y = _segment(6)
+    off = N4SID(order=6, horizon=15, structure="full").fit(u, y, dt=DT)
+    text = N4SID(order=6, horizon=15, structure="full", cb_zero="false").fit(u, y, dt=DT)
+    on = N4SID(order=6, horizon=15, structure="full", cb_zero=True).fit(u, y, dt=DT)
+    assert "cb_zero" not in text.model_.decisions["constraints"] and "cb_zero" in on.model_.decisions["constraints"]
+    np.testing.assert_allclose(text.B_, off.B_, rtol=1e-12, atol=1e-14)
+    assert text.get_params()["cb_zero"] == "false"  # stored as given (scikit-learn) ...
+    assert text.model_.provenance["parameters"]["cb_zero"] is False  # ... recorded as used
+
+
+def test_numpy_scalars_are_accepted_where_python_numbers_are():
+    u, y = _segment(7, 900)
+    est = N4SID(order=np.int64(6), horizon=np.int64(12), order_tolerance=np.float64(0.2), d_zero=np.True_)
+    assert est.fit(u, y, dt=np.float64(DT)).order_ == 6
+    assert est.model_.provenance["parameters"]["horizon"] == 12
+
+
+@pytest.mark.parametrize("dt", [True, "0.01", 0.0, -0.01, float("inf"), float("nan"), 0.01 + 0j, None])
+def test_dt_must_be_a_positive_finite_real_number(dt):
+    u, y = _segment(8, 600)
+    with pytest.raises(IdentificationError, match="^dt: "):
+        N4SID(order=6).fit(u, y, dt=dt)
+
+
+def _bad_arrays():
+    u, y = _segment(9, 600)
+    nan_u = u.copy()
+    nan_u[5, 1] = np.nan
+    inf_y = y.copy()
+    inf_y[7, 2] = np.inf
+    return [
+        ("complex u", (u + 1e-3j, y), r"^u: .*real.*complex"),
+        ("complex y", (u, y.astype(complex)), r"^y: .*real.*complex"),
+        ("bool u", (u > 0, y), r"^u: .*real.*bool"),
+        ("str u", (u.astype(str), y), r"^u: .*real.*str"),
+        ("object u", (u.astype(object), y), r"^u: .*real.*object"),
+        ("ragged u", ([[0.0, 1.0], [2.0]], y[:2]), r"^u: "),
+        ("NaN in u", (nan_u, y), r"^u: .*not finite.*sample 5, channel 1"),
+        ("inf in y", (u, inf_y), r"^y: .*not finite.*sample 7, channel 2"),
+        ("NaN in the second u", ([u, nan_u], [y, y]), r"^u\[1\]: .*not finite.*sample 5, channel 1"),
+        ("complex second y", ([u, u], [y, y + 1j]), r"^y\[1\]: .*real.*complex"),
+    ]
+
+
+@pytest.mark.parametrize("case, args, match", _bad_arrays(), ids=[c for c, _, _ in _bad_arrays()])
+def test_fit_arrays_must_be_finite_real_numbers(case, args, match):
+    with pytest.raises(IdentificationError, match=match):
+        N4SID(order=6).fit(*args, dt=DT)
+
+
+def test_fit_segments_must_hold_real_numbers():
+    u, y = _segment(10, 600)
+    with pytest.raises(IdentificationError, match=r"^f:seg0: reference .*real.*complex"):
+        N4SID(order=6).fit([IOData("f:seg0", u + 1e-3j, y, DT)])
+    with pytest.raises(IdentificationError, match=r"^f:seg0: position .*real.*bool"):
+        N4SID(order=6).fit([IOData("f:seg0", u, y > 0, DT)])

@@ -1,22 +1,205 @@
-"""The shipped sample logs are exactly what the documented command writes."""
+"""The shipped sample logs hold what the documented command (``make data``) writes.
+
+Compared by decoded values, not by bytes: the simulator's floats come out of BLAS
+kernels, which differ between CPUs in the last bits (``data/cf-01.csv`` regenerated on
+another machine differs by up to 4e-15), so a digest fails on a fresh machine though
+nothing is stale.  Floats must agree to :data:`RTOL` of their column's scale (the error
+of a reduction is relative to the magnitudes it sums, not to a value that crosses zero),
+text with a fixed number of decimals (Motive exports) also to one unit of its last digit;
+everything else must be equal: header lines, column names, topics, schemas, metadata,
+message counts, sequence numbers, timestamps (integer nanoseconds, or their nine-decimal
+text), strings.  No sample's bytes are a contract (they are all simulator output), so no
+digest is compared.  A stale sample (another seed, another plant, a changed writer)
+moves values by far more than the tolerance and fails.
+"""
 
 from __future__ import annotations
 
-import hashlib
+import csv
+import dataclasses
 from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.rosbag1 import Reader as Bag1Reader
+from rosbags.typesys import Stores, get_typestore
 
 from sysid.sim.sample_data import SAMPLES, write_samples
 
 DATA = Path(__file__).resolve().parents[2] / "data"
+RTOL = 1e-12
+"""Largest float difference, relative to the largest magnitude of its column (CSV) or of its
+field on its topic (MCAP, bag)."""
+LOG_SUFFIXES = (".csv", ".mcap", ".bag")
+TIME_COLUMNS = ("t", "time", "Time (Seconds)", "Frame")
+"""CSV columns holding timestamps (nine-decimal text of integer nanoseconds) or frame numbers:
+compared as text, exactly."""
 
 
-def test_shipped_samples_are_reproducible_bit_for_bit(tmp_path):
+def test_shipped_samples_are_reproducible(tmp_path):
     written = write_samples(tmp_path)
     assert len(written) == len(SAMPLES)
-    for path in sorted(tmp_path.iterdir()):
-        shipped = DATA / path.name
-        assert shipped.is_file(), f"{shipped} missing: run `make data`"
-        # compare digests: a byte-string diff of a megabyte log takes pytest minutes to render
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
-        assert hashlib.sha256(shipped.read_bytes()).hexdigest() == digest, (
-            f"{shipped} differs from what `make data` writes")
+    regenerated = sorted(p.name for p in tmp_path.iterdir())
+    shipped = sorted(p.name for p in DATA.iterdir() if p.suffix in LOG_SUFFIXES)
+    assert shipped == regenerated, "data/ and `make data` disagree on the sample files: run `make data`"
+    for name in regenerated:
+        assert_same_log(DATA / name, tmp_path / name)
+
+
+def assert_same_log(shipped: Path, written: Path) -> None:
+    """``shipped`` holds what ``written`` holds: exact structure, floats to :data:`RTOL` (see the module)."""
+    compare = {".csv": _compare_csv, ".mcap": _compare_mcap, ".bag": _compare_bag1}[written.suffix]
+    compare(shipped, written, f"{shipped} differs from what `make data` writes ({written})")
+
+
+# -- CSV (plain and Motive exports, the side reference) ------------------------------------------
+
+def _compare_csv(shipped: Path, written: Path, where: str) -> None:
+    a, b = _csv_rows(shipped), _csv_rows(written)
+    assert len(a) == len(b), f"{where}: {len(a)} lines, regenerated {len(b)}"
+    head = next((k for k, row in enumerate(b) if any(c in TIME_COLUMNS for c in row)), None)
+    assert head is not None, f"{where}: no time column ({', '.join(TIME_COLUMNS)}) found"
+    assert a[: head + 1] == b[: head + 1], f"{where}: header lines differ"
+    names = b[head]
+    exact = [j for j, c in enumerate(names) if c in TIME_COLUMNS]
+    floats: dict[int, list] = {}
+    for k in range(head + 1, len(b)):
+        ra, rb = a[k], b[k]
+        if ra == rb:
+            continue
+        assert len(ra) == len(rb), f"{where}: line {k + 1} has {len(ra)} fields, regenerated {len(rb)}"
+        for j, (x, y) in enumerate(zip(ra, rb)):
+            if x == y:
+                continue
+            label = f"{where}: line {k + 1}, column {names[j] if j < len(names) else j}"
+            assert j not in exact, f"{label}: {x!r} != {y!r}"
+            fx, fy = _float(x), _float(y)
+            assert fx is not None and fy is not None, f"{label}: {x!r} != {y!r}"
+            floats.setdefault(j, []).append((k, fx, fy, _last_digit(x)))
+    for j, diffs in floats.items():
+        scale = max(abs(v) for row in b[head + 1:] if j < len(row) and (v := _float(row[j])) is not None)
+        for k, fx, fy, unit in diffs:
+            # a value printed with d decimals flips its last digit when the float beneath it moves by
+            # 1e-15 across a rounding boundary: one unit of the last printed digit is the same value
+            assert abs(fx - fy) <= RTOL * scale + unit, (
+                f"{where}: line {k + 1}, column {names[j]}: {fx!r} != {fy!r} "
+                f"(difference {abs(fx - fy):.3g}, allowed {RTOL * scale + unit:.3g})")
+
+
+def _csv_rows(path: Path) -> list[list[str]]:
+    with path.open(newline="") as fh:
+        return list(csv.reader(fh))
+
+
+def _float(text: str) -> float | None:
+    """The float a CSV cell spells (with a decimal point or an exponent), else None."""
+    if not any(c in text for c in ".eE") or text.strip().lower() in ("nan", "inf", "-inf"):
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def _last_digit(text: str) -> float:
+    """One unit of the last decimal of fixed-point text (``'0.000508'`` -> 1e-6); 0 with an exponent."""
+    if "e" in text.lower() or "." not in text:
+        return 0.0
+    return 10.0 ** -len(text.split(".", 1)[1])
+
+
+# -- MCAP (ROS 2 CDR) and ROS 1 bags: every message, decoded --------------------------------------
+
+def _compare_mcap(shipped: Path, written: Path, where: str) -> None:
+    _compare_messages(_mcap(shipped), _mcap(written), where)
+
+
+def _mcap(path: Path):
+    decoders = DecoderFactory()
+    with path.open("rb") as fh:
+        reader = make_reader(fh)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        structure = {
+            "header": (header.profile, header.library),
+            "schemas": {i: (s.name, s.encoding, s.data) for i, s in summary.schemas.items()},
+            "channels": {i: (c.topic, c.schema_id, c.message_encoding, c.metadata)
+                         for i, c in summary.channels.items()},
+            "statistics": summary.statistics,  # message counts per channel, start/end times: integers
+            "metadata": [(m.name, m.metadata) for m in reader.iter_metadata()],
+            "attachments": [(x.name, x.media_type, x.log_time, x.create_time, x.data)
+                            for x in reader.iter_attachments()],
+        }
+        decode = {i: decoders.decoder_for(c.message_encoding, summary.schemas[c.schema_id])
+                  for i, c in summary.channels.items()}
+        messages = [((c.topic, m.log_time, m.publish_time, m.sequence), m.data, decode[c.id])
+                    for _, c, m in reader.iter_messages(log_time_order=False)]
+    return structure, messages
+
+
+def _compare_bag1(shipped: Path, written: Path, where: str) -> None:
+    _compare_messages(_bag1(shipped), _bag1(written), where)
+
+
+def _bag1(path: Path):
+    store = get_typestore(Stores.ROS1_NOETIC)
+    with Bag1Reader(path) as reader:
+        structure = {
+            "connections": [(c.id, c.topic, c.msgtype, c.msgdef, c.digest, c.msgcount, c.ext)
+                            for c in reader.connections],
+            "times": (reader.start_time, reader.end_time, reader.message_count),
+        }
+        messages = [((c.topic, t), raw, lambda raw, msgtype=c.msgtype: store.deserialize_ros1(raw, msgtype))
+                    for c, t, raw in reader.messages()]
+    return structure, messages
+
+
+def _leaves(obj, path: str = ""):
+    """``(field path, value)`` of every scalar of a decoded message, in field order."""
+    if dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            yield from _leaves(getattr(obj, f.name), f"{path}.{f.name}")
+    elif hasattr(type(obj), "__slots__") and not isinstance(obj, (str, bytes, int, float)):
+        for name in type(obj).__slots__:
+            yield from _leaves(getattr(obj, name), f"{path}.{name}")
+    elif isinstance(obj, np.ndarray):
+        yield from _leaves(obj.tolist(), path)
+    elif isinstance(obj, (list, tuple)):
+        for k, item in enumerate(obj):
+            yield from _leaves(item, f"{path}[{k}]")
+    else:
+        yield path, obj
+
+
+def _compare_messages(a, b, where: str) -> None:
+    """Messages ``(key, raw bytes, decode)``: the keys (topic, integer times, sequence) equal; the
+    messages of a topic where any raw message differs decoded, field by field."""
+    (structure_a, messages_a), (structure_b, messages_b) = a, b
+    for key in structure_b:
+        assert structure_a[key] == structure_b[key], f"{where}: {key} differ"
+    assert len(messages_a) == len(messages_b), f"{where}: {len(messages_a)} messages, regenerated {len(messages_b)}"
+    differ = set()
+    for k, ((key_a, raw_a, _), (key_b, raw_b, _)) in enumerate(zip(messages_a, messages_b)):
+        assert key_a == key_b, f"{where}: message {k} is {key_a}, regenerated {key_b}"
+        if raw_a != raw_b:
+            differ.add(key_b[0])
+    columns: dict[tuple, tuple[list, list]] = {}
+    for k, ((_, raw_a, decode_a), (key, raw_b, decode_b)) in enumerate(zip(messages_a, messages_b)):
+        if key[0] not in differ:
+            continue
+        leaves_a, leaves_b = list(_leaves(decode_a(raw_a))), list(_leaves(decode_b(raw_b)))
+        assert [p for p, _ in leaves_a] == [p for p, _ in leaves_b], f"{where}: message {k} {key} fields differ"
+        for (field, x), (_, y) in zip(leaves_a, leaves_b):
+            if isinstance(y, float) and isinstance(x, float):
+                xs, ys = columns.setdefault((key[0], field), ([], []))
+                xs.append(x)
+                ys.append(y)
+            else:
+                assert type(x) is type(y) and x == y, f"{where}: message {k} {key}{field}: {x!r} != {y!r}"
+    for (topic, field), (xs, ys) in columns.items():
+        x, y = np.array(xs), np.array(ys)
+        assert np.array_equal(np.isnan(x), np.isnan(y)), f"{where}: {topic} {field}: NaN in other messages"
+        ok = ~np.isnan(y)
+        scale = float(np.max(np.abs(y[ok]), initial=0.0))
+        np.testing.assert_allclose(x[ok], y[ok], rtol=0, atol=RTOL * scale, err_msg=f"{where}: {topic} {field}")
