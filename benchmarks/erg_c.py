@@ -33,7 +33,7 @@ import numpy as np
 import scipy.linalg
 
 from erg import Governor
-from erg.bundle import Cylinder, Wall
+from erg.bundle import Cylinder, Wall, equilibrium_of, state_map_of
 from erg.margins import Margins
 from sysid.deploy.inprocess import certified_bundle, with_geofence
 from benchmarks.safety_study import PAPER_A, PAPER_B, PAPER_C, PAPER_D  # the seed paper's appendix model
@@ -105,7 +105,9 @@ def flatten(bundle, *, circulation: float = 0.0, max_bisections: int = 12) -> np
               np.array([w.d for w in bundle.walls], dtype=float).ravel(),
               np.array([c.center for c in bundle.cylinders], dtype=float).ravel(),
               np.array([c.radius for c in bundle.cylinders], dtype=float).ravel(),
-              np.array([c.P for c in bundle.certificates], dtype=float).ravel(), U.ravel()]
+              np.array([c.P for c in bundle.certificates], dtype=float).ravel(), U.ravel(),
+              *(np.zeros(3) if getattr(bundle, k, None) is None else np.asarray(getattr(bundle, k), dtype=float)
+                for k in ("u0", "y0"))]
     return np.ascontiguousarray(np.concatenate([np.array(head, dtype=float), *parts]))
 
 
@@ -334,7 +336,8 @@ def random_geofence(rng, p0, n_walls, n_cyl, clearance=0.15):
 
 def random_bundle(rng, states: int):
     """A certified bundle on a random geofence: 6 states (the appendix model or a random one) or
-    9 states (a lag model in a random basis, sometimes with a measurement offset)."""
+    9 states (a lag model in a random basis, sometimes with an output offset ``y0``), whose state
+    map, offset and equilibrium map are the model's (``erg.bundle.state_map_of``, ``equilibrium_of``)."""
     p0 = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-1.5, -0.8)])
     n_walls = int(rng.integers(0, 7))
     n_cyl = int(rng.integers(0 if n_walls else 1, 9))
@@ -349,13 +352,14 @@ def random_bundle(rng, states: int):
     Q, _ = np.linalg.qr(rng.standard_normal((9, 9)))  # a random, well-conditioned basis
     T = Q @ np.diag(rng.uniform(0.5, 2.0, 9))
     Ti = np.linalg.inv(T)
-    A, B, C, S = T @ A @ Ti, T @ B, C @ Ti, T @ S
+    A, B, C = T @ A @ Ti, T @ B, C @ Ti
     base = certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=[], cylinders=[], erg=erg)
     M = scipy.linalg.expm(np.block([[A, B], [np.zeros((3, 12))]]) / 120.0)
-    b = dataclasses.replace(base, A=A, B=B, C=C, Ad=M[:9, :9], Bd=M[:9, 9:], S=S,
-                            E=-np.linalg.solve(A, B), e0=np.zeros(9))
-    if rng.random() < 0.5:
-        b = dataclasses.replace(b, offset=np.concatenate([rng.uniform(-0.05, 0.05, 3), np.zeros(3)]))
+    y0 = rng.uniform(-0.05, 0.05, 3) if rng.random() < 0.5 else np.zeros(3)
+    S, offset = state_map_of(A, C, y0)  # pinv([C; C A]): T S of the lag model's S is not (T is not orthogonal)
+    E, e0 = equilibrium_of(A, B, C, None, y0)
+    b = dataclasses.replace(base, A=A, B=B, C=C, Ad=M[:9, :9], Bd=M[:9, 9:], S=S, offset=offset,
+                            E=E, e0=e0, y0=y0)
     return with_geofence(b, walls, cyls), p0
 
 
@@ -387,6 +391,10 @@ def fly(bundle, rng, steps: int, *, p0, circulation: float = 0.0, noise: float |
     out = np.zeros((steps, 8))
     x_true = bundle.E @ np.linalg.solve(G, p0 - g0) + bundle.e0
     v_plant = np.linalg.solve(G, p0 - g0)
+    # the plant: x = x_dev + C^+ y0 (the model's absolute state), x_dev' = A x_dev + B (v - u0)
+    u0, y0 = (np.zeros(3) if getattr(bundle, k, None) is None else np.asarray(getattr(bundle, k), dtype=float)
+              for k in ("u0", "y0"))
+    xs = np.linalg.pinv(C) @ y0
     p_des = p0.copy()
     dt_nom = 1.0 / 120.0
     lam, W = np.linalg.eig(A)
@@ -460,7 +468,7 @@ def fly(bundle, rng, steps: int, *, p0, circulation: float = 0.0, noise: float |
             v_plant = v
         h = dt if (math.isfinite(dt) and 0.0 < dt < 10.0) else dt_nom
         ed = np.exp(lam * h)  # exact discretisation in the modal basis of A (Hurwitz)
-        x_true = (W @ (ed * (Wi @ x_true) + (ed - 1.0) / lam * (WiB @ v_plant))).real
+        x_true = xs + (W @ (ed * (Wi @ (x_true - xs)) + (ed - 1.0) / lam * (WiB @ (v_plant - u0)))).real
     return rec, out
 
 

@@ -5,7 +5,7 @@
  * Flat bundle layout (doubles): n, n_walls, n_cylinders, k, observer, max_bisections,
  * circulation, kappa, eta, zeta, delta, then A (n n), B (n 3), C (3 n), S (n 6),
  * offset (6), E (n 3), e0 (n), wall_c (mw 3), wall_d (mw), cyl_center (mc 2),
- * cyl_radius (mc), P (m n n), U (n k), all row-major.
+ * cyl_radius (mc), P (m n n), U (n k), u0 (3), y0 (3) (the model's offsets), all row-major.
  *
  * A step record (14 doubles): op (0 step, 1 reset(v0) then step, 2 reset(NULL) then
  * step, 3 continue from the reference v0 then step), v0 (3), x (6), p_des (3), dt.  An output record (6 doubles): status, v (3),
@@ -63,6 +63,9 @@ int shim_init_flat(erg_governor *g, const double *f) {
     b.cyl_radius = mc ? p : 0; p += mc;
     b.P = m ? p : 0; p += m * n * n;
     b.U = k ? p : 0;
+    p += n * k;
+    b.u0 = p;
+    b.y0 = p + 3;
     b.bundle_id = "flat";
     return erg_init_options(g, &b, &o);
 }

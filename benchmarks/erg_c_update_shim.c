@@ -46,6 +46,9 @@ int shim_init_geometry(erg_governor *g, const double *f, const double *q) {
     b.cyl_radius = mc ? p : 0; p += mc;
     b.P = m ? p : 0; p += m * n * n;
     b.U = k ? p : 0;
+    p += n * k;
+    b.u0 = p; /* the model's offsets u0 (3), y0 (3) (erg_c_shim.c's layout) */
+    b.y0 = p + 3;
     b.bundle_id = "flat";
     geo.abi = ERG_GEOMETRY_ABI;
     geo.n_families = (int)q[0];

@@ -10,11 +10,24 @@ See ``docs/bundle.md`` for the contract.  :func:`load_bundle` refuses (with a
 - whose ``bundle_id`` is not the sha256 of its canonical content (the
   expected and the actual digest are named);
 - with a missing key or a wrongly shaped array;
+- holding, where a number or a numeric array belongs, a boolean, a string or
+  anything but a JSON number, or (anywhere) an integer too large for a double
+  (e.g. ``10**400``): every number is read through one checked path;
 - whose certificates are not symmetric positive definite or fail, with the
   bundle's own model, ``max eig(A^T P + P A) <= tol`` and
   ``min eig(P - G^T G) >= -tol`` (tol capped at ``MAX_TOLERANCE`` x max(1, ||P||));
-- whose state map violates ``C @ S = [I3 0]``;
-- with non-positive ERG or estimator parameters, or ``zeta <= delta``;
+- whose discrete model, equilibrium map ``E``, ``e0`` or DC gain is not its
+  continuous model's (``BLOCK_RTOL``; ``e0 = C^+ y0 - E u0`` with the model's
+  offsets ``model.u0``, ``model.y0``, each zero when absent);
+- whose state map ``S``, ``offset`` is not the one :func:`state_map_of` derives
+  from the model (``MAP_RTOL``): ``C S = [I3 0]``, ``offset[:3] = 0``, and, unless
+  the state basis is exactly ``"position-velocity"`` (``S = I6``, ``offset = 0``),
+  ``C A S = [0 I3]`` (the velocity rows), ``S`` in the range of ``[C; C A]^T`` and
+  ``offset[3:] = -C A C^+ y0``.  The writer (``sysid.deploy.bundle``) builds the
+  maps with the same functions (:func:`state_map_of`, :func:`equilibrium_of`);
+- with non-positive ERG or estimator parameters, or ``zeta <= delta``, or an
+  estimator rate inconsistent with the model's sample period
+  (``estimator.rate_hz * model.dt`` outside ``RATE_DT_RANGE``);
 - (schema 1.1) whose family certificates (``families``, for run-time updates)
   fail the same checks with their family's cover matrix (``C_xy`` for walls with
   horizontal normals and for cylinders, ``C`` for walls of any normal), or whose
@@ -139,6 +152,8 @@ class Bundle:
     overlaps : tuple of Overlap, the cell graph's edges
     frame : dict, the ``frame`` section (schema 1.2; see :mod:`erg.frames`), with ``recorded``
         True; for an older bundle ``{"name": "ned", "axes": ..., "recorded": False}``
+    u0, y0 : ndarray (3,), the model's input and output offsets (``model.u0``, ``model.y0``;
+        zeros when the bundle has none); None (zero) for a bundle built in memory without them
     """
 
     schema_version: str
@@ -167,6 +182,8 @@ class Bundle:
     cells: tuple = ()
     overlaps: tuple = ()
     frame: dict | None = None
+    u0: np.ndarray | None = None
+    y0: np.ndarray | None = None
 
     @property
     def n_states(self) -> int:
@@ -271,14 +288,20 @@ def _check_version(doc) -> str:
 
 
 def _check_finite(value, where="") -> None:
+    """Every number of the document is a finite double: NaN, +-inf and integers beyond the
+    double range (JSON allows ``1e400`` as an integer ``10**400``) are refused, naming the key."""
     if isinstance(value, dict):
         for key, item in value.items():
             _check_finite(item, f"{where}.{key}" if where else str(key))
     elif isinstance(value, list):
         for i, item in enumerate(value):
             _check_finite(item, f"{where}[{i}]")
-    elif isinstance(value, float) and not math.isfinite(value):
-        raise _Refused(f"non-finite number {value!r} at key {where}")
+    elif isinstance(value, float):
+        if not math.isfinite(value):
+            raise _Refused(f"non-finite number {value!r} at key {where}")
+    elif isinstance(value, int) and not isinstance(value, bool) and not -_INT_LIMIT <= value <= _INT_LIMIT:
+        raise _Refused(f"non-finite number: the integer at key {where} ({len(str(abs(value)))} digits) "
+                       "is beyond the range of a double")
 
 
 def _get(doc, key):
@@ -290,11 +313,49 @@ def _get(doc, key):
     return node
 
 
+_INT_LIMIT = int(np.finfo(float).max)
+"""Largest integer a double holds (about 1.8e308); a larger JSON integer is not a bundle number."""
+
+
+def _real(value, key) -> float:
+    """THE checked path of every number read from a bundle: a JSON number (int or float, not a
+    boolean, not a string), finite and within the double range, as a float."""
+    if type(value) is float:  # json gives exactly float, int, bool, str, None, list, dict
+        if not math.isfinite(value):
+            raise _Refused(f"non-finite number {value!r} at key {key}")
+        return value
+    if type(value) is int:
+        if not -_INT_LIMIT <= value <= _INT_LIMIT:
+            raise _Refused(f"non-finite number: the integer at key {key} is beyond the range of a double")
+        return float(value)
+    raise _Refused(f"{key} must be a number, got {type(value).__name__} {value!r:.40}")
+
+
+def _leaves(value, key) -> list:
+    """The numbers of a nested list, row-major, each through :func:`_real` (the first bad one named)."""
+    if not isinstance(value, list):
+        return [_real(value, key)]
+    out = []
+    for i, item in enumerate(value):
+        out.extend(_leaves(item, f"{key}[{i}]"))
+    return out
+
+
 def _array(value, shape, key) -> np.ndarray:
+    """A read-only float array of ``shape`` from nested lists of JSON numbers (:func:`_real`)."""
+    def dims(v):
+        return (len(v),) + (dims(v[0]) if v and isinstance(v[0], list) else ()) if isinstance(v, list) else ()
+
+    found = dims(value)
+    if found != shape:
+        raise _Refused(f"{key} has shape {found}, expected {shape}")
+    flat = _leaves(value, key)
+    if len(flat) != math.prod(shape):  # ragged
+        raise _Refused(f"{key} is not a numeric array of shape {shape} (ragged rows)")
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise _Refused(f"{key} is not a numeric array") from None
+        raise _Refused(f"{key} is not a numeric array of shape {shape} (ragged rows)") from None
     if arr.shape != shape:
         raise _Refused(f"{key} has shape {arr.shape}, expected {shape}")
     arr.setflags(write=False)
@@ -302,11 +363,10 @@ def _array(value, shape, key) -> np.ndarray:
 
 
 def _number(value, key, positive=True) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _Refused(f"{key} must be a number, got {value!r}")
-    if positive and not value > 0:
+    x = _real(value, key)
+    if positive and not x > 0:
         raise _Refused(f"{key} must be > 0, got {value!r}")
-    return float(value)
+    return x
 
 
 def _verify(doc) -> Bundle:
@@ -333,7 +393,11 @@ def _verify(doc) -> Bundle:
     offset = _array(_get(doc, "model.state_map.offset"), (6,), "model.state_map.offset")
     E = _array(_get(doc, "model.equilibrium.E"), (n, 3), "model.equilibrium.E")
     e0 = _array(_get(doc, "model.equilibrium.e0"), (n,), "model.equilibrium.e0")
-    _array(_get(doc, "model.dc_gain"), (3, 3), "model.dc_gain")
+    dc = _array(_get(doc, "model.dc_gain"), (3, 3), "model.dc_gain")
+    u0, y0 = (_array(doc["model"][k], (3,), f"model.{k}") if k in doc["model"] else _ZERO3 for k in ("u0", "y0"))
+    basis = doc["model"].get("state_basis", "")
+    if not isinstance(basis, str):
+        raise _Refused(f"model.state_basis must be a string, got {basis!r:.40}")
     target = np.hstack([np.eye(3), np.zeros((3, 3))])
     err = float(np.max(np.abs(C @ S - target)))
     if not err <= 1e-9:
@@ -346,7 +410,8 @@ def _verify(doc) -> Bundle:
     if len(entries) != len(constraints):
         raise _Refused(f"{len(entries)} certificates for {len(constraints)} constraints")
     certificates = tuple(_certificate(e, i, con, A, C, n) for i, (e, con) in enumerate(zip(entries, constraints)))
-    _check_blocks_agree(doc, A, B, C, D, dt, Ad, Bd, E, e0)
+    _check_blocks_agree(A, B, C, D, dt, Ad, Bd, E, e0, dc, u0, y0)
+    _check_state_map(A, C, y0, basis, S, offset)
 
     erg = {k: _number(_get(doc, f"erg.{k}"), f"erg.{k}") for k in ("kappa", "eta", "zeta", "delta")}
     if not erg["zeta"] > erg["delta"]:
@@ -356,7 +421,12 @@ def _verify(doc) -> Bundle:
         raise _Refused("estimator must be an object")
     if estimator.get("kind") != "constant-velocity-kf":
         raise _Refused(f"unknown estimator.kind {estimator.get('kind')!r} (this runtime knows 'constant-velocity-kf')")
-    _number(_get(doc, "estimator.rate_hz"), "estimator.rate_hz")
+    rate = _number(_get(doc, "estimator.rate_hz"), "estimator.rate_hz")
+    lo, hi = RATE_DT_RANGE
+    if not lo <= rate * dt <= hi:
+        raise _Refused(f"estimator.rate_hz = {rate:g} Hz is inconsistent with model.dt = {dt:g} s "
+                       f"(rate_hz * dt = {rate * dt:.3g}, outside [{lo:g}, {hi:g}]: the estimator's period "
+                       f"{1.0 / rate:.3g} s must lie between {dt / hi:.3g} s and {dt / lo:.3g} s)")
     for key in ("R", "Q"):
         M = _array(_get(doc, f"estimator.{key}"), (3, 3), f"estimator.{key}")
         if not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) <= 0:
@@ -369,7 +439,7 @@ def _verify(doc) -> Bundle:
         S=S, offset=offset, E=E, e0=e0, walls=walls, cylinders=cylinders, certificates=certificates,
         kappa=erg["kappa"], eta=erg["eta"], zeta=erg["zeta"], delta=erg["delta"],
         estimator=estimator, raw=doc, families=families, cells=cells, overlaps=overlaps,
-        frame=frame,
+        frame=frame, u0=u0, y0=y0,
     )
 
 
@@ -382,7 +452,11 @@ def _frame(doc, version) -> dict:
                            "constraints are in)")
         return {"name": frames.BUNDLE_FRAME, "axes": dict(frames.NED_AXES), "paper_frame": True,
                 "sources": [], "recorded": False}
-    why = frames.check_bundle_frame(doc["frame"])
+    section = doc["frame"]
+    for i, src in enumerate(section.get("sources", []) if isinstance(section, dict) else []):
+        if isinstance(src, dict) and "matrix" in src:
+            _array(src["matrix"], (3, 3), f"frame.sources[{i}].matrix")
+    why = frames.check_bundle_frame(section)
     if why:
         raise _Refused(why)
     return {**doc["frame"], "recorded": True}
@@ -479,6 +553,120 @@ BLOCK_RTOL = 1e-7
 continuous, equilibrium map vs model): N4SID's d2c round trip is good to about
 1e-12, a tampered or mismatched block is off by far more."""
 
+MAP_RTOL = 1e-8
+"""Relative disagreement allowed between the bundle's state map (``S``, ``offset``) and the one
+:func:`state_map_of` recomputes from its model, in each check of :func:`_check_state_map`
+(relative to ``max(1, max |reference|)``).  The writer computes it with the same function, so a
+bundle read back on the machine that wrote it agrees to the last bit; on another machine the
+pseudo-inverse differs by about ``1e-16 cond([C; C A])``.  A tampered map is off by 1e-2 or more
+(the issue-31 cases: 0.99, 0.5, 1)."""
+
+RATE_DT_RANGE = (0.1, 1000.0)
+"""Accepted range of ``estimator.rate_hz * model.dt``: the estimator's period is at most ten model
+sample periods and at least a thousandth of one.  sysid writes ``rate_hz = 1/dt`` (1) unless
+``sysid bundle --rate`` says otherwise; a mocap faster than the identification grid (e.g. 1 kHz
+frames on a 100 Hz grid, 10) is fine, a velocity estimate ten model periods old is not (the
+velocity states drive the margins), and a rate such as ``1e-9`` Hz is a unit or typing error."""
+
+POSITION_VELOCITY = "position-velocity"
+"""The ``state_basis`` whose model state is the measurement itself: ``S = I6``, ``offset = 0``."""
+
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
+
+
+def state_map_of(A, C, y0=None, basis: str = "") -> tuple[np.ndarray, np.ndarray]:
+    """THE state map of a model, ``x_model = S @ (x_meas - offset)``, ``x_meas = [p; p_dot]``.
+
+    One definition for the bundle writer (``sysid.deploy.bundle.state_map``) and the loader
+    (:func:`_check_state_map`), so they cannot drift.  A model whose ``basis`` is exactly
+    ``"position-velocity"`` is used as is: ``S = I6``, ``offset = 0``.  Otherwise
+    ``S = pinv([C; C A])`` (``p = C x``, ``p_dot ~= C A x``, exact for positions, neglecting the
+    direct ``C B v`` term for velocities) and ``offset = [0; -C A C^+ y0]``: the model state is
+    absolute (the equilibrium map adds ``C^+ y0``, :func:`equilibrium_of`), its velocity rows
+    ``C A x`` are then shifted by ``C A C^+ y0``.
+
+    Parameters
+    ----------
+    A : (n, n), C : (3, n), continuous model; y0 : (3,) or None (zero), output offset [m];
+    basis : the model's ``state_basis``
+
+    Returns
+    -------
+    S : ndarray (n, 6); offset : ndarray (6,)
+
+    Raises
+    ------
+    ValueError
+        ``"position-velocity"`` with ``n != 6``, or [C; C A] of rank < 6 (the velocities do not
+        determine the state).
+    """
+    A, C = np.asarray(A, dtype=float), np.asarray(C, dtype=float)
+    n = A.shape[0]
+    if basis == POSITION_VELOCITY:
+        if n != 6:
+            raise ValueError(f"state_basis '{POSITION_VELOCITY}' needs 6 states, got {n}")
+        return np.eye(6), np.zeros(6)
+    O = np.vstack([C, C @ A])
+    if np.linalg.matrix_rank(O) < 6:
+        raise ValueError("positions and velocities do not determine the state ([C; CA] rank < 6)")
+    S = np.linalg.pinv(O)
+    y0 = np.zeros(3) if y0 is None else np.asarray(y0, dtype=float)
+    offset = np.concatenate([np.zeros(3), -(C @ A @ np.linalg.pinv(C) @ y0)])
+    return S, offset
+
+
+def equilibrium_of(A, B, C, u0=None, y0=None) -> tuple[np.ndarray, np.ndarray]:
+    """THE equilibrium map of a model: ``x_bar(v) = E v + e0`` with ``E = -A^-1 B``,
+    ``e0 = C^+ y0 - E u0`` (absolute state; ``u0``, ``y0`` None: zero).  Used by the bundle writer and
+    the loader (``sysid.identification.model.StateSpaceModel.equilibrium_map`` computes the same)."""
+    A, B, C = (np.asarray(M, dtype=float) for M in (A, B, C))
+    u0 = np.zeros(B.shape[1]) if u0 is None else np.asarray(u0, dtype=float)
+    y0 = np.zeros(C.shape[0]) if y0 is None else np.asarray(y0, dtype=float)
+    E = -np.linalg.solve(A, B)
+    e0 = np.linalg.pinv(C) @ y0 - E @ u0
+    return E, e0
+
+
+def _check_state_map(A, C, y0, basis, S, offset) -> None:
+    """Refuse a state map that is not :func:`state_map_of` of the model (``MAP_RTOL``).
+
+    The checks that hold for every realisation of the model come first, each naming what is
+    wrong: ``offset[:3] = 0``, then (unless ``basis`` is exactly position-velocity)
+    ``C A S = [0 I3]`` (the velocity rows of the map), ``S`` in the range of ``[C; C A]^T`` (no
+    component along states [p; p_dot] does not see) and ``offset[3:] = -C A C^+ y0``; last, ``S``
+    and ``offset`` against the recomputed ones (which alone covers the position-velocity basis).
+    ``C S = [I3 0]`` is checked before (at 1e-9)."""
+    try:
+        S_ref, off_ref = state_map_of(A, C, y0, basis)
+    except ValueError as exc:
+        raise _Refused(f"model.state_map: {exc}") from None
+    err = _rel(offset[:3], np.zeros(3))
+    if not err <= MAP_RTOL:
+        raise _Refused(f"model.state_map.offset[:3] must be 0 (p = C x_model: the position rows are the model's "
+                       f"own), got {offset[:3].tolist()} (relative error {err:.3g})")
+    if basis != POSITION_VELOCITY:
+        O = np.vstack([C, C @ A])
+        err = _rel(C @ A @ S, C @ A @ S_ref)
+        if not err <= MAP_RTOL:
+            raise _Refused(f"model.state_map.S: C A S is not [0 I3] (relative error {err:.3g}): its velocity "
+                           "rows do not give the model state of a measured velocity")
+        Pn = np.eye(A.shape[0]) - np.linalg.pinv(O) @ O  # projector on the states [p; p_dot] does not see
+        err = _rel(Pn @ S, np.zeros_like(S)) / max(1.0, float(np.max(np.abs(S_ref))))
+        if not err <= MAP_RTOL:
+            raise _Refused(f"model.state_map.S is not in the range of [C; C A]^T (relative error {err:.3g}): "
+                           "it moves states that positions and velocities do not determine")
+        err = _rel(offset[3:], off_ref[3:])
+        if not err <= MAP_RTOL:
+            raise _Refused(f"model.state_map.offset[3:] is not -C A C^+ y0 of the model (relative error "
+                           f"{err:.3g}; y0 = {np.asarray(y0).tolist()})")
+    for key, got, want in (("S", S, S_ref), ("offset", offset, off_ref)):
+        err = _rel(got, want)
+        if not err <= MAP_RTOL:
+            what = "I6 and 0" if basis == POSITION_VELOCITY else "pinv([C; C A]) and [0; -C A C^+ y0]"
+            raise _Refused(f"model.state_map.{key} is not the state map of the model (state_basis "
+                           f"{basis!r}: {what}; relative error {err:.3g})")
+
 
 def expm(M: np.ndarray) -> np.ndarray:
     """Matrix exponential by scaling and squaring with a (6, 6) Pade approximant (numpy only).
@@ -507,8 +695,9 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
 
 
-def _check_blocks_agree(doc, A, B, C, D, dt, Ad, Bd, E, e0) -> None:
-    """Refuse a bundle whose discrete model, equilibrium map or DC gain is not its continuous model's."""
+def _check_blocks_agree(A, B, C, D, dt, Ad, Bd, E, e0, dc, u0, y0) -> None:
+    """Refuse a bundle whose discrete model, equilibrium map (``E``, ``e0`` with the offsets ``u0``,
+    ``y0``; zero when the bundle has none) or DC gain is not its continuous model's."""
     n = A.shape[0]
     aug = np.zeros((n + 3, n + 3))
     aug[:n, :n], aug[:n, n:] = A * dt, B * dt
@@ -522,16 +711,14 @@ def _check_blocks_agree(doc, A, B, C, D, dt, Ad, Bd, E, e0) -> None:
     if not err <= BLOCK_RTOL:
         raise _Refused(f"model.equilibrium.E is not the equilibrium map -A^-1 B of model.continuous "
                        f"(relative error {err:.3g})")
-    dc = np.array(_get(doc, "model.dc_gain"), dtype=float)
     err = _rel(dc, C @ E + D)
     if not err <= BLOCK_RTOL:
         raise _Refused(f"model.dc_gain is not C E + D of the model (relative error {err:.3g})")
-    if "u0" in doc["model"] and "y0" in doc["model"]:
-        u0 = _array(doc["model"]["u0"], (3,), "model.u0")
-        y0 = _array(doc["model"]["y0"], (3,), "model.y0")
-        err = _rel(e0, np.linalg.pinv(C) @ y0 - E @ u0)
-        if not err <= BLOCK_RTOL:
-            raise _Refused(f"model.equilibrium.e0 does not match the model's offsets u0, y0 (relative error {err:.3g})")
+    _, e0_ref = equilibrium_of(A, B, C, u0, y0)
+    err = _rel(e0, e0_ref)
+    if not err <= BLOCK_RTOL:
+        raise _Refused(f"model.equilibrium.e0 is not C^+ y0 - E u0 of the model's offsets u0 = {u0.tolist()}, "
+                       f"y0 = {y0.tolist()} (zero when absent; relative error {err:.3g})")
 
 
 def _list(doc, key) -> list:

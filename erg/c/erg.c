@@ -184,6 +184,126 @@ static void con_tables(erg_governor *g, erg_con *k) {
     }
 }
 
+#define ERG_MAP_RTOL 1e-8   /* erg.bundle.MAP_RTOL: state map against the model */
+#define ERG_BLOCK_RTOL 1e-7 /* erg.bundle.BLOCK_RTOL: equilibrium map against the model */
+
+static double max_abs(const double *a, int len, double floor) {
+    int i;
+    for (i = 0; i < len; ++i)
+        if (fabs(a[i]) > floor) floor = fabs(a[i]);
+    return floor;
+}
+
+/* ERG_E_MODEL unless the state map and the equilibrium map are the model's, as erg.bundle checks them
+ * (_check_blocks_agree, _check_state_map; the maps are erg.bundle.state_map_of and equilibrium_of):
+ *   A E = -B and e0 = C^+ y0 - E u0 (relative ERG_BLOCK_RTOL; u0, y0 NULL: zero);
+ *   C S = [I3 0] (1e-9) and offset[:3] = 0;
+ *   S = I6 (the position-velocity basis): offset[3:] = 0;
+ *   otherwise (S = pinv([C; C A])): C A S = [0 I3] (the velocity rows), S in the range of [C; C A]^T
+ *   (S = O^T S^T S with O = [C; C A], which with O S = I6 holds exactly for S = pinv(O)) and
+ *   offset[3:] = -C A C^+ y0 (relative ERG_MAP_RTOL).  C^+ = C^T (C C^T)^-1.  In double. */
+static int check_model_maps(const erg_bundle *b) {
+    int n = b->n_states, i, j, r, c, identity = (n == 6);
+    const double *A = b->A, *B = b->B, *C = b->C, *S = b->S, *off = b->offset, *E = b->E;
+    double u0[3] = {0.0, 0.0, 0.0}, y0[3] = {0.0, 0.0, 0.0}, M[9], Mi[9], det, scale, err = 0.0;
+    double s[NMAX], ref[NMAX], CA[3 * NMAX], g[6];
+    for (i = 0; i < 3; ++i) {
+        if (b->u0) u0[i] = b->u0[i];
+        if (b->y0) y0[i] = b->y0[i];
+    }
+    /* A E = -B */
+    for (r = 0; r < n; ++r)
+        for (c = 0; c < 3; ++c) {
+            double t = B[r * 3 + c];
+            for (j = 0; j < n; ++j) t += A[r * n + j] * E[j * 3 + c];
+            if (!(fabs(t) <= err)) err = fabs(t);
+        }
+    if (!(err <= ERG_BLOCK_RTOL * max_abs(B, 3 * n, 1.0))) return ERG_E_MODEL;
+    /* s = C^+ y0 = C^T (C C^T)^-1 y0 */
+    for (r = 0; r < 3; ++r)
+        for (c = 0; c < 3; ++c) {
+            double t = 0.0;
+            for (j = 0; j < n; ++j) t += C[r * n + j] * C[c * n + j];
+            M[r * 3 + c] = t;
+        }
+    det = M[0] * (M[4] * M[8] - M[5] * M[7]) - M[1] * (M[3] * M[8] - M[5] * M[6]) + M[2] * (M[3] * M[7] - M[4] * M[6]);
+    scale = max_abs(M, 9, 0.0);
+    if (!(fabs(det) > 1e-12 * scale * scale * scale)) return ERG_E_MODEL;
+    Mi[0] = (M[4] * M[8] - M[5] * M[7]) / det;
+    Mi[1] = (M[2] * M[7] - M[1] * M[8]) / det;
+    Mi[2] = (M[1] * M[5] - M[2] * M[4]) / det;
+    Mi[3] = (M[5] * M[6] - M[3] * M[8]) / det;
+    Mi[4] = (M[0] * M[8] - M[2] * M[6]) / det;
+    Mi[5] = (M[2] * M[3] - M[0] * M[5]) / det;
+    Mi[6] = (M[3] * M[7] - M[4] * M[6]) / det;
+    Mi[7] = (M[1] * M[6] - M[0] * M[7]) / det;
+    Mi[8] = (M[0] * M[4] - M[1] * M[3]) / det;
+    for (j = 0; j < n; ++j) {
+        double t = 0.0;
+        for (r = 0; r < 3; ++r) t += C[r * n + j] * (Mi[r * 3] * y0[0] + Mi[r * 3 + 1] * y0[1] + Mi[r * 3 + 2] * y0[2]);
+        s[j] = t;
+    }
+    /* e0 = C^+ y0 - E u0 */
+    for (j = 0; j < n; ++j) ref[j] = s[j] - (E[j * 3] * u0[0] + E[j * 3 + 1] * u0[1] + E[j * 3 + 2] * u0[2]);
+    err = 0.0;
+    for (j = 0; j < n; ++j)
+        if (!(fabs(b->e0[j] - ref[j]) <= err)) err = fabs(b->e0[j] - ref[j]);
+    if (!(err <= ERG_BLOCK_RTOL * max_abs(ref, n, 1.0))) return ERG_E_MODEL;
+    /* C S = [I3 0], offset[:3] = 0 */
+    for (r = 0; r < 3; ++r) {
+        if (!(fabs(off[r]) <= ERG_MAP_RTOL)) return ERG_E_MODEL;
+        for (c = 0; c < 6; ++c) {
+            double t = 0.0;
+            for (j = 0; j < n; ++j) t += C[r * n + j] * S[j * 6 + c];
+            if (!(fabs(t - (r == c ? 1.0 : 0.0)) <= 1e-9)) return ERG_E_MODEL;
+        }
+    }
+    for (i = 0; identity && i < 36; ++i)
+        if (!(fabs(S[i] - (i / 6 == i % 6 ? 1.0 : 0.0)) <= ERG_MAP_RTOL)) identity = 0;
+    if (identity) {
+        for (r = 3; r < 6; ++r)
+            if (!(fabs(off[r]) <= ERG_MAP_RTOL)) return ERG_E_MODEL;
+        return 0;
+    }
+    /* C A S = [0 I3] */
+    for (r = 0; r < 3; ++r)
+        for (c = 0; c < n; ++c) {
+            double t = 0.0;
+            for (j = 0; j < n; ++j) t += C[r * n + j] * A[j * n + c];
+            CA[r * NMAX + c] = t;
+        }
+    for (r = 0; r < 3; ++r)
+        for (c = 0; c < 6; ++c) {
+            double t = 0.0;
+            for (j = 0; j < n; ++j) t += CA[r * NMAX + j] * S[j * 6 + c];
+            if (!(fabs(t - (c == r + 3 ? 1.0 : 0.0)) <= ERG_MAP_RTOL)) return ERG_E_MODEL;
+        }
+    /* S in the range of O^T: S = O^T (S^T S), column c of S^T S in g */
+    scale = max_abs(S, 6 * n, 1.0);
+    for (c = 0; c < 6; ++c) {
+        for (r = 0; r < 6; ++r) {
+            double t = 0.0;
+            for (j = 0; j < n; ++j) t += S[j * 6 + r] * S[j * 6 + c];
+            g[r] = t;
+        }
+        for (j = 0; j < n; ++j) {
+            double t = 0.0;
+            for (r = 0; r < 3; ++r) t += C[r * n + j] * g[r] + CA[r * NMAX + j] * g[r + 3];
+            if (!(fabs(t - S[j * 6 + c]) <= ERG_MAP_RTOL * scale)) return ERG_E_MODEL;
+        }
+    }
+    /* offset[3:] = -C A C^+ y0 */
+    for (r = 0; r < 3; ++r) {
+        double t = 0.0;
+        for (j = 0; j < n; ++j) t -= CA[r * NMAX + j] * s[j];
+        ref[r] = t;
+    }
+    scale = max_abs(ref, 3, 1.0);
+    for (r = 0; r < 3; ++r)
+        if (!(fabs(off[3 + r] - ref[r]) <= ERG_MAP_RTOL * scale)) return ERG_E_MODEL;
+    return 0;
+}
+
 int erg_init(erg_governor *g, const erg_bundle *b) { return erg_init_options(g, b, &ERG_DEFAULT_OPTIONS); }
 
 int erg_init_options(erg_governor *g, const erg_bundle *b, const erg_options *opt) {
@@ -208,11 +328,13 @@ int erg_init_options(erg_governor *g, const erg_bundle *b, const erg_options *op
         !finite_all(b->e0, n) || !finite_all(b->P, m * n * n) || !finite_all(b->wall_c, 3 * mw) ||
         !finite_all(b->wall_d, mw) || !finite_all(b->cyl_center, 2 * mc) || !finite_all(b->cyl_radius, mc) ||
         !finite_all(b->U, n * k) || !isfinite(b->kappa) || !isfinite(b->eta) || !isfinite(b->zeta) ||
-        !isfinite(b->delta) || !isfinite(opt->circulation))
+        !isfinite(b->delta) || !isfinite(opt->circulation) || (b->u0 && !finite_all(b->u0, 3)) ||
+        (b->y0 && !finite_all(b->y0, 3)))
         return ERG_E_NONFINITE;
     if (!(b->kappa > 0.0) || !(b->eta > 0.0) || !(b->zeta > b->delta) || !(b->delta >= 0.0) ||
         !(opt->circulation >= 0.0))
         return ERG_E_PARAMETER;
+    if (check_model_maps(b)) return ERG_E_MODEL;
     zero_bytes(g, sizeof *g);
     g->n = n;
     g->mw = mw;

@@ -105,6 +105,10 @@ typedef enum erg_status {
 #define ERG_E_GEOFENCE 7    /* a wall normal is zero or a radius not > 0 */
 #define ERG_E_OBSERVER 8    /* the observer basis U does not fit the model */
 #define ERG_E_GEOMETRY 9    /* erg_geometry: bad family kind or P, a cell wall no family covers, a bad overlap */
+#define ERG_E_MODEL 10      /* the state map or the equilibrium map is not the model's (erg.bundle.state_map_of,
+                             * equilibrium_of): C S != [I3 0]; offset[:3] != 0; unless S = I6 (the
+                             * position-velocity basis, offset = 0): C A S != [0 I3], S not in the range of
+                             * [C; C A]^T or offset[3:] != -C A C^+ y0; A E != -B; e0 != C^+ y0 - E u0 */
 
 /* Geofences that change in flight (erg_update_geofence) and non-convex rooms (cells): the
  * bundle's certified families and cell graph, as `sysid export-c` writes them (ERG_GEOMETRY in
@@ -194,6 +198,9 @@ typedef struct erg_bundle {
     const double *U;          /* (n, k) orthonormal complement of range(S) */
     int observer;             /* 1: predict U^T x_model with the model; 0: take it at the equilibrium */
     const char *bundle_id;    /* sha256 of the bundle's canonical content */
+    const double *u0;         /* (3) the model's input offset [m] (NULL: zero) */
+    const double *y0;         /* (3) the model's output offset [m] (NULL: zero); erg_init checks S, offset and
+                               * e0 against them and A, B, C, E (ERG_E_MODEL) */
 } erg_bundle;
 
 /* Options of erg_init_options (erg_init uses ERG_DEFAULT_OPTIONS). */

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from erg.bundle import SCHEMA_MAJOR, SCHEMA_MINOR, content_digest
+from erg.bundle import SCHEMA_MAJOR, SCHEMA_MINOR, content_digest, equilibrium_of, state_map_of
 
 from sysid import __version__
 from sysid.atomic import write_json
@@ -31,7 +31,6 @@ from sysid.errors import InputError, ModelFormatError
 from sysid.certification.geofence import Geofence
 
 SCHEMA_VERSION = f"{SCHEMA_MAJOR}.{SCHEMA_MINOR}.0"
-POSITION_VELOCITY = "position-velocity"
 
 
 @dataclass(frozen=True)
@@ -103,11 +102,11 @@ def git_revision() -> str | None:
 def state_map(model) -> tuple[np.ndarray, np.ndarray]:
     """Map from the measured ``x_meas = [p; p_dot]`` to the model state.
 
-    ``x_model = S @ (x_meas - offset)``.  A model whose ``state_basis`` is
-    exactly ``"position-velocity"`` is used as is (``S = I``).  Otherwise
-    ``S = pinv([C; C A])`` (``p = C x``, ``p_dot ~= C A x`` neglecting the
-    direct ``C B v`` term, exact for positions) and ``offset = [0; -C A C^+ y0]``
-    accounts for the model's absolute-state shift (see
+    ``x_model = S @ (x_meas - offset)``, computed by :func:`erg.bundle.state_map_of` (the one
+    definition, which the loader recomputes and compares): a model whose ``state_basis`` is
+    exactly ``"position-velocity"`` is used as is (``S = I``); otherwise ``S = pinv([C; C A])``
+    (``p = C x``, ``p_dot ~= C A x`` neglecting the direct ``C B v`` term, exact for positions)
+    and ``offset = [0; -C A C^+ y0]`` accounts for the model's absolute-state shift (see
     :meth:`sysid.identification.model.StateSpaceModel.equilibrium_map`).
 
     Returns
@@ -117,22 +116,14 @@ def state_map(model) -> tuple[np.ndarray, np.ndarray]:
     Raises
     ------
     ModelFormatError
-        The velocities are not observable from the state (rank of [C; C A] < 6).
+        The velocities are not observable from the state (rank of [C; C A] < 6), or a
+        "position-velocity" basis without 6 states.
     """
     c = model.continuous
-    A, C = c.A, c.C
-    n = A.shape[0]
-    if model.state_basis == POSITION_VELOCITY:
-        if n != 6:
-            raise ModelFormatError("model", f"state_basis '{POSITION_VELOCITY}' needs 6 states, got {n}")
-        return np.eye(6), np.zeros(6)
-    O = np.vstack([C, C @ A])
-    if np.linalg.matrix_rank(O) < 6:
-        raise ModelFormatError("model", "positions and velocities do not determine the state ([C; CA] rank < 6)")
-    S = np.linalg.pinv(O)
-    y0 = np.zeros(3) if model.y0 is None else np.asarray(model.y0, float)
-    offset = np.concatenate([np.zeros(3), -(C @ A @ np.linalg.pinv(C) @ y0)])
-    return S, offset
+    try:
+        return state_map_of(c.A, c.C, model.y0, model.state_basis)
+    except ValueError as exc:
+        raise ModelFormatError("model", str(exc)) from None
 
 
 FEEDFORWARD_NOTE = (
@@ -183,7 +174,7 @@ def model_section(model) -> dict:
     else:
         Ad, Bd = c2d_zoh(c.A, c.B, model.dt)
     S, offset = state_map(model)
-    E, e0 = model.equilibrium_map()
+    E, e0 = equilibrium_of(c.A, c.B, c.C, model.u0, model.y0)  # the loader's own (erg.bundle)
     return {
         "n_states": int(n),
         "dt": float(model.dt),

@@ -8,7 +8,8 @@ sources ``erg.h`` and ``erg.c`` (shipped in ``erg/c/``, the C twin of
 
 The header defines, with the prefix ``ERG_``: the bundle id and schema
 version (string macros), dimensions (integer macros), the model, state map,
-equilibrium map and estimator matrices, walls, cylinders, one P per
+equilibrium map (with the model's offsets ``ERG_U0``, ``ERG_Y0``, against which
+``erg_init`` checks the maps: ``ERG_E_MODEL``) and estimator matrices, walls, cylinders, one P per
 certificate and the ERG parameters.  Arrays are ``static const double`` with
 an ``unused`` attribute under GCC/Clang, so a file that includes the header
 and uses only part of it still compiles with ``-Wall -Werror``.  Doubles are
@@ -110,11 +111,17 @@ def observer_basis(bundle) -> tuple[np.ndarray, bool]:
     return U, bool(np.all(lam.real < 0) and np.linalg.cond(W) < 1e8)
 
 
+def _offset(bundle, name: str) -> np.ndarray:
+    """The bundle's ``u0`` or ``y0`` (3,); zero for a bundle without (as :func:`erg.load_bundle` reads it)."""
+    value = getattr(bundle, name, None)
+    return np.zeros(3) if value is None else np.asarray(value, dtype=float).reshape(3)
+
+
 def _bundle_struct(bundle, k: int, predict: bool) -> list[str]:
     """``static const erg_bundle ERG_BUNDLE = {...}`` over the arrays of the header."""
     dims = {"ERG_A": 2, "ERG_B": 2, "ERG_C": 2, "ERG_S": 2, "ERG_OFFSET": 1, "ERG_E": 2, "ERG_E0": 1,
             "ERG_WALL_C": 2, "ERG_WALL_D": 1, "ERG_CYLINDER_CENTER": 2, "ERG_CYLINDER_RADIUS": 1,
-            "ERG_P": 3, "ERG_U": 2}
+            "ERG_P": 3, "ERG_U": 2, "ERG_U0": 1, "ERG_Y0": 1}
 
     def first(name, present):
         return f"&{name}{'[0]' * dims[name]}" if present else "0"
@@ -131,6 +138,7 @@ def _bundle_struct(bundle, k: int, predict: bool) -> list[str]:
         ("kappa", "ERG_KAPPA"), ("eta", "ERG_ETA"), ("zeta", "ERG_ZETA"), ("delta", "ERG_DELTA"),
         ("n_unmeasured", "ERG_N_UNMEASURED"), ("U", first("ERG_U", k > 0)),
         ("observer", "1" if predict else "0"), ("bundle_id", "ERG_BUNDLE_ID"),
+        ("u0", first("ERG_U0", True)), ("y0", first("ERG_Y0", True)),
     ]
     return (["/* the bundle as erg_init takes it: erg_init(&gov, &ERG_BUNDLE) */",
              "static const erg_bundle ERG_BUNDLE ERG_UNUSED = {"]
@@ -294,6 +302,9 @@ def header_text(bundle) -> str:
         _array("ERG_OFFSET", bundle.offset),
         _array("ERG_E", bundle.E),
         _array("ERG_E0", bundle.e0),
+        "/* the model's offsets: e0 = C^+ y0 - E u0, offset = [0; -C A C^+ y0] (erg_init checks them) */",
+        _array("ERG_U0", _offset(bundle, "u0")),
+        _array("ERG_Y0", _offset(bundle, "y0")),
         "/* constant-velocity Kalman filter covariances */",
         _array("ERG_KF_R", est["R"]),
         _array("ERG_KF_Q", est["Q"]),

@@ -13,9 +13,10 @@ import pytest
 
 from benchmarks import erg_c
 from sysid.deploy.inprocess import PAPER_CYLINDER, PAPER_WALL, certified_bundle
-from sysid.deploy.export_c import header_text
+from sysid.deploy.export_c import header_text, observer_basis
 
 ERG_E_SIZE, ERG_E_NONFINITE, ERG_E_PARAMETER, ERG_E_CERTIFICATE, ERG_E_GEOFENCE, ERG_E_OBSERVER = 3, 4, 5, 6, 7, 8
+ERG_E_MODEL = 10
 PAPER = (erg_c.PAPER_A, erg_c.PAPER_B, erg_c.PAPER_C, erg_c.PAPER_D)
 
 
@@ -33,8 +34,10 @@ def init_code(lib, flat) -> int:
 def offsets(bundle):
     """Start of each block of the flat layout (erg_c_shim.c)."""
     n, mw, mc = bundle.n_states, len(bundle.walls), len(bundle.cylinders)
+    k = observer_basis(bundle)[0].shape[1]
     sizes = [("A", n * n), ("B", 3 * n), ("C", 3 * n), ("S", 6 * n), ("offset", 6), ("E", 3 * n), ("e0", n),
-             ("wall_c", 3 * mw), ("wall_d", mw), ("center", 2 * mc), ("radius", mc), ("P", (mw + mc) * n * n)]
+             ("wall_c", 3 * mw), ("wall_d", mw), ("center", 2 * mc), ("radius", mc), ("P", (mw + mc) * n * n),
+             ("U", n * k), ("u0", 3), ("y0", 3)]
     out, at = {}, 11
     for name, size in sizes:
         out[name] = at
@@ -90,7 +93,7 @@ def test_observer_basis_must_complement_the_state_map(lib):
     U[0, 0] = 1.0  # inside range(S) = everything: not a complement
     f = erg_c.flatten(b)
     f[3] = 1
-    f = np.concatenate([f, U.ravel()])
+    f = np.concatenate([f[:-6], U.ravel(), f[-6:]])  # U before u0, y0
     assert init_code(lib, f) == ERG_E_OBSERVER
 
 
@@ -129,3 +132,109 @@ def test_bundle_compiled_with_other_sizes_is_refused(tmp_path):
                        cwd=tmp_path, check=True, capture_output=True, text=True, timeout=300)
         subprocess.run([cc, "main.o", "erg.o", "-lm", "-o", "main"], cwd=tmp_path, check=True, timeout=300)
         assert subprocess.run([str(tmp_path / "main")], timeout=60).returncode == expect, main_flags
+
+
+# ---------------------------------------------------------------- issue 31 item 2: maps derived from the model
+
+
+@pytest.fixture(scope="module")
+def sysid_bundles(tmp_path_factory):
+    """The bundles sysid writes (tests/helpers/sysid_bundles.py), loaded: {name: erg.Bundle}."""
+    import json
+
+    from erg import load_bundle
+    from helpers.sysid_bundles import sysid_bundles as docs
+
+    root = tmp_path_factory.mktemp("bundles")
+    out = {}
+    for name, doc in docs().items():
+        (root / f"{name}.json").write_text(json.dumps(doc))
+        out[name] = load_bundle(root / f"{name}.json")
+    return out
+
+
+def _tamper(bundle, case):
+    """The flat bundle of ``bundle`` with one issue-31 edit (C has no hash: only the physics check can catch it)."""
+    f = erg_c.flatten(bundle)
+    at, n = offsets(bundle), bundle.n_states
+    if case == "velocity-rows":
+        S = f[at["S"]:at["S"] + 6 * n].reshape(n, 6)
+        S[:, 3:] *= 0.01
+    elif case == "offset-positions":
+        f[at["offset"]:at["offset"] + 3] = [0.5, 0.5, 0.0]
+    elif case == "offset-velocities":
+        f[at["offset"] + 3:at["offset"] + 6] = [-1.0, -1.0, 0.0]
+    elif case == "e0-shift-no-offsets":
+        f[at["e0"]:at["e0"] + n] += np.linalg.pinv(bundle.C) @ np.array([0.11, 0.11, 0.0])
+        f[at["u0"]:at["u0"] + 6] = 0.0  # the header's u0, y0 NULL or zero
+    elif case == "no-offsets":
+        f[at["u0"]:at["u0"] + 6] = 0.0
+    elif case == "E":
+        f[at["E"]:at["E"] + 3 * n] *= 1.1  # A E != -B
+    elif case == "y0":
+        f[at["y0"]] += 0.01  # e0 (and offset[3:]) no longer the model's
+    return f
+
+
+ISSUE_31_CASES = ("velocity-rows", "offset-positions", "offset-velocities", "e0-shift-no-offsets", "E")
+
+
+def test_sysid_bundles_are_accepted(lib, sysid_bundles):
+    for name, b in sysid_bundles.items():
+        assert init_code(lib, erg_c.flatten(b)) == 0, name
+        assert init_code(lib, _tamper(b, "none")) == 0, name  # the tampering helper itself changes nothing
+
+
+@pytest.mark.parametrize("case", ISSUE_31_CASES)
+def test_a_map_not_derived_from_the_model_is_refused(lib, sysid_bundles, case):
+    for name, b in sysid_bundles.items():
+        assert init_code(lib, _tamper(b, case)) == ERG_E_MODEL, (name, case)
+
+
+def test_offsets_of_the_model_are_what_e0_is_checked_against(lib, sysid_bundles):
+    b = sysid_bundles["identified-6"]
+    assert np.abs(b.y0).max() > 1e-5
+    assert init_code(lib, _tamper(b, "no-offsets")) == ERG_E_MODEL  # e0 = C^+ y0 needs the y0
+    assert init_code(lib, _tamper(b, "y0")) == ERG_E_MODEL
+    f = erg_c.flatten(b)
+    f[offsets(b)["u0"]] = np.nan
+    assert init_code(lib, f) == ERG_E_NONFINITE
+
+
+def test_position_offset_of_a_certified_bundle_is_refused(lib):
+    # the in-memory bundle of the other tests (S = I6): the same edits
+    b = certified_bundle(*PAPER, walls=[PAPER_WALL], cylinders=[PAPER_CYLINDER])
+    for case in ISSUE_31_CASES:
+        assert init_code(lib, _tamper(b, case)) == ERG_E_MODEL, case
+
+
+def test_state_map_with_a_component_the_measurement_does_not_see_is_refused(lib, sysid_bundles):
+    b = sysid_bundles["identified-8"]
+    O = np.vstack([b.C, b.C @ b.A])
+    null = np.linalg.svd(O)[2][-1]
+    f = erg_c.flatten(b)
+    at = offsets(b)
+    S = f[at["S"]:at["S"] + 6 * 8].reshape(8, 6)
+    S += 0.05 * np.outer(null, np.ones(6))  # C S and C A S unchanged
+    assert np.abs(O @ S - np.eye(6)).max() < 1e-9
+    assert init_code(lib, f) == ERG_E_MODEL
+
+
+def test_exported_header_carries_the_offsets_erg_init_checks(tmp_path, sysid_bundles):
+    # the bundle.h of an identified bundle (y0 != 0) loads; the same struct without its offsets does not
+    b = sysid_bundles["identified-6"]
+    (tmp_path / "bundle.h").write_text(header_text(b))
+    (tmp_path / "main.c").write_text(
+        '#include "erg.h"\n#include "bundle.h"\n'
+        "static erg_governor gov;\n"
+        "int main(void) {\n"
+        "    erg_bundle bare = ERG_BUNDLE;\n"
+        "    int full = erg_init(&gov, &ERG_BUNDLE);\n"
+        "    bare.u0 = 0;\n"
+        "    bare.y0 = 0;\n"
+        "    return 16 * full + erg_init(&gov, &bare);\n"
+        "}\n")
+    cc = shutil.which("gcc") or erg_c.compiler()
+    subprocess.run([cc, *erg_c.STRICT, "-O2", f"-I{erg_c.RUNTIME}", "main.c", str(erg_c.RUNTIME / "erg.c"),
+                    "-lm", "-o", "main"], cwd=tmp_path, check=True, capture_output=True, text=True, timeout=300)
+    assert subprocess.run([str(tmp_path / "main")], timeout=60).returncode == 0 * 16 + ERG_E_MODEL
