@@ -515,6 +515,74 @@ def compare(py: np.ndarray, c: np.ndarray) -> dict:
     }
 
 
+def long_step_flight(bundle, rng, steps: int, *, p0, long_dt: float = 2.0, every: int = 10,
+                     noise: float = 1e-3, requests: int = 6):
+    """A closed-loop flight of the linear plant with :class:`erg.Governor` in which every
+    ``every``-th step is ``long_dt`` [s] long (frames lost, a stalled loop) and the others 1/120 s;
+    the requests jump between random points (admissible or not) every ``steps // requests`` steps.
+    Returns (records (steps, 14), Python outputs (steps, 8)), free-running (no resynchronisation):
+    the C runtime must follow the same, bounded path (``erg.governor.SUBSTEP_DT``)."""
+    A, B, C = bundle.A, bundle.B, bundle.C
+    offset = np.asarray(bundle.offset, dtype=float)
+    gov = Governor(bundle)
+    G = C @ bundle.E
+    g0 = C @ bundle.e0 + offset[:3]
+    v_plant = np.linalg.solve(G, p0 - g0)
+    x_true = bundle.E @ v_plant + bundle.e0
+    lam, W = np.linalg.eig(A)
+    Wi = np.linalg.inv(W)
+    WiB = Wi @ B
+    rec, out = np.zeros((steps, 14)), np.zeros((steps, 8))
+    p_des = p0.copy()
+    for k in range(steps):
+        if k % max(1, steps // requests) == 0:
+            p_des = rng.uniform([-2.5, -2.5, -2.0], [2.5, 2.5, -0.3])
+        dt = long_dt if k % every == every - 1 else 1.0 / 120.0
+        meas = np.concatenate([C @ x_true, C @ (A @ x_true + B @ v_plant)]) + offset
+        meas = meas + noise * rng.standard_normal(6)
+        v = gov.step(meas, p_des, dt)
+        d = gov.diagnostics
+        rec[k] = np.concatenate([[0.0], np.zeros(3), meas, p_des, [dt]])
+        out[k] = np.concatenate([[STATUS_NAMES.index(d.status)], v, [d.delta, d.step_fraction],
+                                 _tie_columns(d)])
+        if np.all(np.isfinite(v)):
+            v_plant = v
+        ed = np.exp(lam * dt)
+        x_true = (W @ (ed * (Wi @ x_true) + (ed - 1.0) / lam * (WiB @ v_plant))).real
+    return rec, out
+
+
+def inadmissible_ok(bundle, out: np.ndarray) -> int:
+    """Steps of ``out`` (k, >= 4: status, v) with status ok whose reference is not strictly admissible:
+    its equilibrium position ``p_bar(v)`` on or outside a constraint (recomputed from the bundle)."""
+    mg = Margins.from_bundle(bundle)
+    ok = out[:, 0] == 0
+    if not mg.n_constraints or not ok.any():
+        return 0
+    p_bar = out[ok, 1:4] @ mg.G.T + mg.g0
+    return int((mg.distance_many(p_bar).min(axis=1) <= 0.0).sum())
+
+
+def run_long_step_equivalence(n_flights: int, seed: int, lib, *, steps: int = 600, long_dt: float = 2.0,
+                              every: int = 10, states: int = 6) -> dict:
+    """:func:`long_step_flight` on random bundles, each replayed in C (free-running); the worst of
+    :func:`compare` over the flights, and the inadmissible ok references (true equilibrium outside)."""
+    rng = np.random.default_rng(seed)
+    worst = {"max_abs_dv": 0.0, "status_mismatches": 0, "fraction_mismatches": 0, "steps": 0,
+             "inadmissible_ok": 0}
+    for _ in range(n_flights):
+        b, p0 = random_bundle(rng, states)
+        rec, py = long_step_flight(b, rng, steps, p0=p0, long_dt=long_dt, every=every)
+        c = CGovernor(b, lib).run(rec)
+        res = compare(py, c)
+        worst["max_abs_dv"] = max(worst["max_abs_dv"], res["max_abs_dv"])
+        worst["status_mismatches"] += res["status_mismatches"]
+        worst["fraction_mismatches"] += res["fraction_mismatches"]
+        worst["steps"] += steps
+        worst["inadmissible_ok"] += inadmissible_ok(b, py) + inadmissible_ok(b, c)
+    return worst
+
+
 def error_flight(steps: int = 40):
     """A bundle and inputs whose margins overflow (P scaled by 1e300, the state far from the
     equilibrium and the equilibrium far from the wall): Gamma = V = inf, a NaN margin, status
@@ -574,6 +642,8 @@ def run_equivalence(total_steps: int, seed: int, lib, *, steps_per_flight: int =
                       max_dt=0.5 if resync else 1.0 / 60.0)
         c = CGovernor(bundle, lib, circulation=circ).run(rec)
         res = compare(py, c)
+        worst["inadmissible_ok"] = worst.get("inadmissible_ok", 0) + inadmissible_ok(bundle, py) + inadmissible_ok(bundle, c)
+        worst["ok_steps"] = worst.get("ok_steps", 0) + int((py[:, 0] == 0).sum())
         for key in ("max_abs_dv", "max_rel_delta_error"):
             worst[key] = max(worst[key], res[key])
         for key in ("status_mismatches", "fraction_mismatches", "tie_steps", "ties_decided_differently"):

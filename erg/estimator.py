@@ -85,8 +85,22 @@ def update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[
     return x_new, 0.5 * (P_new + np.swapaxes(P_new, 1, 2))
 
 
+DT_MAX = 3600.0
+"""Longest ``dt`` [s] :meth:`VelocityKF.step` integrates; a longer one is invalid input (estimate kept)."""
+
+KF_STATUSES = ("ok", "predicted", "repeated", "invalid-input")
+
+
 class VelocityKF:
     """Online constant-velocity Kalman filter of the three position axes.
+
+    :meth:`step` never raises inside the control loop: each call sets :attr:`status`
+    (one of ``KF_STATUSES``) and :attr:`reason` --- ``"ok"`` (predicted and fused),
+    ``"predicted"`` (no finite measurement on some axis: those axes only predict),
+    ``"repeated"`` (``dt == 0``, e.g. a repeated mocap timestamp: the frame carries no
+    new time, the estimate is kept), ``"invalid-input"`` (``dt`` not a real number,
+    not finite, negative or above ``DT_MAX``: the estimate is kept; or a measurement
+    of the wrong shape or type: time passes, nothing is fused).
 
     Parameters
     ----------
@@ -127,6 +141,8 @@ class VelocityKF:
         self.v0_std = v0_std
         self._x = None
         self._P = None
+        self.status = "ok"
+        self.reason = ""
 
     @property
     def covariance(self) -> np.ndarray:
@@ -159,14 +175,55 @@ class VelocityKF:
         -------
         p_hat : ndarray (3,), filtered position [m]
         v_hat : ndarray (3,), filtered velocity [m/s]
+
+        :attr:`status` and :attr:`reason` say what the step did (see the class docstring).
         """
         self._check_reset()
-        z = np.asarray(p_meas, dtype=float).reshape(N_AXES)
-        F, Qd = constant_velocity_model(self.dt if dt is None else dt, self.Q)
-        x, P = predict(self._x, self._P, F, Qd)
-        self._x, self._P = update(x, P, z, per_axis(self.R, "R"))
+        dt = self.dt if dt is None else dt
+        status, reason = _check_dt(dt)
+        if status:
+            self.status, self.reason = status, reason
+            return self._x[:, 0].copy(), self._x[:, 1].copy()
+        z = _measurement(p_meas)
+        with np.errstate(all="ignore"):
+            F, Qd = constant_velocity_model(float(dt), self.Q)
+            x, P = predict(self._x, self._P, F, Qd)
+            if z is None:
+                self._x, self._P = x, P
+                self.status, self.reason = "invalid-input", "p_meas is not 3 real numbers: predicted only"
+            else:
+                self._x, self._P = update(x, P, z, per_axis(self.R, "R"))
+                ok = np.isfinite(z)
+                self.status = "ok" if ok.all() else "predicted"
+                self.reason = "" if ok.all() else f"no finite measurement on axes {np.flatnonzero(~ok).tolist()}"
         return self._x[:, 0].copy(), self._x[:, 1].copy()
 
     def _check_reset(self) -> None:
         if self._x is None:
             raise RuntimeError("VelocityKF: call reset(p0) before step()")
+
+
+def _check_dt(dt) -> tuple[str, str]:
+    """``("", "")`` for a ``dt`` the filter integrates, else its status and reason."""
+    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.integer, np.floating)):
+        return "invalid-input", f"dt must be a real number [s], got {type(dt).__name__}: estimate kept"
+    try:
+        dt = float(dt)
+    except OverflowError:
+        return "invalid-input", "dt overflows a float: estimate kept"
+    if dt == 0.0:
+        return "repeated", "dt = 0 (a repeated timestamp): estimate kept"
+    if not (np.isfinite(dt) and 0.0 < dt <= DT_MAX):
+        return "invalid-input", f"dt must be finite, > 0 and <= {DT_MAX:g} s, got {dt!r}: estimate kept"
+    return "", ""
+
+
+def _measurement(p_meas):
+    """``p_meas`` as a float array (3,), or None when it is not 3 real numbers."""
+    try:
+        z = np.asarray(p_meas)
+        if z.shape != (N_AXES,) or z.dtype.kind not in "fiu":
+            return None
+        return z.astype(float)
+    except (TypeError, ValueError, OverflowError):
+        return None

@@ -8,12 +8,17 @@ Safety guarantee of the discrete update
 ---------------------------------------
 Each :meth:`Governor.step` proposes the Euler step ``v + h rho`` with
 ``h = dt * Delta`` (capped so the attraction never overshoots ``p_des``), checks
-``Gamma_i(v_new) - V_i(x, v_new) >= 0`` for every constraint ``i`` at the current
+``Gamma_i(v_new) - V_i(x, v_new) > 0`` for every constraint ``i`` at the current
 state, and halves ``h`` until it holds (at most ``max_bisections`` times); if no
 trial passes it keeps ``v``.  Hence, for ANY ``dt``:
 
-    if min_i(Gamma_i(v) - V_i(x, v)) >= 0 before the step, the same holds for the
+    if min_i(Gamma_i(v) - V_i(x, v)) > 0 before the step, the same holds for the
     returned ``v`` and the same ``x``.
+
+The test is strict, and ``Gamma_i`` is signed (``<= 0`` when the equilibrium of
+``v`` is on or outside constraint ``i``, :mod:`erg.margins`): a margin that is
+not strictly positive never counts as satisfied, so a state resting exactly at
+an inadmissible equilibrium (``Gamma = V = 0``) is held, never ``ok``.
 
 The trial margins are the same equations evaluated along the step direction:
 ``x_bar(v + t rho) = x_bar(v) + t E rho`` and, for ``Gamma``, the affine image
@@ -36,8 +41,8 @@ determine; they are predicted by the model (see :meth:`Governor._setup_observer`
 
 Robustness: a non-finite, implausibly large (>= 1e6) or ill-shaped ``x`` or
 ``p_des``, or ``dt`` not finite and positive, holds the last ``v`` (status
-``"invalid-input"``); a margin below zero (state outside a certified set)
-freezes ``v`` with ``Delta = 0`` (status ``"held"``, or ``"violation"`` when the
+``"invalid-input"``); a margin not above zero (state outside a certified set,
+or an equilibrium not strictly admissible) freezes ``v`` with ``Delta = 0`` (status ``"held"``, or ``"violation"`` when the
 measured position itself is outside the geofence, e.g. an initial state
 violating a constraint); a non-finite margin or an internal exception holds
 ``v`` (status ``"error"``).  Nothing raises inside :meth:`step` unless
@@ -67,6 +72,14 @@ _MAX_ABS = 1e6
 """Magnitude of a component of x [m, m/s] or p_des [m] beyond which the input is rejected."""
 
 STATUSES = ("ok", "held", "violation", "invalid-input", "uninitialised", "error")
+
+SUBSTEPS_MAX = 64
+"""Most sub-steps of one :meth:`Governor.step` (see "Long steps" in the class docstring); the time
+they do not cover is dropped: the reference lags, and every sub-step is checked."""
+
+_QUIET = np.errstate(all="ignore")
+"""The floating-point error state of every step and update, as a decorator (a non-finite value is a
+status, not a raise: the caller's ``np.errstate(all="raise")`` must not reach the loop)."""
 
 
 def _min(values: list) -> float:
@@ -169,6 +182,17 @@ class Governor:
     circulation : float, gain of the tangential term around cylinders (0 = off)
     max_bisections : int, halvings of a step that fails the safety check before ``v`` is held
 
+    Long steps: one Euler increment ``h = dt Delta`` is at most ``h_max = (zeta - delta) / 2``
+    (half the width of the repulsion ramp, where the field's Euler map stops being monotone).
+    A step whose ``dt Delta`` exceeds it is integrated in sub-steps of ``h_max``, each of
+    ``h_max / Delta`` seconds with ``Delta`` recomputed at the new ``v`` and checked at the same
+    measured state as a whole step (so the guarantee holds after each), until ``dt`` is used
+    up or ``SUBSTEPS_MAX`` sub-steps are done.  At the usual frame rates ``dt Delta <= h_max``
+    and a step is one Euler step, as before.  Without the bound, a long step (a lost frame,
+    a stalled loop) oscillates around the field's rest point, and the C runtime and this one
+    then amplify their different last bits into different references; ``erg.c`` takes the
+    same path.
+
     Examples
     --------
     >>> gov = Governor(bundle)                      # doctest: +SKIP
@@ -189,6 +213,7 @@ class Governor:
         self._identity_map = (self.S.shape == (6, 6) and np.array_equal(self.S, np.eye(6))
                               and not self.offset.any())
         self._has_offset = bool(self.offset.any())
+        self._h_max = 0.5 * (float(bundle.zeta) - float(bundle.delta))
         self._setup_observer(bundle)
         self._setup_kernel()
         G = self.margins.G
@@ -249,6 +274,7 @@ class Governor:
         self._gamma_v = None
         self._z = None
 
+    @_QUIET
     def step(self, x, p_des, dt) -> np.ndarray:
         """Advance the applied reference by one control period.
 
@@ -268,11 +294,14 @@ class Governor:
             if not bad and (type(dt) not in _REAL_SCALARS):
                 bad = f"dt must be a real number [s], got {type(dt).__name__} {dt!r}"[:120]
             if not bad:
-                x = np.array(x, dtype=float).reshape(6)
-                p_des = np.array(p_des, dtype=float).reshape(3)
+                x = np.array(x, dtype=float)
+                p_des = np.array(p_des, dtype=float)
+                # exactly (6,) and (3,): a (3, 2) column_stack([p, p_dot]) must not be read row-major
+                if x.shape != (6,) or p_des.shape != (3,):
+                    bad = f"ill-shaped input: x must have shape (6,) and p_des (3,), got {x.shape} and {p_des.shape}"
                 dt = float(dt)
-        except (TypeError, ValueError) as exc:
-            bad = f"ill-shaped input: {exc}"
+        except (TypeError, ValueError, OverflowError) as exc:
+            bad = f"ill-shaped input: {exc}"[:160]
         if not bad:
             vals = x.tolist() + p_des.tolist()
             # every |component| < _MAX_ABS, and no NaN (a NaN makes the sum NaN)
@@ -300,6 +329,7 @@ class Governor:
         except Exception as exc:  # noqa: BLE001 - the control loop must not die
             return self._hold("error", f"internal error {type(exc).__name__}: {exc}")
 
+    @_QUIET
     def update_geofence(self, walls=(), cylinders=(), *, reaction_time: float = 0.0) -> str:
         """Replace the geofence in flight (walls and vertical cylinders), with no solver on board.
 
@@ -324,9 +354,12 @@ class Governor:
             malformed input); nothing changes.  The lists replace the whole current
             geofence (the bundle's included); cells, if any, stay.
         """
-        if self._dynamic is None:
-            self._dynamic = DynamicGeofence(self)
-        return self._dynamic.update(walls, cylinders, reaction_time)
+        try:
+            if self._dynamic is None:
+                self._dynamic = DynamicGeofence(self)
+            return self._dynamic.update(walls, cylinders, reaction_time)
+        except Exception as exc:  # noqa: BLE001 - flight code gets a status, never an exception
+            return f"refused: internal error {type(exc).__name__}: {exc}"[:300]
 
     def _advance(self, x: np.ndarray, p_des: np.ndarray, dt: float) -> np.ndarray:
         """One validated step (see :meth:`step`)."""
@@ -344,53 +377,69 @@ class Governor:
             xm = self._model_state(x - self.offset if self._has_offset else x, v, dt)
         # per-constraint values as lists of floats (tiny arrays cost more in numpy overhead)
         gamma = self._gamma_v if self._gamma_v is not None else mg.gamma(v).tolist()
-        # one product for everything affine in v: [E v + e0; Margins.affine(v); field terms]
-        lin = self._Lv @ v + self._lv
         n, nz = self._n, self._nz
-        e = xm - lin[:n]  # x_model - x_bar(v), x_bar(v) = E v + e0
-        lin = lin.tolist()
-        V = (self._Pf @ (e[:, None] * e).ravel()).tolist()
-        margin = list(map(_sub, gamma, V))
-        g = _min(margin)
-        rho, rho_a, rep, circ, dist = self.field.components_list(v.tolist(), p_des.tolist(), lin[nz:])
-        status, reason = "ok", ""
-        fraction = 0.0
-        delta = 0.0
-        if not g >= 0.0 and not g < 0.0:
-            status, reason = "error", "non-finite margin (Gamma or V); v held"
-        elif g < 0.0:
-            k = margin.index(g)
-            dist = mg.distance(x[:3])
-            outside = [mg.names[i] for i in np.flatnonzero(dist < 0.0)]
-            reason = (f"state outside the certified set of '{mg.names[k]}' "
-                      f"(Gamma - V = {margin[k]:.3g}); v frozen")
-            if outside:
-                status = "violation"
-                reason += f"; measured position violates {', '.join(outside)}"
+        e = V = None
+        remaining = dt  # of the step's time not yet integrated (sub-steps: see the class docstring)
+        for _ in range(SUBSTEPS_MAX):
+            # one product for everything affine in v: [E v + e0; Margins.affine(v); field terms]
+            lin = self._Lv @ v + self._lv
+            if e is None:
+                e = xm - lin[:n]  # x_model - x_bar(v), x_bar(v) = E v + e0
+                V = (self._Pf @ (e[:, None] * e).ravel()).tolist()
+            # after the first sub-step, e, gamma and V are the accepted trial's: the margins are
+            # exactly the ones it checked
+            lin = lin.tolist()
+            margin = list(map(_sub, gamma, V))
+            g = _min(margin)
+            rho, rho_a, rep, circ, dist = self.field.components_list(v.tolist(), p_des.tolist(), lin[nz:])
+            status, reason = "ok", ""
+            fraction = 0.0
+            delta = 0.0
+            if not g >= 0.0 and not g < 0.0:
+                status, reason = "error", "non-finite margin (Gamma or V); v held"
+            elif not g > 0.0:
+                k = margin.index(g)
+                dist = mg.distance(x[:3])
+                outside = [mg.names[i] for i in np.flatnonzero(dist < 0.0)]
+                if gamma[k] > 0.0:
+                    reason = (f"state outside the certified set of '{mg.names[k]}' "
+                              f"(Gamma - V = {margin[k]:.3g}); v frozen")
+                else:
+                    reason = (f"the equilibrium of v is not strictly inside '{mg.names[k]}' "
+                              f"(Gamma = {gamma[k]:.3g}: no certified set); v frozen")
+                if outside:
+                    status = "violation"
+                    reason += f"; measured position violates {', '.join(outside)}"
+                else:
+                    status = "held"
             else:
-                status = "held"
-        else:
-            delta = self.kappa * g
-            h = min(dt * delta, dist if dist > self.eta else self.eta)
-            if self._moving is not None:
-                v, gamma, V, margin, fraction, rho, reason = self._paced_step(
-                    v, rho, h, dt, e, lin[n:nz], gamma, V, margin)
-                reason = self._pace_note(reason, dt)
-            elif h > 0.0:
-                # along the step v + t rho: x_bar moves by t E rho, Margins.affine by t H rho
-                lr = self._Lr @ rho
-                u, hr = lr[:n], lr[n:].tolist()
-                z_v = lin[n:nz]
-                frac = 1.0
-                for _ in range(self.max_bisections + 1):
-                    t = h * frac
-                    ec = e - t * u
-                    V_c = (self._Pf @ (ec[:, None] * ec).ravel()).tolist()
-                    gamma_c, margin_c = mg.margins_along(z_v, hr, t, V_c)
-                    if _min(margin_c) >= 0.0:
-                        v, gamma, V, margin, fraction = v + t * rho, gamma_c, V_c, margin_c, frac
-                        break
-                    frac *= 0.5
+                delta = self.kappa * g
+                h, dt_sub = remaining * delta, remaining
+                if h > self._h_max and delta < math.inf:  # a sub-step: the increment bounded (as erg.c)
+                    h, dt_sub = self._h_max, self._h_max / delta
+                remaining -= dt_sub
+                h = min(h, dist if dist > self.eta else self.eta)
+                if self._moving is not None:
+                    v, gamma, V, margin, fraction, rho, reason, e = self._paced_step(
+                        v, rho, h, dt_sub, e, lin[n:nz], gamma, V, margin)
+                    reason = self._pace_note(reason, dt)
+                elif h > 0.0:
+                    # along the step v + t rho: x_bar moves by t E rho, Margins.affine by t H rho
+                    lr = self._Lr @ rho
+                    u, hr = lr[:n], lr[n:].tolist()
+                    z_v = lin[n:nz]
+                    frac = 1.0
+                    for _ in range(self.max_bisections + 1):
+                        t = h * frac
+                        ec = e - t * u
+                        V_c = (self._Pf @ (ec[:, None] * ec).ravel()).tolist()
+                        gamma_c, margin_c = mg.margins_along(z_v, hr, t, V_c)
+                        if _min(margin_c) > 0.0:
+                            v, gamma, V, margin, fraction, e = v + t * rho, gamma_c, V_c, margin_c, frac, ec
+                            break
+                        frac *= 0.5
+            if status != "ok" or not fraction > 0.0 or not remaining > 0.0:
+                break  # held, nothing more accepted at this state, or the whole dt integrated
         self._v = v
         self._gamma_v = gamma
         if self._U is not None:
@@ -408,7 +457,8 @@ class Governor:
         ``band = tube + s tau`` to a moving disk, the step is an evasion: ``p_bar`` moves straight
         away from the closest one by ``pace * dt``; otherwise the field's step, accepted only if
         ``p_bar`` stays ``band`` clear of every moving disk.  Either is checked against the static
-        margins and halved like :meth:`step`.  Returns ``(v, gamma, V, margin, fraction, rho, reason)``.
+        margins and halved like :meth:`step`.  Returns ``(v, gamma, V, margin, fraction, rho, reason, e)``
+        (``e = x_model - x_bar(v)`` at the returned ``v``).
         """
         pace, obs, _ = self._moving
         mg = self.margins
@@ -438,7 +488,7 @@ class Governor:
             clear = obs
         fraction = 0.0
         if not h > 0.0:
-            return v, gamma, V, margin, fraction, rho, reason
+            return v, gamma, V, margin, fraction, rho, reason, e
         n = self._n
         lr = self._Lr @ rho
         u, hr = lr[:n], lr[n:].tolist()
@@ -449,16 +499,16 @@ class Governor:
             ec = e - t * u
             V_c = (self._Pf @ (ec[:, None] * ec).ravel()).tolist()
             gamma_c, margin_c = mg.margins_along(z_v, hr, t, V_c)
-            ok = _min(margin_c) >= 0.0
+            ok = _min(margin_c) > 0.0
             if ok and clear:
                 px, py = pb[0] + t * step_p[0], pb[1] + t * step_p[1]
                 ok = all(math.hypot(px - ox, py - oy) - R >= band for ox, oy, R, band, _ in clear)
             if ok:
-                return v + t * rho, gamma_c, V_c, margin_c, frac, rho, reason
+                return v + t * rho, gamma_c, V_c, margin_c, frac, rho, reason, ec
             frac *= 0.5
         if self._evading is not None:
             reason += " (blocked by the static constraints: v held)"
-        return v, gamma, V, margin, fraction, rho, reason
+        return v, gamma, V, margin, fraction, rho, reason, e
 
     @staticmethod
     def _pace_note(reason: str, dt: float) -> str:

@@ -13,16 +13,25 @@ constraint ``i`` (with ``C @ S = [I3 0]``, the position of a model state is
 
 - wall ``c . p + d >= 0`` (eq. 9, normal normalised): with ``c_hat = c / ||c||``,
   ``d_hat = d / ||c||``, ``c_x = C^T c_hat``, ``s = c_hat . p_bar + d_hat``,
-  ``Gamma = max(s, 0)^2 / (c_x^T P^-1 c_x)``; an inadmissible equilibrium
-  (``s < 0``) gets ``Gamma = 0``.
+  ``Gamma = s |s| / (c_x^T P^-1 c_x)``: positive only for an equilibrium strictly
+  inside (``s > 0``), and ``<= 0`` for one on or outside the wall.
 - vertical cylinder (centre ``o`` (2,), radius ``r``), admissible outside: the
   tangent half-space through the boundary point closest to ``p_bar`` in the
   horizontal plane, ``p_tilde = o + r n``, ``n = (p_bar_xy - o) / ||p_bar_xy - o||``
   (outward unit normal), ``n_x = C^T [n; 0]``:
-  ``Gamma = max(n . (p_bar - p_tilde), 0)^2 / (n_x^T P^-1 n_x)``, where
-  ``n . (p_bar - p_tilde) = ||p_bar_xy - o|| - r``.  The half-space excludes the
-  (convex) cylinder, so the level set avoids it.  (The seed paper's eqs. 11-12,
-  as its code uses them, take the far-side point and overestimate Gamma.)
+  ``Gamma = h |h| / (n_x^T P^-1 n_x)`` with ``h = n . (p_bar - p_tilde) =
+  ||p_bar_xy - o|| - r``.  The half-space excludes the (convex) cylinder, so the
+  level set avoids it.  (The seed paper's eqs. 11-12, as its code uses them, take
+  the far-side point and overestimate Gamma.)
+
+The side condition of the proof: a level set ``{V_i <= Gamma_i}`` lies inside
+constraint ``i`` only when the equilibrium is strictly admissible (``s > 0``,
+``h > 0``).  ``max(s, 0)^2`` would give ``Gamma = 0`` to an inadmissible
+equilibrium, and a state sitting exactly at it (``V = 0``) would pass
+``Gamma - V >= 0`` while outside.  Hence the signed square (``Gamma <= 0`` there),
+and every user of the margins (:class:`erg.Governor`, :mod:`erg.updates`, the C
+runtime) counts a constraint as satisfied only when ``Gamma_i - V_i > 0``
+(strictly), which implies ``Gamma_i > 0``.
 
 :class:`Margins` precomputes every per-constraint quantity at construction.
 ``Gamma`` depends on ``v`` only through the affine image ``z = affine(v)`` (wall
@@ -59,14 +68,14 @@ def wall_gamma(p_bar, c, d, P, C) -> float:
 
     Returns
     -------
-    float, threshold level (0 when ``p_bar`` is not admissible)
+    float, threshold level (``<= 0`` when ``p_bar`` is not strictly admissible)
     """
     c = np.asarray(c, dtype=float)
     norm = np.linalg.norm(c)
     c_hat, d_hat = c / norm, float(d) / norm
     s = float(c_hat @ np.asarray(p_bar, dtype=float) + d_hat)
     c_x = np.asarray(C, dtype=float).T @ c_hat
-    return max(s, 0.0) ** 2 / float(c_x @ np.linalg.solve(P, c_x))
+    return s * abs(s) / float(c_x @ np.linalg.solve(P, c_x))
 
 
 def cylinder_gamma(p_bar, center, radius, P, C) -> float:
@@ -82,15 +91,16 @@ def cylinder_gamma(p_bar, center, radius, P, C) -> float:
 
     Returns
     -------
-    float, threshold level (0 when ``p_bar`` is inside the cylinder)
+    float, threshold level (``<= 0`` when ``p_bar`` is on or inside the cylinder)
     """
     w = np.asarray(p_bar, dtype=float)[:2] - np.asarray(center, dtype=float)
     dist = float(np.hypot(w[0], w[1]))
-    if dist <= radius:
-        return 0.0
+    if dist == 0.0:
+        return -0.0  # on the axis: no normal, and certainly not admissible
     n = np.array([w[0] / dist, w[1] / dist, 0.0])
     n_x = np.asarray(C, dtype=float).T @ n
-    return (dist - float(radius)) ** 2 / float(n_x @ np.linalg.solve(P, n_x))
+    h = dist - float(radius)
+    return h * abs(h) / float(n_x @ np.linalg.solve(P, n_x))
 
 
 def lyapunov_value(x_model, x_bar, P) -> float:
@@ -194,19 +204,18 @@ class Margins:
         """``Gamma_i`` (m,) from ``z = affine(v)`` (see :meth:`affine`)."""
         mw, mc = self.n_walls, self.n_cylinders
         if not mc:
-            s = np.maximum(z, 0.0)
-            return s * s * self.inv_q_wall
+            return z * np.abs(z) * self.inv_q_wall
         q = z[mw:]
         qq = q * q
         sx, sy = qq[:mc], qq[mc:]
         d2 = sx + sy
-        h = np.maximum(np.sqrt(d2) - self.radii, 0.0)
+        h = np.sqrt(d2) - self.radii
         wmw = self.m00 * sx + self.m11 * sy + self.m01x2 * (q[:mc] * q[mc:])
-        gc = (h * h) * d2 / np.maximum(wmw, _TINY)
+        gc = (h * np.abs(h)) * d2 / np.maximum(wmw, _TINY)
         if not mw:
             return gc
-        s = np.maximum(z[:mw], 0.0)
-        return np.concatenate((s * s * self.inv_q_wall, gc))
+        s = z[:mw]
+        return np.concatenate((s * np.abs(s) * self.inv_q_wall, gc))
 
     def margins_along(self, z, dz, t, V) -> tuple:
         """``Gamma_i`` at ``affine = z + t dz`` and ``Gamma_i - V_i``, both as lists.
@@ -223,7 +232,7 @@ class Margins:
         gam, mar = [], []
         for a, b, q, Vi in zip(z, dz, self._wall_list, V):
             s = a + t * b
-            gi = s * s * q if s > 0.0 else (0.0 if s == s else s)  # NaN stays NaN, as in numpy
+            gi = s * abs(s) * q  # signed: <= 0 unless the equilibrium is strictly inside; NaN stays NaN
             gam.append(gi)
             mar.append(gi - Vi)
         sqrt, tiny = math.sqrt, _TINY
@@ -233,11 +242,8 @@ class Margins:
             sx, sy = wx * wx, wy * wy
             d2 = sx + sy
             h = sqrt(d2) - r
-            if h > 0.0:
-                wmw = a * sx + b * sy + c * (wx * wy)
-                gi = (h * h) * d2 / (wmw if wmw > tiny else tiny)
-            else:
-                gi = 0.0 if h == h else h
+            wmw = a * sx + b * sy + c * (wx * wy)
+            gi = (h * abs(h)) * d2 / (wmw if wmw > tiny else tiny)
             gam.append(gi)
             mar.append(gi - Vi)
         return gam, mar

@@ -9,7 +9,7 @@ In force vs pending
 The constraints *in force* are the ones the governor's margins check (the bundle's
 geofence, or the last applied update, plus the walls of the current cell).  A
 *target* (an update, or the next cell on a route) becomes in force only when the
-current state satisfies all of it: ``Gamma_i(v) - V_i(x, v) >= 0`` for every
+current state satisfies all of it: ``Gamma_i(v) - V_i(x, v) > 0`` (strictly) for every
 constraint ``i`` of the target, at the last step's model state and reference.
 Until then it is *pending*: the old constraints stay in force and the requested
 position is replaced by a retreat point (:func:`erg.cells.project` of ``v`` at
@@ -52,6 +52,9 @@ from .navigation import NavigationField
 MOVING_DT_MAX = 0.05
 """Longest step [s] the tube of the pacing rule covers (a longer ``dt`` voids its guarantee)."""
 
+NORMAL_MIN, NORMAL_MAX = 1e-12, 1e12
+"""Norms of an update's wall normal ``c`` that are normalised; outside, the wall is refused (as in C)."""
+
 RETREAT_EXTRA = 0.05
 """Extra distance [m] beyond ``delta`` the retreat point keeps from pending constraints."""
 
@@ -63,22 +66,24 @@ class _Refusal(Exception):
 
 
 def _as_float(x, what) -> float:
-    if isinstance(x, bool):
+    if isinstance(x, (bool, str, bytes)):
         raise _Refusal(f"{what} must be a number, got {x!r}")
     try:
         v = float(x)
-    except (TypeError, ValueError):
-        raise _Refusal(f"{what} must be a number, got {x!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise _Refusal(f"{what} must be a finite number, got {str(x)[:40]!r}") from None
     if not math.isfinite(v):
         raise _Refusal(f"{what} must be finite, got {v!r}")
     return v
 
 
 def _as_vector(x, k, what) -> np.ndarray:
+    if isinstance(x, (str, bytes, dict)) or (isinstance(x, (list, tuple)) and any(isinstance(a, bool) for a in x)):
+        raise _Refusal(f"{what} must be {k} numbers, got {str(x)[:60]!r}")
     try:
         a = np.array(x, dtype=float)
-    except (TypeError, ValueError):
-        raise _Refusal(f"{what} must be {k} numbers, got {x!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise _Refusal(f"{what} must be {k} numbers, got {str(x)[:60]!r}") from None
     if a.shape != (k,) or a.dtype.kind != "f":
         raise _Refusal(f"{what} must be {k} numbers, got {x!r}")
     if not np.all(np.isfinite(a)):
@@ -242,9 +247,12 @@ class DynamicGeofence:
             tau = _as_float(reaction_time, "reaction_time")
             if tau < 0:
                 raise _Refusal(f"reaction_time must be >= 0 [s], got {tau}")
+            if walls is None or cylinders is None or isinstance(walls, (dict, str)) or isinstance(cylinders, (dict, str)):
+                raise _Refusal("walls and cylinders must be sequences (use () for none)")
             new = self._parse(walls, cylinders, tau)
-        except _Refusal as exc:
-            self.status, self.reason = "refused", f"refused: {exc}; the geofence in force is unchanged"
+        except (_Refusal, TypeError, ValueError, OverflowError, ArithmeticError) as exc:  # malformed items too
+            why = str(exc) if isinstance(exc, _Refusal) else f"malformed walls or cylinders ({str(exc)[:80]})"
+            self.status, self.reason = "refused", f"refused: {why}; the geofence in force is unchanged"
             self.gov._diag = None
             return self.reason
         self._set_moving(self._new_moving, tau)
@@ -294,9 +302,10 @@ class DynamicGeofence:
                 c, d = item[0], item[1]
                 name = item[2] if len(item) == 3 else None
             c = _as_vector(c, 3, f"wall #{i} c")
-            nrm = float(np.linalg.norm(c))
-            if not nrm > 1e-12:
-                raise _Refusal(f"wall #{i}: normal c = {c.tolist()} cannot be normalised")
+            nrm = math.sqrt(sum(a * a for a in c.tolist()))  # as erg.c: inf when it overflows
+            if not NORMAL_MIN < nrm <= NORMAL_MAX:
+                raise _Refusal(f"wall #{i}: normal c = {c.tolist()} cannot be normalised (its norm must be in "
+                               f"({NORMAL_MIN:g}, {NORMAL_MAX:g}])")
             d = _as_float(d, f"wall #{i} d")
             name = self._name(name, f"wall{i}", names)
             fam = self._family("wall", c)
@@ -485,12 +494,12 @@ class DynamicGeofence:
         cell_walls = [] if self.cell is None else self._cell_walls[self.cell]
         if self.target_fence is not None:
             pm, margin = self._satisfied(self.target_fence + cell_walls)
-            if margin.size == 0 or bool(np.all(margin >= 0.0)):
+            if margin.size == 0 or bool(np.all(margin > 0.0)):
                 self.fence, self.target_fence = self.target_fence, None
                 self.status, self.reason = "ok", "ok"
                 self._rebuild(pm if self.target_cell is None else None)
             else:
-                bad = [f"'{pm.names[i]}' ({margin[i]:.3g})" for i in np.flatnonzero(~(margin >= 0.0))]
+                bad = [f"'{pm.names[i]}' ({margin[i]:.3g})" for i in np.flatnonzero(~(margin > 0.0))]
                 self.status = "pending"
                 self.reason = ("pending: the current state does not satisfy " + ", ".join(bad[:4])
                                + ("" if len(bad) <= 4 else f" and {len(bad) - 4} more")
@@ -498,7 +507,7 @@ class DynamicGeofence:
                 gov._diag = None
         if self.target_cell is not None:
             pm, margin = self._satisfied(self.fence + self._cell_walls[self.target_cell])
-            if margin.size == 0 or bool(np.all(margin >= 0.0)):
+            if margin.size == 0 or bool(np.all(margin > 0.0)):
                 self.cell, self.target_cell = self.target_cell, None
                 self.switches += 1
                 self._rebuild(pm if self.target_fence is None else None)

@@ -9,7 +9,7 @@
  * Step:  x_model = S (x - offset) (+ U z, the observer), e = x_model - x_bar(v),
  * V_i = e^T P_i e, margin_i = Gamma_i(v) - V_i, Delta = kappa max(min_i margin_i, 0),
  * h = min(dt Delta, max(||p_des - v||, eta)), and the trials v + t rho,
- * t = h, h/2, ..., accepted at the first t where every margin is >= 0 (in
+ * t = h, h/2, ..., accepted at the first t where every margin is > 0 (in
  * the single-precision build: >= the rounding bound eps_i below).
  *
  * Single precision (-DERG_REAL=float): the initialisation runs in double
@@ -679,21 +679,22 @@ static erg_real quad(const erg_real *Pp, const erg_real *ee, int np) {
     return (s0 + s1) + (s2 + s3);
 }
 
+/* s |s|: the signed square of Gamma (erg.margins).  Gamma <= 0 unless the equilibrium is strictly
+ * inside the constraint, so a state resting at an inadmissible equilibrium (Gamma = V = 0) never
+ * passes the strict test margin > 0 (the proof's side condition, docs/governor.md).  NaN stays NaN. */
+static erg_real ssq(erg_real s) { return s * RFABS(s); }
+
+/* Gamma of cylinder cy at the horizontal offset (wx, wy) of p_bar from its axis. */
+static erg_real cyl_gamma(const erg_governor *g, int cy, erg_real wx, erg_real wy) {
+    erg_real sx = wx * wx, sy = wy * wy, d2 = sx + sy, h = RSQRT(d2) - g->radius[cy];
+    erg_real wmw = g->m00[cy] * sx + g->m11[cy] * sy + g->m01x2[cy] * (wx * wy);
+    return ssq(h) * d2 / (wmw > ERG_TINY ? wmw : ERG_TINY);
+}
+
 /* Gamma of constraint i at the affine image z (walls: s; cylinders: w_x, w_y). */
 static erg_real gamma_of(const erg_governor *g, int i, const erg_real *z) {
-    if (i < g->mw) {
-        erg_real s = z[i];
-        return s > R(0) ? s * s * g->inv_q[i] : (s == s ? R(0) : s);
-    } else {
-        int cy = i - g->mw;
-        erg_real wx = z[g->mw + cy], wy = z[g->mw + g->mc + cy];
-        erg_real sx = wx * wx, sy = wy * wy, d2 = sx + sy, h = RSQRT(d2) - g->radius[cy];
-        if (h > R(0)) {
-            erg_real wmw = g->m00[cy] * sx + g->m11[cy] * sy + g->m01x2[cy] * (wx * wy);
-            return (h * h) * d2 / (wmw > ERG_TINY ? wmw : ERG_TINY);
-        }
-        return h == h ? R(0) : h;
-    }
+    if (i < g->mw) return ssq(z[i]) * g->inv_q[i];
+    return cyl_gamma(g, i - g->mw, z[g->mw + (i - g->mw)], z[g->mw + g->mc + (i - g->mw)]);
 }
 
 static erg_status hold(erg_governor *g, erg_status status, double v[3]) {
@@ -717,8 +718,8 @@ static void pbar(const erg_governor *g, const erg_real v[3], erg_real out[3]);
 erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], double dt, double v_out[3]) {
     erg_real xr[6], y[6], p[3], v[3], xm[NMAX], e[NMAX], ee[ERG_N_PACKED];
     erg_real zv[2 * MMAX], fa[MMAX], gam[MMAX], Vv[MMAX], rho[3], d[3], ra[3], rep[3], circ[3];
-    erg_real gmin, dist, den, delta = R(0), fraction = R(0), dtr;
-    int n, mw, mc, m, i, j, nan_margin = 0, np;
+    erg_real gmin, dist, den, delta = R(0), fraction = R(0), dts, rem, hmax;
+    int n, mw, mc, m, i, j, nan_margin = 0, np, sub;
     erg_status status = ERG_OK;
     if (!g || !v_out) return ERG_ERROR;
     if (g->magic != ERG_MAGIC) {
@@ -741,7 +742,9 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
     mc = g->mc;
     m = g->m;
     np = n * (n + 1) / 2;
-    dtr = R(dt);
+    rem = R(dt);
+    dts = rem;
+    hmax = R(0.5) * (g->zeta - g->delta);
     for (i = 0; i < 6; ++i) xr[i] = R(x[i]);
     if (g->has_v) {
         for (i = 0; i < 3; ++i) v[i] = g->v[i];
@@ -759,225 +762,240 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
         model_state(g, y, v, dt, xm);
     }
     for (i = 0; i < n; ++i) g->xm_last[i] = xm[i];
-    /* affine images of v: x_bar, Gamma's z, the field's wall weights */
-    for (i = 0; i < n; ++i)
-        e[i] = xm[i] - (g->E[3 * i] * v[0] + g->E[3 * i + 1] * v[1] + g->E[3 * i + 2] * v[2] + g->e0[i]);
-    for (i = 0; i < mw + 2 * mc; ++i)
-        zv[i] = g->H[3 * i] * v[0] + g->H[3 * i + 1] * v[1] + g->H[3 * i + 2] * v[2] + g->h0[i];
-    for (i = 0; i < mw; ++i) fa[i] = g->Fw[3 * i] * v[0] + g->Fw[3 * i + 1] * v[1] + g->Fw[3 * i + 2] * v[2] + g->fw0[i];
-    outer_packed(e, n, ee);
-    gmin = R(INFINITY);
-    for (i = 0; i < m; ++i) {
-        erg_real mg;
-        gam[i] = g->has_gamma ? g->gamma_v[i] : gamma_of(g, i, zv);
-        Vv[i] = quad(g->srcPp + g->pslot[i] * ERG_N_PACKED, ee, np);
-        mg = gam[i] - Vv[i];
-        if (mg != mg) nan_margin = 1;
-        else if (mg < gmin) gmin = mg;
-    }
-    /* navigation field at v */
-    for (i = 0; i < 3; ++i) d[i] = p[i] - v[i];
-    dist = RSQRT(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-    den = dist > g->eta ? dist : g->eta;
-    for (i = 0; i < 3; ++i) {
-        ra[i] = d[i] / den;
-        rep[i] = R(0);
-        circ[i] = R(0);
-    }
-    for (i = 0; i < mw; ++i)
-        if (fa[i] > R(0))
-            for (j = 0; j < 3; ++j) rep[j] += fa[i] * g->c_hat[3 * i + j];
-    for (i = 0; i < mc; ++i) {
-        erg_real zx = v[0] - g->center[2 * i], zy = v[1] - g->center[2 * i + 1];
-        erg_real phi = RSQRT(zx * zx + zy * zy), zc = g->zeta_c[i];
-        if (phi < zc) {
-            erg_real ph = phi > R(1e-12) ? phi : R(1e-12), w = (zc - phi) * g->inv_band, kw = w / ph;
-            rep[0] += kw * zx;
-            rep[1] += kw * zy;
-            if (g->circulation > R(0)) {
-                erg_real nx = zx / ph, ny = zy / ph, push = -(nx * ra[0] + ny * ra[1]), c;
-                erg_real tx = -ny, ty = nx, side = (tx * d[0] + ty * d[1] < R(0)) ? R(-1) : R(1);
-                if (push < R(0)) push = R(0);
-                c = g->circulation * w * push * side;
-                circ[0] += c * tx;
-                circ[1] += c * ty;
-            }
+    /* sub-steps (erg.Governor, "Long steps"): each Euler increment h = dt Delta is at most
+     * hmax = (zeta - delta) / 2; a longer step goes on from the new v, checked at the same measured
+     * state, until dt is used up or ERG_SUBSTEPS_MAX sub-steps are done */
+    for (sub = 0; sub < ERG_SUBSTEPS_MAX; ++sub) {
+        /* affine images of v: x_bar, Gamma's z, the field's wall weights.  After the first sub-step
+         * e, Gamma and V are the accepted trial's: the margins are exactly the ones it checked. */
+        if (sub == 0) {
+            for (i = 0; i < n; ++i)
+                e[i] = xm[i] - (g->E[3 * i] * v[0] + g->E[3 * i + 1] * v[1] + g->E[3 * i + 2] * v[2] + g->e0[i]);
+            outer_packed(e, n, ee);
         }
-    }
-    for (i = 0; i < 3; ++i) rho[i] = ra[i] + rep[i] + circ[i];
-
-    if (nan_margin) {
-        status = ERG_ERROR;
-    } else if (gmin < R(0)) {
-        status = ERG_HELD;
+        for (i = 0; i < mw + 2 * mc; ++i)
+            zv[i] = g->H[3 * i] * v[0] + g->H[3 * i + 1] * v[1] + g->H[3 * i + 2] * v[2] + g->h0[i];
+        for (i = 0; i < mw; ++i) fa[i] = g->Fw[3 * i] * v[0] + g->Fw[3 * i + 1] * v[1] + g->Fw[3 * i + 2] * v[2] + g->fw0[i];
+        gmin = R(INFINITY);
+        nan_margin = 0;
+        status = ERG_OK;
+        delta = R(0);
+        fraction = R(0);
+        for (i = 0; i < m; ++i) {
+            erg_real mg;
+            if (sub == 0) {
+                gam[i] = g->has_gamma ? g->gamma_v[i] : gamma_of(g, i, zv);
+                Vv[i] = quad(g->srcPp + g->pslot[i] * ERG_N_PACKED, ee, np);
+            }
+            mg = gam[i] - Vv[i];
+            if (mg != mg) nan_margin = 1;
+            else if (mg < gmin) gmin = mg;
+        }
+        /* navigation field at v */
+        for (i = 0; i < 3; ++i) d[i] = p[i] - v[i];
+        dist = RSQRT(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        den = dist > g->eta ? dist : g->eta;
+        for (i = 0; i < 3; ++i) {
+            ra[i] = d[i] / den;
+            rep[i] = R(0);
+            circ[i] = R(0);
+        }
         for (i = 0; i < mw; ++i)
-            if (g->c_hat[3 * i] * xr[0] + g->c_hat[3 * i + 1] * xr[1] + g->c_hat[3 * i + 2] * xr[2] + g->d_hat[i] < R(0))
-                status = ERG_VIOLATION;
+            if (fa[i] > R(0))
+                for (j = 0; j < 3; ++j) rep[j] += fa[i] * g->c_hat[3 * i + j];
         for (i = 0; i < mc; ++i) {
-            erg_real dx = xr[0] - g->center[2 * i], dy = xr[1] - g->center[2 * i + 1];
-            if (RSQRT(dx * dx + dy * dy) - g->radius[i] < R(0)) status = ERG_VIOLATION;
-        }
-    } else {
-        erg_real h, cap = dist > g->eta ? dist : g->eta, pb[3] = {R(0), R(0), R(0)}, sp[3] = {R(0), R(0), R(0)};
-        int clear = 0; /* pacing rule, field step: the trial must keep p_bar band clear of every moving disk */
-        delta = g->kappa * gmin;
-        h = dtr * delta;
-        if (cap < h) h = cap;
-        if (g->n_mov > 0) { /* erg.Governor._paced_step: evade, or pace the field's step */
-            erg_real worst = R(INFINITY);
-            int kk = -1;
-            pbar(g, v, pb);
-            for (i = 0; i < g->n_mov; ++i) {
-                erg_real dd = RHYPOT(pb[0] - g->mov_o[2 * i], pb[1] - g->mov_o[2 * i + 1]) - g->mov_R[i] - g->mov_band[i];
-                if (dd < worst) {
-                    worst = dd;
-                    kk = i;
+            erg_real zx = v[0] - g->center[2 * i], zy = v[1] - g->center[2 * i + 1];
+            erg_real phi = RSQRT(zx * zx + zy * zy), zc = g->zeta_c[i];
+            if (phi < zc) {
+                erg_real ph = phi > R(1e-12) ? phi : R(1e-12), w = (zc - phi) * g->inv_band, kw = w / ph;
+                rep[0] += kw * zx;
+                rep[1] += kw * zy;
+                if (g->circulation > R(0)) {
+                    erg_real nx = zx / ph, ny = zy / ph, push = -(nx * ra[0] + ny * ra[1]), c;
+                    erg_real tx = -ny, ty = nx, side = (tx * d[0] + ty * d[1] < R(0)) ? R(-1) : R(1);
+                    if (push < R(0)) push = R(0);
+                    c = g->circulation * w * push * side;
+                    circ[0] += c * tx;
+                    circ[1] += c * ty;
                 }
             }
-            g->evading = -1;
-            if (worst < R(0)) {
-                erg_real wx = pb[0] - g->mov_o[2 * kk], wy = pb[1] - g->mov_o[2 * kk + 1], nrm = RHYPOT(wx, wy);
-                erg_real away[3];
-                away[0] = nrm > R(0) ? wx / nrm : R(1);
-                away[1] = nrm > R(0) ? wy / nrm : R(0);
-                away[2] = R(0);
-                for (i = 0; i < 3; ++i)
-                    rho[i] = g->has_ginv ? g->Ginv[3 * i] * away[0] + g->Ginv[3 * i + 1] * away[1] + g->Ginv[3 * i + 2] * away[2]
-                                         : away[i];
-                h = g->pace * dtr;
-                g->evading = g->mov_id[kk];
-            } else {
-                erg_real speed;
-                for (i = 0; i < 3; ++i) sp[i] = g->G[3 * i] * rho[0] + g->G[3 * i + 1] * rho[1] + g->G[3 * i + 2] * rho[2];
-                speed = RSQRT(sp[0] * sp[0] + sp[1] * sp[1] + sp[2] * sp[2]);
-                if (speed > R(0)) {
-                    erg_real hp = g->pace * dtr / speed;
-                    if (hp < h) h = hp;
-                }
-                clear = 1;
-            }
-            for (i = 0; i < 3; ++i) sp[i] = g->G[3 * i] * rho[0] + g->G[3 * i + 1] * rho[1] + g->G[3 * i + 2] * rho[2];
-            if (dt > g->moving_dt_max) g->dt_over = 1;
         }
-        if (h > R(0)) {
-            erg_real u[NMAX], hr[2 * MMAX], ec[NMAX], gc[MMAX], Vc[MMAX], frac = R(1);
-            int it;
-#if ERG_SINGLE
-            erg_real mx[NMAX], ev[NMAX], er[NMAX], ms[2 * MMAX], mh[2 * MMAX], eps[MMAX];
-#endif
-            for (i = 0; i < n; ++i) u[i] = g->E[3 * i] * rho[0] + g->E[3 * i + 1] * rho[1] + g->E[3 * i + 2] * rho[2];
-            for (i = 0; i < mw + 2 * mc; ++i)
-                hr[i] = g->H[3 * i] * rho[0] + g->H[3 * i + 1] * rho[1] + g->H[3 * i + 2] * rho[2];
-#if ERG_SINGLE
-            for (i = 0; i < n; ++i) {
-                erg_real s = R(0);
-                if (g->identity_map) {
-                    s = RFABS(xr[i]);
+        for (i = 0; i < 3; ++i) rho[i] = ra[i] + rep[i] + circ[i];
+
+        if (nan_margin) {
+            status = ERG_ERROR;
+        } else if (!(gmin > R(0))) { /* strict: a margin of 0 (e.g. Gamma = V = 0) is not satisfied */
+            status = ERG_HELD;
+            for (i = 0; i < mw; ++i)
+                if (g->c_hat[3 * i] * xr[0] + g->c_hat[3 * i + 1] * xr[1] + g->c_hat[3 * i + 2] * xr[2] + g->d_hat[i] < R(0))
+                    status = ERG_VIOLATION;
+            for (i = 0; i < mc; ++i) {
+                erg_real dx = xr[0] - g->center[2 * i], dy = xr[1] - g->center[2 * i + 1];
+                if (RSQRT(dx * dx + dy * dy) - g->radius[i] < R(0)) status = ERG_VIOLATION;
+            }
+        } else {
+            erg_real h, cap = dist > g->eta ? dist : g->eta, pb[3] = {R(0), R(0), R(0)}, sp[3] = {R(0), R(0), R(0)};
+            int clear = 0; /* pacing rule, field step: the trial must keep p_bar band clear of every moving disk */
+            delta = g->kappa * gmin;
+            h = rem * delta;
+            dts = rem;
+            if (h > hmax && delta < R(INFINITY)) { /* Delta = inf: no constraint, no repulsion to bound */
+                h = hmax;
+                dts = hmax / delta;
+            }
+            rem -= dts;
+            if (cap < h) h = cap;
+            if (g->n_mov > 0) { /* erg.Governor._paced_step: evade, or pace the field's step */
+                erg_real worst = R(INFINITY);
+                int kk = -1;
+                pbar(g, v, pb);
+                for (i = 0; i < g->n_mov; ++i) {
+                    erg_real dd = RHYPOT(pb[0] - g->mov_o[2 * i], pb[1] - g->mov_o[2 * i + 1]) - g->mov_R[i] - g->mov_band[i];
+                    if (dd < worst) {
+                        worst = dd;
+                        kk = i;
+                    }
+                }
+                g->evading = -1;
+                if (worst < R(0)) {
+                    erg_real wx = pb[0] - g->mov_o[2 * kk], wy = pb[1] - g->mov_o[2 * kk + 1], nrm = RHYPOT(wx, wy);
+                    erg_real away[3];
+                    away[0] = nrm > R(0) ? wx / nrm : R(1);
+                    away[1] = nrm > R(0) ? wy / nrm : R(0);
+                    away[2] = R(0);
+                    for (i = 0; i < 3; ++i)
+                        rho[i] = g->has_ginv ? g->Ginv[3 * i] * away[0] + g->Ginv[3 * i + 1] * away[1] + g->Ginv[3 * i + 2] * away[2]
+                                             : away[i];
+                    h = g->pace * dts;
+                    g->evading = g->mov_id[kk];
                 } else {
-                    for (j = 0; j < 6; ++j) s += RFABS(g->S[i * 6 + j]) * (RFABS(xr[j]) + RFABS(g->offset[j]));
-                    for (j = 0; j < g->k; ++j) s += RFABS(g->U[i * g->k + j]) * RFABS(g->z[j]);
+                    erg_real speed;
+                    for (i = 0; i < 3; ++i) sp[i] = g->G[3 * i] * rho[0] + g->G[3 * i + 1] * rho[1] + g->G[3 * i + 2] * rho[2];
+                    speed = RSQRT(sp[0] * sp[0] + sp[1] * sp[1] + sp[2] * sp[2]);
+                    if (speed > R(0)) {
+                        erg_real hp = g->pace * dts / speed;
+                        if (hp < h) h = hp;
+                    }
+                    clear = 1;
                 }
-                mx[i] = s;
-                ev[i] = RFABS(g->E[3 * i]) * RFABS(v[0]) + RFABS(g->E[3 * i + 1]) * RFABS(v[1]) +
-                        RFABS(g->E[3 * i + 2]) * RFABS(v[2]) + RFABS(g->e0[i]);
-                er[i] = RFABS(g->E[3 * i]) * RFABS(rho[0]) + RFABS(g->E[3 * i + 1]) * RFABS(rho[1]) +
-                        RFABS(g->E[3 * i + 2]) * RFABS(rho[2]);
+                for (i = 0; i < 3; ++i) sp[i] = g->G[3 * i] * rho[0] + g->G[3 * i + 1] * rho[1] + g->G[3 * i + 2] * rho[2];
+                if (dt > g->moving_dt_max) g->dt_over = 1;
             }
-            for (i = 0; i < mw + 2 * mc; ++i) {
-                ms[i] = RFABS(g->H[3 * i]) * RFABS(v[0]) + RFABS(g->H[3 * i + 1]) * RFABS(v[1]) +
-                        RFABS(g->H[3 * i + 2]) * RFABS(v[2]) + RFABS(g->h0[i]);
-                mh[i] = RFABS(g->H[3 * i]) * RFABS(rho[0]) + RFABS(g->H[3 * i + 1]) * RFABS(rho[1]) +
-                        RFABS(g->H[3 * i + 2]) * RFABS(rho[2]);
-            }
-#endif
-            for (it = 0; it <= g->max_bisections; ++it) {
-                erg_real t = h * frac;
-                int pass = 1;
-#if ERG_SINGLE
-                erg_real enorm = R(0), de = R(0);
-#endif
-                for (i = 0; i < n; ++i) ec[i] = e[i] - t * u[i];
-#if ERG_SINGLE
+            if (h > R(0)) {
+                erg_real u[NMAX], hr[2 * MMAX], ec[NMAX], gc[MMAX], Vc[MMAX], frac = R(1);
+                int it;
+    #if ERG_SINGLE
+                erg_real mx[NMAX], ev[NMAX], er[NMAX], ms[2 * MMAX], mh[2 * MMAX], eps[MMAX];
+    #endif
+                for (i = 0; i < n; ++i) u[i] = g->E[3 * i] * rho[0] + g->E[3 * i + 1] * rho[1] + g->E[3 * i + 2] * rho[2];
+                for (i = 0; i < mw + 2 * mc; ++i)
+                    hr[i] = g->H[3 * i] * rho[0] + g->H[3 * i + 1] * rho[1] + g->H[3 * i + 2] * rho[2];
+    #if ERG_SINGLE
                 for (i = 0; i < n; ++i) {
-                    erg_real a = RFABS(ec[i]), b = g->rb_e * (mx[i] + R(2) * (ev[i] + t * er[i]) + a);
-                    if (a > enorm) enorm = a;
-                    if (b > de) de = b;
-                }
-#endif
-                outer_packed(ec, n, ee);
-                for (i = 0; i < m && pass; ++i) {
-                    erg_real s;
-                    if (i < mw) {
-                        s = zv[i] + t * hr[i];
-                        gc[i] = s > R(0) ? s * s * g->inv_q[i] : (s == s ? R(0) : s);
+                    erg_real s = R(0);
+                    if (g->identity_map) {
+                        s = RFABS(xr[i]);
                     } else {
-                        int cy = i - mw;
-                        erg_real wx = zv[mw + cy] + t * hr[mw + cy], wy = zv[mw + mc + cy] + t * hr[mw + mc + cy];
-                        erg_real sx = wx * wx, sy = wy * wy, d2 = sx + sy, hh = RSQRT(d2) - g->radius[cy];
-                        if (hh > R(0)) {
-                            erg_real wmw = g->m00[cy] * sx + g->m11[cy] * sy + g->m01x2[cy] * (wx * wy);
-                            gc[i] = (hh * hh) * d2 / (wmw > ERG_TINY ? wmw : ERG_TINY);
-                        } else {
-                            gc[i] = hh == hh ? R(0) : hh;
-                        }
+                        for (j = 0; j < 6; ++j) s += RFABS(g->S[i * 6 + j]) * (RFABS(xr[j]) + RFABS(g->offset[j]));
+                        for (j = 0; j < g->k; ++j) s += RFABS(g->U[i * g->k + j]) * RFABS(g->z[j]);
                     }
-                    Vc[i] = quad(g->srcPp + g->pslot[i] * ERG_N_PACKED, ee, np);
-#if ERG_SINGLE
-                    {
-                        erg_real sg = g->p_abs[i], eg, ev2;
-                        ev2 = g->rb_v * sg * enorm * enorm + sg * (R(2) * enorm * de + de * de);
+                    mx[i] = s;
+                    ev[i] = RFABS(g->E[3 * i]) * RFABS(v[0]) + RFABS(g->E[3 * i + 1]) * RFABS(v[1]) +
+                            RFABS(g->E[3 * i + 2]) * RFABS(v[2]) + RFABS(g->e0[i]);
+                    er[i] = RFABS(g->E[3 * i]) * RFABS(rho[0]) + RFABS(g->E[3 * i + 1]) * RFABS(rho[1]) +
+                            RFABS(g->E[3 * i + 2]) * RFABS(rho[2]);
+                }
+                for (i = 0; i < mw + 2 * mc; ++i) {
+                    ms[i] = RFABS(g->H[3 * i]) * RFABS(v[0]) + RFABS(g->H[3 * i + 1]) * RFABS(v[1]) +
+                            RFABS(g->H[3 * i + 2]) * RFABS(v[2]) + RFABS(g->h0[i]);
+                    mh[i] = RFABS(g->H[3 * i]) * RFABS(rho[0]) + RFABS(g->H[3 * i + 1]) * RFABS(rho[1]) +
+                            RFABS(g->H[3 * i + 2]) * RFABS(rho[2]);
+                }
+    #endif
+                for (it = 0; it <= g->max_bisections; ++it) {
+                    erg_real t = h * frac;
+                    int pass = 1;
+    #if ERG_SINGLE
+                    erg_real enorm = R(0), de = R(0);
+    #endif
+                    for (i = 0; i < n; ++i) ec[i] = e[i] - t * u[i];
+    #if ERG_SINGLE
+                    for (i = 0; i < n; ++i) {
+                        erg_real a = RFABS(ec[i]), b = g->rb_e * (mx[i] + R(2) * (ev[i] + t * er[i]) + a);
+                        if (a > enorm) enorm = a;
+                        if (b > de) de = b;
+                    }
+    #endif
+                    outer_packed(ec, n, ee);
+                    for (i = 0; i < m && pass; ++i) {
+                        erg_real s;
                         if (i < mw) {
-                            erg_real a = s > R(0) ? s : R(0);
-                            erg_real ds = g->rb_16 * (ms[i] + t * mh[i] + RFABS(s));
-                            eg = g->inv_q[i] * (R(1) + g->rb_4) * (g->rb_4 * a * a + (R(2) * a + ds) * ds);
+                            s = zv[i] + t * hr[i];
+                            gc[i] = ssq(s) * g->inv_q[i];
                         } else {
-                            int cy = i - mw, rx = mw + cy, ry = mw + mc + cy;
-                            erg_real wx = zv[rx] + t * hr[rx], wy = zv[ry] + t * hr[ry];
-                            erg_real d2 = wx * wx + wy * wy, nw = RSQRT(d2), a = nw - g->radius[cy];
-                            eg = R(0);
-                            if (gc[i] > R(0)) {
-                                erg_real wmw = g->m00[cy] * (wx * wx) + g->m11[cy] * (wy * wy) + g->m01x2[cy] * (wx * wy);
-                                erg_real dw = g->rb_16 * (ms[rx] + t * mh[rx] + RFABS(wx) + ms[ry] + t * mh[ry] + RFABS(wy));
-                                erg_real dh = g->rb_3 * (nw + g->radius[cy]) + dw, ph = g->cyl_phi[cy];
-                                if (a < R(0)) a = R(0);
-                                eg = (wmw > ERG_TINY && ph < R(0.25))
-                                         ? d2 / wmw / (R(1) - ph) * ((ph + g->rb_4) * a * a + (R(2) * a + dh) * dh)
-                                         : R(INFINITY);
-                            }
+                            int cy = i - mw;
+                            gc[i] = cyl_gamma(g, cy, zv[mw + cy] + t * hr[mw + cy], zv[mw + mc + cy] + t * hr[mw + mc + cy]);
                         }
-                        eps[i] = R(2) * (eg + ev2 + R(U_FLOAT) * (RFABS(gc[i]) + RFABS(Vc[i])));
-                        if (!(gc[i] - Vc[i] >= eps[i])) pass = 0;
+                        Vc[i] = quad(g->srcPp + g->pslot[i] * ERG_N_PACKED, ee, np);
+    #if ERG_SINGLE
+                        {
+                            erg_real sg = g->p_abs[i], eg, ev2;
+                            ev2 = g->rb_v * sg * enorm * enorm + sg * (R(2) * enorm * de + de * de);
+                            if (i < mw) {
+                                erg_real a = s > R(0) ? s : R(0);
+                                erg_real ds = g->rb_16 * (ms[i] + t * mh[i] + RFABS(s));
+                                eg = g->inv_q[i] * (R(1) + g->rb_4) * (g->rb_4 * a * a + (R(2) * a + ds) * ds);
+                            } else {
+                                int cy = i - mw, rx = mw + cy, ry = mw + mc + cy;
+                                erg_real wx = zv[rx] + t * hr[rx], wy = zv[ry] + t * hr[ry];
+                                erg_real d2 = wx * wx + wy * wy, nw = RSQRT(d2), a = nw - g->radius[cy];
+                                eg = R(0);
+                                if (gc[i] > R(0)) {
+                                    erg_real wmw = g->m00[cy] * (wx * wx) + g->m11[cy] * (wy * wy) + g->m01x2[cy] * (wx * wy);
+                                    erg_real dw = g->rb_16 * (ms[rx] + t * mh[rx] + RFABS(wx) + ms[ry] + t * mh[ry] + RFABS(wy));
+                                    erg_real dh = g->rb_3 * (nw + g->radius[cy]) + dw, ph = g->cyl_phi[cy];
+                                    if (a < R(0)) a = R(0);
+                                    eg = (wmw > ERG_TINY && ph < R(0.25))
+                                             ? d2 / wmw / (R(1) - ph) * ((ph + g->rb_4) * a * a + (R(2) * a + dh) * dh)
+                                             : R(INFINITY);
+                                }
+                            }
+                            eps[i] = R(2) * (eg + ev2 + R(U_FLOAT) * (RFABS(gc[i]) + RFABS(Vc[i])));
+                            if (!(gc[i] - Vc[i] >= eps[i] && gc[i] - Vc[i] > R(0))) pass = 0;
+                        }
+    #else
+                        if (!(gc[i] - Vc[i] > R(0))) pass = 0;
+    #endif
                     }
-#else
-                    if (!(gc[i] - Vc[i] >= R(0))) pass = 0;
-#endif
-                }
-                for (i = 0; pass && clear && i < g->n_mov; ++i) { /* p_bar of the trial, band clear of each disk */
-                    erg_real px = pb[0] + t * sp[0], py = pb[1] + t * sp[1];
-                    erg_real ox = g->mov_o[2 * i], oy = g->mov_o[2 * i + 1];
-#if ERG_SINGLE /* float: the clearance must beat a bound on its rounding */
-                    erg_real tol = R(16) * R(U_FLOAT) * (RFABS(px) + RFABS(py) + RFABS(ox) + RFABS(oy) + g->mov_R[i] + g->mov_band[i]);
-#else
-                    erg_real tol = R(0);
-#endif
-                    if (!(RHYPOT(px - ox, py - oy) - g->mov_R[i] >= g->mov_band[i] + tol)) pass = 0;
-                }
-                if (pass) {
-                    for (j = 0; j < 3; ++j) v[j] = v[j] + t * rho[j];
-                    for (i = 0; i < m; ++i) {
-                        gam[i] = gc[i];
-                        Vv[i] = Vc[i];
-#if ERG_SINGLE
-                        g->eps[i] = eps[i];
-#endif
+                    for (i = 0; pass && clear && i < g->n_mov; ++i) { /* p_bar of the trial, band clear of each disk */
+                        erg_real px = pb[0] + t * sp[0], py = pb[1] + t * sp[1];
+                        erg_real ox = g->mov_o[2 * i], oy = g->mov_o[2 * i + 1];
+    #if ERG_SINGLE /* float: the clearance must beat a bound on its rounding */
+                        erg_real tol = R(16) * R(U_FLOAT) * (RFABS(px) + RFABS(py) + RFABS(ox) + RFABS(oy) + g->mov_R[i] + g->mov_band[i]);
+    #else
+                        erg_real tol = R(0);
+    #endif
+                        if (!(RHYPOT(px - ox, py - oy) - g->mov_R[i] >= g->mov_band[i] + tol)) pass = 0;
                     }
-                    fraction = frac;
-                    break;
+                    if (pass) {
+                        for (j = 0; j < 3; ++j) v[j] = v[j] + t * rho[j];
+                        for (j = 0; j < n; ++j) e[j] = ec[j];
+                        for (i = 0; i < m; ++i) {
+                            gam[i] = gc[i];
+                            Vv[i] = Vc[i];
+    #if ERG_SINGLE
+                            g->eps[i] = eps[i];
+    #endif
+                        }
+                        fraction = frac;
+                        break;
+                    }
+                    frac *= R(0.5);
                 }
-                frac *= R(0.5);
             }
+            if (g->n_mov > 0 && g->evading >= 0 && !(fraction > R(0))) g->evade_blocked = 1;
         }
-        if (g->n_mov > 0 && g->evading >= 0 && !(fraction > R(0))) g->evade_blocked = 1;
+        if (status != ERG_OK || !(fraction > R(0)) || !(rem > R(0))) break; /* held, stuck, or dt used up */
     }
     for (i = 0; i < 3; ++i) {
         g->v[i] = v[i];
@@ -1159,7 +1177,7 @@ static void rebuild(erg_governor *g) {
 }
 
 /* Index (in list) of the first constraint the last step's state does not satisfy
- * (Gamma_i(v) - V_i(x, v) >= 0, NaN fails), or -1 when it satisfies all. */
+ * (Gamma_i(v) - V_i(x, v) > 0, NaN fails), or -1 when it satisfies all. */
 static int first_unsatisfied(const erg_governor *g, const erg_con *const *list, int n) {
     erg_real pb[3], e[NMAX], ee[ERG_N_PACKED];
     int i, nn = g->n, np = g->n * (g->n + 1) / 2;
@@ -1177,22 +1195,18 @@ static int first_unsatisfied(const erg_governor *g, const erg_con *const *list, 
             int r, c;
             for (r = 0; r < 3; ++r)
                 for (c = 0; c < 3; ++c) q += k->ch[r] * M[r * 3 + c] * k->ch[c];
-            gam = s > R(0) ? s * s / q : (s == s ? R(0) : s);
+            gam = ssq(s) / q;
         } else {
             erg_real wx = pb[0] - k->cen[0], wy = pb[1] - k->cen[1], sx = wx * wx, sy = wy * wy, d2 = sx + sy;
             erg_real h = RSQRT(d2) - k->rg;
-            if (h > R(0)) {
-                erg_real wmw = M[0] * sx + M[4] * sy + R(2) * M[1] * (wx * wy);
-                gam = (h * h) * d2 / (wmw > ERG_TINY ? wmw : ERG_TINY);
-            } else {
-                gam = h == h ? R(0) : h;
-            }
+            erg_real wmw = M[0] * sx + M[4] * sy + R(2) * M[1] * (wx * wy);
+            gam = ssq(h) * d2 / (wmw > ERG_TINY ? wmw : ERG_TINY);
         }
         V = quad(g->srcPp + sl * ERG_N_PACKED, ee, np);
 #if ERG_SINGLE
         thr = R(64) * R(U_FLOAT) * (RFABS(gam) + RFABS(V)); /* float: a switch needs a margin above rounding */
 #endif
-        if (!(gam - V >= thr)) return i;
+        if (!(gam - V >= thr && gam - V > R(0))) return i; /* strictly, as erg.updates */
     }
     return -1;
 }
@@ -1532,6 +1546,8 @@ erg_update_status erg_update_geofence(erg_governor *g, const double *wall_c, con
         return refuse(g, ERG_R_NULL, -1);
     if (!isfinite(reaction_time)) return refuse(g, ERG_R_NOT_FINITE, -1);
     if (reaction_time < 0.0) return refuse(g, ERG_R_REACTION_TIME, -1);
+    /* each count bounded before any sum or read (no overflow of int, no read past a short array) */
+    if (n_walls > MMAX || n_cylinders > MMAX + ERG_MAX_MOVING) return refuse(g, ERG_R_TOO_MANY, -1);
     for (i = 0; i < g->n_cells; ++i)
         if (g->cell_nw[i] > max_cell) max_cell = g->cell_nw[i];
     for (i = 0; cyl_max_speed && i < n_cylinders; ++i)
@@ -1541,7 +1557,8 @@ erg_update_status erg_update_geofence(erg_governor *g, const double *wall_c, con
     for (i = 0; i < n_walls; ++i) {
         const double *c = wall_c + 3 * i;
         if (!finite_all(c, 3)) return refuse(g, ERG_R_NOT_FINITE, i);
-        if (!(sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) > 1e-12)) return refuse(g, ERG_R_ZERO_NORMAL, i);
+        double nc = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+        if (!(nc > 1e-12 && nc <= 1e12)) return refuse(g, ERG_R_ZERO_NORMAL, i); /* erg.updates.NORMAL_MIN/MAX */
         if (!isfinite(wall_d[i])) return refuse(g, ERG_R_NOT_FINITE, i);
         if (family_for(g, 0, c) < 0) return refuse(g, ERG_R_NO_FAMILY, i);
     }

@@ -75,6 +75,10 @@ typedef ERG_REAL erg_real;
 
 #define ERG_VERSION "1.0.0"
 #define ERG_DEFAULT_MAX_BISECTIONS 12
+/* Most sub-steps of one erg_step: an Euler increment dt Delta above (zeta - delta) / 2 is split into
+ * sub-steps of that size, each checked at the step's measured state (erg.Governor, "Long steps").
+ * The same constant as erg.governor.SUBSTEPS_MAX (not an option: both runtimes take the same path). */
+#define ERG_SUBSTEPS_MAX 64
 #define ERG_MAX_ABS 1e6 /* |component| of x [m, m/s] or p_des [m] at which an input is rejected */
 
 /* Layout tag: the sizes and the precision this translation unit sees.  An
@@ -150,7 +154,7 @@ typedef enum erg_update_status {
 /* why (erg_governor.update_reason; update_index names the wall or cylinder) */
 #define ERG_R_NONE 0
 #define ERG_R_NOT_FINITE 1    /* a number is NaN or infinite */
-#define ERG_R_ZERO_NORMAL 2   /* a wall normal cannot be normalised */
+#define ERG_R_ZERO_NORMAL 2   /* a wall normal cannot be normalised (its norm is not in (1e-12, 1e12]) */
 #define ERG_R_RADIUS 3        /* a radius <= 0 */
 #define ERG_R_SPEED 4         /* a max_speed < 0 */
 #define ERG_R_REACTION_TIME 5 /* reaction_time < 0 or not finite */

@@ -12,6 +12,7 @@ import pytest
 import scipy.linalg
 
 from erg import Governor
+from erg.governor import SUBSTEPS_MAX
 from erg.bundle import Cylinder, Wall
 from erg.margins import SCALAR_MAX, Margins, cylinder_gamma, lyapunov_value, wall_gamma
 from erg.navigation import attraction, cylinder_repulsion, wall_repulsion
@@ -75,25 +76,35 @@ class ReferenceGovernor:
         return r
 
     def step(self, x, p_des, dt):
-        """Returns (v, status, delta, step_fraction, gamma, V)."""
+        """Returns (v, status, delta, step_fraction, gamma, V) of the last sub-step."""
         v = self.v
         self.xm = xm = self.x_model(x, dt)
-        gam, V = self.margins(xm, v)
-        g = float((gam - V).min()) if len(gam) else math.inf
-        if g < 0.0:
-            return v.copy(), "held", 0.0, 0.0, gam, V
-        delta = self.b.kappa * g
-        h = min(dt * delta, max(float(np.linalg.norm(p_des - v)), self.b.eta))
-        rho = self.rho(v, p_des)
-        frac, fraction = 1.0, 0.0
-        if h > 0.0:
-            for _ in range(self.max_bisections + 1):
-                cand = v + (h * frac) * rho
-                gc, Vc = self.margins(xm, cand)
-                if not len(gc) or (gc - Vc).min() >= 0.0:
-                    v, gam, V, fraction = cand, gc, Vc, frac
-                    break
-                frac *= 0.5
+        h_max = 0.5 * (self.b.zeta - self.b.delta)  # the Euler increment's bound ("Long steps")
+        remaining = dt
+        for _ in range(SUBSTEPS_MAX):
+            gam, V = self.margins(xm, v)
+            g = float((gam - V).min()) if len(gam) else math.inf
+            if not g > 0.0:  # strictly (the proof's side condition)
+                self.v = v
+                return v.copy(), "held", 0.0, 0.0, gam, V
+            delta = self.b.kappa * g
+            h, used = remaining * delta, remaining
+            if h > h_max and delta < math.inf:
+                h, used = h_max, h_max / delta
+            remaining -= used
+            h = min(h, max(float(np.linalg.norm(p_des - v)), self.b.eta))
+            rho = self.rho(v, p_des)
+            frac, fraction = 1.0, 0.0
+            if h > 0.0:
+                for _ in range(self.max_bisections + 1):
+                    cand = v + (h * frac) * rho
+                    gc, Vc = self.margins(xm, cand)
+                    if not len(gc) or (gc - Vc).min() > 0.0:
+                        v, gam, V, fraction = cand, gc, Vc, frac
+                        break
+                    frac *= 0.5
+            if not fraction > 0.0 or not remaining > 0.0:
+                break
         self.v = v
         return v.copy(), "ok", delta, fraction, gam, V
 

@@ -28,10 +28,13 @@ def test_wall_gamma_hand_computed_with_normalised_normal():
     assert wall_gamma([0, 0, -1.2], [2, 2, 0], 1.0, P, C6) == pytest.approx(0.25, rel=1e-12)
 
 
-def test_wall_gamma_zero_when_equilibrium_inadmissible():
+def test_wall_gamma_negative_when_equilibrium_inadmissible():
+    # Gamma = s |s| / (c_x^T P^-1 c_x): the signed square, <= 0 unless the equilibrium is strictly
+    # inside (the proof's side condition: a state resting at an inadmissible equilibrium has V = 0).
     P = diag_P(2.0, 2.0)
-    # p_bar = (-1, -1): c . p + d = -1 < 0
-    assert wall_gamma([-1, -1, -1.2], [1, 1, 0], 1.0, P, C6) == 0.0
+    # p_bar = (-1, -1): s = (c . p + d) / ||c|| = -1/sqrt(2); c_x^T P^-1 c_x = 1/2 -> Gamma = -1
+    assert wall_gamma([-1, -1, -1.2], [1, 1, 0], 1.0, P, C6) == pytest.approx(-1.0, rel=1e-12)
+    assert wall_gamma([-0.5, -0.5, -1.2], [1, 1, 0], 1.0, P, C6) == 0.0  # on the wall
 
 
 def test_wall_gamma_is_tight():
@@ -62,8 +65,8 @@ def test_cylinder_gamma_hand_computed():
     P = diag_P(1.0, 4.0)
     assert cylinder_gamma([0.0, 1.0, 0], [0, 0], 0.2, P, C6) == pytest.approx(4 * 0.8**2, rel=1e-12)
     assert cylinder_gamma([1.0, 0.0, 0], [0, 0], 0.2, P, C6) == pytest.approx(0.8**2, rel=1e-12)
-    # Inside the cylinder: 0.
-    assert cylinder_gamma([0.01, 0.0, 0], [0, 0], 0.2, P, C6) == 0.0
+    # Inside the cylinder: negative (the signed square, h = -0.19 along x: -h^2)
+    assert cylinder_gamma([0.01, 0.0, 0], [0, 0], 0.2, P, C6) == pytest.approx(-0.19**2, rel=1e-12)
 
 
 def test_cylinder_gamma_closest_point_is_safe_unlike_the_far_side_point():
