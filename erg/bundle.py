@@ -581,8 +581,8 @@ def state_map_of(A, C, y0=None, basis: str = "") -> tuple[np.ndarray, np.ndarray
     One definition for the bundle writer (``sysid.deploy.bundle.state_map``) and the loader
     (:func:`_check_state_map`), so they cannot drift.  A model whose ``basis`` is exactly
     ``"position-velocity"`` is used as is: ``S = I6``, ``offset = 0``.  Otherwise
-    ``S = pinv([C; C A])`` (``p = C x``, ``p_dot ~= C A x``, exact for positions, neglecting the
-    direct ``C B v`` term for velocities) and ``offset = [0; -C A C^+ y0]``: the model state is
+    ``S = pinv([C; C A])`` (``p = C x``, ``p_dot = C A x + C B v``: the runtime maps the measured
+    velocity less ``C B v``, :class:`erg.Governor`) and ``offset = [0; -C A C^+ y0]``: the model state is
     absolute (the equilibrium map adds ``C^+ y0``, :func:`equilibrium_of`), its velocity rows
     ``C A x`` are then shifted by ``C A C^+ y0``.
 

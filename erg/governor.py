@@ -35,9 +35,14 @@ non-increasing (``A^T P_i + P_i A <= 0``), so the state stays in the level set
 constraint is ever violated.  With a real plant the guarantee holds up to model
 and estimation error; a step whose margin is already negative freezes ``v``.
 
-Model state: ``x_model = S (x - offset)`` for a model on ``[p; p_dot]``.  A model
-with more states (``S`` of rank 6 < n) has coordinates the measurement does not
-determine; they are predicted by the model (see :meth:`Governor._setup_observer`).
+Model state: ``x_model = S (x - offset)`` for a model on ``[p; p_dot]``.  A model in
+another basis (``S = pinv([C; C A])``) sees the measured velocity as
+``p_dot = C A x + C B v``, so its map subtracts the direct term of the reference in
+force: ``x_model = S (x - offset - [0; C B v])`` (without it the state at rest is not
+the equilibrium, ``V > 0`` there, and a model with ``C B != 0`` can hold at rest for
+ever).  A model with more states (``S`` of rank 6 < n) has coordinates the
+measurement does not determine; they are predicted by the model (see
+:meth:`Governor._setup_observer`).
 
 Robustness: a non-finite, implausibly large (>= 1e6) or ill-shaped ``x`` or
 ``p_des``, or ``dt`` not finite and positive, holds the last ``v`` (status
@@ -213,6 +218,14 @@ class Governor:
         self._identity_map = (self.S.shape == (6, 6) and np.array_equal(self.S, np.eye(6))
                               and not self.offset.any())
         self._has_offset = bool(self.offset.any())
+        # p_dot = C A x + C B v: a model whose S inverts [C; C A] (not the position-velocity basis)
+        # maps the measured velocity less C B v, v the reference in force (see "Model state")
+        C = np.asarray(bundle.C, dtype=float)
+        CB = C @ np.asarray(bundle.B, dtype=float)
+        CAS = C @ np.asarray(bundle.A, dtype=float) @ self.S
+        reads_CA = bool(np.allclose(CAS, np.hstack([np.zeros((3, 3)), np.eye(3)]), rtol=0.0, atol=1e-8))
+        # (every loadable bundle with S != I has C A S = [0 I]: erg.bundle and erg_init check it)
+        self._CB = CB if (not self._identity_map and reads_CA and CB.any()) else None
         self._h_max = 0.5 * (float(bundle.zeta) - float(bundle.delta))
         self._setup_observer(bundle)
         self._setup_kernel()
@@ -371,10 +384,11 @@ class Governor:
             self._gamma_v = None
         if self._identity_map:
             xm = x
-        elif self._U is None:
-            xm = self.S @ (x - self.offset if self._has_offset else x)
         else:
-            xm = self._model_state(x - self.offset if self._has_offset else x, v, dt)
+            y = x - self.offset if self._has_offset else x
+            if self._CB is not None:
+                y = np.concatenate((y[:3], y[3:] - self._CB @ v))
+            xm = self.S @ y if self._U is None else self._model_state(y, v, dt)
         # per-constraint values as lists of floats (tiny arrays cost more in numpy overhead)
         gamma = self._gamma_v if self._gamma_v is not None else mg.gamma(v).tolist()
         n, nz = self._n, self._nz

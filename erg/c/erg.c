@@ -366,6 +366,14 @@ int erg_init_options(erg_governor *g, const erg_bundle *b, const erg_options *op
         if (b->offset[i] != 0.0) g->has_offset = 1;
     }
     if (g->has_offset) g->identity_map = 0;
+    g->has_cbv = 0; /* p_dot = C A x + C B v: erg.Governor's map subtracts C B v unless S = I */
+    for (r = 0; r < 3; ++r)
+        for (c = 0; c < 3; ++c) {
+            double s0 = 0.0;
+            for (i = 0; i < n; ++i) s0 += b->C[r * n + i] * b->B[i * 3 + c];
+            g->CB[3 * r + c] = R(s0);
+            if (s0 != 0.0 && !g->identity_map) g->has_cbv = 1;
+        }
     for (i = 0; i < n * 3; ++i) g->E[i] = R(b->E[i]);
     for (i = 0; i < n; ++i) g->e0[i] = R(b->e0[i]);
 
@@ -716,7 +724,7 @@ static void decide(erg_governor *g);
 static void pbar(const erg_governor *g, const erg_real v[3], erg_real out[3]);
 
 erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], double dt, double v_out[3]) {
-    erg_real xr[6], y[6], p[3], v[3], xm[NMAX], e[NMAX], ee[ERG_N_PACKED];
+    erg_real xr[6], y[6], p[3], v[3], v0s[3], xm[NMAX], e[NMAX], ee[ERG_N_PACKED];
     erg_real zv[2 * MMAX], fa[MMAX], gam[MMAX], Vv[MMAX], rho[3], d[3], ra[3], rep[3], circ[3];
     erg_real gmin, dist, den, delta = R(0), fraction = R(0), dts, rem, hmax;
     int n, mw, mc, m, i, j, nan_margin = 0, np, sub;
@@ -756,6 +764,9 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
         g->has_gamma = 0;
     }
     for (i = 0; i < 6; ++i) y[i] = g->has_offset ? xr[i] - g->offset[i] : xr[i];
+    for (i = 0; i < 3; ++i) v0s[i] = v[i]; /* the reference in force when x was measured */
+    if (g->has_cbv) /* the measured velocity less C B v, v the reference in force (erg.Governor) */
+        for (i = 0; i < 3; ++i) y[3 + i] -= g->CB[3 * i] * v0s[0] + g->CB[3 * i + 1] * v0s[1] + g->CB[3 * i + 2] * v0s[2];
     if (g->identity_map) {
         for (i = 0; i < 6; ++i) xm[i] = xr[i];
     } else {
@@ -897,6 +908,11 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
                         s = RFABS(xr[i]);
                     } else {
                         for (j = 0; j < 6; ++j) s += RFABS(g->S[i * 6 + j]) * (RFABS(xr[j]) + RFABS(g->offset[j]));
+                    if (g->has_cbv) { /* the C B v term of y: |S_v| |C B| |v| */
+                        for (j = 0; j < 3; ++j)
+                            s += RFABS(g->S[i * 6 + 3 + j]) * (RFABS(g->CB[3 * j]) * RFABS(v0s[0]) + RFABS(g->CB[3 * j + 1]) * RFABS(v0s[1]) +
+                                                               RFABS(g->CB[3 * j + 2]) * RFABS(v0s[2]));
+                    }
                         for (j = 0; j < g->k; ++j) s += RFABS(g->U[i * g->k + j]) * RFABS(g->z[j]);
                     }
                     mx[i] = s;

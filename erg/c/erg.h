@@ -221,6 +221,8 @@ typedef struct erg_governor {
     int n, mw, mc, m, k, observer, identity_map, has_offset, has_ginv, max_bisections;
     erg_real kappa, eta, zeta, delta, inv_band, circulation;
     erg_real S[ERG_MAX_STATES * 6], offset[6], E[ERG_MAX_STATES * 3], e0[ERG_MAX_STATES];
+    erg_real CB[9]; /* C B: the measured velocity less C B v (a state map that inverts [C; C A]) */
+    int has_cbv;
     erg_real U[ERG_MAX_STATES * ERG_MAX_STATES];
     erg_real UAS[ERG_MAX_STATES * 6], UB[ERG_MAX_STATES * 3], UE[ERG_MAX_STATES * 3], Ue0[ERG_MAX_STATES];
     erg_real Auu[ERG_MAX_STATES * ERG_MAX_STATES];

@@ -105,7 +105,7 @@ def state_map(model) -> tuple[np.ndarray, np.ndarray]:
     ``x_model = S @ (x_meas - offset)``, computed by :func:`erg.bundle.state_map_of` (the one
     definition, which the loader recomputes and compares): a model whose ``state_basis`` is
     exactly ``"position-velocity"`` is used as is (``S = I``); otherwise ``S = pinv([C; C A])``
-    (``p = C x``, ``p_dot ~= C A x`` neglecting the direct ``C B v`` term, exact for positions)
+    (``p = C x``, ``p_dot = C A x + C B v``; the runtime subtracts ``C B v`` of the reference in force)
     and ``offset = [0; -C A C^+ y0]`` accounts for the model's absolute-state shift (see
     :meth:`sysid.identification.model.StateSpaceModel.equilibrium_map`).
 

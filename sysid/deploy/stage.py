@@ -145,7 +145,9 @@ def stage_warnings(doc: dict) -> list[str]:
 
 def warnings(doc: dict, model) -> list[str]:
     feed = input_feed(doc)
-    if feed > FEED_WARN:
+    # only the position-velocity basis takes the measured velocity as is; any other basis maps
+    # the measured velocity less C B v (erg.Governor, "Model state")
+    if feed > FEED_WARN and doc["model"].get("state_basis") == "position-velocity":
         return [f"{model}: C B reaches {feed:.2g} 1/s; the governor takes the measured velocity as the model's "
                 f"velocity states, so it may hold; identify with cb_zero (--cb-zero)"]
     return []

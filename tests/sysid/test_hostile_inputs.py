@@ -255,8 +255,11 @@ def test_bundle_refuses_the_validation_of_another_model(good, tmp_path, capsys):
     assert rc == 2 and "grades another model" in err and not (tmp_path / "b.json").exists()
 
 
-def test_bundle_warns_when_the_model_feeds_its_input_into_the_velocity(tmp_path, capsys):
-    """A model with a large C B makes the governor's velocity states differ from the measured velocity."""
+def test_a_model_that_feeds_its_input_into_the_velocity_bundles_and_rests_at_its_equilibrium(tmp_path, capsys):
+    """A model with a large C B: the runtime maps the measured velocity less C B v (issue 23), so no
+    cb_zero is needed (the bundle used to warn that the governor might hold); at rest at the
+    equilibrium of v the Lyapunov values are 0."""
+    import erg
     doc = json.loads(PAPER_MODEL.read_text())
     with contextlib.redirect_stdout(io.StringIO()):
         assert main(["synthesize", str(PAPER_MODEL), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c")]) == 0
@@ -272,5 +275,13 @@ def test_bundle_warns_when_the_model_feeds_its_input_into_the_velocity(tmp_path,
         assert main(["synthesize", str(fed), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c2")]) == 0
         assert main(["bundle", "--model", str(fed), "--certificates", str(tmp_path / "c2"),
                      "--out", str(tmp_path / "b2.json")]) == 0
-    err = capsys.readouterr().err
-    assert "C B reaches 2" in err and "--cb-zero" in err and len(err.strip().splitlines()) == 1
+    assert "warning" not in capsys.readouterr().err
+    b = erg.load_bundle(tmp_path / "b2.json")
+    gov = erg.Governor(b)
+    v = np.array([0.1, -0.2, -1.0])
+    x_bar = b.E @ v + b.e0
+    meas = np.concatenate([b.C @ x_bar, b.C @ (b.A @ x_bar + b.B @ v)]) + b.offset  # at rest: p_dot = 0
+    np.testing.assert_allclose(meas[3:], 0.0, atol=1e-9)
+    gov.reset(v)
+    gov.step(meas, v, 1 / 120)
+    assert gov.diagnostics.status == "ok" and gov.diagnostics.V.max() < 1e-15
