@@ -6,28 +6,31 @@ The rule, the same for every stage:
   around the datasets), and never lies inside an input directory (a dataset);
 - an existing ``--out`` is replaced only when it is an earlier output of the
   same stage, recognised by its content; an empty directory may be filled;
+- ``--out`` (or the file written into it) is never a symbolic link: sysid
+  neither writes through a link nor replaces one;
 - anything else (a user's file, an unrelated directory, a file where a
   directory is expected, or the reverse) is refused before any work is done,
   with one line naming the path, and nothing is touched.
 
-A directory output replaced as a whole (validate, scenario) must hold nothing
-the stage did not write: a user's notes beside an old report block the
-replacement.  A directory that receives one file (identify: ``model.json``,
-synthesize: ``certificates.json``) must be new, empty, or hold that file as
-an earlier output of the stage; its other files are kept.
+A directory output replaced as a whole (validate, scenario, fleet, export-c)
+must hold nothing but the files the stage wrote there, unchanged: its record
+(:mod:`sysid.ownership`) lists them with their digests, so a user's notes or
+photo beside an old report, or a report edited since, block the replacement.
+A directory that receives one file (identify: ``model.json``, synthesize:
+``certificates.json``) must be new, empty, or hold that file as an earlier
+output of the stage; its other files are kept.
 """
 
 from __future__ import annotations
 
-import fnmatch
 import json
 import os
-from sysid.errors import OutputError  # noqa: F401  (defined in sysid.errors; raised here)
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
-from sysid.errors import InputError
+from sysid.errors import OutputError  # defined in sysid.errors; raised here
+from sysid.ownership import foreign
 
 MAX_PEEK_BYTES = 64 << 20
 """Largest file read to recognise it as an earlier output [bytes]."""
@@ -82,28 +85,24 @@ class OutputKind:
     stage : str, the ``sysid`` subcommand
     layout : {'file', 'file-in-dir', 'dir'}: ``--out`` is the file written; a
         directory that receives ``primary``; or a directory replaced as a whole
+        (written by :func:`sysid.atomic.atomic_dir`, which records its files)
     primary : str, for 'file-in-dir' and 'dir': the artifact that identifies an earlier output
     recognise : callable(Path) -> bool, whether a file is an earlier output of the stage
-    members : tuple of glob patterns, 'dir' only: every name the stage writes there
     """
 
     stage: str
     layout: str
     recognise: Callable[[Path], bool]
     primary: str = ""
-    members: tuple[str, ...] = ()
 
 
 KINDS: dict[str, OutputKind] = {
     "identify": OutputKind("identify", "file-in-dir", _is_model, primary="model.json"),
     "synthesize": OutputKind("synthesize", "file-in-dir", _is_certificates, primary="certificates.json"),
-    "validate": OutputKind("validate", "dir", _is_validation, primary="metrics.json",
-                           members=("metrics.json", "report.html", "*.png", "*.svg", "*.pdf", "manifest.json")),
-    "scenario": OutputKind("scenario", "dir", _is_scenario, primary="metrics.json",
-                           members=("metrics.json", "*.png", "*.svg", "*.pdf", "manifest.json")),
+    "validate": OutputKind("validate", "dir", _is_validation, primary="metrics.json"),
+    "scenario": OutputKind("scenario", "dir", _is_scenario, primary="metrics.json"),
     "bundle": OutputKind("bundle", "file", _is_bundle),
-    "fleet": OutputKind("fleet", "dir", _is_fleet, primary="fleet.json",
-                        members=("fleet.json", "report.html", "models", "validation", "bundles", "manifest.json")),
+    "fleet": OutputKind("fleet", "dir", _is_fleet, primary="fleet.json"),
 }
 """The output of every stage that writes through :func:`check_out` (ingest keeps its own check)."""
 
@@ -144,9 +143,11 @@ def check_out(out, *, stage: str | OutputKind, inputs: Iterable = ()) -> Path:
         if ip in res.parents and ip.is_dir():
             raise OutputError(given, f"--out lies inside the input {inp}; choose another path")
     _check_writable(given, res)
+    what = f"sysid {kind.stage}"
+    if kind.layout != "file-in-dir" and Path(os.path.abspath(Path(out).expanduser())).is_symlink():
+        raise OutputError(given, f"--out is a symbolic link; {what} neither writes through nor replaces one")
     if not (res.exists() or res.is_symlink()):
         return res
-    what = f"sysid {kind.stage}"
     if kind.layout == "file":
         if res.is_dir():
             raise OutputError(given, f"--out is an existing directory; {what} writes a file (e.g. {given.rstrip('/')}/bundle.json)")
@@ -160,17 +161,19 @@ def check_out(out, *, stage: str | OutputKind, inputs: Iterable = ()) -> Path:
         return res
     primary = res / kind.primary
     if kind.layout == "file-in-dir":
-        if primary.exists() or primary.is_symlink():
+        if primary.is_symlink():
+            raise OutputError(given, f"--out holds {kind.primary} as a symbolic link; {what} neither writes "
+                                     f"through nor replaces one")
+        if primary.exists():
             if not (primary.is_file() and kind.recognise(primary)):
                 raise OutputError(given, f"--out holds a {kind.primary} that {what} did not write; "
                                          f"refusing to overwrite it")
             return res
         raise OutputError(given, f"--out is an existing directory that holds no earlier {what} output "
                                  f"({kind.primary}); choose a new or empty directory")
-    foreign = [c for c in children if not any(fnmatch.fnmatchcase(c, m) for m in kind.members)]
-    if foreign or not (primary.is_file() and kind.recognise(primary)):
-        shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
-        detail = f" (it holds {shown})" if foreign else ""
+    why = foreign(res)
+    if why or not (primary.is_file() and kind.recognise(primary)):
+        detail = f" (it {why})" if why else ""
         raise OutputError(given, f"--out exists and is not an earlier output of {what}{detail}; "
                                  f"refusing to replace it")
     if res == _resolved(Path.cwd()) or res in _resolved(Path.cwd()).parents:

@@ -30,7 +30,7 @@ def run(args) -> int:
     from sysid.deploy.export_c import HEADER, MARKER, RUNTIME_FILES, export_dir, is_marker
     from sysid.outputs import OutputKind, check_out
 
-    kind = OutputKind("export-c", "dir", is_marker, primary=MARKER, members=(HEADER, *RUNTIME_FILES, MARKER))
+    kind = OutputKind("export-c", "dir", is_marker, primary=MARKER)
     out = check_out(args.out, stage=kind, inputs=[args.bundle])
     try:
         bundle = load_bundle(args.bundle)

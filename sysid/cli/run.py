@@ -22,7 +22,8 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="re-run the selected stages even when fresh")
     p.add_argument("--dry-run", action="store_true", help="list what would run and why; run nothing")
     p.add_argument("--jobs", "-j", type=int, default=1, help="stages to run in parallel (processes)")
-    p.add_argument("--build-dir", default="build", help="artifact root (default: build)")
+    p.add_argument("--build-dir", default="build",
+                   help="artifact root: new, empty or sysid's own, never the working directory (default: build)")
     p.add_argument("--executor", choices=EXECUTORS, default="local",
                    help="where stale stages run: this process, or a Dask cluster (default: local)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
@@ -37,6 +38,7 @@ def register(sub) -> None:
 def run(args) -> int:
     spec = load_pipeline(args.pipeline)
     verbosity = 0 if args.quiet else args.verbose
+    engine.check_build_dir(spec, args.build_dir)  # a user's directory is refused before anything is said or run
     statuses = engine.status(spec, args.build_dir)
     selected = {s.name for s in engine.select(engine.plan(spec, args.build_dir), args.stages)}
     if args.dry_run:

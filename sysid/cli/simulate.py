@@ -1,8 +1,16 @@
-"""``sysid simulate``: fly a named scenario on the simulator and write it as a log."""
+"""``sysid simulate``: fly a named scenario on the simulator and write it as a log.
+
+An existing output (the log, a Motive export's side reference, the ``--truth``
+file) is refused without ``--force``; with it, a file is overwritten, and a
+bag2 directory is replaced only when it is an earlier output of sysid,
+unchanged (:mod:`sysid.ownership`).  A symbolic link is never written through
+or replaced, and ``--truth`` may not be one of the log's own paths.
+"""
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +35,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (mocap noise, random programs)")
     p.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper-steps", help="what to fly")
     p.add_argument("--truth", default=None, help="also write the ground truth arrays to this .npz file")
-    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an existing output (a bag2 directory only if sysid wrote it)")
     p.set_defaults(func=run)
 
 
@@ -41,8 +50,7 @@ def run(args) -> int:
     fmt = args.format or _SUFFIX.get(out.suffix.lower())
     if fmt is None:
         raise InputError(str(out), f"cannot tell the format from the suffix; pass --format {'|'.join(registry.FORMATS)}")
-    if out.exists() and not args.force:
-        raise InputError(str(out), "exists already; pass --force to overwrite it")
+    check_targets(out, fmt, Path(args.truth) if args.truth else None, force=args.force)
     flight = simulate_scenario(args.scenario, seed=args.seed)
     registry.module(fmt).write(flight, out)
     if args.truth:
@@ -50,6 +58,36 @@ def run(args) -> int:
     print(f"wrote {out} ({fmt}, scenario {args.scenario}, seed {args.seed}, "
           f"{flight.n_samples} frames, {(flight.t_ns[-1] - flight.t_ns[0]) / 1e9:.1f} s)")
     return 0
+
+
+def check_targets(out: Path, fmt: str, truth: Path | None, *, force: bool) -> None:
+    """Refuse, before anything is simulated, an output that would lose or write through what is not sysid's."""
+    from sysid.ownership import foreign
+
+    logs = [out]
+    if fmt == "motive-csv":
+        logs.append(registry.module(fmt).reference_path(out))
+    if truth is not None and any(_same_or_inside(truth, log) for log in logs):
+        raise InputError(str(truth), f"--truth is a path of the log itself ({out}); choose another file")
+    for path in logs + ([truth] if truth is not None else []):
+        if path.is_symlink():
+            raise InputError(str(path), "is a symbolic link; sysid simulate neither writes through nor replaces one")
+        if not path.exists():
+            continue
+        if not force:
+            raise InputError(str(path), "exists already; pass --force to overwrite it")
+        if fmt == "bag2" and path is out:
+            why = foreign(path)
+            if why:
+                raise InputError(str(path), f"exists and is not a bag that sysid simulate wrote (it {why}); "
+                                            f"--force replaces only sysid's own output")
+        elif path.is_dir():
+            raise InputError(str(path), "is a directory; sysid simulate writes a file there")
+
+
+def _same_or_inside(path: Path, other: Path) -> bool:
+    p, o = Path(os.path.abspath(path)), Path(os.path.abspath(other))
+    return p == o or o in p.parents or p.resolve() == o.resolve() or o.resolve() in p.resolve().parents
 
 
 def write_truth(flight, path: Path) -> None:

@@ -7,7 +7,8 @@
 Output layout: with one log, ``out`` is the dataset directory itself; with
 several, each dataset goes to ``out/<log stem>/`` (the full file names when two
 stems coincide).  Every log is ingested before anything is written, and ``out``
-appears complete or not at all.
+appears complete or not at all.  An existing ``out`` is replaced only when it
+holds nothing but an earlier ingest output, unchanged (:mod:`sysid.ownership`).
 """
 
 from __future__ import annotations
@@ -142,7 +143,7 @@ def run(logs, out, options: IngestOptions | None = None, *, progress=None) -> li
     logs = [str(p) for p in ([logs] if isinstance(logs, (str, Path)) else logs)]
     out = Path(out)
     names = output_names(logs)
-    check_out(out, logs)
+    check_out(out, logs, reference=options.reference)
     datasets = ingest(logs, progress=progress, **options.ingest_keywords())
     if len(datasets) == 1:
         datasets[0].save(out)
@@ -186,20 +187,39 @@ def _stem(log: str) -> str:
     return p.name if p.is_dir() else p.stem
 
 
-def check_out(out: Path, logs: list[str]) -> None:
-    """Refuse an ``out`` that would overwrite an input or a directory not made by ingest."""
+def check_out(out: Path, logs: list[str], reference: str | None = None) -> None:
+    """Refuse an ``out`` that would overwrite an input or replace what ingest did not write.
+
+    ``reference`` is the side reference file read with the logs: inside ``out`` it
+    would be deleted when ``out`` is replaced.
+    """
+    from sysid.ownership import RECORD, foreign
+
     res = out.resolve()
     for log in logs:
         lp = Path(log).resolve()
         if res == lp or res in lp.parents or lp in res.parents:
             raise InputError(str(out), f"--out overlaps the input log {log}; choose another directory")
+    if reference is not None:
+        rp = Path(reference).resolve()
+        if res == rp:
+            raise InputError(str(out), f"--out is the reference {reference}; choose another directory")
+        if res in rp.parents:
+            raise InputError(str(out), f"--out holds the reference {reference}, which replacing --out would delete; "
+                                       f"choose another directory")
+    if out.is_symlink():
+        raise InputError(str(out), "--out is a symbolic link; sysid ingest neither writes through nor replaces one")
     if not out.exists():
         return
     if not out.is_dir():
         raise InputError(str(out), "--out exists and is not a directory; refusing to overwrite it")
-    children = list(out.iterdir())
+    children = [c for c in out.iterdir() if c.name != RECORD]
     ours = (out / "dataset.json").is_file() or (
         children and all(c.is_dir() and (c / "dataset.json").is_file() for c in children)
     )
     if children and not ours:
         raise InputError(str(out), "--out exists and is not a dataset directory; refusing to overwrite it")
+    why = foreign(out)
+    if why:
+        raise InputError(str(out), f"--out exists and is not an earlier output of sysid ingest (it {why}); "
+                                   f"refusing to replace it")

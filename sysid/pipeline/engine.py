@@ -14,7 +14,14 @@ Guarantees beyond doit's:
   kept), so doit never records the hash of bytes the stage did not read;
 - a corrupt dependency database is moved aside (``.doit.json.corrupt``) with
   one warning, and every stage re-runs;
-- Ctrl-C stops with exit code 130, naming what finished and what re-runs.
+- Ctrl-C stops with exit code 130, naming what finished and what re-runs;
+- nothing the user made is written over (:func:`check_build_dir`): the build
+  directory is new, empty or sysid's own (it holds the build state ``.doit.json``
+  or ``.lock``), never the working directory or one of its parents, never
+  around an input; no build-state path (lock, database, failure marker, stage
+  directory) is followed when it is a symbolic link; and a stage directory is
+  replaced only when it holds nothing but what sysid wrote there
+  (:mod:`sysid.ownership`): ``--force`` re-computes, it never deletes a user's file.
 """
 
 from __future__ import annotations
@@ -23,7 +30,9 @@ import contextlib
 import io
 import json
 import os
+import re
 import shutil
+import stat
 import sys
 import time
 import traceback
@@ -32,7 +41,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sysid.digest import file_sha256
-from sysid.atomic import atomic_dir
+from sysid.atomic import atomic_dir, atomic_file
+from sysid.ownership import foreign
 from sysid.pipeline.spec import PipelineSpec
 from sysid.pipeline.stages import FUNCTIONS, OUT, PROGRESS, STAGE_ORDER, Stage, plan
 
@@ -44,13 +54,25 @@ def _tree_hashes(root: Path) -> dict:
     return {str(p.relative_to(root)): _sha256(p) for p in sorted(root.rglob("*")) if p.is_file()}
 
 
+_TEMPORARY = re.compile(r"^\..+\.[a-z0-9_]{8}\.(tmp|old)$")
+"""Name of a temporary of :mod:`sysid.atomic` (``.<name>.<8 random characters>.tmp`` / ``.old``)."""
+
+
 def clean_stale_temporaries(root: Path) -> list[Path]:
-    """Remove temporaries left by a killed run (``.<name>.*.tmp`` / ``.old`` siblings)."""
+    """Remove temporaries left by a killed run (``.<name>.*.tmp`` / ``.old`` siblings).
+
+    The walk does not follow symbolic links, and a link is removed as a link.
+    """
     if not root.is_dir():
         return []
-    removed = [p for p in root.rglob(".*") if p.name.endswith((".tmp", ".old"))]
+    removed = []
+    for directory, dirs, files in os.walk(root):
+        for name in [*dirs, *files]:
+            if _TEMPORARY.match(name):
+                removed.append(Path(directory) / name)
+        dirs[:] = [d for d in dirs if not _TEMPORARY.match(d)]
     for p in removed:  # listed first: the walk must not see directories it is deleting
-        if p.is_dir():
+        if p.is_dir() and not p.is_symlink():
             shutil.rmtree(p, ignore_errors=True)
         else:
             p.unlink(missing_ok=True)
@@ -71,6 +93,12 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
     t0 = time.perf_counter()
     if verbosity >= 1:
         print(f"   {stage.name:<24} running ...", flush=True)
+    why = foreign(stage.out_dir)
+    if why:
+        print(f"sysid run: stage {stage.name}: error: {stage.out_dir}: {why}; refusing to replace it "
+              f"(move it out of the build directory)", file=sys.stderr)
+        _mark_failed(stage, f"its directory {why}")
+        return False
     try:
         read = {str(p): _sha256(p) for p in stage.file_dep}  # the bytes the stage is about to read
     except OSError as exc:
@@ -108,6 +136,10 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
         print(f"sysid run: stage {stage.name} failed (exit {exc.rc}); previous artifact kept", file=sys.stderr)
         _mark_failed(stage, f"exit {exc.rc}")
         return False
+    except InputError as exc:  # the stage's directory changed under the run (sysid.atomic refused it)
+        print(f"sysid run: stage {stage.name}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        _mark_failed(stage, "exit 2")
+        return False
     except Exception as exc:  # an internal error inside a stage: stop the pipeline with one line
         print(f"sysid run: stage {stage.name}: internal error: {exc!r}", file=sys.stderr)
         if verbosity >= 2:
@@ -126,9 +158,10 @@ def _failure_marker(stage: Stage) -> Path:
 
 
 def _mark_failed(stage: Stage, why: str) -> None:
-    with contextlib.suppress(OSError):
-        stage.out_dir.parent.mkdir(parents=True, exist_ok=True)
-        _failure_marker(stage).write_text(why + "\n")
+    from sysid.errors import InputError
+
+    with contextlib.suppress(OSError, InputError), atomic_file(_failure_marker(stage)) as fh:
+        fh.write(why + "\n")  # never through a symbolic link (check_build_dir refused one already)
 
 
 class _StageFailed(Exception):
@@ -147,8 +180,14 @@ def build_lock(root: Path):
     from sysid.errors import PipelineError
 
     root.mkdir(parents=True, exist_ok=True)
-    path = root / ".lock"
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    path = root / LOCK
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    except OSError as exc:
+        if os.path.islink(path):
+            raise PipelineError(str(path), "is a symbolic link; sysid run neither writes through nor replaces "
+                                           "one") from None
+        raise
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -164,6 +203,75 @@ def build_lock(root: Path):
 
 
 DEP_FILE = ".doit.json"
+LOCK = ".lock"
+STATE_FILES = (LOCK, DEP_FILE, DEP_FILE + ".corrupt")
+"""The build state of a pipeline's build directory (what recognises it as sysid's)."""
+
+
+def _is_regular(path: Path) -> bool:
+    try:
+        return stat.S_ISREG(os.lstat(path).st_mode)
+    except OSError:
+        return False
+
+
+def is_build_dir(path: Path) -> bool:
+    """Whether ``path`` is a pipeline's build directory of sysid: it holds ``.doit.json`` or ``.lock``."""
+    return not os.path.islink(path) and path.is_dir() and any(_is_regular(path / n) for n in (DEP_FILE, LOCK))
+
+
+def check_build_dir(spec: PipelineSpec, build_root: str | Path = "build") -> Path:
+    """Refuse, before anything is written, a build directory where ``sysid run`` would lose a user's file.
+
+    The artifact root ``build_root`` is new, empty, or holds only pipeline build
+    directories (:func:`is_build_dir`), unless the pipeline's own one exists and is
+    sysid's; it is never the working directory or one of its parents, and holds no
+    input of the pipeline.  No path of the build state or of a stage's artifact is
+    a symbolic link.  Returns the pipeline's build directory; raises PipelineError.
+    """
+    from sysid.errors import PipelineError
+
+    given = str(build_root)
+    root = Path(os.path.abspath(Path(build_root).expanduser()))
+    mine = root / spec.name
+    cwd = Path.cwd().resolve()
+    if root.resolve() == cwd or root.resolve() in cwd.parents:
+        raise PipelineError(given, "the build directory is the working directory or one of its parents; "
+                                   "give it a directory of its own (e.g. build)")
+    stages = plan(spec, build_root)
+    made = {str(Path(os.path.abspath(t))) for st in stages for t in st.targets}
+    inputs = [Path(spec.path)] + [p for st in stages for p in st.file_dep if str(Path(os.path.abspath(p))) not in made]
+    for p in inputs:
+        if mine.resolve() in Path(os.path.abspath(p)).resolve().parents:
+            raise PipelineError(given, f"the build directory {mine} holds the pipeline's input {p}; "
+                                       f"choose another build directory")
+    if root.exists() and not root.is_dir():
+        raise PipelineError(given, "exists and is not a directory")
+    if os.path.islink(mine):
+        raise PipelineError(str(mine), "is a symbolic link; sysid run neither writes through nor replaces one")
+    if mine.exists():
+        if not mine.is_dir():
+            raise PipelineError(str(mine), "exists and is not a directory")
+        if any(mine.iterdir()) and not is_build_dir(mine):
+            raise PipelineError(str(mine), f"exists and is not a build directory of sysid (no {DEP_FILE} or "
+                                           f"{LOCK}); refusing to write there: choose another build directory")
+    elif root.exists():
+        other = sorted(p.name for p in root.iterdir() if not is_build_dir(p))
+        if other:
+            shown = ", ".join(other[:3]) + (", ..." if len(other) > 3 else "")
+            raise PipelineError(given, f"exists and is not a build directory of sysid (it holds {shown}); "
+                                       f"refusing to write there: choose a new or empty directory")
+    paths = [mine / n for n in STATE_FILES]
+    for st in stages:
+        paths.append(_failure_marker(st))
+        p = Path(os.path.abspath(st.out_dir))
+        while mine in p.parents:
+            paths.append(p)
+            p = p.parent
+    for p in paths:
+        if os.path.islink(p):
+            raise PipelineError(str(p), "is a symbolic link; sysid run neither writes through nor replaces one")
+    return mine
 
 
 def check_dep_file(root: Path) -> str | None:
@@ -212,7 +320,7 @@ def _loader(stages: list[Stage], dep_file: Path, verbosity: int, action=None):
             pass
 
         def load_doit_config(self):
-            return {"dep_file": str(dep_file), "backend": "json", "verbosity": 2}
+            return {"dep_file": str(dep_file), "backend": "sysid-json", "verbosity": 2}
 
         def load_tasks(self, cmd, pos_args):
             return [dict_to_task(dict(d)) for d in dicts]
@@ -287,9 +395,7 @@ def status(spec: PipelineSpec, build_root: str | Path = "build") -> list[StageSt
             running.add(st.name)
         else:
             out.append(StageStatus(st.name, "fresh", ()))
-    if dep is not None:
-        dep.close()
-    return out
+    return out  # dep is not closed: closing would write the database back
 
 
 def build_dir(spec: PipelineSpec, build_root: str | Path = "build") -> Path:
@@ -378,30 +484,59 @@ def run(spec: PipelineSpec, wanted: list[str] | None = None, *, build_root: str 
 
     options = (executor or ExecutorOptions()).validated()
     root = Path(build_root) / spec.name
+    check_build_dir(spec, build_root)
+    _check_stage_dirs(spec, build_root, wanted, force)  # before the lock too: a refusal writes nothing
     with build_lock(root):
         warning = check_dep_file(root)
         if warning:
             print(f"sysid run: warning: {warning}", file=sys.stderr)
         clean_stale_temporaries(root)  # under the lock: no other run's temporaries can be here
-        stages = plan(spec, build_root)
-        todo = {st.name for st in upstream_closure(stages, select(stages, wanted or []))}
-        stale = force or any(st.state != "fresh" for st in status(spec, build_root) if st.name in todo)
+        stale = _check_stage_dirs(spec, build_root, wanted, force)
         if options.executor == "local" or not stale:  # nothing to execute: no cluster started
             return _run_locked(spec, wanted, root, build_root, force, jobs, verbosity)
         with dask_actions(options, verbosity) as (action, parallel):
             return _run_locked(spec, wanted, root, build_root, force, parallel, verbosity, action=action)
 
 
-def _run_locked(spec, wanted, root, build_root, force, jobs, verbosity, action=None) -> int:
+def _check_stage_dirs(spec: PipelineSpec, build_root, wanted, force: bool) -> bool:
+    """Refuse the run when a stage about to run would replace a directory holding what sysid did not write.
+
+    Names and sizes here; :func:`execute` compares contents before the stage replaces its
+    directory.  Returns whether any stage is to run.
+    """
+    from sysid.errors import PipelineError
+
+    stages = plan(spec, build_root)
+    chosen = {st.name for st in select(stages, wanted or [])}
+    todo = {st.name for st in upstream_closure(stages, [st for st in stages if st.name in chosen])}
+    states = {st.name: st.state for st in status(spec, build_root)}
+    runs = [st for st in stages if st.name in todo and (states[st.name] != "fresh" or (force and st.name in chosen))]
+    for st in runs:
+        why = foreign(st.out_dir, content=False)
+        if why:
+            raise PipelineError(str(st.out_dir), f"{why}; stage {st.name} would replace this directory: "
+                                                 f"move it out of the build directory")
+    return bool(runs)
+
+
+_DOIT_CONFIG = {"BACKEND": {"sysid-json": "sysid.pipeline.database:AtomicJsonDB"}}
+"""doit's JSON database, saved atomically and never through a link (:mod:`sysid.pipeline.database`)."""
+
+
+def _doit(loader):
     from doit.doit_cmd import DoitMain
 
+    return DoitMain(loader, extra_config=_DOIT_CONFIG)
+
+
+def _run_locked(spec, wanted, root, build_root, force, jobs, verbosity, action=None) -> int:
     stages = plan(spec, build_root)
     chosen = select(stages, wanted or [])
     todo = upstream_closure(stages, chosen)
     loader = _loader(stages, root / ".doit.json", verbosity, action)
     if force and chosen:
         with redirect_stdout(io.StringIO()):  # doit prints a line per forgotten task
-            DoitMain(loader).run(["forget", *[st.name for st in chosen]])
+            _doit(loader).run(["forget", *[st.name for st in chosen]])
     for level in LEVELS:
         names = [st.name for st in todo if st.stage in level]
         if not names:
@@ -409,7 +544,7 @@ def _run_locked(spec, wanted, root, build_root, force, jobs, verbosity, action=N
         argv = ["run", "--reporter", "zero"]
         if jobs > 1 and len(names) > 1:  # on Dask, threads here only wait for the workers
             argv += ["-n", str(jobs), "-P", "thread" if action is not None else "process"]
-        if DoitMain(loader).run(argv + names) != 0:  # Ctrl-C propagates (doit saves what finished)
+        if _doit(loader).run(argv + names) != 0:  # Ctrl-C propagates (doit saves what finished)
             return 2
     return 0
 
@@ -424,4 +559,5 @@ def manifests(spec: PipelineSpec, build_root: str | Path = "build") -> dict[str,
     return out
 
 
-__all__ = ["build_dir", "execute", "run", "status", "select", "manifests", "clean_stale_temporaries", "StageStatus"]
+__all__ = ["build_dir", "check_build_dir", "execute", "run", "status", "select", "manifests",
+           "clean_stale_temporaries", "is_build_dir", "StageStatus"]

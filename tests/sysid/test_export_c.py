@@ -16,6 +16,7 @@ import pytest
 from erg import load_bundle
 from sysid.cli import main
 from sysid.deploy.export_c import header_text
+from sysid.ownership import RECORD
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_MODEL = ROOT / "pipelines/models/paper-appendix.json"
@@ -176,7 +177,7 @@ def test_exported_directory_builds_and_flies_like_the_python_runtime(tmp_path, s
     path = make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-2.toml") if states == 6 else bundle9
     out = tmp_path / "flight"
     assert main(["export-c", str(path), "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["bundle.h", "erg.c", "erg.h", "export-c.json"]
+    assert sorted(p.name for p in out.iterdir()) == [RECORD, "bundle.h", "erg.c", "erg.h", "export-c.json"]
     assert json.loads((out / "export-c.json").read_text())["bundle_id"] == json.loads(path.read_text())["bundle_id"]
     bundle = load_bundle(path)
     assert bundle.n_states == states
@@ -204,10 +205,13 @@ def test_out_is_guarded_and_an_earlier_export_is_replaced(tmp_path, capsys):
     path = make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-1.toml")
     out = tmp_path / "c"
     assert main(["export-c", str(path), "--out", str(out)]) == 0
-    (out / "erg.c").write_text("stale")
     assert main(["export-c", str(path), "--out", str(out)]) == 0  # an earlier export: replaced
     assert (out / "erg.c").read_text() == (ROOT / "erg/c/erg.c").read_text()
     capsys.readouterr()
+    (out / "erg.c").write_text("my port")  # edited since: the user's now (issue 26)
+    assert main(["export-c", str(path), "--out", str(out)]) == 2
+    assert "erg.c, changed since sysid wrote it" in capsys.readouterr().err
+    assert (out / "erg.c").read_text() == "my port"
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "notes.txt").write_text("keep me")

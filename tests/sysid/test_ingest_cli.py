@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import shutil
 import subprocess
 import sys
 
@@ -17,6 +19,7 @@ import pytest
 from sysid.cli import main
 from sysid.data.dataset import Dataset
 from sysid.data.logs import registry
+from sysid.ownership import RECORD
 from sysid.sim.scenarios import simulate_scenario
 
 
@@ -72,13 +75,13 @@ def test_several_logs_write_one_subdirectory_each(logs, tmp_path, capsys):
     out = tmp_path / "all"
     code, stdout, _ = _run([logs / "flight.mcap", logs / "take.csv", "--out", out], capsys)
     assert code == 0
-    assert sorted(p.name for p in out.iterdir()) == ["flight", "take"]
+    assert sorted(p.name for p in out.iterdir()) == [RECORD, "flight", "take"]  # the record of what ingest wrote
     a, b = Dataset.load(out / "flight"), Dataset.load(out / "take")
     assert (a.metadata["format"], b.metadata["format"]) == ("mcap", "motive-csv")
     # same stems: the full file names are used
     out2 = tmp_path / "same"
     assert _run([logs / "flight.mcap", logs / "flight.csv", "--out", out2], capsys)[0] == 0
-    assert sorted(p.name for p in out2.iterdir()) == ["flight.csv", "flight.mcap"]
+    assert sorted(p.name for p in out2.iterdir()) == [RECORD, "flight.csv", "flight.mcap"]
     # re-running over earlier ingest output replaces it
     assert _run([logs / "flight.mcap", "--out", out2], capsys)[0] == 0
     assert (out2 / "dataset.json").is_file() and not (out2 / "flight.csv").exists()
@@ -352,6 +355,65 @@ def test_out_is_never_a_users_file_or_directory(logs, tmp_path, capsys):
     code, _, err = _run([logs / "flight.mcap", "--out", logs], capsys)
     assert code == 2 and "overlaps the input log" in err
     assert (logs / "flight.mcap").is_file()
+
+
+def _tree(root):
+    """Every file under ``root`` with its bytes (symbolic links as their target)."""
+    return {str(p.relative_to(root)): (os.readlink(p) if p.is_symlink() else p.read_bytes())
+            for p in sorted(root.rglob("*")) if p.is_file() or p.is_symlink()}
+
+
+def _refused(argv, capsys, root, *fragments):
+    """``ingest argv`` exits 2 with one line holding every fragment, and no file under ``root`` changed."""
+    before = _tree(root)
+    code, _, err = _run(argv, capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert all(f in lines[0] for f in fragments), lines[0]
+    assert _tree(root) == before
+
+
+def test_a_user_file_inside_an_earlier_output_blocks_its_replacement(logs, tmp_path, capsys):
+    # issue 26: the earlier output of two logs, with the user's notes in one dataset's directory
+    two = [logs / "flight.mcap", logs / "take.csv"]
+    out = tmp_path / "all"
+    assert _run([*two, "--out", out], capsys)[0] == 0
+    assert _run([*two, "--out", out], capsys)[0] == 0  # its own earlier output: replaced
+    (out / "flight" / "notes.txt").write_text("mine")
+    _refused([*two, "--out", out], capsys, tmp_path, str(out), "flight/notes.txt, which sysid did not write")
+    _refused([logs / "flight.mcap", "--out", out], capsys, tmp_path, str(out), "flight/notes.txt")
+    one = tmp_path / "one"
+    assert _run([logs / "flight.mcap", "--out", one], capsys)[0] == 0
+    (one / "notes.txt").write_text("mine")
+    _refused([logs / "flight.mcap", "--out", one], capsys, tmp_path, str(one), "notes.txt")
+
+
+def test_an_edited_dataset_is_the_users(logs, tmp_path, capsys):
+    out = tmp_path / "ds"
+    assert _run([logs / "flight.mcap", "--out", out], capsys)[0] == 0
+    doc = json.loads((out / "dataset.json").read_text())
+    doc["metadata"]["note"] = "checked by hand"
+    (out / "dataset.json").write_text(json.dumps(doc))
+    _refused([logs / "flight.mcap", "--out", out], capsys, tmp_path, str(out),
+             "dataset.json, changed since sysid wrote it")
+
+
+def test_a_reference_inside_out_is_refused(logs, tmp_path, capsys):
+    # issue 26: `--reference FILE --out DIR` with FILE in DIR would lose FILE when DIR is replaced
+    out = tmp_path / "ds"
+    assert _run([logs / "take.csv", "--out", out], capsys)[0] == 0
+    shutil.copy(logs / "take.reference.csv", out / "ref.csv")
+    _refused([logs / "take.csv", "--reference", out / "ref.csv", "--out", out], capsys, tmp_path,
+             str(out), f"--out holds the reference {out / 'ref.csv'}")
+
+
+def test_out_that_is_a_symbolic_link_is_refused(logs, tmp_path, capsys):
+    real = tmp_path / "real"
+    assert _run([logs / "flight.mcap", "--out", real], capsys)[0] == 0
+    os.symlink(real, tmp_path / "link")
+    _refused([logs / "flight.mcap", "--out", tmp_path / "link"], capsys, tmp_path,
+             str(tmp_path / "link"), "symbolic link")
+    assert (tmp_path / "link").is_symlink()
 
 
 def test_a_bad_log_among_several_writes_nothing(logs, tmp_path, capsys):

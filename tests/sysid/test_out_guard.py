@@ -213,3 +213,52 @@ def work_copy(work, tmp_path_factory):
     dst.parent.mkdir()
     shutil.copytree(work, dst)
     return dst
+
+
+# -- issue 26: an earlier output holding the user's own file, or edited, is the user's ------------------------
+def _refused(argv, capsys, root, *fragments):
+    before = _snapshot(root)
+    rc, _, err = _run(argv, capsys)
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert all(f in lines[0] for f in fragments), lines[0]
+    assert _snapshot(root) == before
+
+
+def _scenario(work, out) -> list:
+    """The shortest ``sysid scenario``: one request held 1 s."""
+    return ["scenario", work / "bundle.json", "--scenario", "mine", "--requests=-0.5,0.5,-1.0,1", "--out", out]
+
+
+def test_a_user_file_named_like_an_artifact_blocks_the_replacement(work, capsys, tmp_path):
+    # a user's photo.png in an earlier scenario run, a figure.png beside an earlier report: kept, refused
+    run = tmp_path / "run"
+    assert _run(_scenario(work, run), capsys)[0] == 0
+    assert _run(_scenario(work, run), capsys)[0] == 0  # its own earlier output: replaced
+    (run / "photo.png").write_bytes(b"\x89PNG a user's photo")
+    _refused(_scenario(work, run), capsys, tmp_path, str(run), "photo.png, which sysid did not write")
+    report = tmp_path / "validation"
+    shutil.copytree(work / "validation", report)  # a copy of an earlier output is still sysid's ...
+    (report / "figure.png").write_bytes(b"\x89PNG a user's figure")  # ... until the user adds to it
+    _refused(_stage_argv("validate", work, report), capsys, tmp_path, str(report), "figure.png")
+
+
+def test_an_artifact_edited_since_is_the_users(work, capsys, tmp_path):
+    run = tmp_path / "run"
+    assert _run(_scenario(work, run), capsys)[0] == 0
+    metrics = run / "metrics.json"
+    metrics.write_text(metrics.read_text().replace("{", '{"reviewed": true, ', 1))
+    _refused(_scenario(work, run), capsys, tmp_path, str(run), "metrics.json, changed since sysid wrote it")
+
+
+def test_an_output_that_is_a_symbolic_link_is_refused(work, capsys, tmp_path):
+    mine = tmp_path / "mine.json"
+    mine.write_text('{"mine": true}\n')
+    (tmp_path / "bundle.json").symlink_to(mine)
+    _refused(_stage_argv("bundle", work, tmp_path / "bundle.json"), capsys, tmp_path, "symbolic link")
+    (tmp_path / "report").symlink_to(work / "validation")  # a link to an earlier output: not replaced either
+    _refused(_stage_argv("validate", work, tmp_path / "report"), capsys, work.parent, "symbolic link")
+    (tmp_path / "model").mkdir()
+    (tmp_path / "model" / "model.json").symlink_to(work / "model" / "model.json")
+    _refused(_stage_argv("identify", work, tmp_path / "model"), capsys, work.parent, "model.json", "symbolic link")
+    assert all(p.is_symlink() for p in (tmp_path / "bundle.json", tmp_path / "report", tmp_path / "model/model.json"))

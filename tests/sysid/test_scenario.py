@@ -13,6 +13,7 @@ from sysid.cli import main
 from sysid.deploy.inprocess import PAPER_CYLINDER, PAPER_WALL, certified_bundle
 from sysid.closedloop.governed import closest_admissible, run_scenario, scenario_metrics
 from sysid.closedloop.plots import write_plots
+from sysid.ownership import RECORD
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +120,8 @@ def test_cli_end_to_end_on_a_pipeline_bundle(tmp_path, capsys):
     assert set(metrics["min_margin"]) == {"net", "pipe"}
     assert min(metrics["min_margin"].values()) > 0
     assert metrics["final_error"] < 0.05 and metrics["settle_time"] is not None
-    assert sorted(p.name for p in out.iterdir()) == ["margin.png", "metrics.json", "time_series.png", "top_view.png"]
+    assert sorted(p.name for p in out.iterdir()) == [RECORD, "margin.png", "metrics.json", "time_series.png",
+                                                     "top_view.png"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".s2")]
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
 
 import numpy as np
@@ -59,3 +60,70 @@ def test_truth_file_holds_the_noise_free_state(tmp_path):
         measured = registry.module("csv").read(log).pose.position
         err = measured - t["position"][: measured.shape[0]]
         assert 0.5e-3 < np.nanstd(err) < 2e-3  # 1 mm mocap noise by default
+
+
+def _refused(argv, capsys, root, *fragments):
+    """``simulate argv`` exits 2 with one line holding every fragment, and no file under ``root`` changed."""
+    def tree():
+        return {str(p.relative_to(root)): os.readlink(p) if p.is_symlink() else p.read_bytes()
+                for p in sorted(root.rglob("*")) if p.is_file() or p.is_symlink()}
+
+    before = tree()
+    assert main(["simulate", "--scenario", "hover", *map(str, argv)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and all(f in err[0] for f in fragments), err
+    assert tree() == before
+
+
+def test_an_existing_truth_file_is_not_overwritten(tmp_path, capsys):
+    # issue 26: --truth overwrote an existing user file without --force
+    mine = tmp_path / "mine.mcap"
+    mine.write_bytes(b"a user's log")
+    _refused(["--out", tmp_path / "new.csv", "--truth", mine], capsys, tmp_path, str(mine), "--force")
+    assert not (tmp_path / "new.csv").exists()
+
+
+def test_truth_equal_to_the_log_is_refused(tmp_path, capsys):
+    # issue 26: `--truth same.mcap --out same.mcap` wrote an .npz and said "wrote same.mcap"
+    same = tmp_path / "same.mcap"
+    _refused(["--out", same, "--truth", same], capsys, tmp_path, str(same), "--truth is a path of the log")
+    take = tmp_path / "take.csv"  # a Motive export is two files: the reference beside it is the log's too
+    _refused(["--out", take, "--format", "motive-csv", "--truth", tmp_path / "take.reference.csv", "--force"],
+             capsys, tmp_path, "--truth is a path of the log")
+    bag = tmp_path / "bag"
+    _refused(["--out", bag, "--format", "bag2", "--truth", bag / "truth.npz"], capsys, tmp_path, "--truth")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_motive_reference_beside_the_output_is_not_overwritten(tmp_path, capsys):
+    side = tmp_path / "take.reference.csv"
+    side.write_text("the user's reference\n")
+    _refused(["--out", tmp_path / "take.csv", "--format", "motive-csv"], capsys, tmp_path, str(side), "--force")
+
+
+def test_force_replaces_only_a_bag_sysid_wrote(tmp_path, capsys):
+    # issue 26: `--format bag2 --out data --force` replaced a directory of user logs
+    data = tmp_path / "data"
+    data.mkdir()
+    for i in range(3):
+        (data / f"flight-{i}.mcap").write_bytes(b"user log %d" % i)
+    _refused(["--out", data, "--format", "bag2", "--force"], capsys, tmp_path, str(data),
+             "not a bag that sysid simulate wrote")
+    bag = tmp_path / "bag"
+    assert main(["simulate", "--out", str(bag), "--format", "bag2", "--scenario", "hover"]) == 0
+    assert main(["simulate", "--out", str(bag), "--format", "bag2", "--scenario", "hover", "--seed", "1",
+                 "--force"]) == 0  # its own earlier output: recomputed
+    capsys.readouterr()
+    (bag / "notes.txt").write_text("mine")
+    _refused(["--out", bag, "--format", "bag2", "--force"], capsys, tmp_path, "notes.txt, which sysid did not write")
+
+
+def test_a_symbolic_link_is_never_written_through(tmp_path, capsys):
+    mine = tmp_path / "mine.csv"
+    mine.write_text("a user's file\n")
+    for flag in ("--out", "--truth"):
+        link = tmp_path / f"link{flag}.csv"
+        link.symlink_to(mine)
+        other = ["--truth", tmp_path / "t.npz"] if flag == "--out" else ["--out", tmp_path / "f.csv"]
+        _refused([flag, link, *other, "--force"], capsys, tmp_path, str(link), "symbolic link")
+        assert link.is_symlink()

@@ -15,6 +15,7 @@ from rosbags.typesys import Stores, get_typestore
 from sysid.errors import LogFormatError
 from sysid.data.frames import position_to_paper
 from sysid.data.logs import rosbag2, rosbags_common
+from sysid.ownership import RECORD
 from helpers import flights as _flights
 
 
@@ -45,7 +46,7 @@ def test_round_trip_with_anyreader_and_reader(flight, tmp_path, storage):
     rosbag2.write(flight, path, storage=storage)
     ok = _tracked(flight)
     suffix = {"sqlite3": ".db3", "mcap": ".mcap"}[storage]
-    assert sorted(p.name for p in path.iterdir()) == sorted(["metadata.yaml", path.name + suffix])
+    assert sorted(p.name for p in path.iterdir()) == sorted([RECORD, "metadata.yaml", path.name + suffix])
 
     decoded = _decode_independently(path, "/mocap/drone/pose")
     pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in decoded])

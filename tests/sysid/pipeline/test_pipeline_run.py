@@ -17,6 +17,7 @@ import pytest
 from sysid.cli import main
 from sysid.data.logs import registry
 from sysid.pipeline import engine
+from sysid.ownership import RECORD
 from sysid.pipeline.spec import load_pipeline
 from sysid.sim.scenarios import simulate_scenario
 
@@ -362,3 +363,103 @@ def test_dask_worker_killed_mid_stage_is_recovered(project):
     assert result["rc"] == 0
     assert set(states(project).values()) == {"fresh"}
     assert not list((project / "build").rglob(".*.tmp")) or result["rc"] == 0
+
+
+# -- issue 26: a build never writes through a link nor replaces what sysid did not write ------------------------
+def _tree(root):
+    """Every path under ``root``: a file's bytes, a link's target, a directory as None."""
+    import os
+
+    return {str(p.relative_to(root)): os.readlink(p) if p.is_symlink() else p.read_bytes() if p.is_file() else None
+            for p in sorted(root.rglob("*"))}
+
+
+def _refused(argv, capsys, root, *fragments):
+    before = _tree(root)
+    rc = main([str(a) for a in argv])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and all(f in err[0] for f in fragments), err
+    assert _tree(root) == before
+    return err[0]
+
+
+def test_the_working_directory_is_never_the_build_directory(project, capsys, monkeypatch):
+    monkeypatch.chdir(project)
+    for build in (".", "..", str(project)):
+        _refused(["run", "p.toml", "--build-dir", build, "-q"], capsys, project.parent, "working directory")
+
+
+def test_a_users_directory_is_never_the_build_directory(project, capsys):
+    mine = project / "mine"
+    (mine / "t" / "ingest").mkdir(parents=True)
+    (mine / "t" / "ingest" / "notes.txt").write_text("mine")
+    _refused(["run", project / "p.toml", "--build-dir", mine, "-q"], capsys, project,
+             str(mine / "t"), "not a build directory of sysid")
+    (mine / "t" / "ingest" / "notes.txt").unlink()
+    (mine / "t" / "ingest").rmdir()
+    (mine / "t").rmdir()
+    (mine / "photo.jpg").write_text("mine")  # the artifact root itself holds the user's file
+    _refused(["run", project / "p.toml", "--build-dir", mine, "-q"], capsys, project, str(mine), "photo.jpg")
+    (mine / "photo.jpg").unlink()
+    (mine / "t").mkdir()
+    shutil.copy(project / "fence.toml", mine / "t" / "fence.toml")  # an input inside the build directory
+    text = (project / "p.toml").read_text().replace('file = "fence.toml"', f'file = "{mine / "t" / "fence.toml"}"')
+    (project / "p.toml").write_text(text)
+    _refused(["run", project / "p.toml", "--build-dir", mine, "-q"], capsys, project, "holds the pipeline's input")
+
+
+def test_force_never_deletes_a_users_file_in_a_stage_directory(built, capsys):
+    project = built
+    ident, dataset = project / "build/t/identify", project / "build/t/ingest/a/dataset"
+    for note in (ident / "notes.txt", dataset / "notes.txt"):
+        note.write_text("mine")
+        line = _refused(["run", project / "p.toml", "--build-dir", project / "build", "-q", "--force"], capsys,
+                        project, "which sysid did not write")
+        assert str(note.relative_to(project / "build/t").parts[0]) in line
+        note.unlink()
+    assert run(project, "--force", "identify") == 0  # nothing but its own output: recomputed
+
+
+def test_an_artifact_edited_to_the_same_size_is_kept(built, capsys):
+    # names and sizes are checked before the run; contents just before the stage would replace them
+    model = built / "build/t/identify/model/model.json"
+    text = model.read_text()
+    i = text.index("0.")  # one digit changed: the same size, other content
+    model.write_text(text[:i] + "1" + text[i + 1:])
+    before = model.read_bytes()
+    assert len(before) == len(text.encode())
+    assert run(built, "--force", "identify") == 2
+    assert "model/model.json, changed since sysid wrote it" in capsys.readouterr().err
+    assert model.read_bytes() == before
+
+
+@pytest.mark.parametrize("state", [".lock", ".doit.json", "ingest/.a.failed", "identify"])
+def test_build_state_that_is_a_symbolic_link_is_never_followed(built, state, capsys):
+    victim = built / "victim.json"
+    victim.write_text('{"user": "data"}\n')  # JSON: doit's database would load it and write itself into it
+    link = built / "build/t" / state
+    if link.is_dir():
+        shutil.rmtree(link)
+    link.unlink(missing_ok=True)
+    link.symlink_to(victim)
+    _refused(["run", built / "p.toml", "--build-dir", built / "build", "-q", "--force", "ingest:a"], capsys, built,
+             str(link), "symbolic link")
+
+
+def test_status_writes_nothing(built, capsys):
+    db = built / "build/t/.doit.json"
+    victim = built / "victim.json"
+    shutil.copy(db, victim)
+    db.unlink()
+    db.symlink_to(victim)
+    before = victim.read_bytes()
+    assert main(["status", str(built / "p.toml"), "--build-dir", str(built / "build")]) == 0
+    assert victim.read_bytes() == before and db.is_symlink()
+
+
+def test_a_build_of_an_older_version_is_recognised_by_its_manifests(built):
+    # stage directories written before the record of their files existed: manifest.json lists their outputs
+    for record in (built / "build").rglob(RECORD):
+        record.unlink()
+    assert run(built, "--force", "identify") == 0
+    assert (built / "build/t/identify" / RECORD).is_file()

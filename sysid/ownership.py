@@ -1,0 +1,179 @@
+"""What sysid wrote: the record kept inside every directory it writes, and the test for it.
+
+Every directory written through :func:`sysid.atomic.atomic_dir` holds a record,
+``.sysid-files.json``, of the files written there with their sizes and sha256
+digests (above :data:`HASH_MAX`, a dataset's samples, the modification time
+stands in for the digest: hashing them would cost more than the write).  A
+subdirectory that holds a record of its own (a dataset inside an ``ingest``
+output) is covered by its record, listed in the parent's.
+
+A directory is sysid's own, and may be replaced, only when it holds nothing but
+the files of its record, unchanged, recursively: a file the record does not
+list, a file edited since, a symbolic link or a special file makes it the
+user's.  An empty directory holds nothing to lose.  The stage directories of
+pipelines built before the record existed are recognised by the ``outputs`` of
+their ``manifest.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+from pathlib import Path
+
+from sysid.digest import file_sha256
+
+RECORD = ".sysid-files.json"
+"""Name of the record inside a directory sysid wrote."""
+
+FORMAT = "sysid-files"
+
+HASH_MAX = 16 << 20
+"""Largest file recorded by its sha256 [bytes]; a larger one by its size and modification time [ns]."""
+
+
+def write_record(root: str | os.PathLike) -> Path:
+    """Record every file under ``root`` (size [bytes], sha256) in ``root/.sysid-files.json``.
+
+    ``root`` is a directory the caller has just written (a temporary one, not
+    yet in place); a subdirectory holding a record of its own is covered by it.
+    """
+    root = Path(root)
+    files: dict[str, dict] = {}
+
+    def walk(directory: Path, prefix: str) -> None:
+        for entry in sorted(os.scandir(directory), key=lambda e: e.name):
+            rel = prefix + entry.name
+            if rel == RECORD:
+                continue
+            if entry.is_dir(follow_symlinks=False):
+                nested = Path(entry.path) / RECORD
+                if _is_regular(nested):
+                    files[f"{rel}/{RECORD}"] = _describe(nested)
+                else:
+                    walk(Path(entry.path), rel + "/")
+            elif entry.is_file(follow_symlinks=False):
+                files[rel] = _describe(Path(entry.path))
+            # anything else (a link) is left out: the directory is then not recognised as sysid's
+
+    walk(root, "")
+    path = root / RECORD
+    with open(path, "x", encoding="utf-8") as fh:
+        json.dump({"format": FORMAT, "files": files}, fh, indent=1, sort_keys=True)
+        fh.write("\n")
+    return path
+
+
+def foreign(path: str | os.PathLike, *, content: bool = True) -> str | None:
+    """What in ``path`` sysid did not write, as a phrase; None when everything there is sysid's.
+
+    Parameters
+    ----------
+    path : directory to test (not followed if it is a symbolic link)
+    content : bool, also compare each file's sha256 with the record (else names and sizes only)
+
+    Returns
+    -------
+    None, or e.g. ``"holds notes.txt, which sysid did not write"``,
+    ``"is a symbolic link"``, ``"holds model.json, changed since sysid wrote it"``.
+    """
+    path = Path(path)
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return None
+    if stat.S_ISLNK(mode):
+        return "is a symbolic link"
+    if not stat.S_ISDIR(mode):
+        return "is not a directory"
+    return _foreign_dir(path, "", content)
+
+
+def _foreign_dir(root: Path, shown: str, content: bool) -> str | None:
+    """``root`` against its own record; ``shown`` is its path in messages (relative to the tested directory)."""
+    if not any(os.scandir(root)):
+        return None
+    record, own = _read_record(root)
+    if record is None:
+        if shown:
+            return f"holds {shown.rstrip('/')}, which has no record of the files sysid wrote ({RECORD})"
+        return f"holds no record of the files sysid wrote ({RECORD}; not sysid's output, or an older version's)"
+    return _walk(root, root, "", record, own, shown, content)
+
+
+def _walk(root: Path, directory: Path, prefix: str, record: dict, own: str, shown: str,
+          content: bool) -> str | None:
+    for entry in sorted(os.scandir(directory), key=lambda e: e.name):
+        rel = prefix + entry.name
+        if rel == own:
+            continue
+        name = shown + rel
+        if entry.is_symlink():
+            return f"holds {name}, a symbolic link"
+        if entry.is_dir(follow_symlinks=False):
+            nested = f"{rel}/{RECORD}"
+            if nested in record and _is_regular(Path(entry.path) / RECORD):
+                why = _file(root / nested, record[nested], shown + nested, content)
+                why = why or _foreign_dir(Path(entry.path), name + "/", content)
+            else:
+                why = _walk(root, Path(entry.path), rel + "/", record, own, shown, content)
+            if why:
+                return why
+        elif entry.is_file(follow_symlinks=False):
+            if rel not in record:
+                return f"holds {name}, which sysid did not write"
+            why = _file(Path(entry.path), record[rel], name, content)
+            if why:
+                return why
+        else:
+            return f"holds {name}, which is not a regular file"
+    return None
+
+
+def _file(path: Path, expected: dict, name: str, content: bool) -> str | None:
+    st = os.lstat(path)
+    changed = (expected.get("size", st.st_size) != st.st_size
+               or expected.get("mtime_ns", st.st_mtime_ns) != st.st_mtime_ns
+               or (content and "sha256" in expected and file_sha256(path) != expected["sha256"]))
+    return f"holds {name}, changed since sysid wrote it" if changed else None
+
+
+def _read_record(root: Path) -> tuple[dict | None, str]:
+    """``({relative path: {size, sha256}}, name of the record file)``, or ``(None, '')``."""
+    for name in (RECORD, "manifest.json"):
+        path = root / name
+        if not _is_regular(path) or os.lstat(path).st_size > 64 << 20:
+            continue
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue
+        if not isinstance(doc, dict):
+            continue
+        if name == RECORD and doc.get("format") == FORMAT and isinstance(doc.get("files"), dict):
+            files = doc["files"]
+        elif name == "manifest.json" and {"stage", "task"} <= set(doc) and isinstance(doc.get("outputs"), dict):
+            files = {k: {"sha256": v} for k, v in doc["outputs"].items()}  # a pipeline stage of an older version
+        else:
+            continue
+        if all(isinstance(v, dict) and ("sha256" in v or "mtime_ns" in v) for v in files.values()):
+            return files, name
+    return None, ""
+
+
+def _describe(path: Path) -> dict:
+    st = os.lstat(path)
+    if st.st_size > HASH_MAX:
+        return {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
+    return {"size": st.st_size, "sha256": file_sha256(path)}
+
+
+def _is_regular(path: Path) -> bool:
+    try:
+        return stat.S_ISREG(os.lstat(path).st_mode)
+    except OSError:
+        return False
+
+
+__all__ = ["HASH_MAX", "RECORD", "foreign", "write_record"]
