@@ -149,6 +149,7 @@ class Bundle:
     raw : dict, the parsed document (read-only by convention)
     families : tuple of Family, certified for run-time updates (schema 1.1; empty before)
     cells : tuple of Cell, the arena as a union of convex cells (empty: none)
+    start : ndarray (3,) or None, the geofence's initial position [m] (``constraints.start``), if given
     overlaps : tuple of Overlap, the cell graph's edges
     frame : dict, the ``frame`` section (schema 1.2; see :mod:`erg.frames`), with ``recorded``
         True; for an older bundle ``{"name": "ned", "axes": ..., "recorded": False}``
@@ -184,6 +185,7 @@ class Bundle:
     frame: dict | None = None
     u0: np.ndarray | None = None
     y0: np.ndarray | None = None
+    start: np.ndarray | None = None
 
     @property
     def n_states(self) -> int:
@@ -434,12 +436,15 @@ def _verify(doc) -> Bundle:
     families = _families(doc, A, C, n)
     cells, overlaps = _cells(doc, families)
     frame = _frame(doc, version)
+    start = None
+    if doc["constraints"].get("start") is not None:  # the geofence's initial position, when it has one
+        start = _array(doc["constraints"]["start"], (3,), "constraints.start")
     return Bundle(
         schema_version=version, bundle_id=recorded, A=A, B=B, C=C, D=D, dt=dt, Ad=Ad, Bd=Bd,
         S=S, offset=offset, E=E, e0=e0, walls=walls, cylinders=cylinders, certificates=certificates,
         kappa=erg["kappa"], eta=erg["eta"], zeta=erg["zeta"], delta=erg["delta"],
         estimator=estimator, raw=doc, families=families, cells=cells, overlaps=overlaps,
-        frame=frame, u0=u0, y0=y0,
+        frame=frame, u0=u0, y0=y0, start=start,
     )
 
 

@@ -122,18 +122,27 @@ def scenario_filter(bundle: Bundle, frame_dt: float):
     return VelocityKF(frame_dt, R=est.get("R", 1e-6 * np.eye(3)), Q=est.get("Q", 0.01 * np.eye(3)))
 
 
-PLANTS = ("ardrone", "crazyflie")
-"""Simulated vehicles a scenario can fly: the paper's AR Drone (step programs,
-120 Hz mocap) or the Crazyflie-class profile of :mod:`sysid.sim.crazyflie`
-(30 ms input latency, 100 Hz position-only mocap with frozen frames)."""
+PLANTS = ("ardrone", "crazyflie", "model")
+"""Vehicles a scenario can fly: the paper's AR Drone (step programs, 120 Hz mocap) or the
+Crazyflie-class profile of :mod:`sysid.sim.crazyflie` (30 ms input latency, 100 Hz
+position-only mocap with frozen frames) on the nonlinear simulator, or ``model``: the
+identified model itself (the bundle's, or ``plant_model``; :mod:`sysid.closedloop.model_plant`)."""
 
 
-def plant_profile(name: str):
-    """``(QuadrotorParams, MocapParams, latency [s])`` of a named vehicle (see :data:`PLANTS`)."""
+def plant_profile(name: str, bundle=None, plant_model=None):
+    """``(plant, MocapParams, latency [s])`` of a named vehicle (see :data:`PLANTS`); for ``model``
+    the plant is a :class:`~sysid.closedloop.model_plant.LinearPlant` (``plant_model``, a model.json,
+    else the bundle's own model)."""
     from sysid.errors import InputError
     from sysid.sim.mocap import MocapParams
     from sysid.sim.quadrotor import QuadrotorParams
 
+    if plant_model is not None and name != "model":
+        raise InputError("plant_model", f"applies to plant 'model' only (plant is {name!r})")
+    if name == "model":
+        from sysid.closedloop.model_plant import plant_of_bundle, plant_of_model
+
+        return (plant_of_bundle(bundle) if plant_model is None else plant_of_model(plant_model)), MocapParams(), 0.0
     if name == "ardrone":
         return QuadrotorParams(), MocapParams(), 0.0
     if name == "crazyflie":
@@ -144,7 +153,7 @@ def plant_profile(name: str):
 
 
 def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float = 0.0,
-                 plant=None, mocap=None, program=None, latency: float = 0.0) -> ScenarioResult:
+                 plant=None, mocap=None, program=None, latency: float = 0.0, start=None) -> ScenarioResult:
     """Fly a paper scenario on the nonlinear simulator with the governor in the loop.
 
     The governor runs at every mocap frame on ``x = [p_hat; v_hat]`` from the
@@ -157,10 +166,14 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
     name : str, ``"paper-1"`` or ``"paper-2"``
     seed : int, seeds the simulator's mocap noise and jitter
     circulation : float, tangential gain around cylinders (0 = the paper's field)
-    plant : sysid.sim.quadrotor.QuadrotorParams, default the AR Drone
+    plant : sysid.sim.quadrotor.QuadrotorParams (the nonlinear simulator; default the AR Drone), or
+        a :class:`sysid.closedloop.model_plant.LinearPlant` (an identified model as the plant, its
+        frames at the bundle's estimator rate with 1 mm noise)
     mocap : sysid.sim.mocap.MocapParams, default OptiTrack-like
     program : ReferenceProgram, default the scenario's
     latency : float, transport delay of the governor's reference into the loop [s]
+    start : (3,) or None, initial position at rest [m]; default the bundle's geofence ``start``
+        (``constraints.start``), else the origin on the ground
 
     Returns
     -------
@@ -171,11 +184,16 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
     from sysid.sim.quadrotor import QuadrotorParams
     from sysid.sim.simulate import simulate
 
+    from sysid.closedloop.model_plant import LinearPlant, fly_model
+
     program = scenario_program(name) if program is None else program
+    start = getattr(bundle, "start", None) if start is None else start
     bundle = scenario_bundle(bundle, name)
+    linear = isinstance(plant, LinearPlant)
     plant = QuadrotorParams() if plant is None else plant
     mocap = MocapParams() if mocap is None else mocap
-    frame_dt = 1.0 / float(mocap.rate_hz)
+    rate = float(bundle.estimator.get("rate_hz", mocap.rate_hz)) if linear else float(mocap.rate_hz)
+    frame_dt = 1.0 / rate
     kf = scenario_filter(bundle, frame_dt)
     gov = Governor(bundle, circulation=circulation)
     log = {"t": [], "v": [], "delta": [], "active": [], "status": []}
@@ -200,7 +218,11 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
         log["status"].append(d.status)
         return v
 
-    flight = simulate(program, plant=plant, mocap=mocap, seed=seed, governor=governor, latency=latency)
+    if linear:
+        flight = fly_model(plant, program, governor, rate_hz=rate, start=start, seed=seed)
+    else:
+        x0 = None if start is None else np.concatenate([np.asarray(start, dtype=float), np.zeros(3)])
+        flight = simulate(program, plant=plant, mocap=mocap, seed=seed, governor=governor, latency=latency, x0=x0)
     t = np.asarray(log["t"])
     p = flight.truth_position
     p_des = program.at(t)
@@ -229,9 +251,22 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
         "final_position": p[-1].tolist(), "final_reference": np.asarray(log["v"][-1]).tolist(),
         "frames": int(t.size),
         "statuses": {s: int(log["status"].count(s)) for s in sorted(set(log["status"]))},
+        "held_steps": int(log["status"].count("held")),
+        "violation_steps": int(log["status"].count("violation")),
+        "closest": {n: float(distance[:, i].min()) for i, n in enumerate(mg.names)},
+        "arrival_time": arrival_time(t, p, target, float(program.times[-1])),
+        "plant": (flight.meta if linear else {"plant": "simulator"}),
+        "start": None if start is None else [float(a) for a in start],
     })
     return ScenarioResult(name, flight, t, p, np.asarray(log["v"]), p_des, np.asarray(log["delta"]),
                           tuple(log["active"]), tuple(log["status"]), mg.names, distance, target, metrics)
+
+
+def arrival_time(t, p, target, t_last_request, tol: float = SETTLE_TOL):
+    """Seconds from the last request until the position is first within ``tol`` [m] of ``target``
+    (None if never)."""
+    after = np.flatnonzero((t >= t_last_request) & (np.linalg.norm(p - np.asarray(target), axis=1) <= tol))
+    return None if after.size == 0 else float(t[after[0]] - t_last_request)
 
 
 def scenario_metrics(t, p, distance, names, target, t_last_request, tol: float = SETTLE_TOL) -> dict:

@@ -38,6 +38,12 @@ def _requests(value):
     return tuple(out)
 
 
+def _path(value) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise ValueError(f"must be the path of a model.json, got {value!r}")
+    return value
+
+
 def requests_program(requests, name: str = "requests"):
     """The reference program of waypoints held in turn (the first from take-off)."""
     import numpy as np
@@ -55,8 +61,13 @@ class ScenarioOptions(Options):
 
     stage = "scenarios"
     seed: int = option(0, "simulator seed (mocap noise, jitter)", convert=integer(minimum=0), metavar="N")
-    plant: str = option("ardrone", "simulated vehicle: the paper's AR Drone, or the Crazyflie-class profile "
-                                   "(30 ms latency, 100 Hz position-only mocap that freezes)", choices=PLANTS)
+    plant: str = option("ardrone", "vehicle flown: the paper's AR Drone or the Crazyflie-class profile (30 ms "
+                                   "latency, 100 Hz position-only mocap that freezes) on the nonlinear simulator, "
+                                   "or 'model': the identified model itself (the bundle's, or plant_model)",
+                        choices=PLANTS)
+    plant_model: str | None = option(None, "model.json flown as the plant with plant 'model' (e.g. a higher-order "
+                                           "model from other flights; default the bundle's own)",
+                                     convert=optional(_path), metavar="PATH")
     circulation: float = option(0.0, "tangential gain around cylinders (0 = the paper's field)",
                                 convert=number(0.0), metavar="K")
     speed: float | None = option(None, "obstacle speed of obstacle-crosses [m/s] (automatic: half the derived "
@@ -85,7 +96,7 @@ def fly(bundle, scenario: str, options: ScenarioOptions | None = None):
     if options.requests is not None:
         from sysid.closedloop.governed import plant_profile, run_scenario
 
-        plant, mocap, latency = plant_profile(options.plant)
+        plant, mocap, latency = plant_profile(options.plant, bundle, options.plant_model)
         result = run_scenario(bundle, "requests", seed=options.seed, circulation=options.circulation, plant=plant,
                               mocap=mocap, latency=latency, program=requests_program(options.requests, scenario))
         return result, lambda tmp: write_plots(result, bundle, tmp)
@@ -94,11 +105,15 @@ def fly(bundle, scenario: str, options: ScenarioOptions | None = None):
     if scenario in STATIC:
         from sysid.closedloop.governed import plant_profile, run_scenario
 
-        plant, mocap, latency = plant_profile(options.plant)
+        plant, mocap, latency = plant_profile(options.plant, bundle, options.plant_model)
         result = run_scenario(bundle, scenario, seed=options.seed, circulation=options.circulation,
                               plant=plant, mocap=mocap, latency=latency)
         return result, lambda tmp: write_plots(result, bundle, tmp)
     from sysid.closedloop.dynamic import ScenarioUnsupported, run_dynamic_scenario, write_dynamic_plots
+
+    if options.plant != "ardrone":
+        raise InputError("plant", f"the dynamic scenario {scenario!r} flies the simulator's AR Drone only "
+                                  f"(plant {options.plant!r}); use a paper scenario or requests")
 
     try:
         result = run_dynamic_scenario(bundle, scenario, seed=options.seed, circulation=options.circulation,
@@ -134,4 +149,8 @@ def summary_line(scenario: str, result) -> str:
     m = result.metrics
     margins = ", ".join(f"{k} {v:+.3f} m" for k, v in m["min_margin"].items() if v is not None)
     settle = "not settled" if m["settle_time"] is None else f"settled in {m['settle_time']:.2f} s"
-    return f"{scenario}: min margin {margins}; final error {m['final_error']:.3f} m; {settle}"
+    line = f"{scenario}: min margin {margins}; final error {m['final_error']:.3f} m; {settle}"
+    if "held_steps" in m:
+        arrival = "never arrived" if m["arrival_time"] is None else f"arrived in {m['arrival_time']:.2f} s"
+        line += f"; {arrival}; held {m['held_steps']}, violation {m['violation_steps']} of {m['frames']} frames"
+    return line
