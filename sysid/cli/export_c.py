@@ -10,6 +10,8 @@ code 2).  An existing DIR is replaced only if an earlier export-c wrote it.
 
 from __future__ import annotations
 
+import sys
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -20,6 +22,8 @@ def register(subparsers) -> None:
     p.add_argument("bundle", metavar="BUNDLE", help="bundle.json")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="directory to write (bundle.h, erg.h, erg.c, export-c.json)")
+    p.add_argument("--accept-below-thresholds", action="store_true",
+                   help="export a bundle whose validation verdict is FAIL (red) and was not accepted when bundled")
     p.set_defaults(func=run)
 
 
@@ -36,6 +40,13 @@ def run(args) -> int:
         bundle = load_bundle(args.bundle)
     except BundleError as exc:
         raise InputError(args.bundle, str(exc).removeprefix(f"{args.bundle}: ")) from None
+    verdict = ((bundle.raw.get("validation") or {}).get("verdict") or {})
+    if verdict.get("status") == "red" and not verdict.get("overridden") and not args.accept_below_thresholds:
+        raise InputError(args.bundle, "its validation verdict is FAIL (red); re-identify, or pass "
+                                      "--accept-below-thresholds to export it anyway")
     export_dir(out, bundle, source=args.bundle)
     print(f"wrote {args.out} ({', '.join([HEADER, *RUNTIME_FILES])})")
+    if verdict.get("status") == "red":
+        print(f"sysid export-c: warning: {args.bundle}: its validation verdict is FAIL (red), exported anyway",
+              file=sys.stderr)
     return 0

@@ -31,8 +31,8 @@ class BundleOptions(Options):
     rate: float | None = option(None, "estimator rate [Hz] (automatic: 1/dt of the model)",
                                 convert=optional(_positive), metavar="HZ")
     accept_below_thresholds: bool = option(
-        False, "bundle a model whose validation failed its acceptance thresholds (min_fit, require_white, ...); "
-               "the override is recorded in the bundle", convert=boolean)
+        False, "bundle a model whose validation verdict is red (FAIL) or failed its acceptance thresholds "
+               "(min_fit, require_white, ...); the override is recorded in the bundle", convert=boolean)
 
     def validated(self):
         new = super().validated()
@@ -102,9 +102,17 @@ def judged(metrics: dict, source, options: BundleOptions) -> dict:
 
     out = {}
     verdict = metrics.get("verdict") if isinstance(metrics, dict) else None
+    if isinstance(verdict, dict):
+        try:  # recomputed from the written figures: a file from an older sysid gets today's checks
+            from sysid.validation.verdict import verdict as recompute
+
+            verdict = recompute(metrics)
+        except (KeyError, TypeError, ValueError, AttributeError):
+            pass
     if isinstance(verdict, dict) and isinstance(verdict.get("axes"), dict):
         out["verdict"] = {"status": verdict.get("status"),
                           "axes": {a: v.get("status") for a, v in verdict["axes"].items()}}
+
     acc = metrics.get("acceptance") if isinstance(metrics, dict) else None
     if isinstance(acc, dict):
         refusal = acceptance_refusal(metrics)
@@ -114,6 +122,14 @@ def judged(metrics: dict, source, options: BundleOptions) -> dict:
         out["acceptance"] = {"passed": bool(acc.get("passed")), "failures": list(acc.get("failures") or []),
                              "thresholds": acc.get("thresholds", {}),
                              "overridden": bool(refusal) and options.accept_below_thresholds}
+    if isinstance(verdict, dict) and verdict.get("status") == "red" and "verdict" in out:
+        # the gate is on by default: a FAIL is not bundled unless the override is set (and recorded)
+        if not options.accept_below_thresholds:
+            raise InputError(str(source), "the validation verdict is FAIL (red): "
+                             + str(verdict.get("headline", "")).rstrip(".")
+                             + "; fix the model, or set accept_below_thresholds (--accept-below-thresholds) "
+                               "to bundle it anyway, recorded")
+        out["verdict"]["overridden"] = True
     return out
 
 
@@ -144,6 +160,21 @@ def stage_warnings(doc: dict) -> list[str]:
 
 
 def warnings(doc: dict, model) -> list[str]:
+    out = []
+    val = doc.get("validation")
+    verdict = (val or {}).get("verdict") if isinstance(val, dict) else None
+    if not val:
+        out.append(f"{model}: no validation given (--validation metrics.json): the model is bundled unchecked")
+    elif isinstance(verdict, dict) and verdict.get("status") == "amber":
+        bad = [a for a, s in (verdict.get("axes") or {}).items() if s != "green"]
+        out.append(f"{model}: the validation verdict is CAUTION (amber) on {', '.join(bad) or 'some axes'}: "
+                   "see the validation report before flying")
+    elif isinstance(verdict, dict) and verdict.get("overridden"):
+        out.append(f"{model}: the validation verdict is FAIL (red); bundled because accept_below_thresholds is set")
+    return out + _feed_warnings(doc, model)
+
+
+def _feed_warnings(doc: dict, model) -> list[str]:
     feed = input_feed(doc)
     # only the position-velocity basis takes the measured velocity as is; any other basis maps
     # the measured velocity less C B v (erg.Governor, "Model state")

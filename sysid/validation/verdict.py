@@ -1,6 +1,6 @@
 """The verdict of a validation: per axis, what the tests mean for the user, and the acceptance thresholds.
 
-Three checks per output axis, each computed from the metrics.json content
+Four checks per output axis, each computed from the metrics.json content
 (:meth:`sysid.validation.validate.ValidationResult.metrics`) so a verdict can be
 recomputed from a written file:
 
@@ -12,6 +12,9 @@ recomputed from a written file:
 - **input correlation**: its residuals do not follow past references.  A
   residual that does means part of the response to a reference is missing
   (a delay, coupling between axes, too low an order).
+- **frequency**: where the data's frequency-response estimate is coherent, the
+  model's gain agrees with it to ``FREQUENCY_GAIN_DB`` (6 dB).  A larger error means
+  dynamics the model misses in part of the band (amber, like a residual test).
 
 The overall status is ``green`` (every check passes on every axis, on data the
 model was not trained on), ``amber`` (the fit beats the baselines but a
@@ -138,6 +141,27 @@ def _correlation_check(metrics: dict, axis: str) -> dict:
                                  f"{c['allowed_outside']} expected): " + " and ".join(cause) + f"; {hint}{tail}."}
 
 
+FREQUENCY_GAIN_DB = 6.0
+"""Largest gain error [dB] of the model against the data's frequency-response estimate, over the
+band where the coherence is high, before the verdict says the model misses dynamics (6 dB: a
+factor 2 in gain)."""
+
+
+def _frequency_check(metrics: dict, axis: str) -> dict:
+    agree = ((metrics.get("frequency_response") or {}).get("agreement") or {}).get(axis)
+    if not agree or agree.get("max_gain_error_db") is None:
+        return {"passed": None, "message": f"{axis}: no coherent band to compare the frequency response on."}
+    err, band = float(agree["max_gain_error_db"]), agree.get("coherent_band_hz") or [None, None]
+    where = "" if band[0] is None else f" over {band[0]:.2g}-{band[1]:.2g} Hz"
+    if err <= FREQUENCY_GAIN_DB:
+        return {"passed": True, "max_gain_error_db": err,
+                "message": f"{axis}: the model's frequency response agrees with the data's to {err:.1f} dB{where}."}
+    return {"passed": False, "max_gain_error_db": err,
+            "message": f"{axis}: the model's gain differs from the data's frequency-response estimate by up to "
+                       f"{err:.1f} dB{where} (more than {FREQUENCY_GAIN_DB:g} dB): it misses dynamics there; "
+                       "try order auto or an input delay."}
+
+
 def _refs(names) -> str:
     """``['ref_x', 'ref_y']`` -> 'references x and y' (velocity references named as such)."""
     pos = [n[4:] if n.startswith("ref_") else n for n in names if not n.startswith("ref_v")]
@@ -162,10 +186,11 @@ def verdict(metrics: dict) -> dict:
     axes = {}
     for a in metrics["fit_percent"]:
         checks = {"fit": _fit_check(metrics, a), "whiteness": _whiteness_check(metrics, a),
-                  "input_correlation": _correlation_check(metrics, a)}
+                  "input_correlation": _correlation_check(metrics, a), "frequency": _frequency_check(metrics, a)}
         if checks["fit"]["passed"] is False:
             status = "red"
-        elif checks["whiteness"]["passed"] and checks["input_correlation"]["passed"]:
+        elif (checks["whiteness"]["passed"] and checks["input_correlation"]["passed"]
+              and checks["frequency"]["passed"] is not False):
             status = "green"
         else:
             status = "amber"
@@ -186,7 +211,8 @@ def verdict(metrics: dict) -> dict:
         if bad["red"]:
             parts.append(f"the fit does not beat a baseline on {_join(bad['red'])}")
         if bad["amber"]:
-            parts.append(f"residual tests fail on {_join(bad['amber'])} (the model misses dynamics there)")
+            parts.append(f"residual or frequency-response tests fail on {_join(bad['amber'])} "
+                         "(the model misses dynamics there)")
         head = "; ".join(parts) if parts else "every check passes"
         head = head[0].upper() + head[1:] + "."
     if training:

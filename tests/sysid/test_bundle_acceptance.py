@@ -50,11 +50,25 @@ def test_the_override_is_recorded_in_the_bundle(graded):
     assert set(validation["verdict"]["axes"]) == {"x", "y", "z"}
 
 
-def test_a_model_meeting_its_thresholds_is_bundled_without_override(graded):
+def test_a_red_verdict_is_not_bundled_by_default_even_within_the_thresholds(graded, capsys):
+    # the appendix model on this flight: thresholds met (fit >= 50 %), but the fit does not beat a
+    # baseline on x (verdict red): the gate is on by default (issue 23 item 6)
+    capsys.readouterr()
+    out = graded / "red.json"
+    assert _bundle(graded, "lenient", out) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "verdict is FAIL (red)" in err[0] and "--accept-below-thresholds" in err[0]
+    assert not out.exists()
+
+
+def test_a_model_meeting_its_thresholds_is_bundled_without_override(graded, capsys):
     out = graded / "accepted.json"
-    assert _bundle(graded, "lenient", out) == 0
-    acc = json.loads(out.read_text())["validation"]["acceptance"]
-    assert acc["passed"] is True and acc["overridden"] is False
+    assert _bundle(graded, "lenient", out, "--accept-below-thresholds") == 0
+    assert "bundled because accept_below_thresholds is set" in capsys.readouterr().err
+    val = json.loads(out.read_text())["validation"]
+    acc = val["acceptance"]
+    assert acc["passed"] is True and acc["overridden"] is False  # the thresholds were met
+    assert val["verdict"]["status"] == "red" and val["verdict"]["overridden"] is True  # the verdict was not
 
     import erg
 
@@ -71,3 +85,22 @@ def test_the_python_front_door_refuses_and_records_the_same(graded):
         sysid.bundle(MODEL, certs, validation=strict)
     doc = sysid.bundle(MODEL, certs, validation=strict, accept_below_thresholds=True)
     assert doc["validation"]["acceptance"]["overridden"] is True
+
+
+def test_a_red_bundle_is_not_exported_unless_accepted(graded, tmp_path, capsys):
+    from erg.bundle import content_digest
+
+    out = graded / "red-accepted.json"
+    assert _bundle(graded, "lenient", out, "--accept-below-thresholds") == 0
+    capsys.readouterr()
+    assert main(["export-c", str(out), "--out", str(tmp_path / "c1")]) == 0  # accepted when bundled: recorded
+    assert "verdict is FAIL (red), exported anyway" in capsys.readouterr().err
+    doc = json.loads(out.read_text())  # a red bundle that does not record the override (an older sysid)
+    del doc["validation"]["verdict"]["overridden"]
+    doc["bundle_id"] = content_digest(doc)
+    old = tmp_path / "old-red.json"
+    old.write_text(json.dumps(doc))
+    assert main(["export-c", str(old), "--out", str(tmp_path / "c2")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "FAIL (red)" in err[0] and not (tmp_path / "c2").exists()
+    assert main(["export-c", str(old), "--out", str(tmp_path / "c3"), "--accept-below-thresholds"]) == 0

@@ -111,6 +111,7 @@ def test_tampered_bundle_is_not_exported(tmp_path, capsys):
     path = make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-1.toml")
     text = path.read_text().replace('"kappa": 2.0', '"kappa": 2.5')
     path.write_text(text)
+    capsys.readouterr()  # (the bundle's own warning: no validation given)
     assert main(["export-c", str(path), "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err
     assert "bundle_id mismatch" in err and len(err.strip().splitlines()) == 1

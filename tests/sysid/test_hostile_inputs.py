@@ -265,7 +265,7 @@ def test_a_model_that_feeds_its_input_into_the_velocity_bundles_and_rests_at_its
         assert main(["synthesize", str(PAPER_MODEL), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c")]) == 0
         assert main(["bundle", "--model", str(PAPER_MODEL), "--certificates", str(tmp_path / "c"),
                      "--out", str(tmp_path / "b.json")]) == 0
-    assert "warning" not in capsys.readouterr().err  # the paper's model: C B = 0.06
+    assert "C B" not in capsys.readouterr().err  # the paper's model: C B = 0.06
     B = np.array(doc["continuous"]["B"])
     B[:3] = np.diag([2.0, 2.0, 2.0])  # an instantaneous velocity response to the reference
     doc["continuous"]["B"] = B.tolist()
@@ -275,7 +275,7 @@ def test_a_model_that_feeds_its_input_into_the_velocity_bundles_and_rests_at_its
         assert main(["synthesize", str(fed), "--geofence", str(GEOFENCE), "--out", str(tmp_path / "c2")]) == 0
         assert main(["bundle", "--model", str(fed), "--certificates", str(tmp_path / "c2"),
                      "--out", str(tmp_path / "b2.json")]) == 0
-    assert "warning" not in capsys.readouterr().err
+    assert "C B" not in capsys.readouterr().err  # (only the warning that no validation was given)
     b = erg.load_bundle(tmp_path / "b2.json")
     gov = erg.Governor(b)
     v = np.array([0.1, -0.2, -1.0])

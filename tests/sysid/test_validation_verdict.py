@@ -39,7 +39,7 @@ def test_true_model_passes_every_check_on_every_axis(good):
         ax = v["axes"][a]
         assert ax["status"] == "green"
         assert {k: c["passed"] for k, c in ax["checks"].items()} == {
-            "fit": True, "whiteness": True, "input_correlation": True}
+            "fit": True, "whiteness": True, "input_correlation": True, "frequency": True}
         fit = ax["checks"]["fit"]
         assert fit["fit_percent"] == good["fit_percent"][a]
         assert all(fit["fit_percent"] > b for b in fit["baselines"].values())
@@ -129,3 +129,19 @@ def test_thresholds_are_validate_options():
         with pytest.raises(ParameterError) as e:
             ValidateOptions.from_mapping(bad)
         assert e.value.parameter == next(iter(bad))
+
+
+def test_a_frequency_response_error_beyond_6_db_makes_the_verdict_amber(good):
+    """The report's own frequency check joins the verdict (issue 23 item 6): a model whose gain differs
+    from the data's frequency-response estimate by 12-23 dB in the coherent band is not green."""
+    import copy
+
+    from sysid.validation.verdict import FREQUENCY_GAIN_DB, verdict
+
+    assert verdict(good)["status"] == "green"
+    bad = copy.deepcopy(good)
+    bad["frequency_response"]["agreement"]["y"]["max_gain_error_db"] = 2 * FREQUENCY_GAIN_DB
+    v = verdict(bad)
+    assert v["status"] == "amber" and v["axes"]["y"]["status"] == "amber" and v["axes"]["x"]["status"] == "green"
+    assert v["axes"]["y"]["checks"]["frequency"]["passed"] is False
+    assert any("dB" in m for m in v["axes"]["y"]["messages"])
