@@ -93,7 +93,8 @@ def validate(model, datasets, out=None, **options):
         return stage.run(model, items, out, opts)[0]
     m = load_model(model) if isinstance(model, (str, Path)) else model
     loaded = [Dataset.load(d) if isinstance(d, (str, Path)) else d for d in items]
-    return check(m, loaded, on_training=opts.on_training, max_lag=opts.max_lag, confidence=opts.confidence)
+    return check(m, loaded, on_training=opts.on_training, max_lag=opts.max_lag, confidence=opts.confidence,
+                 predict_horizons=opts.predict_horizons)
 
 
 def certify(model, geofence, out=None, **options):

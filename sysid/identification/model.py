@@ -270,22 +270,36 @@ class StateSpaceModel:
             raise ValueError(f"u and y have different lengths: {u.shape[0]} and {y.shape[0]}")
         return estimate_x0_segment(d.A, d.B, d.C, d.D, self.y0, u - self.u0, y)
 
-    def predict(self, u, y, k: int = 1, x0=None) -> np.ndarray:
-        """k-step-ahead prediction with the steady-state Kalman predictor.
+    def predict(self, u, y=None, k: int = 1, x0=None, *, horizon: int | None = None,
+                start: str | None = None) -> np.ndarray:
+        """k-step-ahead prediction with the steady-state Kalman predictor, or from the measured state.
 
-        ``y_hat[t]`` uses outputs up to ``t - k`` and inputs up to ``t``.  Without
-        a Kalman gain (``K is None``) this is plain simulation.
+        ``predict(u, y, k)``: ``y_hat[t]`` uses outputs up to ``t - k`` and inputs up to ``t``.
+        Without a Kalman gain (``K is None``) this is plain simulation.
+
+        ``predict(dataset, horizon=H, start="measured")``: at every sample the model starts from
+        the measured position and velocity (the dataset's estimate) and rolls ``H`` samples ahead
+        on the recorded references (:mod:`sysid.identification.prediction`); returns the predicted
+        positions on the dataset's grid (NaN where no prediction starts inside a segment).
 
         Parameters
         ----------
-        u : ndarray (n_samples, m) [m];  y : ndarray (n_samples, p) [m]
+        u : ndarray (n_samples, m) [m] (or a Dataset with ``start="measured"``);  y : ndarray (n_samples, p) [m]
         k : int >= 1, prediction horizon [samples]
         x0 : ndarray (n,), initial predictor state; zero if None
+        horizon : int >= 1 [samples], with ``start="measured"``
+        start : None (the Kalman predictor) or ``"measured"``
 
         Returns
         -------
         y_hat : ndarray (n_samples, p) [m]
         """
+        if start is not None:
+            if start != "measured":
+                raise ValueError(f"start must be 'measured' (or None for the Kalman predictor), got {start!r}")
+            return self._predict_measured(u, k if horizon is None else horizon)
+        if y is None:
+            raise ValueError("predict(u, y, k) needs the outputs y (or give start='measured' and a dataset)")
         if int(k) < 1:
             raise ValueError(f"k must be >= 1, got {k}")
         k = int(k)
@@ -313,6 +327,18 @@ class StateSpaceModel:
             Z[1:] = X[:-1] @ A.T + Bu[:-1]
             X = Z
         return X @ C.T + du @ D.T + self.y0
+
+    def _predict_measured(self, dataset, horizon) -> np.ndarray:
+        from sysid.identification.prediction import predict_from_measured
+
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"horizon must be a positive number of samples, got {horizon!r}")
+        u = dataset.inputs(self.input_kinds() or ("position",))
+        out = np.full((dataset.position.shape[0], self.n_outputs), np.nan)
+        for s in dataset.segments:
+            sl = slice(s.start, s.stop)
+            out[sl] = predict_from_measured(self, u[sl], dataset.position[sl], dataset.velocity[sl], int(horizon))
+        return out
 
     # -- steady state ----------------------------------------------------------------
     def dc_gain(self) -> np.ndarray:

@@ -24,6 +24,14 @@ def _formats(v):
     return tuple(dict.fromkeys(out))
 
 
+def _horizons(v):
+    items = [a for a in v.split(",") if a.strip()] if isinstance(v, str) else list(v)
+    out = tuple(integer(minimum=1)(a) for a in items)
+    if len(out) > 16 or (out and max(out) > 100_000):
+        raise ValueError(f"at most 16 horizons of at most 100000 samples, got {v!r}")
+    return tuple(sorted(set(out)))
+
+
 @dataclass(frozen=True)
 class ValidateOptions(Options):
     """Options of the validate stage."""
@@ -40,6 +48,9 @@ class ValidateOptions(Options):
                                  convert=boolean)
     require_uncorrelated: bool = option(False, "acceptance: the residuals must not follow any past reference "
                                         "on any axis", convert=boolean)
+    predict_horizons: tuple = option((1, 10, 50), "horizons of the prediction from the measured state "
+                                     "[samples], comma-separated: metrics.json 'prediction' gives the mean position "
+                                     "error at each", convert=_horizons, metavar="H[,H...]", kind="list of int")
     formats: tuple = option(("png",), "plot formats, comma-separated (png, svg, pdf); the report embeds png "
                             "(or svg) and links the others", convert=_formats, flag="--format",
                             metavar="png[,svg,pdf]", kind="list of \"png\" | \"svg\" | \"pdf\"")
@@ -74,7 +85,8 @@ def run(model, datasets, out, options: ValidateOptions | None = None):
     data = [str(p) for p in dataset_paths(data_in)]
     sets = [Dataset.load(p) for p in data]
     result = validate(loaded, sets, on_training=options.on_training, max_lag=options.max_lag,
-                      confidence=options.confidence, model_source=model_src, dataset_sources=data)
+                      confidence=options.confidence, model_source=model_src, dataset_sources=data,
+                      predict_horizons=options.predict_horizons)
     metrics = result.metrics()
     metrics["inputs"] = {"model": model_src, "datasets": data}
     metrics.setdefault("model", {}).update(path=model_src, sha256=file_sha256(model_src))  # what these figures grade

@@ -324,6 +324,7 @@ class ValidationResult:
     notes: tuple[str, ...] = field(default_factory=tuple)
     by_role: dict = field(default_factory=dict)
     frequency: object = None
+    prediction: dict = field(default_factory=dict)
 
     @property
     def on_training(self) -> bool:
@@ -373,6 +374,9 @@ class ValidationResult:
             "prediction_fit_percent": {
                 f"k={k}": {"horizon_s": _num(k * dt), **per(f)} for k, f in self.prediction_fit.items()
             },
+            # mean position error [m] of the prediction from the measured state, per horizon [samples]
+            "prediction": {str(k): _num(e) for k, e in self.prediction.items()},
+            "prediction_dt": _num(dt),
             "baselines": {name: per(f) for name, f in self.baselines.items()},
             "baseline_rmse_m": {name: per(r) for name, r in self.baseline_rmse.items()},
             "baseline_details": {
@@ -487,6 +491,7 @@ def validate(
     min_step: float = 0.05,
     model_source: str = "model",
     dataset_sources=None,
+    predict_horizons=(1, 10, 50),
 ) -> ValidationResult:
     """Validate ``model`` on the segments of ``datasets`` it was not identified on.
 
@@ -499,6 +504,8 @@ def validate(
     confidence : float, level of the residual-test bands
     min_step : float, smallest reference jump characterised as a step [m]
     model_source, dataset_sources : names used in error messages
+    predict_horizons : sequence of int, horizons [samples] of the prediction from the measured
+        state (:func:`sysid.identification.prediction.mean_position_error`; empty: none)
 
     Returns
     -------
@@ -597,6 +604,9 @@ def validate(
             frequency = empirical_response([(s.u, s.y) for s in segs], dt, pos)
         except ValueError as exc:
             notes.append(f"no frequency-response estimate: {exc}")
+    prediction = {}
+    if per_axis and predict_horizons:
+        prediction = _measured_prediction(model, datasets, evaluated, kinds, predict_horizons, notes)
     residuals = [s.residuals for s in segs]
     kind = (
         "one-step-ahead prediction errors (Kalman predictor)"
@@ -622,7 +632,29 @@ def validate(
         notes=tuple(notes),
         by_role=by_role,
         frequency=frequency,
+        prediction=prediction,
     )
+
+
+def _measured_prediction(model, datasets, evaluated, kinds, horizons, notes) -> dict:
+    """{horizon: mean position error [m]} from the measured state on the evaluated segments."""
+    from sysid.identification.prediction import mean_position_error
+
+    by_name = {}
+    for ds in datasets:
+        u = ds.inputs(kinds or ("position",))
+        measured = ds.measured
+        for seg in ds.segments:
+            sl = slice(seg.start, seg.stop)
+            by_name[f"{ds.id}:{seg.name}"] = (u[sl], ds.position[sl], ds.velocity[sl], measured[sl])
+    chosen = [by_name[s.name] for s in evaluated if s.name in by_name]
+    if not chosen:
+        return {}
+    try:
+        return {int(h): mean_position_error(model, chosen, int(h)) for h in horizons}
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        notes.append(f"no prediction from the measured state: {exc}")
+        return {}
 
 
 def predictor_x0(model, u, y) -> np.ndarray:
