@@ -123,7 +123,13 @@ def state_map(model) -> tuple[np.ndarray, np.ndarray]:
     try:
         return state_map_of(c.A, c.C, model.y0, model.state_basis)
     except ValueError as exc:
-        raise ModelFormatError("model", str(exc)) from None
+        problem = str(exc)
+        if "rank < 6" in problem:  # name the fix (issue 23: order auto picked 1 state on x and y)
+            n = int(c.A.shape[0])
+            problem += (f": this {n}-state model cannot give the governor its state from the measured position and "
+                        "velocity; identify at least 2 states per axis (order = 6, or x=2,y=2,z=2 and up) and "
+                        "certify that model")
+        raise ModelFormatError("model", problem) from None
 
 
 FEEDFORWARD_NOTE = (
