@@ -2,7 +2,7 @@
 
 The front door (loaded on first use, so ``sysid --help`` stays fast)::
 
-    sysid.ingest, sysid.identify, sysid.validate, sysid.certify, sysid.bundle   (sysid.api)
+    sysid.ingest, sysid.identify, sysid.validate, sysid.certify, sysid.bundle, sysid.design   (sysid.api)
     sysid.N4SID, sysid.load_model, sysid.load_dataset, sysid.load_geofence
 """
 
@@ -14,6 +14,7 @@ _EXPORTS = {
     "validate": "sysid.api",
     "certify": "sysid.api",
     "bundle": "sysid.api",
+    "design": "sysid.api",
     "N4SID": "sysid.identification.n4sid",
     "load_model": "sysid.identification.model",
     "load_geofence": "sysid.certification.geofence",

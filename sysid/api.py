@@ -158,3 +158,20 @@ def bundle(model, certificates, *, validation=None, out=None, **options) -> dict
                                                 if isinstance(p, (str, Path))])
         write_bundle(out, doc)
     return doc
+
+
+def design(geofence, out=None, **options):
+    """Identification flights inside ``geofence`` (a TOML path or a Geofence): ``sysid design``.
+
+    ``options``: :class:`sysid.experiment.DesignOptions` (``signals``, ``amplitude``, ``bandwidth``, ...).
+    Returns ``{"flights": {name: array (n, 4 or 7)}, "design": dict}``; with ``out`` the CSVs and
+    design.json are written there too.
+    """
+    from sysid import experiment
+    from sysid.certification.geofence import load_geofence
+
+    opts = experiment.DesignOptions.from_mapping(options)
+    if out is not None:
+        return experiment.run(geofence, out, opts)
+    fence = load_geofence(geofence) if isinstance(geofence, (str, Path)) else geofence
+    return experiment.design(fence, opts)

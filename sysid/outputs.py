@@ -71,6 +71,11 @@ def _is_bundle(path: Path) -> bool:
     return isinstance(doc, dict) and "bundle_id" in doc and "schema_version" in doc
 
 
+def _is_design(path: Path) -> bool:
+    doc = _json(path)
+    return isinstance(doc, dict) and "flights" in doc and "pe_max_tested" in doc
+
+
 def _is_fleet(path: Path) -> bool:
     doc = _json(path)
     return isinstance(doc, dict) and "vehicles" in doc and "outliers" in doc
@@ -103,6 +108,7 @@ KINDS: dict[str, OutputKind] = {
     "scenario": OutputKind("scenario", "dir", _is_scenario, primary="metrics.json"),
     "bundle": OutputKind("bundle", "file", _is_bundle),
     "fleet": OutputKind("fleet", "dir", _is_fleet, primary="fleet.json"),
+    "design": OutputKind("design", "dir", _is_design, primary="design.json"),
 }
 """The output of every stage that writes through :func:`check_out` (ingest keeps its own check)."""
 
