@@ -27,6 +27,8 @@ from scipy.signal import lfilter
 from sysid.identification.hankel import StreamingR
 
 CHUNK = 32768
+MIN_LEAVE_ONE_OUT = 3
+"""Fewest segments for which :func:`fit_bdx0` reports leave-one-segment-out solutions."""
 
 
 @dataclass(frozen=True)
@@ -37,12 +39,17 @@ class BDX0:
     ----------
     B : ndarray (n, m);  D : ndarray (p, m);  c : ndarray (p,), output intercept [m]
     x0s : tuple of ndarray (n,), initial state of every segment
+    leave_one_out : tuple of (B, D), with ``leave_one_out=True`` and at least
+        ``MIN_LEAVE_ONE_OUT`` segments: the solution without segment ``s``, for each ``s``
+        (what each flight contributes: a gain that changes sign when one flight is left
+        out is not determined by the data); else empty
     """
 
     B: np.ndarray
     D: np.ndarray
     c: np.ndarray
     x0s: tuple
+    leave_one_out: tuple = ()
 
 
 class _Modal:
@@ -184,7 +191,7 @@ def _layout(n, m, p, d_zero, intercept):
 
 
 def fit_bdx0(A, C, segments, *, d_zero=True, intercept=True, constraints=None, chunk=CHUNK,
-             method="auto") -> BDX0:
+             method="auto", leave_one_out=False) -> BDX0:
     """Joint least squares for ``B``, ``D``, intercept ``c`` and each segment's ``x0``.
 
     Parameters
@@ -199,6 +206,8 @@ def fit_bdx0(A, C, segments, *, d_zero=True, intercept=True, constraints=None, c
         'qr': streaming QR of the regressors (backward stable);
         'normal': equilibrated normal equations (one pass of level-3 BLAS), used by
         'auto' unless the equilibrated system is ill-conditioned (then QR).
+    leave_one_out : bool, also solve without each segment in turn (``BDX0.leave_one_out``;
+        from the per-segment reductions already formed, so it costs one small solve per segment)
 
     Returns
     -------
@@ -211,14 +220,15 @@ def fit_bdx0(A, C, segments, *, d_zero=True, intercept=True, constraints=None, c
     offs, q = _layout(n, m, p, d_zero, intercept)
     constraints = _internal_constraints(constraints, n, m)
     modal = _Modal(A, C)
+    loo = leave_one_out and len(segments) >= MIN_LEAVE_ONE_OUT
     if method in ("auto", "normal"):
-        out = _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, chunk)
+        out = _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, chunk, loo)
         if out is not None:
             return out
     elif method != "qr":
         raise ValueError(f"method must be 'auto', 'qr' or 'normal', got {method!r}")
     shared = StreamingR(q + 1)
-    tops = []
+    tops, reduced = [], []
     for u, y in segments:
         acc = StreamingR(n + q + 1)
         for rows in _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
@@ -226,6 +236,8 @@ def fit_bdx0(A, C, segments, *, d_zero=True, intercept=True, constraints=None, c
         Rs = acc.factor()
         tops.append(Rs[:n])
         shared.add(Rs[n:, n:])
+        if loo:
+            reduced.append(Rs[n:, n:])
     R = shared.factor()
     theta = _solve_constrained(R[:q, :q], R[:q, q], constraints, offs, q)
     x0s = []
@@ -233,14 +245,28 @@ def fit_bdx0(A, C, segments, *, d_zero=True, intercept=True, constraints=None, c
         rhs = top[:, -1] - top[:, n:-1] @ theta
         x0, *_ = np.linalg.lstsq(top[:, :n], rhs, rcond=1e-12)
         x0s.append(x0)
-    return _result(theta, x0s, offs, n, m, p, d_zero, intercept)
+    others = []
+    for j in range(len(reduced)):
+        acc = StreamingR(q + 1)
+        for k, Rk in enumerate(reduced):
+            if k != j:
+                acc.add(Rk)
+        Rj = acc.factor()
+        others.append(_solve_constrained(Rj[:q, :q], Rj[:q, q], constraints, offs, q))
+    return _result(theta, x0s, offs, n, m, p, d_zero, intercept, others)
 
 
-def _result(theta, x0s, offs, n, m, p, d_zero, intercept) -> BDX0:
+def _bd(theta, offs, n, m, p, d_zero):
     B = theta[offs["B"]].reshape(m, n).T
     D = np.zeros((p, m)) if d_zero else theta[offs["D"]].reshape(p, m)
+    return B, D
+
+
+def _result(theta, x0s, offs, n, m, p, d_zero, intercept, others=()) -> BDX0:
+    B, D = _bd(theta, offs, n, m, p, d_zero)
     c = theta[offs["c"]] if intercept else np.zeros(p)
-    return BDX0(B=B, D=D, c=c, x0s=tuple(x0s))
+    return BDX0(B=B, D=D, c=c, x0s=tuple(x0s),
+                leave_one_out=tuple(_bd(t, offs, n, m, p, d_zero) for t in others))
 
 
 def _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
@@ -264,10 +290,11 @@ def _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
         yield rows.reshape(L * p, w)
 
 
-def _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, chunk):
-    """Normal-equation solution with x0 eliminated per segment; None if ill-conditioned."""
+def _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, chunk, loo=False):
+    """Normal-equation solution with x0 eliminated per segment; None if ill-conditioned.
+    With ``loo``, also the solutions without each segment (None if one is ill-conditioned)."""
     H = np.zeros((q + 1, q + 1))
-    blocks = []
+    blocks, reduced = [], []
     for u, y in segments:
         G = _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk)
         d = np.sqrt(np.maximum(np.diag(G), 1e-300))
@@ -277,17 +304,36 @@ def _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, c
         if ev[0] <= 1e-10 * ev[-1]:
             return None
         S = np.linalg.solve(Gxx, Gs[:n, n:])  # (n, q+1), scaled
-        red = Gs[n:, n:] - Gs[n:, :n] @ S
-        H += red * np.outer(d[n:], d[n:])
+        red = (Gs[n:, n:] - Gs[n:, :n] @ S) * np.outer(d[n:], d[n:])
+        H += red
         blocks.append((S, d))
+        if loo:
+            reduced.append(red)
     theta = _solve_normal(H, constraints, offs, q)
     if theta is None:
+        return None
+    others = [_solve_normal(rest, constraints, offs, q) for rest in _all_but_one(reduced)]
+    if any(t is None for t in others):
         return None
     x0s = []
     for S, ds in blocks:
         v = np.concatenate([theta, [-1.0]]) * ds[n:]
         x0s.append(-(S @ v) / ds[:n])
-    return _result(theta, x0s, offs, n, m, p, d_zero, intercept)
+    return _result(theta, x0s, offs, n, m, p, d_zero, intercept, others)
+
+
+def _all_but_one(terms):
+    """For each ``j``, the sum of ``terms`` without ``terms[j]`` (prefix plus suffix sums: no
+    cancellation, O(len) additions)."""
+    if not terms:
+        return []
+    zero = np.zeros_like(terms[0])
+    prefix, suffix = [zero], [zero]
+    for t in terms[:-1]:
+        prefix.append(prefix[-1] + t)
+    for t in terms[:0:-1]:
+        suffix.append(suffix[-1] + t)
+    return [prefix[j] + suffix[len(terms) - 1 - j] for j in range(len(terms))]
 
 
 def _internal_constraints(constraints, n, m):

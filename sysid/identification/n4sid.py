@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sysid import __version__
-from sysid.identification.bdx0 import estimate_x0_segment, fit_bdx0, simulate_segment
+from sysid.identification.bdx0 import BDX0, estimate_x0_segment, fit_bdx0, simulate_segment
 from sysid.data.dataset import AXES, INPUT_CHANNELS, Dataset, IOData
 from sysid.identification.delay import CONTINUOUS_APPROXIMATION, augment, shift_segment
 from sysid.errors import IdentificationError, ParameterError
@@ -56,7 +56,7 @@ from sysid.identification.subspace import Subspace
 from sysid.options import Options, boolean, declared, integer, number, option, optional
 
 STRUCTURES = ("decoupled", "full")
-OFFSETS = ("estimate", "none")
+OFFSETS = ("estimate", "per-segment", "none")
 BASES = ("position-velocity", "none")
 FACTORIZATIONS = ("auto", "qr", "correlation")
 HORIZON_SECONDS = 0.5
@@ -82,8 +82,8 @@ class N4SIDOptions(Options):
     weight: str = declared(IdentifyOptions, "weight")
     horizon: int | None = declared(IdentifyOptions, "horizon")
     d_zero: bool = option(True, "fix the feed-through D = 0", convert=boolean)
-    offsets: str = option("estimate", "estimate a constant output offset (hover trim, mocap origin), or none",
-                          choices=OFFSETS)
+    offsets: str = option("estimate", "estimate a constant output offset (hover trim, mocap origin), one per "
+                          "segment (each flight's own trim), or none", choices=OFFSETS)
     enforce_stability: bool = declared(IdentifyOptions, "enforce_stability")
     dc_gain_identity: bool = declared(IdentifyOptions, "dc_gain_identity")
     cb_zero: bool = declared(IdentifyOptions, "cb_zero")
@@ -141,6 +141,7 @@ class _Block:
     singular_values: np.ndarray
     decisions: dict
     delay_labels: tuple = ()
+    dc_loo: tuple = ()
 
 
 class N4SID:
@@ -176,10 +177,14 @@ class N4SID:
         Block rows ``i`` of the past and the future; None: about 0.5 s of samples
         (at most 60), at least ``max_order / p + 2``.
     d_zero : bool, fix the feed-through ``D = 0``
-    offsets : {'estimate', 'none'}
+    offsets : {'estimate', 'per-segment', 'none'}
         'estimate': a constant output offset ``y0`` (hover trim, mocap origin) is
         estimated -- a row of ones in the Hankel matrix (a future-input instrument)
         and an intercept in the B/D/x0 least squares; the model has ``u0 = 0``.
+        'per-segment': the same row of ones, but every segment (flight) has its own
+        offset in the least squares (each flight's trim); ``y0`` is their sample-weighted
+        mean.  With flights kept apart whose trims differ, a shared offset leaves the
+        difference to slow modes' initial states, which corrupts ``B``.
     enforce_stability : bool, reflect unstable discrete eigenvalues inside the unit circle
     dc_gain_identity : bool, constrain the DC gain to the identity (re-estimating B)
     cb_zero : bool, constrain ``C B = 0`` (continuous), making the second state block exactly the velocity
@@ -437,7 +442,7 @@ class N4SID:
         pieces, folds = _fold_pieces(segs, i + (top + 1) // 2)
         if not folds:
             raise IdentificationError(src, "delay='auto' needs training data to hold out (a longer segment)")
-        hk = DelayedHankel(i, m, p, top, constant=self._opts.offsets == "estimate")
+        hk = DelayedHankel(i, m, p, top, constant=self._opts.offsets != "none")
         factors = [hk.segment_factor(u, y, self._opts.chunk, advance) for u, y in pieces]
         fold_factors = [hk.combine([factors[j] for j in fit]) for fit, _ in folds]
         scored = []
@@ -446,7 +451,7 @@ class N4SID:
             per_fold = []
             for (fit, val), (R, J) in zip(folds, fold_factors):
                 sub = Subspace(hk.factor(R, J, d), i, m, p, self._opts.weight,
-                               constant=self._opts.offsets == "estimate")
+                               constant=self._opts.offsets != "none")
                 top_n = min(n_max, sub.max_order())
                 orders = range(1, top_n + 1) if order == "auto" else [n for n in [int(order)] if n <= top_n]
                 fit_segs, val_segs = [shifted[j] for j in fit], [shifted[j] for j in val]
@@ -497,7 +502,7 @@ class N4SID:
         labels = tuple(f"{name}[k-{lag}]" for name in in_names for lag in range(1, d + 1))
         return _Block(Ad=Ad, Bd=Bd, Ac=Ac, Bc=Bc, C=C, D=D, c=block.c, K=K, Re=block.Re,
                       x0s=(), labels=block.labels, singular_values=block.singular_values,
-                      decisions=block.decisions, delay_labels=labels)
+                      decisions=block.decisions, delay_labels=labels, dc_loo=block.dc_loo)
 
     def _identify_block(self, segs, label, dt, i, n_max, order, folds, advance) -> _Block:
         """Order selection (on ``folds`` when 'auto') and the model at the chosen order;
@@ -552,18 +557,21 @@ class N4SID:
                                   f"no candidate order gives a usable model: {failures}")
 
     def _subspace(self, segs, i, m, p, advance=None) -> Subspace:
-        const = self._opts.offsets == "estimate"
+        const = self._opts.offsets != "none"
         L, _, used = hankel_factor(segs, i, method=self._opts.factorization, chunk=self._opts.chunk,
                                    constant=const, progress=advance)
         sub = Subspace(L, i, m, p, self._opts.weight, constant=const)
         sub.factorization = used
         return sub
 
-    def _ls(self, Ad, C, segs, dt, label):
-        """B, D, c, x0s under the configured constraints; returns (BDX0, constraint report)."""
+    def _ls(self, Ad, C, segs, dt, label, leave_one_out=False):
+        """B, D, c, x0s under the configured constraints (and, with ``leave_one_out``, the solutions
+        without each segment); returns (BDX0, constraint report)."""
         cons, report = self._constraints(Ad, C, segs[0][0].shape[1], dt, label)
+        if self._opts.offsets == "per-segment":
+            return _per_segment_offsets(Ad, C, segs, self._opts.d_zero, cons, leave_one_out), report
         r = fit_bdx0(Ad, C, segs, d_zero=self._opts.d_zero, intercept=self._opts.offsets == "estimate",
-                     constraints=cons or None)
+                     constraints=cons or None, leave_one_out=leave_one_out)
         return r, report
 
     def _constraints(self, Ad, C, m, dt, label):
@@ -614,7 +622,7 @@ class N4SID:
 
     def _build(self, sub, n, segs, dt, label, decisions) -> _Block:
         A, C, cov = self._prepare(sub, n, dt, label, decisions)
-        r, cons = self._ls(A, C, segs, dt, label)
+        r, cons = self._ls(A, C, segs, dt, label, leave_one_out=True)
         return self._finish(sub, A, C, cov, r, cons, dt, label, decisions)
 
     def _prepare(self, sub, n, dt, label, decisions):
@@ -652,10 +660,12 @@ class N4SID:
         else:
             T, labels = np.eye(n), [(None, j) for j in range(n)]
         Ti = np.linalg.inv(T)
+        steady = np.linalg.inv(np.eye(n) - A)
         return _Block(
             Ad=T @ A @ Ti, Bd=T @ r.B, Ac=T @ Ac @ Ti, Bc=T @ Bc, C=C @ Ti, D=r.D, c=r.c,
             K=None if K is None else T @ K, Re=Re, x0s=tuple(T @ x for x in r.x0s), labels=labels,
             singular_values=sub.singular_values, decisions=decisions,
+            dc_loo=tuple(C @ steady @ B + D for B, D in r.leave_one_out),
         )
 
     # -- assembly ---------------------------------------------------------------------------
@@ -737,7 +747,8 @@ class N4SID:
         decisions["offsets"] = {"mode": self._opts.offsets, "y0": c.tolist(), "u0": [0.0] * m}
         decisions["d_zero"] = bool(self._opts.d_zero)
         G = -C @ np.linalg.solve(Ac, Bc) + D
-        decisions["dc_gain"] = {"value": G.tolist(), "constrained_to_identity": bool(self._opts.dc_gain_identity)}
+        decisions["dc_gain"] = {"value": G.tolist(), "constrained_to_identity": bool(self._opts.dc_gain_identity),
+                                **_dc_spread(blocks, cols, G, m, p, names)}
         decisions["stable"] = bool(is_stable_discrete(Ad))
         self._model_ = StateSpaceModel(
             dt=dt,
@@ -795,6 +806,34 @@ class N4SID:
                     if k != "self"}
         changed = [f"{k}={v!r}" for k, v in self.get_params().items() if not _same(v, defaults[k])]
         return f"{type(self).__name__}({', '.join(changed)})"
+
+
+def _per_segment_offsets(A, C, segs, d_zero, cons, leave_one_out):
+    """B, D and every segment's own output offset (``offsets='per-segment'``): the joint least
+    squares of :func:`sysid.identification.bdx0.fit_bdx0` on the model augmented by ``p``
+    constant states (``A_a = diag(A, I)``, ``C_a = [C I]``, their rows of ``B`` fixed at 0), whose
+    initial values are the segments' offsets.  Each flight's trim (hover thrust, markers moved,
+    battery) is its own, so no slow mode's initial state has to stand in for it.  The result's
+    ``c`` is the sample-weighted mean offset (what the model assumes on a new flight), its
+    ``x0s`` the states of ``A``."""
+    n, p = A.shape[0], C.shape[0]
+    m = segs[0][0].shape[1]
+    Aa = np.block([[A, np.zeros((n, p))], [np.zeros((p, n)), np.eye(p)]])
+    Ca = np.hstack([C, np.eye(p)])
+    rows = [(i * m + b) for i in range(n, n + p) for b in range(m)]  # row-major vec(B_a)
+    still = (np.eye((n + p) * m)[rows], None, np.zeros(len(rows)))
+    widen = []
+    for EB, ED, f in cons:  # constraints on B (n, m) act on the first n rows of B_a
+        EBa = np.zeros((EB.shape[0], (n + p) * m))
+        EBa[:, : n * m] = EB
+        widen.append((EBa, ED, f))
+    r = fit_bdx0(Aa, Ca, segs, d_zero=d_zero, intercept=False, constraints=[still, *widen],
+                 leave_one_out=leave_one_out)
+    weights = np.array([u.shape[0] for u, _ in segs], float)
+    offsets = np.array([x[n:] for x in r.x0s])
+    c = weights @ offsets / weights.sum()
+    return BDX0(B=r.B[:n], D=r.D, c=c, x0s=tuple(x[:n] for x in r.x0s),
+                leave_one_out=tuple((B[:n], D) for B, D in r.leave_one_out))
 
 
 def _same(a, b) -> bool:
@@ -974,6 +1013,46 @@ def _pool_folds(per_fold):
             note="; ".join(c.note for c in cs if c.note),
         ))
     return out
+
+
+DC_UNDETERMINED = 0.5
+"""A DC gain whose leave-one-segment-out standard error exceeds this fraction of its magnitude
+(zero within two standard errors: not even its sign is determined) is listed as undetermined;
+the magnitude is taken at least ``DC_NEGLIGIBLE`` times the largest gain of the same input
+(a cross-axis gain known to be about zero is determined)."""
+DC_NEGLIGIBLE = 0.1
+
+
+def _dc_spread(blocks, cols, G, m, p, names) -> dict:
+    """What each training segment contributes to the DC gain: the gain identified without each
+    segment in turn (jackknife), its standard error and the gains it leaves undetermined.
+
+    A gain the segments cannot pin down -- typically a velocity feed-forward that is nearly a
+    filtered copy of the position reference, so its steady-state gain never shows in the data --
+    swings (often in sign) when one flight is left out; the model records that instead of
+    presenting a noise-driven number as a finding.  Empty with fewer than
+    :data:`sysid.identification.bdx0.MIN_LEAVE_ONE_OUT` segments (or none from merged logs)."""
+    k = len(blocks[0].dc_loo)
+    if k == 0 or any(len(b.dc_loo) != k for b in blocks):
+        return {}
+    loo = np.zeros((k, p, m))
+    for a, b in enumerate(blocks):
+        rows = list(range(p)) if len(blocks) == 1 else [a]
+        for j, g in enumerate(b.dc_loo):
+            loo[j][np.ix_(rows, cols[a])] = g
+    se = np.sqrt((k - 1) / k * np.sum((loo - loo.mean(axis=0)) ** 2, axis=0))
+    ins = _input_names(m, p)
+    size = np.maximum(np.abs(G), DC_NEGLIGIBLE * np.abs(G).max(axis=0, keepdims=True))
+    undetermined = [f"{ins[b]} -> {_axis(a)}" for a in range(p) for b in range(m)
+                    if se[a, b] > DC_UNDETERMINED * size[a, b]]
+    return {"leave_one_segment_out": {
+        "segments": list(names),
+        "value": loo.tolist(),
+        "standard_error": se.tolist(),
+        "undetermined": undetermined,
+        "rule": f"standard error (jackknife over the training segments) above {DC_UNDETERMINED:g} x |gain| "
+                f"(|gain| at least {DC_NEGLIGIBLE:g} x the largest gain of its input)",
+    }}
 
 
 def _describe_basis(labels, texts, Ac, Bc, C, p, basis):

@@ -1,0 +1,93 @@
+"""Several short flights kept apart (issue 23 item 1): Crazyflie-class setpoint flights with a
+velocity feed-forward, each flown elsewhere in the room (:mod:`sysid.sim.multiflight`).
+
+What is asserted is invariant: held-out fit, DC gains against the true closed loop, and what the
+model says about the DC gains the flights cannot determine."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sysid.identification.bdx0 import fit_bdx0
+from sysid.identification.n4sid import N4SID
+from sysid.sim.multiflight import joined, multiflight
+from sysid.validation.metrics import fit_percent
+
+ORDER = {"x": 3, "y": 3, "z": 2}
+HORIZON = 25
+NEARLY_FILTERED = dict(leg=(1.5, 4.0), disturbance=0.05, trim=0.02, ff_tau=(0.02, 0.05), ff_lag=0.0,
+                       ff_gain=(0.95, 1.0), smoothing=0.8)
+"""One planner for every flight: the feed-forward is (almost) a fixed filter of the position setpoint."""
+PLANNERS = dict(leg=(1.5, 4.0), disturbance=0.05, ff_tau=(0.05, 0.3), ff_lag=(0.0, 0.1), ff_gain=(0.7, 1.1))
+"""Each flight's planner lags and scales its feed-forward differently: the feed-forward's own gain shows."""
+
+
+def _held_out_fit(model, flight):
+    x0 = model.estimate_x0(flight.u, flight.y)
+    return fit_percent(flight.y, model.simulate(flight.u, x0))
+
+
+def _dc(model):
+    return np.array(model.decisions["dc_gain"]["value"])
+
+
+@pytest.fixture(scope="module")
+def nearly_filtered():
+    return multiflight(0, **NEARLY_FILTERED)
+
+
+def test_leave_one_out_solutions_equal_refits_without_the_segment(nearly_filtered):
+    """fit_bdx0's leave-one-out (B, D) are the joint solutions of the other segments, on both paths."""
+    segs = [(f.u[:, [0, 3]], f.y[:, [0]]) for f in nearly_filtered.flights[:4]]
+    sub = N4SID(order=3, horizon=HORIZON)
+    sub._validate()
+    A, C = sub._subspace(segs, HORIZON, 2, 1).ac(3)
+    for method in ("normal", "qr"):
+        r = fit_bdx0(A, C, segs, method=method, leave_one_out=True)
+        assert len(r.leave_one_out) == len(segs)
+        for j, (B, D) in enumerate(r.leave_one_out):
+            ref = fit_bdx0(A, C, segs[:j] + segs[j + 1:], method=method)
+            np.testing.assert_allclose(B, ref.B, rtol=1e-4, atol=1e-6 * np.abs(ref.B).max())
+    assert fit_bdx0(A, C, segs[:2], leave_one_out=True).leave_one_out == ()
+
+
+def test_feedforward_gain_the_flights_cannot_determine_is_reported(nearly_filtered):
+    """With one planner the velocity feed-forward is nearly a filtered copy of the position setpoint,
+    so its steady-state gain never shows in flights kept apart: the model says so (it used to
+    report a noise-driven gain, of either sign, as if it were identified)."""
+    model = N4SID(order=ORDER, structure="decoupled", horizon=HORIZON).fit(list(nearly_filtered.flights[:-1])).model_
+    spread = model.decisions["dc_gain"]["leave_one_segment_out"]
+    assert spread["segments"] == [f.name for f in nearly_filtered.flights[:-1]]
+    se = np.array(spread["standard_error"])
+    assert "ref_vx -> x" in spread["undetermined"]
+    assert se[0, 3] > 0.5 * abs(_dc(model)[0, 3])
+    # the position gains are determined, and right (the closed loop tracks its setpoint)
+    for a, axis in enumerate("xyz"):
+        assert f"ref_{axis} -> {axis}" not in spread["undetermined"]
+        assert se[a, a] < 0.05 and abs(_dc(model)[a, a] - 1.0) < 0.05
+
+
+def test_feedforward_gain_of_varied_planners_is_determined_and_sensible():
+    """Flights whose planners differ expose the feed-forward gain: flights kept apart find it with
+    the sign and size of the true closed loop (1 / PID_POS_KP = 0.5 s) and call it determined."""
+    mf = multiflight(0, **PLANNERS)
+    true = mf.dc_gain()
+    model = N4SID(order=ORDER, structure="decoupled", horizon=HORIZON).fit(list(mf.flights[:-1])).model_
+    spread = model.decisions["dc_gain"]["leave_one_segment_out"]
+    G = _dc(model)
+    for a, axis in enumerate("xyz"):
+        assert f"ref_v{axis} -> {axis}" not in spread["undetermined"]
+        assert 0.5 * true[a, 3 + a] < G[a, 3 + a] < 1.5 * true[a, 3 + a]
+
+
+def test_per_segment_offsets_keep_flights_apart_at_least_as_good_as_joined():
+    """Each flight has its own trim (2 cm per axis): with one offset per flight the full model
+    identified from flights kept apart fits a held-out flight at least as well as the model of
+    the same flights joined into one record (a shared offset: 8 to 9 points worse in x and y)."""
+    mf = multiflight(1, **PLANNERS, trim=0.02)
+    train, held = list(mf.flights[:-1]), mf.flights[-1]
+    apart = N4SID(order=8, structure="full", horizon=HORIZON, offsets="per-segment").fit(train).model_
+    one = N4SID(order=8, structure="full", horizon=HORIZON).fit([joined(train)]).model_
+    assert apart.decisions["offsets"]["mode"] == "per-segment"
+    assert np.all(_held_out_fit(apart, held) >= _held_out_fit(one, held) - 0.5)
