@@ -15,11 +15,6 @@ import pytest
 from benchmarks import erg_c
 
 
-@pytest.fixture(scope="module")
-def lib():
-    return erg_c.load(erg_c.build("double"))
-
-
 def test_ten_thousand_random_steps_agree_with_the_python_runtime(lib):
     res = erg_c.run_equivalence(10_000, seed=11, lib=lib, steps_per_flight=500)
     assert res["steps"] >= 10_000

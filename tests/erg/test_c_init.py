@@ -20,11 +20,6 @@ ERG_E_MODEL = 10
 PAPER = (erg_c.PAPER_A, erg_c.PAPER_B, erg_c.PAPER_C, erg_c.PAPER_D)
 
 
-@pytest.fixture(scope="module")
-def lib():
-    return erg_c.load(erg_c.build("double"))
-
-
 def init_code(lib, flat) -> int:
     mem = ctypes.create_string_buffer(lib.shim_sizeof())
     flat = np.ascontiguousarray(flat, dtype=float)

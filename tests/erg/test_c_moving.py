@@ -26,16 +26,6 @@ FIX_EVERY = 12  # steps at 120 Hz: a fix every 0.1 s
 RADIUS = 0.15
 
 
-@pytest.fixture(scope="module")
-def lib():
-    return erg_c.load(erg_c.build("double"))
-
-
-@pytest.fixture(scope="module")
-def lib_float():
-    return erg_c.load(erg_c.build("float"))
-
-
 def _bundle(families=("wall/horizontal", "cylinder"), walls=(PAPER_WALL,)):
     b = certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=walls)
     return with_families(b, families=families)

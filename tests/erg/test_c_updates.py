@@ -17,16 +17,6 @@ from sysid.certification.geofence import parse_geofence
 from sysid.deploy.inprocess import PAPER_WALL, certified_bundle, with_geofence
 
 
-@pytest.fixture(scope="module")
-def lib():
-    return erg_c.load(erg_c.build("double"))
-
-
-@pytest.fixture(scope="module")
-def lib_float():
-    return erg_c.load(erg_c.build("float"))
-
-
 def _bundle(families=("wall/horizontal", "cylinder"), walls=(PAPER_WALL,), cells=()):
     b = certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=walls)
     return with_families(b, families=families, cells=cells)

@@ -27,16 +27,6 @@ DT = 1.0 / 120.0
 FAR = Wall("far", np.array([1.0, 0.0, 0.0]), -0.5)  # x >= 0.5: the origin is 0.5 m outside
 
 
-@pytest.fixture(scope="module")
-def lib():
-    return erg_c.load(erg_c.build("double"))
-
-
-@pytest.fixture(scope="module")
-def lib_float():
-    return erg_c.load(erg_c.build("float"))
-
-
 def _at_rest(bundle, v):
     """The model state at the equilibrium of ``v`` (S = I, offset = 0): V = 0 exactly."""
     return bundle.E @ np.asarray(v, dtype=float) + bundle.e0

@@ -78,8 +78,8 @@ def test_the_governor_flies_the_model_to_the_request_instead_of_holding():
 
 
 @pytest.mark.parametrize("real", ["double", "float"])
-def test_c_takes_the_same_map(real):
-    lib = erg_c.load(erg_c.build(real))
+def test_c_takes_the_same_map(real, request):
+    lib = request.getfixturevalue("lib" if real == "double" else "lib_float")
     b = _other_basis(seed=5)
     rng = np.random.default_rng(11)
     rec, py = erg_c.fly(b, rng, 1500, p0=np.array([0.0, 0.0, -1.0]), noise=1e-3)
