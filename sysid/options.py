@@ -226,8 +226,11 @@ def integer(minimum: int | None = None, maximum: int | None = None):
 
 
 def number(minimum: float | None = None, maximum: float | None = None, *, strict_min: bool = False,
-           strict_max: bool = False):
-    """A finite float within the bounds (``strict_*``: the bound itself excluded)."""
+           strict_max: bool = False, why: str = ""):
+    """A finite float within the bounds (``strict_*``: the bound itself excluded); ``why`` (the reason
+    for the bounds) ends the message of a value outside them."""
+    why = f" ({why})" if why else ""
+
     def convert(v):
         if _is_bool(v):
             raise ValueError(f"must be a number, got {v!r}")
@@ -238,9 +241,9 @@ def number(minimum: float | None = None, maximum: float | None = None, *, strict
         if not math.isfinite(x):
             raise ValueError(f"must be a finite number, got {v!r}")
         if minimum is not None and (x <= minimum if strict_min else x < minimum):
-            raise ValueError(f"must be {'>' if strict_min else '>='} {minimum:g}, got {x:g}")
+            raise ValueError(f"must be {'>' if strict_min else '>='} {minimum:g}, got {x:g}{why}")
         if maximum is not None and (x >= maximum if strict_max else x > maximum):
-            raise ValueError(f"must be {'<' if strict_max else '<='} {maximum:g}, got {x:g}")
+            raise ValueError(f"must be {'<' if strict_max else '<='} {maximum:g}, got {x:g}{why}")
         return x
     return convert
 

@@ -13,6 +13,12 @@ for the body-to-world attitude, ``R_paper = M R_src M^T``.  There is no
 translation, so reference velocities and accelerations rotate exactly like
 positions (:func:`position_to_paper`).  A position-only stream has no attitude:
 its all-NaN quaternions stay NaN without any rotation work.
+
+A frame is a claim about the data, and the data can contradict it: a quadrotor
+takes off from the floor and flies above it, so the source axis along which the
+pose leaves its starting level and stays above it -- never below -- is the
+altitude (:func:`vertical_axis`).  :func:`check_vertical` refuses a frame whose
+altitude axis is another one (an ENU log declared ``motive-yup``).
 """
 
 from __future__ import annotations
@@ -140,11 +146,102 @@ def _conjugate(M: np.ndarray, q: np.ndarray) -> np.ndarray:
         for a in range(0, n, _BLOCK):
             pick = slice(a, a + _BLOCK) if everywhere else rows[a : a + _BLOCK]
             c = q[pick].T  # (4, b)
-            scale = 1.0 / np.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3])
-            cols = [_combine(T[:, j], c) * scale for j in range(4)]
+            with np.errstate(over="ignore", invalid="ignore"):  # a quaternion of 1e200s (damage) gives NaN, silently
+                scale = 1.0 / np.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3])
+                cols = [_combine(T[:, j], c) * scale for j in range(4)]
             sign = np.where(cols[3] < 0, -1.0, 1.0)  # canonical: w >= 0
             block = np.empty((c.shape[1], 4))
             for j in range(4):
                 np.multiply(cols[j], sign, out=block[:, j])
             out[pick] = block
     return out.reshape(shape)
+
+
+AIRBORNE_M = 0.1
+"""Height above the starting level that counts as airborne in :func:`vertical_axis` [m] (ingest's
+default ``altitude_min``)."""
+
+
+def up_axis(frame: str) -> tuple[int, float]:
+    """The source axis (index, sign) pointing up in ``frame`` (the paper frame's -z)."""
+    up = -rotation(frame)[2]
+    j = int(np.argmax(np.abs(up)))
+    return j, float(np.sign(up[j]))
+
+
+def axis_name(axis: tuple[int, float]) -> str:
+    """``+z``, ``-y``, ... ."""
+    return ("+" if axis[1] > 0 else "-") + "xyz"[axis[0]]
+
+
+def vertical_axis(p_src: np.ndarray) -> tuple[tuple[int, float] | None, dict]:
+    """The source axis the data say is up, and the share of the log airborne along each signed axis.
+
+    For each signed source axis: its level at the start (the median of the first 2 % of the
+    frames), the share of the frames more than :data:`AIRBORNE_M` above it ("airborne") and
+    the share more than that below it (under the floor, for the up axis).  Its score is the
+    airborne share less five times the share below; the up axis is the one scoring at least
+    0.5 and 1.5 times any other, and ending where it started (within :data:`AIRBORNE_M`: the
+    drone took off from the floor and landed on it).  None when no axis is that clear (a log
+    that starts or ends in the air, a short one, a flight as long sideways as up).
+
+    Parameters
+    ----------
+    p_src : ndarray (n, 3), positions [m] in the source frame, NaN rows missing
+
+    Returns
+    -------
+    (axis (index, sign) or None, {axis name: airborne share})
+    """
+    p = np.asarray(p_src, dtype=float).reshape(-1, 3)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    shares: dict[str, float] = {}
+    if p.shape[0] < 100:
+        return None, shares
+    head = max(10, p.shape[0] // 50)
+    start, end = np.median(p[:head], axis=0), np.median(p[-head:], axis=0)
+    candidates = []
+    for j in range(3):
+        for sign in (1.0, -1.0):
+            h = sign * (p[:, j] - start[j])
+            airborne, below = float(np.mean(h > AIRBORNE_M)), float(np.mean(h < -AIRBORNE_M))
+            shares[axis_name((j, sign))] = airborne
+            candidates.append((airborne - 5.0 * below, (j, sign)))
+    candidates.sort(reverse=True)
+    if candidates[0][0] < 0.5 or candidates[0][0] < 1.5 * max(candidates[1][0], 0.0):
+        return None, shares
+    j = candidates[0][1][0]
+    if abs(end[j] - start[j]) > AIRBORNE_M:
+        return None, shares
+    return candidates[0][1], shares
+
+
+def check_vertical(path: str, frame: str, p_src: np.ndarray, *, given: bool) -> None:
+    """Refuse ``frame`` when the data rise along another axis than its up axis (see :func:`vertical_axis`).
+
+    The frame is contradicted when the data's up axis is another one and the frame's own up
+    axis is airborne for some of the log (at least 1 %) but under half of it and under half as
+    long: an ENU log declared ``motive-yup`` flies "up" only when it flies north.  A frame whose
+    up axis is never airborne (upside down) is left to ingest's "never airborne" refusal.
+
+    ``given``: the frame came from ``--frame`` (else it is the one the log declares), as the
+    message says.  Raises :class:`sysid.errors.LogFormatError` naming both axes and the frames
+    whose up axis is the data's.
+    """
+    from sysid.errors import LogFormatError
+
+    found, shares = vertical_axis(p_src)
+    declared = up_axis(frame)
+    if found is None or found == declared:
+        return
+    up = shares[axis_name(declared)]
+    if up < 0.01 or up >= 0.5 or shares[axis_name(found)] < 2 * up:
+        return  # never up along the frame's axis: ingest says "never airborne"; mostly up: not contradicted
+    fitting = [name for name in FRAMES if up_axis(name) == found]
+    who = f"--frame {frame}" if given else f"the log's frame {frame!r}"
+    hint = f"pass --frame {' or '.join(fitting)}" if fitting else "no named frame has that altitude axis"
+    raise LogFormatError(
+        path, f"{who} puts the altitude on {axis_name(declared)}, but the data rise along {axis_name(found)}: the "
+              f"pose leaves its starting level and stays above it {shares[axis_name(found)]:.0%} of the log on "
+              f"{axis_name(found)}, {shares[axis_name(declared)]:.0%} on {axis_name(declared)}; {hint}"
+    )

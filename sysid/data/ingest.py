@@ -100,6 +100,7 @@ READER_FLAGS = {
     "pose_field": "--pose-field",
     "child_frame": "--child-frame",
     "time_unit": "--time-unit",
+    "salvage": "--salvage",
 }
 """Reader options ingestion forwards (when given) and the command-line flag of each."""
 
@@ -188,6 +189,7 @@ def ingest_log(
     pose_field: str | None = None,
     child_frame: str | None = None,
     time_unit: str | None = None,
+    salvage: bool = False,
     progress=None,
     **options,
 ) -> Dataset:
@@ -208,12 +210,14 @@ def ingest_log(
     pose_field : str, field path of the pose in a message of another type (bags, MCAP; :mod:`sysid.data.logs.posefield`)
     child_frame : str, child frame id of the body on a ``/tf`` topic (:mod:`sysid.data.logs.tf`)
     time_unit : {'s', 'ms', 'us', 'ns'}, unit of a plain CSV's time column (default: detected)
+    salvage : bool, read a damaged MCAP or ROS 1 bag whatever it loses (:mod:`sysid.data.logs.salvage`)
     progress : sysid.progress.ProgressSink, optional, reports the reading and processing of a long log
     **options : see :func:`ingest_raw`
     """
     chosen = {"rigid_body": rigid_body, "columns": columns, "ref_field": ref_field,
               "ref_velocity_field": ref_velocity_field, "ref_acceleration_field": ref_acceleration_field,
-              "reference": reference, "pose_field": pose_field, "child_frame": child_frame, "time_unit": time_unit}
+              "reference": reference, "pose_field": pose_field, "child_frame": child_frame, "time_unit": time_unit,
+              "salvage": salvage or None}
     chosen = {k: v for k, v in chosen.items() if v is not None}
     allocator.tune()  # chunk-sized buffers reused, not faulted in afresh (sysid.allocator)
     raw = _HandedOver(read_log(path, fmt=fmt, pose_topic=pose_topic, ref_topic=ref_topic,
@@ -332,6 +336,7 @@ def ingest_raw(
         quality.check_reference_values(path, ref_src)
         quality.check_units(path, "pose position", pos_src, max_abs=max_position)
         quality.check_units(path, "reference", ref_src, max_abs=max_position)
+        frames.check_vertical(path, frame, pos_src, given=frame != declared)  # the data's altitude axis is the frame's
         rkeep, n_ref_dup = quality.check_reference_timestamps(path, ref_t)
         ref_t, ref_src = ref_t[rkeep], ref_src[rkeep]
         ref_extra = {name: v[rkeep] for name, v in ref_extra.items()}

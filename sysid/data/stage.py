@@ -65,6 +65,16 @@ def _duration(value) -> float:
     return x
 
 
+RATE_HZ = (1.0, 10_000.0)
+"""Grid rates ``--rate`` may ask for [Hz]: a mocap streams at 1 Hz to 10 kHz
+(:data:`sysid.data.logs.csvtime.PERIOD_RANGE_S`); 1e9 Hz would need a grid of 10^11 samples."""
+KF_R_M2 = (1e-10, 1.0)
+KF_Q_M2S3 = (1e-6, 1e4)
+"""Velocity-estimate variances ``--kf-r`` [m^2] (10 um to 1 m of mocap noise) and ``--kf-q`` [m^2/s^3]:
+within them the Kalman recursion stays well conditioned at every grid rate of :data:`RATE_HZ`
+(Q dt^3 / R <= 1e14; beyond about 1e17 its covariances are numerically singular)."""
+
+
 @dataclass(frozen=True)
 class IngestOptions(Options):
     """Options of the ingest stage (how to read a log, and how to clean it)."""
@@ -74,8 +84,8 @@ class IngestOptions(Options):
                                 convert=_text, metavar="F")
     pose_topic: str | None = option(None, "topic (or column group) of the pose", convert=_text, metavar="T")
     ref_topic: str | None = option(None, "topic (or column group) of the reference", convert=_text, metavar="T")
-    rate: float | None = option(None, "grid rate [Hz] (automatic: the mocap rate)", convert=optional(_positive),
-                                metavar="HZ")
+    rate: float | None = option(None, "grid rate [Hz], 1 to 10000 (automatic: the mocap rate)", metavar="HZ",
+                                convert=optional(number(*RATE_HZ, why="a mocap streams at 1 Hz to 10 kHz")))
     frame: str | None = option(None, "source frame: enu, nwu, motive-yup, ned (automatic: the log's)",
                                convert=_text, metavar="F")
     time_source: str = option("header", "time of a sample: header (message stamps) or log (receive time)",
@@ -101,14 +111,18 @@ class IngestOptions(Options):
                                    convert=optional(one_of("s", "ms", "us", "ns")), metavar="U")
     velocity: str = option("smoother", "velocity estimate: smoother (RTS) or filter (causal KF)",
                            choices=("smoother", "filter"))
-    kf_r: float = option(1e-6, "KF position variance [m^2]", convert=_positive, metavar="R")
-    kf_q: float = option(0.01, "KF acceleration intensity [m^2/s^3]", convert=_positive, metavar="Q")
+    kf_r: float = option(1e-6, "KF position variance [m^2], 1e-10 to 1", metavar="R",
+                         convert=number(*KF_R_M2, why="10 um to 1 m of mocap noise; the KF is ill-conditioned beyond"))
+    kf_q: float = option(0.01, "KF acceleration intensity [m^2/s^3], 1e-06 to 1e+04", metavar="Q",
+                         convert=number(*KF_Q_M2S3, why="the KF is ill-conditioned beyond"))
     gap_max: float = option(0.05, "longest gap interpolated [s]", convert=_positive, metavar="S")
     min_segment: float = option(3.0, "shortest segment kept [s]", convert=_positive, metavar="S")
     freeze_max: float = option(1.0, "longest run of frozen mocap frames (repeated bit for bit) treated as missing "
                                     "[s] (0: off)", convert=_duration, metavar="S")
     drop_duplicates: bool = option(False, "drop frames with a repeated timestamp (default: an error)",
                                    convert=boolean)
+    salvage: bool = option(False, "read a damaged MCAP or ROS 1 bag whatever its damage drops (default: refused "
+                                  "when it drops more than 1 % of the messages)", convert=boolean)
 
     def reader_options(self) -> dict:
         from sysid.data.ingest import READER_FLAGS

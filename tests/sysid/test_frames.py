@@ -51,3 +51,40 @@ def test_velocities_rotate_like_positions():
     M = frames.rotation("enu")
     np.testing.assert_array_equal(frames.position_to_paper("enu", v_enu), v_enu @ M.T)
     np.testing.assert_array_equal(frames.position_from_paper("enu", frames.position_to_paper("enu", v_enu)), v_enu)
+
+
+# -- a declared frame the data contradict (issue 26) ------------------------------------------------------
+@pytest.fixture(scope="module")
+def steps():
+    from sysid.sim.scenarios import simulate_scenario
+
+    return simulate_scenario("paper-steps", 3)
+
+
+@pytest.mark.parametrize("name", sorted(frames.FRAMES))
+def test_the_altitude_axis_is_found_in_the_data_of_every_frame(steps, name):
+    src = frames.position_from_paper(name, steps.position)
+    found, shares = frames.vertical_axis(src)
+    assert found == frames.up_axis(name) and shares[frames.axis_name(found)] > 0.8
+    frames.check_vertical("log", name, src, given=True)  # the right frame passes
+
+
+@pytest.mark.parametrize("recorded,declared", [("enu", "motive-yup"), ("motive-yup", "enu"), ("ned", "motive-yup")])
+def test_a_frame_whose_altitude_axis_the_data_contradict_is_refused_naming_both(steps, recorded, declared):
+    from sysid.errors import LogFormatError
+
+    src = frames.position_from_paper(recorded, steps.position)
+    with pytest.raises(LogFormatError) as err:
+        frames.check_vertical("log", declared, src, given=True)
+    up, found = frames.axis_name(frames.up_axis(declared)), frames.axis_name(frames.up_axis(recorded))
+    assert str(err.value).startswith(f"log: --frame {declared} puts the altitude on {up}, but the data rise along "
+                                     f"{found}")
+    assert f"pass --frame {' or '.join(n for n in frames.FRAMES if frames.up_axis(n) == frames.up_axis(recorded))}" \
+        in str(err.value)
+
+
+@pytest.mark.parametrize("cut", ["start", "end"])
+def test_no_axis_is_claimed_for_a_log_that_starts_or_ends_in_the_air(steps, cut):
+    up = np.flatnonzero(steps.position[:, 2] < -1.0)
+    part = steps.position[up[0] + 600:] if cut == "start" else steps.position[: up[-1] - 600]
+    assert frames.vertical_axis(frames.position_from_paper("enu", part))[0] is None

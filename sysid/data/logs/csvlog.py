@@ -16,7 +16,9 @@ published, blank before the first publication).  Optional column groups:
   ``ref_ax, ref_ay, ref_az`` [m/s^2] (trajectory setpoints with feed-forward),
   held like the reference position.
 
-A group is either wholly present or absent.  A CSV therefore knows a
+A group is either wholly present or absent.  A cell is a number or blank (``nan`` too);
+any other text is an error naming its column and row, and a ``columns`` mapping that
+reads one column as two quantities is refused.  A CSV therefore knows a
 reference step only at the first row after it: steps read back up to one frame
 late compared with a bag or MCAP log of the same flight.
 
@@ -58,6 +60,9 @@ OPTIONAL_GROUPS: dict[str, tuple[str, ...]] = {
 
 
 sha256_file = file_sha256  # the one content hash (sysid.digest)
+MISSING = ("", "nan", "NaN", "NAN", "-nan")
+"""Cells read as a missing value (blank, or NaN as numbers print it); any other text (NA, null, None, ...)
+is a non-numeric cell, an error naming it."""
 
 
 def held_reference(t_ns: np.ndarray, ref_t_ns: np.ndarray, ref_position: np.ndarray) -> np.ndarray:
@@ -165,7 +170,7 @@ def _read_table(path: Path):
     try:
         with warnings.catch_warnings():  # pandas' DtypeWarning/ParserWarning would add lines to stderr
             warnings.simplefilter("ignore")
-            table = pd.read_csv(path, skipinitialspace=True, low_memory=False)
+            table = pd.read_csv(path, skipinitialspace=True, low_memory=False, keep_default_na=False, na_values=MISSING)
     except pd.errors.EmptyDataError:
         raise LogFormatError(str(path), "file is empty") from None
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
@@ -211,7 +216,19 @@ def _resolve_columns(path: Path, table, columns: dict[str, str] | None, need_ref
             str(path),
             f"missing column(s) {shown}; map them with --columns NAME=COLUMN{hint}",
         )
-    return {name: mapping[name] for name in CANONICAL if name in wanted}
+    out = {name: mapping[name] for name in CANONICAL if name in wanted}
+    _check_distinct(out)
+    return out
+
+
+def _check_distinct(mapping: dict[str, str]) -> None:
+    """Refuse a mapping that reads one column as two quantities (``--columns py=px``)."""
+    seen: dict[str, str] = {}
+    for name, col in mapping.items():
+        if col in seen:
+            raise InputError("--columns", f"column {col!r} is mapped to both {seen[col]} and {name}; "
+                                          "each quantity needs a column of its own")
+        seen[col] = name
 
 
 def _times(path: Path, table, column: str, time_unit: str | None) -> tuple[np.ndarray, str]:
@@ -303,8 +320,10 @@ def read(
     quat[np.any(np.isnan(quat), axis=1) | np.any(np.isnan(pos), axis=1)] = np.nan
     pose = PoseStream(t_ns, pos, quat, source=",".join(mapping[c] for c in POSITION), type_name="csv")
     if reference is not None:
+        side = sideref.read(reference, time_unit or unit)
+        sideref.check_against_pose(reference, path, t_ns, pos, side, time_unit=time_unit or unit)
         return RawLog(path=str(path), sha256=sha256_file(path), format=FORMAT, pose=pose,
-                      reference=sideref.read(reference, time_unit or unit), frame=FRAME, time_source=time_source)
+                      reference=side, frame=FRAME, time_source=time_source)
     ref = group(REFERENCE)
     extra = {name: group(OPTIONAL_GROUPS[name]) for name in ("velocity", "acceleration")}
     has_ref = ~np.any(np.isnan(ref), axis=1)
@@ -353,6 +372,7 @@ def _proposal(table, columns) -> tuple[dict[str, str], list[str]]:
     for k, v in csvguess.guess([c for c in names if c not in mapping.values()]).items():
         mapping.setdefault(k, v)
     mapping.update(columns or {})
+    _check_distinct({n: mapping[n] for n in CANONICAL if n in mapping and mapping[n] in names})
     for group in OPTIONAL_GROUPS.values():
         if not all(n in mapping and mapping[n] in names for n in group):
             for n in group:

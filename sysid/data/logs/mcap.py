@@ -35,6 +35,7 @@ from sysid.errors import LogFormatError
 from sysid.data.logs import cdr, posefield, rosmsg, setpoint, sideref, tf
 from sysid.data.logs.mcap_scan import CHUNK_SIZE, CdrSink, Scan, scan
 from sysid.data.logs.registry import DEFAULT_FRAME
+from sysid.data.logs.salvage import verdict as salvage_verdict
 from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream, check_time_source
 
 LIBRARY = f"sysid-geofence/{__version__}"
@@ -791,9 +792,14 @@ def read_mcap(
     pose_field: str | None = None,
     child_frame: str | None = None,
     reference: str | os.PathLike | None = None,
+    salvage: bool = False,
     progress=None,
 ) -> RawLog:
-    """Read pose and reference from an MCAP file of CDR or JSON messages (see :func:`read`)."""
+    """Read pose and reference from an MCAP file of CDR or JSON messages (see :func:`read`).
+
+    A damaged file (a chunk failing its CRC check, a record past the end of a complete file)
+    is refused unless what it loses is small or ``salvage`` is true
+    (:func:`sysid.data.logs.salvage.verdict`)."""
     path_s = _path_str(path)
     check_time_source(time_source)
     rosmsg.check_field_options(ref_topic, ref_field, ref_velocity_field, ref_acceleration_field, pose_topic, pose_field)
@@ -805,6 +811,7 @@ def read_mcap(
         wanted = _decoding(wanted)
     digest = BackgroundSha256(path_s)  # beside the scan, on the other core
     result = scan(path_s, wanted, progress)
+    damage = salvage_verdict(path_s, result.losses, result.n_messages, _first_log_ns(result), salvage)
     if result.n_messages == 0:
         if result.truncated_at is not None:
             raise LogFormatError(path_s, "truncated MCAP file: no complete message could be read")
@@ -818,7 +825,7 @@ def read_mcap(
         raise LogFormatError(path_s, f"--child-frame applies to a TF topic; pose topic {pose_name!r} is "
                              f"{result.type_name(result_topic_id(result, pose_name))}")
     by_topic = {ch.topic: cid for cid, ch in result.channels.items()}
-    warnings = list(result.warnings)
+    warnings = damage + list(result.warnings)
     streams = {}
     used = {}
     pose_rows = None
@@ -854,6 +861,7 @@ def read_mcap(
                       **pose_extras(pose_rows))
     if ref_name is None:
         ref = sideref.read(reference)
+        sideref.check_against_pose(reference, path_s, pose.t_ns, pose.position, ref, time_unit="ns")
     else:
         t, m = streams["reference"]
         ref = ReferenceStream(t, m.position, ref_name, rosmsg.normalize_type(result.type_name(by_topic[ref_name])),
@@ -872,6 +880,13 @@ def read_mcap(
         time_source=used["pose"],
         warnings=tuple(warnings),
     )
+
+
+def _first_log_ns(result: Scan) -> int | None:
+    """Earliest log time of the messages read or lost [ns] (None: none)."""
+    times = [int(t.min()) for parts in result.log_ns.values() for t in parts if t.size]
+    times += [x.start_ns for x in result.losses if x.start_ns is not None]
+    return min(times, default=None)
 
 
 def list_channels(path: str | os.PathLike, *, child_frame: str | None = None) -> list[ChannelInfo]:

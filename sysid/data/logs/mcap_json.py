@@ -240,6 +240,7 @@ def read(
     pose_field: str | None = None,
     child_frame: str | None = None,
     reference: str | os.PathLike | None = None,
+    salvage: bool = False,
     progress=None,
 ) -> RawLog:
     """Read the pose and the reference of an MCAP log of JSON messages.
@@ -250,7 +251,7 @@ def read(
     return mcap.read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
                                rigid_body=rigid_body, ref_field=ref_field, ref_velocity_field=ref_velocity_field,
                                ref_acceleration_field=ref_acceleration_field, pose_field=pose_field,
-                               child_frame=child_frame, reference=reference, progress=progress)
+                               child_frame=child_frame, reference=reference, salvage=salvage, progress=progress)
 
 
 def list_channels(path: str | os.PathLike, *, child_frame: str | None = None) -> list[ChannelInfo]:

@@ -174,6 +174,7 @@ def read(
     pose_field: str | None = None,
     child_frame: str | None = None,
     reference: str | os.PathLike | None = None,
+    salvage: bool = False,
     progress=None,
 ) -> RawLog:
     """Read the pose and the reference of an MCAP log (ROS 2 CDR, ROS 1 ``ros1msg``, JSON channels too).
@@ -194,6 +195,9 @@ def read(
         (required with it), for pose topics of any type (see :mod:`sysid.data.logs.posefield`)
     child_frame : str, optional, child frame id of the body on a TF topic (see :mod:`sysid.data.logs.tf`)
     reference : path, optional, side reference CSV replacing a reference topic (:mod:`sysid.data.logs.sideref`)
+    salvage : bool, read a damaged file (chunks failing their CRC check, damaged records) whatever
+        it loses; by default a loss beyond :data:`sysid.data.logs.salvage.MAX_FRACTION` of its
+        messages is refused
     progress : sysid.progress.ProgressSink, optional, reports the bytes read of a long file
 
     Returns
@@ -206,12 +210,13 @@ def read(
     Raises
     ------
     LogFormatError
-        Empty, not MCAP, truncated with nothing readable, unknown/wrong-type/ambiguous topics.
+        Empty, not MCAP, truncated with nothing readable, damaged beyond what a salvage drops,
+        unknown/wrong-type/ambiguous topics.
     """
     return mcap.read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
                      rigid_body=rigid_body, ref_field=ref_field, ref_velocity_field=ref_velocity_field,
                      ref_acceleration_field=ref_acceleration_field, pose_field=pose_field, child_frame=child_frame,
-                     reference=reference, progress=progress)
+                     reference=reference, salvage=salvage, progress=progress)
 
 
 def list_channels(path: str | os.PathLike, *, child_frame: str | None = None) -> list[ChannelInfo]:

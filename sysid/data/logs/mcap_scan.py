@@ -10,6 +10,17 @@ of the wanted channels are gathered into ``(n, length)`` byte matrices by
 strided-window indexing.  Schema, Channel and Metadata records are parsed by
 the mcap library's own record classes.
 
+Integrity is checked, not assumed.  A chunk whose decompressed records do not
+match its ``uncompressed_crc`` (or that does not decompress) is damage: its
+messages are dropped and counted from the MessageIndex records that follow it.
+A file that ends with a valid footer is complete, so a record running past its
+end is damage too, not a cut: the scan resumes at the next chunk the summary
+indexes.  The summary's Statistics record counts the messages the file holds,
+so whatever the scan could not read is counted exactly; the data section's CRC
+(DataEnd) is checked when the writer set one.  Each damaged place is a
+:class:`sysid.data.logs.salvage.Loss` in :attr:`Scan.losses`, for the reader to
+judge (:func:`sysid.data.logs.salvage.verdict`).
+
 Progress (an optional :class:`sysid.progress.ProgressSink`) is reported by
 bytes of the file, once per chunk; the number of messages the file holds is
 estimated from the first chunk, so a short file reports nothing.
@@ -20,6 +31,7 @@ from __future__ import annotations
 import io
 import os
 import struct
+import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,14 +40,16 @@ from sysid import allocator
 from sysid.errors import LogFormatError
 from sysid.progress import Progress, SinkLike
 from sysid.data.logs import cdr
+from sysid.data.logs.salvage import Loss
 
 MAGIC = b"\x89MCAP0\r\n"
 CHUNK_SIZE = 1 << 20
 """Chunk size of written files, and the batch size of loose (unchunked) messages [bytes]."""
 
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-_OP_MESSAGE_INDEX = 0x07
-_OP_METADATA = 0x0C
+_OP_MESSAGE_INDEX, _OP_CHUNK_INDEX, _OP_STATISTICS, _OP_METADATA, _OP_DATA_END = 0x07, 0x08, 0x0B, 0x0C, 0x0F
+_FOOTER = 1 + 8 + 20  # opcode, length, summary_start, summary_offset_start, summary_crc
+_DATA_END = 1 + 8 + 4
 _REC = struct.Struct("<BQ")
 _MSG_HEAD = 2 + 4 + 8 + 8  # channel id, sequence, log time, publish time
 _HEAD = np.dtype({"names": ["opcode", "length", "channel", "log"], "formats": ["u1", "<u8", "<u2", "<i8"],
@@ -61,6 +75,7 @@ class Scan:
     profile : str, MCAP header profile (``ros2`` for ROS 2 logs)
     truncated_at : int or None, byte offset of the first incomplete record of a truncated file
     size : int, file size [bytes] (set for a truncated file)
+    losses : list of :class:`sysid.data.logs.salvage.Loss`, the damaged places whose messages were dropped
     """
 
     schemas: dict = field(default_factory=dict)
@@ -73,6 +88,7 @@ class Scan:
     profile: str = ""
     truncated_at: int | None = None
     size: int = 0
+    losses: list = field(default_factory=list)
 
     def type_name(self, channel_id: int) -> str:
         ch = self.channels[channel_id]
@@ -392,13 +408,14 @@ class _Scanner:
 
     # -- top level -----------------------------------------------------------
     def _chunk(self, body: bytes, complete: bool, index: list | None = None) -> str:
-        """Decompress and process one chunk: ``ok``, ``cut`` (file ends inside it) or ``corrupt``;
-        ``index``: the bodies of the MessageIndex records that followed it."""
+        """Decompress and process one chunk: ``ok``, ``cut`` (file ends inside it), or why it is
+        damaged (``does not decompress``, ``fails its CRC check``, ...); ``index``: the bodies of
+        the MessageIndex records that followed it."""
         head = 8 + 8 + 8 + 4
-        bad = "corrupt" if complete else "cut"
+        bad = "is not a valid chunk record" if complete else "cut"
         if len(body) < head + 4:
             return bad
-        usize = struct.unpack_from("<Q", body, 16)[0]
+        usize, crc = struct.unpack_from("<QI", body, 16)
         (clen,) = struct.unpack_from("<I", body, head)
         compression = body[head + 4 : head + 4 + clen].decode("utf-8", "replace")
         at = head + 4 + clen
@@ -428,7 +445,9 @@ class _Scanner:
         except LogFormatError:
             raise
         except Exception:  # corrupt or cut compressed data: nothing of this chunk is usable
-            return bad
+            return f"does not decompress ({compression})" if complete else bad
+        if intact and (len(buf) != usize or (crc and zlib.crc32(buf) != crc)):
+            return "fails its CRC check" if len(buf) == usize else "decompresses to the wrong size"
         self._block(buf, self._indexed(buf, index) if index and intact else None)
         return "ok" if intact else bad
 
@@ -465,6 +484,9 @@ class _Scanner:
         with open(path, "rb") as fh:
             if fh.read(8) != MAGIC:
                 raise LogFormatError(path, "not an MCAP file (bad magic bytes)")
+            tail = _Tail.read(path, fh, size)
+            fh.seek(8)
+            crc = zlib.crc32(MAGIC) if tail.data_crc else None  # the data section's, when the writer set one
             footer = False
             at = fh.tell()
             pending = None  # a complete chunk (at, body, end), processed once its MessageIndex records are read
@@ -477,10 +499,16 @@ class _Scanner:
                 c_at, c_body, c_end = pending
                 pending = None
                 self._read = c_end / size
-                if self._chunk(c_body, True, index) == "corrupt":
-                    self.scan.warnings.append(f"chunk at byte {c_at} is corrupt: its messages were skipped")
+                why = self._chunk(c_body, True, index)
+                if why != "ok":
+                    self.scan.losses.append(_chunk_loss(c_at, c_body, index, why))
                 index.clear()
                 self._report(c_end, size)
+
+            def take(head: bytes, body: bytes) -> None:
+                nonlocal crc
+                if crc is not None:
+                    crc = zlib.crc32(body, zlib.crc32(head, crc))
 
             while True:
                 at = fh.tell()
@@ -488,16 +516,34 @@ class _Scanner:
                 if len(head) < 9:
                     break
                 op, ln = _REC.unpack(head)
+                if tail.complete and at != tail.data_end and (at + 9 + ln > tail.data_end or op == _OP_FOOTER
+                                                              or op == _OP_HEADER and at > 8):
+                    # a complete file: a record past the data section is damage, not a cut
+                    flush()
+                    resume = tail.next_chunk(at)
+                    self.scan.losses.append(tail.skipped(at, resume))
+                    if resume is None:
+                        break
+                    crc = None  # the data CRC cannot hold any more: the damage is already reported
+                    fh.seek(resume)
+                    continue
                 avail = min(ln, size - at - 9)
                 if op == _OP_MESSAGE_INDEX and pending is not None:
                     body = fh.read(avail)
                     if len(body) < ln:
                         break
+                    take(head, body)
                     index.append(body)
                     continue
                 flush()
+                if op == _OP_DATA_END and tail.complete:
+                    if crc is not None and crc != tail.data_crc and not self.scan.losses:
+                        self.scan.losses.append(Loss("the data section", "fails its CRC check (the damage lies outside "
+                                                     "the chunks: schemas, channels, metadata or message indexes)"))
+                    break
                 if op == _OP_CHUNK:
                     body = fh.read(avail)
+                    take(head, body)
                     if avail == ln:
                         pending = (at, body, fh.tell())
                         continue
@@ -511,6 +557,7 @@ class _Scanner:
                     body = fh.read(avail)
                     if len(body) < ln:
                         break
+                    take(head, body)
                     loose += head + body
                     if len(loose) > CHUNK_SIZE:
                         self._read = fh.tell() / size
@@ -522,6 +569,7 @@ class _Scanner:
                     body = fh.read(avail)
                     if len(body) < ln:
                         break
+                    take(head, body)
                     if op == _OP_SCHEMA:
                         self._schema(body)
                     elif op == _OP_CHANNEL:
@@ -541,12 +589,17 @@ class _Scanner:
                     continue
                 if at + 9 + ln > size:
                     break
-                fh.seek(ln, io.SEEK_CUR)
+                if crc is not None:
+                    take(head, fh.read(ln))
+                else:
+                    fh.seek(ln, io.SEEK_CUR)
             flush()
             if loose:
                 self._read = 1.0
                 self._block(bytes(loose))
-            if not footer and not self._cut:
+            if tail.complete:
+                tail.account(self.scan)
+            elif not footer and not self._cut:
                 self._truncated(at, size)
         return self.scan
 
@@ -554,6 +607,106 @@ class _Scanner:
         self._cut = True
         self.scan.truncated_at = at
         self.scan.size = size
+
+
+def _chunk_loss(at: int, body: bytes, index: list, why: str) -> Loss:
+    """The :class:`Loss` of the damaged chunk record at byte ``at``: its message count and
+    log-time range from the MessageIndex records that followed it (else the range its header says)."""
+    times = []
+    for b in index:
+        if len(b) >= 6:
+            (n,) = struct.unpack_from("<I", b, 2)
+            n = min(n, len(b) - 6) // 16
+            times.append(np.frombuffer(b, "<u8", 2 * n, 6)[0::2])
+    t = np.concatenate(times).astype(np.int64) if times else np.zeros(0, np.int64)
+    if t.size:
+        return Loss(f"chunk at byte {at}", why, int(t.size), int(t.min()), int(t.max()))
+    start, end = struct.unpack_from("<QQ", body, 0) if len(body) >= 16 else (None, None)
+    ok = start is not None and start <= end < 1 << 63
+    return Loss(f"chunk at byte {at}", why, None, int(start) if ok else None, int(end) if ok else None)
+
+
+@dataclass
+class _Tail:
+    """What the end of a complete MCAP file says: where its data section ends, its data CRC,
+    its chunks (ChunkIndex records) and how many messages it holds (Statistics)."""
+
+    complete: bool = False
+    data_end: int = 0
+    data_crc: int = 0
+    chunks: list = field(default_factory=list)
+    message_count: int | None = None
+
+    @classmethod
+    def read(cls, path: str, fh, size: int) -> "_Tail":
+        """The tail of ``fh``; not ``complete`` when the file lacks a valid footer (a cut recording)."""
+        out = cls()
+        at = size - 8 - _FOOTER
+        if at < 8:
+            return out
+        fh.seek(at)
+        raw = fh.read(_FOOTER + 8)
+        if raw[-8:] != MAGIC or raw[0] != _OP_FOOTER or struct.unpack_from("<Q", raw, 1)[0] != 20:
+            return out
+        summary_start, _, summary_crc = struct.unpack_from("<QQI", raw, 9)
+        end = summary_start if 8 < summary_start <= at else at
+        if summary_start and end == summary_start:
+            fh.seek(summary_start)
+            summary = fh.read(at - summary_start)
+            if summary_crc == 0 or zlib.crc32(raw[:9 + 16], zlib.crc32(summary)) == summary_crc:
+                out._summary(path, summary)  # a damaged summary is not trusted
+        if end - _DATA_END >= 8:
+            fh.seek(end - _DATA_END)
+            rec = fh.read(_DATA_END)
+            if rec[0] == _OP_DATA_END and struct.unpack_from("<Q", rec, 1)[0] == 4:
+                out.complete, out.data_end = True, end - _DATA_END
+                out.data_crc = struct.unpack_from("<I", rec, 9)[0]
+        return out
+
+    def _summary(self, path: str, buf: bytes) -> None:
+        from mcap.records import ChunkIndex, Statistics
+
+        at = 0
+        while at + 9 <= len(buf):
+            op, ln = _REC.unpack_from(buf, at)
+            body = buf[at + 9 : at + 9 + ln]
+            if op == _OP_CHUNK_INDEX:
+                c = _read_record(path, ChunkIndex, body)
+                self.chunks.append((c.chunk_start_offset, c.message_start_time, c.message_end_time))
+            elif op == _OP_STATISTICS:
+                self.message_count = _read_record(path, Statistics, body).message_count
+            at += 9 + ln
+        self.chunks.sort()
+
+    def next_chunk(self, at: int) -> int | None:
+        """Offset of the first indexed chunk after byte ``at`` (None: none)."""
+        return next((c for c, _, _ in self.chunks if c > at), None)
+
+    def skipped(self, at: int, resume: int | None) -> Loss:
+        """The :class:`Loss` of the bytes from ``at`` to ``resume`` (the data section's end when None)."""
+        stop = self.data_end if resume is None else resume
+        inside = [(s, e) for c, s, e in self.chunks if at <= c < stop]
+        start, end = (min(s for s, _ in inside), max(e for _, e in inside)) if inside else (None, None)
+        return Loss(f"bytes {at} to {stop}", "do not hold valid records (a damaged record length?)", None, start, end)
+
+    def account(self, scan: Scan) -> None:
+        """Count what the scan could not read against the Statistics record: the losses of unknown
+        size share the difference (one of them: exactly), a difference nothing explains is a loss.
+        A data section failing its CRC stays of unknown loss: what it damaged is not known."""
+        if self.message_count is None:
+            return
+        missing = self.message_count - scan.n_messages - sum(x.count for x in scan.losses if x.count is not None)
+        unknown = [i for i, x in enumerate(scan.losses) if x.count is None and x.where != "the data section"]
+        if len(unknown) == 1 and missing >= 0:
+            i = unknown[0]
+            scan.losses[i] = Loss(scan.losses[i].where, scan.losses[i].why, missing, scan.losses[i].start_ns,
+                                  scan.losses[i].end_ns)
+        elif not unknown and missing > 0 and not any(x.where == "the data section" for x in scan.losses):
+            scan.losses.append(Loss("the data section", f"holds {scan.n_messages} readable messages; its summary "
+                                    f"counts {self.message_count}", missing))
+        elif missing < 0:  # records read from damaged bytes: what they hold is not to be trusted
+            scan.losses.append(Loss("the data section", f"holds {scan.n_messages} message records; its summary "
+                                    f"counts {self.message_count} (records read from damaged bytes?)"))
 
 
 def scan(path: str | os.PathLike, gather=lambda channel, schema: False, progress: SinkLike | None = None) -> Scan:

@@ -12,15 +12,23 @@ Layout, as Motive writes it (Format Version 1.23)::
     0,0.000000000,<qx>,<qy>,<qz>,<qw>,<px>,<py>,<pz>,...
 
 Each rigid body has quaternion X, Y, Z, W then position X, Y, Z; occluded
-frames are blank cells.  A position-only export has no Rotation columns for the
-body (its quaternion is then all NaN); an export whose Rotation Type is not
-Quaternion (Euler angles) is read for its positions alone, with a warning.  The
-frame is Motive's default ``motive-yup``.  Motive does not record the commanded
-reference, so it travels in a side file ``<stem>.reference.csv`` with columns
-``time,ref_x,ref_y,ref_z`` (seconds on the Motive ``Time (Seconds)`` base; same
-frame and length units as the export), and optionally the reference velocity
-``ref_vx,ref_vy,ref_vz`` [units/s] and acceleration ``ref_ax,ref_ay,ref_az``
-[units/s^2] of trajectory setpoints.
+frames are blank cells (any other cell that is not a number is an error).  A
+position-only export has no Rotation columns for the body (its quaternion is
+then all NaN).  Units and conventions are read from the metadata row, or the
+export is refused: positions are converted from its ``Length Units`` to metres
+(an export that does not state them is refused); an export whose Rotation Type
+is an Euler order (``XYZ``, ...) is read for its positions alone, with a warning
+(the file states neither the angle unit nor whether the rotations are intrinsic),
+and one whose Rotation Type contradicts its Rotation columns (an Euler type over
+X, Y, Z, W columns) is refused.  The frame is Motive's default ``motive-yup``.
+Motive does not record the commanded reference, so it travels in a side file
+``<stem>.reference.csv`` with columns ``time,ref_x,ref_y,ref_z`` (seconds on the
+Motive ``Time (Seconds)`` base; same frame and length units as the export), and
+optionally the reference velocity ``ref_vx,ref_vy,ref_vz`` [units/s] and
+acceleration ``ref_ax,ref_ay,ref_az`` [units/s^2] of trajectory setpoints.  The
+side file states no unit, so it is checked against the pose it commands
+(:func:`sysid.data.logs.sideref.check_against_pose`): one whose times are in ms,
+or whose values are in metres beside an export in millimetres, is refused.
 
 Times: ``t_ns = epoch + round(Time (Seconds) * 1e9)`` where ``epoch`` is the
 ``Capture Start Time`` of the metadata row read as UTC (Motive writes local
@@ -39,6 +47,7 @@ import numpy as np
 from sysid.atomic import atomic_file
 from sysid.errors import InputError, LogFormatError
 from sysid.data.frames import position_from_paper, quaternion_from_paper
+from sysid.data.logs import sideref
 from sysid.data.logs.csvlog import change_points, format_seconds, sha256_file
 from sysid.data.logs.rosmsg import median_rate
 from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream, check_time_source
@@ -58,6 +67,8 @@ _REFERENCE_GROUPS = {
 }
 """Columns of the side reference file (after ``time``); velocity and acceleration optional."""
 _MAX_HEADER_LINES = 64
+MISSING = ("", "nan", "NaN", "NAN", "-nan")
+"""Cells read as a missing value (blank, or a NaN as numbers print it); any other text is an error."""
 
 
 def reference_path(path: str | Path) -> Path:
@@ -238,8 +249,8 @@ class _Header:
         self.rotation = self.meta.get("Rotation Type")
         units = self.meta.get("Length Units")
         if units is None:
-            self.warnings.append("no Length Units in the metadata row; assuming Meters")
-            units = "Meters"
+            raise LogFormatError(path, "the metadata row states no Length Units, so the unit of the positions is "
+                                       f"unknown; re-export it from Motive (which writes one of {', '.join(UNITS)})")
         if units not in UNITS:
             raise LogFormatError(path, f"unknown Length Units {units!r}; expected one of {', '.join(UNITS)}")
         self.units = units
@@ -308,6 +319,12 @@ class _Header:
         if not has_rotation:
             return [], pos
         if self.rotation != "Quaternion":
+            axes = [self.columns[j] for j in range(2, len(self.columns))
+                    if self.names[j] == name and self.kinds[j] == "Rotation"]
+            if self.rotation is not None and "W" in axes:
+                raise LogFormatError(
+                    str(self.path), f"Rotation Type is {self.rotation!r} (Euler angles), but rigid body {name!r} has "
+                    f"Rotation columns {', '.join(axes)} (a quaternion): the header contradicts itself; re-export it")
             warning = (f"Rotation Type is {self.rotation!r}; only quaternions are read, "
                        "so the orientation is left out (positions only)")
             if warning not in self.warnings:
@@ -353,6 +370,8 @@ class _Header:
                 usecols=[1, *cols],
                 encoding="utf-8-sig",
                 skip_blank_lines=True,
+                keep_default_na=False,
+                na_values=MISSING,  # an occluded frame is blank; text such as NA or null is not a number
             )
         except pd.errors.EmptyDataError:
             raise LogFormatError(str(self.path), "export has a header but no data rows") from None
@@ -455,12 +474,15 @@ def read(
     quat[missing | np.any(np.isnan(quat), axis=1)] = np.nan
     ref_path = Path(reference) if reference is not None else reference_path(path)
     ref_t, ref_p, ref_v, ref_a = _read_reference(path, ref_path, header.scale, header.epoch_ns)
+    ref = ReferenceStream(ref_t, ref_p, source=str(ref_path), type_name="csv", velocity=ref_v, acceleration=ref_a)
+    sideref.check_against_pose(ref_path, path, t_ns, pos, ref, time_unit="s", length_unit=header.units,
+                               metres_per_unit=header.scale, origin_ns=header.epoch_ns)
     return RawLog(
         path=str(path),
         sha256=sha256_file(path),
         format=FORMAT,
         pose=PoseStream(t_ns, pos, quat, source=body, type_name="motive-csv rigid body"),
-        reference=ReferenceStream(ref_t, ref_p, source=str(ref_path), type_name="csv", velocity=ref_v, acceleration=ref_a),
+        reference=ref,
         frame=FRAME,
         time_source=time_source,
         warnings=tuple(header.warnings),

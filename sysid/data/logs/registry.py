@@ -104,6 +104,6 @@ def detect(path: str | Path) -> str:
     if suffix == ".ulg" or head.startswith(b"ULog\x01\x12\x35"):
         return "ulog"
     if suffix == ".csv":
-        text = head.decode("utf-8", errors="replace")
+        text = head.decode("utf-8", errors="replace").removeprefix("\ufeff")  # a byte order mark (Excel, Windows)
         return "motive-csv" if text.startswith("Format Version") else "csv"
     raise LogFormatError(str(path), f"unrecognised log format (suffix {suffix!r}); pass --format {'|'.join(FORMATS)}")

@@ -80,12 +80,19 @@ def read(
     child_frame: str | None = None,
     rigid_body: str | None = None,
     reference: str | Path | None = None,
+    salvage: bool = False,
 ) -> RawLog:
-    """Read pose and reference of a ROS 1 bag; see :func:`sysid.data.logs.rosbags_common.read`."""
+    """Read pose and reference of a ROS 1 bag; see :func:`sysid.data.logs.rosbags_common.read`.
+
+    A bag rosbags cannot read is salvaged (:mod:`sysid.data.logs.bag1_salvage`): a recording
+    cut short keeps its complete chunks; damage that drops more than
+    :data:`sysid.data.logs.salvage.MAX_FRACTION` of the messages is refused unless ``salvage``.
+    """
     return rosbags_common.read(
         path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source, ref_field=ref_field,
         ref_velocity_field=ref_velocity_field, ref_acceleration_field=ref_acceleration_field,
         pose_field=pose_field, child_frame=child_frame, rigid_body=rigid_body, reference=reference,
+        salvage=salvage,
     )
 
 

@@ -358,15 +358,97 @@ def _bag_path(path: Path, fmt: str) -> Path:
     return path
 
 
-def _open(path: Path, fmt: str, default_store):
-    from rosbags.highlevel import AnyReader, AnyReaderError
+class _Damaged(Exception):
+    """The records of a bag cannot be read (what rosbags raised while reading them)."""
+
+
+def _damage_errors() -> tuple:
+    """What rosbags (and the decompressors under it) raise on damaged bytes: its own errors, and
+    the assertions, struct and decoding errors of records whose fields are not what it expects."""
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as ReaderError1
+    from rosbags.rosbag2 import ReaderError as ReaderError2
+
+    return (AnyReaderError, ReaderError1, ReaderError2, AssertionError, struct.error, EOFError, ValueError,
+            IndexError, KeyError, UnicodeDecodeError, OverflowError, MemoryError, RuntimeError)
+
+
+def _reason(exc: BaseException) -> str:
+    """What rosbags said, in one line; for a bare assertion or a struct error, what kind it is too."""
+    text = " ".join(str(exc).split())
+    if type(exc).__name__ in ("AnyReaderError", "ReaderError", "FileNotFoundError") and text:
+        return text
+    return f"{type(exc).__name__}: {text}" if text else f"{type(exc).__name__} (a record is not what it should be)"
+
+
+METADATA_MAX_BYTES = 1 << 20
+"""Largest ``metadata.yaml`` a ROS 2 bag directory may hold [bytes] (recorders write a few kB)."""
+
+
+def check_bag_directory(path: Path) -> None:
+    """Refuse a ROS 2 bag directory that cannot be read in bounded time, before any library opens it.
+
+    ``metadata.yaml`` must be a regular file of at most :data:`METADATA_MAX_BYTES`, UTF-8 YAML
+    holding a ``rosbag2_bagfile_information`` mapping; every storage file it names (and every
+    ``.db3`` / ``.mcap`` beside it) must be a regular file (a FIFO or a device would block the
+    reader forever)."""
+    meta = path / "metadata.yaml"
+    source = str(path)
+    if not meta.is_file():
+        raise LogFormatError(source, "metadata.yaml is not a regular file")
+    if meta.stat().st_size > METADATA_MAX_BYTES:
+        raise LogFormatError(source, f"metadata.yaml holds {meta.stat().st_size} bytes, more than the "
+                                     f"{METADATA_MAX_BYTES} a ROS 2 bag's metadata needs: not bag metadata")
+    try:
+        from ruamel.yaml import YAML
+
+        doc = YAML(typ="safe").load(meta.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise LogFormatError(source, f"metadata.yaml is not UTF-8 text (byte {exc.start}): not bag metadata") from None
+    except Exception as exc:  # ruamel's parser and scanner errors
+        first = " ".join(str(exc).split())[:200]
+        raise LogFormatError(source, f"metadata.yaml is not valid YAML ({type(exc).__name__}: {first})") from None
+    info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
+    if not isinstance(info, dict):
+        raise LogFormatError(source, "metadata.yaml holds no rosbag2_bagfile_information mapping: not bag metadata")
+    names = info.get("relative_file_paths") or []
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise LogFormatError(source, "metadata.yaml: relative_file_paths is not a list of file names")
+    files = [path / n for n in names] + [f for f in path.iterdir() if f.suffix.lower() in (".db3", ".mcap")]
+    for f in files:
+        if not f.exists():
+            continue  # rosbags names the missing file
+        if not f.is_file():
+            raise LogFormatError(source, f"{f.name} is not a regular file (a FIFO or device would never end)")
+
+
+def check_mcap_storage(path: Path) -> None:
+    """Refuse a ROS 2 bag directory whose ``.mcap`` storage files are damaged: each is scanned with
+    :func:`sysid.data.logs.mcap_scan.scan` (chunk CRCs, the summary's message count), which rosbags
+    does not do before reading them.  A bag's storage cannot be salvaged here: rosbags reads it."""
+    from sysid.data.logs.mcap_scan import scan
+    from sysid.data.logs.salvage import describe
+
+    for f in sorted(path.glob("*.mcap")) if path.is_dir() else []:
+        found = scan(f)
+        if found.losses:
+            first = min((int(t.min()) for parts in found.log_ns.values() for t in parts if t.size), default=None)
+            raise LogFormatError(str(path), f"damaged ROS 2 bag: {f.name}: {describe(found.losses, first)}")
+
+
+def _open(path: Path, fmt: str, default_store, salvage: bool = False):
+    from rosbags.highlevel import AnyReader
 
     if not path.exists():
         raise LogFormatError(str(path), "no such file or directory")
     if path.is_file() and path.stat().st_size == 0:
         raise LogFormatError(str(path), "file is empty")
-    if path.is_dir() and not (path / "metadata.yaml").is_file():
+    if path.is_dir() and not (path / "metadata.yaml").exists():
         raise LogFormatError(str(path), "directory is not a ROS 2 bag (no metadata.yaml)")
+    if path.is_dir():
+        check_bag_directory(path)
+    elif not path.is_file():
+        raise LogFormatError(str(path), "is not a regular file (a FIFO or device would never end)")
     target, tmp = path, None
     if fmt == "bag1" and path.suffix != ".bag":  # rosbags tells ROS 1 from ROS 2 by the suffix
         import tempfile
@@ -379,53 +461,134 @@ def _open(path: Path, fmt: str, default_store):
         reader.open()
         reader._sysid_tmp = tmp
         reader._sysid_warnings = []
-    except (AnyReaderError, FileNotFoundError) as exc:
+    except (FileNotFoundError, *_damage_errors()) as exc:
+        reason = _reason(exc).replace(str(target), str(path))
         if fmt == "bag1" and path.is_file():
-            salvaged = _salvage(path, default_store, tmp, str(exc).replace(str(target), str(path)))
+            salvaged = _salvage(path, default_store, tmp, reason, salvage)
             if salvaged is not None:
                 return salvaged
-        hint = "; if the recording was cut short, run `rosbag reindex` on it" if fmt == "bag1" and "index" in str(exc) else ""
+        hint = "; if the recording was cut short, run `rosbag reindex` on it" if fmt == "bag1" and "index" in reason else ""
         if tmp is not None:
             tmp.cleanup()
-        raise LogFormatError(str(path), f"not a readable {_KIND[fmt]} ({str(exc).replace(str(target), str(path))}){hint}") from None
+        raise LogFormatError(str(path), f"not a readable {_KIND[fmt]} ({reason}){hint}") from None
     return reader
 
 
-def _salvage(path: Path, default_store, tmp, reason: str):
-    """An open reader of the complete chunks of truncated ROS 1 bag ``path`` (None: not a bag at all).
+def _salvage(path: Path, default_store, tmp, reason: str, salvage: bool = False):
+    """An open reader of what ROS 1 bag ``path`` still holds (None: not a bag at all).
 
-    ``reason`` is why rosbags could not open it, for the error when nothing can be salvaged.
+    ``reason`` is why rosbags could not read it, for the error when nothing can be salvaged.  A
+    recording cut short keeps its complete chunks (a warning says where it ends and what the cut
+    chunk held); damage is judged by :func:`sysid.data.logs.salvage.verdict` (refused beyond
+    :data:`sysid.data.logs.salvage.MAX_FRACTION` of the messages unless ``salvage``).
     """
     import tempfile
 
-    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.highlevel import AnyReader
 
     from sysid.data.logs import bag1_salvage
+    from sysid.data.logs.salvage import verdict
 
     with path.open("rb") as fh:
         if fh.read(len(bag1_salvage.MAGIC)) != bag1_salvage.MAGIC:
+            if tmp is not None:
+                tmp.cleanup()
             return None
     found = bag1_salvage.walk(path)
-    if not found.messages:
-        raise LogFormatError(
-            str(path), f"not a readable ROS 1 bag ({reason}), and no complete chunk to salvage before byte "
-            f"{found.cut_at} (recording stopped mid-write before its first chunk was written?)"
-        )
+    first = min([t for _, t, _ in found.messages] + [x.start_ns for x in found.losses if x.start_ns is not None],
+                default=None)
+    try:
+        if not found.messages and found.cut_at is not None:
+            raise LogFormatError(
+                str(path), f"not a readable ROS 1 bag ({reason}), and no complete chunk to salvage before byte "
+                f"{found.cut_at} (recording stopped mid-write before its first chunk was written?)"
+            )
+        if not found.messages:
+            raise LogFormatError(str(path), f"not a readable ROS 1 bag ({reason}), and no message to salvage from it")
+        verdict(str(path), found.losses, len(found.messages), first, salvage)  # refused before any work
+    except LogFormatError:
+        if tmp is not None:
+            tmp.cleanup()
+        raise
     tmp = tmp or tempfile.TemporaryDirectory(prefix="sysid-bag1-")
     out = Path(tmp.name) / "salvaged.bag"
     n = bag1_salvage.rewrite(found, out)
     try:
         reader = AnyReader([out], default_typestore=default_store)
         reader.open()
-    except AnyReaderError as exc:
+    except _damage_errors() as exc:
         tmp.cleanup()
-        raise LogFormatError(str(path), f"truncated ROS 1 bag that could not be salvaged ({exc})") from None
+        raise LogFormatError(str(path), f"ROS 1 bag that could not be salvaged ({_reason(exc)})") from None
     reader._sysid_tmp = tmp
-    reader._sysid_warnings = [
-        f"file is truncated at byte {found.cut_at} of {path.stat().st_size} (recording stopped mid-write?): "
-        f"read the {n} messages of its {found.chunks} complete chunk(s)"
-    ]
+    reader._sysid_salvaged = True
+    reader._sysid_losses = (list(found.losses), len(found.messages), first, salvage)
+    warnings = []
+    if found.cut_at is not None:
+        cut = found.cut_chunk
+        held = ""
+        if cut is not None and cut.count:
+            held = (f"; the chunk cut at byte {found.cut_at} held {cut.count} more message(s) from "
+                    f"{(cut.start_ns - first) / 1e9:.3f} s to {(cut.end_ns - first) / 1e9:.3f} s (log time), dropped")
+        warnings.append(f"file is truncated at byte {found.cut_at} of {path.stat().st_size} (recording stopped "
+                        f"mid-write?): read the {n} messages of its {found.chunks} complete chunk(s){held}")
+    reader._sysid_warnings = warnings
     return reader
+
+
+STAMP_DAMAGE_S = 0.1
+"""A message of a salvaged bag whose header stamp departs from the topic's typical offset to its
+receive time by more than this (or 50 times the offsets' median absolute deviation, if more) has
+a damaged header [s] (transport delays are milliseconds)."""
+
+
+def _drop_damaged_stamps(lists, extra: list | None) -> list[int]:
+    """Remove, in place, the messages of one topic of a salvaged bag whose header stamp is damaged
+    (see :data:`STAMP_DAMAGE_S`; of a pair out of order, the one further off the typical offset)
+    from its ``(stamps, log times, positions, quaternions)`` lists and ``extra`` (its decoded
+    messages); their log times."""
+    hdr, log = np.asarray(lists[0], np.int64), np.asarray(lists[1], np.int64)
+    stamped = hdr != 0
+    if stamped.sum() < 3:
+        return []
+    offset = (hdr - log).astype(np.float64)
+    dev = np.abs(offset - np.median(offset[stamped]))
+    bad = stamped & (dev > max(STAMP_DAMAGE_S * 1e9, 50 * float(np.median(dev[stamped]))))
+    kept = np.flatnonzero(stamped & ~bad)
+    back = np.flatnonzero(np.diff(hdr[kept]) < 0)  # a stamp out of order: the one further off its offset
+    bad[np.where(dev[kept[back]] > dev[kept[back + 1]], kept[back], kept[back + 1])] = True
+    if not bad.any():
+        return []
+    keep = np.flatnonzero(~bad).tolist()
+    for values in (*lists, extra):
+        if values:
+            values[:] = [values[k] for k in keep]
+    return log[bad].tolist()
+
+
+def _finite_reference(ref: ReferenceStream, log_ns: np.ndarray) -> tuple[ReferenceStream, list[int]]:
+    """``ref`` without the messages (of a salvaged bag) holding a value that is not finite, and their log times."""
+    from dataclasses import replace
+
+    arrays = [ref.position] + [a for a in (ref.velocity, ref.acceleration) if a is not None]
+    bad = ~np.all(np.column_stack([np.isfinite(np.asarray(a, dtype=float)).all(axis=1) for a in arrays]), axis=1)
+    if not bad.any():
+        return ref, []
+    keep = ~bad
+    return replace(ref, t_ns=ref.t_ns[keep], position=ref.position[keep],
+                   velocity=None if ref.velocity is None else ref.velocity[keep],
+                   acceleration=None if ref.acceleration is None else ref.acceleration[keep]), log_ns[bad].tolist()
+
+
+def _salvage_warnings(reader, path: Path, undecodable: list) -> list[str]:
+    """The verdict on what a salvaged reader's bag lost (:func:`sysid.data.logs.salvage.verdict`), the
+    messages kept that do not decode (``undecodable``: their log times) counted as lost as well."""
+    from sysid.data.logs.salvage import Loss, verdict
+
+    losses, kept, first, salvage = reader._sysid_losses
+    if undecodable:
+        losses = losses + [Loss("messages", "kept by the salvage do not decode or have a damaged header stamp",
+                                len(undecodable), min(undecodable), max(undecodable))]
+    return verdict(str(path), losses, kept - len(undecodable), first, salvage)
 
 
 def _close(reader) -> None:
@@ -525,11 +688,20 @@ def _direct(reader, path: Path) -> bool:
 
 
 def _messages(reader, path: Path, topics: set | None, direct: bool):
-    """``(conn, log_ns, raw)`` of the messages of ``topics`` (all when None) in bag-time order."""
+    """``(conn, log_ns, raw)`` of the messages of ``topics`` (all when None) in bag-time order;
+    :class:`_Damaged` when the bag's records cannot be read."""
     if not direct:
         conns = None if topics is None else [c for c in reader.connections if c.topic in topics]
-        yield from reader.messages(connections=conns)
-        return
+        it = reader.messages(connections=conns)
+        damage = _damage_errors()
+        while True:
+            try:
+                item = next(it)
+            except StopIteration:
+                return
+            except damage as exc:
+                raise _Damaged(_reason(exc)) from None
+            yield item
     import sqlite3
 
     rows = []
@@ -540,6 +712,8 @@ def _messages(reader, path: Path, topics: set | None, direct: bool):
                 "SELECT topics.name, topics.type, messages.timestamp, messages.data FROM messages "
                 "JOIN topics ON messages.topic_id = topics.id ORDER BY messages.timestamp"
             ).fetchall()
+        except sqlite3.DatabaseError as exc:
+            raise _Damaged(f"{f.name}: {exc}") from None
         finally:
             db.close()
     rows.sort(key=lambda r: r[2])
@@ -565,14 +739,76 @@ def list_channels(path: str | os.PathLike, fmt: str, *, child_frame: str | None 
     """Every topic of bag ``path`` with type, message count, median bag-time rate and role;
     each TF topic is followed by its child frames (see :func:`sysid.data.logs.tf.expand`)."""
     path = _bag_path(Path(path), fmt)
-    reader = _open(path, fmt, default_typestore(fmt))
+    store = default_typestore(fmt)
+    reader = _open(path, fmt, store, salvage=True)  # a list shows what can be read
     tf_messages: dict = {}
     try:
-        infos = rosmsg.roles(_channels(reader, rates=True, tf_messages=tf_messages, path=path), child_frame=child_frame)
+        try:
+            infos = _channels(reader, rates=True, tf_messages=tf_messages, path=path)
+        except _Damaged as exc:
+            if fmt != "bag1" or getattr(reader, "_sysid_salvaged", False):
+                raise LogFormatError(str(path), f"damaged {_KIND[fmt]}: {exc}") from None
+            _close(reader)
+            reader = None
+            reader = _salvage(path, store, None, str(exc), salvage=True)
+            tf_messages.clear()
+            infos = _channels(reader, rates=True, tf_messages=tf_messages, path=path)
+        infos = rosmsg.roles(infos, child_frame=child_frame)
     finally:
-        _close(reader)
+        if reader is not None:
+            _close(reader)
     frames = {topic: tf.split(str(path), topic, msgs, np.asarray(log, np.int64)) for topic, (log, msgs) in tf_messages.items()}
     return tf.expand(infos, frames, child_frame)
+
+
+def _gather(reader, path: Path, *, pose_topic, ref_topic, rigid_body, ref_field, pose_field, child_frame, reference):
+    """Pick the pose and reference topics of an open reader and collect their messages (see :func:`read`);
+    raises :class:`_Damaged` when the bag's records cannot be read."""
+    from rosbags.highlevel import AnyReaderError
+
+    channels = _channels(reader, rates=False, path=path)
+    direct = _direct(reader, path)
+    pose_name, ref_name = rosmsg.pick_channels(  # any type will do for a topic whose field is named
+        path, channels, pose_topic, ref_topic, child_frame, reference_given=reference is not None,
+        pose_any_type=pose_field is not None, ref_any_type=ref_field is not None,
+    )
+    types = {c.name: c.type_name for c in channels}
+    if child_frame is not None and not tf.is_tf(types[pose_name]):
+        raise LogFormatError(str(path), f"--child-frame applies to a TF topic; pose topic {pose_name!r} is {types[pose_name]}")
+    generic = pose_field is not None or tf.is_tf(types[pose_name]) or posefield.default_field(types[pose_name])
+    generic_msgs = []
+    pose_fn = _PoseExtractor(str(path), pose_name, types[pose_name], rigid_body)
+    ref_msgs = []
+    streams = {pose_name: ([], [], [], [])}
+    if ref_name is not None:
+        streams[ref_name] = ([], [], [], [])
+    salvaged = getattr(reader, "_sysid_salvaged", False)
+    undecodable = []  # log times of the messages of a salvaged bag that do not decode (damaged bytes)
+    for conn, log_ns, raw in _messages(reader, path, set(streams), direct):
+        try:
+            msg = reader.deserialize(raw, conn.msgtype)
+        except (AnyReaderError, struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:  # corrupt data
+            if salvaged:
+                undecodable.append(int(log_ns))
+                continue
+            raise LogFormatError(str(path), f"cannot decode a {conn.msgtype} message on {conn.topic} ({exc})") from None
+        hdr, log, a, b = streams[conn.topic]
+        hdr.append(_header_ns(msg))
+        log.append(log_ns)
+        try:
+            if conn.topic == pose_name and generic:
+                generic_msgs.append(msg)
+            elif conn.topic == pose_name:
+                p, q = pose_fn(msg)
+                a.append(p)
+                b.append(q)
+            else:
+                ref_msgs.append(msg)
+        except AttributeError as exc:
+            raise LogFormatError(
+                str(path), f"message on {conn.topic} ({conn.msgtype}) lacks field {exc.name!r}"
+            ) from None
+    return channels, pose_name, ref_name, types, generic, generic_msgs, pose_fn, ref_msgs, streams, undecodable
 
 
 def read(
@@ -589,6 +825,7 @@ def read(
     pose_field: str | None = None,
     child_frame: str | None = None,
     reference: str | os.PathLike | None = None,
+    salvage: bool = False,
 ) -> RawLog:
     """Read the pose and reference streams of a ROS 1 or ROS 2 bag.
 
@@ -611,6 +848,9 @@ def read(
         type; see :mod:`sysid.data.logs.posefield`.
     child_frame : str, optional, child frame id of the body on a TF topic (:mod:`sysid.data.logs.tf`)
     reference : path, optional, side reference CSV replacing a reference topic (:mod:`sysid.data.logs.sideref`)
+    salvage : bool, ROS 1: read a damaged bag whatever its salvage drops (by default more than
+        :data:`sysid.data.logs.salvage.MAX_FRACTION` of its messages is refused; see
+        :mod:`sysid.data.logs.bag1_salvage`)
 
     Returns
     -------
@@ -620,49 +860,37 @@ def read(
     check_time_source(time_source)
     rosmsg.check_field_options(ref_topic, ref_field, ref_velocity_field, ref_acceleration_field, pose_topic, pose_field)
     sideref.check_exclusive(reference, ref_topic, ref_field, ref_velocity_field, ref_acceleration_field)
-    from rosbags.highlevel import AnyReaderError
-
-    reader = _open(path, fmt, default_typestore(fmt))
+    store = default_typestore(fmt)
+    reader = _open(path, fmt, store, salvage)
+    if fmt == "bag2":
+        try:
+            check_mcap_storage(path)
+        except LogFormatError:
+            _close(reader)
+            raise
+    options = dict(pose_topic=pose_topic, ref_topic=ref_topic, rigid_body=rigid_body, ref_field=ref_field,
+                   pose_field=pose_field, child_frame=child_frame, reference=reference)
     try:
-        channels = _channels(reader, rates=False, path=path)
-        direct = _direct(reader, path)
-        pose_name, ref_name = rosmsg.pick_channels(  # any type will do for a topic whose field is named
-            path, channels, pose_topic, ref_topic, child_frame, reference_given=reference is not None,
-            pose_any_type=pose_field is not None, ref_any_type=ref_field is not None,
-        )
-        types = {c.name: c.type_name for c in channels}
-        if child_frame is not None and not tf.is_tf(types[pose_name]):
-            raise LogFormatError(str(path), f"--child-frame applies to a TF topic; pose topic {pose_name!r} is {types[pose_name]}")
-        generic = pose_field is not None or tf.is_tf(types[pose_name]) or posefield.default_field(types[pose_name])
-        generic_msgs = []
-        pose_fn = _PoseExtractor(str(path), pose_name, types[pose_name], rigid_body)
-        ref_msgs = []
-        streams = {pose_name: ([], [], [], [])}
-        if ref_name is not None:
-            streams[ref_name] = ([], [], [], [])
-        for conn, log_ns, raw in _messages(reader, path, set(streams), direct):
-            try:
-                msg = reader.deserialize(raw, conn.msgtype)
-            except (AnyReaderError, struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:  # corrupt data
-                raise LogFormatError(str(path), f"cannot decode a {conn.msgtype} message on {conn.topic} ({exc})") from None
-            hdr, log, a, b = streams[conn.topic]
-            hdr.append(_header_ns(msg))
-            log.append(log_ns)
-            try:
-                if conn.topic == pose_name and generic:
-                    generic_msgs.append(msg)
-                elif conn.topic == pose_name:
-                    p, q = pose_fn(msg)
-                    a.append(p)
-                    b.append(q)
-                else:
-                    ref_msgs.append(msg)
-            except AttributeError as exc:
-                raise LogFormatError(
-                    str(path), f"message on {conn.topic} ({conn.msgtype}) lacks field {exc.name!r}"
-                ) from None
+        try:
+            got = _gather(reader, path, **options)
+        except _Damaged as exc:
+            if fmt != "bag1" or getattr(reader, "_sysid_salvaged", False):
+                raise LogFormatError(str(path), f"damaged {_KIND[fmt]}: {exc}") from None
+            _close(reader)
+            reader = None
+            reader = _salvage(path, store, None, str(exc), salvage)
+            if reader is None:  # pragma: no cover - rosbags opened it, so it is a ROS 1 bag
+                raise LogFormatError(str(path), f"damaged {_KIND[fmt]}: {exc}") from None
+            got = _gather(reader, path, **options)
     finally:
-        _close(reader)
+        if reader is not None:
+            _close(reader)
+    channels, pose_name, ref_name, types, generic, generic_msgs, pose_fn, ref_msgs, streams, undecodable = got
+    salvaged = getattr(reader, "_sysid_salvaged", False)
+    if salvaged:
+        for topic, lists in streams.items():
+            extra = generic_msgs if topic == pose_name and generic else ref_msgs if topic != pose_name else None
+            undecodable += _drop_damaged_stamps(lists, extra)
 
     hdr, log, p, q = streams[pose_name]
     if not log:
@@ -685,6 +913,7 @@ def read(
     warnings = list(getattr(reader, "_sysid_warnings", []))
     if ref_name is None:
         side = sideref.read(reference)
+        sideref.check_against_pose(reference, path, t_pose, np.array(p, dtype=float).reshape(-1, 3), side, time_unit="ns")
         ref_used = used
     else:
         rhdr, rlog, _, _ = streams[ref_name]
@@ -696,6 +925,11 @@ def read(
         warnings += list(sp.warnings)
         side = ReferenceStream(t_ref, sp.position, ref_name, types[ref_name], velocity=sp.velocity,
                                acceleration=sp.acceleration, frame=sp.frame)
+        if salvaged:  # a reference value that is not a number is damage too
+            side, dropped = _finite_reference(side, np.asarray(rlog, dtype=np.int64))
+            undecodable += dropped
+    if salvaged:
+        warnings += _salvage_warnings(reader, path, undecodable)
     if used != time_source:
         warnings.append(f"pose topic {pose_name!r} has zero header stamps; using log times for pose and reference")
     if ref_used != used:

@@ -27,6 +27,13 @@ HINT = (
 )
 """What the no-reference errors of the ROS readers say (the three ways to give the reference)."""
 
+TIME_FACTORS: tuple[float, ...] = (1e-9, 1e-6, 1e-3, 1e3, 1e6, 1e9)
+"""Time-unit errors a side reference is tested for: its times read as seconds when they are ms, ... ."""
+LENGTH_FACTORS: tuple[float, ...] = (1e-3, 1e-2, 1e-1, 1e1, 1e2, 1e3)
+"""Length-unit errors it is tested for (metres, centimetres and millimetres against each other)."""
+_SAMPLES = 4000
+_LENGTHS = {"metres": 1.0, "centimetres": 1e-2, "millimetres": 1e-3}
+
 
 def check_exclusive(reference, ref_topic, *fields) -> None:
     """``--reference`` replaces the reference topic: refuse it beside ``--ref-topic`` or a ``--ref-*-field``."""
@@ -82,3 +89,70 @@ def read(reference: str | Path, time_unit: str | None = None) -> ReferenceStream
     order = np.argsort(t_ns, kind="stable")
     pick = {k: (None if v is None else v[order]) for k, v in extra.items()}
     return ReferenceStream(t_ns[order], values(POSITION)[order], source=str(ref_path), type_name="csv", **pick)
+
+
+def check_against_pose(ref_path, log_path, pose_t_ns: np.ndarray, pose_position: np.ndarray, ref: ReferenceStream, *,
+                       time_unit: str, length_unit: str = "m", metres_per_unit: float = 1.0,
+                       origin_ns: int = 0) -> None:
+    """Refuse a side reference whose time or length unit is not the log's, judged by the pose it commands.
+
+    A drone tracks its reference: with the right units the held reference lies near the pose.
+    The median distance between the pose and the reference held at its frames is compared
+    with the same distance when the reference's times are scaled by a factor of
+    :data:`TIME_FACTORS` (about ``origin_ns``, the zero of both clocks) or its values by one
+    of :data:`LENGTH_FACTORS`; a factor that brings the reference four times closer (and
+    at least 5 cm) means the side file is not in the log's units.  A reference whose every
+    time lies after the log's last frame (or, changing, before its first) is not on its clock.
+
+    Parameters
+    ----------
+    ref_path, log_path : the side file (the error names it) and the log
+    pose_t_ns : ndarray (n,), int64 [ns]; pose_position : ndarray (n, 3) [m or length_unit], NaN rows missing
+    ref : ReferenceStream, the side reference as read (the log's units assumed)
+    time_unit : str, a key of :data:`sysid.data.logs.csvtime.UNITS`, what the log's times are in
+    length_unit : str, what its lengths are in (named in the error); metres_per_unit : float, that unit [m]
+    origin_ns : int, the time both clocks count from [ns] (a Motive take's start; 0 for absolute times)
+    """
+    pose_t = np.asarray(pose_t_ns, dtype=np.int64)
+    pos = np.asarray(pose_position, dtype=float).reshape(-1, 3)
+    good = np.all(np.isfinite(pos), axis=1)
+    rt = np.asarray(ref.t_ns, dtype=np.int64)
+    rp = np.asarray(ref.position, dtype=float)
+    if good.sum() < 2 or rt.size == 0:
+        return
+    t0, t1 = int(pose_t[good].min()), int(pose_t[good].max())
+    span = f"{(rt.min() - origin_ns) / 1e9:.3f} s to {(rt.max() - origin_ns) / 1e9:.3f} s"
+    log_span = f"{(t0 - origin_ns) / 1e9:.3f} s to {(t1 - origin_ns) / 1e9:.3f} s"
+    changes = rt.size > 1 and bool(np.any(rp != rp[:1]))
+    if rt.min() > t1 or (changes and rt.max() < t0):
+        raise LogFormatError(str(ref_path), f"its times ({span}) do not overlap those of {log_path} ({log_span}): "
+                                            f"the time column must be on the log's clock, in {time_unit}")
+    pick = np.flatnonzero(good)
+    pick = pick[np.linspace(0, pick.size - 1, min(pick.size, _SAMPLES)).astype(np.int64)]
+    t, p = pose_t[pick], pos[pick]
+    order = np.argsort(rt, kind="stable")
+    rel = (rt[order] - origin_ns).astype(np.float64)
+
+    def distance(time_factor: float, length_factor: float) -> float:
+        held = origin_ns + rel * time_factor
+        k = np.clip(np.searchsorted(held, t.astype(np.float64), side="right") - 1, 0, None)
+        return float(np.median(np.linalg.norm(p - rp[order][k] * length_factor, axis=1)))
+
+    as_given = distance(1.0, 1.0)
+    trials = [(distance(f, 1.0), f, 1.0) for f in TIME_FACTORS] + [(distance(1.0, f), 1.0, f) for f in LENGTH_FACTORS]
+    best, tf, lf = min(trials)
+    if not (best < 0.25 * as_given and as_given - best > 0.05):
+        return
+    if tf != 1.0:
+        ns = tf * csvtime.UNITS.get(time_unit, 1_000_000_000)
+        actual = next((u for u, f in csvtime.UNITS.items() if abs(f / ns - 1) < 1e-6), f"{ns:g} ns")
+        raise LogFormatError(
+            str(ref_path), f"its time column is in {actual}, not in {time_unit} like that of {log_path}: the "
+            f"reference tracks the pose with its times x {tf:g} (median distance {best:.3f} m, against "
+            f"{as_given:.3f} m as written); write it in {time_unit}")
+    metres = lf * metres_per_unit
+    actual = next((f" (it looks like {n})" for n, m in _LENGTHS.items() if abs(m / metres - 1) < 1e-6), "")
+    raise LogFormatError(
+        str(ref_path), f"its values are not in the length unit of {log_path} ({length_unit}){actual}: the reference "
+        f"tracks the pose when multiplied by {lf:g} (median distance {best:.3f} m, against {as_given:.3f} m as "
+        f"written); write it in {length_unit}")

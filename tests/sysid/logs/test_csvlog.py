@@ -277,3 +277,43 @@ def test_pose_only_csv_lists_and_takes_a_side_reference(flight, tmp_path):
     np.testing.assert_array_equal(log.reference.position, flight.ref_position)
     with pytest.raises(InputError, match="--reference: replaces the reference columns"):
         csvlog.read(path, reference=side, columns={"ref_x": "px"})
+
+
+# -- a cell is a number or blank; a column is one quantity (issue 26) --------------------------------------
+@pytest.mark.parametrize("text", ["NA", "N/A", "null", "None", "#N/A", "abc"])
+@pytest.mark.parametrize("column", ["py", "qx", "ref_x"])
+def test_a_text_cell_is_an_error_naming_it(flight, tmp_path, text, column):
+    path = tmp_path / "log.csv"
+    csvlog.write(flight, path)
+    lines = path.read_text().splitlines()
+    names = lines[0].split(",")
+    cells = lines[200].split(",")
+    cells[names.index(column)] = text
+    lines[200] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(LogFormatError) as err:
+        csvlog.read(path)
+    assert str(err.value) == f"{path}: column {column!r} holds a non-numeric value {text!r} (data row 200)"
+
+
+@pytest.mark.parametrize("missing", ["", "nan", "NaN"])
+def test_a_blank_or_nan_pose_cell_is_an_occluded_frame(flight, tmp_path, missing):
+    path = tmp_path / "log.csv"
+    csvlog.write(flight, path)
+    lines = path.read_text().splitlines()
+    cells = lines[200].split(",")
+    cells[2] = missing  # py
+    lines[200] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+    log = csvlog.read(path)
+    assert np.isnan(log.pose.position[199]).all() and np.isfinite(log.pose.position[198]).all()
+
+
+@pytest.mark.parametrize("columns", [{"py": "px"}, {"px": "pz", "pz": "pz"}, {"ref_x": "px"}])
+def test_one_column_mapped_to_two_quantities_is_refused(flight, tmp_path, columns):
+    path = tmp_path / "log.csv"
+    csvlog.write(flight, path)
+    for fn in (csvlog.read, csvlog.list_channels, csvlog.proposed_mapping):
+        with pytest.raises(InputError) as err:
+            fn(path, columns=columns)
+        assert str(err.value).startswith("--columns: column ") and "is mapped to both " in str(err.value)

@@ -121,15 +121,36 @@ def test_frame_row_located_not_assumed(flight, tmp_path):
     np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position), flight.position, atol=5e-7)
 
 
+def _euler(path):
+    """The export at ``path`` as Motive writes Euler angles: Rotation Type XYZ, Rotation X, Y, Z columns
+    (the W column dropped; the angles left as they are, never read)."""
+    lines = path.read_text().splitlines()
+    w = lines[6].split(",").index("W")
+    rows = [lines[0].replace("Rotation Type,Quaternion", "Rotation Type,XYZ", 1), lines[1]]
+    rows += [",".join(c for j, c in enumerate(line.split(",")) if j != w) for line in lines[2:]]
+    path.write_text("\n".join(rows) + "\n")
+
+
 def test_euler_rotation_is_left_out_and_positions_read(flight, tmp_path):
     path = tmp_path / "take.csv"
     motive.write(flight, path)
-    path.write_text(path.read_text().replace("Rotation Type,Quaternion", "Rotation Type,XYZ", 1))
+    _euler(path)
     log = motive.read(path)
     assert np.isnan(log.pose.quaternion).all()
     tracked = np.all(np.isfinite(flight.position), axis=1)
     np.testing.assert_allclose(position_to_paper("motive-yup", log.pose.position[tracked]), flight.position[tracked], atol=5e-7)
     assert "Rotation Type is 'XYZ'; only quaternions are read, so the orientation is left out (positions only)" in log.warnings
+
+
+def test_euler_rotation_type_over_quaternion_columns_is_refused(flight, tmp_path):
+    # issue 26: "Rotation Type,XYZ" above Rotation X, Y, Z, W columns: which one is right is not in the file
+    path = tmp_path / "take.csv"
+    motive.write(flight, path)
+    path.write_text(path.read_text().replace("Rotation Type,Quaternion", "Rotation Type,XYZ", 1))
+    with pytest.raises(LogFormatError) as err:
+        motive.read(path)
+    assert str(err.value) == (f"{path}: Rotation Type is 'XYZ' (Euler angles), but rigid body 'drone' has Rotation "
+                              "columns X, Y, Z, W (a quaternion): the header contradicts itself; re-export it")
 
 
 def test_missing_reference_file(flight, tmp_path):
@@ -274,3 +295,72 @@ def test_reference_velocity_in_export_units(flight, rng, tmp_path):
     side.drop(columns=["ref_vy"]).to_csv(motive.reference_path(path), index=False)
     with pytest.raises(LogFormatError, match=r"take.reference.csv: reference velocity column\(s\) ref_vy missing beside ref_vx, ref_vz"):
         motive.read(path)
+
+
+# -- units and conventions are read from the file or refused (issue 26) -----------------------------------
+def test_an_export_that_states_no_length_units_is_refused(flight, tmp_path):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path)
+    path.write_text(path.read_text().replace(",Length Units,Meters", "", 1))
+    with pytest.raises(LogFormatError) as err:
+        motive.read(path)
+    assert str(err.value) == (f"{path}: the metadata row states no Length Units, so the unit of the positions is "
+                              "unknown; re-export it from Motive (which writes one of Meters, Centimeters, Millimeters)")
+
+
+@pytest.mark.parametrize("units", ["Centimeters", "Millimeters"])
+def test_an_export_in_other_units_is_read_in_metres(flight, tmp_path, units):
+    motive.write(flight, tmp_path / "m.csv")
+    motive.write(flight, tmp_path / "x.csv", units=units)
+    m, x = motive.read(tmp_path / "m.csv"), motive.read(tmp_path / "x.csv")
+    np.testing.assert_allclose(x.pose.position, m.pose.position, atol=1e-6, equal_nan=True)
+    np.testing.assert_allclose(x.reference.position, m.reference.position, atol=1e-6)
+
+
+def test_a_metre_side_reference_beside_a_millimetre_export_is_refused(flight, tmp_path):
+    motive.write(flight, tmp_path / "m.csv")
+    path = tmp_path / "mm.csv"
+    motive.write(flight, path, units="Millimeters")
+    motive.reference_path(path).write_text(motive.reference_path(tmp_path / "m.csv").read_text())
+    with pytest.raises(LogFormatError) as err:
+        motive.read(path)
+    message = str(err.value)
+    assert message.startswith(f"{motive.reference_path(path)}: its values are not in the length unit of {path} "
+                              "(Millimeters) (it looks like metres): the reference tracks the pose when multiplied by 1000")
+
+
+def test_a_side_reference_in_milliseconds_is_refused(flight, tmp_path):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path)
+    ref = motive.reference_path(path)
+    table = pd.read_csv(ref, dtype=str)
+    table["time"] = [f"{float(t) * 1000:.3f}" for t in table["time"]]
+    table.to_csv(ref, index=False)
+    with pytest.raises(LogFormatError) as err:
+        motive.read(path)
+    assert str(err.value).startswith(f"{ref}: its time column is in ms, not in s like that of {path}: the reference "
+                                     "tracks the pose with its times x 0.001")
+
+
+@pytest.mark.parametrize("text", ["NA", "null", "None", "-"])
+def test_a_text_cell_is_an_error_not_an_occluded_frame(flight, tmp_path, text):
+    path = tmp_path / "take.csv"
+    motive.write(flight, path)
+    lines = path.read_text().splitlines()
+    cells = lines[7 + 100].split(",")
+    cells[6] = text  # position X of data row 101
+    lines[7 + 100] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(LogFormatError) as err:
+        motive.read(path)
+    assert str(err.value) == f"{path}: non-numeric cell {text!r} in data row 101"
+
+
+def test_a_byte_order_mark_does_not_hide_the_format(flight, tmp_path):
+    from sysid.data.logs import registry
+
+    path = tmp_path / "take.csv"
+    motive.write(flight, path)
+    path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    assert registry.detect(path) == "motive-csv"
+    assert motive.read(path).pose.t_ns.size == flight.n_samples

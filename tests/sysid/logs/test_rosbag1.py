@@ -214,3 +214,73 @@ def test_truncated_bag(flight, tmp_path):
     n = part.pose.t_ns.size
     assert 0 < n < whole.pose.t_ns.size
     np.testing.assert_array_equal(part.pose.position, whole.pose.position[:n])
+
+
+# -- damage (issue 26): stepped over, counted from the bag's own indexes, refused beyond the bound ----------
+@pytest.fixture
+def long_bag(tmp_path):
+    from helpers.mcap_flight import make_flight as steps
+
+    path = tmp_path / "long.bag"
+    rosbag1.write(steps(seed=2, duration=60.0, n_nan=0), path, chunk_size=16 * 1024)
+    return path
+
+
+def _count(path) -> int:
+    with AnyReader([path]) as reader:
+        return sum(c.msgcount for c in reader.connections)
+
+
+def test_a_damaged_index_record_header_is_damage_not_a_cut_and_loses_nothing(long_bag, tmp_path):
+    from sysid.data.logs import bag1_salvage
+
+    data = bytearray(long_bag.read_bytes())
+    at = data.index(b"op=\x04")  # the first index data record, after the first chunk
+    data[at - 8] ^= 0x40  # its header length
+    bad = tmp_path / "bad.bag"
+    bad.write_bytes(bytes(data))
+    found = bag1_salvage.walk(bad)
+    assert found.cut_at is None and len(found.messages) == _count(long_bag)
+    assert [loss.count for loss in found.losses] == [0]
+    log, whole = rosbag1.read(bad), rosbag1.read(long_bag)
+    (warning,) = log.warnings
+    assert warning.startswith("damaged: bytes ") and "no message lost; dropped 0 of " in warning
+    np.testing.assert_array_equal(log.pose.t_ns, whole.pose.t_ns)
+    np.testing.assert_array_equal(log.pose.position, whole.pose.position)
+
+
+def test_a_burst_of_flipped_bits_is_counted_exactly_and_refused_beyond_the_bound(long_bag, tmp_path):
+    from sysid.data.logs import bag1_salvage
+    from sysid.data.logs.salvage import MAX_FRACTION
+
+    rng = np.random.default_rng(5)
+    data = bytearray(long_bag.read_bytes())
+    for k in rng.integers(len(data) // 3, len(data) // 3 + 60_000, 400):
+        data[int(k)] ^= 1 << int(rng.integers(0, 8))
+    bad = tmp_path / "bad.bag"
+    bad.write_bytes(bytes(data))
+    found = bag1_salvage.walk(bad)
+    dropped = sum(loss.count for loss in found.losses)
+    assert dropped == _count(long_bag) - len(found.messages) > MAX_FRACTION * _count(long_bag)  # from the indexes
+    with pytest.raises(LogFormatError) as err:
+        rosbag1.read(bad)
+    message = str(err.value)
+    assert message.startswith(f"{bad}: damaged: chunk at byte ") and "(log time)" in message
+    assert f"more than the {100 * MAX_FRACTION:g} % a salvage drops without --salvage" in message
+    part, whole = rosbag1.read(bad, salvage=True), rosbag1.read(long_bag)
+    assert part.warnings[0].startswith("damaged: chunk at byte ") and part.warnings[0].endswith("read the rest")
+    kept = np.isin(part.pose.t_ns, whole.pose.t_ns)
+    assert kept.mean() > 0.9  # a header stamp damaged beyond what the salvage can see is rare
+    rows = np.searchsorted(whole.pose.t_ns, part.pose.t_ns[kept])
+    good = np.all(np.abs(part.pose.position[kept] - whole.pose.position[rows]) < 1e-9, axis=1)
+    assert good.mean() > 0.95  # payload bits flipped inside a kept message are not detectable in ROS 1
+
+
+def test_a_truncated_bag_is_a_cut_and_says_what_its_cut_chunk_held(flight, tmp_path):
+    path = tmp_path / "flight.bag"
+    rosbag1.write(flight, path, chunk_size=16 * 1024)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    (warning,) = rosbag1.read(path).warnings
+    assert warning.startswith("file is truncated at byte ") and "complete chunk(s); the chunk cut at byte " in warning
+    assert warning.endswith("(log time), dropped")
