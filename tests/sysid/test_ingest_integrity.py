@@ -287,6 +287,17 @@ def test_ros1_bag_with_a_damaged_index_header_says_what_it_lost_nothing(logs, tm
     np.testing.assert_array_equal(a.position, b.position)
 
 
+def test_ros1_bag_with_a_damaged_index_position_is_not_taken_for_a_cut(logs, tmp_path, capsys):
+    log = tmp_path / "index_pos.bag"
+    data = bytearray((logs / "flight.bag").read_bytes())
+    data[data.index(b"index_pos=") + 12] ^= 0x01
+    log.write_bytes(bytes(data))
+    code, out, err = _run([log, "--out", tmp_path / "out"], capsys)
+    (warning,) = [line for line in err.splitlines() if "damaged" in line or "truncated" in line]
+    assert code == 0 and warning.startswith(f"sysid ingest: warning: {log}: damaged: bag header at byte 13 says ")
+    assert "no message lost" in warning
+
+
 def test_ros1_bag_burst_within_the_bound_is_read_saying_what_it_dropped(logs, tmp_path, capsys):
     log = tmp_path / "burst.bag"
     burst(logs / "flight.bag", log, 64, 4096)

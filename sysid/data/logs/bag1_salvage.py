@@ -247,15 +247,20 @@ def walk(path: str | Path) -> Salvage:
     infos: dict = {}  # chunk_pos -> (start, end, {conn: count})
     gaps: list = []  # (start, stop) of bytes stepped over
     damaged_index: list = []  # bytes of index records that did not parse
-    cut_at = chunk_count = None
+    cut_at = chunk_count = index_pos = None
+    header_losses = []
     at = len(MAGIC)
     rec = _record(buf, at)
     if isinstance(rec, tuple) and rec[0] == _OP_HEADER:
         at = rec[3]
         try:
             chunk_count = _u32(rec[1], "chunk_count")
-        except (KeyError, ValueError):
-            pass
+            index_pos = struct.unpack("<Q", rec[1]["index_pos"])[0]
+        except (KeyError, ValueError, struct.error):
+            header_losses.append(Loss(f"bag header at byte {len(MAGIC)}", "is damaged (its fields)", 0))
+    else:
+        header_losses.append(Loss(f"bag header at byte {len(MAGIC)}", "is not a valid record", 0))
+    index_at = None  # where the index section starts: the first connection record after the chunks
     while at < len(buf):
         rec = _record(buf, at)
         if rec == "past" or rec is None:
@@ -288,6 +293,8 @@ def walk(path: str | Path) -> Salvage:
                     chunks[-1].index[conn] = entries
             elif op == _OP_CONN:
                 _connection(conns, header, data)
+                if index_at is None:
+                    index_at = at
             elif op == _OP_CHUNK_INFO:
                 pos, start, stop, counts = _chunk_info(header, data)
                 infos[pos] = (start, stop, counts)
@@ -297,6 +304,10 @@ def walk(path: str | Path) -> Salvage:
     cut_chunk = _cut_chunk(buf, cut_at) if cut_at is not None else None
     complete = bool(infos) and (len(infos) == chunk_count or all(c.at in infos for c in chunks))
     messages, losses = _account(chunks, infos, gaps, damaged_index, complete, conns)
+    if cut_at is None and index_at is not None and index_pos not in (None, 0) and index_pos != index_at:
+        header_losses.append(Loss(f"bag header at byte {len(MAGIC)}", f"says the index starts at byte {index_pos}, "
+                                  f"it starts at byte {index_at} (rebuilt from the chunks)", 0))
+    losses = header_losses + losses
     return Salvage(conns, messages, sum(1 for c in chunks if c.whole or c.parsed), cut_at, losses, cut_chunk)
 
 

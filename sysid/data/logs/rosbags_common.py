@@ -487,7 +487,7 @@ def _salvage(path: Path, default_store, tmp, reason: str, salvage: bool = False)
     from rosbags.highlevel import AnyReader
 
     from sysid.data.logs import bag1_salvage
-    from sysid.data.logs.salvage import verdict
+    from sysid.data.logs.salvage import Loss, verdict
 
     with path.open("rb") as fh:
         if fh.read(len(bag1_salvage.MAGIC)) != bag1_salvage.MAGIC:
@@ -521,7 +521,10 @@ def _salvage(path: Path, default_store, tmp, reason: str, salvage: bool = False)
         raise LogFormatError(str(path), f"ROS 1 bag that could not be salvaged ({_reason(exc)})") from None
     reader._sysid_tmp = tmp
     reader._sysid_salvaged = True
-    reader._sysid_losses = (list(found.losses), len(found.messages), first, salvage)
+    losses = list(found.losses)
+    if not losses and found.cut_at is None:  # damage the walk does not see, but rosbags did: say so
+        losses.append(Loss("the bag", f"cannot be read as written ({reason}); its records were re-indexed", 0))
+    reader._sysid_losses = (losses, len(found.messages), first, salvage)
     warnings = []
     if found.cut_at is not None:
         cut = found.cut_chunk

@@ -284,3 +284,15 @@ def test_a_truncated_bag_is_a_cut_and_says_what_its_cut_chunk_held(flight, tmp_p
     (warning,) = rosbag1.read(path).warnings
     assert warning.startswith("file is truncated at byte ") and "complete chunk(s); the chunk cut at byte " in warning
     assert warning.endswith("(log time), dropped")
+
+
+def test_a_damaged_index_position_in_the_bag_header_is_said_not_taken_for_a_cut(long_bag, tmp_path):
+    # issue 26: rosbags refused it, and the salvage said "truncated at byte N of N"
+    data = bytearray(long_bag.read_bytes())
+    data[data.index(b"index_pos=") + 12] ^= 0x01
+    bad = tmp_path / "bad.bag"
+    bad.write_bytes(bytes(data))
+    (warning,) = rosbag1.read(bad).warnings
+    assert warning.startswith("damaged: bag header at byte 13 says the index starts at byte ")
+    assert "(rebuilt from the chunks), no message lost; dropped 0 of " in warning and "truncated" not in warning
+    np.testing.assert_array_equal(rosbag1.read(bad).pose.position, rosbag1.read(long_bag).pose.position)
