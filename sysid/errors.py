@@ -41,6 +41,10 @@ class ModelFormatError(InputError):
     """A model.json is malformed or inconsistent."""
 
 
+class UnstableModelError(InputError):
+    """A model whose simulation diverges over the data (a pole outside the unit circle)."""
+
+
 class GeofenceError(InputError):
     """A geofence file is malformed or describes an impossible geofence."""
 

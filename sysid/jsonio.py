@@ -2,9 +2,10 @@
 
 Every artifact the pipeline reads back (dataset.json, model.json,
 certificates.json, metrics.json, manifests) goes through :func:`read_json`, so
-a hostile file (gigabytes, or ``[[[[...]]]]`` nested until the parser recurses
-out of stack) becomes one :class:`~sysid.errors.InputError` line, not a
-traceback or an exhausted machine.
+a hostile file (gigabytes, ``[[[[...]]]]`` nested until the parser recurses
+out of stack, a named pipe that would block the read) becomes one
+:class:`~sysid.errors.InputError` line, not a traceback, a hang or an exhausted
+machine.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import json
 from pathlib import Path
 
 from sysid.errors import InputError
+from sysid.inputs import check_input
 
 MAX_BYTES = 256 << 20
 """Largest JSON artifact read [bytes] (a 1e6-sample model's singular values fit many times over)."""
@@ -59,6 +61,7 @@ def read_json(path, error: type[InputError] = InputError, what: str = "JSON", ma
     **kwargs : passed to :func:`json.loads` (e.g. ``object_pairs_hook``)
     """
     path = Path(path)
+    check_input(path, error)  # a FIFO or a device is never opened; a link loop is named
     try:
         size = path.stat().st_size
         if size > max_bytes:

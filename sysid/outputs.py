@@ -7,7 +7,8 @@ The rule, the same for every stage:
 - an existing ``--out`` is replaced only when it is an earlier output of the
   same stage, recognised by its content; an empty directory may be filled;
 - ``--out`` (or the file written into it) is never a symbolic link: sysid
-  neither writes through a link nor replaces one;
+  neither writes through a link nor replaces one; a dangling link, a link loop
+  or a special file (a named pipe, a device) is named as such;
 - anything else (a user's file, an unrelated directory, a file where a
   directory is expected, or the reverse) is refused before any work is done,
   with one line naming the path, and nothing is touched.
@@ -23,13 +24,16 @@ output of the stage; its other files are kept.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
-from sysid.errors import OutputError  # defined in sysid.errors; raised here
+from sysid.errors import InputError, OutputError  # defined in sysid.errors; raised here
+from sysid.inputs import special
 from sysid.ownership import foreign
 
 MAX_PEEK_BYTES = 64 << 20
@@ -38,7 +42,8 @@ MAX_PEEK_BYTES = 64 << 20
 
 def _json(path: Path):
     try:
-        if path.stat().st_size > MAX_PEEK_BYTES:
+        st = path.stat()
+        if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_PEEK_BYTES:  # a FIFO is never opened
             return None
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -114,7 +119,37 @@ KINDS: dict[str, OutputKind] = {
 
 
 def _resolved(path) -> Path:
-    return Path(os.path.abspath(Path(path).expanduser())).resolve()
+    try:
+        return Path(os.path.abspath(Path(path).expanduser())).resolve()
+    except RuntimeError:  # a loop, before Python 3.13
+        raise InputError(str(path), "symbolic link loop") from None
+    except OSError as exc:
+        if exc.errno != errno.ELOOP:
+            raise
+        raise InputError(str(path), "symbolic link loop") from None
+
+
+def unusable(out, stage: str, flag: str = "--out") -> str | None:
+    """Why ``out`` can be neither written nor replaced, seen without opening it, as a phrase; or None.
+
+    A symbolic link loop, a dangling symbolic link (sysid would write where it points, or
+    fail on it), or an existing special file (a named pipe would block the check that
+    recognises an earlier output; a device is no output).
+    """
+    path = Path(os.path.abspath(Path(out).expanduser()))
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            return f"{flag} is a symbolic link loop; remove it or choose another path"
+        if exc.errno in (errno.ENOENT, errno.ENOTDIR) and os.path.islink(path):
+            return (f"{flag} is a dangling symbolic link (to {os.readlink(path)}, which does not exist); "
+                    f"sysid {stage} neither writes through nor replaces a link: remove it or choose another path")
+        return None
+    kind = special(mode)
+    if kind:
+        return f"{flag} is {kind}, not a file or directory sysid {stage} can write; choose another path"
+    return None
 
 
 def check_out(out, *, stage: str | OutputKind, inputs: Iterable = ()) -> Path:
@@ -137,6 +172,9 @@ def check_out(out, *, stage: str | OutputKind, inputs: Iterable = ()) -> Path:
     """
     kind = KINDS[stage] if isinstance(stage, str) else stage
     given = str(out)
+    why = unusable(out, kind.stage)
+    if why:
+        raise OutputError(given, why)
     res = _resolved(out)
     for inp in inputs:
         if inp is None:
@@ -198,4 +236,4 @@ def _check_writable(given: str, res: Path) -> None:
         raise OutputError(given, f"cannot write in {probe} (permission denied)")
 
 
-__all__ = ["check_out", "OutputError", "OutputKind", "KINDS"]
+__all__ = ["check_out", "unusable", "OutputError", "OutputKind", "KINDS"]

@@ -59,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from sysid.errors import GeofenceError
+from sysid.inputs import check_input
 
 _TOP_KEYS = {"wall", "cylinder", "start", "description", "altitude", "family", "cell", "frame"}
 _JSON_KEYS = {"walls", "cylinders", "start", "description", "altitude", "families", "cells", "frame"}
@@ -291,7 +292,7 @@ def load_geofence(path) -> Geofence:
     GeofenceError
         Naming the file and the problem.
     """
-    path = Path(path)
+    path = check_input(Path(path), GeofenceError)  # a FIFO or a device is never opened
     try:
         text = path.read_bytes().decode("utf-8")
     except OSError as exc:

@@ -4,19 +4,25 @@ Each subcommand lives in its own module of this package and
 exposes ``register(subparsers)``, which adds its parser and sets
 ``func=run`` (a callable taking the parsed arguments and returning an exit
 code).  Bad input (:class:`sysid.errors.InputError`) becomes one line on stderr
-and exit code 2, and so does an operating-system refusal (permissions, a full disk);
-anything else is an internal error: one line and exit code 1, with the
-traceback when ``SYSID_TRACEBACK=1``.
+and exit code 2, and so does an operating-system refusal (permissions, a full disk,
+a file-size limit, a symbolic link loop); anything else is an internal error: one
+line and exit code 1, with the traceback when ``SYSID_TRACEBACK=1``.  A warning
+that reaches the command line (a library's) is one line too, ``sysid CMD: warning: ...``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
 import importlib
 import os
 import pkgutil
+import re
 import sys
 import traceback
+import warnings
+from pathlib import Path
 
 from sysid import __version__
 from sysid.errors import InputError
@@ -47,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     elif extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
-        return int(args.func(args) or 0)
+        with _one_line_warnings(args.command):
+            return int(args.func(args) or 0)
     except InputError as exc:
         print(f"sysid {args.command}: error: {_one_line(_as_flag(exc, args))}", file=sys.stderr)
         return 2
@@ -58,15 +65,37 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sysid {args.command}: interrupted", file=sys.stderr)
         return 130
     except OSError as exc:  # the machine refused: permissions, a full disk, a vanished file
-        where = exc.filename or "output"
-        print(f"sysid {args.command}: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        where = exc.filename or getattr(args, "out", None) or "output"
+        why = "symbolic link loop" if exc.errno == errno.ELOOP else (exc.strerror or exc)
+        print(f"sysid {args.command}: error: {where}: {why}", file=sys.stderr)
         return 2
     except Exception as exc:  # a bug of ours: one line, the traceback on request
+        loop = _SYMLINK_LOOP.match(str(exc)) if isinstance(exc, RuntimeError) else None
+        if loop:  # pathlib (Python < 3.13) raises RuntimeError on a loop
+            print(f"sysid {args.command}: error: {loop.group(1)}: symbolic link loop", file=sys.stderr)
+            return 2
         if os.environ.get("SYSID_TRACEBACK"):
             traceback.print_exc()
         print(f"sysid {args.command}: internal error: {type(exc).__name__}: {_one_line(str(exc))} "
               f"(a bug; SYSID_TRACEBACK=1 shows the traceback)", file=sys.stderr)
         return 1
+
+
+_SYMLINK_LOOP = re.compile(r"^Symlink loop from '(.*)'$")
+
+
+@contextlib.contextmanager
+def _one_line_warnings(command: str):
+    """Print each warning as one line naming where it came from, not Python's two."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        where = Path(filename)
+        short = "/".join(where.parts[-2:])
+        print(f"sysid {command}: warning: {category.__name__}: {_one_line(str(message))} ({short}:{lineno})",
+              file=sys.stderr if file is None else file)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
 
 
 def _as_flag(exc: InputError, args) -> str:

@@ -33,7 +33,9 @@ def run(args) -> int:
     from sysid.errors import InputError
     from sysid.deploy.export_c import HEADER, MARKER, RUNTIME_FILES, export_dir, is_marker
     from sysid.outputs import OutputKind, check_out
+    from sysid.cli._checks import check_files
 
+    check_files(args.bundle)  # erg.load_bundle would open a FIFO
     kind = OutputKind("export-c", "dir", is_marker, primary=MARKER)
     out = check_out(args.out, stage=kind, inputs=[args.bundle])
     try:

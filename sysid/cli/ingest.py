@@ -15,7 +15,7 @@ import math
 import sys
 
 from sysid.data.stage import IngestOptions
-from sysid.errors import InputError
+from sysid.errors import InputError, OutputError
 from sysid.progress import add_verbosity_arguments, sink_for, verbosity_of
 
 
@@ -34,7 +34,12 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from sysid.errors import LogFormatError
+    from sysid.inputs import check_input
+
     options = IngestOptions.from_args(args)
+    for log in [*args.logs, *([options.reference] if options.reference else [])]:
+        check_input(log, LogFormatError)  # a FIFO or a device is never opened: it could block forever
     if args.list:
         for log in args.logs:
             _print_channels(log, options.format, options.reader_options(),
@@ -42,6 +47,11 @@ def run(args) -> int:
         return 0
     if not args.out:
         raise InputError("--out", "required (the dataset directory to write), unless --list")
+    from sysid.outputs import unusable
+
+    why = unusable(args.out, "ingest")
+    if why:
+        raise OutputError(args.out, why)
     from sysid.data import stage
 
     written = stage.run(list(args.logs), args.out, options, progress=sink_for(verbosity_of(args)))

@@ -40,7 +40,11 @@ def run(args) -> int:
     verbosity = 0 if args.quiet else args.verbose
     engine.check_build_dir(spec, args.build_dir)  # a user's directory is refused before anything is said or run
     statuses = engine.status(spec, args.build_dir)
-    selected = {s.name for s in engine.select(engine.plan(spec, args.build_dir), args.stages)}
+    stages = engine.plan(spec, args.build_dir)
+    selected = {s.name for s in engine.select(stages, args.stages)}
+    if not args.dry_run:  # and so is one the run cannot write in
+        runs = {s.name for s in statuses if s.name in selected and (s.state != "fresh" or args.force)}
+        engine.check_writable(engine.build_dir(spec, args.build_dir), [st for st in stages if st.name in runs])
     if args.dry_run:
         for st in statuses:
             if st.name in selected:

@@ -23,8 +23,12 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from sysid.cli._checks import check_files
     from sysid.closedloop import stage
+    from sysid.errors import ScenarioError
 
-    result = stage.run(args.bundle, args.scenario, args.out, ScenarioOptions.from_args(args))
+    options = ScenarioOptions.from_args(args)
+    check_files(args.bundle, options.plant_model, error=ScenarioError)
+    result = stage.run(args.bundle, args.scenario, args.out, options)
     print(stage.summary_line(args.scenario, result))
     return 0

@@ -62,6 +62,7 @@ def run(args) -> int:
 
 def check_targets(out: Path, fmt: str, truth: Path | None, *, force: bool) -> None:
     """Refuse, before anything is simulated, an output that would lose or write through what is not sysid's."""
+    from sysid.outputs import unusable
     from sysid.ownership import foreign
 
     logs = [out]
@@ -70,6 +71,9 @@ def check_targets(out: Path, fmt: str, truth: Path | None, *, force: bool) -> No
     if truth is not None and any(_same_or_inside(truth, log) for log in logs):
         raise InputError(str(truth), f"--truth is a path of the log itself ({out}); choose another file")
     for path in logs + ([truth] if truth is not None else []):
+        why = unusable(path, "simulate", "--truth" if path is truth else "--out")
+        if why:
+            raise InputError(str(path), why)
         if path.is_symlink():
             raise InputError(str(path), "is a symbolic link; sysid simulate neither writes through nor replaces one")
         if not path.exists():

@@ -36,8 +36,10 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from sysid.cli._checks import check_datasets
     from sysid.validation import stage
 
+    check_datasets(args.data)
     result, metrics = stage.run(args.model, args.data, args.out, ValidateOptions.from_args(args))
     print("\n".join(stage.summary_lines(result, metrics, args.out)))
     return 0

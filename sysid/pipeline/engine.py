@@ -15,6 +15,10 @@ Guarantees beyond doit's:
 - a corrupt dependency database is moved aside (``.doit.json.corrupt``) with
   one warning, and every stage re-runs;
 - Ctrl-C stops with exit code 130, naming what finished and what re-runs;
+- a build directory the run cannot write in (permissions, a read-only file
+  system) is refused before anything runs, naming it (:func:`check_writable`); a
+  write the machine refuses inside a stage (a full disk, a file-size limit) fails
+  that stage with one line, its previous artifact kept;
 - nothing the user made is written over (:func:`check_build_dir`): the build
   directory is new, empty or sysid's own (it holds the build state ``.doit.json``
   or ``.lock``), never the working directory or one of its parents, never
@@ -140,6 +144,12 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
         print(f"sysid run: stage {stage.name}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         _mark_failed(stage, "exit 2")
         return False
+    except OSError as exc:  # the machine refused: a full disk, a file-size limit, permissions
+        where = _shown(exc.filename, stage) if exc.filename else f"{stage.out_dir} (writing it)"
+        print(f"sysid run: stage {stage.name}: error: {where}: {exc.strerror or exc}; previous artifact kept",
+              file=sys.stderr)
+        _mark_failed(stage, f"exit 2: {exc.strerror or exc}")
+        return False
     except Exception as exc:  # an internal error inside a stage: stop the pipeline with one line
         print(f"sysid run: stage {stage.name}: internal error: {exc!r}", file=sys.stderr)
         if verbosity >= 2:
@@ -150,6 +160,11 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
     if verbosity >= 1:
         print(f"   {stage.name:<24} done in {time.perf_counter() - t0:.2f} s", flush=True)
     return True
+
+
+def _shown(filename, stage: Stage) -> Path:
+    """``filename`` inside a stage's temporary directory, named as it would be in place."""
+    return Path(*[stage.out_dir.name if _TEMPORARY.match(part) else part for part in Path(str(filename)).parts])
 
 
 def _failure_marker(stage: Stage) -> Path:
@@ -365,6 +380,10 @@ def status(spec: PipelineSpec, build_root: str | Path = "build") -> list[StageSt
     if dep_file.exists():
         try:
             dep = Dependency(JsonDB, str(dep_file), checker_cls=MD5Checker)
+        except OSError as exc:  # unreadable: "never run" would be a lie
+            from sysid.errors import PipelineError
+
+            raise PipelineError(str(dep_file), f"cannot read the dependency database ({exc.strerror or exc})") from None
         except Exception:  # doit raises its own DatabaseException on a corrupt file: all stages re-run
             dep = None
     for st in stages:
@@ -485,21 +504,22 @@ def run(spec: PipelineSpec, wanted: list[str] | None = None, *, build_root: str 
     options = (executor or ExecutorOptions()).validated()
     root = Path(build_root) / spec.name
     check_build_dir(spec, build_root)
-    _check_stage_dirs(spec, build_root, wanted, force)  # before the lock too: a refusal writes nothing
+    check_stage_dirs(spec, build_root, wanted, force)  # before the lock too: a refusal writes nothing
     with build_lock(root):
         warning = check_dep_file(root)
         if warning:
             print(f"sysid run: warning: {warning}", file=sys.stderr)
         clean_stale_temporaries(root)  # under the lock: no other run's temporaries can be here
-        stale = _check_stage_dirs(spec, build_root, wanted, force)
+        stale = check_stage_dirs(spec, build_root, wanted, force)
         if options.executor == "local" or not stale:  # nothing to execute: no cluster started
             return _run_locked(spec, wanted, root, build_root, force, jobs, verbosity)
         with dask_actions(options, verbosity) as (action, parallel):
             return _run_locked(spec, wanted, root, build_root, force, parallel, verbosity, action=action)
 
 
-def _check_stage_dirs(spec: PipelineSpec, build_root, wanted, force: bool) -> bool:
-    """Refuse the run when a stage about to run would replace a directory holding what sysid did not write.
+def check_stage_dirs(spec: PipelineSpec, build_root, wanted, force: bool) -> bool:
+    """Refuse the run when a stage about to run would replace a directory holding what sysid did not write,
+    or when the build directory cannot be written (:func:`check_writable`).
 
     Names and sizes here; :func:`execute` compares contents before the stage replaces its
     directory.  Returns whether any stage is to run.
@@ -516,7 +536,40 @@ def _check_stage_dirs(spec: PipelineSpec, build_root, wanted, force: bool) -> bo
         if why:
             raise PipelineError(str(st.out_dir), f"{why}; stage {st.name} would replace this directory: "
                                                  f"move it out of the build directory")
+    check_writable(Path(build_root) / spec.name, runs)  # the lock is written even when nothing runs
     return bool(runs)
+
+
+def check_writable(root: Path, runs: list[Stage]) -> None:
+    """Refuse, before anything runs, a build directory ``sysid run`` cannot write in.
+
+    The run writes its state in ``root`` (the lock, the dependency database, failure
+    markers) and replaces the directory of every stage in ``runs`` by a sibling: ``root``
+    (or its nearest existing ancestor), every existing directory between it and a stage's
+    directory, and the stage's directory with its subdirectories (moved aside, then
+    deleted) must be writable.  Raises PipelineError naming the first that is not.
+    """
+    from sysid.errors import PipelineError
+
+    root = Path(os.path.abspath(root))
+    probe = root
+    while not os.path.lexists(probe) and probe != probe.parent:
+        probe = probe.parent
+    dirs = [probe]
+    for st in runs:
+        out = Path(os.path.abspath(st.out_dir))
+        dirs += [p for p in reversed(out.parents) if root in p.parents]
+        if out.is_dir() and not out.is_symlink():
+            dirs += [Path(d) for d, _, _ in os.walk(out)]
+    seen = set()
+    for d in dirs:
+        if d in seen or not d.is_dir():
+            continue
+        seen.add(d)
+        if not os.access(d, os.W_OK | os.X_OK):
+            raise PipelineError(str(d), "cannot write in this directory of the build (permission denied or a "
+                                        "read-only file system); sysid run writes its artifacts and state there: "
+                                        "make it writable, or choose another build directory")
 
 
 _DOIT_CONFIG = {"BACKEND": {"sysid-json": "sysid.pipeline.database:AtomicJsonDB"}}
@@ -559,5 +612,5 @@ def manifests(spec: PipelineSpec, build_root: str | Path = "build") -> dict[str,
     return out
 
 
-__all__ = ["build_dir", "check_build_dir", "execute", "run", "status", "select", "manifests",
-           "clean_stale_temporaries", "is_build_dir", "StageStatus"]
+__all__ = ["build_dir", "check_build_dir", "check_stage_dirs", "check_writable", "execute", "run", "status",
+           "select", "manifests", "clean_stale_temporaries", "is_build_dir", "StageStatus"]

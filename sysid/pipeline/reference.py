@@ -57,6 +57,11 @@ order = 6
 
 A pipeline may hold only a `[fleet]` table (no `[inputs]`): see `pipelines/fleet.toml`.
 
+A pipeline file holds at most {max_bytes} bytes ({max_mib} MiB), {max_geofences} `[[geofence]]` and
+{max_scenarios} `[[scenario]]` entries; a larger one is refused before it is parsed.  It
+and every file it names is a regular file (a ROS 2 bag: a directory), never a
+named pipe, a device, a symbolic link loop or a dangling link.
+
 A log entry also takes `role`: `identify` (default; identification and
 validation see it) or `validate` (only validation sees it: a flight
 identification never saw, reported as `unseen`).  A `[[geofence]]` entry needs
@@ -78,10 +83,14 @@ TABLES = (("ingest", "[ingest] (and each log entry)"), ("identify", "[identify]"
 
 def render() -> str:
     from sysid.closedloop.stage import NAMES
-    from sysid.pipeline.spec import stage_options
+    from sysid.pipeline.spec import MAX_BYTES, MAX_GEOFENCES, MAX_SCENARIOS, stage_options
 
     classes = stage_options()
-    parts = [INTRO.replace("{scenarios}", ", ".join(f"`{n}`" for n in NAMES))]
+    intro = INTRO.replace("{scenarios}", ", ".join(f"`{n}`" for n in NAMES))
+    for key, value in (("max_bytes", MAX_BYTES), ("max_mib", f"{MAX_BYTES / (1 << 20):g}"),
+                       ("max_geofences", MAX_GEOFENCES), ("max_scenarios", MAX_SCENARIOS)):
+        intro = intro.replace("{" + key + "}", str(value))
+    parts = [intro]
     for stage, title in TABLES:
         cls = classes[stage]
         parts.append(f"\n## {title}\n\n{(cls.__doc__ or '').strip()}\n\n| key | type | default | flag | meaning |\n"

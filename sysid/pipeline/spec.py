@@ -24,18 +24,33 @@ Example (``pipelines/paper.toml``)::
 
 Paths are relative to the pipeline file.  Unknown keys are errors.  Every key of a
 stage table is an option of that stage, defined once (:func:`stage_options`);
-``docs/pipeline.md`` lists them all.
+``docs/pipeline.md`` lists them all.  A pipeline file holds at most
+:data:`MAX_BYTES` bytes, :data:`MAX_GEOFENCES` ``[[geofence]]`` and
+:data:`MAX_SCENARIOS` ``[[scenario]]`` entries (each one is a chain of stages to
+plan and hash); the file and every input it names is a regular file (or a
+directory, for a ROS 2 bag), never a named pipe or a device (:mod:`sysid.inputs`).
 """
 
 from __future__ import annotations
 
 import glob
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from sysid.errors import PipelineError
+from sysid.inputs import check_input, problem
+
+MAX_BYTES = 1 << 20
+"""Largest pipeline file read [bytes] (1 MiB; ``pipelines/paper.toml`` is 1.5 kB)."""
+
+MAX_GEOFENCES = 256
+"""Most ``[[geofence]]`` entries of a pipeline file (each plans a synthesize, bundle and scenario stage)."""
+
+MAX_SCENARIOS = 256
+"""Most ``[[scenario]]`` entries of a pipeline file."""
 
 ROLES = ("identify", "validate")
 """``role`` of a log: ``identify`` (default: identification and validation see it) or ``validate``
@@ -143,7 +158,12 @@ def load_pipeline(path: str | Path) -> PipelineSpec:
     """Read and validate a pipeline file; raises PipelineError naming the file and key."""
     path = Path(path)
     src = str(path)
+    check_input(path, PipelineError)  # a FIFO is never opened
     try:
+        size = os.stat(path).st_size
+        if size > MAX_BYTES:
+            raise PipelineError(src, f"{size} bytes is too large for a pipeline file (at most {MAX_BYTES} bytes, "
+                                     f"{MAX_BYTES / (1 << 20):g} MiB)")
         doc = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise PipelineError(src, "no such pipeline file") from None
@@ -152,6 +172,10 @@ def load_pipeline(path: str | Path) -> PipelineSpec:
     except tomllib.TOMLDecodeError as exc:
         raise PipelineError(src, f"not valid TOML: {exc}") from None
     _no_unknown(doc, TOP_KEYS, "top level", src)
+    for key, most in (("geofence", MAX_GEOFENCES), ("scenario", MAX_SCENARIOS)):
+        entries = doc.get(key, [])
+        if isinstance(entries, list) and len(entries) > most:
+            raise PipelineError(src, f"{len(entries)} [[{key}]] entries; a pipeline file holds at most {most}")
     name = doc.get("name", path.stem)
     if not isinstance(name, str) or not _NAME.match(name):
         raise PipelineError(src, f"name must be a simple identifier, got {name!r}")
@@ -167,7 +191,7 @@ def load_pipeline(path: str | Path) -> PipelineSpec:
             raise PipelineError(src, "[fleet] must be a table with `logs` (a glob of the fleet's logs)")
         checked_options("fleet", fleet, "[fleet]", src)
         if fleet.get("geofence") is not None:
-            gfile = (base / str(fleet["geofence"])).resolve()
+            gfile = _input(base / str(fleet["geofence"]), "[fleet] geofence", src)
             if not gfile.is_file():
                 raise PipelineError(src, f"[fleet] geofence: no such file {gfile}")
             fleet = {**fleet, "geofence": str(gfile)}
@@ -200,7 +224,7 @@ def load_pipeline(path: str | Path) -> PipelineSpec:
             raise PipelineError(src, f"[[geofence]] #{i + 1} needs `name` and `file`")
         if not _NAME.match(str(g["name"])):
             raise PipelineError(src, f"[[geofence]] name {g['name']!r} is not a simple identifier")
-        gfile = (base / g["file"]).resolve()
+        gfile = _input(base / str(g["file"]), f"geofence {g['name']!r}", src)
         if not gfile.is_file():
             raise PipelineError(src, f"geofence {g['name']!r}: no such file {gfile}")
         geofences.append(GeofenceChain(str(g["name"]), gfile, g.get("objective", "trace"), g.get("scenario"),
@@ -254,13 +278,13 @@ def _logs(entries, base: Path, src: str) -> tuple[LogInput, ...]:
         _no_unknown(entry, log_keys(), f"[inputs] logs #{i + 1}", src)
         pattern = str(base / entry["path"])
         matches = sorted(glob.glob(pattern)) if glob.has_magic(pattern) else [pattern]
-        if not matches or not Path(matches[0]).exists():
+        if not matches or not (Path(matches[0]).exists() or os.path.islink(matches[0])):  # a bad link: named below
             raise PipelineError(src, f"[inputs] logs #{i + 1}: no log matches {entry['path']!r}")
         role = entry.get("role", "identify")
         if role not in ROLES:
             raise PipelineError(src, f"[inputs] logs #{i + 1}: role must be one of {list(ROLES)}, got {role!r}")
         options = {k: v for k, v in entry.items() if k not in ("path", "role")}
-        out.extend(LogInput(Path(m).resolve(), options, role) for m in matches)
+        out.extend(LogInput(_input(Path(m), f"[inputs] logs #{i + 1}", src), options, role) for m in matches)
     if not any(log.role == "identify" for log in out):
         raise PipelineError(src, "[inputs] every log has role = \"validate\"; identification needs at least one")
     names = [log.name for log in out]
@@ -268,6 +292,14 @@ def _logs(entries, base: Path, src: str) -> tuple[LogInput, ...]:
     if dup:
         raise PipelineError(src, f"[inputs] two logs share the name(s) {dup}; rename one")
     return tuple(out)
+
+
+def _input(path: Path, where: str, src: str) -> Path:
+    """``path`` resolved, once it is known to be no FIFO, device, link loop or dangling link."""
+    why = problem(path)
+    if why:
+        raise PipelineError(src, f"{where}: {path}: {why}")
+    return path.resolve()
 
 
 def _no_unknown(table: dict, allowed: set, where: str, src: str) -> None:

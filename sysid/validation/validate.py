@@ -28,7 +28,7 @@ import numpy as np
 from sysid.validation import metrics as M
 from sysid.validation.baselines import FirstOrderBaseline, fit_first_order, identity_response
 from sysid.data.dataset import Dataset, IOData
-from sysid.errors import DatasetError, ModelFormatError
+from sysid.errors import DatasetError, ModelFormatError, UnstableModelError
 
 PREDICTION_HORIZONS_S = (0.1, 1.0)
 """k-step-ahead prediction horizons [s] evaluated besides k = 1."""
@@ -38,6 +38,10 @@ MIN_STEP_WINDOW_S = 2.0
 
 MODEL_STEP_HORIZON_S = 15.0
 """Length of the model's own unit step response [s]."""
+
+DIVERGENCE_FACTOR = 1e6
+"""Largest growth of a mode over what validation simulates (the longest segment, or the unit
+step): beyond it the simulation has diverged, and no fit or residual test means anything."""
 
 
 # -- compatibility -----------------------------------------------------------------------
@@ -114,6 +118,36 @@ def _with_dt(model, dt: float, model_source: str):
         return dataclasses.replace(model, dt=dt, discrete=Matrices(Ad, Bd, c.C, c.D))
     except ModelFormatError as exc:
         raise ModelFormatError(model_source, exc.problem) from None
+
+
+def check_bounded(model, segments, model_source: str = "model") -> None:
+    """Refuse a model whose simulation of ``segments`` diverges (a pole outside the unit circle).
+
+    A mode of pole ``z`` grows by ``|z|^n`` over ``n`` samples; over the longest segment (or
+    the model's unit step) that must stay below :data:`DIVERGENCE_FACTOR`.  A slightly
+    unstable model whose simulation stays bounded is validated (and graded) as any other.
+
+    Raises
+    ------
+    UnstableModelError
+        Naming the model, its largest pole, the growth and the segment.
+    """
+    poles = np.linalg.eigvals(model.discrete.A)
+    if poles.size == 0 or not segments:
+        return
+    rho = float(np.max(np.abs(poles)))
+    if not rho > 1.0:
+        return
+    longest = max(segments, key=lambda s: s.u.shape[0])
+    n_step = int(round(MODEL_STEP_HORIZON_S / model.dt)) + 1
+    n = max(longest.u.shape[0], n_step)
+    decades = n * math.log10(rho)
+    if decades > math.log10(DIVERGENCE_FACTOR):
+        over = f"segment {longest.name}" if longest.u.shape[0] >= n_step else "its unit step"
+        raise UnstableModelError(model_source, f"unstable: a pole at |z| = {rho:.6g} > 1, so its simulation diverges "
+                                 f"(by a factor 10^{decades:.1f} over the {n} samples of {over}, more than "
+                                 f"{DIVERGENCE_FACTOR:.0e}) and no fit can be measured; identify a stable model "
+                                 "(stability is enforced by default)")
 
 
 # -- split -------------------------------------------------------------------------------
@@ -515,6 +549,8 @@ def validate(
     ------
     DatasetError, ModelFormatError
         Channel-count or sample-rate mismatch; no segment to evaluate.
+    UnstableModelError
+        The model's simulation diverges over the segments (:func:`check_bounded`).
     """
     if not datasets:
         raise DatasetError("--data", "no dataset given")
@@ -525,6 +561,7 @@ def validate(
         notes.append(f"continuous-only model sampled by zero-order hold at the data period {model.dt:.6g} s")
     kinds = input_kinds(model)
     evaluated, training, split = select_segments(model, datasets, on_training, inputs=kinds)
+    check_bounded(model, evaluated, model_source)
     if split["evaluated_on"] == "training":
         notes.append("EVALUATED ON TRAINING DATA: these numbers are not a held-out validation")
     elif split["evaluated_on"].startswith("unseen ("):
