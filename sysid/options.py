@@ -146,12 +146,13 @@ class Options:
             flag = flag_of(f)
             if isinstance(f.default, bool):
                 parser.add_argument(flag, dest=f.name, action="store_false" if s.negated else "store_true",
-                                    default=f.default, help=s.help)
+                                    default=f.default, help=s.help.replace("%", "%%"))
                 continue
             shown = "" if f.default is None else f" (default: {_text(f.default)})"  # None: the help says
             # choices are checked by the converter (one line naming the flag), not by argparse (a usage dump)
             metavar = s.metavar or ("{" + ",".join(map(str, s.choices)) + "}" if s.choices else _metavar(f))
-            parser.add_argument(flag, dest=f.name, default=f.default, metavar=metavar, help=f"{s.help}{shown}")
+            parser.add_argument(flag, dest=f.name, default=f.default, metavar=metavar,
+                                help=f"{s.help}{shown}".replace("%", "%%"))  # argparse formats help with %
 
     @classmethod
     def from_args(cls, args: argparse.Namespace):
