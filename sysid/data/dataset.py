@@ -10,6 +10,14 @@ On disk a dataset is a directory::
     samples.parquet  one row per grid sample
 
 Identification never joins samples across segment boundaries.
+
+Missing outputs: inside a segment, the samples of a short gap in the measured
+pose (no longer than ingestion's ``gap_max``) hold an interpolated position,
+flagged ``interpolated``; the reference is known there, the output is not.
+:attr:`Dataset.measured` (``valid`` and not ``interpolated``) says which samples
+are measurements, and :attr:`IOData.measured` carries it into identification
+(:mod:`sysid.identification.missing`) and validation, which count measured
+samples only.
 """
 
 from __future__ import annotations
@@ -79,9 +87,12 @@ class IOData:
     u : ndarray (n, m), input = applied reference: the columns of the requested
         inputs in :data:`INPUT_CHANNELS` order, e.g. ``ref_x, ref_y, ref_z`` [m]
         then ``ref_vx, ref_vy, ref_vz`` [m/s]
-    y : ndarray (n, p), output = measured position [m]
+    y : ndarray (n, p), output = measured position [m]; finite everywhere, interpolated
+        where ``measured`` is False
     dt : float, sample period [s]
     axes : tuple of str, excited axes
+    measured : ndarray (n,) bool or None, True where ``y`` is a measurement; None when
+        every sample is (the values elsewhere are fill, never evidence)
     """
 
     name: str
@@ -89,6 +100,12 @@ class IOData:
     y: np.ndarray
     dt: float
     axes: tuple[str, ...] = ()
+    measured: np.ndarray | None = None
+
+    @property
+    def n_unmeasured(self) -> int:
+        """Samples whose output is not a measurement."""
+        return 0 if self.measured is None else int(np.count_nonzero(~np.asarray(self.measured, dtype=bool)))
 
 
 @dataclass(frozen=True)
@@ -103,8 +120,9 @@ class Dataset:
     quaternion : ndarray (n, 4), attitude [x, y, z, w], paper frame
     reference : ndarray (n, 3), reference held by zero-order hold [m]
     velocity : ndarray (n, 3), velocity estimate [m/s]
-    valid : ndarray (n,), bool, False inside gaps too long to interpolate
-    interpolated : ndarray (n,), bool, True where a short gap was filled
+    valid : ndarray (n,), bool, False inside gaps too long to bridge (longer than ``gap_max``)
+    interpolated : ndarray (n,), bool, True where a short gap was bridged: the position
+        there is a linear interpolation, not a measurement (see :attr:`measured`)
     outlier : ndarray (n,), bool, True where a physically impossible jump was flagged
     segments : tuple of Segment
     metadata : dict, provenance (source path, sha256, topics, frame, rate, gaps, ...)
@@ -142,6 +160,11 @@ class Dataset:
         """Whether the source carried an attitude (position-only mocap does not)."""
         return bool(np.isfinite(self.quaternion).any())
 
+    @property
+    def measured(self) -> np.ndarray:
+        """Samples (n,) bool whose position is a measurement: valid and not interpolated."""
+        return np.asarray(self.valid, dtype=bool) & ~np.asarray(self.interpolated, dtype=bool)
+
     def input_names(self) -> tuple[str, ...]:
         """Names of the input channels this dataset holds (keys of :data:`INPUT_CHANNELS`)."""
         return ("position",) + tuple(k for k, attr in _OPTIONAL.items() if getattr(self, attr) is not None)
@@ -168,19 +191,24 @@ class Dataset:
         """Input/output data of every segment (or of those named, by segment name).
 
         ``inputs`` names the reference channels that form ``u`` (see :meth:`inputs`).
+        A segment with bridged gaps carries its :attr:`measured` mask; one measured
+        throughout has ``measured`` None.
         """
         chosen = [s for s in self.segments if names is None or s.name in names]
         u_all = self.inputs(inputs)
-        return [
-            IOData(
+        measured = self.measured
+        out = []
+        for s in chosen:
+            m = measured[s.start : s.stop]
+            out.append(IOData(
                 name=f"{self.id}:{s.name}",
                 u=u_all[s.start : s.stop].copy(),
                 y=self.position[s.start : s.stop].copy(),
                 dt=self.dt,
                 axes=s.axes,
-            )
-            for s in chosen
-        ]
+                measured=None if m.all() else m.copy(),
+            ))
+        return out
 
     # -- persistence -------------------------------------------------------------
     def save(self, path: str | Path) -> Path:

@@ -7,8 +7,10 @@ position bit for bit, :func:`sysid.data.quality.find_frozen`) and treat them as
 missing; rotate into the paper frame (z down, :mod:`sysid.data.frames`; a
 position-only pose stream has no attitude to rotate); flag outliers; put the
 pose on a uniform grid at the mocap rate (linear interpolation between
-neighbouring frames and across short gaps only; long gaps stay NaN and
-invalid); hold the reference -- and its velocity and acceleration when the log
+neighbouring frames and across gaps of at most ``gap_interpolate_max``,
+:data:`GAP_MAX_S` by default, which stay inside their segment flagged
+``interpolated``: not measured, see :attr:`Dataset.measured`; longer gaps stay
+NaN and invalid, and split segments); hold the reference -- and its velocity and acceleration when the log
 carries them -- by zero-order hold (references are piecewise constant, never
 interpolated), taking for each grid sample the reference in force at the time
 of its mocap frame (at a ``--rate`` other than the mocap rate: at the grid
@@ -47,11 +49,14 @@ Dataset metadata written here (JSON values):
     duplicate timestamps and the policy, reference duplicates, rate changes,
     outliers (count, grid indices, thresholds), level shifts, ``frozen``
     (``runs``, ``frames``, ``longest_s``, the run times and the rule's
-    parameters), counts of interpolated and invalid samples
+    parameters), counts of interpolated and invalid samples, ``measured`` (the
+    rule, and the samples and seconds inside segments that are not measured)
 ``segmentation``
     reference ``steps`` (index, axis, before, after, t_s; the first 1000 of
     ``n_steps``: a trajectory reference changes at every sample), airborne ``phases``,
-    ``dropped`` short segments, and the thresholds used
+    ``dropped`` short segments, ``airborne_s`` and ``kept_s``, the ``summary`` line
+    (:func:`kept_summary`; also in ``warnings`` when anything was bridged, split or
+    dropped), and the thresholds used
 ``segments``, ``velocity`` (method, model, R, Q and their units),
 ``gap_interpolate_max_s``, ``reader_warnings``, ``warnings`` (every tolerated finding)
 """
@@ -74,6 +79,12 @@ from sysid.progress import start
 from sysid.data.segmentation import segment
 from sysid.data.velocity import METHODS, estimate_velocity
 
+GAP_MAX_S = 0.5
+"""Default longest gap of the measured pose bridged inside a segment [s] (``--gap-max``):
+a mocap that loses the body for 0.1 to 0.3 s on fast edges keeps its flight whole.
+The reference is known throughout; the output samples of a bridged gap are missing
+(interpolated only to stay finite) and identification and validation treat them so.
+It was 0.05 s, which cut such flights into pieces too short to keep."""
 
 
 def ingest(paths: list, *, progress=None, **options) -> list[Dataset]:
@@ -239,7 +250,7 @@ def ingest_raw(
     velocity: str = "smoother",
     kf_R=1e-6,
     kf_Q=0.01,
-    gap_interpolate_max: float = 0.05,
+    gap_interpolate_max: float = GAP_MAX_S,
     drop_duplicates: bool = False,
     v_max: float = 10.0,
     outlier_tolerance: float = 0.01,
@@ -262,7 +273,8 @@ def ingest_raw(
     velocity : ``smoother`` (RTS, default) or ``filter`` (causal Kalman filter)
     kf_R : float or (3,), position measurement variance [m^2]
     kf_Q : float or (3,), white-acceleration intensity [m^2/s^3]
-    gap_interpolate_max : float, longest gap filled by interpolation [s]; longer gaps split segments
+    gap_interpolate_max : float, longest gap of the pose bridged inside a segment [s] (interpolated,
+        flagged, and treated as missing output downstream); longer gaps split segments
     drop_duplicates : bool, drop frames with a repeated timestamp (warning) instead of failing
     v_max : float, fastest physically possible speed [m/s]; faster jumps are outliers
     outlier_tolerance : float, noise allowance of the outlier test [m]
@@ -391,7 +403,7 @@ def ingest_raw(
                 f"the first reference message comes {(ref_t[0] - t0) / 1e9:.3f} s after the first pose frame; "
                 f"its value is held backwards over the first {n_before} sample(s)"
             )
-        warnings += _findings(rate_changes, outlier_raw, shifts, gaps, t0)
+        warnings += _findings(rate_changes, outlier_raw, shifts, t0)
         warnings += _frozen_findings(frozen_runs, long_constant, t0)
 
         bar.advance()
@@ -400,7 +412,7 @@ def ingest_raw(
             gp, gref, valid, dt,
             altitude_min=altitude_min, settle_s=settle_s, landing_margin_s=landing_margin_s, min_length_s=min_segment_s,
         )
-        warnings += list(seg.warnings)
+        kept_line, kept = kept_summary(seg, valid, interp, dt, gap_interpolate_max, min_segment_s)
         if not seg.phases:
             raise LogFormatError(
                 path,
@@ -409,8 +421,11 @@ def ingest_raw(
             )
         if not seg.segments:
             raise LogFormatError(
-                path, f"no airborne stretch without a long gap lasts min_segment = {min_segment_s:g} s"
+                path, f"no airborne stretch without a long gap lasts min_segment = {min_segment_s:g} s: {kept_line}"
             )
+        if kept["bridged"] or kept["splitting"] or seg.dropped:
+            warnings.append(kept_line)
+        warnings += list(seg.warnings)
 
         bar.advance()
 
@@ -468,9 +483,17 @@ def ingest_raw(
                 },
                 "n_interpolated": int(interp.sum()),
                 "n_invalid": int((~valid).sum()),
+                "measured": {
+                    "rule": "valid and not interpolated: a sample of a bridged gap holds an interpolated "
+                            "position, not a measurement, and identification and validation treat it as missing",
+                    "n_unmeasured_in_segments": kept["unmeasured"],
+                    "unmeasured_s_in_segments": kept["unmeasured"] * dt,
+                    "bridged_gaps_in_segments": kept["bridged"],
+                },
             },
             "segmentation": dict(
                 seg.to_dict(dt),
+                summary=kept_line,
                 altitude_min=altitude_min,
                 settle_s=settle_s,
                 landing_margin_s=landing_margin_s,
@@ -528,7 +551,7 @@ def _pose_origin(pose) -> dict:
     return out
 
 
-def _findings(rate_changes, outlier_raw, shifts, gaps, t0) -> list[str]:
+def _findings(rate_changes, outlier_raw, shifts, t0) -> list[str]:
     """One warning line per kind of tolerated quality finding (details are in the metadata)."""
     out = []
     for r in rate_changes:
@@ -540,12 +563,46 @@ def _findings(rate_changes, outlier_raw, shifts, gaps, t0) -> list[str]:
         out.append(f"flagged {int(outlier_raw.sum())} outlier frame(s) (jumps faster than possible); treated as missing")
     for s in shifts:
         out.append(f"position jumps by {s['jump_m']:.3f} m at t = {(s['t_ns'] - t0) / 1e9:.2f} s and stays there")
-    long = [g for g in gaps if not g.interpolated]
-    if long:
-        out.append(
-            f"{len(long)} gap(s) too long to interpolate (longest {max(g.length_s for g in long):.3f} s) split the data"
-        )
     return out
+
+
+def kept_summary(seg, valid, interp, dt: float, gap_max: float, min_segment_s: float) -> tuple[str, dict]:
+    """The one line that says how much of a flight was kept and why, and its counts.
+
+    Counts, inside the airborne phases: the gaps bridged inside kept segments
+    (``bridged``) and their unmeasured samples (``unmeasured``), the gaps longer than
+    ``gap_max`` that split the flight (``splitting``, ``longest_s``), and the pieces
+    dropped as shorter than ``min_segment_s``.  The line names the options by their
+    flags, ``--gap-max`` and ``--min-segment``.
+    """
+    from sysid.data.segmentation import runs
+
+    n = valid.size
+    in_kept = np.zeros(n, dtype=bool)
+    for s in seg.segments:
+        in_kept[s.start : s.stop] = True
+    in_air = np.zeros(n, dtype=bool)
+    for a, b in seg.phases:
+        in_air[a:b] = True
+    bridged = runs(interp & in_kept)
+    splitting = runs(~valid & in_air)
+    unmeasured = int(np.count_nonzero(interp & in_kept))
+    longest = max((b - a for a, b in splitting), default=0) * dt
+    dropped_s = sum(b - a for a, b in seg.dropped) * dt
+    air, kept = seg.airborne_s(dt), seg.kept_s(dt)
+    share = f" ({100 * kept / air:.0f} %)" if air > 0 else ""
+    parts = [f"kept {kept:.1f} s of {air:.1f} s airborne{share} in {len(seg.segments)} segment(s)"]
+    if bridged:
+        parts.append(f"{len(bridged)} gap(s) of at most --gap-max = {gap_max:g} s bridged inside them "
+                     f"({unmeasured * dt:.2f} s of position missing, treated as missing output)")
+    if splitting:
+        parts.append(f"{len(splitting)} gap(s) longer than --gap-max = {gap_max:g} s (longest {longest:.2f} s) "
+                     "split the flight")
+    if seg.dropped:
+        parts.append(f"{len(seg.dropped)} piece(s) ({dropped_s:.1f} s) shorter than --min-segment = "
+                     f"{min_segment_s:g} s dropped")
+    return "; ".join(parts), {"bridged": len(bridged), "splitting": len(splitting), "unmeasured": unmeasured,
+                              "longest_s": longest, "dropped_s": dropped_s}
 
 
 def _pick(x, mask):

@@ -6,7 +6,12 @@ whose altitude is above ``altitude_min`` (paper frame, z down: ``z <
 -altitude_min``), shortened by ``settle_s`` after a take-off and by
 ``landing_margin_s`` before a landing.  Samples that are not valid (long gaps)
 split phases into segments; identification never joins samples across them.
-Each segment lists the axes whose reference steps inside it.
+Short gaps (interpolated, valid) stay inside their segment: the reference is
+known throughout, only the measured output is missing there.  Each segment
+lists the axes whose reference steps inside it.  Segments shorter than
+``min_length_s`` are dropped and listed in :attr:`Segmentation.dropped`, not
+warned about one by one: ingestion says in one line how much of the flight
+was kept and why (:func:`sysid.data.ingest.kept_summary`).
 """
 
 from __future__ import annotations
@@ -61,6 +66,14 @@ class Segmentation:
     dropped: tuple[tuple[int, int], ...]
     warnings: tuple[str, ...]
 
+    def airborne_s(self, dt: float) -> float:
+        """Length of the airborne phases after trimming [s]."""
+        return sum(b - a for a, b in self.phases) * dt
+
+    def kept_s(self, dt: float) -> float:
+        """Length of the segments kept [s]."""
+        return sum(len(s) for s in self.segments) * dt
+
     def to_dict(self, dt: float) -> dict:
         """JSON summary; a trajectory reference changes at every sample, so only the first
         :data:`MAX_LISTED_STEPS` steps are listed (``n_steps`` counts them all)."""
@@ -69,6 +82,8 @@ class Segmentation:
             "n_steps": len(self.steps),
             "phases": [{"start": a, "stop": b, "start_s": a * dt, "stop_s": b * dt} for a, b in self.phases],
             "dropped": [{"start": a, "stop": b, "length_s": (b - a) * dt} for a, b in self.dropped],
+            "airborne_s": self.airborne_s(dt),
+            "kept_s": self.kept_s(dt),
         }
 
 
@@ -147,7 +162,8 @@ def segment(
     reference : ndarray (n, 3), reference on the grid [m]
     valid : ndarray (n,) bool, False inside long gaps
     dt : float, grid period [s]
-    min_length_s : float, shortest segment kept [s]; shorter ones are dropped with a warning
+    min_length_s : float, shortest segment kept [s]; shorter ones are dropped (listed in
+        ``dropped``, summed up by the caller in one line)
     altitude_min, settle_s, landing_margin_s : see :func:`flight_phases`
     """
     valid = np.asarray(valid, dtype=bool)
@@ -162,10 +178,6 @@ def segment(
             s, e = s + a, e + a
             if e - s < min_n:
                 dropped.append((s, e))
-                warnings.append(
-                    f"dropped a segment of {(e - s) * dt:.2f} s at t = {s * dt:.2f} s "
-                    f"(shorter than min_segment = {min_length_s:g} s)"
-                )
             else:
                 keep.append((s, e))
     segments = []

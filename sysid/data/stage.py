@@ -115,7 +115,9 @@ class IngestOptions(Options):
                          convert=number(*KF_R_M2, why="10 um to 1 m of mocap noise; the KF is ill-conditioned beyond"))
     kf_q: float = option(0.01, "KF acceleration intensity [m^2/s^3], 1e-06 to 1e+04", metavar="Q",
                          convert=number(*KF_Q_M2S3, why="the KF is ill-conditioned beyond"))
-    gap_max: float = option(0.05, "longest gap interpolated [s]", convert=_positive, metavar="S")
+    gap_max: float = option(0.5, "longest gap of the measured pose kept inside its segment [s]: interpolated, "
+                                 "treated as missing output by identify and validate; longer gaps split segments",
+                            convert=_positive, metavar="S")
     min_segment: float = option(3.0, "shortest segment kept [s]", convert=_positive, metavar="S")
     freeze_max: float = option(1.0, "longest run of frozen mocap frames (repeated bit for bit) treated as missing "
                                     "[s] (0: off)", convert=_duration, metavar="S")

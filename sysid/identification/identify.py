@@ -88,7 +88,10 @@ def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, prog
     Returns
     -------
     StateSpaceModel, with ``provenance`` {'datasets', 'split', 'parameters', 'version'}
-    and, when something was held out, ``decisions['holdout_fit']`` [%] per output.
+    and, when something was held out, ``decisions['holdout_fit']`` [%] per output
+    (measured samples only).  When a training segment has unmeasured outputs (gaps
+    bridged by ingestion), N4SID runs inside :func:`sysid.identification.missing.fit_with_missing`
+    and ``decisions['missing_outputs']`` records how; otherwise N4SID runs once, as given.
     """
     known = set(N4SID().get_params())
     unknown = sorted(set(n4sid_options) - known)
@@ -104,7 +107,13 @@ def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, prog
             raise MissingInputError(src, missing, inputs)
     _refuse_repeated_flights(datasets, paths)
     train, val = split_segments(datasets, holdout, inputs=inputs)
-    est = N4SID(**n4sid_options).fit(train, progress=progress)
+    missing = None
+    if any(s.measured is not None for s in train):
+        from sysid.identification.missing import fit_with_missing
+
+        est, missing = fit_with_missing(train, n4sid_options, progress=progress)
+    else:
+        est = N4SID(**n4sid_options).fit(train, progress=progress)
     names = tuple(c for k in inputs for c in INPUT_CHANNELS[k])
     model = dataclasses.replace(est.model_, inputs=names)
     provenance = {
@@ -122,6 +131,8 @@ def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, prog
         "version": __version__,
     }
     decisions = dict(model.decisions)
+    if missing is not None:
+        decisions["missing_outputs"] = missing
     if val:
         decisions["holdout_fit"] = _holdout_fit(model, val)
     return dataclasses.replace(model, provenance=provenance, decisions=decisions)
@@ -141,10 +152,17 @@ def _refuse_repeated_flights(datasets, paths) -> None:
 
 
 def _holdout_fit(model: StateSpaceModel, segments) -> dict:
-    """Simulation fit [%] per output on held-out segments (x0 estimated per segment)."""
+    """Simulation fit [%] per output on held-out segments (x0 estimated per segment), pooled
+    over measured samples (a segment with unmeasured outputs: x0 from its measured samples)."""
     d = model.discrete
     ys, yh = [], []
     for s in segments:
+        if s.measured is not None:
+            from sysid.identification.missing import simulate_from_measured
+
+            ys.append(s.y[s.measured])
+            yh.append(simulate_from_measured(model, s.u, s.y, s.measured)[s.measured])
+            continue
         u = s.u - model.u0
         x0 = estimate_x0_segment(d.A, d.B, d.C, d.D, model.y0, u, s.y)
         ys.append(s.y)

@@ -130,6 +130,10 @@ def summary_lines(model, out) -> list[str]:
     delay = model.delay or {}
     delay_text = (", delay " + ", ".join(f"{a} {d['samples']} ({1e3 * d['seconds']:.0f} ms)" for a, d in delay.items())
                   if delay else "")
+    missing = model.decisions.get("missing_outputs")
+    missing_text = "" if not missing else (
+        f"; {100 * missing['missing_fraction']:.1f} % of the training outputs missing (bridged gaps): "
+        f"{missing['iterations']} fits, {'converged' if missing['converged'] else 'not converged'}")
     return [f"wrote {Path(out) / 'model.json'}: order {model.order} ({model.structure}; inputs "
-            f"{', '.join(model.inputs)}{delay_text}), held-out fit {fit_text}",
+            f"{', '.join(model.inputs)}{delay_text}), held-out fit {fit_text}{missing_text}",
             "continuous eigenvalues: " + ", ".join(f"{z.real:.4f}{z.imag:+.4f}j" for z in eig)]

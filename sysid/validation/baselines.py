@@ -67,12 +67,23 @@ def _simulate_axis(tau, g, c, u, x0, dt) -> np.ndarray:
     return out
 
 
+def _rows(name, u, y, measured=None):
+    """``(name, u, y, rows)``: the rows that count, and ``y`` interpolated across the others."""
+    if measured is None:
+        return name, u, y, slice(None)
+    from sysid.identification.missing import interpolate_missing
+
+    return name, u, interpolate_missing(y, measured), np.asarray(measured, dtype=bool)
+
+
 def fit_first_order(segments, dt: float) -> FirstOrderBaseline:
     """Fit the first-order baseline on training segments, each axis on its own.
 
     Parameters
     ----------
-    segments : list of (name, u, y) with u, y arrays (n_i, p) [m]
+    segments : list of (name, u, y) or (name, u, y, measured) with u, y arrays (n_i, p) [m]
+        and ``measured`` (n_i,) bool or None: only measured samples count (the simulation
+        starts from the first sample interpolated between measured ones)
     dt : float, sample period [s]
 
     Returns
@@ -81,15 +92,17 @@ def fit_first_order(segments, dt: float) -> FirstOrderBaseline:
     """
     if not segments:
         raise ValueError("fit_first_order needs at least one segment")
+    names = tuple(seg[0] for seg in segments)
+    segments = [_rows(*seg) for seg in segments]
     p = segments[0][2].shape[1]
     taus, gains, offsets = np.empty(p), np.empty(p), np.empty(p)
     for j in range(p):
         def residuals(theta, j=j):
             tau, g, c = np.exp(theta[0]), theta[1], theta[2]
             return np.concatenate(
-                [y[:, j] - _simulate_axis(tau, g, c, u[:, j], y[0, j], dt) for _, u, y in segments]
+                [(y[:, j] - _simulate_axis(tau, g, c, u[:, j], y[0, j], dt))[m] for _, u, y, m in segments]
             )
 
         sol = optimize.least_squares(residuals, x0=[0.0, 1.0, 0.0], method="lm")
         taus[j], gains[j], offsets[j] = np.exp(sol.x[0]), sol.x[1], sol.x[2]
-    return FirstOrderBaseline(dt, taus, gains, offsets, tuple(name for name, _, _ in segments))
+    return FirstOrderBaseline(dt, taus, gains, offsets, names)

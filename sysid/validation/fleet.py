@@ -98,13 +98,21 @@ def features(model) -> dict:
 
 def fit_on(model, segments) -> dict:
     """Simulation fit [%] of ``model`` on ``segments`` (IOData or (u, y) pairs), initial state
-    fitted per segment, pooled per axis: ``{axis: fit, "mean": mean}``."""
+    fitted per segment, pooled per axis: ``{axis: fit, "mean": mean}``.  A segment with unmeasured
+    outputs (``IOData.measured``) counts its measured samples only."""
     d = model.discrete
     A, B, C, D = (np.asarray(M, float) for M in (d.A, d.B, d.C, d.D))
     c = np.asarray(model.y0, float)
     ys, yh = [], []
     for s in segments:
         u, y = (np.asarray(s.u, float), np.asarray(s.y, float)) if hasattr(s, "u") else map(np.asarray, s)
+        measured = getattr(s, "measured", None)
+        if measured is not None:
+            from sysid.identification.missing import simulate_from_measured
+
+            ys.append(y[measured])
+            yh.append(simulate_from_measured(model, u, y, measured)[measured])
+            continue
         x0 = estimate_x0_segment(A, B, C, D, c, u, y)
         ys.append(y)
         yh.append(simulate_segment(A, B, C, D, c, u, x0))

@@ -4,6 +4,12 @@ Convention: signals are arrays ``(n_samples, n_channels)`` in SI units
 (positions [m]); a multi-segment signal is a list of such arrays, and no
 statistic ever joins samples across a segment boundary.
 
+Missing outputs: every statistic takes an optional ``measured`` mask, one
+boolean array ``(n_samples,)`` per segment (None: all measured), and counts the
+measured samples only -- a fit pools their rows, a correlation sums the products
+of measured pairs, and ``N`` in a confidence band is their number.  The values
+a signal holds at unmeasured samples are never read.
+
 Fit follows the MATLAB ``compare`` convention (NRMSE fit)::
 
     fit = 100 (1 - ||y - y_hat|| / ||y - mean(y)||)   [%], per channel
@@ -43,22 +49,56 @@ def _as_segments(a) -> list[np.ndarray]:
     return out
 
 
-def _pair(y, y_hat) -> tuple[np.ndarray, np.ndarray]:
+def _masks(measured, segs) -> list[np.ndarray | None]:
+    """``measured`` as one mask (n_i,) or None per segment of ``segs``."""
+    if measured is None:
+        return [None] * len(segs)
+    items = list(measured) if isinstance(measured, (list, tuple)) else [measured]
+    if len(items) != len(segs):
+        raise ValueError(f"measured holds {len(items)} mask(s) for {len(segs)} segment(s)")
+    out = []
+    for m, s in zip(items, segs):
+        if m is None:
+            out.append(None)
+            continue
+        m = np.asarray(m, dtype=bool).reshape(-1)
+        if m.shape[0] != s.shape[0]:
+            raise ValueError(f"a measured mask of {m.shape[0]} samples for a segment of {s.shape[0]}")
+        out.append(m)
+    return out
+
+
+def _zero_unmeasured(segs, masks) -> list[np.ndarray]:
+    """Segments with their unmeasured rows set to zero (they drop out of every sum of products)."""
+    return [s if m is None else np.where(m[:, None], s, 0.0) for s, m in zip(segs, masks)]
+
+
+def _n_measured(segs, masks) -> int:
+    return int(sum(s.shape[0] if m is None else np.count_nonzero(m) for s, m in zip(segs, masks)))
+
+
+def _pair(y, y_hat, measured=None) -> tuple[np.ndarray, np.ndarray]:
     ys, hs = _as_segments(y), _as_segments(y_hat)
     if len(ys) != len(hs) or any(a.shape != b.shape for a, b in zip(ys, hs)):
         raise ValueError(
             f"y and y_hat differ in shape: {[a.shape for a in ys]} vs {[b.shape for b in hs]}"
         )
+    if measured is not None:
+        masks = _masks(measured, ys)
+        ys = [a if m is None else a[m] for a, m in zip(ys, masks)]
+        hs = [b if m is None else b[m] for b, m in zip(hs, masks)]
     return np.concatenate(ys), np.concatenate(hs)
 
 
-def fit_percent(y, y_hat) -> np.ndarray:
+def fit_percent(y, y_hat, measured=None) -> np.ndarray:
     """NRMSE fit per channel (MATLAB ``compare`` convention).
 
     Parameters
     ----------
     y : ndarray (n_samples, p) or list of such, measured output [m]
     y_hat : same shape as ``y``, model output [m]
+    measured : ndarray (n_samples,) bool or list of such / None per segment, optional;
+        only the measured rows count
 
     Returns
     -------
@@ -69,21 +109,22 @@ def fit_percent(y, y_hat) -> np.ndarray:
     """
     from sysid.identification.order import nrmse_fit
 
-    return nrmse_fit(*_pair(y, y_hat))
+    return nrmse_fit(*_pair(y, y_hat, measured))
 
 
-def rmse(y, y_hat) -> np.ndarray:
+def rmse(y, y_hat, measured=None) -> np.ndarray:
     """Root-mean-square error per channel.
 
     Parameters
     ----------
     y, y_hat : ndarray (n_samples, p) or lists of such [m]
+    measured : optional masks, see :func:`fit_percent`
 
     Returns
     -------
     rmse : ndarray (p,) [m]
     """
-    y, y_hat = _pair(y, y_hat)
+    y, y_hat = _pair(y, y_hat, measured)
     return np.sqrt(np.mean((y - y_hat) ** 2, axis=0))
 
 
@@ -115,7 +156,7 @@ def allowed_excursions(n_lags: int, confidence: float = 0.99) -> int:
     return int(stats.binom.ppf(confidence, n_lags, alpha))
 
 
-def autocorrelation(e, max_lag: int = 25) -> np.ndarray:
+def autocorrelation(e, max_lag: int = 25, measured=None) -> np.ndarray:
     """Normalised autocorrelation per channel, pooled over segments.
 
     ``r(k) = sum_t e[t] e[t+k] / sum_t e[t]^2``, sums over every segment but
@@ -126,12 +167,15 @@ def autocorrelation(e, max_lag: int = 25) -> np.ndarray:
     ----------
     e : ndarray (n_samples, p) or list of such, residuals [m]
     max_lag : int >= 1, largest lag [samples]
+    measured : optional masks (see :func:`fit_percent`); sums run over pairs of measured samples
 
     Returns
     -------
     r : ndarray (max_lag + 1, p), ``r[0] == 1`` (NaN for an all-zero channel)
     """
     segs = _as_segments(e)
+    if measured is not None:
+        segs = _zero_unmeasured(segs, _masks(measured, segs))
     p = segs[0].shape[1]
     num = np.zeros((max_lag + 1, p))
     for s in segs:
@@ -142,7 +186,7 @@ def autocorrelation(e, max_lag: int = 25) -> np.ndarray:
         return np.where(num[0] > 0, num / np.where(num[0] > 0, num[0], 1.0), np.nan)
 
 
-def cross_correlation(u, e, max_lag: int = 25) -> np.ndarray:
+def cross_correlation(u, e, max_lag: int = 25, measured=None) -> np.ndarray:
     """Normalised input-residual cross-correlation, pooled over segments.
 
     ``r_ue(k) = sum_t du[t] e[t+k] / sqrt(sum du^2 sum e^2)`` with ``du`` the
@@ -153,6 +197,8 @@ def cross_correlation(u, e, max_lag: int = 25) -> np.ndarray:
     u : ndarray (n_samples, m) or list of such, input [m]
     e : ndarray (n_samples, p) or list of such (same lengths), residuals [m]
     max_lag : int >= 1 [samples]
+    measured : optional masks of ``e`` (see :func:`fit_percent`); residuals of unmeasured
+        samples drop out of the sums (the input is known everywhere)
 
     Returns
     -------
@@ -162,6 +208,8 @@ def cross_correlation(u, e, max_lag: int = 25) -> np.ndarray:
     us, es = _as_segments(u), _as_segments(e)
     if len(us) != len(es) or any(a.shape[0] != b.shape[0] for a, b in zip(us, es)):
         raise ValueError("u and e must have the same segments and lengths")
+    if measured is not None:
+        es = _zero_unmeasured(es, _masks(measured, es))
     m, p = us[0].shape[1], es[0].shape[1]
     num = np.zeros((2 * max_lag + 1, m, p))
     uu = np.zeros(m)
@@ -218,7 +266,7 @@ class WhitenessResult:
         return bool(np.all(self.white))
 
 
-def whiteness_test(e, max_lag: int = 25, confidence: float = 0.99) -> WhitenessResult:
+def whiteness_test(e, max_lag: int = 25, confidence: float = 0.99, measured=None) -> WhitenessResult:
     """Is the residual sequence white?  Autocorrelation at lags 1..L inside the band.
 
     Two checks at the same level must pass: at most ``allowed`` lags outside
@@ -231,13 +279,18 @@ def whiteness_test(e, max_lag: int = 25, confidence: float = 0.99) -> WhitenessR
         prediction errors for a model with a noise model)
     max_lag : int, L [samples]
     confidence : float, band level (0.99 = 99 %)
+    measured : optional masks (see :func:`fit_percent`); ``N`` counts measured samples
 
     Returns
     -------
     WhitenessResult
     """
     segs = _as_segments(e)
-    n = int(sum(s.shape[0] for s in segs))
+    if measured is None:
+        n = int(sum(s.shape[0] for s in segs))
+    else:
+        masks = _masks(measured, segs)
+        n, segs = _n_measured(segs, masks), _zero_unmeasured(segs, masks)
     acf = autocorrelation(segs, max_lag)
     band = confidence_band(n, confidence)
     tail = acf[1:]
@@ -289,7 +342,7 @@ class CrossCorrelationResult:
         return bool(np.all(self.independent))
 
 
-def independence_test(u, e, max_lag: int = 25, confidence: float = 0.99) -> CrossCorrelationResult:
+def independence_test(u, e, max_lag: int = 25, confidence: float = 0.99, measured=None) -> CrossCorrelationResult:
     """Are the residuals uncorrelated with past inputs?  Lags 0..L inside the band.
 
     Parameters
@@ -297,13 +350,18 @@ def independence_test(u, e, max_lag: int = 25, confidence: float = 0.99) -> Cros
     u : ndarray (n_samples, m) or list of such, input [m]
     e : ndarray (n_samples, p) or list of such, residuals [m]
     max_lag : int, L [samples];  confidence : float
+    measured : optional masks of ``e`` (see :func:`fit_percent`); ``N`` counts measured samples
 
     Returns
     -------
     CrossCorrelationResult
     """
     es = _as_segments(e)
-    n = int(sum(s.shape[0] for s in es))
+    if measured is None:
+        n = int(sum(s.shape[0] for s in es))
+    else:
+        masks = _masks(measured, es)
+        n, es = _n_measured(es, masks), _zero_unmeasured(es, masks)
     ccf = cross_correlation(u, es, max_lag)
     band = confidence_band(n, confidence)
     causal = ccf[max_lag:]

@@ -16,6 +16,14 @@ model) is evaluated on every segment given, as ``unseen``.
 The model's inputs (``model.inputs``: ``ref_x..`` and optionally ``ref_vx..``)
 say which reference channels of the datasets drive it; the baselines and
 step characteristics use the position reference.
+
+Missing outputs (gaps bridged by ingestion, :attr:`sysid.data.dataset.IOData.measured`):
+every fit, error, residual test and baseline counts measured samples only; the
+initial states are fitted on them and the Kalman predictor makes no update
+where the output is missing (:mod:`sysid.identification.missing`).  The values
+stored there are never read: a segment's ``y`` is re-interpolated between its
+measured samples for what needs a continuous record (step characteristics, the
+frequency response, plots).
 """
 
 from __future__ import annotations
@@ -216,7 +224,10 @@ def select_segments(model, datasets, on_training: bool = False, inputs=None):
                 skipped.append(name)  # a training segment (or one of a flight identification saw)
     evaluated = [pool[n] for n in roles]
     for seg in evaluated:
-        bad = ~(np.all(np.isfinite(seg.u), axis=1) & np.all(np.isfinite(seg.y), axis=1))
+        y_ok = np.all(np.isfinite(seg.y), axis=1)
+        if seg.measured is not None:
+            y_ok |= ~seg.measured  # an unmeasured output is never read
+        bad = ~(np.all(np.isfinite(seg.u), axis=1) & y_ok)
         if bad.any():
             raise DatasetError(
                 seg.name, f"{int(bad.sum())} samples are not finite (first at sample {int(np.argmax(bad))}); re-ingest"
@@ -268,6 +279,8 @@ class SegmentEvaluation:
     xp0 : ndarray (n_states,), initial predictor state (estimated on the prediction errors)
     y_pred : ndarray (n, p), one-step-ahead prediction from ``xp0`` [m]
     y_low : ndarray (n, p) or None, first-order baseline simulation [m]
+    measured : ndarray (n,) bool or None, True where ``y`` is a measurement (None: everywhere);
+        elsewhere ``y`` is interpolated between measured samples and counts in no statistic
     """
 
     name: str
@@ -279,6 +292,7 @@ class SegmentEvaluation:
     xp0: np.ndarray
     y_pred: np.ndarray
     y_low: np.ndarray | None
+    measured: np.ndarray | None = None
 
     @property
     def t(self) -> np.ndarray:
@@ -287,8 +301,9 @@ class SegmentEvaluation:
 
     @property
     def residuals(self) -> np.ndarray:
-        """One-step prediction errors ``y - y_pred`` (n, p) [m]."""
-        return self.y - self.y_pred
+        """One-step prediction errors ``y - y_pred`` (n, p) [m]; NaN where the output is not measured."""
+        e = self.y - self.y_pred
+        return e if self.measured is None else np.where(self.measured[:, None], e, np.nan)
 
 
 @dataclass(frozen=True)
@@ -469,8 +484,9 @@ class ValidationResult:
                     "role": self.split.get("roles", {}).get(s.name, self.split["evaluated_on"]),
                     "n_samples": int(s.y.shape[0]),
                     "duration_s": _num(s.y.shape[0] * s.dt),
-                    "fit_percent": per(M.fit_percent(s.y, s.y_sim)),
-                    "rmse_m": per(M.rmse(s.y, s.y_sim)),
+                    "fit_percent": per(M.fit_percent(s.y, s.y_sim, s.measured)),
+                    "rmse_m": per(M.rmse(s.y, s.y_sim, s.measured)),
+                    **({} if s.measured is None else {"n_unmeasured": int(np.count_nonzero(~s.measured))}),
                 }
                 for s in self.segments
             ],
@@ -484,6 +500,13 @@ class ValidationResult:
             },
             "notes": list(self.notes),
         }
+        unmeasured = sum(int(np.count_nonzero(~s.measured)) for s in self.segments if s.measured is not None)
+        if unmeasured:
+            out["missing_outputs"] = {
+                "n_unmeasured": unmeasured,
+                "n_samples": int(sum(s.y.shape[0] for s in self.segments)),
+                "rule": "fits, errors, residual tests and baselines count measured samples only",
+            }
         if self.frequency is not None:
             from sysid.validation.frequency import COHERENT, agreement, model_response
 
@@ -581,44 +604,33 @@ def validate(
     low = None
     if per_axis:
         fit_on = training if training and not on_training else evaluated
-        low = fit_first_order([(s.name, s.u[:, pos], s.y) for s in fit_on], dt)
+        low = fit_first_order([(s.name, s.u[:, pos], s.y, s.measured) for s in fit_on], dt)
         if fit_on is evaluated:
             notes.append(
                 "first-order baseline fitted on the evaluated segments (training segments not given): "
                 "optimistic for the baseline"
             )
 
-    segs = []
-    for s in evaluated:
-        x0 = model.estimate_x0(s.u, s.y)
-        xp = predictor_x0(model, s.u, s.y)
-        segs.append(
-            SegmentEvaluation(
-                name=s.name,
-                dt=dt,
-                u=s.u,
-                y=s.y,
-                x0=x0,
-                y_sim=model.simulate(s.u, x0),
-                xp0=xp,
-                y_pred=model.predict(s.u, s.y, 1, xp),
-                y_low=None if low is None else low.simulate(s.u[:, pos], s.y[0]),
-            )
-        )
+    segs = [_evaluate(model, s, dt, low, pos) for s in evaluated]
     ys = [s.y for s in segs]
-    fit = M.fit_percent(ys, [s.y_sim for s in segs])
+    masks = [s.measured for s in segs] if any(s.measured is not None for s in segs) else None
+    fit = M.fit_percent(ys, [s.y_sim for s in segs], masks)
     horizons = sorted({1} | {max(1, int(round(h / dt))) for h in PREDICTION_HORIZONS_S})
-    pred = {1: M.fit_percent(ys, [s.y_pred for s in segs])}
+    pred = {1: M.fit_percent(ys, [s.y_pred for s in segs], masks)}
     for k in horizons[1:]:
-        pred[k] = M.fit_percent(ys, [model.predict(s.u, s.y, k, s.xp0) for s in segs])
+        pred[k] = M.fit_percent(ys, [_predict(model, s, k) for s in segs], masks)
 
     baselines, baseline_rmse = {}, {}
     if per_axis:
         ident = [identity_response(s.u[:, pos]) for s in segs]
-        baselines["identity"] = M.fit_percent(ys, ident)
-        baseline_rmse["identity"] = M.rmse(ys, ident)
-        baselines["low_order"] = M.fit_percent(ys, [s.y_low for s in segs])
-        baseline_rmse["low_order"] = M.rmse(ys, [s.y_low for s in segs])
+        baselines["identity"] = M.fit_percent(ys, ident, masks)
+        baseline_rmse["identity"] = M.rmse(ys, ident, masks)
+        baselines["low_order"] = M.fit_percent(ys, [s.y_low for s in segs], masks)
+        baseline_rmse["low_order"] = M.rmse(ys, [s.y_low for s in segs], masks)
+    if masks is not None:
+        n_un = sum(int(np.count_nonzero(~m)) for m in masks if m is not None)
+        notes.append(f"{n_un} of {sum(y.shape[0] for y in ys)} evaluated samples have no measured position "
+                     "(gaps bridged by ingest): every fit, residual test and baseline counts measured samples only")
     by_role = {}
     roles = split.get("roles", {})
     present = [r for r in ROLES if r in roles.values()]
@@ -626,12 +638,13 @@ def validate(
         for role in present:
             chosen = [s for s in segs if roles.get(s.name) == role]
             yr = [s.y for s in chosen]
+            mr = None if masks is None else [s.measured for s in chosen]
             base = {}
             if per_axis:
-                base["identity"] = M.fit_percent(yr, [identity_response(s.u[:, pos]) for s in chosen])
-                base["low_order"] = M.fit_percent(yr, [s.y_low for s in chosen])
+                base["identity"] = M.fit_percent(yr, [identity_response(s.u[:, pos]) for s in chosen], mr)
+                base["low_order"] = M.fit_percent(yr, [s.y_low for s in chosen], mr)
             by_role[role] = {"segments": [s.name for s in chosen],
-                             "fit_percent": M.fit_percent(yr, [s.y_sim for s in chosen]), "baselines": base}
+                             "fit_percent": M.fit_percent(yr, [s.y_sim for s in chosen], mr), "baselines": base}
 
     frequency = None
     if per_axis:
@@ -656,11 +669,11 @@ def validate(
         split=split,
         segments=tuple(segs),
         fit_percent=fit,
-        rmse=M.rmse(ys, [s.y_sim for s in segs]),
+        rmse=M.rmse(ys, [s.y_sim for s in segs], masks),
         prediction_fit=pred,
         residual_kind=kind,
-        whiteness=M.whiteness_test(residuals, max_lag, confidence),
-        independence=M.independence_test([s.u for s in segs], residuals, max_lag, confidence),
+        whiteness=M.whiteness_test(residuals, max_lag, confidence, measured=masks),
+        independence=M.independence_test([s.u for s in segs], residuals, max_lag, confidence, measured=masks),
         steps=tuple(_step_comparisons(segs, min_step, pos)) if per_axis else (),
         model_steps=tuple(model_unit_steps(model)) if per_axis else (),
         baselines=baselines,
@@ -692,6 +705,39 @@ def _measured_prediction(model, datasets, evaluated, kinds, horizons, notes) -> 
     except (np.linalg.LinAlgError, ValueError) as exc:
         notes.append(f"no prediction from the measured state: {exc}")
         return {}
+
+
+def _evaluate(model, s: IOData, dt: float, low, pos) -> SegmentEvaluation:
+    """Simulation, one-step prediction and baseline of one segment; with unmeasured outputs,
+    each from measured samples only (:mod:`sysid.identification.missing`)."""
+    if s.measured is None:
+        x0 = model.estimate_x0(s.u, s.y)
+        xp = predictor_x0(model, s.u, s.y)
+        return SegmentEvaluation(
+            name=s.name, dt=dt, u=s.u, y=s.y, x0=x0, y_sim=model.simulate(s.u, x0), xp0=xp,
+            y_pred=model.predict(s.u, s.y, 1, xp),
+            y_low=None if low is None else low.simulate(s.u[:, pos], s.y[0]),
+        )
+    from sysid.identification import missing
+
+    m = np.asarray(s.measured, dtype=bool)
+    y = missing.interpolate_missing(s.y, m)
+    x0 = missing.estimate_x0_measured(model, s.u, y, m)
+    xp = missing.predictor_x0_measured(model, s.u, y, m)
+    return SegmentEvaluation(
+        name=s.name, dt=dt, u=s.u, y=y, x0=x0, y_sim=model.simulate(s.u, x0), xp0=xp,
+        y_pred=missing.predict_measured(model, s.u, y, m, 1, xp),
+        y_low=None if low is None else low.simulate(s.u[:, pos], y[0]), measured=m,
+    )
+
+
+def _predict(model, s: SegmentEvaluation, k: int) -> np.ndarray:
+    """k-step-ahead prediction of an evaluated segment (measured outputs only, when some are not)."""
+    if s.measured is None:
+        return model.predict(s.u, s.y, k, s.xp0)
+    from sysid.identification.missing import predict_measured
+
+    return predict_measured(model, s.u, s.y, s.measured, k, s.xp0)
 
 
 def predictor_x0(model, u, y) -> np.ndarray:

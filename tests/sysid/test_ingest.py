@@ -333,7 +333,7 @@ def test_position_only_pose_gives_the_same_dataset_without_attitude(truth, clean
 def test_frozen_frames_are_missing_frames_and_explain_the_jump(truth):
     raw = make_rawlog(truth)
     p = raw.pose.position.copy()
-    p[171:201] = p[170]  # 30 frames (0.25 s) during the climb: split
+    p[171:241] = p[170]  # 70 frames (0.58 s, longer than gap_max) during the climb: split
     p[1021:1024] = p[1020]  # 3 frames during a step: interpolated
     raw = with_pose(raw, position=p)
     kept = ingest_raw(raw, freeze_max=0)
@@ -341,15 +341,15 @@ def test_frozen_frames_are_missing_frames_and_explain_the_jump(truth):
     assert kept.metadata["quality"]["frozen"] == dict(kept.metadata["quality"]["frozen"], runs=0, frames=0)
     ds = ingest_raw(raw)
     frozen = ds.metadata["quality"]["frozen"]
-    assert (frozen["runs"], frozen["frames"], frozen["n_frames"]) == (2, 33, [30, 3])
-    assert frozen["longest_s"] == pytest.approx(30 / 120)
+    assert (frozen["runs"], frozen["frames"], frozen["n_frames"]) == (2, 73, [70, 3])
+    assert frozen["longest_s"] == pytest.approx(70 / 120)
     assert frozen["at_s"] == pytest.approx([171 / 120, 1021 / 120])
     assert not any("jumps" in w for w in ds.metadata["warnings"])
-    assert any(w.startswith("2 frozen run(s) of the mocap (33 frame(s), longest 0.250 s)") for w in ds.metadata["warnings"])
-    assert np.flatnonzero(ds.frozen).tolist() == list(range(171, 201)) + [1021, 1022, 1023]
-    assert not ds.valid[171:201].any() and ds.interpolated[1021:1024].all() and ds.valid[1021:1024].all()
+    assert any(w.startswith("2 frozen run(s) of the mocap (73 frame(s), longest 0.583 s)") for w in ds.metadata["warnings"])
+    assert np.flatnonzero(ds.frozen).tolist() == list(range(171, 241)) + [1021, 1022, 1023]
+    assert not ds.valid[171:241].any() and ds.interpolated[1021:1024].all() and ds.valid[1021:1024].all()
     assert np.abs(ds.position[1021:1024] - truth["position"][1021:1024]).max() < 5e-3
-    assert not any(s.start < 201 and s.stop > 171 for s in ds.segments)
+    assert not any(s.start < 241 and s.stop > 171 for s in ds.segments)
 
 
 def _with_reference(raw, **fields):

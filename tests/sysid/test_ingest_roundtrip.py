@@ -121,8 +121,16 @@ def test_same_flight_through_every_format_gives_the_same_dataset(datasets, fmt):
     assert [g["n_missing"] for g in b.metadata["gaps"]] == [g["n_missing"] for g in a.metadata["gaps"]]
 
 
-def test_segments_trim_take_off_and_landing_and_never_cross_a_long_gap(datasets, flight):
-    ds = datasets["mcap"]
+@pytest.mark.parametrize("gap_max", [None, 0.05])
+def test_segments_trim_take_off_and_landing_and_never_cross_a_long_gap(datasets, flight, gap_max, tmp_path):
+    if gap_max is None:  # the default: occlusions of a few frames are bridged inside their segment
+        ds = datasets["mcap"]
+        assert ds.metadata["gaps"] and all(g["interpolated"] for g in ds.metadata["gaps"])
+        assert any(ds.interpolated[s.start : s.stop].any() for s in ds.segments)
+    else:  # a gap_max below the occlusions' length: they split the flight
+        registry.module("mcap").write(flight, tmp_path / "f.mcap")
+        ds = ingest([tmp_path / "f.mcap"], gap_interpolate_max=gap_max)[0]
+        assert [g for g in ds.metadata["gaps"] if not g["interpolated"]], "the flight should have a long occlusion"
     assert len(ds.segments) >= 1
     assert [s.name for s in ds.segments] == [f"seg{i}" for i in range(len(ds.segments))]
     assert set().union(*(s.axes for s in ds.segments)) == {"x", "y", "z"}
@@ -134,8 +142,6 @@ def test_segments_trim_take_off_and_landing_and_never_cross_a_long_gap(datasets,
         assert np.all(z[s.start : s.stop] < -0.1)
         assert s.start >= takeoff + int(0.9 / ds.dt) and s.stop <= landing - int(0.9 / ds.dt)
         assert len(s) * ds.dt >= 3.0
-    long_gaps = [g for g in ds.metadata["gaps"] if not g["interpolated"]]
-    assert long_gaps, "the flight should have at least one long occlusion"
 
 
 def test_velocity_against_simulator_truth_smoother_beats_filter(datasets, flight, tmp_path):

@@ -64,7 +64,7 @@ def test_long_gap_splits_segments_and_axes_are_per_segment():
     assert s.warnings == ()
 
 
-def test_short_segments_are_dropped_with_a_warning_and_names_stay_consecutive():
+def test_short_segments_are_dropped_listed_not_warned_one_by_one_and_names_stay_consecutive():
     p, ref, valid = _flight()
     for a, b in [(800, 810), (1000, 1010)]:  # leaves 600-800 (2 s) and 810-1000 (1.9 s)
         valid[a:b] = False
@@ -72,7 +72,9 @@ def test_short_segments_are_dropped_with_a_warning_and_names_stay_consecutive():
     s = segment(p, ref, valid, DT, settle_s=1.0, landing_margin_s=0.5, min_length_s=3.0)
     assert [(g.name, g.start) for g in s.segments] == [("seg0", 1010)]
     assert s.dropped == ((600, 800), (810, 1000))
-    assert s.warnings[0] == "dropped a segment of 2.00 s at t = 6.00 s (shorter than min_segment = 3 s)"
+    assert not any("dropped" in w for w in s.warnings)  # ingestion sums them up in one line
+    d = s.to_dict(DT)
+    assert d["airborne_s"] == pytest.approx(28.5) and d["kept_s"] == pytest.approx(24.4)
 
 
 def test_never_airborne_gives_no_phase():
