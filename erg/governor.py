@@ -438,20 +438,10 @@ class Governor:
                         v, rho, h, dt_sub, e, lin[n:nz], gamma, V, margin)
                     reason = self._pace_note(reason, dt)
                 elif h > 0.0:
-                    # along the step v + t rho: x_bar moves by t E rho, Margins.affine by t H rho
-                    lr = self._Lr @ rho
-                    u, hr = lr[:n], lr[n:].tolist()
-                    z_v = lin[n:nz]
-                    frac = 1.0
-                    for _ in range(self.max_bisections + 1):
-                        t = h * frac
-                        ec = e - t * u
-                        V_c = (self._Pf @ (ec[:, None] * ec).ravel()).tolist()
-                        gamma_c, margin_c = mg.margins_along(z_v, hr, t, V_c)
-                        if _min(margin_c) > 0.0:
-                            v, gamma, V, margin, fraction, e = v + t * rho, gamma_c, V_c, margin_c, frac, ec
-                            break
-                        frac *= 0.5
+                    trial = self._bisect(e, rho, lin[n:nz], h)
+                    if trial is not None:
+                        t, fraction, e, gamma, V, margin = trial
+                        v = v + t * rho
             if status != "ok" or not fraction > 0.0 or not remaining > 0.0:
                 break  # held, nothing more accepted at this state, or the whole dt integrated
         self._v = v
@@ -503,26 +493,42 @@ class Governor:
         fraction = 0.0
         if not h > 0.0:
             return v, gamma, V, margin, fraction, rho, reason, e
-        n = self._n
+        accept = None
+        if clear:  # the field's step: p_bar must stay band clear of every moving disk
+            step_p = G @ rho
+
+            def accept(t):
+                px, py = pb[0] + t * step_p[0], pb[1] + t * step_p[1]
+                return all(math.hypot(px - ox, py - oy) - R >= band for ox, oy, R, band, _ in clear)
+
+        trial = self._bisect(e, rho, z_v, h, accept)
+        if trial is not None:
+            t, frac, ec, gamma_c, V_c, margin_c = trial
+            return v + t * rho, gamma_c, V_c, margin_c, frac, rho, reason, ec
+        if self._evading is not None:
+            reason += " (blocked by the static constraints: v held)"
+        return v, gamma, V, margin, fraction, rho, reason, e
+
+    def _bisect(self, e, rho, z_v, h, accept=None):
+        """The trials ``v + t rho``, ``t = h, h/2, ...``: the first whose every margin is > 0 (and that
+        ``accept(t)`` takes, if given), as ``(t, fraction, e, gamma, V, margin)`` at it; None if none.
+
+        Along the step, ``x_bar`` moves by ``t E rho`` and ``Margins.affine`` by ``t H rho``
+        (``z_v``: the affine image at ``v``), so one trial costs a Lyapunov product and one pass
+        over the constraints."""
+        n, mg = self._n, self.margins
         lr = self._Lr @ rho
         u, hr = lr[:n], lr[n:].tolist()
-        step_p = G @ rho
         frac = 1.0
         for _ in range(self.max_bisections + 1):
             t = h * frac
             ec = e - t * u
             V_c = (self._Pf @ (ec[:, None] * ec).ravel()).tolist()
             gamma_c, margin_c = mg.margins_along(z_v, hr, t, V_c)
-            ok = _min(margin_c) > 0.0
-            if ok and clear:
-                px, py = pb[0] + t * step_p[0], pb[1] + t * step_p[1]
-                ok = all(math.hypot(px - ox, py - oy) - R >= band for ox, oy, R, band, _ in clear)
-            if ok:
-                return v + t * rho, gamma_c, V_c, margin_c, frac, rho, reason, ec
+            if _min(margin_c) > 0.0 and (accept is None or accept(t)):
+                return t, frac, ec, gamma_c, V_c, margin_c
             frac *= 0.5
-        if self._evading is not None:
-            reason += " (blocked by the static constraints: v held)"
-        return v, gamma, V, margin, fraction, rho, reason, e
+        return None
 
     @staticmethod
     def _pace_note(reason: str, dt: float) -> str:

@@ -29,13 +29,6 @@ def _continuous_A(model) -> tuple[np.ndarray, np.ndarray]:
     return L[:n, :n], L[:n, n:]
 
 
-def measured_state_map(model) -> np.ndarray:
-    """``pinv([C; C A])`` (n, 6) of ``model`` (continuous ``A``): positions and velocities -> state."""
-    A, _ = _continuous_A(model)
-    C = np.asarray(model.discrete.C, float)
-    return np.linalg.pinv(np.vstack([C, C @ A]))
-
-
 def predict_from_measured(model, u, p, v, horizon: int) -> np.ndarray:
     """Positions (n, 3) predicted ``horizon`` samples ahead from the measured state.
 
@@ -89,8 +82,7 @@ def mean_position_error(model, segments, horizon: int) -> float | None:
         ok = np.isfinite(p_hat).all(axis=1)
         if measured is not None:
             m = np.asarray(measured, dtype=bool)
-            ok[h:] &= m[h:] & m[:-h]
-            ok[:h] = False
+            ok[h:] &= m[h:] & m[:-h]  # (the first h rows are NaN: no start before them)
         err = np.linalg.norm(p_hat[ok] - np.asarray(p, float)[ok], axis=1)
         total += float(err.sum())
         count += int(err.size)

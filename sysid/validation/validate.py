@@ -693,7 +693,7 @@ def _measured_prediction(model, datasets, evaluated, kinds, horizons, notes) -> 
     by_name = {}
     for ds in datasets:
         u = ds.inputs(kinds or ("position",))
-        measured = np.asarray(ds.valid, dtype=bool) & ~np.asarray(ds.interpolated, dtype=bool)  # measured samples
+        measured = ds.measured
         for seg in ds.segments:
             sl = slice(seg.start, seg.stop)
             by_name[f"{ds.id}:{seg.name}"] = (u[sl], ds.position[sl], ds.velocity[sl], measured[sl])

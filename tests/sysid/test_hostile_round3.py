@@ -237,8 +237,9 @@ def _as_user(argv, cwd: Path, **kwargs) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "sysid", *map(str, argv)]
     if os.geteuid() == 0:
         setpriv = shutil.which("setpriv")
-        if setpriv is None:
-            pytest.skip("running as root without setpriv: permissions cannot be enforced")
+        if setpriv is None and not os.environ.get("CI"):  # required under CI (util-linux ships it)
+            pytest.skip("running as root without setpriv (util-linux): permissions cannot be enforced")
+        assert setpriv is not None, "setpriv (util-linux) is required under CI to drop root's file override"
         drop = "-dac_override,-dac_read_search"
         cmd = [setpriv, f"--bounding-set={drop}", f"--inh-caps={drop}", *cmd]
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=120, **kwargs)
