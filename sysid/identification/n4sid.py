@@ -453,7 +453,7 @@ class N4SID:
                 sub = Subspace(hk.factor(R, J, d), i, m, p, self._opts.weight,
                                constant=self._opts.offsets != "none")
                 top_n = min(n_max, sub.max_order())
-                orders = range(1, top_n + 1) if order == "auto" else [n for n in [int(order)] if n <= top_n]
+                orders = _auto_orders(top_n, p) if order == "auto" else [n for n in [int(order)] if n <= top_n]
                 fit_segs, val_segs = [shifted[j] for j in fit], [shifted[j] for j in val]
                 per_fold.append([self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in orders])
             cands = _pool_folds(per_fold)
@@ -489,7 +489,7 @@ class N4SID:
         for fit_segs, val_segs in folds:
             sub = self._subspace(fit_segs, i, m, p, advance)
             top = min(n_max, sub.max_order())
-            orders = range(1, top + 1) if order == "auto" else [n for n in [int(order)] if n <= top]
+            orders = _auto_orders(top, p) if order == "auto" else [n for n in [int(order)] if n <= top]
             per_fold.append([self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in orders])
         return _pool_folds(per_fold)
 
@@ -515,6 +515,9 @@ class N4SID:
             n, dec = select_order(cands, tolerance=self._opts.order_tolerance,
                                   allow_unstable=self._opts.enforce_stability)
             dec["mode"] = "auto"
+            dec["smallest_considered"] = min(c.order for c in cands) if cands else None
+            dec["why_not_smaller"] = ("positions and velocities must determine the state (the governor's state "
+                                      "map); give the order explicitly to fit fewer states")
             dec["internal_validation"] = (
                 f"{len(folds)}-fold cross-validation over training segments" if len(segs) > 1
                 else "last quarter of the single training segment"
@@ -592,8 +595,9 @@ class N4SID:
             if Ad.shape[0] >= 2 * p:
                 cons.append(cb_zero_constraint(log_real(Ad, dt, source=f"axis {label}"), C, dt, m))
                 report["cb_zero"] = True
-            else:
-                report["cb_zero"] = f"not applied: order {Ad.shape[0]} < {2 * p} has no velocity block"
+            else:  # refused, never silently not applied (issue 23 item 4)
+                raise ParameterError("cb_zero", f"needs a velocity block: {2 * p} states on axis {label}, got "
+                                     f"order {Ad.shape[0]}; give at least 2 states per axis or drop cb_zero")
         return cons, report
 
     def _candidate(self, sub, n, fit_segs, val_segs, dt, label) -> Candidate:
@@ -995,6 +999,14 @@ def _fold_pieces(segs, i, max_folds: int = 3):
     if n_windows(cut, i) < 1 or u.shape[0] - cut < 2 * i:
         return list(segs), []
     return [(u[:cut], y[:cut]), (u[cut:], y[cut:])], [([0], [1])]
+
+
+def _auto_orders(top: int, p: int) -> list[int]:
+    """The orders ``order='auto'`` tries for a block of ``p`` outputs: from ``2 p`` (positions and
+    velocities must determine the state, or the governor cannot use the model: issue 23 item 4)
+    up to ``top``; ``top`` alone when the horizon supports fewer.  Smaller orders are fitted
+    only when given explicitly."""
+    return list(range(min(2 * p, top), top + 1))
 
 
 def _pool_folds(per_fold):
