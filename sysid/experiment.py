@@ -76,14 +76,15 @@ class DesignOptions(Options):
                          metavar="S")
     margin: float = option(0.4, "smallest distance of every setpoint from every wall and cylinder [m]",
                            convert=number(0.0, 10.0), metavar="M")
-    feedforward: bool = option(True, "write the velocity feed-forward vx,vy,vz (exact for multisine, zero "
-                                     "for prbs and steps)", convert=boolean)
+    feedforward: bool = option(True, "velocity feed-forward columns vx,vy,vz (exact for multisine, zero for prbs "
+                                     "and steps); off: position setpoints t,x,y,z only, the flights that "
+                                     "determine the zero-feed-forward model the governor flies", convert=boolean)
     center: tuple | None = option(None, "centre of the excitation [m] (default the geofence's start)",
                                   convert=_center, metavar="x,y,z", kind="[x, y, z]")
     frame: str = option("ned", "frame of the CSVs: ned (the bundle's) or enu (x east, y north, z up)",
                         choices=FRAMES)
     seed: int = option(0, "seed of the random phases, bits and levels", convert=integer(minimum=0), metavar="N")
-    axes_z: bool = option(True, "excite z too (off: hold the centre's altitude)", convert=boolean)
+    axes_z: bool = option(True, "excite z too; off: hold the centre's altitude", convert=boolean)
 
 
 # -- signals ----------------------------------------------------------------------------------

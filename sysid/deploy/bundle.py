@@ -194,9 +194,20 @@ def model_section(model) -> dict:
         "y0": np.asarray(model.y0, float).tolist(),
         "inputs": ["ref_x", "ref_y", "ref_z"],
         "identified_inputs": identified_inputs,
-        "feedforward": {"velocity": "zero", "acceleration": "zero", "requirement": FEEDFORWARD_NOTE},
+        "feedforward": {"velocity": "zero", "acceleration": "zero", "requirement": FEEDFORWARD_NOTE,
+                        **_feedforward_evidence(model)},
         "delay": model.delay,
     }
+
+
+def _feedforward_evidence(model) -> dict:
+    """What the training flights say about the zero-feed-forward model the bundle flies
+    (:mod:`sysid.identification.feedforward`, recorded by identify): absent for older models."""
+    ev = (model.decisions or {}).get("feedforward")
+    if not isinstance(ev, dict) or "zero_feedforward_model" not in ev:
+        return {}
+    return {"zero_feedforward_model": ev["zero_feedforward_model"],
+            "flights_that_give_it": list(ev.get("flights_that_give_it") or [])}
 
 
 def read_validation(path) -> dict:
@@ -240,7 +251,7 @@ def build_bundle(model, certificates: CertificateSet, *, geofence: Geofence | No
                  validation: dict | None = None, erg: ErgParameters = ErgParameters(),
                  estimator: EstimatorSettings | None = None, inputs: list | None = None,
                  parameters: dict | None = None, created_at: str | None = None,
-                 source: str = "certificates") -> dict:
+                 source: str = "certificates", accept_below_thresholds: bool = False) -> dict:
     """The bundle document (with ``bundle_id``).
 
     Parameters
@@ -255,15 +266,28 @@ def build_bundle(model, certificates: CertificateSet, *, geofence: Geofence | No
     parameters : dict {stage: {...}}, stage parameters for the provenance
     created_at : str or None, ISO 8601 UTC (now if None; not hashed)
     source : str, name of the certificates file for error messages
+    accept_below_thresholds : bool, bundle a model whose zero-feed-forward response the flights do
+        not determine (recorded as ``model.feedforward.overridden``)
 
     Raises
     ------
     CertificatesFormatError
         The certificates were computed for another model or geofence, or fail
         their check with this model.
+    ModelFormatError
+        The training flights do not determine the zero-feed-forward model the governor flies
+        (:func:`sysid.identification.feedforward.problem`), unless ``accept_below_thresholds``.
     """
+    from sysid.identification.feedforward import problem
+
     erg = erg.validated()
     section = model_section(model)
+    refusal = problem((model.decisions or {}).get("feedforward"))
+    if refusal and not accept_below_thresholds:
+        raise ModelFormatError("model", refusal + "; or set accept_below_thresholds (--accept-below-thresholds) "
+                               "to bundle it anyway, recorded")
+    if refusal:
+        section["feedforward"]["overridden"] = True
     A = np.asarray(model.continuous.A, float)
     C = np.asarray(model.continuous.C, float)
     if certificates.A.shape != A.shape or not np.allclose(certificates.A, A, rtol=0, atol=1e-12) \

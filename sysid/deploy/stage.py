@@ -31,8 +31,9 @@ class BundleOptions(Options):
     rate: float | None = option(None, "estimator rate [Hz] (automatic: 1/dt of the model)",
                                 convert=optional(_positive), metavar="HZ")
     accept_below_thresholds: bool = option(
-        False, "bundle a model whose validation verdict is red (FAIL) or failed its acceptance thresholds "
-               "(min_fit, require_white, ...); the override is recorded in the bundle", convert=boolean)
+        False, "bundle a model whose validation verdict is red (FAIL), that failed its acceptance thresholds "
+               "(min_fit, require_white, ...), or whose zero-feed-forward response the training flights do not "
+               "determine; the override is recorded in the bundle", convert=boolean)
 
     def validated(self):
         new = super().validated()
@@ -89,7 +90,8 @@ def build(model, certificates, *, geofence=None, validation=None, options: Bundl
     certs = read_certificates(certs_path)
     try:
         return build_bundle(loaded, certs, geofence=fence, validation=summary, erg=options.erg_parameters(),
-                            estimator=estimator, inputs=inputs, source=str(certs_path))
+                            estimator=estimator, inputs=inputs, source=str(certs_path),
+                            accept_below_thresholds=options.accept_below_thresholds)
     except ModelFormatError as exc:
         raise ModelFormatError(model_path, exc.problem) from None
 

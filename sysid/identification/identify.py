@@ -131,11 +131,28 @@ def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, prog
         "version": __version__,
     }
     decisions = dict(model.decisions)
+    decisions["feedforward"] = _feedforward_evidence(datasets, holdout, inputs)
     if missing is not None:
         decisions["missing_outputs"] = missing
     if val:
         decisions["holdout_fit"] = _holdout_fit(model, val)
     return dataclasses.replace(model, provenance=provenance, decisions=decisions)
+
+
+def _feedforward_evidence(datasets, holdout, inputs) -> dict:
+    """:func:`sysid.identification.feedforward.evidence` on the training segments with both
+    references (a flight without a velocity reference flew without feed-forward: zeros)."""
+    from sysid.identification.feedforward import evidence
+
+    train = {s.name for s in split_segments(datasets, holdout)[0]}
+    segs = []
+    for ds in datasets:
+        if "velocity" in ds.input_names():
+            segs += [s for s in ds.io_segments(inputs=("position", "velocity")) if s.name in train]
+        else:  # no velocity reference: this flight flew without feed-forward
+            segs += [dataclasses.replace(s, u=np.hstack([s.u, np.zeros_like(s.u)]))
+                     for s in ds.io_segments() if s.name in train]
+    return evidence(segs, has_velocity_input="velocity" in inputs)
 
 
 def _refuse_repeated_flights(datasets, paths) -> None:

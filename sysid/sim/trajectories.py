@@ -116,6 +116,12 @@ class TrajectoryProgram:
         the last knot the reference holds the last position.
     name : str, label recorded in the flight's metadata
     overlay : Multisine or None, added to the spline
+    feedforward_gain, feedforward_lag : float, the planner that publishes the feed-forward:
+        velocity ``feedforward_gain * p_dot(t - feedforward_lag)`` and acceleration likewise
+        (defaults 1 and 0 s: the exact derivatives).  Real planners publish a velocity that is
+        not exactly the derivative of the position they stream (a lagged or scaled planner
+        output, issue 23 item 9); flights whose planners differ are what lets identification
+        tell the response to the position setpoint from the response to its feed-forward.
     """
 
     knots: np.ndarray
@@ -125,6 +131,8 @@ class TrajectoryProgram:
     duration: float | None = None
     name: str = ""
     overlay: Multisine | None = None
+    feedforward_gain: float = 1.0
+    feedforward_lag: float = 0.0
 
     def __post_init__(self):
         t = np.array(self.knots, dtype=float).reshape(-1)
@@ -149,6 +157,12 @@ class TrajectoryProgram:
             object.__setattr__(self, key, a)
         if self.duration is not None:
             object.__setattr__(self, "duration", float(self.duration))
+        gain, lag = float(self.feedforward_gain), float(self.feedforward_lag)
+        if not (math.isfinite(gain) and gain >= 0 and math.isfinite(lag) and lag >= 0):
+            raise ValueError(f"TrajectoryProgram: feedforward_gain and feedforward_lag must be finite and >= 0, "
+                             f"got {self.feedforward_gain!r} and {self.feedforward_lag!r} [s]")
+        object.__setattr__(self, "feedforward_gain", gain)
+        object.__setattr__(self, "feedforward_lag", lag)
         coef = _quintic_coefficients(t, *arrays)
         coef.flags.writeable = False
         object.__setattr__(self, "_coef", coef)
@@ -164,10 +178,19 @@ class TrajectoryProgram:
         Returns
         -------
         position : ndarray (n, 3) [m]
-        velocity : ndarray (n, 3) [m/s], the exact derivative of ``position``
-        acceleration : ndarray (n, 3) [m/s^2], the exact derivative of ``velocity``
+        velocity : ndarray (n, 3) [m/s], the published feed-forward: the exact derivative of
+            ``position`` unless the planner lags or scales it (``feedforward_gain``, ``feedforward_lag``)
+        acceleration : ndarray (n, 3) [m/s^2], the derivative of ``velocity``
         """
         t = np.asarray(t, dtype=float).reshape(-1)
+        if self.feedforward_gain == 1.0 and self.feedforward_lag == 0.0:
+            return self._exact(t)
+        p = self._exact(t)[0]
+        _, v, a = self._exact(t - self.feedforward_lag)
+        return p, self.feedforward_gain * v, self.feedforward_gain * a
+
+    def _exact(self, t):
+        """Position and its exact first and second derivatives at ``t`` (n,) [s]."""
         last = self.knots.size - 2
         idx = np.clip(np.searchsorted(self.knots, t, side="right") - 1, 0, last)
         s = np.clip(t - self.knots[idx], 0.0, self.knots[idx + 1] - self.knots[idx])[:, None]
@@ -200,6 +223,7 @@ class TrajectoryProgram:
             "accelerations": self.accelerations.tolist(),
             "overlay": None if self.overlay is None else self.overlay.to_dict(),
             "duration": self.end,
+            "feedforward": {"gain": self.feedforward_gain, "lag_s": self.feedforward_lag},
         }
 
 
