@@ -65,10 +65,11 @@ def identify(datasets, out=None, *, progress=None, **options):
     model = fit(loaded, holdout=opts.holdout, inputs=opts.inputs, progress=progress,
                 paths=paths if any(paths) else None, **opts.n4sid_keywords())
     if out is not None:
-        from sysid.outputs import check_out
+        from sysid.outputs import check_out, written
 
         check_out(out, stage="identify", inputs=[p for p in paths if p])
         model.save(Path(out) / "model.json")
+        written(Path(out) / "model.json")
     return model
 
 
@@ -115,10 +116,11 @@ def certify(model, geofence, out=None, **options):
     certs, families = stage.certify_model(m, fence, opts)
     A, C = m.continuous.A, m.continuous.C
     if out is not None:
-        from sysid.outputs import check_out
+        from sysid.outputs import check_out, written
 
         check_out(out, stage="synthesize", inputs=[str(p) for p in (model, geofence) if isinstance(p, (str, Path))])
         write_certificates(Path(out) / "certificates.json", A, C, fence, opts.synthesis_options(), certs, families)
+        written(Path(out) / "certificates.json")
     return CertificateSet(A, C, fence, opts.synthesis_options(), tuple(certs), tuple(families))
 
 
@@ -152,11 +154,12 @@ def bundle(model, certificates, *, validation=None, out=None, **options) -> dict
     doc = build_bundle(m, certs, geofence=certs.geofence, validation=summary, erg=opts.erg_parameters(),
                        estimator=estimator)
     if out is not None:
-        from sysid.outputs import check_out
+        from sysid.outputs import check_out, written
 
         check_out(out, stage="bundle", inputs=[str(p) for p in (model, certificates, validation)
                                                 if isinstance(p, (str, Path))])
         write_bundle(out, doc)
+        written(out)
     return doc
 
 

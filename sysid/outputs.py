@@ -20,6 +20,12 @@ photo beside an old report, or a report edited since, block the replacement.
 A directory that receives one file (identify: ``model.json``, synthesize:
 ``certificates.json``) must be new, empty, or hold that file as an earlier
 output of the stage; its other files are kept.
+
+A file replaced (bundle: ``--out`` itself; identify and synthesize: the file in
+``--out``) must be byte for byte what sysid wrote there: the record beside it
+lists its sha256 (:func:`sysid.ownership.foreign_file`; the stages add every
+file they write, :func:`written`).  A file edited by hand since, or one with no
+record (written by hand, or by a version of sysid before the record), is refused.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ from typing import Callable, Iterable
 
 from sysid.errors import InputError, OutputError  # defined in sysid.errors; raised here
 from sysid.inputs import special
-from sysid.ownership import foreign
+from sysid.ownership import foreign, foreign_file, record_file
 
 MAX_PEEK_BYTES = 64 << 20
 """Largest file read to recognise it as an earlier output [bytes]."""
@@ -197,6 +203,7 @@ def check_out(out, *, stage: str | OutputKind, inputs: Iterable = ()) -> Path:
             raise OutputError(given, f"--out is an existing directory; {what} writes a file (e.g. {given.rstrip('/')}/bundle.json)")
         if not kind.recognise(res):
             raise OutputError(given, f"--out exists and was not written by {what}; refusing to overwrite it")
+        _check_own_file(given, res, what, "--out")
         return res
     if not res.is_dir():
         raise OutputError(given, "--out exists and is not a directory; refusing to overwrite it")
@@ -212,6 +219,7 @@ def check_out(out, *, stage: str | OutputKind, inputs: Iterable = ()) -> Path:
             if not (primary.is_file() and kind.recognise(primary)):
                 raise OutputError(given, f"--out holds a {kind.primary} that {what} did not write; "
                                          f"refusing to overwrite it")
+            _check_own_file(given, primary, what, f"--out's {kind.primary}")
             return res
         raise OutputError(given, f"--out is an existing directory that holds no earlier {what} output "
                                  f"({kind.primary}); choose a new or empty directory")
@@ -225,6 +233,23 @@ def check_out(out, *, stage: str | OutputKind, inputs: Iterable = ()) -> Path:
     return res
 
 
+def _check_own_file(given: str, path: Path, what: str, name: str) -> None:
+    """Refuse to overwrite the earlier output ``path`` unless it is byte for byte what sysid wrote."""
+    why = foreign_file(path)
+    if why is None:
+        return
+    if why.startswith("changed"):
+        raise OutputError(given, f"{name} was written by {what} but has been edited since; refusing to overwrite "
+                                 f"your edit: move it away or choose another path")
+    raise OutputError(given, f"{name} looks like an earlier output of {what} but {why}; refusing to overwrite it: "
+                             f"move it away or choose another path")
+
+
+def written(path) -> None:
+    """Record ``path``, a file a stage has just written, as sysid's (it may be overwritten by the next run)."""
+    record_file(path)
+
+
 def _check_writable(given: str, res: Path) -> None:
     """Refuse, before any work, an ``--out`` whose nearest existing ancestor cannot be written."""
     probe = res.parent
@@ -236,4 +261,4 @@ def _check_writable(given: str, res: Path) -> None:
         raise OutputError(given, f"cannot write in {probe} (permission denied)")
 
 
-__all__ = ["check_out", "unusable", "OutputError", "OutputKind", "KINDS"]
+__all__ = ["check_out", "unusable", "written", "OutputError", "OutputKind", "KINDS"]

@@ -13,10 +13,18 @@ list, a file edited since, a symbolic link or a special file makes it the
 user's.  An empty directory holds nothing to lose.  The stage directories of
 pipelines built before the record existed are recognised by the ``outputs`` of
 their ``manifest.json``.
+
+A single file sysid writes outside such a directory (a bundle, a model.json, a
+simulated log) is added to the record of the directory it lands in
+(:func:`record_file`); it may be overwritten only while it is byte for byte
+what sysid wrote (:func:`foreign_file`).  :func:`edits` lists what changed in a
+directory since sysid wrote it (the pipeline's freshness check).
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import os
 import stat
@@ -59,10 +67,101 @@ def write_record(root: str | os.PathLike) -> Path:
 
     walk(root, "")
     path = root / RECORD
-    with open(path, "x", encoding="utf-8") as fh:
-        json.dump({"format": FORMAT, "files": files}, fh, indent=1, sort_keys=True)
-        fh.write("\n")
+    if os.path.lexists(path) and not _own_record(path):  # a user's file of that name: never replaced
+        raise FileExistsError(errno.EEXIST, "exists and is not a record of sysid", str(path))
+    _write(path, files)  # replaces a record of single files (record_file) written there meanwhile
     return path
+
+
+def record_file(path: str | os.PathLike) -> Path | None:
+    """Add ``path``, a file sysid has just written, to the record of its directory.
+
+    The record (``.sysid-files.json`` beside it) is created when missing and
+    replaced atomically.  A record of that name that is not sysid's, or a
+    ``path`` that is not a regular file, is left alone (``path`` then stays
+    unrecorded: it will not be overwritten later).  Returns the record, or None.
+    """
+    path = Path(os.path.abspath(path))
+    record = path.parent / RECORD
+    if not _is_regular(path):
+        return None
+    files: dict = {}
+    if os.path.lexists(record):
+        if not _own_record(record):
+            return None
+        files = dict(_read_record(path.parent)[0] or {})
+    files[path.name] = _describe(path)
+    _write(record, files)
+    return record
+
+
+def foreign_file(path: str | os.PathLike) -> str | None:
+    """Why the file ``path`` is not sysid's to overwrite, as a phrase; None when it is (or is absent).
+
+    It is sysid's while a record of sysid (in its directory, or one of the
+    directories above it that covers it) lists it with its size and sha256, and
+    it still has them.
+
+    Returns
+    -------
+    None, or e.g. ``"is a symbolic link"``, ``"changed since sysid wrote it"``,
+    ``"has no record of being written by sysid (.sysid-files.json beside it)"``.
+    """
+    path = Path(os.path.abspath(path))
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return None
+    if stat.S_ISLNK(mode):
+        return "is a symbolic link"
+    if not stat.S_ISREG(mode):
+        return "is not a regular file"
+    directory, rel = path.parent, path.name
+    for _ in range(_LEVELS):
+        files, _own = _read_record(directory)
+        if files is not None and rel in files:
+            return "changed since sysid wrote it" if _changed(path, files[rel], True) else None
+        if directory.parent == directory:
+            break
+        directory, rel = directory.parent, f"{directory.name}/{rel}"
+    return f"has no record of being written by sysid ({RECORD} beside it)"
+
+
+def edits(path: str | os.PathLike) -> list[tuple[str, str]]:
+    """Files sysid recorded writing under the directory ``path`` that are no longer as it wrote them.
+
+    Returns
+    -------
+    list of (path relative to ``path``, what happened): ``"changed since sysid wrote it"``,
+    ``"replaced by a symbolic link"``, ``"replaced by something that is not a regular file"``
+    or ``"deleted"``; empty when all are intact, or when ``path`` holds no record.
+    Files the record does not list are not edits (:func:`foreign` names them).
+    """
+    path = Path(path)
+    try:
+        if not stat.S_ISDIR(os.lstat(path).st_mode):
+            return []
+    except OSError:
+        return []
+    record, _own = _read_record(path)
+    out: list[tuple[str, str]] = []
+    for rel, expected in sorted((record or {}).items()):
+        p = path / rel
+        try:
+            mode = os.lstat(p).st_mode
+        except (FileNotFoundError, NotADirectoryError):
+            out.append((rel, "deleted"))
+            continue
+        if stat.S_ISLNK(mode):
+            out.append((rel, "replaced by a symbolic link"))
+        elif not stat.S_ISREG(mode):
+            out.append((rel, "replaced by something that is not a regular file"))
+        elif _changed(p, expected, True):
+            out.append((rel, "changed since sysid wrote it"))
+        elif rel.endswith("/" + RECORD):
+            sub = rel[: -len(RECORD)]
+            out += [(sub + r, what) for r, what in edits(p.parent)]
+    return out
 
 
 def foreign(path: str | os.PathLike, *, content: bool = True) -> str | None:
@@ -132,11 +231,50 @@ def _walk(root: Path, directory: Path, prefix: str, record: dict, own: str, show
 
 
 def _file(path: Path, expected: dict, name: str, content: bool) -> str | None:
+    return f"holds {name}, changed since sysid wrote it" if _changed(path, expected, content) else None
+
+
+def _changed(path: Path, expected: dict, content: bool) -> bool:
     st = os.lstat(path)
-    changed = (expected.get("size", st.st_size) != st.st_size
-               or expected.get("mtime_ns", st.st_mtime_ns) != st.st_mtime_ns
-               or (content and "sha256" in expected and file_sha256(path) != expected["sha256"]))
-    return f"holds {name}, changed since sysid wrote it" if changed else None
+    return (expected.get("size", st.st_size) != st.st_size
+            or expected.get("mtime_ns", st.st_mtime_ns) != st.st_mtime_ns
+            or (content and "sha256" in expected and file_sha256(path) != expected["sha256"]))
+
+
+_LEVELS = 4
+"""Directories :func:`foreign_file` looks up for a record covering a file (``identify/model/model.json``)."""
+
+
+def _own_record(path: Path) -> bool:
+    """Whether ``path`` is a record sysid wrote (a regular file in its format)."""
+    if not _is_regular(path) or os.lstat(path).st_size > 64 << 20:
+        return False
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and doc.get("format") == FORMAT and isinstance(doc.get("files"), dict)
+
+
+def _write(path: Path, files: dict) -> None:
+    """The record, atomically (a temporary beside it, renamed over it); never through a link."""
+    import tempfile
+
+    text = json.dumps({"format": FORMAT, "files": files}, indent=1, sort_keys=True) + "\n"
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        if os.path.islink(path):
+            raise FileExistsError(errno.EEXIST, "is a symbolic link", str(path))
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
 
 
 def _read_record(root: Path) -> tuple[dict | None, str]:
@@ -176,4 +314,4 @@ def _is_regular(path: Path) -> bool:
         return False
 
 
-__all__ = ["HASH_MAX", "RECORD", "foreign", "write_record"]
+__all__ = ["HASH_MAX", "RECORD", "edits", "foreign", "foreign_file", "record_file", "write_record"]

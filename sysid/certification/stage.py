@@ -54,7 +54,7 @@ def run(model, geofence, out, options: SynthesizeOptions | None = None):
     from sysid.certification.certificates import write_certificates
     from sysid.certification.geofence import load_geofence
     from sysid.identification.model import load_model
-    from sysid.outputs import check_out
+    from sysid.outputs import check_out, written
 
     options = (options or SynthesizeOptions()).validated()
     check_out(out, stage="synthesize", inputs=[str(model), str(geofence)])
@@ -63,6 +63,7 @@ def run(model, geofence, out, options: SynthesizeOptions | None = None):
     certs, families = certify_model(loaded, fence, options, model_source=str(model))
     A, C = loaded.continuous.A, loaded.continuous.C
     write_certificates(Path(out) / "certificates.json", A, C, fence, options.synthesis_options(), certs, families)
+    written(Path(out) / "certificates.json")  # sysid's own: the next run may replace it, a hand edit not
     return certs, families
 
 

@@ -42,13 +42,13 @@ def run(args) -> int:
     statuses = engine.status(spec, args.build_dir)
     stages = engine.plan(spec, args.build_dir)
     selected = {s.name for s in engine.select(stages, args.stages)}
-    if not args.dry_run:  # and so is one the run cannot write in
-        runs = {s.name for s in statuses if s.name in selected and (s.state != "fresh" or args.force)}
-        engine.check_writable(engine.build_dir(spec, args.build_dir), [st for st in stages if st.name in runs])
+    if not args.dry_run:  # and so is one the run cannot write in, or a stage's artifact edited by hand
+        engine.check_stage_dirs(spec, args.build_dir, args.stages, args.force)
     if args.dry_run:
         for st in statuses:
             if st.name in selected:
-                state = "run" if (st.state != "fresh" or args.force) else "fresh"
+                state = "edited" if st.state == "edited" else (
+                    "run" if (st.state != "fresh" or args.force) else "fresh")
                 why = "; ".join(st.reasons) if st.reasons else ("--force" if args.force else "")
                 print(f"{state:<6} {st.name:<24} {why}")
         return 0

@@ -1,10 +1,13 @@
 """``sysid simulate``: fly a named scenario on the simulator and write it as a log.
 
 An existing output (the log, a Motive export's side reference, the ``--truth``
-file) is refused without ``--force``; with it, a file is overwritten, and a
-bag2 directory is replaced only when it is an earlier output of sysid,
-unchanged (:mod:`sysid.ownership`).  A symbolic link is never written through
-or replaced, and ``--truth`` may not be one of the log's own paths.
+file) is refused without ``--force``.  ``--force`` recomputes sysid's own
+output, it never overwrites anything else: a file only while the record beside
+it lists it as written by sysid, byte for byte (:func:`sysid.ownership.foreign_file`;
+every file written here is added to that record), a bag2 directory only when
+it is an earlier bag of sysid, unchanged (:func:`sysid.ownership.foreign`).  A
+symbolic link is never written through or replaced, and ``--truth`` may not be
+one of the log's own paths.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import numpy as np
 
 from sysid.errors import InputError
 from sysid.data.logs import registry
+from sysid.ownership import record_file
 
 
 def register(sub) -> None:
@@ -36,7 +40,7 @@ def register(sub) -> None:
     p.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper-steps", help="what to fly")
     p.add_argument("--truth", default=None, help="also write the ground truth arrays to this .npz file")
     p.add_argument("--force", action="store_true",
-                   help="overwrite an existing output (a bag2 directory only if sysid wrote it)")
+                   help="overwrite an existing output that sysid wrote, unchanged since (never another file)")
     p.set_defaults(func=run)
 
 
@@ -53,8 +57,11 @@ def run(args) -> int:
     check_targets(out, fmt, Path(args.truth) if args.truth else None, force=args.force)
     flight = simulate_scenario(args.scenario, seed=args.seed)
     registry.module(fmt).write(flight, out)
+    for path in log_files(out, fmt):
+        record_file(path)  # sysid's own: --force may recompute it
     if args.truth:
         write_truth(flight, Path(args.truth))
+        record_file(Path(args.truth))
     print(f"wrote {out} ({fmt}, scenario {args.scenario}, seed {args.seed}, "
           f"{flight.n_samples} frames, {(flight.t_ns[-1] - flight.t_ns[0]) / 1e9:.1f} s)")
     return 0
@@ -63,11 +70,9 @@ def run(args) -> int:
 def check_targets(out: Path, fmt: str, truth: Path | None, *, force: bool) -> None:
     """Refuse, before anything is simulated, an output that would lose or write through what is not sysid's."""
     from sysid.outputs import unusable
-    from sysid.ownership import foreign
+    from sysid.ownership import foreign, foreign_file
 
-    logs = [out]
-    if fmt == "motive-csv":
-        logs.append(registry.module(fmt).reference_path(out))
+    logs = [out, *log_files(out, fmt)[1:]]
     if truth is not None and any(_same_or_inside(truth, log) for log in logs):
         raise InputError(str(truth), f"--truth is a path of the log itself ({out}); choose another file")
     for path in logs + ([truth] if truth is not None else []):
@@ -82,11 +87,36 @@ def check_targets(out: Path, fmt: str, truth: Path | None, *, force: bool) -> No
             raise InputError(str(path), "exists already; pass --force to overwrite it")
         if fmt == "bag2" and path is out:
             why = foreign(path)
+            if why is None and path.is_dir() and any(path.iterdir()) and not (path / "metadata.yaml").is_file():
+                why = "holds no metadata.yaml"
             if why:
                 raise InputError(str(path), f"exists and is not a bag that sysid simulate wrote (it {why}); "
                                             f"--force replaces only sysid's own output")
         elif path.is_dir():
             raise InputError(str(path), "is a directory; sysid simulate writes a file there")
+        else:
+            why = foreign_file(path)
+            if why:
+                raise InputError(str(path), f"exists and {_own_phrase(why)}; --force recomputes only sysid's own "
+                                            f"output, it never overwrites another file: move it away or choose "
+                                            f"another path")
+
+
+def _own_phrase(why: str) -> str:
+    if why.startswith("changed"):
+        return "was written by sysid but has been edited since"
+    if why.startswith("has no record"):
+        return f"was not written by sysid (it {why})"
+    return why
+
+
+def log_files(out: Path, fmt: str) -> list[Path]:
+    """The single files a log of ``fmt`` at ``out`` consists of (none for a bag2 directory)."""
+    if fmt == "bag2":
+        return []
+    if fmt == "motive-csv":
+        return [out, registry.module(fmt).reference_path(out)]
+    return [out]
 
 
 def _same_or_inside(path: Path, other: Path) -> bool:

@@ -138,12 +138,13 @@ def judged(metrics: dict, source, options: BundleOptions) -> dict:
 def run(model, certificates, out, *, geofence=None, validation=None, options: BundleOptions | None = None) -> dict:
     """Build the bundle and write it to ``out`` (bundle.json) atomically; returns the document."""
     from sysid.deploy.bundle import write_bundle
-    from sysid.outputs import check_out
+    from sysid.outputs import check_out, written
 
     check_out(out, stage="bundle", inputs=[str(model), str(certificates), geofence and str(geofence),
                                            validation and str(validation)])
     doc = build(model, certificates, geofence=geofence, validation=validation, options=options)
     write_bundle(out, doc)
+    written(out)  # sysid's own: the next run may replace it, a hand edit not
     return doc
 
 

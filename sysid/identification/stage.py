@@ -110,7 +110,7 @@ class IdentifyOptions(Options):
 def run(datasets, out, options: IdentifyOptions | None = None, *, progress=None):
     """Identify a model from ``datasets`` (dataset directories) and write ``out/model.json``; returns the model."""
     from sysid.identification.identify import identify_paths
-    from sysid.outputs import check_out
+    from sysid.outputs import check_out, written
 
     options = (options or IdentifyOptions()).validated()
     datasets = [str(p) for p in ([datasets] if isinstance(datasets, (str, Path)) else datasets)]
@@ -118,6 +118,7 @@ def run(datasets, out, options: IdentifyOptions | None = None, *, progress=None)
     model = identify_paths(datasets, holdout=options.holdout, inputs=options.inputs, progress=progress,
                            **options.n4sid_keywords())
     model.save(Path(out) / "model.json")
+    written(Path(out) / "model.json")  # sysid's own: the next run may replace it, a hand edit not
     return model
 
 

@@ -25,7 +25,12 @@ Guarantees beyond doit's:
   around an input; no build-state path (lock, database, failure marker, stage
   directory) is followed when it is a symbolic link; and a stage directory is
   replaced only when it holds nothing but what sysid wrote there
-  (:mod:`sysid.ownership`): ``--force`` re-computes, it never deletes a user's file.
+  (:mod:`sysid.ownership`): ``--force`` re-computes, it never deletes a user's file;
+- an artifact edited by hand since its stage wrote it (its sha256 is in the
+  record of the stage's directory, and in ``manifest.json``) is not fresh:
+  ``sysid status`` says ``edited``, and ``sysid run`` refuses to recompute it
+  over the edit, naming the file (:func:`check_stage_dirs`): the user moves it
+  out of the build directory to keep it, or deletes it, and the stage re-runs.
 """
 
 from __future__ import annotations
@@ -46,7 +51,7 @@ from pathlib import Path
 
 from sysid.digest import file_sha256
 from sysid.atomic import atomic_dir, atomic_file
-from sysid.ownership import foreign
+from sysid.ownership import edits, foreign
 from sysid.pipeline.spec import PipelineSpec
 from sysid.pipeline.stages import FUNCTIONS, OUT, PROGRESS, STAGE_ORDER, Stage, plan
 
@@ -55,7 +60,10 @@ _sha256 = file_sha256  # the one content hash (sysid.digest)
 
 
 def _tree_hashes(root: Path) -> dict:
-    return {str(p.relative_to(root)): _sha256(p) for p in sorted(root.rglob("*")) if p.is_file()}
+    from sysid.ownership import RECORD
+
+    return {str(p.relative_to(root)): _sha256(p) for p in sorted(root.rglob("*"))
+            if p.is_file() and p != root / RECORD}  # a record of single files there is rewritten whole
 
 
 _TEMPORARY = re.compile(r"^\..+\.[a-z0-9_]{8}\.(tmp|old)$")
@@ -345,7 +353,8 @@ def _loader(stages: list[Stage], dep_file: Path, verbosity: int, action=None):
 
 @dataclass(frozen=True)
 class StageStatus:
-    """Freshness of one stage: ``fresh``, ``stale`` (with reasons) or ``after`` (an upstream stage runs)."""
+    """Freshness of one stage: ``fresh``, ``stale`` (with reasons), ``after`` (an upstream stage runs),
+    ``failed`` (its last run failed) or ``edited`` (a file of its artifact changed since the stage wrote it)."""
 
     name: str
     state: str
@@ -400,8 +409,16 @@ def status(spec: PipelineSpec, build_root: str | Path = "build") -> list[StageSt
         upstream = sorted({producer[str(p)] for p in st.file_dep if producer.get(str(p)) in running})
         if "parameters or package version changed" in reasons:
             reasons[reasons.index("parameters or package version changed")] = _changed_parameters(st)
+        changed, deleted = _edits(st)
+        reasons += [f"artifact incomplete: {', '.join(deleted[:3])}{', ...' if len(deleted) > 3 else ''} deleted"
+                    ] if deleted else []
         failed = _failure_marker(st)
-        if failed.is_file():
+        if changed:
+            rel, what = changed[0]
+            more = f" (and {len(changed) - 1} more)" if len(changed) > 1 else ""
+            out.append(StageStatus(st.name, "edited", (f"edited since written: {rel} {what}{more}", *reasons)))
+            running.add(st.name)
+        elif failed.is_file():
             kept = "previous artifact kept" if st.out_dir.exists() else "no artifact yet"
             why = failed.read_text(errors="replace").strip()
             out.append(StageStatus(st.name, "failed", (f"last run failed ({why}); {kept}", *reasons)))
@@ -415,6 +432,39 @@ def status(spec: PipelineSpec, build_root: str | Path = "build") -> list[StageSt
         else:
             out.append(StageStatus(st.name, "fresh", ()))
     return out  # dep is not closed: closing would write the database back
+
+
+def _edits(stage: Stage) -> tuple[list[tuple[str, str]], list[str]]:
+    """What changed in the stage's artifact since the stage wrote it: (edited files as (path relative to
+    the stage's directory, what happened), deleted files); files the stage never wrote are not counted."""
+    found = edits(stage.out_dir)
+    changed = [(r, w) for r, w in found if w != "deleted"]
+    if not changed:  # the record intact: the artifact may still have been rewritten by another command
+        changed = _rewritten_targets(stage)
+    return changed, [r for r, w in found if w == "deleted"]
+
+
+def _rewritten_targets(stage: Stage) -> list[tuple[str, str]]:
+    """Targets whose sha256 differs from the one the stage's ``manifest.json`` recorded (a file written
+    over by another command, which updated the record beside it: ``sysid bundle --out`` into the build)."""
+    from sysid.ownership import HASH_MAX
+
+    try:
+        outputs = json.loads((stage.out_dir / "manifest.json").read_text()).get("outputs")
+    except (OSError, ValueError, AttributeError):
+        return []
+    if not isinstance(outputs, dict):
+        return []
+    out = []
+    for target in stage.targets:
+        try:
+            rel = Path(os.path.abspath(target)).relative_to(Path(os.path.abspath(stage.out_dir))).as_posix()
+        except ValueError:
+            continue
+        p = stage.out_dir / rel
+        if rel in outputs and _is_regular(p) and os.lstat(p).st_size <= HASH_MAX and _sha256(p) != outputs[rel]:
+            out.append((rel, f"differs from what stage {stage.name} wrote (manifest.json)"))
+    return out
 
 
 def build_dir(spec: PipelineSpec, build_root: str | Path = "build") -> Path:
@@ -518,11 +568,12 @@ def run(spec: PipelineSpec, wanted: list[str] | None = None, *, build_root: str 
 
 
 def check_stage_dirs(spec: PipelineSpec, build_root, wanted, force: bool) -> bool:
-    """Refuse the run when a stage about to run would replace a directory holding what sysid did not write,
-    or when the build directory cannot be written (:func:`check_writable`).
+    """Refuse the run when a stage about to run would replace a directory holding what sysid did not write
+    (a file edited since the stage wrote it, a file of the user's), or when the build directory cannot be
+    written (:func:`check_writable`).
 
-    Names and sizes here; :func:`execute` compares contents before the stage replaces its
-    directory.  Returns whether any stage is to run.
+    Contents are compared (:func:`status` did, for edits); :func:`execute` compares them
+    again just before the stage replaces its directory.  Returns whether any stage is to run.
     """
     from sysid.errors import PipelineError
 
@@ -532,6 +583,13 @@ def check_stage_dirs(spec: PipelineSpec, build_root, wanted, force: bool) -> boo
     states = {st.name: st.state for st in status(spec, build_root)}
     runs = [st for st in stages if st.name in todo and (states[st.name] != "fresh" or (force and st.name in chosen))]
     for st in runs:
+        changed = _edits(st)[0] if states[st.name] == "edited" else []
+        if changed:
+            rel, what = changed[0]
+            raise PipelineError(str(st.out_dir / rel), f"{what}: edited since stage {st.name} wrote it, and "
+                                                       f"sysid run would recompute it over your edit (--force "
+                                                       f"too): move it out of the build directory to keep it, "
+                                                       f"or delete it; the stage then re-runs")
         why = foreign(st.out_dir, content=False)
         if why:
             raise PipelineError(str(st.out_dir), f"{why}; stage {st.name} would replace this directory: "
@@ -587,9 +645,11 @@ def _run_locked(spec, wanted, root, build_root, force, jobs, verbosity, action=N
     chosen = select(stages, wanted or [])
     todo = upstream_closure(stages, chosen)
     loader = _loader(stages, root / ".doit.json", verbosity, action)
-    if force and chosen:
+    forget = [st.name for st in chosen] if force else []
+    forget += [st.name for st in todo if st.name not in forget and _edits(st)[1]]  # a recorded file deleted:
+    if forget:                                                                    # stale, which doit cannot see
         with redirect_stdout(io.StringIO()):  # doit prints a line per forgotten task
-            _doit(loader).run(["forget", *[st.name for st in chosen]])
+            _doit(loader).run(["forget", *forget])
     for level in LEVELS:
         names = [st.name for st in todo if st.stage in level]
         if not names:

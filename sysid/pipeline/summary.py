@@ -44,7 +44,10 @@ def render(spec: PipelineSpec, build_root: str | Path = "build", states: dict[st
     states = states or {}
 
     def mark(name: str) -> str:
-        return "" if states.get(name, "fresh") == "fresh" else "  (stale: re-run to update)"
+        state = states.get(name, "fresh")
+        if state == "edited":
+            return "  (edited by hand since written: not this stage's result)"
+        return "" if state == "fresh" else "  (stale: re-run to update)"
 
     lines = []
     if "fleet" in stages:

@@ -262,3 +262,51 @@ def test_an_output_that_is_a_symbolic_link_is_refused(work, capsys, tmp_path):
     (tmp_path / "model" / "model.json").symlink_to(work / "model" / "model.json")
     _refused(_stage_argv("identify", work, tmp_path / "model"), capsys, work.parent, "model.json", "symbolic link")
     assert all(p.is_symlink() for p in (tmp_path / "bundle.json", tmp_path / "report", tmp_path / "model/model.json"))
+
+
+# -- issue 26: a bundle, model.json or certificates.json edited by hand is the user's --------------------------
+SINGLE = {"bundle": ("bundle.json", ""), "identify": ("out", "model.json"), "synthesize": ("out", "certificates.json")}
+
+
+def _edit_same_size(path: Path) -> None:
+    text = path.read_text()
+    i = text.index("0.")
+    path.write_text(text[:i] + ("1" if text[i] != "1" else "2") + text[i + 1:])  # one digit: same size, same JSON
+
+
+@pytest.mark.parametrize("stage", sorted(SINGLE))
+def test_a_file_edited_since_sysid_wrote_it_is_not_overwritten(work, stage, capsys, tmp_path):
+    out = tmp_path / SINGLE[stage][0]
+    assert _run(_stage_argv(stage, work, out), capsys)[0] == 0
+    artifact = out / SINGLE[stage][1] if SINGLE[stage][1] else out
+    _edit_same_size(artifact)
+    _refused(_stage_argv(stage, work, out), capsys, tmp_path, str(out), "edited since", "move it away")
+
+
+@pytest.mark.parametrize("stage", sorted(SINGLE))
+def test_a_copy_of_an_output_with_no_record_is_not_overwritten(work, stage, capsys, tmp_path):
+    # the same bytes sysid wrote elsewhere (or a version of sysid before the record): nothing says they are sysid's
+    out = tmp_path / "first" / SINGLE[stage][0]
+    out.parent.mkdir()
+    assert _run(_stage_argv(stage, work, out), capsys)[0] == 0
+    artifact = out / SINGLE[stage][1] if SINGLE[stage][1] else out
+    copy = tmp_path / "copy" / SINGLE[stage][0]
+    target = copy / SINGLE[stage][1] if SINGLE[stage][1] else copy
+    target.parent.mkdir(parents=True)
+    shutil.copy2(artifact, target)
+    _refused(_stage_argv(stage, work, copy), capsys, tmp_path, str(copy), "no record of being written by sysid")
+
+
+def test_the_python_front_door_keeps_an_edited_bundle_too(work, tmp_path):
+    import sysid
+    from sysid.errors import OutputError
+
+    out = tmp_path / "b.json"
+    model, certs = work / "model/model.json", work / "certs/certificates.json"
+    sysid.bundle(model, certs, out=out)
+    sysid.bundle(model, certs, out=out)  # its own earlier output: replaced
+    _edit_same_size(out)
+    before = out.read_bytes()
+    with pytest.raises(OutputError, match="edited since"):
+        sysid.bundle(model, certs, out=out)
+    assert out.read_bytes() == before

@@ -95,3 +95,58 @@ def test_a_large_file_is_recorded_by_its_size_and_modification_time(tmp_path):
     assert "samples.parquet, changed since sysid wrote it" in foreign(root, content=False)
     os.utime(big, ns=(stamp, stamp))
     assert foreign(root) is None
+
+
+# -- single files (a bundle, a model.json, a simulated log) and the pipeline's edits --------------------------
+def test_a_single_file_is_sysids_only_while_its_record_lists_it_unchanged(tmp_path):
+    from sysid.ownership import foreign_file, record_file
+
+    log = tmp_path / "flight.mcap"
+    log.write_bytes(b"MCAP written by sysid")
+    assert "no record" in foreign_file(log)  # no record beside it: a user's file, or an older sysid's
+    record_file(log)
+    assert foreign_file(log) is None and foreign_file(tmp_path / "absent.mcap") is None
+    (tmp_path / "notes.txt").write_text("mine")
+    assert "no record" in foreign_file(tmp_path / "notes.txt")  # the record lists only what sysid wrote
+    log.write_bytes(b"MCAP edited by hand!")  # same size, other bytes
+    assert foreign_file(log) == "changed since sysid wrote it"
+    record_file(log)  # written again by sysid: its own again
+    assert foreign_file(log) is None
+    assert "notes.txt, which sysid did not write" in foreign(tmp_path)  # the directory is not sysid's
+    (tmp_path / "link.mcap").symlink_to(log)
+    assert foreign_file(tmp_path / "link.mcap") == "is a symbolic link"
+
+
+def test_a_file_inside_an_output_directory_is_covered_by_its_record(tmp_path):
+    from sysid.ownership import foreign_file
+
+    root = _written(tmp_path / "out")
+    assert foreign_file(root / "plots" / "a.png") is None  # listed as plots/a.png by the record above it
+    assert foreign_file(root / "ds" / "samples.parquet") is None  # by the nested record
+    (root / "plots" / "a.png").write_bytes(b"\x89PNG two")
+    assert foreign_file(root / "plots" / "a.png") == "changed since sysid wrote it"
+
+
+def test_a_record_of_that_name_that_is_not_sysids_is_left_alone(tmp_path):
+    from sysid.ownership import foreign_file, record_file
+
+    (tmp_path / RECORD).write_text("my own notes, named oddly\n")
+    (tmp_path / "bundle.json").write_text("{}\n")
+    assert record_file(tmp_path / "bundle.json") is None
+    assert (tmp_path / RECORD).read_text() == "my own notes, named oddly\n"
+    assert foreign_file(tmp_path / "bundle.json") is not None  # unrecorded: never overwritten later
+
+
+def test_edits_lists_every_changed_replaced_or_deleted_file_and_not_the_users_own(tmp_path):
+    from sysid.ownership import edits
+
+    root = _written(tmp_path / "out")
+    assert edits(root) == []
+    (root / "metrics.json").write_text('{"fit": 99.9}\n')  # same size
+    (root / "plots" / "a.png").unlink()
+    (root / "ds" / "samples.parquet").unlink()
+    (root / "ds" / "samples.parquet").symlink_to(root / "metrics.json")
+    (root / "notes.txt").write_text("mine")  # not an edit of sysid's files (foreign names it)
+    assert edits(root) == [("ds/samples.parquet", "replaced by a symbolic link"),
+                           ("metrics.json", "changed since sysid wrote it"), ("plots/a.png", "deleted")]
+    assert edits(tmp_path / "absent") == [] and edits(root / "metrics.json") == []

@@ -127,3 +127,62 @@ def test_a_symbolic_link_is_never_written_through(tmp_path, capsys):
         other = ["--truth", tmp_path / "t.npz"] if flag == "--out" else ["--out", tmp_path / "f.csv"]
         _refused([flag, link, *other, "--force"], capsys, tmp_path, str(link), "symbolic link")
         assert link.is_symlink()
+
+
+# issue 26: `--force` means "recompute", never "overwrite what is not mine": a single-file output
+# is overwritten only while the record beside it lists it as sysid's, byte for byte
+USERS = {"mcap": "flight.mcap", "bag1": "flight.bag", "csv": "flight.csv", "ulog": "flight.ulg",
+         "mcap-json": "flight.mcap", "motive-csv": "take.csv"}
+
+
+@pytest.mark.parametrize("fmt", sorted(USERS))
+def test_force_never_overwrites_a_log_sysid_did_not_write(tmp_path, fmt, capsys):
+    log = tmp_path / USERS[fmt]
+    log.write_bytes(b"a user's log, recorded on the day")
+    _refused(["--out", log, "--format", fmt, "--force"], capsys, tmp_path, str(log), "not written by sysid",
+             "--force recomputes only sysid's own output")
+
+
+def test_force_recomputes_sysids_own_log_but_not_an_edit_or_a_copy_of_it(tmp_path, capsys):
+    from sysid.ownership import RECORD
+
+    log = tmp_path / "f.mcap"
+    assert main(["simulate", "--out", str(log), "--scenario", "hover", "--seed", "1"]) == 0
+    assert main(["simulate", "--out", str(log), "--scenario", "hover", "--seed", "2", "--force"]) == 0
+    assert (tmp_path / RECORD).is_file()
+    first = log.read_bytes()
+    edited = bytearray(first)
+    edited[-1] ^= 1  # one bit: same size, other content
+    log.write_bytes(bytes(edited))
+    _refused(["--out", log, "--force"], capsys, tmp_path, str(log), "edited since")
+    elsewhere = tmp_path / "copy"
+    elsewhere.mkdir()
+    (elsewhere / "f.mcap").write_bytes(first)  # the same bytes, with no record of sysid writing them there
+    _refused(["--out", elsewhere / "f.mcap", "--force"], capsys, tmp_path, "not written by sysid")
+
+
+def test_force_never_overwrites_a_truth_file_or_a_side_reference_sysid_did_not_write(tmp_path, capsys):
+    truth = tmp_path / "truth.npz"
+    assert main(["simulate", "--out", str(tmp_path / "a.csv"), "--scenario", "hover", "--truth", str(truth)]) == 0
+    assert main(["simulate", "--out", str(tmp_path / "a.csv"), "--scenario", "hover", "--truth", str(truth),
+                 "--force"]) == 0  # both sysid's own
+    capsys.readouterr()
+    mine = tmp_path / "mine.npz"
+    np.savez(mine, x=np.zeros(3))
+    _refused(["--out", tmp_path / "a.csv", "--truth", mine, "--force"], capsys, tmp_path, str(mine),
+             "not written by sysid")
+    side = tmp_path / "take.reference.csv"
+    assert main(["simulate", "--out", str(tmp_path / "take.csv"), "--format", "motive-csv",
+                 "--scenario", "hover"]) == 0
+    capsys.readouterr()
+    side.write_text(side.read_text() + "# checked by hand\n")
+    _refused(["--out", tmp_path / "take.csv", "--format", "motive-csv", "--force"], capsys, tmp_path, str(side),
+             "edited since")
+
+
+def test_force_replaces_no_other_output_of_sysid_as_a_bag(tmp_path, capsys):
+    run = tmp_path / "run"  # a directory sysid wrote, but not a bag: another stage's output is not recomputed here
+    run.mkdir()
+    assert main(["simulate", "--out", str(run / "f.csv"), "--scenario", "hover"]) == 0
+    capsys.readouterr()
+    _refused(["--out", run, "--format", "bag2", "--force"], capsys, tmp_path, str(run), "metadata.yaml")

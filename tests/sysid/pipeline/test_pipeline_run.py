@@ -420,17 +420,60 @@ def test_force_never_deletes_a_users_file_in_a_stage_directory(built, capsys):
     assert run(project, "--force", "identify") == 0  # nothing but its own output: recomputed
 
 
-def test_an_artifact_edited_to_the_same_size_is_kept(built, capsys):
-    # names and sizes are checked before the run; contents just before the stage would replace them
-    model = built / "build/t/identify/model/model.json"
-    text = model.read_text()
+def _same_size_edit(path):
+    text = path.read_text()
     i = text.index("0.")  # one digit changed: the same size, other content
-    model.write_text(text[:i] + "1" + text[i + 1:])
-    before = model.read_bytes()
-    assert len(before) == len(text.encode())
-    assert run(built, "--force", "identify") == 2
-    assert "model/model.json, changed since sysid wrote it" in capsys.readouterr().err
-    assert model.read_bytes() == before
+    path.write_text(text[:i] + ("1" if text[i] != "1" else "2") + text[i + 1:])
+    assert path.stat().st_size == len(text.encode())
+
+
+def test_an_artifact_edited_to_the_same_size_is_kept(built, capsys):
+    model = built / "build/t/identify/model/model.json"
+    _same_size_edit(model)
+    line = _refused(["run", built / "p.toml", "--build-dir", built / "build", "-q", "--force", "identify"], capsys,
+                    built, str(model), "changed since sysid wrote it", "move it out of the build directory")
+    assert "Traceback" not in line
+
+
+# issue 26: `sysid status` called a stage "fresh" after its artifact was edited by hand
+EDITED = ["identify/model/model.json", "synthesize/wall/certificates/certificates.json", "bundle/wall/bundle.json",
+          "ingest/a/dataset/dataset.json"]
+
+
+@pytest.mark.parametrize("artifact", EDITED)
+def test_an_edited_artifact_is_not_fresh_and_run_keeps_the_edit(built, artifact, capsys):
+    path = built / "build/t" / artifact
+    _same_size_edit(path)  # an edit no size or timestamp check would see (the mtime changes too, doit's own test)
+    task = {"identify": "identify", "synthesize": "synthesize:wall", "bundle": "bundle:wall",
+            "ingest": "ingest:a"}[artifact.split("/")[0]]
+    st = {s.name: s for s in engine.status(load_pipeline(built / "p.toml"), built / "build")}
+    assert st[task].state == "edited", st[task]
+    assert st[task].reasons[0].startswith("edited since written: ") and artifact.split("/", 2)[-1] in st[task].reasons[0]
+    assert main(["status", str(built / "p.toml"), "--build-dir", str(built / "build")]) == 0
+    assert any(line.startswith(f"edited {task}") for line in capsys.readouterr().out.splitlines())
+    assert main(["run", str(built / "p.toml"), "--build-dir", str(built / "build"), "--dry-run"]) == 0
+    assert any(line.startswith(f"edited {task}") for line in capsys.readouterr().out.splitlines())
+    for extra in ([], ["--force"], ["--force", task]):  # --force recomputes, it never overwrites an edit
+        _refused(["run", built / "p.toml", "--build-dir", built / "build", "-q", *extra], capsys, built,
+                 str(path), "edited since", "move it out of the build directory")
+    kept = built / "kept.json"
+    path.rename(kept)  # the fix the line names: the edit kept elsewhere, then the stage re-runs
+    assert states(built)[task] == "stale"
+    assert run(built) == 0
+    assert set(states(built).values()) == {"fresh"}
+    assert path.is_file() and path.read_bytes() != kept.read_bytes()
+
+
+def test_a_users_file_beside_a_fresh_artifact_blocks_nothing_that_need_not_run(built, capsys):
+    note = built / "build/t/identify/model/notes.txt"
+    note.write_text("mine")
+    assert states(built)["identify"] == "fresh"
+    assert run(built) == 0 and note.read_text() == "mine"
+    plot = next((built / "build/t/validate/report").glob("*.png"))
+    plot.unlink()  # a file sysid wrote, deleted: nothing of the user's to keep, the stage re-runs
+    st = {s.name: s for s in engine.status(load_pipeline(built / "p.toml"), built / "build")}
+    assert st["validate"].state == "stale" and "deleted" in "; ".join(st["validate"].reasons)
+    assert run(built) == 0 and plot.is_file()
 
 
 @pytest.mark.parametrize("state", [".lock", ".doit.json", "ingest/.a.failed", "identify"])
@@ -463,3 +506,16 @@ def test_a_build_of_an_older_version_is_recognised_by_its_manifests(built):
         record.unlink()
     assert run(built, "--force", "identify") == 0
     assert (built / "build/t/identify" / RECORD).is_file()
+
+
+def test_an_artifact_written_over_by_another_command_is_not_fresh(built, capsys):
+    # `sysid bundle --out` into the build: sysid's own bytes (the record beside it says so), not the stage's
+    t = built / "build/t"
+    bundle = t / "bundle/wall/bundle.json"
+    assert main(["bundle", "--model", str(t / "identify/model/model.json"), "--certificates",
+                 str(t / "synthesize/wall/certificates/certificates.json"), "--kappa", "3", "--out", str(bundle)]) == 0
+    st = {s.name: s for s in engine.status(load_pipeline(built / "p.toml"), built / "build")}
+    assert st["bundle:wall"].state == "edited" and "differs from what stage bundle:wall wrote" in st[
+        "bundle:wall"].reasons[0], st["bundle:wall"]
+    capsys.readouterr()
+    _refused(["run", built / "p.toml", "--build-dir", built / "build", "-q"], capsys, built, str(bundle))
