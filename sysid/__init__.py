@@ -15,11 +15,13 @@ _EXPORTS = {
     "certify": "sysid.api",
     "bundle": "sysid.api",
     "design": "sysid.api",
-    "N4SID": "sysid.identification.n4sid",
-    "load_model": "sysid.identification.model",
-    "load_geofence": "sysid.certification.geofence",
-    "load_dataset": "sysid.data.dataset",
+    "N4SID": "sysid.api",
+    "load_model": "sysid.api",
+    "load_geofence": "sysid.api",
+    "load_dataset": "sysid.api",
 }
+"""Every name of the front door lives in :mod:`sysid.api`, which checks its arguments
+(``N4SID`` is :class:`sysid.identification.n4sid.N4SID` with its data checked first)."""
 
 __all__ = ["__version__", *_EXPORTS]
 
@@ -30,10 +32,7 @@ def __getattr__(name: str):
         raise AttributeError(f"module 'sysid' has no attribute {name!r}")
     import importlib
 
-    if name == "load_dataset":
-        value = importlib.import_module(module).Dataset.load
-    else:
-        value = getattr(importlib.import_module(module), name)
+    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 

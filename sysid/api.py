@@ -15,16 +15,78 @@ pipeline file's keys (``sysid.options`` derives both, and the CLI flags, from
 one definition), and writes its artifacts when given ``out`` (the same stage
 function ``sysid <stage>`` and ``sysid run`` call).  Without ``out`` nothing is
 written and the result stays in memory.
+
+Every argument is checked before any work, as the command line checks its
+arguments: a value of the wrong type raises :class:`TypeError` naming the
+argument (``datasets[1]: expected a Dataset or a dataset directory, got int``),
+an empty list, a bad option value or a bad file raises
+:class:`sysid.errors.InputError` (a ``ValueError``) naming it; a path to write
+(``out``) is refused before anything is computed (:func:`sysid.outputs.check_out`).
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
+from sysid.errors import IdentificationError, ParameterError
 
-def _paths_or_objects(items, load):
-    items = [items] if isinstance(items, (str, Path)) or not isinstance(items, (list, tuple)) else list(items)
-    return [load(x) if isinstance(x, (str, Path)) else x for x in items]
+
+def _is_path(x) -> bool:
+    return isinstance(x, (str, os.PathLike))
+
+
+def _type_error(name: str, expected: str, got) -> TypeError:
+    return TypeError(f"{name}: expected {expected}, got {type(got).__name__}")
+
+
+def _one(value, name: str, types: tuple, expected: str, *, optional: bool = False):
+    """``value`` if it is a path (str or os.PathLike) or one of ``types``; else TypeError naming ``name``."""
+    if (optional and value is None) or _is_path(value) or (types and isinstance(value, types)):
+        if isinstance(value, str) and not value.strip():
+            raise ParameterError(name, "is an empty path")
+        return value
+    raise _type_error(name, expected, value)
+
+
+def _many(value, name: str, types: tuple, expected: str) -> tuple[list, bool]:
+    """``(items, single)``: ``value`` as a non-empty list of paths or ``types``, and whether it was one item."""
+    if _is_path(value) or (types and isinstance(value, types)):
+        return [_one(value, name, types, expected)], True
+    if not isinstance(value, (list, tuple)):
+        raise _type_error(name, f"{expected}, or a list of them", value)
+    if not value:
+        raise ParameterError(name, f"is empty: give at least one ({expected})")
+    return [_one(x, f"{name}[{i}]", types, expected) for i, x in enumerate(value)], False
+
+
+def _progress(progress):
+    if progress is None or callable(progress):
+        return progress
+    raise _type_error("progress", "None or a progress sink (sysid.progress.ProgressSink, or a callable "
+                      "(total, label) -> Progress)", progress)
+
+
+def _out(out):
+    return _one(out, "out", (), "a path to write (str or os.PathLike)", optional=True)
+
+
+def _model(model, name: str = "model"):
+    from sysid.identification.model import StateSpaceModel
+
+    return _one(model, name, (StateSpaceModel,), "a StateSpaceModel or a model.json path")
+
+
+def _geofence(geofence):
+    from sysid.certification.geofence import Geofence
+
+    return _one(geofence, "geofence", (Geofence,), "a Geofence or a geofence TOML path")
+
+
+def _datasets(datasets, name: str = "datasets") -> tuple[list, bool]:
+    from sysid.data.dataset import Dataset
+
+    return _many(datasets, name, (Dataset,), "a Dataset or a dataset directory")
 
 
 def ingest(log, out=None, *, progress=None, **options):
@@ -37,13 +99,14 @@ def ingest(log, out=None, *, progress=None, **options):
     from sysid.data import stage
     from sysid.data.ingest import ingest as read
 
+    logs, single = _many(log, "log", (), "a log path (str or os.PathLike)")
+    out, progress = _out(out), _progress(progress)
     opts = stage.IngestOptions.from_mapping(options)
-    logs = [log] if isinstance(log, (str, Path)) else list(log)
     if out is not None:
         datasets = [ds for _, ds in stage.run(logs, out, opts, progress=progress)]
     else:
         datasets = read([str(p) for p in logs], progress=progress, **opts.ingest_keywords())
-    return datasets[0] if isinstance(log, (str, Path)) else datasets
+    return datasets[0] if single else datasets
 
 
 def identify(datasets, out=None, *, progress=None, **options):
@@ -56,12 +119,17 @@ def identify(datasets, out=None, *, progress=None, **options):
     from sysid.identification import stage
     from sysid.identification.identify import identify as fit
 
+    items, _ = _datasets(datasets)
+    out, progress = _out(out), _progress(progress)
     opts = stage.IdentifyOptions.from_mapping(options)
-    items = [datasets] if isinstance(datasets, (str, Path, Dataset)) else list(datasets)
-    if out is not None and all(isinstance(d, (str, Path)) for d in items):
+    if out is not None and all(_is_path(d) for d in items):
         return stage.run(items, out, opts, progress=progress)
-    paths = [str(d) if isinstance(d, (str, Path)) else None for d in items]
-    loaded = [Dataset.load(d) if isinstance(d, (str, Path)) else d for d in items]
+    paths = [str(d) if _is_path(d) else None for d in items]
+    if out is not None:  # refused before the work, not after
+        from sysid.outputs import check_out
+
+        check_out(out, stage="identify", inputs=[p for p in paths if p])
+    loaded = [Dataset.load(d) if _is_path(d) else d for d in items]
     model = fit(loaded, holdout=opts.holdout, inputs=opts.inputs, progress=progress,
                 paths=paths if any(paths) else None, **opts.n4sid_keywords())
     if out is not None:
@@ -85,15 +153,17 @@ def validate(model, datasets, out=None, **options):
     from sysid.validation import stage
     from sysid.validation.validate import validate as check
 
+    model = _model(model)
+    items, _ = _datasets(datasets)
+    out = _out(out)
     opts = stage.ValidateOptions.from_mapping(options)
-    items = [datasets] if isinstance(datasets, (str, Path, Dataset)) else list(datasets)
     if out is not None:
-        if not isinstance(model, (str, Path)) or not all(isinstance(d, (str, Path)) for d in items):
+        if not _is_path(model) or not all(_is_path(d) for d in items):
             raise TypeError("validate(..., out=...) writes the report of files: give the model and the "
                             "datasets as paths (model.json, dataset directories)")
         return stage.run(model, items, out, opts)[0]
-    m = load_model(model) if isinstance(model, (str, Path)) else model
-    loaded = [Dataset.load(d) if isinstance(d, (str, Path)) else d for d in items]
+    m = load_model(model) if _is_path(model) else model
+    loaded = [Dataset.load(d) if _is_path(d) else d for d in items]
     return check(m, loaded, on_training=opts.on_training, max_lag=opts.max_lag, confidence=opts.confidence,
                  predict_horizons=opts.predict_horizons)
 
@@ -110,15 +180,21 @@ def certify(model, geofence, out=None, **options):
     from sysid.certification.geofence import load_geofence
     from sysid.identification.model import load_model
 
+    model, geofence, out = _model(model), _geofence(geofence), _out(out)
     opts = stage.SynthesizeOptions.from_mapping(options)
-    m = load_model(model) if isinstance(model, (str, Path)) else model
-    fence = load_geofence(geofence) if isinstance(geofence, (str, Path)) else geofence
+    inputs = [str(p) for p in (model, geofence) if _is_path(p)]
+    if out is not None:  # refused before the synthesis, not after
+        from sysid.outputs import check_out
+
+        check_out(out, stage="synthesize", inputs=inputs)
+    m = load_model(model) if _is_path(model) else model
+    fence = load_geofence(geofence) if _is_path(geofence) else geofence
     certs, families = stage.certify_model(m, fence, opts)
     A, C = m.continuous.A, m.continuous.C
     if out is not None:
         from sysid.outputs import check_out, written
 
-        check_out(out, stage="synthesize", inputs=[str(p) for p in (model, geofence) if isinstance(p, (str, Path))])
+        check_out(out, stage="synthesize", inputs=inputs)
         write_certificates(Path(out) / "certificates.json", A, C, fence, opts.synthesis_options(), certs, families)
         written(Path(out) / "certificates.json")
     return CertificateSet(A, C, fence, opts.synthesis_options(), tuple(certs), tuple(families))
@@ -132,19 +208,31 @@ def bundle(model, certificates, *, validation=None, out=None, **options) -> dict
     metrics.json.  ``options``: :class:`sysid.deploy.stage.BundleOptions` (``kappa``, ``eta``,
     ``zeta``, ``delta``, ``rate``).  With ``out`` the bundle is written atomically.
     """
-    from sysid.certification.certificates import read_certificates
+    from sysid.certification.certificates import CertificateSet, read_certificates
     from sysid.deploy import stage
     from sysid.deploy.bundle import (EstimatorSettings, build_bundle, read_validation, validation_summary,
                                      write_bundle)
     from sysid.identification.model import load_model
+    from sysid.validation.validate import ValidationResult
 
+    model, out = _model(model), _out(out)
+    certificates = _one(certificates, "certificates", (CertificateSet,),
+                        "a CertificateSet (what certify returns) or a certificates.json path")
+    validation = _one(validation, "validation", (ValidationResult, dict),
+                      "a ValidationResult (what validate returns), a metrics dict or a metrics.json path",
+                      optional=True)
     opts = stage.BundleOptions.from_mapping(options)
-    m = load_model(model) if isinstance(model, (str, Path)) else model
-    certs = read_certificates(certificates) if isinstance(certificates, (str, Path)) else certificates
+    inputs = [str(p) for p in (model, certificates, validation) if _is_path(p)]
+    if out is not None:  # refused before the bundle is built, not after
+        from sysid.outputs import check_out
+
+        check_out(out, stage="bundle", inputs=inputs)
+    m = load_model(model) if _is_path(model) else model
+    certs = read_certificates(certificates) if _is_path(certificates) else certificates
     summary = None
     if validation is not None:
         # the same summary, verdict and acceptance thresholds as `sysid bundle --validation`
-        in_file = isinstance(validation, (str, Path))
+        in_file = _is_path(validation)
         metrics = read_validation(validation) if in_file else (
             validation if isinstance(validation, dict) else validation.metrics())
         where = validation if in_file else "validation"
@@ -152,12 +240,11 @@ def bundle(model, certificates, *, validation=None, out=None, **options) -> dict
         summary.update(stage.judged(metrics, where, opts))
     estimator = EstimatorSettings(rate_hz=opts.rate) if opts.rate is not None else None
     doc = build_bundle(m, certs, geofence=certs.geofence, validation=summary, erg=opts.erg_parameters(),
-                       estimator=estimator)
+                       estimator=estimator, accept_below_thresholds=opts.accept_below_thresholds)
     if out is not None:
         from sysid.outputs import check_out, written
 
-        check_out(out, stage="bundle", inputs=[str(p) for p in (model, certificates, validation)
-                                                if isinstance(p, (str, Path))])
+        check_out(out, stage="bundle", inputs=inputs)
         write_bundle(out, doc)
         written(out)
     return doc
@@ -173,8 +260,99 @@ def design(geofence, out=None, **options):
     from sysid import experiment
     from sysid.certification.geofence import load_geofence
 
+    geofence, out = _geofence(geofence), _out(out)
     opts = experiment.DesignOptions.from_mapping(options)
     if out is not None:
         return experiment.run(geofence, out, opts)
-    fence = load_geofence(geofence) if isinstance(geofence, (str, Path)) else geofence
+    fence = load_geofence(geofence) if _is_path(geofence) else geofence
     return experiment.design(fence, opts)
+
+
+def load_model(path):
+    """model.json (or the directory holding it) -> :class:`~sysid.identification.model.StateSpaceModel`."""
+    from sysid.identification.model import load_model as load
+
+    return load(_one(path, "path", (), "a model.json path (str or os.PathLike)"))
+
+
+def load_dataset(path):
+    """A dataset directory (what ``sysid ingest`` writes) -> :class:`~sysid.data.dataset.Dataset`."""
+    from sysid.data.dataset import Dataset
+
+    return Dataset.load(_one(path, "path", (), "a dataset directory path (str or os.PathLike)"))
+
+
+def load_geofence(path):
+    """A geofence TOML file -> :class:`~sysid.certification.geofence.Geofence`."""
+    from sysid.certification.geofence import load_geofence as load
+
+    return load(_one(path, "path", (), "a geofence TOML path (str or os.PathLike)"))
+
+
+def _n4sid_class():
+    from sysid.identification import n4sid
+
+    class N4SID(n4sid.N4SID):
+        __doc__ = n4sid.N4SID.__doc__
+
+        def fit(self, data, y=None, *, dt=None, progress=None) -> "N4SID":
+            _check_fit_data(data, y)
+            _progress(progress)
+            _check_max_order(self._validate())
+            return super().fit(data, y, dt=dt, progress=progress)
+
+        fit.__doc__ = n4sid.N4SID.fit.__doc__
+
+        def _fitted(self, name):
+            from sysid.errors import NotFittedError
+
+            try:
+                return super()._fitted(name)
+            except AttributeError as exc:
+                raise NotFittedError(str(exc)) from None
+
+    N4SID.__module__, N4SID.__qualname__ = __name__, "N4SID"
+    return N4SID
+
+
+def _check_max_order(opts) -> None:
+    """``max_order`` within the bound of ``order`` (:data:`sysid.identification.stage.MAX_ORDER`)."""
+    from sysid.identification.stage import AXES, MAX_ORDER
+
+    top = MAX_ORDER // len(AXES) if opts.structure == "decoupled" else MAX_ORDER
+    if opts.max_order is not None and opts.max_order > top:
+        raise ParameterError("max_order", f"must be <= {top} per identified block ({opts.structure}), "
+                                          f"got {opts.max_order}")
+
+
+def _check_fit_data(data, y) -> None:
+    """What :meth:`N4SID.fit` takes, checked first: no arrays without samples or channels, no other types."""
+    import numpy as np
+
+    from sysid.data.dataset import Dataset, IOData
+
+    if data is None or isinstance(data, (str, bytes, os.PathLike, dict, set)) or np.isscalar(data):
+        raise _type_error("data", "a Dataset, a list of Datasets or IOData, or an input array u (N, m)", data)
+    if y is None:
+        return
+    single = isinstance(data, np.ndarray) or (isinstance(data, (list, tuple)) and data and np.ndim(data[0]) <= 1
+                                              and not isinstance(data[0], np.ndarray))
+    pairs = [("u", data), ("y", y)] if single else [
+        (f"{arg}[{k}]", a) for arg, arrays in (("u", data), ("y", y)) if isinstance(arrays, (list, tuple))
+        for k, a in enumerate(arrays)]
+    for name, a in pairs:
+        if isinstance(a, (Dataset, IOData)):
+            raise _type_error(name, "an array (N, channels) beside y", a)
+        try:
+            shape = np.shape(a) if isinstance(a, (np.ndarray, list, tuple)) else None
+        except ValueError:  # nested lists of unequal lengths
+            raise IdentificationError(name, "is not a rectangular array (rows of unequal lengths)") from None
+        if shape is not None and (len(shape) == 0 or 0 in shape):
+            raise IdentificationError(name, f"holds no samples (shape {shape}); give an array (N, channels), N > 0")
+
+
+def __getattr__(name: str):
+    if name == "N4SID":
+        value = globals()["N4SID"] = _n4sid_class()
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

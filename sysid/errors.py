@@ -69,6 +69,11 @@ class CertificatesFormatError(InputError):
     """A certificates.json is malformed or does not match the model."""
 
 
+class NotFittedError(ValueError, AttributeError):
+    """A learned attribute (``A_``, ``model_``) read before ``fit`` (scikit-learn's convention:
+    ``hasattr`` says False, and it is a ValueError like every other misuse)."""
+
+
 class ScenarioUnsupported(ValueError):
     """The bundle lacks a family or the cells a scenario needs."""
 

@@ -55,6 +55,8 @@ def option(default, help: str, *, convert=None, metavar=None, choices=None, flag
     """A dataclass field that is a stage option (see the module docstring)."""
     if choices is not None and convert is None:
         convert = one_of(*choices)
+    if convert is None and isinstance(default, bool):  # a flag: 'yes please' from Python is not True
+        convert = boolean
     if default is True:  # a flag that is on by default is switched off, or it could not be switched at all
         negated = True
     spec = Spec(help, convert, metavar, tuple(choices) if choices else None, flag, negated, cli, pipeline, kind)

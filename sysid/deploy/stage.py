@@ -100,8 +100,17 @@ def judged(metrics: dict, source, options: BundleOptions) -> dict:
     """The verdict and acceptance of a validation (metrics.json content; ``source`` names it), for
     the bundle; refuses a model below its thresholds unless ``accept_below_thresholds`` (then
     recorded as overridden)."""
+    import math
+    import numbers
+
+    from sysid.errors import MetricsFormatError
     from sysid.validation.verdict import acceptance_refusal
 
+    fit = metrics.get("fit_percent") if isinstance(metrics, dict) else None
+    if not (isinstance(fit, dict) and set(fit) >= {"x", "y", "z"} and all(
+            isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v) for v in fit.values())):
+        raise MetricsFormatError(str(source), f"fit_percent must give x, y and z as finite numbers [percent], "
+                                              f"got {fit!r:.80}")
     out = {}
     verdict = metrics.get("verdict") if isinstance(metrics, dict) else None
     if isinstance(verdict, dict):

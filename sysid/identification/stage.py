@@ -15,7 +15,12 @@ from sysid.options import Options, ParameterError, boolean, integer, names, opti
 AXES = ("x", "y", "z")
 
 
-def _per_axis(value, what: str, minimum: int) -> dict:
+MAX_ORDER = 60
+"""Largest state dimension of a whole model (20 per axis): beyond it the Hankel factor of a flight is
+gigabytes and the realization overflows (``order=999`` ran 160 s into a LinAlgError)."""
+
+
+def _per_axis(value, what: str, minimum: int, maximum: int | None = None) -> dict:
     if isinstance(value, str):
         items = {}
         for part in value.split(","):
@@ -30,7 +35,7 @@ def _per_axis(value, what: str, minimum: int) -> dict:
     out = {}
     for axis in AXES:
         try:
-            out[axis] = integer(minimum=minimum)(value[axis])
+            out[axis] = integer(minimum=minimum, maximum=maximum)(value[axis])
         except ValueError as exc:
             raise ValueError(f"{what} of axis {axis} {exc}") from None
     return out
@@ -41,12 +46,12 @@ def _order(value):
     if value == "auto":
         return "auto"
     if isinstance(value, dict) or (isinstance(value, str) and "=" in value):
-        return _per_axis(value, "order", 1)
+        return _per_axis(value, "order", 1, MAX_ORDER // len(AXES))
     try:
-        return integer(minimum=1)(value)
+        return integer(minimum=1, maximum=MAX_ORDER)(value)
     except ValueError:
-        raise ValueError("must be a positive integer (the model's state dimension), x=..,y=..,z=.. or 'auto', "
-                         f"got {value!r}") from None
+        raise ValueError(f"must be a positive integer (the model's state dimension, at most {MAX_ORDER}), "
+                         f"x=..,y=..,z=.. or 'auto', got {value!r}") from None
 
 
 def _delay(value):
