@@ -302,7 +302,7 @@ def plot_singular_values_per_axis(per_axis: dict, shown: int = 20) -> Figure:
     return fig
 
 
-def plot_bode(emp, f_model, H_model, axes_names=("x", "y", "z"), threshold: float = 0.9) -> Figure:
+def plot_bode(emp, f_model, H_model, axes_names=("x", "y", "z"), threshold: float = 0.9, band=None) -> Figure:
     """Per axis: the model's frequency response (reference j -> position j) against the H1 estimate
     from the data, with the coherence.
 
@@ -311,6 +311,8 @@ def plot_bode(emp, f_model, H_model, axes_names=("x", "y", "z"), threshold: floa
     emp : sysid.validation.frequency.EmpiricalResponse
     f_model : ndarray (k,) [Hz];  H_model : ndarray (k, p) complex, the model at ``f_model``
     threshold : float, coherence from which estimate points are drawn solid (fainter below)
+    band : dict or None, the model set's confidence band at ``f_model``
+        (:meth:`sysid.identification.uncertainty.ModelSet.bode_band`), drawn shaded
 
     Returns
     -------
@@ -331,6 +333,13 @@ def plot_bode(emp, f_model, H_model, axes_names=("x", "y", "z"), threshold: floa
         a_g, a_p, a_c = axes[0, j], axes[1, j], axes[2, j]
         a_g.semilogx(emp.f[~ok], g_e[~ok], ".", ms=3, color="0.65", label=f"data, coherence < {threshold:g} (unreliable)")
         a_g.semilogx(emp.f[ok], g_e[ok], ".", ms=5, color=col, label="data (H1 estimate)")
+        if band is not None:
+            lab = f"model, {100 * band['level']:g} % confidence band"
+            a_g.fill_between(f_model, band["gain_db_lower"][:, j], band["gain_db_upper"][:, j], color="0.55",
+                             alpha=0.35, lw=0, label=lab)
+            shift = ph_m - band["phase_deg"][:, j]  # the band on the plotted branch
+            a_p.fill_between(f_model, band["phase_deg_lower"][:, j] + shift, band["phase_deg_upper"][:, j] + shift,
+                             color="0.55", alpha=0.35, lw=0)
         a_g.semilogx(f_model, g_m, "-", color="k", lw=1.4, label="model")
         a_p.semilogx(emp.f[~ok], ph_e[~ok], ".", ms=3, color="0.65")
         a_p.semilogx(emp.f[ok], ph_e[ok], ".", ms=5, color=col)
@@ -361,7 +370,7 @@ def plot_bode(emp, f_model, H_model, axes_names=("x", "y", "z"), threshold: floa
 
 
 def plot_steps(data_steps, model_steps, dt: float, unit_steps=None, axes_names=("x", "y", "z"),
-               xmax: float = 15.0) -> Figure:
+               xmax: float = 15.0, unit_band=None) -> Figure:
     """Normalised step responses, model vs data, per axis.
 
     Parameters
@@ -372,6 +381,8 @@ def plot_steps(data_steps, model_steps, dt: float, unit_steps=None, axes_names=(
     unit_steps : list (one per axis) of arrays, the model's own unit step
         divided by its DC gain, or None
     xmax : float, longest time shown after a step [s] (windows may run longer)
+    unit_band : dict or None, ``lower``, ``upper`` (k, p) and ``level``: the model set's confidence band
+        of the unit step, normalised as ``unit_steps``, drawn shaded
 
     Returns
     -------
@@ -384,6 +395,10 @@ def plot_steps(data_steps, model_steps, dt: float, unit_steps=None, axes_names=(
             t = np.arange(d.size) * dt
             ax.plot(t, d, color=COLORS["measured"], lw=0.9, alpha=0.8, label="data" if i == 0 else None)
             ax.plot(t, m, color=COLORS["model"], lw=0.9, ls="--", label="model, same window" if i == 0 else None)
+        if unit_band is not None:
+            tb = np.arange(unit_band["lower"].shape[0]) * dt
+            ax.fill_between(tb, unit_band["lower"][:, j], unit_band["upper"][:, j], color="0.55", alpha=0.35, lw=0,
+                            label=f"model, {100 * unit_band['level']:g} % confidence band")
         if unit_steps is not None:
             us = unit_steps[j]
             ax.plot(np.arange(us.size) * dt, us, color="k", lw=1.6, label="model, from rest")
@@ -551,6 +566,7 @@ def validation_figures(result) -> dict[str, Figure]:
 
     segs, model, names = result.segments, result.model, result.outputs
     dt = model.dt
+    mset = getattr(result, "model_set", None)
     label = {
         "held-out": "Held-out segments (never seen by identification)",
         "unseen": "Unseen flights (never given to identification)",
@@ -574,7 +590,8 @@ def validation_figures(result) -> dict[str, Figure]:
         from sysid.validation.frequency import COHERENT, model_response
 
         f_model = np.logspace(np.log10(fr.f[0]), np.log10(0.5 / dt), 400)
-        figs["bode"] = plot_bode(fr, f_model, model_response(model, f_model, pos), names, COHERENT)
+        band = None if mset is None else mset.bode_band(f_model)
+        figs["bode"] = plot_bode(fr, f_model, model_response(model, f_model, pos), names, COHERENT, band)
     per_axis = _per_axis_singular_values(model)
     if per_axis:
         figs["singular_values"] = plot_singular_values_per_axis(per_axis)
@@ -595,7 +612,12 @@ def validation_figures(result) -> dict[str, Figure]:
 
         gain = np.diag(model.dc_gain())
         unit = [model_unit_step(model, j)[:, j] / gain[j] for j in range(len(names))]
-        figs["steps"] = plot_steps(data, sim, dt, unit, names)
+        unit_band = None
+        if mset is not None:
+            sb = mset.step_band()
+            g = np.diag(mset.nominal.dc_gain()[:, pos]) if pos is not None else gain
+            unit_band = {"lower": sb["lower"] / g, "upper": sb["upper"] / g, "level": sb["level"]}
+        figs["steps"] = plot_steps(data, sim, dt, unit, names, unit_band=unit_band)
     dmodes = cmodes = None
     if pos is not None:
         if model.discrete is not None:

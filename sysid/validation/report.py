@@ -309,6 +309,81 @@ def _verdict_table(metrics: dict) -> str:
             "mean part of the response to them is missing.</p>")
 
 
+def _mm(v, digits=1) -> str:
+    return "&ndash;" if v is None else f"{1e3 * v:.{digits}f}"
+
+
+def _error_bound_section(metrics: dict, axes) -> str:
+    """The measured error bound: worst and 99th-percentile simulation error, and the disturbance w."""
+    eb = metrics.get("error_bound")
+    if not eb:
+        return ""
+    axes = [a for a in axes if isinstance(eb.get(a), dict)]
+    rows = [["largest |measured - simulated| [mm]"] + [_mm(eb[a]["max_abs_error"]) for a in axes],
+            ["99th percentile [mm]"] + [_mm(eb[a]["p99_abs_error"]) for a in axes],
+            ["measured samples"] + [str(eb[a]["n_samples"]) for a in axes]]
+    if any("w" in eb[a] for a in axes):
+        rows.append(["input disturbance w [mm of reference]"] + [_mm(eb[a].get("w")) for a in axes])
+        rows.append(["noise level of the position [mm]"] + [_mm(eb[a].get("noise_sigma"), 2) for a in axes])
+    flights = eb.get("flights") or []
+    dist = eb.get("disturbance") or {}
+    text = (f"<p>On {len(flights)} flight(s) the model did not train on ({_e(', '.join(eb.get('segments') or []))}): "
+            "the measured position minus the model's simulation under the same references (initial state fitted "
+            "per segment), measured samples only.")
+    if dist:
+        text += (" w is the smallest bound on a disturbance added to the position references for which the model "
+                 "reproduces every measured position within the noise (a linear program per segment; the "
+                 f"tolerance is exceeded by white noise of the measured level with probability "
+                 f"{dist.get('exceed_probability', 0.01):g} over a segment).")
+        if dist.get("failed"):
+            text += f" Not solved: {_e(', '.join(dist['failed']))}."
+    return '<h3 id="error-bound">Measured error bound</h3>' + text + "</p>" + _table(["error bound"] + axes, rows)
+
+
+def _uncertainty_section(metrics: dict) -> str:
+    """The model set: how it was drawn, the pole regions and the DC-gain intervals."""
+    unc = metrics.get("uncertainty")
+    if not unc:
+        return ""
+    head = '<h2 id="uncertainty">Model uncertainty</h2>'
+    if not unc.get("n_models"):
+        return head + f"<p>No model set ({_e(unc.get('method'))}): {_e(unc.get('unavailable', ''))}</p>"
+    how = {"leave-one-flight-out": "each refit leaves one training flight out (a jackknife)",
+           "bootstrap": f"each refit draws blocks of at most {unc.get('block_s')} s of the training segments "
+                        f"with replacement (seed {unc.get('seed')})"}.get(unc["method"], unc["method"])
+    level = 100 * unc["level"]
+    parts = [head, f"<p>{unc['n_models']} refits of the model with its own identification options, order and delay "
+                   f"fixed: {_e(how)}. Regions at {level:g} % confidence, centred on the identified model; "
+                   f"{unc['dof']} degrees of freedom (few flights give wide regions).</p>"]
+    rows = []
+    for a, d in (unc.get("dc_gain") or {}).items():
+        iv, pc = d["interval"], d["percentile_interval"]
+        rows.append([_e(_axis_name(a)), _f(d["nominal"], 4), _f(d["se"], 4),
+                     f"{_f(iv[0], 4)} &ndash; {_f(iv[1], 4)}", f"{_f(pc[0], 4)} &ndash; {_f(pc[1], 4)}"])
+    if rows:
+        parts.append(_table(["axis", "DC gain [m/m]", "standard error", f"{level:g} % interval",
+                             "percentile interval"], rows))
+    rows = []
+    for r in unc.get("poles") or []:
+        re_, im = r["nominal"]
+        if im < 0:
+            continue  # the conjugate's region is the mirror image
+        if r["kind"] == "ellipse":
+            region = (f"ellipse, semi-axes {_f(r['semi_axes'][0], 4)} &times; {_f(r['semi_axes'][1], 4)}"
+                      if r["scale"] is not None else "unbounded (too few refits for a 2-D region)")
+        elif r["kind"] == "interval":
+            region = f"real {_f(r['real_interval'][0], 4)} &ndash; {_f(r['real_interval'][1], 4)}"
+        else:
+            region = "fixed (no refit moves it)"
+        rows.append([_e(r["axis"]), f"{re_:.4f}{im:+.4f}j", f"{_f(r['se'][0], 4)} / {_f(r['se'][1], 4)}", region])
+    if rows:
+        parts.append(_table(["axis", f"pole [{_e(unc.get('poles_unit', '1/s'))}]", "standard error re / im",
+                             f"{level:g} % region"], rows))
+    for note in unc.get("notes") or []:
+        parts.append(f"<p><strong>Note:</strong> {_e(note)}</p>")
+    return "\n".join(parts)
+
+
 def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=None, title="Model validation",
                   image_format: str = "png", links: dict | None = None) -> str:
     """The report as one HTML string.
@@ -339,6 +414,9 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
     }.get(on, "The model records no training/validation split: every segment given is assumed unseen.")
     mime = {"png": "image/png", "svg": "image/svg+xml"}[image_format]
     used: list[str] = []
+    unc = metrics.get("uncertainty") or {}
+    band_note = (f" Shaded: the model's {100 * unc['level']:g} % confidence band from {unc['n_models']} refits "
+                 f"({unc['method']}), see Model uncertainty." if unc.get("n_models") else "")
 
     def figure(stem: str) -> str:
         """The plot ``stem`` as an embedded figure, in the section it illustrates ('' if not made)."""
@@ -349,8 +427,9 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
         other = (links or {}).get(stem) or []
         more = ('<span class="formats">also as ' + ", ".join(
             f'<a href="{_e(f)}">{_e(f.rsplit(".", 1)[-1].upper())}</a>' for f in other) + "</span>") if other else ""
+        caption = CAPTIONS.get(stem, stem) + (band_note if stem in ("bode", "steps") else "")
         return (f'<figure id="fig-{_e(stem)}"><img alt="{_e(stem)}" src="data:{mime};base64,{b64}">'
-                f"<figcaption>{_e(CAPTIONS.get(stem, stem))}{more}</figcaption></figure>")
+                f"<figcaption>{_e(caption)}{more}</figcaption></figure>")
 
     parts = [
         "<!DOCTYPE html>",
@@ -401,6 +480,7 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
         parts.append("<h3>Per segment (simulation fit [%])</h3>" + _table(["segment", "duration [s]"] + axes, rows, 2))
 
     parts.append(figure("tracking"))
+    parts.append(_error_bound_section(metrics, axes))
 
     parts.append("<h2>Residual tests</h2>")
     w = metrics["whiteness"]
@@ -431,6 +511,7 @@ def render_report(metrics: dict, images: dict[str, bytes], model=None, datasets=
         + _table(["reference \\ residual"] + axes, rows)
     )
     parts.append(figure("cross_correlation"))
+    parts.append(_uncertainty_section(metrics))
     fr = metrics.get("frequency_response")
     if fr:
         rows = []

@@ -11,7 +11,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from sysid.options import Options, boolean, integer, names, number, option, optional
+from sysid.options import Options, ParameterError, boolean, integer, names, number, option, optional
 
 FORMATS = ("png", "svg", "pdf")
 """Formats the plots can be written in."""
@@ -51,9 +51,28 @@ class ValidateOptions(Options):
     predict_horizons: tuple = option((1, 10, 50), "horizons of the prediction from the measured state "
                                      "[samples], comma-separated: metrics.json 'prediction' gives the mean position "
                                      "error at each", convert=_horizons, metavar="H[,H...]", kind="list of int")
+    uncertainty: str = option("leave-one-flight-out", "model set for the confidence regions and the bands on the "
+                              "Bode and step plots: refit on all training flights but one, each in turn, or on "
+                              "a block bootstrap of the training segments (slower), or none",
+                              choices=("leave-one-flight-out", "bootstrap", "none"))
+    uncertainty_n: int | None = option(None, "bootstrap refits (automatic: 20); only with uncertainty = bootstrap",
+                                       convert=optional(integer(minimum=2, maximum=1000)), metavar="N",
+                                       kind="int")
+    uncertainty_seed: int = option(0, "seed of the bootstrap draws", convert=integer(minimum=0), metavar="SEED")
+    disturbance_bound: bool = option(True, "measure the input disturbance bound w (a linear program per "
+                                           "evaluated segment; off: the simulation error bound only)",
+                                     convert=boolean, negated=True)
     formats: tuple = option(("png",), "plot formats, comma-separated (png, svg, pdf); the report embeds png "
                             "(or svg) and links the others", convert=_formats, flag="--format",
                             metavar="png[,svg,pdf]", kind="list of \"png\" | \"svg\" | \"pdf\"")
+
+
+    def validated(self):
+        new = super().validated()
+        if new.uncertainty_n is not None and new.uncertainty != "bootstrap":
+            raise ParameterError("uncertainty_n", f"is the number of bootstrap refits; uncertainty is "
+                                 f"{new.uncertainty!r} (set it to 'bootstrap' or leave {{name}} unset)")
+        return new
 
 
 def run(model, datasets, out, options: ValidateOptions | None = None):
@@ -86,7 +105,9 @@ def run(model, datasets, out, options: ValidateOptions | None = None):
     sets = [Dataset.load(p) for p in data]
     result = validate(loaded, sets, on_training=options.on_training, max_lag=options.max_lag,
                       confidence=options.confidence, model_source=model_src, dataset_sources=data,
-                      predict_horizons=options.predict_horizons)
+                      predict_horizons=options.predict_horizons, uncertainty=options.uncertainty,
+                      uncertainty_n=options.uncertainty_n, uncertainty_seed=options.uncertainty_seed,
+                      disturbance_bound=options.disturbance_bound)
     metrics = result.metrics()
     metrics["inputs"] = {"model": model_src, "datasets": data}
     metrics.setdefault("model", {}).update(path=model_src, sha256=file_sha256(model_src))  # what these figures grade
@@ -140,11 +161,32 @@ def summary_lines(result, metrics, out) -> list[str]:
     for role, r in metrics.get("by_role", {}).items():
         lines.append(f"   {role}: fit " + ", ".join(f"{a} {v:.1f} %" for a, v in r["fit_percent"].items()
                                                    if v is not None))
+    eb = metrics.get("error_bound") or {}
+    if eb:
+        axes = [a for a in result.outputs if isinstance(eb.get(a), dict)]
+        text = ", ".join(f"{a} {_mm(eb[a]['max_abs_error'])} / {_mm(eb[a]['p99_abs_error'])}" for a in axes)
+        lines.append(f"error bound (worst / 99 %) on {len(eb.get('flights') or [])} flight(s): {text} mm")
+        if any("w" in eb[a] for a in axes):
+            lines.append("   input disturbance w: " + ", ".join(f"{a} {_mm(eb[a].get('w'))}" for a in axes)
+                         + " mm of reference")
+    unc = metrics.get("uncertainty") or {}
+    if unc:
+        if unc.get("n_models"):
+            dc = unc.get("dc_gain") or {}
+            lines.append(f"model set ({unc['method']}, {unc['n_models']} refits): DC gain "
+                         + ", ".join(f"{a} {d['nominal']:.4f} +- {d['se']:.4f}" for a, d in dc.items()
+                                     if d.get("nominal") is not None and d.get("se") is not None))
+        else:
+            lines.append(f"no model set ({unc.get('method')}): {unc.get('unavailable')}")
     plots = metrics.get("plots") or {}
     n_plots = len({f.rsplit(".", 1)[0] for f in plots.get("files", [])}) or sum(1 for _ in Path(out).glob("*.png"))
     fmts = ", ".join(plots.get("formats") or ["png"])
     lines.append(f"wrote {out}/metrics.json, {n_plots} plots ({fmts}), report.html")
     return lines
+
+
+def _mm(v) -> str:
+    return "n/a" if v is None else f"{1e3 * v:.1f}"
 
 
 def _word(passed) -> str:

@@ -36,7 +36,7 @@ import numpy as np
 from sysid.validation import metrics as M
 from sysid.validation.baselines import FirstOrderBaseline, fit_first_order, identity_response
 from sysid.data.dataset import Dataset, IOData
-from sysid.errors import DatasetError, ModelFormatError, UnstableModelError
+from sysid.errors import DatasetError, InputError, ModelFormatError, UnstableModelError
 
 PREDICTION_HORIZONS_S = (0.1, 1.0)
 """k-step-ahead prediction horizons [s] evaluated besides k = 1."""
@@ -353,6 +353,12 @@ class ValidationResult:
         the same fits pooled over each role's segments alone (see :data:`ROLES`)
     frequency : sysid.validation.frequency.EmpiricalResponse or None, the H1 frequency-response estimate
         per axis (position reference j -> position j) from the evaluated segments
+    prediction : dict {horizon [samples]: mean position error [m]} from the measured state
+    error_bound : dict, the measured error bound (:func:`sysid.validation.errorbound.error_bound`);
+        empty when not measured
+    model_set : sysid.identification.uncertainty.ModelSet or None, refits of the model on its
+        training flights (None: not asked for, or not possible; ``uncertainty`` says why)
+    uncertainty : dict, the metrics.json ``uncertainty`` entry (empty when not asked for)
     """
 
     model: object
@@ -374,6 +380,9 @@ class ValidationResult:
     by_role: dict = field(default_factory=dict)
     frequency: object = None
     prediction: dict = field(default_factory=dict)
+    error_bound: dict = field(default_factory=dict)
+    model_set: object = None
+    uncertainty: dict = field(default_factory=dict)
 
     @property
     def on_training(self) -> bool:
@@ -519,6 +528,10 @@ class ValidationResult:
                 "coherence_threshold": COHERENT,
                 "agreement": agreement(fr, model_response(model, fr.f, pos), ax, COHERENT),
             }
+        if self.error_bound:
+            out["error_bound"] = self.error_bound
+        if self.uncertainty:
+            out["uncertainty"] = self.uncertainty
         from sysid.validation.verdict import verdict
 
         out["verdict"] = verdict(out)
@@ -549,6 +562,10 @@ def validate(
     model_source: str = "model",
     dataset_sources=None,
     predict_horizons=(1, 10, 50),
+    uncertainty: str = "leave-one-flight-out",
+    uncertainty_n: int | None = None,
+    uncertainty_seed: int = 0,
+    disturbance_bound: bool = True,
 ) -> ValidationResult:
     """Validate ``model`` on the segments of ``datasets`` it was not identified on.
 
@@ -563,6 +580,14 @@ def validate(
     model_source, dataset_sources : names used in error messages
     predict_horizons : sequence of int, horizons [samples] of the prediction from the measured
         state (:func:`sysid.identification.prediction.mean_position_error`; empty: none)
+    uncertainty : {'leave-one-flight-out', 'bootstrap', 'none'}, how to refit the model on its
+        training segments (among ``datasets``) for confidence regions and bands
+        (:func:`sysid.identification.uncertainty.model_set`); a model that cannot be refitted
+        (hand-written, or its training flights not given) is noted, not refused
+    uncertainty_n, uncertainty_seed : bootstrap refits (default 20) and the seed of their draws
+    disturbance_bound : bool, also measure the input disturbance bound ``w`` (a linear program
+        per evaluated segment, :mod:`sysid.validation.errorbound`); the simulation error bound is
+        always measured
 
     Returns
     -------
@@ -658,6 +683,17 @@ def validate(
     if per_axis and predict_horizons:
         prediction = _measured_prediction(model, datasets, evaluated, kinds, predict_horizons, notes)
     residuals = [s.residuals for s in segs]
+    from sysid.validation.errorbound import disturbance_bound as _w_bound
+    from sysid.validation.errorbound import simulation_error_bound
+
+    bound = simulation_error_bound(segs, model.outputs, split.get("roles"))
+    if disturbance_bound:
+        dist = _w_bound(model, segs, model.outputs)
+        for a in model.outputs:
+            bound[a]["w"] = dist[a]["w"]
+            bound[a]["noise_sigma"] = dist[a]["sigma"]
+        bound["disturbance"] = {k: v for k, v in dist.items() if k not in model.outputs}
+    mset, unc = _model_set(model, datasets, uncertainty, uncertainty_n, uncertainty_seed, notes)
     kind = (
         "one-step-ahead prediction errors (Kalman predictor)"
         if model.K is not None
@@ -683,7 +719,25 @@ def validate(
         by_role=by_role,
         frequency=frequency,
         prediction=prediction,
+        error_bound=bound,
+        model_set=mset,
+        uncertainty=unc,
     )
+
+
+def _model_set(model, datasets, method, n, seed, notes):
+    """The model set and its metrics.json summary; (None, {...}) when not asked for or not possible."""
+    if method == "none":
+        return None, {}
+    from sysid.identification.uncertainty import model_set
+
+    try:
+        mset = model_set(datasets, model, method, n=n if method == "bootstrap" else None, seed=seed)
+    except InputError as exc:  # a hand-written model, its training flights not given, too few of them
+        reason = f"{exc.source}: {exc.problem}"
+        notes.append(f"no model set ({method}): {reason}")
+        return None, {"method": method, "n_models": 0, "unavailable": reason}
+    return mset, mset.summary()
 
 
 def _measured_prediction(model, datasets, evaluated, kinds, horizons, notes) -> dict:
