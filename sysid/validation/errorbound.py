@@ -338,8 +338,9 @@ def robustness_summary(metrics: dict) -> dict:
                         "flights": list(flights)},
         "model_set": model_set,
         "claim": (f"on {len(flights)} flight(s) the model did not train on ({metrics.get('evaluated_on')}), the measured "
-                  f"position stayed within {words} of the model's simulation, and the model driven by references "
-                  f"disturbed by at most {wtext} reproduces every measured position within the noise"),
+                  f"position stayed within {words} of the model's simulation"
+                  + (f", and the model driven by references disturbed by at most {wtext} reproduces every measured "
+                     "position within the noise" if wtext else "")),
     }
 
 
