@@ -43,6 +43,10 @@ class BDX0:
         ``MIN_LEAVE_ONE_OUT`` segments: the solution without segment ``s``, for each ``s``
         (what each flight contributes: a gain that changes sign when one flight is left
         out is not determined by the data); else empty
+    leave_one_out_c : tuple of ndarray (p,), the intercept of each leave-one-out solution
+    leave_one_out_x0s : tuple of tuple of ndarray (n,): for each left-out ``s``, every segment's
+        initial state under that solution (what a per-segment quantity carried by the states,
+        such as a flight's own offset, would be without ``s``)
     """
 
     B: np.ndarray
@@ -50,6 +54,8 @@ class BDX0:
     c: np.ndarray
     x0s: tuple
     leave_one_out: tuple = ()
+    leave_one_out_c: tuple = ()
+    leave_one_out_x0s: tuple = ()
 
 
 class _Modal:
@@ -240,11 +246,10 @@ def fit_bdx0(A, C, segments, *, d_zero=True, intercept=True, constraints=None, c
             reduced.append(Rs[n:, n:])
     R = shared.factor()
     theta = _solve_constrained(R[:q, :q], R[:q, q], constraints, offs, q)
-    x0s = []
-    for top in tops:
-        rhs = top[:, -1] - top[:, n:-1] @ theta
-        x0, *_ = np.linalg.lstsq(top[:, :n], rhs, rcond=1e-12)
-        x0s.append(x0)
+    def states(th):
+        return [np.linalg.lstsq(top[:, :n], top[:, -1] - top[:, n:-1] @ th, rcond=1e-12)[0] for top in tops]
+
+    x0s = states(theta)
     others = []
     for j in range(len(reduced)):
         acc = StreamingR(q + 1)
@@ -253,7 +258,7 @@ def fit_bdx0(A, C, segments, *, d_zero=True, intercept=True, constraints=None, c
                 acc.add(Rk)
         Rj = acc.factor()
         others.append(_solve_constrained(Rj[:q, :q], Rj[:q, q], constraints, offs, q))
-    return _result(theta, x0s, offs, n, m, p, d_zero, intercept, others)
+    return _result(theta, x0s, offs, n, m, p, d_zero, intercept, others, [states(t) for t in others])
 
 
 def _bd(theta, offs, n, m, p, d_zero):
@@ -262,11 +267,16 @@ def _bd(theta, offs, n, m, p, d_zero):
     return B, D
 
 
-def _result(theta, x0s, offs, n, m, p, d_zero, intercept, others=()) -> BDX0:
+def _result(theta, x0s, offs, n, m, p, d_zero, intercept, others=(), other_x0s=()) -> BDX0:
     B, D = _bd(theta, offs, n, m, p, d_zero)
-    c = theta[offs["c"]] if intercept else np.zeros(p)
-    return BDX0(B=B, D=D, c=c, x0s=tuple(x0s),
-                leave_one_out=tuple(_bd(t, offs, n, m, p, d_zero) for t in others))
+
+    def icpt(t):
+        return t[offs["c"]] if intercept else np.zeros(p)
+
+    return BDX0(B=B, D=D, c=icpt(theta), x0s=tuple(x0s),
+                leave_one_out=tuple(_bd(t, offs, n, m, p, d_zero) for t in others),
+                leave_one_out_c=tuple(icpt(t) for t in others),
+                leave_one_out_x0s=tuple(tuple(x) for x in other_x0s))
 
 
 def _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
@@ -315,11 +325,11 @@ def _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, c
     others = [_solve_normal(rest, constraints, offs, q) for rest in _all_but_one(reduced)]
     if any(t is None for t in others):
         return None
-    x0s = []
-    for S, ds in blocks:
-        v = np.concatenate([theta, [-1.0]]) * ds[n:]
-        x0s.append(-(S @ v) / ds[:n])
-    return _result(theta, x0s, offs, n, m, p, d_zero, intercept, others)
+    def states(th):
+        v = np.concatenate([th, [-1.0]])
+        return [-(S @ (v * ds[n:])) / ds[:n] for S, ds in blocks]
+
+    return _result(theta, states(theta), offs, n, m, p, d_zero, intercept, others, [states(t) for t in others])
 
 
 def _all_but_one(terms):

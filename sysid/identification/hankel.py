@@ -369,3 +369,72 @@ class DelayedHankel:
         acc = StreamingR(cols.size)
         acc.add(R[:, cols])
         return acc.factor().T / np.sqrt(max(J, 1))
+
+
+class SegmentFactors:
+    """Each segment's block-Hankel factor, once, for the factor of any set of the segments.
+
+    Cross-validation over segments (order and offset selection) needs the factor of every
+    fold's training segments and of all of them; factorizing each fold's data from the
+    samples again costs a pass over nearly all the data per fold.  Here each segment is
+    factorized once -- its ``R`` by streaming QR, or its Gram matrix for the correlation
+    method -- and a set's factor is the QR of the stacked ``R`` (or the Cholesky factor of the
+    summed Gram matrices), exactly the factor of the set's windows.  The method is chosen once,
+    as :func:`hankel_factor` would for all the segments; a set whose correlation matrix is not
+    safely positive definite falls back to QR (its segments' ``R`` computed on first need).
+
+    Parameters
+    ----------
+    segments : list of (u (N_s, m), y (N_s, p)) pairs
+    horizon, method, chunk, budget, constant, progress : as :func:`hankel_factor`
+    """
+
+    def __init__(self, segments, horizon: int, *, method: str = "auto", chunk: int = DEFAULT_CHUNK,
+                 budget: float = 1e9, constant: bool = False, progress=None):
+        self.segments = list(segments)
+        self.i, self.chunk, self.constant, self.progress = int(horizon), chunk, bool(constant), progress
+        m, p = self.segments[0][0].shape[1], self.segments[0][1].shape[1]
+        self.height = hankel_height(horizon, m, p, constant)
+        self.J = [n_windows(u.shape[0], horizon) for u, _ in self.segments]
+        if method == "auto":
+            method = "qr" if 2.0 * sum(self.J) * self.height ** 2 <= budget else "correlation"
+        if method not in ("qr", "correlation"):
+            raise ValueError(f"method must be 'auto', 'qr' or 'correlation', got {method!r}")
+        self.method = method
+        self._R: dict = {}
+        self._G: dict = {}
+        for s in range(len(self.segments)):
+            if method == "qr":
+                self._qr(s)
+            else:
+                self._G[s] = hankel_gram([self.segments[s]], horizon, chunk, constant, progress)[0]
+
+    def _qr(self, s: int) -> np.ndarray:
+        if s not in self._R:
+            u, y = self.segments[s]
+            acc = StreamingR(self.height)
+            for start in range(0, self.J[s], self.chunk):
+                acc.add(hankel_windows(u, y, self.i, start, start + self.chunk, self.constant))
+                if self.progress is not None:
+                    self.progress(min(self.chunk, self.J[s] - start))
+            self._R[s] = acc.factor()
+        return self._R[s]
+
+    def factor(self, which=None) -> tuple[np.ndarray, int, str]:
+        """``(L, J, used)`` of the segments ``which`` (indices; all when None), as :func:`hankel_factor`."""
+        which = range(len(self.segments)) if which is None else list(which)
+        J = sum(self.J[s] for s in which)
+        if self.method == "correlation":
+            G = sum(self._G[s] for s in which) / max(J, 1)
+            d = np.sqrt(np.maximum(np.diag(G), 1e-300))
+            try:
+                Ls = np.linalg.cholesky(G / np.outer(d, d))
+                smallest = float(np.min(np.abs(np.diag(Ls))))
+            except np.linalg.LinAlgError:
+                smallest = 0.0
+            if smallest > 1e-6:
+                return Ls * d[:, None], J, "correlation"
+        acc = StreamingR(self.height)
+        for s in which:
+            acc.add(self._qr(s))
+        return acc.factor().T / np.sqrt(max(J, 1)), J, "qr"

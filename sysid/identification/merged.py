@@ -90,7 +90,12 @@ def estimator(options=None) -> N4SID:
         raise IdentificationError("options", f"expected an N4SID, a dict of its parameters or None, "
                                   f"got {type(options).__name__}")
     est = N4SID(**est._validate().keywords())  # the values as converted, so that get_params() is what runs
+    if est.offsets == "auto":  # its leave-one-segment-out scoring simulates raw segments
+        est.offsets = "estimate"
     est._validate()
+    if est.offsets == "per-segment":
+        raise IdentificationError("offsets", "a merged fit estimates one shared offset ('estimate' or 'auto'): "
+                                  "one per segment needs every segment's data in one process")
     if est.order == "auto":
         raise IdentificationError("order", "a merged fit needs a given order (an integer or per-axis dict): "
                                   "'auto' scores candidates by simulating held-out raw segments")
@@ -208,7 +213,7 @@ def log_contribution(source, options=None, *, inputs=("position",), load=load_se
     m, p = est._check_data(segs, excitation=False)
     dt = float(segs[0].dt)
     labels, cols, outs, orders, delays = _layout(est, m, p)
-    const = est.offsets == "estimate"
+    const = est.offsets != "none"
     factors, windows, horizons = [], [], []
     for label, c, o, order, d in zip(labels, cols, outs, orders, delays):
         pairs = _block_segments(segs, c, o, d)
@@ -290,7 +295,7 @@ def subspace_step(merged: Contribution, options=None) -> Stage:
     m, p, dt = merged.m, merged.p, merged.dt
     _check_excitation(merged.segments, (merged.spread, merged.umax), m, p)
     labels, cols, outs, orders, delays = _layout(est, m, p)
-    const = est.offsets == "estimate"
+    const = est.offsets != "none"
     blocks, req = [], []
     for b, (label, c, o, order, d) in enumerate(zip(labels, cols, outs, orders, delays)):
         i, R, J = merged.horizons[b], merged.factors[b], merged.windows[b]

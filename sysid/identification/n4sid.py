@@ -33,16 +33,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from sysid import __version__
-from sysid.identification.bdx0 import BDX0, estimate_x0_segment, fit_bdx0, simulate_segment
+from sysid.identification.bdx0 import MIN_LEAVE_ONE_OUT, BDX0, estimate_x0_segment, fit_bdx0, simulate_segment
 from sysid.data.dataset import AXES, INPUT_CHANNELS, Dataset, IOData
 from sysid.identification.delay import CONTINUOUS_APPROXIMATION, augment, shift_segment
 from sysid.errors import IdentificationError, ParameterError
-from sysid.identification.hankel import DelayedHankel, hankel_factor, n_windows
+from sysid.identification.hankel import DelayedHankel, SegmentFactors, hankel_factor, n_windows
 from sysid.identification.model import Matrices, StateSpaceModel
 from sysid.identification.order import Candidate, aic, gap_order, nrmse_fit, select_order
 from sysid.progress import start
 from sysid.identification.realization import (
     cb_zero_constraint,
+    check_real_log,
     d2c_zoh,
     dc_gain_constraint,
     derivative_basis,
@@ -56,12 +57,15 @@ from sysid.identification.subspace import Subspace
 from sysid.options import Options, boolean, declared, integer, number, option, optional
 
 STRUCTURES = ("decoupled", "full")
-OFFSETS = ("estimate", "per-segment", "none")
+OFFSETS = ("auto", "estimate", "per-segment", "none")
 BASES = ("position-velocity", "none")
 FACTORIZATIONS = ("auto", "qr", "correlation")
 HORIZON_SECONDS = 0.5
 MAX_DELAY_SECONDS = 0.08
 """Largest input delay tried by ``delay='auto'`` when ``max_delay`` is None [s]."""
+OFFSETS_TOLERANCE = 0.1
+"""``offsets='auto'`` takes one offset per segment only when its leave-one-segment-out fit (pooled over
+segments, mean over outputs) beats the shared offset's by more than this many percentage points."""
 DELAY_TOLERANCE = 0.02
 """``delay='auto'`` takes the smallest delay whose held-out error (100 - fit) is within this
 fraction of the best delay's."""
@@ -82,8 +86,9 @@ class N4SIDOptions(Options):
     weight: str = declared(IdentifyOptions, "weight")
     horizon: int | None = declared(IdentifyOptions, "horizon")
     d_zero: bool = option(True, "fix the feed-through D = 0", convert=boolean)
-    offsets: str = option("estimate", "estimate a constant output offset (hover trim, mocap origin), one per "
-                          "segment (each flight's own trim), or none", choices=OFFSETS)
+    offsets: str = option("auto", "constant output offset (hover trim, mocap origin): one shared (estimate), one "
+                          "per segment (each flight's own trim), auto (whichever fits left-out flights "
+                          "better), or none", choices=OFFSETS)
     enforce_stability: bool = declared(IdentifyOptions, "enforce_stability")
     dc_gain_identity: bool = declared(IdentifyOptions, "dc_gain_identity")
     cb_zero: bool = declared(IdentifyOptions, "cb_zero")
@@ -177,14 +182,23 @@ class N4SID:
         Block rows ``i`` of the past and the future; None: about 0.5 s of samples
         (at most 60), at least ``max_order / p + 2``.
     d_zero : bool, fix the feed-through ``D = 0``
-    offsets : {'estimate', 'per-segment', 'none'}
+    offsets : {'auto', 'estimate', 'per-segment', 'none'}
+        'auto' (default): per identified block, 'estimate' or 'per-segment', whichever has the
+        better leave-one-segment-out fit over the training segments (each segment left out of
+        the B/D/offset least squares in turn, its initial state estimated and its output
+        simulated, as validation does on a new flight); 'per-segment' only when it is better by
+        more than ``OFFSETS_TOLERANCE`` points, and never with fewer than 3 segments.  The
+        figures and the choice are in ``decisions['offsets']``.  Order and delay selection
+        use 'estimate'.
         'estimate': a constant output offset ``y0`` (hover trim, mocap origin) is
         estimated -- a row of ones in the Hankel matrix (a future-input instrument)
         and an intercept in the B/D/x0 least squares; the model has ``u0 = 0``.
         'per-segment': the same row of ones, but every segment (flight) has its own
         offset in the least squares (each flight's trim); ``y0`` is their sample-weighted
         mean.  With flights kept apart whose trims differ, a shared offset leaves the
-        difference to slow modes' initial states, which corrupts ``B``.
+        difference to slow modes' initial states, which corrupts ``B``; but one offset per
+        flight also discards what the flights' different places in the room say about the
+        steady-state gain, which is why neither is always better.
     enforce_stability : bool, reflect unstable discrete eigenvalues inside the unit circle
     dc_gain_identity : bool, constrain the DC gain to the identity (re-estimating B)
     cb_zero : bool, constrain ``C B = 0`` (continuous), making the second state block exactly the velocity
@@ -413,16 +427,16 @@ class N4SID:
                 f"too few samples for the horizon on axis {label}: {columns} Hankel columns in all segments, "
                 f"horizon {i} needs at least {height} (pass a smaller horizon or more data)",
             )
-        folds = _folds(segs, i) if order == "auto" else []
-        work = columns + sum(n_windows(u.shape[0], i) for fit_segs, _ in folds for u, _ in fit_segs)
+        # every segment's Hankel factor is formed once (SegmentFactors); one training segment is
+        # also factorized as its two order-selection pieces
+        work = columns + (columns if order == "auto" and len(segs) == 1 else 0)
         if len(delay_candidates) > 1:
             work += sum(max(0, u.shape[0] - 2 * i - max(delay_candidates) + 1) for u, _ in segs)
         what = "identify" if label == "all" else f"identify, axis {label}"
         with start(progress, work, what, items=sum(u.shape[0] for u, _ in segs)) as bar:
             d, delay_dec = self._choose_delay(segs, label, dt, i, n_max, order, delay_candidates, bar.advance)
             shifted = [shift_segment(u, y, [d] * m) for u, y in segs]
-            folds = _folds(shifted, i) if order == "auto" else []
-            block = self._identify_block(shifted, label, dt, i, n_max, order, folds, bar.advance)
+            block = self._identify_block(shifted, label, dt, i, n_max, order, bar.advance)
         delay_dec.update(chosen=d, seconds=d * dt)
         if d:
             delay_dec["continuous"] = CONTINUOUS_APPROXIMATION
@@ -483,11 +497,13 @@ class N4SID:
             "candidates": scored,
         }
 
-    def _order_candidates(self, folds, label, dt, i, n_max, order, m, p, advance):
-        """Candidates pooled over folds: every order up to ``n_max`` ('auto') or the given one."""
+    def _order_candidates(self, pieces, folds, factors, label, dt, i, n_max, order, m, p):
+        """Candidates pooled over folds (index lists into ``pieces``, whose Hankel factors are
+        ``factors``): every order up to ``n_max`` ('auto') or the given one."""
         per_fold = []
-        for fit_segs, val_segs in folds:
-            sub = self._subspace(fit_segs, i, m, p, advance)
+        for fit, val in folds:
+            fit_segs, val_segs = [pieces[j] for j in fit], [pieces[j] for j in val]
+            sub = self._subspace(fit_segs, i, m, p, factors=factors, which=fit)
             top = min(n_max, sub.max_order())
             orders = _auto_orders(top, p) if order == "auto" else [n for n in [int(order)] if n <= top]
             per_fold.append([self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in orders])
@@ -504,13 +520,17 @@ class N4SID:
                       x0s=(), labels=block.labels, singular_values=block.singular_values,
                       decisions=block.decisions, delay_labels=labels, dc_loo=block.dc_loo)
 
-    def _identify_block(self, segs, label, dt, i, n_max, order, folds, advance) -> _Block:
-        """Order selection (on ``folds`` when 'auto') and the model at the chosen order;
-        ``advance(windows)`` is told of every Hankel chunk absorbed."""
+    def _identify_block(self, segs, label, dt, i, n_max, order, advance) -> _Block:
+        """Order selection (on the folds of :func:`_fold_pieces` when 'auto') and the model at the
+        chosen order; ``advance(windows)`` is told of every Hankel chunk absorbed."""
         m, p = segs[0][0].shape[1], segs[0][1].shape[1]
         decisions = {"horizon": i, "weight": self._opts.weight}
+        pieces, folds = _fold_pieces(segs, i) if order == "auto" else (segs, [])
+        if order == "auto" and not folds:  # too short to hold anything out: scored on the criterion only
+            folds = [(list(range(len(pieces))), [])]
+        factors = self._factors(pieces, i, advance)
         if order == "auto":
-            cands = self._order_candidates(folds, label, dt, i, n_max, order, m, p, advance)
+            cands = self._order_candidates(pieces, folds, factors, label, dt, i, n_max, order, m, p)
             # unstable-as-identified candidates were stabilised before scoring when enforcement is on
             n, dec = select_order(cands, tolerance=self._opts.order_tolerance,
                                   allow_unstable=self._opts.enforce_stability)
@@ -526,7 +546,8 @@ class N4SID:
         else:
             n = int(order)
             decisions["order"] = {"mode": "given", "chosen": n}
-        sub = self._subspace(segs, i, m, p, advance)
+        sub = (self._subspace(segs, i, m, p, factors=factors) if len(pieces) == len(segs)
+               else self._subspace(segs, i, m, p, factors=self._factors(segs, i, advance)))
         decisions["order"]["by_gap"] = gap_order(sub.singular_values, min(n_max, sub.max_order()))
         if n > sub.max_order():
             raise IdentificationError(f"order={n}", f"horizon {i} supports at most order {sub.max_order()}")
@@ -559,23 +580,67 @@ class N4SID:
         raise IdentificationError(f"axis {label}" if label != "all" else "data",
                                   f"no candidate order gives a usable model: {failures}")
 
-    def _subspace(self, segs, i, m, p, advance=None) -> Subspace:
+    def _factors(self, segs, i, advance=None) -> SegmentFactors:
+        """Each segment's Hankel factor, formed once (:class:`sysid.identification.hankel.SegmentFactors`)."""
+        return SegmentFactors(segs, i, method=self._opts.factorization, chunk=self._opts.chunk,
+                              constant=self._opts.offsets != "none", progress=advance)
+
+    def _subspace(self, segs, i, m, p, advance=None, *, factors=None, which=None) -> Subspace:
+        """The subspace step on ``segs`` (or on the segments ``which`` of ``factors``)."""
         const = self._opts.offsets != "none"
-        L, _, used = hankel_factor(segs, i, method=self._opts.factorization, chunk=self._opts.chunk,
-                                   constant=const, progress=advance)
+        if factors is None:
+            L, _, used = hankel_factor(segs, i, method=self._opts.factorization, chunk=self._opts.chunk,
+                                       constant=const, progress=advance)
+        else:
+            L, _, used = factors.factor(which)
         sub = Subspace(L, i, m, p, self._opts.weight, constant=const)
         sub.factorization = used
         return sub
 
-    def _ls(self, Ad, C, segs, dt, label, leave_one_out=False):
+    def _ls(self, Ad, C, segs, dt, label, leave_one_out=False, mode=None):
         """B, D, c, x0s under the configured constraints (and, with ``leave_one_out``, the solutions
-        without each segment); returns (BDX0, constraint report)."""
+        without each segment) with the offsets ``mode`` (default: the option; 'auto' is 'estimate');
+        returns (BDX0, constraint report)."""
         cons, report = self._constraints(Ad, C, segs[0][0].shape[1], dt, label)
-        if self._opts.offsets == "per-segment":
+        mode = mode or self._opts.offsets
+        if mode == "per-segment":
             return _per_segment_offsets(Ad, C, segs, self._opts.d_zero, cons, leave_one_out), report
-        r = fit_bdx0(Ad, C, segs, d_zero=self._opts.d_zero, intercept=self._opts.offsets == "estimate",
+        r = fit_bdx0(Ad, C, segs, d_zero=self._opts.d_zero, intercept=mode in ("estimate", "auto"),
                      constraints=cons or None, leave_one_out=leave_one_out)
         return r, report
+
+    def _choose_offsets(self, Ad, C, segs, dt, label):
+        """``offsets='auto'``: the shared offset or one per segment, by leave-one-segment-out fit.
+
+        Both candidates' leave-one-out solutions come from the per-segment reductions of one
+        least-squares solve each (:func:`sysid.identification.bdx0.fit_bdx0`); each left-out
+        segment is scored as validation scores a new flight: its initial state estimated with the
+        model fixed, its output simulated from the reference.  The fit pools the segments' errors
+        (as :func:`sysid.validation.metrics.fit_percent` does), so a short segment weighs by its
+        samples, not as much as a whole flight.  Returns ``(BDX0, constraint
+        report, decision)``."""
+        shared, report = self._ls(Ad, C, segs, dt, label, leave_one_out=True, mode="estimate")
+        if len(shared.leave_one_out) < 2:
+            return shared, report, {"chosen": "estimate", "reason": f"{len(segs)} segment(s): "
+                                    f"leave-one-out needs at least {MIN_LEAVE_ONE_OUT}"}
+        own, _ = self._ls(Ad, C, segs, dt, label, leave_one_out=True, mode="per-segment")
+        scores = {}
+        for mode, r in (("estimate", shared), ("per-segment", own)):
+            err, dev = 0.0, 0.0
+            for (u, y), (B, D), c in zip(segs, r.leave_one_out, r.leave_one_out_c):
+                x0 = estimate_x0_segment(Ad, B, C, D, c, u, y)
+                err = err + np.sum((y - simulate_segment(Ad, B, C, D, c, u, x0)) ** 2, axis=0)
+                dev = dev + np.sum((y - y.mean(axis=0)) ** 2, axis=0)
+            scores[mode] = 100.0 * (1.0 - np.sqrt(err / np.maximum(dev, 1e-300)))
+        gain = float(np.mean(scores["per-segment"]) - np.mean(scores["estimate"]))
+        chosen = "per-segment" if gain > OFFSETS_TOLERANCE else "estimate"
+        return (own if chosen == "per-segment" else shared), report, {
+            "chosen": chosen,
+            "leave_one_segment_out_fit": {k: v.tolist() for k, v in scores.items()},
+            "rule": f"one offset per segment if its leave-one-segment-out fit (errors pooled over the "
+                    f"left-out segments, mean over outputs) is more than {OFFSETS_TOLERANCE:g} points "
+                    "above the shared offset's",
+        }
 
     def _constraints(self, Ad, C, m, dt, label):
         """The linear equality constraints on (B, D) the options ask for, and their report."""
@@ -606,7 +671,7 @@ class N4SID:
         if not stable and self._opts.enforce_stability:
             A, _ = enforce_stability(A)
         try:
-            log_real(A, dt, source=f"axis {label}")
+            check_real_log(A, source=f"axis {label}")
             r, _ = self._ls(A, C, fit_segs, dt, label)
         except (IdentificationError, np.linalg.LinAlgError, ValueError) as exc:
             return Candidate(n, float("nan"), float("inf"), stable, False, str(exc))
@@ -626,7 +691,11 @@ class N4SID:
 
     def _build(self, sub, n, segs, dt, label, decisions) -> _Block:
         A, C, cov = self._prepare(sub, n, dt, label, decisions)
-        r, cons = self._ls(A, C, segs, dt, label, leave_one_out=True)
+        if self._opts.offsets == "auto":
+            r, cons, decisions["offsets"] = self._choose_offsets(A, C, segs, dt, label)
+        else:
+            r, cons = self._ls(A, C, segs, dt, label, leave_one_out=True)
+            decisions["offsets"] = {"chosen": self._opts.offsets}
         return self._finish(sub, A, C, cov, r, cons, dt, label, decisions)
 
     def _prepare(self, sub, n, dt, label, decisions):
@@ -748,7 +817,7 @@ class N4SID:
             **({"continuous": CONTINUOUS_APPROXIMATION} if any(delay.values()) else {}),
         }
         decisions["basis"] = basis_dec
-        decisions["offsets"] = {"mode": self._opts.offsets, "y0": c.tolist(), "u0": [0.0] * m}
+        decisions["offsets"] = _offsets_decision(self._opts.offsets, blocks, p, c, m)
         decisions["d_zero"] = bool(self._opts.d_zero)
         G = -C @ np.linalg.solve(Ac, Bc) + D
         decisions["dc_gain"] = {"value": G.tolist(), "constrained_to_identity": bool(self._opts.dc_gain_identity),
@@ -812,6 +881,36 @@ class N4SID:
         return f"{type(self).__name__}({', '.join(changed)})"
 
 
+def _offsets_decision(mode, blocks, p, c, m) -> dict:
+    """``decisions['offsets']``: the option, what each axis got (``chosen`` {axis: mode}), the
+    leave-one-segment-out figures behind an 'auto' choice, and one line saying it."""
+    per_block = [b.decisions.get("offsets", {"chosen": "estimate" if mode == "auto" else mode}) for b in blocks]
+    axes = [_axis(a) for a in range(p)]
+    if len(blocks) == 1:
+        chosen = {a: per_block[0]["chosen"] for a in axes}
+        detail = {"all": per_block[0]}
+    else:
+        chosen = {a: d["chosen"] for a, d in zip(axes, per_block)}
+        detail = dict(zip(axes, per_block))
+    out = {"mode": mode, "chosen": chosen, "y0": c.tolist(), "u0": [0.0] * m}
+    if mode != "auto":
+        return out
+    out["per_block"] = detail
+    words = {"estimate": "one shared offset", "per-segment": "one offset per segment"}
+    parts = []
+    for lab, d in detail.items():
+        cv = d.get("leave_one_segment_out_fit")
+        text = f"{lab}: {words[d['chosen']]}"
+        if cv:
+            text += (f" (left-out fit {np.mean(cv['per-segment']):.1f} % per segment vs "
+                     f"{np.mean(cv['estimate']):.1f} % shared)")
+        else:
+            text += f" ({d.get('reason', '')})"
+        parts.append(text)
+    out["summary"] = "offsets auto: " + "; ".join(parts)
+    return out
+
+
 def _per_segment_offsets(A, C, segs, d_zero, cons, leave_one_out):
     """B, D and every segment's own output offset (``offsets='per-segment'``): the joint least
     squares of :func:`sysid.identification.bdx0.fit_bdx0` on the model augmented by ``p``
@@ -836,8 +935,13 @@ def _per_segment_offsets(A, C, segs, d_zero, cons, leave_one_out):
     weights = np.array([u.shape[0] for u, _ in segs], float)
     offsets = np.array([x[n:] for x in r.x0s])
     c = weights @ offsets / weights.sum()
+    loo_c = []
+    for j, x0s in enumerate(r.leave_one_out_x0s):  # a left-out flight gets the others' mean offset
+        w = weights.copy()
+        w[j] = 0.0
+        loo_c.append(w @ np.array([x[n:] for x in x0s]) / w.sum())
     return BDX0(B=r.B[:n], D=r.D, c=c, x0s=tuple(x[:n] for x in r.x0s),
-                leave_one_out=tuple((B[:n], D) for B, D in r.leave_one_out))
+                leave_one_out=tuple((B[:n], D) for B, D in r.leave_one_out), leave_one_out_c=tuple(loo_c))
 
 
 def _same(a, b) -> bool:
@@ -973,24 +1077,11 @@ def _per_block(value, what: str, blocks: list, p: int, structure: str) -> list:
     return [value // len(blocks)] * len(blocks)
 
 
-def _folds(segs, i, max_folds: int = 3):
-    """Order-selection splits of the training segments: each of the last ``max_folds``
-    segments held out in turn (the last quarter of a single segment)."""
-    if len(segs) >= 2:
-        k = min(max_folds, len(segs))
-        return [([s for j, s in enumerate(segs) if j != h], [segs[h]]) for h in range(len(segs) - k, len(segs))]
-    u, y = segs[0]
-    cut = int(0.75 * u.shape[0])
-    if n_windows(cut, i) < 1 or u.shape[0] - cut < 2 * i:
-        return [(segs, [])]
-    return [([(u[:cut], y[:cut])], [(u[cut:], y[cut:])])]
-
-
 def _fold_pieces(segs, i, max_folds: int = 3):
     """The pieces of the training data and the folds over them, as index lists: ``(pieces, [(fit, val)])``.
 
-    The same splits as :func:`_folds`: each of the last ``max_folds`` segments
-    held out in turn, or the last quarter of a single segment (no fold if too short)."""
+    Each of the last ``max_folds`` segments held out in turn, or the last quarter of a single
+    segment (no fold if too short)."""
     if len(segs) >= 2:
         k = min(max_folds, len(segs))
         return list(segs), [([j for j in range(len(segs)) if j != h], [h]) for h in range(len(segs) - k, len(segs))]

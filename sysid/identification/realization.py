@@ -60,14 +60,7 @@ def d2c_zoh(Ad, Bd, dt, *, source="model"):
     Ad = np.asarray(Ad, float)
     Bd = np.asarray(Bd, float)
     n, m = Bd.shape
-    lam = np.linalg.eigvals(Ad)
-    bad = [z for z in lam if abs(z.imag) <= 1e-9 * max(1.0, abs(z)) and z.real <= 0]
-    if bad:
-        raise IdentificationError(
-            source,
-            f"discrete eigenvalue {bad[0].real:.6g} has no real logarithm "
-            "(on the negative real axis or zero): no continuous model samples to it by zero-order hold",
-        )
+    check_real_log(Ad, source=source)
     M = np.eye(n + m)
     M[:n, :n] = Ad
     M[:n, n:] = Bd
@@ -225,6 +218,20 @@ def cb_zero_constraint(Ac, C, dt, m: int):
     Psi = sla.expm(M * dt)[:n, n:]
     W = C @ np.linalg.inv(Psi)
     return np.kron(W, np.eye(m)), None, np.zeros(C.shape[0] * m)
+
+
+def check_real_log(Ad, *, source="model") -> None:
+    """Refuse a discrete ``Ad`` with an eigenvalue on the closed negative real axis (no real
+    logarithm: no continuous model samples to it by zero-order hold); the eigenvalue test of
+    :func:`d2c_zoh` without the logarithm itself (what scoring many candidates needs)."""
+    lam = np.linalg.eigvals(np.asarray(Ad, float))
+    bad = [z for z in lam if abs(z.imag) <= 1e-9 * max(1.0, abs(z)) and z.real <= 0]
+    if bad:
+        raise IdentificationError(
+            source,
+            f"discrete eigenvalue {bad[0].real:.6g} has no real logarithm "
+            "(on the negative real axis or zero): no continuous model samples to it by zero-order hold",
+        )
 
 
 def log_real(Ad, dt, *, source="model"):

@@ -21,14 +21,22 @@ future input: a constant output offset is projected out with ``U_f``.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import lapack, solve_triangular
 
 WEIGHTS = ("n4sid", "moesp", "cva")
 
 
 def _regress(L: np.ndarray, rows: slice, upto: int) -> np.ndarray:
-    """Coefficients of rows ``rows`` of ``H`` regressed on rows ``[0, upto)`` (rank-revealing)."""
+    """Coefficients of rows ``rows`` of ``H`` regressed on rows ``[0, upto)`` (rank-revealing).
+
+    ``L`` is lower triangular, so the regression is a triangular solve with ``L[:upto, :upto]``
+    when that block is well conditioned (LAPACK's estimate; the same solution as the SVD to
+    rounding, at a fraction of its cost); otherwise the SVD with its rank cut-off."""
     T = L[rows, :upto]
     P = L[:upto, :upto]
+    rcond, info = lapack.dtrcon(np.asfortranarray(P), norm="1", uplo="L", diag="N")
+    if info == 0 and rcond > 1e-8:
+        return solve_triangular(P, T.T, lower=True, trans="T").T
     coef, *_ = np.linalg.lstsq(P.T, T.T, rcond=1e-10)
     return coef.T
 
