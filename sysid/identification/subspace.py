@@ -21,7 +21,7 @@ future input: a constant output offset is projected out with ``U_f``.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import lapack, solve_triangular
+from scipy.linalg import lapack, lstsq, solve_triangular
 
 WEIGHTS = ("n4sid", "moesp", "cva")
 
@@ -37,7 +37,8 @@ def _regress(L: np.ndarray, rows: slice, upto: int) -> np.ndarray:
     rcond, info = lapack.dtrcon(np.asfortranarray(P), norm="1", uplo="L", diag="N")
     if info == 0 and rcond > 1e-8:
         return solve_triangular(P, T.T, lower=True, trans="T").T
-    coef, *_ = np.linalg.lstsq(P.T, T.T, rcond=1e-10)
+    # complete orthogonal decomposition (pivoted QR): rank-revealing like the SVD, several times faster
+    coef, *_ = lstsq(P.T, T.T, cond=1e-10, lapack_driver="gelsy", check_finite=False)
     return coef.T
 
 
