@@ -127,7 +127,10 @@ def evidence(segments, *, has_velocity_input: bool) -> dict:
     short = [k for k, v in fractions.items() if np.isfinite(v) and v < UNEXPLAINED_MIN]
     determined = not short or bool(without_ff)
     out["zero_feedforward_model"] = "determined" if determined else "undetermined"
-    out["flights_that_give_it"] = without_ff + [n for n in own_feedforward if n not in without_ff]
+    # flights without feed-forward give it alone; otherwise the feed-forward flights together (their
+    # planners differ) or none
+    out["flights_that_give_it"] = without_ff + (with_ff if not short else
+                                                [n for n in own_feedforward if n not in without_ff])
     if not determined:
         out["undetermined_axes"] = short
     return out

@@ -29,7 +29,9 @@ out; the trajectories stay well inside the tilt and thrust limits.
 The link and the mocap: setpoints streamed at 100 Hz and applied 30 ms later
 (radio and ground station; the brief of issue 11 gives 20 to 40 ms), a 100 Hz
 mocap reporting position only, with 0.5 mm noise, that freezes on the last
-position for 3 to 20 frames (up to 0.2 s) about ten times a minute.
+position for 3 to 20 frames (up to 0.2 s) about ten times a minute, and loses the body
+for 0.1 to 0.3 s now and then when it moves faster than 0.4 m/s (blurred markers on
+a fast edge).
 """
 
 from __future__ import annotations
@@ -53,6 +55,11 @@ LATENCY = 0.030
 """Transport delay of the setpoints into the onboard loop [s]."""
 SETPOINT_RATE_HZ = 100.0
 """Rate at which the ground station streams the setpoints [Hz]."""
+EDGE_DROPOUT_SPEED = 0.4
+"""Speed above which the mocap can lose the body on a fast edge [m/s]."""
+EDGE_DROPOUT_PROBABILITY = 0.004
+"""Chance per fast frame that the mocap loses the body for 0.1 to 0.3 s (10 to 30 frames): a few
+dropouts per fast flight, as on real Crazyflie flights (issue 23)."""
 
 
 def crazyflie_plant(**overrides) -> QuadrotorParams:
@@ -78,6 +85,9 @@ def crazyflie_mocap(**overrides) -> MocapParams:
         orientation=False,
         freeze_probability=1.0 / 600.0,
         freeze_frames=(3, 20),
+        edge_dropout_probability=EDGE_DROPOUT_PROBABILITY,
+        edge_dropout_speed=EDGE_DROPOUT_SPEED,
+        edge_dropout_frames=(10, 30),
     )
     values.update(overrides)
     return MocapParams(**values)

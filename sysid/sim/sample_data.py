@@ -32,7 +32,7 @@ SAMPLES = (
     # feed-forward, 30 ms latency, 100 Hz position-only mocap that freezes
     ("cf-01.csv", "csv", "cf-random", 21, {}),
     ("cf-02.csv", "csv", "cf-multisine", 22, {}),
-    ("cf-03.mcap", "mcap", "cf-square", 23, {}),
+    ("cf-03.mcap", "mcap", "cf-square", 23, {"leg_time": 2.4}),
 )
 
 

@@ -74,6 +74,27 @@ def _seeded(factory, stream):
     return build
 
 
+def _planned(build, gain: float, lag: float):
+    """``build`` whose programs publish the feed-forward of a planner (:class:`TrajectoryProgram`'s
+    ``feedforward_gain`` and ``feedforward_lag``, overridable by keyword)."""
+
+    def planned(seed, feedforward_gain=gain, feedforward_lag=lag, **kwargs):
+        return dataclasses.replace(build(seed, **kwargs), feedforward_gain=feedforward_gain,
+                                   feedforward_lag=feedforward_lag)
+
+    params = [p for p in inspect.signature(build).parameters.values()]
+    params += [inspect.Parameter(k, inspect.Parameter.KEYWORD_ONLY, default=v)
+               for k, v in (("feedforward_gain", gain), ("feedforward_lag", lag))]
+    planned.__signature__ = inspect.Signature(params)
+    return planned
+
+
+PLANNERS = {"cf-random": (1.0, 0.08), "cf-multisine": (0.7, 0.0), "cf-square": (0.9, 0.03)}
+"""Each Crazyflie-class flight's planner, ``(feedforward_gain, feedforward_lag [s])``: the velocity
+it publishes is not the derivative of the position it streams (a waypoint planner's lagged
+velocity, a multisine script's under-scaled one), and differs between flights, as in real labs
+(issue 23 item 9)."""
+
 _CF = dict(
     plant=crazyflie.crazyflie_plant(),
     mocap=crazyflie.crazyflie_mocap(),
@@ -107,22 +128,22 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario(
             "cf-square",
             "Crazyflie-class: laps of a 1 m square with minimum-jerk legs at three altitudes, "
-            "velocity feed-forward, 30 ms latency, position-only 100 Hz mocap with freezes",
-            _fixed(trajectories.smoothed_square),
+            "a planner's velocity feed-forward, 30 ms latency, position-only 100 Hz mocap with freezes and dropouts",
+            _planned(_fixed(trajectories.smoothed_square), *PLANNERS["cf-square"]),
             **_CF,
         ),
         Scenario(
             "cf-random",
             "Crazyflie-class: smooth spline through random waypoints (program depends on the seed), "
-            "velocity feed-forward, 30 ms latency, position-only 100 Hz mocap with freezes",
-            _seeded(trajectories.random_waypoints, 3),
+            "a planner's velocity feed-forward, 30 ms latency, position-only 100 Hz mocap with freezes and dropouts",
+            _planned(_seeded(trajectories.random_waypoints, 3), *PLANNERS["cf-random"]),
             **_CF,
         ),
         Scenario(
             "cf-multisine",
             "Crazyflie-class: multisine on x, y, z at once (phases depend on the seed), "
-            "velocity feed-forward, 30 ms latency, position-only 100 Hz mocap with freezes",
-            _seeded(trajectories.multisine, 4),
+            "a planner's velocity feed-forward, 30 ms latency, position-only 100 Hz mocap with freezes and dropouts",
+            _planned(_seeded(trajectories.multisine, 4), *PLANNERS["cf-multisine"]),
             **_CF,
         ),
     )

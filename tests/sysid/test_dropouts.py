@@ -25,11 +25,14 @@ from sysid.sim.scenarios import simulate_scenario
 from sysid.validation.validate import validate
 
 DROPOUTS = dict(edge_dropout_probability=0.03, edge_dropout_speed=0.5, edge_dropout_frames=(10, 30))
+ONE_PLANNER = dict(feedforward_gain=1.0, feedforward_lag=0.0)
+"""Every flight here feeds forward the exact derivative (one planner): what is compared is the
+dropouts, not how well single flights of different planners tell the inputs apart."""
 """Lost for 0.1 to 0.3 s at 100 Hz, on frames faster than 0.5 m/s (the legs of a square peak at 0.94 m/s)."""
 INPUTS = ("position", "velocity")
 IDENTIFY = dict(inputs=INPUTS, order={"x": 3, "y": 3, "z": 2}, structure="decoupled", weight="n4sid",
                 cb_zero=True, holdout="none")
-"""pipelines/crazyflie.toml's identification, everything trained on."""
+"""A Crazyflie-class identification, everything trained on."""
 
 
 def _raw(flight, name: str) -> RawLog:
@@ -48,7 +51,7 @@ def _raw(flight, name: str) -> RawLog:
 @pytest.fixture(scope="module")
 def square():
     """A Crazyflie-class square flight (three laps, 67 s) that loses the body on its fast edges."""
-    return simulate_scenario("cf-square", seed=1, **DROPOUTS)
+    return simulate_scenario("cf-square", seed=1, **DROPOUTS, **ONE_PLANNER)
 
 
 def test_a_square_flight_with_dropouts_stays_whole_and_says_so_in_one_line(square):
@@ -101,8 +104,9 @@ def test_sysid_ingest_prints_one_summary_line_per_file_naming_gap_max(square, tm
 def flights(square):
     """The square flight three ways -- without dropouts, with them kept, with them cut at the old
     gap_max of 0.05 s -- and a flight none of them saw (random waypoints, tracked throughout)."""
-    clean = simulate_scenario("cf-square", seed=1)
-    unseen = simulate_scenario("cf-random", seed=21, freeze_probability=0.0)
+    clean = simulate_scenario("cf-square", seed=1, edge_dropout_probability=0.0, **ONE_PLANNER)
+    unseen = simulate_scenario("cf-random", seed=21, freeze_probability=0.0, edge_dropout_probability=0.0,
+                               **ONE_PLANNER)
     return {
         "clean": ingest_raw(_raw(clean, "clean")),
         "kept": ingest_raw(_raw(square, "lossy")),

@@ -1,4 +1,6 @@
-"""pipelines/crazyflie.toml end to end: position + velocity inputs, an unseen flight, certificates, a flown scenario."""
+"""pipelines/crazyflie.toml end to end (issue 23 item 9): flights of two planners kept apart, position
++ velocity inputs, an unseen flight, a 4 m room with a pillar, the governor flown on the identified
+model itself and on the Crazyflie-class simulator."""
 
 from __future__ import annotations
 
@@ -22,23 +24,46 @@ def build(tmp_path_factory):
     return root / "crazyflie"
 
 
-def test_model_has_velocity_inputs_and_beats_the_identity_baseline_on_unseen_flights(build):
+def test_the_sample_flights_look_like_real_ones(build):
+    """The identity baseline of the unseen flight sits where real Crazyflie flights put it (85-90 % on
+    x and y), and the mocap lost the body on fast edges without cutting the flights."""
+    metrics = json.loads((build / "validate/report/metrics.json").read_text())
+    assert metrics["evaluated_on"] == "unseen"  # both flights train (holdout none); cf-03 validates
+    ident = metrics["baselines"]["identity"]
+    assert 85.0 <= ident["x"] <= 90.0 and 85.0 <= ident["y"] <= 90.0, ident
+    model = json.loads((build / "identify/model/model.json").read_text())
+    missing = model["decisions"]["missing_outputs"]
+    assert missing["missing_fraction"] > 0.02 and len(missing["segments"]) == 2
+
+
+def test_model_beats_the_identity_baseline_on_the_unseen_flight_and_passes_its_gate(build):
     model = json.loads((build / "identify/model/model.json").read_text())
     assert model["inputs"] == ["ref_x", "ref_y", "ref_z", "ref_vx", "ref_vy", "ref_vz"]
+    assert model["decisions"]["feedforward"]["zero_feedforward_model"] == "determined"
     metrics = json.loads((build / "validate/report/metrics.json").read_text())
-    for role in ("held-out", "unseen"):
-        fit = metrics["by_role"][role]["fit_percent"]
-        ident = metrics["by_role"][role]["baselines"]["identity"]
-        assert fit["x"] >= ident["x"] + 5 and fit["y"] >= ident["y"] + 5 and fit["z"] >= ident["z"], (role, fit, ident)
+    fit, ident = metrics["fit_percent"], metrics["baselines"]["identity"]
+    assert fit["x"] >= ident["x"] + 5 and fit["y"] >= ident["y"] + 5 and fit["z"] >= ident["z"], (fit, ident)
+    bundle = json.loads((build / "bundle/room/bundle.json").read_text())
+    assert bundle["validation"]["verdict"]["status"] in ("green", "amber")
+    assert "overridden" not in bundle["validation"]["verdict"]
+    ff = bundle["model"]["feedforward"]
+    assert ff["velocity"] == "zero" and ff["zero_feedforward_model"] == "determined" and "overridden" not in ff
+    assert len(ff["flights_that_give_it"]) == 2
 
 
-def test_bundle_sends_zero_feedforward_and_the_scenario_keeps_every_margin(build):
+@pytest.mark.parametrize("scenario", ["across", "across-sim"])
+def test_the_governor_flies_the_room_on_the_model_and_on_the_simulator(build, scenario):
     import erg
 
-    bundle = erg.load_bundle(build / "bundle/paper-2/bundle.json")
-    model = bundle.raw["model"]
-    assert bundle.B.shape[1] == 3 and model["inputs"] == ["ref_x", "ref_y", "ref_z"]
-    assert model["identified_inputs"][3:] == ["ref_vx", "ref_vy", "ref_vz"] and model["feedforward"]["velocity"] == "zero"
-    run = json.loads((build / "scenarios/paper-2/run/metrics.json").read_text())
+    bundle = erg.load_bundle(build / "bundle/room/bundle.json")
+    assert bundle.B.shape[1] == 3 and len(bundle.raw["certificates"]) == 7
+    run = json.loads((build / f"scenarios/{scenario}/run/metrics.json").read_text())
+    assert run["plant"]["plant"] == ("model" if scenario == "across" else "simulator")
+    assert run["start"] == [-1.0, -1.0, -1.0]
+    assert run["violation_steps"] == 0
+    # on its own model the governor never holds; on the simulator (latency, a mocap that freezes and
+    # drops out) it may hold a few frames, never at rest for long
+    assert run["held_steps"] == 0 if scenario == "across" else run["held_steps"] <= 0.01 * run["frames"]
     assert min(run["min_margin"].values()) >= 0.0
-    assert run["settle_time"] is not None and run["final_error"] < 0.05
+    for r in run["requests"]:  # every requested point reached, the first one around the pillar
+        assert r["error_at_end"] < 0.05, r

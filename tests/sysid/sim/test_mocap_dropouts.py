@@ -28,7 +28,8 @@ def test_dropouts_last_0_1_to_0_3_s_and_start_only_when_the_body_is_fast(square)
     assert len(runs) >= 5
     assert all(10 <= b - a <= 30 for a, b in runs)  # 0.1 to 0.3 s at 100 Hz
     step = np.r_[0.0, np.linalg.norm(np.diff(square.truth_position, axis=0), axis=1)]
-    assert all(step[a] > 0.5 / 100.0 for a, _ in runs)  # faster than edge_dropout_speed when it starts
+    speed = square.meta["mocap"]["edge_dropout_speed"]
+    assert all(step[a] > speed / 100.0 for a, _ in runs)  # faster than edge_dropout_speed when it starts
     assert all(b < lost.size and not lost[b] for _, b in runs[:-1])  # seen again for at least one frame
     assert square.meta["mocap"]["edge_dropout_frames"] == [10, 30]
 
