@@ -28,6 +28,34 @@ from sysid import __version__
 from sysid.errors import InputError
 
 
+THREAD_VARIABLES = ("SYSID_BLAS_THREADS", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+"""Environment variables that set how many BLAS threads a command uses (the first one set wins)."""
+
+
+@contextlib.contextmanager
+def _blas_threads():
+    """One BLAS thread per command unless the environment says otherwise (:data:`THREAD_VARIABLES`).
+
+    The matrices here are small (6 x 6 to a few hundred columns): a threaded OpenBLAS spends its
+    time waking and spinning threads, worst on a shared machine (the test suite: 152 s with the
+    default threads, 12 s with one; issue 28).  Dask workers are processes of their own."""
+    if any(os.environ.get(v) for v in THREAD_VARIABLES[1:]):
+        yield  # the user's own setting, already in force
+        return
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a dependency (pyproject.toml)
+        yield
+        return
+    raw = os.environ.get("SYSID_BLAS_THREADS", "1")
+    try:
+        n = max(1, int(raw))
+    except ValueError:
+        raise InputError("SYSID_BLAS_THREADS", f"must be a whole number of threads, got {raw!r}") from None
+    with threadpool_limits(limits=n, user_api="blas"):
+        yield
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sysid",
@@ -53,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     elif extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
-        with _one_line_warnings(args.command):
+        with _one_line_warnings(args.command), _blas_threads():
             return int(args.func(args) or 0)
     except InputError as exc:
         print(f"sysid {args.command}: error: {_one_line(_as_flag(exc, args))}", file=sys.stderr)

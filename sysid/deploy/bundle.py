@@ -240,6 +240,13 @@ def validation_summary(source, *, where=None, graded: bool = True) -> dict:
     for key in ("fit_percent_mean", "on_training", "evaluated_on"):
         if key in doc:
             summary[key] = doc[key]
+    if isinstance(doc.get("error_bound"), dict):  # what validation measured of the model's error (issue 24)
+        from sysid.validation.errorbound import robustness_summary
+
+        try:
+            summary["robustness"] = robustness_summary(doc)
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise MetricsFormatError(path, f"error_bound is malformed ({type(exc).__name__}: {exc})") from None
     try:
         json.dumps(summary, allow_nan=False)
     except ValueError:

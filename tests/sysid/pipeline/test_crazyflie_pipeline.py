@@ -49,6 +49,16 @@ def test_model_beats_the_identity_baseline_on_the_unseen_flight_and_passes_its_g
     ff = bundle["model"]["feedforward"]
     assert ff["velocity"] == "zero" and ff["zero_feedforward_model"] == "determined" and "overridden" not in ff
     assert len(ff["flights_that_give_it"]) == 2
+    # what validation measured of the model's error on the unseen flight travels with the bundle
+    rob = bundle["validation"]["robustness"]
+    bound = metrics["error_bound"]
+    for a in "xyz":
+        assert rob["error_bound"][a]["max_abs_error"] == bound[a]["max_abs_error"] > 0
+        assert rob["error_bound"][a]["p99_abs_error"] <= rob["error_bound"][a]["max_abs_error"]
+    assert "mm of the model's simulation" in rob["claim"]
+    from helpers.schema import SCHEMA, conforms
+
+    assert conforms(bundle, json.loads(SCHEMA.read_text())) == []
 
 
 @pytest.mark.parametrize("scenario", ["across", "across-sim"])
