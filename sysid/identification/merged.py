@@ -138,14 +138,32 @@ def _block_segments(segs, cols, outs, delay):
 
 def load_segments(source, inputs=("position",)) -> list[IOData]:
     """The training segments of ``source``: a log path (ingested with the defaults), a Dataset,
-    a list of Datasets or of IOData."""
+    a list of Datasets or of IOData.
+
+    A segment with unmeasured outputs (mocap dropouts bridged by ingestion, ``IOData.measured``)
+    is cut into its complete stretches of at least
+    :data:`sysid.identification.missing.FIRST_STRETCH_S` (named ``<segment>@<first sample>``):
+    the merged fit sees measured samples only, never the fill (the iterated refit of
+    :func:`sysid.identification.missing.fit_with_missing` needs every log in one process)."""
     if isinstance(source, (str, Path)):
         from sysid.data.ingest import ingest_log  # heavy readers only where logs are read
 
-        return ingest_log(source).io_segments(inputs=tuple(inputs))
-    if isinstance(source, Dataset):
-        return source.io_segments(inputs=tuple(inputs))
-    return as_segments(source)
+        segs = ingest_log(source).io_segments(inputs=tuple(inputs))
+    elif isinstance(source, Dataset):
+        segs = source.io_segments(inputs=tuple(inputs))
+    else:
+        segs = as_segments(source)
+    return measured_only(segs)
+
+
+def measured_only(segments) -> list[IOData]:
+    """``segments`` with each one that has unmeasured outputs replaced by its complete stretches."""
+    if all(s.measured is None for s in segments):
+        return list(segments)
+    from sysid.identification.missing import FIRST_STRETCH_S, complete_stretches
+
+    n = int(np.ceil(FIRST_STRETCH_S / float(segments[0].dt) - 1e-9))
+    return complete_stretches(segments, n)
 
 
 def _source_name(source) -> str:

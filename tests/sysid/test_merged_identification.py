@@ -146,3 +146,30 @@ def test_refusals_name_the_option(logs):
     short = [IOData("short:seg0", *_segment(99, 15), DT)]
     with pytest.raises(IdentificationError, match="^short:seg0: segment short:seg0 is too short"):
         M.log_contribution(short, {"order": 6, "horizon": 10})
+
+
+def test_merged_fit_reads_measured_samples_only(logs):
+    """A log whose mocap lost the body (IOData.measured False over 0.3 s): the merged fit uses its
+    complete stretches, so whatever fills the gap (here 7 m of nonsense) changes nothing."""
+    opts = dict(order=6, horizon=10)
+
+    def gapped(fill):
+        out = []
+        for log in logs:
+            segs = []
+            for s in log:
+                measured = np.ones(s.y.shape[0], bool)
+                measured[300:330] = False
+                y = s.y.copy()
+                y[~measured] = fill
+                segs.append(dataclasses.replace(s, y=y, measured=measured))
+            out.append(segs)
+        return out
+
+    a = M.fit_merged(gapped(7.0), opts, split_every=2)
+    b = M.fit_merged(gapped(-3.0), opts, split_every=2)
+    _assert_same(a, b)
+    names = a.model_.provenance["segments"]
+    assert all("@" in n for n in names) and len(names) == 2 * 2 * len(logs)  # two stretches a segment
+    stretches = M.measured_only([s for log in gapped(7.0) for s in log])
+    _assert_same(N4SID(**opts, factorization="qr").fit(stretches), a)
