@@ -136,5 +136,10 @@ def _scenario_line(label: str, scen, mark) -> str:
     margins = ", ".join(f"{k} {_num(v, '+.3f', ' m')}" for k, v in mm.items()) or "-"
     settle = m.get("settle_time")
     settle_text = "did not settle" if settle is None else f"settled in {_num(settle, '.1f', ' s')}"
+    counts = ""
+    if "held_steps" in m:  # as `sysid scenario` says it (issue 23 item 5)
+        arrival = m.get("arrival_time")
+        counts = ("; never arrived" if arrival is None else f"; arrived in {_num(arrival, '.1f', ' s')}") + \
+            f"; held {m.get('held_steps')}, violation {m.get('violation_steps')} of {m.get('frames')} frames"
     return (f"scenario {label}: min margin {margins}; final error {_num(m.get('final_error'), '.3f', ' m')}; "
-            f"{settle_text}; plots in {scen.targets[0].parent}{mark(scen.name)}")
+            f"{settle_text}{counts}; plots in {scen.targets[0].parent}{mark(scen.name)}")
