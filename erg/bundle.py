@@ -38,6 +38,14 @@ See ``docs/bundle.md`` for the contract.  :func:`load_bundle` refuses (with a
   (:func:`erg.frames.check_bundle_frame`).  A bundle of schema 1.0/1.1 has no ``frame``: it is
   read as ``ned`` (every sysid version wrote its bundles in the ingest frame, which has always
   been ned), with ``Bundle.frame["recorded"] = False`` and no source list.
+- (schema 1.3) whose ``robust`` section (robust certificates, ``sysid.certification.robust``) does not
+  describe its constraints: one entry per wall and cylinder, in order, with the same name and kind,
+  a tightening and clearance >= 0, and ``d = original_d - ||c|| (tightening + clearance)`` (a wall) or
+  ``radius = original_radius + tightening + clearance`` (a cylinder) to ``ROBUST_RTOL``; or a ``robust``
+  section in a bundle of schema < 1.3.  A robust bundle's ``constraints`` ARE the tightened ones and its
+  certificates the common P (checked, as every certificate, on the bundle's nominal model), so every
+  runtime that enforces the constraints honours the claim: a 1.2 runtime flies a 1.3 bundle correctly,
+  it only does not read the claim.
 """
 
 from __future__ import annotations
@@ -51,9 +59,12 @@ from dataclasses import dataclass
 import numpy as np
 
 SCHEMA_MAJOR = 1
-SCHEMA_MINOR = 2
+SCHEMA_MINOR = 3
 FRAME_SINCE_MINOR = 2
 """The first schema minor whose bundles must state their frame."""
+ROBUST_SINCE_MINOR = 3
+"""The first schema minor that may carry a ``robust`` section (robust certificates)."""
+ROBUST_RTOL = 1e-9
 UNHASHED_KEYS = ("bundle_id", "created_at")
 MAX_TOLERANCE = 1e-5
 
@@ -153,6 +164,8 @@ class Bundle:
     overlaps : tuple of Overlap, the cell graph's edges
     frame : dict, the ``frame`` section (schema 1.2; see :mod:`erg.frames`), with ``recorded``
         True; for an older bundle ``{"name": "ned", "axes": ..., "recorded": False}``
+    robust : dict or None, the ``robust`` section (schema 1.3): the model set, ``w``, the tightening per
+        constraint and the claim in words; ``constraints`` are then the tightened ones
     u0, y0 : ndarray (3,), the model's input and output offsets (``model.u0``, ``model.y0``;
         zeros when the bundle has none); None (zero) for a bundle built in memory without them
     """
@@ -186,6 +199,7 @@ class Bundle:
     u0: np.ndarray | None = None
     y0: np.ndarray | None = None
     start: np.ndarray | None = None
+    robust: dict | None = None
 
     @property
     def n_states(self) -> int:
@@ -436,6 +450,14 @@ def _verify(doc) -> Bundle:
     families = _families(doc, A, C, n)
     cells, overlaps = _cells(doc, families)
     frame = _frame(doc, version)
+    robust = None
+    if "robust" in doc:
+        if int(version.split(".")[1]) < ROBUST_SINCE_MINOR:
+            raise _Refused(f"a robust section needs schema 1.{ROBUST_SINCE_MINOR} or later (schema_version {version!r})")
+        why = robust_section_problem(doc["robust"], walls, cylinders)
+        if why:
+            raise _Refused(f"robust: {why}")
+        robust = doc["robust"]
     start = None
     if doc["constraints"].get("start") is not None:  # the geofence's initial position, when it has one
         start = _array(doc["constraints"]["start"], (3,), "constraints.start")
@@ -444,7 +466,7 @@ def _verify(doc) -> Bundle:
         S=S, offset=offset, E=E, e0=e0, walls=walls, cylinders=cylinders, certificates=certificates,
         kappa=erg["kappa"], eta=erg["eta"], zeta=erg["zeta"], delta=erg["delta"],
         estimator=estimator, raw=doc, families=families, cells=cells, overlaps=overlaps,
-        frame=frame, u0=u0, y0=y0, start=start,
+        frame=frame, u0=u0, y0=y0, start=start, robust=robust,
     )
 
 
@@ -578,6 +600,42 @@ POSITION_VELOCITY = "position-velocity"
 
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
+
+
+def robust_section_problem(section, walls, cylinders) -> str:
+    """What is wrong with a ``robust`` section for these (tightened) walls and cylinders; "" when nothing.
+
+    THE check of the writer (``sysid.certification``) and the loader.  ``walls`` have ``name``, ``c``
+    (3,), ``d``; ``cylinders`` ``name``, ``radius``.
+    """
+    if not isinstance(section, dict):
+        return "must be an object"
+    if not isinstance(section.get("claim"), str) or not section["claim"]:
+        return "claim must be a non-empty string"
+    entries = section.get("constraints")
+    cons = [(w.name, "wall", w) for w in walls] + [(c.name, "cylinder", c) for c in cylinders]
+    if not isinstance(entries, list) or len(entries) != len(cons):
+        return f"constraints must list the {len(cons)} walls and cylinders"
+    for i, (entry, (name, kind, con)) in enumerate(zip(entries, cons)):
+        if not isinstance(entry, dict) or entry.get("name") != name or entry.get("kind") != kind:
+            return f"constraints[{i}] must be {kind} {name!r}"
+        try:
+            t, cl = (_real(entry.get(k), f"robust.constraints[{i}].{k}") for k in ("tightening", "clearance"))
+            if kind == "wall":
+                orig, now = _real(entry.get("original_d"), f"robust.constraints[{i}].original_d"), float(con.d)
+                move = -float(np.linalg.norm(np.asarray(con.c, dtype=float))) * (t + cl)
+            else:
+                orig, now = _real(entry.get("original_radius"), f"robust.constraints[{i}].original_radius"), \
+                    float(con.radius)
+                move = t + cl
+        except _Refused as exc:
+            return str(exc)
+        if not (t >= 0 and cl >= 0):
+            return f"constraints[{i}] ({name}): tightening and clearance must be >= 0"
+        if abs(orig + move - now) > ROBUST_RTOL * max(1.0, abs(orig), abs(now)):
+            return (f"constraints[{i}] ({name}): the constraint in force ({now!r}) is not the original "
+                    f"({orig!r}) tightened by {t + cl!r} m")
+    return ""
 
 
 def state_map_of(A, C, y0=None, basis: str = "") -> tuple[np.ndarray, np.ndarray]:

@@ -25,6 +25,9 @@ certificates.json (written atomically)::
                       the file as written, beside the converted constraints it was certified on
     options           {objective, eps, solver}
     certificates      [{name, kind: wall|cylinder, P (n,n), objective, checks}]  walls, then cylinders
+    robust            (robust certificates only, :mod:`sysid.certification.robust`) the model set, ``w``, the
+                      reference box, per constraint its original and tightened d / radius, decay and
+                      disturbance level, the confidence and the claim; ``geofence`` is then the TIGHTENED one
 
 Reading it re-checks every P against the stored A and C.
 """
@@ -97,6 +100,7 @@ class CertificateSet:
     options: SynthesisOptions
     certificates: tuple[Certificate, ...]
     families: tuple = ()  # sysid.certification.families.FamilyCertificate, one per [[family]] of the geofence
+    robust: dict | None = None  # sysid.certification.robust: the set, w, tightening per constraint, the claim
 
 
 def cover_for(C: np.ndarray, constraint) -> np.ndarray:
@@ -217,8 +221,9 @@ def model_digest(A, C) -> str:
 
 
 def certificates_document(A, C, geofence: Geofence, options: SynthesisOptions,
-                          certificates, families=()) -> dict:
-    """The JSON document of certificates.json (``families``: :mod:`sysid.certification.families`, key absent when none)."""
+                          certificates, families=(), robust: dict | None = None) -> dict:
+    """The JSON document of certificates.json (``families``: :mod:`sysid.certification.families`, key absent when
+    none; ``robust``: :mod:`sysid.certification.robust`, the geofence then being the tightened one)."""
     doc = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
@@ -230,13 +235,15 @@ def certificates_document(A, C, geofence: Geofence, options: SynthesisOptions,
     }
     if families:
         doc["families"] = [f.to_dict() for f in families]
+    if robust is not None:
+        doc["robust"] = robust
     return doc
 
 
 def write_certificates(path, A, C, geofence: Geofence, options: SynthesisOptions, certificates,
-                       families=()) -> Path:
+                       families=(), robust: dict | None = None) -> Path:
     """Write certificates.json atomically; returns the path."""
-    doc = certificates_document(A, C, geofence, options, certificates, families)
+    doc = certificates_document(A, C, geofence, options, certificates, families, robust)
     return write_json(path, doc, indent=1, allow_nan=False)
 
 
@@ -288,10 +295,17 @@ def read_certificates(path, rtol: float = DEFAULT_RTOL) -> CertificateSet:
         from sysid.certification.families import read_family_entries
 
         families = read_family_entries(doc.get("families", []), A, C, fence, path, rtol)
+        robust = doc.get("robust")
+        if robust is not None:
+            from sysid.certification.robust import section_problem
+
+            why = section_problem(robust, fence)
+            if why:
+                raise CertificatesFormatError(path, f"robust: {why}")
     except (KeyError, TypeError, AttributeError) as exc:
         raise CertificatesFormatError(path, f"malformed certificates: missing or bad key {exc}") from None
     return CertificateSet(A=A, C=C, geofence=fence, options=options, certificates=tuple(certs),
-                          families=families)
+                          families=families, robust=robust)
 
 
 def _matrix(value, path, what) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""``sysid synthesize MODEL --geofence FILE --out DIR [--objective trace|logdet|lyapunov]``.
+"""``sysid synthesize MODEL --geofence FILE --out DIR [--objective trace|logdet|lyapunov] [--robust-from METRICS]``.
 
 Computes one Lyapunov certificate per geofence constraint for the model's
 continuous state matrix, and one per ``[[family]]`` (every wall with a
@@ -6,6 +6,12 @@ horizontal normal, every vertical cylinder, ...: what run-time updates may
 use), checks each independently of the solver, and writes
 ``DIR/certificates.json`` (the geofence and the model's A, C included).  A
 hand-written model.json holding only ``continuous`` is accepted.
+
+With ``--robust-from METRICS`` (a ``sysid validate`` metrics.json of this model) the
+certificates hold for every model of the validation's model set and reference
+disturbances up to its measured ``w``: one common P per constraint, and the
+geofence tightened by the worst deviation they can cause (printed per
+constraint, with the scenario-approach confidence and the claim in words).
 
 Exit codes: 0 ok; 2 bad input (model, geofence, option) and also an
 infeasible synthesis or a failed check, which is caused by the input (an
@@ -42,5 +48,12 @@ def run(args) -> int:
     except InfeasibleSynthesis as exc:
         print(f"sysid synthesize: error: {args.model} with {args.geofence}: {exc}", file=sys.stderr)
         return 2
-    print("\n".join(stage.summary_lines(certs, families, args.out)))
+    lines = stage.summary_lines(certs, families, args.out)
+    if options.robust_from:
+        from pathlib import Path
+
+        from sysid.certification.certificates import read_certificates
+
+        lines[-1:-1] = stage.robust_lines(read_certificates(Path(args.out) / "certificates.json").robust)
+    print("\n".join(lines))
     return 0

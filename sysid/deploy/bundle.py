@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from erg.bundle import SCHEMA_MAJOR, SCHEMA_MINOR, content_digest, equilibrium_of, state_map_of
+from erg.bundle import ROBUST_SINCE_MINOR, SCHEMA_MAJOR, SCHEMA_MINOR, content_digest, equilibrium_of, state_map_of
 
 from sysid import __version__
 from sysid.atomic import write_json
@@ -31,6 +31,9 @@ from sysid.errors import InputError, ModelFormatError
 from sysid.certification.geofence import Geofence
 
 SCHEMA_VERSION = f"{SCHEMA_MAJOR}.{SCHEMA_MINOR}.0"
+"""The newest schema this writer knows (1.3: robust certificates).  A bundle declares the oldest minor
+that describes it: 1.3 with a ``robust`` section, 1.2 without (as before)."""
+NOMINAL_SCHEMA_VERSION = f"{SCHEMA_MAJOR}.{ROBUST_SINCE_MINOR - 1}.0"
 
 
 @dataclass(frozen=True)
@@ -301,7 +304,13 @@ def build_bundle(model, certificates: CertificateSet, *, geofence: Geofence | No
             or not np.allclose(certificates.C, C, rtol=0, atol=1e-12):
         raise CertificatesFormatError(source, "the certificates were computed for a different model (A or C differ)")
     fence = certificates.geofence
-    if geofence is not None and (geofence.walls, geofence.cylinders) != (fence.walls, fence.cylinders):
+    robust = certificates.robust
+    certified = fence  # robust certificates: the geofence they were computed FOR (fence is the tightened one)
+    if robust is not None:
+        from sysid.certification.geofence import parse_geofence
+
+        certified = parse_geofence(robust["original_geofence"], source=str(source))
+    if geofence is not None and (geofence.walls, geofence.cylinders) != (certified.walls, certified.cylinders):
         raise CertificatesFormatError(source, "the certificates were computed for a different geofence than --geofence")
     for cert, con in zip(certificates.certificates, fence.constraints):
         check_certificate(A, cert.P, cover_for(C, con), con.name)
@@ -313,7 +322,7 @@ def build_bundle(model, certificates: CertificateSet, *, geofence: Geofence | No
                          "bundle": {**asdict(erg), "estimator": asdict(estimator)}}
     provenance_params.update(parameters or {})
     doc = {
-        "schema_version": SCHEMA_VERSION,
+        "schema_version": SCHEMA_VERSION if robust is not None else NOMINAL_SCHEMA_VERSION,
         "created_at": created_at or datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "producer": {"name": "sysid", "version": __version__, "git_revision": git_revision()},
         "provenance": {
@@ -334,6 +343,8 @@ def build_bundle(model, certificates: CertificateSet, *, geofence: Geofence | No
     from sysid.certification.families import bundle_sections  # run-time update families and cells (absent when none)
 
     doc.update(bundle_sections(certificates, A, C))
+    if robust is not None:  # the tightened constraints are in force; this says for what (erg checks it)
+        doc["robust"] = robust
     doc = json.loads(json.dumps(doc, allow_nan=False))  # plain JSON types, as the loader will see them
     doc["bundle_id"] = content_digest(doc)
     return doc
