@@ -489,7 +489,8 @@ def robust_certify(mset, fence: Geofence, w, *, reach: float = REACH, clearance:
     tmax = {e["name"]: e["tightening"] + clearance for e in entries}
     section = {
         "original_geofence": fence.to_dict(),
-        "set": {"method": sib.method, "n_models": sib.n_models, "nominal_included": True},
+        "set": {"method": sib.method, "n_models": sib.n_models, "nominal_included": True,
+                "refits": len(mset.models), "sha256": _set_digest(mset)},
         "w": {a: float(x) for a, x in zip("xyz", w)}, "w_units": "m of position reference",
         "reference_box": {"lo": lo.tolist(), "hi": hi.tolist(), "reach": reach,
                           "added_walls": [x.name for x in extra]},
@@ -504,8 +505,10 @@ def robust_certify(mset, fence: Geofence, w, *, reach: float = REACH, clearance:
         "claim": (f"for every model in this set ({sib.n_models} models, {sib.method}, the nominal included) and "
                   f"reference disturbances up to w = ({', '.join(f'{1e3 * x:.1f}' for x in w)}) mm per axis, with "
                   f"references inside the box [{', '.join(f'{a:.2f}' for a in lo)}] .. "
-                  f"[{', '.join(f'{a:.2f}' for a in hi)}] m, the drone stays at least {clearance:g} m from each "
-                  "wall and cylinder of the geofence (the governor enforces them tightened by "
+                  f"[{', '.join(f'{a:.2f}' for a in hi)}] m, the drone "
+                  + (f"stays at least {clearance:g} m from each wall and cylinder of the geofence" if clearance > 0
+                     else "stays on the admissible side of each wall and outside each cylinder of the geofence")
+                  + " (the governor enforces them tightened by "
                   + ", ".join(f"{k} {1e3 * v:.1f} mm" for k, v in tmax.items()) + ")"),
     }
     return RobustResult(geofence=tight, P=tuple(rc.P for _, rc, _ in per), section=section)
@@ -517,6 +520,18 @@ def section_problem(section, fence: Geofence) -> str:
     from erg.bundle import robust_section_problem
 
     return robust_section_problem(section, fence.walls, fence.cylinders)
+
+
+def _set_digest(mset) -> str | None:
+    """sha256 of the canonical JSON of the set's matrices (:meth:`ModelSet.to_dict`), or None."""
+    import hashlib
+    import json
+
+    try:
+        text = json.dumps(mset.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False)
+    except (TypeError, ValueError, AttributeError):
+        return None
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def _lmi_max(A, P) -> float:

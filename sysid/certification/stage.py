@@ -178,7 +178,10 @@ def run(model, geofence, out, options: SynthesizeOptions | None = None):
     if options.robust_from:
         mset, w = robust_inputs(options.robust_from, loaded, str(model))
         certs, fence_out, robust = certify_robust(mset, fence, w, options, source=str(options.robust_from))
-        robust = {**robust, "from": {"metrics": str(options.robust_from), "geofence": fence.to_dict()}}
+        from sysid.digest import file_sha256
+
+        robust = {**robust, "from": {"metrics": str(options.robust_from),
+                                     "metrics_sha256": file_sha256(options.robust_from)}}
         families = ()
     else:
         certs, families = certify_model(loaded, fence, options, model_source=str(model))

@@ -88,6 +88,7 @@ def test_the_tightened_constraints_lie_inside_the_nominal_ones(case):
                                                    "reach-z-min", "reach-z-max"]
     assert section_problem(sec, tight) == ""
     assert "for every model in this set" in sec["claim"] and "20.0" in sec["claim"]
+    assert "admissible side of each wall" in sec["claim"] and len(sec["set"]["sha256"]) == 64
     # robustness costs margin: no disturbance and one model gives a smaller tightening than the set
     alone = ModelSet(nominal=case["model"], models=(case["model"],), method="leave-one-flight-out")
     _, _, sec0 = certify_robust(alone, case["fence"], [0.0, 0.0, 0.0])
@@ -247,6 +248,13 @@ def test_cli_synthesize_robust_from_metrics_and_its_one_line_refusal(case, tmp_p
     cs = read_certificates(tmp_path / "robust" / "certificates.json")
     assert cs.robust["set"]["n_models"] == 5
     assert cs.geofence.walls[0].d == pytest.approx(case["tight"].walls[0].d, abs=1e-6)
+    assert cs.robust["from"]["metrics_sha256"] == file_sha256(tmp_path / f"metrics-{W}.json")
+    other = tmp_path / "other.json"
+    dataclasses.replace(case["model"], y0=case["model"].y0 + 1e-3).save(other)
+    graded = subprocess.run([sys.executable, "-m", "sysid", "synthesize", str(other), "--geofence", str(fence),
+                             "--robust-from", str(metrics(W)), "--out", str(tmp_path / "other")],
+                            capture_output=True, text=True, timeout=600)
+    assert graded.returncode == 2 and "grades another model" in graded.stderr
     refused = run(2.0, "refused")  # 2 m of disturbance: the tightened geofence excludes its own start
     assert refused.returncode == 2
     lines = refused.stderr.strip().splitlines()
