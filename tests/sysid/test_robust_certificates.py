@@ -105,7 +105,6 @@ def test_the_disturbance_ellipsoid_holds_and_is_not_loose(case):
     h, worst = 0.01, 0.0
     lo, hi = np.array(case["section"]["reference_box"]["lo"]), np.array(case["section"]["reference_box"]["hi"])
     for v in (lo * 0.9, hi * 0.9, np.array([-0.5, 0.5, -1.2])):
-        xbar = sib.E @ v + sib.e0
         for A, B, R, r0 in zip(sib.A, sib.B, sib.R, sib.r0):
             for corner in ([1, 1, 1], [-1, 1, -1], [1, -1, 1]):
                 f = R @ v + r0 + B @ (W * np.asarray(corner, float))
@@ -114,7 +113,6 @@ def test_the_disturbance_ellipsoid_holds_and_is_not_loose(case):
                 for _ in range(3000):
                     e = Ad @ e + h * f
                     worst = max(worst, float(np.sqrt(e @ P @ e)))
-        del xbar
     assert worst <= np.sqrt(gamma)
     assert worst >= 0.05 * np.sqrt(gamma), (worst, np.sqrt(gamma))
 
