@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sysid.certification.lyapunov import OBJECTIVES
+from sysid.errors import InfeasibleSynthesis
 from sysid.options import Options, number, option, optional
 
 
@@ -53,7 +54,26 @@ def certify_model(model, fence, options: SynthesizeOptions | None = None, *, mod
         raise ModelFormatError(model_source, f"expected 3 position outputs, got {model.continuous.C.shape[0]}")
     A, C = model.continuous.A, model.continuous.C
     so = options.synthesis_options()
-    return certify(A, C, fence, so), certify_families(A, C, fence, so)
+    try:
+        return certify(A, C, fence, so), certify_families(A, C, fence, so)
+    except InfeasibleSynthesis as exc:
+        raise InfeasibleSynthesis(f"{exc}{_fix(model, options)}") from None
+
+
+def _fix(model, options) -> str:
+    """What would give a certificate when the SDP does not converge (no dead end: issue 23 item 4)."""
+    if options.objective == "lyapunov":
+        return ""
+    n = int(model.continuous.A.shape[0])
+    delay = model.delay or {}
+    lags = {a: int(d.get("samples", 0)) for a, d in delay.items() if isinstance(d, dict) and d.get("samples")}
+    size = ""
+    if lags:
+        given = ", ".join(f"{a}={k}" for a, k in lags.items())
+        size = (f"; this {n}-state model holds input-delay states (delay {given} samples, one chain per input): "
+                f"a smaller given delay (--delay N) or none makes the SDP smaller")
+    return (f"{size}; objective 'lyapunov' (--objective lyapunov, closed form) certifies any stable model, "
+            f"more conservatively")
 
 
 def certify_robust(mset, fence, w, options: SynthesizeOptions | None = None, *, source="model set"):

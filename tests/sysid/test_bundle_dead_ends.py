@@ -63,3 +63,28 @@ def test_cb_zero_that_cannot_apply_is_refused_not_ignored():
     with pytest.raises(ParameterError, match="cb_zero.*2 states per axis"):
         N4SID(order={"x": 1, "y": 1, "z": 1}, structure="decoupled", horizon=20, cb_zero=True).fit(
             _first_order_flights())
+
+
+def test_a_synthesis_that_does_not_converge_names_what_would_certify(monkeypatch):
+    import pytest
+
+    from sysid.certification import certificates, stage
+    from sysid.certification.geofence import load_geofence
+    from sysid.errors import InfeasibleSynthesis
+    from sysid.identification.model import Matrices, StateSpaceModel
+
+    def no_convergence(*a, **k):
+        raise InfeasibleSynthesis("trace synthesis failed (the SDP did not converge)")
+
+    monkeypatch.setattr(certificates, "certify", no_convergence)
+    A = -2.0 * np.eye(6)
+    A[:3, 3:] = np.eye(3)
+    model = StateSpaceModel(dt=0.01, discrete=None, continuous=Matrices(A, np.vstack([np.zeros((3, 3)), np.eye(3)]),
+                                                         np.hstack([np.eye(3), np.zeros((3, 3))]), np.zeros((3, 3))),
+                            delay={"x": {"samples": 7, "seconds": 0.07}})
+    fence = load_geofence(ROOT / "pipelines/geofences/paper-1.toml")
+    with pytest.raises(InfeasibleSynthesis, match=r"delay x=7 samples.*--delay N.*--objective lyapunov"):
+        stage.certify_model(model, fence)
+    with pytest.raises(InfeasibleSynthesis) as no_hint:
+        stage.certify_model(model, fence, stage.SynthesizeOptions(objective="lyapunov"))
+    assert "--objective" not in str(no_hint.value)
