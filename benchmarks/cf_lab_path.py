@@ -16,7 +16,8 @@ Measured, each on the unseen flight (simulation fit per axis [%], measured sampl
   pieces under ``min_segment`` are dropped);
 - ``lab_path`` (not in ``--quick``): identify with order auto and delay auto, validate,
   certify ``pipelines/geofences/cf-room.toml`` (a 4 m room with a pillar), bundle, fly the
-  requests of ``pipelines/crazyflie.toml`` on the identified model (``plant='model'``):
+  requests of ``pipelines/crazyflie.toml`` on the identified model (``plant='model'``; ``--objective``
+  the certificates' SDP objective: the trace SDP of a model with long delay chains may not converge):
   arrival, closest approach per constraint, held and violation frames; the measured-state
   prediction error at 0.01 / 0.1 / 0.5 s (1 / 10 / 50 steps).
 
@@ -121,7 +122,7 @@ def dropouts_kept_vs_cut(data: Path) -> dict:
     return out
 
 
-def lab_path(data: Path, work: Path) -> dict:
+def lab_path(data: Path, work: Path, objective: str = "trace") -> dict:
     import sysid
     from sysid.closedloop.stage import ScenarioOptions, fly
     from erg import load_bundle
@@ -131,33 +132,43 @@ def lab_path(data: Path, work: Path) -> dict:
     model = sysid.identify(train, inputs=["position", "velocity"], structure="decoupled", weight="n4sid",
                            holdout="none", order="auto", delay="auto")
     t_id = time.perf_counter() - t
+    from sysid.errors import InfeasibleSynthesis, InputError
+
     result = sysid.validate(model, [unseen])
     metrics = result.metrics()
-    certs = sysid.certify(model, str(ROOT / "pipelines/geofences/cf-room.toml"))
-    doc = sysid.bundle(model, certs, validation=result, out=str(work / "bundle.json"))
-    bundle = load_bundle(work / "bundle.json")
-    run, _ = fly(bundle, "across", ScenarioOptions(plant="model", requests=REQUESTS, circulation=1.0))
-    m = run.metrics() if callable(getattr(run, "metrics", None)) else run.metrics
-    return {
+    out = {
         "identify_seconds": round(t_id, 1),
+        "objective": objective,
+        "n_states": int(model.order),
         "order": model.decisions["order"]["per_axis"],
         "delay": {a: d.get("samples") for a, d in (model.decisions.get("delay", {}).get("per_axis") or {}).items()},
         "unseen_fit": _round(metrics["fit_percent"]),
         "identity": _round(metrics["baselines"]["identity"]),
         "verdict": metrics["verdict"]["status"],
-        "zero_feedforward_model": doc["model"]["feedforward"].get("zero_feedforward_model"),
         "prediction_mean_error_m": {f"{int(h) * 0.01:g} s": round(float(v), 4)
                                     for h, v in metrics["prediction"].items()},
-        "scenario": {"arrival_time_s": m.get("arrival_time"), "held_steps": m.get("held_steps"),
-                     "violation_steps": m.get("violation_steps"), "closest_m": _round(m.get("closest", {}), 3),
-                     "requests_reached": [r["error_at_end"] < 0.05 for r in m.get("requests", [])]},
     }
+    try:
+        certs = sysid.certify(model, str(ROOT / "pipelines/geofences/cf-room.toml"), objective=objective)
+        doc = sysid.bundle(model, certs, validation=result, out=str(work / "bundle.json"))
+    except (InputError, InfeasibleSynthesis) as exc:  # a refusal is a result of the study, said as the CLI says it
+        out["refused"] = f"{type(exc).__name__}: {exc}"[:600]
+        return out
+    bundle = load_bundle(work / "bundle.json")
+    run, _ = fly(bundle, "across", ScenarioOptions(plant="model", requests=REQUESTS, circulation=1.0))
+    m = run.metrics() if callable(getattr(run, "metrics", None)) else run.metrics
+    out["zero_feedforward_model"] = doc["model"]["feedforward"].get("zero_feedforward_model")
+    out["scenario"] = {"arrival_time_s": m.get("arrival_time"), "held_steps": m.get("held_steps"),
+                       "violation_steps": m.get("violation_steps"), "closest_m": _round(m.get("closest", {}), 3),
+                       "requests_reached": [r["error_at_end"] < 0.05 for r in m.get("requests", [])]}
+    return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="apart vs joined on 20 s of each flight only")
     ap.add_argument("--data", default=str(ROOT / "data"))
+    ap.add_argument("--objective", default="trace", help="certificate objective of the lab path (trace, lyapunov)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/cf_lab_path.json"))
     args = ap.parse_args(argv)
     data = Path(args.data)
@@ -166,7 +177,7 @@ def main(argv=None) -> int:
     if not args.quick:
         res["dropouts_kept_vs_cut"] = dropouts_kept_vs_cut(data)
         with tempfile.TemporaryDirectory() as tmp:
-            res["lab_path"] = lab_path(data, Path(tmp))
+            res["lab_path"] = lab_path(data, Path(tmp), args.objective)
     from sysid.atomic import write_json
 
     write_json(Path(args.out), res)

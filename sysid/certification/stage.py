@@ -26,7 +26,8 @@ class SynthesizeOptions(Options):
     robust_from: str | None = option(
         None, "robust certificates: the validation metrics.json (sysid validate) whose model set and "
         "disturbance bound w they must hold for; the set is recomputed from the datasets validate read "
-        "(sysid.certification.robust)", convert=optional(str), metavar="METRICS", kind="path")
+        "(sysid.certification.robust); in a pipeline, 'validate' means the pipeline's own validation",
+        convert=optional(str), metavar="METRICS", kind="path")
     robust_reach: float = option(2.0, "robust: half-width of the reference box around the start where the "
                                  "geofence's walls give no bound (added as walls) [m]",
                                  convert=number(0.0, strict_min=True), metavar="M")

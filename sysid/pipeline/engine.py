@@ -519,9 +519,10 @@ def _explain(reasons: dict) -> list[str]:
     return text
 
 
-LEVELS = (("ingest", "fleet"), ("identify",), ("validate", "synthesize"), ("bundle",), ("scenarios",))
+LEVELS = (("ingest", "fleet"), ("identify",), ("validate",), ("synthesize",), ("bundle",), ("scenarios",))
 """Stages that can run side by side; doit runs one level per invocation, so its
-database is saved after every level and a killed run loses at most one level."""
+database is saved after every level and a killed run loses at most one level.  Synthesize runs
+after validate: robust certificates read the validation's metrics (``robust_from``)."""
 
 
 def upstream_closure(stages: list[Stage], chosen: list[Stage]) -> list[Stage]:

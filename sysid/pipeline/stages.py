@@ -152,9 +152,15 @@ def plan(spec: PipelineSpec, build_root: str | Path = "build") -> list[Stage]:
         syn = root / "synthesize" / g.name
         certs = syn / "certificates" / "certificates.json"
         syn_options = {"objective": g.objective, **g.options}
+        syn_deps = (model, g.file)
+        if syn_options.get("robust_from") is not None:  # robust: certified on what validate measured
+            rf = syn_options["robust_from"]
+            rf = metrics if rf == "validate" else (spec.path.parent / rf if not Path(rf).is_absolute() else Path(rf))
+            syn_options["robust_from"] = str(rf)
+            syn_deps = (*syn_deps, rf)
         stages.append(Stage(
             "synthesize", f"synthesize:{g.name}", syn, (str(model), str(g.file)),
-            "certificates", (model, g.file), (certs,), {**version, **syn_options},
+            "certificates", syn_deps, (certs,), {**version, **syn_options},
             options=syn_options,
             command=_command("synthesize", ("synthesize", str(model), "--geofence", str(g.file), "--out", OUT),
                              syn_options),

@@ -66,3 +66,19 @@ def test_the_requests_are_flown_inside_the_geofence():
     m = result.metrics
     assert m["min_margin"]["north"] > 0.0          # never closer than delta to the wall
     assert m["final_error"] < 0.05                 # it ends where the wall lets it: delta inside the wall
+
+
+def test_robust_certificates_in_a_pipeline_wait_for_its_validation(tmp_path):
+    """robust_from = "validate": synthesize reads the pipeline's own metrics.json, so it depends on
+    it (stale when validation changes) and runs at a level after validate."""
+    from sysid.pipeline.engine import LEVELS
+
+    p = _pipeline(tmp_path, "")
+    p.write_text(p.read_text().replace('file = "room.toml"\n', 'file = "room.toml"\nrobust_from = "validate"\n'))
+    stages = {s.name: s for s in plan(load_pipeline(p), tmp_path / "build")}
+    metrics = tmp_path / "build" / "lab" / "validate" / "report" / "metrics.json"
+    syn = stages["synthesize:room"]
+    assert metrics in syn.file_dep and metrics in stages["validate"].targets
+    assert syn.options_object().robust_from == str(metrics) and "--robust-from" in syn.command
+    level = {s: i for i, names in enumerate(LEVELS) for s in names}
+    assert level["synthesize"] > level["validate"]
