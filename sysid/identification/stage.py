@@ -140,6 +140,16 @@ def summary_lines(model, out) -> list[str]:
     missing_text = "" if not missing else (
         f"; {100 * missing['missing_fraction']:.1f} % of the training outputs missing (bridged gaps): "
         f"{missing['iterations']} fits, {'converged' if missing['converged'] else 'not converged'}")
-    return [f"wrote {Path(out) / 'model.json'}: order {model.order} ({model.structure}; inputs "
-            f"{', '.join(model.inputs)}{delay_text}), held-out fit {fit_text}{missing_text}",
-            "continuous eigenvalues: " + ", ".join(f"{z.real:.4f}{z.imag:+.4f}j" for z in eig)]
+    lines = [f"wrote {Path(out) / 'model.json'}: order {model.order} ({model.structure}; inputs "
+             f"{', '.join(model.inputs)}{delay_text}), held-out fit {fit_text}{missing_text}",
+             "continuous eigenvalues: " + ", ".join(f"{z.real:.4f}{z.imag:+.4f}j" for z in eig)]
+    offsets = model.decisions.get("offsets")
+    if isinstance(offsets, dict) and offsets.get("summary"):
+        lines.append(str(offsets["summary"]))
+    ff = model.decisions.get("feedforward")
+    if isinstance(ff, dict) and ff.get("zero_feedforward_model") not in (None, "direct"):
+        from sysid.identification.feedforward import problem
+
+        lines.append(problem(ff) or "zero-feed-forward model (what the governor flies): determined by "
+                     + (", ".join(ff.get("flights_that_give_it") or []) or "the flights"))
+    return lines

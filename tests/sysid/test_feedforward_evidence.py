@@ -117,3 +117,16 @@ def test_bundle_of_flights_that_determine_it_says_so(tmp_path):
     rc, doc, _ = _bundle_cli(tmp_path, lead=20)
     ff = doc["model"]["feedforward"]
     assert rc == 0 and ff["zero_feedforward_model"] == "determined" and "overridden" not in ff
+
+
+def test_identify_says_what_the_flights_give_the_governor(tmp_path):
+    from sysid.identification.identify import identify
+    from sysid.identification.stage import summary_lines
+    from helpers.n4sid_data import ff_dataset, ff_segments
+
+    one_planner = ff_segments(np.random.default_rng(3), n_segments=3, seconds=20.0, lead=0)
+    model = identify([ff_dataset(s, sha) for s, sha in zip(one_planner, "abc")], order=6,
+                     inputs=("position", "velocity"))
+    lines = summary_lines(model, tmp_path)
+    assert any("offsets auto" in line for line in lines)
+    assert any("not determined" in line and "--no-feedforward" in line for line in lines)
