@@ -26,8 +26,9 @@ def test_one_thread_by_default_and_the_users_count_when_given(no_thread_settings
     with _blas_threads():
         assert _blas() == {1}
     monkeypatch.setenv("SYSID_BLAS_THREADS", "2")
-    with _blas_threads():
-        assert _blas() == {2}
+    with _blas_threads():  # every BLAS gets at most 2 (one built for fewer threads keeps its own)
+        got = _blas()
+        assert 2 in got and max(got) == 2, got
 
 
 def test_a_users_openblas_setting_is_left_alone(no_thread_settings, monkeypatch):
