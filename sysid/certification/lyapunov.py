@@ -238,14 +238,7 @@ def _solve(A, Ahat, G, options, errors: list[str], label: str) -> np.ndarray:
         Q = X
         cons = [Ahat @ Q + Q @ Ahat.T << 0, G @ Q @ G.T << np.eye(k), Q << np.eye(n) / options.eps_value]
         problem = cp.Problem(cp.Maximize(cp.log_det(Q)), cons)
-    for solver in dict.fromkeys([options.solver, "SCS"]):
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)
-                problem.solve(solver=solver)
-        except cp.error.SolverError as exc:
-            errors.append(f"{solver}{label}: {exc}")
-            continue
+    for solver in solved(problem, options.solver, errors, label):
         value = None
         if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and X.value is not None:
             value = _to_P(X.value, options.objective)
@@ -257,6 +250,22 @@ def _solve(A, Ahat, G, options, errors: list[str], label: str) -> np.ndarray:
         except InfeasibleSynthesis as exc:
             errors.append(f"{solver}{label} ({problem.status}): {exc}")
     raise InfeasibleSynthesis("no solver succeeded")
+
+
+def solved(problem, first: str, errors: list[str], label: str = ""):
+    """Solve ``problem`` with ``first``, then SCS; yields each solver's name once it has run (its
+    status is then on ``problem``).  A solver that raises is recorded in ``errors`` and skipped."""
+    import cvxpy as cp
+
+    for solver in dict.fromkeys([first, "SCS"]):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                problem.solve(solver=solver)
+        except cp.error.SolverError as exc:
+            errors.append(f"{solver}{label}: {exc}")
+            continue
+        yield solver
 
 
 def _to_P(value, objective):

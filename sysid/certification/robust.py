@@ -75,13 +75,12 @@ A leave-one-flight-out set is not an independent sample: its claim is for its mo
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from sysid.certification.geofence import Cylinder, Geofence, Wall
-from sysid.certification.lyapunov import SynthesisOptions, check_stable
+from sysid.certification.lyapunov import SynthesisOptions, check_stable, solved
 from sysid.errors import InfeasibleSynthesis
 
 DECAY_FRACTIONS = (0.3, 0.5, 0.7, 0.85, 0.95)
@@ -273,14 +272,7 @@ def common_lyapunov(A_list, G, decay: float, options: SynthesisOptions = Synthes
             Ah = (A + 0.5 * decay * np.eye(n)) / s
             cons.append(Ah.T @ P + P @ Ah << 0)
         problem = cp.Problem(cp.Minimize(cp.trace(P)), cons)
-        for solver in dict.fromkeys([options.solver, "SCS"]):
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", UserWarning)
-                    problem.solve(solver=solver)
-            except cp.error.SolverError as exc:
-                errors.append(f"{solver}: {exc}")
-                continue
+        for solver in solved(problem, options.solver, errors):
             if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and P.value is not None \
                     and np.all(np.isfinite(P.value)):
                 Pv = 0.5 * (P.value + P.value.T)
