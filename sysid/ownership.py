@@ -108,14 +108,9 @@ def foreign_file(path: str | os.PathLike) -> str | None:
     ``"has no record of being written by sysid (.sysid-files.json beside it)"``.
     """
     path = Path(os.path.abspath(path))
-    try:
-        mode = os.lstat(path).st_mode
-    except FileNotFoundError:
-        return None
-    if stat.S_ISLNK(mode):
-        return "is a symbolic link"
-    if not stat.S_ISREG(mode):
-        return "is not a regular file"
+    present, problem = _present_as(path, stat.S_ISREG, "regular file")
+    if not present or problem:
+        return problem
     directory, rel = path.parent, path.name
     for _ in range(_LEVELS):
         files, _own = _read_record(directory)
@@ -178,15 +173,22 @@ def foreign(path: str | os.PathLike, *, content: bool = True) -> str | None:
     ``"is a symbolic link"``, ``"holds model.json, changed since sysid wrote it"``.
     """
     path = Path(path)
+    present, problem = _present_as(path, stat.S_ISDIR, "directory")
+    if not present or problem:
+        return problem
+    return _foreign_dir(path, "", content)
+
+
+def _present_as(path: Path, is_kind, kind: str) -> tuple[bool, str | None]:
+    """``(exists, problem)``: whether ``path`` exists (not following a link), and why it is not a
+    ``kind`` (``is_kind`` tests its mode) -- a symbolic link never is."""
     try:
         mode = os.lstat(path).st_mode
     except FileNotFoundError:
-        return None
+        return False, None
     if stat.S_ISLNK(mode):
-        return "is a symbolic link"
-    if not stat.S_ISDIR(mode):
-        return "is not a directory"
-    return _foreign_dir(path, "", content)
+        return True, "is a symbolic link"
+    return True, (None if is_kind(mode) else f"is not a {kind}")
 
 
 def _foreign_dir(root: Path, shown: str, content: bool) -> str | None:
