@@ -260,6 +260,18 @@ def _lagged_products(u: np.ndarray, y: np.ndarray, s: int):
     return F, pad[:N]
 
 
+def gram_factor(G: np.ndarray):
+    """The lower-triangular factor ``L L^T = G`` of a normalised Hankel Gram matrix, by Cholesky of
+    its equilibrated form, or None when that is too ill-conditioned to trust (equilibrated
+    condition number above ~1e12: the caller falls back to the QR of the data)."""
+    d = np.sqrt(np.maximum(np.diag(G), 1e-300))
+    try:
+        Ls = np.linalg.cholesky(G / np.outer(d, d))
+    except np.linalg.LinAlgError:
+        return None
+    return Ls * d[:, None] if float(np.min(np.abs(np.diag(Ls)))) > 1e-6 else None
+
+
 def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = DEFAULT_CHUNK,
                   budget: float = 1e9, constant: bool = False, progress=None) -> tuple[np.ndarray, int, str]:
     """Lower-triangular ``L`` with ``L L^T = H H^T / J``, by streaming QR or structured correlation.
@@ -287,15 +299,9 @@ def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = 
         method = "qr" if 2.0 * J * k * k <= budget else "correlation"
     if method == "correlation":
         G, J = hankel_gram(segments, horizon, chunk, constant, progress)
-        G = G / max(J, 1)
-        d = np.sqrt(np.maximum(np.diag(G), 1e-300))
-        try:
-            Ls = np.linalg.cholesky(G / np.outer(d, d))
-            smallest = float(np.min(np.abs(np.diag(Ls))))
-        except np.linalg.LinAlgError:
-            smallest = 0.0
-        if smallest > 1e-6:  # equilibrated condition number below ~1e12
-            return Ls * d[:, None], J, "correlation"
+        L = gram_factor(G / max(J, 1))
+        if L is not None:
+            return L, J, "correlation"
         method = "qr"
     if method != "qr":
         raise ValueError(f"method must be 'auto', 'qr' or 'correlation', got {method!r}")
@@ -425,15 +431,9 @@ class SegmentFactors:
         which = range(len(self.segments)) if which is None else list(which)
         J = sum(self.J[s] for s in which)
         if self.method == "correlation":
-            G = sum(self._G[s] for s in which) / max(J, 1)
-            d = np.sqrt(np.maximum(np.diag(G), 1e-300))
-            try:
-                Ls = np.linalg.cholesky(G / np.outer(d, d))
-                smallest = float(np.min(np.abs(np.diag(Ls))))
-            except np.linalg.LinAlgError:
-                smallest = 0.0
-            if smallest > 1e-6:
-                return Ls * d[:, None], J, "correlation"
+            L = gram_factor(sum(self._G[s] for s in which) / max(J, 1))
+            if L is not None:
+                return L, J, "correlation"
         acc = StreamingR(self.height)
         for s in which:
             acc.add(self._qr(s))
