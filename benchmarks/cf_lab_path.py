@@ -70,8 +70,6 @@ def _segments(datasets):
 
 
 def _fit(segments):
-    import dataclasses as dc
-
     from sysid.identification.missing import fit_with_missing
     from sysid.identification.n4sid import N4SID
 
@@ -81,7 +79,7 @@ def _fit(segments):
     else:
         est = N4SID(**opts).fit(segments)
     names = ("ref_x", "ref_y", "ref_z", "ref_vx", "ref_vy", "ref_vz")
-    return dc.replace(est.model_, inputs=names)
+    return dataclasses.replace(est.model_, inputs=names)
 
 
 def _joined(segments):
@@ -156,7 +154,7 @@ def lab_path(data: Path, work: Path, objective: str = "trace") -> dict:
         return out
     bundle = load_bundle(work / "bundle.json")
     run, _ = fly(bundle, "across", ScenarioOptions(plant="model", requests=REQUESTS, circulation=1.0))
-    m = run.metrics() if callable(getattr(run, "metrics", None)) else run.metrics
+    m = run.metrics
     out["zero_feedforward_model"] = doc["model"]["feedforward"].get("zero_feedforward_model")
     out["scenario"] = {"arrival_time_s": m.get("arrival_time"), "held_steps": m.get("held_steps"),
                        "violation_steps": m.get("violation_steps"), "closest_m": _round(m.get("closest", {}), 3),

@@ -37,7 +37,7 @@ _CHUNK = 65536
 
 
 def _normal_equations(p, v, dt, taps):
-    """X'X, X'v, v'v and the row count of the regression of ``v[k]`` on ``dp[k - j] / dt``,
+    """X'X, X'v and v'v of the regression of ``v[k]`` on ``dp[k - j] / dt``,
     ``j = 0..taps`` (``dp[k] = p[k+1] - p[k]``, the forward difference: a smooth reference's
     derivative), accumulated in chunks (bounded memory)."""
     dp = np.diff(np.asarray(p, float)) / dt
@@ -46,7 +46,7 @@ def _normal_equations(p, v, dt, taps):
     rows = dp.size - width + 1
     XtX, Xtv, vtv = np.zeros((width, width)), np.zeros(width), 0.0
     if rows <= 0:
-        return XtX, Xtv, vtv, 0
+        return XtX, Xtv, vtv
     windows = np.lib.stride_tricks.sliding_window_view(dp, width)
     target = v[taps: taps + rows]
     for a in range(0, rows, _CHUNK):
@@ -55,7 +55,7 @@ def _normal_equations(p, v, dt, taps):
         XtX += X.T @ X
         Xtv += X.T @ t
         vtv += float(t @ t)
-    return XtX, Xtv, vtv, rows
+    return XtX, Xtv, vtv
 
 
 def _unexplained(XtX, Xtv, vtv) -> float:
@@ -102,7 +102,7 @@ def evidence(segments, *, has_velocity_input: bool) -> dict:
         rms = np.sqrt(np.mean(u[:, 3:6] ** 2, axis=0))
         own = []
         for a in range(3):
-            XtX, Xtv, vtv, _ = _normal_equations(u[:, a], u[:, 3 + a], dt, taps)
+            XtX, Xtv, vtv = _normal_equations(u[:, a], u[:, 3 + a], dt, taps)
             own.append(_unexplained(XtX, Xtv, vtv))
             for j, val in enumerate((XtX, Xtv, vtv)):
                 pooled[a][j] = pooled[a][j] + val

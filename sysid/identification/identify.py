@@ -131,7 +131,7 @@ def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, prog
         "version": __version__,
     }
     decisions = dict(model.decisions)
-    decisions["feedforward"] = _feedforward_evidence(datasets, holdout, inputs)
+    decisions["feedforward"] = _feedforward_evidence(datasets, {s.name for s in train}, inputs)
     if missing is not None:
         decisions["missing_outputs"] = missing
     if val:
@@ -139,12 +139,11 @@ def identify(datasets: list[Dataset], *, holdout: str = "last", paths=None, prog
     return dataclasses.replace(model, provenance=provenance, decisions=decisions)
 
 
-def _feedforward_evidence(datasets, holdout, inputs) -> dict:
-    """:func:`sysid.identification.feedforward.evidence` on the training segments with both
-    references (a flight without a velocity reference flew without feed-forward: zeros)."""
+def _feedforward_evidence(datasets, train: set, inputs) -> dict:
+    """:func:`sysid.identification.feedforward.evidence` on the training segments (names ``train``)
+    with both references (a flight without a velocity reference flew without feed-forward: zeros)."""
     from sysid.identification.feedforward import evidence
 
-    train = {s.name for s in split_segments(datasets, holdout)[0]}
     segs = []
     for ds in datasets:
         if "velocity" in ds.input_names():

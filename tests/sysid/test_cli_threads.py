@@ -23,8 +23,12 @@ def no_thread_settings(monkeypatch):
 
 
 def test_one_thread_by_default_and_the_users_count_when_given(no_thread_settings, monkeypatch):
-    with _blas_threads():
-        assert _blas() == {1}
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=2, user_api="blas"):  # what a threaded OpenBLAS would run with
+        assert 2 in _blas()
+        with _blas_threads():
+            assert _blas() == {1}
     monkeypatch.setenv("SYSID_BLAS_THREADS", "2")
     with _blas_threads():  # every BLAS gets at most 2 (one built for fewer threads keeps its own)
         got = _blas()
