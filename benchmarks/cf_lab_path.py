@@ -153,12 +153,15 @@ def lab_path(data: Path, work: Path, objective: str = "trace") -> dict:
         out["refused"] = f"{type(exc).__name__}: {exc}"[:600]
         return out
     bundle = load_bundle(work / "bundle.json")
-    run, _ = fly(bundle, "across", ScenarioOptions(plant="model", requests=REQUESTS, circulation=1.0))
-    m = run.metrics
     out["zero_feedforward_model"] = doc["model"]["feedforward"].get("zero_feedforward_model")
-    out["scenario"] = {"arrival_time_s": m.get("arrival_time"), "held_steps": m.get("held_steps"),
-                       "violation_steps": m.get("violation_steps"), "closest_m": _round(m.get("closest", {}), 3),
-                       "requests_reached": [r["error_at_end"] < 0.05 for r in m.get("requests", [])]}
+    out["bundle_states"] = bundle.n_states
+    out["input_delay_s"] = None if bundle.input_delay is None else [round(float(x), 3) for x in bundle.input_delay]
+    for key, plant in (("scenario", "model"), ("scenario_sim", "crazyflie")):
+        run, _ = fly(bundle, "across", ScenarioOptions(plant=plant, requests=REQUESTS, circulation=1.0))
+        m = run.metrics
+        out[key] = {"plant": plant, "arrival_time_s": m.get("arrival_time"), "held_steps": m.get("held_steps"),
+                    "violation_steps": m.get("violation_steps"), "closest_m": _round(m.get("closest", {}), 3),
+                    "requests_reached": [r["error_at_end"] < 0.05 for r in m.get("requests", [])]}
     return out
 
 

@@ -60,6 +60,11 @@ import numpy as np
 
 SCHEMA_MAJOR = 1
 SCHEMA_MINOR = 3
+DELAY_MAJOR = 2
+"""The schema major of a bundle whose model has an input delay (``model.input_delay``): its runtime
+must predict over the delay (:mod:`erg.delay`), so a runtime that reads only major 1 refuses it
+rather than fly it as if undelayed.  A 2.x bundle has every 1.3 section."""
+SCHEMA_MAJORS = (SCHEMA_MAJOR, DELAY_MAJOR)
 FRAME_SINCE_MINOR = 2
 """The first schema minor whose bundles must state their frame."""
 ROBUST_SINCE_MINOR = 3
@@ -164,6 +169,8 @@ class Bundle:
     overlaps : tuple of Overlap, the cell graph's edges
     frame : dict, the ``frame`` section (schema 1.2; see :mod:`erg.frames`), with ``recorded``
         True; for an older bundle ``{"name": "ned", "axes": ..., "recorded": False}``
+    input_delay : ndarray (3,) or None, delay of each reference into the plant [s] (schema 2,
+        ``model.input_delay``); the runtime predicts over it (:mod:`erg.delay`).  None: no delay
     robust : dict or None, the ``robust`` section (schema 1.3): the model set, ``w``, the tightening per
         constraint and the claim in words; ``constraints`` are then the tightened ones
     u0, y0 : ndarray (3,), the model's input and output offsets (``model.u0``, ``model.y0``;
@@ -200,6 +207,7 @@ class Bundle:
     y0: np.ndarray | None = None
     start: np.ndarray | None = None
     robust: dict | None = None
+    input_delay: np.ndarray | None = None
 
     @property
     def n_states(self) -> int:
@@ -295,12 +303,40 @@ def _check_version(doc) -> str:
     parts = version.split(".")
     if len(parts) != 3 or not all(p.isdigit() for p in parts):
         raise _Refused(f"schema_version {version!r} is not MAJOR.MINOR.PATCH")
-    if int(parts[0]) != SCHEMA_MAJOR:
+    if int(parts[0]) not in SCHEMA_MAJORS:
         raise _Refused(
             f"unknown schema major version {parts[0]} (schema_version {version!r}); "
-            f"this runtime reads major {SCHEMA_MAJOR}"
+            f"this runtime reads majors {', '.join(map(str, SCHEMA_MAJORS))}"
         )
     return version
+
+
+def _since(version: str, minor: int) -> bool:
+    """Whether ``version`` has the sections of schema ``1.minor`` (every 2.x has all of 1.3's)."""
+    major, mnr = (int(p) for p in version.split(".")[:2])
+    return major >= DELAY_MAJOR or mnr >= minor
+
+
+def _input_delay(doc, version, dt) -> np.ndarray | None:
+    """``model.input_delay.seconds`` (3,) of a major-2 bundle; None for major 1 (which must have none)."""
+    entry = doc["model"].get("input_delay")
+    if int(version.split(".")[0]) < DELAY_MAJOR:
+        if entry is not None:
+            raise _Refused(f"model.input_delay needs schema {DELAY_MAJOR}.0 or later (schema_version {version!r}): "
+                           "a runtime of major 1 would fly it as if undelayed")
+        return None
+    if not isinstance(entry, dict):
+        raise _Refused(f"a schema {DELAY_MAJOR} bundle must give model.input_delay (samples, seconds)")
+    samples = _get(doc, "model.input_delay.samples")
+    if (not isinstance(samples, list) or len(samples) != 3
+            or not all(isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in samples)):
+        raise _Refused(f"model.input_delay.samples must be 3 integers >= 0, got {samples!r:.60}")
+    seconds = _array(_get(doc, "model.input_delay.seconds"), (3,), "model.input_delay.seconds")
+    if not any(samples):
+        raise _Refused("model.input_delay: every delay is 0 (write schema 1 without input_delay)")
+    if np.max(np.abs(seconds - np.asarray(samples, dtype=float) * dt)) > 1e-9 * max(1.0, float(seconds.max())):
+        raise _Refused(f"model.input_delay.seconds {seconds.tolist()} is not samples x model.dt ({dt!r})")
+    return seconds
 
 
 def _check_finite(value, where="") -> None:
@@ -452,7 +488,7 @@ def _verify(doc) -> Bundle:
     frame = _frame(doc, version)
     robust = None
     if "robust" in doc:
-        if int(version.split(".")[1]) < ROBUST_SINCE_MINOR:
+        if not _since(version, ROBUST_SINCE_MINOR):
             raise _Refused(f"a robust section needs schema 1.{ROBUST_SINCE_MINOR} or later (schema_version {version!r})")
         why = robust_section_problem(doc["robust"], walls, cylinders)
         if why:
@@ -466,7 +502,7 @@ def _verify(doc) -> Bundle:
         S=S, offset=offset, E=E, e0=e0, walls=walls, cylinders=cylinders, certificates=certificates,
         kappa=erg["kappa"], eta=erg["eta"], zeta=erg["zeta"], delta=erg["delta"],
         estimator=estimator, raw=doc, families=families, cells=cells, overlaps=overlaps,
-        frame=frame, u0=u0, y0=y0, start=start, robust=robust,
+        frame=frame, u0=u0, y0=y0, start=start, robust=robust, input_delay=_input_delay(doc, version, dt),
     )
 
 
@@ -474,7 +510,7 @@ def _frame(doc, version) -> dict:
     from . import frames
 
     if "frame" not in doc:
-        if int(version.split(".")[1]) >= FRAME_SINCE_MINOR:
+        if _since(version, FRAME_SINCE_MINOR):
             raise _Refused(f"missing key frame (required since schema 1.{FRAME_SINCE_MINOR}: the axes the "
                            "constraints are in)")
         return {"name": frames.BUNDLE_FRAME, "axes": dict(frames.NED_AXES), "paper_frame": True,

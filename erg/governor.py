@@ -69,6 +69,7 @@ from operator import sub as _sub
 
 import numpy as np
 
+from .delay import DelayPredictor
 from .margins import Margins
 from .navigation import NavigationField
 from .updates import MOVING_DT_MAX, DynamicGeofence
@@ -198,6 +199,11 @@ class Governor:
     then amplify their different last bits into different references; ``erg.c`` takes the
     same path.
 
+    Input delay (a bundle of schema 2, ``bundle.input_delay``): the ERG runs on the plant state
+    predicted over the delay from the references already sent (:mod:`erg.delay`), and ``step``
+    returns what flight code sends: each reference channel late by the largest delay less its
+    own, so all reach the plant after the same delay.  :attr:`v` is the governor's reference.
+
     Examples
     --------
     >>> gov = Governor(bundle)                      # doctest: +SKIP
@@ -227,6 +233,10 @@ class Governor:
         # (every loadable bundle with S != I has C A S = [0 I]: erg.bundle and erg_init check it)
         self._CB = CB if (not self._identity_map and reads_CA and CB.any()) else None
         self._h_max = 0.5 * (float(bundle.zeta) - float(bundle.delta))
+        delay = getattr(bundle, "input_delay", None)
+        # an input delay: the ERG runs on the plant state predicted over it (erg.delay)
+        self._delay = None if delay is None else DelayPredictor(bundle.A, bundle.E, bundle.e0, delay)
+        self._sent = None  # what the last step returned (a delayed bundle sends some channels late)
         self._setup_observer(bundle)
         self._setup_kernel()
         G = self.margins.G
@@ -286,6 +296,9 @@ class Governor:
             self._v = v0
         self._gamma_v = None
         self._z = None
+        self._sent = None
+        if self._delay is not None:
+            self._delay.reset(self._v)
 
     @_QUIET
     def step(self, x, p_des, dt) -> np.ndarray:
@@ -382,13 +395,23 @@ class Governor:
             p = x[:3]
             v = self._G_inv @ (p - mg.g0) if self._G_inv is not None else p.copy()
             self._gamma_v = None
+        dl = self._delay
+        acting = v  # the reference that acts on the plant now
+        if dl is not None:
+            if dl.started():
+                dl.push(dt, v)  # v was in force since the last step
+            else:
+                dl.start(v)  # the first step: at rest under v before it
+            acting = dl.acting()
         if self._identity_map:
             xm = x
         else:
             y = x - self.offset if self._has_offset else x
             if self._CB is not None:
-                y = np.concatenate((y[:3], y[3:] - self._CB @ v))
-            xm = self.S @ y if self._U is None else self._model_state(y, v, dt)
+                y = np.concatenate((y[:3], y[3:] - self._CB @ acting))
+            xm = self.S @ y if self._U is None else self._model_state(y, acting, dt)
+        if dl is not None:
+            xm = dl.predict(xm)  # the plant state when the reference chosen now reaches it
         # per-constraint values as lists of floats (tiny arrays cost more in numpy overhead)
         gamma = self._gamma_v if self._gamma_v is not None else mg.gamma(v).tolist()
         n, nz = self._n, self._nz
@@ -447,12 +470,14 @@ class Governor:
         self._v = v
         self._gamma_v = gamma
         if self._U is not None:
-            self._v_prev = v
+            self._v_prev = v if dl is None else acting  # the plant's input until the next step
         self._last = (status, reason, v, delta, fraction, gamma, V, margin, x, rho, rho_a, rep, circ, xm)
         self._diag = None
+        out = v.copy() if dl is None else dl.output(v)
+        self._sent = out
         if status in ("violation", "error") and self.raise_on_error:
             raise GovernorError(reason)
-        return v.copy()
+        return out.copy()
 
     def _paced_step(self, v, rho, h, dt, e, z_v, gamma, V, margin):
         """The step while moving cylinders are in force (the pacing rule of :mod:`erg.updates`).
@@ -640,9 +665,10 @@ class Governor:
             v = np.full(3, np.nan)
         else:
             v = self._v.copy()
+        sent = v if self._sent is None or self._delay is None else self._sent.copy()
         last = self._last
         self._last = (status, reason, v, 0.0, 0.0) + last[5:]
         self._diag = None
         if self.raise_on_error:
             raise GovernorError(reason)
-        return v.copy()
+        return sent.copy()

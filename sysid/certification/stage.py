@@ -12,6 +12,7 @@ from pathlib import Path
 
 from sysid.certification.lyapunov import OBJECTIVES
 from sysid.errors import InfeasibleSynthesis
+from sysid.identification.delay import undelay
 from sysid.options import Options, number, option, optional
 
 
@@ -53,7 +54,8 @@ def certify_model(model, fence, options: SynthesizeOptions | None = None, *, mod
         raise ModelFormatError(model_source, "needs the continuous matrices (certificates are continuous-time)")
     if model.continuous.C.shape[0] != 3:
         raise ModelFormatError(model_source, f"expected 3 position outputs, got {model.continuous.C.shape[0]}")
-    A, C = model.continuous.A, model.continuous.C
+    plant = undelay(model)[0]  # input-delay states are not certified: the runtime predicts over them
+    A, C = plant.continuous.A, plant.continuous.C
     so = options.synthesis_options()
     try:
         return certify(A, C, fence, so), certify_families(A, C, fence, so)
@@ -65,16 +67,8 @@ def _fix(model, options) -> str:
     """What would give a certificate when the SDP does not converge (no dead end: issue 23 item 4)."""
     if options.objective == "lyapunov":
         return ""
-    n = int(model.continuous.A.shape[0])
-    delay = model.delay or {}
-    lags = {a: int(d.get("samples", 0)) for a, d in delay.items() if isinstance(d, dict) and d.get("samples")}
-    size = ""
-    if lags:
-        given = ", ".join(f"{a}={k}" for a, k in lags.items())
-        size = (f"; this {n}-state model holds input-delay states (delay {given} samples, one chain per input): "
-                f"a smaller given delay (--delay N) or none makes the SDP smaller")
-    return (f"{size}; objective 'lyapunov' (--objective lyapunov, closed form) certifies any stable model, "
-            f"more conservatively")
+    return ("; objective 'lyapunov' (--objective lyapunov, closed form) certifies any stable model, "
+            "more conservatively")
 
 
 def certify_robust(mset, fence, w, options: SynthesizeOptions | None = None, *, source="model set"):
@@ -104,6 +98,10 @@ def certify_robust(mset, fence, w, options: SynthesizeOptions | None = None, *, 
         raise InputError(source, "the geofence declares run-time families or cells, which are certified on the "
                          "nominal model only; robust certificates cover its fixed walls and cylinders (remove them)")
     nominal = mset.nominal
+    if nominal.delay:
+        raise InputError(source, "robust certificates of a model with an input delay are not supported: the model "
+                         "set's members hold their delay as states; identify with a given delay of 0 (--delay 0) "
+                         "for a robust bundle, or certify the nominal model")
     if nominal.continuous is None or nominal.continuous.C.shape[0] != 3:
         from sysid.errors import ModelFormatError
 
@@ -207,7 +205,8 @@ def run(model, geofence, out, options: SynthesizeOptions | None = None):
     else:
         certs, families = certify_model(loaded, fence, options, model_source=str(model))
         fence_out = fence
-    A, C = loaded.continuous.A, loaded.continuous.C
+    plant = undelay(loaded)[0]
+    A, C = plant.continuous.A, plant.continuous.C
     write_certificates(Path(out) / "certificates.json", A, C, fence_out, options.synthesis_options(), certs,
                        families, robust)
     written(Path(out) / "certificates.json")  # sysid's own: the next run may replace it, a hand edit not

@@ -33,6 +33,8 @@ class LinearPlant:
     u0 (m,), y0 (3,) : operating point (inputs, positions [m])
     position_inputs : tuple of int, the columns of ``B``/``D`` fed with ``v`` (x, y, z)
     source : str, where the model came from (for metrics.json)
+    delay : ndarray (m,) or None, pure input delay of each input [s] (a model identified with an
+        input delay: its plant, without the delay states, and the delay itself, exact at any frame rate)
     """
 
     A: np.ndarray
@@ -43,6 +45,7 @@ class LinearPlant:
     y0: np.ndarray
     position_inputs: tuple
     source: str
+    delay: np.ndarray | None = None
 
     @property
     def n_states(self) -> int:
@@ -67,8 +70,10 @@ def plant_of_bundle(bundle) -> LinearPlant:
     model = bundle.raw.get("model") or {}
     u0 = np.asarray(model.get("u0", np.zeros(3)), dtype=float)
     y0 = np.asarray(model.get("y0", np.zeros(3)), dtype=float)
+    delay = getattr(bundle, "input_delay", None)
     return LinearPlant(np.asarray(bundle.A, float), np.asarray(bundle.B, float), np.asarray(bundle.C, float),
-                       np.asarray(bundle.D, float), u0, y0, (0, 1, 2), "bundle")
+                       np.asarray(bundle.D, float), u0, y0, (0, 1, 2), "bundle",
+                       None if delay is None else np.asarray(delay, dtype=float))
 
 
 def plant_of_model(path) -> LinearPlant:
@@ -77,10 +82,11 @@ def plant_of_model(path) -> LinearPlant:
     Its inputs must include ``ref_x``, ``ref_y``, ``ref_z``; any others (velocity or acceleration
     feed-forward) are fed zero.  Refused (one line naming the file): a model without those inputs,
     not of three position outputs, or not stable (a plant that diverges by itself)."""
+    from sysid.identification.delay import undelay
     from sysid.identification.model import load_model
 
     try:
-        model = load_model(path)
+        model, delays = undelay(load_model(path))  # a delay as a pure delay, not as lag states
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ScenarioError(path, f"cannot read the plant model: {exc}") from None
     c = model.continuous
@@ -100,7 +106,8 @@ def plant_of_model(path) -> LinearPlant:
         raise ScenarioError(path, "the plant model is not stable (an eigenvalue of A with real part >= 0)")
     u0 = np.zeros(B.shape[1]) if model.u0 is None else np.asarray(model.u0, dtype=float).reshape(-1)
     y0 = np.zeros(3) if model.y0 is None else np.asarray(model.y0, dtype=float).reshape(-1)
-    return LinearPlant(A, B, C, D, u0, y0, cols, str(path))
+    delay = np.asarray(delays, dtype=float) * float(model.dt) if any(delays) else None
+    return LinearPlant(A, B, C, D, u0, y0, cols, str(path), delay)
 
 
 @dataclass(frozen=True)
@@ -136,8 +143,8 @@ def fly_model(plant: LinearPlant, program, governor, *, rate_hz: float, start=No
     rng = np.random.default_rng(seed)
     dt = 1.0 / float(rate_hz)
     n, m = plant.n_states, plant.B.shape[1]
-    M = scipy.linalg.expm(np.block([[plant.A, plant.B], [np.zeros((m, n + m))]]) * dt)
-    Ad, Bd = M[:n, :n], M[:n, n:]
+    Ad, Bd = _zoh(plant.A, plant.B, dt)
+    late = _Delayed(plant, dt)
     p0 = np.asarray(program.at(np.array([0.0]))[0] if start is None else start, dtype=float)
     # at rest at the start: the reference whose equilibrium position is p0 (p_bar(v) = G v + base)
     cols = list(plant.position_inputs)
@@ -148,6 +155,7 @@ def fly_model(plant: LinearPlant, program, governor, *, rate_hz: float, start=No
     except np.linalg.LinAlgError:
         raise ScenarioError("plant", "the plant model's DC gain from the references to the positions is singular")
     dx = plant.equilibrium(v)
+    late.reset(plant.input_of(v) - plant.u0)
     steps = int(np.floor(float(program.end) / dt + 1e-9)) + 1
     t = np.arange(steps) * dt
     truth = np.zeros((steps, 3))
@@ -160,8 +168,56 @@ def fly_model(plant: LinearPlant, program, governor, *, rate_hz: float, start=No
         v = np.asarray(governor(float(t[k]), meas[k], q_nan, p_des[k]), dtype=float)
         if not np.all(np.isfinite(v)):
             raise ScenarioError("plant", f"the governor returned a non-finite reference at t = {t[k]:.3f} s")
-        dx = Ad @ dx + Bd @ (plant.input_of(v) - plant.u0)
+        dx = Ad @ dx + late.drive(plant.input_of(v) - plant.u0, Bd)
     meta = {"plant": "model", "model": plant.source, "n_states": int(n), "rate_hz": float(rate_hz),
             "noise_m": float(noise), "seed": int(seed), "feedforward": "zero",
             "start": p0.tolist()}
     return ModelFlight(t, truth, meas, meta)
+
+
+def _zoh(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(exp(A h), int_0^h exp(A s) ds B)``."""
+    n, m = B.shape
+    M = scipy.linalg.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * h)
+    return M[:n, :n], M[:n, n:]
+
+
+class _Delayed:
+    """The input term of one frame of a plant with a pure input delay ``tau_j = (q_j + f_j) dt``.
+
+    Over a frame, input ``j`` is the one sent ``q_j + 1`` frames ago for the first ``f_j dt`` and the
+    one sent ``q_j`` frames ago for the rest: ``B_old[:, j] = exp(A (1 - f) dt) Gamma(f dt) B_j``,
+    ``B_new[:, j] = Gamma((1 - f) dt) B_j``, exact for piecewise-constant references.
+    """
+
+    def __init__(self, plant: LinearPlant, dt: float):
+        self.delay = plant.delay
+        if self.delay is None:
+            return
+        A, B = plant.A, plant.B
+        n, m = B.shape
+        steps = np.asarray(self.delay, dtype=float) / dt
+        self.q = np.floor(steps + 1e-9).astype(int)
+        f = np.clip(steps - self.q, 0.0, 1.0)
+        f[f < 1e-9] = 0.0
+        self.B_old, self.B_new = np.zeros((n, m)), np.zeros((n, m))
+        for j in range(m):
+            Phi_rest, G_rest = _zoh(A, B[:, [j]], (1.0 - f[j]) * dt)
+            _, G_first = _zoh(A, B[:, [j]], f[j] * dt)
+            self.B_new[:, j] = G_rest[:, 0]
+            self.B_old[:, j] = (Phi_rest @ G_first)[:, 0]
+        self.depth = int(self.q.max()) + 2
+
+    def reset(self, u) -> None:
+        if self.delay is not None:
+            self.sent = [np.array(u, dtype=float)] * self.depth  # newest last: at rest under u before
+
+    def drive(self, u, Bd) -> np.ndarray:
+        """The input term of the frame in which ``u`` is sent."""
+        if self.delay is None:
+            return Bd @ u
+        self.sent = self.sent[1:] + [np.array(u, dtype=float)]
+        cols = np.arange(len(u))
+        new = np.array([self.sent[-1 - k] for k in self.q])[cols, cols]
+        old = np.array([self.sent[-2 - k] for k in self.q])[cols, cols]
+        return self.B_new @ new + self.B_old @ old

@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from erg.bundle import ROBUST_SINCE_MINOR, SCHEMA_MAJOR, SCHEMA_MINOR, content_digest, equilibrium_of, state_map_of
+from erg.bundle import (DELAY_MAJOR, ROBUST_SINCE_MINOR, SCHEMA_MAJOR, SCHEMA_MINOR, content_digest, equilibrium_of,
+                        state_map_of)
 
 from sysid import __version__
 from sysid.atomic import write_json
@@ -29,11 +30,14 @@ from sysid.digest import file_sha256  # noqa: F401  (the one content hash; re-ex
 from sysid.certification.certificates import CertificateSet, CertificatesFormatError, check_certificate, cover_for
 from sysid.errors import InputError, ModelFormatError
 from sysid.certification.geofence import Geofence
+from sysid.identification.delay import undelay
 
 SCHEMA_VERSION = f"{SCHEMA_MAJOR}.{SCHEMA_MINOR}.0"
 """The newest schema this writer knows (1.3: robust certificates).  A bundle declares the oldest minor
 that describes it: 1.3 with a ``robust`` section, 1.2 without (as before)."""
 NOMINAL_SCHEMA_VERSION = f"{SCHEMA_MAJOR}.{ROBUST_SINCE_MINOR - 1}.0"
+DELAY_SCHEMA_VERSION = f"{DELAY_MAJOR}.0.0"
+"""A bundle with an input delay (``model.input_delay``): a runtime of major 1 must refuse it."""
 
 
 @dataclass(frozen=True)
@@ -140,6 +144,12 @@ FEEDFORWARD_NOTE = (
     "acceleration feed-forward: the model, equilibrium map and certificates of this bundle are those of "
     "the identified system driven by the position reference alone"
 )
+DELAY_NOTE = (
+    "the model is the identified plant without its input-delay states; the references reach it "
+    "these delays after they are sent, and the runtime predicts the plant state over the delay "
+    "(erg.delay) and sends each reference late by the largest delay less its own, so the "
+    "certificates of the plant hold (docs/governor.md, Input delay)"
+)
 
 
 def governed_model(model):
@@ -169,7 +179,10 @@ def model_section(model) -> dict:
     from sysid.identification.realization import c2d_zoh
 
     identified_inputs = list(model.inputs)
-    model = governed_model(model)
+    identified_delay = model.delay
+    plant, delays = undelay(model)  # before the position columns: every input's chain goes
+    delays = [delays[j] for j in plant.position_columns()]
+    model = governed_model(plant)
     c = model.continuous
     if c is None:
         raise ModelFormatError("model", "the bundle needs the continuous matrices (certificates are continuous-time)")
@@ -178,7 +191,7 @@ def model_section(model) -> dict:
         raise ModelFormatError("model", f"expected 3 inputs and 3 position outputs, got {m} and {p}")
     if model.dt is None:
         raise ModelFormatError("model", "dt is needed for the discrete model of the bundle")
-    if model.discrete is not None and not model.delay:
+    if model.discrete is not None:
         Ad, Bd = model.discrete.A, model.discrete.B
     else:
         Ad, Bd = c2d_zoh(c.A, c.B, model.dt)
@@ -199,8 +212,17 @@ def model_section(model) -> dict:
         "identified_inputs": identified_inputs,
         "feedforward": {"velocity": "zero", "acceleration": "zero", "requirement": FEEDFORWARD_NOTE,
                         **_feedforward_evidence(model)},
-        "delay": model.delay,
+        "delay": identified_delay,
+        **({"input_delay": {"samples": [int(k) for k in delays],
+                            "seconds": [int(k) * float(model.dt) for k in delays],
+                            "handling": DELAY_NOTE}} if any(delays) else {}),
     }
+
+
+def certified_model(model):
+    """The model the certificates are for: the identified one without its input-delay states
+    (:func:`sysid.identification.delay.undelay`; the runtime predicts over the delay)."""
+    return undelay(model)[0]
 
 
 def _feedforward_evidence(model) -> dict:
@@ -298,10 +320,15 @@ def build_bundle(model, certificates: CertificateSet, *, geofence: Geofence | No
                                "to bundle it anyway, recorded")
     if refusal:
         section["feedforward"]["overridden"] = True
-    A = np.asarray(model.continuous.A, float)
-    C = np.asarray(model.continuous.C, float)
+    plant = certified_model(model)
+    A = np.asarray(plant.continuous.A, float)
+    C = np.asarray(plant.continuous.C, float)
     if certificates.A.shape != A.shape or not np.allclose(certificates.A, A, rtol=0, atol=1e-12) \
             or not np.allclose(certificates.C, C, rtol=0, atol=1e-12):
+        if plant is not model and certificates.A.shape == model.continuous.A.shape:
+            raise CertificatesFormatError(source, "the certificates are for the model with its input-delay states; "
+                                          "the bundle certifies the plant without them (the runtime predicts over "
+                                          "the delay): re-run sysid synthesize on this model")
         raise CertificatesFormatError(source, "the certificates were computed for a different model (A or C differ)")
     fence = certificates.geofence
     robust = certificates.robust
@@ -322,7 +349,8 @@ def build_bundle(model, certificates: CertificateSet, *, geofence: Geofence | No
                          "bundle": {**asdict(erg), "estimator": asdict(estimator)}}
     provenance_params.update(parameters or {})
     doc = {
-        "schema_version": SCHEMA_VERSION if robust is not None else NOMINAL_SCHEMA_VERSION,
+        "schema_version": (DELAY_SCHEMA_VERSION if "input_delay" in section
+                           else SCHEMA_VERSION if robust is not None else NOMINAL_SCHEMA_VERSION),
         "created_at": created_at or datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "producer": {"name": "sysid", "version": __version__, "git_revision": git_revision()},
         "provenance": {

@@ -337,7 +337,8 @@ class StateSpaceModel:
         out = np.full((dataset.position.shape[0], self.n_outputs), np.nan)
         for s in dataset.segments:
             sl = slice(s.start, s.stop)
-            out[sl] = predict_from_measured(self, u[sl], dataset.position[sl], dataset.velocity[sl], int(horizon))
+            out[sl] = predict_from_measured(self, u[sl], dataset.position[sl], dataset.velocity[sl], int(horizon),
+                                            dataset.measured[sl])
         return out
 
     # -- steady state ----------------------------------------------------------------

@@ -83,7 +83,13 @@ def test_created_at_is_not_hashed(tmp_path, paper_doc):
 
 
 def test_unknown_major_refused_newer_minor_accepted(tmp_path, paper_doc):
-    refused(save(tmp_path, dict(paper_doc, schema_version="2.0.0")), "unknown schema major version 2")
+    refused(save(tmp_path, dict(paper_doc, schema_version="3.0.0")), "unknown schema major version 3")
+    # major 2 is an input-delay bundle: one without model.input_delay is refused, and so is a
+    # major-1 bundle that has one (a major-1 runtime would fly it as if undelayed)
+    refused(save(tmp_path, dict(paper_doc, schema_version="2.0.0")), "must give model.input_delay")
+    delayed = dict(paper_doc, model={**paper_doc["model"], "input_delay": {"samples": [1, 0, 2],
+                                                                         "seconds": [0.01, 0.0, 0.02]}})
+    refused(save(tmp_path, delayed), "model.input_delay needs schema 2.0")
     refused(save(tmp_path, dict(paper_doc, schema_version="0.9.0")), "unknown schema major version 0")
     refused(save(tmp_path, dict(paper_doc, schema_version="one")), "not MAJOR.MINOR.PATCH")
     assert load_bundle(save(tmp_path, dict(paper_doc, schema_version="1.7.3"))).schema_version == "1.7.3"

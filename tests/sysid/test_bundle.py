@@ -196,19 +196,31 @@ def test_bundle_of_a_feedforward_model_is_the_zero_feedforward_system(ff_delay_m
     from erg.governor import Governor
     from sysid.identification.realization import c2d_zoh
 
+    from sysid.identification.delay import undelay
+
     model = ff_delay_model
     assert model.n_inputs == 6 and model.order == 6 + 2 * 2 * 3
     fence = load_geofence(PAPER_1)
+    # certificates of the model with its 12 delay states: refused, naming the fix
     A, C = model.continuous.A, model.continuous.C
+    path = write_certificates(tmp_path / "full.json", A, C, fence, SynthesisOptions(),
+                              certify(A, C, fence, SynthesisOptions(objective="lyapunov")))
+    with pytest.raises(CertificatesFormatError, match="input-delay states.*re-run sysid synthesize"):
+        build_bundle(model, read_certificates(path), geofence=fence)
+    plant, delays = undelay(model)
+    assert plant.order == 6 and delays == (2,) * 6
+    A, C = plant.continuous.A, plant.continuous.C
     path = write_certificates(tmp_path / "certificates.json", A, C, fence, SynthesisOptions(),
                               certify(A, C, fence, SynthesisOptions()))
     doc = build_bundle(model, read_certificates(path), geofence=fence, created_at="2026-01-01T00:00:00Z")
     out = write_bundle(tmp_path / "bundle.json", doc)
-    b = load_bundle(out)  # the flight-side loader: a 3-input model
+    b = load_bundle(out)  # the flight-side loader: the 6-state plant, 3 inputs, and the delay
+    assert doc["schema_version"].startswith("2.") and b.n_states == 6
+    np.testing.assert_allclose(b.input_delay, 2 * model.dt, rtol=1e-12)
     pos = [0, 1, 2]
-    np.testing.assert_array_equal(b.B, model.continuous.B[:, pos])
+    np.testing.assert_array_equal(b.B, plant.continuous.B[:, pos])
     np.testing.assert_array_equal(b.A, A)
-    np.testing.assert_allclose(b.E, -np.linalg.solve(A, model.continuous.B[:, pos]), atol=1e-12)
+    np.testing.assert_allclose(b.E, -np.linalg.solve(A, plant.continuous.B[:, pos]), atol=1e-12)
     dc = np.asarray(doc["model"]["dc_gain"])
     np.testing.assert_allclose(dc, model.dc_gain()[:, pos], atol=1e-12)
     np.testing.assert_allclose(np.diag(dc), 1.0, atol=0.02)

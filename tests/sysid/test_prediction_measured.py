@@ -98,3 +98,50 @@ def test_bad_horizons_and_starts_are_refused():
         model.predict(ds, horizon=0, start="measured")
     with pytest.raises(ValueError, match="horizon"):
         predict_from_measured(model, ds.reference, ds.position, ds.velocity, 0)
+
+
+def _lagged_model(delay=0):
+    """Per axis p' = v, v' = w, w' = (6 (r - p) - 4 v - w) / 0.1: an attitude lag that [p; p_dot] does
+    not measure (9 states); with ``delay`` samples of input delay as states (sysid.identification.delay)."""
+    from sysid.identification.delay import augment
+
+    I3, Z3 = np.eye(3), np.zeros((3, 3))
+    A = np.block([[Z3, I3, Z3], [Z3, Z3, I3], [-60 * I3, -40 * I3, -10 * I3]])
+    B = np.vstack([Z3, Z3, 60 * I3])
+    C = np.hstack([I3, Z3, Z3])
+    Ad, Bd = c2d_zoh(A, B, DT)
+    Ad, Bd, A, B, C, D = augment(Ad, Bd, A, B, C, np.zeros((3, 3)), [delay] * 3, DT)
+    kw = {"delay": {a: {"samples": delay, "seconds": delay * DT} for a in "xyz"}} if delay else {}
+    return StateSpaceModel(dt=DT, discrete=Matrices(Ad, Bd, C, D), continuous=Matrices(A, B, C, D),
+                           inputs=("ref_x", "ref_y", "ref_z"), **kw)
+
+
+@pytest.mark.parametrize("delay", [0, 4])
+def test_unmeasured_and_delay_states_come_from_the_record_so_the_true_model_predicts_exactly(delay):
+    """The attitude lag is estimated by the model run on the record before t0 (the governor's observer)
+    and the delay states are the recorded inputs: after the observer has converged, the true model
+    predicts its own noise-free flight exactly at every horizon.  (The minimum-norm state, the lag at
+    zero, errs by centimetres at 0.5 s.)"""
+    model = _lagged_model(delay)
+    rng = np.random.default_rng(7)
+    n = 3000
+    u = reference_steps(rng, n, DT)
+    y = model.simulate(u)
+    d = model.discrete
+    # the true velocity: C A x of the continuous plant (the delayed input has no direct term on p_dot)
+    x, v = np.zeros(model.order), np.zeros((n, 3))
+    for k in range(n):
+        v[k] = d.C @ model.continuous.A @ x
+        x = d.A @ x + d.B @ u[k]
+    for h in (1, 10, 50):
+        p_hat = predict_from_measured(model, u, y, v, h)
+        late = slice(300 + h, n)  # the lag's observer converges in a fraction of a second
+        np.testing.assert_allclose(p_hat[late], y[late], atol=1e-8)
+    # dropouts: a sample not measured starts no prediction, and its fill does not mislead the state
+    measured = np.ones(n, bool)
+    measured[1000:1030] = False
+    y_fill = y.copy()
+    y_fill[1000:1030] += 0.3
+    p_hat = predict_from_measured(model, u, y_fill, v, 10, measured)
+    assert np.isnan(p_hat[1010:1040]).all()
+    np.testing.assert_allclose(p_hat[1040:], y[1040:], atol=1e-8)
