@@ -37,7 +37,7 @@ from erg.bundle import Cylinder, Wall, equilibrium_of, state_map_of
 from erg.margins import Margins
 from sysid.deploy.inprocess import certified_bundle, with_geofence
 from benchmarks.safety_study import PAPER_A, PAPER_B, PAPER_C, PAPER_D  # the seed paper's appendix model
-from sysid.deploy.export_c import moving_constant, observer_basis
+from sysid.deploy.export_c import input_delay, moving_constant, observer_basis
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNTIME = ROOT / "erg" / "c"
@@ -47,6 +47,8 @@ DRIVER = Path(__file__).resolve().parent / "erg_c_driver.c"
 RESULTS = Path(__file__).resolve().parent / "results" / "erg_c_equivalence.json"
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
 STATUS_NAMES = ("ok", "held", "violation", "invalid-input", "uninitialised", "error")
+C_STATUS_NAMES = STATUS_NAMES + ("delay-full",)
+"""erg_status codes -> names: erg.Governor's six, then the C runtime's own ERG_DELAY_FULL (its ring full)."""
 
 
 
@@ -108,6 +110,9 @@ def flatten(bundle, *, circulation: float = 0.0, max_bisections: int = 12) -> np
               np.array([c.P for c in bundle.certificates], dtype=float).ravel(), U.ravel(),
               *(np.zeros(3) if getattr(bundle, k, None) is None else np.asarray(getattr(bundle, k), dtype=float)
                 for k in ("u0", "y0"))]
+    delay = input_delay(bundle)
+    parts += [np.array([float(bundle.dt), 0.0 if delay is None else 1.0]),
+              np.zeros(3) if delay is None else delay]
     return np.ascontiguousarray(np.concatenate([np.array(head, dtype=float), *parts]))
 
 
@@ -172,6 +177,8 @@ def load(path) -> ctypes.CDLL:
     lib.shim_dyn_state.restype = None
     lib.shim_moving_state.argtypes = [ctypes.c_void_p, _DP]
     lib.shim_moving_state.restype = None
+    lib.shim_delay_state.argtypes = [ctypes.c_void_p, _DP]
+    lib.shim_delay_state.restype = None
     return lib
 
 
@@ -237,7 +244,7 @@ class CGovernor:
         self._x[:] = [float(a) for a in x]
         self._p[:] = [float(a) for a in p_des]
         s = self.lib.erg_step(self._mem, self._x, self._p, float(dt), self._v)
-        self.status = STATUS_NAMES[s]
+        self.status = C_STATUS_NAMES[s]
         return np.array(self._v[:])
 
     def update_geofence(self, walls=(), cylinders=(), *, reaction_time: float = 0.0) -> str:
@@ -264,6 +271,16 @@ class CGovernor:
         return {"evading": int(out[0]), "evade_blocked": bool(out[1]), "dt_over": bool(out[2]),
                 "n_moving": int(out[3]), "pace": float(out[4]), "tube": float(out[5])}
 
+    @property
+    def delay_state(self) -> dict:
+        """The input-delay ring (entries, span [s]), the last reference sent (3,), the applied
+        reference ``v`` (3,) and the last step's model state ``x_model`` (n,) (predicted over the delay)."""
+        n = self.bundle.n_states
+        out = np.zeros(8 + n)
+        self.lib.shim_delay_state(self._mem, _ptr(out))
+        return {"entries": int(out[0]), "span": float(out[1]), "sent": out[2:5].copy(), "v": out[5:8].copy(),
+                "x_model": out[8:].copy()}
+
     def run(self, records: np.ndarray) -> np.ndarray:
         """A batch of step records (k, 14) -> outputs (k, 6) (layouts in erg_c_shim.c)."""
         rec = np.ascontiguousarray(records, dtype=float)
@@ -275,7 +292,7 @@ class CGovernor:
     def diagnostics(self) -> CDiagnostics:
         self.lib.shim_diag(self._mem, _ptr(self._diag))
         d, m = self._diag, self.dynamic_state["m"]
-        return CDiagnostics(STATUS_NAMES[int(d[0])], float(d[1]), float(d[2]), d[3:3 + m].copy(),
+        return CDiagnostics(C_STATUS_NAMES[int(d[0])], float(d[1]), float(d[2]), d[3:3 + m].copy(),
                             d[3 + m:3 + 2 * m].copy(), d[3 + 2 * m:3 + 3 * m].copy())
 
 

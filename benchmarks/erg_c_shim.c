@@ -5,7 +5,8 @@
  * Flat bundle layout (doubles): n, n_walls, n_cylinders, k, observer, max_bisections,
  * circulation, kappa, eta, zeta, delta, then A (n n), B (n 3), C (3 n), S (n 6),
  * offset (6), E (n 3), e0 (n), wall_c (mw 3), wall_d (mw), cyl_center (mc 2),
- * cyl_radius (mc), P (m n n), U (n k), u0 (3), y0 (3) (the model's offsets), all row-major.
+ * cyl_radius (mc), P (m n n), U (n k), u0 (3), y0 (3) (the model's offsets), dt (the model's period),
+ * has_delay (0: input_delay NULL), input_delay (3) [s], all row-major.
  *
  * A step record (14 doubles): op (0 step, 1 reset(v0) then step, 2 reset(NULL) then
  * step, 3 continue from the reference v0 then step), v0 (3), x (6), p_des (3), dt.  An output record (6 doubles): status, v (3),
@@ -23,7 +24,8 @@ int shim_sizeof(void) { return (int)sizeof(erg_governor); }
 
 /* Continue from the reference v (the other implementation's last output), like the
  * reference test's `ref.v = v`: the applied reference and the observer's input; Gamma(v)
- * is then evaluated afresh (the cached one belongs to this runtime's own last v). */
+ * is then evaluated afresh (the cached one belongs to this runtime's own last v).  The history
+ * of an input-delayed bundle is not rewritten: do not resync those. */
 static void shim_set_v(erg_governor *g, const double *v) {
     int i;
     g->has_gamma = 0;
@@ -31,6 +33,20 @@ static void shim_set_v(erg_governor *g, const double *v) {
         g->v[i] = (erg_real)v[i];
         if (g->k) g->v_prev[i] = (erg_real)v[i];
     }
+}
+
+/* the delay ring's fill (entries, span [s]), the last reference sent (3), the applied v (3) and the
+ * last step's (predicted) model state (n) */
+void shim_delay_state(const erg_governor *g, double *out);
+void shim_delay_state(const erg_governor *g, double *out) {
+    int i;
+    out[0] = (double)g->dl_len;
+    out[1] = g->dl_span;
+    for (i = 0; i < 3; ++i) {
+        out[2 + i] = (double)g->sent[i];
+        out[5 + i] = (double)g->v[i];
+    }
+    for (i = 0; i < g->n; ++i) out[8 + i] = (double)g->xm_last[i];
 }
 
 int shim_init_flat(erg_governor *g, const double *f) {
@@ -66,6 +82,8 @@ int shim_init_flat(erg_governor *g, const double *f) {
     p += n * k;
     b.u0 = p;
     b.y0 = p + 3;
+    b.dt = p[6];
+    b.input_delay = p[7] != 0.0 ? p + 8 : 0;
     b.bundle_id = "flat";
     return erg_init_options(g, &b, &o);
 }

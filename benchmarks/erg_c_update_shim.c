@@ -49,6 +49,8 @@ int shim_init_geometry(erg_governor *g, const double *f, const double *q) {
     p += n * k;
     b.u0 = p; /* the model's offsets u0 (3), y0 (3) (erg_c_shim.c's layout) */
     b.y0 = p + 3;
+    b.dt = p[6]; /* then dt and the input delay (erg_c_shim.c's layout) */
+    b.input_delay = p[7] != 0.0 ? p + 8 : 0;
     b.bundle_id = "flat";
     geo.abi = ERG_GEOMETRY_ABI;
     geo.n_families = (int)q[0];

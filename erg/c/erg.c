@@ -335,7 +335,27 @@ int erg_init_options(erg_governor *g, const erg_bundle *b, const erg_options *op
         !(opt->circulation >= 0.0))
         return ERG_E_PARAMETER;
     if (check_model_maps(b)) return ERG_E_MODEL;
+    if (b->input_delay) { /* erg.delay: the ring must hold tau at the model rate (erg.h, "Input delay") */
+        double tau = 0.0;
+        if (!finite_all(b->input_delay, 3) || !isfinite(b->dt)) return ERG_E_NONFINITE;
+        for (i = 0; i < 3; ++i) {
+            if (!(b->input_delay[i] >= 0.0)) return ERG_E_DELAY;
+            if (b->input_delay[i] > tau) tau = b->input_delay[i];
+        }
+        if (!(b->dt > 0.0) || !(tau / b->dt + 3.0 <= (double)ERG_MAX_DELAY_STEPS)) return ERG_E_DELAY;
+    }
     zero_bytes(g, sizeof *g);
+    if (b->input_delay) {
+        double tau = 0.0;
+        g->has_delay = 1;
+        for (i = 0; i < 3; ++i)
+            if (b->input_delay[i] > tau) tau = b->input_delay[i];
+        g->dl_tau = R(tau);
+        for (i = 0; i < 3; ++i) g->dl_pad[i] = R(tau - b->input_delay[i]);
+        for (i = 0; i < n * n; ++i) g->Afull[(i / n) * NMAX + i % n] = R(b->A[i]);
+        g->dl_g0 = R(2.5 * gamma_k(n + ERG_TAYLOR + 2.0));
+        g->dl_gk = R(gamma_k(n + 1.0));
+    }
     g->n = n;
     g->mw = mw;
     g->mc = mc;
@@ -554,6 +574,12 @@ void erg_reset(erg_governor *g, const double v0[3]) {
     }
     g->has_gamma = 0;
     g->z_valid = 0;
+    g->has_sent = 0;
+    g->dl_len = 0; /* erg.delay.DelayPredictor.reset: the reference in force before the history is v0 */
+    g->dl_head = 0;
+    g->dl_span = R(0);
+    g->dl_started = g->has_v;
+    for (i = 0; i < 3; ++i) g->dl_before[i] = g->v[i];
 }
 
 const char *erg_status_name(erg_status s) {
@@ -564,6 +590,7 @@ const char *erg_status_name(erg_status s) {
     case ERG_INVALID_INPUT: return "invalid-input";
     case ERG_UNINITIALISED: return "uninitialised";
     case ERG_ERROR: return "error";
+    case ERG_DELAY_FULL: return "delay-full";
     }
     return "error";
 }
@@ -666,6 +693,215 @@ static void model_state(erg_governor *g, const erg_real y[6], const erg_real v[3
     }
 }
 
+/* ------------------------------------------------------------------------------------------
+ * Input delay: the C twin of erg.delay.DelayPredictor (erg.h, "Input delay"): the same ring rule,
+ * the same sums of times (so, in the double build, the same pieces as the Python runtime).
+ * ------------------------------------------------------------------------------------------ */
+
+/* Times of the delay (piece lengths, spans) are erg_real: the float build does no double arithmetic
+ * in erg_step (tests/erg/test_c_arm.py).  Its snapping tolerance is 64 u instead of erg.delay.SNAP,
+ * which is below float resolution (a sum of equal steps must still snap to the delay). */
+#if ERG_SINGLE
+#define DL_SNAP R(3.814697265625e-06)
+#else
+#define DL_SNAP 1e-9 /* erg.delay.SNAP */
+#endif
+#define DL_CAP ERG_MAX_DELAY_STEPS
+#define DL_AT(g, i) (((g)->dl_head + (i)) % DL_CAP) /* ring slot of the i-th entry, oldest first */
+
+/* exp(A h) of the full model by scaling, Taylor series and squaring (the pattern of discretise);
+ * float build: *err bounds ||computed - exact||_inf to first order (Taylor rounding and truncation,
+ * then each squaring: d <- 2 N d + d^2 + g(n + 1) N^2, N the computed norm). */
+static void expm_full(const erg_governor *g, erg_real h, erg_real *Phi, erg_real *err) {
+    erg_real T[NMAX * NMAX], X[NMAX * NMAX], W[NMAX * NMAX];
+    erg_real norm = R(0), tau = R(h), d;
+    int n = g->n, i, j, l, s = 0, p;
+    for (i = 0; i < n; ++i) {
+        erg_real row = R(0);
+        for (j = 0; j < n; ++j) row += RFABS(g->Afull[i * NMAX + j]);
+        if (row > norm) norm = row;
+    }
+    while (norm * tau > R(0.5) && s < 1100) {
+        tau *= R(0.5);
+        ++s;
+    }
+    for (i = 0; i < n; ++i)
+        for (j = 0; j < n; ++j) {
+            X[i * NMAX + j] = g->Afull[i * NMAX + j] * tau;
+            T[i * NMAX + j] = R(i == j ? 1 : 0);
+            Phi[i * NMAX + j] = R(i == j ? 1 : 0);
+        }
+    for (p = 1; p <= ERG_TAYLOR; ++p) { /* T = X^p / p!; Phi += T */
+        for (i = 0; i < n; ++i)
+            for (j = 0; j < n; ++j) {
+                erg_real acc = R(0);
+                for (l = 0; l < n; ++l) acc += T[i * NMAX + l] * X[l * NMAX + j];
+                W[i * NMAX + j] = acc / R(p);
+            }
+        for (i = 0; i < n * NMAX; ++i) {
+            T[i] = W[i];
+            Phi[i] += W[i];
+        }
+    }
+    /* Taylor: rounding of the products and sums, and the truncation (||X|| <= 1/2: 2^-10 / 10! in the
+     * float series of 9 terms, far below 2^-24 in the double one of 16) */
+    d = g->dl_g0 + (ERG_SINGLE ? R(5e-10) : R(0));
+    while (s-- > 0) { /* Phi <- Phi Phi */
+        erg_real nrm = R(0);
+        for (i = 0; i < n; ++i) {
+            erg_real row = R(0);
+            for (j = 0; j < n; ++j) row += RFABS(Phi[i * NMAX + j]);
+            if (row > nrm) nrm = row;
+        }
+        for (i = 0; i < n; ++i)
+            for (j = 0; j < n; ++j) {
+                erg_real c = R(0);
+                for (l = 0; l < n; ++l) c += Phi[i * NMAX + l] * Phi[l * NMAX + j];
+                T[i * NMAX + j] = c;
+            }
+        for (i = 0; i < n * NMAX; ++i) Phi[i] = T[i];
+        d = R(2) * nrm * d + d * d + g->dl_gk * nrm * nrm;
+    }
+    *err = d;
+}
+
+/* exp(A h), from the cache (ERG_DELAY_CACHE distinct h, least recently used replaced) or computed. */
+static const erg_real *dl_exp(erg_governor *g, erg_real h, erg_real *err) {
+    int c, pick = 0;
+    ++g->dl_clock;
+    for (c = 0; c < ERG_DELAY_CACHE; ++c)
+        if (g->dl_key[c] == h) {
+            g->dl_used[c] = g->dl_clock;
+            *err = g->dl_phi_err[c];
+            return g->dl_phi + c * NMAX * NMAX;
+        }
+    for (c = 1; c < ERG_DELAY_CACHE; ++c)
+        if (g->dl_used[c] < g->dl_used[pick]) pick = c;
+    expm_full(g, h, g->dl_phi + pick * NMAX * NMAX, &g->dl_phi_err[pick]);
+    g->dl_key[pick] = h;
+    g->dl_used[pick] = g->dl_clock;
+    *err = g->dl_phi_err[pick];
+    return g->dl_phi + pick * NMAX * NMAX;
+}
+
+static void dl_drop_oldest(erg_governor *g) {
+    int o = g->dl_head;
+    const erg_real *src = g->dl_v + 3 * o;
+    erg_real b0 = src[0], b1 = src[1], b2 = src[2]; /* three scalars (a loop becomes a memmove call) */
+    g->dl_span -= g->dl_h[o];
+    g->dl_before[0] = b0;
+    g->dl_before[1] = b1;
+    g->dl_before[2] = b2;
+    g->dl_head = (g->dl_head + 1) % DL_CAP;
+    --g->dl_len;
+}
+
+/* DelayPredictor.push: v was in force for the last h seconds.  The entries the newer ones (with this
+ * one) cover tau + h without are dropped, as in Python.  A ring still full (erg.h, "Input delay"):
+ * this interval is merged into the newest entry if that holds the same v (exact); else the oldest
+ * entry is dropped if the history with this one covers tau (its v becomes the reference before the
+ * history: exact for every age <= tau); else (never: the step before froze v, ERG_DELAY_FULL, so the
+ * references are equal) it is merged all the same. */
+static void dl_push(erg_governor *g, erg_real h, const erg_real v[3]) {
+    erg_real keep = g->dl_tau + h;
+    int i, at;
+    g->dl_span += h;
+    while (g->dl_len >= 1 && g->dl_span - g->dl_h[g->dl_head] >= keep) dl_drop_oldest(g);
+    if (g->dl_len == DL_CAP) {
+        const erg_real *last = g->dl_v + 3 * DL_AT(g, DL_CAP - 1);
+        int same = last[0] == v[0] && last[1] == v[1] && last[2] == v[2];
+        if (!same && g->dl_span >= g->dl_tau) {
+            dl_drop_oldest(g);
+        } else {
+            g->dl_h[DL_AT(g, DL_CAP - 1)] += h;
+            return;
+        }
+    }
+    at = DL_AT(g, g->dl_len);
+    g->dl_h[at] = h;
+    for (i = 0; i < 3; ++i) g->dl_v[3 * at + i] = v[i];
+    ++g->dl_len;
+}
+
+/* DelayPredictor.value_at: the reference in force age seconds ago. */
+static const erg_real *dl_value_at(const erg_governor *g, erg_real age) {
+    erg_real acc = R(0);
+    int i;
+    for (i = g->dl_len - 1; i >= 0; --i) {
+        int at = DL_AT(g, i);
+        acc += g->dl_h[at];
+        if (acc >= age * (R(1) - DL_SNAP)) return g->dl_v + 3 * at;
+    }
+    return g->dl_before;
+}
+
+/* DelayPredictor.predict: x (n) <- the model state tau ahead under the references already sent,
+ * x <- x_bar(v_i) + exp(A h_i) (x - x_bar(v_i)) over the pieces of [t - tau, t), oldest first.
+ * Float build: mx (n) bounds the terms of x on entry (erg.c, "Single precision") and on return
+ * those of the prediction, with the rounding of each piece and of exp(A h) (first order). */
+static void dl_predict(erg_governor *g, erg_real *x, erg_real *mx) {
+    erg_real ph[DL_CAP + 1], need = g->dl_tau;
+    const erg_real *pv[DL_CAP + 1];
+    int np = 0, i, n = g->n, q, r, c;
+    for (i = g->dl_len - 1; i >= 0; --i) {
+        int at = DL_AT(g, i);
+        erg_real h = g->dl_h[at];
+        if (need <= DL_SNAP * g->dl_tau) break;
+        ph[np] = h <= need * (R(1) + DL_SNAP) ? h : need;
+        pv[np++] = g->dl_v + 3 * at;
+        need -= ph[np - 1];
+    }
+    if (need > DL_SNAP * g->dl_tau) {
+        ph[np] = need;
+        pv[np++] = g->dl_before;
+    }
+    for (q = np - 1; q >= 0; --q) { /* oldest first */
+        erg_real xb[NMAX], dx[NMAX], perr;
+        const erg_real *v = pv[q], *Phi = dl_exp(g, ph[q], &perr);
+        for (r = 0; r < n; ++r) {
+            xb[r] = g->E[3 * r] * v[0] + g->E[3 * r + 1] * v[1] + g->E[3 * r + 2] * v[2] + g->e0[r];
+            dx[r] = x[r] - xb[r];
+        }
+        for (r = 0; r < n; ++r) {
+            erg_real s = R(0);
+            for (c = 0; c < n; ++c) s += Phi[r * NMAX + c] * dx[c];
+            x[r] = xb[r] + s;
+        }
+#if ERG_SINGLE
+        { /* error of the piece <= |Phi^| (error of x) + rounding of x - x_bar, of the product and of the sum
+           * + |I - Phi^| (error of x_bar) + ||Phi^ - Phi|| ||x - x_bar||: as terms of g(n + 16) (the de of
+           * the step scales them by it), mx' = |Phi^| (mx (1 + w) + w |x_bar| + |dx|) + |I - Phi^| |x_bar|
+           * + w (|x_bar| + |x'|) + err / g(n + 16) max |dx| + err max (mx + |x_bar|), w = 1 / (n + 16),
+           * |x_bar| as |E||v| + |e0| */
+            erg_real ev[NMAX], nm[NMAX], dmax = R(0), wmax = R(0), w = R(1) / R(n + 16);
+            for (r = 0; r < n; ++r) {
+                ev[r] = RFABS(g->E[3 * r]) * RFABS(v[0]) + RFABS(g->E[3 * r + 1]) * RFABS(v[1]) +
+                        RFABS(g->E[3 * r + 2]) * RFABS(v[2]) + RFABS(g->e0[r]);
+                if (RFABS(dx[r]) > dmax) dmax = RFABS(dx[r]);
+                if (mx[r] + ev[r] > wmax) wmax = mx[r] + ev[r];
+            }
+            for (r = 0; r < n; ++r) {
+                erg_real s = w * (ev[r] + RFABS(x[r])) + perr / g->rb_e * dmax + perr * wmax;
+                for (c = 0; c < n; ++c) {
+                    erg_real ph = Phi[r * NMAX + c];
+                    s += RFABS(ph) * (mx[c] * (R(1) + w) + w * ev[c] + RFABS(dx[c])) + RFABS(R(r == c ? 1 : 0) - ph) * ev[c];
+                }
+                nm[r] = s * (R(1) + R(4) * R(U_FLOAT));
+            }
+            for (r = 0; r < n; ++r) mx[r] = nm[r];
+        }
+#else
+        (void)mx;
+#endif
+    }
+}
+
+/* DelayPredictor.output: each channel pad_j late. */
+static void dl_output(const erg_governor *g, const erg_real v[3], erg_real out[3]) {
+    int j;
+    for (j = 0; j < 3; ++j) out[j] = g->dl_pad[j] <= R(0) ? v[j] : dl_value_at(g, g->dl_pad[j])[j];
+}
+
 /* Products e_j e_k (j <= k) of the packed quadratic form. */
 static void outer_packed(const erg_real *e, int n, erg_real *ee) {
     int r, c, p = 0;
@@ -711,7 +947,7 @@ static erg_status hold(erg_governor *g, erg_status status, double v[3]) {
         status = ERG_UNINITIALISED;
         for (i = 0; i < 3; ++i) v[i] = NAN;
     } else {
-        for (i = 0; i < 3; ++i) v[i] = (double)g->v[i];
+        for (i = 0; i < 3; ++i) v[i] = (double)(g->has_delay && g->has_sent ? g->sent[i] : g->v[i]);
     }
     g->status = status;
     g->last_delta = R(0);
@@ -724,10 +960,10 @@ static void decide(erg_governor *g);
 static void pbar(const erg_governor *g, const erg_real v[3], erg_real out[3]);
 
 erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], double dt, double v_out[3]) {
-    erg_real xr[6], y[6], p[3], v[3], v0s[3], xm[NMAX], e[NMAX], ee[ERG_N_PACKED];
+    erg_real xr[6], y[6], p[3], v[3], v0s[3], xm[NMAX], e[NMAX], ee[ERG_N_PACKED], mxs[NMAX];
     erg_real zv[2 * MMAX], fa[MMAX], gam[MMAX], Vv[MMAX], rho[3], d[3], ra[3], rep[3], circ[3];
     erg_real gmin, dist, den, delta = R(0), fraction = R(0), dts, rem, hmax;
-    int n, mw, mc, m, i, j, nan_margin = 0, np, sub;
+    int n, mw, mc, m, i, j, nan_margin = 0, np, sub, dfull = 0;
     erg_status status = ERG_OK;
     if (!g || !v_out) return ERG_ERROR;
     if (g->magic != ERG_MAGIC) {
@@ -764,14 +1000,45 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
         g->has_gamma = 0;
     }
     for (i = 0; i < 6; ++i) y[i] = g->has_offset ? xr[i] - g->offset[i] : xr[i];
-    for (i = 0; i < 3; ++i) v0s[i] = v[i]; /* the reference in force when x was measured */
+    for (i = 0; i < 3; ++i) v0s[i] = v[i]; /* the reference acting on the plant when x was measured */
+    if (g->has_delay) { /* erg.Governor._advance: v was in force since the last step; acting: sent tau ago */
+        const erg_real *act;
+        if (g->dl_started) {
+            dl_push(g, dts, v); /* dts = R(dt) here */
+        } else {
+            for (i = 0; i < 3; ++i) g->dl_before[i] = v[i];
+            g->dl_started = 1;
+        }
+        act = dl_value_at(g, g->dl_tau);
+        for (i = 0; i < 3; ++i) v0s[i] = act[i];
+        /* the ring full and unable to drain at the next push: freeze v so that it merges exactly */
+        dfull = g->dl_len == ERG_MAX_DELAY_STEPS && g->dl_span < g->dl_tau;
+    }
     if (g->has_cbv) /* the measured velocity less C B v, v the reference in force (erg.Governor) */
         for (i = 0; i < 3; ++i) y[3 + i] -= g->CB[3 * i] * v0s[0] + g->CB[3 * i + 1] * v0s[1] + g->CB[3 * i + 2] * v0s[2];
     if (g->identity_map) {
         for (i = 0; i < 6; ++i) xm[i] = xr[i];
     } else {
-        model_state(g, y, v, dt, xm);
+        model_state(g, y, v0s, dt, xm);
     }
+#if ERG_SINGLE
+    for (i = 0; i < n; ++i) { /* terms of x_model, for the rounding bound of the trials */
+        erg_real s = R(0);
+        if (g->identity_map) {
+            s = RFABS(xr[i]);
+        } else {
+            for (j = 0; j < 6; ++j) s += RFABS(g->S[i * 6 + j]) * (RFABS(xr[j]) + RFABS(g->offset[j]));
+            if (g->has_cbv) { /* the C B v term of y: |S_v| |C B| |v| */
+                for (j = 0; j < 3; ++j)
+                    s += RFABS(g->S[i * 6 + 3 + j]) * (RFABS(g->CB[3 * j]) * RFABS(v0s[0]) + RFABS(g->CB[3 * j + 1]) * RFABS(v0s[1]) +
+                                                       RFABS(g->CB[3 * j + 2]) * RFABS(v0s[2]));
+            }
+            for (j = 0; j < g->k; ++j) s += RFABS(g->U[i * g->k + j]) * RFABS(g->z[j]);
+        }
+        mxs[i] = s;
+    }
+#endif
+    if (g->has_delay) dl_predict(g, xm, mxs); /* the model state when the reference chosen now reaches the plant */
     for (i = 0; i < n; ++i) g->xm_last[i] = xm[i];
     /* sub-steps (erg.Governor, "Long steps"): each Euler increment h = dt Delta is at most
      * hmax = (zeta - delta) / 2; a longer step goes on from the new v, checked at the same measured
@@ -844,6 +1111,8 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
                 erg_real dx = xr[0] - g->center[2 * i], dy = xr[1] - g->center[2 * i + 1];
                 if (RSQRT(dx * dx + dy * dy) - g->radius[i] < R(0)) status = ERG_VIOLATION;
             }
+        } else if (dfull) { /* erg.h, "Input delay": v frozen (the margins are those of v) */
+            status = ERG_DELAY_FULL;
         } else {
             erg_real h, cap = dist > g->eta ? dist : g->eta, pb[3] = {R(0), R(0), R(0)}, sp[3] = {R(0), R(0), R(0)};
             int clear = 0; /* pacing rule, field step: the trial must keep p_bar band clear of every moving disk */
@@ -903,19 +1172,7 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
                     hr[i] = g->H[3 * i] * rho[0] + g->H[3 * i + 1] * rho[1] + g->H[3 * i + 2] * rho[2];
     #if ERG_SINGLE
                 for (i = 0; i < n; ++i) {
-                    erg_real s = R(0);
-                    if (g->identity_map) {
-                        s = RFABS(xr[i]);
-                    } else {
-                        for (j = 0; j < 6; ++j) s += RFABS(g->S[i * 6 + j]) * (RFABS(xr[j]) + RFABS(g->offset[j]));
-                    if (g->has_cbv) { /* the C B v term of y: |S_v| |C B| |v| */
-                        for (j = 0; j < 3; ++j)
-                            s += RFABS(g->S[i * 6 + 3 + j]) * (RFABS(g->CB[3 * j]) * RFABS(v0s[0]) + RFABS(g->CB[3 * j + 1]) * RFABS(v0s[1]) +
-                                                               RFABS(g->CB[3 * j + 2]) * RFABS(v0s[2]));
-                    }
-                        for (j = 0; j < g->k; ++j) s += RFABS(g->U[i * g->k + j]) * RFABS(g->z[j]);
-                    }
-                    mx[i] = s;
+                    mx[i] = mxs[i];
                     ev[i] = RFABS(g->E[3 * i]) * RFABS(v[0]) + RFABS(g->E[3 * i + 1]) * RFABS(v[1]) +
                             RFABS(g->E[3 * i + 2]) * RFABS(v[2]) + RFABS(g->e0[i]);
                     er[i] = RFABS(g->E[3 * i]) * RFABS(rho[0]) + RFABS(g->E[3 * i + 1]) * RFABS(rho[1]) +
@@ -1015,8 +1272,13 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
     }
     for (i = 0; i < 3; ++i) {
         g->v[i] = v[i];
-        if (g->k) g->v_prev[i] = v[i];
+        if (g->k) g->v_prev[i] = g->has_delay ? v0s[i] : v[i]; /* the plant's input until the next step */
         v_out[i] = (double)v[i];
+    }
+    if (g->has_delay) { /* each channel pad_j late (DelayPredictor.output) */
+        dl_output(g, v, g->sent);
+        g->has_sent = 1;
+        for (i = 0; i < 3; ++i) v_out[i] = (double)g->sent[i];
     }
     g->has_v = 1;
     for (i = 0; i < m; ++i) {

@@ -13,7 +13,9 @@
  * safety margin, navigation field (with optional circulation), the checked
  * Euler step halved until Gamma_i(v_new) - V_i(x, v_new) >= 0 holds for every
  * constraint, and the reduced-order observer for models with more states
- * than [p; p_dot].
+ * than [p; p_dot].  A bundle with an input delay (schema 2) is governed on the model state
+ * predicted over the delay, and each reference channel is returned late by its share of it
+ * (erg.delay; "Input delay" below).
  *
  * Geofences that change in flight and non-convex rooms: erg_init_full(&gov,
  * &ERG_BUNDLE, &ERG_GEOMETRY, &opts) also loads the bundle's certified families
@@ -31,7 +33,8 @@
  * Rules: no malloc, no global mutable state (everything lives in the
  * erg_governor the caller owns), only <math.h> and <stdint.h>.  Sizes are fixed
  * at compile time by ERG_MAX_STATES, ERG_MAX_CONSTRAINTS (walls plus
- * cylinders in force), ERG_MAX_CELLS and ERG_MAX_CELL_WALLS; define them with -D
+ * cylinders in force), ERG_MAX_CELLS, ERG_MAX_CELL_WALLS and ERG_MAX_DELAY_STEPS (the history of
+ * an input-delayed bundle, see "Input delay"); define them with -D
  * for EVERY translation unit (erg_init checks that the bundle was compiled with
  * the same values; bundle.h refuses a bundle larger than them).
  *
@@ -66,11 +69,15 @@ typedef ERG_REAL erg_real;
 #ifndef ERG_MAX_MOVING
 #define ERG_MAX_MOVING 4 /* moving cylinders in force at once (erg_update_geofence, max_speed > 0) */
 #endif
+#ifndef ERG_MAX_DELAY_STEPS
+#define ERG_MAX_DELAY_STEPS 64 /* history ring of an input-delayed bundle (see "Input delay" below) */
+#endif
+#define ERG_DELAY_CACHE 3 /* exp(A h) kept for this many distinct piece lengths h (a steady loop uses 1 or 2) */
 #define ERG_MAX_FAMILIES 3 /* wall/horizontal, wall/any, cylinder */
 #define ERG_MAX_OVERLAPS (ERG_MAX_CELLS * (ERG_MAX_CELLS - 1) / 2)
 
-#if ERG_MAX_STATES < 6 || ERG_MAX_CONSTRAINTS < 1 || ERG_MAX_MOVING < 1
-#error "ERG_MAX_STATES must be >= 6, ERG_MAX_CONSTRAINTS >= 1 and ERG_MAX_MOVING >= 1"
+#if ERG_MAX_STATES < 6 || ERG_MAX_CONSTRAINTS < 1 || ERG_MAX_MOVING < 1 || ERG_MAX_DELAY_STEPS < 4
+#error "ERG_MAX_STATES must be >= 6, ERG_MAX_CONSTRAINTS >= 1, ERG_MAX_MOVING >= 1 and ERG_MAX_DELAY_STEPS >= 4"
 #endif
 
 #define ERG_VERSION "1.0.0"
@@ -83,9 +90,10 @@ typedef ERG_REAL erg_real;
 
 /* Layout tag: the sizes and the precision this translation unit sees.  An
  * exported bundle records it; erg_init refuses a bundle compiled differently
- * from erg.c (their erg_governor layouts would not agree). */
-#define ERG_ABI ((uint32_t)(((uint32_t)ERG_MAX_STATES << 20) | ((uint32_t)ERG_MAX_CONSTRAINTS << 8) | \
-                            (uint32_t)sizeof(erg_real)))
+ * from erg.c (their erg_governor layouts would not agree).  ERG_MAX_DELAY_STEPS is mixed in
+ * by an odd multiplier (distinct ring sizes give distinct tags for the same other sizes). */
+#define ERG_ABI ((uint32_t)((((uint32_t)ERG_MAX_STATES << 20) | ((uint32_t)ERG_MAX_CONSTRAINTS << 8) | \
+                             (uint32_t)sizeof(erg_real)) ^ ((uint32_t)ERG_MAX_DELAY_STEPS * 0x9E3779B1u)))
 
 #define ERG_N_PACKED (ERG_MAX_STATES * (ERG_MAX_STATES + 1) / 2)
 
@@ -96,7 +104,9 @@ typedef enum erg_status {
     ERG_VIOLATION = 2,     /* margin < 0 and the measured position is outside the geofence: v frozen */
     ERG_INVALID_INPUT = 3, /* x or p_des not finite or >= ERG_MAX_ABS, or dt not finite and > 0: v held */
     ERG_UNINITIALISED = 4, /* invalid input and no reference yet: v is NaN */
-    ERG_ERROR = 5          /* non-finite margin, or the governor was not initialised: v held (NaN if none) */
+    ERG_ERROR = 5,         /* non-finite margin, or the governor was not initialised: v held (NaN if none) */
+    ERG_DELAY_FULL = 6     /* input delay: the history ring would overflow at the next step (a loop much faster
+                            * than the model rate): v frozen so that the next step can merge (see "Input delay") */
 } erg_status;
 
 /* erg_init return codes (0 = ok) */
@@ -113,6 +123,8 @@ typedef enum erg_status {
                              * equilibrium_of): C S != [I3 0]; offset[:3] != 0; unless S = I6 (the
                              * position-velocity basis, offset = 0): C A S != [0 I3], S not in the range of
                              * [C; C A]^T or offset[3:] != -C A C^+ y0; A E != -B; e0 != C^+ y0 - E u0 */
+#define ERG_E_DELAY 11      /* input_delay: a delay < 0, dt not > 0, or tau / dt + 3 > ERG_MAX_DELAY_STEPS (the ring
+                             * cannot hold the delay at the model rate: build with -DERG_MAX_DELAY_STEPS=...) */
 
 /* Geofences that change in flight (erg_update_geofence) and non-convex rooms (cells): the
  * bundle's certified families and cell graph, as `sysid export-c` writes them (ERG_GEOMETRY in
@@ -205,7 +217,30 @@ typedef struct erg_bundle {
     const double *u0;         /* (3) the model's input offset [m] (NULL: zero) */
     const double *y0;         /* (3) the model's output offset [m] (NULL: zero); erg_init checks S, offset and
                                * e0 against them and A, B, C, E (ERG_E_MODEL) */
+    const double *input_delay; /* (3) delay of each reference into the plant [s] (NULL: none; see "Input delay") */
+    double dt;                /* the model's sample period [s] (sizes the delay ring; unused without a delay) */
 } erg_bundle;
+
+/* Input delay (erg.delay, docs/governor.md "Input delay"): the plant is x' = A x + B u(t - tau_j) per
+ * channel j.  With tau = max_j tau_j and pad_j = tau - tau_j, erg_step
+ *   1. returns v_j pad_j late (the reference chosen pad_j ago), so every channel reaches the plant
+ *      exactly tau after the governor chose it;
+ *   2. keeps the history of its own references (h, v) covering [t - tau - h, t) in a ring of
+ *      ERG_MAX_DELAY_STEPS entries, and uses the reference acting now (chosen tau ago) for the C B v
+ *      correction and the observer's input;
+ *   3. predicts the model state tau ahead, x <- x_bar(v_i) + exp(A h_i) (x - x_bar(v_i)) over each piece
+ *      (h_i, v_i) of [t - tau, t), oldest first (exp(A h) by scaling, Taylor series and squaring, kept
+ *      for ERG_DELAY_CACHE distinct h: a jittered loop computes most pieces afresh, n^3 work each);
+ *   4. runs the ERG on the predicted state (xm_last is the predicted state).
+ * Before the first step the reference in force is the one erg_reset gave (or, after erg_reset(NULL),
+ * the first step's).  A hold (invalid input) returns the last reference sent.
+ * The ring: erg_init refuses (ERG_E_DELAY) a bundle whose tau / dt + 3 entries exceed it (dt = the
+ * model's period).  A loop running faster than that never drops what the window needs: when a push
+ * would find the ring full and the oldest entry still needed, the entry is merged into the newest
+ * one, which is exact only when both hold the same reference; so a step after which the ring is
+ * full and cannot drain at the next step freezes v (ERG_DELAY_FULL; frozen is always safe), and the
+ * next push merges exactly.  With a loop r times faster than the model rate, that takes r tau / dt
+ * + 3 entries to avoid (a 500 Hz loop of a 100 Hz model with 80 ms: 43 of the default 64). */
 
 /* Options of erg_init_options (erg_init uses ERG_DEFAULT_OPTIONS). */
 typedef struct erg_options {
@@ -266,6 +301,18 @@ typedef struct erg_governor {
     int route_valid, route_cell, route_goal, route_k;
     erg_real route_key[3], route_pdes[3];
     erg_real xm_last[ERG_MAX_STATES];
+    /* input delay (see "Input delay"); has_delay = 0: none */
+    int has_delay, dl_started, dl_head, dl_len, has_sent;
+    erg_real dl_tau, dl_pad[3], dl_span;       /* times in erg_real (the float build's step has no double) */
+    erg_real dl_h[ERG_MAX_DELAY_STEPS];        /* ring, oldest at dl_head: v was in force for h seconds */
+    erg_real dl_v[ERG_MAX_DELAY_STEPS * 3], dl_before[3], sent[3];
+    erg_real Afull[ERG_MAX_STATES * ERG_MAX_STATES];
+    erg_real dl_key[ERG_DELAY_CACHE];          /* h of each cached exp(A h) (0: empty) */
+    unsigned long dl_used[ERG_DELAY_CACHE];    /* last use (least recently used is replaced) */
+    unsigned long dl_clock;
+    erg_real dl_phi[ERG_DELAY_CACHE * ERG_MAX_STATES * ERG_MAX_STATES];
+    erg_real dl_phi_err[ERG_DELAY_CACHE];      /* float build: bound on ||exp^(A h) - exp(A h)||_inf */
+    erg_real dl_g0, dl_gk;                     /* float build: rounding constants of the Taylor series */
     erg_update_status update_status; /* of the last erg_update_geofence (read-only) */
     int update_reason, update_index; /* ERG_R_* and the constraint concerned: refused, the index in the update
                                       * (walls first, then cylinders); pending, the index among the static
@@ -296,7 +343,7 @@ void erg_reset(erg_governor *g, const double v0[3]);
 /* Advance the applied reference by one control period; writes v (3) [m]. */
 erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], double dt, double v[3]);
 
-/* "ok", "held", "violation", "invalid-input", "uninitialised", "error" */
+/* "ok", "held", "violation", "invalid-input", "uninitialised", "error", "delay-full" */
 const char *erg_status_name(erg_status s);
 
 /* erg_init_options plus the bundle's families and cells (geo may be NULL: none).  A bundle

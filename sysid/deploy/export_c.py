@@ -18,7 +18,9 @@ JSON values bit for bit.  Zero-length arrays are not valid C: the wall
 (cylinder) arrays are omitted when there is no wall (cylinder); the count
 macros say so.  It ends with ``static const erg_bundle ERG_BUNDLE``, the
 initialiser ``erg_init`` takes (it includes ``erg.h``); it adds the observer basis
-``ERG_U`` (see :func:`observer_basis`), which the Python runtime derives at load.
+``ERG_U`` (see :func:`observer_basis`), which the Python runtime derives at load, and, for a
+bundle with an input delay (schema 2), ``ERG_INPUT_DELAY`` (3) [s] (``ERG_HAS_INPUT_DELAY`` 1 or 0;
+the struct's ``input_delay`` is NULL without; its ``dt`` is ``ERG_DT``, which sizes the delay ring).
 The geometry block (``ERG_GEOMETRY`` for ``erg_init_full``) carries the certified families,
 the cells and the moving-obstacle tube constant ``ERG_MOVING_K`` (:func:`moving_constant`,
 computed here so the flight side needs no solver).
@@ -117,11 +119,17 @@ def _offset(bundle, name: str) -> np.ndarray:
     return np.zeros(3) if value is None else np.asarray(value, dtype=float).reshape(3)
 
 
+def input_delay(bundle) -> np.ndarray | None:
+    """The bundle's input delay (3,) [s] (``Bundle.input_delay``), None when it has none."""
+    value = getattr(bundle, "input_delay", None)
+    return None if value is None else np.asarray(value, dtype=float).reshape(3)
+
+
 def _bundle_struct(bundle, k: int, predict: bool) -> list[str]:
     """``static const erg_bundle ERG_BUNDLE = {...}`` over the arrays of the header."""
     dims = {"ERG_A": 2, "ERG_B": 2, "ERG_C": 2, "ERG_S": 2, "ERG_OFFSET": 1, "ERG_E": 2, "ERG_E0": 1,
             "ERG_WALL_C": 2, "ERG_WALL_D": 1, "ERG_CYLINDER_CENTER": 2, "ERG_CYLINDER_RADIUS": 1,
-            "ERG_P": 3, "ERG_U": 2, "ERG_U0": 1, "ERG_Y0": 1}
+            "ERG_P": 3, "ERG_U": 2, "ERG_U0": 1, "ERG_Y0": 1, "ERG_INPUT_DELAY": 1}
 
     def first(name, present):
         return f"&{name}{'[0]' * dims[name]}" if present else "0"
@@ -139,6 +147,7 @@ def _bundle_struct(bundle, k: int, predict: bool) -> list[str]:
         ("n_unmeasured", "ERG_N_UNMEASURED"), ("U", first("ERG_U", k > 0)),
         ("observer", "1" if predict else "0"), ("bundle_id", "ERG_BUNDLE_ID"),
         ("u0", first("ERG_U0", True)), ("y0", first("ERG_Y0", True)),
+        ("input_delay", first("ERG_INPUT_DELAY", input_delay(bundle) is not None)), ("dt", "ERG_DT"),
     ]
     return (["/* the bundle as erg_init takes it: erg_init(&gov, &ERG_BUNDLE) */",
              "static const erg_bundle ERG_BUNDLE ERG_UNUSED = {"]
@@ -334,6 +343,12 @@ def header_text(bundle) -> str:
             "/* observer basis: orthonormal complement of range(S) (model coordinates not measured) */",
             _array("ERG_U", U),
         ]
+    delay = input_delay(bundle)
+    lines += ["/* input delay of each reference into the plant [s] (erg.h, \"Input delay\"): erg_step predicts the",
+              " * model state over it and returns each channel tau - delay_j late; 0: none (input_delay NULL) */",
+              f"#define ERG_HAS_INPUT_DELAY {0 if delay is None else 1}"]
+    if delay is not None:
+        lines += [_array("ERG_INPUT_DELAY", delay)]
     lines += [
         "",
         "#if ERG_N_STATES > ERG_MAX_STATES || ERG_N_WALLS + ERG_N_CYLINDERS > ERG_MAX_CONSTRAINTS",
