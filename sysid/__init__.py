@@ -13,6 +13,8 @@ _EXPORTS = {
     "identify": "sysid.api",
     "validate": "sysid.api",
     "certify": "sysid.api",
+    "synthesize": "sysid.api",
+    "scenario": "sysid.api",
     "bundle": "sysid.api",
     "design": "sysid.api",
     "N4SID": "sysid.api",

@@ -203,6 +203,37 @@ def certify(model, geofence, out=None, **options):
     return CertificateSet(A, C, fence, opts.synthesis_options(), tuple(certs), tuple(families))
 
 
+def synthesize(model, geofence, out=None, **options):
+    """``sysid synthesize`` by its command's name: :func:`certify` (the same function)."""
+    return certify(model, geofence, out, **options)
+
+
+def scenario(bundle, scenario="requests", out=None, **options):
+    """Fly a scenario in closed loop with a bundle's governor: ``sysid scenario``.
+
+    ``bundle``: a bundle.json (or a loaded :class:`erg.Bundle`); ``scenario``: a scenario name
+    (:data:`sysid.closedloop.stage.NAMES`), or any name with ``requests=[[x, y, z, t], ...]``.
+    ``options``: :class:`sysid.closedloop.stage.ScenarioOptions` (``plant``, ``requests``,
+    ``seed``, ``circulation``, ...).  Returns the flight's result (``.metrics``); with ``out``,
+    metrics.json and the plots are written there too.
+    """
+    from erg import Bundle
+    from sysid.closedloop import stage
+
+    _one(bundle, "bundle", (Bundle,), "a bundle.json or an erg.Bundle")
+    if not isinstance(scenario, str):
+        raise _type_error("scenario", "a scenario name", scenario)
+    out = _out(out)
+    opts = stage.ScenarioOptions.from_mapping(options)
+    if out is not None:
+        if not _is_path(bundle):
+            raise TypeError("bundle: give the bundle.json path to write a scenario (its outputs name it)")
+        return stage.run(bundle, scenario, out, opts)
+    loaded = stage.load(bundle) if _is_path(bundle) else bundle
+    result, _ = stage.fly(loaded, scenario, opts)
+    return result
+
+
 def bundle(model, certificates, *, validation=None, out=None, **options) -> dict:
     """The controller bundle document (``bundle.json``; :func:`erg.load_bundle` reads it).
 

@@ -112,16 +112,22 @@ class OutputKind:
     primary: str = ""
 
 
-KINDS: dict[str, OutputKind] = {
-    "identify": OutputKind("identify", "file-in-dir", _is_model, primary="model.json"),
-    "synthesize": OutputKind("synthesize", "file-in-dir", _is_certificates, primary="certificates.json"),
-    "validate": OutputKind("validate", "dir", _is_validation, primary="metrics.json"),
-    "scenario": OutputKind("scenario", "dir", _is_scenario, primary="metrics.json"),
-    "bundle": OutputKind("bundle", "file", _is_bundle),
-    "fleet": OutputKind("fleet", "dir", _is_fleet, primary="fleet.json"),
-    "design": OutputKind("design", "dir", _is_design, primary="design.json"),
-}
-"""The output of every stage that writes through :func:`check_out` (ingest keeps its own check)."""
+def _kinds() -> dict:
+    from sysid.stagebook import ROWS
+
+    def recogniser(entry: str):
+        module, _, name = entry.partition(":")
+        assert module == __name__, entry  # the recognisers live here
+        return globals()[name]
+
+    # the message names the command (sysid scenario); a pipeline-only stage its own name
+    return {r.name: OutputKind(r.command or r.name, r.layout, recogniser(r.recognise), primary=r.primary)
+            for r in ROWS if r.layout}
+
+
+KINDS: dict[str, OutputKind] = _kinds()
+"""The output of every stage that writes through :func:`check_out` (ingest keeps its own check),
+keyed by the stage book's names (:mod:`sysid.stagebook`)."""
 
 
 def _resolved(path) -> Path:

@@ -77,7 +77,8 @@ class ScenarioOptions(Options):
                                     convert=_requests, metavar="x,y,z,hold;...", kind="list of [x, y, z, hold]")
 
 
-def _load(path):
+def load(path):
+    """A bundle.json, loaded; a bad one is a ScenarioError naming it."""
     from erg import load_bundle
 
     try:
@@ -131,8 +132,8 @@ def run(bundle, scenario: str, out, options: ScenarioOptions | None = None):
     options = (options or ScenarioOptions()).validated()
     if scenario not in NAMES and options.requests is None:
         raise InputError("scenario", f"must be one of {', '.join(NAMES)} (or give requests), got {scenario!r}")
-    check_out(out, stage="scenario", inputs=[str(bundle)])
-    loaded = _load(bundle)
+    check_out(out, stage="scenarios", inputs=[str(bundle)])
+    loaded = load(bundle)
     if not loaded.walls and not loaded.cylinders and not loaded.cells:
         raise ScenarioError(bundle, "the bundle has no constraint to fly against")
     try:

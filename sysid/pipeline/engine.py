@@ -53,7 +53,8 @@ from sysid.digest import file_sha256
 from sysid.atomic import atomic_dir, atomic_file
 from sysid.ownership import edits, foreign
 from sysid.pipeline.spec import PipelineSpec
-from sysid.pipeline.stages import FUNCTIONS, OUT, PROGRESS, STAGE_ORDER, Stage, plan
+from sysid.pipeline.stages import OUT, Stage, plan
+from sysid.stagebook import PIPELINE, levels, row
 
 
 _sha256 = file_sha256  # the one content hash (sysid.digest)
@@ -97,8 +98,6 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
     At ``verbosity`` 0 the stage's progress output (stderr) is silenced.  Returns
     False (the previous artifact left intact) when the stage fails.
     """
-    import importlib
-
     from sysid.errors import InfeasibleSynthesis, InputError
     from sysid.progress import sink_for
 
@@ -120,8 +119,9 @@ def execute(stage: Stage, verbosity: int = 1) -> bool:
     try:
         with atomic_dir(stage.out_dir) as tmp:
             out = tmp / stage.out_name if stage.out_name else tmp
-            module = importlib.import_module(FUNCTIONS[stage.stage])
-            extra = {"progress": sink_for(verbosity)} if stage.stage in PROGRESS else {}
+            book = row(stage.stage)
+            module = book.run_module()
+            extra = {"progress": sink_for(verbosity)} if book.progress else {}
             try:
                 result = module.run(*stage.args, out, options=stage.options_object(), **stage.keywords, **extra)
                 for line in getattr(module, "stage_warnings", lambda _: [])(result):
@@ -367,10 +367,10 @@ def select(stages: list[Stage], wanted: list[str]) -> list[Stage]:
         return stages
     from sysid.errors import PipelineError
 
-    known = set(STAGE_ORDER) | {s.name for s in stages}
+    known = set(PIPELINE) | {s.name for s in stages}
     bad = [w for w in wanted if w not in known]
     if bad:
-        raise PipelineError(bad[0], f"unknown stage; expected one of {', '.join(STAGE_ORDER)} or a task name")
+        raise PipelineError(bad[0], f"unknown stage; expected one of {', '.join(PIPELINE)} or a task name")
     return [s for s in stages if s.stage in wanted or s.name in wanted]
 
 
@@ -519,10 +519,10 @@ def _explain(reasons: dict) -> list[str]:
     return text
 
 
-LEVELS = (("ingest", "fleet"), ("identify",), ("validate",), ("synthesize",), ("bundle",), ("scenarios",))
-"""Stages that can run side by side; doit runs one level per invocation, so its
-database is saved after every level and a killed run loses at most one level.  Synthesize runs
-after validate: robust certificates read the validation's metrics (``robust_from``)."""
+LEVELS = levels()
+"""Stages that can run side by side (the stage book's levels, :mod:`sysid.stagebook`); doit runs one
+level per invocation, so its database is saved after every level and a killed run loses at most
+one level."""
 
 
 def upstream_closure(stages: list[Stage], chosen: list[Stage]) -> list[Stage]:

@@ -42,6 +42,7 @@ from pathlib import Path
 
 from sysid.errors import PipelineError
 from sysid.inputs import check_input, problem
+from sysid.stagebook import TABLES, options_classes
 
 MAX_BYTES = 1 << 20
 """Largest pipeline file read [bytes] (1 MiB; ``pipelines/paper.toml`` is 1.5 kB)."""
@@ -58,23 +59,14 @@ ROLES = ("identify", "validate")
 
 
 def stage_options() -> dict:
-    """Stage table -> its options class: the one definition of every key (:mod:`sysid.options`)."""
-    from sysid.certification.stage import SynthesizeOptions
-    from sysid.closedloop.stage import ScenarioOptions
-    from sysid.data.stage import IngestOptions
-    from sysid.deploy.stage import BundleOptions
-    from sysid.identification.stage import IdentifyOptions
-    from sysid.validation.stage import ValidateOptions
-
-    from sysid.identification.fleet import FleetOptions
-
-    return {"ingest": IngestOptions, "identify": IdentifyOptions, "validate": ValidateOptions,
-            "bundle": BundleOptions, "scenarios": ScenarioOptions, "synthesize": SynthesizeOptions,
-            "fleet": FleetOptions}
+    """Stage -> its options class: the one definition of every key (:mod:`sysid.options`), from the
+    stage book (:mod:`sysid.stagebook`)."""
+    return options_classes()
 
 
-STAGE_TABLES = ("ingest", "identify", "validate", "bundle", "scenarios")
-"""The stage tables of a pipeline file; a ``[[geofence]]`` entry holds the synthesize options."""
+STAGE_TABLES = TABLES
+"""The stage tables of a pipeline file (the stage book's); a ``[[geofence]]`` entry holds the
+synthesize options."""
 TOP_KEYS = {"name", "description", "inputs", "geofence", "scenario", "fleet"} | set(STAGE_TABLES)
 LOG_ONLY_KEYS = {"path", "role"}
 GEOFENCE_ONLY_KEYS = {"name", "file", "scenario"}

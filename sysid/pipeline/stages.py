@@ -1,6 +1,6 @@
 """The stages of a pipeline, declared (not run): function, inputs, outputs, parameters.
 
-Each stage calls the stage function of its package (:data:`FUNCTIONS`), the
+Each stage calls the stage function of its package (the stage book, :mod:`sysid.stagebook`), the
 same one the matching ``sysid`` subcommand calls, with the options of the
 pipeline file (defined once, :mod:`sysid.options`); ``command`` records the
 equivalent ``sysid`` command line.  Artifacts live under
@@ -19,19 +19,6 @@ from sysid.pipeline.spec import PipelineSpec, stage_options
 OUT = "{out}"
 """Placeholder in a stage's command for the path the stage writes to."""
 
-FUNCTIONS = {
-    "ingest": "sysid.data.stage",
-    "identify": "sysid.identification.stage",
-    "validate": "sysid.validation.stage",
-    "synthesize": "sysid.certification.stage",
-    "bundle": "sysid.deploy.stage",
-    "scenarios": "sysid.closedloop.stage",
-    "fleet": "sysid.identification.fleet",
-}
-"""Stage -> the module whose ``run`` the stage calls."""
-
-PROGRESS = ("ingest", "identify")
-"""Stages whose function reports progress (silenced by ``sysid run -q``)."""
 
 
 @dataclass(frozen=True)
@@ -69,8 +56,6 @@ class Stage:
         """The stage's checked options object."""
         return stage_options()[self.stage].from_mapping(self.options, where=f"[{self.stage}]")
 
-
-STAGE_ORDER = ("ingest", "identify", "validate", "synthesize", "bundle", "scenarios", "fleet")
 
 
 def _command(stage: str, words, options: dict) -> tuple[str, ...]:

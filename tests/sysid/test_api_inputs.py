@@ -192,6 +192,14 @@ CASES = [
     ("N4SID:flag-text", lambda c: sysid.N4SID(order=3, cb_zero="no").fit(c["u"], c["y"], dt=0.01), "cb_zero"),
     ("N4SID:set-params-unknown", lambda c: sysid.N4SID().set_params(ordr=3), "ordr"),
     ("N4SID:learned-before-fit", lambda c: sysid.N4SID().A_, "fit"),
+    # synthesize (certify by the command's name) and scenario
+    ("synthesize:model-none", lambda c: sysid.synthesize(None, FENCE), "model"),
+    ("synthesize:objective", lambda c: sysid.synthesize(c["model"], FENCE, objective="max"), "objective"),
+    ("scenario:bundle-int", lambda c: sysid.scenario(3, "paper-1"), "bundle"),
+    ("scenario:bundle-missing", lambda c: sysid.scenario("no-such-bundle.json", "paper-1"), "no-such-bundle.json"),
+    ("scenario:name-int", lambda c: sysid.scenario("no-such-bundle.json", 1), "scenario"),
+    ("scenario:unknown-option", lambda c: sysid.scenario("no-such-bundle.json", "paper-1", speed_of_light=3),
+     "speed_of_light"),
 ]
 
 

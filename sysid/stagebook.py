@@ -1,0 +1,116 @@
+"""THE stage book: one row per stage, read by the pipeline (spec, plan, engine), ``--out``
+checks (:mod:`sysid.outputs`), the CLI and the Python API.
+
+A row names what a stage is: its options class, the module whose ``run`` the pipeline calls,
+the ``sysid`` command and :mod:`sysid` function that do the same by hand, its output (layout,
+primary file, the function that recognises an earlier output), its level in a pipeline run
+(stages of one level run side by side), whether it reports progress, and whether a pipeline
+file has a ``[stage]`` table of its options.  Entries are lazy ``"module:attr"`` strings, so
+reading the book imports nothing (this module is at the bottom of the layers).
+
+Names: a row's ``name`` is the stage's one name: its pipeline task prefix, its build
+directory, its key in a pipeline's parameters and in :data:`sysid.outputs.KINDS`.  Its command
+and its :mod:`sysid` function have one name between them (``sysid synthesize`` /
+:func:`sysid.synthesize`, ``sysid scenario`` / :func:`sysid.scenario`: one flight of the
+pipeline's ``scenarios``); the package that holds its module is named for its concept
+(:mod:`sysid.certification`, :mod:`sysid.closedloop`), recorded here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+
+def load(entry: str):
+    """The object a ``"module:attr"`` (or ``"module"``) entry names."""
+    module, _, attr = entry.partition(":")
+    obj = importlib.import_module(module)
+    return getattr(obj, attr) if attr else obj
+
+
+@dataclass(frozen=True)
+class Row:
+    """One stage.
+
+    Attributes
+    ----------
+    name : str, the stage's one name
+    options : str, ``"module:Class"`` of its options (:class:`sysid.options.Options`); "" for none
+    module : str, the module whose ``run(*args, out, options=...)`` a pipeline calls; "" for none
+    command : str, the ``sysid`` subcommand ("" when there is none: the fleet runs in pipelines only)
+    function : str, the :mod:`sysid` function ("" for none)
+    layout : str, its ``--out``: 'file', 'file-in-dir' or 'dir' ("" when it keeps its own check)
+    primary : str, the artifact that identifies an earlier output ('file-in-dir', 'dir')
+    recognise : str, ``"module:function"``: whether a file is an earlier output of the stage
+    level : int or None, its level in a pipeline run (None: not a pipeline stage)
+    progress : bool, it reports progress (silenced by ``sysid run -q``)
+    table : bool, a pipeline file has a ``[name]`` table of its options
+    """
+
+    name: str
+    options: str = ""
+    module: str = ""
+    command: str = ""
+    function: str = ""
+    layout: str = ""
+    primary: str = ""
+    recognise: str = ""
+    level: int | None = None
+    progress: bool = False
+    table: bool = False
+
+    def options_class(self):
+        return load(self.options)
+
+    def run_module(self):
+        return load(self.module)
+
+
+ROWS: tuple[Row, ...] = (
+    Row("ingest", "sysid.data.stage:IngestOptions", "sysid.data.stage", "ingest", "ingest",
+        level=0, progress=True, table=True),
+    Row("fleet", "sysid.identification.fleet:FleetOptions", "sysid.identification.fleet", "", "",
+        "dir", "fleet.json", "sysid.outputs:_is_fleet", level=0),
+    Row("identify", "sysid.identification.stage:IdentifyOptions", "sysid.identification.stage", "identify",
+        "identify", "file-in-dir", "model.json", "sysid.outputs:_is_model", level=1, progress=True, table=True),
+    Row("validate", "sysid.validation.stage:ValidateOptions", "sysid.validation.stage", "validate", "validate",
+        "dir", "metrics.json", "sysid.outputs:_is_validation", level=2, table=True),
+    # after validate: robust certificates read the validation's metrics (robust_from)
+    Row("synthesize", "sysid.certification.stage:SynthesizeOptions", "sysid.certification.stage", "synthesize",
+        "synthesize", "file-in-dir", "certificates.json", "sysid.outputs:_is_certificates", level=3),
+    Row("bundle", "sysid.deploy.stage:BundleOptions", "sysid.deploy.stage", "bundle", "bundle",
+        "file", "", "sysid.outputs:_is_bundle", level=4, table=True),
+    Row("scenarios", "sysid.closedloop.stage:ScenarioOptions", "sysid.closedloop.stage", "scenario", "scenario",
+        "dir", "metrics.json", "sysid.outputs:_is_scenario", level=5, table=True),
+    Row("design", "", "", "design", "design", "dir", "design.json", "sysid.outputs:_is_design"),
+)
+"""Every stage, in pipeline order (a synthesize task's options are its ``[[geofence]]`` entry's,
+a fleet's its ``[fleet]`` table's; ``design`` writes flights to fly, outside pipelines)."""
+
+BOOK: dict[str, Row] = {r.name: r for r in ROWS}
+
+PIPELINE: tuple[str, ...] = tuple(r.name for r in ROWS if r.level is not None)
+"""The pipeline stages, in dependency order."""
+
+TABLES: tuple[str, ...] = tuple(r.name for r in ROWS if r.table)
+"""The stage tables of a pipeline file."""
+
+
+def row(name: str) -> Row:
+    """The row of stage ``name``; ``KeyError`` naming the stages for an unknown one."""
+    try:
+        return BOOK[name]
+    except KeyError:
+        raise KeyError(f"unknown stage {name!r}; expected one of {', '.join(BOOK)}") from None
+
+
+def levels() -> tuple[tuple[str, ...], ...]:
+    """The pipeline stages grouped by level, lowest first (stages of one level run side by side)."""
+    top = max(r.level for r in ROWS if r.level is not None)
+    return tuple(tuple(r.name for r in ROWS if r.level == k) for k in range(top + 1))
+
+
+def options_classes() -> dict:
+    """Pipeline stage -> its options class: the one definition of every key (:mod:`sysid.options`)."""
+    return {r.name: r.options_class() for r in ROWS if r.level is not None and r.options}
