@@ -2,14 +2,15 @@
 
 Flights: :func:`sysid.sim.multiflight.multiflight` (Crazyflie-class setpoint flights with a lagged
 velocity feed-forward, each flown elsewhere in the room, its own 2 cm trim, a moving start and a
-draft), seeds 0-5; ``TRAIN`` flights identify, ten more are unseen.  Per seed and structure
-(decoupled 3+3+2 states, full 8): the mean fit per axis on the unseen flights [%] of the model
-identified with the flights apart (default offsets 'auto') and joined, the offsets each chose,
-and the identification time (order given, and order 'auto' for the time only).
+draft), seeds 0-5; 5 or 8 training flights identify, ten more are unseen.  Per seed, structure
+(decoupled 3+3+2 states, full 8) and number of training flights: the mean fit per axis on the
+unseen flights [%] of the model identified with the flights apart (default offsets 'auto') and
+joined, the offsets each chose, and the identification time (order given, and order 'auto' for
+the time only).
 
 Results: ``benchmarks/results/multiflight.json``.
 
-    .venv/bin/python -m benchmarks.bench_multiflight [--quick]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_multiflight [--quick] [--out PATH]
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "multiflight.json"
 PLANNERS = dict(leg=(1.5, 4.0), disturbance=0.05, ff_tau=(0.05, 0.3), ff_lag=(0.0, 0.1), ff_gain=(0.7, 1.1))
 UNSEEN = 10
-CASES = (("decoupled", {"x": 3, "y": 3, "z": 2}, 5), ("full", 8, 5), ("full", 8, 8))
+CASES = (("decoupled", {"x": 3, "y": 3, "z": 2}, 5), ("decoupled", {"x": 3, "y": 3, "z": 2}, 8), ("full", 8, 5),
+         ("full", 8, 8))
 
 
 def _fit(model, flights):

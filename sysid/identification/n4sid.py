@@ -33,11 +33,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from sysid import __version__
+from sysid.identification.bdx0 import CHUNK as BDX0_CHUNK
 from sysid.identification.bdx0 import MIN_LEAVE_ONE_OUT, BDX0, estimate_x0_segment, fit_bdx0, simulate_segment
+from sysid.identification.bdx0 import (_all_but_one, _chunks, _internal_constraints, _layout, _Modal,
+                                       _solve_constrained, _solve_normal)
 from sysid.data.dataset import AXES, INPUT_CHANNELS, Dataset, IOData
 from sysid.identification.delay import CONTINUOUS_APPROXIMATION, augment, shift_segment
 from sysid.errors import IdentificationError, ParameterError
-from sysid.identification.hankel import DelayedHankel, SegmentFactors, hankel_factor, n_windows
+from sysid.identification.hankel import DelayedHankel, SegmentFactors, StreamingR, hankel_factor, n_windows
 from sysid.identification.model import Matrices, StateSpaceModel
 from sysid.identification.order import Candidate, aic, gap_order, nrmse_fit, select_order
 from sysid.progress import start
@@ -64,8 +67,12 @@ HORIZON_SECONDS = 0.5
 MAX_DELAY_SECONDS = 0.08
 """Largest input delay tried by ``delay='auto'`` when ``max_delay`` is None [s]."""
 OFFSETS_TOLERANCE = 0.1
-"""``offsets='auto'`` takes one offset per segment only when its leave-one-segment-out fit (pooled over
-segments, mean over outputs) beats the shared offset's by more than this many percentage points."""
+"""``offsets='auto'`` takes one offset per segment for some outputs only when that assignment's
+leave-one-segment-out fit (pooled over segments, mean over outputs) beats the shared offset's by more
+than this many percentage points."""
+OFFSETS_EXHAUSTIVE = 4
+"""``offsets='auto'`` tries every assignment of shared / per-segment offsets to the outputs of a block
+of at most this many outputs (``2^p`` joint solves); larger blocks choose one for all outputs."""
 DELAY_TOLERANCE = 0.02
 """``delay='auto'`` takes the smallest delay whose held-out error (100 - fit) is within this
 fraction of the best delay's."""
@@ -183,13 +190,14 @@ class N4SID:
         (at most 60), at least ``max_order / p + 2``.
     d_zero : bool, fix the feed-through ``D = 0``
     offsets : {'auto', 'estimate', 'per-segment', 'none'}
-        'auto' (default): per identified block, 'estimate' or 'per-segment', whichever has the
-        better leave-one-segment-out fit over the training segments (each segment left out of
-        the B/D/offset least squares in turn, its initial state estimated and its output
-        simulated, as validation does on a new flight); 'per-segment' only when it is better by
-        more than ``OFFSETS_TOLERANCE`` points, and never with fewer than 3 segments.  The
-        figures and the choice are in ``decisions['offsets']``.  Order and delay selection
-        use 'estimate'.
+        'auto' (default): per output, 'estimate' or 'per-segment', the assignment to the outputs
+        of an identified block (solved jointly: they share ``B``) with the best
+        leave-one-segment-out fit over the training segments (each segment left out of the
+        B/D/offset least squares in turn, its initial state estimated and its output predicted,
+        as validation does on a new flight); one offset per segment for any output only when it
+        is better than the shared offset by more than ``OFFSETS_TOLERANCE`` points, and never
+        with fewer than 3 segments.  The figures and the choice are in
+        ``decisions['offsets']``.  Order and delay selection use 'estimate'.
         'estimate': a constant output offset ``y0`` (hover trim, mocap origin) is
         estimated -- a row of ones in the Hankel matrix (a future-input instrument)
         and an intercept in the B/D/x0 least squares; the model has ``u0 = 0``.
@@ -610,37 +618,53 @@ class N4SID:
         return r, report
 
     def _choose_offsets(self, Ad, C, segs, dt, label):
-        """``offsets='auto'``: the shared offset or one per segment, by leave-one-segment-out fit.
+        """``offsets='auto'``: per output of the block, the shared offset or one per segment, by
+        leave-one-segment-out fit.
 
-        Both candidates' leave-one-out solutions come from the per-segment reductions of one
-        least-squares solve each (:func:`sysid.identification.bdx0.fit_bdx0`); each left-out
-        segment is scored as validation scores a new flight: its initial state estimated with the
-        model fixed, its output simulated from the reference.  The fit pools the segments' errors
-        (as :func:`sysid.validation.metrics.fit_percent` does), so a short segment weighs by its
-        samples, not as much as a whole flight.  Returns ``(BDX0, constraint
-        report, decision)``."""
+        Every assignment of the two to the block's outputs (``2^p`` of them; with more than
+        ``OFFSETS_EXHAUSTIVE`` outputs only the two uniform ones) is solved jointly, since the
+        outputs share ``B``, by :class:`_OffsetProblem`.  Each left-out segment is scored as
+        validation scores a new flight: its initial state estimated with the model fixed, its
+        output predicted from the reference.  The fit pools the segments' errors (as
+        :func:`sysid.validation.metrics.fit_percent` does), so a short segment weighs by its
+        samples, not as much as a whole flight.  The assignment with the best fit (mean over
+        outputs) is taken if it beats the shared offset by more than ``OFFSETS_TOLERANCE``
+        points.  Returns ``(BDX0, constraint report, decision)``."""
+        p = C.shape[0]
+        names = [label] if p == 1 and label != "all" else [_axis(i) for i in range(p)]
         shared, report = self._ls(Ad, C, segs, dt, label, leave_one_out=True, mode="estimate")
         if len(shared.leave_one_out) < 2:
-            return shared, report, {"chosen": "estimate", "reason": f"{len(segs)} segment(s): "
-                                    f"leave-one-out needs at least {MIN_LEAVE_ONE_OUT}"}
-        own, _ = self._ls(Ad, C, segs, dt, label, leave_one_out=True, mode="per-segment")
-        scores = {}
-        for mode, r in (("estimate", shared), ("per-segment", own)):
-            err, dev = 0.0, 0.0
-            for (u, y), (B, D), c in zip(segs, r.leave_one_out, r.leave_one_out_c):
-                x0 = estimate_x0_segment(Ad, B, C, D, c, u, y)
-                err = err + np.sum((y - simulate_segment(Ad, B, C, D, c, u, x0)) ** 2, axis=0)
-                dev = dev + np.sum((y - y.mean(axis=0)) ** 2, axis=0)
-            scores[mode] = 100.0 * (1.0 - np.sqrt(err / np.maximum(dev, 1e-300)))
-        gain = float(np.mean(scores["per-segment"]) - np.mean(scores["estimate"]))
-        chosen = "per-segment" if gain > OFFSETS_TOLERANCE else "estimate"
-        return (own if chosen == "per-segment" else shared), report, {
-            "chosen": chosen,
-            "leave_one_segment_out_fit": {k: v.tolist() for k, v in scores.items()},
-            "rule": f"one offset per segment if its leave-one-segment-out fit (errors pooled over the "
-                    f"left-out segments, mean over outputs) is more than {OFFSETS_TOLERANCE:g} points "
-                    "above the shared offset's",
+            return shared, report, {"chosen": {a: "estimate" for a in names},
+                                    "reason": f"{len(segs)} segment(s): leave-one-out needs at least "
+                                    f"{MIN_LEAVE_ONE_OUT}"}
+        cons, _ = self._constraints(Ad, C, segs[0][0].shape[1], dt, label)
+        prob = _OffsetProblem(Ad, C, segs, self._opts.d_zero, cons)
+        if p <= OFFSETS_EXHAUSTIVE:
+            assignments = [tuple(bool(k >> i & 1) for i in range(p)) for k in range(2 ** p)]
+        else:
+            assignments = [(False,) * p, (True,) * p]
+        results = {(False,) * p: shared}
+        results.update((own, prob.solve(own)) for own in assignments[1:])
+        scores = {own: prob.leave_one_out_fit(r) for own, r in results.items()}
+        best = max(scores, key=lambda own: (float(np.mean(scores[own])), -sum(own)))
+        if float(np.mean(scores[best]) - np.mean(scores[(False,) * p])) <= OFFSETS_TOLERANCE:
+            best = (False,) * p
+
+        def modes(own):
+            return {a: "per-segment" if o else "estimate" for a, o in zip(names, own)}
+
+        fit = {"estimate": scores[(False,) * p].tolist(), "per-segment": scores[(True,) * p].tolist(),
+               "chosen": scores[best].tolist()}
+        dec = {
+            "chosen": modes(best),
+            "leave_one_segment_out_fit": fit,
+            "candidates": [{"chosen": modes(own), "fit": scores[own].tolist()} for own in assignments],
+            "rule": "per output, one shared offset or one per segment: of every assignment to the outputs "
+                    "(solved jointly), the one with the best leave-one-segment-out fit (errors pooled over "
+                    "the left-out segments, mean over outputs) if it is more than "
+                    f"{OFFSETS_TOLERANCE:g} points above the shared offset's",
         }
+        return results[best], report, dec
 
     def _constraints(self, Ad, C, m, dt, label):
         """The linear equality constraints on (B, D) the options ask for, and their report."""
@@ -695,7 +719,7 @@ class N4SID:
             r, cons, decisions["offsets"] = self._choose_offsets(A, C, segs, dt, label)
         else:
             r, cons = self._ls(A, C, segs, dt, label, leave_one_out=True)
-            decisions["offsets"] = {"chosen": self._opts.offsets}
+            decisions["offsets"] = {"chosen": self._opts.offsets}  # the same for every output
         return self._finish(sub, A, C, cov, r, cons, dt, label, decisions)
 
     def _prepare(self, sub, n, dt, label, decisions):
@@ -883,15 +907,18 @@ class N4SID:
 
 def _offsets_decision(mode, blocks, p, c, m) -> dict:
     """``decisions['offsets']``: the option, what each axis got (``chosen`` {axis: mode}), the
-    leave-one-segment-out figures behind an 'auto' choice, and one line saying it."""
-    per_block = [b.decisions.get("offsets", {"chosen": "estimate" if mode == "auto" else mode}) for b in blocks]
+    leave-one-segment-out figures behind an 'auto' choice (``per_block``: per identified block, its
+    outputs' modes and the fit of every assignment tried), and one line saying it."""
     axes = [_axis(a) for a in range(p)]
-    if len(blocks) == 1:
-        chosen = {a: per_block[0]["chosen"] for a in axes}
-        detail = {"all": per_block[0]}
-    else:
-        chosen = {a: d["chosen"] for a, d in zip(axes, per_block)}
-        detail = dict(zip(axes, per_block))
+    labels = ["all"] if len(blocks) == 1 else axes
+    fixed = "estimate" if mode == "auto" else mode
+    detail = {}
+    for lab, b in zip(labels, blocks):
+        outs = axes if lab == "all" else [lab]
+        detail[lab] = b.decisions.get("offsets") or {"chosen": {a: fixed for a in outs}}
+        if not isinstance(detail[lab]["chosen"], dict):  # a given mode: the same for every output
+            detail[lab] = {**detail[lab], "chosen": {a: detail[lab]["chosen"] for a in outs}}
+    chosen = {a: md for d in detail.values() for a, md in d["chosen"].items()}
     out = {"mode": mode, "chosen": chosen, "y0": c.tolist(), "u0": [0.0] * m}
     if mode != "auto":
         return out
@@ -900,10 +927,17 @@ def _offsets_decision(mode, blocks, p, c, m) -> dict:
     parts = []
     for lab, d in detail.items():
         cv = d.get("leave_one_segment_out_fit")
-        text = f"{lab}: {words[d['chosen']]}"
-        if cv:
+        modes = set(d["chosen"].values())
+        if len(modes) == 1:
+            text = f"{lab}: {words[modes.pop()]}"
+        else:
+            text = f"{lab}: " + ", ".join(f"{a} {words[md]}" for a, md in d["chosen"].items())
+        if cv and len(d["chosen"]) == 1:
             text += (f" (left-out fit {np.mean(cv['per-segment']):.1f} % per segment vs "
                      f"{np.mean(cv['estimate']):.1f} % shared)")
+        elif cv:
+            text += (f" (left-out fit {np.mean(cv['chosen']):.1f} % as chosen, {np.mean(cv['estimate']):.1f} % "
+                     f"all shared, {np.mean(cv['per-segment']):.1f} % all per segment)")
         else:
             text += f" ({d.get('reason', '')})"
         parts.append(text)
@@ -1176,3 +1210,188 @@ def _describe_basis(labels, texts, Ac, Bc, C, p, basis):
         return "position-velocity: x = [p; dp/dt - CB u] with CB = decisions['basis']['CB'] (C = [I 0])", dec
     return ("derivative basis: x = [" + ", ".join(dec["labels"]) + "] minus input feed terms (C = [I 0] on "
             "the position states)"), dec
+
+
+class _OffsetProblem:
+    """The B/D/offset least squares of one block for any assignment of offsets to its outputs
+    (shared, or one per segment), from every segment's per-output Gram matrices formed once.
+
+    The model is augmented by ``p`` constant states (``A_a = diag(A, I)``, ``C_a = [C I]``, their
+    rows of ``B`` zero) whose initial values are segment ``s``'s own offsets ``delta_s``, next to a
+    shared intercept ``c``; output ``i`` has either ``c_i`` (shared) or ``delta_{s,i}`` (its own per
+    segment), never both.  An assignment is a selection of columns of the same Gram matrices, each
+    segment's initial state and own offsets are eliminated locally (a Schur complement), so each
+    assignment costs small solves only, and its leave-one-segment-out fit comes from the per-output
+    Gram matrices without simulating.  A new flight gets ``c_i``, or for a per-segment output the
+    sample-weighted mean of the segments' offsets (of the other segments, when one is left out)."""
+
+    def __init__(self, A, C, segs, d_zero, cons):
+        n, p = A.shape[0], C.shape[0]
+        m = segs[0][0].shape[1]
+        na = n + p
+        Aa = np.block([[A, np.zeros((n, p))], [np.zeros((p, n)), np.eye(p)]])
+        Ca = np.hstack([C, np.eye(p)])
+        offs, q = _layout(na, m, p, d_zero, True)
+        self.modal, self.offs, self.q, self.segs, self.R = _Modal(Aa, Ca), offs, q, segs, None
+        self.Gi = [_output_grams(self.modal, u, y, offs, na, q, m, p, d_zero) for u, y in segs]
+        self.G = [Gi.sum(axis=0) for Gi in self.Gi]
+        self.dev = sum(np.sum((y - y.mean(axis=0)) ** 2, axis=0) for _, y in segs)
+        self.samples = np.array([u.shape[0] for u, _ in segs], float)
+        self.n, self.m, self.p, self.d_zero = n, m, p, d_zero
+        b0 = na + offs["B"].start
+        self._bcols = [b0 + b * na + j for b in range(m) for j in range(n)]  # input-major B of A's states
+        self._dcols = list(range(na + offs["D"].start, na + offs["D"].stop))
+        self._ccols = list(range(na + offs["c"].start, na + offs["c"].stop))
+        self._cons = _internal_constraints(cons or None, n, m)
+
+    def solve(self, own) -> BDX0:
+        """B, D, the new-flight offset ``c``, the states of ``A`` of every segment and the solutions
+        without each segment, with one offset per segment for the outputs ``i`` where ``own[i]`` and
+        a shared one elsewhere.  Equilibrated normal equations, or, when they are ill-conditioned
+        (a shared offset next to a slow mode), QR as :func:`sysid.identification.bdx0.fit_bdx0`."""
+        n, m, p = self.n, self.m, self.p
+        mine = [i for i in range(p) if own[i]]
+        shared = [i for i in range(p) if not own[i]]
+        local = list(range(n)) + [n + i for i in mine]
+        theta = self._bcols + self._dcols + [self._ccols[i] for i in shared]
+        cols = local + theta + [self.G[0].shape[0] - 1]
+        nl, q = len(local), len(theta)
+        offs = {"B": slice(0, n * m), "D": slice(n * m, n * m + len(self._dcols)),
+                "c": slice(n * m + len(self._dcols), q)}
+        loo = len(self.G) >= MIN_LEAVE_ONE_OUT
+        solved = self._normal(cols, nl, offs, q, loo) or self._qr(cols, nl, offs, q, loo)
+        thetas, states_of = solved
+        out = []
+        for j, th in enumerate(thetas):  # j = 0: all segments; j > 0: without segment j - 1
+            states = states_of(th)
+            c = np.zeros(p)
+            c[shared] = th[offs["c"]]
+            if mine:
+                w = self.samples.copy()
+                if j:
+                    w[j - 1] = 0.0
+                c[mine] = w @ np.array([x[n:] for x in states]) / w.sum()
+            B = th[offs["B"]].reshape(m, n).T
+            D = np.zeros((p, m)) if self.d_zero else th[offs["D"]].reshape(p, m)
+            out.append((B, D, c, tuple(x[:n] for x in states)))
+        B, D, c, x0s = out[0]
+        return BDX0(B=B, D=D, c=c, x0s=x0s, leave_one_out=tuple((o[0], o[1]) for o in out[1:]),
+                    leave_one_out_c=tuple(o[2] for o in out[1:]))
+
+    def _normal(self, cols, nl, offs, q, loo):
+        """``(thetas, states)`` from the Gram matrices (all segments, then without each one when
+        ``loo``), or None if a system is ill-conditioned."""
+        reduced, elim = [], []
+        for G in self.G:
+            d = np.sqrt(np.maximum(np.diag(G)[cols], 1e-300))
+            Gs = G[np.ix_(cols, cols)] / np.outer(d, d)
+            ev = np.linalg.eigvalsh(Gs[:nl, :nl])
+            if ev[0] <= 1e-10 * ev[-1]:
+                return None
+            S = np.linalg.solve(Gs[:nl, :nl], Gs[:nl, nl:])
+            reduced.append((Gs[nl:, nl:] - Gs[nl:, :nl] @ S) * np.outer(d[nl:], d[nl:]))
+            elim.append((S, d))
+        thetas = [_solve_normal(sum(reduced), self._cons, offs, q)]
+        if loo:
+            thetas += [_solve_normal(rest, self._cons, offs, q) for rest in _all_but_one(reduced)]
+        if any(t is None for t in thetas):
+            return None
+
+        def states(th):
+            v = np.concatenate([th, [-1.0]])
+            return [-(S @ (v * ds[nl:])) / ds[:nl] for S, ds in elim]
+
+        return thetas, states
+
+    def _qr(self, cols, nl, offs, q, loo):
+        """``(thetas, states)`` as :meth:`_normal`, from each segment's triangular factor of all
+        columns (formed once): the factor of a selection of columns is the QR of its columns."""
+        if self.R is None:
+            self.R = []
+            for u, y in self.segs:
+                acc = StreamingR(self.G[0].shape[0])
+                for rows in _chunks(self.modal, u, y, self.offs, self.n + self.p, self.q, self.m, self.p,
+                                    self.d_zero, True, BDX0_CHUNK):
+                    acc.add(rows)
+                self.R.append(acc.factor())
+        tops, reduced = [], []
+        for R in self.R:
+            Rs = np.linalg.qr(R[:, cols], mode="r")
+            tops.append(Rs[:nl])
+            reduced.append(Rs[nl:, nl:])
+
+        def solve(parts):
+            acc = StreamingR(q + 1)
+            for Rk in parts:
+                acc.add(Rk)
+            Rj = acc.factor()
+            return _solve_constrained(Rj[:q, :q], Rj[:q, q], self._cons, offs, q)
+
+        thetas = [solve(reduced)]
+        if loo:
+            thetas += [solve(reduced[:j] + reduced[j + 1:]) for j in range(len(reduced))]
+
+        def states(th):
+            return [np.linalg.lstsq(t[:, :nl], t[:, -1] - t[:, nl:-1] @ th, rcond=1e-12)[0] for t in tops]
+
+        return thetas, states
+
+    def leave_one_out_fit(self, r: BDX0) -> np.ndarray:
+        """Fit per output [%] of every segment under ``r``'s solution without it (its initial state
+        estimated with the model fixed, its output predicted from the reference), errors pooled over
+        the segments: ``||e_i||^2 = z^T G_i z`` with ``z`` the left-out segment's unknowns and ``-1``."""
+        n = self.n
+        cols = list(range(n)) + self._bcols + self._dcols + self._ccols + [self.G[0].shape[0] - 1]
+        err = 0.0
+        for Gi, (B, D), c in zip(self.Gi, r.leave_one_out, r.leave_one_out_c):
+            Gs = Gi[:, cols][:, :, cols]
+            G = Gs.sum(axis=0)
+            rest = np.concatenate([B.T.ravel(), [] if self.d_zero else D.ravel(), c, [-1.0]])
+            d = np.sqrt(np.maximum(np.diag(G)[:n], 1e-300))
+            x0 = -np.linalg.lstsq(G[:n, :n] / np.outer(d, d), (G[:n, n:] @ rest) / d, rcond=1e-12)[0] / d
+            z = np.concatenate([x0, rest])
+            err = err + np.maximum(np.einsum("j,ijk,k->i", z, Gs, z), 0.0)
+        return 100.0 * (1.0 - np.sqrt(err / np.maximum(self.dev, 1e-300)))
+
+
+def _output_grams(modal, u, y, offs, n, q, m, p, d_zero) -> np.ndarray:
+    """Gram matrices ``Phi_i^T Phi_i`` (p, w, w) of one segment's regressors [x0 | B | D | c | y]
+    (:func:`sysid.identification.bdx0.fit_bdx0`'s layout, intercept included), one per output:
+    their sum is :func:`sysid.identification.bdx0._segment_gram`."""
+    w = n + q + 1
+    if not (modal.ok and np.max(np.abs(modal.Mr)) < 1e4 * max(1.0, np.max(np.abs(modal.C)))):
+        G = np.zeros((p, w, w))
+        for rows in _chunks(modal, u, y, offs, n, q, m, p, d_zero, True, BDX0_CHUNK):
+            r3 = rows.reshape(-1, p, w)
+            G += np.einsum("kia,kib->iab", r3, r3)
+        return G
+    nm = n * m
+    iP, iu, ione, iy = nm, nm + n, nm + n + m, nm + n + m + 1
+    dim = iy + p
+    V = np.zeros((dim, dim))
+    zi = None
+    for k0 in range(0, u.shape[0], BDX0_CHUNK):
+        uc, yc = u[k0 : k0 + BDX0_CHUNK], y[k0 : k0 + BDX0_CHUNK]
+        L = uc.shape[0]
+        v = np.empty((L, dim))
+        Z, zi = modal._filter(uc, zi)
+        v[:, :nm] = Z.reshape(L, nm)
+        P = modal._powers(k0, L)
+        v[:, iP:iu] = 0.0 if P is None else P
+        v[:, iu:ione] = uc
+        v[:, ione] = 1.0
+        v[:, iy:] = yc
+        V += v.T @ v
+    G = np.zeros((p, w, w))
+    b0 = n + offs["B"].start
+    for i in range(p):
+        T = np.zeros((dim, w))
+        T[iP:iu, :n] = modal.Mr[:, i, :]
+        for b in range(m):
+            T[b:nm:m, b0 + b * n : b0 + (b + 1) * n] = modal.Mr[:, i, :]
+        if not d_zero:
+            T[iu:ione, n + offs["D"].start + i * m : n + offs["D"].start + (i + 1) * m] = np.eye(m)
+        T[ione, n + offs["c"].start + i] = 1.0
+        T[iy + i, w - 1] = 1.0
+        G[i] = T.T @ V @ T
+    return G

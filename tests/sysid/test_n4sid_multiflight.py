@@ -109,20 +109,21 @@ def _mean_fit(model, flights):
 
 
 UNSEEN = 10
-APART_VS_JOINED = [("decoupled", ORDER, 5, 1.0), ("full", 8, 8, 2.0)]
+APART_VS_JOINED = [("decoupled", ORDER, 5, 1.0), ("full", 8, 5, 1.0), ("full", 8, 8, 2.0)]
 """(structure, order, training flights, tolerance [points]).  Measured margins (apart - joined, mean
-over 10 unseen flights, seeds 0-5): decoupled with 5 flights +0.6 to +16 points; full with 8
-flights -1.9 (z, seed 1) to +19.  The full model from 5 flights is not covered: there one choice
-of offsets serves all three axes and the leave-one-out score, from 5 flights, picks the one that
-costs a single axis 5 to 7 points in 2 of 6 seeds."""
+over 10 unseen flights, seeds 0-5, benchmarks/results/multiflight.json): decoupled with 5 flights
++0.6 to +16 points; full with 5 flights +0.6 to +55 (offsets chosen per output; one choice for all
+three axes cost x 5.5 and z 7.4 points in 2 of 6 seeds); full with 8 flights -1.9 (z, seed 1: the
+left-out flights prefer the shared offset there, the unseen ones do not) to +19."""
 
 
 @pytest.mark.parametrize("seed", range(4))
-@pytest.mark.parametrize("structure, order, flights, tolerance", APART_VS_JOINED, ids=["decoupled", "full"])
+@pytest.mark.parametrize("structure, order, flights, tolerance", APART_VS_JOINED,
+                         ids=["decoupled", "full-5-flights", "full-8-flights"])
 def test_flights_apart_at_least_as_good_as_joined(structure, order, flights, tolerance, seed):
     """Issue 23 item 1: several flights kept apart never do worse than the same flights joined into
     one record.  Each flight is flown elsewhere in the room with its own 2 cm trim, starts moving
-    and carries a draft; the default offsets ('auto') choose per block between one shared offset
+    and carries a draft; the default offsets ('auto') choose per output between one shared offset
     and one per flight by leave-one-flight-out fit."""
     mf = multiflight(seed, **PLANNERS, trim=0.02, n_flights=flights + UNSEEN)
     train, unseen = list(mf.flights[:flights]), mf.flights[flights:]
@@ -134,7 +135,7 @@ def test_flights_apart_at_least_as_good_as_joined(structure, order, flights, tol
 
 
 def test_auto_offsets_record_the_choice_and_the_figures():
-    """decisions['offsets']: what each axis got, the leave-one-flight-out fit of both candidates,
+    """decisions['offsets']: what each axis got, the leave-one-flight-out fit of the candidates,
     the rule, and one line saying it; with one record there is nothing to leave out."""
     mf = multiflight(1, **PLANNERS, trim=0.02)
     train = list(mf.flights[:5])
@@ -143,15 +144,17 @@ def test_auto_offsets_record_the_choice_and_the_figures():
     for axis in "xyz":
         block = dec["per_block"][axis]
         cv = block["leave_one_segment_out_fit"]
-        assert block["chosen"] in ("estimate", "per-segment") and len(cv["estimate"]) == 1
+        assert block["chosen"][axis] in ("estimate", "per-segment") and len(cv["estimate"]) == 1
         better = np.mean(cv["per-segment"]) > np.mean(cv["estimate"]) + 0.1
-        assert block["chosen"] == ("per-segment" if better else "estimate")
+        assert block["chosen"] == {axis: "per-segment" if better else "estimate"} == {axis: dec["chosen"][axis]}
+        assert len(block["candidates"]) == 2
         assert f"{axis}: one" in dec["summary"]
     assert "\n" not in dec["summary"] and dec["summary"].startswith("offsets auto: ")
     single = N4SID(order=ORDER, structure="decoupled", horizon=HORIZON).fit([joined(train)]).model_
     assert single.decisions["offsets"]["chosen"] == {"x": "estimate", "y": "estimate", "z": "estimate"}
     full = N4SID(order=8, structure="full", horizon=HORIZON).fit(train).model_.decisions["offsets"]
-    assert len(set(full["chosen"].values())) == 1 and list(full["per_block"]) == ["all"]
+    assert list(full["per_block"]) == ["all"] and full["per_block"]["all"]["chosen"] == full["chosen"]
+    assert len(full["per_block"]["all"]["candidates"]) == 8  # every assignment to x, y, z
 
 
 @pytest.mark.parametrize("method", ["qr", "correlation"])
