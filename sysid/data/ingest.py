@@ -73,7 +73,7 @@ from sysid import __version__, allocator
 from sysid.data import frames, quality
 from sysid.data.dataset import Dataset
 from sysid.errors import InputError, LogFormatError
-from sysid.data.logs import registry
+from sysid.data.logs import reader, registry
 from sysid.data.logs.types import RawLog, check_time_source
 from sysid.progress import start
 from sysid.data.segmentation import segment
@@ -101,19 +101,9 @@ def ingest(paths: list, *, progress=None, **options) -> list[Dataset]:
     return [ingest_log(p, progress=progress, **options) for p in paths]
 
 
-READER_FLAGS = {
-    "rigid_body": "--rigid-body",
-    "columns": "--columns",
-    "ref_field": "--ref-field",
-    "ref_velocity_field": "--ref-velocity-field",
-    "ref_acceleration_field": "--ref-acceleration-field",
-    "reference": "--reference",
-    "pose_field": "--pose-field",
-    "child_frame": "--child-frame",
-    "time_unit": "--time-unit",
-    "salvage": "--salvage",
-}
-"""Reader options ingestion forwards (when given) and the command-line flag of each."""
+READER_FLAGS = reader.FLAGS
+"""Reader options ingestion forwards (when given) and the command-line flag of each
+(:class:`sysid.data.logs.reader.ReaderOptions`)."""
 
 
 def read_log(
@@ -139,11 +129,9 @@ def read_log(
     if fmt not in registry.FORMATS:
         raise InputError("--format", f"unknown log format {fmt!r}; expected one of {', '.join(registry.FORMATS)}")
     registry.check_path(path, fmt)
-    reader = registry.module(fmt).read
-    kwargs = _options_for(reader, fmt, path, reader_options)
-    if progress is not None and "progress" in inspect.signature(reader).parameters:
-        kwargs["progress"] = progress
-    return reader(path, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source, **kwargs)
+    opts = reader.ReaderOptions(pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
+                                **_options_for(fmt, path, reader_options))
+    return reader.read(path, fmt, opts, progress=progress)
 
 
 def list_channels(path, *, fmt: str | None = None, **reader_options):
@@ -169,11 +157,11 @@ def list_notes(path, *, fmt: str, **reader_options) -> list[str]:
     return fn(str(path), **{k: v for k, v in reader_options.items() if v is not None and k in accepted})
 
 
-def _options_for(fn, fmt, path, options):
+def _options_for(fmt, path, options):
     unknown = set(options) - set(READER_FLAGS)
     if unknown:
         raise TypeError(f"unknown reader option(s): {', '.join(sorted(unknown))}")
-    accepted = inspect.signature(fn).parameters
+    accepted = registry.module(fmt).OPTIONS
     kwargs = {}
     for name, value in options.items():
         if value is None:

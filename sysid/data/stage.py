@@ -17,38 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sysid.data.logs import registry
-from sysid.data.logs.types import TIME_SOURCES
+from sysid.data.logs.reader import SPECIFIC, ReaderOptions, text as _text
 from sysid.errors import InputError
-from sysid.options import Options, boolean, number, one_of, option, optional
-
-
-def _columns(value):
-    """``"t=time,px=x"`` or a mapping -> dict of CSV column names."""
-    if value is None:
-        return None
-    if isinstance(value, dict):
-        items = list(value.items())
-    elif isinstance(value, str):
-        items = []
-        for item in filter(None, (s.strip() for s in value.split(","))):
-            key, sep, col = item.partition("=")
-            if not sep:
-                raise ValueError(f"expected KEY=COLUMN pairs separated by commas, got {item!r}")
-            items.append((key, col))
-    else:
-        raise ValueError(f"expected KEY=COLUMN pairs or a table, got {value!r}")
-    out = {}
-    for key, col in items:
-        if not str(key).strip() or not str(col).strip():
-            raise ValueError(f"expected KEY=COLUMN pairs, got {key!r}={col!r}")
-        out[str(key).strip()] = str(col).strip()
-    return out
-
-
-def _text(value):
-    if value is None or isinstance(value, str):
-        return value
-    raise ValueError(f"must be text, got {value!r}")
+from sysid.options import Options, boolean, declared, number, option, optional
 
 
 def _positive(value) -> float:
@@ -82,33 +53,22 @@ class IngestOptions(Options):
     stage = "ingest"
     format: str | None = option(None, f"log format: {', '.join(registry.FORMATS)} (automatic: detected)",
                                 convert=_text, metavar="F")
-    pose_topic: str | None = option(None, "topic (or column group) of the pose", convert=_text, metavar="T")
-    ref_topic: str | None = option(None, "topic (or column group) of the reference", convert=_text, metavar="T")
+    pose_topic: str | None = declared(ReaderOptions, "pose_topic")
+    ref_topic: str | None = declared(ReaderOptions, "ref_topic")
     rate: float | None = option(None, "grid rate [Hz], 1 to 10000 (automatic: the mocap rate)", metavar="HZ",
                                 convert=optional(number(*RATE_HZ, why="a mocap streams at 1 Hz to 10 kHz")))
     frame: str | None = option(None, "source frame: enu, nwu, motive-yup, ned (automatic: the log's)",
                                convert=_text, metavar="F")
-    time_source: str = option("header", "time of a sample: header (message stamps) or log (receive time)",
-                              choices=TIME_SOURCES, metavar="S")
-    rigid_body: str | None = option(None, "rigid body to read (Motive, mocap4r2 RigidBodies)", convert=_text,
-                                    metavar="NAME")
-    columns: dict | None = option(None, "CSV column mapping, e.g. t=time,px=x", convert=_columns, metavar="K=V,...",
-                                  kind="table")
-    ref_field: str | None = option(None, "field path of the reference in other message types", convert=_text,
-                                   metavar="PATH")
-    ref_velocity_field: str | None = option(
-        None, "field path of the reference velocity (feed-forward), e.g. points.0.velocities.0.linear",
-        convert=_text, metavar="PATH")
-    ref_acceleration_field: str | None = option(None, "field path of the reference acceleration", convert=_text,
-                                                metavar="PATH")
-    reference: str | None = option(None, "side reference CSV of a Motive export", convert=_text, metavar="FILE")
-    pose_field: str | None = option(
-        None, "field path of the pose in other message types, e.g. poses.0 or poses[name=cf1].pose",
-        convert=_text, metavar="PATH")
-    child_frame: str | None = option(None, "child frame of the body on /tf (TFMessage)", convert=_text,
-                                     metavar="NAME")
-    time_unit: str | None = option(None, "unit of a CSV time column: s, ms, us, ns (automatic: detected)",
-                                   convert=optional(one_of("s", "ms", "us", "ns")), metavar="U")
+    time_source: str = declared(ReaderOptions, "time_source")
+    rigid_body: str | None = declared(ReaderOptions, "rigid_body")
+    columns: dict | None = declared(ReaderOptions, "columns")
+    ref_field: str | None = declared(ReaderOptions, "ref_field")
+    ref_velocity_field: str | None = declared(ReaderOptions, "ref_velocity_field")
+    ref_acceleration_field: str | None = declared(ReaderOptions, "ref_acceleration_field")
+    reference: str | None = declared(ReaderOptions, "reference")
+    pose_field: str | None = declared(ReaderOptions, "pose_field")
+    child_frame: str | None = declared(ReaderOptions, "child_frame")
+    time_unit: str | None = declared(ReaderOptions, "time_unit")
     velocity: str = option("smoother", "velocity estimate: smoother (RTS) or filter (causal KF)",
                            choices=("smoother", "filter"))
     kf_r: float = option(1e-6, "KF position variance [m^2], 1e-10 to 1", metavar="R",
@@ -123,13 +83,11 @@ class IngestOptions(Options):
                                     "[s] (0: off)", convert=_duration, metavar="S")
     drop_duplicates: bool = option(False, "drop frames with a repeated timestamp (default: an error)",
                                    convert=boolean)
-    salvage: bool = option(False, "read a damaged MCAP or ROS 1 bag whatever its damage drops (default: refused "
-                                  "when it drops more than 1 % of the messages)", convert=boolean)
+    salvage: bool = declared(ReaderOptions, "salvage")
 
     def reader_options(self) -> dict:
-        from sysid.data.ingest import READER_FLAGS
-
-        return {k: getattr(self, k) for k in READER_FLAGS}
+        """The reader-specific options (:data:`sysid.data.logs.reader.SPECIFIC`), by name."""
+        return {k: getattr(self, k) for k in SPECIFIC}
 
     def ingest_keywords(self) -> dict:
         """The keywords of :func:`sysid.data.ingest.ingest`."""

@@ -28,6 +28,7 @@ above to the file's column names.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import warnings
 from pathlib import Path
@@ -37,17 +38,18 @@ import numpy as np
 from sysid.digest import file_sha256
 from sysid.atomic import atomic_file
 from sysid.errors import InputError, LogFormatError
-from sysid.data.logs import csvguess, csvtime, sideref
+from sysid.data.logs import csvguess, csvtime, reader, sideref
+from sysid.data.logs.sideref import change_points
 from sysid.data.logs.rosmsg import median_rate
-from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream, check_time_source
+from sysid.data.logs.types import ChannelInfo, PoseStream, ReferenceStream, check_time_source
 
 FORMAT = "csv"
 FRAME = "ned"
 POSITION = ("px", "py", "pz")
 QUATERNION = ("qx", "qy", "qz", "qw")
-REFERENCE = ("ref_x", "ref_y", "ref_z")
-REFERENCE_VELOCITY = ("ref_vx", "ref_vy", "ref_vz")
-REFERENCE_ACCELERATION = ("ref_ax", "ref_ay", "ref_az")
+REFERENCE = sideref.POSITION
+REFERENCE_VELOCITY = sideref.GROUPS["velocity"]
+REFERENCE_ACCELERATION = sideref.GROUPS["acceleration"]
 CANONICAL = ("t",) + POSITION + QUATERNION + REFERENCE + REFERENCE_VELOCITY + REFERENCE_ACCELERATION
 """Every column name the reader knows (the ``--columns`` vocabulary)."""
 REQUIRED = ("t",) + POSITION + REFERENCE
@@ -83,24 +85,6 @@ def held_reference(t_ns: np.ndarray, ref_t_ns: np.ndarray, ref_position: np.ndar
     out = np.full((len(t_ns), values.shape[1] if values.ndim == 2 else 3), np.nan)
     ok = idx >= 0
     out[ok] = values[idx[ok]]
-    return out
-
-
-def change_points(t_ns: np.ndarray, position: np.ndarray, *others) -> tuple:
-    """Keep the first sample and every sample whose value differs from the previous one.
-
-    Under zero-order hold the result describes the same signal.  ``others`` are
-    further (m, k) arrays held alongside (reference velocity, acceleration; None
-    allowed): a change in any of them is a change point, and they are returned
-    subsampled after ``t_ns, position``.
-    """
-    arrays = [position] + [o for o in others if o is not None]
-    if len(t_ns) == 0:
-        keep = np.ones(0, dtype=bool)
-    else:
-        keep = np.ones(len(t_ns), dtype=bool)
-        keep[1:] = np.any(np.hstack([a[1:] != a[:-1] for a in arrays]), axis=1)
-    out = (t_ns[keep], position[keep]) + tuple(None if o is None else o[keep] for o in others)
     return out
 
 
@@ -260,46 +244,15 @@ def _numeric(path: Path, table, column: str) -> np.ndarray:
     return values
 
 
-def read(
-    path: str | Path,
-    *,
-    pose_topic: str | None = None,
-    ref_topic: str | None = None,
-    time_source: str = "header",
-    columns: dict[str, str] | None = None,
-    time_unit: str | None = None,
-    reference: str | Path | None = None,
-) -> RawLog:
-    """Read a plain CSV log.
+OPTIONS = ("columns", "time_unit", "reference")
+"""The reader options a plain CSV takes (:class:`sysid.data.logs.reader.ReaderOptions`)."""
 
-    Parameters
-    ----------
-    path : str or Path
-    pose_topic, ref_topic : None
-        Not applicable to CSV (use ``columns``); anything else is an error.
-    time_source : {'header', 'log'}
-        A CSV has one time column; recorded in the result as given.
-    columns : dict, optional
-        Canonical name (``t``, ``px`` ... ``ref_z``, ``ref_vx`` ... ``ref_az``) -> the
-        file's column name.
-    time_unit : {'s', 'ms', 'us', 'ns'}, optional
-        Unit of the time column; default detected from its values (integer ns since
-        the epoch as EuRoC writes, ms, us, or seconds; see :mod:`sysid.data.logs.csvtime`).
 
-    Returns
-    -------
-    RawLog
-        Pose at every row (NaN position rows where a position cell is blank; the
-        quaternion all NaN without quaternion columns, and NaN on rows where one of
-        its cells is blank or NaN), reference (with its velocity and acceleration
-        when the columns exist) at its change points; times int64 [ns], parsed
-        exactly from the text of the time column; frame ``ned``.
-    reference : path, optional
-        Side reference CSV (:mod:`sysid.data.logs.sideref`; time in the unit of this file's
-        time column) replacing the reference columns.
-    """
+def decode(path: str | Path, opts: reader.ReaderOptions, progress=None) -> reader.Decoded:
+    """The pose and the reference columns of a plain CSV log (see :func:`read`)."""
     path = Path(path)
-    _check_common(path, pose_topic, ref_topic, time_source)
+    _check_common(path, opts.pose_topic, opts.ref_topic, opts.time_source)
+    columns, time_unit, reference = opts.columns, opts.time_unit, opts.reference
     csvtime.check_unit(time_unit)
     table = _read_table(path)
     if reference is not None and any(n in (columns or {}) for n in REFERENCE + REFERENCE_VELOCITY + REFERENCE_ACCELERATION):
@@ -319,11 +272,10 @@ def read(
     pos[np.any(np.isnan(pos), axis=1)] = np.nan  # a blank cell; Inf is kept for ingest to flag
     quat[np.any(np.isnan(quat), axis=1) | np.any(np.isnan(pos), axis=1)] = np.nan
     pose = PoseStream(t_ns, pos, quat, source=",".join(mapping[c] for c in POSITION), type_name="csv")
+    got = reader.Decoded(str(path), lambda: sha256_file(path), pose, None, FRAME, opts.time_source,
+                         side=reader.SideFile(time_unit=time_unit or unit, check_unit=time_unit or unit))
     if reference is not None:
-        side = sideref.read(reference, time_unit or unit)
-        sideref.check_against_pose(reference, path, t_ns, pos, side, time_unit=time_unit or unit)
-        return RawLog(path=str(path), sha256=sha256_file(path), format=FORMAT, pose=pose,
-                      reference=side, frame=FRAME, time_source=time_source)
+        return got
     ref = group(REFERENCE)
     extra = {name: group(OPTIONAL_GROUPS[name]) for name in ("velocity", "acceleration")}
     has_ref = ~np.any(np.isnan(ref), axis=1)
@@ -337,16 +289,39 @@ def read(
     ref_t, ref_p, ref_v, ref_a = change_points(
         t_ns[has_ref], ref[has_ref], *(None if v is None else v[has_ref] for v in extra.values())
     )
-    return RawLog(
-        path=str(path),
-        sha256=sha256_file(path),
-        format=FORMAT,
-        pose=pose,
-        reference=ReferenceStream(ref_t, ref_p, source=",".join(mapping[c] for c in REFERENCE), type_name="csv",
-                                  velocity=ref_v, acceleration=ref_a),
-        frame=FRAME,
-        time_source=time_source,
-    )
+    ref = ReferenceStream(ref_t, ref_p, source=",".join(mapping[c] for c in REFERENCE), type_name="csv",
+                          velocity=ref_v, acceleration=ref_a)
+    return dataclasses.replace(got, reference=ref)
+
+
+read = reader.front(FORMAT, """Read a plain CSV log.
+
+    Parameters
+    ----------
+    path : str or Path
+    pose_topic, ref_topic : None
+        Not applicable to CSV (use ``columns``); anything else is an error.
+    time_source : {'header', 'log'}
+        A CSV has one time column; recorded in the result as given.
+    columns : dict, optional
+        Canonical name (``t``, ``px`` ... ``ref_z``, ``ref_vx`` ... ``ref_az``) -> the
+        file's column name.
+    time_unit : {'s', 'ms', 'us', 'ns'}, optional
+        Unit of the time column; default detected from its values (integer ns since
+        the epoch as EuRoC writes, ms, us, or seconds; see :mod:`sysid.data.logs.csvtime`).
+    reference : path, optional
+        Side reference CSV (:mod:`sysid.data.logs.sideref`; time in the unit of this file's
+        time column) replacing the reference columns.
+
+    Returns
+    -------
+    RawLog
+        Pose at every row (NaN position rows where a position cell is blank; the
+        quaternion all NaN without quaternion columns, and NaN on rows where one of
+        its cells is blank or NaN), reference (with its velocity and acceleration
+        when the columns exist) at its change points; times int64 [ns], parsed
+        exactly from the text of the time column; frame ``ned``.
+    """)
 
 
 def _check_common(path: Path, pose_topic, ref_topic, time_source) -> None:

@@ -32,11 +32,11 @@ from sysid import __version__
 from sysid.data import frames
 from sysid.atomic import atomic_file
 from sysid.errors import LogFormatError
-from sysid.data.logs import cdr, posefield, rosmsg, setpoint, sideref, tf
+from sysid.data.logs import cdr, posefield, rosmsg, setpoint, tf
 from sysid.data.logs.mcap_scan import CHUNK_SIZE, CdrSink, Scan, scan
 from sysid.data.logs.registry import DEFAULT_FRAME
 from sysid.data.logs.salvage import verdict as salvage_verdict
-from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream, check_time_source
+from sysid.data.logs.types import ChannelInfo, PoseStream, ReferenceStream
 
 LIBRARY = f"sysid-geofence/{__version__}"
 """Library string written into the MCAP header (no version of the mcap package, no time)."""
@@ -778,32 +778,24 @@ def pose_extras(rows) -> dict:
     return {"field": rows.field, "parent_frame": rows.parent, "child_frame": rows.child}
 
 
-def read_mcap(
-    path: str | os.PathLike,
-    fmt: str,
-    *,
-    pose_topic: str | None = None,
-    ref_topic: str | None = None,
-    time_source: str = "header",
-    rigid_body: str | None = None,
-    ref_field: str | None = None,
-    ref_velocity_field: str | None = None,
-    ref_acceleration_field: str | None = None,
-    pose_field: str | None = None,
-    child_frame: str | None = None,
-    reference: str | os.PathLike | None = None,
-    salvage: bool = False,
-    progress=None,
-) -> RawLog:
-    """Read pose and reference from an MCAP file of CDR or JSON messages (see :func:`read`).
+OPTIONS = ("rigid_body", "ref_field", "ref_velocity_field", "ref_acceleration_field", "pose_field", "child_frame",
+           "reference", "salvage")
+"""The reader options an MCAP file takes (:class:`sysid.data.logs.reader.ReaderOptions`)."""
+
+
+def decode_mcap(path: str | os.PathLike, fmt: str, opts, progress=None):
+    """The pose and reference of an MCAP file of CDR or JSON messages (see :func:`sysid.data.logs.mcap_ros2.read`).
 
     A damaged file (a chunk failing its CRC check, a record past the end of a complete file)
     is refused unless what it loses is small or ``salvage`` is true
     (:func:`sysid.data.logs.salvage.verdict`)."""
+    from sysid.data.logs.reader import Decoded
+
+    pose_topic, ref_topic, time_source = opts.pose_topic, opts.ref_topic, opts.time_source
+    rigid_body, ref_field, pose_field, child_frame = opts.rigid_body, opts.ref_field, opts.pose_field, opts.child_frame
+    ref_velocity_field, ref_acceleration_field, reference = opts.ref_velocity_field, opts.ref_acceleration_field, opts.reference
     path_s = _path_str(path)
-    check_time_source(time_source)
-    rosmsg.check_field_options(ref_topic, ref_field, ref_velocity_field, ref_acceleration_field, pose_topic, pose_field)
-    sideref.check_exclusive(reference, ref_topic, ref_field, ref_velocity_field, ref_acceleration_field)
+    rosmsg.check_topic_options(opts)
     _check_file(path_s)
     named = {t for t, f in ((ref_topic, ref_field), (pose_topic, pose_field)) if f is not None}
     wanted = _candidate if not named else (lambda c, s: _candidate(c, s) or c.topic in named)
@@ -811,7 +803,7 @@ def read_mcap(
         wanted = _decoding(wanted)
     digest = BackgroundSha256(path_s)  # beside the scan, on the other core
     result = scan(path_s, wanted, progress)
-    damage = salvage_verdict(path_s, result.losses, result.n_messages, _first_log_ns(result), salvage)
+    damage = salvage_verdict(path_s, result.losses, result.n_messages, _first_log_ns(result), opts.salvage)
     if result.n_messages == 0:
         if result.truncated_at is not None:
             raise LogFormatError(path_s, "truncated MCAP file: no complete message could be read")
@@ -859,10 +851,8 @@ def read_mcap(
     t, m = streams["pose"]
     pose = PoseStream(t, m.position, m.quaternion, pose_name, rosmsg.normalize_type(result.type_name(by_topic[pose_name])),
                       **pose_extras(pose_rows))
-    if ref_name is None:
-        ref = sideref.read(reference)
-        sideref.check_against_pose(reference, path_s, pose.t_ns, pose.position, ref, time_unit="ns")
-    else:
+    ref = None  # a side reference file
+    if ref_name is not None:
         t, m = streams["reference"]
         ref = ReferenceStream(t, m.position, ref_name, rosmsg.normalize_type(result.type_name(by_topic[ref_name])),
                               velocity=sp.velocity, acceleration=sp.acceleration, frame=sp.frame)
@@ -870,16 +860,7 @@ def read_mcap(
     if frame not in frames.FRAMES:
         warnings.append(f"unknown frame {frame!r} in the file's metadata: assuming {DEFAULT_FRAME[fmt]}")
         frame = DEFAULT_FRAME[fmt]
-    return RawLog(
-        path=path_s,
-        sha256=digest.result(),
-        format=fmt,
-        pose=pose,
-        reference=ref,
-        frame=frame,
-        time_source=used["pose"],
-        warnings=tuple(warnings),
-    )
+    return Decoded(path_s, digest.result, pose, ref, frame, used["pose"], warnings)
 
 
 def _first_log_ns(result: Scan) -> int | None:

@@ -21,9 +21,9 @@ import os
 
 import numpy as np
 
-from sysid.data.logs import mcap, rosmsg
+from sysid.data.logs import mcap, reader, rosmsg
 from sysid.data.logs.registry import DEFAULT_FRAME
-from sysid.data.logs.types import ChannelInfo, RawLog
+from sysid.data.logs.types import ChannelInfo
 
 FORMAT = "mcap-json"
 
@@ -227,31 +227,19 @@ def write(
     )
 
 
-def read(
-    path: str | os.PathLike,
-    *,
-    pose_topic: str | None = None,
-    ref_topic: str | None = None,
-    time_source: str = "header",
-    rigid_body: str | None = None,
-    ref_field: str | None = None,
-    ref_velocity_field: str | None = None,
-    ref_acceleration_field: str | None = None,
-    pose_field: str | None = None,
-    child_frame: str | None = None,
-    reference: str | os.PathLike | None = None,
-    salvage: bool = False,
-    progress=None,
-) -> RawLog:
-    """Read the pose and the reference of an MCAP log of JSON messages.
+OPTIONS = mcap.OPTIONS
+
+
+def decode(path, opts, progress=None):
+    """The pose and the reference of an MCAP file (:func:`sysid.data.logs.mcap.decode_mcap`)."""
+    return mcap.decode_mcap(path, FORMAT, opts, progress)
+
+
+read = reader.front(FORMAT, """Read the pose and the reference of an MCAP log of JSON messages.
 
     Same options, result and errors as :func:`sysid.data.logs.mcap_ros2.read`
     (which also reads mixed files); ``RawLog.format`` is ``mcap-json``.
-    """
-    return mcap.read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
-                               rigid_body=rigid_body, ref_field=ref_field, ref_velocity_field=ref_velocity_field,
-                               ref_acceleration_field=ref_acceleration_field, pose_field=pose_field,
-                               child_frame=child_frame, reference=reference, salvage=salvage, progress=progress)
+    """)
 
 
 def list_channels(path: str | os.PathLike, *, child_frame: str | None = None) -> list[ChannelInfo]:

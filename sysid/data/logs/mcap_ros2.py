@@ -16,11 +16,11 @@ import os
 
 import numpy as np
 
-from sysid.data.logs import cdr, mcap, rosmsg
+from sysid.data.logs import cdr, mcap, reader, rosmsg
 from sysid.data.logs.mcap import BODY_NAME, FRAME_ID, SECOND_BODY, STATIC_CHILD, scene, second_body
 from sysid.data.logs.mcap import LIBRARY, TRANSPORT_DELAY_NS  # noqa: F401  (the written files' constants, also read here)
 from sysid.data.logs.registry import DEFAULT_FRAME
-from sysid.data.logs.types import ChannelInfo, RawLog
+from sysid.data.logs.types import ChannelInfo
 
 FORMAT = "mcap"
 
@@ -161,23 +161,15 @@ def write(
     )
 
 
-def read(
-    path: str | os.PathLike,
-    *,
-    pose_topic: str | None = None,
-    ref_topic: str | None = None,
-    time_source: str = "header",
-    rigid_body: str | None = None,
-    ref_field: str | None = None,
-    ref_velocity_field: str | None = None,
-    ref_acceleration_field: str | None = None,
-    pose_field: str | None = None,
-    child_frame: str | None = None,
-    reference: str | os.PathLike | None = None,
-    salvage: bool = False,
-    progress=None,
-) -> RawLog:
-    """Read the pose and the reference of an MCAP log (ROS 2 CDR, ROS 1 ``ros1msg``, JSON channels too).
+OPTIONS = mcap.OPTIONS
+
+
+def decode(path, opts, progress=None):
+    """The pose and the reference of an MCAP file (:func:`sysid.data.logs.mcap.decode_mcap`)."""
+    return mcap.decode_mcap(path, FORMAT, opts, progress)
+
+
+read = reader.front(FORMAT, """Read the pose and the reference of an MCAP log (ROS 2 CDR, ROS 1 ``ros1msg``, JSON channels too).
 
     Parameters
     ----------
@@ -212,11 +204,7 @@ def read(
     LogFormatError
         Empty, not MCAP, truncated with nothing readable, damaged beyond what a salvage drops,
         unknown/wrong-type/ambiguous topics.
-    """
-    return mcap.read_mcap(path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source,
-                     rigid_body=rigid_body, ref_field=ref_field, ref_velocity_field=ref_velocity_field,
-                     ref_acceleration_field=ref_acceleration_field, pose_field=pose_field, child_frame=child_frame,
-                     reference=reference, salvage=salvage, progress=progress)
+    """)
 
 
 def list_channels(path: str | os.PathLike, *, child_frame: str | None = None) -> list[ChannelInfo]:

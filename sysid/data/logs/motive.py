@@ -47,10 +47,10 @@ import numpy as np
 from sysid.atomic import atomic_file
 from sysid.errors import InputError, LogFormatError
 from sysid.data.frames import position_from_paper, quaternion_from_paper
-from sysid.data.logs import sideref
-from sysid.data.logs.csvlog import change_points, format_seconds, sha256_file
+from sysid.data.logs import reader, sideref
+from sysid.data.logs.csvlog import format_seconds, sha256_file
 from sysid.data.logs.rosmsg import median_rate
-from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream, check_time_source
+from sysid.data.logs.types import ChannelInfo, PoseStream
 
 FORMAT = "motive-csv"
 FRAME = "motive-yup"
@@ -60,11 +60,7 @@ _START_TIME_FORMATS = ("%Y-%m-%d %I.%M.%S.%f %p", "%Y-%m-%d %I.%M.%S %p", "%Y-%m
 _ROTATION_COLUMNS = (("Rotation", "X"), ("Rotation", "Y"), ("Rotation", "Z"), ("Rotation", "W"))
 _POSITION_COLUMNS = (("Position", "X"), ("Position", "Y"), ("Position", "Z"))
 _BODY_COLUMNS = _ROTATION_COLUMNS + _POSITION_COLUMNS
-_REFERENCE_GROUPS = {
-    "position": ("ref_x", "ref_y", "ref_z"),
-    "velocity": ("ref_vx", "ref_vy", "ref_vz"),
-    "acceleration": ("ref_ax", "ref_ay", "ref_az"),
-}
+_REFERENCE_GROUPS = {"position": sideref.POSITION, **sideref.GROUPS}
 """Columns of the side reference file (after ``time``); velocity and acceleration optional."""
 _MAX_HEADER_LINES = 64
 MISSING = ("", "nan", "NaN", "NAN", "-nan")
@@ -387,55 +383,39 @@ class _Header:
         return np.array(values[1], dtype=float), np.array(values[cols], dtype=float)
 
 
-def _read_reference(path: Path, ref_path: Path, scale: float, epoch_ns: int) -> tuple:
-    """Side reference file -> change points ``(t_ns, position, velocity or None, acceleration or None)``."""
-    import pandas as pd
-
-    if not ref_path.is_file():
-        raise LogFormatError(
-            str(path), f"side reference file {ref_path} is missing (Motive does not record the reference)"
-        )
-    try:
-        table = pd.read_csv(ref_path, skipinitialspace=True)
-    except pd.errors.EmptyDataError:
-        raise LogFormatError(str(ref_path), "file is empty") from None
-    table.columns = [str(c).strip() for c in table.columns]
-    missing = [c for c in ("time", *_REFERENCE_GROUPS["position"]) if c not in table.columns]
-    if missing:
-        raise LogFormatError(str(ref_path), f"missing column(s) {', '.join(missing)}; expected time,ref_x,ref_y,ref_z")
-    cols = ["time", *_REFERENCE_GROUPS["position"]]
-    groups = []
-    for name in ("velocity", "acceleration"):
-        names = _REFERENCE_GROUPS[name]
-        present = [c for c in names if c in table.columns]
-        if present and len(present) != 3:
-            lacking = ", ".join(c for c in names if c not in table.columns)
-            raise LogFormatError(str(ref_path), f"reference {name} column(s) {lacking} missing beside {', '.join(present)}")
-        if present:
-            cols += names
-        groups.append(bool(present))
-    values = table[cols].apply(pd.to_numeric, errors="coerce").to_numpy(dtype=float)
-    if len(values) == 0:
-        raise LogFormatError(str(ref_path), "file has a header but no data rows")
-    if not np.all(np.isfinite(values)):
-        row = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0]) + 1
-        raise LogFormatError(str(ref_path), f"blank or non-numeric value in data row {row}")
-    t_ns = epoch_ns + np.round(values[:, 0] * 1e9).astype(np.int64)
-    blocks = iter(values[:, k : k + 3] * scale for k in range(4, values.shape[1], 3))
-    others = [next(blocks) if present else None for present in groups]
-    return change_points(t_ns, values[:, 1:4] * scale, *others)
+OPTIONS = ("rigid_body", "reference")
+"""The reader options a Motive export takes (:class:`sysid.data.logs.reader.ReaderOptions`)."""
 
 
-def read(
-    path: str | Path,
-    *,
-    pose_topic: str | None = None,
-    ref_topic: str | None = None,
-    time_source: str = "header",
-    rigid_body: str | None = None,
-    reference: str | Path | None = None,
-) -> RawLog:
-    """Read a Motive CSV export and its side reference file.
+def decode(path: str | Path, opts: reader.ReaderOptions, progress=None) -> reader.Decoded:
+    """The rigid body's pose of a Motive export; its reference is the side file's (see :func:`read`)."""
+    path = Path(path)
+    rigid_body = _alias(path, opts.rigid_body, opts.pose_topic, "rigid_body", "--pose-topic")
+    reference = _alias(path, opts.reference, opts.ref_topic, "reference", "--ref-topic")
+    header = _Header(path)
+    body = header.choose(rigid_body)
+    rot_cols, pos_cols = header.body_columns(body)
+    times, values = header.data(rot_cols + pos_cols)
+    if not np.all(np.isfinite(times)):
+        row = int(np.flatnonzero(~np.isfinite(times))[0]) + 1
+        raise LogFormatError(str(path), f"blank Time (Seconds) in data row {row}")
+    header.check_data(times)
+    t_ns = header.epoch_ns + np.round(times * 1e9).astype(np.int64)
+    pos = values[:, len(rot_cols):] * header.scale
+    quat = values[:, : len(rot_cols)] if rot_cols else np.full((times.size, 4), np.nan)
+    missing = np.any(np.isnan(pos), axis=1)  # a blank cell; Inf is kept for ingest to flag
+    pos[missing] = np.nan
+    quat[missing | np.any(np.isnan(quat), axis=1)] = np.nan
+    ref_path = Path(reference) if reference is not None else reference_path(path)
+    side = reader.SideFile(ref_path, "s", "s", header.units, header.scale, header.epoch_ns, missing=(
+        str(path), f"side reference file {ref_path} is missing (Motive does not record the reference)"),
+        changes_only=True)
+    return reader.Decoded(str(path), lambda: sha256_file(path),
+                          PoseStream(t_ns, pos, quat, source=body, type_name="motive-csv rigid body"), None, FRAME,
+                          opts.time_source, list(header.warnings), side)
+
+
+read = reader.front(FORMAT, """Read a Motive CSV export and its side reference file.
 
     Parameters
     ----------
@@ -453,40 +433,7 @@ def read(
     RawLog
         Positions [m] (scaled from Length Units) and quaternions in ``motive-yup``;
         NaN rows for occluded frames; int64 ns times.
-    """
-    path = Path(path)
-    check_time_source(time_source)
-    rigid_body = _alias(path, rigid_body, pose_topic, "rigid_body", "--pose-topic")
-    reference = _alias(path, reference, ref_topic, "reference", "--ref-topic")
-    header = _Header(path)
-    body = header.choose(rigid_body)
-    rot_cols, pos_cols = header.body_columns(body)
-    times, values = header.data(rot_cols + pos_cols)
-    if not np.all(np.isfinite(times)):
-        row = int(np.flatnonzero(~np.isfinite(times))[0]) + 1
-        raise LogFormatError(str(path), f"blank Time (Seconds) in data row {row}")
-    header.check_data(times)
-    t_ns = header.epoch_ns + np.round(times * 1e9).astype(np.int64)
-    pos = values[:, len(rot_cols):] * header.scale
-    quat = values[:, : len(rot_cols)] if rot_cols else np.full((times.size, 4), np.nan)
-    missing = np.any(np.isnan(pos), axis=1)  # a blank cell; Inf is kept for ingest to flag
-    pos[missing] = np.nan
-    quat[missing | np.any(np.isnan(quat), axis=1)] = np.nan
-    ref_path = Path(reference) if reference is not None else reference_path(path)
-    ref_t, ref_p, ref_v, ref_a = _read_reference(path, ref_path, header.scale, header.epoch_ns)
-    ref = ReferenceStream(ref_t, ref_p, source=str(ref_path), type_name="csv", velocity=ref_v, acceleration=ref_a)
-    sideref.check_against_pose(ref_path, path, t_ns, pos, ref, time_unit="s", length_unit=header.units,
-                               metres_per_unit=header.scale, origin_ns=header.epoch_ns)
-    return RawLog(
-        path=str(path),
-        sha256=sha256_file(path),
-        format=FORMAT,
-        pose=PoseStream(t_ns, pos, quat, source=body, type_name="motive-csv rigid body"),
-        reference=ref,
-        frame=FRAME,
-        time_source=time_source,
-        warnings=tuple(header.warnings),
-    )
+    """)
 
 
 def _alias(path: Path, value, alias, name: str, flag: str):

@@ -1,9 +1,10 @@
-"""Which module reads and writes which log format.
+"""Which module reads and writes which log format: one row a format.
 
 Every format module exposes::
 
     write(flight: sysid.sim.Flight, path, **options) -> None          (atomic)
-    read(path, *, pose_topic=None, ref_topic=None, time_source="header", **options) -> RawLog
+    read(path, **options) -> RawLog                                   (sysid.data.logs.reader.front)
+    OPTIONS, decode(path, opts, progress) -> Decoded                  (its adapter: sysid.data.logs.reader)
     list_channels(path) -> list[ChannelInfo]
     list_notes(path, **options) -> list[str]                           (optional: lines under the --list table)
 
@@ -13,30 +14,62 @@ Readers raise :class:`sysid.errors.LogFormatError` naming the file and the probl
 from __future__ import annotations
 
 import importlib
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from sysid.errors import LogFormatError
 
-FORMATS: dict[str, str] = {
-    "mcap": "sysid.data.logs.mcap_ros2",
-    "mcap-json": "sysid.data.logs.mcap_json",
-    "bag1": "sysid.data.logs.rosbag1",
-    "bag2": "sysid.data.logs.rosbag2",
-    "motive-csv": "sysid.data.logs.motive",
-    "csv": "sysid.data.logs.csvlog",
-    "ulog": "sysid.data.logs.ulog",
-}
 
-DEFAULT_FRAME: dict[str, str] = {
-    "mcap": "enu",
-    "mcap-json": "enu",
-    "bag1": "enu",
-    "bag2": "enu",
-    "motive-csv": "motive-yup",
-    "csv": "ned",
-    "ulog": "ned",
-}
-"""Frame each format's writer uses (ROS REP-103 ENU; Motive Y-up; plain CSV and PX4 ULog in the paper frame, NED)."""
+def _json_mcap(head: bytes) -> bool:
+    return b'"json"' in head or b"jsonschema" in head
+
+
+def _motive(head: bytes) -> bool:
+    return head.decode("utf-8", errors="replace").removeprefix("\ufeff").startswith("Format Version")  # a BOM (Excel)
+
+
+@dataclass(frozen=True)
+class Format:
+    """One log format.
+
+    Attributes
+    ----------
+    name : str, the ``--format`` value
+    module : str, the module that reads and writes it
+    frame : str, the frame its writer uses (a key of :data:`sysid.data.frames.FRAMES`)
+    suffixes : tuple of str, file name endings it is detected by
+    magic : bytes, how its files begin (empty: no magic number)
+    directory : bool, a log of this format is a directory
+    sniff : callable (first bytes) -> bool, or None, tells it from a format of the same suffix and magic
+    """
+
+    name: str
+    module: str
+    frame: str
+    suffixes: tuple[str, ...] = ()
+    magic: bytes = b""
+    directory: bool = False
+    sniff: Callable[[bytes], bool] | None = None
+
+    def matches(self, head: bytes) -> bool:
+        return self.sniff is None or self.sniff(head)
+
+
+ROWS: tuple[Format, ...] = (
+    Format("mcap", "sysid.data.logs.mcap_ros2", "enu", (".mcap",), b"\x89MCAP", sniff=lambda h: not _json_mcap(h)),
+    Format("mcap-json", "sysid.data.logs.mcap_json", "enu", (".mcap",), b"\x89MCAP", sniff=_json_mcap),
+    Format("bag1", "sysid.data.logs.rosbag1", "enu", (".bag",), b"#ROSBAG"),
+    Format("bag2", "sysid.data.logs.rosbag2", "enu", directory=True),
+    Format("motive-csv", "sysid.data.logs.motive", "motive-yup", (".csv",), sniff=_motive),
+    Format("csv", "sysid.data.logs.csvlog", "ned", (".csv",), sniff=lambda h: not _motive(h)),
+    Format("ulog", "sysid.data.logs.ulog", "ned", (".ulg",), b"ULog\x01\x12\x35"),
+)
+"""Every log format (ROS REP-103 ENU; Motive Y-up; plain CSV and PX4 ULog in the paper frame, NED)."""
+ROW = {row.name: row for row in ROWS}
+FORMATS: dict[str, str] = {row.name: row.module for row in ROWS}
+DEFAULT_FRAME: dict[str, str] = {row.name: row.frame for row in ROWS}
+"""Frame each format's writer uses."""
 
 
 def module(fmt: str):
@@ -59,7 +92,7 @@ def check_path(path: str | Path, fmt: str | None = None) -> None:
     """
     path = Path(path)
     if path.is_dir():
-        if fmt is not None and fmt != "bag2":
+        if fmt is not None and not getattr(ROW.get(fmt), "directory", False):
             raise LogFormatError(
                 str(path), f"is a directory; --format {fmt} reads a file (only a ROS 2 bag, --format bag2, is a directory)"
             )
@@ -85,7 +118,7 @@ def bag_directory(path: str | Path) -> Path | None:
 
 
 def detect(path: str | Path) -> str:
-    """Guess the format of ``path`` from its name and first bytes."""
+    """Guess the format of ``path`` from its first bytes (magic numbers first), then its name."""
     path = Path(path)
     if path.is_dir():
         if (path / "metadata.yaml").is_file():
@@ -97,13 +130,8 @@ def detect(path: str | Path) -> str:
     suffix = path.suffix.lower()
     with path.open("rb") as fh:
         head = fh.read(4096)
-    if suffix == ".mcap" or head.startswith(b"\x89MCAP"):
-        return "mcap-json" if b'"json"' in head or b"jsonschema" in head else "mcap"
-    if suffix == ".bag" or head.startswith(b"#ROSBAG"):
-        return "bag1"
-    if suffix == ".ulg" or head.startswith(b"ULog\x01\x12\x35"):
-        return "ulog"
-    if suffix == ".csv":
-        text = head.decode("utf-8", errors="replace").removeprefix("\ufeff")  # a byte order mark (Excel, Windows)
-        return "motive-csv" if text.startswith("Format Version") else "csv"
+    for found in (lambda row: row.magic and head.startswith(row.magic), lambda row: suffix in row.suffixes):
+        for row in ROWS:
+            if found(row) and row.matches(head):
+                return row.name
     raise LogFormatError(str(path), f"unrecognised log format (suffix {suffix!r}); pass --format {'|'.join(FORMATS)}")

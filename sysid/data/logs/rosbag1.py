@@ -11,8 +11,8 @@ import tempfile
 from pathlib import Path
 
 from sysid.atomic import atomic_file
-from sysid.data.logs import rosbags_common
-from sysid.data.logs.types import ChannelInfo, RawLog
+from sysid.data.logs import reader, rosbags_common
+from sysid.data.logs.types import ChannelInfo
 
 FORMAT = "bag1"
 
@@ -67,33 +67,20 @@ def write(
             shutil.copyfileobj(src, fh)
 
 
-def read(
-    path: str | Path,
-    *,
-    pose_topic: str | None = None,
-    ref_topic: str | None = None,
-    time_source: str = "header",
-    ref_field: str | None = None,
-    ref_velocity_field: str | None = None,
-    ref_acceleration_field: str | None = None,
-    pose_field: str | None = None,
-    child_frame: str | None = None,
-    rigid_body: str | None = None,
-    reference: str | Path | None = None,
-    salvage: bool = False,
-) -> RawLog:
-    """Read pose and reference of a ROS 1 bag; see :func:`sysid.data.logs.rosbags_common.read`.
+OPTIONS = rosbags_common.OPTIONS + ("salvage",)
+
+
+def decode(path, opts, progress=None):
+    """The pose and the reference of a bag (:func:`sysid.data.logs.rosbags_common.decode_bag`)."""
+    return rosbags_common.decode_bag(path, FORMAT, opts)
+
+
+read = reader.front(FORMAT, """Read pose and reference of a ROS 1 bag; see :func:`sysid.data.logs.rosbags_common.decode_bag`.
 
     A bag rosbags cannot read is salvaged (:mod:`sysid.data.logs.bag1_salvage`): a recording
     cut short keeps its complete chunks; damage that drops more than
     :data:`sysid.data.logs.salvage.MAX_FRACTION` of the messages is refused unless ``salvage``.
-    """
-    return rosbags_common.read(
-        path, FORMAT, pose_topic=pose_topic, ref_topic=ref_topic, time_source=time_source, ref_field=ref_field,
-        ref_velocity_field=ref_velocity_field, ref_acceleration_field=ref_acceleration_field,
-        pose_field=pose_field, child_frame=child_frame, rigid_body=rigid_body, reference=reference,
-        salvage=salvage,
-    )
+    """)
 
 
 def list_channels(path: str | Path, *, child_frame: str | None = None) -> list[ChannelInfo]:

@@ -16,8 +16,8 @@ from pathlib import Path
 
 from sysid.atomic import atomic_dir
 from sysid.errors import InputError
-from sysid.data.logs import rosbags_common
-from sysid.data.logs.types import ChannelInfo, RawLog
+from sysid.data.logs import reader, rosbags_common
+from sysid.data.logs.types import ChannelInfo
 
 FORMAT = "bag2"
 STORAGES = ("sqlite3", "mcap")
@@ -118,35 +118,15 @@ def strip_type_definitions(bag: str | Path) -> None:
     (bag / "metadata.yaml").write_text(text.getvalue())
 
 
-def read(
-    path: str | Path,
-    *,
-    pose_topic: str | None = None,
-    ref_topic: str | None = None,
-    time_source: str = "header",
-    rigid_body: str | None = None,
-    ref_field: str | None = None,
-    ref_velocity_field: str | None = None,
-    ref_acceleration_field: str | None = None,
-    pose_field: str | None = None,
-    child_frame: str | None = None,
-    reference: str | Path | None = None,
-) -> RawLog:
-    """Read pose and reference of a ROS 2 bag directory; see :func:`sysid.data.logs.rosbags_common.read`."""
-    return rosbags_common.read(
-        path,
-        FORMAT,
-        pose_topic=pose_topic,
-        ref_topic=ref_topic,
-        time_source=time_source,
-        rigid_body=rigid_body,
-        ref_field=ref_field,
-        ref_velocity_field=ref_velocity_field,
-        ref_acceleration_field=ref_acceleration_field,
-        pose_field=pose_field,
-        child_frame=child_frame,
-        reference=reference,
-    )
+OPTIONS = rosbags_common.OPTIONS
+
+
+def decode(path, opts, progress=None):
+    """The pose and the reference of a bag (:func:`sysid.data.logs.rosbags_common.decode_bag`)."""
+    return rosbags_common.decode_bag(path, FORMAT, opts)
+
+
+read = reader.front(FORMAT, """Read pose and reference of a ROS 2 bag directory; see :func:`sysid.data.logs.rosbags_common.decode_bag`.""")
 
 
 def list_channels(path: str | Path, *, child_frame: str | None = None) -> list[ChannelInfo]:

@@ -30,8 +30,8 @@ import numpy as np
 from sysid.digest import file_sha256
 from sysid.errors import InputError, LogFormatError
 from sysid.data.frames import position_from_paper, quaternion_from_paper
-from sysid.data.logs import posefield, rosmsg, setpoint, sideref, tf
-from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream, check_time_source
+from sysid.data.logs import posefield, rosmsg, setpoint, tf
+from sysid.data.logs.types import ChannelInfo, PoseStream, ReferenceStream
 
 FRAME = "enu"
 TRANSPORT_DELAY_NS = 2_000_000
@@ -814,28 +814,19 @@ def _gather(reader, path: Path, *, pose_topic, ref_topic, rigid_body, ref_field,
     return channels, pose_name, ref_name, types, generic, generic_msgs, pose_fn, ref_msgs, streams, undecodable
 
 
-def read(
-    path: str | os.PathLike,
-    fmt: str,
-    *,
-    pose_topic: str | None = None,
-    ref_topic: str | None = None,
-    time_source: str = "header",
-    rigid_body: str | None = None,
-    ref_field: str | None = None,
-    ref_velocity_field: str | None = None,
-    ref_acceleration_field: str | None = None,
-    pose_field: str | None = None,
-    child_frame: str | None = None,
-    reference: str | os.PathLike | None = None,
-    salvage: bool = False,
-) -> RawLog:
+OPTIONS = ("rigid_body", "ref_field", "ref_velocity_field", "ref_acceleration_field", "pose_field", "child_frame",
+           "reference")
+"""The reader options a ROS 2 bag takes (a ROS 1 bag takes ``salvage`` too)."""
+
+
+def decode_bag(path: str | os.PathLike, fmt: str, opts, progress=None):
     """Read the pose and reference streams of a ROS 1 or ROS 2 bag.
 
     Parameters
     ----------
     path : bag file (ROS 1) or bag directory (ROS 2)
     fmt : {'bag1', 'bag2'}
+    opts : sysid.data.logs.reader.ReaderOptions, of which:
     pose_topic, ref_topic : str, optional, see :func:`sysid.data.logs.rosmsg.pick_channels`
     time_source : {'header', 'log'}, see :func:`sysid.data.logs.rosmsg.stamp_or_logtime`
     rigid_body : str, optional, body name inside ``mocap4r2_msgs/RigidBodies``
@@ -857,12 +848,16 @@ def read(
 
     Returns
     -------
-    RawLog, positions and quaternions in the bag's frame (``enu``), int64 ns times.
+    sysid.data.logs.reader.Decoded, positions and quaternions in the bag's frame (``enu``), int64 ns times.
     """
+    from sysid.data.logs.reader import Decoded, SideFile
+
+    pose_topic, ref_topic, time_source = opts.pose_topic, opts.ref_topic, opts.time_source
+    rigid_body, ref_field, pose_field, child_frame = opts.rigid_body, opts.ref_field, opts.pose_field, opts.child_frame
+    ref_velocity_field, ref_acceleration_field, reference = opts.ref_velocity_field, opts.ref_acceleration_field, opts.reference
+    salvage = opts.salvage
     path = _bag_path(Path(path), fmt)
-    check_time_source(time_source)
-    rosmsg.check_field_options(ref_topic, ref_field, ref_velocity_field, ref_acceleration_field, pose_topic, pose_field)
-    sideref.check_exclusive(reference, ref_topic, ref_field, ref_velocity_field, ref_acceleration_field)
+    rosmsg.check_topic_options(opts)
     store = default_typestore(fmt)
     reader = _open(path, fmt, store, salvage)
     if fmt == "bag2":
@@ -914,9 +909,12 @@ def read(
         )
     t_pose, used = rosmsg.stamp_or_logtime(np.array(hdr, dtype=np.int64), np.array(log, dtype=np.int64), time_source)
     warnings = list(getattr(reader, "_sysid_warnings", []))
-    if ref_name is None:
-        side = sideref.read(reference)
-        sideref.check_against_pose(reference, path, t_pose, np.array(p, dtype=float).reshape(-1, 3), side, time_unit="ns")
+    pose = PoseStream(
+        t_pose, np.array(p, dtype=float).reshape(-1, 3), np.array(q, dtype=float).reshape(-1, 4), pose_name, types[pose_name],
+        **({} if rows is None else {"field": rows.field, "parent_frame": rows.parent, "child_frame": rows.child}),
+    )
+    if ref_name is None:  # a side reference file
+        ref = None
         ref_used = used
     else:
         rhdr, rlog, _, _ = streams[ref_name]
@@ -926,10 +924,10 @@ def read(
                               velocity_field=ref_velocity_field, acceleration_field=ref_acceleration_field)
         t_ref, ref_used = rosmsg.stamp_or_logtime(np.array(rhdr, dtype=np.int64), np.array(rlog, dtype=np.int64), used)
         warnings += list(sp.warnings)
-        side = ReferenceStream(t_ref, sp.position, ref_name, types[ref_name], velocity=sp.velocity,
+        ref = ReferenceStream(t_ref, sp.position, ref_name, types[ref_name], velocity=sp.velocity,
                                acceleration=sp.acceleration, frame=sp.frame)
         if salvaged:  # a reference value that is not a number is damage too
-            side, dropped = _finite_reference(side, np.asarray(rlog, dtype=np.int64))
+            ref, dropped = _finite_reference(ref, np.asarray(rlog, dtype=np.int64))
             undecodable += dropped
     if salvaged:
         warnings += _salvage_warnings(reader, path, undecodable)
@@ -937,16 +935,4 @@ def read(
         warnings.append(f"pose topic {pose_name!r} has zero header stamps; using log times for pose and reference")
     if ref_used != used:
         warnings.append(f"reference topic {ref_name!r} is timed by {ref_used} time, the pose by {used} time")
-    return RawLog(
-        path=str(path),
-        sha256=sha256_path(path),
-        format=fmt,
-        pose=PoseStream(
-            t_pose, np.array(p, dtype=float).reshape(-1, 3), np.array(q, dtype=float).reshape(-1, 4), pose_name, types[pose_name],
-            **({} if rows is None else {"field": rows.field, "parent_frame": rows.parent, "child_frame": rows.child}),
-        ),
-        reference=side,
-        frame=FRAME,
-        time_source=used,
-        warnings=tuple(warnings),
-    )
+    return Decoded(str(path), lambda: sha256_path(path), pose, ref, FRAME, used, warnings, SideFile(check_unit="ns"))

@@ -461,6 +461,16 @@ def check_field_options(ref_topic, ref_field, velocity_field=None, acceleration_
         raise InputError("--pose-field", "needs --pose-topic naming the topic it applies to")
 
 
+def check_topic_options(opts) -> None:
+    """The option checks of the topic-based readers (MCAP, bags; ``opts`` a
+    :class:`sysid.data.logs.reader.ReaderOptions`): field paths need their topic, and a side
+    reference replaces the reference topic."""
+    check_field_options(opts.ref_topic, opts.ref_field, opts.ref_velocity_field, opts.ref_acceleration_field,
+                        opts.pose_topic, opts.pose_field)
+    sideref.check_exclusive(opts.reference, opts.ref_topic, opts.ref_field, opts.ref_velocity_field,
+                            opts.ref_acceleration_field)
+
+
 def median_rate(t_ns: np.ndarray) -> float:
     """Median message rate [Hz] of timestamps ``t_ns`` (n,) int64 [ns]; NaN below 2 messages."""
     t = np.asarray(t_ns, dtype=np.int64)

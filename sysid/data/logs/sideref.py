@@ -43,8 +43,20 @@ def check_exclusive(reference, ref_topic, *fields) -> None:
         )
 
 
-def read(reference: str | Path, time_unit: str | None = None) -> ReferenceStream:
-    """The reference of a side CSV (see the module docstring), in file order.
+def read(reference: str | Path, time_unit: str | None = None, *, scale: float = 1.0, origin_ns: int = 0,
+         missing: tuple[str, str] | None = None) -> ReferenceStream:
+    """The reference of a side CSV (see the module docstring): every row, in time order.
+
+    Times are parsed exactly from their text (:func:`sysid.data.logs.csvtime.to_ns`), never through float64.
+
+    Parameters
+    ----------
+    reference : the side file
+    time_unit : str or None, unit of its ``time`` column (None: detected)
+    scale : float, metres per unit of its values (a Motive export's length unit)
+    origin_ns : int, what its times count from [ns] (a Motive take's start; 0: absolute times)
+    missing : (str, str) or None, the file named and the problem said when it is missing
+        (default: the side file, ``side reference file (--reference) not found``)
 
     Raises
     ------
@@ -55,40 +67,59 @@ def read(reference: str | Path, time_unit: str | None = None) -> ReferenceStream
 
     ref_path = Path(reference)
     if not ref_path.is_file():
-        raise LogFormatError(str(ref_path), "side reference file (--reference) not found")
+        raise LogFormatError(*(missing or (str(ref_path), "side reference file (--reference) not found")))
     try:
         table = pd.read_csv(ref_path, skipinitialspace=True, dtype=str, keep_default_na=False)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+    except pd.errors.EmptyDataError:
+        raise LogFormatError(str(ref_path), "file is empty") from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise LogFormatError(str(ref_path), f"not a readable reference CSV ({type(exc).__name__})") from None
     table.columns = [str(c).strip() for c in table.columns]
     cols = ["time", *POSITION]
-    missing = [c for c in cols if c not in table.columns]
-    if missing:
-        raise LogFormatError(str(ref_path), f"missing column(s) {', '.join(missing)}; expected time,ref_x,ref_y,ref_z")
+    lacking = [c for c in cols if c not in table.columns]
+    if lacking:
+        raise LogFormatError(str(ref_path), f"missing column(s) {', '.join(lacking)}; expected time,ref_x,ref_y,ref_z")
+    extra = {}
+    for name, names in GROUPS.items():
+        present = [c for c in names if c in table.columns]
+        if present and len(present) != 3:
+            absent = ", ".join(c for c in names if c not in table.columns)
+            raise LogFormatError(str(ref_path), f"reference {name} column(s) {absent} missing beside {', '.join(present)}")
+        extra[name] = names if present else None
     if len(table) == 0:
         raise LogFormatError(str(ref_path), "file has a header but no data rows")
     blank = np.flatnonzero((table[cols] == "").any(axis=1).to_numpy())
     if blank.size:
         raise LogFormatError(str(ref_path), f"blank value in data row {int(blank[0]) + 1}")
-    t_ns, _ = csvtime.to_ns(str(ref_path), "time", table["time"].to_numpy().astype(str), time_unit)
 
     def values(names):
         v = table[list(names)].apply(pd.to_numeric, errors="coerce").to_numpy(dtype=float)
         bad = ~np.all(np.isfinite(v), axis=1)
         if bad.any():
             raise LogFormatError(str(ref_path), f"blank or non-numeric value in data row {int(np.flatnonzero(bad)[0]) + 1}")
-        return v
+        return v * scale
 
-    extra = {}
-    for name, names in GROUPS.items():
-        present = [c for c in names if c in table.columns]
-        if present and len(present) != 3:
-            lacking = ", ".join(c for c in names if c not in table.columns)
-            raise LogFormatError(str(ref_path), f"reference {name} column(s) {lacking} missing beside {', '.join(present)}")
-        extra[name] = values(names) if present else None
+    t_ns, _ = csvtime.to_ns(str(ref_path), "time", table["time"].to_numpy().astype(str), time_unit)
+    position = values(POSITION)
+    held = {name: None if names is None else values(names) for name, names in extra.items()}
     order = np.argsort(t_ns, kind="stable")
-    pick = {k: (None if v is None else v[order]) for k, v in extra.items()}
-    return ReferenceStream(t_ns[order], values(POSITION)[order], source=str(ref_path), type_name="csv", **pick)
+    return ReferenceStream(origin_ns + t_ns[order], position[order], source=str(ref_path), type_name="csv",
+                           **{k: None if v is None else v[order] for k, v in held.items()})
+
+
+def change_points(t_ns: np.ndarray, position: np.ndarray, *others) -> tuple:
+    """Keep the first sample and every sample whose value differs from the previous one.
+
+    Under zero-order hold the result describes the same signal.  ``others`` are
+    further (m, k) arrays held alongside (reference velocity, acceleration; None
+    allowed): a change in any of them is a change point, and they are returned
+    subsampled after ``t_ns, position``.
+    """
+    arrays = [position] + [o for o in others if o is not None]
+    keep = np.ones(len(t_ns), dtype=bool)
+    if len(t_ns):
+        keep[1:] = np.any(np.hstack([a[1:] != a[:-1] for a in arrays]), axis=1)
+    return (t_ns[keep], position[keep]) + tuple(None if o is None else o[keep] for o in others)
 
 
 def check_against_pose(ref_path, log_path, pose_t_ns: np.ndarray, pose_position: np.ndarray, ref: ReferenceStream, *,

@@ -52,9 +52,10 @@ import numpy as np
 from sysid import __version__
 from sysid.atomic import atomic_file
 from sysid.errors import InputError, LogFormatError
-from sysid.data.logs.csvlog import change_points, sha256_file
+from sysid.data.logs import reader, sideref
+from sysid.data.logs.csvlog import sha256_file
 from sysid.data.logs.rosmsg import median_rate
-from sysid.data.logs.types import ChannelInfo, PoseStream, RawLog, ReferenceStream, check_time_source
+from sysid.data.logs.types import ChannelInfo, PoseStream, ReferenceStream
 
 FORMAT = "ulog"
 FRAME = "ned"
@@ -454,45 +455,61 @@ def _mask_uncontrolled(pose: PoseStream, msg_t: np.ndarray, is_sp: np.ndarray) -
     return PoseStream(pose.t_ns, position, quaternion, pose.source, pose.type_name), int(hit.sum())
 
 
-def _side_reference(path: str, reference: str | os.PathLike) -> ReferenceStream:
-    """Side CSV reference: columns ``time`` [s, the log's clock], ``ref_x, ref_y, ref_z`` [m, NED]."""
-    import pandas as pd
-
-    ref_path = Path(reference)
-    if not ref_path.is_file():
-        raise LogFormatError(str(ref_path), "side reference file (--reference) not found")
-    try:
-        table = pd.read_csv(ref_path, skipinitialspace=True)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise LogFormatError(str(ref_path), f"not a readable reference CSV ({type(exc).__name__})") from None
-    table.columns = [str(c).strip() for c in table.columns]
-    cols = ["time", "ref_x", "ref_y", "ref_z"]
-    missing = [c for c in cols if c not in table.columns]
-    if missing:
-        raise LogFormatError(str(ref_path), f"missing column(s) {', '.join(missing)}; expected time,ref_x,ref_y,ref_z")
-    values = table[cols].apply(pd.to_numeric, errors="coerce").to_numpy(dtype=float)
-    if len(values) == 0:
-        raise LogFormatError(str(ref_path), "file has a header but no data rows")
-    bad = ~np.all(np.isfinite(values), axis=1)
-    if bad.any():
-        raise LogFormatError(str(ref_path), f"blank or non-numeric value in data row {int(np.flatnonzero(bad)[0]) + 1}")
-    t_ns, p = change_points(np.round(values[:, 0] * 1e9).astype(np.int64), values[:, 1:])
-    return ReferenceStream(t_ns, p, source=str(ref_path), type_name="csv")
+OPTIONS = ("ref_field", "ref_velocity_field", "ref_acceleration_field", "pose_field", "reference")
+"""The reader options a ULog takes (:class:`sysid.data.logs.reader.ReaderOptions`)."""
+SIDE = reader.SideFile(time_unit="s", check_unit="s", changes_only=True)
+"""A ULog's side reference: times in s on the log's clock (the ULog timestamp / 1e6)."""
 
 
-def read(
-    path: str | os.PathLike,
-    *,
-    pose_topic: str | None = None,
-    ref_topic: str | None = None,
-    time_source: str = "header",
-    ref_field: str | None = None,
-    ref_velocity_field: str | None = None,
-    ref_acceleration_field: str | None = None,
-    pose_field: str | None = None,
-    reference: str | os.PathLike | None = None,
-) -> RawLog:
-    """Read the pose and the reference of a PX4 ULog.
+def decode(path: str | os.PathLike, opts: reader.ReaderOptions, progress=None) -> reader.Decoded:
+    """The pose and the reference of a PX4 ULog (see :func:`read`)."""
+    pose_topic, ref_topic, time_source, reference = opts.pose_topic, opts.ref_topic, opts.time_source, opts.reference
+    ref_field, pose_field = opts.ref_field, opts.pose_field
+    path_p = Path(path)
+    path_s = str(path_p)
+    if ref_field is not None and ref_topic is None:
+        raise InputError("--ref-field", "needs --ref-topic naming the topic it applies to")
+    sideref.check_exclusive(reference, ref_topic, ref_field, opts.ref_velocity_field, opts.ref_acceleration_field)
+    wanted = set(POSE_TOPICS) | set(REFERENCE_TOPICS)
+    for name in (pose_topic, ref_topic):
+        if name is not None:
+            wanted.add(_split_name(name)[0])
+    log, warnings, cut = _load(path_p, sorted(wanted))
+    topics = _topics(log)
+    if not log.data_list and cut is not None:
+        raise LogFormatError(path_s, f"truncated ULog: no logged data before byte {cut}")
+    if not log.data_list:
+        raise LogFormatError(path_s, "ULog holds no logged data (no data message of any topic)")
+    pose_t = _pick_pose(path_s, topics, pose_topic, pose_field)
+    if reference is None:
+        ref_t = _pick_reference(path_s, topics, log.message_formats, ref_topic, pose_t)
+        ref, msg_t, is_sp, ref_warn = _reference_stream(
+            path_s, ref_t, ref_field, time_source,
+            {"velocity": opts.ref_velocity_field, "acceleration": opts.ref_acceleration_field},
+        )
+        warnings += ref_warn
+    pose, used, pose_warn = _pose_stream(path_s, pose_t, pose_field, time_source)
+    if reference is not None:
+        ref = reader.side_reference(opts, path_s, pose, SIDE)
+        msg_t, is_sp = ref.t_ns, np.ones(ref.t_ns.size, dtype=bool)
+    warnings += pose_warn
+    if time_source == "header" and used == "log":
+        warnings.append(f"pose topic {pose_t.name!r} has no timestamp_sample: using its timestamp (publication time)")
+    if cut is not None:
+        warnings.insert(
+            0,
+            f"file is truncated at byte {cut} of {path_p.stat().st_size} (recording stopped mid-write?): "
+            f"read the {pose.t_ns.size} pose and {msg_t.size} reference messages before it",
+        )
+    pose, n_masked = _mask_uncontrolled(pose, msg_t, is_sp)
+    if n_masked:
+        warnings.append(
+            f"{n_masked} pose frame(s) fall while {ref.source!r} commands no position: treated as missing frames"
+        )
+    return reader.Decoded(path_s, lambda: sha256_file(path_p), pose, ref, FRAME, used, warnings, SIDE)
+
+
+read = reader.front(FORMAT, """Read the pose and the reference of a PX4 ULog.
 
     Parameters
     ----------
@@ -524,63 +541,7 @@ def read(
     LogFormatError
         Not a ULog, truncated before any data, unknown or ambiguous topics, a topic
         without a position, no usable reference (the message says how to supply one).
-    """
-    path_p = Path(path)
-    path_s = str(path_p)
-    check_time_source(time_source)
-    if ref_field is not None and ref_topic is None:
-        raise InputError("--ref-field", "needs --ref-topic naming the topic it applies to")
-    fields = (ref_field, ref_velocity_field, ref_acceleration_field)
-    if reference is not None and (ref_topic is not None or any(f is not None for f in fields)):
-        raise InputError(
-            "--reference", "replaces the reference topic; do not combine it with --ref-topic or the --ref-*-field options"
-        )
-    wanted = set(POSE_TOPICS) | set(REFERENCE_TOPICS)
-    for name in (pose_topic, ref_topic):
-        if name is not None:
-            wanted.add(_split_name(name)[0])
-    log, warnings, cut = _load(path_p, sorted(wanted))
-    topics = _topics(log)
-    if not log.data_list and cut is not None:
-        raise LogFormatError(path_s, f"truncated ULog: no logged data before byte {cut}")
-    if not log.data_list:
-        raise LogFormatError(path_s, "ULog holds no logged data (no data message of any topic)")
-    pose_t = _pick_pose(path_s, topics, pose_topic, pose_field)
-    if reference is not None:
-        ref = _side_reference(path_s, reference)
-        msg_t, is_sp = ref.t_ns, np.ones(ref.t_ns.size, dtype=bool)
-    else:
-        ref_t = _pick_reference(path_s, topics, log.message_formats, ref_topic, pose_t)
-        ref, msg_t, is_sp, ref_warn = _reference_stream(
-            path_s, ref_t, ref_field, time_source,
-            {"velocity": ref_velocity_field, "acceleration": ref_acceleration_field},
-        )
-        warnings += ref_warn
-    pose, used, pose_warn = _pose_stream(path_s, pose_t, pose_field, time_source)
-    warnings += pose_warn
-    if time_source == "header" and used == "log":
-        warnings.append(f"pose topic {pose_t.name!r} has no timestamp_sample: using its timestamp (publication time)")
-    if cut is not None:
-        warnings.insert(
-            0,
-            f"file is truncated at byte {cut} of {path_p.stat().st_size} (recording stopped mid-write?): "
-            f"read the {pose.t_ns.size} pose and {msg_t.size} reference messages before it",
-        )
-    pose, n_masked = _mask_uncontrolled(pose, msg_t, is_sp)
-    if n_masked:
-        warnings.append(
-            f"{n_masked} pose frame(s) fall while {ref.source!r} commands no position: treated as missing frames"
-        )
-    return RawLog(
-        path=path_s,
-        sha256=sha256_file(path_p),
-        format=FORMAT,
-        pose=pose,
-        reference=ref,
-        frame=FRAME,
-        time_source=used,
-        warnings=tuple(warnings),
-    )
+    """)
 
 
 def list_channels(path: str | os.PathLike) -> list[ChannelInfo]:
