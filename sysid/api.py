@@ -351,7 +351,7 @@ def _n4sid_class():
 
 def _check_max_order(opts) -> None:
     """``max_order`` within the bound of ``order`` (:data:`sysid.identification.stage.MAX_ORDER`)."""
-    from sysid.identification.stage import AXES, MAX_ORDER
+    from sysid.identification.options import AXES, MAX_ORDER
 
     top = MAX_ORDER // len(AXES) if opts.structure == "decoupled" else MAX_ORDER
     if opts.max_order is not None and opts.max_order > top:

@@ -70,9 +70,9 @@ class Row:
 ROWS: tuple[Row, ...] = (
     Row("ingest", "sysid.data.stage:IngestOptions", "sysid.data.stage", "ingest", "ingest",
         level=0, progress=True, table=True),
-    Row("fleet", "sysid.identification.fleet:FleetOptions", "sysid.identification.fleet", "", "",
+    Row("fleet", "sysid.fleet.stage:FleetOptions", "sysid.fleet.stage", "", "",
         "dir", "fleet.json", "sysid.outputs:_is_fleet", level=0),
-    Row("identify", "sysid.identification.stage:IdentifyOptions", "sysid.identification.stage", "identify",
+    Row("identify", "sysid.identification.options:IdentifyOptions", "sysid.identification.stage", "identify",
         "identify", "file-in-dir", "model.json", "sysid.outputs:_is_model", level=1, progress=True, table=True),
     Row("validate", "sysid.validation.stage:ValidateOptions", "sysid.validation.stage", "validate", "validate",
         "dir", "metrics.json", "sysid.outputs:_is_validation", level=2, table=True),

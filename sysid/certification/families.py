@@ -80,7 +80,7 @@ def certify_families(A, C, geofence: Geofence, options: SynthesisOptions = Synth
     InfeasibleSynthesis
         A solve failed or a certificate failed its check.
     """
-    from sysid.certification.certificates import DEFAULT_RTOL, check_certificate
+    from sysid.certification.checks import DEFAULT_RTOL, check_certificate
 
     rtol = DEFAULT_RTOL if rtol is None else rtol
     A = np.asarray(A, dtype=float)
@@ -103,7 +103,8 @@ def read_family_entries(entries, A, C, geofence: Geofence, source, rtol: float |
     InfeasibleSynthesis
         A stored certificate fails its check.
     """
-    from sysid.certification.certificates import DEFAULT_RTOL, CertificatesFormatError, check_certificate
+    from sysid.certification.checks import DEFAULT_RTOL, check_certificate
+    from sysid.errors import CertificatesFormatError
 
     rtol = DEFAULT_RTOL if rtol is None else rtol
     if not isinstance(entries, list):
@@ -134,7 +135,7 @@ def bundle_sections(certificates, A, C) -> dict:
     without run-time updates is unchanged.  Family certificates are re-checked
     against the bundle's model.
     """
-    from sysid.certification.certificates import check_certificate
+    from sysid.certification.checks import check_certificate
 
     fence = certificates.geofence
     fams = getattr(certificates, "families", ())
@@ -173,7 +174,7 @@ def with_families(bundle, families=("wall/horizontal", "wall/any", "cylinder"), 
     from erg.bundle import Overlap as ErgOverlap
     from erg.bundle import Wall as ErgWall
 
-    from sysid.certification.certificates import check_certificate
+    from sysid.certification.checks import check_certificate
     from sysid.certification.geofence import cell_overlaps
 
     A, C = np.asarray(bundle.A, dtype=float), np.asarray(bundle.C, dtype=float)

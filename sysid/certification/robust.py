@@ -383,7 +383,7 @@ def robust_certify(mset, fence: Geofence, w, *, reach: float = REACH, clearance:
     """
     import time
 
-    from sysid.certification.certificates import cover_for
+    from sysid.certification.checks import cover_for
 
     t0 = time.process_time()
     if options.objective != "trace":

@@ -23,7 +23,7 @@ from sysid.options import Options, integer, number, option, optional
 
 
 def _order(value):
-    from sysid.identification.stage import _order as order
+    from sysid.identification.options import _order as order
 
     out = order(value)
     if out == "auto":

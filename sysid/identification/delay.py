@@ -158,7 +158,6 @@ def undelay(model):
     import dataclasses
 
     from sysid.errors import ModelFormatError
-    from sysid.identification.model import Matrices
 
     delays = input_delays(model)
     if not any(delays):
@@ -174,6 +173,7 @@ def undelay(model):
     keep = [s for s in range(d.A.shape[0]) if s not in set(delayed)]
     # the plant's input column j: the A column of the last delay state (delayed inputs), else B's
     last = [c[-1] if c else None for c in idx]
+    Matrices = type(d)  # the model's own matrix record (sysid.identification.model imports this module)
 
     def plant_of(mats, discrete: bool) -> Matrices:
         A, B, C, D = (np.asarray(getattr(mats, k), float) for k in "ABCD")

@@ -194,6 +194,16 @@ class StateSpaceModel:
                 "model", f"inputs {list(names)} hold no position reference {list(INPUT_CHANNELS['position'])}"
             ) from None
 
+    def reference_columns(self) -> list[int] | None:
+        """The position-reference inputs of a 3-output model (a hand-written model of 3 unnamed
+        inputs: all three), else None: what validation compares with "position = reference"."""
+        if self.n_outputs != 3:
+            return None
+        try:
+            return self.position_columns()
+        except ModelFormatError:
+            return [0, 1, 2] if self.n_inputs == 3 else None
+
     def position_model(self) -> "StateSpaceModel":
         """The model seen by a reference governor that sends zero feed-forward.
 

@@ -55,7 +55,7 @@ from sysid.identification.realization import (
     kalman_gain,
     log_real,
 )
-from sysid.identification.stage import IdentifyOptions
+from sysid.identification.options import IdentifyOptions
 from sysid.identification.subspace import Subspace
 from sysid.options import Options, boolean, declared, integer, number, option, optional
 

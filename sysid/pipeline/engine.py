@@ -564,7 +564,7 @@ def run(spec: PipelineSpec, wanted: list[str] | None = None, *, build_root: str 
         stale = check_stage_dirs(spec, build_root, wanted, force)
         if options.executor == "local" or not stale:  # nothing to execute: no cluster started
             return _run_locked(spec, wanted, root, build_root, force, jobs, verbosity)
-        with dask_actions(options, verbosity) as (action, parallel):
+        with dask_actions(options, verbosity, execute) as (action, parallel):
             return _run_locked(spec, wanted, root, build_root, force, parallel, verbosity, action=action)
 
 

@@ -56,10 +56,8 @@ class ExecutorOptions:
         return self
 
 
-def _remote(stage, verbosity: int) -> tuple[bool, str, str]:
-    """Run on a worker: the stage, with its output captured to send back."""
-    from sysid.pipeline.engine import execute
-
+def _remote(execute, stage, verbosity: int) -> tuple[bool, str, str]:
+    """Run on a worker: the stage (``execute(stage, verbosity=0)``), with its output captured to send back."""
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         ok = execute(stage, verbosity=0)  # quiet: progress bars of a worker are not shown
@@ -67,7 +65,7 @@ def _remote(stage, verbosity: int) -> tuple[bool, str, str]:
 
 
 @contextlib.contextmanager
-def dask_actions(options: ExecutorOptions, verbosity: int) -> Iterator[tuple[Callable, int]]:
+def dask_actions(options: ExecutorOptions, verbosity: int, execute: Callable) -> Iterator[tuple[Callable, int]]:
     """A doit action that executes a stage on the cluster, and how many may run at once.
 
     Yields ``(action, parallel)`` where ``action(stage) -> bool``.
@@ -100,7 +98,7 @@ def dask_actions(options: ExecutorOptions, verbosity: int) -> Iterator[tuple[Cal
         t0 = time.perf_counter()
         if verbosity >= 1:
             print(f"   {stage.name:<24} running on dask ...", flush=True)
-        future = client.submit(_remote, stage, verbosity, pure=False, key=f"sysid-{stage.name}-{time.time_ns()}")
+        future = client.submit(_remote, execute, stage, verbosity, pure=False, key=f"sysid-{stage.name}-{time.time_ns()}")
         try:
             ok, out, err = future.result()
         except KilledWorker:

@@ -176,7 +176,7 @@ def load_pipeline(path: str | Path) -> PipelineSpec:
     _no_unknown(inputs, {"logs"}, "[inputs]", src)
     fleet, fleet_logs = None, ()
     if "fleet" in doc:
-        from sysid.identification.fleet import fleet_logs as matched
+        from sysid.fleet.stage import fleet_logs as matched
 
         fleet = doc["fleet"]
         if not isinstance(fleet, dict) or "logs" not in fleet:

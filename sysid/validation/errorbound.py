@@ -172,14 +172,12 @@ def segment_disturbance_bound(model, u, y, measured=None, *, eps=None,
     from scipy import sparse
     from scipy.optimize import linprog
 
-    from sysid.validation.validate import _position_columns
-
     d = model.discrete
     u = np.asarray(u, float)
     y = np.asarray(y, float)
     N = y.shape[0]
     ok = np.ones(N, bool) if measured is None else np.asarray(measured, bool)
-    pos = _position_columns(model) or list(range(d.C.shape[0]))
+    pos = model.reference_columns() or list(range(d.C.shape[0]))
     sigma = noise_level(y, ok)
     eps = tolerance(sigma, int(ok.sum()), exceed_probability) if eps is None else np.asarray(eps, float)
     r = max(1, int(round(hold_s / model.dt)))

@@ -562,7 +562,6 @@ def validation_figures(result) -> dict[str, Figure]:
     On training data every figure says so in its title.
     """
     from sysid.validation.modes import axis_modes
-    from sysid.validation.validate import _position_columns
 
     segs, model, names = result.segments, result.model, result.outputs
     dt = model.dt
@@ -584,7 +583,7 @@ def validation_figures(result) -> dict[str, Figure]:
             ind.lags, ind.ccf, ind.band, dt, model.inputs, names, ind.confidence, ind.independent, ind.tested,
         ),
     }
-    pos = _position_columns(model)
+    pos = model.reference_columns()
     fr = getattr(result, "frequency", None)
     if fr is not None:
         from sysid.validation.frequency import COHERENT, model_response

@@ -86,7 +86,7 @@ def run(model, datasets, out, options: ValidateOptions | None = None):
     """
     from sysid.atomic import atomic_dir
     from sysid.data.dataset import Dataset
-    from sysid.deploy.bundle import file_sha256
+    from sysid.digest import file_sha256
     from sysid.identification.identify import dataset_paths
     from sysid.identification.model import load_model
     from sysid.outputs import check_out

@@ -104,13 +104,6 @@ def input_kinds(model) -> tuple[str, ...]:
     return model.input_kinds() or ("position",)
 
 
-def _position_columns(model) -> list[int] | None:
-    try:
-        return model.position_columns() if model.n_outputs == 3 else None
-    except ModelFormatError:
-        return [0, 1, 2] if model.n_inputs == 3 and model.n_outputs == 3 else None
-
-
 def _with_dt(model, dt: float, model_source: str):
     """A continuous-only model sampled at the data rate (zero-order hold)."""
     if model.discrete is not None:
@@ -520,7 +513,7 @@ class ValidationResult:
             from sysid.validation.frequency import COHERENT, agreement, model_response
 
             fr = self.frequency
-            pos = _position_columns(model)
+            pos = model.reference_columns()
             out["frequency_response"] = {
                 "method": "H1 = P_uy / P_uu, Welch (Hann, 50 % overlap) pooled over the evaluated segments",
                 "window_samples": fr.nperseg,
@@ -623,7 +616,7 @@ def validate(
     if split["missing"]:
         notes.append(f"recorded held-out segments not in the datasets given: {', '.join(split['missing'])}")
     dt = model.dt
-    pos = _position_columns(model)
+    pos = model.reference_columns()
     per_axis = pos is not None
 
     low = None
@@ -860,7 +853,7 @@ def model_unit_step(model, channel: int, horizon_s: float = MODEL_STEP_HORIZON_S
 def model_unit_steps(model, horizon_s: float = MODEL_STEP_HORIZON_S) -> list[M.StepCharacteristics]:
     """Characteristics of the model's own unit step per axis (final value = DC gain)."""
     gain = model.dc_gain()
-    pos = _position_columns(model) or list(range(model.n_outputs))
+    pos = model.reference_columns() or list(range(model.n_outputs))
     return [
         M.step_characteristics(model_unit_step(model, c, horizon_s)[:, j], model.dt, initial=0.0, final=gain[j, c])
         for j, c in enumerate(pos)

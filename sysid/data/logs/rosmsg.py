@@ -18,21 +18,23 @@ import numpy as np
 from sysid.errors import InputError, LogFormatError
 from sysid.data.logs import sideref
 from sysid.data.logs.types import ChannelInfo, check_time_source
-
-POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
-POINT_STAMPED = "geometry_msgs/msg/PointStamped"
-VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
-TRANSFORM_STAMPED = "geometry_msgs/msg/TransformStamped"
-ODOMETRY = "nav_msgs/msg/Odometry"
-RIGID_BODIES = "mocap4r2_msgs/msg/RigidBodies"
-MULTI_DOF_TRAJECTORY = "trajectory_msgs/msg/MultiDOFJointTrajectory"
-POSITION_TARGET = "mavros_msgs/msg/PositionTarget"
-TRAJECTORY_SETPOINT = "px4_msgs/msg/TrajectorySetpoint"
-STRING = "std_msgs/msg/String"
-TF_MESSAGE = "tf2_msgs/msg/TFMessage"
-POSE_ARRAY = "geometry_msgs/msg/PoseArray"
-POSE_WITH_COVARIANCE_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
-NAMED_POSE_ARRAY = "motion_capture_tracking_interfaces/msg/NamedPoseArray"
+from sysid.data.logs.msgtypes import (  # noqa: F401  (the type names, read from here by the readers)
+    POSE_STAMPED,
+    POINT_STAMPED,
+    VECTOR3_STAMPED,
+    TRANSFORM_STAMPED,
+    ODOMETRY,
+    RIGID_BODIES,
+    MULTI_DOF_TRAJECTORY,
+    POSITION_TARGET,
+    TRAJECTORY_SETPOINT,
+    STRING,
+    TF_MESSAGE,
+    POSE_ARRAY,
+    POSE_WITH_COVARIANCE_STAMPED,
+    NAMED_POSE_ARRAY,
+    normalize_type,
+)
 
 POSE_TYPES: tuple[str, ...] = (
     POSE_STAMPED, TRANSFORM_STAMPED, ODOMETRY, RIGID_BODIES, POINT_STAMPED, VECTOR3_STAMPED,
@@ -245,20 +247,6 @@ MSG_DEFINITIONS: dict[str, str] = {
 }
 """ROS 2 message definition text per type, as embedded in MCAP ``ros2msg`` schemas
 (``px4_msgs/msg/TrajectorySetpoint`` as PX4 v1.14+ defines it, NED frame)."""
-
-
-def normalize_type(name: str) -> str:
-    """ROS 2 spelling of a message type name.
-
-    ``geometry_msgs/PoseStamped`` (ROS 1) and ``geometry_msgs/msg/PoseStamped``
-    (ROS 2) both give ``geometry_msgs/msg/PoseStamped``; ``::`` (IDL) separators
-    are accepted too.
-    """
-    parts = [p for p in str(name).strip().replace("::", "/").split("/") if p]
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    name = "/".join(parts)
-    return TF_MESSAGE if name == "tf/msg/tfMessage" else name
 
 
 def is_pose_type(name: str) -> bool:

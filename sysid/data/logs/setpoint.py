@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sysid.errors import LogFormatError
-from sysid.data.logs import rosmsg
+from sysid.data.logs import msgtypes as rosmsg  # the type names (rosmsg reads setpoint)
 
 
 @dataclass(frozen=True)
