@@ -28,7 +28,8 @@ from sysid import __version__
 from sysid.atomic import write_json
 from sysid.digest import file_sha256  # noqa: F401  (the one content hash; re-exported)
 from sysid.certification.certificates import CertificateSet, CertificatesFormatError, check_certificate, cover_for
-from sysid.errors import InputError, ModelFormatError
+from sysid.errors import InputError, ModelFormatError, ParameterError
+from sysid.options import Options, number, option
 from sysid.certification.geofence import Geofence
 from sysid.identification.delay import undelay
 
@@ -40,9 +41,13 @@ DELAY_SCHEMA_VERSION = f"{DELAY_MAJOR}.0.0"
 """A bundle with an input delay (``model.input_delay``): a runtime of major 1 must refuse it."""
 
 
+_POSITIVE = number(0.0, strict_min=True)
+
+
 @dataclass(frozen=True)
-class ErgParameters:
-    """Explicit Reference Governor tuning.
+class ErgParameters(Options):
+    """Explicit Reference Governor tuning: THE declaration of the four parameters and their rule
+    (:class:`sysid.deploy.stage.BundleOptions` declares them from here).
 
     Attributes
     ----------
@@ -54,19 +59,18 @@ class ErgParameters:
     delta : float, static safety margin [m] (paper: 0.4), < zeta
     """
 
-    kappa: float = 2.0
-    eta: float = 0.05
-    zeta: float = 0.5
-    delta: float = 0.4
+    stage = "bundle"
+    kappa: float = option(2.0, "DSM gain [1/s]", convert=_POSITIVE, metavar="K")
+    eta: float = option(0.05, "attraction smoothing radius [m]", convert=_POSITIVE, metavar="M")
+    zeta: float = option(0.5, "repulsion influence distance [m] (> delta)", convert=_POSITIVE, metavar="M")
+    delta: float = option(0.4, "static safety margin [m]", convert=_POSITIVE, metavar="M")
 
     def validated(self) -> "ErgParameters":
-        """Return self, or raise :class:`InputError` naming the bad option."""
-        for name, value in asdict(self).items():
-            if not (np.isfinite(value) and value > 0):
-                raise InputError(f"--{name}", f"must be a finite number > 0, got {value}")
-        if not self.zeta > self.delta:
-            raise InputError("--zeta", f"must exceed --delta ({self.delta}), got {self.zeta}")
-        return self
+        """Converted and checked, or :class:`sysid.errors.ParameterError` naming the bad option."""
+        new = super().validated()
+        if not new.zeta > new.delta:
+            raise ParameterError("zeta", f"must exceed delta ({new.delta}), got {new.zeta}")
+        return new
 
 
 @dataclass(frozen=True)

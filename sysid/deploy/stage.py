@@ -10,8 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from sysid.deploy.bundle import ErgParameters
 from sysid.errors import InputError
-from sysid.options import Options, ParameterError, boolean, number, option, optional
+from sysid.options import Options, boolean, declared, number, option, optional
 
 _positive = number(0.0, strict_min=True)
 
@@ -24,10 +25,10 @@ class BundleOptions(Options):
     """The governor's parameters (seed paper, Sec. 4) and the estimator rate."""
 
     stage = "bundle"
-    kappa: float = option(2.0, "DSM gain [1/s]", convert=_positive, metavar="K")
-    eta: float = option(0.05, "attraction smoothing radius [m]", convert=_positive, metavar="M")
-    zeta: float = option(0.5, "repulsion influence distance [m] (> delta)", convert=_positive, metavar="M")
-    delta: float = option(0.4, "static safety margin [m]", convert=_positive, metavar="M")
+    kappa: float = declared(ErgParameters, "kappa")
+    eta: float = declared(ErgParameters, "eta")
+    zeta: float = declared(ErgParameters, "zeta")
+    delta: float = declared(ErgParameters, "delta")
     rate: float | None = option(None, "estimator rate [Hz] (automatic: 1/dt of the model)",
                                 convert=optional(_positive), metavar="HZ")
     accept_below_thresholds: bool = option(
@@ -37,13 +38,10 @@ class BundleOptions(Options):
 
     def validated(self):
         new = super().validated()
-        if not new.zeta > new.delta:
-            raise ParameterError("zeta", f"must exceed delta ({new.delta}), got {new.zeta}")
+        new.erg_parameters()  # ErgParameters' rule (zeta > delta), written once
         return new
 
     def erg_parameters(self):
-        from sysid.deploy.bundle import ErgParameters
-
         return ErgParameters(kappa=self.kappa, eta=self.eta, zeta=self.zeta, delta=self.delta).validated()
 
 

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sysid.errors import InputError, ParameterError
-from sysid.options import Options, integer, number, option, optional
+from sysid.identification.options import IdentifyOptions
+from sysid.options import Options, declared, integer, number, option, optional
 
 
 def _order(value):
@@ -48,12 +49,10 @@ class FleetOptions(Options):
                                        "log's metadata (MCAP 'fleet' record)", choices=("directory", "metadata"))
     order: object = option(6, "state dimension of each model (whole model), or per axis x=..,y=..,z=..",
                            convert=_order, kind="int | table")
-    structure: str = option("decoupled", "one model per axis (decoupled) or one MIMO model (full)",
-                            choices=("decoupled", "full"))
-    weight: str = option("moesp", "subspace weighting", choices=("moesp", "n4sid", "cva"))
-    horizon: int | None = option(None, "block rows of the Hankel matrix (automatic when not given)",
-                                 convert=optional(integer(minimum=2)), metavar="I")
-    holdout: str = option("last", "hold out each vehicle's last flight to measure its fit", choices=("last", "none"))
+    structure: str = declared(IdentifyOptions, "structure")
+    weight: str = declared(IdentifyOptions, "weight")
+    horizon: int | None = declared(IdentifyOptions, "horizon")
+    holdout: str = declared(IdentifyOptions, "holdout")  # each vehicle's last flight
     threshold: float = option(3.5, "robust z-score beyond which a vehicle is an outlier",
                               convert=number(0.0, strict_min=True), metavar="Z")
     geofence: str | None = option(None, "geofence file (relative to the pipeline file): each vehicle and the fleet "

@@ -17,8 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from sysid.errors import ModelFormatError
+from sysid.identification.options import STRUCTURES as IDENTIFIED_STRUCTURES
 
-STRUCTURES = ("full", "decoupled", "given")
+STRUCTURES = (*IDENTIFIED_STRUCTURES, "given")
+"""A model's ``structure``: as identified (:data:`sysid.identification.options.STRUCTURES`), or given by hand."""
 
 
 @dataclass(frozen=True)

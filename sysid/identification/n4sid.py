@@ -55,11 +55,10 @@ from sysid.identification.realization import (
     kalman_gain,
     log_real,
 )
-from sysid.identification.options import IdentifyOptions
+from sysid.identification.options import STRUCTURES, IdentifyOptions, split_order  # noqa: F401  (STRUCTURES: re-exported)
 from sysid.identification.subspace import Subspace
 from sysid.options import Options, boolean, declared, integer, number, option, optional
 
-STRUCTURES = ("decoupled", "full")
 OFFSETS = ("auto", "estimate", "per-segment", "none")
 BASES = ("position-velocity", "none")
 FACTORIZATIONS = ("auto", "qr", "correlation")
@@ -1101,14 +1100,7 @@ def _per_block(value, what: str, blocks: list, p: int, structure: str) -> list:
         return [value[a] for a in axes]
     if what == "delay" or structure != "decoupled":
         return [value] * len(blocks)
-    if value % len(blocks):
-        example = ",".join(f"{a}={max(1, value // len(blocks) + (1 if k < value % len(blocks) else 0))}"
-                           for k, a in enumerate(blocks))
-        raise ParameterError(
-            what, f"{value} (the state dimension of the whole model) does not split evenly over the "
-            f"{len(blocks)} axes of the decoupled structure; give per-axis orders, e.g. {example}"
-        )
-    return [value // len(blocks)] * len(blocks)
+    return split_order(value, blocks)
 
 
 def _fold_pieces(segs, i, max_folds: int = 3):

@@ -10,6 +10,10 @@ from dataclasses import dataclass
 from sysid.options import Options, ParameterError, boolean, integer, names, option, optional
 
 AXES = ("x", "y", "z")
+STRUCTURES = ("decoupled", "full")
+"""How identification splits the model: one block per axis, or one MIMO block."""
+WEIGHTS = ("moesp", "n4sid", "cva")
+"""Subspace weightings."""
 
 
 MAX_ORDER = 60
@@ -36,6 +40,18 @@ def _per_axis(value, what: str, minimum: int, maximum: int | None = None) -> dic
         except ValueError as exc:
             raise ValueError(f"{what} of axis {axis} {exc}") from None
     return out
+
+
+def split_order(order: int, axes) -> list[int]:
+    """The states per axis of a decoupled model of ``order`` states in all: THE rule (an order that
+    does not split evenly is refused, naming per-axis orders that would do)."""
+    k, rest = divmod(int(order), len(axes))
+    if rest:
+        example = ",".join(f"{a}={max(1, k + (1 if i < rest else 0))}" for i, a in enumerate(axes))
+        raise ParameterError(
+            "order", f"{order} (the state dimension of the whole model) does not split evenly over the "
+            f"{len(axes)} axes of the decoupled structure; give per-axis orders, e.g. {{name}} {example}")
+    return [k] * len(axes)
 
 
 def _order(value):
@@ -82,8 +98,8 @@ class IdentifyOptions(Options):
     delay: object = option(0, "input delay [samples] per axis, added as states; auto estimates it on held-out fit",
                            convert=_delay, metavar="auto|N", kind="int | table | \"auto\"")
     structure: str = option("decoupled", "one model per axis (decoupled) or one MIMO model (full)",
-                            choices=("decoupled", "full"))
-    weight: str = option("moesp", "subspace weighting", choices=("moesp", "n4sid", "cva"))
+                            choices=STRUCTURES)
+    weight: str = option("moesp", "subspace weighting", choices=WEIGHTS)
     horizon: int | None = option(None, "block rows of the Hankel matrix (automatic when not given)",
                                  convert=optional(integer(minimum=2)), metavar="I")
     holdout: str = option("last", "hold out the last flight (or last segment) for validation",
@@ -96,11 +112,8 @@ class IdentifyOptions(Options):
 
     def validated(self):
         new = super().validated()
-        if isinstance(new.order, int) and new.structure == "decoupled" and new.order % 3:
-            k = new.order // 3
-            raise ParameterError(
-                "order", f"{new.order} states (the whole model) do not split evenly over the 3 axes of the "
-                f"decoupled structure; give per-axis orders, e.g. {{name}} x={k + 1},y={k + 1},z={max(k, 1)}")
+        if isinstance(new.order, int) and new.structure == "decoupled":
+            split_order(new.order, AXES)  # refused here, before any data is read
         return new
 
     def n4sid_keywords(self) -> dict:

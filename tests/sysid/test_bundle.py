@@ -101,9 +101,9 @@ def test_certificates_of_another_model_or_geofence_refused(paper_certs):
 
 def test_bad_erg_parameters_and_metrics(tmp_path, paper_certs):
     model, certs = paper_certs
-    with pytest.raises(InputError, match="--zeta"):
+    with pytest.raises(InputError, match="zeta: must exceed delta"):
         build_bundle(model, certs, erg=ErgParameters(zeta=0.3, delta=0.4))
-    with pytest.raises(InputError, match="--eta"):
+    with pytest.raises(InputError, match="eta"):
         build_bundle(model, certs, erg=ErgParameters(eta=0.0))
     bad = tmp_path / "metrics.json"
     bad.write_text(json.dumps({"split": {}}))

@@ -181,7 +181,7 @@ def test_cli_order_is_the_whole_state_dimension(flights, tmp_path, capsys):
     paths = [str(ds.save(tmp_path / f"ds{j}")) for j, ds in enumerate(flights)]
     assert main(["identify", *paths, "--out", str(tmp_path / "m"), "--order", "7"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--order x=3,y=3,z=2" in err[0] and "split evenly" in err[0]
+    assert len(err) == 1 and "--order x=3,y=2,z=2" in err[0] and "split evenly" in err[0]
     for flag, value, problem in (("--order", "x=2,y=2", "order per axis needs x, y and z"),
                                  ("--delay", "-1", "must be 'auto' or an integer >= 0")):
         assert main(["identify", *paths, "--out", str(tmp_path / "m"), flag, value]) == 2

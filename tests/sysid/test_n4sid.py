@@ -317,7 +317,7 @@ def test_order_is_the_state_dimension_of_the_whole_model(flights):
 
 
 @pytest.mark.parametrize("order, structure, match", [
-    (7, "decoupled", r"does not split evenly.*per-axis orders, e\.g\. x=3,y=2,z=2"),
+    (7, "decoupled", r"does not split evenly.*per-axis orders, e\.g\. order x=3,y=2,z=2"),
     ({"x": 2, "y": 2}, "decoupled", r"order per axis needs x, y and z"),
     ({"x": 2, "y": 2, "z": 0}, "decoupled", r"order of axis z must be >= 1"),
     ({"x": 2, "y": 2, "z": 2}, "full", "need structure 'decoupled'"),
