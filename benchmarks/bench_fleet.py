@@ -156,6 +156,11 @@ def _agreement(a: dict, b: dict) -> dict:
             "markov_rel": float(np.max(np.abs(ma - mb)) / np.max(np.abs(ma)))}
 
 
+PHASE_TIMEOUT_S = 1800
+SMOKE_PHASE_TIMEOUT_S = 300
+"""Longest a phase may run [s] (the full-size dask phase takes minutes; the smoke size seconds)."""
+
+
 def _run_phase(phase: str, args, fleet: Path) -> dict:
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as fh:
         tmp = fh.name
@@ -163,7 +168,11 @@ def _run_phase(phase: str, args, fleet: Path) -> dict:
            "--vehicles", str(args.vehicles), "--flights", str(args.flights), "--workers", str(args.workers),
            "--phase-out", tmp] + (["--horizon", str(args.horizon)] if args.horizon else [])
     print(f"-- {phase}", flush=True)
-    rc = subprocess.call(cmd, cwd=ROOT)
+    try:  # a phase that hangs (a cluster that never comes up) fails the benchmark, it does not stall it
+        limit = SMOKE_PHASE_TIMEOUT_S if getattr(args, "smoke", False) else PHASE_TIMEOUT_S
+        rc = subprocess.call(cmd, cwd=ROOT, timeout=limit)
+    except subprocess.TimeoutExpired:
+        return {"phase": phase, "failed": f"no result in {limit} s"}
     if rc != 0:
         return {"phase": phase, "failed": f"exit {rc}"}
     data = json.loads(Path(tmp).read_text())
