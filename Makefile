@@ -16,8 +16,9 @@ $(STAMP): pyproject.toml $(LOCK)
 demo: $(STAMP)
 	$(BIN)/sysid run pipelines/paper.toml
 
+# every core (pytest-xdist); `.venv/bin/python -m pytest` alone runs the same tests in one process
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -c $(LOCK) -e '.[dev,bench]'

@@ -317,6 +317,10 @@ def ingest_raw(
         n_dup = int((~keep).sum())
         if not keep.all():
             pose_t, pos_src, quat_src, missing = pose_t[keep], pos_src[keep], quat_src[keep], missing[keep]
+        keep, stray_warn = quality.stray_stamps(path, pose_t)  # a damaged stamp days away
+        warnings += stray_warn
+        if not keep.all():
+            pose_t, pos_src, quat_src, missing = pose_t[keep], pos_src[keep], quat_src[keep], missing[keep]
         orientation = bool(np.isfinite(quat_src).any())
 
         ref_t = np.asarray(raw.reference.t_ns, dtype=np.int64)

@@ -180,6 +180,49 @@ def check_pose_timestamps(path: str, t_ns: np.ndarray, *, drop_duplicates: bool 
     return keep, warnings
 
 
+STRAY_GAP_S = 60.0
+"""A run of pose frames more than this far [s] from every other frame is a separate run of the log."""
+STRAY_SHARE = 0.01
+"""A separate run holding fewer than this share of the frames is stray (damaged time stamps, a clock
+that jumped): dropped with a warning rather than stretching the sample grid over the empty time."""
+
+
+def stray_stamps(path: str, t_ns: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Pose frames (sorted stamps, ns) stamped far from the rest of the log, to drop.
+
+    The frames are split into runs at gaps over :data:`STRAY_GAP_S`; a run of fewer than
+    :data:`STRAY_SHARE` of all frames is stray.  A second flight in the same file (a run of its
+    own size) is kept.  A salvaged bag whose damaged header gave one frame a stamp six days away
+    made a 62-million-sample grid of it.
+
+    Returns
+    -------
+    keep : ndarray (n,) bool;  warnings : list of str
+    """
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    keep = np.ones(t_ns.size, dtype=bool)
+    if t_ns.size < 2:
+        return keep, []
+    cuts = np.flatnonzero(np.diff(t_ns) > int(STRAY_GAP_S * 1e9)) + 1
+    if not cuts.size:
+        return keep, []
+    starts = np.concatenate([[0], cuts])
+    stops = np.concatenate([cuts, [t_ns.size]])
+    sizes = stops - starts
+    stray = sizes < STRAY_SHARE * t_ns.size
+    for a, b in zip(starts[stray], stops[stray]):
+        keep[a:b] = False
+    if not stray.any():
+        return keep, []
+    main = int(np.argmax(sizes))
+    t0 = t_ns[starts[main]]
+    at = ", ".join(f"{(t_ns[a] - t0) / 1e9:+.1f} s" for a in starts[stray][:3])
+    more = "" if stray.sum() <= 3 else f" and {int(stray.sum()) - 3} more"
+    return keep, [f"dropped {int((~keep).sum())} pose frame(s) stamped more than {STRAY_GAP_S:g} s from the rest "
+                  f"of the log (at {at}{more} from its start): corrupt time stamps or a clock jump; the sample "
+                  f"grid spans the rest"]
+
+
 def check_reference_timestamps(path: str, t_ns: np.ndarray) -> tuple[np.ndarray, int]:
     """Validate reference timestamps (m,) [ns]; duplicates keep the last message.
 

@@ -18,6 +18,8 @@ FORMATS = ("png", "svg", "pdf")
 
 
 def _formats(v):
+    if v in ((), [], "", "none"):
+        return ()  # no figures: metrics.json and a report without plots (the figures are most of the time)
     out = names(FORMATS)(v)
     if "png" not in out and "svg" not in out:
         raise ValueError(f"must include png or svg (the report embeds one of them), got {', '.join(out)}")
@@ -63,8 +65,9 @@ class ValidateOptions(Options):
                                            "evaluated segment; off: the simulation error bound only)",
                                      convert=boolean, negated=True)
     formats: tuple = option(("png",), "plot formats, comma-separated (png, svg, pdf); the report embeds png "
-                            "(or svg) and links the others", convert=_formats, flag="--format",
-                            metavar="png[,svg,pdf]", kind="list of \"png\" | \"svg\" | \"pdf\"")
+                            "(or svg) and links the others; none (an empty list): no plots, metrics.json and "
+                            "the report's tables only", convert=_formats, flag="--format",
+                            metavar="png[,svg,pdf]|none", kind="list of \"png\" | \"svg\" | \"pdf\"")
 
 
     def validated(self):
@@ -114,7 +117,7 @@ def run(model, datasets, out, options: ValidateOptions | None = None):
     metrics["acceptance"] = acceptance(metrics, min_fit=options.min_fit, require_white=options.require_white,
                                        require_uncorrelated=options.require_uncorrelated,
                                        verdict_=metrics["verdict"])
-    figures = validation_figures(result)
+    figures = validation_figures(result) if options.formats else {}
     files = {(stem, fmt): figure_bytes(fig, fmt) for stem, fig in figures.items() for fmt in options.formats}
     embed = "png" if "png" in options.formats else "svg"
     images = {stem: files[stem, embed] for stem in figures}
@@ -180,8 +183,11 @@ def summary_lines(result, metrics, out) -> list[str]:
             lines.append(f"no model set ({unc.get('method')}): {unc.get('unavailable')}")
     plots = metrics.get("plots") or {}
     n_plots = len({f.rsplit(".", 1)[0] for f in plots.get("files", [])}) or sum(1 for _ in Path(out).glob("*.png"))
-    fmts = ", ".join(plots.get("formats") or ["png"])
-    lines.append(f"wrote {out}/metrics.json, {n_plots} plots ({fmts}), report.html")
+    if plots.get("formats") == []:
+        lines.append(f"wrote {out}/metrics.json and report.html (no plots: formats none)")
+    else:
+        fmts = ", ".join(plots.get("formats") or ["png"])
+        lines.append(f"wrote {out}/metrics.json, {n_plots} plots ({fmts}), report.html")
     return lines
 
 

@@ -319,6 +319,20 @@ def test_salvage_reads_what_a_wide_burst_leaves(logs, tmp_path, capsys):
     assert share > 1.0 and "read the rest" in warning
     ds = Dataset.load(tmp_path / "out")
     assert ds.metadata["reader_options"] == {"salvage": True}
+    # a damaged stamp six days away is dropped, not gridded (it made 62 million samples of 27 s)
+    (stray,) = [line for line in err.splitlines() if "stamped more than 60 s" in line]
+    assert "corrupt time stamps" in stray and ds.position.shape[0] < 2 * 27 * 120
+
+
+def test_stray_stamps_are_dropped_and_a_second_flight_is_kept():
+    from sysid.data.quality import stray_stamps
+
+    one = np.arange(3000) * 8_333_333
+    keep, warn = stray_stamps("f", np.concatenate([one, [one[-1] + 6 * 86_400 * 10**9]]))
+    assert keep.sum() == 3000 and not keep[-1] and "1 pose frame(s)" in warn[0]
+    two = np.concatenate([one, one + one[-1] + 300 * 10**9])  # a second flight five minutes later
+    keep, warn = stray_stamps("f", two)
+    assert keep.all() and warn == []
 
 
 def test_a_fifo_in_a_bag_directory_is_refused_instead_of_waiting_forever(logs, tmp_path):

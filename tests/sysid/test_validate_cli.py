@@ -37,6 +37,17 @@ def test_validate_writes_metrics_plots_and_report(files, tmp_path, capsys):
     assert "held-out" in capsys.readouterr().out
 
 
+def test_format_none_writes_the_metrics_and_the_report_without_plots(files, tmp_path, capsys):
+    _, model, data, _ = files
+    out = tmp_path / "val"
+    assert main(["validate", model, "--data", *data, "--out", str(out), "--format", "none"]) == 0
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["metrics.json", "report.html"]
+    d = json.loads((out / "metrics.json").read_text())
+    assert d["plots"] == {"formats": [], "files": []} and all(v >= 98.0 for v in d["fit_percent"].values())
+    assert "<img" not in (out / "report.html").read_text()
+    assert "no plots" in capsys.readouterr().out
+
+
 def test_on_training_flag_is_labelled_in_every_output(files, tmp_path):
     _, model, data, _ = files
     out = tmp_path / "train"

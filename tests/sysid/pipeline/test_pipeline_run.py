@@ -55,6 +55,8 @@ def write_project(root, logs):
         [identify]
         order = 6
         structure = "decoupled"
+        [validate]
+        formats = []  # no figures: these tests are of the runner (figures: tests/sysid/test_plots.py)
         [[geofence]]
         name = "wall"
         file = "fence.toml"
@@ -469,7 +471,7 @@ def test_a_users_file_beside_a_fresh_artifact_blocks_nothing_that_need_not_run(b
     note.write_text("mine")
     assert states(built)["identify"] == "fresh"
     assert run(built) == 0 and note.read_text() == "mine"
-    plot = next((built / "build/t/validate/report").glob("*.png"))
+    plot = built / "build/t/validate/report/report.html"
     plot.unlink()  # a file sysid wrote, deleted: nothing of the user's to keep, the stage re-runs
     st = {s.name: s for s in engine.status(load_pipeline(built / "p.toml"), built / "build")}
     assert st["validate"].state == "stale" and "deleted" in "; ".join(st["validate"].reasons)
