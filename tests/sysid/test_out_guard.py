@@ -44,7 +44,7 @@ def work(tmp_path_factory):
         assert main(["identify", str(root / "ds/flight-01"), str(root / "ds/flight-04"),
                      "--out", str(root / "model"), "-q"]) == 0
         assert main(["validate", str(root / "model/model.json"), "--data", str(root / "ds/flight-01"),
-                     str(root / "ds/flight-04"), "--out", str(root / "validation")]) == 0
+                     str(root / "ds/flight-04"), "--out", str(root / "validation"), "--format", "none"]) == 0
         assert main(["synthesize", str(root / "model/model.json"), "--geofence", str(GEOFENCE),
                      "--out", str(root / "certs")]) == 0
         assert main(["bundle", "--model", str(root / "model/model.json"), "--certificates",
@@ -71,7 +71,7 @@ def _stage_argv(stage: str, root: Path, out) -> list:
     m, ds1, ds4 = root / "model/model.json", root / "ds/flight-01", root / "ds/flight-04"
     return {
         "identify": ["identify", ds1, ds4, "--out", out, "-q"],
-        "validate": ["validate", m, "--data", ds1, ds4, "--out", out],
+        "validate": ["validate", m, "--data", ds1, ds4, "--out", out, "--format", "none"],  # the guard, not plots
         "synthesize": ["synthesize", m, "--geofence", GEOFENCE, "--out", out],
         "bundle": ["bundle", "--model", m, "--certificates", root / "certs/certificates.json", "--out", out],
         "scenario": ["scenario", root / "bundle.json", "--scenario", "paper-2", "--out", out],
@@ -156,7 +156,7 @@ def test_an_earlier_output_of_the_same_stage_is_replaced(work, stage, capsys, tm
 
 
 def test_empty_directory_may_be_filled_and_an_earlier_validation_is_replaced(work, capsys, tmp_path):
-    # validate is the slow stage (its plots): one test fills an empty directory, then replaces that output
+    # one test fills an empty directory, then replaces that output
     (tmp_path / "v").mkdir()
     assert _run(_stage_argv("validate", work, tmp_path / "v"), capsys)[0] == 0
     assert (tmp_path / "v" / "report.html").is_file()
