@@ -463,14 +463,21 @@ def _syrk(G, X):
     return blas.dsyrk(1.0, X.T, beta=1.0, c=G, trans=0, lower=0, overwrite_c=1)
 
 
-def _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
-    """Gram matrix ``Phi^T Phi`` ((w, w), w = n + q + 1) of one segment's regressors [x0 | B | D | c | y].
+def _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk, per_output=False):
+    """Gram matrix ``Phi^T Phi`` ((w, w), w = n + q + 1) of one segment's regressors [x0 | B | D | c | y];
+    with ``per_output`` one per output, ``Phi_i^T Phi_i`` (p, w, w), whose sum it is.
 
     On the modal path the rows of ``Phi`` for output ``i`` are ``v_k^T T_i`` with
     the per-sample vector ``v_k = [modal states, modal powers, u_k, 1, y_k]``, so
     only ``V = sum_k v_k v_k^T`` is accumulated and ``G = sum_i T_i^T V T_i``."""
     w = n + q + 1
     if not (modal.ok and np.max(np.abs(modal.Mr)) < 1e4 * max(1.0, np.max(np.abs(modal.C)))):
+        if per_output:
+            G = np.zeros((p, w, w))
+            for rows in _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
+                r3 = rows.reshape(-1, p, w)
+                G += np.einsum("kia,kib->iab", r3, r3)
+            return G
         G = np.zeros((w, w))
         for rows in _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
             G = _syrk(G, rows)
@@ -493,7 +500,7 @@ def _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
         v[:, iy:] = yc
         V = _syrk(V, v)
     V = np.triu(V) + np.triu(V, 1).T
-    G = np.zeros((w, w))
+    G = np.zeros((p, w, w) if per_output else (w, w))
     Mr = modal.Mr  # (n, p, n): [r, i, j]
     b0 = n + offs["B"].start
     for i in range(p):
@@ -506,7 +513,10 @@ def _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
         if intercept:
             T[ione, n + offs["c"].start + i] = 1.0
         T[iy + i, w - 1] = 1.0
-        G += T.T @ V @ T
+        if per_output:
+            G[i] = T.T @ V @ T
+        else:
+            G += T.T @ V @ T
     return G
 
 

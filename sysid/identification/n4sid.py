@@ -35,7 +35,7 @@ import numpy as np
 from sysid import __version__
 from sysid.identification.bdx0 import CHUNK as BDX0_CHUNK
 from sysid.identification.bdx0 import MIN_LEAVE_ONE_OUT, BDX0, estimate_x0_segment, fit_bdx0, simulate_segment
-from sysid.identification.bdx0 import (_all_but_one, _chunks, _internal_constraints, _layout, _Modal,
+from sysid.identification.bdx0 import (_all_but_one, _chunks, _internal_constraints, _layout, _Modal, _segment_gram,
                                        _solve_constrained, _solve_normal)
 from sysid.data.dataset import AXES, INPUT_CHANNELS, Dataset, IOData
 from sysid.identification.delay import CONTINUOUS_APPROXIMATION, augment, shift_segment
@@ -1350,13 +1350,7 @@ def _output_grams(modal, u, y, offs, n, q, m, p, d_zero) -> np.ndarray:
     """Gram matrices ``Phi_i^T Phi_i`` (p, w, w) of one segment's regressors [x0 | B | D | c | y]
     (:func:`sysid.identification.bdx0.fit_bdx0`'s layout, intercept included), one per output:
     their sum is :func:`sysid.identification.bdx0._segment_gram`."""
-    w = n + q + 1
-    if not (modal.ok and np.max(np.abs(modal.Mr)) < 1e4 * max(1.0, np.max(np.abs(modal.C)))):
-        G = np.zeros((p, w, w))
-        for rows in _chunks(modal, u, y, offs, n, q, m, p, d_zero, True, BDX0_CHUNK):
-            r3 = rows.reshape(-1, p, w)
-            G += np.einsum("kia,kib->iab", r3, r3)
-        return G
+    return _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, True, BDX0_CHUNK, per_output=True)
     nm = n * m
     iP, iu, ione, iy = nm, nm + n, nm + n + m, nm + n + m + 1
     dim = iy + p
