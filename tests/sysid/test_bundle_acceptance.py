@@ -23,7 +23,7 @@ def graded(tmp_path_factory):
     assert main(["validate", str(MODEL), "--data", str(root / "ds"), "--out", str(root / "strict"),
                  "--min-fit", "99.99", "--format", "png"]) == 0
     assert main(["validate", str(MODEL), "--data", str(root / "ds"), "--out", str(root / "lenient"),
-                 "--min-fit", "50"]) == 0
+                 "--min-fit", "50", "--format", "none"]) == 0
     return root
 
 
