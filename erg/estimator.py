@@ -141,6 +141,8 @@ class VelocityKF:
         self.v0_std = v0_std
         self._x = None
         self._P = None
+        self._model = None  # (dt, Q's bytes, F, Qd) of the last step: a steady loop discretises once
+        self._r = None  # (R's bytes, per-axis R)
         self.status = "ok"
         self.reason = ""
 
@@ -185,14 +187,21 @@ class VelocityKF:
             self.status, self.reason = status, reason
             return self._x[:, 0].copy(), self._x[:, 1].copy()
         z = _measurement(p_meas)
+        dt = float(dt)
+        model = self._model
+        qkey = np.asarray(self.Q, dtype=float).tobytes()  # by value: an array edited in place is seen
+        if model is None or model[0] != dt or model[1] != qkey:
+            self._model = model = (dt, qkey, *constant_velocity_model(dt, self.Q))
+        rkey = np.asarray(self.R, dtype=float).tobytes()
+        if self._r is None or self._r[0] != rkey:
+            self._r = (rkey, per_axis(self.R, "R"))
         with np.errstate(all="ignore"):
-            F, Qd = constant_velocity_model(float(dt), self.Q)
-            x, P = predict(self._x, self._P, F, Qd)
+            x, P = predict(self._x, self._P, model[2], model[3])
             if z is None:
                 self._x, self._P = x, P
                 self.status, self.reason = "invalid-input", "p_meas is not 3 real numbers: predicted only"
             else:
-                self._x, self._P = update(x, P, z, per_axis(self.R, "R"))
+                self._x, self._P = update(x, P, z, self._r[1])
                 ok = np.isfinite(z)
                 self.status = "ok" if ok.all() else "predicted"
                 self.reason = "" if ok.all() else f"no finite measurement on axes {np.flatnonzero(~ok).tolist()}"

@@ -152,3 +152,21 @@ def test_from_bundle_uses_the_bundles_rate_and_noise():
         VelocityKF.from_bundle(dict(est, R=[[1e-6, 1e-7, 0], [1e-7, 1e-6, 0], [0, 0, 1e-6]])).reset(np.zeros(3))
     with pytest.raises(ValueError, match="constant-velocity-kf"):
         VelocityKF.from_bundle({"kind": "ekf"})
+
+
+def test_a_changed_noise_setting_is_used_at_the_next_step():
+    """The discretised model is cached for a steady loop, but a new Q or R (or one edited in place) is read."""
+    import numpy as np
+
+    from erg.estimator import VelocityKF
+
+    a, b = VelocityKF(0.01, R=1e-6, Q=np.array([0.01, 0.01, 0.01])), VelocityKF(0.01, R=1e-6, Q=0.5)
+    for kf in (a, b):
+        kf.reset(np.zeros(3))
+    rng = np.random.default_rng(0)
+    for k in range(50):
+        p = np.array([0.01 * k, 0.0, 0.0]) + 1e-4 * rng.standard_normal(3)
+        if k == 10:
+            a.Q[:] = 0.5  # in place: the two filters are the same from here
+        va, vb = a.step(p)[1], b.step(p)[1]
+    np.testing.assert_allclose(a.covariance, b.covariance, rtol=1e-6)
