@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import tempfile
 import math
 import sys
@@ -50,14 +51,9 @@ DT = 1.0 / 120.0
 TOL = 0.05
 """Arrival band around a request [m]."""
 
-PAPER_A = np.array([
-    [-0.0703, 0, 0, 0.9938, 0, 0], [0, -0.064, 0, 0, 0.9980, 0], [0, 0, -0.0534, 0, 0, 0.9923],
-    [-1.7872, 0, 0, -1.1057, 0, 0], [0, -1.6302, 0, 0, -1.0044, 0], [0, 0, -1.2956, 0, 0, -1.0573]])
-PAPER_B = np.array([[0.0616, 0, 0], [0, 0.0556, 0], [0, 0, 0.0532], [1.5874, 0, 0], [0, 1.4382, 0],
-                    [0, 0, 1.2917]])
-PAPER_C = np.hstack([np.eye(3), np.zeros((3, 3))])
-PAPER_D = np.zeros((3, 3))
-"""The seed paper's appendix model (same numbers as tests/conftest.py)."""
+_PAPER = json.loads((Path(__file__).resolve().parents[1] / "pipelines/models/paper-appendix.json").read_text())
+PAPER_A, PAPER_B, PAPER_C, PAPER_D = (np.array(_PAPER["continuous"][k], dtype=float) for k in "ABCD")
+"""The seed paper's appendix model, from its one copy (pipelines/models/paper-appendix.json)."""
 
 
 def random_geofence(rng: np.random.Generator, p0: np.ndarray, clearance: float = 0.15):

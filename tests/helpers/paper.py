@@ -2,32 +2,16 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 
 # The seed paper's appendix model (Hermand et al., Appendix "Computed matrices"),
-# continuous time, state [p; ~p_dot], identified by the authors with N4SID.
-PAPER_A = np.array(
-    [
-        [-0.0703, 0, 0, 0.9938, 0, 0],
-        [0, -0.064, 0, 0, 0.9980, 0],
-        [0, 0, -0.0534, 0, 0, 0.9923],
-        [-1.7872, 0, 0, -1.1057, 0, 0],
-        [0, -1.6302, 0, 0, -1.0044, 0],
-        [0, 0, -1.2956, 0, 0, -1.0573],
-    ]
-)
-PAPER_B = np.array(
-    [
-        [0.0616, 0, 0],
-        [0, 0.0556, 0],
-        [0, 0, 0.0532],
-        [1.5874, 0, 0],
-        [0, 1.4382, 0],
-        [0, 0, 1.2917],
-    ]
-)
-PAPER_C = np.hstack([np.eye(3), np.zeros((3, 3))])
-PAPER_D = np.zeros((3, 3))
+# continuous time, state [p; ~p_dot], identified by the authors with N4SID: read from the one
+# copy of its numbers, pipelines/models/paper-appendix.json.
+_MODEL = json.loads((Path(__file__).resolve().parents[2] / "pipelines/models/paper-appendix.json").read_text())
+PAPER_A, PAPER_B, PAPER_C, PAPER_D = (np.array(_MODEL["continuous"][k], dtype=float) for k in "ABCD")
 
 # Appendix P_w (x 1e-1), reproduced by min trace with the normalised wall normal
 # (see ../shared/PAPER_NOTES.md).
