@@ -48,6 +48,75 @@ MOVED_NET_D = -0.1
 
 
 @dataclass(frozen=True)
+class Change:
+    """A constraint a scenario adds, or moves, in flight.
+
+    Attributes
+    ----------
+    at : float, when the governor is told [s]; what : str, the event's name
+    name : str, the constraint's name in the geofence
+    wall : ``(c (3,), d)`` of a wall that replaces the one of that name, or None
+    cylinder : ``(center (2,), radius)`` of a cylinder added, or None
+    graded : str, its name in the metrics (a moved wall: the old one keeps ``name`` until the new is in force)
+    drawn : str, its label in the plots
+    metric : str, the metrics key of the time the new wall came in force ("" for none)
+    """
+
+    at: float
+    what: str
+    name: str
+    wall: tuple | None = None
+    cylinder: tuple | None = None
+    graded: str = ""
+    drawn: str = ""
+    metric: str = ""
+
+    def fence(self, walls0: list, cyls0: list) -> tuple[list, list]:
+        """The walls and cylinders of the update, from those in force before."""
+        if self.wall is not None:
+            return [(self.wall[0], self.wall[1], self.name)] + [w for w in walls0 if w[2] != self.name], cyls0
+        return walls0, cyls0 + [(self.cylinder[0], self.cylinder[1], self.name)]
+
+    def shape(self) -> tuple:
+        """``("wall", c, d)`` or ``("cyl", center, radius)`` (arrays) of the new constraint."""
+        if self.wall is not None:
+            return "wall", np.asarray(self.wall[0], dtype=float), float(self.wall[1])
+        return "cyl", np.asarray(self.cylinder[0], dtype=float), float(self.cylinder[1])
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One row of :data:`TABLE`.
+
+    Attributes
+    ----------
+    program : str, the requests: 'paper-1', 'paper-2', 'hover' (at (0, 0, -1)) or 'cells' (corner to corner)
+    change : Change or None, what is added or moved in flight
+    walker : bool, a person walks at the drone (a moving cylinder, fixes every :data:`FIX_PERIOD`)
+    needs : tuple of 'wall', 'cylinder' (certified families) or 'cells'
+    """
+
+    program: str
+    change: Change | None = None
+    walker: bool = False
+    needs: tuple = ()
+
+
+TABLE: dict[str, Scenario] = {
+    "pipe-appears": Scenario("paper-2", Change(15.8, "pipe appears", "pipe", cylinder=((-0.6, 0.6), 0.045),
+                                               graded="pipe", drawn="pipe (appears)"), needs=("cylinder", "wall")),
+    "net-moves": Scenario("paper-1", Change(20.0, "net moves in", "net", wall=((1.0, 1.0, 0.0), MOVED_NET_D),
+                                            graded="net (moved)", drawn="net (moved)",
+                                            metric="moved_net_in_force_at"), needs=("wall",)),
+    "obstacle-crosses": Scenario("hover", walker=True, needs=("cylinder",)),
+    "l-room": Scenario("cells", needs=("cells",)),
+}
+"""The scenarios: what each flies, changes and needs (the module docstring says what they show)."""
+
+assert tuple(TABLE) == SCENARIOS
+
+
+@dataclass(frozen=True)
 class DynamicResult:
     """One governed flight with a geofence that changes.
 
@@ -78,27 +147,27 @@ class DynamicResult:
 
 def _need(bundle: Bundle, name: str) -> None:
     kinds = {(f.kind, f.normals) for f in bundle.families}
-    has_wall = any(k == "wall" for k, _ in kinds)
-    has_cyl = ("cylinder", None) in kinds
-    if name == "l-room" and not bundle.cells:
-        raise ScenarioUnsupported("scenario l-room needs a bundle with [[cell]]s (e.g. pipelines/geofences/l-room.toml)")
-    if name in ("pipe-appears", "obstacle-crosses") and not has_cyl:
+    needs = TABLE[name].needs
+    if "cells" in needs and not bundle.cells:
+        raise ScenarioUnsupported(f"scenario {name} needs a bundle with [[cell]]s (e.g. pipelines/geofences/l-room.toml)")
+    if "cylinder" in needs and ("cylinder", None) not in kinds:
         raise ScenarioUnsupported(f"scenario {name} adds a cylinder: the bundle needs [[family]] kind = \"cylinder\"")
-    if name in ("pipe-appears", "net-moves") and not has_wall:
+    if "wall" in needs and not any(k == "wall" for k, _ in kinds):
         raise ScenarioUnsupported(f"scenario {name} updates walls: the bundle needs [[family]] kind = \"wall\"")
 
 
 def _program(bundle: Bundle, name: str, duration: float = 50.0):
     from sysid.sim.programs import ReferenceProgram, paper_scenario_1, paper_scenario_2
 
-    if name == "pipe-appears":
+    kind = TABLE[name].program
+    if kind == "paper-2":
         return paper_scenario_2()
-    if name == "net-moves":
+    if kind == "paper-1":
         return paper_scenario_1()
-    if name == "obstacle-crosses":
-        return ReferenceProgram([0.0], [(0.0, 0.0, -1.0)], duration, "obstacle-crosses")
+    if kind == "hover":
+        return ReferenceProgram([0.0], [(0.0, 0.0, -1.0)], duration, name)
     a, z = _far_corners(bundle.cells[0], bundle.cells[-1])
-    return ReferenceProgram([0.0, 6.0], [(a[0], a[1], -1.0), (z[0], z[1], -1.0)], 40.0, "l-room")
+    return ReferenceProgram([0.0, 6.0], [(a[0], a[1], -1.0), (z[0], z[1], -1.0)], 40.0, name)
 
 
 def _far_corners(first, last, inset: float = 0.5):
@@ -148,6 +217,8 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
 
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; expected one of {SCENARIOS}")
+    row = TABLE[name]
+    change = row.change
     _need(bundle, name)
     program = _program(bundle, name)
     plant = QuadrotorParams() if plant is None else plant
@@ -158,22 +229,19 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
     walls0 = [(w.c, w.d, w.name) for w in bundle.walls]
     cyls0 = [(c.center, c.radius, c.name) for c in bundle.cylinders]
     person_r, bound = 0.15, None
-    if name == "obstacle-crosses":
+    if row.walker:
         bound = speed_bound(bundle, FIX_PERIOD, sighting=float(np.hypot(*PERSON_START)), radius=person_r)
         speed = 0.5 * bound if speed is None else float(speed)
         if not speed >= 0.01:
             raise ScenarioUnsupported(f"obstacle speed must be >= 0.01 m/s, got {speed:.3g} (bound {bound:.3g} m/s)")
         walk = PERSON_WALK / speed
         program = _program(bundle, name, duration=max(50.0, walk + 30.0))
-    schedule = {
-        "pipe-appears": [(15.8, "pipe appears", lambda g: g.update_geofence(
-            walls=walls0, cylinders=cyls0 + [((-0.6, 0.6), 0.045, "pipe")]))],
-        "net-moves": [(20.0, "net moves in", lambda g: g.update_geofence(
-            walls=[((1.0, 1.0, 0.0), MOVED_NET_D, "net")] + [w for w in walls0 if w[2] != "net"], cylinders=cyls0))],
-    }.get(name, [])
+    schedule = [] if change is None else [(change.at, change.what, lambda g: g.update_geofence(
+        *change.fence(walls0, cyls0)))]
     person = ((lambda t: np.array([PERSON_START[0] + speed * min(t, walk), PERSON_START[1]]))
-              if name == "obstacle-crosses" else None)
-    log = {"t": [], "v": [], "status": [], "cell": [], "names": [], "net_d": [], "update": []}
+              if row.walker else None)
+    moved = change.name if change is not None and change.wall is not None else None  # the wall that moves
+    log = {"t": [], "v": [], "status": [], "cell": [], "names": [], "moved_d": [], "update": []}
     events, state = [], {"t": None, "k": 0, "next_fix": 0.0}
 
     def governor(t, p_meas, q_meas, p_des):
@@ -208,51 +276,18 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
         log["update"].append(d.update)
         names_now = gov.margins.names
         log["names"].append(names_now)
-        log["net_d"].append(float(gov.margins.d_hat[names_now.index("net")]) if "net" in names_now[
-            :gov.margins.n_walls] else np.nan)
+        log["moved_d"].append(float(gov.margins.d_hat[names_now.index(moved)])
+                              if moved in names_now[:gov.margins.n_walls] else np.nan)
         return v
 
-    x0 = np.concatenate([program.positions[0] * ([1.0, 1.0, 1.0] if name == "l-room" else [1.0, 1.0, 0.0]),
-                         np.zeros(3)])
+    x0 = np.concatenate([program.positions[0] * ([1.0, 1.0, 1.0] if row.program == "cells" else [1.0, 1.0, 0.0]),
+                         np.zeros(3)])  # on the ground; in cells hovering 1 m up (a floor would hold it at 0)
     flight = simulate(program, plant=plant, mocap=mocap, seed=seed, governor=governor, x0=x0)
     t = np.asarray(log["t"])
     p = flight.truth_position
     p_des = program.at(t)
-    # signed distances of the true position to every constraint, while it was in force
-    geo = {w.name: ("wall", np.asarray(w.c, float), float(w.d)) for w in bundle.walls}
-    geo.update({c.name: ("cyl", np.asarray(c.center, float), float(c.radius)) for c in bundle.cylinders})
-    if name == "pipe-appears":
-        geo["pipe"] = ("cyl", np.array([-0.6, 0.6]), 0.045)
-    if name == "net-moves":
-        geo["net"] = ("wall", np.array([1.0, 1.0, 0.0]), 1.0)
-        geo["net (moved)"] = ("wall", np.array([1.0, 1.0, 0.0]), MOVED_NET_D)
-    names = [n for n in geo]
-    if person is not None:
-        names.append("person")
-    if bundle.cells:
-        names.append("room")
-    dist = np.full((t.size, len(names)), np.nan)
-    net_d = np.asarray(log["net_d"])
-    net_on = ~np.isclose(net_d, MOVED_NET_D / np.sqrt(2.0))  # the old net until the moved one is in force
-    if name == "net-moves":
-        moved = np.flatnonzero(~net_on)
-        metrics_applied = float(t[moved[0]]) if moved.size else None
-    for j, n in enumerate(names):
-        if n == "room":
-            dist[:, j] = [_room_margin(bundle.cells, q) for q in p]
-            continue
-        if n == "person":
-            dist[:, j] = np.hypot(*(p[:, :2] - np.array([person(tk) for tk in t])).T) - person_r
-            dist[t > walk, j] = np.nan  # gone
-            continue
-        kind, a, b = geo[n]
-        val = (p @ a + b) / np.linalg.norm(a) if kind == "wall" else np.hypot(*(p[:, :2] - a).T) - b
-        inforce = np.array([n.split(" ")[0] in nm for nm in log["names"]])
-        if name == "net-moves" and n == "net":
-            inforce = net_on
-        if name == "net-moves" and n == "net (moved)":
-            inforce = ~net_on
-        dist[inforce, j] = val[inforce]
+    track = None if person is None else np.array([person(tk) for tk in t])
+    names, dist, applied_at = _distances(bundle, change, t, p, log, track, walk if row.walker else None, person_r)
     final = _final_fence(bundle, name)
     target = closest_admissible(program.positions[-1], final, bundle.delta)
     if bundle.cells:
@@ -279,23 +314,63 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
         "cell_switches": int(sum(a != b for a, b in zip(log["cell"][:-1], log["cell"][1:]))),
         "statuses": {s: int(log["status"].count(s)) for s in sorted(set(log["status"]))},
     })
-    if name == "net-moves":
-        metrics["moved_net_in_force_at"] = metrics_applied
-    if name == "obstacle-crosses":
+    if change is not None and change.metric:
+        metrics[change.metric] = applied_at
+    if row.walker:
         metrics.update({"obstacle_speed": speed, "speed_bound": bound, "fix_period": FIX_PERIOD,
                         "obstacle_radius": person_r})
     shapes = {"walls": [(np.asarray(w.c, float), float(w.d), w.name) for w in bundle.walls],
               "cylinders": [(np.asarray(c.center, float), float(c.radius), c.name) for c in bundle.cylinders],
               "cells": [c.walls for c in bundle.cells], "delta": bundle.delta}
-    if name == "pipe-appears":
-        shapes["cylinders"].append((np.array([-0.6, 0.6]), 0.045, "pipe (appears)"))
-    if name == "net-moves":
-        shapes["walls"].append((np.array([1.0, 1.0, 0.0]), MOVED_NET_D, "net (moved)"))
-    if person is not None:
-        shapes["track"] = np.array([person(tk) for tk in t])
+    if change is not None:
+        kind, a, b = change.shape()
+        shapes["walls" if kind == "wall" else "cylinders"].append((a, b, change.drawn))
+    if track is not None:
+        shapes["track"] = track
         shapes["person_radius"] = person_r
     return DynamicResult(name, t, p, np.asarray(log["v"]), p_des, tuple(names), dist, events,
                          tuple(log["cell"]), shapes, target, metrics)
+
+
+def _distances(bundle: Bundle, change: Change | None, t, p, log: dict, track, walk, person_r: float):
+    """Signed distance (k, m) of the true position ``p`` to every constraint while it was in force,
+    their names, and when a moved wall's new place came in force (None: never, or no moved wall).
+
+    ``track`` (k, 2): the walking person's centre (None: no person), gone after ``walk`` [s]."""
+    moved = change.name if change is not None and change.wall is not None else None
+    geo = {w.name: ("wall", np.asarray(w.c, float), float(w.d)) for w in bundle.walls}
+    geo.update({c.name: ("cyl", np.asarray(c.center, float), float(c.radius)) for c in bundle.cylinders})
+    if change is not None:
+        geo[change.graded] = change.shape()
+    names = [n for n in geo]
+    if track is not None:
+        names.append("person")
+    if bundle.cells:
+        names.append("room")
+    dist = np.full((t.size, len(names)), np.nan)
+    applied_at = None
+    if moved is not None:  # the old wall until the moved one is in force
+        _, c_new, d_new = change.shape()
+        old_on = ~np.isclose(np.asarray(log["moved_d"]), d_new / np.linalg.norm(c_new))
+        switched = np.flatnonzero(~old_on)
+        applied_at = float(t[switched[0]]) if switched.size else None
+    for j, n in enumerate(names):
+        if n == "room":
+            dist[:, j] = [_room_margin(bundle.cells, q) for q in p]
+            continue
+        if n == "person":
+            dist[:, j] = np.hypot(*(p[:, :2] - track).T) - person_r
+            dist[t > walk, j] = np.nan  # gone
+            continue
+        kind, a, b = geo[n]
+        val = (p @ a + b) / np.linalg.norm(a) if kind == "wall" else np.hypot(*(p[:, :2] - a).T) - b
+        inforce = np.array([n.split(" ")[0] in nm for nm in log["names"]])
+        if moved is not None and n == moved:
+            inforce = old_on
+        if moved is not None and n == change.graded:
+            inforce = ~old_on
+        dist[inforce, j] = val[inforce]
+    return names, dist, applied_at
 
 
 def _final_fence(bundle: Bundle, name: str) -> Bundle:
@@ -303,12 +378,14 @@ def _final_fence(bundle: Bundle, name: str) -> Bundle:
 
     from erg.bundle import Cylinder, Wall
 
-    if name == "pipe-appears":
-        return dataclasses.replace(bundle, cylinders=bundle.cylinders + (Cylinder("pipe", np.array([-0.6, 0.6]), 0.045),))
-    if name == "net-moves":
-        walls = tuple(w for w in bundle.walls if w.name != "net") + (Wall("net", np.array([1.0, 1.0, 0.0]), MOVED_NET_D),)
-        return dataclasses.replace(bundle, walls=walls)
-    return bundle
+    change = TABLE[name].change
+    if change is None:
+        return bundle
+    kind, a, b = change.shape()
+    if kind == "cyl":
+        return dataclasses.replace(bundle, cylinders=bundle.cylinders + (Cylinder(change.name, a, b),))
+    walls = tuple(w for w in bundle.walls if w.name != change.name) + (Wall(change.name, a, b),)
+    return dataclasses.replace(bundle, walls=walls)
 
 
 def write_dynamic_plots(result: DynamicResult, out_dir) -> list:
