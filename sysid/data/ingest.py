@@ -7,7 +7,7 @@ position bit for bit, :func:`sysid.data.quality.find_frozen`) and treat them as
 missing; rotate into the paper frame (z down, :mod:`sysid.data.frames`; a
 position-only pose stream has no attitude to rotate); flag outliers; put the
 pose on a uniform grid at the mocap rate (linear interpolation between
-neighbouring frames and across gaps of at most ``gap_interpolate_max``,
+neighbouring frames and across gaps of at most ``gap_max``,
 :data:`GAP_MAX_S` by default, which stay inside their segment flagged
 ``interpolated``: not measured, see :attr:`Dataset.measured`; longer gaps stay
 NaN and invalid, and split segments); hold the reference -- and its velocity and acceleration when the log
@@ -175,7 +175,7 @@ def _options_for(fmt, path, options):
 def ingest_log(
     path,
     *,
-    fmt: str | None = None,
+    format: str | None = None,
     pose_topic: str | None = None,
     ref_topic: str | None = None,
     time_source: str = "header",
@@ -197,7 +197,7 @@ def ingest_log(
     Parameters
     ----------
     path : str or Path, log file or ROS 2 bag directory
-    fmt : str, log format (a key of :data:`sysid.data.logs.registry.FORMATS`); detected if None
+    format : str, log format (a key of :data:`sysid.data.logs.registry.FORMATS`); detected if None
     pose_topic, ref_topic : str, topic (or column group) of the pose and the reference
     time_source : ``header`` (message stamps) or ``log`` (recording time)
     rigid_body : str, rigid body name (Motive; mocap4r2 RigidBodies)
@@ -219,7 +219,7 @@ def ingest_log(
               "salvage": salvage or None}
     chosen = {k: v for k, v in chosen.items() if v is not None}
     allocator.tune()  # chunk-sized buffers reused, not faulted in afresh (sysid.allocator)
-    raw = _HandedOver(read_log(path, fmt=fmt, pose_topic=pose_topic, ref_topic=ref_topic,
+    raw = _HandedOver(read_log(path, fmt=format, pose_topic=pose_topic, ref_topic=ref_topic,
                                time_source=time_source, progress=progress, **chosen))
     ds = ingest_raw(
         raw,
@@ -236,16 +236,16 @@ def ingest_raw(
     frame: str | None = None,
     rate: float | None = None,
     velocity: str = "smoother",
-    kf_R=1e-6,
-    kf_Q=0.01,
-    gap_interpolate_max: float = GAP_MAX_S,
+    kf_r=1e-6,
+    kf_q=0.01,
+    gap_max: float = GAP_MAX_S,
     drop_duplicates: bool = False,
     v_max: float = 10.0,
     outlier_tolerance: float = 0.01,
     altitude_min: float = 0.1,
     settle_s: float = 1.0,
     landing_margin_s: float = 1.0,
-    min_segment_s: float = 3.0,
+    min_segment: float = 3.0,
     max_position: float = 50.0,
     freeze_max: float = 1.0,
     reader_options: dict | None = None,
@@ -259,16 +259,16 @@ def ingest_raw(
     frame : str, source frame (``enu``, ``nwu``, ``motive-yup``, ``ned``); default the log's own
     rate : float, grid rate [Hz]; default the mocap rate, estimated from the frame times
     velocity : ``smoother`` (RTS, default) or ``filter`` (causal Kalman filter)
-    kf_R : float or (3,), position measurement variance [m^2]
-    kf_Q : float or (3,), white-acceleration intensity [m^2/s^3]
-    gap_interpolate_max : float, longest gap of the pose bridged inside a segment [s] (interpolated,
+    kf_r : float or (3,), position measurement variance [m^2]
+    kf_q : float or (3,), white-acceleration intensity [m^2/s^3]
+    gap_max : float, longest gap of the pose bridged inside a segment [s] (interpolated,
         flagged, and treated as missing output downstream); longer gaps split segments
     drop_duplicates : bool, drop frames with a repeated timestamp (warning) instead of failing
     v_max : float, fastest physically possible speed [m/s]; faster jumps are outliers
     outlier_tolerance : float, noise allowance of the outlier test [m]
     altitude_min : float, airborne above this altitude [m]
     settle_s, landing_margin_s : float, trimmed after take-off and before landing [s]
-    min_segment_s : float, shortest segment kept [s]
+    min_segment : float, shortest segment kept [s]
     max_position : float, largest plausible |coordinate| [m]; beyond it the log is not in metres
     freeze_max : float, longest run of frozen frames [s] (:func:`sysid.data.quality.find_frozen`);
         0 turns the frozen-frame detection off
@@ -376,11 +376,11 @@ def ingest_raw(
         # -- grid ------------------------------------------------------------------------
         tg, gp, gq, valid, interp, gaps = _grid(_pick(pose_t, good), _pick(pos, good),
                                                 None if quat is None else _pick(quat, good),
-                                                grid_rate, period_ns, gap_interpolate_max, reuse=True)
+                                                grid_rate, period_ns, gap_max, reuse=True)
         del pos, quat
         dt = 1.0 / grid_rate
         # the velocity first, while the fewest other grid arrays are held
-        vel = estimate_velocity(gp, dt, method=velocity, R=kf_R, Q=kf_Q, runs=_valid_runs(valid),
+        vel = estimate_velocity(gp, dt, method=velocity, R=kf_r, Q=kf_q, runs=_valid_runs(valid),
                                 measured=valid & ~interp)
         t0 = int(tg[0])
         outlier = _on_grid(pose_t[outlier_raw], t0, grid_rate, tg.size)
@@ -402,9 +402,9 @@ def ingest_raw(
         # -- segments, velocity -------------------------------------------------------------
         seg = segment(
             gp, gref, valid, dt,
-            altitude_min=altitude_min, settle_s=settle_s, landing_margin_s=landing_margin_s, min_length_s=min_segment_s,
+            altitude_min=altitude_min, settle_s=settle_s, landing_margin_s=landing_margin_s, min_length_s=min_segment,
         )
-        kept_line, kept = kept_summary(seg, valid, interp, dt, gap_interpolate_max, min_segment_s)
+        kept_line, kept = kept_summary(seg, valid, interp, dt, gap_max, min_segment)
         if not seg.phases:
             raise LogFormatError(
                 path,
@@ -413,7 +413,7 @@ def ingest_raw(
             )
         if not seg.segments:
             raise LogFormatError(
-                path, f"no airborne stretch without a long gap lasts min_segment = {min_segment_s:g} s: {kept_line}"
+                path, f"no airborne stretch without a long gap lasts min_segment = {min_segment:g} s: {kept_line}"
             )
         if kept["bridged"] or kept["splitting"] or seg.dropped:
             warnings.append(kept_line)
@@ -489,19 +489,19 @@ def ingest_raw(
                 altitude_min=altitude_min,
                 settle_s=settle_s,
                 landing_margin_s=landing_margin_s,
-                min_segment_s=min_segment_s,
+                min_segment_s=min_segment,
             ),
             "segments": [{"name": s.name, "start": s.start, "stop": s.stop, "axes": list(s.axes)} for s in seg.segments],
             "velocity": {
                 "method": velocity,
                 "model": "constant velocity per axis, position measured (erg.estimator)",
-                "R": _jsonable(kf_R),
-                "Q": _jsonable(kf_Q),
+                "R": _jsonable(kf_r),
+                "Q": _jsonable(kf_q),
                 "R_unit": "m^2 (position measurement variance)",
                 "Q_unit": "m^2/s^3 (white-acceleration intensity, discretised exactly over dt)",
                 "measurements": "valid samples not interpolated; estimated separately on each valid stretch",
             },
-            "gap_interpolate_max_s": gap_interpolate_max,
+            "gap_interpolate_max_s": gap_max,
             "reader_warnings": reader_warnings,
             "warnings": warnings,
         }
@@ -558,13 +558,13 @@ def _findings(rate_changes, outlier_raw, shifts, t0) -> list[str]:
     return out
 
 
-def kept_summary(seg, valid, interp, dt: float, gap_max: float, min_segment_s: float) -> tuple[str, dict]:
+def kept_summary(seg, valid, interp, dt: float, gap_max: float, min_segment: float) -> tuple[str, dict]:
     """The one line that says how much of a flight was kept and why, and its counts.
 
     Counts, inside the airborne phases: the gaps bridged inside kept segments
     (``bridged``) and their unmeasured samples (``unmeasured``), the gaps longer than
     ``gap_max`` that split the flight (``splitting``, ``longest_s``), and the pieces
-    dropped as shorter than ``min_segment_s``.  The line names the options by their
+    dropped as shorter than ``min_segment``.  The line names the options by their
     flags, ``--gap-max`` and ``--min-segment``.
     """
     from sysid.data.segmentation import runs
@@ -592,7 +592,7 @@ def kept_summary(seg, valid, interp, dt: float, gap_max: float, min_segment_s: f
                      "split the flight")
     if seg.dropped:
         parts.append(f"{len(seg.dropped)} piece(s) ({dropped_s:.1f} s) shorter than --min-segment = "
-                     f"{min_segment_s:g} s dropped")
+                     f"{min_segment:g} s dropped")
     return "; ".join(parts), {"bridged": len(bridged), "splitting": len(splitting), "unmeasured": unmeasured,
                               "longest_s": longest, "dropped_s": dropped_s}
 

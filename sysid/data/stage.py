@@ -90,12 +90,8 @@ class IngestOptions(Options):
         return {k: getattr(self, k) for k in SPECIFIC}
 
     def ingest_keywords(self) -> dict:
-        """The keywords of :func:`sysid.data.ingest.ingest`."""
-        return dict(fmt=self.format, pose_topic=self.pose_topic, ref_topic=self.ref_topic, frame=self.frame,
-                    rate=self.rate, time_source=self.time_source, **self.reader_options(),
-                    velocity=self.velocity, kf_R=self.kf_r, kf_Q=self.kf_q, gap_interpolate_max=self.gap_max,
-                    min_segment_s=self.min_segment, freeze_max=self.freeze_max,
-                    drop_duplicates=self.drop_duplicates)
+        """The keywords of :func:`sysid.data.ingest.ingest`: every option, by its own name."""
+        return {f.name: getattr(self, f.name) for f in self.option_fields()}
 
 
 def output_names(logs) -> list[str]:

@@ -73,7 +73,7 @@ def test_a_square_flight_with_dropouts_stays_whole_and_says_so_in_one_line(squar
 
 
 def test_the_old_gap_max_cuts_the_same_flight_into_pieces_and_says_why(square):
-    ds = ingest_raw(_raw(square, "square"), gap_interpolate_max=0.05)
+    ds = ingest_raw(_raw(square, "square"), gap_max=0.05)
     seg = ds.metadata["segmentation"]
     assert seg["kept_s"] < 0.5 * seg["airborne_s"] and len(seg["dropped"]) >= 5
     lines = [w for w in ds.metadata["warnings"] if "--gap-max" in w]
@@ -110,7 +110,7 @@ def flights(square):
     return {
         "clean": ingest_raw(_raw(clean, "clean")),
         "kept": ingest_raw(_raw(square, "lossy")),
-        "cut": ingest_raw(_raw(square, "lossy"), gap_interpolate_max=0.05),
+        "cut": ingest_raw(_raw(square, "lossy"), gap_max=0.05),
         "unseen": ingest_raw(_raw(unseen, "unseen")),
     }
 

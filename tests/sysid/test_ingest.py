@@ -224,7 +224,7 @@ def test_rate_option_and_too_short_flight(truth):
     # off the mocap rate, the reference is held at the grid times themselves
     assert np.array_equal(ds.reference, _zoh(truth["ref_t_ns"], truth["ref_position"], _grid_ns(ds)))
     with pytest.raises(LogFormatError, match="no airborne stretch without a long gap lasts min_segment = 60 s"):
-        ingest_raw(raw, min_segment_s=60.0)
+        ingest_raw(raw, min_segment=60.0)
     with pytest.raises(InputError, match="--rate: must be a positive rate"):
         ingest_raw(raw, rate=-1.0)
     with pytest.raises(InputError, match="--frame: unknown frame 'xyz'"):
@@ -299,7 +299,7 @@ def test_grid_invariants_hold_for_any_log(seed, drop, jitter, n_ref):
     ref_t = np.unique(rng.integers(t[0] - 10**8, t[-1], n_ref))
     ref_p = rng.uniform(-1, 1, (ref_t.size, 3))
     raw = RawLog("prop.mcap", "0" * 64, "mcap", PoseStream(t, p, q, "/p", "x"), ReferenceStream(ref_t, ref_p, "/r", "y"), "ned")
-    ds = ingest_raw(raw, min_segment_s=0.1, settle_s=0.0, landing_margin_s=0.0)
+    ds = ingest_raw(raw, min_segment=0.1, settle_s=0.0, landing_margin_s=0.0)
     g = _grid_ns(ds)
     assert np.all(np.abs(np.diff(g) - ds.dt * 1e9) <= 1)
     assert {tuple(r) for r in ds.reference} <= {tuple(r) for r in ref_p}

@@ -129,7 +129,7 @@ def test_segments_trim_take_off_and_landing_and_never_cross_a_long_gap(datasets,
         assert any(ds.interpolated[s.start : s.stop].any() for s in ds.segments)
     else:  # a gap_max below the occlusions' length: they split the flight
         registry.module("mcap").write(flight, tmp_path / "f.mcap")
-        ds = ingest([tmp_path / "f.mcap"], gap_interpolate_max=gap_max)[0]
+        ds = ingest([tmp_path / "f.mcap"], gap_max=gap_max)[0]
         assert [g for g in ds.metadata["gaps"] if not g["interpolated"]], "the flight should have a long occlusion"
     assert len(ds.segments) >= 1
     assert [s.name for s in ds.segments] == [f"seg{i}" for i in range(len(ds.segments))]
