@@ -65,6 +65,7 @@ from __future__ import annotations
 
 import inspect
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -280,12 +281,148 @@ def ingest_raw(
     -------
     Dataset, with ``metadata`` describing the source, choices and findings.
     """
+    raw = _unboxed(raw)
+    path, frame = raw.path, frame or raw.frame
+    _check_options(frame, velocity, rate, freeze_max)
+    origin = _origin(raw)
+    declared, time_source, reader_warnings = raw.frame, raw.time_source, list(raw.warnings)
+    warnings = list(raw.warnings)
+
+    with start(progress, 5, f"ingesting {Path(path).name}", items=int(np.size(raw.pose.t_ns))) as bar:
+        pose, ref, found = _raw_streams(raw, frame, drop_duplicates=drop_duplicates, max_position=max_position)
+        warnings += found
+        del raw  # the raw streams are freed once no longer needed (unless the caller holds them)
+        frozen = _Frozen(*quality.find_frozen(pose.t_ns, pose.position, ~pose.missing, max_s=freeze_max))
+        bar.advance()
+        pose = _pose_to_paper(frame, pose)  # the source-frame arrays freed here
+        ref = _reference_to_paper(path, ref)
+        bar.advance()
+        screen = _outliers_and_rate(path, pose, frozen.raw, rate, v_max=v_max, tolerance=outlier_tolerance)
+        bar.advance()
+        grid = _pose_grid(pose, screen, gap_max)
+        pose = pose._replace(position=None, quaternion=None)  # handed over to the grid
+        vel = _velocity(grid, velocity, kf_r, kf_q)  # first, while the fewest other grid arrays are held
+        marks = _marks_on_grid(pose, frozen, screen, grid)
+        held, found = _hold_reference(pose, ref, screen, grid)
+        warnings += found
+        warnings += _findings(screen.rate_changes, screen.outlier, screen.shifts, grid.t0)
+        warnings += _frozen_findings(frozen.runs, frozen.long_constant, grid.t0)
+        bar.advance()
+        seg, kept_line, kept, found = _segmentation(
+            path, frame, grid, held.position, gap_max=gap_max, altitude_min=altitude_min, settle_s=settle_s,
+            landing_margin_s=landing_margin_s, min_segment=min_segment,
+        )
+        warnings += found
+        bar.advance()
+        metadata = _metadata(
+            origin, reader_options, frame=frame, declared=declared, time_source=time_source, rate=rate,
+            pose=pose, ref=ref, frozen=frozen, screen=screen, grid=grid, marks=marks, seg=seg,
+            kept_line=kept_line, kept=kept, drop_duplicates=drop_duplicates, v_max=v_max,
+            outlier_tolerance=outlier_tolerance, freeze_max=freeze_max, altitude_min=altitude_min,
+            settle_s=settle_s, landing_margin_s=landing_margin_s, min_segment=min_segment, velocity=velocity,
+            kf_r=kf_r, kf_q=kf_q, gap_max=gap_max, reader_warnings=reader_warnings, warnings=warnings,
+        )
+        return _dataset(grid, vel, held, marks, seg, metadata)
+
+
+class _Pose(NamedTuple):
+    """The pose frames (m,) kept by the timestamp checks.
+
+    ``t_ns`` (m,) int64 [ns]; ``position`` (m, 3) [m] and ``quaternion`` (m, 4), in the
+    source frame, then in the paper frame (quaternion None without an attitude; both
+    None once handed over to the grid); ``missing`` (m,) bool, frames without a position;
+    ``orientation``, whether the stream carries an attitude; ``n_duplicates``, frames
+    dropped for a repeated timestamp.
+    """
+
+    t_ns: np.ndarray
+    position: np.ndarray | None
+    quaternion: np.ndarray | None
+    missing: np.ndarray
+    orientation: bool
+    n_duplicates: int
+
+
+class _Reference(NamedTuple):
+    """The reference messages (r,) kept by the timestamp checks.
+
+    ``t_ns`` (r,) int64 [ns]; ``position`` (r, 3) [m]; ``extra``, the velocity and
+    acceleration (r, 3) when the log carries them, by name; ``frame``, the frame they are
+    in (source, then ``ned``); ``n_duplicates``, messages dropped for a repeated timestamp.
+    """
+
+    t_ns: np.ndarray
+    position: np.ndarray
+    extra: dict
+    frame: str
+    n_duplicates: int
+
+
+class _Frozen(NamedTuple):
+    """Frozen frames (:func:`sysid.data.quality.find_frozen`): ``raw`` (m,) bool per pose frame,
+    the frozen ``runs`` and the ``long_constant`` stretches kept."""
+
+    raw: np.ndarray
+    runs: list
+    long_constant: list
+
+
+class _Screen(NamedTuple):
+    """Outliers and rate of the pose stream.
+
+    ``good`` (m,) bool, frames with a position, neither frozen nor outliers; ``outlier``
+    (m,) bool; ``shifts``, level shifts; ``period_ns``, the nominal frame period [ns];
+    ``rate_changes``; ``mocap_rate`` and ``grid_rate`` [Hz].
+    """
+
+    good: np.ndarray
+    outlier: np.ndarray
+    shifts: list
+    period_ns: float
+    rate_changes: list
+    mocap_rate: float
+    grid_rate: float
+
+
+class _Grid(NamedTuple):
+    """The pose on the uniform grid (n,): ``t_ns`` (n,) int64 [ns] from ``t0`` [ns], ``dt`` [s],
+    ``position`` (n, 3) [m], ``quaternion`` (n, 4), ``valid`` and ``interpolated`` (n,) bool,
+    and the ``gaps`` of the pose stream."""
+
+    t_ns: np.ndarray
+    t0: int
+    dt: float
+    position: np.ndarray
+    quaternion: np.ndarray
+    valid: np.ndarray
+    interpolated: np.ndarray
+    gaps: list
+
+
+class _Marks(NamedTuple):
+    """Grid samples (n,) bool nearest to an outlier frame and to a frozen frame."""
+
+    outlier: np.ndarray
+    frozen: np.ndarray
+
+
+class _Held(NamedTuple):
+    """The reference held onto the grid: ``position`` (n, 3) [m]; ``extra`` (n, 3) by name."""
+
+    position: np.ndarray
+    extra: dict
+
+
+def _unboxed(raw) -> RawLog:
+    """The RawLog itself: taken out of a :class:`_HandedOver` box, which keeps no reference to it."""
     if isinstance(raw, _HandedOver):  # from ingest_log, which keeps no reference to it
         box = raw
         raw, box.raw = box.raw, None
-        del box
-    path = raw.path
-    frame = frame or raw.frame
+    return raw
+
+
+def _check_options(frame, velocity, rate, freeze_max) -> None:
+    """Refuse an unknown frame or velocity method, a rate that is not positive, a negative ``freeze_max``."""
     if frame not in frames.FRAMES:
         raise InputError("--frame", f"unknown frame {frame!r}; expected one of {', '.join(frames.FRAMES)}")
     if velocity not in METHODS:
@@ -294,233 +431,287 @@ def ingest_raw(
         raise InputError("--rate", f"must be a positive rate in Hz, got {rate!r}")
     if not (np.isfinite(freeze_max) and freeze_max >= 0):
         raise InputError("--freeze-max", f"must be a duration >= 0 in seconds, got {freeze_max!r}")
-    warnings = list(raw.warnings)
-    origin = {
+
+
+def _origin(raw) -> dict:
+    """The metadata naming the log: ``source``, ``sha256``, ``format``, ``sysid_version``, ``topics``,
+    ``types`` and, for a pose read generically, ``pose_field`` and ``pose_frames``."""
+    return {
+        "source": str(raw.path),
         "sha256": raw.sha256,
         "format": raw.format,
+        "sysid_version": __version__,
         "topics": {"pose": raw.pose.source, "reference": raw.reference.source},
         "types": {"pose": raw.pose.type_name, "reference": raw.reference.type_name},
         **_pose_origin(raw.pose),
     }
-    declared, time_source, reader_warnings = raw.frame, raw.time_source, list(raw.warnings)
 
-    with start(progress, 5, f"ingesting {Path(path).name}", items=int(np.size(raw.pose.t_ns))) as bar:
-        # -- raw streams: values, timestamps ------------------------------------------
-        pose_t = np.asarray(raw.pose.t_ns, dtype=np.int64)
-        pos_src = np.asarray(raw.pose.position, dtype=float).reshape(-1, 3)
-        quat_src = np.asarray(raw.pose.quaternion, dtype=float).reshape(-1, 4)
-        if not (pose_t.size == pos_src.shape[0] == quat_src.shape[0]):
-            raise LogFormatError(path, "pose timestamps, positions and quaternions differ in length")
-        missing = quality.missing_frames(path, pos_src, quat_src)
-        keep, ts_warn = quality.check_pose_timestamps(path, pose_t, drop_duplicates=drop_duplicates)
-        warnings += ts_warn
-        n_dup = int((~keep).sum())
-        if not keep.all():
-            pose_t, pos_src, quat_src, missing = pose_t[keep], pos_src[keep], quat_src[keep], missing[keep]
-        keep, stray_warn = quality.stray_stamps(path, pose_t)  # a damaged stamp days away
-        warnings += stray_warn
-        if not keep.all():
-            pose_t, pos_src, quat_src, missing = pose_t[keep], pos_src[keep], quat_src[keep], missing[keep]
-        orientation = bool(np.isfinite(quat_src).any())
 
-        ref_t = np.asarray(raw.reference.t_ns, dtype=np.int64)
-        ref_src = np.asarray(raw.reference.position, dtype=float).reshape(-1, 3)
-        if ref_t.size != ref_src.shape[0]:
-            raise LogFormatError(path, "reference timestamps and values differ in length")
-        ref_extra = {}  # reference velocity / acceleration, source frame
-        for name in ("velocity", "acceleration"):
-            values = getattr(raw.reference, name)
-            if values is None:
-                continue
-            values = np.asarray(values, dtype=float).reshape(-1, 3)
-            if values.shape[0] != ref_t.size:
-                raise LogFormatError(path, f"reference timestamps and {name} values differ in length")
-            quality.check_reference_values(path, values, field=f"reference {name}")
-            ref_extra[name] = values
-        quality.check_reference_values(path, ref_src)
-        quality.check_units(path, "pose position", pos_src, max_abs=max_position)
-        quality.check_units(path, "reference", ref_src, max_abs=max_position)
-        frames.check_vertical(path, frame, pos_src, given=frame != declared)  # the data's altitude axis is the frame's
-        rkeep, n_ref_dup = quality.check_reference_timestamps(path, ref_t)
-        ref_t, ref_src = ref_t[rkeep], ref_src[rkeep]
-        ref_extra = {name: v[rkeep] for name, v in ref_extra.items()}
-        ref_frame = raw.reference.frame or frame
-        del raw  # the raw streams are freed once no longer needed (unless the caller holds them)
-        frozen_raw, frozen_runs, long_constant = quality.find_frozen(pose_t, pos_src, ~missing, max_s=freeze_max)
+def _raw_streams(raw, frame, *, drop_duplicates, max_position) -> tuple[_Pose, _Reference, list[str]]:
+    """Raw streams: the pose and reference values and timestamps checked, in the source frame.
 
-        bar.advance()
-        # -- frame ------------------------------------------------------------------------
-        pos = frames.position_to_paper(frame, pos_src)
-        quat = frames.quaternion_to_paper(frame, quat_src) if orientation else None
-        del pos_src, quat_src
-        if ref_frame not in frames.FRAMES:
-            raise LogFormatError(path, f"reference is in an unknown frame {ref_frame!r}")
-        ref = frames.position_to_paper(ref_frame, ref_src)
-        ref_extra = {name: frames.position_to_paper(ref_frame, v) for name, v in ref_extra.items()}
+    Frames with a duplicate timestamp (when ``drop_duplicates``) and stray stamps are
+    dropped, and so are reference messages with a repeated timestamp; lengths, values,
+    units (``max_position`` [m]) and the altitude axis of ``frame`` are checked.  Returns
+    the pose, the reference and the warning lines.
+    """
+    path, declared = raw.path, raw.frame
+    warnings = []
+    pose_t = np.asarray(raw.pose.t_ns, dtype=np.int64)
+    pos_src = np.asarray(raw.pose.position, dtype=float).reshape(-1, 3)
+    quat_src = np.asarray(raw.pose.quaternion, dtype=float).reshape(-1, 4)
+    if not (pose_t.size == pos_src.shape[0] == quat_src.shape[0]):
+        raise LogFormatError(path, "pose timestamps, positions and quaternions differ in length")
+    missing = quality.missing_frames(path, pos_src, quat_src)
+    keep, ts_warn = quality.check_pose_timestamps(path, pose_t, drop_duplicates=drop_duplicates)
+    warnings += ts_warn
+    n_dup = int((~keep).sum())
+    if not keep.all():
+        pose_t, pos_src, quat_src, missing = pose_t[keep], pos_src[keep], quat_src[keep], missing[keep]
+    keep, stray_warn = quality.stray_stamps(path, pose_t)  # a damaged stamp days away
+    warnings += stray_warn
+    if not keep.all():
+        pose_t, pos_src, quat_src, missing = pose_t[keep], pos_src[keep], quat_src[keep], missing[keep]
+    orientation = bool(np.isfinite(quat_src).any())
 
-        bar.advance()
-        # -- outliers, rate ------------------------------------------------------------
-        present = ~missing & ~frozen_raw
-        if present.sum() < 2:
-            raise LogFormatError(path, f"pose stream has {int(present.sum())} frame(s) with a position; at least 2 are needed")
-        period_ns = quality.nominal_period_ns(pose_t[present])  # logs that drop occluded frames agree
-        outlier_raw, shifts = quality.find_outliers(
-            pose_t, pos, present, v_max=v_max, tolerance=outlier_tolerance
+    ref_t = np.asarray(raw.reference.t_ns, dtype=np.int64)
+    ref_src = np.asarray(raw.reference.position, dtype=float).reshape(-1, 3)
+    if ref_t.size != ref_src.shape[0]:
+        raise LogFormatError(path, "reference timestamps and values differ in length")
+    ref_extra = {}  # reference velocity / acceleration, source frame
+    for name in ("velocity", "acceleration"):
+        values = getattr(raw.reference, name)
+        if values is None:
+            continue
+        values = np.asarray(values, dtype=float).reshape(-1, 3)
+        if values.shape[0] != ref_t.size:
+            raise LogFormatError(path, f"reference timestamps and {name} values differ in length")
+        quality.check_reference_values(path, values, field=f"reference {name}")
+        ref_extra[name] = values
+    quality.check_reference_values(path, ref_src)
+    quality.check_units(path, "pose position", pos_src, max_abs=max_position)
+    quality.check_units(path, "reference", ref_src, max_abs=max_position)
+    frames.check_vertical(path, frame, pos_src, given=frame != declared)  # the data's altitude axis is the frame's
+    rkeep, n_ref_dup = quality.check_reference_timestamps(path, ref_t)
+    ref_t, ref_src = ref_t[rkeep], ref_src[rkeep]
+    ref_extra = {name: v[rkeep] for name, v in ref_extra.items()}
+    pose = _Pose(pose_t, pos_src, quat_src, missing, orientation, n_dup)
+    return pose, _Reference(ref_t, ref_src, ref_extra, raw.reference.frame or frame, n_ref_dup), warnings
+
+
+def _pose_to_paper(frame, pose: _Pose) -> _Pose:
+    """Frame: the pose rotated from ``frame`` into the paper frame (z down; no attitude to rotate
+    for a position-only stream)."""
+    pos = frames.position_to_paper(frame, pose.position)
+    quat = frames.quaternion_to_paper(frame, pose.quaternion) if pose.orientation else None
+    return pose._replace(position=pos, quaternion=quat)
+
+
+def _reference_to_paper(path, ref: _Reference) -> _Reference:
+    """Frame: the reference (and its velocity and acceleration) rotated from its own frame into the paper frame."""
+    if ref.frame not in frames.FRAMES:
+        raise LogFormatError(path, f"reference is in an unknown frame {ref.frame!r}")
+    return ref._replace(position=frames.position_to_paper(ref.frame, ref.position),
+                        extra={name: frames.position_to_paper(ref.frame, v) for name, v in ref.extra.items()},
+                        frame="ned")
+
+
+def _outliers_and_rate(path, pose: _Pose, frozen_raw, rate, *, v_max, tolerance) -> _Screen:
+    """Outliers, rate: the frames kept for the grid (a position, not frozen, no outlier jump
+    faster than ``v_max`` [m/s]), the nominal period, rate changes and the grid rate [Hz]
+    (``rate``, or the mocap rate when None)."""
+    present = ~pose.missing & ~frozen_raw
+    if present.sum() < 2:
+        raise LogFormatError(path, f"pose stream has {int(present.sum())} frame(s) with a position; at least 2 are needed")
+    period_ns = quality.nominal_period_ns(pose.t_ns[present])  # logs that drop occluded frames agree
+    outlier_raw, shifts = quality.find_outliers(pose.t_ns, pose.position, present, v_max=v_max, tolerance=tolerance)
+    good = present & ~outlier_raw
+    rate_changes = quality.rate_changes(pose.t_ns, period_ns, window=max(10, int(round(1e9 / period_ns))))
+    mocap_rate = 1e9 / period_ns
+    grid_rate = float(rate) if rate is not None else mocap_rate
+    return _Screen(good, outlier_raw, shifts, period_ns, rate_changes, mocap_rate, grid_rate)
+
+
+def _pose_grid(pose: _Pose, screen: _Screen, gap_max) -> _Grid:
+    """Grid: the good frames resampled onto the uniform grid (:func:`_grid`, gaps up to ``gap_max``
+    [s] bridged); the pose's position and attitude are handed over (the grid may reuse them)."""
+    good = screen.good
+    tg, gp, gq, valid, interp, gaps = _grid(_pick(pose.t_ns, good), _pick(pose.position, good),
+                                            None if pose.quaternion is None else _pick(pose.quaternion, good),
+                                            screen.grid_rate, screen.period_ns, gap_max, reuse=True)
+    return _Grid(tg, int(tg[0]), 1.0 / screen.grid_rate, gp, gq, valid, interp, gaps)
+
+
+def _velocity(grid: _Grid, method, kf_r, kf_q):
+    """Velocity: estimated (n, 3) [m/s] on each valid stretch of the grid, from measured samples only."""
+    return estimate_velocity(grid.position, grid.dt, method=method, R=kf_r, Q=kf_q, runs=_valid_runs(grid.valid),
+                             measured=grid.valid & ~grid.interpolated)
+
+
+def _marks_on_grid(pose: _Pose, frozen: _Frozen, screen: _Screen, grid: _Grid) -> _Marks:
+    """Grid: the outlier and frozen frames marked on their nearest grid samples."""
+    n = grid.t_ns.size
+    return _Marks(_on_grid(pose.t_ns[screen.outlier], grid.t0, screen.grid_rate, n),
+                  _on_grid(pose.t_ns[frozen.raw], grid.t0, screen.grid_rate, n))
+
+
+def _hold_reference(pose: _Pose, ref: _Reference, screen: _Screen, grid: _Grid) -> tuple[_Held, list[str]]:
+    """Grid: the reference held onto the grid by zero-order hold, each sample taking the one in force
+    at its mocap frame (at another rate: at the grid time); and a warning line when it is held backwards."""
+    at_frame_rate = abs(screen.grid_rate * screen.period_ns / 1e9 - 1.0) < 1e-3
+    hold_at = _frame_times(pose.t_ns, grid.t_ns, screen.period_ns) if at_frame_rate else grid.t_ns
+    gref, n_before = _zero_order_hold(ref.t_ns, ref.position, hold_at)
+    gref_extra = {name: _zero_order_hold(ref.t_ns, v, hold_at)[0] for name, v in ref.extra.items()}
+    warnings = []
+    if n_before:
+        warnings.append(
+            f"the first reference message comes {(ref.t_ns[0] - grid.t0) / 1e9:.3f} s after the first pose frame; "
+            f"its value is held backwards over the first {n_before} sample(s)"
         )
-        good = present & ~outlier_raw
-        rate_changes = quality.rate_changes(pose_t, period_ns, window=max(10, int(round(1e9 / period_ns))))
-        mocap_rate = 1e9 / period_ns
-        grid_rate = float(rate) if rate is not None else mocap_rate
+    return _Held(gref, gref_extra), warnings
 
-        bar.advance()
-        # -- grid ------------------------------------------------------------------------
-        tg, gp, gq, valid, interp, gaps = _grid(_pick(pose_t, good), _pick(pos, good),
-                                                None if quat is None else _pick(quat, good),
-                                                grid_rate, period_ns, gap_max, reuse=True)
-        del pos, quat
-        dt = 1.0 / grid_rate
-        # the velocity first, while the fewest other grid arrays are held
-        vel = estimate_velocity(gp, dt, method=velocity, R=kf_r, Q=kf_q, runs=_valid_runs(valid),
-                                measured=valid & ~interp)
-        t0 = int(tg[0])
-        outlier = _on_grid(pose_t[outlier_raw], t0, grid_rate, tg.size)
-        frozen = _on_grid(pose_t[frozen_raw], t0, grid_rate, tg.size)
-        at_frame_rate = abs(grid_rate * period_ns / 1e9 - 1.0) < 1e-3
-        hold_at = _frame_times(pose_t, tg, period_ns) if at_frame_rate else tg
-        gref, n_before = _zero_order_hold(ref_t, ref, hold_at)
-        gref_extra = {name: _zero_order_hold(ref_t, v, hold_at)[0] for name, v in ref_extra.items()}
-        del hold_at
-        if n_before:
-            warnings.append(
-                f"the first reference message comes {(ref_t[0] - t0) / 1e9:.3f} s after the first pose frame; "
-                f"its value is held backwards over the first {n_before} sample(s)"
-            )
-        warnings += _findings(rate_changes, outlier_raw, shifts, t0)
-        warnings += _frozen_findings(frozen_runs, long_constant, t0)
 
-        bar.advance()
-        # -- segments, velocity -------------------------------------------------------------
-        seg = segment(
-            gp, gref, valid, dt,
-            altitude_min=altitude_min, settle_s=settle_s, landing_margin_s=landing_margin_s, min_length_s=min_segment,
+def _segmentation(path, frame, grid: _Grid, gref, *, gap_max, altitude_min, settle_s, landing_margin_s,
+                  min_segment):
+    """Segmentation: the airborne segments of the grid (:func:`sysid.data.segmentation.segment`), the
+    :func:`kept_summary` line and counts, and the warning lines; no airborne phase or no segment is an error."""
+    seg = segment(
+        grid.position, gref, grid.valid, grid.dt,
+        altitude_min=altitude_min, settle_s=settle_s, landing_margin_s=landing_margin_s, min_length_s=min_segment,
+    )
+    kept_line, kept = kept_summary(seg, grid.valid, grid.interpolated, grid.dt, gap_max, min_segment)
+    if not seg.phases:
+        raise LogFormatError(
+            path,
+            f"the drone is never airborne (altitude never above {altitude_min:g} m in the paper frame, z down, "
+            f"after the {frame!r} -> ned transform); check --frame",
         )
-        kept_line, kept = kept_summary(seg, valid, interp, dt, gap_max, min_segment)
-        if not seg.phases:
-            raise LogFormatError(
-                path,
-                f"the drone is never airborne (altitude never above {altitude_min:g} m in the paper frame, z down, "
-                f"after the {frame!r} -> ned transform); check --frame",
-            )
-        if not seg.segments:
-            raise LogFormatError(
-                path, f"no airborne stretch without a long gap lasts min_segment = {min_segment:g} s: {kept_line}"
-            )
-        if kept["bridged"] or kept["splitting"] or seg.dropped:
-            warnings.append(kept_line)
-        warnings += list(seg.warnings)
-
-        bar.advance()
-
-        metadata = {
-            "source": str(path),
-            "sha256": origin.pop("sha256"),
-            "format": origin.pop("format"),
-            "sysid_version": __version__,
-            **origin,
-            "reader_options": dict(reader_options or {}),
-            "frame": {
-                "source": frame,
-                "declared": declared,
-                "target": "ned",
-                "matrix": frames.rotation(frame).tolist(),
-                "rule": "p_paper = M p_src; R_paper = M R_src M^T",
-            },
-            "time_source": time_source,
-            "t0_ns": t0,
-            "rate_hz": grid_rate,
-            "mocap_rate_hz": mocap_rate,
-            "rate_source": "--rate" if rate is not None else "estimated from the frame times",
-            "n_frames": int(pose_t.size),
-            "n_missing_frames": int(missing.sum()),
-            "n_reference_messages": int(ref_t.size),
-            "orientation": orientation,
-            "reference_channels": ["position", *ref_extra],
-            "gaps": [g.to_dict(t0) for g in gaps],
-            "quality": {
-                "duplicate_timestamps": n_dup,
-                "duplicate_policy": "drop" if drop_duplicates else "error",
-                "backwards_timestamps": 0,
-                "reference_duplicate_timestamps": n_ref_dup,
-                "rate_changes": [
-                    {"start_s": (r["start_ns"] - t0) / 1e9, "end_s": (r["end_ns"] - t0) / 1e9, "rate_hz": r["rate_hz"]}
-                    for r in rate_changes
-                ],
-                "outliers": {
-                    "count": int(outlier_raw.sum()),
-                    "grid_indices": np.flatnonzero(outlier).tolist(),
-                    "v_max": v_max,
-                    "tolerance_m": outlier_tolerance,
-                },
-                "level_shifts": [{"t_s": (s["t_ns"] - t0) / 1e9, "jump_m": s["jump_m"]} for s in shifts],
-                "frozen": {
-                    "runs": len(frozen_runs),
-                    "frames": int(frozen_raw.sum()),
-                    "longest_s": max((r.length_s for r in frozen_runs), default=0.0),
-                    "at_s": [(r.start_ns - t0) / 1e9 for r in frozen_runs],
-                    "n_frames": [r.n_frames for r in frozen_runs],
-                    "grid_samples": int(frozen.sum()),
-                    "max_s": freeze_max,
-                    "rule": "runs of bit-identical positions with fewer than 1e-3 such runs expected from the "
-                            "stream's own repeat statistics (sysid.data.quality.find_frozen); treated as missing frames",
-                },
-                "n_interpolated": int(interp.sum()),
-                "n_invalid": int((~valid).sum()),
-                "measured": {
-                    "rule": "valid and not interpolated: a sample of a bridged gap holds an interpolated "
-                            "position, not a measurement, and identification and validation treat it as missing",
-                    "n_unmeasured_in_segments": kept["unmeasured"],
-                    "unmeasured_s_in_segments": kept["unmeasured"] * dt,
-                    "bridged_gaps_in_segments": kept["bridged"],
-                },
-            },
-            "segmentation": dict(
-                seg.to_dict(dt),
-                summary=kept_line,
-                altitude_min=altitude_min,
-                settle_s=settle_s,
-                landing_margin_s=landing_margin_s,
-                min_segment_s=min_segment,
-            ),
-            "segments": [{"name": s.name, "start": s.start, "stop": s.stop, "axes": list(s.axes)} for s in seg.segments],
-            "velocity": {
-                "method": velocity,
-                "model": "constant velocity per axis, position measured (erg.estimator)",
-                "R": _jsonable(kf_r),
-                "Q": _jsonable(kf_q),
-                "R_unit": "m^2 (position measurement variance)",
-                "Q_unit": "m^2/s^3 (white-acceleration intensity, discretised exactly over dt)",
-                "measurements": "valid samples not interpolated; estimated separately on each valid stretch",
-            },
-            "gap_interpolate_max_s": gap_max,
-            "reader_warnings": reader_warnings,
-            "warnings": warnings,
-        }
-        return Dataset(
-            dt=dt,
-            t=(tg - t0) / 1e9,
-            position=gp,
-            quaternion=gq,
-            reference=gref,
-            velocity=vel,
-            valid=valid,
-            interpolated=interp,
-            outlier=outlier,
-            segments=seg.segments,
-            metadata=metadata,
-            reference_velocity=gref_extra.get("velocity"),
-            reference_acceleration=gref_extra.get("acceleration"),
-            frozen=frozen,
+    if not seg.segments:
+        raise LogFormatError(
+            path, f"no airborne stretch without a long gap lasts min_segment = {min_segment:g} s: {kept_line}"
         )
+    warnings = []
+    if kept["bridged"] or kept["splitting"] or seg.dropped:
+        warnings.append(kept_line)
+    warnings += list(seg.warnings)
+    return seg, kept_line, kept, warnings
+
+
+def _metadata(origin, reader_options, *, frame, declared, time_source, rate, pose: _Pose, ref: _Reference,
+              frozen: _Frozen, screen: _Screen, grid: _Grid, marks: _Marks, seg, kept_line, kept, drop_duplicates,
+              v_max, outlier_tolerance, freeze_max, altitude_min, settle_s, landing_margin_s, min_segment,
+              velocity, kf_r, kf_q, gap_max, reader_warnings, warnings) -> dict:
+    """The dataset's metadata (see the module docstring): the source, the choices and the findings."""
+    t0 = grid.t0
+    return {
+        **origin,
+        "reader_options": dict(reader_options or {}),
+        "frame": {
+            "source": frame,
+            "declared": declared,
+            "target": "ned",
+            "matrix": frames.rotation(frame).tolist(),
+            "rule": "p_paper = M p_src; R_paper = M R_src M^T",
+        },
+        "time_source": time_source,
+        "t0_ns": t0,
+        "rate_hz": screen.grid_rate,
+        "mocap_rate_hz": screen.mocap_rate,
+        "rate_source": "--rate" if rate is not None else "estimated from the frame times",
+        "n_frames": int(pose.t_ns.size),
+        "n_missing_frames": int(pose.missing.sum()),
+        "n_reference_messages": int(ref.t_ns.size),
+        "orientation": pose.orientation,
+        "reference_channels": ["position", *ref.extra],
+        "gaps": [g.to_dict(t0) for g in grid.gaps],
+        "quality": _quality_metadata(pose, ref, frozen, screen, grid, marks, kept, drop_duplicates=drop_duplicates,
+                                     v_max=v_max, outlier_tolerance=outlier_tolerance, freeze_max=freeze_max),
+        "segmentation": dict(
+            seg.to_dict(grid.dt),
+            summary=kept_line,
+            altitude_min=altitude_min,
+            settle_s=settle_s,
+            landing_margin_s=landing_margin_s,
+            min_segment_s=min_segment,
+        ),
+        "segments": [{"name": s.name, "start": s.start, "stop": s.stop, "axes": list(s.axes)} for s in seg.segments],
+        "velocity": {
+            "method": velocity,
+            "model": "constant velocity per axis, position measured (erg.estimator)",
+            "R": _jsonable(kf_r),
+            "Q": _jsonable(kf_q),
+            "R_unit": "m^2 (position measurement variance)",
+            "Q_unit": "m^2/s^3 (white-acceleration intensity, discretised exactly over dt)",
+            "measurements": "valid samples not interpolated; estimated separately on each valid stretch",
+        },
+        "gap_interpolate_max_s": gap_max,
+        "reader_warnings": reader_warnings,
+        "warnings": warnings,
+    }
+
+
+def _quality_metadata(pose: _Pose, ref: _Reference, frozen: _Frozen, screen: _Screen, grid: _Grid, marks: _Marks,
+                      kept, *, drop_duplicates, v_max, outlier_tolerance, freeze_max) -> dict:
+    """The ``quality`` metadata: duplicates, rate changes, outliers, level shifts, frozen frames, and the
+    interpolated, invalid and unmeasured samples."""
+    t0, runs = grid.t0, frozen.runs
+    return {
+        "duplicate_timestamps": pose.n_duplicates,
+        "duplicate_policy": "drop" if drop_duplicates else "error",
+        "backwards_timestamps": 0,
+        "reference_duplicate_timestamps": ref.n_duplicates,
+        "rate_changes": [
+            {"start_s": (r["start_ns"] - t0) / 1e9, "end_s": (r["end_ns"] - t0) / 1e9, "rate_hz": r["rate_hz"]}
+            for r in screen.rate_changes
+        ],
+        "outliers": {
+            "count": int(screen.outlier.sum()),
+            "grid_indices": np.flatnonzero(marks.outlier).tolist(),
+            "v_max": v_max,
+            "tolerance_m": outlier_tolerance,
+        },
+        "level_shifts": [{"t_s": (s["t_ns"] - t0) / 1e9, "jump_m": s["jump_m"]} for s in screen.shifts],
+        "frozen": {
+            "runs": len(runs),
+            "frames": int(frozen.raw.sum()),
+            "longest_s": max((r.length_s for r in runs), default=0.0),
+            "at_s": [(r.start_ns - t0) / 1e9 for r in runs],
+            "n_frames": [r.n_frames for r in runs],
+            "grid_samples": int(marks.frozen.sum()),
+            "max_s": freeze_max,
+            "rule": "runs of bit-identical positions with fewer than 1e-3 such runs expected from the "
+                    "stream's own repeat statistics (sysid.data.quality.find_frozen); treated as missing frames",
+        },
+        "n_interpolated": int(grid.interpolated.sum()),
+        "n_invalid": int((~grid.valid).sum()),
+        "measured": {
+            "rule": "valid and not interpolated: a sample of a bridged gap holds an interpolated "
+                    "position, not a measurement, and identification and validation treat it as missing",
+            "n_unmeasured_in_segments": kept["unmeasured"],
+            "unmeasured_s_in_segments": kept["unmeasured"] * grid.dt,
+            "bridged_gaps_in_segments": kept["bridged"],
+        },
+    }
+
+
+def _dataset(grid: _Grid, vel, held: _Held, marks: _Marks, seg, metadata) -> Dataset:
+    """The dataset: the grid, velocity, held reference, marks and segments, with its metadata."""
+    return Dataset(
+        dt=grid.dt,
+        t=(grid.t_ns - grid.t0) / 1e9,
+        position=grid.position,
+        quaternion=grid.quaternion,
+        reference=held.position,
+        velocity=vel,
+        valid=grid.valid,
+        interpolated=grid.interpolated,
+        outlier=marks.outlier,
+        segments=seg.segments,
+        metadata=metadata,
+        reference_velocity=held.extra.get("velocity"),
+        reference_acceleration=held.extra.get("acceleration"),
+        frozen=marks.frozen,
+    )
 
 
 class _HandedOver:
