@@ -28,7 +28,7 @@ the samples twice, and both times only through a triangular factor that merges:
 So a fit needs two passes over the logs (the second needs round 1's ``A``, ``C``); each
 pass reads every log where it is and returns a few small matrices.  The result equals
 the single-process ``N4SID(...).fit`` on the same segments to rounding (eigenvalues and
-Markov parameters to ~1e-12 relative; tests/sysid/test_merged_identification.py), with
+Markov parameters to ~1e-12 relative; tests/sysid/identification/test_merged_identification.py), with
 two documented restrictions, because the single-process choices need held-out raw data:
 
 - ``order`` must be given (an integer or per-axis dict; 'auto' scores candidate orders by

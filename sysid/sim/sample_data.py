@@ -1,6 +1,6 @@
 """Write the shipped sample logs (``data/``), reproducibly: the same bytes on one machine, the
 same values to the last bits of the floats on another (BLAS kernels differ between CPUs;
-``tests/sysid/test_sample_data.py`` compares decoded values, not digests).
+``tests/sysid/data/test_sample_data.py`` compares decoded values, not digests).
 
     python -m sysid.sim.sample_data data        (what ``make data`` runs)
 

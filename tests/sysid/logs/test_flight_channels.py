@@ -4,7 +4,7 @@ Real setups: trajectory setpoints with a reference velocity (and acceleration)
 fed forward, and a position-only mocap (no orientation at all).  Each writer must
 then pick a type that holds them (CSV and Motive columns, ROS
 ``MultiDOFJointTrajectory`` references, ``PointStamped`` poses); flights without
-them are written as before (``tests/sysid/test_sample_data.py`` checks that bit
+them are written as before (``tests/sysid/data/test_sample_data.py`` checks that bit
 for bit).
 """
 

@@ -56,7 +56,7 @@ def write_project(root, logs):
         order = 6
         structure = "decoupled"
         [validate]
-        formats = []  # no figures: these tests are of the runner (figures: tests/sysid/test_plots.py)
+        formats = []  # no figures: these tests are of the runner (figures: tests/sysid/validation/test_plots.py)
         [[geofence]]
         name = "wall"
         file = "fence.toml"

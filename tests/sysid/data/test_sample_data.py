@@ -27,7 +27,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from sysid.sim.sample_data import SAMPLES, write_samples
 
-DATA = Path(__file__).resolve().parents[2] / "data"
+DATA = Path(__file__).resolve().parents[3] / "data"
 RTOL = 1e-12
 """Largest float difference, relative to the largest magnitude of its column (CSV) or of its
 field on its topic (MCAP, bag)."""

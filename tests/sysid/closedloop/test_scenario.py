@@ -106,7 +106,7 @@ def test_cli_end_to_end_on_a_pipeline_bundle(tmp_path, capsys):
     # Scenario 2 geofence and bundled by `sysid bundle`, flown by `sysid scenario`.
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     model = root / "pipelines/models/paper-appendix.json"
     fence = root / "pipelines/geofences/paper-2.toml"
     assert main(["synthesize", str(model), "--geofence", str(fence), "--out", str(tmp_path / "certs")]) == 0
@@ -130,7 +130,7 @@ def test_scenario_1_on_a_bundle_identified_from_simulated_step_logs(tmp_path, ca
     # synthesize -> bundle -> scenario, all through the CLI.
     from pathlib import Path
 
-    fence = Path(__file__).resolve().parents[2] / "pipelines/geofences/paper-1.toml"
+    fence = Path(__file__).resolve().parents[3] / "pipelines/geofences/paper-1.toml"
     log, ds, model = tmp_path / "steps.csv", tmp_path / "ds", tmp_path / "model"
     assert main(["simulate", "--out", str(log), "--seed", "4", "--scenario", "paper-steps"]) == 0
     assert main(["ingest", str(log), "--out", str(ds)]) == 0

@@ -91,7 +91,7 @@ def _bundle_cli(tmp_path, lead, *extra):
     segs = ff_segments(np.random.default_rng(3), n_segments=3, seconds=20.0, lead=lead)
     model = identify([ff_dataset(s, sha) for s, sha in zip(segs, "abc")], order=6, inputs=("position", "velocity"))
     model.save(tmp_path / "model.json")
-    fence = Path(__file__).resolve().parents[2] / "pipelines/geofences/paper-1.toml"
+    fence = Path(__file__).resolve().parents[3] / "pipelines/geofences/paper-1.toml"
     with contextlib.redirect_stdout(io.StringIO()):
         assert main(["synthesize", str(tmp_path / "model.json"), "--geofence", str(fence),
                      "--out", str(tmp_path / "c")]) == 0

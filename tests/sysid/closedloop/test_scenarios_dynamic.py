@@ -11,7 +11,7 @@ import pytest
 
 from sysid.cli import main
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 MODEL = ROOT / "pipelines/models/paper-appendix.json"
 
 

@@ -19,7 +19,7 @@ from sysid.certification.families import certify_families, family_cover
 from sysid.certification.geofence import Family, Geofence
 from sysid.certification.lyapunov import SynthesisOptions
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 MODEL = ROOT / "pipelines/models/paper-appendix.json"
 FENCE = """start = [0.0, 0.0, -1.0]
 [[wall]]

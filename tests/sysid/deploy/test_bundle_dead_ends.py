@@ -11,7 +11,7 @@ import numpy as np
 
 from sysid.cli import main
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def test_a_one_state_per_axis_model_is_refused_naming_the_order_to_identify(tmp_path, capsys):

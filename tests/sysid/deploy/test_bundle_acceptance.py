@@ -9,7 +9,7 @@ import pytest
 
 from sysid.cli import main
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 MODEL = ROOT / "pipelines" / "models" / "paper-appendix.json"
 FENCE = ROOT / "pipelines" / "geofences" / "paper-1.toml"
 

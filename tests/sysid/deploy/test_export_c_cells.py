@@ -16,7 +16,7 @@ from erg import Governor, load_bundle
 from sysid.cli import main
 from sysid.deploy.export_c import export_dir
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PAPER_MODEL = ROOT / "pipelines/models/paper-appendix.json"
 L_ROOM = ROOT / "pipelines/geofences/l-room.toml"
 GCC = shutil.which("gcc") or "gcc"

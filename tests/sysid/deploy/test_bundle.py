@@ -27,7 +27,7 @@ from sysid.certification.geofence import load_geofence
 from sysid.certification.lyapunov import SynthesisOptions
 from sysid.identification.model import Matrices, StateSpaceModel, load_model
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PAPER_MODEL = ROOT / "pipelines/models/paper-appendix.json"
 PAPER_1 = ROOT / "pipelines/geofences/paper-1.toml"
 PAPER_2 = ROOT / "pipelines/geofences/paper-2.toml"

@@ -17,7 +17,7 @@ from sysid.cli import main
 from sysid.errors import GeofenceError
 from sysid.certification.geofence import DEFAULT_ALTITUDE, c_identifier, load_geofence
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 MODEL = ROOT / "pipelines/models/paper-appendix.json"
 
 WALL = '[[wall]]\nname = "{n}"\nc = {c}\nd = {d}\n'

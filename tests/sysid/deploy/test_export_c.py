@@ -18,7 +18,7 @@ from sysid.cli import main
 from sysid.deploy.export_c import header_text
 from sysid.ownership import RECORD
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PAPER_MODEL = ROOT / "pipelines/models/paper-appendix.json"
 GCC = shutil.which("gcc") or "gcc"  # gcc is part of the build environment
 

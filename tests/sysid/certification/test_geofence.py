@@ -9,7 +9,7 @@ import pytest
 from sysid.errors import GeofenceError
 from sysid.certification.geofence import Cylinder, Geofence, Wall, load_geofence, parse_geofence
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 WALL = '[[wall]]\nname = "net"\nc = [1.0, 1.0, 0.0]\nd = 1.0\n'
 PIPE = '[[cylinder]]\nname = "pipe"\ncenter = [-0.6, 0.6]\nradius = 0.045\n'
