@@ -1351,33 +1351,3 @@ def _output_grams(modal, u, y, offs, n, q, m, p, d_zero) -> np.ndarray:
     (:func:`sysid.identification.bdx0.fit_bdx0`'s layout, intercept included), one per output:
     their sum is :func:`sysid.identification.bdx0._segment_gram`."""
     return _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, True, BDX0_CHUNK, per_output=True)
-    nm = n * m
-    iP, iu, ione, iy = nm, nm + n, nm + n + m, nm + n + m + 1
-    dim = iy + p
-    V = np.zeros((dim, dim))
-    zi = None
-    for k0 in range(0, u.shape[0], BDX0_CHUNK):
-        uc, yc = u[k0 : k0 + BDX0_CHUNK], y[k0 : k0 + BDX0_CHUNK]
-        L = uc.shape[0]
-        v = np.empty((L, dim))
-        Z, zi = modal._filter(uc, zi)
-        v[:, :nm] = Z.reshape(L, nm)
-        P = modal._powers(k0, L)
-        v[:, iP:iu] = 0.0 if P is None else P
-        v[:, iu:ione] = uc
-        v[:, ione] = 1.0
-        v[:, iy:] = yc
-        V += v.T @ v
-    G = np.zeros((p, w, w))
-    b0 = n + offs["B"].start
-    for i in range(p):
-        T = np.zeros((dim, w))
-        T[iP:iu, :n] = modal.Mr[:, i, :]
-        for b in range(m):
-            T[b:nm:m, b0 + b * n : b0 + (b + 1) * n] = modal.Mr[:, i, :]
-        if not d_zero:
-            T[iu:ione, n + offs["D"].start + i * m : n + offs["D"].start + (i + 1) * m] = np.eye(m)
-        T[ione, n + offs["c"].start + i] = 1.0
-        T[iy + i, w - 1] = 1.0
-        G[i] = T.T @ V @ T
-    return G
