@@ -959,12 +959,462 @@ static void dyn_pre(erg_governor *g, const double x[6], erg_real p[3]);
 static void decide(erg_governor *g);
 static void pbar(const erg_governor *g, const erg_real v[3], erg_real out[3]);
 
+/* ------------------------------------------------------------------------------------------
+ * erg_step, in the parts of erg.Governor's step: the input checks (valid_input, Governor.step), the
+ * validated step (erg_step, Governor._advance) with the model state (step_model_state), each
+ * sub-step's margins and navigation field at v (substep, step_margins, step_field), its increment
+ * (step_increment) and the pacing rule (paced_step, Governor._paced_step), the bisection of a
+ * trial step (bisect, trial_ok, Governor._bisect), and the outcome and diagnostics (step_finish;
+ * hold above is Governor._hold).
+ */
+
+typedef struct erg_work {         /* one step's working values (on erg_step's stack) */
+    erg_real xr[6];               /* the measured state x */
+    erg_real p[3];                /* the requested position (after dyn_pre: the route, the retreat point) */
+    erg_real v[3];                /* the reference, advanced by each accepted trial */
+    erg_real v0s[3];              /* the reference acting on the plant when x was measured */
+    erg_real xm[NMAX];            /* the model state the step is checked at */
+    erg_real mxs[NMAX];           /* float: the terms of x_model, for the rounding bound of the trials */
+    erg_real e[NMAX];             /* x_model - x_bar(v) */
+    erg_real zv[2 * MMAX];        /* Gamma's affine image of v (walls, then the cylinders' x, y) */
+    erg_real gam[MMAX], Vv[MMAX]; /* Gamma(v) and V(x, v) */
+    erg_real rem;                 /* the time of the step not yet integrated */
+    erg_real delta, fraction;     /* of the last sub-step (the diagnostics) */
+    int dfull;                    /* the delay ring full and unable to drain: v frozen */
+} erg_work;
+
+typedef struct erg_dir { /* the change along a step direction rho (Governor._bisect's lr) */
+    erg_real u[NMAX];      /* E rho: x_bar's */
+    erg_real hr[2 * MMAX]; /* H rho: Gamma's affine image's */
+#if ERG_SINGLE
+    erg_real ev[NMAX], er[NMAX];         /* |E||v| + |e0| and |E||rho| */
+    erg_real ms[2 * MMAX], mh[2 * MMAX]; /* |H||v| + |h0| and |H||rho| */
+#endif
+} erg_dir;
+
+/* x, p_des and dt usable (Governor.step's checks): all finite, |components| < ERG_MAX_ABS, dt > 0 */
+static int valid_input(const double x[6], const double p_des[3], double dt) {
+    int i, ok = x && p_des && isfinite(dt) && dt > 0.0;
+    for (i = 0; ok && i < 6; ++i) ok = isfinite(x[i]) && fabs(x[i]) < ERG_MAX_ABS;
+    for (i = 0; ok && i < 3; ++i) ok = isfinite(p_des[i]) && fabs(p_des[i]) < ERG_MAX_ABS;
+    return ok;
+}
+
+#if ERG_SINGLE
+/* float: the terms of x_model, for the rounding bound of the trials */
+static void model_terms(const erg_governor *g, erg_work *w) {
+    int i, j;
+    for (i = 0; i < g->n; ++i) {
+        erg_real s = R(0);
+        if (g->identity_map) {
+            s = RFABS(w->xr[i]);
+        } else {
+            for (j = 0; j < 6; ++j) s += RFABS(g->S[i * 6 + j]) * (RFABS(w->xr[j]) + RFABS(g->offset[j]));
+            if (g->has_cbv) { /* the C B v term of y: |S_v| |C B| |v| */
+                for (j = 0; j < 3; ++j)
+                    s += RFABS(g->S[i * 6 + 3 + j]) * (RFABS(g->CB[3 * j]) * RFABS(w->v0s[0]) +
+                                                       RFABS(g->CB[3 * j + 1]) * RFABS(w->v0s[1]) +
+                                                       RFABS(g->CB[3 * j + 2]) * RFABS(w->v0s[2]));
+            }
+            for (j = 0; j < g->k; ++j) s += RFABS(g->U[i * g->k + j]) * RFABS(g->z[j]);
+        }
+        w->mxs[i] = s;
+    }
+}
+#endif
+
+/* The model state the step is checked at (the first part of Governor._advance): v (at the first
+ * step the equilibrium of the measured position), the delay line's push and the reference acting,
+ * the state map with C B v and the observer (model_state), and the delay's prediction. */
+static void step_model_state(erg_governor *g, erg_work *w, const double x[6], double dt) {
+    erg_real y[6];
+    int i;
+    for (i = 0; i < 6; ++i) w->xr[i] = R(x[i]);
+    if (g->has_v) {
+        for (i = 0; i < 3; ++i) w->v[i] = g->v[i];
+    } else {
+        erg_real q[3];
+        for (i = 0; i < 3; ++i) q[i] = w->xr[i] - g->g0[i];
+        for (i = 0; i < 3; ++i)
+            w->v[i] = g->has_ginv ? g->Ginv[3 * i] * q[0] + g->Ginv[3 * i + 1] * q[1] + g->Ginv[3 * i + 2] * q[2] : w->xr[i];
+        g->has_gamma = 0;
+    }
+    for (i = 0; i < 6; ++i) y[i] = g->has_offset ? w->xr[i] - g->offset[i] : w->xr[i];
+    for (i = 0; i < 3; ++i) w->v0s[i] = w->v[i]; /* the reference acting on the plant when x was measured */
+    w->dfull = 0;
+    if (g->has_delay) { /* erg.Governor._advance: v was in force since the last step; acting: sent tau ago */
+        const erg_real *act;
+        if (g->dl_started) {
+            dl_push(g, R(dt), w->v);
+        } else {
+            for (i = 0; i < 3; ++i) g->dl_before[i] = w->v[i];
+            g->dl_started = 1;
+        }
+        act = dl_value_at(g, g->dl_tau);
+        for (i = 0; i < 3; ++i) w->v0s[i] = act[i];
+        /* the ring full and unable to drain at the next push: freeze v so that it merges exactly */
+        w->dfull = g->dl_len == ERG_MAX_DELAY_STEPS && g->dl_span < g->dl_tau;
+    }
+    if (g->has_cbv) /* the measured velocity less C B v, v the reference in force (erg.Governor) */
+        for (i = 0; i < 3; ++i)
+            y[3 + i] -= g->CB[3 * i] * w->v0s[0] + g->CB[3 * i + 1] * w->v0s[1] + g->CB[3 * i + 2] * w->v0s[2];
+    if (g->identity_map) {
+        for (i = 0; i < 6; ++i) w->xm[i] = w->xr[i];
+    } else {
+        model_state(g, y, w->v0s, dt, w->xm);
+    }
+#if ERG_SINGLE
+    model_terms(g, w);
+#endif
+    if (g->has_delay) dl_predict(g, w->xm, w->mxs); /* the model state when the reference chosen now reaches the plant */
+    for (i = 0; i < g->n; ++i) g->xm_last[i] = w->xm[i];
+}
+
+/* The margins Gamma - V at v: Gamma's affine image z of v and, at the first sub-step,
+ * e = x_model - x_bar(v), Gamma and V.  After the first sub-step e, Gamma and V are the accepted
+ * trial's: the margins are exactly the ones it checked.  Returns the smallest margin; *nan_margin
+ * is set if one is NaN. */
+static erg_real step_margins(const erg_governor *g, erg_work *w, int sub, int *nan_margin) {
+    const erg_real *v = w->v;
+    erg_real gmin = R(INFINITY);
+    int i, n = g->n, m = g->m;
+    if (sub == 0)
+        for (i = 0; i < n; ++i)
+            w->e[i] = w->xm[i] - (g->E[3 * i] * v[0] + g->E[3 * i + 1] * v[1] + g->E[3 * i + 2] * v[2] + g->e0[i]);
+    for (i = 0; i < g->mw + 2 * g->mc; ++i)
+        w->zv[i] = g->H[3 * i] * v[0] + g->H[3 * i + 1] * v[1] + g->H[3 * i + 2] * v[2] + g->h0[i];
+    if (sub == 0) {
+        erg_real ee[ERG_N_PACKED];
+        int np = n * (n + 1) / 2;
+        outer_packed(w->e, n, ee);
+        for (i = 0; i < m; ++i) {
+            w->gam[i] = g->has_gamma ? g->gamma_v[i] : gamma_of(g, i, w->zv);
+            w->Vv[i] = quad(g->srcPp + g->pslot[i] * ERG_N_PACKED, ee, np);
+        }
+    }
+    *nan_margin = 0;
+    for (i = 0; i < m; ++i) {
+        erg_real mg = w->gam[i] - w->Vv[i];
+        if (mg != mg) *nan_margin = 1;
+        else if (mg < gmin) gmin = mg;
+    }
+    return gmin;
+}
+
+/* The navigation field at v (erg.field): the attraction to p, the walls' and cylinders' repulsion
+ * and the cylinders' circulation; rho = their sum.  Returns |p - v|. */
+static erg_real step_field(const erg_governor *g, const erg_work *w, erg_real rho[3]) {
+    const erg_real *v = w->v;
+    erg_real fa[MMAX], d[3], ra[3], rep[3], circ[3], dist, den;
+    int i, j, mw = g->mw, mc = g->mc;
+    for (i = 0; i < mw; ++i) fa[i] = g->Fw[3 * i] * v[0] + g->Fw[3 * i + 1] * v[1] + g->Fw[3 * i + 2] * v[2] + g->fw0[i];
+    for (i = 0; i < 3; ++i) d[i] = w->p[i] - v[i];
+    dist = RSQRT(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    den = dist > g->eta ? dist : g->eta;
+    for (i = 0; i < 3; ++i) {
+        ra[i] = d[i] / den;
+        rep[i] = R(0);
+        circ[i] = R(0);
+    }
+    for (i = 0; i < mw; ++i)
+        if (fa[i] > R(0))
+            for (j = 0; j < 3; ++j) rep[j] += fa[i] * g->c_hat[3 * i + j];
+    for (i = 0; i < mc; ++i) {
+        erg_real zx = v[0] - g->center[2 * i], zy = v[1] - g->center[2 * i + 1];
+        erg_real phi = RSQRT(zx * zx + zy * zy), zc = g->zeta_c[i];
+        if (phi < zc) {
+            erg_real ph = phi > R(1e-12) ? phi : R(1e-12), wt = (zc - phi) * g->inv_band, kw = wt / ph;
+            rep[0] += kw * zx;
+            rep[1] += kw * zy;
+            if (g->circulation > R(0)) {
+                erg_real nx = zx / ph, ny = zy / ph, push = -(nx * ra[0] + ny * ra[1]), c;
+                erg_real tx = -ny, ty = nx, side = (tx * d[0] + ty * d[1] < R(0)) ? R(-1) : R(1);
+                if (push < R(0)) push = R(0);
+                c = g->circulation * wt * push * side;
+                circ[0] += c * tx;
+                circ[1] += c * ty;
+            }
+        }
+    }
+    for (i = 0; i < 3; ++i) rho[i] = ra[i] + rep[i] + circ[i];
+    return dist;
+}
+
+/* A margin not > 0: v held, a violation if the measured position is outside a wall or cylinder */
+static erg_status held_status(const erg_governor *g, const erg_real xr[6]) {
+    erg_status status = ERG_HELD;
+    int i;
+    for (i = 0; i < g->mw; ++i)
+        if (g->c_hat[3 * i] * xr[0] + g->c_hat[3 * i + 1] * xr[1] + g->c_hat[3 * i + 2] * xr[2] + g->d_hat[i] < R(0))
+            status = ERG_VIOLATION;
+    for (i = 0; i < g->mc; ++i) {
+        erg_real dx = xr[0] - g->center[2 * i], dy = xr[1] - g->center[2 * i + 1];
+        if (RSQRT(dx * dx + dy * dy) - g->radius[i] < R(0)) status = ERG_VIOLATION;
+    }
+    return status;
+}
+
+/* The pacing rule of erg.updates while moving cylinders are in force (Governor._paced_step).
+ * p_bar closer than its band to a moving disk: evade, rho straight away from the closest one and
+ * h = pace dts (*clear stays 0).  Otherwise the field's step, h at most pace dts / |G rho|, and
+ * *clear = 1: the trial must keep p_bar band clear of every moving disk (pb = p_bar(v),
+ * sp = G rho).  Returns h. */
+static erg_real paced_step(erg_governor *g, const erg_real v[3], erg_real rho[3], erg_real h, erg_real dts, double dt,
+                           erg_real pb[3], erg_real sp[3], int *clear) {
+    erg_real worst = R(INFINITY);
+    int i, kk = -1;
+    pbar(g, v, pb);
+    for (i = 0; i < g->n_mov; ++i) {
+        erg_real dd = RHYPOT(pb[0] - g->mov_o[2 * i], pb[1] - g->mov_o[2 * i + 1]) - g->mov_R[i] - g->mov_band[i];
+        if (dd < worst) {
+            worst = dd;
+            kk = i;
+        }
+    }
+    g->evading = -1;
+    if (worst < R(0)) {
+        erg_real wx = pb[0] - g->mov_o[2 * kk], wy = pb[1] - g->mov_o[2 * kk + 1], nrm = RHYPOT(wx, wy);
+        erg_real away[3];
+        away[0] = nrm > R(0) ? wx / nrm : R(1);
+        away[1] = nrm > R(0) ? wy / nrm : R(0);
+        away[2] = R(0);
+        for (i = 0; i < 3; ++i)
+            rho[i] = g->has_ginv ? g->Ginv[3 * i] * away[0] + g->Ginv[3 * i + 1] * away[1] + g->Ginv[3 * i + 2] * away[2]
+                                 : away[i];
+        h = g->pace * dts;
+        g->evading = g->mov_id[kk];
+    } else {
+        erg_real speed;
+        for (i = 0; i < 3; ++i) sp[i] = g->G[3 * i] * rho[0] + g->G[3 * i + 1] * rho[1] + g->G[3 * i + 2] * rho[2];
+        speed = RSQRT(sp[0] * sp[0] + sp[1] * sp[1] + sp[2] * sp[2]);
+        if (speed > R(0)) {
+            erg_real hp = g->pace * dts / speed;
+            if (hp < h) h = hp;
+        }
+        *clear = 1;
+    }
+    for (i = 0; i < 3; ++i) sp[i] = g->G[3 * i] * rho[0] + g->G[3 * i + 1] * rho[1] + g->G[3 * i + 2] * rho[2];
+    if (dt > g->moving_dt_max) g->dt_over = 1;
+    return h;
+}
+
+/* The change along rho of what a trial v + t rho checks (and, float, of the terms of its bounds) */
+static void step_direction(const erg_governor *g, const erg_real v[3], const erg_real rho[3], erg_dir *dr) {
+    int i, n = g->n, nz = g->mw + 2 * g->mc;
+    for (i = 0; i < n; ++i) dr->u[i] = g->E[3 * i] * rho[0] + g->E[3 * i + 1] * rho[1] + g->E[3 * i + 2] * rho[2];
+    for (i = 0; i < nz; ++i) dr->hr[i] = g->H[3 * i] * rho[0] + g->H[3 * i + 1] * rho[1] + g->H[3 * i + 2] * rho[2];
+#if ERG_SINGLE
+    for (i = 0; i < n; ++i) {
+        dr->ev[i] = RFABS(g->E[3 * i]) * RFABS(v[0]) + RFABS(g->E[3 * i + 1]) * RFABS(v[1]) +
+                    RFABS(g->E[3 * i + 2]) * RFABS(v[2]) + RFABS(g->e0[i]);
+        dr->er[i] = RFABS(g->E[3 * i]) * RFABS(rho[0]) + RFABS(g->E[3 * i + 1]) * RFABS(rho[1]) +
+                    RFABS(g->E[3 * i + 2]) * RFABS(rho[2]);
+    }
+    for (i = 0; i < nz; ++i) {
+        dr->ms[i] = RFABS(g->H[3 * i]) * RFABS(v[0]) + RFABS(g->H[3 * i + 1]) * RFABS(v[1]) +
+                    RFABS(g->H[3 * i + 2]) * RFABS(v[2]) + RFABS(g->h0[i]);
+        dr->mh[i] = RFABS(g->H[3 * i]) * RFABS(rho[0]) + RFABS(g->H[3 * i + 1]) * RFABS(rho[1]) +
+                    RFABS(g->H[3 * i + 2]) * RFABS(rho[2]);
+    }
+#else
+    (void)v;
+#endif
+}
+
+#if ERG_SINGLE
+/* float: the bound eps on the rounding of the trial's margin Gamma - V of constraint i (gc, Vc),
+ * derived in the file's header; enorm = ||e^||, de its componentwise error */
+static erg_real trial_eps(const erg_governor *g, const erg_real *zv, const erg_dir *dr, int i, erg_real t, erg_real gc,
+                          erg_real Vc, erg_real enorm, erg_real de) {
+    int mw = g->mw, mc = g->mc;
+    erg_real sg = g->p_abs[i], eg, ev2;
+    ev2 = g->rb_v * sg * enorm * enorm + sg * (R(2) * enorm * de + de * de);
+    if (i < mw) {
+        erg_real s = zv[i] + t * dr->hr[i];
+        erg_real a = s > R(0) ? s : R(0);
+        erg_real ds = g->rb_16 * (dr->ms[i] + t * dr->mh[i] + RFABS(s));
+        eg = g->inv_q[i] * (R(1) + g->rb_4) * (g->rb_4 * a * a + (R(2) * a + ds) * ds);
+    } else {
+        int cy = i - mw, rx = mw + cy, ry = mw + mc + cy;
+        erg_real wx = zv[rx] + t * dr->hr[rx], wy = zv[ry] + t * dr->hr[ry];
+        erg_real d2 = wx * wx + wy * wy, nw = RSQRT(d2), a = nw - g->radius[cy];
+        eg = R(0);
+        if (gc > R(0)) {
+            erg_real wmw = g->m00[cy] * (wx * wx) + g->m11[cy] * (wy * wy) + g->m01x2[cy] * (wx * wy);
+            erg_real dw = g->rb_16 * (dr->ms[rx] + t * dr->mh[rx] + RFABS(wx) + dr->ms[ry] + t * dr->mh[ry] + RFABS(wy));
+            erg_real dh = g->rb_3 * (nw + g->radius[cy]) + dw, ph = g->cyl_phi[cy];
+            if (a < R(0)) a = R(0);
+            eg = (wmw > ERG_TINY && ph < R(0.25)) ? d2 / wmw / (R(1) - ph) * ((ph + g->rb_4) * a * a + (R(2) * a + dh) * dh)
+                                                   : R(INFINITY);
+        }
+    }
+    return R(2) * (eg + ev2 + R(U_FLOAT) * (RFABS(gc) + RFABS(Vc)));
+}
+#endif
+
+/* A trial v + t rho: its e (ec), Gamma (gc) and V (Vc), and whether every margin is > 0 (float:
+ * and beats its rounding bound eps), checked up to the first that is not */
+static int trial_ok(const erg_governor *g, const erg_work *w, const erg_dir *dr, erg_real t, erg_real *ec, erg_real *gc,
+                    erg_real *Vc, erg_real *eps) {
+    erg_real ee[ERG_N_PACKED];
+    int i, n = g->n, mw = g->mw, mc = g->mc, np = n * (n + 1) / 2, pass = 1;
+#if ERG_SINGLE
+    erg_real enorm = R(0), de = R(0);
+#endif
+    for (i = 0; i < n; ++i) ec[i] = w->e[i] - t * dr->u[i];
+#if ERG_SINGLE
+    for (i = 0; i < n; ++i) {
+        erg_real a = RFABS(ec[i]), b = g->rb_e * (w->mxs[i] + R(2) * (dr->ev[i] + t * dr->er[i]) + a);
+        if (a > enorm) enorm = a;
+        if (b > de) de = b;
+    }
+#else
+    (void)eps;
+#endif
+    outer_packed(ec, n, ee);
+    for (i = 0; i < g->m && pass; ++i) {
+        if (i < mw) {
+            erg_real s = w->zv[i] + t * dr->hr[i];
+            gc[i] = ssq(s) * g->inv_q[i];
+        } else {
+            int cy = i - mw;
+            gc[i] = cyl_gamma(g, cy, w->zv[mw + cy] + t * dr->hr[mw + cy], w->zv[mw + mc + cy] + t * dr->hr[mw + mc + cy]);
+        }
+        Vc[i] = quad(g->srcPp + g->pslot[i] * ERG_N_PACKED, ee, np);
+#if ERG_SINGLE
+        eps[i] = trial_eps(g, w->zv, dr, i, t, gc[i], Vc[i], enorm, de);
+        if (!(gc[i] - Vc[i] >= eps[i] && gc[i] - Vc[i] > R(0))) pass = 0;
+#else
+        if (!(gc[i] - Vc[i] > R(0))) pass = 0;
+#endif
+    }
+    return pass;
+}
+
+/* The pacing rule's check of a field step's trial: p_bar + t G rho band clear of every moving disk */
+static int clear_of_moving(const erg_governor *g, const erg_real pb[3], const erg_real sp[3], erg_real t) {
+    int i;
+    for (i = 0; i < g->n_mov; ++i) {
+        erg_real px = pb[0] + t * sp[0], py = pb[1] + t * sp[1];
+        erg_real ox = g->mov_o[2 * i], oy = g->mov_o[2 * i + 1];
+#if ERG_SINGLE /* float: the clearance must beat a bound on its rounding */
+        erg_real tol = R(16) * R(U_FLOAT) * (RFABS(px) + RFABS(py) + RFABS(ox) + RFABS(oy) + g->mov_R[i] + g->mov_band[i]);
+#else
+        erg_real tol = R(0);
+#endif
+        if (!(RHYPOT(px - ox, py - oy) - g->mov_R[i] >= g->mov_band[i] + tol)) return 0;
+    }
+    return 1;
+}
+
+/* The trials v + t rho, t = h, h/2, ... (Governor._bisect; at most max_bisections halvings): the first
+ * that trial_ok passes (and, pb given, that keeps p_bar clear of the moving disks) becomes v, with its
+ * e, Gamma and V (float: and eps).  Returns its fraction t / h; 0 if none passed. */
+static erg_real bisect(erg_governor *g, erg_work *w, const erg_real rho[3], erg_real h, const erg_real *pb,
+                       const erg_real *sp) {
+    erg_dir dr;
+    erg_real ec[NMAX], gc[MMAX], Vc[MMAX], frac = R(1);
+    int it, i;
+#if ERG_SINGLE
+    erg_real eps[MMAX];
+#else
+    erg_real *eps = 0; /* double: no rounding bound */
+#endif
+    step_direction(g, w->v, rho, &dr);
+    for (it = 0; it <= g->max_bisections; ++it) {
+        erg_real t = h * frac;
+        if (trial_ok(g, w, &dr, t, ec, gc, Vc, eps) && (!pb || clear_of_moving(g, pb, sp, t))) {
+            for (i = 0; i < 3; ++i) w->v[i] = w->v[i] + t * rho[i];
+            for (i = 0; i < g->n; ++i) w->e[i] = ec[i];
+            for (i = 0; i < g->m; ++i) {
+                w->gam[i] = gc[i];
+                w->Vv[i] = Vc[i];
+#if ERG_SINGLE
+                g->eps[i] = eps[i];
+#endif
+            }
+            return frac;
+        }
+        frac *= R(0.5);
+    }
+    return R(0);
+}
+
+/* A sub-step whose margins are all > 0: Delta = kappa min margin and the increment h = dt Delta,
+ * at most hmax = (zeta - delta) / 2 (the rest of dt is left to the next sub-step) and at most
+ * max(|p - v|, eta); paced while moving cylinders are in force, then bisected. */
+static void step_increment(erg_governor *g, erg_work *w, erg_real gmin, erg_real dist, erg_real rho[3], double dt) {
+    erg_real h, dts, hmax = R(0.5) * (g->zeta - g->delta), cap = dist > g->eta ? dist : g->eta;
+    erg_real pb[3] = {R(0), R(0), R(0)}, sp[3] = {R(0), R(0), R(0)};
+    int clear = 0; /* pacing rule, field step: the trial must keep p_bar band clear of every moving disk */
+    w->delta = g->kappa * gmin;
+    h = w->rem * w->delta;
+    dts = w->rem;
+    if (h > hmax && w->delta < R(INFINITY)) { /* Delta = inf: no constraint, no repulsion to bound */
+        h = hmax;
+        dts = hmax / w->delta;
+    }
+    w->rem -= dts;
+    if (cap < h) h = cap;
+    if (g->n_mov > 0) h = paced_step(g, w->v, rho, h, dts, dt, pb, sp, &clear);
+    if (h > R(0)) w->fraction = bisect(g, w, rho, h, clear ? pb : 0, sp);
+    if (g->n_mov > 0 && g->evading >= 0 && !(w->fraction > R(0))) g->evade_blocked = 1;
+}
+
+/* One sub-step at v (the body of Governor._advance's loop): the margins and the field at v, then an
+ * error (a NaN margin), held or violation, frozen (the delay ring full), or a step */
+static erg_status substep(erg_governor *g, erg_work *w, int sub, double dt) {
+    erg_real rho[3], gmin, dist;
+    int nan_margin;
+    gmin = step_margins(g, w, sub, &nan_margin);
+    dist = step_field(g, w, rho);
+    w->delta = R(0);
+    w->fraction = R(0);
+    if (nan_margin) return ERG_ERROR;
+    if (!(gmin > R(0))) return held_status(g, w->xr); /* strict: a margin of 0 (e.g. Gamma = V = 0) is not satisfied */
+    if (w->dfull) return ERG_DELAY_FULL;              /* erg.h, "Input delay": v frozen (the margins are those of v) */
+    step_increment(g, w, gmin, dist, rho, dt);
+    return ERG_OK;
+}
+
+/* The outcome (the end of Governor._advance): v and what the plant is sent, the margins at v and
+ * the diagnostics; then the cells' and the pending update's decision on what the state satisfies */
+static erg_status step_finish(erg_governor *g, const erg_work *w, erg_status status, double v_out[3]) {
+    int i;
+    for (i = 0; i < 3; ++i) {
+        g->v[i] = w->v[i];
+        if (g->k) g->v_prev[i] = g->has_delay ? w->v0s[i] : w->v[i]; /* the plant's input until the next step */
+        v_out[i] = (double)w->v[i];
+    }
+    if (g->has_delay) { /* each channel pad_j late (DelayPredictor.output) */
+        dl_output(g, w->v, g->sent);
+        g->has_sent = 1;
+        for (i = 0; i < 3; ++i) v_out[i] = (double)g->sent[i];
+    }
+    g->has_v = 1;
+    for (i = 0; i < g->m; ++i) {
+        g->gamma_v[i] = w->gam[i];
+        g->gamma[i] = w->gam[i];
+        g->V[i] = w->Vv[i];
+    }
+    g->has_gamma = 1;
+    g->status = status;
+    g->last_delta = w->delta;
+    g->step_fraction = w->fraction;
+    if (g->dyn && (g->has_target || g->target_cell >= 0)) decide(g); /* apply what the state satisfies */
+    return status;
+}
+
+/* Governor.step and _advance: the input checks (valid_input; hold, Governor._hold, if they fail),
+ * the model state, then the sub-steps (erg.Governor, "Long steps"): each Euler increment
+ * h = dt Delta is at most hmax = (zeta - delta) / 2; a longer step goes on from the new v, checked
+ * at the same measured state, until dt is used up or ERG_SUBSTEPS_MAX sub-steps are done.  One
+ * function for both: gcc -O2 inlines the static parts (called once) into it, not a separate
+ * _advance, and tests/erg/test_c_arm.py checks erg_step's body for double arithmetic (float). */
 erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], double dt, double v_out[3]) {
-    erg_real xr[6], y[6], p[3], v[3], v0s[3], xm[NMAX], e[NMAX], ee[ERG_N_PACKED], mxs[NMAX];
-    erg_real zv[2 * MMAX], fa[MMAX], gam[MMAX], Vv[MMAX], rho[3], d[3], ra[3], rep[3], circ[3];
-    erg_real gmin, dist, den, delta = R(0), fraction = R(0), dts, rem, hmax;
-    int n, mw, mc, m, i, j, nan_margin = 0, np, sub, dfull = 0;
+    erg_work w;
     erg_status status = ERG_OK;
+    int i, sub;
     if (!g || !v_out) return ERG_ERROR;
     if (g->magic != ERG_MAGIC) {
         for (i = 0; i < 3; ++i) v_out[i] = NAN;
@@ -973,325 +1423,18 @@ erg_status erg_step(erg_governor *g, const double x[6], const double p_des[3], d
     g->dt_over = 0; /* per-step notes of the pacing rule (as the reason of erg.Governor's diagnostics) */
     g->evading = -1; /* set only by a step that evades (erg.Governor.step resets it the same way) */
     g->evade_blocked = 0;
-    {
-        int ok = x && p_des && isfinite(dt) && dt > 0.0;
-        for (i = 0; ok && i < 6; ++i) ok = isfinite(x[i]) && fabs(x[i]) < ERG_MAX_ABS;
-        for (i = 0; ok && i < 3; ++i) ok = isfinite(p_des[i]) && fabs(p_des[i]) < ERG_MAX_ABS;
-        if (!ok) return hold(g, ERG_INVALID_INPUT, v_out);
-    }
-    for (i = 0; i < 3; ++i) p[i] = R(p_des[i]);
-    if (g->dyn) dyn_pre(g, x, p); /* cells: route; pending update: retreat point */
-    n = g->n;
-    mw = g->mw;
-    mc = g->mc;
-    m = g->m;
-    np = n * (n + 1) / 2;
-    rem = R(dt);
-    dts = rem;
-    hmax = R(0.5) * (g->zeta - g->delta);
-    for (i = 0; i < 6; ++i) xr[i] = R(x[i]);
-    if (g->has_v) {
-        for (i = 0; i < 3; ++i) v[i] = g->v[i];
-    } else {
-        erg_real q[3];
-        for (i = 0; i < 3; ++i) q[i] = xr[i] - g->g0[i];
-        for (i = 0; i < 3; ++i)
-            v[i] = g->has_ginv ? g->Ginv[3 * i] * q[0] + g->Ginv[3 * i + 1] * q[1] + g->Ginv[3 * i + 2] * q[2] : xr[i];
-        g->has_gamma = 0;
-    }
-    for (i = 0; i < 6; ++i) y[i] = g->has_offset ? xr[i] - g->offset[i] : xr[i];
-    for (i = 0; i < 3; ++i) v0s[i] = v[i]; /* the reference acting on the plant when x was measured */
-    if (g->has_delay) { /* erg.Governor._advance: v was in force since the last step; acting: sent tau ago */
-        const erg_real *act;
-        if (g->dl_started) {
-            dl_push(g, dts, v); /* dts = R(dt) here */
-        } else {
-            for (i = 0; i < 3; ++i) g->dl_before[i] = v[i];
-            g->dl_started = 1;
-        }
-        act = dl_value_at(g, g->dl_tau);
-        for (i = 0; i < 3; ++i) v0s[i] = act[i];
-        /* the ring full and unable to drain at the next push: freeze v so that it merges exactly */
-        dfull = g->dl_len == ERG_MAX_DELAY_STEPS && g->dl_span < g->dl_tau;
-    }
-    if (g->has_cbv) /* the measured velocity less C B v, v the reference in force (erg.Governor) */
-        for (i = 0; i < 3; ++i) y[3 + i] -= g->CB[3 * i] * v0s[0] + g->CB[3 * i + 1] * v0s[1] + g->CB[3 * i + 2] * v0s[2];
-    if (g->identity_map) {
-        for (i = 0; i < 6; ++i) xm[i] = xr[i];
-    } else {
-        model_state(g, y, v0s, dt, xm);
-    }
-#if ERG_SINGLE
-    for (i = 0; i < n; ++i) { /* terms of x_model, for the rounding bound of the trials */
-        erg_real s = R(0);
-        if (g->identity_map) {
-            s = RFABS(xr[i]);
-        } else {
-            for (j = 0; j < 6; ++j) s += RFABS(g->S[i * 6 + j]) * (RFABS(xr[j]) + RFABS(g->offset[j]));
-            if (g->has_cbv) { /* the C B v term of y: |S_v| |C B| |v| */
-                for (j = 0; j < 3; ++j)
-                    s += RFABS(g->S[i * 6 + 3 + j]) * (RFABS(g->CB[3 * j]) * RFABS(v0s[0]) + RFABS(g->CB[3 * j + 1]) * RFABS(v0s[1]) +
-                                                       RFABS(g->CB[3 * j + 2]) * RFABS(v0s[2]));
-            }
-            for (j = 0; j < g->k; ++j) s += RFABS(g->U[i * g->k + j]) * RFABS(g->z[j]);
-        }
-        mxs[i] = s;
-    }
-#endif
-    if (g->has_delay) dl_predict(g, xm, mxs); /* the model state when the reference chosen now reaches the plant */
-    for (i = 0; i < n; ++i) g->xm_last[i] = xm[i];
-    /* sub-steps (erg.Governor, "Long steps"): each Euler increment h = dt Delta is at most
-     * hmax = (zeta - delta) / 2; a longer step goes on from the new v, checked at the same measured
-     * state, until dt is used up or ERG_SUBSTEPS_MAX sub-steps are done */
+    if (!valid_input(x, p_des, dt)) return hold(g, ERG_INVALID_INPUT, v_out);
+    for (i = 0; i < 3; ++i) w.p[i] = R(p_des[i]);
+    if (g->dyn) dyn_pre(g, x, w.p); /* cells: route; pending update: retreat point */
+    w.rem = R(dt);
+    w.delta = R(0);
+    w.fraction = R(0);
+    step_model_state(g, &w, x, dt);
     for (sub = 0; sub < ERG_SUBSTEPS_MAX; ++sub) {
-        /* affine images of v: x_bar, Gamma's z, the field's wall weights.  After the first sub-step
-         * e, Gamma and V are the accepted trial's: the margins are exactly the ones it checked. */
-        if (sub == 0) {
-            for (i = 0; i < n; ++i)
-                e[i] = xm[i] - (g->E[3 * i] * v[0] + g->E[3 * i + 1] * v[1] + g->E[3 * i + 2] * v[2] + g->e0[i]);
-            outer_packed(e, n, ee);
-        }
-        for (i = 0; i < mw + 2 * mc; ++i)
-            zv[i] = g->H[3 * i] * v[0] + g->H[3 * i + 1] * v[1] + g->H[3 * i + 2] * v[2] + g->h0[i];
-        for (i = 0; i < mw; ++i) fa[i] = g->Fw[3 * i] * v[0] + g->Fw[3 * i + 1] * v[1] + g->Fw[3 * i + 2] * v[2] + g->fw0[i];
-        gmin = R(INFINITY);
-        nan_margin = 0;
-        status = ERG_OK;
-        delta = R(0);
-        fraction = R(0);
-        for (i = 0; i < m; ++i) {
-            erg_real mg;
-            if (sub == 0) {
-                gam[i] = g->has_gamma ? g->gamma_v[i] : gamma_of(g, i, zv);
-                Vv[i] = quad(g->srcPp + g->pslot[i] * ERG_N_PACKED, ee, np);
-            }
-            mg = gam[i] - Vv[i];
-            if (mg != mg) nan_margin = 1;
-            else if (mg < gmin) gmin = mg;
-        }
-        /* navigation field at v */
-        for (i = 0; i < 3; ++i) d[i] = p[i] - v[i];
-        dist = RSQRT(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-        den = dist > g->eta ? dist : g->eta;
-        for (i = 0; i < 3; ++i) {
-            ra[i] = d[i] / den;
-            rep[i] = R(0);
-            circ[i] = R(0);
-        }
-        for (i = 0; i < mw; ++i)
-            if (fa[i] > R(0))
-                for (j = 0; j < 3; ++j) rep[j] += fa[i] * g->c_hat[3 * i + j];
-        for (i = 0; i < mc; ++i) {
-            erg_real zx = v[0] - g->center[2 * i], zy = v[1] - g->center[2 * i + 1];
-            erg_real phi = RSQRT(zx * zx + zy * zy), zc = g->zeta_c[i];
-            if (phi < zc) {
-                erg_real ph = phi > R(1e-12) ? phi : R(1e-12), w = (zc - phi) * g->inv_band, kw = w / ph;
-                rep[0] += kw * zx;
-                rep[1] += kw * zy;
-                if (g->circulation > R(0)) {
-                    erg_real nx = zx / ph, ny = zy / ph, push = -(nx * ra[0] + ny * ra[1]), c;
-                    erg_real tx = -ny, ty = nx, side = (tx * d[0] + ty * d[1] < R(0)) ? R(-1) : R(1);
-                    if (push < R(0)) push = R(0);
-                    c = g->circulation * w * push * side;
-                    circ[0] += c * tx;
-                    circ[1] += c * ty;
-                }
-            }
-        }
-        for (i = 0; i < 3; ++i) rho[i] = ra[i] + rep[i] + circ[i];
-
-        if (nan_margin) {
-            status = ERG_ERROR;
-        } else if (!(gmin > R(0))) { /* strict: a margin of 0 (e.g. Gamma = V = 0) is not satisfied */
-            status = ERG_HELD;
-            for (i = 0; i < mw; ++i)
-                if (g->c_hat[3 * i] * xr[0] + g->c_hat[3 * i + 1] * xr[1] + g->c_hat[3 * i + 2] * xr[2] + g->d_hat[i] < R(0))
-                    status = ERG_VIOLATION;
-            for (i = 0; i < mc; ++i) {
-                erg_real dx = xr[0] - g->center[2 * i], dy = xr[1] - g->center[2 * i + 1];
-                if (RSQRT(dx * dx + dy * dy) - g->radius[i] < R(0)) status = ERG_VIOLATION;
-            }
-        } else if (dfull) { /* erg.h, "Input delay": v frozen (the margins are those of v) */
-            status = ERG_DELAY_FULL;
-        } else {
-            erg_real h, cap = dist > g->eta ? dist : g->eta, pb[3] = {R(0), R(0), R(0)}, sp[3] = {R(0), R(0), R(0)};
-            int clear = 0; /* pacing rule, field step: the trial must keep p_bar band clear of every moving disk */
-            delta = g->kappa * gmin;
-            h = rem * delta;
-            dts = rem;
-            if (h > hmax && delta < R(INFINITY)) { /* Delta = inf: no constraint, no repulsion to bound */
-                h = hmax;
-                dts = hmax / delta;
-            }
-            rem -= dts;
-            if (cap < h) h = cap;
-            if (g->n_mov > 0) { /* erg.Governor._paced_step: evade, or pace the field's step */
-                erg_real worst = R(INFINITY);
-                int kk = -1;
-                pbar(g, v, pb);
-                for (i = 0; i < g->n_mov; ++i) {
-                    erg_real dd = RHYPOT(pb[0] - g->mov_o[2 * i], pb[1] - g->mov_o[2 * i + 1]) - g->mov_R[i] - g->mov_band[i];
-                    if (dd < worst) {
-                        worst = dd;
-                        kk = i;
-                    }
-                }
-                g->evading = -1;
-                if (worst < R(0)) {
-                    erg_real wx = pb[0] - g->mov_o[2 * kk], wy = pb[1] - g->mov_o[2 * kk + 1], nrm = RHYPOT(wx, wy);
-                    erg_real away[3];
-                    away[0] = nrm > R(0) ? wx / nrm : R(1);
-                    away[1] = nrm > R(0) ? wy / nrm : R(0);
-                    away[2] = R(0);
-                    for (i = 0; i < 3; ++i)
-                        rho[i] = g->has_ginv ? g->Ginv[3 * i] * away[0] + g->Ginv[3 * i + 1] * away[1] + g->Ginv[3 * i + 2] * away[2]
-                                             : away[i];
-                    h = g->pace * dts;
-                    g->evading = g->mov_id[kk];
-                } else {
-                    erg_real speed;
-                    for (i = 0; i < 3; ++i) sp[i] = g->G[3 * i] * rho[0] + g->G[3 * i + 1] * rho[1] + g->G[3 * i + 2] * rho[2];
-                    speed = RSQRT(sp[0] * sp[0] + sp[1] * sp[1] + sp[2] * sp[2]);
-                    if (speed > R(0)) {
-                        erg_real hp = g->pace * dts / speed;
-                        if (hp < h) h = hp;
-                    }
-                    clear = 1;
-                }
-                for (i = 0; i < 3; ++i) sp[i] = g->G[3 * i] * rho[0] + g->G[3 * i + 1] * rho[1] + g->G[3 * i + 2] * rho[2];
-                if (dt > g->moving_dt_max) g->dt_over = 1;
-            }
-            if (h > R(0)) {
-                erg_real u[NMAX], hr[2 * MMAX], ec[NMAX], gc[MMAX], Vc[MMAX], frac = R(1);
-                int it;
-    #if ERG_SINGLE
-                erg_real mx[NMAX], ev[NMAX], er[NMAX], ms[2 * MMAX], mh[2 * MMAX], eps[MMAX];
-    #endif
-                for (i = 0; i < n; ++i) u[i] = g->E[3 * i] * rho[0] + g->E[3 * i + 1] * rho[1] + g->E[3 * i + 2] * rho[2];
-                for (i = 0; i < mw + 2 * mc; ++i)
-                    hr[i] = g->H[3 * i] * rho[0] + g->H[3 * i + 1] * rho[1] + g->H[3 * i + 2] * rho[2];
-    #if ERG_SINGLE
-                for (i = 0; i < n; ++i) {
-                    mx[i] = mxs[i];
-                    ev[i] = RFABS(g->E[3 * i]) * RFABS(v[0]) + RFABS(g->E[3 * i + 1]) * RFABS(v[1]) +
-                            RFABS(g->E[3 * i + 2]) * RFABS(v[2]) + RFABS(g->e0[i]);
-                    er[i] = RFABS(g->E[3 * i]) * RFABS(rho[0]) + RFABS(g->E[3 * i + 1]) * RFABS(rho[1]) +
-                            RFABS(g->E[3 * i + 2]) * RFABS(rho[2]);
-                }
-                for (i = 0; i < mw + 2 * mc; ++i) {
-                    ms[i] = RFABS(g->H[3 * i]) * RFABS(v[0]) + RFABS(g->H[3 * i + 1]) * RFABS(v[1]) +
-                            RFABS(g->H[3 * i + 2]) * RFABS(v[2]) + RFABS(g->h0[i]);
-                    mh[i] = RFABS(g->H[3 * i]) * RFABS(rho[0]) + RFABS(g->H[3 * i + 1]) * RFABS(rho[1]) +
-                            RFABS(g->H[3 * i + 2]) * RFABS(rho[2]);
-                }
-    #endif
-                for (it = 0; it <= g->max_bisections; ++it) {
-                    erg_real t = h * frac;
-                    int pass = 1;
-    #if ERG_SINGLE
-                    erg_real enorm = R(0), de = R(0);
-    #endif
-                    for (i = 0; i < n; ++i) ec[i] = e[i] - t * u[i];
-    #if ERG_SINGLE
-                    for (i = 0; i < n; ++i) {
-                        erg_real a = RFABS(ec[i]), b = g->rb_e * (mx[i] + R(2) * (ev[i] + t * er[i]) + a);
-                        if (a > enorm) enorm = a;
-                        if (b > de) de = b;
-                    }
-    #endif
-                    outer_packed(ec, n, ee);
-                    for (i = 0; i < m && pass; ++i) {
-                        erg_real s;
-                        if (i < mw) {
-                            s = zv[i] + t * hr[i];
-                            gc[i] = ssq(s) * g->inv_q[i];
-                        } else {
-                            int cy = i - mw;
-                            gc[i] = cyl_gamma(g, cy, zv[mw + cy] + t * hr[mw + cy], zv[mw + mc + cy] + t * hr[mw + mc + cy]);
-                        }
-                        Vc[i] = quad(g->srcPp + g->pslot[i] * ERG_N_PACKED, ee, np);
-    #if ERG_SINGLE
-                        {
-                            erg_real sg = g->p_abs[i], eg, ev2;
-                            ev2 = g->rb_v * sg * enorm * enorm + sg * (R(2) * enorm * de + de * de);
-                            if (i < mw) {
-                                erg_real a = s > R(0) ? s : R(0);
-                                erg_real ds = g->rb_16 * (ms[i] + t * mh[i] + RFABS(s));
-                                eg = g->inv_q[i] * (R(1) + g->rb_4) * (g->rb_4 * a * a + (R(2) * a + ds) * ds);
-                            } else {
-                                int cy = i - mw, rx = mw + cy, ry = mw + mc + cy;
-                                erg_real wx = zv[rx] + t * hr[rx], wy = zv[ry] + t * hr[ry];
-                                erg_real d2 = wx * wx + wy * wy, nw = RSQRT(d2), a = nw - g->radius[cy];
-                                eg = R(0);
-                                if (gc[i] > R(0)) {
-                                    erg_real wmw = g->m00[cy] * (wx * wx) + g->m11[cy] * (wy * wy) + g->m01x2[cy] * (wx * wy);
-                                    erg_real dw = g->rb_16 * (ms[rx] + t * mh[rx] + RFABS(wx) + ms[ry] + t * mh[ry] + RFABS(wy));
-                                    erg_real dh = g->rb_3 * (nw + g->radius[cy]) + dw, ph = g->cyl_phi[cy];
-                                    if (a < R(0)) a = R(0);
-                                    eg = (wmw > ERG_TINY && ph < R(0.25))
-                                             ? d2 / wmw / (R(1) - ph) * ((ph + g->rb_4) * a * a + (R(2) * a + dh) * dh)
-                                             : R(INFINITY);
-                                }
-                            }
-                            eps[i] = R(2) * (eg + ev2 + R(U_FLOAT) * (RFABS(gc[i]) + RFABS(Vc[i])));
-                            if (!(gc[i] - Vc[i] >= eps[i] && gc[i] - Vc[i] > R(0))) pass = 0;
-                        }
-    #else
-                        if (!(gc[i] - Vc[i] > R(0))) pass = 0;
-    #endif
-                    }
-                    for (i = 0; pass && clear && i < g->n_mov; ++i) { /* p_bar of the trial, band clear of each disk */
-                        erg_real px = pb[0] + t * sp[0], py = pb[1] + t * sp[1];
-                        erg_real ox = g->mov_o[2 * i], oy = g->mov_o[2 * i + 1];
-    #if ERG_SINGLE /* float: the clearance must beat a bound on its rounding */
-                        erg_real tol = R(16) * R(U_FLOAT) * (RFABS(px) + RFABS(py) + RFABS(ox) + RFABS(oy) + g->mov_R[i] + g->mov_band[i]);
-    #else
-                        erg_real tol = R(0);
-    #endif
-                        if (!(RHYPOT(px - ox, py - oy) - g->mov_R[i] >= g->mov_band[i] + tol)) pass = 0;
-                    }
-                    if (pass) {
-                        for (j = 0; j < 3; ++j) v[j] = v[j] + t * rho[j];
-                        for (j = 0; j < n; ++j) e[j] = ec[j];
-                        for (i = 0; i < m; ++i) {
-                            gam[i] = gc[i];
-                            Vv[i] = Vc[i];
-    #if ERG_SINGLE
-                            g->eps[i] = eps[i];
-    #endif
-                        }
-                        fraction = frac;
-                        break;
-                    }
-                    frac *= R(0.5);
-                }
-            }
-            if (g->n_mov > 0 && g->evading >= 0 && !(fraction > R(0))) g->evade_blocked = 1;
-        }
-        if (status != ERG_OK || !(fraction > R(0)) || !(rem > R(0))) break; /* held, stuck, or dt used up */
+        status = substep(g, &w, sub, dt);
+        if (status != ERG_OK || !(w.fraction > R(0)) || !(w.rem > R(0))) break; /* held, stuck, or dt used up */
     }
-    for (i = 0; i < 3; ++i) {
-        g->v[i] = v[i];
-        if (g->k) g->v_prev[i] = g->has_delay ? v0s[i] : v[i]; /* the plant's input until the next step */
-        v_out[i] = (double)v[i];
-    }
-    if (g->has_delay) { /* each channel pad_j late (DelayPredictor.output) */
-        dl_output(g, v, g->sent);
-        g->has_sent = 1;
-        for (i = 0; i < 3; ++i) v_out[i] = (double)g->sent[i];
-    }
-    g->has_v = 1;
-    for (i = 0; i < m; ++i) {
-        g->gamma_v[i] = gam[i];
-        g->gamma[i] = gam[i];
-        g->V[i] = Vv[i];
-    }
-    g->has_gamma = 1;
-    g->status = status;
-    g->last_delta = delta;
-    g->step_fraction = fraction;
-    if (g->dyn && (g->has_target || g->target_cell >= 0)) decide(g); /* apply what the state satisfies */
-    return status;
+    return step_finish(g, &w, status, v_out);
 }
 
 /* ------------------------------------------------------------------------------------------
