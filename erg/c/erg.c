@@ -738,10 +738,11 @@ static void expm_full(const erg_governor *g, erg_real h, erg_real *Phi, erg_real
                 for (l = 0; l < n; ++l) acc += T[i * NMAX + l] * X[l * NMAX + j];
                 W[i * NMAX + j] = acc / R(p);
             }
-        for (i = 0; i < n * NMAX; ++i) {
-            T[i] = W[i];
-            Phi[i] += W[i];
-        }
+        for (i = 0; i < n; ++i)
+            for (j = 0; j < n; ++j) { /* the n x n block only: the rest of the rows is never set */
+                T[i * NMAX + j] = W[i * NMAX + j];
+                Phi[i * NMAX + j] += W[i * NMAX + j];
+            }
     }
     /* Taylor: rounding of the products and sums, and the truncation (||X|| <= 1/2: 2^-10 / 10! in the
      * float series of 9 terms, far below 2^-24 in the double one of 16) */
@@ -759,7 +760,8 @@ static void expm_full(const erg_governor *g, erg_real h, erg_real *Phi, erg_real
                 for (l = 0; l < n; ++l) c += Phi[i * NMAX + l] * Phi[l * NMAX + j];
                 T[i * NMAX + j] = c;
             }
-        for (i = 0; i < n * NMAX; ++i) Phi[i] = T[i];
+        for (i = 0; i < n; ++i)
+            for (j = 0; j < n; ++j) Phi[i * NMAX + j] = T[i * NMAX + j];
         d = R(2) * nrm * d + d * d + g->dl_gk * nrm * nrm;
     }
     *err = d;
