@@ -207,41 +207,56 @@ def _lyapunov(A, G) -> np.ndarray:
 
 
 def _sdp(A, G, options) -> np.ndarray:
-    """Solve the SDP with A as given; if every solver fails, once more with ``A / ||A||_2``.
+    """Solve the SDP with A as given; if every solver fails, once more with ``A / ||A||_2``, then
+    in a balanced state basis.
 
     ``A^T P + P A <= 0`` is invariant to scaling A by a positive number, so the
     rescaled problem has the same feasible set; it rescues stiff or fast models
-    whose unscaled problem the solvers cannot finish.  ``polish`` always checks
+    whose unscaled problem the solvers cannot finish.  In the basis ``x = T x'`` of a diagonal
+    ``T`` that balances A's rows and columns (``scipy.linalg.matrix_balance``) the problem is
+    the same, ``A' = T^-1 A T``, ``G' = G T``, ``P = T^-T P' T^-1``, and its entries of one
+    magnitude: an 11-state plant whose states span orders of magnitude (the attitude lag of a
+    delay-auto model, issue 23) failed with both solvers until then.  ``polish`` always checks
     against A itself.
     """
+    from scipy.linalg import matrix_balance
+
     errors: list[str] = []
     scale = float(np.linalg.norm(A, 2))
-    for Ahat, label in ((A, ""), (A / scale, " (A scaled to unit norm)")):
+    attempts = [(A, G, None, ""), (A / scale, G, None, " (A scaled to unit norm)")] if scale > 0 else [(A, G, None, "")]
+    Ab, (t, _) = matrix_balance(A, permute=False, separate=True)  # Ab = T^-1 A T, T = diag(t)
+    if np.all(np.isfinite(t)) and np.all(t > 0) and not np.all(t == 1.0):
+        attempts.append((Ab, G * t, 1.0 / t, " (balanced basis)"))
+    for Ahat, Ghat, back, label in attempts:
         try:
-            return _solve(A, Ahat, G, options, errors, label)
+            return _solve(A, Ahat, G, options, errors, label, Ghat=Ghat, back=back)
         except InfeasibleSynthesis:
-            if not scale > 0:
-                break
+            continue
     raise InfeasibleSynthesis(f"{options.objective} synthesis failed ({'; '.join(errors)})")
 
 
-def _solve(A, Ahat, G, options, errors: list[str], label: str) -> np.ndarray:
+def _solve(A, Ahat, G, options, errors: list[str], label: str, *, Ghat=None, back=None) -> np.ndarray:
+    """The SDP on ``(Ahat, Ghat)``; its P taken back to A's basis (``P = D P' D``, ``D = diag(back)``)
+    and polished against ``(A, G)``."""
     import cvxpy as cp
 
+    Ghat = G if Ghat is None else Ghat
     n, k = A.shape[0], G.shape[0]
     X = cp.Variable((n, n), symmetric=True)
     if options.objective == "trace":
         P = X
-        cons = [Ahat.T @ P + P @ Ahat << 0, P - G.T @ G >> 0, P >> options.eps_value * np.eye(n)]
+        cons = [Ahat.T @ P + P @ Ahat << 0, P - Ghat.T @ Ghat >> 0, P >> options.eps_value * np.eye(n)]
         problem = cp.Problem(cp.Minimize(cp.trace(P)), cons)
     else:  # logdet, in Q = P^-1
         Q = X
-        cons = [Ahat @ Q + Q @ Ahat.T << 0, G @ Q @ G.T << np.eye(k), Q << np.eye(n) / options.eps_value]
+        cons = [Ahat @ Q + Q @ Ahat.T << 0, Ghat @ Q @ Ghat.T << np.eye(k), Q << np.eye(n) / options.eps_value]
         problem = cp.Problem(cp.Maximize(cp.log_det(Q)), cons)
     for solver in solved(problem, options.solver, errors, label):
         value = None
         if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and X.value is not None:
             value = _to_P(X.value, options.objective)
+            if value is not None and back is not None:
+                value = back[:, None] * value * back[None, :]
         if value is None:
             errors.append(f"{solver}{label}: status {problem.status}")
             continue

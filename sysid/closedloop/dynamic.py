@@ -149,7 +149,8 @@ def _need(bundle: Bundle, name: str) -> None:
     kinds = {(f.kind, f.normals) for f in bundle.families}
     needs = TABLE[name].needs
     if "cells" in needs and not bundle.cells:
-        raise ScenarioUnsupported(f"scenario {name} needs a bundle with [[cell]]s (e.g. pipelines/geofences/l-room.toml)")
+        raise ScenarioUnsupported(f"scenario {name} needs a bundle with [[cell]]s "
+                                  "(e.g. pipelines/geofences/l-room.toml)")
     if "cylinder" in needs and ("cylinder", None) not in kinds:
         raise ScenarioUnsupported(f"scenario {name} adds a cylinder: the bundle needs [[family]] kind = \"cylinder\"")
     if "wall" in needs and not any(k == "wall" for k, _ in kinds):

@@ -137,3 +137,33 @@ def test_logdet_with_small_eps_matches_the_notes(paper_model):
     P = synthesize(A, wall_cover(C, NET), SynthesisOptions("logdet", eps=1e-6))
     assert P[0, 0] == pytest.approx(PAPER_NOTES_LOGDET_PXX, abs=1e-3)
     assert abs(P[0, 0] - PAPER_PW[0, 0]) > 0.02
+
+
+def test_a_balanced_basis_is_tried_last_and_its_certificate_holds_in_the_models_basis(monkeypatch):
+    """When the SDP fails as given and rescaled, it is solved in a balanced diagonal basis; the P taken
+    back (D P' D) is a certificate of the model itself.  (An 11-state delay-auto plant of the
+    Crazyflie-class flights failed with both solvers on 2 of 7 walls until then.)"""
+    import numpy as np
+    from helpers.paper import PAPER_A, PAPER_C
+
+    from sysid.certification import lyapunov
+    from sysid.certification.certificates import check_certificate
+    from sysid.certification.lyapunov import SynthesisOptions, wall_cover
+    from sysid.errors import InfeasibleSynthesis
+
+    t = np.logspace(-2, 2, 6)
+    A = (PAPER_A / t[None, :]) * t[:, None]  # the paper model in a badly scaled basis: T A T^-1
+    G = wall_cover(PAPER_C / t[None, :], np.array([1.0, 1.0, 0.0]))
+    real = lyapunov._solve
+    tried = []
+
+    def only_balanced(A_, Ahat, G_, options, errors, label, **kw):
+        tried.append(label)
+        if "balanced" not in label:
+            raise InfeasibleSynthesis("no solver succeeded")
+        return real(A_, Ahat, G_, options, errors, label, **kw)
+
+    monkeypatch.setattr(lyapunov, "_solve", only_balanced)
+    P = lyapunov.synthesize(A, G, SynthesisOptions())
+    assert tried == ["", " (A scaled to unit norm)", " (balanced basis)"]
+    check_certificate(A, P, G, "wall")  # in the model's own basis
