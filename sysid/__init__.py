@@ -15,6 +15,7 @@ _EXPORTS = {
     "certify": "sysid.api",
     "synthesize": "sysid.api",
     "scenario": "sysid.api",
+    "export_c": "sysid.api",
     "bundle": "sysid.api",
     "design": "sysid.api",
     "N4SID": "sysid.api",

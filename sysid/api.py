@@ -234,6 +234,27 @@ def scenario(bundle, scenario="requests", out=None, **options):
     return result
 
 
+def export_c(bundle, out, **options):
+    """The bundle as a C99 header plus the governor runtime in directory ``out``: ``sysid export-c``.
+
+    ``bundle``: a bundle.json (verified by :func:`erg.load_bundle` first); ``options``:
+    :class:`sysid.deploy.export_c.ExportOptions` (``accept_below_thresholds``).  Returns the directory
+    (a :class:`pathlib.Path`); an existing ``out`` is replaced only if an earlier export wrote it.
+    """
+    from sysid.deploy.export_c import ExportOptions, run
+
+    _one(bundle, "bundle", (), "a bundle.json path")
+    if out is None:
+        raise TypeError("out: give the directory to write the C files to")
+    out = _out(out)
+    import warnings as _warnings
+
+    path, notes = run(bundle, out, ExportOptions.from_mapping(options))
+    for line in notes:
+        _warnings.warn(line, stacklevel=2)
+    return path
+
+
 def bundle(model, certificates, *, validation=None, out=None, **options) -> dict:
     """The controller bundle document (``bundle.json``; :func:`erg.load_bundle` reads it).
 

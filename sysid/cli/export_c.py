@@ -14,6 +14,8 @@ import sys
 
 
 def register(subparsers) -> None:
+    from sysid.deploy.export_c import ExportOptions
+
     p = subparsers.add_parser(
         "export-c",
         help="export a verified bundle as a C99 header plus the C governor runtime",
@@ -22,33 +24,16 @@ def register(subparsers) -> None:
     p.add_argument("bundle", metavar="BUNDLE", help="bundle.json")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="directory to write (bundle.h, erg.h, erg.c, export-c.json)")
-    p.add_argument("--accept-below-thresholds", action="store_true",
-                   help="export a bundle whose validation verdict is FAIL (red) and was not accepted when bundled")
+    ExportOptions.add_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from erg.bundle import BundleError, load_bundle
+    from sysid.deploy.export_c import HEADER, RUNTIME_FILES, ExportOptions
+    from sysid.deploy.export_c import run as export
 
-    from sysid.errors import InputError
-    from sysid.deploy.export_c import HEADER, MARKER, RUNTIME_FILES, export_dir, is_marker
-    from sysid.outputs import OutputKind, check_out
-    from sysid.cli._checks import check_files
-
-    check_files(args.bundle)  # erg.load_bundle would open a FIFO
-    kind = OutputKind("export-c", "dir", is_marker, primary=MARKER)
-    out = check_out(args.out, stage=kind, inputs=[args.bundle])
-    try:
-        bundle = load_bundle(args.bundle)
-    except BundleError as exc:
-        raise InputError(args.bundle, str(exc).removeprefix(f"{args.bundle}: ")) from None
-    verdict = ((bundle.raw.get("validation") or {}).get("verdict") or {})
-    if verdict.get("status") == "red" and not verdict.get("overridden") and not args.accept_below_thresholds:
-        raise InputError(args.bundle, "its validation verdict is FAIL (red); re-identify, or pass "
-                                      "--accept-below-thresholds to export it anyway")
-    export_dir(out, bundle, source=args.bundle)
+    _, warnings = export(args.bundle, args.out, ExportOptions.from_args(args))
     print(f"wrote {args.out} ({', '.join([HEADER, *RUNTIME_FILES])})")
-    if verdict.get("status") == "red":
-        print(f"sysid export-c: warning: {args.bundle}: its validation verdict is FAIL (red), exported anyway",
-              file=sys.stderr)
+    for line in warnings:
+        print(f"sysid export-c: warning: {line}", file=sys.stderr)
     return 0

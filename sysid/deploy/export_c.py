@@ -30,12 +30,14 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 import erg
 from sysid.atomic import atomic_dir, atomic_file
+from sysid.options import Options, boolean, option
 
 GUARD = "ERG_BUNDLE_H"
 RUNTIME_DIR = Path(erg.__file__).resolve().parent / "c"
@@ -405,3 +407,48 @@ def is_marker(path) -> bool:
     except (OSError, ValueError):
         return False
     return isinstance(doc, dict) and doc.get("stage") == "export-c" and "bundle_id" in doc
+
+
+@dataclass(frozen=True)
+class ExportOptions(Options):
+    """Options of ``sysid export-c`` (the flags, and the keywords of :func:`sysid.export_c`)."""
+
+    stage = "export-c"
+    accept_below_thresholds: bool = option(
+        False, "export a bundle whose validation verdict is FAIL (red) and was not accepted when bundled",
+        convert=boolean)
+
+
+def run(bundle, out, options: ExportOptions | None = None) -> tuple[Path, list[str]]:
+    """``sysid export-c``: verify ``bundle`` (bundle.json) and write the C directory ``out``.
+
+    Returns
+    -------
+    out : Path; warnings : list of str (a red verdict exported on request)
+
+    Raises
+    ------
+    InputError
+        The bundle is refused by :func:`erg.load_bundle`, or its verdict is red and neither the bundle
+        nor ``options.accept_below_thresholds`` accepted it; ``out`` is not export-c's to replace.
+    """
+    from erg.bundle import BundleError, load_bundle
+
+    from sysid.errors import InputError
+    from sysid.inputs import check_input
+    from sysid.outputs import OutputKind, check_out
+
+    options = (options or ExportOptions()).validated()
+    check_input(bundle)  # erg.load_bundle would open a FIFO
+    out = check_out(out, stage=OutputKind("export-c", "dir", is_marker, primary=MARKER), inputs=[str(bundle)])
+    try:
+        loaded = load_bundle(bundle)
+    except BundleError as exc:
+        raise InputError(str(bundle), str(exc).removeprefix(f"{bundle}: ")) from None
+    verdict = ((loaded.raw.get("validation") or {}).get("verdict") or {})
+    red = verdict.get("status") == "red"
+    if red and not verdict.get("overridden") and not options.accept_below_thresholds:
+        raise InputError(str(bundle), "its validation verdict is FAIL (red); re-identify, or set "
+                                      "accept_below_thresholds (--accept-below-thresholds) to export it anyway")
+    export_dir(out, loaded, source=str(bundle))
+    return out, ([f"{bundle}: its validation verdict is FAIL (red), exported anyway"] if red else [])

@@ -200,6 +200,10 @@ CASES = [
     ("scenario:name-int", lambda c: sysid.scenario("no-such-bundle.json", 1), "scenario"),
     ("scenario:unknown-option", lambda c: sysid.scenario("no-such-bundle.json", "paper-1", speed_of_light=3),
      "speed_of_light"),
+    ("export_c:bundle-int", lambda c: sysid.export_c(3, "c-out"), "bundle"),
+    ("export_c:bundle-missing", lambda c: sysid.export_c("no-such-bundle.json", "c-out"), "no-such-bundle.json"),
+    ("export_c:no-out", lambda c: sysid.export_c("no-such-bundle.json", None), "out"),
+    ("export_c:unknown-option", lambda c: sysid.export_c("no-such-bundle.json", "c-out", fast=True), "fast"),
 ]
 
 

@@ -31,7 +31,7 @@ def test_every_row_names_what_exists(row):
     if row.function:
         assert callable(getattr(sysid, row.function))
     if row.command and row.function:
-        assert row.command == row.function  # one name for the step, in the CLI and in Python
+        assert row.command.replace("-", "_") == row.function  # one name for the step, in the CLI and in Python
     if row.layout:
         kind = outputs.KINDS[row.name]
         assert (kind.layout, kind.primary) == (row.layout, row.primary)
@@ -73,3 +73,6 @@ def test_the_python_front_door_has_every_command_of_the_book(tmp_path):
         sysid.scenario(3, "paper-2")
     with pytest.raises(TypeError, match="scenario"):
         sysid.scenario(tmp_path / "bundle.json", 2)
+    c = sysid.export_c(tmp_path / "bundle.json", tmp_path / "c")
+    assert sorted(p.name for p in c.iterdir() if not p.name.startswith(".")) == [
+        "bundle.h", "erg.c", "erg.h", "export-c.json"]
