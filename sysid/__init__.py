@@ -16,6 +16,7 @@ _EXPORTS = {
     "synthesize": "sysid.api",
     "scenario": "sysid.api",
     "export_c": "sysid.api",
+    "simulate": "sysid.api",
     "bundle": "sysid.api",
     "design": "sysid.api",
     "N4SID": "sysid.api",

@@ -234,6 +234,19 @@ def scenario(bundle, scenario="requests", out=None, **options):
     return result
 
 
+def simulate(out, **options):
+    """Fly a named scenario on the simulator and write it as a log at ``out``: ``sysid simulate``.
+
+    ``options``: :class:`sysid.sim.stage.SimulateOptions` (``scenario``, ``seed``, ``format``,
+    ``truth``, ``force``).  Returns the :class:`sysid.sim.flight.Flight` (its ground truth included).
+    """
+    from sysid.sim.stage import SimulateOptions, run
+
+    _one(out, "out", (), "a path to write (str or os.PathLike)")
+    flight, _ = run(out, SimulateOptions.from_mapping(options))
+    return flight
+
+
 def export_c(bundle, out, **options):
     """The bundle as a C99 header plus the governor runtime in directory ``out``: ``sysid export-c``.
 

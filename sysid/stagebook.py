@@ -85,6 +85,7 @@ ROWS: tuple[Row, ...] = (
         "dir", "metrics.json", "sysid.outputs:_is_scenario", level=5, table=True),
     Row("design", "", "", "design", "design", "dir", "design.json", "sysid.outputs:_is_design"),
     Row("export-c", "sysid.deploy.export_c:ExportOptions", "", "export-c", "export_c"),
+    Row("simulate", "sysid.sim.stage:SimulateOptions", "", "simulate", "simulate"),
 )
 """Every stage, in pipeline order (a synthesize task's options are its ``[[geofence]]`` entry's,
 a fleet's its ``[fleet]`` table's; ``design`` writes flights to fly, outside pipelines)."""

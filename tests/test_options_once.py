@@ -14,6 +14,8 @@ DIFFERENT = {
     "frame": "ingest: the log's frame; design: the frame of the flights written",
     "rate": "ingest: the resampling grid; bundle: the estimator's rate; design: the setpoint rate",
     "seed": "scenario: the simulator's noise; design: the random phases of the excitation",
+    "format": "ingest: the format of the log read (default detected); simulate: of the log written (default "
+              "from the suffix)",
     "accept_below_thresholds": "bundle: bundle a model below its thresholds; export-c: export a bundle whose "
                                "verdict is red",
 }

@@ -204,6 +204,10 @@ CASES = [
     ("export_c:bundle-missing", lambda c: sysid.export_c("no-such-bundle.json", "c-out"), "no-such-bundle.json"),
     ("export_c:no-out", lambda c: sysid.export_c("no-such-bundle.json", None), "out"),
     ("export_c:unknown-option", lambda c: sysid.export_c("no-such-bundle.json", "c-out", fast=True), "fast"),
+    ("simulate:out-int", lambda c: sysid.simulate(3), "out"),
+    ("simulate:unknown-scenario", lambda c: sysid.simulate("f.mcap", scenario="loop-the-loop"), "scenario"),
+    ("simulate:unknown-format", lambda c: sysid.simulate("f.mcap", format="vhs"), "format"),
+    ("simulate:no-suffix", lambda c: sysid.simulate("flight"), "flight"),
 ]
 
 

@@ -73,6 +73,9 @@ def test_the_python_front_door_has_every_command_of_the_book(tmp_path):
         sysid.scenario(3, "paper-2")
     with pytest.raises(TypeError, match="scenario"):
         sysid.scenario(tmp_path / "bundle.json", 2)
+    flight = sysid.simulate(tmp_path / "f.mcap", scenario="hover", seed=3)
+    assert (tmp_path / "f.mcap").is_file() and flight.n_samples > 100
+    assert len(sysid.ingest(tmp_path / "f.mcap").segments) >= 1
     c = sysid.export_c(tmp_path / "bundle.json", tmp_path / "c")
     assert sorted(p.name for p in c.iterdir() if not p.name.startswith(".")) == [
         "bundle.h", "erg.c", "erg.h", "export-c.json"]
