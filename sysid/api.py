@@ -190,10 +190,7 @@ def certify(model, geofence, out=None, **options):
     m = load_model(model) if _is_path(model) else model
     fence = load_geofence(geofence) if _is_path(geofence) else geofence
     certs, families = stage.certify_model(m, fence, opts)
-    from sysid.identification.delay import undelay
-
-    plant = undelay(m)[0]  # the certificates are the plant's (input-delay states are predicted, erg.delay)
-    A, C = plant.continuous.A, plant.continuous.C
+    A, C = stage.certified_matrices(m)
     if out is not None:
         from sysid.outputs import check_out, written
 

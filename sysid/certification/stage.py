@@ -41,6 +41,13 @@ class SynthesizeOptions(Options):
         return SynthesisOptions(objective=self.objective, eps=self.eps)
 
 
+def certified_matrices(model):
+    """``(A, C)`` the certificates of ``model`` are for: its continuous plant without input-delay states
+    (:func:`sysid.identification.delay.undelay`; the runtime predicts over the delay, :mod:`erg.delay`)."""
+    plant = undelay(model)[0]
+    return plant.continuous.A, plant.continuous.C
+
+
 def certify_model(model, fence, options: SynthesizeOptions | None = None, *, model_source="model"):
     """Certificates and family certificates of a loaded model for a loaded geofence (in memory).
 
@@ -54,8 +61,7 @@ def certify_model(model, fence, options: SynthesizeOptions | None = None, *, mod
         raise ModelFormatError(model_source, "needs the continuous matrices (certificates are continuous-time)")
     if model.continuous.C.shape[0] != 3:
         raise ModelFormatError(model_source, f"expected 3 position outputs, got {model.continuous.C.shape[0]}")
-    plant = undelay(model)[0]  # input-delay states are not certified: the runtime predicts over them
-    A, C = plant.continuous.A, plant.continuous.C
+    A, C = certified_matrices(model)
     so = options.synthesis_options()
     try:
         return certify(A, C, fence, so), certify_families(A, C, fence, so)
@@ -205,8 +211,7 @@ def run(model, geofence, out, options: SynthesizeOptions | None = None):
     else:
         certs, families = certify_model(loaded, fence, options, model_source=str(model))
         fence_out = fence
-    plant = undelay(loaded)[0]
-    A, C = plant.continuous.A, plant.continuous.C
+    A, C = certified_matrices(loaded)
     write_certificates(Path(out) / "certificates.json", A, C, fence_out, options.synthesis_options(), certs,
                        families, robust)
     written(Path(out) / "certificates.json")  # sysid's own: the next run may replace it, a hand edit not

@@ -223,12 +223,6 @@ def model_section(model) -> dict:
     }
 
 
-def certified_model(model):
-    """The model the certificates are for: the identified one without its input-delay states
-    (:func:`sysid.identification.delay.undelay`; the runtime predicts over the delay)."""
-    return undelay(model)[0]
-
-
 def _feedforward_evidence(model) -> dict:
     """What the training flights say about the zero-feed-forward model the bundle flies
     (:mod:`sysid.identification.feedforward`, recorded by identify): absent for older models."""
@@ -324,12 +318,12 @@ def build_bundle(model, certificates: CertificateSet, *, geofence: Geofence | No
                                "to bundle it anyway, recorded")
     if refusal:
         section["feedforward"]["overridden"] = True
-    plant = certified_model(model)
-    A = np.asarray(plant.continuous.A, float)
-    C = np.asarray(plant.continuous.C, float)
+    from sysid.certification.stage import certified_matrices
+
+    A, C = (np.asarray(M, float) for M in certified_matrices(model))
     if certificates.A.shape != A.shape or not np.allclose(certificates.A, A, rtol=0, atol=1e-12) \
             or not np.allclose(certificates.C, C, rtol=0, atol=1e-12):
-        if plant is not model and certificates.A.shape == model.continuous.A.shape:
+        if A.shape != model.continuous.A.shape and certificates.A.shape == model.continuous.A.shape:
             raise CertificatesFormatError(source, "the certificates are for the model with its input-delay states; "
                                           "the bundle certifies the plant without them (the runtime predicts over "
                                           "the delay): re-run sysid synthesize on this model")
