@@ -108,6 +108,12 @@ class IdentificationError(InputError):
     """The data cannot support the requested identification."""
 
 
+class GramNotDefinite(IdentificationError):
+    """A merged Hankel Gram matrix (``H H^T`` summed over logs) that is not safely positive
+    definite: a merged fit then takes the QR merge of the same logs instead
+    (:mod:`sysid.identification.merged`)."""
+
+
 class ModelFormatError(InputError):
     """A model.json is malformed or inconsistent."""
 
