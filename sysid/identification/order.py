@@ -7,6 +7,11 @@ was not fitted on -- with the gap and the information criterion reported
 beside it.  Rule: among usable candidates (stable, or stabilised when that is
 enabled), take the smallest order whose held-out fit is within ``tolerance``
 percentage points of the best.
+
+A candidate's held-out fit (:func:`heldout_fit`) is the fit of its simulation from the
+least-squares initial state of the held-out segment, from one recursive filter per mode
+over the segment: the cost of scoring a candidate is that of one pass over the held-out
+samples.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import lfilter
 
 
 @dataclass(frozen=True)
@@ -24,7 +30,8 @@ class Candidate:
     ----------
     order : int
     fit : float, held-out simulation fit [%] (mean over outputs; NaN if not evaluated)
-    criterion : float, Akaike information criterion on the fitting data (lower is better)
+    criterion : float, Akaike information criterion on the fitting data (lower is better; NaN when
+        the candidate was scored without a pass over the fitting data: no ``by_aic`` then)
     stable : bool, the subspace estimate of A was stable (before any enforcement)
     usable : bool, a model could be built (e.g. a real logarithm exists)
     note : str, why a candidate is unusable
@@ -49,6 +56,141 @@ def nrmse_fit(y: np.ndarray, y_hat: np.ndarray) -> np.ndarray:
     d = np.linalg.norm(y - y.mean(axis=0), axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(d > 0, 100.0 * (1.0 - e / np.where(d > 0, d, 1.0)), np.nan)
+
+
+HELDOUT_DECAY = 1e-20
+"""The free response counts for the initial state until every mode has decayed by this factor."""
+
+
+def heldout_fit(A, B, C, D, c, u, y) -> np.ndarray:
+    """Fit per output [%] (:func:`nrmse_fit`) of the model ``(A, B, C, D, c)`` on a held-out segment,
+    simulated from the segment's least-squares initial state.
+
+    The same numbers as ``nrmse_fit(y, fitted_response(A, B, C, D, c, u, y)[1])``
+    (:func:`sysid.identification.bdx0.fitted_response`), computed on the modal form: every mode's
+    forced response is one first- or second-order recursion over the whole segment (the inputs
+    mixed into the mode first, so the filters do not grow with the inputs), and the initial state
+    is fitted on the samples before every mode has decayed by ``HELDOUT_DECAY`` (the rest carry no
+    free response).  An ill-conditioned eigenbasis falls back to ``fitted_response``.
+
+    Parameters
+    ----------
+    A : (n, n), B : (n, m), C : (p, n), D : (p, m), c : (p,), discrete model with output intercept
+    u : ndarray (N, m), y : ndarray (N, p), the held-out segment
+
+    Returns
+    -------
+    ndarray (p,), NaN for a constant output
+    """
+    A, B, C, D = (np.asarray(M, float) for M in (A, B, C, D))
+    u, y = np.asarray(u, float), np.asarray(y, float)
+    lam, V = np.linalg.eig(A)
+    if not (np.all(np.isfinite(V)) and np.linalg.cond(V) < 1e8):
+        from sysid.identification.bdx0 import fitted_response
+
+        return nrmse_fit(y, fitted_response(A, B, C, D, c, u, y)[1])
+    Vi = np.linalg.inv(V)
+    G, H = Vi @ B, C @ V  # modal input gains (n, m) and output weights (p, n)
+    N, n, p = u.shape[0], A.shape[0], C.shape[0]
+    uT = np.ascontiguousarray(u.T)  # (m, N): one contiguous row per input
+    y_hat = np.empty((p, N))  # one contiguous row per output
+    y_hat[:] = np.asarray(c, float)[:, None]
+    if np.any(D):
+        y_hat += D @ uT
+    for a in np.flatnonzero(lam.imag >= 0):
+        z, h = lam[a], H[:, a]
+        if z.imag == 0:  # x[k+1] = z x[k] + g[k]
+            x = lfilter([0.0, 1.0], [1.0, -z.real], G[a].real @ uT)
+            for i in range(p):
+                y_hat[i] += h[i].real * x
+            continue
+        # a pair adds 2 Re(h x), x = (q^-1 - conj(z) q^-2) / |1 - z q^-1|^2 g: real recursions of Re g, Im g
+        gr, gi = G[a].real @ uT, G[a].imag @ uT
+        den = [1.0, -2.0 * z.real, abs(z) ** 2]
+        for i in range(p):
+            hr, hi = 2.0 * h[i].real, 2.0 * h[i].imag
+            y_hat[i] += lfilter([0.0, hr, -hr * z.real - hi * z.imag], den, gr)
+            y_hat[i] -= lfilter([0.0, hi, hr * z.imag - hi * z.real], den, gi)
+    rho = float(np.max(np.abs(lam)))
+    K = N if rho >= 1.0 else 1 if rho == 0.0 else min(N, int(np.ceil(np.log(HELDOUT_DECAY) / np.log(rho))) + 1)
+    k = np.arange(K)
+    powers = np.where(k[:, None] == 0, 1.0 + 0j, lam[None, :] ** k[:, None])  # (K, n); 0^0 = 1
+    O = np.real(np.einsum("ka,ia,aj->kij", powers, H, Vi))  # C A^k (K, p, n)
+    x0, *_ = np.linalg.lstsq(O.reshape(-1, n), (y[:K] - y_hat[:, :K].T).reshape(-1), rcond=1e-12)
+    y_hat[:, :K] += (O @ x0).T
+    return nrmse_fit(y, y_hat.T)
+
+
+def factor_bdc(sub, A, C, *, d_zero: bool = True, constraints=None):
+    """``(B, D, c)`` of a candidate ``(A, C)`` from the subspace step's triangular factor alone (MOESP).
+
+    The future outputs of the block-Hankel data are ``Y_f = Gamma X_f + H U_f`` (``H`` the
+    block-Toeplitz matrix of ``D``, ``C B``, ``C A B``, ..., and ``c`` in every block row for the
+    constant row when offsets are estimated).  ``Gamma_perp^T`` (orthonormal rows annihilating the
+    observability matrix ``Gamma`` of order ``n``) removes the state, and the future and past inputs
+    are instruments, so ``(B, D, c)`` minimise ``|| Gamma_perp^T (L_yf - H(B, D, c) L_uf) ||_F`` on
+    the factor's rows ``L_yf``, ``L_uf``: a least-squares problem of the factor's size, whatever the
+    number of samples (no pass over the data).  Consistent for open-loop data (the references drive
+    the position loop), but not the simulation least squares of
+    :func:`sysid.identification.bdx0.fit_bdx0`: what it is for is scoring candidate orders cheaply.
+
+    Parameters
+    ----------
+    sub : sysid.identification.subspace.Subspace, the factor ``A`` and ``C`` were taken from
+    A : (n, n), C : (p, n), the candidate (``A`` possibly stabilised)
+    d_zero : bool, fix ``D = 0``
+    constraints : list of ``(E_B, E_D or None, f)`` or None, linear equalities
+        ``E_B vec(B) + E_D vec(D) = f`` (row-major vec), as :func:`sysid.identification.bdx0.fit_bdx0`
+
+    Returns
+    -------
+    B : (n, m), D : (p, m), c : (p,) (zeros without a constant row)
+    """
+    L, i, m, p, const = sub.L, sub.i, sub.m, sub.p, sub.constant
+    n = A.shape[0]
+    uf, yf = sub.rows["uf"], sub.rows["yf"]
+    Q, _ = np.linalg.qr(sub.gamma(n), mode="complete")
+    Gp = Q[:, n:].T  # (q, p i): Gamma_perp^T
+    q = Gp.shape[0]
+    Luf, rhs = L[uf, : uf.stop], Gp @ L[yf, : uf.stop]  # (m i + const, w), (q, w)
+    # Psi[s] = Gamma_perp^T Phi_s: column (s, b) of H is Phi_s [B[:, b]; D[:, b]]
+    Gb = Gp.reshape(q, i, p).transpose(1, 0, 2)  # (i, q, p): the block columns of Gamma_perp^T
+    O = np.empty((max(i - 1, 1), p, n))
+    O[0] = C
+    for t in range(1, i - 1):
+        O[t] = O[t - 1] @ A
+    Psi = np.zeros((i, q, n + p))
+    for s in range(i):
+        for r in range(s + 1, i):
+            Psi[s, :, :n] += Gb[r] @ O[r - s - 1]
+        Psi[s, :, n:] = Gb[s]
+    nB, nD = n * m, 0 if d_zero else p * m
+    X = np.zeros((Luf.shape[1], q, nB + nD + (p if const else 0)))
+    for b in range(m):
+        rows = Luf[b : m * i : m]  # (i, w): input b at every future sample
+        Xb = np.einsum("st,sak->tak", rows, Psi)  # (w, q, n + p)
+        X[:, :, [j * m + b for j in range(n)]] = Xb[:, :, :n]
+        if not d_zero:
+            X[:, :, [nB + k * m + b for k in range(p)]] = Xb[:, :, n:]
+    if const:
+        X[:, :, nB + nD :] = np.einsum("t,ak->tak", Luf[m * i], Gb.sum(axis=0))
+    X = X.reshape(-1, X.shape[2])
+    r = rhs.T.reshape(-1)
+    if constraints:
+        E = np.vstack([np.hstack([EB, np.zeros((EB.shape[0], nD)) if ED is None or not nD else ED,
+                                  np.zeros((EB.shape[0], X.shape[1] - nB - nD))]) for EB, ED, _ in constraints])
+        f = np.concatenate([np.asarray(f, float) for _, _, f in constraints])
+        theta_p, *_ = np.linalg.lstsq(E, f, rcond=1e-12)
+        _, sv, Vt = np.linalg.svd(E)
+        N = Vt[int(np.sum(sv > 1e-10 * max(sv.max(), 1e-300))) :].T
+        z, *_ = np.linalg.lstsq(X @ N, r - X @ theta_p, rcond=1e-12)
+        theta = theta_p + N @ z
+    else:
+        theta, *_ = np.linalg.lstsq(X, r, rcond=1e-12)
+    B = theta[:nB].reshape(n, m)
+    D = np.zeros((p, m)) if d_zero else theta[nB : nB + nD].reshape(p, m)
+    c = theta[nB + nD :] if const else np.zeros(p)
+    return B, D, c
 
 
 def aic(residual_ss: float, n_values: int, n_params: int) -> float:
@@ -91,6 +233,7 @@ def select_order(candidates: list[Candidate], *, tolerance: float = 0.1, allow_u
     best = max(c.fit for c in pool)
     chosen = min(c.order for c in pool if c.fit >= best - tolerance)
     near = sorted(c.order for c in pool if c.fit >= best - tolerance)
+    aics = [c for c in pool if np.isfinite(c.criterion)]
     rest = [c.order for c in sorted(pool, key=lambda c: -c.fit) if c.order not in near]
     decision = {
         "chosen": chosen,
@@ -98,7 +241,7 @@ def select_order(candidates: list[Candidate], *, tolerance: float = 0.1, allow_u
         "rule": reason,
         "tolerance_pp": tolerance,
         "best_fit": best,
-        "by_aic": min(pool, key=lambda c: c.criterion).order,
+        "by_aic": min(aics, key=lambda c: c.criterion).order if aics else None,
         "candidates": [
             {"order": c.order, "heldout_fit": c.fit, "aic": c.criterion, "stable": c.stable,
              "usable": c.usable, "note": c.note}
