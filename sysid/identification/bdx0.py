@@ -32,6 +32,8 @@ from scipy.signal import lfilter
 from sysid.identification.hankel import StreamingR
 
 CHUNK = 32768
+BLOCK = 16
+"""Samples per block of the modal filter (:meth:`_Modal._filter`)."""
 MIN_LEAVE_ONE_OUT = 3
 """Fewest segments for which :func:`fit_bdx0` reports leave-one-segment-out solutions."""
 
@@ -104,36 +106,95 @@ class _Modal:
         self.Mr = np.array(rows)  # (n, p, n), real
         self.Mflat = self.Mr.reshape(self.n, self.p * self.n)
 
-    def _filter(self, u: np.ndarray, zi):
-        """Real modal states Zr (L, n, m): real modes, then (Re, Im) of each complex pair.
-
-        A pair ``z = r e^{i t}`` is filtered by two real second-order recursions
-        (``Re`` and ``Im`` of ``q^-1 / (1 - z q^-1)``), so everything stays real."""
-        L, m = u.shape
-        Z = np.empty((L, self.n, m))
-        zf = []
+    def _blocks(self):
+        """The real modal form ``x[k+1] = Ar x[k] + e u[k]`` (``Ar`` block diagonal: a real mode, or
+        ``[[Re z, -Im z], [Im z, Re z]]`` for a pair, whose state is ``(Re, Im)`` of the complex
+        filter) in blocks of ``BLOCK`` samples: ``K`` ((b + n), b n) maps a block's inputs and its
+        start state to its states (row ``i < b``: input ``i``; row ``b + r``: start state ``r``;
+        column ``j n + r``: state ``r`` at sample ``j``), ``E`` (b, n) maps its inputs to the next
+        block's start state, ``zb`` the mode factors ``lam^b`` that carry the start states."""
+        if getattr(self, "_K", None) is not None:
+            return self._K, self._E
+        n, b = self.n, BLOCK
+        Ar, e = np.zeros((n, n)), np.zeros(n)
         r = 0
-        for j, (z, cplx) in enumerate(self.reps):
+        for z, cplx in self.reps:
+            e[r] = 1.0
             if cplx:
-                den = [1.0, -2 * z.real, abs(z) ** 2]
-                zr, zim = (np.zeros((2, m)), np.zeros((2, m))) if zi is None else zi[j]
-                Z[:, r], fr = lfilter([0.0, 1.0, -z.real], den, u, axis=0, zi=zr)
-                Z[:, r + 1], fi = lfilter([0.0, 0.0, z.imag], den, u, axis=0, zi=zim)
-                zf.append((fr, fi))
+                Ar[r : r + 2, r : r + 2] = [[z.real, -z.imag], [z.imag, z.real]]
                 r += 2
             else:
-                init = np.zeros((1, m)) if zi is None else zi[j]
-                Z[:, r], f = lfilter([0.0, 1.0], [1.0, -z], u, axis=0, zi=init)
-                zf.append(f)
+                Ar[r, r] = z
                 r += 1
+        powers = [np.eye(n)]
+        for _ in range(b):
+            powers.append(Ar @ powers[-1])
+        pe = np.array([P @ e for P in powers])  # (b + 1, n): Ar^t e
+        K = np.zeros((b + n, b * n))
+        for j in range(b):
+            for i in range(j):
+                K[i, j * n : (j + 1) * n] = pe[j - 1 - i]
+            K[b:, j * n : (j + 1) * n] = powers[j].T
+        self.Ar, self.e = Ar, e
+        self._E = pe[b - 1 :: -1][:b].copy()  # E[i] = Ar^(b-1-i) e
+        self._zb = [z ** b for z, _ in self.reps]
+        self._K = K
+        return self._K, self._E
+
+    def _filter(self, u: np.ndarray, zi):
+        """Real modal states ``Z (m, L, n)`` of a chunk ``u (L, m)`` (``Z[b, k]``: the states driven
+        by input ``b`` alone, real modes then (Re, Im) of each complex pair) and the state after the
+        chunk ``(n, m)``, from the start state ``zi`` ``(n, m)`` (None: zero).
+
+        Block-wise: the start states of blocks of ``BLOCK`` samples follow one first-order
+        recursion per mode (:func:`scipy.signal.lfilter` over the blocks, ``lam^b``), and every
+        block's states are one matrix product of its inputs and start state (:meth:`_blocks`):
+        level-3 BLAS instead of a recursion per sample, mode and input."""
+        L, m = u.shape
+        n, b = self.n, BLOCK
+        K, E = self._blocks()
+        nb = -(-L // b)
+        U = np.zeros((m, nb * b))
+        U[:, :L] = u.T
+        D = (U.reshape(m * nb, b) @ E).reshape(m, nb, n)  # each block's drive of the next block's start
+        W = np.empty((m, nb, b + n))
+        W[:, :, :b] = U.reshape(m, nb, b)
+        X = W[:, :, b:]  # start state of every block
+        x0 = np.zeros((m, n)) if zi is None else zi.T
+        r = 0
+        for (z, cplx), zb in zip(self.reps, self._zb):
+            if cplx:
+                c0 = x0[:, r] + 1j * x0[:, r + 1]
+                if nb > 1:
+                    rec = lfilter([1.0], [1.0, -zb], D[:, :-1, r] + 1j * D[:, :-1, r + 1], axis=1,
+                                  zi=(zb * c0)[:, None])[0]
+                    X[:, 1:, r], X[:, 1:, r + 1] = rec.real, rec.imag
+                X[:, 0, r], X[:, 0, r + 1] = c0.real, c0.imag
+                r += 2
+            else:
+                if nb > 1:
+                    X[:, 1:, r] = lfilter([1.0], [1.0, -zb.real], D[:, :-1, r], axis=1,
+                                          zi=(zb.real * x0[:, r])[:, None])[0]
+                X[:, 0, r] = x0[:, r]
+                r += 1
+        Z = (W.reshape(m * nb, b + n) @ K).reshape(m, nb * b, n)[:, :L]
+        zf = self.Ar @ Z[:, L - 1].T + np.outer(self.e, u[L - 1])
         return Z, zf
 
     def _powers(self, k0: int, L: int) -> np.ndarray | None:
         """Pr (L, n) with ``C A^k = Pr[k] @ Mflat``; None once every mode has decayed below 1e-20."""
-        rho = max(abs(z) for z, _ in self.reps)
-        if rho < 1 and k0 * np.log(max(rho, 1e-300)) < np.log(1e-20):
+        if self.decayed(k0):
             return None
-        k = np.arange(k0, k0 + L, dtype=float)
+        return self._powers_at(np.arange(k0, k0 + L))
+
+    def decayed(self, k0: int) -> bool:
+        """Every mode's ``|lam|^k0`` below 1e-20: the free response is zero from sample ``k0`` on."""
+        rho = max(abs(z) for z, _ in self.reps)
+        return bool(rho < 1 and k0 * np.log(max(rho, 1e-300)) < np.log(1e-20))
+
+    def _powers_at(self, t: np.ndarray) -> np.ndarray:
+        """``Ar^t e`` for the integer times ``t``: (len(t), n), real ``lam^t``, (Re, Im) of ``z^t``."""
+        k = np.asarray(t, dtype=float)
         cols = []
         for z, cplx in self.reps:
             if cplx:
@@ -142,8 +203,36 @@ class _Modal:
             elif z == 0:
                 cols.append((k == 0).astype(float))
             else:
-                cols.append(np.sign(z) ** np.arange(k0, k0 + L) * np.exp(k * np.log(abs(z))))
+                cols.append(np.sign(z) ** np.asarray(t) * np.exp(k * np.log(abs(z))))
         return np.column_stack(cols)
+
+    def _sample_maps(self, m: int, p: int) -> np.ndarray:
+        """``A (BLOCK, dim, dw)``: the per-sample vector ``v = [Z (input-major) | u | 1 | y | P]``
+        (dim = n m + m + 1 + p + n) of sample ``j`` of a block is ``A[j] @ w`` with the block vector
+        ``w = [u (b m, sample-major) | y (b p) | 1 | X (m n, the start state per input) | S (n, the
+        free response's start)]`` (dw = b (m + p) + 1 + m n + n) -- see :func:`_block_gram`."""
+        key = (m, p)
+        cache = self.__dict__.setdefault("_maps", {})
+        if key in cache:
+            return cache[key]
+        K, _ = self._blocks()
+        n, b = self.n, BLOCK
+        nm = n * m
+        iu, ione, iy, iP = nm, nm + m, nm + m + 1, nm + m + 1 + p
+        wy, wone, wx, ws = b * m, b * (m + p), b * (m + p) + 1, b * (m + p) + 1 + nm
+        A = np.zeros((b, iP + n, ws + n))
+        for j in range(b):
+            Kj = K[:, j * n : (j + 1) * n]  # (b + n, n): inputs, then start state -> states at j
+            for c in range(m):
+                A[j, c * n : (c + 1) * n, c : wy : m] = Kj[:b].T
+                A[j, c * n : (c + 1) * n, wx + c * n : wx + (c + 1) * n] = Kj[b:].T
+                A[j, iu + c, j * m + c] = 1.0
+            A[j, ione, wone] = 1.0
+            for c in range(p):
+                A[j, iy + c, wy + j * p + c] = 1.0
+            A[j, iP:, ws:] = Kj[b:].T
+        cache[key] = A
+        return A
 
     def regressors(self, u: np.ndarray, k0: int, zi, out: np.ndarray, bcols: slice, xcols: slice):
         """Write chunk regressors into ``out (L, p, w)``: x0 at ``xcols``, B at ``bcols`` in
@@ -154,7 +243,7 @@ class _Modal:
             Z, zf = self._filter(u, zi)
             for b in range(m):
                 s = bcols.start + b * n
-                out[:, :, s : s + n] = (Z[:, :, b] @ self.Mflat).reshape(L, p, n)
+                out[:, :, s : s + n] = (Z[b] @ self.Mflat).reshape(L, p, n)
             P = self._powers(k0, L)
             out[:, :, xcols] = 0.0 if P is None else (P @ self.Mflat).reshape(L, p, n)
             return zf
@@ -172,8 +261,8 @@ class _Modal:
         """C x_forced[k] for a chunk (L, p) and the carried state."""
         if self.ok:
             Z, zf = self._filter(u, zi)
-            Q = np.einsum("rij,jb->rbi", self.Mr, B).reshape(self.n * u.shape[1], self.p)
-            return Z.reshape(u.shape[0], -1) @ Q, zf
+            Q = np.einsum("rij,jb->bri", self.Mr, B)  # (m, n, p)
+            return sum(Z[b] @ Q[b] for b in range(u.shape[1])), zf
         x = np.zeros(self.n) if zi is None else zi
         y = np.empty((u.shape[0], self.p))
         for t in range(u.shape[0]):
@@ -474,13 +563,92 @@ def _syrk(G, X):
     return blas.dsyrk(1.0, X.T, beta=1.0, c=G, trans=0, lower=0, overwrite_c=1)
 
 
+def _block_gram(modal: _Modal, u: np.ndarray, y: np.ndarray, chunk: int) -> np.ndarray:
+    """``V = sum_k v_k v_k^T`` over a segment's samples, ``v_k = [Z_k (input-major) | u_k | 1 | y_k |
+    P_k]`` (modal states driven by each input, the sample, the modal powers of the free response).
+
+    The samples are taken in blocks of ``BLOCK``: every ``v_k`` of a block is a fixed linear map
+    of the block vector ``w = [the block's u and y | 1 | its start state per input | the free
+    response's start]`` (:meth:`_Modal._sample_maps`), so only the Gram matrix of the block vectors
+    is accumulated (one level-3 product over views of the samples, no per-sample states) and
+    ``V = sum_j A_j Omega A_j^T``.  The start states follow one recursion per mode over the blocks.
+    A last partial block is added sample by sample."""
+    n, b = modal.n, BLOCK
+    L_all, m = u.shape
+    p = y.shape[1]
+    K, _ = modal._blocks()
+    A = modal._sample_maps(m, p)
+    E = modal._E
+    nm = n * m
+    wx = b * (m + p) + 1
+    ws = wx + nm
+    dw = ws + n
+    # E (x) I_m: a block's inputs (sample-major) -> its drive of the next start state (input-major)
+    Ek = np.zeros((b * m, nm))
+    for c in range(m):
+        Ek[c::m, c * n : (c + 1) * n] = E
+    Om = np.zeros((dw, dw))  # with the free response's start
+    Om0 = np.zeros((ws, ws))  # chunks after it decayed
+    x0 = np.zeros(nm)
+    step = max(b, (int(chunk) // b) * b)
+    V = np.zeros((A.shape[1], A.shape[1]))
+    for k0 in range(0, L_all, step):
+        uc, yc = u[k0 : k0 + step], y[k0 : k0 + step]
+        L = uc.shape[0]
+        nb = L // b
+        X = np.empty((nb + 1, nm))  # start state of every block (and of the block after)
+        X[0] = x0
+        if nb:
+            Ub = np.ascontiguousarray(uc[: nb * b]).reshape(nb, b * m)
+            D = Ub @ Ek
+            r = 0
+            for (z, cplx), zb in zip(modal.reps, modal._zb):
+                if cplx:
+                    c0 = X[0, r::n] + 1j * X[0, r + 1 :: n]
+                    rec = lfilter([1.0], [1.0, -zb], D[:, r::n] + 1j * D[:, r + 1 :: n], axis=0,
+                                  zi=(zb * c0)[None])[0]
+                    X[1:, r::n], X[1:, r + 1 :: n] = rec.real, rec.imag
+                    r += 2
+                else:
+                    X[1:, r::n] = lfilter([1.0], [1.0, -zb.real], D[:, r::n], axis=0,
+                                          zi=(zb.real * X[0, r::n])[None])[0]
+                    r += 1
+            free = not modal.decayed(k0)
+            w = np.empty((nb, dw if free else ws))
+            w[:, : b * m] = Ub
+            w[:, b * m : wx - 1] = np.ascontiguousarray(yc[: nb * b]).reshape(nb, b * p)
+            w[:, wx - 1] = 1.0
+            w[:, wx:ws] = X[:nb]
+            if free:
+                w[:, ws:] = modal._powers_at(k0 + b * np.arange(nb))
+                Om = _syrk(Om, w)
+            else:
+                Om0 = _syrk(Om0, w)
+        x0 = X[nb]
+        rest = L - nb * b
+        if rest:  # the last partial block, sample by sample
+            w = np.zeros(dw)
+            w[: rest * m] = uc[nb * b :].ravel()
+            w[b * m : b * m + rest * p] = yc[nb * b :].ravel()
+            w[wx - 1] = 1.0
+            w[wx:ws] = x0
+            w[ws:] = modal._powers_at(np.array([k0 + nb * b]))[0]
+            v = A[:rest] @ w  # (rest, dim)
+            V += v.T @ v
+    Om = np.triu(Om) + np.triu(Om, 1).T
+    Om[:ws, :ws] += np.triu(Om0) + np.triu(Om0, 1).T
+    V += np.einsum("jad,de,jbe->ab", A, Om, A, optimize=True)
+    return V
+
+
 def _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk, per_output=False):
     """Gram matrix ``Phi^T Phi`` ((w, w), w = n + q + 1) of one segment's regressors [x0 | B | D | c | y];
     with ``per_output`` one per output, ``Phi_i^T Phi_i`` (p, w, w), whose sum it is.
 
     On the modal path the rows of ``Phi`` for output ``i`` are ``v_k^T T_i`` with
-    the per-sample vector ``v_k = [modal states, modal powers, u_k, 1, y_k]``, so
-    only ``V = sum_k v_k v_k^T`` is accumulated and ``G = sum_i T_i^T V T_i``."""
+    the per-sample vector ``v_k = [modal states, u_k, 1, y_k, modal powers]``, so
+    only ``V = sum_k v_k v_k^T`` is accumulated and ``G = sum_i T_i^T V T_i``; the powers (the
+    free response) only over the chunks before every mode has decayed."""
     w = n + q + 1
     if not (modal.ok and np.max(np.abs(modal.Mr)) < 1e4 * max(1.0, np.max(np.abs(modal.C)))):
         if per_output:
@@ -494,31 +662,17 @@ def _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk, per_o
             G = _syrk(G, rows)
         return np.triu(G) + np.triu(G, 1).T
     nm = n * m
-    iP, iu, ione, iy = nm, nm + n, nm + n + m, nm + n + m + 1
-    dim = iy + p
-    V = np.zeros((dim, dim))
-    zi = None
-    for k0 in range(0, u.shape[0], chunk):
-        uc, yc = u[k0 : k0 + chunk], y[k0 : k0 + chunk]
-        L = uc.shape[0]
-        v = np.empty((L, dim))
-        Z, zi = modal._filter(uc, zi)
-        v[:, :nm] = Z.reshape(L, nm)
-        P = modal._powers(k0, L)
-        v[:, iP:iu] = 0.0 if P is None else P
-        v[:, iu:ione] = uc
-        v[:, ione] = 1.0
-        v[:, iy:] = yc
-        V = _syrk(V, v)
-    V = np.triu(V) + np.triu(V, 1).T
+    iu, ione, iy, iP = nm, nm + m, nm + m + 1, nm + m + 1 + p  # v = [Z (input-major) | u | 1 | y | P]
+    dim = iP + n
+    V = _block_gram(modal, u, y, chunk)
     G = np.zeros((p, w, w) if per_output else (w, w))
     Mr = modal.Mr  # (n, p, n): [r, i, j]
     b0 = n + offs["B"].start
     for i in range(p):
         T = np.zeros((dim, w))
-        T[iP:iu, :n] = Mr[:, i, :]
+        T[iP:, :n] = Mr[:, i, :]
         for b in range(m):
-            T[b : nm : m, b0 + b * n : b0 + (b + 1) * n] = Mr[:, i, :]
+            T[b * n : (b + 1) * n, b0 + b * n : b0 + (b + 1) * n] = Mr[:, i, :]
         if not d_zero:
             T[iu:ione, n + offs["D"].start + i * m : n + offs["D"].start + (i + 1) * m] = np.eye(m)
         if intercept:

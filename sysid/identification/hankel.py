@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
+from scipy.linalg import blas
 
 DEFAULT_CHUNK = 16384
 
@@ -177,9 +178,8 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bo
         if J == 0:
             continue
         J_total += J
-        F, w = _lagged_products(u, y, s)
+        F, w, total = _lagged_products(u, y, s, with_sums=True)
         if constant:  # sum of w_t over a <= t < a + J, for each block row a
-            total = w.sum(axis=0)
             head = np.vstack([np.zeros((1, q)), np.cumsum(w[:s], axis=0)])  # sum_{t<a}
             tail = np.vstack([np.cumsum(w[N - s :][::-1], axis=0)[::-1], np.zeros((1, q))])  # sum_{t>=N-s+j}
             for a in range(s):
@@ -229,16 +229,19 @@ def _window_blocks(F: np.ndarray, w: np.ndarray, J: int, s: int) -> np.ndarray:
     return G4.reshape(s * q, s * q)
 
 
-def _lagged_products(u: np.ndarray, y: np.ndarray, s: int):
+def _lagged_products(u: np.ndarray, y: np.ndarray, s: int, with_sums: bool = False):
     """``F[d] = sum_{t=0}^{N-1-d} w_t w_{t+d}^T`` for ``0 <= d < s`` with ``w_t = [u_t; y_t]``.
 
-    Two matrix products on the samples folded into blocks of ``s`` (zero padded):
-    lag pairs inside a block come from ``Y^T Y``, pairs straddling consecutive
-    blocks from ``Y[:-1]^T Y[1:]``; level-3 BLAS, no copies of the windows.
+    The samples are folded into blocks of ``s`` (zero padded), rows ``Y_k``: lag pairs inside a
+    block come from ``Y^T Y`` (its upper triangle, one ``syrk``), pairs straddling consecutive
+    blocks from the strictly lower block triangle of ``Y[:-1]^T Y[1:]`` (products of halves,
+    :func:`_lower_blocks`); level-3 BLAS, no copies of the windows, about half the flops of two
+    full products.
 
     Returns
     -------
-    F : ndarray (s, q, q);  w : ndarray (N, q), a view of the samples
+    F : ndarray (s, q, q);  w : ndarray (N, q), a view of the samples;
+    with ``with_sums``, also ``sum_t w_t`` (q,)
     """
     N, m = u.shape
     q = m + y.shape[1]
@@ -247,14 +250,35 @@ def _lagged_products(u: np.ndarray, y: np.ndarray, s: int):
     pad[:N, :m] = u
     pad[:N, m:] = y
     Y = pad.reshape(T, s * q)
-    G0 = (Y.T @ Y).reshape(s, q, s, q)
-    G1 = (Y[:-1].T @ Y[1:]).reshape(s, q, s, q)
-    a = np.arange(s)[None, :]
-    d = np.arange(s)[:, None]
-    inside = a + d < s
-    b = np.where(inside, a + d, a + d - s)
-    F = np.where(inside[:, :, None, None], G0[a, :, b, :], G1[a, :, b, :]).sum(axis=1)
+    G0 = blas.dsyrk(1.0, Y.T, trans=0, lower=0)  # upper triangle of Y^T Y (blocks b >= a)
+    G1 = np.zeros((s * q, s * q))
+    _lower_blocks(Y[:-1], Y[1:], q, 0, s, G1)  # blocks b < a of Y[:-1]^T Y[1:]
+    G0 = G0.reshape(s, q, s, q)
+    G1 = G1.reshape(s, q, s, q)
+    F = np.empty((s, q, q))
+    for d in range(s):
+        a = np.arange(s - d)
+        b = np.arange(s - d, s)
+        F[d] = G0[a, :, a + d, :].sum(axis=0) + G1[b, :, b + d - s, :].sum(axis=0)
+    F[0] = np.triu(F[0]) + np.triu(F[0], 1).T  # diagonal blocks: only their upper triangles are formed
+    if with_sums:
+        return F, pad[:N], Y.sum(axis=0).reshape(s, q).sum(axis=0)
     return F, pad[:N]
+
+
+def _lower_blocks(X: np.ndarray, Z: np.ndarray, q: int, lo: int, hi: int, out: np.ndarray) -> None:
+    """Blocks ``(a, b)``, ``lo <= b < a < hi``, of ``X^T Z`` (blocks of ``q`` columns) into ``out``:
+    the square of the lower half rows and upper half columns, then each half recursively (small
+    ranges whole)."""
+    if hi - lo < 2:
+        return
+    if hi - lo <= 4:
+        out[lo * q : hi * q, lo * q : hi * q] = X[:, lo * q : hi * q].T @ Z[:, lo * q : hi * q]
+        return
+    mid = (lo + hi) // 2
+    out[mid * q : hi * q, lo * q : mid * q] = X[:, mid * q : hi * q].T @ Z[:, lo * q : mid * q]
+    _lower_blocks(X, Z, q, lo, mid, out)
+    _lower_blocks(X, Z, q, mid, hi, out)
 
 
 def gram_factor(G: np.ndarray):

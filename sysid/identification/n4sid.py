@@ -957,7 +957,14 @@ def _real_array(a, source: str, what: str = "") -> np.ndarray:
 
 
 def _first_nonfinite(a: np.ndarray):
-    """``(sample, channel)`` of the first NaN/inf of a 2-D array, or None."""
+    """``(sample, channel)`` of the first NaN/inf of a 2-D array, or None.
+
+    A finite sum proves every value finite (NaN and inf propagate into it), in one reduction and
+    without a boolean copy of the array; only a sum that is not finite (a NaN, an inf, or finite
+    values summing past the largest float) is searched."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        if np.isfinite(np.sum(a)):
+            return None
     bad = ~np.isfinite(a)
     return tuple(int(i) for i in np.argwhere(bad)[0]) if bad.any() else None
 
@@ -972,8 +979,15 @@ def _sample_period(dt, source: str, what: str = "") -> float:
 def _input_spread(segs) -> tuple[np.ndarray, float]:
     """``(largest peak-to-peak of each input over the segments (m,), largest |u|)``: what the
     excitation check needs, and what merges over logs (elementwise max)."""
-    spread = np.max([np.ptp(np.asarray(s.u, float), axis=0) for s in segs], axis=0)
-    return spread, max(float(np.abs(s.u).max()) for s in segs)
+    m = np.shape(segs[0].u)[1]
+    spread, umax = np.zeros(m), 0.0
+    for s in segs:
+        u = np.asarray(s.u)
+        for j in range(m):  # column by column: a reduction over axis 0 of (N, 3) is 20x slower
+            hi, lo = float(u[:, j].max()), float(u[:, j].min())
+            spread[j] = max(spread[j], hi - lo)
+            umax = max(umax, abs(hi), abs(lo))
+    return spread, umax
 
 
 def _check_excitation(names, spread, m: int, p: int) -> None:

@@ -39,7 +39,9 @@ def c2d_zoh(A, B, dt):
 def d2c_zoh(Ad, Bd, dt, *, source="model"):
     """Exact inverse of zero-order hold via the logarithm of the augmented matrix.
 
-    ``logm([[Ad, Bd], [0, I]]) / dt = [[A, B], [0, 0]]``.  A discrete eigenvalue
+    ``logm([[Ad, Bd], [0, I]]) / dt = [[A, B], [0, 0]]``, through the eigenvectors of ``Ad`` when
+    they are well conditioned (:data:`EIGENVECTOR_CONDITION`: the same result to about 1e-13, at
+    a fraction of the cost), else by :func:`scipy.linalg.logm`.  A discrete eigenvalue
     on the closed negative real axis (or at 0) has no real logarithm: the model
     cannot come from sampling any real continuous system and is refused.
 
@@ -60,7 +62,11 @@ def d2c_zoh(Ad, Bd, dt, *, source="model"):
     Ad = np.asarray(Ad, float)
     Bd = np.asarray(Bd, float)
     n, m = Bd.shape
-    check_real_log(Ad, source=source)
+    lam, V = np.linalg.eig(Ad)
+    _refuse_negative_real(lam, source)
+    fast = _log_by_eigenvectors(lam, V, Bd)
+    if fast is not None:
+        return fast[0] / dt, fast[1] / dt
     M = np.eye(n + m)
     M[:n, :n] = Ad
     M[:n, n:] = Bd
@@ -71,6 +77,32 @@ def d2c_zoh(Ad, Bd, dt, *, source="model"):
         L = L.real
     L = L / dt
     return L[:n, :n], L[:n, n:]
+
+
+EIGENVECTOR_CONDITION = 1e3
+"""Largest condition number of ``Ad``'s eigenvectors for which :func:`d2c_zoh` takes the logarithm
+through them (agreeing with :func:`scipy.linalg.logm` of the augmented matrix to about 1e-13,
+relative); beyond it (nearly repeated or defective eigenvalues) ``logm`` itself."""
+
+
+def _log_by_eigenvectors(lam, V, Bd):
+    """``(log Ad, phi(Ad) Bd)`` with ``phi(z) = log(z) / (z - 1)`` (``phi(1) = 1``) from
+    ``Ad = V diag(lam) V^-1``: the blocks of ``logm([[Ad, Bd], [0, I]])``, since ``Bd = dt
+    (Ad - I) (log Ad)^-1 Bc`` for the continuous ``Bc``.  None when the eigenvectors are too
+    ill-conditioned (:data:`EIGENVECTOR_CONDITION`) or the result is not real."""
+    if not np.all(np.isfinite(V)) or np.linalg.cond(V) > EIGENVECTOR_CONDITION:
+        return None
+    Vi = np.linalg.inv(V)
+    d = lam.astype(complex) - 1.0
+    lg = np.log1p(d)
+    small = np.abs(d) < 1e-6
+    phi = np.where(small, 1.0 - d / 2 + d * d / 3, lg / np.where(small, 1.0, d))
+    L = (V * lg) @ Vi
+    W = (V * phi) @ (Vi @ Bd)
+    scale = max(1e-300, float(np.max(np.abs(L), initial=0.0)), float(np.max(np.abs(W), initial=0.0)))
+    if max(float(np.max(np.abs(L.imag), initial=0.0)), float(np.max(np.abs(W.imag), initial=0.0))) > 1e-10 * scale:
+        return None
+    return L.real, W.real
 
 
 def enforce_stability(A, *, margin: float = 1e-6):
@@ -224,7 +256,11 @@ def check_real_log(Ad, *, source="model") -> None:
     """Refuse a discrete ``Ad`` with an eigenvalue on the closed negative real axis (no real
     logarithm: no continuous model samples to it by zero-order hold); the eigenvalue test of
     :func:`d2c_zoh` without the logarithm itself (what scoring many candidates needs)."""
-    lam = np.linalg.eigvals(np.asarray(Ad, float))
+    _refuse_negative_real(np.linalg.eigvals(np.asarray(Ad, float)), source)
+
+
+def _refuse_negative_real(lam, source) -> None:
+    """The refusal of :func:`check_real_log` from the eigenvalues ``lam``."""
     bad = [z for z in lam if abs(z.imag) <= 1e-9 * max(1.0, abs(z)) and z.real <= 0]
     if bad:
         raise IdentificationError(

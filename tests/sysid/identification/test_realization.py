@@ -5,8 +5,10 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
+import scipy.linalg
 
 from sysid.errors import IdentificationError
+from sysid.identification import realization
 from sysid.identification.realization import (
     c2d_zoh,
     cb_zero_constraint,
@@ -27,6 +29,46 @@ def test_inverse_zoh_round_trip(paper_model):
     Ac, Bc = d2c_zoh(Ad, Bd, DT)
     np.testing.assert_allclose(Ac, A, atol=1e-9)
     np.testing.assert_allclose(Bc, B, atol=1e-9)
+
+
+def _logm_d2c(Ad, Bd, dt):
+    """The definition: the logarithm of the augmented matrix, by scipy's logm."""
+    n, m = Bd.shape
+    M = np.eye(n + m)
+    M[:n, :n], M[:n, n:] = Ad, Bd
+    L = scipy.linalg.logm(M).real / dt
+    return L[:n, :n], L[:n, n:]
+
+
+@pytest.mark.parametrize("spread", [1.0, 30.0, 300.0])
+def test_inverse_zoh_through_eigenvectors_equals_the_matrix_logarithm(rng, spread):
+    # modes as identified at 120 Hz (pairs, a slow and a fast real one), in bases of growing
+    # eigenvector condition number up to the eigenvector route's limit
+    s = np.array([-1 + 2j, -1 - 2j, -3 + 5j, -3 - 5j, -0.5, -8.0])
+    for _ in range(10):
+        U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+        W, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+        T = U @ np.diag(np.logspace(0, np.log10(spread), 6)) @ W
+        Acs = np.zeros((6, 6))
+        Acs[:2, :2] = [[-1, -2], [2, -1]]
+        Acs[2:4, 2:4] = [[-3, -5], [5, -3]]
+        Acs[4, 4], Acs[5, 5] = s[4].real, s[5].real
+        Ad, Bd = c2d_zoh(T @ Acs @ np.linalg.inv(T), rng.normal(size=(6, 3)), DT)
+        assert np.linalg.cond(np.linalg.eig(Ad)[1]) < realization.EIGENVECTOR_CONDITION
+        Ac, Bc = d2c_zoh(Ad, Bd, DT)
+        Ac_ref, Bc_ref = _logm_d2c(Ad, Bd, DT)
+        assert np.abs(Ac - Ac_ref).max() <= 1e-12 * np.abs(Ac_ref).max()
+        assert np.abs(Bc - Bc_ref).max() <= 1e-12 * np.abs(Bc_ref).max()
+
+
+def test_inverse_zoh_of_a_defective_matrix_takes_the_matrix_logarithm():
+    # a double integrator-like Jordan block (one eigenvector): the logarithm is still exact
+    A = np.array([[-2.0, 1.0], [0.0, -2.0]])
+    Ad, Bd = c2d_zoh(A, np.array([[0.0], [1.0]]), DT)
+    Ac, Bc = d2c_zoh(Ad, Bd, DT)
+    np.testing.assert_allclose(Ac, A, atol=1e-9)
+    np.testing.assert_allclose(Bc, [[0.0], [1.0]], atol=1e-9)
+    np.testing.assert_allclose(np.hstack([Ac, Bc]), np.hstack(_logm_d2c(Ad, Bd, DT)), atol=1e-12)
 
 
 def test_inverse_zoh_refuses_negative_real_eigenvalue():
