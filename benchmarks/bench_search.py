@@ -8,9 +8,10 @@ delay, and ``order='auto'`` on a 1M-sample record.
   defaults (decoupled, horizon 0.5 s) with ``order='auto'``, against the order it chose given.
 
 Each run is its own process with ``SYSID_BLAS_THREADS=1``; wall and CPU time, the child's peak
-resident memory (VmHWM, as bench_n4sid reads it) and the choices; the load average beside them (shared machine).
+resident memory (VmHWM, as bench_n4sid reads it) and the choices; the load average beside them (shared machine),
+and the code measured: the git revision and the files of the package that differ from it (a shared working tree).
 
-    .venv/bin/python -m benchmarks.bench_search [--only delay|order] [--out FILE]
+    .venv/bin/python -m benchmarks.bench_search [--only delay|order] [--samples N] [--out FILE]
 """
 
 from __future__ import annotations
@@ -78,7 +79,18 @@ def _run(kind: str, data: Path, option: str) -> dict:
     return row
 
 
-def benchmark(only=None, out: Path | None = RESULTS) -> dict:
+def _code() -> dict:
+    """The revision measured and the package files that differ from it (uncommitted work is measured too)."""
+    def git(*args):
+        proc = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True)
+        return proc.stdout.strip() if proc.returncode == 0 else None
+
+    changed = git("status", "--porcelain", "--", "sysid", "benchmarks")
+    return {"revision": git("rev-parse", "--short", "HEAD"),
+            "modified": None if changed is None else sorted(line[3:] for line in changed.splitlines())}
+
+
+def benchmark(only=None, out: Path | None = RESULTS, samples: int = ORDER_SAMPLES) -> dict:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_search_") as tmp:
         if only in (None, "delay"):
@@ -92,7 +104,7 @@ def benchmark(only=None, out: Path | None = RESULTS) -> dict:
         if only in (None, "order"):
             from benchmarks.bench_n4sid import make_record
 
-            u, y = make_record(ORDER_SAMPLES, np.random.default_rng([2026, ORDER_SAMPLES]))
+            u, y = make_record(samples, np.random.default_rng([2026, samples]))
             data = Path(tmp) / "order.npz"
             np.savez(data, u=u, y=y)
             auto = _run("order", data, "auto")
@@ -104,7 +116,8 @@ def benchmark(only=None, out: Path | None = RESULTS) -> dict:
         if len(pair) == 2:
             ratios[kind] = {"auto_over_given_wall": pair[0]["wall_s"] / pair[1]["wall_s"],
                             "auto_over_given_cpu": pair[0]["cpu_s"] / pair[1]["cpu_s"]}
-    doc = {"benchmark": "search", "blas_threads": 1, "cpus": os.cpu_count(), "results": rows, "ratios": ratios}
+    doc = {"benchmark": "search", "blas_threads": 1, "cpus": os.cpu_count(), "code": _code(),
+           "order_samples": samples if only in (None, "order") else None, "results": rows, "ratios": ratios}
     print(json.dumps(ratios))
     if out is not None:
         from sysid.atomic import write_json
@@ -117,6 +130,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", choices=("delay", "order"))
     ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--samples", type=int, default=ORDER_SAMPLES, help="samples of the order search's record")
     ap.add_argument("--child", choices=("delay", "order"), help=argparse.SUPPRESS)
     ap.add_argument("--data", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--option", help=argparse.SUPPRESS)
@@ -124,7 +138,7 @@ def main(argv=None) -> int:
     if args.child:
         print(json.dumps(child(args.child, args.data, args.option)))
         return 0
-    benchmark(args.only, args.out)
+    benchmark(args.only, args.out, args.samples)
     return 0
 
 
