@@ -113,84 +113,19 @@ def heldout_fit(A, B, C, D, c, u, y) -> np.ndarray:
             y_hat[i] -= lfilter([0.0, hi, hr * z.imag - hi * z.real], den, gi)
     rho = float(np.max(np.abs(lam)))
     K = N if rho >= 1.0 else 1 if rho == 0.0 else min(N, int(np.ceil(np.log(HELDOUT_DECAY) / np.log(rho))) + 1)
-    k = np.arange(K)
-    powers = np.where(k[:, None] == 0, 1.0 + 0j, lam[None, :] ** k[:, None])  # (K, n); 0^0 = 1
-    O = np.real(np.einsum("ka,ia,aj->kij", powers, H, Vi))  # C A^k (K, p, n)
-    x0, *_ = np.linalg.lstsq(O.reshape(-1, n), (y[:K] - y_hat[:, :K].T).reshape(-1), rcond=1e-12)
+    k = np.arange(K, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        powers = np.exp(k[:, None] * np.log(lam.astype(complex))[None, :])  # (K, n): lam^k
+    powers[:, lam == 0] = (k == 0)[:, None]
+    O = np.real((powers[:, None, :] * H[None]) @ Vi)  # C A^k (K, p, n)
+    yT = np.ascontiguousarray(y.T)
+    x0, *_ = np.linalg.lstsq(O.reshape(-1, n), (yT[:, :K] - y_hat[:, :K]).T.reshape(-1), rcond=1e-12)
     y_hat[:, :K] += (O @ x0).T
-    return nrmse_fit(y, y_hat.T)
-
-
-def factor_bdc(sub, A, C, *, d_zero: bool = True, constraints=None):
-    """``(B, D, c)`` of a candidate ``(A, C)`` from the subspace step's triangular factor alone (MOESP).
-
-    The future outputs of the block-Hankel data are ``Y_f = Gamma X_f + H U_f`` (``H`` the
-    block-Toeplitz matrix of ``D``, ``C B``, ``C A B``, ..., and ``c`` in every block row for the
-    constant row when offsets are estimated).  ``Gamma_perp^T`` (orthonormal rows annihilating the
-    observability matrix ``Gamma`` of order ``n``) removes the state, and the future and past inputs
-    are instruments, so ``(B, D, c)`` minimise ``|| Gamma_perp^T (L_yf - H(B, D, c) L_uf) ||_F`` on
-    the factor's rows ``L_yf``, ``L_uf``: a least-squares problem of the factor's size, whatever the
-    number of samples (no pass over the data).  Consistent for open-loop data (the references drive
-    the position loop), but not the simulation least squares of
-    :func:`sysid.identification.bdx0.fit_bdx0`: what it is for is scoring candidate orders cheaply.
-
-    Parameters
-    ----------
-    sub : sysid.identification.subspace.Subspace, the factor ``A`` and ``C`` were taken from
-    A : (n, n), C : (p, n), the candidate (``A`` possibly stabilised)
-    d_zero : bool, fix ``D = 0``
-    constraints : list of ``(E_B, E_D or None, f)`` or None, linear equalities
-        ``E_B vec(B) + E_D vec(D) = f`` (row-major vec), as :func:`sysid.identification.bdx0.fit_bdx0`
-
-    Returns
-    -------
-    B : (n, m), D : (p, m), c : (p,) (zeros without a constant row)
-    """
-    L, i, m, p, const = sub.L, sub.i, sub.m, sub.p, sub.constant
-    n = A.shape[0]
-    uf, yf = sub.rows["uf"], sub.rows["yf"]
-    Q, _ = np.linalg.qr(sub.gamma(n), mode="complete")
-    Gp = Q[:, n:].T  # (q, p i): Gamma_perp^T
-    q = Gp.shape[0]
-    Luf, rhs = L[uf, : uf.stop], Gp @ L[yf, : uf.stop]  # (m i + const, w), (q, w)
-    # Psi[s] = Gamma_perp^T Phi_s: column (s, b) of H is Phi_s [B[:, b]; D[:, b]]
-    Gb = Gp.reshape(q, i, p).transpose(1, 0, 2)  # (i, q, p): the block columns of Gamma_perp^T
-    O = np.empty((max(i - 1, 1), p, n))
-    O[0] = C
-    for t in range(1, i - 1):
-        O[t] = O[t - 1] @ A
-    Psi = np.zeros((i, q, n + p))
-    for s in range(i):
-        for r in range(s + 1, i):
-            Psi[s, :, :n] += Gb[r] @ O[r - s - 1]
-        Psi[s, :, n:] = Gb[s]
-    nB, nD = n * m, 0 if d_zero else p * m
-    X = np.zeros((Luf.shape[1], q, nB + nD + (p if const else 0)))
-    for b in range(m):
-        rows = Luf[b : m * i : m]  # (i, w): input b at every future sample
-        Xb = np.einsum("st,sak->tak", rows, Psi)  # (w, q, n + p)
-        X[:, :, [j * m + b for j in range(n)]] = Xb[:, :, :n]
-        if not d_zero:
-            X[:, :, [nB + k * m + b for k in range(p)]] = Xb[:, :, n:]
-    if const:
-        X[:, :, nB + nD :] = np.einsum("t,ak->tak", Luf[m * i], Gb.sum(axis=0))
-    X = X.reshape(-1, X.shape[2])
-    r = rhs.T.reshape(-1)
-    if constraints:
-        E = np.vstack([np.hstack([EB, np.zeros((EB.shape[0], nD)) if ED is None or not nD else ED,
-                                  np.zeros((EB.shape[0], X.shape[1] - nB - nD))]) for EB, ED, _ in constraints])
-        f = np.concatenate([np.asarray(f, float) for _, _, f in constraints])
-        theta_p, *_ = np.linalg.lstsq(E, f, rcond=1e-12)
-        _, sv, Vt = np.linalg.svd(E)
-        N = Vt[int(np.sum(sv > 1e-10 * max(sv.max(), 1e-300))) :].T
-        z, *_ = np.linalg.lstsq(X @ N, r - X @ theta_p, rcond=1e-12)
-        theta = theta_p + N @ z
-    else:
-        theta, *_ = np.linalg.lstsq(X, r, rcond=1e-12)
-    B = theta[:nB].reshape(n, m)
-    D = np.zeros((p, m)) if d_zero else theta[nB : nB + nD].reshape(p, m)
-    c = theta[nB + nD :] if const else np.zeros(p)
-    return B, D, c
+    # nrmse_fit on the (p, N) rows
+    e = np.linalg.norm(yT - y_hat, axis=1)
+    d = np.linalg.norm(yT - yT.mean(axis=1, keepdims=True), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(d > 0, 100.0 * (1.0 - e / np.where(d > 0, d, 1.0)), np.nan)
 
 
 def aic(residual_ss: float, n_values: int, n_params: int) -> float:

@@ -1,5 +1,4 @@
-"""Cheap candidate scoring (issue 28 item 3): the held-out fit from one recursion per mode, and
-(B, D, c) of a candidate from the subspace factor alone."""
+"""Cheap candidate scoring (issue 28 item 3): the held-out fit from one recursion per mode."""
 
 from __future__ import annotations
 
@@ -7,10 +6,7 @@ import numpy as np
 import pytest
 
 from sysid.identification.bdx0 import fitted_response
-from sysid.identification.hankel import hankel_factor
-from sysid.identification.order import factor_bdc, heldout_fit, nrmse_fit
-from sysid.identification.realization import dc_gain_constraint
-from sysid.identification.subspace import Subspace
+from sysid.identification.order import heldout_fit, nrmse_fit
 
 
 def _system(rng, n, m, p, rho=0.97, complex_modes=True):
@@ -56,43 +52,6 @@ def test_a_zero_mode_and_a_defective_matrix_are_scored_as_the_fitted_response(rn
         y = _simulate(A, B, C, D, c, u, [1.0, -1.0]) + 0.1 * rng.normal(size=(500, 1))
         np.testing.assert_allclose(heldout_fit(A, B, C, D, c, u, y),
                                    nrmse_fit(y, fitted_response(A, B, C, D, c, u, y)[1]), rtol=0, atol=1e-9)
-
-
-def _factor_data(rng, A, B, C, D, c, N=4000, horizon=8, segments=2):
-    segs = []
-    for _ in range(segments):
-        u = rng.normal(size=(N, B.shape[1]))
-        segs.append((u, _simulate(A, B, C, D, c, u, rng.normal(size=A.shape[0]))))
-    L, _, _ = hankel_factor(segs, horizon, method="qr", constant=True)
-    return Subspace(L, horizon, B.shape[1], C.shape[0], "moesp", constant=True)
-
-
-def _markov(A, B, C, k=6):
-    return np.array([C @ np.linalg.matrix_power(A, t) @ B for t in range(k)])
-
-
-@pytest.mark.parametrize("d_zero", [True, False])
-def test_the_factor_gives_the_markov_parameters_of_noise_free_data(rng, d_zero):
-    A, B, C = _system(rng, 3, 2, 2, 0.9)
-    D = np.zeros((2, 2)) if d_zero else rng.normal(size=(2, 2))
-    c = np.array([0.4, -1.2])
-    sub = _factor_data(rng, A, B, C, D, c)
-    A_, C_ = sub.ac(3)  # another basis: only basis-free quantities are compared
-    B_, D_, c_ = factor_bdc(sub, A_, C_, d_zero=d_zero)
-    np.testing.assert_allclose(_markov(A_, B_, C_), _markov(A, B, C), rtol=0, atol=1e-7)
-    np.testing.assert_allclose(D_, D, rtol=0, atol=1e-7)
-    np.testing.assert_allclose(c_, c, rtol=0, atol=1e-7)
-
-
-def test_the_factor_solution_keeps_the_constraints(rng):
-    A, B, C = _system(rng, 2, 1, 1, 0.9)
-    D, c = np.zeros((1, 1)), np.array([0.3])
-    sub = _factor_data(rng, A, B, C, D, c)
-    A_, C_ = sub.ac(2)
-    dc = C_ @ np.linalg.solve(np.eye(2) - A_, factor_bdc(sub, A_, C_)[0])
-    assert abs(dc[0, 0] - 1.0) > 1e-3  # the data's gain is not 1: the constraint has work to do
-    B_, _, _ = factor_bdc(sub, A_, C_, constraints=[dc_gain_constraint(A_, C_, np.eye(1), with_d=False)])
-    np.testing.assert_allclose(C_ @ np.linalg.solve(np.eye(2) - A_, B_), [[1.0]], rtol=0, atol=1e-10)
 
 
 def test_candidates_scored_without_a_criterion_report_no_aic_choice():
