@@ -637,7 +637,9 @@ def _block_gram(modal: _Modal, u: np.ndarray, y: np.ndarray, chunk: int) -> np.n
             V += v.T @ v
     Om = np.triu(Om) + np.triu(Om, 1).T
     Om[:ws, :ws] += np.triu(Om0) + np.triu(Om0, 1).T
-    V += np.einsum("jad,de,jbe->ab", A, Om, A, optimize=True)
+    b_, dim, _ = A.shape
+    AO = (A.reshape(b_ * dim, dw) @ Om).reshape(b_, dim, dw)  # A_j Omega
+    V += AO.transpose(1, 0, 2).reshape(dim, b_ * dw) @ A.transpose(0, 2, 1).reshape(b_ * dw, dim)
     return V
 
 

@@ -208,16 +208,18 @@ def _window_blocks(F: np.ndarray, w: np.ndarray, J: int, s: int) -> np.ndarray:
     ``F[d]`` minus the pairs before ``a`` (head) and from ``a + J`` on (tail),
     both from the first / last ``2s`` samples only."""
     N, q = w.shape
-    P = np.zeros((N + 2 * s, q))
-    P[:N] = w
+    P = np.zeros((2 * s, q))  # the first 2s samples (zero padded)
+    P[: min(N, 2 * s)] = w[: 2 * s]
     t = np.arange(s)[:, None] + np.arange(s)[None, :]  # t + d
     # head[a, d] = sum_{t<a} w_t w_{t+d}^T
     O = np.einsum("tq,tdr->tdqr", P[:s], P[t])
     head = np.concatenate([np.zeros((1, s, q, q)), np.cumsum(O, axis=0)[:-1]])
-    # tail[a, d] = sum_{t>=a+J} w_t w_{t+d}^T, over the last 2s samples
+    # tail[a, d] = sum_{t>=a+J} w_t w_{t+d}^T, over the last 2s samples (zero padded after the end)
     t0 = max(0, N - 2 * s)
-    loc = np.arange(t0, N)
-    E = np.einsum("tq,tdr->tdqr", P[loc], P[loc[:, None] + np.arange(s)[None, :]])
+    Pt = np.zeros((N - t0 + s, q))
+    Pt[: N - t0] = w[t0:]
+    loc = np.arange(N - t0)
+    E = np.einsum("tq,tdr->tdqr", Pt[loc], Pt[loc[:, None] + np.arange(s)[None, :]])
     R = np.concatenate([np.cumsum(E[::-1], axis=0)[::-1], np.zeros((1, s, q, q))])
     a_idx, b_idx = np.triu_indices(s)
     d_idx = b_idx - a_idx

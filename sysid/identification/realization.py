@@ -171,10 +171,69 @@ def kalman_gain(A, C, cov):
     w = np.maximum(w, 1e-12 * max(w.max(), 1e-300))
     cov = (V * w) @ V.T
     Q, S, R = cov[:n, :n], cov[:n, n:], cov[n:, n:]
-    P = sla.solve_discrete_are(A.T, C.T, Q, R, s=S)
+    P = _filter_riccati_doubling(A, C, Q, R, S)
+    if P is None:
+        P = sla.solve_discrete_are(A.T, C.T, Q, R, s=S)
     Re = C @ P @ C.T + R
     K = np.linalg.solve(Re.T, (A @ P @ C.T + S).T).T
     return K, (Re + Re.T) / 2
+
+
+def _filter_riccati_doubling(A, C, Q, R, S, *, iterations: int = 64):
+    """The stabilising solution ``P`` of the filter Riccati equation
+    ``P = A P A^T - (A P C^T + S)(R + C P C^T)^-1 (A P C^T + S)^T + Q`` by the structure-preserving
+    doubling algorithm (the cross term removed first; each step doubles the Riccati iterations it
+    stands for), or None when it does not converge, the result does not solve the equation to
+    1e-10 relative, or the filter it gives is not stable (then the caller takes scipy's
+    Schur-vector solver).  A few products of ``n x n`` matrices instead of a generalized Schur
+    decomposition of the ``(2n + p)`` pencil and its checks."""
+    n = A.shape[0]
+    try:
+        Rs = np.linalg.cholesky(R)
+    except np.linalg.LinAlgError:
+        return None
+    Ri_C = sla.cho_solve((Rs, True), C)  # R^-1 C
+    Ri_St = sla.cho_solve((Rs, True), S.T)  # R^-1 S^T
+    Ak = (A - S @ Ri_C).T  # the control form: a = A^T, b = C^T, cross term removed
+    Gk = C.T @ Ri_C
+    Hk = Q - S @ Ri_St
+    Hk = (Hk + Hk.T) / 2
+    eye = np.eye(n)
+    with np.errstate(over="ignore", invalid="ignore"):  # diverging (no stabilising solution): None
+        try:
+            return _doubling(A, C, Q, R, S, Ak, Gk, Hk, eye, iterations)
+        except np.linalg.LinAlgError:
+            return None
+
+
+def _doubling(A, C, Q, R, S, Ak, Gk, Hk, eye, iterations):
+    """The doubling steps of :func:`_filter_riccati_doubling` and the checks of their result."""
+    for _ in range(iterations):
+        W = eye + Gk @ Hk
+        WA = np.linalg.solve(W, Ak)
+        WG = np.linalg.solve(W, Gk)
+        H_next = Hk + Ak.T @ Hk @ WA
+        Gk, Ak = Gk + Ak @ WG @ Ak.T, Ak @ WA
+        H_next = (H_next + H_next.T) / 2
+        Gk = (Gk + Gk.T) / 2
+        done = np.max(np.abs(H_next - Hk)) <= 1e-14 * max(np.max(np.abs(H_next)), 1e-300)
+        Hk = H_next
+        if not np.all(np.isfinite(Hk)):
+            return None
+        if done:
+            break
+    else:
+        return None
+    P = Hk
+    Re = R + C @ P @ C.T
+    M = A @ P @ C.T + S
+    res = A @ P @ A.T - P - M @ np.linalg.solve(Re, M.T) + Q
+    if np.max(np.abs(res)) > 1e-10 * max(np.max(np.abs(P)), np.max(np.abs(Q)), 1e-300):
+        return None
+    K = np.linalg.solve(Re.T, M.T).T
+    if np.max(np.abs(np.linalg.eigvals(A - K @ C))) >= 1.0:
+        return None
+    return P
 
 
 def derivative_basis(A, C, *, tol: float = 1e-9):

@@ -118,6 +118,27 @@ def test_kalman_gain_matches_python_control(paper_model, rng):
     assert np.all(np.abs(np.linalg.eigvals(Ad - K @ C)) < 1)
 
 
+def test_kalman_gain_by_doubling_solves_the_filter_riccati_equation(paper_model, rng):
+    # joint process/measurement covariances as the subspace step estimates them (cross terms, scales
+    # 1e-10 to 1e-4): the doubling solution is scipy's Schur-vector one, with a smaller residual
+    A, B, C, _ = paper_model
+    Ad, _ = c2d_zoh(A, B, DT)
+    for k in range(20):
+        M = rng.normal(size=(9, 9)) * np.r_[np.full(6, 10 ** rng.uniform(-5, -2)), np.full(3, 10 ** rng.uniform(-4, -2))]
+        cov = M @ M.T
+        Q, S, R = cov[:6, :6], cov[:6, 6:], cov[6:, 6:]
+        P = realization._filter_riccati_doubling(Ad, C, Q, R, S)
+        ref = scipy.linalg.solve_discrete_are(Ad.T, C.T, Q, R, s=S)
+        assert P is not None
+        np.testing.assert_allclose(P, ref, rtol=0, atol=1e-8 * np.abs(ref).max())
+        G = Ad @ P @ C.T + S
+        residual = Ad @ P @ Ad.T - P - G @ np.linalg.solve(R + C @ P @ C.T, G.T) + Q
+        assert np.abs(residual).max() <= 1e-12 * np.abs(P).max()
+    # an unobservable unstable mode has no stabilising solution: refused (scipy decides)
+    assert realization._filter_riccati_doubling(np.diag([1.2, 0.5]), np.array([[0.0, 1.0]]), np.eye(2),
+                                                np.eye(1), np.zeros((2, 1))) is None
+
+
 def test_dc_gain_and_cb_constraints_are_the_intended_linear_maps(paper_model, rng):
     A, B, C, _ = paper_model
     Ad, Bd = c2d_zoh(A, B, DT)
