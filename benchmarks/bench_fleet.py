@@ -5,11 +5,12 @@ the degraded motor) is identified -- one model per vehicle plus the fleet model 
 ways, each in its own subprocess so peak memory is its own:
 
 - ``local``:   ``merged.fit_fleet_local`` (both merge rounds in one process, log by log);
-- ``dask``:    ``merged.fit_fleet_dask`` on a ``LocalCluster`` of ``--workers`` worker
-  processes (one thread each); reported: wall time, each worker's peak resident memory
-  (``ru_maxrss`` read on the worker by ``client.run``), and dask's own transfer counters
-  (``Worker.transfer_outgoing_bytes_total`` and ``transfer_outgoing_log``, split into
-  worker-to-worker and worker-to-client bytes);
+- ``dask``:    ``merged.fit_fleet_dask`` on a cold ``LocalCluster`` of ``--workers`` worker
+  processes (one thread each; every step of the fit runs on the workers); reported: wall
+  time, each worker's peak resident memory (``ru_maxrss`` read on the worker by
+  ``client.run``), and dask's own transfer counters (``Worker.transfer_outgoing_bytes_total``
+  and ``transfer_outgoing_log``, split into worker-to-worker and worker-to-client bytes;
+  ``bytes_sent`` their sum, against ``contribution_bytes_per_log`` and the logs);
 - ``stacked``: every log's samples loaded into one process and one
   ``N4SID(...).fit`` on all of them (the fleet model only), factorization 'auto'
   (the structured correlation method at this size) and, unless ``--no-stacked-qr``,
@@ -191,8 +192,8 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--horizon", type=int, default=None, help="block rows (default: the N4SID default)")
     ap.add_argument("--factorization", choices=("auto", "qr", "correlation"), default="auto",
-                    help="the merged fit's Hankel factor: streaming-QR factors ('auto', 'qr') or Gram matrices "
-                         "('correlation') per log")
+                    help="the merged fit's Hankel factor per log: Gram matrices ('auto', 'correlation'; the QR "
+                         "merge when their sum is not safely positive definite) or streaming-QR factors ('qr')")
     ap.add_argument("--smoke", action="store_true", help="3 vehicles x 2 short flights, horizon 10")
     ap.add_argument("--no-stacked-qr", action="store_true")
     ap.add_argument("--out", default=None, help=f"results JSON (default {RESULTS.relative_to(ROOT)}; smoke: none)")
@@ -225,6 +226,10 @@ def main(argv=None) -> int:
         summary["worker_peak_mib"] = [w["peak_mib"] for w in res["dask"]["workers"].values()]
         summary["bytes_worker_to_worker"] = sum(w["outgoing_to_workers"] for w in res["dask"]["workers"].values())
         summary["bytes_worker_to_client"] = sum(w["outgoing_to_others"] for w in res["dask"]["workers"].values())
+        summary["bytes_sent"] = summary["bytes_worker_to_worker"] + summary["bytes_worker_to_client"]
+        summary["bytes_sent_per_log_contribution"] = summary["bytes_sent"] / res["local"]["contribution_bytes_per_log"]
+        if "stacked" in ok:
+            summary["wall_ratio_dask_over_stacked"] = res["dask"]["wall_s"] / res["stacked"]["wall_s"]
     for p in ("stacked", "stacked-qr"):
         if p in ok and "local" in ok:
             summary[f"merged_vs_{p}"] = {**_agreement(res[p]["fleet"], res["local"]["fleet"]),

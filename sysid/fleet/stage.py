@@ -3,7 +3,10 @@
 Identification never moves raw samples: each log's contribution to the Hankel
 factor and to the B/D/x0 least squares is computed where the log is read and
 merged by a tree reduction (:mod:`sysid.identification.merged`), in this process
-or on a Dask cluster (``workers`` / ``scheduler``).  The last flight of each
+or on a Dask cluster (``workers`` / ``scheduler``, every step on the workers).
+``factorization`` says what a log contributes: 'auto' (and 'correlation') its Hankel
+Gram matrix, merged by summation (the QR merge when the sum is not safely positive
+definite), 'qr' its streaming-QR factor (the careful choice).  The last flight of each
 vehicle (``holdout = "last"``) is held out and its simulation fit is the
 vehicle's ``fit_percent``; :mod:`sysid.validation.fleet` says which vehicles
 drifted from the fleet.
@@ -19,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sysid.errors import InputError, ParameterError
+from sysid.identification.n4sid import N4SIDOptions
 from sysid.identification.options import IdentifyOptions
 from sysid.options import Options, declared, integer, number, option, optional
 
@@ -53,6 +57,9 @@ class FleetOptions(Options):
     weight: str = declared(IdentifyOptions, "weight")
     horizon: int | None = declared(IdentifyOptions, "horizon")
     holdout: str = declared(IdentifyOptions, "holdout")  # each vehicle's last flight
+    # merged fits: 'auto' and 'correlation' ship each log's Hankel Gram matrix (summed where the logs
+    # are read; the QR merge when the sum is not safely positive definite), 'qr' its QR factor
+    factorization: str = declared(N4SIDOptions, "factorization")
     threshold: float = option(3.5, "robust z-score beyond which a vehicle is an outlier",
                               convert=number(0.0, strict_min=True), metavar="Z")
     geofence: str | None = option(None, "geofence file (relative to the pipeline file): each vehicle and the fleet "
@@ -64,7 +71,8 @@ class FleetOptions(Options):
                                    convert=optional(_text), metavar="ADDR")
 
     def n4sid_options(self) -> dict:
-        return {"order": self.order, "structure": self.structure, "weight": self.weight, "horizon": self.horizon}
+        return {"order": self.order, "structure": self.structure, "weight": self.weight, "horizon": self.horizon,
+                "factorization": self.factorization}
 
 
 def fleet_logs(pattern: str, base: Path | None = None) -> list[Path]:

@@ -35,20 +35,25 @@ two documented restrictions, because the single-process choices need held-out ra
   simulating held-out segments) and ``delay`` must be given (not 'auto');
 - ``horizon`` None means the single-process default for long segments,
   ``max(n_max / p + 2, min(round(0.5 s / dt), 60))``, without the shrink for short ones:
-  every segment must hold at least ``2 i`` samples, else the log is refused.  The Hankel
-  factor is the streaming QR (``factorization`` 'auto' or 'qr'): per log it costs
-  ``2 J height^2``, spread over the workers.  With ``factorization='correlation'`` each log
-  ships instead its Gram matrix ``H H^T`` from the structured lagged correlations
-  (:func:`sysid.identification.hankel.hankel_gram`, ``O(N (m+p)^2 height)``), the Grams merge
-  by summation and the subspace step takes the Cholesky factor of their sum, as the
-  single-process correlation method does; when that sum is not safely positive definite the
-  fit is refused (use 'qr': a fallback would need another pass over the logs).
+  every segment must hold at least ``2 i`` samples, else the log is refused.
+
+What a log ships in round 1 is its ``factorization`` (:func:`factor_kind`).  'auto', the merged
+default, and 'correlation': its Gram matrix ``H H^T`` from the structured lagged correlations
+(:func:`sysid.identification.hankel.hankel_gram`, ``O(N (m+p)^2 height)``); the Grams merge by
+summation and the subspace step takes the Cholesky factor of their sum, as the single-process
+correlation method does.  When a sum is not safely positive definite
+(:func:`sysid.identification.hankel.gram_factor` gives None: :class:`~sysid.errors.GramNotDefinite`),
+every model of the run takes the QR merge of the same logs instead (one more pass over the
+segments, which a cluster's workers have kept; ``decisions['factorization_fallback']`` says why).
+'qr', the careful choice: its streaming-QR factor (``2 J height^2`` per log), merged by a
+stacked QR.
 
 :func:`fit_merged` runs both rounds in this process; :func:`fit_dask` runs them on a
-``dask.distributed`` cluster (one task per batch of logs and round, each returning its
-logs' contributions already merged on the worker: :func:`hankel_batch`, :func:`bdx0_batch`),
-and :func:`fit_fleet_dask` fits per-vehicle models and the fleet model in the same two
-passes (each log contributes to its vehicle and, through the vehicles, to the fleet).
+``dask.distributed`` cluster, and :func:`fit_fleet_dask` fits per-vehicle models and the fleet
+model in the same two passes (each log contributes to its vehicle and, through the vehicles,
+to the fleet).  On a cluster every step runs on the workers (one task per batch of logs and
+step, :func:`hankel_batch`, :func:`bdx0_batch`; the subspace steps and the final solves where
+the batch's factors are): what travels grows with the batches, not with the logs.
 """
 
 from __future__ import annotations
@@ -59,7 +64,7 @@ from pathlib import Path
 import numpy as np
 
 from sysid.data.dataset import Dataset, IOData, same_period
-from sysid.errors import IdentificationError, InputError
+from sysid.errors import GramNotDefinite, IdentificationError, InputError
 from sysid.identification.bdx0 import ReducedBDX0, reduce_bdx0, solve_reduced
 from sysid.identification.delay import CONTINUOUS_APPROXIMATION, shift_segment
 from sysid.identification.hankel import (
@@ -192,8 +197,8 @@ class Contribution:
     Attributes
     ----------
     factors : list of ndarray (height, height), one per identified block: upper triangular
-        ``R`` with ``R^T R = H H^T`` of the block's windows, or with ``factorization`` 'correlation'
-        in ``params`` the Gram matrix ``H H^T`` itself
+        ``R`` with ``R^T R = H H^T`` of the block's windows (``kind`` 'qr'), or the Gram matrix
+        ``H H^T`` itself (``kind`` 'gram')
     windows : list of int, Hankel columns per block
     horizons : list of int, block rows per block
     dt : float [s];  m, p : int, inputs and outputs of the data
@@ -202,6 +207,7 @@ class Contribution:
     spread : ndarray (m,), largest peak-to-peak of each input over the segments
     umax : float, largest |u|;  samples : int;  logs : int
     shortest : int, samples of the shortest segment
+    kind : {'gram', 'qr'}, what ``factors`` are (see :func:`factor_kind`)
     """
 
     factors: list
@@ -217,6 +223,7 @@ class Contribution:
     samples: int = 0
     logs: int = 1
     shortest: int = 0
+    kind: str = "qr"
 
     @property
     def nbytes(self) -> int:
@@ -224,7 +231,15 @@ class Contribution:
         return int(sum(R.nbytes for R in self.factors))
 
 
-def log_contribution(source, options=None, *, inputs=("position",), load=load_segments) -> Contribution:
+def factor_kind(options) -> str:
+    """What a merged fit's logs ship for ``options`` (their ``factorization``): 'gram' for 'auto' and
+    'correlation' (Gram matrices, merged by summation, the subspace step on the Cholesky factor of
+    their sum), 'qr' for 'qr' (streaming-QR factors, merged by a stacked QR)."""
+    return "qr" if estimator(options).factorization == "qr" else "gram"
+
+
+def log_contribution(source, options=None, *, inputs=("position",), load=load_segments,
+                     kind=None) -> Contribution:
     """Round 1 for one log: its Hankel factor per identified block, computed where it is read.
 
     Parameters
@@ -233,8 +248,12 @@ def log_contribution(source, options=None, *, inputs=("position",), load=load_se
     options : N4SID, dict of its parameters, or None (see :func:`estimator`)
     inputs : reference channels forming ``u`` (paths and Datasets only)
     load : callable(source, inputs) -> list of IOData
+    kind : {'gram', 'qr'} or None (:func:`factor_kind` of ``options``): the Gram matrix or the QR factor
     """
     est = estimator(options)
+    kind = factor_kind(est) if kind is None else kind
+    if kind not in ("gram", "qr"):
+        raise IdentificationError("kind", f"must be 'gram' or 'qr', got {kind!r}")
     segs = load(source, inputs)
     name = _source_name(source)
     if not segs:
@@ -252,7 +271,7 @@ def log_contribution(source, options=None, *, inputs=("position",), load=load_se
             if n_windows(u.shape[0], i) < 1:
                 raise IdentificationError(name, f"segment {s.name} is too short for the horizon on axis "
                                           f"{label}: {u.shape[0]} samples, horizon {i} needs at least {2 * i}")
-        if est.factorization == "correlation":
+        if kind == "gram":
             G, J = hankel_gram(pairs, i, est.chunk, const)
             factors.append(G)
             windows.append(J)
@@ -267,7 +286,7 @@ def log_contribution(source, options=None, *, inputs=("position",), load=load_se
     spread, umax = _input_spread(segs)
     return Contribution(factors, windows, horizons, dt, m, p, est.get_params(), [s.name for s in segs],
                         spread, umax, int(sum(np.shape(s.u)[0] for s in segs)), 1,
-                        int(min(np.shape(s.u)[0] for s in segs)))
+                        int(min(np.shape(s.u)[0] for s in segs)), kind)
 
 
 def merge(contributions) -> Contribution:
@@ -281,18 +300,18 @@ def merge(contributions) -> Contribution:
     if len(items) == 1:
         return first
     for c in items[1:]:
-        if (c.m, c.p, c.horizons, c.params) != (first.m, first.p, first.horizons, first.params):
+        if (c.m, c.p, c.horizons, c.params, c.kind) != (first.m, first.p, first.horizons, first.params, first.kind):
             raise IdentificationError(
                 ", ".join(c.segments[:1] + first.segments[:1]),
-                f"contributions differ in channels/horizon/options: m={c.m}, p={c.p}, horizons {c.horizons} "
-                f"vs m={first.m}, p={first.p}, horizons {first.horizons}",
+                f"contributions differ in channels/horizon/options: m={c.m}, p={c.p}, horizons {c.horizons}, "
+                f"{c.kind} vs m={first.m}, p={first.p}, horizons {first.horizons}, {first.kind}",
             )
         if not same_period(c.dt, first.dt):
             raise IdentificationError(c.segments[0] if c.segments else "merge",
                                       f"sample period {c.dt} differs from {first.dt} of {first.segments[0]}")
     factors = []
     for b in range(len(first.factors)):
-        if first.params.get("factorization") == "correlation":  # Gram matrices: their sum
+        if first.kind == "gram":  # Gram matrices: their sum
             factors.append(np.sum([c.factors[b] for c in items], axis=0))
             continue
         acc = StreamingR(first.factors[b].shape[0])
@@ -306,7 +325,7 @@ def merge(contributions) -> Contribution:
         segments=[name for c in items for name in c.segments],
         spread=np.max([c.spread for c in items], axis=0), umax=max(c.umax for c in items),
         samples=sum(c.samples for c in items), logs=sum(c.logs for c in items),
-        shortest=min(c.shortest for c in items),
+        shortest=min(c.shortest for c in items), kind=first.kind,
     )
 
 
@@ -324,8 +343,13 @@ class Stage:
     request: dict
 
 
-def subspace_step(merged: Contribution, options=None) -> Stage:
-    """``A``, ``C``, noise covariances and constraints per block from a merged contribution."""
+def subspace_step(merged: Contribution, options=None, *, fallback: str | None = None) -> Stage:
+    """``A``, ``C``, noise covariances and constraints per block from a merged contribution.
+
+    Gram matrices (``merged.kind`` 'gram') are factored by Cholesky of their normalised sum
+    (:func:`sysid.identification.hankel.gram_factor`); when that sum is not safely positive
+    definite, :class:`~sysid.errors.GramNotDefinite` is raised and the driver takes the QR merge
+    of the same logs instead, calling again with ``fallback`` (why, recorded in the decisions)."""
     est = estimator(options if options is not None else merged.params)
     if est.get_params() != merged.params:
         raise IdentificationError("options", "differ from the options the contributions were computed for")
@@ -349,14 +373,16 @@ def subspace_step(merged: Contribution, options=None) -> Stage:
                 f"too few samples for the horizon on axis {label}: {J} Hankel columns in all segments, "
                 f"horizon {i} needs at least {height} (pass a smaller horizon or more data)",
             )
-        used = "correlation" if est.factorization == "correlation" else "qr"
+        used = "correlation" if merged.kind == "gram" else "qr"
         L = gram_factor(R / max(J, 1)) if used == "correlation" else R.T / np.sqrt(max(J, 1))
         if L is None:
-            raise IdentificationError("factorization", f"the merged correlation matrix of axis {label} is not "
-                                      "safely positive definite; use factorization='qr'")
+            raise GramNotDefinite("factorization", f"the merged Gram matrix of axis {label} over "
+                                  f"{merged.logs} log(s) is not safely positive definite")
         sub = Subspace(L, i, mb, pb, est.weight, constant=const)
         sub.factorization = used
         decisions = {"horizon": i, "weight": est.weight, "order": {"mode": "given", "chosen": n}}
+        if fallback is not None:
+            decisions["factorization_fallback"] = f"{fallback}: QR merge of the same logs"
         decisions["order"]["by_gap"] = gap_order(sub.singular_values, min(n, sub.max_order()))
         if n > sub.max_order():
             raise IdentificationError(f"order={n}", f"horizon {i} supports at most order {sub.max_order()}")
@@ -434,8 +460,9 @@ def finish(stage: Stage, bdx0: BDX0Contribution) -> N4SID:
     est.model_.decisions["merged"] = {
         "logs": merged.logs, "segments": len(merged.segments), "samples": merged.samples,
         "hankel_windows": list(merged.windows),
-        "method": "Hankel R per log merged by tree reduction; B, D, offset by per-segment x0-eliminated "
-                  "reductions (sysid.identification.merged)",
+        "method": ("Hankel Gram matrix per log, summed" if merged.kind == "gram" else
+                   "Hankel R per log merged by tree reduction")
+                  + "; B, D, offset by per-segment x0-eliminated reductions (sysid.identification.merged)",
         "initial_states": "eliminated where each log is read; not shipped",
     }
     return est
@@ -449,16 +476,33 @@ def _tree(items, combine, split_every=SPLIT_EVERY):
     return items[0]
 
 
+def _with_fallback(run, opts):
+    """``run(kind, fallback)`` with the factor kind of ``opts``; again with the QR merge of the same
+    logs when a merged Gram matrix of the run is not safely positive definite (every model of a run
+    then takes the QR merge: a vehicle's factors are part of the fleet's)."""
+    kind = factor_kind(opts)
+    try:
+        return run(kind, None)
+    except GramNotDefinite as exc:
+        if kind == "qr":  # pragma: no cover - QR factors are never Cholesky-factored
+            raise
+        return run("qr", str(exc))
+
+
 def fit_merged(sources, options=None, *, inputs=("position",), load=load_segments,
                split_every=SPLIT_EVERY) -> N4SID:
-    """Both rounds in this process, log by log (each log is read twice, never stacked)."""
+    """Both rounds in this process, log by log (each log is read twice, never stacked; a third
+    time when the Gram merge falls back to the QR merge)."""
     sources = list(sources)
     if not sources:
         raise IdentificationError("sources", "no logs to identify from")
-    est = estimator(options)
-    opts = est.get_params()
-    merged = _tree([log_contribution(s, opts, inputs=inputs, load=load) for s in sources], merge, split_every)
-    stage = subspace_step(merged, opts)
+    opts = estimator(options).get_params()
+
+    def solve(kind, why):
+        contribs = [log_contribution(s, opts, inputs=inputs, load=load, kind=kind) for s in sources]
+        return subspace_step(_tree(contribs, merge, split_every), opts, fallback=why)
+
+    stage = _with_fallback(solve, opts)
     parts = [bdx0_contribution(s, stage.request, inputs=inputs, load=load) for s in sources]
     return finish(stage, _tree(parts, merge_bdx0, split_every))
 
@@ -503,27 +547,29 @@ _kept: dict = {}
 
 
 def hankel_batch(pairs, options, *, inputs=("position",), load=load_segments, split_every=SPLIT_EVERY,
-                 keep=None) -> dict:
+                 keep=None, kind=None) -> dict:
     """Round 1 of a batch of ``(key, source)`` pairs, where they are read: ``{key: merged Contribution}``
     (each key's logs merged in their order, at most ``split_every`` contributions held at a time).
 
     ``keep`` (a token): the segments read stay in this process under that token, for the
-    :func:`bdx0_batch` of the same token (round 2 then reads no log again); at most
-    :data:`KEPT_BATCHES` batches are kept."""
+    :func:`bdx0_batch` of the same token (round 2 then reads no log again), and for a second
+    round 1 of the same token (the QR merge after a Gram merge that was not safely positive
+    definite); at most :data:`KEPT_BATCHES` batches are kept.  ``kind``: see :func:`log_contribution`."""
     groups: dict = {}
-    for key, src in pairs:
-        groups.setdefault(key, []).append(src)
-    read = [] if keep is not None else None
+    for k, (key, src) in enumerate(pairs):
+        groups.setdefault(key, []).append((k, src))
+    kept = _kept.get(keep) if keep is not None else None
+    read = [None] * len(pairs) if keep is not None and kept is None else None
 
     def contributions(srcs):
-        for src in srcs:
-            segs = load(src, inputs)
+        for k, src in srcs:
+            segs = kept[k] if kept is not None else load(src, inputs)
             if read is not None:
-                read.append(segs)
-            yield log_contribution(src, options, load=lambda _src, _inputs, segs=segs: segs)
+                read[k] = segs  # in pair order, as bdx0_batch takes them
+            yield log_contribution(src, options, load=lambda _src, _inputs, segs=segs: segs, kind=kind)
 
     out = {key: _fold(contributions(srcs), merge, split_every) for key, srcs in groups.items()}
-    if keep is not None:
+    if read is not None:
         while len(_kept) >= KEPT_BATCHES:
             _kept.pop(next(iter(_kept)))
         _kept[keep] = read
@@ -570,43 +616,144 @@ def _holders(client, futures) -> list:
     return [list(who.get(f.key, ())) or None for f in futures]
 
 
-def _by_key(results):
-    """{key: [the batches' contributions of key, in batch order]}."""
-    pieces: dict = {}
-    for res in results:
-        for key, c in res.items():
-            pieces.setdefault(key, []).append(c)
-    return pieces
+# the small steps of a cluster fit, each run on a worker (module-level: workers import them by name)
+def _pick(result: dict, key):
+    return result[key]
+
+
+def _total(contribs: dict, split_every=SPLIT_EVERY) -> Contribution:
+    return _fold(contribs.values(), merge, split_every)
+
+
+def _solve_keys(contribs: dict, keys, opts, fallback=None) -> dict:
+    return {k: subspace_step(contribs[k], opts, fallback=fallback) for k in keys}
+
+
+def _solve_pieces(pieces, opts, fallback=None, split_every=SPLIT_EVERY) -> Stage:
+    return subspace_step(_tree(pieces, merge, split_every), opts, fallback=fallback)
+
+
+def _requests(stages: dict) -> dict:
+    return {k: st.request for k, st in stages.items()}
+
+
+def _keyed_request(stage: Stage, key) -> dict:
+    return {key: stage.request}
+
+
+def _request(stage: Stage) -> dict:
+    return stage.request
+
+
+def _round_two(pairs, request_dicts, shared, **kw):
+    requests = {}
+    for d in request_dicts:
+        requests.update(d)
+    return bdx0_batch(pairs, requests, shared, **kw)
+
+
+def _own_part(result, key) -> BDX0Contribution:
+    return result[0][key]
+
+
+def _shared_part(result) -> BDX0Contribution:
+    return result[1]
+
+
+def _finish_keys(stages: dict, result) -> dict:
+    return {k: finish(st, result[0][k]) for k, st in stages.items()}
+
+
+def _finish_pieces(stage: Stage, parts, split_every=SPLIT_EVERY) -> N4SID:
+    return finish(stage, _tree(parts, merge_bdx0, split_every))
+
+
+def _cluster_pass(client, groups, tokens, keys, opts, kind, fallback, where, *, fleet, inputs, load,
+                  split_every, retries):
+    """One cluster fit of every key's model (and the fleet's), all its steps on the workers.
+
+    Per batch ``b`` of ``groups``: round 1 (:func:`hankel_batch`) where its logs are read; the
+    subspace step of each key whose logs are all in ``b``, on that worker; round 2
+    (:func:`bdx0_batch`) on that worker, from the segments it kept; the final solve of those keys
+    there too.  A key whose logs span batches, and the fleet, merge the batches' pieces on one
+    worker.  The driver only submits and, at the end, receives the fitted estimators: what
+    travels is a contribution per batch boundary a key crosses (and per batch for the fleet),
+    the small (A, C) requests and the models, never a factor per log or per vehicle."""
+    from distributed import wait
+
+    def at(b):
+        return {"workers": where[b], "allow_other_workers": True} if where[b] else {}
+
+    task = {"retries": retries, "pure": False}
+    H = [client.submit(hankel_batch, g, opts, inputs=inputs, load=load, split_every=split_every, keep=t,
+                       kind=kind, **task, **at(b)) for b, (g, t) in enumerate(zip(groups, tokens))]
+    wait(H)
+    where[:] = _holders(client, H)
+    owners = {k: sorted({b for b, g in enumerate(groups) for kk, _ in g if kk == k}) for k in keys}
+    whole = [[k for k in keys if owners[k] == [b]] for b in range(len(groups))]
+    split = [k for k in keys if len(owners[k]) > 1]
+
+    S = [client.submit(_solve_keys, H[b], whole[b], opts, fallback, **task, **at(b)) for b in range(len(groups))]
+    S_split = {k: client.submit(_solve_pieces, [client.submit(_pick, H[b], k, **task, **at(b)) for b in owners[k]],
+                                opts, fallback, split_every, **task) for k in split}
+    F = None
+    if fleet:
+        totals = [client.submit(_total, H[b], split_every, **task, **at(b)) for b in range(len(groups))]
+        F = client.submit(_solve_pieces, totals, opts, fallback, split_every, **task)
+    Q = [client.submit(_requests, S[b], **task, **at(b)) for b in range(len(groups))]
+    Q_split = {k: client.submit(_keyed_request, S_split[k], k, **task) for k in split}
+    QF = client.submit(_request, F, **task) if fleet else None
+    R2 = [client.submit(_round_two, groups[b], [Q[b], *(Q_split[k] for k in split if b in owners[k])], QF,
+                        inputs=inputs, load=load, split_every=split_every, keep=tokens[b], **task, **at(b))
+          for b in range(len(groups))]
+    done = [client.submit(_finish_keys, S[b], R2[b], **task, **at(b)) for b in range(len(groups))]
+    done += [client.submit(_finish_pieces, S_split[k],
+                           [client.submit(_own_part, R2[b], k, **task, **at(b)) for b in owners[k]],
+                           split_every, **task) for k in split]
+    if fleet:
+        done.append(client.submit(_finish_pieces, F, [client.submit(_shared_part, R2[b], **task, **at(b))
+                                                      for b in range(len(groups))], split_every, **task))
+    results = _gather(client, done, "the merged fit")
+    models = {}
+    for r in results[: len(groups)]:
+        models.update(r)
+    models.update(zip(split, results[len(groups) : len(groups) + len(split)]))
+    return {k: models[k] for k in keys}, (results[-1] if fleet else None)
+
+
+def _fit_cluster(client, logs_by_key: dict, options, *, fleet, inputs, load, split_every, retries, n_batches):
+    opts = estimator(options).get_params()
+    keys = list(logs_by_key)
+    groups = batches([(k, s) for k in keys for s in logs_by_key[k]], _n_batches(client, n_batches))
+    tokens, where = _tokens(len(groups)), [None] * len(groups)
+
+    def run(kind, why):
+        return _cluster_pass(client, groups, tokens, keys, opts, kind, why, where, fleet=fleet, inputs=inputs,
+                             load=load, split_every=split_every, retries=retries)
+
+    return _with_fallback(run, opts)
 
 
 def fit_dask(client, sources, options=None, *, inputs=("position",), load=load_segments,
              split_every=SPLIT_EVERY, retries=2, n_batches=None) -> N4SID:
-    """Both rounds on a ``distributed.Client``: one task per batch of logs and round.
+    """Both rounds on a ``distributed.Client``, every step on the workers (:func:`fit_fleet_dask`
+    with one vehicle and no fleet model).
 
     The logs are cut into ``n_batches`` contiguous batches (default: one per worker thread);
     each task reads its batch's logs (paths, ideally, so workers read their own files) and
-    returns their contributions already merged (the worker keeps the segments it read for
-    the batch's round 2, which is sent to it: each log is read once), so the driver receives one small factor per
-    batch in round 1 (to compute ``A``, ``C``) and one reduction per batch in round 2: what
-    travels and what the scheduler handles grow with the batches, not the logs.  A worker
-    lost mid-run is recovered by Dask (its tasks are recomputed from their inputs,
-    ``retries`` times); bad input raises its :class:`~sysid.errors.InputError` naming the log."""
+    merges their contributions where it runs (the worker keeps the segments it read for the
+    batch's round 2, which is sent to it: each log is read once).  The batches' factors merge on
+    one worker, whose subspace step sends each batch the small (A, C) request; the batches'
+    round-2 reductions merge there for the final solve: what travels and what the scheduler
+    handles grow with the batches, not the logs.  A worker lost mid-run is recovered by Dask
+    (its tasks are recomputed from their inputs, ``retries`` times); bad input raises its
+    :class:`~sysid.errors.InputError` naming the log."""
     sources = list(sources)
     if not sources:
         raise IdentificationError("sources", "no logs to identify from")
-    opts = estimator(options).get_params()
-    groups = batches([(0, s) for s in sources], _n_batches(client, n_batches))
-    tokens = _tokens(len(groups))
-    futs = [client.submit(hankel_batch, g, opts, inputs=inputs, load=load, split_every=split_every, keep=t,
-                          retries=retries, pure=False) for g, t in zip(groups, tokens)]
-    merged = _tree([r[0] for r in _gather(client, futs, "round 1")], merge, split_every)
-    where = _holders(client, futs)
-    stage = subspace_step(merged, opts)
-    futs = [client.submit(bdx0_batch, g, {0: stage.request}, inputs=inputs, load=load, split_every=split_every,
-                          keep=t, workers=w, allow_other_workers=True, retries=retries, pure=False)
-            for g, t, w in zip(groups, tokens, where)]
-    red = _tree([r[0][0] for r in _gather(client, futs, "round 2")], merge_bdx0, split_every)
-    return finish(stage, red)
+    models, _ = _fit_cluster(client, {0: sources}, options, fleet=False, inputs=inputs, load=load,
+                             split_every=split_every, retries=retries, n_batches=n_batches)
+    return models[0]
 
 
 def _bdx0_both(source, requests, inputs, load):
@@ -617,15 +764,18 @@ def _bdx0_both(source, requests, inputs, load):
 
 def fit_fleet_dask(client, logs_by_vehicle: dict, options=None, *, inputs=("position",), load=load_segments,
                    split_every=SPLIT_EVERY, retries=2, n_batches=None):
-    """Per-vehicle models and the fleet model from the same two passes over the logs.
+    """Per-vehicle models and the fleet model from the same two passes over the logs, every
+    step on the workers.
 
     The fleet's logs, in vehicle order, are cut into ``n_batches`` contiguous batches
-    (default: one per worker thread), one task per batch and round.  Round 1 returns each
-    batch's per-vehicle merged factors (the fleet's is their merge, on the driver); round 2
-    each batch's per-vehicle reductions and its one merged reduction for the fleet model, on
-    the worker that read the batch in round 1 and kept its segments (each log is read once).
-    So the bytes sent are about ``(vehicles + batches)`` contributions per round, whatever
-    the number of logs.
+    (default: one per worker thread), one task per batch and round.  Round 1 merges each
+    batch's logs per vehicle where they are read; a vehicle whose logs are all in one batch
+    gets its subspace step, its round 2 and its final solve on that worker (its factor never
+    travels); a vehicle split over batches, and the fleet (each batch's sum over its vehicles),
+    merge their pieces on one worker.  Round 2 runs on the worker that read the batch and kept
+    its segments (each log is read once).  So the bytes sent are about one contribution per
+    batch for the fleet and one per batch boundary inside a vehicle, plus the (A, C) requests
+    and the fitted models, whatever the number of logs and vehicles; the driver computes nothing.
 
     Parameters
     ----------
@@ -639,25 +789,8 @@ def fit_fleet_dask(client, logs_by_vehicle: dict, options=None, *, inputs=("posi
     """
     if not logs_by_vehicle or not all(logs_by_vehicle.values()):
         raise IdentificationError("logs", "every vehicle needs at least one log")
-    opts = estimator(options).get_params()
-    vehicles = list(logs_by_vehicle)
-    groups = batches([(v, s) for v in vehicles for s in logs_by_vehicle[v]], _n_batches(client, n_batches))
-    tokens = _tokens(len(groups))
-    futs = [client.submit(hankel_batch, g, opts, inputs=inputs, load=load, split_every=split_every, keep=t,
-                          retries=retries, pure=False) for g, t in zip(groups, tokens)]
-    pieces = _by_key(_gather(client, futs, "round 1"))
-    where = _holders(client, futs)
-    merged_v = {v: _tree(pieces[v], merge, split_every) for v in vehicles}
-    stages = {v: subspace_step(merged_v[v], opts) for v in vehicles}
-    fleet_stage = subspace_step(_tree([merged_v[v] for v in vehicles], merge, split_every), opts)
-    futs = [client.submit(bdx0_batch, g, {v: stages[v].request for v in dict(g)}, fleet_stage.request,
-                          inputs=inputs, load=load, split_every=split_every, keep=t, workers=w,
-                          allow_other_workers=True, retries=retries, pure=False)
-            for g, t, w in zip(groups, tokens, where)]
-    results = _gather(client, futs, "round 2")
-    pieces = _by_key([r[0] for r in results])
-    models = {v: finish(stages[v], _tree(pieces[v], merge_bdx0, split_every)) for v in vehicles}
-    return models, finish(fleet_stage, _tree([r[1] for r in results], merge_bdx0, split_every))
+    return _fit_cluster(client, logs_by_vehicle, options, fleet=True, inputs=inputs, load=load,
+                        split_every=split_every, retries=retries, n_batches=n_batches)
 
 
 def fit_fleet_local(logs_by_vehicle: dict, options=None, *, inputs=("position",), load=load_segments,
@@ -666,11 +799,15 @@ def fit_fleet_local(logs_by_vehicle: dict, options=None, *, inputs=("position",)
     if not logs_by_vehicle or not all(logs_by_vehicle.values()):
         raise IdentificationError("logs", "every vehicle needs at least one log")
     opts = estimator(options).get_params()
-    contrib = {v: [log_contribution(s, opts, inputs=inputs, load=load) for s in srcs]
-               for v, srcs in logs_by_vehicle.items()}
-    merged_v = {v: _tree(c, merge, split_every) for v, c in contrib.items()}
-    stages = {v: subspace_step(mv, opts) for v, mv in merged_v.items()}
-    fleet_stage = subspace_step(_tree(list(merged_v.values()), merge, split_every), opts)
+
+    def solve(kind, why):
+        contrib = {v: [log_contribution(s, opts, inputs=inputs, load=load, kind=kind) for s in srcs]
+                   for v, srcs in logs_by_vehicle.items()}
+        merged_v = {v: _tree(c, merge, split_every) for v, c in contrib.items()}
+        stages = {v: subspace_step(mv, opts, fallback=why) for v, mv in merged_v.items()}
+        return stages, subspace_step(_tree(list(merged_v.values()), merge, split_every), opts, fallback=why)
+
+    stages, fleet_stage = _with_fallback(solve, opts)
     vparts, fparts = {}, []
     for v, srcs in logs_by_vehicle.items():
         both = [_bdx0_both(s, [stages[v].request, fleet_stage.request], inputs, load) for s in srcs]
@@ -678,6 +815,15 @@ def fit_fleet_local(logs_by_vehicle: dict, options=None, *, inputs=("position",)
         fparts.append(_tree([b[1] for b in both], merge_bdx0, split_every))
     models = {v: finish(stages[v], vparts[v]) for v in logs_by_vehicle}
     return models, finish(fleet_stage, _tree(fparts, merge_bdx0, split_every))
+
+
+def _pickled_size(obj) -> int:
+    import pickle
+
+    try:
+        return len(pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+    except (pickle.PicklingError, TypeError, AttributeError):  # a size estimate never fails a task
+        return 1024
 
 
 def _register_sizeof():
@@ -690,6 +836,8 @@ def _register_sizeof():
         return
     sizeof.register(Contribution)(lambda c: c.nbytes + 64 * (len(c.segments) + 8))
     sizeof.register(BDX0Contribution)(lambda c: c.nbytes + 64 * (len(c.segments) + 4))
+    sizeof.register(Stage)(lambda s: 3 * s.merged.nbytes + 4096)  # the factor, its Subspace's matrices
+    sizeof.register(N4SID)(_pickled_size)  # a fitted model sent back to the driver
 
 
 _register_sizeof()

@@ -21,6 +21,9 @@ def test_bench_fleet_smoke(tmp_path):
     assert len(s["worker_peak_mib"]) == 2 and all(m > 0 for m in s["worker_peak_mib"])
     workers = doc["phases"]["dask"]["workers"].values()
     assert sum(w["outgoing_bytes_total"] for w in workers) > 0  # the factors did travel, through dask
+    # every step runs on the workers: less than a factor per log travels (the fleet's per-batch sums, a
+    # vehicle split between the batches, the requests and the fitted models)
+    assert 0 < s["bytes_sent"] < doc["phases"]["local"]["logs"] * doc["phases"]["local"]["contribution_bytes_per_log"]
     local = doc["phases"]["local"]
     assert local["merged_samples"] == doc["phases"]["stacked"]["samples"]
     assert local["contribution_bytes_per_log"] == sum(h * h * 8 for h in local["hankel_height"])

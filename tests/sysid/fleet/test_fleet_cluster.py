@@ -198,3 +198,65 @@ def test_round_two_uses_the_segments_round_one_kept(fleet):
         M.hankel_batch(pairs[:1], opts, keep=f"bound-{k}")
     assert "bound-0" not in M._kept and len(M._kept) == M.KEPT_BATCHES
     M._kept.clear()
+
+
+def _sent(client) -> int:
+    """Bytes the workers have sent so far (to each other and to the client), by dask's own counter."""
+    return sum(client.run(lambda dask_worker: int(dask_worker.transfer_outgoing_bytes_total)).values())
+
+
+def test_traffic_grows_with_batches_not_with_logs_or_vehicles(fleet, client):
+    """Every step runs on the workers: a vehicle whose logs are all in one batch is solved where it
+    was read, so only the fleet's per-batch sums (one contribution per batch), the small (A, C)
+    requests and the fitted models travel, with 2 or 3 logs a vehicle alike."""
+    _, _, by = fleet
+    one = M.log_contribution(by["veh-00"][0], OPTS).nbytes
+    sent = {}
+    for flights in (2, 3):
+        sub = {v: p[:flights] for v, p in by.items()}
+        before = _sent(client)
+        models, fleet_model = M.fit_fleet_dask(client, sub, OPTS, n_batches=2)
+        sent[flights] = _sent(client) - before
+        assert fleet_model.model_.decisions["merged"]["logs"] == 4 * flights
+    # fewer than the 4 vehicle factors that crossed to the driver when it solved them (and far fewer than 12 logs')
+    assert all(s < 2 * one for s in sent.values()), (sent, one)
+    assert abs(sent[3] - sent[2]) < 0.25 * one, (sent, one)
+
+
+def _quiet_logs(vehicles=2, flights=2):
+    """In-memory logs (lists of IOData) of an exact second-order loop with 0.1 um of noise: their Gram
+    sums are not safely positive definite."""
+    from sysid.data.dataset import IOData
+    from sysid.identification.realization import c2d_zoh
+
+    dt = 0.01
+    A = np.zeros((6, 6))
+    A[:3, 3:], A[3:, :3], A[3:, 3:] = np.eye(3), -np.diag([1.8, 1.6, 1.3]), -np.diag([1.1, 1.0, 1.05])
+    B = np.zeros((6, 3))
+    B[3:] = np.diag([1.8, 1.6, 1.3])
+    Ad, Bd = c2d_zoh(A, B, dt)
+    out = {}
+    for v in range(vehicles):
+        out[f"q{v}"] = []
+        for f in range(flights):
+            rng = np.random.default_rng(10 * v + f)
+            u = np.repeat(rng.uniform(-0.5, 0.5, (7, 3)), 100, axis=0)
+            x, y = np.zeros(6), np.empty((u.shape[0], 3))
+            for k in range(u.shape[0]):
+                y[k] = x[:3]
+                x = Ad @ x + Bd @ u[k]
+            out[f"q{v}"].append([IOData(f"q{v}-{f}:seg0", u, y + 1e-7 * rng.standard_normal(y.shape), dt)])
+    return out
+
+
+def test_the_cluster_falls_back_to_the_qr_merge_as_the_local_fit_does(client):
+    quiet = _quiet_logs()
+    opts = {"order": 6, "horizon": 10}
+    models_l, fleet_l = M.fit_fleet_local(quiet, opts)
+    models_d, fleet_d = M.fit_fleet_dask(client, quiet, opts, n_batches=3)
+    for est in (fleet_l, fleet_d, *models_d.values()):
+        axes = est.model_.decisions["per_axis"].values()
+        assert [a["factorization"] for a in axes] == ["qr"] * 3
+        assert all("not safely positive definite" in a["factorization_fallback"] for a in axes)
+    assert _same(fleet_d, fleet_l, tol=1e-9)
+    assert all(_same(models_d[v], models_l[v], tol=1e-9) for v in quiet)

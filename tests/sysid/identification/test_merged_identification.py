@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from sysid.data.dataset import IOData
-from sysid.errors import IdentificationError
+from sysid.errors import GramNotDefinite, IdentificationError
 from sysid.identification import merged as M
 from sysid.identification.bdx0 import fit_bdx0, reduce_bdx0, solve_reduced
 from sysid.identification.n4sid import N4SID
@@ -21,8 +21,8 @@ DT = 1.0 / 100.0
 TOL = 1e-10
 
 
-def _segment(seed: int, n: int = 700, offset=(0.0, 0.0, -1.0)):
-    """Second-order position loop per axis with slight cross-coupling; random steps; 1 mm noise."""
+def _segment(seed: int, n: int = 700, offset=(0.0, 0.0, -1.0), noise: float = 1e-3):
+    """Second-order position loop per axis with slight cross-coupling; random steps; ``noise`` [m] (1 mm)."""
     rng = np.random.default_rng(seed)
     A = np.zeros((6, 6))
     A[:3, 3:] = np.eye(3)
@@ -44,7 +44,7 @@ def _segment(seed: int, n: int = 700, offset=(0.0, 0.0, -1.0)):
     for k in range(n):
         y[k] = x[:3]
         x = Ad @ x + Bd @ u[k]
-    return u, y + np.asarray(offset) + 1e-3 * rng.standard_normal(y.shape)
+    return u, y + np.asarray(offset) + noise * rng.standard_normal(y.shape)
 
 
 @pytest.fixture(scope="module")
@@ -88,30 +88,68 @@ CASES = [
 ]
 
 
+def _blocks(est):
+    """The decisions of each identified block (per axis, or the one full block)."""
+    return list(est.model_.decisions.get("per_axis", {"all": est.model_.decisions}).values())
+
+
+def _factorizations(est):
+    return [b["factorization"] for b in _blocks(est)]
+
+
 @pytest.mark.parametrize("opts", CASES, ids=["decoupled", "full-D", "delay-dc", "cbzero-cva"])
 def test_merged_fit_equals_single_process_fit(logs, opts):
+    """factorization='qr' (the careful choice): each log ships its streaming-QR factor."""
     single = N4SID(**opts, factorization="qr").fit([s for log in logs for s in log])
-    merged = M.fit_merged(logs, opts, split_every=2)
+    merged = M.fit_merged(logs, {**opts, "factorization": "qr"}, split_every=2)
     _assert_same(single, merged)
+    assert _factorizations(merged) == ["qr"] * len(_factorizations(merged))
     assert merged.model_.provenance["segments"] == single.model_.provenance["segments"]
     assert merged.model_.decisions["merged"]["logs"] == len(logs)
     assert merged.x0s_ == []  # the initial states stay with their logs
 
 
+@pytest.mark.parametrize("factorization", ["auto", "correlation"])
 @pytest.mark.parametrize("opts", CASES, ids=["decoupled", "full-D", "delay-dc", "cbzero-cva"])
-def test_merged_gram_matrices_equal_the_single_process_correlation_fit(logs, opts):
-    """factorization='correlation': each log ships its Hankel Gram matrix, the Grams sum, and the
-    fit equals the single-process correlation method on all segments, whatever the grouping."""
+def test_merged_gram_matrices_equal_the_single_process_correlation_fit(logs, opts, factorization):
+    """factorization='auto' (the merged default) or 'correlation': each log ships its Hankel Gram
+    matrix, the Grams sum, and the fit equals the single-process correlation method on all
+    segments, whatever the grouping."""
     single = N4SID(**opts, factorization="correlation").fit([s for log in logs for s in log])
-    merged = M.fit_merged(logs, {**opts, "factorization": "correlation"}, split_every=2)
+    merged = M.fit_merged(logs, {**opts, "factorization": factorization}, split_every=2)
     _assert_same(single, merged)
     for est in (single, merged):  # the Cholesky of the Gram matrices was used, no fallback to QR
-        blocks = est.model_.decisions.get("per_axis", {"all": est.model_.decisions}).values()
-        assert [b["factorization"] for b in blocks] == ["correlation"] * len(blocks)
-    contribs = [M.log_contribution(log, {**opts, "factorization": "correlation"}) for log in logs]
+        assert _factorizations(est) == ["correlation"] * len(_factorizations(est))
+    assert not any("factorization_fallback" in b for b in _blocks(merged))
+    assert merged.model_.decisions["merged"]["method"].startswith("Hankel Gram matrix per log")
+    contribs = [M.log_contribution(log, {**opts, "factorization": factorization}) for log in logs]
+    assert {c.kind for c in contribs} == {"gram"}
     left, right = M.merge([M.merge(contribs[:4]), M.merge(contribs[4:])]), M.merge(contribs)
     for Gl, Gr in zip(left.factors, right.factors):
         assert np.max(np.abs(Gl - Gr)) < 1e-12 * np.max(np.abs(Gr)) and np.allclose(Gr, Gr.T, rtol=0, atol=0)
+
+
+def test_a_gram_sum_not_safely_positive_definite_falls_back_to_the_qr_merge():
+    """Logs with 0.1 um of noise: the summed Gram matrix squares a condition number of ~1e7 (the
+    outputs are nearly exact functions of the states and inputs), beyond what its Cholesky factor
+    can be trusted with, so the default merge takes the QR merge of the same logs, as the
+    single-process correlation method falls back to QR, and says so in the decisions."""
+    quiet = [[IOData(f"quiet{k}:seg{j}", *_segment(10 * k + j, noise=1e-7), DT) for j in range(2)] for k in range(3)]
+    opts = dict(order=6, horizon=10)
+    gram = M.merge([M.log_contribution(log, opts) for log in quiet])
+    assert gram.kind == "gram"
+    with pytest.raises(IdentificationError, match="^factorization: .*not safely positive definite") as info:
+        M.subspace_step(gram, opts)
+    assert isinstance(info.value, GramNotDefinite)
+    merged = M.fit_merged(quiet, opts, split_every=2)
+    assert _factorizations(merged) == ["qr"] * 3
+    assert all("not safely positive definite: QR merge" in b["factorization_fallback"] for b in _blocks(merged))
+    assert merged.model_.decisions["merged"]["method"].startswith("Hankel R per log")
+    single = N4SID(**opts, factorization="qr").fit([s for log in quiet for s in log])
+    _assert_same(single, merged)
+    models, fleet = M.fit_fleet_local({"a": quiet[:2], "b": quiet[2:]}, opts)
+    _assert_same(merged, fleet)
+    assert all(_factorizations(m) == ["qr"] * 3 for m in models.values())
 
 
 def test_default_horizon_matches_the_single_process_default(logs):

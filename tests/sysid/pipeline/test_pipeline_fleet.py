@@ -32,6 +32,24 @@ def test_the_fleet_table_is_one_stage_over_every_matched_log(fleet_dir):
     spec = load_pipeline(_pipeline(root, 'logs = "fleet/*/flight-*.mcap"\norder = 6\n'))
     (stage,) = plan(spec, root / "build")
     assert stage.name == "fleet" and len(stage.file_dep) == 8 and stage.options_object().order == 6
+    assert stage.options_object().factorization == "auto"  # the Gram merge
+
+
+def test_the_factorization_key_reaches_the_merged_fit(fleet_dir, tmp_path):
+    """[fleet] factorization (the N4SID option, declared once): 'qr' makes every log ship its QR
+    factor; the default ('auto') its Gram matrix, merged by summation."""
+    from sysid.fleet.stage import FleetOptions, fleet_logs, run
+
+    root, _ = fleet_dir
+    logs = fleet_logs("fleet/*/flight-*.mcap", root)
+    for factorization, used in (("qr", "qr"), ("auto", "correlation")):
+        options = FleetOptions(logs="fleet/*/flight-*.mcap", factorization=factorization)
+        assert options.n4sid_options()["factorization"] == factorization
+        out = tmp_path / factorization
+        run(logs, out, options)
+        for v in ("veh-00", "fleet"):
+            model = json.loads((out / "models" / v / "model.json").read_text())
+            assert {a["factorization"] for a in model["decisions"]["per_axis"].values()} == {used}
 
 
 @pytest.mark.parametrize("table, message", [
@@ -39,6 +57,7 @@ def test_the_fleet_table_is_one_stage_over_every_matched_log(fleet_dir):
     ('logs = "nowhere/*.mcap"\n', "no log matches"),
     ('logs = "fleet/*/flight-*.mcap"\norder = "auto"\n', "[fleet] order: must be given"),
     ('logs = "fleet/*/flight-*.mcap"\nvehicle = "serial"\n', "[fleet] vehicle: must be one of directory, metadata"),
+    ('logs = "fleet/*/flight-*.mcap"\nfactorization = "svd"\n', "[fleet] factorization: must be one of auto"),
 ])
 def test_bad_fleet_tables_name_the_key(fleet_dir, table, message):
     root, _ = fleet_dir
