@@ -5,12 +5,15 @@ unknowns::
 
     y_s[k] = C A^k x0_s + sum_{j<k} C A^(k-1-j) B u_s[j] + D u_s[k] + c
 
-The regressors are generated on the modal form of ``A`` with first-order
-recursive filters (:func:`scipy.signal.lfilter`) chunk by chunk, and absorbed
-by streaming QR: each segment's ``x0_s`` is eliminated by its own triangular
-factor and the shared unknowns ``(B, D, c)`` are solved from the stacked
-reduced factors -- exactly the joint least-squares solution, in memory
-bounded by the chunk length.  Optional linear equality constraints on
+The regressors are generated on the real modal form of ``A``, in blocks of
+``BLOCK`` samples (one matrix product per chunk; the blocks' start states by a
+first-order recursion per mode), and either absorbed by streaming QR -- each
+segment's ``x0_s`` eliminated by its own triangular factor, the shared unknowns
+``(B, D, c)`` solved from the stacked reduced factors -- or, by default, summed
+into the equilibrated normal equations, whose Gram matrix is formed from the
+Gram matrix of the block vectors without the per-sample regressors
+(:func:`_block_gram`).  Both give exactly the joint least-squares solution, in
+memory bounded by the chunk length.  Optional linear equality constraints on
 ``(B, D)`` (unit DC gain, zero ``C B``) are imposed by the null-space method.
 
 An output may instead have one offset per segment (each flight's own trim): ``p`` constant
@@ -576,7 +579,7 @@ def _block_gram(modal: _Modal, u: np.ndarray, y: np.ndarray, chunk: int) -> np.n
     n, b = modal.n, BLOCK
     L_all, m = u.shape
     p = y.shape[1]
-    K, _ = modal._blocks()
+    modal._blocks()
     A = modal._sample_maps(m, p)
     E = modal._E
     nm = n * m

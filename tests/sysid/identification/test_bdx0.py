@@ -86,3 +86,24 @@ def test_simulate_and_x0_agree_with_the_model(system, rng):
     np.testing.assert_allclose(simulate_segment(Ad, Bd, C, D, np.full(3, 0.3), u, x0s[0], chunk=333), y, atol=1e-10)
     np.testing.assert_allclose(estimate_x0_segment(Ad, Bd, C, D, np.full(3, 0.3), u, y, chunk=250), x0s[0],
                                atol=1e-8)
+
+
+@pytest.mark.parametrize("d_zero", [True, False])
+def test_block_gram_equals_the_gram_of_the_regressors(rng, d_zero):
+    # real modes of either sign, two complex pairs; segments shorter than a block, not a whole
+    # number of blocks, chunks shorter than a block and not a multiple of it
+    Ar = np.zeros((6, 6))
+    Ar[0, 0], Ar[1, 1] = 0.95, -0.5
+    for k, z in ((2, 0.99 * np.exp(0.1j)), (4, 0.9 * np.exp(-0.7j))):
+        Ar[k : k + 2, k : k + 2] = [[z.real, -z.imag], [z.imag, z.real]]
+    T = rng.normal(size=(6, 6))
+    A, C = T @ Ar @ np.linalg.inv(T), rng.normal(size=(3, 6))
+    modal = bdx0._Modal(A, C)
+    assert modal.ok
+    offs, q = bdx0._layout(6, 3, 3, d_zero, True)
+    for length, chunk in ((5, 100), (bdx0.BLOCK, 100), (2 * bdx0.BLOCK + 1, bdx0.BLOCK), (1000, 700), (1000, 7)):
+        u, y = rng.normal(size=(length, 3)) + 1.0, rng.normal(size=(length, 3)) - 1.0
+        G = bdx0._segment_gram(modal, u, y, offs, 6, q, 3, 3, d_zero, True, chunk)
+        Phi = np.vstack(list(bdx0._chunks(modal, u, y, offs, 6, q, 3, 3, d_zero, True, chunk)))
+        ref = Phi.T @ Phi
+        assert np.abs(G - ref).max() <= 1e-13 * np.abs(ref).max(), (length, chunk)
