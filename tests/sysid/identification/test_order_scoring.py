@@ -31,6 +31,7 @@ def _simulate(A, B, C, D, c, u, x0):
     (4, 2, 1, 2500, 0.995, True),    # slow modes, two inputs
     (3, 2, 3, 1500, 0.9, False),     # real modes only, three outputs
     (2, 1, 1, 40, 0.999, True),      # shorter than the free response's decay
+    (2, 1, 1, 800, 1.002, True),     # unstable (scored as identified when enforcement is off)
 ])
 def test_the_heldout_fit_is_that_of_the_fitted_response(rng, n, m, p, N, rho, cplx):
     A, B, C = _system(rng, n, m, p, rho, cplx)
