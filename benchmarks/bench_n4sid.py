@@ -33,6 +33,9 @@ Tools:
 - ours:      ``sysid.N4SID(order=6, structure='full', weight='moesp')`` (factorization 'auto')
 - ours-qr:   the same with ``factorization='qr'`` (streaming QR at every N)
 - ours-decoupled: ``structure='decoupled'``, order 2 per axis (the appendix model's structure)
+- ours-none: ours with ``offsets='none'`` (no output offset estimated, as SLICOT): the synthetic records
+             have none, and estimating one (a row of ones in the Hankel matrix, a future input) gives up
+             the signals' constant part, which is what makes ours' eigenvalue error differ from SLICOT's
 - slicot-fast: SLICOT's fastest route to a whole model: IB01AD (N4SID, Cholesky of the
              correlation matrix, one batch) + IB01BD (combined: A, C by MOESP, B, D by N4SID
              from the same R; no second pass over the data).  (IB01AD's MOESP R with
@@ -43,6 +46,7 @@ Tools:
 - nfoursid:  nfoursid.NFourSID subspace_identification + system_identification
 
     .venv/bin/python -m benchmarks.bench_n4sid [--sizes 2000 20000 ...] [--tools ...] [--out FILE]
+        [--eig-seeds K --eig-sizes 100000 ... --eig-tools ours ours-none slicot-fast]
 """
 
 from __future__ import annotations
@@ -61,7 +65,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "n4sid.json"
-TOOLS = ("ours", "ours-qr", "ours-decoupled", "ours-segments", "slicot-fast", "slicot", "sippy", "nfoursid")
+TOOLS = ("ours", "ours-qr", "ours-decoupled", "ours-segments", "ours-none", "slicot-fast", "slicot", "sippy",
+         "nfoursid")
 SIZES = ("flights", 10_000, 100_000, 1_000_000, 10_000_000)
 FLIGHTS = ("data/flight-01.mcap", "data/flight-02.bag", "data/flight-03.csv")
 HELD_OUT_FLIGHT = "data/flight-04.mcap"
@@ -95,10 +100,11 @@ def make_record(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarra
 
 
 # -- the tools (run in the child) -------------------------------------------------------------
-def _ours(u, y, horizon, factorization, structure="full", cuts=()):
+def _ours(u, y, horizon, factorization, structure="full", cuts=(), offsets="auto"):
     from sysid.identification.n4sid import N4SID
 
-    est = N4SID(order=ORDER, structure=structure, weight="moesp", horizon=horizon, factorization=factorization)
+    est = N4SID(order=ORDER, structure=structure, weight="moesp", horizon=horizon, factorization=factorization,
+                offsets=offsets)
     m = est.fit([_iodata(a, b, k) for k, (a, b) in enumerate(zip(np.split(u, cuts), np.split(y, cuts)))]).model_
     d = m.discrete
     return d.A, d.B, d.C, d.D, m.y0
@@ -195,11 +201,53 @@ WARM = {
     "ours-qr": ("sysid.identification.n4sid", "sysid.data.dataset"),
     "ours-decoupled": ("sysid.identification.n4sid", "sysid.data.dataset"),
     "ours-segments": ("sysid.identification.n4sid", "sysid.data.dataset"),
+    "ours-none": ("sysid.identification.n4sid", "sysid.data.dataset"),
     "slicot-fast": ("ctrlsys",),
     "slicot": ("ctrlsys",),
     "sippy": ("sippy_unipi.OLSims_methods",),
     "nfoursid": ("nfoursid.nfoursid", "pandas"),
 }
+
+
+def _runner(tool, u, y, horizon, cuts=()):
+    """The call that identifies ``(A, B, C, D, y0)`` with ``tool`` from one record."""
+    return {
+        "ours": lambda: _ours(u, y, horizon, "auto"),
+        "ours-qr": lambda: _ours(u, y, horizon, "qr"),
+        "ours-decoupled": lambda: _ours(u, y, horizon, "auto", "decoupled"),
+        "ours-segments": lambda: _ours(u, y, horizon, "auto", cuts=cuts),
+        "ours-none": lambda: _ours(u, y, horizon, "auto", offsets="none"),
+        "slicot-fast": lambda: _slicot_fast(u, y, horizon),
+        "slicot": lambda: _slicot(u, y, horizon),
+        "sippy": lambda: _sippy(u, y, horizon),
+        "nfoursid": lambda: _nfoursid(u, y, horizon),
+    }[tool]
+
+
+def eig_error_over_seeds(sizes, tools, n_seeds: int, *, horizon=HORIZON, verbose=True) -> dict:
+    """Eigenvalue error and held-out fit of each tool over ``n_seeds`` synthetic records per size
+    (records ``default_rng([k, N])``, k < n_seeds; one realisation's error is noisy): mean, median and
+    every seed's, in this process on one BLAS thread (accuracy only, nothing timed)."""
+    from threadpoolctl import threadpool_limits
+
+    val = [make_record(VALIDATION_SAMPLES, np.random.default_rng(2026))]
+    out = {}
+    with threadpool_limits(limits=1, user_api="blas"):
+        for n in [n for n in sizes if n != "flights"]:
+            rows = {t: [] for t in tools if t != "ours-segments"}
+            for k in range(n_seeds):
+                u, y = make_record(int(n), np.random.default_rng([k, int(n)]))
+                for t in rows:
+                    rows[t].append(_metrics(*_runner(t, u, y, horizon)(), val))
+            out[str(int(n))] = {t: {"eig_error_mean": float(np.mean([r["eig_error"] for r in rs])),
+                                    "eig_error_median": float(np.median([r["eig_error"] for r in rs])),
+                                    "fit_mean": float(np.mean([r["fit"] for r in rs])),
+                                    "eig_error": [r["eig_error"] for r in rs]} for t, rs in rows.items()}
+            if verbose:
+                for t, r in out[str(int(n))].items():
+                    print(f"{t:>14} N={int(n):>10,}  {n_seeds} seeds: eig err mean {r['eig_error_mean']:.3e} "
+                          f"median {r['eig_error_median']:.3e}  fit {r['fit_mean']:.3f} %", flush=True)
+    return out
 
 
 def child(tool: str, data: Path, horizon: int, mem_bytes: int) -> dict:
@@ -210,16 +258,7 @@ def child(tool: str, data: Path, horizon: int, mem_bytes: int) -> dict:
     with np.load(data) as f:
         u, y, cuts = f["u"], f["y"], f["cuts"]
         vals = [(f[f"u_val{k}"], f[f"y_val{k}"]) for k in range(int(f["n_val"]))]
-    run = {
-        "ours": lambda: _ours(u, y, horizon, "auto"),
-        "ours-qr": lambda: _ours(u, y, horizon, "qr"),
-        "ours-decoupled": lambda: _ours(u, y, horizon, "auto", "decoupled"),
-        "ours-segments": lambda: _ours(u, y, horizon, "auto", cuts=cuts),
-        "slicot-fast": lambda: _slicot_fast(u, y, horizon),
-        "slicot": lambda: _slicot(u, y, horizon),
-        "sippy": lambda: _sippy(u, y, horizon),
-        "nfoursid": lambda: _nfoursid(u, y, horizon),
-    }[tool]
+    run = _runner(tool, u, y, horizon, cuts)
     import importlib
 
     for mod in WARM[tool]:  # imports are not part of the timing
@@ -288,9 +327,11 @@ def _size_key(n):
 
 
 def benchmark(sizes=SIZES, tools=TOOLS, *, horizon=HORIZON, mem_gb=4.0, timeout=300.0, seed=2026,
-              out: Path | None = RESULTS, verbose=True) -> dict:
+              out: Path | None = RESULTS, verbose=True, eig_seeds: int = 0, eig_tools=(), eig_sizes=()) -> dict:
     """Run every tool at every size (``'flights'``: the shipped flights); returns (and writes) the
-    results document.  ``ours-segments`` runs on the flights only (elsewhere it is ``ours``)."""
+    results document.  ``ours-segments`` runs on the flights only (elsewhere it is ``ours``).
+    With ``eig_seeds``, also :func:`eig_error_over_seeds` for ``eig_tools`` at ``eig_sizes``
+    (the document's ``eig_error_over_seeds``)."""
     rng = np.random.default_rng(seed)
     synthetic_val = [make_record(VALIDATION_SAMPLES, rng)]
     rows, failed_at = [], {}
@@ -338,6 +379,11 @@ def benchmark(sizes=SIZES, tools=TOOLS, *, horizon=HORIZON, mem_gb=4.0, timeout=
                     "load_average_1_5_15": {"start": loads[0], "end": loads[-1]}},
         "results": rows,
     }
+    if eig_seeds:
+        doc["eig_error_over_seeds"] = {"seeds": eig_seeds, "records": "make_record(N, default_rng([k, N])), k < seeds",
+                                       "sizes": eig_error_over_seeds(eig_sizes, eig_tools, eig_seeds,
+                                                                     horizon=horizon, verbose=verbose)}
+        doc["machine"]["load_average_1_5_15"]["end"] = os.getloadavg()
     if out is not None:
         from sysid.atomic import write_json
 
@@ -410,6 +456,10 @@ def main(argv=None) -> int:
     ap.add_argument("--mem-gb", type=float, default=4.0)
     ap.add_argument("--timeout", type=float, default=300.0)
     ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--eig-seeds", type=int, default=0,
+                    help="also the eigenvalue error over this many synthetic records per size (mean, median)")
+    ap.add_argument("--eig-tools", nargs="+", choices=TOOLS, default=["ours", "ours-none", "slicot-fast"])
+    ap.add_argument("--eig-sizes", type=_size, nargs="+", default=[100_000])
     ap.add_argument("--child", choices=TOOLS, help=argparse.SUPPRESS)
     ap.add_argument("--data", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -417,7 +467,7 @@ def main(argv=None) -> int:
         print(json.dumps(child(args.child, args.data, args.horizon, int(args.mem_gb * 2**30))))
         return 0
     doc = benchmark(args.sizes, args.tools, horizon=args.horizon, mem_gb=args.mem_gb, timeout=args.timeout,
-                    out=args.out)
+                    out=args.out, eig_seeds=args.eig_seeds, eig_tools=args.eig_tools, eig_sizes=args.eig_sizes)
     print()
     print(table(doc))
     print(f"\nresults: {args.out}")

@@ -34,3 +34,21 @@ def test_failed_tool_is_reported_not_raised(tmp_path):
     first, second = doc["results"]
     assert first["status"] == "failed" and first["reason"]
     assert second["status"] == "failed" and "not run" in second["reason"]
+
+
+def test_eigenvalue_error_over_seeds_and_ours_without_offset_is_slicots_a():
+    import importlib.util
+
+    from benchmarks.bench_n4sid import eig_error_over_seeds
+
+    tools = ["ours", "ours-none"] + (["slicot-fast"] if importlib.util.find_spec("ctrlsys") else [])
+    out = eig_error_over_seeds([1500], tools, 3, horizon=8, verbose=False)["1500"]
+    for t in tools:
+        errs = out[t]["eig_error"]
+        assert len(errs) == 3 and out[t]["eig_error_median"] == sorted(errs)[1]
+        assert abs(out[t]["eig_error_mean"] - sum(errs) / 3) <= 1e-15 * max(errs)
+        assert 0 <= min(errs) and max(errs) < 0.5
+    if "slicot-fast" in tools:
+        # without an output offset ours is the MOESP of SLICOT's R: the same A (to rounding) on every record
+        for a, b in zip(out["ours-none"]["eig_error"], out["slicot-fast"]["eig_error"]):
+            assert abs(a - b) <= 1e-6 * b
