@@ -828,8 +828,7 @@ class N4SID:
     @classmethod
     def _param_names(cls) -> tuple[str, ...]:
         """The constructor parameters, in signature order (the only options; no ``**kwargs``)."""
-        sig = inspect.signature(cls.__init__)
-        return tuple(name for name in sig.parameters if name != "self")
+        return _constructor_parameters(cls.__init__)
 
     def get_params(self, deep: bool = True) -> dict:
         """The constructor options (scikit-learn convention).
@@ -860,6 +859,13 @@ class N4SID:
                     if k != "self"}
         changed = [f"{k}={v!r}" for k, v in self.get_params().items() if not _same(v, defaults[k])]
         return f"{type(self).__name__}({', '.join(changed)})"
+
+
+@functools.lru_cache(maxsize=None)
+def _constructor_parameters(init) -> tuple[str, ...]:
+    """The parameter names of a constructor, ``self`` left out (read once per class: inspecting a
+    signature costs more than the rest of checking the options)."""
+    return tuple(name for name in inspect.signature(init).parameters if name != "self")
 
 
 def _offsets_decision(mode, blocks, p, c, m) -> dict:

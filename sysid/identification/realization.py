@@ -208,10 +208,10 @@ def _filter_riccati_doubling(A, C, Q, R, S, *, iterations: int = 64):
 
 def _doubling(A, C, Q, R, S, Ak, Gk, Hk, eye, iterations):
     """The doubling steps of :func:`_filter_riccati_doubling` and the checks of their result."""
+    n = Ak.shape[0]
     for _ in range(iterations):
-        W = eye + Gk @ Hk
-        WA = np.linalg.solve(W, Ak)
-        WG = np.linalg.solve(W, Gk)
+        WAG = np.linalg.solve(eye + Gk @ Hk, np.hstack([Ak, Gk]))
+        WA, WG = WAG[:, :n], WAG[:, n:]
         H_next = Hk + Ak.T @ Hk @ WA
         Gk, Ak = Gk + Ak @ WG @ Ak.T, Ak @ WA
         H_next = (H_next + H_next.T) / 2
