@@ -83,11 +83,11 @@ def _code() -> dict:
     """The revision measured and the package files that differ from it (uncommitted work is measured too)."""
     def git(*args):
         proc = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True)
-        return proc.stdout.strip() if proc.returncode == 0 else None
+        return proc.stdout if proc.returncode == 0 else None
 
-    changed = git("status", "--porcelain", "--", "sysid", "benchmarks")
-    return {"revision": git("rev-parse", "--short", "HEAD"),
-            "modified": None if changed is None else sorted(line[3:] for line in changed.splitlines())}
+    revision, changed = git("rev-parse", "--short", "HEAD"), git("status", "--porcelain", "--", "sysid", "benchmarks")
+    return {"revision": None if revision is None else revision.strip(),
+            "modified": None if changed is None else sorted(line[3:] for line in changed.splitlines() if line)}
 
 
 def benchmark(only=None, out: Path | None = RESULTS, samples: int = ORDER_SAMPLES) -> dict:
