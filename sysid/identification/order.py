@@ -91,7 +91,7 @@ def heldout_fit(A, B, C, D, c, u, y) -> np.ndarray:
         return nrmse_fit(y, fitted_response(A, B, C, D, c, u, y)[1])
     Vi = np.linalg.inv(V)
     G, H = Vi @ B, C @ V  # modal input gains (n, m) and output weights (p, n)
-    N, n, p = u.shape[0], A.shape[0], C.shape[0]
+    (N, m), n, p = u.shape, A.shape[0], C.shape[0]
     uT = np.ascontiguousarray(u.T)  # (m, N): one contiguous row per input
     y_hat = np.empty((p, N))  # one contiguous row per output
     y_hat[:] = np.asarray(c, float)[:, None]
@@ -105,12 +105,18 @@ def heldout_fit(A, B, C, D, c, u, y) -> np.ndarray:
                 y_hat[i] += h[i].real * x
             continue
         # a pair adds 2 Re(h x), x = (q^-1 - conj(z) q^-2) / |1 - z q^-1|^2 g: real recursions of Re g, Im g
-        gr, gi = G[a].real @ uT, G[a].imag @ uT
         den = [1.0, -2.0 * z.real, abs(z) ** 2]
+        hr, hi = 2.0 * h.real, 2.0 * h.imag
+        num_r = np.stack([np.zeros(p), hr, -hr * z.real - hi * z.imag], axis=1)  # (p, 3): on Re g
+        num_i = np.stack([np.zeros(p), hi, hr * z.imag - hi * z.real], axis=1)  # (p, 3): on Im g
+        if m == 1:  # g = G[a] u: one recursion of u per output
+            for i in range(p):
+                y_hat[i] += lfilter(G[a, 0].real * num_r[i] - G[a, 0].imag * num_i[i], den, uT[0])
+            continue
+        gr, gi = G[a].real @ uT, G[a].imag @ uT
         for i in range(p):
-            hr, hi = 2.0 * h[i].real, 2.0 * h[i].imag
-            y_hat[i] += lfilter([0.0, hr, -hr * z.real - hi * z.imag], den, gr)
-            y_hat[i] -= lfilter([0.0, hi, hr * z.imag - hi * z.real], den, gi)
+            y_hat[i] += lfilter(num_r[i], den, gr)
+            y_hat[i] -= lfilter(num_i[i], den, gi)
     rho = float(np.max(np.abs(lam)))
     K = N if rho >= 1.0 else 1 if rho == 0.0 else min(N, int(np.ceil(np.log(HELDOUT_DECAY) / np.log(rho))) + 1)
     k = np.arange(K, dtype=float)

@@ -30,6 +30,8 @@ def _simulate(A, B, C, D, c, u, x0):
     (3, 1, 1, 3000, 0.97, True),     # a complex pair and a real mode
     (4, 2, 1, 2500, 0.995, True),    # slow modes, two inputs
     (3, 2, 3, 1500, 0.9, False),     # real modes only, three outputs
+    (4, 1, 2, 1200, 0.95, True),     # pairs, one input, two outputs
+    (5, 3, 2, 1200, 0.95, True),     # pairs and a real mode, three inputs, two outputs
     (2, 1, 1, 40, 0.999, True),      # shorter than the free response's decay
     (2, 1, 1, 800, 1.002, True),     # unstable (scored as identified when enforcement is off)
 ])
