@@ -50,8 +50,8 @@ def test_format_none_writes_the_metrics_and_the_report_without_plots(files, tmp_
 
 def test_on_training_flag_is_labelled_in_every_output(files, tmp_path):
     _, model, data, _ = files
-    out = tmp_path / "train"
-    assert main(["validate", model, "--data", *data, "--out", str(out), "--on-training"]) == 0
+    out = tmp_path / "train"  # (no figures: what is checked is the label; figures cost most of a run)
+    assert main(["validate", model, "--data", *data, "--out", str(out), "--on-training", "--format", "none"]) == 0
     assert json.loads((out / "metrics.json").read_text())["evaluated_on"] == "training"
     assert "TRAINING" in (out / "report.html").read_text()
 
@@ -105,8 +105,8 @@ def test_directory_of_datasets_and_an_unseen_flight(files, tmp_path, capsys):
     lab = tmp_path / "ingested"  # what `sysid ingest a b c --out DIR` writes
     flights[1].save(lab / "cb")
     appendix_dataset(53, n_segments=1, segment_s=25.0, name="new").save(lab / "new")
-    out = tmp_path / "val"
-    assert main(["validate", model, "--data", str(lab), "--out", str(out)]) == 0
+    out = tmp_path / "val"  # (the roles are the report's tables and metrics.json: no figures needed)
+    assert main(["validate", model, "--data", str(lab), "--out", str(out), "--format", "none"]) == 0
     d = json.loads((out / "metrics.json").read_text())
     assert d["inputs"]["datasets"] == [str(lab / "cb"), str(lab / "new")]
     assert d["evaluated_on"] == "held-out + unseen"
