@@ -7,11 +7,12 @@ delay, and ``order='auto'`` on a 1M-sample record.
 - order: bench_n4sid's record of the appendix model at 1,000,000 samples (120 Hz), the estimator's
   defaults (decoupled, horizon 0.5 s) with ``order='auto'``, against the order it chose given.
 
-Each run is its own process with ``SYSID_BLAS_THREADS=1``; wall and CPU time, the child's peak
+Each run is its own process with ``SYSID_BLAS_THREADS=1`` (``--repeat``: the run with the least CPU
+time of several is kept, every run listed); wall and CPU time, the child's peak
 resident memory (VmHWM, as bench_n4sid reads it) and the choices; the load average beside them (shared machine),
 and the code measured: the git revision and the files of the package that differ from it (a shared working tree).
 
-    .venv/bin/python -m benchmarks.bench_search [--only delay|order] [--samples N] [--out FILE]
+    .venv/bin/python -m benchmarks.bench_search [--only delay|order] [--samples N] [--repeat N] [--out FILE]
 """
 
 from __future__ import annotations
@@ -66,17 +67,27 @@ def child(kind: str, data: Path, option: str) -> dict:
             "peak_rss_mb": _peak_rss_mb(), **choice}
 
 
-def _run(kind: str, data: Path, option: str) -> dict:
+def _run(kind: str, data: Path, option: str, repeat: int = 1) -> dict:
+    """``repeat`` runs, each in its own process; the row of the one with the least CPU time, with every
+    run's times and load in ``runs`` (on a shared machine the least is the steadiest figure)."""
     env = dict(os.environ, SYSID_BLAS_THREADS="1")
-    load = os.getloadavg()[0]
-    proc = subprocess.run([sys.executable, "-m", "benchmarks.bench_search", "--child", kind, "--data", str(data),
-                           "--option", option], cwd=ROOT, env=env, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(proc.stderr.strip().splitlines()[-1])
-    row = {"kind": kind, "option": option, "load_1min": load, **json.loads(proc.stdout.strip().splitlines()[-1])}
-    print(f"{kind:>5} {option:<28} wall {row['wall_s']:8.2f} s  cpu {row['cpu_s']:8.2f} s  "
-          f"{row['peak_rss_mb']:7.1f} MB  {row.get('delay', '')} {row['order']}  (load {load:.1f})", flush=True)
-    return row
+    rows = []
+    for _ in range(max(1, int(repeat))):
+        load = os.getloadavg()[0]
+        proc = subprocess.run([sys.executable, "-m", "benchmarks.bench_search", "--child", kind, "--data", str(data),
+                               "--option", option], cwd=ROOT, env=env, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(proc.stderr.strip().splitlines()[-1])
+        row = {"kind": kind, "option": option, "load_1min": load, **json.loads(proc.stdout.strip().splitlines()[-1])}
+        print(f"{kind:>5} {option:<28} wall {row['wall_s']:8.2f} s  cpu {row['cpu_s']:8.2f} s  "
+              f"{row['peak_rss_mb']:7.1f} MB  {row.get('delay', '')} {row['order']}  (load {load:.1f})", flush=True)
+        rows.append(row)
+    choices = {json.dumps({k: r.get(k) for k in ("delay", "order")}, sort_keys=True) for r in rows}
+    if len(choices) > 1:
+        raise RuntimeError(f"{kind} {option}: the runs chose differently: {sorted(choices)}")
+    best = dict(min(rows, key=lambda r: r["cpu_s"]))
+    best["runs"] = [{k: r[k] for k in ("wall_s", "cpu_s", "peak_rss_mb", "load_1min")} for r in rows]
+    return best
 
 
 def _code() -> dict:
@@ -90,7 +101,7 @@ def _code() -> dict:
             "modified": None if changed is None else sorted(line[3:] for line in changed.splitlines() if line)}
 
 
-def benchmark(only=None, out: Path | None = RESULTS, samples: int = ORDER_SAMPLES) -> dict:
+def benchmark(only=None, out: Path | None = RESULTS, samples: int = ORDER_SAMPLES, repeat: int = 1) -> dict:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_search_") as tmp:
         if only in (None, "delay"):
@@ -98,8 +109,8 @@ def benchmark(only=None, out: Path | None = RESULTS, samples: int = ORDER_SAMPLE
 
             data = Path(tmp) / "flights.pkl"
             data.write_bytes(pickle.dumps(_flights()))
-            auto = _run("delay", data, "auto")
-            given = _run("delay", data, json.dumps(auto["delay"]))
+            auto = _run("delay", data, "auto", repeat)
+            given = _run("delay", data, json.dumps(auto["delay"]), repeat)
             rows += [auto, given]
         if only in (None, "order"):
             from benchmarks.bench_n4sid import make_record
@@ -107,8 +118,8 @@ def benchmark(only=None, out: Path | None = RESULTS, samples: int = ORDER_SAMPLE
             u, y = make_record(samples, np.random.default_rng([2026, samples]))
             data = Path(tmp) / "order.npz"
             np.savez(data, u=u, y=y)
-            auto = _run("order", data, "auto")
-            given = _run("order", data, json.dumps(auto["order"]))
+            auto = _run("order", data, "auto", repeat)
+            given = _run("order", data, json.dumps(auto["order"]), repeat)
             rows += [auto, given]
     ratios = {}
     for kind in ("delay", "order"):
@@ -117,7 +128,8 @@ def benchmark(only=None, out: Path | None = RESULTS, samples: int = ORDER_SAMPLE
             ratios[kind] = {"auto_over_given_wall": pair[0]["wall_s"] / pair[1]["wall_s"],
                             "auto_over_given_cpu": pair[0]["cpu_s"] / pair[1]["cpu_s"]}
     doc = {"benchmark": "search", "blas_threads": 1, "cpus": os.cpu_count(), "code": _code(),
-           "order_samples": samples if only in (None, "order") else None, "results": rows, "ratios": ratios}
+           "order_samples": samples if only in (None, "order") else None, "repeat": repeat, "results": rows,
+           "ratios": ratios}
     print(json.dumps(ratios))
     if out is not None:
         from sysid.atomic import write_json
@@ -131,6 +143,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", choices=("delay", "order"))
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--samples", type=int, default=ORDER_SAMPLES, help="samples of the order search's record")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of each configuration (the least CPU time is kept)")
     ap.add_argument("--child", choices=("delay", "order"), help=argparse.SUPPRESS)
     ap.add_argument("--data", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--option", help=argparse.SUPPRESS)
@@ -138,7 +151,7 @@ def main(argv=None) -> int:
     if args.child:
         print(json.dumps(child(args.child, args.data, args.option)))
         return 0
-    benchmark(args.only, args.out, args.samples)
+    benchmark(args.only, args.out, args.samples, args.repeat)
     return 0
 
 
