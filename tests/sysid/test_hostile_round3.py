@@ -271,13 +271,16 @@ def test_a_read_only_build_directory_is_refused_naming_it(tmp_path):
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    """A copy of pipelines/paper.toml on two sample flights, run up to validate."""
+    """A copy of pipelines/paper.toml on two sample flights, run up to validate, without figures (``formats =
+    []``: they were most of the stage's time; its validation.mcap is over the file-size limit below)."""
     project = tmp_path_factory.mktemp("built")
     text = (ROOT / "pipelines/paper.toml").read_text().split("[[geofence]]")[0]
     text = re.sub(r"(?m)^build_dir = .*\n", "", text)  # the copy builds next to itself (build/)
     start, stop = text.index("logs = ["), text.index("]\n", text.index("logs = [")) + 2
     logs = f'logs = [{{ path = "{DATA}/flight-04.mcap" }}, {{ path = "{DATA}/flight-01.mcap", role = "validate" }}]\n'
-    (project / "p.toml").write_text(text[:start] + logs + text[stop:].replace('holdout = "last"', 'holdout = "none"'))
+    rest = text[stop:].replace('holdout = "last"', 'holdout = "none"')
+    rest = rest.replace("[validate]\n", "[validate]\nformats = []\n")
+    (project / "p.toml").write_text(text[:start] + logs + rest)
     old = Path.cwd()
     os.chdir(project)
     try:
@@ -302,7 +305,7 @@ def _file_size_limit(limit: int):
 def test_a_file_size_limit_during_a_stage_is_one_line_and_keeps_the_previous_artifact(built):
     validate = built / "build/paper/validate"
     before = _digests(validate)
-    assert max((validate / p).stat().st_size for p in before) > 512 << 10  # report.html: over the limit below
+    assert max((validate / p).stat().st_size for p in before) > 512 << 10  # validation.mcap: over the limit below
     done = subprocess.run([sys.executable, "-m", "sysid", "run", "p.toml", "--force", "validate", "-q"],
                           cwd=built, capture_output=True, text=True, timeout=300,
                           preexec_fn=_file_size_limit(512 << 10))
