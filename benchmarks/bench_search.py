@@ -102,7 +102,7 @@ def _code() -> dict:
 
 
 def benchmark(only=None, out: Path | None = RESULTS, samples: int = ORDER_SAMPLES, repeat: int = 1) -> dict:
-    rows = []
+    rows, code = [], _code()  # before the runs: another session may commit while they run
     with tempfile.TemporaryDirectory(prefix="bench_search_") as tmp:
         if only in (None, "delay"):
             import pickle
@@ -127,7 +127,7 @@ def benchmark(only=None, out: Path | None = RESULTS, samples: int = ORDER_SAMPLE
         if len(pair) == 2:
             ratios[kind] = {"auto_over_given_wall": pair[0]["wall_s"] / pair[1]["wall_s"],
                             "auto_over_given_cpu": pair[0]["cpu_s"] / pair[1]["cpu_s"]}
-    doc = {"benchmark": "search", "blas_threads": 1, "cpus": os.cpu_count(), "code": _code(),
+    doc = {"benchmark": "search", "blas_threads": 1, "cpus": os.cpu_count(), "code": code,
            "order_samples": samples if only in (None, "order") else None, "repeat": repeat, "results": rows,
            "ratios": ratios}
     print(json.dumps(ratios))
