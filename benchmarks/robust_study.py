@@ -1,8 +1,8 @@
 """Robust study (issue 24 item 4): nominal vs robust bundles on perturbed nonlinear plants.
 
-Identification: ``--flights`` (default 5) random-step flights of the nonlinear simulator (AR Drone
-defaults, OptiTrack-like mocap), written as MCAP and ingested; a decoupled 6-state N4SID model
-(last flight held out); ``sysid.validate`` gives the disturbance bound ``w`` (metrics.json
+Identification: ``--flights`` (default 5) random-step flights (``--steps`` steps each, default 12) of
+the nonlinear simulator (AR Drone defaults, OptiTrack-like mocap), written as MCAP and ingested; a
+decoupled 6-state N4SID model (last flight held out); ``sysid.validate`` gives the disturbance bound ``w`` (metrics.json
 ``error_bound``) and the leave-one-flight-out model set.  The paper-2 geofence
 (``pipelines/geofences/paper-2.toml``) is certified nominally (``sysid.certify``, trace) and
 robustly (:func:`sysid.certification.stage.certify_robust`: every model of the set and ``w``), and
@@ -10,7 +10,8 @@ both are built into bundles in memory (:func:`sysid.deploy.bundle.build_bundle`,
 :func:`erg.load_bundle`).  ERG tuning: ``--delta`` (default 0.01 m) and ``--zeta`` (0.3 m), as the
 robust tests fly; with the paper's static margin of 0.4 m the margin alone hides any model error.
 
-Monte Carlo: each trial flies the paper-2 requests ((0, 0, -0.9), then (-1, 1.2, -0.9), 15 s each;
+Monte Carlo: each trial flies the paper-2 requests ((0, 0, -0.9), then (-1, 1.2, -0.9), ``--hold`` s
+each, default the paper's 15 s;
 the straight path passes 7.7 cm from the pipe; ``--program paper-2-press`` adds the paper-1 request
 (-1, -1, -0.9) beyond the net) with circulation ``--circulation`` (default 1: at delta 0.01 the
 paper's field stalls behind the pipe) with each bundle on one perturbed plant
@@ -41,13 +42,18 @@ true position) and its depth, held frames, arrival time at the last request's ad
 Arrival cost: both bundles on the unperturbed plant with the requests held ``--arrival-hold`` s
 (default 60; the Monte Carlo's 15 s is the paper's hold, too short for the robust bundle to arrive).
 
+Smallest sizes (the smoke test's: ``--trials 2 --flights 3 --steps 6 --hold 10``): three flights give a
+set of two leave-one-out models and the nominal; six steps excite each axis (held-out fit 98.8-99.3 %);
+with a 10 s hold both bundles pass the pipe as with 15 s (on each model of the set the same closest
+approach, 0.139-0.154 m; at 6 s the robust bundle is still short of it), but do not arrive.
+
 Set flights: each bundle flown on each model of the set (the model as the plant:
 :class:`sysid.closedloop.model_plant.LinearPlant`, 1 mm mocap noise, KF) and on a higher-order
 (per-axis orders :data:`OTHER_ORDERS`, the first that identifies) model identified from other flights; the robust bundle's claim covers the set.
 
 Results: ``benchmarks/results/robust.json``.
 
-    .venv/bin/python -m benchmarks.robust_study [--trials N] [--out PATH] [--seed S]
+    .venv/bin/python -m benchmarks.robust_study [--trials N] [--out PATH] [--seed S] [--steps N] [--hold S]
 """
 
 from __future__ import annotations
@@ -81,6 +87,7 @@ def _bin_name(lo, hi):
 
 
 def _write_flights(tmp: Path, seeds, scenario="random-steps", **overrides):
+    """Each seed's ``scenario`` flight (``overrides``: :func:`simulate_scenario`'s) as MCAP, ingested."""
     import sysid
     from sysid.data import writers
     from sysid.sim.scenarios import simulate_scenario
@@ -94,8 +101,10 @@ def _write_flights(tmp: Path, seeds, scenario="random-steps", **overrides):
     return out
 
 
-def identify_and_certify(tmp: Path, n_flights: int = 5, seed: int = 0, delta: float = 0.01, zeta: float = 0.3):
-    """Model, validation metrics, model set, nominal and robust bundles (erg.Bundle), and what they cost."""
+def identify_and_certify(tmp: Path, n_flights: int = 5, seed: int = 0, delta: float = 0.01, zeta: float = 0.3,
+                         n_steps: int = 12):
+    """Model, validation metrics, model set, nominal and robust bundles (erg.Bundle), and what they cost;
+    ``n_steps`` random steps per identification flight."""
     import erg
     import sysid
     from sysid.certification.certificates import CertificateSet
@@ -105,7 +114,7 @@ def identify_and_certify(tmp: Path, n_flights: int = 5, seed: int = 0, delta: fl
     from sysid.deploy.bundle import ErgParameters, build_bundle, write_bundle
 
     t0 = time.perf_counter()
-    datasets = _write_flights(tmp, [1000 * seed + i + 1 for i in range(n_flights)])
+    datasets = _write_flights(tmp, [1000 * seed + i + 1 for i in range(n_flights)], n_steps=n_steps)
     model = sysid.identify(datasets, order=6, structure="decoupled")
     result = sysid.validate(model, datasets)
     metrics = result.metrics()
@@ -129,7 +138,8 @@ def identify_and_certify(tmp: Path, n_flights: int = 5, seed: int = 0, delta: fl
     b_n = erg.load_bundle(write_bundle(tmp / "nominal.json", doc_n))
     b_r = erg.load_bundle(write_bundle(tmp / "robust.json", doc_r))
     info = {
-        "flights": n_flights, "flight_seeds": [1000 * seed + i + 1 for i in range(n_flights)],
+        "flights": n_flights, "steps_per_flight": n_steps,
+        "flight_seeds": [1000 * seed + i + 1 for i in range(n_flights)],
         "model": {"order": int(c.A.shape[0]), "structure": "decoupled",
                   "holdout_fit_percent": {k: round(float(v), 2) for k, v in
                                           (model.decisions.get("holdout_fit") or {}).items()},
@@ -205,12 +215,12 @@ def plant_of(pert: dict):
     return plant, mocap, gust.worst() / np.asarray(plant.kp)
 
 
-def fly(bundle, plant, mocap, latency, seed, circulation=1.0, program=None) -> dict:
-    """One paper-2 flight; distances to the ORIGINAL geofence only."""
+def fly(bundle, plant, mocap, latency, seed, circulation=1.0, program=None, hold=15.0) -> dict:
+    """One paper-2 flight, each request held ``hold`` s; distances to the ORIGINAL geofence only."""
     from sysid.closedloop.governed import run_scenario
 
     res = run_scenario(bundle, "paper-2", seed=seed, plant=plant, mocap=mocap, latency=latency,
-                       circulation=circulation, program=program_of(program))
+                       circulation=circulation, program=program_of(program, hold))
     idx = [res.names.index(n) for n in ORIGINAL]
     d = res.distance[:, idx]
     dmin = float(d.min())
@@ -222,27 +232,28 @@ def fly(bundle, plant, mocap, latency, seed, circulation=1.0, program=None) -> d
             "final_error_m": float(m["final_error"])}
 
 
-def program_of(name):
-    """The reference program: None (paper-2's own) or ``paper-2-press`` (paper-2, then the paper-1
-    request (-1, -1, -0.9) beyond the net, held 15 s: the governor holds v at the net's margin)."""
-    if name in (None, "paper-2"):
-        return None
-    if name == "paper-2-press":
-        from sysid.sim.programs import ReferenceProgram
+def program_of(name, hold: float = 15.0):
+    """The reference program, each request held ``hold`` s (the paper's 15 s): paper-2's own, or
+    ``paper-2-press`` (paper-2, then the paper-1 request (-1, -1, -0.9) beyond the net: the governor
+    holds v at the net's margin)."""
+    from sysid.sim.programs import ReferenceProgram, paper_scenario_2
 
+    if name in (None, "paper-2"):
+        return paper_scenario_2(hold)
+    if name == "paper-2-press":
         pos = [(0.0, 0.0, -0.9), (-1.0, 1.2, -0.9), (-1.0, -1.0, -0.9)]
-        return ReferenceProgram(15.0 * np.arange(3.0), np.array(pos), 45.0, "paper-2-press")
+        return ReferenceProgram(hold * np.arange(3.0), np.array(pos), 3 * hold, "paper-2-press")
     raise ValueError(f"unknown program {name!r}")
 
 
 def _trial(args):
     """One Monte Carlo trial (both bundles on one perturbed plant); a process-pool job."""
-    i, pert, b_n, b_r, w, seed, circulation, program = args
+    i, pert, b_n, b_r, w, seed, circulation, program, hold = args
     plant, mocap, gust_ref = plant_of(pert)
     tr = {"trial": i, "perturbation": pert, "gust_reference_equivalent_m": gust_ref.tolist(),
           "gust_within_w": bool(np.all(gust_ref <= w))}
     for label, b in (("nominal", b_n), ("robust", b_r)):
-        tr[label] = fly(b, plant, mocap, pert["latency_s"], seed * 100003 + i, circulation, program)
+        tr[label] = fly(b, plant, mocap, pert["latency_s"], seed * 100003 + i, circulation, program, hold)
     return tr
 
 
@@ -274,19 +285,19 @@ def _linear_plant(model, source):
     return LinearPlant(A, B, C, D, u0, y0, (0, 1, 2), source)
 
 
-def set_flights(b_n, b_r, model, mset, other, seed=0, circulation=1.0, program=None) -> dict:
+def set_flights(b_n, b_r, model, mset, other, seed=0, circulation=1.0, program=None, hold=15.0) -> dict:
     """Each bundle on each model of the set (nominal first) and on ``other`` (a model from other flights)."""
     plants = [("nominal", model)] + [(f"set-{i}", m) for i, m in enumerate(mset.models)]
     out = {"members": [], "other": None}
     for name, m in plants:
         row = {"model": name}
         for label, b in (("nominal", b_n), ("robust", b_r)):
-            row[label] = fly(b, _linear_plant(m, name), None, 0.0, seed, circulation, program)
+            row[label] = fly(b, _linear_plant(m, name), None, 0.0, seed, circulation, program, hold)
         out["members"].append(row)
     if other is not None:
         row = {"model": f"order {other.continuous.A.shape[0]} from other flights"}
         for label, b in (("nominal", b_n), ("robust", b_r)):
-            row[label] = fly(b, _linear_plant(other, "other"), None, 0.0, seed, circulation, program)
+            row[label] = fly(b, _linear_plant(other, "other"), None, 0.0, seed, circulation, program, hold)
         out["other"] = row
     for label in ("nominal", "robust"):
         out[f"{label}_violations_on_set"] = int(sum(r[label]["violation"] for r in out["members"]))
@@ -325,13 +336,13 @@ def summarise(trials: list) -> dict:
 
 def run(n_trials: int, seed: int = 0, n_flights: int = 5, delta: float = 0.01, zeta: float = 0.3,
         other: bool = True, quiet: bool = False, circulation: float = 1.0, program: str = "paper-2",
-        jobs: int = 1, arrival_hold: float = 60.0) -> dict:
+        jobs: int = 1, arrival_hold: float = 60.0, n_steps: int = 12, hold: float = 15.0) -> dict:
     from sysid.progress import Progress
 
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="robust-study-") as tmp:
         tmp = Path(tmp)
-        model, mset, b_n, b_r, info = identify_and_certify(tmp, n_flights, seed, delta, zeta)
+        model, mset, b_n, b_r, info = identify_and_certify(tmp, n_flights, seed, delta, zeta, n_steps)
         other_model = None
         if other:
             import sysid
@@ -353,7 +364,7 @@ def run(n_trials: int, seed: int = 0, n_flights: int = 5, delta: float = 0.01, z
                                    "holdout_fit_percent": {k: round(float(v), 2) for k, v in
                                                            (other_model.decisions.get("holdout_fit") or {}).items()}}
     t0 = time.perf_counter()
-    sets = set_flights(b_n, b_r, model, mset, other_model, seed, circulation, program)
+    sets = set_flights(b_n, b_r, model, mset, other_model, seed, circulation, program, hold)
     t_sets = time.perf_counter() - t0
     arrival = arrival_cost(b_n, b_r, arrival_hold, seed, circulation) if arrival_hold > 0 else None
     rng = np.random.default_rng(seed)
@@ -362,7 +373,7 @@ def run(n_trials: int, seed: int = 0, n_flights: int = 5, delta: float = 0.01, z
     for i in range(n_trials):
         lo, hi = BINS[i % len(BINS)]
         size = 0.0 if hi == 0 else float(rng.uniform(lo, hi)) or hi
-        jobs_args.append((i, draw_perturbation(rng, size), b_n, b_r, w, seed, circulation, program))
+        jobs_args.append((i, draw_perturbation(rng, size), b_n, b_r, w, seed, circulation, program, hold))
     trials = []
     t0 = time.perf_counter()
     with Progress(total=n_trials, label="robust study", unit="flights", quiet=quiet) as bar:
@@ -382,7 +393,7 @@ def run(n_trials: int, seed: int = 0, n_flights: int = 5, delta: float = 0.01, z
     return {
         "study": "robust (issue 24 item 4)", "seed": seed, "trials": n_trials, "bins": [_bin_name(*b) for b in BINS],
         "ranges": RANGES, "scenario": f"{program} requests on the nonlinear simulator, KF + governor at 120 Hz",
-        "program": program, "circulation": circulation,
+        "program": program, "hold_s": hold, "circulation": circulation,
         "modelling": {
             "mass": "QuadrotorParams.mass; gravity compensation uses the true mass (calibrated hover thrust)",
             "effectiveness": "gain on the commanded PD force (kp, kd scaled), gravity share restored by the "
@@ -428,6 +439,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=100, help="Monte Carlo trials (each flies both bundles)")
     ap.add_argument("--flights", type=int, default=5, help="identification flights (the set: leave one out)")
+    ap.add_argument("--steps", type=int, default=12, help="random steps per identification flight")
+    ap.add_argument("--hold", type=float, default=15.0,
+                    help="seconds each request is held in the Monte Carlo and set flights (the paper's 15 s)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--delta", type=float, default=0.01, help="ERG static margin [m]")
     ap.add_argument("--zeta", type=float, default=0.3, help="ERG influence distance [m]")
@@ -444,8 +458,13 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(RESULTS))
     ap.add_argument("-q", "--quiet", action="store_true")
     args = ap.parse_args(argv)
+    if args.steps < 3 or not args.hold > 0:
+        print(f"robust_study: --steps {args.steps} --hold {args.hold}: at least 3 steps (one per axis) and a "
+              "positive hold", file=sys.stderr)
+        return 2
     doc = run(args.trials, args.seed, args.flights, args.delta, args.zeta, other=not args.no_other, quiet=args.quiet,
-              circulation=args.circulation, program=args.program, jobs=args.jobs, arrival_hold=args.arrival_hold)
+              circulation=args.circulation, program=args.program, jobs=args.jobs, arrival_hold=args.arrival_hold,
+              n_steps=args.steps, hold=args.hold)
     print_table(doc)
     print(f"wrote {write_json(args.out, doc)}")
     return 0

@@ -11,10 +11,12 @@ from benchmarks import robust_study
 
 def test_robust_study_smoke(tmp_path):
     out = tmp_path / "robust.json"
-    assert robust_study.main(["--trials", "2", "--flights", "3", "--no-other", "--arrival-hold", "8", "--quiet",
+    assert robust_study.main(["--trials", "2", "--flights", "3", "--steps", "6", "--hold", "10", "--no-other",
+                              "--arrival-hold", "8", "--quiet",
                               "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
     ident = doc["identification"]
+    assert doc["hold_s"] == 10 and ident["steps_per_flight"] == 6 and ident["flights"] == 3
     assert ident["set"]["n_models"] == 3 and len(ident["w_m"]) == 3 and all(w >= 0 for w in ident["w_m"])
     assert "for every model in this set" in ident["claim"]
     assert ident["tightening_m"]["net"] > 0 and ident["tightening_m"]["pipe"] > 0
@@ -43,3 +45,11 @@ def test_robust_study_smoke(tmp_path):
     assert a["hold_s"] == 8 and set(a) >= {"nominal", "robust", "arrival_cost_s"}
     assert a["robust"]["min_distance_m"] > 0 and a["nominal"]["min_distance_m"] > 0
     assert (a["arrival_cost_s"] is None) == (a["nominal"]["arrival_s"] is None or a["robust"]["arrival_s"] is None)
+
+
+def test_too_few_steps_or_no_hold_are_refused_in_one_line(tmp_path, capsys):
+    for argv in (["--steps", "2"], ["--hold", "0"]):
+        assert robust_study.main([*argv, "--out", str(tmp_path / "x.json")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "at least 3 steps" in err[0], err
+    assert not (tmp_path / "x.json").exists()
