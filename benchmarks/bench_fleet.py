@@ -5,8 +5,9 @@ the degraded motor) is identified -- one model per vehicle plus the fleet model 
 ways, each in its own subprocess so peak memory is its own:
 
 - ``local``:   ``merged.fit_fleet_local`` (both merge rounds in one process, log by log);
-- ``dask``:    ``merged.fit_fleet_dask`` on a cold ``LocalCluster`` of ``--workers`` worker
-  processes (one thread each; every step of the fit runs on the workers); reported: wall
+- ``dask``:    ``merged.fit_fleet_dask`` on a new ``LocalCluster`` of ``--workers`` worker
+  processes (one thread each, configured as the fleet stage's: ``QUIET_WORKERS``; every step
+  of the fit runs on the workers); reported: wall
   time, each worker's peak resident memory (``ru_maxrss`` read on the worker by
   ``client.run``), and dask's own transfer counters (``Worker.transfer_outgoing_bytes_total``
   and ``transfer_outgoing_log``, split into worker-to-worker and worker-to-client bytes;
@@ -19,7 +20,13 @@ ways, each in its own subprocess so peak memory is its own:
 Agreement: largest relative error of the fleet model's discrete eigenvalues and of its
 Markov parameters (``C A^k B``, k < 50, relative to the largest) against the merged fit.
 Wall times are ``time.perf_counter`` around the fit only (reading logs included, since
-the merged fit reads them where it runs); one BLAS thread everywhere.
+the merged fit reads them where it runs); one BLAS thread everywhere.  Every phase has
+imported ``sysid.identification`` before its timer (the log readers are imported inside it):
+the dask phase has its workers import it first (``worker_import_s``, a cold cluster's start-up;
+``--cold`` times the fit with those imports inside instead).  On a shared machine wall times
+follow the load; ``cpu_s`` is the work each phase did (the dask phase: the driver's plus the
+busiest worker's, its critical path when every worker has a core), ``load_average`` the
+machine's at the start and the end.
 
     .venv/bin/python -m benchmarks.bench_fleet [--fleet DIR] [--vehicles 50 --flights 20] [--smoke]
 """
@@ -75,6 +82,17 @@ def _invariants(est, k: int = 50) -> dict:
     return {"eig": [[float(z.real), float(z.imag)] for z in eig], "markov": np.array(out).tolist()}
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process so far (user + system, every thread)."""
+    u = resource.getrusage(resource.RUSAGE_SELF)
+    return u.ru_utime + u.ru_stime
+
+
+def _import_library():
+    """What every phase has imported before its timer starts (the log readers are imported inside)."""
+    import sysid.identification.merged  # noqa: F401
+
+
 def _phase(args) -> dict:
     """One measurement, in this (child) process."""
     from sysid.identification import merged as M
@@ -86,19 +104,33 @@ def _phase(args) -> dict:
     n_logs = sum(len(v) for v in by.values())
     out = {"phase": args.phase, "vehicles": len(by), "logs": n_logs, "options": opts}
     if args.phase == "local":
-        t = time.perf_counter()
+        t, c = time.perf_counter(), _cpu_s()
         models, fleet = M.fit_fleet_local(by, opts)
-        out["wall_s"] = time.perf_counter() - t
+        out["wall_s"], out["cpu_s"] = time.perf_counter() - t, _cpu_s() - c
         out["peak_mib"] = _peak_mib()
     elif args.phase == "dask":
+        import dask
         from distributed import Client, LocalCluster
 
-        with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                          silence_logs=40) as cluster, Client(cluster) as client:
+        from sysid.fleet.stage import QUIET_WORKERS
+
+        with dask.config.set(QUIET_WORKERS), LocalCluster(
+                n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                silence_logs=40) as cluster, Client(cluster) as client:
             client.run(lambda: None)
-            t = time.perf_counter()
+            if not args.cold:  # the workers import what this process imported before its timer, as stacked's
+                t = time.perf_counter()
+                client.run(_import_library)
+                out["worker_import_s"] = time.perf_counter() - t
+            out["cold"] = bool(args.cold)
+            cpu0 = client.run(_cpu_s)
+            t, c = time.perf_counter(), _cpu_s()
             models, fleet = M.fit_fleet_dask(client, by, opts)
-            out["wall_s"] = time.perf_counter() - t
+            out["wall_s"], out["driver_cpu_s"] = time.perf_counter() - t, _cpu_s() - c
+            cpu = {w: v - cpu0[w] for w, v in client.run(_cpu_s).items()}
+            out["worker_cpu_s"] = cpu
+            # the work on the critical path when each worker has a core of its own
+            out["cpu_s"] = out["driver_cpu_s"] + max(cpu.values())
 
             def counters(dask_worker):
                 import resource as r
@@ -123,10 +155,10 @@ def _phase(args) -> dict:
     elif args.phase in ("stacked", "stacked-qr"):
         from sysid.identification.n4sid import N4SID
 
-        t = time.perf_counter()
+        t, c = time.perf_counter(), _cpu_s()
         segs = [s for v in by for p in by[v] for s in M.load_segments(p)]
         fleet = N4SID(**opts, factorization="qr" if args.phase == "stacked-qr" else "auto").fit(segs)
-        out["wall_s"] = time.perf_counter() - t
+        out["wall_s"], out["cpu_s"] = time.perf_counter() - t, _cpu_s() - c
         out["peak_mib"] = _peak_mib()
         out["samples"] = int(sum(s.u.shape[0] for s in segs))
         out["raw_bytes"] = int(sum(s.u.nbytes + s.y.nbytes for s in segs))
@@ -169,7 +201,7 @@ def _run_phase(phase: str, args, fleet: Path) -> dict:
         tmp = fh.name
     cmd = [sys.executable, "-m", "benchmarks.bench_fleet", "--phase", phase, "--fleet", str(fleet),
            "--vehicles", str(args.vehicles), "--flights", str(args.flights), "--workers", str(args.workers),
-           "--factorization", args.factorization,
+           "--factorization", args.factorization, *(["--cold"] if args.cold else []),
            "--phase-out", tmp] + (["--horizon", str(args.horizon)] if args.horizon else [])
     print(f"-- {phase}", flush=True)
     try:  # a phase that hangs (a cluster that never comes up) fails the benchmark, it does not stall it
@@ -196,6 +228,8 @@ def main(argv=None) -> int:
                          "merge when their sum is not safely positive definite) or streaming-QR factors ('qr')")
     ap.add_argument("--smoke", action="store_true", help="3 vehicles x 2 short flights, horizon 10")
     ap.add_argument("--no-stacked-qr", action="store_true")
+    ap.add_argument("--cold", action="store_true",
+                    help="time the dask fit on workers that have not imported sysid yet (their imports timed in)")
     ap.add_argument("--out", default=None, help=f"results JSON (default {RESULTS.relative_to(ROOT)}; smoke: none)")
     ap.add_argument("--phase", help=argparse.SUPPRESS)
     ap.add_argument("--phase-out", help=argparse.SUPPRESS)
@@ -217,6 +251,7 @@ def main(argv=None) -> int:
         write_fleet(fleet, args.vehicles, args.flights, steps=3 if args.smoke else 6, jobs=args.workers, quiet=True)
         print(f"simulated {args.vehicles} x {args.flights} flights in {time.perf_counter() - t:.1f} s", flush=True)
     phases = ["local", "dask", "stacked"] + ([] if args.no_stacked_qr else ["stacked-qr"])
+    load_start = os.getloadavg()
     res = {p: _run_phase(p, args, fleet) for p in phases}
     ok = [p for p in phases if "failed" not in res[p]]
     summary = {}
@@ -230,6 +265,7 @@ def main(argv=None) -> int:
         summary["bytes_sent_per_log_contribution"] = summary["bytes_sent"] / res["local"]["contribution_bytes_per_log"]
         if "stacked" in ok:
             summary["wall_ratio_dask_over_stacked"] = res["dask"]["wall_s"] / res["stacked"]["wall_s"]
+            summary["cpu_ratio_dask_over_stacked"] = res["dask"]["cpu_s"] / res["stacked"]["cpu_s"]
     for p in ("stacked", "stacked-qr"):
         if p in ok and "local" in ok:
             summary[f"merged_vs_{p}"] = {**_agreement(res[p]["fleet"], res["local"]["fleet"]),
@@ -239,7 +275,8 @@ def main(argv=None) -> int:
     doc = {"benchmark": "fleet", "vehicles": args.vehicles, "flights_per_vehicle": args.flights,
            "merged_factorization": args.factorization,
            "machine": {"python": platform.python_version(), "platform": platform.platform(),
-                       "cpus": os.cpu_count(), "load_average_at_end": os.getloadavg()},
+                       "cpus": os.cpu_count(), "load_average_at_start": load_start,
+                       "load_average_at_end": os.getloadavg()},
            "phases": res, "summary": summary}
     for p in ("local", "dask", "stacked", "stacked-qr"):
         for key in ("fleet",):

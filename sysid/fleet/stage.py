@@ -134,8 +134,11 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
             if options.scheduler:
                 client = Client(options.scheduler)
             else:
-                cluster = LocalCluster(n_workers=options.workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=None)
+                import dask
+
+                with dask.config.set(QUIET_WORKERS):
+                    cluster = LocalCluster(n_workers=options.workers, threads_per_worker=1, processes=True,
+                                           dashboard_address=None)
                 client = Client(cluster)
             models, fleet_model = merged.fit_fleet_dask(client, train, options.n4sid_options())
         else:
@@ -168,6 +171,12 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
         F.write_fleet_json(tmp / "fleet.json", doc)
         F.write_fleet_report(tmp / "report.html", doc)
     return doc
+
+
+QUIET_WORKERS = {"distributed.worker.profile.enabled": False}
+"""Dask configuration of the LocalCluster the stage starts: no statistical profiler on the workers (it
+samples the busy thread every 10 ms: about 10 % of a worker's CPU in a merged fit, measured by
+benchmarks/bench_fleet.py)."""
 
 
 def _inside_a_dask_worker() -> bool:

@@ -92,6 +92,22 @@ def test_the_fleet_run_finds_the_degraded_vehicle_and_a_second_run_does_nothing(
     assert "0 of 1 stage(s) to run" in capsys.readouterr().out
 
 
+def test_the_fleet_stage_on_its_own_cluster_gives_the_local_result(fleet_dir, tmp_path):
+    """[fleet] workers = N: the stage starts a LocalCluster of its own (no worker profiler,
+    QUIET_WORKERS), fits there and closes it; the models are the in-process ones."""
+    import numpy as np
+
+    from sysid.fleet.stage import QUIET_WORKERS, FleetOptions, fleet_logs, run
+
+    assert QUIET_WORKERS == {"distributed.worker.profile.enabled": False}
+    root, degraded = fleet_dir
+    logs = fleet_logs("fleet/*/flight-*.mcap", root)
+    docs = {n: run(logs, tmp_path / str(n), FleetOptions(logs="fleet/*/flight-*.mcap", workers=n)) for n in (0, 1)}
+    assert docs[1]["outliers"] == docs[0]["outliers"] == [degraded]
+    for v, local in docs[0]["vehicles"].items():
+        np.testing.assert_allclose(docs[1]["vehicles"][v]["dc_gain"]["x"], local["dc_gain"]["x"], rtol=1e-9)
+
+
 def test_on_a_dask_cluster_the_fleet_stage_gives_the_local_result(fleet_dir, dask_scheduler):
     """`sysid run --executor dask`: the stage runs on a worker and its merges become tasks of the same
     cluster (the session's LocalCluster of 2 worker processes, tests/conftest.py)."""
