@@ -640,9 +640,21 @@ def _block_gram(modal: _Modal, u: np.ndarray, y: np.ndarray, chunk: int) -> np.n
             V += v.T @ v
     Om = np.triu(Om) + np.triu(Om, 1).T
     Om[:ws, :ws] += np.triu(Om0) + np.triu(Om0, 1).T
-    b_, dim, _ = A.shape
-    AO = (A.reshape(b_ * dim, dw) @ Om).reshape(b_, dim, dw)  # A_j Omega
-    V += AO.transpose(1, 0, 2).reshape(dim, b_ * dw) @ A.transpose(0, 2, 1).reshape(b_ * dw, dim)
+    # V = sum_j A_j Om A_j^T; A_j only selects the block's y_j into v's y rows, so the y columns
+    # are gathered, not multiplied: the products run over the u and rest columns alone
+    dim = A.shape[1]
+    bm, bp = b * m, b * p
+    ur = np.r_[0:bm, bm + bp : dw]
+    Aur = A[:, :, ur]
+    AO = (Aur.reshape(b * dim, ur.size) @ Om[np.ix_(ur, ur)]).reshape(b, dim, ur.size)  # A_j Om
+    V += AO.transpose(1, 0, 2).reshape(dim, b * ur.size) @ Aur.transpose(0, 2, 1).reshape(b * ur.size, dim)
+    iy = nm + m + 1
+    Oy = Om[ur, bm : bm + bp].reshape(ur.size, b, p).transpose(1, 0, 2)  # (b, ur, p): Om[ur, y_j]
+    cross = np.matmul(Aur, Oy).sum(axis=0)  # sum_j A_j Om[:, y_j]
+    V[:, iy : iy + p] += cross
+    V[iy : iy + p, :] += cross.T
+    j = bm + np.arange(bp).reshape(b, p)
+    V[iy : iy + p, iy : iy + p] += Om[j[:, :, None], j[:, None, :]].sum(axis=0)  # sum_j Om[y_j, y_j]
     return V
 
 
