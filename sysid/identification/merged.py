@@ -235,7 +235,11 @@ def factor_kind(options) -> str:
     """What a merged fit's logs ship for ``options`` (their ``factorization``): 'gram' for 'auto' and
     'correlation' (Gram matrices, merged by summation, the subspace step on the Cholesky factor of
     their sum), 'qr' for 'qr' (streaming-QR factors, merged by a stacked QR)."""
-    return "qr" if estimator(options).factorization == "qr" else "gram"
+    return _kind(estimator(options))
+
+
+def _kind(est: N4SID) -> str:
+    return "qr" if est.factorization == "qr" else "gram"
 
 
 def log_contribution(source, options=None, *, inputs=("position",), load=load_segments,
@@ -251,7 +255,7 @@ def log_contribution(source, options=None, *, inputs=("position",), load=load_se
     kind : {'gram', 'qr'} or None (:func:`factor_kind` of ``options``): the Gram matrix or the QR factor
     """
     est = estimator(options)
-    kind = factor_kind(est) if kind is None else kind
+    kind = _kind(est) if kind is None else kind
     if kind not in ("gram", "qr"):
         raise IdentificationError("kind", f"must be 'gram' or 'qr', got {kind!r}")
     segs = load(source, inputs)
