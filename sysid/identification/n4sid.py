@@ -589,19 +589,19 @@ class N4SID:
         points.  Returns ``(BDX0, constraint report, decision)``."""
         p = C.shape[0]
         names = [label] if p == 1 and label != "all" else [_axis(i) for i in range(p)]
-        shared, report = self._ls(Ad, C, segs, dt, label, leave_one_out=True, mode="estimate")
-        if len(shared.leave_one_out) < 2:
+        if len(segs) < MIN_LEAVE_ONE_OUT:
+            shared, report = self._ls(Ad, C, segs, dt, label, leave_one_out=True, mode="estimate")
             return shared, report, {"chosen": {a: "estimate" for a in names},
                                     "reason": f"{len(segs)} segment(s): leave-one-out needs at least "
                                     f"{MIN_LEAVE_ONE_OUT}"}
-        cons, _ = self._constraints(Ad, C, segs[0][0].shape[1], dt, label)
+        cons, report = self._constraints(Ad, C, segs[0][0].shape[1], dt, label)
+        # every assignment, the shared offset too, from the same Gram matrices: one pass over the data
         prob = OffsetProblem(Ad, C, segs, self._opts.d_zero, cons)
         if p <= OFFSETS_EXHAUSTIVE:
             assignments = [tuple(bool(k >> i & 1) for i in range(p)) for k in range(2 ** p)]
         else:
             assignments = [(False,) * p, (True,) * p]
-        results = {(False,) * p: shared}
-        results.update((own, prob.solve(own)) for own in assignments[1:])
+        results = {own: prob.solve(own) for own in assignments}
         scores = {own: prob.leave_one_out_fit(r) for own, r in results.items()}
         best = max(scores, key=lambda own: (float(np.mean(scores[own])), -sum(own)))
         if float(np.mean(scores[best]) - np.mean(scores[(False,) * p])) <= OFFSETS_TOLERANCE:
