@@ -54,10 +54,10 @@ def square():
     return simulate_scenario("cf-square", seed=1, **DROPOUTS, **ONE_PLANNER)
 
 
-def test_a_square_flight_with_dropouts_stays_whole_and_says_so_in_one_line(square):
+def test_a_square_flight_with_dropouts_stays_whole_and_says_so_in_one_line(square, flights):
     lost = np.isnan(square.position[:, 0])
     assert lost.mean() > 0.05  # several 0.1-0.3 s dropouts
-    ds = ingest_raw(_raw(square, "square"))
+    ds = flights["kept"]  # ingest_raw of the square flight, default options
     seg = ds.metadata["segmentation"]
     assert seg["kept_s"] >= 0.9 * seg["airborne_s"]
     inside = np.zeros(ds.t.size, bool)
@@ -72,8 +72,8 @@ def test_a_square_flight_with_dropouts_stays_whole_and_says_so_in_one_line(squar
     assert any(s.measured is not None for s in ds.io_segments())
 
 
-def test_the_old_gap_max_cuts_the_same_flight_into_pieces_and_says_why(square):
-    ds = ingest_raw(_raw(square, "square"), gap_max=0.05)
+def test_the_old_gap_max_cuts_the_same_flight_into_pieces_and_says_why(flights):
+    ds = flights["cut"]  # ingest_raw of the square flight with gap_max=0.05
     seg = ds.metadata["segmentation"]
     assert seg["kept_s"] < 0.5 * seg["airborne_s"] and len(seg["dropped"]) >= 5
     lines = [w for w in ds.metadata["warnings"] if "gap_max = 0.05 s" in w]
@@ -128,7 +128,8 @@ def models(flights):
 
 
 def _unseen_fit(model, flights):
-    result = validate(model, [flights["unseen"]])
+    # the fit only: no disturbance bound w (a linear program per axis) and no predictions
+    result = validate(model, [flights["unseen"]], disturbance_bound=False, predict_horizons=())
     assert result.split["evaluated_on"] == "unseen"
     return result.fit_percent
 
