@@ -36,13 +36,13 @@ import numpy as np
 from sysid import __version__
 from sysid.identification import search
 from sysid.identification.bdx0 import (MIN_LEAVE_ONE_OUT, OffsetProblem, estimate_x0_segment, fit_bdx0,
-                                       fitted_response, modal_form, per_segment_offsets, simulate_segment)
+                                       modal_form, per_segment_offsets, simulate_segment)
 from sysid.data.dataset import AXES, INPUT_CHANNELS, Dataset, IOData, same_period
 from sysid.identification.delay import CONTINUOUS_APPROXIMATION, augment, shift_segment
 from sysid.errors import IdentificationError, ParameterError
 from sysid.identification.hankel import DelayedHankel, SegmentFactors, hankel_factor, n_windows
 from sysid.identification.model import Matrices, StateSpaceModel
-from sysid.identification.order import Candidate, aic, gap_order, nrmse_fit
+from sysid.identification.order import Candidate, aic, gap_order, heldout_fit
 from sysid.progress import start
 from sysid.identification.realization import (
     cb_zero_constraint,
@@ -647,10 +647,7 @@ class N4SID:
         return cons, report
 
     def _candidate(self, sub, n, fit_segs, val_segs, dt, label, criterion=True) -> Candidate:
-        """Order ``n`` fitted on ``fit_segs`` and scored on ``val_segs``.  The AIC's residual sum of
-        squares comes from the least squares' normal equations when they were used (else from
-        simulating the fitting segments); without ``criterion`` (the delay search, whose decision
-        keeps no AIC) it is not computed."""
+        """Order ``n`` fitted on ``fit_segs`` and scored on ``val_segs`` (:func:`heldout_fit`)."""
         A, C = sub.ac(n)
         stable = is_stable_discrete(A)
         if not stable and self._opts.enforce_stability:
@@ -660,13 +657,14 @@ class N4SID:
             r, _ = self._ls(A, C, fit_segs, dt, label)
         except (IdentificationError, np.linalg.LinAlgError, ValueError) as exc:
             return Candidate(n, float("nan"), float("inf"), stable, False, str(exc))
-        modal = modal_form(A, C)  # one filtering form for every simulation of this candidate
         ss, count = (r.residual_ss or 0.0), sum(y.size for _, y in fit_segs)
-        for (u, y), x0 in zip(fit_segs, r.x0s) if criterion and r.residual_ss is None else ():
-            ss += float(np.sum((y - simulate_segment(A, r.B, C, r.D, r.c, u, x0, modal)) ** 2))
+        if criterion and r.residual_ss is None:
+            modal = modal_form(A, C)
+            for (u, y), x0 in zip(fit_segs, r.x0s):
+                ss += float(np.sum((y - simulate_segment(A, r.B, C, r.D, r.c, u, x0, modal)) ** 2))
         m, p = fit_segs[0][0].shape[1], C.shape[0]
         n_par = n * (m + p) + (0 if self._opts.d_zero else p * m) + n * len(fit_segs)
-        fits = [nrmse_fit(y, fitted_response(A, r.B, C, r.D, r.c, u, y, modal)[1]) for u, y in val_segs]
+        fits = [heldout_fit(A, r.B, C, r.D, r.c, u, y) for u, y in val_segs]
         fit = float(np.nanmean(fits)) if fits and np.isfinite(fits).any() else float("nan")
         return Candidate(n, fit, aic(ss, count, n_par) if criterion else float("nan"), stable)
 
