@@ -6,7 +6,7 @@ ways, each in its own subprocess so peak memory is its own:
 
 - ``local``:   ``merged.fit_fleet_local`` (both merge rounds in one process, log by log);
 - ``dask``:    ``merged.fit_fleet_dask`` on a new ``LocalCluster`` of ``--workers`` worker
-  processes (one thread each, configured as the fleet stage's: ``QUIET_WORKERS``; every step
+  processes (one thread each, configured as the fleet stage's: ``CLUSTER_CONFIG``; every step
   of the fit runs on the workers); reported: wall
   time, each worker's peak resident memory (``ru_maxrss`` read on the worker by
   ``client.run``), and dask's own transfer counters (``Worker.transfer_outgoing_bytes_total``
@@ -112,9 +112,9 @@ def _phase(args) -> dict:
         import dask
         from distributed import Client, LocalCluster
 
-        from sysid.fleet.stage import QUIET_WORKERS
+        from sysid.fleet.stage import CLUSTER_CONFIG
 
-        with dask.config.set(QUIET_WORKERS), LocalCluster(
+        with dask.config.set(CLUSTER_CONFIG), LocalCluster(
                 n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None,
                 silence_logs=40) as cluster, Client(cluster) as client:
             client.run(lambda: None)

@@ -136,7 +136,7 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
             else:
                 import dask
 
-                with dask.config.set(QUIET_WORKERS):
+                with dask.config.set(CLUSTER_CONFIG):
                     cluster = LocalCluster(n_workers=options.workers, threads_per_worker=1, processes=True,
                                            dashboard_address=None)
                 client = Client(cluster)
@@ -173,10 +173,11 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
     return doc
 
 
-QUIET_WORKERS = {"distributed.worker.profile.enabled": False}
+CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.scheduler.work-stealing": False}
 """Dask configuration of the LocalCluster the stage starts: no statistical profiler on the workers (it
 samples the busy thread every 10 ms: about 10 % of a worker's CPU in a merged fit, measured by
-benchmarks/bench_fleet.py)."""
+benchmarks/bench_fleet.py), and no work stealing (the merged fit places each task where its logs were
+read and its factors are; a stolen task takes them with it)."""
 
 
 def _inside_a_dask_worker() -> bool:

@@ -58,7 +58,7 @@ the batch's factors are): what travels grows with the batches, not with the logs
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -339,12 +339,21 @@ class Stage:
     """Round 1's result: ``A``, ``C`` (and everything else that needs no samples) per block.
 
     ``request`` is what round 2 needs, and all a worker is sent: per block ``(A, C)``, the
-    input/output columns, the delay and the least-squares layout."""
+    input/output columns, the delay and the least-squares layout.  A stage is small (a few
+    kB): ``merged`` keeps the merged contribution's bookkeeping without its factors, and each
+    block its subspace step's singular values, all the final solve reads of them."""
 
     est: N4SID
     merged: Contribution
-    blocks: list  # (label, sub, A, C, cov, cons, report, decisions, delay)
+    blocks: list  # (label, Spent, A, C, cov, cons, report, decisions, delay)
     request: dict
+
+
+@dataclass(frozen=True)
+class Spent:
+    """What the final solve reads of a block's subspace step (:class:`sysid.identification.subspace.Subspace`)."""
+
+    singular_values: np.ndarray
 
 
 def subspace_step(merged: Contribution, options=None, *, fallback: str | None = None) -> Stage:
@@ -394,11 +403,11 @@ def subspace_step(merged: Contribution, options=None, *, fallback: str | None = 
         decisions["factorization"] = used
         A, C, cov = est._prepare(sub, n, dt, label, decisions)
         cons, report = est._constraints(A, C, mb, dt, label)
-        blocks.append((label, sub, A, C, cov, cons, report, decisions, d))
+        blocks.append((label, Spent(sub.singular_values), A, C, cov, cons, report, decisions, d))
         req.append({"A": A, "C": C, "cols": c, "outs": o, "delay": d})
     request = {"blocks": req, "d_zero": bool(est.d_zero), "intercept": const, "chunk": est.chunk,
                "m": m, "p": p}
-    return Stage(est, merged, blocks, request)
+    return Stage(est, replace(merged, factors=[]), blocks, request)
 
 
 # -- round 2: B, D, c with the initial states eliminated per segment -----------------------------
@@ -840,7 +849,7 @@ def _register_sizeof():
         return
     sizeof.register(Contribution)(lambda c: c.nbytes + 64 * (len(c.segments) + 8))
     sizeof.register(BDX0Contribution)(lambda c: c.nbytes + 64 * (len(c.segments) + 4))
-    sizeof.register(Stage)(lambda s: 3 * s.merged.nbytes + 4096)  # the factor, its Subspace's matrices
+    sizeof.register(Stage)(_pickled_size)
     sizeof.register(N4SID)(_pickled_size)  # a fitted model sent back to the driver
 
 

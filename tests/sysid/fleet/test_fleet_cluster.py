@@ -205,22 +205,48 @@ def _sent(client) -> int:
     return sum(client.run(lambda dask_worker: int(dask_worker.transfer_outgoing_bytes_total)).values())
 
 
+async def _stealing(dask_scheduler, on: bool):
+    stealing = dask_scheduler.extensions["stealing"]
+    await (stealing.start() if on else stealing.stop())
+
+
 def test_traffic_grows_with_batches_not_with_logs_or_vehicles(fleet, client):
     """Every step runs on the workers: a vehicle whose logs are all in one batch is solved where it
     was read, so only the fleet's per-batch sums (one contribution per batch), the small (A, C)
-    requests and the fitted models travel, with 2 or 3 logs a vehicle alike."""
+    requests and the fitted models travel, with 2 or 3 logs a vehicle alike.  Measured without
+    work stealing, as the fleet stage's own cluster runs (a stolen task takes its inputs along)."""
     _, _, by = fleet
     one = M.log_contribution(by["veh-00"][0], OPTS).nbytes
     sent = {}
-    for flights in (2, 3):
-        sub = {v: p[:flights] for v, p in by.items()}
-        before = _sent(client)
-        models, fleet_model = M.fit_fleet_dask(client, sub, OPTS, n_batches=2)
-        sent[flights] = _sent(client) - before
-        assert fleet_model.model_.decisions["merged"]["logs"] == 4 * flights
+    client.run_on_scheduler(_stealing, on=False)
+    try:
+        for flights in (2, 3):
+            sub = {v: p[:flights] for v, p in by.items()}
+            before = _sent(client)
+            models, fleet_model = M.fit_fleet_dask(client, sub, OPTS, n_batches=2)
+            sent[flights] = _sent(client) - before
+            assert fleet_model.model_.decisions["merged"]["logs"] == 4 * flights
+    finally:
+        client.run_on_scheduler(_stealing, on=True)
     # fewer than the 4 vehicle factors that crossed to the driver when it solved them (and far fewer than 12 logs')
     assert all(s < 2 * one for s in sent.values()), (sent, one)
     assert abs(sent[3] - sent[2]) < 0.25 * one, (sent, one)
+
+
+def test_a_stage_carries_no_factor(fleet):
+    """Round 1's result per model is small: the merged factors are dropped after the subspace step
+    (the final solve reads the singular values only), so a stage that moves between workers, or
+    that waits in memory for round 2, costs a few kB, not a Hankel factor."""
+    import pickle
+
+    _, _, by = fleet
+    opts = M.estimator(OPTS).get_params()
+    merged = M.merge([M.log_contribution(p, opts) for p in by["veh-00"]])
+    stage = M.subspace_step(merged, opts)
+    assert stage.merged.factors == [] and merged.factors  # the caller's contribution is left whole
+    assert len(pickle.dumps(stage)) < 0.1 * merged.nbytes
+    assert _same(M.finish(stage, M.merge_bdx0([M.bdx0_contribution(p, stage.request) for p in by["veh-00"]])),
+                 M.fit_merged(by["veh-00"], OPTS))
 
 
 def _quiet_logs(vehicles=2, flights=2):

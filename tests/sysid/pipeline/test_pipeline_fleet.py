@@ -94,12 +94,13 @@ def test_the_fleet_run_finds_the_degraded_vehicle_and_a_second_run_does_nothing(
 
 def test_the_fleet_stage_on_its_own_cluster_gives_the_local_result(fleet_dir, tmp_path):
     """[fleet] workers = N: the stage starts a LocalCluster of its own (no worker profiler,
-    QUIET_WORKERS), fits there and closes it; the models are the in-process ones."""
+    no work stealing: CLUSTER_CONFIG), fits there and closes it; the models are the in-process ones."""
     import numpy as np
 
-    from sysid.fleet.stage import QUIET_WORKERS, FleetOptions, fleet_logs, run
+    from sysid.fleet.stage import CLUSTER_CONFIG, FleetOptions, fleet_logs, run
 
-    assert QUIET_WORKERS == {"distributed.worker.profile.enabled": False}
+    assert CLUSTER_CONFIG == {"distributed.worker.profile.enabled": False,
+                              "distributed.scheduler.work-stealing": False}
     root, degraded = fleet_dir
     logs = fleet_logs("fleet/*/flight-*.mcap", root)
     docs = {n: run(logs, tmp_path / str(n), FleetOptions(logs="fleet/*/flight-*.mcap", workers=n)) for n in (0, 1)}
