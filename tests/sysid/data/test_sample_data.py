@@ -48,8 +48,11 @@ def test_shipped_samples_are_reproducible(tmp_path):
 
 
 def assert_same_log(shipped: Path, written: Path) -> None:
-    """``shipped`` holds what ``written`` holds: exact structure, floats to :data:`RTOL` (see the module)."""
+    """``shipped`` holds what ``written`` holds: exact structure, floats to :data:`RTOL` (see the module).
+    Equal bytes hold equal values (the usual case on the machine that wrote them): decoded only if they differ."""
     compare = {".csv": _compare_csv, ".mcap": _compare_mcap, ".bag": _compare_bag1}[written.suffix]
+    if shipped.read_bytes() == written.read_bytes():
+        return
     compare(shipped, written, f"{shipped} differs from what `make data` writes ({written})")
 
 
@@ -203,3 +206,29 @@ def _compare_messages(a, b, where: str) -> None:
         ok = ~np.isnan(y)
         scale = float(np.max(np.abs(y[ok]), initial=0.0))
         np.testing.assert_allclose(x[ok], y[ok], rtol=0, atol=RTOL * scale, err_msg=f"{where}: {topic} {field}")
+
+
+def test_a_moved_value_is_found_and_last_bits_are_not(tmp_path):
+    """The comparison itself (the shipped logs usually come back byte for byte, and then it is not run):
+    a float moved by far more than :data:`RTOL` of its column fails, one moved in its last bits passes."""
+    rows = _csv_rows(DATA / "cf-01.csv")
+    j = rows[0].index("px")
+    values = [_float(r[j]) for r in rows]
+    k = next(i for i in range(len(rows) // 2, len(rows)) if values[i] is not None)
+    x, scale = values[k], max(abs(v) for v in values if v is not None)
+
+    def written(value: float):
+        moved = [list(r) for r in rows]
+        moved[k][j] = repr(value)
+        path = tmp_path / "cf-01.csv"
+        with path.open("w", newline="") as fh:
+            csv.writer(fh, lineterminator="\n").writerows(moved)
+        return path
+
+    assert_same_log(DATA / "cf-01.csv", written(x + 4e-15 * scale))
+    try:
+        assert_same_log(DATA / "cf-01.csv", written(x + 1e-9 * scale))
+    except AssertionError as exc:
+        assert f"line {k + 1}, column px" in str(exc)
+    else:
+        raise AssertionError("a value moved by 1e-9 of its column's scale was not found")
