@@ -229,11 +229,10 @@ def _compile_main(tmp_path, bundle, main_flags, runtime_flags):
                                      "static erg_governor gov;\n"
                                      "int main(void) { return erg_init(&gov, &ERG_BUNDLE); }\n")
     cc = shutil.which("gcc") or erg_c.compiler()
-    run = {"cwd": tmp_path, "check": True, "capture_output": True, "text": True, "timeout": 300}
-    subprocess.run([cc, *erg_c.STRICT, "-O2", f"-I{erg_c.RUNTIME}", *main_flags, "-c", "main.c", "-o", "main.o"], **run)
-    subprocess.run([cc, *erg_c.STRICT, "-O2", *runtime_flags, "-c", str(erg_c.RUNTIME / "erg.c"), "-o", "erg.o"], **run)
-    subprocess.run([cc, "main.o", "erg.o", "-lm", "-o", "main"], **run)
-    return subprocess.run([str(tmp_path / "main")], timeout=60).returncode
+    unit = erg_c.compile_c([tmp_path / "main.c"], [*erg_c.STRICT, "-O2", f"-I{erg_c.RUNTIME}", *main_flags],
+                           output="object", cc=cc)
+    runtime = erg_c.compile_c([erg_c.RUNTIME / "erg.c"], [*erg_c.STRICT, "-O2", *runtime_flags], output="object", cc=cc)
+    return subprocess.run([str(erg_c.compile_c([unit, runtime], cc=cc))], timeout=60).returncode
 
 
 def test_exported_header_carries_the_delay_and_the_ring_size_is_in_the_abi(tmp_path):

@@ -42,9 +42,9 @@ def test_a_perturbed_runtime_is_caught(lib):
     assert res["max_abs_dv"] > 1e-9
 
 
-def test_sanitized_driver_agrees(tmp_path):
+def test_sanitized_driver_agrees():
     cc = shutil.which("gcc") or erg_c.compiler()
-    driver = erg_c.build("double", kind="driver", workdir=tmp_path, cc=cc,
+    driver = erg_c.build("double", kind="driver", cc=cc,
                          flags=("-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
                                 "-fno-omit-frame-pointer"))
     env = {**os.environ, "ASAN_OPTIONS": "abort_on_error=0:detect_leaks=1", "UBSAN_OPTIONS": "halt_on_error=1"}
@@ -62,11 +62,9 @@ def test_sanitized_driver_agrees(tmp_path):
     assert {"ok", "invalid-input"} <= seen
 
 
-def test_runtime_has_no_mutable_global_state(tmp_path):
+def test_runtime_has_no_mutable_global_state():
     cc = shutil.which("gcc") or erg_c.compiler()
-    obj = tmp_path / "erg.o"
-    subprocess.run([cc, *erg_c.STRICT, "-O2", "-c", str(erg_c.RUNTIME / "erg.c"), "-o", str(obj)],
-                   check=True, capture_output=True, text=True, timeout=300)
+    obj = erg_c.compile_c([erg_c.RUNTIME / "erg.c"], [*erg_c.STRICT, "-O2"], output="object", cc=cc)
     nm = shutil.which("nm")
     assert nm, "binutils nm is part of the build environment"
     symbols = subprocess.run([nm, str(obj)], check=True, capture_output=True, text=True).stdout.split("\n")

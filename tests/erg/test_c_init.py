@@ -120,13 +120,12 @@ def test_bundle_compiled_with_other_sizes_is_refused(tmp_path):
                                      "static erg_governor gov;\n"
                                      "int main(void) { return erg_init(&gov, &ERG_BUNDLE); }\n")
     cc = shutil.which("gcc") or erg_c.compiler()
+    runtime = erg_c.compile_c([erg_c.RUNTIME / "erg.c"], [*erg_c.STRICT, "-O2"], output="object", cc=cc)
     for main_flags, expect in (([], 0), (["-DERG_MAX_STATES=9"], 2), (["-DERG_REAL=float"], 2)):
-        subprocess.run([cc, *erg_c.STRICT, "-O2", f"-I{erg_c.RUNTIME}", *main_flags, "-c", "main.c", "-o", "main.o"],
-                       cwd=tmp_path, check=True, capture_output=True, text=True, timeout=300)
-        subprocess.run([cc, *erg_c.STRICT, "-O2", "-c", str(erg_c.RUNTIME / "erg.c"), "-o", "erg.o"],
-                       cwd=tmp_path, check=True, capture_output=True, text=True, timeout=300)
-        subprocess.run([cc, "main.o", "erg.o", "-lm", "-o", "main"], cwd=tmp_path, check=True, timeout=300)
-        assert subprocess.run([str(tmp_path / "main")], timeout=60).returncode == expect, main_flags
+        unit = erg_c.compile_c([tmp_path / "main.c"], [*erg_c.STRICT, "-O2", f"-I{erg_c.RUNTIME}", *main_flags],
+                               output="object", cc=cc)
+        program = erg_c.compile_c([unit, runtime], cc=cc)
+        assert subprocess.run([str(program)], timeout=60).returncode == expect, main_flags
 
 
 # ---------------------------------------------------------------- issue 31 item 2: maps derived from the model
@@ -230,6 +229,7 @@ def test_exported_header_carries_the_offsets_erg_init_checks(tmp_path, sysid_bun
         "    return 16 * full + erg_init(&gov, &bare);\n"
         "}\n")
     cc = shutil.which("gcc") or erg_c.compiler()
-    subprocess.run([cc, *erg_c.STRICT, "-O2", f"-I{erg_c.RUNTIME}", "main.c", str(erg_c.RUNTIME / "erg.c"),
-                    "-lm", "-o", "main"], cwd=tmp_path, check=True, capture_output=True, text=True, timeout=300)
-    assert subprocess.run([str(tmp_path / "main")], timeout=60).returncode == 0 * 16 + ERG_E_MODEL
+    runtime = erg_c.compile_c([erg_c.RUNTIME / "erg.c"], [*erg_c.STRICT, "-O2"], output="object", cc=cc)
+    unit = erg_c.compile_c([tmp_path / "main.c"], [*erg_c.STRICT, "-O2", f"-I{erg_c.RUNTIME}"], output="object", cc=cc)
+    program = erg_c.compile_c([unit, runtime], cc=cc)
+    assert subprocess.run([str(program)], timeout=60).returncode == 0 * 16 + ERG_E_MODEL

@@ -276,9 +276,7 @@ int main(void) {
     return 0;
 }
 """)
-    exe = tmp_path / "prog"
-    subprocess.run([erg_c.compiler(), *erg_c.STRICT, "-O2", f"-I{out}", str(out / "erg.c"), str(main), "-o", str(exe),
-                    "-lm"], check=True, capture_output=True, text=True)
+    exe = erg_c.compile_c([out / "erg.c", main], [*erg_c.STRICT, "-O2", f"-I{out}"])
     evaded, vx = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()
     assert int(evaded) == 120 and float(vx) < -0.1  # closer than c + s tau: pushed away (-x) every step
 
@@ -339,9 +337,8 @@ def test_the_moving_equivalence_benchmark_runs_and_agrees(lib):
     assert res["update_statuses"]["ok"] > 0
 
 
-def test_undefined_behaviour_sanitizer_build_agrees_on_moving_obstacles(tmp_path):
-    lib = erg_c.load(erg_c.build("double", workdir=tmp_path,
-                                 flags=("-g", "-fsanitize=undefined", "-fno-sanitize-recover=all")))
+def test_undefined_behaviour_sanitizer_build_agrees_on_moving_obstacles():
+    lib = erg_c.load(erg_c.build("double", flags=erg_c.UBSAN))
     b = _bundle(walls=())
     speed = 0.6
 

@@ -71,7 +71,7 @@ def test_refused_updates_change_nothing_in_c_either(lib):
 def test_random_updates_at_random_times_agree(lib, states):
     rng = np.random.default_rng(40 + states)
     seen = set()
-    for flight in range(6):
+    for flight in range(4):  # both wall families, each with and without circulation (flights 0 and 3)
         base, p0 = erg_c.random_bundle(rng, states)
         base = dataclasses.replace(base, kappa=float(rng.uniform(1.0, 8.0)))
         fams = ("wall/horizontal", "cylinder") if flight % 2 else ("wall/any", "cylinder")
@@ -94,9 +94,11 @@ def test_cells_route_and_switch_as_in_python(lib, second):
     fence = _room(second)
     b = _bundle(families=("wall/any", "cylinder"), walls=(), cells=fence.cells)
     far = [0.0, 3.5, -1.0] if len(second) == 2 else [2.0, 3.2, -1.0]
-    reqs = {0: far, 2400: [5.0, 5.0, -1.0], 3600: [0.0, 0.0, -1.0]}  # around the corner; outside every cell; back
-    events = {3000: ([], [((2.0, 0.0), 0.1, "pipe")], 0.0)}
-    res = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests=reqs, steps=5400, events=events, noise=1e-3)
+    # around the corner (the last cell is reached after about 1800 steps); outside every cell; back
+    # (the hall again about 530 steps later)
+    reqs = {0: far, 2000: [5.0, 5.0, -1.0], 2600: [0.0, 0.0, -1.0]}
+    events = {2300: ([], [((2.0, 0.0), 0.1, "pipe")], 0.0)}
+    res = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests=reqs, steps=3600, events=events, noise=1e-3)
     _agree(res)
     cells = res["cells"]
     assert cells[0] == "hall" and len(set(cells)) == 1 + len(second)  # every cell visited
@@ -104,9 +106,8 @@ def test_cells_route_and_switch_as_in_python(lib, second):
         assert max(c.margin(p) for c in fence.cells) >= 0.0  # never outside the room
 
 
-def test_undefined_behaviour_sanitizer_build_agrees(tmp_path):
-    lib = erg_c.load(erg_c.build("double", workdir=tmp_path,
-                                 flags=("-g", "-fsanitize=undefined", "-fno-sanitize-recover=all")))
+def test_undefined_behaviour_sanitizer_build_agrees():
+    lib = erg_c.load(erg_c.build("double", flags=erg_c.UBSAN))
     rng = np.random.default_rng(77)
     base, p0 = erg_c.random_bundle(rng, 9)
     b = with_families(base, families=("wall/any", "cylinder"))

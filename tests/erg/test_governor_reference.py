@@ -168,8 +168,11 @@ def compare(bundle, rng, circulation=0.0, steps=400, noise=0.0, jitter=True):
 
 @pytest.mark.parametrize("seed", range(4))
 def test_step_equals_the_reference_on_random_geofences(paper_model, seed):
+    # up to 4 walls and 4 cylinders: every geofence of at most SCALAR_MAX constraints takes the same
+    # (scalar) path, and the cost of the plain reference grows with the count; the vectorised path
+    # has its own test below
     rng = np.random.default_rng(100 + seed)
-    walls, cyls = random_geofence(rng, np.array([0.0, 0.0, -1.0]), int(rng.integers(1, 7)), int(rng.integers(0, 9)))
+    walls, cyls = random_geofence(rng, np.array([0.0, 0.0, -1.0]), int(rng.integers(1, 5)), int(rng.integers(0, 5)))
     b = certified_bundle(*paper_model, walls=walls, cylinders=cyls)
     compare(b, rng, noise=2e-3 if seed % 2 else 0.0)
 
@@ -209,7 +212,7 @@ def test_step_equals_the_reference_with_observer(paper_model, offset, jitter):
 
 def test_large_geofence_uses_the_vectorised_path_and_agrees(paper_model):
     rng = np.random.default_rng(9)
-    walls, cyls = random_geofence(rng, np.array([0.0, 0.0, -1.0]), 6, SCALAR_MAX)
+    walls, cyls = random_geofence(rng, np.array([0.0, 0.0, -1.0]), 1, SCALAR_MAX)  # one more than SCALAR_MAX
     b = certified_bundle(*paper_model, walls=walls, cylinders=cyls)
     assert len(b.certificates) > SCALAR_MAX
     compare(b, rng, steps=200)

@@ -1,9 +1,11 @@
 """The C runtime (``erg/c``) from Python, for the tests and the studies: build it with the
 system compiler, step it, compare it.
 
+- :func:`compile_c` runs the compiler once per distinct (compiler, flags, sources and the headers
+  beside them): its outputs live in an on-disk cache shared by every test, xdist worker and run;
 - :func:`build` compiles ``erg/c/erg.c`` with the glue in ``tests/helpers/c/``
   (``erg_c_shim.c``, ``erg_c_update_shim.c``; the stand-alone ``erg_c_driver.c``)
-  into a shared library (or, with the driver, an executable) with ``cc``;
+  into a shared library (or, with the driver, an executable) with ``cc``, through :func:`compile_c`;
 - :class:`CGovernor` is a ctypes wrapper with the interface of :class:`erg.Governor`
   that the studies use (``reset``, ``step``, ``diagnostics``, ``margins``);
 - :func:`run_equivalence` flies random bundles (walls and cylinders, 6- and 9-state
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import functools
 import hashlib
 import math
 import os
@@ -46,6 +49,8 @@ SHIM = GLUE / "erg_c_shim.c"
 UPDATE_SHIM = GLUE / "erg_c_update_shim.c"
 DRIVER = GLUE / "erg_c_driver.c"
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
+UBSAN = ("-g", "-fsanitize=undefined", "-fno-sanitize-recover=all")
+"""Flags of the undefined-behaviour-sanitizer builds (one shared library for every test that flies it)."""
 STATUS_NAMES = ("ok", "held", "violation", "invalid-input", "uninitialised", "error")
 C_STATUS_NAMES = STATUS_NAMES + ("delay-full",)
 """erg_status codes -> names: erg.Governor's six, then the C runtime's own ERG_DELAY_FULL (its ring full)."""
@@ -59,39 +64,113 @@ def compiler() -> str:
     return cc
 
 
+def cache_dir(workdir=None) -> Path:
+    """The directory of the compile cache (default ``$TMPDIR/erg-c-<uid>``), created if missing."""
+    if workdir is None:
+        workdir = Path(tempfile.gettempdir()) / f"erg-c-{os.getuid() if hasattr(os, 'getuid') else 0}"
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    return workdir
+
+
+@functools.lru_cache(maxsize=None)
+def compiler_identity(cc: str) -> str:
+    """The compiler's resolved path, ``--version`` banner and ``-dumpmachine`` (part of every cache key:
+    another compiler, or the same one upgraded, never reuses an output)."""
+    path = os.path.realpath(shutil.which(cc) or cc)
+    version = subprocess.run([cc, "--version"], check=True, capture_output=True, text=True, timeout=60).stdout
+    machine = subprocess.run([cc, "-dumpmachine"], check=True, capture_output=True, text=True, timeout=60).stdout
+    return "\n".join([path, version.strip(), machine.strip()])
+
+
+OUTPUTS = {"program": ("main", ()), "shared": ("lib.so", ("-fPIC", "-shared")), "object": ("out.o", ("-c",))}
+"""compile_c's output kinds -> (file name in the cache entry, compiler flags that make it)."""
+
+
+def compile_c(sources, flags=(), *, output: str = "program", libs=("-lm",), cc: str | None = None,
+              workdir=None) -> Path:
+    """``cc FLAGS SOURCES -o OUT [LIBS]``, once per distinct input: the output is cached on disk.
+
+    The key is a SHA-256 of :func:`compiler_identity`, the flags, the output kind, the libraries, and
+    the names and bytes of every source and of every header (``*.h``) in each source's directory and
+    each ``-I`` directory (directories by their order, not their path), so an edit of ``erg/c/erg.c``
+    or ``erg.h`` or a regenerated ``bundle.h`` is never tested through a stale build.  Each entry is built in a fresh temporary directory and renamed
+    into place whole (``os.replace``, atomic): two xdist workers that build the same entry at once
+    both succeed and one rename wins; nothing half-written is ever visible.
+
+    Parameters
+    ----------
+    sources : sequence of paths, ``.c`` sources (or objects of an earlier call, to link)
+    flags : compiler flags (``-I`` directories included)
+    output : 'program' (an executable), 'shared' (``-fPIC -shared``) or 'object' (``-c``)
+    libs : libraries after the sources (not for objects)
+    cc : compiler; default :func:`compiler`
+    workdir : cache directory; default :func:`cache_dir`
+
+    Returns
+    -------
+    Path of the output, inside its cache entry (files the compiler writes beside it, e.g. with
+    ``-fstack-usage``, are in the same directory)
+    """
+    if output not in OUTPUTS:
+        raise ValueError(f"output must be one of {sorted(OUTPUTS)}, not {output!r}")
+    cc = cc or compiler()
+    name, kind_flags = OUTPUTS[output]
+    libs = () if output == "object" else tuple(libs)
+    sources = [Path(s).resolve() for s in sources]
+    args = [*flags, *kind_flags]
+    dirs = list(dict.fromkeys([s.parent for s in sources]
+                              + [Path(a[2:]).resolve() for a in args if a.startswith("-I") and len(a) > 2]))
+    # the key names directories by their place in that list, not by their path: a copy of the same
+    # files elsewhere (a test's tmp_path) is the same build
+    where = {d: i for i, d in enumerate(dirs)}
+    keyed = [f"-I@{where[Path(a[2:]).resolve()]}" if a.startswith("-I") and len(a) > 2 else a for a in args]
+    h = hashlib.sha256(repr((compiler_identity(cc), keyed, output, libs)).encode())
+    for f in sources:
+        h.update(f"source @{where[f.parent]}/{f.name}".encode() + b"\0" + f.read_bytes() + b"\0")
+    for i, d in enumerate(dirs):
+        for f in sorted(d.glob("*.h")):
+            h.update(f"header @{i}/{f.name}".encode() + b"\0" + f.read_bytes() + b"\0")
+    entry = cache_dir(workdir) / f"{output}-{h.hexdigest()[:20]}"
+    out = entry / name
+    if not out.exists():
+        tmp = Path(tempfile.mkdtemp(prefix=f".{entry.name}.", dir=entry.parent))
+        try:
+            proc = subprocess.run([cc, *args, *map(str, sources), "-o", str(tmp / name), *libs], cwd=tmp,
+                                  capture_output=True, text=True, timeout=600)
+            if proc.returncode != 0:
+                raise RuntimeError(f"{cc} exited {proc.returncode} on {', '.join(s.name for s in sources)}: "
+                                   f"{proc.stderr[-2000:]}")
+            os.replace(tmp, entry)
+        except OSError:  # built meanwhile by another process (a non-empty directory is never replaced)
+            if not out.exists():
+                raise
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
 def build(real: str = "double", *, kind: str = "shared", flags=(), workdir=None, cc: str | None = None) -> Path:
-    """Compile the runtime plus the glue; returns the library (``kind='shared'``) or the driver.
+    """Compile the runtime plus the glue (cached: :func:`compile_c`); returns the library
+    (``kind='shared'``) or the driver.
 
     Parameters
     ----------
     real : 'double' or 'float', ``ERG_REAL``
     kind : 'shared' (for :class:`CGovernor`) or 'driver' (the stand-alone program)
     flags : extra compiler flags (e.g. ``-fsanitize=address,undefined``, ``-DERG_MAX_STATES=9``)
-    workdir : directory for the output; default a cache directory keyed by the sources and flags
+    workdir : the cache directory; default :func:`cache_dir`
     cc : compiler; default :func:`compiler`
 
     Returns
     -------
     Path of the built file (compiled with ``-std=c99 -Wall -Wextra -Werror -pedantic -O2``)
     """
-    cc = cc or compiler()
+    if kind not in ("shared", "driver"):
+        raise ValueError(f"kind must be 'shared' or 'driver', not {kind!r}")
     sources = [RUNTIME / "erg.c", SHIM, UPDATE_SHIM] + ([DRIVER] if kind == "driver" else [])
     args = [*STRICT, "-O2", f"-DERG_REAL={real}", *flags, f"-I{RUNTIME}"]
-    if kind == "shared":
-        args += ["-fPIC", "-shared"]
-    key = hashlib.sha256(repr((cc, args, kind)).encode()
-                         + b"".join(p.read_bytes() for p in [*sources, RUNTIME / "erg.h"])).hexdigest()[:16]
-    if workdir is None:
-        workdir = Path(tempfile.gettempdir()) / f"erg-c-{os.getuid() if hasattr(os, 'getuid') else 0}"
-    workdir = Path(workdir)
-    workdir.mkdir(parents=True, exist_ok=True)
-    out = workdir / (f"liberg-{key}.so" if kind == "shared" else f"erg-driver-{key}")
-    if not out.exists():
-        tmp = workdir / f".{out.name}.{os.getpid()}.tmp"
-        subprocess.run([cc, *args, *map(str, sources), "-o", str(tmp), "-lm"], check=True,
-                       capture_output=True, text=True, timeout=300)
-        os.replace(tmp, out)
-    return out
+    return compile_c(sources, args, output="shared" if kind == "shared" else "program", cc=cc, workdir=workdir)
 
 
 def flatten(bundle, *, circulation: float = 0.0, max_bisections: int = 12) -> np.ndarray:
