@@ -23,12 +23,29 @@ PAPER_MODEL = ROOT / "pipelines/models/paper-appendix.json"
 GCC = shutil.which("gcc") or "gcc"  # gcc is part of the build environment
 
 
-def make_bundle(tmp_path, geofence) -> Path:
+def certify(tmp_path, geofence) -> Path:
     out = tmp_path / "synth"
     assert main(["synthesize", str(PAPER_MODEL), "--geofence", str(geofence), "--out", str(out)]) == 0
     path = tmp_path / "bundle.json"
     assert main(["bundle", "--model", str(PAPER_MODEL), "--certificates", str(out), "--out", str(path)]) == 0
     return path
+
+
+@pytest.fixture(scope="module")
+def make_bundle(tmp_path_factory):
+    """``make_bundle(tmp_path, geofence)``: the paper model certified for ``geofence`` and bundled by the
+    CLI (:func:`certify`) once per geofence for the module; each call copies bundle.json into ``tmp_path``
+    (a test may edit its copy)."""
+    made = {}
+
+    def make(tmp_path, geofence) -> Path:
+        if geofence not in made:
+            made[geofence] = certify(tmp_path_factory.mktemp("certified"), geofence)
+        path = tmp_path / "bundle.json"
+        shutil.copyfile(made[geofence], path)
+        return path
+
+    return make
 
 
 def printer(bundle) -> str:
@@ -60,7 +77,7 @@ def printer(bundle) -> str:
 
 
 @pytest.mark.parametrize("fence", ["paper-1.toml", "paper-2.toml"])
-def test_header_compiles_and_matches_json(tmp_path, fence):
+def test_header_compiles_and_matches_json(tmp_path, fence, make_bundle):
     path = make_bundle(tmp_path, ROOT / "pipelines/geofences" / fence)
     assert main(["export-c", str(path), "--out", str(tmp_path / "c")]) == 0
     bundle = load_bundle(path)
@@ -97,7 +114,7 @@ def test_header_compiles_and_matches_json(tmp_path, fence):
     assert text.count("#ifndef ERG_BUNDLE_H") == 1 and text.rstrip().endswith("#endif /* ERG_BUNDLE_H */")
 
 
-def test_header_included_twice_and_partly_used(tmp_path):
+def test_header_included_twice_and_partly_used(tmp_path, make_bundle):
     path = make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-2.toml")
     assert main(["export-c", str(path), "--out", str(tmp_path / "c")]) == 0
     (tmp_path / "main.c").write_text('#include "c/bundle.h"\n#include "c/bundle.h"\n'
@@ -107,7 +124,7 @@ def test_header_included_twice_and_partly_used(tmp_path):
     assert subprocess.run([str(tmp_path / "main")], timeout=60).returncode == 0
 
 
-def test_tampered_bundle_is_not_exported(tmp_path, capsys):
+def test_tampered_bundle_is_not_exported(tmp_path, capsys, make_bundle):
     path = make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-1.toml")
     text = path.read_text().replace('"kappa": 2.0', '"kappa": 2.5')
     path.write_text(text)
@@ -172,7 +189,7 @@ def bundle9(tmp_path_factory) -> Path:
 
 
 @pytest.mark.parametrize("states", [6, 9])
-def test_exported_directory_builds_and_flies_like_the_python_runtime(tmp_path, states, bundle9):
+def test_exported_directory_builds_and_flies_like_the_python_runtime(tmp_path, states, bundle9, make_bundle):
     from helpers.erg_c import STATUS_NAMES, fly
 
     path = make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-2.toml") if states == 6 else bundle9
@@ -202,7 +219,7 @@ def test_exported_directory_builds_and_flies_like_the_python_runtime(tmp_path, s
     assert {"ok", "invalid-input"} <= set(status) and {"held", "violation"} & set(status)
 
 
-def test_out_is_guarded_and_an_earlier_export_is_replaced(tmp_path, capsys):
+def test_out_is_guarded_and_an_earlier_export_is_replaced(tmp_path, capsys, make_bundle):
     path = make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-1.toml")
     out = tmp_path / "c"
     assert main(["export-c", str(path), "--out", str(out)]) == 0
@@ -226,7 +243,7 @@ def test_out_is_guarded_and_an_earlier_export_is_replaced(tmp_path, capsys):
     assert load_bundle(path).bundle_id
 
 
-def test_observer_basis_is_the_python_runtimes(tmp_path, bundle9):
+def test_observer_basis_is_the_python_runtimes(tmp_path, bundle9, make_bundle):
     # the exported U spans the coordinates erg.Governor predicts, and it predicts them too
     from erg import Governor
     from sysid.deploy.export_c import observer_basis
@@ -246,7 +263,7 @@ def test_observer_basis_is_the_python_runtimes(tmp_path, bundle9):
         assert f"#define ERG_N_UNMEASURED {k}" in header_text(bundle)
 
 
-def test_an_export_named_erg_is_refused_before_anything_is_written(tmp_path, capsys):
+def test_an_export_named_erg_is_refused_before_anything_is_written(tmp_path, capsys, make_bundle):
     """A directory erg/ beside a flight script is a namespace package that hides the erg Python package."""
     bundle = make_bundle(tmp_path, ROOT / "pipelines/geofences/paper-1.toml")
     capsys.readouterr()
