@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from helpers import erg_m4
+from helpers import erg_c, erg_m4
 from helpers.paper import PAPER_A, PAPER_B, PAPER_C, PAPER_D
 from sysid.certification.families import with_families
 from sysid.deploy.inprocess import PAPER_WALL, certified_bundle
@@ -49,15 +49,16 @@ def _kbuild_flags() -> list[str]:
     return [f for line in re.findall(r"^ccflags-y \+= (.*)$", text, re.M) for f in line.split()]
 
 
-def test_the_crazyflie_app_compiles_for_the_stm32f405_and_its_stack_holds_the_governor(exported, tmp_path):
+def test_the_crazyflie_app_compiles_for_the_stm32f405_and_its_stack_holds_the_governor(exported):
     assert CROSS, "arm-none-eabi-gcc is required under CI"
     flags = _kbuild_flags()
     assert "-DERG_REAL=float" in flags
-    for src in (CF / "app_erg" / "src" / "erg_app.c", exported / "erg.c"):
-        subprocess.run([CROSS, *CF_FLAGS, *flags, f"-I{CF / 'stubs'}", f"-I{exported}", "-fstack-usage", "-c",
-                        str(src), "-o", str(tmp_path / (src.stem + ".o"))], cwd=tmp_path, check=True,
-                       capture_output=True, text=True, timeout=600)
-    app_frame = int(re.search(r":appMain\t(\d+)\tstatic", (tmp_path / "erg_app.su").read_text()).group(1))
+    usage = {}
+    for src in (CF / "app_erg" / "src" / "erg_app.c", exported / "erg.c"):  # -Werror: both must compile clean
+        obj = erg_c.compile_c([src], [*CF_FLAGS, *flags, f"-I{CF / 'stubs'}", f"-I{exported}", "-fstack-usage"],
+                              output="object", cc=CROSS)
+        usage[src.stem] = obj.with_suffix(".su")
+    app_frame = int(re.search(r":appMain\t(\d+)\tstatic", usage["erg_app"].read_text()).group(1))
     words = int(re.search(r"^CONFIG_APP_STACKSIZE=(\d+)$", (CF / "app_erg" / "app-config").read_text(), re.M).group(1))
     real = next(f.split("=")[1] for f in flags if f.startswith("-DERG_REAL="))
     calls = erg_m4.static_stack(exported, real, opt="-Os", std="-std=gnu11",

@@ -36,7 +36,7 @@ from erg import Governor
 from sysid.deploy.export_c import export_dir
 from sysid.deploy.inprocess import PAPER_WALL, certified_bundle, with_geofence
 
-from .erg_c import STATUS_NAMES, STRICT, UPDATE_STATUSES, compiler, lag_model
+from .erg_c import STATUS_NAMES, STRICT, UPDATE_STATUSES, compile_c, compiler, lag_model
 from .paper import PAPER_A, PAPER_B, PAPER_C, PAPER_D
 
 GLUE = Path(__file__).resolve().parent / "c"
@@ -384,12 +384,10 @@ def static_stack(exported, real: str = "double", *, workdir=None, opt: str = "-O
     cc = cross_tools()["arm-none-eabi-gcc"]
     if cc is None:
         raise RuntimeError(missing())
-    with tempfile.TemporaryDirectory(prefix="stack-", dir=_cache(workdir)) as tmp:
-        subprocess.run([cc, std, *STRICT[1:], opt, *M4F, f"-DERG_REAL={real}", *flags, "-fstack-usage",
-                        "-fcallgraph-info=su",
-                        f"-I{exported}", "-c", str(Path(exported) / "erg.c"), "-o", "erg.o"], cwd=tmp, check=True,
-                       capture_output=True, text=True, timeout=600)
-        text = (Path(tmp) / "erg.ci").read_text()
+    obj = compile_c([Path(exported) / "erg.c"], [std, *STRICT[1:], opt, *M4F, f"-DERG_REAL={real}", *flags,
+                                                 "-fstack-usage", "-fcallgraph-info=su", f"-I{exported}"],
+                    output="object", cc=cc, workdir=_cache(workdir))  # compiled once per distinct input
+    text = obj.with_suffix(".ci").read_text()
     frames, calls, external = {}, {}, set()
     for title, label in re.findall(r'node: \{ title: "([^"]+)" label: "([^"]*)"', text):
         name = title.split(":")[-1]
