@@ -69,7 +69,8 @@ def test_each_fit_is_what_validate_reports_for_the_model_alone(files, result):
         model = sysid.load_model(files["models"][name])
         entry = result.model(name)
         for flight, ds in zip(FLIGHTS, files["new"]):
-            alone = validate(model, [ds]).metrics()
+            # validate's own numbers, without the model set and the disturbance LPs (compare does not ask for them)
+            alone = validate(model, [ds], uncertainty="none", disturbance_bound=False).metrics()
             mine = entry.flight_metrics[flight]
             assert mine["fit_percent"] == pytest.approx(alone["fit_percent"], rel=1e-12)
             for b in ("identity", "low_order"):

@@ -66,7 +66,8 @@ def chromium(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
 def report(tmp_path_factory):
     flights = [appendix_dataset(41, n_segments=2, segment_s=30.0, name="ra"),
                appendix_dataset(42, n_segments=2, segment_s=30.0, name="rb")]
-    result = validate(true_model(flights), flights)
+    # no disturbance LPs here: the identified report below shows w (and is checked for internal names with it)
+    result = validate(true_model(flights), flights, disturbance_bound=False)
     images = {k: png_bytes(f) for k, f in validation_figures(result).items()}
     metrics = result.metrics()
     page = render_report(metrics, images, model=result.model, datasets=[(f"ds{i}", d) for i, d in enumerate(flights)])
@@ -121,7 +122,7 @@ def test_report_is_self_contained_and_complete(report):
 def test_training_report_is_labelled(report):
     flights = [appendix_dataset(43, n_segments=2, segment_s=20.0, name="ta"),
                appendix_dataset(44, n_segments=1, segment_s=20.0, name="tb")]
-    result = validate(wrong_order_model(flights), flights, on_training=True)
+    result = validate(wrong_order_model(flights), flights, on_training=True, disturbance_bound=False)
     page = render_report(result.metrics(), {}, model=result.model)
     assert "TRAINING data" in page and 'class="banner training"' in page
     assert "HELD-OUT" not in page
@@ -164,6 +165,7 @@ def test_report_text_has_no_internal_names(identified_report, report):
         assert not bad, bad
     text = _visible_text(page)
     assert "ref_x" in json.dumps(metrics) and "reference x" in text
+    assert "input disturbance w" in text  # the disturbance bound's text is checked here (the other page has none)
 
 
 def test_report_opens_with_the_verdict_and_states_the_frame(identified_report, report):
@@ -193,7 +195,7 @@ def test_report_opens_with_the_verdict_and_states_the_frame(identified_report, r
 def test_failing_model_gets_an_amber_or_red_banner():
     flights = [appendix_dataset(47, n_segments=2, segment_s=20.0, name="fa"),
                appendix_dataset(48, n_segments=1, segment_s=20.0, name="fb")]
-    result = validate(wrong_order_model(flights), flights)
+    result = validate(wrong_order_model(flights), flights, disturbance_bound=False)
     metrics = result.metrics()
     page = render_report(metrics, {}, model=result.model)
     assert metrics["verdict"]["status"] in ("amber", "red")
