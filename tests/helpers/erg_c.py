@@ -20,6 +20,7 @@ as ``tests.helpers.erg_c`` by the benchmarks, so its own imports within ``tests/
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import dataclasses
 import functools
@@ -134,20 +135,44 @@ def compile_c(sources, flags=(), *, output: str = "program", libs=("-lm",), cc: 
     entry = cache_dir(workdir) / f"{output}-{h.hexdigest()[:20]}"
     out = entry / name
     if not out.exists():
-        tmp = Path(tempfile.mkdtemp(prefix=f".{entry.name}.", dir=entry.parent))
-        try:
-            proc = subprocess.run([cc, *args, *map(str, sources), "-o", str(tmp / name), *libs], cwd=tmp,
-                                  capture_output=True, text=True, timeout=600)
-            if proc.returncode != 0:
-                raise RuntimeError(f"{cc} exited {proc.returncode} on {', '.join(s.name for s in sources)}: "
-                                   f"{proc.stderr[-2000:]}")
-            os.replace(tmp, entry)
-        except OSError:  # built meanwhile by another process (a non-empty directory is never replaced)
+        with _locked(entry.parent / f".{entry.name}.lock"):  # the other workers wait, then reuse it
             if not out.exists():
-                raise
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+                _compile_into(entry, name, [cc, *args, *map(str, sources)], libs, sources)
     return out
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    """An exclusive advisory lock on ``path`` (``fcntl.flock``; where there is none, no lock: the
+    atomic rename of :func:`_compile_into` alone keeps the cache whole)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        yield
+        return
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _compile_into(entry: Path, name: str, command, libs, sources) -> None:
+    """Run ``command -o TMP/name libs`` in a fresh directory TMP and rename TMP to ``entry`` whole."""
+    tmp = Path(tempfile.mkdtemp(prefix=f".{entry.name}.", dir=entry.parent))
+    try:
+        proc = subprocess.run([*command, "-o", str(tmp / name), *libs], cwd=tmp, capture_output=True, text=True,
+                              timeout=600)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{command[0]} exited {proc.returncode} on {', '.join(s.name for s in sources)}: "
+                               f"{proc.stderr[-2000:]}")
+        os.replace(tmp, entry)
+    except OSError:  # built meanwhile by another process (a non-empty directory is never replaced)
+        if not (entry / name).exists():
+            raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def build(real: str = "double", *, kind: str = "shared", flags=(), workdir=None, cc: str | None = None) -> Path:
