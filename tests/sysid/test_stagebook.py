@@ -74,7 +74,8 @@ def test_the_python_front_door_has_every_command_of_the_book(tmp_path):
     doc = sysid.bundle(model, certs, out=tmp_path / "bundle.json")
     result = sysid.scenario(tmp_path / "bundle.json", "paper-2")
     assert result.metrics["violation_steps"] == 0 and doc["bundle_id"]
-    written = sysid.scenario(tmp_path / "bundle.json", "paper-2", out=tmp_path / "fly")
+    # written with its plots: the lab's own shortest flight (one request held 1 s), not the paper's again
+    written = sysid.scenario(tmp_path / "bundle.json", "mine", out=tmp_path / "fly", requests=[[-0.5, 0.5, -1.0, 1.0]])
     assert json.loads((tmp_path / "fly" / "metrics.json").read_text())["violation_steps"] == 0
     assert written.metrics["violation_steps"] == 0
     with pytest.raises(TypeError, match="bundle"):
