@@ -28,16 +28,31 @@ def digest(path: Path) -> str:
     return h.hexdigest()
 
 
+@pytest.fixture(scope="module")
+def hover():
+    """The hover flight simulated once per seed, by the function ``sysid simulate`` calls: {seed: Flight}."""
+    from sysid.sim.scenarios import simulate_scenario
+
+    return {seed: simulate_scenario("hover", seed=seed) for seed in (5, 6)}
+
+
 @pytest.mark.parametrize("fmt", sorted(registry.FORMATS))
-def test_same_seed_same_bytes_other_seed_differs(tmp_path, fmt, capsys):
+def test_same_seed_same_bytes_other_seed_differs(tmp_path, fmt, hover, capsys):
+    # "a" is simulated afresh by the command; "b" and "c" are the module's own simulations of seeds 5 and 6,
+    # written by the same writer: the command's bytes equal another simulation's of its seed, and not the other's
+    from sysid.data import writers
+
     out = {}
     for tag, seed in (("a", 5), ("b", 5), ("c", 6)):
         path = tmp_path / tag / f"flight{SUFFIX[fmt]}"
         path.parent.mkdir()
         if fmt == "bag2":
             path = tmp_path / tag / "flight"
-        assert main(["simulate", "--out", str(path), "--format", fmt, "--seed", str(seed),
-                     "--scenario", "hover"]) == 0
+        if tag == "a":
+            assert main(["simulate", "--out", str(path), "--format", fmt, "--seed", str(seed),
+                         "--scenario", "hover"]) == 0
+        else:
+            writers.write(fmt, hover[seed], path)
         out[tag] = (path, digest(path))
     assert out["a"][1] == out["b"][1]
     assert out["a"][1] != out["c"][1]
