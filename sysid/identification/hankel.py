@@ -283,20 +283,27 @@ def _lower_blocks(X: np.ndarray, Z: np.ndarray, q: int, lo: int, hi: int, out: n
     _lower_blocks(X, Z, q, mid, hi, out)
 
 
-def gram_factor(G: np.ndarray):
+# The smallest pivot of the equilibrated Cholesky factor that each method accepts.  'correlation'
+# (asked for) takes the factor down to 1e-6 (Gram condition number ~1e12); 'auto' only down to 1e-4
+# (condition ~1e8, so the factor's rounding stays below ~1e-8 relative, far under any data's noise)
+# and otherwise computes the backward-stable QR instead.
+PIVOT = {"correlation": 1e-6, "auto": 1e-4}
+
+
+def gram_factor(G: np.ndarray, pivot: float = PIVOT["correlation"]):
     """The lower-triangular factor ``L L^T = G`` of a normalised Hankel Gram matrix, by Cholesky of
-    its equilibrated form, or None when that is too ill-conditioned to trust (equilibrated
-    condition number above ~1e12: the caller falls back to the QR of the data)."""
+    its equilibrated form, or None when that is too ill-conditioned to trust (a pivot of the
+    equilibrated factor below ``pivot``: the caller falls back to the QR of the data)."""
     d = np.sqrt(np.maximum(np.diag(G), 1e-300))
     try:
         Ls = np.linalg.cholesky(G / np.outer(d, d))
     except np.linalg.LinAlgError:
         return None
-    return Ls * d[:, None] if float(np.min(np.abs(np.diag(Ls)))) > 1e-6 else None
+    return Ls * d[:, None] if float(np.min(np.abs(np.diag(Ls)))) > pivot else None
 
 
 def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = DEFAULT_CHUNK,
-                  budget: float = 1e9, constant: bool = False, progress=None) -> tuple[np.ndarray, int, str]:
+                  constant: bool = False, progress=None) -> tuple[np.ndarray, int, str]:
     """Lower-triangular ``L`` with ``L L^T = H H^T / J``, by streaming QR or structured correlation.
 
     Parameters
@@ -306,7 +313,9 @@ def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = 
         'correlation': Cholesky of :func:`hankel_gram` (cost ~ N (m+p)^2 height;
         squares the condition number, so it falls back to 'qr' when the
         correlation matrix is not safely positive definite);
-        'auto': 'qr' while ``2 J height^2 <= budget`` flops, else 'correlation'.
+        'auto': 'correlation' when its equilibrated Cholesky factor is well conditioned (every
+        pivot above ``PIVOT['auto']``), else 'qr' -- the same factor as 'qr' to far below the data's
+        noise, at a small fraction of its cost, and the QR wherever the data are nearly degenerate.
     progress : callable(int), optional, called with the Hankel windows absorbed, chunk by chunk
         (a fallback from 'correlation' to 'qr' absorbs them a second time)
 
@@ -315,14 +324,9 @@ def hankel_factor(segments, horizon: int, *, method: str = "auto", chunk: int = 
     L : ndarray (height, height);  J : int;  used : str, the method actually used
     """
     segments = list(segments)
-    m, p = segments[0][0].shape[1], segments[0][1].shape[1]
-    k = hankel_height(horizon, m, p, constant)
-    J = sum(n_windows(u.shape[0], horizon) for u, _ in segments)
-    if method == "auto":
-        method = "qr" if 2.0 * J * k * k <= budget else "correlation"
-    if method == "correlation":
+    if method in PIVOT:
         G, J = hankel_gram(segments, horizon, chunk, constant, progress)
-        L = gram_factor(G / max(J, 1))
+        L = gram_factor(G / max(J, 1), PIVOT[method])
         if L is not None:
             return L, J, "correlation"
         method = "qr"
@@ -415,21 +419,20 @@ class SegmentFactors:
     Parameters
     ----------
     segments : list of (u (N_s, m), y (N_s, p)) pairs
-    horizon, method, chunk, budget, constant, progress : as :func:`hankel_factor`
+    horizon, method, chunk, constant, progress : as :func:`hankel_factor`
     """
 
     def __init__(self, segments, horizon: int, *, method: str = "auto", chunk: int = DEFAULT_CHUNK,
-                 budget: float = 1e9, constant: bool = False, progress=None):
+                 constant: bool = False, progress=None):
         self.segments = list(segments)
         self.i, self.chunk, self.constant, self.progress = int(horizon), chunk, bool(constant), progress
         m, p = self.segments[0][0].shape[1], self.segments[0][1].shape[1]
         self.height = hankel_height(horizon, m, p, constant)
         self.J = [n_windows(u.shape[0], horizon) for u, _ in self.segments]
-        if method == "auto":
-            method = "qr" if 2.0 * sum(self.J) * self.height ** 2 <= budget else "correlation"
-        if method not in ("qr", "correlation"):
+        if method not in ("qr", *PIVOT):
             raise ValueError(f"method must be 'auto', 'qr' or 'correlation', got {method!r}")
-        self.method = method
+        self.method = "qr" if method == "qr" else "correlation"
+        self.pivot = PIVOT.get(method)
         self._R: dict = {}
         self._G: dict = {}
         for s in range(len(self.segments)):
@@ -463,7 +466,7 @@ class SegmentFactors:
         W = np.vstack(straddling) if straddling else np.zeros((0, self.height))
         J = sum(self.J) + W.shape[0]
         if self.method == "correlation":
-            L = gram_factor((sum(self._G.values()) + W.T @ W) / max(J, 1))
+            L = gram_factor((sum(self._G.values()) + W.T @ W) / max(J, 1), self.pivot)
             if L is not None:
                 return L, J, "correlation"
         acc = StreamingR(self.height)
@@ -477,7 +480,7 @@ class SegmentFactors:
         which = range(len(self.segments)) if which is None else list(which)
         J = sum(self.J[s] for s in which)
         if self.method == "correlation":
-            L = gram_factor(sum(self._G[s] for s in which) / max(J, 1))
+            L = gram_factor(sum(self._G[s] for s in which) / max(J, 1), self.pivot)
             if L is not None:
                 return L, J, "correlation"
         acc = StreamingR(self.height)

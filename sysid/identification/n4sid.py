@@ -229,7 +229,8 @@ class N4SID:
     factorization : {'auto', 'qr', 'correlation'}
         How the Hankel triangular factor is computed (:func:`sysid.identification.hankel.hankel_factor`):
         streaming QR, or Cholesky of the structure-exploiting correlation matrix
-        (fast for long logs); 'auto' uses QR unless its cost is large.
+        (fast for long logs); 'auto' uses the correlation factor where it is well conditioned and
+        QR elsewhere.
     chunk : int, Hankel windows per streaming QR update
 
     Attributes

@@ -144,3 +144,20 @@ def test_pieces_joined_give_the_factor_of_the_whole_segment(method):
     L_ref, J_ref, used_ref = hankel_factor([(u, y)], i, method=method, constant=True)
     assert (J, used) == (J_ref, used_ref) and sum(seen) == J
     np.testing.assert_allclose(L @ L.T, L_ref @ L_ref.T, rtol=0, atol=1e-12 * np.abs(L_ref @ L_ref.T).max())
+
+
+def test_auto_takes_the_correlation_factor_only_where_it_is_well_conditioned(rng):
+    """'auto' gives the correlation factor on well-excited data (as accurate as the QR there) and
+    the QR where the Gram matrix is nearly singular, though 'correlation' would still accept it."""
+    N = 4000
+    u, y = rng.normal(size=(N, 1)), rng.normal(size=(N, 1))
+    L, _, used = hankel_factor([(u, y)], 5, method="auto")
+    L_qr, _, _ = hankel_factor([(u, y)], 5, method="qr")
+    assert used == "correlation"
+    np.testing.assert_allclose(L @ L.T, L_qr @ L_qr.T, atol=1e-12)
+    # an input that is a constant plus a 1e-5 ripple: the smallest pivot of the equilibrated
+    # Cholesky factor is ~1e-5 (Gram condition number ~1e10), between the two methods' limits
+    u_flat = 1.0 + 1e-5 * rng.normal(size=(N, 1))
+    _, _, used_auto = hankel_factor([(u_flat, y)], 5, method="auto")
+    _, _, used_corr = hankel_factor([(u_flat, y)], 5, method="correlation")
+    assert (used_auto, used_corr) == ("qr", "correlation")
