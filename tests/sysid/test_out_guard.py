@@ -23,6 +23,10 @@ DATA = ROOT / "data"
 GEOFENCE = ROOT / "pipelines" / "geofences" / "paper-2.toml"
 
 
+CHEAP_VALIDATE = ["--format", "none", "--uncertainty", "none", "--no-disturbance-bound"]
+"""The guard is under test, not the validation: no plots, no refits for a model set, no disturbance LPs."""
+
+
 def _run(argv, capsys):
     rc = main([str(a) for a in argv])
     out, err = capsys.readouterr()
@@ -44,7 +48,7 @@ def work(tmp_path_factory):
         assert main(["identify", str(root / "ds/flight-01"), str(root / "ds/flight-04"),
                      "--out", str(root / "model"), "-q"]) == 0
         assert main(["validate", str(root / "model/model.json"), "--data", str(root / "ds/flight-01"),
-                     str(root / "ds/flight-04"), "--out", str(root / "validation"), "--format", "none"]) == 0
+                     str(root / "ds/flight-04"), "--out", str(root / "validation"), *CHEAP_VALIDATE]) == 0
         assert main(["synthesize", str(root / "model/model.json"), "--geofence", str(GEOFENCE),
                      "--out", str(root / "certs")]) == 0
         assert main(["bundle", "--model", str(root / "model/model.json"), "--certificates",
@@ -71,10 +75,10 @@ def _stage_argv(stage: str, root: Path, out) -> list:
     m, ds1, ds4 = root / "model/model.json", root / "ds/flight-01", root / "ds/flight-04"
     return {
         "identify": ["identify", ds1, ds4, "--out", out, "-q"],
-        "validate": ["validate", m, "--data", ds1, ds4, "--out", out, "--format", "none"],  # the guard, not plots
+        "validate": ["validate", m, "--data", ds1, ds4, "--out", out, *CHEAP_VALIDATE],  # the guard, not plots
         "synthesize": ["synthesize", m, "--geofence", GEOFENCE, "--out", out],
         "bundle": ["bundle", "--model", m, "--certificates", root / "certs/certificates.json", "--out", out],
-        "scenario": ["scenario", root / "bundle.json", "--scenario", "paper-2", "--out", out],
+        "scenario": _scenario(root, out),
     }[stage]
 
 
