@@ -57,6 +57,8 @@ def write_project(root, logs):
         structure = "decoupled"
         [validate]
         formats = []  # no figures: these tests are of the runner (figures: tests/sysid/validation/test_plots.py)
+        uncertainty = "none"  # nor the model set's refits and the disturbance LPs (tests/sysid/validation)
+        disturbance_bound = false
         [[geofence]]
         name = "wall"
         file = "fence.toml"
