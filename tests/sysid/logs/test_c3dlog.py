@@ -187,7 +187,7 @@ def test_ingest_cli_gives_identification_ready_segments_as_from_mcap(tmp_path, s
     assert np.median(np.abs(ds.position[:n] - ref.position[:n])) < 1e-4
 
 
-@pytest.mark.parametrize("scenario, frame", [("paper-steps", "frame: enu inferred from the data"),
+@pytest.mark.parametrize("scenario, frame", [("cf-random", "frame: enu inferred from the data"),  # takes off, moves, lands
                                              ("hover", "frame: unknown: C3D states no frame")])
 def test_simulate_format_c3d_then_list(tmp_path, capsys, scenario, frame):
     path = tmp_path / "flight.c3d"
