@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[3]
 @pytest.fixture(scope="module")
 def build(tmp_path_factory):
     """The shipped pipeline as it stands, built, except that validate draws no figures (none is
-    looked at here; the figures are tested in tests/sysid/validation/): a third of the build's time."""
+    looked at here; the figures are tested in tests/sysid/validation/): a third of the build's time;
+    nor refits the model set for confidence regions that nothing here reads (tests/sysid/identification)."""
     root = tmp_path_factory.mktemp("cf")
     (root / "pipelines").mkdir()
     (root / "data").symlink_to(ROOT / "data")
@@ -27,7 +28,7 @@ def build(tmp_path_factory):
     text = (ROOT / "pipelines/crazyflie.toml").read_text()
     assert text.count("\n[validate]\n") == 1
     pipeline = root / "pipelines" / "crazyflie.toml"
-    pipeline.write_text(text.replace("\n[validate]\n", "\n[validate]\nformats = []\n"))
+    pipeline.write_text(text.replace("\n[validate]\n", "\n[validate]\nformats = []\nuncertainty = \"none\"\n"))
     with contextlib.redirect_stdout(io.StringIO()):
         assert main(["run", str(pipeline), "--build-dir", str(root / "build"), "-q"]) == 0
     return root / "build" / "crazyflie"
