@@ -167,8 +167,9 @@ def test_options_and_a_model_that_cannot_be_refitted(stage_run):
     with pytest.raises(ParameterError, match="uncertainty_n"):
         ValidateOptions(uncertainty_n=5).validated()
     assert ValidateOptions(uncertainty="bootstrap", uncertainty_n=5).validated().uncertainty_n == 5
-    r = validate(true_model(fl, dt=DT), fl)  # hand-written: nothing to refit, said so
+    r = validate(true_model(fl, dt=DT), fl, disturbance_bound=False)  # hand-written: nothing to refit, said so
     assert r.model_set is None and r.uncertainty["n_models"] == 0
     assert "identification options" in r.uncertainty["unavailable"]
     assert any(n.startswith("no model set") for n in r.notes)
-    assert "uncertainty" not in validate(true_model(fl, dt=DT), fl, uncertainty="none").metrics()
+    assert "uncertainty" not in validate(true_model(fl, dt=DT), fl, uncertainty="none",
+                                         disturbance_bound=False).metrics()
