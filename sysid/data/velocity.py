@@ -13,7 +13,7 @@ recursions, run in bulk by :func:`scipy.signal.lfilter` as real second-order rec
 the start and around missing samples the exact time-varying recursion runs;
 after a gap of whole missing frames entered from the steady state, the gains of
 the recovery are computed once per gap length and reused.  Both paths agree
-with the textbook recursion to rounding (see ``tests/sysid/test_velocity.py``).
+with the textbook recursion to rounding (see ``tests/sysid/data/test_velocity.py``).
 The bulk recursions run block by block, the filter state handed on (bit for bit
 one pass), and the smoother writes over the filtered states.  The three axes are
 independent filters, and :func:`estimate_velocity` runs them one axis at a time

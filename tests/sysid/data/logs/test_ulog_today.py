@@ -20,7 +20,7 @@ from sysid.errors import LogFormatError, render
 from sysid.data.logs import ulog
 from sysid.data import writers
 
-REAL = Path(__file__).resolve().parents[3] / ".." / "shared" / "real-logs"
+REAL = Path(__file__).resolve().parents[4] / ".." / "shared" / "real-logs"
 FOXGLOVE = REAL / "foxglove_test_ulog.ulg"
 PYULOG_SAMPLE = REAL / "pyulog_sample_log_small.ulg"
 

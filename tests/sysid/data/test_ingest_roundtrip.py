@@ -66,7 +66,7 @@ def datasets(flight, tmp_path_factory):
     for fmt, name in {**NAMES, **ROUNDED, **ONBOARD}.items():
         writers.write(fmt, flight, d / name)
         out[fmt] = ingest([d / name])[0]
-    writers.write("ulog", flight, d / "flight.ulg")  # float32, us: compared in tests/sysid/logs/test_ulog.py
+    writers.write("ulog", flight, d / "flight.ulg")  # float32, us: compared in tests/sysid/data/logs/test_ulog.py
     out["ulog"] = ingest([d / "flight.ulg"])[0]
     writers.write("motive-csv", flight, d / "flight_mm.csv", units="Millimeters")
     out["motive-mm"] = ingest([d / "flight_mm.csv"])[0]

@@ -21,7 +21,7 @@ from sysid.errors import LogFormatError
 from sysid.data.logs import csvguess, csvlog, motive, rosbag2, rosmsg, ulog
 from sysid.data import writers
 
-REAL = Path(__file__).resolve().parents[3] / ".." / "shared" / "real-logs"
+REAL = Path(__file__).resolve().parents[4] / ".." / "shared" / "real-logs"
 FOXGLOVE = REAL / "foxglove_test_ulog.ulg"
 CFLIB = ["timestamp", "stateX", "stateY", "stateZ", "otX", "otY", "otZ"]
 

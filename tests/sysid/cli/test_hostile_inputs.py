@@ -18,7 +18,7 @@ import pytest
 
 from sysid.cli import main
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 DATA = ROOT / "data"
 PAPER_MODEL = ROOT / "pipelines/models/paper-appendix.json"
 GEOFENCE = ROOT / "pipelines/geofences/paper-2.toml"

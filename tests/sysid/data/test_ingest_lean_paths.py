@@ -20,7 +20,7 @@ from sysid.data import ingest, quality
 from sysid.data.velocity import estimate_velocity, kalman_filter, rts_smoother
 
 DT = 1.0 / 120.0
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def _record(rng, n=6000):

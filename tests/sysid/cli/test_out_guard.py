@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from sysid.cli import main
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 DATA = ROOT / "data"
 GEOFENCE = ROOT / "pipelines" / "geofences" / "paper-2.toml"
 

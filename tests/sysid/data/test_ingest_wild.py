@@ -19,7 +19,7 @@ from sysid.data.logs.rosmsg import median_rate
 from sysid.sim.scenarios import simulate_scenario
 from sysid.data import writers
 
-REAL_LOGS = Path(__file__).resolve().parents[2] / ".." / "shared" / "real-logs"
+REAL_LOGS = Path(__file__).resolve().parents[3] / ".." / "shared" / "real-logs"
 SUPPLY = "identification needs the commanded reference"
 NO_POSE = "no pose topic (expected a message of type geometry_msgs/msg/PoseStamped"
 REAL = {  # entry of ../shared/real-logs: (format, what ingest must say)

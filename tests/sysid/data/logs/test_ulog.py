@@ -26,7 +26,7 @@ from sysid.sim.scenarios import simulate_scenario
 from sysid.data import writers
 from sysid.data.writers import ulog as ulog_writer
 
-REAL = Path(__file__).resolve().parents[3] / ".." / "shared" / "real-logs"
+REAL = Path(__file__).resolve().parents[4] / ".." / "shared" / "real-logs"
 PYULOG_SAMPLE = REAL / "pyulog_sample_log_small.ulg"
 FOXGLOVE = REAL / "foxglove_test_ulog.ulg"
 F32 = np.finfo(np.float32).eps
