@@ -166,15 +166,20 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bo
     G : ndarray (height, height), rows ordered like :func:`hankel_windows`
     J : int, number of Hankel columns
     """
+    return _structured_gram(segments, 2 * int(horizon), constant, progress)
+
+
+def _structured_gram(segments, s: int, constant: bool = False, progress=None) -> tuple[np.ndarray, int]:
+    """:func:`hankel_gram` for windows of ``s`` samples (any ``s >= 1``; ``N - s + 1`` per segment)."""
     segments = list(segments)
     m, p = segments[0][0].shape[1], segments[0][1].shape[1]
-    q, s = m + p, 2 * int(horizon)
+    q = m + p
     G = np.zeros((s * q, s * q))  # time-major ordering: index t*q + channel
     sums = np.zeros(s * q)  # row sums of H (for the constant row)
     J_total = 0
     for u, y in segments:
         N = u.shape[0]
-        J = n_windows(N, horizon)
+        J = max(0, N - s + 1)
         if J == 0:
             continue
         J_total += J
@@ -384,6 +389,36 @@ class DelayedHankel:
                 progress(rows)
         return acc.factor(), J
 
+    def segment_gram(self, u: np.ndarray, y: np.ndarray, progress=None):
+        """``(G, J)``: the Gram matrix ``R^T R`` of one segment's extended windows (the columns of
+        :meth:`segment_factor`'s ``R``), from lagged correlations (:func:`hankel_gram`'s method): the
+        outputs shifted ``max_delay`` samples earlier make the windows those of a block-Hankel matrix
+        of ``lags`` block rows, of which the first ``2 horizon`` output lags are kept."""
+        N = u.shape[0]
+        J = self.windows(u, y)
+        shifted = np.zeros_like(y, dtype=float)
+        shifted[: N - self.max_delay] = y[self.max_delay :]
+        G, _ = _structured_gram([(u, shifted)], self.lags, self.constant)
+        mu = self.lags * self.m + int(self.constant)
+        keep = np.r_[0:mu, mu : mu + 2 * self.i * self.p]
+        if progress is not None:
+            progress(J)
+        return G[np.ix_(keep, keep)], J
+
+    def gram_factor(self, G: np.ndarray, J: int, delay: int, pivot: float = PIVOT["auto"]):
+        """As :meth:`factor` from the summed Gram matrices of :meth:`segment_gram`, or None when that
+        Gram matrix is not well conditioned enough (:func:`gram_factor`; the caller takes the QR)."""
+        cols = self._columns(delay)
+        return gram_factor(G[np.ix_(cols, cols)] / max(J, 1), pivot)
+
+    def _columns(self, delay: int) -> np.ndarray:
+        d = int(delay)
+        if not 0 <= d <= self.max_delay:
+            raise ValueError(f"delay must be in 0..{self.max_delay}, got {delay}")
+        first = (self.max_delay - d) * self.m
+        mu = self.lags * self.m
+        return np.r_[first : first + 2 * self.i * self.m, mu : self.width]
+
     def combine(self, factors) -> tuple[np.ndarray, int]:
         """Factor of several segments' windows together from their ``(R, J)``."""
         acc = StreamingR(self.width)
@@ -393,12 +428,7 @@ class DelayedHankel:
 
     def factor(self, R: np.ndarray, J: int, delay: int) -> np.ndarray:
         """``L`` (height, height), lower triangular with ``L L^T = H_d H_d^T / J`` for input delay ``delay``."""
-        d = int(delay)
-        if not 0 <= d <= self.max_delay:
-            raise ValueError(f"delay must be in 0..{self.max_delay}, got {delay}")
-        first = (self.max_delay - d) * self.m
-        mu = self.lags * self.m
-        cols = np.r_[first : first + 2 * self.i * self.m, mu : self.width]
+        cols = self._columns(delay)
         acc = StreamingR(cols.size)
         acc.add(R[:, cols])
         return acc.factor().T / np.sqrt(max(J, 1))

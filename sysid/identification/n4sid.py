@@ -40,7 +40,7 @@ from sysid.identification.bdx0 import (MIN_LEAVE_ONE_OUT, OffsetProblem, estimat
 from sysid.data.dataset import AXES, INPUT_CHANNELS, Dataset, IOData, same_period
 from sysid.identification.delay import CONTINUOUS_APPROXIMATION, augment, shift_segment
 from sysid.errors import IdentificationError, ParameterError
-from sysid.identification.hankel import DelayedHankel, SegmentFactors, hankel_factor, n_windows
+from sysid.identification.hankel import PIVOT, DelayedHankel, SegmentFactors, hankel_factor, n_windows
 from sysid.identification.model import Matrices, StateSpaceModel
 from sysid.identification.order import Candidate, aic, gap_order, heldout_fit
 from sysid.progress import start
@@ -467,21 +467,38 @@ class N4SID:
         """The input delay [samples] with the best held-out fit over the training folds
         (:func:`sysid.identification.search.choose_delay`), and its decision.
 
-        Each fold's Hankel factor for every candidate delay comes from one
-        factorization per segment (:class:`sysid.identification.hankel.DelayedHankel`)."""
+        Each fold's Hankel factor for every candidate delay comes from one Gram matrix (or, with
+        ``factorization='qr'``, one streaming QR) per segment
+        (:class:`sysid.identification.hankel.DelayedHankel`); a delay whose Gram matrix is not well
+        conditioned takes the fold's QR, formed on first need."""
         if len(candidates) == 1:
             return candidates[0], {"mode": "given"}
         src = f"axis {label}" if label != "all" else "data"
         m, p = segs[0][0].shape[1], segs[0][1].shape[1]
         top = max(candidates)
         pieces, folds = search.delay_folds(segs, i, top, src)
-        hk = DelayedHankel(i, m, p, top, constant=self._opts.offsets != "none")
-        factors = [hk.segment_factor(u, y, self._opts.chunk, advance) for u, y in pieces]
-        fold_factors = [hk.combine([factors[j] for j in fit]) for fit, _ in folds]
+        const = self._opts.offsets != "none"
+        hk = DelayedHankel(i, m, p, top, constant=const)
+        method = self._opts.factorization
+        grams = [hk.segment_gram(u, y, advance) for u, y in pieces] if method != "qr" else None
+        fold_grams = [(sum(grams[j][0] for j in fit), sum(grams[j][1] for j in fit))
+                      for fit, _ in folds] if grams else None
+        piece_qr: dict = {}  # each piece's streaming QR, on first need (every fold with 'qr')
+        fold_qr: dict = {}
+
+        def qr(k):
+            for j in folds[k][0]:
+                if j not in piece_qr:
+                    piece_qr[j] = hk.segment_factor(*pieces[j], self._opts.chunk, None if grams else advance)
+            if k not in fold_qr:
+                fold_qr[k] = hk.combine([piece_qr[j] for j in folds[k][0]])
+            return fold_qr[k]
 
         def fold(k, d):
-            (fit, val), (R, J) = folds[k], fold_factors[k]
-            sub = Subspace(hk.factor(R, J, d), i, m, p, self._opts.weight, constant=self._opts.offsets != "none")
+            fit, val = folds[k]
+            L = hk.gram_factor(*fold_grams[k], d, PIVOT[method]) if fold_grams else None
+            L = hk.factor(*qr(k), d) if L is None else L
+            sub = Subspace(L, i, m, p, self._opts.weight, constant=const)
             return sub, *([shift_segment(*pieces[j], [d] * m) for j in part] for part in (fit, val))
 
         return search.choose_delay(self._scorer(fold, dt, label), len(folds), candidates, _orders(order, n_max, i, p),

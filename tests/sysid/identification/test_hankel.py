@@ -161,3 +161,21 @@ def test_auto_takes_the_correlation_factor_only_where_it_is_well_conditioned(rng
     _, _, used_auto = hankel_factor([(u_flat, y)], 5, method="auto")
     _, _, used_corr = hankel_factor([(u_flat, y)], 5, method="correlation")
     assert (used_auto, used_corr) == ("qr", "correlation")
+
+
+@pytest.mark.parametrize("constant", [False, True])
+@pytest.mark.parametrize("i, m, p, max_delay", [(3, 2, 1, 4), (4, 1, 2, 3), (2, 2, 2, 0)])
+def test_delayed_gram_is_the_gram_of_the_delayed_factor(rng, constant, i, m, p, max_delay):
+    """DelayedHankel.segment_gram is R^T R of segment_factor's R, and every delay's factor from it is
+    the QR's (delay auto takes the Gram matrices)."""
+    from sysid.identification.hankel import DelayedHankel
+
+    u, y = rng.normal(size=(200, m)), rng.normal(size=(200, p))
+    hk = DelayedHankel(i, m, p, max_delay, constant=constant)
+    R, J = hk.segment_factor(u, y, chunk=37)
+    G, Jg = hk.segment_gram(u, y)
+    assert Jg == J
+    np.testing.assert_allclose(G, R.T @ R, atol=1e-10)
+    for d in range(max_delay + 1):
+        L_qr, L = hk.factor(R, J, d), hk.gram_factor(G, J, d)
+        np.testing.assert_allclose(L @ L.T, L_qr @ L_qr.T, atol=1e-12)
