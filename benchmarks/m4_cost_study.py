@@ -25,7 +25,9 @@ every halving evaluates every margin again), the largest ``erg_update_geofence``
 entry point (``-fstack-usage``, the deepest call chain in ``erg.c``).
 
 With ``--profile-steps N``: the instructions per function of the first N steps of each flight
-(``erg_m4.profile``: QEMU's log of every block executed, less a run with no operation).
+(``erg_m4.profile``: QEMU's log of every block executed, less a run with no operation), beside
+the SysTick-timed instructions of the same operations (the profile's excess is the harness's
+reading and writing of each operation's record).
 
 Results: ``benchmarks/results/m4_cost.json``.
 
@@ -100,7 +102,9 @@ def measure(flight, real: str, workdir=None, profile_steps: int = 0) -> dict:
     if profile_steps:
         prof = erg_m4.profile(program, erg_m4.first_steps(flight.ops, profile_steps), workdir=workdir)
         total = sum(prof.values())
-        row["profile"] = {"steps": profile_steps, "instructions": total,
+        k = int(np.flatnonzero(st)[:profile_steps][-1]) + 1  # the operations profiled
+        row["profile"] = {"steps": profile_steps, "instructions": total, "operations": k,
+                          "timed_instructions": float(ins[:k].sum()),
                           "functions": [{"function": f, "instructions": n, "share": n / total}
                                         for f, n in list(prof.items())[:12]]}
     return row
@@ -123,12 +127,12 @@ def main(argv=None) -> int:
     if why:
         print(f"m4_cost_study: {why}", file=sys.stderr)
         return 2
-    flights = erg_m4.scenarios(args.steps)
-    names = args.flights or list(flights)
-    unknown = [n for n in names if n not in flights]
+    names = args.flights or list(erg_m4.SCENARIOS)
+    unknown = [n for n in names if n not in erg_m4.SCENARIOS]
     if unknown:
-        print(f"m4_cost_study: unknown flight {unknown[0]!r} (one of {', '.join(flights)})", file=sys.stderr)
+        print(f"m4_cost_study: unknown flight {unknown[0]!r} (one of {', '.join(erg_m4.SCENARIOS)})", file=sys.stderr)
         return 2
+    flights = erg_m4.scenarios(args.steps, names)
     rows = [measure(flights[name], real, None, args.profile_steps) for name in names for real in ("double", "float")]
     print(f"{'flight':34s} {'real':6s} {'insn mean':>9s} {'insn max':>9s} {'cyc max':>9s} {'us max':>7s} "
           f"{'100Hz':>6s} {'500Hz':>6s} {'stack':>6s} {'static':>6s} {'init ms':>7s}")

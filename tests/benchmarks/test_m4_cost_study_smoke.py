@@ -38,7 +38,11 @@ def test_m4_cost_study_smoke(tmp_path, capsys):
         prof = r["profile"]
         names = [f["function"] for f in prof["functions"]]
         assert prof["steps"] == 5 and "erg_step" in names and sum(f["share"] for f in prof["functions"]) <= 1.0 + 1e-12
-        assert 5 * r["instructions_per_step"]["median"] / 2 < prof["instructions"]  # the calls, and the harness's reads
+        # the calls as SysTick timed them (+-40 each), and the harness's reading and writing of each
+        # operation's record (~320-350 instructions; measured on this flight): a block lost or counted
+        # twice by the log's reading shows here
+        excess = prof["instructions"] - prof["timed_instructions"]
+        assert prof["operations"] == 6 and 0 < excess < 500 * prof["operations"]
     assert "__muldf3" in [f["function"] for f in rows["double"]["profile"]["functions"]]  # double is libgcc's
     assert f"wrote {out}" in capsys.readouterr().out
 

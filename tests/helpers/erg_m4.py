@@ -22,8 +22,10 @@ benchmarks, so its imports within ``tests/helpers`` are relative.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -317,8 +319,14 @@ def _moving_events(walls, steps, *, speed, start, radius=0.15, tau=0.1, every=12
             for k in range(0, steps, every)}
 
 
-def scenarios(steps: int = 480) -> dict:
-    """The recorded flights (name -> :class:`Flight`), each ``steps`` long at 120 Hz.
+SCENARIOS = ("1 wall", "6 walls + 8 cylinders", "9 states, 6 walls + 8 cylinders", "updates in flight",
+             "moving obstacle")
+"""The names of :func:`scenarios`' flights, in its order."""
+
+
+def scenarios(steps: int = 480, names=None) -> dict:
+    """The recorded flights (name -> :class:`Flight`), each ``steps`` long at 120 Hz; ``names``
+    (some of :data:`SCENARIOS`; default all) the ones flown, in :data:`SCENARIOS`' order.
 
     - ``1 wall``: the paper's wall, requests across it and back, a reset from the measurement;
     - ``6 walls + 8 cylinders``: the box and pillars, requests behind pillars and outside the box,
@@ -332,36 +340,52 @@ def scenarios(steps: int = 480) -> dict:
     from benchmarks.bench_erg import box_and_pillars
     from sysid.certification.families import with_families
 
+    names = SCENARIOS if names is None else tuple(names)
+    unknown = [n for n in names if n not in SCENARIOS]
+    if unknown:
+        raise ValueError(f"unknown flight {unknown[0]!r} (one of {', '.join(SCENARIOS)})")
     walls, cyls = box_and_pillars()
-    one = certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=[PAPER_WALL])
-    box = certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=walls, cylinders=cyls)
-    nine = nine_state_bundle(walls, cyls)
-    fam = with_families(certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=(PAPER_WALL,)),
-                        families=("wall/horizontal", "cylinder"))
     q = steps // 4
     behind = [(-1.9, -0.1, -1.2), (1.8, 1.7, -1.0), (0.1, 1.9, -0.4), (-1.2, 1.5, -3.0)]
-    out = {
-        "1 wall": fly("1 wall", one, p0=[0.0, 0.0, -1.0], steps=steps, seed=1,
-                      requests={0: [1.5, 1.5, -1.0], 2 * q: [-0.5, 0.2, -1.2], 3 * q: [2.0, 0.0, -1.0]},
-                      resets={3 * q: None}),
-        "6 walls + 8 cylinders": fly("6 walls + 8 cylinders", box, p0=[0.0, 0.0, -1.0], steps=steps, seed=2,
-                                     requests={i * q: p for i, p in enumerate(behind)},
-                                     burst=range(q + 10, q + 16)),
-        "9 states, 6 walls + 8 cylinders": fly("9 states, 6 walls + 8 cylinders", nine, p0=[0.0, 0.0, -1.0],
-                                               steps=steps, seed=3, requests={i * q: p for i, p in enumerate(behind)}),
-    }
-    pillar = lambda p: ([], [((p[0] + 0.1, p[1]), 0.2, "pillar")], 0.0)  # noqa: E731 - on the drone: pending
-    updates = {10: ([((1.0, 1.0, 0.0), 1.0, "wall")], [((-0.6, 0.6), 0.045, "pipe")], 0.0),
-               q: pillar, q + 40: ([((0.0, 0.0, 1.0), 3.0, "ceiling")], [], 0.0),
-               2 * q: ([((1.0, np.nan, 0.0), 1.0, "bad")], [], 0.0),
-               3 * q: ([((1.0, 1.0, 0.0), 1.0, "wall"), ((-1.0, 0.0, 0.0), 2.5, "back")],
-                       [((0.8, -0.6), 0.1, "post")], 0.1)}
-    out["updates in flight"] = fly("updates in flight", fam, p0=[0.0, 0.0, -1.0], steps=steps, seed=4,
-                                   requests={0: [0.6, 0.3, -1.0], 2 * q: [1.5, -1.5, -1.0]}, events=updates)
-    out["moving obstacle"] = fly("moving obstacle", fam, p0=[0.0, 0.0, -1.0], steps=steps, seed=5,
-                                 requests={0: [0.3, 0.2, -1.0]},
-                                 events=_moving_events(fam.walls, steps, speed=0.3, start=(1.5, 0.3)))
-    return out
+
+    @functools.cache
+    def families():  # one bundle for both flights that use it
+        return with_families(certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=(PAPER_WALL,)),
+                             families=("wall/horizontal", "cylinder"))
+
+    def one_wall():
+        one = certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=[PAPER_WALL])
+        return fly("1 wall", one, p0=[0.0, 0.0, -1.0], steps=steps, seed=1,
+                   requests={0: [1.5, 1.5, -1.0], 2 * q: [-0.5, 0.2, -1.2], 3 * q: [2.0, 0.0, -1.0]},
+                   resets={3 * q: None})
+
+    def box():
+        b = certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=walls, cylinders=cyls)
+        return fly("6 walls + 8 cylinders", b, p0=[0.0, 0.0, -1.0], steps=steps, seed=2,
+                   requests={i * q: p for i, p in enumerate(behind)}, burst=range(q + 10, q + 16))
+
+    def nine():
+        return fly("9 states, 6 walls + 8 cylinders", nine_state_bundle(walls, cyls), p0=[0.0, 0.0, -1.0],
+                   steps=steps, seed=3, requests={i * q: p for i, p in enumerate(behind)})
+
+    def updates():
+        pillar = lambda p: ([], [((p[0] + 0.1, p[1]), 0.2, "pillar")], 0.0)  # noqa: E731 - on the drone: pending
+        events = {10: ([((1.0, 1.0, 0.0), 1.0, "wall")], [((-0.6, 0.6), 0.045, "pipe")], 0.0),
+                  q: pillar, q + 40: ([((0.0, 0.0, 1.0), 3.0, "ceiling")], [], 0.0),
+                  2 * q: ([((1.0, np.nan, 0.0), 1.0, "bad")], [], 0.0),
+                  3 * q: ([((1.0, 1.0, 0.0), 1.0, "wall"), ((-1.0, 0.0, 0.0), 2.5, "back")],
+                          [((0.8, -0.6), 0.1, "post")], 0.1)}
+        return fly("updates in flight", families(), p0=[0.0, 0.0, -1.0], steps=steps, seed=4,
+                   requests={0: [0.6, 0.3, -1.0], 2 * q: [1.5, -1.5, -1.0]}, events=events)
+
+    def moving():
+        fam = families()
+        return fly("moving obstacle", fam, p0=[0.0, 0.0, -1.0], steps=steps, seed=5,
+                   requests={0: [0.3, 0.2, -1.0]},
+                   events=_moving_events(fam.walls, steps, speed=0.3, start=(1.5, 0.3)))
+
+    make = dict(zip(SCENARIOS, (one_wall, box, nine, updates, moving)))
+    return {name: make[name]() for name in SCENARIOS if name in names}
 
 
 ENTRY_POINTS = ("erg_step", "erg_update_geofence", "erg_reset", "erg_init_full")
@@ -379,8 +403,6 @@ def static_stack(exported, real: str = "double", *, workdir=None, opt: str = "-O
     callees outside erg.c (libgcc's soft-float, libm, memcpy/memset: their frames are not counted;
     the painted-stack measurement includes them)}; raises if a frame is dynamic or the graph has a cycle
     """
-    import re
-
     cc = cross_tools()["arm-none-eabi-gcc"]
     if cc is None:
         raise RuntimeError(missing())
@@ -436,20 +458,87 @@ def first_steps(ops: np.ndarray, steps: int) -> np.ndarray:
     return ops[:i]
 
 
+_HEX = np.full(256, -1, dtype=np.int64)
+_HEX[np.frombuffer(b"0123456789abcdef", dtype=np.uint8)] = np.arange(16)
+
+
+def _hex8(text: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The 8-digit lower-case hexadecimal numbers at byte offsets ``at`` of ``text`` (uint8)."""
+    digits = _HEX[text[at[:, None] + np.arange(8)]]
+    if digits.size and digits.min() < 0:
+        raise RuntimeError("QEMU log: an address is not 8 hexadecimal digits")
+    return digits @ (16 ** np.arange(7, -1, -1, dtype=np.int64))
+
+
+def _line_matches(pattern: bytes, log: bytes) -> list:
+    """(offset, match) of the lines of ``log`` that start with ``pattern`` (few: the translations)."""
+    first = re.match(pattern, log)
+    rest = [(m.start() + 1, m) for m in re.finditer(rb"\n(?:" + pattern + rb")", log)]
+    return ([(0, first)] if first else []) + rest
+
+
+def executed_instructions(log: bytes) -> dict:
+    """Instructions executed per translated block of a QEMU ``-d in_asm,exec,nochain`` log:
+    block address -> instructions (executions x the block's size).
+
+    The log holds each translation (``IN: symbol`` and one ``0x%08x:`` line per guest instruction,
+    the first one the block's address) and each execution (``Trace N: host [flags/pc/...]``).  An
+    execution is charged the size of the latest translation of its pc before it (a block QEMU
+    translates again, e.g. cut short by ``cpu_io_recompile``, takes its new size from there on).
+    Read with bytes and numpy operations: the log of a profile run has ~0.7 M execution lines.
+    """
+    text = np.frombuffer(log, dtype=np.uint8)
+    size = len(log)
+    newline = np.flatnonzero(text == 10)
+    lines = np.concatenate([[0], newline + 1])
+    lines = lines[lines + 9 <= size]
+    # translations: a segment starts at each IN: line (and at the log's start), its instruction lines follow
+    heads = np.array([0, *(at for at, _ in _line_matches(rb"IN:", log))], dtype=np.int64)
+    insn = _line_matches(rb"0x([0-9a-f]{8}):", log)
+    insn_at = np.array([at for at, _ in insn], dtype=np.int64)
+    insn_pc = np.array([int(m.group(1), 16) for _, m in insn], dtype=np.int64)
+    # executions: lines starting "Trace ", the pc the 8 digits after the line's first '/'
+    trace = lines[(text[lines] == ord("T")) & (text[lines + 1] == ord("r")) & (text[lines + 2] == ord("a"))
+                  & (text[lines + 3] == ord("c")) & (text[lines + 4] == ord("e")) & (text[lines + 5] == ord(" "))]
+    slash = np.flatnonzero(text == ord("/"))
+    first = np.searchsorted(slash, trace)
+    if np.any(first >= len(slash)):
+        raise RuntimeError("QEMU log: an execution line without its pc")
+    pc_at = slash[first] + 1
+    if np.any(pc_at + 8 >= size) or np.any(text[np.minimum(pc_at + 8, size - 1)] != ord("/")):
+        raise RuntimeError("QEMU log: an execution line without its pc")
+    pc = _hex8(text, pc_at)
+    # a block's instruction lines all precede the executions after its IN: line
+    seg = np.searchsorted(heads, insn_at, side="right") - 1
+    if np.any(np.searchsorted(trace, insn_at) != np.searchsorted(trace, heads[seg])):
+        raise RuntimeError("QEMU log: an execution line inside a translated block")
+    blocks, first_insn, block_size = np.unique(seg, return_index=True, return_counts=True)
+    block_pc = insn_pc[first_insn]
+    # each execution: the latest translation of its pc in its segment or before
+    key = block_pc * (1 << 32) + blocks
+    order = np.argsort(key, kind="stable")
+    key, block_pc, block_size = key[order], block_pc[order], block_size[order]
+    at = np.searchsorted(key, pc * (1 << 32) + np.searchsorted(heads, trace, side="right") - 1, side="right") - 1
+    block_pc, block_size = np.append(block_pc, -1), np.append(block_size, 0)  # at = -1: no translation
+    charged = np.where(block_pc[at] == pc, block_size[at], 0)
+    pcs, which = np.unique(pc, return_inverse=True)
+    total = np.zeros(len(pcs), dtype=np.int64)
+    np.add.at(total, which, charged)
+    return dict(zip(pcs.tolist(), total.tolist()))
+
+
 def profile(program, ops: np.ndarray, *, workdir=None, timeout: float = 1800.0) -> dict:
     """Instructions per function of replaying ``ops`` on the target, less those of the same program
     with no operation (start-up, calibration, ``erg_init_full``): where a flight's calls spend
     their instructions.  QEMU logs every translated block (``-d in_asm``) and every execution of
-    one (``-d exec,nochain``); each execution is charged its block's instruction count, to the
-    function (ELF symbol) holding the block's first address.
+    one (``-d exec,nochain``); each execution is charged its block's instruction count
+    (:func:`executed_instructions`), to the function (ELF symbol) holding the block's first address.
 
     Returns
     -------
     dict: function -> instructions, largest first
     """
-    import bisect
     import collections
-    import re
 
     program = Path(program)
     nm = shutil.which("arm-none-eabi-nm")
@@ -461,7 +550,7 @@ def profile(program, ops: np.ndarray, *, workdir=None, timeout: float = 1800.0) 
         parts = line.split()
         if len(parts) == 3 and parts[1] in "tTwW":
             syms.append((int(parts[0], 16), parts[2]))
-    starts = [a for a, _ in syms]
+    starts = np.array([a for a, _ in syms], dtype=np.int64)
 
     def counted(data) -> collections.Counter:
         with tempfile.TemporaryDirectory(prefix="profile-", dir=_cache(workdir)) as tmp:
@@ -469,20 +558,11 @@ def profile(program, ops: np.ndarray, *, workdir=None, timeout: float = 1800.0) 
             log = Path(tmp) / "qemu.log"
             subprocess.run([qemu, *QEMU, "-kernel", str(program), "-d", "in_asm,exec,nochain", "-D", str(log)],
                            cwd=tmp, check=True, capture_output=True, timeout=timeout, stdin=subprocess.DEVNULL)
-            sizes, block, out = {}, None, collections.Counter()
-            with open(log, errors="replace") as fh:
-                for line in fh:
-                    if line.startswith("IN:"):
-                        block = None
-                    elif (m := re.match(r"0x([0-9a-f]{8}):", line)) is not None:
-                        if block is None:
-                            block = int(m.group(1), 16)
-                            sizes[block] = 0
-                        sizes[block] += 1
-                    elif (m := re.match(r"Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/", line)) is not None:
-                        pc = int(m.group(1), 16)
-                        k = bisect.bisect_right(starts, pc) - 1
-                        out[syms[k][1] if k >= 0 else "?"] += sizes.get(pc, 0)
+            blocks = executed_instructions(log.read_bytes())
+        out = collections.Counter()
+        pcs = np.array(list(blocks), dtype=np.int64)
+        for n, k in zip(blocks.values(), np.searchsorted(starts, pcs, side="right") - 1):
+            out[syms[k][1] if k >= 0 else "?"] += n
         return out
 
     net = counted(ops)
