@@ -10,11 +10,13 @@ The regressors are generated on the real modal form of ``A``, in blocks of
 first-order recursion per mode), and either absorbed by streaming QR -- each
 segment's ``x0_s`` eliminated by its own triangular factor, the shared unknowns
 ``(B, D, c)`` solved from the stacked reduced factors -- or, by default, summed
-into the equilibrated normal equations, whose Gram matrix is formed from the
-Gram matrix of the block vectors without the per-sample regressors
-(:func:`_block_gram`).  Both give exactly the joint least-squares solution, in
-memory bounded by the chunk length.  Optional linear equality constraints on
-``(B, D)`` (unit DC gain, zero ``C B``) are imposed by the null-space method.
+into the equilibrated normal equations, whose Gram matrix is formed without the
+per-sample regressors: from the Gram matrix of the block vectors on a long segment
+(:func:`_block_gram`), from the per-sample modal states of many short segments at
+once (:func:`_sample_grams`: the pieces a search fits every candidate on).  Both
+give exactly the joint least-squares solution, in memory bounded by the chunk
+length.  Optional linear equality constraints on ``(B, D)`` (unit DC gain, zero
+``C B``) are imposed by the null-space method.
 
 An output may instead have one offset per segment (each flight's own trim): ``p`` constant
 states next to ``A`` whose initial values are the offsets (:func:`per_segment_offsets`), or,
@@ -37,6 +39,10 @@ from sysid.identification.hankel import StreamingR
 CHUNK = 32768
 BLOCK = 16
 """Samples per block of the modal filter (:meth:`_Modal._filter`)."""
+SHORT = 2048
+"""Segments of at most this many samples have their Gram matrix formed from per-sample vectors,
+several at once (:func:`_sample_grams`); longer ones block by block (:func:`_block_gram`), whose
+fixed cost is that of about this many samples."""
 MIN_LEAVE_ONE_OUT = 3
 """Fewest segments for which :func:`fit_bdx0` reports leave-one-segment-out solutions."""
 
@@ -404,31 +410,26 @@ def _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
 def _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, chunk, loo=False):
     """Normal-equation solution with x0 eliminated per segment; None if ill-conditioned.
     With ``loo``, also the solutions without each segment (None if one is ill-conditioned)."""
-    H = np.zeros((q + 1, q + 1))
-    blocks, reduced = [], []
-    for u, y in segments:
-        G = _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk)
-        d = np.sqrt(np.maximum(np.diag(G), 1e-300))
-        Gs = G / np.outer(d, d)
-        Gxx = Gs[:n, :n]
-        ev = np.linalg.eigvalsh(Gxx)
-        if ev[0] <= 1e-10 * ev[-1]:
-            return None
-        S = np.linalg.solve(Gxx, Gs[:n, n:])  # (n, q+1), scaled
-        red = (Gs[n:, n:] - Gs[n:, :n] @ S) * np.outer(d[n:], d[n:])
-        H += red
-        blocks.append((S, d))
-        if loo:
-            reduced.append(red)
+    G = _segment_grams(modal, segments, offs, n, q, m, p, d_zero, intercept, chunk)  # (S, w, w)
+    d = np.sqrt(np.maximum(np.diagonal(G, axis1=1, axis2=2), 1e-300))
+    Gs = G / (d[:, :, None] * d[:, None, :])
+    Gxx = Gs[:, :n, :n]
+    ev = np.linalg.eigvalsh(Gxx)
+    if np.any(ev[:, 0] <= 1e-10 * ev[:, -1]):
+        return None
+    S = np.linalg.solve(Gxx, Gs[:, :n, n:])  # (S, n, q+1), scaled
+    reduced = (Gs[:, n:, n:] - Gs[:, n:, :n] @ S) * (d[:, n:, None] * d[:, None, n:])
+    H = reduced.sum(axis=0)
     theta = _solve_normal(H, constraints, offs, q)
     if theta is None:
         return None
-    others = [_solve_normal(rest, constraints, offs, q) for rest in _all_but_one(reduced)]
+    others = [_solve_normal(rest, constraints, offs, q) for rest in _all_but_one(list(reduced))] if loo else []
     if any(t is None for t in others):
         return None
+
     def states(th):
         v = np.concatenate([th, [-1.0]])
-        return [-(S @ (v * ds[n:])) / ds[:n] for S, ds in blocks]
+        return list(-(S @ (v * d[:, n:])[:, :, None])[:, :, 0] / d[:, :n])
 
     v = np.concatenate([theta, [-1.0]])
     out = _result(theta, states(theta), offs, n, m, p, d_zero, intercept, others, [states(t) for t in others])
@@ -658,48 +659,105 @@ def _block_gram(modal: _Modal, u: np.ndarray, y: np.ndarray, chunk: int) -> np.n
     return V
 
 
-def _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk, per_output=False):
-    """Gram matrix ``Phi^T Phi`` ((w, w), w = n + q + 1) of one segment's regressors [x0 | B | D | c | y];
-    with ``per_output`` one per output, ``Phi_i^T Phi_i`` (p, w, w), whose sum it is.
+def _sample_grams(modal: _Modal, segments) -> np.ndarray:
+    """``V_s = sum_k v_k v_k^T`` (S, dim, dim) of each segment, ``v_k`` as in :func:`_block_gram`, from
+    the per-sample vectors: the segments side by side (zero-padded to the longest), so each mode's
+    states come from one filter call for all of them, ``z[k+1] = lam z[k] + u[k]`` from ``z[0] = 0``."""
+    n = modal.n
+    m, p = segments[0][0].shape[1], segments[0][1].shape[1]
+    lengths = [u.shape[0] for u, _ in segments]
+    L, nm = max(lengths), n * m
+    iu, ione, iy, iP = nm, nm + m, nm + m + 1, nm + m + 1 + p
+    v = np.zeros((len(segments), L, iP + n))
+    for s, (u, y) in enumerate(segments):
+        v[s, : u.shape[0], iu:ione] = u
+        v[s, : u.shape[0], iy:iP] = y
+    U = v[:, :, iu:ione]
+    r = 0
+    for z, cplx in modal.reps:  # column c n + r: state r driven by input c
+        Z = lfilter([0.0, 1.0], [1.0, -z], U, axis=1)
+        if cplx:
+            v[:, :, r:nm:n], v[:, :, r + 1 : nm : n] = Z.real, Z.imag
+            r += 2
+        else:
+            v[:, :, r:nm:n] = Z
+            r += 1
+    v[:, :, ione] = 1.0
+    v[:, :, iP:] = modal._powers_at(np.arange(L))[None]
+    V = np.empty((len(segments), iP + n, iP + n))
+    for s, k in enumerate(lengths):
+        V[s] = v[s, :k].T @ v[s, :k]
+    return V
 
-    On the modal path the rows of ``Phi`` for output ``i`` are ``v_k^T T_i`` with
-    the per-sample vector ``v_k = [modal states, u_k, 1, y_k, modal powers]``, so
-    only ``V = sum_k v_k v_k^T`` is accumulated and ``G = sum_i T_i^T V T_i``; the powers (the
-    free response) only over the chunks before every mode has decayed."""
+
+def _length_groups(lengths, budget: int) -> list:
+    """Indices of the segments of at most :data:`SHORT` samples, in groups of similar length (the
+    longest at most 1.5 times the shortest) padded to at most ``budget`` samples in all (at least one
+    segment each): what :func:`_sample_grams` takes at once, padding little, memory bounded."""
+    out, cur = [], []
+    for j in sorted((j for j, k in enumerate(lengths) if k <= SHORT), key=lambda j: lengths[j]):
+        if cur and (lengths[j] > 1.5 * lengths[cur[0]] or (len(cur) + 1) * lengths[j] > budget):
+            out.append(cur)
+            cur = []
+        cur.append(j)
+    return out + [cur] if cur else out
+
+
+def _segment_grams(modal, segments, offs, n, q, m, p, d_zero, intercept, chunk, per_output=False) -> np.ndarray:
+    """Gram matrices ``Phi_s^T Phi_s`` ((S, w, w), w = n + q + 1) of each segment's regressors
+    [x0 | B | D | c | y]; with ``per_output`` one per output, ``Phi_{s,i}^T Phi_{s,i}`` (S, p, w, w),
+    whose sum over ``i`` it is.
+
+    On the modal path the rows of ``Phi`` for output ``i`` are ``v_k^T T_i`` with the per-sample
+    vector ``v_k = [modal states, u_k, 1, y_k, modal powers]``, so only ``V = sum_k v_k v_k^T`` is
+    accumulated and ``G = sum_i T_i^T V T_i``: a segment of at most :data:`SHORT` samples from its
+    per-sample vectors, segments of similar length together (:func:`_sample_grams`: many short
+    segments, such as the pieces of a search's fold, cost a few filter calls), a longer one block by
+    block (:func:`_block_gram`; the powers, the free response, only over the chunks before every
+    mode has decayed)."""
     w = n + q + 1
+    S = len(segments)
     if not (modal.ok and np.max(np.abs(modal.Mr)) < 1e4 * max(1.0, np.max(np.abs(modal.C)))):
-        if per_output:
-            G = np.zeros((p, w, w))
+        G = np.zeros((S, p, w, w) if per_output else (S, w, w))
+        for s, (u, y) in enumerate(segments):
             for rows in _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
-                r3 = rows.reshape(-1, p, w)
-                G += np.einsum("kia,kib->iab", r3, r3)
+                if per_output:
+                    r3 = rows.reshape(-1, p, w)
+                    G[s] += np.einsum("kia,kib->iab", r3, r3)
+                else:
+                    G[s] = _syrk(G[s], rows)
+        if per_output:
             return G
-        G = np.zeros((w, w))
-        for rows in _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
-            G = _syrk(G, rows)
-        return np.triu(G) + np.triu(G, 1).T
+        return np.triu(G) + np.swapaxes(np.triu(G, 1), 1, 2)
     nm = n * m
     iu, ione, iy, iP = nm, nm + m, nm + m + 1, nm + m + 1 + p  # v = [Z (input-major) | u | 1 | y | P]
     dim = iP + n
-    V = _block_gram(modal, u, y, chunk)
-    G = np.zeros((p, w, w) if per_output else (w, w))
+    lengths = [u.shape[0] for u, _ in segments]
+    V = np.empty((S, dim, dim))
+    for group in _length_groups(lengths, max(int(chunk), SHORT)):
+        V[group] = _sample_grams(modal, [segments[j] for j in group])
+    for s, (u, y) in enumerate(segments):
+        if lengths[s] > SHORT:
+            V[s] = _block_gram(modal, u, y, chunk)
+    T = np.zeros((p, dim, w))
     Mr = modal.Mr  # (n, p, n): [r, i, j]
     b0 = n + offs["B"].start
     for i in range(p):
-        T = np.zeros((dim, w))
-        T[iP:, :n] = Mr[:, i, :]
+        T[i, iP:, :n] = Mr[:, i, :]
         for b in range(m):
-            T[b * n : (b + 1) * n, b0 + b * n : b0 + (b + 1) * n] = Mr[:, i, :]
+            T[i, b * n : (b + 1) * n, b0 + b * n : b0 + (b + 1) * n] = Mr[:, i, :]
         if not d_zero:
-            T[iu:ione, n + offs["D"].start + i * m : n + offs["D"].start + (i + 1) * m] = np.eye(m)
+            T[i, iu:ione, n + offs["D"].start + i * m : n + offs["D"].start + (i + 1) * m] = np.eye(m)
         if intercept:
-            T[ione, n + offs["c"].start + i] = 1.0
-        T[iy + i, w - 1] = 1.0
-        if per_output:
-            G[i] = T.T @ V @ T
-        else:
-            G += T.T @ V @ T
-    return G
+            T[i, ione, n + offs["c"].start + i] = 1.0
+        T[i, iy + i, w - 1] = 1.0
+    G = np.swapaxes(T, 1, 2)[None] @ (V[:, None] @ T[None])  # (S, p, w, w)
+    return G if per_output else G.sum(axis=1)
+
+
+def _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk, per_output=False):
+    """:func:`_segment_grams` of one segment: ``Phi^T Phi`` (w, w), or (p, w, w) with ``per_output``."""
+    return _segment_grams(modal, [(u, y)], offs, n, q, m, p, d_zero, intercept, chunk, per_output)[0]
 
 
 class _ScaledConstraints:

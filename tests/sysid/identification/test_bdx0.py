@@ -88,10 +88,8 @@ def test_simulate_and_x0_agree_with_the_model(system, rng):
                                atol=1e-8)
 
 
-@pytest.mark.parametrize("d_zero", [True, False])
-def test_block_gram_equals_the_gram_of_the_regressors(rng, d_zero):
-    # real modes of either sign, two complex pairs; segments shorter than a block, not a whole
-    # number of blocks, chunks shorter than a block and not a multiple of it
+def _mixed_modes(rng):
+    """A 6-state (A, C) with real modes of either sign and two complex pairs, in a random basis."""
     Ar = np.zeros((6, 6))
     Ar[0, 0], Ar[1, 1] = 0.95, -0.5
     for k, z in ((2, 0.99 * np.exp(0.1j)), (4, 0.9 * np.exp(-0.7j))):
@@ -100,10 +98,47 @@ def test_block_gram_equals_the_gram_of_the_regressors(rng, d_zero):
     A, C = T @ Ar @ np.linalg.inv(T), rng.normal(size=(3, 6))
     modal = bdx0._Modal(A, C)
     assert modal.ok
+    return modal
+
+
+def _regressor_gram(modal, u, y, offs, q, d_zero, chunk):
+    Phi = np.vstack(list(bdx0._chunks(modal, u, y, offs, 6, q, 3, 3, d_zero, True, chunk)))
+    return Phi.T @ Phi
+
+
+@pytest.mark.parametrize("d_zero", [True, False])
+def test_block_gram_equals_the_gram_of_the_regressors(rng, d_zero):
+    # segments shorter than a block, not a whole number of blocks, chunks shorter than a block and
+    # not a multiple of it; short segments take the per-sample vectors, long ones the blocks
+    modal = _mixed_modes(rng)
     offs, q = bdx0._layout(6, 3, 3, d_zero, True)
-    for length, chunk in ((5, 100), (bdx0.BLOCK, 100), (2 * bdx0.BLOCK + 1, bdx0.BLOCK), (1000, 700), (1000, 7)):
+    for length, chunk in ((5, 100), (bdx0.BLOCK, 100), (2 * bdx0.BLOCK + 1, bdx0.BLOCK), (1000, 700), (1000, 7),
+                          (bdx0.SHORT + 1, 700), (2 * bdx0.SHORT + 37, 2 * bdx0.SHORT + 37), (2 * bdx0.SHORT + 5, 7)):
         u, y = rng.normal(size=(length, 3)) + 1.0, rng.normal(size=(length, 3)) - 1.0
         G = bdx0._segment_gram(modal, u, y, offs, 6, q, 3, 3, d_zero, True, chunk)
-        Phi = np.vstack(list(bdx0._chunks(modal, u, y, offs, 6, q, 3, 3, d_zero, True, chunk)))
-        ref = Phi.T @ Phi
+        ref = _regressor_gram(modal, u, y, offs, q, d_zero, chunk)
         assert np.abs(G - ref).max() <= 1e-13 * np.abs(ref).max(), (length, chunk)
+        if length <= 1000:  # the blocks on a short segment: the same Gram matrix
+            V = bdx0._block_gram(modal, u, y, chunk)
+            np.testing.assert_allclose(V, bdx0._sample_grams(modal, [(u, y)])[0], rtol=0,
+                                       atol=1e-13 * np.abs(V).max())
+
+
+def test_segment_grams_at_once_are_each_segments_gram(rng):
+    # lengths that share a group, that do not (more than 1.5x apart), one longer than SHORT and a
+    # budget that splits a group: each Gram matrix is its segment's alone, whatever its neighbours
+    modal = _mixed_modes(rng)
+    offs, q = bdx0._layout(6, 3, 3, True, True)
+    lengths = [300, 40, 310, 3, 299, 900, bdx0.SHORT + 50, 41, 305]
+    segs = [(rng.normal(size=(k, 3)) + 1.0, rng.normal(size=(k, 3)) - 1.0) for k in lengths]
+    groups = bdx0._length_groups(lengths, 700)
+    assert sorted(j for g in groups for j in g) == [j for j, k in enumerate(lengths) if k <= bdx0.SHORT]
+    assert all(max(lengths[j] for j in g) <= 1.5 * min(lengths[j] for j in g) for g in groups)
+    assert all(len(g) * max(lengths[j] for j in g) <= 700 for g in groups if len(g) > 1)
+    assert any(len(g) > 1 for g in groups)
+    G = bdx0._segment_grams(modal, segs, offs, 6, q, 3, 3, True, True, 700)
+    per_output = bdx0._segment_grams(modal, segs, offs, 6, q, 3, 3, True, True, 700, per_output=True)
+    for s, (u, y) in enumerate(segs):
+        ref = _regressor_gram(modal, u, y, offs, q, True, 700)
+        assert np.abs(G[s] - ref).max() <= 1e-13 * np.abs(ref).max(), lengths[s]
+        np.testing.assert_allclose(per_output[s].sum(axis=0), G[s], rtol=0, atol=1e-13 * np.abs(ref).max())
