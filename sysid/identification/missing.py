@@ -18,6 +18,15 @@ this module identifies through them instead of cutting the flight:
    by less than :data:`TOLERANCE` percentage points on every output (at most
    :data:`MAX_ITERATIONS` fits in all).
 
+With ``delay='auto'`` the input delay is searched on the first model and on the first fit on
+whole segments, whose choice (per axis in the decoupled structure) is the delay of the model
+returned: the later refits (and the per-axis fit below) are given it, held fixed, so the delay
+search runs twice, not once per refit (every time only where the choice cannot be given as the
+``delay`` option: per-axis delays that differ on data without the axes x, y and z).  Not the first
+model's choice: fitted on other experiments, the stretches, it can differ (4 samples instead of 0
+on z of bench_search's flights).  The order is chosen again at every fit (a search over a few
+orders costs little next to the delays').
+
 Why the complete stretches first: the gaps of a mocap that loses the body on
 fast edges sit where the response says most, and a model fitted through a
 straight-line fill there learns a slower plant, whose own fill then corrects the
@@ -49,6 +58,7 @@ import numpy as np
 
 from sysid.errors import IdentificationError
 from sysid.identification.bdx0 import simulate_segment
+from sysid.identification.options import AXES
 from sysid.identification.order import nrmse_fit
 
 TOLERANCE = 0.1
@@ -392,9 +402,11 @@ def fit_with_missing(segments, n4sid_options: dict | None = None, *, tolerance: 
         fit with the best measured-sample fit of those on whole filled segments, per axis for the
         decoupled structure (see the module docstring)
     decisions : dict, what was done: method, missing samples and fraction, the first model,
-        iterations, ``converged``, ``kept`` (the iteration kept, per axis when decoupled), the
-        tolerance and cap, and per iteration what it was fitted on, the chosen order, the
-        measured-sample fit per output [%] and the largest change of the fill it leads to [m]
+        iterations, ``converged``, ``kept`` (the iteration kept, per axis when decoupled), with
+        ``delay='auto'`` the ``delay`` held in the refits and the iteration that searched it, the
+        tolerance and cap, and per iteration what it was fitted on, the chosen order and delay (and
+        whether the delay was searched), the measured-sample fit per output [%] and the largest
+        change of the fill it leads to [m]
     """
     from sysid.identification.n4sid import N4SID
 
@@ -413,9 +425,17 @@ def fit_with_missing(segments, n4sid_options: dict | None = None, *, tolerance: 
         except (IdentificationError, np.linalg.LinAlgError, ValueError) as exc:
             first_failure = getattr(exc, "problem", str(exc))
 
+    searched = options.get("delay", N4SID().delay) == "auto"
+    held = {}  # with delay='auto': the first fit on whole segments, whose delay the later refits are given
+
     def refit(ys):
-        return N4SID(**options).fit([dataclasses.replace(s, y=y, measured=None) for s, y in zip(segments, ys)],
-                                    progress=progress)
+        given = options if not held else {**options, "delay": held["given"]}
+        est = N4SID(**given).fit([dataclasses.replace(s, y=y, measured=None) for s, y in zip(segments, ys)],
+                                 progress=progress)
+        if searched and not held and _as_option(est.delay_) is not None:
+            held.update(delay=dict(est.delay_), given=_as_option(est.delay_), model=est.model_,
+                        iteration=len(history) + 1)
+        return est
 
     history, whole, previous, converged = [], [], None, False
     for it in range(1, int(max_iterations) + 1):
@@ -431,12 +451,15 @@ def fit_with_missing(segments, n4sid_options: dict | None = None, *, tolerance: 
         fitted_on = ("complete stretches" if on_stretches else
                      "outputs filled by linear interpolation" if it == 1 else "outputs filled by the previous model")
         history.append({"iteration": it, "fitted_on": fitted_on, "order": int(model.order),
+                        "delay": dict(est.delay_), "delay_searched": est.delay == "auto",
                         "measured_fit_percent": [float(f) for f in fit], "next_fill_change_m": change})
         if previous is not None and np.all(np.abs(fit - previous) < tolerance):
             converged = True
             break
         previous, fills = fit, new
     est, kept = _best(whole, segments, scored, refit)
+    if held and est.model_ is not held["model"]:
+        est = _as_searched(est, held["model"], held["iteration"], options["delay"])
     n_missing = sum(int((~mk).sum()) for mk in masks)
     decisions = {
         "method": METHOD,
@@ -451,6 +474,9 @@ def fit_with_missing(segments, n4sid_options: dict | None = None, *, tolerance: 
         "iterations": len(history),
         "converged": converged,
         "kept": kept,
+        **({"delay": {"mode": "auto", "per_axis": held["delay"], "searched_on_iteration": held["iteration"],
+                      "rule": f"chosen by the delay search of iteration {held['iteration']} (the first fit on "
+                              "whole segments), held fixed in the refits after it"}} if held else {}),
         "measured_fit_percent": [float(f) for f in measured_fit(est.model_, scored)],
         "tolerance_percent_points": float(tolerance),
         "max_iterations": int(max_iterations),
@@ -460,6 +486,33 @@ def fit_with_missing(segments, n4sid_options: dict | None = None, *, tolerance: 
         decisions["warning"] = (f"the measured-sample fit still changed by more than {tolerance:g} points after "
                                 f"{max_iterations} fits; the best of them on the measured samples is kept")
     return est, decisions
+
+
+def _as_option(delay: dict):
+    """The per-axis delay ``delay`` (``N4SID.delay_``) as the ``delay`` option: one integer when the
+    axes share it, else the per-axis dict (which names x, y and z); None when it cannot be given
+    (other axes with different delays: the refits then search again)."""
+    values = set(delay.values())
+    if len(values) == 1:
+        return int(next(iter(values)))
+    return {a: int(delay[a]) for a in AXES} if set(delay) == set(AXES) else None
+
+
+def _as_searched(est, searched, iteration: int, asked):
+    """``est``, a refit given the delay held from the search of fit ``iteration`` (whose model is
+    ``searched``), with its model's records saying so: the delay decisions (the model's, and each
+    axis's the search's own, candidates and all) name the iteration searched on, and the
+    parameters the delay asked for (``asked``), not the one given to the refit."""
+    model = est.model_
+    decisions = {**model.decisions,
+                 "delay": {**model.decisions["delay"], "mode": "auto", "searched_on_iteration": iteration}}
+    if "per_axis" in model.decisions:
+        decisions["per_axis"] = {
+            a: {**d, "delay": {**searched.decisions["per_axis"][a]["delay"], "searched_on_iteration": iteration}}
+            for a, d in model.decisions["per_axis"].items()}
+    provenance = {**model.provenance, "parameters": {**model.provenance["parameters"], "delay": asked}}
+    est._model_ = dataclasses.replace(model, decisions=decisions, provenance=provenance)  # the estimator's result
+    return est
 
 
 def _best(whole, segments, scored, refit):

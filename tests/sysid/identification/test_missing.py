@@ -159,3 +159,67 @@ def test_the_refit_loop_records_what_it_did_and_never_reads_the_stored_fill():
     est2, dec2 = missing.fit_with_missing(corrupt, opts)
     np.testing.assert_array_equal(est2.A_, est.A_)
     assert dec2["history"] == dec["history"]
+
+
+def test_delay_auto_is_searched_on_the_first_whole_fit_and_held_in_the_refits(monkeypatch):
+    # three decoupled loops seeing the reference 2 samples late, gaps on the edges; tolerance 0: the
+    # loop runs to its cap, so refits follow the first fit on whole segments
+    from sysid.identification import n4sid
+
+    A, B = np.zeros((6, 6)), np.zeros((6, 3))
+    for a, (kp, kd) in enumerate([(4.0, 3.0), (9.0, 4.0), (6.0, 3.5)]):
+        A[2 * a : 2 * a + 2, 2 * a : 2 * a + 2] = np.eye(2) + DT * np.array([[0.0, 1.0], [-kp, -kd]])
+        B[2 * a + 1, a] = DT * kp
+    C = np.zeros((3, 6))
+    C[0, 0] = C[1, 2] = C[2, 4] = 1.0
+    plant = StateSpaceModel(dt=DT, discrete=Matrices(A, B, C, np.zeros((3, 3))), continuous=None,
+                            u0=np.zeros(3), y0=np.zeros(3), inputs=("ref_x", "ref_y", "ref_z"),
+                            outputs=("x", "y", "z"))
+    segs = []
+    for seed in (1, 2):
+        rng = np.random.default_rng(seed)
+        u = np.repeat(rng.uniform(-0.5, 0.5, (26, 3)), 60, axis=0)[:1500]
+        y = plant.simulate(np.vstack([np.zeros((2, 3)), u[:-2]])) + rng.normal(0.0, 1e-3, (1500, 3))
+        measured = np.ones(1500, bool)
+        for k in range(60, 1500, 300):
+            measured[k : k + 20] = False
+        segs.append(IOData(f"f{seed}:seg0", u, y, DT, ("x", "y", "z"), measured))
+    fits = []  # every N4SID fit the loop runs: (its options, what it was fitted on, the estimator)
+
+    class Recorded(n4sid.N4SID):
+        def fit(self, data, *args, **kwargs):
+            out = super().fit(data, *args, **kwargs)
+            fits.append((self.get_params(), data, out))
+            return out
+
+    monkeypatch.setattr(n4sid, "N4SID", Recorded)
+    opts = dict(order=6, structure="decoupled", weight="n4sid", delay="auto", max_delay=3)
+    est, dec = missing.fit_with_missing(segs, opts, tolerance=0.0, max_iterations=4)
+    monkeypatch.undo()
+    assert dec["iterations"] == 4 and not dec["converged"]
+    assert dec["first_model"]["fitted_on"] == "complete stretches"
+    assert [h["delay_searched"] for h in dec["history"]] == [True, True, False, False]
+    held = fits[1][2].delay_  # the first fit on whole segments
+    given = missing._as_option(held)
+    assert given is not None
+    assert dec["delay"]["per_axis"] == held and dec["delay"]["searched_on_iteration"] == 2
+    assert [f[0]["delay"] for f in fits[:2]] == ["auto", "auto"]
+    assert len(fits) >= 4 and all(f[0]["delay"] == given for f in fits[2:])  # no refit searches again
+    assert [h["delay"] for h in dec["history"][1:]] == [held] * 3
+    # a held refit is the fit with that delay given, on the same fills
+    for _, data, refit in fits[2:]:
+        again = n4sid.N4SID(**{**opts, "delay": given}).fit(data)
+        for name in ("A_", "B_", "C_", "D_"):
+            np.testing.assert_array_equal(getattr(again, name), getattr(refit, name))
+    # the model returned says the delay was searched and names the delay asked for
+    assert est.model_.provenance["parameters"]["delay"] == "auto"
+    assert est.model_.decisions["delay"]["mode"] == "auto"
+    for axis, d in est.model_.decisions["per_axis"].items():
+        assert d["delay"]["chosen"] == held[axis]
+        assert d["delay"]["mode"] == "auto" and len(d["delay"]["candidates"]) == 4
+
+
+def test_a_held_delay_is_given_as_the_option_takes_it():
+    assert missing._as_option({"x": 3, "y": 3}) == 3
+    assert missing._as_option({"x": 1, "y": 0, "z": 4}) == {"x": 1, "y": 0, "z": 4}
+    assert missing._as_option({"x": 1, "y": 0}) is None  # per-axis delays need x, y and z: searched again
