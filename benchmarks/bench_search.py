@@ -3,7 +3,8 @@ delay, and ``order='auto'`` on a 1M-sample record.
 
 - delay: the Crazyflie-class flights of :mod:`benchmarks.bench_real_flights` (three training
   flights and the held-out one, inputs position + velocity, decoupled, order 'auto'), identified
-  with ``delay='auto'`` and with the delay it chose given (one fit); the ratio is the search's cost;
+  with ``delay='auto'`` and with the delay it chose given (one fit, which searches no delay: its
+  model's delay decision says 'given'); the ratio is the search's cost;
 - order: bench_n4sid's record of the appendix model at 1,000,000 samples (120 Hz), the estimator's
   defaults (decoupled, horizon 0.5 s) with ``order='auto'``, against the order it chose given.
 
@@ -52,7 +53,7 @@ def child(kind: str, data: Path, option: str) -> dict:
         c0, t0 = time.process_time(), time.perf_counter()
         model = identify(datasets, holdout="last", inputs=("position", "velocity"), delay=delay, order="auto")
         choice = {"delay": {a: d["samples"] for a, d in (model.delay or {}).items()} or {a: 0 for a in "xyz"},
-                  "order": model.decisions["order"].get("per_axis")}
+                  "order": model.decisions["order"].get("per_axis"), "delay_mode": model.decisions["delay"]["mode"]}
     else:
         from benchmarks.bench_n4sid import DT
         from sysid.identification.n4sid import N4SID
@@ -111,6 +112,8 @@ def benchmark(only=None, out: Path | None = RESULTS, samples: int = ORDER_SAMPLE
             data.write_bytes(pickle.dumps(_flights()))
             auto = _run("delay", data, "auto", repeat)
             given = _run("delay", data, json.dumps(auto["delay"]), repeat)
+            if (auto["delay_mode"], given["delay_mode"]) != ("auto", "given"):  # one fit: no delay search
+                raise RuntimeError(f"delay modes {auto['delay_mode']!r}, {given['delay_mode']!r}: expected auto, given")
             rows += [auto, given]
         if only in (None, "order"):
             from benchmarks.bench_n4sid import make_record
