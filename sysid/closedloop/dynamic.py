@@ -442,7 +442,7 @@ def write_dynamic_plots(result: DynamicResult, out_dir) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sysid.closedloop.plots import AXIS_NAMES, save_top_view
+    from sysid.closedloop.plots import AXIS_NAMES, save_figure, save_top_view
 
     out_dir = Path(out_dir)
     p, v, t = result.p, result.v, result.t
@@ -463,7 +463,7 @@ def write_dynamic_plots(result: DynamicResult, out_dir) -> list:
     fig.suptitle(f"{result.name}: position, applied and requested reference")
     fig.tight_layout()
     paths.append(out_dir / "time_series.png")
-    fig.savefig(paths[-1], dpi=110)
+    save_figure(fig, paths[-1], dpi=110)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(7.5, 4.0))
@@ -480,7 +480,7 @@ def write_dynamic_plots(result: DynamicResult, out_dir) -> list:
     fig.suptitle(f"{result.name}: margin per constraint (negative = violated)")
     fig.tight_layout()
     paths.append(out_dir / "margin.png")
-    fig.savefig(paths[-1], dpi=110)
+    save_figure(fig, paths[-1], dpi=110)
     plt.close(fig)
     return paths
 

@@ -57,9 +57,15 @@ def finish_top_view(fig, ax, result, lo, hi, marks=(), sources=()):
 
 def save_top_view(fig, out_dir: Path) -> Path:
     """Write ``top_view.png``."""
-    path = Path(out_dir) / "top_view.png"
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save_figure(fig, Path(out_dir) / "top_view.png")
+
+
+def save_figure(fig, path: Path, dpi: int | None = None) -> Path:
+    """Write ``fig`` (laid out by ``tight_layout``, in matplotlib's default style) as PNG at ``dpi``
+    (:data:`DPI` unless given) through :func:`sysid.validation.plots.save_png`, the one encoder."""
+    from sysid.validation.plots import save_png
+
+    return save_png(fig, path, dpi=DPI if dpi is None else dpi, rc={})
 
 
 AXIS_NAMES = ("x (north)", "y (east)", "z (down)")
@@ -180,7 +186,7 @@ def write_plots(result: ScenarioResult, bundle: Bundle, out_dir) -> list:
     fig.suptitle(f"{result.name}: position, applied and requested reference")
     fig.tight_layout()
     paths.append(out_dir / "time_series.png")
-    fig.savefig(paths[-1], dpi=DPI)
+    save_figure(fig, paths[-1])
     plt.close(fig)
 
     fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(7.5, 6.5), sharex=True)
@@ -202,6 +208,6 @@ def write_plots(result: ScenarioResult, bundle: Bundle, out_dir) -> list:
     fig.suptitle(f"{result.name}: dynamic safety margin and active constraint")
     fig.tight_layout()
     paths.append(out_dir / "margin.png")
-    fig.savefig(paths[-1], dpi=DPI)
+    save_figure(fig, paths[-1])
     plt.close(fig)
     return paths

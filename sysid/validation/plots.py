@@ -19,6 +19,8 @@ import numpy as np  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from sysid.errors import ParameterError  # noqa: E402
+
 STYLE = {
     "font.size": 10,
     "axes.titlesize": 11,
@@ -81,16 +83,51 @@ def _frame_title(fig: Figure, axes_names, title: str = "") -> None:
             fig.suptitle(text)
 
 
+def encode_figure(fig: Figure, formats, dpi: int = DPI, rc: dict | None = None) -> dict:
+    """``fig`` encoded in each of ``formats`` (png, svg, pdf): ``{fmt: bytes}``, its layout computed once.
+
+    Matplotlib's ``savefig`` runs a figure's layout engine (the constrained layout of every figure
+    here) in a full draw with drawing disabled before each format's real draw; here the engine runs
+    once, at ``dpi``, and is taken off while the formats are drawn, so every format shows the axes
+    where that one layout put them (and costs one real draw).  The engine is put back afterwards:
+    a figure changed later is laid out again.  A figure without an engine (laid out by hand, e.g.
+    ``tight_layout``) is drawn as it stands.  ``rc``: the rcParams in force while drawing (ticks are
+    made at draw time), :data:`STYLE` unless given.  Vector formats carry no date, so equal figures
+    give equal bytes.
+    """
+    formats = tuple(formats)
+    for fmt in formats:
+        if fmt not in FORMATS:
+            raise ParameterError("formats", f"must name formats among {', '.join(FORMATS)}, got {fmt!r}")
+    rc = STYLE if rc is None else rc
+    out = {}
+    with matplotlib.rc_context({**rc, "figure.autolayout": False, "figure.constrained_layout.use": False}):
+        engine = fig.get_layout_engine()
+        if formats and engine is not None:
+            shown, fig.dpi = fig.dpi, dpi
+            try:
+                engine.execute(fig)
+            except ValueError:
+                pass  # as Figure.draw: a layout that cannot be made leaves the axes where they are
+            finally:
+                fig.dpi = shown
+            fig.set_layout_engine(None)  # no layout engine: savefig draws once, at the positions just computed
+        try:
+            for fmt in formats:
+                meta = {"png": None, "svg": {"Date": None}, "pdf": {"CreationDate": None}}[fmt]
+                buf = io.BytesIO()
+                with matplotlib.rc_context({"svg.hashsalt": "sysid"} if fmt == "svg" else {}):
+                    fig.savefig(buf, format=fmt, dpi=dpi, metadata=meta)
+                out[fmt] = buf.getvalue()
+        finally:
+            if engine is not None:
+                fig.set_layout_engine(engine)
+    return out
+
+
 def figure_bytes(fig: Figure, fmt: str = "png", dpi: int = DPI) -> bytes:
-    """``fig`` encoded as ``fmt`` (png, svg or pdf); vector formats carry no date, so equal figures give
-    equal bytes."""
-    if fmt not in FORMATS:
-        raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
-    meta = {"png": None, "svg": {"Date": None}, "pdf": {"CreationDate": None}}[fmt]
-    buf = io.BytesIO()
-    with matplotlib.rc_context({**STYLE, "svg.hashsalt": "sysid"} if fmt == "svg" else STYLE):
-        fig.savefig(buf, format=fmt, dpi=dpi, metadata=meta)
-    return buf.getvalue()
+    """``fig`` encoded as ``fmt`` (png, svg or pdf; :func:`encode_figure`)."""
+    return encode_figure(fig, (fmt,), dpi)[fmt]
 
 
 @dataclass(frozen=True)
@@ -110,28 +147,25 @@ class EncodedFigures:
 
 
 def encoded_figures(figures: dict, formats) -> EncodedFigures:
-    """``figures`` ``{stem: Figure}`` in each of ``formats`` (:func:`figure_bytes`), as validate's
-    and compare's report directories hold them."""
-    files = {(stem, fmt): figure_bytes(fig, fmt) for stem, fig in figures.items() for fmt in formats}
+    """``figures`` ``{stem: Figure}`` in each of ``formats`` (:func:`encode_figure`: one layout per
+    figure for all its formats), as validate's and compare's report directories hold them."""
+    formats = tuple(formats)
+    files = {(stem, fmt): blob for stem, fig in figures.items() for fmt, blob in encode_figure(fig, formats).items()}
     embed = "png" if "png" in formats else "svg"
     return EncodedFigures(files, {stem: files[stem, embed] for stem in figures},
                           {stem: [f"{stem}.{fmt}" for fmt in formats if fmt != embed] for stem in figures}, embed)
 
 
-def save_png(fig: Figure, path, dpi: int = DPI) -> Path:
-    """Write ``fig`` as PNG to ``path``; returns the path."""
+def save_png(fig: Figure, path, dpi: int = DPI, rc: dict | None = None) -> Path:
+    """Write ``fig`` as PNG to ``path`` (:func:`encode_figure`); returns the path."""
     path = Path(path)
-    with matplotlib.rc_context(STYLE):
-        fig.savefig(path, format="png", dpi=dpi)
+    path.write_bytes(encode_figure(fig, ("png",), dpi, rc)["png"])
     return path
 
 
 def png_bytes(fig: Figure, dpi: int = DPI) -> bytes:
-    """The PNG encoding of ``fig``."""
-    buf = io.BytesIO()
-    with matplotlib.rc_context(STYLE):
-        fig.savefig(buf, format="png", dpi=dpi)
-    return buf.getvalue()
+    """The PNG encoding of ``fig`` (:func:`encode_figure`)."""
+    return figure_bytes(fig, "png", dpi)
 
 
 def _join(segments, dt: float):

@@ -5,11 +5,13 @@ from __future__ import annotations
 import dataclasses
 import re
 
+import matplotlib
 import numpy as np
 import pytest
 from helpers.validation_data import appendix_dataset, true_model
 from matplotlib import image as mpimg
 
+from sysid.errors import ParameterError
 from sysid.validation import plots
 from sysid.validation.validate import validate
 
@@ -141,3 +143,42 @@ def test_every_figure_says_training_when_evaluated_on_training(result):
         assert "TRAINING" in fig.get_suptitle(), name
     assert all("TRAINING" not in fig.get_suptitle()
                for fig in plots.validation_figures(result).values())
+
+
+def _svg_axes_boxes(svg: str) -> list:
+    """Each axes' background rectangle in an SVG matplotlib wrote: (x0, y0, x1, y1) [pt], y down."""
+    pat = (r'<g id="axes_\d+">\s*<g id="patch_\d+">\s*<path d="M ([-\d.]+) ([-\d.]+) \s*L ([-\d.]+) [-\d.]+ '
+           r'\s*L [-\d.]+ ([-\d.]+) ')
+    return sorted((float(a), float(d), float(c), float(b)) for a, b, c, d in re.findall(pat, svg))
+
+
+def test_every_format_is_drawn_from_one_layout(result, tmp_path):
+    fig = plots.validation_figures(result)["bode"]  # a grid of log-scaled axes: the layout moves every one
+    engine = fig.get_layout_engine()
+    runs = []
+    engine.execute = lambda f, run=engine.execute: runs.append(1) or run(f)
+    blobs = plots.encode_figure(fig, plots.FORMATS)
+    assert len(runs) == 1 and fig.get_layout_engine() is engine  # one layout for three formats; the engine back
+    # the PNG is matplotlib's own savefig of the same figure, pixel for pixel
+    own = plots.validation_figures(result)["bode"]
+    with matplotlib.rc_context(plots.STYLE):
+        own.savefig(tmp_path / "own.png", dpi=plots.DPI)
+    (tmp_path / "ours.png").write_bytes(blobs["png"])
+    ours, theirs = mpimg.imread(tmp_path / "ours.png"), mpimg.imread(tmp_path / "own.png")
+    assert ours.shape == theirs.shape == (round(fig.get_figheight() * plots.DPI), round(fig.get_figwidth() * plots.DPI), 4)
+    assert np.mean(np.any(np.abs(ours - theirs) > 1e-6, axis=-1)) < 1e-3
+    # the SVG shows every axes where that layout put it (the PNG's positions), not a layout of its own
+    w, h = fig.get_figwidth() * 72, fig.get_figheight() * 72
+    frozen = sorted((b.x0 * w, (1 - b.y1) * h, b.x1 * w, (1 - b.y0) * h) for b in (ax.get_position() for ax in fig.axes))
+    drawn = _svg_axes_boxes(blobs["svg"].decode())
+    assert len(drawn) == len(fig.axes) >= 6
+    assert np.allclose(drawn, frozen, atol=0.01)
+    assert re.search(rb"/MediaBox \[ 0 0 %d %d \]" % (round(w), round(h)), blobs["pdf"])
+    # equal figures give equal bytes in every format (no date, a fixed SVG salt)
+    assert plots.encode_figure(plots.validation_figures(result)["bode"], plots.FORMATS) == blobs
+
+
+def test_unknown_format_is_refused(result):
+    fig = plots.validation_figures(result)["poles"]
+    with pytest.raises(ParameterError, match="formats"):
+        plots.encode_figure(fig, ("png", "jpeg"))
