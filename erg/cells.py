@@ -4,7 +4,7 @@
   (inside) and vertical cylinders (outside), by cyclic projections.  Exact for one
   constraint; for several walls it converges to a point of their (convex)
   intersection; with cylinders it is a nearby admissible point, not necessarily
-  the closest.  A fixed number of passes: no solver.
+  the closest.  At most a fixed number of passes: no solver.
 - :func:`cell_of`: the cell containing a point (the current one first).
 - :func:`route`: the next cell on the shortest path over the overlaps, by Dijkstra on
   the overlaps' portal points (a few cells: a few microseconds).
@@ -25,32 +25,40 @@ def project(p, walls=(), cylinders=(), iterations: int = 100) -> np.ndarray:
     p : array (3,) [m]
     walls : sequence of (c_hat (3,), d_hat, offset): keep ``c_hat . q + d_hat >= offset`` [m]
     cylinders : sequence of (center (2,), radius, offset): keep ``||q_xy - center|| >= radius + offset``
-    iterations : int, passes over the constraints
+    iterations : int, at most this many passes over the constraints
 
     Returns
     -------
     ndarray (3,), the last iterate (it satisfies every constraint up to 1e-9 m unless they
-    conflict, e.g. an obstacle filling a narrow corridor)
+    conflict, e.g. an obstacle filling a narrow corridor).  The passes stop when one moves
+    nothing, or leaves ``q`` exactly where the pass before left it: conflicting constraints
+    pushing it back and forth to a fixed point, which every further pass would return again
+    (the same result as running all ``iterations``)
     """
     q = np.array(p, dtype=float).reshape(3)
+    # in Python floats, the C runtime's operations in its order (erg/c/erg.c, project)
+    x, y, z = float(q[0]), float(q[1]), float(q[2])
+    ws = [(float(c[0]), float(c[1]), float(c[2]), float(d), float(off)) for c, d, off in walls]
+    cs = [(float(center[0]), float(center[1]), float(r) + float(off)) for center, r, off in cylinders]
     for _ in range(iterations):
+        x0, y0, z0 = x, y, z
         moved = False
-        for c, d, off in walls:
-            s = float(c @ q + d)
+        for cx, cy, cz, d, off in ws:
+            s = cx * x + cy * y + cz * z + d
             if s < off - 1e-12:
-                q = q + (off - s) * c
+                t = off - s
+                x, y, z = x + t * cx, y + t * cy, z + t * cz
                 moved = True
-        for center, r, off in cylinders:
-            dxy = q[:2] - center
-            dist = math.hypot(float(dxy[0]), float(dxy[1]))
-            need = r + off
+        for ox, oy, need in cs:
+            dx, dy = x - ox, y - oy
+            dist = math.hypot(dx, dy)
             if dist < need - 1e-12:
-                u = dxy / dist if dist > 0 else np.array([1.0, 0.0])
-                q[:2] = center + need * u
+                ux, uy = (dx / dist, dy / dist) if dist > 0 else (1.0, 0.0)
+                x, y = ox + need * ux, oy + need * uy
                 moved = True
-        if not moved:
+        if not moved or (x == x0 and y == y0 and z == z0):
             break
-    return q
+    return np.array([x, y, z])
 
 
 def cell_margin(cell, p) -> float:

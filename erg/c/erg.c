@@ -1579,11 +1579,17 @@ static void oc_of(const erg_con *k, erg_real off, erg_oc *o) {
     o->off = off;
 }
 
-/* erg.cells.project: cyclic projections, walls then cylinders, at most 100 passes. */
+/* erg.cells.project: cyclic projections, walls then cylinders, at most 100 passes; done when a
+ * pass moves nothing or leaves q exactly where the pass before left it (a fixed point of
+ * conflicting constraints: every further pass would return it again). */
 static void project(erg_real q[3], const erg_oc *w, int nw, const erg_oc *c, int nc) {
     int it, i;
     for (it = 0; it < PROJECT_ITERATIONS; ++it) {
+        erg_real before[3];
         int moved = 0;
+        before[0] = q[0];
+        before[1] = q[1];
+        before[2] = q[2];
         for (i = 0; i < nw; ++i) {
             erg_real s = w[i].a[0] * q[0] + w[i].a[1] * q[1] + w[i].a[2] * q[2] + w[i].b;
             if (s < w[i].off - R(1e-12)) {
@@ -1608,7 +1614,7 @@ static void project(erg_real q[3], const erg_oc *w, int nw, const erg_oc *c, int
                 moved = 1;
             }
         }
-        if (!moved) break;
+        if (!moved || (q[0] == before[0] && q[1] == before[1] && q[2] == before[2])) break;
     }
 }
 
