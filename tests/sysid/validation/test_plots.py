@@ -152,33 +152,40 @@ def _svg_axes_boxes(svg: str) -> list:
     return sorted((float(a), float(d), float(c), float(b)) for a, b, c, d in re.findall(pat, svg))
 
 
-def test_every_format_is_drawn_from_one_layout(result, tmp_path):
-    fig = plots.validation_figures(result)["bode"]  # a grid of log-scaled axes: the layout moves every one
+def _residual_figure(seed: int = 7):
+    """Six axes in a grid, with legends and a title: a figure the constrained layout moves every axes of."""
+    rng = np.random.default_rng(seed)
+    acf = np.vstack([np.ones(3), 0.01 * rng.standard_normal((25, 3))])
+    return plots.plot_residuals([rng.standard_normal((400, 3)) * 1e-3], 0.01, np.arange(26), acf, 0.05)
+
+
+def test_every_format_is_drawn_from_one_layout(tmp_path):
+    fig = _residual_figure()
     engine = fig.get_layout_engine()
     runs = []
     engine.execute = lambda f, run=engine.execute: runs.append(1) or run(f)
     blobs = plots.encode_figure(fig, plots.FORMATS)
     assert len(runs) == 1 and fig.get_layout_engine() is engine  # one layout for three formats; the engine back
     # the PNG is matplotlib's own savefig of the same figure, pixel for pixel
-    own = plots.validation_figures(result)["bode"]
+    own = _residual_figure()
     with matplotlib.rc_context(plots.STYLE):
         own.savefig(tmp_path / "own.png", dpi=plots.DPI)
     (tmp_path / "ours.png").write_bytes(blobs["png"])
     ours, theirs = mpimg.imread(tmp_path / "ours.png"), mpimg.imread(tmp_path / "own.png")
     assert ours.shape == theirs.shape == (round(fig.get_figheight() * plots.DPI), round(fig.get_figwidth() * plots.DPI), 4)
     assert np.mean(np.any(np.abs(ours - theirs) > 1e-6, axis=-1)) < 1e-3
-    # the SVG shows every axes where that layout put it (the PNG's positions), not a layout of its own
+    # the SVG shows every axes where that layout put it (the PNG's positions), not at its own layout's
+    # (matplotlib's svg save lays the figure out at 72 dpi: axes up to ~1 pt elsewhere)
     w, h = fig.get_figwidth() * 72, fig.get_figheight() * 72
     frozen = sorted((b.x0 * w, (1 - b.y1) * h, b.x1 * w, (1 - b.y0) * h) for b in (ax.get_position() for ax in fig.axes))
     drawn = _svg_axes_boxes(blobs["svg"].decode())
-    assert len(drawn) == len(fig.axes) >= 6
+    assert len(drawn) == len(fig.axes) == 6
     assert np.allclose(drawn, frozen, atol=0.01)
     assert re.search(rb"/MediaBox \[ 0 0 %d %d \]" % (round(w), round(h)), blobs["pdf"])
     # equal figures give equal bytes in every format (no date, a fixed SVG salt)
-    assert plots.encode_figure(plots.validation_figures(result)["bode"], plots.FORMATS) == blobs
+    assert plots.encode_figure(_residual_figure(), plots.FORMATS) == blobs
 
 
-def test_unknown_format_is_refused(result):
-    fig = plots.validation_figures(result)["poles"]
+def test_unknown_format_is_refused():
     with pytest.raises(ParameterError, match="formats"):
-        plots.encode_figure(fig, ("png", "jpeg"))
+        plots.encode_figure(_residual_figure(), ("png", "jpeg"))
