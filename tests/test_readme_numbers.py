@@ -22,8 +22,15 @@ def _triple(pattern: str) -> list[float]:
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
-    build = tmp_path_factory.mktemp("demo")
-    assert main(["run", str(ROOT / "pipelines" / "paper.toml"), "--build-dir", str(build), "-q", "validate"]) == 0
+    """The demo pipeline up to validate, without its figures (``formats = []``: the numbers are metrics.json's)."""
+    root = tmp_path_factory.mktemp("demo")
+    build = root / "build"
+    text = (ROOT / "pipelines" / "paper.toml").read_text()
+    assert text.count("\n[validate]\n") == 1 and '"../data/' in text
+    text = text.replace("\n[validate]\n", "\n[validate]\nformats = []\n").replace('"../data/', f'"{ROOT}/data/')
+    text = text.replace('file = "geofences/', f'file = "{ROOT}/pipelines/geofences/')
+    (root / "paper.toml").write_text(text)
+    assert main(["run", str(root / "paper.toml"), "--build-dir", str(build), "-q", "validate"]) == 0
     return build / "paper"
 
 

@@ -21,7 +21,7 @@ def graded(tmp_path_factory):
     assert main(["synthesize", str(MODEL), "--geofence", str(FENCE), "--out", str(root / "certs")]) == 0
     # the appendix model never saw this flight: all of it is evaluated
     assert main(["validate", str(MODEL), "--data", str(root / "ds"), "--out", str(root / "strict"),
-                 "--min-fit", "99.99", "--format", "png"]) == 0
+                 "--min-fit", "99.99", "--format", "none"]) == 0
     assert main(["validate", str(MODEL), "--data", str(root / "ds"), "--out", str(root / "lenient"),
                  "--min-fit", "50", "--format", "none"]) == 0
     return root
