@@ -23,6 +23,7 @@ state array besides the velocity it returns.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,6 +115,21 @@ class _Model:
 
     def steady(self, P) -> bool:
         return bool((np.abs(P - self.Pf) <= _RTOL * np.abs(self.Pf)).all())
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_axes(dt: float, R: tuple, Q: tuple) -> tuple[_Model, ...]:
+    model = _Model(dt, np.array(R), np.array(Q))
+    return tuple(model.axis(a) for a in range(3))
+
+
+def _axis_models(dt, R, Q) -> tuple[_Model, ...]:
+    """The three one-axis models of ``(dt, R, Q)``, shared by every record of that grid and noise: the
+    steady state and the recovery gains of each gap length are computed once per process, not once per
+    log (they depend on the model alone; the same arrays a fresh :class:`_Model` computes)."""
+    dt = float(dt)
+    constant_velocity_model(dt, Q)  # checks dt and Q, as a fresh model does, before R
+    return _cached_axes(dt, tuple(per_axis(R, "R").tolist()), tuple(per_axis(Q, "Q").tolist()))
 
 
 _BLOCK = 1 << 15
@@ -342,8 +358,7 @@ def estimate_velocity(
         measured = np.asarray(measured, dtype=bool)
         if measured.shape != (y.shape[0],):
             raise ValueError(f"measured must have shape ({y.shape[0]},), got {measured.shape}")
-    model = _Model(dt, R, Q)
-    axes = [model.axis(a) for a in range(3)]
+    axes = _axis_models(dt, R, Q)
     out = np.full(y.shape, np.nan, order="F")  # column by column: each axis contiguous
     for start, stop in [(0, y.shape[0])] if runs is None else runs:
         if stop <= start:
