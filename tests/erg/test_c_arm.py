@@ -37,12 +37,12 @@ def sizes(obj) -> dict:
 
 
 @pytest.mark.parametrize("real", ["double", "float"])
-def test_cross_compiles_for_cortex_m4f_without_writable_data(tmp_path, real):
+def test_cross_compiles_for_cortex_m4f_without_writable_data(real):
     assert CROSS, "arm-none-eabi-gcc is required under CI"
-    obj = tmp_path / f"erg_{real}.o"
-    subprocess.run([CROSS, *erg_c.STRICT, "-Wdouble-promotion", "-O2", *M4F, f"-DERG_REAL={real}", "-c",
-                    str(erg_c.RUNTIME / "erg.c"), "-o", str(obj)], check=True, capture_output=True, text=True,
-                   timeout=300)
+    # compiled once per distinct erg.c / erg.h and compiler (erg_c.compile_c's cache; a compile that
+    # fails, warnings included, caches nothing)
+    obj = erg_c.compile_c([erg_c.RUNTIME / "erg.c"], [*erg_c.STRICT, "-Wdouble-promotion", "-O2", *M4F,
+                                                     f"-DERG_REAL={real}"], output="object", cc=CROSS)
     s = sizes(obj)
     assert 2000 < s["text"] < 64 * 1024 and s["data"] == 0 and s["bss"] == 0, s
     if real == "float":
