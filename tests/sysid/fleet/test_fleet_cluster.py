@@ -1,9 +1,10 @@
 """Fleet identification on a real dask LocalCluster (2 worker processes, shared by the session), issue 16.
 
 A small simulated fleet (4 vehicles x 3 short flights, veh-03 with the degraded motor,
-sysid.sim.fleet): merged identification over the cluster equals the in-process merge,
-the degraded vehicle is the outlier, a worker killed mid-run is recovered by Dask, and a
-bad log is reported by its name."""
+sysid.sim.fleet; the run's shared one, tests/helpers/fleet_data.py): merged identification over
+the cluster equals the in-process merge, the degraded vehicle is the outlier, a worker killed
+mid-run is recovered by Dask, and a bad log is reported by its name.  The in-process references
+(the fleet fit, the merged fit of all 12 logs) are computed once for the module."""
 
 from __future__ import annotations
 
@@ -16,9 +17,9 @@ import time
 import numpy as np
 import pytest
 
+from helpers.fleet_data import logs_by_vehicle, shared_fleet
 from sysid.errors import InputError
 from sysid.identification import merged as M
-from sysid.sim.fleet import read_vehicle_id, write_fleet
 from sysid.validation import fleet as F
 
 OPTS = {"order": 6, "horizon": 20}
@@ -26,12 +27,40 @@ OPTS = {"order": 6, "horizon": 20}
 
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory):
-    out = tmp_path_factory.mktemp("fleet")
-    manifest = write_fleet(out, vehicles=4, flights=3, steps=3, quiet=True)
-    by = {}
-    for path in sorted(out.glob("*/flight-*.mcap")):
-        by.setdefault(read_vehicle_id(path), []).append(str(path))
-    return out, manifest, by
+    out, manifest = shared_fleet(tmp_path_factory)
+    return out, manifest, logs_by_vehicle(out)
+
+
+@pytest.fixture(scope="module")
+def local_fleet(fleet):
+    """The in-process fleet fit (per-vehicle models, fleet model), merged 3 at a time."""
+    _, _, by = fleet
+    return M.fit_fleet_local(by, OPTS, split_every=3, load=_load)
+
+
+@pytest.fixture(scope="module")
+def local_merged(fleet):
+    """The in-process merged fit of all 12 logs (one model), with its log order."""
+    _, _, by = fleet
+    paths = [p for v in sorted(by) for p in by[v]]
+    return paths, M.fit_merged(paths, OPTS, load=_load)
+
+
+def _reading_once():
+    """A ``load`` for the in-process merges that ingests each log once for the module's tests (what
+    they claim is about the merges, not the reading)."""
+    seen = {}
+
+    def load(src, inputs=("position",)):
+        key = (str(src), tuple(inputs))
+        if key not in seen:
+            seen[key] = M.load_segments(src, inputs)
+        return seen[key]
+
+    return load
+
+
+_load = _reading_once()
 
 
 @pytest.fixture(scope="module")
@@ -75,14 +104,14 @@ def test_fleet_layout_and_metadata(fleet):
     assert tired["kp"][0] < nominal["kp"][0] and tired["attitude_tau"] > nominal["attitude_tau"]
 
 
-def test_cluster_equals_local_and_finds_the_degraded_vehicle(fleet, client, tmp_path):
+def test_cluster_equals_local_and_finds_the_degraded_vehicle(fleet, local_fleet, client, tmp_path):
     _, _, by = fleet
     models_d, fleet_d = M.fit_fleet_dask(client, by, OPTS, split_every=2)
-    models_l, fleet_l = M.fit_fleet_local(by, OPTS, split_every=3)
+    models_l, fleet_l = local_fleet
     assert _same(fleet_d, fleet_l)
     for v in by:
         assert _same(models_d[v], models_l[v]), v
-    fits = {v: F.fit_on(models_d[v].model_, M.load_segments(by[v][-1])) for v in by}
+    fits = {v: F.fit_on(models_d[v].model_, _load(by[v][-1])) for v in by}
     doc = F.fleet_statistics({v: m.model_ for v, m in models_d.items()}, fleet_d.model_, fits,
                              flights={v: len(p) for v, p in by.items()})
     assert doc["outliers"] == ["veh-03"]
@@ -99,10 +128,8 @@ def test_cluster_equals_local_and_finds_the_degraded_vehicle(fleet, client, tmp_
     assert sorted(os.listdir(tmp_path)) == ["fleet.json", "report.html"]  # no temporaries left
 
 
-def test_worker_killed_mid_run_is_recovered(fleet, client):
-    _, _, by = fleet
-    paths = [p for v in sorted(by) for p in by[v]]
-    local = M.fit_merged(paths, OPTS)
+def test_worker_killed_mid_run_is_recovered(local_merged, client):
+    paths, local = local_merged
     pids = client.run(os.getpid)
     victim = sorted(pids)[0]
     killed = {}
@@ -131,7 +158,7 @@ def test_bad_log_is_reported_by_name(fleet, client, tmp_path):
     bad = tmp_path / "broken.mcap"
     bad.write_bytes(b"\x89MCAP0\r\n this is not a log")
     with pytest.raises(InputError, match="broken.mcap"):
-        M.fit_dask(client, [*by["veh-00"], str(bad)], OPTS)
+        M.fit_dask(client, [by["veh-00"][0], str(bad)], OPTS)
 
 
 def test_batches_are_contiguous_ordered_and_never_empty():
@@ -144,10 +171,11 @@ def test_batches_are_contiguous_ordered_and_never_empty():
 def test_a_batch_merged_on_its_worker_equals_the_logs_merged_one_by_one(fleet):
     _, _, by = fleet
     pairs = [(v, p) for v in sorted(by) for p in by[v]]
-    one_by_one = [M.log_contribution(p, OPTS) for _, p in pairs]
+    one_by_one = [M.log_contribution(p, OPTS, load=_load) for _, p in pairs]
     reference = M.merge(one_by_one)
     for n in (1, 2, 5):
-        pieces = [c for g in M.batches(pairs, n) for c in M.hankel_batch(g, OPTS, split_every=2).values()]
+        pieces = [c for g in M.batches(pairs, n)
+                  for c in M.hankel_batch(g, OPTS, split_every=2, load=_load).values()]
         batched = M.merge(pieces)
         assert batched.segments == reference.segments and batched.windows == reference.windows
         assert batched.samples == reference.samples and batched.logs == len(pairs)
@@ -156,9 +184,10 @@ def test_a_batch_merged_on_its_worker_equals_the_logs_merged_one_by_one(fleet):
             assert np.max(np.abs(Rb.T @ Rb - G)) < 1e-10 * np.max(np.abs(G))
 
 
-def test_batched_cluster_fit_equals_one_by_one_and_sends_a_factor_per_batch(fleet, client):
+def test_batched_cluster_fit_equals_one_by_one_and_sends_a_factor_per_batch(fleet, local_fleet, local_merged,
+                                                                             client):
     _, _, by = fleet
-    models_l, fleet_l = M.fit_fleet_local(by, OPTS, split_every=2)
+    models_l, fleet_l = local_fleet
     for n in (1, 3, 12):
         models_d, fleet_d = M.fit_fleet_dask(client, by, OPTS, n_batches=n)
         assert _same(fleet_d, fleet_l), n
@@ -170,9 +199,10 @@ def test_batched_cluster_fit_equals_one_by_one_and_sends_a_factor_per_batch(flee
     # one merged factor per vehicle of each batch travels, not one per log
     assert [sorted(r) for r in sent] == [["veh-00", "veh-01"], ["veh-02", "veh-03"]]
     assert [r[v].logs for r in sent for v in sorted(r)] == [3, 3, 3, 3]
-    paths = [p for _, p in pairs]
+    paths, merged = local_merged
+    assert paths == [p for _, p in pairs]
     single = M.fit_dask(client, paths, OPTS, n_batches=2)
-    assert _same(single, M.fit_merged(paths, OPTS))
+    assert _same(single, merged)
 
 
 def test_round_two_uses_the_segments_round_one_kept(fleet):
@@ -182,7 +212,7 @@ def test_round_two_uses_the_segments_round_one_kept(fleet):
 
     def counting(src, inputs):
         reads.append(src)
-        return M.load_segments(src, inputs)
+        return _load(src, inputs)
 
     opts = M.estimator(OPTS).get_params()
     res = M.hankel_batch(pairs, opts, load=counting, keep="probe")
@@ -195,7 +225,7 @@ def test_round_two_uses_the_segments_round_one_kept(fleet):
         for a, b in zip(kept[0][v].parts, again[0][v].parts):
             assert np.array_equal(a.H, b.H) and np.array_equal(a.R, b.R)
     for k in range(M.KEPT_BATCHES + 1):  # a bounded number of batches is kept
-        M.hankel_batch(pairs[:1], opts, keep=f"bound-{k}")
+        M.hankel_batch(pairs[:1], opts, keep=f"bound-{k}", load=_load)
     assert "bound-0" not in M._kept and len(M._kept) == M.KEPT_BATCHES
     M._kept.clear()
 
@@ -241,7 +271,7 @@ def test_a_stage_carries_no_factor(fleet):
 
     _, _, by = fleet
     opts = M.estimator(OPTS).get_params()
-    merged = M.merge([M.log_contribution(p, opts) for p in by["veh-00"]])
+    merged = M.merge([M.log_contribution(p, opts, load=_load) for p in by["veh-00"]])
     stage = M.subspace_step(merged, opts)
     assert stage.merged.factors == [] and merged.factors  # the caller's contribution is left whole
     assert len(pickle.dumps(stage)) < 0.1 * merged.nbytes
