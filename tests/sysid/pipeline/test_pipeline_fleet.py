@@ -1,4 +1,10 @@
-"""The [fleet] pipeline: per-vehicle models, a fleet model, fleet.json with the drifted vehicle, a report."""
+"""The [fleet] pipeline: per-vehicle models, a fleet model, fleet.json with the drifted vehicle, a report.
+
+The fleet is the run's shared one (tests/helpers/fleet_data.py: 4 vehicles, veh-03 degraded), of
+which the pipelines take two flights a vehicle (one to train on, the last held out); one local run of
+the stage (:func:`local_build`, made once per test run) is the reference the cluster runs are held to.
+Block rows: 20 (the cluster tests' too; the default, 60 at 120 Hz, costs 2.5 times as much and
+claims nothing more here)."""
 
 from __future__ import annotations
 
@@ -6,19 +12,24 @@ import json
 
 import pytest
 
+from helpers.fleet_data import once, shared_fleet
 from sysid.cli import main
 from sysid.errors import PipelineError
 from sysid.pipeline.spec import load_pipeline
 from sysid.pipeline.stages import plan
 
+LOGS = "fleet/*/flight-0[12].mcap"
+"""The pipelines' glob: flights 1 and 2 of each vehicle of the shared fleet (8 logs)."""
+TABLE = f'logs = "{LOGS}"\norder = 6\nhorizon = 20\n'
+ROOM = "[[wall]]\nname = \"net\"\nc = [1.0, 1.0, 0.0]\nd = 1.0\n"
 
-@pytest.fixture(scope="module")
-def fleet_dir(tmp_path_factory):
-    from sysid.sim.fleet import write_fleet
 
-    root = tmp_path_factory.mktemp("fleet")
-    manifest = write_fleet(root / "fleet", vehicles=4, flights=2, steps=3, quiet=True)
-    return root, manifest["degraded"]
+def _project(root, fleet, table: str):
+    """``root``: the fleet (a link to the shared one) and ``fleet.toml`` with the [fleet] ``table``."""
+    root.mkdir(parents=True, exist_ok=True)
+    if not (root / "fleet").exists():
+        (root / "fleet").symlink_to(fleet, target_is_directory=True)
+    return _pipeline(root, table)
 
 
 def _pipeline(root, fleet: str):
@@ -27,26 +38,59 @@ def _pipeline(root, fleet: str):
     return p
 
 
+@pytest.fixture(scope="module")
+def fleet_dir(tmp_path_factory):
+    fleet, manifest = shared_fleet(tmp_path_factory)
+    root = tmp_path_factory.mktemp("fleet")
+    (root / "fleet").symlink_to(fleet, target_is_directory=True)
+    return root, manifest["degraded"]
+
+
+@pytest.fixture(scope="module")
+def local_build(tmp_path_factory):
+    """``sysid run`` of the fleet pipeline with a geofence, locally, once per test run (every xdist
+    worker reads the same build): (project root, the stage's output directory, fleet.json)."""
+    fleet, _ = shared_fleet(tmp_path_factory)
+
+    def build(root):
+        (root / "room.toml").write_text(ROOM)
+        p = _project(root, fleet, TABLE + 'geofence = "room.toml"\n')
+        if main(["run", str(p), "--build-dir", str(root / "build"), "-q"]) != 0:
+            raise RuntimeError(f"the local fleet run in {root} failed")
+
+    root = once(tmp_path_factory, "fleet-pipeline-local", build)
+    out = root / "build" / "fleet" / "fleet" / "fleet"
+    return root, out, json.loads((out / "fleet.json").read_text())
+
+
 def test_the_fleet_table_is_one_stage_over_every_matched_log(fleet_dir):
     root, _ = fleet_dir
-    spec = load_pipeline(_pipeline(root, 'logs = "fleet/*/flight-*.mcap"\norder = 6\n'))
+    spec = load_pipeline(_pipeline(root, f'logs = "{LOGS}"\norder = 6\n'))
     (stage,) = plan(spec, root / "build")
     assert stage.name == "fleet" and len(stage.file_dep) == 8 and stage.options_object().order == 6
     assert stage.options_object().factorization == "auto"  # the Gram merge
 
 
-def test_the_factorization_key_reaches_the_merged_fit(fleet_dir, tmp_path):
+def test_the_factorization_key_reaches_the_merged_fit(fleet_dir, local_build, tmp_path):
     """[fleet] factorization (the N4SID option, declared once): 'qr' makes every log ship its QR
-    factor; the default ('auto') its Gram matrix, merged by summation."""
+    factor; the default ('auto') its Gram matrix, merged by summation.  The default: the local
+    build's models (its table has no factorization key); 'qr': the stage on one flight of each of two
+    vehicles, none held out (the streaming QR costs more than the Gram matrix; what is checked is
+    what the fits were given, as each model's decisions record it)."""
     from sysid.fleet.stage import FleetOptions, fleet_logs, run
 
     root, _ = fleet_dir
-    logs = fleet_logs("fleet/*/flight-*.mcap", root)
+    _, reference, _ = local_build
+    logs = fleet_logs("fleet/veh-0[01]/flight-01.mcap", root)
+    assert len(logs) == 2
     for factorization, used in (("qr", "qr"), ("auto", "correlation")):
-        options = FleetOptions(logs="fleet/*/flight-*.mcap", factorization=factorization)
+        options = FleetOptions(logs=LOGS, factorization=factorization, horizon=20, holdout="none")
         assert options.n4sid_options()["factorization"] == factorization
-        out = tmp_path / factorization
-        run(logs, out, options)
+        if factorization == "qr":
+            out = tmp_path / factorization
+            run(logs, out, options)
+        else:
+            out = reference
         for v in ("veh-00", "fleet"):
             model = json.loads((out / "models" / v / "model.json").read_text())
             assert {a["factorization"] for a in model["decisions"]["per_axis"].values()} == {used}
@@ -55,9 +99,9 @@ def test_the_factorization_key_reaches_the_merged_fit(fleet_dir, tmp_path):
 @pytest.mark.parametrize("table, message", [
     ('order = 6\n', "[fleet] must be a table with `logs`"),
     ('logs = "nowhere/*.mcap"\n', "no log matches"),
-    ('logs = "fleet/*/flight-*.mcap"\norder = "auto"\n', "[fleet] order: must be given"),
-    ('logs = "fleet/*/flight-*.mcap"\nvehicle = "serial"\n', "[fleet] vehicle: must be one of directory, metadata"),
-    ('logs = "fleet/*/flight-*.mcap"\nfactorization = "svd"\n', "[fleet] factorization: must be one of auto"),
+    (f'logs = "{LOGS}"\norder = "auto"\n', "[fleet] order: must be given"),
+    (f'logs = "{LOGS}"\nvehicle = "serial"\n', "[fleet] vehicle: must be one of directory, metadata"),
+    (f'logs = "{LOGS}"\nfactorization = "svd"\n', "[fleet] factorization: must be one of auto"),
 ])
 def test_bad_fleet_tables_name_the_key(fleet_dir, table, message):
     root, _ = fleet_dir
@@ -66,14 +110,9 @@ def test_bad_fleet_tables_name_the_key(fleet_dir, table, message):
     assert message in str(err.value)
 
 
-def test_the_fleet_run_finds_the_degraded_vehicle_and_a_second_run_does_nothing(fleet_dir, capsys):
-    root, degraded = fleet_dir
-    (root / "room.toml").write_text("[[wall]]\nname = \"net\"\nc = [1.0, 1.0, 0.0]\nd = 1.0\n")
-    p = _pipeline(root, 'logs = "fleet/*/flight-*.mcap"\norder = 6\ngeofence = "room.toml"\n')
-    build = root / "build"
-    assert main(["run", str(p), "--build-dir", str(build), "-q"]) == 0
-    out = build / "fleet" / "fleet" / "fleet"
-    doc = json.loads((out / "fleet.json").read_text())
+def test_the_fleet_run_finds_the_degraded_vehicle_and_a_second_run_does_nothing(fleet_dir, local_build, capsys):
+    _, degraded = fleet_dir
+    root, out, doc = local_build
     assert doc["outliers"] == [degraded]
     assert set(doc["vehicles"]) == {"veh-00", "veh-01", "veh-02", "veh-03"}
     assert all(doc["vehicles"][v]["fit_percent"]["mean"] > 80 for v in doc["vehicles"])  # held-out flight
@@ -88,13 +127,14 @@ def test_the_fleet_run_finds_the_degraded_vehicle_and_a_second_run_does_nothing(
         assert erg.load_bundle(out / "bundles" / v / "bundle.json").walls
     assert (out / "bundles" / "fleet" / "bundle.json").is_file()
     capsys.readouterr()
-    assert main(["run", str(p), "--build-dir", str(build)]) == 0
+    assert main(["run", str(root / "fleet.toml"), "--build-dir", str(root / "build")]) == 0
     assert "0 of 1 stage(s) to run" in capsys.readouterr().out
 
 
-def test_the_fleet_stage_on_its_own_cluster_gives_the_local_result(fleet_dir, tmp_path):
+def test_the_fleet_stage_on_its_own_cluster_gives_the_local_result(fleet_dir, local_build, tmp_path):
     """[fleet] workers = N: the stage starts a LocalCluster of its own (no worker profiler,
-    no work stealing: CLUSTER_CONFIG), fits there and closes it; the models are the in-process ones."""
+    no work stealing: CLUSTER_CONFIG), fits there and closes it; the models are the in-process ones
+    (the local build's)."""
     import numpy as np
 
     from sysid.fleet.stage import CLUSTER_CONFIG, FleetOptions, fleet_logs, run
@@ -102,30 +142,33 @@ def test_the_fleet_stage_on_its_own_cluster_gives_the_local_result(fleet_dir, tm
     assert CLUSTER_CONFIG == {"distributed.worker.profile.enabled": False,
                               "distributed.scheduler.work-stealing": False}
     root, degraded = fleet_dir
-    logs = fleet_logs("fleet/*/flight-*.mcap", root)
-    docs = {n: run(logs, tmp_path / str(n), FleetOptions(logs="fleet/*/flight-*.mcap", workers=n)) for n in (0, 1)}
-    assert docs[1]["outliers"] == docs[0]["outliers"] == [degraded]
-    for v, local in docs[0]["vehicles"].items():
-        np.testing.assert_allclose(docs[1]["vehicles"][v]["dc_gain"]["x"], local["dc_gain"]["x"], rtol=1e-9)
+    _, _, local = local_build
+    logs = fleet_logs(LOGS, root)
+    remote = run(logs, tmp_path / "own", FleetOptions(logs=LOGS, horizon=20, workers=1))
+    assert remote["outliers"] == local["outliers"] == [degraded]
+    assert remote["vehicles"].keys() == local["vehicles"].keys()
+    for v, ref in local["vehicles"].items():
+        np.testing.assert_allclose(remote["vehicles"][v]["dc_gain"]["x"], ref["dc_gain"]["x"], rtol=1e-9)
 
 
-def test_on_a_dask_cluster_the_fleet_stage_gives_the_local_result(fleet_dir, dask_scheduler):
+def test_on_a_dask_cluster_the_fleet_stage_gives_the_local_result(fleet_dir, local_build, dask_scheduler):
     """`sysid run --executor dask`: the stage runs on a worker and its merges become tasks of the same
-    cluster (the session's LocalCluster of 2 worker processes, tests/conftest.py)."""
+    cluster (the session's LocalCluster of 2 worker processes, tests/conftest.py); fleet.json is the
+    local build's."""
     import numpy as np
 
     root, degraded = fleet_dir
-    p = _pipeline(root, 'logs = "fleet/*/flight-*.mcap"\norder = 6\n')
-    docs = {}
-    for executor in ("local", "dask"):
-        build = root / f"build-{executor}"
-        extra = ["--executor", "dask", "--scheduler", dask_scheduler] if executor == "dask" else []
-        assert main(["run", str(p), "--build-dir", str(build), "-q", *extra]) == 0
-        docs[executor] = json.loads((build / "fleet" / "fleet" / "fleet" / "fleet.json").read_text())
-    assert docs["dask"]["outliers"] == docs["local"]["outliers"] == [degraded]
-    for v, local in docs["local"]["vehicles"].items():
-        remote = docs["dask"]["vehicles"][v]
+    _, _, local = local_build
+    p = _pipeline(root, TABLE)
+    build = root / "build-dask"
+    assert main(["run", str(p), "--build-dir", str(build), "-q", "--executor", "dask",
+                 "--scheduler", dask_scheduler]) == 0
+    remote_doc = json.loads((build / "fleet" / "fleet" / "fleet" / "fleet.json").read_text())
+    assert remote_doc["outliers"] == local["outliers"] == [degraded]
+    assert remote_doc["vehicles"].keys() == local["vehicles"].keys()
+    for v, ref in local["vehicles"].items():
+        remote = remote_doc["vehicles"][v]
         for key in ("dc_gain", "fit_percent"):
-            assert remote[key].keys() == local[key].keys()
-            np.testing.assert_allclose([remote[key][k] for k in local[key]], list(local[key].values()),
+            assert remote[key].keys() == ref[key].keys()
+            np.testing.assert_allclose([remote[key][k] for k in ref[key]], list(ref[key].values()),
                                        rtol=1e-9, atol=1e-12)
