@@ -1,15 +1,21 @@
-"""The fleet benchmark runs end to end at its smoke size and reports consistent figures."""
+"""The fleet benchmark runs end to end at its smoke size and reports consistent figures.
+
+On the run's shared fleet (tests/helpers/fleet_data.py, ``--fleet``: the benchmark takes its first 3
+vehicles x 2 flights), not one it simulates itself: the simulation is sysid.sim.fleet's, which the
+fleet tests use already; what is smoke-tested here is the three measured phases and their report."""
 
 from __future__ import annotations
 
 import json
 
 from benchmarks import bench_fleet
+from helpers.fleet_data import shared_fleet
 
 
-def test_bench_fleet_smoke(tmp_path):
+def test_bench_fleet_smoke(tmp_path, tmp_path_factory):
+    fleet, _ = shared_fleet(tmp_path_factory)
     out = tmp_path / "fleet.json"
-    assert bench_fleet.main(["--smoke", "--no-stacked-qr", "--out", str(out)]) == 0
+    assert bench_fleet.main(["--smoke", "--no-stacked-qr", "--fleet", str(fleet), "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
     s = doc["summary"]
     assert doc["vehicles"] == 3 and doc["flights_per_vehicle"] == 2
