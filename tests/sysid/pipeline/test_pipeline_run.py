@@ -86,7 +86,10 @@ def built_copy(workdir, logs, tmp_path_factory):
     fresh only at the path it was built at: :func:`built` puts it back there.
     """
     write_project(workdir, logs)
+    assert set(states(workdir).values()) == {"stale"}  # never run: every stage is stale
     assert run(workdir) == 0
+    assert set(manifests(workdir)) == {
+        "ingest:a", "ingest:b", "ingest:c", "identify", "validate", "synthesize:wall", "bundle:wall"}
     saved = tmp_path_factory.mktemp("built") / "project"
     shutil.copytree(workdir, saved)
     shutil.rmtree(workdir)
@@ -117,9 +120,10 @@ def manifests(project) -> dict[str, str]:
     return {k: json.dumps(v, sort_keys=True) for k, v in engine.manifests(spec, project / "build").items()}
 
 
-def test_second_run_does_nothing_and_changes_rerun_only_downstream(project, logs):
-    assert set(states(project).values()) == {"stale"}
-    assert run(project) == 0
+def test_second_run_does_nothing_and_changes_rerun_only_downstream(built, logs):
+    """From the module's first run (:func:`built_copy`: every stage stale before it, all seven run by
+    it, all fresh after it, :func:`built`), what each change re-runs."""
+    project = built
     first = manifests(project)
     assert set(first) == {"ingest:a", "ingest:b", "ingest:c", "identify", "validate", "synthesize:wall", "bundle:wall"}
     assert set(states(project).values()) == {"fresh"}
@@ -337,20 +341,22 @@ def test_executor_options_are_checked(project, capsys):
     assert rc == 2 and "executor 'dask'" in capsys.readouterr().err
 
 
-def test_dask_worker_killed_mid_stage_is_recovered(project, dask_scheduler):
+def test_dask_worker_killed_mid_stage_is_recovered(built, dask_scheduler):
     """Kill the worker processes while a stage runs: Dask's nanny restarts them, the stage re-runs
-    (the workers of the session's LocalCluster, children of this process as a run's own would be)."""
+    (the workers of the session's LocalCluster, children of this process as a run's own would be).
+    The stage is identify, forced on the built project (the other six stages need not run again)."""
     import contextlib
     import threading
     import time
 
     import psutil
 
+    project = built
     result = {}
 
     def go():
-        result["rc"] = main(["run", str(project / "p.toml"), "--build-dir", str(project / "build"), "-q",
-                             "--executor", "dask", "--scheduler", dask_scheduler])
+        result["rc"] = main(["run", str(project / "p.toml"), "identify", "--force", "--build-dir",
+                             str(project / "build"), "-q", "--executor", "dask", "--scheduler", dask_scheduler])
 
     thread = threading.Thread(target=go)
     thread.start()
