@@ -116,10 +116,18 @@ over 10 unseen flights, seeds 0-5, benchmarks/results/multiflight.json): decoupl
 three axes cost x 5.5 and z 7.4 points in 2 of 6 seeds); full with 8 flights -1.9 (z, seed 1: the
 left-out flights prefer the shared offset there, the unseen ones do not) to +19."""
 
+SEEDS = {"decoupled": (0, 2), "full-5-flights": (3, 1), "full-8-flights": (1, 0)}
+"""Two seeds of each case, not all of 0-5 (the benchmark flies those): each case's narrowest margin
+(decoupled seed 0: y +0.6, offsets x, z shared and y per flight; full-5 seed 3: y +0.6, y per flight;
+full-8 seed 1: z -1.9 against the 2-point tolerance, every axis shared) and the next narrowest
+(decoupled seed 2: y +2.5, z per flight; full-5 seed 1: y +3.8, x per flight), or for full-8 the only
+seed whose offsets are not all shared (seed 0: y per flight).  Every case thus meets both offset
+choices of 'auto'; more seeds of the same case took 2.5-3 s of CPU each on the same path."""
 
-@pytest.mark.parametrize("seed", range(4))
-@pytest.mark.parametrize("structure, order, flights, tolerance", APART_VS_JOINED,
-                         ids=["decoupled", "full-5-flights", "full-8-flights"])
+
+@pytest.mark.parametrize("structure, order, flights, tolerance, seed", [
+    pytest.param(*case, seed, id=f"{name}-seed{seed}")
+    for case, name in zip(APART_VS_JOINED, SEEDS) for seed in SEEDS[name]])
 def test_flights_apart_at_least_as_good_as_joined(structure, order, flights, tolerance, seed):
     """Issue 23 item 1: several flights kept apart never do worse than the same flights joined into
     one record.  Each flight is flown elsewhere in the room with its own 2 cm trim, starts moving
