@@ -20,7 +20,9 @@ ROOT = Path(__file__).resolve().parents[3]
 def build(tmp_path_factory):
     """The shipped pipeline as it stands, built, except that validate draws no figures (none is
     looked at here; the figures are tested in tests/sysid/validation/): a third of the build's time;
-    nor refits the model set for confidence regions that nothing here reads (tests/sysid/identification)."""
+    nor refits the model set for confidence regions that nothing here reads (tests/sysid/identification);
+    nor solves the disturbance bound's linear programs (w: no certificate here is robust, nothing reads
+    it; tests/sysid/validation/test_error_bound.py): 7 of the build's 60 s of CPU."""
     root = tmp_path_factory.mktemp("cf")
     (root / "pipelines").mkdir()
     (root / "data").symlink_to(ROOT / "data")
@@ -28,7 +30,7 @@ def build(tmp_path_factory):
     text = (ROOT / "pipelines/crazyflie.toml").read_text()
     assert text.count("\n[validate]\n") == 1
     pipeline = root / "pipelines" / "crazyflie.toml"
-    pipeline.write_text(text.replace("\n[validate]\n", "\n[validate]\nformats = []\nuncertainty = \"none\"\n"))
+    pipeline.write_text(text.replace("\n[validate]\n", "\n[validate]\nformats = []\nuncertainty = \"none\"\ndisturbance_bound = false\n"))
     with contextlib.redirect_stdout(io.StringIO()):
         assert main(["run", str(pipeline), "--build-dir", str(root / "build"), "-q"]) == 0
     return root / "build" / "crazyflie"
