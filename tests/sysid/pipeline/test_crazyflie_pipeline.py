@@ -22,7 +22,7 @@ def build(tmp_path_factory):
     looked at here; the figures are tested in tests/sysid/validation/): a third of the build's time;
     nor refits the model set for confidence regions that nothing here reads (tests/sysid/identification);
     nor solves the disturbance bound's linear programs (w: no certificate here is robust, nothing reads
-    it; tests/sysid/validation/test_error_bound.py): 7 of the build's 60 s of CPU."""
+    it; tests/sysid/validation/test_error_bound.py): 3 s of CPU."""
     root = tmp_path_factory.mktemp("cf")
     (root / "pipelines").mkdir()
     (root / "data").symlink_to(ROOT / "data")
