@@ -270,15 +270,27 @@ class Governor:
             mg = self.margins if self._diag_margins is None else self._diag_margins
             m = mg.n_constraints
             dist = mg.distance(x[:3]) if x is not None else np.full(m, np.nan)
-            active = mg.names[int(np.argmin(margin))] if m and np.isfinite(margin).all() else None
+            # every array is a read-only view of one buffer (loops that read the diagnostics at every
+            # step paid more for ten small frozen copies than for the step itself)
+            parts = (v, gamma, V, margin, dist, rho, rho_a, rep, xm)
+            bounds = [0]
+            for a in parts:
+                bounds.append(bounds[-1] + len(a))
+            buf = np.empty(bounds[-1])
+            for a, i, j in zip(parts, bounds, bounds[1:]):
+                buf[i:j] = a
+            buf.flags.writeable = False  # the views below inherit it
+            fv, fgamma, fV, fmargin, fdist, frho, frho_a, frep, fxm = (
+                buf[i:j] for i, j in zip(bounds, bounds[1:]))
+            fcirc = _frozen(circ)  # None (no circulation term on the scalar path): as np.array(None, float)
+            active = mg.names[int(fmargin.argmin())] if m and all(map(math.isfinite, margin)) else None
             dyn = self._dynamic
             extra = {} if dyn is None else {"update": dyn.status, "update_reason": dyn.reason,
                                              "pending": dyn.pending_names, "cell": dyn.cell_name,
                                              "evading": self._evading}
             self._diag = Diagnostics(
-                status, reason, _frozen(v), float(delta), float(fraction), mg.names,
-                _frozen(gamma), _frozen(V), _frozen(margin), _frozen(dist), active,
-                _frozen(rho), _frozen(rho_a), _frozen(rep), _frozen(circ), _frozen(xm), **extra,
+                status, reason, fv, float(delta), float(fraction), mg.names,
+                fgamma, fV, fmargin, fdist, active, frho, frho_a, frep, fcirc, fxm, **extra,
             )
         return self._diag
 
