@@ -201,6 +201,12 @@ def test_reset_and_diagnostics_are_read_only(bundle):
         d.status = "x"
     with pytest.raises(ValueError):
         d.margin[0] = 1.0
+    arrays = {f.name: getattr(d, f.name) for f in dataclasses.fields(d) if isinstance(getattr(d, f.name), np.ndarray)}
+    assert set(arrays) >= {"v", "gamma", "V", "margin", "distance", "rho", "attraction", "repulsion", "x_model"}
+    for name, a in arrays.items():  # every array, not only the margins (they share one read-only buffer)
+        assert not a.flags.writeable, name
+    np.testing.assert_array_equal(d.distance, gov.margins.distance(equilibrium(bundle, [0.1, 0.2, -1.0])[:3]))
+    np.testing.assert_array_equal(d.v, gov.v)
     # the returned v is a copy
     v = gov.step(equilibrium(bundle, [0.1, 0.2, -1.0]), np.array([0.0, 0.0, -1.0]), DT)
     v[0] = 99.0
