@@ -75,6 +75,7 @@ A leave-one-flight-out set is not an independent sample: its claim is for its mo
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -254,6 +255,10 @@ def common_lyapunov(A_list, G, decay: float, options: SynthesisOptions = Synthes
     """``min trace(P)`` s.t. ``(A_i + decay/2 I)^T P + P (A_i + decay/2 I) <= 0`` for every i,
     ``P >= G^T G``, ``P >= eps I``; the cover then enforced by scaling (``P <- s P``).
 
+    The program is built once per thread, model order and set size (:func:`_common_program`), its
+    data (the ``A_i``, the decay, ``G^T G``, ``eps``) cvxpy parameters: :func:`robust_certify` solves
+    it for every cover and decay rate, and cvxpy compiles it only the first time.
+
     Raises
     ------
     InfeasibleSynthesis
@@ -264,14 +269,15 @@ def common_lyapunov(A_list, G, decay: float, options: SynthesisOptions = Synthes
     n = A_list[0].shape[0]
     G = np.atleast_2d(np.asarray(G, float))
     scale = max(float(np.linalg.norm(A, 2)) for A in A_list)
+    problem, P, A_par, decay_par, GG_par, eps_par = _common_program(n, len(A_list))
+    GG = G.T @ G
+    GG_par.value = 0.5 * (GG + GG.T)
+    eps_par.value = options.eps_value
     errors = []
     for s in (1.0, scale):  # the LMIs are invariant to scaling every A_i (and the decay) by s > 0
-        P = cp.Variable((n, n), symmetric=True)
-        cons = [P - G.T @ G >> 0, P >> options.eps_value * np.eye(n)]
-        for A in A_list:
-            Ah = (A + 0.5 * decay * np.eye(n)) / s
-            cons.append(Ah.T @ P + P @ Ah << 0)
-        problem = cp.Problem(cp.Minimize(cp.trace(P)), cons)
+        for par, A in zip(A_par, A_list):
+            par.value = np.asarray(A, float) / s
+        decay_par.value = decay / s
         for solver in solved(problem, options.solver, errors):
             if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and P.value is not None \
                     and np.all(np.isfinite(P.value)):
@@ -281,6 +287,28 @@ def common_lyapunov(A_list, G, decay: float, options: SynthesisOptions = Synthes
                     return max(1.0, float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T))))) * (1 + 1e-12) * Pv
             errors.append(f"{solver}: status {problem.status}")
     raise InfeasibleSynthesis("; ".join(errors))
+
+
+_PROGRAMS = threading.local()
+
+
+def _common_program(n: int, m: int):
+    """The common-P program for ``m`` models of order ``n``, one per thread (a cvxpy problem is not
+    safe to solve from two threads at once): ``(problem, P, [A_i], decay, G^T G, eps)``, each
+    ``A_i^T P + P A_i + decay P <= 0`` (the decay as ``(A_i + decay/2 I)``)."""
+    import cvxpy as cp
+
+    cache = _PROGRAMS.__dict__.setdefault("programs", {})
+    if (n, m) not in cache:
+        P = cp.Variable((n, n), symmetric=True)
+        A_par = [cp.Parameter((n, n)) for _ in range(m)]
+        decay = cp.Parameter(nonneg=True)
+        GG = cp.Parameter((n, n), symmetric=True)
+        eps = cp.Parameter(nonneg=True)
+        cons = [P - GG >> 0, P >> eps * np.eye(n)]
+        cons += [A.T @ P + P @ A + decay * P << 0 for A in A_par]
+        cache[(n, m)] = (cp.Problem(cp.Minimize(cp.trace(P)), cons), P, A_par, decay, GG, eps)
+    return cache[(n, m)]
 
 
 def certified_decay(A_list, P) -> float:
