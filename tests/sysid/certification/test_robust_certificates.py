@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -25,6 +23,7 @@ from sysid.certification.geofence import parse_geofence
 from sysid.certification.lyapunov import SynthesisOptions
 from sysid.certification.robust import in_nominal_basis, scenario_epsilon, scenario_samples, section_problem
 from sysid.certification.stage import SynthesizeOptions, certify_robust
+from sysid.cli import main
 from sysid.deploy.bundle import ErgParameters, build_bundle, write_bundle
 from sysid.errors import InfeasibleSynthesis
 from sysid.identification.identify import identify
@@ -104,15 +103,16 @@ def test_the_disturbance_ellipsoid_holds_and_is_not_loose(case):
     P, gamma = cert.P, entry["gamma_w"]
     h, worst = 0.01, 0.0
     lo, hi = np.array(case["section"]["reference_box"]["lo"]), np.array(case["section"]["reference_box"]["hi"])
-    for v in (lo * 0.9, hi * 0.9, np.array([-0.5, 0.5, -1.2])):
-        for A, B, R, r0 in zip(sib.A, sib.B, sib.R, sib.r0):
-            for corner in ([1, 1, 1], [-1, 1, -1], [1, -1, 1]):
-                f = R @ v + r0 + B @ (W * np.asarray(corner, float))
-                e = np.zeros(A.shape[0])
-                Ad = np.eye(A.shape[0]) + h * A  # e' = A e + f, forward Euler at 10 ms, 30 s
-                for _ in range(3000):
-                    e = Ad @ e + h * f
-                    worst = max(worst, float(np.sqrt(e @ P @ e)))
+    vs = np.array([lo * 0.9, hi * 0.9, [-0.5, 0.5, -1.2]])
+    corners = W * np.array([[1, 1, 1], [-1, 1, -1], [1, -1, 1]], float)
+    for A, B, R, r0 in zip(sib.A, sib.B, sib.R, sib.r0):
+        # every (v, corner) pair of this model at once: columns of F and E
+        F = np.array([R @ v + r0 + B @ c for v in vs for c in corners]).T  # (n, 9)
+        E = np.zeros_like(F)
+        Ad = np.eye(A.shape[0]) + h * A  # e' = A e + f, forward Euler at 10 ms, 30 s
+        for _ in range(3000):
+            E = Ad @ E + h * F
+            worst = max(worst, float(np.sqrt(np.max(np.einsum("ij,ik,kj->j", E, P, E)))))
     assert worst <= np.sqrt(gamma)
     assert worst >= 0.05 * np.sqrt(gamma), (worst, np.sqrt(gamma))
 
@@ -210,7 +210,7 @@ def test_options_are_declared_once_for_flag_and_pipeline_key():
         SynthesizeOptions(robust_reach=0.0).validated()
 
 
-def test_cli_synthesize_robust_from_metrics_and_its_one_line_refusal(case, tmp_path):
+def test_cli_synthesize_robust_from_metrics_and_its_one_line_refusal(case, tmp_path, capsys):
     """``sysid synthesize MODEL --geofence G --robust-from METRICS``: the set recomputed from the datasets
     validate read, the tightening printed; a w the geofence cannot absorb: one line, exit 2."""
     from sysid.digest import file_sha256
@@ -235,26 +235,26 @@ def test_cli_synthesize_robust_from_metrics_and_its_one_line_refusal(case, tmp_p
             "uncertainty": summary, "fit_percent": {"x": 99, "y": 99, "z": 99}}))
         return m
 
-    def run(w, out):
-        return subprocess.run([sys.executable, "-m", "sysid", "synthesize", str(model_path), "--geofence", str(fence),
-                               "--robust-from", str(metrics(w)), "--out", str(tmp_path / out)],
-                              capture_output=True, text=True, timeout=600)
+    def run(model, w, out):
+        """``sysid synthesize`` in this process (the command line's own entry, its exit code and output)."""
+        capsys.readouterr()
+        code = main(["synthesize", str(model), "--geofence", str(fence), "--robust-from", str(metrics(w)),
+                     "--out", str(tmp_path / out)])
+        return code, capsys.readouterr()
 
-    ok = run(W, "robust")
-    assert ok.returncode == 0, ok.stderr
-    assert "robust: tightened" in ok.stdout and "for every model in this set" in ok.stdout
+    code, ok = run(model_path, W, "robust")
+    assert code == 0, ok.err
+    assert "robust: tightened" in ok.out and "for every model in this set" in ok.out
     cs = read_certificates(tmp_path / "robust" / "certificates.json")
     assert cs.robust["set"]["n_models"] == 5
     assert cs.geofence.walls[0].d == pytest.approx(case["tight"].walls[0].d, abs=1e-6)
     assert cs.robust["from"]["metrics_sha256"] == file_sha256(tmp_path / f"metrics-{W}.json")
     other = tmp_path / "other.json"
     dataclasses.replace(case["model"], y0=case["model"].y0 + 1e-3).save(other)
-    graded = subprocess.run([sys.executable, "-m", "sysid", "synthesize", str(other), "--geofence", str(fence),
-                             "--robust-from", str(metrics(W)), "--out", str(tmp_path / "other")],
-                            capture_output=True, text=True, timeout=600)
-    assert graded.returncode == 2 and "grades another model" in graded.stderr
-    refused = run(2.0, "refused")  # 2 m of disturbance: the tightened geofence excludes its own start
-    assert refused.returncode == 2
-    lines = refused.stderr.strip().splitlines()
+    code, graded = run(other, W, "other")
+    assert code == 2 and "grades another model" in graded.err and not (tmp_path / "other").exists()
+    code, refused = run(model_path, 2.0, "refused")  # 2 m of disturbance: the tightened geofence excludes its own start
+    assert code == 2
+    lines = refused.err.strip().splitlines()
     assert len(lines) == 1 and "excludes its own start" in lines[0] and "more flights" in lines[0]
     assert not (tmp_path / "refused").exists()
