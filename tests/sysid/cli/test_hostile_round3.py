@@ -272,14 +272,17 @@ def test_a_read_only_build_directory_is_refused_naming_it(tmp_path):
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
     """A copy of pipelines/paper.toml on two sample flights, run up to validate, without figures (``formats =
-    []``: they were most of the stage's time; its validation.mcap is over the file-size limit below)."""
+    []``: they were most of the stage's time; its validation.mcap is over the file-size limit below), nor
+    the model set's refits and the disturbance bound's linear programs (``uncertainty = "none"``,
+    ``disturbance_bound = false``: what is tested is the stage's writing, not these figures, which
+    tests/sysid/validation/ checks)."""
     project = tmp_path_factory.mktemp("built")
     text = (ROOT / "pipelines/paper.toml").read_text().split("[[geofence]]")[0]
     text = re.sub(r"(?m)^build_dir = .*\n", "", text)  # the copy builds next to itself (build/)
     start, stop = text.index("logs = ["), text.index("]\n", text.index("logs = [")) + 2
     logs = f'logs = [{{ path = "{DATA}/flight-04.mcap" }}, {{ path = "{DATA}/flight-01.mcap", role = "validate" }}]\n'
     rest = text[stop:].replace('holdout = "last"', 'holdout = "none"')
-    rest = rest.replace("[validate]\n", "[validate]\nformats = []\n")
+    rest = rest.replace("[validate]\n", "[validate]\nformats = []\nuncertainty = \"none\"\ndisturbance_bound = false\n")
     (project / "p.toml").write_text(text[:start] + logs + rest)
     old = Path.cwd()
     os.chdir(project)
