@@ -107,11 +107,19 @@ def test_cli_bad_input_exit_2_one_line_no_partial_output(flights, tmp_path, caps
 
 
 def test_nonlinear_simulator_flights_end_to_end(tmp_path, capsys):
-    """simulate -> ingest -> identify on the nonlinear quadrotor: no truth, so held-out fit and stable poles."""
+    """simulate -> ingest -> identify on the nonlinear quadrotor: no truth, so held-out fit and stable poles.
+
+    The flights are the simulator's random steps, 6 per flight instead of the command's 12 (the
+    simulation was 90 % of this test's time; held-out fit 99.1-99.6 % either way), written as
+    ``sysid simulate`` writes them (tests/sysid/sim/test_simulate_cli.py: the command's bytes are
+    the writer's of the same simulation); ingest and identify run as commands."""
+    from sysid.data import writers
+    from sysid.sim.scenarios import simulate_scenario
+
     paths = []
     for seed in (1, 2, 3):
         log = tmp_path / f"f{seed}.mcap"
-        assert main(["simulate", "--out", str(log), "--scenario", "random-steps", "--seed", str(seed)]) == 0
+        writers.write("mcap", simulate_scenario("random-steps", seed=seed, n_steps=6), log)
         assert main(["ingest", str(log), "--out", str(tmp_path / f"ds{seed}")]) == 0
         paths.append(str(tmp_path / f"ds{seed}"))
     out = tmp_path / "model"
