@@ -76,7 +76,7 @@ def test_each_fit_is_what_validate_reports_for_the_model_alone(files, result):
             for b in ("identity", "low_order"):
                 assert mine["baselines"][b] == pytest.approx(alone["baselines"][b], rel=1e-12)
             assert mine["verdict"]["status"] == alone["verdict"]["status"]
-        pooled = validate(model, files["new"], uncertainty="none")
+        pooled = validate(model, files["new"], uncertainty="none", disturbance_bound=False)
         np.testing.assert_allclose(entry.result.fit_percent, pooled.fit_percent, rtol=1e-12)
 
 
@@ -197,7 +197,9 @@ def test_a_pipeline_compares_its_model_with_the_compare_tables_models(tmp_path, 
     logs = []
     for i in range(2):
         path = tmp_path / f"f{i}.csv"
-        writers.write("csv", simulate_scenario("paper-steps", seed=30 + i, holds=(4.0, 4.0), takeoff_hold=4.0), path)
+        # two steps and back per axis, not four (the simulation was half the test's time)
+        writers.write("csv", simulate_scenario("paper-steps", seed=30 + i, amplitudes=(0.5, -0.3), holds=(4.0, 4.0),
+                                               takeoff_hold=4.0), path)
         logs.append(path)
     appendix = (sysid.__file__.rsplit("/sysid/", 1)[0]) + "/pipelines/models/paper-appendix.json"
     (tmp_path / "p.toml").write_text(textwrap.dedent(f"""\
