@@ -201,14 +201,13 @@ def test_exported_directory_builds_and_flies_like_the_python_runtime(tmp_path, s
     assert bundle.n_states == states
     rec, py = fly(bundle, np.random.default_rng(states), 600, p0=np.array([0.0, 0.0, -1.0]), noise=1e-3)
     (tmp_path / "main.c").write_text(flight_program(rec))
-    # the documented build line, then the strict one
-    subprocess.run(f"cc -std=c99 -O2 {out}/*.c main.c -I{out} -lm -o fly", shell=True, cwd=tmp_path,
-                   check=True, capture_output=True, text=True, timeout=300)
-    subprocess.run([GCC, *"-std=c99 -Wall -Wextra -Werror -pedantic -O2".split(), str(out / "erg.c"), "main.c",
-                    f"-I{out}", "-lm", "-o", "fly_strict"], cwd=tmp_path, check=True, capture_output=True,
-                   text=True, timeout=300)
-    for exe in ("fly", "fly_strict"):
-        lines = subprocess.run([str(tmp_path / exe)], check=True, capture_output=True, text=True,
+    # the documented build line (cc -std=c99 -O2 DIR/*.c main.c -IDIR -lm), then the strict one
+    from helpers.c_export import build_export
+
+    fly_exe = build_export(out, tmp_path / "main.c", ["-std=c99", "-O2"], "cc")
+    strict = build_export(out, tmp_path / "main.c", "-std=c99 -Wall -Wextra -Werror -pedantic -O2".split(), GCC)
+    for exe in (fly_exe, strict):
+        lines = subprocess.run([str(exe)], check=True, capture_output=True, text=True,
                                timeout=60).stdout.splitlines()
         assert len(lines) == len(rec)
         status = [ln.split()[0] for ln in lines]

@@ -13,6 +13,7 @@ import numpy as np
 import scipy.linalg
 
 from erg import Governor, load_bundle
+from helpers.c_export import build_export
 from sysid.cli import main
 from sysid.deploy.export_c import export_dir
 
@@ -64,10 +65,8 @@ def test_exported_cells_bundle_flies_like_the_python_runtime(tmp_path):
     header = (out / "bundle.h").read_text()
     assert "ERG_GEOMETRY" in header and "#define ERG_N_CELLS 2" in header
     (tmp_path / "main.c").write_text(MAIN)
-    exe = tmp_path / "fly"
-    subprocess.run([GCC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", f"-I{out}",
-                    str(out / "erg.c"), str(tmp_path / "main.c"), "-o", str(exe), "-lm"],
-                   check=True, capture_output=True, text=True, timeout=300)
+    # gcc -std=c99 -Wall -Wextra -Werror -pedantic -O2 -IOUT OUT/erg.c main.c -lm (through the compile cache)
+    exe = build_export(out, tmp_path / "main.c", "-std=c99 -Wall -Wextra -Werror -pedantic -O2".split(), GCC)
 
     # a Python flight of the linear plant: around the corner, a pipe dropped in the hall on the way
     gov = Governor(b)
