@@ -11,8 +11,11 @@ so once it has converged (a few dozen samples after the start or a missing
 measurement) the filter and the smoother are linear time-invariant
 recursions, run in bulk by :func:`scipy.signal.lfilter` as real second-order recursions.  Near
 the start and around missing samples the exact time-varying recursion runs;
-after a gap of whole missing frames entered from the steady state, the gains of
-the recovery are computed once per gap length and reused.  Both paths agree
+its covariance depends only on where it started and on which samples were
+missing since, so each such path's covariances and gains are computed once per
+process and reused (on every log of that grid and noise); after a gap of whole
+missing frames entered from the steady state, the gains of the recovery are
+computed once per gap length and reused.  Both paths agree
 with the textbook recursion to rounding (see ``tests/sysid/data/test_velocity.py``).
 The bulk recursions run block by block, the filter state handed on (bit for bit
 one pass), and the smoother writes over the filtered states.  The three axes are
@@ -66,6 +69,8 @@ class _Model:
         for name in ("Pf", "Pp", "K", "C", "A", "D"):
             setattr(one, name, getattr(self, name)[a : a + 1])
         one._recovery = {}
+        one._off_steady = _Step(one.Pf, None, None, True)
+        one._starts = {}
         return one
 
     def _steady_state(self, P) -> None:
@@ -84,6 +89,8 @@ class _Model:
         self.A = (np.eye(2) - self.K[:, :, None] * H) @ self.F  # x_k = A x_{k-1} + K y_k
         self.D = np.eye(2) - self.C @ self.F  # xs_k = C xs_{k+1} + D xf_k
         self._recovery: dict[int, tuple | None] = {}
+        self._off_steady = _Step(self.Pf, None, None, True)  # root: the steady state itself
+        self._starts: dict[bytes, _Step] = {}  # roots: the initial covariances
 
     def smoother_gain(self, Pf) -> np.ndarray:
         """RTS gain (3, 2, 2) after a filtered covariance ``Pf`` (3, 2, 2)."""
@@ -115,6 +122,52 @@ class _Model:
 
     def steady(self, P) -> bool:
         return bool((np.abs(P - self.Pf) <= _RTOL * np.abs(self.Pf)).all())
+
+    def start(self, P0) -> "_Step":
+        """The root of the cached steps from the initial covariance ``P0`` (d, 2, 2) (not steady)."""
+        key = P0.tobytes()
+        root = self._starts.get(key)
+        if root is None:
+            root = _Step(P0, None, None, False)
+            if _Step.count < _STEPS_MAX:
+                self._starts[key] = root
+                _Step.count += 1
+        return root
+
+    def off_steady_step(self, before: "_Step", seen: np.ndarray) -> "_Step":
+        """The step after ``before`` with the axes ``seen`` (d,) measured, from the cache of the paths
+        off the steady state (computed by :func:`erg.estimator.predict` / ``update`` the first time)."""
+        key = seen.tobytes()
+        step = before.next.get(key)
+        if step is None:
+            d = self.R.size
+            _, P = predict(np.zeros((d, 2)), before.P, self.F, self.Qd)
+            gain = None
+            if seen.any():  # update's gain, as it computes it
+                gain = np.where(seen[:, None], P[:, :, 0] / (P[:, 0, 0] + self.R)[:, None], 0.0)
+            _, P = update(np.zeros((d, 2)), P, np.where(seen, 0.0, np.nan), self.R)
+            steady = self.steady(P)
+            step = _Step(P, gain, None if steady else self.smoother_gain(P), steady)
+            if _Step.count < _STEPS_MAX:
+                before.next[key] = step
+                _Step.count += 1
+        return step
+
+
+class _Step:
+    """One step of the covariance recursion off the steady state: the covariance ``P`` (d, 2, 2) after it,
+    the filter gain (d, 2) it applies (zero on unmeasured axes; None if no axis is measured), the smoother
+    gain (d, 2, 2) (None once steady again), and the steps after it by which axes they measure."""
+
+    __slots__ = ("P", "gain", "C", "steady", "next")
+    count = 0  # steps held by every model's cache
+
+    def __init__(self, P, gain, C, steady):
+        self.P, self.gain, self.C, self.steady, self.next = P, gain, C, steady, {}
+
+
+_STEPS_MAX = 1 << 14
+"""Most off-steady steps the process caches (about 800 bytes each, 13 MB in all); later ones are computed, not kept."""
 
 
 @functools.lru_cache(maxsize=16)
@@ -209,9 +262,11 @@ def _initial_state(y: np.ndarray, R: np.ndarray, v0_std: float) -> tuple[np.ndar
 def _forward(y, model: _Model, v0_std):
     """Filtered states (n, 3, 2), steady flags (n,), and the smoother gains off the steady state.
 
-    Off the steady state the exact recursion runs; after a gap of whole missing
-    frames entered from the steady state, the gains of the recovery (the same
-    for every gap of that length) come from :meth:`_Model.recovery`.
+    Off the steady state the exact recursion runs, its covariances and gains taken from the
+    model's cache of the paths from the initial covariance or the steady state
+    (:meth:`_Model.off_steady_step`); after a gap of whole missing frames entered from the
+    steady state, the gains of the recovery (the same for every gap of that length) come
+    from :meth:`_Model.recovery`.
     """
     n = y.shape[0]
     finite = np.isfinite(y)
@@ -239,6 +294,7 @@ def _forward(y, model: _Model, v0_std):
     gains[0] = model.smoother_gain(P)
     is_steady = model.steady(P)
     steady[0] = is_steady
+    path = model._off_steady if is_steady else model.start(P)  # the exact recursion's cached step
     k = 1
     while k < n:
         if is_steady and measured[k]:
@@ -265,13 +321,20 @@ def _forward(y, model: _Model, v0_std):
                     del gains[k + T - 1]
                     k += T
                     continue
-        x, P = predict(xf[k - 1], P if not is_steady else model.Pf, model.F, model.Qd)
-        x, P = update(x, P, y[k], model.R)
+        # the exact recursion: its covariance depends only on where it started (the initial covariance
+        # or the steady state) and on which axes were seen since, so its steps are cached by those
+        if is_steady:
+            path = model._off_steady
+        seen = finite[k]
+        path = model.off_steady_step(path, seen)
+        x = xf[k - 1] @ model.F.T  # predict
+        if path.gain is not None:  # update, as erg.estimator.update computes it
+            x = x + path.gain * np.where(seen, y[k] - x[:, 0], 0.0)[:, None]
         xf[k] = x
-        is_steady = model.steady(P)
+        is_steady = path.steady
         steady[k] = is_steady
         if not is_steady:
-            gains[k] = model.smoother_gain(P)
+            gains[k] = path.C
         k += 1
     return xf, steady, gains
 
