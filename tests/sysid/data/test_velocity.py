@@ -7,7 +7,7 @@ import pytest
 from helpers.ingest_flights import simulate
 
 from erg.estimator import VelocityKF
-from sysid.data.velocity import estimate_velocity, kalman_filter, rts_smoother
+from sysid.data.velocity import METHODS, estimate_velocity, kalman_filter, rts_smoother
 
 DT = 1.0 / 120.0
 
@@ -123,6 +123,32 @@ def test_bulk_smoother_equals_the_textbook_recursion_with_random_dropouts(truth,
     kf.reset(y[0])
     online = np.array([np.zeros(3)] + [kf.step(y[k])[1] for k in range(1, n)])
     np.testing.assert_allclose(filt.velocity, online, rtol=0, atol=1e-9)
+
+
+def test_cached_paths_give_the_fresh_estimate_bit_for_bit(truth, rng, monkeypatch):
+    """The steps off the steady state a record leaves cached (start, interrupted recoveries, one-axis
+    gaps) give the next record of that grid and noise the estimate a fresh model gives, to the bit;
+    and a full cache computes the steps it no longer keeps."""
+    import sysid.data.velocity as velocity
+
+    n = 2000
+    y = truth["position"][:n] + 1e-3 * rng.standard_normal((n, 3))
+    y[rng.random(n) < 0.02] = np.nan
+    y[700:705, 2] = np.nan
+    z = y.copy()
+    z[1000:1001] = np.nan  # one new path besides the cached ones
+    velocity._cached_axes.cache_clear()
+    fresh = {m: estimate_velocity(z, DT, method=m) for m in METHODS}
+    velocity._cached_axes.cache_clear()
+    for m in METHODS:
+        estimate_velocity(y, DT, method=m)  # fills the cache with y's paths
+        assert velocity._cached_axes(DT, (1e-6,) * 3, (0.01,) * 3)[0]._off_steady.next  # really cached
+        np.testing.assert_array_equal(estimate_velocity(z, DT, method=m), fresh[m])
+    velocity._cached_axes.cache_clear()
+    monkeypatch.setattr(velocity, "_STEPS_MAX", 0)  # nothing kept: every step computed
+    for m in METHODS:
+        np.testing.assert_array_equal(estimate_velocity(z, DT, method=m), fresh[m])
+    velocity._cached_axes.cache_clear()
 
 
 @pytest.mark.parametrize("m", [1, 2, 3, 70])
