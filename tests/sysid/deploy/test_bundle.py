@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -126,9 +124,11 @@ def test_state_map_of_a_general_basis(paper_model, rng):
     np.testing.assert_array_equal(S, np.eye(6))
 
 
-def run_cli(*argv):
-    return subprocess.run([sys.executable, "-m", "sysid", *map(str, argv)],
-                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+def run_cli(capsys, *argv):
+    """``sysid ARGV`` through the command line's own entry in this process: (exit code, stderr)."""
+    capsys.readouterr()
+    code = main([str(a) for a in argv])
+    return code, capsys.readouterr().err
 
 
 def test_cli_synthesize_bundle_same_id(tmp_path):
@@ -144,26 +144,26 @@ def test_cli_synthesize_bundle_same_id(tmp_path):
     assert ids[0] == ids[1]
 
 
-def test_cli_errors_are_one_line_and_leave_nothing(tmp_path):
+def test_cli_errors_are_one_line_and_leave_nothing(tmp_path, capsys):
     out = tmp_path / "synth"
     assert main(["synthesize", str(PAPER_MODEL), "--geofence", str(PAPER_1), "--out", str(out)]) == 0
-    res = run_cli("bundle", "--model", PAPER_MODEL, "--certificates", out, "--out", tmp_path / "b.json",
-                  "--geofence", PAPER_2)
-    assert res.returncode == 2
-    assert len(res.stderr.strip().splitlines()) == 1 and "different geofence" in res.stderr
+    code, err = run_cli(capsys, "bundle", "--model", PAPER_MODEL, "--certificates", out, "--out", tmp_path / "b.json",
+                        "--geofence", PAPER_2)
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and "different geofence" in err
     assert not (tmp_path / "b.json").exists()
     unstable = json.loads(PAPER_MODEL.read_text())
     unstable["continuous"]["A"][0][0] = 5.0
     bad_model = tmp_path / "unstable.json"
     bad_model.write_text(json.dumps(unstable))
-    res = run_cli("synthesize", bad_model, "--geofence", PAPER_1, "--out", tmp_path / "u")
-    assert res.returncode == 2
-    assert len(res.stderr.strip().splitlines()) == 1 and "not Hurwitz" in res.stderr
+    code, err = run_cli(capsys, "synthesize", bad_model, "--geofence", PAPER_1, "--out", tmp_path / "u")
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and "not Hurwitz" in err
     assert not (tmp_path / "u").exists()
     bad_fence = tmp_path / "fence.toml"
     bad_fence.write_text('[[wall]]\nname = "w"\nc = [0, 0, 0]\nd = 1.0\n')
-    res = run_cli("synthesize", PAPER_MODEL, "--geofence", bad_fence, "--out", tmp_path / "g")
-    assert res.returncode == 2 and str(bad_fence) in res.stderr and "normalised" in res.stderr
+    code, err = run_cli(capsys, "synthesize", PAPER_MODEL, "--geofence", bad_fence, "--out", tmp_path / "g")
+    assert code == 2 and str(bad_fence) in err and "normalised" in err
 
 
 def test_continuous_only_model_without_dt(tmp_path, capsys):
