@@ -17,23 +17,36 @@ ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")
-def build(tmp_path_factory):
+def build():
     """The shipped pipeline as it stands, built, except that validate draws no figures (none is
     looked at here; the figures are tested in tests/sysid/validation/): a third of the build's time;
     nor refits the model set for confidence regions that nothing here reads (tests/sysid/identification);
     nor solves the disturbance bound's linear programs (w: no certificate here is robust, nothing reads
-    it; tests/sysid/validation/test_error_bound.py): 3 s of CPU."""
-    root = tmp_path_factory.mktemp("cf")
-    (root / "pipelines").mkdir()
-    (root / "data").symlink_to(ROOT / "data")
-    (root / "pipelines" / "geofences").symlink_to(ROOT / "pipelines" / "geofences")
+    it; tests/sysid/validation/test_error_bound.py): 3 s of CPU.
+
+    Built once per distinct code and input (helpers.build_cache: keyed by every file of sysid and erg,
+    the pipeline, its logs and geofences, and the installed distributions): a run after the first on
+    unchanged code reads the same build instead of repeating it (45-50 s alone at load 5).  The
+    tests only read it."""
+    from helpers.build_cache import cached_build
+
     text = (ROOT / "pipelines/crazyflie.toml").read_text()
     assert text.count("\n[validate]\n") == 1
-    pipeline = root / "pipelines" / "crazyflie.toml"
-    pipeline.write_text(text.replace("\n[validate]\n", "\n[validate]\nformats = []\nuncertainty = \"none\"\ndisturbance_bound = false\n"))
-    with contextlib.redirect_stdout(io.StringIO()):
-        assert main(["run", str(pipeline), "--build-dir", str(root / "build"), "-q"]) == 0
-    return root / "build" / "crazyflie"
+    text = text.replace("\n[validate]\n", "\n[validate]\nformats = []\nuncertainty = \"none\"\ndisturbance_bound = false\n")
+
+    def run(root):
+        (root / "pipelines").mkdir()
+        (root / "data").symlink_to(ROOT / "data")
+        (root / "pipelines" / "geofences").symlink_to(ROOT / "pipelines" / "geofences")
+        pipeline = root / "pipelines" / "crazyflie.toml"
+        pipeline.write_text(text)
+        with contextlib.redirect_stdout(io.StringIO()):
+            assert main(["run", str(pipeline), "--build-dir", str(root / "build"), "-q"]) == 0
+
+    inputs = [("pipelines/crazyflie.toml", text.encode())]
+    inputs += [(str(p.relative_to(ROOT)), p) for d in ("data", "pipelines/geofences")
+               for p in sorted((ROOT / d).iterdir()) if p.is_file()]
+    return cached_build("crazyflie-pipeline", inputs, run) / "build" / "crazyflie"
 
 
 def test_the_sample_flights_look_like_real_ones(build):
