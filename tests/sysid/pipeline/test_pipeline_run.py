@@ -29,13 +29,25 @@ d = {d}
 """
 
 
+LOGS = (("mcap", "a.mcap"), ("bag1", "b.bag"), ("csv", "c.csv"))
+
+
+def _simulate_logs(root):
+    for i, (fmt, name) in enumerate(LOGS):
+        writers.write(fmt, simulate_scenario("random-steps", seed=10 + i, n_steps=8), root / name)
+
+
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory):
+    """Three simulated flights written by three writers; simulated once per distinct code
+    (helpers.build_cache) and copied here, since one test rewrites a log and puts it back."""
+    from helpers.build_cache import cached_build
+
+    cached = cached_build("pipeline-run-logs", [("logs", repr(LOGS).encode())], _simulate_logs)
     root = tmp_path_factory.mktemp("logs")
     out = []
-    for i, (fmt, name) in enumerate((("mcap", "a.mcap"), ("bag1", "b.bag"), ("csv", "c.csv"))):
-        flight = simulate_scenario("random-steps", seed=10 + i, n_steps=8)
-        writers.write(fmt, flight, root / name)
+    for _, name in LOGS:
+        shutil.copyfile(cached / name, root / name)
         out.append(root / name)
     return out
 
