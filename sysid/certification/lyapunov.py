@@ -21,9 +21,9 @@ An SDP solution satisfies its constraints only to the solver's tolerance
 ``tau >= 0`` giving ``A^T P + P A <= 0``, then ``P <- s P`` with the smallest
 ``s >= 1`` giving ``P >= G^T G``.  A relative change above ``MAX_POLISH``
 (1 %: the certificate stays valid, at most 1 % more conservative) means the
-solver did not converge: that solver's result is rejected (the next solver is
-tried, then the same problem with ``A / ||A||_2``, which has the same feasible
-set and rescues stiff models, then :class:`InfeasibleSynthesis`).
+solver did not converge: that result is rejected and the same problem is tried
+with ``A / ||A||_2`` (the same feasible set; it rescues stiff models), then in a
+balanced basis, then all three with SCS, then :class:`InfeasibleSynthesis`.
 
 Objectives
 ----------
@@ -207,8 +207,8 @@ def _lyapunov(A, G) -> np.ndarray:
 
 
 def _sdp(A, G, options) -> np.ndarray:
-    """Solve the SDP with A as given; if every solver fails, once more with ``A / ||A||_2``, then
-    in a balanced state basis.
+    """Solve the SDP with A as given; if the solver fails, once more with ``A / ||A||_2``, then
+    in a balanced state basis; then the same three with SCS.
 
     ``A^T P + P A <= 0`` is invariant to scaling A by a positive number, so the
     rescaled problem has the same feasible set; it rescues stiff or fast models
@@ -217,7 +217,9 @@ def _sdp(A, G, options) -> np.ndarray:
     the same, ``A' = T^-1 A T``, ``G' = G T``, ``P = T^-T P' T^-1``, and its entries of one
     magnitude: an 11-state plant whose states span orders of magnitude (the attitude lag of a
     delay-auto model, issue 23) failed with both solvers until then.  ``polish`` always checks
-    against A itself.
+    against A itself.  SCS (first order) comes last: on a problem the first solver finishes only
+    rescaled, SCS on the unscaled one ran to its iteration limit (about a minute) before the
+    rescaled problem was tried.
     """
     from scipy.linalg import matrix_balance
 
@@ -227,17 +229,19 @@ def _sdp(A, G, options) -> np.ndarray:
     Ab, (t, _) = matrix_balance(A, permute=False, separate=True)  # Ab = T^-1 A T, T = diag(t)
     if np.all(np.isfinite(t)) and np.all(t > 0) and not np.all(t == 1.0):
         attempts.append((Ab, G * t, 1.0 / t, " (balanced basis)"))
-    for Ahat, Ghat, back, label in attempts:
-        try:
-            return _solve(A, Ahat, G, options, errors, label, Ghat=Ghat, back=back)
-        except InfeasibleSynthesis:
-            continue
+    for solver in dict.fromkeys([options.solver, "SCS"]):  # SCS, first-order, only once the first failed on all
+        for Ahat, Ghat, back, label in attempts:
+            try:
+                return _solve(A, Ahat, G, options, errors, label, Ghat=Ghat, back=back, solver=solver)
+            except InfeasibleSynthesis:
+                continue
     raise InfeasibleSynthesis(f"{options.objective} synthesis failed ({'; '.join(errors)})")
 
 
-def _solve(A, Ahat, G, options, errors: list[str], label: str, *, Ghat=None, back=None) -> np.ndarray:
-    """The SDP on ``(Ahat, Ghat)``; its P taken back to A's basis (``P = D P' D``, ``D = diag(back)``)
-    and polished against ``(A, G)``."""
+def _solve(A, Ahat, G, options, errors: list[str], label: str, *, Ghat=None, back=None,
+           solver: str | None = None) -> np.ndarray:
+    """The SDP on ``(Ahat, Ghat)`` with ``solver`` alone (default ``options.solver``, then SCS); its P
+    taken back to A's basis (``P = D P' D``, ``D = diag(back)``) and polished against ``(A, G)``."""
     import cvxpy as cp
 
     Ghat = G if Ghat is None else Ghat
@@ -251,7 +255,7 @@ def _solve(A, Ahat, G, options, errors: list[str], label: str, *, Ghat=None, bac
         Q = X
         cons = [Ahat @ Q + Q @ Ahat.T << 0, Ghat @ Q @ Ghat.T << np.eye(k), Q << np.eye(n) / options.eps_value]
         problem = cp.Problem(cp.Maximize(cp.log_det(Q)), cons)
-    for solver in solved(problem, options.solver, errors, label):
+    for solver in solved(problem, solver or options.solver, errors, label, then=() if solver else ("SCS",)):
         value = None
         if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and X.value is not None:
             value = _to_P(X.value, options.objective)
@@ -267,12 +271,13 @@ def _solve(A, Ahat, G, options, errors: list[str], label: str, *, Ghat=None, bac
     raise InfeasibleSynthesis("no solver succeeded")
 
 
-def solved(problem, first: str, errors: list[str], label: str = ""):
-    """Solve ``problem`` with ``first``, then SCS; yields each solver's name once it has run (its
-    status is then on ``problem``).  A solver that raises is recorded in ``errors`` and skipped."""
+def solved(problem, first: str, errors: list[str], label: str = "", then=("SCS",)):
+    """Solve ``problem`` with ``first``, then each of ``then`` (SCS); yields each solver's name once it
+    has run (its status is then on ``problem``).  A solver that raises is recorded in ``errors`` and
+    skipped."""
     import cvxpy as cp
 
-    for solver in dict.fromkeys([first, "SCS"]):
+    for solver in dict.fromkeys([first, *then]):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)
