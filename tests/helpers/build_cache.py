@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
+import inspect
 import os
 import shutil
 import sys
@@ -59,14 +60,15 @@ def cached_build(name: str, inputs, build) -> Path:
         any text it writes for itself, as bytes): the label (e.g. the path inside the build's tree)
         and the bytes enter the key
     build : callable(Path) -> None, writes the output into the given new, empty directory; an
-        exception leaves nothing in the cache
+        exception leaves nothing in the cache.  Its source text is part of the key (what it
+        simulates and with which arguments); values it reads from elsewhere belong in ``inputs``
 
     Returns
     -------
     Path of the entry: the output as ``build`` left it.  Callers read it, never write into it
     (it is shared); a test that mutates an output copies it first.
     """
-    h = hashlib.sha256(f"{name}\0{code_digest()}\0".encode())
+    h = hashlib.sha256(f"{name}\0{code_digest()}\0{inspect.getsource(build)}\0".encode())
     for label, data in sorted((str(label), data) for label, data in inputs):
         h.update(label.encode() + b"\0" + (data if isinstance(data, bytes) else Path(data).read_bytes()) + b"\0")
     entry = cache_dir() / f"{name}-{h.hexdigest()[:20]}"

@@ -113,13 +113,22 @@ def test_nonlinear_simulator_flights_end_to_end(tmp_path, capsys):
     simulation was 90 % of this test's time; held-out fit 99.1-99.6 % either way), written as
     ``sysid simulate`` writes them (tests/sysid/sim/test_simulate_cli.py: the command's bytes are
     the writer's of the same simulation); ingest and identify run as commands."""
+    import shutil
+
+    from helpers.build_cache import cached_build
+
     from sysid.data import writers
     from sysid.sim.scenarios import simulate_scenario
 
+    def flights(root):  # simulated once per distinct code (helpers.build_cache), copied here
+        for seed in (1, 2, 3):
+            writers.write("mcap", simulate_scenario("random-steps", seed=seed, n_steps=6), root / f"f{seed}.mcap")
+
+    cached = cached_build("identify-cli-random-steps", [], flights)
     paths = []
     for seed in (1, 2, 3):
         log = tmp_path / f"f{seed}.mcap"
-        writers.write("mcap", simulate_scenario("random-steps", seed=seed, n_steps=6), log)
+        shutil.copyfile(cached / log.name, log)
         assert main(["ingest", str(log), "--out", str(tmp_path / f"ds{seed}")]) == 0
         paths.append(str(tmp_path / f"ds{seed}"))
     out = tmp_path / "model"

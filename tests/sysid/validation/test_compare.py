@@ -9,6 +9,7 @@ flight is what validate reports for that model alone on that flight.
 from __future__ import annotations
 
 import json
+import shutil
 import textwrap
 
 import numpy as np
@@ -188,19 +189,22 @@ def test_bad_input_is_one_line_naming_the_file(files, tmp_path, capsys):
 
 def test_a_pipeline_compares_its_model_with_the_compare_tables_models(tmp_path, capsys):
     """[compare] models: the pipeline's own model and the published appendix model on its flights."""
+    from helpers.build_cache import cached_build
+
     from sysid.data import writers
     from sysid.pipeline import engine
     from sysid.pipeline.spec import load_pipeline
     from sysid.pipeline.stages import plan
     from sysid.sim.scenarios import simulate_scenario
 
-    logs = []
+    def flights(root):  # two steps and back per axis, not four (the simulation was half the test's time)
+        for i in range(2):
+            writers.write("csv", simulate_scenario("paper-steps", seed=30 + i, amplitudes=(0.5, -0.3),
+                                                   holds=(4.0, 4.0), takeoff_hold=4.0), root / f"f{i}.csv")
+
+    cached = cached_build("compare-pipeline-flights", [], flights)  # simulated once per distinct code
     for i in range(2):
-        path = tmp_path / f"f{i}.csv"
-        # two steps and back per axis, not four (the simulation was half the test's time)
-        writers.write("csv", simulate_scenario("paper-steps", seed=30 + i, amplitudes=(0.5, -0.3), holds=(4.0, 4.0),
-                                               takeoff_hold=4.0), path)
-        logs.append(path)
+        shutil.copyfile(cached / f"f{i}.csv", tmp_path / f"f{i}.csv")
     appendix = (sysid.__file__.rsplit("/sysid/", 1)[0]) + "/pipelines/models/paper-appendix.json"
     (tmp_path / "p.toml").write_text(textwrap.dedent(f"""\
         name = "cmp"
