@@ -12,7 +12,7 @@ from benchmarks import robust_study
 def test_robust_study_smoke(tmp_path):
     out = tmp_path / "robust.json"
     assert robust_study.main(["--trials", "2", "--flights", "3", "--steps", "6", "--hold", "10", "--no-other",
-                              "--arrival-hold", "8", "--quiet",
+                              "--arrival-hold", "4", "--quiet",
                               "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
     ident = doc["identification"]
@@ -42,7 +42,7 @@ def test_robust_study_smoke(tmp_path):
     assert sets["robust_violations_on_set"] == 0 and sets["robust_min_distance_on_set_m"] > 0
     assert all(not m["robust"]["violation"] for m in sets["members"])
     a = doc["arrival"]
-    assert a["hold_s"] == 8 and set(a) >= {"nominal", "robust", "arrival_cost_s"}
+    assert a["hold_s"] == 4 and set(a) >= {"nominal", "robust", "arrival_cost_s"}
     assert a["robust"]["min_distance_m"] > 0 and a["nominal"]["min_distance_m"] > 0
     assert (a["arrival_cost_s"] is None) == (a["nominal"]["arrival_s"] is None or a["robust"]["arrival_s"] is None)
 
