@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+
 import numpy as np
 
 from sysid.sim.flight import EPOCH_NS, Flight
@@ -33,7 +36,24 @@ def make_flight(rng, n=360, rate=120.0, gaps=((40, 44), (150, 151)), t_offset_ns
 def takes_off_and_lands(seed: int = 9) -> Flight:
     """A simulated step flight that takes off from the floor, steps 0.5 m and lands (its data show which
     axis is up), with 1 % occlusion dropouts: what the mocap-export tests write and read back."""
+    return shared_flight("paper-steps", seed, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0,
+                         landing_hold=4.0, dropout_probability=0.01, dropout_mean_gap=3.0)
+
+
+def shared_flight(scenario: str, seed: int, **overrides) -> Flight:
+    """``simulate_scenario(scenario, seed, **overrides)``, simulated once per test process and shared by every
+    test module that flies it; its arrays are read-only (a test that would change them in place fails, so no
+    test sees another's edits: change a copy, e.g. ``dataclasses.replace``)."""
+    return _simulated(scenario, int(seed), tuple(sorted(overrides.items())))
+
+
+@functools.lru_cache(maxsize=None)
+def _simulated(scenario: str, seed: int, overrides: tuple) -> Flight:
     from sysid.sim.scenarios import simulate_scenario
 
-    return simulate_scenario("paper-steps", seed, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0,
-                             landing_hold=4.0, dropout_probability=0.01, dropout_mean_gap=3.0)
+    flight = simulate_scenario(scenario, seed, **dict(overrides))
+    for f in dataclasses.fields(flight):
+        value = getattr(flight, f.name)
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+    return flight

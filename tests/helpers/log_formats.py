@@ -16,10 +16,10 @@ from sysid.data.ingest import ingest
 
 def short_step_flight():
     """A short identification flight of the simulator: take-off, one step per axis, landing."""
-    from sysid.sim.scenarios import simulate_scenario
+    from helpers.flights import shared_flight
 
-    return simulate_scenario("paper-steps", 7, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0, landing_hold=4.0,
-                             dropout_probability=0.01, dropout_mean_gap=3.0)
+    return shared_flight("paper-steps", 7, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0, landing_hold=4.0,
+                         dropout_probability=0.01, dropout_mean_gap=3.0)
 
 
 def one_line_exit_2(argv, capsys, out_dir=None) -> str:

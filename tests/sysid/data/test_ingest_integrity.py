@@ -23,13 +23,13 @@ import pytest
 from sysid.cli import main
 from sysid.data.dataset import Dataset
 from sysid.data.logs import motive
-from sysid.sim.scenarios import simulate_scenario
+from helpers.flights import shared_flight
 from sysid.data import writers
 
 
 @pytest.fixture(scope="module")
 def flight():
-    return simulate_scenario("paper-steps", 9, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0, landing_hold=4.0)
+    return shared_flight("paper-steps", 9, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0, landing_hold=4.0)
 
 
 @pytest.fixture(scope="module")

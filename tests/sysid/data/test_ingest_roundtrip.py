@@ -11,7 +11,7 @@ import pytest
 
 from sysid.data.ingest import ingest
 from sysid.data.logs import registry, rosmsg
-from sysid.sim.scenarios import simulate_scenario
+from helpers.log_formats import short_step_flight
 from sysid.data import writers
 
 NAMES = {
@@ -53,10 +53,7 @@ VARIANTS = (  # (name, format, file, writer options, ingest options): other mess
 
 @pytest.fixture(scope="module")
 def flight():
-    return simulate_scenario(
-        "paper-steps", 7, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0, landing_hold=4.0,
-        dropout_probability=0.01, dropout_mean_gap=3.0,
-    )
+    return short_step_flight()  # simulated once per process, shared with the log-format tests
 
 
 @pytest.fixture(scope="module")

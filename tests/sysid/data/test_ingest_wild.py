@@ -16,7 +16,7 @@ from sysid.cli import main
 from sysid.data.ingest import ingest
 from sysid.data.logs import motive, registry, rosbag1
 from sysid.data.logs.rosmsg import median_rate
-from sysid.sim.scenarios import simulate_scenario
+from helpers.flights import shared_flight
 from sysid.data import writers
 
 REAL_LOGS = Path(__file__).resolve().parents[3] / ".." / "shared" / "real-logs"
@@ -35,7 +35,7 @@ REAL = {  # entry of ../shared/real-logs: (format, what ingest must say)
 
 @pytest.fixture(scope="module")
 def flight():
-    return simulate_scenario("paper-steps", 9, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0, landing_hold=4.0)
+    return shared_flight("paper-steps", 9, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0, landing_hold=4.0)
 
 
 def _run(argv, capsys):

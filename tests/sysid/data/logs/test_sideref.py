@@ -15,14 +15,14 @@ import pytest
 from sysid.errors import LogFormatError
 from sysid.data.logs import csvlog, sideref
 from sysid.data.logs.types import ReferenceStream
-from sysid.sim.scenarios import simulate_scenario
+from helpers.flights import shared_flight
 from sysid.data import writers
 from sysid.data.writers import csvlog as csvlog_writer
 
 
 @pytest.fixture(scope="module")
 def flight():
-    return simulate_scenario("paper-steps", 9, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0, landing_hold=4.0)
+    return shared_flight("paper-steps", 9, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0, landing_hold=4.0)
 
 
 def _ref(flight, t_ns=None, position=None) -> ReferenceStream:

@@ -22,7 +22,7 @@ from sysid.data.dataset import Dataset
 from sysid.errors import InputError, LogFormatError, ParameterError
 from sysid.data.ingest import ingest
 from sysid.data.logs import registry, ulog
-from sysid.sim.scenarios import simulate_scenario
+from helpers.log_formats import short_step_flight
 from sysid.data import writers
 from sysid.data.writers import ulog as ulog_writer
 
@@ -40,8 +40,7 @@ def flight():
 @pytest.fixture(scope="module")
 def step_flight():
     """A short identification flight of the simulator: take-off, one step per axis, landing."""
-    return simulate_scenario("paper-steps", 7, amplitudes=(0.5,), holds=(3.0,), takeoff_hold=4.0, landing_hold=4.0,
-                             dropout_probability=0.01, dropout_mean_gap=3.0)
+    return short_step_flight()
 
 
 def _ok(flight):
