@@ -35,25 +35,38 @@ def _run(argv, capsys):
 
 @pytest.fixture(scope="module")
 def work(tmp_path_factory):
-    """A user's working tree: datasets, a model, a validation, certificates, a bundle, notes."""
-    import contextlib
-    import io
+    """A user's working tree: datasets, a model, a validation, certificates, a bundle, notes.
 
-    root = tmp_path_factory.mktemp("guard") / "lab" / "work"  # '..' is a directory of this test's own
-    root.mkdir(parents=True)
-    logs = [DATA / "flight-01.mcap", DATA / "flight-04.mcap"]
-    sink = io.StringIO()
-    with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
-        assert main(["ingest", *map(str, logs), "--out", str(root / "ds"), "-q"]) == 0
-        assert main(["identify", str(root / "ds/flight-01"), str(root / "ds/flight-04"),
-                     "--out", str(root / "model"), "-q"]) == 0
-        assert main(["validate", str(root / "model/model.json"), "--data", str(root / "ds/flight-01"),
-                     str(root / "ds/flight-04"), "--out", str(root / "validation"), *CHEAP_VALIDATE]) == 0
-        assert main(["synthesize", str(root / "model/model.json"), "--geofence", str(GEOFENCE),
-                     "--out", str(root / "certs")]) == 0
-        assert main(["bundle", "--model", str(root / "model/model.json"), "--certificates",
-                     str(root / "certs/certificates.json"), "--validation", str(root / "validation/metrics.json"),
-                     "--out", str(root / "bundle.json")]) == 0
+    The stages' outputs are made once per distinct code (helpers.build_cache) and copied here with
+    their records and modification times, as a user's copy of the tree would be."""
+    from helpers.build_cache import cached_build
+
+    def stages(lab):
+        import contextlib
+        import io
+
+        root = lab / "work"
+        root.mkdir()
+        sink = io.StringIO()
+        with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+            assert main(["ingest", str(DATA / "flight-01.mcap"), str(DATA / "flight-04.mcap"),
+                         "--out", str(root / "ds"), "-q"]) == 0
+            assert main(["identify", str(root / "ds/flight-01"), str(root / "ds/flight-04"),
+                         "--out", str(root / "model"), "-q"]) == 0
+            assert main(["validate", str(root / "model/model.json"), "--data", str(root / "ds/flight-01"),
+                         str(root / "ds/flight-04"), "--out", str(root / "validation"), *CHEAP_VALIDATE]) == 0
+            assert main(["synthesize", str(root / "model/model.json"), "--geofence", str(GEOFENCE),
+                         "--out", str(root / "certs")]) == 0
+            assert main(["bundle", "--model", str(root / "model/model.json"), "--certificates",
+                         str(root / "certs/certificates.json"), "--validation", str(root / "validation/metrics.json"),
+                         "--out", str(root / "bundle.json")]) == 0
+
+    cached = cached_build("out-guard-work", [(p.name, p) for p in (DATA / "flight-01.mcap", DATA / "flight-04.mcap",
+                                                                   GEOFENCE)], stages)
+    lab = tmp_path_factory.mktemp("guard") / "lab"  # '..' is a directory of this test's own
+    lab.mkdir()
+    root = lab / "work"
+    shutil.copytree(cached / "work", root)
     (root / "model" / "notes.txt").write_text("my notes on this model\n")
     (root / "notes.txt").write_text("lab notebook\n")
     (root / "unrelated").mkdir()
