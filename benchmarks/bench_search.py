@@ -8,7 +8,9 @@ delay, and ``order='auto'`` on a 1M-sample record.
 - order: bench_n4sid's record of the appendix model at 1,000,000 samples (120 Hz), the estimator's
   defaults (decoupled, horizon 0.5 s) with ``order='auto'``, against the order it chose given.
 
-Each run is its own process with ``SYSID_BLAS_THREADS=1`` (``--repeat``: the run with the least CPU
+Each run is its own process with ``SYSID_BLAS_THREADS=1``, the delay runs' whole identification inside
+that limit as the CLI runs it (not only the N4SID fits: the fill and fit loop around them spun a second
+BLAS thread, 2.9-5.2 s CPU for the same fit on a loaded machine) (``--repeat``: the run with the least CPU
 time of several is kept, every run listed); wall and CPU time, the child's peak
 resident memory (VmHWM, as bench_n4sid reads it) and the choices; the load average beside them (shared machine),
 and the code measured: the git revision and the files of the package that differ from it (a shared working tree).
@@ -48,10 +50,13 @@ def child(kind: str, data: Path, option: str) -> dict:
 
         from sysid.identification.identify import identify
 
+        from sysid.threads import blas_limit, configured
+
         datasets = pickle.loads(data.read_bytes())
         delay = option if option == "auto" else json.loads(option)
         c0, t0 = time.process_time(), time.perf_counter()
-        model = identify(datasets, holdout="last", inputs=("position", "velocity"), delay=delay, order="auto")
+        with blas_limit(configured() or None):  # as `sysid identify` runs: one thread outside N4SID too
+            model = identify(datasets, holdout="last", inputs=("position", "velocity"), delay=delay, order="auto")
         choice = {"delay": {a: d["samples"] for a, d in (model.delay or {}).items()} or {a: 0 for a in "xyz"},
                   "order": model.decisions["order"].get("per_axis"), "delay_mode": model.decisions["delay"]["mode"]}
     else:
