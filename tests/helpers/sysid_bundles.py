@@ -28,21 +28,39 @@ VARIANTS = {
 }
 
 
-@functools.lru_cache(maxsize=None)
-def _built() -> dict:
+def _build(tmp: Path) -> None:
+    """Write ``{name}.json``: each bundle document as sysid builds it (ingest, identify, certify, bundle)."""
+    import json
+
     import sysid
     from sysid.identification.model import load_model
 
-    out = {}
     paper = load_model(ROOT / "pipelines" / "models" / "paper-appendix.json")
-    out["paper"] = sysid.bundle(paper, sysid.certify(paper, FENCE))
+    docs = {"paper": sysid.bundle(paper, sysid.certify(paper, FENCE))}
     ds = sysid.ingest(ROOT / "data" / "flight-01.mcap")
     for name, options in VARIANTS.items():
         model = sysid.identify(ds, holdout="none", **options)
-        out[name] = sysid.bundle(model, sysid.certify(model, FENCE))
-    return out
+        docs[name] = sysid.bundle(model, sysid.certify(model, FENCE))
+    for name, doc in docs.items():
+        (tmp / f"{name}.json").write_text(json.dumps(doc, allow_nan=False))
+
+
+@functools.lru_cache(maxsize=None)
+def _built() -> dict:
+    """The documents, built once per distinct code and input (helpers.build_cache: keyed by every file
+    of sysid/ and erg/, the log, the model, the geofence and the variants) and read back from JSON."""
+    import json
+
+    from helpers.build_cache import cached_build
+
+    inputs = [("flight-01.mcap", ROOT / "data" / "flight-01.mcap"),
+              ("paper-appendix.json", ROOT / "pipelines" / "models" / "paper-appendix.json"),
+              ("paper-2.toml", FENCE), ("variants", repr(sorted(VARIANTS.items())).encode())]
+    entry = cached_build("sysid-bundles", inputs, _build)
+    return {name: json.loads((entry / f"{name}.json").read_text()) for name in ["paper", *VARIANTS]}
 
 
 def sysid_bundles() -> dict:
-    """``{name: bundle document}`` (fresh copies; built once per test process, about 10 s)."""
+    """``{name: bundle document}`` (fresh copies; built once per distinct code, 2.6 s of CPU, then read
+    from the build cache in 0.16 s)."""
     return copy.deepcopy(_built())
