@@ -19,11 +19,11 @@ def graded(tmp_path_factory):
     root = tmp_path_factory.mktemp("acceptance")
     assert main(["ingest", str(ROOT / "data" / "flight-04.mcap"), "--out", str(root / "ds"), "-q"]) == 0
     assert main(["synthesize", str(MODEL), "--geofence", str(FENCE), "--out", str(root / "certs")]) == 0
-    # the appendix model never saw this flight: all of it is evaluated
-    assert main(["validate", str(MODEL), "--data", str(root / "ds"), "--out", str(root / "strict"),
-                 "--min-fit", "99.99", "--format", "none"]) == 0
-    assert main(["validate", str(MODEL), "--data", str(root / "ds"), "--out", str(root / "lenient"),
-                 "--min-fit", "50", "--format", "none"]) == 0
+    # the appendix model never saw this flight: all of it is evaluated; the gate reads the fit, the
+    # thresholds and the verdict, not w (the disturbance LPs are tested in tests/sysid/validation/)
+    for name, min_fit in (("strict", "99.99"), ("lenient", "50")):
+        assert main(["validate", str(MODEL), "--data", str(root / "ds"), "--out", str(root / name),
+                     "--min-fit", min_fit, "--format", "none", "--no-disturbance-bound"]) == 0
     return root
 
 
