@@ -52,11 +52,16 @@ def dask_cluster():
     """One Dask LocalCluster of 2 worker processes (single-threaded BLAS, as the project's own) for
     every test that needs a cluster: starting one costs about 6 s of CPU (the workers import numpy,
     scipy and sysid), so the pipeline's dask executor (``--scheduler``), the fleet's merges and the
-    worker-kill tests share it.  Tests that kill a worker leave the nanny to restart it."""
+    worker-kill tests share it.  Tests that kill a worker leave the nanny to restart it.  Its workers
+    run without the statistical profiler, as the fleet stage's own cluster (sysid.fleet.stage.CLUSTER_CONFIG:
+    it samples the busy thread every 10 ms; no test reads a profile; a worker its nanny restarts after a
+    kill test runs with dask's default, the profiler on)."""
+    import dask
     from distributed import LocalCluster
 
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=40)
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=40)
     yield cluster
     cluster.close()
 
