@@ -57,20 +57,35 @@ def flight():
 
 
 @pytest.fixture(scope="module")
-def datasets(flight, tmp_path_factory):
+def written(flight, tmp_path_factory):
+    """The flight written in every format and variant, each ingested as soon as written (formats whose logs
+    share a stem share their side reference file's name): ({name: path}, {name: Dataset})."""
     d = tmp_path_factory.mktemp("roundtrip")
-    out = {}
+    paths, out = {}, {}
+
+    def one(name, fmt, path, write_options=None, read_options=None):
+        writers.write(fmt, flight, d / path, **(write_options or {}))
+        paths[name] = d / path
+        out[name] = ingest([d / path], **(read_options or {}))[0]
+
     for fmt, name in {**NAMES, **ROUNDED, **ONBOARD}.items():
-        writers.write(fmt, flight, d / name)
-        out[fmt] = ingest([d / name])[0]
-    writers.write("ulog", flight, d / "flight.ulg")  # float32, us: compared in tests/sysid/data/logs/test_ulog.py
-    out["ulog"] = ingest([d / "flight.ulg"])[0]
-    writers.write("motive-csv", flight, d / "flight_mm.csv", units="Millimeters")
-    out["motive-mm"] = ingest([d / "flight_mm.csv"])[0]
+        one(fmt, fmt, name)
+    one("ulog", "ulog", "flight.ulg")  # float32, us: compared in tests/sysid/data/logs/test_ulog.py
+    one("motive-mm", "motive-csv", "flight_mm.csv", {"units": "Millimeters"})
     for name, fmt, path, write_options, read_options in VARIANTS:
-        writers.write(fmt, flight, d / path, **write_options)
-        out[name] = ingest([d / path], **read_options)[0]
-    return out
+        one(name, fmt, path, write_options, read_options)
+    return paths, out
+
+
+@pytest.fixture(scope="module")
+def logs(written):
+    """{name: path} of every log written: the tests that ingest the MCAP again with other options read it."""
+    return written[0]
+
+
+@pytest.fixture(scope="module")
+def datasets(written):
+    return written[1]
 
 
 def _grid_ns(ds):
@@ -143,14 +158,13 @@ def test_same_flight_through_every_format_gives_the_same_dataset(datasets, fmt):
 
 
 @pytest.mark.parametrize("gap_max", [None, 0.05])
-def test_segments_trim_take_off_and_landing_and_never_cross_a_long_gap(datasets, flight, gap_max, tmp_path):
+def test_segments_trim_take_off_and_landing_and_never_cross_a_long_gap(datasets, logs, flight, gap_max):
     if gap_max is None:  # the default: occlusions of a few frames are bridged inside their segment
         ds = datasets["mcap"]
         assert ds.metadata["gaps"] and all(g["interpolated"] for g in ds.metadata["gaps"])
         assert any(ds.interpolated[s.start : s.stop].any() for s in ds.segments)
     else:  # a gap_max below the occlusions' length: they split the flight
-        writers.write("mcap", flight, tmp_path / "f.mcap")
-        ds = ingest([tmp_path / "f.mcap"], gap_max=gap_max)[0]
+        ds = ingest([logs["mcap"]], gap_max=gap_max)[0]
         assert [g for g in ds.metadata["gaps"] if not g["interpolated"]], "the flight should have a long occlusion"
     assert len(ds.segments) >= 1
     assert [s.name for s in ds.segments] == [f"seg{i}" for i in range(len(ds.segments))]
@@ -165,10 +179,9 @@ def test_segments_trim_take_off_and_landing_and_never_cross_a_long_gap(datasets,
         assert len(s) * ds.dt >= 3.0
 
 
-def test_velocity_against_simulator_truth_smoother_beats_filter(datasets, flight, tmp_path):
+def test_velocity_against_simulator_truth_smoother_beats_filter(datasets, logs, flight):
     smooth = datasets["mcap"]
-    writers.write("mcap", flight, tmp_path / "f.mcap")
-    filt = ingest([tmp_path / "f.mcap"], velocity="filter")[0]
+    filt = ingest([logs["mcap"]], velocity="filter")[0]
     n = smooth.t.size
     truth = flight.truth_velocity[:n]  # grid sample k ~ frame k (jitter 0.2 ms: ~0.2 mm/s at 1 m/s^2)
     sel = np.zeros(n, bool)
@@ -201,12 +214,11 @@ def test_variants_really_use_other_message_types_and_storages(datasets):
     assert "pose_frames" not in datasets["mcap"].metadata and "pose_field" not in datasets["mcap"].metadata
 
 
-def test_log_time_gives_the_same_dataset_shifted_by_the_transport_delay(datasets, flight, tmp_path):
+def test_log_time_gives_the_same_dataset_shifted_by_the_transport_delay(datasets, logs):
     from sysid.data.writers.mcap import TRANSPORT_DELAY_NS
 
-    writers.write("mcap", flight, tmp_path / "f.mcap")
     a = datasets["mcap"]
-    b = ingest([tmp_path / "f.mcap"], time_source="log")[0]
+    b = ingest([logs["mcap"]], time_source="log")[0]
     assert b.metadata["time_source"] == "log" and a.metadata["time_source"] == "header"
     assert b.metadata["t0_ns"] - a.metadata["t0_ns"] == TRANSPORT_DELAY_NS
     np.testing.assert_allclose(b.position, a.position, rtol=0, atol=1e-9)
