@@ -378,115 +378,86 @@ def make_stepper(params: QuadrotorParams, h: float, feedforward: bool = False):
     def qcmd(fx, fy, fz):
         """Attitude command of eq. (5), z down: (x, y, w); its z component is 0."""
         sxy = sqrt(fx * fx + fy * fy)
+        half = 0.5 * atan2(sxy, -fz)
         if sxy > 0.0:
-            half = 0.5 * atan2(sxy, -fz)
             k = sin(half) / sxy
             return fy * k, -fx * k, cos(half)
         if fz > 0.0:
             return 1.0, 0.0, 0.0
         return 0.0, 0.0, 1.0
 
-    def step(s, v, t, dt=h):
-        # One function, the derivative written once inside the loop over RK4's four stages: no
-        # call, tuple or list per stage.  Every float is computed in the order the textbook form
-        # k1..k4, s + dt/6 (k1 + 2 (k2 + k3) + k4) gives it, so the result is that form's bit for bit.
-        hh = 0.5 * dt
+    def deriv(s, v, t):
+        px, py, pz, vx, vy, vz, qx, qy, qz, qw = s
         if ff:
             rx, ry, rz, ux, uy, uz, bx, by, bz = v
-            gx, gy, gz = ka * bx, ka * by, ka * bz
+            fx = -kpx * (px - rx) - kdx * (vx - ux) + ka * bx
+            fy = -kpy * (py - ry) - kdy * (vy - uy) + ka * by
+            fz = -kpz * (pz - rz) - kdz * (vz - uz) + ka * bz - mg
         else:
             rx, ry, rz = v
+            fx = -kpx * (px - rx) - kdx * vx
+            fy = -kpy * (py - ry) - kdy * vy
+            fz = -kpz * (pz - rz) - kdz * vz - mg
+        T = sqrt(fx * fx + fy * fy + fz * fz)
+        if T < tmin:
+            T = tmin
+        elif T > tmax:
+            T = tmax
+        cx, cy, cw = qcmd(fx, fy, fz)
+        if ideal:
+            qx, qy, qz, qw = cx, cy, 0.0, cw
+            dqx = dqy = dqz = dqw = 0.0
+        else:
+            # error e = conj(q) * q_C  (q_C has zero z component)
+            ex = qw * cx - qz * cy - qx * cw
+            ey = qw * cy + qz * cx - qy * cw
+            ez = -qx * cy + qy * cx - qz * cw
+            ew = qw * cw + qx * cx + qy * cy
+            if ew < 0.0:
+                ex, ey, ez, ew = -ex, -ey, -ez, -ew
+            n = sqrt(ex * ex + ey * ey + ez * ez)
+            gain = (2.0 * atan2(n, ew) / n if n > 1e-12 else 2.0) * inv_tau
+            wbx, wby, wbz = ex * gain, ey * gain, ez * gain
+            # q_dot = 0.5 q * (w_body, 0)
+            dqx = 0.5 * (qw * wbx + qy * wbz - qz * wby)
+            dqy = 0.5 * (qw * wby + qz * wbx - qx * wbz)
+            dqz = 0.5 * (qw * wbz + qx * wby - qy * wbx)
+            dqw = -0.5 * (qx * wbx + qy * wby + qz * wbz)
+        # body thrust axis in the world: R(q) e3
+        nx = 2.0 * (qx * qz + qy * qw)
+        ny = 2.0 * (qy * qz - qx * qw)
+        nz = 1.0 - 2.0 * (qx * qx + qy * qy)
+        if const_dist:
+            dx, dy, dz = wx, wy, wz
+        else:
+            dx, dy, dz = (float(a) for a in dist(t))
+        ax = (-T * nx - drx * vx + dx) / m
+        ay = (-T * ny - dry * vy + dy) / m
+        az = (-T * nz - drz * vz + dz) / m + g
+        if pz >= 0.0 and vz >= 0.0 and az > 0.0:  # resting on the ground
+            az = 0.0
+        return (vx, vy, vz, ax, ay, az, dqx, dqy, dqz, dqw)
+
+    def step(s, v, t, dt=h):
+        hh = 0.5 * dt
         s0, s1, s2, s3, s4, s5, s6, s7, s8, s9 = s
-        px, py, pz, vx, vy, vz, qx, qy, qz, qw = s
-        ts = t
-        for stage in range(4):
-            if ff:
-                fx = -kpx * (px - rx) - kdx * (vx - ux) + gx
-                fy = -kpy * (py - ry) - kdy * (vy - uy) + gy
-                fz = -kpz * (pz - rz) - kdz * (vz - uz) + gz - mg
-            else:
-                fx = -kpx * (px - rx) - kdx * vx
-                fy = -kpy * (py - ry) - kdy * vy
-                fz = -kpz * (pz - rz) - kdz * vz - mg
-            fxy = fx * fx + fy * fy
-            T = sqrt(fxy + fz * fz)
-            if T < tmin:
-                T = tmin
-            elif T > tmax:
-                T = tmax
-            # attitude command of eq. (5), z down (its z component is 0)
-            sxy = sqrt(fxy)
-            if sxy > 0.0:
-                half = 0.5 * atan2(sxy, -fz)
-                k = sin(half) / sxy
-                cx, cy, cw = fy * k, -fx * k, cos(half)
-            elif fz > 0.0:
-                cx, cy, cw = 1.0, 0.0, 0.0
-            else:
-                cx, cy, cw = 0.0, 0.0, 1.0
-            if ideal:
-                qx, qy, qz, qw = cx, cy, 0.0, cw
-                dqx = dqy = dqz = dqw = 0.0
-            else:
-                # error e = conj(q) * q_C  (q_C has zero z component)
-                ex = qw * cx - qz * cy - qx * cw
-                ey = qw * cy + qz * cx - qy * cw
-                ez = -qx * cy + qy * cx - qz * cw
-                ew = qw * cw + qx * cx + qy * cy
-                if ew < 0.0:
-                    ex, ey, ez, ew = -ex, -ey, -ez, -ew
-                n = sqrt(ex * ex + ey * ey + ez * ez)
-                gain = (2.0 * atan2(n, ew) / n if n > 1e-12 else 2.0) * inv_tau
-                wbx, wby, wbz = ex * gain, ey * gain, ez * gain
-                # q_dot = 0.5 q * (w_body, 0)
-                dqx = 0.5 * (qw * wbx + qy * wbz - qz * wby)
-                dqy = 0.5 * (qw * wby + qz * wbx - qx * wbz)
-                dqz = 0.5 * (qw * wbz + qx * wby - qy * wbx)
-                dqw = -0.5 * (qx * wbx + qy * wby + qz * wbz)
-            # body thrust axis in the world: R(q) e3
-            nx = 2.0 * (qx * qz + qy * qw)
-            ny = 2.0 * (qy * qz - qx * qw)
-            nz = 1.0 - 2.0 * (qx * qx + qy * qy)
-            if const_dist:
-                dx, dy, dz = wx, wy, wz
-            else:
-                dx, dy, dz = (float(a) for a in dist(ts))
-            ax = (-T * nx - drx * vx + dx) / m
-            ay = (-T * ny - dry * vy + dy) / m
-            az = (-T * nz - drz * vz + dz) / m + g
-            if pz >= 0.0 and vz >= 0.0 and az > 0.0:  # resting on the ground
-                az = 0.0
-            # the stage's derivative is (vx, vy, vz, ax, ay, az, dqx, dqy, dqz, dqw)
-            if stage == 0:
-                a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = vx, vy, vz, ax, ay, az, dqx, dqy, dqz, dqw
-                w = hh
-                ts = t + hh
-            elif stage == 1:
-                b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = vx, vy, vz, ax, ay, az, dqx, dqy, dqz, dqw
-            elif stage == 2:
-                # k1 + 2 (k2 + k3), k4 added last
-                a0 = a0 + 2.0 * (b0 + vx)
-                a1 = a1 + 2.0 * (b1 + vy)
-                a2 = a2 + 2.0 * (b2 + vz)
-                a3 = a3 + 2.0 * (b3 + ax)
-                a4 = a4 + 2.0 * (b4 + ay)
-                a5 = a5 + 2.0 * (b5 + az)
-                a6 = a6 + 2.0 * (b6 + dqx)
-                a7 = a7 + 2.0 * (b7 + dqy)
-                a8 = a8 + 2.0 * (b8 + dqz)
-                a9 = a9 + 2.0 * (b9 + dqw)
-                w = dt
-                ts = t + dt
-            else:
-                break
-            px, py, pz = s0 + w * vx, s1 + w * vy, s2 + w * vz
-            vx, vy, vz = s3 + w * ax, s4 + w * ay, s5 + w * az
-            qx, qy, qz, qw = s6 + w * dqx, s7 + w * dqy, s8 + w * dqz, s9 + w * dqw
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = deriv(s, v, t)
+        b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = deriv(
+            (s0 + hh * a0, s1 + hh * a1, s2 + hh * a2, s3 + hh * a3, s4 + hh * a4,
+             s5 + hh * a5, s6 + hh * a6, s7 + hh * a7, s8 + hh * a8, s9 + hh * a9), v, t + hh)
+        c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = deriv(
+            (s0 + hh * b0, s1 + hh * b1, s2 + hh * b2, s3 + hh * b3, s4 + hh * b4,
+             s5 + hh * b5, s6 + hh * b6, s7 + hh * b7, s8 + hh * b8, s9 + hh * b9), v, t + hh)
+        d0, d1, d2, d3, d4, d5, d6, d7, d8, d9 = deriv(
+            (s0 + dt * c0, s1 + dt * c1, s2 + dt * c2, s3 + dt * c3, s4 + dt * c4,
+             s5 + dt * c5, s6 + dt * c6, s7 + dt * c7, s8 + dt * c8, s9 + dt * c9), v, t + dt)
         c = dt / 6.0
         out = [
-            s0 + c * (a0 + vx), s1 + c * (a1 + vy), s2 + c * (a2 + vz),
-            s3 + c * (a3 + ax), s4 + c * (a4 + ay), s5 + c * (a5 + az),
-            s6 + c * (a6 + dqx), s7 + c * (a7 + dqy), s8 + c * (a8 + dqz), s9 + c * (a9 + dqw),
+            s0 + c * (a0 + 2.0 * (b0 + c0) + d0), s1 + c * (a1 + 2.0 * (b1 + c1) + d1),
+            s2 + c * (a2 + 2.0 * (b2 + c2) + d2), s3 + c * (a3 + 2.0 * (b3 + c3) + d3),
+            s4 + c * (a4 + 2.0 * (b4 + c4) + d4), s5 + c * (a5 + 2.0 * (b5 + c5) + d5),
+            s6 + c * (a6 + 2.0 * (b6 + c6) + d6), s7 + c * (a7 + 2.0 * (b7 + c7) + d7),
+            s8 + c * (a8 + 2.0 * (b8 + c8) + d8), s9 + c * (a9 + 2.0 * (b9 + c9) + d9),
         ]
         if out[2] > 0.0:
             out[2] = 0.0
