@@ -71,6 +71,7 @@ class _Model:
         one._recovery = {}
         one._off_steady = _Step(one.Pf, None, None, True)
         one._starts = {}
+        one._kept = 0  # steps this model's cache holds
         return one
 
     def _steady_state(self, P) -> None:
@@ -91,6 +92,7 @@ class _Model:
         self._recovery: dict[int, tuple | None] = {}
         self._off_steady = _Step(self.Pf, None, None, True)  # root: the steady state itself
         self._starts: dict[bytes, _Step] = {}  # roots: the initial covariances
+        self._kept = 0  # steps this model's cache holds (at most _STEPS_MAX)
 
     def smoother_gain(self, Pf) -> np.ndarray:
         """RTS gain (3, 2, 2) after a filtered covariance ``Pf`` (3, 2, 2)."""
@@ -129,9 +131,9 @@ class _Model:
         root = self._starts.get(key)
         if root is None:
             root = _Step(P0, None, None, False)
-            if _Step.count < _STEPS_MAX:
+            if self._kept < _STEPS_MAX:
                 self._starts[key] = root
-                _Step.count += 1
+                self._kept += 1
         return root
 
     def off_steady_step(self, before: "_Step", seen: np.ndarray) -> "_Step":
@@ -148,9 +150,9 @@ class _Model:
             _, P = update(np.zeros((d, 2)), P, np.where(seen, 0.0, np.nan), self.R)
             steady = self.steady(P)
             step = _Step(P, gain, None if steady else self.smoother_gain(P), steady)
-            if _Step.count < _STEPS_MAX:
+            if self._kept < _STEPS_MAX:
                 before.next[key] = step
-                _Step.count += 1
+                self._kept += 1
         return step
 
 
@@ -160,17 +162,19 @@ class _Step:
     gain (d, 2, 2) (None once steady again), and the steps after it by which axes they measure."""
 
     __slots__ = ("P", "gain", "C", "steady", "next")
-    count = 0  # steps held by every model's cache
 
     def __init__(self, P, gain, C, steady):
         self.P, self.gain, self.C, self.steady, self.next = P, gain, C, steady, {}
 
 
-_STEPS_MAX = 1 << 14
-"""Most off-steady steps the process caches (about 800 bytes each, 13 MB in all); later ones are computed, not kept."""
+_STEPS_MAX = 1 << 12
+"""Most off-steady steps one axis model caches (about 800 bytes each, 3.3 MB); later ones are computed, not
+kept.  The budget is the model's own, so it is freed with the model: a count shared by every model of the
+process once filled up for good in a long-lived process and cached nothing after (caching affects the
+time only, never the values).  With :func:`_cached_axes`'s 4 grids of 3 axes, at most 39 MB."""
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=4)
 def _cached_axes(dt: float, R: tuple, Q: tuple) -> tuple[_Model, ...]:
     model = _Model(dt, np.array(R), np.array(Q))
     return tuple(model.axis(a) for a in range(3))

@@ -151,6 +151,27 @@ def test_cached_paths_give_the_fresh_estimate_bit_for_bit(truth, rng, monkeypatc
     velocity._cached_axes.cache_clear()
 
 
+def test_a_full_cache_is_freed_with_its_model(truth, rng, monkeypatch):
+    """The off-steady cache's budget belongs to each model: once one grid's models have filled theirs,
+    the models of a new grid (or of the same grid after the cache is cleared) still keep their steps.
+    (With one count for the whole process, a long-lived process once full cached nothing after.)"""
+    import sysid.data.velocity as velocity
+
+    y = truth["position"][:1500] + 1e-3 * rng.standard_normal((1500, 3))
+    y[rng.random(1500) < 0.02] = np.nan
+    monkeypatch.setattr(velocity, "_STEPS_MAX", 3)
+    velocity._cached_axes.cache_clear()
+    estimate_velocity(y, DT)
+    full = velocity._cached_axes(DT, (1e-6,) * 3, (0.01,) * 3)
+    assert [one._kept for one in full] == [3, 3, 3]  # every axis filled its budget
+    estimate_velocity(y, DT, R=2e-6)  # another grid's models: their own budget
+    assert all(one._kept == 3 for one in velocity._cached_axes(DT, (2e-6,) * 3, (0.01,) * 3))
+    velocity._cached_axes.cache_clear()
+    estimate_velocity(y, DT)
+    assert [one._kept for one in velocity._cached_axes(DT, (1e-6,) * 3, (0.01,) * 3)] == [3, 3, 3]  # kept again
+    velocity._cached_axes.cache_clear()
+
+
 @pytest.mark.parametrize("m", [1, 2, 3, 70])
 @pytest.mark.parametrize("gain", ["filter", "smoother"])
 def test_bulk_recursion_equals_the_state_space_loop_also_in_place(m, gain, rng, monkeypatch):
