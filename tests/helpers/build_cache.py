@@ -12,7 +12,6 @@ same key wait for one build; the newest three entries of a name are kept, older 
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import hashlib
 import inspect
@@ -22,6 +21,8 @@ import sys
 import tempfile
 from importlib import metadata
 from pathlib import Path
+
+from .locks import locked
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("sysid", "erg")
@@ -74,7 +75,7 @@ def cached_build(name: str, inputs, build) -> Path:
     entry = cache_dir() / f"{name}-{h.hexdigest()[:20]}"
     done = entry / ".complete"
     if not done.exists():
-        with _locked(entry.parent / f".{entry.name}.lock"):  # the other workers wait, then reuse it
+        with locked(entry.parent / f".{entry.name}.lock"):  # the other workers wait, then reuse it
             if not done.exists():
                 _build_into(entry, build)
                 _prune(name, keep=entry)
@@ -92,23 +93,6 @@ def _prune(name: str, keep: Path) -> None:
                      key=lambda p: (p / ".complete").stat().st_mtime, reverse=True)
     for old in entries[KEEP - 1:]:
         shutil.rmtree(old, ignore_errors=True)
-
-
-@contextlib.contextmanager
-def _locked(path: Path):
-    """An exclusive advisory lock on ``path`` (``fcntl.flock``; where there is none, no lock: the
-    atomic rename of :func:`_build_into` alone keeps the cache whole)."""
-    try:
-        import fcntl
-    except ImportError:  # not POSIX
-        yield
-        return
-    with open(path, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def _build_into(entry: Path, build) -> None:

@@ -20,7 +20,6 @@ as ``tests.helpers.erg_c`` by the benchmarks, so its own imports within ``tests/
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import dataclasses
 import functools
@@ -41,6 +40,7 @@ from erg.margins import Margins
 from sysid.deploy.inprocess import certified_bundle, with_geofence
 from sysid.deploy.export_c import input_delay, moving_constant, observer_basis
 
+from .locks import locked
 from .paper import PAPER_A, PAPER_B, PAPER_C, PAPER_D  # the seed paper's appendix model
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -135,27 +135,10 @@ def compile_c(sources, flags=(), *, output: str = "program", libs=("-lm",), cc: 
     entry = cache_dir(workdir) / f"{output}-{h.hexdigest()[:20]}"
     out = entry / name
     if not out.exists():
-        with _locked(entry.parent / f".{entry.name}.lock"):  # the other workers wait, then reuse it
+        with locked(entry.parent / f".{entry.name}.lock"):  # the other workers wait, then reuse it
             if not out.exists():
                 _compile_into(entry, name, [cc, *args, *map(str, sources)], libs, sources)
     return out
-
-
-@contextlib.contextmanager
-def _locked(path: Path):
-    """An exclusive advisory lock on ``path`` (``fcntl.flock``; where there is none, no lock: the
-    atomic rename of :func:`_compile_into` alone keeps the cache whole)."""
-    try:
-        import fcntl
-    except ImportError:  # not POSIX
-        yield
-        return
-    with open(path, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def _compile_into(entry: Path, name: str, command, libs, sources) -> None:

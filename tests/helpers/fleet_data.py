@@ -12,10 +12,11 @@ wait and then read it.  Nothing outlives the run's temporary directory.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shutil
 from pathlib import Path
+
+from .locks import locked
 
 FLEET = {"vehicles": 4, "flights": 3, "steps": 3}
 """The shared fleet: the smallest with an outlier among enough vehicles (fleet statistics), and three
@@ -29,19 +30,6 @@ def shared_dir(tmp_path_factory) -> Path:
     return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
 
 
-@contextlib.contextmanager
-def _locked(path: Path):
-    """An exclusive advisory lock on ``path`` (``fcntl.flock``)."""
-    import fcntl
-
-    with open(path, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
 def once(tmp_path_factory, name: str, build) -> Path:
     """``shared_dir/name``, made by ``build(directory)`` the first time any worker of the run asks.
 
@@ -51,7 +39,7 @@ def once(tmp_path_factory, name: str, build) -> Path:
     entry = shared_dir(tmp_path_factory) / name
     done = entry.parent / f".{name}.complete"
     if not done.exists():
-        with _locked(entry.parent / f".{name}.lock"):
+        with locked(entry.parent / f".{name}.lock"):
             if not done.exists():
                 if entry.exists():
                     shutil.rmtree(entry)
