@@ -238,10 +238,10 @@ def _sdp(A, G, options) -> np.ndarray:
     raise InfeasibleSynthesis(f"{options.objective} synthesis failed ({'; '.join(errors)})")
 
 
-def _solve(A, Ahat, G, options, errors: list[str], label: str, *, Ghat=None, back=None,
-           solver: str | None = None) -> np.ndarray:
-    """The SDP on ``(Ahat, Ghat)`` with ``solver`` alone (default ``options.solver``, then SCS); its P
-    taken back to A's basis (``P = D P' D``, ``D = diag(back)``) and polished against ``(A, G)``."""
+def _solve(A, Ahat, G, options, errors: list[str], label: str, *, solver: str, Ghat=None,
+           back=None) -> np.ndarray:
+    """The SDP on ``(Ahat, Ghat)`` with ``solver`` alone (:func:`_sdp` tries the next); its P taken
+    back to A's basis (``P = D P' D``, ``D = diag(back)``) and polished against ``(A, G)``."""
     import cvxpy as cp
 
     Ghat = G if Ghat is None else Ghat
@@ -255,7 +255,7 @@ def _solve(A, Ahat, G, options, errors: list[str], label: str, *, Ghat=None, bac
         Q = X
         cons = [Ahat @ Q + Q @ Ahat.T << 0, Ghat @ Q @ Ghat.T << np.eye(k), Q << np.eye(n) / options.eps_value]
         problem = cp.Problem(cp.Maximize(cp.log_det(Q)), cons)
-    for solver in solved(problem, solver or options.solver, errors, label, then=() if solver else ("SCS",)):
+    for solver in solved(problem, solver, errors, label, then=()):
         value = None
         if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and X.value is not None:
             value = _to_P(X.value, options.objective)

@@ -68,10 +68,7 @@ class _Model:
         one.F, one.Qd, one.R = self.F, self.Qd[a : a + 1], self.R[a : a + 1]
         for name in ("Pf", "Pp", "K", "C", "A", "D"):
             setattr(one, name, getattr(self, name)[a : a + 1])
-        one._recovery = {}
-        one._off_steady = _Step(one.Pf, None, None, True)
-        one._starts = {}
-        one._kept = 0  # steps this model's cache holds
+        one._empty_caches()
         return one
 
     def _steady_state(self, P) -> None:
@@ -89,6 +86,10 @@ class _Model:
         H = np.array([[1.0, 0.0]])
         self.A = (np.eye(2) - self.K[:, :, None] * H) @ self.F  # x_k = A x_{k-1} + K y_k
         self.D = np.eye(2) - self.C @ self.F  # xs_k = C xs_{k+1} + D xf_k
+        self._empty_caches()
+
+    def _empty_caches(self) -> None:
+        """The model's caches, empty: recovery gains per gap length, and the off-steady steps."""
         self._recovery: dict[int, tuple | None] = {}
         self._off_steady = _Step(self.Pf, None, None, True)  # root: the steady state itself
         self._starts: dict[bytes, _Step] = {}  # roots: the initial covariances
