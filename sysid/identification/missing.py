@@ -417,14 +417,7 @@ def fit_with_missing(segments, n4sid_options: dict | None = None, *, tolerance: 
     masks = [measured_mask(s.measured, np.shape(s.y)[0], s.name) for s in segments]
     fills = [interpolate_missing(s.y, mk) for s, mk in zip(segments, masks)]
     scored = [dataclasses.replace(s, measured=mk) for s, mk in zip(segments, masks)]
-    stretches = complete_stretches(segments, _first_stretch(segments, options))
-    first, first_failure = None, None
-    if stretches:
-        try:
-            first = N4SID(**options).fit(stretches, progress=progress)
-        except (IdentificationError, np.linalg.LinAlgError, ValueError) as exc:
-            first_failure = getattr(exc, "problem", str(exc))
-
+    stretches, first, first_failure = _first_model(segments, options, progress)
     searched = options.get("delay", N4SID().delay) == "auto"
     held = {}  # with delay='auto': the first fit on whole segments, whose delay the later refits are given
 
@@ -460,12 +453,9 @@ def fit_with_missing(segments, n4sid_options: dict | None = None, *, tolerance: 
     est, kept = _best(whole, segments, scored, refit)
     if held and est.model_ is not held["model"]:
         est = _as_searched(est, held["model"], held["iteration"], options["delay"])
-    n_missing = sum(int((~mk).sum()) for mk in masks)
     decisions = {
         "method": METHOD,
-        "segments": {s.name: int((~mk).sum()) for s, mk in zip(segments, masks) if (~mk).any()},
-        "n_unmeasured": n_missing,
-        "missing_fraction": n_missing / max(1, sum(mk.size for mk in masks)),
+        **_missing_counts(segments, masks),
         "first_model": ({"fitted_on": "complete stretches", "stretches": len(stretches),
                          "min_stretch_s": _first_stretch(segments, options) * segments[0].dt}
                         if first is not None else
@@ -488,6 +478,28 @@ def fit_with_missing(segments, n4sid_options: dict | None = None, *, tolerance: 
     return est, decisions
 
 
+def _first_model(segments, options: dict, progress=None):
+    """``(stretches, first model or None, why it failed or None)``: N4SID on the complete stretches
+    (:func:`complete_stretches`, at least :func:`_first_stretch` samples each)."""
+    from sysid.identification.n4sid import N4SID
+
+    stretches = complete_stretches(segments, _first_stretch(segments, options))
+    if not stretches:
+        return stretches, None, None
+    try:
+        return stretches, N4SID(**options).fit(stretches, progress=progress), None
+    except (IdentificationError, np.linalg.LinAlgError, ValueError) as exc:
+        return stretches, None, getattr(exc, "problem", str(exc))
+
+
+def _missing_counts(segments, masks) -> dict:
+    """The unmeasured samples: per segment that has any (``segments``), in all (``n_unmeasured``) and
+    as a fraction of every sample (``missing_fraction``)."""
+    n_missing = sum(int((~mk).sum()) for mk in masks)
+    return {"segments": {s.name: int((~mk).sum()) for s, mk in zip(segments, masks) if (~mk).any()},
+            "n_unmeasured": n_missing, "missing_fraction": n_missing / max(1, sum(mk.size for mk in masks))}
+
+
 def _as_option(delay: dict):
     """The per-axis delay ``delay`` (``N4SID.delay_``) as the ``delay`` option: one integer when the
     axes share it, else the per-axis dict (which names x, y and z); None when it cannot be given
@@ -500,9 +512,9 @@ def _as_option(delay: dict):
 
 def _as_searched(est, searched, iteration: int, asked):
     """``est``, a refit given the delay held from the search of fit ``iteration`` (whose model is
-    ``searched``), with its model's records saying so: the delay decisions (the model's, and each
-    axis's the search's own, candidates and all) name the iteration searched on, and the
-    parameters the delay asked for (``asked``), not the one given to the refit."""
+    ``searched``), with its model's records saying so (:meth:`N4SID.set_records`): the delay
+    decisions (the model's, and each axis's the search's own, candidates and all) name the iteration
+    searched on, and the parameters the delay asked for (``asked``), not the one given to the refit."""
     model = est.model_
     decisions = {**model.decisions,
                  "delay": {**model.decisions["delay"], "mode": "auto", "searched_on_iteration": iteration}}
@@ -510,9 +522,7 @@ def _as_searched(est, searched, iteration: int, asked):
         decisions["per_axis"] = {
             a: {**d, "delay": {**searched.decisions["per_axis"][a]["delay"], "searched_on_iteration": iteration}}
             for a, d in model.decisions["per_axis"].items()}
-    provenance = {**model.provenance, "parameters": {**model.provenance["parameters"], "delay": asked}}
-    est._model_ = dataclasses.replace(model, decisions=decisions, provenance=provenance)  # the estimator's result
-    return est
+    return est.set_records(decisions=decisions, parameters={"delay": asked})
 
 
 def _best(whole, segments, scored, refit):

@@ -29,7 +29,7 @@ from __future__ import annotations
 import functools
 import inspect
 import numbers
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -868,6 +868,41 @@ class N4SID:
         trial._validate()
         for k, v in params.items():
             setattr(self, k, v)
+        return self
+
+    def set_records(self, *, decisions: dict | None = None, parameters: dict | None = None) -> "N4SID":
+        """Replace what the fitted model records about how it was made, keeping all it learned.
+
+        For a procedure that fits through this estimator in several steps and answers for the
+        whole: :func:`sysid.identification.missing.fit_with_missing` refits with the delay an
+        earlier fit searched given, and the model it returns says that the delay was searched
+        (``decisions['delay']``) and that the parameters asked for ``delay='auto'``.
+
+        Parameters
+        ----------
+        decisions : dict, optional, the model's ``decisions`` in whole (None: kept)
+        parameters : dict, optional, options whose recorded values (``provenance['parameters']``)
+            are replaced
+
+        Returns
+        -------
+        self, its ``model_`` the fitted model with those records: its matrices, order, delay and
+        every other learned attribute unchanged
+
+        Raises
+        ------
+        AttributeError
+            Before ``fit``.
+        sysid.errors.ParameterError
+            ``parameters`` names no option of :class:`N4SID`.
+        """
+        model = self.model_
+        unknown = sorted(set(parameters or {}) - set(self._param_names()))
+        if unknown:
+            raise ParameterError(unknown[0], f"not an option of N4SID: {', '.join(unknown)}")
+        provenance = {**model.provenance, "parameters": {**model.provenance["parameters"], **(parameters or {})}}
+        self._model_ = replace(model, decisions=model.decisions if decisions is None else decisions,
+                              provenance=provenance)
         return self
 
     def __repr__(self) -> str:

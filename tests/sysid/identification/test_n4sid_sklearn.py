@@ -80,6 +80,27 @@ def test_sklearn_clone_copies_params_not_the_fit():
     np.testing.assert_allclose(_eig(twin.fit(u, y, dt=DT)), _eig(est), rtol=1e-12, atol=0)
 
 
+def test_set_records_replaces_what_the_model_says_and_nothing_it_learned():
+    with pytest.raises(AttributeError, match="fit"):
+        N4SID().set_records(decisions={})
+    u, y = _segment(5, 800)
+    est = N4SID(order=6, horizon=15).fit(u, y, dt=DT)
+    before, A = est.model_, est.A_
+    decisions = {**before.decisions, "delay": {**before.decisions["delay"], "mode": "auto", "note": "elsewhere"}}
+    assert est.set_records(decisions=decisions, parameters={"delay": "auto"}) is est
+    after = est.model_
+    assert after.decisions == decisions and after.provenance["parameters"]["delay"] == "auto"
+    assert before.provenance["parameters"]["delay"] == 0  # the fitted model itself is a value: not changed
+    assert {k: v for k, v in after.provenance["parameters"].items() if k != "delay"} == \
+        {k: v for k, v in before.provenance["parameters"].items() if k != "delay"}
+    for k in "ABCD":
+        assert getattr(after.discrete, k) is getattr(before.discrete, k)
+    assert after.order == before.order and est.A_ is A
+    with pytest.raises(ParameterError, match="^colour: not an option"):
+        est.set_records(parameters={"colour": "red"})
+    assert est.model_ is after  # a refused call changes nothing
+
+
 def test_fit_on_arrays_equals_fit_on_iodata():
     segs = [_segment(2), _segment(3)]
     a = N4SID(order=6, horizon=15).fit([u for u, _ in segs], [y for _, y in segs], dt=DT)
