@@ -22,6 +22,8 @@ DIFFERENT = {
     "workers": "run: processes of the LocalCluster that runs stale stages (default 2, executor 'dask'); fleet: "
                "processes for a fleet's merges (default 0: in this process)",
     "scheduler": "run: the Dask cluster that runs stale stages; fleet: the one that runs a fleet's merges",
+    "duration": "design: each flight's excitation [s] (5 s to 1 h, default 30); simulate: the whole flight's "
+                "length [s] (default the scenario's own)",
 }
 """Names that two classes use for different things (each declared once in its class)."""
 
