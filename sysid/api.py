@@ -273,8 +273,8 @@ def scenario(bundle, scenario="requests", out=None, **options):
 def simulate(out, **options):
     """Fly a named scenario on the simulator and write it as a log at ``out``: ``sysid simulate``.
 
-    ``options``: :class:`sysid.sim.stage.SimulateOptions` (``scenario``, ``seed``, ``format``,
-    ``truth``, ``force``).  Returns the :class:`sysid.sim.flight.Flight` (its ground truth included).
+    ``options``: :class:`sysid.sim.stage.SimulateOptions` (``scenario``, ``seed``, ``duration``,
+    ``format``, ``truth``, ``force``).  Returns the :class:`sysid.sim.flight.Flight` (its ground truth included).
     """
     from sysid.sim.stage import SimulateOptions, run
 

@@ -23,7 +23,7 @@ import numpy as np
 from sysid.data import writers
 from sysid.data.logs import registry
 from sysid.errors import InputError, opt
-from sysid.options import Options, boolean, integer, option, optional
+from sysid.options import Options, boolean, integer, number, option, optional
 from sysid.ownership import record_file
 from sysid.sim.scenarios import SCENARIOS
 
@@ -52,6 +52,9 @@ class SimulateOptions(Options):
     seed: int = option(0, "random seed (mocap noise, random programs)", convert=integer(), metavar="N")
     scenario: str = option("paper-steps", f"what to fly: {', '.join(sorted(SCENARIOS))}", convert=_scenario,
                            metavar="NAME")
+    duration: float | None = option(None, "flight length [s] (default: the scenario's own; a shorter flight ends "
+                                          "early, a longer one holds the last setpoint)",
+                                    convert=optional(number(0.0, strict_min=True)), metavar="S")
     truth: str | None = option(None, "also write the ground truth arrays to this .npz file",
                                convert=optional(str), metavar="NPZ", kind="path")
     force: bool = option(False, "overwrite an existing output that sysid wrote, unchanged since (never another "
@@ -69,7 +72,8 @@ def run(out, options: SimulateOptions | None = None):
         raise InputError(str(out), f"cannot tell the format from the suffix; pass {opt('format', '|'.join(registry.FORMATS))}")
     truth = Path(options.truth) if options.truth else None
     check_targets(out, fmt, truth, force=options.force)
-    flight = simulate_scenario(options.scenario, seed=options.seed)
+    length = {} if options.duration is None else {"duration": options.duration}
+    flight = simulate_scenario(options.scenario, seed=options.seed, **length)
     writers.write(fmt, flight, out)
     for path in log_files(out, fmt):
         record_file(path)  # sysid's own: force may recompute it

@@ -1,4 +1,7 @@
-"""`sysid simulate`: every format, reproducible bit for bit, seeds matter, no clobbering."""
+"""`sysid simulate`: every format, reproducible bit for bit, seeds matter, no clobbering.
+
+The flights are 2 s of the hover scenario (``--duration``): every property here holds from the first
+frame, and a 30 s hover costs 15 times the CPU for nothing more (issue 27 item 5)."""
 
 from __future__ import annotations
 
@@ -15,6 +18,8 @@ from sysid.data.logs import registry
 SUFFIX = {"mcap": ".mcap", "mcap-json": ".mcap", "bag1": ".bag", "bag2": "", "motive-csv": ".csv", "csv": ".csv",
           "ulog": ".ulg", "tum": ".txt", "qualisys-tsv": ".tsv", "vicon-csv": ".csv", "dataflash": ".bin",
           "cf-usd": "", "c3d": ".c3d"}
+HOVER = ["--scenario", "hover", "--duration", "2"]
+"""A short hover flight: what every command here flies."""
 
 
 def digest(path: Path) -> str:
@@ -33,7 +38,7 @@ def hover():
     """The hover flight simulated once per seed, by the function ``sysid simulate`` calls: {seed: Flight}."""
     from sysid.sim.scenarios import simulate_scenario
 
-    return {seed: simulate_scenario("hover", seed=seed) for seed in (5, 6)}
+    return {seed: simulate_scenario("hover", seed=seed, duration=2.0) for seed in (5, 6)}
 
 
 @pytest.mark.parametrize("fmt", sorted(registry.FORMATS))
@@ -49,8 +54,7 @@ def test_same_seed_same_bytes_other_seed_differs(tmp_path, fmt, hover, capsys):
         if fmt == "bag2":
             path = tmp_path / tag / "flight"
         if tag == "a":
-            assert main(["simulate", "--out", str(path), "--format", fmt, "--seed", str(seed),
-                         "--scenario", "hover"]) == 0
+            assert main(["simulate", "--out", str(path), "--format", fmt, "--seed", str(seed), *HOVER]) == 0
         else:
             writers.write(fmt, hover[seed], path)
         out[tag] = (path, digest(path))
@@ -63,7 +67,7 @@ def test_same_seed_same_bytes_other_seed_differs(tmp_path, fmt, hover, capsys):
 def test_existing_output_is_not_overwritten(tmp_path, capsys):
     path = tmp_path / "mine.csv"
     path.write_text("precious")
-    assert main(["simulate", "--out", str(path), "--scenario", "hover"]) == 2
+    assert main(["simulate", "--out", str(path), *HOVER]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(path) in err[0] and "--force" in err[0]
     assert path.read_text() == "precious"
@@ -71,11 +75,25 @@ def test_existing_output_is_not_overwritten(tmp_path, capsys):
 
 def test_truth_file_holds_the_noise_free_state(tmp_path):
     log, truth = tmp_path / "f.csv", tmp_path / "truth.npz"
-    assert main(["simulate", "--out", str(log), "--scenario", "hover", "--truth", str(truth)]) == 0
+    assert main(["simulate", "--out", str(log), *HOVER, "--truth", str(truth)]) == 0
     with np.load(truth) as t:
         measured = registry.module("csv").read(log).pose.position
         err = measured - t["position"][: measured.shape[0]]
         assert 0.5e-3 < np.nanstd(err) < 2e-3  # 1 mm mocap noise by default
+
+
+def test_duration_sets_the_flight_length_on_the_command_line_and_in_python(tmp_path, capsys):
+    import sysid
+
+    log = tmp_path / "short.csv"
+    assert main(["simulate", "--out", str(log), "--scenario", "paper-steps", "--duration", "1.5"]) == 0
+    assert "181 frames, 1.5 s" in capsys.readouterr().out  # 120 Hz mocap
+    assert registry.module("csv").read(log).pose.position.shape == (181, 3)
+    flight = sysid.simulate(tmp_path / "py.csv", scenario="paper-steps", duration=1.5)
+    assert flight.n_samples == 181 and flight.meta["duration"] == 1.5
+    assert (tmp_path / "py.csv").read_bytes() == log.read_bytes()  # the same flight, by either door
+    for bad in ("0", "-1", "inf"):
+        _refused(["--out", tmp_path / "bad.csv", "--duration", bad], capsys, tmp_path, "--duration")
 
 
 def _refused(argv, capsys, root, *fragments):
@@ -85,7 +103,7 @@ def _refused(argv, capsys, root, *fragments):
                 for p in sorted(root.rglob("*")) if p.is_file() or p.is_symlink()}
 
     before = tree()
-    assert main(["simulate", "--scenario", "hover", *map(str, argv)]) == 2
+    assert main(["simulate", *HOVER, *map(str, argv)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and all(f in err[0] for f in fragments), err
     assert tree() == before
@@ -126,8 +144,8 @@ def test_force_replaces_only_a_bag_sysid_wrote(tmp_path, capsys):
     _refused(["--out", data, "--format", "bag2", "--force"], capsys, tmp_path, str(data),
              "not a bag that sysid simulate wrote")
     bag = tmp_path / "bag"
-    assert main(["simulate", "--out", str(bag), "--format", "bag2", "--scenario", "hover"]) == 0
-    assert main(["simulate", "--out", str(bag), "--format", "bag2", "--scenario", "hover", "--seed", "1",
+    assert main(["simulate", "--out", str(bag), "--format", "bag2", *HOVER]) == 0
+    assert main(["simulate", "--out", str(bag), "--format", "bag2", *HOVER, "--seed", "1",
                  "--force"]) == 0  # its own earlier output: recomputed
     capsys.readouterr()
     (bag / "notes.txt").write_text("mine")
@@ -163,8 +181,8 @@ def test_force_recomputes_sysids_own_log_but_not_an_edit_or_a_copy_of_it(tmp_pat
     from sysid.ownership import RECORD
 
     log = tmp_path / "f.mcap"
-    assert main(["simulate", "--out", str(log), "--scenario", "hover", "--seed", "1"]) == 0
-    assert main(["simulate", "--out", str(log), "--scenario", "hover", "--seed", "2", "--force"]) == 0
+    assert main(["simulate", "--out", str(log), *HOVER, "--seed", "1"]) == 0
+    assert main(["simulate", "--out", str(log), *HOVER, "--seed", "2", "--force"]) == 0
     assert (tmp_path / RECORD).is_file()
     first = log.read_bytes()
     edited = bytearray(first)
@@ -179,8 +197,8 @@ def test_force_recomputes_sysids_own_log_but_not_an_edit_or_a_copy_of_it(tmp_pat
 
 def test_force_never_overwrites_a_truth_file_or_a_side_reference_sysid_did_not_write(tmp_path, capsys):
     truth = tmp_path / "truth.npz"
-    assert main(["simulate", "--out", str(tmp_path / "a.csv"), "--scenario", "hover", "--truth", str(truth)]) == 0
-    assert main(["simulate", "--out", str(tmp_path / "a.csv"), "--scenario", "hover", "--truth", str(truth),
+    assert main(["simulate", "--out", str(tmp_path / "a.csv"), *HOVER, "--truth", str(truth)]) == 0
+    assert main(["simulate", "--out", str(tmp_path / "a.csv"), *HOVER, "--truth", str(truth),
                  "--force"]) == 0  # both sysid's own
     capsys.readouterr()
     mine = tmp_path / "mine.npz"
@@ -189,7 +207,7 @@ def test_force_never_overwrites_a_truth_file_or_a_side_reference_sysid_did_not_w
              "not written by sysid")
     side = tmp_path / "take.reference.csv"
     assert main(["simulate", "--out", str(tmp_path / "take.csv"), "--format", "motive-csv",
-                 "--scenario", "hover"]) == 0
+                 *HOVER]) == 0
     capsys.readouterr()
     side.write_text(side.read_text() + "# checked by hand\n")
     _refused(["--out", tmp_path / "take.csv", "--format", "motive-csv", "--force"], capsys, tmp_path, str(side),
@@ -199,6 +217,6 @@ def test_force_never_overwrites_a_truth_file_or_a_side_reference_sysid_did_not_w
 def test_force_replaces_no_other_output_of_sysid_as_a_bag(tmp_path, capsys):
     run = tmp_path / "run"  # a directory sysid wrote, but not a bag: another stage's output is not recomputed here
     run.mkdir()
-    assert main(["simulate", "--out", str(run / "f.csv"), "--scenario", "hover"]) == 0
+    assert main(["simulate", "--out", str(run / "f.csv"), *HOVER]) == 0
     capsys.readouterr()
     _refused(["--out", run, "--format", "bag2", "--force"], capsys, tmp_path, str(run), "metadata.yaml")
