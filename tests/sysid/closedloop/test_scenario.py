@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +15,9 @@ from helpers.paper import PAPER_A, PAPER_B, PAPER_C, PAPER_D
 from sysid.cli import main
 from sysid.deploy.inprocess import PAPER_CYLINDER, PAPER_WALL, certified_bundle
 from sysid.closedloop.governed import closest_admissible, run_scenario, scenario_metrics
-from sysid.closedloop.plots import write_plots
 from sysid.ownership import RECORD
+
+ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")
@@ -28,8 +32,20 @@ def scenario_1(bundle):
 
 
 @pytest.fixture(scope="module")
-def scenario_2(bundle):
-    return run_scenario(bundle, "paper-2", seed=2)
+def scenario_2(tmp_path_factory):
+    """Scenario 2 flown by ``sysid scenario`` on the shipped paper appendix model.json, certified by
+    ``sysid synthesize`` for the paper's Scenario 2 geofence (net and pipe) and bundled by ``sysid bundle``:
+    ``(output directory, its metrics.json, what the commands printed, the temporary directory)``."""
+    root = tmp_path_factory.mktemp("cli")
+    model, fence = ROOT / "pipelines/models/paper-appendix.json", ROOT / "pipelines/geofences/paper-2.toml"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(["synthesize", str(model), "--geofence", str(fence), "--out", str(root / "certs")]) == 0
+        assert main(["bundle", "--model", str(model), "--certificates", str(root / "certs"),
+                     "--out", str(root / "bundle.json")]) == 0
+        assert main(["scenario", str(root / "bundle.json"), "--scenario", "paper-2", "--out", str(root / "s2"),
+                     "--seed", "2"]) == 0
+    return root / "s2", json.loads((root / "s2" / "metrics.json").read_text()), printed.getvalue(), root
 
 
 def test_closest_admissible_point_hand_computed(bundle):
@@ -58,16 +74,15 @@ def test_scenario_1_reaches_then_stops_at_the_wall(scenario_1):
 
 
 def test_scenario_2_goes_around_the_pipe(scenario_2):
-    r = scenario_2
-    m = r.metrics
+    _, m, _, _ = scenario_2
     assert m["min_margin"]["pipe"] > 0.0  # never inside radius + 0 m
-    assert m["min_margin"]["wall"] > 0.0
+    assert m["min_margin"]["net"] > 0.0
     assert m["final_error"] < 0.05
-    np.testing.assert_allclose(r.p[-1], [-1.0, 1.2, -0.9], atol=0.05)
+    np.testing.assert_allclose(m["final_position"], [-1.0, 1.2, -0.9], atol=0.05)
     # Going around: the straight line from take-off to the request passes 7.7 cm from the pipe's
-    # axis (inside radius + delta), the governed path keeps farther than the pipe's influence band.
-    d = np.hypot(r.p[:, 0] + 0.6, r.p[:, 1] - 0.6)
-    assert d.min() > 0.045 + 0.2
+    # axis (inside radius + delta), the governed path keeps farther than the pipe's influence band
+    # (the pipe's margin is the true position's distance to the axis less the radius, 0.045 m).
+    assert m["min_margin"]["pipe"] > 0.2
 
 
 def test_scenario_metrics_settle_time_hand_computed():
@@ -82,13 +97,6 @@ def test_scenario_metrics_settle_time_hand_computed():
     assert m["settle_time"] is None
 
 
-def test_plots_are_written(scenario_2, bundle, tmp_path):
-    paths = write_plots(scenario_2, bundle, tmp_path)
-    assert [p.name for p in paths] == ["top_view.png", "time_series.png", "margin.png"]
-    for p in paths:
-        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-
-
 def test_cli_bad_bundle_is_one_line_exit_2(tmp_path, capsys):
     bad = tmp_path / "bundle.json"
     bad.write_text("{not json")
@@ -101,38 +109,27 @@ def test_cli_bad_bundle_is_one_line_exit_2(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_cli_end_to_end_on_a_pipeline_bundle(tmp_path, capsys):
+def test_cli_end_to_end_on_a_pipeline_bundle(scenario_2):
     # The shipped paper appendix model.json, certified by `sysid synthesize` for the paper's
-    # Scenario 2 geofence and bundled by `sysid bundle`, flown by `sysid scenario`.
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[3]
-    model = root / "pipelines/models/paper-appendix.json"
-    fence = root / "pipelines/geofences/paper-2.toml"
-    assert main(["synthesize", str(model), "--geofence", str(fence), "--out", str(tmp_path / "certs")]) == 0
-    bundle = tmp_path / "bundle.json"
-    assert main(["bundle", "--model", str(model), "--certificates", str(tmp_path / "certs"),
-                 "--out", str(bundle)]) == 0
-    out = tmp_path / "s2"
-    assert main(["scenario", str(bundle), "--scenario", "paper-2", "--out", str(out), "--seed", "3"]) == 0
-    assert "paper-2: min margin" in capsys.readouterr().out
-    metrics = json.loads((out / "metrics.json").read_text())
+    # Scenario 2 geofence and bundled by `sysid bundle`, flown by `sysid scenario` (the fixture).
+    out, metrics, printed, root = scenario_2
+    assert "paper-2: min margin" in printed
     assert set(metrics["min_margin"]) == {"net", "pipe"}
     assert min(metrics["min_margin"].values()) > 0
     assert metrics["final_error"] < 0.05 and metrics["settle_time"] is not None
     assert sorted(p.name for p in out.iterdir()) == [RECORD, "margin.png", "metrics.json", "time_series.png",
                                                      "top_view.png"]
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".s2")]
+    for name in ("top_view.png", "time_series.png", "margin.png"):  # sysid.closedloop.plots.write_plots
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [p for p in root.iterdir() if p.name.startswith(".s2")]
 
 
 def test_scenario_1_on_a_bundle_identified_from_simulated_step_logs(tmp_path, capsys):
-    # The whole chain: simulate the identification flight -> ingest -> identify (N4SID) ->
-    # synthesize -> bundle -> scenario, all through the CLI.
-    from pathlib import Path
-
-    fence = Path(__file__).resolve().parents[3] / "pipelines/geofences/paper-1.toml"
-    log, ds, model = tmp_path / "steps.csv", tmp_path / "ds", tmp_path / "model"
-    assert main(["simulate", "--out", str(log), "--seed", "4", "--scenario", "paper-steps"]) == 0
+    # The whole chain: the simulated identification flight (the shipped data/flight-01.mcap, what
+    # `sysid simulate --scenario paper-steps --seed 1` writes: tests/sysid/data/test_sample_data.py) ->
+    # ingest -> identify (N4SID) -> synthesize -> bundle -> scenario, all through the CLI.
+    fence = ROOT / "pipelines/geofences/paper-1.toml"
+    log, ds, model = ROOT / "data/flight-01.mcap", tmp_path / "ds", tmp_path / "model"
     assert main(["ingest", str(log), "--out", str(ds)]) == 0
     assert main(["identify", str(ds), "--out", str(model), "--structure", "decoupled", "--order", "auto",
                  "--holdout", "none"]) == 0
