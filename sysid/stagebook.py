@@ -19,6 +19,7 @@ pipeline's ``scenarios``); the package that holds its module is named for its co
 from __future__ import annotations
 
 import importlib
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 
@@ -122,6 +123,26 @@ def levels() -> tuple[tuple[str, ...], ...]:
     return tuple(tuple(r.name for r in ROWS if r.level == k) for k in range(top + 1))
 
 
-def options_classes() -> dict:
-    """Pipeline stage -> its options class: the one definition of every key (:mod:`sysid.options`)."""
-    return {r.name: r.options_class() for r in ROWS if r.level is not None and r.options}
+class _OptionsClasses(Mapping):
+    """Pipeline stage -> its options class, imported when looked up (:func:`options_classes`)."""
+
+    def __getitem__(self, name: str):
+        r = BOOK[name]
+        if r.level is None or not r.options:
+            raise KeyError(name)
+        return r.options_class()
+
+    def __iter__(self):
+        return (r.name for r in ROWS if r.level is not None and r.options)
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
+
+
+def options_classes() -> Mapping:
+    """Pipeline stage -> its options class: the one definition of every key (:mod:`sysid.options`).
+
+    A class is imported when it is looked up, not before: a pipeline without a ``[fleet]`` table never
+    imports the fleet's stage (and through it the estimator and scipy.signal: 2.5 s of CPU at every
+    ``sysid run`` / ``sysid status`` start); iterating the keys imports nothing."""
+    return _OptionsClasses()

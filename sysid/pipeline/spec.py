@@ -40,6 +40,7 @@ import glob
 import os
 import re
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,9 +62,9 @@ ROLES = ("identify", "validate")
 (only validation: a flight identification never saw, evaluated as ``unseen``)."""
 
 
-def stage_options() -> dict:
+def stage_options() -> Mapping:
     """Stage -> its options class: the one definition of every key (:mod:`sysid.options`), from the
-    stage book (:mod:`sysid.stagebook`)."""
+    stage book (:mod:`sysid.stagebook`); a class is imported when it is looked up."""
     return options_classes()
 
 
