@@ -169,8 +169,17 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bo
     return _structured_gram(segments, 2 * int(horizon), constant, progress)
 
 
+DIRECT_WINDOWS = 10
+"""A segment of at most this many windows per window length has its windows' products summed
+directly (:func:`_structured_gram`): the lagged correlations' boundary terms cost about as much
+as ten window lengths' products (the pieces of a search's folds are such segments)."""
+
+
 def _structured_gram(segments, s: int, constant: bool = False, progress=None) -> tuple[np.ndarray, int]:
-    """:func:`hankel_gram` for windows of ``s`` samples (any ``s >= 1``; ``N - s + 1`` per segment)."""
+    """:func:`hankel_gram` for windows of ``s`` samples (any ``s >= 1``; ``N - s + 1`` per segment).
+
+    A long segment by its lagged correlations (:func:`_lagged_products`, :func:`_window_blocks`), one
+    of at most ``DIRECT_WINDOWS s`` windows by the product of its window matrix with itself."""
     segments = list(segments)
     m, p = segments[0][0].shape[1], segments[0][1].shape[1]
     q = m + p
@@ -183,6 +192,15 @@ def _structured_gram(segments, s: int, constant: bool = False, progress=None) ->
         if J == 0:
             continue
         J_total += J
+        if J <= DIRECT_WINDOWS * s:
+            W = sliding_window_view(np.column_stack([u, y]), s, axis=0).transpose(0, 2, 1).reshape(J, s * q)
+            Gw = blas.dsyrk(1.0, W.T, trans=0, lower=0)  # upper triangle of W^T W (time-major, as G)
+            G += np.triu(Gw) + np.triu(Gw, 1).T
+            if constant:
+                sums += W.sum(axis=0)
+            if progress is not None:
+                progress(J)
+            continue
         F, w, total = _lagged_products(u, y, s, with_sums=True)
         if constant:  # sum of w_t over a <= t < a + J, for each block row a
             head = np.vstack([np.zeros((1, q)), np.cumsum(w[:s], axis=0)])  # sum_{t<a}

@@ -20,6 +20,8 @@ future input: a constant output offset is projected out with ``U_f``.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.linalg import lapack, lstsq, solve_triangular
 
@@ -51,6 +53,13 @@ def _sqrt_inv(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class Subspace:
     """Weighted SVD of the oblique projection and everything derived from it.
 
+    What scoring a candidate order needs (``O_i``, the projector onto the orthogonal complement of
+    ``U_f`` and the SVD) is formed here; ``O_{i-1}``, which only the noise covariances use, on first
+    use.  ``L`` is lower triangular, so ``U_f`` (and ``O_i``) vanish beyond their own rows' columns:
+    the orthonormal basis of ``U_f``'s row space is the QR factor of its nonzero columns (its rank by
+    the singular values of the triangular factor, which are ``U_f``'s), and the weighted matrix is
+    reduced to its triangular factor before its SVD (the same ``U`` and singular values).
+
     Parameters
     ----------
     L : ndarray (2i(m+p), 2i(m+p)), lower-triangular factor
@@ -60,6 +69,8 @@ class Subspace:
     """
 
     def __init__(self, L: np.ndarray, horizon: int, m: int, p: int, weight: str, constant: bool = False):
+        if weight not in WEIGHTS:
+            raise ValueError(f"weight must be one of {WEIGHTS}, got {weight!r}")
         i = int(horizon)
         self.i, self.m, self.p = i, m, p
         self.L = L
@@ -72,34 +83,51 @@ class Subspace:
         # O_i = Y_f /_{U_f} W_p
         th = _regress(L, yf, yf.start)
         self.Oi = th[:, up] @ L[up] + th[:, yp] @ L[yp]
-        # O_{i-1} = Y_{i+1..2i-1} /_{U_{i+1..2i-1}} [U_0..i; Y_0..i]
-        yfm = slice(yf.start + p, k)
-        th1 = _regress(L, yfm, yfm.start)
-        u0i = slice(0, m * (i + 1))
-        y0i = slice(yp.start, yp.start + p * (i + 1))
-        self.Oim1 = th1[:, u0i] @ L[u0i] + th1[:, y0i] @ L[y0i]
-        # projector onto the orthogonal complement of the row space of U_f
+        # orthonormal basis Vu (k, r) of the row space of U_f
         Uf = L[uf]
-        Uu, s, Vt = np.linalg.svd(Uf, full_matrices=False)
+        cols = uf.stop if not Uf[:, uf.stop:].any() else k  # lower triangular: nothing beyond
+        Q, R = np.linalg.qr(Uf[:, :cols].T)
+        s = np.linalg.svd(R, compute_uv=False)
         r = int(np.sum(s > 1e-10 * max(s.max(), 1e-300)))
         self.input_rank = r
         self.input_rows = Uf.shape[0]  # m i future inputs, plus the constant row when offsets are estimated
-        Vu = Vt[:r].T
-        self.Pperp = np.eye(k) - Vu @ Vu.T
-        W1 = np.eye(p * i)
+        if r < Uf.shape[0]:  # rank deficient: the right singular vectors of the leading singular values
+            Q = np.linalg.svd(Uf[:, :cols], full_matrices=False)[2][:r].T
+        self._Vu = np.zeros((k, r))
+        self._Vu[:cols] = Q
         W1inv = np.eye(p * i)
         if weight == "n4sid":
             M = self.Oi
         elif weight == "moesp":
-            M = self.Oi @ self.Pperp
-        elif weight == "cva":
-            Yperp = L[yf] @ self.Pperp
+            M = self._perp(self.Oi)
+        else:  # cva
+            Yperp = self._perp(L[yf])
             W1, W1inv = _sqrt_inv(Yperp @ Yperp.T)
-            M = W1 @ self.Oi @ self.Pperp
-        else:
-            raise ValueError(f"weight must be one of {WEIGHTS}, got {weight!r}")
-        U, s, _ = np.linalg.svd(M, full_matrices=False)
+            M = W1 @ self._perp(self.Oi)
+        # M = (R^T) Q^T for the QR of M^T: the same U and singular values from the small R
+        R = np.linalg.qr(M.T, mode="r") if M.shape[1] > M.shape[0] else M.T
+        U, s, _ = np.linalg.svd(R.T, full_matrices=False)
         self.U, self.s, self.W1inv = U, s, W1inv
+
+    def _perp(self, X: np.ndarray) -> np.ndarray:
+        """``X Pi_{U_f^perp}``: the rows of ``X`` with their part in the row space of ``U_f`` removed."""
+        Vu = self._Vu
+        return X - (X @ Vu) @ Vu.T
+
+    @property
+    def Pperp(self) -> np.ndarray:
+        """Projector (k, k) onto the orthogonal complement of the row space of ``U_f``."""
+        return np.eye(self.L.shape[0]) - self._Vu @ self._Vu.T
+
+    @functools.cached_property
+    def Oim1(self) -> np.ndarray:
+        """``O_{i-1} = Y_{i+1..2i-1} /_{U_{i+1..2i-1}} [U_0..i; Y_0..i]`` (for the noise covariances)."""
+        L, i, m, p = self.L, self.i, self.m, self.p
+        yfm = slice(self.rows["yf"].start + p, L.shape[0])
+        th1 = _regress(L, yfm, yfm.start)
+        u0i = slice(0, m * (i + 1))
+        y0i = slice(self.rows["yp"].start, self.rows["yp"].start + p * (i + 1))
+        return th1[:, u0i] @ L[u0i] + th1[:, y0i] @ L[y0i]
 
     @property
     def singular_values(self) -> np.ndarray:

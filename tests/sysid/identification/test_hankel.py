@@ -59,9 +59,10 @@ def test_streaming_r_equals_qr_of_whole_matrix(rng):
     np.testing.assert_allclose(np.abs(R), np.abs(R_ref), atol=1e-10)
 
 
+@pytest.mark.parametrize("lengths", [(40, 75, 9), (40, 300, 9)])  # 300: lagged correlations, the others direct
 @pytest.mark.parametrize("constant", [False, True])
-def test_factor_methods_agree_with_definition(rng, constant):
-    segs = _segs(rng)
+def test_factor_methods_agree_with_definition(rng, constant, lengths):
+    segs = _segs(rng, lengths)
     H = block_hankel(segs, 4, constant=constant)
     J = H.shape[1]
     G, Jg = hankel_gram(segs, 4, chunk=13, constant=constant)
