@@ -240,7 +240,7 @@ def room_trial(rng, kind, cells, start, goal, seconds=60.0, noise=1e-3):
         gov = Governor(b)
         gov.reset(plant.v0)
         way = _waypoints(cells, p0, req) if not governed else [req]
-        ps, worst, switches, cur = [], math.inf, 0, None
+        ps, switches, cur = [], 0, None
         for k in range(int(seconds / DT)):
             x = plant.measure()
             if governed:
@@ -252,16 +252,22 @@ def room_trial(rng, kind, cells, start, goal, seconds=60.0, noise=1e-3):
                 if len(way) > 1 and np.linalg.norm(plant.C @ plant.x - b.C @ b.E @ way[0]) < TOL:
                     way.pop(0)
                 v = way[0]
-            p = plant.advance(v)
-            ps.append(p)
-            worst = min(worst, max(c.margin(p) for c in cells))
+            ps.append(plant.advance(v))
         ps = np.asarray(ps)
+        worst = _deepest(cells, ps)
         t = np.arange(1, len(ps) + 1) * DT
         key = "governed" if governed else "waypoints"
         out[key] = {"min_distance": worst, "arrival": arrival_times(t, ps, [goal], [0.0])[0]}
         if governed:
             out[key]["switches"] = int(switches)
     return out
+
+
+def _deepest(cells, ps) -> float:
+    """The smallest over positions ``ps`` (k, 3) [m] of their largest margin over the cells [m]: >= 0 when
+    every position is inside some cell (each cell's margin is its walls' smallest, as ``Cell.margin``)."""
+    inside = [np.min([ps @ w.c_hat + w.d_hat for w in c.walls], axis=0) for c in cells]
+    return float(np.max(inside, axis=0).min())
 
 
 def _waypoints(cells, p0, req):
