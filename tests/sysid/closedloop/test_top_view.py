@@ -14,6 +14,7 @@ from erg.frames import bundle_frame
 from sysid.closedloop.dynamic import dynamic_top_view
 from sysid.closedloop.governed import run_scenario
 from sysid.closedloop.plots import static_top_view
+from sysid.sim.programs import paper_scenario_2
 from sysid.validation.topview import lab_axis
 from sysid.deploy.inprocess import PAPER_CYLINDER, PAPER_WALL, certified_bundle
 
@@ -22,7 +23,8 @@ from sysid.deploy.inprocess import PAPER_CYLINDER, PAPER_WALL, certified_bundle
 def flown():
     bundle = certified_bundle(PAPER_A, PAPER_B, PAPER_C, PAPER_D, walls=[PAPER_WALL], cylinders=[PAPER_CYLINDER])
     bundle = dataclasses.replace(bundle, frame={**bundle_frame([("f5bc53baad57", "enu")]), "recorded": True})
-    return bundle, run_scenario(bundle, "paper-2", seed=2)
+    # Scenario 2's two requests held 2 s each: the view draws any flight alike, a 30 s one costs 8 times more
+    return bundle, run_scenario(bundle, "paper-2", seed=2, program=paper_scenario_2(hold=2.0))
 
 
 def lines(ax):
