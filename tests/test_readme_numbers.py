@@ -22,13 +22,20 @@ def _triple(pattern: str) -> list[float]:
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
-    """The demo pipeline up to validate, without its figures (``formats = []``: the numbers are metrics.json's)."""
+    """The demo pipeline up to validate, without what no test here reads: its figures (``formats = []``:
+    the numbers are metrics.json's), its Foxglove file (``mcap``), the model set's refits for confidence
+    regions (``uncertainty``: one identification per training flight) and the disturbance bound's linear
+    programs (``disturbance_bound``); none of them changes the fit or the baselines (the validate stage
+    computes those first, from the model and the held-out flight alone)."""
     root = tmp_path_factory.mktemp("demo")
     build = root / "build"
     text = (ROOT / "pipelines" / "paper.toml").read_text()
     assert text.count("\n[validate]\n") == 1 and '"../data/' in text
-    text = text.replace("\n[validate]\n", "\n[validate]\nformats = []\n").replace('"../data/', f'"{ROOT}/data/')
+    text = text.replace("\n[validate]\n", "\n[validate]\nformats = []\nuncertainty = \"none\"\n"
+                                                "disturbance_bound = false\n").replace('"../data/', f'"{ROOT}/data/')
     text = text.replace('file = "geofences/', f'file = "{ROOT}/pipelines/geofences/')
+    assert text.count("\nmcap = true") == 2  # validate's and the scenarios' (not run here)
+    text = text.replace("\nmcap = true", "\nmcap = false")
     (root / "paper.toml").write_text(text)
     assert main(["run", str(root / "paper.toml"), "--build-dir", str(build), "-q", "validate"]) == 0
     return build / "paper"
