@@ -16,7 +16,7 @@ from helpers.paper import PAPER_A, PAPER_B, PAPER_C, PAPER_D
 
 from sysid.closedloop.governed import run_scenario
 from sysid.closedloop.model_plant import fly_model, plant_of_bundle, plant_of_model
-from sysid.closedloop.stage import ScenarioOptions, fly, summary_line
+from sysid.closedloop.stage import ScenarioOptions, fly, requests_program, summary_line
 from sysid.deploy.inprocess import PAPER_CYLINDER, PAPER_WALL, certified_bundle
 from sysid.errors import InputError, ScenarioError
 
@@ -74,12 +74,14 @@ def test_the_model_plant_says_its_rate_as_people_read_it(bundle):
 
 
 def test_scenarios_start_at_the_geofence_start(bundle):
+    # a 1 s flight to Scenario 2's first request: where a flight starts shows in its first frame
     start = np.array([0.3, -0.4, -0.8])
     b = dataclasses.replace(bundle, start=start)
     for plant in ("model", "ardrone"):
-        result, _ = fly(b, "paper-2", ScenarioOptions(plant=plant))
+        result, _ = fly(b, "paper-2", ScenarioOptions(plant=plant, requests=((0.0, 0.0, -0.9, 1.0),)))
         np.testing.assert_allclose(result.p[0], start, atol=0.02)
         assert result.metrics["start"] == start.tolist()
+        assert np.linalg.norm(result.p[-1] - start) > 0.02  # it flew from there
 
 
 def test_another_model_json_can_be_the_plant(tmp_path, bundle):
@@ -89,7 +91,7 @@ def test_another_model_json_can_be_the_plant(tmp_path, bundle):
     path.write_text(json.dumps(slow))
     plant = plant_of_model(path)
     assert plant.source == str(path)
-    result = run_scenario(bundle, "paper-2", plant=plant)
+    result = run_scenario(bundle, "paper-2", plant=plant, program=requests_program(((0.0, 0.0, -0.9, 1.0),)))
     assert result.metrics["plant"]["model"] == str(path)
     unstable = dict(slow, continuous=dict(slow["continuous"], A=(-np.asarray(PAPER_A)).tolist()))
     bad = tmp_path / "unstable.json"
