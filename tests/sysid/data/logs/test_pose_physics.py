@@ -224,10 +224,12 @@ def test_a_continuous_trajectory_reference_makes_no_step_and_tells_nothing():
 @pytest.fixture(scope="module")
 def streamed():
     """A Crazyflie multisine flight: trajectory setpoints with velocity feed-forward at 100 Hz (no steps), and
-    the same flight whose 'position' is its velocity."""
+    the same flight whose 'position' is its velocity.  Its first 20 s (of 54): the verdicts' distances are
+    those of the whole flight (velocity 0.29 m from the reference position, 0.10 m/s from its feed-forward;
+    54 s: 0.29, 0.11), each read costs 2,000 trajectory messages instead of 5,400."""
     from sysid.sim.scenarios import simulate_scenario
 
-    f = simulate_scenario("cf-multisine", 1)
+    f = simulate_scenario("cf-multisine", 1, duration=20.0)
     ok = np.all(np.isfinite(f.position), axis=1)
     v = np.full_like(f.position, np.nan)
     v[ok] = np.gradient(f.position[ok], f.t_ns[ok] * 1e-9, axis=0)
