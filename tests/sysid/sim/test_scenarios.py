@@ -103,6 +103,11 @@ def test_crazyflie_overrides_reach_the_profile():
 def test_the_command_line_flies_the_crazyflie_scenarios(tmp_path):
     from sysid.cli import main
 
-    out = tmp_path / "cf.csv"
-    assert main(["simulate", "--scenario", "cf-square", "--seed", "2", "--out", str(out)]) == 0
-    assert out.stat().st_size > 0
+    # 2 s of each: the command flies the Crazyflie profile (the flights themselves: the test above)
+    from sysid.data.logs import registry
+
+    for name in CRAZYFLIE:
+        out = tmp_path / f"{name}.csv"
+        assert main(["simulate", "--scenario", name, "--seed", "2", "--duration", "2", "--out", str(out)]) == 0
+        raw = registry.module("csv").read(out)
+        assert raw.pose.position.shape == (201, 3) and np.isnan(raw.pose.quaternion).all()  # 100 Hz, position only
