@@ -1,6 +1,11 @@
-"""Motion-capture sampling: noise levels, occlusion gaps, timestamp jitter."""
+"""Motion-capture sampling: noise levels, occlusion gaps, timestamp jitter.
+
+A noise level is measured on 10 s of hover (1,201 frames a channel: a 10 % bound is 5 standard errors of
+the estimate; 20 s cost twice the CPU for 7)."""
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 import pytest
@@ -17,7 +22,7 @@ def _gaps(mask):
 
 @pytest.mark.parametrize("std", [1e-3, 4e-3])
 def test_measured_position_noise_has_the_configured_std(std):
-    flight = simulate(hover(duration=20.0), mocap=MocapParams(position_noise_std=std), seed=5)
+    flight = simulate(hover(duration=10.0), mocap=MocapParams(position_noise_std=std), seed=5)
     err = flight.position - flight.truth_position
     measured = np.std(err, axis=0)
     assert np.all(np.abs(measured / std - 1.0) < 0.10), measured
@@ -25,7 +30,7 @@ def test_measured_position_noise_has_the_configured_std(std):
 
 def test_measured_attitude_noise_has_the_configured_std():
     std = 3e-3
-    flight = simulate(hover(duration=20.0), mocap=MocapParams(attitude_noise_std=std), seed=6)
+    flight = simulate(hover(duration=10.0), mocap=MocapParams(attitude_noise_std=std), seed=6)
     q, qt = flight.quaternion, flight.truth_quaternion
     cos_half = np.clip(np.abs(np.sum(q * qt, axis=1)), 0.0, 1.0)
     angle = 2.0 * np.arccos(cos_half)  # total rotation: E[angle^2] = 3 std^2
@@ -60,7 +65,7 @@ def test_occluded_frames_are_nan_rows_in_position_and_attitude_only():
 
 def test_timestamps_are_strictly_increasing_with_the_configured_jitter():
     params = MocapParams(timestamp_jitter_std_ns=3e5)
-    flight = simulate(hover(duration=20.0), mocap=params, seed=8)
+    flight = simulate(hover(duration=10.0), mocap=params, seed=8)
     assert flight.t_ns.dtype == np.int64
     d = np.diff(flight.t_ns)
     assert np.all(d > 0)
@@ -132,8 +137,10 @@ def test_frame_measurer_agrees_with_the_vectorised_measure(rng):
 # --- frozen frames and position-only mocap -----------------------------------------
 
 
-def _freeze_flight(**mocap):
-    params = MocapParams(rate_hz=100.0, freeze_probability=0.01, freeze_frames=(3, 20), **mocap)
+@functools.lru_cache(maxsize=None)
+def _freeze_flight(orientation: bool = True):
+    """30 s of hover on a 100 Hz mocap that freezes, simulated once per setting (the tests only read it)."""
+    params = MocapParams(rate_hz=100.0, freeze_probability=0.01, freeze_frames=(3, 20), orientation=orientation)
     return simulate(hover(duration=30.0), mocap=params, seed=12)
 
 
