@@ -57,7 +57,12 @@ def constant_velocity_model(dt: float, Q) -> tuple[np.ndarray, np.ndarray]:
     dt = float(dt)
     if not np.isfinite(dt) or dt <= 0:
         raise ValueError(f"dt must be finite and positive [s], got {dt!r}")
-    q = per_axis(Q, "Q")
+    return _discretised(dt, per_axis(Q, "Q"))
+
+
+def _discretised(dt: float, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`constant_velocity_model` for a checked ``dt`` and ``q`` (3,) (what :meth:`VelocityKF.step`
+    calls at every new ``dt``: a mocap clock's jittered frame intervals make most steps one)."""
     F = np.array([[1.0, dt], [0.0, 1.0]])
     base = np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
     return F, q[:, None, None] * base
@@ -142,6 +147,7 @@ class VelocityKF:
         self._x = None
         self._P = None
         self._model = None  # (dt, Q's bytes, F, Qd) of the last step: a steady loop discretises once
+        self._q = None  # (Q's bytes, per-axis Q)
         self._r = None  # (R's bytes, per-axis R)
         self.status = "ok"
         self.reason = ""
@@ -191,7 +197,9 @@ class VelocityKF:
         model = self._model
         qkey = np.asarray(self.Q, dtype=float).tobytes()  # by value: an array edited in place is seen
         if model is None or model[0] != dt or model[1] != qkey:
-            self._model = model = (dt, qkey, *constant_velocity_model(dt, self.Q))
+            if self._q is None or self._q[0] != qkey:
+                self._q = (qkey, per_axis(self.Q, "Q"))
+            self._model = model = (dt, qkey, *_discretised(dt, self._q[1]))
         rkey = np.asarray(self.R, dtype=float).tobytes()
         if self._r is None or self._r[0] != rkey:
             self._r = (rkey, per_axis(self.R, "R"))
