@@ -144,7 +144,7 @@ def test_discretisation_keeps_dc_gain_and_puts_the_delay_in_the_markov_parameter
 
 def test_applied_reference_lags_the_published_one_by_the_latency():
     latency = 0.03
-    flight = simulate_scenario("cf-random", seed=2, latency=latency)
+    flight = simulate_scenario("cf-random", seed=2, latency=latency, duration=15.0)  # 1,501 frames
     assert flight.meta["latency_s"] == latency
     t = (flight.t_ns - EPOCH_NS) / 1e9
     ts = (flight.ref_t_ns - EPOCH_NS) / 1e9

@@ -136,7 +136,7 @@ def test_governor_output_is_what_the_loop_tracks_and_what_is_recorded():
         return hold
 
     mocap = MocapParams(dropout_probability=0.05)
-    f = simulate(SHORT, mocap=mocap, governor=governor, duration=30.0, seed=9)
+    f = simulate(SHORT, mocap=mocap, governor=governor, duration=20.0, seed=9)
     assert len(calls) == f.n_samples
     assert np.allclose([c[0] for c in calls], _times(f), atol=1e-9)
     seen = np.array([c[1] for c in calls])
@@ -196,7 +196,8 @@ def test_published_reference_carries_the_new_setpoint_at_every_switch():
     from sysid.sim.flight import EPOCH_NS
     from sysid.sim.simulate import simulate as _simulate
 
-    program = programs.random_steps(np.random.default_rng(3), n_steps=11)
+    program = programs.random_steps(np.random.default_rng(3), n_steps=11, hold=(0.3, 1.2), takeoff_hold=1.0,
+                                    landing_hold=1.0)  # 11 steps at times that are not whole ns, in 11 s
     flight = _simulate(program, seed=3)
     published_s = (flight.ref_t_ns - EPOCH_NS) / 1e9
     for t_switch, value in zip(program.times, program.positions):
