@@ -7,9 +7,9 @@ or on a Dask cluster (``workers`` / ``scheduler``, every step on the workers).
 ``factorization`` says what a log contributes: 'auto' (and 'correlation') its Hankel
 Gram matrix, merged by summation (the QR merge when the sum is not safely positive
 definite), 'qr' its streaming-QR factor (the careful choice).  The last flight of each
-vehicle (``holdout = "last"``) is held out and its simulation fit is the
-vehicle's ``fit_percent``; :mod:`sysid.validation.fleet` says which vehicles
-drifted from the fleet.
+vehicle (``holdout = "last"``) is held out and its simulation fit, on the model's grid as
+its validation grades it, is the vehicle's ``fit_percent``; :mod:`sysid.validation.fleet`
+says which vehicles drifted from the fleet.
 
 :class:`FleetOptions` is the one definition of the ``[fleet]`` table's keys.
 """
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import glob
 import json
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -104,7 +105,7 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
     from sysid.atomic import atomic_dir
     from sysid.deploy.bundle import write_bundle
     from sysid.identification import merged
-    from sysid.identification.merged import load_segments
+    from sysid.identification.merged import measured_only
     from sysid.outputs import check_out
     from sysid.validation import fleet as F
 
@@ -142,19 +143,20 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
                 client = Client(cluster)
             models, fleet_model = merged.fit_fleet_dask(client, train, options.n4sid_options())
         else:
-            models, fleet_model = merged.fit_fleet_local(train, options.n4sid_options())
+            models, fleet_model = merged.fit_fleet_local(train, options.n4sid_options(), load=_ReadOnce())
     finally:
         if client is not None:
             client.close()
         if cluster is not None:
             cluster.close()
-    fits = {v: F.fit_on(models[v].model_, [s for p in held[v] for s in load_segments(p)])
-            for v in by if held[v]} or None
+    held_sets = _held_out_datasets(models, held)
+    fits = {v: F.fit_on(models[v].model_, [s for ds in sets for s in measured_only(ds.io_segments())])
+            for v, sets in held_sets.items()} or None
     doc = F.fleet_statistics({v: m.model_ for v, m in models.items()}, fleet_model.model_, fits,
                              flights={v: len(p) for v, p in by.items()}, threshold=options.threshold)
     doc["logs"] = {v: p for v, p in by.items()}
     doc["held_out"] = {v: p for v, p in held.items() if p}
-    validations = _validations(models, held)
+    validations = _validations(models, held, held_sets)
     for v, metrics in validations.items():
         doc["vehicles"][v]["verdict"] = metrics["verdict"]["status"]
     bundles = _bundles(models, fleet_model, validations, options.geofence)
@@ -181,6 +183,8 @@ read and its factors are; a stolen task takes them with it)."""
 
 
 def _inside_a_dask_worker() -> bool:
+    if "distributed" not in sys.modules:  # no worker runs in a process that never imported dask's
+        return False
     try:
         from distributed import get_worker
 
@@ -190,19 +194,52 @@ def _inside_a_dask_worker() -> bool:
     return True
 
 
-def _validations(models, held) -> dict:
-    """Each vehicle's model against its held-out flight (metrics.json content, with the verdict)."""
+class _ReadOnce:
+    """A ``load`` for the in-process merges (:func:`sysid.identification.merged.fit_fleet_local`, which
+    reads every log in each of its two rounds) that keeps the segments it read for round 2 while they
+    total at most ``budget`` bytes (default :data:`KEPT_BYTES`); the logs beyond are read again.
+    ``read(source, inputs)`` reads a log's segments (default
+    :func:`sysid.identification.merged.load_segments`)."""
+
+    def __init__(self, budget: int | None = None, read=None):
+        self.budget = KEPT_BYTES if budget is None else int(budget)
+        self.read = read
+        self.kept: dict = {}
+        self.nbytes = 0
+
+    def __call__(self, source, inputs=("position",)):
+        key = (str(source), tuple(inputs))
+        if key in self.kept:
+            return self.kept[key]
+        if self.read is None:
+            from sysid.identification.merged import load_segments as read
+        else:
+            read = self.read
+        segs = read(source, inputs)
+        size = sum(s.u.nbytes + s.y.nbytes for s in segs)
+        if self.nbytes + size <= self.budget:
+            self.kept[key], self.nbytes = segs, self.nbytes + size
+        return segs
+
+
+KEPT_BYTES = 128 * 2**20
+"""Samples [bytes] :class:`_ReadOnce` keeps between the rounds of an in-process fleet fit (about 750
+flights of 30 s at 120 Hz; a bigger fleet is partly read twice, its memory still bounded)."""
+
+
+def _held_out_datasets(models, held) -> dict:
+    """{vehicle: its held-out logs ingested on its model's grid}: what its fit and its validation grade."""
     from sysid.data.ingest import ingest_log
+
+    # on the model's grid: each log's nominal rate is estimated from its own frames
+    return {v: [ingest_log(p, rate=1.0 / models[v].model_.dt) for p in paths] for v, paths in held.items() if paths}
+
+
+def _validations(models, held, held_sets) -> dict:
+    """Each vehicle's model against its held-out flight (metrics.json content, with the verdict)."""
     from sysid.validation.validate import validate
 
-    out = {}
-    for v, paths in held.items():
-        if paths:
-            model = models[v].model_
-            # on the model's grid: each log's nominal rate is estimated from its own frames
-            sets = [ingest_log(p, rate=1.0 / model.dt) for p in paths]
-            out[v] = validate(model, sets, dataset_sources=paths).metrics()
-    return out
+    return {v: validate(models[v].model_, sets, dataset_sources=held[v]).metrics() for v, sets in held_sets.items()}
 
 
 def _bundles(models, fleet_model, validations, geofence) -> dict:

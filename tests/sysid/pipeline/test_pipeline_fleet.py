@@ -96,6 +96,29 @@ def test_the_factorization_key_reaches_the_merged_fit(fleet_dir, local_build, tm
             assert {a["factorization"] for a in model["decisions"]["per_axis"].values()} == {used}
 
 
+def test_the_in_process_fit_reads_a_log_once_within_its_budget():
+    """The stage's ``load`` for the in-process merges keeps what it read for round 2 while the kept
+    samples fit its budget; a log beyond it is read again (memory stays bounded)."""
+    import numpy as np
+
+    from sysid.data.dataset import IOData
+    from sysid.fleet.stage import _ReadOnce
+
+    reads = []
+
+    def read(source, inputs):
+        reads.append(source)
+        return [IOData(f"{source}:seg0", np.zeros((100, 3)), np.ones((100, 3)), 0.01)]
+
+    load = _ReadOnce(budget=2 * 100 * 3 * 8 * 2, read=read)  # room for two logs' u and y
+    for _ in range(2):  # the two rounds
+        segs = [load(s, ("position",)) for s in ("a", "b", "c")]
+    assert reads == ["a", "b", "c", "c"] and load.nbytes == 2 * 4800
+    assert load("a", ("position",)) is load.kept[("a", ("position",))] and segs[2][0].name == "c:seg0"
+    load("a", ("position", "velocity"))  # other inputs: another read
+    assert reads[-1] == "a" and len(reads) == 5
+
+
 @pytest.mark.parametrize("table, message", [
     ('order = 6\n', "[fleet] must be a table with `logs`"),
     ('logs = "nowhere/*.mcap"\n', "no log matches"),
@@ -124,6 +147,8 @@ def test_the_fleet_run_finds_the_degraded_vehicle_and_a_second_run_does_nothing(
     for v in doc["vehicles"]:  # each vehicle: its held-out validation and its own certified bundle
         metrics = json.loads((out / "validation" / v / "metrics.json").read_text())
         assert metrics["evaluated_on"].startswith("unseen") and doc["vehicles"][v]["verdict"] in ("green", "amber", "red")
+        fit = doc["vehicles"][v]["fit_percent"]  # one grading of the held-out flight: its validation's
+        assert {a: fit[a] for a in metrics["fit_percent"]} == metrics["fit_percent"]
         assert erg.load_bundle(out / "bundles" / v / "bundle.json").walls
     assert (out / "bundles" / "fleet" / "bundle.json").is_file()
     capsys.readouterr()
