@@ -151,9 +151,30 @@ def test_no_up_axis_in_the_data_is_unknown_not_guessed(tmp_path, flight):
     assert any(n.startswith("frame: unknown: C3D states no frame") and "frame=" in n for n in notes)
 
 
-def test_ingest_asks_for_the_frame_the_data_do_not_show(tmp_path, capsys):
-    path = tmp_path / "hover.c3d"
-    assert main(["simulate", "--out", str(path), "--format", "c3d", "--scenario", "hover"]) == 0
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    """``sysid simulate --format c3d --scenario NAME --seed 2 [--duration S]`` run once per module:
+    ``simulated(scenario, duration)`` is the path of its log (read-only, shared by the tests)."""
+    made = {}
+
+    def get(scenario: str, duration: float | None = None):
+        if (scenario, duration) not in made:
+            path = tmp_path_factory.mktemp(f"simulated-{scenario}") / "flight.c3d"
+            extra = [] if duration is None else ["--duration", str(duration)]
+            assert main(["simulate", "--out", str(path), "--format", "c3d", "--scenario", scenario, "--seed", "2",
+                         *extra]) == 0
+            made[scenario, duration] = path
+        return made[scenario, duration]
+
+    return get
+
+
+HOVER_S = 10.0
+"""The hover flown by the command-line tests: its first 10 s (of 30) hold the level it hovers at, as the rest."""
+
+
+def test_ingest_asks_for_the_frame_the_data_do_not_show(simulated, tmp_path, capsys):
+    path = simulated("hover", HOVER_S)
     capsys.readouterr()
     line = one_line_exit_2(["ingest", path, "--out", tmp_path / "ds"], capsys, tmp_path / "ds")
     assert "the c3d log states no frame" in line and "--frame" in line
@@ -187,11 +208,12 @@ def test_ingest_cli_gives_identification_ready_segments_as_from_mcap(tmp_path, s
     assert np.median(np.abs(ds.position[:n] - ref.position[:n])) < 1e-4
 
 
-@pytest.mark.parametrize("scenario, frame", [("cf-random", "frame: enu inferred from the data"),  # takes off, moves, lands
-                                             ("hover", "frame: unknown: C3D states no frame")])
-def test_simulate_format_c3d_then_list(tmp_path, capsys, scenario, frame):
-    path = tmp_path / "flight.c3d"
-    assert main(["simulate", "--out", str(path), "--format", "c3d", "--scenario", scenario, "--seed", "2"]) == 0
+@pytest.mark.parametrize("scenario, duration, frame", [
+    ("cf-random", None, "frame: enu inferred from the data"),  # takes off, moves, lands: its whole flight
+    ("hover", HOVER_S, "frame: unknown: C3D states no frame"),
+])
+def test_simulate_format_c3d_then_list(simulated, capsys, scenario, duration, frame):
+    path = simulated(scenario, duration)
     capsys.readouterr()
     rows, out = listed(path, capsys)
     assert rows["drone:"]["PICKED"] == "pose" and rows["flight.reference.csv"]["PICKED"] == "reference"
