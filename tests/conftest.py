@@ -55,13 +55,15 @@ def dask_cluster():
     worker-kill tests share it.  Tests that kill a worker leave the nanny to restart it.  Its workers
     run without the statistical profiler, as the fleet stage's own cluster (sysid.fleet.stage.CLUSTER_CONFIG:
     it samples the busy thread every 10 ms; no test reads a profile; a worker its nanny restarts after a
-    kill test runs with dask's default, the profiler on)."""
+    kill test runs with dask's default, the profiler on).  Its scheduler's HTTP server takes a free
+    port, no dashboard (``dashboard_address=None`` would try 8787 and warn when another cluster has it:
+    the other xdist worker's, always)."""
     import dask
     from distributed import LocalCluster
 
     with dask.config.set({"distributed.worker.profile.enabled": False}):
-        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=40)
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               scheduler_kwargs={"dashboard": False}, silence_logs=40)
     yield cluster
     cluster.close()
 
