@@ -55,19 +55,22 @@ def _refused(rc: int, err: str, *words) -> None:
     assert all(w in lines[0] for w in words), (words, lines[0])
 
 
-def _child(argv, conn) -> None:
+def _child(argv, conn, file_size_limit) -> None:
+    if file_size_limit is not None:  # a write past it fails with EFBIG instead of killing the child
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (file_size_limit, file_size_limit))
     err = io.StringIO()
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
         rc = main([str(a) for a in argv])
     conn.send((rc, err.getvalue()))
 
 
-def _within(argv, seconds: float = 20.0) -> tuple[int, str]:
-    """``main(argv)`` in a forked child: ``(exit code, stderr)``; a child still running after
-    ``seconds`` is killed and the test fails (it hung)."""
+def _within(argv, seconds: float = 20.0, file_size_limit: int | None = None) -> tuple[int, str]:
+    """``main(argv)`` in a forked child (with ``RLIMIT_FSIZE`` at ``file_size_limit`` bytes, if given):
+    ``(exit code, stderr)``; a child still running after ``seconds`` is killed and the test fails (it hung)."""
     ctx = multiprocessing.get_context("fork")
     here, there = ctx.Pipe(duplex=False)
-    child = ctx.Process(target=_child, args=(argv, there))
+    child = ctx.Process(target=_child, args=(argv, there, file_size_limit))
     child.start()
     ready = here.poll(seconds)
     if not ready:
@@ -298,21 +301,14 @@ def _digests(root: Path) -> dict:
             for p in sorted(root.rglob("*")) if p.is_file()}
 
 
-def _file_size_limit(limit: int):
-    def apply():
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # the write fails with EFBIG instead of killing
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-    return apply
-
-
 def test_a_file_size_limit_during_a_stage_is_one_line_and_keeps_the_previous_artifact(built):
+    """``sysid run`` in a forked child under a file-size limit (the process boundary of ``sysid run``
+    itself is tested by the read-only build directory's test)."""
     validate = built / "build/paper/validate"
     before = _digests(validate)
     assert max((validate / p).stat().st_size for p in before) > 512 << 10  # validation.mcap: over the limit below
-    done = subprocess.run([sys.executable, "-m", "sysid", "run", "p.toml", "--force", "validate", "-q"],
-                          cwd=built, capture_output=True, text=True, timeout=300,
-                          preexec_fn=_file_size_limit(512 << 10))
-    _refused(done.returncode, done.stderr, "stage validate", "File too large", "previous artifact kept")
+    rc, err = _within(["run", built / "p.toml", "--force", "validate", "-q"], seconds=300, file_size_limit=512 << 10)
+    _refused(rc, err, "stage validate", "File too large", "previous artifact kept")
     assert _digests(validate) == before
     assert not [p for p in validate.parent.iterdir() if p.name.endswith((".tmp", ".old"))]
 
