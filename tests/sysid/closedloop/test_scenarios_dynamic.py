@@ -47,7 +47,10 @@ def test_dynamic_scenario_writes_metrics_and_plots(tmp_path, fence, scenario, co
 
 
 def test_a_bundle_without_families_is_one_line_exit_2(tmp_path):
-    bundle = _bundle(tmp_path, "paper-2.toml")
+    from helpers.sysid_bundles import sysid_bundles
+
+    bundle = tmp_path / "bundle.json"  # the appendix model certified for paper-2.toml (no [[family]])
+    bundle.write_text(json.dumps(sysid_bundles()["paper"]))
     err = io.StringIO()
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
         code = main(["scenario", str(bundle), "--scenario", "pipe-appears", "--out", str(tmp_path / "o")])
