@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 import textwrap
 
 import pytest
@@ -162,10 +160,11 @@ def test_second_run_does_nothing_and_changes_rerun_only_downstream(built, logs):
     third = manifests(project)
     assert {k for k in second if second[k] != third[k]} == {"identify", "validate", "synthesize:wall", "bundle:wall"}
 
-    # one log's content: that log's ingest and everything downstream of ingest
+    # one log's content: that log's ingest and everything downstream of ingest (its last 0.4 s cut off:
+    # other bytes, a shorter grid, without a simulation of another flight)
     original = logs[2].read_bytes()
-    flight = simulate_scenario("random-steps", seed=99, n_steps=8)
-    writers.write("csv", flight, logs[2])
+    rows = original.decode().splitlines(keepends=True)
+    logs[2].write_text("".join(rows[:-50]))
     try:
         st = states(project)
         assert st["ingest:c"] == "stale" and st["ingest:a"] == st["ingest:b"] == "fresh"
@@ -184,25 +183,34 @@ def test_dry_run_lists_reasons_and_runs_nothing(project, capsys):
     assert not (project / "build" / "t" / "ingest").exists()
 
 
-KILLER = """
-import os, sys
-import sysid.identification.stage as identify_stage
-from sysid.pipeline import engine
-from sysid.pipeline.spec import load_pipeline
-real = identify_stage.run
-def killed_after_writing(*args, **kwargs):
-    real(*args, **kwargs)
-    os._exit(137)   # like SIGKILL: no cleanup, the stage's output is written but not swapped in
-identify_stage.run = killed_after_writing
-sys.exit(engine.run(load_pipeline(sys.argv[1]), build_root=sys.argv[2], verbosity=0))
-"""
+def _killed_in_identify(pipeline, build) -> None:
+    """In a forked child: the pipeline run, its process ended like SIGKILL (no cleanup, no ``finally``)
+    right after identify wrote its output, before the stage's directory is swapped in."""
+    import os
+
+    import sysid.identification.stage as identify_stage
+
+    real = identify_stage.run
+
+    def killed_after_writing(*args, **kwargs):
+        real(*args, **kwargs)
+        os._exit(137)
+
+    identify_stage.run = killed_after_writing
+    os._exit(engine.run(load_pipeline(pipeline), build_root=build, verbosity=0))
 
 
 def test_killed_stage_leaves_no_partial_artifact_and_is_redone(project):
+    """The run is a forked child of this process (no interpreter to start: it has sysid imported), killed
+    inside identify."""
+    import multiprocessing
+
     build = project / "build"
-    rc = subprocess.run([sys.executable, "-c", KILLER, str(project / "p.toml"), str(build)],
-                        capture_output=True, text=True).returncode
-    assert rc == 137
+    child = multiprocessing.get_context("fork").Process(target=_killed_in_identify,
+                                                        args=(str(project / "p.toml"), str(build)))
+    child.start()
+    child.join(timeout=300)
+    assert child.exitcode == 137
     ident = build / "t" / "identify"
     assert not (ident / "model" / "model.json").exists()  # nothing half-done in the artifact's place
     st = states(project)
@@ -354,14 +362,17 @@ def test_executor_options_are_checked(project, capsys):
 
 
 def test_dask_worker_killed_mid_stage_is_recovered(built, dask_scheduler):
-    """Kill the worker processes while a stage runs: Dask's nanny restarts them, the stage re-runs
-    (the workers of the session's LocalCluster, children of this process as a run's own would be).
-    The stage is identify, forced on the built project (the other six stages need not run again)."""
+    """Kill the worker process running a stage: the scheduler runs the stage again (on the other worker,
+    or on the one its nanny restarts; the workers of the session's LocalCluster, children of this process
+    as a run's own would be).  The stage is identify, forced on the built project (the other six stages
+    need not run again); only its worker is killed (each restart imports dask, numpy, scipy and sysid)."""
     import contextlib
+    import os
     import threading
     import time
 
     import psutil
+    from distributed import Client
 
     project = built
     result = {}
@@ -374,15 +385,17 @@ def test_dask_worker_killed_mid_stage_is_recovered(built, dask_scheduler):
     thread.start()
     killed = 0
     deadline = time.monotonic() + 120
-    while thread.is_alive() and time.monotonic() < deadline and not killed:
-        busy = list((project / "build").rglob(".*.tmp"))
-        if busy:
-            for child in psutil.Process().children(recursive=True):  # the workers the nannies spawned
-                with contextlib.suppress(psutil.Error):
-                    if "spawn_main" in " ".join(child.cmdline()):
-                        child.kill()
+    with Client(dask_scheduler) as client:
+        pids = client.run(os.getpid)  # worker address -> its process
+        while thread.is_alive() and time.monotonic() < deadline and not killed:
+            running = [w for w, keys in client.processing().items()
+                       if any(str(k).startswith("sysid-identify-") for k in keys)]
+            if running and list((project / "build").rglob(".*.tmp")):  # the stage is writing its output
+                for w in running:  # the worker running the stage (its nanny restarts it)
+                    with contextlib.suppress(psutil.Error, KeyError):
+                        psutil.Process(pids[w]).kill()
                         killed += 1
-        time.sleep(0.02)
+            time.sleep(0.02)
     thread.join(timeout=600)
     assert killed >= 1, "no stage was caught running"
     assert result["rc"] == 0
