@@ -6,6 +6,9 @@ model says about the DC gains the flights cannot determine."""
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+
 import numpy as np
 import pytest
 
@@ -80,7 +83,7 @@ def test_feedforward_gain_the_flights_cannot_determine_is_reported(nearly_filter
 def test_feedforward_gain_of_varied_planners_is_determined_and_sensible():
     """Flights whose planners differ expose the feed-forward gain: flights kept apart find it with
     the sign and size of the true closed loop (1 / PID_POS_KP = 0.5 s) and call it determined."""
-    mf = multiflight(0, **PLANNERS)
+    mf = _planned(0)
     true = mf.dc_gain()
     model = N4SID(order=ORDER, structure="decoupled", horizon=HORIZON).fit(list(mf.flights[:-1])).model_
     spread = model.decisions["dc_gain"]["leave_one_segment_out"]
@@ -94,7 +97,7 @@ def test_per_segment_offsets_keep_flights_apart_at_least_as_good_as_joined():
     """Each flight has its own trim (2 cm per axis): with one offset per flight the full model
     identified from flights kept apart fits a held-out flight at least as well as the model of
     the same flights joined into one record (a shared offset: 8 to 9 points worse in x and y)."""
-    mf = multiflight(1, **PLANNERS, trim=0.02)
+    mf = _planned(1, trim=0.02)
     train, held = list(mf.flights[:-1]), mf.flights[-1]
     apart = N4SID(order=8, structure="full", horizon=HORIZON, offsets="per-segment").fit(train).model_
     one = N4SID(order=8, structure="full", horizon=HORIZON).fit([joined(train)]).model_
@@ -125,6 +128,35 @@ seed whose offsets are not all shared (seed 0: y per flight).  Every case thus m
 choices of 'auto'; more seeds of the same case took 2.5-3 s of CPU each on the same path."""
 
 
+def _planned(seed: int, n_flights: int = 6, trim: float = 0.0):
+    """``multiflight(seed, **PLANNERS, trim=trim, n_flights=n_flights)``: the first ``n_flights`` of
+    the most flights any test here takes of that seed and trim, simulated once per process (a run's
+    flights are drawn one after the other from its generator, so they do not depend on how many follow:
+    test_the_first_flights_do_not_depend_on_how_many_follow)."""
+    mf = _simulated(seed, trim)
+    assert n_flights <= len(mf.flights)
+    return dataclasses.replace(mf, flights=mf.flights[:n_flights], centers=mf.centers[:n_flights])
+
+
+@functools.lru_cache(maxsize=None)
+def _simulated(seed: int, trim: float):
+    most = max([6] + [case[2] + UNSEEN for case, name in zip(APART_VS_JOINED, SEEDS)
+                      if trim and seed in SEEDS[name]])
+    mf = multiflight(seed, **PLANNERS, trim=trim, n_flights=most)
+    for f in mf.flights:  # shared by several tests: one that changed a flight in place would fail
+        f.u.flags.writeable = f.y.flags.writeable = False
+    return mf
+
+
+def test_the_first_flights_do_not_depend_on_how_many_follow():
+    """What _planned relies on, on short flights."""
+    few, more = (multiflight(4, **PLANNERS, trim=0.02, seconds=2.0, n_flights=n) for n in (2, 3))
+    for a, b in zip(few.flights, more.flights):
+        np.testing.assert_array_equal(a.u, b.u)
+        np.testing.assert_array_equal(a.y, b.y)
+    np.testing.assert_array_equal(few.centers, more.centers[:2])
+
+
 @pytest.mark.parametrize("structure, order, flights, tolerance, seed", [
     pytest.param(*case, seed, id=f"{name}-seed{seed}")
     for case, name in zip(APART_VS_JOINED, SEEDS) for seed in SEEDS[name]])
@@ -133,7 +165,7 @@ def test_flights_apart_at_least_as_good_as_joined(structure, order, flights, tol
     one record.  Each flight is flown elsewhere in the room with its own 2 cm trim, starts moving
     and carries a draft; the default offsets ('auto') choose per output between one shared offset
     and one per flight by leave-one-flight-out fit."""
-    mf = multiflight(seed, **PLANNERS, trim=0.02, n_flights=flights + UNSEEN)
+    mf = _planned(seed, flights + UNSEEN, trim=0.02)
     train, unseen = list(mf.flights[:flights]), mf.flights[flights:]
     apart = N4SID(order=order, structure=structure, horizon=HORIZON).fit(train).model_
     one = N4SID(order=order, structure=structure, horizon=HORIZON).fit([joined(train)]).model_
@@ -145,7 +177,7 @@ def test_flights_apart_at_least_as_good_as_joined(structure, order, flights, tol
 def test_auto_offsets_record_the_choice_and_the_figures():
     """decisions['offsets']: what each axis got, the leave-one-flight-out fit of the candidates,
     the rule, and one line saying it; with one record there is nothing to leave out."""
-    mf = multiflight(1, **PLANNERS, trim=0.02)
+    mf = _planned(1, trim=0.02)
     train = list(mf.flights[:5])
     dec = N4SID(order=ORDER, structure="decoupled", horizon=HORIZON).fit(train).model_.decisions["offsets"]
     assert dec["mode"] == "auto" and set(dec["chosen"]) == {"x", "y", "z"}
