@@ -23,14 +23,16 @@ DT = 1.0 / 120.0
 ROOT = Path(__file__).resolve().parents[3]
 
 
-def _record(rng, n=6000):
+def _record(rng, n=2400):
+    """20 s at 120 Hz (the three-axis smoother it is checked against steps sample by sample): single
+    dropouts, a short gap and a longer one."""
     t = np.arange(n) * DT
     y = np.column_stack([np.sin(0.7 * t), 0.3 * np.cos(1.3 * t), -1.0 + 0.1 * t / t[-1]])
     y += rng.normal(scale=1e-3, size=y.shape)
     measured = np.ones(n, dtype=bool)
     measured[rng.choice(np.arange(20, n - 20), size=60, replace=False)] = False  # single dropouts
-    measured[2000:2007] = False  # a short gap
-    measured[4000:4030] = False  # a longer one
+    measured[800:807] = False  # a short gap
+    measured[1600:1630] = False  # a longer one
     return y, measured
 
 
@@ -48,11 +50,11 @@ def test_axis_by_axis_velocity_equals_the_three_axis_estimate(rng, R, method):
 
 def test_measured_mask_with_runs_and_its_shape_check(rng):
     y, measured = _record(rng)
-    runs = [(0, 2500), (2600, 6000)]
+    runs = [(0, 1000), (1100, 2400)]
     v = estimate_velocity(y, DT, runs=runs, measured=measured)
-    assert np.isnan(v[2500:2600]).all() and np.isfinite(v[:2500]).all() and np.isfinite(v[2600:]).all()
-    alone = estimate_velocity(y[2600:], DT, measured=measured[2600:])
-    np.testing.assert_array_equal(v[2600:], alone)
+    assert np.isnan(v[1000:1100]).all() and np.isfinite(v[:1000]).all() and np.isfinite(v[1100:]).all()
+    alone = estimate_velocity(y[1100:], DT, measured=measured[1100:])
+    np.testing.assert_array_equal(v[1100:], alone)
     with pytest.raises(ValueError, match="measured must have shape"):
         estimate_velocity(y, DT, measured=measured[:-1])
 
