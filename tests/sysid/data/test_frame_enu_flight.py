@@ -6,6 +6,7 @@ its ENU estimates through ``erg.frames.to_bundle`` never crosses the lab's wall 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +15,14 @@ import erg
 from erg import frames
 from sysid.cli import main
 from sysid.sim import simulate
-from sysid.sim.programs import hover, paper_identification_steps
-from sysid.data import writers
+from sysid.sim.programs import hover
+
+DATA = Path(__file__).resolve().parents[3] / "data"
+HOLD_S = 12.0
+"""The governed flight's length [s]: it reaches the wall's admissible side (1 - delta east, within
+5 cm) after 4.8 s and holds there for the rest."""
+NAIVE_S = 8.0
+"""The naive flight's length [s]: it is through the east wall 3.6 s after the start."""
 
 ENU_ROOM = """
 # the lab's room, in the lab's ROS (ENU) axes: x east, y north, z up
@@ -39,14 +46,15 @@ radius = 0.15
 
 @pytest.fixture(scope="module")
 def enu_bundle(tmp_path_factory):
+    """The room's bundle from two ENU logs: the shipped data/flight-01.mcap (paper steps) and
+    data/flight-04.mcap (random steps), which the project's ROS 2 MCAP writer wrote with poses in ENU
+    (its default frame, REP-103; tests/sysid/data/test_sample_data.py checks they are what it writes),
+    so no flight is simulated here; identify holds the last flight out, as the demo does."""
     d = tmp_path_factory.mktemp("enu")
     datasets = []
-    for seed in (0, 1):
-        flight = simulate(paper_identification_steps(), seed=seed)
-        log = d / f"flight{seed}.mcap"
-        writers.write("mcap", flight, log, frame="enu")  # a ROS 2 bag: poses in ENU
-        out = d / f"ds{seed}"
-        assert main(["ingest", str(log), "--out", str(out)]) == 0
+    for name in ("flight-01", "flight-04"):
+        out = d / name
+        assert main(["ingest", str(DATA / f"{name}.mcap"), "--out", str(out)]) == 0
         datasets.append(out)
     assert main(["identify", *map(str, datasets), "--order", "6", "--out", str(d / "model")]) == 0
     (d / "room.toml").write_text(ENU_ROOM)
@@ -100,7 +108,7 @@ def test_a_governed_enu_flight_never_crosses_the_labs_wall(enu_bundle):
         return gov.step(x, frames.to_bundle("enu", request_enu, bundle=b), dt)
 
     x0 = np.r_[frames.to_bundle("enu", [0.0, 0.0, 1.2]), np.zeros(3)]
-    flight = simulate(hover(altitude=1.2, duration=25.0), seed=4, x0=x0, governor=flight_code)
+    flight = simulate(hover(altitude=1.2, duration=HOLD_S), seed=4, x0=x0, governor=flight_code)
     truth_enu = frames.position_from_bundle("enu", flight.truth_position)
     assert truth_enu[:, 0].max() < 1.0  # never east of the lab's east wall
     assert truth_enu[:, 1].max() < 2.0
@@ -131,6 +139,6 @@ def test_the_same_flight_code_without_the_transform_crosses_the_wall(enu_bundle)
         return frames.to_bundle("enu", v * flip)  # the setpoint, published as ENU and flown
 
     x0 = np.r_[frames.to_bundle("enu", [0.0, 0.0, 1.2]), np.zeros(3)]
-    flight = simulate(hover(altitude=1.2, duration=25.0), seed=4, x0=x0, governor=naive)
+    flight = simulate(hover(altitude=1.2, duration=NAIVE_S), seed=4, x0=x0, governor=naive)
     truth_enu = frames.position_from_bundle("enu", flight.truth_position)
     assert truth_enu[:, 0].max() > 1.0  # through the east wall
