@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import re
 import subprocess
 import sys
@@ -27,17 +28,17 @@ def test_readme_has_the_flight_code_block():
 
 @pytest.fixture(scope="module")
 def demo_tree(tmp_path_factory):
-    """A directory laid out as `make demo` leaves it, as far as the flight block reads it."""
+    """A directory laid out as `make demo` leaves it, as far as the flight block reads it: the bundle of
+    the paper's second scenario is the appendix model's, certified for pipelines/geofences/paper-2.toml
+    (tests/helpers/sysid_bundles.py's ``"paper"``: the same build the erg tests load, made once)."""
+    from helpers.sysid_bundles import sysid_bundles
+
     root = tmp_path_factory.mktemp("readme")
     for shipped in ("data", "pipelines"):  # what the "From Python" block reads, as in a checkout
         (root / shipped).symlink_to(ROOT / shipped)
-    certs = root / "certs"
     bundle = root / "build/paper/bundle/paper-2/bundle.json"
-    with contextlib.redirect_stdout(io.StringIO()):
-        assert main(["synthesize", str(ROOT / "pipelines/models/paper-appendix.json"),
-                     "--geofence", str(ROOT / "pipelines/geofences/paper-2.toml"), "--out", str(certs)]) == 0
-        assert main(["bundle", "--model", str(ROOT / "pipelines/models/paper-appendix.json"),
-                     "--certificates", str(certs), "--out", str(bundle)]) == 0
+    bundle.parent.mkdir(parents=True)
+    bundle.write_text(json.dumps(sysid_bundles()["paper"], allow_nan=False))
     return root
 
 
