@@ -177,26 +177,31 @@ def _satisfies(q, walls, cylinders, tol: float = 1e-6) -> bool:
 class _Con:
     """One constraint with its certificate: kind, name, geometry, P, and the obstacle's speed."""
 
-    __slots__ = ("kind", "name", "c", "d", "center", "radius", "speed", "grown", "P")
+    __slots__ = ("kind", "name", "c", "d", "center", "radius", "speed", "grown", "P", "_geometry", "_unit")
 
     def __init__(self, kind, name, *, c=None, d=0.0, center=None, radius=0.0, speed=0.0, grown=0.0, P=None):
         self.kind, self.name = kind, name
         self.c, self.d, self.center, self.radius = c, d, center, radius
         self.speed, self.grown, self.P = speed, grown, P
+        # what same_geometry compares and offset_form returns, once (both run at every step while an
+        # update or a cell switch is pending); a constraint is never changed after it is made
+        if kind == "wall":
+            nrm = float(np.linalg.norm(c))
+            self._geometry = (kind, np.shape(c), tuple(np.ravel(c).tolist()), d)
+            self._unit = (c / nrm, d / nrm)
+        else:
+            self._geometry = (kind, np.shape(center), tuple(np.ravel(center).tolist()), radius + grown)
+            self._unit = (center, radius + grown)
 
     def same_geometry(self, other) -> bool:
-        if self.kind != other.kind:
-            return False
-        if self.kind == "wall":
-            return bool(np.array_equal(self.c, other.c)) and self.d == other.d
-        return bool(np.array_equal(self.center, other.center)) and self.radius + self.grown == other.radius + other.grown
+        """Same kind, and the same normal and offset (walls) or centre and grown radius (cylinders)."""
+        a, b = self._geometry, other._geometry
+        # element by element as numpy compares (a NaN equals nothing, itself included)
+        return a[:2] == b[:2] and a[3] == b[3] and all(x == y for x, y in zip(a[2], b[2]))
 
     def offset_form(self, off):
         """For :func:`erg.cells.project`: ``(c_hat, d_hat, off)`` or ``(center, radius, off)``."""
-        if self.kind == "wall":
-            nrm = float(np.linalg.norm(self.c))
-            return (self.c / nrm, self.d / nrm, off)
-        return (self.center, self.radius + self.grown, off)
+        return (*self._unit, off)
 
 
 class DynamicGeofence:
