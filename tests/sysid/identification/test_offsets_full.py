@@ -6,6 +6,8 @@ What is asserted is invariant: held-out fit, least-squares solutions against
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -21,6 +23,23 @@ PLANNERS = dict(leg=(1.5, 4.0), disturbance=0.05, ff_tau=(0.05, 0.3), ff_lag=(0.
 UNSEEN = 10
 
 
+@functools.lru_cache(maxsize=None)
+def _flown(seed: int):
+    """``multiflight(seed, **PLANNERS, trim=0.02, n_flights=5 + UNSEEN)``, once per process; its first
+    five flights are those of ``n_flights=5`` (a run's flights are drawn one after the other:
+    test_n4sid_multiflight.py::test_the_first_flights_do_not_depend_on_how_many_follow)."""
+    mf = multiflight(seed, **PLANNERS, trim=0.02, n_flights=5 + UNSEEN)
+    for f in mf.flights:  # shared by several tests: one that changed a flight in place would fail
+        f.u.flags.writeable = f.y.flags.writeable = False
+    return mf.flights
+
+
+@functools.lru_cache(maxsize=None)
+def _apart(seed: int):
+    """The full model of the first five flights of :func:`_flown` kept apart (offsets 'auto'), once per process."""
+    return N4SID(order=8, structure="full", horizon=HORIZON).fit(list(_flown(seed)[:5])).model_
+
+
 def _mean_fit(model, flights):
     return np.mean([fit_percent(f.y, model.simulate(f.u, model.estimate_x0(f.u, f.y))) for f in flights], axis=0)
 
@@ -30,9 +49,8 @@ def test_full_model_from_five_flights_apart_within_a_point_of_joined(seed):
     """The two seeds where one offset choice for all three axes lost against joined (x -5.5 points
     at seed 1, z -7.4 at seed 5, benchmarks/results/multiflight.json before per-output offsets):
     with the choice made per output, apart is within a point of joined on every axis."""
-    mf = multiflight(seed, **PLANNERS, trim=0.02, n_flights=5 + UNSEEN)
-    train, unseen = list(mf.flights[:5]), mf.flights[5:]
-    apart = N4SID(order=8, structure="full", horizon=HORIZON).fit(train).model_
+    train, unseen = list(_flown(seed)[:5]), _flown(seed)[5:]
+    apart = _apart(seed)
     one = N4SID(order=8, structure="full", horizon=HORIZON).fit([joined(train)]).model_
     fa, fj = _mean_fit(apart, unseen), _mean_fit(one, unseen)
     assert np.all(fa >= fj - 1.0), f"apart {fa.round(1)} vs joined {fj.round(1)}"
@@ -41,8 +59,7 @@ def test_full_model_from_five_flights_apart_within_a_point_of_joined(seed):
 def test_choice_is_the_best_assignment_by_the_recorded_rule():
     """decisions['offsets'] of a full block: every one of the 2^3 assignments scored, the chosen one
     the best by mean left-out fit unless it beats the shared offset by no more than the tolerance."""
-    mf = multiflight(1, **PLANNERS, trim=0.02, n_flights=5)
-    dec = N4SID(order=8, structure="full", horizon=HORIZON).fit(list(mf.flights)).model_.decisions["offsets"]
+    dec = _apart(1).decisions["offsets"]  # the five flights of multiflight(1, ..., n_flights=5)
     block = dec["per_block"]["all"]
     cands = block["candidates"]
     assert sorted(tuple(c["chosen"].values()) for c in cands) == sorted(
@@ -58,8 +75,7 @@ def test_choice_is_the_best_assignment_by_the_recorded_rule():
 
 @pytest.fixture(scope="module")
 def problem():
-    mf = multiflight(1, **PLANNERS, trim=0.02, n_flights=5)
-    segs = [(f.u, f.y) for f in mf.flights]
+    segs = [(f.u, f.y) for f in _flown(1)[:5]]  # multiflight(1, ..., n_flights=5)
     est = N4SID(order=8, structure="full", horizon=HORIZON)
     est._validate()
     A, C = est._subspace(segs, HORIZON, 6, 3).ac(8)
