@@ -139,7 +139,7 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
 
                 with dask.config.set(CLUSTER_CONFIG):
                     cluster = LocalCluster(n_workers=options.workers, threads_per_worker=1, processes=True,
-                                           dashboard_address=None)
+                                           **CLUSTER_HTTP)
                 client = Client(cluster)
             models, fleet_model = merged.fit_fleet_dask(client, train, options.n4sid_options())
         else:
@@ -180,6 +180,11 @@ CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.sche
 samples the busy thread every 10 ms: about 10 % of a worker's CPU in a merged fit, measured by
 benchmarks/bench_fleet.py), and no work stealing (the merged fit places each task where its logs were
 read and its factors are; a stolen task takes them with it)."""
+
+
+CLUSTER_HTTP = {"dashboard_address": ":0", "scheduler_kwargs": {"dashboard": False}}
+"""The HTTP server of the stage's LocalCluster: a free port, no dashboard (``dashboard_address=None``
+would take 8787, or warn that another cluster has it)."""
 
 
 def _inside_a_dask_worker() -> bool:
