@@ -6,11 +6,11 @@ ways, each in its own subprocess so peak memory is its own:
 
 - ``local``:   ``merged.fit_fleet_local`` (both merge rounds in one process, log by log);
 - ``dask``:    ``merged.fit_fleet_dask`` on a new ``LocalCluster`` of ``--workers`` worker
-  processes (one thread each, configured as the fleet stage's: ``CLUSTER_CONFIG``; every step
-  of the fit runs on the workers); reported: wall
-  time, each worker's peak resident memory (``ru_maxrss`` read on the worker by
-  ``client.run``), and dask's own transfer counters (``Worker.transfer_outgoing_bytes_total``
-  and ``transfer_outgoing_log``, split into worker-to-worker and worker-to-client bytes;
+  processes (one thread each, configured as the fleet stage's: ``CLUSTER_CONFIG``,
+  ``CLUSTER_HTTP``; every step of the fit runs on the workers); reported: wall time, each
+  worker's peak resident memory (``ru_maxrss`` read on the worker by ``client.run``), and
+  dask's own transfer counters (``Worker.transfer_outgoing_bytes_total`` and
+  ``transfer_outgoing_log``, split into worker-to-worker and worker-to-client bytes;
   ``bytes_sent`` their sum, against ``contribution_bytes_per_log`` and the logs);
 - ``stacked``: every log's samples loaded into one process and one
   ``N4SID(...).fit`` on all of them (the fleet model only), factorization 'auto'
@@ -28,12 +28,18 @@ follow the load; ``cpu_s`` is the work each phase did (the dask phase: the drive
 busiest worker's, its critical path when every worker has a core), ``load_average`` the
 machine's at the start and the end.
 
+``--scheduler ADDRESS`` runs the dask phase on an existing cluster instead of a new one (with that
+scheduler's configuration): its workers' counters are read as differences over the fit, their peak
+memory is their lifetime's.  ``--in-process`` runs the phases one after the other in this process
+(the smoke test's quick look: peak memory is then this process's so far, not each phase's own).
+
     .venv/bin/python -m benchmarks.bench_fleet [--fleet DIR] [--vehicles 50 --flights 20] [--smoke]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -109,21 +115,14 @@ def _phase(args) -> dict:
         out["wall_s"], out["cpu_s"] = time.perf_counter() - t, _cpu_s() - c
         out["peak_mib"] = _peak_mib()
     elif args.phase == "dask":
-        import dask
-        from distributed import Client, LocalCluster
-
-        from sysid.fleet.stage import CLUSTER_CONFIG
-
-        with dask.config.set(CLUSTER_CONFIG), LocalCluster(
-                n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                silence_logs=40) as cluster, Client(cluster) as client:
+        with _cluster(args) as client:
             client.run(lambda: None)
             if not args.cold:  # the workers import what this process imported before its timer, as stacked's
                 t = time.perf_counter()
                 client.run(_import_library)
                 out["worker_import_s"] = time.perf_counter() - t
             out["cold"] = bool(args.cold)
-            cpu0 = client.run(_cpu_s)
+            cpu0, since = client.run(_cpu_s), client.run(_transfer_mark)
             t, c = time.perf_counter(), _cpu_s()
             models, fleet = M.fit_fleet_dask(client, by, opts)
             out["wall_s"], out["driver_cpu_s"] = time.perf_counter() - t, _cpu_s() - c
@@ -135,18 +134,22 @@ def _phase(args) -> dict:
             def counters(dask_worker):
                 import resource as r
 
-                peers = client_bytes = 0
+                mark = since[dask_worker.address]
+                peers = client_bytes = entries = 0
                 for entry in dask_worker.transfer_outgoing_log:
+                    if entry.get("start", 0.0) < mark["t"]:
+                        continue  # a transfer before the fit (a cluster that was there before)
+                    entries += 1
                     who = str(entry.get("who", ""))
                     if who in dask_worker_peers:
                         peers += entry.get("total", 0)
                     else:
                         client_bytes += entry.get("total", 0)
                 return {"peak_mib": r.getrusage(r.RUSAGE_SELF).ru_maxrss / 1024.0,
-                        "outgoing_bytes_total": int(dask_worker.transfer_outgoing_bytes_total),
+                        "outgoing_bytes_total": int(dask_worker.transfer_outgoing_bytes_total) - mark["bytes"],
                         "outgoing_to_workers": int(peers), "outgoing_to_others": int(client_bytes),
-                        "outgoing_count_total": int(dask_worker.transfer_outgoing_count_total),
-                        "log_entries": len(dask_worker.transfer_outgoing_log)}
+                        "outgoing_count_total": int(dask_worker.transfer_outgoing_count_total) - mark["count"],
+                        "log_entries": entries}
 
             addrs = list(client.scheduler_info()["workers"])
             dask_worker_peers = set(addrs)
@@ -181,6 +184,32 @@ def _phase(args) -> dict:
     return out
 
 
+@contextlib.contextmanager
+def _cluster(args):
+    """A client of the cluster the dask phase runs on: a new LocalCluster of ``args.workers`` worker
+    processes configured as the fleet stage's (``CLUSTER_CONFIG``), or the one at ``args.scheduler``."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    from sysid.fleet.stage import CLUSTER_CONFIG, CLUSTER_HTTP
+
+    if args.scheduler:
+        with Client(args.scheduler) as client:
+            yield client
+        return
+    with dask.config.set(CLUSTER_CONFIG), LocalCluster(
+            n_workers=args.workers, threads_per_worker=1, processes=True, silence_logs=40,
+            **CLUSTER_HTTP) as cluster, Client(cluster) as client:
+        yield client
+
+
+def _transfer_mark(dask_worker) -> dict:
+    """Where a worker's transfer counters stand (the fit's traffic is counted from there)."""
+    return {"t": time.time() + dask_worker.scheduler_delay,
+            "bytes": int(dask_worker.transfer_outgoing_bytes_total),
+            "count": int(dask_worker.transfer_outgoing_count_total)}
+
+
 def _agreement(a: dict, b: dict) -> dict:
     import numpy as np
 
@@ -197,13 +226,17 @@ SMOKE_PHASE_TIMEOUT_S = 300
 
 
 def _run_phase(phase: str, args, fleet: Path) -> dict:
+    print(f"-- {phase}", flush=True)
+    if args.in_process:
+        return json.loads(json.dumps(_phase(argparse.Namespace(**{**vars(args), "phase": phase,
+                                                                     "fleet": str(fleet)}))))
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as fh:
         tmp = fh.name
     cmd = [sys.executable, "-m", "benchmarks.bench_fleet", "--phase", phase, "--fleet", str(fleet),
            "--vehicles", str(args.vehicles), "--flights", str(args.flights), "--workers", str(args.workers),
            "--factorization", args.factorization, *(["--cold"] if args.cold else []),
+           *(["--scheduler", args.scheduler] if args.scheduler else []),
            "--phase-out", tmp] + (["--horizon", str(args.horizon)] if args.horizon else [])
-    print(f"-- {phase}", flush=True)
     try:  # a phase that hangs (a cluster that never comes up) fails the benchmark, it does not stall it
         limit = SMOKE_PHASE_TIMEOUT_S if getattr(args, "smoke", False) else PHASE_TIMEOUT_S
         rc = subprocess.call(cmd, cwd=ROOT, timeout=limit)
@@ -230,6 +263,12 @@ def main(argv=None) -> int:
     ap.add_argument("--no-stacked-qr", action="store_true")
     ap.add_argument("--cold", action="store_true",
                     help="time the dask fit on workers that have not imported sysid yet (their imports timed in)")
+    ap.add_argument("--scheduler", default=None,
+                    help="address of a running Dask scheduler for the dask phase (default: a new LocalCluster)")
+    ap.add_argument("--phases", default=None,
+                    help="comma-separated phases to run among local, dask, stacked, stacked-qr (default: all)")
+    ap.add_argument("--in-process", action="store_true",
+                    help="run the phases in this process (peak memory then not each phase's own)")
     ap.add_argument("--out", default=None, help=f"results JSON (default {RESULTS.relative_to(ROOT)}; smoke: none)")
     ap.add_argument("--phase", help=argparse.SUPPRESS)
     ap.add_argument("--phase-out", help=argparse.SUPPRESS)
@@ -251,6 +290,12 @@ def main(argv=None) -> int:
         write_fleet(fleet, args.vehicles, args.flights, steps=3 if args.smoke else 6, jobs=args.workers, quiet=True)
         print(f"simulated {args.vehicles} x {args.flights} flights in {time.perf_counter() - t:.1f} s", flush=True)
     phases = ["local", "dask", "stacked"] + ([] if args.no_stacked_qr else ["stacked-qr"])
+    if args.phases:
+        chosen = [p for p in args.phases.split(",") if p]
+        unknown = sorted(set(chosen) - {"local", "dask", "stacked", "stacked-qr"})
+        if unknown:
+            ap.error(f"--phases: unknown phase(s) {', '.join(unknown)}")
+        phases = [p for p in phases if p in chosen]
     load_start = os.getloadavg()
     res = {p: _run_phase(p, args, fleet) for p in phases}
     ok = [p for p in phases if "failed" not in res[p]]
