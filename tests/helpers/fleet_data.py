@@ -67,3 +67,20 @@ def logs_by_vehicle(fleet: Path, flights: int | None = None) -> dict[str, list[s
     for path in sorted(Path(fleet).glob("*/flight-*.mcap")):
         by.setdefault(read_vehicle_id(path), []).append(str(path))
     return {v: p[:flights] for v, p in by.items()}
+
+
+_segments: dict = {}
+
+
+def read_once(source, inputs=("position",)):
+    """A ``load`` for merged fits (:mod:`sysid.identification.merged`) that ingests each log once per
+    process: in the test process, and on each Dask worker it is sent to (by reference: workers import
+    this module).  For the tests whose claims are about the merges, not the reading; the tests of the
+    reading on the workers (a worker killed mid-read, a bad log named, the pipeline on a cluster) run
+    with the library's own ``load``."""
+    from sysid.identification.merged import load_segments
+
+    key = (str(source), tuple(inputs))
+    if key not in _segments:
+        _segments[key] = load_segments(source, inputs)
+    return _segments[key]

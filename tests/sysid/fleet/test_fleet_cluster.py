@@ -4,7 +4,8 @@ A small simulated fleet (4 vehicles x 3 short flights, veh-03 with the degraded 
 sysid.sim.fleet; the run's shared one, tests/helpers/fleet_data.py): merged identification over
 the cluster equals the in-process merge, the degraded vehicle is the outlier, a worker killed
 mid-run is recovered by Dask, and a bad log is reported by its name.  The in-process references
-(the fleet fit, the merged fit of all 12 logs) are computed once for the module."""
+(the fleet fit, the merged fit of all 12 logs) are computed once for the module, and each process
+(this one, each worker) ingests a log once for the merges (:func:`helpers.fleet_data.read_once`)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import time
 import numpy as np
 import pytest
 
-from helpers.fleet_data import logs_by_vehicle, shared_fleet
+from helpers.fleet_data import logs_by_vehicle, read_once, shared_fleet
 from sysid.errors import InputError
 from sysid.identification import merged as M
 from sysid.validation import fleet as F
@@ -46,21 +47,10 @@ def local_merged(fleet):
     return paths, M.fit_merged(paths, OPTS, load=_load)
 
 
-def _reading_once():
-    """A ``load`` for the in-process merges that ingests each log once for the module's tests (what
-    they claim is about the merges, not the reading)."""
-    seen = {}
-
-    def load(src, inputs=("position",)):
-        key = (str(src), tuple(inputs))
-        if key not in seen:
-            seen[key] = M.load_segments(src, inputs)
-        return seen[key]
-
-    return load
-
-
-_load = _reading_once()
+_load = read_once
+"""The merges' ``load`` in this process and on the workers: each log ingested once per process for the
+module's tests (what they claim is about the merges, not the reading); test_worker_killed_mid_run_is_recovered
+and test_bad_log_is_reported_by_name read on the workers with the library's own."""
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +96,7 @@ def test_fleet_layout_and_metadata(fleet):
 
 def test_cluster_equals_local_and_finds_the_degraded_vehicle(fleet, local_fleet, client, tmp_path):
     _, _, by = fleet
-    models_d, fleet_d = M.fit_fleet_dask(client, by, OPTS, split_every=2)
+    models_d, fleet_d = M.fit_fleet_dask(client, by, OPTS, split_every=2, load=_load)
     models_l, fleet_l = local_fleet
     assert _same(fleet_d, fleet_l)
     for v in by:
@@ -189,19 +179,19 @@ def test_batched_cluster_fit_equals_one_by_one_and_sends_a_factor_per_batch(flee
     _, _, by = fleet
     models_l, fleet_l = local_fleet
     for n in (1, 3, 12):
-        models_d, fleet_d = M.fit_fleet_dask(client, by, OPTS, n_batches=n)
+        models_d, fleet_d = M.fit_fleet_dask(client, by, OPTS, n_batches=n, load=_load)
         assert _same(fleet_d, fleet_l), n
         assert all(_same(models_d[v], models_l[v]) for v in by), n
         assert fleet_d.model_.decisions["merged"]["logs"] == 12
     pairs = [(v, p) for v in sorted(by) for p in by[v]]
-    futs = [client.submit(M.hankel_batch, g, OPTS, pure=False) for g in M.batches(pairs, 2)]
+    futs = [client.submit(M.hankel_batch, g, OPTS, load=_load, pure=False) for g in M.batches(pairs, 2)]
     sent = client.gather(futs)
     # one merged factor per vehicle of each batch travels, not one per log
     assert [sorted(r) for r in sent] == [["veh-00", "veh-01"], ["veh-02", "veh-03"]]
     assert [r[v].logs for r in sent for v in sorted(r)] == [3, 3, 3, 3]
     paths, merged = local_merged
     assert paths == [p for _, p in pairs]
-    single = M.fit_dask(client, paths, OPTS, n_batches=2)
+    single = M.fit_dask(client, paths, OPTS, n_batches=2, load=_load)
     assert _same(single, merged)
 
 
@@ -246,14 +236,14 @@ def test_traffic_grows_with_batches_not_with_logs_or_vehicles(fleet, client):
     requests and the fitted models travel, with 2 or 3 logs a vehicle alike.  Measured without
     work stealing, as the fleet stage's own cluster runs (a stolen task takes its inputs along)."""
     _, _, by = fleet
-    one = M.log_contribution(by["veh-00"][0], OPTS).nbytes
+    one = M.log_contribution(by["veh-00"][0], OPTS, load=_load).nbytes
     sent = {}
     client.run_on_scheduler(_stealing, on=False)
     try:
         for flights in (2, 3):
             sub = {v: p[:flights] for v, p in by.items()}
             before = _sent(client)
-            models, fleet_model = M.fit_fleet_dask(client, sub, OPTS, n_batches=2)
+            models, fleet_model = M.fit_fleet_dask(client, sub, OPTS, n_batches=2, load=_load)
             sent[flights] = _sent(client) - before
             assert fleet_model.model_.decisions["merged"]["logs"] == 4 * flights
     finally:
@@ -275,8 +265,9 @@ def test_a_stage_carries_no_factor(fleet):
     stage = M.subspace_step(merged, opts)
     assert stage.merged.factors == [] and merged.factors  # the caller's contribution is left whole
     assert len(pickle.dumps(stage)) < 0.1 * merged.nbytes
-    assert _same(M.finish(stage, M.merge_bdx0([M.bdx0_contribution(p, stage.request) for p in by["veh-00"]])),
-                 M.fit_merged(by["veh-00"], OPTS))
+    assert _same(M.finish(stage, M.merge_bdx0([M.bdx0_contribution(p, stage.request, load=_load)
+                                                for p in by["veh-00"]])),
+                 M.fit_merged(by["veh-00"], OPTS, load=_load))
 
 
 def _quiet_logs(vehicles=2, flights=2):
