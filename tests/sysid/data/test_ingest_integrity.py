@@ -336,15 +336,25 @@ def test_stray_stamps_are_dropped_and_a_second_flight_is_kept():
     assert keep.all() and warn == []
 
 
-def test_a_fifo_in_a_bag_directory_is_refused_instead_of_waiting_forever(logs, tmp_path):
+def test_a_fifo_in_a_bag_directory_is_refused_instead_of_waiting_forever(logs, tmp_path, capsys):
+    """``sysid ingest`` in a process of its own (the exit code, a process that ends); ``--list`` in a thread
+    of this one, given as long (a wait for a writer never ends: the thread would be left blocked)."""
+    import threading
+
     bag = tmp_path / "fifo"
     shutil.copytree(logs / "bag2", bag)
     db = next(bag.glob("*.db3"))
     db.unlink()
     os.mkfifo(db)
+    said = f"sysid ingest: error: {bag}: {db.name} is not a regular file (a FIFO or device would never end)"
     code = "import sys; from sysid.cli import main; sys.exit(main(sys.argv[1:]))"
-    for argv in ([str(bag)], [str(bag), "--list"]):
-        p = subprocess.run([sys.executable, "-c", code, "ingest", *argv, "--out", str(tmp_path / "out")],
-                           capture_output=True, text=True, timeout=120)  # it used to wait for a writer forever
-        assert p.returncode == 2 and p.stderr.strip() == (
-            f"sysid ingest: error: {bag}: {db.name} is not a regular file (a FIFO or device would never end)")
+    p = subprocess.run([sys.executable, "-c", code, "ingest", str(bag), "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=120)  # it used to wait for a writer forever
+    assert p.returncode == 2 and p.stderr.strip() == said
+    done = []
+    argv = ["ingest", str(bag), "--list", "--out", str(tmp_path / "out")]
+    listing = threading.Thread(target=lambda: done.append(main(argv)), daemon=True)
+    listing.start()
+    listing.join(timeout=120)
+    assert not listing.is_alive(), "sysid ingest --list waits on the FIFO"
+    assert done == [2] and capsys.readouterr().err.strip() == said
