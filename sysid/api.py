@@ -250,7 +250,7 @@ def scenario(bundle, scenario="requests", out=None, **options):
     (:data:`sysid.closedloop.stage.NAMES`), or any name with ``requests=[[x, y, z, t], ...]``.
     ``options``: :class:`sysid.closedloop.stage.ScenarioOptions` (``plant``, ``requests``,
     ``seed``, ``circulation``, ...).  Returns the flight's result (``.metrics``); with ``out``,
-    metrics.json and the plots are written there too.
+    metrics.json and the plots (unless ``plots=False``) are written there too.
     """
     from erg import Bundle
     from sysid.closedloop import stage

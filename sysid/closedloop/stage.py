@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from sysid.closedloop.dynamic import SCENARIOS as DYNAMIC
 from sysid.closedloop.governed import PLANTS, SCENARIOS as STATIC
 from sysid.errors import InputError, ScenarioError
-from sysid.options import Options, declared, integer, number, option, optional
+from sysid.options import Options, boolean, declared, integer, number, option, optional
 from sysid.viz.options import ViewerOptions
 
 NAMES = STATIC + DYNAMIC
@@ -80,6 +80,9 @@ class ScenarioOptions(Options):
     requests: tuple | None = option(None, "the lab's own flight: waypoints [x, y, z, hold] held in turn (paper "
                                           "frame, z down [m]; hold [s]); any scenario name then labels it",
                                     convert=_requests, metavar="x,y,z,hold;...", kind="list of [x, y, z, hold]")
+    plots: bool = option(True, "write the PNG plots (top view, time series, margin); off: metrics.json (and the "
+                               "viewer files) only, for batches of flights no one looks at", convert=boolean,
+                         negated=True)
     mcap: bool = declared(ViewerOptions, "mcap")
     rrd: bool = declared(ViewerOptions, "rrd")
 
@@ -132,8 +135,8 @@ def fly(bundle, scenario: str, options: ScenarioOptions | None = None):
 
 
 def run(bundle, scenario: str, out, options: ScenarioOptions | None = None):
-    """Fly ``scenario`` with ``bundle`` (bundle.json) and write ``out/``: metrics.json and plots (and
-    scenario.mcap with ``options.mcap``, scenario.rrd with ``options.rrd``)."""
+    """Fly ``scenario`` with ``bundle`` (bundle.json) and write ``out/``: metrics.json, the plots (unless
+    ``options.plots`` is off), scenario.mcap with ``options.mcap``, scenario.rrd with ``options.rrd``."""
     from sysid.atomic import atomic_dir
     from sysid.outputs import check_out
 
@@ -150,7 +153,8 @@ def run(bundle, scenario: str, out, options: ScenarioOptions | None = None):
         raise ScenarioError(bundle, exc.marked) from None
     with atomic_dir(out) as tmp:
         (tmp / "metrics.json").write_text(json.dumps(result.metrics, indent=2, sort_keys=True) + "\n")
-        plots(tmp)
+        if options.plots:
+            plots(tmp)
         if options.mcap or options.rrd:
             from sysid.closedloop.views import scenario_scene
             from sysid.viz import foxglove, rrd

@@ -124,6 +124,17 @@ def test_cli_end_to_end_on_a_pipeline_bundle(scenario_2):
     assert not [p for p in root.iterdir() if p.name.startswith(".s2")]
 
 
+def test_plots_off_writes_metrics_only_in_python_too(scenario_2, tmp_path):
+    # (on, the default: the three PNGs of test_cli_end_to_end_on_a_pipeline_bundle)
+    import sysid
+
+    out = tmp_path / "fly"
+    result = sysid.scenario(scenario_2[3] / "bundle.json", "mine", out=out, requests=[[-0.5, 0.5, -1.0, 0.5]],
+                            plots=False)  # 0.5 s
+    assert sorted(p.name for p in out.iterdir()) == [RECORD, "metrics.json"]
+    assert json.loads((out / "metrics.json").read_text())["frames"] == result.metrics["frames"] > 0
+
+
 def test_scenario_1_on_a_bundle_identified_from_simulated_step_logs(tmp_path, capsys):
     # The whole chain: the simulated identification flight (the shipped data/flight-01.mcap, what
     # `sysid simulate --scenario paper-steps --seed 1` writes: tests/sysid/data/test_sample_data.py) ->
@@ -137,8 +148,9 @@ def test_scenario_1_on_a_bundle_identified_from_simulated_step_logs(tmp_path, ca
     bundle = tmp_path / "bundle.json"
     assert main(["bundle", "--model", str(model), "--certificates", str(tmp_path / "c"), "--out", str(bundle)]) == 0
     out = tmp_path / "s1"
-    assert main(["scenario", str(bundle), "--scenario", "paper-1", "--out", str(out)]) == 0
+    assert main(["scenario", str(bundle), "--scenario", "paper-1", "--out", str(out), "--no-plots"]) == 0
     capsys.readouterr()
+    assert sorted(p.name for p in out.iterdir()) == [RECORD, "metrics.json"]  # no figures asked for
     m = json.loads((out / "metrics.json").read_text())
     assert m["min_margin"]["net"] > 0.0
     assert m["final_error"] < 0.05
