@@ -30,6 +30,21 @@ def flights(truth):
     return segments(A, B, C, np.random.default_rng(7), n_segments=4, seconds=40.0)
 
 
+@pytest.fixture(scope="module")
+def fitted(flights):
+    """``fitted(**options)``: ``N4SID(**options)`` fitted on ``flights[:3]``, once per module and options
+    (the tests that share a fit only read it: the model is a frozen value)."""
+    cache = {}
+
+    def fit(**options):
+        key = tuple(sorted(options.items()))
+        if key not in cache:
+            cache[key] = N4SID(**options).fit(flights[:3])
+        return cache[key]
+
+    return fit
+
+
 def markov(model, k=40):
     d = model.discrete
     out, M = [], d.B
@@ -53,9 +68,9 @@ def heldout_fit(model, segs):
 
 
 @pytest.mark.parametrize("structure, order", [("decoupled", 6), ("full", 6), ("decoupled", "auto"), ("full", "auto")])
-def test_ground_truth_recovery(truth, flights, structure, order):
+def test_ground_truth_recovery(truth, flights, fitted, structure, order):
     A, B, C = truth
-    est = N4SID(order=order, structure=structure).fit(flights[:3])
+    est = fitted(order=order, structure=structure)
     m = est.model_
     assert m.order == 6
     assert rel_eig_error(m.eigenvalues("continuous"), np.linalg.eigvals(A)) < 0.02
@@ -182,9 +197,9 @@ def test_feedthrough_estimated_near_zero(flights):
     assert np.abs(m.discrete.D).max() < 0.01
 
 
-def test_kalman_predictor_and_noise_covariance(truth, flights):
+def test_kalman_predictor_and_noise_covariance(truth, flights, fitted):
     # output noise only: the innovations are the 1 mm measurement noise
-    m = N4SID(order=6).fit(flights[:3]).model_
+    m = fitted(order=6, structure="decoupled").model_
     assert np.all(np.diag(m.noise_cov) > 0.5e-6) and np.all(np.diag(m.noise_cov) < 2e-6)
     s = flights[3]
     x0 = m.estimate_x0(s.u, s.y)
@@ -254,10 +269,10 @@ def test_bad_input_mismatched_lengths(flights):
     assert "f:bad" in str(err.value)
 
 
-def test_continuous_model_is_exact_inverse_of_zoh(flights):
+def test_continuous_model_is_exact_inverse_of_zoh(fitted):
     from sysid.identification.realization import c2d_zoh
 
-    m = N4SID(order=6).fit(flights[:3]).model_
+    m = fitted(order=6, structure="decoupled").model_
     Ad, Bd = c2d_zoh(m.continuous.A, m.continuous.B, m.dt)
     np.testing.assert_allclose(Ad, m.discrete.A, atol=1e-10)
     np.testing.assert_allclose(Bd, m.discrete.B, atol=1e-10)
@@ -308,12 +323,12 @@ def test_bad_options_are_errors_at_fit(flights, option, value):
 # -- order convention, reference channels, input delay ------------------------------------
 
 
-def test_order_is_the_state_dimension_of_the_whole_model(flights):
-    m = N4SID(order=6, structure="decoupled").fit(flights[:3]).model_
+def test_order_is_the_state_dimension_of_the_whole_model(flights, fitted):
+    m = fitted(order=6, structure="decoupled").model_
     assert m.order == 6 and m.decisions["order"]["per_axis"] == {"x": 2, "y": 2, "z": 2}
     per = N4SID(order={"x": 2, "y": 2, "z": 1}).fit(flights[:3]).model_
     assert per.order == 5 and per.decisions["order"]["per_axis"] == {"x": 2, "y": 2, "z": 1}
-    assert N4SID(order=6, structure="full").fit(flights[:3]).model_.order == 6
+    assert fitted(order=6, structure="full").model_.order == 6
 
 
 @pytest.mark.parametrize("order, structure, match", [
