@@ -73,7 +73,7 @@ def test_default_attitude_lag_departs_from_the_linear_model():
 
 
 def test_lag_keeps_unit_dc_gain():
-    flight = _step_from_hover(QuadrotorParams(attitude_tau=0.1), duration=40.0)
+    flight = _step_from_hover(QuadrotorParams(attitude_tau=0.1), duration=30.0)  # settled to 1.5e-6 m by then
     assert np.allclose(flight.truth_position[-1], TARGET, atol=1e-5)
     assert np.allclose(flight.truth_velocity[-1], 0.0, atol=1e-5)
 
@@ -108,7 +108,7 @@ def test_linear_pd_model_is_stable_with_unit_dc_gain():
 def test_constant_disturbance_offsets_the_hover_by_the_spring():
     w = np.array([0.05, -0.04, 0.03])
     plant = QuadrotorParams(disturbance=tuple(w))
-    program = ReferenceProgram([0.0], [HOVER], duration=40.0)
+    program = ReferenceProgram([0.0], [HOVER], duration=25.0)  # settled to 6e-7 m by then
     flight = simulate(program, plant=plant, mocap=QUIET, x0=np.r_[HOVER, 0.0, 0.0, 0.0])
     assert np.allclose(flight.truth_position[-1] - HOVER, w / np.array(plant.kp), atol=1e-5)
 
