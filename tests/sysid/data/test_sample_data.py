@@ -11,12 +11,23 @@ message counts, sequence numbers, timestamps (integer nanoseconds, or their nine
 text), strings.  No sample's bytes are a contract (they are all simulator output), so no
 digest is compared.  A stale sample (another seed, another plant, a changed writer)
 moves values by far more than the tolerance and fails.
+
+Five samples are regenerated whole: they hold every writer (MCAP, ROS 1 bag, Motive CSV with its
+side reference, CSV) and both plants (the AR Drone, the Crazyflie class).  The other two
+(:data:`PREFIXED`: AR Drone flights, whose plant and program kinds flight-02 and flight-03 hold whole,
+in MCAP, which cf-03 holds whole) are regenerated for their first :data:`PREFIX_S` seconds, which
+must be the start of the shipped log message for message
+(a shorter flight of the same scenario and seed is the start of the full one: its mocap draws no
+freezes, the only draws whose order depends on the flight's length), and their length is checked
+against their program's: a stale seed, scenario or program of theirs fails as surely as before, for
+a tenth of the simulation.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +36,9 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag1 import Reader as Bag1Reader
 from rosbags.typesys import Stores, get_typestore
 
+from sysid.sim import sample_data
 from sysid.sim.sample_data import SAMPLES, write_samples
+from sysid.sim.scenarios import SCENARIOS
 
 DATA = Path(__file__).resolve().parents[3] / "data"
 RTOL = 1e-12
@@ -37,14 +50,30 @@ TIME_COLUMNS = ("t", "time", "Time (Seconds)", "Frame")
 compared as text, exactly."""
 
 
-def test_shipped_samples_are_reproducible(tmp_path):
-    written = write_samples(tmp_path)
-    assert len(written) == len(SAMPLES)
-    regenerated = sorted(p.name for p in tmp_path.iterdir())
+PREFIXED = ("flight-01.mcap", "flight-04.mcap")
+"""Samples regenerated for their first :data:`PREFIX_S` seconds only (see the module docstring)."""
+PREFIX_S = 10.0
+
+
+def test_shipped_samples_are_reproducible(tmp_path, monkeypatch):
+    whole = tuple(row for row in SAMPLES if row[0] not in PREFIXED)
+    start = tuple((name, fmt, scenario, seed, {**overrides, "duration": PREFIX_S})
+                  for name, fmt, scenario, seed, overrides in SAMPLES if name in PREFIXED)
+    assert len(start) == len(PREFIXED)
+    written = {}
+    for rows, out in ((whole, tmp_path / "whole"), (start, tmp_path / "start")):
+        monkeypatch.setattr(sample_data, "SAMPLES", rows)  # `make data`'s own writing, for these rows
+        assert len(write_samples(out)) == len(rows)
+        written.update((p.name, p) for p in out.iterdir())
     shipped = sorted(p.name for p in DATA.iterdir() if p.suffix in LOG_SUFFIXES)
-    assert shipped == regenerated, "data/ and `make data` disagree on the sample files: run `make data`"
-    for name in regenerated:
-        assert_same_log(DATA / name, tmp_path / name)
+    assert shipped == sorted(written), "data/ and `make data` disagree on the sample files: run `make data`"
+    for name, path in sorted(written.items()):
+        if name in PREFIXED:
+            _, _, scenario, seed, overrides = next(row for row in SAMPLES if row[0] == name)
+            program = SCENARIOS[scenario].program(seed, **overrides)
+            assert_same_start(DATA / name, path, program.end)
+        else:
+            assert_same_log(DATA / name, path)
 
 
 def assert_same_log(shipped: Path, written: Path) -> None:
@@ -139,6 +168,26 @@ def _mcap(path: Path):
         messages = [((c.topic, m.log_time, m.publish_time, m.sequence), m.data, decode[c.id])
                     for _, c, m in reader.iter_messages(log_time_order=False)]
     return structure, messages
+
+
+def assert_same_start(shipped: Path, written: Path, duration: float) -> None:
+    """The MCAP log ``written`` (the first :data:`PREFIX_S` s of a sample) is the start of ``shipped``,
+    message for message (keys exact, floats to :data:`RTOL`), and ``shipped`` holds as many mocap
+    frames as a flight of ``duration`` [s] does."""
+    where = f"{shipped} does not start as what `make data` writes ({written}, its first {PREFIX_S:g} s)"
+    (structure_a, messages_a), (structure_b, messages_b) = _mcap(shipped), _mcap(written)
+    for key in structure_b:
+        if key != "statistics":  # counts and end times: the shorter flight's
+            assert structure_a[key] == structure_b[key], f"{where}: {key} differ"
+    k = len(messages_b)
+    assert len(messages_a) > k, f"{where}: {len(messages_a)} messages, its start alone {k}"
+    assert messages_a[k][0][1] > max(m[0][1] for m in messages_b), f"{where}: a message of its start is missing"
+    _compare_messages((structure_b, messages_a[:k]), (structure_b, messages_b), where)
+    frames = [sum(1 for m in messages if m[0][0] == "/mocap/drone/pose") for messages in (messages_a, messages_b)]
+    rate = (frames[1] - 1) / PREFIX_S
+    assert frames[0] == math.floor(duration * rate + 1e-9) + 1, (
+        f"{shipped}: {frames[0]} mocap frames, a {duration:g} s flight at {rate:g} Hz has "
+        f"{math.floor(duration * rate + 1e-9) + 1}: run `make data`")
 
 
 def _compare_bag1(shipped: Path, written: Path, where: str) -> None:
