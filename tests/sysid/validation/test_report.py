@@ -74,12 +74,24 @@ def report(tmp_path_factory):
     return page, images, metrics
 
 
-@needs_chromium
-def test_every_image_loads_in_headless_chromium(report, tmp_path):
-    page, images, _ = report
-    probe = tmp_path / "report_probe.html"
+@pytest.fixture(scope="module")
+def rendered(report, tmp_path_factory):
+    """The report (with the probe appended) loaded once by headless Chromium: its DOM after the load
+    event and a 1280 x 1600 screenshot, from one browser run (each start costs seconds)."""
+    page, _, _ = report
+    root = tmp_path_factory.mktemp("chromium")
+    probe = root / "report_probe.html"
     probe.write_text(page.replace("</body>", PROBE + "</body>"), encoding="utf-8")
-    proc = chromium(tmp_path, "--virtual-time-budget=10000", "--dump-dom", probe.as_uri())
+    shot = root / "shot.png"
+    proc = chromium(root, "--virtual-time-budget=10000", "--window-size=1280,1600", f"--screenshot={shot}",
+                    "--dump-dom", probe.as_uri())
+    return proc, shot
+
+
+@needs_chromium
+def test_every_image_loads_in_headless_chromium(report, rendered):
+    _, images, _ = report
+    proc, _ = rendered
     assert proc.returncode == 0, proc.stderr[-2000:]
     m = re.search(r'<pre id="probe">(.*?)</pre>', proc.stdout, re.S)
     assert m, "the probe did not run: " + proc.stdout[-500:]
@@ -90,12 +102,8 @@ def test_every_image_loads_in_headless_chromium(report, tmp_path):
 
 
 @needs_chromium
-def test_screenshot_renders(report, tmp_path):
-    page, _, _ = report
-    html = tmp_path / "report.html"
-    html.write_text(page, encoding="utf-8")
-    shot = tmp_path / "shot.png"
-    proc = chromium(tmp_path, "--window-size=1280,1600", f"--screenshot={shot}", html.as_uri())
+def test_screenshot_renders(rendered):
+    proc, shot = rendered
     assert proc.returncode == 0, proc.stderr[-2000:]
     from matplotlib import image as mpimg
 
