@@ -247,11 +247,24 @@ def _scenario(work, out) -> list:
     return ["scenario", work / "bundle.json", "--scenario", "mine", "--requests=-0.5,0.5,-1.0,1", "--out", out]
 
 
-def test_a_user_file_named_like_an_artifact_blocks_the_replacement(work, capsys, tmp_path):
+@pytest.fixture(scope="module")
+def flown(work, tmp_path_factory):
+    """One ``sysid scenario`` output (:func:`_scenario`), flown once for the tests that copy it (a copy of
+    an earlier output, with its record, is still sysid's; its own earlier output replaced:
+    test_an_earlier_output_of_the_same_stage_is_replaced[scenario])."""
+    import contextlib
+    import io
+
+    run = tmp_path_factory.mktemp("flown") / "run"
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        assert main([str(a) for a in _scenario(work, run)]) == 0
+    return run
+
+
+def test_a_user_file_named_like_an_artifact_blocks_the_replacement(work, flown, capsys, tmp_path):
     # a user's photo.png in an earlier scenario run, a figure.png beside an earlier report: kept, refused
     run = tmp_path / "run"
-    assert _run(_scenario(work, run), capsys)[0] == 0
-    assert _run(_scenario(work, run), capsys)[0] == 0  # its own earlier output: replaced
+    shutil.copytree(flown, run)  # an earlier scenario run, sysid's own until the user adds to it
     (run / "photo.png").write_bytes(b"\x89PNG a user's photo")
     _refused(_scenario(work, run), capsys, tmp_path, str(run), "photo.png, which sysid did not write")
     report = tmp_path / "validation"
@@ -260,9 +273,9 @@ def test_a_user_file_named_like_an_artifact_blocks_the_replacement(work, capsys,
     _refused(_stage_argv("validate", work, report), capsys, tmp_path, str(report), "figure.png")
 
 
-def test_an_artifact_edited_since_is_the_users(work, capsys, tmp_path):
+def test_an_artifact_edited_since_is_the_users(work, flown, capsys, tmp_path):
     run = tmp_path / "run"
-    assert _run(_scenario(work, run), capsys)[0] == 0
+    shutil.copytree(flown, run)  # an earlier scenario run (a copy is still sysid's)
     metrics = run / "metrics.json"
     metrics.write_text(metrics.read_text().replace("{", '{"reviewed": true, ', 1))
     _refused(_scenario(work, run), capsys, tmp_path, str(run), "metrics.json, changed since sysid wrote it")
