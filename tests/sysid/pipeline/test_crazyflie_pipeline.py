@@ -22,7 +22,9 @@ def build():
     looked at here; the figures are tested in tests/sysid/validation/): a third of the build's time;
     nor refits the model set for confidence regions that nothing here reads (tests/sysid/identification);
     nor solves the disturbance bound's linear programs (w: no certificate here is robust, nothing reads
-    it; tests/sysid/validation/test_error_bound.py): 3 s of CPU.
+    it; tests/sysid/validation/test_error_bound.py): 3 s of CPU; nor do the scenarios draw their PNGs
+    (``plots = false``: the tests read their metrics.json; the plots are tested in
+    tests/sysid/closedloop/test_scenario.py): a fifth of the build's CPU.
 
     Built once per distinct code and input (helpers.build_cache: keyed by every file of sysid and erg,
     the pipeline, its logs and geofences, and the installed distributions): a run after the first on
@@ -33,6 +35,8 @@ def build():
     text = (ROOT / "pipelines/crazyflie.toml").read_text()
     assert text.count("\n[validate]\n") == 1
     text = text.replace("\n[validate]\n", "\n[validate]\nformats = []\nuncertainty = \"none\"\ndisturbance_bound = false\n")
+    assert text.count("\n[scenarios]\n") == 1
+    text = text.replace("\n[scenarios]\n", "\n[scenarios]\nplots = false\n")
 
     def run(root):
         (root / "pipelines").mkdir()
