@@ -29,6 +29,13 @@ def _room(second):
         "start": [0.0, 0.0, -1.0]}, toml_layout=True)
 
 
+def _room_margin(fence, positions):
+    """Per position (k, 3) [m], its largest cell margin (``Cell.margin``, every position at once): >= 0 inside the room."""
+    per_cell = [np.min(positions @ np.array([w.c_hat for w in c.walls]).T + [w.d_hat for w in c.walls], axis=1)
+                for c in fence.cells]
+    return np.max(per_cell, axis=0)
+
+
 def _agree(res):
     assert res["max_abs_dv"] <= 1e-9, res["max_abs_dv"]
     assert res["status_mismatches"] == 0 and res["update_mismatches"] == 0 and res["cell_mismatches"] == 0
@@ -40,13 +47,14 @@ def _pipe_next_to_the_drone(p):
 
 def test_a_pending_update_retreats_then_applies_as_in_python(lib):
     b = _bundle()
-    res = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [1.5, 0.0, -1.0]}, steps=2400,
+    # the update is applied about 60 steps after it is given; the drone has settled by step 900
+    res = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [1.5, 0.0, -1.0]}, steps=900,
                             events={120: _pipe_next_to_the_drone}, noise=1e-3, seed=1)
     _agree(res)
     assert res["updates"][0].startswith("pending")  # the pipe is too close: the old fence stays in force
     words = res["update_words"]
     assert words[120] == "pending" and words[-1] == "ok"  # ... until the state satisfies it
-    assert res["statuses"]["ok"] == 2400
+    assert res["statuses"]["ok"] == 900
     assert res["in_force_min_distance"].min() > 0.0  # never crosses what is in force
 
 
@@ -102,8 +110,7 @@ def test_cells_route_and_switch_as_in_python(lib, second):
     _agree(res)
     cells = res["cells"]
     assert cells[0] == "hall" and len(set(cells)) == 1 + len(second)  # every cell visited
-    for p in res["positions"]:
-        assert max(c.margin(p) for c in fence.cells) >= 0.0  # never outside the room
+    assert _room_margin(fence, res["positions"]).min() >= 0.0  # never outside the room
 
 
 def test_undefined_behaviour_sanitizer_build_agrees():
@@ -116,7 +123,9 @@ def test_undefined_behaviour_sanitizer_build_agrees():
     _agree(res)
     fence = _room([{"name": "wing", "min": [1.0, -1.0, -2.5], "max": [3.0, 4.0, 0.0]}])
     b = _bundle(families=("wall/any", "cylinder"), walls=(), cells=fence.cells)
-    _agree(erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [2.0, 3.2, -1.0]}, steps=1500))
+    res = erg_c.fly_dynamic(b, lib, p0=[0.0, 0.0, -1.0], requests={0: [2.0, 3.2, -1.0]}, steps=600)
+    _agree(res)
+    assert res["cells"][-1] == "wing"  # the switch (about step 270) is in the sanitized flight
 
 
 def test_moving_obstacles_are_in_force_at_once_and_not_a_margin_in_c(lib):
@@ -150,12 +159,13 @@ def test_a_perturbed_update_is_caught(lib):
 
 def test_single_precision_updates_and_cells_follow_double(lib_float):
     b = _bundle()
-    res = erg_c.fly_dynamic(b, lib_float, p0=[0.0, 0.0, -1.0], requests={0: [1.5, 0.0, -1.0]}, steps=2400,
+    res = erg_c.fly_dynamic(b, lib_float, p0=[0.0, 0.0, -1.0], requests={0: [1.5, 0.0, -1.0]}, steps=900,
                             events={120: _pipe_next_to_the_drone})
     assert res["max_abs_dv"] < 1e-3 and res["status_mismatches"] == 0
     fence = _room([{"name": "wing", "min": [1.0, -1.0, -2.5], "max": [3.0, 4.0, 0.0]}])
     b = _bundle(families=("wall/any", "cylinder"), walls=(), cells=fence.cells)
-    res = erg_c.fly_dynamic(b, lib_float, p0=[0.0, 0.0, -1.0], requests={0: [2.0, 3.2, -1.0]}, steps=3600)
+    # the wing from about step 270, then the approach to the request along it
+    res = erg_c.fly_dynamic(b, lib_float, p0=[0.0, 0.0, -1.0], requests={0: [2.0, 3.2, -1.0]}, steps=1200)
     assert res["max_abs_dv"] < 1e-3 and res["cell_mismatches"] <= 5  # the switch may come a step apart
     assert res["cells"][-1] == "wing"
 

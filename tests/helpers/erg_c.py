@@ -315,6 +315,9 @@ class CGovernor:
         self._v = (ctypes.c_double * 3)()
         self._v0 = (ctypes.c_double * 3)()
         self._diag = np.zeros(3 + 3 * 1024)  # room for any ERG_MAX_CONSTRAINTS (updates change m)
+        # the state buffers the per-step properties fill, and their pointers, made once
+        self._dyn, self._mov = np.zeros(8), np.zeros(6)
+        self._dyn_p, self._mov_p, self._diag_p = _ptr(self._dyn), _ptr(self._mov), _ptr(self._diag)
         self.status = "uninitialised"
 
     def reset(self, v0=None) -> None:
@@ -342,8 +345,8 @@ class CGovernor:
     def dynamic_state(self) -> dict:
         """update (word), update_reason (ERG_R_*), update_index, cell, target_cell (-1: none),
         pending (bool: an update waits), switches, m (constraints in force)."""
-        out = np.zeros(8)
-        self.lib.shim_dyn_state(self._mem, _ptr(out))
+        out = self._dyn
+        self.lib.shim_dyn_state(self._mem, self._dyn_p)
         return {"update": UPDATE_STATUSES[int(out[0])], "update_reason": int(out[1]), "update_index": int(out[2]),
                 "cell": int(out[3]), "target_cell": int(out[4]), "pending": bool(out[5]),
                 "switches": int(out[6]), "m": int(out[7])}
@@ -352,8 +355,8 @@ class CGovernor:
     def moving_state(self) -> dict:
         """The pacing rule: evading (index among the last update's cylinders, -1: none),
         evade_blocked, dt_over (bools), n_moving, pace [m/s], tube [m]."""
-        out = np.zeros(6)
-        self.lib.shim_moving_state(self._mem, _ptr(out))
+        out = self._mov
+        self.lib.shim_moving_state(self._mem, self._mov_p)
         return {"evading": int(out[0]), "evade_blocked": bool(out[1]), "dt_over": bool(out[2]),
                 "n_moving": int(out[3]), "pace": float(out[4]), "tube": float(out[5])}
 
@@ -376,7 +379,7 @@ class CGovernor:
 
     @property
     def diagnostics(self) -> CDiagnostics:
-        self.lib.shim_diag(self._mem, _ptr(self._diag))
+        self.lib.shim_diag(self._mem, self._diag_p)
         d, m = self._diag, self.dynamic_state["m"]
         return CDiagnostics(C_STATUS_NAMES[int(d[0])], float(d[1]), float(d[2]), d[3:3 + m].copy(),
                             d[3 + m:3 + 2 * m].copy(), d[3 + 2 * m:3 + 3 * m].copy())
@@ -859,7 +862,8 @@ def fly_dynamic(bundle, lib, *, p0, requests, steps: int, events=(), noise: floa
     M = scipy.linalg.expm(np.block([[bundle.A, bundle.B], [np.zeros((3, n + 3))]]) * dt)
     Ad, Bd = M[:n, :n], M[:n, n:]
     G = bundle.C @ bundle.E
-    g0 = bundle.C @ bundle.e0 + np.asarray(bundle.offset)[:3]
+    off3 = np.asarray(bundle.offset, dtype=float)[:3]
+    g0 = bundle.C @ bundle.e0 + off3
     v = np.linalg.solve(G, np.asarray(p0, dtype=float) - g0)
     x = bundle.E @ v + bundle.e0
     py = Governor(bundle, circulation=circulation)
@@ -880,7 +884,7 @@ def fly_dynamic(bundle, lib, *, p0, requests, steps: int, events=(), noise: floa
     for k in range(steps):
         if k in requests:
             p_des = np.asarray(requests[k], dtype=float)
-        p_true = bundle.C @ x + np.asarray(bundle.offset)[:3]
+        p_true = bundle.C @ x + off3
         if k in events:
             ev = events[k]
             walls, cyls, tau = ev(p_true) if callable(ev) else ev
@@ -926,7 +930,7 @@ def fly_dynamic(bundle, lib, *, p0, requests, steps: int, events=(), noise: floa
                      "c": {"status": cg.status, **ds, **ms, "v": v_c.tolist()}}
         v = v_py
         x = Ad @ x + Bd @ v
-        positions.append(bundle.C @ x + np.asarray(bundle.offset)[:3])
+        positions.append(bundle.C @ x + off3)
         mg = py.margins
         dmin.append(float(np.min(mg.distance(positions[-1]))) if mg.n_constraints else math.inf)
     return {"max_abs_dv": dv_max, "status_mismatches": st_bad, "update_mismatches": up_bad,
