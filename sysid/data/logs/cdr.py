@@ -306,3 +306,79 @@ class CdrWriter:
 
     def getvalue(self) -> bytes:
         return bytes(self._buf)
+
+
+class CdrBatch:
+    """Serializer of ``n`` variable-layout messages (strings, sequences) of one structure at once:
+    little-endian CDR, the bytes :class:`CdrWriter` writes message by message.
+
+    The methods are :class:`CdrWriter`'s; a value is a scalar (the same in every message) or an
+    array of one value per message (``(n,)``; ``float64`` also takes ``(n, m)``: ``m`` consecutive
+    values).  Strings and sequence lengths are scalars, so every field sits at the same offset in
+    every message and a column is written into all ``n`` rows by one numpy assignment.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = int(n)
+        self._const = bytearray(ENCAPSULATION_LE)
+        self._cols: list[tuple[int, str, np.ndarray]] = []  # (offset, dtype, values (n,))
+
+    def _pad(self, n: int) -> None:
+        self._const += b"\x00" * ((-(len(self._const) - _ENC)) % n)
+
+    def _put(self, fmt: str, size: int, *vals) -> "CdrBatch":
+        for v in vals:
+            self._pad(size)
+            if np.ndim(v) == 0:
+                self._const += struct.pack("<" + fmt, v)
+                continue
+            v = np.asarray(v)
+            if v.shape != (self.n,):
+                raise ValueError(f"a per-message value must have shape ({self.n},), got {v.shape}")
+            self._cols.append((len(self._const), f"<{fmt}", v))
+            self._const += b"\x00" * size
+        return self
+
+    def int8(self, v) -> "CdrBatch":
+        return self._put("b", 1, v)
+
+    def int32(self, v) -> "CdrBatch":
+        return self._put("i", 4, v)
+
+    def uint32(self, v) -> "CdrBatch":
+        return self._put("I", 4, v)
+
+    def float64(self, *vs) -> "CdrBatch":
+        for v in vs:
+            if np.ndim(v) == 2:
+                self._put("d", 8, *np.asarray(v, dtype=np.float64).T)
+            else:
+                self._put("d", 8, v)
+        return self
+
+    def string(self, s: str) -> "CdrBatch":
+        raw = s.encode("utf-8") + b"\x00"
+        self.uint32(len(raw))
+        self._const += raw
+        return self
+
+    def stamp(self, t_ns) -> "CdrBatch":
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        sec = np.floor_divide(t_ns, 1_000_000_000)
+        return self.int32(sec).uint32(t_ns - sec * 1_000_000_000)
+
+    def rows(self) -> np.ndarray:
+        """The messages, (n, L) uint8: one per row, encapsulation header included."""
+        out = np.empty((self.n, len(self._const)), dtype=np.uint8)
+        out[:] = np.frombuffer(bytes(self._const), np.uint8)
+        for at, fmt, v in self._cols:
+            size = np.dtype(fmt).itemsize
+            if fmt in ("<i", "<I") and np.any((v < np.iinfo(fmt).min) | (v > np.iinfo(fmt).max)):
+                raise struct.error(f"a value of {fmt!r} is out of its range")
+            out[:, at : at + size] = v.astype(fmt).view(np.uint8).reshape(self.n, size)
+        return out
+
+    def getvalue(self) -> list[bytes]:
+        """The messages as bytes, one per message."""
+        return [r.tobytes() for r in self.rows()]
+

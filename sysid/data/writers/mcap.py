@@ -119,19 +119,24 @@ CAMERA_OFFSET = (0.05, 0.0, -0.02)
 STATIC_CHILD = "drone/imu"
 
 
+def scene_columns(p: np.ndarray, q: np.ndarray, frame: str, extra_bodies: bool) -> list:
+    """The transforms of a written TF tree, ``(parent, child, position (n, 3), quaternion (n, 4))``, one
+    row a message: ``world -> drone`` (the flight), and with ``extra_bodies`` ``world -> wand`` (static on
+    the floor) and ``drone -> drone/camera`` (a fixed mount)."""
+    n = np.shape(p)[0]
+    tree = [(FRAME_ID, BODY_NAME, np.asarray(p, dtype=float), np.asarray(q, dtype=float))]
+    if extra_bodies:
+        wp, wq = second_body(n, frame)
+        tree += [(FRAME_ID, SECOND_BODY, wp, wq),
+                 (BODY_NAME, CAMERA_FRAME, np.tile(CAMERA_OFFSET, (n, 1)), np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)))]
+    return tree
+
+
 def scene(t: np.ndarray, p: np.ndarray, q: np.ndarray, frame: str, extra_bodies: bool) -> list:
     """Per message, the ``(parent, child, position (3,), quaternion (4,))`` transforms of a written TF
-    tree: ``world -> drone`` (the flight), and with ``extra_bodies`` ``world -> wand`` (static on the
-    floor) and ``drone -> drone/camera`` (a fixed mount)."""
-    wp, wq = second_body(t.size, frame)
-    ident = (0.0, 0.0, 0.0, 1.0)
-    out = []
-    for k in range(t.size):
-        tr = [(FRAME_ID, BODY_NAME, p[k], q[k])]
-        if extra_bodies:
-            tr += [(FRAME_ID, SECOND_BODY, wp[k], wq[k]), (BODY_NAME, CAMERA_FRAME, CAMERA_OFFSET, ident)]
-        out.append(tr)
-    return out
+    tree (:func:`scene_columns`)."""
+    tree = scene_columns(p, q, frame, extra_bodies)
+    return [[(parent, child, pk[k], qk[k]) for parent, child, pk, qk in tree] for k in range(np.size(t))]
 
 
 WRITTEN_REFERENCE_TYPES: tuple[str, ...] = (rosmsg.POINT_STAMPED, rosmsg.POSE_STAMPED, rosmsg.MULTI_DOF_TRAJECTORY)

@@ -17,35 +17,29 @@ from sysid.data.logs import cdr, rosmsg
 from sysid.data.logs.mcap_ros2 import FORMAT
 from sysid.data.logs.registry import DEFAULT_FRAME
 from sysid.data.writers import mcap
-from sysid.data.writers.mcap import BODY_NAME, FRAME_ID, SECOND_BODY, STATIC_CHILD, scene, second_body
+from sysid.data.writers.mcap import BODY_NAME, FRAME_ID, SECOND_BODY, STATIC_CHILD, scene_columns, second_body
 
 
 def _cdr_multi_dof(t: np.ndarray, p: np.ndarray, v, a) -> list:
     """Serialized ``MultiDOFJointTrajectory`` messages: one point each (position [, velocity] [, acceleration])."""
-    out = []
-    for k in range(t.size):
-        w = cdr.CdrWriter().stamp(t[k]).string(FRAME_ID).uint32(1).string(BODY_NAME).uint32(1)
-        w.uint32(1).float64(*p[k], 0.0, 0.0, 0.0, 1.0)
-        for x in (v, a):
-            if x is None:
-                w.uint32(0)
-            else:
-                w.uint32(1).float64(*x[k], 0.0, 0.0, 0.0)
-        out.append(w.int32(0).uint32(0).getvalue())
-    return out
+    w = cdr.CdrBatch(t.size).stamp(t).string(FRAME_ID).uint32(1).string(BODY_NAME).uint32(1)
+    w.uint32(1).float64(p, 0.0, 0.0, 0.0, 1.0)
+    for x in (v, a):
+        if x is None:
+            w.uint32(0)
+        else:
+            w.uint32(1).float64(x, 0.0, 0.0, 0.0)
+    return w.int32(0).uint32(0).getvalue()
 
 
 def _cdr_pose(type_name: str, t: np.ndarray, p: np.ndarray, q: np.ndarray, frame: str) -> list:
     """Serialized pose messages of ``type_name`` (list of bytes)."""
     if type_name == rosmsg.RIGID_BODIES:
         wp, wq = second_body(t.size, frame)
-        out = []
-        for k in range(t.size):
-            w = cdr.CdrWriter().stamp(t[k]).string(FRAME_ID).uint32(k).uint32(2)
-            for name, pk, qk in ((BODY_NAME, p[k], q[k]), (SECOND_BODY, wp[k], wq[k])):
-                w.string(name).uint32(0).float64(*pk, *qk)
-            out.append(w.getvalue())
-        return out
+        w = cdr.CdrBatch(t.size).stamp(t).string(FRAME_ID).uint32(np.arange(t.size)).uint32(2)
+        for name, pk, qk in ((BODY_NAME, p, q), (SECOND_BODY, wp, wq)):
+            w.string(name).uint32(0).float64(pk, qk)
+        return w.getvalue()
     if type_name in rosmsg.POSITION_ONLY_TYPES:
         values = p
     elif type_name == rosmsg.ODOMETRY:
@@ -63,30 +57,28 @@ GENERIC_POSE_TYPES = (rosmsg.TF_MESSAGE, rosmsg.POSE_ARRAY, rosmsg.POSE_WITH_COV
 
 def _cdr_generic_pose(type_name: str, t: np.ndarray, p: np.ndarray, q: np.ndarray, frame: str,
                       extra_bodies: bool) -> list:
-    """Serialized TF / PoseArray / PoseWithCovarianceStamped / NamedPoseArray messages."""
-    out = []
-    if type_name == rosmsg.TF_MESSAGE:
-        for k, tr in enumerate(scene(t, p, q, frame, extra_bodies)):
-            w = cdr.CdrWriter().uint32(len(tr))
-            for parent, child, pk, qk in tr:
-                w.stamp(t[k]).string(parent).string(child).float64(*pk, *qk)
-            out.append(w.getvalue())
-        return out
+    """Serialized TF / PoseArray / PoseWithCovarianceStamped / NamedPoseArray messages (every message of a
+    batch has one structure: the same frames, bodies and names)."""
     wp, wq = second_body(t.size, frame)
+    w = cdr.CdrBatch(t.size)
+    if type_name == rosmsg.TF_MESSAGE:
+        tree = scene_columns(p, q, frame, extra_bodies)
+        w.uint32(len(tree))
+        for parent, child, pk, qk in tree:
+            w.stamp(t).string(parent).string(child).float64(pk, qk)
+        return w.getvalue()
     cov = np.diag([1e-6] * 3 + [1e-4] * 3).ravel()
-    for k in range(t.size):
-        w = cdr.CdrWriter().stamp(t[k]).string(FRAME_ID)
-        if type_name == rosmsg.POSE_WITH_COVARIANCE_STAMPED:
-            w.float64(*p[k], *q[k], *cov)
-        elif type_name == rosmsg.POSE_ARRAY:
-            w.uint32(1).float64(*p[k], *q[k])
-        else:  # NamedPoseArray
-            bodies = [(BODY_NAME, p[k], q[k])] + ([(SECOND_BODY, wp[k], wq[k])] if extra_bodies else [])
-            w.uint32(len(bodies))
-            for name, pk, qk in bodies:
-                w.string(name).float64(*pk, *qk)
-        out.append(w.getvalue())
-    return out
+    w.stamp(t).string(FRAME_ID)
+    if type_name == rosmsg.POSE_WITH_COVARIANCE_STAMPED:
+        w.float64(p, q, *cov)
+    elif type_name == rosmsg.POSE_ARRAY:
+        w.uint32(1).float64(p, q)
+    else:  # NamedPoseArray
+        bodies = [(BODY_NAME, p, q)] + ([(SECOND_BODY, wp, wq)] if extra_bodies else [])
+        w.uint32(len(bodies))
+        for name, pk, qk in bodies:
+            w.string(name).float64(pk, qk)
+    return w.getvalue()
 
 
 def _cdr_static(t: np.ndarray) -> list:

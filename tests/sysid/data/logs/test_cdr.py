@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 import pytest
 from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
@@ -127,3 +129,59 @@ def test_cdr_writer_string_message_matches_peer():
 def test_encode_rejects_wrong_shape():
     with pytest.raises(ValueError, match=r"values must have shape \(2, 7\)"):
         cdr.encode(rosmsg.POSE_STAMPED, np.zeros(2, np.int64), np.zeros((2, 3)))
+
+
+def test_batch_writes_the_bytes_of_the_per_message_writer(rng):
+    n = 5
+    t = np.array([1_700_000_000_123_456_789, 0, -3, 2**31 * 10**9 - 1, 7])
+    p, q = rng.normal(size=(n, 3)), rng.normal(size=(n, 4))
+    k = np.arange(n)
+    batch = (cdr.CdrBatch(n).int8(-2).stamp(t).string("world").uint32(k).string("drone/camera")
+             .float64(p, 0.5, q[:, 0]).int32(-k).float64(q).getvalue())
+    one = [cdr.CdrWriter().int8(-2).stamp(t[i]).string("world").uint32(i).string("drone/camera")
+           .float64(*p[i], 0.5, q[i, 0]).int32(-i).float64(*q[i]).getvalue() for i in range(n)]
+    assert batch == one
+    with pytest.raises(ValueError, match=r"must have shape \(5,\)"):
+        cdr.CdrBatch(n).float64(np.zeros(4))
+    with pytest.raises(struct.error, match="out of its range"):
+        cdr.CdrBatch(n).uint32(k - 1).rows()
+
+
+VARIABLE_TYPES = (rosmsg.TF_MESSAGE, rosmsg.POSE_ARRAY, rosmsg.POSE_WITH_COVARIANCE_STAMPED, rosmsg.NAMED_POSE_ARRAY,
+                  rosmsg.RIGID_BODIES, rosmsg.MULTI_DOF_TRAJECTORY)
+
+
+@pytest.mark.parametrize("type_name", VARIABLE_TYPES)
+@pytest.mark.parametrize("extra_bodies", [True, False])
+def test_writers_variable_layout_messages_are_the_peer_codecs(type_name, extra_bodies, rng):
+    """The MCAP writer's batches of variable-layout messages: mcap-ros2-support decodes each to the values
+    written, and its encoder gives back the same bytes."""
+    from sysid.data.writers import mcap_ros2
+
+    n = 6
+    t = 1_700_000_000_000_000_000 + np.arange(n) * 8_333_333 - 5
+    p, v, a = rng.normal(size=(3, n, 3))
+    q = rng.normal(size=(n, 4))
+    encode, decode = _peer(type_name)
+    msgs = mcap_ros2._cdr_encode(type_name, t, p, q, v, a, "enu", extra_bodies)
+    assert len(msgs) == n
+    for k, raw in enumerate(msgs):
+        m = decode(raw)
+        assert encode(m) == raw
+        header = m.transforms[0].header if type_name == rosmsg.TF_MESSAGE else m.header
+        assert header.stamp.sec * 10**9 + header.stamp.nanosec == t[k]
+        if type_name == rosmsg.TF_MESSAGE:
+            got = m.transforms[0].transform.translation
+            assert len(m.transforms) == (3 if extra_bodies else 1)
+        elif type_name == rosmsg.MULTI_DOF_TRAJECTORY:
+            point = m.points[0]
+            got = point.transforms[0].translation
+            assert [point.velocities[0].linear.x, point.accelerations[0].linear.z] == [v[k, 0], a[k, 2]]
+        elif type_name == rosmsg.POSE_WITH_COVARIANCE_STAMPED:
+            got = m.pose.pose.position
+        elif type_name == rosmsg.RIGID_BODIES:
+            got = m.rigidbodies[0].pose.position
+            assert m.frame_number == k
+        else:
+            got = m.poses[0].position if type_name == rosmsg.POSE_ARRAY else m.poses[0].pose.position
+        assert [got.x, got.y, got.z] == list(p[k])
