@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import platform
 import sys
 import tempfile
@@ -183,7 +184,10 @@ def draw_perturbation(rng: np.random.Generator, size: float) -> dict:
 
 
 class Gust:
-    """A constant force plus two slow sinusoids [N] (picklable; :class:`QuadrotorParams` ``disturbance``)."""
+    """A constant force plus two slow sinusoids [N] (picklable; :class:`QuadrotorParams` ``disturbance``).
+
+    Called at every stage of the simulator's integrator: three Python floats from ``math`` (numpy's
+    per-call cost on 2- and 3-element arrays was half of a perturbed flight's time)."""
 
     def __init__(self, g: dict):
         self.c = np.asarray(g["constant"], float)
@@ -191,10 +195,13 @@ class Gust:
         self.om = 2 * np.pi / np.asarray(g["periods_s"], float)
         self.ph = np.asarray(g["phases"], float)
         self.d = np.asarray(g["directions"], float)
+        self._terms = (tuple(self.c.tolist()), float(self.amp), tuple(self.om.tolist()), tuple(self.ph.tolist()),
+                       tuple(map(tuple, self.d.tolist())))
 
     def __call__(self, t):
-        s = np.sin(self.om * t + self.ph)
-        return self.c + self.amp * (s[0] * self.d[0] + s[1] * self.d[1])
+        (c0, c1, c2), amp, (om0, om1), (ph0, ph1), ((a0, a1, a2), (b0, b1, b2)) = self._terms
+        s0, s1 = math.sin(om0 * t + ph0), math.sin(om1 * t + ph1)
+        return (c0 + amp * (s0 * a0 + s1 * b0), c1 + amp * (s0 * a1 + s1 * b1), c2 + amp * (s0 * a2 + s1 * b2))
 
     def worst(self) -> np.ndarray:
         """Largest |force| per axis it can reach [N]."""
