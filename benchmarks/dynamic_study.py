@@ -242,13 +242,13 @@ def room_trial(rng, kind, cells, start, goal, seconds=60.0, noise=1e-3):
         way = _waypoints(cells, p0, req) if not governed else [req]
         ps, switches, cur = [], 0, None
         for k in range(int(seconds / DT)):
-            x = plant.measure()
             if governed:
-                v = gov.step(x, req, DT)
+                v = gov.step(plant.measure(), req, DT)
                 c = gov.diagnostics.cell
                 switches += cur is not None and c != cur
                 cur = c
-            else:
+            else:  # waypoints on the true state: no estimate, only measure()'s noise draw (the same later trials)
+                plant.rng.standard_normal(3)
                 if len(way) > 1 and np.linalg.norm(plant.C @ plant.x - b.C @ b.E @ way[0]) < TOL:
                     way.pop(0)
                 v = way[0]
