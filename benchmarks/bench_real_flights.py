@@ -99,10 +99,10 @@ def run_configuration(train, held, unseen, *, inputs, delay, order="auto"):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true",
-                    help="one configuration (position + velocity, order 6), 20 s flights: a smoke run")
+                    help="one configuration (position + velocity, order 6), 10 s flights: a smoke run")
     ap.add_argument("--out", default=str(RESULTS), help="results JSON")
     args = ap.parse_args(argv)
-    overrides = {"duration": 20.0} if args.quick else {}
+    overrides = {"duration": 10.0} if args.quick else {}
     order = 6 if args.quick else "auto"
     configs = (
         [(("position", "velocity"), 0, True)] if args.quick

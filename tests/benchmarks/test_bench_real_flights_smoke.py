@@ -1,4 +1,4 @@
-"""Smoke test of benchmarks/bench_real_flights.py on short Crazyflie-class flights (the real run is
+"""Smoke test of benchmarks/bench_real_flights.py on short (10 s) Crazyflie-class flights (the real run is
 ``python -m benchmarks.bench_real_flights``): simulated cf-* flights, ingested with their velocity
 feed-forward and frozen frames, identified with position + velocity inputs, validated on an unseen flight."""
 
