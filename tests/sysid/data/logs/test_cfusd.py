@@ -188,7 +188,8 @@ def test_ingest_cli_gives_identification_ready_segments_as_from_mcap(tmp_path, s
 
 def test_simulate_format_cf_usd_then_list(tmp_path, capsys):
     path = tmp_path / "log00"
-    assert main(["simulate", "--out", str(path), "--format", "cf-usd", "--scenario", "hover", "--seed", "2"]) == 0
+    assert main(["simulate", "--out", str(path), "--format", "cf-usd", "--scenario", "hover", "--seed", "2",
+                 "--duration", "10"]) == 0  # 10 s of the 30: the listing needs no more
     capsys.readouterr()
     rows, out = listed(path, capsys)
     assert rows["estPose:locSrv"]["PICKED"] == "pose"

@@ -186,7 +186,8 @@ def test_ingest_cli_gives_identification_ready_segments_as_from_mcap(tmp_path, s
 
 def test_simulate_format_dataflash_then_list(tmp_path, capsys):
     path = tmp_path / "hover.bin"
-    assert main(["simulate", "--out", str(path), "--format", "dataflash", "--scenario", "hover", "--seed", "2"]) == 0
+    assert main(["simulate", "--out", str(path), "--format", "dataflash", "--scenario", "hover", "--seed", "2",
+                 "--duration", "10"]) == 0  # 10 s of the 30: the listing needs no more
     capsys.readouterr()
     rows, out = listed(path, capsys)
     assert rows["VISP"]["PICKED"] == "pose" and rows["VISP"]["CARRIES"] == "position,orientation"
