@@ -96,9 +96,7 @@ def test_attitude_lag_linearisation_is_exact_to_first_order():
     # the mismatch is second order: ten times smaller excursions, ten times smaller relative error
     assert ratios[0] < 0.03
     assert ratios[1] < ratios[0] / 7.0
-    # and the lag is real: the model without it misses by far more at small amplitude
-    flight = simulate(_program(0.005), plant=plant, mocap=QUIET, x0=np.r_[BASE, 0, 0, 0],
-                      ref_rate_hz=100.0, latency=0.03)
+    # and the lag is real: the model without it misses the small-amplitude flight by far more
     truth, no_lag = _linear_response(linear_ff_model(plant, delay=0.03, attitude_lag=False), flight)
     assert np.max(np.abs(truth - no_lag)) / np.max(np.abs(truth)) > 20 * ratios[1]
 
