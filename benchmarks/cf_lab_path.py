@@ -43,6 +43,8 @@ TRAIN = ("cf-01.csv", "cf-02.csv")
 UNSEEN = "cf-03.mcap"
 IDENTIFY = dict(inputs=("position", "velocity"), structure="decoupled", weight="n4sid",
                 order={"x": 3, "y": 3, "z": 2})
+QUICK = 1000
+"""Samples of each training flight in ``--quick`` (10 s at 100 Hz)."""
 REQUESTS = ((1.2, 1.0, -1.2, 10.0), (-1.2, 1.2, -0.8, 8.0), (1.0, -1.2, -1.0, 8.0), (-1.0, -1.0, -1.0, 8.0))
 
 
@@ -95,9 +97,9 @@ def _joined(segments):
 def apart_vs_joined(data: Path, quick: bool) -> dict:
     *train, unseen = _ingest(data)
     segs = _segments(train)
-    if quick:  # the first 20 s of each flight
-        segs = [dataclasses.replace(s, u=s.u[:2000], y=s.y[:2000],
-                                    measured=None if s.measured is None else s.measured[:2000]) for s in segs]
+    if quick:  # the first 10 s of each flight
+        segs = [dataclasses.replace(s, u=s.u[:QUICK], y=s.y[:QUICK],
+                                    measured=None if s.measured is None else s.measured[:QUICK]) for s in segs]
     out = {}
     for name, use in (("apart", segs), ("joined", _joined(segs))):
         t = time.perf_counter()
@@ -167,7 +169,7 @@ def lab_path(data: Path, work: Path, objective: str = "trace") -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="apart vs joined on 20 s of each flight only")
+    ap.add_argument("--quick", action="store_true", help="apart vs joined on 10 s of each flight only")
     ap.add_argument("--data", default=str(ROOT / "data"))
     ap.add_argument("--objective", default="trace", help="certificate objective of the lab path (trace, lyapunov)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/cf_lab_path.json"))

@@ -1,4 +1,4 @@
-"""The Crazyflie-class lab-path study runs end to end at a small size (apart vs joined on 20 s of
+"""The Crazyflie-class lab-path study runs end to end at a small size (apart vs joined on 10 s of
 each shipped flight) and reports consistent figures."""
 
 from __future__ import annotations
