@@ -296,6 +296,9 @@ CAPTIONS = {
 }
 
 
+NO_PLOTS = '<p class="explain">No plots (plots off): the table alone.</p>'
+
+
 def render_fleet_report(doc: dict, images: dict, title: str = "Fleet report") -> str:
     """The self-contained HTML page (images: {name: PNG bytes})."""
     e = html.escape
@@ -326,7 +329,7 @@ def render_fleet_report(doc: dict, images: dict, title: str = "Fleet report") ->
         f"({len(doc['vehicles'])} vehicles)</div>"
         f"<p class=\"explain\">Distance from the fleet: {e(st['definition'])}; threshold {st['threshold']:g}. "
         f"Features: {e('; '.join(st['features'].values()))}. Dominant pole: {e(st['dominant_pole'])}.</p>"
-        f"<h2>Vehicles</h2>{_table(header, rows)}<h2>Plots</h2>{figs}</body></html>"
+        f"<h2>Vehicles</h2>{_table(header, rows)}<h2>Plots</h2>{figs or NO_PLOTS}</body></html>"
     )
 
 
