@@ -36,7 +36,9 @@ SNAP = 1e-9
 steps in floating point are not exact) and under which a remainder is dropped."""
 
 CACHE_MAX = 16
-"""Distinct piece lengths whose ``exp(A h)`` is kept (a steady loop needs one or two)."""
+"""Distinct piece lengths whose ``exp(A h)`` is kept beyond those of the history's pieces (a steady loop
+needs one or two; a jittered one has a new length at every step, each exponentiated once while its piece
+is in the window)."""
 
 
 class DelayPredictor:
@@ -123,7 +125,8 @@ class DelayPredictor:
     def _exp(self, h: float) -> np.ndarray:
         phi = self._phi.get(h)
         if phi is None:
-            if len(self._phi) >= CACHE_MAX:
-                self._phi.clear()
+            if len(self._phi) >= CACHE_MAX + len(self._hist):
+                live = {piece for piece, _ in self._hist}  # forget only lengths no longer in the window
+                self._phi = {k: m for k, m in self._phi.items() if k in live}
             phi = self._phi[h] = expm(self.A * h)
         return phi
