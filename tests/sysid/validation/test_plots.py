@@ -27,10 +27,11 @@ def has_unit(label: str) -> bool:
 
 @pytest.fixture(scope="module")
 def result():
+    # without the disturbance bound's linear programs: no figure draws w (test_error_bound.py tests them)
     flights = [appendix_dataset(31, n_segments=2, segment_s=30.0, name="pa"),
                appendix_dataset(32, n_segments=2, segment_s=30.0, name="pb")]
     m = dataclasses.replace(true_model(flights), singular_values=np.r_[np.logspace(0, -1, 6), np.logspace(-4, -5, 14)])
-    return validate(m, flights)
+    return validate(m, flights, disturbance_bound=False)
 
 
 def test_tracking_plot_has_reference_measured_model_per_axis(rng):
@@ -136,7 +137,7 @@ def test_no_singular_value_plot_without_singular_values(result):
 def test_every_figure_says_training_when_evaluated_on_training(result):
     flights = [appendix_dataset(33, n_segments=2, segment_s=20.0, name="pc"),
                appendix_dataset(34, n_segments=1, segment_s=20.0, name="pd")]
-    r = validate(true_model(flights), flights, on_training=True)
+    r = validate(true_model(flights), flights, on_training=True, disturbance_bound=False)
     figs = plots.validation_figures(r)
     assert len(figs) >= 5
     for name, fig in figs.items():

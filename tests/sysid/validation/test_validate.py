@@ -1,4 +1,8 @@
-"""The validation stage on flights of the appendix model (true model known exactly)."""
+"""The validation stage on flights of the appendix model (true model known exactly).
+
+Every validation here skips the disturbance bound's linear programs (``disturbance_bound=False``, most of
+a validation's CPU): no test here reads ``w``; tests/sysid/validation/test_error_bound.py does.
+"""
 
 from __future__ import annotations
 
@@ -22,12 +26,12 @@ def flights():
 
 @pytest.fixture(scope="module")
 def true_result(flights):
-    return validate(true_model(flights), flights)
+    return validate(true_model(flights), flights, disturbance_bound=False)
 
 
 @pytest.fixture(scope="module")
 def wrong_result(flights):
-    return validate(wrong_order_model(flights), flights)
+    return validate(wrong_order_model(flights), flights, disturbance_bound=False)
 
 
 def test_true_model_held_out_fit_beats_baselines(true_result):
@@ -96,7 +100,7 @@ def test_metrics_json_has_the_contract_keys(true_result):
 
 
 def test_on_training_is_explicit_and_labelled(flights):
-    r = validate(true_model(flights), flights, on_training=True)
+    r = validate(true_model(flights), flights, on_training=True, disturbance_bound=False)
     assert [s.name for s in r.segments] == [s.name for s in flights[0].io_segments()]
     assert r.on_training and r.split["evaluated_on"] == "training"
     assert any("TRAINING" in n for n in r.notes)
@@ -113,7 +117,7 @@ def test_missing_held_out_data_is_an_input_error(flights):
 
 def test_model_without_split_evaluates_everything_and_says_so(flights):
     model = dataclasses.replace(true_model(flights), provenance={})
-    r = validate(model, flights)
+    r = validate(model, flights, disturbance_bound=False)
     assert len(r.segments) == 5
     assert r.split["evaluated_on"].startswith("unseen")
     with pytest.raises(DatasetError, match="no training segments"):
@@ -123,17 +127,17 @@ def test_model_without_split_evaluates_everything_and_says_so(flights):
 def test_continuous_only_model_is_sampled_at_the_data_rate(flights):
     m = true_model(flights)
     cont = StateSpaceModel(dt=None, discrete=None, continuous=m.continuous, provenance=m.provenance)
-    r = validate(cont, flights)
+    r = validate(cont, flights, disturbance_bound=False)
     assert r.model.dt == pytest.approx(flights[0].dt)
-    assert np.allclose(r.fit_percent, validate(m, flights).fit_percent, atol=1e-6)
+    assert np.allclose(r.fit_percent, validate(m, flights, disturbance_bound=False).fit_percent, atol=1e-6)
     assert any("zero-order hold" in n for n in r.notes)
 
 
 def test_kalman_predictor_whitens_residuals_under_process_noise():
     flights = [appendix_dataset(21, name="pa", process=2e-3), appendix_dataset(22, n_segments=2, name="pb", process=2e-3)]
     K, S = kalman_gain(2e-3, 1e-3)
-    with_k = validate(true_model(flights, K=K, noise_cov=S), flights)
-    without = validate(true_model(flights), flights)
+    with_k = validate(true_model(flights, K=K, noise_cov=S), flights, disturbance_bound=False)
+    without = validate(true_model(flights), flights, disturbance_bound=False)
     # the disturbance makes simulation errors coloured; the Kalman innovations are white
     assert not without.whiteness.white.any()
     assert with_k.whiteness.all_white
@@ -183,7 +187,7 @@ def test_simulator_held_out_fit_and_baselines(sim_flights):
     model = identify(sim_flights, holdout="last", order="auto", structure="decoupled", max_order=3)
     # x, y: PD loop + attitude lag (3 states); z: thrust acts directly (2 states)
     assert model.order >= 6
-    r = validate(model, sim_flights)
+    r = validate(model, sim_flights, disturbance_bound=False)
     assert [s.name for s in r.segments] == [s.name for s in sim_flights[-1].io_segments()]
     assert np.all(r.fit_percent >= 98.0), r.fit_percent
     assert np.all(r.baselines["identity"] < r.fit_percent - 20.0)
@@ -241,7 +245,7 @@ def test_simulator_true_model_is_white_wrong_order_is_not(tmp_path):
         dt=dt, discrete=Matrices(Ad, Bd, C, D), continuous=Matrices(A, B, C, D), structure="decoupled",
         provenance={"split": wrong.provenance["split"]},
     )
-    r_true, r_wrong = validate(truth, flights), validate(wrong, flights)
+    r_true, r_wrong = (validate(m, flights, disturbance_bound=False) for m in (truth, wrong))
     assert np.all(r_true.fit_percent >= 98.0)
     assert r_true.whiteness.all_white
     assert np.all(r_true.rmse < 1.2e-3)  # the 1 mm mocap noise, nothing else
@@ -259,7 +263,7 @@ def new_flight():
 
 
 def test_unseen_flight_is_evaluated_and_labelled_apart_from_the_held_out_split(flights, new_flight):
-    r = validate(true_model(flights), [*flights, new_flight])
+    r = validate(true_model(flights), [*flights, new_flight], disturbance_bound=False)
     split = r.split
     held = [s.name for s in flights[-1].io_segments()]
     unseen = [s.name for s in new_flight.io_segments()]
@@ -283,7 +287,7 @@ def test_unseen_flight_is_evaluated_and_labelled_apart_from_the_held_out_split(f
 
 
 def test_a_new_flight_alone_validates(flights, new_flight):
-    r = validate(true_model(flights), [new_flight])
+    r = validate(true_model(flights), [new_flight], disturbance_bound=False)
     assert r.split["evaluated_on"] == "unseen" and r.split["held_out"] == []
     assert r.split["missing"] == [s.name for s in flights[-1].io_segments()]
     assert np.all(r.fit_percent > 98)
@@ -292,7 +296,7 @@ def test_a_new_flight_alone_validates(flights, new_flight):
 def test_refused_only_when_nothing_given_is_evaluable(flights):
     with pytest.raises(DatasetError, match="nothing to evaluate: every segment given is a training segment"):
         validate(true_model(flights), [flights[0]])
-    r = validate(true_model(flights), [flights[0]], on_training=True)
+    r = validate(true_model(flights), [flights[0]], on_training=True, disturbance_bound=False)
     assert r.split["evaluated_on"] == "training"
 
 
@@ -304,7 +308,7 @@ def test_feedforward_model_is_validated_on_its_reference_channels():
     segs = ff_segments(np.random.default_rng(41), n_segments=4, seconds=20.0)
     sets = [ff_dataset(s, sha) for s, sha in zip(segs, "ghij")]
     model = identify(sets[:3], order=6, inputs=("position", "velocity"))
-    r = validate(model, sets)
+    r = validate(model, sets, disturbance_bound=False)
     assert r.split["unseen"] == [s.name for s in sets[3].io_segments()]
     assert np.all(r.fit_percent > 99) and np.all(r.fit_percent > r.baselines["identity"])
     m = r.metrics()
@@ -326,7 +330,8 @@ def test_logs_of_one_mocap_rate_validate_and_another_rate_is_refused(flights):
     20 s flights of one 100 Hz mocap give) are one rate, as identify takes them; 1 % is another."""
     model = true_model(flights)
     near = [dataclasses.replace(d, dt=d.dt * (1 + 1.1e-6)) for d in flights]
-    assert validate(model, near).fit_percent == pytest.approx(validate(model, flights).fit_percent, abs=1e-3)
+    assert validate(model, near, disturbance_bound=False).fit_percent == pytest.approx(
+        validate(model, flights, disturbance_bound=False).fit_percent, abs=1e-3)
     far = [dataclasses.replace(d, dt=d.dt * 1.01) for d in flights]
     with pytest.raises(DatasetError, match=r"sample period 0\.00841666667 s \(118\.812 Hz\) differs from "
                                            r"the 0\.00833333333 s \(120 Hz\)"):

@@ -19,7 +19,8 @@ def flights():
 
 @pytest.fixture(scope="module")
 def results(flights):
-    return validate(true_model(flights), flights), validate(wrong_order_model(flights), flights)
+    # without the disturbance bound's linear programs: nothing here reads w (test_error_bound.py does)
+    return tuple(validate(m, flights, disturbance_bound=False) for m in (true_model(flights), wrong_order_model(flights)))
 
 
 def _errors(result, threshold):

@@ -13,6 +13,7 @@ from sysid.validation.validate import validate
 from sysid.validation.verdict import acceptance, acceptance_refusal, verdict
 
 AXES = ("x", "y", "z")
+# The validations skip the disturbance bound's linear programs: the verdict never reads w (test_error_bound.py does).
 
 
 @pytest.fixture(scope="module")
@@ -22,13 +23,13 @@ def flights():
 
 @pytest.fixture(scope="module")
 def good(flights):
-    return validate(true_model(flights), flights).metrics()
+    return validate(true_model(flights), flights, disturbance_bound=False).metrics()
 
 
 @pytest.fixture(scope="module")
 def too_low(flights):
     """N4SID at order 3 (one state per axis) on second-order-per-axis data: deliberately too low."""
-    return validate(identify(flights, order=3), flights).metrics()
+    return validate(identify(flights, order=3), flights, disturbance_bound=False).metrics()
 
 
 def test_true_model_passes_every_check_on_every_axis(good):
@@ -95,7 +96,7 @@ def test_a_model_below_a_baseline_is_red(good):
 
 
 def test_training_data_is_never_green(flights):
-    m = validate(true_model(flights), flights, on_training=True).metrics()
+    m = validate(true_model(flights), flights, on_training=True, disturbance_bound=False).metrics()
     assert m["verdict"]["status"] == "amber" and "TRAINING" in m["verdict"]["headline"]
 
 
