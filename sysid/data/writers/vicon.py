@@ -6,6 +6,7 @@ drone was lost, frames numbered from 1 at the nominal rate, in the Z-up lab fram
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +24,7 @@ needs, and centred on the body's origin, so that their rigid fit (a Trajectories
 
 
 def _number(v: float) -> str:
-    return "" if not np.isfinite(v) else f"{v:.6g}"  # Nexus writes six significant digits
+    return f"{v:.6g}" if math.isfinite(v) else ""  # Nexus writes six significant digits
 
 
 def _block(name: str, rate: int, items: list[str], columns: tuple[str, ...], units: tuple[str, ...],
@@ -32,7 +33,7 @@ def _block(name: str, rate: int, items: list[str], columns: tuple[str, ...], uni
     width = len(columns)
     lines = [name, str(rate), ",".join(["", ""] + [c for item in items for c in [item] + [""] * (width - 1)]),
              ",".join(["Frame", "Sub Frame"] + list(columns) * len(items)), ",".join(["", ""] + list(units) * len(items))]
-    lines += [",".join([str(k + 1), "0", *map(_number, row)]) for k, row in enumerate(values)]
+    lines += [",".join([str(k + 1), "0", *map(_number, row)]) for k, row in enumerate(np.asarray(values).tolist())]
     return "\n".join(lines) + "\n"
 
 
