@@ -169,19 +169,30 @@ def _corrupted(ds: Dataset) -> Dataset:
     return dataclasses.replace(ds, position=pos)
 
 
-def test_metrics_and_the_model_ignore_the_values_of_unmeasured_samples(flights, models):
-    kept = flights["kept"]
+@pytest.fixture(scope="module")
+def shorter():
+    """A two-lap square (seed 3) that loses the body on 1 % of its fast frames (7 % of its samples
+    missing): identified through its dropouts twice here, each time in an eighth of the three-lap
+    lossy flight's CPU (the fill's windows grow with the dropouts a predictor's memory spans)."""
+    flight = simulate_scenario("cf-square", seed=3, laps=2, **{**DROPOUTS, "edge_dropout_probability": 0.01},
+                               **ONE_PLANNER)
+    return ingest_raw(_raw(flight, "shorter"))
+
+
+def test_metrics_and_the_model_ignore_the_values_of_unmeasured_samples(shorter, models):
     model = models["clean"]
-    evaluated = validate(model, [kept])
+    evaluated = validate(model, [shorter])
     assert evaluated.split["evaluated_on"] == "unseen"
     n_unmeasured = int((~np.concatenate([s.measured for s in evaluated.segments])).sum())
     assert n_unmeasured > 100
     assert evaluated.whiteness.n_samples == sum(s.y.shape[0] for s in evaluated.segments) - n_unmeasured
-    again = validate(model, [_corrupted(kept)])
+    again = validate(model, [_corrupted(shorter)])
     assert again.metrics() == evaluated.metrics()
     for a, b in zip(again.segments, evaluated.segments):
         np.testing.assert_array_equal(a.y, b.y)
-    refit = identify([dataclasses.replace(_corrupted(kept), position=np.nan_to_num(_corrupted(kept).position))],
-                     **IDENTIFY)
-    np.testing.assert_array_equal(refit.discrete.A, models["kept"].discrete.A)
-    assert refit.decisions["missing_outputs"]["history"] == models["kept"].decisions["missing_outputs"]["history"]
+    fitted = identify([shorter], **IDENTIFY)
+    assert fitted.decisions["missing_outputs"]["iterations"] >= 2
+    corrupted = _corrupted(shorter)
+    refit = identify([dataclasses.replace(corrupted, position=np.nan_to_num(corrupted.position))], **IDENTIFY)
+    np.testing.assert_array_equal(refit.discrete.A, fitted.discrete.A)
+    assert refit.decisions["missing_outputs"]["history"] == fitted.decisions["missing_outputs"]["history"]
