@@ -25,7 +25,7 @@ from pathlib import Path
 from sysid.errors import InputError, ParameterError
 from sysid.identification.n4sid import N4SIDOptions
 from sysid.identification.options import IdentifyOptions
-from sysid.options import Options, declared, integer, number, option, optional
+from sysid.options import Options, boolean, declared, integer, number, option, optional
 
 
 def _order(value):
@@ -66,6 +66,9 @@ class FleetOptions(Options):
     geofence: str | None = option(None, "geofence file (relative to the pipeline file): each vehicle and the fleet "
                                         "also get certificates and a bundle", convert=optional(_text),
                                   metavar="FILE")
+    plots: bool = option(True, "draw the report's figures (dominant poles, DC gains, fits, pole map); off: "
+                               "fleet.json and the report's table only (the figures are a third of "
+                               "the time of a small fleet's run)", convert=boolean, negated=True)
     workers: int = option(0, "Dask worker processes of a LocalCluster for the merges (0: in this process)",
                           convert=integer(minimum=0), metavar="N")
     scheduler: str | None = option(None, "address of a running Dask scheduler for the merges",
@@ -99,9 +102,9 @@ def vehicles_of(logs, how: str) -> dict[str, list[str]]:
 
 def run(logs, out, options: FleetOptions | None = None) -> dict:
     """Identify every vehicle and the fleet from ``logs`` (paths) and write ``out/``: fleet.json,
-    report.html, models/<vehicle>/model.json and models/fleet/model.json, validation/<vehicle>/metrics.json
-    (its held-out flight) and, with a geofence, bundles/<vehicle>/bundle.json and bundles/fleet/bundle.json.
-    Returns the fleet document."""
+    report.html (its figures unless ``options.plots`` is off), models/<vehicle>/model.json and
+    models/fleet/model.json, validation/<vehicle>/metrics.json (its held-out flight) and, with a
+    geofence, bundles/<vehicle>/bundle.json and bundles/fleet/bundle.json.  Returns the fleet document."""
     from sysid.atomic import atomic_dir
     from sysid.deploy.bundle import write_bundle
     from sysid.identification import merged
@@ -171,7 +174,10 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
             (tmp / "models" / v).mkdir(parents=True)
             est.model_.save(tmp / "models" / v / "model.json")
         F.write_fleet_json(tmp / "fleet.json", doc)
-        F.write_fleet_report(tmp / "report.html", doc)
+        if options.plots:
+            F.write_fleet_report(tmp / "report.html", doc)
+        else:
+            (tmp / "report.html").write_text(F.render_fleet_report(doc, {}), encoding="utf-8")
     return doc
 
 

@@ -4,7 +4,8 @@ The fleet is the run's shared one (tests/helpers/fleet_data.py: 4 vehicles, veh-
 which the pipelines take two flights a vehicle (one to train on, the last held out); one local run of
 the stage (:func:`local_build`, made once per test run) is the reference the cluster runs are held to.
 Block rows: 20 (the cluster tests' too; the default, 60 at 120 Hz, costs 2.5 times as much and
-claims nothing more here)."""
+claims nothing more here).  The report's figures are drawn by the local build only (its page is
+checked for them); the other runs of the stage say ``plots = false``."""
 
 from __future__ import annotations
 
@@ -84,7 +85,7 @@ def test_the_factorization_key_reaches_the_merged_fit(fleet_dir, local_build, tm
     logs = fleet_logs("fleet/veh-0[01]/flight-01.mcap", root)
     assert len(logs) == 2
     for factorization, used in (("qr", "qr"), ("auto", "correlation")):
-        options = FleetOptions(logs=LOGS, factorization=factorization, horizon=20, holdout="none")
+        options = FleetOptions(logs=LOGS, factorization=factorization, horizon=20, holdout="none", plots=False)
         assert options.n4sid_options()["factorization"] == factorization
         if factorization == "qr":
             out = tmp_path / factorization
@@ -169,7 +170,7 @@ def test_the_fleet_stage_on_its_own_cluster_gives_the_local_result(fleet_dir, lo
     root, degraded = fleet_dir
     _, _, local = local_build
     logs = fleet_logs(LOGS, root)
-    remote = run(logs, tmp_path / "own", FleetOptions(logs=LOGS, horizon=20, workers=1))
+    remote = run(logs, tmp_path / "own", FleetOptions(logs=LOGS, horizon=20, workers=1, plots=False))
     assert remote["outliers"] == local["outliers"] == [degraded]
     assert remote["vehicles"].keys() == local["vehicles"].keys()
     for v, ref in local["vehicles"].items():
@@ -179,16 +180,20 @@ def test_the_fleet_stage_on_its_own_cluster_gives_the_local_result(fleet_dir, lo
 def test_on_a_dask_cluster_the_fleet_stage_gives_the_local_result(fleet_dir, local_build, dask_scheduler):
     """`sysid run --executor dask`: the stage runs on a worker and its merges become tasks of the same
     cluster (the session's LocalCluster of 2 worker processes, tests/conftest.py); fleet.json is the
-    local build's."""
+    local build's.  With ``plots = false`` (the figures are the local build's to check), as the other
+    runs of the stage here."""
     import numpy as np
 
     root, degraded = fleet_dir
     _, _, local = local_build
-    p = _pipeline(root, TABLE)
+    p = _pipeline(root, TABLE + "plots = false\n")
     build = root / "build-dask"
     assert main(["run", str(p), "--build-dir", str(build), "-q", "--executor", "dask",
                  "--scheduler", dask_scheduler]) == 0
-    remote_doc = json.loads((build / "fleet" / "fleet" / "fleet" / "fleet.json").read_text())
+    out = build / "fleet" / "fleet" / "fleet"
+    remote_doc = json.loads((out / "fleet.json").read_text())
+    page = (out / "report.html").read_text()  # plots = false: the table, no figure drawn
+    assert "<img" not in page and "No plots" in page and all(v in page for v in local["vehicles"])
     assert remote_doc["outliers"] == local["outliers"] == [degraded]
     assert remote_doc["vehicles"].keys() == local["vehicles"].keys()
     for v, ref in local["vehicles"].items():
