@@ -407,10 +407,11 @@ def _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
         yield rows.reshape(L * p, w)
 
 
-def _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, chunk, loo=False):
+def _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, constraints, chunk, loo=False, V=None):
     """Normal-equation solution with x0 eliminated per segment; None if ill-conditioned.
-    With ``loo``, also the solutions without each segment (None if one is ill-conditioned)."""
-    G = _segment_grams(modal, segments, offs, n, q, m, p, d_zero, intercept, chunk)  # (S, w, w)
+    With ``loo``, also the solutions without each segment (None if one is ill-conditioned).
+    ``V``: the segments' per-sample Gram matrices (:func:`_modal_grams`), when already formed."""
+    G = _segment_grams(modal, segments, offs, n, q, m, p, d_zero, intercept, chunk, V=V)  # (S, w, w)
     d = np.sqrt(np.maximum(np.diagonal(G, axis1=1, axis2=2), 1e-300))
     Gs = G / (d[:, :, None] * d[:, None, :])
     Gxx = Gs[:, :n, :n]
@@ -703,7 +704,8 @@ def _length_groups(lengths, budget: int) -> list:
     return out + [cur] if cur else out
 
 
-def _segment_grams(modal, segments, offs, n, q, m, p, d_zero, intercept, chunk, per_output=False) -> np.ndarray:
+def _segment_grams(modal, segments, offs, n, q, m, p, d_zero, intercept, chunk, per_output=False,
+                   V=None) -> np.ndarray:
     """Gram matrices ``Phi_s^T Phi_s`` ((S, w, w), w = n + q + 1) of each segment's regressors
     [x0 | B | D | c | y]; with ``per_output`` one per output, ``Phi_{s,i}^T Phi_{s,i}`` (S, p, w, w),
     whose sum over ``i`` it is.
@@ -717,7 +719,7 @@ def _segment_grams(modal, segments, offs, n, q, m, p, d_zero, intercept, chunk, 
     mode has decayed)."""
     w = n + q + 1
     S = len(segments)
-    if not (modal.ok and np.max(np.abs(modal.Mr)) < 1e4 * max(1.0, np.max(np.abs(modal.C)))):
+    if not _filterable(modal):
         G = np.zeros((S, p, w, w) if per_output else (S, w, w))
         for s, (u, y) in enumerate(segments):
             for rows in _chunks(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk):
@@ -732,13 +734,7 @@ def _segment_grams(modal, segments, offs, n, q, m, p, d_zero, intercept, chunk, 
     nm = n * m
     iu, ione, iy, iP = nm, nm + m, nm + m + 1, nm + m + 1 + p  # v = [Z (input-major) | u | 1 | y | P]
     dim = iP + n
-    lengths = [u.shape[0] for u, _ in segments]
-    V = np.empty((S, dim, dim))
-    for group in _length_groups(lengths, max(int(chunk), SHORT)):
-        V[group] = _sample_grams(modal, [segments[j] for j in group])
-    for s, (u, y) in enumerate(segments):
-        if lengths[s] > SHORT:
-            V[s] = _block_gram(modal, u, y, chunk)
+    V = _modal_grams(modal, segments, chunk) if V is None else V
     T = np.zeros((p, dim, w))
     Mr = modal.Mr  # (n, p, n): [r, i, j]
     b0 = n + offs["B"].start
@@ -753,6 +749,66 @@ def _segment_grams(modal, segments, offs, n, q, m, p, d_zero, intercept, chunk, 
         T[i, iy + i, w - 1] = 1.0
     G = np.swapaxes(T, 1, 2)[None] @ (V[:, None] @ T[None])  # (S, p, w, w)
     return G if per_output else G.sum(axis=1)
+
+
+def _modal_grams(modal, segments, chunk) -> np.ndarray:
+    """``V_s = sum_k v_k v_k^T`` (S, dim, dim) of each segment, ``v_k = [Z_k (input-major) | u_k | 1 | y_k |
+    P_k]`` (:func:`_block_gram`): a segment of at most :data:`SHORT` samples from its per-sample vectors,
+    segments of similar length together (:func:`_sample_grams`), a longer one block by block."""
+    S, n = len(segments), modal.n
+    m, p = segments[0][0].shape[1], segments[0][1].shape[1]
+    dim = n * m + m + 1 + p + n
+    lengths = [u.shape[0] for u, _ in segments]
+    V = np.empty((S, dim, dim))
+    for group in _length_groups(lengths, max(int(chunk), SHORT)):
+        V[group] = _sample_grams(modal, [segments[j] for j in group])
+    for s, (u, y) in enumerate(segments):
+        if lengths[s] > SHORT:
+            V[s] = _block_gram(modal, u, y, chunk)
+    return V
+
+
+def _filterable(modal: _Modal) -> bool:
+    """The modal path of :func:`_segment_grams` applies (eigenbasis well conditioned, weights bounded)."""
+    return bool(modal.ok and np.max(np.abs(modal.Mr)) < 1e4 * max(1.0, np.max(np.abs(modal.C))))
+
+
+def fit_bdx0_each(models, segments, *, d_zero=True, intercept=True, chunk=CHUNK) -> list:
+    """:func:`fit_bdx0` (no constraints, no leave-one-out) of several ``(A, C)`` on the same segments.
+
+    The modal states of every model's modes are filtered in one pass over the segments (the modes
+    side by side, as one block-diagonal modal form), so the per-sample Gram matrices of all of them come
+    from one pass; each model's own is the selection of its modes' rows and columns -- the same
+    sums, so the same solutions (what a search fitting several orders on one fold's pieces needs).
+    A model whose modal form does not apply, or whose normal equations are ill-conditioned, is
+    fitted by :func:`fit_bdx0` alone.  Returns a list of :class:`BDX0`, in the order of ``models``."""
+    models = [(np.asarray(A, float), np.asarray(C, float)) for A, C in models]
+    m, p = segments[0][0].shape[1], segments[0][1].shape[1]
+    modals = [_Modal(A, C) for A, C in models]
+    joint = [k for k, md in enumerate(modals) if _filterable(md)]
+    V = {}
+    if len(joint) > 1:
+        union = object.__new__(_Modal)
+        union.reps = [r for k in joint for r in modals[k].reps]
+        union.n, union.p, union.ok = sum(modals[k].n for k in joint), p, True
+        Vu = _modal_grams(union, segments, chunk)
+        nu, o = union.n, 0
+        for k in joint:
+            n = modals[k].n
+            states = np.arange(o, o + n)
+            idx = np.concatenate([c * nu + states for c in range(m)]
+                                 + [nu * m + np.arange(m + 1 + p), nu * m + m + 1 + p + states])
+            V[k] = Vu[:, idx[:, None], idx[None, :]]
+            o += n
+    out = []
+    for k, ((A, C), modal) in enumerate(zip(models, modals)):
+        r = None
+        if k in V:
+            n = A.shape[0]
+            offs, q = _layout(n, m, p, d_zero, intercept)
+            r = _normal(modal, segments, offs, q, n, m, p, d_zero, intercept, None, chunk, V=V[k])
+        out.append(r if r is not None else fit_bdx0(A, C, segments, d_zero=d_zero, intercept=intercept, chunk=chunk))
+    return out
 
 
 def _segment_gram(modal, u, y, offs, n, q, m, p, d_zero, intercept, chunk, per_output=False):

@@ -36,7 +36,7 @@ import numpy as np
 from sysid import __version__
 from sysid.identification import search
 from sysid.identification.bdx0 import (MIN_LEAVE_ONE_OUT, OffsetProblem, estimate_x0_segment, fit_bdx0,
-                                       modal_form, per_segment_offsets, simulate_segment)
+                                       fit_bdx0_each, modal_form, per_segment_offsets, simulate_segment)
 from sysid.data.dataset import AXES, INPUT_CHANNELS, Dataset, IOData, same_period
 from sysid.identification.delay import CONTINUOUS_APPROXIMATION, augment, shift_segment
 from sysid.errors import IdentificationError, ParameterError
@@ -501,7 +501,8 @@ class N4SID:
             sub = Subspace(L, i, m, p, self._opts.weight, constant=const)
             return sub, *([shift_segment(*pieces[j], [d] * m) for j in part] for part in (fit, val))
 
-        return search.choose_delay(self._scorer(fold, dt, label), len(folds), candidates, _orders(order, n_max, i, p),
+        orders = _orders(order, n_max, i, p)
+        return search.choose_delay(self._scorer(fold, dt, label, orders), len(folds), candidates, orders,
                                    tolerance=self._opts.order_tolerance, allow_unstable=self._opts.enforce_stability,
                                    source=src, validation=search.internal_validation(len(folds), len(segs)))
 
@@ -547,18 +548,57 @@ class N4SID:
         block.decisions["order"].update(chosen)
         return block
 
-    def _scorer(self, fold, dt, label):
+    def _scorer(self, fold, dt, label, orders=None):
         """``score(k, order[, delay]) -> Candidate``, the fit callable of :mod:`sysid.identification.search`:
         the candidate fitted on fold ``k``'s fitting pieces and scored on its held-out ones
         (:meth:`_candidate`), from ``fold(k[, delay]) -> (subspace, fitting pieces, held-out pieces)``,
-        which is kept for the fold's next order (the searches score a fold's orders in turn)."""
+        which is kept for the fold's next order (the searches score a fold's orders in turn).  With the
+        delay search's ``orders``, a fold's candidates at a delay are scored together on its first
+        order (:meth:`_candidates`: one pass over the fitting pieces for all of them)."""
         fold = functools.lru_cache(maxsize=1)(fold)
+        scored: dict = {}
 
         def score(k, n, *delay):
             sub, fit_segs, val_segs = fold(k, *delay)
-            return self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=not delay)
+            if not delay or orders is None or n not in orders:
+                return self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=not delay)
+            if (k, *delay) not in scored:
+                scored.clear()
+                scored[(k, *delay)] = self._candidates(sub, orders, fit_segs, val_segs, dt, label)
+            return scored[(k, *delay)][n]
 
         return score
+
+    def _candidates(self, sub, orders, fit_segs, val_segs, dt, label) -> dict:
+        """``{n: Candidate}``: :meth:`_candidate` without the criterion for each order of ``orders``, their
+        B/D least squares (unconstrained, one shared or no offset) from one pass over ``fit_segs``
+        (:func:`sysid.identification.bdx0.fit_bdx0_each`: the same solutions); any other case, or a
+        failure of the joint pass, order by order."""
+        mode = self._opts.offsets
+        if mode == "per-segment" or self._opts.dc_gain_identity or self._opts.cb_zero:
+            return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=False) for n in orders}
+        out, ready = {}, {}
+        for n in orders:
+            A, C = sub.ac(n)
+            stable = is_stable_discrete(A)
+            if not stable and self._opts.enforce_stability:
+                A, _ = enforce_stability(A)
+            try:
+                check_real_log(A, source=f"axis {label}")
+            except (IdentificationError, np.linalg.LinAlgError, ValueError) as exc:
+                out[n] = Candidate(n, float("nan"), float("inf"), stable, False, str(exc))
+                continue
+            ready[n] = (A, C, stable)
+        try:
+            fitted = fit_bdx0_each([(A, C) for A, C, _ in ready.values()], fit_segs, d_zero=self._opts.d_zero,
+                                   intercept=mode in ("estimate", "auto"))
+        except (IdentificationError, np.linalg.LinAlgError, ValueError):
+            return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=False) for n in orders}
+        for (n, (A, C, stable)), r in zip(ready.items(), fitted):
+            fits = [heldout_fit(A, r.B, C, r.D, r.c, u, y) for u, y in val_segs]
+            fit = float(np.nanmean(fits)) if fits and np.isfinite(fits).any() else float("nan")
+            out[n] = Candidate(n, fit, float("nan"), stable)
+        return {n: out[n] for n in orders}
 
     def _factors(self, segs, i, advance=None) -> SegmentFactors:
         """Each segment's Hankel factor, formed once (:class:`sysid.identification.hankel.SegmentFactors`)."""

@@ -123,7 +123,7 @@ def heldout_fit(A, B, C, D, c, u, y) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         powers = np.exp(k[:, None] * np.log(lam.astype(complex))[None, :])  # (K, n): lam^k
     powers[:, lam == 0] = (k == 0)[:, None]
-    O = np.real((powers[:, None, :] * H[None]) @ Vi)  # C A^k (K, p, n)
+    O = np.real((powers[:, None, :] * H[None]).reshape(K * p, n) @ Vi).reshape(K, p, n)  # C A^k: one product
     yT = np.ascontiguousarray(y.T)
     x0, *_ = np.linalg.lstsq(O.reshape(-1, n), (yT[:, :K] - y_hat[:, :K]).T.reshape(-1), rcond=1e-12)
     y_hat[:, :K] += (O @ x0).T

@@ -142,3 +142,40 @@ def test_segment_grams_at_once_are_each_segments_gram(rng):
         ref = _regressor_gram(modal, u, y, offs, q, True, 700)
         assert np.abs(G[s] - ref).max() <= 1e-13 * np.abs(ref).max(), lengths[s]
         np.testing.assert_allclose(per_output[s].sum(axis=0), G[s], rtol=0, atol=1e-13 * np.abs(ref).max())
+
+
+def _model_with_poles(rng, poles):
+    """(A, C) with the given discrete poles (a complex value stands for its conjugate pair too), one output."""
+    blocks = []
+    for z in poles:
+        blocks.append(np.array([[z.real, -z.imag], [z.imag, z.real]]) if np.iscomplex(z) else np.array([[z.real]]))
+    n = sum(b.shape[0] for b in blocks)
+    J = np.zeros((n, n))
+    o = 0
+    for b in blocks:
+        J[o : o + b.shape[0], o : o + b.shape[0]] = b
+        o += b.shape[0]
+    T = rng.normal(size=(n, n)) + 2 * np.eye(n)
+    return T @ J @ np.linalg.inv(T), rng.normal(size=(1, n))
+
+
+@pytest.mark.parametrize("d_zero, intercept", [(True, True), (False, False)])
+def test_several_models_in_one_pass_are_each_models_fit(rng, d_zero, intercept):
+    """fit_bdx0_each (the delay search's orders on one fold) gives every model fit_bdx0's solution: short
+    pieces (per-sample vectors) and a long segment (blocks) together; a defective A (no modal form) is
+    fitted alone."""
+    models = [_model_with_poles(rng, [0.99, 0.95]), _model_with_poles(rng, [0.97 + 0.05j, 0.9]),
+              _model_with_poles(rng, [0.98 + 0.02j, 0.96 + 0.1j]),
+              (np.array([[0.9, 1.0], [0.0, 0.9]]), np.array([[1.0, 0.5]]))]  # a Jordan block
+    lengths = [150, 170, 400, bdx0.SHORT + 300]
+    segs = [(rng.normal(size=(k, 2)), rng.normal(size=(k, 1))) for k in lengths]
+    out = bdx0.fit_bdx0_each(models, segs, d_zero=d_zero, intercept=intercept)
+    assert len(out) == len(models)
+    for (A, C), r in zip(models, out):
+        ref = fit_bdx0(A, C, segs, d_zero=d_zero, intercept=intercept)
+        scale = np.abs(ref.B).max()
+        np.testing.assert_allclose(r.B, ref.B, rtol=0, atol=1e-9 * scale)
+        np.testing.assert_allclose(r.D, ref.D, rtol=0, atol=1e-9 * max(1.0, np.abs(ref.D).max()))
+        np.testing.assert_allclose(r.c, ref.c, rtol=0, atol=1e-9)
+        for x, xr in zip(r.x0s, ref.x0s):
+            np.testing.assert_allclose(x, xr, rtol=0, atol=1e-9 * max(1.0, np.abs(xr).max()))
