@@ -243,8 +243,10 @@ def _refused(argv, capsys, root, *fragments):
 
 
 def _scenario(work, out) -> list:
-    """The shortest ``sysid scenario``: one request held 1 s."""
-    return ["scenario", work / "bundle.json", "--scenario", "mine", "--requests=-0.5,0.5,-1.0,1", "--out", out]
+    """The shortest ``sysid scenario``: one request held 1 s, without its PNGs (the guard is under test, not
+    the figures: tests/sysid/closedloop checks them)."""
+    return ["scenario", work / "bundle.json", "--scenario", "mine", "--requests=-0.5,0.5,-1.0,1", "--no-plots",
+            "--out", out]
 
 
 @pytest.fixture(scope="module")
