@@ -13,7 +13,7 @@ import numpy as np
 
 from sysid.digest import file_sha256
 from sysid.errors import LogFormatError, opt
-from sysid.data.logs import posefield, rosmsg, setpoint, tf
+from sysid.data.logs import cdr, posefield, rosmsg, setpoint, tf
 from sysid.data.logs.types import ChannelInfo, PoseStream, ReferenceStream
 
 FRAME = "enu"
@@ -533,9 +533,11 @@ def list_channels(path: str | os.PathLike, fmt: str, *, child_frame: str | None 
     return tf.expand(infos, frames, child_frame)
 
 
-def _gather(reader, path: Path, *, pose_topic, ref_topic, rigid_body, ref_field, pose_field, child_frame, reference):
+def _gather(reader, path: Path, *, pose_topic, ref_topic, rigid_body, ref_field, pose_field, child_frame, reference,
+            cdr_bulk=False):
     """Pick the pose and reference topics of an open reader and collect their messages (see :func:`read`);
-    raises :class:`_Damaged` when the bag's records cannot be read."""
+    raises :class:`_Damaged` when the bag's records cannot be read.  ``cdr_bulk``: the messages are CDR
+    (a ROS 2 bag), so a pose of a fixed-layout type is decoded in bulk (:func:`_bulk_pose`)."""
     from rosbags.highlevel import AnyReaderError
 
     channels = _channels(reader, rates=False, path=path)
@@ -548,6 +550,8 @@ def _gather(reader, path: Path, *, pose_topic, ref_topic, rigid_body, ref_field,
     if child_frame is not None and not tf.is_tf(types[pose_name]):
         raise LogFormatError(str(path), f"{opt('child_frame')} applies to a TF topic; pose topic {pose_name!r} is {types[pose_name]}")
     generic = pose_field is not None or tf.is_tf(types[pose_name]) or posefield.default_field(types[pose_name])
+    bulk = cdr_bulk and not generic and rosmsg.normalize_type(types[pose_name]) in cdr.LAYOUTS
+    bulk_raw = []  # the pose messages' bytes, decoded together after the loop (see _bulk_pose)
     generic_msgs = []
     pose_fn = _PoseExtractor(str(path), pose_name, types[pose_name], rigid_body)
     ref_msgs = []
@@ -557,6 +561,10 @@ def _gather(reader, path: Path, *, pose_topic, ref_topic, rigid_body, ref_field,
     salvaged = getattr(reader, "_sysid_salvaged", False)
     undecodable = []  # log times of the messages of a salvaged bag that do not decode (damaged bytes)
     for conn, log_ns, raw in _messages(reader, path, set(streams), direct):
+        if bulk and conn.topic == pose_name:
+            streams[pose_name][1].append(log_ns)
+            bulk_raw.append((raw, conn))
+            continue
         try:
             msg = reader.deserialize(raw, conn.msgtype)
         except (AnyReaderError, struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:  # corrupt data
@@ -580,7 +588,36 @@ def _gather(reader, path: Path, *, pose_topic, ref_topic, rigid_body, ref_field,
             raise LogFormatError(
                 str(path), f"message on {conn.topic} ({conn.msgtype}) lacks field {exc.name!r}"
             ) from None
+    if bulk:
+        stamp, position, quaternion = _bulk_pose(reader, pose_fn, bulk_raw)
+        streams[pose_name] = (stamp, streams[pose_name][1], position, quaternion)
     return channels, pose_name, ref_name, types, generic, generic_msgs, pose_fn, ref_msgs, streams, undecodable
+
+
+def _bulk_pose(reader, pose_fn, items: list) -> tuple:
+    """Header stamps (n,) [ns], positions (n, 3) and quaternions (n, 4) of CDR pose messages of a
+    fixed-layout type (:data:`sysid.data.logs.cdr.LAYOUTS`) given as ``(raw, connection)``: the
+    messages of each length decoded at once by :func:`sysid.data.logs.cdr.decode`, those off its
+    layout by rosbags one by one (as every message of the other types)."""
+    layout = cdr.LAYOUTS[rosmsg.normalize_type(pose_fn.msgtype)]
+    n = len(items)
+    stamp = np.zeros(n, dtype=np.int64)
+    pos = np.full((n, 3), np.nan)
+    quat = np.full((n, 4), np.nan)
+    lengths = np.fromiter((len(raw) for raw, _ in items), dtype=np.int64, count=n)
+    for length in np.unique(lengths).tolist():
+        idx = np.flatnonzero(lengths == length)
+        rows = np.frombuffer(b"".join(bytes(items[i][0]) for i in idx.tolist()), np.uint8).reshape(idx.size, length)
+        d = cdr.decode(layout.type_name, rows)
+        stamp[idx], pos[idx] = d.stamp_ns, d.field("position", layout)
+        if "quaternion" in layout.fields:
+            quat[idx] = d.field("quaternion", layout)
+        for i in idx[~d.ok].tolist():
+            raw, conn = items[i]
+            msg = _deserialize(reader, raw, conn)
+            stamp[i] = _header_ns(msg)
+            pos[i], quat[i] = pose_fn(msg)
+    return stamp, pos, quat
 
 
 OPTIONS = ("rigid_body", "ref_field", "ref_velocity_field", "ref_acceleration_field", "pose_field", "child_frame",
@@ -636,7 +673,7 @@ def decode_bag(path: str | os.PathLike, fmt: str, opts, progress=None):
             _close(reader)
             raise
     options = dict(pose_topic=pose_topic, ref_topic=ref_topic, rigid_body=rigid_body, ref_field=ref_field,
-                   pose_field=pose_field, child_frame=child_frame, reference=reference)
+                   pose_field=pose_field, child_frame=child_frame, reference=reference, cdr_bulk=fmt == "bag2")
     try:
         try:
             got = _gather(reader, path, **options)

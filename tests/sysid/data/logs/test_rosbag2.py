@@ -254,3 +254,60 @@ def test_zero_header_stamps_fall_back_to_log_time(flight, tmp_path):
     assert log.warnings == (
         "pose topic '/mocap/drone/pose' has zero header stamps; using log times for pose and reference",
     )
+
+
+def _pose_of(msg):
+    """Header stamp [ns], position and quaternion of a deserialized pose message (the reference decode)."""
+    stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+    body = {"PoseStamped": lambda m: (m.pose.position, m.pose.orientation),
+            "PointStamped": lambda m: (m.point, None), "Vector3Stamped": lambda m: (m.vector, None),
+            "TransformStamped": lambda m: (m.transform.translation, m.transform.rotation),
+            "Odometry": lambda m: (m.pose.pose.position, m.pose.pose.orientation)}[type(msg).__name__.split("__")[-1]]
+    p, q = body(msg)
+    return stamp, [p.x, p.y, p.z], [np.nan] * 4 if q is None else [q.x, q.y, q.z, q.w]
+
+
+def _assert_read_as_rosbags_decodes(path, topic="/mocap/drone/pose"):
+    ref = [_pose_of(m) for _, m in _decode_independently(path, topic)]
+    log = rosbag2.read(path)
+    np.testing.assert_array_equal(log.pose.t_ns, [s for s, _, _ in ref])
+    np.testing.assert_array_equal(log.pose.position, [p for _, p, _ in ref])
+    np.testing.assert_array_equal(log.pose.quaternion, [q for _, _, q in ref])
+    return log
+
+
+@pytest.mark.parametrize("pose_type", ["PoseStamped", "PointStamped", "Vector3Stamped", "TransformStamped", "Odometry"])
+def test_fixed_layout_poses_decoded_in_bulk_equal_rosbags_decode(rng, tmp_path, pose_type):
+    """A pose of a fixed-layout type is decoded by numpy in bulk: the values rosbags decodes, bit for bit."""
+    f = make_flight(rng)
+    if pose_type in ("PointStamped", "Vector3Stamped"):
+        f = _flights.dataclasses.replace(f, quaternion=np.full_like(f.quaternion, np.nan))
+    path = tmp_path / "bag"
+    writers.write("bag2", f, path, pose_type=pose_type)
+    _assert_read_as_rosbags_decodes(path)
+
+
+def test_bulk_decode_takes_mixed_lengths_and_leaves_other_encodings_to_rosbags(rng, tmp_path):
+    """Frame ids of three lengths (rows of three lengths, each decoded in bulk) and big-endian messages
+    (off the little-endian layout: decoded by rosbags one by one), in one topic."""
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+    path = tmp_path / "mixed"
+    n = 40
+    p, q = rng.normal(size=(n, 3)), rng.normal(size=(n, 4))
+    with Writer(path, version=9) as w:
+        conn = w.add_connection("/mocap/drone/pose", "geometry_msgs/msg/PoseStamped", typestore=store)
+        for k in range(n):
+            header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=1_700_000_000 + k, nanosec=k),
+                                              frame_id=("world", "map", "odometry_frame")[k % 3])
+            pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=p[k, 0], y=p[k, 1], z=p[k, 2]),
+                                               orientation=T["geometry_msgs/msg/Quaternion"](x=q[k, 0], y=q[k, 1],
+                                                                                             z=q[k, 2], w=q[k, 3]))
+            msg = T["geometry_msgs/msg/PoseStamped"](header=header, pose=pose)
+            raw = store.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped", little_endian=k % 7 != 3)
+            w.write(conn, 1_700_000_000 * 10**9 + k * 10**9 + 5, raw)
+        ref = w.add_connection("/reference", "geometry_msgs/msg/PointStamped", typestore=store)
+        point = T["geometry_msgs/msg/PointStamped"](header=header, point=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=1.0))
+        w.write(ref, 1_700_000_000 * 10**9 + n * 10**9, store.serialize_cdr(point, "geometry_msgs/msg/PointStamped"))
+    log = _assert_read_as_rosbags_decodes(path)
+    np.testing.assert_array_equal(log.pose.position, p)
