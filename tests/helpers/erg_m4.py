@@ -101,13 +101,18 @@ def export(bundle, workdir=None) -> Path:
 def build(exported, real: str = "double", target: str = "m4", *, workdir=None, flags=(), opt: str = "-O2") -> Path:
     """Compile the exported governor with the replay harness.
 
+    Each translation unit as the compiler driver compiles it (``-c``), through the on-disk compile
+    cache (:func:`helpers.erg_c.compile_c`), then linked: the runtime ``erg.c`` from a copy beside
+    ``erg.h`` alone (it includes nothing else), so its object is one per (target, real, flags) for
+    every bundle; the harness with the bundle's ``bundle.h``.  The same objects and program as one
+    ``cc ... START erg.c erg_m4_main.c -o ...`` (each unit is compiled alone there too).
+
     Parameters
     ----------
     exported : directory written by :func:`export`
     real : 'double' or 'float' (``-DERG_REAL``)
     target : 'm4' (arm-none-eabi-gcc, Cortex-M4F hard float, an ELF for mps2-an386) or 'host' (cc)
-    flags : extra compiler flags (e.g. ``-fstack-usage``, ``-fcallgraph-info=su``: their files land
-        in the build directory, returned as the program's parent)
+    flags : extra compiler flags of every unit
     opt : optimisation level
 
     Returns
@@ -116,33 +121,55 @@ def build(exported, real: str = "double", target: str = "m4", *, workdir=None, f
     ``-std=c99 -Wall -Wextra -Werror -pedantic``
     """
     exported = Path(exported)
-    sources = [exported / "erg.c", HARNESS]
     if target == "m4":
         cc = cross_tools()["arm-none-eabi-gcc"]
         if cc is None:
             raise RuntimeError(missing())
-        args = [*STRICT, opt, *M4F, f"-DERG_REAL={real}", *flags, f"-I{exported}", "-nostartfiles",
-                f"-T{LINKER}", "--specs=nosys.specs"]
-        sources = [START, *sources]
+        cflags = [*STRICT, opt, *M4F, f"-DERG_REAL={real}", *flags]
+        lflags = [*STRICT, opt, *M4F, "-nostartfiles", f"-T{LINKER}", "--specs=nosys.specs"]
+        first = [START]
         name = "erg-m4.elf"
     elif target == "host":
         cc = compiler()
-        args = [*STRICT, opt, f"-DERG_REAL={real}", "-DERG_M4_HOST", *flags, f"-I{exported}"]
+        cflags = [*STRICT, opt, f"-DERG_REAL={real}", "-DERG_M4_HOST", *flags]
+        lflags = [*STRICT, opt]
+        first = []
         name = "erg-host"
     else:
         raise ValueError(f"target must be 'm4' or 'host', not {target!r}")
-    key = hashlib.sha256(repr((cc, args)).encode() + LINKER.read_bytes()
-                         + b"".join(p.read_bytes() for p in [*sources, exported / "erg.h", exported / "bundle.h"])
+    cache = _cache(workdir)
+    runtime = _runtime_copy(exported, cache)
+    objects = [compile_c([src], [*cflags, f"-I{exported}"], output="object", cc=cc, workdir=cache) for src in first]
+    objects.append(compile_c([runtime / "erg.c"], [*cflags, f"-I{runtime}"], output="object", cc=cc, workdir=cache))
+    objects.append(compile_c([HARNESS], [*cflags, f"-I{exported}"], output="object", cc=cc, workdir=cache))
+    # the objects' cache entries are named by the hash of everything they were made from
+    key = hashlib.sha256(repr((cc, lflags, [str(o) for o in objects])).encode() + LINKER.read_bytes()
                          ).hexdigest()[:16]
-    out_dir = _cache(workdir) / f"build-{target}-{real}-{key}"
+    out_dir = cache / f"build-{target}-{real}-{key}"
     out = out_dir / name
     if not out.exists():
         tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-        subprocess.run([cc, *args, *map(str, sources), "-o", str(tmp / name), "-lm"], cwd=tmp, check=True,
+        subprocess.run([cc, *lflags, *map(str, objects), "-o", str(tmp / name), "-lm"], cwd=tmp, check=True,
                        capture_output=True, text=True, timeout=600)
         try:
             os.replace(tmp, out_dir)
         except OSError:  # built meanwhile by another process
+            shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
+def _runtime_copy(exported: Path, cache: Path) -> Path:
+    """``exported``'s ``erg.c`` and ``erg.h`` alone in a directory of the cache named by their bytes."""
+    files = {f: (exported / f).read_bytes() for f in ("erg.c", "erg.h")}
+    digest = hashlib.sha256(files["erg.c"] + b"\0" + files["erg.h"]).hexdigest()[:16]
+    out = cache / f"runtime-{digest}"
+    if not (out / "erg.h").exists():
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=cache))
+        for f, data in files.items():
+            (tmp / f).write_bytes(data)
+        try:
+            os.replace(tmp, out)  # whole, or not at all: other processes may be reading it
+        except OSError:  # written meanwhile by another process
             shutil.rmtree(tmp, ignore_errors=True)
     return out
 
