@@ -323,11 +323,26 @@ def _clusters(gaps, lags: int, x0_reach: int, N: int):
 def _solve_window(e0, H, miss, F):
     """Least-squares values (k p,) of the unknown outputs at rows ``miss`` of a window whose weighted
     errors with the unknowns at zero are ``e0`` (L, p); ``H`` (lags, p, p) the weighted error response
-    to an output, ``F`` (k, p, n) or None to an initial state estimated alongside (zero after k)."""
+    to an output, ``F`` (k, p, n) or None to an initial state estimated alongside (zero after k).
+
+    The normal equations are formed from ``H``'s lagged products (:func:`_normal_equations`), not
+    from the Jacobian; the Jacobian is built only if their solve fails."""
     from scipy import sparse
     from scipy.sparse.linalg import spsolve
 
-    L, p = e0.shape
+    M, rhs = _normal_equations(e0, H, miss, F)
+    ridge = 1e-12 * float(M.diagonal().mean())
+    sol = spsolve(M + ridge * sparse.identity(M.shape[0], format="csc"), rhs)
+    if not np.all(np.isfinite(sol)):
+        sol, *_ = np.linalg.lstsq(_jacobian(e0.shape[0], H, miss, F).toarray(), -e0.reshape(-1), rcond=1e-12)
+    return np.atleast_1d(sol)[: miss.size * e0.shape[1]]
+
+
+def _jacobian(L: int, H, miss, F):
+    """The weighted errors' Jacobian (L p, k p [+ n]) in the unknown outputs [and the initial state]."""
+    from scipy import sparse
+
+    p = H.shape[1]
     lag, r, c = np.nonzero(np.abs(H) > 0)
     t = miss[:, None] + lag[None, :]
     inside = t < L
@@ -335,17 +350,75 @@ def _solve_window(e0, H, miss, F):
     cols = (np.arange(miss.size)[:, None] * p + c[None, :])[inside]
     vals = np.broadcast_to(H[lag, r, c], t.shape)[inside]
     J = sparse.csc_matrix((vals, (rows, cols)), shape=(L * p, miss.size * p))
-    if F is not None:  # the initial state's response, zero once decayed
-        Fw = np.zeros((L, p, F.shape[2]))
-        Fw[: F.shape[0]] = F[:L]
-        J = sparse.hstack([J, sparse.csc_matrix(Fw.reshape(L * p, -1))], format="csc")
-    M = (J.T @ J).tocsc()
-    rhs = -(J.T @ e0.reshape(-1))
-    ridge = 1e-12 * float(M.diagonal().mean())
-    sol = spsolve(M + ridge * sparse.identity(M.shape[0], format="csc"), rhs)
-    if not np.all(np.isfinite(sol)):
-        sol, *_ = np.linalg.lstsq(J.toarray(), -e0.reshape(-1), rcond=1e-12)
-    return np.atleast_1d(sol)[: miss.size * p]
+    if F is not None:
+        J = sparse.hstack([J, sparse.csc_matrix(_padded(F, L).reshape(L * p, -1))], format="csc")
+    return J
+
+
+def _padded(F, L: int) -> np.ndarray:
+    """``F`` (k, p, n) as the window's L rows, zero after k (the initial state's decayed response)."""
+    Fw = np.zeros((L,) + F.shape[1:])
+    Fw[: F.shape[0]] = F[:L]
+    return Fw
+
+
+def _normal_equations(e0, H, miss, F):
+    """``J' J`` (sparse csc) and ``-J' e0`` of :func:`_jacobian` without forming J.
+
+    The unknown at row ``m`` moves the errors ``m + s`` by ``H[s]``, so the block of two unknowns
+    ``d = m_j - m_i >= 0`` apart is ``G[d] = sum_s H[s + d]' H[s]``: one (lags, p, p) table for the
+    whole window.  The errors past the window's end (rows >= L) are not in the sum: only unknowns
+    within ``lags`` of the end reach them, and their part is taken off as one dense product."""
+    from scipy import sparse
+
+    L, p = e0.shape
+    lags, k = H.shape[0], miss.size
+    Hf = H.reshape(lags * p, p)
+    G = np.stack([Hf[d * p:].T @ Hf[: (lags - d) * p] for d in range(lags)])
+    stop = np.searchsorted(miss, miss + lags)  # the unknowns j >= i within reach of i
+    count = stop - np.arange(k)
+    i = np.repeat(np.arange(k), count)
+    j = i + np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    blocks = G[miss[j] - miss[i]]
+    late = np.flatnonzero(miss + lags > L)
+    if late.size:  # take off the rows past the window's end
+        E = np.zeros((lags, p, late.size, p))
+        for q, a in enumerate(late):
+            E[: miss[a] + lags - L, :, q, :] = H[L - miss[a]:]
+        E = E.reshape(lags * p, late.size * p)
+        past = (E.T @ E).reshape(late.size, p, late.size, p)
+        pos = np.full(k, -1)
+        pos[late] = np.arange(late.size)
+        both = (pos[i] >= 0) & (pos[j] >= 0)
+        blocks[both] -= past[pos[i[both]], :, pos[j[both]], :]
+    e = e0[:, :, None] if F is None else np.concatenate([e0[:, :, None], _padded(F, L)], axis=2)
+    e = np.concatenate([e, np.zeros((lags,) + e.shape[1:])])  # rows past the end reach nothing
+    cross = np.empty((k, p, e.shape[2]))  # sum_s H[s]' [e0 | Fw][m_i + s], in chunks of CHUNK floats
+    step = max(1, CHUNK // (lags * e.shape[1] * e.shape[2]))
+    for c0 in range(0, k, step):
+        window = e[miss[c0:c0 + step, None] + np.arange(lags)]
+        cross[c0:c0 + step] = np.tensordot(window, H, axes=([1, 2], [0, 1])).transpose(0, 2, 1)
+    a = np.arange(p)
+    rows = (i[:, None, None] * p + a[None, :, None]) + 0 * a[None, None, :]
+    cols = (j[:, None, None] * p + a[None, None, :]) + 0 * a[None, :, None]
+    off = i != j
+    r = [rows.ravel(), cols[off].ravel()]
+    c = [cols.ravel(), rows[off].ravel()]
+    v = [blocks.ravel(), blocks[off].ravel()]
+    rhs = -cross[:, :, 0].reshape(-1)
+    size = k * p
+    if F is not None:
+        Fw = _padded(F, L).reshape(L * p, -1)
+        n = Fw.shape[1]
+        ux = cross[:, :, 1:].reshape(size, n)  # (k p, n): J_u' J_x
+        ur, xc = np.meshgrid(np.arange(size), size + np.arange(n), indexing="ij")
+        r += [ur.ravel(), xc.T.ravel(), (size + np.arange(n)).repeat(n)]
+        c += [xc.ravel(), ur.T.ravel(), np.tile(size + np.arange(n), n)]
+        v += [ux.ravel(), ux.T.ravel(), (Fw.T @ Fw).ravel()]
+        rhs = np.concatenate([rhs, -(Fw.T @ e0.reshape(-1))])
+        size += n
+    M = sparse.csc_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))), shape=(size, size))
+    return M, rhs
 
 
 # -- identification -------------------------------------------------------------------------

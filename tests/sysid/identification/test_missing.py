@@ -86,6 +86,25 @@ def test_gaps_further_apart_than_the_predictor_remembers_are_solved_apart_to_the
                                _brute_force_fill(model, u, y, measured), rtol=0, atol=1e-9)
 
 
+@pytest.mark.parametrize("seed", range(40))
+def test_the_normal_equations_from_lagged_products_are_the_jacobians(seed):
+    """J'J and -J'e0 built from H's lagged products equal the Jacobian's, for gaps anywhere in the
+    window, the last ones reaching past its end, with and without the initial state."""
+    rng = np.random.default_rng(seed)
+    p, lags, n = int(rng.integers(1, 4)), int(rng.integers(1, 30)), int(rng.integers(1, 5))
+    L = int(rng.integers(lags, 120))
+    H = rng.standard_normal((lags, p, p)) * (rng.random((lags, p, p)) > 0.2)
+    k = int(rng.integers(1, min(L, 40) + 1))
+    miss = np.arange(L - k, L) if seed % 3 == 0 else np.sort(rng.choice(L, k, replace=False))
+    e0 = rng.standard_normal((L, p))
+    F = rng.standard_normal((int(rng.integers(1, L + 5)), p, n)) if seed % 2 else None
+    J = missing._jacobian(L, H, miss, F)
+    M, rhs = missing._normal_equations(e0, H, miss, F)
+    scale = np.abs((J.T @ J).toarray()).max()
+    np.testing.assert_allclose(M.toarray(), (J.T @ J).toarray(), rtol=0, atol=1e-13 * scale)
+    np.testing.assert_allclose(rhs, -(J.T @ e0.reshape(-1)), rtol=0, atol=1e-13 * np.abs(J.T @ e0.reshape(-1)).max())
+
+
 def test_the_smoother_fill_beats_a_straight_line_and_reads_no_stored_fill():
     model = _model()
     u, y, measured = _data(model)
