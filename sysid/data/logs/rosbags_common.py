@@ -534,10 +534,11 @@ def list_channels(path: str | os.PathLike, fmt: str, *, child_frame: str | None 
 
 
 def _gather(reader, path: Path, *, pose_topic, ref_topic, rigid_body, ref_field, pose_field, child_frame, reference,
-            cdr_bulk=False):
+            bulk_encoding=None):
     """Pick the pose and reference topics of an open reader and collect their messages (see :func:`read`);
-    raises :class:`_Damaged` when the bag's records cannot be read.  ``cdr_bulk``: the messages are CDR
-    (a ROS 2 bag), so a pose of a fixed-layout type is decoded in bulk (:func:`_bulk_pose`)."""
+    raises :class:`_Damaged` when the bag's records cannot be read.  ``bulk_encoding``: the messages'
+    serialization (``'cdr'`` ROS 2, ``'ros1'``), for which a pose of a fixed-layout type is decoded in bulk
+    (:func:`_bulk_pose`); None decodes every message by rosbags."""
     from rosbags.highlevel import AnyReaderError
 
     channels = _channels(reader, rates=False, path=path)
@@ -550,7 +551,8 @@ def _gather(reader, path: Path, *, pose_topic, ref_topic, rigid_body, ref_field,
     if child_frame is not None and not tf.is_tf(types[pose_name]):
         raise LogFormatError(str(path), f"{opt('child_frame')} applies to a TF topic; pose topic {pose_name!r} is {types[pose_name]}")
     generic = pose_field is not None or tf.is_tf(types[pose_name]) or posefield.default_field(types[pose_name])
-    bulk = cdr_bulk and not generic and rosmsg.normalize_type(types[pose_name]) in cdr.LAYOUTS
+    bulk = (bulk_encoding is not None and not generic and rosmsg.normalize_type(types[pose_name]) in cdr.LAYOUTS
+            and not getattr(reader, "_sysid_salvaged", False))  # a salvaged bag's messages: one by one
     bulk_raw = []  # the pose messages' bytes, decoded together after the loop (see _bulk_pose)
     generic_msgs = []
     pose_fn = _PoseExtractor(str(path), pose_name, types[pose_name], rigid_body)
@@ -589,16 +591,60 @@ def _gather(reader, path: Path, *, pose_topic, ref_topic, rigid_body, ref_field,
                 str(path), f"message on {conn.topic} ({conn.msgtype}) lacks field {exc.name!r}"
             ) from None
     if bulk:
-        stamp, position, quaternion = _bulk_pose(reader, pose_fn, bulk_raw)
+        stamp, position, quaternion = _bulk_pose(reader, pose_fn, bulk_raw, bulk_encoding == "ros1")
         streams[pose_name] = (stamp, streams[pose_name][1], position, quaternion)
     return channels, pose_name, ref_name, types, generic, generic_msgs, pose_fn, ref_msgs, streams, undecodable
 
 
-def _bulk_pose(reader, pose_fn, items: list) -> tuple:
-    """Header stamps (n,) [ns], positions (n, 3) and quaternions (n, 4) of CDR pose messages of a
-    fixed-layout type (:data:`sysid.data.logs.cdr.LAYOUTS`) given as ``(raw, connection)``: the
-    messages of each length decoded at once by :func:`sysid.data.logs.cdr.decode`, those off its
-    layout by rosbags one by one (as every message of the other types)."""
+def ros1_decode(type_name: str, rows: np.ndarray) -> "cdr.Decoded":
+    """Decode a batch of equal-length ROS 1 messages of a fixed-layout type (a key of
+    :data:`sysid.data.logs.cdr.LAYOUTS`), as :func:`sysid.data.logs.cdr.decode` does CDR ones.
+
+    ROS 1 serialization packs its fields without alignment: ``uint32 seq, uint32 sec, uint32 nsec``,
+    the frame id (``uint32`` length, its bytes, no NUL) [, the child frame id likewise], then the
+    float64 values.  Rows whose strings do not end where the values of the row's length begin have
+    ``ok`` False (frame ids are not returned).
+    """
+    layout = cdr.LAYOUTS[rosmsg.normalize_type(type_name)]
+    rows = np.asarray(rows, dtype=np.uint8)
+    n, length = rows.shape
+    stamp = np.zeros(n, dtype=np.int64)
+    values = np.full((n, layout.n_read), np.nan)
+    ok = np.zeros(n, dtype=bool)
+
+    def u32(sel, at):
+        return np.ascontiguousarray(rows[sel, at : at + 4]).view("<u4").ravel().astype(np.int64)
+
+    groups = [(np.arange(n), 12)] if length >= 16 + 4 * (layout.n_strings - 1) + 8 * layout.n_doubles else []
+    for _ in range(layout.n_strings):  # split the rows by where each string ends
+        nxt = []
+        for sel, at in groups:
+            if at + 4 > length:
+                continue
+            ends = at + 4 + u32(sel, at)
+            for end in np.unique(ends).tolist():
+                nxt.append((sel[ends == end], end))
+        groups = nxt
+    for sel, first in groups:
+        if first + 8 * layout.n_doubles != length:
+            continue
+        block = np.ascontiguousarray(rows[sel])
+        stamp[sel] = cdr.stamp_ns(u32_col(block, 4), u32_col(block, 8))
+        values[sel] = block[:, first : first + 8 * layout.n_read].copy().view("<f8")
+        ok[sel] = True
+    return cdr.Decoded(stamp, values, ok, ())
+
+
+def u32_col(block: np.ndarray, at: int) -> np.ndarray:
+    """The little-endian uint32 at byte ``at`` of every row of ``block`` (n, L) uint8."""
+    return np.ascontiguousarray(block[:, at : at + 4]).view("<u4").ravel()
+
+
+def _bulk_pose(reader, pose_fn, items: list, ros1: bool) -> tuple:
+    """Header stamps (n,) [ns], positions (n, 3) and quaternions (n, 4) of pose messages (CDR, or ROS 1
+    serialized) of a fixed-layout type (:data:`sysid.data.logs.cdr.LAYOUTS`) given as ``(raw, connection)``:
+    the messages of each length decoded at once by :func:`sysid.data.logs.cdr.decode` (or
+    :func:`ros1_decode`), those off its layout by rosbags one by one (as every message of the other types)."""
     layout = cdr.LAYOUTS[rosmsg.normalize_type(pose_fn.msgtype)]
     n = len(items)
     stamp = np.zeros(n, dtype=np.int64)
@@ -608,7 +654,7 @@ def _bulk_pose(reader, pose_fn, items: list) -> tuple:
     for length in np.unique(lengths).tolist():
         idx = np.flatnonzero(lengths == length)
         rows = np.frombuffer(b"".join(bytes(items[i][0]) for i in idx.tolist()), np.uint8).reshape(idx.size, length)
-        d = cdr.decode(layout.type_name, rows)
+        d = (ros1_decode if ros1 else cdr.decode)(layout.type_name, rows)
         stamp[idx], pos[idx] = d.stamp_ns, d.field("position", layout)
         if "quaternion" in layout.fields:
             quat[idx] = d.field("quaternion", layout)
@@ -673,7 +719,8 @@ def decode_bag(path: str | os.PathLike, fmt: str, opts, progress=None):
             _close(reader)
             raise
     options = dict(pose_topic=pose_topic, ref_topic=ref_topic, rigid_body=rigid_body, ref_field=ref_field,
-                   pose_field=pose_field, child_frame=child_frame, reference=reference, cdr_bulk=fmt == "bag2")
+                   pose_field=pose_field, child_frame=child_frame, reference=reference,
+                   bulk_encoding="cdr" if fmt == "bag2" else "ros1")
     try:
         try:
             got = _gather(reader, path, **options)

@@ -298,3 +298,61 @@ def test_a_damaged_index_position_in_the_bag_header_is_said_not_taken_for_a_cut(
     assert warning.startswith("damaged: bag header at byte 13 says the index starts at byte ")
     assert "(rebuilt from the chunks), no message lost; dropped 0 of " in warning and "truncated" not in warning
     np.testing.assert_array_equal(rosbag1.read(bad).pose.position, rosbag1.read(long_bag).pose.position)
+
+
+def _pose_of(msg):
+    """Header stamp [ns], position and quaternion of a deserialized pose message (the reference decode)."""
+    stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+    body = {"PoseStamped": lambda m: (m.pose.position, m.pose.orientation),
+            "PointStamped": lambda m: (m.point, None), "Vector3Stamped": lambda m: (m.vector, None),
+            "TransformStamped": lambda m: (m.transform.translation, m.transform.rotation),
+            "Odometry": lambda m: (m.pose.pose.position, m.pose.pose.orientation)}[type(msg).__name__.split("__")[-1]]
+    p, q = body(msg)
+    return stamp, [p.x, p.y, p.z], [np.nan] * 4 if q is None else [q.x, q.y, q.z, q.w]
+
+
+def _assert_read_as_rosbags_decodes(path, topic="/mocap/drone/pose"):
+    ref = [_pose_of(m) for _, m in _decode_independently(path, topic)]
+    log = rosbag1.read(path)
+    np.testing.assert_array_equal(log.pose.t_ns, [s for s, _, _ in ref])
+    np.testing.assert_array_equal(log.pose.position, [p for _, p, _ in ref])
+    np.testing.assert_array_equal(log.pose.quaternion, [q for _, _, q in ref])
+    return log
+
+
+@pytest.mark.parametrize("pose_type", ["PoseStamped", "PointStamped", "Vector3Stamped", "TransformStamped", "Odometry"])
+def test_fixed_layout_poses_decoded_in_bulk_equal_rosbags_decode(rng, tmp_path, pose_type):
+    """A pose of a fixed-layout type is decoded by numpy in bulk: the values rosbags decodes, bit for bit."""
+    f = _flights.make_flight(rng)
+    if pose_type in ("PointStamped", "Vector3Stamped"):
+        f = _flights.dataclasses.replace(f, quaternion=np.full_like(f.quaternion, np.nan))
+    path = tmp_path / "flight.bag"
+    writers.write("bag1", f, path, pose_type=pose_type)
+    _assert_read_as_rosbags_decodes(path)
+
+
+def test_bulk_decode_splits_rows_by_where_their_strings_end(rng, tmp_path):
+    """TransformStamped with (frame id, child frame id) pairs of one total length split three ways, and an
+    empty frame id: rows of one length whose values start at different bytes, each decoded in bulk."""
+    store = get_typestore(Stores.ROS1_NOETIC)
+    T = store.types
+    path = tmp_path / "mixed.bag"
+    n = 40
+    p, q = rng.normal(size=(n, 3)), rng.normal(size=(n, 4))
+    names = (("world", "drone"), ("map", "drone_1"), ("w", "drone_abc"), ("", "d"))
+    with Writer(path) as w:
+        conn = w.add_connection("/mocap/drone/pose", "geometry_msgs/msg/TransformStamped", typestore=store)
+        for k in range(n):
+            parent, child = names[k % 4]
+            header = T["std_msgs/msg/Header"](seq=k, stamp=T["builtin_interfaces/msg/Time"](sec=1_700_000_000 + k,
+                                                                                          nanosec=k), frame_id=parent)
+            V, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+            tf = T["geometry_msgs/msg/Transform"](translation=V(x=p[k, 0], y=p[k, 1], z=p[k, 2]),
+                                                  rotation=Q(x=q[k, 0], y=q[k, 1], z=q[k, 2], w=q[k, 3]))
+            msg = T["geometry_msgs/msg/TransformStamped"](header=header, child_frame_id=child, transform=tf)
+            w.write(conn, 1_700_000_000 * 10**9 + k * 10**9 + 5, store.serialize_ros1(msg, msg.__msgtype__))
+        ref = w.add_connection("/reference", "geometry_msgs/msg/PointStamped", typestore=store)
+        point = T["geometry_msgs/msg/PointStamped"](header=header, point=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=1.0))
+        w.write(ref, 1_700_000_000 * 10**9 + n * 10**9, store.serialize_ros1(point, point.__msgtype__))
+    log = _assert_read_as_rosbags_decodes(path)
+    np.testing.assert_array_equal(log.pose.position, p)
