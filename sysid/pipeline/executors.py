@@ -80,7 +80,8 @@ def dask_actions(options: ExecutorOptions, verbosity: int, execute: Callable) ->
             client = Client(options.scheduler, timeout="10s")
         else:
             cluster = LocalCluster(n_workers=options.workers or 2, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=50)
+                                   dashboard_address=":0", scheduler_kwargs={"dashboard": False},
+                                   silence_logs=50)  # a free port, no dashboard: None takes 8787 or warns
             client = Client(cluster)
     except OSError as exc:
         raise PipelineError(str(options.scheduler or "LocalCluster"), f"cannot reach the Dask scheduler ({exc})") from None
