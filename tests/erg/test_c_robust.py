@@ -7,34 +7,24 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers.robust_flights import distances, fly_member
-from helpers.validation_data import appendix_dataset
+from helpers.robust_flights import PAPER_2 as FENCE, appendix_set, distances, fly_member
 
 import erg
 from helpers import erg_c
 from sysid.certification.certificates import CertificateSet
-from sysid.certification.geofence import parse_geofence
 from sysid.certification.lyapunov import SynthesisOptions
-from sysid.certification.stage import certify_robust
 from sysid.deploy.bundle import ErgParameters, build_bundle, write_bundle
 from sysid.deploy.export_c import header_text
-from sysid.identification.identify import identify
-from sysid.identification.uncertainty import model_set
 
 W = 0.02
-FENCE = {"walls": [{"name": "net", "c": [1.0, 1.0, 0.0], "d": 1.0}],
-         "cylinders": [{"name": "pipe", "center": [-0.6, 0.6], "radius": 0.045}], "start": [0.0, 0.0, 0.0]}
-"""The seed paper's scenario 2 geofence."""
 
 
 @pytest.fixture(scope="module")
 def robust(tmp_path_factory):
-    flights = [appendix_dataset(i, n_segments=1, segment_s=30.0, dt=1.0 / 40.0, name="c0", noise=2e-3)
-               for i in range(5)]
-    model = identify(flights, order=6, structure="decoupled", horizon=10)
-    mset = model_set(flights, model)
-    fence = parse_geofence(FENCE, source="paper-2")
-    certs, tight, section = certify_robust(mset, fence, [W] * 3)
+    # the set tests/sysid/certification/test_robust_certificates.py certifies (built once per process)
+    case = appendix_set(W)
+    model, mset, fence, certs, tight, section = (case[k] for k in ("model", "mset", "fence", "certs", "tight",
+                                                                    "section"))
     c = model.continuous
     doc = build_bundle(model, CertificateSet(c.A, c.C, tight, SynthesisOptions(), certs, robust=section),
                        geofence=fence, erg=ErgParameters(delta=0.01, zeta=0.3))

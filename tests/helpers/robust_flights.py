@@ -9,7 +9,39 @@ the modal basis at ``h``.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
+
+PAPER_2 = {"walls": [{"name": "net", "c": [1.0, 1.0, 0.0], "d": 1.0}],
+           "cylinders": [{"name": "pipe", "center": [-0.6, 0.6], "radius": 0.045}], "start": [0.0, 0.0, 0.0]}
+"""The seed paper's scenario 2 geofence (PAPER_NOTES.md), starting at the origin."""
+
+
+@functools.lru_cache(maxsize=None)
+def appendix_set(w: float = 0.02) -> dict:
+    """The seed paper's appendix model flown on five 30 s step flights at 40 Hz (2 mm noise,
+    tests/helpers/validation_data.py), identified (decoupled, 6 states, horizon 10), its
+    leave-one-flight-out set, and :data:`PAPER_2` certified robustly for the set and ``w`` [m] per axis.
+
+    Once per process (tests/sysid/certification/test_robust_certificates.py and tests/erg/test_c_robust.py
+    read the same set): ``flights``, ``model``, ``mset``, ``fence``, ``certs``, ``tight``, ``section``.
+    Callers read them, never change them (the dict and ``section`` are shared)."""
+    from sysid.certification.geofence import parse_geofence
+    from sysid.certification.stage import certify_robust
+    from sysid.identification.identify import identify
+    from sysid.identification.uncertainty import model_set
+
+    from .validation_data import appendix_dataset
+
+    flights = [appendix_dataset(i, n_segments=1, segment_s=30.0, dt=1.0 / 40.0, name="s0", noise=2e-3)
+               for i in range(5)]
+    model = identify(flights, order=6, structure="decoupled", horizon=10)
+    mset = model_set(flights, model)
+    fence = parse_geofence(PAPER_2, source="paper-2")
+    certs, tight, section = certify_robust(mset, fence, [w] * 3)
+    return dict(flights=flights, model=model, mset=mset, fence=fence, certs=tuple(certs), tight=tight,
+                section=section)
 
 
 def fly_member(governor, model, requests, *, w, h=1.0 / 120.0, seconds_each=12.0, hold=0.5, seed=0,

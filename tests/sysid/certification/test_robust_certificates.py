@@ -13,38 +13,28 @@ import json
 
 import numpy as np
 import pytest
-from helpers.robust_flights import distances, fly_member
-from helpers.validation_data import appendix_dataset
+from helpers.robust_flights import PAPER_2, appendix_set, distances, fly_member
 
 import erg
 from sysid.certification.certificates import CertificateSet, certify, cover_for, read_certificates, \
     write_certificates
-from sysid.certification.geofence import parse_geofence
 from sysid.certification.lyapunov import SynthesisOptions
 from sysid.certification.robust import in_nominal_basis, scenario_epsilon, scenario_samples, section_problem
 from sysid.certification.stage import SynthesizeOptions, certify_robust
 from sysid.cli import main
 from sysid.deploy.bundle import ErgParameters, build_bundle, write_bundle
 from sysid.errors import InfeasibleSynthesis
-from sysid.identification.identify import identify
 from sysid.identification.model import Matrices
-from sysid.identification.uncertainty import ModelSet, model_set
+from sysid.identification.uncertainty import ModelSet
 
-DT = 1.0 / 40.0
 W = 0.02  # certified reference disturbance per axis [m]
-PAPER_2 = {"walls": [{"name": "net", "c": [1.0, 1.0, 0.0], "d": 1.0}],
-           "cylinders": [{"name": "pipe", "center": [-0.6, 0.6], "radius": 0.045}], "start": [0.0, 0.0, 0.0]}
-"""The seed paper's scenario 2 geofence (PAPER_NOTES.md), starting at the origin."""
 
 
 @pytest.fixture(scope="module")
 def case():
-    flights = [appendix_dataset(i, n_segments=1, segment_s=30.0, dt=DT, name="s0", noise=2e-3) for i in range(5)]
-    model = identify(flights, order=6, structure="decoupled", horizon=10)
-    mset = model_set(flights, model)
-    fence = parse_geofence(PAPER_2, source="paper-2")
-    certs, tight, section = certify_robust(mset, fence, [W] * 3)
-    return dict(flights=flights, model=model, mset=mset, fence=fence, certs=certs, tight=tight, section=section)
+    """The set and its robust certificates (helpers.robust_flights.appendix_set: built once per process,
+    tests/erg/test_c_robust.py flies the same)."""
+    return appendix_set(W)
 
 
 def _bundle(model, fence, certs, robust=None, erg_params=ErgParameters(), geofence=None):
