@@ -68,34 +68,7 @@ def render(spec: PipelineSpec, build_root: str | Path = "build", states: dict[st
     if metrics is None:
         lines.append("validation: not run")
     else:
-        fit = metrics.get("fit_percent") if isinstance(metrics.get("fit_percent"), dict) else {}
-        base = metrics.get("baselines") if isinstance(metrics.get("baselines"), dict) else {}
-        ident = base.get("identity") if isinstance(base.get("identity"), dict) else {}
-        lines.append(f"held-out simulation fit [%]      x        y        z{mark('validate')}")
-        lines.append("   model                   " + "".join(f"{_num(fit.get(a), '9.2f'):>9}" for a in "xyz"))
-        lines.append("   identity baseline       " + "".join(f"{_num(ident.get(a), '9.2f'):>9}" for a in "xyz"))
-        for role, r in (metrics.get("by_role") if isinstance(metrics.get("by_role"), dict) else {}).items():
-            rf = r.get("fit_percent") if isinstance(r, dict) and isinstance(r.get("fit_percent"), dict) else {}
-            lines.append(f"   model, {role:<16} " + "".join(f"{_num(rf.get(a), '9.2f'):>9}" for a in "xyz"))
-        verdict = metrics.get("verdict")
-        if isinstance(verdict, dict):
-            axes = verdict.get("axes") if isinstance(verdict.get("axes"), dict) else {}
-            statuses = {a: v.get("status") for a, v in axes.items() if isinstance(v, dict)}
-            # per axis only when the axes differ: the headline names the axes of one status itself
-            per_axis = ", ".join(f"{a} {STATUS_WORDS.get(st, '-')}" for a, st in statuses.items()) \
-                if len(set(statuses.values())) > 1 else ""
-            word = STATUS_WORDS.get(verdict.get("status"), "-")  # the word the report and the bundle use
-            lines.append(f"   verdict: {word}: {verdict.get('headline', '-')}" + (f" ({per_axis})" if per_axis else ""))
-            for a, v in axes.items():
-                msgs = v.get("messages") if isinstance(v, dict) and v.get("status") != "green" else None
-                for msg in msgs if isinstance(msgs, list) else []:
-                    lines.append(f"      {msg}")
-        acc = metrics.get("acceptance")
-        thresholds = acc.get("thresholds") if isinstance(acc, dict) else None
-        if isinstance(thresholds, dict) and any(v is not None and v is not False for v in thresholds.values()):
-            failures = acc.get("failures") if isinstance(acc.get("failures"), list) else []
-            lines.append("   acceptance thresholds: " + ("met" if acc.get("passed") else
-                                                         "NOT met: " + " ".join(map(str, failures))))
+        lines += _validation_lines(metrics, mark)
         lines.append(f"report:   {val.targets[1]}")
     if "compare" in stages:  # [compare] models: the ranking of the pipeline's model among them
         doc = _load(stages["compare"].targets[0])
@@ -105,35 +78,76 @@ def render(spec: PipelineSpec, build_root: str | Path = "build", states: dict[st
         if ranking:
             lines.append(f"compare report: {stages['compare'].targets[1]}")
     for g in spec.geofences:
-        synth = f"synthesize:{g.name}"
-        certs = _load(stages[synth].targets[0])
-        if certs is None:
-            lines.append(f"certificates {g.name}: not run")
-        else:
-            entries = certs.get("certificates")
-            for c in entries if isinstance(entries, list) else []:
-                if not isinstance(c, dict):
-                    continue
-                ch = c.get("checks") if isinstance(c.get("checks"), dict) else {}
-                word = "FAIL" if check_failures(ch) else "pass"
-                lines.append(
-                    f"certificate {g.name}/{c.get('name')} ({c.get('kind')}): {word}: "
-                    f"max eig(A'P+PA) = {_num(ch.get('lyapunov_max_eig'), '.2e')}, "
-                    f"min eig(P - cc') = {_num(ch.get('cover_min_eig'), '.2e')}{mark(synth)}"
-                )
-        name = f"bundle:{g.name}"
-        bundle = stages[name].targets[0]
-        doc = _load(bundle) if bundle.is_file() else None
-        if doc is None:
-            lines.append(f"bundle {g.name}: not built")
-        else:
-            lines.append(f"bundle {g.name}: {bundle}  (id {str(doc.get('bundle_id', '?'))[:16]}){mark(name)}")
-        scen = stages.get(f"scenarios:{g.name}")
-        if scen is not None:
-            lines.append(_scenario_line(g.scenario, scen, mark))
+        lines += _geofence_lines(g, stages, mark)
     for f in spec.flights:
         lines.append(_scenario_line(f"{f.name} ({f.geofence})", stages[f"scenarios:{f.name}"], mark))
     return "\n".join(lines)
+
+
+def _validation_lines(metrics: dict, mark) -> list[str]:
+    """The validation's lines of :func:`render`: held-out fits, the verdict, the acceptance thresholds."""
+    lines = []
+    fit = metrics.get("fit_percent") if isinstance(metrics.get("fit_percent"), dict) else {}
+    base = metrics.get("baselines") if isinstance(metrics.get("baselines"), dict) else {}
+    ident = base.get("identity") if isinstance(base.get("identity"), dict) else {}
+    lines.append(f"held-out simulation fit [%]      x        y        z{mark('validate')}")
+    lines.append("   model                   " + "".join(f"{_num(fit.get(a), '9.2f'):>9}" for a in "xyz"))
+    lines.append("   identity baseline       " + "".join(f"{_num(ident.get(a), '9.2f'):>9}" for a in "xyz"))
+    for role, r in (metrics.get("by_role") if isinstance(metrics.get("by_role"), dict) else {}).items():
+        rf = r.get("fit_percent") if isinstance(r, dict) and isinstance(r.get("fit_percent"), dict) else {}
+        lines.append(f"   model, {role:<16} " + "".join(f"{_num(rf.get(a), '9.2f'):>9}" for a in "xyz"))
+    verdict = metrics.get("verdict")
+    if isinstance(verdict, dict):
+        axes = verdict.get("axes") if isinstance(verdict.get("axes"), dict) else {}
+        statuses = {a: v.get("status") for a, v in axes.items() if isinstance(v, dict)}
+        # per axis only when the axes differ: the headline names the axes of one status itself
+        per_axis = ", ".join(f"{a} {STATUS_WORDS.get(st, '-')}" for a, st in statuses.items()) \
+            if len(set(statuses.values())) > 1 else ""
+        word = STATUS_WORDS.get(verdict.get("status"), "-")  # the word the report and the bundle use
+        lines.append(f"   verdict: {word}: {verdict.get('headline', '-')}" + (f" ({per_axis})" if per_axis else ""))
+        for a, v in axes.items():
+            msgs = v.get("messages") if isinstance(v, dict) and v.get("status") != "green" else None
+            for msg in msgs if isinstance(msgs, list) else []:
+                lines.append(f"      {msg}")
+    acc = metrics.get("acceptance")
+    thresholds = acc.get("thresholds") if isinstance(acc, dict) else None
+    if isinstance(thresholds, dict) and any(v is not None and v is not False for v in thresholds.values()):
+        failures = acc.get("failures") if isinstance(acc.get("failures"), list) else []
+        lines.append("   acceptance thresholds: " + ("met" if acc.get("passed") else
+                                                     "NOT met: " + " ".join(map(str, failures))))
+    return lines
+
+
+def _geofence_lines(g, stages: dict, mark) -> list[str]:
+    """A geofence's lines of :func:`render`: its certificates, its bundle, its scenarios."""
+    lines = []
+    synth = f"synthesize:{g.name}"
+    certs = _load(stages[synth].targets[0])
+    if certs is None:
+        lines.append(f"certificates {g.name}: not run")
+    else:
+        entries = certs.get("certificates")
+        for c in entries if isinstance(entries, list) else []:
+            if not isinstance(c, dict):
+                continue
+            ch = c.get("checks") if isinstance(c.get("checks"), dict) else {}
+            word = "FAIL" if check_failures(ch) else "pass"
+            lines.append(
+                f"certificate {g.name}/{c.get('name')} ({c.get('kind')}): {word}: "
+                f"max eig(A'P+PA) = {_num(ch.get('lyapunov_max_eig'), '.2e')}, "
+                f"min eig(P - cc') = {_num(ch.get('cover_min_eig'), '.2e')}{mark(synth)}"
+            )
+    name = f"bundle:{g.name}"
+    bundle = stages[name].targets[0]
+    doc = _load(bundle) if bundle.is_file() else None
+    if doc is None:
+        lines.append(f"bundle {g.name}: not built")
+    else:
+        lines.append(f"bundle {g.name}: {bundle}  (id {str(doc.get('bundle_id', '?'))[:16]}){mark(name)}")
+    scen = stages.get(f"scenarios:{g.name}")
+    if scen is not None:
+        lines.append(_scenario_line(g.scenario, scen, mark))
+    return lines
 
 
 def _scenario_line(label: str, scen, mark) -> str:
