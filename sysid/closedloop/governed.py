@@ -230,17 +230,8 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
     distance = mg.distance_many(p)
     target = closest_admissible(program.positions[-1], bundle, bundle.delta)
     metrics = scenario_metrics(t, p, distance, mg.names, target, float(program.times[-1]))
-    ends = list(program.times[1:]) + [float(t[-1]) + 1.0]
-    per_request = []
-    for req, t0, t1 in zip(program.positions, program.times, ends):
-        sel = (t >= t0) & (t < t1)
-        tgt = closest_admissible(req, bundle, bundle.delta)
-        seg = scenario_metrics(t[sel], p[sel], distance[sel], mg.names, tgt, float(t0))
-        per_request.append({"request": req.tolist(), "target": tgt.tolist(), "start": float(t0),
-                            "position_at_end": p[sel][-1].tolist(), "error_at_end": seg["final_error"],
-                            "settle_time": seg["settle_time"]})
     metrics.update({
-        "requests": per_request,
+        "requests": _per_request(program, bundle, t, p, distance, mg.names),
         "scenario": name, "seed": int(seed), "circulation": float(circulation),
         "bundle_id": bundle.bundle_id, "constraints": list(mg.names),
         # the governor's v is flown as the position setpoint with zero feed-forward (docs/bundle.md)
@@ -260,6 +251,21 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
     })
     return ScenarioResult(name, flight, t, p, np.asarray(log["v"]), p_des, np.asarray(log["delta"]),
                           tuple(log["active"]), tuple(log["status"]), mg.names, distance, target, metrics)
+
+
+def _per_request(program, bundle, t, p, distance, names) -> list[dict]:
+    """Each request's target (the closest admissible point), its position and error at the next
+    request, and its settle time."""
+    ends = list(program.times[1:]) + [float(t[-1]) + 1.0]
+    out = []
+    for req, t0, t1 in zip(program.positions, program.times, ends):
+        sel = (t >= t0) & (t < t1)
+        tgt = closest_admissible(req, bundle, bundle.delta)
+        seg = scenario_metrics(t[sel], p[sel], distance[sel], names, tgt, float(t0))
+        out.append({"request": req.tolist(), "target": tgt.tolist(), "start": float(t0),
+                    "position_at_end": p[sel][-1].tolist(), "error_at_end": seg["final_error"],
+                    "settle_time": seg["settle_time"]})
+    return out
 
 
 def arrival_time(t, p, target, t_last_request, tol: float = SETTLE_TOL):
