@@ -151,6 +151,9 @@ class DynamicResult:
 
 
 def _need(bundle: Bundle, name: str) -> None:
+    """Refuse a scenario :data:`SCENARIOS` does not name, or whose families or cells the bundle lacks."""
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; expected one of {SCENARIOS}")
     kinds = {(f.kind, f.normals) for f in bundle.families}
     needs = TABLE[name].needs
     if "cells" in needs and not bundle.cells:
@@ -215,17 +218,14 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
         The bundle lacks what the scenario needs.
     """
     from erg.governor import Governor
-    from sysid.certification.moving import speed_bound
-    from sysid.closedloop.governed import closest_admissible, scenario_filter, scenario_metrics
+    from sysid.closedloop.governed import scenario_filter, scenario_metrics
     from sysid.sim.mocap import MocapParams
     from sysid.sim.quadrotor import QuadrotorParams
     from sysid.sim.simulate import simulate
 
-    if name not in SCENARIOS:
-        raise ValueError(f"unknown scenario {name!r}; expected one of {SCENARIOS}")
+    _need(bundle, name)
     row = TABLE[name]
     change = row.change
-    _need(bundle, name)
     program = _program(bundle, name)
     plant = QuadrotorParams() if plant is None else plant
     mocap = MocapParams() if mocap is None else mocap
@@ -234,20 +234,16 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
     gov = Governor(bundle, circulation=circulation)
     walls0 = [(w.c, w.d, w.name) for w in bundle.walls]
     cyls0 = [(c.center, c.radius, c.name) for c in bundle.cylinders]
-    person_r, bound = 0.15, None
+    person_r, bound, walk = PERSON_RADIUS, None, None
     if row.walker:
-        bound = speed_bound(bundle, FIX_PERIOD, sighting=float(np.hypot(*PERSON_START)), radius=person_r)
-        speed = 0.5 * bound if speed is None else float(speed)
-        if not speed >= 0.01:
-            raise ScenarioUnsupported(f"obstacle speed must be >= 0.01 m/s, got {speed:.3g} (bound {bound:.3g} m/s)")
-        walk = PERSON_WALK / speed
+        speed, bound, walk = _walker(bundle, speed)
         program = _program(bundle, name, duration=max(50.0, walk + 30.0))
     schedule = [] if change is None else [(change.at, change.what, lambda g: g.update_geofence(
         *change.fence(walls0, cyls0)))]
     person = ((lambda t: np.array([PERSON_START[0] + speed * min(t, walk), PERSON_START[1]]))
               if row.walker else None)
     moved = change.name if change is not None and change.wall is not None else None  # the wall that moves
-    log = {"t": [], "v": [], "status": [], "delta": [], "cell": [], "names": [], "moved_d": [], "update": []}
+    log = {key: [] for key in LOG_KEYS}
     events, state = [], {"t": None, "k": 0, "next_fix": 0.0}
 
     def governor(t, p_meas, q_meas, p_des):
@@ -274,17 +270,7 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
                                "status": gov.update_geofence(walls=walls0, cylinders=cyls0)})
                 state["next_fix"] = np.inf
         v = gov.step(np.concatenate([p_hat, v_hat]), p_des, dt)
-        d = gov.diagnostics
-        log["t"].append(t)
-        log["v"].append(v)
-        log["status"].append(d.status)
-        log["delta"].append(d.delta)
-        log["cell"].append(d.cell or "")
-        log["update"].append(d.update)
-        names_now = gov.margins.names
-        log["names"].append(names_now)
-        log["moved_d"].append(float(gov.margins.d_hat[names_now.index(moved)])
-                              if moved in names_now[:gov.margins.n_walls] else np.nan)
+        _log_step(log, t, v, gov, moved)
         return v
 
     x0 = np.concatenate([program.positions[0] * ([1.0, 1.0, 1.0] if row.program == "cells" else [1.0, 1.0, 0.0]),
@@ -294,38 +280,91 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
     p = flight.truth_position
     p_des = program.at(t)
     track = None if person is None else np.array([person(tk) for tk in t])
-    names, dist, applied_at = _distances(bundle, change, t, p, log, track, walk if row.walker else None, person_r)
-    final = _final_fence(bundle, name)
-    target = closest_admissible(program.positions[-1], final, bundle.delta)
-    if bundle.cells:
-        from erg.cells import project
-
-        cell = bundle.cells[-1]
-        target = project(program.positions[-1], [(w.c / np.linalg.norm(w.c), w.d / np.linalg.norm(w.c), bundle.delta)
-                                                for w in cell.walls])
+    names, dist, applied_at = _distances(bundle, change, t, p, log, track, walk, person_r)
+    target = _target(bundle, name, program.positions[-1])
     safe = np.where(np.isnan(dist), np.inf, dist)
     metrics = scenario_metrics(t, p, safe, names, target, float(program.times[-1]))
     metrics["min_margin"] = {n: (None if not np.isfinite(safe[:, i]).any() else float(np.min(safe[:, i])))
                              for i, n in enumerate(names)}
-    fixes = [e for e in events if e["what"] == "fix"]
-    for e in events:  # when each update came in force (None: never)
-        if e["what"] != "fix":
-            e["in_force_at"] = next((float(tk) for tk, u in zip(t, log["update"]) if tk >= e["t"] and u == "ok"),
-                                    None)
-    metrics.update({
-        "scenario": name, "seed": int(seed), "circulation": float(circulation),
-        "bundle_id": bundle.bundle_id, "constraints": names, "target": target.tolist(),
-        "final_position": p[-1].tolist(), "frames": int(t.size),
-        "updates": [e for e in events if e["what"] != "fix"],
-        "fixes": {"count": len(fixes), "applied": sum(e["status"] == "ok" for e in fixes)},
-        "cell_switches": int(sum(a != b for a, b in zip(log["cell"][:-1], log["cell"][1:]))),
-        "statuses": {s: int(log["status"].count(s)) for s in sorted(set(log["status"]))},
-    })
+    _mark_in_force(events, t, log["update"])
+    metrics.update({"scenario": name, "seed": int(seed), "circulation": float(circulation),
+                    "bundle_id": bundle.bundle_id, "constraints": names, "target": target.tolist(),
+                    "final_position": p[-1].tolist(), "frames": int(t.size), **_event_counts(events, log)})
     if change is not None and change.metric:
         metrics[change.metric] = applied_at
     if row.walker:
         metrics.update({"obstacle_speed": speed, "speed_bound": bound, "fix_period": FIX_PERIOD,
                         "obstacle_radius": person_r})
+    return DynamicResult(name, t, p, np.asarray(log["v"]), p_des, tuple(names), dist, events,
+                         tuple(log["cell"]), _shapes(bundle, change, track, person_r), target, metrics,
+                         tuple(log["status"]),
+                         np.asarray(log["delta"], dtype=float), tuple(log["update"]))
+
+
+def _event_counts(events: list, log: dict) -> dict:
+    """The flight's updates (each with when it came in force), its fixes given and applied, its cell
+    switches and how many steps had each governor status."""
+    fixes = [e for e in events if e["what"] == "fix"]
+    return {"updates": [e for e in events if e["what"] != "fix"],
+            "fixes": {"count": len(fixes), "applied": sum(e["status"] == "ok" for e in fixes)},
+            "cell_switches": int(sum(a != b for a, b in zip(log["cell"][:-1], log["cell"][1:]))),
+            "statuses": {s: int(log["status"].count(s)) for s in sorted(set(log["status"]))}}
+
+
+PERSON_RADIUS = 0.15
+"""Radius of the walking person's cylinder [m] (``person-walks``)."""
+
+
+def _walker(bundle: Bundle, speed: float | None) -> tuple[float, float, float]:
+    """The person's speed (None: half the bound), the bound the bundle certifies for fixes every
+    :data:`FIX_PERIOD` seen from the start, and how long the walk takes [s]."""
+    from sysid.certification.moving import speed_bound
+
+    bound = speed_bound(bundle, FIX_PERIOD, sighting=float(np.hypot(*PERSON_START)), radius=PERSON_RADIUS)
+    speed = 0.5 * bound if speed is None else float(speed)
+    if not speed >= 0.01:
+        raise ScenarioUnsupported(f"obstacle speed must be >= 0.01 m/s, got {speed:.3g} (bound {bound:.3g} m/s)")
+    return speed, bound, PERSON_WALK / speed
+
+
+LOG_KEYS = ("t", "v", "status", "delta", "cell", "names", "moved_d", "update")
+"""What :func:`run_dynamic_scenario` logs at every governor step (:func:`_log_step`)."""
+
+
+def _log_step(log: dict, t: float, v, gov, moved: str | None) -> None:
+    """One governor step into ``log``: the reference, the diagnostics, the constraints in force and
+    the moved wall's offset (NaN while it is not in force)."""
+    d = gov.diagnostics
+    names = gov.margins.names
+    for key, value in (("t", t), ("v", v), ("status", d.status), ("delta", d.delta), ("cell", d.cell or ""),
+                       ("update", d.update), ("names", names)):
+        log[key].append(value)
+    log["moved_d"].append(float(gov.margins.d_hat[names.index(moved)]) if moved in names[:gov.margins.n_walls]
+                          else np.nan)
+
+
+def _target(bundle: Bundle, name: str, last_request) -> np.ndarray:
+    """Where the last request should bring the drone: the closest admissible point of the scenario's
+    final geofence, or with cells the request projected into the last cell."""
+    from sysid.closedloop.governed import closest_admissible
+
+    if not bundle.cells:
+        return closest_admissible(last_request, _final_fence(bundle, name), bundle.delta)
+    from erg.cells import project
+
+    return project(last_request, [(w.c / np.linalg.norm(w.c), w.d / np.linalg.norm(w.c), bundle.delta)
+                                  for w in bundle.cells[-1].walls])
+
+
+def _mark_in_force(events: list, t, updates) -> None:
+    """Each update event's ``in_force_at``: the first frame from it on whose update status is ok (None: never)."""
+    for e in events:
+        if e["what"] != "fix":
+            e["in_force_at"] = next((float(tk) for tk, u in zip(t, updates) if tk >= e["t"] and u == "ok"), None)
+
+
+def _shapes(bundle: Bundle, change: Change | None, track, person_r: float) -> dict:
+    """What the plots draw: the bundle's walls, cylinders and cells, the changed constraint, the person's track."""
     shapes = {"walls": [(np.asarray(w.c, float), float(w.d), w.name) for w in bundle.walls],
               "cylinders": [(np.asarray(c.center, float), float(c.radius), c.name) for c in bundle.cylinders],
               "cells": [c.walls for c in bundle.cells], "delta": bundle.delta}
@@ -335,9 +374,7 @@ def run_dynamic_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulatio
     if track is not None:
         shapes["track"] = track
         shapes["person_radius"] = person_r
-    return DynamicResult(name, t, p, np.asarray(log["v"]), p_des, tuple(names), dist, events,
-                         tuple(log["cell"]), shapes, target, metrics, tuple(log["status"]),
-                         np.asarray(log["delta"], dtype=float), tuple(log["update"]))
+    return shapes
 
 
 def _distances(bundle: Bundle, change: Change | None, t, p, log: dict, track, walk, person_r: float):
