@@ -133,10 +133,17 @@ def scene_columns(p: np.ndarray, q: np.ndarray, frame: str, extra_bodies: bool) 
 
 
 def scene(t: np.ndarray, p: np.ndarray, q: np.ndarray, frame: str, extra_bodies: bool) -> list:
-    """Per message, the ``(parent, child, position (3,), quaternion (4,))`` transforms of a written TF
-    tree (:func:`scene_columns`)."""
-    tree = scene_columns(p, q, frame, extra_bodies)
-    return [[(parent, child, pk[k], qk[k]) for parent, child, pk, qk in tree] for k in range(np.size(t))]
+    """Per message, the ``(parent, child, position (3,), quaternion (4,))`` transforms of the tree of
+    :func:`scene_columns` (the writers that build a message at a time call it for one message)."""
+    wp, wq = second_body(t.size, frame)
+    ident = (0.0, 0.0, 0.0, 1.0)
+    out = []
+    for k in range(t.size):
+        tr = [(FRAME_ID, BODY_NAME, p[k], q[k])]
+        if extra_bodies:
+            tr += [(FRAME_ID, SECOND_BODY, wp[k], wq[k]), (BODY_NAME, CAMERA_FRAME, CAMERA_OFFSET, ident)]
+        out.append(tr)
+    return out
 
 
 WRITTEN_REFERENCE_TYPES: tuple[str, ...] = (rosmsg.POINT_STAMPED, rosmsg.POSE_STAMPED, rosmsg.MULTI_DOF_TRAJECTORY)
