@@ -24,6 +24,8 @@ DIFFERENT = {
     "scheduler": "run: the Dask cluster that runs stale stages; fleet: the one that runs a fleet's merges",
     "duration": "design: each flight's excitation [s] (5 s to 1 h, default 30); simulate: the whole flight's "
                 "length [s] (default the scenario's own)",
+    "plots": "fleet: the fleet report's four figures (the table stays); scenario: the flight's three PNGs "
+             "(metrics.json stays)",
 }
 """Names that two classes use for different things (each declared once in its class)."""
 
