@@ -579,10 +579,7 @@ class N4SID:
             return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=False) for n in orders}
         out, ready = {}, {}
         for n in orders:
-            A, C = sub.ac(n)
-            stable = is_stable_discrete(A)
-            if not stable and self._opts.enforce_stability:
-                A, _ = enforce_stability(A)
+            A, C, stable = self._candidate_ac(sub, n)
             try:
                 check_real_log(A, source=f"axis {label}")
             except (IdentificationError, np.linalg.LinAlgError, ValueError) as exc:
@@ -704,12 +701,18 @@ class N4SID:
                                      f"order {Ad.shape[0]}; give at least 2 states per axis or drop cb_zero")
         return cons, report
 
-    def _candidate(self, sub, n, fit_segs, val_segs, dt, label, criterion=True) -> Candidate:
-        """Order ``n`` fitted on ``fit_segs`` and scored on ``val_segs`` (:func:`heldout_fit`)."""
+    def _candidate_ac(self, sub, n):
+        """A candidate's (A, C) of order ``n`` from the subspace step, A moved inside the unit circle
+        when unstable and the options ask for it, and whether it was stable as found."""
         A, C = sub.ac(n)
         stable = is_stable_discrete(A)
         if not stable and self._opts.enforce_stability:
             A, _ = enforce_stability(A)
+        return A, C, stable
+
+    def _candidate(self, sub, n, fit_segs, val_segs, dt, label, criterion=True) -> Candidate:
+        """Order ``n`` fitted on ``fit_segs`` and scored on ``val_segs`` (:func:`heldout_fit`)."""
+        A, C, stable = self._candidate_ac(sub, n)
         try:
             check_real_log(A, source=f"axis {label}")
             r, _ = self._ls(A, C, fit_segs, dt, label)

@@ -12,7 +12,7 @@ from sysid.errors import IdentificationError
 from sysid.identification.bdx0 import estimate_x0_segment, fit_bdx0, fitted_response, simulate_segment
 from sysid.identification.n4sid import N4SID
 from sysid.identification.order import Candidate, aic, nrmse_fit
-from sysid.identification.realization import c2d_zoh, check_real_log, enforce_stability, is_stable_discrete
+from sysid.identification.realization import c2d_zoh, check_real_log
 
 DT = 0.01
 DELAYS = (3, 1)
@@ -23,10 +23,7 @@ class Reference(N4SID):
     fitting segment, and the held-out initial state, then a second simulation from it."""
 
     def _candidate(self, sub, n, fit_segs, val_segs, dt, label, criterion=True):
-        A, C = sub.ac(n)
-        stable = is_stable_discrete(A)
-        if not stable and self._opts.enforce_stability:
-            A, _ = enforce_stability(A)
+        A, C, stable = self._candidate_ac(sub, n)  # the candidate's (A, C) as N4SID makes it
         try:
             check_real_log(A, source=f"axis {label}")
             r, _ = self._ls(A, C, fit_segs, dt, label)
