@@ -320,6 +320,26 @@ def header_text(bundle) -> str:
         _array("ERG_KF_R", est["R"]),
         _array("ERG_KF_Q", est["Q"]),
     ]
+    lines += _constraint_lines(bundle, U) + _delay_lines(bundle)
+    lines += [
+        "",
+        "#if ERG_N_STATES > ERG_MAX_STATES || ERG_N_WALLS + ERG_N_CYLINDERS > ERG_MAX_CONSTRAINTS",
+        "#error \"bundle too large: build with -DERG_MAX_STATES=... -DERG_MAX_CONSTRAINTS=... (every file)\"",
+        "#endif",
+        *_bundle_struct(bundle, k, predict),
+        "",
+        *_geometry_lines(bundle),
+        "",
+        f"#endif /* {GUARD} */",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _constraint_lines(bundle, U) -> list[str]:
+    """The header's walls, cylinders, Lyapunov matrices and observer basis ``U`` (each only if any)."""
+    walls, cyls, certs, k = bundle.walls, bundle.cylinders, bundle.certificates, U.shape[1]
+    lines = []
     if walls:
         lines += [
             "/* walls: admissible c . p + d >= 0 */",
@@ -345,25 +365,18 @@ def header_text(bundle) -> str:
             "/* observer basis: orthonormal complement of range(S) (model coordinates not measured) */",
             _array("ERG_U", U),
         ]
+    return lines
+
+
+def _delay_lines(bundle) -> list[str]:
+    """The header's input delay of each reference (``ERG_HAS_INPUT_DELAY`` 0: none)."""
     delay = input_delay(bundle)
-    lines += ["/* input delay of each reference into the plant [s] (erg.h, \"Input delay\"): erg_step predicts the",
-              " * model state over it and returns each channel tau - delay_j late; 0: none (input_delay NULL) */",
-              f"#define ERG_HAS_INPUT_DELAY {0 if delay is None else 1}"]
+    lines = ["/* input delay of each reference into the plant [s] (erg.h, \"Input delay\"): erg_step predicts the",
+             " * model state over it and returns each channel tau - delay_j late; 0: none (input_delay NULL) */",
+             f"#define ERG_HAS_INPUT_DELAY {0 if delay is None else 1}"]
     if delay is not None:
         lines += [_array("ERG_INPUT_DELAY", delay)]
-    lines += [
-        "",
-        "#if ERG_N_STATES > ERG_MAX_STATES || ERG_N_WALLS + ERG_N_CYLINDERS > ERG_MAX_CONSTRAINTS",
-        "#error \"bundle too large: build with -DERG_MAX_STATES=... -DERG_MAX_CONSTRAINTS=... (every file)\"",
-        "#endif",
-        *_bundle_struct(bundle, k, predict),
-        "",
-        *_geometry_lines(bundle),
-        "",
-        f"#endif /* {GUARD} */",
-        "",
-    ]
-    return "\n".join(lines)
+    return lines
 
 
 def write_header(path, bundle) -> Path:
