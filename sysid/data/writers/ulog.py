@@ -147,6 +147,32 @@ def _records(layout: tuple, n: int, values: dict) -> np.ndarray:
     return rec
 
 
+def _reference_stream(flight, origin: int, ref_layout, ref_topic: str):
+    """The setpoint stream ``(name, multi_id, format name, layout, records)``: position and the
+    feed-forward (NaN where the flight has none) in the fields ``ref_layout`` has."""
+    ref_us = to_ulog_us(flight.ref_t_ns, origin)
+    m = ref_us.size
+    rp = np.asarray(flight.ref_position, dtype=float).reshape(m, 3)
+    rv = np.full((m, 3), np.nan) if flight.ref_velocity is None else np.asarray(flight.ref_velocity, float).reshape(m, 3)
+    ra = np.full((m, 3), np.nan) if flight.ref_acceleration is None else np.asarray(flight.ref_acceleration, float).reshape(m, 3)
+    fields = {f for _, f, _ in ref_layout}
+    values = {"timestamp": ref_us}
+    if "position" in fields:
+        values.update(position=rp, velocity=rv, acceleration=ra, jerk=np.nan)
+    else:
+        values.update(x=rp[:, 0], y=rp[:, 1], z=rp[:, 2], vx=rv[:, 0], vy=rv[:, 1], vz=rv[:, 2])
+        if "acceleration" in fields:
+            values["acceleration"] = ra
+        else:
+            values.update(acc_x=ra[:, 0], acc_y=ra[:, 1], acc_z=ra[:, 2])
+        if "jerk" in fields:
+            values["jerk"] = np.nan
+    values.update(yaw=0.0, yawspeed=np.nan)
+    if "thrust" in fields:
+        values["thrust"] = np.nan
+    return ref_topic, 0, ref_topic, ref_layout, _records(ref_layout, m, values)
+
+
 def write(
     flight,
     path: str | os.PathLike,
@@ -217,28 +243,7 @@ def write(
                           "q": q_wxyz, "vx": np.nan, "vy": np.nan, "vz": np.nan, "local_frame": 0, "velocity_frame": 0}
             streams.append((base, inst, base, odo, _records(odo, n, values)))
 
-    ref_us = to_ulog_us(flight.ref_t_ns, origin)
-    m = ref_us.size
-    rp = np.asarray(flight.ref_position, dtype=float).reshape(m, 3)
-    rv = np.full((m, 3), np.nan) if flight.ref_velocity is None else np.asarray(flight.ref_velocity, float).reshape(m, 3)
-    ra = np.full((m, 3), np.nan) if flight.ref_acceleration is None else np.asarray(flight.ref_acceleration, float).reshape(m, 3)
-    ref_layout = lay[ref_topic]
-    fields = {f for _, f, _ in ref_layout}
-    values = {"timestamp": ref_us}
-    if "position" in fields:
-        values.update(position=rp, velocity=rv, acceleration=ra, jerk=np.nan)
-    else:
-        values.update(x=rp[:, 0], y=rp[:, 1], z=rp[:, 2], vx=rv[:, 0], vy=rv[:, 1], vz=rv[:, 2])
-        if "acceleration" in fields:
-            values["acceleration"] = ra
-        else:
-            values.update(acc_x=ra[:, 0], acc_y=ra[:, 1], acc_z=ra[:, 2])
-        if "jerk" in fields:
-            values["jerk"] = np.nan
-    values.update(yaw=0.0, yawspeed=np.nan)
-    if "thrust" in fields:
-        values["thrust"] = np.nan
-    streams.append((ref_topic, 0, ref_topic, ref_layout, _records(ref_layout, m, values)))
+    streams.append(_reference_stream(flight, origin, lay[ref_topic], ref_topic))
 
     if extra_topics and has_q:
         att = lay["vehicle_attitude"]
