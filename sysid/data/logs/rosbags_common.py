@@ -671,6 +671,36 @@ OPTIONS = ("rigid_body", "ref_field", "ref_velocity_field", "ref_acceleration_fi
 """The reader options a ROS 2 bag takes (a ROS 1 bag takes ``salvage`` too)."""
 
 
+def _read_streams(path: Path, fmt: str, salvage: bool, options: dict):
+    """Open the bag and gather its streams (:func:`_gather` with ``options``); a ROS 1 bag that turns
+    out damaged is read again through the salvage.  Returns the (closed) reader, which carries the
+    salvage's record, and what :func:`_gather` found."""
+    store = default_typestore(fmt)
+    reader = _open(path, fmt, store, salvage)
+    if fmt == "bag2":
+        try:
+            check_mcap_storage(path)
+        except LogFormatError:
+            _close(reader)
+            raise
+    try:
+        try:
+            got = _gather(reader, path, **options)
+        except _Damaged as exc:
+            if fmt != "bag1" or getattr(reader, "_sysid_salvaged", False):
+                raise LogFormatError(str(path), f"damaged {_KIND[fmt]}: {exc}") from None
+            _close(reader)
+            reader = None
+            reader = _salvage(path, store, None, str(exc), salvage)
+            if reader is None:  # pragma: no cover - rosbags opened it, so it is a ROS 1 bag
+                raise LogFormatError(str(path), f"damaged {_KIND[fmt]}: {exc}") from None
+            got = _gather(reader, path, **options)
+    finally:
+        if reader is not None:
+            _close(reader)
+    return reader, got
+
+
 def decode_bag(path: str | os.PathLike, fmt: str, opts, progress=None):
     """Read the pose and reference streams of a ROS 1 or ROS 2 bag.
 
@@ -710,32 +740,10 @@ def decode_bag(path: str | os.PathLike, fmt: str, opts, progress=None):
     salvage = opts.salvage
     path = _bag_path(Path(path), fmt)
     rosmsg.check_topic_options(opts)
-    store = default_typestore(fmt)
-    reader = _open(path, fmt, store, salvage)
-    if fmt == "bag2":
-        try:
-            check_mcap_storage(path)
-        except LogFormatError:
-            _close(reader)
-            raise
     options = dict(pose_topic=pose_topic, ref_topic=ref_topic, rigid_body=rigid_body, ref_field=ref_field,
                    pose_field=pose_field, child_frame=child_frame, reference=reference,
                    bulk_encoding="cdr" if fmt == "bag2" else "ros1")
-    try:
-        try:
-            got = _gather(reader, path, **options)
-        except _Damaged as exc:
-            if fmt != "bag1" or getattr(reader, "_sysid_salvaged", False):
-                raise LogFormatError(str(path), f"damaged {_KIND[fmt]}: {exc}") from None
-            _close(reader)
-            reader = None
-            reader = _salvage(path, store, None, str(exc), salvage)
-            if reader is None:  # pragma: no cover - rosbags opened it, so it is a ROS 1 bag
-                raise LogFormatError(str(path), f"damaged {_KIND[fmt]}: {exc}") from None
-            got = _gather(reader, path, **options)
-    finally:
-        if reader is not None:
-            _close(reader)
+    reader, got = _read_streams(path, fmt, salvage, options)
     channels, pose_name, ref_name, types, generic, generic_msgs, pose_fn, ref_msgs, streams, undecodable = got
     salvaged = getattr(reader, "_sysid_salvaged", False)
     if salvaged:

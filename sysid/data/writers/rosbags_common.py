@@ -66,6 +66,43 @@ def _time(T, ns: int):
     return T(sec=ns // 10**9, nanosec=ns % 10**9)
 
 
+def _pose_message(T, pose_type: str, hdr, ns: int, k: int, pos_k, quat_k, extra_bodies: bool, ros1: bool):
+    """The pose message of frame ``k`` (time ``ns``) of type ``pose_type`` (:data:`POSE_TYPE_NAMES`):
+    header ``hdr``, position ``pos_k`` (3,) and orientation ``quat_k`` (4,, x y z w) in the bag's frame."""
+    msgtype = POSE_TYPE_NAMES[pose_type]
+    Pose = T["geometry_msgs/msg/Pose"]
+    p = T["geometry_msgs/msg/Point"](x=float(pos_k[0]), y=float(pos_k[1]), z=float(pos_k[2]))
+    q = T["geometry_msgs/msg/Quaternion"](x=float(quat_k[0]), y=float(quat_k[1]), z=float(quat_k[2]),
+                                          w=float(quat_k[3]))
+    zeros36 = np.zeros(36, dtype=np.float64)
+    if pose_type == "PoseStamped":
+        return T[msgtype](header=hdr, pose=Pose(position=p, orientation=q))
+    elif pose_type == "PointStamped":
+        return T[msgtype](header=hdr, point=p)
+    elif pose_type == "Vector3Stamped":
+        return T[msgtype](header=hdr, vector=T["geometry_msgs/msg/Vector3"](x=p.x, y=p.y, z=p.z))
+    elif pose_type == "TransformStamped":
+        V = T["geometry_msgs/msg/Vector3"]
+        tf = T["geometry_msgs/msg/Transform"](translation=V(x=p.x, y=p.y, z=p.z), rotation=q)
+        return T[msgtype](header=hdr, child_frame_id=BODY_FRAME_ID, transform=tf)
+    elif pose_type == "Odometry":
+        V = T["geometry_msgs/msg/Vector3"]
+        twist = T["geometry_msgs/msg/Twist"](linear=V(x=0.0, y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=0.0))
+        return T[msgtype](
+            header=hdr,
+            child_frame_id=BODY_FRAME_ID,
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=Pose(position=p, orientation=q), covariance=zeros36),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=zeros36),
+        )
+    elif pose_type == "RigidBodies":
+        body = T["mocap4r2_msgs/msg/RigidBody"](
+            rigid_body_name=BODY_FRAME_ID, markers=[], pose=Pose(position=p, orientation=q)
+        )
+        return T[msgtype](header=hdr, frame_number=int(k), rigidbodies=[body])
+    else:
+        return _generic_pose_message(T, msgtype, hdr, ns, pos_k, quat_k, extra_bodies, ros1)
+
+
 def flight_messages(
     flight,
     typestore,
@@ -111,8 +148,6 @@ def flight_messages(
     Time = T["builtin_interfaces/msg/Time"]
     Header = T["std_msgs/msg/Header"]
     Point = T["geometry_msgs/msg/Point"]
-    Quaternion = T["geometry_msgs/msg/Quaternion"]
-    Pose = T["geometry_msgs/msg/Pose"]
     seq = {"pose": 0, "ref": 0, "status": 0}
 
     def header(ns: int, key: str, frame_id: str = WORLD_FRAME_ID):
@@ -131,37 +166,9 @@ def flight_messages(
         quat = np.zeros((pos.shape[0], 4))
     msgtype = POSE_TYPE_NAMES[pose_type]
     out: list[tuple[int, int, OutMessage]] = []
-    zeros36 = np.zeros(36, dtype=np.float64)
     for k in np.flatnonzero(tracked):
         ns = int(t_ns[k])
-        p = Point(x=float(pos[k, 0]), y=float(pos[k, 1]), z=float(pos[k, 2]))
-        q = Quaternion(x=float(quat[k, 0]), y=float(quat[k, 1]), z=float(quat[k, 2]), w=float(quat[k, 3]))
-        if pose_type == "PoseStamped":
-            msg = T[msgtype](header=header(ns, "pose"), pose=Pose(position=p, orientation=q))
-        elif pose_type == "PointStamped":
-            msg = T[msgtype](header=header(ns, "pose"), point=p)
-        elif pose_type == "Vector3Stamped":
-            msg = T[msgtype](header=header(ns, "pose"), vector=T["geometry_msgs/msg/Vector3"](x=p.x, y=p.y, z=p.z))
-        elif pose_type == "TransformStamped":
-            V = T["geometry_msgs/msg/Vector3"]
-            tf = T["geometry_msgs/msg/Transform"](translation=V(x=p.x, y=p.y, z=p.z), rotation=q)
-            msg = T[msgtype](header=header(ns, "pose"), child_frame_id=BODY_FRAME_ID, transform=tf)
-        elif pose_type == "Odometry":
-            V = T["geometry_msgs/msg/Vector3"]
-            twist = T["geometry_msgs/msg/Twist"](linear=V(x=0.0, y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=0.0))
-            msg = T[msgtype](
-                header=header(ns, "pose"),
-                child_frame_id=BODY_FRAME_ID,
-                pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=Pose(position=p, orientation=q), covariance=zeros36),
-                twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=zeros36),
-            )
-        elif pose_type == "RigidBodies":
-            body = T["mocap4r2_msgs/msg/RigidBody"](
-                rigid_body_name=BODY_FRAME_ID, markers=[], pose=Pose(position=p, orientation=q)
-            )
-            msg = T[msgtype](header=header(ns, "pose"), frame_number=int(k), rigidbodies=[body])
-        else:
-            msg = _generic_pose_message(T, msgtype, header(ns, "pose"), ns, pos[k], quat[k], extra_bodies, ros1)
+        msg = _pose_message(T, pose_type, header(ns, "pose"), ns, int(k), pos[k], quat[k], extra_bodies, ros1)
         out.append((ns + TRANSPORT_DELAY_NS, 0, OutMessage(pose_topic, msgtype, ns + TRANSPORT_DELAY_NS, msg)))
 
     ref = position_from_paper(FRAME, flight.ref_position)
