@@ -389,6 +389,78 @@ class RobustResult:
     section: dict
 
 
+def _best_certificate(sib, G, con, slowest: float, v_corners, w, options, source: str) -> RobustCertificate:
+    """The common certificate of the set for a constraint's cover ``G``: of the decay targets
+    :data:`DECAY_FRACTIONS` of the slowest mode, the one that tightens ``con`` least."""
+    best, failures = None, []
+    for frac in DECAY_FRACTIONS:
+        target = frac * 2.0 * slowest
+        try:
+            P = common_lyapunov(sib.A, G, target, options)
+        except InfeasibleSynthesis as exc:
+            failures.append(f"decay {target:.3g}/s: {exc}")
+            continue
+        alpha = certified_decay(sib.A, P)
+        if not alpha > 0:
+            failures.append(f"decay {target:.3g}/s: certified decay {alpha:.3g} <= 0")
+            continue
+        sigma = disturbance_level(P, sib, v_corners, w)
+        gamma = (2.0 * sigma / alpha) ** 2
+        t = tightening(P, sib.C, con, gamma)
+        if best is None or t < best[0]:
+            best = (t, RobustCertificate(P=P, alpha=alpha, sigma=sigma, gamma=gamma, decay_target=target))
+    if best is None:
+        raise InfeasibleSynthesis(
+            f"no common Lyapunov matrix for the {sib.n_models} models of the set ({source}) with a "
+            f"positive decay ({' '.join('; '.join(failures[:2]).split())}); fewer states, a smaller kappa or more "
+            "flights (a tighter set) would help")
+    return best[1]
+
+
+def _tightened(per, sib, clearance: float, extra) -> tuple[list, list, list]:
+    """Each constraint of ``per`` ((constraint, certificate, tightening)) moved in by its tightening
+    and ``clearance``: the walls, the cylinders, and each one's entry of the section."""
+    walls, cyls, entries = [], [], []
+    for con, rc, t in per:
+        move = t + clearance
+        checks = [_lmi_max(A, rc.P) for A in sib.A]
+        entry = {"name": con.name, "kind": "wall" if isinstance(con, Wall) else "cylinder",
+                 "tightening": t, "clearance": clearance, "alpha": rc.alpha, "sigma": rc.sigma,
+                 "gamma_w": rc.gamma, "decay_target": rc.decay_target,
+                 "lyapunov_max_eig_over_set": max(checks), "added": con in extra}
+        if isinstance(con, Wall):
+            cn = float(np.linalg.norm(con.c))
+            new = Wall(name=con.name, c=con.c, d=float(con.d) - cn * move)
+            entry.update(original_d=float(con.d), d=new.d)
+            walls.append(new)
+        else:
+            new = Cylinder(name=con.name, center=con.center, radius=float(con.radius) + move)
+            entry.update(original_radius=float(con.radius), radius=new.radius)
+            cyls.append(new)
+        entries.append(entry)
+    return walls, cyls, entries
+
+
+def _confidence(sib, n: int, programs: int, beta: float) -> dict:
+    """The section's confidence: the scenario bound of a sampled set (``programs`` programs of
+    ``n (n + 1) / 2 + 1`` decision variables each, beta split over them), or the claim's scope."""
+    d = n * (n + 1) // 2 + 1
+    conf = {"sampled": sib.sampled, "n_models": sib.n_models, "decision_variables": d, "programs": programs,
+            "beta": beta}
+    if sib.sampled:
+        N = sib.n_models - 1  # the nominal is not a draw
+        eps = scenario_epsilon(N, d, beta / programs)
+        conf.update(n_samples=N, eps=eps,
+                    samples_for_eps={"eps": EPS_TARGET, "n": scenario_samples(EPS_TARGET, d, beta / programs)},
+                    statement=(f"with confidence {1 - beta:g}, a model drawn like the set's {N} bootstrap refits "
+                               f"violates these certificates with probability <= {eps:.3g} (Campi & Garatti 2008, "
+                               f"{d} decision variables per program, beta split over {programs} programs)"))
+    else:
+        conf.update(statement=("the set is not an independent sample (leave-one-flight-out): the claim holds for "
+                               f"its {sib.n_models} models, with no probability for other models"))
+    return conf
+
+
 def robust_certify(mset, fence: Geofence, w, *, reach: float = REACH, clearance: float = 0.0,
                    options: SynthesisOptions = SynthesisOptions(), beta: float = BETA,
                    source: str = "model set") -> RobustResult:
@@ -438,50 +510,11 @@ def robust_certify(mset, fence: Geofence, w, *, reach: float = REACH, clearance:
         G = cover_for(sib.C, con)
         key = np.round(G.T @ G, 12).tobytes()
         if key not in cache:
-            best, failures = None, []
-            for frac in DECAY_FRACTIONS:
-                target = frac * 2.0 * slowest
-                try:
-                    P = common_lyapunov(sib.A, G, target, options)
-                except InfeasibleSynthesis as exc:
-                    failures.append(f"decay {target:.3g}/s: {exc}")
-                    continue
-                alpha = certified_decay(sib.A, P)
-                if not alpha > 0:
-                    failures.append(f"decay {target:.3g}/s: certified decay {alpha:.3g} <= 0")
-                    continue
-                sigma = disturbance_level(P, sib, v_corners, w)
-                gamma = (2.0 * sigma / alpha) ** 2
-                t = tightening(P, sib.C, con, gamma)
-                if best is None or t < best[0]:
-                    best = (t, RobustCertificate(P=P, alpha=alpha, sigma=sigma, gamma=gamma, decay_target=target))
-            if best is None:
-                raise InfeasibleSynthesis(
-                    f"no common Lyapunov matrix for the {sib.n_models} models of the set ({source}) with a "
-                    f"positive decay ({' '.join('; '.join(failures[:2]).split())}); fewer states, a smaller kappa or more "
-                    "flights (a tighter set) would help")
-            cache[key] = best[1]
+            cache[key] = _best_certificate(sib, G, con, slowest, v_corners, w, options, source)
         rc = cache[key]
         t = tightening(rc.P, sib.C, con, rc.gamma)
         per.append((con, rc, t))
-    walls, cyls, entries = [], [], []
-    for con, rc, t in per:
-        move = t + clearance
-        checks = [_lmi_max(A, rc.P) for A in sib.A]
-        entry = {"name": con.name, "kind": "wall" if isinstance(con, Wall) else "cylinder",
-                 "tightening": t, "clearance": clearance, "alpha": rc.alpha, "sigma": rc.sigma,
-                 "gamma_w": rc.gamma, "decay_target": rc.decay_target,
-                 "lyapunov_max_eig_over_set": max(checks), "added": con in extra}
-        if isinstance(con, Wall):
-            cn = float(np.linalg.norm(con.c))
-            new = Wall(name=con.name, c=con.c, d=float(con.d) - cn * move)
-            entry.update(original_d=float(con.d), d=new.d)
-            walls.append(new)
-        else:
-            new = Cylinder(name=con.name, center=con.center, radius=float(con.radius) + move)
-            entry.update(original_radius=float(con.radius), radius=new.radius)
-            cyls.append(new)
-        entries.append(entry)
+    walls, cyls, entries = _tightened(per, sib, clearance, extra)
     tight = Geofence(walls=tuple(walls), cylinders=tuple(cyls), start=fence.start, altitude=fence.altitude,
                      declared=fence.declared)
     if fence.start is not None:
@@ -491,21 +524,7 @@ def robust_certify(mset, fence: Geofence, w, *, reach: float = REACH, clearance:
                 f"the robust geofence excludes its own start (tightened past it: {', '.join(bad)}; "
                 f"tightening up to {max(e['tightening'] for e in entries):.3g} m); more flights (a tighter "
                 "set, a smaller w) or fewer states would help")
-    d = n * (n + 1) // 2 + 1
-    programs = len(cache) * len(DECAY_FRACTIONS)
-    conf = {"sampled": sib.sampled, "n_models": sib.n_models, "decision_variables": d, "programs": programs,
-            "beta": beta}
-    if sib.sampled:
-        N = sib.n_models - 1  # the nominal is not a draw
-        eps = scenario_epsilon(N, d, beta / programs)
-        conf.update(n_samples=N, eps=eps,
-                    samples_for_eps={"eps": EPS_TARGET, "n": scenario_samples(EPS_TARGET, d, beta / programs)},
-                    statement=(f"with confidence {1 - beta:g}, a model drawn like the set's {N} bootstrap refits "
-                               f"violates these certificates with probability <= {eps:.3g} (Campi & Garatti 2008, "
-                               f"{d} decision variables per program, beta split over {programs} programs)"))
-    else:
-        conf.update(statement=("the set is not an independent sample (leave-one-flight-out): the claim holds for "
-                               f"its {sib.n_models} models, with no probability for other models"))
+    conf = _confidence(sib, n, len(cache) * len(DECAY_FRACTIONS), beta)
     tmax = {e["name"]: e["tightening"] + clearance for e in entries}
     section = {
         "original_geofence": fence.to_dict(),
