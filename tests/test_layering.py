@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -27,8 +28,14 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def _imports(path: Path) -> set[str]:
-    """Absolute names of every module a file imports (relative imports resolved)."""
+def _imports(path: Path) -> frozenset[str]:
+    """Absolute names of every module a file imports (relative imports resolved); each file is
+    parsed once (:func:`_parsed_imports`)."""
+    return _parsed_imports(path, path.stat().st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=None)
+def _parsed_imports(path: Path, mtime_ns: int) -> frozenset[str]:
     tree = ast.parse(path.read_text(), filename=str(path))
     package = _module_name(path).rsplit(".", 1)[0] if path.name != "__init__.py" else _module_name(path)
     found: set[str] = set()
@@ -43,7 +50,7 @@ def _imports(path: Path) -> set[str]:
                 mod = node.module or ""
             found.add(mod)
             found.update(f"{mod}.{alias.name}" for alias in node.names)
-    return found
+    return frozenset(found)
 
 
 def _files(package: str) -> list[Path]:

@@ -61,6 +61,11 @@ class OutMessage:
     msg: object
 
 
+#: The zero covariance of every Odometry message (shared, read-only: messages only serialize it).
+_ZEROS36 = np.zeros(36, dtype=np.float64)
+_ZEROS36.flags.writeable = False
+
+
 def _time(T, ns: int):
     ns = int(ns)
     return T(sec=ns // 10**9, nanosec=ns % 10**9)
@@ -74,7 +79,6 @@ def _pose_message(T, pose_type: str, hdr, ns: int, k: int, pos_k, quat_k, extra_
     p = T["geometry_msgs/msg/Point"](x=float(pos_k[0]), y=float(pos_k[1]), z=float(pos_k[2]))
     q = T["geometry_msgs/msg/Quaternion"](x=float(quat_k[0]), y=float(quat_k[1]), z=float(quat_k[2]),
                                           w=float(quat_k[3]))
-    zeros36 = np.zeros(36, dtype=np.float64)
     if pose_type == "PoseStamped":
         return T[msgtype](header=hdr, pose=Pose(position=p, orientation=q))
     elif pose_type == "PointStamped":
@@ -91,8 +95,8 @@ def _pose_message(T, pose_type: str, hdr, ns: int, k: int, pos_k, quat_k, extra_
         return T[msgtype](
             header=hdr,
             child_frame_id=BODY_FRAME_ID,
-            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=Pose(position=p, orientation=q), covariance=zeros36),
-            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=zeros36),
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=Pose(position=p, orientation=q), covariance=_ZEROS36),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=_ZEROS36),
         )
     elif pose_type == "RigidBodies":
         body = T["mocap4r2_msgs/msg/RigidBody"](

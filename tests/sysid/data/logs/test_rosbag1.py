@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +15,7 @@ from sysid.data.logs import rosbag1
 from sysid.data import writers
 from sysid.data.writers import rosbags_common
 from helpers import flights as _flights
+from helpers.rosbags_decode import assert_read_as_rosbags_decodes, decode_independently
 
 
 make_flight = _flights.make_flight
@@ -30,15 +30,6 @@ def _tracked(flight):
     return np.all(np.isfinite(flight.position), axis=1)
 
 
-def _decode_independently(path: Path, topic: str):
-    """Header stamps, log times and messages of ``topic`` decoded by rosbags alone."""
-    out = []
-    with AnyReader([path]) as reader:
-        conns = [c for c in reader.connections if c.topic == topic]
-        for conn, log_ns, raw in reader.messages(connections=conns):
-            out.append((log_ns, reader.deserialize(raw, conn.msgtype)))
-    return out
-
 
 @pytest.mark.parametrize("pose_type", ["PoseStamped", "TransformStamped", "Odometry"])
 def test_round_trip_with_anyreader_and_reader(flight, tmp_path, pose_type):
@@ -46,7 +37,7 @@ def test_round_trip_with_anyreader_and_reader(flight, tmp_path, pose_type):
     writers.write("bag1", flight, path, pose_type=pose_type)
     ok = _tracked(flight)
 
-    decoded = _decode_independently(path, "/mocap/drone/pose")
+    decoded = decode_independently(path, "/mocap/drone/pose")
     assert len(decoded) == int(ok.sum())
     get = {
         "PoseStamped": lambda m: m.pose.position,
@@ -187,7 +178,7 @@ def test_simulated_flight_round_trip_and_seeds(tmp_path):
     flight = flights[0]
     ok = _tracked(flight)
     assert not ok.all()
-    decoded = _decode_independently(paths[0], "/mocap/drone/pose")
+    decoded = decode_independently(paths[0], "/mocap/drone/pose")
     pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in decoded])
     np.testing.assert_array_equal(position_to_paper("enu", pos), flight.position[ok])
     log = rosbag1.read(paths[0])
@@ -300,25 +291,6 @@ def test_a_damaged_index_position_in_the_bag_header_is_said_not_taken_for_a_cut(
     np.testing.assert_array_equal(rosbag1.read(bad).pose.position, rosbag1.read(long_bag).pose.position)
 
 
-def _pose_of(msg):
-    """Header stamp [ns], position and quaternion of a deserialized pose message (the reference decode)."""
-    stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-    body = {"PoseStamped": lambda m: (m.pose.position, m.pose.orientation),
-            "PointStamped": lambda m: (m.point, None), "Vector3Stamped": lambda m: (m.vector, None),
-            "TransformStamped": lambda m: (m.transform.translation, m.transform.rotation),
-            "Odometry": lambda m: (m.pose.pose.position, m.pose.pose.orientation)}[type(msg).__name__.split("__")[-1]]
-    p, q = body(msg)
-    return stamp, [p.x, p.y, p.z], [np.nan] * 4 if q is None else [q.x, q.y, q.z, q.w]
-
-
-def _assert_read_as_rosbags_decodes(path, topic="/mocap/drone/pose"):
-    ref = [_pose_of(m) for _, m in _decode_independently(path, topic)]
-    log = rosbag1.read(path)
-    np.testing.assert_array_equal(log.pose.t_ns, [s for s, _, _ in ref])
-    np.testing.assert_array_equal(log.pose.position, [p for _, p, _ in ref])
-    np.testing.assert_array_equal(log.pose.quaternion, [q for _, _, q in ref])
-    return log
-
 
 @pytest.mark.parametrize("pose_type", ["PoseStamped", "PointStamped", "Vector3Stamped", "TransformStamped", "Odometry"])
 def test_fixed_layout_poses_decoded_in_bulk_equal_rosbags_decode(rng, tmp_path, pose_type):
@@ -328,7 +300,7 @@ def test_fixed_layout_poses_decoded_in_bulk_equal_rosbags_decode(rng, tmp_path, 
         f = _flights.dataclasses.replace(f, quaternion=np.full_like(f.quaternion, np.nan))
     path = tmp_path / "flight.bag"
     writers.write("bag1", f, path, pose_type=pose_type)
-    _assert_read_as_rosbags_decodes(path)
+    assert_read_as_rosbags_decodes(rosbag1, path)
 
 
 def test_bulk_decode_splits_rows_by_where_their_strings_end(rng, tmp_path):
@@ -354,5 +326,5 @@ def test_bulk_decode_splits_rows_by_where_their_strings_end(rng, tmp_path):
         ref = w.add_connection("/reference", "geometry_msgs/msg/PointStamped", typestore=store)
         point = T["geometry_msgs/msg/PointStamped"](header=header, point=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=1.0))
         w.write(ref, 1_700_000_000 * 10**9 + n * 10**9, store.serialize_ros1(point, point.__msgtype__))
-    log = _assert_read_as_rosbags_decodes(path)
+    log = assert_read_as_rosbags_decodes(rosbag1, path)
     np.testing.assert_array_equal(log.pose.position, p)

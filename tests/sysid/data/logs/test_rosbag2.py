@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import sqlite3
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +18,7 @@ from sysid.ownership import RECORD
 from sysid.data import writers
 from sysid.data.writers import rosbags_common
 from helpers import flights as _flights
+from helpers.rosbags_decode import assert_read_as_rosbags_decodes, decode_independently
 
 
 make_flight = _flights.make_flight
@@ -33,14 +33,6 @@ def _tracked(flight):
     return np.all(np.isfinite(flight.position), axis=1)
 
 
-def _decode_independently(path: Path, topic: str, default_typestore=None):
-    out = []
-    with AnyReader([path], default_typestore=default_typestore) as reader:
-        conns = [c for c in reader.connections if c.topic == topic]
-        for conn, log_ns, raw in reader.messages(connections=conns):
-            out.append((log_ns, reader.deserialize(raw, conn.msgtype)))
-    return out
-
 
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
 def test_round_trip_with_anyreader_and_reader(flight, tmp_path, storage):
@@ -50,7 +42,7 @@ def test_round_trip_with_anyreader_and_reader(flight, tmp_path, storage):
     suffix = {"sqlite3": ".db3", "mcap": ".mcap"}[storage]
     assert sorted(p.name for p in path.iterdir()) == sorted([RECORD, "metadata.yaml", path.name + suffix])
 
-    decoded = _decode_independently(path, "/mocap/drone/pose")
+    decoded = decode_independently(path, "/mocap/drone/pose")
     pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in decoded])
     np.testing.assert_array_equal(position_to_paper("enu", pos), flight.position[ok])
     np.testing.assert_array_equal([t for t, _ in decoded], flight.t_ns[ok] + rosbags_common.TRANSPORT_DELAY_NS)
@@ -86,7 +78,7 @@ def test_bag_without_type_definitions(flight, tmp_path):
         with AnyReader([path]):
             pass
     humble = get_typestore(Stores.ROS2_HUMBLE)
-    decoded = _decode_independently(path, "/mocap/drone/pose", default_typestore=humble)
+    decoded = decode_independently(path, "/mocap/drone/pose", default_typestore=humble)
     pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in decoded])
     np.testing.assert_array_equal(position_to_paper("enu", pos), flight.position[_tracked(flight)])
 
@@ -221,7 +213,7 @@ def test_simulated_flight_round_trip_and_seeds(tmp_path, storage):
     flight = flights[0]
     ok = _tracked(flight)
     assert not ok.all()
-    decoded = _decode_independently(paths[0], "/mocap/drone/pose")
+    decoded = decode_independently(paths[0], "/mocap/drone/pose")
     pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in decoded])
     np.testing.assert_array_equal(position_to_paper("enu", pos), flight.position[ok])
     log = rosbag2.read(paths[0])
@@ -256,25 +248,6 @@ def test_zero_header_stamps_fall_back_to_log_time(flight, tmp_path):
     )
 
 
-def _pose_of(msg):
-    """Header stamp [ns], position and quaternion of a deserialized pose message (the reference decode)."""
-    stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-    body = {"PoseStamped": lambda m: (m.pose.position, m.pose.orientation),
-            "PointStamped": lambda m: (m.point, None), "Vector3Stamped": lambda m: (m.vector, None),
-            "TransformStamped": lambda m: (m.transform.translation, m.transform.rotation),
-            "Odometry": lambda m: (m.pose.pose.position, m.pose.pose.orientation)}[type(msg).__name__.split("__")[-1]]
-    p, q = body(msg)
-    return stamp, [p.x, p.y, p.z], [np.nan] * 4 if q is None else [q.x, q.y, q.z, q.w]
-
-
-def _assert_read_as_rosbags_decodes(path, topic="/mocap/drone/pose"):
-    ref = [_pose_of(m) for _, m in _decode_independently(path, topic)]
-    log = rosbag2.read(path)
-    np.testing.assert_array_equal(log.pose.t_ns, [s for s, _, _ in ref])
-    np.testing.assert_array_equal(log.pose.position, [p for _, p, _ in ref])
-    np.testing.assert_array_equal(log.pose.quaternion, [q for _, _, q in ref])
-    return log
-
 
 @pytest.mark.parametrize("pose_type", ["PoseStamped", "PointStamped", "Vector3Stamped", "TransformStamped", "Odometry"])
 def test_fixed_layout_poses_decoded_in_bulk_equal_rosbags_decode(rng, tmp_path, pose_type):
@@ -284,7 +257,7 @@ def test_fixed_layout_poses_decoded_in_bulk_equal_rosbags_decode(rng, tmp_path, 
         f = _flights.dataclasses.replace(f, quaternion=np.full_like(f.quaternion, np.nan))
     path = tmp_path / "bag"
     writers.write("bag2", f, path, pose_type=pose_type)
-    _assert_read_as_rosbags_decodes(path)
+    assert_read_as_rosbags_decodes(rosbag2, path)
 
 
 def test_bulk_decode_takes_mixed_lengths_and_leaves_other_encodings_to_rosbags(rng, tmp_path):
@@ -309,5 +282,5 @@ def test_bulk_decode_takes_mixed_lengths_and_leaves_other_encodings_to_rosbags(r
         ref = w.add_connection("/reference", "geometry_msgs/msg/PointStamped", typestore=store)
         point = T["geometry_msgs/msg/PointStamped"](header=header, point=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=1.0))
         w.write(ref, 1_700_000_000 * 10**9 + n * 10**9, store.serialize_cdr(point, "geometry_msgs/msg/PointStamped"))
-    log = _assert_read_as_rosbags_decodes(path)
+    log = assert_read_as_rosbags_decodes(rosbag2, path)
     np.testing.assert_array_equal(log.pose.position, p)
