@@ -52,18 +52,15 @@ def dask_cluster():
     """One Dask LocalCluster of 2 worker processes (single-threaded BLAS, as the project's own) for
     every test that needs a cluster: starting one costs about 6 s of CPU (the workers import numpy,
     scipy and sysid), so the pipeline's dask executor (``--scheduler``), the fleet's merges and the
-    worker-kill tests share it.  Tests that kill a worker leave the nanny to restart it.  Its workers
-    run without the statistical profiler, as the fleet stage's own cluster (sysid.fleet.stage.CLUSTER_CONFIG:
-    it samples the busy thread every 10 ms; no test reads a profile; a worker its nanny restarts after a
-    kill test runs with dask's default, the profiler on).  Its scheduler's HTTP server takes a free
-    port, no dashboard (``dashboard_address=None`` would try 8787 and warn when another cluster has it:
-    the other xdist worker's, always)."""
-    import dask
-    from distributed import LocalCluster
+    worker-kill tests share it.  Tests that kill a worker leave the nanny to restart it.  It is made
+    as sysid makes its own (sysid.fleet.stage.local_cluster: its servers monitor themselves at
+    MONITOR_CONFIG's pace, which matters for a cluster alive the whole session; its scheduler's HTTP
+    server on a free port, no dashboard), and its workers run without the statistical profiler, as
+    the fleet stage's (CLUSTER_CONFIG: it samples the busy thread every 10 ms; no test reads a
+    profile); a worker its nanny restarts after a kill test runs with the same configuration."""
+    from sysid.fleet.stage import local_cluster
 
-    with dask.config.set({"distributed.worker.profile.enabled": False}):
-        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               scheduler_kwargs={"dashboard": False}, silence_logs=40)
+    cluster = local_cluster(2, {"distributed.worker.profile.enabled": False}, silence_logs=40)
     yield cluster
     cluster.close()
 

@@ -133,16 +133,12 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
             with worker_client() as wc:
                 models, fleet_model = merged.fit_fleet_dask(wc, train, options.n4sid_options())
         elif options.scheduler or options.workers:
-            from distributed import Client, LocalCluster
+            from distributed import Client
 
             if options.scheduler:
                 client = Client(options.scheduler)
             else:
-                import dask
-
-                with dask.config.set(CLUSTER_CONFIG):
-                    cluster = LocalCluster(n_workers=options.workers, threads_per_worker=1, processes=True,
-                                           **CLUSTER_HTTP)
+                cluster = local_cluster(options.workers, CLUSTER_CONFIG)
                 client = Client(cluster)
             models, fleet_model = merged.fit_fleet_dask(client, train, options.n4sid_options())
         else:
@@ -181,16 +177,48 @@ def run(logs, out, options: FleetOptions | None = None) -> dict:
     return doc
 
 
+MONITOR_CONFIG = {"distributed.admin.system-monitor.interval": "5s", "distributed.admin.system-monitor.disk": False,
+                  "distributed.admin.system-monitor.gil.enabled": False, "distributed.admin.tick.interval": "1s",
+                  "distributed.worker.memory.monitor-interval": "1s"}
+"""Dask configuration of every LocalCluster sysid starts (:func:`local_cluster`: this stage's, the
+pipeline's dask executor's): its servers' periodic self-monitoring at the pace a cluster of a few workers
+needs.  Dask's defaults sample each process's CPU, memory, host network and disk counters every 500 ms
+(kept for the dashboard, which sysid's clusters do not serve), check the event loop every 20 ms and each
+worker's memory every 100 ms: an idle cluster of 2 worker processes spends 6.4 s of CPU a minute on them,
+1.3 s with these (measured with psutil).  The memory limits still hold (a worker pauses, spills and is
+restarted at dask's fractions of its limit), checked every second; a blocked event loop is still reported
+(after 3 s)."""
+
 CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.scheduler.work-stealing": False}
-"""Dask configuration of the LocalCluster the stage starts: no statistical profiler on the workers (it
-samples the busy thread every 10 ms: about 10 % of a worker's CPU in a merged fit, measured by
-benchmarks/bench_fleet.py), and no work stealing (the merged fit places each task where its logs were
-read and its factors are; a stolen task takes them with it)."""
+"""Dask configuration of the LocalCluster the stage starts (beside :data:`MONITOR_CONFIG`): no statistical
+profiler on the workers (it samples the busy thread every 10 ms: about 10 % of a worker's CPU in a merged
+fit, measured by benchmarks/bench_fleet.py), and no work stealing (the merged fit places each task where
+its logs were read and its factors are; a stolen task takes them with it)."""
 
 
 CLUSTER_HTTP = {"dashboard_address": ":0", "scheduler_kwargs": {"dashboard": False}}
 """The HTTP server of the stage's LocalCluster: a free port, no dashboard (``dashboard_address=None``
 would take 8787, or warn that another cluster has it)."""
+
+
+def local_cluster(n_workers: int, config: dict, **kwargs):
+    """A ``distributed.LocalCluster`` of ``n_workers`` worker processes of one thread each, its HTTP
+    server as :data:`CLUSTER_HTTP`, run under :data:`MONITOR_CONFIG` and ``config`` (Dask keys, dotted).
+
+    The scheduler and the nannies read the configuration when they start; each nanny is handed a copy
+    of its own for the worker processes it starts and restarts (the nanny's default, a shallow copy of
+    the global configuration, reverts with it: a worker restarted after a crash would run with Dask's
+    defaults).  ``kwargs`` go to ``LocalCluster`` (e.g. ``silence_logs``).
+    """
+    import copy
+
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set({**MONITOR_CONFIG, **config}):
+        own = {"distributed": copy.deepcopy(dask.config.get("distributed"))}
+        return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, config=own,
+                            **CLUSTER_HTTP, **kwargs)
 
 
 def _inside_a_dask_worker() -> bool:

@@ -70,18 +70,18 @@ def dask_actions(options: ExecutorOptions, verbosity: int, execute: Callable) ->
 
     Yields ``(action, parallel)`` where ``action(stage) -> bool``.
     """
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     from sysid.errors import PipelineError
+    from sysid.fleet.stage import local_cluster
 
     cluster = None
     try:
         if options.scheduler:
             client = Client(options.scheduler, timeout="10s")
-        else:
-            cluster = LocalCluster(n_workers=options.workers or 2, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", scheduler_kwargs={"dashboard": False},
-                                   silence_logs=50)  # a free port, no dashboard: None takes 8787 or warns
+        else:  # no statistical profiler on the workers: no one reads a profile
+            cluster = local_cluster(options.workers or 2, {"distributed.worker.profile.enabled": False},
+                                    silence_logs=50)
             client = Client(cluster)
     except OSError as exc:
         raise PipelineError(str(options.scheduler or "LocalCluster"), f"cannot reach the Dask scheduler ({exc})") from None
