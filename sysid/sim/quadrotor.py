@@ -339,8 +339,136 @@ def attitude_command(F) -> np.ndarray:
     return np.where(flipped[..., None], np.array([1.0, 0.0, 0.0, 0.0]), q)
 
 
+_DERIV = """\
+    fx = nkpx * ({px} - rx) - kdx * {vx_ref}{ffx}
+    fy = nkpy * ({py} - ry) - kdy * {vy_ref}{ffy}
+    fz = nkpz * ({pz} - rz) - kdz * {vz_ref}{ffz} - mg
+    sq = fx * fx + fy * fy
+    T = sqrt(sq + fz * fz)
+{clamp}\
+{qcmd}\
+{attitude}\
+{dist}\
+    nT = -T
+    {ax} = (nT * nx{drag_x} + dx) / m
+    {ay} = (nT * ny{drag_y} + dy) / m
+    {az} = (nT * nz{drag_z} + dz) / m + g
+    if {pz} >= 0.0 and {vz} >= 0.0 and {az} > 0.0:
+        {az} = 0.0
+"""
+"""One derivative evaluation of the plant (eq. (3)-(5), the attitude loop, the ground), on the
+stage's state names; the same float operations, in the same order, as a call of the plain
+derivative (``-kpx * e`` is ``(-kpx) * e``, ``-T * nx`` is ``(-T) * nx``, and ``T``'s first
+partial sum is ``sxy``'s argument)."""
+
+_QCMD = """\
+    sxy = sqrt({sq})
+    half = 0.5 * atan2(sxy, -{fz})
+    if sxy > 0.0:
+        k = sin(half) / sxy
+        cx = {fy} * k
+        cy = -{fx} * k
+        cw = cos(half)
+    elif {fz} > 0.0:
+        cx, cy, cw = 1.0, 0.0, 0.0
+    else:
+        cx, cy, cw = 0.0, 0.0, 1.0
+"""
+"""Attitude command of eq. (5), z down: ``(cx, cy, 0, cw)``."""
+
+_LAG = """\
+    ex = {qw} * cx - {qz} * cy - {qx} * cw
+    ey = {qw} * cy + {qz} * cx - {qy} * cw
+    ez = -{qx} * cy + {qy} * cx - {qz} * cw
+    ew = {qw} * cw + {qx} * cx + {qy} * cy
+    if ew < 0.0:
+        ex, ey, ez, ew = -ex, -ey, -ez, -ew
+    n = sqrt(ex * ex + ey * ey + ez * ez)
+    gain = (2.0 * atan2(n, ew) / n if n > 1e-12 else 2.0) * inv_tau
+    wbx, wby, wbz = ex * gain, ey * gain, ez * gain
+    {dqx} = 0.5 * ({qw} * wbx + {qy} * wbz - {qz} * wby)
+    {dqy} = 0.5 * ({qw} * wby + {qz} * wbx - {qx} * wbz)
+    {dqz} = 0.5 * ({qw} * wbz + {qx} * wby - {qy} * wbx)
+    {dqw} = -0.5 * ({qx} * wbx + {qy} * wby + {qz} * wbz)
+    nx = 2.0 * ({qx} * {qz} + {qy} * {qw})
+    ny = 2.0 * ({qy} * {qz} - {qx} * {qw})
+    nz = 1.0 - 2.0 * ({qx} * {qx} + {qy} * {qy})
+"""
+"""The first-order attitude tracker on SO(3): error ``conj(q) q_C``, body rate, ``q_dot``; the
+body thrust axis ``R(q) e3`` in the world."""
+
+_IDEAL = """\
+    nx = 2.0 * (cx * 0.0 + cy * cw)
+    ny = 2.0 * (cy * 0.0 - cx * cw)
+    nz = 1.0 - 2.0 * (cx * cx + cy * cy)
+"""
+"""The ideal attitude ``q = q_C``: the body thrust axis of the command."""
+
+
+def _stepper_source(ideal: bool, ff: bool, const_dist: bool, drag_free: tuple, clamp: bool) -> str:
+    """Source of the RK4 step with its four derivative evaluations written out (see :func:`make_stepper`)."""
+    S = [f"s{j}" for j in range(10)]
+    stage_state = {"a": S, "b": [f"y{j}" for j in range(10)], "c": [f"z{j}" for j in range(10)],
+                   "d": [f"w{j}" for j in range(10)]}
+    stage_time = {"a": "t", "b": "th", "c": "th", "d": "td"}
+    lines = ["def step(s, v, t, dt=h):", "    hh = 0.5 * dt", "    " + ", ".join(S) + " = s"]
+    if ff:
+        lines += ["    rx, ry, rz, ux, uy, uz, bx, by, bz = v",
+                  "    kabx, kaby, kabz = ka * bx, ka * by, ka * bz"]
+    else:
+        lines += ["    rx, ry, rz = v"]
+    if not const_dist:
+        lines += ["    th, td = t + hh, t + dt"]
+    previous = None
+    for stage in "abcd":
+        x = stage_state[stage]
+        if previous is not None:
+            scale = "dt" if stage == "d" else "hh"
+            rates = stage_state[previous][3:6] + [f"{previous}{j}" for j in range(3, 10)]
+            for j in range(6 if ideal else 10):
+                lines.append(f"    {x[j]} = s{j} + {scale} * {rates[j]}")
+        names = dict(px=x[0], py=x[1], pz=x[2], vx=x[3], vy=x[4], vz=x[5], qx=x[6], qy=x[7], qz=x[8], qw=x[9],
+                     ax=f"{stage}3", ay=f"{stage}4", az=f"{stage}5",
+                     dqx=f"{stage}6", dqy=f"{stage}7", dqz=f"{stage}8", dqw=f"{stage}9")
+        for axis, j in (("x", 3), ("y", 4), ("z", 5)):
+            names[f"v{axis}_ref"] = f"({x[j]} - u{axis})" if ff else x[j]
+            names[f"ff{axis}"] = f" + kab{axis}" if ff else ""
+            names[f"drag_{axis}"] = "" if drag_free["xyz".index(axis)] else f" - dr{axis} * {x[j]}"
+        names["clamp"] = ("    if T < tmin:\n        T = tmin\n    elif T > tmax:\n        T = tmax\n"
+                          if clamp else "")
+        names["qcmd"] = _QCMD.format(sq="sq", fx="fx", fy="fy", fz="fz")
+        names["attitude"] = _IDEAL if ideal else _LAG.format(**names)
+        names["dist"] = "" if const_dist else f"    dx, dy, dz = map(float, dist({stage_time[stage]}))\n"
+        lines += _DERIV.format(**names).splitlines()
+        previous = stage
+    lines.append("    sixth = dt / 6.0")
+    rates = {p: stage_state[p][3:6] + [f"{p}{j}" for j in range(3, 10)] for p in "bcd"}
+    for j in range(6 if ideal else 10):
+        a = f"s{j + 3}" if j < 3 else f"a{j}"
+        lines.append(f"    o{j} = s{j} + sixth * ({a} + 2.0 * ({rates['b'][j]} + {rates['c'][j]}) + {rates['d'][j]})")
+    lines += ["    if o2 > 0.0:", "        o2 = 0.0", "        if o5 > 0.0:", "            o5 = 0.0"]
+    if ideal:
+        vref = ("(o3 - ux)", "(o4 - uy)", "(o5 - uz)") if ff else ("o3", "o4", "o5")
+        extra = (" + kabx", " + kaby", " + kabz") if ff else ("", "", "")
+        lines += [f"    gx = nkpx * (o0 - rx) - kdx * {vref[0]}{extra[0]}",
+                  f"    gy = nkpy * (o1 - ry) - kdy * {vref[1]}{extra[1]}",
+                  f"    gz = nkpz * (o2 - rz) - kdz * {vref[2]}{extra[2]} - mg"]
+        lines += _QCMD.format(sq="gx * gx + gy * gy", fx="gx", fy="gy", fz="gz").splitlines()
+        lines.append("    return [o0, o1, o2, o3, o4, o5, cx, cy, 0.0, cw]")
+    else:
+        lines += ["    n = sqrt(o6 ** 2 + o7 ** 2 + o8 ** 2 + o9 ** 2)",
+                  "    return [o0, o1, o2, o3, o4, o5, o6 / n, o7 / n, o8 / n, o9 / n]"]
+    return "\n".join(lines) + "\n"
+
+
 def make_stepper(params: QuadrotorParams, h: float, feedforward: bool = False):
     """A fast RK4 step of the full plant, in plain Python floats.
+
+    The step is written out for the plant's case (ideal or lagging attitude, trajectory
+    setpoints or not, a constant or a callable disturbance, no drag on an axis, active thrust
+    limits): four derivative evaluations in line, without a call, a tuple or a branch on the
+    case per evaluation (:data:`_DERIV`).  Every case performs the float operations of the
+    plain RK4 of eq. (3)-(5) in the same order, so the flights are the same to the last bit.
 
     Parameters
     ----------
@@ -357,132 +485,25 @@ def make_stepper(params: QuadrotorParams, h: float, feedforward: bool = False):
         (used to sample between grid points).  Ground contact (``z <= 0``) is
         enforced after the step.
     """
-    m, g = float(params.mass), float(params.gravity)
     kpx, kpy, kpz = params.kp
-    kdx, kdy, kdz = params.kd
-    drx, dry, drz = params.drag
+    drag = params.drag
+    dist = params.disturbance
+    const_dist = not callable(dist)
     tmin = float(params.thrust_min)
     tmax = math.inf if params.thrust_max is None else float(params.thrust_max)
     tau = float(params.attitude_tau)
     ideal = tau == 0.0
-    inv_tau = 0.0 if ideal else 1.0 / tau
-    mg = m * g
-    ff = bool(feedforward)
-    ka = float(params.acceleration_feedforward) * m
-    dist = params.disturbance
-    const_dist = not callable(dist)
+    # no drag on an axis: ``a - 0.0 * v + d`` is ``a + d`` to the bit for a finite velocity unless d is -0.0
+    drag_free = tuple(const_dist and drag[j] == 0.0 and math.copysign(1.0, dist[j]) > 0 for j in range(3))
+    namespace = {
+        "h": h, "m": float(params.mass), "g": float(params.gravity), "mg": float(params.mass) * float(params.gravity),
+        "nkpx": -kpx, "nkpy": -kpy, "nkpz": -kpz, "tmin": tmin, "tmax": tmax,
+        "inv_tau": 0.0 if ideal else 1.0 / tau, "ka": float(params.acceleration_feedforward) * float(params.mass),
+        "dist": dist, "sqrt": math.sqrt, "atan2": math.atan2, "sin": math.sin, "cos": math.cos,
+        **dict(zip(("kdx", "kdy", "kdz"), params.kd)), **dict(zip(("drx", "dry", "drz"), drag)),
+    }
     if const_dist:
-        wx, wy, wz = dist
-    sqrt, atan2, sin, cos = math.sqrt, math.atan2, math.sin, math.cos
-
-    def qcmd(fx, fy, fz):
-        """Attitude command of eq. (5), z down: (x, y, w); its z component is 0."""
-        sxy = sqrt(fx * fx + fy * fy)
-        half = 0.5 * atan2(sxy, -fz)
-        if sxy > 0.0:
-            k = sin(half) / sxy
-            return fy * k, -fx * k, cos(half)
-        if fz > 0.0:
-            return 1.0, 0.0, 0.0
-        return 0.0, 0.0, 1.0
-
-    def deriv(s, v, t):
-        px, py, pz, vx, vy, vz, qx, qy, qz, qw = s
-        if ff:
-            rx, ry, rz, ux, uy, uz, bx, by, bz = v
-            fx = -kpx * (px - rx) - kdx * (vx - ux) + ka * bx
-            fy = -kpy * (py - ry) - kdy * (vy - uy) + ka * by
-            fz = -kpz * (pz - rz) - kdz * (vz - uz) + ka * bz - mg
-        else:
-            rx, ry, rz = v
-            fx = -kpx * (px - rx) - kdx * vx
-            fy = -kpy * (py - ry) - kdy * vy
-            fz = -kpz * (pz - rz) - kdz * vz - mg
-        T = sqrt(fx * fx + fy * fy + fz * fz)
-        if T < tmin:
-            T = tmin
-        elif T > tmax:
-            T = tmax
-        cx, cy, cw = qcmd(fx, fy, fz)
-        if ideal:
-            qx, qy, qz, qw = cx, cy, 0.0, cw
-            dqx = dqy = dqz = dqw = 0.0
-        else:
-            # error e = conj(q) * q_C  (q_C has zero z component)
-            ex = qw * cx - qz * cy - qx * cw
-            ey = qw * cy + qz * cx - qy * cw
-            ez = -qx * cy + qy * cx - qz * cw
-            ew = qw * cw + qx * cx + qy * cy
-            if ew < 0.0:
-                ex, ey, ez, ew = -ex, -ey, -ez, -ew
-            n = sqrt(ex * ex + ey * ey + ez * ez)
-            gain = (2.0 * atan2(n, ew) / n if n > 1e-12 else 2.0) * inv_tau
-            wbx, wby, wbz = ex * gain, ey * gain, ez * gain
-            # q_dot = 0.5 q * (w_body, 0)
-            dqx = 0.5 * (qw * wbx + qy * wbz - qz * wby)
-            dqy = 0.5 * (qw * wby + qz * wbx - qx * wbz)
-            dqz = 0.5 * (qw * wbz + qx * wby - qy * wbx)
-            dqw = -0.5 * (qx * wbx + qy * wby + qz * wbz)
-        # body thrust axis in the world: R(q) e3
-        nx = 2.0 * (qx * qz + qy * qw)
-        ny = 2.0 * (qy * qz - qx * qw)
-        nz = 1.0 - 2.0 * (qx * qx + qy * qy)
-        if const_dist:
-            dx, dy, dz = wx, wy, wz
-        else:
-            dx, dy, dz = (float(a) for a in dist(t))
-        ax = (-T * nx - drx * vx + dx) / m
-        ay = (-T * ny - dry * vy + dy) / m
-        az = (-T * nz - drz * vz + dz) / m + g
-        if pz >= 0.0 and vz >= 0.0 and az > 0.0:  # resting on the ground
-            az = 0.0
-        return (vx, vy, vz, ax, ay, az, dqx, dqy, dqz, dqw)
-
-    def step(s, v, t, dt=h):
-        hh = 0.5 * dt
-        s0, s1, s2, s3, s4, s5, s6, s7, s8, s9 = s
-        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = deriv(s, v, t)
-        b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = deriv(
-            (s0 + hh * a0, s1 + hh * a1, s2 + hh * a2, s3 + hh * a3, s4 + hh * a4,
-             s5 + hh * a5, s6 + hh * a6, s7 + hh * a7, s8 + hh * a8, s9 + hh * a9), v, t + hh)
-        c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = deriv(
-            (s0 + hh * b0, s1 + hh * b1, s2 + hh * b2, s3 + hh * b3, s4 + hh * b4,
-             s5 + hh * b5, s6 + hh * b6, s7 + hh * b7, s8 + hh * b8, s9 + hh * b9), v, t + hh)
-        d0, d1, d2, d3, d4, d5, d6, d7, d8, d9 = deriv(
-            (s0 + dt * c0, s1 + dt * c1, s2 + dt * c2, s3 + dt * c3, s4 + dt * c4,
-             s5 + dt * c5, s6 + dt * c6, s7 + dt * c7, s8 + dt * c8, s9 + dt * c9), v, t + dt)
-        c = dt / 6.0
-        out = [
-            s0 + c * (a0 + 2.0 * (b0 + c0) + d0), s1 + c * (a1 + 2.0 * (b1 + c1) + d1),
-            s2 + c * (a2 + 2.0 * (b2 + c2) + d2), s3 + c * (a3 + 2.0 * (b3 + c3) + d3),
-            s4 + c * (a4 + 2.0 * (b4 + c4) + d4), s5 + c * (a5 + 2.0 * (b5 + c5) + d5),
-            s6 + c * (a6 + 2.0 * (b6 + c6) + d6), s7 + c * (a7 + 2.0 * (b7 + c7) + d7),
-            s8 + c * (a8 + 2.0 * (b8 + c8) + d8), s9 + c * (a9 + 2.0 * (b9 + c9) + d9),
-        ]
-        if out[2] > 0.0:
-            out[2] = 0.0
-            if out[5] > 0.0:
-                out[5] = 0.0
-        if ideal and ff:
-            cx, cy, cw = qcmd(
-                -kpx * (out[0] - v[0]) - kdx * (out[3] - v[3]) + ka * v[6],
-                -kpy * (out[1] - v[1]) - kdy * (out[4] - v[4]) + ka * v[7],
-                -kpz * (out[2] - v[2]) - kdz * (out[5] - v[5]) + ka * v[8] - mg,
-            )
-            out[6:10] = (cx, cy, 0.0, cw)
-        elif ideal:
-            cx, cy, cw = qcmd(
-                -kpx * (out[0] - v[0]) - kdx * out[3],
-                -kpy * (out[1] - v[1]) - kdy * out[4],
-                -kpz * (out[2] - v[2]) - kdz * out[5] - mg,
-            )
-            out[6:10] = (cx, cy, 0.0, cw)
-        else:
-            n = sqrt(out[6] ** 2 + out[7] ** 2 + out[8] ** 2 + out[9] ** 2)
-            out[6] /= n
-            out[7] /= n
-            out[8] /= n
-            out[9] /= n
-        return out
-
-    return step
+        namespace.update(zip(("dx", "dy", "dz"), dist))
+    source = _stepper_source(ideal, bool(feedforward), const_dist, drag_free, clamp=tmin > 0.0 or tmax < math.inf)
+    exec(compile(source, f"<sysid.sim.quadrotor step {ideal=} {feedforward=}>", "exec"), namespace)
+    return namespace["step"]

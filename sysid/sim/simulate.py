@@ -172,6 +172,11 @@ class _Setpoints:
             self.next += 1
         return v
 
+    def next_change(self, i: int):
+        """The first step after ``i`` whose setpoint :meth:`in_force` may change (inf: none)."""
+        step = self.steps[self.next]
+        return step if step > i else math.inf
+
     def frame(self, k: int, s, ref_s, dt: float, i: int, v):
         self.applied[k] = ref_s[:3]
         return v
@@ -202,6 +207,8 @@ class _GovernorInLoop:
         self.applied, self.requested = np.empty((frames.n, 3)), np.empty((frames.n, 3))
         self.queue = []  # with latency: (first step, v) not yet in force
         self.pending = None  # without: v in force from the next step
+        # a step program's requests at every frame, looked up at once (the same rows as one by one)
+        self.p_des = program.at(np.asarray(frames.sample_s)) if isinstance(program, ReferenceProgram) else None
 
     def initial_reference(self, x0):
         return (np.zeros(3) if x0 is None else np.asarray(x0, dtype=float).reshape(-1)[:3]), None, None
@@ -216,26 +223,33 @@ class _GovernorInLoop:
             v = self.queue.pop(0)[1]
         return v
 
+    def next_change(self, i: int):
+        """The first step after ``i`` whose reference :meth:`in_force` may change (inf: none)."""
+        if self.pending is not None:
+            return i + 1
+        return self.queue[0][0] if self.queue else math.inf
+
     def frame(self, k: int, s, ref_s, dt: float, i: int, v_active):
         """Measure frame ``k`` (truth ``s``), call the governor; the reference in force after it."""
         t = self.frames.sample_s[k]
         p_meas, q_meas = self.measure_frame(k, s[:3], s[6:])
         self.seen_p[k], self.seen_q[k] = p_meas, q_meas
-        p_des = self.program.at(t)
+        p_des = self.program.at(t) if self.p_des is None else self.p_des[k]
         self.requested[k] = p_des
         v = np.asarray(self.governor(t, p_meas, q_meas, p_des.copy()), dtype=float)
-        if v.shape != (3,) or not np.all(np.isfinite(v)):
+        values = tuple(v.tolist()) if v.shape == (3,) else ()
+        if len(values) != 3 or not all(map(math.isfinite, values)):
             raise ValueError(f"governor returned {v!r} at t = {t:.4f} s; expected 3 finite numbers")
         self.applied[k] = v
         if self.latency > 0:
             first = int(math.ceil((t + self.latency) / self.frames.h - 1e-6))
             if first <= i:
-                return tuple(v.tolist())
-            self.queue.append((first, tuple(v.tolist())))
+                return values
+            self.queue.append((first, values))
         elif dt <= 0:
-            return tuple(v.tolist())
+            return values
         else:
-            self.pending = tuple(v.tolist())
+            self.pending = values
         return v_active
 
     def measured(self, truth: np.ndarray, mocap: MocapParams, draws):
@@ -248,9 +262,10 @@ class _GovernorInLoop:
 def _integrate(state: list, step, frames: _Frames, loop, ideal: bool) -> np.ndarray:
     """Fixed-step RK4 over the grid, the reference of each step held; the truth (n, 10)
     ``[p, p_dot, q]`` of every frame at its sampling instant (``ideal``: the attitude is algebraic,
-    refreshed at the frame)."""
+    refreshed at the frame).  Between two frames, and two changes of the reference the loop
+    announces (``loop.next_change``), the steps run without asking the loop."""
     n, h, grid_of, sample_s = frames.n, frames.h, frames.grid_of, frames.sample_s
-    truth = np.empty((n, 10))
+    truth = []
     v_active = loop.first(state)
     last_ref = v_active
     k, i = 0, 0
@@ -261,15 +276,18 @@ def _integrate(state: list, step, frames: _Frames, loop, ideal: bool) -> np.ndar
             dt = sample_s[k] - t_i
             ref_s = v_active if dt >= 0 else last_ref
             s = step(state, ref_s, t_i, dt) if (dt != 0 or ideal) else state
-            truth[k] = s
+            truth.append(s)
             v_active = loop.frame(k, s, ref_s, dt, i, v_active)
             k += 1
         if k == n:
             break
+        stop = max(i + 1, min(grid_of[k], loop.next_change(i)))
         state = step(state, v_active, t_i)
+        for j in range(i + 1, stop):
+            state = step(state, v_active, j * h)
         last_ref = v_active
-        i += 1
-    return truth
+        i = stop
+    return np.array(truth, dtype=float)
 
 
 def _meta(program, plant: QuadrotorParams, mocap: MocapParams, frames: _Frames, *, seed, duration, x0,

@@ -196,3 +196,109 @@ def test_lagged_attitude_trails_the_command_after_a_step():
 
     just_after = (_times(flight) > T_STEP) & (_times(flight) < T_STEP + 0.05)
     assert np.all(tilt(flight.truth_quaternion[just_after]) < tilt(attitude_command(F[just_after])))
+
+
+def _plain_rk4(params: QuadrotorParams, h: float, feedforward: bool):
+    """The plant's RK4 step written plainly (a derivative function called four times), in the float
+    operations and order :func:`sysid.sim.quadrotor.make_stepper` writes out in line."""
+    import math
+
+    m, g, mg, ka = params.mass, params.gravity, params.mass * params.gravity, params.acceleration_feedforward * params.mass
+    kp, kd, dr, tau = params.kp, params.kd, params.drag, params.attitude_tau
+    tmax = math.inf if params.thrust_max is None else params.thrust_max
+    dist = params.disturbance if callable(params.disturbance) else (lambda t: params.disturbance)
+
+    def force(p, pv, v):
+        if feedforward:
+            f = [-kp[j] * (p[j] - v[j]) - kd[j] * (pv[j] - v[3 + j]) + ka * v[6 + j] for j in range(3)]
+        else:
+            f = [-kp[j] * (p[j] - v[j]) - kd[j] * pv[j] for j in range(3)]
+        return f[0], f[1], f[2] - mg
+
+    def command(fx, fy, fz):
+        sxy = math.sqrt(fx * fx + fy * fy)
+        half = 0.5 * math.atan2(sxy, -fz)
+        if sxy > 0.0:
+            k = math.sin(half) / sxy
+            return fy * k, -fx * k, math.cos(half)
+        return (1.0, 0.0, 0.0) if fz > 0.0 else (0.0, 0.0, 1.0)
+
+    def deriv(s, v, t):
+        px, py, pz, vx, vy, vz, qx, qy, qz, qw = s
+        fx, fy, fz = force(s[:3], s[3:6], v)
+        T = min(max(math.sqrt(fx * fx + fy * fy + fz * fz), params.thrust_min), tmax)
+        cx, cy, cw = command(fx, fy, fz)
+        dq = (0.0, 0.0, 0.0, 0.0)
+        if tau == 0.0:
+            qx, qy, qz, qw = cx, cy, 0.0, cw
+        else:
+            e = [qw * cx - qz * cy - qx * cw, qw * cy + qz * cx - qy * cw, -qx * cy + qy * cx - qz * cw,
+                 qw * cw + qx * cx + qy * cy]
+            if e[3] < 0.0:
+                e = [-a for a in e]
+            n = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+            gain = (2.0 * math.atan2(n, e[3]) / n if n > 1e-12 else 2.0) * (1.0 / tau)
+            wx, wy, wz = e[0] * gain, e[1] * gain, e[2] * gain
+            dq = (0.5 * (qw * wx + qy * wz - qz * wy), 0.5 * (qw * wy + qz * wx - qx * wz),
+                  0.5 * (qw * wz + qx * wy - qy * wx), -0.5 * (qx * wx + qy * wy + qz * wz))
+        axis = (2.0 * (qx * qz + qy * qw), 2.0 * (qy * qz - qx * qw), 1.0 - 2.0 * (qx * qx + qy * qy))
+        d = [float(a) for a in dist(t)]
+        a = [(-T * axis[j] - dr[j] * s[3 + j] + d[j]) / m for j in range(3)]
+        a[2] += g
+        if pz >= 0.0 and vz >= 0.0 and a[2] > 0.0:
+            a[2] = 0.0
+        return (vx, vy, vz, *a, *dq)
+
+    def step(s, v, t, dt=h):
+        k1 = deriv(s, v, t)
+        k2 = deriv([s[j] + 0.5 * dt * k1[j] for j in range(10)], v, t + 0.5 * dt)
+        k3 = deriv([s[j] + 0.5 * dt * k2[j] for j in range(10)], v, t + 0.5 * dt)
+        k4 = deriv([s[j] + dt * k3[j] for j in range(10)], v, t + dt)
+        out = [s[j] + dt / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]) for j in range(10)]
+        if out[2] > 0.0:
+            out[2] = 0.0
+            if out[5] > 0.0:
+                out[5] = 0.0
+        if tau == 0.0:
+            cx, cy, cw = command(*force(out[:3], out[3:6], v))
+            out[6:10] = (cx, cy, 0.0, cw)
+        else:
+            n = math.sqrt(out[6] ** 2 + out[7] ** 2 + out[8] ** 2 + out[9] ** 2)
+            out[6:10] = [q / n for q in out[6:10]]
+        return out
+
+    return step
+
+
+@pytest.mark.parametrize("attitude_tau", [0.0, 0.1])
+@pytest.mark.parametrize("feedforward", [False, True])
+def test_stepper_is_the_plain_rk4_to_the_bit(attitude_tau, feedforward):
+    """make_stepper's written-out step equals the plain RK4 bit for bit (signed zeros included) in every
+    case it writes differently: a constant, a -0.0 or a callable disturbance, drag or none, thrust limits
+    or none; on random states, on the ground and at rest, for forward and backward steps."""
+    import math
+
+    from sysid.sim.quadrotor import make_stepper
+
+    rng = np.random.default_rng(7)
+    cases = [dict(), dict(disturbance=(0.1, -0.0, 0.0), drag=(0.1, 0.0, 0.2)), dict(thrust_min=3.0, thrust_max=6.0),
+             dict(disturbance=lambda t: (0.05 * math.sin(t), -0.02, 0.01 * math.cos(2 * t)), drag=(0.0, 0.3, 0.0))]
+    checked = 0
+    for case in cases:
+        plant = QuadrotorParams(attitude_tau=attitude_tau, acceleration_feedforward=0.7 * feedforward, **case)
+        fast, plain = make_stepper(plant, 1 / 1200, feedforward), _plain_rk4(plant, 1 / 1200, feedforward)
+        for trial in range(40):
+            s = (rng.normal(size=10) * rng.choice([1e-3, 1.0, 5.0])).tolist()
+            if trial % 4 == 0:
+                s[2], s[5] = abs(s[2]), abs(s[5])  # on or below the ground, sinking
+            if trial % 5 == 0:
+                s = [0.0, -0.0, 0.0, -0.0, 0.0, -0.0, -0.0, 0.0, -0.0, 1.0]  # at rest, level, signed zeros
+            q = math.sqrt(sum(a * a for a in s[6:]))
+            s[6:] = [a / q for a in s[6:]]
+            v = tuple((rng.normal(size=9 if feedforward else 3) * (trial % 3 != 0)).tolist())
+            t, dt = float(rng.uniform(0.0, 10.0)), (1 / 1200, -1 / 2400, 3e-4)[trial % 3]
+            for _ in range(3):
+                a, b = fast(s, v, t, dt), plain(s, v, t, dt)
+                assert np.array(a).tobytes() == np.array(b).tobytes(), (case, s, v, dt, a, b)
+                s, t, checked = a, t + dt, checked + 1
+    assert checked == len(cases) * 40 * 3
