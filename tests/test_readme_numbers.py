@@ -1,4 +1,5 @@
-"""The README's demo figures are what the demo computes (held-out fit, identity baseline, order auto)."""
+"""The README's demo figures are what the demo computes (held-out fit, identity baseline, order auto),
+and its lab-path figures are the last run of benchmarks/cf_lab_path.py."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ README = (ROOT / "README.md").read_text(encoding="utf-8")
 
 
 def _triple(pattern: str) -> list[float]:
+    """The numbers a README pattern's groups capture."""
     m = re.search(pattern, " ".join(README.split()))
     assert m, f"README no longer states {pattern!r}"
     return [float(g) for g in m.groups()]
@@ -58,3 +60,18 @@ def test_the_stated_order_auto_figures_are_what_auto_finds(demo, tmp_path):
     assert fit == [round(model["decisions"]["holdout_fit"][a], 1) for a in "xyz"]
     orders = {a: b["order"]["chosen"] for a, b in model["decisions"]["per_axis"].items()}
     assert orders == {"x": 3, "y": 3, "z": 2}
+
+
+def test_the_stated_lab_path_figures_are_the_last_lab_path_run():
+    """The lab path's order, delay, states and prediction errors are those of
+    benchmarks/results/cf_lab_path.json (too long a run for the suite: re-run `benchmarks/cf_lab_path.py`
+    after a change to identification, and this test says when the README and the run disagree)."""
+    run = json.loads((ROOT / "benchmarks" / "results" / "cf_lab_path.json").read_text())["lab_path"]
+    order = _triple(r"identify picks (\d+) / (\d+) / (\d+) states")
+    delay = _triple(r"and a delay of (\d+) / (\d+) / (\d+) samples")
+    states, register = _triple(r"samples: (\d+) states, (\d+) of them the delay's shift register")
+    errors = _triple(r"the position errs by ([\d.]+) / ([\d.]+) / ([\d.]+) mm at 0.01 / 0.1 / 0.5 s")
+    assert order == [run["order"][a] for a in "xyz"]
+    assert delay == [run["delay"][a] for a in "xyz"]
+    assert states == run["n_states"] == sum(order) + register and register == 2 * sum(delay)  # 2 inputs an axis
+    assert errors == [round(1000 * run["prediction_mean_error_m"][h], 1) for h in ("0.01 s", "0.1 s", "0.5 s")]
