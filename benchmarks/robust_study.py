@@ -42,10 +42,12 @@ true position) and its depth, held frames, arrival time at the last request's ad
 Arrival cost: both bundles on the unperturbed plant with the requests held ``--arrival-hold`` s
 (default 60; the Monte Carlo's 15 s is the paper's hold, too short for the robust bundle to arrive).
 
-Smallest sizes (the smoke test's: ``--trials 2 --flights 3 --steps 6 --hold 10``): three flights give a
-set of two leave-one-out models and the nominal; six steps excite each axis (held-out fit 98.8-99.3 %);
-with a 10 s hold both bundles pass the pipe as with 15 s (on each model of the set the same closest
-approach, 0.139-0.154 m; at 6 s the robust bundle is still short of it), but do not arrive.
+Smallest sizes (the smoke test's: ``--trials 2 --flights 3 --steps 6 --hold 10 --trial-hold 3
+--arrival-hold 2``): three flights give a set of two leave-one-out models and the nominal; six steps
+excite each axis (held-out fit 98.8-99.3 %); with a 10 s hold both bundles pass the pipe as with 15 s
+(on each model of the set the same closest approach, 0.139-0.154 m; at 6 s the robust bundle is still
+short of it), but do not arrive.  ``--trial-hold`` holds the requests of the Monte Carlo flights alone
+(default ``--hold``): the smoke run's two trials check the report's bookkeeping, not the pipe.
 
 Set flights: each bundle flown on each model of the set (the model as the plant:
 :class:`sysid.closedloop.model_plant.LinearPlant`, 1 mm mocap noise, KF) and on a higher-order
@@ -343,7 +345,8 @@ def summarise(trials: list) -> dict:
 
 def run(n_trials: int, seed: int = 0, n_flights: int = 5, delta: float = 0.01, zeta: float = 0.3,
         other: bool = True, quiet: bool = False, circulation: float = 1.0, program: str = "paper-2",
-        jobs: int = 1, arrival_hold: float = 60.0, n_steps: int = 12, hold: float = 15.0) -> dict:
+        jobs: int = 1, arrival_hold: float = 60.0, n_steps: int = 12, hold: float = 15.0,
+        trial_hold: float | None = None) -> dict:
     from sysid.progress import Progress
 
     t_start = time.perf_counter()
@@ -375,12 +378,13 @@ def run(n_trials: int, seed: int = 0, n_flights: int = 5, delta: float = 0.01, z
     t_sets = time.perf_counter() - t0
     arrival = arrival_cost(b_n, b_r, arrival_hold, seed, circulation) if arrival_hold > 0 else None
     rng = np.random.default_rng(seed)
+    trial_hold = hold if trial_hold is None else trial_hold
     w = np.asarray(info["w_m"])
     jobs_args = []
     for i in range(n_trials):
         lo, hi = BINS[i % len(BINS)]
         size = 0.0 if hi == 0 else float(rng.uniform(lo, hi)) or hi
-        jobs_args.append((i, draw_perturbation(rng, size), b_n, b_r, w, seed, circulation, program, hold))
+        jobs_args.append((i, draw_perturbation(rng, size), b_n, b_r, w, seed, circulation, program, trial_hold))
     trials = []
     t0 = time.perf_counter()
     with Progress(total=n_trials, label="robust study", unit="flights", quiet=quiet) as bar:
@@ -400,7 +404,7 @@ def run(n_trials: int, seed: int = 0, n_flights: int = 5, delta: float = 0.01, z
     return {
         "study": "robust (issue 24 item 4)", "seed": seed, "trials": n_trials, "bins": [_bin_name(*b) for b in BINS],
         "ranges": RANGES, "scenario": f"{program} requests on the nonlinear simulator, KF + governor at 120 Hz",
-        "program": program, "hold_s": hold, "circulation": circulation,
+        "program": program, "hold_s": hold, "trial_hold_s": trial_hold, "circulation": circulation,
         "modelling": {
             "mass": "QuadrotorParams.mass; gravity compensation uses the true mass (calibrated hover thrust)",
             "effectiveness": "gain on the commanded PD force (kp, kd scaled), gravity share restored by the "
@@ -449,6 +453,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=12, help="random steps per identification flight")
     ap.add_argument("--hold", type=float, default=15.0,
                     help="seconds each request is held in the Monte Carlo and set flights (the paper's 15 s)")
+    ap.add_argument("--trial-hold", type=float, default=None,
+                    help="seconds each request is held in the Monte Carlo flights alone (default: --hold)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--delta", type=float, default=0.01, help="ERG static margin [m]")
     ap.add_argument("--zeta", type=float, default=0.3, help="ERG influence distance [m]")
@@ -465,13 +471,13 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(RESULTS))
     ap.add_argument("-q", "--quiet", action="store_true")
     args = ap.parse_args(argv)
-    if args.steps < 3 or not args.hold > 0:
-        print(f"robust_study: --steps {args.steps} --hold {args.hold}: at least 3 steps (one per axis) and a "
-              "positive hold", file=sys.stderr)
+    if args.steps < 3 or not args.hold > 0 or not (args.trial_hold is None or args.trial_hold > 0):
+        print(f"robust_study: --steps {args.steps} --hold {args.hold} --trial-hold {args.trial_hold}: at least 3 "
+              "steps (one per axis) and positive holds", file=sys.stderr)
         return 2
     doc = run(args.trials, args.seed, args.flights, args.delta, args.zeta, other=not args.no_other, quiet=args.quiet,
               circulation=args.circulation, program=args.program, jobs=args.jobs, arrival_hold=args.arrival_hold,
-              n_steps=args.steps, hold=args.hold)
+              n_steps=args.steps, hold=args.hold, trial_hold=args.trial_hold)
     print_table(doc)
     print(f"wrote {write_json(args.out, doc)}")
     return 0
