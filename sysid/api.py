@@ -152,8 +152,9 @@ def validate(model, datasets, out=None, **options):
     """A model against datasets it was not fitted on -> :class:`~sysid.validation.validate.ValidationResult`.
 
     ``options``: :class:`sysid.validation.stage.ValidateOptions` (``max_lag``, ``confidence``,
-    ``on_training``).  With ``out`` (and a model and datasets given as paths) the stage writes
-    metrics.json, plots and report.html.
+    ``on_training``, ``uncertainty``, ``disturbance_bound``, ...).  With ``out`` (and a model and
+    datasets given as paths) the stage writes metrics.json (with the acceptance thresholds), plots and
+    report.html; in memory the result is the same validation, the figures and thresholds aside.
     """
     from sysid.data.dataset import Dataset
     from sysid.identification.model import load_model
@@ -172,8 +173,7 @@ def validate(model, datasets, out=None, **options):
         return stage.run(model, items, out, opts)[0]
     m = load_model(model) if _is_path(model) else model
     loaded = [Dataset.load(d) if _is_path(d) else d for d in items]
-    return check(m, loaded, on_training=opts.on_training, max_lag=opts.max_lag, confidence=opts.confidence,
-                 predict_horizons=opts.predict_horizons)
+    return check(m, loaded, **stage.validate_keywords(opts))
 
 
 def compare(models, datasets, out=None, **options):

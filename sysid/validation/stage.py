@@ -85,6 +85,15 @@ class ValidateOptions(Options):
         return new
 
 
+def validate_keywords(options: ValidateOptions) -> dict:
+    """The keywords of :func:`sysid.validation.validate.validate` that ``options`` set (the same for
+    the stage and for ``sysid.validate`` in memory; the acceptance thresholds, figures and viewer
+    files are the stage's own)."""
+    return {name: getattr(options, name) for name in (
+        "on_training", "max_lag", "confidence", "predict_horizons", "uncertainty", "uncertainty_n",
+        "uncertainty_seed", "disturbance_bound")}
+
+
 def run(model, datasets, out, options: ValidateOptions | None = None):
     """Validate ``model`` (a path to model.json or its directory) on ``datasets`` (dataset
     directories; a directory holding several means all of them) and write ``out/``
@@ -114,11 +123,7 @@ def run(model, datasets, out, options: ValidateOptions | None = None):
     model_src = str(model_path / "model.json" if model_path.is_dir() else model_path)
     data = [str(p) for p in dataset_paths(data_in)]
     sets = [Dataset.load(p) for p in data]
-    result = validate(loaded, sets, on_training=options.on_training, max_lag=options.max_lag,
-                      confidence=options.confidence, model_source=model_src, dataset_sources=data,
-                      predict_horizons=options.predict_horizons, uncertainty=options.uncertainty,
-                      uncertainty_n=options.uncertainty_n, uncertainty_seed=options.uncertainty_seed,
-                      disturbance_bound=options.disturbance_bound)
+    result = validate(loaded, sets, model_source=model_src, dataset_sources=data, **validate_keywords(options))
     metrics = result.metrics()
     metrics["inputs"] = {"model": model_src, "datasets": data}
     metrics.setdefault("model", {}).update(path=model_src, sha256=file_sha256(model_src))  # what these figures grade

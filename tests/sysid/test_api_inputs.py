@@ -35,7 +35,7 @@ def ctx():
     ds = [sysid.ingest(DATA / "flight-01.mcap"), sysid.ingest(DATA / "flight-04.mcap")]
     model = sysid.identify(ds, order=6)
     certs = sysid.certify(model, FENCE)
-    result = sysid.validate(model, ds)
+    result = sysid.validate(model, ds, disturbance_bound=False, uncertainty="none")  # no test here reads them
     rng = np.random.default_rng(0)
     u = rng.standard_normal((600, 3))
     return {"ds": ds, "model": model, "certs": certs, "result": result, "u": u, "y": np.cumsum(u, 0) * 0.01}
@@ -283,3 +283,14 @@ def _dataset_dirs(ctx, tmp_path):
     out = tmp_path / "ds"
     sysid.ingest([DATA / "flight-01.mcap", DATA / "flight-04.mcap"], out=out)
     return sorted(p for p in out.iterdir() if p.is_dir())
+
+
+def test_validate_in_memory_takes_the_stage_options(ctx):
+    """sysid.validate(model, datasets, **options) without ``out`` honours every validation option of
+    the stage, not only the residual tests' (it dropped ``disturbance_bound`` and ``uncertainty``)."""
+    metrics = ctx["result"].metrics()  # the fixture asks for neither
+    assert "disturbance" not in metrics["error_bound"] and "uncertainty" not in metrics
+    assert all("w" not in metrics["error_bound"][a] for a in "xyz")
+    full = sysid.validate(ctx["model"], ctx["ds"], predict_horizons=[5]).metrics()
+    assert {"disturbance", "x"} <= set(full["error_bound"]) and "w" in full["error_bound"]["x"]
+    assert full["uncertainty"]["method"] == "leave-one-flight-out" and set(full["prediction"]) == {"5"}
