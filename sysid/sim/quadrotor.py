@@ -31,6 +31,7 @@ which also linearises the attitude lag).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
@@ -405,6 +406,13 @@ _IDEAL = """\
 """The ideal attitude ``q = q_C``: the body thrust axis of the command."""
 
 
+@functools.lru_cache(maxsize=None)
+def _stepper_code(ideal: bool, ff: bool, const_dist: bool, drag_free: tuple, clamp: bool):
+    """The compiled :func:`_stepper_source` of a case (compiling costs as much as 500 steps)."""
+    source = _stepper_source(ideal, ff, const_dist, drag_free, clamp)
+    return compile(source, f"<sysid.sim.quadrotor step ideal={ideal} feedforward={ff}>", "exec")
+
+
 def _stepper_source(ideal: bool, ff: bool, const_dist: bool, drag_free: tuple, clamp: bool) -> str:
     """Source of the RK4 step with its four derivative evaluations written out (see :func:`make_stepper`)."""
     S = [f"s{j}" for j in range(10)]
@@ -504,6 +512,5 @@ def make_stepper(params: QuadrotorParams, h: float, feedforward: bool = False):
     }
     if const_dist:
         namespace.update(zip(("dx", "dy", "dz"), dist))
-    source = _stepper_source(ideal, bool(feedforward), const_dist, drag_free, clamp=tmin > 0.0 or tmax < math.inf)
-    exec(compile(source, f"<sysid.sim.quadrotor step {ideal=} {feedforward=}>", "exec"), namespace)
+    exec(_stepper_code(ideal, bool(feedforward), const_dist, drag_free, tmin > 0.0 or tmax < math.inf), namespace)
     return namespace["step"]
