@@ -479,6 +479,9 @@ class _Scanner:
                 self._bar.__exit__(None, None, None)
 
     def _records(self, size: int) -> Scan:
+        """Every record of the file in order (the scanner's state machine): chunks with their message
+        indexes, loose messages, schemas, channels and metadata; damage in a complete file is skipped
+        to the next chunk the summary names and reported, a cut file is read up to the cut."""
         path = self.path
         loose = bytearray()
         with open(path, "rb") as fh:
@@ -491,25 +494,6 @@ class _Scanner:
             at = fh.tell()
             pending = None  # a complete chunk (at, body, end), processed once its MessageIndex records are read
             index: list = []
-
-            def flush() -> None:
-                nonlocal pending
-                if pending is None:
-                    return
-                c_at, c_body, c_end = pending
-                pending = None
-                self._read = c_end / size
-                why = self._chunk(c_body, True, index)
-                if why != "ok":
-                    self.scan.losses.append(_chunk_loss(c_at, c_body, index, why))
-                index.clear()
-                self._report(c_end, size)
-
-            def take(head: bytes, body: bytes) -> None:
-                nonlocal crc
-                if crc is not None:
-                    crc = zlib.crc32(body, zlib.crc32(head, crc))
-
             while True:
                 at = fh.tell()
                 head = fh.read(9)
@@ -519,7 +503,7 @@ class _Scanner:
                 if tail.complete and at != tail.data_end and (at + 9 + ln > tail.data_end or op == _OP_FOOTER
                                                               or op == _OP_HEADER and at > 8):
                     # a complete file: a record past the data section is damage, not a cut
-                    flush()
+                    pending = self._flush(pending, index, size)
                     resume = tail.next_chunk(at)
                     self.scan.losses.append(tail.skipped(at, resume))
                     if resume is None:
@@ -532,10 +516,10 @@ class _Scanner:
                     body = fh.read(avail)
                     if len(body) < ln:
                         break
-                    take(head, body)
+                    crc = _crc(crc, head, body)
                     index.append(body)
                     continue
-                flush()
+                pending = self._flush(pending, index, size)
                 if op == _OP_DATA_END and tail.complete:
                     if crc is not None and crc != tail.data_crc and not self.scan.losses:
                         self.scan.losses.append(Loss("the data section", "fails its CRC check (the damage lies outside "
@@ -543,7 +527,7 @@ class _Scanner:
                     break
                 if op == _OP_CHUNK:
                     body = fh.read(avail)
-                    take(head, body)
+                    crc = _crc(crc, head, body)
                     if avail == ln:
                         pending = (at, body, fh.tell())
                         continue
@@ -557,56 +541,83 @@ class _Scanner:
                     body = fh.read(avail)
                     if len(body) < ln:
                         break
-                    take(head, body)
+                    crc = _crc(crc, head, body)
                     loose += head + body
                     if len(loose) > CHUNK_SIZE:
-                        self._read = fh.tell() / size
-                        self._block(bytes(loose))
-                        loose.clear()
-                        self._report(fh.tell(), size)
+                        self._loose(loose, fh.tell(), size)
                     continue
                 if op in (_OP_HEADER, _OP_SCHEMA, _OP_CHANNEL, _OP_METADATA, _OP_FOOTER):
                     body = fh.read(avail)
                     if len(body) < ln:
                         break
-                    take(head, body)
-                    if op == _OP_SCHEMA:
-                        self._schema(body)
-                    elif op == _OP_CHANNEL:
-                        self._channel(body)
-                    elif op == _OP_HEADER:
-                        from mcap.records import Header
-
-                        self.scan.profile = _read_record(self.path, Header, body).profile
-                    elif op == _OP_METADATA:
-                        from mcap.records import Metadata
-
-                        m = _read_record(self.path, Metadata, body)
-                        self.scan.metadata[m.name] = dict(m.metadata)
-                    else:
+                    crc = _crc(crc, head, body)
+                    if op == _OP_FOOTER:
                         footer = fh.read(8) == MAGIC
                         break
+                    self._definition(op, body)
                     continue
                 if at + 9 + ln > size:
                     break
                 if crc is not None:
-                    take(head, fh.read(ln))
+                    crc = _crc(crc, head, fh.read(ln))
                 else:
                     fh.seek(ln, io.SEEK_CUR)
-            flush()
+            self._flush(pending, index, size)
             if loose:
-                self._read = 1.0
-                self._block(bytes(loose))
+                self._loose(loose, size, size, report=False)
             if tail.complete:
                 tail.account(self.scan)
             elif not footer and not self._cut:
                 self._truncated(at, size)
         return self.scan
 
+    def _flush(self, pending, index: list, size: int) -> None:
+        """Decode the complete chunk ``pending`` ``(at, body, end)`` (if any) with the message indexes
+        read after it (``index``, emptied); a damaged one is a loss.  Returns None: nothing pending."""
+        if pending is None:
+            return None
+        c_at, c_body, c_end = pending
+        self._read = c_end / size
+        why = self._chunk(c_body, True, index)
+        if why != "ok":
+            self.scan.losses.append(_chunk_loss(c_at, c_body, index, why))
+        index.clear()
+        self._report(c_end, size)
+        return None
+
+    def _loose(self, loose: bytearray, at: int, size: int, report: bool = True) -> None:
+        """Decode the loose (unchunked) messages gathered so far, read up to byte ``at``, and empty them."""
+        self._read = at / size
+        self._block(bytes(loose))
+        loose.clear()
+        if report:
+            self._report(at, size)
+
+    def _definition(self, op: int, body: bytes) -> None:
+        """A Header, Schema, Channel or Metadata record."""
+        if op == _OP_SCHEMA:
+            self._schema(body)
+        elif op == _OP_CHANNEL:
+            self._channel(body)
+        elif op == _OP_HEADER:
+            from mcap.records import Header
+
+            self.scan.profile = _read_record(self.path, Header, body).profile
+        else:
+            from mcap.records import Metadata
+
+            m = _read_record(self.path, Metadata, body)
+            self.scan.metadata[m.name] = dict(m.metadata)
+
     def _truncated(self, at: int, size: int) -> None:
         self._cut = True
         self.scan.truncated_at = at
         self.scan.size = size
+
+
+def _crc(crc: int | None, head: bytes, body: bytes) -> int | None:
+    """The data section's running CRC-32 ``crc`` over one more record; None stays None (no CRC to check)."""
+    return None if crc is None else zlib.crc32(body, zlib.crc32(head, crc))
 
 
 def _chunk_loss(at: int, body: bytes, index: list, why: str) -> Loss:
