@@ -325,13 +325,14 @@ class StateSpaceModel:
         du, dy = u - self.u0, y - self.y0
         K = np.zeros((n, self.n_outputs)) if self.K is None else self.K
         A, B, C, D = d.A, d.B, d.C, d.D
-        Ak = A - K @ C
-        drive = du @ (B - K @ D).T + dy @ K.T
-        X = np.empty((u.shape[0], n))
-        x = x0.copy()
-        for t in range(u.shape[0]):
-            X[t] = x
-            x = x @ Ak.T + drive[t]
+        # the predictor x[t+1] = (A - K C) x[t] + (B - K D) du[t] + K dy[t], run by the modal filters of
+        # bdx0.simulate_segment (a state loop only for an ill-conditioned eigenbasis)
+        from sysid.identification.bdx0 import simulate_segment
+
+        Ak, Bk, w = A - K @ C, np.hstack([B - K @ D, K]), np.hstack([du, dy])
+        if k == 1:
+            return simulate_segment(Ak, Bk, C, np.hstack([D, np.zeros((C.shape[0], dy.shape[1]))]), self.y0, w, x0)
+        X = simulate_segment(Ak, Bk, np.eye(n), np.zeros((n, w.shape[1])), np.zeros(n), w, x0)
         Bu = du @ B.T
         for _ in range(k - 1):
             Z = np.empty_like(X)
