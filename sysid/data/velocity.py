@@ -30,9 +30,9 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter, lfiltic
+from scipy.signal import lfilter
 
-from erg.estimator import constant_velocity_model, per_axis, predict, update
+from erg.estimator import constant_velocity_model, per_axis, update
 
 METHODS = ("smoother", "filter")
 _RTOL = 1e-12  # covariance counts as converged within this relative distance
@@ -55,34 +55,49 @@ class StateEstimate:
 
 
 class _Model:
-    """Matrices of the axes (three, or one: :meth:`axis`) and the steady state of their Riccati recursion."""
+    """Matrices of the axes (three, or one: :meth:`axis`) and the steady state of their Riccati recursion.
+
+    The covariance recursion runs on Python floats, axis by axis (a covariance is ``(P00, P01, P11)``
+    per axis: :func:`_predicted`, :func:`_updated`, :func:`_smoother_gain`): its steps are 2 x 2, where
+    numpy's per-call overhead is most of the cost.  The steady matrices the bulk recursions use
+    (``Pf``, ``Pp``, ``K``, ``C``, ``A``, ``D``) are arrays (d, ...).
+    """
 
     def __init__(self, dt, R, Q):
         self.F, self.Qd = constant_velocity_model(dt, Q)
         self.R = per_axis(R, "R")
-        self._steady_state(np.tile(np.diag([1.0, 1.0]), (3, 1, 1)))
+        self.f = float(self.F[0, 1])
+        self.q = [(float(Qa[0, 0]), float(Qa[0, 1]), float(Qa[1, 1])) for Qa in self.Qd]
+        self.r = [float(r) for r in self.R]
+        self._steady_state()
 
     def axis(self, a: int) -> "_Model":
         """The model of axis ``a`` alone (arrays of one axis; its own recovery cache)."""
         one = object.__new__(_Model)
-        one.F, one.Qd, one.R = self.F, self.Qd[a : a + 1], self.R[a : a + 1]
+        one.F, one.Qd, one.R, one.f = self.F, self.Qd[a : a + 1], self.R[a : a + 1], self.f
+        for name in ("q", "r", "_pf", "_pp", "_tol"):
+            setattr(one, name, getattr(self, name)[a : a + 1])
         for name in ("Pf", "Pp", "K", "C", "A", "D"):
             setattr(one, name, getattr(self, name)[a : a + 1])
         one._empty_caches()
         return one
 
-    def _steady_state(self, P) -> None:
+    def _steady_state(self) -> None:
+        P = np.tile(np.diag([1.0, 1.0]), (self.R.size, 1, 1))
         for _ in range(10_000):
             Pp = self.F @ P @ self.F.T + self.Qd
-            _, P_new = update(np.zeros((3, 2)), Pp, np.zeros(3), self.R)
-            done = np.allclose(P_new, P, rtol=1e-14, atol=0)
+            _, P_new = update(np.zeros((self.R.size, 2)), Pp, np.zeros(self.R.size), self.R)
+            done = bool((np.abs(P_new - P) <= 1e-14 * np.abs(P)).all())  # np.allclose(rtol=1e-14, atol=0)
             P = P_new
             if done:
                 break
         self.Pf = P
         self.Pp = self.F @ P @ self.F.T + self.Qd
-        self.K = self.Pp[:, :, 0] / (self.Pp[:, 0, 0] + self.R)[:, None]  # (3, 2)
-        self.C = self.Pf @ self.F.T @ np.linalg.inv(self.Pp)  # (3, 2, 2) smoother gain
+        self._pf = [(float(Pa[0, 0]), float(Pa[0, 1]), float(Pa[1, 1])) for Pa in self.Pf]
+        self._pp = [(float(Pa[0, 0]), float(Pa[0, 1]), float(Pa[1, 1])) for Pa in self.Pp]
+        self._tol = [tuple(_RTOL * abs(x) for x in Pa) for Pa in self._pf]  # of :meth:`steady`
+        self.K = self.Pp[:, :, 0] / (self.Pp[:, 0, 0] + self.R)[:, None]  # (d, 2)
+        self.C = self.Pf @ self.F.T @ np.linalg.inv(self.Pp)  # (d, 2, 2) smoother gain
         H = np.array([[1.0, 0.0]])
         self.A = (np.eye(2) - self.K[:, :, None] * H) @ self.F  # x_k = A x_{k-1} + K y_k
         self.D = np.eye(2) - self.C @ self.F  # xs_k = C xs_{k+1} + D xf_k
@@ -91,47 +106,57 @@ class _Model:
     def _empty_caches(self) -> None:
         """The model's caches, empty: recovery gains per gap length, and the off-steady steps."""
         self._recovery: dict[int, tuple | None] = {}
-        self._off_steady = _Step(self.Pf, None, None, True)  # root: the steady state itself
+        self._off_steady = _Step(self._pp, None, None, True)  # root: the steady state itself
         self._starts: dict[bytes, _Step] = {}  # roots: the initial covariances
         self._kept = 0  # steps this model's cache holds (at most _STEPS_MAX)
 
-    def smoother_gain(self, Pf) -> np.ndarray:
-        """RTS gain (3, 2, 2) after a filtered covariance ``Pf`` (3, 2, 2)."""
-        return Pf @ self.F.T @ np.linalg.inv(self.F @ Pf @ self.F.T + self.Qd)
+    def _predicted(self, P: list) -> list:
+        return [_predicted(Pa, self.f, q) for Pa, q in zip(P, self.q)]
+
+    def _gains(self, P: list, Pp: list) -> list:
+        """RTS gains (per axis, (C00, C01, C10, C11)) after the filtered covariances ``P``, whose predictions are ``Pp``."""
+        return [_smoother_gain(Pa, Ppa, self.f) for Pa, Ppa in zip(P, Pp)]
 
     def recovery(self, m: int):
         """Gains after ``m`` wholly missing frames entered from the steady state.
 
-        Returns ``(K_seq, C_seq)``: filter gains (T, d, 2) (zero while missing) and
-        smoother gains (T, d, 2, 2) of the T steps until the covariance is steady
-        again (the last step is steady), or None if it does not settle.
+        Returns ``(K_seq, C_seq)``: filter gains (zero while missing) and smoother gains
+        of the T steps until the covariance is steady again (the last step is steady), each
+        step's per axis (``(K0, K1)``, ``(C00, C01, C10, C11)``), or None if it does not settle.
         """
         if m not in self._recovery:
-            P, K_seq, C_seq = self.Pf, [], []
+            Pp, K_seq, C_seq = self._pp, [], []
+            missing = [(0.0, 0.0)] * len(self.r)
             for j in range(m + 10_000):
-                P = self.F @ P @ self.F.T + self.Qd
-                K = np.zeros((self.R.size, 2))
                 if j >= m:
-                    K = P[:, :, 0] / (P[:, 0, 0] + self.R)[:, None]
-                    _, P = update(np.zeros((self.R.size, 2)), P, np.zeros(self.R.size), self.R)
+                    K, P = zip(*[_updated(Ppa, r) for Ppa, r in zip(Pp, self.r)])
+                else:
+                    K, P = missing, Pp
+                Pp = self._predicted(P)
                 K_seq.append(K)
-                C_seq.append(self.smoother_gain(P))
+                C_seq.append(self._gains(P, Pp))
                 if j >= m and self.steady(P):
                     break
             else:
                 K_seq = None
-            self._recovery[m] = None if K_seq is None else (np.array(K_seq), np.array(C_seq))
+            self._recovery[m] = None if K_seq is None else (K_seq, C_seq)
         return self._recovery[m]
 
-    def steady(self, P) -> bool:
-        return bool((np.abs(P - self.Pf) <= _RTOL * np.abs(self.Pf)).all())
+    def steady(self, P: list) -> bool:
+        """Whether the covariances ``P`` (per axis) are the steady state's, within ``_RTOL`` relative."""
+        for (a, b, c), (ta, tb, tc), (sa, sb, sc) in zip(P, self._tol, self._pf):
+            if not (abs(a - sa) <= ta and abs(b - sb) <= tb and abs(c - sc) <= tc):  # NaN: not steady
+                return False
+        return True
 
-    def start(self, P0) -> "_Step":
-        """The root of the cached steps from the initial covariance ``P0`` (d, 2, 2) (not steady)."""
+    def start(self, P0: np.ndarray) -> "_Step":
+        """The root of the cached steps from the initial covariance ``P0`` (d, 2, 2), with its smoother gain."""
         key = P0.tobytes()
         root = self._starts.get(key)
         if root is None:
-            root = _Step(P0, None, None, False)
+            P = [(float(Pa[0, 0]), float(Pa[0, 1]), float(Pa[1, 1])) for Pa in P0]
+            Pp = self._predicted(P)
+            root = _Step(Pp, None, self._gains(P, Pp), self.steady(P))
             if self._kept < _STEPS_MAX:
                 self._starts[key] = root
                 self._kept += 1
@@ -139,40 +164,67 @@ class _Model:
 
     def off_steady_step(self, before: "_Step", seen: np.ndarray) -> "_Step":
         """The step after ``before`` with the axes ``seen`` (d,) measured, from the cache of the paths
-        off the steady state (computed by :func:`erg.estimator.predict` / ``update`` the first time)."""
+        off the steady state (computed the first time)."""
         key = seen.tobytes()
         step = before.next.get(key)
         if step is None:
-            d = self.R.size
-            _, P = predict(np.zeros((d, 2)), before.P, self.F, self.Qd)
-            gain = None
-            if seen.any():  # update's gain, as it computes it
-                gain = np.where(seen[:, None], P[:, :, 0] / (P[:, 0, 0] + self.R)[:, None], 0.0)
-            _, P = update(np.zeros((d, 2)), P, np.where(seen, 0.0, np.nan), self.R)
+            flags = seen.tolist()
+            P, gain = [], []
+            for Ppa, r, s in zip(before.Pp, self.r, flags):
+                K, Pa = _updated(Ppa, r) if s else ((0.0, 0.0), Ppa)
+                P.append(Pa)
+                gain.append(K)
             steady = self.steady(P)
-            step = _Step(P, gain, None if steady else self.smoother_gain(P), steady)
+            Pp = None if steady else self._predicted(P)
+            step = _Step(Pp, gain if any(flags) else None, None if steady else self._gains(P, Pp), steady)
             if self._kept < _STEPS_MAX:
                 before.next[key] = step
                 self._kept += 1
         return step
 
 
+def _predicted(P: tuple, f: float, q: tuple) -> tuple:
+    """One axis' time update ``F P F' + Qd`` of ``P`` = (P00, P01, P11), ``F = [[1, f], [0, 1]]``."""
+    a, b, c = P
+    t = b + f * c
+    return a + f * b + t * f + q[0], t + q[1], c + q[2]
+
+
+def _updated(P: tuple, r: float) -> tuple[tuple, tuple]:
+    """One axis' measurement update of ``P`` (position measured, variance ``r``): the gain (K0, K1) and
+    the covariance, symmetrised as :func:`erg.estimator.update` computes it."""
+    a, b, c = P
+    s = a + r
+    k0, k1 = a / s, b / s
+    return (k0, k1), (a - k0 * a, 0.5 * ((b - k0 * b) + (b - k1 * a)), c - k1 * b)
+
+
+def _smoother_gain(P: tuple, Pp: tuple, f: float) -> tuple:
+    """One axis' RTS gain ``P F' Pp^-1`` (C00, C01, C10, C11) after the filtered ``P``, predicted ``Pp``."""
+    a, b, c = P
+    A, B, C = Pp
+    det = A * C - B * B
+    u0, u1 = a + b * f, b + c * f  # P F', first column (the second is (b, c))
+    return (u0 * C - b * B) / det, (b * A - u0 * B) / det, (u1 * C - c * B) / det, (c * A - u1 * B) / det
+
+
 class _Step:
-    """One step of the covariance recursion off the steady state: the covariance ``P`` (d, 2, 2) after it,
-    the filter gain (d, 2) it applies (zero on unmeasured axes; None if no axis is measured), the smoother
-    gain (d, 2, 2) (None once steady again), and the steps after it by which axes they measure."""
+    """One step of the covariance recursion off the steady state: the predictions ``Pp`` of the covariances
+    after it (the next step's, per axis (P00, P01, P11); None once steady again), the filter gain it
+    applies (per axis (K0, K1), zero on unmeasured axes; None if no axis is measured), the smoother gain
+    (per axis (C00, C01, C10, C11); None once steady again), and the steps after it by which axes they measure."""
 
-    __slots__ = ("P", "gain", "C", "steady", "next")
+    __slots__ = ("Pp", "gain", "C", "steady", "next")
 
-    def __init__(self, P, gain, C, steady):
-        self.P, self.gain, self.C, self.steady, self.next = P, gain, C, steady, {}
+    def __init__(self, Pp, gain, C, steady):
+        self.Pp, self.gain, self.C, self.steady, self.next = Pp, gain, C, steady, {}
 
 
 _STEPS_MAX = 1 << 12
-"""Most off-steady steps one axis model caches (about 800 bytes each, 3.3 MB); later ones are computed, not
-kept.  The budget is the model's own, so it is freed with the model: a count shared by every model of the
+"""Most off-steady steps one axis model caches (about 950 bytes each with the recovery gains, 3.9 MB); later
+ones are computed, not kept.  The budget is the model's own, so it is freed with the model: a count shared by every model of the
 process once filled up for good in a long-lived process and cached nothing after (caching affects the
-time only, never the values).  With :func:`_cached_axes`'s 4 grids of 3 axes, at most 39 MB."""
+time only, never the values).  With :func:`_cached_axes`'s 4 grids of 3 axes, at most 47 MB."""
 
 
 @functools.lru_cache(maxsize=4)
@@ -226,7 +278,7 @@ def _lti_run(M, B, x0, u, out=None):
         x_prev2 = np.linalg.solve(Ma, x_prev)
         if p == 1:  # one input: lfilter applies the two input gains itself (numerator), u_{-1} = 0
             nums = [[B0[r, 0], B1[r, 0]] for r in range(2)]
-            state = [lfiltic(nums[r], den, [x_prev[r], x_prev2[r]], [0.0]) for r in range(2)]
+            state = [_initial_conditions(den, x_prev[r], x_prev2[r]) for r in range(2)]
             for b in range(0, m, _BLOCK):
                 blk = slice(b, b + _BLOCK)
                 ua = u[blk, a, 0]
@@ -235,7 +287,7 @@ def _lti_run(M, B, x0, u, out=None):
                 for r in range(2):
                     out[blk, a, r], state[r] = lfilter(nums[r], den, ua, zi=state[r])
             continue
-        state = [lfiltic([1.0], den, [x_prev[r], x_prev2[r]]) for r in range(2)]
+        state = [_initial_conditions(den, x_prev[r], x_prev2[r]) for r in range(2)]
         u_last = np.zeros(p)  # u_{-1}
         for b in range(0, m, _BLOCK):
             blk = slice(b, b + _BLOCK)
@@ -248,6 +300,12 @@ def _lti_run(M, B, x0, u, out=None):
                     drive += B0[r, j] * ua[j] + B1[r, j] * lagged[j]
                 out[blk, a, r], state[r] = lfilter([1.0], den, drive, zi=state[r])
     return out
+
+
+def _initial_conditions(den, y1: float, y2: float) -> np.ndarray:
+    """``lfilter``'s state (2,) for the outputs ``y1``, ``y2`` before the first sample and no input before it
+    (:func:`scipy.signal.lfiltic`'s, to the bit, without its generality)."""
+    return np.array([-(den[1] * y1 + den[2] * y2), -(den[2] * y1)])
 
 
 def _initial_state(y: np.ndarray, R: np.ndarray, v0_std: float) -> tuple[np.ndarray, np.ndarray]:
@@ -291,15 +349,16 @@ def _forward(y, model: _Model, v0_std):
     def n_unmeasured(a, b):  # samples not fully measured in a:b
         return int(np.searchsorted(unmeasured, b) - np.searchsorted(unmeasured, a))
 
-    xf = np.empty((2, y.shape[1], n)).transpose(2, 1, 0)  # (n, d, 2), each component contiguous in time
+    d, f = y.shape[1], model.f
+    xf = np.empty((2, d, n)).transpose(2, 1, 0)  # (n, d, 2), each component contiguous in time
     steady = np.zeros(n, dtype=bool)
     gains: dict[int, np.ndarray] = {}
-    x, P = _initial_state(y, model.R, v0_std)
+    x, P0 = _initial_state(y, model.R, v0_std)
     xf[0] = x
-    gains[0] = model.smoother_gain(P)
-    is_steady = model.steady(P)
+    path = model.start(P0)  # the exact recursion's cached step
+    gains[0] = path.C
+    is_steady = path.steady
     steady[0] = is_steady
-    path = model._off_steady if is_steady else model.start(P)  # the exact recursion's cached step
     k = 1
     while k < n:
         if is_steady and measured[k]:
@@ -315,12 +374,11 @@ def _forward(y, model: _Model, v0_std):
                 K_seq, C_seq = rec
                 T = len(K_seq)
                 if n_unmeasured(k + m, k + T) == 0:
-                    x = xf[k - 1]
+                    for a in range(d):
+                        xf[k : k + T, a, 0], xf[k : k + T, a, 1] = _recovered(
+                            float(xf[k - 1, a, 0]), float(xf[k - 1, a, 1]), y[k : k + T, a].tolist(), m,
+                            [K[a] for K in K_seq], f)
                     for j in range(T):
-                        x = x @ model.F.T
-                        if j >= m:
-                            x = x + K_seq[j] * (y[k + j] - x[:, 0])[:, None]
-                        xf[k + j] = x
                         gains[k + j] = C_seq[j]
                     steady[k + T - 1] = True
                     del gains[k + T - 1]
@@ -332,10 +390,14 @@ def _forward(y, model: _Model, v0_std):
             path = model._off_steady
         seen = finite[k]
         path = model.off_steady_step(path, seen)
-        x = xf[k - 1] @ model.F.T  # predict
-        if path.gain is not None:  # update, as erg.estimator.update computes it
-            x = x + path.gain * np.where(seen, y[k] - x[:, 0], 0.0)[:, None]
-        xf[k] = x
+        for a in range(d):
+            p, v = float(xf[k - 1, a, 0]), float(xf[k - 1, a, 1])
+            p = p + v * f  # predict
+            if path.gain is not None and seen[a]:  # update, as erg.estimator.update computes it
+                k0, k1 = path.gain[a]
+                e = float(y[k, a]) - p
+                p, v = p + k0 * e, v + k1 * e
+            xf[k, a, 0], xf[k, a, 1] = p, v
         is_steady = path.steady
         steady[k] = is_steady
         if not is_steady:
@@ -375,8 +437,9 @@ def _smoothed(y: np.ndarray, model: _Model, v0_std: float) -> np.ndarray:
     """Smoothed states (n, d, 2) of ``y`` (n, d), written over the filtered ones (the
     backward pass reads each filtered state just before it replaces it)."""
     xs, steady, gains = _forward(y, model, v0_std)
-    n = y.shape[0]
+    n, d = y.shape
     off_steady = np.flatnonzero(~steady)  # few; a steady k's stretch starts after the last of them before k
+    run_starts = np.flatnonzero(np.diff(off_steady, prepend=-2) != 1)  # where each run of them starts in it
     k = n - 2
     while k >= 0:
         if steady[k]:
@@ -386,9 +449,41 @@ def _smoothed(y: np.ndarray, model: _Model, v0_std: float) -> np.ndarray:
             _lti_run(model.C, model.D, xs[k + 1], run, out=run)
             k = i - 1
             continue
-        xs[k] = xs[k] + np.einsum("aij,aj->ai", gains[k], xs[k + 1] - xs[k] @ model.F.T)
-        k -= 1
+        j = int(np.searchsorted(off_steady, k))  # k's place among them, and the start of its run
+        i = int(off_steady[run_starts[np.searchsorted(run_starts, j, side="right") - 1]])
+        C_run = [gains[t] for t in range(i, k + 1)]
+        for a in range(d):
+            xs[i : k + 1, a, 0], xs[i : k + 1, a, 1] = _smoothed_run(
+                xs[i : k + 1, a, 0].tolist(), xs[i : k + 1, a, 1].tolist(), float(xs[k + 1, a, 0]),
+                float(xs[k + 1, a, 1]), [C[a] for C in C_run], model.f)
+        k = i - 1
     return xs
+
+
+def _recovered(p: float, v: float, y: list, m: int, K_seq: list, f: float) -> tuple[list, list]:
+    """One axis' filtered positions and velocities over a recovery (:meth:`_Model.recovery`) from the
+    state ``(p, v)`` before it: ``m`` predictions, then updates by ``y[j]`` with the gains ``K_seq[j]``."""
+    ps, vs = [], []
+    for j, (k0, k1) in enumerate(K_seq):
+        p = p + v * f
+        if j >= m:
+            e = y[j] - p
+            p, v = p + k0 * e, v + k1 * e
+        ps.append(p)
+        vs.append(v)
+    return ps, vs
+
+
+def _smoothed_run(ps: list, vs: list, p_next: float, v_next: float, C_run: list, f: float) -> tuple[list, list]:
+    """One axis' smoothed states over a run of steps off the steady state, backwards from the smoothed
+    state ``(p_next, v_next)`` after it: ``xs_k = xf_k + C_k (xs_{k+1} - F xf_k)`` with the gains ``C_run``."""
+    for t in range(len(ps) - 1, -1, -1):
+        c00, c01, c10, c11 = C_run[t]
+        p, v = ps[t], vs[t]
+        dp, dv = p_next - (p + v * f), v_next - v
+        p_next, v_next = p + (c00 * dp + c01 * dv), v + (c10 * dp + c11 * dv)
+        ps[t], vs[t] = p_next, v_next
+    return ps, vs
 
 
 def estimate_velocity(
