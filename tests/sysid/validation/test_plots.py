@@ -34,6 +34,12 @@ def result():
     return validate(m, flights, disturbance_bound=False)
 
 
+@pytest.fixture(scope="module")
+def figures(result):
+    """The result's figures, built once for the tests that read them (none of them changes a figure)."""
+    return plots.validation_figures(result)
+
+
 def test_tracking_plot_has_reference_measured_model_per_axis(rng):
     segs = [(rng.standard_normal((50, 3)), rng.standard_normal((50, 3)), rng.standard_normal((50, 3))) for _ in range(2)]
     fig = plots.plot_tracking(segs, 0.01, title="Held-out segments", fit_percent=[91.25, 80.0, float("nan")])
@@ -97,8 +103,8 @@ def test_pole_plot_places_poles_and_unit_circle(result):
     assert np.all(poles.get_xdata() < 0)
 
 
-def test_validation_figures_of_a_result(result, tmp_path):
-    figs = plots.validation_figures(result)
+def test_validation_figures_of_a_result(result, figures, tmp_path):
+    figs = figures
     assert set(figs) == {"tracking", "residuals", "cross_correlation", "bode", "singular_values", "steps", "poles",
                          "top_view"}
     steps = figs["steps"]
@@ -134,7 +140,7 @@ def test_no_singular_value_plot_without_singular_values(result):
     assert "singular_values" not in plots.validation_figures(bare)
 
 
-def test_every_figure_says_training_when_evaluated_on_training(result):
+def test_every_figure_says_training_when_evaluated_on_training(figures):
     flights = [appendix_dataset(33, n_segments=2, segment_s=20.0, name="pc"),
                appendix_dataset(34, n_segments=1, segment_s=20.0, name="pd")]
     r = validate(true_model(flights), flights, on_training=True, disturbance_bound=False)
@@ -142,8 +148,7 @@ def test_every_figure_says_training_when_evaluated_on_training(result):
     assert len(figs) >= 5
     for name, fig in figs.items():
         assert "TRAINING" in fig.get_suptitle(), name
-    assert all("TRAINING" not in fig.get_suptitle()
-               for fig in plots.validation_figures(result).values())
+    assert all("TRAINING" not in fig.get_suptitle() for fig in figures.values())
 
 
 def _svg_axes_boxes(svg: str) -> list:
@@ -183,8 +188,31 @@ def test_every_format_is_drawn_from_one_layout(tmp_path):
     assert len(drawn) == len(fig.axes) == 6
     assert np.allclose(drawn, frozen, atol=0.01)
     assert re.search(rb"/MediaBox \[ 0 0 %d %d \]" % (round(w), round(h)), blobs["pdf"])
+
+
+def _small_figure(title: str):
+    """One linear axes with a line, a legend and a title: cheap to draw, laid out by the same engine."""
+    fig, axes = plots._figure(1, 1, figsize=(4.0, 3.0))
+    axes[0, 0].plot(np.arange(20.0), np.sin(np.arange(20.0)), label="sin")
+    axes[0, 0].set_title(title)
+    axes[0, 0].legend()
+    return fig
+
+
+def test_png_is_embedded_the_other_formats_linked_and_equal_figures_give_equal_bytes():
+    every = plots.encoded_figures({"a": _small_figure("t"), "b": _small_figure("t")}, plots.FORMATS)
+    assert set(every.files) == {(s, f) for s in "ab" for f in plots.FORMATS}
+    assert every.embed == "png" and every.images == {s: every.files[s, "png"] for s in "ab"}
+    assert every.links == {s: [f"{s}.svg", f"{s}.pdf"] for s in "ab"}
+    assert every.listing(plots.FORMATS) == {"formats": ["png", "svg", "pdf"],
+                                           "files": ["a.png", "a.svg", "a.pdf", "b.png", "b.svg", "b.pdf"]}
     # equal figures give equal bytes in every format (no date, a fixed SVG salt)
-    assert plots.encode_figure(_residual_figure(), plots.FORMATS) == blobs
+    assert all(every.files["a", f] == every.files["b", f] for f in plots.FORMATS)
+    # without png the SVG is embedded and the rest linked; the vector files are the same as with png
+    vector = plots.encoded_figures({"a": _small_figure("t")}, ("svg", "pdf"))
+    assert vector.embed == "svg" and vector.images == {"a": vector.files["a", "svg"]}
+    assert vector.links == {"a": ["a.pdf"]}
+    assert vector.files == {k: every.files[k] for k in (("a", "svg"), ("a", "pdf"))}
 
 
 def test_unknown_format_is_refused():

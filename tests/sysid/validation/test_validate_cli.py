@@ -35,6 +35,15 @@ def test_validate_writes_metrics_plots_and_report(files, tmp_path, capsys):
     assert all(v >= 98.0 for v in d["fit_percent"].values())
     assert all(d["baselines"]["identity"][a] < d["fit_percent"][a] for a in "xyz")
     assert "held-out" in capsys.readouterr().out
+    # the default format is png alone: every plot a PNG file, embedded in the report, no other format
+    assert d["plots"]["formats"] == ["png"]
+    stems = {f.rsplit(".", 1)[0] for f in d["plots"]["files"]}
+    assert {"tracking", "residuals", "cross_correlation", "bode", "steps", "poles"} <= stems
+    assert sorted(d["plots"]["files"]) == sorted(f"{s}.png" for s in stems)
+    assert all((out / f"{s}.png").read_bytes().startswith(b"\x89PNG\r\n\x1a\n") for s in stems)
+    assert not list(out.glob("*.svg")) and not list(out.glob("*.pdf"))
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == len(stems) and 'class="formats"' not in page
 
 
 def test_format_none_writes_the_metrics_and_the_report_without_plots(files, tmp_path, capsys):
@@ -124,25 +133,28 @@ def test_directory_of_datasets_and_an_unseen_flight(files, tmp_path, capsys):
 
 
 def test_every_format_and_the_acceptance_are_written(files, tmp_path, capsys):
+    # svg and pdf here, png by default above: every format is written by one run or the other (the
+    # rule for png with the others, png embedded and the rest linked, is test_plots' encoded_figures test)
     _, model, data, _ = files
     out = tmp_path / "formats"
-    argv = ["validate", model, "--data", *data, "--out", str(out), "--format", "png,svg,pdf",
+    argv = ["validate", model, "--data", *data, "--out", str(out), "--format", "svg,pdf",
             "--min-fit", "99.99", "--require-white"]
     assert main(argv) == 0
     d = json.loads((out / "metrics.json").read_text())
     stems = {f.rsplit(".", 1)[0] for f in d["plots"]["files"]}
     assert {"tracking", "residuals", "cross_correlation", "bode", "steps", "poles"} <= stems
-    magic = {"png": b"\x89PNG\r\n\x1a\n", "svg": b"<?xml", "pdf": b"%PDF-"}
+    magic = {"svg": b"<?xml", "pdf": b"%PDF-"}
     for stem in stems:
         for fmt, head in magic.items():
             blob = (out / f"{stem}.{fmt}").read_bytes()
             assert blob.startswith(head), (stem, fmt)
             assert fmt != "svg" or b"<svg" in blob[:2000]
-    assert d["plots"]["formats"] == ["png", "svg", "pdf"]
-    # the report embeds the PNG and links the other two, files beside it
+    assert d["plots"]["formats"] == ["svg", "pdf"] and not list(out.glob("*.png"))
+    # without png the report embeds the SVG and links the PDF, a file beside it
     page = (out / "report.html").read_text()
+    assert page.count("data:image/svg+xml;base64,") == len(stems) and "data:image/png" not in page
     for stem in stems:
-        assert f'href="{stem}.svg"' in page and f'href="{stem}.pdf"' in page
+        assert f'href="{stem}.pdf"' in page and f'href="{stem}.svg"' not in page
     hrefs = re.findall(r'href="([^"]*)"', page)
     assert hrefs and all((out / h).is_file() for h in hrefs)
     # thresholds recorded: the true model's fit is below 99.99 % on some axis, its residuals are white
@@ -154,13 +166,12 @@ def test_every_format_and_the_acceptance_are_written(files, tmp_path, capsys):
     text = capsys.readouterr().out
     assert text.startswith("verdict: PASS (green)") and "acceptance: FAILED" in text
     assert "Acceptance FAILED" in page
-    # the same run with a threshold it meets
+    # the same run with a threshold it meets (no figures: what is checked is the acceptance)
     out2 = tmp_path / "formats2"
-    assert main(["validate", model, "--data", *data, "--out", str(out2), "--format", "svg",
+    assert main(["validate", model, "--data", *data, "--out", str(out2), "--format", "none",
                  "--min-fit", "90"]) == 0
     d2 = json.loads((out2 / "metrics.json").read_text())
-    assert d2["acceptance"]["passed"] and not list(out2.glob("*.png"))
-    assert "data:image/svg+xml;base64," in (out2 / "report.html").read_text()
+    assert d2["acceptance"]["passed"] and "Acceptance FAILED" not in (out2 / "report.html").read_text()
     assert "acceptance: passed" in capsys.readouterr().out
 
 
