@@ -21,7 +21,8 @@ from sysid.identification.identify import identify
 from sysid.identification.realization import c2d_zoh
 from sysid.options import ParameterError
 from sysid.validation.errorbound import robustness_summary, segment_disturbance_bound
-from sysid.validation.plots import validation_figures
+from sysid.validation.plots import encoded_figures, validation_figures
+from sysid.validation.report import render_report
 from sysid.validation.stage import ValidateOptions, run
 from sysid.validation.validate import validate
 
@@ -114,13 +115,14 @@ def test_w_makes_the_flight_consistent_and_a_smaller_one_does_not():
 
 @pytest.fixture(scope="module")
 def stage_run(tmp_path_factory):
-    """`sysid validate` (the stage) on an identified model, its three training flights and a held-out one."""
+    """`sysid validate` (the stage) on an identified model, its three training flights and a held-out one;
+    without plots (the report's figure captions are checked on a page of the two figures they concern)."""
     root = tmp_path_factory.mktemp("errorbound")
     fl = [appendix_dataset(40 + i, n_segments=1, segment_s=30.0, dt=DT, name="eb", noise=2e-3) for i in range(4)]
     paths = [str(d.save(root / f"ds{i}")) for i, d in enumerate(fl)]
     model = identify(fl, order=6, structure="decoupled", horizon=10, paths=paths)
     mpath = str(model.save(root / "model.json"))
-    result, metrics = run(mpath, paths, root / "val")
+    result, metrics = run(mpath, paths, root / "val", ValidateOptions(formats=()))
     return root, fl, result, metrics
 
 
@@ -151,8 +153,12 @@ def test_the_report_shows_the_bands_and_the_bound(stage_run):
     page = (root / "val" / "report.html").read_text()
     assert 'id="error-bound"' in page and 'id="uncertainty"' in page
     assert "input disturbance w [mm of reference]" in page
-    assert page.count("confidence band from 3 refits") == 2  # the Bode and the step captions
+    assert "confidence band from 3 refits" not in page  # no plots, no captions
     figs = validation_figures(result)
+    # the page the stage writes with plots: the same metrics, its figures embedded with their captions
+    images = encoded_figures({k: figs[k] for k in ("bode", "steps")}, ("png",)).images
+    page = render_report(metrics, images, model=result.model)
+    assert page.count("confidence band from 3 refits") == 2  # the Bode and the step captions
     for stem in ("bode", "steps"):
         labels = [c.get_label() for ax in figs[stem].axes for c in ax.collections]
         assert any("95 % confidence band" in lab for lab in labels), (stem, labels)

@@ -151,13 +151,19 @@ def _visible_text(page: str) -> str:
 
 @pytest.fixture(scope="module")
 def identified_report():
-    """A model as `sysid identify` writes it (decisions per axis, basis with C B, input rank), validated."""
+    """A model as `sysid identify` writes it (decisions per axis, basis with C B, input rank), validated.
+
+    Its page holds the figures whose captions only this page has: the Bode and step plots (the model
+    set's band note) and the singular values per axis; the other captions are the same on the page of
+    :func:`report`, which holds every figure (encoding a figure costs a second of CPU, the page's text
+    does not depend on the image)."""
     from sysid.identification.identify import identify
 
     flights = [appendix_dataset(45, n_segments=2, segment_s=30.0, name="ia"),
                appendix_dataset(46, n_segments=2, segment_s=30.0, name="ib")]
     result = validate(identify(flights, order=6), flights)
-    images = {k: png_bytes(f) for k, f in validation_figures(result).items()}
+    figs = validation_figures(result)
+    images = {k: png_bytes(figs[k]) for k in ("bode", "steps", "singular_values")}
     metrics = result.metrics()
     page = render_report(metrics, images, model=result.model, datasets=[(f"ds{i}", d) for i, d in enumerate(flights)])
     return page, metrics, result
@@ -174,6 +180,8 @@ def test_report_text_has_no_internal_names(identified_report, report):
     text = _visible_text(page)
     assert "ref_x" in json.dumps(metrics) and "reference x" in text
     assert "input disturbance w" in text  # the disturbance bound's text is checked here (the other page has none)
+    assert "confidence band from 2 refits" in text  # and the band note of the model set's captions
+    assert 'id="fig-singular_values"' in page and 'id="fig-singular_values"' not in report[0]
 
 
 def test_report_opens_with_the_verdict_and_states_the_frame(identified_report, report):
