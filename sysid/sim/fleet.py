@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sysid.atomic import atomic_file, write_json
+from sysid.atomic import write_json
 from sysid.errors import InputError, ParameterError
 from sysid.sim.programs import ReferenceProgram
 from sysid.sim.quadrotor import QuadrotorParams
@@ -113,38 +113,11 @@ def simulate_flight(vehicle_index: int, flight: int, *, seed: int = 0, degraded:
 
 def write_flight_log(flight, path, fleet_meta: dict) -> Path:
     """Write ``flight`` as a ROS 2 MCAP with an extra ``fleet`` metadata record (atomic)."""
-    from mcap.reader import make_reader
-    from mcap.writer import CompressionType, Writer
-
     from sysid.data import writers
-    from sysid.data.writers.mcap import LIBRARY
-    from sysid.data.logs.mcap_scan import CHUNK_SIZE
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    plain = path.with_name(f".{path.name}.plain")
-    try:
-        writers.write("mcap", flight, plain)
-        with open(plain, "rb") as src, atomic_file(path, "wb") as fh:
-            reader = make_reader(src)
-            summary = reader.get_summary()
-            writer = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
-            writer.start(profile=reader.get_header().profile, library=LIBRARY)
-            for record in reader.iter_metadata():
-                writer.add_metadata(record.name, dict(record.metadata))
-            writer.add_metadata(METADATA_NAME, {k: str(v) for k, v in fleet_meta.items()})
-            schema_ids = {sid: writer.register_schema(s.name, s.encoding, s.data)
-                          for sid, s in sorted(summary.schemas.items())}
-            channel_ids = {cid: writer.register_channel(c.topic, c.message_encoding, schema_ids[c.schema_id],
-                                                        dict(c.metadata))
-                           for cid, c in sorted(summary.channels.items())}
-            for _, channel, message in reader.iter_messages(log_time_order=True):
-                writer.add_message(channel_ids[channel.id], message.log_time, message.data,
-                                   message.publish_time, message.sequence)
-            writer.finish()
-    finally:
-        if plain.exists():
-            plain.unlink()
+    writers.write("mcap", flight, path, metadata={METADATA_NAME: fleet_meta})
     return path
 
 

@@ -204,10 +204,11 @@ def outgoing(flight, frame: str, pose_topic: str | None, ref_topic: str, pose_ty
 
 
 def write_streams(path, streams: list[Outgoing], *, profile: str, schema_encoding: str, message_encoding: str,
-                  schema_text, frame: str, writer_name: str) -> None:
+                  schema_text, frame: str, writer_name: str, metadata: dict | None = None) -> None:
     """Write serialized topics to an MCAP file atomically, messages interleaved by log time.
 
-    ``schema_text(type_name) -> bytes`` gives each topic's schema data.
+    ``schema_text(type_name) -> bytes`` gives each topic's schema data; ``metadata`` ``{name: {key:
+    value}}`` adds metadata records (strings) after the writer's own.
     """
     from mcap.writer import CompressionType, Writer
 
@@ -227,6 +228,10 @@ def write_streams(path, streams: list[Outgoing], *, profile: str, schema_encodin
                 "schema_encoding": schema_encoding,
             },
         )
+        for name, record in (metadata or {}).items():
+            if name == METADATA_NAME:
+                raise ValueError(f"metadata record {name!r} is the writer's own")
+            writer.add_metadata(str(name), {str(k): str(v) for k, v in record.items()})
         schema_ids: dict[str, int] = {}
         channel_ids = []
         for s in streams:

@@ -111,6 +111,7 @@ def write(
     ref_type: str | None = None,
     extra_topics: bool = True,
     extra_bodies: bool = True,
+    metadata: dict | None = None,
 ) -> None:
     """Write ``flight`` as an MCAP file of ROS 2 CDR messages (atomic, deterministic).
 
@@ -132,6 +133,8 @@ def write(
     extra_topics : bool, add a 1 Hz ``/status`` (``std_msgs/msg/String``) distractor
     extra_bodies : bool, write the distractor bodies of ``TFMessage`` and ``NamedPoseArray``
         (False: the flight's body alone)
+    metadata : dict ``{name: {key: value}}``, more metadata records (values as strings) after
+        the writer's ``sysid`` record
 
     Pose messages are stamped at ``flight.t_ns`` (occluded frames are not
     published) and logged :data:`mcap.TRANSPORT_DELAY_NS` later, in the flight's
@@ -145,4 +148,5 @@ def write(
     mcap.write_streams(
         path, streams, profile="ros2", schema_encoding="ros2msg", message_encoding="cdr",
         schema_text=lambda ty: rosmsg.MSG_DEFINITIONS[ty].encode(), frame=frame, writer_name=__name__,
+        metadata=metadata,
     )
