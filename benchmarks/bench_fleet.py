@@ -6,8 +6,8 @@ ways, each in its own subprocess so peak memory is its own:
 
 - ``local``:   ``merged.fit_fleet_local`` (both merge rounds in one process, log by log);
 - ``dask``:    ``merged.fit_fleet_dask`` on a new ``LocalCluster`` of ``--workers`` worker
-  processes (one thread each, configured as the fleet stage's: ``CLUSTER_CONFIG``,
-  ``CLUSTER_HTTP``; every step of the fit runs on the workers); reported: wall time, each
+  processes (one thread each, configured as the fleet stage's: ``local_cluster`` with
+  ``CLUSTER_CONFIG``; every step of the fit runs on the workers); reported: wall time, each
   worker's peak resident memory (``ru_maxrss`` read on the worker by ``client.run``), and
   dask's own transfer counters (``Worker.transfer_outgoing_bytes_total`` and
   ``transfer_outgoing_log``, split into worker-to-worker and worker-to-client bytes;
@@ -187,19 +187,17 @@ def _phase(args) -> dict:
 @contextlib.contextmanager
 def _cluster(args):
     """A client of the cluster the dask phase runs on: a new LocalCluster of ``args.workers`` worker
-    processes configured as the fleet stage's (``CLUSTER_CONFIG``), or the one at ``args.scheduler``."""
-    import dask
-    from distributed import Client, LocalCluster
+    processes configured as the fleet stage's (``local_cluster``, ``CLUSTER_CONFIG``), or the one at
+    ``args.scheduler``."""
+    from distributed import Client
 
-    from sysid.fleet.stage import CLUSTER_CONFIG, CLUSTER_HTTP
+    from sysid.fleet.stage import CLUSTER_CONFIG, local_cluster
 
     if args.scheduler:
         with Client(args.scheduler) as client:
             yield client
         return
-    with dask.config.set(CLUSTER_CONFIG), LocalCluster(
-            n_workers=args.workers, threads_per_worker=1, processes=True, silence_logs=40,
-            **CLUSTER_HTTP) as cluster, Client(cluster) as client:
+    with local_cluster(args.workers, CLUSTER_CONFIG, silence_logs=40) as cluster, Client(cluster) as client:
         yield client
 
 
