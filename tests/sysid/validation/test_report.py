@@ -153,17 +153,17 @@ def _visible_text(page: str) -> str:
 def identified_report():
     """A model as `sysid identify` writes it (decisions per axis, basis with C B, input rank), validated.
 
-    Its page holds the figures whose captions only this page has: the Bode and step plots (the model
-    set's band note) and the singular values per axis; the other captions are the same on the page of
-    :func:`report`, which holds every figure (encoding a figure costs a second of CPU, the page's text
-    does not depend on the image)."""
+    Its page holds the figures whose captions only this page has: the step plot (its caption carries
+    the model set's band note, the same as the Bode plot's) and the singular values per axis; the other
+    captions are the same on the page of :func:`report`, which holds every figure (encoding a figure
+    costs about a second of CPU; the page's text does not depend on the image)."""
     from sysid.identification.identify import identify
 
     flights = [appendix_dataset(45, n_segments=2, segment_s=30.0, name="ia"),
                appendix_dataset(46, n_segments=2, segment_s=30.0, name="ib")]
     result = validate(identify(flights, order=6), flights)
     figs = validation_figures(result)
-    images = {k: png_bytes(figs[k]) for k in ("bode", "steps", "singular_values")}
+    images = {k: png_bytes(figs[k]) for k in ("steps", "singular_values")}
     metrics = result.metrics()
     page = render_report(metrics, images, model=result.model, datasets=[(f"ds{i}", d) for i, d in enumerate(flights)])
     return page, metrics, result
