@@ -135,17 +135,14 @@ def test_validation_figures_of_a_result(result, figures, tmp_path):
     assert w >= 1000 and h >= 700
 
 
-def test_no_singular_value_plot_without_singular_values(result):
-    bare = dataclasses.replace(result, model=dataclasses.replace(result.model, singular_values=None))
-    assert "singular_values" not in plots.validation_figures(bare)
-
-
 def test_every_figure_says_training_when_evaluated_on_training(figures):
     flights = [appendix_dataset(33, n_segments=2, segment_s=20.0, name="pc"),
                appendix_dataset(34, n_segments=1, segment_s=20.0, name="pd")]
     r = validate(true_model(flights), flights, on_training=True, disturbance_bound=False)
     figs = plots.validation_figures(r)
     assert len(figs) >= 5
+    # a model without singular values (the true model's) gets no singular value plot; the result's has one
+    assert r.model.singular_values is None and "singular_values" not in figs and "singular_values" in figures
     for name, fig in figs.items():
         assert "TRAINING" in fig.get_suptitle(), name
     assert all("TRAINING" not in fig.get_suptitle() for fig in figures.values())
