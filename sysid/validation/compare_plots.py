@@ -15,11 +15,10 @@ import re
 
 import matplotlib
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from sysid.validation.plots import (AXIS_COLORS, BODE_FMAX_HZ, COLORS, DIRECTIONS, FIGSIZE, FRAME_NOTE, STYLE,
-                                    axis_label, is_position_frame)
+                                    axis_label, is_position_frame, new_figure)
 
 MODEL_COLORS = ("#e0701b", "#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
                 "#bcbd22", "#17becf", "#393b79", "#637939")
@@ -39,14 +38,6 @@ def model_line(i: int) -> dict:
     return {"color": model_color(i), "ls": MODEL_LINES[i % len(MODEL_LINES)], "lw": max(0.9, 2.0 - 0.3 * i)}
 
 
-def _figure(nrows: int, ncols: int, figsize=FIGSIZE, **kw):
-    with matplotlib.rc_context(STYLE):
-        fig = Figure(figsize=figsize, layout="constrained")
-        FigureCanvasAgg(fig)
-        axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
-    return fig, axes
-
-
 def _title(fig: Figure, outputs, title: str) -> None:
     note = FRAME_NOTE if is_position_frame(outputs) else ""
     with matplotlib.rc_context(STYLE):
@@ -62,7 +53,7 @@ def plot_fit(result) -> Figure:
     """Bars of each model's pooled simulation fit per axis [%], with its baselines (perfect tracking:
     a dash, first-order lag: a dot) on its bar."""
     outputs, models = result.outputs, result.models
-    fig, axes = _figure(1, 1, figsize=(FIGSIZE[0], 4.5))
+    fig, axes = new_figure(1, 1, figsize=(FIGSIZE[0], 4.5))
     ax = axes[0, 0]
     width = 0.8 / len(models)
     x = np.arange(len(outputs))
@@ -114,7 +105,7 @@ def plot_tracking(result, flight: str) -> Figure:
                *[r.segments[k].y_sim for r in runs]) for k, s in enumerate(segs)]
     t, cols, bounds = _join(arrays, dt)
     u, y, sims = cols[0], cols[1], cols[2:]
-    fig, axes = _figure(len(outputs), 1, figsize=(FIGSIZE[0], 2.4 * len(outputs) + 1.0), sharex=True)
+    fig, axes = new_figure(len(outputs), 1, figsize=(FIGSIZE[0], 2.4 * len(outputs) + 1.0), sharex=True)
     for j, ax in enumerate(axes[:, 0]):
         ax.plot(t, u[:, j], color=COLORS["reference"], ls="--", lw=1.0, label="reference")
         ax.plot(t, y[:, j], color="k", lw=1.4, label="measured")
@@ -164,7 +155,7 @@ def plot_poles(result) -> Figure:
     n = len(models)
     ncols = min(n, 3)
     nrows = -(-n // ncols)
-    fig, axes = _figure(nrows, ncols, figsize=(FIGSIZE[0], 3.8 * nrows + 0.8), sharex=True, sharey=True)
+    fig, axes = new_figure(nrows, ncols, figsize=(FIGSIZE[0], 3.8 * nrows + 0.8), sharex=True, sharey=True)
     found = [_s_plane_modes(m.model, outputs) for m in models]
     spans = [dominant_span([_mapped(md, dt) for md in modes]) for modes, dt in (f for f in found if f and f[0])]
     span = max(spans) if spans else max(float(np.max(np.abs(_to_s(m.discrete_poles, m.model.dt)))) for m in models)
@@ -216,7 +207,7 @@ def plot_bode(result) -> Figure:
 
     outputs, models, emp = result.outputs, result.models, result.frequency
     p = len(outputs)
-    fig, axes = _figure(2, p, figsize=(FIGSIZE[0], 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
+    fig, axes = new_figure(2, p, figsize=(FIGSIZE[0], 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     f = models[0].f
     hi = min(f[-1], BODE_FMAX_HZ)
     for j in range(p):

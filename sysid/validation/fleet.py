@@ -40,7 +40,7 @@ import numpy as np
 from sysid.atomic import atomic_file, write_json
 from sysid.identification.bdx0 import estimate_x0_segment, simulate_segment
 from sysid.validation.metrics import fit_percent
-from sysid.validation.plots import AXIS_COLORS, COLORS, _figure, png_bytes
+from sysid.validation.plots import AXIS_COLORS, COLORS, new_figure, png_bytes
 from sysid.validation.report import CSS, _table
 
 THRESHOLD = 3.5
@@ -221,7 +221,7 @@ def fleet_figures(doc: dict) -> dict:
     out_mask = np.array([doc["vehicles"][v]["outlier"] for v in ids])
     figs = {}
 
-    fig, grid = _figure(2, len(axes), figsize=(11.0, 6.5), sharex=True)
+    fig, grid = new_figure(2, len(axes), figsize=(11.0, 6.5), sharex=True)
     for j, a in enumerate(axes):
         for r, (f, key, label) in enumerate((("pole_real", "dominant_pole", "Re dominant pole [1/s]"),
                                              ("pole_abs", "natural_frequency", "|dominant pole| [rad/s]"))):
@@ -244,7 +244,7 @@ def fleet_figures(doc: dict) -> dict:
     fig.suptitle(f"Dominant pole per vehicle; band: fleet median ± {thr:g} robust z (MAD units)")
     figs["poles"] = fig
 
-    fig, grid = _figure(1, len(axes), figsize=(11.0, 3.8))
+    fig, grid = new_figure(1, len(axes), figsize=(11.0, 3.8))
     for j, a in enumerate(axes):
         ax = grid[0, j]
         vals = np.array([doc["vehicles"][v]["dc_gain"][a] for v in ids])
@@ -256,7 +256,7 @@ def fleet_figures(doc: dict) -> dict:
         ax.set_xticks(x, ids, rotation=90, fontsize=7)
     figs["dc_gain"] = fig
 
-    fig, grid = _figure(1, 1, figsize=(11.0, 3.8))
+    fig, grid = new_figure(1, 1, figsize=(11.0, 3.8))
     ax = grid[0, 0]
     width = 0.8 / max(len(axes), 1)
     for j, a in enumerate(axes):
@@ -269,7 +269,7 @@ def fleet_figures(doc: dict) -> dict:
     ax.set_title("Fit per vehicle (its own model on its flights)")
     figs["fit"] = fig
 
-    fig, grid = _figure(1, 1, figsize=(7.5, 5.5))
+    fig, grid = new_figure(1, 1, figsize=(7.5, 5.5))
     ax = grid[0, 0]
     for v in ids:
         p = np.array(doc["vehicles"][v]["poles"])

@@ -54,7 +54,9 @@ FIGSIZE = (11.0, 7.5)
 DPI = 100
 
 
-def _figure(nrows: int, ncols: int, figsize=FIGSIZE, **kw) -> tuple[Figure, np.ndarray]:
+def new_figure(nrows: int, ncols: int, figsize=FIGSIZE, **kw) -> tuple[Figure, np.ndarray]:
+    """A figure of ``nrows`` x ``ncols`` axes (a 2-D array) in the validation style, constrained layout,
+    on an Agg canvas of its own (no pyplot): every validate, compare and fleet figure starts here."""
     with matplotlib.rc_context(STYLE):
         fig = Figure(figsize=figsize, layout="constrained")
         FigureCanvasAgg(fig)
@@ -213,7 +215,7 @@ def plot_tracking(segments, dt: float, axes_names=("x", "y", "z"), title="Held-o
     """
     t, (u, y, ys), bounds = _join(segments, dt)
     p = y.shape[1]
-    fig, axes = _figure(p, 1, sharex=True)
+    fig, axes = new_figure(p, 1, sharex=True)
     for j, ax in enumerate(axes[:, 0]):
         fit = None if fit_percent is None else fit_percent[j]
         label = "model (simulated)" + ("" if fit is None or not np.isfinite(fit) else f", fit {fit:.1f} %")
@@ -250,7 +252,7 @@ def plot_residuals(segments, dt: float, lags, acf, band: float, axes_names=("x",
     """
     t, (e,), bounds = _join([(s,) for s in segments], dt)
     p = e.shape[1]
-    fig, axes = _figure(p, 2, gridspec_kw={"width_ratios": [2, 1]})
+    fig, axes = new_figure(p, 2, gridspec_kw={"width_ratios": [2, 1]})
     lag_s = np.asarray(lags) * dt
     for j in range(p):
         ax = axes[j, 0]
@@ -295,7 +297,7 @@ def plot_cross_correlation(lags, ccf, band: float, dt: float, input_names=("x", 
     Figure with an m x p grid of axes (row: reference, column: residual), stems vs lag and the +-band
     """
     m, p = ccf.shape[1], ccf.shape[2]
-    fig, axes = _figure(m, p, figsize=(FIGSIZE[0], max(4.0, 2.3 * m)), sharex=True, sharey=True)
+    fig, axes = new_figure(m, p, figsize=(FIGSIZE[0], max(4.0, 2.3 * m)), sharex=True, sharey=True)
     lag_s = np.asarray(lags) * dt
     for i in range(m):
         for j in range(p):
@@ -330,7 +332,7 @@ def plot_singular_values(singular_values, order: int) -> Figure:
     """
     sv = np.asarray(singular_values, float)
     idx = np.arange(1, sv.size + 1)
-    fig, axes = _figure(1, 1, figsize=(FIGSIZE[0], 4.5))
+    fig, axes = new_figure(1, 1, figsize=(FIGSIZE[0], 4.5))
     ax = axes[0, 0]
     ax.semilogy(idx, sv, "o-", color=COLORS["measured"], label="singular values")
     ax.semilogy(idx[:order], sv[:order], "o", ms=8, mfc="none", color=COLORS["chosen"], label=f"kept (order {order})")
@@ -356,7 +358,7 @@ def plot_singular_values_per_axis(per_axis: dict, shown: int = 20) -> Figure:
     a dashed vertical line at the cut (between ``order`` and ``order + 1``)
     """
     names = list(per_axis)
-    fig, axes = _figure(1, len(names), figsize=(FIGSIZE[0], 4.0), sharey=True)
+    fig, axes = new_figure(1, len(names), figsize=(FIGSIZE[0], 4.0), sharey=True)
     for j, (ax, name) in enumerate(zip(axes[0], names)):
         sv, order = per_axis[name]
         sv = np.asarray(sv, float)[:shown]
@@ -393,7 +395,7 @@ def plot_bode(emp, f_model, H_model, axes_names=("x", "y", "z"), threshold: floa
     Figure with 3 rows (gain [dB], phase [deg], coherence [-]) x p columns, log frequency axis
     """
     p = H_model.shape[1]
-    fig, axes = _figure(3, p, figsize=(FIGSIZE[0], 8.0), sharex=True, gridspec_kw={"height_ratios": [3, 2, 1.2]})
+    fig, axes = new_figure(3, p, figsize=(FIGSIZE[0], 8.0), sharex=True, gridspec_kw={"height_ratios": [3, 2, 1.2]})
     for j in range(p):
         col = AXIS_COLORS[j % len(AXIS_COLORS)]
         ok = emp.coherence[:, j] >= threshold
@@ -463,7 +465,7 @@ def plot_steps(data_steps, model_steps, dt: float, unit_steps=None, axes_names=(
     Figure with one axis per channel; data lines solid, model lines dashed
     """
     p = len(data_steps)
-    fig, axes = _figure(1, p, figsize=(FIGSIZE[0], 4.0), sharey=True)
+    fig, axes = new_figure(1, p, figsize=(FIGSIZE[0], 4.0), sharey=True)
     for j, ax in enumerate(axes[0]):
         for i, (d, m) in enumerate(zip(data_steps[j], model_steps[j])):
             t = np.arange(d.size) * dt
@@ -507,7 +509,7 @@ def plot_top_view(segments, names=None, sources=(), title="Held-out segments") -
     """
     from sysid.validation.topview import east_north, frame_top_view
 
-    fig, axes = _figure(1, 1, figsize=(FIGSIZE[0], 7.5))
+    fig, axes = new_figure(1, 1, figsize=(FIGSIZE[0], 7.5))
     ax = axes[0, 0]
     gap = np.full((1, 2), np.nan)
     joined = [np.vstack([np.vstack([east_north(seg[k][:, :2]), gap]) for seg in segments]) for k in range(3)]
@@ -563,7 +565,7 @@ def plot_poles(discrete_poles, continuous_poles, dt: float | None = None, discre
     """
     from sysid.validation.modes import dominant_span
 
-    fig, axes = _figure(1, 2, figsize=(FIGSIZE[0], 5.5))
+    fig, axes = new_figure(1, 2, figsize=(FIGSIZE[0], 5.5))
     ax = axes[0, 0]
     th = np.linspace(0, 2 * np.pi, 400)
     ax.plot(np.cos(th), np.sin(th), color="0.5", lw=1.0, label="unit circle")

@@ -189,7 +189,7 @@ def test_every_format_is_drawn_from_one_layout(tmp_path):
 
 def _small_figure(title: str):
     """One linear axes with a line, a legend and a title: cheap to draw, laid out by the same engine."""
-    fig, axes = plots._figure(1, 1, figsize=(4.0, 3.0))
+    fig, axes = plots.new_figure(1, 1, figsize=(4.0, 3.0))
     axes[0, 0].plot(np.arange(20.0), np.sin(np.arange(20.0)), label="sin")
     axes[0, 0].set_title(title)
     axes[0, 0].legend()
