@@ -272,12 +272,7 @@ class _Modal:
             Z, zf = self._filter(u, zi)
             Q = np.einsum("rij,jb->bri", self.Mr, B)  # (m, n, p)
             return sum(Z[b] @ Q[b] for b in range(u.shape[1])), zf
-        x = np.zeros(self.n) if zi is None else zi
-        y = np.empty((u.shape[0], self.p))
-        for t in range(u.shape[0]):
-            y[t] = self.C @ x
-            x = self.A @ x + B @ u[t]
-        return y, x
+        return self._blocked_forced(u, np.asarray(B, float), zi)
 
     def free_response(self, k0: int, L: int):
         """C A^k for k0 <= k < k0 + L: (L, p, n)."""
@@ -286,12 +281,58 @@ class _Modal:
             if P is None:
                 return np.zeros((L, self.p, self.n))
             return (P @ self.Mflat).reshape(L, self.p, self.n)
-        out = np.empty((L, self.p, self.n))
-        P = self.C @ np.linalg.matrix_power(self.A, k0)
-        for t in range(L):
-            out[t] = P
-            P = P @ self.A
-        return out
+        O, Ab = self._state_blocks()
+        b = O.shape[0]
+        nb = -(-L // b)
+        S = np.empty((nb, self.n, self.n))  # A^(k0 + j b): the start of every block
+        S[0] = np.linalg.matrix_power(self.A, k0)
+        for j in range(1, nb):
+            S[j] = S[j - 1] @ Ab
+        return np.matmul(O.reshape(b * self.p, self.n)[None], S).reshape(nb * b, self.p, self.n)[:L]
+
+    # -- the state-space path, when the modal form does not apply (a defective A: a delay chain)
+    def _state_blocks(self):
+        """``O`` (BLOCK, p, n) with ``O[t] = C A^t``, and ``A^BLOCK``: a block's outputs from its start state."""
+        if getattr(self, "_O", None) is None:
+            P = [np.eye(self.n)]
+            for _ in range(BLOCK):
+                P.append(self.A @ P[-1])
+            self._O, self._Ab = np.array([self.C @ Pt for Pt in P[:BLOCK]]), P[BLOCK]
+        return self._O, self._Ab
+
+    def _blocked_forced(self, u: np.ndarray, B: np.ndarray, zi):
+        """:meth:`forced_output` by the state-space form in blocks of ``BLOCK`` samples: every block's
+        start state follows ``x_{j+1} = A^b x_j + Gamma u_j`` (one small product per block), and its
+        outputs are one product of the start states and inputs with the block's observability and
+        Toeplitz maps (level-3 BLAS, no loop over samples)."""
+        L, m = u.shape
+        n, p = self.n, self.p
+        O, Ab = self._state_blocks()
+        b = O.shape[0]
+        nb = -(-L // b)
+        U = np.zeros((nb * b, m))
+        U[:L] = u
+        Ub = U.reshape(nb, b * m)
+        AB = [B]  # A^t B
+        for _ in range(b - 1):
+            AB.append(self.A @ AB[-1])
+        Gam = np.hstack(AB[::-1])  # (n, b m): input s of a block -> the next block's start, A^(b-1-s) B
+        T = np.zeros((b * p, b * m))  # output t of a block from its input s < t: C A^(t-1-s) B
+        for t in range(1, b):
+            for s in range(t):
+                T[t * p : (t + 1) * p, s * m : (s + 1) * m] = self.C @ AB[t - 1 - s]
+        drive = Ub @ Gam.T
+        X = np.empty((nb, n))
+        x = np.zeros(n) if zi is None else np.asarray(zi, float)
+        AbT = Ab.T
+        for j in range(nb):
+            X[j] = x
+            x = x @ AbT + drive[j]
+        y = (X @ O.reshape(b * p, n).T + Ub @ T.T).reshape(nb * b, p)[:L]
+        x = X[-1]
+        for s in range((nb - 1) * b, L):  # the state after the last sample (the padding not applied)
+            x = self.A @ x + B @ u[s]
+        return y, x
 
 
 def _layout(n, m, p, d_zero, intercept):

@@ -57,7 +57,7 @@ import dataclasses
 import numpy as np
 
 from sysid.errors import IdentificationError
-from sysid.identification.bdx0 import simulate_segment
+from sysid.identification.bdx0 import modal_form, simulate_segment
 from sysid.identification.options import AXES
 from sysid.identification.order import nrmse_fit
 
@@ -149,17 +149,13 @@ def estimate_x0_measured(model, u, y, measured) -> np.ndarray:
     u, y = np.asarray(u, float), np.asarray(y, float)
     N = y.shape[0]
     m = measured_mask(measured, N)
-    r = y - simulate_segment(A, B, C, D, y0, u - u0, np.zeros(n))
-    L = min(CHUNK, N)
-    base, G = np.empty((L, p, n)), np.eye(n)
-    for k in range(L):  # C A^k
-        base[k], G = C @ G, A @ G
-    acc, S = _RowsLS(n), np.eye(n)
-    for t0 in range(0, N, L):  # rows C A^(t0 + k) = (C A^k) A^t0
-        rows = m[t0 : t0 + L]
-        O = (base[: rows.size] @ S)[rows]
-        acc.add(O.reshape(-1, n), r[t0 : t0 + L][rows].reshape(-1))
-        S = G @ S
+    modal = modal_form(A, C)
+    r = y - simulate_segment(A, B, C, D, y0, u - u0, np.zeros(n), modal)
+    acc = _RowsLS(n)
+    for t0 in range(0, N, CHUNK):  # rows C A^t of the measured samples
+        rows = m[t0 : t0 + CHUNK]
+        O = modal.free_response(t0, rows.size)[rows]
+        acc.add(O.reshape(-1, n), r[t0 : t0 + CHUNK][rows].reshape(-1))
     return acc.solve()
 
 

@@ -88,6 +88,33 @@ def test_simulate_and_x0_agree_with_the_model(system, rng):
                                atol=1e-8)
 
 
+
+@pytest.mark.parametrize("N", [1, 15, 16, 17, 701])
+def test_a_delayed_model_simulates_by_blocks_as_the_state_recursion(system, rng, N):
+    """A delay chain makes ``A`` defective (no modal form): simulation, free response and the
+    initial state then run block-wise on the state-space form, and agree with the plain recursion
+    whatever the length against the block and chunk sizes (the state carried across chunks)."""
+    from sysid.identification.delay import augment
+
+    Ad, Bd, C = system
+    D = np.zeros((3, 3))
+    A2, B2, _, _, C2, D2 = augment(Ad, Bd, np.zeros_like(Ad), Bd, C, D, [2, 0, 5], DT)
+    modal = bdx0._Modal(A2, C2)
+    assert not modal.ok
+    u, x0 = rng.normal(size=(N, 3)), rng.normal(size=A2.shape[0])
+    x, ref, powers, P = x0.copy(), np.empty((N, 3)), np.empty((N, 3, A2.shape[0])), C2.copy()
+    for t in range(N):
+        ref[t], powers[t] = C2 @ x + D2 @ u[t] + 0.3, P
+        x, P = A2 @ x + B2 @ u[t], P @ A2
+    scale = np.max(np.abs(ref))
+    np.testing.assert_allclose(simulate_segment(A2, B2, C2, D2, np.full(3, 0.3), u, x0, chunk=300), ref,
+                               rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(modal.free_response(0, N), powers, rtol=0, atol=1e-12)
+    if N > 20:
+        np.testing.assert_allclose(modal.free_response(7, N - 7), powers[7:], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(estimate_x0_segment(A2, B2, C2, D2, np.full(3, 0.3), u, ref, chunk=250), x0,
+                                   rtol=0, atol=1e-8)
+
 def _mixed_modes(rng):
     """A 6-state (A, C) with real modes of either sign and two complex pairs, in a random basis."""
     Ar = np.zeros((6, 6))
