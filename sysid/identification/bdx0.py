@@ -701,10 +701,11 @@ def _block_gram(modal: _Modal, u: np.ndarray, y: np.ndarray, chunk: int) -> np.n
     return V
 
 
-def _sample_grams(modal: _Modal, segments) -> np.ndarray:
+def _sample_grams(modal: _Modal, segments, powers=None) -> np.ndarray:
     """``V_s = sum_k v_k v_k^T`` (S, dim, dim) of each segment, ``v_k`` as in :func:`_block_gram`, from
     the per-sample vectors: the segments side by side (zero-padded to the longest), so each mode's
-    states come from one filter call for all of them, ``z[k+1] = lam z[k] + u[k]`` from ``z[0] = 0``."""
+    states come from one filter call for all of them, ``z[k+1] = lam z[k] + u[k]`` from ``z[0] = 0``.
+    ``powers``: ``modal._powers_at(arange(K))`` for some ``K`` at least the longest segment, when formed."""
     n = modal.n
     m, p = segments[0][0].shape[1], segments[0][1].shape[1]
     lengths = [u.shape[0] for u, _ in segments]
@@ -725,7 +726,7 @@ def _sample_grams(modal: _Modal, segments) -> np.ndarray:
             v[:, :, r:nm:n] = Z
             r += 1
     v[:, :, ione] = 1.0
-    v[:, :, iP:] = modal._powers_at(np.arange(L))[None]
+    v[:, :, iP:] = (modal._powers_at(np.arange(L)) if powers is None else powers[:L])[None]
     V = np.empty((len(segments), iP + n, iP + n))
     for s, k in enumerate(lengths):
         V[s] = v[s, :k].T @ v[s, :k]
@@ -801,8 +802,11 @@ def _modal_grams(modal, segments, chunk) -> np.ndarray:
     dim = n * m + m + 1 + p + n
     lengths = [u.shape[0] for u, _ in segments]
     V = np.empty((S, dim, dim))
-    for group in _length_groups(lengths, max(int(chunk), SHORT)):
-        V[group] = _sample_grams(modal, [segments[j] for j in group])
+    groups = _length_groups(lengths, max(int(chunk), SHORT))
+    # every group's free-response powers are the first rows of the longest one's (each power on its own)
+    powers = modal._powers_at(np.arange(max(lengths[j] for j in groups[-1]))) if len(groups) > 1 else None
+    for group in groups:
+        V[group] = _sample_grams(modal, [segments[j] for j in group], powers)
     for s, (u, y) in enumerate(segments):
         if lengths[s] > SHORT:
             V[s] = _block_gram(modal, u, y, chunk)

@@ -521,8 +521,9 @@ class N4SID:
                         [pieces[j] for j in fit], [pieces[j] for j in val])
 
             # unstable-as-identified candidates were stabilised before scoring when enforcement is on
+            orders = _orders(order, n_max, i, p)
             n, decisions["order"] = search.choose_order(
-                self._scorer(fold, dt, label), len(folds), _orders(order, n_max, i, p),
+                self._scorer(fold, dt, label, orders), len(folds), orders,
                 tolerance=self._opts.order_tolerance,
                 allow_unstable=self._opts.enforce_stability,
                 validation=search.internal_validation(len(folds), len(segs)))
@@ -553,30 +554,32 @@ class N4SID:
         the candidate fitted on fold ``k``'s fitting pieces and scored on its held-out ones
         (:meth:`_candidate`), from ``fold(k[, delay]) -> (subspace, fitting pieces, held-out pieces)``,
         which is kept for the fold's next order (the searches score a fold's orders in turn).  With the
-        delay search's ``orders``, a fold's candidates at a delay are scored together on its first
-        order (:meth:`_candidates`: one pass over the fitting pieces for all of them)."""
+        search's ``orders``, a fold's candidates (at a delay) are scored together on its first order
+        (:meth:`_candidates`: one pass over the fitting pieces for all of them); the order search
+        (no delay) also gives each its criterion."""
         fold = functools.lru_cache(maxsize=1)(fold)
         scored: dict = {}
 
         def score(k, n, *delay):
             sub, fit_segs, val_segs = fold(k, *delay)
-            if not delay or orders is None or n not in orders:
+            if orders is None or n not in orders:
                 return self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=not delay)
             if (k, *delay) not in scored:
                 scored.clear()
-                scored[(k, *delay)] = self._candidates(sub, orders, fit_segs, val_segs, dt, label)
+                scored[(k, *delay)] = self._candidates(sub, orders, fit_segs, val_segs, dt, label,
+                                                       criterion=not delay)
             return scored[(k, *delay)][n]
 
         return score
 
-    def _candidates(self, sub, orders, fit_segs, val_segs, dt, label) -> dict:
-        """``{n: Candidate}``: :meth:`_candidate` without the criterion for each order of ``orders``, their
-        B/D least squares (unconstrained, one shared or no offset) from one pass over ``fit_segs``
+    def _candidates(self, sub, orders, fit_segs, val_segs, dt, label, criterion=False) -> dict:
+        """``{n: Candidate}``: :meth:`_candidate` for each order of ``orders``, their B/D least squares
+        (unconstrained, one shared or no offset) from one pass over ``fit_segs``
         (:func:`sysid.identification.bdx0.fit_bdx0_each`: the same solutions); any other case, or a
         failure of the joint pass, order by order."""
         mode = self._opts.offsets
         if mode == "per-segment" or self._opts.dc_gain_identity or self._opts.cb_zero:
-            return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=False) for n in orders}
+            return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=criterion) for n in orders}
         out, ready = {}, {}
         for n in orders:
             A, C, stable = self._candidate_ac(sub, n)
@@ -590,11 +593,9 @@ class N4SID:
             fitted = fit_bdx0_each([(A, C) for A, C, _ in ready.values()], fit_segs, d_zero=self._opts.d_zero,
                                    intercept=mode in ("estimate", "auto"))
         except (IdentificationError, np.linalg.LinAlgError, ValueError):
-            return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=False) for n in orders}
+            return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=criterion) for n in orders}
         for (n, (A, C, stable)), r in zip(ready.items(), fitted):
-            fits = [heldout_fit(A, r.B, C, r.D, r.c, u, y) for u, y in val_segs]
-            fit = float(np.nanmean(fits)) if fits and np.isfinite(fits).any() else float("nan")
-            out[n] = Candidate(n, fit, float("nan"), stable)
+            out[n] = self._scored(n, A, C, stable, r, fit_segs, val_segs, criterion)
         return {n: out[n] for n in orders}
 
     def _factors(self, segs, i, advance=None) -> SegmentFactors:
@@ -718,16 +719,23 @@ class N4SID:
             r, _ = self._ls(A, C, fit_segs, dt, label)
         except (IdentificationError, np.linalg.LinAlgError, ValueError) as exc:
             return Candidate(n, float("nan"), float("inf"), stable, False, str(exc))
-        ss, count = (r.residual_ss or 0.0), sum(y.size for _, y in fit_segs)
-        if criterion and r.residual_ss is None:
-            modal = modal_form(A, C)
-            for (u, y), x0 in zip(fit_segs, r.x0s):
-                ss += float(np.sum((y - simulate_segment(A, r.B, C, r.D, r.c, u, x0, modal)) ** 2))
-        m, p = fit_segs[0][0].shape[1], C.shape[0]
-        n_par = n * (m + p) + (0 if self._opts.d_zero else p * m) + n * len(fit_segs)
+        return self._scored(n, A, C, stable, r, fit_segs, val_segs, criterion)
+
+    def _scored(self, n, A, C, stable, r, fit_segs, val_segs, criterion) -> Candidate:
+        """The candidate of order ``n`` with the least squares ``r`` on ``fit_segs``: its held-out fit on
+        ``val_segs`` and, with ``criterion``, its AIC on the fitting pieces."""
+        aic_value = float("nan")
+        if criterion:
+            ss, count = (r.residual_ss or 0.0), sum(y.size for _, y in fit_segs)
+            if r.residual_ss is None:
+                modal = modal_form(A, C)
+                for (u, y), x0 in zip(fit_segs, r.x0s):
+                    ss += float(np.sum((y - simulate_segment(A, r.B, C, r.D, r.c, u, x0, modal)) ** 2))
+            m, p = fit_segs[0][0].shape[1], C.shape[0]
+            aic_value = aic(ss, count, n * (m + p) + (0 if self._opts.d_zero else p * m) + n * len(fit_segs))
         fits = [heldout_fit(A, r.B, C, r.D, r.c, u, y) for u, y in val_segs]
         fit = float(np.nanmean(fits)) if fits and np.isfinite(fits).any() else float("nan")
-        return Candidate(n, fit, aic(ss, count, n_par) if criterion else float("nan"), stable)
+        return Candidate(n, fit, aic_value, stable)
 
     def _build(self, sub, n, segs, dt, label, decisions) -> _Block:
         A, C, cov = self._prepare(sub, n, dt, label, decisions)

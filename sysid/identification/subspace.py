@@ -28,6 +28,25 @@ from scipy.linalg import lapack, lstsq, solve_triangular
 WEIGHTS = ("n4sid", "moesp", "cva")
 
 
+RANK_TOLERANCE = 1e-10
+"""Singular values of the future inputs' factor below this fraction of the largest count as zero."""
+
+
+def _rank(R: np.ndarray) -> int:
+    """The numerical rank of ``R`` (singular values above :data:`RANK_TOLERANCE` of the largest).
+
+    A square triangular ``R`` whose inverse bounds its smallest singular value above the
+    tolerance (``sigma_min >= 1 / ||R^-1||_F`` and ``sigma_max <= ||R||_F``) has full rank without
+    an SVD -- the case of every persistently exciting input; otherwise the singular values decide."""
+    if R.shape[0] == R.shape[1] and R.size and np.all(np.diag(R) != 0):
+        with np.errstate(over="ignore", invalid="ignore"):
+            inv_norm = np.linalg.norm(solve_triangular(R, np.eye(R.shape[0])))
+        if np.isfinite(inv_norm) and 1.0 / inv_norm > RANK_TOLERANCE * np.linalg.norm(R):
+            return R.shape[0]
+    s = np.linalg.svd(R, compute_uv=False)
+    return int(np.sum(s > RANK_TOLERANCE * max(s.max(), 1e-300))) if s.size else 0
+
+
 def _regress(L: np.ndarray, rows: slice, upto: int) -> np.ndarray:
     """Coefficients of rows ``rows`` of ``H`` regressed on rows ``[0, upto)`` (rank-revealing).
 
@@ -87,8 +106,7 @@ class Subspace:
         Uf = L[uf]
         cols = uf.stop if not Uf[:, uf.stop:].any() else k  # lower triangular: nothing beyond
         Q, R = np.linalg.qr(Uf[:, :cols].T)
-        s = np.linalg.svd(R, compute_uv=False)
-        r = int(np.sum(s > 1e-10 * max(s.max(), 1e-300)))
+        r = _rank(R)
         self.input_rank = r
         self.input_rows = Uf.shape[0]  # m i future inputs, plus the constant row when offsets are estimated
         if r < Uf.shape[0]:  # rank deficient: the right singular vectors of the leading singular values

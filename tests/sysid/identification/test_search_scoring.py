@@ -1,7 +1,7 @@
 """The candidates of the order and delay searches are scored as before issue 28's speed-ups: one
-simulation per held-out segment (``fitted_response``) instead of two, no AIC simulation in the
-delay search (its decision keeps none), the order search's AIC from the normal equations.  The
-choices are those of the reference scoring."""
+simulation per held-out segment (``fitted_response``) instead of two, a fold's orders fitted in one
+joint least squares, no AIC simulation in the delay search (its decision keeps none), the order
+search's AIC from the normal equations.  The choices are those of the reference scoring."""
 
 from __future__ import annotations
 
@@ -19,8 +19,12 @@ DELAYS = (3, 1)
 
 
 class Reference(N4SID):
-    """N4SID scoring every candidate the way it did before: the AIC from a simulation of every
-    fitting segment, and the held-out initial state, then a second simulation from it."""
+    """N4SID scoring every candidate the way it did before: order by order (no joint least squares of
+    a fold's orders), the AIC from a simulation of every fitting segment, and the held-out initial
+    state, then a second simulation from it."""
+
+    def _candidates(self, sub, orders, fit_segs, val_segs, dt, label, criterion=False):
+        return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in orders}
 
     def _candidate(self, sub, n, fit_segs, val_segs, dt, label, criterion=True):
         A, C, stable = self._candidate_ac(sub, n)  # the candidate's (A, C) as N4SID makes it
