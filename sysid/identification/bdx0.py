@@ -93,7 +93,9 @@ class _Modal:
         self.ok = bool(np.all(np.isfinite(V))) and np.linalg.cond(V) < 1e8
         if not self.ok:
             return
-        M = (C @ V).T[:, :, None] * np.linalg.inv(V)[:, None, :]  # (n, p, n)
+        Vi = np.linalg.inv(V)
+        self.eig = (lam, V, Vi)  # A = V diag(lam) Vi, for :func:`sysid.identification.order.heldout_fit`
+        M = (C @ V).T[:, :, None] * Vi[:, None, :]  # (n, p, n)
         reps, parts, rows = [], [], []
         a = 0
         while a < self.n:
@@ -284,6 +286,8 @@ class _Modal:
         O, Ab = self._state_blocks()
         b = O.shape[0]
         nb = -(-L // b)
+        if nb == 0:
+            return np.empty((0, self.p, self.n))
         S = np.empty((nb, self.n, self.n))  # A^(k0 + j b): the start of every block
         S[0] = np.linalg.matrix_power(self.A, k0)
         for j in range(1, nb):
@@ -307,6 +311,8 @@ class _Modal:
         Toeplitz maps (level-3 BLAS, no loop over samples)."""
         L, m = u.shape
         n, p = self.n, self.p
+        if L == 0:
+            return np.empty((0, p)), (np.zeros(n) if zi is None else np.asarray(zi, float))
         O, Ab = self._state_blocks()
         b = O.shape[0]
         nb = -(-L // b)
@@ -818,7 +824,7 @@ def _filterable(modal: _Modal) -> bool:
     return bool(modal.ok and np.max(np.abs(modal.Mr)) < 1e4 * max(1.0, np.max(np.abs(modal.C))))
 
 
-def fit_bdx0_each(models, segments, *, d_zero=True, intercept=True, chunk=CHUNK) -> list:
+def fit_bdx0_each(models, segments, *, d_zero=True, intercept=True, chunk=CHUNK, modals=None) -> list:
     """:func:`fit_bdx0` (no constraints, no leave-one-out) of several ``(A, C)`` on the same segments.
 
     The modal states of every model's modes are filtered in one pass over the segments (the modes
@@ -826,10 +832,11 @@ def fit_bdx0_each(models, segments, *, d_zero=True, intercept=True, chunk=CHUNK)
     from one pass; each model's own is the selection of its modes' rows and columns -- the same
     sums, so the same solutions (what a search fitting several orders on one fold's pieces needs).
     A model whose modal form does not apply, or whose normal equations are ill-conditioned, is
-    fitted by :func:`fit_bdx0` alone.  Returns a list of :class:`BDX0`, in the order of ``models``."""
+    fitted by :func:`fit_bdx0` alone.  ``modals``: the models' :func:`modal_form`, when already formed.
+    Returns a list of :class:`BDX0`, in the order of ``models``."""
     models = [(np.asarray(A, float), np.asarray(C, float)) for A, C in models]
     m, p = segments[0][0].shape[1], segments[0][1].shape[1]
-    modals = [_Modal(A, C) for A, C in models]
+    modals = list(modals) if modals is not None else [_Modal(A, C) for A, C in models]
     joint = [k for k, md in enumerate(modals) if _filterable(md)]
     V = {}
     if len(joint) > 1:

@@ -589,13 +589,14 @@ class N4SID:
                 out[n] = Candidate(n, float("nan"), float("inf"), stable, False, str(exc))
                 continue
             ready[n] = (A, C, stable)
+        modals = [modal_form(A, C) for A, C, _ in ready.values()]
         try:
             fitted = fit_bdx0_each([(A, C) for A, C, _ in ready.values()], fit_segs, d_zero=self._opts.d_zero,
-                                   intercept=mode in ("estimate", "auto"))
+                                   intercept=mode in ("estimate", "auto"), modals=modals)
         except (IdentificationError, np.linalg.LinAlgError, ValueError):
             return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=criterion) for n in orders}
-        for (n, (A, C, stable)), r in zip(ready.items(), fitted):
-            out[n] = self._scored(n, A, C, stable, r, fit_segs, val_segs, criterion)
+        for (n, (A, C, stable)), r, modal in zip(ready.items(), fitted, modals):
+            out[n] = self._scored(n, A, C, stable, r, fit_segs, val_segs, criterion, modal)
         return {n: out[n] for n in orders}
 
     def _factors(self, segs, i, advance=None) -> SegmentFactors:
@@ -721,19 +722,20 @@ class N4SID:
             return Candidate(n, float("nan"), float("inf"), stable, False, str(exc))
         return self._scored(n, A, C, stable, r, fit_segs, val_segs, criterion)
 
-    def _scored(self, n, A, C, stable, r, fit_segs, val_segs, criterion) -> Candidate:
+    def _scored(self, n, A, C, stable, r, fit_segs, val_segs, criterion, modal=None) -> Candidate:
         """The candidate of order ``n`` with the least squares ``r`` on ``fit_segs``: its held-out fit on
-        ``val_segs`` and, with ``criterion``, its AIC on the fitting pieces."""
+        ``val_segs`` and, with ``criterion``, its AIC on the fitting pieces (``modal``: ``(A, C)``'s
+        :func:`sysid.identification.bdx0.modal_form`, when formed)."""
         aic_value = float("nan")
         if criterion:
             ss, count = (r.residual_ss or 0.0), sum(y.size for _, y in fit_segs)
             if r.residual_ss is None:
-                modal = modal_form(A, C)
+                modal = modal or modal_form(A, C)
                 for (u, y), x0 in zip(fit_segs, r.x0s):
                     ss += float(np.sum((y - simulate_segment(A, r.B, C, r.D, r.c, u, x0, modal)) ** 2))
             m, p = fit_segs[0][0].shape[1], C.shape[0]
             aic_value = aic(ss, count, n * (m + p) + (0 if self._opts.d_zero else p * m) + n * len(fit_segs))
-        fits = [heldout_fit(A, r.B, C, r.D, r.c, u, y) for u, y in val_segs]
+        fits = [heldout_fit(A, r.B, C, r.D, r.c, u, y, modal) for u, y in val_segs]
         fit = float(np.nanmean(fits)) if fits and np.isfinite(fits).any() else float("nan")
         return Candidate(n, fit, aic_value, stable)
 

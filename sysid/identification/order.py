@@ -62,7 +62,7 @@ HELDOUT_DECAY = 1e-20
 """The free response counts for the initial state until every mode has decayed by this factor."""
 
 
-def heldout_fit(A, B, C, D, c, u, y) -> np.ndarray:
+def heldout_fit(A, B, C, D, c, u, y, modal=None) -> np.ndarray:
     """Fit per output [%] (:func:`nrmse_fit`) of the model ``(A, B, C, D, c)`` on a held-out segment,
     simulated from the segment's least-squares initial state.
 
@@ -77,6 +77,8 @@ def heldout_fit(A, B, C, D, c, u, y) -> np.ndarray:
     ----------
     A : (n, n), B : (n, m), C : (p, n), D : (p, m), c : (p,), discrete model with output intercept
     u : ndarray (N, m), y : ndarray (N, p), the held-out segment
+    modal : the modal form of ``(A, C)`` (:func:`sysid.identification.bdx0.modal_form`), optional:
+        its eigendecomposition is taken instead of computing it again
 
     Returns
     -------
@@ -84,12 +86,15 @@ def heldout_fit(A, B, C, D, c, u, y) -> np.ndarray:
     """
     A, B, C, D = (np.asarray(M, float) for M in (A, B, C, D))
     u, y = np.asarray(u, float), np.asarray(y, float)
-    lam, V = np.linalg.eig(A)
-    if not (np.all(np.isfinite(V)) and np.linalg.cond(V) < 1e8):
-        from sysid.identification.bdx0 import fitted_response
+    if modal is not None and modal.ok:  # the same decomposition, well conditioned
+        lam, V, Vi = modal.eig
+    else:
+        lam, V = np.linalg.eig(A)
+        if not (np.all(np.isfinite(V)) and np.linalg.cond(V) < 1e8):
+            from sysid.identification.bdx0 import fitted_response
 
-        return nrmse_fit(y, fitted_response(A, B, C, D, c, u, y)[1])
-    Vi = np.linalg.inv(V)
+            return nrmse_fit(y, fitted_response(A, B, C, D, c, u, y)[1])
+        Vi = np.linalg.inv(V)
     G, H = Vi @ B, C @ V  # modal input gains (n, m) and output weights (p, n)
     (N, m), n, p = u.shape, A.shape[0], C.shape[0]
     uT = np.ascontiguousarray(u.T)  # (m, N): one contiguous row per input

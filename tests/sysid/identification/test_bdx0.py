@@ -110,6 +110,9 @@ def test_a_delayed_model_simulates_by_blocks_as_the_state_recursion(system, rng,
     np.testing.assert_allclose(simulate_segment(A2, B2, C2, D2, np.full(3, 0.3), u, x0, chunk=300), ref,
                                rtol=0, atol=1e-12 * scale)
     np.testing.assert_allclose(modal.free_response(0, N), powers, rtol=0, atol=1e-12)
+    assert modal.free_response(3, 0).shape == (0, 3, A2.shape[0])
+    y0, x_end = modal.forced_output(u[:0], B2, x0)
+    assert y0.shape == (0, 3) and np.array_equal(x_end, x0)
     if N > 20:
         np.testing.assert_allclose(modal.free_response(7, N - 7), powers[7:], rtol=0, atol=1e-12)
         np.testing.assert_allclose(estimate_x0_segment(A2, B2, C2, D2, np.full(3, 0.3), u, ref, chunk=250), x0,

@@ -109,3 +109,20 @@ def test_the_least_squares_residual_is_the_simulated_one(flights):
     r = fit_bdx0(A, C, segs)
     ss = sum(float(np.sum((y - simulate_segment(A, r.B, C, r.D, r.c, u, x0)) ** 2)) for (u, y), x0 in zip(segs, r.x0s))
     assert r.residual_ss == pytest.approx(ss, rel=1e-9)
+
+
+def test_the_held_out_fit_on_the_candidates_modal_form_is_the_same(flights):
+    """A candidate's held-out fit reuses the eigendecomposition of its modal form (formed for its least
+    squares) and gives the same numbers as computing it again; an ill-conditioned form is not used."""
+    from sysid.identification.bdx0 import modal_form
+    from sysid.identification.order import heldout_fit
+
+    A = np.array([[0.95, 0.1], [-0.2, 0.9]])
+    B = np.array([[0.1, 0.0], [0.05, 0.02]])
+    C = np.array([[1.0, 0.5]])
+    u, y = flights[1][0][:, [0, 2]], flights[1][1][:, :1]
+    args = (A, B, C, np.zeros((1, 2)), np.array([0.1]), u, y)
+    np.testing.assert_array_equal(heldout_fit(*args, modal=modal_form(A, C)), heldout_fit(*args))
+    J = np.array([[0.9, 1.0], [0.0, 0.9]])  # a Jordan block: no modal form, the fallback answers
+    assert not modal_form(J, C).ok
+    np.testing.assert_array_equal(heldout_fit(J, *args[1:], modal=modal_form(J, C)), heldout_fit(J, *args[1:]))
