@@ -16,11 +16,9 @@ $(STAMP): pyproject.toml $(LOCK)
 demo: $(STAMP)
 	$(BIN)/sysid run pipelines/paper.toml
 
-# every core (pytest-xdist), a test file's tests on one worker (--dist loadfile), so a module's
-# fixtures (a written log set, a built pipeline, a cluster) are made once, not on every worker;
-# `.venv/bin/python -m pytest` alone runs the same tests in one process
+# every core (pytest-xdist); `.venv/bin/python -m pytest` alone runs the same tests in one process
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n auto --dist loadfile
+	$(BIN)/python -m pytest -q -n auto
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -c $(LOCK) -e '.[dev,bench]'
