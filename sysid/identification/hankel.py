@@ -23,6 +23,8 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.linalg import blas
 
+from sysid.identification.delay import shift_segment
+
 DEFAULT_CHUNK = 16384
 
 
@@ -363,13 +365,14 @@ class DelayedHankel:
     """Triangular factors of the block-Hankel matrices of one data set under several input delays.
 
     For a delay ``d`` the Hankel matrix pairs the outputs with the inputs ``d``
-    samples earlier, ``[u[j-d..j-d+2i-1]; (1); y[j..j+2i-1]]``.  All candidates
-    ``0 <= d <= max_delay`` are rows of one extended matrix whose windows hold
-    ``2i + max_delay`` input samples, so each segment is factorized once (a
-    streaming QR of the extended windows) and the factor of any delay is the QR
-    of a column selection of the extended factor (``H_d^T = Q R[:, S_d]``),
-    never a Gram matrix.  Every delay sees the same windows (``N - 2i - max_delay
-    + 1`` per segment).
+    samples earlier, ``[u[j-d..j-d+2i-1]; (1); y[j..j+2i-1]]``: windows of the segment
+    aligned for that delay (:func:`sysid.identification.delay.shift_segment`).  All
+    candidates ``0 <= d <= max_delay`` are rows of one extended matrix whose windows hold
+    ``2i + max_delay`` input samples, so each segment is factorized once (a streaming QR of
+    the extended windows, or their Gram matrix) and the factor of any delay is that of a
+    column selection (``H_d^T = Q R[:, S_d]``).  Every delay sees the same windows
+    (``N - 2i - max_delay + 1`` per segment); the aligned segment's own Gram matrix, every
+    one of its windows, adds the few it has before them (:meth:`lead`, :meth:`delay_gram`).
 
     Parameters
     ----------
@@ -423,6 +426,21 @@ class DelayedHankel:
             progress(J)
         return G[np.ix_(keep, keep)], J
 
+    def lead(self, u: np.ndarray, y: np.ndarray, delay: int) -> np.ndarray:
+        """The windows of the segment aligned for ``delay`` that no extended window holds: its first
+        ``max_delay - delay`` (all of them when the segment is too short for an extended window), rows
+        as :func:`hankel_windows`."""
+        us, ys = shift_segment(u, y, [int(delay)] * self.m)
+        count = n_windows(us.shape[0], self.i) - self.windows(u, y)
+        return hankel_windows(us, ys, self.i, 0, max(0, count), self.constant)
+
+    def delay_gram(self, G: np.ndarray, J: int, delay: int, lead: np.ndarray) -> tuple[np.ndarray, int]:
+        """``(G_d, J_d)``: the Gram matrix of every window of the segment(s) aligned for ``delay``, as
+        :func:`hankel_gram` of them, from the extended Gram matrix ``G`` of :meth:`segment_gram` (or
+        their sum) and the delay's leading windows ``lead`` (:meth:`lead`, stacked)."""
+        cols = self._columns(delay)
+        return G[np.ix_(cols, cols)] + lead.T @ lead, J + lead.shape[0]
+
     def gram_factor(self, G: np.ndarray, J: int, delay: int, pivot: float = PIVOT["auto"]):
         """As :meth:`factor` from the summed Gram matrices of :meth:`segment_gram`, or None when that
         Gram matrix is not well conditioned enough (:func:`gram_factor`; the caller takes the QR)."""
@@ -468,10 +486,12 @@ class SegmentFactors:
     ----------
     segments : list of (u (N_s, m), y (N_s, p)) pairs
     horizon, method, chunk, constant, progress : as :func:`hankel_factor`
+    grams : list of (G, J), optional: each segment's :func:`hankel_gram` when already formed (a delay
+        search's, :meth:`DelayedHankel.delay_gram`); not with ``method='qr'``
     """
 
     def __init__(self, segments, horizon: int, *, method: str = "auto", chunk: int = DEFAULT_CHUNK,
-                 constant: bool = False, progress=None):
+                 constant: bool = False, progress=None, grams=None):
         self.segments = list(segments)
         self.i, self.chunk, self.constant, self.progress = int(horizon), chunk, bool(constant), progress
         m, p = self.segments[0][0].shape[1], self.segments[0][1].shape[1]
@@ -483,6 +503,13 @@ class SegmentFactors:
         self.pivot = PIVOT.get(method)
         self._R: dict = {}
         self._G: dict = {}
+        if grams is not None:
+            if method == "qr" or [J for _, J in grams] != self.J:
+                raise ValueError("grams must be each segment's Hankel Gram matrix and windows, without method='qr'")
+            self._G = {s: G for s, (G, _) in enumerate(grams)}
+            if progress is not None:
+                progress(sum(self.J))
+            return
         for s in range(len(self.segments)):
             if method == "qr":
                 self._qr(s)

@@ -454,9 +454,10 @@ class N4SID:
             work += sum(max(0, u.shape[0] - 2 * i - max(delay_candidates) + 1) for u, _ in segs)
         what = "identify" if label == "all" else f"identify, axis {label}"
         with start(progress, work, what, items=sum(u.shape[0] for u, _ in segs), unit="windows") as bar:
-            d, delay_dec = self._choose_delay(segs, label, dt, i, n_max, order, delay_candidates, bar.advance)
+            d, delay_dec, searched = self._choose_delay(segs, label, dt, i, n_max, order, delay_candidates,
+                                                        bar.advance)
             shifted = [shift_segment(u, y, [d] * m) for u, y in segs]
-            block = self._identify_block(shifted, label, dt, i, n_max, order, bar.advance)
+            block = self._identify_block(shifted, label, dt, i, n_max, order, bar.advance, searched)
         delay_dec.update(chosen=d, seconds=d * dt)
         if d:
             delay_dec["continuous"] = CONTINUOUS_APPROXIMATION
@@ -465,14 +466,20 @@ class N4SID:
 
     def _choose_delay(self, segs, label, dt, i, n_max, order, candidates, advance):
         """The input delay [samples] with the best held-out fit over the training folds
-        (:func:`sysid.identification.search.choose_delay`), and its decision.
+        (:func:`sysid.identification.search.choose_delay`), its decision, and what the model at that
+        delay takes from the search (:meth:`_identify_block`'s ``searched``; None when nothing).
 
         Each fold's Hankel factor for every candidate delay comes from one Gram matrix (or, with
         ``factorization='qr'``, one streaming QR) per segment
-        (:class:`sysid.identification.hankel.DelayedHankel`); a delay whose Gram matrix is not well
-        conditioned takes the fold's QR, formed on first need."""
+        (:class:`sysid.identification.hankel.DelayedHankel`): every delay is scored on the same
+        windows.  A delay whose Gram matrix is not well conditioned takes the fold's QR, formed on
+        first need.  When the folds hold out whole segments (those of the order search at the chosen
+        delay), the model at that delay takes its order from the candidates the delay was chosen by,
+        and each aligned segment's Gram matrix from the extended one and its few leading windows
+        (:meth:`~sysid.identification.hankel.DelayedHankel.delay_gram`): ``{"order": (order,
+        decision), "grams": [per segment (G, J)], or None with 'qr'}``."""
         if len(candidates) == 1:
-            return candidates[0], {"mode": "given"}
+            return candidates[0], {"mode": "given"}, None
         src = f"axis {label}" if label != "all" else "data"
         m, p = segs[0][0].shape[1], segs[0][1].shape[1]
         top = max(candidates)
@@ -502,19 +509,32 @@ class N4SID:
             return sub, *([shift_segment(*pieces[j], [d] * m) for j in part] for part in (fit, val))
 
         orders = _orders(order, n_max, i, p)
-        return search.choose_delay(self._scorer(fold, dt, label, orders), len(folds), candidates, orders,
-                                   tolerance=self._opts.order_tolerance, allow_unstable=self._opts.enforce_stability,
-                                   source=src, validation=search.internal_validation(len(folds), len(segs)))
+        validation = search.internal_validation(len(folds), len(segs))
+        d, dec, chosen = search.choose_delay(self._scorer(fold, dt, label, orders), len(folds), candidates, orders,
+                                             tolerance=self._opts.order_tolerance,
+                                             allow_unstable=self._opts.enforce_stability, source=src,
+                                             validation=validation)
+        if len(pieces) != len(segs):  # one segment cut in two: the order search cuts the aligned one
+            return d, dec, None
+        at_d = [hk.delay_gram(G, J, d, hk.lead(u, y, d)) for (G, J), (u, y) in zip(grams, pieces)] if grams else None
+        return d, dec, {"order": chosen, "grams": at_d}
 
-    def _identify_block(self, segs, label, dt, i, n_max, order, advance) -> _Block:
+    def _identify_block(self, segs, label, dt, i, n_max, order, advance, searched=None) -> _Block:
         """Order selection (:func:`sysid.identification.search.choose_order` on the folds of
         :func:`sysid.identification.search.order_folds` when 'auto') and the model at the chosen
-        order; ``advance(windows)`` is told of every Hankel chunk absorbed."""
+        order; ``advance(windows)`` is told of every Hankel chunk absorbed.
+
+        ``searched`` (:meth:`_choose_delay`'s, when it searched the delay of ``segs``): the order and
+        its decision from the candidates the delay was chosen by (the same folds, on the windows
+        common to every candidate delay), and each segment's Gram matrix, so neither is formed again."""
         m, p = segs[0][0].shape[1], segs[0][1].shape[1]
         decisions = {"horizon": i, "weight": self._opts.weight}
         pieces, folds = search.order_folds(segs, i) if order == "auto" else (segs, [])
-        factors = self._factors(pieces, i, advance)
-        if order == "auto":
+        grams = searched["grams"] if searched else None
+        factors = self._factors(pieces, i, advance, grams=grams)
+        if order == "auto" and searched:
+            n, decisions["order"] = searched["order"]
+        elif order == "auto":
             def fold(k):
                 fit, val = folds[k]
                 return (self._subspace([pieces[j] for j in fit], i, m, p, factors=factors, which=fit),
@@ -555,19 +575,18 @@ class N4SID:
         (:meth:`_candidate`), from ``fold(k[, delay]) -> (subspace, fitting pieces, held-out pieces)``,
         which is kept for the fold's next order (the searches score a fold's orders in turn).  With the
         search's ``orders``, a fold's candidates (at a delay) are scored together on its first order
-        (:meth:`_candidates`: one pass over the fitting pieces for all of them); the order search
-        (no delay) also gives each its criterion."""
+        (:meth:`_candidates`: one pass over the fitting pieces for all of them), each with its criterion
+        (the delay search's candidates at the chosen delay give the model's order there)."""
         fold = functools.lru_cache(maxsize=1)(fold)
         scored: dict = {}
 
         def score(k, n, *delay):
             sub, fit_segs, val_segs = fold(k, *delay)
             if orders is None or n not in orders:
-                return self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=not delay)
+                return self._candidate(sub, n, fit_segs, val_segs, dt, label)
             if (k, *delay) not in scored:
                 scored.clear()
-                scored[(k, *delay)] = self._candidates(sub, orders, fit_segs, val_segs, dt, label,
-                                                       criterion=not delay)
+                scored[(k, *delay)] = self._candidates(sub, orders, fit_segs, val_segs, dt, label, criterion=True)
             return scored[(k, *delay)][n]
 
         return score
@@ -599,10 +618,11 @@ class N4SID:
             out[n] = self._scored(n, A, C, stable, r, fit_segs, val_segs, criterion, modal)
         return {n: out[n] for n in orders}
 
-    def _factors(self, segs, i, advance=None) -> SegmentFactors:
-        """Each segment's Hankel factor, formed once (:class:`sysid.identification.hankel.SegmentFactors`)."""
+    def _factors(self, segs, i, advance=None, grams=None) -> SegmentFactors:
+        """Each segment's Hankel factor, formed once (:class:`sysid.identification.hankel.SegmentFactors`;
+        ``grams``: the segments' Gram matrices, when already formed)."""
         return SegmentFactors(segs, i, method=self._opts.factorization, chunk=self._opts.chunk,
-                              constant=self._opts.offsets != "none", progress=advance)
+                              constant=self._opts.offsets != "none", progress=advance, grams=grams)
 
     def _subspace(self, segs, i, m, p, advance=None, *, factors=None, which=None, joined=False) -> Subspace:
         """The subspace step on ``segs`` (or on the segments ``which`` of ``factors``, or on all of
@@ -862,6 +882,7 @@ class N4SID:
             delay = {_axis(a): int(b.decisions["delay"]["chosen"]) for a, b in enumerate(blocks)}
         self._delay_ = delay
         decisions["delay"] = {
+            **(blocks[0].decisions["delay"] if len(blocks) == 1 else {}),  # one block: its search's record
             "mode": "auto" if self._opts.delay == "auto" else "given",
             "per_axis": {a: {"samples": k, "seconds": k * dt} for a, k in delay.items()},
             **({"continuous": CONTINUOUS_APPROXIMATION} if any(delay.values()) else {}),

@@ -124,11 +124,17 @@ def choose_order(score, n_folds: int, orders, *, tolerance: float, allow_unstabl
                                       "give the order, or fly more or longer segments")
     cands = order_candidates(score, n_folds, orders)
     try:
-        n, dec = select_order(cands, tolerance=tolerance, allow_unstable=allow_unstable)
+        return _order_decision(cands, tolerance=tolerance, allow_unstable=allow_unstable, validation=validation)
     except ValueError:
         notes = sorted({c.note for c in cands if c.note}) or ["no held-out fit could be computed"]
         raise IdentificationError("order", f"'auto': no candidate order {', '.join(map(str, orders))} gives a "
                                            f"usable model ({'; '.join(notes)})") from None
+
+
+def _order_decision(cands, *, tolerance: float, allow_unstable: bool, validation: str):
+    """``(order, decision)`` of :func:`choose_order` from the pooled candidates ``cands``; raises
+    ValueError when none is usable."""
+    n, dec = select_order(cands, tolerance=tolerance, allow_unstable=allow_unstable)
     dec["mode"] = "auto"
     dec["smallest_considered"] = min(c.order for c in cands) if cands else None
     dec["why_not_smaller"] = WHY_NOT_SMALLER
@@ -143,16 +149,19 @@ def choose_delay(score, n_folds: int, delays, orders, *, tolerance: float, allow
     For every delay of ``delays`` the order is chosen as by :func:`choose_order` from
     ``score(fold, order, delay) -> Candidate``; the delay taken is the smallest whose held-out
     error (100 - fit) is within ``DELAY_TOLERANCE`` of the best delay's.  Returns
-    ``(delay, decision)``; raises :class:`sysid.errors.IdentificationError` naming ``source``
-    when no delay gives a usable model."""
-    scored = []
+    ``(delay, decision, (order, order decision))``, the last as :func:`choose_order` returns it for the
+    chosen delay (its candidates those the delay was chosen by); raises
+    :class:`sysid.errors.IdentificationError` naming ``source`` when no delay gives a usable model."""
+    scored, chosen_orders = [], {}
     for d in delays:
         cands = order_candidates(lambda k, n, d=d: score(k, n, d), n_folds, orders)
         try:
-            n, _ = select_order(cands, tolerance=tolerance, allow_unstable=allow_unstable)
+            n, dec = _order_decision(cands, tolerance=tolerance, allow_unstable=allow_unstable,
+                                     validation=validation)
         except ValueError:
             scored.append({"delay": d, "order": None, "heldout_fit": float("nan")})
             continue
+        chosen_orders[d] = (n, dec)
         scored.append({"delay": d, "order": n, "heldout_fit": next(c.fit for c in cands if c.order == n)})
     usable = [c for c in scored if np.isfinite(c["heldout_fit"])]
     if not usable:
@@ -170,7 +179,7 @@ def choose_delay(score, n_folds: int, delays, orders, *, tolerance: float, allow
         "best_fit": best,
         "internal_validation": validation,
         "candidates": scored,
-    }
+    }, chosen_orders[chosen]
 
 
 def first_buildable(build, ranking, stable, source: str):

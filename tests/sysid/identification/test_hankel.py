@@ -180,3 +180,33 @@ def test_delayed_gram_is_the_gram_of_the_delayed_factor(rng, constant, i, m, p, 
     for d in range(max_delay + 1):
         L_qr, L = hk.factor(R, J, d), hk.gram_factor(G, J, d)
         np.testing.assert_allclose(L @ L.T, L_qr @ L_qr.T, atol=1e-12)
+
+
+@pytest.mark.parametrize("constant", [False, True])
+@pytest.mark.parametrize("n", [9, 40, 3000])  # no extended window; windows summed directly; lagged products
+def test_a_delays_gram_adds_its_leading_windows_to_be_that_of_the_aligned_segment(rng, constant, n):
+    """DelayedHankel.delay_gram (the extended Gram matrix's columns of a delay and the few windows of the
+    aligned segment before the extended ones) is hankel_gram of the segment aligned for that delay, and
+    SegmentFactors built on it gives that segment's factor: what the model at a searched delay takes."""
+    from sysid.identification.delay import shift_segment
+    from sysid.identification.hankel import DelayedHankel
+
+    i, m, p, top = 3, 2, 1, 5
+    u, y = rng.normal(size=(n, m)), rng.normal(size=(n, p))
+    hk = DelayedHankel(i, m, p, top, constant=constant)
+    G, J = hk.segment_gram(u, y)
+    for d in range(top + 1):
+        aligned = shift_segment(u, y, [d] * m)
+        lead = hk.lead(u, y, d)
+        assert lead.shape[0] == n_windows(aligned[0].shape[0], i) - J
+        Gd, Jd = hk.delay_gram(G, J, d, lead)
+        want, Jw = hankel_gram([aligned], i, constant=constant)
+        assert Jd == Jw
+        np.testing.assert_allclose(Gd, want, rtol=0, atol=1e-10 * max(1.0, np.abs(want).max()))
+        if Jd:
+            got = SegmentFactors([aligned], i, constant=constant, grams=[(Gd, Jd)]).factor()
+            ref = SegmentFactors([aligned], i, constant=constant).factor()
+            assert got[1:] == ref[1:]
+            np.testing.assert_allclose(got[0] @ got[0].T, ref[0] @ ref[0].T, rtol=0, atol=1e-10)
+    with pytest.raises(ValueError, match="grams"):
+        SegmentFactors([shift_segment(u, y, [0] * m)], i, constant=constant, grams=[(G, J + 1)])

@@ -58,10 +58,13 @@ def test_delay_is_the_smallest_within_the_tolerance_of_the_best_error():
     def score(k, n, d):
         return Candidate(n, 100.0 - error[d] - 0.01 * (n == 2), 0.0, stable=True)
 
-    d, dec = search.choose_delay(score, 3, [0, 1, 2, 3], [2, 3], tolerance=0.1, allow_unstable=False,
-                                 source="axis x", validation="3 folds")
+    d, dec, (n, order_dec) = search.choose_delay(score, 3, [0, 1, 2, 3], [2, 3], tolerance=0.1,
+                                                 allow_unstable=False, source="axis x", validation="3 folds")
     assert d == 1 and dec["best_fit"] == pytest.approx(100.0 - 0.99 - 0.01)
     assert [c["delay"] for c in dec["candidates"]] == [0, 1, 2, 3] and {c["order"] for c in dec["candidates"]} == {2}
+    # the order decision at the chosen delay is choose_order's on that delay's candidates
+    assert (n, order_dec) == search.choose_order(lambda k, n: score(k, n, 1), 3, [2, 3], tolerance=0.1,
+                                                 allow_unstable=False, validation="3 folds")
     with pytest.raises(IdentificationError, match="^axis x: no delay candidate gives a usable model"):
         search.choose_delay(lambda k, n, d: Candidate(n, np.nan, np.inf, True, False), 1, [0, 1], [2],
                             tolerance=0.1, allow_unstable=False, source="axis x", validation="")

@@ -1,7 +1,8 @@
 """The candidates of the order and delay searches are scored as before issue 28's speed-ups: one
 simulation per held-out segment (``fitted_response``) instead of two, a fold's orders fitted in one
-joint least squares, no AIC simulation in the delay search (its decision keeps none), the order
-search's AIC from the normal equations.  The choices are those of the reference scoring."""
+joint least squares, every AIC from the normal equations instead of simulations, the model at a
+searched delay taking its order from the delay search's candidates there and its Hankel Gram matrices
+from the search's.  The choices are those of the reference scoring."""
 
 from __future__ import annotations
 
@@ -87,6 +88,27 @@ def test_delay_and_order_auto_choose_what_the_reference_scoring_chooses(flights)
     for axis in "xy":
         _same_search(fast.model_.decisions["per_axis"][axis], ref.model_.decisions["per_axis"][axis])
     np.testing.assert_allclose(fast.A_, ref.A_, rtol=0, atol=1e-12)
+
+
+def test_a_searched_delay_gives_the_model_its_order_and_the_fit_at_that_delay(flights):
+    """With delay auto the order is the one the delay was chosen with (the delay search's candidates at
+    the chosen delay: the same held-out fits and AICs), and the model is the fit at that delay and
+    order given, though its Hankel Gram matrices come from the delay search's.  Each axis alone (a
+    per-axis option names x, y and z)."""
+    opts = dict(order="auto", structure="decoupled", delay="auto", max_delay=5, max_order=3, horizon=10)
+    for a, delay in enumerate(DELAYS):
+        us, ys = [u[:, [a, a + 2]] for u, _ in flights], [y[:, [a]] for _, y in flights]
+        auto = N4SID(**opts).fit(us, ys, dt=DT)
+        dec = auto.model_.decisions
+        assert auto.delay_ == {"x": delay}
+        row = next(c for c in dec["delay"]["candidates"] if c["delay"] == delay)
+        assert row["order"] == dec["order"]["chosen"]
+        chosen = next(c for c in dec["order"]["candidates"] if c["order"] == row["order"])
+        assert chosen["heldout_fit"] == row["heldout_fit"] and np.isfinite(chosen["aic"])
+        assert dec["order"]["internal_validation"] == dec["delay"]["internal_validation"]
+        given = N4SID(**{**opts, "delay": delay, "order": row["order"]}).fit(us, ys, dt=DT)
+        for name in ("A_", "B_", "C_", "D_"):
+            np.testing.assert_allclose(getattr(auto, name), getattr(given, name), rtol=0, atol=1e-9)
 
 
 def _same_search(got, want):
