@@ -72,6 +72,8 @@ FIRST_STRETCH_S = 1.5
 
 IMPULSE_TOLERANCE = 1e-9
 """The predictor's impulse response is truncated once below this fraction of its peak."""
+DECAY_BLOCK = 64
+"""Terms of a decaying response formed between two checks of its size (:func:`_decaying`)."""
 
 CHUNK = 4096
 """Samples per block of the initial-state least squares (bounds its memory on long segments)."""
@@ -287,17 +289,28 @@ def smooth_outputs(model, u, y, measured) -> np.ndarray:
 
 
 def _decaying(C, Ak, G0, N: int) -> np.ndarray:
-    """``C Ak^k G0`` for k = 0, 1, ... (at most N terms) until below :data:`IMPULSE_TOLERANCE` of the peak."""
-    out, G, peak = [], np.array(G0, dtype=float), 0.0
-    for _ in range(N):
-        h = C @ G
-        size = float(np.max(np.abs(h))) if h.size else 0.0
-        peak = max(peak, size)
-        if peak == 0.0 or size < IMPULSE_TOLERANCE * peak:
+    """``C Ak^k G0`` for k = 0, 1, ... (at most N terms) until below :data:`IMPULSE_TOLERANCE` of the peak.
+
+    The rows ``C Ak^k`` follow their own recursion (``p n^2`` a step, not the ``n^3`` of the powers),
+    in blocks of :data:`DECAY_BLOCK` steps, each block's terms one product with ``G0``."""
+    C, Ak, G0 = (np.asarray(M, dtype=float) for M in (C, Ak, G0))
+    p, w = C.shape[0], G0.shape[1]
+    out, peak, r = [], 0.0, C.copy()
+    for k0 in range(0, N, DECAY_BLOCK):
+        rows = np.empty((min(DECAY_BLOCK, N - k0),) + C.shape)
+        for j in range(rows.shape[0]):
+            rows[j] = r
+            r = r @ Ak
+        h = rows @ G0  # (b, p, w)
+        size = np.max(np.abs(h), axis=(1, 2)) if h.size else np.zeros(rows.shape[0])
+        top = np.maximum.accumulate(np.maximum(size, peak))
+        stop = np.flatnonzero((top == 0.0) | (size < IMPULSE_TOLERANCE * top))
+        if stop.size:
+            out.append(h[: stop[0]])
             break
         out.append(h)
-        G = Ak @ G
-    return np.array(out).reshape(-1, C.shape[0], np.shape(G0)[1])
+        peak = float(top[-1])
+    return np.concatenate(out).reshape(-1, p, w) if out else np.zeros((0, p, w))
 
 
 def _clusters(gaps, lags: int, x0_reach: int, N: int):
@@ -358,6 +371,17 @@ def _padded(F, L: int) -> np.ndarray:
     return Fw
 
 
+def _lagged_gram(H: np.ndarray) -> np.ndarray:
+    """``G[d] = sum_s H[s + d]' H[s]`` (lags, p, p) for ``0 <= d < lags``, ``H`` (lags, p, p): the lagged
+    products of every column pair as correlations by FFT (zero-padded: no wrap-around), not one
+    product per lag."""
+    lags, p, _ = H.shape
+    size = 1 << max(1, int(2 * lags - 1).bit_length())
+    Hh = np.fft.rfft(H, n=size, axis=0)  # (f, c, a)
+    Gh = np.einsum("fca,fcb->fab", Hh, np.conj(Hh))  # sum_c H^[f, c, a] conj(H^[f, c, b])
+    return np.fft.irfft(Gh, n=size, axis=0)[:lags]
+
+
 def _normal_equations(e0, H, miss, F):
     """``J' J`` (sparse csc) and ``-J' e0`` of :func:`_jacobian` without forming J.
 
@@ -370,7 +394,7 @@ def _normal_equations(e0, H, miss, F):
     L, p = e0.shape
     lags, k = H.shape[0], miss.size
     Hf = H.reshape(lags * p, p)
-    G = np.stack([Hf[d * p:].T @ Hf[: (lags - d) * p] for d in range(lags)])
+    G = _lagged_gram(H)
     stop = np.searchsorted(miss, miss + lags)  # the unknowns j >= i within reach of i
     count = stop - np.arange(k)
     i = np.repeat(np.arange(k), count)
@@ -389,11 +413,17 @@ def _normal_equations(e0, H, miss, F):
         blocks[both] -= past[pos[i[both]], :, pos[j[both]], :]
     e = e0[:, :, None] if F is None else np.concatenate([e0[:, :, None], _padded(F, L)], axis=2)
     e = np.concatenate([e, np.zeros((lags,) + e.shape[1:])])  # rows past the end reach nothing
-    cross = np.empty((k, p, e.shape[2]))  # sum_s H[s]' [e0 | Fw][m_i + s], in chunks of CHUNK floats
-    step = max(1, CHUNK // (lags * e.shape[1] * e.shape[2]))
-    for c0 in range(0, k, step):
-        window = e[miss[c0:c0 + step, None] + np.arange(lags)]
-        cross[c0:c0 + step] = np.tensordot(window, H, axes=([1, 2], [0, 1])).transpose(0, 2, 1)
+    # sum_s H[s]' [e0 | Fw][m_i + s]: one product per unknown with its window of the rows (a view, no
+    # gather of every unknown's window); the initial state's columns only over the rows where Fw is not
+    # zero (its first len(F) rows), most of the work otherwise
+    ef = e.reshape(-1, e.shape[2])
+    reach = 0 if F is None else F.shape[0]
+    cross = np.zeros((k, p, e.shape[2]))
+    for q, row in enumerate(miss):
+        cross[q, :, 0] = Hf.T @ ef[row * p : (row + lags) * p, 0]
+        s = min(lags, reach - row)
+        if s > 0:
+            cross[q, :, 1:] = Hf[: s * p].T @ ef[row * p : (row + s) * p, 1:]
     a = np.arange(p)
     rows = (i[:, None, None] * p + a[None, :, None]) + 0 * a[None, None, :]
     cols = (j[:, None, None] * p + a[None, None, :]) + 0 * a[None, :, None]

@@ -105,6 +105,42 @@ def test_the_normal_equations_from_lagged_products_are_the_jacobians(seed):
     np.testing.assert_allclose(rhs, -(J.T @ e0.reshape(-1)), rtol=0, atol=1e-13 * np.abs(J.T @ e0.reshape(-1)).max())
 
 
+@pytest.mark.parametrize("lags, p", [(1, 1), (2, 3), (7, 2), (300, 3)])
+def test_the_lagged_products_by_fft_are_the_sums(lags, p):
+    """G[d] = sum_s H[s+d]' H[s] from the correlations by FFT equals the sums, at every lag (no
+    wrap-around), for a response decaying by ten orders of magnitude."""
+    rng = np.random.default_rng(lags)
+    H = rng.standard_normal((lags, p, p)) * np.exp(-np.arange(lags) * 23.0 / lags)[:, None, None]
+    Hf = H.reshape(lags * p, p)
+    want = np.stack([Hf[d * p:].T @ Hf[: (lags - d) * p] for d in range(lags)])
+    np.testing.assert_allclose(missing._lagged_gram(H), want, rtol=0, atol=1e-14 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("N", [0, 1, 63, 64, 65, 3000])
+def test_a_decaying_response_is_the_recursion_truncated_where_it_was(N):
+    """C Ak^k G0 by the rows' recursion, in blocks, is the powers' recursion, stops at the same term
+    (below the tolerance of the peak so far, across block edges) or at N, and a zero response is empty."""
+    rng = np.random.default_rng(N)
+    n, p = 6, 2
+    Ak = rng.standard_normal((n, n))
+    Ak *= 0.9 / np.max(np.abs(np.linalg.eigvals(Ak)))
+    C = rng.standard_normal((p, n))
+    for G0 in (rng.standard_normal((n, p)), np.eye(n)):
+        want, G, peak = [], G0.copy(), 0.0
+        for _ in range(N):
+            h = C @ G
+            peak = max(peak, float(np.max(np.abs(h))))
+            if peak == 0.0 or np.max(np.abs(h)) < missing.IMPULSE_TOLERANCE * peak:
+                break
+            want.append(h)
+            G = Ak @ G
+        got = missing._decaying(C, Ak, G0, N)
+        assert got.shape == (len(want), p, G0.shape[1]) and (N < 3000 or 64 < len(want) < 3000)
+        if want:
+            np.testing.assert_allclose(got, np.array(want), rtol=0, atol=1e-12 * np.abs(want).max())
+    assert missing._decaying(np.zeros((p, n)), Ak, np.eye(n), N).shape == (0, p, n)
+
+
 def test_the_smoother_fill_beats_a_straight_line_and_reads_no_stored_fill():
     model = _model()
     u, y, measured = _data(model)
