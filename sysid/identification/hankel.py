@@ -156,7 +156,9 @@ def hankel_r(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bool 
 
 def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bool = False,
                 progress=None) -> tuple[np.ndarray, int]:
-    """``H H^T`` of the stacked block-Hankel matrix from lagged correlations, in O(N (m+p)^2 i).
+    """``H H^T`` of the stacked block-Hankel matrix from lagged correlations (by FFT,
+    :func:`_lagged_products`), in O(N (m+p)^2 + N (m+p) log i), and O(i^2 (m+p)^2) for each
+    segment's ends.
 
     Exploits the block-Hankel structure: every block of ``H H^T`` is a lagged
     correlation of the samples minus a few boundary terms, so no window matrix
@@ -170,6 +172,9 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bo
     """
     return _structured_gram(segments, 2 * int(horizon), constant, progress)
 
+
+FFT_BLOCKS = 32
+"""Blocks of :func:`_lagged_products` transformed at once (a few MB for a few channels)."""
 
 DIRECT_WINDOWS = 10
 """A segment of at most this many windows per window length has its windows' products summed
@@ -259,11 +264,11 @@ def _window_blocks(F: np.ndarray, w: np.ndarray, J: int, s: int) -> np.ndarray:
 def _lagged_products(u: np.ndarray, y: np.ndarray, s: int, with_sums: bool = False):
     """``F[d] = sum_{t=0}^{N-1-d} w_t w_{t+d}^T`` for ``0 <= d < s`` with ``w_t = [u_t; y_t]``.
 
-    The samples are folded into blocks of ``s`` (zero padded), rows ``Y_k``: lag pairs inside a
-    block come from ``Y^T Y`` (its upper triangle, one ``syrk``), pairs straddling consecutive
-    blocks from the strictly lower block triangle of ``Y[:-1]^T Y[1:]`` (products of halves,
-    :func:`_lower_blocks`); level-3 BLAS, no copies of the windows, about half the flops of two
-    full products.
+    Correlations by FFT, block by block (overlap-save): block ``k`` holds ``B = L - s + 1`` samples
+    and the ``s - 1`` after them in a transform of ``L`` points, so no lag below ``s`` wraps around;
+    the blocks' cross spectra are summed and transformed back once.  ``O(N q^2 + N q log L)``, not
+    the ``N s q^2`` of the lagged products themselves, and the same sums to rounding; the blocks are
+    taken :data:`FFT_BLOCKS` at a time (memory bounded by that, not by ``N``).
 
     Returns
     -------
@@ -272,40 +277,27 @@ def _lagged_products(u: np.ndarray, y: np.ndarray, s: int, with_sums: bool = Fal
     """
     N, m = u.shape
     q = m + y.shape[1]
-    T = -(-N // s) + 1
-    pad = np.zeros((T * s, q))
+    L = 1 << max(12, int(8 * s - 1).bit_length())  # a power of two, at least 8 s
+    B = L - s + 1
+    K = -(-N // B)
+    pad = np.zeros((K * B + L, q))
     pad[:N, :m] = u
     pad[:N, m:] = y
-    Y = pad.reshape(T, s * q)
-    G0 = blas.dsyrk(1.0, Y.T, trans=0, lower=0)  # upper triangle of Y^T Y (blocks b >= a)
-    G1 = np.zeros((s * q, s * q))
-    _lower_blocks(Y[:-1], Y[1:], q, 0, s, G1)  # blocks b < a of Y[:-1]^T Y[1:]
-    G0 = G0.reshape(s, q, s, q)
-    G1 = G1.reshape(s, q, s, q)
-    F = np.empty((s, q, q))
-    for d in range(s):
-        a = np.arange(s - d)
-        b = np.arange(s - d, s)
-        F[d] = G0[a, :, a + d, :].sum(axis=0) + G1[b, :, b + d - s, :].sum(axis=0)
-    F[0] = np.triu(F[0]) + np.triu(F[0], 1).T  # diagonal blocks: only their upper triangles are formed
+    windows = sliding_window_view(pad, L, axis=0)[: K * B : B]  # (K, q, L): block k's samples and the s-1 after
+    R = np.zeros((L // 2 + 1, q, q), dtype=complex)
+    for k0 in range(0, K, FFT_BLOCKS):
+        Z = windows[k0 : k0 + FFT_BLOCKS]
+        X = Z.copy()
+        X[:, :, B:] = 0.0  # the block's own samples
+        Xh, Zh = np.conj(np.fft.rfft(X, axis=2)), np.fft.rfft(Z, axis=2)
+        for a in range(q):
+            for b in range(q):
+                R[:, a, b] += np.einsum("kf,kf->f", Xh[:, a], Zh[:, b])
+    F = np.fft.irfft(R, n=L, axis=0)[:s]
+    F[0] = (F[0] + F[0].T) / 2  # lag 0 is symmetric; the transforms' rounding is not
     if with_sums:
-        return F, pad[:N], Y.sum(axis=0).reshape(s, q).sum(axis=0)
+        return F, pad[:N], pad[:N].sum(axis=0)
     return F, pad[:N]
-
-
-def _lower_blocks(X: np.ndarray, Z: np.ndarray, q: int, lo: int, hi: int, out: np.ndarray) -> None:
-    """Blocks ``(a, b)``, ``lo <= b < a < hi``, of ``X^T Z`` (blocks of ``q`` columns) into ``out``:
-    the square of the lower half rows and upper half columns, then each half recursively (small
-    ranges whole)."""
-    if hi - lo < 2:
-        return
-    if hi - lo <= 4:
-        out[lo * q : hi * q, lo * q : hi * q] = X[:, lo * q : hi * q].T @ Z[:, lo * q : hi * q]
-        return
-    mid = (lo + hi) // 2
-    out[mid * q : hi * q, lo * q : mid * q] = X[:, mid * q : hi * q].T @ Z[:, lo * q : mid * q]
-    _lower_blocks(X, Z, q, lo, mid, out)
-    _lower_blocks(X, Z, q, mid, hi, out)
 
 
 # The smallest pivot of the equilibrated Cholesky factor that each method accepts.  'correlation'
