@@ -156,9 +156,9 @@ def hankel_r(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bool 
 
 def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bool = False,
                 progress=None) -> tuple[np.ndarray, int]:
-    """``H H^T`` of the stacked block-Hankel matrix from lagged correlations (by FFT,
-    :func:`_lagged_products`), in O(N (m+p)^2 + N (m+p) log i), and O(i^2 (m+p)^2) for each
-    segment's ends.
+    """``H H^T`` of the stacked block-Hankel matrix from lagged correlations
+    (:func:`_lagged_products`: in O(N (m+p)^2 i), or by FFT for long windows), and O(i^2 (m+p)^2)
+    for each segment's ends.
 
     Exploits the block-Hankel structure: every block of ``H H^T`` is a lagged
     correlation of the samples minus a few boundary terms, so no window matrix
@@ -174,7 +174,12 @@ def hankel_gram(segments, horizon: int, chunk: int = DEFAULT_CHUNK, constant: bo
 
 
 FFT_BLOCKS = 32
-"""Blocks of :func:`_lagged_products` transformed at once (a few MB for a few channels)."""
+"""Blocks of :func:`_lagged_fft` transformed at once (a few MB for a few channels)."""
+FFT_WINDOW = 150
+"""Values per window (lags times channels) from which :func:`_lagged_products` correlates by FFT: the
+folded products cost ``N s q^2``, the transforms about ``N q`` whatever the lags (measured, one BLAS
+thread: 3 channels 1.2-1.6x faster by FFT at 60 lags, 0.8-0.9x at 40; 6 channels 1.1-1.4x at 30 lags,
+0.9-1.2x at 20; 2.6-4.1x at 120 lags)."""
 
 DIRECT_WINDOWS = 10
 """A segment of at most this many windows per window length has its windows' products summed
@@ -262,19 +267,25 @@ def _window_blocks(F: np.ndarray, w: np.ndarray, J: int, s: int) -> np.ndarray:
 
 
 def _lagged_products(u: np.ndarray, y: np.ndarray, s: int, with_sums: bool = False):
-    """``F[d] = sum_{t=0}^{N-1-d} w_t w_{t+d}^T`` for ``0 <= d < s`` with ``w_t = [u_t; y_t]``.
-
-    Correlations by FFT, block by block (overlap-save): block ``k`` holds ``B = L - s + 1`` samples
-    and the ``s - 1`` after them in a transform of ``L`` points, so no lag below ``s`` wraps around;
-    the blocks' cross spectra are summed and transformed back once.  ``O(N q^2 + N q log L)``, not
-    the ``N s q^2`` of the lagged products themselves, and the same sums to rounding; the blocks are
-    taken :data:`FFT_BLOCKS` at a time (memory bounded by that, not by ``N``).
+    """``F[d] = sum_{t=0}^{N-1-d} w_t w_{t+d}^T`` for ``0 <= d < s`` with ``w_t = [u_t; y_t]``: by FFT
+    (:func:`_lagged_fft`) for windows of at least :data:`FFT_WINDOW` values, where it costs less than
+    the lagged products of folded blocks (:func:`_lagged_folds`, ``N s q^2``).
 
     Returns
     -------
     F : ndarray (s, q, q);  w : ndarray (N, q), a view of the samples;
     with ``with_sums``, also ``sum_t w_t`` (q,)
     """
+    q = u.shape[1] + y.shape[1]
+    return (_lagged_fft if s * q >= FFT_WINDOW else _lagged_folds)(u, y, s, with_sums)
+
+
+def _lagged_fft(u: np.ndarray, y: np.ndarray, s: int, with_sums: bool = False):
+    """:func:`_lagged_products` as correlations by FFT, block by block (overlap-save): block ``k`` holds ``B = L - s + 1`` samples
+    and the ``s - 1`` after them in a transform of ``L`` points, so no lag below ``s`` wraps around;
+    the blocks' cross spectra are summed and transformed back once.  ``O(N q^2 + N q log L)``, not
+    the ``N s q^2`` of the lagged products themselves, and the same sums to rounding; the blocks are
+    taken :data:`FFT_BLOCKS` at a time (memory bounded by that, not by ``N``)."""
     N, m = u.shape
     q = m + y.shape[1]
     L = 1 << max(12, int(8 * s - 1).bit_length())  # a power of two, at least 8 s
@@ -290,14 +301,64 @@ def _lagged_products(u: np.ndarray, y: np.ndarray, s: int, with_sums: bool = Fal
         X = Z.copy()
         X[:, :, B:] = 0.0  # the block's own samples
         Xh, Zh = np.conj(np.fft.rfft(X, axis=2)), np.fft.rfft(Z, axis=2)
-        for a in range(q):
-            for b in range(q):
-                R[:, a, b] += np.einsum("kf,kf->f", Xh[:, a], Zh[:, b])
+        R += np.matmul(Xh.transpose(2, 1, 0), Zh.transpose(2, 0, 1))  # sum_k conj(X_k[a]) Z_k[b], per frequency
     F = np.fft.irfft(R, n=L, axis=0)[:s]
     F[0] = (F[0] + F[0].T) / 2  # lag 0 is symmetric; the transforms' rounding is not
     if with_sums:
         return F, pad[:N], pad[:N].sum(axis=0)
     return F, pad[:N]
+
+
+def _lagged_folds(u: np.ndarray, y: np.ndarray, s: int, with_sums: bool = False):
+    """:func:`_lagged_products` by products of the samples folded into blocks (short lags).
+
+    The samples are folded into blocks of ``s`` (zero padded), rows ``Y_k``: lag pairs inside a
+    block come from ``Y^T Y`` (its upper triangle, one ``syrk``), pairs straddling consecutive
+    blocks from the strictly lower block triangle of ``Y[:-1]^T Y[1:]`` (products of halves,
+    :func:`_lower_blocks`); level-3 BLAS, no copies of the windows, about half the flops of two
+    full products.
+
+    Returns
+    -------
+    F : ndarray (s, q, q);  w : ndarray (N, q), a view of the samples;
+    with ``with_sums``, also ``sum_t w_t`` (q,)
+    """
+    N, m = u.shape
+    q = m + y.shape[1]
+    T = -(-N // s) + 1
+    pad = np.zeros((T * s, q))
+    pad[:N, :m] = u
+    pad[:N, m:] = y
+    Y = pad.reshape(T, s * q)
+    G0 = blas.dsyrk(1.0, Y.T, trans=0, lower=0)  # upper triangle of Y^T Y (blocks b >= a)
+    G1 = np.zeros((s * q, s * q))
+    _lower_blocks(Y[:-1], Y[1:], q, 0, s, G1)  # blocks b < a of Y[:-1]^T Y[1:]
+    G0 = G0.reshape(s, q, s, q)
+    G1 = G1.reshape(s, q, s, q)
+    F = np.empty((s, q, q))
+    for d in range(s):
+        a = np.arange(s - d)
+        b = np.arange(s - d, s)
+        F[d] = G0[a, :, a + d, :].sum(axis=0) + G1[b, :, b + d - s, :].sum(axis=0)
+    F[0] = np.triu(F[0]) + np.triu(F[0], 1).T  # diagonal blocks: only their upper triangles are formed
+    if with_sums:
+        return F, pad[:N], Y.sum(axis=0).reshape(s, q).sum(axis=0)
+    return F, pad[:N]
+
+
+def _lower_blocks(X: np.ndarray, Z: np.ndarray, q: int, lo: int, hi: int, out: np.ndarray) -> None:
+    """Blocks ``(a, b)``, ``lo <= b < a < hi``, of ``X^T Z`` (blocks of ``q`` columns) into ``out``:
+    the square of the lower half rows and upper half columns, then each half recursively (small
+    ranges whole)."""
+    if hi - lo < 2:
+        return
+    if hi - lo <= 4:
+        out[lo * q : hi * q, lo * q : hi * q] = X[:, lo * q : hi * q].T @ Z[:, lo * q : hi * q]
+        return
+    mid = (lo + hi) // 2
+    out[mid * q : hi * q, lo * q : mid * q] = X[:, mid * q : hi * q].T @ Z[:, lo * q : mid * q]
+    _lower_blocks(X, Z, q, lo, mid, out)
+    _lower_blocks(X, Z, q, mid, hi, out)
 
 
 # The smallest pivot of the equilibrated Cholesky factor that each method accepts.  'correlation'

@@ -881,12 +881,9 @@ class N4SID:
                                   "states": n, "delay_states": n - sum(dyn)}
             delay = {_axis(a): int(b.decisions["delay"]["chosen"]) for a, b in enumerate(blocks)}
         self._delay_ = delay
-        decisions["delay"] = {
-            **(blocks[0].decisions["delay"] if len(blocks) == 1 else {}),  # one block: its search's record
-            "mode": "auto" if self._opts.delay == "auto" else "given",
-            "per_axis": {a: {"samples": k, "seconds": k * dt} for a, k in delay.items()},
-            **({"continuous": CONTINUOUS_APPROXIMATION} if any(delay.values()) else {}),
-        }
+        decisions["delay"] = {**decisions.get("delay", {}), "mode": "auto" if self._opts.delay == "auto" else "given",
+                              "per_axis": {a: {"samples": k, "seconds": k * dt} for a, k in delay.items()},
+                              **({"continuous": CONTINUOUS_APPROXIMATION} if any(delay.values()) else {})}
         decisions["basis"] = basis_dec
         decisions["offsets"] = _offsets_decision(self._opts.offsets, blocks, p, c, m)
         decisions["d_zero"] = bool(self._opts.d_zero)

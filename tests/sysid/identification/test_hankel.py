@@ -212,15 +212,17 @@ def test_a_delays_gram_adds_its_leading_windows_to_be_that_of_the_aligned_segmen
         SegmentFactors([shift_segment(u, y, [0] * m)], i, constant=constant, grams=[(G, J + 1)])
 
 
+@pytest.mark.parametrize("method", ["_lagged_fft", "_lagged_folds", "_lagged_products"])
 @pytest.mark.parametrize("N, s", [(5, 7), (40, 7), (4090, 7), (4091, 7), (20000, 60), (300_000, 3)])
-def test_the_lagged_products_by_fft_are_the_sums_of_the_samples(rng, N, s):
-    """_lagged_products' FFT correlations (blocks of L - s + 1 samples, several transforms at once) equal
-    sum_t w_t w_{t+d}^T at every lag below s: shorter than a lag, one block and its edge, many blocks."""
-    from sysid.identification.hankel import _lagged_products
+def test_the_lagged_products_are_the_sums_of_the_samples(rng, N, s, method):
+    """The FFT correlations (blocks of L - s + 1 samples, several transforms at once), the folded blocks'
+    products and the choice between them equal sum_t w_t w_{t+d}^T at every lag below s: shorter than a
+    lag, one block and its edge, many blocks."""
+    from sysid.identification import hankel
 
     u, y = rng.normal(size=(N, 2)) + 0.5, np.cumsum(rng.normal(size=(N, 1)), axis=0) * 0.01
     w = np.hstack([u, y])
-    F, view, total = _lagged_products(u, y, s, with_sums=True)
+    F, view, total = getattr(hankel, method)(u, y, s, with_sums=True)
     want = np.stack([w[: N - d].T @ w[d:] if d < N else np.zeros((3, 3)) for d in range(s)])
     np.testing.assert_allclose(F, want, rtol=0, atol=1e-12 * np.abs(want).max())
     np.testing.assert_array_equal(F[0], F[0].T)
