@@ -281,11 +281,12 @@ def _lagged_products(u: np.ndarray, y: np.ndarray, s: int, with_sums: bool = Fal
 
 
 def _lagged_fft(u: np.ndarray, y: np.ndarray, s: int, with_sums: bool = False):
-    """:func:`_lagged_products` as correlations by FFT, block by block (overlap-save): block ``k`` holds ``B = L - s + 1`` samples
-    and the ``s - 1`` after them in a transform of ``L`` points, so no lag below ``s`` wraps around;
-    the blocks' cross spectra are summed and transformed back once.  ``O(N q^2 + N q log L)``, not
-    the ``N s q^2`` of the lagged products themselves, and the same sums to rounding; the blocks are
-    taken :data:`FFT_BLOCKS` at a time (memory bounded by that, not by ``N``)."""
+    """:func:`_lagged_products` as correlations by FFT, block by block (overlap-save): block ``k``
+    holds ``B = L - s + 1`` samples and the ``s - 1`` after them in a transform of ``L`` points, so no
+    lag below ``s`` wraps around; the blocks' cross spectra are summed and transformed back once.
+    ``O(N q^2 + N q log L)``, not the ``N s q^2`` of the lagged products themselves, and the same sums
+    to rounding; the blocks are taken :data:`FFT_BLOCKS` at a time (memory bounded by that, not by
+    ``N``)."""
     N, m = u.shape
     q = m + y.shape[1]
     L = 1 << max(12, int(8 * s - 1).bit_length())  # a power of two, at least 8 s
@@ -294,7 +295,7 @@ def _lagged_fft(u: np.ndarray, y: np.ndarray, s: int, with_sums: bool = False):
     pad = np.zeros((K * B + L, q))
     pad[:N, :m] = u
     pad[:N, m:] = y
-    windows = sliding_window_view(pad, L, axis=0)[: K * B : B]  # (K, q, L): block k's samples and the s-1 after
+    windows = sliding_window_view(pad, L, axis=0)[: K * B : B]  # (K, q, L): block k's samples, the s-1 after
     R = np.zeros((L // 2 + 1, q, q), dtype=complex)
     for k0 in range(0, K, FFT_BLOCKS):
         Z = windows[k0 : k0 + FFT_BLOCKS]
