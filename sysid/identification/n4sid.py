@@ -575,8 +575,8 @@ class N4SID:
         (:meth:`_candidate`), from ``fold(k[, delay]) -> (subspace, fitting pieces, held-out pieces)``,
         which is kept for the fold's next order (the searches score a fold's orders in turn).  With the
         search's ``orders``, a fold's candidates (at a delay) are scored together on its first order
-        (:meth:`_candidates`: one pass over the fitting pieces for all of them), each with its criterion
-        (the delay search's candidates at the chosen delay give the model's order there)."""
+        (:meth:`_candidates`: one pass over the fitting pieces for all of them), each with its AIC (the
+        delay search's candidates at the chosen delay give the model's order there)."""
         fold = functools.lru_cache(maxsize=1)(fold)
         scored: dict = {}
 
@@ -586,19 +586,19 @@ class N4SID:
                 return self._candidate(sub, n, fit_segs, val_segs, dt, label)
             if (k, *delay) not in scored:
                 scored.clear()
-                scored[(k, *delay)] = self._candidates(sub, orders, fit_segs, val_segs, dt, label, criterion=True)
+                scored[(k, *delay)] = self._candidates(sub, orders, fit_segs, val_segs, dt, label)
             return scored[(k, *delay)][n]
 
         return score
 
-    def _candidates(self, sub, orders, fit_segs, val_segs, dt, label, criterion=False) -> dict:
+    def _candidates(self, sub, orders, fit_segs, val_segs, dt, label) -> dict:
         """``{n: Candidate}``: :meth:`_candidate` for each order of ``orders``, their B/D least squares
         (unconstrained, one shared or no offset) from one pass over ``fit_segs``
         (:func:`sysid.identification.bdx0.fit_bdx0_each`: the same solutions); any other case, or a
         failure of the joint pass, order by order."""
         mode = self._opts.offsets
         if mode == "per-segment" or self._opts.dc_gain_identity or self._opts.cb_zero:
-            return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=criterion) for n in orders}
+            return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in orders}
         out, ready = {}, {}
         for n in orders:
             A, C, stable = self._candidate_ac(sub, n)
@@ -613,9 +613,9 @@ class N4SID:
             fitted = fit_bdx0_each([(A, C) for A, C, _ in ready.values()], fit_segs, d_zero=self._opts.d_zero,
                                    intercept=mode in ("estimate", "auto"), modals=modals)
         except (IdentificationError, np.linalg.LinAlgError, ValueError):
-            return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label, criterion=criterion) for n in orders}
+            return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in orders}
         for (n, (A, C, stable)), r, modal in zip(ready.items(), fitted, modals):
-            out[n] = self._scored(n, A, C, stable, r, fit_segs, val_segs, criterion, modal)
+            out[n] = self._scored(n, A, C, stable, r, fit_segs, val_segs, modal)
         return {n: out[n] for n in orders}
 
     def _factors(self, segs, i, advance=None, grams=None) -> SegmentFactors:
@@ -732,7 +732,7 @@ class N4SID:
             A, _ = enforce_stability(A)
         return A, C, stable
 
-    def _candidate(self, sub, n, fit_segs, val_segs, dt, label, criterion=True) -> Candidate:
+    def _candidate(self, sub, n, fit_segs, val_segs, dt, label) -> Candidate:
         """Order ``n`` fitted on ``fit_segs`` and scored on ``val_segs`` (:func:`heldout_fit`)."""
         A, C, stable = self._candidate_ac(sub, n)
         try:
@@ -740,21 +740,19 @@ class N4SID:
             r, _ = self._ls(A, C, fit_segs, dt, label)
         except (IdentificationError, np.linalg.LinAlgError, ValueError) as exc:
             return Candidate(n, float("nan"), float("inf"), stable, False, str(exc))
-        return self._scored(n, A, C, stable, r, fit_segs, val_segs, criterion)
+        return self._scored(n, A, C, stable, r, fit_segs, val_segs)
 
-    def _scored(self, n, A, C, stable, r, fit_segs, val_segs, criterion, modal=None) -> Candidate:
+    def _scored(self, n, A, C, stable, r, fit_segs, val_segs, modal=None) -> Candidate:
         """The candidate of order ``n`` with the least squares ``r`` on ``fit_segs``: its held-out fit on
-        ``val_segs`` and, with ``criterion``, its AIC on the fitting pieces (``modal``: ``(A, C)``'s
+        ``val_segs`` and its AIC on the fitting pieces (``modal``: ``(A, C)``'s
         :func:`sysid.identification.bdx0.modal_form`, when formed)."""
-        aic_value = float("nan")
-        if criterion:
-            ss, count = (r.residual_ss or 0.0), sum(y.size for _, y in fit_segs)
-            if r.residual_ss is None:
-                modal = modal or modal_form(A, C)
-                for (u, y), x0 in zip(fit_segs, r.x0s):
-                    ss += float(np.sum((y - simulate_segment(A, r.B, C, r.D, r.c, u, x0, modal)) ** 2))
-            m, p = fit_segs[0][0].shape[1], C.shape[0]
-            aic_value = aic(ss, count, n * (m + p) + (0 if self._opts.d_zero else p * m) + n * len(fit_segs))
+        ss, count = (r.residual_ss or 0.0), sum(y.size for _, y in fit_segs)
+        if r.residual_ss is None:
+            modal = modal or modal_form(A, C)
+            for (u, y), x0 in zip(fit_segs, r.x0s):
+                ss += float(np.sum((y - simulate_segment(A, r.B, C, r.D, r.c, u, x0, modal)) ** 2))
+        m, p = fit_segs[0][0].shape[1], C.shape[0]
+        aic_value = aic(ss, count, n * (m + p) + (0 if self._opts.d_zero else p * m) + n * len(fit_segs))
         fits = [heldout_fit(A, r.B, C, r.D, r.c, u, y, modal) for u, y in val_segs]
         fit = float(np.nanmean(fits)) if fits and np.isfinite(fits).any() else float("nan")
         return Candidate(n, fit, aic_value, stable)

@@ -24,10 +24,10 @@ class Reference(N4SID):
     a fold's orders), the AIC from a simulation of every fitting segment, and the held-out initial
     state, then a second simulation from it."""
 
-    def _candidates(self, sub, orders, fit_segs, val_segs, dt, label, criterion=False):
+    def _candidates(self, sub, orders, fit_segs, val_segs, dt, label):
         return {n: self._candidate(sub, n, fit_segs, val_segs, dt, label) for n in orders}
 
-    def _candidate(self, sub, n, fit_segs, val_segs, dt, label, criterion=True):
+    def _candidate(self, sub, n, fit_segs, val_segs, dt, label):
         A, C, stable = self._candidate_ac(sub, n)  # the candidate's (A, C) as N4SID makes it
         try:
             check_real_log(A, source=f"axis {label}")
