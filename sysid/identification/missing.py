@@ -18,13 +18,14 @@ this module identifies through them instead of cutting the flight:
    by less than :data:`TOLERANCE` percentage points on every output (at most
    :data:`MAX_ITERATIONS` fits in all).
 
-With ``delay='auto'`` the input delay is searched on the first model and on the first fit on
-whole segments, whose choice (per axis in the decoupled structure) is the delay of the model
-returned: the later refits (and the per-axis fit below) are given it, held fixed, so the delay
-search runs twice, not once per refit (every time only where the choice cannot be given as the
-``delay`` option: per-axis delays that differ on data without the axes x, y and z).  Not the first
-model's choice: fitted on other experiments, the stretches, it can differ (4 samples instead of 0
-on z of bench_search's flights).  The order is chosen again at every fit (a search over a few
+With ``delay='auto'`` the input delay is searched once, on the first fit on whole segments,
+whose choice (per axis in the decoupled structure) is the delay of the model returned: the later
+refits (and the per-axis fit below) are given it, held fixed (searched again only where the
+choice cannot be given as the ``delay`` option: per-axis delays that differ on data without the
+axes x, y and z).  The first model is fitted at delay 0 and searches none: it only starts the
+fill, which the refits correct, and a choice on its experiments, the stretches, would not be the
+model's (it can differ: 4 samples instead of 0 on z of bench_search's flights), at the cost of a
+second search (half of ``delay='auto'``'s time there).  The order is chosen again at every fit (a search over a few
 orders costs little next to the delays').
 
 Why the complete stretches first: the gaps of a mocap that loses the body on
@@ -516,8 +517,10 @@ def fit_with_missing(segments, n4sid_options: dict | None = None, *, tolerance: 
     masks = [measured_mask(s.measured, np.shape(s.y)[0], s.name) for s in segments]
     fills = [interpolate_missing(s.y, mk) for s, mk in zip(segments, masks)]
     scored = [dataclasses.replace(s, measured=mk) for s, mk in zip(segments, masks)]
-    stretches, first, first_failure = _first_model(segments, options, progress)
     searched = options.get("delay", N4SID().delay) == "auto"
+    # the first model only starts the fill: at delay 0, the delay searched on whole segments
+    stretches, first, first_failure = _first_model(segments, {**options, "delay": 0} if searched else options,
+                                                   progress)
     held = {}  # with delay='auto': the first fit on whole segments, whose delay the later refits are given
 
     def refit(ys):

@@ -253,12 +253,14 @@ def test_delay_auto_is_searched_on_the_first_whole_fit_and_held_in_the_refits(mo
     monkeypatch.undo()
     assert dec["iterations"] == 4 and not dec["converged"]
     assert dec["first_model"]["fitted_on"] == "complete stretches"
-    assert [h["delay_searched"] for h in dec["history"]] == [True, True, False, False]
+    # the first model (complete stretches) only starts the fill, at delay 0: one search in all
+    assert [h["delay_searched"] for h in dec["history"]] == [False, True, False, False]
+    assert dec["history"][0]["delay"] == {a: 0 for a in "xyz"}
     held = fits[1][2].delay_  # the first fit on whole segments
     given = missing._as_option(held)
     assert given is not None
     assert dec["delay"]["per_axis"] == held and dec["delay"]["searched_on_iteration"] == 2
-    assert [f[0]["delay"] for f in fits[:2]] == ["auto", "auto"]
+    assert [f[0]["delay"] for f in fits[:2]] == [0, "auto"]
     assert len(fits) >= 4 and all(f[0]["delay"] == given for f in fits[2:])  # no refit searches again
     assert [h["delay"] for h in dec["history"][1:]] == [held] * 3
     # a held refit is the fit with that delay given, on the same fills
