@@ -21,8 +21,8 @@ this module identifies through them instead of cutting the flight:
 With ``delay='auto'`` the input delay is searched once, on the first fit on whole segments,
 whose choice (per axis in the decoupled structure) is the delay of the model returned: the later
 refits (and the per-axis fit below) are given it, held fixed (searched again only where the
-choice cannot be given as the ``delay`` option: per-axis delays that differ on data without the
-axes x, y and z).  The first model is fitted at delay 0 and searches none: it only starts the
+choice cannot be given as the ``delay`` option: per-axis delays that differ on data of more than
+three outputs, whose axes have no names).  The first model is fitted at delay 0 and searches none: it only starts the
 fill, which the refits correct, and a choice on its experiments, the stretches, would not be the
 model's (it can differ: 4 samples instead of 0 on z of bench_search's flights), at the cost of a
 second search (half of ``delay='auto'``'s time there).  The order is chosen again at every fit (a search over a few
@@ -604,12 +604,12 @@ def _missing_counts(segments, masks) -> dict:
 
 def _as_option(delay: dict):
     """The per-axis delay ``delay`` (``N4SID.delay_``) as the ``delay`` option: one integer when the
-    axes share it, else the per-axis dict (which names x, y and z); None when it cannot be given
-    (other axes with different delays: the refits then search again)."""
+    axes share it, else the per-axis dict (of the axes x, y, z the data has); None when it cannot be
+    given (unnamed axes, beyond three outputs, with different delays: the refits then search again)."""
     values = set(delay.values())
     if len(values) == 1:
         return int(next(iter(values)))
-    return {a: int(delay[a]) for a in AXES} if set(delay) == set(AXES) else None
+    return {a: int(delay[a]) for a in AXES if a in delay} if set(delay) <= set(AXES) else None
 
 
 def _as_searched(est, searched, iteration: int, asked):

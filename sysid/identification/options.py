@@ -31,10 +31,11 @@ def _per_axis(value, what: str, minimum: int, maximum: int | None = None) -> dic
                 raise ValueError(f"{what} per axis is written x=..,y=..,z=.., got {value!r}")
             items[axis] = v
         value = items
-    if set(value) != set(AXES):
-        raise ValueError(f"{what} per axis needs x, y and z, got {value!r}")
+    unknown = [a for a in value if a not in AXES]
+    if unknown or not value:  # which axes the data has is checked against the data (N4SID's fit)
+        raise ValueError(f"{what} per axis names some of the axes x, y and z, got {value!r}")
     out = {}
-    for axis in AXES:
+    for axis in (a for a in AXES if a in value):
         try:
             out[axis] = integer(minimum=minimum, maximum=maximum)(value[axis])
         except ValueError as exc:

@@ -199,7 +199,8 @@ def test_cli_order_is_the_whole_state_dimension(flights, tmp_path, capsys):
     assert main(["identify", *paths, "--out", str(tmp_path / "m"), "--order", "7"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--order x=3,y=2,z=2" in err[0] and "split evenly" in err[0]
-    for flag, value, problem in (("--order", "x=2,y=2", "order per axis needs x, y and z"),
+    for flag, value, problem in (("--order", "x=2,y=2", "per-axis order needs exactly the axes ['x', 'y', 'z']"),
+                                 ("--order", "x=2,w=2", "order per axis is written x=..,y=..,z=.."),
                                  ("--delay", "-1", "must be 'auto' or an integer >= 0")):
         assert main(["identify", *paths, "--out", str(tmp_path / "m"), flag, value]) == 2
         err = capsys.readouterr().err.strip().splitlines()

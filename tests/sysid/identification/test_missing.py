@@ -279,4 +279,5 @@ def test_delay_auto_is_searched_on_the_first_whole_fit_and_held_in_the_refits(mo
 def test_a_held_delay_is_given_as_the_option_takes_it():
     assert missing._as_option({"x": 3, "y": 3}) == 3
     assert missing._as_option({"x": 1, "y": 0, "z": 4}) == {"x": 1, "y": 0, "z": 4}
-    assert missing._as_option({"x": 1, "y": 0}) is None  # per-axis delays need x, y and z: searched again
+    assert missing._as_option({"y": 0, "x": 1}) == {"x": 1, "y": 0}  # two axes: given as well
+    assert missing._as_option({"x": 1, "y": 0, "z": 0, "3": 2}) is None  # an unnamed axis: searched again

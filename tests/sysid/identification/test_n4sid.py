@@ -333,7 +333,9 @@ def test_order_is_the_state_dimension_of_the_whole_model(flights, fitted):
 
 @pytest.mark.parametrize("order, structure, match", [
     (7, "decoupled", r"does not split evenly.*per-axis orders, e\.g\. order x=3,y=2,z=2"),
-    ({"x": 2, "y": 2}, "decoupled", r"order per axis needs x, y and z"),
+    ({"x": 2, "y": 2}, "decoupled", r"per-axis order needs exactly the axes \['x', 'y', 'z'\] of the data; "
+                                    r"unknown \[\], missing \['z'\]"),
+    ({"x": 2, "w": 2}, "decoupled", r"order per axis names some of the axes x, y and z"),
     ({"x": 2, "y": 2, "z": 0}, "decoupled", r"order of axis z must be >= 1"),
     ({"x": 2, "y": 2, "z": 2}, "full", "need structure 'decoupled'"),
 ])
@@ -409,3 +411,16 @@ def test_auto_delay_is_found_on_held_out_fit():
     assert dec["mode"] == "auto" and [c["delay"] for c in dec["candidates"]] == list(range(6))
     fits = {c["delay"]: c["heldout_fit"] for c in dec["candidates"]}
     assert 100 - fits[3] < 0.5 * (100 - fits[0])
+
+
+def test_per_axis_options_name_the_axes_the_data_has():
+    """The options cannot know the data: a per-axis order or delay names any of x, y and z (in the
+    axes' order, as written or as a table), and the fit checks them against the data's axes."""
+    from sysid.identification.options import IdentifyOptions
+
+    opts = IdentifyOptions(order="y=2,x=3", delay={"y": 1, "x": 4}).validated()
+    assert list(opts.order.items()) == [("x", 3), ("y", 2)] and list(opts.delay.items()) == [("x", 4), ("y", 1)]
+    for bad, match in (({}, "names some of the axes"), ({"x": 1, "w": 2}, "names some of the axes"),
+                       ("x=1,x=2", "is written x=..,y=..,z=.."), ({"x": 0}, "order of axis x must be >= 1")):
+        with pytest.raises(ParameterError, match="^order: .*" + match):
+            IdentifyOptions(order=bad).validated()

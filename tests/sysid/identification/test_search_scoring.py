@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sysid.errors import IdentificationError
+from sysid.errors import IdentificationError, ParameterError
 from sysid.identification.bdx0 import estimate_x0_segment, fit_bdx0, fitted_response, simulate_segment
 from sysid.identification.n4sid import N4SID
 from sysid.identification.order import Candidate, aic, nrmse_fit
@@ -93,22 +93,27 @@ def test_delay_and_order_auto_choose_what_the_reference_scoring_chooses(flights)
 def test_a_searched_delay_gives_the_model_its_order_and_the_fit_at_that_delay(flights):
     """With delay auto the order is the one the delay was chosen with (the delay search's candidates at
     the chosen delay: the same held-out fits and AICs), and the model is the fit at that delay and
-    order given, though its Hankel Gram matrices come from the delay search's.  Each axis alone (a
-    per-axis option names x, y and z)."""
+    order given, though its Hankel Gram matrices come from the delay search's.  Two axes, whose
+    delays and orders are given per axis (x and y: the data's axes)."""
     opts = dict(order="auto", structure="decoupled", delay="auto", max_delay=5, max_order=3, horizon=10)
-    for a, delay in enumerate(DELAYS):
-        us, ys = [u[:, [a, a + 2]] for u, _ in flights], [y[:, [a]] for _, y in flights]
-        auto = N4SID(**opts).fit(us, ys, dt=DT)
-        dec = auto.model_.decisions
-        assert auto.delay_ == {"x": delay}
+    us, ys = [u for u, _ in flights], [y for _, y in flights]
+    auto = N4SID(**opts).fit(us, ys, dt=DT)
+    assert auto.delay_ == dict(zip("xy", DELAYS))
+    orders = {}
+    for axis, delay in auto.delay_.items():
+        dec = auto.model_.decisions["per_axis"][axis]
         row = next(c for c in dec["delay"]["candidates"] if c["delay"] == delay)
         assert row["order"] == dec["order"]["chosen"]
         chosen = next(c for c in dec["order"]["candidates"] if c["order"] == row["order"])
         assert chosen["heldout_fit"] == row["heldout_fit"] and np.isfinite(chosen["aic"])
         assert dec["order"]["internal_validation"] == dec["delay"]["internal_validation"]
-        given = N4SID(**{**opts, "delay": delay, "order": row["order"]}).fit(us, ys, dt=DT)
-        for name in ("A_", "B_", "C_", "D_"):
-            np.testing.assert_allclose(getattr(auto, name), getattr(given, name), rtol=0, atol=1e-9)
+        orders[axis] = row["order"]
+    given = N4SID(**{**opts, "delay": dict(auto.delay_), "order": orders}).fit(us, ys, dt=DT)
+    assert given.model_.decisions["delay"]["mode"] == "given" and given.delay_ == auto.delay_
+    for name in ("A_", "B_", "C_", "D_"):
+        np.testing.assert_allclose(getattr(auto, name), getattr(given, name), rtol=0, atol=1e-9)
+    with pytest.raises(ParameterError, match=r"^delay: per-axis delay needs exactly the axes \['x', 'y'\]"):
+        N4SID(**{**opts, "delay": {"x": 1, "y": 2, "z": 3}}).fit(us, ys, dt=DT)
 
 
 def _same_search(got, want):
