@@ -1,8 +1,10 @@
 """Online velocity estimate from mocap positions: the paper's linear Kalman filter.
 
 Constant-velocity model, one independent 2-state filter per axis (state
-``[p, p_dot]``), position measured only.  The three axes are processed together
-as arrays of shape ``(3, ...)``.  Depends on numpy only and holds no module state.
+``[p, p_dot]``), position measured only.  :func:`predict` and :func:`update` process the
+three axes together as arrays of shape ``(3, ...)``; :meth:`VelocityKF.step` runs their
+operations axis by axis in floats.  Depends on numpy (and the standard library) only and
+holds no module state.
 
 Noise parameters (the seed paper: ``R = 1e-6 I``, ``Q = 0.01 I``, diagonal):
 
@@ -17,6 +19,8 @@ about ten times larger on a step response; see ``tests/erg/test_estimator.py``.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -61,11 +65,17 @@ def constant_velocity_model(dt: float, Q) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _discretised(dt: float, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`constant_velocity_model` for a checked ``dt`` and ``q`` (3,) (what :meth:`VelocityKF.step`
-    calls at every new ``dt``: a mocap clock's jittered frame intervals make most steps one)."""
+    """:func:`constant_velocity_model` for a checked ``dt`` and ``q`` (3,)."""
     F = np.array([[1.0, dt], [0.0, 1.0]])
-    base = np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
-    return F, q[:, None, None] * base
+    return F, np.array(_noise_lists(dt, q.tolist()))
+
+
+def _noise_lists(dt: float, q) -> list:
+    """The process noise covariance per axis over ``dt`` as nested lists (3, 2, 2), for per-axis
+    intensities ``q``: ``q [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` (what :meth:`VelocityKF.step` takes at
+    every new ``dt``: a mocap clock's jittered frame intervals make most steps one)."""
+    b00, b01 = dt**3 / 3.0, dt**2 / 2.0
+    return [[[qa * b00, qa * b01], [qa * b01, qa * dt]] for qa in q]
 
 
 def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -88,6 +98,35 @@ def update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[
     x_new = x + gain * innov[:, None]
     P_new = P - gain[:, :, None] * P[:, None, 0, :]
     return x_new, 0.5 * (P_new + np.swapaxes(P_new, 1, 2))
+
+
+def _step_axes(xs, Ps, dt: float, qd, zs, rs):
+    """:func:`predict` then :func:`update` (when ``zs`` is not None) in Python floats, axis by axis, with
+    their operations in their order: what :meth:`VelocityKF.step` runs at every frame (on the arrays, numpy's
+    per-call overhead made the step 3.4x as long: 117 against 34 us).  ``xs`` (3, 2), ``Ps`` (3, 2, 2), ``qd``
+    (3, 2, 2) and ``zs``, ``rs`` (3,) are nested lists; returns the new ``(xs, Ps)``."""
+    if zs is not None and not any(map(math.isfinite, zs)):
+        zs = None  # update() keeps the predicted state and covariance as they are
+    out_x, out_P = [], []
+    for a in range(N_AXES):
+        p, v = xs[a]
+        (p00, p01), (p10, p11) = Ps[a]
+        (q00, q01), (q10, q11) = qd[a]
+        p = p + v * dt  # x @ F.T
+        a00, a01 = p00 + dt * p10, p01 + dt * p11  # F @ P (its second row is P's)
+        p00, p01, p10, p11 = a00 + a01 * dt + q00, a01 + q01, p10 + p11 * dt + q10, p11 + q11  # (F P) F^T + Qd
+        if zs is not None:
+            z = zs[a]
+            if math.isfinite(z):
+                s = p00 + rs[a]
+                k0, k1 = (p00 / s, p10 / s) if s != 0.0 else (math.nan, math.nan)
+                e = z - p
+                p, v = p + k0 * e, v + k1 * e
+                p00, p01, p10, p11 = p00 - k0 * p00, p01 - k0 * p01, p10 - k1 * p00, p11 - k1 * p01
+            p01 = p10 = 0.5 * (p01 + p10)  # symmetrised, as update() returns it
+        out_x.append([p, v])
+        out_P.append([[p00, p01], [p10, p11]])
+    return out_x, out_P
 
 
 DT_MAX = 3600.0
@@ -146,7 +185,7 @@ class VelocityKF:
         self.v0_std = v0_std
         self._x = None
         self._P = None
-        self._model = None  # (dt, Q's bytes, F, Qd) of the last step: a steady loop discretises once
+        self._model = None  # (dt, Q's bytes, Qd as lists) of the last step: a steady loop discretises once
         self._q = None  # (Q's bytes, per-axis Q)
         self._r = None  # (R's bytes, per-axis R)
         self.status = "ok"
@@ -198,21 +237,20 @@ class VelocityKF:
         qkey = np.asarray(self.Q, dtype=float).tobytes()  # by value: an array edited in place is seen
         if model is None or model[0] != dt or model[1] != qkey:
             if self._q is None or self._q[0] != qkey:
-                self._q = (qkey, per_axis(self.Q, "Q"))
-            self._model = model = (dt, qkey, *_discretised(dt, self._q[1]))
+                self._q = (qkey, per_axis(self.Q, "Q").tolist())
+            self._model = model = (dt, qkey, _noise_lists(dt, self._q[1]))
         rkey = np.asarray(self.R, dtype=float).tobytes()
         if self._r is None or self._r[0] != rkey:
-            self._r = (rkey, per_axis(self.R, "R"))
-        with np.errstate(all="ignore"):
-            x, P = predict(self._x, self._P, model[2], model[3])
-            if z is None:
-                self._x, self._P = x, P
-                self.status, self.reason = "invalid-input", "p_meas is not 3 real numbers: predicted only"
-            else:
-                self._x, self._P = update(x, P, z, self._r[1])
-                ok = np.isfinite(z)
-                self.status = "ok" if ok.all() else "predicted"
-                self.reason = "" if ok.all() else f"no finite measurement on axes {np.flatnonzero(~ok).tolist()}"
+            self._r = (rkey, per_axis(self.R, "R").tolist())
+        zs = None if z is None else z.tolist()
+        xs, Ps = _step_axes(self._x.tolist(), self._P.tolist(), dt, model[2], zs, self._r[1])
+        self._x, self._P = np.array(xs), np.array(Ps)
+        if zs is None:
+            self.status, self.reason = "invalid-input", "p_meas is not 3 real numbers: predicted only"
+        else:
+            missed = [a for a, v in enumerate(zs) if not math.isfinite(v)]
+            self.status = "predicted" if missed else "ok"
+            self.reason = f"no finite measurement on axes {missed}" if missed else ""
         return self._x[:, 0].copy(), self._x[:, 1].copy()
 
     def _check_reset(self) -> None:

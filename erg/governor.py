@@ -272,13 +272,12 @@ class Governor:
             dist = mg.distance(x[:3]) if x is not None else np.full(m, np.nan)
             # every array is a read-only view of one buffer (loops that read the diagnostics at every
             # step paid more for ten small frozen copies than for the step itself)
-            parts = (v, gamma, V, margin, dist, rho, rho_a, rep, xm)
-            bounds = [0]
-            for a in parts:
-                bounds.append(bounds[-1] + len(a))
-            buf = np.empty(bounds[-1])
-            for a, i, j in zip(parts, bounds, bounds[1:]):
-                buf[i:j] = a
+            # (filled from one list: a slice assignment per part cost more than the list's conversion)
+            flat, bounds = [], [0]
+            for a in (v, gamma, V, margin, dist, rho, rho_a, rep, xm):
+                flat += a.tolist() if isinstance(a, np.ndarray) else a
+                bounds.append(len(flat))
+            buf = np.array(flat, dtype=float)
             buf.flags.writeable = False  # the views below inherit it
             fv, fgamma, fV, fmargin, fdist, frho, frho_a, frep, fxm = (
                 buf[i:j] for i, j in zip(bounds, bounds[1:]))
