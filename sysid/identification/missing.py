@@ -22,11 +22,11 @@ With ``delay='auto'`` the input delay is searched once, on the first fit on whol
 whose choice (per axis in the decoupled structure) is the delay of the model returned: the later
 refits (and the per-axis fit below) are given it, held fixed (searched again only where the
 choice cannot be given as the ``delay`` option: per-axis delays that differ on data of more than
-three outputs, whose axes have no names).  The first model is fitted at delay 0 and searches none: it only starts the
-fill, which the refits correct, and a choice on its experiments, the stretches, would not be the
-model's (it can differ: 4 samples instead of 0 on z of bench_search's flights), at the cost of a
-second search (half of ``delay='auto'``'s time there).  The order is chosen again at every fit (a search over a few
-orders costs little next to the delays').
+three outputs, whose axes have no names).  The first model is fitted at delay 0 and searches
+none: it only starts the fill, which the refits correct, and a choice on its experiments, the
+stretches, would not be the model's (it can differ: 4 samples instead of 0 on z of bench_search's
+flights) while costing a second search (half of ``delay='auto'``'s time there).  The order is
+chosen again at every fit (a search over a few orders costs little next to the delays').
 
 Why the complete stretches first: the gaps of a mocap that loses the body on
 fast edges sit where the response says most, and a model fitted through a
