@@ -104,9 +104,8 @@ def _step_axes(xs, Ps, dt: float, qd, zs, rs):
     """:func:`predict` then :func:`update` (when ``zs`` is not None) in Python floats, axis by axis, with
     their operations in their order: what :meth:`VelocityKF.step` runs at every frame (on the arrays, numpy's
     per-call overhead made the step 3.4x as long: 117 against 34 us).  ``xs`` (3, 2), ``Ps`` (3, 2, 2), ``qd``
-    (3, 2, 2) and ``zs``, ``rs`` (3,) are nested lists; returns the new ``(xs, Ps)``."""
-    if zs is not None and not any(map(math.isfinite, zs)):
-        zs = None  # update() keeps the predicted state and covariance as they are
+    (3, 2, 2) and ``zs``, ``rs`` (3,) are nested lists, ``zs`` with at least one finite value (else
+    None: update() keeps the predicted state and covariance as they are); returns the new ``(xs, Ps)``."""
     out_x, out_P = [], []
     for a in range(N_AXES):
         p, v = xs[a]
@@ -243,12 +242,13 @@ class VelocityKF:
         if self._r is None or self._r[0] != rkey:
             self._r = (rkey, per_axis(self.R, "R").tolist())
         zs = None if z is None else z.tolist()
-        xs, Ps = _step_axes(self._x.tolist(), self._P.tolist(), dt, model[2], zs, self._r[1])
+        missed = [] if zs is None else [a for a, v in enumerate(zs) if not math.isfinite(v)]
+        fused = None if zs is None or len(missed) == N_AXES else zs
+        xs, Ps = _step_axes(self._x.tolist(), self._P.tolist(), dt, model[2], fused, self._r[1])
         self._x, self._P = np.array(xs), np.array(Ps)
         if zs is None:
             self.status, self.reason = "invalid-input", "p_meas is not 3 real numbers: predicted only"
         else:
-            missed = [a for a, v in enumerate(zs) if not math.isfinite(v)]
             self.status = "predicted" if missed else "ok"
             self.reason = f"no finite measurement on axes {missed}" if missed else ""
         return self._x[:, 0].copy(), self._x[:, 1].copy()
