@@ -5,6 +5,16 @@ from __future__ import annotations
 import os
 import sys
 
+# Python's bytecode cache on, for this process, the xdist workers it starts and every subprocess
+# a test runs (they inherit the environment): with PYTHONDONTWRITEBYTECODE set (this project's
+# CI machine sets it), every process compiled every sysid module again, and pytest rewrote the
+# asserts of every test module again in each worker (10 of the 17 s collection took on this
+# 2-core machine).  The cache is __pycache__ beside the sources (ignored by git), as a plain
+# `python` run writes it.  `make test` from a tree without a cache: 440 -> 368 s (sum of the
+# tests' times 806 -> 687 s).
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+sys.dont_write_bytecode = False
+
 # One BLAS/OpenMP thread per test process (and its subprocesses, which inherit the
 # environment), unless the caller chose otherwise.  The suite works on small matrices
 # (6 x 6 to a few hundred columns), where a threaded OpenBLAS spends its time waking
