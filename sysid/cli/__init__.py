@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
+import functools
 import importlib
 import os
 import pkgutil
@@ -45,22 +46,32 @@ def _blas_threads():
         yield
 
 
-def build_parser() -> argparse.ArgumentParser:
+@functools.lru_cache(maxsize=None)
+def commands() -> tuple[str, ...]:
+    """The subcommands' names: one module of this package each (``export_c`` is ``export-c``)."""
+    modules = sorted(info.name for info in pkgutil.iter_modules(__path__) if not info.name.startswith("_"))
+    return tuple(name.replace("_", "-") for name in modules)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``sysid`` parser with every subcommand, or with ``command``'s alone (what :func:`main`
+    parses a known command with: the same parser for it, without building a dozen others' options,
+    16 ms a call)."""
     parser = argparse.ArgumentParser(
         prog="sysid",
         description="Identify a quadrotor model from mocap logs, certify a geofence, bundle an ERG.",
     )
     parser.add_argument("--version", action="version", version=f"sysid {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        importlib.import_module(f"{__name__}.{info.name}").register(sub)
+    for name in commands() if command is None else [command]:
+        importlib.import_module(f"{__name__}.{name.replace('-', '_')}").register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # a known command first: its parser alone; anything else (help, --version, a typo) sees them all
+    parser = build_parser(argv[0] if argv and argv[0] in commands() else None)
     args, extra = parser.parse_known_args(argv)
     spill = getattr(args, "extra_positionals", None)
     if extra and spill and not any(e.startswith("-") for e in extra):
