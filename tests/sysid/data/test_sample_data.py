@@ -31,6 +31,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag1 import Reader as Bag1Reader
@@ -55,25 +56,34 @@ PREFIXED = ("flight-01.mcap", "flight-04.mcap")
 PREFIX_S = 10.0
 
 
-def test_shipped_samples_are_reproducible(tmp_path, monkeypatch):
-    whole = tuple(row for row in SAMPLES if row[0] not in PREFIXED)
-    start = tuple((name, fmt, scenario, seed, {**overrides, "duration": PREFIX_S})
-                  for name, fmt, scenario, seed, overrides in SAMPLES if name in PREFIXED)
-    assert len(start) == len(PREFIXED)
-    written = {}
-    for rows, out in ((whole, tmp_path / "whole"), (start, tmp_path / "start")):
-        monkeypatch.setattr(sample_data, "SAMPLES", rows)  # `make data`'s own writing, for these rows
-        assert len(write_samples(out)) == len(rows)
-        written.update((p.name, p) for p in out.iterdir())
-    shipped = sorted(p.name for p in DATA.iterdir() if p.suffix in LOG_SUFFIXES)
-    assert shipped == sorted(written), "data/ and `make data` disagree on the sample files: run `make data`"
-    for name, path in sorted(written.items()):
+@pytest.mark.parametrize("row", SAMPLES, ids=[row[0] for row in SAMPLES])
+def test_a_shipped_sample_is_what_make_data_writes(row, tmp_path, monkeypatch):
+    """One sample at a time (the two test workers share the simulations), `make data`'s own writing."""
+    name, fmt, scenario, seed, overrides = row
+    if name in PREFIXED:
+        row = (name, fmt, scenario, seed, {**overrides, "duration": PREFIX_S})
+    monkeypatch.setattr(sample_data, "SAMPLES", (row,))
+    assert len(write_samples(tmp_path)) == 1
+    written = sorted(tmp_path.iterdir())
+    assert written and written[0].stem.startswith(Path(name).stem)  # the log, and its side reference if any
+    for path in written:
+        assert (DATA / path.name).is_file(), f"data/ lacks {path.name}, which `make data` writes: run `make data`"
         if name in PREFIXED:
-            _, _, scenario, seed, overrides = next(row for row in SAMPLES if row[0] == name)
             program = SCENARIOS[scenario].program(seed, **overrides)
-            assert_same_start(DATA / name, path, program.end)
+            assert_same_start(DATA / path.name, path, program.end)
         else:
-            assert_same_log(DATA / name, path)
+            assert_same_log(DATA / path.name, path)
+
+
+def test_every_shipped_log_is_a_samples():
+    """data/ holds no log that no sample writes: each is a sample's file or its side reference
+    (``<stem>.reference.csv``, what the Motive writer puts beside its export)."""
+    stems = {Path(row[0]).stem: row[0] for row in SAMPLES}
+    for path in sorted(p for p in DATA.iterdir() if p.suffix in LOG_SUFFIXES):
+        stem = path.name.split(".")[0]
+        assert stem in stems, f"data/{path.name} is no sample's: remove it or run `make data`"
+        assert path.name in (stems[stem], f"{stem}.reference.csv"), f"data/{path.name}: not what `make data` writes"
+    assert all((DATA / name).is_file() for name in stems.values())
 
 
 def assert_same_log(shipped: Path, written: Path) -> None:
