@@ -11,11 +11,11 @@ from benchmarks import robust_study
 
 def test_robust_study_smoke(tmp_path):
     out = tmp_path / "robust.json"
-    assert robust_study.main(["--trials", "2", "--flights", "3", "--steps", "6", "--hold", "10", "--trial-hold", "3",
+    assert robust_study.main(["--trials", "2", "--flights", "3", "--steps", "6", "--hold", "6", "--trial-hold", "3",
                               "--no-other", "--arrival-hold", "2", "--quiet", "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
     ident = doc["identification"]
-    assert doc["hold_s"] == 10 and doc["trial_hold_s"] == 3 and ident["steps_per_flight"] == 6 and ident["flights"] == 3
+    assert doc["hold_s"] == 6 and doc["trial_hold_s"] == 3 and ident["steps_per_flight"] == 6 and ident["flights"] == 3
     assert ident["set"]["n_models"] == 3 and len(ident["w_m"]) == 3 and all(w >= 0 for w in ident["w_m"])
     assert "for every model in this set" in ident["claim"]
     assert ident["tightening_m"]["net"] > 0 and ident["tightening_m"]["pipe"] > 0
