@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import io
+import math
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +43,8 @@ def format_seconds(d_ns: int) -> str:
 
 
 def _format_float(x: float) -> str:
-    return "" if not np.isfinite(x) else repr(float(x))
+    """A Python float's shortest round-trip text; empty when not finite."""
+    return repr(x) if math.isfinite(x) else ""
 
 
 def write(flight, path: str | Path, *, time_unit: str = "s", reference: bool = True) -> None:
@@ -83,8 +85,10 @@ def write(flight, path: str | Path, *, time_unit: str = "s", reference: bool = T
         times = [str(v) for v in ((t_ns + f // 2) // f).tolist()]
     buf = io.StringIO()
     buf.write(",".join(columns) + "\n")
-    for k, t in enumerate(times):
-        pose = ["" for _ in range(width)] if occluded[k] else [_format_float(v) for v in (*pos[k], *quat[k])]
-        buf.write(",".join([t, *pose, *(_format_float(v) for v in ref[k])]) + "\n")
+    blank = ["" for _ in range(width)]
+    poses = np.hstack([pos, quat]).tolist()  # Python floats: their repr is numpy's, at a fraction of the cost
+    for t, hidden, pose, r in zip(times, occluded.tolist(), poses, ref.tolist()):
+        cells = blank if hidden else [_format_float(v) for v in pose]
+        buf.write(",".join([t, *cells, *(_format_float(v) for v in r)]) + "\n")
     with atomic_file(path, "w") as fh:
         fh.write(buf.getvalue())

@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import datetime as _dt
 import io
+import math
 from pathlib import Path
 
 import numpy as np
@@ -117,9 +118,10 @@ def write(
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerows(rows)
-    for k in range(n):
-        cells = ["" if not np.isfinite(v) else f"{v:.{decimals}f}" for v in data[k]]
-        buf.write(f"{k},{format_seconds(int(t_ns[k]) - epoch)},{','.join(cells)}\n")
+    spec = f".{decimals}f"
+    for k, (t, row) in enumerate(zip(np.asarray(t_ns).tolist()[:n], np.asarray(data).tolist()[:n])):
+        cells = [format(v, spec) if math.isfinite(v) else "" for v in row]  # Python floats: numpy's text, faster
+        buf.write(f"{k},{format_seconds(t - epoch)},{','.join(cells)}\n")
 
     with atomic_file(reference_path(path), "w") as fh:
         fh.write(sideref.text(flight, FRAME, scale=scale, origin_ns=epoch, decimals=decimals))

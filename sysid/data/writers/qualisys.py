@@ -38,8 +38,9 @@ def _cells(position: np.ndarray, quaternion: np.ndarray, occluded: str) -> list[
         rotation = Rotation.from_quat(q[seen])
         angles = rotation.as_euler("XYZ", degrees=True)  # QTM's default: roll about X, pitch about Y', yaw about Z''
         matrix = rotation.as_matrix().transpose(0, 2, 1).reshape(-1, 9)  # column by column
-        for k, i in enumerate(np.flatnonzero(seen)):
-            rows[i] = [f"{v:.5f}" for v in (*p[i], *angles[k], RESIDUAL_MM, *matrix[k])]
+        values = np.column_stack([p[seen], angles, np.full(angles.shape[0], RESIDUAL_MM), matrix]).tolist()
+        for i, row in zip(np.flatnonzero(seen).tolist(), values):  # Python floats: numpy's text, faster
+            rows[i] = [f"{v:.5f}" for v in row]
     return rows
 
 

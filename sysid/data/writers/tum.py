@@ -37,10 +37,11 @@ def write(flight, path: str | Path, *, frame: str = "enu", decimals: int = 4) ->
     buf = io.StringIO()
     buf.write(f"# ground truth trajectory\n# file: '{path.name}'\n# {' '.join(COLUMNS)}\n")
     step = 10 ** (9 - decimals)  # ns a last decimal of the timestamp stands for
-    for k in np.flatnonzero(seen):
-        stamp = format_seconds((int(t_ns[k]) + step // 2) // step * step)
+    spec = f".{decimals}f"
+    for t, row in zip(t_ns[seen].tolist(), pose[seen].tolist()):  # Python numbers: numpy's text, faster
+        stamp = format_seconds((t + step // 2) // step * step)
         stamp = stamp[: len(stamp) - (9 - decimals)].rstrip(".")
-        buf.write(f"{stamp} {' '.join(f'{v:.{decimals}f}' for v in pose[k])}\n")
+        buf.write(f"{stamp} {' '.join(format(v, spec) for v in row)}\n")
     with atomic_file(beside(path), "w") as fh:
         fh.write(sideref.text(flight, frame, decimals=6))
     with atomic_file(path, "w") as fh:
