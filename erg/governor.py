@@ -261,6 +261,39 @@ class Governor:
         """The current applied reference (3,) [m], or None before the first step/reset."""
         return None if self._v is None else self._v.copy()
 
+    # The last step's status, delta, active constraint, cell and update, as :attr:`diagnostics`
+    # holds them, read without building it (a loop that logs them at every frame: building the
+    # diagnostics cost more than half a step).
+
+    @property
+    def status(self) -> str:
+        """:attr:`Diagnostics.status` of the last step."""
+        return self._last[0]
+
+    @property
+    def delta(self) -> float:
+        """:attr:`Diagnostics.delta` of the last step."""
+        return float(self._last[3])
+
+    @property
+    def active(self) -> str | None:
+        """:attr:`Diagnostics.active` of the last step: the constraint of smallest margin."""
+        margin = self._last[7]
+        names = (self.margins if self._diag_margins is None else self._diag_margins).names
+        if not len(margin) or not all(map(math.isfinite, margin)):
+            return None
+        return names[min(range(len(margin)), key=margin.__getitem__)]
+
+    @property
+    def cell(self) -> str | None:
+        """:attr:`Diagnostics.cell`: the cell in force (None without cells)."""
+        return None if self._dynamic is None else self._dynamic.cell_name
+
+    @property
+    def update(self) -> str:
+        """:attr:`Diagnostics.update`: the status of the last geofence update ("" before any)."""
+        return "" if self._dynamic is None else self._dynamic.status
+
     @property
     def diagnostics(self) -> Diagnostics:
         """Diagnostics of the last :meth:`step` (built on first access)."""

@@ -334,10 +334,9 @@ LOG_KEYS = ("t", "v", "status", "delta", "cell", "names", "moved_d", "update")
 def _log_step(log: dict, t: float, v, gov, moved: str | None) -> None:
     """One governor step into ``log``: the reference, the diagnostics, the constraints in force and
     the moved wall's offset (NaN while it is not in force)."""
-    d = gov.diagnostics
     names = gov.margins.names
-    for key, value in (("t", t), ("v", v), ("status", d.status), ("delta", d.delta), ("cell", d.cell or ""),
-                       ("update", d.update), ("names", names)):
+    for key, value in (("t", t), ("v", v), ("status", gov.status), ("delta", gov.delta), ("cell", gov.cell or ""),
+                       ("update", gov.update), ("names", names)):
         log[key].append(value)
     log["moved_d"].append(float(gov.margins.d_hat[names.index(moved)]) if moved in names[:gov.margins.n_walls]
                           else np.nan)

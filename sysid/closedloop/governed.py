@@ -210,12 +210,11 @@ def run_scenario(bundle: Bundle, name: str, *, seed: int = 0, circulation: float
             p_hat, v_hat = kf.step(p_meas, dt)
         state["t"] = t
         v = gov.step(np.concatenate([p_hat, v_hat]), p_des, dt)
-        d = gov.diagnostics
         log["t"].append(t)
         log["v"].append(v)
-        log["delta"].append(d.delta)
-        log["active"].append(d.active or "")
-        log["status"].append(d.status)
+        log["delta"].append(gov.delta)
+        log["active"].append(gov.active or "")
+        log["status"].append(gov.status)
         return v
 
     if linear:

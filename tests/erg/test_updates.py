@@ -58,8 +58,39 @@ def _fly(gov, plant, request, steps, events=()):
         v = gov.step(plant.meas(), request, DT)
         p = plant.advance(v)
         mg = gov.margins
-        out.append((p, mg.names, mg.distance(p), gov.diagnostics))
+        d = gov.diagnostics
+        assert _read(gov) == (d.status, d.delta, d.active, d.cell, d.update)
+        out.append((p, mg.names, mg.distance(p), d))
     return out
+
+
+def _read(gov):
+    """What a logging loop reads of the last step without building its diagnostics."""
+    return gov.status, gov.delta, gov.active, gov.cell, gov.update
+
+
+def test_the_last_steps_status_delta_active_cell_and_update_are_the_diagnostics():
+    # (every flight of this module checks them at every step: _fly); here the steps it does not fly
+    fence = _room()
+    b = _bundle(families=("wall/any", "cylinder"), walls=(), cells=fence.cells)
+    gov = Governor(b)
+    assert _read(gov) == ("uninitialised", 0.0, None, None, "")
+    d = gov.diagnostics
+    assert _read(gov) == (d.status, d.delta, d.active, d.cell, d.update)
+    plant = Plant(b, np.array([0.0, 0.0, -1.0]))
+    _fly(gov, plant, np.array([0.5, 0.0, -1.0]), 5)
+    for x in (np.full(6, np.nan), np.zeros(5)):
+        gov.step(x, (0.5, 0.0, -1.0), DT)
+        d = gov.diagnostics
+        assert d.status == "invalid-input" and _read(gov) == (d.status, d.delta, d.active, d.cell, d.update)
+    assert gov.update_geofence(cylinders=[((2.0, 0.0), 0.1, "pipe")]) == "ok"
+    d = gov.diagnostics  # an update between steps: what a loop reading after it sees
+    assert gov.update == d.update == "ok" and _read(gov) == (d.status, d.delta, d.active, d.cell, d.update)
+    plain = Governor(_bundle())
+    plain.reset(Plant(plain.bundle, np.array([0.0, 0.0, -1.0])).v0)
+    plain.step(np.r_[0.0, 0.0, -1.0, 0.0, 0.0, 0.0], (0.0, 0.0, -1.0), DT)
+    d = plain.diagnostics
+    assert d.active in d.names and _read(plain) == (d.status, d.delta, d.active, None, "")
 
 
 def test_an_update_the_state_satisfies_is_in_force_at_once_and_keeps_the_guarantee():
