@@ -1,10 +1,11 @@
 """The ``sysid`` command line.
 
-Each subcommand lives in its own module of this package and
-exposes ``register(subparsers)``, which adds its parser and sets
-``func=run`` (a callable taking the parsed arguments and returning an exit
-code).  Bad input (:class:`sysid.errors.InputError`) becomes one line on stderr
-and exit code 2, and so does an operating-system refusal (permissions, a full disk,
+Each subcommand lives in its own module of this package, named after it
+(``export_c`` is ``export-c``), and exposes ``register(subparsers)``, which adds
+its parser and sets ``func=run`` (a callable taking the parsed arguments and
+returning an exit code); a command line naming one is parsed by its parser alone.
+Bad input (:class:`sysid.errors.InputError`) becomes one line on stderr and exit
+code 2, and so does an operating-system refusal (permissions, a full disk,
 a file-size limit, a symbolic link loop); anything else is an internal error: one
 line and exit code 1, with the traceback when ``SYSID_TRACEBACK=1``.  A warning
 that reaches the command line (a library's) is one line too, ``sysid CMD: warning: ...``.
