@@ -17,6 +17,7 @@ import functools
 from pathlib import Path
 
 import pytest
+from helpers.sources import walked
 
 ROOT = Path(__file__).resolve().parents[1]
 LATER = ("sysid.identification", "sysid.validation", "sysid.certification", "sysid.deploy",
@@ -36,10 +37,9 @@ def _imports(path: Path) -> frozenset[str]:
 
 @functools.lru_cache(maxsize=None)
 def _parsed_imports(path: Path, mtime_ns: int) -> frozenset[str]:
-    tree = ast.parse(path.read_text(), filename=str(path))
     package = _module_name(path).rsplit(".", 1)[0] if path.name != "__init__.py" else _module_name(path)
     found: set[str] = set()
-    for node in ast.walk(tree):
+    for node in walked(path):
         if isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):

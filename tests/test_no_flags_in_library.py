@@ -16,6 +16,7 @@ import re
 from pathlib import Path
 
 import pytest
+from helpers.sources import walked
 
 from sysid.errors import InputError, ParameterError, keyword, opt, options_in, pipeline_key, render
 
@@ -54,9 +55,9 @@ def _known_flags() -> set[str]:
     return found
 
 
-def _docstrings(tree) -> set[int]:
+def _docstrings(nodes) -> set[int]:
     out = set()
-    for node in ast.walk(tree):
+    for node in nodes:
         body = getattr(node, "body", None)
         if not isinstance(body, list):
             continue
@@ -68,19 +69,19 @@ def _docstrings(tree) -> set[int]:
     return out
 
 
-def _command_line_definitions(tree) -> set[int]:
+def _command_line_definitions(nodes) -> set[int]:
     """Strings that are arguments of an ``add_argument`` call: a command line being defined."""
     out = set()
-    for node in ast.walk(tree):
+    for node in nodes:
         if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "add_argument":
             out.update(id(a) for a in node.args if isinstance(a, ast.Constant))
     return out
 
 
 def _flags_in_messages(path: Path, known: set[str]):
-    tree = ast.parse(path.read_text(), filename=str(path))
-    skip = _docstrings(tree) | _command_line_definitions(tree)
-    for node in ast.walk(tree):
+    nodes = walked(path)
+    skip = _docstrings(nodes) | _command_line_definitions(nodes)
+    for node in nodes:
         if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in skip:
             for flag in FLAG.findall(node.value):
                 if flag in known:
@@ -181,7 +182,7 @@ def test_a_re_raised_error_keeps_the_options_it_names():
     marks are rendered away in ``problem``); a library re-raise passes ``exc.marked``."""
     found = []
     for path in sorted((ROOT / "sysid").rglob("*.py")):
-        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        for node in walked(path):
             if isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call):
                 for arg in node.exc.args:
                     if isinstance(arg, ast.Attribute) and arg.attr == "problem":

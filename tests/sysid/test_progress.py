@@ -67,10 +67,12 @@ def test_every_progress_counts_something_named():
     import ast
     from pathlib import Path
 
+    from helpers.sources import walked
+
     root = Path(__file__).resolve().parents[2]
     unnamed = []
     for path in [*root.joinpath("sysid").rglob("*.py"), *root.joinpath("benchmarks").rglob("*.py")]:
-        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        for node in walked(path):
             if not isinstance(node, ast.Call):
                 continue
             name = getattr(node.func, "id", getattr(node.func, "attr", ""))
