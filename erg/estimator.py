@@ -61,13 +61,7 @@ def constant_velocity_model(dt: float, Q) -> tuple[np.ndarray, np.ndarray]:
     dt = float(dt)
     if not np.isfinite(dt) or dt <= 0:
         raise ValueError(f"dt must be finite and positive [s], got {dt!r}")
-    return _discretised(dt, per_axis(Q, "Q"))
-
-
-def _discretised(dt: float, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`constant_velocity_model` for a checked ``dt`` and ``q`` (3,)."""
-    F = np.array([[1.0, dt], [0.0, 1.0]])
-    return F, np.array(_noise_lists(dt, q.tolist()))
+    return np.array([[1.0, dt], [0.0, 1.0]]), np.array(_noise_lists(dt, per_axis(Q, "Q").tolist()))
 
 
 def _noise_lists(dt: float, q) -> list:

@@ -315,14 +315,13 @@ class Governor:
             fv, fgamma, fV, fmargin, fdist, frho, frho_a, frep, fxm = (
                 buf[i:j] for i, j in zip(bounds, bounds[1:]))
             fcirc = _frozen(circ)  # None (no circulation term on the scalar path): as np.array(None, float)
-            active = mg.names[int(fmargin.argmin())] if m and all(map(math.isfinite, margin)) else None
             dyn = self._dynamic
             extra = {} if dyn is None else {"update": dyn.status, "update_reason": dyn.reason,
                                              "pending": dyn.pending_names, "cell": dyn.cell_name,
                                              "evading": self._evading}
             self._diag = Diagnostics(
                 status, reason, fv, float(delta), float(fraction), mg.names,
-                fgamma, fV, fmargin, fdist, active, frho, frho_a, frep, fcirc, fxm, **extra,
+                fgamma, fV, fmargin, fdist, self.active, frho, frho_a, frep, fcirc, fxm, **extra,
             )
         return self._diag
 
