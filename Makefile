@@ -8,9 +8,13 @@ STAMP  := $(VENV)/.installed
 
 LOCK   := requirements.lock
 
+# pip compiles every installed module to bytecode one file at a time (30 of the 70 s a fresh venv
+# took on a 2-core machine); compileall does the same on every core (-j 0) and fails on a file
+# that does not compile.
 $(STAMP): pyproject.toml $(LOCK)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q -c $(LOCK) -e '.[dev]'
+	$(BIN)/python -m pip install -q --no-compile -c $(LOCK) -e '.[dev]'
+	$(BIN)/python -m compileall -q -j 0 $(VENV)/lib
 	@touch $(STAMP)
 
 demo: $(STAMP)
