@@ -9,12 +9,12 @@ STAMP  := $(VENV)/.installed
 LOCK   := requirements.lock
 
 # pip compiles every installed module to bytecode one file at a time (30 of the 70 s a fresh venv
-# took on a 2-core machine); compileall does the same on every core (-j 0) and fails on a file
-# that does not compile.
+# took on a 2-core machine); compileall does the same on every core (-j 0).  As pip's, a file that
+# does not compile is named and left to Python (it fails when imported, if ever).
 $(STAMP): pyproject.toml $(LOCK)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --no-compile -c $(LOCK) -e '.[dev]'
-	$(BIN)/python -m compileall -q -j 0 $(VENV)/lib
+	$(BIN)/python -m compileall -q -j 0 $(VENV)/lib || echo "compileall: the files named above do not compile (left to Python, as pip leaves them)"
 	@touch $(STAMP)
 
 demo: $(STAMP)
