@@ -32,6 +32,8 @@ if "numpy" in sys.modules:  # a plugin imported numpy first: limit the pools alr
     else:
         threadpool_limits(int(os.environ["OPENBLAS_NUM_THREADS"]))
 
+import gc  # noqa: E402
+
 import numpy as np  # noqa: E402
 import pytest
 from hypothesis import settings
@@ -40,6 +42,33 @@ from hypothesis import settings
 # example database carried between machines): CI and a developer see the same cases.
 settings.register_profile("sysid", derandomize=True, database=None, deadline=None)
 settings.load_profile("sysid")
+
+
+def pytest_collection_finish(session):
+    """The garbage collector of a test process skips what the collection left alive, and runs its full
+    collection at most once per 100 of its middle generation's (rather than 10).
+
+    A test process holds close to a million objects the collector tracks (every library the tests
+    import, their modules, the session's caches), and CPython's full collection walks all of them:
+    each of the 35-45 full collections of an xdist worker took about 0.3 s, 12-14 s a worker in all on
+    this project's 2-core machine.  Frozen (``gc.freeze``: the permanent generation) after one
+    collection, what collection imported is never walked again; the rarer full collections then
+    take 2.2-2.6 s a worker (13-15 of them), and the peak memory of a worker is the same (650-850
+    MB).  The young generations are collected as before (a test's short-lived cycles are freed as
+    soon as they were); a cycle that lived long enough to reach the oldest generation waits longer
+    for its collection, and ``gc.collect()`` in a test still collects everything not frozen."""
+    gc.collect()
+    gc.freeze()
+    young, middle, _ = gc.get_threshold()
+    gc.set_threshold(young, middle, 100)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_sessionfinish(session):
+    """Nothing left for the collector when the process exits: its last collections over the whole heap
+    took about 4 s of each xdist worker after its last test (the run waited for them)."""
+    gc.freeze()
+
 
 # The seed paper's appendix model lives in tests/helpers/paper.py (test modules import it
 # from there: `from helpers.paper import PAPER_A`); the fixtures below hand out copies.
