@@ -50,7 +50,7 @@ def pytest_collection_finish(session):
 
     A test process holds close to a million objects the collector tracks (every library the tests
     import, their modules, the session's caches), and CPython's full collection walks all of them:
-    each of the 35-45 full collections of an xdist worker took about 0.3 s, 12-14 s a worker in all on
+    each of the 35-45 full collections of an xdist worker took about 0.3 s, 11-14 s a worker in all on
     this project's 2-core machine.  Frozen (``gc.freeze``: the permanent generation) after one
     collection, what collection imported is never walked again; the rarer full collections then
     take 2.2-2.6 s a worker (13-15 of them), and the peak memory of a worker is the same (650-850
