@@ -279,7 +279,7 @@ class Governor:
     def active(self) -> str | None:
         """:attr:`Diagnostics.active` of the last step: the constraint of smallest margin."""
         margin = self._last[7]
-        names = (self.margins if self._diag_margins is None else self._diag_margins).names
+        names = self._last_margins.names
         if not len(margin) or not all(map(math.isfinite, margin)):
             return None
         return names[min(range(len(margin)), key=margin.__getitem__)]
@@ -295,12 +295,17 @@ class Governor:
         return "" if self._dynamic is None else self._dynamic.status
 
     @property
+    def _last_margins(self) -> Margins:
+        """The constraints the last step's arrays belong to (those replaced by an update since, if any)."""
+        return self.margins if self._diag_margins is None else self._diag_margins
+
+    @property
     def diagnostics(self) -> Diagnostics:
         """Diagnostics of the last :meth:`step` (built on first access)."""
         if self._diag is None:
             (status, reason, v, delta, fraction, gamma, V, margin, x,
              rho, rho_a, rep, circ, xm) = self._last
-            mg = self.margins if self._diag_margins is None else self._diag_margins
+            mg = self._last_margins
             m = mg.n_constraints
             dist = mg.distance(x[:3]) if x is not None else np.full(m, np.nan)
             # every array is a read-only view of one buffer (loops that read the diagnostics at every

@@ -10,23 +10,13 @@ import functools
 from pathlib import Path
 
 
-def parsed(path) -> ast.Module:
-    """The syntax tree of ``path`` (parsed again if the file changed)."""
-    path = Path(path).resolve()
-    return _parsed(path, path.stat().st_mtime_ns)
-
-
 def walked(path) -> tuple[ast.AST, ...]:
-    """Every node of :func:`parsed` ``(path)``, in :func:`ast.walk` order."""
+    """Every node of the syntax tree of ``path``, in :func:`ast.walk` order (parsed again if the file
+    changed)."""
     path = Path(path).resolve()
     return _walked(path, path.stat().st_mtime_ns)
 
 
 @functools.lru_cache(maxsize=None)
-def _parsed(path: Path, mtime_ns: int) -> ast.Module:
-    return ast.parse(path.read_text(), filename=str(path))
-
-
-@functools.lru_cache(maxsize=None)
 def _walked(path: Path, mtime_ns: int) -> tuple[ast.AST, ...]:
-    return tuple(ast.walk(_parsed(path, mtime_ns)))
+    return tuple(ast.walk(ast.parse(path.read_text(), filename=str(path))))
